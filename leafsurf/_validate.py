@@ -1,0 +1,32 @@
+"""Input checks at the API boundary: one helper per kind of check, naming the parameter."""
+
+from __future__ import annotations
+
+from typing import Iterable, Sequence
+
+import numpy as np
+
+
+def check_array(value, name: str, shape: Sequence[int | None], *, dtype=np.float64,
+                finite: bool = True) -> np.ndarray:
+    """Return ``value`` as an array of ``shape`` (``None`` = any length), or raise ValueError.
+
+    The message names the parameter, the expected and the received shape, e.g.
+    ``points: expected shape (n, 3), got (10, 2)``.
+    """
+    arr = np.asarray(value, dtype=dtype)
+    want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
+        raise ValueError(f"{name}: expected shape {want}, got {tuple(arr.shape)}")
+    if finite and arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+        bad = int(np.count_nonzero(~np.isfinite(arr)))
+        raise ValueError(f"{name}: {bad} non-finite value(s) (NaN or inf)")
+    return arr
+
+
+def check_choice(value: str, name: str, choices: Iterable[str]) -> str:
+    """Return ``value`` if it is one of ``choices``, else raise ValueError listing them."""
+    choices = tuple(choices)
+    if value not in choices:
+        raise ValueError(f"{name}: {value!r} is not one of {', '.join(map(repr, choices))}")
+    return value
