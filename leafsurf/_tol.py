@@ -15,6 +15,9 @@ class Tolerances:
     snap_bits: int = 20
     #: relative tolerance for floating comparisons of errors against the stop threshold.
     stop_rtol: float = 1e-12
+    #: a cloud whose fraction of points lying over a second sheet exceeds this is not a
+    #: height field over its plane (see :func:`leafsurf.frame.check_height_field`).
+    fold_fraction: float = 0.15
 
 
 tol = Tolerances()

@@ -1,0 +1,195 @@
+"""Leaf outline: a concave outline of the projected points, and the initial points on it.
+
+The outline is an alpha shape of the (x, y) points in the fitting frame: the union of the
+Delaunay triangles whose longest edge is shorter than ``alpha``, and its outer boundary loop
+(holes inside the blade are ignored: a damaged blade is bridged). ``alpha`` is chosen from the
+point spacing: :func:`auto_alpha` takes a multiple of the median distance to the 4th nearest
+neighbour, which on a scan made of lines is the spacing *across* the lines, so striping does
+not break the outline into strips.
+
+The outline's vertices are data points (indices into the cloud). The initial points of the
+greedy reduction are a subset of them: the outline simplified to a tolerance (Douglas-Peucker),
+simplified to a given count, or given by the user.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import shapely
+from scipy.spatial import Delaunay, cKDTree
+
+from ._errors import FittingError
+from ._validate import check_array
+
+__all__ = ["Outline", "auto_alpha", "leaf_outline", "simplify_outline"]
+
+
+@dataclass(frozen=True)
+class Outline:
+    """A closed outline through data points.
+
+    Attributes
+    ----------
+    indices : (m,) int
+        Indices of the outline's vertices into the point array, counter-clockwise, not closed.
+    xy : (m, 2) float
+        Their (x, y) coordinates in the fitting frame.
+    alpha : float
+        The alpha-shape edge length used, frame units.
+    """
+
+    indices: np.ndarray
+    xy: np.ndarray
+    alpha: float
+
+    @cached_property
+    def polygon(self) -> shapely.Polygon:
+        return shapely.Polygon(self.xy)
+
+    @property
+    def area(self) -> float:
+        return float(self.polygon.area)
+
+    @property
+    def length(self) -> float:
+        return float(self.polygon.exterior.length)
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+
+def auto_alpha(xy, *, factor: float = 2.5) -> float:
+    """Alpha-shape edge length from the point spacing: ``factor`` x the median distance to
+    the 4th nearest neighbour (robust to scan-line striping, see the module docstring)."""
+    xy = check_array(xy, "xy", (None, 2))
+    k = min(5, len(xy))
+    d, _ = cKDTree(xy).query(xy, k=k)
+    return factor * float(np.median(d[:, -1]))
+
+
+def _boundary_loops(tri: np.ndarray, keep: np.ndarray, xy: np.ndarray) -> list[np.ndarray]:
+    """Boundary loops (vertex index arrays, CCW for outer loops) of the kept triangles."""
+    t = tri[keep]
+    edges = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+    key = np.sort(edges, axis=1)
+    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    bnd = edges[cnt[inv.ravel()] == 1]              # directed, interior on the left
+    if len(bnd) == 0:
+        return []
+    order = np.argsort(bnd[:, 0], kind="stable")
+    bnd = bnd[order]
+    starts = np.searchsorted(bnd[:, 0], np.arange(len(xy) + 1))
+    used = np.zeros(len(bnd), bool)
+    loops = []
+    for e0 in range(len(bnd)):
+        if used[e0]:
+            continue
+        loop = []
+        e = e0
+        while not used[e]:
+            used[e] = True
+            u, v = bnd[e]
+            loop.append(u)
+            cand = np.arange(starts[v], starts[v + 1])
+            cand = cand[~used[cand]]
+            if len(cand) == 0:
+                break
+            if len(cand) > 1:
+                # pinch vertex: take the sharpest right turn, which splits touching lobes
+                # into separate simple loops
+                din = xy[v] - xy[u]
+                dout = xy[bnd[cand, 1]] - xy[v]
+                ang = np.arctan2(din[0] * dout[:, 1] - din[1] * dout[:, 0], dout @ din)
+                cand = cand[[int(np.argmin(ang))]]
+            e = int(cand[0])
+        loops.append(np.asarray(loop))
+    return loops
+
+
+def _signed_area(p: np.ndarray) -> float:
+    x, y = p[:, 0], p[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def leaf_outline(xy, *, alpha: float | None = None) -> Outline:
+    """Concave outline of scattered (x, y) points.
+
+    Parameters
+    ----------
+    xy : (n, 2) float
+        Projected points, frame units.
+    alpha : float, optional
+        Longest triangle edge kept in the alpha shape; :func:`auto_alpha` by default.
+
+    Returns
+    -------
+    Outline
+        The outer boundary loop of the largest connected piece, counter-clockwise.
+    """
+    xy = check_array(xy, "xy", (None, 2))
+    if alpha is None:
+        alpha = auto_alpha(xy)
+    if not alpha > 0:
+        raise ValueError(f"alpha: must be positive, got {alpha}")
+    tri = Delaunay(xy).simplices
+    p = xy[tri]
+    longest = np.max(np.linalg.norm(p - np.roll(p, 1, axis=1), axis=2), axis=1)
+    keep = longest < alpha
+    # orient every triangle counter-clockwise
+    cross = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
+             - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0]))
+    tri = np.where((cross < 0)[:, None], tri[:, [0, 2, 1]], tri)
+    keep &= cross != 0
+    loops = [lp for lp in _boundary_loops(tri, keep, xy) if len(lp) >= 3]
+    if not loops:
+        raise FittingError(f"no outline: no Delaunay triangle shorter than alpha={alpha:.4g}")
+    areas = [_signed_area(xy[lp]) for lp in loops]
+    best = loops[int(np.argmax(areas))]
+    if max(areas) <= 0:
+        raise FittingError("no outline: the alpha shape has no outer boundary")
+    return Outline(best, xy[best], float(alpha))
+
+
+def simplify_outline(outline: Outline, *, tolerance: float | None = None,
+                     count: int | None = None) -> np.ndarray:
+    """Positions (into ``outline.indices``) of the outline vertices kept by Douglas-Peucker.
+
+    Give either ``tolerance`` (frame units) or ``count`` (the simplification tolerance is
+    searched so that about ``count`` vertices remain, never fewer than 3).
+    """
+    if (tolerance is None) == (count is None):
+        raise ValueError("give exactly one of tolerance= and count=")
+    xy = outline.xy
+    ring = shapely.LinearRing(xy)
+
+    def keep_for(tl: float) -> np.ndarray:
+        simple = shapely.simplify(shapely.Polygon(ring), tl, preserve_topology=True)
+        coords = np.asarray(simple.exterior.coords)[:-1]
+        # map back to positions along the outline (DP keeps original vertices)
+        tree = cKDTree(xy)
+        _, pos = tree.query(coords)
+        return np.unique(pos)
+
+    if tolerance is not None:
+        if not tolerance >= 0:
+            raise ValueError(f"tolerance: must be >= 0, got {tolerance}")
+        return keep_for(tolerance)
+    if count < 3:
+        raise ValueError(f"count: at least 3 initial points are needed, got {count}")
+    if count >= len(xy):
+        return np.arange(len(xy))
+    lo, hi = 0.0, float(np.ptp(xy, axis=0).max())
+    best = keep_for(hi)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        k = keep_for(mid)
+        if len(k) > count:
+            lo = mid
+        else:
+            hi, best = mid, k
+        if len(best) == count:
+            break
+    return best
