@@ -295,7 +295,7 @@ def _parse_args(text: str, open_pos: int) -> tuple[tuple, int]:
 
 
 def parse_lstring(text: str, *, names: Iterable[str] = (), auto_names: bool = True,
-                  default_names: bool = True) -> list[Module]:
+                  default_names: bool = True, check_brackets: bool = True) -> list[Module]:
     """Parse an L-string into modules.
 
     Parameters
@@ -312,6 +312,9 @@ def parse_lstring(text: str, *, names: Iterable[str] = (), auto_names: bool = Tr
         names are longer than one character, as in L-Py.
     default_names : bool, default True
         Include :data:`TURTLE_MODULE_NAMES` and ``Leaf`` in the known names.
+    check_brackets : bool, default True
+        Require ``[`` and ``]`` to balance. False parses fragments such as ``'[&(50)'`` (used
+        for the replacement strings of productions).
 
     Returns
     -------
@@ -366,7 +369,9 @@ def parse_lstring(text: str, *, names: Iterable[str] = (), auto_names: bool = Tr
         if i < n and text[i] == "(":
             args, i = _parse_args(text, i)
         args = prefix_args + args
-        if name == "[":
+        if not check_brackets:
+            pass
+        elif name == "[":
             open_brackets.append(start)
         elif name == "]":
             if not open_brackets:
@@ -379,12 +384,16 @@ def parse_lstring(text: str, *, names: Iterable[str] = (), auto_names: bool = Tr
 
 
 def as_modules(modules_or_text: str | Sequence[Module], **parse_kw) -> list[Module]:
-    """Return ``modules_or_text`` as a list of modules with indices, parsing it if it is text."""
+    """Return ``modules_or_text`` as a list of modules, parsing it if it is text.
+
+    Modules without an index get their position in the sequence; modules with one keep it (an
+    interpretation rule's output keeps the index of the module it replaces, as in L-Py).
+    """
     if isinstance(modules_or_text, str):
         return parse_lstring(modules_or_text, **parse_kw)
     out = []
     for k, m in enumerate(modules_or_text):
         if not isinstance(m, Module):
             raise TypeError(f"modules_or_text[{k}]: expected Module, got {type(m).__name__}")
-        out.append(m if m.index == k else m.with_index(k))
+        out.append(m if m.index is not None else m.with_index(k))
     return out

@@ -1,0 +1,33 @@
+"""The L-system side of leafsurf: read L-strings, run L-Py's turtle, write L-systems in Python.
+
+Plain Python (numpy only): L-Py and PlantGL are not needed.
+
+- :func:`parse_lstring` reads a bracketed, parametric L-string (as L-Py prints it) into
+  :class:`Module` objects; :func:`format_lstring` prints modules back exactly as L-Py does.
+- :func:`interpret` runs the turtle and returns an :class:`Interpretation`: a
+  :class:`LeafPlacement` (position and Heading/Left/Up frame, world coordinates) for each leaf
+  module and a :class:`StemSegment` for each ``F``; frames match L-Py's to ~1e-15.
+- :class:`LSystem` is a parametric L-system written in Python (axiom, productions,
+  decomposition and interpretation rules as functions).
+"""
+
+from .lstring import (LStringSyntaxError, LSystemError, Module, format_lstring,
+                      parse_lstring)
+from .parametric import LSystem
+from .turtle import (Interpretation, LeafPlacement, StemSegment, TurtleWarning,
+                     UnsupportedModuleError, interpret)
+
+__all__ = [
+    "parse_lstring",
+    "format_lstring",
+    "interpret",
+    "LSystem",
+    "Module",
+    "Interpretation",
+    "LeafPlacement",
+    "StemSegment",
+    "LSystemError",
+    "LStringSyntaxError",
+    "UnsupportedModuleError",
+    "TurtleWarning",
+]

@@ -1,0 +1,239 @@
+"""Parametric L-systems written in plain Python, printing and interpreting like L-Py.
+
+An :class:`LSystem` has an axiom, context-free productions keyed by module name, optional
+decomposition and interpretation (homomorphism) rules, and a derivation length. A rule is a
+Python function called with the module's parameters; it returns the replacement: a list whose
+items are :class:`~leafsurf.lsystem.Module` objects, ``(name, *args)`` tuples or L-string
+fragments (``'[&(50)'``), or one such item, or ``None`` when the rule does not apply (the
+module is then kept, as when an L-Py rule ends without ``produce``). An empty list erases the
+module.
+
+Example: L-Py's
+
+.. code-block:: text
+
+    Axiom: A(0)
+    derivation length: 10
+    production:
+    A(n) --> F(1.0 - 0.04*n) [ &(50) Leaf(1.0 + 0.3*n, 0.1*n) ] /(137.5) A(n+1)
+    Leaf(l, b) --> Leaf(l * 1.1, b + 0.05)
+
+is
+
+>>> lsys = LSystem("A(0)", derivation_length=10)
+>>> @lsys.production("A")
+... def _(n):
+...     return [("F", 1.0 - 0.04 * n), "[", ("&", 50), ("Leaf", 1.0 + 0.3 * n, 0.1 * n), "]",
+...             ("/", 137.5), ("A", n + 1)]
+>>> @lsys.production("Leaf")
+... def _(l, b):
+...     return ("Leaf", l * 1.1, b + 0.05)
+>>> str(lsys)[:55]
+'F(1.0)[&(50)Leaf(2.357947691000002,0.44999999999999996)'
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+from .lstring import LSystemError, Module, format_lstring, parse_lstring
+from .turtle import Interpretation, interpret
+
+__all__ = ["LSystem"]
+
+Rule = Callable[..., Any]
+
+
+class LSystem:
+    """A parametric, context-free L-system in Python.
+
+    Parameters
+    ----------
+    axiom : str or sequence of Module / (name, *args) tuples
+        The starting L-string.
+    derivation_length : int, default 1
+        Number of derivation steps of :meth:`derive`.
+    productions, decompositions, interpretations : mapping of str to rule, optional
+        Rules by module name; more can be added with the decorators :meth:`production`,
+        :meth:`decomposition` and :meth:`interpretation`. A rule is a function of the module's
+        parameters, or a constant replacement.
+    max_depth : int, default 1
+        Maximum recursion depth of decomposition and interpretation rules (L-Py's
+        ``maximum depth:``).
+    names : iterable of str, optional
+        Multi-character module names to recognise in string axioms and replacements (like
+        L-Py's ``module`` declarations); the rule names are always added.
+
+    Notes
+    -----
+    Each derivation step applies the productions to every module in parallel, then the
+    decomposition rules (recursively, up to ``max_depth``). Interpretation rules are applied
+    only when interpreting (:meth:`interpret`) and do not change the derived string; the
+    modules they produce keep the index of the module they replace, as in L-Py.
+    Context-sensitive rules, guards other than returning ``None``, and stochastic rules are
+    not supported.
+    """
+
+    def __init__(self, axiom: str | Sequence[Module | tuple], *, derivation_length: int = 1,
+                 productions: Mapping[str, Rule] | None = None,
+                 decompositions: Mapping[str, Rule] | None = None,
+                 interpretations: Mapping[str, Rule] | None = None,
+                 max_depth: int = 1, names: Iterable[str] = ()):
+        if int(derivation_length) < 0:
+            raise ValueError(f"derivation_length: must be >= 0, got {derivation_length}")
+        if int(max_depth) < 1:
+            raise ValueError(f"max_depth: must be >= 1, got {max_depth}")
+        self.derivation_length = int(derivation_length)
+        self.max_depth = int(max_depth)
+        self.productions: dict[str, Rule] = dict(productions or {})
+        self.decompositions: dict[str, Rule] = dict(decompositions or {})
+        self.interpretations: dict[str, Rule] = dict(interpretations or {})
+        self._names = set(names)
+        self._axiom = axiom
+
+    # --- rule registration
+    def production(self, name: str) -> Callable[[Rule], Rule]:
+        """Decorator registering a production for modules called ``name``."""
+        return self._register(self.productions, name)
+
+    def decomposition(self, name: str) -> Callable[[Rule], Rule]:
+        """Decorator registering a decomposition rule for modules called ``name``."""
+        return self._register(self.decompositions, name)
+
+    def interpretation(self, name: str) -> Callable[[Rule], Rule]:
+        """Decorator registering an interpretation (homomorphism) rule for ``name``."""
+        return self._register(self.interpretations, name)
+
+    @staticmethod
+    def _register(table: dict[str, Rule], name: str) -> Callable[[Rule], Rule]:
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"name: expected a module name, got {name!r}")
+
+        def deco(fn: Rule) -> Rule:
+            table[name] = fn
+            return fn
+        return deco
+
+    # --- module coercion
+    @property
+    def names(self) -> set[str]:
+        """Module names recognised when parsing strings: declared plus rule names."""
+        return self._names | set(self.productions) | set(self.decompositions) | set(
+            self.interpretations)
+
+    def _coerce(self, value: Any, *, where: str, fragment: bool) -> list[Module]:
+        if value is None:
+            return []
+        if isinstance(value, str):
+            return parse_lstring(value, names=self.names, check_brackets=not fragment)
+        if isinstance(value, Module):
+            return [value]
+        if isinstance(value, tuple) and value and isinstance(value[0], str):
+            return [Module(value[0], value[1:])]
+        if isinstance(value, (list, tuple)):
+            out: list[Module] = []
+            for item in value:
+                if isinstance(item, (list,)) or (isinstance(item, tuple) and not (
+                        item and isinstance(item[0], str))):
+                    raise LSystemError(f"{where}: cannot use {item!r} as a module")
+                out.extend(self._coerce(item, where=where, fragment=True))
+            return out
+        raise LSystemError(f"{where}: expected modules, (name, *args) tuples or an L-string, "
+                           f"got {type(value).__name__}")
+
+    @property
+    def axiom(self) -> list[Module]:
+        """The axiom as modules (indexed)."""
+        return _reindex(self._coerce(self._axiom, where="axiom", fragment=False))
+
+    # --- rewriting
+    def _apply(self, modules: list[Module], table: Mapping[str, Rule], what: str,
+               keep_index: bool) -> tuple[list[Module], bool]:
+        out: list[Module] = []
+        changed = False
+        for m in modules:
+            rule = table.get(m.name)
+            if rule is None:
+                out.append(m)
+                continue
+            rep = rule(*m.args) if callable(rule) else rule
+            if rep is None:
+                out.append(m)
+                continue
+            new = self._coerce(rep, where=f"{what} rule for {m.name}{m.args}", fragment=True)
+            if keep_index:
+                new = [x.with_index(m.index) for x in new]
+            out.extend(new)
+            changed = True
+        return out, changed
+
+    def _recursive(self, modules: list[Module], table: Mapping[str, Rule], what: str,
+                   keep_index: bool) -> list[Module]:
+        for _ in range(self.max_depth):
+            if not table:
+                break
+            modules, changed = self._apply(modules, table, what, keep_index)
+            if not changed:
+                break
+        return modules
+
+    def derive(self, derivation_length: int | None = None) -> list[Module]:
+        """Derive the L-string.
+
+        Parameters
+        ----------
+        derivation_length : int, optional
+            Number of steps; default :attr:`derivation_length`.
+
+        Returns
+        -------
+        list of Module
+            The derived L-string, each module's ``index`` its position.
+        """
+        n = self.derivation_length if derivation_length is None else int(derivation_length)
+        modules = self.axiom
+        for _ in range(n):
+            modules, _changed = self._apply(modules, self.productions, "production", False)
+            modules = self._recursive(modules, self.decompositions, "decomposition", False)
+        _check_brackets(modules)
+        return _reindex(modules)
+
+    def interpret(self, modules: Sequence[Module] | None = None, **turtle_options
+                  ) -> Interpretation:
+        """Apply the interpretation rules, then run the turtle (:func:`interpret`).
+
+        Parameters
+        ----------
+        modules : sequence of Module, optional
+            An L-string to interpret; default :meth:`derive`.
+        **turtle_options
+            Passed to :func:`~leafsurf.lsystem.interpret` (``leaf_modules``, ``step``,
+            ``angle``, ``width``, ...).
+        """
+        modules = self.derive() if modules is None else _reindex(list(modules))
+        modules = self._recursive(modules, self.interpretations, "interpretation", True)
+        turtle_options.setdefault("names", self.names)
+        return interpret(modules, **turtle_options)
+
+    def __str__(self) -> str:
+        """The derived L-string, printed as L-Py prints it."""
+        return format_lstring(self.derive())
+
+    def __repr__(self) -> str:
+        return (f"LSystem(axiom={format_lstring(self.axiom)!r}, "
+                f"derivation_length={self.derivation_length}, "
+                f"productions={sorted(self.productions)})")
+
+
+def _reindex(modules: list[Module]) -> list[Module]:
+    return [m if m.index == k else m.with_index(k) for k, m in enumerate(modules)]
+
+
+def _check_brackets(modules: Sequence[Module]) -> None:
+    depth = 0
+    for k, m in enumerate(modules):
+        depth += (m.name == "[") - (m.name == "]")
+        if depth < 0:
+            raise LSystemError(f"derived L-string: ']' at module {k} without a matching '['")
+    if depth:
+        raise LSystemError(f"derived L-string: {depth} '[' never closed")
