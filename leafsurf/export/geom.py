@@ -34,7 +34,7 @@ from .._errors import FormatError
 from . import Items, SceneItem, as_items, mesh_arrays, unique_names
 
 __all__ = ["write_geom", "read_geom", "GeomShape", "GeomMaterial", "format_geom",
-           "PLANTGL_KEYWORDS"]
+           "plantgl_names", "color_to_material", "PLANTGL_KEYWORDS"]
 
 # --- the language ------------------------------------------------------------------------------
 
@@ -91,7 +91,8 @@ class GeomShape(NamedTuple):
     points : (n, 3) float
     triangles : (m, 3) int
     normals : (n, 3) float or None
-        Unit per-vertex normals if the TriangleSet has them (per vertex, not re-indexed).
+        Per-vertex normals if the TriangleSet has them (not re-indexed): as written in the
+        file, re-normalized only when a transform was applied. (PlantGL normalizes them.)
     uvs : (n, 2) float or None
         Per-vertex texture coordinates if present (not re-indexed).
     material : GeomMaterial or None
@@ -133,19 +134,34 @@ def color_to_material(color) -> tuple[tuple[int, int, int], float]:
     return ambient, 1.0
 
 
+def plantgl_names(names: list[str]) -> list[tuple[str, str, str]]:
+    """``(shape, geometry, material)`` names for shapes called ``names``: identifiers, never a
+    PlantGL keyword, unique together (PlantGL has one symbol table for all objects).
+
+    Examples
+    --------
+    >>> plantgl_names(["leaf-1", "leaf_1", "Shape"])[1:]
+    [('leaf_1_2', 'leaf_1_2_mesh', 'leaf_1_2_material'), ('Shape_', 'Shape__mesh', 'Shape__material')]
+    """
+    taken: set[str] = set()
+    shapes = unique_names(names, reserved=PLANTGL_KEYWORDS, taken=taken)
+    out = []
+    for s in shapes:
+        g, m = unique_names([s + "_mesh", s + "_material"], reserved=PLANTGL_KEYWORDS, taken=taken)
+        out.append((s, g, m))
+    return out
+
+
 def format_geom(items: Items, *, precision: int | None = None) -> str:
     """The ``.geom`` text for ``items`` (see :func:`write_geom`)."""
     items = as_items(items)
     fmt = _float_formatter(precision)
-    taken: set[str] = set()
-    shape_names = unique_names([it.name for it in items], reserved=PLANTGL_KEYWORDS, taken=taken)
     lines = ["# PlantGL scene written by leafsurf.export.geom: "
              f"{len(items)} shape(s), floats {'exact (repr)' if precision is None else f'with {precision} significant digits'}.",
              ""]
-    for i, (item, sname) in enumerate(zip(items, shape_names)):
+    names = plantgl_names([it.name for it in items])
+    for i, (item, (sname, gname, mname)) in enumerate(zip(items, names)):
         arr = mesh_arrays(item.mesh, f"items[{i}].mesh")
-        gname, mname = unique_names([sname + "_mesh", sname + "_material"],
-                                    reserved=PLANTGL_KEYWORDS, taken=taken)
         vec = lambda row: "<" + ",".join(fmt(x) for x in row) + ">"
         lines.append(f"TriangleSet {gname} {{ ")
         lines += _array_block("PointList", [vec(p) for p in arr.points.tolist()])
@@ -501,11 +517,10 @@ def _mesh_from(ts: _Obj, matrix: np.ndarray, path: str):
     if not np.array_equal(matrix, np.eye(4)):
         lin = matrix[:3, :3]
         points = points @ lin.T + matrix[:3, 3]
-        if normals is not None:
-            normals = normals @ np.linalg.inv(lin)        # inverse transpose, row vectors
-    if normals is not None:                               # PlantGL normalizes NormalList on read
-        lengths = np.linalg.norm(normals, axis=1, keepdims=True)
-        normals = np.divide(normals, lengths, out=np.zeros_like(normals), where=lengths > 0)
+        if normals is not None:                           # inverse transpose, row vectors
+            normals = normals @ np.linalg.inv(lin)
+            lengths = np.linalg.norm(normals, axis=1, keepdims=True)
+            normals = np.divide(normals, lengths, out=np.zeros_like(normals), where=lengths > 0)
     if not f.get("CCW", True):
         triangles = triangles[:, ::-1].copy()
     return points, triangles, normals, uvs

@@ -1,0 +1,227 @@
+"""USD export with usd-core (``pxr``): one ``UsdGeom.Mesh`` per leaf under a root Xform.
+
+Layout of a written stage::
+
+    /<root>                 Xform, defaultPrim, kind = component
+        /<leaf name>        Mesh: points, faceVertexCounts/Indices, normals (vertex),
+                            primvars:st (vertex, texCoord2f), primvars:displayColor (constant),
+                            extent, subdivisionScheme = none
+
+Stage metadata: ``upAxis`` (Z by default, leafsurf's frame) and ``metersPerUnit``. The file
+format follows the suffix: ``.usda`` text, ``.usdc`` crate, ``.usd`` crate.
+
+Examples
+--------
+>>> import os, tempfile, trimesh
+>>> path = os.path.join(tempfile.mkdtemp(), "box.usda")
+>>> _ = write_usd(path, trimesh.creation.box(), meters_per_unit="mm")
+>>> [(name, tris.shape) for name, tris in read_usd_meshes(path)]
+[('/leaves/leaf', (12, 3, 3))]
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+
+from .._validate import check_choice
+from . import Items, MeshArrays, _atomic_path, as_items, mesh_arrays, sanitize_name, unique_names
+
+__all__ = ["write_usd", "read_usd_meshes", "meters_per_unit", "UNITS"]
+
+#: length units and their size in metres (``UsdGeom.LinearUnits`` where it has them)
+UNITS: dict[str, float] = {
+    "nm": UsdGeom.LinearUnits.nanometers,
+    "um": UsdGeom.LinearUnits.micrometers,
+    "mm": UsdGeom.LinearUnits.millimeters,
+    "cm": UsdGeom.LinearUnits.centimeters,
+    "dm": 0.1,
+    "m": UsdGeom.LinearUnits.meters,
+    "km": UsdGeom.LinearUnits.kilometers,
+    "in": UsdGeom.LinearUnits.inches,
+    "ft": UsdGeom.LinearUnits.feet,
+    "yd": UsdGeom.LinearUnits.yards,
+}
+_UNIT_ALIASES = {
+    "micrometer": "um", "micron": "um", "µm": "um", "millimeter": "mm", "millimetre": "mm",
+    "centimeter": "cm", "centimetre": "cm", "decimeter": "dm", "decimetre": "dm", "meter": "m",
+    "metre": "m", "kilometer": "km", "kilometre": "km", "inch": "in", "inches": "in",
+    "foot": "ft", "feet": "ft", "yard": "yd", "nanometer": "nm", "nanometre": "nm",
+}
+
+_UP_AXES = ("Z", "Y")
+
+
+def meters_per_unit(units: str | None) -> float:
+    """The USD ``metersPerUnit`` of a length unit name ('mm', 'cm', 'm', 'in', ...).
+
+    Names are case-insensitive and may be spelled out ('millimetre', 'inches'; plurals too).
+
+    Unknown units -- ``None``, ``''``, ``'unitless'`` or an unrecognized name -- give 1.0: one
+    file unit is then declared as one metre, which keeps the numbers in the file equal to the
+    numbers in the scan. (USD's own fallback when metersPerUnit is not authored is 0.01, i.e.
+    centimetres; leafsurf always authors it.) An unrecognized *name* also warns, since it is
+    most likely a typo.
+
+    Examples
+    --------
+    >>> meters_per_unit("mm"), meters_per_unit("Inches"), meters_per_unit(None)
+    (0.001, 0.0254, 1.0)
+    """
+    if units is None:
+        return 1.0
+    key = str(units).strip().lower()
+    if key in ("", "unitless", "none", "unknown"):
+        return 1.0
+    key = _UNIT_ALIASES.get(key, _UNIT_ALIASES.get(key.rstrip("s"), key))
+    if key not in UNITS:
+        warnings.warn(f"units: {units!r} is not a known length unit ({', '.join(UNITS)}); "
+                      "writing metersPerUnit = 1", UserWarning, stacklevel=2)
+        return 1.0
+    return float(UNITS[key])
+
+
+_meters_per_unit = meters_per_unit      # write_usd's keyword of the same name shadows it
+
+
+# --- building blocks ---------------------------------------------------------------------------
+
+def _new_stage(*, mpu: float, up_axis: str, root_name: str) -> tuple[Usd.Stage, UsdGeom.Xform]:
+    """An in-memory stage with upAxis, metersPerUnit and a root Xform as its defaultPrim."""
+    stage = Usd.Stage.CreateInMemory()
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if up_axis == "Z" else UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, mpu)
+    root = UsdGeom.Xform.Define(stage, Sdf.Path.absoluteRootPath.AppendChild(root_name))
+    Usd.ModelAPI(root.GetPrim()).SetKind("component")
+    stage.SetDefaultPrim(root.GetPrim())
+    return stage, root
+
+
+def _define_mesh(stage: Usd.Stage, path: Sdf.Path, arr: MeshArrays,
+                 color: tuple[float, float, float]) -> UsdGeom.Mesh:
+    """Author one leaf as a ``UsdGeom.Mesh`` at ``path`` (points in float32, as USD stores them).
+
+    Reused by every writer of this module (a future PointInstancer canopy defines its
+    prototypes with it).
+    """
+    mesh = UsdGeom.Mesh.Define(stage, path)
+    mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(arr.points.astype(np.float32)))
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(
+        np.full(len(arr.triangles), 3, dtype=np.int32)))
+    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(
+        arr.triangles.astype(np.int32).ravel()))
+    mesh.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(arr.normals.astype(np.float32)))
+    mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+    mesh.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
+    mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    mesh.CreateDoubleSidedAttr(True)                  # a leaf blade is seen from both sides
+    if arr.uvs is not None:
+        st = UsdGeom.PrimvarsAPI(mesh).CreatePrimvar(
+            "st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex)
+        st.Set(Vt.Vec2fArray.FromNumpy(arr.uvs.astype(np.float32)))
+    mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set(
+        Vt.Vec3fArray([Gf.Vec3f(*color)]))
+    mesh.CreateExtentAttr(UsdGeom.Boundable.ComputeExtentFromPlugins(mesh,
+                                                                      Usd.TimeCode.Default()))
+    return mesh
+
+
+def _save(stage: Usd.Stage, path: str | os.PathLike) -> Path:
+    """Export the stage's root layer atomically; the suffix picks usda / usdc."""
+    with _atomic_path(path) as tmp:
+        if not stage.GetRootLayer().Export(tmp):
+            raise OSError(f"{path}: USD could not write the layer")
+    return Path(path)
+
+
+# --- leaves as meshes --------------------------------------------------------------------------
+
+def write_usd(path: str | os.PathLike, items: Items, *,
+              meters_per_unit: float | str | None = 1.0, up_axis: str = "Z",
+              root_name: str = "leaves") -> Path:
+    """Write leaf meshes as a USD stage, one ``UsdGeom.Mesh`` per item.
+
+    Parameters
+    ----------
+    path : str or path-like
+        ``.usda`` (text), ``.usdc`` or ``.usd`` (binary crate); written atomically.
+    items : trimesh.Trimesh, SceneItem or sequence of them
+        Coordinates in scene units. Points, normals and UVs are stored as float32 (USD's
+        ``point3f``, ``normal3f``, ``texCoord2f``).
+    meters_per_unit : float, str or None
+        Size of one scene unit in metres, or a unit name for :func:`meters_per_unit`.
+    up_axis : {'Z', 'Y'}
+        Declared in the stage metadata only; the geometry is written as given (leafsurf's
+        frames are Z-up).
+    root_name : str
+        Name of the root Xform, the stage's defaultPrim.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    check_choice(up_axis, "up_axis", _UP_AXES)
+    mpu = (_meters_per_unit(meters_per_unit) if meters_per_unit is None
+           or isinstance(meters_per_unit, str) else float(meters_per_unit))
+    if not np.isfinite(mpu) or mpu <= 0:
+        raise ValueError(f"meters_per_unit: expected a positive number, got {meters_per_unit!r}")
+    items = as_items(items)
+    arrays = [mesh_arrays(it.mesh, f"items[{i}].mesh") for i, it in enumerate(items)]
+    stage, root = _new_stage(mpu=mpu, up_axis=up_axis, root_name=sanitize_name(root_name))
+    for item, name, arr in zip(items, unique_names(it.name for it in items), arrays):
+        _define_mesh(stage, root.GetPath().AppendChild(name), arr, item.color)
+    return _save(stage, path)
+
+
+# --- canopies (PointInstancer) -----------------------------------------------------------------
+# A canopy writer belongs here: ``write_usd_canopy(path, prototypes, placements, ...)`` with
+# ``_new_stage`` for the stage, ``_define_mesh`` for each leaf template under
+# ``/<root>/prototypes`` (made invisible or ``over``-specified), and a ``UsdGeom.PointInstancer``
+# at ``/<root>/canopy`` whose ``prototypes`` relationship targets them and whose
+# ``protoIndices`` / ``positions`` / ``orientations`` (quath) / ``scales`` hold one entry per
+# leaf. ``read_usd_meshes`` would then expand instances with
+# ``PointInstancer.ComputeInstanceTransformsAtTime``. Not built yet.
+
+
+# --- reading back ------------------------------------------------------------------------------
+
+def read_usd_meshes(path: str | os.PathLike) -> list[tuple[str, np.ndarray]]:
+    """The world-space triangles of every ``UsdGeom.Mesh`` of a stage.
+
+    Polygons with more than 3 vertices are fanned. Each mesh's points are taken at the
+    default time and moved by ``ComputeLocalToWorldTransform``.
+
+    Returns
+    -------
+    list of (str, (m, 3, 3) float)
+        Prim path and triangles (corner coordinates), in stage order.
+    """
+    stage = Usd.Stage.Open(os.fspath(path))
+    if stage is None:
+        raise OSError(f"{path}: USD could not open the stage")
+    out = []
+    for prim in stage.Traverse():
+        if not prim.IsA(UsdGeom.Mesh):
+            continue
+        mesh = UsdGeom.Mesh(prim)
+        points = np.asarray(mesh.GetPointsAttr().Get(), dtype=np.float64).reshape(-1, 3)
+        counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(), dtype=np.int64)
+        indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(), dtype=np.int64)
+        tris = []
+        start = 0
+        for c in counts:
+            face = indices[start:start + c]
+            tris += [(face[0], face[k], face[k + 1]) for k in range(1, c - 1)]
+            start += c
+        tris = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+        if mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded:
+            tris = tris[:, ::-1]
+        # Gf matrices act on row vectors: p_world = [p, 1] @ M
+        m = np.array(mesh.ComputeLocalToWorldTransform(Usd.TimeCode.Default()), dtype=np.float64)
+        world = points @ m[:3, :3] + m[3, :3]
+        out.append((str(prim.GetPath()), world[tris]))
+    return out
