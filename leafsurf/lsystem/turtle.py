@@ -51,7 +51,7 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -288,8 +288,8 @@ class Turtle:
     # --- read access
     position = property(lambda self: self._state.position.copy())
     heading = property(lambda self: self._state.heading.copy())
-    left_vector = property(lambda self: self._state.left.copy())
-    up_vector = property(lambda self: self._state.up.copy())
+    left = property(lambda self: self._state.left.copy())
+    up = property(lambda self: self._state.up.copy())
     width = property(lambda self: self._state.width)
     color = property(lambda self: self._state.color)
 
