@@ -1,0 +1,380 @@
+"""Greedy point reduction (Loch, Belward & Hanan): start from the outline points and insert,
+one at a time (or ``k`` at a time), the data point of largest vertical error, until the error
+is within the accuracy.
+
+:class:`Reducer` is the incremental implementation (its numba core is :mod:`leafsurf._tin`):
+``run()`` is ``while not done(): step()``, and ``step()`` is public. :func:`naive_reduce` is
+the reference that re-fits from scratch after every insertion; it is kept as the test oracle.
+
+Frames and units: ``xy`` and ``z`` are in the fitting frame (scan units). Vertex ids are data
+point ids. The (x, y) coordinates are snapped to a grid of ``2**tol.snap_bits`` steps over the
+leaf's extent (about 0.1 micrometre on a 100 mm leaf) so that every geometric test is exact;
+:attr:`Reducer.xy` holds the snapped coordinates, which all results use.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _tin
+from ._errors import FittingError
+from ._tol import tol
+from ._validate import check_array, check_choice
+
+__all__ = ["Reducer", "History", "snap_xy", "naive_reduce", "METHODS", "RULES"]
+
+METHODS = {"lin": _tin.LIN, "cub": _tin.CUB}
+RULES = {"max": _tin.RULE_MAX, "rms": _tin.RULE_RMS, "p99": _tin.RULE_P99}
+
+
+def snap_xy(xy) -> tuple[np.ndarray, np.ndarray]:
+    """Snap (x, y) to the integer grid of :mod:`leafsurf._tin`.
+
+    Returns
+    -------
+    ixy : (n, 2) int64
+        Grid coordinates in [0, 2**snap_bits].
+    fxy : (n, 2) float
+        The snapped coordinates in the input's frame and units.
+    """
+    xy = check_array(xy, "xy", (None, 2))
+    lo = xy.min(axis=0)
+    extent = float(np.ptp(xy, axis=0).max())
+    if extent == 0:
+        raise FittingError("all points have the same (x, y)")
+    unit = extent / float(1 << tol.snap_bits)
+    ixy = np.rint((xy - lo) / unit).astype(np.int64)
+    return ixy, lo + ixy * unit
+
+
+@dataclass(frozen=True)
+class History:
+    """Error after each greedy step.
+
+    Attributes
+    ----------
+    n_points : (s,) int
+        Number of selected points (vertices) after the step.
+    max_error, rms_error : (s,) float
+        Largest and RMS vertical error over all data points, in z units. The maximum is not
+        monotone: an insertion can raise the error elsewhere (Loch et al. observed it).
+    p99_n_points, p99_error : (c,) arrays
+        The 99th-percentile error at checkpoints (it costs a pass over all points).
+    """
+
+    n_points: np.ndarray
+    max_error: np.ndarray
+    rms_error: np.ndarray
+    p99_n_points: np.ndarray
+    p99_error: np.ndarray
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k).tolist() for k in
+                ("n_points", "max_error", "rms_error", "p99_n_points", "p99_error")}
+
+
+class Reducer:
+    """Incremental greedy reduction of a height field z = f(x, y) inside an outline.
+
+    Parameters
+    ----------
+    xy : (n, 2) float
+        Data point locations, fitting frame. No two may snap to the same grid point (merge
+        duplicates first, see :func:`leafsurf.fit.merge_duplicates`).
+    z : (n,) float
+        Heights to fit (the raw heights, or a denoised surface's).
+    ring : (m,) int
+        The initial points: a simple counter-clockwise polygon through data points.
+    method : {'lin', 'cub'}
+        Piecewise linear, or Clough-Tocher cubic with the 'mean' cross-boundary rule.
+    gradients : (n, 2) float, optional
+        Vertex gradients for 'cub' (estimated from the data for every point).
+    threshold : float
+        Stop when the error measure of ``rule`` is at most this (z units).
+    rule : {'max', 'rms', 'p99'}
+        The error measure that must reach ``threshold``: the maximum (the seed's rule), the
+        RMS, or the 99th percentile of the vertical errors over all points.
+    k : int
+        Points inserted per step (the seed compared k = 1 and k > 1).
+    max_points : int, optional
+        Budget of selected points (vertices); default: all points.
+    """
+
+    def __init__(self, xy, z, ring, *, method: str = "lin", gradients=None,
+                 threshold: float = 0.0, rule: str = "max", k: int = 1,
+                 max_points: int | None = None):
+        xy = check_array(xy, "xy", (None, 2))
+        n = len(xy)
+        self.z = check_array(z, "z", (n,))
+        ring = np.asarray(ring, dtype=np.int64)
+        if ring.ndim != 1 or len(ring) < 3:
+            raise FittingError(f"the initial outline needs at least 3 points, got {len(ring)}")
+        if len(np.unique(ring)) != len(ring) or ring.min() < 0 or ring.max() >= n:
+            raise FittingError("initial outline indices must be distinct point indices")
+        self.method = check_choice(method, "method", METHODS)
+        self.rule = check_choice(rule, "rule", RULES)
+        if not (np.isfinite(threshold) and threshold >= 0) and threshold != -1:
+            raise ValueError(f"threshold: must be a finite number >= 0, got {threshold}")
+        if int(k) < 1:
+            raise ValueError(f"k: must be at least 1, got {k}")
+        self.k = int(k)
+        self.max_points = n if max_points is None else int(max_points)
+        if self.max_points < len(ring):
+            raise ValueError(f"max_points: {self.max_points} is fewer than the "
+                             f"{len(ring)} initial points")
+        if gradients is None:
+            if self.method == "cub":
+                raise ValueError("gradients: required for method='cub'")
+            gradients = np.zeros((n, 2))
+        g = check_array(gradients, "gradients", (n, 2))
+        self.ixy, self.xy = snap_xy(xy)
+        key = self.ixy[:, 0] * (1 << 32) + self.ixy[:, 1]
+        if len(np.unique(key)) != n:
+            raise FittingError("two or more points share the same (x, y) after snapping: "
+                               "merge duplicates first")
+        self.ring = ring
+        self.threshold = float(threshold)
+        self._alloc(n, len(ring), g)
+        self._setup()
+
+    # ------------------------------------------------------------------ state
+    def _alloc(self, n: int, m: int, g: np.ndarray) -> None:
+        cap = 2 * n + m + 8
+        i64 = np.int64
+        self.S = np.zeros(8, i64)
+        self.F = np.zeros(4)
+        self.F[_tin.F_THR] = self.threshold
+        self.ix = np.ascontiguousarray(self.ixy[:, 0])
+        self.iy = np.ascontiguousarray(self.ixy[:, 1])
+        self.fx = np.ascontiguousarray(self.xy[:, 0])
+        self.fy = np.ascontiguousarray(self.xy[:, 1])
+        self.fz = np.ascontiguousarray(self.z, dtype=float)
+        self.gx = np.ascontiguousarray(g[:, 0])
+        self.gy = np.ascontiguousarray(g[:, 1])
+        self.tv = np.full((cap, 3), -1, i64)
+        self.tn = np.full((cap, 3), -1, i64)
+        self.tc = np.zeros((cap, 3), np.bool_)
+        self.head = np.full(cap, -1, i64)
+        self.nxt = np.full(n, -1, i64)
+        self.owner = np.full(n, -1, i64)
+        self.side = np.full(n, -1, i64)
+        self.oedge = np.full(n, -1, i64)
+        self.blocked = np.zeros(n, np.bool_)
+        self.is_vertex = np.zeros(n, np.bool_)
+        self.perr = np.zeros(n)
+        self.tsse = np.zeros(cap)
+        self.tcnt = np.zeros(cap, i64)
+        self.terr = np.zeros(cap)
+        self.tworst = np.full(cap, -1, i64)
+        self.tver = np.zeros(cap, i64)
+        self.tstamp = np.zeros(cap, i64)
+        self.touched = np.zeros(cap, i64)
+        self.pool = np.zeros(n, i64)
+        self.stack = np.zeros((cap, 2), i64)
+        self.bverts = np.zeros(n, i64)
+        self.bnext = np.full(n, -1, i64)
+        self.bprev = np.full(n, -1, i64)
+        self.btri = np.full(n, -1, i64)
+        hcap = 4 * cap + 16
+        self.he = np.zeros(hcap)
+        self.hp = np.zeros(hcap, i64)
+        self.ht = np.zeros(hcap, i64)
+        self.hv = np.zeros(hcap, i64)
+        self.order = np.zeros(n, i64)
+        self.hist_n = np.zeros(n + 1, i64)
+        self.hist_max = np.zeros(n + 1)
+        self.hist_rms = np.zeros(n + 1)
+        self.nhist = 0
+        self._p99 = []
+
+    def _setup(self) -> None:
+        n = len(self.fx)
+        nt = _tin.ear_clip(self.ring, self.ix, self.iy, self.tv, self.tn, self.tc)
+        if nt < 0:
+            raise FittingError("the initial outline is not a simple counter-clockwise polygon")
+        S = self.S
+        S[_tin.S_NTRI] = nt
+        self.is_vertex[self.ring] = True
+        S[_tin.S_NVERT] = len(self.ring)
+        m = len(self.ring)
+        self.bverts[:m] = self.ring
+        S[_tin.S_NBND] = m
+        self.bnext[self.ring] = np.roll(self.ring, -1)
+        self.bprev[self.ring] = np.roll(self.ring, 1)
+        _tin._update_boundary_tris(np.arange(nt, dtype=np.int64), nt, self.tv, self.tn,
+                                   self.btri, self.bnext, self.bprev)
+        _tin.distribute(n, nt, self.ix, self.iy, self.tv, self.is_vertex, self.head, self.nxt,
+                        self.owner, self.side)
+        _tin.attach_outside(n, self.ix, self.iy, self.fx, self.fy, self.tv, self.is_vertex,
+                            self.head, self.nxt, self.owner, self.side, self.oedge,
+                            self.bverts, m, self.bnext, self.btri)
+        _tin.scan_all(METHODS[self.method], nt, S, self.F, self.tv, self.fx, self.fy, self.fz,
+                      self.gx, self.gy, self.head, self.nxt, self.side, self.blocked,
+                      self.perr, self.tsse, self.tcnt, self.terr, self.tworst, self.tver,
+                      self.he, self.hp, self.ht, self.hv)
+        self.hist_n[0] = m
+        self.hist_max[0] = self.perr.max()
+        self.hist_rms[0] = np.sqrt(np.mean(self.perr ** 2))
+        self.nhist = 1
+        self._record_p99()
+
+    def _record_p99(self) -> None:
+        self._p99.append((self.n_vertices, float(np.percentile(self.perr, 99))))
+
+    def _core(self, nsteps: int) -> None:
+        self.nhist = _tin.run(
+            nsteps, self.k, METHODS[self.method], RULES[self.rule], self.max_points, self.S,
+            self.F, self.ix, self.iy, self.fx, self.fy, self.fz, self.gx, self.gy, self.tv,
+            self.tn, self.tc, self.head, self.nxt, self.owner, self.side, self.oedge,
+            self.blocked, self.is_vertex, self.perr, self.tsse, self.tcnt, self.terr,
+            self.tworst, self.tver, self.tstamp, self.touched, self.pool, self.stack,
+            self.bverts, self.bnext, self.bprev, self.btri, self.he, self.hp, self.ht, self.hv,
+            self.order, self.hist_n, self.hist_max, self.hist_rms, self.nhist)
+
+    # ------------------------------------------------------------------ API
+    def done(self) -> bool:
+        """True when the stop rule holds, the point budget is spent, or nothing is left."""
+        return bool(_tin.done(self.S, self.F, self.he, self.hp, self.ht, self.hv, self.tver,
+                              RULES[self.rule], len(self.fx), self.max_points))
+
+    def step(self) -> None:
+        """One greedy step: insert the ``k`` points of largest error (if not done)."""
+        self._core(1)
+
+    def run(self, *, progress=None) -> "Reducer":
+        """``while not done(): step()``, in compiled code. Returns self.
+
+        ``progress`` is an optional callable ``progress(n_points, max_error)`` called every
+        few thousand insertions (for a progress bar).
+        """
+        # checkpoints for the 99th percentile: about 40, geometrically spaced in point count
+        while not self.done():
+            target = max(self.n_vertices + 1, int(self.n_vertices * 1.15) + 1)
+            self._core(max(1, (target - self.n_vertices + self.k - 1) // self.k))
+            self._record_p99()
+            if progress is not None:
+                progress(self.n_vertices, self.max_error)
+        if self._p99[-1][0] != self.n_vertices:
+            self._record_p99()
+        return self
+
+    def insert(self, p: int) -> bool:
+        """Insert data point ``p`` as a vertex now, whatever its error (False if it cannot
+        be: already a vertex, or blocked outside the outline)."""
+        p = int(p)
+        if self.is_vertex[p] or self.blocked[p]:
+            return False
+        ok = _tin._insert(
+            p, METHODS[self.method], self.S, self.F, self.ix, self.iy, self.fx, self.fy,
+            self.fz, self.gx, self.gy, self.tv, self.tn, self.tc, self.head, self.nxt,
+            self.owner, self.side, self.oedge, self.blocked, self.is_vertex, self.perr,
+            self.tsse, self.tcnt, self.terr, self.tworst, self.tver, self.tstamp, self.touched,
+            self.pool, self.stack, self.bverts, self.bnext, self.bprev, self.btri, self.he,
+            self.hp, self.ht, self.hv)
+        if ok:
+            self.order[self.S[_tin.S_STEPS]] = p
+            self.S[_tin.S_STEPS] += 1
+        return bool(ok)
+
+    # ------------------------------------------------------------------ results
+    @property
+    def n_vertices(self) -> int:
+        return int(self.S[_tin.S_NVERT])
+
+    @property
+    def inserted(self) -> np.ndarray:
+        """(s,) int: the inserted points, in insertion order (after the initial ring)."""
+        return self.order[: self.S[_tin.S_STEPS]].copy()
+
+    @property
+    def vertices(self) -> np.ndarray:
+        """(v,) int: all selected points: the initial ring, then the inserted ones in order."""
+        return np.concatenate([self.ring, self.inserted])
+
+    @property
+    def triangles(self) -> np.ndarray:
+        """(m, 3) int: the current triangles, counter-clockwise, as data point ids."""
+        return self.tv[: self.S[_tin.S_NTRI]].copy()
+
+    @property
+    def neighbors(self) -> np.ndarray:
+        """(m, 3) int: neighbour across the edge opposite each vertex, -1 on the outline."""
+        return self.tn[: self.S[_tin.S_NTRI]].copy()
+
+    @property
+    def boundary(self) -> np.ndarray:
+        """(b,) int: the current outline, counter-clockwise, starting at ``ring[0]``."""
+        out = [int(self.ring[0])]
+        v = int(self.bnext[self.ring[0]])
+        while v != out[0]:
+            out.append(v)
+            v = int(self.bnext[v])
+        return np.asarray(out)
+
+    @property
+    def errors(self) -> np.ndarray:
+        """(n,) float: current vertical error of every data point (0 at vertices). Points
+        outside the outline are measured at their projection onto it."""
+        return self.perr.copy()
+
+    @property
+    def max_error(self) -> float:
+        return float(self.perr.max())
+
+    @property
+    def rms_error(self) -> float:
+        return float(np.sqrt(np.mean(self.perr ** 2)))
+
+    @property
+    def p99_error(self) -> float:
+        return float(np.percentile(self.perr, 99))
+
+    @property
+    def n_blocked(self) -> int:
+        """Points outside the outline that could not be inserted without the outline crossing
+        itself (reported, never inserted)."""
+        return int(self.blocked.sum())
+
+    @property
+    def history(self) -> History:
+        p = np.asarray(self._p99, float).reshape(-1, 2)
+        return History(self.hist_n[: self.nhist].copy(), self.hist_max[: self.nhist].copy(),
+                       self.hist_rms[: self.nhist].copy(), p[:, 0].astype(int), p[:, 1])
+
+
+def naive_reduce(xy, z, ring, *, method: str = "lin", gradients=None, threshold: float = 0.0,
+                 max_points: int | None = None) -> np.ndarray:
+    """The reference greedy: after every insertion, re-triangulate from scratch, rebuild the
+    interpolant (:mod:`leafsurf.interpolate`) and re-evaluate every point. O(n) per step;
+    kept as the oracle that :class:`Reducer` must agree with. Requires every point to lie
+    inside the initial ring (no outline growth). Returns the inserted point ids in order.
+    """
+    from .interpolate import CloughTocherInterpolant, LinearInterpolant
+    from .triangulation import triangulate
+
+    z = np.asarray(z, float)
+    n = len(z)
+    budget = n if max_points is None else int(max_points)
+    ring = np.asarray(ring, np.int64)
+    _, fxy = snap_xy(xy)
+    chosen: list[int] = []
+    is_vertex = np.zeros(n, bool)
+    is_vertex[ring] = True
+    while len(ring) + len(chosen) < budget:
+        tri = triangulate(xy, ring, interior=chosen)
+        if method == "lin":
+            f = LinearInterpolant(fxy, z, tri.triangles)
+        else:
+            f = CloughTocherInterpolant(fxy, z, tri.triangles, gradients, edge_rule="mean")
+        err = np.abs(z - f(fxy[:, 0], fxy[:, 1]))
+        if np.any(np.isnan(err[~is_vertex])):
+            raise FittingError("naive_reduce: a point lies outside the initial outline")
+        err[is_vertex] = -1.0
+        p = int(np.argmax(err))
+        if err[p] <= threshold:
+            break
+        chosen.append(p)
+        is_vertex[p] = True
+    return np.asarray(chosen, np.int64)
