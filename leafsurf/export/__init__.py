@@ -235,6 +235,8 @@ def _atomic_path(path: str | os.PathLike) -> Iterator[str]:
     """
     path = os.fspath(path)
     directory, base = os.path.split(os.path.abspath(path))
+    if not os.path.isdir(directory):         # usd-core would silently create it
+        raise FileNotFoundError(f"{path}: directory {directory} does not exist")
     suffix = Path(base).suffix
     tmp = os.path.join(directory, f".{base}.{uuid.uuid4().hex}.tmp{suffix}")
     try:

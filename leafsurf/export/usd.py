@@ -54,6 +54,7 @@ _UNIT_ALIASES = {
 }
 
 _UP_AXES = ("Z", "Y")
+_SUFFIXES = (".usda", ".usdc", ".usd")
 
 
 def meters_per_unit(units: str | None) -> float:
@@ -164,6 +165,7 @@ def write_usd(path: str | os.PathLike, items: Items, *,
     -------
     pathlib.Path
     """
+    check_choice(Path(path).suffix.lower(), "path suffix", _SUFFIXES)
     check_choice(up_axis, "up_axis", _UP_AXES)
     mpu = (_meters_per_unit(meters_per_unit) if meters_per_unit is None
            or isinstance(meters_per_unit, str) else float(meters_per_unit))
