@@ -29,6 +29,7 @@ True
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -616,14 +617,15 @@ class DenoisedSurface:
 
     @cached_property
     def residual_rms(self) -> float:
-        """RMS of the residuals of the inliers (robust weight > 0), scan units."""
-        r = self.residuals[(self.weights > 0) & np.isfinite(self.residuals)]
+        """RMS of the residuals of the inliers (not :attr:`outliers`), scan units."""
+        r = self.residuals[~self.outliers]
         return float(np.sqrt(np.mean(r * r)))
 
     @property
     def outliers(self) -> np.ndarray:
-        """(n,) bool: points rejected by the robust weighting (weight 0)."""
-        return self.weights <= 0
+        """(n,) bool: points rejected by the robust weighting (weight 0) or unsupported
+        (``z_smooth`` NaN: too few neighbours for any bandwidth). Drop these before fitting."""
+        return (self.weights <= 0) | ~np.isfinite(self.z_smooth)
 
     def __repr__(self) -> str:
         return (f"DenoisedSurface(n={len(self.points)}, method={self.method!r}, "
@@ -793,7 +795,9 @@ def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, si
     e = resid / np.clip(1.0 - lev, 0.05, None)
     ok = np.isfinite(e)
     ae = np.where(ok, np.abs(e), np.nan)
-    local = 1.4826 * np.nanmedian(ae[idx], axis=1)
+    with warnings.catch_warnings():                    # all-NaN rows: isolated points
+        warnings.simplefilter("ignore", RuntimeWarning)
+        local = 1.4826 * np.nanmedian(ae[idx], axis=1)
     scale = np.fmax(sigma, local)
     w = _tukey(np.where(ok, e, np.inf) / scale, c)
     return np.where(ok, w, 0.0)
