@@ -77,6 +77,7 @@ __all__ = [
     "ct_eval_many",
     "ct_eval_control_many",
     "ct_grad_control_many",
+    "lsq_quadratic_gradients",
 ]
 
 #: number of Bézier ordinates of one Clough–Tocher macro-element
@@ -629,3 +630,120 @@ def ct_eval_many(points, triangles, values, gradients, tri_index, x, y):
                  _normal_weight(x0, y0, x1, y1, cx, cy))
         out[i] = _ct_point(c, x0, y0, x1, y1, x2, y2, x[i], y[i])[0]
     return out
+
+
+# --------------------------------------------------------------------------------------
+# local least-squares quadratic fits (vertex gradients from the raw scan)
+# --------------------------------------------------------------------------------------
+
+@njit(cache=True)
+def lsq_quadratic_gradients(xy, z, weights, neighbors, at, rtol):
+    """Gradients at query points from weighted least-squares quadratics on their neighbours.
+
+    For query ``i`` the data points ``neighbors[i]`` are fitted by
+    ``z ~ a + b u + c v + d u^2 + e u v + f v^2`` with ``(u, v) = (xy - at[i]) / h``, ``h`` the
+    largest neighbour distance (so the columns are O(1)), solved by modified Gram–Schmidt QR
+    with re-orthogonalisation when a column cancels (not normal equations: no squared condition number). A column
+    whose part orthogonal to the previous ones is below ``rtol`` of its norm is dropped
+    (coefficient 0): collinear or coincident neighbours then give a finite, lower-order fit.
+
+    Parameters
+    ----------
+    xy : (n, 2) float64
+        Data points.
+    z : (n,) float64
+        Data heights.
+    weights : (n,) float64
+        Non-negative weight of each data point.
+    neighbors : (m, k) int64
+        Indices into ``xy`` of the k neighbours of each query point.
+    at : (m, 2) float64
+        Query points.
+    rtol : float
+        Relative size below which a column counts as dependent.
+
+    Returns
+    -------
+    grad : (m, 2) float64
+        ``(dz/dx, dz/dy)`` of the fitted quadratic at each query point.
+    rank : (m,) int64
+        Number of columns kept (6 for a full quadratic fit).
+    """
+    m, k = neighbors.shape
+    grad = np.empty((m, 2))
+    rank = np.empty(m, np.int64)
+    q = np.empty((6, k))
+    r = np.zeros((6, 6))
+    qtb = np.empty(6)
+    keep = np.empty(6, np.bool_)
+    rhs = np.empty(k)
+    coef = np.empty(6)
+    for i in range(m):
+        ax = at[i, 0]
+        ay = at[i, 1]
+        h = 0.0
+        for j in range(k):
+            d = neighbors[i, j]
+            h = max(h, np.hypot(xy[d, 0] - ax, xy[d, 1] - ay))
+        if h == 0.0:
+            h = 1.0
+        for j in range(k):
+            d = neighbors[i, j]
+            u = (xy[d, 0] - ax) / h
+            v = (xy[d, 1] - ay) / h
+            s = np.sqrt(weights[d])
+            rhs[j] = s * z[d]
+            q[0, j] = s
+            q[1, j] = s * u
+            q[2, j] = s * v
+            q[3, j] = s * u * u
+            q[4, j] = s * u * v
+            q[5, j] = s * v * v
+        r[:, :] = 0.0
+        nk = 0
+        for c in range(6):
+            norm0 = 0.0
+            for j in range(k):
+                norm0 += q[c, j] * q[c, j]
+            norm0 = np.sqrt(norm0)
+            norm = norm0
+            for _ in range(2):                      # "twice is enough" (Kahan/Parlett)
+                before = norm
+                for p in range(c):
+                    if not keep[p]:
+                        continue
+                    dot = 0.0
+                    for j in range(k):
+                        dot += q[p, j] * q[c, j]
+                    r[p, c] += dot
+                    for j in range(k):
+                        q[c, j] -= dot * q[p, j]
+                norm = 0.0
+                for j in range(k):
+                    norm += q[c, j] * q[c, j]
+                norm = np.sqrt(norm)
+                if c == 0 or norm > 0.5 * before:   # little cancellation: no 2nd pass
+                    break
+            keep[c] = norm0 > 0.0 and norm > rtol * norm0
+            if keep[c]:
+                nk += 1
+                r[c, c] = norm
+                for j in range(k):
+                    q[c, j] /= norm
+                dot = 0.0
+                for j in range(k):
+                    dot += q[c, j] * rhs[j]
+                qtb[c] = dot
+        for c in range(5, -1, -1):
+            if not keep[c]:
+                coef[c] = 0.0
+                continue
+            s = qtb[c]
+            for p in range(c + 1, 6):
+                if keep[p]:
+                    s -= r[c, p] * coef[p]
+            coef[c] = s / r[c, c]
+        grad[i, 0] = coef[1] / h
+        grad[i, 1] = coef[2] / h
+        rank[i] = nk
+    return grad, rank
