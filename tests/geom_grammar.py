@@ -133,7 +133,9 @@ class _Parser:
     # tokens
     def peek(self, k=0):
         j = self.i + k
-        return self.toks[j] if j < len(self.toks) else ("eof", "", self.toks[-1][2] if self.toks else 1)
+        if j < len(self.toks):
+            return self.toks[j]
+        return ("eof", "", self.toks[-1][2] if self.toks else 1)
 
     def fail(self, msg):
         raise GeomSyntaxError(f"line {self.peek()[2]}: {msg}, at {self.peek()[1]!r}")

@@ -113,7 +113,7 @@ class GeomShape(NamedTuple):
 
 def _float_formatter(precision: int | None):
     if precision is None:
-        return repr                        # shortest string that round-trips a double (<= 17 digits)
+        return repr                  # the shortest text that round-trips a double (<= 17 digits)
     if not 1 <= int(precision) <= 17:
         raise ValueError(f"precision: expected None or an int in [1, 17], got {precision!r}")
     spec = f".{int(precision)}g"
@@ -140,8 +140,9 @@ def plantgl_names(names: list[str]) -> list[tuple[str, str, str]]:
 
     Examples
     --------
-    >>> plantgl_names(["leaf-1", "leaf_1", "Shape"])[1:]
-    [('leaf_1_2', 'leaf_1_2_mesh', 'leaf_1_2_material'), ('Shape_', 'Shape__mesh', 'Shape__material')]
+    >>> plantgl_names(["leaf-1", "leaf_1", "Shape"])[1:]  # doctest: +NORMALIZE_WHITESPACE
+    [('leaf_1_2', 'leaf_1_2_mesh', 'leaf_1_2_material'),
+     ('Shape_', 'Shape__mesh', 'Shape__material')]
     """
     taken: set[str] = set()
     shapes = unique_names(names, reserved=PLANTGL_KEYWORDS, taken=taken)
@@ -156,9 +157,9 @@ def format_geom(items: Items, *, precision: int | None = None) -> str:
     """The ``.geom`` text for ``items`` (see :func:`write_geom`)."""
     items = as_items(items)
     fmt = _float_formatter(precision)
-    lines = ["# PlantGL scene written by leafsurf.export.geom: "
-             f"{len(items)} shape(s), floats {'exact (repr)' if precision is None else f'with {precision} significant digits'}.",
-             ""]
+    digits = "exact (repr)" if precision is None else f"with {precision} significant digits"
+    lines = [f"# PlantGL scene written by leafsurf.export.geom: {len(items)} shape(s), "
+             f"floats {digits}.", ""]
     names = plantgl_names([it.name for it in items])
     for i, (item, (sname, gname, mname)) in enumerate(zip(items, names)):
         arr = mesh_arrays(item.mesh, f"items[{i}].mesh")

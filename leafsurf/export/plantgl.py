@@ -63,11 +63,12 @@ def to_plantgl_geometry(mesh, *, name: str = "leaf"):
     """
     pgl = import_plantgl()
     arr = mesh_arrays(mesh)
-    kwargs = dict(normalList=pgl.Point3Array(arr.normals.tolist()), ccw=True, solid=False)
+    tuples = lambda a: [tuple(row) for row in a.tolist()]       # plain lists work everywhere
+    kwargs = dict(normalList=pgl.Point3Array(tuples(arr.normals)), ccw=True, solid=False)
     if arr.uvs is not None:
-        kwargs["texCoordList"] = pgl.Point2Array(arr.uvs.tolist())
-    ts = pgl.TriangleSet(pgl.Point3Array(arr.points.tolist()),
-                         pgl.Index3Array(arr.triangles.tolist()),   # not an int array: TypeError
+        kwargs["texCoordList"] = pgl.Point2Array(tuples(arr.uvs))
+    ts = pgl.TriangleSet(pgl.Point3Array(tuples(arr.points)),
+                         pgl.Index3Array(arr.triangles.tolist()),  # not an int array (TypeError)
                          **kwargs)
     ts.name = unique_names([name], reserved=PLANTGL_KEYWORDS)[0]
     return ts
