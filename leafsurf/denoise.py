@@ -29,6 +29,7 @@ True
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -202,8 +203,12 @@ def noise_estimate(points, *, k: int = 12, model: str = "quadric") -> NoiseEstim
     pts = check_array(points, "points", (None, 3))
     model = check_choice(model, "model", NOISE_MODELS)
     k = _check_k(k, len(pts), model)
-    dist, idx = _knn(pts, k)
-    return _noise_from_knn(pts, dist, idx, model)
+    order = _spatial_order(pts[:, :2])
+    dist, idx = _knn(pts[order], k)
+    est = _noise_from_knn(pts[order], dist, idx, model)
+    per_point = np.empty(len(pts))
+    per_point[order] = est.per_point
+    return dataclasses.replace(est, per_point=per_point)
 
 
 def _check_k(k, n: int, model: str) -> int:
@@ -217,6 +222,19 @@ def _check_k(k, n: int, model: str) -> int:
     if n <= k:
         raise ValueError(f"points: expected more than k = {k} points, got {n}")
     return k
+
+
+def _spatial_order(xy: np.ndarray, per_cell: float = 16.0) -> np.ndarray:
+    """A permutation that sorts ``xy`` (n, 2) by cells of ~``per_cell`` points (row-major).
+
+    Processing neighbourhood queries in this order keeps the gathered neighbours in cache,
+    which matters from ~10^5 points on (3x at 10^6).
+    """
+    lo = xy.min(axis=0)
+    ext = np.maximum(np.ptp(xy, axis=0), 1e-300)
+    cell = max(float(np.sqrt(ext[0] * ext[1] * per_cell / len(xy))), float(ext.max()) * 1e-6)
+    ij = np.floor((xy - lo) / cell).astype(np.int64)
+    return np.lexsort((ij[:, 1], ij[:, 0]))
 
 
 def _knn(pts: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -556,10 +574,16 @@ class DenoisedSurface:
         """Fit at query locations; returns (z, grad (m, 2), scale index, g0 at the scale)."""
         gr = self._grid
         px, py, pz, pw = self._sorted
-        est, gx, gy, ln2, g0 = _mls_multiscale(
-            np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(y, dtype=float),
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        order = _spatial_order(np.column_stack([x, y])) if len(x) > 1000 else np.arange(len(x))
+        out = _mls_multiscale(
+            np.ascontiguousarray(x[order]), np.ascontiguousarray(y[order]),
             px, py, pz, pw, gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
             self.bandwidths, self.cutoff, _RANK_RTOL)
+        est, gx, gy, ln2, g0 = (np.empty_like(a) for a in out)
+        for dst, src in zip((est, gx, gy, ln2, g0), out):
+            dst[order] = src
         std = self.sigma * np.sqrt(ln2)
         sel = _ici_select(est, std, self.gamma, self._atol)
         rows = np.arange(len(sel))
@@ -732,8 +756,12 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     if isinstance(n_iter, bool) or not isinstance(n_iter, (int, np.integer)) or n_iter < 0:
         raise ValueError(f"n_iter: expected an int >= 0, got {n_iter!r}")
     k = _check_k(k, len(pts), "quadric")
-    dist, idx = _knn(pts, k)
-    est = _noise_from_knn(pts, dist, idx, "quadric")
+    order = _spatial_order(pts[:, :2])
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(len(order))
+    dist, idx = _knn(pts[order], k)
+    est = _noise_from_knn(pts[order], dist, idx, "quadric")
+    idx = order[idx[inverse]]                          # neighbourhoods in the input's indices
     s = est.spacing
     if sigma is None:
         sigma = est.sigma
