@@ -1,0 +1,552 @@
+"""Tests of leafsurf.scan (reading and writing scans) and leafsurf._atomic."""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import plyfile
+import pytest
+
+from leafsurf._atomic import atomic_write
+from leafsurf._errors import LeafsurfError, ScanReadError
+from leafsurf.scan import (FORMATS, MIN_POINTS, READERS, WRITERS, PointCloud, formats,
+                           read_scan, write_scan)
+from leafsurf.synthetic import synthetic_leaf
+
+SCANS = Path("/work/shared/leaf-scans")
+#: point counts from SOURCES.md
+SCAN_COUNTS = {
+    "soybean_ando_1.xyz": 3471, "soybean_ando_2.xyz": 5987, "soybean_ando_3.xyz": 3290,
+    "soybean_ando_4.xyz": 3665, "sugarbeet_ando_1.xyz": 7344, "sugarbeet_ando_2.xyz": 2266,
+    "sugarbeet_ando_3.xyz": 3008, "sugarbeet_ando_4.xyz": 2410,
+}
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def leaf() -> np.ndarray:
+    """A cupped synthetic leaf, (200, 3) float, with coordinates that are not round numbers."""
+    return synthetic_leaf("ovate", "cupped", n=200, noise=0.01, seed=3).points * 1.7 + 0.123
+
+
+def text_of(rows, sep=" ", fmt="%.17g") -> str:
+    return "".join(sep.join(fmt % v for v in r) + "\n" for r in rows)
+
+
+# --------------------------------------------------------------------------------------------
+# real scans
+# --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", sorted(SCAN_COUNTS))
+def test_reads_every_shared_scan(name):
+    cloud = read_scan(SCANS / name, units="mm")
+    assert cloud.points.shape == (SCAN_COUNTS[name], 3)
+    assert cloud.points.dtype == np.float64
+    assert cloud.units == "mm" and cloud.source == str(SCANS / name)
+    assert cloud.columns == (0, 1, 2)
+    # the leaves are a few cm across (SOURCES.md: 41 x 28 mm up to 95 mm)
+    assert 20 < cloud.extent.max() < 120
+    ref = np.loadtxt(SCANS / name)
+    np.testing.assert_array_equal(cloud.points, ref)
+
+
+def test_units_default_unknown():
+    assert read_scan(SCANS / "soybean_ando_1.xyz").units is None
+
+
+def test_reads_a_million_lines_fast(tmp_path):
+    """Regression guard for the text reader's speed (numpy's C parser, no Python loop).
+
+    2e5 lines keep the test short; the full 1e6-line measurement is in the module report
+    (about 1 s). The bound is generous for loaded CI machines.
+    """
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(200_000, 6)) * 50
+    path = tmp_path / "big.xyz"
+    np.savetxt(path, pts, fmt="%.6f")
+    t0 = time.perf_counter()
+    cloud = read_scan(path)
+    elapsed = time.perf_counter() - t0
+    assert len(cloud) == 200_000
+    np.testing.assert_allclose(cloud.points, pts[:, :3], atol=1e-6)
+    assert elapsed < 2.0
+
+
+# --------------------------------------------------------------------------------------------
+# PointCloud
+# --------------------------------------------------------------------------------------------
+
+def test_pointcloud_is_immutable_and_does_not_freeze_the_callers_array(leaf):
+    mine = leaf.copy()
+    cloud = PointCloud(mine, units="mm")
+    assert mine.flags.writeable                       # the caller's array is untouched
+    with pytest.raises(ValueError):
+        cloud.points[0, 0] = 1.0
+    with pytest.raises(AttributeError):
+        cloud.units = "m"                             # frozen dataclass
+    mine[0, 0] = 99.0
+    assert cloud.points[0, 0] != 99.0
+
+
+def test_pointcloud_derived_values(leaf):
+    cloud = PointCloud(leaf, units="mm", source="x.xyz")
+    np.testing.assert_allclose(cloud.extent, np.ptp(leaf, axis=0))
+    np.testing.assert_allclose(cloud.bounds, [leaf.min(0), leaf.max(0)])
+    np.testing.assert_allclose(cloud.centroid, leaf.mean(0))
+    sub = cloud.subset(np.arange(10))
+    assert len(sub) == 10 and sub.units == "mm" and sub.source == "x.xyz"
+    assert "200 points" in repr(cloud)
+
+
+@pytest.mark.parametrize("bad", [np.zeros((5, 2)), np.zeros(3), [[0, 0, np.nan]]])
+def test_pointcloud_rejects_bad_arrays(bad):
+    with pytest.raises(ValueError, match="points"):
+        PointCloud(bad)
+
+
+# --------------------------------------------------------------------------------------------
+# registry
+# --------------------------------------------------------------------------------------------
+
+def test_registry_lists_every_extension():
+    fm = formats()
+    assert set(fm) == {"text", "ply", "pcd", "npy", "las"}
+    assert fm["text"] == (".xyz", ".txt", ".csv", ".asc")
+    assert set(READERS) == {e for exts in fm.values() for e in exts}
+    assert set(WRITERS) == {e for exts in formats(writable=True).values() for e in exts}
+    assert "las" not in formats(writable=True)
+    assert all(f.description for f in FORMATS.values())
+
+
+def test_format_override_and_case_insensitive_extension(tmp_path, leaf):
+    path = tmp_path / "scan.dat"
+    path.write_text(text_of(leaf))
+    for fmt in ("text", ".xyz", "xyz"):
+        np.testing.assert_array_equal(read_scan(path, format=fmt).points, leaf)
+    upper = tmp_path / "SCAN.XYZ"
+    upper.write_text(text_of(leaf))
+    np.testing.assert_array_equal(read_scan(upper).points, leaf)
+    with pytest.raises(ValueError, match="format.*'text'"):
+        read_scan(path, format="obj")
+
+
+# --------------------------------------------------------------------------------------------
+# round trips
+# --------------------------------------------------------------------------------------------
+
+WRITE_CASES = [("a.xyz", True), ("a.txt", True), ("a.csv", True), ("a.asc", True),
+               ("a.npy", True), ("a.ply", True), ("a.ply", False), ("a.pcd", True),
+               ("a.pcd", False)]
+
+
+@pytest.mark.parametrize("name, binary", WRITE_CASES)
+def test_write_read_round_trip_is_exact(tmp_path, leaf, name, binary):
+    path = tmp_path / name
+    write_scan(path, PointCloud(leaf, units="mm"), binary=binary)
+    back = read_scan(path)
+    np.testing.assert_array_equal(back.points, leaf)
+    assert back.source == str(path)
+    assert os.listdir(tmp_path) == [name]             # no temporary file left behind
+
+
+def test_ply_keeps_units_in_a_comment(tmp_path, leaf):
+    path = tmp_path / "a.ply"
+    write_scan(path, PointCloud(leaf, units="mm"))
+    assert read_scan(path).units == "mm"
+    assert read_scan(path, units="m").units == "m"    # the argument wins
+
+
+@pytest.mark.parametrize("text", [True, False])
+def test_ply_written_by_plyfile_with_extra_properties(tmp_path, leaf, text):
+    n = len(leaf)
+    vertex = np.empty(n, dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("nx", "f4"),
+                                ("ny", "f4"), ("nz", "f4"), ("red", "u1")])
+    for i, c in enumerate("xyz"):
+        vertex[c] = leaf[:, i]
+    vertex["nz"] = 1.0
+    vertex["red"] = 200
+    face = np.array([([0, 1, 2],)], dtype=[("vertex_indices", "i4", (3,))])
+    ply = plyfile.PlyData([plyfile.PlyElement.describe(vertex, "vertex"),
+                           plyfile.PlyElement.describe(face, "face")], text=text)
+    path = tmp_path / "mesh.ply"
+    ply.write(str(path))
+    back = read_scan(path)
+    np.testing.assert_array_equal(back.points, leaf.astype("f4").astype("f8"))
+
+
+def _pcd_bytes(rec: np.ndarray, fields, sizes, types, counts, data: str, *,
+               width=None, height=1) -> bytes:
+    """A PCD file written by hand, independently of leafsurf's writer."""
+    n = len(rec)
+    width = n if width is None else width
+    head = ("# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\n"
+            f"FIELDS {' '.join(fields)}\nSIZE {' '.join(map(str, sizes))}\n"
+            f"TYPE {' '.join(types)}\nCOUNT {' '.join(map(str, counts))}\n"
+            f"WIDTH {width}\nHEIGHT {height}\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\n"
+            f"DATA {data}\n").encode()
+    if data == "binary":
+        return head + rec.tobytes()
+    rows = []
+    for r in rec:
+        vals = []
+        for name in rec.dtype.names:
+            v = np.atleast_1d(r[name])
+            vals += [repr(float(x)) if np.issubdtype(v.dtype, np.floating) else str(int(x))
+                     for x in v]
+        rows.append(" ".join(vals))
+    return head + ("\n".join(rows) + "\n").encode()
+
+
+@pytest.mark.parametrize("data", ["ascii", "binary"])
+def test_pcd_with_mixed_fields_as_pcl_writes_it(tmp_path, leaf, data):
+    """float32 x y z after other fields, a packed rgb, a 2-vector: typical PCL output."""
+    n = len(leaf)
+    rec = np.zeros(n, dtype=[("i", "<u2"), ("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
+                             ("rgb", "<u4"), ("uv", "<f4", (2,))])
+    rec["i"] = np.arange(n)
+    for k, c in enumerate("xyz"):
+        rec[c] = leaf[:, k]
+    rec["rgb"] = 0x00FF8800
+    rec["uv"] = 0.5
+    path = tmp_path / "cloud.pcd"
+    path.write_bytes(_pcd_bytes(rec, ["intensity", "x", "y", "z", "rgb", "uv"],
+                                [2, 4, 4, 4, 4, 4], ["U", "F", "F", "F", "U", "F"],
+                                [1, 1, 1, 1, 1, 2], data))
+    back = read_scan(path)
+    np.testing.assert_array_equal(back.points, leaf.astype("f4").astype("f8"))
+
+
+def test_organised_pcd_drops_nan_points(tmp_path, leaf):
+    """PCL marks "no return" pixels of an organised cloud with NaN; they are not points."""
+    rec = np.zeros(len(leaf), dtype=[("x", "<f8"), ("y", "<f8"), ("z", "<f8")])
+    for k, c in enumerate("xyz"):
+        rec[c] = leaf[:, k]
+    rec["x"][::4] = np.nan
+    path = tmp_path / "organised.pcd"
+    path.write_bytes(_pcd_bytes(rec, ["x", "y", "z"], [8, 8, 8], ["F", "F", "F"], [1, 1, 1],
+                                "binary", width=20, height=10))
+    back = read_scan(path)
+    mask = np.ones(len(leaf), bool)
+    mask[::4] = False
+    np.testing.assert_array_equal(back.points, leaf[mask])
+
+
+def test_csv_with_header_and_extra_columns(tmp_path, leaf):
+    """Like the Ando et al. soybean files: x y z, normals, colour, one more value."""
+    extra = np.column_stack([leaf, np.ones((len(leaf), 3)), np.full((len(leaf), 3), 128.0),
+                             np.arange(len(leaf))])
+    path = tmp_path / "leaf.csv"
+    path.write_text("x,y,z,nx,ny,nz,r,g,b,label\n" + text_of(extra, sep=","))
+    cloud = read_scan(path)
+    np.testing.assert_array_equal(cloud.points, leaf)
+    assert cloud.columns == (0, 1, 2)
+
+
+@pytest.mark.parametrize("columns", [(3, 4, 5), (5, 0, 2)])
+def test_columns_option_picks_xyz(tmp_path, leaf, columns):
+    table = np.column_stack([leaf + 7.0, leaf[:, ::-1] * 3])   # 6 columns
+    path = tmp_path / "leaf.txt"
+    path.write_text(text_of(table))
+    cloud = read_scan(path, columns=columns)
+    np.testing.assert_array_equal(cloud.points, table[:, list(columns)])
+    assert cloud.columns == columns
+    npy = tmp_path / "leaf.npy"
+    np.save(npy, table)
+    np.testing.assert_array_equal(read_scan(npy, columns=columns).points, table[:, list(columns)])
+
+
+@pytest.mark.parametrize("layout", ["tabs", "crlf", "bom", "blank-lines", "two-header-lines",
+                                    "comma-space", "no-final-newline", "cloudcompare"])
+def test_text_layouts(tmp_path, leaf, layout):
+    body = text_of(leaf)
+    if layout == "tabs":
+        body = text_of(leaf, sep="\t")
+    elif layout == "crlf":
+        body = body.replace("\n", "\r\n")
+    elif layout == "bom":
+        body = "\ufeff" + body
+    elif layout == "blank-lines":
+        lines = body.splitlines()
+        body = "\n\n" + "\n\n".join(lines) + "\n  \n"
+    elif layout == "two-header-lines":
+        body = "leaf scan, soybean\nx y z\n" + body
+    elif layout == "comma-space":
+        body = text_of(leaf, sep=", ")
+    elif layout == "no-final-newline":
+        body = body.rstrip("\n")
+    elif layout == "cloudcompare":
+        body = "//X Y Z\n" + body
+    path = tmp_path / "leaf.asc"
+    path.write_text(body, encoding="utf-8")
+    np.testing.assert_array_equal(read_scan(path).points, leaf)
+
+
+def test_las_round_trip(tmp_path, leaf):
+    laspy = pytest.importorskip("laspy")
+    header = laspy.LasHeader(point_format=3, version="1.2")
+    header.scales = np.array([1e-4, 1e-4, 1e-4])
+    header.offsets = leaf.min(axis=0)
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = leaf[:, 0], leaf[:, 1], leaf[:, 2]
+    path = tmp_path / "leaf.las"
+    las.write(str(path))
+    back = read_scan(path)
+    np.testing.assert_allclose(back.points, leaf, atol=1e-4)
+
+
+def test_las_without_laspy_says_how_to_install(tmp_path, leaf):
+    """A child interpreter in which ``import laspy`` fails, as when it is not installed."""
+    path = tmp_path / "leaf.las"
+    path.write_bytes(b"LASF")
+    code = ("import sys; sys.modules['laspy'] = None\n"
+            "from leafsurf.scan import read_scan\n"
+            "from leafsurf._errors import MissingDependencyError\n"
+            "try:\n    read_scan(sys.argv[1])\n"
+            "except MissingDependencyError as e:\n    print('MDE', isinstance(e, ImportError), e)\n")
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
+                         text=True, env=env, timeout=60)
+    assert out.stdout.startswith("MDE True"), out.stderr
+    assert "pip install leafsurf[las]" in out.stdout and "pip install laspy" in out.stdout
+
+
+# --------------------------------------------------------------------------------------------
+# bad input
+# --------------------------------------------------------------------------------------------
+
+GOOD = [f"{i * 0.5} {(i % 4) * 0.7} {0.01 * i * i}" for i in range(20)]   # 20 valid lines
+
+
+def lines(*rows: str) -> str:
+    return "\n".join(rows) + "\n"
+
+
+BAD_TEXT = [
+    # id, content, message fragment, 1-based line (None: no line)
+    ("empty", "", "empty file", None),
+    ("whitespace-only", " \n\n\t\n", "empty file", None),
+    ("header-only", "x y z\nnx ny nz\n", "no numeric data after 2 header line", None),
+    ("non-numeric", lines(*GOOD[:4], "1.0 abc 3.0", *GOOD[4:]), "non-numeric field 'abc' "
+     "(field 2)", 5),
+    ("non-numeric-after-header", lines("x y z", *GOOD[:9], "1 2 3e", *GOOD[9:]),
+     "non-numeric field '3e'", 11),
+    ("underscore-number", lines(*GOOD[:2], "1_000 2 3", *GOOD[2:]), "non-numeric", 3),
+    ("empty-csv-field", lines(*[g.replace(" ", ",") for g in GOOD[:6]], "1,,3",
+                              *[g.replace(" ", ",") for g in GOOD[6:]]), "empty field", 7),
+    ("two-columns", lines(*["1 2", "3 4"] * 10), "only 2 column(s)", 1),
+    ("two-columns-after-header", lines("x y", *["1 2", "3 4"] * 10), "only 2 column(s)", 2),
+    ("inconsistent-columns", lines(*GOOD[:3], "1 2 3 4", *GOOD[3:]),
+     "4 fields, expected 3", 4),
+    ("inconsistent-after-blank", lines(*GOOD[:3], "", "", "1 2", *GOOD[3:]),
+     "2 fields, expected 3", 6),
+    ("nan", lines(*GOOD[:6], "1 nan 3", *GOOD[6:]), "non-finite", 7),
+    ("inf-after-blank-lines", lines(*GOOD[:2], "", *GOOD[2:9], "-inf 1 2", *GOOD[9:]),
+     "non-finite", 11),
+    ("too-few-points", lines(*GOOD[:MIN_POINTS - 1]), f"needs at least {MIN_POINTS}", None),
+    ("coincident", lines(*["1.5 2.5 3.5"] * 30), "coincide", None),
+    ("collinear", lines(*[f"{t} {2 * t + 1} {-t}" for t in range(30)]), "collinear", None),
+]
+
+
+@pytest.mark.parametrize("content, fragment, line",
+                         [c[1:] for c in BAD_TEXT], ids=[c[0] for c in BAD_TEXT])
+def test_bad_text_names_file_and_line(tmp_path, content, fragment, line):
+    path = tmp_path / "bad.xyz"
+    path.write_text(content)
+    with pytest.raises(ScanReadError) as err:
+        read_scan(path)
+    msg = str(err.value)
+    assert msg.startswith(str(path))
+    assert fragment in msg
+    assert err.value.path == str(path) and err.value.line == line
+    assert (f", line {line}:" in msg) == (line is not None)
+
+
+def test_missing_file_and_directory(tmp_path):
+    with pytest.raises(ScanReadError, match="no such file") as err:
+        read_scan(tmp_path / "nope.xyz")
+    assert str(tmp_path / "nope.xyz") in str(err.value)
+    folder = tmp_path / "dir.xyz"
+    folder.mkdir()
+    with pytest.raises(ScanReadError, match="directory"):
+        read_scan(folder)
+
+
+@pytest.mark.parametrize("name", ["scan.obj", "scan"])
+def test_unknown_extension_lists_supported(tmp_path, name):
+    path = tmp_path / name
+    path.write_text(lines(*GOOD))
+    with pytest.raises(ScanReadError) as err:
+        read_scan(path)
+    msg = str(err.value)
+    assert str(path) in msg and "unknown scan format" in msg
+    for ext in READERS:
+        assert ext in msg
+
+
+def test_columns_beyond_the_file(tmp_path):
+    path = tmp_path / "a.xyz"
+    path.write_text(lines("x y z", *GOOD))
+    with pytest.raises(ScanReadError, match=r"line 2: columns=\(0, 1, 3\).*only 3 column"):
+        read_scan(path, columns=(0, 1, 3))
+
+
+@pytest.mark.parametrize("columns", [(0, 1), (0, 0, 1), (-1, 0, 1)])
+def test_malformed_columns_argument(tmp_path, columns):
+    path = tmp_path / "a.xyz"
+    path.write_text(lines(*GOOD))
+    with pytest.raises(ValueError, match="columns"):
+        read_scan(path, columns=columns)
+
+
+def test_columns_only_for_text_and_npy(tmp_path, leaf):
+    path = tmp_path / "a.ply"
+    write_scan(path, leaf)
+    with pytest.raises(ValueError, match="columns"):
+        read_scan(path, columns=(0, 1, 2))
+
+
+def _pcd_head(data="ascii", fields="x y z", n=20, size="4 4 4", types="F F F"):
+    return (f"VERSION 0.7\nFIELDS {fields}\nSIZE {size}\nTYPE {types}\nCOUNT 1 1 1\n"
+            f"WIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA {data}\n")
+
+
+BAD_BINARY = [
+    ("a.ply", b"this is not a ply file\n", "not a readable PLY", None),
+    ("a.ply", b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\n"
+              b"end_header\n1 2\n3 4\n", "lacks property z", None),
+    ("a.ply", b"ply\nformat ascii 1.0\nelement face 0\nproperty list uchar int vertex_indices\n"
+              b"end_header\n", "no 'vertex' element", None),
+    ("a.pcd", b"", "empty file", None),
+    ("a.pcd", _pcd_head("binary_compressed").encode() + b"\0" * 16,
+     "binary_compressed' is not supported", None),
+    ("a.pcd", _pcd_head("binary").encode() + b"\0" * 100, "truncated", None),
+    ("a.pcd", b"VERSION 0.7\nFIELDS x y z\n", "ends before its DATA line", 3),
+    ("a.pcd", b"VERSION 0.7\nFOO 1\nDATA ascii\n", "unknown PCD header entry 'FOO'", 2),
+    ("a.pcd", _pcd_head(fields="x y intensity").encode() + b"1 2 3\n" * 20,
+     "no field(s) z", None),
+    ("a.pcd", (_pcd_head() + lines(*GOOD[:5], "1 2", *GOOD[5:])).encode(),
+     "2 fields, expected 3", 16),
+    ("a.pcd", (_pcd_head() + lines(*GOOD[:5], "1 q 2", *GOOD[5:])).encode(),
+     "non-numeric field 'q'", 16),
+    ("a.pcd", (_pcd_head(n=25) + lines(*GOOD)).encode(), "declares 25 points, found 20",
+     None),
+    ("a.pcd", _pcd_head("binary", size="4 4 4", types="F F X").encode() + b"\0" * 240,
+     "unsupported TYPE/SIZE", None),
+    ("a.npy", b"\x93NUMPY garbage", "not a readable .npy", None),
+    ("a.las", b"not a las file at all" * 20, "not a readable LAS", None),
+]
+
+
+@pytest.mark.parametrize("name, content, fragment, line", BAD_BINARY,
+                         ids=[f"{c[0]}-{c[2][:25]}" for c in BAD_BINARY])
+def test_bad_binary_files(tmp_path, name, content, fragment, line):
+    if name.endswith(".las"):
+        pytest.importorskip("laspy")
+    path = tmp_path / name
+    path.write_bytes(content)
+    with pytest.raises(ScanReadError) as err:
+        read_scan(path)
+    assert str(err.value).startswith(str(path))
+    assert fragment in str(err.value)
+    assert err.value.line == line
+
+
+@pytest.mark.parametrize("array, fragment", [
+    (np.zeros((20, 2)), "(n, >=3) array"),
+    (np.array(["a", "b"]), "numeric"),
+    (np.full((20, 3), 1.0), "coincide"),
+    (np.column_stack([np.arange(20.0)] * 3), "collinear"),
+    (np.vstack([np.eye(3)] * 4) * [1, 1, np.nan], "non-finite"),
+])
+def test_bad_npy(tmp_path, array, fragment):
+    path = tmp_path / "a.npy"
+    np.save(path, array)
+    with pytest.raises(ScanReadError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
+        read_scan(path)
+
+
+def test_errors_are_leafsurf_errors():
+    assert issubclass(ScanReadError, LeafsurfError)
+
+
+def test_write_refuses_unwritable_formats(tmp_path, leaf):
+    with pytest.raises(ValueError, match="cannot write.*'.obj'"):
+        write_scan(tmp_path / "a.obj", leaf)
+    with pytest.raises(ValueError, match="cannot write 'las'"):
+        write_scan(tmp_path / "a.dat", leaf, format="las")
+    assert os.listdir(tmp_path) == []
+
+
+# --------------------------------------------------------------------------------------------
+# atomic writing
+# --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("mode, payload", [("w", "text ✓\n"), ("wb", b"\x00\x01binary")])
+def test_atomic_write_writes(tmp_path, mode, payload):
+    path = tmp_path / "out"
+    with atomic_write(path, mode) as fh:
+        fh.write(payload)
+        assert not path.exists()                  # nothing visible until the block ends
+    got = path.read_text(encoding="utf-8") if mode == "w" else path.read_bytes()
+    assert got == payload
+    assert os.listdir(tmp_path) == ["out"]
+
+
+class Boom(Exception):
+    pass
+
+
+@pytest.mark.parametrize("existed", [False, True])
+def test_atomic_write_failure_leaves_nothing(tmp_path, existed):
+    path = tmp_path / "out.json"
+    if existed:
+        path.write_text('{"old": 1}')
+    with pytest.raises(Boom):
+        with atomic_write(path) as fh:
+            json.dump({"new": 2}, fh)
+            raise Boom
+    if existed:
+        assert json.loads(path.read_text()) == {"old": 1}
+        assert os.listdir(tmp_path) == ["out.json"]
+    else:
+        assert os.listdir(tmp_path) == []
+
+
+def test_atomic_write_failed_scan_write_leaves_old_file(tmp_path, leaf):
+    path = tmp_path / "a.xyz"
+    write_scan(path, leaf)
+    before = path.read_bytes()
+    with pytest.raises(ValueError):
+        write_scan(path, np.zeros((4, 2)))        # rejected before anything is written
+    assert path.read_bytes() == before
+    assert os.listdir(tmp_path) == ["a.xyz"]
+
+
+def test_atomic_write_permissions(tmp_path):
+    new = tmp_path / "new"
+    with atomic_write(new) as fh:
+        fh.write("x")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(new.stat().st_mode) == 0o666 & ~mask
+    old = tmp_path / "old"
+    old.write_text("x")
+    old.chmod(0o640)
+    with atomic_write(old) as fh:
+        fh.write("y")
+    assert stat.S_IMODE(old.stat().st_mode) == 0o640 and old.read_text() == "y"
+
+
+def test_atomic_write_bad_mode(tmp_path):
+    with pytest.raises(ValueError, match="mode"):
+        with atomic_write(tmp_path / "x", "a"):
+            pass
+    assert os.listdir(tmp_path) == []
