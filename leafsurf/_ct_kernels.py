@@ -1,4 +1,5 @@
-"""Numba kernels for the piecewise linear (LIN) and Clough–Tocher (CUB) leaf surfaces.
+"""Numba kernels for the piecewise linear (LIN) and Clough–Tocher (CUB) leaf surfaces,
+and for the local least-squares vertex gradients.
 
 Every function here is ``@njit(cache=True)`` and takes only float64 scalars and small
 float64/int64 arrays, so it can be called from other numba code (the greedy reduction
@@ -299,7 +300,6 @@ def ct_edge_weight_toward(p, k, qx, qy):
         invariant: ``w = (c_b - c_k) / (3 c_k - 1)``.
     """
     c = barycentric(p, qx, qy)
-    a = (k + 1) % 3
     b = (k + 2) % 3
     return (c[b] - c[k]) / (3.0 * c[k] - 1.0)
 
