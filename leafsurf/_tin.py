@@ -301,33 +301,84 @@ def _index_of(tn, u, t):
 
 
 @njit(cache=True)
-def _touch(S, t, tstamp, touched, ntouched, head, nxt, pool, npool, tsse, tcnt, F):
-    """Add triangle t to the touched set; move its points to the pool."""
+def _mark(S, F, t, tstamp, touched, ntouched, tsse, tcnt):
+    """Add triangle t to the set re-scanned after this insertion; take its statistics out
+    of the running totals (the re-scan puts them back)."""
     if tstamp[t] == S[S_STAMP]:
-        return ntouched, npool
+        return ntouched
     tstamp[t] = S[S_STAMP]
     touched[ntouched] = t
-    ntouched += 1
-    p = head[t]
-    while p >= 0:
-        pool[npool] = p
-        npool += 1
-        p = nxt[p]
-    head[t] = -1
     F[F_SSE] -= tsse[t]
     tsse[t] = 0.0
     S[S_ABOVE] -= tcnt[t]
     tcnt[t] = 0
-    return ntouched, npool
+    return ntouched + 1
+
+
+@njit(cache=True, inline="always")
+def _take(head, t):
+    """Detach and return triangle t's point list."""
+    q = head[t]
+    head[t] = -1
+    return q
+
+
+@njit(cache=True, inline="always")
+def _contains(ix, iy, tv, t, x, y):
+    a = tv[t, 0]
+    b = tv[t, 1]
+    c = tv[t, 2]
+    return (orient(ix[a], iy[a], ix[b], iy[b], x, y) >= 0
+            and orient(ix[b], iy[b], ix[c], iy[c], x, y) >= 0
+            and orient(ix[c], iy[c], ix[a], iy[a], x, y) >= 0)
+
+
+@njit(cache=True)
+def _spread(q, cand, nc, split_a, ix, iy, tv, tn, head, nxt, owner, side, oedge, pool, npool):
+    """Give the points of list q to the candidate triangles ``cand[:nc]`` that replaced their
+    old triangle: inside points to the candidate containing them, outside points to the
+    candidate that now holds their boundary edge. Points whose edge was split (it started at
+    ``split_a``) or that no candidate takes go to the pool, re-attached at the end."""
+    while q >= 0:
+        nq = nxt[q]
+        dest = -1
+        dk = -1
+        if side[q] < 0:
+            for j in range(nc):
+                c = cand[j]
+                if _contains(ix, iy, tv, c, ix[q], iy[q]):
+                    dest = c
+                    break
+        elif oedge[q] != split_a:
+            e = oedge[q]
+            for j in range(nc):
+                c = cand[j]
+                for k in range(3):
+                    if tn[c, k] < 0 and tv[c, (k + 1) % 3] == e:
+                        dest = c
+                        dk = k
+                if dest >= 0:
+                    break
+        if dest < 0:
+            pool[npool] = q
+            npool += 1
+        else:
+            owner[q] = dest
+            side[q] = dk
+            nxt[q] = head[dest]
+            head[dest] = q
+        q = nq
+    return npool
 
 
 @njit(cache=True)
 def _legalize(p, S, F, ix, iy, tv, tn, tc, stack, nstack, tstamp, touched, ntouched,
-              head, nxt, pool, npool, tsse, tcnt):
+              head, nxt, owner, side, oedge, pool, npool, tsse, tcnt):
     """Lawson flips of the edges opposite the new vertex p, from a stack of triangles."""
+    cand = np.empty(2, np.int64)
     while nstack > 0:
         nstack -= 1
-        t = stack[nstack, 0]
+        t = stack[nstack]
         k = 0
         while tv[t, k] != p:
             k += 1
@@ -342,8 +393,9 @@ def _legalize(p, S, F, ix, iy, tv, tn, tc, stack, nstack, tstamp, touched, ntouc
         d = tv[u, ku]
         if incircle(ix[p], iy[p], ix[a], iy[a], ix[b], iy[b], ix[d], iy[d]) <= 0:
             continue
-        ntouched, npool = _touch(S, u, tstamp, touched, ntouched, head, nxt, pool, npool,
-                                 tsse, tcnt, F)
+        ntouched = _mark(S, F, u, tstamp, touched, ntouched, tsse, tcnt)
+        qt = _take(head, t)
+        qu = _take(head, u)
         # t = (p, a, b), u = (d, b, a)
         n_bp = tn[t, (k + 1) % 3]
         c_bp = tc[t, (k + 1) % 3]
@@ -358,11 +410,15 @@ def _legalize(p, S, F, ix, iy, tv, tn, tc, stack, nstack, tstamp, touched, ntouc
         _set_tri(tv, tn, tc, u, p, d, b, n_db, n_bp, t, c_db, c_bp, False)
         _replace_nb(tn, n_ad, u, t)
         _replace_nb(tn, n_bp, t, u)
-        stack[nstack, 0] = t
-        stack[nstack, 1] = 0
+        cand[0] = t
+        cand[1] = u
+        npool = _spread(qt, cand, 2, -1, ix, iy, tv, tn, head, nxt, owner, side, oedge,
+                        pool, npool)
+        npool = _spread(qu, cand, 2, -1, ix, iy, tv, tn, head, nxt, owner, side, oedge,
+                        pool, npool)
+        stack[nstack] = t
         nstack += 1
-        stack[nstack, 0] = u
-        stack[nstack, 1] = 0
+        stack[nstack] = u
         nstack += 1
     return ntouched, npool
 
@@ -505,6 +561,29 @@ def _scan(method, t, S, F, tv, fx, fy, fz, gx, gy, head, nxt, side, blocked, per
 
 # --------------------------------------------------------------------------- insertion
 @njit(cache=True)
+def _unlink(head, nxt, t, p):
+    """Remove point p from triangle t's list."""
+    q = head[t]
+    if q == p:
+        head[t] = nxt[p]
+        return
+    while q >= 0:
+        if nxt[q] == p:
+            nxt[q] = nxt[p]
+            return
+        q = nxt[q]
+
+
+@njit(cache=True, inline="always")
+def _new_tri(S, tstamp, touched, ntouched):
+    t = S[S_NTRI]
+    S[S_NTRI] += 1
+    tstamp[t] = S[S_STAMP]
+    touched[ntouched] = t
+    return t, ntouched + 1
+
+
+@njit(cache=True)
 def _insert(p, method, S, F, ix, iy, fx, fy, fz, gx, gy, tv, tn, tc, head, nxt, owner, side,
             oedge, blocked, is_vertex, perr, tsse, tcnt, terr, tworst, tver, tstamp, touched,
             pool, stack, bverts, bnext, bprev, btri, he, hp, ht, hv):
@@ -513,38 +592,34 @@ def _insert(p, method, S, F, ix, iy, fx, fy, fz, gx, gy, tv, tn, tc, head, nxt, 
     ntouched = 0
     npool = 0
     nstack = 0
+    cand = np.empty(4, np.int64)
     t = owner[p]
+    ntouched = _mark(S, F, t, tstamp, touched, ntouched, tsse, tcnt)
+    _unlink(head, nxt, t, p)
     if side[p] >= 0:
         # outside the outline: grow the domain by triangle (b, a, p) on edge a->b
         a = oedge[p]
         b = bnext[a]
         if not _outside_insert_ok(p, a, b, ix, iy, bverts, S[S_NBND], bnext, bprev):
             blocked[p] = True
-            ntouched, npool = _touch(S, t, tstamp, touched, ntouched, head, nxt, pool, npool,
-                                     tsse, tcnt, F)
         else:
-            ntouched, npool = _touch(S, t, tstamp, touched, ntouched, head, nxt, pool, npool,
-                                     tsse, tcnt, F)
+            q = _take(head, t)
             k = 0
             for kk in range(3):
                 if tv[t, (kk + 1) % 3] == a:
                     k = kk
-            nt = S[S_NTRI]
-            S[S_NTRI] += 1
+            nt, ntouched = _new_tri(S, tstamp, touched, ntouched)
             _set_tri(tv, tn, tc, nt, b, a, p, -1, -1, t, True, True, False)
             tn[t, k] = nt
             tc[t, k] = False
-            tstamp[nt] = S[S_STAMP]
-            touched[ntouched] = nt
-            ntouched += 1
             bverts[S[S_NBND]] = p
             S[S_NBND] += 1
-            stack[nstack, 0] = nt
-            stack[nstack, 1] = 2
+            cand[0] = t
+            npool = _spread(q, cand, 1, a, ix, iy, tv, tn, head, nxt, owner, side, oedge,
+                            pool, npool)
+            stack[nstack] = nt
             nstack += 1
     else:
-        ntouched, npool = _touch(S, t, tstamp, touched, ntouched, head, nxt, pool, npool,
-                                 tsse, tcnt, F)
         on = -1
         for k in range(3):
             a = tv[t, (k + 1) % 3]
@@ -552,6 +627,7 @@ def _insert(p, method, S, F, ix, iy, fx, fy, fz, gx, gy, tv, tn, tc, head, nxt, 
             if orient(ix[a], iy[a], ix[b], iy[b], ix[p], iy[p]) == 0:
                 on = k
         if on < 0:
+            q = _take(head, t)
             a = tv[t, 0]
             b = tv[t, 1]
             c = tv[t, 2]
@@ -561,22 +637,22 @@ def _insert(p, method, S, F, ix, iy, fx, fy, fz, gx, gy, tv, tn, tc, head, nxt, 
             ca = tc[t, 0]
             cb = tc[t, 1]
             cc = tc[t, 2]
-            t1 = S[S_NTRI]
-            t2 = t1 + 1
-            S[S_NTRI] += 2
+            t1, ntouched = _new_tri(S, tstamp, touched, ntouched)
+            t2, ntouched = _new_tri(S, tstamp, touched, ntouched)
             _set_tri(tv, tn, tc, t, a, b, p, t1, t2, nc, False, False, cc)
             _set_tri(tv, tn, tc, t1, b, c, p, t2, t, na, False, False, ca)
             _set_tri(tv, tn, tc, t2, c, a, p, t, t1, nb, False, False, cb)
             _replace_nb(tn, na, t, t1)
             _replace_nb(tn, nb, t, t2)
-            for tt in (t1, t2):
-                tstamp[tt] = S[S_STAMP]
-                touched[ntouched] = tt
-                ntouched += 1
-            for tt in (t, t1, t2):
-                stack[nstack, 0] = tt
-                stack[nstack, 1] = 2
-                nstack += 1
+            cand[0] = t
+            cand[1] = t1
+            cand[2] = t2
+            npool = _spread(q, cand, 3, -1, ix, iy, tv, tn, head, nxt, owner, side, oedge,
+                            pool, npool)
+            stack[nstack] = t
+            stack[nstack + 1] = t1
+            stack[nstack + 2] = t2
+            nstack += 3
         else:
             k = on
             c = tv[t, k]
@@ -588,25 +664,18 @@ def _insert(p, method, S, F, ix, iy, fx, fy, fz, gx, gy, tv, tn, tc, head, nxt, 
             c_ca = tc[t, (k + 2) % 3]
             n_bc = tn[t, (k + 1) % 3]   # opposite a: edge (b, c)
             c_bc = tc[t, (k + 1) % 3]
-            t1 = S[S_NTRI]
-            S[S_NTRI] += 1
-            tstamp[t1] = S[S_STAMP]
-            touched[ntouched] = t1
-            ntouched += 1
+            q = _take(head, t)
+            t1, ntouched = _new_tri(S, tstamp, touched, ntouched)
             if u >= 0:
-                ntouched, npool = _touch(S, u, tstamp, touched, ntouched, head, nxt, pool,
-                                         npool, tsse, tcnt, F)
+                ntouched = _mark(S, F, u, tstamp, touched, ntouched, tsse, tcnt)
+                qu = _take(head, u)
                 ku = _index_of(tn, u, t)
                 d = tv[u, ku]
                 n_db = tn[u, (ku + 2) % 3]  # u = (d, b, a): opposite a is edge (d, b)
                 c_db = tc[u, (ku + 2) % 3]
                 n_ad = tn[u, (ku + 1) % 3]  # opposite b is edge (a, d)
                 c_ad = tc[u, (ku + 1) % 3]
-                u0 = S[S_NTRI]
-                S[S_NTRI] += 1
-                tstamp[u0] = S[S_STAMP]
-                touched[ntouched] = u0
-                ntouched += 1
+                u0, ntouched = _new_tri(S, tstamp, touched, ntouched)
                 # t side: T0 = (c, a, p) in t, T1 = (c, p, b) in t1
                 _set_tri(tv, tn, tc, t, c, a, p, u0, t1, n_ca, cab, False, c_ca)
                 _set_tri(tv, tn, tc, t1, c, p, b, u, n_bc, t, cab, c_bc, False)
@@ -615,47 +684,52 @@ def _insert(p, method, S, F, ix, iy, fx, fy, fz, gx, gy, tv, tn, tc, head, nxt, 
                 _set_tri(tv, tn, tc, u0, d, p, a, t, n_ad, u, cab, c_ad, False)
                 _replace_nb(tn, n_bc, t, t1)
                 _replace_nb(tn, n_ad, u, u0)
-                stack[nstack, 0] = u
-                stack[nstack, 1] = 2
-                nstack += 1
-                stack[nstack, 0] = u0
-                stack[nstack, 1] = 1
-                nstack += 1
+                cand[0] = t
+                cand[1] = t1
+                cand[2] = u
+                cand[3] = u0
+                npool = _spread(q, cand, 4, -1, ix, iy, tv, tn, head, nxt, owner, side, oedge,
+                                pool, npool)
+                npool = _spread(qu, cand, 4, -1, ix, iy, tv, tn, head, nxt, owner, side,
+                                oedge, pool, npool)
+                stack[nstack] = u
+                stack[nstack + 1] = u0
+                nstack += 2
             else:
                 _set_tri(tv, tn, tc, t, c, a, p, -1, t1, n_ca, True, False, c_ca)
                 _set_tri(tv, tn, tc, t1, c, p, b, -1, n_bc, t, True, c_bc, False)
                 _replace_nb(tn, n_bc, t, t1)
                 bverts[S[S_NBND]] = p
                 S[S_NBND] += 1
-            stack[nstack, 0] = t
-            stack[nstack, 1] = 2
-            nstack += 1
-            stack[nstack, 0] = t1
-            stack[nstack, 1] = 1
-            nstack += 1
-    if not blocked[p]:
+                cand[0] = t
+                cand[1] = t1
+                npool = _spread(q, cand, 2, a, ix, iy, tv, tn, head, nxt, owner, side, oedge,
+                                pool, npool)
+            stack[nstack] = t
+            stack[nstack + 1] = t1
+            nstack += 2
+    if blocked[p]:
+        # nothing changed but p's status: give it back to t, re-scanned without it as a
+        # candidate
+        nxt[p] = head[t]
+        head[t] = p
+    else:
         is_vertex[p] = True
         perr[p] = 0.0
+        owner[p] = -1
         S[S_NVERT] += 1
-        ntouched, npool = _legalize(p, S, F, ix, iy, tv, tn, tc, stack, nstack, tstamp, touched,
-                                    ntouched, head, nxt, pool, npool, tsse, tcnt)
+        ntouched, npool = _legalize(p, S, F, ix, iy, tv, tn, tc, stack, nstack, tstamp,
+                                    touched, ntouched, head, nxt, owner, side, oedge, pool,
+                                    npool, tsse, tcnt)
         _update_boundary_tris(touched, ntouched, tv, tn, btri, bnext, bprev)
     for j in range(npool):
         q = pool[j]
-        if q == p and not blocked[p]:
-            owner[q] = -1
+        if q == p:
             continue
         t = _assign(q, touched, ntouched, ix, iy, tv, tn, head, nxt, owner, side, oedge,
                     fx, fy, bverts, S[S_NBND], bnext, btri)
-        if tstamp[t] != S[S_STAMP]:
-            # an outside point now attached to an untouched triangle's edge: re-scan it too
-            tstamp[t] = S[S_STAMP]
-            touched[ntouched] = t
-            ntouched += 1
-            F[F_SSE] -= tsse[t]
-            tsse[t] = 0.0
-            S[S_ABOVE] -= tcnt[t]
-            tcnt[t] = 0
+        # an outside point may land on an untouched triangle's edge: re-scan that one too
+        ntouched = _mark(S, F, t, tstamp, touched, ntouched, tsse, tcnt)
     for j in range(ntouched):
         tt = touched[j]
         tver[tt] += 1

@@ -109,6 +109,26 @@ def _boundary_loops(tri: np.ndarray, keep: np.ndarray, xy: np.ndarray) -> list[n
     return loops
 
 
+def _split_at_repeats(loop: np.ndarray) -> list[np.ndarray]:
+    """Split a closed vertex loop that visits a vertex twice into simple loops."""
+    out = []
+    stack: list[int] = []
+    where: dict[int, int] = {}
+    for v in loop.tolist():
+        if v in where:
+            start = where[v]
+            piece = stack[start:]
+            out.append(np.asarray(piece))
+            for u in piece[1:]:
+                del where[u]
+            del stack[start + 1:]
+        else:
+            where[v] = len(stack)
+            stack.append(v)
+    out.append(np.asarray(stack))
+    return [p for p in out if len(p) >= 3]
+
+
 def _signed_area(p: np.ndarray) -> float:
     x, y = p[:, 0], p[:, 1]
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
@@ -143,7 +163,7 @@ def leaf_outline(xy, *, alpha: float | None = None) -> Outline:
              - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0]))
     tri = np.where((cross < 0)[:, None], tri[:, [0, 2, 1]], tri)
     keep &= cross != 0
-    loops = [lp for lp in _boundary_loops(tri, keep, xy) if len(lp) >= 3]
+    loops = [piece for lp in _boundary_loops(tri, keep, xy) for piece in _split_at_repeats(lp)]
     if not loops:
         raise FittingError(f"no outline: no Delaunay triangle shorter than alpha={alpha:.4g}")
     areas = [_signed_area(xy[lp]) for lp in loops]

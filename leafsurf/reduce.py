@@ -172,7 +172,7 @@ class Reducer:
         self.tstamp = np.zeros(cap, i64)
         self.touched = np.zeros(cap, i64)
         self.pool = np.zeros(n, i64)
-        self.stack = np.zeros((cap, 2), i64)
+        self.stack = np.zeros(cap, i64)
         self.bverts = np.zeros(n, i64)
         self.bnext = np.full(n, -1, i64)
         self.bprev = np.full(n, -1, i64)
