@@ -491,7 +491,9 @@ def read_las(path: str) -> np.ndarray:
     try:
         las = laspy.read(path)
     except Exception as exc:   # laspy raises LaspyException and others
-        raise ScanReadError(f"not a readable LAS/LAZ file ({exc})", path) from None
+        hint = ("; reading .laz needs a LAZ backend: pip install lazrs"
+                if path.lower().endswith(".laz") and "laz" in str(exc).lower() else "")
+        raise ScanReadError(f"not a readable LAS/LAZ file ({exc}){hint}", path) from None
     return np.column_stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)]
                            ).astype(np.float64)
 

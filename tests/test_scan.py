@@ -309,7 +309,8 @@ def test_las_without_laspy_says_how_to_install(tmp_path, leaf):
             "from leafsurf.scan import read_scan\n"
             "from leafsurf._errors import MissingDependencyError\n"
             "try:\n    read_scan(sys.argv[1])\n"
-            "except MissingDependencyError as e:\n    print('MDE', isinstance(e, ImportError), e)\n")
+            "except MissingDependencyError as e:\n"
+            "    print('MDE', isinstance(e, ImportError), e)\n")
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
                          text=True, env=env, timeout=60)

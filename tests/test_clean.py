@@ -1,0 +1,291 @@
+"""Tests of leafsurf.clean: duplicates, detached fragments, statistical outliers, the report."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from leafsurf.clean import (CleanReport, clean, duplicate_mask, fragment_mask, median_spacing,
+                            outlier_mask)
+from leafsurf.scan import PointCloud, read_scan
+from leafsurf.synthetic import synthetic_leaf
+
+SCANS = Path("/work/shared/leaf-scans")
+ALL_SCANS = sorted(p.name for p in SCANS.glob("*.xyz"))
+
+
+@pytest.fixture(scope="module")
+def grid_leaf() -> np.ndarray:
+    """A cupped ovate leaf sampled on a square grid (spacing about 0.9 units), (m, 3)."""
+    return synthetic_leaf("ovate", "cupped", n=2000, grid=True).points
+
+
+def spacing_of(pts: np.ndarray) -> float:
+    d, _ = cKDTree(pts).query(pts, k=2)
+    return float(np.median(d[:, 1]))
+
+
+def normal_extent(pts: np.ndarray, normal: np.ndarray | None = None) -> float:
+    """Extent of ``pts`` along ``normal`` (default: the normal of their best-fit plane)."""
+    if normal is None:
+        normal = np.linalg.svd(pts - pts.mean(axis=0), full_matrices=False)[2][2]
+    return float(np.ptp(pts @ normal))
+
+
+def brute_components(pts: np.ndarray, radius: float) -> np.ndarray:
+    pairs = cKDTree(pts).query_pairs(radius, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(pts),) * 2)
+    return connected_components(graph, directed=False)[1]
+
+
+# --------------------------------------------------------------------------------------------
+# median_spacing
+# --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("step", [0.001, 0.5, 250.0])
+def test_median_spacing_of_a_grid_is_its_step(step):
+    g = np.mgrid[0:20, 0:15, 0:1].reshape(3, -1).T * step + [3.0, -2.0, 7.0]
+    assert median_spacing(g) == pytest.approx(step, rel=1e-9)
+
+
+def test_median_spacing_ignores_exact_duplicates(grid_leaf):
+    doubled = np.vstack([grid_leaf, grid_leaf, grid_leaf[:100]])
+    assert median_spacing(doubled) == pytest.approx(median_spacing(grid_leaf), rel=1e-12)
+    assert median_spacing(PointCloud(grid_leaf)) == median_spacing(grid_leaf)
+
+
+@pytest.mark.parametrize("pts", [np.zeros((0, 3)), np.ones((1, 3)), np.ones((5, 3))])
+def test_median_spacing_needs_two_distinct_points(pts):
+    with pytest.raises(ValueError, match="2 distinct"):
+        median_spacing(pts)
+
+
+# --------------------------------------------------------------------------------------------
+# duplicates
+# --------------------------------------------------------------------------------------------
+
+def test_exact_duplicates_keep_the_first(grid_leaf):
+    n = len(grid_leaf)
+    pts = np.vstack([grid_leaf, grid_leaf[[5, 9, 5]]])
+    keep = duplicate_mask(pts)
+    assert keep[:n].all() and not keep[n:].any()
+    # the first occurrence in input order wins
+    swapped = np.vstack([grid_leaf[[5]], grid_leaf])
+    keep = duplicate_mask(swapped)
+    assert keep[0] and not keep[6] and keep.sum() == n
+
+
+def test_near_duplicates_closer_than_the_fraction(grid_leaf):
+    s = spacing_of(grid_leaf)
+    n = len(grid_leaf)
+    near = grid_leaf[:20] + [0.01 * s, 0.0, 0.0]        # 1 % of the spacing: duplicates
+    far = grid_leaf[20:40] + [0.0, 0.0, 0.2 * s]       # 20 %: real points
+    pts = np.vstack([grid_leaf, near, far])
+    keep = duplicate_mask(pts)
+    assert keep[:n].all()
+    assert not keep[n:n + 20].any()
+    assert keep[n + 20:].all()
+    # near=0 removes only exact duplicates
+    assert duplicate_mask(pts, near=0.0).all()
+    assert duplicate_mask(pts, near=0.5).sum() == n
+
+
+def test_near_duplicate_chain_is_greedy_in_input_order():
+    """a - b - c with |ab| = |bc| = 0.03 s < 0.05 s < |ac|: b goes (near kept a), c stays
+    (its only near neighbour, b, is gone)."""
+    base = synthetic_leaf(n=300, grid=True).points
+    s = spacing_of(base)
+    a = base[0]
+    chain = np.array([a + [0.03 * s, 0, 0], a + [0.06 * s, 0, 0]])
+    keep = duplicate_mask(np.vstack([base, chain]), spacing=s)
+    assert keep[:len(base)].all()
+    assert keep[-2:].tolist() == [False, True]
+
+
+# --------------------------------------------------------------------------------------------
+# fragments
+# --------------------------------------------------------------------------------------------
+
+def test_detached_cluster_is_removed(grid_leaf):
+    rng = np.random.default_rng(4)
+    cluster = rng.normal(size=(60, 3)) * 0.5 + grid_leaf.max(axis=0) + [15.0, 0.0, 0.0]
+    pts = np.vstack([grid_leaf, cluster])
+    keep = fragment_mask(pts)
+    assert keep[:len(grid_leaf)].all() and not keep[len(grid_leaf):].any()
+
+
+def test_keep_fraction_keeps_both_halves_of_a_split_leaf(grid_leaf):
+    left = grid_leaf[grid_leaf[:, 0] < 25.0]
+    right = grid_leaf[grid_leaf[:, 0] >= 25.0] + [10.0, 0.0, 0.0]   # a 10-unit scan gap
+    pts = np.vstack([left, right])
+    only_largest = fragment_mask(pts)
+    assert only_largest.sum() == max(len(left), len(right))
+    assert fragment_mask(pts, keep_fraction=0.2).all()
+
+
+def test_fragment_linking_matches_the_full_radius_graph():
+    """A dense blob within the link radius of a sparse sheet: every blob point's nearest
+    neighbours are in the blob, so only the exact second pass can join the two."""
+    rng = np.random.default_rng(7)
+    g = np.mgrid[0:30, 0:30, 0:1].reshape(3, -1).T * 1.0
+    blob = rng.normal(size=(80, 3)) * 0.01 + [30.5, 10.0, 0.0]    # 1.5 from the edge x=29
+    lone = np.array([[50.0, 50.0, 0.0]])
+    pts = np.vstack([g, blob, lone])
+    for factor in (1.4, 1.6, 3.0):                               # spacing is 1.0
+        ref = brute_components(pts, factor)
+        sizes = np.bincount(ref)
+        expected = sizes[ref] == sizes.max()
+        got = fragment_mask(pts, radius_factor=factor, spacing=1.0)
+        np.testing.assert_array_equal(got, expected)
+    assert fragment_mask(pts, radius_factor=1.6, spacing=1.0)[len(g):-1].all()
+    assert not fragment_mask(pts, radius_factor=1.4, spacing=1.0)[len(g):-1].any()
+
+
+def test_fragment_mask_invariant_under_rigid_motion(grid_leaf):
+    rng = np.random.default_rng(1)
+    pts = np.vstack([grid_leaf, rng.normal(size=(30, 3)) + [90.0, 0.0, 0.0],
+                     rng.normal(size=(5, 3)) * 0.2 + [0.0, 0.0, 30.0]])
+    moved = Rotation.from_euler("xyz", [0.3, -1.1, 2.0]).apply(pts) + [1e3, -5e2, 42.0]
+    np.testing.assert_array_equal(fragment_mask(pts), fragment_mask(moved))
+    np.testing.assert_array_equal(outlier_mask(pts), outlier_mask(moved))
+
+
+# --------------------------------------------------------------------------------------------
+# outliers
+# --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("method", ["pcl", "mad"])
+def test_stray_points_are_outliers_and_the_blade_is_not(grid_leaf, method):
+    rng = np.random.default_rng(5)
+    lo, hi = grid_leaf.min(axis=0), grid_leaf.max(axis=0)
+    stray = rng.uniform(lo, hi, size=(15, 3)) + [0.0, 0.0, 10.0]     # 10 units off the blade
+    pts = np.vstack([grid_leaf, stray])
+    keep = outlier_mask(pts, method=method)
+    assert keep[:len(grid_leaf)].all()
+    assert not keep[len(grid_leaf):].any()
+
+
+def test_floor_protects_the_margin_of_a_clean_leaf(grid_leaf):
+    """Without the floor, mean + 3 sd trims the margin of a perfectly clean leaf."""
+    assert outlier_mask(grid_leaf).all()
+    assert not outlier_mask(grid_leaf, floor=0.0).all()
+
+
+def test_outlier_method_is_checked(grid_leaf):
+    with pytest.raises(ValueError, match="method.*'pcl', 'mad'"):
+        outlier_mask(grid_leaf, method="ransac")
+
+
+def test_tiny_inputs():
+    assert outlier_mask(np.zeros((1, 3))).tolist() == [True]
+    assert fragment_mask(np.zeros((1, 3))).tolist() == [True]
+    assert duplicate_mask(np.zeros((2, 3))).tolist() == [True, False]
+    assert duplicate_mask(np.zeros((0, 3))).shape == (0,)
+
+
+# --------------------------------------------------------------------------------------------
+# clean() and its report
+# --------------------------------------------------------------------------------------------
+
+def test_clean_report(grid_leaf):
+    n = len(grid_leaf)
+    pts = np.vstack([grid_leaf, grid_leaf[:4], grid_leaf.mean(0) + [0, 0, 50.0],
+                     grid_leaf.max(0) + [0, 0, 5.0] + np.eye(3)[:2] * 0.1])
+    cloud = PointCloud(pts, units="mm", source="leaf.xyz")
+    out, rep = clean(cloud)
+    assert isinstance(rep, CleanReport)
+    assert [s.name for s in rep.steps] == ["duplicates", "fragments", "outliers"]
+    assert [s.removed for s in rep.steps] == [4, 3, 0]
+    assert rep.n_input == len(pts) and rep.n_output == len(out) == n and rep.removed == 7
+    np.testing.assert_array_equal(out.points, pts[rep.keep])
+    assert out.units == "mm" and out.source == "leaf.xyz"
+    text = str(rep)
+    assert text.splitlines()[0].startswith(f"cleaning leaf.xyz: {len(pts)} -> {n} points")
+    assert "4 exact" in text and "2 detached piece(s) of 2, 1 points" in text and "mm" in text
+    d = json.loads(json.dumps(rep.to_dict()))
+    assert d["removed"] == 7 and d["steps"][1]["params"]["radius_factor"] == 4.0
+    assert d["steps"][1]["params"]["dropped_sizes"] == [2, 1]
+    assert d["spacing"] == pytest.approx(median_spacing(grid_leaf))
+
+
+def test_clean_steps_can_be_switched_off(grid_leaf):
+    pts = np.vstack([grid_leaf, grid_leaf[:4]])
+    out, rep = clean(pts, duplicates=False, outliers=False, fragments=False)
+    assert len(out) == len(pts) and rep.removed == 0
+    assert all(not s.enabled and s.removed == 0 and "skipped" in s.reason for s in rep.steps)
+    out, rep = clean(pts, fragments=False, outliers=False)
+    assert rep.steps[0].removed == 4 and len(out) == len(grid_leaf)
+
+
+def test_clean_passes_options_to_the_steps(grid_leaf):
+    far = grid_leaf[:30] + [0.0, 0.0, 3.0]           # a parallel sheet 3 units above
+    pts = np.vstack([grid_leaf, far])
+    s = median_spacing(grid_leaf)
+    _, rep = clean(pts, radius_factor=2.0 / s)      # link radius 2 < 3: the sheet goes
+    assert rep.steps[1].removed == 30
+    _, rep = clean(pts, radius_factor=4.0 / s, method="mad", k=6, n_sigma=4.0, near=0.01)
+    assert rep.steps[1].removed == 0
+    assert rep.steps[2].params["k"] == 6 and rep.steps[0].params["near"] == 0.01
+    with pytest.raises(TypeError, match="unknown option.*radius\\b"):
+        clean(pts, radius=1.0)
+
+
+# --------------------------------------------------------------------------------------------
+# real scans
+# --------------------------------------------------------------------------------------------
+
+def test_soybean_ando_4_stray_points_removed():
+    """Stray points stretch soybean_ando_4 along its plane normal from about 14 to 125 mm."""
+    cloud = read_scan(SCANS / "soybean_ando_4.xyz", units="mm")
+    normal = np.linalg.svd(cloud.points - cloud.centroid, full_matrices=False)[2][2]
+    before = normal_extent(cloud.points, normal)
+    out, rep = clean(cloud)
+    after_same = normal_extent(out.points, normal)
+    after_own = normal_extent(out.points)
+    assert before > 100.0                                   # measured 124.8 mm
+    assert before / after_same > 5.0 and before / after_own > 5.0   # measured 9.2
+    assert rep.removed < 0.01 * len(cloud)                  # measured 4 of 3665
+    worst = np.argmax(np.abs((cloud.points - cloud.centroid) @ normal))
+    assert not rep.keep[worst]
+
+
+def test_soybean_ando_2_detached_cluster_removed_blade_kept():
+    """SOURCES.md: a small detached cluster about 30 mm from the blade. It is two pieces,
+    46 points around (15.2, 3.6, 128.3) and 11 around (-18.3, -18.4, 123.9), both more than
+    4 mm from the blade."""
+    cloud = read_scan(SCANS / "soybean_ando_2.xyz", units="mm")
+    pts = cloud.points
+    in_a = np.linalg.norm(pts - [15.2, 3.6, 128.3], axis=1) < 4.5
+    in_b = np.linalg.norm(pts - [-18.3, -18.4, 123.9], axis=1) < 3.0
+    assert (in_a.sum(), in_b.sum()) == (46, 11)
+    cluster = in_a | in_b
+    blade = ~cluster
+    gap = cKDTree(pts[blade]).query(pts[cluster])[0].min()
+    assert gap > 4.0                                         # measured 4.23 mm
+    assert np.linalg.norm(pts[in_a].mean(0) - pts[blade].mean(0)) > 25.0
+    out, rep = clean(cloud)
+    assert not rep.keep[cluster].any()
+    assert rep.keep[blade].mean() > 0.99                     # measured 5925 of 5930
+    assert rep.steps[1].removed >= 57
+
+
+@pytest.mark.parametrize("name", ALL_SCANS)
+def test_cleaning_real_scans_is_gentle(name):
+    """On every shared scan the defaults remove little (measured at most 2.4 %,
+    sugarbeet_ando_2, whose thin sparse petiole goes) and leave essentially one piece (on
+    sugarbeet_ando_4 the outlier step takes the sparse points bridging a 42-point strip of
+    the margin, which is why fragments are removed *before* outliers: the strip stays)."""
+    cloud = read_scan(SCANS / name)
+    out, rep = clean(cloud)
+    assert rep.removed < 0.03 * len(cloud)
+    assert rep.steps[0].removed == 0                         # no duplicates in these files
+    labels = brute_components(out.points, 4.0 * rep.spacing)
+    sizes = np.bincount(labels)
+    assert sizes.max() > 0.97 * len(out)
