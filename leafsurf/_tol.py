@@ -18,6 +18,8 @@ class Tolerances:
     #: a cloud whose fraction of points lying over a second sheet exceeds this is not a
     #: height field over its plane (see :func:`leafsurf.frame.check_height_field`).
     fold_fraction: float = 0.15
+    #: ... or whose thickness along the plane normal exceeds this fraction of its width.
+    thickness_ratio: float = 0.75
 
 
 tol = Tolerances()

@@ -109,15 +109,21 @@ class FoldCheck:
 
     Attributes
     ----------
+    thickness_ratio : float
+        RMS extent along the plane normal over RMS extent across the main axis (s3 / s2 of
+        the SVD). A flat or cupped blade is a thin sheet (ratio below 0.6 for the shared
+        scans that are height fields); a blade arched or rolled so much that it is as thick
+        as it is wide has no well-defined reference plane.
     fold_fraction : float
         Fraction of points that have a neighbour within ``spacing`` in (x, y) but more than
         ``sheet_gap`` x spacing away in 3D: a second sheet of the surface above or below.
     steep_fraction : float
         Fraction of points whose local normal is within about 11 degrees of the plane.
     is_height_field : bool
-        ``fold_fraction <= tol.fold_fraction``.
+        ``fold_fraction <= tol.fold_fraction`` and ``thickness_ratio <= tol.thickness_ratio``.
     """
 
+    thickness_ratio: float
     fold_fraction: float
     steep_fraction: float
     spacing: float
@@ -126,7 +132,8 @@ class FoldCheck:
     def __str__(self) -> str:
         verdict = "single-valued height field" if self.is_height_field else "FOLDS over its plane"
         return (f"{verdict}: {100 * self.fold_fraction:.1f}% of points lie over another sheet, "
-                f"{100 * self.steep_fraction:.1f}% are near-vertical")
+                f"{100 * self.steep_fraction:.1f}% are near-vertical, thickness/width "
+                f"{self.thickness_ratio:.2f}")
 
 
 def check_height_field(local_points, *, spacing: float | None = None, sheet_gap: float = 8.0) -> FoldCheck:
@@ -144,6 +151,8 @@ def check_height_field(local_points, *, spacing: float | None = None, sheet_gap:
         cupped ones score at most 6%, the arched sugar beet leaves above 40%.
     """
     q = check_array(local_points, "local_points", (None, 3))
+    sv = np.linalg.svd(q - q.mean(axis=0), compute_uv=False)
+    thickness = float(sv[2] / sv[1]) if sv[1] > 0 else np.inf
     tree3 = cKDTree(q)
     if spacing is None:
         d, _ = tree3.query(q, k=2)
@@ -161,4 +170,5 @@ def check_height_field(local_points, *, spacing: float | None = None, sheet_gap:
     _, vec = np.linalg.eigh(cov)
     steep = float(np.mean(np.abs(vec[:, 2, 0]) < 0.2))
     frac = float(bad.mean())
-    return FoldCheck(frac, steep, float(spacing), frac <= tol.fold_fraction)
+    ok = frac <= tol.fold_fraction and thickness <= tol.thickness_ratio
+    return FoldCheck(thickness, frac, steep, float(spacing), ok)

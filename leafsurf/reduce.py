@@ -23,10 +23,18 @@ from ._errors import FittingError
 from ._tol import tol
 from ._validate import check_array, check_choice
 
-__all__ = ["Reducer", "History", "snap_xy", "naive_reduce", "METHODS", "RULES"]
+__all__ = ["Reducer", "History", "snap_xy", "p99", "naive_reduce", "METHODS", "RULES"]
 
 METHODS = {"lin": _tin.LIN, "cub": _tin.CUB}
 RULES = {"max": _tin.RULE_MAX, "rms": _tin.RULE_RMS, "p99": _tin.RULE_P99}
+
+
+def p99(errors: np.ndarray) -> float:
+    """The 99th-percentile error as the stop rule counts it: the smallest value that at most
+    1 % of the points (rounded down) exceed."""
+    n = len(errors)
+    k = n - int(np.floor(0.01 * n)) - 1
+    return float(np.partition(errors, k)[k])
 
 
 def snap_xy(xy) -> tuple[np.ndarray, np.ndarray]:
@@ -221,7 +229,7 @@ class Reducer:
         self._record_p99()
 
     def _record_p99(self) -> None:
-        self._p99.append((self.n_vertices, float(np.percentile(self.perr, 99))))
+        self._p99.append((self.n_vertices, p99(self.perr)))
 
     def _core(self, nsteps: int) -> None:
         self.nhist = _tin.run(
@@ -329,7 +337,7 @@ class Reducer:
 
     @property
     def p99_error(self) -> float:
-        return float(np.percentile(self.perr, 99))
+        return p99(self.perr)
 
     @property
     def n_blocked(self) -> int:

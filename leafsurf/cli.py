@@ -1,0 +1,166 @@
+"""The ``leafsurf`` command line: a thin layer over the library API.
+
+Library code raises :class:`leafsurf.LeafsurfError`; here it is printed (``leafsurf: error:
+...``) and the exit code is 1 (2 for usage errors, as argparse does). Output files are written
+atomically, so a failed command leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Sequence
+
+from . import __version__
+from ._errors import LeafsurfError
+
+__all__ = ["main"]
+
+
+def _progress_bar(total: int, desc: str):
+    """A tqdm progress callback ``(n_points, max_error)`` on stderr, or None if not a tty."""
+    if not sys.stderr.isatty():
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=desc, unit="pt", leave=False)
+
+    def update(n_points: int, max_error: float) -> None:
+        bar.update(n_points - bar.n)
+        bar.set_postfix_str(f"max error {max_error:.4g}")
+
+    return update, bar
+
+
+def _cmd_fit(args) -> int:
+    from .fit import fit_leaf
+    from .report import plot_fit
+
+    progress, bar = _progress_bar(0, "fitting")
+    try:
+        fit = fit_leaf(args.scan, method=args.method, accuracy=args.accuracy, rule=args.rule,
+                       initial=_initial(args.initial), k=args.k, max_points=args.max_points,
+                       clean=not args.no_clean, units=args.units,
+                       columns=_columns(args.columns), progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    if args.output:
+        fit.save(args.output)
+    if args.report:
+        plot_fit(fit, args.report)
+    summary = {"scan": args.scan, "method": fit.method, "rule": fit.rule,
+               "accuracy": fit.accuracy, "units": fit.units, **fit.stats,
+               "output": args.output, "report": args.report}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        s = fit.stats
+        u = f" {fit.units}" if fit.units else " (units unknown)"
+        print(f"{args.scan}: {s['n_scan_points']} points -> {s['n_points']} significant points "
+              f"({s['n_initial']} initial), {fit.method.upper()} at {100 * fit.accuracy:g}% "
+              f"of the z-range ({s['z_range']:.4g}{u})")
+        print(f"  max error {s['max_error']:.4g}, RMS {s['rms_error']:.4g}, "
+              f"99th percentile {s['p99_error']:.4g}{u}; {s['n_outside']} points outside the "
+              f"initial outline, {s['n_blocked']} could not be inserted")
+        if fit.cleaning:
+            print("  cleaning: " + "; ".join(f"{st['name']} -{st['removed']}"
+                                             for st in fit.cleaning["steps"]))
+        for what, path in (("fit", args.output), ("report", args.report)):
+            if path:
+                print(f"  {what}: {path}")
+    return 0
+
+
+def _cmd_table(args) -> int:
+    from .table import leaf_table, format_table
+
+    rows = leaf_table(args.scans, accuracies=args.accuracies, methods=args.methods,
+                      clean=not args.no_clean)
+    print(json.dumps(rows, indent=2) if args.json else format_table(rows))
+    return 0
+
+
+def _cmd_formats(args) -> int:
+    from .scan import formats
+
+    for name, exts in formats().items():
+        print(f"{name:6s} {' '.join(exts)}")
+    return 0
+
+
+def _initial(value: str | None):
+    if value is None or value == "auto" or value.startswith("tol:") or value.isdigit():
+        return value
+    from pathlib import Path
+
+    text = Path(value).read_text() if Path(value).exists() else value
+    try:
+        return [int(t) for t in text.replace(",", " ").split()]
+    except ValueError:
+        raise LeafsurfError(f"--initial: {value!r} is not 'auto', 'tol:T', a count, a list of "
+                            "point indices or a file of them") from None
+
+
+def _columns(value: str | None):
+    if value is None:
+        return None
+    try:
+        cols = tuple(int(c) for c in value.split(","))
+    except ValueError:
+        raise LeafsurfError(f"--columns: expected three 0-based column numbers like 0,1,2, "
+                            f"got {value!r}") from None
+    return cols
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="leafsurf", description=(
+        "Accurate, compact leaf surfaces from 3D leaf scans (after Loch, Belward & Hanan)."))
+    p.add_argument("--version", action="version", version=f"leafsurf {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    f = sub.add_parser("fit", help="fit one scan: LIN or CUB surface with greedy reduction")
+    f.add_argument("scan", help="scan file (.xyz .txt .csv .ply .pcd .npy .las)")
+    f.add_argument("--method", choices=("lin", "cub"), default="lin")
+    f.add_argument("--accuracy", default="1%", help="target as %% of the z-range (default 1%%)")
+    f.add_argument("--rule", choices=("max", "rms", "p99"), default="max",
+                   help="error measure that must reach the accuracy (default: max, the seed's)")
+    f.add_argument("--initial", default=None, help=(
+        "initial points: 'auto' (outline simplified to one point spacing), 'tol:T' "
+        "(simplification tolerance, scan units), N (a count), or point indices / a file"))
+    f.add_argument("-k", type=int, default=1, help="points inserted per greedy step")
+    f.add_argument("--max-points", type=int, default=None, help="budget of selected points")
+    f.add_argument("--units", default=None, help="units of the scan coordinates (e.g. mm)")
+    f.add_argument("--columns", default=None, help="x,y,z columns of a text scan, e.g. 0,1,2")
+    f.add_argument("--no-clean", action="store_true", help="skip duplicate/fragment/outlier removal")
+    f.add_argument("-o", "--output", default=None, help="write the fit file (JSON)")
+    f.add_argument("--report", default=None, help="write the report figure (PNG)")
+    f.add_argument("--json", action="store_true", help="print a machine-readable summary")
+    f.set_defaults(func=_cmd_fit)
+
+    t = sub.add_parser("table", help="the seed's Table 1 for the given scans")
+    t.add_argument("scans", nargs="+")
+    t.add_argument("--accuracies", nargs="+", default=["5%", "1%"])
+    t.add_argument("--methods", nargs="+", default=["lin", "cub"], choices=("lin", "cub"))
+    t.add_argument("--no-clean", action="store_true")
+    t.add_argument("--json", action="store_true")
+    t.set_defaults(func=_cmd_table)
+
+    fm = sub.add_parser("formats", help="list the scan formats leafsurf reads")
+    fm.set_defaults(func=_cmd_formats)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (LeafsurfError, ValueError, OSError) as exc:
+        print(f"leafsurf: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

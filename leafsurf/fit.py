@@ -1,0 +1,440 @@
+"""Fitting a leaf scan: the pipeline of Loch, Belward & Hanan, end to end.
+
+``fit_leaf(scan)`` runs: cleaning (:mod:`leafsurf.clean`) -> least-squares reference plane
+(:mod:`leafsurf.frame`) -> height field z = f(x, y) over it -> concave outline and initial
+points (:mod:`leafsurf.outline`) -> greedy reduction with a LIN or CUB interpolant inside the
+outline (:mod:`leafsurf.reduce`). The result is a :class:`LeafFit`: the frame, the outline,
+the selected points, their triangles and (CUB) gradients, the error statistics and history.
+
+The fit file
+------------
+:meth:`LeafFit.save` writes JSON, readable without leafsurf::
+
+    {"format": "leafsurf-fit", "version": 1,
+     "method": "lin" | "cub", "rule": "max" | "rms" | "p99", "accuracy": 0.01,
+     "units": "mm" | null, "source": "path" | null,
+     "frame": {"kind": "plane", "origin": [3], "axes": [[3],[3],[3]], "singular_values": [3]},
+     "vertices": [[x, y, z], ...],      # fitting frame, scan units; z = height over the plane
+     "gradients": [[dz/dx, dz/dy], ...] | null,   # CUB vertex gradients
+     "triangles": [[i, j, k], ...],     # counter-clockwise, indices into "vertices"
+     "n_initial": int,                  # the first n_initial vertices are the initial points
+     "vertex_source_index": [int, ...], # row of each vertex in the scan file
+     "outline": [[x, y], ...],          # full concave outline, fitting frame
+     "stats": {...}, "history": {...}, "cleaning": {...}}
+
+``version`` is checked on load: a file of another version, or with a missing field, raises
+:class:`leafsurf.FormatError`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from ._atomic import atomic_write
+from ._errors import FittingError, FormatError
+from ._validate import check_choice
+from .clean import CleanReport, clean as clean_cloud
+from .frame import PlaneFrame, check_height_field, fit_plane_frame
+from .outline import Outline, leaf_outline, simplify_outline
+from .reduce import METHODS, RULES, History, Reducer, snap_xy
+from .scan import PointCloud, read_scan
+
+__all__ = ["LeafFit", "fit_leaf", "merge_duplicates", "load_fit", "FIT_FORMAT", "FIT_VERSION",
+           "parse_accuracy", "initial_ring"]
+
+FIT_FORMAT = "leafsurf-fit"
+FIT_VERSION = 1
+
+
+def parse_accuracy(value: float | str) -> float:
+    """Accuracy as a fraction of the z-range: ``0.01``, ``'1%'`` and ``'0.01'`` all mean 1 %.
+
+    Raises ValueError for anything not in (0, 1].
+    """
+    text = str(value).strip()
+    try:
+        acc = float(text[:-1]) / 100.0 if text.endswith("%") else float(text)
+    except ValueError:
+        raise ValueError(f"accuracy: {value!r} is not a number or a percentage like '1%'") from None
+    if not (0.0 < acc <= 1.0):
+        raise ValueError(f"accuracy: must be in (0, 100%], got {value!r}")
+    return acc
+
+
+def merge_duplicates(xy: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Merge points whose (x, y) snap to the same grid point (:func:`leafsurf.reduce.snap_xy`),
+    giving them their mean height: the least-squares value of a height field there.
+
+    Returns
+    -------
+    xy : (m, 2) float, z : (m,) float
+        The merged points (first occurrence's location).
+    first : (m,) int
+        Index of each merged point's first occurrence in the input.
+    """
+    ixy, _ = snap_xy(xy)
+    key = ixy[:, 0] * (1 << 32) + ixy[:, 1]
+    _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    if len(first) == len(xy):
+        return xy, z, np.arange(len(xy))
+    order = np.argsort(first)                 # keep input order
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    grp = rank[inverse.ravel()]
+    zsum = np.bincount(grp, weights=z, minlength=len(first))
+    cnt = np.bincount(grp, minlength=len(first))
+    first = first[order]
+    return xy[first], zsum / cnt, first
+
+
+def initial_ring(outline: Outline, initial: Any, *, spacing: float,
+                 source_index: np.ndarray | None = None) -> np.ndarray:
+    """The initial points, as a counter-clockwise ring of point ids.
+
+    ``initial`` is one of: ``None`` or ``'auto'`` (the outline simplified to a tolerance of one
+    point spacing), a float tolerance given as ``('tolerance', t)`` or ``'tol:T'``, a count
+    ``int`` / ``('count', n)`` / ``'N'``, or a sequence of point ids (rows of the scan file when
+    ``source_index`` is given) in outline order.
+    """
+    if initial is None or (isinstance(initial, str) and initial == "auto"):
+        return outline.indices[simplify_outline(outline, tolerance=spacing)]
+    if isinstance(initial, str):
+        if initial.startswith("tol:"):
+            return outline.indices[simplify_outline(outline, tolerance=float(initial[4:]))]
+        if initial.isdigit():
+            return outline.indices[simplify_outline(outline, count=int(initial))]
+        raise ValueError(f"initial: {initial!r} is not 'auto', 'tol:T', a count or indices")
+    if isinstance(initial, tuple) and len(initial) == 2 and initial[0] in ("tolerance", "count"):
+        kw = {initial[0]: initial[1]}
+        return outline.indices[simplify_outline(outline, **kw)]
+    if isinstance(initial, (int, np.integer)):
+        return outline.indices[simplify_outline(outline, count=int(initial))]
+    ids = np.asarray(initial, dtype=np.int64).ravel()
+    if source_index is not None:
+        where = {int(s): i for i, s in enumerate(source_index)}
+        missing = [int(i) for i in ids if int(i) not in where]
+        if missing:
+            raise FittingError(f"initial points {missing[:5]} are not among the fitted points "
+                               "(removed by cleaning or merged as duplicates)")
+        ids = np.asarray([where[int(i)] for i in ids], np.int64)
+    return ids
+
+
+def _orient_ring(ring: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    p = xy[ring]
+    area = 0.5 * float(np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(p[:, 1], np.roll(p[:, 0], -1)))
+    if area == 0:
+        raise FittingError("the initial points enclose no area")
+    return ring if area > 0 else ring[::-1].copy()
+
+
+@dataclass(frozen=True, eq=False)
+class LeafFit:
+    """A fitted, reduced leaf surface.
+
+    Attributes
+    ----------
+    frame : PlaneFrame
+        Scan coordinates <-> fitting frame (rigid).
+    method : {'lin', 'cub'}
+    vertices : (v, 3) float
+        Selected points in the fitting frame (x, y, height), scan units; the first
+        ``n_initial`` are the initial points, the rest in insertion order.
+    triangles : (m, 3) int
+        Counter-clockwise triangles, indices into ``vertices``.
+    gradients : (v, 2) float or None
+        Vertex gradients (CUB).
+    outline : (b, 2) float
+        The full concave outline of the leaf, fitting frame.
+    stats : dict
+        Error statistics over all fitted points (max, rms, p99, z_range, threshold, ...).
+    history : History
+    """
+
+    frame: PlaneFrame
+    method: str
+    rule: str
+    accuracy: float
+    vertices: np.ndarray
+    triangles: np.ndarray
+    gradients: np.ndarray | None
+    n_initial: int
+    vertex_source_index: np.ndarray
+    outline: np.ndarray
+    stats: dict
+    history: History
+    units: str | None = None
+    source: str | None = None
+    cleaning: dict | None = None
+    extra: dict = field(default_factory=dict)
+    #: (n, 3) the fitted (cleaned, merged) points in the fitting frame, when the fit was just
+    #: computed (not stored in the fit file)
+    data: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def n_points(self) -> int:
+        """Number of selected (significant) points."""
+        return len(self.vertices)
+
+    @cached_property
+    def surface(self) -> Callable:
+        """The fitted height field as a scipy-style callable ``f(x, y)`` (NaN outside the
+        outline) with ``f.gradient(x, y)``, in the fitting frame."""
+        from .interpolate import CloughTocherInterpolant, LinearInterpolant
+
+        xy = self.vertices[:, :2]
+        z = self.vertices[:, 2]
+        if self.method == "lin":
+            return LinearInterpolant(xy, z, self.triangles)
+        return CloughTocherInterpolant(xy, z, self.triangles, self.gradients, edge_rule="mean")
+
+    def __call__(self, x, y=None):
+        return self.surface(x, y) if y is not None else self.surface(x)
+
+    def to_scan(self, local) -> np.ndarray:
+        """Fitting-frame points (n, 3) -> scan coordinates."""
+        return self.frame.to_scan(local)
+
+    def mesh(self, *, resolution: int | None = None):
+        """The fitted surface as a :class:`trimesh.Trimesh` in scan coordinates.
+
+        LIN: the reduced triangulation itself. CUB: each triangle subdivided ``resolution``
+        times per edge (default 4) and the cubic evaluated at the new vertices.
+        """
+        import trimesh
+
+        if self.method == "lin" and not resolution:
+            return trimesh.Trimesh(self.to_scan(self.vertices), self.triangles, process=False)
+        r = int(resolution or 4)
+        pts, tris = _subdivide(self.vertices[:, :2], self.triangles, r)
+        h = self.surface(pts[:, 0], pts[:, 1])
+        bad = np.isnan(h)
+        if bad.any():       # points exactly on the outline may fall a rounding outside
+            from .interpolate import LinearInterpolant
+            h[bad] = LinearInterpolant(self.vertices[:, :2], self.vertices[:, 2],
+                                       self.triangles)(pts[bad, 0], pts[bad, 1])
+        local = np.column_stack([pts, h])
+        return trimesh.Trimesh(self.to_scan(local), tris, process=False)
+
+    # ------------------------------------------------------------------ file
+    def to_dict(self) -> dict:
+        return {
+            "format": FIT_FORMAT,
+            "version": FIT_VERSION,
+            "method": self.method,
+            "rule": self.rule,
+            "accuracy": self.accuracy,
+            "units": self.units,
+            "source": self.source,
+            "frame": {"kind": "plane", **self.frame.to_dict()},
+            "vertices": self.vertices.tolist(),
+            "gradients": None if self.gradients is None else self.gradients.tolist(),
+            "triangles": self.triangles.tolist(),
+            "n_initial": int(self.n_initial),
+            "vertex_source_index": self.vertex_source_index.tolist(),
+            "outline": self.outline.tolist(),
+            "stats": self.stats,
+            "history": self.history.to_dict(),
+            "cleaning": self.cleaning,
+            "extra": self.extra,
+        }
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the fit file (JSON, see the module docstring), atomically."""
+        with atomic_write(path, "w") as fh:
+            json.dump(self.to_dict(), fh, allow_nan=True)
+
+    @classmethod
+    def from_dict(cls, d: dict, *, path: str | None = None) -> "LeafFit":
+        where = f"{path}: " if path else ""
+        if not isinstance(d, dict) or d.get("format") != FIT_FORMAT:
+            raise FormatError(f"{where}not a leafsurf fit file (format != {FIT_FORMAT!r})")
+        if d.get("version") != FIT_VERSION:
+            raise FormatError(f"{where}unknown fit file version {d.get('version')!r}; "
+                              f"this leafsurf reads version {FIT_VERSION}")
+        need = ("method", "rule", "accuracy", "frame", "vertices", "gradients", "triangles",
+                "n_initial", "vertex_source_index", "outline", "stats", "history")
+        missing = [k for k in need if k not in d]
+        if missing:
+            raise FormatError(f"{where}missing field(s) {', '.join(missing)}")
+        try:
+            h = d["history"]
+            hist = History(np.asarray(h["n_points"], int), np.asarray(h["max_error"], float),
+                           np.asarray(h["rms_error"], float),
+                           np.asarray(h["p99_n_points"], int), np.asarray(h["p99_error"], float))
+            return cls(
+                frame=PlaneFrame.from_dict(d["frame"]), method=d["method"], rule=d["rule"],
+                accuracy=float(d["accuracy"]),
+                vertices=np.asarray(d["vertices"], float).reshape(-1, 3),
+                triangles=np.asarray(d["triangles"], np.int64).reshape(-1, 3),
+                gradients=None if d["gradients"] is None
+                else np.asarray(d["gradients"], float).reshape(-1, 2),
+                n_initial=int(d["n_initial"]),
+                vertex_source_index=np.asarray(d["vertex_source_index"], np.int64),
+                outline=np.asarray(d["outline"], float).reshape(-1, 2), stats=dict(d["stats"]),
+                history=hist, units=d.get("units"), source=d.get("source"),
+                cleaning=d.get("cleaning"), extra=d.get("extra") or {})
+        except (KeyError, TypeError, ValueError) as exc:
+            raise FormatError(f"{where}malformed fit file: {exc}") from None
+
+
+def load_fit(path: str | os.PathLike) -> LeafFit:
+    """Read a fit file written by :meth:`LeafFit.save`."""
+    path = os.fspath(path)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            d = json.load(fh)
+    except FileNotFoundError:
+        raise FormatError(f"{path}: no such file") from None
+    except json.JSONDecodeError as exc:
+        raise FormatError(f"{path}: not JSON ({exc})") from None
+    return LeafFit.from_dict(d, path=path)
+
+
+def _subdivide(xy: np.ndarray, tris: np.ndarray, r: int) -> tuple[np.ndarray, np.ndarray]:
+    """Split every triangle into r*r similar ones (vertices not shared between triangles)."""
+    ij = [(i, j) for i in range(r + 1) for j in range(r + 1 - i)]
+    idx = {v: k for k, v in enumerate(ij)}
+    bary = np.array([[1 - (i + j) / r, i / r, j / r] for i, j in ij])
+    local = []
+    for i in range(r):
+        for j in range(r - i):
+            local.append((idx[(i, j)], idx[(i + 1, j)], idx[(i, j + 1)]))
+            if i + j < r - 1:
+                local.append((idx[(i + 1, j)], idx[(i + 1, j + 1)], idx[(i, j + 1)]))
+    local = np.asarray(local)
+    corners = xy[tris]                                   # (m, 3, 2)
+    pts = np.einsum("kc,mcd->mkd", bary, corners).reshape(-1, 2)
+    off = (np.arange(len(tris)) * len(ij))[:, None, None]
+    faces = (local[None] + off).reshape(-1, 3)
+    return pts, faces
+
+
+def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str = "lin",
+             accuracy: float | str = 0.01, rule: str = "max", initial: Any = None, k: int = 1,
+             max_points: int | None = None, clean: bool = True, units: str | None = None,
+             columns: Sequence[int] | None = None, gradient_neighbors: int = 20,
+             progress: Callable[[int, float], None] | None = None) -> LeafFit:
+    """Fit a leaf scan with the greedy reduction.
+
+    Parameters
+    ----------
+    scan : path, PointCloud or (n, 3) array
+        The scan (scan units).
+    method : {'lin', 'cub'}
+        Piecewise linear or Clough-Tocher cubic interpolant.
+    accuracy : float or str
+        Target, as a fraction of the z-range (``0.01`` or ``'1%'``).
+    rule : {'max', 'rms', 'p99'}
+        Which error must be within ``accuracy x z-range``: the maximum (the seed's rule),
+        the RMS or the 99th percentile of the vertical errors.
+    initial : see :func:`initial_ring`
+        The initial points (default: the outline simplified to one point spacing).
+    k : int
+        Points inserted per greedy step.
+    max_points : int, optional
+        Budget of selected points.
+    clean : bool
+        Remove duplicates, detached fragments and outliers first (:func:`leafsurf.clean.clean`).
+    units : str, optional
+        Units of the scan's coordinates (overrides what the file says).
+    columns : (3,) int, optional
+        Columns of a text scan to read as x, y, z.
+    gradient_neighbors : int
+        Neighbours of the local quadratic fit that estimates CUB vertex gradients.
+    progress : callable, optional
+        ``progress(n_points, max_error)``, called during long reductions.
+
+    Raises
+    ------
+    ScanReadError
+        The scan cannot be read.
+    FittingError
+        The leaf folds over its reference plane (not a height field), or the data is
+        degenerate.
+    """
+    method = check_choice(method, "method", METHODS)
+    rule = check_choice(rule, "rule", RULES)
+    acc = parse_accuracy(accuracy)
+    if isinstance(scan, (str, os.PathLike)):
+        cloud = read_scan(scan, units=units, columns=columns)
+    elif isinstance(scan, PointCloud):
+        cloud = scan if units is None else PointCloud(scan.points, units, scan.source, scan.columns)
+    else:
+        cloud = PointCloud(np.asarray(scan, float), units)
+    where = f"{cloud.source}: " if cloud.source else ""
+    source_index = np.arange(len(cloud))
+    cleaning = None
+    if clean:
+        cloud, report = clean_cloud(cloud)
+        source_index = np.flatnonzero(report.keep)
+        cleaning = report.to_dict()
+        cleaning.pop("keep", None)
+    frame = fit_plane_frame(cloud.points)
+    local = frame.to_local(cloud.points)
+    fold = check_height_field(local)
+    if not fold.is_height_field:
+        raise FittingError(f"{where}the leaf folds over its reference plane ({fold}); a height "
+                           "field over the plane would fit it wrongly")
+    xy, z, first = merge_duplicates(local[:, :2], local[:, 2])
+    source_index = source_index[first]
+    outline = leaf_outline(xy)
+    ring = _orient_ring(initial_ring(outline, initial, spacing=outline.alpha / 2.5,
+                                     source_index=source_index), xy)
+    gradients = None
+    if method == "cub":
+        from .interpolate import local_quadratic_gradients
+        gradients = local_quadratic_gradients(xy, z, xy, k=gradient_neighbors)
+    z_range = float(np.ptp(z))
+    threshold = acc * z_range
+    red = Reducer(xy, z, ring, method=method, gradients=gradients, threshold=threshold,
+                  rule=rule, k=k, max_points=max_points).run(progress=progress)
+    return _fit_from_reducer(red, frame=frame, method=method, rule=rule, accuracy=acc,
+                             z_range=z_range, threshold=threshold, source_index=source_index,
+                             outline=outline, cloud=cloud, cleaning=cleaning,
+                             extra={"fold": {"fold_fraction": fold.fold_fraction,
+                                             "steep_fraction": fold.steep_fraction},
+                                    "spacing": fold.spacing, "n_merged": int(len(local) - len(xy)),
+                                    "n_scan": int(len(source_index))})
+
+
+def _fit_from_reducer(red: Reducer, *, frame, method, rule, accuracy, z_range, threshold,
+                      source_index, outline, cloud, cleaning, extra) -> LeafFit:
+    verts = red.vertices
+    remap = np.full(len(red.xy), -1, np.int64)
+    remap[verts] = np.arange(len(verts))
+    tris = remap[red.triangles]
+    xyz = np.column_stack([red.xy[verts], red.z[verts]])
+    grads = None if method == "lin" else np.column_stack([red.gx[verts], red.gy[verts]])
+    n = len(red.z)
+    stats = {
+        "n_scan_points": n,
+        "n_initial": int(len(red.ring)),
+        "n_points": int(len(verts)),
+        "z_range": z_range,
+        "threshold": threshold,
+        "max_error": red.max_error,
+        "rms_error": red.rms_error,
+        "p99_error": red.p99_error,
+        "n_outside": int(np.count_nonzero(red.side >= 0)),
+        "n_blocked": red.n_blocked,
+        "converged": bool(_rule_value(red, rule) <= threshold),
+    }
+    return LeafFit(frame=frame, method=method, rule=rule, accuracy=accuracy, vertices=xyz,
+                   triangles=tris, gradients=grads, n_initial=len(red.ring),
+                   vertex_source_index=source_index[verts], outline=outline.xy, stats=stats,
+                   history=red.history, units=cloud.units, source=cloud.source,
+                   cleaning=cleaning, extra=extra, data=np.column_stack([red.xy, red.z]))
+
+
+def _rule_value(red: Reducer, rule: str) -> float:
+    if rule == "max":
+        err = red.perr[~red.blocked]
+        return float(err.max()) if len(err) else 0.0
+    return red.rms_error if rule == "rms" else red.p99_error

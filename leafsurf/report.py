@@ -1,0 +1,105 @@
+"""The report figure of a fit (matplotlib, rendered to PNG).
+
+Panels: all scan points; the selected points with the initial ones in bold; the reduced
+triangulation coloured by mean vertex height; the fitted surface shaded in a green scale;
+error against number of points (maximum, RMS, 99th percentile; the maximum is not monotone).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from ._atomic import atomic_write
+
+__all__ = ["plot_fit"]
+
+
+def plot_fit(fit, path: str | os.PathLike, *, points: np.ndarray | None = None,
+             dpi: int = 110) -> None:
+    """Render the report of ``fit`` (:class:`leafsurf.fit.LeafFit`) to a PNG at ``path``.
+
+    Parameters
+    ----------
+    points : (n, 3) float, optional
+        All scan points in the fitting frame (drawn in the first panel); the selected points
+        are drawn if not given.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LightSource
+    from matplotlib.tri import Triangulation as MplTri
+
+    v = fit.vertices
+    u = f" ({fit.units})" if fit.units else ""
+    title = os.path.basename(fit.source) if fit.source else "leaf"
+    fig = plt.figure(figsize=(15, 9), constrained_layout=True)
+    gs = fig.add_gridspec(2, 3)
+    outline = np.vstack([fit.outline, fit.outline[:1]])
+
+    ax = fig.add_subplot(gs[0, 0])
+    pts = points if points is not None else (fit.data if fit.data is not None else v)
+    ax.scatter(pts[:, 0], pts[:, 1], s=1, c="0.4", lw=0)
+    ax.plot(outline[:, 0], outline[:, 1], "-", c="tab:red", lw=0.8)
+    ax.set_title(f"{title}: {fit.stats['n_scan_points']} scan points and outline")
+    _axes(ax, u)
+
+    ax = fig.add_subplot(gs[0, 1])
+    ax.triplot(v[:, 0], v[:, 1], fit.triangles, c="0.8", lw=0.4)
+    ax.scatter(v[fit.n_initial:, 0], v[fit.n_initial:, 1], s=4, c="tab:blue", lw=0,
+               label=f"inserted ({fit.n_points - fit.n_initial})")
+    ax.scatter(v[:fit.n_initial, 0], v[:fit.n_initial, 1], s=28, c="k", lw=0,
+               label=f"initial ({fit.n_initial})")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"{fit.n_points} selected points ({fit.method.upper()}, "
+                 f"{100 * fit.accuracy:g}% {fit.rule})")
+    _axes(ax, u)
+
+    ax = fig.add_subplot(gs[0, 2])
+    zc = v[fit.triangles, 2].mean(axis=1)
+    tpc = ax.tripcolor(MplTri(v[:, 0], v[:, 1], fit.triangles), facecolors=zc, cmap="viridis",
+                       edgecolors="w", lw=0.2)
+    fig.colorbar(tpc, ax=ax, shrink=0.8, label=f"mean vertex height{u}")
+    ax.set_title(f"{len(fit.triangles)} triangles, coloured by height")
+    _axes(ax, u)
+
+    ax = fig.add_subplot(gs[1, 0:2])
+    x0, y0 = fit.outline.min(axis=0)
+    x1, y1 = fit.outline.max(axis=0)
+    n = 400
+    gx, gy = np.meshgrid(np.linspace(x0, x1, n), np.linspace(y0, y1, int(n * (y1 - y0) / (x1 - x0)) + 2))
+    h = fit(gx, gy)
+    dx = (x1 - x0) / (n - 1)
+    shade = LightSource(azdeg=315, altdeg=40).shade(
+        np.nan_to_num(h, nan=np.nanmin(h)), cmap=plt.get_cmap("Greens"), vert_exag=1.0,
+        dx=dx, dy=dx, blend_mode="soft")
+    shade[np.isnan(h)] = 1.0
+    ax.imshow(shade, origin="lower", extent=(x0, x1, gy[0, 0], gy[-1, 0]), interpolation="bilinear")
+    ax.set_title("fitted surface, shaded")
+    _axes(ax, u)
+
+    ax = fig.add_subplot(gs[1, 2])
+    hist = fit.history
+    zr = fit.stats["z_range"]
+    ax.plot(hist.n_points, 100 * hist.max_error / zr, c="tab:red", lw=0.8, label="max")
+    ax.plot(hist.n_points, 100 * hist.rms_error / zr, c="tab:blue", lw=0.8, label="RMS")
+    ax.plot(hist.p99_n_points, 100 * hist.p99_error / zr, "o-", c="tab:green", ms=2, lw=0.8,
+            label="99th pct")
+    ax.axhline(100 * fit.accuracy, c="k", ls=":", lw=0.8, label="accuracy")
+    ax.set_yscale("log")
+    ax.set_xlabel("number of points")
+    ax.set_ylabel("vertical error, % of z-range")
+    ax.set_title("error against number of points")
+    ax.legend(fontsize=8)
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=dpi)
+    plt.close(fig)
+
+
+def _axes(ax, u: str) -> None:
+    ax.set_aspect("equal")
+    ax.set_xlabel(f"x{u}")
+    ax.set_ylabel(f"y{u}")
