@@ -33,9 +33,32 @@ def _progress_bar(total: int, desc: str):
     return update, bar
 
 
+def _scan_path(value: str) -> str:
+    """A scan argument: a path, or ``sample:NAME`` for a bundled scan."""
+    if value.startswith("sample:"):
+        from .data import sample_scan
+
+        try:
+            return str(sample_scan(value[len("sample:"):]))
+        except KeyError as exc:
+            raise LeafsurfError(str(exc.args[0])) from None
+    return value
+
+
+def _out_path(value: str | None) -> str | None:
+    """An output path; its directory is created (the file itself is written atomically)."""
+    if value:
+        from pathlib import Path
+
+        Path(value).expanduser().resolve().parent.mkdir(parents=True, exist_ok=True)
+    return value
+
+
 def _cmd_fit(args) -> int:
     from .fit import fit_leaf
     from .report import plot_fit
+
+    args.scan = _scan_path(args.scan)
 
     progress, bar = _progress_bar(0, "fitting")
     try:
@@ -47,9 +70,9 @@ def _cmd_fit(args) -> int:
         if bar is not None:
             bar.close()
     if args.output:
-        fit.save(args.output)
+        fit.save(_out_path(args.output))
     if args.report:
-        plot_fit(fit, args.report)
+        plot_fit(fit, _out_path(args.report))
     summary = {"scan": args.scan, "method": fit.method, "rule": fit.rule,
                "accuracy": fit.accuracy, "units": fit.units, **fit.stats,
                "output": args.output, "report": args.report}
@@ -76,7 +99,7 @@ def _cmd_fit(args) -> int:
 def _cmd_table(args) -> int:
     from .table import leaf_table, format_table
 
-    rows = leaf_table(args.scans, accuracies=args.accuracies, methods=args.methods,
+    rows = leaf_table([_scan_path(s) for s in args.scans], accuracies=args.accuracies, methods=args.methods,
                       clean=not args.no_clean)
     print(json.dumps(rows, indent=2) if args.json else format_table(rows))
     return 0
@@ -87,6 +110,14 @@ def _cmd_formats(args) -> int:
 
     for name, exts in formats().items():
         print(f"{name:6s} {' '.join(exts)}")
+    return 0
+
+
+def _cmd_samples(args) -> int:
+    from .data import sample_scans
+
+    for name, path in sample_scans().items():
+        print(f"sample:{name:18s} {path}")
     return 0
 
 
@@ -121,7 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     f = sub.add_parser("fit", help="fit one scan: LIN or CUB surface with greedy reduction")
-    f.add_argument("scan", help="scan file (.xyz .txt .csv .ply .pcd .npy .las)")
+    f.add_argument("scan", help="scan file (.xyz .txt .csv .ply .pcd .npy .las), or "
+                   "sample:NAME for a bundled scan (see 'leafsurf samples')")
     f.add_argument("--method", choices=("lin", "cub"), default="lin")
     f.add_argument("--accuracy", default="1%", help="target as %% of the z-range (default 1%%)")
     f.add_argument("--rule", choices=("max", "rms", "p99"), default="max",
@@ -149,6 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     fm = sub.add_parser("formats", help="list the scan formats leafsurf reads")
     fm.set_defaults(func=_cmd_formats)
+    sm = sub.add_parser("samples", help="list the bundled real leaf scans")
+    sm.set_defaults(func=_cmd_samples)
     return p
 
 
