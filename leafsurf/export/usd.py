@@ -180,13 +180,11 @@ def write_usd(path: str | os.PathLike, items: Items, *,
 
 
 # --- canopies (PointInstancer) -----------------------------------------------------------------
-# A canopy writer belongs here: ``write_usd_canopy(path, prototypes, placements, ...)`` with
-# ``_new_stage`` for the stage, ``_define_mesh`` for each leaf template under
-# ``/<root>/prototypes`` (made invisible or ``over``-specified), and a ``UsdGeom.PointInstancer``
-# at ``/<root>/canopy`` whose ``prototypes`` relationship targets them and whose
-# ``protoIndices`` / ``positions`` / ``orientations`` (quath) / ``scales`` hold one entry per
-# leaf. ``read_usd_meshes`` would then expand instances with
-# ``PointInstancer.ComputeInstanceTransformsAtTime``. Not built yet.
+# Canopies live in :mod:`leafsurf.export.usd_canopy`: ``write_usd_canopy`` builds on
+# ``_new_stage``, ``_define_mesh`` (one Mesh per leaf shape under an ``over``
+# ``/<root>/leaves/prototypes``) and ``_save``, with a ``UsdGeom.PointInstancer`` at
+# ``/<root>/leaves``; ``read_usd_canopy_triangles`` expands the instances with
+# ``PointInstancer.ComputeInstanceTransformsAtTime``.
 
 
 # --- reading back ------------------------------------------------------------------------------
