@@ -72,7 +72,7 @@ def encode_label(optical_id, plant, transparency, element) -> np.ndarray:
     ValueError
         A field out of range (optical id < 0, plant > 99999, transparency or element > 999).
     """
-    fields = np.broadcast_arrays(*(np.asarray(a, dtype=np.int64)
+    fields = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, dtype=np.int64))
                                    for a in (optical_id, plant, transparency, element)))
     for a, name, top in zip(fields, ("optical_id", "plant", "transparency", "element"),
                             (None, MAX_PLANTS, MAX_ELEMENTS, MAX_ELEMENTS)):

@@ -85,13 +85,15 @@ def _define_instancer(stage: Usd.Stage, path: Sdf.Path, canopy, precision: str
     from ..canopy import decompose
     pi = UsdGeom.PointInstancer.Define(stage, path)
     protos_path = path.AppendChild("prototypes")
-    stage.OverridePrim(protos_path)
     targets = []
     for i, (name, mesh) in enumerate(zip(unique_names(canopy.prototype_names),
                                           canopy.prototypes)):
         arr = mesh_arrays(mesh, f"prototypes[{i}]")
         proto = _define_mesh(stage, protos_path.AppendChild(name), arr, _LEAF_COLOR)
         targets.append(proto.GetPath())
+    # Define() authored the container as 'def'; an 'over' keeps the prototypes out of default
+    # traversals (they are drawn only through the instancer)
+    stage.GetPrimAtPath(protos_path).SetSpecifier(Sdf.SpecifierOver)
     pi.CreatePrototypesRel().SetTargets(targets)
     translation, quat, scale = decompose(canopy.matrix)
     pi.CreateProtoIndicesAttr(Vt.IntArray.FromNumpy(canopy.proto_index.astype(np.int32)))
