@@ -166,9 +166,9 @@ class _ZBuffer:
     def intersects_first(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         from ._zbuffer import first_hits
         u, v, nu, nv, u0, v0, hu, hv = self.grid
-        d = -directions[0]
+        travel = directions[0]                                # depth grows along the rays
         su, sv = origins @ u, origins @ v
-        tu, tv, td = self.tris @ u, self.tris @ v, self.tris @ d
+        tu, tv, td = self.tris @ u, self.tris @ v, self.tris @ travel
         return first_hits(np.ascontiguousarray(tu), np.ascontiguousarray(tv),
                           np.ascontiguousarray(td), su.reshape(nu, nv), sv.reshape(nu, nv),
                           u0, v0, hu, hv).ravel()
