@@ -214,13 +214,7 @@ def _better(e1, p1, e2, p2):
 
 
 @njit(cache=True)
-def heap_push(S, he, hp, ht, hv, err, p, t, ver):
-    i = S[S_HEAP]
-    S[S_HEAP] = i + 1
-    he[i] = err
-    hp[i] = p
-    ht[i] = t
-    hv[i] = ver
+def _sift_up(he, hp, ht, hv, i):
     while i > 0:
         parent = (i - 1) >> 1
         if _better(he[i], hp[i], he[parent], hp[parent]):
@@ -231,6 +225,35 @@ def heap_push(S, he, hp, ht, hv, err, p, t, ver):
             i = parent
         else:
             break
+
+
+@njit(cache=True)
+def heap_compact(S, he, hp, ht, hv, tver):
+    """Drop the stale entries and rebuild the heap in place (at most one entry per triangle
+    is current, so this always makes room when the heap is twice the triangle capacity)."""
+    m = 0
+    for i in range(S[S_HEAP]):
+        if hv[i] == tver[ht[i]]:
+            he[m] = he[i]
+            hp[m] = hp[i]
+            ht[m] = ht[i]
+            hv[m] = hv[i]
+            _sift_up(he, hp, ht, hv, m)
+            m += 1
+    S[S_HEAP] = m
+
+
+@njit(cache=True)
+def heap_push(S, he, hp, ht, hv, tver, err, p, t, ver):
+    if S[S_HEAP] == len(he):
+        heap_compact(S, he, hp, ht, hv, tver)
+    i = S[S_HEAP]
+    S[S_HEAP] = i + 1
+    he[i] = err
+    hp[i] = p
+    ht[i] = t
+    hv[i] = ver
+    _sift_up(he, hp, ht, hv, i)
 
 
 @njit(cache=True)
@@ -524,7 +547,7 @@ def _assign(p, touched, ntouched, ix, iy, tv, tn, head, nxt, owner, side, oedge,
 
 @njit(cache=True)
 def _scan(method, t, S, F, tv, fx, fy, fz, gx, gy, head, nxt, side, blocked, perr,
-          tsse, tcnt, terr, tworst):
+          tsse, tcnt, terr, tworst, rank):
     """Errors of every point of triangle t; cache the worst non-blocked one."""
     thr = F[F_THR]
     tp, coef = tri_patch(method, t, tv, fx, fy, fz, gx, gy)
@@ -547,7 +570,7 @@ def _scan(method, t, S, F, tv, fx, fy, fz, gx, gy, head, nxt, side, blocked, per
         sse += e * e
         if e > thr:
             cnt += 1
-        if not blocked[p] and (e > werr or (e == werr and p < worst)):
+        if not blocked[p] and (e > werr or (e == werr and rank[p] < rank[worst])):
             werr = e
             worst = p
         p = nxt[p]
@@ -586,8 +609,11 @@ def _new_tri(S, tstamp, touched, ntouched):
 @njit(cache=True)
 def _insert(p, method, S, F, ix, iy, fx, fy, fz, gx, gy, tv, tn, tc, head, nxt, owner, side,
             oedge, blocked, is_vertex, perr, tsse, tcnt, terr, tworst, tver, tstamp, touched,
-            pool, stack, bverts, bnext, bprev, btri, he, hp, ht, hv):
-    """Insert data point p as a vertex; re-scan what changed. Returns False if p was blocked."""
+            pool, stack, bverts, bnext, bprev, btri, he, hp, ht, hv, rank):
+    """Insert data point p as a vertex; re-scan what changed. Returns False if p was blocked.
+
+    Point ids here are internal (the points are stored in a space-filling-curve order for
+    memory locality); ``rank[p]`` is the caller's id, used for ties and in the heap."""
     S[S_STAMP] += 1
     ntouched = 0
     npool = 0
@@ -734,9 +760,9 @@ def _insert(p, method, S, F, ix, iy, fx, fy, fz, gx, gy, tv, tn, tc, head, nxt, 
         tt = touched[j]
         tver[tt] += 1
         _scan(method, tt, S, F, tv, fx, fy, fz, gx, gy, head, nxt, side, blocked, perr,
-              tsse, tcnt, terr, tworst)
+              tsse, tcnt, terr, tworst, rank)
         if tworst[tt] >= 0:
-            heap_push(S, he, hp, ht, hv, terr[tt], tworst[tt], tt, tver[tt])
+            heap_push(S, he, hp, ht, hv, tver, terr[tt], rank[tworst[tt]], tt, tver[tt])
     return not blocked[p]
 
 
@@ -915,12 +941,12 @@ def attach_outside(n, ix, iy, fx, fy, tv, is_vertex, head, nxt, owner, side, oed
 
 @njit(cache=True)
 def scan_all(method, nt, S, F, tv, fx, fy, fz, gx, gy, head, nxt, side, blocked, perr,
-             tsse, tcnt, terr, tworst, tver, he, hp, ht, hv):
+             tsse, tcnt, terr, tworst, tver, he, hp, ht, hv, rank):
     for t in range(nt):
         _scan(method, t, S, F, tv, fx, fy, fz, gx, gy, head, nxt, side, blocked, perr,
-              tsse, tcnt, terr, tworst)
+              tsse, tcnt, terr, tworst, rank)
         if tworst[t] >= 0:
-            heap_push(S, he, hp, ht, hv, terr[t], tworst[t], t, tver[t])
+            heap_push(S, he, hp, ht, hv, tver, terr[t], rank[tworst[t]], t, tver[t])
 
 
 # --------------------------------------------------------------------------- the loop
@@ -944,7 +970,7 @@ def done(S, F, he, hp, ht, hv, tver, rule, n, max_vertices):
 def run(nsteps, k, method, rule, max_vertices, S, F, ix, iy, fx, fy, fz, gx, gy, tv, tn, tc,
         head, nxt, owner, side, oedge, blocked, is_vertex, perr, tsse, tcnt, terr, tworst,
         tver, tstamp, touched, pool, stack, bverts, bnext, bprev, btri, he, hp, ht, hv,
-        order, hist_n, hist_max, hist_rms, nhist):
+        order, hist_n, hist_max, hist_rms, nhist, rank, inv):
     """Up to ``nsteps`` greedy steps (each inserts up to ``k`` points chosen at its start).
     Records the vertex count, max and RMS error after every step. Returns the new ``nhist``."""
     n = len(fx)
@@ -955,7 +981,7 @@ def run(nsteps, k, method, rule, max_vertices, S, F, ix, iy, fx, fy, fz, gx, gy,
         npick = 0
         # pop up to k distinct, current candidates
         while npick < k and heap_top_valid(S, he, hp, ht, hv, tver):
-            p = hp[0]
+            p = inv[hp[0]]
             heap_pop(S, he, hp, ht, hv)
             dup = False
             for j in range(npick):
@@ -973,7 +999,7 @@ def run(nsteps, k, method, rule, max_vertices, S, F, ix, iy, fx, fy, fz, gx, gy,
             ok = _insert(p, method, S, F, ix, iy, fx, fy, fz, gx, gy, tv, tn, tc, head, nxt,
                          owner, side, oedge, blocked, is_vertex, perr, tsse, tcnt, terr,
                          tworst, tver, tstamp, touched, pool, stack, bverts, bnext, bprev,
-                         btri, he, hp, ht, hv)
+                         btri, he, hp, ht, hv, rank)
             if ok:
                 order[S[S_STEPS]] = p
                 S[S_STEPS] += 1

@@ -411,7 +411,7 @@ def _fit_from_reducer(red: Reducer, *, frame, method, rule, accuracy, z_range, t
     remap[verts] = np.arange(len(verts))
     tris = remap[red.triangles]
     xyz = np.column_stack([red.xy[verts], red.z[verts]])
-    grads = None if method == "lin" else np.column_stack([red.gx[verts], red.gy[verts]])
+    grads = None if method == "lin" else red.gradients[verts]
     n = len(red.z)
     stats = {
         "n_scan_points": n,
@@ -422,7 +422,7 @@ def _fit_from_reducer(red: Reducer, *, frame, method, rule, accuracy, z_range, t
         "max_error": red.max_error,
         "rms_error": red.rms_error,
         "p99_error": red.p99_error,
-        "n_outside": int(np.count_nonzero(red.side >= 0)),
+        "n_outside": int(np.count_nonzero(red.outside)),
         "n_blocked": red.n_blocked,
         "converged": bool(_rule_value(red, rule) <= threshold),
     }
@@ -435,6 +435,6 @@ def _fit_from_reducer(red: Reducer, *, frame, method, rule, accuracy, z_range, t
 
 def _rule_value(red: Reducer, rule: str) -> float:
     if rule == "max":
-        err = red.perr[~red.blocked]
+        err = red.errors[~red.blocked_mask]
         return float(err.max()) if len(err) else 0.0
     return red.rms_error if rule == "rms" else red.p99_error

@@ -134,7 +134,20 @@ def _signed_area(p: np.ndarray) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
 
 
-def leaf_outline(xy, *, alpha: float | None = None) -> Outline:
+def thin_xy(xy: np.ndarray, max_points: int) -> np.ndarray:
+    """Indices of at most about ``max_points`` points, one per cell of a square grid (the
+    first point in each cell): an even subsample that keeps the cloud's outline to within a
+    cell size."""
+    lo = xy.min(axis=0)
+    span = np.ptp(xy, axis=0)
+    cell = float(np.sqrt(max(span[0] * span[1], 1e-300) / max_points))
+    ij = np.floor((xy - lo) / cell).astype(np.int64)
+    key = ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]
+    _, first = np.unique(key, return_index=True)
+    return np.sort(first)
+
+
+def leaf_outline(xy, *, alpha: float | None = None, max_points: int = 100_000) -> Outline:
     """Concave outline of scattered (x, y) points.
 
     Parameters
@@ -143,6 +156,10 @@ def leaf_outline(xy, *, alpha: float | None = None) -> Outline:
         Projected points, frame units.
     alpha : float, optional
         Longest triangle edge kept in the alpha shape; :func:`auto_alpha` by default.
+    max_points : int
+        Larger clouds are thinned to about this many points on a grid first
+        (:func:`thin_xy`): the outline of a million-point scan takes a second, not
+        half a minute, and its vertices are still data points.
 
     Returns
     -------
@@ -150,6 +167,10 @@ def leaf_outline(xy, *, alpha: float | None = None) -> Outline:
         The outer boundary loop of the largest connected piece, counter-clockwise.
     """
     xy = check_array(xy, "xy", (None, 2))
+    if len(xy) > max_points:
+        sub = thin_xy(xy, max_points)
+        o = leaf_outline(xy[sub], alpha=alpha, max_points=max_points)
+        return Outline(sub[o.indices], o.xy, o.alpha)
     if alpha is None:
         alpha = auto_alpha(xy)
     if not alpha > 0:

@@ -29,6 +29,18 @@ METHODS = {"lin": _tin.LIN, "cub": _tin.CUB}
 RULES = {"max": _tin.RULE_MAX, "rms": _tin.RULE_RMS, "p99": _tin.RULE_P99}
 
 
+def _morton(ixy: np.ndarray) -> np.ndarray:
+    """Z-order key of non-negative integer grid coordinates below 2**21."""
+    def spread(v):
+        v = v.astype(np.uint64) & np.uint64(0x1FFFFF)
+        for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF),
+                            (8, 0x100F00F00F00F00F), (4, 0x10C30C30C30C30C3),
+                            (2, 0x1249249249249249)):
+            v = (v | (v << np.uint64(shift))) & np.uint64(mask)
+        return v
+    return spread(ixy[:, 0]) | (spread(ixy[:, 1]) << np.uint64(1))
+
+
 def p99(errors: np.ndarray) -> float:
     """The 99th-percentile error as the stop rule counts it: the smallest value that at most
     1 % of the points (rounded down) exceed."""
@@ -138,79 +150,102 @@ class Reducer:
             gradients = np.zeros((n, 2))
         g = check_array(gradients, "gradients", (n, 2))
         self.ixy, self.xy = snap_xy(xy)
-        key = self.ixy[:, 0] * (1 << 32) + self.ixy[:, 1]
-        if len(np.unique(key)) != n:
+        key = np.sort(self.ixy[:, 0] * (1 << 32) + self.ixy[:, 1])
+        if np.any(key[1:] == key[:-1]):
             raise FittingError("two or more points share the same (x, y) after snapping: "
                                "merge duplicates first")
         self.ring = ring
         self.threshold = float(threshold)
+        self.gradients = g
+        # internal order: a Morton (Z-order) curve over the grid, so that the points of one
+        # triangle sit close together in memory (the linked lists are walked constantly)
+        self.perm = np.argsort(_morton(self.ixy), kind="stable")
+        self.inv = np.empty(n, np.int64)
+        self.inv[self.perm] = np.arange(n)
         self._alloc(n, len(ring), g)
         self._setup()
 
     # ------------------------------------------------------------------ state
+    #: per-triangle arrays (grown on demand, see :meth:`_reserve`) and their fill values
+    _TRI_ARRAYS = {"tv": (3, -1), "tn": (3, -1), "tc": (3, False), "head": (0, -1),
+                   "tsse": (0, 0.0), "tcnt": (0, 0), "terr": (0, 0.0), "tworst": (0, -1),
+                   "tver": (0, 0), "tstamp": (0, 0), "touched": (0, 0), "stack": (0, 0)}
+    _HEAP_ARRAYS = ("he", "hp", "ht", "hv")
+
     def _alloc(self, n: int, m: int, g: np.ndarray) -> None:
-        cap = 2 * n + m + 8
         i64 = np.int64
         self.S = np.zeros(8, i64)
         self.F = np.zeros(4)
         self.F[_tin.F_THR] = self.threshold
-        self.ix = np.ascontiguousarray(self.ixy[:, 0])
-        self.iy = np.ascontiguousarray(self.ixy[:, 1])
-        self.fx = np.ascontiguousarray(self.xy[:, 0])
-        self.fy = np.ascontiguousarray(self.xy[:, 1])
-        self.fz = np.ascontiguousarray(self.z, dtype=float)
-        self.gx = np.ascontiguousarray(g[:, 0])
-        self.gy = np.ascontiguousarray(g[:, 1])
-        self.tv = np.full((cap, 3), -1, i64)
-        self.tn = np.full((cap, 3), -1, i64)
-        self.tc = np.zeros((cap, 3), np.bool_)
-        self.head = np.full(cap, -1, i64)
-        self.nxt = np.full(n, -1, i64)
+        q = self.perm
+        self.ix = self.ixy[q, 0].copy()
+        self.iy = self.ixy[q, 1].copy()
+        self.fx = self.xy[q, 0].copy()
+        self.fy = self.xy[q, 1].copy()
+        self.fz = np.asarray(self.z, dtype=float)[q].copy()
+        self.gx = g[q, 0].copy()
+        self.gy = g[q, 1].copy()
+        # per data point
+        self.nxt = np.empty(n, i64)
         self.owner = np.full(n, -1, i64)
         self.side = np.full(n, -1, i64)
         self.oedge = np.full(n, -1, i64)
         self.blocked = np.zeros(n, np.bool_)
         self.is_vertex = np.zeros(n, np.bool_)
         self.perr = np.zeros(n)
-        self.tsse = np.zeros(cap)
-        self.tcnt = np.zeros(cap, i64)
-        self.terr = np.zeros(cap)
-        self.tworst = np.full(cap, -1, i64)
-        self.tver = np.zeros(cap, i64)
-        self.tstamp = np.zeros(cap, i64)
-        self.touched = np.zeros(cap, i64)
-        self.pool = np.zeros(n, i64)
-        self.stack = np.zeros(cap, i64)
-        self.bverts = np.zeros(n, i64)
+        self.pool = np.empty(n, i64)
+        self.bverts = np.empty(n, i64)
         self.bnext = np.full(n, -1, i64)
         self.bprev = np.full(n, -1, i64)
         self.btri = np.full(n, -1, i64)
-        hcap = 4 * cap + 16
-        self.he = np.zeros(hcap)
-        self.hp = np.zeros(hcap, i64)
-        self.ht = np.zeros(hcap, i64)
-        self.hv = np.zeros(hcap, i64)
-        self.order = np.zeros(n, i64)
+        self.order = np.empty(n, i64)
         self.hist_n = np.zeros(n + 1, i64)
         self.hist_max = np.zeros(n + 1)
         self.hist_rms = np.zeros(n + 1)
         self.nhist = 0
         self._p99 = []
+        # per triangle: an initial capacity, grown geometrically
+        self.cap = 0
+        self._reserve(m + 2 * min(n, 4096) + 8)
+
+    def _reserve(self, need: int) -> None:
+        """Make room for ``need`` triangles (and a heap twice that size, which the core
+        compacts in place when it fills)."""
+        if need <= self.cap:
+            return
+        cap = max(need, 2 * self.cap)
+        for name, (width, fill) in self._TRI_ARRAYS.items():
+            shape = (cap, width) if width else cap
+            dtype = np.bool_ if isinstance(fill, bool) else (float if isinstance(fill, float)
+                                                            else np.int64)
+            new = np.full(shape, fill, dtype)
+            if self.cap:
+                new[: self.cap] = getattr(self, name)
+            setattr(self, name, new)
+        hcap = 2 * cap + 16
+        for name, dtype in zip(self._HEAP_ARRAYS, (float, np.int64, np.int64, np.int64)):
+            new = np.zeros(hcap, dtype)
+            if self.cap:
+                old = getattr(self, name)
+                new[: len(old)] = old
+            setattr(self, name, new)
+        self.cap = cap
 
     def _setup(self) -> None:
         n = len(self.fx)
-        nt = _tin.ear_clip(self.ring, self.ix, self.iy, self.tv, self.tn, self.tc)
+        ring = self.inv[self.ring]
+        nt = _tin.ear_clip(ring, self.ix, self.iy, self.tv, self.tn, self.tc)
         if nt < 0:
             raise FittingError("the initial outline is not a simple counter-clockwise polygon")
         S = self.S
         S[_tin.S_NTRI] = nt
-        self.is_vertex[self.ring] = True
-        S[_tin.S_NVERT] = len(self.ring)
-        m = len(self.ring)
-        self.bverts[:m] = self.ring
+        self.is_vertex[ring] = True
+        S[_tin.S_NVERT] = len(ring)
+        m = len(ring)
+        self.bverts[:m] = ring
         S[_tin.S_NBND] = m
-        self.bnext[self.ring] = np.roll(self.ring, -1)
-        self.bprev[self.ring] = np.roll(self.ring, 1)
+        self.bnext[ring] = np.roll(ring, -1)
+        self.bprev[ring] = np.roll(ring, 1)
         _tin._update_boundary_tris(np.arange(nt, dtype=np.int64), nt, self.tv, self.tn,
                                    self.btri, self.bnext, self.bprev)
         _tin.distribute(n, nt, self.ix, self.iy, self.tv, self.is_vertex, self.head, self.nxt,
@@ -221,7 +256,7 @@ class Reducer:
         _tin.scan_all(METHODS[self.method], nt, S, self.F, self.tv, self.fx, self.fy, self.fz,
                       self.gx, self.gy, self.head, self.nxt, self.side, self.blocked,
                       self.perr, self.tsse, self.tcnt, self.terr, self.tworst, self.tver,
-                      self.he, self.hp, self.ht, self.hv)
+                      self.he, self.hp, self.ht, self.hv, self.perm)
         self.hist_n[0] = m
         self.hist_max[0] = self.perr.max()
         self.hist_rms[0] = np.sqrt(np.mean(self.perr ** 2))
@@ -232,6 +267,17 @@ class Reducer:
         self._p99.append((self.n_vertices, p99(self.perr)))
 
     def _core(self, nsteps: int) -> None:
+        chunk = 256
+        while nsteps > 0:
+            steps = min(nsteps, chunk)
+            self._reserve(int(self.S[_tin.S_NTRI]) + 2 * self.k * steps + 8)
+            before = self.nhist
+            self._run_core(steps)
+            nsteps -= steps
+            if self.nhist - before < steps:      # done before the chunk was used up
+                break
+
+    def _run_core(self, nsteps: int) -> None:
         self.nhist = _tin.run(
             nsteps, self.k, METHODS[self.method], RULES[self.rule], self.max_points, self.S,
             self.F, self.ix, self.iy, self.fx, self.fy, self.fz, self.gx, self.gy, self.tv,
@@ -239,7 +285,8 @@ class Reducer:
             self.blocked, self.is_vertex, self.perr, self.tsse, self.tcnt, self.terr,
             self.tworst, self.tver, self.tstamp, self.touched, self.pool, self.stack,
             self.bverts, self.bnext, self.bprev, self.btri, self.he, self.hp, self.ht, self.hv,
-            self.order, self.hist_n, self.hist_max, self.hist_rms, self.nhist)
+            self.order, self.hist_n, self.hist_max, self.hist_rms, self.nhist, self.perm,
+            self.inv)
 
     # ------------------------------------------------------------------ API
     def done(self) -> bool:
@@ -271,16 +318,17 @@ class Reducer:
     def insert(self, p: int) -> bool:
         """Insert data point ``p`` as a vertex now, whatever its error (False if it cannot
         be: already a vertex, or blocked outside the outline)."""
-        p = int(p)
+        p = int(self.inv[int(p)])
         if self.is_vertex[p] or self.blocked[p]:
             return False
+        self._reserve(int(self.S[_tin.S_NTRI]) + 8)
         ok = _tin._insert(
             p, METHODS[self.method], self.S, self.F, self.ix, self.iy, self.fx, self.fy,
             self.fz, self.gx, self.gy, self.tv, self.tn, self.tc, self.head, self.nxt,
             self.owner, self.side, self.oedge, self.blocked, self.is_vertex, self.perr,
             self.tsse, self.tcnt, self.terr, self.tworst, self.tver, self.tstamp, self.touched,
             self.pool, self.stack, self.bverts, self.bnext, self.bprev, self.btri, self.he,
-            self.hp, self.ht, self.hv)
+            self.hp, self.ht, self.hv, self.perm)
         if ok:
             self.order[self.S[_tin.S_STEPS]] = p
             self.S[_tin.S_STEPS] += 1
@@ -294,7 +342,7 @@ class Reducer:
     @property
     def inserted(self) -> np.ndarray:
         """(s,) int: the inserted points, in insertion order (after the initial ring)."""
-        return self.order[: self.S[_tin.S_STEPS]].copy()
+        return self.perm[self.order[: self.S[_tin.S_STEPS]]]
 
     @property
     def vertices(self) -> np.ndarray:
@@ -304,7 +352,7 @@ class Reducer:
     @property
     def triangles(self) -> np.ndarray:
         """(m, 3) int: the current triangles, counter-clockwise, as data point ids."""
-        return self.tv[: self.S[_tin.S_NTRI]].copy()
+        return self.perm[self.tv[: self.S[_tin.S_NTRI]]]
 
     @property
     def neighbors(self) -> np.ndarray:
@@ -314,18 +362,29 @@ class Reducer:
     @property
     def boundary(self) -> np.ndarray:
         """(b,) int: the current outline, counter-clockwise, starting at ``ring[0]``."""
-        out = [int(self.ring[0])]
-        v = int(self.bnext[self.ring[0]])
-        while v != out[0]:
+        start = int(self.inv[self.ring[0]])
+        out = [start]
+        v = int(self.bnext[start])
+        while v != start:
             out.append(v)
             v = int(self.bnext[v])
-        return np.asarray(out)
+        return self.perm[np.asarray(out)]
 
     @property
     def errors(self) -> np.ndarray:
         """(n,) float: current vertical error of every data point (0 at vertices). Points
         outside the outline are measured at their projection onto it."""
-        return self.perr.copy()
+        return self.perr[self.inv]
+
+    @property
+    def outside(self) -> np.ndarray:
+        """(n,) bool: points outside the current outline (measured at their projection)."""
+        return (self.side >= 0)[self.inv]
+
+    @property
+    def blocked_mask(self) -> np.ndarray:
+        """(n,) bool: the blocked points (see :attr:`n_blocked`)."""
+        return self.blocked[self.inv]
 
     @property
     def max_error(self) -> float:
