@@ -53,6 +53,7 @@ True
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -87,6 +88,8 @@ _TWIST_BINS = 2.0
 _SWEEPS = 6
 #: refinement passes of the centre line (project, re-bin, re-fit)
 _REFINE = 2
+#: a refined blade longer than this times the geodesic end-to-end distance has wandered
+_MAX_STRETCH = 1.25
 #: degree of the local-polynomial smoothing of the centre line
 _DEGREE = 2
 #: bisection steps of the closest-point solve before the Newton polish (bracket / 2**40)
@@ -602,7 +605,7 @@ def _parse_base(base) -> np.ndarray | None:
 
 def find_midrib(points, *, base=None, spacing: float | None = None,
                 bin_width: float | None = None, petiole_width: float = 0.2,
-                min_petiole: float = 0.12, k: int = _GRAPH_K) -> Midrib:
+                min_petiole: float = 0.12, k: int = _GRAPH_K, refine: int = _REFINE) -> Midrib:
     """Find the midrib of a leaf cloud, from the blade's base to its tip, and its petiole.
 
     Parameters
@@ -626,6 +629,11 @@ def find_midrib(points, *, base=None, spacing: float | None = None,
         the leaf (and than 3 bins): a tapering tip is narrow over a shorter stretch.
     k : int
         Neighbours per point of the geodesic graph.
+    refine : int
+        Refinement passes of the centre line (project, re-bin by arc length, re-fit). On a
+        roundish blade this principal-curve iteration can wander (the curve grows loops); if
+        the blade comes out more than 1.25 x longer than the geodesic distance between the
+        ends, the midrib is recomputed without refinement and ``base_reason`` says so.
 
     Returns
     -------
@@ -651,7 +659,7 @@ def find_midrib(points, *, base=None, spacing: float | None = None,
     width = float(bin_width) if bin_width else max(2.5 * spacing, total / 120.0)
 
     # 1-2. the centre line of the whole cloud, from end a to end b
-    spine, s = _refine(pts, _fit_spine(pts, da, width), width, _REFINE)
+    spine, s = _refine(pts, _fit_spine(pts, da, width), width, refine)
     if np.linalg.norm(spine.point(np.array([0.0]))[0] - pts[ia]) > \
             np.linalg.norm(spine.point(np.array([spine.length]))[0] - pts[ia]):
         spine = _Spine(spine.length - spine.s[::-1], spine.point(spine.s)[::-1])
@@ -707,7 +715,7 @@ def find_midrib(points, *, base=None, spacing: float | None = None,
     # 4. the blade alone, from the attachment to the tip
     bpts = pts[blade]
     bspine = _extend_to(spine, r, spine.length, width / _SAMPLES_PER_BIN)
-    for i in range(_REFINE):
+    for i in range(max(refine, 1)):
         sb = bspine.project(bpts)
         sel = (sb >= 0) & (sb <= bspine.length)     # centroids beyond the ends run off
         fit = _fit_spine(bpts[sel], sb[sel], width, _SMOOTH_WIDTH[min(i + 2, 3)])
@@ -728,6 +736,12 @@ def find_midrib(points, *, base=None, spacing: float | None = None,
                        width)
     if petiole:
         reason += f"; petiole {r:.3g} scan units long"
+    if refine > 0 and L > _MAX_STRETCH * max(total - r, width):
+        rib = find_midrib(pts, base=base, spacing=spacing, bin_width=bin_width,
+                          petiole_width=petiole_width, min_petiole=min_petiole, k=k, refine=0)
+        note = (f"; refined centre line wandered (length {L:.3g} vs geodesic {total - r:.3g}): "
+                "recomputed without refinement")
+        return dataclasses.replace(rib, base_reason=rib.base_reason + note)
     return Midrib(curve=final.point(final.s), arclength=final.s.copy(), tangent=t_k,
                   lateral=lat_k, normal=n_k, twist=twist, length=float(L),
                   width_profile=np.column_stack([ws2, ww2]), petiole_length=float(r),
