@@ -460,7 +460,8 @@ def plot_light(path_png: str | os.PathLike, canopy_or_meshes, result: LightResul
     fig = Figure(figsize=(size[0] / dpi, size[1] / dpi), dpi=dpi)
     FigureCanvasAgg(fig)
     ax = fig.add_axes((0.08, 0.06, 0.74, 0.88))
-    ax.add_collection(PolyCollection(xy[order], facecolors=colors[order], edgecolors="none"))
+    ax.add_collection(PolyCollection(xy[order], facecolors=colors[order],
+                                     edgecolors=colors[order], linewidths=0.2))   # no seams
     ax.set_xlim(xy[..., 0].min(), xy[..., 0].max())
     ax.set_ylim(xy[..., 1].min(), xy[..., 1].max())
     ax.set_aspect("equal", adjustable="box")
