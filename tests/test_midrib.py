@@ -1,0 +1,171 @@
+"""Tests of leafsurf.midrib: bent synthetic leaves with known geometry, petioles, real scans."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from leafsurf.clean import clean
+from leafsurf.frame import PlaneFrame, check_height_field, fit_plane_frame
+from leafsurf.midrib import MidribFrame, choose_frame, find_midrib
+from leafsurf.scan import read_scan
+from leafsurf.synthetic import ovate_outline, synthetic_leaf
+
+SCANS = Path("/work/shared/leaf-scans")
+ALL_SCANS = sorted(p.name for p in SCANS.glob("*.xyz"))
+WIDTH = 36.0
+
+
+def halfwidth(x: np.ndarray) -> np.ndarray:
+    """Half-width of the ovate outline at x."""
+    o = ovate_outline()
+    up = o[o[:, 1] >= 0]
+    up = up[np.argsort(up[:, 0])]
+    return np.interp(x, up[:, 0], up[:, 1])
+
+
+def section_mean_z(height: str, x: np.ndarray) -> np.ndarray:
+    """Mean height of the cross-section at x (the midrib runs through section centroids)."""
+    if height == "flat":
+        return np.zeros_like(x)
+    return 4 * np.sin(np.pi * np.clip(x / 60, 0, 1)) + 0.01 * halfwidth(x) ** 2 / 3
+
+
+def bend(pts: np.ndarray, angle_deg: float, twist_deg: float, height: str, seed: int = 0):
+    """Bend a synthetic leaf (blade along +x, 0..60) isometrically onto a circular arc of
+    ``angle_deg`` about its section-centroid line, twist it by ``twist_deg`` from base to tip,
+    move it rigidly. Returns the scan points and the true (s, t, h)."""
+    x, y, z = pts.T
+    h = z - section_mean_z(height, x)
+    r = 60 / np.radians(angle_deg)
+    th = np.radians(twist_deg) * x / 60
+    c = np.column_stack([r * np.sin(x / r), 0 * x, r * (1 - np.cos(x / r))])
+    ey = np.array([0.0, 1, 0])
+    nb = np.column_stack([-np.sin(x / r), 0 * x, np.cos(x / r)])
+    lat = np.cos(th)[:, None] * ey + np.sin(th)[:, None] * nb
+    nor = -np.sin(th)[:, None] * ey + np.cos(th)[:, None] * nb
+    p = c + y[:, None] * lat + h[:, None] * nor
+    return Rotation.random(random_state=seed).apply(p) + [10.0, -5, 3], np.column_stack([x, y, h])
+
+
+def rms(a: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(a ** 2)))
+
+
+@pytest.fixture(scope="module")
+def scans():
+    return {n: clean(read_scan(SCANS / n))[0].points for n in ALL_SCANS}
+
+
+@pytest.mark.parametrize("height", ["flat", "cupped"])
+@pytest.mark.parametrize("angle", [90, 180, 200])
+def test_bent_twisted_leaf_is_recovered(height, angle):
+    leaf = synthetic_leaf("ovate", height, n=3000, seed=2).points
+    p, truth = bend(leaf, angle, 30, height, seed=angle)
+    rib = find_midrib(p)
+    assert rib.length == pytest.approx(60.0, rel=0.03)
+    assert rib.petiole_length == 0.0
+    frame = MidribFrame(rib)
+    q = frame.to_local(p)
+    sign = np.sign(np.sum(q[:, 1] * truth[:, 1]))         # (t, h) -> (-t, -h) is allowed
+    assert rms(q[:, 0] - truth[:, 0]) < 0.05 * WIDTH
+    assert rms(q[:, 1] - sign * truth[:, 1]) < 0.05 * WIDTH
+    assert rms(q[:, 2] - sign * truth[:, 2]) < 0.05 * WIDTH
+    assert np.abs(frame.to_scan(q) - p).max() < 1e-9 * np.abs(p).max()
+    assert check_height_field(q).is_height_field
+    # turning (t, h) to (-t, -h) is a half turn about T: the twist keeps its sign
+    assert np.degrees(rib.twist[-1]) == pytest.approx(30.0, abs=10.0)
+    t, lat, nor = rib.tangent, rib.lateral, rib.normal         # right-handed orthonormal
+    assert np.allclose(np.cross(t, lat), nor, atol=1e-9)
+    assert np.allclose(np.einsum("ij,ij->i", t, lat), 0, atol=1e-9)
+
+
+def test_folded_leaf_fails_over_its_plane_but_not_in_the_midrib_frame():
+    # a 180 degree bend is still a graph over the plane through its two arms; 270 folds over it
+    leaf = synthetic_leaf("ovate", "flat", n=3000, seed=2).points
+    p, _ = bend(leaf, 270, 30, "flat", seed=3)
+    assert not check_height_field(fit_plane_frame(p).to_local(p)).is_height_field
+    frame, reason = choose_frame(p)
+    assert isinstance(frame, MidribFrame), reason
+    assert check_height_field(frame.to_local(p)).is_height_field
+    assert frame.length == pytest.approx(60.0, rel=0.1)
+
+
+def test_flat_leaf_chooses_the_plane():
+    frame, reason = choose_frame(synthetic_leaf("ovate", "cupped", n=2000).points)
+    assert isinstance(frame, PlaneFrame) and "plane" in reason
+
+
+def with_petiole(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    blade = synthetic_leaf("ovate", "flat", n=3000, seed=seed).points
+    x = rng.uniform(-30, 0, 150)
+    stalk = np.column_stack([x, rng.uniform(-1, 1, 150), -0.01 * x ** 2])
+    return np.vstack([blade, stalk]), np.r_[np.ones(len(blade), bool), np.zeros(150, bool)]
+
+
+def test_petiole_is_detected_and_masked():
+    p, is_blade = with_petiole()
+    rib = find_midrib(p)
+    stalk = np.trapezoid(np.sqrt(1 + (0.02 * np.linspace(-30, 0, 301)) ** 2), dx=0.1)  # 31.6
+    assert rib.petiole_length == pytest.approx(stalk, rel=0.15)
+    assert "petiole" in rib.base_reason
+    assert np.mean(rib.blade_mask[~is_blade]) < 0.1            # the stalk is left out
+    assert np.mean(rib.blade_mask[is_blade]) > 0.97
+    # known bias: the attachment is where the width first reaches petiole_width x the blade's
+    # width, a few units into a narrow ovate base (petiole ~+4.7, blade ~-3.6 here)
+    assert rib.length == pytest.approx(60.0, rel=0.08)
+    assert rib.petiole_direction @ [-1.0, 0, 0] > 0.8
+
+
+@pytest.mark.parametrize("end", [0, 1])
+def test_base_option_picks_the_named_end(end):
+    p = synthetic_leaf("ovate", "flat", n=2000, seed=4).points
+    named = np.array([[0.0, 0, 0], [60.0, 0, 0]])[end]
+    rib = find_midrib(p, base=named)
+    assert np.linalg.norm(rib.base - named) < 3.0
+    assert "base= point" in rib.base_reason
+    auto = find_midrib(p, base="auto")
+    assert np.linalg.norm(auto.base - [0.0, 0, 0]) < 3.0     # widest below the middle
+
+
+def test_frame_dict_round_trip():
+    p, _ = bend(synthetic_leaf("ovate", "cupped", n=2000).points, 120, 20, "cupped")
+    frame = MidribFrame(find_midrib(p))
+    back = MidribFrame.from_dict(json.loads(json.dumps(frame.to_dict())))
+    assert np.allclose(back.to_local(p), frame.to_local(p), atol=1e-9)
+
+
+def test_bad_input_names_the_parameter():
+    with pytest.raises(ValueError, match="points"):
+        find_midrib(np.zeros((10, 2)))
+    with pytest.raises(ValueError, match="frame"):
+        choose_frame(np.zeros((10, 3)), frame="cylinder")
+
+
+def test_real_scans(scans, capsys):
+    rows = []
+    for name, p in scans.items():
+        rib = find_midrib(p)
+        frame = MidribFrame(rib)
+        blade = p[rib.blade_mask]
+        q = frame.to_local(blade)
+        assert np.abs(frame.to_scan(q) - blade).max() < 1e-9 * np.abs(blade).max()
+        before = check_height_field(fit_plane_frame(p).to_local(p)).fold_fraction
+        after = check_height_field(q)
+        rows.append((name, rib.length, rib.petiole_length, before, after.fold_fraction))
+        if name in ("sugarbeet_ando_2.xyz", "sugarbeet_ando_4.xyz"):
+            assert after.is_height_field, name
+        if name == "sugarbeet_ando_1.xyz":
+            assert 15 < rib.petiole_length < 45
+            assert rib.blade_mask.mean() > 0.8
+        if name.startswith("soybean"):
+            assert rib.petiole_length < 5, name
+    with capsys.disabled():
+        print("\nscan                   blade L  petiole  fold plane  fold midrib")
+        for r in rows:
+            print(f"{r[0]:22s} {r[1]:7.1f} {r[2]:8.1f} {r[3]:11.3f} {r[4]:12.3f}")
