@@ -1,0 +1,294 @@
+"""Tests of leafsurf.triangulation (constrained Delaunay inside the outline) and the exact
+predicates of leafsurf._tin.
+
+Every triangulation checked here is counter-clockwise, tiles the outline polygon exactly (the
+doubled areas are summed in integers on the snapped grid), keeps every outline edge, and is
+constrained Delaunay (checked in rational arithmetic); on inputs without ties it is unique,
+so it does not depend on insertion order and equals scipy's Delaunay for a convex outline.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+from scipy.spatial import ConvexHull, Delaunay
+
+from common import (canonical_triangles, doubled_area_int, doubled_polygon_area_int,
+                    incircle_exact, integer_circle_points, leaf_points, orient_exact,
+                    restrict_to_ring, auto_ring)
+from leafsurf import FittingError
+from leafsurf._tin import incircle, orient
+from leafsurf.outline import leaf_outline
+from leafsurf.reduce import snap_xy
+from leafsurf.triangulation import Triangulation, is_constrained_delaunay, triangulate
+
+
+def _on_closed_segment(ixy, a, b, p) -> bool:
+    pa, pb, pp = ixy[a].tolist(), ixy[b].tolist(), ixy[p].tolist()
+    if orient_exact(pa, pb, pp) != 0:
+        return False
+    return (min(pa[0], pb[0]) <= pp[0] <= max(pa[0], pb[0])
+            and min(pa[1], pb[1]) <= pp[1] <= max(pa[1], pb[1]))
+
+
+def check_triangulation(tri: Triangulation, xy: np.ndarray, ring, interior):
+    """The invariants every triangulation inside an outline must satisfy."""
+    ring = np.asarray(ring)
+    ixy, fxy = snap_xy(xy)
+    np.testing.assert_array_equal(tri.points, fxy)
+    T = tri.triangles
+    # counter-clockwise, exactly (integer grid), and so positive float areas
+    p = ixy[T].astype(object)
+    cross = (p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1]) - \
+            (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0])
+    assert all(c > 0 for c in cross)
+    assert np.all(tri.areas > 0)
+    # the triangles tile the polygon: exact area, Euler count, every point used
+    assert doubled_area_int(ixy, T) == doubled_polygon_area_int(ixy, ring)
+    assert tri.area == pytest.approx(shapely.Polygon(fxy[ring]).area, rel=1e-12)
+    used = set(np.unique(T).tolist())
+    assert used == set(ring.tolist()) | set(np.asarray(interior, int).tolist())
+    # neighbours are mutual, -1 only on the outline
+    for t, nb in enumerate(tri.neighbors.tolist()):
+        for k, u in enumerate(nb):
+            if u >= 0:
+                assert t in tri.neighbors[u]
+                shared = set(T[t].tolist()) - {int(T[t, k])}
+                assert shared <= set(T[u].tolist())
+    # every outline edge is made of boundary edges (split only at points lying on it)
+    bnd = [tuple(e) for e in tri.boundary_edges.tolist()]
+    assert len(set(bnd)) == len(bnd)
+    covered = {i: [] for i in range(len(ring))}
+    for a, b in bnd:
+        hits = [i for i in range(len(ring)) if _on_closed_segment(ixy, ring[i], ring[(i + 1) % len(ring)], a)
+                and _on_closed_segment(ixy, ring[i], ring[(i + 1) % len(ring)], b)]
+        assert len(hits) == 1, f"boundary edge {(a, b)} is not on the outline"
+        covered[hits[0]].append((a, b))
+    for i, edges in covered.items():
+        u, v = ring[i], ring[(i + 1) % len(ring)]
+        # the pieces chain from u to v in the outline's direction
+        nxt = dict(edges)
+        w, steps = u, 0
+        while w != v:
+            w = nxt[w]
+            steps += 1
+        assert steps == len(edges)
+    assert is_constrained_delaunay(tri)
+    return ixy
+
+
+# --------------------------------------------------------------------------- leaves
+def _grid_leaf():
+    xy, z = leaf_points("ovate", "flat", 1500, grid=True, seed=0)
+    o = leaf_outline(xy)
+    xy, _, ring, _ = restrict_to_ring(xy, z, o.indices)
+    return xy, ring
+
+
+def test_regular_grid_leaf():
+    """Many co-circular quadruples and collinear triples: still a valid, exact CDT."""
+    xy, ring = _grid_leaf()
+    interior = np.setdiff1d(np.arange(len(xy)), ring)
+    tri = triangulate(xy, ring, interior=interior)
+    check_triangulation(tri, xy, ring, interior)
+    # with no point on an outline edge, the boundary is exactly the ring
+    assert set(map(tuple, tri.boundary_edges.tolist())) == \
+        {(int(ring[i]), int(ring[(i + 1) % len(ring)])) for i in range(len(ring))}
+    assert len(tri.triangles) == 2 * len(xy) - len(ring) - 2
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_lobed_leaf_no_triangle_bridges_lobes(seed):
+    xy, z = leaf_points("lobed", "cupped", 2500, seed=seed)
+    ring, _ = auto_ring(xy)
+    xy, _, ring, _ = restrict_to_ring(xy, z, ring)
+    interior = np.setdiff1d(np.arange(len(xy)), ring)
+    tri = triangulate(xy, ring, interior=interior)
+    check_triangulation(tri, xy, ring, interior)
+    poly = shapely.Polygon(tri.points[ring])
+    c = tri.points[tri.triangles].mean(axis=1)
+    assert shapely.contains_xy(poly, c[:, 0], c[:, 1]).all()
+    # and the ring alone (ear clipping + flips) too
+    tri0 = triangulate(xy, ring)
+    check_triangulation(tri0, xy, ring, [])
+    c0 = tri0.points[tri0.triangles].mean(axis=1)
+    assert shapely.contains_xy(poly, c0[:, 0], c0[:, 1]).all()
+    assert len(tri0.triangles) == len(ring) - 2
+
+
+def _square_with_points_on_edges():
+    corners = [(0, 0), (8, 0), (8, 8), (0, 8)]
+    on_edges = [(2, 0), (5, 0), (7, 0), (8, 3), (8, 4), (4, 8), (1, 8), (0, 6), (0, 1)]
+    on_diagonal = [(1, 1), (2, 2), (4, 4), (6, 6), (7, 7), (3, 5), (5, 3)]
+    xy = np.array(corners + on_edges + on_diagonal, float)
+    return xy, np.arange(4), np.arange(4, len(xy))
+
+
+@pytest.mark.parametrize("order", ["given", "reversed", "shuffled"])
+def test_points_exactly_on_outline_edges_and_diagonal(order):
+    xy, ring, interior = _square_with_points_on_edges()
+    if order == "reversed":
+        interior = interior[::-1]
+    elif order == "shuffled":
+        interior = np.random.default_rng(3).permutation(interior)
+    tri = triangulate(xy, ring, interior=interior)
+    check_triangulation(tri, xy, ring, interior)
+    # the outline is split exactly at the points on it: 4 + 9 boundary edges
+    assert len(tri.boundary_edges) == 4 + 9
+    assert tri.area == 64.0
+
+
+def test_rotated_ring_start_gives_same_triangulation():
+    xy, z = leaf_points("ovate", "saddle", 800, seed=4)
+    ring, _ = auto_ring(xy)
+    xy, _, ring, _ = restrict_to_ring(xy, z, ring)
+    interior = np.setdiff1d(np.arange(len(xy)), ring)
+    a = triangulate(xy, ring, interior=interior)
+    b = triangulate(xy, np.roll(ring, 7), interior=interior)
+    assert canonical_triangles(a.triangles) == canonical_triangles(b.triangles)
+
+
+@pytest.mark.parametrize("outline, seed", [("lobed", 5), ("ovate", 6)])
+def test_insertion_order_independence(outline, seed):
+    xy, z = leaf_points(outline, "cupped", 1500, seed=seed)
+    ring, _ = auto_ring(xy)
+    xy, _, ring, _ = restrict_to_ring(xy, z, ring)
+    interior = np.setdiff1d(np.arange(len(xy)), ring)
+    rng = np.random.default_rng(seed)
+    sets = []
+    for _ in range(2):
+        tri = triangulate(xy, ring, interior=rng.permutation(interior))
+        sets.append(canonical_triangles(tri.triangles))
+    check_triangulation(tri, xy, ring, interior)
+    assert sets[0] == sets[1]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_convex_ring_equals_scipy_delaunay(seed):
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(-20, 30, size=(600, 2))
+    _, fxy = snap_xy(xy)
+    ring = ConvexHull(fxy).vertices            # counter-clockwise in 2-D
+    interior = np.setdiff1d(np.arange(len(xy)), ring)
+    tri = triangulate(xy, ring, interior=interior)
+    check_triangulation(tri, xy, ring, interior)
+    ref = Delaunay(tri.points).simplices
+    p = tri.points[ref]
+    cw = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
+          - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0])) < 0
+    ref[cw] = ref[cw][:, [0, 2, 1]]
+    assert canonical_triangles(tri.triangles) == canonical_triangles(ref)
+
+
+def test_is_constrained_delaunay_detects_a_flipped_edge():
+    xy = np.array([[0.0, 0.0], [4.0, 0.0], [4.5, 3.0], [0.0, 3.5]])
+    tri = triangulate(xy, [0, 1, 2, 3])
+    assert is_constrained_delaunay(tri)
+    (a, b, c), (d, e, f) = tri.triangles.tolist()
+    shared = sorted(set((a, b, c)) & set((d, e, f)))
+    other = sorted(set(range(4)) - set(shared))
+    # the other diagonal, both triangles counter-clockwise
+    t1 = [other[0], shared[0], other[1]]
+    t2 = [other[1], shared[1], other[0]]
+    flipped = []
+    for t in (t1, t2):
+        q = tri.points[t]
+        cr = (q[1, 0] - q[0, 0]) * (q[2, 1] - q[0, 1]) - (q[1, 1] - q[0, 1]) * (q[2, 0] - q[0, 0])
+        flipped.append(t if cr > 0 else t[::-1])
+    nb = np.array([[-1, -1, -1], [-1, -1, -1]])
+    for i, t in enumerate(flipped):
+        for k in range(3):
+            if set(t) - {t[k]} == set(other):
+                nb[i, k] = 1 - i
+    bad = Triangulation(tri.points, np.array(flipped), nb)
+    assert not is_constrained_delaunay(bad)
+
+
+def test_triangulate_input_errors():
+    xy, ring, _ = _square_with_points_on_edges()
+    with pytest.raises(FittingError, match="at least 3"):
+        triangulate(xy, [0, 1])
+    with pytest.raises(FittingError, match="distinct"):
+        triangulate(xy, [0, 1, 1, 2])
+    with pytest.raises(FittingError, match="simple counter-clockwise"):
+        triangulate(xy, [0, 3, 2, 1])                 # clockwise
+    with pytest.raises(ValueError, match=r"xy: expected shape \(n, 2\)"):
+        triangulate(np.zeros((5, 3)), [0, 1, 2])
+
+
+# --------------------------------------------------------------------------- predicates
+N = 1 << 20
+
+
+def _check_orient(a, b, c):
+    assert orient(*a, *b, *c) == orient_exact(a, b, c), (a, b, c)
+
+
+def _check_incircle(a, b, c, d):
+    if orient_exact(a, b, c) < 0:
+        b, c = c, b
+    if orient_exact(a, b, c) == 0:
+        return
+    assert incircle(*a, *b, *c, *d) == incircle_exact(a, b, c, d), (a, b, c, d)
+
+
+def test_predicates_random_integer_points():
+    rng = np.random.default_rng(0)
+    v = rng.integers(0, N + 1, size=(3000, 8)).tolist()
+    for a0, a1, b0, b1, c0, c1, d0, d1 in v:
+        _check_orient((a0, a1), (b0, b1), (c0, c1))
+        _check_incircle((a0, a1), (b0, b1), (c0, c1), (d0, d1))
+
+
+def test_orient_collinear_and_near_collinear():
+    rng = np.random.default_rng(1)
+    for _ in range(2000):
+        a = rng.integers(0, N // 2, 2)
+        step = rng.integers(-(N // 8), N // 8, 2)
+        t, s = rng.integers(1, 4, 2)
+        b, c = a + t * step, a + (t + s) * step
+        if np.any(np.concatenate([b, c]) < 0) or np.any(np.concatenate([b, c]) > N):
+            continue
+        a, b, c = (tuple(int(x) for x in p) for p in (a, b, c))
+        assert orient(*a, *b, *c) == 0
+        for dx, dy in ((1, 0), (0, 1), (-1, 0), (0, -1)):
+            c2 = (c[0] + dx, c[1] + dy)
+            if 0 <= c2[0] <= N and 0 <= c2[1] <= N:
+                _check_orient(a, b, c2)
+
+
+@pytest.mark.parametrize("radius", [5525, 480675])
+def test_incircle_exactly_cocircular_and_near(radius):
+    """Lattice points on a circle of Pythagorean radius: exactly co-circular quadruples
+    (result 0), and the fourth point moved by one grid step (the exact sign)."""
+    pts = integer_circle_points(radius)
+    assert len(pts) >= 36
+    centre = (N // 2, N // 2)
+    P = [(centre[0] + x, centre[1] + y) for x, y in pts]
+    assert all(0 <= c <= N for p in P for c in p)
+    rng = np.random.default_rng(radius)
+    for _ in range(1500):
+        i, j, k, m = np.sort(rng.choice(len(P), 4, replace=False))
+        a, b, c, d = P[i], P[j], P[k], P[m]           # a, b, c counter-clockwise by angle
+        assert orient_exact(a, b, c) == 1
+        assert incircle(*a, *b, *c, *d) == 0
+        for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1)):
+            _check_incircle(a, b, c, (d[0] + dx, d[1] + dy))
+
+
+def test_incircle_at_grid_extremes():
+    corners = [(0, 0), (N, 0), (N, N), (0, N)]
+    assert incircle(*corners[0], *corners[1], *corners[2], *corners[3]) == 0
+    assert incircle(*corners[0], *corners[1], *corners[2], N // 2, N // 2) == 1
+    assert incircle(*corners[0], *corners[1], *corners[2], N - 1, N) == 1
+    assert incircle(0, 0, N, 0, N, N, 0, N - 1) == 1
+    _check_incircle((0, 0), (N, 1), (N, N), (0, N))
+    # near-degenerate slivers across the whole grid
+    rng = np.random.default_rng(9)
+    for _ in range(2000):
+        x = rng.integers(0, N + 1, 4)
+        a, b, c = (int(x[0]), 0), (N, int(x[1])), (int(x[2]), N)
+        d = (0, int(x[3]))
+        _check_incircle(a, b, c, d)
+        _check_orient(a, b, d)
