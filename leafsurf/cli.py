@@ -63,9 +63,10 @@ def _cmd_fit(args) -> int:
     progress, bar = _progress_bar(0, "fitting")
     try:
         fit = fit_leaf(args.scan, method=args.method, accuracy=args.accuracy, rule=args.rule,
-                       initial=_initial(args.initial), k=args.k, max_points=args.max_points,
-                       clean=not args.no_clean, units=args.units,
-                       columns=_columns(args.columns), progress=progress)
+                       frame=args.frame, initial=_initial(args.initial), k=args.k,
+                       max_points=args.max_points, clean=not args.no_clean, units=args.units,
+                       columns=_columns(args.columns), approximate=args.approximate,
+                       progress=progress)
     finally:
         if bar is not None:
             bar.close()
@@ -84,9 +85,16 @@ def _cmd_fit(args) -> int:
         print(f"{args.scan}: {s['n_scan_points']} points -> {s['n_points']} significant points "
               f"({s['n_initial']} initial), {fit.method.upper()} at {100 * fit.accuracy:g}% "
               f"of the z-range ({s['z_range']:.4g}{u})")
-        print(f"  max error {s['max_error']:.4g}, RMS {s['rms_error']:.4g}, "
-              f"99th percentile {s['p99_error']:.4g}{u}; {s['n_outside']} points outside the "
-              f"initial outline, {s['n_blocked']} could not be inserted")
+        noise = fit.extra.get("noise", {})
+        print(f"  frame: {fit.extra.get('frame_reason', '')}")
+        print(f"  noise estimate {noise.get('sigma', float('nan')):.4g}{u} "
+              f"({noise.get('sigma_percent', float('nan')):.2f}% of the z-range)")
+        print(f"  vertical error over the raw points: max {s['max_error']:.4g}, RMS "
+              f"{s['rms_error']:.4g}, 99th percentile {s['p99_error']:.4g}{u}"
+              + (f"; max against the denoised surface {s['max_error_denoised']:.4g}"
+                 if "max_error_denoised" in s else ""))
+        print(f"  {s['n_outside']} points outside the initial outline, {s['n_blocked']} could "
+              f"not be inserted; stop rule {'met' if s['converged'] else 'NOT met'}")
         if fit.cleaning:
             print("  cleaning: " + "; ".join(f"{st['name']} -{st['removed']}"
                                              for st in fit.cleaning["steps"]))
@@ -99,8 +107,9 @@ def _cmd_fit(args) -> int:
 def _cmd_table(args) -> int:
     from .table import leaf_table, format_table
 
-    rows = leaf_table([_scan_path(s) for s in args.scans], accuracies=args.accuracies, methods=args.methods,
-                      clean=not args.no_clean)
+    rows = leaf_table([_scan_path(s) for s in args.scans], accuracies=args.accuracies,
+                      methods=args.methods, clean=not args.no_clean, rules=args.rules,
+                      frame=args.frame)
     print(json.dumps(rows, indent=2) if args.json else format_table(rows))
     return 0
 
@@ -156,8 +165,19 @@ def build_parser() -> argparse.ArgumentParser:
                    "sample:NAME for a bundled scan (see 'leafsurf samples')")
     f.add_argument("--method", choices=("lin", "cub"), default="lin")
     f.add_argument("--accuracy", default="1%", help="target as %% of the z-range (default 1%%)")
-    f.add_argument("--rule", choices=("max", "rms", "p99"), default="max",
-                   help="error measure that must reach the accuracy (default: max, the seed's)")
+    f.add_argument("--rule", choices=("denoised", "max", "rms", "p99"), default="denoised",
+                   help="error measure that must reach the accuracy: 'denoised' (default: max "
+                   "against a denoised surface), 'max' (the seed's: max over the raw points), "
+                   "'rms', 'p99' (over the raw points)")
+    f.add_argument("--frame", choices=("auto", "plane", "midrib"), default="auto",
+                   help="fitting frame: least-squares plane, or curvilinear along the midrib "
+                   "for leaves that bend over their plane (default: auto)")
+    g = f.add_mutually_exclusive_group()
+    g.add_argument("--approximate", dest="approximate", action="store_true", default=None,
+                   help="least-squares vertex heights over all points (default for every "
+                   "rule but 'max')")
+    g.add_argument("--interpolate", dest="approximate", action="store_false",
+                   help="vertices keep their sample heights")
     f.add_argument("--initial", default=None, help=(
         "initial points: 'auto' (outline simplified to one point spacing), 'tol:T' "
         "(simplification tolerance, scan units), N (a count), or point indices / a file"))
@@ -175,6 +195,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("scans", nargs="+")
     t.add_argument("--accuracies", nargs="+", default=["5%", "1%"])
     t.add_argument("--methods", nargs="+", default=["lin", "cub"], choices=("lin", "cub"))
+    t.add_argument("--rules", nargs="+", default=["max", "denoised"],
+                   choices=("max", "denoised", "rms", "p99"),
+                   help="stop rules, the seed's 'max' first (default: max denoised)")
+    t.add_argument("--frame", choices=("auto", "plane", "midrib"), default="auto")
     t.add_argument("--no-clean", action="store_true")
     t.add_argument("--json", action="store_true")
     t.set_defaults(func=_cmd_table)

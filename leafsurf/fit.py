@@ -28,6 +28,7 @@ The fit file
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from dataclasses import dataclass, field
@@ -140,8 +141,9 @@ class LeafFit:
 
     Attributes
     ----------
-    frame : PlaneFrame
-        Scan coordinates <-> fitting frame (rigid).
+    frame : PlaneFrame or MidribFrame
+        Scan coordinates <-> fitting frame: rigid for the plane (x, y, height z), curvilinear
+        for the midrib frame (s, t, h).
     method : {'lin', 'cub'}
     vertices : (v, 3) float
         Selected points in the fitting frame (x, y, height), scan units; the first
@@ -232,7 +234,7 @@ class LeafFit:
             "accuracy": self.accuracy,
             "units": self.units,
             "source": self.source,
-            "frame": {"kind": "plane", **self.frame.to_dict()},
+            "frame": _frame_to_dict(self.frame),
             "vertices": self.vertices.tolist(),
             "gradients": None if self.gradients is None else self.gradients.tolist(),
             "triangles": self.triangles.tolist(),
@@ -269,7 +271,7 @@ class LeafFit:
                            np.asarray(h["rms_error"], float),
                            np.asarray(h["p99_n_points"], int), np.asarray(h["p99_error"], float))
             return cls(
-                frame=PlaneFrame.from_dict(d["frame"]), method=d["method"], rule=d["rule"],
+                frame=_frame_from_dict(d["frame"]), method=d["method"], rule=d["rule"],
                 accuracy=float(d["accuracy"]),
                 vertices=np.asarray(d["vertices"], float).reshape(-1, 3),
                 triangles=np.asarray(d["triangles"], np.int64).reshape(-1, 3),
@@ -282,6 +284,22 @@ class LeafFit:
                 cleaning=d.get("cleaning"), extra=d.get("extra") or {})
         except (KeyError, TypeError, ValueError) as exc:
             raise FormatError(f"{where}malformed fit file: {exc}") from None
+
+
+def _frame_to_dict(frame) -> dict:
+    d = frame.to_dict()
+    d.setdefault("kind", "plane")
+    return d
+
+
+def _frame_from_dict(d: dict):
+    kind = d.get("kind", "plane")
+    if kind == "plane":
+        return PlaneFrame.from_dict(d)
+    if kind == "midrib":
+        from .midrib import MidribFrame
+        return MidribFrame.from_dict(d)
+    raise FormatError(f"unknown frame kind {kind!r}")
 
 
 def load_fit(path: str | os.PathLike) -> LeafFit:
@@ -316,10 +334,14 @@ def _subdivide(xy: np.ndarray, tris: np.ndarray, r: int) -> tuple[np.ndarray, np
     return pts, faces
 
 
+RULE_CHOICES = ("denoised", "max", "rms", "p99")
+
+
 def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str = "lin",
-             accuracy: float | str = 0.01, rule: str = "max", initial: Any = None, k: int = 1,
-             max_points: int | None = None, clean: bool = True, units: str | None = None,
-             columns: Sequence[int] | None = None, gradient_neighbors: int = 20,
+             accuracy: float | str = 0.01, rule: str = "denoised", frame: str = "auto",
+             initial: Any = None, k: int = 1, max_points: int | None = None,
+             clean: bool = True, approximate: bool | None = None, units: str | None = None,
+             columns: Sequence[int] | None = None, base=None, gradient_neighbors: int = 20,
              progress: Callable[[int, float], None] | None = None) -> LeafFit:
     """Fit a leaf scan with the greedy reduction.
 
@@ -331,9 +353,16 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         Piecewise linear or Clough-Tocher cubic interpolant.
     accuracy : float or str
         Target, as a fraction of the z-range (``0.01`` or ``'1%'``).
-    rule : {'max', 'rms', 'p99'}
-        Which error must be within ``accuracy x z-range``: the maximum (the seed's rule),
-        the RMS or the 99th percentile of the vertical errors.
+    rule : {'denoised', 'max', 'rms', 'p99'}
+        What must be within ``accuracy x z-range``. ``'max'`` is the seed's rule: the maximum
+        vertical error over the raw points, the surface interpolating them. ``'denoised'``:
+        the maximum against a denoised reference surface (:func:`leafsurf.denoise.denoise`),
+        so that noise is not interpolated. ``'rms'`` and ``'p99'``: the RMS and the 99th
+        percentile of the vertical errors over the raw points.
+    frame : {'auto', 'plane', 'midrib'}
+        The fitting frame: the least-squares plane (height z over it), or the curvilinear
+        midrib frame (s, t, h) for leaves that bend or fold over their plane. ``'auto'`` takes
+        the plane where the cloud is a single-valued height field over it.
     initial : see :func:`initial_ring`
         The initial points (default: the outline simplified to one point spacing).
     k : int
@@ -342,10 +371,17 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         Budget of selected points.
     clean : bool
         Remove duplicates, detached fragments and outliers first (:func:`leafsurf.clean.clean`).
+    approximate : bool, optional
+        Choose the vertex heights (and CUB gradients) by least squares over all raw points
+        of their triangles instead of interpolating samples (:mod:`leafsurf.approximate`).
+        Default: on for every rule but the seed's ``'max'``.
     units : str, optional
         Units of the scan's coordinates (overrides what the file says).
     columns : (3,) int, optional
         Columns of a text scan to read as x, y, z.
+    base : (3,) float, optional
+        A point near the blade's base (petiole attachment), scan coordinates, for the midrib
+        frame when the ends are ambiguous.
     gradient_neighbors : int
         Neighbours of the local quadratic fit that estimates CUB vertex gradients.
     progress : callable, optional
@@ -356,18 +392,18 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     ScanReadError
         The scan cannot be read.
     FittingError
-        The leaf folds over its reference plane (not a height field), or the data is
+        ``frame='plane'`` and the leaf folds over its reference plane, or the data is
         degenerate.
     """
+    from .denoise import denoise, noise_estimate
+
     method = check_choice(method, "method", METHODS)
-    rule = check_choice(rule, "rule", RULES)
+    rule = check_choice(rule, "rule", RULE_CHOICES)
+    check_choice(frame, "frame", ("auto", "plane", "midrib"))
     acc = parse_accuracy(accuracy)
-    if isinstance(scan, (str, os.PathLike)):
-        cloud = read_scan(scan, units=units, columns=columns)
-    elif isinstance(scan, PointCloud):
-        cloud = scan if units is None else PointCloud(scan.points, units, scan.source, scan.columns)
-    else:
-        cloud = PointCloud(np.asarray(scan, float), units)
+    if approximate is None:
+        approximate = rule != "max"
+    cloud = _as_cloud(scan, units=units, columns=columns)
     where = f"{cloud.source}: " if cloud.source else ""
     source_index = np.arange(len(cloud))
     cleaning = None
@@ -376,61 +412,158 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         source_index = np.flatnonzero(report.keep)
         cleaning = report.to_dict()
         cleaning.pop("keep", None)
-    frame = fit_plane_frame(cloud.points)
-    local = frame.to_local(cloud.points)
-    fold = check_height_field(local)
-    if not fold.is_height_field:
-        raise FittingError(f"{where}the leaf folds over its reference plane ({fold}); a height "
-                           "field over the plane would fit it wrongly")
+    fr, frame_reason, blade = _choose_frame(cloud.points, frame, base, where)
+    local = fr.to_local(cloud.points[blade])
+    source_index = source_index[blade]
     xy, z, first = merge_duplicates(local[:, :2], local[:, 2])
     source_index = source_index[first]
+    data = np.column_stack([xy, z])
+    noise = noise_estimate(data)
+    surf = None
+    target = z
+    if rule == "denoised":
+        surf = denoise(data, sigma=noise.sigma)
+        target = np.where(np.isfinite(surf.z_smooth), surf.z_smooth, z)
     outline = leaf_outline(xy)
     ring = _orient_ring(initial_ring(outline, initial, spacing=outline.alpha / 2.5,
                                      source_index=source_index), xy)
     gradients = None
     if method == "cub":
         from .interpolate import local_quadratic_gradients
-        gradients = local_quadratic_gradients(xy, z, xy, k=gradient_neighbors)
+        gradients = local_quadratic_gradients(xy, target, xy, k=gradient_neighbors)
     z_range = float(np.ptp(z))
     threshold = acc * z_range
-    red = Reducer(xy, z, ring, method=method, gradients=gradients, threshold=threshold,
-                  rule=rule, k=k, max_points=max_points).run(progress=progress)
-    return _fit_from_reducer(red, frame=frame, method=method, rule=rule, accuracy=acc,
-                             z_range=z_range, threshold=threshold, source_index=source_index,
-                             outline=outline, cloud=cloud, cleaning=cleaning,
-                             extra={"fold": {"fold_fraction": fold.fold_fraction,
-                                             "steep_fraction": fold.steep_fraction},
-                                    "spacing": fold.spacing, "n_merged": int(len(local) - len(xy)),
-                                    "n_scan": int(len(source_index))})
+    core_rule = "max" if rule == "denoised" else rule
+    red = Reducer(xy, target, ring, method=method, gradients=gradients, threshold=threshold,
+                  rule=core_rule, k=k, max_points=max_points).run(progress=progress)
+    fit = _fit_from_reducer(red, frame=fr, method=method, rule=rule, accuracy=acc,
+                            z_range=z_range, threshold=threshold, source_index=source_index,
+                            outline=outline, cloud=cloud, cleaning=cleaning, raw=z,
+                            extra={"frame_reason": frame_reason,
+                                   "noise": {"sigma": noise.sigma,
+                                             "sigma_percent": noise.sigma_percent,
+                                             "k": noise.k, "model": noise.model},
+                                   "spacing": noise.spacing,
+                                   "n_merged": int(len(local) - len(xy)),
+                                   "approximate": bool(approximate)})
+    if approximate:
+        fit = _approximate(fit, xy, z)
+    return _with_error_stats(fit, xy, z, target if rule == "denoised" else None)
+
+
+def _as_cloud(scan, *, units, columns) -> PointCloud:
+    if isinstance(scan, (str, os.PathLike)):
+        return read_scan(scan, units=units, columns=columns)
+    if isinstance(scan, PointCloud):
+        return scan if units is None else PointCloud(scan.points, units, scan.source,
+                                                     scan.columns)
+    return PointCloud(np.asarray(scan, float), units)
+
+
+def _choose_frame(points: np.ndarray, frame: str, base, where: str):
+    """(frame object, reason, blade mask over ``points``)."""
+    if frame == "plane":
+        fr = fit_plane_frame(points)
+        fold = check_height_field(fr.to_local(points))
+        if not fold.is_height_field:
+            raise FittingError(f"{where}the leaf folds over its reference plane ({fold}); a "
+                               "height field over the plane would fit it wrongly: use the "
+                               "midrib frame (frame='midrib' or 'auto')")
+        return fr, f"plane frame (asked for): {fold}", np.ones(len(points), bool)
+    from .midrib import choose_frame
+
+    opts = {} if base is None else {"base": base}
+    fr, reason = choose_frame(points, frame=frame, **opts)
+    blade = np.ones(len(points), bool)
+    if hasattr(fr, "midrib") and fr.midrib.blade_mask is not None:
+        blade = np.asarray(fr.midrib.blade_mask, bool)
+    return fr, reason, blade
 
 
 def _fit_from_reducer(red: Reducer, *, frame, method, rule, accuracy, z_range, threshold,
-                      source_index, outline, cloud, cleaning, extra) -> LeafFit:
+                      source_index, outline, cloud, cleaning, raw, extra) -> LeafFit:
     verts = red.vertices
     remap = np.full(len(red.xy), -1, np.int64)
     remap[verts] = np.arange(len(verts))
     tris = remap[red.triangles]
     xyz = np.column_stack([red.xy[verts], red.z[verts]])
     grads = None if method == "lin" else red.gradients[verts]
-    n = len(red.z)
     stats = {
-        "n_scan_points": n,
+        "n_scan_points": int(len(red.z)),
         "n_initial": int(len(red.ring)),
         "n_points": int(len(verts)),
         "z_range": z_range,
         "threshold": threshold,
-        "max_error": red.max_error,
-        "rms_error": red.rms_error,
-        "p99_error": red.p99_error,
         "n_outside": int(np.count_nonzero(red.outside)),
         "n_blocked": red.n_blocked,
-        "converged": bool(_rule_value(red, rule) <= threshold),
+        "greedy_converged": bool(_rule_value(red, "max" if rule == "denoised" else rule)
+                                 <= threshold),
     }
     return LeafFit(frame=frame, method=method, rule=rule, accuracy=accuracy, vertices=xyz,
                    triangles=tris, gradients=grads, n_initial=len(red.ring),
                    vertex_source_index=source_index[verts], outline=outline.xy, stats=stats,
                    history=red.history, units=cloud.units, source=cloud.source,
-                   cleaning=cleaning, extra=extra, data=np.column_stack([red.xy, red.z]))
+                   cleaning=cleaning, extra=extra, data=np.column_stack([red.xy, raw]))
+
+
+def _approximate(fit: LeafFit, xy: np.ndarray, z: np.ndarray) -> LeafFit:
+    """Replace the vertex values (and CUB gradients) by least squares over the raw points."""
+    from .approximate import fit_vertex_values
+
+    values, grads = fit_vertex_values(xy, z, fit.vertices[:, :2], fit.triangles,
+                                      method=fit.method, gradients=fit.gradients,
+                                      initial=fit.vertices[:, 2])
+    v = fit.vertices.copy()
+    v[:, 2] = values
+    return dataclasses.replace(fit, vertices=v, gradients=grads if fit.method == "cub" else None)
+
+
+def surface_errors(fit: LeafFit, xy: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Signed vertical errors ``z - f(x, y)`` of points (fitting frame) against the fit.
+
+    Points outside the fitted outline are measured at their projection onto the nearest
+    outline edge, with that edge's triangle, as the greedy reduction measures them."""
+    f = fit.surface
+    tri = f.find_triangle(xy[:, 0], xy[:, 1])
+    q = np.array(xy, float)
+    out = np.flatnonzero(tri < 0)
+    if len(out):
+        t_edge, k_edge = np.nonzero(f.neighbors < 0)
+        a = f.points[f.triangles[t_edge, (k_edge + 1) % 3]]
+        b = f.points[f.triangles[t_edge, (k_edge + 2) % 3]]
+        d = b - a
+        dd = np.einsum("ij,ij->i", d, d)
+        for chunk in np.array_split(out, max(1, len(out) // 2048)):
+            p = xy[chunk]
+            u = np.clip(np.einsum("pij,ij->pi", p[:, None, :] - a[None], d) / dd, 0.0, 1.0)
+            foot = a[None] + u[..., None] * d[None]
+            best = np.argmin(np.sum((foot - p[:, None, :]) ** 2, axis=2), axis=1)
+            q[chunk] = foot[np.arange(len(chunk)), best]
+            tri[chunk] = t_edge[best]
+    return z - f._eval(tri.astype(np.int64), q[:, 0].copy(), q[:, 1].copy())
+
+
+def _with_error_stats(fit: LeafFit, xy: np.ndarray, z: np.ndarray,
+                      target: np.ndarray | None) -> LeafFit:
+    """The fit with its final error statistics (vertical, fitting frame) filled in."""
+    from .reduce import p99
+
+    err = np.abs(surface_errors(fit, xy, z))
+    st = dict(fit.stats)
+    st.update(max_error=float(err.max()), rms_error=float(np.sqrt(np.mean(err ** 2))),
+              p99_error=p99(err))
+    if target is not None:
+        et = np.abs(surface_errors(fit, xy, target))
+        st.update(max_error_denoised=float(et.max()),
+                  rms_error_denoised=float(np.sqrt(np.mean(et ** 2))))
+    measure = {"max": st["max_error"], "rms": st["rms_error"], "p99": st["p99_error"],
+               "denoised": st.get("max_error_denoised", np.nan)}[fit.rule]
+    st["rule_error"] = float(measure)
+    st["converged"] = bool(measure <= st["threshold"] * (1 + 1e-9))
+    noise = fit.extra.get("noise", {}).get("sigma")
+    if noise:
+        st["rms_over_noise"] = st["rms_error"] / noise
+    return dataclasses.replace(fit, stats=st)
 
 
 def _rule_value(red: Reducer, rule: str) -> float:

@@ -12,20 +12,28 @@ __all__ = ["leaf_table", "format_table"]
 
 def leaf_table(scans: Sequence[str | os.PathLike], *, accuracies: Sequence = ("5%", "1%"),
                methods: Sequence[str] = ("lin", "cub"), clean: bool = True,
-               rule: str = "max") -> list[dict]:
-    """One row per scan: total points, initial points, and the number of selected points
-    for each (method, accuracy), with the seed's maximum-error rule by default. A scan that
-    cannot be fitted gets its error message in ``row['error']``."""
+               rules: Sequence[str] = ("max", "denoised"), frame: str = "auto") -> list[dict]:
+    """One row per scan: total points, initial points, the noise estimate (scan units and %
+    of the z-range), and the number of selected points for each (rule, method, accuracy).
+    The seed's maximum-error rule comes first. A scan that cannot be fitted gets its error
+    message in ``row['error']``."""
     rows = []
     for scan in scans:
         row: dict = {"scan": os.path.basename(os.fspath(scan))}
         try:
-            for method in methods:
-                for acc in accuracies:
-                    fit = fit_leaf(scan, method=method, accuracy=acc, rule=rule, clean=clean)
-                    row["points"] = fit.stats["n_scan_points"]
-                    row["initial"] = fit.stats["n_initial"]
-                    row[f"{method}_{100 * parse_accuracy(acc):g}%"] = fit.stats["n_points"]
+            for rule in rules:
+                for method in methods:
+                    for acc in accuracies:
+                        fit = fit_leaf(scan, method=method, accuracy=acc, rule=rule,
+                                       clean=clean, frame=frame)
+                        noise = fit.extra["noise"]
+                        row.update(points=fit.stats["n_scan_points"],
+                                   initial=fit.stats["n_initial"],
+                                   noise=round(noise["sigma"], 4),
+                                   noise_pct=round(noise["sigma_percent"], 2),
+                                   frame=type(fit.frame).__name__.replace("Frame", "").lower())
+                        key = f"{rule}_{method}_{100 * parse_accuracy(acc):g}%"
+                        row[key] = fit.stats["n_points"]
         except Exception as exc:   # noqa: BLE001 - reported per row, the table goes on
             from ._errors import LeafsurfError
             if not isinstance(exc, LeafsurfError):
@@ -37,14 +45,17 @@ def leaf_table(scans: Sequence[str | os.PathLike], *, accuracies: Sequence = ("5
 
 def format_table(rows: list[dict]) -> str:
     """A plain-text table of :func:`leaf_table` rows."""
-    keys = ["scan", "points", "initial"]
+    keys = ["scan", "frame", "points", "initial", "noise", "noise_pct"]
     for r in rows:
         keys += [k for k in r if k not in keys and k != "error"]
-    lines = ["  ".join(f"{k:>16s}" if i == 0 else f"{k:>9s}" for i, k in enumerate(keys))]
+    head = [k.replace("denoised_", "dn_") for k in keys]
+    lines = ["  ".join(f"{k:>20s}" if i == 0 else f"{k:>9s}" for i, k in enumerate(head))]
     for r in rows:
         if "error" in r:
-            lines.append(f"{r['scan']:>16s}  not fitted: {r['error']}")
+            lines.append(f"{r['scan']:>20s}  not fitted: {r['error']}")
             continue
-        lines.append("  ".join(f"{str(r.get(k, '')):>16s}" if i == 0 else f"{str(r.get(k, '')):>9s}"
+        lines.append("  ".join(f"{str(r.get(k, '')):>20s}" if i == 0 else f"{str(r.get(k, '')):>9s}"
                                for i, k in enumerate(keys)))
+    lines.append("noise: RMS vertical distance to a local quadric over 12 neighbours (scan units); "
+                 "max_*: the seed's rule; dn_*: max against the denoised surface")
     return "\n".join(lines)

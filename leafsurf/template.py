@@ -1,0 +1,405 @@
+"""Normalized leaf templates: a fitted leaf as a reusable shape.
+
+Template coordinates
+--------------------
+The base of the blade (petiole attachment) is at the origin, the midrib runs along +x from
+0 to 1 (unit blade length), +y is lateral (the leaf's left when seen from above with the tip
+ahead), +z the adaxial normal (the scanned side: scanners view the upper side). Lengths are in
+units of the blade length L.
+
+A template keeps its **relief** apart from its **bending**:
+
+* relief: the reduced triangulation in the straightened leaf, vertices (s, t, h) with s the
+  arc length along the midrib, t the lateral offset, h the offset along the normal, the
+  triangles, the method and (CUB) the vertex gradients (dh/ds, dh/dt);
+* bending: the midrib as a curve ``midrib (k, 3)`` sampled at ``bend_s (k,)`` (starting at the
+  origin along +x) and the twist of the blade about it ``twist (k,)`` (radians).
+
+Placing a leaf maps (s, t, h) to ``C(s) + t lat(s) + h nor(s)`` along a midrib C with frame
+(tangent, lat, nor): the template's own bending, none (a straight midrib: the relief alone), or
+any other (see :mod:`leafsurf.instance`).
+
+File format (JSON, readable without leafsurf)
+---------------------------------------------
+``{"format": "leafsurf-template", "version": 1, "species", "method", "relief": {"vertices",
+"triangles", "gradients"}, "bending": {"s", "midrib", "twist"}, "outline", "width_profile",
+"area", "length", "width", "petiole_length", "units", "source", "accuracy", "rule", "frame",
+"license", "attribution", "stats"}``. Every field is required; a file of another version is
+refused with :class:`leafsurf.FormatError`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field, replace
+from functools import cached_property
+
+import numpy as np
+
+from ._atomic import atomic_write
+from ._errors import FittingError, FormatError
+
+__all__ = ["LeafTemplate", "template_from_fit", "load_template", "TEMPLATE_FORMAT",
+           "TEMPLATE_VERSION", "transport_frames"]
+
+TEMPLATE_FORMAT = "leafsurf-template"
+TEMPLATE_VERSION = 1
+
+ANDO_LICENSE = ("MIT License, Copyright (c) 2020 oceam (scan data from "
+                "oceam/LeafSurfaceReconstruction)")
+ANDO_ATTRIBUTION = ("Ando, R., Ozasa, Y. & Guo, W. (2021). Robust Surface Reconstruction of "
+                    "Plant Leaves from 3D Point Clouds. Plant Phenomics, 2021, 3184185. "
+                    "doi:10.34133/2021/3184185")
+
+
+def transport_frames(curve: np.ndarray, twist: np.ndarray | None = None,
+                     t0=(1.0, 0.0, 0.0), n0=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, ...]:
+    """Frames along a polyline: tangent, lateral and normal (each (k, 3)), rotation-minimizing
+    (double reflection, Wang et al. 2008) from (t0, n0 x t0, n0) at the first sample, then
+    rotated about the tangent by ``twist`` (radians, (k,))."""
+    c = np.asarray(curve, float)
+    d = np.gradient(c, axis=0)
+    tan = d / np.linalg.norm(d, axis=1, keepdims=True)
+    k = len(c)
+    nor = np.empty_like(c)
+    n = np.asarray(n0, float)
+    n = n - (n @ tan[0]) * tan[0]
+    nor[0] = n / np.linalg.norm(n)
+    for i in range(k - 1):
+        v1 = c[i + 1] - c[i]
+        c1 = v1 @ v1
+        if c1 == 0:
+            nor[i + 1] = nor[i]
+            continue
+        rl = nor[i] - (2.0 / c1) * (v1 @ nor[i]) * v1
+        tl = tan[i] - (2.0 / c1) * (v1 @ tan[i]) * v1
+        v2 = tan[i + 1] - tl
+        c2 = v2 @ v2
+        nn = rl - (2.0 / c2) * (v2 @ rl) * v2 if c2 > 0 else rl
+        nor[i + 1] = nn / np.linalg.norm(nn)
+    lat = np.cross(nor, tan)
+    if twist is not None:
+        a = np.asarray(twist, float)[:, None]
+        lat, nor = np.cos(a) * lat + np.sin(a) * nor, -np.sin(a) * lat + np.cos(a) * nor
+    return tan, lat, nor
+
+
+@dataclass(frozen=True, eq=False)
+class LeafTemplate:
+    """A normalized leaf shape (see the module docstring for the coordinates).
+
+    Attributes
+    ----------
+    species : str
+    method : {'lin', 'cub'}
+    vertices : (v, 3) float
+        Relief vertices (s, t, h), units of the blade length.
+    triangles : (m, 3) int
+        Counter-clockwise in (s, t).
+    gradients : (v, 2) float or None
+        CUB vertex gradients (dh/ds, dh/dt).
+    bend_s : (k,) float
+        Arc length of the midrib samples, 0 to 1.
+    midrib : (k, 3) float
+        The measured midrib, template coordinates (starts at the origin along +x).
+    twist : (k,) float
+        Twist of the blade about the midrib, radians.
+    outline : (b, 2) float
+        Blade outline in (s, t), counter-clockwise.
+    width_profile : (j, 2) float
+        Columns (s, width): the blade's width across t at s, units of the blade length.
+    area : float
+        Blade area of the (flattened-onto-its-midrib) relief surface, units of length**2.
+    length, width : float
+        The original blade length and maximum width, in ``units``.
+    petiole_length : float
+        Petiole length in units of the blade length (0 when none was scanned).
+    """
+
+    species: str
+    method: str
+    vertices: np.ndarray
+    triangles: np.ndarray
+    gradients: np.ndarray | None
+    bend_s: np.ndarray
+    midrib: np.ndarray
+    twist: np.ndarray
+    outline: np.ndarray
+    width_profile: np.ndarray
+    area: float
+    length: float
+    width: float
+    petiole_length: float = 0.0
+    units: str | None = None
+    source: str | None = None
+    accuracy: float | None = None
+    rule: str | None = None
+    frame: str = "plane"
+    license: str = ""
+    attribution: str = ""
+    stats: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ evaluation
+    @cached_property
+    def surface(self):
+        """h = f(s, t), a scipy-style callable (NaN outside the outline) with ``gradient``."""
+        from .interpolate import CloughTocherInterpolant, LinearInterpolant
+
+        st = self.vertices[:, :2]
+        h = self.vertices[:, 2]
+        if self.method == "lin":
+            return LinearInterpolant(st, h, self.triangles)
+        return CloughTocherInterpolant(st, h, self.triangles, self.gradients, edge_rule="mean")
+
+    def __call__(self, s, t=None):
+        """The relief height h(s, t) (units of the blade length)."""
+        return self.surface(s, t) if t is not None else self.surface(s)
+
+    @property
+    def aspect(self) -> float:
+        """Maximum width over length."""
+        return float(self.width / self.length) if self.length else float("nan")
+
+    @cached_property
+    def frames(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(tangent, lateral, normal) of the measured bending at ``bend_s``, each (k, 3)."""
+        return transport_frames(self.midrib, self.twist)
+
+    # ------------------------------------------------------------------ meshing
+    def flat_mesh(self, *, resolution: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The relief as (points (p, 3) of (s, t, h), faces (f, 3)), before any bending.
+
+        LIN: the reduced triangulation itself (``resolution`` ignored unless given). CUB: every
+        triangle split into ``resolution**2`` (default 4) and the cubic evaluated there, so
+        the mesh is smooth. Shared vertices are merged.
+        """
+        if self.method == "lin" and not resolution:
+            return self.vertices.copy(), self.triangles.copy()
+        from .fit import _subdivide
+
+        r = int(resolution or 4)
+        pts, faces = _subdivide(self.vertices[:, :2], self.triangles, r)
+        key = np.round(pts / 1e-12).astype(np.int64)
+        _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        pts = pts[first]
+        faces = inv.ravel()[faces]
+        return np.column_stack([pts, self._eval_on(pts)]), faces
+
+    def _eval_on(self, st: np.ndarray) -> np.ndarray:
+        """h at (s, t) points on or inside the relief (points on the outline included)."""
+        f = self.surface
+        tri = f.find_triangle(st[:, 0], st[:, 1])
+        bad = tri < 0
+        if bad.any():
+            # vertices exactly on the outline may be located a rounding outside: take the
+            # triangle of the nearest vertex
+            from scipy.spatial import cKDTree
+
+            cen = self.vertices[self.triangles, :2].mean(axis=1)
+            _, near = cKDTree(cen).query(st[bad])
+            tri[bad] = near
+        return f._eval(tri.astype(np.int64), st[:, 0].copy(), st[:, 1].copy())
+
+    def bend_points(self, sth: np.ndarray, *, bending: str = "keep") -> np.ndarray:
+        """Map relief points (s, t, h) to template coordinates with the measured bending
+        (``'keep'``) or none (``'remove'``: the straightened leaf)."""
+        sth = np.asarray(sth, float)
+        if bending == "remove":
+            return sth.copy()
+        if bending != "keep":
+            raise ValueError(f"bending: {bending!r} is not one of 'keep', 'remove'")
+        tan, lat, nor = self.frames
+        s = np.clip(sth[:, 0], self.bend_s[0], self.bend_s[-1])
+        c = np.column_stack([np.interp(s, self.bend_s, self.midrib[:, j]) for j in range(3)])
+        # beyond the ends the midrib continues straight along its end tangents
+        over = sth[:, 0] - s
+        c += over[:, None] * np.where((over > 0)[:, None], tan[-1], tan[0])
+        ln = np.column_stack([np.interp(s, self.bend_s, lat[:, j]) for j in range(3)])
+        nn = np.column_stack([np.interp(s, self.bend_s, nor[:, j]) for j in range(3)])
+        return c + sth[:, 1:2] * ln + sth[:, 2:3] * nn
+
+    def mesh(self, *, resolution: int | None = None, bending: str = "keep"):
+        """The template as a :class:`trimesh.Trimesh` in template coordinates (unit length),
+        with vertex normals and UVs (u = s, v = t / width + 0.5)."""
+        import trimesh
+
+        pts, faces = self.flat_mesh(resolution=resolution)
+        xyz = self.bend_points(pts, bending=bending)
+        m = trimesh.Trimesh(xyz, faces, process=False)
+        uv = np.column_stack([pts[:, 0], pts[:, 1] / max(self.aspect, 1e-12) + 0.5])
+        m.visual = trimesh.visual.TextureVisuals(uv=uv)
+        return m
+
+    # ------------------------------------------------------------------ file
+    def to_dict(self) -> dict:
+        return {
+            "format": TEMPLATE_FORMAT, "version": TEMPLATE_VERSION,
+            "species": self.species, "method": self.method,
+            "relief": {"vertices": self.vertices.tolist(), "triangles": self.triangles.tolist(),
+                       "gradients": None if self.gradients is None else self.gradients.tolist()},
+            "bending": {"s": self.bend_s.tolist(), "midrib": self.midrib.tolist(),
+                        "twist": self.twist.tolist()},
+            "outline": self.outline.tolist(), "width_profile": self.width_profile.tolist(),
+            "area": self.area, "length": self.length, "width": self.width,
+            "petiole_length": self.petiole_length, "units": self.units, "source": self.source,
+            "accuracy": self.accuracy, "rule": self.rule, "frame": self.frame,
+            "license": self.license, "attribution": self.attribution, "stats": self.stats,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict, *, path: str | None = None) -> "LeafTemplate":
+        where = f"{path}: " if path else ""
+        if not isinstance(d, dict) or d.get("format") != TEMPLATE_FORMAT:
+            raise FormatError(f"{where}not a leafsurf template (format != {TEMPLATE_FORMAT!r})")
+        if d.get("version") != TEMPLATE_VERSION:
+            raise FormatError(f"{where}unknown template version {d.get('version')!r}; this "
+                              f"leafsurf reads version {TEMPLATE_VERSION}")
+        need = ("species", "method", "relief", "bending", "outline", "width_profile", "area",
+                "length", "width", "petiole_length", "units", "source", "accuracy", "rule",
+                "frame", "license", "attribution", "stats")
+        missing = [k for k in need if k not in d]
+        missing += [f"relief.{k}" for k in ("vertices", "triangles", "gradients")
+                    if k not in d.get("relief", {})]
+        missing += [f"bending.{k}" for k in ("s", "midrib", "twist")
+                    if k not in d.get("bending", {})]
+        if missing:
+            raise FormatError(f"{where}missing field(s) {', '.join(missing)}")
+        try:
+            r, b = d["relief"], d["bending"]
+            return cls(
+                species=str(d["species"]), method=d["method"],
+                vertices=np.asarray(r["vertices"], float).reshape(-1, 3),
+                triangles=np.asarray(r["triangles"], np.int64).reshape(-1, 3),
+                gradients=None if r["gradients"] is None
+                else np.asarray(r["gradients"], float).reshape(-1, 2),
+                bend_s=np.asarray(b["s"], float), midrib=np.asarray(b["midrib"], float).reshape(-1, 3),
+                twist=np.asarray(b["twist"], float),
+                outline=np.asarray(d["outline"], float).reshape(-1, 2),
+                width_profile=np.asarray(d["width_profile"], float).reshape(-1, 2),
+                area=float(d["area"]), length=float(d["length"]), width=float(d["width"]),
+                petiole_length=float(d["petiole_length"]), units=d["units"], source=d["source"],
+                accuracy=d["accuracy"], rule=d["rule"], frame=d["frame"], license=d["license"],
+                attribution=d["attribution"], stats=dict(d["stats"]))
+        except (TypeError, ValueError, KeyError) as exc:
+            raise FormatError(f"{where}malformed template: {exc}") from None
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the template file (JSON), atomically."""
+        with atomic_write(path, "w") as fh:
+            json.dump(self.to_dict(), fh)
+
+
+def load_template(path: str | os.PathLike) -> LeafTemplate:
+    """Read a template file."""
+    path = os.fspath(path)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            d = json.load(fh)
+    except FileNotFoundError:
+        raise FormatError(f"{path}: no such file") from None
+    except json.JSONDecodeError as exc:
+        raise FormatError(f"{path}: not JSON ({exc})") from None
+    return LeafTemplate.from_dict(d, path=path)
+
+
+# ---------------------------------------------------------------------------- from a fit
+def _relief_area(vertices: np.ndarray, triangles: np.ndarray) -> float:
+    p = vertices[triangles]
+    return float(0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum())
+
+
+def _width_profile(outline: np.ndarray, n: int = 41) -> np.ndarray:
+    """Width across t of the outline polygon at n stations along s."""
+    import shapely
+
+    poly = shapely.Polygon(outline)
+    s0, _, s1, _ = poly.bounds
+    s = np.linspace(max(s0, 0.0), min(s1, 1.0), n)
+    lo, hi = outline[:, 1].min() - 1, outline[:, 1].max() + 1
+    w = []
+    for si in s:
+        cut = poly.intersection(shapely.LineString([(si, lo), (si, hi)]))
+        w.append(cut.length)
+    return np.column_stack([s, w])
+
+
+def template_from_fit(fit, *, species: str, license: str | None = None,
+                      attribution: str | None = None, base=None) -> LeafTemplate:
+    """Normalize a :class:`leafsurf.fit.LeafFit` into a template.
+
+    Midrib-frame fits are already in (s, t, h): divided by the blade length L, with the
+    midrib curve and twist carried into template coordinates. Plane-frame fits are
+    straightened about the chord from base to tip: the base and tip come from
+    :func:`leafsurf.midrib.find_midrib` on the fitted points (``base`` names the base when
+    the ends are ambiguous), the relief is the height field over the plane turned so the
+    chord runs along +x, shifted so the base is at the origin; their bending is a straight
+    midrib (the arch stays in the relief).
+    """
+    from .midrib import MidribFrame, find_midrib
+
+    fr = fit.frame
+    if isinstance(fr, MidribFrame):
+        m = fr.midrib
+        L = float(m.length)
+        sth = fit.vertices.copy()
+        R = np.vstack([m.tangent[0], m.lateral[0], m.normal[0]])
+        curve = (m.curve - m.curve[0]) @ R.T / L
+        bend_s = m.arclength / L
+        twist = np.asarray(m.twist, float)
+        outline_st = fit.outline / L
+        vertices = sth / L
+        petiole = float(m.petiole_length) / L
+        frame_kind = "midrib"
+        grads = fit.gradients
+    else:
+        if fit.data is None:
+            raise FittingError("template_from_fit needs a freshly computed fit (with .data) "
+                               "for a plane-frame fit")
+        local = fit.data
+        opts = {} if base is None else {"base": base}
+        mid = find_midrib(fr.to_scan(local), **opts)
+        b2 = fr.to_local(mid.base[None])[0, :2]
+        t2 = fr.to_local(mid.tip[None])[0, :2]
+        ax = t2 - b2
+        L = float(np.linalg.norm(ax))
+        if L == 0:
+            raise FittingError("base and tip coincide: no midrib")
+        ex = ax / L
+        ey = np.array([-ex[1], ex[0]])
+        rot = np.vstack([ex, ey])
+        h0 = float(fit(b2[0], b2[1])) if np.isfinite(fit(b2[0], b2[1])) else float(
+            fit.vertices[np.argmin(np.linalg.norm(fit.vertices[:, :2] - b2, axis=1)), 2])
+        st = (fit.vertices[:, :2] - b2) @ rot.T
+        vertices = np.column_stack([st, fit.vertices[:, 2] - h0]) / L
+        outline_st = ((fit.outline - b2) @ rot.T) / L
+        # gradients turn with the (s, t) axes: (dh/ds, dh/dt) = R (dz/dx, dz/dy)
+        grads = None if fit.gradients is None else fit.gradients @ rot.T
+        bend_s = np.linspace(0.0, 1.0, 21)
+        curve = np.column_stack([bend_s, np.zeros_like(bend_s), np.zeros_like(bend_s)])
+        twist = np.zeros_like(bend_s)
+        petiole = float(mid.petiole_length) / L
+        frame_kind = "plane"
+    # the relief must be counter-clockwise in (s, t) (a mirrored frame would flip it)
+    p = vertices[fit.triangles, :2]
+    cross = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
+             - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0]))
+    tris = fit.triangles if np.sum(cross) > 0 else fit.triangles[:, [0, 2, 1]]
+    from shapely import Polygon
+
+    if not Polygon(outline_st).exterior.is_ccw:
+        outline_st = outline_st[::-1].copy()
+    wp = _width_profile(outline_st)
+    src = fit.source
+    is_ando = bool(src) and "_ando_" in os.path.basename(src)
+    return LeafTemplate(
+        species=species, method=fit.method, vertices=vertices, triangles=tris, gradients=grads,
+        bend_s=bend_s, midrib=curve, twist=twist, outline=outline_st, width_profile=wp,
+        area=_relief_area(vertices, tris), length=L, width=float(wp[:, 1].max() * L),
+        petiole_length=petiole, units=fit.units, source=os.path.basename(src) if src else None,
+        accuracy=fit.accuracy, rule=fit.rule, frame=frame_kind,
+        license=license if license is not None else (ANDO_LICENSE if is_ando else ""),
+        attribution=attribution if attribution is not None else (ANDO_ATTRIBUTION if is_ando
+                                                                 else ""),
+        stats={k: fit.stats[k] for k in ("n_points", "n_scan_points", "max_error", "rms_error")
+               if k in fit.stats})
