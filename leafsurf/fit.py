@@ -341,7 +341,8 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
              accuracy: float | str = 0.01, rule: str = "denoised", frame: str = "auto",
              initial: Any = None, k: int = 1, max_points: int | None = None,
              clean: bool = True, approximate: bool | None = None, units: str | None = None,
-             columns: Sequence[int] | None = None, base=None, gradient_neighbors: int = 20,
+             columns: Sequence[int] | None = None, base=None, blade_only: bool = False,
+             gradient_neighbors: int = 20,
              progress: Callable[[int, float], None] | None = None) -> LeafFit:
     """Fit a leaf scan with the greedy reduction.
 
@@ -382,6 +383,9 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     base : (3,) float, optional
         A point near the blade's base (petiole attachment), scan coordinates, for the midrib
         frame when the ends are ambiguous.
+    blade_only : bool
+        Leave a scanned petiole out of a plane-frame fit too (found with
+        :func:`leafsurf.midrib.find_midrib`); the midrib frame always fits the blade alone.
     gradient_neighbors : int
         Neighbours of the local quadratic fit that estimates CUB vertex gradients.
     progress : callable, optional
@@ -413,6 +417,18 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         cleaning = report.to_dict()
         cleaning.pop("keep", None)
     fr, frame_reason, blade = _choose_frame(cloud.points, frame, base, where)
+    petiole = None
+    if hasattr(fr, "midrib"):
+        petiole = (float(fr.midrib.petiole_length), fr.midrib.petiole_direction.tolist())
+    if blade_only and blade.all():
+        from .midrib import find_midrib
+
+        mid = find_midrib(cloud.points, **({} if base is None else {"base": base}))
+        if mid.petiole_length > 0:
+            blade = np.asarray(mid.blade_mask, bool)
+            fr = fit_plane_frame(cloud.points[blade])
+            frame_reason += f"; petiole ({mid.petiole_length:.3g} long) left out"
+            petiole = (float(mid.petiole_length), mid.petiole_direction.tolist())
     local = fr.to_local(cloud.points[blade])
     source_index = source_index[blade]
     xy, z, first = merge_duplicates(local[:, :2], local[:, 2])
@@ -445,7 +461,9 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
                                              "k": noise.k, "model": noise.model},
                                    "spacing": noise.spacing,
                                    "n_merged": int(len(local) - len(xy)),
-                                   "approximate": bool(approximate)})
+                                   "approximate": bool(approximate),
+                                   "petiole": None if petiole is None else
+                                   {"length": petiole[0], "direction": petiole[1]}})
     if approximate:
         fit = _approximate(fit, xy, z)
     return _with_error_stats(fit, xy, z, target if rule == "denoised" else None)
@@ -512,7 +530,7 @@ def _approximate(fit: LeafFit, xy: np.ndarray, z: np.ndarray) -> LeafFit:
 
     values, grads = fit_vertex_values(xy, z, fit.vertices[:, :2], fit.triangles,
                                       method=fit.method, gradients=fit.gradients,
-                                      initial=fit.vertices[:, 2])
+                                      initial_values=fit.vertices[:, 2])
     v = fit.vertices.copy()
     v[:, 2] = values
     return dataclasses.replace(fit, vertices=v, gradients=grads if fit.method == "cub" else None)
@@ -559,6 +577,8 @@ def _with_error_stats(fit: LeafFit, xy: np.ndarray, z: np.ndarray,
     measure = {"max": st["max_error"], "rms": st["rms_error"], "p99": st["p99_error"],
                "denoised": st.get("max_error_denoised", np.nan)}[fit.rule]
     st["rule_error"] = float(measure)
+    # the greedy's stop rule holds for the surface it built ("greedy_converged"); after a
+    # least-squares refit of the vertex values the same measure is reported here again
     st["converged"] = bool(measure <= st["threshold"] * (1 + 1e-9))
     noise = fit.extra.get("noise", {}).get("sigma")
     if noise:

@@ -44,6 +44,8 @@ __all__ = ["LeafTemplate", "template_from_fit", "load_template", "TEMPLATE_FORMA
            "TEMPLATE_VERSION", "transport_frames"]
 
 TEMPLATE_FORMAT = "leafsurf-template"
+#: refinement of CUB triangles at which the stored blade area is measured
+AREA_RESOLUTION = 4
 TEMPLATE_VERSION = 1
 
 ANDO_LICENSE = ("MIT License, Copyright (c) 2020 oceam (scan data from "
@@ -110,7 +112,9 @@ class LeafTemplate:
     width_profile : (j, 2) float
         Columns (s, width): the blade's width across t at s, units of the blade length.
     area : float
-        Blade area of the (flattened-onto-its-midrib) relief surface, units of length**2.
+        Blade area of the fitted surface with its measured bending (the leaf as scanned), in
+        units of the blade length squared: ``mesh(resolution=AREA_RESOLUTION).area`` for
+        CUB, the reduced triangulation's area for LIN.
     length, width : float
         The original blade length and maximum width, in ``units``.
     petiole_length : float
@@ -304,11 +308,6 @@ def load_template(path: str | os.PathLike) -> LeafTemplate:
 
 
 # ---------------------------------------------------------------------------- from a fit
-def _relief_area(vertices: np.ndarray, triangles: np.ndarray) -> float:
-    p = vertices[triangles]
-    return float(0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum())
-
-
 def _width_profile(outline: np.ndarray, n: int = 41) -> np.ndarray:
     """Width across t of the outline polygon at n stations along s."""
     import shapely
@@ -378,7 +377,8 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
         bend_s = np.linspace(0.0, 1.0, 21)
         curve = np.column_stack([bend_s, np.zeros_like(bend_s), np.zeros_like(bend_s)])
         twist = np.zeros_like(bend_s)
-        petiole = float(mid.petiole_length) / L
+        pet = (fit.extra or {}).get("petiole")
+        petiole = (pet["length"] if pet else float(mid.petiole_length)) / L
         frame_kind = "plane"
     # the relief must be counter-clockwise in (s, t) (a mirrored frame would flip it)
     p = vertices[fit.triangles, :2]
@@ -392,10 +392,10 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
     wp = _width_profile(outline_st)
     src = fit.source
     is_ando = bool(src) and "_ando_" in os.path.basename(src)
-    return LeafTemplate(
+    tmpl = LeafTemplate(
         species=species, method=fit.method, vertices=vertices, triangles=tris, gradients=grads,
         bend_s=bend_s, midrib=curve, twist=twist, outline=outline_st, width_profile=wp,
-        area=_relief_area(vertices, tris), length=L, width=float(wp[:, 1].max() * L),
+        area=0.0, length=L, width=float(wp[:, 1].max() * L),
         petiole_length=petiole, units=fit.units, source=os.path.basename(src) if src else None,
         accuracy=fit.accuracy, rule=fit.rule, frame=frame_kind,
         license=license if license is not None else (ANDO_LICENSE if is_ando else ""),
@@ -403,3 +403,5 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
                                                                  else ""),
         stats={k: fit.stats[k] for k in ("n_points", "n_scan_points", "max_error", "rms_error")
                if k in fit.stats})
+    return replace(tmpl, area=float(tmpl.mesh(resolution=AREA_RESOLUTION if fit.method == "cub"
+                                              else None).area))
