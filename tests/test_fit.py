@@ -1,0 +1,352 @@
+"""Tests of leafsurf.fit: the whole pipeline on the shared scans, the fit file, the mesh.
+
+Every height-field scan fits at 5 % and 1 % with LIN and CUB within its bound (checked
+independently by evaluating the saved surface at the fitted points), the folded sugar beets
+are refused, the fit interpolates its vertices, and the fit file round-trips exactly.
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+import json
+
+import numpy as np
+import pytest
+
+from common import FOLDED_SCANS, HEIGHT_FIELD_SCANS, leaf_in_3d, random_rotation, scan_path
+from leafsurf import FittingError, FormatError, read_scan
+from leafsurf.fit import FIT_VERSION, LeafFit, fit_leaf, load_fit, merge_duplicates, parse_accuracy
+
+
+#: fit_leaf is gaining a ``frame=`` option (plane or midrib); ask for the plane where it exists
+PLANE = {"frame": "plane"} if "frame" in inspect.signature(fit_leaf).parameters else {}
+#: the seed's pipeline: plane frame, maximum error over the raw points
+SEED = {"rule": "max", **PLANE}
+
+
+@functools.lru_cache(maxsize=None)
+def _fit(name, method, accuracy, initial=None):
+    return fit_leaf(scan_path(name), method=method, accuracy=accuracy, initial=initial,
+                    **SEED)
+
+
+def _data_errors(fit: LeafFit) -> np.ndarray:
+    """|z - f(x, y)| of the fitted points, from the fit's own (rebuilt) surface; NaN for
+    points outside its final outline."""
+    d = fit.data
+    return np.abs(d[:, 2] - fit(d[:, 0], d[:, 1]))
+
+
+# --------------------------------------------------------------------------- the shared scans
+@pytest.mark.parametrize("accuracy", ["5%", "1%"])
+@pytest.mark.parametrize("method", ["lin", "cub"])
+@pytest.mark.parametrize("name", HEIGHT_FIELD_SCANS)
+def test_height_field_scans_fit_within_accuracy(name, method, accuracy):
+    fit = _fit(name, method, accuracy)
+    s = fit.stats
+    acc = parse_accuracy(accuracy)
+    assert s["converged"]
+    assert s["z_range"] == pytest.approx(np.ptp(fit.data[:, 2]))
+    assert s["threshold"] == pytest.approx(acc * s["z_range"])
+    assert s["n_initial"] == fit.n_initial >= 3
+    assert s["n_initial"] < s["n_points"] < s["n_scan_points"] == len(fit.data)
+    e = _data_errors(fit)
+    inside = np.isfinite(e)
+    assert np.count_nonzero(~inside) <= s["n_outside"]
+    # the bound, for every point inside the fitted outline
+    assert np.max(e[inside]) / s["z_range"] <= acc * (1 + 1e-9)
+    if s["n_blocked"] == 0:
+        assert s["max_error"] <= s["threshold"]
+    # stats agree with the rebuilt surface where it is defined
+    assert s["rms_error"] > 0 and s["p99_error"] <= s["max_error"]
+    assert fit.method == method and fit.accuracy == acc and fit.rule == "max"
+
+
+def test_finer_accuracy_needs_more_points():
+    for name in HEIGHT_FIELD_SCANS:
+        for method in ("lin", "cub"):
+            assert _fit(name, method, "1%").n_points > _fit(name, method, "5%").n_points
+
+
+@pytest.mark.parametrize("name", FOLDED_SCANS)
+def test_folded_scans_raise(name):
+    with pytest.raises(FittingError, match="folds") as info:
+        fit_leaf(scan_path(name), accuracy="5%", **PLANE)
+    assert name in str(info.value)
+
+
+@pytest.mark.parametrize("method", ["lin", "cub"])
+@pytest.mark.parametrize("name", ["soybean_ando_1", "sugarbeet_ando_1"])
+def test_fit_is_exact_at_every_vertex(name, method):
+    fit = _fit(name, method, "1%")
+    v = fit.vertices
+    np.testing.assert_allclose(fit(v[:, 0], v[:, 1]), v[:, 2], rtol=0,
+                               atol=1e-12 * fit.stats["z_range"])
+    np.testing.assert_allclose(fit(v[:, :2]), v[:, 2], rtol=0, atol=1e-12 * fit.stats["z_range"])
+
+
+def test_vertices_are_scan_rows():
+    fit = _fit("soybean_ando_4", "lin", "5%")
+    scan = read_scan(scan_path("soybean_ando_4")).points
+    got = fit.to_scan(fit.vertices)
+    ref = scan[fit.vertex_source_index]
+    dist = np.linalg.norm(got - ref, axis=1)
+    # same point up to the 2**-20 snapping of (x, y) (and the mean height of merged duplicates)
+    assert np.median(dist) < 1e-5 * np.ptp(scan, axis=0).max()
+    assert dist.max() < fit.extra["spacing"]
+    assert len(np.unique(fit.vertex_source_index)) == fit.n_points
+
+
+def test_triangles_are_ccw_and_index_vertices():
+    fit = _fit("soybean_ando_3", "cub", "5%")
+    t = fit.triangles
+    assert t.min() == 0 and t.max() == fit.n_points - 1
+    p = fit.vertices[t, :2]
+    cross = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
+             - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0]))
+    assert np.all(cross > 0)
+    assert fit.gradients.shape == (fit.n_points, 2) and np.isfinite(fit.gradients).all()
+    assert _fit("soybean_ando_3", "lin", "5%").gradients is None
+
+
+# --------------------------------------------------------------------------- fit file
+@pytest.mark.parametrize("method", ["lin", "cub"])
+def test_save_load_round_trip(tmp_path, method):
+    fit = _fit("soybean_ando_1", method, "5%")
+    path = tmp_path / "leaf.json"
+    fit.save(path)
+    back = load_fit(path)
+    for name in ("vertices", "triangles", "vertex_source_index", "outline"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(fit, name))
+        assert getattr(back, name).dtype == getattr(fit, name).dtype
+    if method == "cub":
+        np.testing.assert_array_equal(back.gradients, fit.gradients)
+    else:
+        assert back.gradients is None
+    for name in ("origin", "axes", "singular_values"):
+        np.testing.assert_array_equal(getattr(back.frame, name), getattr(fit.frame, name))
+    for name in ("n_points", "max_error", "rms_error", "p99_n_points", "p99_error"):
+        np.testing.assert_array_equal(getattr(back.history, name), getattr(fit.history, name))
+    assert back.stats == fit.stats
+    assert (back.method, back.rule, back.accuracy, back.n_initial, back.units, back.source) == \
+        (fit.method, fit.rule, fit.accuracy, fit.n_initial, fit.units, fit.source)
+    assert back.cleaning == fit.cleaning and back.extra == fit.extra
+    # the same surface, in the frame and in scan coordinates
+    rng = np.random.default_rng(0)
+    lo, hi = fit.outline.min(axis=0), fit.outline.max(axis=0)
+    q = rng.uniform(lo, hi, size=(3000, 2))
+    np.testing.assert_array_equal(back(q[:, 0], q[:, 1]), fit(q[:, 0], q[:, 1]))
+    assert np.isfinite(fit(q[:, 0], q[:, 1])).sum() > 1000
+    np.testing.assert_array_equal(back.to_scan(back.vertices), fit.to_scan(fit.vertices))
+    # saving again gives the same file
+    path2 = tmp_path / "again.json"
+    back.save(path2)
+    assert json.loads(path2.read_text()) == json.loads(path.read_text())
+
+
+@pytest.fixture(scope="module")
+def fit_dict():
+    return _fit("soybean_ando_1", "lin", "5%").to_dict()
+
+
+def _write(tmp_path, obj, name="f.json"):
+    p = tmp_path / name
+    p.write_text(obj if isinstance(obj, str) else json.dumps(obj))
+    return p
+
+
+def test_load_other_version(tmp_path, fit_dict):
+    p = _write(tmp_path, {**fit_dict, "version": FIT_VERSION + 1})
+    with pytest.raises(FormatError, match=rf"version {FIT_VERSION + 1}") as info:
+        load_fit(p)
+    assert str(p) in str(info.value)
+
+
+@pytest.mark.parametrize("content", [{"a": 1}, [1, 2, 3], {"format": "leafsurf-template", "version": 1}])
+def test_load_non_fit_json(tmp_path, content):
+    with pytest.raises(FormatError, match="not a leafsurf fit file"):
+        load_fit(_write(tmp_path, content))
+
+
+@pytest.mark.parametrize("field", ["triangles", "vertices", "frame", "n_initial", "history"])
+def test_load_missing_field(tmp_path, fit_dict, field):
+    d = dict(fit_dict)
+    del d[field]
+    with pytest.raises(FormatError, match=rf"missing field\(s\) {field}"):
+        load_fit(_write(tmp_path, d))
+
+
+def test_load_malformed_and_missing(tmp_path, fit_dict):
+    with pytest.raises(FormatError, match="not JSON"):
+        load_fit(_write(tmp_path, "{not json"))
+    with pytest.raises(FormatError, match="no such file"):
+        load_fit(tmp_path / "absent.json")
+    d = dict(fit_dict)
+    d["history"] = {"n_points": [1]}
+    with pytest.raises(FormatError, match="malformed"):
+        load_fit(_write(tmp_path, d))
+
+
+# --------------------------------------------------------------------------- mesh
+MESHES = [("lin", None), ("lin", 2), ("cub", None), ("cub", 3)]
+_NAN_MESH = pytest.mark.xfail(strict=True, reason=(
+    "LeafFit.mesh() with subdivision (CUB, or LIN with resolution) leaves NaN vertices: new "
+    "points on outline edges fall a rounding outside the triangulation, and the LIN "
+    "fallback's locator misses them too (soybean_ando_1 CUB 5 %: 46 of 52050 vertices NaN, "
+    "mesh.area is nan)"))
+
+
+def test_lin_mesh_is_the_triangulation_in_scan_coordinates():
+    import trimesh
+
+    fit = _fit("soybean_ando_1", "lin", "5%")
+    mesh = fit.mesh()
+    assert isinstance(mesh, trimesh.Trimesh)
+    np.testing.assert_array_equal(mesh.faces, fit.triangles)
+    np.testing.assert_allclose(mesh.vertices, fit.to_scan(fit.vertices), atol=1e-12)
+    assert mesh.area == pytest.approx(_surface_area(fit), rel=1e-9)
+    scan = read_scan(scan_path("soybean_ando_1")).points
+    np.testing.assert_allclose(mesh.bounds, [scan.min(axis=0), scan.max(axis=0)],
+                               atol=0.05 * np.ptp(scan, axis=0).max())
+
+
+@pytest.mark.parametrize("method, resolution", MESHES)
+def test_mesh_vertices_lie_on_the_surface(method, resolution):
+    fit = _fit("soybean_ando_1", method, "5%")
+    mesh = fit.mesh(resolution=resolution)
+    r = resolution or (1 if method == "lin" else 4)
+    assert len(mesh.faces) == r * r * len(fit.triangles)
+    v = mesh.vertices[np.isfinite(mesh.vertices).all(axis=1)]
+    local = fit.frame.to_local(v)
+    h = fit(local[:, 0], local[:, 1])
+    ok = np.isfinite(h)
+    assert ok.mean() > 0.95
+    np.testing.assert_allclose(local[ok, 2], h[ok], atol=1e-9 * fit.stats["z_range"])
+    # the rest fell a rounding outside the outline (they are on it)
+    import shapely
+    bnd = shapely.Polygon(fit.outline).exterior
+    hull = shapely.MultiPolygon([shapely.Polygon(t) for t in fit.vertices[fit.triangles, :2]]).boundary
+    d = shapely.distance(hull, shapely.points(local[~ok, :2]))
+    assert np.all(d < 1e-9 * bnd.length)
+
+
+@pytest.mark.parametrize("method, resolution", [
+    pytest.param(m, r, marks=() if (m, r) == ("lin", None) else _NAN_MESH) for m, r in MESHES])
+def test_mesh_has_no_nan_vertices(method, resolution):
+    fit = _fit("soybean_ando_1", method, "5%")
+    mesh = fit.mesh(resolution=resolution)
+    assert np.isfinite(mesh.vertices).all()
+    assert np.isfinite(mesh.area)
+    assert mesh.area == pytest.approx(_surface_area(fit), rel=0.02)
+
+
+def _surface_area(fit):
+    p = fit.to_scan(fit.vertices)[fit.triangles]
+    return 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum()
+
+
+# --------------------------------------------------------------------------- initial points
+@pytest.mark.parametrize("initial", [17, "17", ("count", 17)])
+def test_initial_by_count(initial):
+    fit = fit_leaf(scan_path("soybean_ando_1"), accuracy="5%", initial=initial, **SEED)
+    assert fit.n_initial == 17 and fit.stats["n_initial"] == 17
+    assert fit.stats["converged"]
+
+
+def test_initial_by_user_indices():
+    first = _fit("soybean_ando_4", "lin", "5%")
+    rows = first.vertex_source_index[: first.n_initial].tolist()
+    again = fit_leaf(scan_path("soybean_ando_4"), method="cub", accuracy="1%", initial=rows, **SEED)
+    assert again.n_initial == first.n_initial
+    np.testing.assert_array_equal(again.vertex_source_index[: again.n_initial], rows)
+    np.testing.assert_allclose(again.vertices[: again.n_initial], first.vertices[: first.n_initial])
+    # in reverse (clockwise) order too: the ring is re-oriented
+    rev = fit_leaf(scan_path("soybean_ando_4"), accuracy="5%", initial=rows[::-1], **SEED)
+    assert rev.n_initial == first.n_initial
+    assert set(rev.vertex_source_index[: rev.n_initial].tolist()) == set(rows)
+
+
+def test_initial_indices_not_in_the_fit():
+    rows = _fit("soybean_ando_4", "lin", "5%").vertex_source_index[:10].tolist()
+    with pytest.raises(FittingError, match="not among the fitted points"):
+        fit_leaf(scan_path("soybean_ando_4"), accuracy="5%", initial=rows + [10 ** 7])
+    with pytest.raises(ValueError, match="initial"):
+        fit_leaf(scan_path("soybean_ando_4"), accuracy="5%", initial="many")
+
+
+# --------------------------------------------------------------------------- accuracy
+@pytest.mark.parametrize("bad", ["0%", "150%", "abc", 0, -0.1, 1.5, "", "nan"])
+def test_bad_accuracy(bad):
+    with pytest.raises(ValueError, match="accuracy"):
+        parse_accuracy(bad)
+    with pytest.raises(ValueError, match="accuracy"):
+        fit_leaf(scan_path("soybean_ando_1"), accuracy=bad)
+
+
+@pytest.mark.parametrize("value, expected", [("1%", 0.01), ("0.01", 0.01), (0.01, 0.01),
+                                             (" 5 % ".replace(" ", ""), 0.05), ("100%", 1.0), (1, 1.0)])
+def test_parse_accuracy(value, expected):
+    assert parse_accuracy(value) == pytest.approx(expected)
+
+
+def test_bad_method_and_rule():
+    with pytest.raises(ValueError, match="method"):
+        fit_leaf(scan_path("soybean_ando_1"), method="spline")
+    with pytest.raises(ValueError, match="rule"):
+        fit_leaf(scan_path("soybean_ando_1"), rule="mean")
+
+
+# --------------------------------------------------------------------------- synthetic leaves
+@pytest.mark.parametrize("rule", ["rms", "p99"])
+def test_other_rules_on_a_scan(rule):
+    fit = fit_leaf(scan_path("soybean_ando_1"), accuracy="1%", rule=rule, **PLANE)
+    s = fit.stats
+    assert s["converged"]
+    assert s[f"{rule}_error"] <= s["threshold"]
+    assert fit.n_points < _fit("soybean_ando_1", "lin", "1%").n_points
+
+
+@pytest.mark.parametrize("method", ["lin", "cub"])
+@pytest.mark.parametrize("height", ["cupped", "grooved", "saddle"])
+def test_synthetic_leaf_in_scanner_frame(height, method):
+    rng = np.random.default_rng(4)
+    pts = leaf_in_3d("ovate", height, 3000, seed=6, rotation=random_rotation(rng), offset=[5, 5, 5])
+    fit = fit_leaf(pts, method=method, accuracy="1%", units="mm", **SEED)
+    s = fit.stats
+    assert s["converged"] and fit.units == "mm"
+    e = _data_errors(fit)
+    assert np.nanmax(e) <= s["threshold"] * (1 + 1e-9)
+    # the fitted mesh lies on the leaf: every mesh vertex is a (snapped) scan point for LIN
+    if method == "lin":
+        v = fit.mesh().vertices
+        d = np.min(np.linalg.norm(v[:, None, :] - pts[fit.vertex_source_index][None, :, :], axis=2), axis=1)
+        assert d.max() < 1e-4
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "a planar leaf's z-range in its own frame is rounding noise (~1e-14), so the threshold "
+    "accuracy x z-range (~1e-16) is below the rounding of the plane fit and the greedy "
+    "inserts most of the points (2539 of 2995) instead of none; fit_leaf needs a floor on "
+    "the threshold (or a z-range treated as 0 below tol.degenerate x extent)"))
+@pytest.mark.parametrize("method", ["lin"])
+def test_lin_on_a_tilted_plane_needs_no_insertion(method):
+    pts = leaf_in_3d("ovate", "tilted", 3000, seed=2)
+    fit = fit_leaf(pts, method=method, accuracy="1%", initial="tol:0", **SEED)
+    assert fit.stats["n_outside"] == 0
+    assert fit.n_points == fit.n_initial
+
+
+def test_flat_leaf_in_its_plane_needs_no_insertion():
+    pts = leaf_in_3d("ovate", "flat", 3000, seed=2)
+    fit = fit_leaf(pts, accuracy="1%", initial="tol:0", **SEED)
+    assert fit.n_points == fit.n_initial
+
+
+def test_merge_duplicates_takes_mean_height():
+    xy = np.array([[0.0, 0], [1, 0], [0, 1], [1, 0], [1, 1e-13]])
+    z = np.array([1.0, 2, 3, 4, 6])
+    mxy, mz, first = merge_duplicates(xy, z)
+    np.testing.assert_array_equal(first, [0, 1, 2])
+    np.testing.assert_allclose(mz, [1.0, 4.0, 3.0])
+    np.testing.assert_array_equal(mxy, xy[[0, 1, 2]])
