@@ -85,8 +85,12 @@ CRITERIA = ("sse", "max")
 
 _CRIT_SSE = 0
 _CRIT_MAX = 1
-# relative improvement a flip must bring (keeps round-off from flipping back and forth)
+# a flip must lower the quadrilateral's error by more than _FLIP_RTOL of it plus a floor of
+# _FLIP_FLOOR * ptp(z) (criterion 'max') or (_FLIP_FLOOR * ptp(z))**2 ('sse'): round-off
+# cannot flip back and forth, and gains too small to matter (where the data is flat, or fitted
+# exactly) do not cost passes
 _FLIP_RTOL = 1e-12
+_FLIP_FLOOR = 1e-6
 
 
 # --------------------------------------------------------------------------------------
@@ -646,107 +650,145 @@ def _index_in(tv, t, v):
     return -1
 
 
+@njit(cache=True, inline="always")
+def _side_of(vxy, a, d, x, y):
+    """True if (x, y) is strictly left of the directed line a -> d."""
+    return ((vxy[d, 0] - vxy[a, 0]) * (y - vxy[a, 1])
+            - (vxy[d, 1] - vxy[a, 1]) * (x - vxy[a, 0])) > 0.0
+
+
+@njit(cache=True)
+def _try_flip(t, k, vxy, vz, tv, tn, tc, px, py, pz, head, nxt, tsse, tmax, criterion,
+              rtol_area, rtol_gain, floor):
+    """Flip edge k of triangle t if that lowers the error; return the neighbour's slot or -1.
+
+    Triangle t = (a, b, c) with edge k = (b, c) opposite a, neighbour u = (d, c, b) across
+    it. The flip replaces them by t' = (a, b, d) and u' = (a, d, c), in the same slots.
+    """
+    u = tn[t, k]
+    if u < 0 or tc[t, k]:
+        return -1
+    a = tv[t, k]
+    b = tv[t, (k + 1) % 3]
+    c = tv[t, (k + 2) % 3]
+    j = _index_in(tn, u, t)                       # position of t among u's neighbours
+    if j < 0:
+        return -1
+    d = tv[u, j]
+    if not (_proper(vxy, a, b, d, rtol_area) and _proper(vxy, a, d, c, rtol_area)):
+        return -1                                 # not strictly convex: the flip would fold
+    # errors after the flip, from both triangles' points
+    s1 = 0.0
+    m1 = 0.0
+    s2 = 0.0
+    m2 = 0.0
+    for src in (t, u):
+        p = head[src]
+        while p >= 0:
+            if _side_of(vxy, a, d, px[p], py[p]):
+                e = _plane_err(vxy, vz, a, d, c, px[p], py[p], pz[p])
+                s2 += e * e
+                m2 = max(m2, e)
+            else:
+                e = _plane_err(vxy, vz, a, b, d, px[p], py[p], pz[p])
+                s1 += e * e
+                m1 = max(m1, e)
+            p = nxt[p]
+    if criterion == _CRIT_SSE:
+        old = tsse[t] + tsse[u]
+        new = s1 + s2
+    else:
+        old = max(tmax[t], tmax[u])
+        new = max(m1, m2)
+    if not (new < old - rtol_gain * old - floor):
+        return -1
+    # neighbours and constraint flags of the four outer edges
+    jc = (j + 1) % 3                              # u = (d, c, b), rotated
+    if tv[u, jc] != c:
+        jc = (j + 2) % 3
+    jb = 3 - j - jc
+    n_tb = tn[t, (k + 1) % 3]                     # across (c, a), opposite b in t
+    n_tc = tn[t, (k + 2) % 3]                     # across (a, b), opposite c in t
+    n_uc = tn[u, jc]                              # across (b, d), opposite c in u
+    n_ub = tn[u, jb]                              # across (d, c), opposite b in u
+    c_tb = tc[t, (k + 1) % 3]
+    c_tc = tc[t, (k + 2) % 3]
+    c_uc = tc[u, jc]
+    c_ub = tc[u, jb]
+    tv[t, 0], tv[t, 1], tv[t, 2] = a, b, d
+    tn[t, 0], tn[t, 1], tn[t, 2] = n_uc, u, n_tc
+    tc[t, 0], tc[t, 1], tc[t, 2] = c_uc, False, c_tc
+    tv[u, 0], tv[u, 1], tv[u, 2] = a, d, c
+    tn[u, 0], tn[u, 1], tn[u, 2] = n_ub, n_tb, t
+    tc[u, 0], tc[u, 1], tc[u, 2] = c_ub, c_tb, False
+    if n_uc >= 0:
+        tn[n_uc, _index_in(tn, n_uc, u)] = t
+    if n_tb >= 0:
+        tn[n_tb, _index_in(tn, n_tb, t)] = u
+    # redistribute the points
+    pt = head[t]
+    pu = head[u]
+    head[t] = -1
+    head[u] = -1
+    for start in (pt, pu):
+        p = start
+        while p >= 0:
+            q = nxt[p]
+            dst = u if _side_of(vxy, a, d, px[p], py[p]) else t
+            nxt[p] = head[dst]
+            head[dst] = p
+            p = q
+    tsse[t] = s1
+    tmax[t] = m1
+    tsse[u] = s2
+    tmax[u] = m2
+    return u
+
+
 @njit(cache=True)
 def _flip_passes(vxy, vz, tv, tn, tc, px, py, pz, head, nxt, tsse, tmax, criterion,
-                 max_passes, rtol_area, rtol_gain):
-    """Garland–Heckbert edge flips in passes over all edges. Returns (flips, passes, converged).
+                 max_passes, rtol_area, rtol_gain, floor):
+    """Garland–Heckbert edge flips. Returns (flips, passes, converged).
 
-    Triangle t = (a, b, c) with edge k = (b, c) opposite a, neighbour u = (d, c, b) across it.
-    The flip replaces them by t' = (a, b, d) and u' = (a, d, c) in the same slots.
+    A pass sweeps every interior edge once; after each flip the four outer edges of the
+    quadrilateral are re-tried at once (depth-first, from a bounded stack), so improvements
+    propagate within the pass. Converged = a whole pass flipped nothing.
     """
     m = tv.shape[0]
     for t in range(m):
         tsse[t], tmax[t] = _tri_error(t, tv, vxy, vz, head, nxt, px, py, pz)
+    cap = 8 * m + 8
+    st = np.empty(cap, np.int64)
+    sk = np.empty(cap, np.int64)
     flips = 0
     passes = 0
     converged = False
     while passes < max_passes:
         passes += 1
         nflip = 0
-        for t in range(m):
-            for k in range(3):
-                u = tn[t, k]
-                if u < 0 or u < t or tc[t, k]:
+        for t0 in range(m):
+            for k0 in range(3):
+                u0 = tn[t0, k0]
+                if u0 < t0:                       # boundary, or seen from the other side
                     continue
-                a = tv[t, k]
-                b = tv[t, (k + 1) % 3]
-                c = tv[t, (k + 2) % 3]
-                j = _index_in(tn, u, t)          # position of t among u's neighbours
-                if j < 0:
-                    continue
-                d = tv[u, j]
-                if not (_proper(vxy, a, b, d, rtol_area) and _proper(vxy, a, d, c, rtol_area)):
-                    continue                    # not strictly convex: the flip would fold
-                # errors after the flip, from both triangles' points
-                s1 = 0.0
-                m1 = 0.0
-                s2 = 0.0
-                m2 = 0.0
-                for src in (t, u):
-                    p = head[src]
-                    while p >= 0:
-                        left = ((vxy[d, 0] - vxy[a, 0]) * (py[p] - vxy[a, 1])
-                                - (vxy[d, 1] - vxy[a, 1]) * (px[p] - vxy[a, 0])) > 0.0
-                        if left:
-                            e = _plane_err(vxy, vz, a, d, c, px[p], py[p], pz[p])
-                            s2 += e * e
-                            m2 = max(m2, e)
-                        else:
-                            e = _plane_err(vxy, vz, a, b, d, px[p], py[p], pz[p])
-                            s1 += e * e
-                            m1 = max(m1, e)
-                        p = nxt[p]
-                if criterion == _CRIT_SSE:
-                    old = tsse[t] + tsse[u]
-                    new = s1 + s2
-                else:
-                    old = max(tmax[t], tmax[u])
-                    new = max(m1, m2)
-                if not (new < old * (1.0 - rtol_gain)):
-                    continue
-                # --- flip: neighbours and constraint flags of the four outer edges
-                jc = (j + 1) % 3                  # in u = (d, c, b) rotated: vertex c ...
-                if tv[u, jc] != c:
-                    jc = (j + 2) % 3
-                jb = 3 - j - jc
-                n_tb = tn[t, (k + 1) % 3]         # across (c, a), opposite b in t
-                n_tc = tn[t, (k + 2) % 3]         # across (a, b), opposite c in t
-                n_uc = tn[u, jc]                  # across (b, d), opposite c in u
-                n_ub = tn[u, jb]                  # across (d, c), opposite b in u
-                c_tb = tc[t, (k + 1) % 3]
-                c_tc = tc[t, (k + 2) % 3]
-                c_uc = tc[u, jc]
-                c_ub = tc[u, jb]
-                tv[t, 0], tv[t, 1], tv[t, 2] = a, b, d
-                tn[t, 0], tn[t, 1], tn[t, 2] = n_uc, u, n_tc
-                tc[t, 0], tc[t, 1], tc[t, 2] = c_uc, False, c_tc
-                tv[u, 0], tv[u, 1], tv[u, 2] = a, d, c
-                tn[u, 0], tn[u, 1], tn[u, 2] = n_ub, n_tb, t
-                tc[u, 0], tc[u, 1], tc[u, 2] = c_ub, c_tb, False
-                if n_uc >= 0:
-                    tn[n_uc, _index_in(tn, n_uc, u)] = t
-                if n_tb >= 0:
-                    tn[n_tb, _index_in(tn, n_tb, t)] = u
-                # --- redistribute the points
-                pt = head[t]
-                pu = head[u]
-                head[t] = -1
-                head[u] = -1
-                for start in (pt, pu):
-                    p = start
-                    while p >= 0:
-                        q = nxt[p]
-                        left = ((vxy[d, 0] - vxy[a, 0]) * (py[p] - vxy[a, 1])
-                                - (vxy[d, 1] - vxy[a, 1]) * (px[p] - vxy[a, 0])) > 0.0
-                        dst = u if left else t
-                        nxt[p] = head[dst]
-                        head[dst] = p
-                        p = q
-                tsse[t] = s1
-                tmax[t] = m1
-                tsse[u] = s2
-                tmax[u] = m2
-                nflip += 1
+                ns = 1
+                st[0] = t0
+                sk[0] = k0
+                while ns > 0:
+                    ns -= 1
+                    t = st[ns]
+                    k = sk[ns]
+                    u = _try_flip(t, k, vxy, vz, tv, tn, tc, px, py, pz, head, nxt, tsse,
+                                  tmax, criterion, rtol_area, rtol_gain, floor)
+                    if u < 0:
+                        continue
+                    nflip += 1
+                    if ns + 4 <= cap:             # outer edges: t' (b,d), (a,b); u' (d,c), (c,a)
+                        st[ns], sk[ns] = t, 0
+                        st[ns + 1], sk[ns + 1] = t, 2
+                        st[ns + 2], sk[ns + 2] = u, 0
+                        st[ns + 3], sk[ns + 3] = u, 1
+                        ns += 4
         flips += nflip
         if nflip == 0:
             converged = True
@@ -783,7 +825,8 @@ def data_dependent_flips(xy, z, vertices_xy, values, triangles, neighbors=None, 
     quadrilateral, the diagonal is flipped when the two new triangles fit the data points
     inside the quadrilateral better: smaller sum of squared vertical errors (``'sse'``) or
     smaller maximum vertical error (``'max'``), by more than a relative ``1e-12``. Passes
-    over all edges repeat until one flips nothing (or ``max_passes``). Every flip lowers the
+    over all edges (each flip re-trying the four outer edges of its quadrilateral at once)
+    repeat until one flips nothing (or ``max_passes``). Every flip lowers the
     total SSE (or, for ``'max'``, the sorted list of per-triangle maxima), so it terminates;
     the result is a fixed point: calling again flips nothing.
 
@@ -850,10 +893,11 @@ def data_dependent_flips(xy, z, vertices_xy, values, triangles, neighbors=None, 
     head = np.full(m, -1, np.int64)
     nxt = np.full(len(z), -1, np.int64)
     _link_points(ti, head, nxt)
+    floor = _FLIP_FLOOR * float(np.ptp(z)) if len(z) else 0.0
     flips, passes, converged = _flip_passes(
         vxy, vz, tv, tn, tc, np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1]),
         z, head, nxt, np.zeros(m), np.zeros(m), _CRIT_SSE if crit == "sse" else _CRIT_MAX,
-        int(max_passes), tol.degenerate, _FLIP_RTOL)
+        int(max_passes), tol.degenerate, _FLIP_RTOL, floor * floor if crit == "sse" else floor)
     r = np.full(len(z), np.nan)
     if np.any(inside):
         r[inside] = surface_residuals(xy[inside], z[inside], vxy, vz, tv, neighbors=tn,
