@@ -1,0 +1,246 @@
+"""Tests of the ``leafsurf`` command line, through a subprocess and in-process (main(argv)).
+
+``fit`` writes the fit file and a non-blank PNG report and prints parseable JSON; ``table``
+prints a row per scan and a 'not fitted' row for a folded leaf; every bad input exits
+non-zero with an error naming the file (and the line of a text file) and writes nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from common import scan_path
+from leafsurf.cli import build_parser, main
+from leafsurf.fit import load_fit
+
+
+def _supports(sub: str, option: str) -> bool:
+    """Whether the (changing) CLI knows an option of a subcommand."""
+    parser = build_parser()
+    action = next(a for a in parser._subparsers._group_actions if a.dest == "command")
+    return option in action.choices[sub]._option_string_actions
+
+
+#: the seed's pipeline (plane frame, max error over the raw points) where options exist
+FIT_SEED = (["--rule", "max"] + (["--frame", "plane"] if _supports("fit", "--frame") else []))
+TABLE_SEED = ((["--rules", "max"] if _supports("table", "--rules") else [])
+              + (["--frame", "plane"] if _supports("table", "--frame") else []))
+
+
+def _run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "leafsurf.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd, timeout=120)
+
+
+def _png_ok(path):
+    from matplotlib.image import imread
+
+    assert path.stat().st_size > 20_000
+    img = imread(str(path))
+    assert img.ndim == 3 and img.shape[0] > 500 and img.shape[1] > 800
+    assert float(np.var(img[..., :3])) > 1e-3          # not blank
+
+
+# --------------------------------------------------------------------------- fit
+def test_module_has_main_guard():
+    import leafsurf.cli
+
+    with open(leafsurf.cli.__file__) as fh:
+        assert 'if __name__ == "__main__":' in fh.read()
+
+
+def test_fit_subprocess_writes_fit_and_report(tmp_path):
+    out, rep = tmp_path / "leaf.json", tmp_path / "leaf.png"
+    res = _run("fit", scan_path("soybean_ando_1"), "--accuracy", "5%", "-o", out,
+               "--report", rep, "--json", *FIT_SEED)
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    assert summary["output"] == str(out) and summary["report"] == str(rep)
+    assert summary["method"] == "lin" and summary["accuracy"] == 0.05
+    fit = load_fit(out)
+    assert summary["n_points"] == fit.n_points
+    assert fit.stats["converged"] and summary["converged"]
+    _png_ok(rep)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["leaf.json", "leaf.png"]
+
+
+@pytest.mark.parametrize("method", ["lin", "cub"])
+def test_fit_in_process(tmp_path, capsys, method):
+    out, rep = tmp_path / "f.json", tmp_path / "r.png"
+    rc = main(["fit", scan_path("soybean_ando_4"), "--method", method, "--accuracy", "1%",
+               "--initial", "17", "-o", str(out), "--report", str(rep), *FIT_SEED])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "significant points" in text and "(17 initial)" in text
+    fit = load_fit(out)
+    assert fit.method == method and fit.n_initial == 17
+    _png_ok(rep)
+
+
+def test_fit_json_only(capsys):
+    rc = main(["fit", scan_path("sugarbeet_ando_3"), "--accuracy", "5%", "--json", *FIT_SEED])
+    assert rc == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["output"] is None and s["report"] is None
+    assert s["max_error"] >= 0 and s["n_points"] < s["n_scan_points"]
+
+
+def test_fit_initial_from_file(tmp_path, capsys):
+    out = tmp_path / "a.json"
+    assert main(["fit", scan_path("soybean_ando_1"), "--accuracy", "5%", "-o", str(out), *FIT_SEED]) == 0
+    first = load_fit(out)
+    ids = tmp_path / "ids.txt"
+    ids.write_text("\n".join(map(str, first.vertex_source_index[: first.n_initial])))
+    out2 = tmp_path / "b.json"
+    assert main(["fit", scan_path("soybean_ando_1"), "--accuracy", "5%", "--initial", str(ids),
+                 "-o", str(out2), *FIT_SEED]) == 0
+    second = load_fit(out2)
+    np.testing.assert_array_equal(second.vertex_source_index[: second.n_initial],
+                                  first.vertex_source_index[: first.n_initial])
+
+
+def test_formats_and_version(capsys):
+    assert main(["formats"]) == 0
+    assert ".xyz" in capsys.readouterr().out
+    res = _run("--version")
+    assert res.returncode == 0 and "leafsurf" in res.stdout
+
+
+# --------------------------------------------------------------------------- table
+def test_table_rows_and_not_fitted(capsys):
+    scans = [scan_path("soybean_ando_1"), scan_path("sugarbeet_ando_4")]
+    rc = main(["table", *scans, *TABLE_SEED])
+    assert rc == 0
+    lines = capsys.readouterr().out.splitlines()
+    rows = [ln for ln in lines if "soybean_ando_1" in ln or "sugarbeet_ando_4" in ln]
+    assert len(rows) == 2
+    good = next(ln for ln in rows if "soybean_ando_1" in ln)
+    bad = next(ln for ln in rows if "sugarbeet_ando_4" in ln)
+    assert "not fitted" not in good and len(good.split()) >= 7
+    assert "not fitted" in bad and "folds" in bad
+    # the header names the columns of both methods and accuracies
+    assert any("lin_5%" in ln and "cub_1%" in ln for ln in lines)
+
+
+def test_table_json_subprocess():
+    res = _run("table", scan_path("soybean_ando_3"), scan_path("sugarbeet_ando_2"),
+               "--accuracies", "5%", "--methods", "lin", "--json", *TABLE_SEED)
+    assert res.returncode == 0, res.stderr
+    rows = json.loads(res.stdout)
+    assert [r["scan"] for r in rows] == ["soybean_ando_3.xyz", "sugarbeet_ando_2.xyz"]
+    assert "error" not in rows[0] and rows[0]["points"] > rows[0]["initial"] > 0
+    assert "folds" in rows[1]["error"]
+
+
+# --------------------------------------------------------------------------- bad inputs
+def _collinear(path):
+    t = np.arange(50)
+    np.savetxt(path, np.column_stack([t, 2 * t, 3 * t]), fmt="%d")
+
+
+BAD_SCANS = {
+    "empty": (lambda p: p.write_text(""), None, "empty"),
+    "non_numeric": (lambda p: p.write_text("1 2 3\n4 5 x\n7 8 9\n"), 2, "non-numeric"),
+    "nan": (lambda p: p.write_text("1 2 3\n4 5 nan\n7 8 9\n1 1 1\n"), 2, "non-finite"),
+    "too_few": (lambda p: p.write_text("1 2 3\n4 5 6\n"), None, "at least"),
+    "collinear": (_collinear, None, "collinear"),
+    "two_columns": (lambda p: p.write_text("1 2\n3 4\n5 6\n7 9\n"), 1, "column"),
+}
+
+
+def _assert_nothing_written(tmp_path, keep):
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == sorted(keep), names
+
+
+@pytest.mark.parametrize("kind", sorted(BAD_SCANS))
+def test_bad_scan_in_process(tmp_path, capsys, kind):
+    make, line, what = BAD_SCANS[kind]
+    scan = tmp_path / "bad.xyz"
+    make(scan)
+    out, rep = tmp_path / "out.json", tmp_path / "out.png"
+    rc = main(["fit", str(scan), "-o", str(out), "--report", str(rep)])
+    assert rc == 1
+    err = capsys.readouterr().err
+    assert err.startswith("leafsurf: error: ")
+    assert str(scan) in err and what in err
+    if line is not None:
+        assert f"line {line}" in err
+    assert not out.exists() and not rep.exists()
+    _assert_nothing_written(tmp_path, ["bad.xyz"])
+
+
+@pytest.mark.parametrize("kind", ["non_numeric", "collinear"])
+def test_bad_scan_subprocess(tmp_path, kind):
+    make, line, what = BAD_SCANS[kind]
+    scan = tmp_path / "bad.xyz"
+    make(scan)
+    res = _run("fit", "bad.xyz", "-o", "out.json", "--report", "out.png", cwd=tmp_path)
+    assert res.returncode == 1
+    assert "bad.xyz" in res.stderr and what in res.stderr
+    assert res.stdout == ""
+    _assert_nothing_written(tmp_path, ["bad.xyz"])
+
+
+def test_missing_file(tmp_path, capsys):
+    missing = tmp_path / "nope.xyz"
+    rc = main(["fit", str(missing), "-o", str(tmp_path / "o.json")])
+    assert rc == 1
+    err = capsys.readouterr().err
+    assert str(missing) in err and "no such file" in err
+    _assert_nothing_written(tmp_path, [])
+
+
+def test_wrong_columns_option(tmp_path, capsys):
+    rc = main(["fit", scan_path("soybean_ando_1"), "--columns", "0,1,5",
+               "-o", str(tmp_path / "o.json")])
+    assert rc == 1
+    err = capsys.readouterr().err
+    assert "soybean_ando_1.xyz" in err and "line 1" in err and "column 5" in err
+    rc = main(["fit", scan_path("soybean_ando_1"), "--columns", "a,b,c"])
+    assert rc == 1 and "--columns" in capsys.readouterr().err
+    _assert_nothing_written(tmp_path, [])
+
+
+@pytest.mark.parametrize("acc", ["0%", "150%", "abc"])
+def test_bad_accuracy(tmp_path, capsys, acc):
+    rc = main(["fit", scan_path("soybean_ando_1"), "--accuracy", acc,
+               "-o", str(tmp_path / "o.json"), "--report", str(tmp_path / "o.png")])
+    assert rc == 1
+    err = capsys.readouterr().err
+    assert "accuracy" in err and repr(acc) in err
+    _assert_nothing_written(tmp_path, [])
+
+
+def test_folded_scan_fit_fails_cleanly(tmp_path, capsys):
+    rc = main(["fit", scan_path("sugarbeet_ando_2"), "-o", str(tmp_path / "o.json"),
+               "--report", str(tmp_path / "o.png"), *FIT_SEED])
+    assert rc == 1
+    err = capsys.readouterr().err
+    assert "sugarbeet_ando_2.xyz" in err and "folds" in err
+    _assert_nothing_written(tmp_path, [])
+
+
+def test_usage_errors_exit_2(tmp_path):
+    res = _run("fit", scan_path("soybean_ando_1"), "--method", "spline", cwd=tmp_path)
+    assert res.returncode == 2 and "--method" in res.stderr
+    res = _run(cwd=tmp_path)
+    assert res.returncode == 2
+    _assert_nothing_written(tmp_path, [])
+
+
+def test_output_directory_is_created_only_on_success(tmp_path, capsys):
+    out = tmp_path / "new" / "dir" / "o.json"
+    bad = tmp_path / "bad.xyz"
+    bad.write_text("1 2 3\n")
+    assert main(["fit", str(bad), "-o", str(out), "--report", str(out.with_suffix(".png"))]) == 1
+    _assert_nothing_written(tmp_path, ["bad.xyz"])          # no directory either
+    rc = main(["fit", scan_path("soybean_ando_1"), "--accuracy", "5%", "-o", str(out), *FIT_SEED])
+    assert rc == 0
+    assert load_fit(out).n_points > 0
+    assert sorted(p.name for p in out.parent.iterdir()) == ["o.json"]
