@@ -203,26 +203,23 @@ class LeafFit:
         """Fitting-frame points (n, 3) -> scan coordinates."""
         return self.frame.to_scan(local)
 
-    def mesh(self, *, resolution: int | None = None):
-        """The fitted surface as a :class:`trimesh.Trimesh` in scan coordinates.
+    def mesh(self, *, resolution: int | None = None, frame: str = "scan"):
+        """The fitted surface as a :class:`trimesh.Trimesh` in scan coordinates (or in the
+        fitting frame with ``frame='local'``: the straightened leaf for a midrib fit).
 
         LIN: the reduced triangulation itself. CUB: each triangle subdivided ``resolution``
         times per edge (default 4) and the cubic evaluated at the new vertices.
         """
         import trimesh
 
+        to = self.to_scan if frame == "scan" else (lambda p: np.asarray(p, float))
         if self.method == "lin" and not resolution:
-            return trimesh.Trimesh(self.to_scan(self.vertices), self.triangles, process=False)
+            return trimesh.Trimesh(to(self.vertices), self.triangles, process=False)
         r = int(resolution or 4)
-        pts, tris = _subdivide(self.vertices[:, :2], self.triangles, r)
-        h = self.surface(pts[:, 0], pts[:, 1])
-        bad = np.isnan(h)
-        if bad.any():       # points exactly on the outline may fall a rounding outside
-            from .interpolate import LinearInterpolant
-            h[bad] = LinearInterpolant(self.vertices[:, :2], self.vertices[:, 2],
-                                       self.triangles)(pts[bad, 0], pts[bad, 1])
+        pts, tris, tri_of = _subdivide(self.vertices[:, :2], self.triangles, r)
+        h = self.surface._eval(tri_of, pts[:, 0].copy(), pts[:, 1].copy())
         local = np.column_stack([pts, h])
-        return trimesh.Trimesh(self.to_scan(local), tris, process=False)
+        return trimesh.Trimesh(to(local), tris, process=False)
 
     # ------------------------------------------------------------------ file
     def to_dict(self) -> dict:
@@ -315,8 +312,10 @@ def load_fit(path: str | os.PathLike) -> LeafFit:
     return LeafFit.from_dict(d, path=path)
 
 
-def _subdivide(xy: np.ndarray, tris: np.ndarray, r: int) -> tuple[np.ndarray, np.ndarray]:
-    """Split every triangle into r*r similar ones (vertices not shared between triangles)."""
+def _subdivide(xy: np.ndarray, tris: np.ndarray, r: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split every triangle into r*r similar ones. Returns the points (not shared between
+    triangles), the faces, and the triangle each point was made in (int64)."""
     ij = [(i, j) for i in range(r + 1) for j in range(r + 1 - i)]
     idx = {v: k for k, v in enumerate(ij)}
     bary = np.array([[1 - (i + j) / r, i / r, j / r] for i, j in ij])
@@ -331,7 +330,7 @@ def _subdivide(xy: np.ndarray, tris: np.ndarray, r: int) -> tuple[np.ndarray, np
     pts = np.einsum("kc,mcd->mkd", bary, corners).reshape(-1, 2)
     off = (np.arange(len(tris)) * len(ij))[:, None, None]
     faces = (local[None] + off).reshape(-1, 3)
-    return pts, faces
+    return pts, faces, np.repeat(np.arange(len(tris), dtype=np.int64), len(ij))
 
 
 RULE_CHOICES = ("denoised", "max", "rms", "p99")
@@ -433,6 +432,9 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     source_index = source_index[blade]
     xy, z, first = merge_duplicates(local[:, :2], local[:, 2])
     source_index = source_index[first]
+    outline, inside = _outline_and_inside(xy)
+    n_excluded = int(np.count_nonzero(~inside))
+    xy, z, source_index = xy[inside], z[inside], source_index[inside]
     data = np.column_stack([xy, z])
     noise = noise_estimate(data)
     surf = None
@@ -440,7 +442,6 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     if rule == "denoised":
         surf = denoise(data, sigma=noise.sigma)
         target = np.where(np.isfinite(surf.z_smooth), surf.z_smooth, z)
-    outline = leaf_outline(xy)
     ring = _orient_ring(initial_ring(outline, initial, spacing=outline.alpha / 2.5,
                                      source_index=source_index), xy)
     gradients = None
@@ -460,13 +461,54 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
                                              "sigma_percent": noise.sigma_percent,
                                              "k": noise.k, "model": noise.model},
                                    "spacing": noise.spacing,
-                                   "n_merged": int(len(local) - len(xy)),
+                                   "n_merged": int(len(local) - len(first)),
+                                   "n_outside_outline": n_excluded,
                                    "approximate": bool(approximate),
                                    "petiole": None if petiole is None else
                                    {"length": petiole[0], "direction": petiole[1]}})
     if approximate:
         fit = _approximate(fit, xy, z)
-    return _with_error_stats(fit, xy, z, target if rule == "denoised" else None)
+    fit = _with_error_stats(fit, xy, z, target if rule == "denoised" else None)
+    return _with_3d_stats(fit, fit.to_scan(fit.data))
+
+
+def distances_3d(fit: LeafFit, points: np.ndarray) -> np.ndarray:
+    """Distance (scan units) from each scan point (n, 3) to the fitted surface in scan
+    coordinates (its mesh, CUB refined 4 times per edge)."""
+    import trimesh
+
+    mesh = fit.mesh(resolution=4 if fit.method == "cub" else None)
+    _, dist, _ = trimesh.proximity.closest_point(mesh, np.asarray(points, float))
+    return np.asarray(dist, float)
+
+
+def _with_3d_stats(fit: LeafFit, points: np.ndarray) -> LeafFit:
+    """Add the 3D distances from the fitted points (scan coordinates) to the surface."""
+    from scipy.spatial import cKDTree
+
+    d = distances_3d(fit, points)
+    nn, _ = cKDTree(points).query(points, k=2)
+    spacing = float(np.median(nn[:, 1]))
+    st = dict(fit.stats)
+    st.update(rms_3d=float(np.sqrt(np.mean(d ** 2))), max_3d=float(d.max()),
+              median_spacing_3d=spacing, rms_3d_over_spacing=float(np.sqrt(np.mean(d ** 2)))
+              / spacing)
+    return dataclasses.replace(fit, stats=st)
+
+
+def _outline_and_inside(xy: np.ndarray) -> tuple[Outline, np.ndarray]:
+    """The leaf's concave outline, and which points to fit: those inside it or within half
+    a point spacing of it. Points farther out (isolated points, sparse strips the alpha
+    shape left out) are not fitted, so no triangle reaches out to them. The outline's
+    indices are remapped to the kept points."""
+    import shapely
+
+    outline = leaf_outline(xy)
+    tol = 0.5 * outline.alpha / 2.5
+    inside = shapely.covers(outline.polygon.buffer(tol), shapely.points(xy))
+    inside[outline.indices] = True
+    remap = np.cumsum(inside) - 1
+    return Outline(remap[outline.indices], outline.xy, outline.alpha), inside
 
 
 def _as_cloud(scan, *, units, columns) -> PointCloud:

@@ -34,18 +34,21 @@ def plot_fit(fit, path: str | os.PathLike, *, points: np.ndarray | None = None,
     from matplotlib.tri import Triangulation as MplTri
 
     v = fit.vertices
-    u = f" ({fit.units})" if fit.units else ""
     title = os.path.basename(fit.source) if fit.source else "leaf"
-    fig = plt.figure(figsize=(15, 9), constrained_layout=True)
-    gs = fig.add_gridspec(2, 3)
+    fig = plt.figure(figsize=(20, 9), constrained_layout=True)
+    gs = fig.add_gridspec(2, 4)
+    midrib = type(fit.frame).__name__ == "MidribFrame"
+    names = ("s", "t") if midrib else ("x", "y")
+    u = f" ({fit.units})" if fit.units else ""
     outline = np.vstack([fit.outline, fit.outline[:1]])
 
     ax = fig.add_subplot(gs[0, 0])
     pts = points if points is not None else (fit.data if fit.data is not None else v)
     ax.scatter(pts[:, 0], pts[:, 1], s=1, c="0.4", lw=0)
     ax.plot(outline[:, 0], outline[:, 1], "-", c="tab:red", lw=0.8)
-    ax.set_title(f"{title}: {fit.stats['n_scan_points']} scan points and outline")
-    _axes(ax, u)
+    ax.set_title(f"{title}: {fit.stats['n_scan_points']} scan points and outline"
+                 + (" (straightened)" if midrib else ""))
+    _axes(ax, u, names)
 
     ax = fig.add_subplot(gs[0, 1])
     ax.triplot(v[:, 0], v[:, 1], fit.triangles, c="0.8", lw=0.4)
@@ -56,7 +59,7 @@ def plot_fit(fit, path: str | os.PathLike, *, points: np.ndarray | None = None,
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(f"{fit.n_points} selected points ({fit.method.upper()}, "
                  f"{100 * fit.accuracy:g}% {fit.rule})")
-    _axes(ax, u)
+    _axes(ax, u, names)
 
     ax = fig.add_subplot(gs[0, 2])
     zc = v[fit.triangles, 2].mean(axis=1)
@@ -64,7 +67,22 @@ def plot_fit(fit, path: str | os.PathLike, *, points: np.ndarray | None = None,
                        edgecolors="w", lw=0.2)
     fig.colorbar(tpc, ax=ax, shrink=0.8, label=f"mean vertex height{u}")
     ax.set_title(f"{len(fit.triangles)} triangles, coloured by height")
-    _axes(ax, u)
+    _axes(ax, u, names)
+
+    ax = fig.add_subplot(gs[0, 3], projection="3d")
+    mesh = fit.mesh(resolution=2 if fit.method == "cub" else None)
+    p = mesh.vertices
+    ax.plot_trisurf(p[:, 0], p[:, 1], p[:, 2], triangles=mesh.faces, color="tab:green",
+                    linewidth=0.1, edgecolor="0.3", alpha=0.9, shade=True)
+    if fit.data is not None:
+        raw = fit.to_scan(fit.data)[:: max(1, len(fit.data) // 1500)]
+        ax.scatter(raw[:, 0], raw[:, 1], raw[:, 2], s=1, c="k", alpha=0.3)
+    span = np.ptp(p, axis=0).max() / 2
+    c = p.mean(axis=0)
+    ax.set_xlim(c[0] - span, c[0] + span)
+    ax.set_ylim(c[1] - span, c[1] + span)
+    ax.set_zlim(c[2] - span, c[2] + span)
+    ax.set_title("fitted surface in scan coordinates")
 
     ax = fig.add_subplot(gs[1, 0:2])
     x0, y0 = fit.outline.min(axis=0)
@@ -79,7 +97,7 @@ def plot_fit(fit, path: str | os.PathLike, *, points: np.ndarray | None = None,
     shade[np.isnan(h)] = 1.0
     ax.imshow(shade, origin="lower", extent=(x0, x1, gy[0, 0], gy[-1, 0]), interpolation="bilinear")
     ax.set_title("fitted surface, shaded")
-    _axes(ax, u)
+    _axes(ax, u, names)
 
     ax = fig.add_subplot(gs[1, 2])
     hist = fit.history
@@ -94,12 +112,37 @@ def plot_fit(fit, path: str | os.PathLike, *, points: np.ndarray | None = None,
     ax.set_ylabel("vertical error, % of z-range")
     ax.set_title("error against number of points")
     ax.legend(fontsize=8)
+
+    ax = fig.add_subplot(gs[1, 3])
+    ax.axis("off")
+    st = fit.stats
+    noise = fit.extra.get("noise", {})
+    lines = [f"frame: {fit.extra.get('frame_reason', type(fit.frame).__name__)}"]
+    if midrib:
+        lines.append(f"base: {fit.frame.midrib.base_reason}")
+    lines += [
+        f"noise estimate: {noise.get('sigma', float('nan')):.3g}{u} "
+        f"({noise.get('sigma_percent', float('nan')):.2f}% of z-range)",
+        f"vertical error (raw points): max {st.get('max_error', float('nan')):.3g}, "
+        f"RMS {st.get('rms_error', float('nan')):.3g}, p99 {st.get('p99_error', float('nan')):.3g}",
+    ]
+    if "max_error_denoised" in st:
+        lines.append(f"max error vs denoised surface: {st['max_error_denoised']:.3g}")
+    if "rms_3d" in st:
+        lines.append(f"3D distance to surface: RMS {st['rms_3d']:.3g}, max {st['max_3d']:.3g} "
+                     f"(median spacing {st['median_spacing_3d']:.3g})")
+    lines.append(f"{st['n_points']} of {st['n_scan_points']} points "
+                 f"({100 * st['n_points'] / st['n_scan_points']:.1f}%)")
+    import textwrap
+
+    ax.text(0, 1, "\n".join(textwrap.fill(t, 60) for t in lines), va="top", fontsize=9,
+            family="monospace", transform=ax.transAxes)
     with atomic_write(path, "wb") as fh:
         fig.savefig(fh, format="png", dpi=dpi)
     plt.close(fig)
 
 
-def _axes(ax, u: str) -> None:
+def _axes(ax, u: str, names=("x", "y")) -> None:
     ax.set_aspect("equal")
-    ax.set_xlabel(f"x{u}")
-    ax.set_ylabel(f"y{u}")
+    ax.set_xlabel(f"{names[0]}{u}")
+    ax.set_ylabel(f"{names[1]}{u}")

@@ -183,27 +183,11 @@ class LeafTemplate:
         from .fit import _subdivide
 
         r = int(resolution or 4)
-        pts, faces = _subdivide(self.vertices[:, :2], self.triangles, r)
+        pts, faces, tri_of = _subdivide(self.vertices[:, :2], self.triangles, r)
+        h = self.surface._eval(tri_of, pts[:, 0].copy(), pts[:, 1].copy())
         key = np.round(pts / 1e-12).astype(np.int64)
         _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
-        pts = pts[first]
-        faces = inv.ravel()[faces]
-        return np.column_stack([pts, self._eval_on(pts)]), faces
-
-    def _eval_on(self, st: np.ndarray) -> np.ndarray:
-        """h at (s, t) points on or inside the relief (points on the outline included)."""
-        f = self.surface
-        tri = f.find_triangle(st[:, 0], st[:, 1])
-        bad = tri < 0
-        if bad.any():
-            # vertices exactly on the outline may be located a rounding outside: take the
-            # triangle of the nearest vertex
-            from scipy.spatial import cKDTree
-
-            cen = self.vertices[self.triangles, :2].mean(axis=1)
-            _, near = cKDTree(cen).query(st[bad])
-            tri[bad] = near
-        return f._eval(tri.astype(np.int64), st[:, 0].copy(), st[:, 1].copy())
+        return np.column_stack([pts[first], h[first]]), inv.ravel()[faces]
 
     def bend_points(self, sth: np.ndarray, *, bending: str = "keep") -> np.ndarray:
         """Map relief points (s, t, h) to template coordinates with the measured bending
