@@ -21,9 +21,11 @@ non-convex, lobed). :func:`compact_triangulation` turns the point-id triangles o
 :class:`leafsurf.reduce.Reducer` or :func:`leafsurf.triangulation.triangulate` into that form.
 
 Data points outside the triangulated domain (the outline is simplified, so a few margin points
-lie outside it) are, with ``outside='project'`` (the default), measured at their projection
-onto the nearest boundary edge -- as :attr:`leafsurf.reduce.Reducer.errors` measures them --
-or, with ``outside='drop'``, ignored.
+lie outside it) are given to the triangle of the nearest boundary edge and measured there:
+at their projection onto that edge (``outside='project'``, as
+:attr:`leafsurf.reduce.Reducer.errors` measures them; the default for reporting errors), or
+by the triangle's patch continued to the point itself (``'extrapolate'``, the default for
+fitting, where projecting would bias the boundary heights); ``'drop'`` ignores them.
 
 References: M. Garland, P. S. Heckbert, *Fast polygonal approximation of terrains and height
 fields*, CMU-CS-95-181 (1995), section on data-dependent triangulation; N. Dyn, D. Levin,
@@ -79,7 +81,7 @@ __all__ = [
 #: surface types: piecewise linear, Clough–Tocher ('mean' cross-boundary rule)
 METHODS = ("lin", "cub")
 #: what to do with data points outside the triangulated domain
-OUTSIDE = ("project", "drop")
+OUTSIDE = ("project", "extrapolate", "drop")
 #: error measures of :func:`data_dependent_flips`
 CRITERIA = ("sse", "max")
 
@@ -196,17 +198,19 @@ def locate_points(xy, vertices_xy, triangles, neighbors=None, *,
         Counter-clockwise triangles, indices into ``vertices_xy``.
     neighbors : (m, 3) int, optional
         Neighbour table (:func:`leafsurf.interpolate.triangle_neighbors` if not given).
-    outside : {'project', 'drop'}
+    outside : {'project', 'extrapolate', 'drop'}
         Points outside the domain: measured at their projection onto the nearest boundary
-        edge (in that edge's triangle), or dropped (triangle -1).
+        edge (in that edge's triangle; as :attr:`leafsurf.reduce.Reducer.errors`), measured
+        at the point itself by that triangle's patch continued beyond the edge
+        ('extrapolate'), or dropped (triangle -1).
 
     Returns
     -------
     tri_index : (n,) int64
         Triangle of each point, -1 for dropped points.
     at : (n, 2) float64
-        Where the surface is evaluated for each point: the point itself inside, the
-        projection outside ('project').
+        Where the surface is evaluated for each point: the point itself, except outside
+        with 'project': its projection onto the boundary.
     is_outside : (n,) bool
         Points outside the triangulated domain (whatever ``outside`` did with them).
     """
@@ -218,7 +222,7 @@ def locate_points(xy, vertices_xy, triangles, neighbors=None, *,
     t = np.ascontiguousarray(locator.find_triangle(xy), dtype=np.int64)
     at = xy.copy()
     out = t < 0
-    if outside == "project" and np.any(out):
+    if outside != "drop" and np.any(out):
         sel = np.flatnonzero(out)
         qt = np.empty(len(sel), np.int64)
         qx = np.empty(len(sel))
@@ -226,8 +230,9 @@ def locate_points(xy, vertices_xy, triangles, neighbors=None, *,
         _nearest_boundary(np.ascontiguousarray(xy[sel, 0]), np.ascontiguousarray(xy[sel, 1]),
                           vxy, _boundary_edges(tri, nb), qt, qx, qy)
         t[sel] = qt
-        at[sel, 0] = qx
-        at[sel, 1] = qy
+        if outside == "project":
+            at[sel, 0] = qx
+            at[sel, 1] = qy
     return t, at, out
 
 
@@ -365,7 +370,7 @@ def _edge_length_scale(vxy: np.ndarray, tri: np.ndarray) -> float:
 
 def fit_vertex_values(xy, z, vertices_xy, triangles, *, method: str = "lin", gradients=None,
                       weights=None, regularization: float = 1e-6, fit_gradients: bool = True,
-                      initial_values=None, neighbors=None, outside: str = "project",
+                      initial_values=None, neighbors=None, outside: str = "extrapolate",
                       ) -> tuple[np.ndarray, np.ndarray | None]:
     """Vertex heights (LIN), or heights and gradients (CUB), by least squares over the data.
 
@@ -419,9 +424,13 @@ def fit_vertex_values(xy, z, vertices_xy, triangles, *, method: str = "lin", gra
         interpolating fit.
     neighbors : (m, 3) int, optional
         Neighbour table of ``triangles`` (computed if not given).
-    outside : {'project', 'drop'}
-        Data points outside the triangulated domain count at their projection onto the
-        nearest boundary edge, or not at all.
+    outside : {'extrapolate', 'project', 'drop'}
+        Data points outside the triangulated domain (see :func:`locate_points`). The
+        default, 'extrapolate', compares them with the nearest boundary triangle's patch
+        continued to the point: unbiased, so exact data stays exactly reproduced. 'project'
+        compares them with the surface at their projection onto the outline (the
+        :class:`~leafsurf.reduce.Reducer`'s error measure: it biases the boundary heights
+        by slope x distance); 'drop' ignores them.
 
     Returns
     -------
@@ -537,7 +546,7 @@ def surface_residuals(xy, z, vertices_xy, values, triangles, *, method: str = "l
         Vertex gradients, required for CUB.
     neighbors : (m, 3) int, optional
         Neighbour table (computed if not given).
-    outside : {'project', 'drop'}
+    outside : {'project', 'extrapolate', 'drop'}
         See :func:`locate_points`; dropped points get NaN.
 
     Returns
@@ -913,7 +922,7 @@ def data_dependent_flips(xy, z, vertices_xy, values, triangles, neighbors=None, 
 
 def refine_lin(xy, z, vertices_xy, triangles, *, iterations: int = 3, weights=None,
                regularization: float = 1e-6, initial_values=None, neighbors=None,
-               constrained=None, criterion: str = "sse", outside: str = "project",
+               constrained=None, criterion: str = "sse", outside: str = "extrapolate",
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """Approximating LIN fit: alternate least-squares heights and data-dependent flips.
 
@@ -940,7 +949,9 @@ def refine_lin(xy, z, vertices_xy, triangles, *, iterations: int = 3, weights=No
     neighbors : (m, 3) int64
         Its neighbour table.
     info : dict
-        ``n_flips`` (per round, list) and ``residuals`` summary (:func:`error_summary`).
+        ``n_flips`` (per round, list) and ``residuals``: :func:`error_summary` of the final
+        surface's residuals, outside points measured at their projection (``'project'``,
+        as :class:`~leafsurf.reduce.Reducer` does) whatever ``outside`` the fit used.
     """
     vxy, tri = _check_mesh(vertices_xy, triangles)
     nb = _check_neighbors(neighbors, tri)
@@ -959,7 +970,7 @@ def refine_lin(xy, z, vertices_xy, triangles, *, iterations: int = 3, weights=No
         values, _ = fit_vertex_values(xy, z, vxy, tri, weights=weights,
                                       regularization=regularization, initial_values=values,
                                       neighbors=nb, outside=outside)
-    res = surface_residuals(xy, z, vxy, values, tri, neighbors=nb, outside=outside)
+    res = surface_residuals(xy, z, vxy, values, tri, neighbors=nb, outside="project")
     return values, tri, nb, {"n_flips": flips, "residuals": error_summary(res)}
 
 
@@ -986,8 +997,9 @@ def compare_triangulations(xy, z, vertices_xy, values, triangulations: Mapping[s
     truth : (n,) float, optional
         Noise-free heights at the data points: adds ``truth_max`` / ``truth_rms`` (errors of
         the surface against the truth).
-    outside : {'project', 'drop'}
-        See :func:`locate_points`.
+    outside : {'project', 'extrapolate', 'drop'}
+        How the residuals count points outside the domain (:func:`locate_points`); a refit
+        always uses 'extrapolate'.
 
     Returns
     -------
@@ -1001,8 +1013,7 @@ def compare_triangulations(xy, z, vertices_xy, values, triangulations: Mapping[s
     for name, tri in triangulations.items():
         u = values
         if refit:
-            u, _ = fit_vertex_values(xy, z, vertices_xy, tri, initial_values=values,
-                                     outside=outside)
+            u, _ = fit_vertex_values(xy, z, vertices_xy, tri, initial_values=values)
         row = error_summary(surface_residuals(xy, z, vertices_xy, u, tri, outside=outside))
         if truth is not None:
             tz = check_array(truth, "truth", (len(z),))
