@@ -190,13 +190,6 @@ def test_load_malformed_and_missing(tmp_path, fit_dict):
 
 # --------------------------------------------------------------------------- mesh
 MESHES = [("lin", None), ("lin", 2), ("cub", None), ("cub", 3)]
-_NAN_MESH = pytest.mark.xfail(strict=True, reason=(
-    "LeafFit.mesh() with subdivision (CUB, or LIN with resolution) leaves NaN vertices: new "
-    "points on outline edges fall a rounding outside the triangulation, and the LIN "
-    "fallback's locator misses them too (soybean_ando_1 CUB 5 %: 46 of 52050 vertices NaN, "
-    "mesh.area is nan)"))
-
-
 def test_lin_mesh_is_the_triangulation_in_scan_coordinates():
     import trimesh
 
@@ -231,14 +224,16 @@ def test_mesh_vertices_lie_on_the_surface(method, resolution):
     assert np.all(d < 1e-9 * bnd.length)
 
 
-@pytest.mark.parametrize("method, resolution", [
-    pytest.param(m, r, marks=() if (m, r) == ("lin", None) else _NAN_MESH) for m, r in MESHES])
+@pytest.mark.parametrize("method, resolution", MESHES)
 def test_mesh_has_no_nan_vertices(method, resolution):
+    """Regression: subdivision points on outline edges fell a rounding outside the
+    triangulation and came out NaN (46 of 52050 vertices, CUB 5 % of soybean_ando_1)."""
     fit = _fit("soybean_ando_1", method, "5%")
     mesh = fit.mesh(resolution=resolution)
     assert np.isfinite(mesh.vertices).all()
     assert np.isfinite(mesh.area)
-    assert mesh.area == pytest.approx(_surface_area(fit), rel=0.02)
+    # a cubic bulges a little beyond its triangles' plane: a few % more area
+    assert mesh.area == pytest.approx(_surface_area(fit), rel=0.02 if method == "lin" else 0.05)
 
 
 def _surface_area(fit):
@@ -327,7 +322,7 @@ def test_synthetic_leaf_in_scanner_frame(height, method):
 @pytest.mark.xfail(strict=True, reason=(
     "a planar leaf's z-range in its own frame is rounding noise (~1e-14), so the threshold "
     "accuracy x z-range (~1e-16) is below the rounding of the plane fit and the greedy "
-    "inserts most of the points (2539 of 2995) instead of none; fit_leaf needs a floor on "
+    "keeps 2547 of 2995 points instead of the 138 initial ones; fit_leaf needs a floor on "
     "the threshold (or a z-range treated as 0 below tol.degenerate x extent)"))
 @pytest.mark.parametrize("method", ["lin"])
 def test_lin_on_a_tilted_plane_needs_no_insertion(method):
