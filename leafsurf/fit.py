@@ -39,6 +39,7 @@ import numpy as np
 
 from ._atomic import atomic_write
 from ._errors import FittingError, FormatError
+from ._tol import tol
 from ._validate import check_choice
 from .clean import CleanReport, clean as clean_cloud
 from .frame import PlaneFrame, check_height_field, fit_plane_frame
@@ -449,7 +450,9 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         from .interpolate import local_quadratic_gradients
         gradients = local_quadratic_gradients(xy, target, xy, k=gradient_neighbors)
     z_range = float(np.ptp(z))
-    threshold = acc * z_range
+    # a flat leaf's z-range is rounding noise: never ask for less than that
+    extent = float(np.ptp(xy, axis=0).max())
+    threshold = max(acc * z_range, tol.degenerate * extent)
     core_rule = "max" if rule == "denoised" else rule
     red = Reducer(xy, target, ring, method=method, gradients=gradients, threshold=threshold,
                   rule=core_rule, k=k, max_points=max_points).run(progress=progress)

@@ -183,7 +183,9 @@ def leaf_outline(xy, *, alpha: float | None = None, max_points: int = 100_000) -
     cross = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
              - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0]))
     tri = np.where((cross < 0)[:, None], tri[:, [0, 2, 1]], tri)
-    keep &= cross != 0
+    # Qhull's flat triangles on collinear scan lines have |cross| at rounding level: drop them
+    # or their edges unbalance the boundary walk
+    keep &= np.abs(cross) > 1e-9 * alpha * alpha
     loops = [piece for lp in _boundary_loops(tri, keep, xy) for piece in _split_at_repeats(lp)]
     if not loops:
         raise FittingError(f"no outline: no Delaunay triangle shorter than alpha={alpha:.4g}")
@@ -222,6 +224,9 @@ def simplify_outline(outline: Outline, *, tolerance: float | None = None,
         raise ValueError(f"count: at least 3 initial points are needed, got {count}")
     if count >= len(xy):
         return np.arange(len(xy))
+    exact = keep_for(0.0)           # only exactly collinear vertices dropped
+    if len(exact) <= count:
+        return exact
     lo, hi = 0.0, float(np.ptp(xy, axis=0).max())
     best = keep_for(hi)
     for _ in range(40):

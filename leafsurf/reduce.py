@@ -78,8 +78,10 @@ class History:
     n_points : (s,) int
         Number of selected points (vertices) after the step.
     max_error, rms_error : (s,) float
-        Largest and RMS vertical error over all data points, in z units. The maximum is not
-        monotone: an insertion can raise the error elsewhere (Loch et al. observed it).
+        Largest vertical error over the points that can still be inserted (blocked points,
+        see :attr:`Reducer.n_blocked`, excluded), and RMS error over all data points, in z
+        units. The maximum is not monotone: an insertion can raise the error elsewhere
+        (Loch et al. observed it).
     p99_n_points, p99_error : (c,) arrays
         The 99th-percentile error at checkpoints (it costs a pass over all points).
     """

@@ -319,13 +319,10 @@ def test_synthetic_leaf_in_scanner_frame(height, method):
         assert d.max() < 1e-4
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "a planar leaf's z-range in its own frame is rounding noise (~1e-14), so the threshold "
-    "accuracy x z-range (~1e-16) is below the rounding of the plane fit and the greedy "
-    "keeps 2547 of 2995 points instead of the 138 initial ones; fit_leaf needs a floor on "
-    "the threshold (or a z-range treated as 0 below tol.degenerate x extent)"))
 @pytest.mark.parametrize("method", ["lin"])
 def test_lin_on_a_tilted_plane_needs_no_insertion(method):
+    """Regression: a planar leaf's z-range in its own frame is rounding noise, so the
+    threshold has a floor (tol.degenerate x extent) instead of keeping most points."""
     pts = leaf_in_3d("ovate", "tilted", 3000, seed=2)
     fit = fit_leaf(pts, method=method, accuracy="1%", initial="tol:0", **SEED)
     assert fit.stats["n_outside"] == 0

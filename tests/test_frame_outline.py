@@ -220,13 +220,10 @@ STRIPES = [
     pytest.param("lobed", 0.0, 1, id="lobed-0-offset"),
     pytest.param("ovate", 1.1, None, id="ovate-1.1"),
     pytest.param("lobed", 0.7, 1, id="lobed-0.7-offset"),
-    pytest.param("ovate", 0.7, None, id="ovate-0.7", marks=pytest.mark.xfail(strict=True, reason=(
-        "leaf_outline keeps Qhull's flat (collinear) triangles whose float area is rounding "
-        "noise (|cross| ~ 1e-15, only cross == 0 is dropped); their edges unbalance the "
-        "boundary walk, which breaks into fragments and loses most of the leaf"))),
-    pytest.param("lobed", 0.3, 1, id="lobed-0.3-offset", marks=pytest.mark.xfail(strict=True, reason=(
-        "same bug: flat Delaunay triangles on scan lines rotated to the frame break the "
-        "boundary walk of leaf_outline"))),
+    # regressions: Qhull's flat triangles on rotated scan lines (|cross| ~ 1e-15) used to
+    # unbalance the boundary walk and lose most of the leaf
+    pytest.param("ovate", 0.7, None, id="ovate-0.7"),
+    pytest.param("lobed", 0.3, 1, id="lobed-0.3-offset"),
 ]
 
 
@@ -297,11 +294,8 @@ def test_simplify_count_at_least_the_outline_keeps_all(scattered_outline):
         np.testing.assert_array_equal(simplify_outline(scattered_outline, count=count), np.arange(n))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "simplify_outline(count=c) bisects the tolerance in (0, ptp] and never tries 0: on a "
-    "lattice outline tolerance 0 keeps c vertices (only exactly collinear ones dropped), but "
-    "any tolerance > 0 drops all nearly collinear ones, so count=c returns far fewer"))
 def test_simplify_by_count_reaches_the_tolerance_zero_count():
+    """Regression: count=c must try tolerance 0 (only exactly collinear vertices dropped)."""
     truth = true_polygon("ovate")
     xy = striped_points(truth, 0.5, ratio=1.0, angle=0.3)
     o = leaf_outline(xy)
