@@ -342,6 +342,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
              initial: Any = None, k: int = 1, max_points: int | None = None,
              clean: bool = True, approximate: bool | None = None, units: str | None = None,
              columns: Sequence[int] | None = None, base=None, blade_only: bool = False,
+             compact: bool | None = None,
              gradient_neighbors: int = 20,
              progress: Callable[[int, float], None] | None = None) -> LeafFit:
     """Fit a leaf scan with the greedy reduction.
@@ -383,6 +384,13 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     base : (3,) float, optional
         A point near the blade's base (petiole attachment), scan coordinates, for the midrib
         frame when the ends are ambiguous.
+    compact : bool, optional
+        With ``rule='denoised'`` (the default there): keep the greedy's order of points but
+        only the shortest prefix of it whose approximating fit (least-squares vertex values,
+        and for LIN data-dependent edge flips) is still within the accuracy of the denoised
+        surface. An interpolating fit touches the surface at its vertices and errs to one
+        side between them; the least-squares one balances the error, so it needs fewer points
+        for the same maximum error.
     blade_only : bool
         Leave a scanned petiole out of a plane-frame fit too (found with
         :func:`leafsurf.midrib.find_midrib`); the midrib frame always fits the blade alone.
@@ -407,6 +415,11 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     acc = parse_accuracy(accuracy)
     if approximate is None:
         approximate = rule != "max"
+    if compact is None:
+        compact = rule == "denoised" and approximate
+    if compact and rule != "denoised":
+        raise ValueError("compact: only with rule='denoised' (the maximum against a smooth "
+                         "surface is what the shortened fit keeps)")
     cloud = _as_cloud(scan, units=units, columns=columns)
     where = f"{cloud.source}: " if cloud.source else ""
     source_index = np.arange(len(cloud))
@@ -469,7 +482,9 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
                                    "approximate": bool(approximate),
                                    "petiole": None if petiole is None else
                                    {"length": petiole[0], "direction": petiole[1]}})
-    if approximate:
+    if compact:
+        fit = _compact(fit, red, xy, target, threshold)
+    elif approximate:
         fit = _approximate(fit, xy, z)
     fit = _with_error_stats(fit, xy, z, target if rule == "denoised" else None)
     return _with_3d_stats(fit, fit.to_scan(fit.data))
@@ -575,10 +590,62 @@ def _approximate(fit: LeafFit, xy: np.ndarray, z: np.ndarray) -> LeafFit:
 
     values, grads = fit_vertex_values(xy, z, fit.vertices[:, :2], fit.triangles,
                                       method=fit.method, gradients=fit.gradients,
-                                      initial_values=fit.vertices[:, 2])
+                                      initial_values=fit.vertices[:, 2], outside="project")
     v = fit.vertices.copy()
     v[:, 2] = values
     return dataclasses.replace(fit, vertices=v, gradients=grads if fit.method == "cub" else None)
+
+
+def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method: str):
+    """Approximating fit of ``target`` on the first ``n`` selected points of ``red``:
+    (vertex ids, triangles into them, values, gradients or None, max |error|)."""
+    from .approximate import (compact_triangulation, fit_vertex_values, refine_lin,
+                              surface_residuals)
+    from .triangulation import triangulate
+
+    order = red.vertices[:n]
+    m = len(red.ring)
+    tri = triangulate(xy, red.ring, interior=order[m:])
+    ids, tris = compact_triangulation(tri.triangles)
+    vxy = tri.points[ids]
+    grads = None
+    if method == "lin":
+        values, tris, _, _ = refine_lin(xy, target, vxy, tris, iterations=2,
+                                        initial_values=target[ids], criterion="max",
+                                        outside="project")
+    else:
+        values, grads = fit_vertex_values(xy, target, vxy, tris, method="cub",
+                                          gradients=red.gradients[ids],
+                                          initial_values=target[ids], outside="project")
+    res = surface_residuals(xy, target, vxy, values, tris, method=method, gradients=grads)
+    return ids, tris, values, grads, float(np.max(np.abs(res)))
+
+
+def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
+             threshold: float) -> LeafFit:
+    """The shortest prefix of the greedy order whose approximating fit meets ``threshold``
+    (bisection on the prefix length; the error is nearly monotone in it), as a LeafFit."""
+    lo, hi = len(red.ring), red.n_vertices
+    best = _prefix_fit(red, hi, xy, target, fit.method)
+    if best[4] > threshold:
+        return _approximate(fit, xy, target)
+    while hi - lo > max(1, (hi - lo) // 64 if hi - lo > 256 else 1):
+        mid = (lo + hi) // 2
+        cand = _prefix_fit(red, mid, xy, target, fit.method)
+        if cand[4] <= threshold:
+            hi, best = mid, cand
+        else:
+            lo = mid
+    ids, tris, values, grads, _ = best
+    vertices = np.column_stack([red.xy[ids], values])
+    st = dict(fit.stats, n_points=int(len(ids)), n_greedy_points=int(red.n_vertices))
+    src = fit.vertex_source_index
+    pos = {int(v): i for i, v in enumerate(red.vertices)}
+    return dataclasses.replace(
+        fit, vertices=vertices, triangles=tris, gradients=grads, stats=st,
+        vertex_source_index=src[[pos[int(v)] for v in ids]],
+        n_initial=int(np.count_nonzero(np.isin(ids, red.ring))),
+        extra=dict(fit.extra, compact=True))
 
 
 def surface_errors(fit: LeafFit, xy: np.ndarray, z: np.ndarray) -> np.ndarray:
