@@ -394,7 +394,7 @@ def holdout_errors(train: Sequence[LeafTemplate], fit, template: LeafTemplate, n
     -------
     dict
         RMS errors in scan units: ``guide``, ``even``, ``random`` (list, one per seed),
-        ``random_mean``, ``oracle``; also ``z_range`` of the held-back points, ``n``,
+        ``random_mean``, ``oracle``, ``ring_only`` (the initial points alone); also ``z_range`` of the held-back points, ``n``,
         ``n_ring``.
     """
     from .fit import _orient_ring, merge_duplicates
@@ -414,6 +414,7 @@ def holdout_errors(train: Sequence[LeafTemplate], fit, template: LeafTemplate, n
     n_ring = int(sum(r.initial for r in rows))
     ring, rest = ids[:n_ring], ids[n_ring:]
     out = {"n": int(len(ids)), "n_ring": n_ring, "z_range": float(np.ptp(z)),
+           "ring_only": lin_rms_through(xy, z, ring, []),
            "guide": lin_rms_through(xy, z, ring, rest)}
     out["even"] = lin_rms_through(xy, z, ring, farthest_point_order(xy, ring, len(rest)))
     pool = np.setdiff1d(np.arange(len(xy)), ring)
