@@ -628,7 +628,9 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
     lo, hi = len(red.ring), red.n_vertices
     best = _prefix_fit(red, hi, xy, target, fit.method)
     if best[4] > threshold:
-        return _approximate(fit, xy, target)
+        # least squares does not meet the maximum with all the greedy's points: keep the
+        # interpolating fit, which does
+        return dataclasses.replace(fit, extra=dict(fit.extra, compact=False))
     while hi - lo > max(1, (hi - lo) // 64 if hi - lo > 256 else 1):
         mid = (lo + hi) // 2
         cand = _prefix_fit(red, mid, xy, target, fit.method)

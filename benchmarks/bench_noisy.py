@@ -1,0 +1,108 @@
+"""Compact fits from noisy scans (issue 4): the seed's interpolating greedy against the
+denoised / approximating fits, on all eight shared scans and on synthetic leaves with known
+truth and noise. Also Delaunay against data-dependent triangulations for the same points.
+
+Run:  python benchmarks/bench_noisy.py          (about 2 minutes on 2 cores)
+      python benchmarks/bench_noisy.py --quick  (two scans, LIN only)
+
+Columns (all at 1 % of the z-range, LIN and CUB):
+  seed      points of the seed's rule (max over the raw points, interpolating them)
+  plain     points of the plain interpolating greedy on the denoised surface
+  ours      points of the compact approximating fit at the same maximum error against the
+            denoised surface (least squares vertex values; LIN: data-dependent flips)
+  fewer     1 - ours / plain          (target >= 20 %)
+  %scan     ours / scan points         (target <= 5 %)
+  rms/noise RMS vertical distance from the raw points over the noise estimate (target <= 1.1)
+Synthetic rows add the RMS distance of the fit from the TRUE surface and from the samples.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import os
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+SCANS = os.path.join(HERE, "..", "leafsurf", "data", "scans")
+
+
+def row(source, method: str, truth=None) -> dict:
+    from leafsurf.fit import fit_leaf, surface_errors
+
+    seed = fit_leaf(source, method=method, accuracy="1%", rule="max")
+    plain = fit_leaf(source, method=method, accuracy="1%", rule="denoised", approximate=False)
+    ours = fit_leaf(source, method=method, accuracy="1%", rule="denoised")
+    s = ours.stats
+    out = {"seed": seed.stats["n_points"], "plain": plain.stats["n_points"],
+           "ours": s["n_points"], "fewer": 1 - s["n_points"] / plain.stats["n_points"],
+           "scan_pct": 100 * s["n_points"] / s["n_scan_points"], "rms_noise": s["rms_over_noise"],
+           "noise_pct": ours.extra["noise"]["sigma_percent"], "n": s["n_scan_points"],
+           "max_dn": s["max_error_denoised"] / s["threshold"]}
+    if truth is not None:
+        pts = ours.data
+        scan_xyz = ours.to_scan(pts)
+        true_local = ours.frame.to_local(np.column_stack([scan_xyz[:, :2], truth(scan_xyz[:, 0], scan_xyz[:, 1])]))
+        out["rms_truth"] = float(np.sqrt(np.mean(surface_errors(ours, pts[:, :2], true_local[:, 2]) ** 2)))
+        out["rms_samples"] = s["rms_error"]
+    return out
+
+
+def ddt_rows(scan: str) -> list[str]:
+    """Delaunay vs data-dependent flips for the same points (the compact LIN fit's)."""
+    from leafsurf.approximate import compare_triangulations, data_dependent_flips
+    from leafsurf.fit import fit_leaf
+
+    fit = fit_leaf(scan, method="lin", accuracy="1%", rule="denoised", approximate=False)
+    xy, z = fit.data[:, :2], fit.data[:, 2]
+    v, t = fit.vertices, fit.triangles
+    out = []
+    for crit in ("sse", "max"):
+        flipped, _, _ = data_dependent_flips(xy, z, v[:, :2], v[:, 2], t, criterion=crit)
+        cmp = compare_triangulations(xy, z, v[:, :2], v[:, 2], {"delaunay": t, "ddt": flipped})
+        d, g = cmp["delaunay"], cmp["ddt"]
+        out.append(f"  {os.path.basename(scan):20s} {crit:4s}: max {d['max']:.4g} -> {g['max']:.4g}, "
+                   f"RMS {d['rms']:.4g} -> {g['rms']:.4g} (same {len(v)} points)")
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    a = ap.parse_args()
+    scans = sorted(glob.glob(os.path.join(SCANS, "*.xyz")))
+    methods = ("lin", "cub")
+    if a.quick:
+        scans, methods = scans[:1] + scans[4:5], ("lin",)
+    print(f"{'scan':20s} {'m':3s} {'points':>6s} {'noise%':>6s} {'seed':>5s} {'plain':>5s} "
+          f"{'ours':>5s} {'fewer':>6s} {'%scan':>6s} {'rms/noise':>9s} {'maxdn/thr':>9s}")
+    t0 = time.perf_counter()
+    for scan in scans:
+        for m in methods:
+            r = row(scan, m)
+            print(f"{os.path.basename(scan)[:-4]:20s} {m:3s} {r['n']:6d} {r['noise_pct']:6.2f} "
+                  f"{r['seed']:5d} {r['plain']:5d} {r['ours']:5d} {100 * r['fewer']:5.0f}% "
+                  f"{r['scan_pct']:5.1f}% {r['rms_noise']:9.2f} {r['max_dn']:9.3f}")
+    from leafsurf.synthetic import synthetic_leaf
+
+    print("\nsynthetic leaves (ovate, known truth, 5000 points):")
+    for height, noise in (("cupped", 0.1), ("grooved", 0.1), ("grooved", 0.2)):
+        leaf = synthetic_leaf("ovate", height, n=5000, noise=noise, seed=4)
+        for m in methods:
+            r = row(leaf.points, m, truth=leaf.truth)
+            print(f"  {height:8s} noise {noise:.1f} {m}: ours {r['ours']} points "
+                  f"({r['scan_pct']:.1f}%), plain {r['plain']}, seed {r['seed']}; RMS from truth "
+                  f"{r['rms_truth']:.3f}, from samples {r['rms_samples']:.3f}; rms/noise "
+                  f"{r['rms_noise']:.2f}")
+    print("\nDelaunay vs data-dependent triangulation (LIN, same vertices, raw-point errors):")
+    for scan in scans[:2] if a.quick else scans:
+        for line in ddt_rows(scan):
+            print(line)
+    print(f"\n({time.perf_counter() - t0:.0f} s)")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
