@@ -394,8 +394,8 @@ def holdout_errors(train: Sequence[LeafTemplate], fit, template: LeafTemplate, n
     -------
     dict
         RMS errors in scan units: ``guide``, ``even``, ``random`` (list, one per seed),
-        ``random_mean``, ``oracle``, ``ring_only`` (the initial points alone); also ``z_range`` of the held-back points, ``n``,
-        ``n_ring``.
+        ``random_mean``, ``oracle``, ``ring_only`` (the initial points alone); also
+        ``z_range`` of the held-back points, ``n``, ``n_ring``.
     """
     from .fit import _orient_ring, merge_duplicates
     from .reduce import Reducer

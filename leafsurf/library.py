@@ -33,6 +33,9 @@ the midrib and the relative width u = t / w(s) in [-1, 1] (w = the template's le
 for t >= 0 and its right half-width for t < 0, measured on its outline), averages the left and
 right half-widths and the relief h(s, u) and returns them with their standard deviations
 (:class:`MeanTemplate`), including the mean as an ordinary LIN :class:`LeafTemplate`.
+Parts of an outline outside 0 <= s <= 1 (basal lobes behind the petiole attachment) are left
+out; a template whose outline stops short of s = 1 counts as width 0 there and is left out
+of the relief mean there.
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import warnings
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -230,9 +234,12 @@ class Library(Mapping):
             self._write_manifest()
             d = self.root / slug
             if not d.is_dir():
-                d.mkdir()
-                with atomic_write(d / _SPECIES_FILE) as fh:
+                # built aside and renamed, so readers never see a species without its name
+                tmp = self.root / f".{slug}.{os.getpid()}.new"
+                tmp.mkdir()
+                with atomic_write(tmp / _SPECIES_FILE) as fh:
                     json.dump({"species": template.species}, fh)
+                os.rename(tmp, d)
             if name is None:
                 stem = os.path.splitext(os.path.basename(template.source or ""))[0]
                 base = _clean_name(stem) if stem else "leaf"
@@ -501,13 +508,10 @@ def species_mean(templates: Sequence[LeafTemplate], *, n_s: int = 41,
     widths = np.array([half_widths(t.outline, s) for t in templates])      # (n, 2, j)
     reliefs = np.array([_relief_grid(t, s, u) for t in templates])          # (n, j, k)
     count = np.sum(np.isfinite(reliefs), axis=0)
-    with np.errstate(invalid="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            relief = np.nanmean(reliefs, axis=0)
-            relief_std = np.nanstd(reliefs, axis=0)
+    with warnings.catch_warnings():                # all-NaN nodes (no template) stay NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        relief = np.nanmean(reliefs, axis=0)
+        relief_std = np.nanstd(reliefs, axis=0)
     wl, wr = widths[:, 0].mean(axis=0), widths[:, 1].mean(axis=0)
     wl_sd, wr_sd = widths[:, 0].std(axis=0), widths[:, 1].std(axis=0)
     lengths = np.array([t.length for t in templates], float)
