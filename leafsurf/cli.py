@@ -114,6 +114,66 @@ def _cmd_table(args) -> int:
     return 0
 
 
+def _library(path: str | None):
+    from .library import Library
+
+    return Library.default() if path is None else Library(path, create=True)
+
+
+def _cmd_library_add(args) -> int:
+    from .library import add_scans
+
+    lib = _library(args.library)
+    scans = [_scan_path(s) for s in args.scans]
+    names = add_scans(lib, scans, args.species, method=args.method, accuracy=args.accuracy,
+                      rule=args.rule, frame=args.frame, units=args.units)
+    for scan, name in zip(scans, names):
+        print(f"{scan} -> {lib.root}/{name} ({args.species})")
+    return 0
+
+
+def _cmd_library_list(args) -> int:
+    from .library import library_rows
+
+    lib = _library(args.library)
+    rows = library_rows(lib, args.species)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print(f"{'species':12s} {'name':28s} {'method':6s} {'verts':>5s} {'length':>7s} "
+          f"{'width':>6s} {'area':>6s}  source")
+    for r in rows:
+        u = r["units"] or ""
+        print(f"{r['species']:12s} {r['name']:28s} {r['method']:6s} {r['n_vertices']:5d} "
+              f"{r['length']:7.2f} {r['width']:6.2f} {r['area']:6.3f}  {r['source']} {u}")
+    return 0
+
+
+def _cmd_library_show(args) -> int:
+    from .library import plot_mean
+
+    lib = _library(args.library)
+    mean = plot_mean(lib, args.species, _out_path(args.output))
+    n = len(lib[args.species])
+    print(f"{args.species}: mean of {n} templates -> {args.output}")
+    del mean
+    return 0
+
+
+def _cmd_guide(args) -> int:
+    from .guide import digitising_guide, plot_guide, write_guide_csv
+    from .library import species_mean
+
+    lib = _library(args.library)
+    rows = digitising_guide(lib, args.species, args.n, length=args.length)
+    write_guide_csv(_out_path(args.output), rows)
+    if args.figure:
+        plot_guide(_out_path(args.figure), species_mean(lib[args.species]).template, rows)
+    print(f"{args.species}: {len(rows)} digitising locations -> {args.output}"
+          + (f", figure {args.figure}" if args.figure else ""))
+    return 0
+
+
 def _cmd_formats(args) -> int:
     from .scan import formats
 
@@ -207,6 +267,39 @@ def build_parser() -> argparse.ArgumentParser:
     fm.set_defaults(func=_cmd_formats)
     sm = sub.add_parser("samples", help="list the bundled real leaf scans")
     sm.set_defaults(func=_cmd_samples)
+
+    lb = sub.add_parser("library", help="the species leaf library")
+    lsub = lb.add_subparsers(dest="library_command", required=True)
+    la = lsub.add_parser("add", help="fit scans and add them as templates of a species")
+    la.add_argument("scans", nargs="+")
+    la.add_argument("--species", required=True)
+    la.add_argument("--library", default=None, help="library directory (default: the bundled one)")
+    la.add_argument("--method", choices=("lin", "cub"), default="cub")
+    la.add_argument("--accuracy", default="1%")
+    la.add_argument("--rule", choices=("denoised", "max", "rms", "p99"), default="denoised")
+    la.add_argument("--frame", choices=("auto", "plane", "midrib"), default="auto")
+    la.add_argument("--units", default=None)
+    la.set_defaults(func=_cmd_library_add)
+    ll = lsub.add_parser("list", help="list the templates")
+    ll.add_argument("--library", default=None)
+    ll.add_argument("--species", default=None)
+    ll.add_argument("--json", action="store_true")
+    ll.set_defaults(func=_cmd_library_list)
+    ls_ = lsub.add_parser("show", help="figure of a species mean and its spread")
+    ls_.add_argument("species")
+    ls_.add_argument("--library", default=None)
+    ls_.add_argument("-o", "--output", required=True, help="PNG")
+    ls_.set_defaults(func=_cmd_library_show)
+
+    gd = sub.add_parser("guide", help="where to digitise a leaf of a species (CSV + figure)")
+    gd.add_argument("species")
+    gd.add_argument("-n", type=int, default=30, help="number of locations")
+    gd.add_argument("--length", type=float, default=None,
+                    help="blade length of the leaf to digitise (scales the locations)")
+    gd.add_argument("--library", default=None)
+    gd.add_argument("-o", "--output", required=True, help="CSV")
+    gd.add_argument("--figure", default=None, help="PNG of the locations over the mean leaf")
+    gd.set_defaults(func=_cmd_guide)
     return p
 
 

@@ -313,11 +313,12 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
 
     Midrib-frame fits are already in (s, t, h): divided by the blade length L, with the
     midrib curve and twist carried into template coordinates. Plane-frame fits are
-    straightened about the chord from base to tip: the base and tip come from
-    :func:`leafsurf.midrib.find_midrib` on the fitted points (``base`` names the base when
-    the ends are ambiguous), the relief is the height field over the plane turned so the
-    chord runs along +x, shifted so the base is at the origin; their bending is a straight
-    midrib (the arch stays in the relief).
+    straightened about the chord between the outline's two extremes along the frame's main
+    axis (the base is the one nearer the base :func:`leafsurf.midrib.find_midrib` detects;
+    ``base`` names it when the ends are ambiguous); L is that chord, the projected length;
+    the relief is the height field over the plane turned so the chord runs along +x,
+    shifted so the base is at the origin; their bending is a straight midrib (the arch stays
+    in the relief).
     """
     from .midrib import MidribFrame, find_midrib
 
@@ -342,8 +343,13 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
         local = fit.data
         opts = {} if base is None else {"base": base}
         mid = find_midrib(fr.to_scan(local), **opts)
-        b2 = fr.to_local(mid.base[None])[0, :2]
-        t2 = fr.to_local(mid.tip[None])[0, :2]
+        # the midrib runs along the frame's main axis, between the outline's extremes along
+        # it (robust on roundish blades, where a fitted centre line can wander); the end
+        # nearer the detected base is the base
+        o = fit.outline
+        lo, hi = o[np.argmin(o[:, 0])], o[np.argmax(o[:, 0])]
+        bl = fr.to_local(mid.base[None])[0, :2]
+        b2, t2 = (lo, hi) if np.linalg.norm(bl - lo) <= np.linalg.norm(bl - hi) else (hi, lo)
         ax = t2 - b2
         L = float(np.linalg.norm(ax))
         if L == 0:
