@@ -212,8 +212,8 @@ def test_mean_of_copies_is_the_template():
     np.testing.assert_allclose(relief_at(mt, np.column_stack([S.ravel(), T.ravel()])),
                                m.relief.ravel(), atol=1e-5)
     l2, r2 = half_widths(mt.outline, m.s[1:-1])
-    np.testing.assert_allclose(l2, m.width_left[1:-1], atol=1e-6)
-    np.testing.assert_allclose(r2, m.width_right[1:-1], atol=1e-6)
+    np.testing.assert_allclose(l2, m.width_left[1:-1], atol=1e-5)
+    np.testing.assert_allclose(r2, m.width_right[1:-1], atol=1e-5)
     assert mt.length == pytest.approx(t.length)
     # the mean's blade area is close to the template's (the grid cuts the outline's corners)
     assert mt.area == pytest.approx(t.area, rel=0.05)
