@@ -1,0 +1,283 @@
+"""Tests for leafsurf.instance: scaling, bending, twist, curl, frames and the cache."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from leafsurf.instance import (TEMPLATE_TO_SURFACE, FoldError, SharedLeafMesh, SharedMeshError,
+                               cache_info, clear_cache, instance, to_turtle_frame)
+from leafsurf.lsystem import interpret
+
+SCANS = "/work/shared/leaf-scans"
+
+
+@pytest.fixture(scope="session")
+def templates():
+    from leafsurf.fit import fit_leaf
+    from leafsurf.template import template_from_fit
+
+    out = {}
+    for key, scan, method in [("soy_cub", "soybean_ando_1", "cub"),
+                              ("soy_lin", "soybean_ando_1", "lin"),
+                              ("beet_cub", "sugarbeet_ando_4", "cub")]:
+        fit = fit_leaf(f"{SCANS}/{scan}.xyz", method=method, accuracy="5%")
+        out[key] = template_from_fit(fit, species=scan.split("_")[0])
+    return out
+
+
+def _res(key):
+    return 4 if key.endswith("lin") else None
+
+
+def _midrib_length(t, L=1.0, **kw):
+    """Length of the instanced midrib: relief points (s, 0, h0(s)) placed with the blade."""
+    from leafsurf.instance import _deform, _midrib_height
+
+    s = np.linspace(0.0, 1.0, 401)
+    mid = np.column_stack([s, 0 * s, _midrib_height(t, s)])
+    pts, _ = t.flat_mesh(resolution=4)
+    a = dict(bend=0.0, twist=0.0, curl=0.0, profile="uniform", bending="keep", width_scale=1.0)
+    a.update(kw)
+    xyz, _ = _deform(t, np.vstack([pts, mid]), **a)
+    return float(np.linalg.norm(np.diff(xyz[len(pts):], axis=0), axis=1).sum())
+
+
+# --------------------------------------------------------------------------- reference state
+@pytest.mark.parametrize("key", ["soy_cub", "soy_lin", "beet_cub"])
+@pytest.mark.parametrize("bending", ["keep", "remove"])
+def test_no_deformation_is_the_template_mesh(templates, key, bending):
+    t = templates[key]
+    m = instance(t, 10.0, bending=bending)
+    ref = t.mesh(bending=bending, resolution=4 if t.method == "cub" else None)
+    assert m.faces.shape == ref.faces.shape
+    # the spine is integrated from the measured frames: ~1e-4 of the length at most
+    assert np.abs(m.vertices / 10.0 - ref.vertices).max() < 2e-3
+    assert m.area / 100.0 == pytest.approx(ref.area, rel=2e-3)
+
+
+def test_scaling_length_and_width(templates):
+    t = templates["soy_cub"]
+    a = instance(t, 1.0, bending="remove")
+    b = instance(t, 7.5, bending="remove")
+    np.testing.assert_allclose(b.vertices, 7.5 * a.vertices, atol=1e-12)
+    w = 2.0 * 7.5 * t.aspect
+    c = instance(t, 7.5, width=w, bending="remove")       # t scaled only
+    np.testing.assert_allclose(c.vertices[:, 1], 2.0 * b.vertices[:, 1], atol=1e-12)
+    np.testing.assert_allclose(c.vertices[:, [0, 2]], b.vertices[:, [0, 2]], atol=1e-12)
+    extent = np.ptp(b.vertices[:, 1])
+    assert extent == pytest.approx(7.5 * t.aspect, rel=0.05)   # template width = max width
+
+
+def test_uvs_and_normals(templates):
+    t = templates["soy_cub"]
+    m = instance(t, 3.0, bend=40)
+    uv = m.visual.uv
+    pts, _ = t.flat_mesh(resolution=4)
+    np.testing.assert_allclose(uv[:, 0], pts[:, 0])
+    np.testing.assert_allclose(uv[:, 1], pts[:, 1] / t.aspect + 0.5)
+    assert uv[:, 1].min() > -0.1 and uv[:, 1].max() < 1.1
+    assert np.allclose(np.linalg.norm(m.vertex_normals, axis=1), 1.0)
+    flat = instance(t, 3.0, bending="remove")
+    assert np.mean(flat.vertex_normals[:, 2]) > 0.8        # adaxial side is +z
+
+
+# --------------------------------------------------------------------------- isometry
+AREA_OK = [  # (template, options): blade area within 0.5 % of the undeformed one
+    ("soy_lin", dict(bend=30)), ("soy_lin", dict(bend=60)), ("soy_lin", dict(twist=45)),
+    ("soy_lin", dict(curl=45)), ("soy_lin", dict(curl=90)),
+    ("soy_cub", dict(bend=30)), ("soy_cub", dict(bend=60)), ("soy_cub", dict(twist=45)),
+    ("soy_cub", dict(curl=45)), ("soy_cub", dict(curl=90)),
+    ("beet_cub", dict(bend=90)), ("beet_cub", dict(bend=-90)), ("beet_cub", dict(twist=90)),
+    ("beet_cub", dict(curl=90)), ("beet_cub", dict(bend=60, twist=45)),
+    ("beet_cub", dict(bend=115, twist=57, curl=46)),
+]
+AREA_KNOWN = [  # the strongly cupped soybean (margins ~0.2 L above the midrib): 0.5-1.6 %
+    ("soy_lin", dict(bend=90), 0.008), ("soy_lin", dict(bend=180), 0.011),
+    ("soy_lin", dict(bend=180, bend_profile="tip"), 0.011), ("soy_lin", dict(bend=-90), 0.024),
+    ("soy_cub", dict(bend=90), 0.009), ("soy_cub", dict(bend=180), 0.014),
+    ("soy_cub", dict(twist=90), 0.017), ("soy_cub", dict(bend=-90), 0.02),
+    ("soy_cub", dict(bend=115, twist=57, curl=46), 0.021), ("beet_cub", dict(bend=180), 0.011),
+]
+
+
+@pytest.mark.parametrize("key,kw", AREA_OK)
+def test_area_preserved(templates, key, kw):
+    t = templates[key]
+    base = instance(t, 2.0, resolution=_res(key))
+    m = instance(t, 2.0, resolution=_res(key), **kw)
+    assert abs(m.area / base.area - 1) < 0.005
+
+
+@pytest.mark.parametrize("key,kw,bound", AREA_KNOWN)
+def test_area_error_bounded_where_not_isometric(templates, key, kw, bound):
+    # documents the current area errors (module docstring); they are not within 0.5 %
+    t = templates[key]
+    base = instance(t, 2.0, resolution=_res(key))
+    m = instance(t, 2.0, resolution=_res(key), **kw)
+    assert abs(m.area / base.area - 1) < bound
+
+
+@pytest.mark.parametrize("key", ["soy_cub", "beet_cub"])
+@pytest.mark.parametrize("kw", [dict(bend=np.pi / 2), dict(bend=-np.pi / 2),
+                                dict(twist=np.pi / 2), dict(curl=np.pi / 4),
+                                dict(bend=2.0, twist=1.0, curl=0.6)])
+def test_midrib_length_preserved(templates, key, kw):
+    t = templates[key]
+    assert _midrib_length(t, **kw) == pytest.approx(_midrib_length(t), rel=1e-3)
+
+
+def test_bend_angle_of_a_flat_straightened_leaf(templates):
+    # uniform 90 degree droop of the straightened LIN leaf: the tip lies ~ on the quarter
+    # circle of radius 2/pi (the midrib's relief h0 lifts it a little)
+    t = templates["soy_lin"]
+    from leafsurf.instance import _deform, _midrib_height
+
+    s = np.linspace(0, 1, 201)
+    mid = np.column_stack([s, 0 * s, 0 * s + _midrib_height(t, s)])
+    pts, _ = t.flat_mesh(resolution=4)
+    xyz, _ = _deform(t, np.vstack([pts, mid]), width_scale=1.0, bend=np.pi / 2,
+                     profile="uniform", bending="remove", twist=0.0, curl=0.0)
+    m = xyz[len(pts):]
+    tan_tip = m[-1] - m[-2]
+    tan_base = m[1] - m[0]
+    ang = np.degrees(np.arccos(tan_tip @ tan_base / np.linalg.norm(tan_tip)
+                               / np.linalg.norm(tan_base)))
+    assert ang == pytest.approx(90, abs=3)      # the midrib's own slope h0' adds a few
+    assert tan_tip[2] < 0                       # droops toward -z
+
+
+# --------------------------------------------------------------------------- self-intersection
+def _segments_hit_triangles(p0, p1, a, b, c, eps=1e-12):
+    """Does segment i (p0[i], p1[i]) cross triangle i (a, b, c)? (Moller-Trumbore)"""
+    d = p1 - p0
+    e1, e2 = b - a, c - a
+    h = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, h)
+    ok = np.abs(det) > eps
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    sv = p0 - a
+    u = inv * np.einsum("ij,ij->i", sv, h)
+    q = np.cross(sv, e1)
+    v = inv * np.einsum("ij,ij->i", d, q)
+    tt = inv * np.einsum("ij,ij->i", e2, q)
+    return ok & (u > eps) & (v > eps) & (u + v < 1 - eps) & (tt > eps) & (tt < 1 - eps)
+
+
+def self_intersections(mesh: trimesh.Trimesh) -> int:
+    """Number of pairs of triangles sharing no vertex whose interiors cross (broad phase
+    by bounding boxes with an r-tree, then edge-triangle tests both ways)."""
+    import rtree
+
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    tri = v[f]
+    lo, hi = tri.min(1), tri.max(1)
+    idx = rtree.index.Index(interleaved=True, properties=rtree.index.Property(dimension=3))
+    for i in range(len(f)):
+        idx.insert(i, (*lo[i], *hi[i]))
+    pairs = [(i, j) for i in range(len(f)) for j in idx.intersection((*lo[i], *hi[i]))
+             if j > i]
+    pairs = np.array(pairs, np.int64).reshape(-1, 2)
+    share = (f[pairs[:, 0]][:, :, None] == f[pairs[:, 1]][:, None, :]).any(axis=(1, 2))
+    pairs = pairs[~share]
+    hit = np.zeros(len(pairs), bool)
+    for x, y in ((0, 1), (1, 0)):
+        A, B = tri[pairs[:, x]], tri[pairs[:, y]]
+        for e0, e1 in ((0, 1), (1, 2), (2, 0)):
+            hit |= _segments_hit_triangles(A[:, e0], A[:, e1], B[:, 0], B[:, 1], B[:, 2])
+    return int(hit.sum())
+
+
+@pytest.mark.parametrize("kw", [dict(bend=150), dict(bend=180, bend_profile="tip"),
+                                dict(bend=150, twist=60, curl=30),
+                                pytest.param(dict(bend=180), marks=pytest.mark.xfail(
+                                    reason="one contact: the soybean's 0.22 L high margins "
+                                           "touch across a 180 degree uniform U", strict=True))])
+def test_no_self_intersection_up_to_180(templates, kw):
+    m = instance(templates["soy_lin"], 1.0, resolution=3, **kw)
+    assert self_intersections(m) == 0
+
+
+def test_no_self_intersection_midrib_frame_template(templates):
+    m = instance(templates["beet_cub"], 1.0, resolution=2, bend=180)
+    assert self_intersections(m) == 0
+
+
+def test_self_intersection_check_detects_a_crossing():
+    # two triangles crossing each other
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0],
+                  [0.2, 0.2, -0.5], [0.3, 0.2, 0.5], [0.2, 0.3, 0.5]], float)
+    assert self_intersections(trimesh.Trimesh(v, [[0, 1, 2], [3, 4, 5]], process=False)) == 1
+
+
+def test_fold_is_refused(templates):
+    with pytest.raises(FoldError):
+        instance(templates["soy_cub"], 1.0, curl=170)
+
+
+# --------------------------------------------------------------------------- frames
+def test_template_to_surface_mapping_with_lsystem_placement(templates):
+    placement = interpret("F(1) /(30) &(40) +(25) Leaf").leaves[0]
+    M = placement.rotation @ TEMPLATE_TO_SURFACE
+    np.testing.assert_allclose(M @ [1, 0, 0], placement.heading, atol=1e-12)
+    np.testing.assert_allclose(M @ [0, 1, 0], placement.left, atol=1e-12)
+    np.testing.assert_allclose(M @ [0, 0, 1], placement.up, atol=1e-12)
+    assert np.linalg.det(TEMPLATE_TO_SURFACE) == pytest.approx(1.0)
+    # the actual mesh, placed by the placement's matrix
+    t = templates["soy_lin"]
+    m = to_turtle_frame(instance(t, 2.0, bending="remove"))
+    world = trimesh.transformations.transform_points(m.vertices, placement.matrix)
+    pts, _ = t.flat_mesh()
+    base = np.argmin(np.abs(pts[:, 0]) + np.abs(pts[:, 1]))
+    assert np.linalg.norm(world[base] - placement.position) < 0.05       # base at the turtle
+    rel = world - placement.position
+    assert rel @ placement.heading == pytest.approx(2.0 * pts[:, 0], abs=1e-9)
+    assert rel @ placement.left == pytest.approx(2.0 * pts[:, 1], abs=1e-9)
+    assert rel @ placement.up == pytest.approx(2.0 * pts[:, 2], abs=1e-9)
+    normals = m.vertex_normals @ placement.rotation.T
+    assert np.mean(normals @ placement.up) > 0.8                          # adaxial faces Up
+
+
+# --------------------------------------------------------------------------- cache
+def test_cache_returns_shared_read_only_meshes(templates):
+    t = templates["soy_cub"]
+    clear_cache()
+    a = instance(t, 5.0, bend=30)
+    b = instance(t, 5.0 + 1e-12, bend=30.0)
+    assert a is b and isinstance(a, SharedLeafMesh) and isinstance(a, trimesh.Trimesh)
+    info = cache_info()
+    assert info["hits"] == 1 and info["misses"] == 1
+    with pytest.raises(SharedMeshError):
+        a.apply_translation([1, 0, 0])
+    with pytest.raises(SharedMeshError):
+        a.vertices = np.zeros((3, 3))
+    with pytest.raises(ValueError):
+        a.vertices[0, 0] = 1.0
+    c = a.copy()
+    assert type(c) is trimesh.Trimesh
+    c.apply_translation([1, 0, 0])
+    assert instance(t, 5.0, bend=30) is a and a.vertices[0, 0] != c.vertices[0, 0]
+    d = instance(t, 5.0, bend=30, copy=True)
+    assert d is not a and type(d) is trimesh.Trimesh
+    np.testing.assert_array_equal(d.vertices, a.vertices)
+
+
+def test_profiles_and_errors(templates):
+    t = templates["soy_lin"]
+    arr = instance(t, 1.0, bend=90, bend_profile=np.linspace(0, 2, 11))
+    tip = instance(t, 1.0, bend=90, bend_profile="tip")
+    fn = instance(t, 1.0, bend=90, bend_profile=lambda s: s)
+    np.testing.assert_allclose(arr.vertices, tip.vertices, atol=1e-6)
+    np.testing.assert_allclose(fn.vertices, tip.vertices, atol=1e-6)
+    with pytest.raises(ValueError, match="bend_profile"):
+        instance(t, 1.0, bend=10, bend_profile="middle")
+    with pytest.raises(ValueError, match="bending"):
+        instance(t, 1.0, bending="straight")
+    with pytest.raises(ValueError, match="length"):
+        instance(t, -1.0)
+    with pytest.raises(ValueError, match="width"):
+        instance(t, 1.0, width=0.0)
+    half = instance(templates["beet_cub"], 1.0, bending=0.5)
+    keep = instance(templates["beet_cub"], 1.0)
+    assert not np.allclose(half.vertices, keep.vertices)
