@@ -336,8 +336,8 @@ def _with_node(lo: float, hi: float, n: int, node: float = 0.0) -> tuple[np.ndar
 
 def _deform(template, pts: np.ndarray, *, width_scale: float, bend: float, profile,
             bending, twist: float, curl: float) -> tuple[np.ndarray, np.ndarray]:
-    """Template-frame positions (unit blade length) of relief points ``pts (n, 3)`` and the
-    body offsets' expected normal rotation, for the fold check; see the module docstring."""
+    """Template-frame positions (unit blade length) of relief points ``pts (n, 3)``, and the
+    curl angle of each point (radians); see the module docstring for the construction."""
     s_v, t_v, h_v = pts[:, 0], pts[:, 1] * width_scale, pts[:, 2]
     # spine samples covering the blade and [0, 1]
     s_sp, i0 = _with_node(min(s_v.min(), 0.0) - 1e-3, max(s_v.max(), 1.0) + 1e-3,
@@ -432,8 +432,6 @@ def _row_area(X: np.ndarray, gs: np.ndarray, gt: np.ndarray, ok: np.ndarray) -> 
 def _stretch(s_sp, tangent_body, omega, sigma, b, *, along=False):
     """``g(sigma) + omega(sigma) x b`` (body frame; ``along``) or its norm: the map's
     stretch along the spine at section offsets ``b (n, 3)``."""
-    mid = (s_sp[1:] + s_sp[:-1]) / 2
-    j = np.clip(np.searchsorted(mid, sigma), 0, len(omega) - 1)  # the interval of sigma
     j = np.clip(np.searchsorted(s_sp, sigma) - 1, 0, len(omega) - 1)
     v = _interp_rows(sigma, s_sp, tangent_body) + np.cross(omega[j], b)
     return v if along else np.linalg.norm(v, axis=1)
