@@ -1,9 +1,18 @@
 """leafsurf: accurate, compact leaf surfaces from 3D leaf scans.
 
-The pipeline, one module per stage: :mod:`~leafsurf.scan` (reading) -> :mod:`~leafsurf.clean`
--> :mod:`~leafsurf.frame` (reference plane) -> :mod:`~leafsurf.outline` ->
-:mod:`~leafsurf.triangulation` -> :mod:`~leafsurf.interpolate` (LIN, CUB) ->
-:mod:`~leafsurf.reduce` (greedy) -> :mod:`~leafsurf.fit` (the whole fit and its file).
+The pipeline, one module per stage:
+
+* fitting: :mod:`~leafsurf.scan` (reading) -> :mod:`~leafsurf.clean` ->
+  :mod:`~leafsurf.frame` (reference plane) or :mod:`~leafsurf.midrib` (curvilinear frame) ->
+  :mod:`~leafsurf.outline` -> :mod:`~leafsurf.triangulation` -> :mod:`~leafsurf.interpolate`
+  (LIN, CUB) -> :mod:`~leafsurf.reduce` (greedy; its core is :mod:`leafsurf._tin`), with
+  :mod:`~leafsurf.denoise` and :mod:`~leafsurf.approximate` for noisy scans ->
+  :mod:`~leafsurf.fit` (the whole fit and its file);
+* library: :mod:`~leafsurf.template` -> :mod:`~leafsurf.library`, :mod:`~leafsurf.guide`;
+* placing: :mod:`~leafsurf.instance` -> :mod:`~leafsurf.export` (USD, PlantGL .geom, meshes),
+  :mod:`~leafsurf.lpy` (for .lpy models);
+* canopies: :mod:`~leafsurf.lsystem` (L-strings, L-Py's turtle, Python L-systems) ->
+  :mod:`~leafsurf.plants` -> :mod:`~leafsurf.canopy` -> :mod:`~leafsurf.light`.
 """
 
 from ._errors import (FittingError, FormatError, LeafsurfError, MissingDependencyError,
@@ -20,6 +29,13 @@ from .interpolate import (CloughTocherInterpolant, LinearInterpolant,  # noqa: E
                           local_quadratic_gradients)
 from .reduce import History, Reducer, naive_reduce  # noqa: E402
 from .fit import LeafFit, fit_leaf, load_fit  # noqa: E402
+from .template import LeafTemplate, load_template, template_from_fit  # noqa: E402
+from .library import Library, species_mean  # noqa: E402
+from .guide import digitising_guide  # noqa: E402
+from .instance import instance, to_turtle_frame  # noqa: E402
+from .canopy import Canopy, layout, write_canopy  # noqa: E402
+from .plants import build_canopy, grow, load_model  # noqa: E402
+from .light import LightResult, intercept  # noqa: E402
 
 __all__ = [
     "LeafsurfError", "ScanReadError", "FormatError", "FittingError", "MissingDependencyError",
@@ -29,4 +45,7 @@ __all__ = [
     "Outline", "leaf_outline", "simplify_outline", "Triangulation", "triangulate",
     "LinearInterpolant", "CloughTocherInterpolant", "local_quadratic_gradients",
     "Reducer", "History", "naive_reduce", "LeafFit", "fit_leaf", "load_fit",
+    "LeafTemplate", "load_template", "template_from_fit", "Library", "species_mean",
+    "digitising_guide", "instance", "to_turtle_frame", "Canopy", "layout", "write_canopy",
+    "build_canopy", "grow", "load_model", "intercept", "LightResult",
 ]

@@ -174,6 +174,90 @@ def _cmd_guide(args) -> int:
     return 0
 
 
+def _template_of(lib, species: str, which: str | None):
+    """A species' template by name, 'mean' for the species mean, default the first."""
+    if which == "mean":
+        return lib.mean(species)
+    if which is None:
+        return lib[species][0]
+    return lib.load(species, which)
+
+
+def _cmd_place(args) -> int:
+    from .export import SceneItem, write
+    from .export.usd import meters_per_unit
+    from .instance import instance
+
+    lib = _library(args.library)
+    tmpl = _template_of(lib, args.species, args.template)
+    mesh = instance(tmpl, args.length, width=args.width, bend=args.bend,
+                    bend_profile=args.bend_profile, twist=args.twist, curl=args.curl,
+                    bending=args.bending if args.bending in ("keep", "remove")
+                    else float(args.bending), resolution=args.resolution, copy=True)
+    out = _out_path(args.output)
+    kw = {}
+    if out.lower().endswith((".usd", ".usda", ".usdc")):
+        kw["meters_per_unit"] = meters_per_unit(tmpl.units)
+    write(out, [SceneItem(args.species.replace(" ", "_"), mesh)], **kw)
+    if args.png:
+        from .plants import plot_mesh
+
+        plot_mesh(_out_path(args.png), mesh, title=f"{args.species} ({tmpl.source}), length "
+                  f"{args.length:g} {tmpl.units or ''}, bend {args.bend:g} deg")
+    print(f"{args.species} leaf ({tmpl.source or 'mean'}): {len(mesh.faces)} triangles, "
+          f"area {mesh.area:.4g} {tmpl.units or 'units'}^2 -> {args.output}")
+    return 0
+
+
+def _cmd_canopy(args) -> int:
+    from .canopy import write_canopy
+    from .plants import build_canopy, load_model, plot_canopy
+
+    model = load_model(args.model)
+    progress, bar = _progress_bar(args.plants, "plants")
+    try:
+        canopy = build_canopy(model, plants=args.plants, rows=args.rows, spacing=args.spacing,
+                              row_spacing=args.row_spacing, age=args.age, seed=args.seed,
+                              library=_library(args.library) if args.library else None,
+                              progress=None if progress is None
+                              else (lambda done, total: progress(done, 0.0)))
+    finally:
+        if bar is not None:
+            bar.close()
+    kw = {"flatten": True} if args.flatten else {}
+    write_canopy(_out_path(args.output), canopy, **kw)
+    if args.png:
+        plot_canopy(_out_path(args.png), canopy)
+    print(f"{model.name} at age {args.age}: {args.plants} plants, {len(canopy)} leaves, "
+          f"{len(canopy.prototypes)} distinct leaf shapes -> {args.output}"
+          + (f", preview {args.png}" if args.png else ""))
+    return 0
+
+
+def _cmd_light(args) -> int:
+    from .export.usd_canopy import read_usd_canopy_triangles
+    from .light import intercept, plot_light, write_light_csv
+
+    scene = read_usd_canopy_triangles(args.canopy)
+    if (args.sun is None) == (args.sky is None):
+        raise LeafsurfError("give one of --sun ELEVATION,AZIMUTH and --sky uoc|soc")
+    sun = None
+    if args.sun is not None:
+        try:
+            el, az = (float(v) for v in args.sun.split(","))
+        except ValueError:
+            raise LeafsurfError(f"--sun: expected ELEVATION,AZIMUTH in degrees, got "
+                                f"{args.sun!r}") from None
+        sun = (el, az)
+    res = intercept(scene, sun=sun, sky=args.sky, rays=args.rays, seed=args.seed)
+    write_light_csv(_out_path(args.output), res)
+    if args.png:
+        plot_light(_out_path(args.png), scene, res)
+    print(f"{args.canopy}: {len(res.fraction)} leaves intercept {100 * res.total:.1f}% of the "
+          f"incident light ({res.rays} rays, {res.engine}) -> {args.output}")
+    return 0
+
+
 def _cmd_formats(args) -> int:
     from .scan import formats
 
@@ -300,6 +384,54 @@ def build_parser() -> argparse.ArgumentParser:
     gd.add_argument("-o", "--output", required=True, help="CSV")
     gd.add_argument("--figure", default=None, help="PNG of the locations over the mean leaf")
     gd.set_defaults(func=_cmd_guide)
+
+    pl = sub.add_parser("place", help="one leaf of a species, scaled and bent, as USD/PlantGL/mesh")
+    pl.add_argument("species")
+    pl.add_argument("--length", type=float, required=True, help="blade length (template units)")
+    pl.add_argument("--width", type=float, default=None, help="max blade width (default: "
+                    "the template's aspect)")
+    pl.add_argument("--bend", type=float, default=0.0, help="droop of the midrib, degrees")
+    pl.add_argument("--bend-profile", default="uniform", choices=("uniform", "tip"))
+    pl.add_argument("--twist", type=float, default=0.0, help="twist about the midrib, degrees")
+    pl.add_argument("--curl", type=float, default=0.0, help="roll across the midrib, degrees")
+    pl.add_argument("--bending", default="keep",
+                    help="the template's measured bending: keep, remove or a factor")
+    pl.add_argument("--template", default=None, help="template name, or 'mean' (default: "
+                    "the species' first)")
+    pl.add_argument("--resolution", type=int, default=None, help="CUB refinement")
+    pl.add_argument("--library", default=None)
+    pl.add_argument("-o", "--output", required=True,
+                    help="file; format from the suffix (.usda .usdc .usd .geom .glb .ply .obj .stl)")
+    pl.add_argument("--png", default=None, help="PNG preview")
+    pl.set_defaults(func=_cmd_place)
+
+    cp = sub.add_parser("canopy", help="plants of an L-system model on rows, as one scene")
+    cp.add_argument("model", help="plant model: .py (plain-Python L-system) or .lpy")
+    cp.add_argument("--plants", type=int, default=1)
+    cp.add_argument("--rows", type=int, default=None)
+    cp.add_argument("--spacing", type=float, default=0.5, help="between plants in a row, m")
+    cp.add_argument("--row-spacing", type=float, default=None, help="between rows, m")
+    cp.add_argument("--age", type=int, default=10, help="derivation steps")
+    cp.add_argument("--seed", type=int, default=0)
+    cp.add_argument("--library", default=None)
+    cp.add_argument("--flatten", action="store_true", help="USD: flattened meshes instead "
+                    "of a PointInstancer")
+    cp.add_argument("-o", "--output", required=True,
+                    help="file; .usda/.usdc/.usd (instanced), .glb, .ply, .can (CARIBU)")
+    cp.add_argument("--png", default=None, help="PNG preview")
+    cp.set_defaults(func=_cmd_canopy)
+
+    lt = sub.add_parser("light", help="light intercepted by each leaf of a USD canopy")
+    lt.add_argument("canopy", help="a canopy written by 'leafsurf canopy' (.usd*)")
+    lt.add_argument("--sun", default=None, help="ELEVATION,AZIMUTH in degrees "
+                    "(azimuth clockwise from north = +y)")
+    lt.add_argument("--sky", default=None, choices=("uoc", "soc"),
+                    help="uniform or standard overcast sky instead of the sun")
+    lt.add_argument("--rays", type=int, default=200_000)
+    lt.add_argument("--seed", type=int, default=0)
+    lt.add_argument("-o", "--output", required=True, help="CSV, one row per leaf")
+    lt.add_argument("--png", default=None, help="PNG of the canopy coloured by interception")
+    lt.set_defaults(func=_cmd_light)
     return p
 
 

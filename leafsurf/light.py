@@ -121,7 +121,19 @@ class _Scene:
 
 
 def _scene(obj, *, stems: bool = True) -> _Scene:
-    from .canopy import Canopy, stem_mesh
+    from .canopy import Canopy, TriangleLabels, stem_mesh
+    if isinstance(obj, tuple) and len(obj) == 2 and isinstance(obj[1], TriangleLabels):
+        # world triangles and their labels, as read back from a canopy file
+        tris, lab = obj
+        inst = np.asarray(lab.instance)
+        keep = inst >= 0 if not stems else np.ones(len(inst), bool)
+        ids, first, leaf = np.unique(inst, return_index=True, return_inverse=True)
+        leaf = leaf.ravel()
+        if len(ids) and ids[0] < 0:                        # stems: leaf -1
+            leaf, ids, first = leaf - 1, ids[1:], first[1:]
+        labels = {"plant_id": lab.plant_id[first], "leaf_id": lab.leaf_id[first],
+                  "rank": lab.rank[first], "species": lab.species[first]}
+        return _Scene(np.asarray(tris, float)[keep], leaf[keep], len(ids), labels)
     if isinstance(obj, Canopy):
         tris, lab = obj.world_triangles()
         leaf = lab.instance

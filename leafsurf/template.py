@@ -219,6 +219,14 @@ class LeafTemplate:
         m.visual = trimesh.visual.TextureVisuals(uv=uv)
         return m
 
+    def instance(self, length: float = 1.0, **options):
+        """This leaf scaled to ``length`` and bent, twisted, curled: see
+        :func:`leafsurf.instance.instance` (cached; the mesh returned is shared and
+        read-only unless ``copy=True``)."""
+        from .instance import instance
+
+        return instance(self, length, **options)
+
     # ------------------------------------------------------------------ file
     def to_dict(self) -> dict:
         return {

@@ -14,6 +14,7 @@ Plain Python (numpy only): L-Py and PlantGL are not needed.
 from .lstring import (LStringSyntaxError, LSystemError, Module, format_lstring,
                       parse_lstring)
 from .parametric import LSystem
+from .lpyfile import read_lpy
 from .turtle import (Interpretation, LeafPlacement, StemSegment, TurtleWarning,
                      UnsupportedModuleError, interpret)
 
@@ -22,6 +23,7 @@ __all__ = [
     "format_lstring",
     "interpret",
     "LSystem",
+    "read_lpy",
     "Module",
     "Interpretation",
     "LeafPlacement",

@@ -1,0 +1,214 @@
+"""Plant models and canopies: the .lpy reader against real L-Py runs, the examples' two forms
+describe the same plant, canopies of leafsurf leaves, and the CLI commands around them."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from leafsurf.lsystem import LSystemError, format_lstring, interpret, read_lpy
+from leafsurf.plants import build_canopy, grow, load_model, plot_canopy
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "lsystem_examples"
+REF = ROOT.parent / "shared" / "lpy-reference"
+MODELS = ["soybean_shoot", "sugarbeet_rosette", "soybean_rows"]
+
+
+def _png_ok(path: Path) -> None:
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(path)
+    assert img.shape[0] > 200 and img.shape[1] > 200
+    assert float(np.std(img[..., :3])) > 0.01
+
+
+@pytest.mark.parametrize("model", ["basic", "branching", "phyllotaxis", "rosette"])
+def test_read_lpy_derives_what_lpy_derived(model):
+    ref = json.loads((REF / f"{model}.reference.json").read_text())
+    assert format_lstring(read_lpy(REF / f"{model}.lpy").derive()) == ref["lstring"]
+
+
+def test_read_lpy_frames_match_lpy():
+    ref = json.loads((REF / "phyllotaxis.reference.json").read_text())
+    leaves = interpret(read_lpy(REF / "phyllotaxis.lpy").derive()).leaves
+    assert len(leaves) == len(ref["leaves"])
+    for got, want in zip(leaves, ref["leaves"]):
+        for key in ("position", "heading", "left", "up"):
+            np.testing.assert_allclose(getattr(got, key), want[key], atol=1e-9)
+
+
+def test_read_lpy_errors(tmp_path):
+    with pytest.raises(LSystemError, match="no such"):
+        read_lpy(tmp_path / "missing.lpy")
+    bad = tmp_path / "block.lpy"
+    bad.write_text("Axiom: A\nderivation length: 1\nproduction:\nA :\n    produce B\nendlsystem\n")
+    with pytest.raises(LSystemError, match="line 4"):
+        read_lpy(bad)
+    noax = tmp_path / "noaxiom.lpy"
+    noax.write_text("x = 1\n")
+    with pytest.raises(LSystemError, match="Axiom"):
+        read_lpy(noax)
+
+
+def test_read_lpy_extern_parameters():
+    a = read_lpy(EXAMPLES / "soybean_shoot.lpy", {"AGE": 3})
+    assert a.derivation_length == 3
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_examples_lpy_and_python_describe_the_same_plant(name):
+    lpy, py = load_model(EXAMPLES / f"{name}.lpy"), load_model(EXAMPLES / f"{name}.py")
+    assert (lpy.species, lpy.units) == (py.species, py.units)
+    for age in (0, 1, 4, 11):
+        assert format_lstring(lpy.lsystem(age).derive()) == format_lstring(py.lsystem(age).derive())
+    a, b = grow(lpy, 6), grow(py, 6)
+    assert len(a.leaves) == len(b.leaves) > 0
+    for x, y in zip(a.leaves, b.leaves):
+        np.testing.assert_allclose(x.matrix, y.matrix, atol=1e-12)
+        assert x.params == y.params
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_examples_have_a_header_saying_how_to_run(name):
+    text = (EXAMPLES / f"{name}.lpy").read_text()
+    head = text.split("extern(")[0]
+    assert "Run it" in head and "leafsurf canopy" in head and "lpy " in head
+
+
+def test_shoot_leaves_grow_and_droop_with_age():
+    it = grow(EXAMPLES / "soybean_shoot.py", 10)
+    assert len(it.leaves) == 10
+    length = [lf.params["length"] for lf in it.leaves]
+    bend = [lf.params["bend"] for lf in it.leaves]
+    # the first leaf is the oldest: longest and most drooped
+    assert length == sorted(length, reverse=True) and bend == sorted(bend, reverse=True)
+    assert length[0] > 4 * length[-1]
+
+
+@pytest.fixture(scope="module")
+def rosette_canopy():
+    return build_canopy(EXAMPLES / "sugarbeet_rosette.py", plants=4, rows=2, spacing=0.4,
+                        age=8, seed=3)
+
+
+def test_canopy_of_templates(rosette_canopy):
+    c = rosette_canopy
+    assert len(c) == 4 * 8
+    assert set(c.plant_id.tolist()) == {0, 1, 2, 3}
+    assert set(c.species.tolist()) == {"sugar beet"}
+    assert len(c.prototypes) <= len(c)
+    tris, lab = c.world_triangles()
+    assert np.isfinite(tris).all() and len(tris) == c.n_triangles
+    # leaves are scaled to their blade length: area grows with length squared
+    areas = c.leaf_areas()
+    assert areas.max() > 2 * areas.min() > 0
+    # seeded: the same canopy twice
+    again = build_canopy(EXAMPLES / "sugarbeet_rosette.py", plants=4, rows=2, spacing=0.4,
+                         age=8, seed=3)
+    np.testing.assert_allclose(again.world_triangles()[0], tris)
+
+
+def test_canopy_usd_round_trip(rosette_canopy, tmp_path):
+    from leafsurf.canopy import write_canopy
+    from leafsurf.export.usd_canopy import read_usd_canopy_triangles
+
+    path = write_canopy(tmp_path / "c.usdc", rosette_canopy)
+    tris, lab = read_usd_canopy_triangles(path)
+    want, _ = rosette_canopy.world_triangles()
+    assert len(tris) == len(want)
+    np.testing.assert_allclose(np.sort(tris.reshape(-1)), np.sort(want.reshape(-1)), atol=0.05)
+
+
+def test_canopy_preview_png(rosette_canopy, tmp_path):
+    plot_canopy(tmp_path / "c.png", rosette_canopy)
+    _png_ok(tmp_path / "c.png")
+
+
+def test_bad_model(tmp_path):
+    from leafsurf import LeafsurfError
+
+    with pytest.raises(LeafsurfError, match="no such plant model"):
+        load_model(tmp_path / "none.py")
+    p = tmp_path / "m.py"
+    p.write_text("X = 1\n")
+    with pytest.raises(LeafsurfError, match="lsystem"):
+        load_model(p)
+
+
+def test_bundled_library():
+    from leafsurf.library import Library
+
+    lib = Library.default()
+    assert lib.species() == ["soybean", "sugar beet"]
+    for sp in lib.species():
+        ts = lib[sp]
+        assert len(ts) == 4
+        for t in ts:
+            assert "MIT" in t.license and "Ando" in t.attribution
+            assert t.units == "mm" and t.method == "cub"
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "leafsurf.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd)
+
+
+def test_cli_place_canopy_light(tmp_path):
+    r = _cli("place", "soybean", "--length", 120, "--bend", 40, "-o", tmp_path / "leaf.usda",
+             "--png", tmp_path / "leaf.png")
+    assert r.returncode == 0, r.stderr
+    from leafsurf.export.usd import read_usd_meshes
+
+    (name, tris), = read_usd_meshes(tmp_path / "leaf.usda")
+    assert len(tris) > 100
+    _png_ok(tmp_path / "leaf.png")
+    r = _cli("place", "sugar beet", "--length", 150, "--bend", 60, "-o", tmp_path / "leaf.geom")
+    assert r.returncode == 0, r.stderr
+    assert "TriangleSet" in (tmp_path / "leaf.geom").read_text()
+    r = _cli("canopy", EXAMPLES / "soybean_shoot.lpy", "--plants", 4, "--rows", 2,
+             "--spacing", 0.3, "--age", 6, "-o", tmp_path / "c.usdc", "--png", tmp_path / "c.png")
+    assert r.returncode == 0, r.stderr
+    _png_ok(tmp_path / "c.png")
+    r = _cli("light", tmp_path / "c.usdc", "--sun", "60,180", "--rays", 20000,
+             "-o", tmp_path / "light.csv", "--png", tmp_path / "light.png")
+    assert r.returncode == 0, r.stderr
+    rows = (tmp_path / "light.csv").read_text().splitlines()
+    assert len(rows) == 1 + 4 * 6
+    _png_ok(tmp_path / "light.png")
+
+
+def test_cli_errors_write_nothing(tmp_path):
+    r = _cli("place", "no such species", "--length", 1, "-o", tmp_path / "x.usda")
+    assert r.returncode == 1 and "species" in r.stderr
+    assert not (tmp_path / "x.usda").exists()
+    r = _cli("canopy", tmp_path / "missing.lpy", "-o", tmp_path / "c.usdc")
+    assert r.returncode == 1 and "missing.lpy" in r.stderr
+    assert not (tmp_path / "c.usdc").exists()
+    r = _cli("light", tmp_path / "missing.usdc", "--sun", "60,0", "-o", tmp_path / "l.csv")
+    assert r.returncode == 1 and not (tmp_path / "l.csv").exists()
+
+
+def test_cli_library_and_guide(tmp_path):
+    lib = tmp_path / "lib"
+    r = _cli("library", "add", "sample:soybean_ando_1", "--species", "soybean", "--method", "lin",
+             "--accuracy", "5%", "--library", lib)
+    assert r.returncode == 0, r.stderr
+    r = _cli("library", "list", "--library", lib, "--json")
+    rows = json.loads(r.stdout)
+    assert [x["name"] for x in rows] == ["soybean_ando_1"]
+    r = _cli("library", "show", "soybean", "-o", tmp_path / "mean.png")
+    assert r.returncode == 0, r.stderr
+    _png_ok(tmp_path / "mean.png")
+    r = _cli("guide", "soybean", "-n", 20, "--length", 60, "-o", tmp_path / "g.csv",
+             "--figure", tmp_path / "g.png")
+    assert r.returncode == 0, r.stderr
+    lines = (tmp_path / "g.csv").read_text().splitlines()
+    assert len(lines) == 21 and "x_mm" in lines[0]
+    _png_ok(tmp_path / "g.png")
