@@ -639,13 +639,18 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
         else:
             lo = mid
     ids, tris, values, grads, _ = best
+    # keep the fit's vertex order: the initial ring first, then the greedy's insertion order
+    pos = {int(v): i for i, v in enumerate(red.vertices)}
+    order = np.argsort([pos[int(v)] for v in ids], kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    ids, values, tris = ids[order], np.asarray(values)[order], rank[tris]
+    grads = None if grads is None else np.asarray(grads)[order]
     vertices = np.column_stack([red.xy[ids], values])
     st = dict(fit.stats, n_points=int(len(ids)), n_greedy_points=int(red.n_vertices))
-    src = fit.vertex_source_index
-    pos = {int(v): i for i, v in enumerate(red.vertices)}
     return dataclasses.replace(
         fit, vertices=vertices, triangles=tris, gradients=grads, stats=st,
-        vertex_source_index=src[[pos[int(v)] for v in ids]],
+        vertex_source_index=fit.vertex_source_index[[pos[int(v)] for v in ids]],
         n_initial=int(np.count_nonzero(np.isin(ids, red.ring))),
         extra=dict(fit.extra, compact=True))
 

@@ -107,10 +107,13 @@ def plot_fit(fit, path: str | os.PathLike, *, points: np.ndarray | None = None,
     ax.plot(hist.p99_n_points, 100 * hist.p99_error / zr, "o-", c="tab:green", ms=2, lw=0.8,
             label="99th pct")
     ax.axhline(100 * fit.accuracy, c="k", ls=":", lw=0.8, label="accuracy")
+    if fit.extra.get("compact"):
+        ax.axvline(fit.n_points, c="0.4", ls="--", lw=0.8,
+                   label=f"kept by the approximating fit ({fit.n_points})")
     ax.set_yscale("log")
     ax.set_xlabel("number of points")
     ax.set_ylabel("vertical error, % of z-range")
-    ax.set_title("error against number of points")
+    ax.set_title("error against number of points (greedy, interpolating)")
     ax.legend(fontsize=8)
 
     ax = fig.add_subplot(gs[1, 3])
