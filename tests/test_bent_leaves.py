@@ -1,0 +1,111 @@
+"""Bent leaves (issue 5): every shared scan fits at 1 % with LIN and CUB, folded ones in the
+midrib frame, with a 3D RMS distance of at most 1.5x the median point spacing; templates are
+normalized, versioned and keep their blade area."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from leafsurf import FormatError
+from leafsurf.fit import fit_leaf
+from leafsurf.report import plot_fit
+from leafsurf.template import LeafTemplate, load_template, template_from_fit
+
+SCANS = Path(__file__).resolve().parents[1].parent / "shared" / "leaf-scans"
+NAMES = [f"soybean_ando_{i}" for i in range(1, 5)] + [f"sugarbeet_ando_{i}" for i in range(1, 5)]
+FOLDED = {"sugarbeet_ando_2", "sugarbeet_ando_4"}
+
+
+@pytest.fixture(scope="module")
+def fits():
+    return {}
+
+
+def _fit(fits, name, method):
+    key = (name, method)
+    if key not in fits:
+        fits[key] = fit_leaf(SCANS / f"{name}.xyz", method=method, accuracy="1%")
+    return fits[key]
+
+
+@pytest.mark.parametrize("method", ["lin", "cub"])
+@pytest.mark.parametrize("name", NAMES)
+def test_every_scan_fits_at_one_percent_in_3d(fits, name, method):
+    fit = _fit(fits, name, method)
+    s = fit.stats
+    assert s["greedy_converged"]
+    assert s["rms_3d"] <= 1.5 * s["median_spacing_3d"], s
+    kind = type(fit.frame).__name__
+    assert kind == ("MidribFrame" if name in FOLDED else "PlaneFrame")
+
+
+def test_midrib_fit_round_trips_and_reports(fits, tmp_path):
+    import matplotlib.image as mpimg
+
+    from leafsurf.fit import load_fit
+
+    fit = _fit(fits, "sugarbeet_ando_4", "cub")
+    assert fit.extra["petiole"]["length"] > 10          # the long scanned petiole
+    fit.save(tmp_path / "f.json")
+    back = load_fit(tmp_path / "f.json")
+    assert type(back.frame).__name__ == "MidribFrame"
+    p = fit.data[:50]
+    np.testing.assert_allclose(back.to_scan(p), fit.to_scan(p), atol=1e-9)
+    plot_fit(fit, tmp_path / "r.png")
+    img = mpimg.imread(tmp_path / "r.png")
+    assert img.shape[1] > 1500 and float(np.std(img[..., :3])) > 0.05
+
+
+@pytest.mark.parametrize("name,method", [("soybean_ando_1", "cub"), ("sugarbeet_ando_4", "cub"),
+                                         ("sugarbeet_ando_1", "lin")])
+def test_template_normalized_and_area(fits, name, method, tmp_path):
+    fit = _fit(fits, name, method)
+    t = template_from_fit(fit, species="x")
+    o = t.outline
+    assert o[:, 0].min() > -0.05 and o[:, 0].max() < 1.1      # base near 0, tip near 1
+    assert np.linalg.norm(t.midrib[0]) < 1e-12                # bending starts at the origin
+    np.testing.assert_allclose(t.midrib[1] - t.midrib[0], [t.bend_s[1], 0, 0], atol=1e-2)
+    m = t.mesh(resolution=4 if method == "cub" else None)
+    assert m.area == pytest.approx(t.area, rel=1e-9)
+    # finer meshes of the same cubic have (nearly) the same area
+    if method == "cub":
+        assert t.mesh(resolution=8).area == pytest.approx(t.area, rel=0.02)
+    # the straightened relief: bending removed keeps the relief points
+    flat = t.mesh(resolution=2, bending="remove")
+    assert np.abs(flat.vertices[:, 2]).max() < 1.0
+    t.save(tmp_path / "t.json")
+    back = load_template(tmp_path / "t.json")
+    np.testing.assert_array_equal(back.vertices, t.vertices)
+    np.testing.assert_array_equal(back.triangles, t.triangles)
+    assert back.area == t.area and back.species == "x"
+    s, tt = 0.5, 0.0
+    assert back(s, tt) == pytest.approx(t(s, tt), nan_ok=True)
+
+
+def test_template_file_errors(fits, tmp_path):
+    t = template_from_fit(_fit(fits, "soybean_ando_1", "cub"), species="soybean")
+    d = t.to_dict()
+    bad = dict(d, version=99)
+    (tmp_path / "v.json").write_text(json.dumps(bad))
+    with pytest.raises(FormatError, match="unknown template version 99"):
+        load_template(tmp_path / "v.json")
+    miss = dict(d)
+    del miss["outline"]
+    (tmp_path / "m.json").write_text(json.dumps(miss))
+    with pytest.raises(FormatError, match="outline"):
+        load_template(tmp_path / "m.json")
+    (tmp_path / "n.json").write_text("{not json")
+    with pytest.raises(FormatError, match="not JSON"):
+        load_template(tmp_path / "n.json")
+    with pytest.raises(FormatError, match="no such file"):
+        load_template(tmp_path / "none.json")
+    # readable without leafsurf: plain JSON with the documented fields
+    raw = json.loads(json.dumps(d))
+    assert raw["format"] == "leafsurf-template" and raw["version"] == 1
+    assert set(raw["relief"]) == {"vertices", "triangles", "gradients"}
+    assert set(raw["bending"]) == {"s", "midrib", "twist"}
+    assert LeafTemplate.from_dict(raw).species == "soybean"
