@@ -17,7 +17,7 @@ import os
 import tempfile
 from typing import IO, Iterator
 
-__all__ = ["atomic_write"]
+__all__ = ["atomic_write", "read_json"]
 
 _MODES = ("w", "wb")
 
@@ -82,3 +82,20 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", *,
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def read_json(path: str | os.PathLike) -> object:
+    """Load a JSON file, raising :class:`leafsurf.FormatError` that names the file when it
+    is missing or not JSON."""
+    import json
+
+    from ._errors import FormatError
+
+    path = os.fspath(path)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except FileNotFoundError:
+        raise FormatError(f"{path}: no such file") from None
+    except json.JSONDecodeError as exc:
+        raise FormatError(f"{path}: not JSON ({exc})") from None

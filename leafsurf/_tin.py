@@ -394,6 +394,28 @@ def _spread(q, cand, nc, split_a, ix, iy, tv, tn, head, nxt, owner, side, oedge,
     return npool
 
 
+@njit(cache=True, inline="always")
+def _flip(tv, tn, tc, t, k, u, ku):
+    """Flip the edge between t = (p, a, b) (p = tv[t, k]) and u = (d, b, a) (d = tv[u, ku]):
+    afterwards t = (p, a, d) and u = (p, d, b)."""
+    p = tv[t, k]
+    a = tv[t, (k + 1) % 3]
+    b = tv[t, (k + 2) % 3]
+    d = tv[u, ku]
+    n_bp = tn[t, (k + 1) % 3]
+    c_bp = tc[t, (k + 1) % 3]
+    n_pa = tn[t, (k + 2) % 3]
+    c_pa = tc[t, (k + 2) % 3]
+    n_ad = tn[u, (ku + 1) % 3]
+    c_ad = tc[u, (ku + 1) % 3]
+    n_db = tn[u, (ku + 2) % 3]
+    c_db = tc[u, (ku + 2) % 3]
+    _set_tri(tv, tn, tc, t, p, a, d, n_ad, u, n_pa, c_ad, False, c_pa)
+    _set_tri(tv, tn, tc, u, p, d, b, n_db, n_bp, t, c_db, c_bp, False)
+    _replace_nb(tn, n_ad, u, t)
+    _replace_nb(tn, n_bp, t, u)
+
+
 @njit(cache=True)
 def _legalize(p, S, F, ix, iy, tv, tn, tc, stack, nstack, tstamp, touched, ntouched,
               head, nxt, owner, side, oedge, pool, npool, tsse, tcnt):
@@ -419,20 +441,7 @@ def _legalize(p, S, F, ix, iy, tv, tn, tc, stack, nstack, tstamp, touched, ntouc
         ntouched = _mark(S, F, u, tstamp, touched, ntouched, tsse, tcnt)
         qt = _take(head, t)
         qu = _take(head, u)
-        # t = (p, a, b), u = (d, b, a)
-        n_bp = tn[t, (k + 1) % 3]
-        c_bp = tc[t, (k + 1) % 3]
-        n_pa = tn[t, (k + 2) % 3]
-        c_pa = tc[t, (k + 2) % 3]
-        n_ad = tn[u, (ku + 1) % 3]
-        c_ad = tc[u, (ku + 1) % 3]
-        n_db = tn[u, (ku + 2) % 3]
-        c_db = tc[u, (ku + 2) % 3]
-        # new t = (p, a, d), new u = (p, d, b)
-        _set_tri(tv, tn, tc, t, p, a, d, n_ad, u, n_pa, c_ad, False, c_pa)
-        _set_tri(tv, tn, tc, u, p, d, b, n_db, n_bp, t, c_db, c_bp, False)
-        _replace_nb(tn, n_ad, u, t)
-        _replace_nb(tn, n_bp, t, u)
+        _flip(tv, tn, tc, t, k, u, ku)
         cand[0] = t
         cand[1] = u
         npool = _spread(qt, cand, 2, -1, ix, iy, tv, tn, head, nxt, owner, side, oedge,
@@ -847,18 +856,7 @@ def ear_clip(ring, ix, iy, tv, tn, tc):
                     if (orient(ix[p], iy[p], ix[a], iy[a], ix[d], iy[d]) <= 0
                             or orient(ix[p], iy[p], ix[d], iy[d], ix[b], iy[b]) <= 0):
                         continue
-                    n_bp = tn[t, (k + 1) % 3]
-                    n_pa = tn[t, (k + 2) % 3]
-                    c_bp = tc[t, (k + 1) % 3]
-                    c_pa = tc[t, (k + 2) % 3]
-                    n_ad = tn[u, (ku + 1) % 3]
-                    n_db = tn[u, (ku + 2) % 3]
-                    c_ad = tc[u, (ku + 1) % 3]
-                    c_db = tc[u, (ku + 2) % 3]
-                    _set_tri(tv, tn, tc, t, p, a, d, n_ad, u, n_pa, c_ad, False, c_pa)
-                    _set_tri(tv, tn, tc, u, p, d, b, n_db, n_bp, t, c_db, c_bp, False)
-                    _replace_nb(tn, n_ad, u, t)
-                    _replace_nb(tn, n_bp, t, u)
+                    _flip(tv, tn, tc, t, k, u, ku)
                     changed = True
     return nt
 

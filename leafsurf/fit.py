@@ -37,7 +37,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ._atomic import atomic_write
+from ._atomic import atomic_write, read_json
 from ._errors import FittingError, FormatError
 from ._tol import tol
 from ._validate import check_choice
@@ -303,14 +303,7 @@ def _frame_from_dict(d: dict):
 def load_fit(path: str | os.PathLike) -> LeafFit:
     """Read a fit file written by :meth:`LeafFit.save`."""
     path = os.fspath(path)
-    try:
-        with open(path, encoding="utf-8") as fh:
-            d = json.load(fh)
-    except FileNotFoundError:
-        raise FormatError(f"{path}: no such file") from None
-    except json.JSONDecodeError as exc:
-        raise FormatError(f"{path}: not JSON ({exc})") from None
-    return LeafFit.from_dict(d, path=path)
+    return LeafFit.from_dict(read_json(path), path=path)
 
 
 def _subdivide(xy: np.ndarray, tris: np.ndarray, r: int
@@ -660,24 +653,10 @@ def surface_errors(fit: LeafFit, xy: np.ndarray, z: np.ndarray) -> np.ndarray:
 
     Points outside the fitted outline are measured at their projection onto the nearest
     outline edge, with that edge's triangle, as the greedy reduction measures them."""
-    f = fit.surface
-    tri = f.find_triangle(xy[:, 0], xy[:, 1])
-    q = np.array(xy, float)
-    out = np.flatnonzero(tri < 0)
-    if len(out):
-        t_edge, k_edge = np.nonzero(f.neighbors < 0)
-        a = f.points[f.triangles[t_edge, (k_edge + 1) % 3]]
-        b = f.points[f.triangles[t_edge, (k_edge + 2) % 3]]
-        d = b - a
-        dd = np.einsum("ij,ij->i", d, d)
-        for chunk in np.array_split(out, max(1, len(out) // 2048)):
-            p = xy[chunk]
-            u = np.clip(np.einsum("pij,ij->pi", p[:, None, :] - a[None], d) / dd, 0.0, 1.0)
-            foot = a[None] + u[..., None] * d[None]
-            best = np.argmin(np.sum((foot - p[:, None, :]) ** 2, axis=2), axis=1)
-            q[chunk] = foot[np.arange(len(chunk)), best]
-            tri[chunk] = t_edge[best]
-    return z - f._eval(tri.astype(np.int64), q[:, 0].copy(), q[:, 1].copy())
+    from .approximate import surface_residuals
+
+    return surface_residuals(xy, z, fit.vertices[:, :2], fit.vertices[:, 2], fit.triangles,
+                             method=fit.method, gradients=fit.gradients, outside="project")
 
 
 def _with_error_stats(fit: LeafFit, xy: np.ndarray, z: np.ndarray,

@@ -37,7 +37,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ._atomic import atomic_write
+from ._atomic import atomic_write, read_json
 from ._errors import FittingError, FormatError
 
 __all__ = ["LeafTemplate", "template_from_fit", "load_template", "TEMPLATE_FORMAT",
@@ -289,14 +289,7 @@ class LeafTemplate:
 def load_template(path: str | os.PathLike) -> LeafTemplate:
     """Read a template file."""
     path = os.fspath(path)
-    try:
-        with open(path, encoding="utf-8") as fh:
-            d = json.load(fh)
-    except FileNotFoundError:
-        raise FormatError(f"{path}: no such file") from None
-    except json.JSONDecodeError as exc:
-        raise FormatError(f"{path}: not JSON ({exc})") from None
-    return LeafTemplate.from_dict(d, path=path)
+    return LeafTemplate.from_dict(read_json(path), path=path)
 
 
 # ---------------------------------------------------------------------------- from a fit
