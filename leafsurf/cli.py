@@ -66,6 +66,7 @@ def _cmd_fit(args) -> int:
                        frame=args.frame, initial=_initial(args.initial), k=args.k,
                        max_points=args.max_points, clean=not args.no_clean, units=args.units,
                        columns=_columns(args.columns), approximate=args.approximate,
+                       base=_point(args.base, "--base"), blade_only=args.blade_only,
                        progress=progress)
     finally:
         if bar is not None:
@@ -274,6 +275,18 @@ def _cmd_samples(args) -> int:
     return 0
 
 
+def _point(value: str | None, option: str):
+    if value is None:
+        return None
+    try:
+        p = [float(v) for v in value.split(",")]
+    except ValueError:
+        p = []
+    if len(p) != 3:
+        raise LeafsurfError(f"{option}: expected X,Y,Z in scan coordinates, got {value!r}")
+    return p
+
+
 def _initial(value: str | None):
     if value is None or value == "auto" or value.startswith("tol:") or value.isdigit():
         return value
@@ -316,6 +329,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--frame", choices=("auto", "plane", "midrib"), default="auto",
                    help="fitting frame: least-squares plane, or curvilinear along the midrib "
                    "for leaves that bend over their plane (default: auto)")
+    f.add_argument("--base", default=None, help="X,Y,Z (scan coordinates) near the blade's "
+                   "base, when its ends are ambiguous (midrib frame)")
+    f.add_argument("--blade-only", action="store_true",
+                   help="leave a scanned petiole out of a plane-frame fit too")
     g = f.add_mutually_exclusive_group()
     g.add_argument("--approximate", dest="approximate", action="store_true", default=None,
                    help="least-squares vertex heights over all points (default for every "
