@@ -386,10 +386,7 @@ def _spread(q, cand, nc, split_a, ix, iy, tv, tn, head, nxt, owner, side, oedge,
             pool[npool] = q
             npool += 1
         else:
-            owner[q] = dest
-            side[q] = dk
-            nxt[q] = head[dest]
-            head[dest] = q
+            _link(q, dest, dk, head, nxt, owner, side)
         q = nq
     return npool
 
@@ -523,35 +520,42 @@ def _update_boundary_tris(touched, ntouched, tv, tn, btri, bnext, bprev):
 
 
 # --------------------------------------------------------------------------- scanning
+@njit(cache=True, inline="always")
+def _link(p, t, k, head, nxt, owner, side):
+    """Put point p in triangle t's list: inside it (k = -1) or outside its edge k."""
+    owner[p] = t
+    side[p] = k
+    nxt[p] = head[t]
+    head[t] = p
+
+
+@njit(cache=True)
+def _attach_outside_point(p, ix, iy, fx, fy, tv, head, nxt, owner, side, oedge, bverts, nb,
+                          bnext, btri):
+    """Attach a point outside the outline to its nearest boundary edge; returns the edge's
+    triangle."""
+    e = _nearest_boundary_edge(p, ix, iy, fx, fy, bverts, nb, bnext)
+    t = btri[e]
+    oedge[p] = e
+    k = 0
+    for kk in range(3):
+        if tv[t, (kk + 1) % 3] == e:
+            k = kk
+    _link(p, t, k, head, nxt, owner, side)
+    return t
+
+
 @njit(cache=True)
 def _assign(p, touched, ntouched, ix, iy, tv, tn, head, nxt, owner, side, oedge,
             fx, fy, bverts, nb, bnext, btri):
     """Give point p to the touched triangle containing it, else to its boundary edge."""
-    x = ix[p]
-    y = iy[p]
     for j in range(ntouched):
         t = touched[j]
-        a = tv[t, 0]
-        b = tv[t, 1]
-        c = tv[t, 2]
-        if (orient(ix[a], iy[a], ix[b], iy[b], x, y) >= 0
-                and orient(ix[b], iy[b], ix[c], iy[c], x, y) >= 0
-                and orient(ix[c], iy[c], ix[a], iy[a], x, y) >= 0):
-            owner[p] = t
-            side[p] = -1
-            nxt[p] = head[t]
-            head[t] = p
+        if _contains(ix, iy, tv, t, ix[p], iy[p]):
+            _link(p, t, -1, head, nxt, owner, side)
             return t
-    e = _nearest_boundary_edge(p, ix, iy, fx, fy, bverts, nb, bnext)
-    t = btri[e]
-    owner[p] = t
-    oedge[p] = e
-    for k in range(3):
-        if tv[t, (k + 1) % 3] == e:
-            side[p] = k
-    nxt[p] = head[t]
-    head[t] = p
-    return t
+    return _attach_outside_point(p, ix, iy, fx, fy, tv, head, nxt, owner, side, oedge, bverts,
+                                 nb, bnext, btri)
 
 
 @njit(cache=True)
@@ -907,34 +911,19 @@ def distribute(n, nt, ix, iy, tv, is_vertex, head, nxt, owner, side):
         for t in range(nt):
             if x < bx0[t] or x > bx1[t] or y < by0[t] or y > by1[t]:
                 continue
-            a = tv[t, 0]
-            b = tv[t, 1]
-            c = tv[t, 2]
-            if (orient(ix[a], iy[a], ix[b], iy[b], x, y) >= 0
-                    and orient(ix[b], iy[b], ix[c], iy[c], x, y) >= 0
-                    and orient(ix[c], iy[c], ix[a], iy[a], x, y) >= 0):
-                owner[p] = t
-                side[p] = -1
-                nxt[p] = head[t]
-                head[t] = p
+            if _contains(ix, iy, tv, t, x, y):
+                _link(p, t, -1, head, nxt, owner, side)
                 break
 
 
 @njit(cache=True)
 def attach_outside(n, ix, iy, fx, fy, tv, is_vertex, head, nxt, owner, side, oedge,
                    bverts, nb, bnext, btri):
+    """Initial ownership of the points no initial triangle contains."""
     for p in range(n - 1, -1, -1):
-        if is_vertex[p] or owner[p] >= 0:
-            continue
-        e = _nearest_boundary_edge(p, ix, iy, fx, fy, bverts, nb, bnext)
-        t = btri[e]
-        owner[p] = t
-        oedge[p] = e
-        for k in range(3):
-            if tv[t, (k + 1) % 3] == e:
-                side[p] = k
-        nxt[p] = head[t]
-        head[t] = p
+        if not is_vertex[p] and owner[p] < 0:
+            _attach_outside_point(p, ix, iy, fx, fy, tv, head, nxt, owner, side, oedge,
+                                  bverts, nb, bnext, btri)
 
 
 @njit(cache=True)

@@ -56,30 +56,19 @@ ANDO_ATTRIBUTION = ("Ando, R., Ozasa, Y. & Guo, W. (2021). Robust Surface Recons
 
 
 def transport_frames(curve: np.ndarray, twist: np.ndarray | None = None,
-                     t0=(1.0, 0.0, 0.0), n0=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, ...]:
+                     n0=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, ...]:
     """Frames along a polyline: tangent, lateral and normal (each (k, 3)), rotation-minimizing
-    (double reflection, Wang et al. 2008) from (t0, n0 x t0, n0) at the first sample, then
-    rotated about the tangent by ``twist`` (radians, (k,))."""
+    (double reflection, Wang et al. 2008) from the normal ``n0`` (made perpendicular to the
+    first tangent) at the first sample, then rotated about the tangent by ``twist``
+    (radians, (k,))."""
+    from .midrib import _transport
+
     c = np.asarray(curve, float)
     d = np.gradient(c, axis=0)
     tan = d / np.linalg.norm(d, axis=1, keepdims=True)
-    k = len(c)
-    nor = np.empty_like(c)
     n = np.asarray(n0, float)
     n = n - (n @ tan[0]) * tan[0]
-    nor[0] = n / np.linalg.norm(n)
-    for i in range(k - 1):
-        v1 = c[i + 1] - c[i]
-        c1 = v1 @ v1
-        if c1 == 0:
-            nor[i + 1] = nor[i]
-            continue
-        rl = nor[i] - (2.0 / c1) * (v1 @ nor[i]) * v1
-        tl = tan[i] - (2.0 / c1) * (v1 @ tan[i]) * v1
-        v2 = tan[i + 1] - tl
-        c2 = v2 @ v2
-        nn = rl - (2.0 / c2) * (v2 @ rl) * v2 if c2 > 0 else rl
-        nor[i + 1] = nn / np.linalg.norm(nn)
+    nor = _transport(tan, c, n / np.linalg.norm(n))
     lat = np.cross(nor, tan)
     if twist is not None:
         a = np.asarray(twist, float)[:, None]
