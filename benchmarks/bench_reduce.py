@@ -7,7 +7,8 @@ Run:  python benchmarks/bench_reduce.py            (about 2 minutes on 2 cores)
 Prints ratios, never asserts: the targets (issue 3) are
   10,000-point leaf to 1 %: LIN >= 100x and CUB >= 50x faster than the naive re-fit;
   1,000,000 points to 1 % LIN: < 15 s, peak memory < 1.5 GB, t(1M) / t(100k) <= 12.
-Each large size runs in a fresh process so its peak RSS is its own.
+Each large size runs in a fresh process so its peak RSS is its own; its reduction time is the
+best of three runs.
 """
 
 from __future__ import annotations
@@ -81,9 +82,11 @@ def one_size(n: int, accuracy: float) -> dict:
     t0 = time.perf_counter()
     leaf_outline(xy)         # what a fit also pays for, timed for information
     t_outline = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    red = Reducer(xy, z, ring, threshold=accuracy * float(np.ptp(z))).run()
-    t_reduce = time.perf_counter() - t0
+    t_reduce = np.inf
+    for _ in range(3):                       # best of three, as timeit does
+        t0 = time.perf_counter()
+        red = Reducer(xy, z, ring, threshold=accuracy * float(np.ptp(z))).run()
+        t_reduce = min(t_reduce, time.perf_counter() - t0)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return {"n": n, "points": red.n_vertices, "t_outline": t_outline, "t_reduce": t_reduce,
             "max_error_ok": bool(red.max_error <= accuracy * np.ptp(z) or red.n_blocked),

@@ -152,16 +152,18 @@ class Reducer:
             gradients = np.zeros((n, 2))
         g = check_array(gradients, "gradients", (n, 2))
         self.ixy, self.xy = snap_xy(xy)
-        key = np.sort(self.ixy[:, 0] * (1 << 32) + self.ixy[:, 1])
-        if np.any(key[1:] == key[:-1]):
+        # internal order: a Morton (Z-order) curve over the grid, so that the points of one
+        # triangle sit close together in memory (the linked lists are walked constantly);
+        # the Morton key is one-to-one on the grid, so it also finds duplicate (x, y)
+        key = _morton(self.ixy)
+        self.perm = np.argsort(key)
+        skey = key[self.perm]
+        if np.any(skey[1:] == skey[:-1]):
             raise FittingError("two or more points share the same (x, y) after snapping: "
                                "merge duplicates first")
         self.ring = ring
         self.threshold = float(threshold)
         self.gradients = g
-        # internal order: a Morton (Z-order) curve over the grid, so that the points of one
-        # triangle sit close together in memory (the linked lists are walked constantly)
-        self.perm = np.argsort(_morton(self.ixy), kind="stable")
         self.inv = np.empty(n, np.int64)
         self.inv[self.perm] = np.arange(n)
         self._alloc(n, len(ring), g)
