@@ -82,10 +82,11 @@ def _cmd_fit(args) -> int:
         print(json.dumps(summary, indent=2))
     else:
         s = fit.stats
-        u = f" {fit.units}" if fit.units else " (units unknown)"
+        u = f" {fit.units}" if fit.units else ""
+        units_note = "" if fit.units else " (scan units unknown: give --units)"
         print(f"{args.scan}: {s['n_scan_points']} points -> {s['n_points']} significant points "
               f"({s['n_initial']} initial), {fit.method.upper()} at {100 * fit.accuracy:g}% "
-              f"of the z-range ({s['z_range']:.4g}{u})")
+              f"of the z-range {s['z_range']:.4g}{u}{units_note}")
         noise = fit.extra.get("noise", {})
         print(f"  frame: {fit.extra.get('frame_reason', '')}")
         print(f"  noise estimate {noise.get('sigma', float('nan')):.4g}{u} "
@@ -94,8 +95,16 @@ def _cmd_fit(args) -> int:
               f"{s['rms_error']:.4g}, 99th percentile {s['p99_error']:.4g}{u}"
               + (f"; max against the denoised surface {s['max_error_denoised']:.4g}"
                  if "max_error_denoised" in s else ""))
+        print(f"  3D distance to the surface: RMS {s['rms_3d']:.4g}{u} "
+              f"({s['rms_3d_over_spacing']:.2f} x the median point spacing)")
         print(f"  {s['n_outside']} points outside the initial outline, {s['n_blocked']} could "
-              f"not be inserted; stop rule {'met' if s['converged'] else 'NOT met'}")
+              f"not be inserted")
+        rule = f"stop rule '{fit.rule}' ({s['rule_error']:.4g} vs {s['threshold']:.4g})"
+        if fit.extra.get("approximate"):
+            print(f"  greedy {'met' if s['greedy_converged'] else 'did NOT meet'} the stop rule; "
+                  f"after the least-squares refit: {rule} {'met' if s['converged'] else 'not met'}")
+        else:
+            print(f"  {rule} {'met' if s['converged'] else 'NOT met'}")
         if fit.cleaning:
             print("  cleaning: " + "; ".join(f"{st['name']} -{st['removed']}"
                                              for st in fit.cleaning["steps"]))
@@ -229,7 +238,8 @@ def _cmd_canopy(args) -> int:
     write_canopy(_out_path(args.output), canopy, **kw)
     if args.png:
         plot_canopy(_out_path(args.png), canopy)
-    print(f"{model.name} at age {args.age}: {args.plants} plants, {len(canopy)} leaves, "
+    print(f"{model.name} at age {args.age}: {args.plants} cop{'y' if args.plants == 1 else 'ies'} "
+          f"of the model, {len(canopy)} leaves, "
           f"{len(canopy.prototypes)} distinct leaf shapes -> {args.output}"
           + (f", preview {args.png}" if args.png else ""))
     return 0
