@@ -301,8 +301,9 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
                       attribution: str | None = None, base=None) -> LeafTemplate:
     """Normalize a :class:`leafsurf.fit.LeafFit` into a template.
 
-    Midrib-frame fits are already in (s, t, h): divided by the blade length L, with the
-    midrib curve and twist carried into template coordinates. Plane-frame fits are
+    Midrib-frame fits are already in (s, t, h): divided by the blade length L (the midrib's
+    arc length up to the outline's tip), with the midrib curve and twist carried into
+    template coordinates. Plane-frame fits are
     straightened about the chord between the outline's two extremes along the frame's main
     axis (the base is the one nearer the base :func:`leafsurf.midrib.find_midrib` detects;
     ``base`` names it when the ends are ambiguous); L is that chord, the projected length;
@@ -315,12 +316,17 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
     fr = fit.frame
     if isinstance(fr, MidribFrame):
         m = fr.midrib
-        L = float(m.length)
+        # the blade ends where its outline does: a midrib that runs on past the last blade
+        # points (over a sparse or folded tip) does not lengthen the leaf
+        L = float(min(m.length, fit.outline[:, 0].max()))
         sth = fit.vertices.copy()
         R = np.vstack([m.tangent[0], m.lateral[0], m.normal[0]])
-        curve = (m.curve - m.curve[0]) @ R.T / L
-        bend_s = m.arclength / L
-        twist = np.asarray(m.twist, float)
+        keep = m.arclength <= L
+        s_k = np.append(m.arclength[keep], L) if m.arclength[keep][-1] < L else m.arclength[keep]
+        c_k = np.column_stack([np.interp(s_k, m.arclength, m.curve[:, j]) for j in range(3)])
+        curve = (c_k - m.curve[0]) @ R.T / L
+        bend_s = s_k / L
+        twist = np.interp(s_k, m.arclength, np.asarray(m.twist, float))
         outline_st = fit.outline / L
         vertices = sth / L
         petiole = float(m.petiole_length) / L

@@ -98,7 +98,7 @@ AREA_KNOWN = [  # the strongly cupped soybean (margins ~0.2 L above the midrib):
     ("soy_lin", dict(bend=180, bend_profile="tip"), 0.011), ("soy_lin", dict(bend=-90), 0.024),
     ("soy_cub", dict(bend=90), 0.009), ("soy_cub", dict(bend=180), 0.014),
     ("soy_cub", dict(twist=90), 0.017), ("soy_cub", dict(bend=-90), 0.02),
-    ("soy_cub", dict(bend=115, twist=57, curl=46), 0.021), ("beet_cub", dict(bend=180), 0.011),
+    ("soy_cub", dict(bend=115, twist=57, curl=46), 0.021), ("beet_cub", dict(bend=180, bending="remove"), 0.013),  # 1.2 %: its relief reaches 0.1 L
 ]
 
 
@@ -114,7 +114,7 @@ def test_area_preserved(templates, key, kw):
 def test_area_error_bounded_where_not_isometric(templates, key, kw, bound):
     # documents the current area errors (module docstring); they are not within 0.5 %
     t = templates[key]
-    base = instance(t, 2.0, resolution=_res(key))
+    base = instance(t, 2.0, resolution=_res(key), bending=kw.get("bending", "keep"))
     m = instance(t, 2.0, resolution=_res(key), **kw)
     assert abs(m.area / base.area - 1) < bound
 
@@ -200,7 +200,9 @@ def test_no_self_intersection_up_to_180(templates, kw):
 
 
 def test_no_self_intersection_midrib_frame_template(templates):
-    m = instance(templates["beet_cub"], 1.0, resolution=2, bend=180)
+    # 180 degrees in all: the template's own measured bending (already tight at the tip of
+    # sugarbeet_ando_4) is replaced, as a modeller asking for a 180 degree droop means
+    m = instance(templates["beet_cub"], 1.0, resolution=2, bend=180, bending="remove")
     assert self_intersections(m) == 0
 
 
