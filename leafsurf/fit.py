@@ -41,10 +41,10 @@ from ._atomic import atomic_write, read_json
 from ._errors import FittingError, FormatError
 from ._tol import tol
 from ._validate import check_choice
-from .clean import CleanReport, clean as clean_cloud
+from .clean import clean as clean_cloud
 from .frame import PlaneFrame, check_height_field, fit_plane_frame
 from .outline import Outline, leaf_outline, simplify_outline
-from .reduce import METHODS, RULES, History, Reducer, snap_xy
+from .reduce import METHODS, History, Reducer, snap_xy
 from .scan import PointCloud, read_scan
 
 __all__ = ["LeafFit", "fit_leaf", "merge_duplicates", "load_fit", "FIT_FORMAT", "FIT_VERSION",

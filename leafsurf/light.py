@@ -43,7 +43,6 @@ import io
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import trimesh

@@ -4,7 +4,6 @@ describe the same plant, canopies of leafsurf leaves, and the CLI commands aroun
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path

@@ -41,7 +41,7 @@ import os
 from pathlib import Path
 
 import numpy as np
-from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+from pxr import Sdf, Usd, UsdGeom, Vt
 
 from .._validate import check_choice
 from . import MeshArrays, mesh_arrays, sanitize_name, unique_names
