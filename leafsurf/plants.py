@@ -28,8 +28,8 @@ import numpy as np
 
 from ._errors import LeafsurfError
 
-__all__ = ["PlantModel", "load_model", "grow", "build_canopy", "plot_canopy", "plot_mesh",
-           "UNIT_METERS"]
+__all__ = ["PlantModel", "load_model", "grow", "build_canopy", "plant_groups", "plot_canopy",
+           "plot_mesh", "UNIT_METERS"]
 
 #: metres per unit of the length units a model may declare
 UNIT_METERS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "um": 1e-6}
@@ -127,14 +127,41 @@ def grow(model: PlantModel | str | os.PathLike, age: int):
     """Derive ``model`` at ``age`` and interpret it: a
     :class:`leafsurf.lsystem.Interpretation` (leaf placements with their ``length`` and
     ``bend`` parameters, and stem segments), model units."""
+    return _grow(model, age)[0]
+
+
+def _grow(model, age: int):
+    """(interpretation, plant group of every module): see :func:`plant_groups`."""
     from .lsystem import interpret
 
     if not isinstance(model, PlantModel):
         model = load_model(model)
     if int(age) < 0:
         raise ValueError(f"age: must be >= 0, got {age}")
-    modules = model.lsystem(int(age)).derive()
-    return interpret(modules, leaf_modules={"Leaf": model.leaf_params})
+    modules = list(model.lsystem(int(age)).derive())
+    return interpret(modules, leaf_modules={"Leaf": model.leaf_params}), plant_groups(modules)
+
+
+def plant_groups(modules) -> np.ndarray:
+    """Which plant each module belongs to, for models that place several plants themselves:
+    every top-level branch that starts by moving the turtle (``[ @M(x, y, z) ...]``) is one
+    plant, numbered in order from 0; modules outside such branches make one more plant after
+    them (or plant 0 when no branch places a plant). Returns (m,) int."""
+    names = [m.name for m in modules]
+    group = np.full(len(names), -1, np.int64)
+    depth, current, count = 0, -1, 0
+    for i, name in enumerate(names):
+        if name == "[":
+            if depth == 0 and i + 1 < len(names) and names[i + 1] == "@M":
+                current, count = count, count + 1
+            depth += 1
+        group[i] = current
+        if name == "]":
+            depth -= 1
+            if depth == 0:
+                current = -1
+    group[group < 0] = count
+    return np.unique(group, return_inverse=True)[1].ravel()
 
 
 def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
@@ -162,7 +189,8 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
     -------
     leafsurf.canopy.Canopy
         World coordinates in the model's units (z up); leaves carry plant id, leaf id, rank
-        (order of the leaf on its plant) and species.
+        (order of the leaf on its plant) and species. A model that places several plants
+        itself (:func:`plant_groups`) gives each of them its own plant id.
     """
     from .canopy import from_interpretations, layout
     from .instance import instance, to_turtle_frame
@@ -176,13 +204,14 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
     pos, rot = layout(plants, rows=rows, spacing=spacing * per_m,
                       row_spacing=None if row_spacing is None else row_spacing * per_m,
                       seed=seed)
-    interp = grow(model, age)
+    interp, group = _grow(model, age)
+    n_sub = int(group.max()) + 1 if len(group) else 1
     rng = np.random.default_rng(seed)
     protos: dict[tuple[int, float], int] = {}
     meshes, names = [], []
-    plant_leaves = []
+    plant_leaves = []          # one list per plant: layout copy x plant of the model
     for i in range(plants):
-        leaves = []
+        leaves = [[] for _ in range(n_sub)]
         for leaf in interp.leaves:
             k = int(rng.integers(len(templates)))
             params = leaf.params or {}
@@ -192,15 +221,17 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
                 meshes.append(to_turtle_frame(m))
                 names.append(f"{model.species.replace(' ', '_')}_{k}_bend{key[1]:g}")
                 protos[key] = len(meshes) - 1
-            leaves.append(_PlacedLeaf(leaf.matrix, protos[key],
-                                      float(params.get("length", 1.0))))
-        plant_leaves.append(leaves)
+            leaves[group[leaf.index]].append(
+                _PlacedLeaf(leaf.matrix, protos[key], float(params.get("length", 1.0))))
+        plant_leaves.extend(leaves)
         if progress is not None:
             progress(i + 1, plants)
+    stems = [[st for st in interp.stems if group[st.index] == g] for g in range(n_sub)]
     return from_interpretations(
-        plant_leaves, meshes, positions=pos, rotations=rot, prototype=lambda p: p.prototype,
+        plant_leaves, meshes, positions=np.repeat(pos, n_sub, axis=0),
+        rotations=np.repeat(rot, n_sub), prototype=lambda p: p.prototype,
         scale=lambda p: p.length, species=model.species, prototype_names=names,
-        stems=[interp.stems] * plants, units=model.units)
+        stems=stems * plants, units=model.units)
 
 
 @dataclass(frozen=True)

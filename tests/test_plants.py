@@ -211,3 +211,22 @@ def test_cli_library_and_guide(tmp_path):
     lines = (tmp_path / "g.csv").read_text().splitlines()
     assert len(lines) == 21 and "x_mm" in lines[0]
     _png_ok(tmp_path / "g.png")
+
+
+def test_model_that_places_its_plants_gets_a_plant_id_each():
+    from leafsurf.lsystem import parse_lstring
+    from leafsurf.plants import plant_groups
+
+    g = plant_groups(parse_lstring("F[@M(1,0,0)FLeaf(1,0)][+F]Leaf(2,0)[@M(2,0,0)[F]Leaf(3,0)]",
+                                   names={"Leaf"}))
+    # the two placed plants are 0 and 1; what no branch places is one more plant, 2
+    assert g.tolist() == [2, 0, 0, 0, 0, 0, 2, 2, 2, 2, 2, 1, 1, 1, 1, 1, 1, 1]
+    assert plant_groups(parse_lstring("F[+F]Leaf(1,0)", names={"Leaf"})).tolist() == [0] * 6
+    c = build_canopy(EXAMPLES / "soybean_rows.py", plants=1, age=4)
+    assert np.bincount(c.plant_id).tolist() == [4] * 6
+    # each plant's leaves sit around its own base (150 mm apart, rows 450 mm apart)
+    tris, lab = c.world_triangles()
+    centres = np.array([tris[lab.plant_id == p].reshape(-1, 3)[:, :2].mean(axis=0)
+                        for p in range(6)])
+    d = np.linalg.norm(centres[:, None] - centres[None], axis=2)
+    assert d[~np.eye(6, dtype=bool)].min() > 100
