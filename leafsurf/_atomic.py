@@ -17,7 +17,7 @@ import os
 import tempfile
 from typing import IO, Iterator
 
-__all__ = ["atomic_write", "read_json"]
+__all__ = ["atomic_write", "read_json", "check_document"]
 
 _MODES = ("w", "wb")
 
@@ -99,3 +99,22 @@ def read_json(path: str | os.PathLike) -> object:
         raise FormatError(f"{path}: no such file") from None
     except json.JSONDecodeError as exc:
         raise FormatError(f"{path}: not JSON ({exc})") from None
+
+
+def check_document(d: object, *, format: str, version: int, fields, path: str | None,
+                   what: str) -> str:
+    """Check a loaded leafsurf JSON document's ``format`` tag, ``version`` and required
+    ``fields``; raise :class:`leafsurf.FormatError` naming the file otherwise. Returns the
+    ``"path: "`` prefix for further messages."""
+    from ._errors import FormatError
+
+    where = f"{path}: " if path else ""
+    if not isinstance(d, dict) or d.get("format") != format:
+        raise FormatError(f"{where}not a leafsurf {what} (format != {format!r})")
+    if d.get("version") != version:
+        raise FormatError(f"{where}unknown {what} version {d.get('version')!r}; this leafsurf "
+                          f"reads version {version}")
+    missing = [k for k in fields if k not in d]
+    if missing:
+        raise FormatError(f"{where}missing field(s) {', '.join(missing)}")
+    return where

@@ -37,7 +37,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ._atomic import atomic_write, read_json
+from ._atomic import atomic_write, check_document, read_json
 from ._errors import FittingError, FormatError
 from ._tol import tol
 from ._validate import check_choice
@@ -252,17 +252,10 @@ class LeafFit:
 
     @classmethod
     def from_dict(cls, d: dict, *, path: str | None = None) -> "LeafFit":
-        where = f"{path}: " if path else ""
-        if not isinstance(d, dict) or d.get("format") != FIT_FORMAT:
-            raise FormatError(f"{where}not a leafsurf fit file (format != {FIT_FORMAT!r})")
-        if d.get("version") != FIT_VERSION:
-            raise FormatError(f"{where}unknown fit file version {d.get('version')!r}; "
-                              f"this leafsurf reads version {FIT_VERSION}")
-        need = ("method", "rule", "accuracy", "frame", "vertices", "gradients", "triangles",
-                "n_initial", "vertex_source_index", "outline", "stats", "history")
-        missing = [k for k in need if k not in d]
-        if missing:
-            raise FormatError(f"{where}missing field(s) {', '.join(missing)}")
+        where = check_document(
+            d, format=FIT_FORMAT, version=FIT_VERSION, path=path, what="fit file",
+            fields=("method", "rule", "accuracy", "frame", "vertices", "gradients", "triangles",
+                    "n_initial", "vertex_source_index", "outline", "stats", "history"))
         try:
             h = d["history"]
             hist = History(np.asarray(h["n_points"], int), np.asarray(h["max_error"], float),

@@ -37,7 +37,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ._atomic import atomic_write, read_json
+from ._atomic import atomic_write, check_document, read_json
 from ._errors import FittingError, FormatError
 
 __all__ = ["LeafTemplate", "template_from_fit", "load_template", "TEMPLATE_FORMAT",
@@ -234,18 +234,13 @@ class LeafTemplate:
 
     @classmethod
     def from_dict(cls, d: dict, *, path: str | None = None) -> "LeafTemplate":
-        where = f"{path}: " if path else ""
-        if not isinstance(d, dict) or d.get("format") != TEMPLATE_FORMAT:
-            raise FormatError(f"{where}not a leafsurf template (format != {TEMPLATE_FORMAT!r})")
-        if d.get("version") != TEMPLATE_VERSION:
-            raise FormatError(f"{where}unknown template version {d.get('version')!r}; this "
-                              f"leafsurf reads version {TEMPLATE_VERSION}")
-        need = ("species", "method", "relief", "bending", "outline", "width_profile", "area",
-                "length", "width", "petiole_length", "units", "source", "accuracy", "rule",
-                "frame", "license", "attribution", "stats")
-        missing = [k for k in need if k not in d]
-        missing += [f"relief.{k}" for k in ("vertices", "triangles", "gradients")
-                    if k not in d.get("relief", {})]
+        where = check_document(
+            d, format=TEMPLATE_FORMAT, version=TEMPLATE_VERSION, path=path, what="template",
+            fields=("species", "method", "relief", "bending", "outline", "width_profile",
+                    "area", "length", "width", "petiole_length", "units", "source", "accuracy",
+                    "rule", "frame", "license", "attribution", "stats"))
+        missing = [f"relief.{k}" for k in ("vertices", "triangles", "gradients")
+                   if k not in d.get("relief", {})]
         missing += [f"bending.{k}" for k in ("s", "midrib", "twist")
                     if k not in d.get("bending", {})]
         if missing:
