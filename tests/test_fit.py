@@ -342,3 +342,24 @@ def test_merge_duplicates_takes_mean_height():
     np.testing.assert_array_equal(first, [0, 1, 2])
     np.testing.assert_allclose(mz, [1.0, 4.0, 3.0])
     np.testing.assert_array_equal(mxy, xy[[0, 1, 2]])
+
+
+@pytest.mark.parametrize("method", ["lin", "cub"])
+def test_leaf_with_duplicated_points_fits(method):
+    """Repeated coordinates (exact copies, and same (x, y) with another height) are merged to
+    their mean height before the triangulation; the fit neither crashes nor loses the leaf."""
+    from leafsurf.synthetic import synthetic_leaf
+
+    leaf = synthetic_leaf("lobed", "cupped", n=3000, grid=True, seed=1)
+    pts = leaf.points
+    rng = np.random.default_rng(0)
+    dup = pts[rng.choice(len(pts), 600, replace=False)]
+    other = dup[:300].copy()
+    other[:, 2] += 0.05
+    scan = np.vstack([pts, dup, other])
+    fit = fit_leaf(scan, method=method, accuracy="1%", rule="max", clean=False, frame="plane")
+    assert fit.stats["greedy_converged"]
+    # the exact copies merge; a copy 0.05 higher in the scan's z is a hair off in the leaf's
+    # own (tilted) frame and stays a point of its own
+    assert fit.extra["n_merged"] >= 600
+    assert len(pts) <= fit.stats["n_scan_points"] <= len(pts) + 300
