@@ -373,10 +373,10 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     compact : bool, optional
         With ``rule='denoised'`` (the default there): keep the greedy's order of points but
         only the shortest prefix of it whose approximating fit (least-squares vertex values,
-        and for LIN data-dependent edge flips) is still within the accuracy of the denoised
-        surface. An interpolating fit touches the surface at its vertices and errs to one
-        side between them; the least-squares one balances the error, so it needs fewer points
-        for the same maximum error.
+        Lawson-reweighted toward the minimax fit) is still within the accuracy of the
+        denoised surface. An interpolating fit touches the surface at its vertices and errs
+        to one side between them; the approximating one balances the error, so it needs
+        fewer points for the same maximum error (10-39 % on the shared scans).
     blade_only : bool
         Leave a scanned petiole out of a plane-frame fit too (found with
         :func:`leafsurf.midrib.find_midrib`); the midrib frame always fits the blade alone.
@@ -582,29 +582,43 @@ def _approximate(fit: LeafFit, xy: np.ndarray, z: np.ndarray) -> LeafFit:
     return dataclasses.replace(fit, vertices=v, gradients=grads if fit.method == "cub" else None)
 
 
+#: Lawson iterations of the compact fit: reweighting the least squares by the residuals
+#: moves it toward the minimax (smallest maximum error) fit
+MINIMAX_ITERATIONS = 8
+
+
 def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method: str):
     """Approximating fit of ``target`` on the first ``n`` selected points of ``red``:
-    (vertex ids, triangles into them, values, gradients or None, max |error|)."""
-    from .approximate import (compact_triangulation, fit_vertex_values, refine_lin,
-                              surface_residuals)
+    (vertex ids, triangles into them, values, gradients or None, max |error|).
+
+    The vertex values are least squares, then Lawson-reweighted toward the minimax fit
+    (weights multiplied by the absolute residuals, ``MINIMAX_ITERATIONS`` times); the fit of
+    smallest maximum error is kept. (Data-dependent flips were tried here too: on the shared
+    scans they did not lower the maximum, see benchmarks/bench_noisy.py.)"""
+    from .approximate import compact_triangulation, fit_vertex_values, surface_residuals
     from .triangulation import triangulate
 
     order = red.vertices[:n]
     m = len(red.ring)
     tri = triangulate(xy, red.ring, interior=order[m:])
-    ids, tris = compact_triangulation(tri.triangles)
+    ids, tris0 = compact_triangulation(tri.triangles)
     vxy = tri.points[ids]
-    grads = None
-    if method == "lin":
-        values, tris, _, _ = refine_lin(xy, target, vxy, tris, iterations=2,
-                                        initial_values=target[ids], criterion="max",
-                                        outside="project")
-    else:
-        values, grads = fit_vertex_values(xy, target, vxy, tris, method="cub",
-                                          gradients=red.gradients[ids],
-                                          initial_values=target[ids], outside="project")
-    res = surface_residuals(xy, target, vxy, values, tris, method=method, gradients=grads)
-    return ids, tris, values, grads, float(np.max(np.abs(res)))
+    best = None
+    weights = np.ones(len(target))
+    for _ in range(MINIMAX_ITERATIONS + 1):
+        tris = tris0
+        values, grads = fit_vertex_values(
+            xy, target, vxy, tris, method=method,
+            gradients=None if method == "lin" else red.gradients[ids],
+            initial_values=target[ids], outside="project", weights=weights)
+        res = np.abs(surface_residuals(xy, target, vxy, values, tris, method=method,
+                                       gradients=grads))
+        err = float(res.max())
+        if best is None or err < best[4]:
+            best = (ids, tris, values, grads, err)
+        weights = weights * res
+        weights = weights / weights.mean() + 1e-3
+    return best
 
 
 def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,

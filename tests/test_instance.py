@@ -191,9 +191,7 @@ def self_intersections(mesh: trimesh.Trimesh) -> int:
 
 @pytest.mark.parametrize("kw", [dict(bend=150), dict(bend=180, bend_profile="tip"),
                                 dict(bend=150, twist=60, curl=30),
-                                pytest.param(dict(bend=180), marks=pytest.mark.xfail(
-                                    reason="one contact: the soybean's 0.22 L high margins "
-                                           "touch across a 180 degree uniform U", strict=True))])
+                                dict(bend=180)])
 def test_no_self_intersection_up_to_180(templates, kw):
     m = instance(templates["soy_lin"], 1.0, resolution=3, **kw)
     assert self_intersections(m) == 0
