@@ -25,13 +25,16 @@ h0)``. leafsurf compensates: (1) under curl each section is re-parametrized so t
 length is kept exactly (``t -> integral dt / (1 - kappa_c (h - h0))``); (2) each section is
 then scaled about the midrib by a factor c(s) that keeps its area to first order (c - 1 is
 about ``-kappa`` times the section's mean relief over the midrib: strongly cupped leaves get
-slightly narrower where they bend). The midrib is not touched by either, so **its length and
-its bend angle are exact** (to the spine discretization, ~1e-4). Measured area errors
-(``tests/test_instance.py``): within 0.5 % for droops to 180 degrees of LIN templates and to
-60 degrees of the cupped soybean CUB template; up to ~1-2 % for upward bends and 90 degree curls
-of cupped leaves and up to ~6 % for 90 degree extra twists of the sugarbeet template (its
-measured twist and relief), see the report numbers in the tests. A deformation whose curvature
-radius falls below the blade's relief raises :class:`FoldError` instead of folding.
+slightly narrower where they bend), and (3) c(s) is then corrected until each section's strip
+of a fine material grid has its reference area (damped, smoothed along s, keeping the best
+iterate): that removes the second-order stretch of cupped and twisted blades. The midrib is
+not touched by any of these, so **its length and its bend angle are exact** (to the spine
+discretization, ~1e-4). Measured area errors (``tests/test_instance.py``, 0.5 % asserted):
+on the cupped soybean_ando_1 templates (margins ~0.2 L above the midrib) at most 0.2 % for
+bends of -90 to 180 degrees, 90-degree twists and curls and their combinations; on the
+sugarbeet_ando_4 template at most 0.25 % (templates fitted at 5 % from the shared scans).
+A deformation whose curvature radius falls below the blade's relief raises
+:class:`FoldError` instead of folding.
 
 The reference is the template with its measured bending (``'keep'`` and factors) or
 straightened (``'remove'``); with no extra deformation the instance is that reference, i.e.
@@ -78,6 +81,8 @@ _BENDINGS = ("keep", "remove")
 _SPINE_SAMPLES = 2049
 _GRID_S, _GRID_T = 241, 97
 _COMPENSATION_ITERATIONS = 4
+_EXACT_AREA_ITERATIONS = 8
+_AREA_SMOOTHING = 3.0       # grid rows, standard deviation of the smoothing of c(s)
 #: per-template cache size (LRU)
 CACHE_SIZE = 256
 
@@ -416,10 +421,34 @@ def _deform(template, pts: np.ndarray, *, width_scale: float, bend: float, profi
         ratio = (np.linalg.norm(v, axis=1) / lam_ref).reshape(S.shape)
         tot = np.sum(w * ratio, axis=1)
         c = np.where(tot > 0, np.sum(w, axis=1) / np.where(tot > 0, tot, 1.0), 1.0)
+    # 3. then the sections' areas exactly (to the grid): the first-order c above leaves the
+    #    second-order stretch of strongly cupped or twisted blades; a section's area grows
+    #    about as c, so c is corrected by the ratio of the reference to the deformed area of
+    #    its strip of the material grid, a few times
+    a_ref = _row_area(X, gs, gt, ok)
+    best_c, best_err = c.copy(), np.inf
+    for _ in range(_EXACT_AREA_ITERATIONS):
+        xd = _place(dfm, S.ravel(), B * np.repeat(c, S.shape[1])[:, None]).reshape(X.shape)
+        a_def = _row_area(xd, gs, gt, ok)
+        err = float(np.sum(np.abs(a_def - a_ref)))
+        if err < best_err:
+            best_c, best_err = c.copy(), err
+        # damped and smoothed along s: a strip's area is not exactly proportional to its c
+        # (its stretch along the spine depends on c and on its neighbours' through dc/ds)
+        r = np.where((a_def > 0) & (a_ref > 0), a_ref / np.where(a_def > 0, a_def, 1.0), 1.0)
+        c = _smooth(c * np.sqrt(r), _AREA_SMOOTHING)
+    c = best_c
     # the vertices
     tc_v = t_v + (_grid_interp(gs, gt, TC - T, s_v, t_v) if curl != 0 else 0.0)
     b_v = _curl(tc_v, dh_v, kc) * np.interp(s_v, gs, c)[:, None]
     return _place(dfm, s_v, b_v), kc * tc_v
+
+
+def _smooth(c: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian smoothing of a profile along its samples (edges held by reflection)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    return gaussian_filter1d(c, sigma, mode="nearest")
 
 
 def _row_area(X: np.ndarray, gs: np.ndarray, gt: np.ndarray, ok: np.ndarray) -> np.ndarray:

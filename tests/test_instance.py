@@ -92,31 +92,23 @@ AREA_OK = [  # (template, options): blade area within 0.5 % of the undeformed on
     ("beet_cub", dict(bend=90)), ("beet_cub", dict(bend=-90)), ("beet_cub", dict(twist=90)),
     ("beet_cub", dict(curl=90)), ("beet_cub", dict(bend=60, twist=45)),
     ("beet_cub", dict(bend=115, twist=57, curl=46)),
-]
-AREA_KNOWN = [  # the strongly cupped soybean (margins ~0.2 L above the midrib): 0.5-1.6 %
-    ("soy_lin", dict(bend=90), 0.008), ("soy_lin", dict(bend=180), 0.011),
-    ("soy_lin", dict(bend=180, bend_profile="tip"), 0.011), ("soy_lin", dict(bend=-90), 0.024),
-    ("soy_cub", dict(bend=90), 0.009), ("soy_cub", dict(bend=180), 0.014),
-    ("soy_cub", dict(twist=90), 0.017), ("soy_cub", dict(bend=-90), 0.02),
-    ("soy_cub", dict(bend=115, twist=57, curl=46), 0.021), ("beet_cub", dict(bend=180, bending="remove"), 0.013),  # 1.2 %: its relief reaches 0.1 L
+    # the strongly cupped soybean (margins ~0.2 L above the midrib), bends to 180 degrees
+    # (the sections' exact-area correction in leafsurf.instance)
+    ("soy_lin", dict(bend=90)), ("soy_lin", dict(bend=180)),
+    ("soy_lin", dict(bend=180, bend_profile="tip")), ("soy_lin", dict(bend=-90)),
+    ("soy_cub", dict(bend=90)), ("soy_cub", dict(bend=180)),
+    ("soy_cub", dict(twist=90)), ("soy_cub", dict(bend=-90)),
+    ("soy_cub", dict(bend=115, twist=57, curl=46)),
+    ("beet_cub", dict(bend=180, bending="remove")),
 ]
 
 
 @pytest.mark.parametrize("key,kw", AREA_OK)
 def test_area_preserved(templates, key, kw):
     t = templates[key]
-    base = instance(t, 2.0, resolution=_res(key))
-    m = instance(t, 2.0, resolution=_res(key), **kw)
-    assert abs(m.area / base.area - 1) < 0.005
-
-
-@pytest.mark.parametrize("key,kw,bound", AREA_KNOWN)
-def test_area_error_bounded_where_not_isometric(templates, key, kw, bound):
-    # documents the current area errors (module docstring); they are not within 0.5 %
-    t = templates[key]
     base = instance(t, 2.0, resolution=_res(key), bending=kw.get("bending", "keep"))
     m = instance(t, 2.0, resolution=_res(key), **kw)
-    assert abs(m.area / base.area - 1) < bound
+    assert abs(m.area / base.area - 1) < 0.005
 
 
 @pytest.mark.parametrize("key", ["soy_cub", "beet_cub"])
