@@ -272,25 +272,6 @@ def _noise_from_knn(pts: np.ndarray, dist: np.ndarray, idx: np.ndarray,
     return NoiseEstimate(sigma, pct, z_range, k, np.sqrt(s2), model, spacing)
 
 
-def point_spacing(points, *, k: int = 12) -> float:
-    """Typical (x, y) spacing ``1 / sqrt(density)`` of a scan, scan units.
-
-    Parameters
-    ----------
-    points : (n, 2) or (n, 3) float
-        Only x and y are used.
-    k : int
-        Neighbourhood size (the point included) of the k-NN density estimate.
-    """
-    pts = np.asarray(points, float)
-    if pts.ndim != 2 or pts.shape[1] not in (2, 3):
-        raise ValueError(f"points: expected shape (n, 2) or (n, 3), got {pts.shape}")
-    if len(pts) <= k:
-        raise ValueError(f"points: expected more than k = {k} points, got {len(pts)}")
-    dist, _ = cKDTree(pts[:, :2]).query(pts[:, :2], k=k, workers=-1)
-    return _spacing_from_knn(dist)
-
-
 # --------------------------------------------------------------------------- the smoother
 
 @numba.njit(cache=True, inline="always")
