@@ -12,7 +12,9 @@ Columns (all at 1 % of the z-range, LIN and CUB):
             denoised surface (least squares vertex values; LIN: data-dependent flips)
   fewer     1 - ours / plain          (target >= 20 %)
   %scan     ours / scan points         (target <= 5 %)
-  rms/noise RMS vertical distance from the raw points over the noise estimate (target <= 1.1)
+  noise%    noise RMS (12-neighbour quadric, tails included) as % of the z-range; sigma%: its
+            robust core (median-based), for comparison: the scans' noise is heavy-tailed
+  rms/noise RMS vertical distance from the raw points over the noise RMS (target <= 1.1)
 Synthetic rows add the RMS distance of the fit from the TRUE surface and from the samples.
 """
 
@@ -40,7 +42,8 @@ def row(source, method: str, truth=None) -> dict:
     out = {"seed": seed.stats["n_points"], "plain": plain.stats["n_points"],
            "ours": s["n_points"], "fewer": 1 - s["n_points"] / plain.stats["n_points"],
            "scan_pct": 100 * s["n_points"] / s["n_scan_points"], "rms_noise": s["rms_over_noise"],
-           "noise_pct": ours.extra["noise"]["sigma_percent"], "n": s["n_scan_points"],
+           "noise_pct": ours.extra["noise"]["rms_percent"],
+           "sigma_pct": ours.extra["noise"]["sigma_percent"], "n": s["n_scan_points"],
            "max_dn": s["max_error_denoised"] / s["threshold"]}
     if truth is not None:
         pts = ours.data
@@ -77,13 +80,15 @@ def main() -> None:
     methods = ("lin", "cub")
     if a.quick:
         scans, methods = scans[:1] + scans[4:5], ("lin",)
-    print(f"{'scan':20s} {'m':3s} {'points':>6s} {'noise%':>6s} {'seed':>5s} {'plain':>5s} "
+    print(f"{'scan':20s} {'m':3s} {'points':>6s} {'noise%':>6s} {'sigma%':>6s} {'seed':>5s} "
+          f"{'plain':>5s} "
           f"{'ours':>5s} {'fewer':>6s} {'%scan':>6s} {'rms/noise':>9s} {'maxdn/thr':>9s}")
     t0 = time.perf_counter()
     for scan in scans:
         for m in methods:
             r = row(scan, m)
             print(f"{os.path.basename(scan)[:-4]:20s} {m:3s} {r['n']:6d} {r['noise_pct']:6.2f} "
+                  f"{r['sigma_pct']:6.2f} "
                   f"{r['seed']:5d} {r['plain']:5d} {r['ours']:5d} {100 * r['fewer']:5.0f}% "
                   f"{r['scan_pct']:5.1f}% {r['rms_noise']:9.2f} {r['max_dn']:9.3f}")
     from leafsurf.synthetic import synthetic_leaf

@@ -89,8 +89,12 @@ def _cmd_fit(args) -> int:
               f"of the z-range {s['z_range']:.4g}{u}{units_note}")
         noise = fit.extra.get("noise", {})
         print(f"  frame: {fit.extra.get('frame_reason', '')}")
-        print(f"  noise estimate {noise.get('sigma', float('nan')):.4g}{u} "
-              f"({noise.get('sigma_percent', float('nan')):.2f}% of the z-range)")
+        print(f"  noise estimate: RMS {noise.get('rms', float('nan')):.4g}{u} "
+              f"({noise.get('rms_percent', float('nan')):.2f}% of the z-range), robust sigma "
+              f"{noise.get('sigma', float('nan')):.4g}{u} "
+              f"({noise.get('sigma_percent', float('nan')):.2f}%)"
+              + (f"; fit RMS / noise RMS {s['rms_over_noise']:.2f}"
+                 if "rms_over_noise" in s else ""))
         print(f"  vertical error over the raw points: max {s['max_error']:.4g}, RMS "
               f"{s['rms_error']:.4g}, 99th percentile {s['p99_error']:.4g}{u}"
               + (f"; max against the denoised surface {s['max_error_denoised']:.4g}"

@@ -63,6 +63,12 @@ _RANK_RTOL = 1e-8
 #: the noise level used as a robust scale is at least this fraction of the z-range, so that
 #: noise-free input does not turn every model-bias residual into an "outlier".
 _SIGMA_FLOOR_REL = 1e-3
+#: radius of the erosion of the ICI picks, in units of the largest bandwidth (see
+#: :class:`DenoisedSurface`): 1 would guarantee the field never exceeds a pick; 0.7 keeps a
+#: 1-unit-deep groove to 10 % on the synthetic test leaf while single noisy picks shrink
+#: the bandwidth over half the area (0.7^2) -- the shared scans then reach 2-5 % of their
+#: points at 1 % (measured with benchmarks/bench_noisy.py)
+_EROSION = 0.7
 #: points per batch in the batched least squares of :func:`noise_estimate`.
 _CHUNK = 100_000
 
@@ -90,6 +96,15 @@ class NoiseEstimate:
         The local model, ``'plane'`` or ``'quadric'``.
     spacing : float
         Typical point spacing ``1 / sqrt(density)`` in (x, y), scan units.
+    rms : float
+        RMS of the noise, tails included: ``sqrt(mean(per_point**2))``, scan units. Since
+        ``E[RSS_i] = sigma_i^2 (k - p)`` for any zero-mean noise, not only Gaussian, this is
+        an unbiased estimate of the noise variance where the local model holds. It equals
+        ``sigma`` for Gaussian noise and exceeds it when the noise has heavy tails (the
+        shared scans: 1.1-2.2x); it is the floor of the RMS distance of *any* surface from
+        the raw points, so fits are compared with it (``stats['rms_over_noise']``).
+    rms_percent : float
+        ``rms`` as a percentage of ``z_range``.
     """
 
     sigma: float
@@ -99,6 +114,8 @@ class NoiseEstimate:
     per_point: np.ndarray = field(repr=False)
     model: str = "quadric"
     spacing: float = float("nan")
+    rms: float = float("nan")
+    rms_percent: float = float("nan")
 
 
 def _design(dxy: np.ndarray, p: int) -> np.ndarray:
@@ -268,8 +285,9 @@ def _noise_from_knn(pts: np.ndarray, dist: np.ndarray, idx: np.ndarray,
     sigma = float(np.sqrt(np.median(s2[good]) / (chi2.median(nu) / nu)))
     z_range = float(np.ptp(pts[:, 2]))
     spacing = _spacing_from_knn(dist)
-    pct = 100.0 * sigma / z_range if z_range > 0 else float("nan")
-    return NoiseEstimate(sigma, pct, z_range, k, np.sqrt(s2), model, spacing)
+    rms = float(np.sqrt(np.mean(s2[good])))
+    pct, rms_pct = (100.0 * v / z_range if z_range > 0 else float("nan") for v in (sigma, rms))
+    return NoiseEstimate(sigma, pct, z_range, k, np.sqrt(s2), model, spacing, rms, rms_pct)
 
 
 # --------------------------------------------------------------------------- the smoother
@@ -328,7 +346,8 @@ def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
 
     Points ``px, py, pz`` (robust weights ``pw``) are sorted by grid cell (cells of size
     ``cell >= cut * max(scales)``, ``cell_start`` the CSR offsets, ``nx * ny`` cells with the
-    origin at ``x0, y0``). For each query and scale ``h``, the model
+    origin at ``x0, y0``). ``scales`` is (nq, M): the bandwidths of each query. For each
+    query and scale ``h``, the model
     ``z = c0 + c1 u + c2 v + c3 u^2 + c4 uv + c5 v^2``, ``(u, v) = (x - qx, y - qy) / h``, is
     fitted with weights ``pw_j * K(|d_j| / h)``.
 
@@ -343,13 +362,9 @@ def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
         ``(A^-1)_00``: the self-influence of a data point at the query is ``pw_i * g0``.
     """
     nq = qx.size
-    M = scales.size
+    M = scales.shape[1]
     cut2 = cut * cut
     ec = np.exp(-0.5 * cut2)
-    hmax = 0.0
-    for m in range(M):
-        hmax = max(hmax, scales[m])
-    R2 = (cut * hmax) ** 2
     est = np.full((nq, M), np.nan)
     gx = np.full((nq, M), np.nan)
     gy = np.full((nq, M), np.nan)
@@ -362,6 +377,10 @@ def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
         phi = np.empty(6)
         xq = qx[q]
         yq = qy[q]
+        hmax = 0.0
+        for m in range(M):
+            hmax = max(hmax, scales[q, m])
+        R2 = (cut * hmax) ** 2
         cx = int(np.floor((xq - x0) / cell))
         cy = int(np.floor((yq - y0) / cell))
         for ix in range(max(cx - 1, 0), min(cx + 2, nx)):
@@ -377,7 +396,7 @@ def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
                     if d2 >= R2:
                         continue
                     for m in range(M):
-                        h = scales[m]
+                        h = scales[q, m]
                         w = wj * _kernel(d2 / (h * h), cut2, ec)
                         if w <= 0.0:
                             continue
@@ -409,7 +428,7 @@ def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
                     Bm[a, e] = Bm[e, a]
             if not _chol_solve2(Am, b[m], e1, cvec, gvec, rtol):
                 continue
-            h = scales[m]
+            h = scales[q, m]
             est[q, m] = cvec[0]
             gx[q, m] = cvec[1] / h
             gy[q, m] = cvec[2] / h
@@ -497,13 +516,68 @@ def _tukey(t: np.ndarray, c: float) -> np.ndarray:
     return a * a
 
 
+@numba.njit(parallel=True, cache=True)
+def _field_reduce(qx, qy, px, py, val, cell_start, x0, y0, cell, nx, ny, radius, minimum):
+    """Over the points within ``radius`` of each query, the minimum of ``val`` (finite
+    entries; ``minimum=True``) or its kernel-weighted mean (truncated Gaussian, ``radius`` = 2
+    standard deviations); NaN where there are none.
+
+    Same grid as :func:`_mls_multiscale` (``cell >= radius``)."""
+    nq = qx.size
+    out = np.full(nq, np.nan)
+    cut2 = 4.0
+    ec = np.exp(-0.5 * cut2)
+    r2 = radius * radius
+    for q in numba.prange(nq):
+        xq = qx[q]
+        yq = qy[q]
+        cx = int(np.floor((xq - x0) / cell))
+        cy = int(np.floor((yq - y0) / cell))
+        sw = 0.0
+        sv = 0.0
+        lo = np.inf
+        for ix in range(max(cx - 1, 0), min(cx + 2, nx)):
+            for iy in range(max(cy - 1, 0), min(cy + 2, ny)):
+                c = ix * ny + iy
+                for j in range(cell_start[c], cell_start[c + 1]):
+                    v = val[j]
+                    if not np.isfinite(v):
+                        continue
+                    dx = px[j] - xq
+                    dy = py[j] - yq
+                    d2 = dx * dx + dy * dy
+                    if d2 >= r2:
+                        continue
+                    if minimum:
+                        lo = min(lo, v)
+                        continue
+                    w = _kernel(cut2 * d2 / r2, cut2, ec)
+                    sw += w
+                    sv += w * v
+        if minimum:
+            if lo < np.inf:
+                out[q] = lo
+        elif sw > 0.0:
+            out[q] = sv / sw
+    return out
+
+
 class DenoisedSurface:
     """A robust, locally adaptive moving-least-squares surface ``z = f(x, y)``.
 
     Built by :func:`denoise`; evaluate with ``surf(x, y)`` and ``surf.gradient(x, y)``.
     At every location the surface is the value of a weighted local quadratic fit (weights:
-    truncated Gaussian kernel times the points' robust weights) at one of the ``bandwidths``,
-    chosen at that location by the intersection-of-confidence-intervals rule.
+    truncated Gaussian kernel times the points' robust weights) at a bandwidth ``h(x, y)``.
+
+    With ``method='ici'`` the bandwidth is a smooth field. At each data point the
+    intersection-of-confidence-intervals rule picks one of the ``bandwidths``; each pick is
+    lowered to the smallest pick within ``0.7 R`` (a grey-scale erosion, ``R =
+    max(bandwidths)``), and the field is the kernel-weighted mean of the log of those values
+    over a radius ``R``. A bandwidth that jumped from point to point would give a surface
+    with steps as large as the noise it removes, which a greedy reduction bounding the
+    maximum error would then chase; the smooth field gives a smooth surface. The erosion
+    lets a feature's small bandwidth cover its surroundings, so the blending does not raise
+    it much.
 
     Attributes
     ----------
@@ -514,11 +588,15 @@ class DenoisedSurface:
     weights : (n,) float
         Robust (Tukey) weights in [0, 1]; 0 for points rejected as outliers.
     scale_index : (n,) int
-        The bandwidth chosen at each data point (index into ``bandwidths``).
+        The ICI pick at each data point (index into ``bandwidths``; -1 where none).
+    bandwidth : (n,) float
+        The bandwidth used at each data point, scan units.
     bandwidths : (M,) float
-        The kernel bandwidths ``h``, scan units (the kernel vanishes at ``cutoff * h``).
+        The candidate bandwidths ``h``, scan units (the kernel vanishes at ``cutoff * h``).
     sigma : float
-        Noise level used, scan units.
+        Robust noise level used for the outlier weights, scan units.
+    noise_rms : float
+        Noise RMS (tails included) used for the ICI intervals, scan units.
     spacing : float
         Point spacing the bandwidths are tied to, scan units.
     gamma, cutoff : float
@@ -528,11 +606,13 @@ class DenoisedSurface:
     """
 
     def __init__(self, points: np.ndarray, *, weights: np.ndarray, bandwidths: np.ndarray,
-                 sigma: float, spacing: float, gamma: float, cutoff: float, method: str):
+                 sigma: float, spacing: float, gamma: float, cutoff: float, method: str,
+                 noise_rms: float | None = None):
         self.points = points
         self.weights = weights
         self.bandwidths = np.asarray(bandwidths, float)
         self.sigma = float(sigma)
+        self.noise_rms = float(sigma if noise_rms is None else noise_rms)
         self.spacing = float(spacing)
         self.gamma = float(gamma)
         self.cutoff = float(cutoff)
@@ -543,38 +623,75 @@ class DenoisedSurface:
                         np.ascontiguousarray(points[o, 2]), np.ascontiguousarray(weights[o]))
         z_range = float(np.ptp(points[:, 2]))
         self._atol = 1e-9 * max(z_range, 1.0)
-        z, g, sel, lev = self._evaluate(points[:, 0], points[:, 1])
+        self._log_h = None
+        if len(self.bandwidths) > 1:
+            sel = self._ici_picks(points[:, 0], points[:, 1])
+            logh = np.where(sel >= 0, np.log(self.bandwidths[np.maximum(sel, 0)]), np.nan)
+            px, py = self._sorted[:2]
+            self._log_h = self._field(px, py, np.ascontiguousarray(logh[o]), minimum=True,
+                                      radius=_EROSION * self.bandwidths.max())
+        else:
+            sel = np.zeros(len(points), np.int64)
+        z, g, lev, h = self._evaluate(points[:, 0], points[:, 1])
         self.z_smooth = z
         self._grad = g
         self.scale_index = sel
+        self.bandwidth = h
         #: (n,) self-influence ``dz_smooth_i / dz_i`` of each data point.
         self.leverage = lev * weights
 
     # evaluation ---------------------------------------------------------------------------
-    def _evaluate(self, x: np.ndarray, y: np.ndarray):
-        """Fit at query locations; returns (z, grad (m, 2), scale index, g0 at the scale)."""
+    def _fits(self, x: np.ndarray, y: np.ndarray, scales: np.ndarray):
+        """Local quadratic fits at ``scales`` (nq, M) per query; outputs of
+        :func:`_mls_multiscale` in the queries' order."""
         gr = self._grid
         px, py, pz, pw = self._sorted
-        x = np.asarray(x, dtype=float)
-        y = np.asarray(y, dtype=float)
         order = _spatial_order(np.column_stack([x, y])) if len(x) > 1000 else np.arange(len(x))
         out = _mls_multiscale(
             np.ascontiguousarray(x[order]), np.ascontiguousarray(y[order]),
             px, py, pz, pw, gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
-            self.bandwidths, self.cutoff, _RANK_RTOL)
-        est, gx, gy, ln2, g0 = (np.empty_like(a) for a in out)
-        for dst, src in zip((est, gx, gy, ln2, g0), out):
+            np.ascontiguousarray(scales[order]), self.cutoff, _RANK_RTOL)
+        res = tuple(np.empty_like(a) for a in out)
+        for dst, src in zip(res, out):
             dst[order] = src
-        std = self.sigma * np.sqrt(ln2)
-        sel = _ici_select(est, std, self.gamma, self._atol)
-        rows = np.arange(len(sel))
-        pick = np.maximum(sel, 0)
-        bad = sel < 0
-        z = np.where(bad, np.nan, est[rows, pick])
-        grad = np.column_stack([gx[rows, pick], gy[rows, pick]])
-        grad[bad] = np.nan
-        lev = np.where(bad, np.nan, g0[rows, pick])
-        return z, grad, sel, lev
+        return res
+
+    def _ici_picks(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """ICI choice of bandwidth index at ``(x, y)`` (-1 where no fit is well posed)."""
+        scales = np.broadcast_to(self.bandwidths, (len(x), len(self.bandwidths)))
+        est, _, _, ln2, _ = self._fits(x, y, scales)
+        return _ici_select(est, self.noise_rms * np.sqrt(ln2), self.gamma, self._atol)
+
+    def bandwidth_at(self, x, y) -> np.ndarray:
+        """The bandwidth field h(x, y), scan units (NaN far from the data)."""
+        x = np.asarray(x, float).ravel()
+        y = np.asarray(y, float).ravel()
+        if self._log_h is None:
+            return np.full(len(x), self.bandwidths[0])
+        return np.exp(self._field(x, y, self._log_h, minimum=False))
+
+    def _field(self, x, y, sorted_values, *, minimum: bool, radius: float | None = None
+               ) -> np.ndarray:
+        """Minimum or kernel mean of per-point values (in grid order) within
+        ``max(bandwidths)`` of ``(x, y)``."""
+        gr = self._grid
+        px, py = self._sorted[:2]
+        return _field_reduce(x, y, px, py, sorted_values, gr.cell_start, gr.x0, gr.y0,
+                             gr.cell, gr.nx, gr.ny,
+                             float(self.bandwidths.max() if radius is None else radius), minimum)
+
+    def _evaluate(self, x: np.ndarray, y: np.ndarray):
+        """Fit at query locations; returns (z, grad (m, 2), g0, bandwidth)."""
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        h = self.bandwidth_at(x, y)
+        ok = np.isfinite(h)
+        est, gx, gy, _, g0 = self._fits(x, y, np.where(ok, h, self.bandwidths[0])[:, None])
+        z = np.where(ok, est[:, 0], np.nan)
+        grad = np.column_stack([gx[:, 0], gy[:, 0]])
+        grad[~ok | ~np.isfinite(z)] = np.nan
+        lev = np.where(ok, g0[:, 0], np.nan)
+        return z, grad, lev, h
 
     def __call__(self, x, y) -> np.ndarray:
         """Smoothed height at ``(x, y)``.
@@ -590,7 +707,7 @@ class DenoisedSurface:
             data points within ``cutoff * max(bandwidths)``, i.e. outside the leaf).
         """
         xb, yb = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
-        z, _, _, _ = self._evaluate(xb.ravel(), yb.ravel())
+        z = self._evaluate(xb.ravel(), yb.ravel())[0]
         return z.reshape(xb.shape)
 
     def gradient(self, x, y) -> np.ndarray:
@@ -606,7 +723,7 @@ class DenoisedSurface:
             Dimensionless (z units per x unit); NaN outside the leaf.
         """
         xb, yb = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
-        _, g, _, _ = self._evaluate(xb.ravel(), yb.ravel())
+        g = self._evaluate(xb.ravel(), yb.ravel())[1]
         return g.reshape(xb.shape + (2,))
 
     # derived quantities --------------------------------------------------------------------
@@ -650,8 +767,8 @@ def _positive(value, name: str) -> float:
 
 
 def denoise(points, *, method: str = "ici", sigma: float | None = None,
-            scales=(1.25, 1.75, 2.5), bandwidth: float | None = None,
-            gamma: float = 2.0, cutoff: float = 2.0, robust: bool = True,
+            scales=(1.25, 1.75, 2.5, 3.5, 5.0, 7.0), bandwidth: float | None = None,
+            gamma: float = 2.5, cutoff: float = 2.0, robust: bool = True,
             n_iter: int = 2, tukey_c: float = 4.685, k: int = 12) -> DenoisedSurface:
     """Smooth a noisy height field with a robust, feature-preserving local quadratic fit.
 
@@ -661,20 +778,24 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     times a robust weight per point.
 
     **Bandwidth rule** (``method='ici'``, the default). The bandwidths are tied to the point
-    spacing ``s = 1/sqrt(density)``: ``h_m = scales[m] * s``. At each location the fit is made
-    at all of them and the largest one whose estimate agrees with all smaller ones is used:
-    the confidence intervals ``est_m +- gamma * sigma * ||l_m||`` (``l_m`` the fit's
-    equivalent kernel, so ``sigma * ||l_m||`` is the estimate's standard deviation) must
-    intersect (LPA-ICI, Katkovnik 1999; Goldenshluger & Nemirovski 1997). On the smooth blade
-    the large bandwidths agree and the noise is averaged over ~``4 (h/s)^2`` points; across a
-    midrib groove or a fold the large bandwidths are biased by more than the noise, disagree,
-    and the small ones are kept, so the feature survives. Where the noise is low, the
-    intervals are narrow and the surface stays close to the data; noise-free input is
-    reproduced up to the quadratic's fit error at ``scales[0] * s``. The smallest scale
-    (1.25 s, ~20 points in the support) is the least that keeps a quadratic well posed at a
-    one-sided margin; the largest (3.5 s) averages ~50 points, reducing the noise by ~5x,
-    beyond which the returns no longer pay for the cost. ``gamma = 2`` is the usual ICI choice
-    (Katkovnik: 1.5-3), balancing bias and variance near features.
+    spacing ``s = 1/sqrt(density)``: ``h_m = scales[m] * s``. At each data point the fit is
+    made at all of them and the largest one whose estimate agrees with all smaller ones is
+    picked: the confidence intervals ``est_m +- gamma * rms * ||l_m||`` (``l_m`` the fit's
+    equivalent kernel, so ``rms * ||l_m||`` is the estimate's standard deviation for noise of
+    RMS ``rms``) must intersect (LPA-ICI, Katkovnik 1999; Goldenshluger & Nemirovski 1997).
+    On the smooth blade the large bandwidths agree and the noise is averaged over
+    ~``4 (h/s)^2`` points; across a midrib groove or a fold the large bandwidths are biased
+    by more than the noise, disagree, and the small ones are kept, so the feature survives.
+    The picks are then made into a smooth bandwidth field (see :class:`DenoisedSurface`),
+    so that the surface is smooth too. Noise-free input is reproduced up to the quadratic's
+    fit error at ``scales[0] * s``. The smallest scale (1.25 s, ~20 points in the support)
+    is the least that keeps a quadratic well posed at a one-sided margin; the largest
+    (7 s, ~600 points) reduces the noise ~25x, enough that what remains of it is well below
+    1 % of a leaf's z-range on today's scans (noise 1-7 % of it). ``gamma = 2.5`` lies in
+    Katkovnik's range (1.5-3); ``rms`` is the noise RMS, tails included
+    (:attr:`NoiseEstimate.rms`): the scans' noise is heavy-tailed, and intervals from the
+    robust ``sigma`` alone would be too narrow, making false small picks that roughen the
+    surface.
 
     ``method='fixed'`` uses one bandwidth everywhere: ``bandwidth`` (scan units), default
     ``2 * s``.
@@ -691,8 +812,9 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     method : {'ici', 'fixed'}
         Locally adaptive or single bandwidth.
     sigma : float or None
-        Noise standard deviation along z, scan units; default
-        ``noise_estimate(points, k=k).sigma`` (quadric model).
+        Robust noise standard deviation along z, scan units; default
+        ``noise_estimate(points, k=k).sigma`` (quadric model). The ICI intervals use it
+        times the estimate's ``rms / sigma`` (the weight of the noise's tails).
     scales : sequence of float
         Bandwidths of ``'ici'`` in units of the spacing, increasing, positive.
     bandwidth : float or None
@@ -764,8 +886,13 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     else:
         h = np.array([2.0 * s if bandwidth is None else _positive(bandwidth, "bandwidth")])
     sig = max(sigma, _SIGMA_FLOOR_REL * est.z_range)
+    # the variance of a linear smoother's estimate is (noise RMS)^2 ||l||^2 for any noise;
+    # with heavy tails that RMS exceeds the robust sigma by the estimate's ratio of the two
+    # (noise-free input: the "noise" the estimate sees is model bias, below the floor)
+    tails = max(1.0, est.rms / max(est.sigma, _SIGMA_FLOOR_REL * est.z_range))
     w = np.ones(len(pts))
-    kw = dict(bandwidths=h, sigma=sig, spacing=s, gamma=gamma, cutoff=cutoff, method=method)
+    kw = dict(bandwidths=h, sigma=sig, spacing=s, gamma=gamma, cutoff=cutoff, method=method,
+              noise_rms=sig * tails)
     surf = DenoisedSurface(pts, weights=w, **kw)
     for _ in range(n_iter if robust else 0):
         w = _robust_weights(pts[:, 2] - surf.z_smooth, surf.leverage, idx, sig, tukey_c)

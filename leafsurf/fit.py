@@ -461,6 +461,8 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
                             extra={"frame_reason": frame_reason,
                                    "noise": {"sigma": noise.sigma,
                                              "sigma_percent": noise.sigma_percent,
+                                             "rms": noise.rms,
+                                             "rms_percent": noise.rms_percent,
                                              "k": noise.k, "model": noise.model},
                                    "spacing": noise.spacing,
                                    "n_merged": int(len(local) - len(first)),
@@ -685,9 +687,12 @@ def _with_error_stats(fit: LeafFit, xy: np.ndarray, z: np.ndarray,
     # the greedy's stop rule holds for the surface it built ("greedy_converged"); after a
     # least-squares refit of the vertex values the same measure is reported here again
     st["converged"] = bool(measure <= st["threshold"] * (1 + 1e-9))
-    noise = fit.extra.get("noise", {}).get("sigma")
-    if noise:
-        st["rms_over_noise"] = st["rms_error"] / noise
+    noise = fit.extra.get("noise", {})
+    # the RMS from the raw points against the noise RMS (tails included): like with like;
+    # fits written before the noise RMS was recorded compare with the robust sigma
+    floor = noise.get("rms") or noise.get("sigma")
+    if floor:
+        st["rms_over_noise"] = st["rms_error"] / floor
     return dataclasses.replace(fit, stats=st)
 
 

@@ -124,8 +124,9 @@ def plot_fit(fit, path: str | os.PathLike, *, points: np.ndarray | None = None,
     if midrib:
         lines.append(f"base: {fit.frame.midrib.base_reason}")
     lines += [
-        f"noise estimate: {noise.get('sigma', float('nan')):.3g}{u} "
-        f"({noise.get('sigma_percent', float('nan')):.2f}% of z-range)",
+        f"noise estimate: RMS {noise.get('rms', float('nan')):.3g}{u} "
+        f"({noise.get('rms_percent', float('nan')):.2f}% of z-range), robust sigma "
+        f"{noise.get('sigma', float('nan')):.3g}{u}",
         f"vertical error (raw points): max {st.get('max_error', float('nan')):.3g}, "
         f"RMS {st.get('rms_error', float('nan')):.3g}, p99 {st.get('p99_error', float('nan')):.3g}",
     ]

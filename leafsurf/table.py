@@ -13,8 +13,8 @@ __all__ = ["leaf_table", "format_table"]
 def leaf_table(scans: Sequence[str | os.PathLike], *, accuracies: Sequence = ("5%", "1%"),
                methods: Sequence[str] = ("lin", "cub"), clean: bool = True,
                rules: Sequence[str] = ("max", "denoised"), frame: str = "auto") -> list[dict]:
-    """One row per scan: total points, initial points, the noise estimate (scan units and %
-    of the z-range), and the number of selected points for each (rule, method, accuracy).
+    """One row per scan: total points, initial points, the noise estimate (RMS in scan units
+    and % of the z-range, and the robust sigma), and the number of selected points for each (rule, method, accuracy).
     The seed's maximum-error rule comes first. A scan that cannot be fitted gets its error
     message in ``row['error']``."""
     rows = []
@@ -29,8 +29,9 @@ def leaf_table(scans: Sequence[str | os.PathLike], *, accuracies: Sequence = ("5
                         noise = fit.extra["noise"]
                         row.update(points=fit.stats["n_scan_points"],
                                    initial=fit.stats["n_initial"],
-                                   noise=round(noise["sigma"], 4),
-                                   noise_pct=round(noise["sigma_percent"], 2),
+                                   noise=round(noise["rms"], 4),
+                                   noise_pct=round(noise["rms_percent"], 2),
+                                   noise_sigma=round(noise["sigma"], 4),
                                    frame=type(fit.frame).__name__.replace("Frame", "").lower())
                         key = f"{rule}_{method}_{100 * parse_accuracy(acc):g}%"
                         row[key] = fit.stats["n_points"]
@@ -45,7 +46,7 @@ def leaf_table(scans: Sequence[str | os.PathLike], *, accuracies: Sequence = ("5
 
 def format_table(rows: list[dict]) -> str:
     """A plain-text table of :func:`leaf_table` rows."""
-    keys = ["scan", "frame", "points", "initial", "noise", "noise_pct"]
+    keys = ["scan", "frame", "points", "initial", "noise", "noise_pct", "noise_sigma"]
     for r in rows:
         keys += [k for k in r if k not in keys and k != "error"]
     head = [k.replace("denoised_", "dn_") for k in keys]
@@ -56,6 +57,7 @@ def format_table(rows: list[dict]) -> str:
             continue
         lines.append("  ".join(f"{str(r.get(k, '')):>20s}" if i == 0 else f"{str(r.get(k, '')):>9s}"
                                for i, k in enumerate(keys)))
-    lines.append("noise: RMS vertical distance to a local quadric over 12 neighbours (scan units); "
-                 "max_*: the seed's rule; dn_*: max against the denoised surface")
+    lines.append("noise: RMS vertical distance to a local quadric over 12 neighbours (scan units, "
+                 "tails included; noise_sigma: its robust core); max_*: the seed's rule; dn_*: "
+                 "max against the denoised surface")
     return "\n".join(lines)

@@ -195,18 +195,43 @@ def _scan(name: str) -> np.ndarray:
 
 @pytest.mark.parametrize("name", ["soybean_ando_1", "soybean_ando_3", "sugarbeet_ando_3"])
 def test_real_scan_residuals_match_noise(name, capsys):
+    """The residuals of the denoised surface are the noise: their RMS is the noise RMS (the
+    scans' noise is heavy-tailed, so that RMS is 1.2-2.2x the robust sigma), a little below
+    it as a smoother's residuals are (they miss the part of the noise the fit follows)."""
     pts = _scan(name)
     est = noise_estimate(pts)
     s = denoise(pts, sigma=est.sigma)
-    ratio = s.residual_rms / est.sigma
+    ratio = s.residual_rms / est.rms
     with capsys.disabled():
         print(f"\n{name}: sigma {est.sigma:.3f} ({est.sigma_percent:.2f} % of z-range "
-              f"{est.z_range:.1f}), residual RMS {s.residual_rms:.3f} (x{ratio:.2f}), "
+              f"{est.z_range:.1f}), noise RMS {est.rms:.3f}, residual RMS "
+              f"{s.residual_rms:.3f} (x{ratio:.2f} of the noise RMS), "
               f"outliers {int(s.outliers.sum())}")
     assert 0 < est.sigma_percent < 10
-    if name.startswith("soybean"):
-        assert 1 / 1.3 < ratio < 1.3
+    assert 1.0 < est.rms / est.sigma < 2.5
+    assert 0.8 < ratio < 1.0
     assert s.outliers.mean() < 0.01
+
+
+def test_noise_rms_equals_sigma_for_gaussian_noise():
+    leaf = synthetic_leaf("ovate", "cupped", n=8000, noise=0.2, seed=4)
+    est = noise_estimate(leaf.points)
+    assert est.rms == pytest.approx(0.2, rel=0.05)
+    assert est.rms == pytest.approx(est.sigma, rel=0.05)
+    assert est.rms_percent == pytest.approx(100 * est.rms / est.z_range)
+
+
+def test_noise_rms_counts_heavy_tails():
+    """Contaminated noise (5 % of the points with 5x the noise): the robust sigma describes
+    the core, the RMS the whole, sqrt(0.95 + 0.05 * 25) * 0.1 = 0.148."""
+    leaf = synthetic_leaf("ovate", "cupped", n=8000, seed=4)
+    pts = leaf.points.copy()
+    rng = np.random.default_rng(0)
+    scale = np.where(rng.random(len(pts)) < 0.05, 0.5, 0.1)
+    pts[:, 2] += rng.normal(0.0, scale)
+    est = noise_estimate(pts)
+    assert est.rms == pytest.approx(np.sqrt(0.95 + 0.05 * 25) * 0.1, rel=0.06)
+    assert est.sigma < 0.85 * est.rms
 
 
 # ---------------------------------------------------------------------- bad parameters
