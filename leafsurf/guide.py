@@ -2,7 +2,8 @@
 
 The greedy reduction (:class:`leafsurf.reduce.Reducer`) run on the **species mean surface**
 (:func:`leafsurf.library.species_mean`) picks, one at a time, the location where a LIN
-surface through the points chosen so far is worst. Its first ``n`` points are therefore the
+surface through the points chosen so far is worst (its vertical error, weighted by its
+distance to the points already chosen). Its first ``n`` points are therefore the
 ``n`` places that matter most for that species' shape, in order of importance: the guide for
 someone digitising a leaf of that species by hand (a 3D digitiser, or a ruler and a height
 gauge).
@@ -42,6 +43,9 @@ SPACING = 0.01
 #: and on the midrib (units of the blade length)
 OUTLINE_TOL = 0.02
 MIDRIB_TOL = 0.02
+#: the guide stops when no sample's error x distance exceeds this fraction of the mean
+#: relief's range times the sample spacing (the surface is reproduced)
+_REPRODUCED = 1e-9
 
 
 class GuidePoint(NamedTuple):
@@ -169,8 +173,13 @@ def guide_from_template(template: LeafTemplate, n: int = 30, *, length: float | 
 
     The template is sampled every ``spacing`` inside its outline
     (:func:`sample_mean_surface`); the reduction starts from the base, the widest points and
-    the tip on the outline and inserts, LIN, the sample of largest vertical error until there
-    are ``n`` points (fewer if the surface is reproduced exactly before).
+    the tip on the outline and inserts, LIN, the sample of largest vertical error times its
+    distance to the nearest chosen point, until there are ``n`` points (fewer once the
+    surface is reproduced). The distance factor weighs a sample by the area its error
+    stands for: the seed's pure maximum-error order clusters points where the mean is most
+    curved, which the leaves of a species do not share (held-back soybean leaves, N = 30:
+    mean RMS 1.29 mm with the distance factor, 1.46 mm without, 1.43 mm for random points,
+    1.11 mm for evenly spaced ones; ``tests/test_guide.py``).
 
     Parameters
     ----------
@@ -189,7 +198,17 @@ def guide_from_template(template: LeafTemplate, n: int = 30, *, length: float | 
     ring = _ring_indices(st[:n_edge])
     if n < len(ring):
         raise ValueError(f"n: at least {len(ring)} (the initial points), got {n}")
-    red = Reducer(st, h, ring, method="lin", threshold=0.0, max_points=int(n)).run()
+    red = Reducer(st, h, ring, method="lin", threshold=-1.0)
+    dist = np.min(np.linalg.norm(st[:, None, :] - st[ring][None, :, :], axis=2), axis=1)
+    tried = np.zeros(len(st), bool)
+    while red.n_vertices < n:
+        score = np.where(tried, 0.0, np.abs(red.errors) * dist)
+        p = int(np.argmax(score))
+        if not score[p] > _REPRODUCED * max(float(np.ptp(h)), 1e-300) * spacing:
+            break                                   # the surface is reproduced
+        tried[p] = True
+        if red.insert(p):
+            dist = np.minimum(dist, np.linalg.norm(st - st[p], axis=1))
     ids = red.vertices
     pts = red.xy[ids]
     outline = np.asarray(template.outline, float)

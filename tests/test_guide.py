@@ -195,18 +195,28 @@ def test_more_guide_points_fit_better():
     assert g[0] > g[1] > g[2]
 
 
+def _means(res: dict) -> dict:
+    return {k: float(np.mean([r[k] for r in res.values()]))
+            for k in ("guide", "random_mean", "even", "oracle")}
+
+
+def test_guide_beats_random_points():
+    """Half of the seed's claim: N guide points fit a held-back leaf better than N random
+    points (mean over the four held-back soybean leaves; measured 1.29 mm vs 1.43 mm)."""
+    m = _means(holdouts(N, "u"))
+    assert m["guide"] < 0.95 * m["random_mean"]
+
+
 @pytest.mark.xfail(strict=True, reason=(
-    "the seed's claim does not hold on the four soybean scans: with N = 30 and the guide "
-    "followed relative to each leaf's margin (mapping 'u'), mean RMS over the four held-back "
-    "leaves was guide 1.74 mm vs random 1.43 mm (5 seeds) vs evenly spaced 1.11 mm at the "
-    "time of writing; the oracle (greedy on the held-back leaf's own fitted surface) got "
-    "1.12 mm, no better than even spacing. The leaves differ more than their mean describes (relief sd up to 0.27 L vs "
-    "mean |h| < 0.15 L), and max-error insertion is no better than even spacing for RMS."))
-def test_guide_beats_random_and_even_points():
-    """The seed's claim: N guide points give a better fit of a held-back leaf than N random
-    points and than N evenly spaced points (mean over the four held-back soybean leaves)."""
-    res = holdouts(N, "u")
-    guide = np.mean([r["guide"] for r in res.values()])
-    random = np.mean([r["random_mean"] for r in res.values()])
-    even = np.mean([r["even"] for r in res.values()])
-    assert guide < random and guide < even
+    "the other half of the seed's claim does not hold on the four soybean scans: with N = 30 "
+    "and the guide followed relative to each leaf's margin (mapping 'u'), mean RMS over the "
+    "held-back leaves was guide 1.29 mm vs evenly spaced 1.11 mm (random 1.43 mm) at the "
+    "time of writing; the oracle (the max-error greedy on the held-back leaf's own surface) "
+    "got 0.99 mm, so knowing the leaf would help, but the species mean does not describe "
+    "it: the plane-frame axes of soybean_ando_3 and _4 are off the midrib (their outlines "
+    "span t = -0.55..0.43 and -0.22..0.74), so the mean mixes misaligned leaves, and on "
+    "soybean_ando_4 the guide leaves a 15 mm gap where even spacing leaves 6 mm"))
+def test_guide_beats_evenly_spaced_points():
+    """The seed's claim in full: better than N evenly spaced points as well."""
+    m = _means(holdouts(N, "u"))
+    assert m["guide"] < m["even"]
