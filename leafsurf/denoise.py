@@ -341,7 +341,7 @@ def _chol_solve2(A, b, e1, out_c, out_g, rtol):
 
 @numba.njit(parallel=True, cache=True)
 def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
-                    scales, cut, rtol):
+                    scales, cut, rtol, variance=True):
     """Weighted local quadratic fits at several bandwidths, for every query location.
 
     Points ``px, py, pz`` (robust weights ``pw``) are sorted by grid cell (cells of size
@@ -357,7 +357,7 @@ def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
         ``c0``, ``c1 / h``, ``c2 / h`` (NaN where rank deficient).
     lnorm2 : (nq, M) float
         ``sum_j l_j^2`` of the equivalent kernel ``est = sum_j l_j z_j``: the variance of
-        ``est`` per unit noise variance.
+        ``est`` per unit noise variance (NaN unless ``variance``).
     g0 : (nq, M) float
         ``(A^-1)_00``: the self-influence of a data point at the query is ``pw_i * g0``.
     """
@@ -415,7 +415,9 @@ def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
                             b[m, a] += wa * zj
                             for e in range(a + 1):
                                 A[m, a, e] += wa * phi[e]
-                                B[m, a, e] += w2 * phi[a] * phi[e]
+                            if variance:
+                                for e in range(a + 1):
+                                    B[m, a, e] += w2 * phi[a] * phi[e]
         e1 = np.zeros(6)
         e1[0] = 1.0
         cvec = np.empty(6)
@@ -433,6 +435,8 @@ def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
             gx[q, m] = cvec[1] / h
             gy[q, m] = cvec[2] / h
             g0[q, m] = gvec[0]
+            if not variance:
+                continue
             s = 0.0
             for a in range(6):
                 t = 0.0
@@ -607,7 +611,7 @@ class DenoisedSurface:
 
     def __init__(self, points: np.ndarray, *, weights: np.ndarray, bandwidths: np.ndarray,
                  sigma: float, spacing: float, gamma: float, cutoff: float, method: str,
-                 noise_rms: float | None = None):
+                 noise_rms: float | None = None, picks: np.ndarray | None = None):
         self.points = points
         self.weights = weights
         self.bandwidths = np.asarray(bandwidths, float)
@@ -625,7 +629,7 @@ class DenoisedSurface:
         self._atol = 1e-9 * max(z_range, 1.0)
         self._log_h = None
         if len(self.bandwidths) > 1:
-            sel = self._ici_picks(points[:, 0], points[:, 1])
+            sel = self._ici_picks(points[:, 0], points[:, 1]) if picks is None else picks
             logh = np.where(sel >= 0, np.log(self.bandwidths[np.maximum(sel, 0)]), np.nan)
             px, py = self._sorted[:2]
             self._log_h = self._field(px, py, np.ascontiguousarray(logh[o]), minimum=True,
@@ -641,7 +645,7 @@ class DenoisedSurface:
         self.leverage = lev * weights
 
     # evaluation ---------------------------------------------------------------------------
-    def _fits(self, x: np.ndarray, y: np.ndarray, scales: np.ndarray):
+    def _fits(self, x: np.ndarray, y: np.ndarray, scales: np.ndarray, variance: bool = True):
         """Local quadratic fits at ``scales`` (nq, M) per query; outputs of
         :func:`_mls_multiscale` in the queries' order."""
         gr = self._grid
@@ -650,7 +654,7 @@ class DenoisedSurface:
         out = _mls_multiscale(
             np.ascontiguousarray(x[order]), np.ascontiguousarray(y[order]),
             px, py, pz, pw, gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
-            np.ascontiguousarray(scales[order]), self.cutoff, _RANK_RTOL)
+            np.ascontiguousarray(scales[order]), self.cutoff, _RANK_RTOL, variance)
         res = tuple(np.empty_like(a) for a in out)
         for dst, src in zip(res, out):
             dst[order] = src
@@ -686,7 +690,8 @@ class DenoisedSurface:
         y = np.asarray(y, dtype=float)
         h = self.bandwidth_at(x, y)
         ok = np.isfinite(h)
-        est, gx, gy, _, g0 = self._fits(x, y, np.where(ok, h, self.bandwidths[0])[:, None])
+        est, gx, gy, _, g0 = self._fits(x, y, np.where(ok, h, self.bandwidths[0])[:, None],
+                                        variance=False)
         z = np.where(ok, est[:, 0], np.nan)
         grad = np.column_stack([gx[:, 0], gy[:, 0]])
         grad[~ok | ~np.isfinite(z)] = np.nan
@@ -844,7 +849,8 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     Notes
     -----
     Cost: one pass over the neighbours within ``cutoff * max(h)`` per location, all
-    bandwidths at once, in a parallel numba kernel over a uniform grid; ``n_iter + 1`` passes
+    bandwidths at once (twice: without and with the robust weights), then one at the chosen
+    bandwidth per reweighting, in a parallel numba kernel over a uniform grid; ``n_iter + 1`` passes
     in total. Near the margin the neighbourhood is one-sided; the quadratic reproduces
     quadratic surfaces exactly there (no first-order bias, unlike kernel averaging), and the
     larger variance of the one-sided fit is part of the ICI interval.
@@ -894,9 +900,12 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     kw = dict(bandwidths=h, sigma=sig, spacing=s, gamma=gamma, cutoff=cutoff, method=method,
               noise_rms=sig * tails)
     surf = DenoisedSurface(pts, weights=w, **kw)
-    for _ in range(n_iter if robust else 0):
+    for i in range(n_iter if robust else 0):
         w = _robust_weights(pts[:, 2] - surf.z_smooth, surf.leverage, idx, sig, tukey_c)
-        surf = DenoisedSurface(pts, weights=w, **kw)
+        # the bandwidths are picked again once, with the outliers down-weighted; the last
+        # pass keeps those picks (the multiscale fits are most of the cost)
+        surf = DenoisedSurface(pts, weights=w, **kw,
+                               picks=None if i == 0 else surf.scale_index)
     return surf
 
 
