@@ -9,7 +9,8 @@ Columns (all at 1 % of the z-range, LIN and CUB):
   seed      points of the seed's rule (max over the raw points, interpolating them)
   plain     points of the plain interpolating greedy on the denoised surface
   ours      points of the compact approximating fit at the same maximum error against the
-            denoised surface (least squares vertex values; LIN: data-dependent flips)
+            denoised surface (LIN: least-absolute-error vertex values within the band, a
+            linear program; CUB: least squares Lawson-reweighted toward the minimax fit)
   fewer     1 - ours / plain          (target >= 20 %)
   %scan     ours / scan points         (target <= 5 %)
   noise%    noise RMS (12-neighbour quadric, tails included) as % of the z-range; sigma%: its

@@ -372,11 +372,12 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         frame when the ends are ambiguous.
     compact : bool, optional
         With ``rule='denoised'`` (the default there): keep the greedy's order of points but
-        only the shortest prefix of it whose approximating fit (least-squares vertex values,
-        Lawson-reweighted toward the minimax fit) is still within the accuracy of the
-        denoised surface. An interpolating fit touches the surface at its vertices and errs
-        to one side between them; the approximating one balances the error, so it needs
-        fewer points for the same maximum error (10-39 % on the shared scans).
+        only the shortest prefix of it whose approximating fit is still within the accuracy
+        of the denoised surface (LIN: vertex values of least absolute error within it, by
+        linear programming; CUB: least squares Lawson-reweighted toward the minimax fit).
+        An interpolating fit touches the surface at its vertices and errs to one side
+        between them; the approximating one balances the error, so it needs fewer points for
+        the same maximum error (14-37 % on the shared scans, benchmarks/bench_noisy.py).
     blade_only : bool
         Leave a scanned petiole out of a plane-frame fit too (found with
         :func:`leafsurf.midrib.find_midrib`); the midrib frame always fits the blade alone.
@@ -587,13 +588,75 @@ def _approximate(fit: LeafFit, xy: np.ndarray, z: np.ndarray) -> LeafFit:
 #: Lawson iterations of the compact fit: reweighting the least squares by the residuals
 #: moves it toward the minimax (smallest maximum error) fit
 MINIMAX_ITERATIONS = 8
+#: the LIN band fit asks the solver for errors within (1 - this) x the threshold
+_LP_MARGIN = 1e-4
+#: seconds a linear program of the LIN band fit may take before least squares is used
+_LP_TIME_LIMIT = 30.0
 
 
-def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method: str):
+def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.ndarray,
+                  tris: np.ndarray, threshold: float):
+    """LIN vertex values with every error within ``threshold``, by linear programming.
+
+    First the minimax values (smallest maximum error ``e``; a linear program in the values
+    and ``e``). If ``e`` is within the threshold, then among all values that keep every
+    error within it, the ones of least total absolute error (so the surface stays as close
+    to the target as the band allows, not anywhere inside it). Vertices no point depends on
+    keep their target value. Returns the :func:`_prefix_fit` tuple (its error is ``e`` when
+    that misses the threshold), or None when the solver does not finish (the caller then
+    uses least squares).
+    """
+    import scipy.sparse as sp
+    from scipy.optimize import linprog
+
+    from .approximate import design_matrix, locate_points
+
+    ti, at, _ = locate_points(xy, vxy, tris, outside="project")
+    A = design_matrix(vxy, tris, ti, at, method="lin").tocsr()
+    npt, nv = A.shape
+    free = np.asarray(abs(A).sum(axis=0)).ravel() == 0
+    b_ub = np.concatenate([target, -target])
+    opts = {"time_limit": _LP_TIME_LIMIT}
+
+    def values_of(x):
+        v = x[:nv].copy()
+        v[free] = target[ids][free]
+        return v, float(np.abs(target - A @ v).max())
+
+    # minimax: unknowns (v, e), minimise e with -e <= target - A v <= e
+    col = sp.csr_matrix(np.ones((npt, 1)))
+    a_ub = sp.vstack([sp.hstack([A, -col]), sp.hstack([-A, -col])]).tocsc()
+    cost = np.zeros(nv + 1)
+    cost[-1] = 1.0
+    res = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=[(None, None)] * nv + [(0.0, None)],
+                  method="highs", options=opts)
+    if res.status != 0:
+        return None
+    values, err = values_of(res.x)
+    band = threshold * (1 - _LP_MARGIN)      # inside, for the solver's feasibility tolerance
+    if res.x[-1] > band:
+        return ids, tris, values, None, err
+    # least absolute error within the band: unknowns (v, s), -s <= target - A v <= s
+    eye = sp.identity(npt, format="csr")
+    a_ub = sp.vstack([sp.hstack([A, -eye]), sp.hstack([-A, -eye])]).tocsc()
+    cost = np.concatenate([np.zeros(nv), np.ones(npt)])
+    res = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=[(None, None)] * nv + [(0.0, band)] * npt,
+                  method="highs", options=opts)
+    if res.status == 0:
+        v2, e2 = values_of(res.x)
+        if e2 <= threshold:
+            values, err = v2, e2
+    return ids, tris, values, None, err
+
+
+def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method: str,
+                threshold: float | None = None):
     """Approximating fit of ``target`` on the first ``n`` selected points of ``red``:
     (vertex ids, triangles into them, values, gradients or None, max |error|).
 
-    The vertex values are least squares, then Lawson-reweighted toward the minimax fit
+    LIN with a ``threshold``: the values are the least-absolute-error ones within it
+    (:func:`_lin_band_fit`, a linear program: the exact minimax question). Otherwise the
+    vertex values are least squares, then Lawson-reweighted toward the minimax fit
     (weights multiplied by the absolute residuals, ``MINIMAX_ITERATIONS`` times); the fit of
     smallest maximum error is kept. (Data-dependent flips were tried here too: on the shared
     scans they did not lower the maximum, see benchmarks/bench_noisy.py.)"""
@@ -605,6 +668,10 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
     tri = triangulate(xy, red.ring, interior=order[m:])
     ids, tris0 = compact_triangulation(tri.triangles)
     vxy = tri.points[ids]
+    if method == "lin" and threshold is not None:
+        band = _lin_band_fit(xy, target, vxy, ids, tris0, threshold)
+        if band is not None:
+            return band
     best = None
     weights = np.ones(len(target))
     for _ in range(MINIMAX_ITERATIONS + 1):
@@ -628,14 +695,14 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
     """The shortest prefix of the greedy order whose approximating fit meets ``threshold``
     (bisection on the prefix length; the error is nearly monotone in it), as a LeafFit."""
     lo, hi = len(red.ring), red.n_vertices
-    best = _prefix_fit(red, hi, xy, target, fit.method)
+    best = _prefix_fit(red, hi, xy, target, fit.method, threshold)
     if best[4] > threshold:
         # least squares does not meet the maximum with all the greedy's points: keep the
         # interpolating fit, which does
         return dataclasses.replace(fit, extra=dict(fit.extra, compact=False))
     while hi - lo > max(1, (hi - lo) // 64 if hi - lo > 256 else 1):
         mid = (lo + hi) // 2
-        cand = _prefix_fit(red, mid, xy, target, fit.method)
+        cand = _prefix_fit(red, mid, xy, target, fit.method, threshold)
         if cand[4] <= threshold:
             hi, best = mid, cand
         else:
