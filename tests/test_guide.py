@@ -213,8 +213,10 @@ def test_guide_beats_random_points():
     "held-back leaves was guide 1.24 mm vs evenly spaced 1.11 mm (random 1.43 mm) at the "
     "time of writing; the oracle (the max-error greedy on the held-back leaf's own surface) "
     "got 1.06 mm, so knowing the leaf would help, but the species mean does not describe "
-    "it: the plane-frame axes of soybean_ando_3 and _4 are off the midrib (their outlines "
-    "span t = -0.55..0.43 and -0.22..0.74), so the mean mixes misaligned leaves, and on "
+    "it: soybean_ando_3 and _4 are ragged, partly missing blades that no simple axis centres "
+    "(their outlines span t = -0.55..0.43 and -0.22..0.74 about the main-axis chord; axes "
+    "from the base to the farthest outline point or through the centroid do no better), so "
+    "the mean mixes misaligned leaves, and on "
     "soybean_ando_4 the guide's error is 1.8x that of even spacing (1.22 vs 0.69 mm)"))
 def test_guide_beats_evenly_spaced_points():
     """The seed's claim in full: better than N evenly spaced points as well."""
