@@ -1,7 +1,8 @@
 """Noise estimation and robust, feature-preserving smoothing of leaf height fields.
 
-Today's scans carry noise of 1-3 % of the z-range; a greedy reduction that bounds the max
-vertical error then ends up interpolating noise. This module
+Today's scans carry noise of a few % of the z-range (the shared scans: RMS 1-9 %, with heavy
+tails); a greedy reduction that bounds the max vertical error then ends up interpolating
+noise. This module
 
 * estimates the noise level of a scan (:func:`noise_estimate`), and
 * replaces the raw heights by a robust, locally adaptive moving-least-squares surface
