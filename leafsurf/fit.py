@@ -590,6 +590,14 @@ def _approximate(fit: LeafFit, xy: np.ndarray, z: np.ndarray) -> LeafFit:
 MINIMAX_ITERATIONS = 8
 #: the LIN band fit asks the solver for errors within (1 - this) x the threshold
 _LP_MARGIN = 1e-4
+#: damping toward the initial values (CUB: the local-quadratic gradients) in the compact
+#: fit's least squares, relative to the data's weight per unknown (see
+#: :func:`leafsurf.approximate.fit_vertex_values`). The Lawson reweighting leaves a few
+#: gradients nearly unconstrained: with the default 1e-6 they ran to slopes of 54
+#: (sugarbeet_ando_4 CUB at 5 %) and 13 (soybean_ando_3 at 1 %), spikes in the surface; 1e-3
+#: keeps every slope of the eight scans' fits at 5 and 1 % below 7 and needs the same or fewer
+#: points (measured)
+COMPACT_DAMPING = 1e-3
 #: seconds a linear program of the LIN band fit may take before least squares is used
 _LP_TIME_LIMIT = 30.0
 
@@ -679,7 +687,8 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
         values, grads = fit_vertex_values(
             xy, target, vxy, tris, method=method,
             gradients=None if method == "lin" else red.gradients[ids],
-            initial_values=target[ids], outside="project", weights=weights)
+            initial_values=target[ids], outside="project", weights=weights,
+            regularization=COMPACT_DAMPING)
         res = np.abs(surface_residuals(xy, target, vxy, values, tris, method=method,
                                        gradients=grads))
         err = float(res.max())

@@ -202,7 +202,7 @@ def _means(res: dict) -> dict:
 
 def test_guide_beats_random_points():
     """Half of the seed's claim: N guide points fit a held-back leaf better than N random
-    points (mean over the four held-back soybean leaves; measured 1.24 mm vs 1.43 mm)."""
+    points (mean over the four held-back soybean leaves; measured 1.25 mm vs 1.43 mm)."""
     m = _means(holdouts(N, "u"))
     assert m["guide"] < 0.95 * m["random_mean"]
 
@@ -210,14 +210,14 @@ def test_guide_beats_random_points():
 @pytest.mark.xfail(strict=True, reason=(
     "the other half of the seed's claim does not hold on the four soybean scans: with N = 30 "
     "and the guide followed relative to each leaf's margin (mapping 'u'), mean RMS over the "
-    "held-back leaves was guide 1.24 mm vs evenly spaced 1.11 mm (random 1.43 mm) at the "
+    "held-back leaves was guide 1.25 mm vs evenly spaced 1.11 mm (random 1.43 mm) at the "
     "time of writing; the oracle (the max-error greedy on the held-back leaf's own surface) "
-    "got 1.06 mm, so knowing the leaf would help, but the species mean does not describe "
+    "got 0.97 mm, so knowing the leaf would help, but the species mean does not describe "
     "it: soybean_ando_3 and _4 are ragged, partly missing blades that no simple axis centres "
     "(their outlines span t = -0.55..0.43 and -0.22..0.74 about the main-axis chord; axes "
     "from the base to the farthest outline point or through the centroid do no better), so "
     "the mean mixes misaligned leaves, and on "
-    "soybean_ando_4 the guide's error is 1.8x that of even spacing (1.22 vs 0.69 mm)"))
+    "soybean_ando_4 the guide's error is 1.9x that of even spacing (1.31 vs 0.69 mm)"))
 def test_guide_beats_evenly_spaced_points():
     """The seed's claim in full: better than N evenly spaced points as well."""
     m = _means(holdouts(N, "u"))

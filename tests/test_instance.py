@@ -19,12 +19,10 @@ def templates():
     from leafsurf.template import template_from_fit
 
     out = {}
-    # the sugar beet at 1 %, as the bundled library: its 5 % fit (66 vertices) is a shape
-    # whose section area correction stalls at 0.9 % under a 90-degree curl (see the notes)
-    for key, scan, method, acc in [("soy_cub", "soybean_ando_1", "cub", "5%"),
-                                   ("soy_lin", "soybean_ando_1", "lin", "5%"),
-                                   ("beet_cub", "sugarbeet_ando_4", "cub", "1%")]:
-        fit = fit_leaf(f"{SCANS}/{scan}.xyz", method=method, accuracy=acc)
+    for key, scan, method in [("soy_cub", "soybean_ando_1", "cub"),
+                              ("soy_lin", "soybean_ando_1", "lin"),
+                              ("beet_cub", "sugarbeet_ando_4", "cub")]:
+        fit = fit_leaf(f"{SCANS}/{scan}.xyz", method=method, accuracy="5%")
         out[key] = template_from_fit(fit, species=scan.split("_")[0])
     return out
 

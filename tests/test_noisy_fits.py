@@ -33,6 +33,16 @@ def test_cub_compact_fit_meets_the_noisy_scan_targets(name):
     assert s["n_points"] <= 0.05 * s["n_scan_points"]
     assert s["rms_over_noise"] <= 1.1
     assert s["n_points"] <= 0.8 * plain.stats["n_points"]
+    # the fitted vertex slopes stay those of a leaf (no spikes from unconstrained gradients)
+    assert np.hypot(*ours.gradients.T).max() < 7
+
+
+@pytest.mark.parametrize("name", ["sugarbeet_ando_4", "soybean_ando_3"])
+def test_coarse_cub_fit_has_no_gradient_spikes(name):
+    """At 5 % the compact fit's Lawson weights once left gradients free to run to slopes of
+    54 on sugarbeet_ando_4 (a spike that broke its instancing); the damping holds them."""
+    fit = fit_leaf(SCANS / f"{name}.xyz", method="cub", accuracy="5%")
+    assert np.hypot(*fit.gradients.T).max() < 7
 
 
 @pytest.mark.parametrize("name", ["soybean_ando_1", "sugarbeet_ando_2"])
