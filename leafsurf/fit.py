@@ -603,16 +603,17 @@ _LP_TIME_LIMIT = 30.0
 
 
 def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.ndarray,
-                  tris: np.ndarray, threshold: float):
+                  tris: np.ndarray, threshold: float, refine: bool = True):
     """LIN vertex values with every error within ``threshold``, by linear programming.
 
     First the minimax values (smallest maximum error ``e``; a linear program in the values
     and ``e``). If ``e`` is within the threshold, then among all values that keep every
     error within it, the ones of least total absolute error (so the surface stays as close
     to the target as the band allows, not anywhere inside it). Vertices no point depends on
-    keep their target value. Returns the :func:`_prefix_fit` tuple (its error is ``e`` when
-    that misses the threshold), or None when the solver does not finish (the caller then
-    uses least squares).
+    keep their target value. ``refine=False`` stops at the minimax values (enough to know
+    whether the threshold can be met). Returns the :func:`_prefix_fit` tuple (its error is
+    ``e`` when that misses the threshold), or None when the solver does not finish (the
+    caller then uses least squares).
     """
     import scipy.sparse as sp
     from scipy.optimize import linprog
@@ -642,7 +643,7 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
         return None
     values, err = values_of(res.x)
     band = threshold * (1 - _LP_MARGIN)      # inside, for the solver's feasibility tolerance
-    if res.x[-1] > band:
+    if res.x[-1] > band or not refine:
         return ids, tris, values, None, err
     # least absolute error within the band: unknowns (v, s), -s <= target - A v <= s
     eye = sp.identity(npt, format="csr")
@@ -658,7 +659,7 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
 
 
 def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method: str,
-                threshold: float | None = None):
+                threshold: float | None = None, refine: bool = True):
     """Approximating fit of ``target`` on the first ``n`` selected points of ``red``:
     (vertex ids, triangles into them, values, gradients or None, max |error|).
 
@@ -677,7 +678,7 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
     ids, tris0 = compact_triangulation(tri.triangles)
     vxy = tri.points[ids]
     if method == "lin" and threshold is not None:
-        band = _lin_band_fit(xy, target, vxy, ids, tris0, threshold)
+        band = _lin_band_fit(xy, target, vxy, ids, tris0, threshold, refine)
         if band is not None:
             return band
     best = None
@@ -704,18 +705,21 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
     """The shortest prefix of the greedy order whose approximating fit meets ``threshold``
     (bisection on the prefix length; the error is nearly monotone in it), as a LeafFit."""
     lo, hi = len(red.ring), red.n_vertices
-    best = _prefix_fit(red, hi, xy, target, fit.method, threshold)
+    # (LIN: the bisection needs only the minimax values; the chosen prefix is refined after)
+    best = _prefix_fit(red, hi, xy, target, fit.method, threshold, refine=False)
     if best[4] > threshold:
         # least squares does not meet the maximum with all the greedy's points: keep the
         # interpolating fit, which does
         return dataclasses.replace(fit, extra=dict(fit.extra, compact=False))
     while hi - lo > max(1, (hi - lo) // 64 if hi - lo > 256 else 1):
         mid = (lo + hi) // 2
-        cand = _prefix_fit(red, mid, xy, target, fit.method, threshold)
+        cand = _prefix_fit(red, mid, xy, target, fit.method, threshold, refine=False)
         if cand[4] <= threshold:
             hi, best = mid, cand
         else:
             lo = mid
+    if fit.method == "lin":
+        best = _prefix_fit(red, hi, xy, target, fit.method, threshold)
     ids, tris, values, grads, _ = best
     # keep the fit's vertex order: the initial ring first, then the greedy's insertion order
     pos = {int(v): i for i, v in enumerate(red.vertices)}
