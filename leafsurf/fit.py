@@ -598,7 +598,8 @@ _LP_MARGIN = 1e-4
 #: keeps every slope of the eight scans' fits at 5 and 1 % below 7 and needs the same or fewer
 #: points (measured)
 COMPACT_DAMPING = 1e-3
-#: seconds a linear program of the LIN band fit may take before least squares is used
+#: seconds a linear program of the LIN band fit may take (past it: the minimax program falls
+#: back to least squares, the refinement keeps the minimax values)
 _LP_TIME_LIMIT = 30.0
 
 
