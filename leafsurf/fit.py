@@ -768,12 +768,10 @@ def _with_error_stats(fit: LeafFit, xy: np.ndarray, z: np.ndarray,
     # the greedy's stop rule holds for the surface it built ("greedy_converged"); after a
     # least-squares refit of the vertex values the same measure is reported here again
     st["converged"] = bool(measure <= st["threshold"] * (1 + 1e-9))
-    noise = fit.extra.get("noise", {})
-    # the RMS from the raw points against the noise RMS (tails included): like with like;
-    # fits written before the noise RMS was recorded compare with the robust sigma
-    floor = noise.get("rms") or noise.get("sigma")
-    if floor:
-        st["rms_over_noise"] = st["rms_error"] / floor
+    # the RMS from the raw points against the noise RMS (tails included): like with like
+    noise_rms = fit.extra.get("noise", {}).get("rms")
+    if noise_rms:
+        st["rms_over_noise"] = st["rms_error"] / noise_rms
     return dataclasses.replace(fit, stats=st)
 
 

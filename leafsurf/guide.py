@@ -199,7 +199,7 @@ def guide_from_template(template: LeafTemplate, n: int = 30, *, length: float | 
     if n < len(ring):
         raise ValueError(f"n: at least {len(ring)} (the initial points), got {n}")
     red = Reducer(st, h, ring, method="lin", threshold=-1.0)
-    dist = np.min(np.linalg.norm(st[:, None, :] - st[ring][None, :, :], axis=2), axis=1)
+    dist = _nearest_distance(st, ring)
     tried = np.zeros(len(st), bool)
     while red.n_vertices < n:
         score = np.where(tried, 0.0, np.abs(red.errors) * dist)
@@ -208,7 +208,7 @@ def guide_from_template(template: LeafTemplate, n: int = 30, *, length: float | 
             break                                   # the surface is reproduced
         tried[p] = True
         if red.insert(p):
-            dist = np.minimum(dist, np.linalg.norm(st - st[p], axis=1))
+            dist = _nearest_distance(st, [p], dist)
     ids = red.vertices
     pts = red.xy[ids]
     outline = np.asarray(template.outline, float)
@@ -380,17 +380,24 @@ def lin_rms_through(xy: np.ndarray, z: np.ndarray, ring: np.ndarray,
     return red.rms_error
 
 
+def _nearest_distance(xy: np.ndarray, ids, d: np.ndarray | None = None) -> np.ndarray:
+    """Distance (in the plane) from every point of ``xy`` to the nearest of the points
+    ``ids``, or to the nearest already counted in ``d``."""
+    d = np.full(len(xy), np.inf) if d is None else d
+    for i in ids:
+        d = np.minimum(d, np.hypot(*(xy - xy[i]).T))
+    return d
+
+
 def farthest_point_order(xy: np.ndarray, start: np.ndarray, k: int) -> np.ndarray:
     """``k`` more point ids, each the farthest (in the plane) from all chosen so far,
     starting from ``start``: evenly spread points."""
-    d = np.full(len(xy), np.inf)
-    for i in start:
-        d = np.minimum(d, np.hypot(*(xy - xy[i]).T))
+    d = _nearest_distance(xy, start)
     out = []
     for _ in range(k):
         i = int(np.argmax(d))
         out.append(i)
-        d = np.minimum(d, np.hypot(*(xy - xy[i]).T))
+        d = _nearest_distance(xy, [i], d)
     return np.asarray(out, np.int64)
 
 
