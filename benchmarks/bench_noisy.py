@@ -7,10 +7,15 @@ Run:  python benchmarks/bench_noisy.py          (about 2 minutes on 2 cores)
 
 Columns (all at 1 % of the z-range, LIN and CUB):
   seed      points of the seed's rule (max over the raw points, interpolating them)
-  plain     points of the plain interpolating greedy on the denoised surface
+  plain     points of the plain interpolating greedy (Delaunay) on the denoised surface
   ours      points of the compact approximating fit at the same maximum error against the
             denoised surface (LIN: least-absolute-error vertex values within the band, a
-            linear program; CUB: least squares Lawson-reweighted toward the minimax fit)
+            linear program, on triangles that are Delaunay under the Hessian metric;
+            CUB: least squares Lawson-reweighted toward the minimax fit, Delaunay)
+  oursD     LIN: the same with Delaunay triangles (what the metric adds)
+  bound     LIN: asymptotic lower bound on the points of any LIN surface through the same
+            outline ring with the same maximum error, from the denoised surface's Hessian
+            (see lin_bound)
   fewer     1 - ours / plain          (target >= 20 %)
   %scan     ours / scan points         (target <= 5 %)
   noise%    noise RMS (12-neighbour quadric, tails included) as % of the z-range; sigma%: its
@@ -37,15 +42,22 @@ def row(source, method: str, truth=None) -> dict:
     from leafsurf.fit import fit_leaf, surface_errors
 
     seed = fit_leaf(source, method=method, accuracy="1%", rule="max")
-    plain = fit_leaf(source, method=method, accuracy="1%", rule="denoised", approximate=False)
+    plain = fit_leaf(source, method=method, accuracy="1%", rule="denoised", approximate=False,
+                     triangles="delaunay")
     ours = fit_leaf(source, method=method, accuracy="1%", rule="denoised")
     s = ours.stats
+    ours_d, bound = s["n_points"], None
+    if method == "lin":
+        ours_d = fit_leaf(source, method=method, accuracy="1%", rule="denoised",
+                          triangles="delaunay").stats["n_points"]
+        bound = lin_bound(ours)
     out = {"seed": seed.stats["n_points"], "plain": plain.stats["n_points"],
            "ours": s["n_points"], "fewer": 1 - s["n_points"] / plain.stats["n_points"],
            "scan_pct": 100 * s["n_points"] / s["n_scan_points"], "rms_noise": s["rms_over_noise"],
            "noise_pct": ours.extra["noise"]["rms_percent"],
            "sigma_pct": ours.extra["noise"]["sigma_percent"], "n": s["n_scan_points"],
-           "max_dn": s["max_error_denoised"] / s["threshold"]}
+           "max_dn": s["max_error_denoised"] / s["threshold"], "ours_d": ours_d,
+           "bound": bound}
     if truth is not None:
         pts = ours.data
         scan_xyz = ours.to_scan(pts)
@@ -55,12 +67,57 @@ def row(source, method: str, truth=None) -> dict:
     return out
 
 
+#: largest area of a triangle over which the best affine approximation of a quadratic with
+#: |det H| = 1 errs by at most 1: 3 sqrt(3) for an elliptic one (the equilateral triangle
+#: in the metric H; exact), about 6.16 for a hyperbolic one (found numerically: an
+#: optimisation of the triangle's shape, 20 starts; the bound uses the larger value)
+_AREA_ELLIPTIC = 3 * np.sqrt(3)
+_AREA_HYPERBOLIC = 6.2
+
+
+def lin_bound(fit) -> int:
+    """Asymptotic lower bound on the vertices of a LIN surface within ``fit``'s threshold of
+    its denoised surface, with ``fit``'s initial ring as its outline.
+
+    Each triangle errs at least as much as the best affine approximation of the local
+    quadratic over it, so triangles near a point cover at most ``area / sqrt|det H|`` times
+    the threshold; the triangles then number at least ``T = sum(point area x sqrt|det H| /
+    (area constant x threshold))``, and a triangulated polygon with ``B`` outline vertices
+    has ``(T + B + 2) / 2`` vertices. It is a bound for small triangles; where H varies
+    within a triangle, or is parabolic (det H = 0: no bound), it says too little, so it is
+    optimistic, never pessimistic."""
+    from scipy.spatial import Delaunay
+
+    from leafsurf.denoise import denoise
+    from leafsurf.interpolate import local_quadratic_hessians
+
+    d = fit.data
+    xy = d[:, :2]
+    target = denoise(d, sigma=fit.extra["noise"]["sigma"]).z_smooth
+    target = np.where(np.isfinite(target), target, d[:, 2])
+    h = local_quadratic_hessians(xy, target, xy, k=30)
+    det = h[:, 0] * h[:, 2] - h[:, 1] ** 2
+    # area per point: a third of its Delaunay triangles' (long margin triangles dropped)
+    tri = Delaunay(xy).simplices
+    p = xy[tri]
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    longest = np.linalg.norm(p - np.roll(p, 1, axis=1), axis=2).max(axis=1)
+    keep = longest < 4 * np.median(longest)
+    w = np.zeros(len(xy))
+    np.add.at(w, tri[keep].ravel(), np.repeat(area[keep] / 3, 3))
+    per = np.sqrt(np.abs(det)) / np.where(det > 0, _AREA_ELLIPTIC, _AREA_HYPERBOLIC)
+    T = float(np.sum(w * per)) / fit.stats["threshold"]
+    return int(np.ceil((T + fit.n_initial + 2) / 2))
+
+
 def ddt_rows(scan: str) -> list[str]:
     """Delaunay vs data-dependent flips for the same points (the compact LIN fit's)."""
     from leafsurf.approximate import compare_triangulations, data_dependent_flips
     from leafsurf.fit import fit_leaf
 
-    fit = fit_leaf(scan, method="lin", accuracy="1%", rule="denoised", approximate=False)
+    fit = fit_leaf(scan, method="lin", accuracy="1%", rule="denoised", approximate=False,
+                   triangles="delaunay")
     xy, z = fit.data[:, :2], fit.data[:, 2]
     v, t = fit.vertices, fit.triangles
     out = []
@@ -83,14 +140,16 @@ def main() -> None:
         scans, methods = scans[:1] + scans[4:5], ("lin",)
     print(f"{'scan':20s} {'m':3s} {'points':>6s} {'noise%':>6s} {'sigma%':>6s} {'seed':>5s} "
           f"{'plain':>5s} "
-          f"{'ours':>5s} {'fewer':>6s} {'%scan':>6s} {'rms/noise':>9s} {'maxdn/thr':>9s}")
+          f"{'ours':>5s} {'oursD':>5s} {'bound':>5s} {'fewer':>6s} {'%scan':>6s} "
+          f"{'rms/noise':>9s} {'maxdn/thr':>9s}")
     t0 = time.perf_counter()
     for scan in scans:
         for m in methods:
             r = row(scan, m)
             print(f"{os.path.basename(scan)[:-4]:20s} {m:3s} {r['n']:6d} {r['noise_pct']:6.2f} "
                   f"{r['sigma_pct']:6.2f} "
-                  f"{r['seed']:5d} {r['plain']:5d} {r['ours']:5d} {100 * r['fewer']:5.0f}% "
+                  f"{r['seed']:5d} {r['plain']:5d} {r['ours']:5d} {r['ours_d']:5d} "
+                  f"{'' if r['bound'] is None else r['bound']:>5} {100 * r['fewer']:5.0f}% "
                   f"{r['scan_pct']:5.1f}% {r['rms_noise']:9.2f} {r['max_dn']:9.3f}")
     from leafsurf.synthetic import synthetic_leaf
 

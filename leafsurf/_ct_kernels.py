@@ -78,7 +78,7 @@ __all__ = [
     "ct_eval_many",
     "ct_eval_control_many",
     "ct_grad_control_many",
-    "lsq_quadratic_gradients",
+    "lsq_quadratic_fits",
 ]
 
 #: number of Bézier ordinates of one Clough–Tocher macro-element
@@ -637,8 +637,9 @@ def ct_eval_many(points, triangles, values, gradients, tri_index, x, y):
 # --------------------------------------------------------------------------------------
 
 @njit(cache=True)
-def lsq_quadratic_gradients(xy, z, weights, neighbors, at, rtol):
-    """Gradients at query points from weighted least-squares quadratics on their neighbours.
+def lsq_quadratic_fits(xy, z, weights, neighbors, at, rtol):
+    """Gradients and Hessians at query points from weighted least-squares quadratics on
+    their neighbours.
 
     For query ``i`` the data points ``neighbors[i]`` are fitted by
     ``z ~ a + b u + c v + d u^2 + e u v + f v^2`` with ``(u, v) = (xy - at[i]) / h``, ``h`` the
@@ -666,11 +667,14 @@ def lsq_quadratic_gradients(xy, z, weights, neighbors, at, rtol):
     -------
     grad : (m, 2) float64
         ``(dz/dx, dz/dy)`` of the fitted quadratic at each query point.
+    hess : (m, 3) float64
+        Its second derivatives ``(d2z/dx2, d2z/dxdy, d2z/dy2)``.
     rank : (m,) int64
         Number of columns kept (6 for a full quadratic fit).
     """
     m, k = neighbors.shape
     grad = np.empty((m, 2))
+    hess = np.empty((m, 3))
     rank = np.empty(m, np.int64)
     q = np.empty((6, k))
     r = np.zeros((6, 6))
@@ -745,5 +749,8 @@ def lsq_quadratic_gradients(xy, z, weights, neighbors, at, rtol):
             coef[c] = s / r[c, c]
         grad[i, 0] = coef[1] / h
         grad[i, 1] = coef[2] / h
+        hess[i, 0] = 2.0 * coef[3] / (h * h)
+        hess[i, 1] = coef[4] / (h * h)
+        hess[i, 2] = 2.0 * coef[5] / (h * h)
         rank[i] = nk
-    return grad, rank
+    return grad, hess, rank

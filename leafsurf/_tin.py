@@ -22,6 +22,9 @@ This is the one complicated module of leafsurf; everything else calls it through
   invalidation (version stamps) gives the next point to insert. Ties go to the lowest point id.
 * **Insertion** splits a triangle (or an edge, when the point is exactly on one) and restores
   the Delaunay property by Lawson flips; only the triangles so created or changed are re-scanned.
+  With a metric (``S[S_METRIC]``, one tensor per point) the flip test is the in-circle test after
+  the linear map that makes the mean tensor of the pair's four vertices the identity (float,
+  not exact; at most 64 flips per insertion, since a varying metric could make flips cycle).
   With the 'mean' cross-boundary rule a Clough-Tocher patch depends only on its own triangle's
   vertex values and gradients, and the vertex gradients are estimated from the raw data (fixed
   per point), so exactly the changed triangles need re-scanning for CUB too.
@@ -52,6 +55,7 @@ S_STAMP = 3
 S_ABOVE = 4
 S_STEPS = 5
 S_NBND = 6
+S_METRIC = 7
 F_SSE = 0
 F_THR = 1
 
@@ -414,10 +418,47 @@ def _flip(tv, tn, tc, t, k, u, ku):
 
 
 @njit(cache=True)
-def _legalize(p, S, F, ix, iy, tv, tn, tc, stack, nstack, tstamp, touched, ntouched,
+def _incircle_metric(p, a, b, d, ix, iy, mt):
+    """The incircle test of d against (p, a, b) after the linear map that makes the mean of
+    the four points' metric tensors (m11, m12, m22) the identity (float; > 0: d inside)."""
+    m11 = 0.25 * (mt[p, 0] + mt[a, 0] + mt[b, 0] + mt[d, 0])
+    m12 = 0.25 * (mt[p, 1] + mt[a, 1] + mt[b, 1] + mt[d, 1])
+    m22 = 0.25 * (mt[p, 2] + mt[a, 2] + mt[b, 2] + mt[d, 2])
+    # Cholesky M = L L^T; map x -> L^T x
+    l11 = np.sqrt(m11)
+    l21 = m12 / l11
+    l22 = np.sqrt(max(m22 - l21 * l21, 1e-300))
+    ox = float(ix[p])
+    oy = float(iy[p])
+    ax_ = float(ix[a]) - ox
+    ay_ = float(iy[a]) - oy
+    bx_ = float(ix[b]) - ox
+    by_ = float(iy[b]) - oy
+    dx_ = float(ix[d]) - ox
+    dy_ = float(iy[d]) - oy
+    # transformed (p at the origin)
+    au = l11 * ax_ + l21 * ay_
+    av = l22 * ay_
+    bu = l11 * bx_ + l21 * by_
+    bv = l22 * by_
+    du = l11 * dx_ + l21 * dy_
+    dv = l22 * dy_
+    # incircle of (0, A, B) at D, counter-clockwise orientation (the map keeps it)
+    a2 = au * au + av * av
+    b2 = bu * bu + bv * bv
+    d2 = du * du + dv * dv
+    return -(au * (bv * d2 - b2 * dv) - av * (bu * d2 - b2 * du) + a2 * (bu * dv - bv * du))
+
+
+@njit(cache=True)
+def _legalize(p, S, F, ix, iy, mt, tv, tn, tc, stack, nstack, tstamp, touched, ntouched,
               head, nxt, owner, side, oedge, pool, npool, tsse, tcnt):
-    """Lawson flips of the edges opposite the new vertex p, from a stack of triangles."""
+    """Lawson flips of the edges opposite the new vertex p, from a stack of triangles
+    (``S[S_METRIC]``: Delaunay under the local metric ``mt``, at most 64 flips, since a
+    varying metric could make them cycle)."""
     cand = np.empty(2, np.int64)
+    metric = S[S_METRIC] > 0
+    budget = 64
     while nstack > 0:
         nstack -= 1
         t = stack[nstack]
@@ -433,7 +474,16 @@ def _legalize(p, S, F, ix, iy, tv, tn, tc, stack, nstack, tstamp, touched, ntouc
         b = tv[t, (k + 2) % 3]
         ku = _index_of(tn, u, t)
         d = tv[u, ku]
-        if incircle(ix[p], iy[p], ix[a], iy[a], ix[b], iy[b], ix[d], iy[d]) <= 0:
+        if metric:
+            o1 = orient(ix[p], iy[p], ix[d], iy[d], ix[a], iy[a])
+            o2 = orient(ix[p], iy[p], ix[d], iy[d], ix[b], iy[b])
+            if o1 == 0 or o2 == 0 or o1 == o2 or budget <= 0:
+                continue
+            sc = _incircle_metric(p, a, b, d, ix, iy, mt)
+            if sc <= 0:
+                continue
+            budget -= 1
+        elif incircle(ix[p], iy[p], ix[a], iy[a], ix[b], iy[b], ix[d], iy[d]) <= 0:
             continue
         ntouched = _mark(S, F, u, tstamp, touched, ntouched, tsse, tcnt)
         qt = _take(head, t)
@@ -622,7 +672,7 @@ def _new_tri(S, tstamp, touched, ntouched):
 @njit(cache=True)
 def _insert(p, method, S, F, ix, iy, fx, fy, fz, gx, gy, tv, tn, tc, head, nxt, owner, side,
             oedge, blocked, is_vertex, perr, tsse, tcnt, terr, tworst, tver, tstamp, touched,
-            pool, stack, bverts, bnext, bprev, btri, he, hp, ht, hv, rank):
+            pool, stack, bverts, bnext, bprev, btri, he, hp, ht, hv, rank, mt):
     """Insert data point p as a vertex; re-scan what changed. Returns False if p was blocked.
 
     Point ids here are internal (the points are stored in a space-filling-curve order for
@@ -757,7 +807,7 @@ def _insert(p, method, S, F, ix, iy, fx, fy, fz, gx, gy, tv, tn, tc, head, nxt, 
         perr[p] = 0.0
         owner[p] = -1
         S[S_NVERT] += 1
-        ntouched, npool = _legalize(p, S, F, ix, iy, tv, tn, tc, stack, nstack, tstamp,
+        ntouched, npool = _legalize(p, S, F, ix, iy, mt, tv, tn, tc, stack, nstack, tstamp,
                                     touched, ntouched, head, nxt, owner, side, oedge, pool,
                                     npool, tsse, tcnt)
         _update_boundary_tris(touched, ntouched, tv, tn, btri, bnext, bprev)
@@ -957,7 +1007,7 @@ def done(S, F, he, hp, ht, hv, tver, rule, n, max_vertices):
 def run(nsteps, k, method, rule, max_vertices, S, F, ix, iy, fx, fy, fz, gx, gy, tv, tn, tc,
         head, nxt, owner, side, oedge, blocked, is_vertex, perr, tsse, tcnt, terr, tworst,
         tver, tstamp, touched, pool, stack, bverts, bnext, bprev, btri, he, hp, ht, hv,
-        order, hist_n, hist_max, hist_rms, nhist, rank, inv):
+        order, hist_n, hist_max, hist_rms, nhist, rank, inv, mt):
     """Up to ``nsteps`` greedy steps (each inserts up to ``k`` points chosen at its start).
     Records the vertex count, max and RMS error after every step. Returns the new ``nhist``."""
     n = len(fx)
@@ -986,7 +1036,7 @@ def run(nsteps, k, method, rule, max_vertices, S, F, ix, iy, fx, fy, fz, gx, gy,
             ok = _insert(p, method, S, F, ix, iy, fx, fy, fz, gx, gy, tv, tn, tc, head, nxt,
                          owner, side, oedge, blocked, is_vertex, perr, tsse, tcnt, terr,
                          tworst, tver, tstamp, touched, pool, stack, bverts, bnext, bprev,
-                         btri, he, hp, ht, hv, rank)
+                         btri, he, hp, ht, hv, rank, mt)
             if ok:
                 order[S[S_STEPS]] = p
                 S[S_STEPS] += 1

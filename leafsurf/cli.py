@@ -67,7 +67,7 @@ def _cmd_fit(args) -> int:
                        max_points=args.max_points, clean=not args.no_clean, units=args.units,
                        columns=_columns(args.columns), approximate=args.approximate,
                        base=_point(args.base, "--base"), blade_only=args.blade_only,
-                       progress=progress)
+                       triangles=args.triangles, progress=progress)
     finally:
         if bar is not None:
             bar.close()
@@ -76,7 +76,8 @@ def _cmd_fit(args) -> int:
     if args.report:
         plot_fit(fit, _out_path(args.report))
     summary = {"scan": args.scan, "method": fit.method, "rule": fit.rule,
-               "accuracy": fit.accuracy, "units": fit.units, **fit.stats,
+               "accuracy": fit.accuracy, "units": fit.units,
+               "triangles": fit.extra.get("triangles"), **fit.stats,
                "output": args.output, "report": args.report}
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -89,6 +90,8 @@ def _cmd_fit(args) -> int:
               f"of the z-range {s['z_range']:.4g}{u}{units_note}")
         noise = fit.extra.get("noise", {})
         print(f"  frame: {fit.extra.get('frame_reason', '')}")
+        if fit.extra.get("triangles") == "metric":
+            print("  triangles: Delaunay under the surface's Hessian metric (anisotropic)")
         print(f"  noise estimate: RMS {noise.get('rms', float('nan')):.4g}{u} "
               f"({noise.get('rms_percent', float('nan')):.2f}% of the z-range), robust sigma "
               f"{noise.get('sigma', float('nan')):.4g}{u} "
@@ -353,6 +356,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "rule but 'max')")
     g.add_argument("--interpolate", dest="approximate", action="store_false",
                    help="vertices keep their sample heights")
+    f.add_argument("--triangles", choices=("auto", "delaunay", "metric"), default="auto",
+                   help="Delaunay, or Delaunay under the surface's Hessian metric (anisotropic "
+                        "triangles; default for LIN with the 'denoised' rule)")
     f.add_argument("--initial", default=None, help=(
         "initial points: 'auto' (outline simplified to one point spacing), 'tol:T' "
         "(simplification tolerance, scan units), N (a count), or point indices / a file"))

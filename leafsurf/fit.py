@@ -46,6 +46,7 @@ from .frame import PlaneFrame, check_height_field, fit_plane_frame
 from .outline import Outline, leaf_outline, simplify_outline
 from .reduce import METHODS, History, Reducer, snap_xy
 from .scan import PointCloud, read_scan
+from .triangulation import lin_metric
 
 __all__ = ["LeafFit", "fit_leaf", "merge_duplicates", "load_fit", "FIT_FORMAT", "FIT_VERSION",
            "parse_accuracy", "initial_ring"]
@@ -321,6 +322,7 @@ def _subdivide(xy: np.ndarray, tris: np.ndarray, r: int
 
 
 RULE_CHOICES = ("denoised", "max", "rms", "p99")
+TRIANGLE_CHOICES = ("auto", "delaunay", "metric")
 
 
 def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str = "lin",
@@ -328,7 +330,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
              initial: Any = None, k: int = 1, max_points: int | None = None,
              clean: bool = True, approximate: bool | None = None, units: str | None = None,
              columns: Sequence[int] | None = None, base=None, blade_only: bool = False,
-             compact: bool | None = None,
+             compact: bool | None = None, triangles: str = "auto",
              gradient_neighbors: int = 20,
              progress: Callable[[int, float], None] | None = None) -> LeafFit:
     """Fit a leaf scan with the greedy reduction.
@@ -378,6 +380,13 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         An interpolating fit touches the surface at its vertices and errs to one side
         between them; the approximating one balances the error, so it needs fewer points for
         the same maximum error (14-37 % on the shared scans, benchmarks/bench_noisy.py).
+    triangles : {'auto', 'delaunay', 'metric'}
+        How the selected points are triangulated: Delaunay, or Delaunay under the metric
+        of the surface's Hessian (:func:`leafsurf.triangulation.lin_metric`: long triangles
+        where the leaf is straight, short across its bends), which a LIN surface needs fewer
+        points with. ``'auto'``: ``'metric'`` for LIN with ``rule='denoised'`` (the Hessian
+        of the smooth surface), else Delaunay (the seed's; CUB's error is not governed by
+        the Hessian, and measured it gains nothing).
     blade_only : bool
         Leave a scanned petiole out of a plane-frame fit too (found with
         :func:`leafsurf.midrib.find_midrib`); the midrib frame always fits the blade alone.
@@ -399,6 +408,9 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     method = check_choice(method, "method", METHODS)
     rule = check_choice(rule, "rule", RULE_CHOICES)
     check_choice(frame, "frame", ("auto", "plane", "midrib"))
+    triangles = check_choice(triangles, "triangles", TRIANGLE_CHOICES)
+    if triangles == "auto":
+        triangles = "metric" if method == "lin" and rule == "denoised" else "delaunay"
     acc = parse_accuracy(accuracy)
     if approximate is None:
         approximate = rule != "max"
@@ -449,13 +461,15 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     if method == "cub":
         from .interpolate import local_quadratic_gradients
         gradients = local_quadratic_gradients(xy, target, xy, k=gradient_neighbors)
+    metric = lin_metric(xy, target) if triangles == "metric" else None
     z_range = float(np.ptp(z))
     # a flat leaf's z-range is rounding noise: never ask for less than that
     extent = float(np.ptp(xy, axis=0).max())
     threshold = max(acc * z_range, tol.degenerate * extent)
     core_rule = "max" if rule == "denoised" else rule
     red = Reducer(xy, target, ring, method=method, gradients=gradients, threshold=threshold,
-                  rule=core_rule, k=k, max_points=max_points).run(progress=progress)
+                  rule=core_rule, k=k, max_points=max_points,
+                  metric=metric).run(progress=progress)
     fit = _fit_from_reducer(red, frame=fr, method=method, rule=rule, accuracy=acc,
                             z_range=z_range, threshold=threshold, source_index=source_index,
                             outline=outline, cloud=cloud, cleaning=cleaning, raw=z,
@@ -469,6 +483,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
                                    "n_merged": int(len(local) - len(first)),
                                    "n_outside_outline": n_excluded,
                                    "approximate": bool(approximate),
+                                   "triangles": triangles,
                                    "petiole": None if petiole is None else
                                    {"length": petiole[0], "direction": petiole[1]}})
     if compact:
@@ -675,7 +690,7 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
 
     order = red.vertices[:n]
     m = len(red.ring)
-    tri = triangulate(xy, red.ring, interior=order[m:])
+    tri = triangulate(xy, red.ring, interior=order[m:], metric=red.metric)
     ids, tris0 = compact_triangulation(tri.triangles)
     vxy = tri.points[ids]
     if method == "lin" and threshold is not None:

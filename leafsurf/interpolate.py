@@ -9,7 +9,8 @@ matplotlib's trapezoid map, so points in a sinus between lobes are outside (NaN)
 * :class:`LinearInterpolant` -- piecewise linear (LIN), C0.
 * :class:`CloughTocherInterpolant` -- Clough–Tocher macro-elements (CUB), C1; the
   per-triangle mathematics lives in :mod:`leafsurf._ct_kernels` (numba).
-* :func:`local_quadratic_gradients`, :func:`triangulation_gradients` -- vertex gradients.
+* :func:`local_quadratic_gradients`, :func:`triangulation_gradients` -- vertex gradients;
+  :func:`local_quadratic_hessians` -- second derivatives (the LIN triangles' metric).
 
 Examples
 --------
@@ -41,6 +42,7 @@ __all__ = [
     "EDGE_RULES",
     "triangle_neighbors",
     "local_quadratic_gradients",
+    "local_quadratic_hessians",
     "triangulation_gradients",
 ]
 
@@ -390,7 +392,7 @@ def local_quadratic_gradients(xy, z, at, *, k: int = 20, weights=None,
 
     Notes
     -----
-    The fits are solved in one compiled loop (numba, :func:`_ct_kernels.lsq_quadratic_gradients`)
+    The fits are solved in one compiled loop (numba, :func:`_ct_kernels.lsq_quadratic_fits`)
     by QR of the scaled design matrix; queries are processed in chunks to bound memory.
 
     Examples
@@ -401,6 +403,35 @@ def local_quadratic_gradients(xy, z, at, *, k: int = 20, weights=None,
     >>> np.round(local_quadratic_gradients(xy, z, [[0.5, 0.5]]), 12).tolist()
     [[2.5, -0.5]]
     """
+    return _local_quadratics(xy, z, at, k=k, weights=weights, tree=tree,
+                             name="local_quadratic_gradients")[0]
+
+
+def local_quadratic_hessians(xy, z, at, *, k: int = 20, weights=None,
+                             tree: cKDTree | None = None) -> np.ndarray:
+    """Second derivatives at query points, from the same least-squares quadratic fits as
+    :func:`local_quadratic_gradients` (same parameters).
+
+    Returns
+    -------
+    (m, 3) float64
+        ``(d2z/dx2, d2z/dxdy, d2z/dy2)`` at each query point (z units per squared xy unit).
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> xy = rng.random((200, 2))
+    >>> z = xy[:, 0] ** 2 + 3 * xy[:, 0] * xy[:, 1]
+    >>> (np.round(local_quadratic_hessians(xy, z, [[0.5, 0.5]]), 9) + 0.0).tolist()
+    [[2.0, 3.0, 0.0]]
+    """
+    return _local_quadratics(xy, z, at, k=k, weights=weights, tree=tree,
+                             name="local_quadratic_hessians")[1]
+
+
+def _local_quadratics(xy, z, at, *, k, weights, tree, name):
+    """(gradients (m, 2), Hessians (m, 3)) of the local quadratic fits (see
+    :func:`local_quadratic_gradients`)."""
     xy = np.ascontiguousarray(check_array(xy, "xy", (None, 2)))
     n = xy.shape[0]
     z = np.ascontiguousarray(check_array(z, "z", (n,)))
@@ -408,7 +439,7 @@ def local_quadratic_gradients(xy, z, at, *, k: int = 20, weights=None,
     if int(k) != k or k < 6:
         raise ValueError(f"k: expected an integer >= 6 (a quadratic has 6 terms), got {k!r}")
     if n < 6:
-        raise FittingError(f"local_quadratic_gradients needs at least 6 data points, got {n}")
+        raise FittingError(f"{name} needs at least 6 data points, got {n}")
     k = min(int(k), n)
     if weights is None:
         w = np.ones(n)
@@ -421,6 +452,7 @@ def local_quadratic_gradients(xy, z, at, *, k: int = 20, weights=None,
     elif tree.n != n:
         raise ValueError(f"tree: built on {tree.n} points, but xy has {n}")
     out = np.empty((at.shape[0], 2))
+    hess = np.empty((at.shape[0], 3))
     order = _morton_order(at)              # nearby queries together: 3-4x fewer cache misses
     low = 0
     for s in range(0, at.shape[0], _CHUNK):
@@ -428,16 +460,17 @@ def local_quadratic_gradients(xy, z, at, *, k: int = 20, weights=None,
         chunk = np.ascontiguousarray(at[sel])
         _, idx = tree.query(chunk, k=k, workers=-1)
         idx = np.ascontiguousarray(idx.reshape(len(chunk), k), dtype=np.int64)
-        g, rank = _k.lsq_quadratic_gradients(xy, z, w, idx, chunk, tol.degenerate)
+        g, hh, rank = _k.lsq_quadratic_fits(xy, z, w, idx, chunk, tol.degenerate)
         out[sel] = g
+        hess[sel] = hh
         low += int(np.count_nonzero(rank < 6))
     if low:
         import warnings
 
-        warnings.warn(f"local_quadratic_gradients: {low} of {at.shape[0]} neighbourhoods "
+        warnings.warn(f"{name}: {low} of {at.shape[0]} neighbourhoods "
                       "are degenerate (collinear or coincident); lower-order fits used",
-                      NumericalWarning, stacklevel=2)
-    return out
+                      NumericalWarning, stacklevel=3)
+    return out, hess
 
 
 def triangulation_gradients(points, values, triangles) -> np.ndarray:

@@ -122,11 +122,18 @@ class Reducer:
         Points inserted per step (the seed compared k = 1 and k > 1).
     max_points : int, optional
         Budget of selected points (vertices); default: all points.
+    metric : (n, 3) float, optional
+        Symmetric positive definite tensors ``(m11, m12, m22)`` per point
+        (:func:`leafsurf.triangulation.lin_metric`): the flips after each insertion then
+        make the triangulation Delaunay under the mean tensor of each pair of triangles
+        (anisotropic triangles), not under the Euclidean metric. Since the tensors vary,
+        such flips could cycle: at most 64 per insertion, then the triangulation is left
+        as it is (always valid, only less well shaped). Default: Euclidean (exact).
     """
 
     def __init__(self, xy, z, ring, *, method: str = "lin", gradients=None,
                  threshold: float = 0.0, rule: str = "max", k: int = 1,
-                 max_points: int | None = None):
+                 max_points: int | None = None, metric=None):
         xy = check_array(xy, "xy", (None, 2))
         n = len(xy)
         self.z = check_array(z, "z", (n,))
@@ -151,6 +158,7 @@ class Reducer:
                 raise ValueError("gradients: required for method='cub'")
             gradients = np.zeros((n, 2))
         g = check_array(gradients, "gradients", (n, 2))
+        self.metric = None if metric is None else _check_metric(metric, n)
         self.ixy, self.xy = snap_xy(xy)
         # internal order: a Morton (Z-order) curve over the grid, so that the points of one
         # triangle sit close together in memory (the linked lists are walked constantly);
@@ -189,6 +197,11 @@ class Reducer:
         self.fz = np.asarray(self.z, dtype=float)[q].copy()
         self.gx = g[q, 0].copy()
         self.gy = g[q, 1].copy()
+        if self.metric is None:
+            self.mt = np.ones((1, 3))                    # unused
+        else:
+            self.mt = self.metric[q].copy()
+            self.S[_tin.S_METRIC] = 1
         # per data point
         self.nxt = np.empty(n, i64)
         self.owner = np.full(n, -1, i64)
@@ -290,7 +303,7 @@ class Reducer:
             self.tworst, self.tver, self.tstamp, self.touched, self.pool, self.stack,
             self.bverts, self.bnext, self.bprev, self.btri, self.he, self.hp, self.ht, self.hv,
             self.order, self.hist_n, self.hist_max, self.hist_rms, self.nhist, self.perm,
-            self.inv)
+            self.inv, self.mt)
 
     # ------------------------------------------------------------------ API
     def done(self) -> bool:
@@ -332,7 +345,7 @@ class Reducer:
             self.owner, self.side, self.oedge, self.blocked, self.is_vertex, self.perr,
             self.tsse, self.tcnt, self.terr, self.tworst, self.tver, self.tstamp, self.touched,
             self.pool, self.stack, self.bverts, self.bnext, self.bprev, self.btri, self.he,
-            self.hp, self.ht, self.hv, self.perm)
+            self.hp, self.ht, self.hv, self.perm, self.mt)
         if ok:
             self.order[self.S[_tin.S_STEPS]] = p
             self.S[_tin.S_STEPS] += 1
@@ -413,6 +426,13 @@ class Reducer:
         p = np.asarray(self._p99, float).reshape(-1, 2)
         return History(self.hist_n[: self.nhist].copy(), self.hist_max[: self.nhist].copy(),
                        self.hist_rms[: self.nhist].copy(), p[:, 0].astype(int), p[:, 1])
+
+
+def _check_metric(metric, n: int) -> np.ndarray:
+    m = check_array(metric, "metric", (n, 3))
+    if np.any(m[:, 0] <= 0) or np.any(m[:, 0] * m[:, 2] - m[:, 1] ** 2 <= 0):
+        raise ValueError("metric: every tensor (m11, m12, m22) must be positive definite")
+    return np.ascontiguousarray(m, dtype=float)
 
 
 def naive_reduce(xy, z, ring, *, method: str = "lin", gradients=None, threshold: float = 0.0,

@@ -1,6 +1,6 @@
 """Compact fits of noisy scans (issue 4) on the real shared scans (Ando, Ozasa & Guo 2021; MIT,
 Copyright (c) 2020 oceam) and on synthetic leaves with known truth: the targets that hold are
-asserted here; benchmarks/bench_noisy.py prints the whole table (LIN misses two of them)."""
+asserted here; benchmarks/bench_noisy.py prints the whole table (LIN misses one of them)."""
 
 from __future__ import annotations
 
@@ -45,12 +45,34 @@ def test_coarse_cub_fit_has_no_gradient_spikes(name):
     assert np.hypot(*fit.gradients.T).max() < 7
 
 
-@pytest.mark.parametrize("name", ["soybean_ando_1", "sugarbeet_ando_2"])
-def test_lin_compact_fit_is_within_the_accuracy_and_the_noise(name):
-    s = fit_leaf(SCANS / f"{name}.xyz", method="lin", accuracy="1%").stats
+@pytest.mark.parametrize("name", NAMES)
+def test_lin_compact_fit_meets_the_targets_but_the_share_of_points(name):
+    """LIN at 1 % against the denoised surface: within the accuracy, RMS within 1.1x the
+    noise, and at least 20 % fewer points than the plain interpolating (Delaunay) greedy.
+    (At most 5 % of the scan's points holds on half of the scans only: bench_noisy.py.)"""
+    path = SCANS / f"{name}.xyz"
+    ours = fit_leaf(path, method="lin", accuracy="1%")
+    plain = fit_leaf(path, method="lin", accuracy="1%", approximate=False,
+                     triangles="delaunay")
+    s = ours.stats
+    assert ours.extra["triangles"] == "metric" and plain.extra["triangles"] == "delaunay"
     assert s["max_error_denoised"] <= s["threshold"] * (1 + 1e-9)
+    assert plain.stats["max_error_denoised"] <= s["threshold"] * (1 + 1e-9)
     assert s["rms_over_noise"] <= 1.1
+    assert s["n_points"] <= 0.8 * plain.stats["n_points"]
     assert s["n_points"] < s["n_greedy_points"]
+
+
+def test_triangles_option():
+    path = SCANS / "soybean_ando_4.xyz"
+    assert fit_leaf(path, method="cub", accuracy="5%").extra["triangles"] == "delaunay"
+    seed = fit_leaf(path, method="lin", accuracy="5%", rule="max")
+    assert seed.extra["triangles"] == "delaunay"
+    metric = fit_leaf(path, method="lin", accuracy="5%", rule="max", triangles="metric")
+    assert metric.extra["triangles"] == "metric"
+    assert metric.stats["max_error"] <= metric.stats["threshold"] * (1 + 1e-9)
+    with pytest.raises(ValueError, match="triangles: 'mesh' is not one of"):
+        fit_leaf(path, triangles="mesh")
 
 
 def test_noise_is_reported_as_rms_and_sigma():

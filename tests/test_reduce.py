@@ -323,6 +323,43 @@ def test_duplicate_xy_after_snapping(small):
         Reducer(xy, z, ring)
 
 
+def _rolled(n=3000):
+    """A leaf rolled about its midrib (x): straight along it, curved across."""
+    xy, _ = leaf_points("ovate", "flat", n, seed=2)
+    z = 0.02 * xy[:, 1] ** 2 + 0.001 * xy[:, 0] ** 2
+    ring, _ = auto_ring(xy)
+    return xy, z, ring
+
+
+def test_metric_triangles_need_fewer_lin_points_and_errors_stay_exact():
+    """LIN greedy with the Hessian metric: the incremental errors are still those of the
+    LIN surface on its triangles, and a rolled leaf needs far fewer points."""
+    from leafsurf.triangulation import lin_metric
+
+    xy, z, ring = _rolled()
+    thr = 0.01 * np.ptp(z)
+    iso = Reducer(xy, z, ring, threshold=thr).run()
+    aniso = Reducer(xy, z, ring, threshold=thr, metric=lin_metric(xy, z)).run()
+    assert aniso.max_error <= thr and iso.max_error <= thr
+    assert aniso.n_vertices < 0.75 * iso.n_vertices
+    f = LinearInterpolant(aniso.xy, aniso.z, aniso.triangles)
+    direct = np.abs(aniso.z - f(aniso.xy[:, 0], aniso.xy[:, 1]))
+    ok = ~aniso.outside & np.isfinite(direct)
+    assert ok.sum() > 0.95 * len(z)
+    np.testing.assert_allclose(aniso.errors[ok], direct[ok], rtol=0, atol=1e-9 * np.ptp(z))
+
+
+@pytest.mark.parametrize("metric, match", [
+    (np.zeros((300, 3)), "positive definite"),
+    (np.tile([1.0, 2.0, 1.0], (300, 1)), "positive definite"),
+    (np.ones((299, 3)), r"metric: expected shape \(300, 3\)"),
+])
+def test_bad_metric(small, metric, match):
+    xy, z, ring = small
+    with pytest.raises(ValueError, match=match):
+        Reducer(xy, z, ring, metric=metric)
+
+
 def test_bad_array_shapes(small):
     xy, z, ring = small
     with pytest.raises(ValueError, match=r"z: expected shape \(300\), got \(299,\)"):

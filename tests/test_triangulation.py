@@ -21,7 +21,8 @@ from leafsurf import FittingError
 from leafsurf._tin import incircle, orient
 from leafsurf.outline import leaf_outline
 from leafsurf.reduce import snap_xy
-from leafsurf.triangulation import Triangulation, is_constrained_delaunay, triangulate
+from leafsurf.triangulation import (MAX_ANISOTROPY, Triangulation, is_constrained_delaunay,
+                                    lin_metric, triangulate)
 
 
 def _on_closed_segment(ixy, a, b, p) -> bool:
@@ -32,8 +33,10 @@ def _on_closed_segment(ixy, a, b, p) -> bool:
             and min(pa[1], pb[1]) <= pp[1] <= max(pa[1], pb[1]))
 
 
-def check_triangulation(tri: Triangulation, xy: np.ndarray, ring, interior):
-    """The invariants every triangulation inside an outline must satisfy."""
+def check_triangulation(tri: Triangulation, xy: np.ndarray, ring, interior, *,
+                        delaunay: bool = True):
+    """The invariants every triangulation inside an outline must satisfy (and, unless
+    ``delaunay=False``, the empty-circle property)."""
     ring = np.asarray(ring)
     ixy, fxy = snap_xy(xy)
     np.testing.assert_array_equal(tri.points, fxy)
@@ -74,7 +77,8 @@ def check_triangulation(tri: Triangulation, xy: np.ndarray, ring, interior):
             w = nxt[w]
             steps += 1
         assert steps == len(edges)
-    assert is_constrained_delaunay(tri)
+    if delaunay:
+        assert is_constrained_delaunay(tri)
     return ixy
 
 
@@ -292,3 +296,84 @@ def test_incircle_at_grid_extremes():
         d = (0, int(x[3]))
         _check_incircle(a, b, c, d)
         _check_orient(a, b, d)
+
+
+# --------------------------------------------------------------------------- anisotropic metric
+def _tensor(m):
+    return np.array([[m[0], m[1]], [m[1], m[2]]])
+
+
+@pytest.mark.parametrize("name, z, big", [
+    ("rolled", lambda x, y: 0.02 * y ** 2, [0, 1]),          # straight along x
+    ("rolled diagonally", lambda x, y: 0.01 * (x + y) ** 2, [1, 1]),
+    ("bowl", lambda x, y: 0.01 * (x ** 2 + y ** 2), None),
+    ("saddle", lambda x, y: 0.01 * (x ** 2 - y ** 2), None),   # |H| is round
+    ("plane", lambda x, y: 0.3 * x - 0.1 * y, None),
+])
+def test_lin_metric_of_known_surfaces(name, z, big):
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(-20, 20, (800, 2))
+    m = lin_metric(xy, z(*xy.T))
+    assert m.shape == (800, 3)
+    for t in m[::37]:
+        M = _tensor(t)
+        assert np.linalg.det(M) == pytest.approx(1.0, rel=1e-9)
+        lam, vec = np.linalg.eigh(M)
+        if big is None:
+            np.testing.assert_allclose(lam, [1, 1], rtol=1e-6)
+        else:
+            assert lam[1] / lam[0] == pytest.approx(MAX_ANISOTROPY, rel=1e-6)
+            d = np.asarray(big, float) / np.linalg.norm(big)
+            assert abs(vec[:, 1] @ d) == pytest.approx(1.0, abs=1e-6)
+    assert np.allclose(lin_metric(xy, z(*xy.T), max_anisotropy=1.0), [1, 0, 1])
+
+
+def test_lin_metric_bad_input():
+    xy = np.random.default_rng(0).random((50, 2))
+    for bad in (0.5, float("nan"), "x"):
+        with pytest.raises(ValueError, match="max_anisotropy"):
+            lin_metric(xy, xy[:, 0], max_anisotropy=bad)
+    with pytest.raises(ValueError, match=r"z: expected shape \(50\), got \(49,\)"):
+        lin_metric(xy, xy[:-1, 0])
+
+
+def _rolled_leaf(n=3000, seed=0):
+    xy, _ = leaf_points("ovate", "flat", n, seed=seed)
+    z = 0.02 * (xy[:, 1]) ** 2 + 0.001 * xy[:, 0] ** 2
+    ring, _ = auto_ring(xy)
+    xy, z, ring, _ = restrict_to_ring(xy, z, ring)
+    return xy, z, ring
+
+
+def _edges(tri):
+    T = tri.triangles
+    e = np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]]])
+    return tri.points[e[:, 1]] - tri.points[e[:, 0]]
+
+
+def test_metric_triangulation_is_valid_and_follows_the_metric():
+    """Under the metric of a leaf rolled about its midrib the triangles are long along it,
+    and still a valid triangulation of the outline (not Euclidean-Delaunay)."""
+    xy, z, ring = _rolled_leaf()
+    inner = np.setdiff1d(np.arange(len(xy)), ring)[::10]
+    met = lin_metric(xy, z)
+    aniso = triangulate(xy, ring, interior=inner, metric=met)
+    check_triangulation(aniso, xy, ring, inner, delaunay=False)
+    iso = triangulate(xy, ring, interior=inner)
+    assert not is_constrained_delaunay(aniso)
+
+    def along_over_across(tri):
+        d = np.abs(_edges(tri))
+        return np.median(d[:, 0]) / np.median(d[:, 1])
+
+    assert along_over_across(aniso) > 2 * along_over_across(iso)
+
+
+def test_identity_metric_is_delaunay():
+    rng = np.random.default_rng(4)
+    xy = rng.random((400, 2))
+    ring = ConvexHull(xy).vertices
+    inner = np.setdiff1d(np.arange(len(xy)), ring)
+    a = triangulate(xy, ring, interior=inner, metric=np.tile([1.0, 0.0, 1.0], (400, 1)))
+    b = triangulate(xy, ring, interior=inner)
+    assert canonical_triangles(a.triangles) == canonical_triangles(b.triangles)
