@@ -716,6 +716,31 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
     return best
 
 
+def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold: float):
+    """The LIN prefix fit ``best`` without the vertices it does not need
+    (:func:`leafsurf.decimate.decimate_lin`, latest-inserted first), then the
+    least-absolute-error values within the threshold on what is left."""
+    from .decimate import decimate_lin
+
+    ids, tris, values, _, _ = best
+    pos = {int(v): i for i, v in enumerate(red.vertices)}
+    order = np.argsort([-pos[int(v)] for v in ids], kind="stable")
+    keep, tris, values = decimate_lin(
+        xy, target, red.xy[ids], values, tris, threshold=threshold, order=order,
+        metric=None if red.metric is None else red.metric[ids])
+    new_id = np.cumsum(keep) - 1
+    ids, tris = ids[keep], new_id[tris]
+    band = _lin_band_fit(xy, target, red.xy[ids], ids, tris, threshold)
+    if band is not None and band[4] <= threshold:
+        return band
+    # (the solver ran out of time: the decimation's own values are within the threshold)
+    from .approximate import surface_residuals
+
+    err = np.abs(surface_residuals(xy, target, red.xy[ids], values[keep], tris, method="lin",
+                                   outside="project")).max()
+    return ids, tris, values[keep], None, float(err)
+
+
 def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
              threshold: float) -> LeafFit:
     """The shortest prefix of the greedy order whose approximating fit meets ``threshold``
@@ -735,7 +760,7 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
         else:
             lo = mid
     if fit.method == "lin":
-        best = _prefix_fit(red, hi, xy, target, fit.method, threshold)
+        best = _decimated(red, best, xy, target, threshold)
     ids, tris, values, grads, _ = best
     # keep the fit's vertex order: the initial ring first, then the greedy's insertion order
     pos = {int(v): i for i, v in enumerate(red.vertices)}

@@ -177,9 +177,10 @@ def guide_from_template(template: LeafTemplate, n: int = 30, *, length: float | 
     distance to the nearest chosen point, until there are ``n`` points (fewer once the
     surface is reproduced). The distance factor weighs a sample by the area its error
     stands for: the seed's pure maximum-error order clusters points where the mean is most
-    curved, which the leaves of a species do not share (held-back soybean leaves, N = 30:
-    mean RMS 1.25 mm with the distance factor, about 1.46 mm without, 1.43 mm for random
-    points, 1.11 mm for evenly spaced ones; ``tests/test_guide.py``).
+    curved, which the leaves of a species do not share (held-back soybean leaves, N = 30,
+    templates made as the bundled library's: mean RMS 1.28 mm with the distance factor,
+    1.70 mm without, 1.43 mm for random points, 1.11 mm for evenly spaced ones;
+    ``tests/test_guide.py``).
 
     Parameters
     ----------

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import shapely
 
-from test_library import SCANS, real_leaves, templates_of
+from test_library import SCAN_DIR, SCANS, real_leaves, templates_of
 
 from leafsurf import LeafsurfError
 from leafsurf.guide import (GUIDE_CLASSES, classify, digitising_guide, guide_from_template,
@@ -152,13 +152,28 @@ def test_nearest_unique_and_lin_rms():
 
 # ---------------------------------------------------------------------------- the seed's claim
 @functools.lru_cache(maxsize=None)
+def library_leaves() -> dict:
+    """Soybean name -> (fit, template) made as the bundled library's are (CUB at 1 %): the
+    guide a user gets comes from those templates."""
+    from leafsurf.fit import fit_leaf
+    from leafsurf.template import template_from_fit
+
+    out = {}
+    for name in SCANS["soybean"]:
+        fit = fit_leaf(f"{SCAN_DIR}/{name}.xyz", method="cub", accuracy="1%", blade_only=True)
+        out[name] = (fit, template_from_fit(fit, species="soybean"))
+    return out
+
+
+@functools.lru_cache(maxsize=None)
 def holdouts(n: int = N, mapping: str = "u") -> dict:
     """Held-back soybean scan -> holdout_errors with the mean of the other three."""
     names = SCANS["soybean"]
+    leaves = library_leaves()
     out = {}
     for held in names:
-        fit, t = real_leaves()[held]
-        train = [real_leaves()[o][1] for o in names if o != held]
+        fit, t = leaves[held]
+        train = [leaves[o][1] for o in names if o != held]
         out[held] = holdout_errors(train, fit, t, n, mapping=mapping, seeds=range(5))
     return out
 
@@ -181,7 +196,6 @@ def test_holdout_numbers(mapping):
           + _table(res))
     for held, r in res.items():
         assert r["n"] == N and r["n_ring"] == 4
-        fit, t = real_leaves()[held]
         for key in ("guide", "even", "random_mean", "oracle"):
             assert 0 < r[key] < 0.25 * r["z_range"]
         for key in ("even", "random_mean", "oracle"):
@@ -202,7 +216,7 @@ def _means(res: dict) -> dict:
 
 def test_guide_beats_random_points():
     """Half of the seed's claim: N guide points fit a held-back leaf better than N random
-    points (mean over the four held-back soybean leaves; measured 1.25 mm vs 1.43 mm)."""
+    points (mean over the four held-back soybean leaves; measured 1.28 mm vs 1.43 mm)."""
     m = _means(holdouts(N, "u"))
     assert m["guide"] < 0.95 * m["random_mean"]
 
@@ -210,9 +224,9 @@ def test_guide_beats_random_points():
 @pytest.mark.xfail(strict=True, reason=(
     "the other half of the seed's claim does not hold on the four soybean scans: with N = 30 "
     "and the guide followed relative to each leaf's margin (mapping 'u'), mean RMS over the "
-    "held-back leaves was guide 1.25 mm vs evenly spaced 1.11 mm (random 1.43 mm) at the "
+    "held-back leaves was guide 1.28 mm vs evenly spaced 1.11 mm (random 1.43 mm) at the "
     "time of writing; the oracle (the max-error greedy on the held-back leaf's own surface) "
-    "got 0.97 mm, so knowing the leaf would help, but the species mean does not describe "
+    "got 0.95 mm, so knowing the leaf would help, but the species mean does not describe "
     "it: soybean_ando_3 and _4 are ragged, partly missing blades that no simple axis centres "
     "(their outlines span t = -0.55..0.43 and -0.22..0.74 about the main-axis chord; axes "
     "from the base to the farthest outline point or through the centroid do no better), so "

@@ -1,0 +1,89 @@
+"""Tests for leafsurf.decimate: removing the vertices a LIN band fit does not need keeps every
+error within the threshold, keeps the outline, and leaves a valid triangulation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+from scipy.spatial import ConvexHull
+
+from leafsurf.approximate import surface_residuals
+from leafsurf.decimate import decimate_lin
+from leafsurf.denoise import denoise
+from leafsurf.fit import _prefix_fit
+from leafsurf.reduce import Reducer
+from leafsurf.synthetic import synthetic_leaf
+from leafsurf.triangulation import lin_metric
+
+
+def _areas(vxy, tris):
+    p = vxy[tris]
+    return 0.5 * ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
+                  - (p[:, 2, 0] - p[:, 0, 0]) * (p[:, 1, 1] - p[:, 0, 1]))
+
+
+def _check(xy, target, vxy, tris0, keep, tris, values, thr, outline):
+    a = _areas(vxy, tris)
+    assert np.all(a > 0)
+    assert a.sum() == pytest.approx(_areas(vxy, tris0).sum(), rel=1e-12)
+    assert set(np.unique(tris).tolist()) == set(np.flatnonzero(keep).tolist())
+    assert keep[outline].all()
+    r = surface_residuals(xy, target, vxy, values, tris, method="lin", outside="project")
+    assert np.abs(r).max() <= thr * (1 + 1e-9)
+
+
+def test_a_plane_needs_only_its_outline():
+    rng = np.random.default_rng(1)
+    xy = rng.random((600, 2)) * [40, 20]
+    z = 0.3 * xy[:, 0] - 0.2 * xy[:, 1] + 2.0
+    hull = ConvexHull(xy).vertices
+    red = Reducer(xy, z, hull, threshold=-1.0)
+    for p in rng.choice(np.setdiff1d(np.arange(600), hull), 40, replace=False):
+        red.insert(int(p))
+    ids, tris0 = np.unique(red.triangles, return_inverse=True)
+    tris0 = tris0.reshape(-1, 3)
+    vxy = red.xy[ids]
+    z = 0.3 * red.xy[:, 0] - 0.2 * red.xy[:, 1] + 2.0        # on the snapped points
+    keep, tris, values = decimate_lin(red.xy, z, vxy, z[ids], tris0, threshold=1e-9)
+    outline = np.isin(ids, hull)
+    assert keep.sum() == outline.sum()                    # every interior vertex went
+    _check(red.xy, z, vxy, tris0, keep, tris, values, 1e-9, outline)
+
+
+@pytest.fixture(scope="module")
+def band_fit():
+    leaf = synthetic_leaf("ovate", "cupped", n=3000, noise=0.1, seed=7)
+    pts = leaf.points
+    target = denoise(pts).z_smooth
+    hull = ConvexHull(pts[:, :2]).vertices
+    thr = 0.01 * np.ptp(target)
+    red = Reducer(pts[:, :2], target, hull, method="lin", threshold=thr).run()
+    ids, tris, values, _, err = _prefix_fit(red, red.n_vertices, pts[:, :2], target, "lin", thr)
+    assert err <= thr
+    return red, target, thr, ids, tris, values, np.isin(ids, hull)
+
+
+@pytest.mark.parametrize("with_metric", [False, True])
+def test_decimation_keeps_the_band(band_fit, with_metric):
+    red, target, thr, ids, tris0, values0, outline = band_fit
+    vxy = red.xy[ids]
+    metric = lin_metric(red.xy, target)[ids] if with_metric else None
+    keep, tris, values = decimate_lin(red.xy, target, vxy, values0, tris0, threshold=thr,
+                                      metric=metric)
+    assert keep.sum() < 0.9 * len(ids)                     # the band frees some vertices
+    _check(red.xy, target, vxy, tris0, keep, tris, values, thr, outline)
+    # the kept domain is the same polygon
+    poly = shapely.union_all([shapely.Polygon(vxy[t]) for t in tris])
+    assert poly.area == pytest.approx(_areas(vxy, tris0).sum(), rel=1e-9)
+
+
+def test_decimation_order_and_errors(band_fit):
+    red, target, thr, ids, tris0, values0, outline = band_fit
+    vxy = red.xy[ids]
+    # an order that names only a few vertices removes at most those
+    some = np.flatnonzero(~outline)[:5]
+    keep, _, _ = decimate_lin(red.xy, target, vxy, values0, tris0, threshold=thr, order=some)
+    assert set(np.flatnonzero(~keep).tolist()) <= set(some.tolist())
+    with pytest.raises(ValueError, match="exceed the threshold"):
+        decimate_lin(red.xy, target, vxy, values0, tris0, threshold=0.5 * thr)
