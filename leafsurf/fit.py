@@ -377,9 +377,11 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         only the shortest prefix of it whose approximating fit is still within the accuracy
         of the denoised surface (LIN: vertex values of least absolute error within it, by
         linear programming; CUB: least squares Lawson-reweighted toward the minimax fit).
-        An interpolating fit touches the surface at its vertices and errs to one side
-        between them; the approximating one balances the error, so it needs fewer points for
-        the same maximum error (14-37 % on the shared scans, benchmarks/bench_noisy.py).
+        LIN then also drops the prefix's vertices that the band no longer needs
+        (:func:`leafsurf.decimate.decimate_lin`). An interpolating fit touches the surface
+        at its vertices and errs to one side between them; the approximating one balances
+        the error, so it needs fewer points for the same maximum error (CUB 21-37 %, LIN
+        32-48 % with its metric triangles, on the shared scans: benchmarks/bench_noisy.py).
     triangles : {'auto', 'delaunay', 'metric'}
         How the selected points are triangulated: Delaunay, or Delaunay under the metric
         of the surface's Hessian (:func:`leafsurf.triangulation.lin_metric`: long triangles
@@ -744,9 +746,11 @@ def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold
 def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
              threshold: float) -> LeafFit:
     """The shortest prefix of the greedy order whose approximating fit meets ``threshold``
-    (bisection on the prefix length; the error is nearly monotone in it), as a LeafFit."""
+    (bisection on the prefix length; the error is nearly monotone in it), LIN without the
+    vertices it then does not need, as a LeafFit."""
     lo, hi = len(red.ring), red.n_vertices
-    # (LIN: the bisection needs only the minimax values; the chosen prefix is refined after)
+    # (LIN: the bisection needs only the minimax values; the chosen prefix is decimated and
+    # refined after)
     best = _prefix_fit(red, hi, xy, target, fit.method, threshold, refine=False)
     if best[4] > threshold:
         # least squares does not meet the maximum with all the greedy's points: keep the

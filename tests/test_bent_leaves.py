@@ -36,7 +36,7 @@ LAYERED = pytest.mark.xfail(strict=True, reason=(
     "soybean_ando_3 is scanned as overlapping layers about 1 mm apart: the 3D noise of a "
     "12-neighbour plane is 0.36 mm RMS, but the vertical RMS about any smooth surface is "
     "1.1 mm even where the blade is flat (slope < 30 degrees), so a single smooth surface "
-    "between the layers stays at a 3D RMS of ~0.9 mm = 1.73-1.75x the spacing; the rougher "
+    "between the layers stays at a 3D RMS of ~0.9 mm = 1.74-1.75x the spacing; the rougher "
     "denoised surface used before (1.48x) met 1.5x by following the layers"))
 
 
