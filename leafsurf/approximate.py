@@ -8,7 +8,8 @@ triangulation but choosing the vertex unknowns by least squares over *all* data 
 an approximating surface that averages the noise out:
 
 * :func:`fit_vertex_values` -- LIN heights, or CUB heights and gradients, by sparse weighted
-  least squares on a fixed triangulation (:func:`design_matrix` holds the basis).
+  least squares on a fixed triangulation (:func:`design_matrix` holds the basis);
+  :func:`minimax_values` -- the values of least maximum error, by linear programming.
 * :func:`data_dependent_flips` -- Garland & Heckbert's data-dependent triangulation for LIN:
   flip interior edges of convex quadrilaterals while that lowers the error over the data.
 * :func:`refine_lin` -- both, alternated; :func:`surface_residuals`,
@@ -71,6 +72,7 @@ __all__ = [
     "locate_points",
     "design_matrix",
     "fit_vertex_values",
+    "minimax_values",
     "surface_residuals",
     "error_summary",
     "data_dependent_flips",
@@ -529,6 +531,45 @@ def _spd_solve(lu, rhs: np.ndarray) -> np.ndarray:
 
 _SINGULAR = ("fit_vertex_values: singular least-squares system (some vertices are not "
              "determined by the data; use regularization > 0)")
+
+
+def minimax_values(A, b, *, time_limit: float | None = None):
+    """Unknowns ``x`` minimising ``max |b - A x|``: the minimax (Chebyshev) fit, by linear
+    programming (HiGHS through :func:`scipy.optimize.linprog`; unknowns ``x`` and the
+    error ``e``, ``-e <= b - A x <= e``).
+
+    (Solving on a growing subset of the rows, adding the violated ones, was tried on a
+    300,000-point leaf: the near-active rows are many and spread over every triangle, and
+    without warm starts the rounds cost as much as one program over all rows.)
+
+    Parameters
+    ----------
+    A : (n, k) sparse or dense
+        The linear map (e.g. :func:`design_matrix`).
+    b : (n,) float
+        Targets.
+    time_limit : float, optional
+        Seconds the solver may take.
+
+    Returns
+    -------
+    (x, e) or None
+        The values and their maximum error, or None if the solver did not finish.
+    """
+    from scipy.optimize import linprog
+
+    A = sp.csr_matrix(A)
+    b = np.asarray(b, float)
+    n, k = A.shape
+    col = sp.csr_matrix(np.ones((n, 1)))
+    a_ub = sp.vstack([sp.hstack([A, -col]), sp.hstack([-A, -col])]).tocsc()
+    res = linprog(np.r_[np.zeros(k), 1.0], A_ub=a_ub, b_ub=np.r_[b, -b],
+                  bounds=[(None, None)] * k + [(0.0, None)], method="highs",
+                  options={} if time_limit is None else {"time_limit": float(time_limit)})
+    if res.status != 0:
+        return None
+    x = res.x[:k]
+    return x, float(np.abs(b - A @ x).max(initial=0.0))
 
 
 def surface_residuals(xy, z, vertices_xy, values, triangles, *, method: str = "lin",

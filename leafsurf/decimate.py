@@ -93,17 +93,12 @@ def _retriangulate(link: list[int], vxy: np.ndarray, metric) -> np.ndarray | Non
 
 def _minimax(target: np.ndarray, A: np.ndarray, c: np.ndarray, threshold: float):
     """Values x minimising max |target - (A x + c)|, if that is within the threshold."""
-    from scipy.optimize import linprog
+    from .approximate import minimax_values
 
-    n, k = A.shape
-    r = target - c
-    one = np.ones((n, 1))
-    a_ub = np.block([[A, -one], [-A, -one]])
-    res = linprog(np.r_[np.zeros(k), 1.0], A_ub=a_ub, b_ub=np.r_[r, -r],
-                  bounds=[(None, None)] * k + [(0.0, None)], method="highs")
-    if res.status != 0 or res.x[-1] > threshold * (1 - _LP_MARGIN):
+    mm = minimax_values(A, target - c)
+    if mm is None or mm[1] > threshold * (1 - _LP_MARGIN):
         return None
-    return res.x[:k]
+    return mm[0]
 
 
 def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float,

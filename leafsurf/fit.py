@@ -618,6 +618,10 @@ COMPACT_DAMPING = 1e-3
 #: seconds a linear program of the LIN band fit may take (past it: the minimax program falls
 #: back to least squares, the refinement keeps the minimax values)
 _LP_TIME_LIMIT = 30.0
+#: above this many points the LIN band fit's refinement is least squares moved into the band
+#: instead of the least-absolute-error program (which has an unknown per point: 55 s of a
+#: 300,000-point fit's 320 s, measured)
+LAE_MAX_POINTS = 20_000
 
 
 def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.ndarray,
@@ -636,44 +640,69 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
     import scipy.sparse as sp
     from scipy.optimize import linprog
 
-    from .approximate import design_matrix, locate_points
+    from .approximate import design_matrix, locate_points, minimax_values
 
     ti, at, _ = locate_points(xy, vxy, tris, outside="project")
     A = design_matrix(vxy, tris, ti, at, method="lin").tocsr()
     npt, nv = A.shape
     free = np.asarray(abs(A).sum(axis=0)).ravel() == 0
-    b_ub = np.concatenate([target, -target])
-    opts = {"time_limit": _LP_TIME_LIMIT}
 
     def values_of(x):
         v = x[:nv].copy()
         v[free] = target[ids][free]
         return v, float(np.abs(target - A @ v).max())
 
-    # minimax: unknowns (v, e), minimise e with -e <= target - A v <= e
-    col = sp.csr_matrix(np.ones((npt, 1)))
-    a_ub = sp.vstack([sp.hstack([A, -col]), sp.hstack([-A, -col])]).tocsc()
-    cost = np.zeros(nv + 1)
-    cost[-1] = 1.0
-    res = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=[(None, None)] * nv + [(0.0, None)],
-                  method="highs", options=opts)
-    if res.status != 0:
+    # minimax: the smallest maximum error e
+    mm = minimax_values(A, target, time_limit=_LP_TIME_LIMIT)
+    if mm is None:
         return None
-    values, err = values_of(res.x)
+    values, err = values_of(mm[0])
     band = threshold * (1 - _LP_MARGIN)      # inside, for the solver's feasibility tolerance
-    if res.x[-1] > band or not refine:
+    if mm[1] > band or not refine:
         return ids, tris, values, None, err
+    if npt > LAE_MAX_POINTS:
+        # (a least-absolute-error program has an unknown per point: on large scans, the
+        # least-squares values moved toward the minimax ones just far enough to be in the band)
+        values = _toward_band(A, target, values, free, band)
+        return ids, tris, values, None, float(np.abs(target - A @ values).max())
     # least absolute error within the band: unknowns (v, s), -s <= target - A v <= s
+    b_ub = np.concatenate([target, -target])
     eye = sp.identity(npt, format="csr")
     a_ub = sp.vstack([sp.hstack([A, -eye]), sp.hstack([-A, -eye])]).tocsc()
     cost = np.concatenate([np.zeros(nv), np.ones(npt)])
     res = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=[(None, None)] * nv + [(0.0, band)] * npt,
-                  method="highs", options=opts)
+                  method="highs", options={"time_limit": _LP_TIME_LIMIT})
     if res.status == 0:
         v2, e2 = values_of(res.x)
         if e2 <= threshold:
             values, err = v2, e2
     return ids, tris, values, None, err
+
+
+def _toward_band(A, target: np.ndarray, minimax: np.ndarray, free: np.ndarray,
+                 band: float) -> np.ndarray:
+    """Least-squares values, moved along the segment to the (feasible) minimax values until
+    every error is within ``band``: the maximum error is convex along the segment, so
+    bisection finds the point nearest the least squares."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    N = (A.T @ A).tocsc()
+    damp = 1e-9 * float(N.diagonal().mean())
+    ls = spsolve(N + damp * sp.identity(N.shape[0], format="csc"),
+                 A.T @ target + damp * minimax)
+    ls[free] = minimax[free]
+
+    def worst(t):
+        return float(np.abs(target - A @ (ls + t * (minimax - ls))).max())
+
+    if worst(0.0) <= band:
+        return ls
+    lo, hi = 0.0, 1.0
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if worst(mid) <= band else (mid, hi)
+    return ls + hi * (minimax - ls)
 
 
 def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method: str,

@@ -368,3 +368,66 @@ def test_refine_lin_beats_each_step_alone():
     assert info["residuals"]["rms"] == pytest.approx(table["dd"]["rms"], rel=1e-6)
     assert table["dd"]["rms"] < table["delaunay"]["rms"]
     assert table["dd"]["truth_rms"] < table["delaunay"]["truth_rms"]
+
+
+# ------------------------------------------------------------------ minimax values
+def _lin_problem(n=4000, seed=3):
+    from leafsurf.approximate import design_matrix, locate_points
+
+    rng = np.random.default_rng(seed)
+    vxy = np.vstack([[[0, 0], [1, 0], [1, 1], [0, 1]], rng.random((40, 2))])
+    from scipy.spatial import Delaunay
+
+    tris = Delaunay(vxy).simplices
+    xy = rng.random((n, 2))
+    z = np.sin(3 * xy[:, 0]) * np.cos(2 * xy[:, 1]) + 0.05 * rng.standard_normal(n)
+    ti, at, _ = locate_points(xy, vxy, tris)
+    return design_matrix(vxy, tris, ti, at, method="lin"), z
+
+
+def test_minimax_values():
+    from leafsurf.approximate import minimax_values
+
+    A, z = _lin_problem()
+    x, e = minimax_values(A, z)
+    assert np.abs(z - A @ x).max() == pytest.approx(e)
+    # the minimax error is below the least-squares fit's maximum, and a feasible point of
+    # the program: no values do better (checked against a small perturbation)
+    ls = np.linalg.lstsq(A.toarray(), z, rcond=None)[0]
+    assert e < np.abs(z - A @ ls).max()
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        assert np.abs(z - A @ (x + 1e-3 * rng.standard_normal(len(x)))).max() > e
+
+
+def test_large_band_fit_stays_in_the_band(monkeypatch):
+    """On a large scan the least-absolute-error refinement is replaced by least squares
+    moved into the band: still within it, and closer to the data than the minimax values."""
+    import leafsurf.approximate as approx
+    from leafsurf.fit import _lin_band_fit
+    from leafsurf.reduce import Reducer
+    from leafsurf.synthetic import synthetic_leaf
+    from leafsurf.approximate import compact_triangulation
+    from scipy.spatial import ConvexHull
+
+    leaf = synthetic_leaf("ovate", "cupped", n=3000, noise=0.1, seed=7)
+    xy, z = leaf.points[:, :2], leaf.points[:, 2]
+    red = Reducer(xy, z, ConvexHull(xy).vertices, threshold=0.3).run()
+    ids, tris = compact_triangulation(red.triangles)
+    vxy = red.xy[ids]
+    thr = 0.3
+    small = _lin_band_fit(red.xy, z, vxy, ids, tris, thr)
+    e_small = _lin_band_fit(red.xy, z, vxy, ids, tris, thr, refine=False)[4]
+    import leafsurf.fit as fitmod
+
+    monkeypatch.setattr(fitmod, "LAE_MAX_POINTS", 500)
+    big = _lin_band_fit(red.xy, z, vxy, ids, tris, thr)
+    mm = _lin_band_fit(red.xy, z, vxy, ids, tris, thr, refine=False)
+    assert mm[4] == pytest.approx(e_small, rel=1e-6)            # the same minimax error
+    for fit in (small, big):
+        r = approx.surface_residuals(red.xy, z, vxy, fit[2], tris, method="lin",
+                                     outside="project")
+        assert np.abs(r).max() <= thr
+    rms = lambda v: np.sqrt(np.mean(approx.surface_residuals(
+        red.xy, z, vxy, v, tris, method="lin", outside="project") ** 2))
+    assert rms(big[2]) < rms(mm[2])
