@@ -56,6 +56,8 @@ S_ABOVE = 4
 S_STEPS = 5
 S_NBND = 6
 S_METRIC = 7
+#: most flips per insertion under a metric (a varying metric could make flips cycle)
+METRIC_FLIPS = 64
 F_SSE = 0
 F_THR = 1
 
@@ -454,11 +456,11 @@ def _incircle_metric(p, a, b, d, ix, iy, mt):
 def _legalize(p, S, F, ix, iy, mt, tv, tn, tc, stack, nstack, tstamp, touched, ntouched,
               head, nxt, owner, side, oedge, pool, npool, tsse, tcnt):
     """Lawson flips of the edges opposite the new vertex p, from a stack of triangles
-    (``S[S_METRIC]``: Delaunay under the local metric ``mt``, at most 64 flips, since a
-    varying metric could make them cycle)."""
+    (``S[S_METRIC]``: Delaunay under the local metric ``mt``, at most ``METRIC_FLIPS``
+    flips)."""
     cand = np.empty(2, np.int64)
     metric = S[S_METRIC] > 0
-    budget = 64
+    budget = METRIC_FLIPS
     while nstack > 0:
         nstack -= 1
         t = stack[nstack]
