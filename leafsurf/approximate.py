@@ -9,7 +9,8 @@ an approximating surface that averages the noise out:
 
 * :func:`fit_vertex_values` -- LIN heights, or CUB heights and gradients, by sparse weighted
   least squares on a fixed triangulation (:func:`design_matrix` holds the basis);
-  :func:`minimax_values` -- the values of least maximum error, by linear programming.
+  :func:`minimax_values` -- the values of least maximum error, by linear programming, and
+  :func:`binding_points`, the only points that can set that maximum.
 * :func:`data_dependent_flips` -- Garland & Heckbert's data-dependent triangulation for LIN:
   flip interior edges of convex quadrilaterals while that lowers the error over the data.
 * :func:`refine_lin` -- both, alternated; :func:`surface_residuals`,
@@ -73,6 +74,7 @@ __all__ = [
     "design_matrix",
     "fit_vertex_values",
     "minimax_values",
+    "binding_points",
     "surface_residuals",
     "error_summary",
     "data_dependent_flips",
@@ -570,6 +572,51 @@ def minimax_values(A, b, *, time_limit: float | None = None):
         return None
     x = res.x[:k]
     return x, float(np.abs(b - A @ x).max(initial=0.0))
+
+
+def binding_points(tri_index, at, z, *, keep=None) -> np.ndarray:
+    """The points that can bind a LIN surface's maximum error: per triangle, the vertices
+    of the convex hull of its points lifted to (x, y, z).
+
+    Over one triangle a LIN surface is a plane, and the largest ``z - plane`` (and
+    ``plane - z``) over a set of points is attained at a vertex of their upper (lower)
+    convex hull, whatever the plane: the other points can never set the maximum error, so
+    a minimax program needs only these rows (exact; 10-20x fewer on a smooth dense scan).
+
+    Parameters
+    ----------
+    tri_index : (n,) int
+        Triangle of each point (:func:`locate_points`).
+    at : (n, 2) float
+        Where each point is measured.
+    z : (n,) float
+        Its target height.
+    keep : (n,) bool, optional
+        Points to keep in any case (e.g. those measured on the outline, whose hull in a
+        triangle is degenerate).
+
+    Returns
+    -------
+    (m,) int
+        Sorted point indices.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    ti = np.asarray(tri_index, np.int64)
+    pts = np.column_stack([np.asarray(at, float), np.asarray(z, float)])
+    out = [np.flatnonzero(keep)] if keep is not None else []
+    order = np.argsort(ti, kind="stable")
+    starts = np.flatnonzero(np.r_[True, ti[order][1:] != ti[order][:-1]])
+    for a, b in zip(starts, np.r_[starts[1:], len(order)]):
+        rows = order[a:b]
+        if len(rows) <= 8:
+            out.append(rows)
+            continue
+        try:
+            out.append(rows[ConvexHull(pts[rows]).vertices])
+        except (QhullError, ValueError):                    # flat or degenerate: keep all
+            out.append(rows)
+    return np.unique(np.concatenate(out)) if out else np.zeros(0, np.int64)
 
 
 def surface_residuals(xy, z, vertices_xy, values, triangles, *, method: str = "lin",

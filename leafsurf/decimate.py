@@ -12,8 +12,9 @@ Heckbert (1995, section 6) describe; here the decimation checks the band exactly
 One removal: the vertex's star (its triangles) is re-triangulated (Delaunay inside the star
 polygon, under the metric if one is given), the points of the star are located in the new
 triangles, and the values of the star polygon's vertices and of their neighbours are
-re-chosen by a small minimax linear program over every point whose value depends on them,
-all other values fixed (a global program per trial would cost a scan-sized solve each). The
+re-chosen by a small minimax linear program over the points whose value depends on them
+(only those that can bind: :func:`leafsurf.approximate.binding_points`), all other values
+fixed (a global program per trial would cost a scan-sized solve each). The
 removal is kept if that minimax error is within the threshold. Every kept step leaves the
 whole surface within the threshold, so the result is; the outline's vertices are never
 removed (the domain does not change).
@@ -142,7 +143,7 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
         The given values are not within ``threshold`` (the pass keeps that property, it
         cannot create it).
     """
-    from .approximate import locate_points
+    from .approximate import binding_points, locate_points
 
     xy = check_array(xy, "xy", (None, 2))
     target = check_array(target, "target", (len(xy),))
@@ -168,6 +169,14 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
     pts_of_tri: list[set[int]] = [set() for _ in range(len(tris))]
     for p, t in enumerate(ti.tolist()):
         pts_of_tri[t].add(p)
+    bind: dict[int, np.ndarray] = {}          # triangle -> its points that can bind
+
+    def binding_of(t: int) -> np.ndarray:
+        if t not in bind:
+            p = np.fromiter(sorted(pts_of_tri[t]), np.int64)
+            bind[t] = p[binding_points(np.zeros(len(p), np.int64), at[p], target[p])]
+        return bind[t]
+
     keep = np.ones(len(vxy), bool)
     order = np.arange(len(vxy))[::-1] if order is None else np.asarray(order, np.int64)
     for v in order:
@@ -182,12 +191,16 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
         if new is None:
             continue
         # the star's points, located in the new triangles
-        cav = np.fromiter(set().union(*(pts_of_tri[t] for t in star)), np.int64)
+        cav = np.fromiter(sorted(set().union(*(pts_of_tri[t] for t in star))), np.int64)
         if len(cav):
             b = _barycentric(at[cav][:, None, :], vxy[new][None])
             best = np.argmax(b.min(axis=2), axis=1)
             cav_w = b[np.arange(len(cav)), best]
             cav_v = new[best]
+            # only the points that can bind the new triangles' maximum error enter the program
+            cav_bind = binding_points(best, at[cav], target[cav])
+        else:
+            cav_bind = np.zeros(0, np.int64)
         # the free values: the link's vertices and their neighbours (measured: 2-5 % fewer
         # vertices than freeing the link's alone), and the points whose value depends on them
         free = set(link)
@@ -196,16 +209,15 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
                 free.update(tri_list[t])
         free.discard(v)
         lk = np.asarray(sorted(free), np.int64)
-        dep = set()
-        starset = set(star)
+        region = set()
         for u in lk.tolist():
-            for t in vt[u]:
-                if t not in starset:
-                    dep |= pts_of_tri[t]
-        dep = np.fromiter(dep, np.int64)
-        rows_v = np.vstack([pv[dep], cav_v]) if len(cav) else pv[dep]
-        rows_w = np.vstack([pw[dep], cav_w]) if len(cav) else pw[dep]
-        rows_p = np.concatenate([dep, cav])
+            region |= vt[u]
+        region -= set(star)
+        dep = [binding_of(t) for t in sorted(region)]
+        dep = np.concatenate(dep) if dep else np.zeros(0, np.int64)
+        rows_v = np.vstack([pv[dep], cav_v[cav_bind]]) if len(cav) else pv[dep]
+        rows_w = np.vstack([pw[dep], cav_w[cav_bind]]) if len(cav) else pw[dep]
+        rows_p = np.concatenate([dep, cav[cav_bind]])
         if len(rows_p) == 0:
             continue
         col = {int(u): j for j, u in enumerate(lk)}
@@ -241,6 +253,7 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
                 pts_of_tri[t].add(p)
         for t in star:
             pts_of_tri[t] = set()
+            bind.pop(t, None)
     out = np.asarray([t for t, ok in zip(tri_list, alive_t) if ok], np.int64).reshape(-1, 3)
     return keep, out, values
 

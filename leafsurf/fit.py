@@ -381,7 +381,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         (:func:`leafsurf.decimate.decimate_lin`). An interpolating fit touches the surface
         at its vertices and errs to one side between them; the approximating one balances
         the error, so it needs fewer points for the same maximum error (CUB 21-37 %, LIN
-        32-48 % with its metric triangles, on the shared scans: benchmarks/bench_noisy.py).
+        32-47 % with its metric triangles, on the shared scans: benchmarks/bench_noisy.py).
     triangles : {'auto', 'delaunay', 'metric'}
         How the selected points are triangulated: Delaunay, or Delaunay under the metric
         of the surface's Hessian (:func:`leafsurf.triangulation.lin_metric`: long triangles
@@ -619,8 +619,8 @@ COMPACT_DAMPING = 1e-3
 #: back to least squares, the refinement keeps the minimax values)
 _LP_TIME_LIMIT = 30.0
 #: above this many points the LIN band fit's refinement is least squares moved into the band
-#: instead of the least-absolute-error program (which has an unknown per point: 55 s of a
-#: 300,000-point fit's 320 s, measured)
+#: instead of the least-absolute-error program (which has an unknown per point: it took 55 s
+#: on a 300,000-point leaf, measured)
 LAE_MAX_POINTS = 20_000
 
 
@@ -640,7 +640,7 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
     import scipy.sparse as sp
     from scipy.optimize import linprog
 
-    from .approximate import design_matrix, locate_points, minimax_values
+    from .approximate import binding_points, design_matrix, locate_points, minimax_values
 
     ti, at, _ = locate_points(xy, vxy, tris, outside="project")
     A = design_matrix(vxy, tris, ti, at, method="lin").tocsr()
@@ -652,13 +652,14 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
         v[free] = target[ids][free]
         return v, float(np.abs(target - A @ v).max())
 
-    # minimax: the smallest maximum error e
-    mm = minimax_values(A, target, time_limit=_LP_TIME_LIMIT)
+    # minimax: the smallest maximum error e, over the points that can bind it (exact)
+    rows = binding_points(ti, at, target)
+    mm = minimax_values(A[rows], target[rows], time_limit=_LP_TIME_LIMIT)
     if mm is None:
         return None
     values, err = values_of(mm[0])
     band = threshold * (1 - _LP_MARGIN)      # inside, for the solver's feasibility tolerance
-    if mm[1] > band or not refine:
+    if err > band or not refine:
         return ids, tris, values, None, err
     if npt > LAE_MAX_POINTS:
         # (a least-absolute-error program has an unknown per point: on large scans, the

@@ -371,7 +371,7 @@ def test_refine_lin_beats_each_step_alone():
 
 
 # ------------------------------------------------------------------ minimax values
-def _lin_problem(n=4000, seed=3):
+def _lin_problem(n=4000, seed=3, located=False):
     from leafsurf.approximate import design_matrix, locate_points
 
     rng = np.random.default_rng(seed)
@@ -382,7 +382,8 @@ def _lin_problem(n=4000, seed=3):
     xy = rng.random((n, 2))
     z = np.sin(3 * xy[:, 0]) * np.cos(2 * xy[:, 1]) + 0.05 * rng.standard_normal(n)
     ti, at, _ = locate_points(xy, vxy, tris)
-    return design_matrix(vxy, tris, ti, at, method="lin"), z
+    A = design_matrix(vxy, tris, ti, at, method="lin")
+    return (A, z, ti, at) if located else (A, z)
 
 
 def test_minimax_values():
@@ -431,3 +432,29 @@ def test_large_band_fit_stays_in_the_band(monkeypatch):
     rms = lambda v: np.sqrt(np.mean(approx.surface_residuals(
         red.xy, z, vxy, v, tris, method="lin", outside="project") ** 2))
     assert rms(big[2]) < rms(mm[2])
+
+
+def test_binding_points_set_every_planes_maximum():
+    """The lifted hull's vertices per triangle carry the maximum deviation from any plane,
+    so a minimax program on them alone is exact."""
+    from leafsurf.approximate import binding_points, minimax_values
+
+    A, z, ti, at = _lin_problem(n=6000, located=True)
+    rows = binding_points(ti, at, z)
+    assert len(rows) < 0.5 * len(z)
+    rng = np.random.default_rng(9)
+    for _ in range(20):
+        c = rng.standard_normal(3)
+        dev = z - (c[0] + at @ c[1:])
+        for g in np.unique(ti)[:10]:
+            inside = np.flatnonzero(ti == g)
+            kept = inside[np.isin(inside, rows)]
+            assert dev[kept].max() == dev[inside].max()
+            assert dev[kept].min() == dev[inside].min()
+    x_all, e_all = minimax_values(A, z)
+    x_sub, e_sub = minimax_values(A[rows], z[rows])
+    assert e_sub == pytest.approx(e_all, rel=1e-7)
+    assert np.abs(z - A @ x_sub).max() == pytest.approx(e_all, rel=1e-7)
+    # collinear points (measured on an outline edge): all kept
+    line = np.column_stack([np.linspace(0, 1, 20), np.zeros(20)])
+    assert len(binding_points(np.zeros(20, int), line, np.sin(line[:, 0]))) == 20
