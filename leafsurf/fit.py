@@ -757,9 +757,13 @@ def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold
     ids, tris, values, _, _ = best
     pos = {int(v): i for i, v in enumerate(red.vertices)}
     order = np.argsort([-pos[int(v)] for v in ids], kind="stable")
-    keep, tris, values = decimate_lin(
-        xy, target, red.xy[ids], values, tris, threshold=threshold, order=order,
-        metric=None if red.metric is None else red.metric[ids])
+    try:
+        keep, tris, values = decimate_lin(
+            xy, target, red.xy[ids], values, tris, threshold=threshold, order=order,
+            metric=None if red.metric is None else red.metric[ids])
+    except ValueError:
+        # (the prefix's values miss the threshold by rounding: refine them, keep the vertices)
+        keep = np.ones(len(ids), bool)
     new_id = np.cumsum(keep) - 1
     ids, tris = ids[keep], new_id[tris]
     band = _lin_band_fit(xy, target, red.xy[ids], ids, tris, threshold)
