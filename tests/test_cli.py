@@ -90,6 +90,19 @@ def test_fit_json_only(capsys):
     assert s["max_error"] >= 0 and s["n_points"] < s["n_scan_points"]
 
 
+def test_fit_triangles_option(capsys):
+    """LIN with the denoised rule uses metric triangles unless told otherwise; the text
+    output says so, the JSON summary names them."""
+    scan = scan_path("sugarbeet_ando_3")
+    assert main(["fit", scan, "--accuracy", "5%"]) == 0
+    assert "Hessian metric" in capsys.readouterr().out
+    assert main(["fit", scan, "--accuracy", "5%", "--triangles", "delaunay", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["triangles"] == "delaunay"
+    with pytest.raises(SystemExit) as exc:
+        main(["fit", scan, "--triangles", "mesh"])
+    assert exc.value.code == 2
+
+
 def test_fit_initial_from_file(tmp_path, capsys):
     out = tmp_path / "a.json"
     assert main(["fit", scan_path("soybean_ando_1"), "--accuracy", "5%", "-o", str(out), *FIT_SEED]) == 0
