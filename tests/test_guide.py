@@ -152,24 +152,24 @@ def test_nearest_unique_and_lin_rms():
 
 # ---------------------------------------------------------------------------- the seed's claim
 @functools.lru_cache(maxsize=None)
-def library_leaves() -> dict:
-    """Soybean name -> (fit, template) made as the bundled library's are (CUB at 1 %): the
-    guide a user gets comes from those templates."""
+def library_leaves(species: str = "soybean") -> dict:
+    """Name -> (fit, template) made as the bundled library's are (CUB at 1 %): the guide a
+    user gets comes from those templates."""
     from leafsurf.fit import fit_leaf
     from leafsurf.template import template_from_fit
 
     out = {}
-    for name in SCANS["soybean"]:
+    for name in SCANS[species]:
         fit = fit_leaf(f"{SCAN_DIR}/{name}.xyz", method="cub", accuracy="1%", blade_only=True)
-        out[name] = (fit, template_from_fit(fit, species="soybean"))
+        out[name] = (fit, template_from_fit(fit, species=species))
     return out
 
 
 @functools.lru_cache(maxsize=None)
-def holdouts(n: int = N, mapping: str = "u") -> dict:
-    """Held-back soybean scan -> holdout_errors with the mean of the other three."""
-    names = SCANS["soybean"]
-    leaves = library_leaves()
+def holdouts(n: int = N, mapping: str = "u", species: str = "soybean") -> dict:
+    """Held-back scan of ``species`` -> holdout_errors with the mean of the other three."""
+    names = SCANS[species]
+    leaves = library_leaves(species)
     out = {}
     for held in names:
         fit, t = leaves[held]
@@ -214,10 +214,13 @@ def _means(res: dict) -> dict:
             for k in ("guide", "random_mean", "even", "oracle")}
 
 
-def test_guide_beats_random_points():
+@pytest.mark.parametrize("species", ["soybean", "sugar beet"])
+def test_guide_beats_random_points(species):
     """Half of the seed's claim: N guide points fit a held-back leaf better than N random
-    points (mean over the four held-back soybean leaves; measured 1.28 mm vs 1.43 mm)."""
-    m = _means(holdouts(N, "u"))
+    points (mean over the four held-back leaves; measured soybean 1.28 vs 1.43 mm, sugar
+    beet 0.68 vs 0.91 mm). (Sugar beet against even spacing: 0.68 vs 0.72 mm at N = 30 and
+    0.63 vs 0.66 at 40, but 0.90 vs 0.80 at 20 and 0.61 vs 0.59 at 50: not a result.)"""
+    m = _means(holdouts(N, "u", species))
     assert m["guide"] < 0.95 * m["random_mean"]
 
 
