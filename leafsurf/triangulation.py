@@ -84,7 +84,7 @@ def lin_metric(xy, z, *, k: int = METRIC_NEIGHBORS,
     |H| (H's eigenvectors, absolute eigenvalues; D'Azevedo & Simpson 1989, Nadler 1986):
     long where the leaf is straight (along an arched midrib, a fold, a cylindrical roll),
     short across the bend. On the eight shared scans a Delaunay triangulation under this
-    metric lets the compact LIN fit at 1 % use 6-25 % fewer points than under the Euclidean
+    metric lets the compact LIN fit at 1 % use 4-13 % fewer points than under the Euclidean
     one (``python benchmarks/bench_noisy.py``).
 
     H comes from a least-squares quadratic on each point's ``k`` nearest neighbours
