@@ -24,7 +24,8 @@ This is the one complicated module of leafsurf; everything else calls it through
   the Delaunay property by Lawson flips; only the triangles so created or changed are re-scanned.
   With a metric (``S[S_METRIC]``, one tensor per point) the flip test is the in-circle test after
   the linear map that makes the mean tensor of the pair's four vertices the identity (float,
-  not exact; at most 64 flips per insertion, since a varying metric could make flips cycle).
+  not exact; at most ``METRIC_FLIPS`` flips per insertion, since a varying metric could make
+  flips cycle).
   With the 'mean' cross-boundary rule a Clough-Tocher patch depends only on its own triangle's
   vertex values and gradients, and the vertex gradients are estimated from the raw data (fixed
   per point), so exactly the changed triangles need re-scanning for CUB too.

@@ -340,6 +340,15 @@ def _chol_solve2(A, b, e1, out_c, out_g, rtol):
     return True
 
 
+@numba.njit(cache=True, inline="always")
+def _cell_block(xq, yq, x0, y0, cell, nx, ny):
+    """The 3 x 3 block of grid cells around a query, clipped to the grid, as index ranges
+    ``ix0:ix1, iy0:iy1``: every point within one cell size of the query lies in it."""
+    cx = int(np.floor((xq - x0) / cell))
+    cy = int(np.floor((yq - y0) / cell))
+    return max(cx - 1, 0), min(cx + 2, nx), max(cy - 1, 0), min(cy + 2, ny)
+
+
 @numba.njit(parallel=True, cache=True)
 def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
                     scales, cut, rtol, variance=True):
@@ -382,10 +391,9 @@ def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
         for m in range(M):
             hmax = max(hmax, scales[q, m])
         R2 = (cut * hmax) ** 2
-        cx = int(np.floor((xq - x0) / cell))
-        cy = int(np.floor((yq - y0) / cell))
-        for ix in range(max(cx - 1, 0), min(cx + 2, nx)):
-            for iy in range(max(cy - 1, 0), min(cy + 2, ny)):
+        ix0, ix1, iy0, iy1 = _cell_block(xq, yq, x0, y0, cell, nx, ny)
+        for ix in range(ix0, ix1):
+            for iy in range(iy0, iy1):
                 c = ix * ny + iy
                 for j in range(cell_start[c], cell_start[c + 1]):
                     wj = pw[j]
@@ -536,13 +544,12 @@ def _field_reduce(qx, qy, px, py, val, cell_start, x0, y0, cell, nx, ny, radius,
     for q in numba.prange(nq):
         xq = qx[q]
         yq = qy[q]
-        cx = int(np.floor((xq - x0) / cell))
-        cy = int(np.floor((yq - y0) / cell))
         sw = 0.0
         sv = 0.0
         lo = np.inf
-        for ix in range(max(cx - 1, 0), min(cx + 2, nx)):
-            for iy in range(max(cy - 1, 0), min(cy + 2, ny)):
+        ix0, ix1, iy0, iy1 = _cell_block(xq, yq, x0, y0, cell, nx, ny)
+        for ix in range(ix0, ix1):
+            for iy in range(iy0, iy1):
                 c = ix * ny + iy
                 for j in range(cell_start[c], cell_start[c + 1]):
                     v = val[j]
@@ -677,8 +684,8 @@ class DenoisedSurface:
 
     def _field(self, x, y, sorted_values, *, minimum: bool, radius: float | None = None
                ) -> np.ndarray:
-        """Minimum or kernel mean of per-point values (in grid order) within
-        ``max(bandwidths)`` of ``(x, y)``."""
+        """Minimum or kernel mean of per-point values (in grid order) within ``radius``
+        (default ``max(bandwidths)``) of ``(x, y)``."""
         gr = self._grid
         px, py = self._sorted[:2]
         return _field_reduce(x, y, px, py, sorted_values, gr.cell_start, gr.x0, gr.y0,

@@ -640,7 +640,8 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
     import scipy.sparse as sp
     from scipy.optimize import linprog
 
-    from .approximate import binding_points, design_matrix, locate_points, minimax_values
+    from .approximate import (binding_points, design_matrix, fit_vertex_values,
+                              locate_points, minimax_values)
 
     ti, at, _ = locate_points(xy, vxy, tris, outside="project")
     A = design_matrix(vxy, tris, ti, at, method="lin").tocsr()
@@ -664,7 +665,9 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
     if npt > LAE_MAX_POINTS:
         # (a least-absolute-error program has an unknown per point: on large scans, the
         # least-squares values moved toward the minimax ones just far enough to be in the band)
-        values = _toward_band(A, target, values, free, band)
+        ls, _ = fit_vertex_values(xy, target, vxy, tris, method="lin", initial_values=values,
+                                  outside="project", regularization=1e-9)
+        values = _toward_band(A, target, ls, values, band)
         return ids, tris, values, None, float(np.abs(target - A @ values).max())
     # least absolute error within the band: unknowns (v, s), -s <= target - A v <= s
     b_ub = np.concatenate([target, -target])
@@ -680,20 +683,11 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
     return ids, tris, values, None, err
 
 
-def _toward_band(A, target: np.ndarray, minimax: np.ndarray, free: np.ndarray,
+def _toward_band(A, target: np.ndarray, ls: np.ndarray, minimax: np.ndarray,
                  band: float) -> np.ndarray:
-    """Least-squares values, moved along the segment to the (feasible) minimax values until
-    every error is within ``band``: the maximum error is convex along the segment, so
-    bisection finds the point nearest the least squares."""
-    import scipy.sparse as sp
-    from scipy.sparse.linalg import spsolve
-
-    N = (A.T @ A).tocsc()
-    damp = 1e-9 * float(N.diagonal().mean())
-    ls = spsolve(N + damp * sp.identity(N.shape[0], format="csc"),
-                 A.T @ target + damp * minimax)
-    ls[free] = minimax[free]
-
+    """The least-squares values ``ls``, moved along the segment to the (feasible) minimax
+    values until every error is within ``band``: the maximum error is convex along the
+    segment, so bisection finds the point nearest the least squares."""
     def worst(t):
         return float(np.abs(target - A @ (ls + t * (minimax - ls))).max())
 

@@ -127,8 +127,9 @@ class Reducer:
         (:func:`leafsurf.triangulation.lin_metric`): the flips after each insertion then
         make the triangulation Delaunay under the mean tensor of each pair of triangles
         (anisotropic triangles), not under the Euclidean metric. Since the tensors vary,
-        such flips could cycle: at most 64 per insertion, then the triangulation is left
-        as it is (always valid, only less well shaped). Default: Euclidean (exact).
+        such flips could cycle: at most :data:`leafsurf._tin.METRIC_FLIPS` per insertion,
+        then the triangulation is left as it is (always valid, only less well shaped).
+        Default: Euclidean (exact).
     """
 
     def __init__(self, xy, z, ring, *, method: str = "lin", gradients=None,
