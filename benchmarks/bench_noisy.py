@@ -17,7 +17,8 @@ Columns (all at 1 % of the z-range, LIN and CUB):
             outline ring with the same maximum error, from the denoised surface's Hessian
             (see lin_bound)
   fewer     1 - ours / plain          (target >= 20 %)
-  %scan     ours / scan points         (target <= 5 %)
+  %scan     ours / fitted points: the blade's, after cleaning   (target <= 5 %)
+  %file     ours / points in the scan file (petiole and removed outliers included)
   noise%    noise RMS (12-neighbour quadric, tails included) as % of the z-range; sigma%: its
             robust core (median-based), for comparison: the scans' noise is heavy-tailed
   rms/noise RMS vertical distance from the raw points over the noise RMS (target <= 1.1)
@@ -53,7 +54,10 @@ def row(source, method: str, truth=None) -> dict:
         bound = lin_bound(ours)
     out = {"seed": seed.stats["n_points"], "plain": plain.stats["n_points"],
            "ours": s["n_points"], "fewer": 1 - s["n_points"] / plain.stats["n_points"],
-           "scan_pct": 100 * s["n_points"] / s["n_scan_points"], "rms_noise": s["rms_over_noise"],
+           "scan_pct": 100 * s["n_points"] / s["n_scan_points"],
+           "file_pct": (100 * s["n_points"] / ours.cleaning["n_input"] if ours.cleaning
+                        else float("nan")),
+           "rms_noise": s["rms_over_noise"],
            "noise_pct": ours.extra["noise"]["rms_percent"],
            "sigma_pct": ours.extra["noise"]["sigma_percent"], "n": s["n_scan_points"],
            "max_dn": s["max_error_denoised"] / s["threshold"], "ours_d": ours_d,
@@ -140,7 +144,7 @@ def main() -> None:
         scans, methods = scans[:1] + scans[4:5], ("lin",)
     print(f"{'scan':20s} {'m':3s} {'points':>6s} {'noise%':>6s} {'sigma%':>6s} {'seed':>5s} "
           f"{'plain':>5s} "
-          f"{'ours':>5s} {'oursD':>5s} {'bound':>5s} {'fewer':>6s} {'%scan':>6s} "
+          f"{'ours':>5s} {'oursD':>5s} {'bound':>5s} {'fewer':>6s} {'%scan':>6s} {'%file':>6s} "
           f"{'rms/noise':>9s} {'maxdn/thr':>9s}")
     t0 = time.perf_counter()
     for scan in scans:
@@ -150,7 +154,7 @@ def main() -> None:
                   f"{r['sigma_pct']:6.2f} "
                   f"{r['seed']:5d} {r['plain']:5d} {r['ours']:5d} {r['ours_d']:5d} "
                   f"{'' if r['bound'] is None else r['bound']:>5} {100 * r['fewer']:5.0f}% "
-                  f"{r['scan_pct']:5.1f}% {r['rms_noise']:9.2f} {r['max_dn']:9.3f}")
+                  f"{r['scan_pct']:5.1f}% {r['file_pct']:5.1f}% {r['rms_noise']:9.2f} {r['max_dn']:9.3f}")
     from leafsurf.synthetic import synthetic_leaf
 
     print("\nsynthetic leaves (ovate, known truth, 5000 points):")

@@ -88,6 +88,9 @@ def _cmd_fit(args) -> int:
         print(f"{args.scan}: {s['n_scan_points']} points -> {s['n_points']} significant points "
               f"({s['n_initial']} initial), {fit.method.upper()} at {100 * fit.accuracy:g}% "
               f"of the z-range {s['z_range']:.4g}{u}{units_note}")
+        if "height_range" in s and hasattr(fit.frame, "midrib"):
+            print(f"  (z-range over the leaf's plane; the midrib frame's heights span "
+                  f"{s['height_range']:.4g}{u})")
         noise = fit.extra.get("noise", {})
         print(f"  frame: {fit.extra.get('frame_reason', '')}")
         if fit.extra.get("triangles") == "metric":

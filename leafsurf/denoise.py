@@ -1,6 +1,6 @@
 """Noise estimation and robust, feature-preserving smoothing of leaf height fields.
 
-Today's scans carry noise of a few % of the z-range (the shared scans: RMS 1-9 %, with heavy
+Today's scans carry noise of a few % of the z-range (the shared scans: RMS 1-6 %, with heavy
 tails); a greedy reduction that bounds the max vertical error then ends up interpolating
 noise. This module
 
@@ -182,7 +182,8 @@ def _spacing_from_knn(dist: np.ndarray) -> float:
     return float(np.sqrt(np.median(np.pi * dist[:, -1] ** 2 / j)))
 
 
-def noise_estimate(points, *, k: int = 12, model: str = "quadric") -> NoiseEstimate:
+def noise_estimate(points, *, k: int = 12, model: str = "quadric",
+                   z_range: float | None = None) -> NoiseEstimate:
     """Estimate the vertical noise of a scan from local least-squares fits.
 
     Around every point, its ``k`` nearest neighbours in (x, y) -- **the point itself
@@ -208,6 +209,10 @@ def noise_estimate(points, *, k: int = 12, model: str = "quadric") -> NoiseEstim
         from third derivatives and is negligible at scan spacing. The quadric has fewer
         degrees of freedom per point (6 instead of 9 for k = 12), which the median over
         thousands of points easily absorbs.
+    z_range : float, optional
+        The range the percentages are of (default: the extent of ``points`` in z; a fit in
+        the midrib frame passes the z-range over the leaf's plane, see
+        :func:`leafsurf.fit.accuracy_range`).
 
     Returns
     -------
@@ -221,9 +226,11 @@ def noise_estimate(points, *, k: int = 12, model: str = "quadric") -> NoiseEstim
     pts = check_array(points, "points", (None, 3))
     model = check_choice(model, "model", NOISE_MODELS)
     k = _check_k(k, len(pts), model)
+    if z_range is not None and not (np.isfinite(z_range) and z_range >= 0):
+        raise ValueError(f"z_range: expected a finite length >= 0, got {z_range!r}")
     order = _spatial_order(pts[:, :2])
     dist, idx = _knn(pts[order], k)
-    est = _noise_from_knn(pts[order], dist, idx, model)
+    est = _noise_from_knn(pts[order], dist, idx, model, z_range)
     per_point = np.empty(len(pts))
     per_point[order] = est.per_point
     return dataclasses.replace(est, per_point=per_point)
@@ -271,7 +278,7 @@ def _knn(pts: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _noise_from_knn(pts: np.ndarray, dist: np.ndarray, idx: np.ndarray,
-                    model: str) -> NoiseEstimate:
+                    model: str, z_range: float | None = None) -> NoiseEstimate:
     """:func:`noise_estimate` from precomputed neighbourhoods (see :func:`_knn`)."""
     n, k = idx.shape
     p = NOISE_MODELS[model]
@@ -284,7 +291,8 @@ def _noise_from_knn(pts: np.ndarray, dist: np.ndarray, idx: np.ndarray,
     if not np.any(good):
         raise ValueError("points: every neighbourhood is rank deficient (collinear (x, y)?)")
     sigma = float(np.sqrt(np.median(s2[good]) / (chi2.median(nu) / nu)))
-    z_range = float(np.ptp(pts[:, 2]))
+    if z_range is None:
+        z_range = float(np.ptp(pts[:, 2]))
     spacing = _spacing_from_knn(dist)
     rms = float(np.sqrt(np.mean(s2[good])))
     pct, rms_pct = (100.0 * v / z_range if z_range > 0 else float("nan") for v in (sigma, rms))
@@ -804,7 +812,7 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     fit error at ``scales[0] * s``. The smallest scale (1.25 s, ~20 points in the support)
     is the least that keeps a quadratic well posed at a one-sided margin; the largest
     (7 s, ~600 points) reduces the noise ~25x, enough that what remains of it is well below
-    1 % of a leaf's z-range on today's scans (noise 1-7 % of it). ``gamma = 2.5`` lies in
+    1 % of a leaf's z-range on today's scans (noise 1-6 % of it). ``gamma = 2.5`` lies in
     Katkovnik's range (1.5-3); ``rms`` is the noise RMS, tails included
     (:attr:`NoiseEstimate.rms`): the scans' noise is heavy-tailed, and intervals from the
     robust ``sigma`` alone would be too narrow, making false small picks that roughen the

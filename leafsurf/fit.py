@@ -49,7 +49,7 @@ from .scan import PointCloud, read_scan
 from .triangulation import lin_metric
 
 __all__ = ["LeafFit", "fit_leaf", "merge_duplicates", "load_fit", "FIT_FORMAT", "FIT_VERSION",
-           "parse_accuracy", "initial_ring"]
+           "parse_accuracy", "initial_ring", "accuracy_range"]
 
 FIT_FORMAT = "leafsurf-fit"
 FIT_VERSION = 1
@@ -127,6 +127,22 @@ def initial_ring(outline: Outline, initial: Any, *, spacing: float,
                                "(removed by cleaning or merged as duplicates)")
         ids = np.asarray([where[int(i)] for i in ids], np.int64)
     return ids
+
+
+def accuracy_range(frame, xy: np.ndarray, z: np.ndarray) -> float:
+    """The z-range an accuracy is a fraction of (scan units), for points ``(xy, z)`` of ``frame``.
+
+    It is the points' extent normal to their least-squares plane. In the plane frame that is
+    ``ptp(z)``. In the midrib frame the height ``h`` spans only the relief left after
+    straightening (sugarbeet_ando_2: 3.4 mm of h against 13.4 mm over the plane), so the
+    range is measured over the points' own least-squares plane in scan coordinates: an
+    accuracy then means the same length whichever frame the leaf is fitted in, and the
+    noise is the same fraction of it.
+    """
+    if isinstance(frame, PlaneFrame):
+        return float(np.ptp(z))
+    pts = frame.to_scan(np.column_stack([xy, z]))
+    return float(np.ptp(fit_plane_frame(pts).to_local(pts)[:, 2]))
 
 
 def _orient_ring(ring: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -342,7 +358,9 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     method : {'lin', 'cub'}
         Piecewise linear or Clough-Tocher cubic interpolant.
     accuracy : float or str
-        Target, as a fraction of the z-range (``0.01`` or ``'1%'``).
+        Target, as a fraction of the z-range (``0.01`` or ``'1%'``): the fitted points'
+        extent normal to their least-squares plane (:func:`accuracy_range`), the same
+        length in either frame.
     rule : {'denoised', 'max', 'rms', 'p99'}
         What must be within ``accuracy x z-range``. ``'max'`` is the seed's rule: the maximum
         vertical error over the raw points, the surface interpolating them. ``'denoised'``:
@@ -381,7 +399,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         (:func:`leafsurf.decimate.decimate_lin`). An interpolating fit touches the surface
         at its vertices and errs to one side between them; the approximating one balances
         the error, so it needs fewer points for the same maximum error (CUB 21-37 %, LIN
-        32-47 % with its metric triangles, on the shared scans: benchmarks/bench_noisy.py).
+        27-47 % with its metric triangles, on the shared scans: benchmarks/bench_noisy.py).
     triangles : {'auto', 'delaunay', 'metric'}
         How the selected points are triangulated: Delaunay, or Delaunay under the metric
         of the surface's Hessian (:func:`leafsurf.triangulation.lin_metric`: long triangles
@@ -451,7 +469,8 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     n_excluded = int(np.count_nonzero(~inside))
     xy, z, source_index = xy[inside], z[inside], source_index[inside]
     data = np.column_stack([xy, z])
-    noise = noise_estimate(data)
+    z_range = accuracy_range(fr, xy, z)
+    noise = noise_estimate(data, z_range=z_range)
     surf = None
     target = z
     if rule == "denoised":
@@ -464,7 +483,6 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         from .interpolate import local_quadratic_gradients
         gradients = local_quadratic_gradients(xy, target, xy, k=gradient_neighbors)
     metric = lin_metric(xy, target) if triangles == "metric" else None
-    z_range = float(np.ptp(z))
     # a flat leaf's z-range is rounding noise: never ask for less than that
     extent = float(np.ptp(xy, axis=0).max())
     threshold = max(acc * z_range, tol.degenerate * extent)
@@ -577,6 +595,7 @@ def _fit_from_reducer(red: Reducer, *, frame, method, rule, accuracy, z_range, t
         "n_initial": int(len(red.ring)),
         "n_points": int(len(verts)),
         "z_range": z_range,
+        "height_range": float(np.ptp(raw)),
         "threshold": threshold,
         "n_outside": int(np.count_nonzero(red.outside)),
         "n_blocked": red.n_blocked,

@@ -52,6 +52,28 @@ def test_every_scan_fits_at_one_percent_in_3d(fits, name, method):
     assert kind == ("MidribFrame" if name in FOLDED else "PlaneFrame")
 
 
+def test_accuracy_is_the_same_length_in_either_frame(fits):
+    """1 % is of the z-range over the leaf's plane, whatever the frame fitted in."""
+    from leafsurf.fit import accuracy_range
+
+    fit = _fit(fits, "sugarbeet_ando_2", "lin")          # folded: midrib frame
+    s = fit.stats
+    pts = fit.to_scan(fit.data)
+    c = pts - pts.mean(axis=0)
+    normal = np.linalg.svd(c, full_matrices=False)[2][2]
+    assert s["z_range"] == pytest.approx(np.ptp(c @ normal), rel=1e-5)
+    assert s["height_range"] == pytest.approx(np.ptp(fit.data[:, 2]))
+    assert s["height_range"] < 0.3 * s["z_range"]        # 3.4 of 13.4 mm: the arch is gone
+    assert s["threshold"] == pytest.approx(0.01 * s["z_range"])
+    assert accuracy_range(fit.frame, fit.data[:, :2], fit.data[:, 2]) == pytest.approx(
+        s["z_range"], rel=1e-5)                        # (the fitted xy are snapped)
+    # a leaf that is a height field: the two frames ask for the same length (to 0.1 %)
+    plane, midrib = (fit_leaf(SCANS / "soybean_ando_1.xyz", accuracy="1%", frame=f,
+                              blade_only=True) for f in ("plane", "midrib"))
+    assert midrib.stats["threshold"] == pytest.approx(plane.stats["threshold"], rel=1e-3)
+    assert midrib.stats["height_range"] < 0.9 * midrib.stats["z_range"]
+
+
 def test_midrib_fit_round_trips_and_reports(fits, tmp_path):
     import matplotlib.image as mpimg
 

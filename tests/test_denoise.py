@@ -60,6 +60,16 @@ def test_noise_estimate_recovers_known_sigma(height, sigma):
     assert est.per_point.shape == (5000,)
 
 
+def test_noise_estimate_percent_of_a_given_range():
+    leaf = synthetic_leaf("ovate", "cupped", n=2000, noise=0.1, seed=7)
+    est = noise_estimate(leaf.points, z_range=10.0)
+    assert est.z_range == 10.0 and est.rms_percent == pytest.approx(10 * est.rms)
+    assert est.sigma == noise_estimate(leaf.points).sigma
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="z_range"):
+            noise_estimate(leaf.points, z_range=bad)
+
+
 def test_noise_estimate_plane_model_overestimates_in_groove():
     """The plane counts the groove's curvature as noise; the quadric does not."""
     leaf = synthetic_leaf("ovate", "grooved", n=5000, noise=0.05, seed=3)

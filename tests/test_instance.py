@@ -19,10 +19,13 @@ def templates():
     from leafsurf.template import template_from_fit
 
     out = {}
-    for key, scan, method in [("soy_cub", "soybean_ando_1", "cub"),
-                              ("soy_lin", "soybean_ando_1", "lin"),
-                              ("beet_cub", "sugarbeet_ando_4", "cub")]:
-        fit = fit_leaf(f"{SCANS}/{scan}.xyz", method=method, accuracy="5%")
+    # the sugar beet at 3 % of its z-range over the plane (13.8 mm): 0.41 mm, about what 5 %
+    # of its midrib-frame heights (8.5 mm) was; at 5 % (53 points, 0.69 mm) the combined
+    # bend-twist-curl below changes its area by 0.8 % (measured)
+    for key, scan, method, acc in [("soy_cub", "soybean_ando_1", "cub", "5%"),
+                                   ("soy_lin", "soybean_ando_1", "lin", "5%"),
+                                   ("beet_cub", "sugarbeet_ando_4", "cub", "3%")]:
+        fit = fit_leaf(f"{SCANS}/{scan}.xyz", method=method, accuracy=acc)
         out[key] = template_from_fit(fit, species=scan.split("_")[0])
     return out
 

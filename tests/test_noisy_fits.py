@@ -1,6 +1,7 @@
 """Compact fits of noisy scans (issue 4) on the real shared scans (Ando, Ozasa & Guo 2021; MIT,
 Copyright (c) 2020 oceam) and on synthetic leaves with known truth: the targets that hold are
-asserted here; benchmarks/bench_noisy.py prints the whole table (LIN misses one of them)."""
+asserted here, the ones missed are strict xfails; benchmarks/bench_noisy.py prints the whole
+table."""
 
 from __future__ import annotations
 
@@ -45,13 +46,21 @@ def test_coarse_cub_fit_has_no_gradient_spikes(name):
     assert np.hypot(*fit.gradients.T).max() < 7
 
 
+_LIN = {}
+
+
+def _lin_fit(name):
+    if name not in _LIN:
+        _LIN[name] = fit_leaf(SCANS / f"{name}.xyz", method="lin", accuracy="1%")
+    return _LIN[name]
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_lin_compact_fit_meets_the_targets_but_the_share_of_points(name):
     """LIN at 1 % against the denoised surface: within the accuracy, RMS within 1.1x the
-    noise, and at least 20 % fewer points than the plain interpolating (Delaunay) greedy.
-    (At most 5 % of the scan's points holds on half of the scans only: bench_noisy.py.)"""
+    noise, and at least 20 % fewer points than the plain interpolating (Delaunay) greedy."""
     path = SCANS / f"{name}.xyz"
-    ours = fit_leaf(path, method="lin", accuracy="1%")
+    ours = _lin_fit(name)
     plain = fit_leaf(path, method="lin", accuracy="1%", approximate=False,
                      triangles="delaunay")
     s = ours.stats
@@ -61,6 +70,22 @@ def test_lin_compact_fit_meets_the_targets_but_the_share_of_points(name):
     assert s["rms_over_noise"] <= 1.1
     assert s["n_points"] <= 0.8 * plain.stats["n_points"]
     assert s["n_points"] < s["n_greedy_points"]
+
+
+LIN_SHARE_MISSED = pytest.mark.xfail(strict=True, reason=(
+    "LIN needs more than 5 % of the blade points here (bench_noisy.py: soybean_ando_3 221 "
+    "of 3261 = 6.8 %, the layered scan whose denoised surface stays rough at the scale of 1 % "
+    "(even one fixed bandwidth of 7 spacings needs 165); sugarbeet_ando_4 101 of 1824 = 5.5 %, "
+    "4.2 % of the points in its file)"))
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=LIN_SHARE_MISSED)
+                                  if n in ("soybean_ando_3", "sugarbeet_ando_4") else n
+                                  for n in NAMES])
+def test_lin_compact_fit_share_of_points(name):
+    """The last LIN target: at most 5 % of the scan's (fitted blade) points at 1 %."""
+    s = _lin_fit(name).stats
+    assert s["n_points"] <= 0.05 * s["n_scan_points"]
 
 
 def test_triangles_option():
