@@ -87,7 +87,9 @@ class NoiseEstimate:
     sigma_percent : float
         ``sigma`` as a percentage of ``z_range``.
     z_range : float
-        ``max(z) - min(z)``, scan units.
+        The range the percentages are of, scan units: ``max(z) - min(z)`` unless
+        :func:`noise_estimate` was given another (a fit gives the z-range over the leaf's
+        plane, :func:`leafsurf.fit.accuracy_range`).
     k : int
         Neighbourhood size (the point itself included).
     per_point : (n,) float

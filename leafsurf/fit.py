@@ -173,7 +173,9 @@ class LeafFit:
     outline : (b, 2) float
         The full concave outline of the leaf, fitting frame.
     stats : dict
-        Error statistics over all fitted points (max, rms, p99, z_range, threshold, ...).
+        Error statistics over all fitted points (max, rms, p99, threshold, ...);
+        ``z_range`` is what the accuracy is a fraction of (:func:`accuracy_range`),
+        ``height_range`` the span of the fitted heights in the fitting frame.
     history : History
     """
 
