@@ -33,11 +33,11 @@ def _fit(fits, name, method):
 
 
 LAYERED = pytest.mark.xfail(strict=True, reason=(
-    "soybean_ando_3 is scanned as overlapping layers about 1 mm apart: the 3D noise of a "
-    "12-neighbour plane is 0.36 mm RMS, but the vertical RMS about any smooth surface is "
-    "1.1 mm even where the blade is flat (slope < 30 degrees), so a single smooth surface "
-    "between the layers stays at a 3D RMS of ~0.9 mm = 1.74-1.75x the spacing; the rougher "
-    "denoised surface used before (1.48x) met 1.5x by following the layers"))
+    "soybean_ando_3 is not one clean sheet: a 12-neighbour plane in 3D sees 0.36 mm RMS of "
+    "noise, but the 3D RMS about the smooth fitted surface is 0.9 mm at every slope, and "
+    "cross-sections show a second sheet 2-4 mm off the blade over parts of it (5.9 % of the "
+    "points over another sheet); a single smooth surface stays at 1.74-1.75x the spacing "
+    "(leaving the minority sheet out gives 1.49x but needs more points: README)"))
 
 
 @pytest.mark.parametrize("method", ["lin", "cub"])
