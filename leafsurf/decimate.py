@@ -9,13 +9,16 @@ first (the reverse of the greedy's order), and removes each one whose removal ke
 error within the threshold. Refinement followed by decimation is the hybrid that Garland &
 Heckbert (1995, section 6) describe; here the decimation checks the band exactly.
 
-One removal: the vertex's star (its triangles) is re-triangulated (Delaunay inside the star
-polygon, under the metric if one is given), the points of the star are located in the new
-triangles, and the values of the star polygon's vertices and of their neighbours are
-re-chosen by a small minimax linear program over the points whose value depends on them
-(only those that can bind: :func:`leafsurf.approximate.binding_points`), all other values
-fixed (a global program per trial would cost a scan-sized solve each). The
-removal is kept if that minimax error is within the threshold. Every kept step leaves the
+One removal: the vertex's star (its triangles) is re-triangulated, the points of the star
+are located in the new triangles, and the values of the star polygon's vertices and of their
+neighbours are re-chosen by a small minimax linear program over the points whose value
+depends on them (only those that can bind: :func:`leafsurf.approximate.binding_points`), all
+other values fixed (a global program per trial would cost a scan-sized solve each). The
+removal is kept if that minimax error is within the threshold. The re-triangulations tried,
+until one is within it: Delaunay inside the star polygon (under the metric if one is given),
+then the fans an edge collapse onto each of its vertices would leave, then other
+triangulations of the polygon, up to :data:`STAR_TRIANGULATIONS` in all, and only those
+whose smallest angle is at least :data:`ANGLE_GUARD` times the star's. Every kept step leaves the
 whole surface within the threshold, so the result is; the outline's vertices are never
 removed (the domain does not change).
 
@@ -24,6 +27,8 @@ Frames and units: the fitting frame (x, y) and the heights' units, as in
 """
 
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 
@@ -34,6 +39,16 @@ __all__ = ["decimate_lin"]
 #: the local linear programs ask for errors within (1 - this) x the threshold (the solver's
 #: feasibility tolerance; as in the band fit)
 _LP_MARGIN = 1e-4
+#: triangulations of a star polygon tried per removal: Delaunay (under the metric) first,
+#: then the edge-collapse fans, then others, up to this many
+STAR_TRIANGULATIONS = 12
+#: a triangulation other than Delaunay is tried only if its smallest angle is at least this
+#: fraction of the smallest angle of the star it replaces, so that the mesh stays fit for
+#: bending and rendering. Measured on the eight shared scans (LIN at 1 %, the fit's points
+#: summed over them): Delaunay alone 1059, 12 tries with this guard at 0.5 964, at 0.75 991,
+#: without it 947 (but then the 5 % soybean template's area changed by 0.68 % when bent
+#: 180 degrees, against 0.13 % before); 20 or 30 tries add < 1 % (measured without the guard).
+ANGLE_GUARD = 0.5
 
 
 def _barycentric(p: np.ndarray, tri_xy: np.ndarray) -> np.ndarray:
@@ -47,6 +62,12 @@ def _barycentric(p: np.ndarray, tri_xy: np.ndarray) -> np.ndarray:
     b1 = (x * (c[..., 1] - a[..., 1]) - (c[..., 0] - a[..., 0]) * y) / det
     b2 = ((b[..., 0] - a[..., 0]) * y - x * (b[..., 1] - a[..., 1])) / det
     return np.stack([1.0 - b1 - b2, b1, b2], axis=-1)
+
+
+def _twice_areas(p: np.ndarray) -> np.ndarray:
+    """Twice the signed areas of triangles p (m, 3, 2), > 0 counter-clockwise."""
+    return ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
+            - (p[:, 2, 0] - p[:, 0, 0]) * (p[:, 1, 1] - p[:, 0, 1]))
 
 
 def _link(v: int, star: list[int], tris) -> list[int] | None:
@@ -86,10 +107,7 @@ def _retriangulate(link: list[int], vxy: np.ndarray, metric) -> np.ndarray | Non
         tri = triangulate(vxy[ids], np.arange(len(ids)),
                           metric=None if metric is None else metric[ids])
         new = ids[tri.triangles]
-    p = vxy[new]
-    area = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
-            - (p[:, 2, 0] - p[:, 0, 0]) * (p[:, 1, 1] - p[:, 0, 1]))
-    return new if np.all(area > 0) else None
+    return new if np.all(_twice_areas(vxy[new]) > 0) else None
 
 
 def _minimax(target: np.ndarray, A: np.ndarray, c: np.ndarray, threshold: float):
@@ -102,8 +120,117 @@ def _minimax(target: np.ndarray, A: np.ndarray, c: np.ndarray, threshold: float)
     return mm[0]
 
 
+def _rows(rows_v: np.ndarray, rows_w: np.ndarray, lk: np.ndarray, col: dict,
+          values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The local program's rows: each point's value ``A x + c`` in the free values ``x``
+    (the vertices ``lk``, column ``col[u]``), the other vertices' values fixed."""
+    A = np.zeros((len(rows_v), len(lk)))
+    c = np.zeros(len(rows_v))
+    for j in range(3):
+        vj = rows_v[:, j]
+        is_free = np.isin(vj, lk)
+        idx = np.flatnonzero(is_free)
+        np.add.at(A, (idx, [col[int(u)] for u in vj[idx]]), rows_w[idx, j])
+        c[~is_free] += rows_w[~is_free, j] * values[vj[~is_free]]
+    return A, c
+
+
+def _polygon_triangulations(p: np.ndarray, limit: int):
+    """Up to ``limit`` triangulations of the counter-clockwise simple polygon ``p`` (k, 2),
+    each a list of (i, j, m) position triples, by the recursion on the triangle over the
+    edge (0, k - 1); a triangle must be counter-clockwise and hold no other vertex."""
+    k = len(p)
+
+    def ok(i, m, j):
+        a, b, c = p[i], p[m], p[j]
+        if (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) <= 0:
+            return False
+        others = np.delete(p, [i, m, j], axis=0)
+        d1 = (b[0] - a[0]) * (others[:, 1] - a[1]) - (b[1] - a[1]) * (others[:, 0] - a[0])
+        d2 = (c[0] - b[0]) * (others[:, 1] - b[1]) - (c[1] - b[1]) * (others[:, 0] - b[0])
+        d3 = (a[0] - c[0]) * (others[:, 1] - c[1]) - (a[1] - c[1]) * (others[:, 0] - c[0])
+        return not np.any((d1 >= 0) & (d2 >= 0) & (d3 >= 0))
+
+    memo: dict[tuple[int, int], list] = {}
+
+    def sub(i, j):                        # triangulations of the chain i..j closed by (j, i)
+        if j - i < 2:
+            return [[]]
+        if (i, j) not in memo:
+            out = []
+            for m in range(i + 1, j):
+                if not ok(i, m, j):
+                    continue
+                for left in sub(i, m):
+                    for right in sub(m, j):
+                        out.append(left + right + [(i, m, j)])
+                        if len(out) >= limit:
+                            break
+                    if len(out) >= limit:
+                        break
+                if len(out) >= limit:
+                    break
+            memo[(i, j)] = out
+        return memo[(i, j)]
+
+    area = float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - p[:, 1] * np.roll(p[:, 0], -1)))
+    for tris in sub(0, k - 1):          # (the areas adding up rules out overlaps)
+        t = np.asarray(tris)
+        if abs(_twice_areas(p[t]).sum() - area) <= 1e-9 * max(abs(area), 1e-300):
+            yield t
+
+
+def _fan(link: list[int], vxy: np.ndarray, u: int) -> np.ndarray | None:
+    """The fan of the star polygon ``link`` from its ``u``-th vertex (the triangulation an
+    edge collapse onto that vertex leaves), or None if it is not counter-clockwise."""
+    ids = np.roll(np.asarray(link, np.int64), -u)
+    new = np.column_stack([np.full(len(ids) - 2, ids[0]), ids[1:-1], ids[2:]])
+    return new if np.all(_twice_areas(vxy[new]) > 0) else None
+
+
+def _star_triangulations(link: list[int], vxy: np.ndarray, metric, tries: int,
+                         min_angle: float = 0.0):
+    """Up to ``tries`` triangulations of the star polygon ``link`` to try: Delaunay (under
+    the metric) first, then the fans of the edge collapses onto each link vertex, then
+    others; but for Delaunay, only those whose smallest angle is at least ``min_angle``."""
+    ids = np.asarray(link, np.int64)
+    delaunay = _retriangulate(link, vxy, metric)
+    seen = set()
+    if delaunay is not None:
+        seen.add(frozenset(map(frozenset, delaunay.tolist())))
+        yield delaunay
+    if len(link) == 3:
+        return
+    others = itertools.chain((_fan(link, vxy, u) for u in range(len(link))),
+                             (ids[t] for t in _polygon_triangulations(vxy[ids], 4 * tries)))
+    for cand in others:
+        if len(seen) >= tries:
+            return
+        if cand is None:
+            continue
+        key = frozenset(map(frozenset, cand.tolist()))
+        if key in seen:
+            continue
+        seen.add(key)
+        if _min_angle(vxy, cand) >= min_angle:
+            yield cand
+
+
+def _min_angle(vxy: np.ndarray, tris) -> float:
+    """The smallest angle (radians) of the triangles ``tris`` (m, 3) of vertices ``vxy``."""
+    p = vxy[np.asarray(tris, np.int64)]
+    out = np.inf
+    for i in range(3):
+        a = p[:, (i + 1) % 3] - p[:, i]
+        b = p[:, (i + 2) % 3] - p[:, i]
+        cos = np.sum(a * b, axis=1) / (np.hypot(*a.T) * np.hypot(*b.T))
+        out = min(out, float(np.arccos(np.clip(cos, -1.0, 1.0)).min()))
+    return out
+
+
 def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float,
-                 order=None, metric=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 order=None, metric=None, tries: int | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Remove the vertices a LIN surface within ``threshold`` of ``target`` does not need.
 
     Parameters
@@ -127,6 +254,9 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
     metric : (v, 3) float, optional
         Per-vertex metric tensors for the re-triangulation
         (:func:`leafsurf.triangulation.lin_metric`).
+    tries : int, optional
+        Re-triangulations of a star tried per vertex (default :data:`STAR_TRIANGULATIONS`;
+        1: Delaunay only).
 
     Returns
     -------
@@ -177,6 +307,7 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
             bind[t] = p[binding_points(np.zeros(len(p), np.int64), at[p], target[p])]
         return bind[t]
 
+    tries = STAR_TRIANGULATIONS if tries is None else int(tries)
     keep = np.ones(len(vxy), bool)
     order = np.arange(len(vxy))[::-1] if order is None else np.asarray(order, np.int64)
     for v in order:
@@ -187,20 +318,7 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
         link = _link(v, star, tri_list)
         if link is None:
             continue
-        new = _retriangulate(link, vxy, metric)
-        if new is None:
-            continue
-        # the star's points, located in the new triangles
         cav = np.fromiter(sorted(set().union(*(pts_of_tri[t] for t in star))), np.int64)
-        if len(cav):
-            b = _barycentric(at[cav][:, None, :], vxy[new][None])
-            best = np.argmax(b.min(axis=2), axis=1)
-            cav_w = b[np.arange(len(cav)), best]
-            cav_v = new[best]
-            # only the points that can bind the new triangles' maximum error enter the program
-            cav_bind = binding_points(best, at[cav], target[cav])
-        else:
-            cav_bind = np.zeros(0, np.int64)
         # the free values: the link's vertices and their neighbours (measured: 2-5 % fewer
         # vertices than freeing the link's alone), and the points whose value depends on them
         free = set(link)
@@ -215,23 +333,33 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
         region -= set(star)
         dep = [binding_of(t) for t in sorted(region)]
         dep = np.concatenate(dep) if dep else np.zeros(0, np.int64)
-        rows_v = np.vstack([pv[dep], cav_v[cav_bind]]) if len(cav) else pv[dep]
-        rows_w = np.vstack([pw[dep], cav_w[cav_bind]]) if len(cav) else pw[dep]
-        rows_p = np.concatenate([dep, cav[cav_bind]])
-        if len(rows_p) == 0:
-            continue
         col = {int(u): j for j, u in enumerate(lk)}
-        A = np.zeros((len(rows_p), len(lk)))
-        c = np.zeros(len(rows_p))
-        for j in range(3):
-            vj = rows_v[:, j]
-            is_link = np.isin(vj, lk)
-            idx = np.flatnonzero(is_link)
-            np.add.at(A, (idx, [col[int(u)] for u in vj[idx]]), rows_w[idx, j])
-            c[~is_link] += rows_w[~is_link, j] * values[vj[~is_link]]
-        x = _minimax(target[rows_p], A, c, threshold)
-        if x is None:
+        A_dep, c_dep = _rows(pv[dep], pw[dep], lk, col, values)
+        found = None
+        floor = _min_angle(vxy, [tri_list[t] for t in star]) * ANGLE_GUARD
+        for new in _star_triangulations(link, vxy, metric, tries, floor):
+            # the star's points, located in the new triangles
+            if len(cav):
+                b = _barycentric(at[cav][:, None, :], vxy[new][None])
+                best = np.argmax(b.min(axis=2), axis=1)
+                cav_w = b[np.arange(len(cav)), best]
+                cav_v = new[best]
+                # only the points that can bind the new triangles' maximum error enter
+                cav_bind = binding_points(best, at[cav], target[cav])
+                A_cav, c_cav = _rows(cav_v[cav_bind], cav_w[cav_bind], lk, col, values)
+                A, c = np.vstack([A_dep, A_cav]), np.concatenate([c_dep, c_cav])
+                rows_p = np.concatenate([dep, cav[cav_bind]])
+            else:
+                A, c, rows_p = A_dep, c_dep, dep
+            if len(rows_p) == 0:
+                break
+            x = _minimax(target[rows_p], A, c, threshold)
+            if x is not None:
+                found = new
+                break
+        if found is None:
             continue
+        new = found
         # accept: v goes, its star is replaced by the new triangles
         keep[v] = False
         values[lk] = x

@@ -23,7 +23,8 @@ from leafsurf.outline import leaf_outline, simplify_outline
 from leafsurf.synthetic import HEIGHTS, lobed_outline, ovate_outline, synthetic_leaf
 
 # --------------------------------------------------------------------------- the shared scans
-SCAN_DIR = Path("/work/shared/leaf-scans")
+#: ../shared/leaf-scans next to the checkout (as on CI)
+SCAN_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "leaf-scans"
 #: the six shared scans that are single-valued height fields over their plane (after cleaning)
 HEIGHT_FIELD_SCANS = ("soybean_ando_1", "soybean_ando_2", "soybean_ando_3", "soybean_ando_4",
                       "sugarbeet_ando_1", "sugarbeet_ando_3")
@@ -33,6 +34,15 @@ FOLDED_SCANS = ("sugarbeet_ando_2", "sugarbeet_ando_4")
 
 def scan_path(name: str) -> str:
     return str(SCAN_DIR / f"{name}.xyz")
+
+
+@functools.lru_cache(maxsize=None)
+def default_fit(name: str, method: str = "lin", accuracy: str = "1%"):
+    """``fit_leaf`` of a shared scan with default options, computed once per test session
+    (several modules check the same fits; do not modify the result)."""
+    from leafsurf.fit import fit_leaf
+
+    return fit_leaf(scan_path(name), method=method, accuracy=accuracy)
 
 
 @functools.lru_cache(maxsize=None)

@@ -15,21 +15,11 @@ from leafsurf.fit import fit_leaf
 from leafsurf.report import plot_fit
 from leafsurf.template import LeafTemplate, load_template, template_from_fit
 
+from common import default_fit
+
 SCANS = Path(__file__).resolve().parents[1].parent / "shared" / "leaf-scans"
 NAMES = [f"soybean_ando_{i}" for i in range(1, 5)] + [f"sugarbeet_ando_{i}" for i in range(1, 5)]
 FOLDED = {"sugarbeet_ando_2", "sugarbeet_ando_4"}
-
-
-@pytest.fixture(scope="module")
-def fits():
-    return {}
-
-
-def _fit(fits, name, method):
-    key = (name, method)
-    if key not in fits:
-        fits[key] = fit_leaf(SCANS / f"{name}.xyz", method=method, accuracy="1%")
-    return fits[key]
 
 
 LAYERED = pytest.mark.xfail(strict=True, reason=(
@@ -43,8 +33,8 @@ LAYERED = pytest.mark.xfail(strict=True, reason=(
 @pytest.mark.parametrize("method", ["lin", "cub"])
 @pytest.mark.parametrize("name", [pytest.param(n, marks=LAYERED) if n == "soybean_ando_3"
                                   else n for n in NAMES])
-def test_every_scan_fits_at_one_percent_in_3d(fits, name, method):
-    fit = _fit(fits, name, method)
+def test_every_scan_fits_at_one_percent_in_3d(name, method):
+    fit = default_fit(name, method)
     s = fit.stats
     assert s["greedy_converged"]
     assert s["rms_3d"] <= 1.5 * s["median_spacing_3d"], s
@@ -52,11 +42,11 @@ def test_every_scan_fits_at_one_percent_in_3d(fits, name, method):
     assert kind == ("MidribFrame" if name in FOLDED else "PlaneFrame")
 
 
-def test_accuracy_is_the_same_length_in_either_frame(fits):
+def test_accuracy_is_the_same_length_in_either_frame():
     """1 % is of the z-range over the leaf's plane, whatever the frame fitted in."""
     from leafsurf.fit import accuracy_range
 
-    fit = _fit(fits, "sugarbeet_ando_2", "lin")          # folded: midrib frame
+    fit = default_fit("sugarbeet_ando_2", "lin")          # folded: midrib frame
     s = fit.stats
     pts = fit.to_scan(fit.data)
     c = pts - pts.mean(axis=0)
@@ -68,18 +58,19 @@ def test_accuracy_is_the_same_length_in_either_frame(fits):
     assert accuracy_range(fit.frame, fit.data[:, :2], fit.data[:, 2]) == pytest.approx(
         s["z_range"], rel=1e-5)                        # (the fitted xy are snapped)
     # a leaf that is a height field: the two frames ask for the same length (to 0.1 %)
-    plane, midrib = (fit_leaf(SCANS / "soybean_ando_1.xyz", accuracy="1%", frame=f,
+    plane, midrib = (fit_leaf(SCANS / "soybean_ando_1.xyz", accuracy="5%", frame=f,
                               blade_only=True) for f in ("plane", "midrib"))
     assert midrib.stats["threshold"] == pytest.approx(plane.stats["threshold"], rel=1e-3)
+    assert midrib.stats["threshold"] == pytest.approx(0.05 * midrib.stats["z_range"])
     assert midrib.stats["height_range"] < 0.9 * midrib.stats["z_range"]
 
 
-def test_midrib_fit_round_trips_and_reports(fits, tmp_path):
+def test_midrib_fit_round_trips_and_reports(tmp_path):
     import matplotlib.image as mpimg
 
     from leafsurf.fit import load_fit
 
-    fit = _fit(fits, "sugarbeet_ando_4", "cub")
+    fit = default_fit("sugarbeet_ando_4", "cub")
     assert fit.extra["petiole"]["length"] > 10          # the long scanned petiole
     fit.save(tmp_path / "f.json")
     back = load_fit(tmp_path / "f.json")
@@ -93,8 +84,8 @@ def test_midrib_fit_round_trips_and_reports(fits, tmp_path):
 
 @pytest.mark.parametrize("name,method", [("soybean_ando_1", "cub"), ("sugarbeet_ando_4", "cub"),
                                          ("sugarbeet_ando_1", "lin")])
-def test_template_normalized_and_area(fits, name, method, tmp_path):
-    fit = _fit(fits, name, method)
+def test_template_normalized_and_area(name, method, tmp_path):
+    fit = default_fit(name, method)
     t = template_from_fit(fit, species="x")
     o = t.outline
     assert o[:, 0].min() > -0.05 and o[:, 0].max() < 1.1      # base near 0, tip near 1
@@ -117,8 +108,8 @@ def test_template_normalized_and_area(fits, name, method, tmp_path):
     assert back(s, tt) == pytest.approx(t(s, tt), nan_ok=True)
 
 
-def test_template_file_errors(fits, tmp_path):
-    t = template_from_fit(_fit(fits, "soybean_ando_1", "cub"), species="soybean")
+def test_template_file_errors(tmp_path):
+    t = template_from_fit(default_fit("soybean_ando_1", "cub"), species="soybean")
     d = t.to_dict()
     bad = dict(d, version=99)
     (tmp_path / "v.json").write_text(json.dumps(bad))

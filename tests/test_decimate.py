@@ -64,13 +64,13 @@ def band_fit():
     return red, target, thr, ids, tris, values, np.isin(ids, hull)
 
 
-@pytest.mark.parametrize("with_metric", [False, True])
-def test_decimation_keeps_the_band(band_fit, with_metric):
+@pytest.mark.parametrize("with_metric,tries", [(False, None), (True, None), (True, 1)])
+def test_decimation_keeps_the_band(band_fit, with_metric, tries):
     red, target, thr, ids, tris0, values0, outline = band_fit
     vxy = red.xy[ids]
     metric = lin_metric(red.xy, target)[ids] if with_metric else None
     keep, tris, values = decimate_lin(red.xy, target, vxy, values0, tris0, threshold=thr,
-                                      metric=metric)
+                                      metric=metric, tries=tries)
     assert keep.sum() < 0.9 * len(ids)                     # the band frees some vertices
     _check(red.xy, target, vxy, tris0, keep, tris, values, thr, outline)
     # the kept domain is the same polygon
@@ -87,3 +87,41 @@ def test_decimation_order_and_errors(band_fit):
     assert set(np.flatnonzero(~keep).tolist()) <= set(some.tolist())
     with pytest.raises(ValueError, match="exceed the threshold"):
         decimate_lin(red.xy, target, vxy, values0, tris0, threshold=0.5 * thr)
+
+
+def test_polygon_triangulations():
+    from math import comb
+
+    from leafsurf.decimate import _polygon_triangulations
+
+    for k in range(3, 9):                    # a convex k-gon has Catalan(k - 2) of them
+        a = 2 * np.pi * np.arange(k) / k
+        p = np.column_stack([np.cos(a), np.sin(a)])
+        got = list(_polygon_triangulations(p, 10_000))
+        assert len(got) == comb(2 * (k - 2), k - 2) // (k - 1)
+        assert len({frozenset(map(tuple, map(sorted, t.tolist()))) for t in got}) == len(got)
+        for t in got:
+            assert _areas(p, t).min() > 0 and _areas(p, t).sum() == pytest.approx(
+                shapely.Polygon(p).area)
+    # a non-convex (star-shaped) polygon: only the triangulations inside it
+    dart = np.array([[0, 0], [2, 1], [4, 0], [2, 3]], float)
+    got = list(_polygon_triangulations(dart, 100))
+    assert [sorted(map(sorted, t.tolist())) for t in got] == [[[0, 1, 3], [1, 2, 3]]]
+    assert len(list(_polygon_triangulations(p, 5))) == 5          # the limit
+
+
+def test_more_star_triangulations_free_more_vertices(monkeypatch):
+    """Trying other triangulations of a star than its Delaunay one (edge-collapse fans and
+    the rest) removes more vertices, within the same band (the whole fit of soybean_ando_4:
+    98 points with Delaunay alone, 84 with the default, measured)."""
+    import leafsurf.decimate as dec
+    from leafsurf.fit import fit_leaf
+
+    from common import default_fit, scan_path
+
+    default = default_fit("soybean_ando_4").stats
+    monkeypatch.setattr(dec, "STAR_TRIANGULATIONS", 1)
+    delaunay = fit_leaf(scan_path("soybean_ando_4"), method="lin", accuracy="1%").stats
+    for s in (default, delaunay):
+        assert s["max_error_denoised"] <= s["threshold"] * (1 + 1e-9)
+    assert default["n_points"] <= 0.92 * delaunay["n_points"]

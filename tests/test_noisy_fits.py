@@ -16,6 +16,8 @@ from leafsurf.fit import _lin_band_fit, _prefix_fit, fit_leaf, surface_errors
 from leafsurf.reduce import Reducer
 from leafsurf.synthetic import synthetic_leaf
 
+from common import default_fit
+
 SCANS = Path(__file__).resolve().parents[1].parent / "shared" / "leaf-scans"
 NAMES = [f"soybean_ando_{i}" for i in range(1, 5)] + [f"sugarbeet_ando_{i}" for i in range(1, 5)]
 
@@ -26,7 +28,7 @@ def test_cub_compact_fit_meets_the_noisy_scan_targets(name):
     raw points within 1.1x the noise RMS, and at least 20 % fewer points than the plain
     interpolating greedy on the same denoised surface at the same maximum error."""
     path = SCANS / f"{name}.xyz"
-    ours = fit_leaf(path, method="cub", accuracy="1%")
+    ours = default_fit(name, "cub")
     plain = fit_leaf(path, method="cub", accuracy="1%", approximate=False)
     s = ours.stats
     assert s["max_error_denoised"] <= s["threshold"] * (1 + 1e-9)
@@ -46,13 +48,8 @@ def test_coarse_cub_fit_has_no_gradient_spikes(name):
     assert np.hypot(*fit.gradients.T).max() < 7
 
 
-_LIN = {}
-
-
 def _lin_fit(name):
-    if name not in _LIN:
-        _LIN[name] = fit_leaf(SCANS / f"{name}.xyz", method="lin", accuracy="1%")
-    return _LIN[name]
+    return default_fit(name, "lin")
 
 
 @pytest.mark.parametrize("name", NAMES)
