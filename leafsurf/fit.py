@@ -401,7 +401,8 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         (:func:`leafsurf.decimate.decimate_lin`). An interpolating fit touches the surface
         at its vertices and errs to one side between them; the approximating one balances
         the error, so it needs fewer points for the same maximum error (CUB 21-37 %, LIN
-        27-47 % with its metric triangles, on the shared scans: benchmarks/bench_noisy.py).
+        30-53 % with its metric triangles and decimation, on the shared scans:
+        benchmarks/bench_noisy.py).
     triangles : {'auto', 'delaunay', 'metric'}
         How the selected points are triangulated: Delaunay, or Delaunay under the metric
         of the surface's Hessian (:func:`leafsurf.triangulation.lin_metric`: long triangles

@@ -70,10 +70,9 @@ def test_lin_compact_fit_meets_the_targets_but_the_share_of_points(name):
 
 
 LIN_SHARE_MISSED = pytest.mark.xfail(strict=True, reason=(
-    "LIN needs more than 5 % of the blade points here (bench_noisy.py: soybean_ando_3 221 "
-    "of 3261 = 6.8 %, the layered scan whose denoised surface stays rough at the scale of 1 % "
-    "(even one fixed bandwidth of 7 spacings needs 165); sugarbeet_ando_4 101 of 1824 = 5.5 %, "
-    "4.2 % of the points in its file)"))
+    "LIN needs more than 5 % of the blade points here (bench_noisy.py: soybean_ando_3 199 "
+    "of 3261 = 6.1 %, the scan with a second sheet, whose denoised surface stays rough at "
+    "the scale of 1 %; sugarbeet_ando_4 95 of 1824 = 5.2 %, 3.9 % of the points in its file)"))
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=LIN_SHARE_MISSED)
