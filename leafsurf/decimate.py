@@ -17,8 +17,9 @@ other values fixed (a global program per trial would cost a scan-sized solve eac
 removal is kept if that minimax error is within the threshold. The re-triangulations tried,
 until one is within it: Delaunay inside the star polygon (under the metric if one is given),
 then the fans an edge collapse onto each of its vertices would leave, then other
-triangulations of the polygon, up to :data:`STAR_TRIANGULATIONS` in all, and only those
-whose smallest angle is at least :data:`ANGLE_GUARD` times the star's. Every kept step leaves the
+triangulations of the polygon, up to :data:`STAR_TRIANGULATIONS` in all, the others only if
+their smallest angle is at least :data:`ANGLE_GUARD` times the star's. Every kept step
+leaves the
 whole surface within the threshold, so the result is; the outline's vertices are never
 removed (the domain does not change).
 
@@ -137,8 +138,8 @@ def _rows(rows_v: np.ndarray, rows_w: np.ndarray, lk: np.ndarray, col: dict,
 
 def _polygon_triangulations(p: np.ndarray, limit: int):
     """Up to ``limit`` triangulations of the counter-clockwise simple polygon ``p`` (k, 2),
-    each a list of (i, j, m) position triples, by the recursion on the triangle over the
-    edge (0, k - 1); a triangle must be counter-clockwise and hold no other vertex."""
+    each a (k - 2, 3) array of positions into ``p``, by the recursion on the triangle over
+    the edge (0, k - 1); a triangle must be counter-clockwise and hold no other vertex."""
     k = len(p)
 
     def ok(i, m, j):
@@ -190,9 +191,9 @@ def _fan(link: list[int], vxy: np.ndarray, u: int) -> np.ndarray | None:
 
 def _star_triangulations(link: list[int], vxy: np.ndarray, metric, tries: int,
                          min_angle: float = 0.0):
-    """Up to ``tries`` triangulations of the star polygon ``link`` to try: Delaunay (under
-    the metric) first, then the fans of the edge collapses onto each link vertex, then
-    others; but for Delaunay, only those whose smallest angle is at least ``min_angle``."""
+    """Up to ``tries`` triangulations (m, 3) of the star polygon ``link`` to try: Delaunay
+    (under the metric) first, then the fans of the edge collapses onto each link vertex,
+    then others, these only if their smallest angle is at least ``min_angle`` (radians)."""
     ids = np.asarray(link, np.int64)
     delaunay = _retriangulate(link, vxy, metric)
     seen = set()
