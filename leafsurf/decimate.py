@@ -19,9 +19,8 @@ until one is within it: Delaunay inside the star polygon (under the metric if on
 then the fans an edge collapse onto each of its vertices would leave, then other
 triangulations of the polygon, up to :data:`STAR_TRIANGULATIONS` in all, the others only if
 their smallest angle is at least :data:`ANGLE_GUARD` times the star's. Every kept step
-leaves the
-whole surface within the threshold, so the result is; the outline's vertices are never
-removed (the domain does not change).
+leaves the whole surface within the threshold, so the result is; the outline's vertices are
+never removed (the domain does not change).
 
 Frames and units: the fitting frame (x, y) and the heights' units, as in
 :mod:`leafsurf.approximate`.
@@ -52,23 +51,26 @@ STAR_TRIANGULATIONS = 12
 ANGLE_GUARD = 0.5
 
 
+def _cross(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Twice the signed area of triangles (a, b, c) (..., 2 each, broadcast), > 0
+    counter-clockwise."""
+    return ((b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1])
+            - (c[..., 0] - a[..., 0]) * (b[..., 1] - a[..., 1]))
+
+
+def _twice_areas(p: np.ndarray) -> np.ndarray:
+    """Twice the signed areas of triangles p (..., 3, 2), > 0 counter-clockwise."""
+    return _cross(p[..., 0, :], p[..., 1, :], p[..., 2, :])
+
+
 def _barycentric(p: np.ndarray, tri_xy: np.ndarray) -> np.ndarray:
     """Barycentric coordinates (..., 3) of points p (..., 2) in triangles tri_xy (..., 3, 2)
     (broadcast against each other)."""
     a, b, c = tri_xy[..., 0, :], tri_xy[..., 1, :], tri_xy[..., 2, :]
-    det = (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) \
-        - (c[..., 0] - a[..., 0]) * (b[..., 1] - a[..., 1])
-    x = p[..., 0] - a[..., 0]
-    y = p[..., 1] - a[..., 1]
-    b1 = (x * (c[..., 1] - a[..., 1]) - (c[..., 0] - a[..., 0]) * y) / det
-    b2 = ((b[..., 0] - a[..., 0]) * y - x * (b[..., 1] - a[..., 1])) / det
+    det = _twice_areas(tri_xy)
+    b1 = _cross(a, p, c) / det
+    b2 = _cross(a, b, p) / det
     return np.stack([1.0 - b1 - b2, b1, b2], axis=-1)
-
-
-def _twice_areas(p: np.ndarray) -> np.ndarray:
-    """Twice the signed areas of triangles p (m, 3, 2), > 0 counter-clockwise."""
-    return ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
-            - (p[:, 2, 0] - p[:, 0, 0]) * (p[:, 1, 1] - p[:, 0, 1]))
 
 
 def _link(v: int, star: list[int], tris) -> list[int] | None:
@@ -144,13 +146,10 @@ def _polygon_triangulations(p: np.ndarray, limit: int):
 
     def ok(i, m, j):
         a, b, c = p[i], p[m], p[j]
-        if (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) <= 0:
+        if _cross(a, b, c) <= 0:
             return False
-        others = np.delete(p, [i, m, j], axis=0)
-        d1 = (b[0] - a[0]) * (others[:, 1] - a[1]) - (b[1] - a[1]) * (others[:, 0] - a[0])
-        d2 = (c[0] - b[0]) * (others[:, 1] - b[1]) - (c[1] - b[1]) * (others[:, 0] - b[0])
-        d3 = (a[0] - c[0]) * (others[:, 1] - c[1]) - (a[1] - c[1]) * (others[:, 0] - c[0])
-        return not np.any((d1 >= 0) & (d2 >= 0) & (d3 >= 0))
+        o = np.delete(p, [i, m, j], axis=0)
+        return not np.any((_cross(a, b, o) >= 0) & (_cross(b, c, o) >= 0) & (_cross(c, a, o) >= 0))
 
     memo: dict[tuple[int, int], list] = {}
 
@@ -336,7 +335,7 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
         dep = np.concatenate(dep) if dep else np.zeros(0, np.int64)
         col = {int(u): j for j, u in enumerate(lk)}
         A_dep, c_dep = _rows(pv[dep], pw[dep], lk, col, values)
-        found = None
+        x = None
         floor = _min_angle(vxy, [tri_list[t] for t in star]) * ANGLE_GUARD
         for new in _star_triangulations(link, vxy, metric, tries, floor):
             # the star's points, located in the new triangles
@@ -356,12 +355,11 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
                 break
             x = _minimax(target[rows_p], A, c, threshold)
             if x is not None:
-                found = new
                 break
-        if found is None:
+        if x is None:
             continue
-        new = found
-        # accept: v goes, its star is replaced by the new triangles
+        # accept: v goes, its star is replaced by ``new`` (the loop's last: the one that
+        # kept the band, with its points' cav_v, cav_w, best)
         keep[v] = False
         values[lk] = x
         for t in star:

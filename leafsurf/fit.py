@@ -764,14 +764,15 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
     return best
 
 
-def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold: float):
+def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold: float,
+               pos: dict):
     """The LIN prefix fit ``best`` without the vertices it does not need
-    (:func:`leafsurf.decimate.decimate_lin`, latest-inserted first), then the
-    least-absolute-error values within the threshold on what is left."""
+    (:func:`leafsurf.decimate.decimate_lin`, latest-inserted first: ``pos`` maps a point id
+    to its place in the greedy's order), then the least-absolute-error values within the
+    threshold on what is left."""
     from .decimate import decimate_lin
 
     ids, tris, values, _, _ = best
-    pos = {int(v): i for i, v in enumerate(red.vertices)}
     order = np.argsort([-pos[int(v)] for v in ids], kind="stable")
     try:
         keep, tris, values = decimate_lin(
@@ -813,11 +814,12 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
             hi, best = mid, cand
         else:
             lo = mid
+    # a point id's place in the greedy's order (the initial ring first)
+    pos = {int(v): i for i, v in enumerate(red.vertices)}
     if fit.method == "lin":
-        best = _decimated(red, best, xy, target, threshold)
+        best = _decimated(red, best, xy, target, threshold, pos)
     ids, tris, values, grads, _ = best
     # keep the fit's vertex order: the initial ring first, then the greedy's insertion order
-    pos = {int(v): i for i, v in enumerate(red.vertices)}
     order = np.argsort([pos[int(v)] for v in ids], kind="stable")
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))

@@ -48,16 +48,12 @@ def test_coarse_cub_fit_has_no_gradient_spikes(name):
     assert np.hypot(*fit.gradients.T).max() < 7
 
 
-def _lin_fit(name):
-    return default_fit(name, "lin")
-
-
 @pytest.mark.parametrize("name", NAMES)
 def test_lin_compact_fit_meets_the_targets_but_the_share_of_points(name):
     """LIN at 1 % against the denoised surface: within the accuracy, RMS within 1.1x the
     noise, and at least 20 % fewer points than the plain interpolating (Delaunay) greedy."""
     path = SCANS / f"{name}.xyz"
-    ours = _lin_fit(name)
+    ours = default_fit(name, "lin")
     plain = fit_leaf(path, method="lin", accuracy="1%", approximate=False,
                      triangles="delaunay")
     s = ours.stats
@@ -80,7 +76,7 @@ LIN_SHARE_MISSED = pytest.mark.xfail(strict=True, reason=(
                                   for n in NAMES])
 def test_lin_compact_fit_share_of_points(name):
     """The last LIN target: at most 5 % of the scan's (fitted blade) points at 1 %."""
-    s = _lin_fit(name).stats
+    s = default_fit(name, "lin").stats
     assert s["n_points"] <= 0.05 * s["n_scan_points"]
 
 
