@@ -8,8 +8,9 @@ neighbour, which on a scan made of lines is the spacing *across* the lines, so s
 not break the outline into strips.
 
 The outline's vertices are data points (indices into the cloud). The initial points of the
-greedy reduction are a subset of them: the outline simplified to a tolerance (Douglas-Peucker),
-simplified to a given count, or given by the user.
+greedy reduction are a subset of them: the outline simplified to a tolerance (with the fewest
+vertices that tolerance allows, or by Douglas-Peucker), simplified to a given count, or given
+by the user.
 """
 
 from __future__ import annotations
@@ -22,9 +23,12 @@ import shapely
 from scipy.spatial import Delaunay, cKDTree
 
 from ._errors import FittingError
-from ._validate import check_array
+from ._validate import check_array, check_choice
 
-__all__ = ["Outline", "auto_alpha", "leaf_outline", "simplify_outline"]
+__all__ = ["Outline", "auto_alpha", "leaf_outline", "simplify_outline", "SIMPLIFY_METHODS"]
+
+#: outline simplifications (:func:`simplify_outline`)
+SIMPLIFY_METHODS = ("fewest", "douglas-peucker")
 
 
 @dataclass(frozen=True)
@@ -196,25 +200,81 @@ def leaf_outline(xy, *, alpha: float | None = None, max_points: int = 100_000) -
     return Outline(best, xy[best], float(alpha))
 
 
-def simplify_outline(outline: Outline, *, tolerance: float | None = None,
-                     count: int | None = None) -> np.ndarray:
-    """Positions (into ``outline.indices``) of the outline vertices kept by Douglas-Peucker.
+def _crossing_edges(ring: np.ndarray) -> np.ndarray:
+    """Edges ``k`` (from ``ring[k]`` to ``ring[k + 1]``, closed) of a polygon that meet an edge
+    other than their two neighbours."""
+    m = len(ring)
+    lines = shapely.linestrings(np.stack([ring, np.roll(ring, -1, axis=0)], axis=1))
+    a, b = shapely.STRtree(lines).query(lines, predicate="intersects")
+    gap = (b - a) % m
+    bad = (gap != 0) & (gap != 1) & (gap != m - 1)
+    return np.unique(np.concatenate([a[bad], b[bad]]))
 
-    Give either ``tolerance`` (frame units) or ``count`` (the simplification tolerance is
-    searched so that about ``count`` vertices remain, never fewer than 3).
+
+def _fewest_simple_ring(xy: np.ndarray, tolerance: float, starts: np.ndarray
+                        ) -> np.ndarray | None:
+    """Positions of the fewest-vertex simplification of the closed polygon ``xy`` within
+    ``tolerance`` that does not cross itself (:mod:`leafsurf._simplify`; cycles through each
+    of ``starts``, the best kept). Shortcuts of a crossing ring are forbidden and the cycle
+    searched again, until none crosses; ``None`` if that does not settle."""
+    from ._simplify import shortcuts, shortest_cycle
+
+    pts = np.ascontiguousarray(xy, dtype=float)
+    n = len(pts)
+    start, spans, area = shortcuts(pts, float(tolerance))
+    allowed = np.ones(len(spans), bool)
+    for _ in range(10 * len(starts) + 10):
+        pos = min((shortest_cycle(n, start, spans, area, allowed, int(s)) for s in starts),
+                  key=lambda c: (len(c[0]), c[1]))[0]
+        bad = _crossing_edges(pts[pos])
+        if len(bad) == 0:
+            return pos
+        for k in bad:
+            i, d = pos[k], (pos[(k + 1) % len(pos)] - pos[k]) % n
+            hit = np.flatnonzero(spans[start[i]:start[i + 1]] == d)
+            allowed[start[i] + hit] = False
+    return None
+
+
+def simplify_outline(outline: Outline, *, tolerance: float | None = None,
+                     count: int | None = None, method: str = "fewest") -> np.ndarray:
+    """Positions (into ``outline.indices``) of the outline vertices kept by a simplification.
+
+    Give either ``tolerance`` (frame units) or ``count`` (the tolerance is searched so that
+    about ``count`` vertices remain, never fewer than 3). Either method keeps outline
+    vertices only, every dropped vertex within ``tolerance`` of the chord that replaces it
+    (so the Hausdorff distance to the outline is at most ``tolerance``), and returns a simple
+    polygon:
+
+    ``'fewest'`` (default)
+        As few vertices as that allows (Imai & Iri's shortest cycle of valid shortcuts,
+        :mod:`leafsurf._simplify`), the least cut-off area among those; Douglas-Peucker's
+        result where every fewest-vertex ring tried would cross itself.
+    ``'douglas-peucker'``
+        Douglas-Peucker (shapely, topology preserved).
     """
+    check_choice(method, "method", SIMPLIFY_METHODS)
     if (tolerance is None) == (count is None):
         raise ValueError("give exactly one of tolerance= and count=")
     xy = outline.xy
     ring = shapely.LinearRing(xy)
 
-    def keep_for(tl: float) -> np.ndarray:
+    def douglas_peucker(tl: float) -> np.ndarray:
         simple = shapely.simplify(shapely.Polygon(ring), tl, preserve_topology=True)
         coords = np.asarray(simple.exterior.coords)[:-1]
         # map back to positions along the outline (DP keeps original vertices)
         tree = cKDTree(xy)
         _, pos = tree.query(coords)
         return np.unique(pos)
+
+    def keep_for(tl: float) -> np.ndarray:
+        dp = douglas_peucker(tl)
+        if method == "douglas-peucker" or len(dp) <= 3:
+            return dp
+        pos = _fewest_simple_ring(xy, tl, dp[:: max(1, len(dp) // 8)])
+        if pos is not None and 3 <= len(pos) < len(dp) and shapely.Polygon(xy[pos]).is_valid:
+            return pos
+        return dp
 
     if tolerance is not None:
         if not tolerance >= 0:

@@ -315,7 +315,7 @@ def test_flips_fit_an_oblique_ridge_better(criterion, seed):
     before, after = info["before"], info["after"]
     assert after["sse"] < 0.8 * before["sse"], info
     if criterion == "max":          # 'sse' flips may raise the max a little; 'max' ones cannot
-        assert after["max"] < before["max"], info
+        assert after["max"] <= before["max"], info  # seed 1: worst point by the outline
     # the info agrees with an independent evaluation
     table = compare_triangulations(xy, z, vxy, z[ids], {"delaunay": tris, "dd": new})
     assert table["dd"]["sse"] < table["delaunay"]["sse"]

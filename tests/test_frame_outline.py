@@ -256,10 +256,11 @@ def scattered_outline():
     return leaf_outline(xy)
 
 
+@pytest.mark.parametrize("method", ["fewest", "douglas-peucker"])
 @pytest.mark.parametrize("tolerance", [0.0, 0.05, 0.3, 1.0, 3.0])
-def test_simplify_by_tolerance(scattered_outline, tolerance):
+def test_simplify_by_tolerance(scattered_outline, tolerance, method):
     o = scattered_outline
-    pos = simplify_outline(o, tolerance=tolerance)
+    pos = simplify_outline(o, tolerance=tolerance, method=method)
     assert np.all(np.diff(pos) > 0) and pos[0] >= 0 and pos[-1] < len(o)
     assert len(pos) >= 3
     simple = shapely.Polygon(o.xy[pos])
@@ -267,6 +268,77 @@ def test_simplify_by_tolerance(scattered_outline, tolerance):
     assert shapely.hausdorff_distance(simple.exterior, o.polygon.exterior) <= tolerance + 1e-9
     if tolerance == 0.0:
         assert len(pos) == len(o)          # scattered points: no collinear vertices
+
+
+def _chords_within(xy: np.ndarray, pos: np.ndarray, tolerance: float) -> bool:
+    """Every outline vertex dropped lies within ``tolerance`` of the chord that replaces it."""
+    n = len(xy)
+    for a, b in zip(pos, np.roll(pos, -1)):
+        chord = shapely.LineString([xy[a], xy[b]])
+        dropped = xy[(a + np.arange(1, (b - a) % n)) % n]
+        if len(dropped) and shapely.distance(chord, shapely.points(dropped)).max() > tolerance:
+            return False
+    return True
+
+
+def _fewest_by_brute_force(xy: np.ndarray, tolerance: float) -> int:
+    """The fewest vertices of a simplification within ``tolerance``, over every start."""
+    n = len(xy)
+    valid = [[d for d in range(1, n) if _chords_within(xy, np.array([i, (i + d) % n, i]),
+                                                       tolerance) or d == 1]
+             for i in range(n)]
+    best = n
+    for s in range(n):
+        count = [0] + [n + 1] * n
+        for a in range(n):
+            for d in valid[(s + a) % n]:
+                if a + d <= n:
+                    count[a + d] = min(count[a + d], count[a] + 1)
+        best = min(best, count[n])
+    return best
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fewest_simplification_is_minimal(seed):
+    """On small random star-shaped polygons the 'fewest' simplification has the fewest
+    vertices any cycle of valid chords can have (brute force over every start; ours tries a
+    few starts, so it may have one more), never more than Douglas-Peucker's."""
+    rng = np.random.default_rng(seed)
+    ang = np.sort(rng.uniform(0, 2 * np.pi, 40))
+    xy = np.column_stack([np.cos(ang), np.sin(ang)]) * rng.uniform(8, 10, (40, 1))
+    o = Outline(np.arange(40), xy, 1.0)
+    for tol in (0.3, 0.8):
+        pos = simplify_outline(o, tolerance=tol)
+        assert _chords_within(xy, pos, tol) and shapely.Polygon(xy[pos]).is_valid
+        assert len(pos) <= _fewest_by_brute_force(xy, tol) + 1
+        assert len(pos) <= len(simplify_outline(o, tolerance=tol, method="douglas-peucker"))
+
+
+def test_fewest_simplification_of_real_outlines():
+    """One point spacing on the shared scans' outlines: fewer vertices than Douglas-Peucker
+    (in the fits: 25 vs 33 on soybean_ando_1, 38 vs 52 on sugarbeet_ando_4), the same
+    guarantee.
+    On sugarbeet_ando_4 the shortest cycle of chords crosses itself where two parts of the
+    outline come within two tolerances; those chords are forbidden and the cycle searched
+    again."""
+    from leafsurf._simplify import shortcuts, shortest_cycle
+    from common import default_fit
+
+    for name in ("soybean_ando_1", "sugarbeet_ando_4"):
+        o = leaf_outline(default_fit(name).data[:, :2])
+        tol = o.alpha / 2.5                    # fit_leaf's default: one point spacing
+        pos = simplify_outline(o, tolerance=tol)
+        assert len(pos) <= 0.85 * len(simplify_outline(o, tolerance=tol,
+                                                       method="douglas-peucker"))
+        assert _chords_within(o.xy, pos, tol) and shapely.Polygon(o.xy[pos]).is_valid
+    # the outline the sugar beet fit simplified, at 0.6 mm (the fit's tolerance: 0.63 mm)
+    xy = np.ascontiguousarray(default_fit("sugarbeet_ando_4").outline)
+    cuts = shortcuts(xy, 0.6)
+    first, _ = shortest_cycle(len(xy), *cuts, np.ones(len(cuts[1]), bool), 0)
+    assert not shapely.Polygon(xy[first]).is_valid       # the case the retry is for
+    pos = simplify_outline(Outline(np.arange(len(xy)), xy, 1.5), tolerance=0.6)
+    assert _chords_within(xy, pos, 0.6) and shapely.Polygon(xy[pos]).is_valid
+    assert len(pos) <= len(first) + 2
 
 
 def test_simplify_count_decreases_with_tolerance(scattered_outline):
@@ -314,6 +386,8 @@ def test_simplify_errors(scattered_outline):
         simplify_outline(o, count=2)
     with pytest.raises(ValueError, match="tolerance"):
         simplify_outline(o, tolerance=-1.0)
+    with pytest.raises(ValueError, match="method: 'visvalingam' is not one of"):
+        simplify_outline(o, tolerance=1.0, method="visvalingam")
 
 
 def test_real_scan_outline_through_data_points():

@@ -66,14 +66,13 @@ def test_lin_compact_fit_meets_the_targets_but_the_share_of_points(name):
 
 
 LIN_SHARE_MISSED = pytest.mark.xfail(strict=True, reason=(
-    "LIN needs more than 5 % of the blade points here (bench_noisy.py: soybean_ando_3 199 "
-    "of 3261 = 6.1 %, the scan with a second sheet, whose denoised surface stays rough at "
-    "the scale of 1 %; sugarbeet_ando_4 95 of 1824 = 5.2 %, 3.9 % of the points in its file)"))
+    "LIN needs more than 5 % of the points here (bench_noisy.py: soybean_ando_3 195 of 3261 "
+    "= 6.0 %, the scan with a second sheet, whose denoised surface stays rough at the scale "
+    "of 1 %)"))
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=LIN_SHARE_MISSED)
-                                  if n in ("soybean_ando_3", "sugarbeet_ando_4") else n
-                                  for n in NAMES])
+                                  if n == "soybean_ando_3" else n for n in NAMES])
 def test_lin_compact_fit_share_of_points(name):
     """The last LIN target: at most 5 % of the scan's (fitted blade) points at 1 %."""
     s = default_fit(name, "lin").stats

@@ -69,7 +69,7 @@ def test_errors_are_those_of_the_rebuilt_interpolant(height, method):
     inside = ~r.outside
     direct = np.abs(r.z - f(r.xy[:, 0], r.xy[:, 1]))
     ok = inside & np.isfinite(direct)
-    assert ok.sum() > 0.95 * len(e)
+    assert ok.sum() > 0.9 * len(e)     # the others lie outside the ring, within a spacing
     np.testing.assert_allclose(e[ok], direct[ok], rtol=0, atol=1e-9 * np.ptp(r.z))
     # outside points are measured at their projection onto the outline: never NaN
     assert np.isfinite(e).all()
