@@ -5,8 +5,9 @@ A *shortcut* ``i -> i + d`` (positions along the closed polygon, modulo its leng
 when every vertex strictly between lies within ``tol`` of the segment from vertex ``i`` to
 vertex ``i + d``; the simplification is a shortest cycle of valid shortcuts, which is
 Douglas-Peucker's guarantee (every dropped vertex within ``tol`` of its chord, so the
-Hausdorff distance is at most ``tol``) with as few vertices as that guarantee allows.
-Douglas-Peucker keeps 20-30 % more on leaf outlines.
+Hausdorff distance is at most ``tol``) with as few vertices as that guarantee allows: on the
+eight shared scans' outlines at one point spacing, 4-42 % fewer than Douglas-Peucker
+(21-27 % on five of them).
 
 Which shortcuts are valid, from each ``i``: a ray from ``i`` passes within ``tol`` of a vertex
 ``k`` at distance ``r > tol`` exactly when its direction is within ``asin(tol / r)`` of
@@ -17,7 +18,7 @@ is inside the wedge is then checked exactly against the segment.
 
 Among the cycles with the fewest vertices the kernel takes the one whose chords cut off the
 least area (the sum over chords of the absolute area between the chord and the outline it
-replaces), so that the simplification does not grow or shrink the leaf more than it must.
+replaces). The cycle is searched through a given start vertex; the caller tries a few.
 """
 
 from __future__ import annotations

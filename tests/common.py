@@ -23,8 +23,9 @@ from leafsurf.outline import leaf_outline, simplify_outline
 from leafsurf.synthetic import HEIGHTS, lobed_outline, ovate_outline, synthetic_leaf
 
 # --------------------------------------------------------------------------- the shared scans
-#: ../shared/leaf-scans next to the checkout (as on CI)
-SCAN_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "leaf-scans"
+#: ../shared next to the checkout (as on CI): scans, L-Py reference runs, PlantGL formats
+SHARED_DIR = Path(__file__).resolve().parents[1].parent / "shared"
+SCAN_DIR = SHARED_DIR / "leaf-scans"
 #: the six shared scans that are single-valued height fields over their plane (after cleaning)
 HEIGHT_FIELD_SCANS = ("soybean_ando_1", "soybean_ando_2", "soybean_ando_3", "soybean_ando_4",
                       "sugarbeet_ando_1", "sugarbeet_ando_3")

@@ -1,7 +1,7 @@
 """A strict checker of PlantGL's ``.geom`` grammar, for tests (independent of leafsurf's reader).
 
 It follows ``scne_scanner.l`` and ``scne_parser.y`` of openalea/plantgl (see
-/work/shared/plantgl-formats/FACTS.md): keywords are their own tokens (so an object named like a
+../shared/plantgl-formats/FACTS.md): keywords are their own tokens (so an object named like a
 keyword, or with a '-', is a syntax error, as in PlantGL), numbers carry no sign (unary minus is
 an operator), ``Index3`` holds exactly three unsigned integers, ``Color3`` is ``<r,g,b>`` of
 0-255 integers, a grey integer or a colour name, names must be declared *before* they are

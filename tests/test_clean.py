@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,8 +15,9 @@ from leafsurf.clean import (CleanReport, clean, duplicate_mask, fragment_mask, m
                             outlier_mask)
 from leafsurf.scan import PointCloud, read_scan
 from leafsurf.synthetic import synthetic_leaf
+from common import SCAN_DIR
 
-SCANS = Path("/work/shared/leaf-scans")
+SCANS = SCAN_DIR
 ALL_SCANS = sorted(p.name for p in SCANS.glob("*.xyz"))
 
 

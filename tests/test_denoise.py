@@ -4,7 +4,6 @@ height-field frame by a local SVD plane fit."""
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,8 +11,9 @@ import shapely
 
 from leafsurf.denoise import DenoisedSurface, NoiseEstimate, denoise, noise_estimate
 from leafsurf.synthetic import synthetic_leaf
+from common import SCAN_DIR
 
-SCANS = Path("/work/shared/leaf-scans")
+SCANS = SCAN_DIR
 
 
 def rms(a) -> float:

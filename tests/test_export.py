@@ -21,8 +21,9 @@ from leafsurf.export import (SceneItem, UnsupportedFormatError, _atomic_path, sa
 from leafsurf.export.geom import PLANTGL_KEYWORDS, read_geom, write_geom
 from leafsurf.export.mesh import write_mesh
 from leafsurf.export.usd import meters_per_unit, read_usd_meshes, write_usd
+from common import SHARED_DIR
 
-EXAMPLES = Path("/work/shared/plantgl-formats/geom-examples")
+EXAMPLES = SHARED_DIR / "plantgl-formats" / "geom-examples"
 EXAMPLE_FILES = ["generated_by_Scene_save.geom", "leaf2.geom", "petal.geom", "triangleset.geom"]
 NAME = re.compile(r"[a-zA-Z_][0-9a-zA-Z_]*\Z")
 

@@ -9,8 +9,9 @@ import trimesh
 from leafsurf.instance import (TEMPLATE_TO_SURFACE, FoldError, SharedLeafMesh, SharedMeshError,
                                cache_info, clear_cache, instance, to_turtle_frame)
 from leafsurf.lsystem import interpret
+from common import SCAN_DIR
 
-SCANS = "/work/shared/leaf-scans"
+SCANS = str(SCAN_DIR)
 
 
 @pytest.fixture(scope="session")
@@ -20,8 +21,8 @@ def templates():
 
     out = {}
     # the sugar beet at 3 % of its z-range over the plane (13.8 mm): 0.41 mm, about what 5 %
-    # of its midrib-frame heights (8.5 mm) was; at 5 % (53 points, 0.69 mm) the combined
-    # bend-twist-curl below changes its area by 0.8 % (measured)
+    # of its midrib-frame heights (8.5 mm) was; at 5 % (39 points, 0.69 mm) the combined
+    # bend-twist-curl below changes its area by 1.2 % (measured)
     for key, scan, method, acc in [("soy_cub", "soybean_ando_1", "cub", "5%"),
                                    ("soy_lin", "soybean_ando_1", "lin", "5%"),
                                    ("beet_cub", "sugarbeet_ando_4", "cub", "3%")]:

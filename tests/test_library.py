@@ -20,10 +20,11 @@ from leafsurf import FormatError, LeafsurfError
 from leafsurf.library import (Library, add_scans, half_widths, library_rows, plot_mean,
                               relief_at, species_mean, species_slug)
 from leafsurf.template import LeafTemplate, load_template
+from common import SCAN_DIR as _SCANS
 
 SCANS = {"soybean": [f"soybean_ando_{i}" for i in range(1, 5)],
          "sugar beet": [f"sugarbeet_ando_{i}" for i in range(1, 5)]}
-SCAN_DIR = "/work/shared/leaf-scans"
+SCAN_DIR = str(_SCANS)
 
 
 @functools.lru_cache(maxsize=None)

@@ -140,7 +140,6 @@ def test_bad_options():
 @pytest.fixture
 def canopy():
     blade = leaf_mesh(9, 7)
-    rng = np.random.default_rng(1)
     frames = []
     for h in range(4):
         m = np.eye(4)

@@ -1,6 +1,6 @@
 """Tests of leafsurf.lsystem: L-string parsing, L-Py's turtle, plain-Python L-systems.
 
-The reference data are real L-Py 3.15.1 / PlantGL 3.21.2 runs (/work/shared/lpy-reference).
+The reference data are real L-Py 3.15.1 / PlantGL 3.21.2 runs (../shared/lpy-reference).
 """
 
 from __future__ import annotations
@@ -9,7 +9,6 @@ import json
 import math
 import re
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,8 +18,9 @@ from leafsurf.lsystem import (LStringSyntaxError, LSystem, LSystemError, Module,
                               TurtleWarning, UnsupportedModuleError, format_lstring,
                               interpret, parse_lstring)
 from leafsurf.lsystem import turtle as turtle_mod
+from common import SHARED_DIR
 
-REFERENCE_DIR = Path("/work/shared/lpy-reference")
+REFERENCE_DIR = SHARED_DIR / "lpy-reference"
 MODELS = ["basic", "branching", "phyllotaxis", "rosette"]
 FRAME_KEYS = ("position", "heading", "left", "up")
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,8 +13,9 @@ from leafsurf.frame import PlaneFrame, check_height_field, fit_plane_frame
 from leafsurf.midrib import MidribFrame, choose_frame, find_midrib
 from leafsurf.scan import read_scan
 from leafsurf.synthetic import ovate_outline, synthetic_leaf
+from common import SCAN_DIR
 
-SCANS = Path("/work/shared/leaf-scans")
+SCANS = SCAN_DIR
 ALL_SCANS = sorted(p.name for p in SCANS.glob("*.xyz"))
 WIDTH = 36.0
 

@@ -19,8 +19,9 @@ from leafsurf._errors import LeafsurfError, ScanReadError
 from leafsurf.scan import (FORMATS, MIN_POINTS, READERS, WRITERS, PointCloud, formats,
                            read_scan, write_scan)
 from leafsurf.synthetic import synthetic_leaf
+from common import SCAN_DIR
 
-SCANS = Path("/work/shared/leaf-scans")
+SCANS = SCAN_DIR
 #: point counts from SOURCES.md
 SCAN_COUNTS = {
     "soybean_ando_1.xyz": 3471, "soybean_ando_2.xyz": 5987, "soybean_ando_3.xyz": 3290,
