@@ -70,6 +70,14 @@ _SIGMA_FLOOR_REL = 1e-3
 #: the bandwidth over half the area (0.7^2) -- the shared scans then reach 2-5 % of their
 #: points at 1 % (measured with benchmarks/bench_noisy.py)
 _EROSION = 0.7
+#: local noise (see :func:`_local_noise`): the residual scale at a point is the median of
+#: the first pass's absolute residuals over its ``_LOCAL_K`` nearest neighbours, and counts
+#: as higher than the scan's where it exceeds the scan's median by ``_LOCAL_RATIO``. For
+#: Gaussian noise the median of 48 absolute residuals has a relative standard error of
+#: 0.17, so 1.5 is three of them: chance fluctuations stay below it. (Measured: 1.25 lets
+#: the synthetic groove of tests/test_denoise.py lose more than 10 % of its depth.)
+_LOCAL_K = 48
+_LOCAL_RATIO = 1.5
 #: points per batch in the batched least squares of :func:`noise_estimate`.
 _CHUNK = 100_000
 
@@ -619,6 +627,9 @@ class DenoisedSurface:
         Robust noise level used for the outlier weights, scan units.
     noise_rms : float
         Noise RMS (tails included) used for the ICI intervals, scan units.
+    point_noise : (n,) float or None
+        Per data point, the noise RMS its ICI intervals used where that differs from
+        ``noise_rms`` (the local noise of :func:`denoise`), scan units.
     spacing : float
         Point spacing the bandwidths are tied to, scan units.
     gamma, cutoff : float
@@ -629,12 +640,14 @@ class DenoisedSurface:
 
     def __init__(self, points: np.ndarray, *, weights: np.ndarray, bandwidths: np.ndarray,
                  sigma: float, spacing: float, gamma: float, cutoff: float, method: str,
-                 noise_rms: float | None = None, picks: np.ndarray | None = None):
+                 noise_rms: float | None = None, picks: np.ndarray | None = None,
+                 point_noise: np.ndarray | None = None):
         self.points = points
         self.weights = weights
         self.bandwidths = np.asarray(bandwidths, float)
         self.sigma = float(sigma)
         self.noise_rms = float(sigma if noise_rms is None else noise_rms)
+        self.point_noise = point_noise
         self.spacing = float(spacing)
         self.gamma = float(gamma)
         self.cutoff = float(cutoff)
@@ -682,7 +695,8 @@ class DenoisedSurface:
         """ICI choice of bandwidth index at ``(x, y)`` (-1 where no fit is well posed)."""
         scales = np.broadcast_to(self.bandwidths, (len(x), len(self.bandwidths)))
         est, _, _, ln2, _ = self._fits(x, y, scales)
-        return _ici_select(est, self.noise_rms * np.sqrt(ln2), self.gamma, self._atol)
+        rms = self.noise_rms if self.point_noise is None else self.point_noise[:, None]
+        return _ici_select(est, rms * np.sqrt(ln2), self.gamma, self._atol)
 
     def bandwidth_at(self, x, y) -> np.ndarray:
         """The bandwidth field h(x, y), scan units (NaN far from the data)."""
@@ -792,7 +806,8 @@ def _positive(value, name: str) -> float:
 def denoise(points, *, method: str = "ici", sigma: float | None = None,
             scales=(1.25, 1.75, 2.5, 3.5, 5.0, 7.0), bandwidth: float | None = None,
             gamma: float = 2.5, cutoff: float = 2.0, robust: bool = True,
-            n_iter: int = 2, tukey_c: float = 4.685, k: int = 12) -> DenoisedSurface:
+            n_iter: int = 2, tukey_c: float = 4.685, k: int = 12,
+            local_noise: bool = True) -> DenoisedSurface:
     """Smooth a noisy height field with a robust, feature-preserving local quadratic fit.
 
     The surface at a location is the value of a local quadratic ``z = f(x, y)`` fitted by
@@ -819,6 +834,16 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     (:attr:`NoiseEstimate.rms`): the scans' noise is heavy-tailed, and intervals from the
     robust ``sigma`` alone would be too narrow, making false small picks that roughen the
     surface.
+
+    **Local noise** (``local_noise=True``, with ``robust``). Where the first pass's residuals
+    are well above the scan's typical (their median over 48 neighbours more than 1.5x the
+    scan's median; :func:`_local_noise`), the noise there is taken to be that much larger
+    and the intervals of the next passes widen by the same factor, so that a noisier patch
+    of the scan (grazing incidence, a misregistered overlap) is smoothed as much as its noise
+    needs. On the shared scans this takes the default LIN fit from 921 to 822 points summed
+    over the eight (soybean_ando_3 195 -> 161) with the fit's RMS still within 1.06x the
+    noise; the synthetic groove keeps its depth exactly (benchmarks/bench_noisy.py,
+    tests/test_denoise.py).
 
     ``method='fixed'`` uses one bandwidth everywhere: ``bandwidth`` (scan units), default
     ``2 * s``.
@@ -854,6 +879,8 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
         Tukey constant, in units of ``sigma`` (4.685: 95 % efficiency on Gaussian noise).
     k : int
         Neighbourhood size of the noise and spacing estimates.
+    local_noise : bool
+        Widen the ICI intervals where the scan is locally noisier (see above).
 
     Returns
     -------
@@ -920,11 +947,40 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     surf = DenoisedSurface(pts, weights=w, **kw)
     for i in range(n_iter if robust else 0):
         w = _robust_weights(pts[:, 2] - surf.z_smooth, surf.leverage, idx, sig, tukey_c)
-        # the bandwidths are picked again once, with the outliers down-weighted; the last
-        # pass keeps those picks (the multiscale fits are most of the cost)
+        if i == 0 and method == "ici" and local_noise:
+            kw["point_noise"] = _local_noise(pts, pts[:, 2] - surf.z_smooth, sig) * sig * tails
+        # the bandwidths are picked again once, with the outliers down-weighted (and the
+        # local noise); the last pass keeps those picks (the multiscale fits are most of
+        # the cost)
         surf = DenoisedSurface(pts, weights=w, **kw,
                                picks=None if i == 0 else surf.scale_index)
     return surf
+
+
+def _local_noise(pts: np.ndarray, resid: np.ndarray, sigma: float) -> np.ndarray:
+    """How much noisier than the scan's typical the residuals are around each point: the
+    median absolute residual over the point's ``_LOCAL_K`` nearest neighbours over the scan's
+    median absolute residual (at least ``0.6745 * sigma``, the value for Gaussian noise of
+    that sigma), where that exceeds ``_LOCAL_RATIO``; else 1. (n,) float, >= 1.
+
+    Scanner noise is not the same everywhere: it grows at grazing incidence and where two
+    views overlap misregistered (soybean_ando_3 has patches of 2-4 mm scatter in a scan whose
+    typical noise is 0.5 mm). With one noise level for the whole scan the ICI intervals are
+    too narrow in such patches, the small bandwidths are picked there and the surface follows
+    the scatter. The residuals are those of the first, feature-preserving pass, so a groove
+    or a margin the first pass followed does not count as noise."""
+    tree = cKDTree(pts[:, :2])
+    a = np.abs(resid)
+    local = np.empty(len(pts))
+    for start in range(0, len(pts), _CHUNK):           # (chunk, 48) at a time
+        stop = min(start + _CHUNK, len(pts))
+        _, nb = tree.query(pts[start:stop, :2], k=min(_LOCAL_K, len(pts)), workers=-1)
+        with warnings.catch_warnings():                # all-NaN rows: unsupported points
+            warnings.simplefilter("ignore", RuntimeWarning)
+            local[start:stop] = np.nanmedian(a[nb], axis=1)
+    ref = max(float(np.nanmedian(a)), 0.6745 * sigma)
+    ratio = np.where(np.isfinite(local), local / ref, 1.0)
+    return np.where(ratio > _LOCAL_RATIO, ratio, 1.0)
 
 
 def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, sigma: float,

@@ -5,7 +5,6 @@ normalized, versioned and keep their blade area."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,9 +14,8 @@ from leafsurf.fit import fit_leaf
 from leafsurf.report import plot_fit
 from leafsurf.template import LeafTemplate, load_template, template_from_fit
 
-from common import default_fit
+from common import SCAN_DIR as SCANS, default_fit
 
-SCANS = Path(__file__).resolve().parents[1].parent / "shared" / "leaf-scans"
 NAMES = [f"soybean_ando_{i}" for i in range(1, 5)] + [f"sugarbeet_ando_{i}" for i in range(1, 5)]
 FOLDED = {"sugarbeet_ando_2", "sugarbeet_ando_4"}
 

@@ -168,6 +168,26 @@ def test_noise_free_input_nearly_unchanged():
     assert got == pytest.approx(want, rel=0.02)
 
 
+def test_a_noisier_patch_is_smoothed_as_its_noise_needs():
+    """Heteroscedastic noise: a disc of noise 0.5 on a leaf of noise 0.1. With one noise
+    level the ICI keeps small bandwidths in the disc and follows its noise (measured RMS
+    from the truth 0.19 there, max 1.09); with the local noise its intervals widen (3.8x)
+    and the disc is as smooth as the rest (0.043, max 0.24); away from it nothing changes."""
+    leaf = synthetic_leaf("ovate", "grooved", n=20000, noise=0.1, seed=3)
+    p = leaf.points.copy()
+    d = np.hypot(p[:, 0] - 35.0, p[:, 1] - 8.0)
+    patch, far = d < 6.0, d > 15.0
+    p[patch, 2] += np.random.default_rng(0).normal(0.0, 0.5, patch.sum())
+    truth = leaf.truth(p[:, 0], p[:, 1])
+    local, one = denoise(p), denoise(p, local_noise=False)
+    assert one.point_noise is None
+    assert np.median(local.point_noise[patch]) > 2.5 * local.noise_rms
+    assert rms(local.z_smooth[patch] - truth[patch]) < 0.35 * rms(one.z_smooth[patch]
+                                                                   - truth[patch])
+    assert rms(local.z_smooth[patch] - truth[patch]) < 0.5 * 0.1
+    np.testing.assert_allclose(local.z_smooth[far], one.z_smooth[far], rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("method", ["ici", "fixed"])
 def test_quadratic_reproduced_exactly(method):
     """A local quadratic fit reproduces a quadratic surface, interior and margin alike."""

@@ -1,11 +1,9 @@
 """Compact fits of noisy scans (issue 4) on the real shared scans (Ando, Ozasa & Guo 2021; MIT,
-Copyright (c) 2020 oceam) and on synthetic leaves with known truth: the targets that hold are
-asserted here, the ones missed are strict xfails; benchmarks/bench_noisy.py prints the whole
-table."""
+Copyright (c) 2020 oceam) and on synthetic leaves with known truth: the targets are asserted
+here; benchmarks/bench_noisy.py prints the whole table."""
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,9 +14,8 @@ from leafsurf.fit import _lin_band_fit, _prefix_fit, fit_leaf, surface_errors
 from leafsurf.reduce import Reducer
 from leafsurf.synthetic import synthetic_leaf
 
-from common import default_fit
+from common import SCAN_DIR as SCANS, default_fit
 
-SCANS = Path(__file__).resolve().parents[1].parent / "shared" / "leaf-scans"
 NAMES = [f"soybean_ando_{i}" for i in range(1, 5)] + [f"sugarbeet_ando_{i}" for i in range(1, 5)]
 
 
@@ -65,16 +62,10 @@ def test_lin_compact_fit_meets_the_targets_but_the_share_of_points(name):
     assert s["n_points"] < s["n_greedy_points"]
 
 
-LIN_SHARE_MISSED = pytest.mark.xfail(strict=True, reason=(
-    "LIN needs more than 5 % of the points here (bench_noisy.py: soybean_ando_3 195 of 3261 "
-    "= 6.0 %, the scan with a second sheet, whose denoised surface stays rough at the scale "
-    "of 1 %)"))
-
-
-@pytest.mark.parametrize("name", [pytest.param(n, marks=LIN_SHARE_MISSED)
-                                  if n == "soybean_ando_3" else n for n in NAMES])
+@pytest.mark.parametrize("name", NAMES)
 def test_lin_compact_fit_share_of_points(name):
-    """The last LIN target: at most 5 % of the scan's (fitted blade) points at 1 %."""
+    """The last LIN target: at most 5 % of the scan's (fitted blade) points at 1 % (measured
+    1.3-4.9 %: soybean_ando_3 161 of 3261; bench_noisy.py)."""
     s = default_fit(name, "lin").stats
     assert s["n_points"] <= 0.05 * s["n_scan_points"]
 
