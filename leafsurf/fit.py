@@ -400,8 +400,8 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         LIN then also drops the prefix's vertices that the band no longer needs
         (:func:`leafsurf.decimate.decimate_lin`). An interpolating fit touches the surface
         at its vertices and errs to one side between them; the approximating one balances
-        the error, so it needs fewer points for the same maximum error (CUB 23-38 %, LIN
-        38-53 % with its metric triangles and decimation, on the shared scans:
+        the error, so it needs fewer points for the same maximum error (CUB 21-45 %, LIN
+        33-53 % with its metric triangles and decimation, on the shared scans:
         benchmarks/bench_noisy.py).
     triangles : {'auto', 'delaunay', 'metric'}
         How the selected points are triangulated: Delaunay, or Delaunay under the metric

@@ -178,8 +178,8 @@ def guide_from_template(template: LeafTemplate, n: int = 30, *, length: float | 
     surface is reproduced). The distance factor weighs a sample by the area its error
     stands for: the seed's pure maximum-error order clusters points where the mean is most
     curved, which the leaves of a species do not share (held-back soybean leaves, N = 30,
-    templates made as the bundled library's: mean RMS 1.23 mm with the distance factor,
-    1.63 mm without, 1.43 mm for random points, 1.11 mm for evenly spaced ones;
+    templates made as the bundled library's: mean RMS 1.28 mm with the distance factor,
+    1.60 mm without, 1.43 mm for random points, 1.11 mm for evenly spaced ones;
     ``tests/test_guide.py``).
 
     Parameters

@@ -22,10 +22,12 @@ FOLDED = {"sugarbeet_ando_2", "sugarbeet_ando_4"}
 
 LAYERED = pytest.mark.xfail(strict=True, reason=(
     "soybean_ando_3 is not one clean sheet: a 12-neighbour plane in 3D sees 0.36 mm RMS of "
-    "noise, but the 3D RMS about the smooth fitted surface is 0.9 mm at every slope, and "
-    "cross-sections show a second sheet 2-4 mm off the blade over parts of it (5.9 % of the "
-    "points over another sheet); a single smooth surface stays at 1.74-1.75x the spacing "
-    "(leaving the minority sheet out gives 1.49x but needs more points: README)"))
+    "noise, but the 3D RMS about the smooth fitted surface is 0.96 mm, and cross-sections "
+    "show a second sheet 2-4 mm off the blade over parts of it (5.9 % of the points over "
+    "another sheet) and patches of 2-4 mm scatter; a single smooth surface passes between "
+    "them at 1.85-1.87x the spacing (1.74x before the denoiser's local noise smoothed the "
+    "scatter patches; leaving the minority sheet out gave 1.49x but needed more points: "
+    "README)"))
 
 
 @pytest.mark.parametrize("method", ["lin", "cub"])

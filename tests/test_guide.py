@@ -217,9 +217,9 @@ def _means(res: dict) -> dict:
 @pytest.mark.parametrize("species", ["soybean", "sugar beet"])
 def test_guide_beats_random_points(species):
     """Half of the seed's claim: N guide points fit a held-back leaf better than N random
-    points (mean over the four held-back leaves; measured soybean 1.23 vs 1.43 mm, sugar
-    beet 0.78 vs 0.91 mm). (Sugar beet against even spacing: 0.63 vs 0.66 mm at N = 40, but
-    1.01 vs 0.80 at 20, 0.78 vs 0.72 at 30 and 0.63 vs 0.59 at 50: not a result.)"""
+    points (mean over the four held-back leaves; measured soybean 1.28 vs 1.43 mm, sugar
+    beet 0.81 vs 0.91 mm). (Sugar beet against even spacing: 0.90 vs 0.80 mm at N = 20,
+    0.81 vs 0.72 at 30, 0.66 vs 0.66 at 40, 0.61 vs 0.59 at 50: not a result.)"""
     m = _means(holdouts(N, "u", species))
     assert m["guide"] < 0.95 * m["random_mean"]
 
@@ -227,14 +227,14 @@ def test_guide_beats_random_points(species):
 @pytest.mark.xfail(strict=True, reason=(
     "the other half of the seed's claim does not hold on the four soybean scans: with N = 30 "
     "and the guide followed relative to each leaf's margin (mapping 'u'), mean RMS over the "
-    "held-back leaves was guide 1.23 mm vs evenly spaced 1.11 mm (random 1.43 mm) at the "
+    "held-back leaves was guide 1.28 mm vs evenly spaced 1.11 mm (random 1.43 mm) at the "
     "time of writing; the oracle (the max-error greedy on the held-back leaf's own surface) "
-    "got 0.99 mm, so knowing the leaf would help, but the species mean does not describe "
+    "got 0.94 mm, so knowing the leaf would help, but the species mean does not describe "
     "it: soybean_ando_3 and _4 are ragged, partly missing blades that no simple axis centres "
     "(their outlines span t = -0.55..0.43 and -0.22..0.74 about the main-axis chord; axes "
     "from the base to the farthest outline point or through the centroid do no better), so "
     "the mean mixes misaligned leaves, and on "
-    "soybean_ando_4 the guide's error is 2.0x that of even spacing (1.38 vs 0.69 mm)"))
+    "soybean_ando_4 the guide's error is 2.0x that of even spacing (1.37 vs 0.69 mm)"))
 def test_guide_beats_evenly_spaced_points():
     """The seed's claim in full: better than N evenly spaced points as well."""
     m = _means(holdouts(N, "u"))
