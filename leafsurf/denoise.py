@@ -975,9 +975,13 @@ def _local_noise(pts: np.ndarray, resid: np.ndarray, sigma: float) -> np.ndarray
     for start in range(0, len(pts), _CHUNK):           # (chunk, 48) at a time
         stop = min(start + _CHUNK, len(pts))
         _, nb = tree.query(pts[start:stop, :2], k=min(_LOCAL_K, len(pts)), workers=-1)
+        vals = a[nb]
+        if not np.isnan(vals).any():                   # (4x faster than nanmedian)
+            local[start:stop] = np.median(vals, axis=1)
+            continue
         with warnings.catch_warnings():                # all-NaN rows: unsupported points
             warnings.simplefilter("ignore", RuntimeWarning)
-            local[start:stop] = np.nanmedian(a[nb], axis=1)
+            local[start:stop] = np.nanmedian(vals, axis=1)
     ref = max(float(np.nanmedian(a)), 0.6745 * sigma)
     ratio = np.where(np.isfinite(local), local / ref, 1.0)
     return np.where(ratio > _LOCAL_RATIO, ratio, 1.0)
