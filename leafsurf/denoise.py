@@ -964,8 +964,8 @@ def _local_noise(pts: np.ndarray, resid: np.ndarray, sigma: float) -> np.ndarray
     that sigma), where that exceeds ``_LOCAL_RATIO``; else 1. (n,) float, >= 1.
 
     Scanner noise is not the same everywhere: it grows at grazing incidence and where two
-    views overlap misregistered (soybean_ando_3 has patches of 2-4 mm scatter in a scan whose
-    typical noise is 0.5 mm). With one noise level for the whole scan the ICI intervals are
+    views overlap misregistered (soybean_ando_3 has patches of 2-4 mm scatter; the scan's
+    robust noise sigma is 0.84 mm). With one noise level for the whole scan the ICI intervals are
     too narrow in such patches, the small bandwidths are picked there and the surface follows
     the scatter. The residuals are those of the first, feature-preserving pass, so a groove
     or a margin the first pass followed does not count as noise."""
