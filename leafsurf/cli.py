@@ -101,6 +101,9 @@ def _cmd_fit(args) -> int:
               f"({noise.get('sigma_percent', float('nan')):.2f}%)"
               + (f"; fit RMS / noise RMS {s['rms_over_noise']:.2f}"
                  if "rms_over_noise" in s else ""))
+        if noise.get("noisier_share"):
+            print(f"  locally noisier on {100 * noise['noisier_share']:.1f}% of the points "
+                  "(smoothed more there)")
         print(f"  vertical error over the raw points: max {s['max_error']:.4g}, RMS "
               f"{s['rms_error']:.4g}, 99th percentile {s['p99_error']:.4g}{u}"
               + (f"; max against the denoised surface {s['max_error_denoised']:.4g}"

@@ -501,7 +501,8 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
                                              "sigma_percent": noise.sigma_percent,
                                              "rms": noise.rms,
                                              "rms_percent": noise.rms_percent,
-                                             "k": noise.k, "model": noise.model},
+                                             "k": noise.k, "model": noise.model,
+                                             "noisier_share": _noisier_share(surf)},
                                    "spacing": noise.spacing,
                                    "n_merged": int(len(local) - len(first)),
                                    "n_outside_outline": n_excluded,
@@ -539,6 +540,17 @@ def _with_3d_stats(fit: LeafFit, points: np.ndarray) -> LeafFit:
               median_spacing_3d=spacing, rms_3d_over_spacing=float(np.sqrt(np.mean(d ** 2)))
               / spacing)
     return dataclasses.replace(fit, stats=st)
+
+
+def _noisier_share(surf) -> float | None:
+    """Share of the fitted points where the denoiser found the scan locally noisier than its
+    typical and smoothed more (:func:`leafsurf.denoise.denoise`'s local noise); None without
+    a denoised surface."""
+    if surf is None:
+        return None
+    if surf.point_noise is None:
+        return 0.0
+    return float(np.mean(surf.point_noise > surf.noise_rms))
 
 
 def _outline_and_inside(xy: np.ndarray) -> tuple[Outline, np.ndarray]:

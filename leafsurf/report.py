@@ -126,7 +126,9 @@ def plot_fit(fit, path: str | os.PathLike, *, points: np.ndarray | None = None,
     lines += [
         f"noise estimate: RMS {noise.get('rms', float('nan')):.3g}{u} "
         f"({noise.get('rms_percent', float('nan')):.2f}% of z-range), robust sigma "
-        f"{noise.get('sigma', float('nan')):.3g}{u}",
+        f"{noise.get('sigma', float('nan')):.3g}{u}"
+        + (f"; locally noisier on {100 * noise['noisier_share']:.0f}%"
+           if noise.get("noisier_share") else ""),
         f"vertical error (raw points): max {st.get('max_error', float('nan')):.3g}, "
         f"RMS {st.get('rms_error', float('nan')):.3g}, p99 {st.get('p99_error', float('nan')):.3g}",
     ]

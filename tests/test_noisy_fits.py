@@ -91,6 +91,17 @@ def test_noise_is_reported_as_rms_and_sigma():
     assert fit.stats["rms_over_noise"] == pytest.approx(fit.stats["rms_error"] / noise["rms"])
 
 
+def test_locally_noisier_share_is_reported():
+    """The share of points where the denoiser found the scan noisier than its typical:
+    a fifth of soybean_ando_3 (its scatter patches; measured 21.5 %), next to nothing on a
+    synthetic leaf of even noise; None with the seed's rule (no denoised surface)."""
+    assert 0.1 < default_fit("soybean_ando_3").extra["noise"]["noisier_share"] < 0.4
+    leaf = synthetic_leaf("ovate", "grooved", n=5000, noise=0.2, seed=5)
+    assert fit_leaf(leaf.points, accuracy="1%").extra["noise"]["noisier_share"] < 0.02
+    seed = fit_leaf(leaf.points, accuracy="5%", rule="max")
+    assert seed.extra["noise"]["noisier_share"] is None
+
+
 @pytest.mark.parametrize("method", ["lin", "cub"])
 def test_synthetic_fit_is_closer_to_the_truth_than_to_the_samples(method):
     leaf = synthetic_leaf("ovate", "grooved", n=5000, noise=0.2, seed=5)
