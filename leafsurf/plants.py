@@ -278,7 +278,8 @@ def plot_canopy(path_png: str | os.PathLike, canopy, *, max_triangles: int = 60_
     ax.set_ylabel(f"y{u}")
     ax.set_zlabel(f"z{u}")
     n_pl = len(np.unique(canopy.plant_id))
-    ax.set_title(f"{n_pl} plants, {len(canopy)} leaves, {len(canopy.prototypes)} leaf shapes")
+    ax.set_title(f"{n_pl} cop{'y' if n_pl == 1 else 'ies'} of the model, {len(canopy)} leaves, "
+                 f"{len(canopy.prototypes)} leaf shapes")
     with atomic_write(path_png, "wb") as fh:
         fig.savefig(fh, format="png", dpi=dpi)
     plt.close(fig)
