@@ -46,9 +46,11 @@ def test_coarse_cub_fit_has_no_gradient_spikes(name):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_lin_compact_fit_meets_the_targets_but_the_share_of_points(name):
+def test_lin_compact_fit_meets_the_noisy_scan_targets(name):
     """LIN at 1 % against the denoised surface: within the accuracy, RMS within 1.1x the
-    noise, and at least 20 % fewer points than the plain interpolating (Delaunay) greedy."""
+    noise, at least 20 % fewer points than the plain interpolating (Delaunay) greedy, and at
+    most 5 % of the scan's (fitted blade) points (measured 1.3-4.9 %: soybean_ando_3 161 of
+    3261; bench_noisy.py)."""
     path = SCANS / f"{name}.xyz"
     ours = default_fit(name, "lin")
     plain = fit_leaf(path, method="lin", accuracy="1%", approximate=False,
@@ -60,13 +62,6 @@ def test_lin_compact_fit_meets_the_targets_but_the_share_of_points(name):
     assert s["rms_over_noise"] <= 1.1
     assert s["n_points"] <= 0.8 * plain.stats["n_points"]
     assert s["n_points"] < s["n_greedy_points"]
-
-
-@pytest.mark.parametrize("name", NAMES)
-def test_lin_compact_fit_share_of_points(name):
-    """The last LIN target: at most 5 % of the scan's (fitted blade) points at 1 % (measured
-    1.3-4.9 %: soybean_ando_3 161 of 3261; bench_noisy.py)."""
-    s = default_fit(name, "lin").stats
     assert s["n_points"] <= 0.05 * s["n_scan_points"]
 
 
