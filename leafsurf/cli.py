@@ -112,6 +112,11 @@ def _cmd_fit(args) -> int:
               f"({s['rms_3d_over_spacing']:.2f} x the median point spacing)")
         print(f"  {s['n_outside']} points outside the initial outline, {s['n_blocked']} could "
               f"not be inserted")
+        left_out = fit.extra.get("n_outside_outline", 0)
+        if left_out:
+            share = 100 * left_out / (left_out + s["n_scan_points"])
+            print(f"  {left_out} points ({share:.1f}%) lie beyond the leaf's outline and were not "
+                  "fitted (sparse strips or patches the alpha shape left out)")
         rule = f"stop rule '{fit.rule}' ({s['rule_error']:.4g} vs {s['threshold']:.4g})"
         if fit.extra.get("approximate"):
             print(f"  greedy {'met' if s['greedy_converged'] else 'did NOT meet'} the stop rule; "
