@@ -257,13 +257,13 @@ def simplify_outline(outline: Outline, *, tolerance: float | None = None,
     if (tolerance is None) == (count is None):
         raise ValueError("give exactly one of tolerance= and count=")
     xy = outline.xy
-    ring = shapely.LinearRing(xy)
+    polygon = shapely.Polygon(shapely.LinearRing(xy))
+    tree = cKDTree(xy)                 # (built once: the count search simplifies many times)
 
     def douglas_peucker(tl: float) -> np.ndarray:
-        simple = shapely.simplify(shapely.Polygon(ring), tl, preserve_topology=True)
+        simple = shapely.simplify(polygon, tl, preserve_topology=True)
         coords = np.asarray(simple.exterior.coords)[:-1]
         # map back to positions along the outline (DP keeps original vertices)
-        tree = cKDTree(xy)
         _, pos = tree.query(coords)
         return np.unique(pos)
 

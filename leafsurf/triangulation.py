@@ -84,8 +84,8 @@ def lin_metric(xy, z, *, k: int = METRIC_NEIGHBORS,
     |H| (H's eigenvectors, absolute eigenvalues; D'Azevedo & Simpson 1989, Nadler 1986):
     long where the leaf is straight (along an arched midrib, a fold, a cylindrical roll),
     short across the bend. On the eight shared scans a Delaunay triangulation under this
-    metric lets the compact LIN fit at 1 % use up to 8 % fewer points than under the
-    Euclidean one (-1 to 8 %, 4 % on the median scan; ``python benchmarks/bench_noisy.py``).
+    metric lets the compact LIN fit at 1 % use up to 6 % fewer points than under the
+    Euclidean one (-1 to 6 %, 2 % on the median scan; ``python benchmarks/bench_noisy.py``).
 
     H comes from a least-squares quadratic on each point's ``k`` nearest neighbours
     (:func:`leafsurf.interpolate.local_quadratic_hessians`); give ``z`` smooth (a
