@@ -16,7 +16,7 @@ The pipeline, one module per stage:
 """
 
 from ._errors import (FittingError, FormatError, LeafsurfError, MissingDependencyError,
-                      NumericalWarning, ScanReadError)
+                      NotFoundError, NumericalWarning, ScanReadError)
 
 __version__ = "0.1.0"
 
@@ -39,7 +39,7 @@ from .light import LightResult, intercept  # noqa: E402
 
 __all__ = [
     "LeafsurfError", "ScanReadError", "FormatError", "FittingError", "MissingDependencyError",
-    "NumericalWarning",
+    "NotFoundError", "NumericalWarning",
     "PointCloud", "read_scan", "write_scan", "CleanReport", "clean",
     "PlaneFrame", "fit_plane_frame", "check_height_field",
     "Outline", "leaf_outline", "simplify_outline", "Triangulation", "triangulate",

@@ -12,6 +12,7 @@ __all__ = [
     "FittingError",
     "NumericalWarning",
     "MissingDependencyError",
+    "NotFoundError",
 ]
 
 
@@ -55,6 +56,14 @@ class FittingError(LeafsurfError):
 
 class MissingDependencyError(LeafsurfError, ImportError):
     """An optional dependency (PlantGL, L-Py, laspy, ...) is needed but not installed."""
+
+
+class NotFoundError(LeafsurfError, KeyError):
+    """A name looked up in a collection is not there: a species or template of a library, a
+    bundled scan. A ``KeyError`` (libraries are mappings), printed as its message."""
+
+    def __str__(self) -> str:                 # KeyError's would quote the message
+        return str(self.args[0]) if self.args else ""
 
 
 class NumericalWarning(UserWarning):

@@ -38,10 +38,7 @@ def _scan_path(value: str) -> str:
     if value.startswith("sample:"):
         from .data import sample_scan
 
-        try:
-            return str(sample_scan(value[len("sample:"):]))
-        except KeyError as exc:
-            raise LeafsurfError(str(exc.args[0])) from None
+        return str(sample_scan(value[len("sample:"):]))
     return value
 
 
@@ -139,19 +136,26 @@ def _cmd_table(args) -> int:
                       methods=args.methods, clean=not args.no_clean, rules=args.rules,
                       frame=args.frame)
     print(json.dumps(rows, indent=2) if args.json else format_table(rows))
+    # a scan that cannot be read is bad input (exit 1); one that cannot be fitted as asked
+    # (a folded leaf in the seed's plane frame) is a result, shown in its row
+    unread = [r["scan"] for r in rows if r.get("error_type") == "ScanReadError"]
+    if unread:
+        print(f"leafsurf: error: could not read: {', '.join(unread)}", file=sys.stderr)
+        return 1
     return 0
 
 
-def _library(path: str | None):
+def _library(path: str | None, *, create: bool = False):
+    """The library at ``path`` (default the bundled one); only ``library add`` creates one."""
     from .library import Library
 
-    return Library.default() if path is None else Library(path, create=True)
+    return Library.default() if path is None else Library(path, create=create)
 
 
 def _cmd_library_add(args) -> int:
     from .library import add_scans
 
-    lib = _library(args.library)
+    lib = _library(args.library, create=True)
     scans = [_scan_path(s) for s in args.scans]
     names = add_scans(lib, scans, args.species, method=args.method, accuracy=args.accuracy,
                       rule=args.rule, frame=args.frame, units=args.units)
@@ -268,6 +272,9 @@ def _cmd_light(args) -> int:
     from .light import intercept, plot_light, write_light_csv
 
     scene = read_usd_canopy_triangles(args.canopy)
+    if len(scene[0]) == 0:
+        raise LeafsurfError(f"{args.canopy}: no leaves (no UsdGeom.PointInstancer and no Mesh "
+                            "with a leaf_id primvar); write canopies with 'leafsurf canopy'")
     if (args.sun is None) == (args.sky is None):
         raise LeafsurfError("give one of --sun ELEVATION,AZIMUTH and --sky uoc|soc")
     sun = None

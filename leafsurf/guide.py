@@ -195,6 +195,8 @@ def guide_from_template(template: LeafTemplate, n: int = 30, *, length: float | 
     """
     from .reduce import Reducer
 
+    if length is not None and not (np.isfinite(length) and length > 0):
+        raise ValueError(f"length: expected a positive blade length, got {length!r}")
     st, h, n_edge = sample_mean_surface(template, spacing=spacing)
     ring = _ring_indices(st[:n_edge])
     if n < len(ring):

@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from ._atomic import atomic_write
-from ._errors import FormatError, LeafsurfError
+from ._errors import FormatError, LeafsurfError, NotFoundError
 from .template import LeafTemplate, load_template
 
 __all__ = ["Library", "MeanTemplate", "species_mean", "species_slug", "half_widths",
@@ -160,7 +160,7 @@ class Library(Mapping):
         d = self.root / species_slug(species)
         if not d.is_dir():
             known = ", ".join(repr(s) for s in self.species()) or "none"
-            raise KeyError(f"no species {species!r} in the library {self.root} "
+            raise NotFoundError(f"no species {species!r} in the library {self.root} "
                            f"(known: {known})")
         return d
 
@@ -174,16 +174,16 @@ class Library(Mapping):
         return [self._species_name(d) for d in self._species_dirs().values()]
 
     def names(self, species: str) -> list[str]:
-        """Template names of a species, sorted (KeyError if unknown)."""
+        """Template names of a species, sorted (:class:`NotFoundError`, a KeyError, if unknown)."""
         d = self._dir_of(species)
         return sorted(p.stem for p in d.glob("*.json")
                       if not p.name.startswith((".", "_")))
 
     def load(self, species: str, name: str) -> LeafTemplate:
-        """One template (KeyError if there is none of that name)."""
+        """One template (:class:`NotFoundError`, a KeyError, if there is none of that name)."""
         p = self.path(species, name)
         if not p.is_file():
-            raise KeyError(f"no template {name!r} for species {species!r} "
+            raise NotFoundError(f"no template {name!r} for species {species!r} "
                            f"(there are: {', '.join(self.names(species))})")
         return load_template(p)
 

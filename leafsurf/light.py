@@ -351,6 +351,8 @@ def intercept(canopy_or_meshes, *, sun: tuple[float, float] | None = None,
         raise ValueError(f"rays: expected >= 1, got {rays}")
     scene = _scene(canopy_or_meshes, stems=stems)
     tris = scene.triangles
+    if len(tris) == 0:
+        raise ValueError("canopy_or_meshes: no triangles to intercept light")
     lo, hi = tris.reshape(-1, 3).min(axis=0), tris.reshape(-1, 3).max(axis=0)
     if domain is None:
         dom = np.array([lo[0], lo[1], hi[0], hi[1]])

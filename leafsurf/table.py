@@ -16,7 +16,9 @@ def leaf_table(scans: Sequence[str | os.PathLike], *, accuracies: Sequence = ("5
     """One row per scan: total points, initial points, the noise estimate (RMS in scan units
     and % of the z-range, and the robust sigma), and the number of selected points for each (rule, method, accuracy).
     The seed's maximum-error rule comes first. A scan that cannot be fitted gets its error
-    message in ``row['error']``."""
+    message in ``row['error']`` and the error's class name in ``row['error_type']``
+    (``'ScanReadError'``: the file could not be read; ``'FittingError'``: it cannot be fitted
+    as asked, e.g. a folded leaf in the plane frame)."""
     rows = []
     for scan in scans:
         row: dict = {"scan": os.path.basename(os.fspath(scan))}
@@ -40,6 +42,7 @@ def leaf_table(scans: Sequence[str | os.PathLike], *, accuracies: Sequence = ("5
             if not isinstance(exc, LeafsurfError):
                 raise
             row["error"] = str(exc)
+            row["error_type"] = type(exc).__name__
         rows.append(row)
     return rows
 
@@ -48,7 +51,7 @@ def format_table(rows: list[dict]) -> str:
     """A plain-text table of :func:`leaf_table` rows."""
     keys = ["scan", "frame", "points", "initial", "noise", "noise_pct", "noise_sigma"]
     for r in rows:
-        keys += [k for k in r if k not in keys and k != "error"]
+        keys += [k for k in r if k not in keys and k not in ("error", "error_type")]
     head = [k.replace("denoised_", "dn_") for k in keys]
     lines = ["  ".join(f"{k:>20s}" if i == 0 else f"{k:>9s}" for i, k in enumerate(head))]
     for r in rows:

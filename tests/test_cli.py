@@ -143,6 +143,19 @@ def test_table_rows_and_not_fitted(capsys):
     assert any("lin_5%" in ln and "cub_1%" in ln for ln in lines)
 
 
+def test_table_unreadable_scan_exits_1(tmp_path, capsys):
+    """A scan that cannot be read is bad input: the table still shows the others, and the
+    command fails (a folded leaf the plane frame cannot fit is a result, exit 0, above)."""
+    missing = tmp_path / "missing.xyz"
+    rc = main(["table", str(missing), scan_path("soybean_ando_1"), "--accuracies", "5%",
+               "--methods", "lin", *TABLE_SEED])
+    assert rc == 1
+    out, err = capsys.readouterr()
+    assert "missing.xyz  not fitted: " in out and "no such file" in out
+    assert any("soybean_ando_1" in ln and "not fitted" not in ln for ln in out.splitlines())
+    assert err.strip() == "leafsurf: error: could not read: missing.xyz"
+
+
 def test_table_json_subprocess():
     res = _run("table", scan_path("soybean_ando_3"), scan_path("sugarbeet_ando_2"),
                "--accuracies", "5%", "--methods", "lin", "--json", *TABLE_SEED)
@@ -150,7 +163,7 @@ def test_table_json_subprocess():
     rows = json.loads(res.stdout)
     assert [r["scan"] for r in rows] == ["soybean_ando_3.xyz", "sugarbeet_ando_2.xyz"]
     assert "error" not in rows[0] and rows[0]["points"] > rows[0]["initial"] > 0
-    assert "folds" in rows[1]["error"]
+    assert "folds" in rows[1]["error"] and rows[1]["error_type"] == "FittingError"
 
 
 # --------------------------------------------------------------------------- bad inputs

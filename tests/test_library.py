@@ -16,7 +16,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from leafsurf import FormatError, LeafsurfError
+from leafsurf import FormatError, LeafsurfError, NotFoundError
 from leafsurf.library import (Library, add_scans, half_widths, library_rows, plot_mean,
                               relief_at, species_mean, species_slug)
 from leafsurf.template import LeafTemplate, load_template
@@ -95,8 +95,11 @@ def test_layout_and_round_trip(full_library):
 
 
 def test_keyerror_lists_species(full_library):
-    with pytest.raises(KeyError, match="soybean.*sugar beet"):
+    with pytest.raises(KeyError, match="soybean.*sugar beet") as exc:
         full_library["maize"]
+    # a KeyError for mapping users, a LeafsurfError for the CLI, printed as its message
+    assert isinstance(exc.value, LeafsurfError) and isinstance(exc.value, NotFoundError)
+    assert str(exc.value).startswith("no species 'maize' in the library ")
     with pytest.raises(KeyError, match="soybean_ando_1"):
         full_library.load("soybean", "nope")
     assert full_library.get("maize") is None

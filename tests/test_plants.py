@@ -183,15 +183,40 @@ def test_cli_place_canopy_light(tmp_path):
     _png_ok(tmp_path / "light.png")
 
 
+def _clean_error(r, *words):
+    """Exit code 1 and a one-line message naming ``words``, not a traceback."""
+    assert r.returncode == 1, r.stderr
+    assert "Traceback" not in r.stderr and r.stderr.startswith("leafsurf: error: "), r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    for w in words:
+        assert w in r.stderr, (w, r.stderr)
+
+
 def test_cli_errors_write_nothing(tmp_path):
     r = _cli("place", "no such species", "--length", 1, "-o", tmp_path / "x.usda")
-    assert r.returncode == 1 and "species" in r.stderr
-    assert not (tmp_path / "x.usda").exists()
+    _clean_error(r, "'no such species'", "known: 'soybean', 'sugar beet'")
+    r = _cli("place", "soybean", "--template", "nope", "--length", 1, "-o", tmp_path / "x.usda")
+    _clean_error(r, "'nope'", "soybean_ando_1")
+    r = _cli("guide", "maize", "-n", 10, "-o", tmp_path / "g.csv")
+    _clean_error(r, "'maize'")
+    r = _cli("guide", "soybean", "-n", 10, "--length", -1, "-o", tmp_path / "g.csv")
+    _clean_error(r, "length", "-1")
+    r = _cli("library", "show", "maize", "-o", tmp_path / "m.png")
+    _clean_error(r, "'maize'")
+    # reading commands do not create a library where there is none
+    r = _cli("library", "list", "--library", tmp_path / "nolib")
+    _clean_error(r, "nolib", "no such leaf library")
     r = _cli("canopy", tmp_path / "missing.lpy", "-o", tmp_path / "c.usdc")
-    assert r.returncode == 1 and "missing.lpy" in r.stderr
-    assert not (tmp_path / "c.usdc").exists()
+    _clean_error(r, "missing.lpy")
     r = _cli("light", tmp_path / "missing.usdc", "--sun", "60,0", "-o", tmp_path / "l.csv")
-    assert r.returncode == 1 and not (tmp_path / "l.csv").exists()
+    _clean_error(r, "missing.usdc", "no such file")
+    (tmp_path / "junk.usda").write_text("not a USD layer\n")
+    r = _cli("light", tmp_path / "junk.usda", "--sun", "60,0", "-o", tmp_path / "l.csv")
+    _clean_error(r, "junk.usda", "not a USD stage")
+    (tmp_path / "empty.usda").write_text("#usda 1.0\n")
+    r = _cli("light", tmp_path / "empty.usda", "--sun", "60,0", "-o", tmp_path / "l.csv")
+    _clean_error(r, "empty.usda", "no leaves")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty.usda", "junk.usda"]
 
 
 def test_cli_library_and_guide(tmp_path):

@@ -6,6 +6,8 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
+from .._errors import NotFoundError
+
 __all__ = ["sample_scans", "sample_scan"]
 
 
@@ -19,8 +21,9 @@ def sample_scans() -> dict[str, Path]:
 
 
 def sample_scan(name: str = "soybean_ando_1") -> Path:
-    """Path of one bundled scan; KeyError lists the names if it is not one of them."""
+    """Path of one bundled scan; :class:`~leafsurf.NotFoundError` (a KeyError) lists the names
+    if it is not one of them."""
     scans = sample_scans()
     if name not in scans:
-        raise KeyError(f"no bundled scan {name!r}; bundled: {', '.join(scans)}")
+        raise NotFoundError(f"no bundled scan {name!r}; bundled: {', '.join(scans)}")
     return scans[name]

@@ -189,6 +189,25 @@ def write_usd(path: str | os.PathLike, items: Items, *,
 
 # --- reading back ------------------------------------------------------------------------------
 
+def open_stage(path: str | os.PathLike) -> Usd.Stage:
+    """Open a USD stage for reading, raising :class:`leafsurf.FormatError` that names the file
+    when it is missing or not a layer USD can read (instead of ``pxr.Tf.ErrorException``)."""
+    from .._errors import FormatError
+
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise FormatError(f"{path}: no such file")
+    try:
+        stage = Usd.Stage.Open(path)
+    except Exception as exc:                  # pxr.Tf.ErrorException, one per failed layer
+        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+        detail = lines[0].rsplit(" : ", 1)[-1] if lines else type(exc).__name__
+        raise FormatError(f"{path}: not a USD stage USD can open ({detail})") from None
+    if stage is None:
+        raise FormatError(f"{path}: USD could not open the stage")
+    return stage
+
+
 def read_usd_meshes(path: str | os.PathLike) -> list[tuple[str, np.ndarray]]:
     """The world-space triangles of every ``UsdGeom.Mesh`` of a stage.
 
@@ -200,9 +219,7 @@ def read_usd_meshes(path: str | os.PathLike) -> list[tuple[str, np.ndarray]]:
     list of (str, (m, 3, 3) float)
         Prim path and triangles (corner coordinates), in stage order.
     """
-    stage = Usd.Stage.Open(os.fspath(path))
-    if stage is None:
-        raise OSError(f"{path}: USD could not open the stage")
+    stage = open_stage(path)
     out = []
     for prim in stage.Traverse():
         if not prim.IsA(UsdGeom.Mesh):

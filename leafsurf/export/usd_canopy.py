@@ -45,7 +45,7 @@ from pxr import Sdf, Usd, UsdGeom, Vt
 
 from .._validate import check_choice
 from . import MeshArrays, mesh_arrays, sanitize_name, unique_names
-from .usd import _define_mesh, _new_stage, _save, meters_per_unit
+from .usd import _define_mesh, _new_stage, _save, meters_per_unit, open_stage
 
 __all__ = ["write_usd_canopy", "read_usd_canopy_triangles"]
 
@@ -273,9 +273,7 @@ def read_usd_canopy_triangles(path: str | os.PathLike):
         '' where missing).
     """
     from ..canopy import TriangleLabels
-    stage = Usd.Stage.Open(os.fspath(path))
-    if stage is None:
-        raise OSError(f"{path}: USD could not open the stage")
+    stage = open_stage(path)
     t = Usd.TimeCode.Default()
     cache = UsdGeom.XformCache(t)
     tris_parts, labels_parts = [], []
