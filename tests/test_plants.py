@@ -54,6 +54,12 @@ def test_read_lpy_errors(tmp_path):
     noax.write_text("x = 1\n")
     with pytest.raises(LSystemError, match="Axiom"):
         read_lpy(noax)
+    # a malformed successor or axiom is reported with its file and line
+    for text, line in (("Axiom: A\nderivation length: 2\nproduction:\nA --> A[+\n", 4),
+                       ("Axiom: A[\nderivation length: 2\nproduction:\nA --> AB\n", 1)):
+        bad.write_text(text)
+        with pytest.raises(LSystemError, match=rf"block\.lpy, line {line}: unbalanced bracket"):
+            read_lpy(bad)
 
 
 def test_read_lpy_extern_parameters():

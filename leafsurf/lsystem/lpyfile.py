@@ -123,6 +123,12 @@ def read_lpy(path: str | os.PathLike, parameters: Mapping[str, Any] | None = Non
         raise LSystemError(f"{path}: the model's Python code failed: {exc!r}") from None
     if isinstance(length, tuple):
         length = eval(length[1], namespace)
+    def parsed(lstring: str, lineno: int):
+        try:
+            return parse_lstring(lstring, names=names)
+        except LSystemError as exc:            # the parser's message, with file and line
+            raise LSystemError(f"{path}, line {lineno}: {exc}") from None
+
     productions = {}
     for lineno, rule in rules:
         m = _RULE.match(rule)
@@ -131,7 +137,7 @@ def read_lpy(path: str | os.PathLike, parameters: Mapping[str, Any] | None = Non
                                f"successor' are supported, got {rule!r}")
         name, _, arglist, succ = m.groups()
         pnames = [a.strip() for a in (arglist or "").split(",") if a.strip()]
-        build = _evaluator(parse_lstring(succ, names=names), namespace)
+        build = _evaluator(parsed(succ, lineno), namespace)
 
         def rule_fn(*args, _build=build, _pnames=tuple(pnames), _name=name):
             if len(args) != len(_pnames):
@@ -140,5 +146,5 @@ def read_lpy(path: str | os.PathLike, parameters: Mapping[str, Any] | None = Non
 
         productions[name] = rule_fn
         names.add(name)
-    ax = _evaluator(parse_lstring(axiom[1], names=names), namespace)({})
+    ax = _evaluator(parsed(axiom[1], axiom[0]), namespace)({})
     return LSystem(ax, derivation_length=int(length), productions=productions, names=names)
