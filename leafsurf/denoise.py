@@ -40,6 +40,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
+from ._tol import tol
 from ._validate import check_array, check_choice
 
 __all__ = [
@@ -936,11 +937,15 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
         h = sc * s
     else:
         h = np.array([2.0 * s if bandwidth is None else _positive(bandwidth, "bandwidth")])
-    sig = max(sigma, _SIGMA_FLOOR_REL * est.z_range)
+    # the floor is a fraction of the z-range; a perfectly flat leaf (z-range 0) gets one of
+    # the (x, y) extent at rounding level instead, so that no scale is zero
+    floor = _SIGMA_FLOOR_REL * max(est.z_range,
+                                   tol.degenerate * float(np.ptp(pts[:, :2], axis=0).max()))
+    sig = max(sigma, floor)
     # the variance of a linear smoother's estimate is (noise RMS)^2 ||l||^2 for any noise;
     # with heavy tails that RMS exceeds the robust sigma by the estimate's ratio of the two
     # (noise-free input: the "noise" the estimate sees is model bias, below the floor)
-    tails = max(1.0, est.rms / max(est.sigma, _SIGMA_FLOOR_REL * est.z_range))
+    tails = max(1.0, est.rms / max(est.sigma, floor))
     w = np.ones(len(pts))
     kw = dict(bandwidths=h, sigma=sig, spacing=s, gamma=gamma, cutoff=cutoff, method=method,
               noise_rms=sig * tails)

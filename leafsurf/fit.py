@@ -32,6 +32,7 @@ import dataclasses
 import json
 import os
 from dataclasses import dataclass, field
+import functools
 from functools import cached_property
 from typing import Any, Callable, Sequence
 
@@ -53,6 +54,10 @@ __all__ = ["LeafFit", "fit_leaf", "merge_duplicates", "load_fit", "FIT_FORMAT", 
 
 FIT_FORMAT = "leafsurf-fit"
 FIT_VERSION = 1
+
+
+#: fewest points a fit takes: the noise estimate fits a quadric to each point's 12 neighbours
+_MIN_FIT_POINTS = 13
 
 
 def parse_accuracy(value: float | str) -> float:
@@ -343,6 +348,29 @@ RULE_CHOICES = ("denoised", "max", "rms", "p99")
 TRIANGLE_CHOICES = ("auto", "delaunay", "metric")
 
 
+def _scan_name(scan) -> str | None:
+    """The file a ``fit_leaf`` scan argument came from, if any."""
+    if isinstance(scan, (str, os.PathLike)):
+        return os.fspath(scan)
+    return getattr(scan, "source", None) or None
+
+
+def _names_the_scan(func):
+    """Prefix a FittingError's message with the scan's file when it does not name it yet
+    (the frame, midrib and reduction stages do not know the file)."""
+    @functools.wraps(func)
+    def wrapper(scan, *args, **kwargs):
+        try:
+            return func(scan, *args, **kwargs)
+        except FittingError as exc:
+            name = _scan_name(scan)
+            if name is None or str(exc).startswith(name):
+                raise
+            raise FittingError(f"{name}: {exc}") from exc
+    return wrapper
+
+
+@_names_the_scan
 def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str = "lin",
              accuracy: float | str = 0.01, rule: str = "denoised", frame: str = "auto",
              initial: Any = None, k: int = 1, max_points: int | None = None,
@@ -473,6 +501,10 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     xy, z, source_index = xy[inside], z[inside], source_index[inside]
     data = np.column_stack([xy, z])
     z_range = accuracy_range(fr, xy, z)
+    if len(data) <= _MIN_FIT_POINTS - 1:
+        raise FittingError(f"only {len(data)} points to fit (after cleaning and the outline); a "
+                           f"fit needs at least {_MIN_FIT_POINTS} (the noise estimate's 12 "
+                           "neighbours of each point)")
     noise = noise_estimate(data, z_range=z_range)
     surf = None
     target = z
@@ -771,6 +803,8 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
         err = float(res.max())
         if best is None or err < best[4]:
             best = (ids, tris, values, grads, err)
+        if err == 0.0:                                 # exact (a plane): nothing to reweight
+            break
         weights = weights * res
         weights = weights / weights.mean() + 1e-3
     return best

@@ -179,6 +179,12 @@ BAD_SCANS = {
     "too_few": (lambda p: p.write_text("1 2 3\n4 5 6\n"), None, "at least"),
     "collinear": (_collinear, None, "collinear"),
     "two_columns": (lambda p: p.write_text("1 2\n3 4\n5 6\n7 9\n"), 1, "column"),
+    # readable, but fewer points than the noise estimate's neighbourhoods need
+    "twelve_points": (lambda p: np.savetxt(p, np.random.default_rng(1).normal(size=(12, 3))),
+                      None, "a fit needs at least 13"),
+    # a blob with no leaf shape: the midrib stage's error names the file too
+    "blob": (lambda p: np.savetxt(p, np.random.default_rng(1).normal(size=(40, 3))), None,
+             "too short for a midrib"),
 }
 
 

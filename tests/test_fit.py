@@ -335,6 +335,21 @@ def test_flat_leaf_in_its_plane_needs_no_insertion():
     assert fit.n_points == fit.n_initial
 
 
+@pytest.mark.parametrize("method", ["lin", "cub"])
+@pytest.mark.parametrize("shape", ["flat", "tilted"])
+def test_exactly_planar_leaf_with_the_default_rule(method, shape):
+    """Regression: a leaf with z exactly 0 (z-range 0, noise 0) divided by zero in the
+    denoiser, and the compact fit's reweighting turned an exact fit's zero residuals into
+    NaN weights. Default rule: the ring alone, no error."""
+    rng = np.random.default_rng(0)
+    xy = rng.normal(size=(300, 2)) * [20.0, 8.0]
+    z = np.zeros(300) if shape == "flat" else 0.3 * xy[:, 0] - 0.1 * xy[:, 1] + 2.0
+    fit = fit_leaf(np.column_stack([xy, z]), method=method, accuracy="1%")
+    assert fit.n_points == fit.n_initial
+    assert fit.stats["max_error"] <= 1e-9 * 40
+    assert fit.extra["noise"]["sigma"] <= 1e-9 * 40
+
+
 def test_merge_duplicates_takes_mean_height():
     xy = np.array([[0.0, 0], [1, 0], [0, 1], [1, 0], [1, 1e-13]])
     z = np.array([1.0, 2, 3, 4, 6])
