@@ -56,6 +56,8 @@ FIT_FORMAT = "leafsurf-fit"
 FIT_VERSION = 1
 
 
+#: points per call of trimesh's closest-point query in :func:`distances_3d`
+_DISTANCE_CHUNK = 50_000
 #: fewest points a fit takes: the noise estimate fits a quadric to each point's 12 neighbours
 _MIN_FIT_POINTS = 13
 
@@ -556,8 +558,13 @@ def distances_3d(fit: LeafFit, points: np.ndarray) -> np.ndarray:
     import trimesh
 
     mesh = fit.mesh(resolution=4 if fit.method == "cub" else None)
-    _, dist, _ = trimesh.proximity.closest_point(mesh, np.asarray(points, float))
-    return np.asarray(dist, float)
+    points = np.asarray(points, float)
+    # in chunks: trimesh's candidate lists for a million points at once take ~3 GB
+    dist = np.empty(len(points))
+    for start in range(0, len(points), _DISTANCE_CHUNK):
+        stop = min(start + _DISTANCE_CHUNK, len(points))
+        dist[start:stop] = trimesh.proximity.closest_point(mesh, points[start:stop])[1]
+    return dist
 
 
 def _with_3d_stats(fit: LeafFit, points: np.ndarray) -> LeafFit:
@@ -565,7 +572,7 @@ def _with_3d_stats(fit: LeafFit, points: np.ndarray) -> LeafFit:
     from scipy.spatial import cKDTree
 
     d = distances_3d(fit, points)
-    nn, _ = cKDTree(points).query(points, k=2)
+    nn, _ = cKDTree(points).query(points, k=2, workers=-1)
     spacing = float(np.median(nn[:, 1]))
     st = dict(fit.stats)
     st.update(rms_3d=float(np.sqrt(np.mean(d ** 2))), max_3d=float(d.max()),

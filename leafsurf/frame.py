@@ -155,7 +155,7 @@ def check_height_field(local_points, *, spacing: float | None = None, sheet_gap:
     thickness = float(sv[2] / sv[1]) if sv[1] > 0 else np.inf
     tree3 = cKDTree(q)
     if spacing is None:
-        d, _ = tree3.query(q, k=2)
+        d, _ = tree3.query(q, k=2, workers=-1)
         spacing = float(np.median(d[:, 1]))
     pairs = cKDTree(q[:, :2]).query_pairs(spacing, output_type="ndarray")
     bad = np.zeros(len(q), bool)
@@ -164,7 +164,7 @@ def check_height_field(local_points, *, spacing: float | None = None, sheet_gap:
         bad[pairs[far, 0]] = True
         bad[pairs[far, 1]] = True
     k = min(12, len(q))
-    _, nb = tree3.query(q, k=k)
+    _, nb = tree3.query(q, k=k, workers=-1)
     nbp = q[nb] - q[nb].mean(axis=1, keepdims=True)
     cov = np.einsum("nki,nkj->nij", nbp, nbp)
     _, vec = np.linalg.eigh(cov)

@@ -256,7 +256,7 @@ def _arclength_resample(poly: np.ndarray, step: float) -> tuple[np.ndarray, np.n
 def _knn_graph(pts: np.ndarray, k: int) -> coo_matrix:
     """Symmetric k-nearest-neighbour graph, edge weights = distances."""
     k = min(k, len(pts) - 1)
-    d, j = cKDTree(pts).query(pts, k=k + 1)
+    d, j = cKDTree(pts).query(pts, k=k + 1, workers=-1)
     rows = np.repeat(np.arange(len(pts)), k)
     cols = j[:, 1:].ravel()
     w = np.maximum(d[:, 1:].ravel(), 1e-300)
@@ -649,7 +649,7 @@ def find_midrib(points, *, base=None, spacing: float | None = None,
         raise FittingError(f"need at least 10 points for a midrib, got {len(pts)}")
     want = _parse_base(base)
     if spacing is None:
-        d, _ = cKDTree(pts).query(pts, k=2)
+        d, _ = cKDTree(pts).query(pts, k=2, workers=-1)
         pos = d[:, 1][d[:, 1] > 0]
         spacing = float(np.median(pos)) if len(pos) else 0.0
     if not spacing > 0:

@@ -70,7 +70,7 @@ def auto_alpha(xy, *, factor: float = 2.5) -> float:
     the 4th nearest neighbour (robust to scan-line striping, see the module docstring)."""
     xy = check_array(xy, "xy", (None, 2))
     k = min(5, len(xy))
-    d, _ = cKDTree(xy).query(xy, k=k)
+    d, _ = cKDTree(xy).query(xy, k=k, workers=-1)
     return factor * float(np.median(d[:, -1]))
 
 

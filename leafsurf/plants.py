@@ -27,12 +27,13 @@ from typing import Callable
 import numpy as np
 
 from ._errors import LeafsurfError
+from .units import UNITS, meters_per_unit
 
 __all__ = ["PlantModel", "load_model", "grow", "build_canopy", "plant_groups", "plot_canopy",
            "plot_mesh", "UNIT_METERS"]
 
-#: metres per unit of the length units a model may declare
-UNIT_METERS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "um": 1e-6}
+#: metres per unit of the length units a model may declare (the table of leafsurf.units)
+UNIT_METERS = UNITS
 
 
 @dataclass(frozen=True)
@@ -60,11 +61,7 @@ class PlantModel:
 
     @property
     def meters_per_unit(self) -> float:
-        try:
-            return UNIT_METERS[self.units]
-        except KeyError:
-            raise LeafsurfError(f"model {self.name}: unknown units {self.units!r}; one of "
-                                f"{', '.join(UNIT_METERS)}") from None
+        return meters_per_unit(self.units, strict=True, what=f"model {self.name}: units")
 
 
 def _lpy_constant(text: str, name: str, default: str) -> str:

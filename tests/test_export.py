@@ -274,6 +274,24 @@ def test_meters_per_unit():
         assert meters_per_unit("furlong") == 1.0
 
 
+def test_unit_table_is_usds():
+    """leafsurf.units (no pxr) has USD's sizes for every unit USD names; plant models use
+    the same table, strictly."""
+    from pxr import UsdGeom
+
+    from leafsurf import LeafsurfError
+    from leafsurf.plants import PlantModel
+    from leafsurf.units import UNITS
+
+    usd = {"nm": "nanometers", "um": "micrometers", "mm": "millimeters", "cm": "centimeters",
+           "m": "meters", "km": "kilometers", "in": "inches", "ft": "feet", "yd": "yards"}
+    for key, name in usd.items():
+        assert UNITS[key] == pytest.approx(getattr(UsdGeom.LinearUnits, name), rel=1e-15)
+    assert PlantModel("m", None, "soybean", units="cm").meters_per_unit == 0.01
+    with pytest.raises(LeafsurfError, match="model m: units: 'furlong' is not a known"):
+        PlantModel("m", None, "soybean", units="furlong").meters_per_unit
+
+
 def test_usd_options_checked(tmp_path, leaf):
     with pytest.raises(ValueError, match="up_axis"):
         write_usd(tmp_path / "x.usda", leaf, up_axis="X")

@@ -22,36 +22,17 @@ Examples
 from __future__ import annotations
 
 import os
-import warnings
 from pathlib import Path
 
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
 from .._validate import check_choice
+from ..units import UNITS
+from ..units import meters_per_unit as _units_mpu
 from . import Items, MeshArrays, _atomic_path, as_items, mesh_arrays, sanitize_name, unique_names
 
 __all__ = ["write_usd", "read_usd_meshes", "meters_per_unit", "UNITS"]
-
-#: length units and their size in metres (``UsdGeom.LinearUnits`` where it has them)
-UNITS: dict[str, float] = {
-    "nm": UsdGeom.LinearUnits.nanometers,
-    "um": UsdGeom.LinearUnits.micrometers,
-    "mm": UsdGeom.LinearUnits.millimeters,
-    "cm": UsdGeom.LinearUnits.centimeters,
-    "dm": 0.1,
-    "m": UsdGeom.LinearUnits.meters,
-    "km": UsdGeom.LinearUnits.kilometers,
-    "in": UsdGeom.LinearUnits.inches,
-    "ft": UsdGeom.LinearUnits.feet,
-    "yd": UsdGeom.LinearUnits.yards,
-}
-_UNIT_ALIASES = {
-    "micrometer": "um", "micron": "um", "µm": "um", "millimeter": "mm", "millimetre": "mm",
-    "centimeter": "cm", "centimetre": "cm", "decimeter": "dm", "decimetre": "dm", "meter": "m",
-    "metre": "m", "kilometer": "km", "kilometre": "km", "inch": "in", "inches": "in",
-    "foot": "ft", "feet": "ft", "yard": "yd", "nanometer": "nm", "nanometre": "nm",
-}
 
 _UP_AXES = ("Z", "Y")
 _SUFFIXES = (".usda", ".usdc", ".usd")
@@ -60,7 +41,8 @@ _SUFFIXES = (".usda", ".usdc", ".usd")
 def meters_per_unit(units: str | None) -> float:
     """The USD ``metersPerUnit`` of a length unit name ('mm', 'cm', 'm', 'in', ...).
 
-    Names are case-insensitive and may be spelled out ('millimetre', 'inches'; plurals too).
+    Names are case-insensitive and may be spelled out ('millimetre', 'inches'; plurals too);
+    the table is :data:`leafsurf.units.UNITS`.
 
     Unknown units -- ``None``, ``''``, ``'unitless'`` or an unrecognized name -- give 1.0: one
     file unit is then declared as one metre, which keeps the numbers in the file equal to the
@@ -73,17 +55,7 @@ def meters_per_unit(units: str | None) -> float:
     >>> meters_per_unit("mm"), meters_per_unit("Inches"), meters_per_unit(None)
     (0.001, 0.0254, 1.0)
     """
-    if units is None:
-        return 1.0
-    key = str(units).strip().lower()
-    if key in ("", "unitless", "none", "unknown"):
-        return 1.0
-    key = _UNIT_ALIASES.get(key, _UNIT_ALIASES.get(key.rstrip("s"), key))
-    if key not in UNITS:
-        warnings.warn(f"units: {units!r} is not a known length unit ({', '.join(UNITS)}); "
-                      "writing metersPerUnit = 1", UserWarning, stacklevel=2)
-        return 1.0
-    return float(UNITS[key])
+    return _units_mpu(units)
 
 
 _meters_per_unit = meters_per_unit      # write_usd's keyword of the same name shadows it

@@ -1,0 +1,64 @@
+"""Length units: their names and their size in metres.
+
+One table for every place that converts units: USD's ``metersPerUnit``
+(:mod:`leafsurf.export.usd`), plant models' ``UNITS`` (:mod:`leafsurf.plants`). The sizes are
+those of ``pxr.UsdGeom.LinearUnits`` where USD has the unit (checked in the tests); this
+module does not import pxr.
+
+Examples
+--------
+>>> unit_key("Millimetres"), meters_per_unit("in")
+('mm', 0.0254)
+"""
+
+from __future__ import annotations
+
+import warnings
+
+from ._errors import LeafsurfError
+
+__all__ = ["UNITS", "unit_key", "meters_per_unit"]
+
+#: length units and their size in metres
+UNITS: dict[str, float] = {
+    "nm": 1e-9, "um": 1e-6, "mm": 0.001, "cm": 0.01, "dm": 0.1, "m": 1.0, "km": 1000.0,
+    "in": 0.0254, "ft": 0.3048, "yd": 0.9144,
+}
+_ALIASES = {
+    "micrometer": "um", "micron": "um", "µm": "um", "millimeter": "mm", "millimetre": "mm",
+    "centimeter": "cm", "centimetre": "cm", "decimeter": "dm", "decimetre": "dm", "meter": "m",
+    "metre": "m", "kilometer": "km", "kilometre": "km", "inch": "in", "inches": "in",
+    "foot": "ft", "feet": "ft", "yard": "yd", "nanometer": "nm", "nanometre": "nm",
+}
+#: names that mean "no unit declared"
+_UNITLESS = ("", "unitless", "none", "unknown")
+
+
+def unit_key(units: str | None) -> str | None:
+    """The key of ``UNITS`` a unit name means (case-insensitive, spelled out or plural:
+    'Millimetres' -> 'mm'); None for no unit (None, '', 'unitless'); the name itself,
+    lower-cased, when it is not a known unit."""
+    if units is None:
+        return None
+    key = str(units).strip().lower()
+    if key in _UNITLESS:
+        return None
+    return _ALIASES.get(key, _ALIASES.get(key.rstrip("s"), key))
+
+
+def meters_per_unit(units: str | None, *, strict: bool = False, what: str = "units") -> float:
+    """Metres per unit of a length unit name.
+
+    No unit (None, '', 'unitless') gives 1.0. An unknown name warns and gives 1.0, or with
+    ``strict`` raises :class:`leafsurf.LeafsurfError` naming ``what``.
+    """
+    key = unit_key(units)
+    if key is None:
+        return 1.0
+    if key not in UNITS:
+        msg = f"{what}: {units!r} is not a known length unit ({', '.join(UNITS)})"
+        if strict:
+            raise LeafsurfError(msg)
+        warnings.warn(msg + "; taking 1 unit = 1 m", UserWarning, stacklevel=2)
+        return 1.0
+    return UNITS[key]
