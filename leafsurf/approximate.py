@@ -74,6 +74,7 @@ __all__ = [
     "design_matrix",
     "fit_vertex_values",
     "minimax_values",
+    "lp_scale",
     "binding_points",
     "surface_residuals",
     "error_summary",
@@ -535,6 +536,26 @@ _SINGULAR = ("fit_vertex_values: singular least-squares system (some vertices ar
              "determined by the data; use regularization > 0)")
 
 
+#: linear programs that must keep errors within a threshold ask HiGHS for (1 - this) x the
+#: threshold: room for the solver's feasibility tolerance (relative to unit-size heights, see
+#: :func:`lp_scale`)
+LP_MARGIN = 1e-4
+
+
+def lp_scale(b) -> float:
+    """The factor that brings a linear program's heights ``b`` near unit size for HiGHS.
+
+    HiGHS's feasibility and optimality tolerances are absolute (1e-7): heights of a scan in
+    metres (a leaf's ~0.01) or smaller would sit at that level. Returns a power of two
+    ``2**k`` (exact in floating point) with ``max |b| / 2**k`` near 1, or 1.0 when
+    ``max |b|`` is already within ``[2**-4, 2**13]`` (scans in mm or um: their programs are
+    solved as given)."""
+    m = float(np.max(np.abs(b), initial=0.0))
+    if not (m > 0 and np.isfinite(m)) or 2.0 ** -4 <= m <= 2.0 ** 13:
+        return 1.0
+    return float(2.0 ** np.round(np.log2(m)))
+
+
 def minimax_values(A, b, *, time_limit: float | None = None):
     """Unknowns ``x`` minimising ``max |b - A x|``: the minimax (Chebyshev) fit, by linear
     programming (HiGHS through :func:`scipy.optimize.linprog`; unknowns ``x`` and the
@@ -565,12 +586,13 @@ def minimax_values(A, b, *, time_limit: float | None = None):
     n, k = A.shape
     col = sp.csr_matrix(np.ones((n, 1)))
     a_ub = sp.vstack([sp.hstack([A, -col]), sp.hstack([-A, -col])]).tocsc()
-    res = linprog(np.r_[np.zeros(k), 1.0], A_ub=a_ub, b_ub=np.r_[b, -b],
+    scale = lp_scale(b)                       # the solution scales with b: x(b / s) = x(b) / s
+    res = linprog(np.r_[np.zeros(k), 1.0], A_ub=a_ub, b_ub=np.r_[b, -b] / scale,
                   bounds=[(None, None)] * k + [(0.0, None)], method="highs",
                   options={} if time_limit is None else {"time_limit": float(time_limit)})
     if res.status != 0:
         return None
-    x = res.x[:k]
+    x = res.x[:k] * scale
     return x, float(np.abs(b - A @ x).max(initial=0.0))
 
 

@@ -33,12 +33,10 @@ import itertools
 import numpy as np
 
 from ._validate import check_array
+from .approximate import LP_MARGIN as _LP_MARGIN
 
 __all__ = ["decimate_lin"]
 
-#: the local linear programs ask for errors within (1 - this) x the threshold (the solver's
-#: feasibility tolerance; as in the band fit)
-_LP_MARGIN = 1e-4
 #: triangulations of a star polygon tried per removal: Delaunay (under the metric) first,
 #: then the edge-collapse fans, then others, up to this many
 STAR_TRIANGULATIONS = 12

@@ -42,6 +42,7 @@ from ._atomic import atomic_write, check_document, read_json
 from ._errors import FittingError, FormatError
 from ._tol import tol
 from ._validate import check_choice
+from .approximate import LP_MARGIN as _LP_MARGIN
 from .clean import clean as clean_cloud
 from .frame import PlaneFrame, check_height_field, fit_plane_frame
 from .outline import Outline, leaf_outline, simplify_outline
@@ -678,8 +679,6 @@ def _approximate(fit: LeafFit, xy: np.ndarray, z: np.ndarray) -> LeafFit:
 #: Lawson iterations of the compact fit: reweighting the least squares by the residuals
 #: moves it toward the minimax (smallest maximum error) fit
 MINIMAX_ITERATIONS = 8
-#: the LIN band fit asks the solver for errors within (1 - this) x the threshold
-_LP_MARGIN = 1e-4
 #: damping toward the initial values (CUB: the local-quadratic gradients) in the compact
 #: fit's least squares, relative to the data's weight per unknown (see
 #: :func:`leafsurf.approximate.fit_vertex_values`). The Lawson reweighting leaves a few
@@ -714,7 +713,7 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
     from scipy.optimize import linprog
 
     from .approximate import (binding_points, design_matrix, fit_vertex_values,
-                              locate_points, minimax_values)
+                              locate_points, lp_scale, minimax_values)
 
     ti, at, _ = locate_points(xy, vxy, tris, outside="project")
     A = design_matrix(vxy, tris, ti, at, method="lin").tocsr()
@@ -743,14 +742,16 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
         values = _toward_band(A, target, ls, values, band)
         return ids, tris, values, None, float(np.abs(target - A @ values).max())
     # least absolute error within the band: unknowns (v, s), -s <= target - A v <= s
-    b_ub = np.concatenate([target, -target])
+    scale = lp_scale(target)                  # heights near unit size for HiGHS's tolerances
+    b_ub = np.concatenate([target, -target]) / scale
     eye = sp.identity(npt, format="csr")
     a_ub = sp.vstack([sp.hstack([A, -eye]), sp.hstack([-A, -eye])]).tocsc()
     cost = np.concatenate([np.zeros(nv), np.ones(npt)])
-    res = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=[(None, None)] * nv + [(0.0, band)] * npt,
+    res = linprog(cost, A_ub=a_ub, b_ub=b_ub,
+                  bounds=[(None, None)] * nv + [(0.0, band / scale)] * npt,
                   method="highs", options={"time_limit": _LP_TIME_LIMIT})
     if res.status == 0:
-        v2, e2 = values_of(res.x)
+        v2, e2 = values_of(res.x * scale)
         if e2 <= threshold:
             values, err = v2, e2
     return ids, tris, values, None, err

@@ -14,7 +14,8 @@ import json
 import numpy as np
 import pytest
 
-from common import FOLDED_SCANS, HEIGHT_FIELD_SCANS, leaf_in_3d, random_rotation, scan_path
+from common import (FOLDED_SCANS, HEIGHT_FIELD_SCANS, default_fit, leaf_in_3d,
+                    random_rotation, scan_path)
 from leafsurf import FittingError, FormatError, read_scan
 from leafsurf.fit import FIT_VERSION, LeafFit, fit_leaf, load_fit, merge_duplicates, parse_accuracy
 
@@ -348,6 +349,21 @@ def test_exactly_planar_leaf_with_the_default_rule(method, shape):
     assert fit.n_points == fit.n_initial
     assert fit.stats["max_error"] <= 1e-9 * 40
     assert fit.extra["noise"]["sigma"] <= 1e-9 * 40
+
+
+@pytest.mark.parametrize("factor", [1e-3, 1e-6])
+def test_fit_does_not_depend_on_the_scan_units(factor):
+    """A scan in metres (or km) fits as in mm. Regression: HiGHS's tolerances are absolute
+    (1e-7), so the LIN fit's linear programs on heights ~1e-5 needed 218 points instead of
+    125; they are scaled to unit size now (approximate.lp_scale)."""
+    from leafsurf import read_scan
+
+    ref = default_fit("soybean_ando_1", "lin")
+    pts = read_scan(scan_path("soybean_ando_1")).points * factor
+    fit = fit_leaf(pts, method="lin", accuracy="1%")
+    assert fit.n_points == ref.n_points
+    assert fit.stats["rms_3d_over_spacing"] == pytest.approx(
+        ref.stats["rms_3d_over_spacing"], rel=0.01)
 
 
 def test_merge_duplicates_takes_mean_height():
