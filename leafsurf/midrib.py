@@ -445,13 +445,19 @@ def _widths(s: np.ndarray, a: np.ndarray, b: np.ndarray, width: float
     return sc, w
 
 
-def _cross_coords(d: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Coordinates of the offsets ``d`` (n, 3) in some orthonormal basis of the plane
-    perpendicular to each tangent ``t`` (n, 3) (the basis is arbitrary but smooth in t)."""
-    helper = np.eye(3)[np.argmin(np.abs(t), axis=1)]
-    e1 = np.cross(t, helper)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(t, e1)
+def _cross_coords(d: np.ndarray, spine: "_Spine", s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Coordinates of the offsets ``d`` (n, 3) of points at arc length ``s`` (n,) in a basis
+    of the plane perpendicular to the spine there: the rotation-minimising frame carried
+    along the spine from an arbitrary start (:func:`_transport`), so the points of one
+    cross-section share one smooth basis. (A basis built per point from the world axis least
+    aligned with its own tangent switched axes inside a section for some orientations of
+    the cloud: sugarbeet_ando_4 rotated by (30, -50, 110) degrees got a petiole 43.5 long
+    instead of 42.2.)"""
+    t_k = spine.tangent(spine.s)[0]
+    c_k = spine.point(spine.s)
+    u0 = np.cross(t_k[0], np.eye(3)[np.argmin(np.abs(t_k[0]))])
+    u = _transport(t_k, c_k, u0 / np.linalg.norm(u0))
+    _, e1, e2 = _Spine(spine.s, c_k, u).frame(s)
     return np.einsum("ij,ij->i", d, e1), np.einsum("ij,ij->i", d, e2)
 
 
@@ -665,7 +671,7 @@ def find_midrib(points, *, base=None, spacing: float | None = None,
         spine = _Spine(spine.length - spine.s[::-1], spine.point(spine.s)[::-1])
         s = spine.project(pts) - 0.0
     d = pts - spine.point(s)
-    a_, b_ = _cross_coords(d, spine.tangent(s)[0])
+    a_, b_ = _cross_coords(d, spine, s)
     ws, ww = _widths(s, a_, b_, width)
 
     # 3. petiole and base

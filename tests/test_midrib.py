@@ -169,3 +169,19 @@ def test_real_scans(scans, capsys):
         print("\nscan                   blade L  petiole  fold plane  fold midrib")
         for r in rows:
             print(f"{r[0]:22s} {r[1]:7.1f} {r[2]:8.1f} {r[3]:11.3f} {r[4]:12.3f}")
+
+
+@pytest.mark.parametrize("angles", [(30, -50, 110), (0, 90, 0), (170, 10, -80)])
+def test_midrib_does_not_depend_on_the_scan_orientation(angles):
+    """Rotating and moving the cloud moves its midrib with it. Regression: the cross-section
+    coordinates used a basis per point from the world axis least aligned with its tangent,
+    which switched inside a section for some orientations (sugarbeet_ando_4 at (30, -50,
+    110) degrees: petiole 43.5 instead of 42.2, blade 49.9 instead of 51.3 long)."""
+    pts = clean(read_scan(SCAN_DIR / "sugarbeet_ando_4.xyz"))[0].points
+    R = Rotation.from_euler("xyz", angles, degrees=True).as_matrix()
+    move = np.array([5.0, -3.0, 100.0])
+    ref, got = find_midrib(pts), find_midrib(pts @ R.T + move)
+    assert got.length == pytest.approx(ref.length, rel=1e-6)
+    assert got.petiole_length == pytest.approx(ref.petiole_length, rel=1e-6)
+    np.testing.assert_array_equal(got.blade_mask, ref.blade_mask)
+    np.testing.assert_allclose((got.curve - move) @ R, ref.curve, atol=1e-6 * ref.length)
