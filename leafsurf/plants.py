@@ -202,6 +202,9 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
                       row_spacing=None if row_spacing is None else row_spacing * per_m,
                       seed=seed)
     interp, group = _grow(model, age)
+    if not interp.leaves:
+        raise LeafsurfError(f"{model.name} at age {age}: the L-string has no Leaf modules, "
+                            "so there is no leaf to place (grow it longer)")
     n_sub = int(group.max()) + 1 if len(group) else 1
     rng = np.random.default_rng(seed)
     protos: dict[tuple[int, float], int] = {}

@@ -214,6 +214,8 @@ def test_cli_errors_write_nothing(tmp_path):
     _clean_error(r, "nolib", "no such leaf library")
     r = _cli("canopy", tmp_path / "missing.lpy", "-o", tmp_path / "c.usdc")
     _clean_error(r, "missing.lpy")
+    r = _cli("canopy", EXAMPLES / "soybean_shoot.py", "--age", 0, "-o", tmp_path / "c.usdc")
+    _clean_error(r, "soybean_shoot at age 0", "no Leaf modules")
     r = _cli("light", tmp_path / "missing.usdc", "--sun", "60,0", "-o", tmp_path / "l.csv")
     _clean_error(r, "missing.usdc", "no such file")
     (tmp_path / "junk.usda").write_text("not a USD layer\n")
