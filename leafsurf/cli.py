@@ -267,14 +267,30 @@ def _cmd_canopy(args) -> int:
     return 0
 
 
+def _stage_meshes(path: str) -> list:
+    """Every UsdGeom.Mesh of a stage as a trimesh (world coordinates), for ``light``."""
+    import numpy as np
+    import trimesh
+
+    from .export.usd import read_usd_meshes
+
+    meshes = [trimesh.Trimesh(vertices=tris.reshape(-1, 3),
+                              faces=np.arange(3 * len(tris)).reshape(-1, 3), process=False)
+              for _, tris in read_usd_meshes(path) if len(tris)]
+    if not meshes:
+        raise LeafsurfError(f"{path}: no leaves (no UsdGeom.PointInstancer and no Mesh with "
+                            "triangles)")
+    return meshes
+
+
 def _cmd_light(args) -> int:
     from .export.usd_canopy import read_usd_canopy_triangles
     from .light import intercept, plot_light, write_light_csv
 
     scene = read_usd_canopy_triangles(args.canopy)
     if len(scene[0]) == 0:
-        raise LeafsurfError(f"{args.canopy}: no leaves (no UsdGeom.PointInstancer and no Mesh "
-                            "with a leaf_id primvar); write canopies with 'leafsurf canopy'")
+        # not a canopy: every Mesh of the stage is one leaf (a leaf from 'leafsurf place')
+        scene = _stage_meshes(args.canopy)
     if (args.sun is None) == (args.sky is None):
         raise LeafsurfError("give one of --sun ELEVATION,AZIMUTH and --sky uoc|soc")
     sun = None
@@ -477,7 +493,8 @@ def build_parser() -> argparse.ArgumentParser:
     cp.set_defaults(func=_cmd_canopy)
 
     lt = sub.add_parser("light", help="light intercepted by each leaf of a USD canopy")
-    lt.add_argument("canopy", help="a canopy written by 'leafsurf canopy' (.usd*)")
+    lt.add_argument("canopy", help="a canopy written by 'leafsurf canopy' (.usd*), or any USD "
+                    "stage whose meshes are leaves (one from 'leafsurf place')")
     lt.add_argument("--sun", default=None, help="ELEVATION,AZIMUTH in degrees "
                     "(azimuth clockwise from north = +y)")
     lt.add_argument("--sky", default=None, choices=("uoc", "soc"),

@@ -174,6 +174,13 @@ def test_cli_place_canopy_light(tmp_path):
     (name, tris), = read_usd_meshes(tmp_path / "leaf.usda")
     assert len(tris) > 100
     _png_ok(tmp_path / "leaf.png")
+    # light on one placed leaf: its stage's mesh is the one leaf
+    r = _cli("light", tmp_path / "leaf.usda", "--sun", "90,0", "--rays", 20000,
+             "-o", tmp_path / "leaf_light.csv")
+    assert r.returncode == 0, r.stderr
+    head, row = (tmp_path / "leaf_light.csv").read_text().splitlines()
+    area, hit = (float(v) for v in row.split(",")[5:7])
+    assert 0 < hit < area                          # a bent leaf shades part of itself
     r = _cli("place", "sugar beet", "--length", 150, "--bend", 60, "-o", tmp_path / "leaf.geom")
     assert r.returncode == 0, r.stderr
     assert "TriangleSet" in (tmp_path / "leaf.geom").read_text()
