@@ -601,7 +601,8 @@ def _build(template, length, *, width, bend, bend_profile, bending, twist, curl,
         if not (math.isfinite(width) and width > 0):
             raise ValueError(f"width: expected a positive finite number, got {width!r}")
         width_scale = width / (length * aspect)
-    if resolution is not None and int(resolution) < 1:
+    if resolution is not None and (isinstance(resolution, bool) or resolution != int(resolution)
+                                   or int(resolution) < 1):
         raise ValueError(f"resolution: expected an integer >= 1, got {resolution!r}")
     if template.method == "lin" and resolution is None:
         pts, faces = template.flat_mesh()
