@@ -196,42 +196,50 @@ def test_cli_place_canopy_light(tmp_path):
     _png_ok(tmp_path / "light.png")
 
 
-def _clean_error(r, *words):
-    """Exit code 1 and a one-line message naming ``words``, not a traceback."""
-    assert r.returncode == 1, r.stderr
-    assert "Traceback" not in r.stderr and r.stderr.startswith("leafsurf: error: "), r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+def _clean_error(capsys, argv, *words):
+    """``leafsurf argv`` (in process: an uncaught exception fails the test) exits 1 with a
+    one-line message naming ``words``."""
+    from leafsurf.cli import main
+
+    rc = main([str(a) for a in argv])
+    err = capsys.readouterr().err
+    assert rc == 1, err
+    assert err.startswith("leafsurf: error: ") and len(err.strip().splitlines()) == 1, err
     for w in words:
-        assert w in r.stderr, (w, r.stderr)
+        assert w in err, (w, err)
 
 
-def test_cli_errors_write_nothing(tmp_path):
-    r = _cli("place", "no such species", "--length", 1, "-o", tmp_path / "x.usda")
-    _clean_error(r, "'no such species'", "known: 'soybean', 'sugar beet'")
-    r = _cli("place", "soybean", "--template", "nope", "--length", 1, "-o", tmp_path / "x.usda")
-    _clean_error(r, "'nope'", "soybean_ando_1")
-    r = _cli("guide", "maize", "-n", 10, "-o", tmp_path / "g.csv")
-    _clean_error(r, "'maize'")
-    r = _cli("guide", "soybean", "-n", 10, "--length", -1, "-o", tmp_path / "g.csv")
-    _clean_error(r, "length", "-1")
-    r = _cli("library", "show", "maize", "-o", tmp_path / "m.png")
-    _clean_error(r, "'maize'")
+def test_cli_errors_write_nothing(tmp_path, capsys):
+    def check(*argv_and_words):
+        *argv, words = argv_and_words
+        _clean_error(capsys, argv, *words)
+
+    check("place", "no such species", "--length", 1, "-o", tmp_path / "x.usda",
+          ["'no such species'", "known: 'soybean', 'sugar beet'"])
+    check("place", "soybean", "--template", "nope", "--length", 1, "-o", tmp_path / "x.usda",
+          ["'nope'", "soybean_ando_1"])
+    check("guide", "maize", "-n", 10, "-o", tmp_path / "g.csv", ["'maize'"])
+    check("guide", "soybean", "-n", 10, "--length", -1, "-o", tmp_path / "g.csv",
+          ["length", "-1"])
+    check("library", "show", "maize", "-o", tmp_path / "m.png", ["'maize'"])
     # reading commands do not create a library where there is none
-    r = _cli("library", "list", "--library", tmp_path / "nolib")
-    _clean_error(r, "nolib", "no such leaf library")
-    r = _cli("canopy", tmp_path / "missing.lpy", "-o", tmp_path / "c.usdc")
-    _clean_error(r, "missing.lpy")
-    r = _cli("canopy", EXAMPLES / "soybean_shoot.py", "--age", 0, "-o", tmp_path / "c.usdc")
-    _clean_error(r, "soybean_shoot at age 0", "no Leaf modules")
-    r = _cli("light", tmp_path / "missing.usdc", "--sun", "60,0", "-o", tmp_path / "l.csv")
-    _clean_error(r, "missing.usdc", "no such file")
+    check("library", "list", "--library", tmp_path / "nolib", ["nolib", "no such leaf library"])
+    check("canopy", tmp_path / "missing.lpy", "-o", tmp_path / "c.usdc", ["missing.lpy"])
+    check("canopy", EXAMPLES / "soybean_shoot.py", "--age", 0, "-o", tmp_path / "c.usdc",
+          ["soybean_shoot at age 0", "no Leaf modules"])
+    check("light", tmp_path / "missing.usdc", "--sun", "60,0", "-o", tmp_path / "l.csv",
+          ["missing.usdc", "no such file"])
     (tmp_path / "junk.usda").write_text("not a USD layer\n")
-    r = _cli("light", tmp_path / "junk.usda", "--sun", "60,0", "-o", tmp_path / "l.csv")
-    _clean_error(r, "junk.usda", "not a USD stage")
+    check("light", tmp_path / "junk.usda", "--sun", "60,0", "-o", tmp_path / "l.csv",
+          ["junk.usda", "not a USD stage"])
     (tmp_path / "empty.usda").write_text("#usda 1.0\n")
-    r = _cli("light", tmp_path / "empty.usda", "--sun", "60,0", "-o", tmp_path / "l.csv")
-    _clean_error(r, "empty.usda", "no leaves")
+    check("light", tmp_path / "empty.usda", "--sun", "60,0", "-o", tmp_path / "l.csv",
+          ["empty.usda", "no leaves"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["empty.usda", "junk.usda"]
+    # and through the installed command, as a user runs it
+    r = _cli("place", "no such species", "--length", 1, "-o", tmp_path / "x.usda")
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr.startswith("leafsurf: error: no species 'no such species'")
 
 
 def test_cli_library_and_guide(tmp_path):
