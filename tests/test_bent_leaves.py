@@ -26,8 +26,8 @@ LAYERED = pytest.mark.xfail(strict=True, reason=(
     "show a second sheet 2-4 mm off the blade over parts of it (5.9 % of the points over "
     "another sheet) and patches of 2-4 mm scatter; a single smooth surface passes between "
     "them at 1.85-1.87x the spacing (1.74x before the denoiser's local noise smoothed the "
-    "scatter patches; leaving the minority sheet out gave 1.49x but needed more points: "
-    "README)"))
+    "scatter patches; leaving the minority sheet out gives 1.39-1.40x but LIN then needs "
+    "6.4 % of the points, over issue 4's 5 %: benchmarks/explore_sheets.py, README)"))
 
 
 @pytest.mark.parametrize("method", ["lin", "cub"])

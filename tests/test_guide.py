@@ -234,7 +234,9 @@ def test_guide_beats_random_points(species):
     "(their outlines span t = -0.55..0.43 and -0.22..0.74 about the main-axis chord; axes "
     "from the base to the farthest outline point or through the centroid do no better), so "
     "the mean mixes misaligned leaves, and on "
-    "soybean_ando_4 the guide's error is 2.0x that of even spacing (1.37 vs 0.69 mm)"))
+    "soybean_ando_4 the guide's error is 2.0x that of even spacing (1.37 vs 0.69 mm); guides "
+    "from the individual leaves' reductions come closer (1.12 mm) but not beyond the spread "
+    "of their k-means restarts (benchmarks/explore_guides.py)"))
 def test_guide_beats_evenly_spaced_points():
     """The seed's claim in full: better than N evenly spaced points as well."""
     m = _means(holdouts(N, "u"))
