@@ -368,6 +368,11 @@ def _cell_block(xq, yq, x0, y0, cell, nx, ny):
     return max(cx - 1, 0), min(cx + 2, nx), max(cy - 1, 0), min(cy + 2, ny)
 
 
+#: powers of u and v in the quadratic basis (1, u, v, u^2, uv, v^2) of the local fits
+_PU = np.array([0, 1, 0, 2, 1, 0], np.int64)
+_PV = np.array([0, 0, 1, 0, 1, 2], np.int64)
+
+
 @numba.njit(parallel=True, cache=True)
 def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
                     scales, cut, rtol, variance=True):
@@ -379,6 +384,11 @@ def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
     query and scale ``h``, the model
     ``z = c0 + c1 u + c2 v + c3 u^2 + c4 uv + c5 v^2``, ``(u, v) = (x - qx, y - qy) / h``, is
     fitted with weights ``pw_j * K(|d_j| / h)``.
+
+    The normal equations of a quadratic need only the weighted moments ``sum w dx^i dy^j``
+    of degree <= 4 (15 of them; 21 entries of the 6x6 matrix share them): each neighbour's
+    monomials are computed once and added to every scale's moments with that scale's
+    weight; the matrix of scale ``h`` is then read off the moments divided by ``h^(i+j)``.
 
     Returns
     -------
@@ -399,16 +409,27 @@ def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
     gy = np.full((nq, M), np.nan)
     lnorm2 = np.full((nq, M), np.nan)
     g0 = np.full((nq, M), np.nan)
+    # entry (a, e) of the normal matrix is moment kidx[a, e] (degree deg[a, e])
+    kidx = np.empty((6, 6), np.int64)
+    deg = np.empty((6, 6), np.int64)
+    for a in range(6):
+        for e in range(6):
+            d = _PU[a] + _PU[e] + _PV[a] + _PV[e]
+            kidx[a, e] = d * (d + 1) // 2 + _PV[a] + _PV[e]
+            deg[a, e] = d
     for q in numba.prange(nq):
-        A = np.zeros((M, 6, 6))
-        B = np.zeros((M, 6, 6))
-        b = np.zeros((M, 6))
-        phi = np.empty(6)
+        S = np.zeros((M, 15))                  # sum w mu_k
+        T = np.zeros((M, 15))                  # sum w^2 mu_k (the variance)
+        Z = np.zeros((M, 6))                   # sum w z mu_k, k < 6
+        mu = np.empty(15)                      # dx^i dy^j, i + j <= 4, by degree then j
+        lim = np.empty(M)
         xq = qx[q]
         yq = qy[q]
         hmax = 0.0
         for m in range(M):
-            hmax = max(hmax, scales[q, m])
+            h = scales[q, m]
+            hmax = max(hmax, h)
+            lim[m] = cut2 * h * h
         R2 = (cut * hmax) ** 2
         ix0, ix1, iy0, iy1 = _cell_block(xq, yq, x0, y0, cell, nx, ny)
         for ix in range(ix0, ix1):
@@ -423,42 +444,61 @@ def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
                     d2 = dx * dx + dy * dy
                     if d2 >= R2:
                         continue
+                    x2 = dx * dx
+                    y2 = dy * dy
+                    xy = dx * dy
+                    mu[0] = 1.0
+                    mu[1] = dx
+                    mu[2] = dy
+                    mu[3] = x2
+                    mu[4] = xy
+                    mu[5] = y2
+                    mu[6] = x2 * dx
+                    mu[7] = x2 * dy
+                    mu[8] = dx * y2
+                    mu[9] = y2 * dy
+                    mu[10] = x2 * x2
+                    mu[11] = x2 * xy
+                    mu[12] = x2 * y2
+                    mu[13] = xy * y2
+                    mu[14] = y2 * y2
+                    zj = pz[j]
                     for m in range(M):
+                        if d2 >= lim[m]:
+                            continue
                         h = scales[q, m]
                         w = wj * _kernel(d2 / (h * h), cut2, ec)
                         if w <= 0.0:
                             continue
-                        u = dx / h
-                        v = dy / h
-                        phi[0] = 1.0
-                        phi[1] = u
-                        phi[2] = v
-                        phi[3] = u * u
-                        phi[4] = u * v
-                        phi[5] = v * v
-                        w2 = w * w
-                        zj = pz[j]
-                        for a in range(6):
-                            wa = w * phi[a]
-                            b[m, a] += wa * zj
-                            for e in range(a + 1):
-                                A[m, a, e] += wa * phi[e]
-                            if variance:
-                                for e in range(a + 1):
-                                    B[m, a, e] += w2 * phi[a] * phi[e]
+                        wz = w * zj
+                        for k in range(6):
+                            Z[m, k] += wz * mu[k]
+                        for k in range(15):
+                            S[m, k] += w * mu[k]
+                        if variance:
+                            w2 = w * w
+                            for k in range(15):
+                                T[m, k] += w2 * mu[k]
         e1 = np.zeros(6)
         e1[0] = 1.0
         cvec = np.empty(6)
         gvec = np.empty(6)
+        A = np.empty((6, 6))
+        B = np.empty((6, 6))
+        b = np.empty(6)
+        inv = np.empty(5)                      # h^-d, d = 0..4
         for m in range(M):
-            Am = A[m]
-            Bm = B[m]
-            for a in range(6):
-                for e in range(a + 1, 6):
-                    Bm[a, e] = Bm[e, a]
-            if not _chol_solve2(Am, b[m], e1, cvec, gvec, rtol):
-                continue
             h = scales[q, m]
+            inv[0] = 1.0
+            for d in range(1, 5):
+                inv[d] = inv[d - 1] / h
+            for a in range(6):
+                b[a] = Z[m, a] * inv[_PU[a] + _PV[a]]
+                for e in range(6):
+                    A[a, e] = S[m, kidx[a, e]] * inv[deg[a, e]]
+                    B[a, e] = T[m, kidx[a, e]] * inv[deg[a, e]]
+            if not _chol_solve2(A, b, e1, cvec, gvec, rtol):
+                continue
             est[q, m] = cvec[0]
             gx[q, m] = cvec[1] / h
             gy[q, m] = cvec[2] / h
@@ -469,7 +509,7 @@ def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
             for a in range(6):
                 t = 0.0
                 for e in range(6):
-                    t += Bm[a, e] * gvec[e]
+                    t += B[a, e] * gvec[e]
                 s += gvec[a] * t
             lnorm2[q, m] = s
     return est, gx, gy, lnorm2, g0
