@@ -267,30 +267,18 @@ def _cmd_canopy(args) -> int:
     return 0
 
 
-def _stage_meshes(path: str) -> list:
-    """Every UsdGeom.Mesh of a stage as a trimesh (world coordinates), for ``light``."""
-    import numpy as np
-    import trimesh
-
-    from .export.usd import read_usd_meshes
-
-    meshes = [trimesh.Trimesh(vertices=tris.reshape(-1, 3),
-                              faces=np.arange(3 * len(tris)).reshape(-1, 3), process=False)
-              for _, tris in read_usd_meshes(path) if len(tris)]
-    if not meshes:
-        raise LeafsurfError(f"{path}: no leaves (no UsdGeom.PointInstancer and no Mesh with "
-                            "triangles)")
-    return meshes
-
-
 def _cmd_light(args) -> int:
+    from .export.usd import read_usd_trimeshes
     from .export.usd_canopy import read_usd_canopy_triangles
     from .light import intercept, plot_light, write_light_csv
 
     scene = read_usd_canopy_triangles(args.canopy)
     if len(scene[0]) == 0:
         # not a canopy: every Mesh of the stage is one leaf (a leaf from 'leafsurf place')
-        scene = _stage_meshes(args.canopy)
+        scene = read_usd_trimeshes(args.canopy)
+        if not scene:
+            raise LeafsurfError(f"{args.canopy}: no leaves (no UsdGeom.PointInstancer and no "
+                                "Mesh with triangles)")
     if (args.sun is None) == (args.sky is None):
         raise LeafsurfError("give one of --sun ELEVATION,AZIMUTH and --sky uoc|soc")
     sun = None

@@ -29,10 +29,10 @@ The fit file
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 from dataclasses import dataclass, field
-import functools
 from functools import cached_property
 from typing import Any, Callable, Sequence
 

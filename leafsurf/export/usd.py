@@ -32,7 +32,8 @@ from ..units import UNITS
 from ..units import meters_per_unit as _units_mpu
 from . import Items, MeshArrays, _atomic_path, as_items, mesh_arrays, sanitize_name, unique_names
 
-__all__ = ["write_usd", "read_usd_meshes", "meters_per_unit", "UNITS"]
+__all__ = ["write_usd", "read_usd_meshes", "read_usd_trimeshes", "open_stage", "meters_per_unit",
+           "UNITS"]
 
 _UP_AXES = ("Z", "Y")
 _SUFFIXES = (".usda", ".usdc", ".usd")
@@ -214,3 +215,13 @@ def read_usd_meshes(path: str | os.PathLike) -> list[tuple[str, np.ndarray]]:
         world = points @ m[:3, :3] + m[3, :3]
         out.append((str(prim.GetPath()), world[tris]))
     return out
+
+
+def read_usd_trimeshes(path: str | os.PathLike) -> list:
+    """Every ``UsdGeom.Mesh`` of a stage with triangles, as a ``trimesh.Trimesh`` in world
+    coordinates (corners not merged), in stage order (see :func:`read_usd_meshes`)."""
+    import trimesh
+
+    return [trimesh.Trimesh(vertices=tris.reshape(-1, 3),
+                            faces=np.arange(3 * len(tris)).reshape(-1, 3), process=False)
+            for _, tris in read_usd_meshes(path) if len(tris)]
