@@ -496,7 +496,8 @@ def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
                 b[a] = Z[m, a] * inv[_PU[a] + _PV[a]]
                 for e in range(6):
                     A[a, e] = S[m, kidx[a, e]] * inv[deg[a, e]]
-                    B[a, e] = T[m, kidx[a, e]] * inv[deg[a, e]]
+                    if variance:
+                        B[a, e] = T[m, kidx[a, e]] * inv[deg[a, e]]
             if not _chol_solve2(A, b, e1, cvec, gvec, rtol):
                 continue
             est[q, m] = cvec[0]

@@ -474,7 +474,6 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         raise ValueError("compact: only with rule='denoised' (the maximum against a smooth "
                          "surface is what the shortened fit keeps)")
     cloud = _as_cloud(scan, units=units, columns=columns)
-    where = f"{cloud.source}: " if cloud.source else ""
     source_index = np.arange(len(cloud))
     cleaning = None
     if clean:
@@ -482,7 +481,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         source_index = np.flatnonzero(report.keep)
         cleaning = report.to_dict()
         cleaning.pop("keep", None)
-    fr, frame_reason, blade = _choose_frame(cloud.points, frame, base, where)
+    fr, frame_reason, blade = _choose_frame(cloud.points, frame, base)
     petiole = None
     if hasattr(fr, "midrib"):
         petiole = (float(fr.midrib.petiole_length), fr.midrib.petiole_direction.tolist())
@@ -504,7 +503,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     xy, z, source_index = xy[inside], z[inside], source_index[inside]
     data = np.column_stack([xy, z])
     z_range = accuracy_range(fr, xy, z)
-    if len(data) <= _MIN_FIT_POINTS - 1:
+    if len(data) < _MIN_FIT_POINTS:
         raise FittingError(f"only {len(data)} points to fit (after cleaning and the outline); a "
                            f"fit needs at least {_MIN_FIT_POINTS} (the noise estimate's 12 "
                            "neighbours of each point)")
@@ -617,13 +616,14 @@ def _as_cloud(scan, *, units, columns) -> PointCloud:
     return PointCloud(np.asarray(scan, float), units)
 
 
-def _choose_frame(points: np.ndarray, frame: str, base, where: str):
-    """(frame object, reason, blade mask over ``points``)."""
+def _choose_frame(points: np.ndarray, frame: str, base):
+    """(frame object, reason, blade mask over ``points``). (Errors do not name the scan:
+    :func:`fit_leaf`'s wrapper does.)"""
     if frame == "plane":
         fr = fit_plane_frame(points)
         fold = check_height_field(fr.to_local(points))
         if not fold.is_height_field:
-            raise FittingError(f"{where}the leaf folds over its reference plane ({fold}); a "
+            raise FittingError(f"the leaf folds over its reference plane ({fold}); a "
                                "height field over the plane would fit it wrongly: use the "
                                "midrib frame (frame='midrib' or 'auto')")
         return fr, f"plane frame (asked for): {fold}", np.ones(len(points), bool)

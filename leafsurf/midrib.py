@@ -445,19 +445,28 @@ def _widths(s: np.ndarray, a: np.ndarray, b: np.ndarray, width: float
     return sc, w
 
 
+def _transported(spine: "_Spine") -> "_Spine":
+    """The spine with a lateral field: the rotation-minimising frame (:func:`_transport`)
+    carried from a start perpendicular to the first tangent (its cross product with +z, or
+    with +x where the tangent is vertical)."""
+    s_k = spine.s
+    t_k = spine.tangent(s_k)[0]
+    c_k = spine.point(s_k)
+    u0 = np.cross(t_k[0], [0.0, 0.0, 1.0])
+    if np.linalg.norm(u0) < 1e-6:
+        u0 = np.cross(t_k[0], [1.0, 0.0, 0.0])
+    return _Spine(s_k, c_k, _transport(t_k, c_k, u0 / np.linalg.norm(u0)))
+
+
 def _cross_coords(d: np.ndarray, spine: "_Spine", s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Coordinates of the offsets ``d`` (n, 3) of points at arc length ``s`` (n,) in a basis
     of the plane perpendicular to the spine there: the rotation-minimising frame carried
-    along the spine from an arbitrary start (:func:`_transport`), so the points of one
-    cross-section share one smooth basis. (A basis built per point from the world axis least
-    aligned with its own tangent switched axes inside a section for some orientations of
-    the cloud: sugarbeet_ando_4 rotated by (30, -50, 110) degrees got a petiole 43.5 long
-    instead of 42.2.)"""
-    t_k = spine.tangent(spine.s)[0]
-    c_k = spine.point(spine.s)
-    u0 = np.cross(t_k[0], np.eye(3)[np.argmin(np.abs(t_k[0]))])
-    u = _transport(t_k, c_k, u0 / np.linalg.norm(u0))
-    _, e1, e2 = _Spine(spine.s, c_k, u).frame(s)
+    along the spine (:func:`_transported`), so the points of one cross-section share one
+    smooth basis. (A basis built per point from the world axis least aligned with its own
+    tangent switched axes inside a section for some orientations of the cloud:
+    sugarbeet_ando_4 rotated by (30, -50, 110) degrees got a petiole 43.5 long instead of
+    42.2.)"""
+    _, e1, e2 = _transported(spine).frame(s)
     return np.einsum("ij,ij->i", d, e1), np.einsum("ij,ij->i", d, e2)
 
 
@@ -579,13 +588,7 @@ def _blade_frame(pts: np.ndarray, spine: _Spine, width: float
     and the points' arc lengths (n,)."""
     s_k = spine.s
     t_k = spine.tangent(s_k)[0]
-    c_k = spine.point(s_k)
-    u0 = np.cross(t_k[0], [0.0, 0.0, 1.0])
-    if np.linalg.norm(u0) < 1e-6:
-        u0 = np.cross(t_k[0], [1.0, 0.0, 0.0])
-    u0 /= np.linalg.norm(u0)
-    u = _transport(t_k, c_k, u0)
-    ref = _Spine(s_k, c_k, u)
+    ref = _transported(spine)
     s = ref.project(pts)
     _, lat, nor = ref.frame(s)
     d = pts - ref.point(s)
