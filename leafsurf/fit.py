@@ -554,10 +554,13 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
 
 def distances_3d(fit: LeafFit, points: np.ndarray) -> np.ndarray:
     """Distance (scan units) from each scan point (n, 3) to the fitted surface in scan
-    coordinates (its mesh, CUB refined 4 times per edge)."""
+    coordinates: to its mesh, refined 4 times per edge for CUB and for any fit in a midrib
+    frame (there flat triangles in (s, t, h) are curved in scan coordinates, and the mesh of
+    their corners alone cuts across the bend)."""
     import trimesh
 
-    mesh = fit.mesh(resolution=4 if fit.method == "cub" else None)
+    curved = fit.method == "cub" or not isinstance(fit.frame, PlaneFrame)
+    mesh = fit.mesh(resolution=4 if curved else None)
     points = np.asarray(points, float)
     # in chunks: trimesh's candidate lists for a million points at once take ~3 GB
     dist = np.empty(len(points))

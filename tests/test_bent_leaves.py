@@ -42,6 +42,23 @@ def test_every_scan_fits_at_one_percent_in_3d(name, method):
     assert kind == ("MidribFrame" if name in FOLDED else "PlaneFrame")
 
 
+def test_3d_distances_follow_the_curved_surface_of_a_lin_midrib_fit():
+    """A LIN fit in the midrib frame is linear in (s, t, h), so curved in scan coordinates:
+    points on it (its triangles' centroids, mapped back) are on the surface the 3D distances
+    are measured to. Regression: they were measured to the flat triangles between the mapped
+    vertices, which cut across the arch: such points were up to 1.67 spacings (median 0.13)
+    off it on sugarbeet_ando_2, and its LIN fit's 3D RMS read 0.94x the spacing (now 0.74x,
+    as its CUB fit's 0.73x)."""
+    from leafsurf.fit import distances_3d
+
+    fit = default_fit("sugarbeet_ando_2", "lin")
+    assert type(fit.frame).__name__ == "MidribFrame"
+    on = fit.to_scan(fit.vertices[fit.triangles].mean(axis=1))
+    d = distances_3d(fit, on) / fit.stats["median_spacing_3d"]
+    assert d.max() < 0.25 and np.median(d) < 0.02
+    assert fit.stats["rms_3d_over_spacing"] < 0.8
+
+
 def test_accuracy_is_the_same_length_in_either_frame():
     """1 % is of the z-range over the leaf's plane, whatever the frame fitted in."""
     from leafsurf.fit import accuracy_range
