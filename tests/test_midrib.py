@@ -185,3 +185,22 @@ def test_midrib_does_not_depend_on_the_scan_orientation(angles):
     assert got.petiole_length == pytest.approx(ref.petiole_length, rel=1e-6)
     np.testing.assert_array_equal(got.blade_mask, ref.blade_mask)
     np.testing.assert_allclose((got.curve - move) @ R, ref.curve, atol=1e-6 * ref.length)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "known defect, left as it is: the ends' farthest-point sweeps start at the cloud's first "
+    "point and the centre line is traced from the first end found, and the refinement does "
+    "not converge to one curve on wide or ragged blades, so the order of the points can move "
+    "the midrib (soybean_ando_4 shuffled: blade 53.0 instead of 77.8 long; tracing from the "
+    "other end: sugarbeet_ando_1 65.7 instead of 76.1, sugarbeet_ando_2's fits 40/30 "
+    "instead of 53/43 points; python benchmarks/explore_midrib.py --fits). Tried: sweeps "
+    "from the point farthest from (or nearest to) the centroid flipped the base of "
+    "soybean_ando_4's template (and of sugarbeet_ando_3's), after which the guide no longer "
+    "beat random points by 5 %; tracing from the base end, or from both ends at once "
+    "(positions (d_a + D - d_b) / 2, no refinement: straighter midribs, sugarbeet_ando_2 "
+    "39/27 points) took sugarbeet_ando_4's LIN fit to 90-91 points, over 5 % of its blade"))
+def test_midrib_does_not_depend_on_the_order_of_the_points(scans):
+    pts = scans["soybean_ando_4.xyz"]
+    perm = np.random.default_rng(1).permutation(len(pts))
+    ref, got = find_midrib(pts), find_midrib(pts[perm])
+    assert got.length == pytest.approx(ref.length, rel=1e-6)
