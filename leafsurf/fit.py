@@ -231,12 +231,21 @@ class LeafFit:
         """Fitting-frame points (n, 3) -> scan coordinates."""
         return self.frame.to_scan(local)
 
+    @property
+    def curved_between_vertices(self) -> bool:
+        """Whether the surface in scan coordinates is curved inside its triangles: CUB, or
+        any fit in a midrib frame (a LIN surface is flat in (s, t, h), not in the scan). Its
+        :meth:`mesh` then needs a ``resolution`` to follow the surface."""
+        return self.method == "cub" or not isinstance(self.frame, PlaneFrame)
+
     def mesh(self, *, resolution: int | None = None, frame: str = "scan"):
         """The fitted surface as a :class:`trimesh.Trimesh` in scan coordinates (or in the
         fitting frame with ``frame='local'``: the straightened leaf for a midrib fit).
 
-        LIN: the reduced triangulation itself. CUB: each triangle subdivided ``resolution``
-        times per edge (default 4) and the cubic evaluated at the new vertices.
+        LIN: the reduced triangulation itself (in a midrib frame its corners mapped to the
+        scan, flat between them: give a ``resolution`` to follow the bend). CUB: each
+        triangle subdivided ``resolution`` times per edge (default 4) and the cubic
+        evaluated at the new vertices.
         """
         import trimesh
 
@@ -559,8 +568,7 @@ def distances_3d(fit: LeafFit, points: np.ndarray) -> np.ndarray:
     their corners alone cuts across the bend)."""
     import trimesh
 
-    curved = fit.method == "cub" or not isinstance(fit.frame, PlaneFrame)
-    mesh = fit.mesh(resolution=4 if curved else None)
+    mesh = fit.mesh(resolution=4 if fit.curved_between_vertices else None)
     points = np.asarray(points, float)
     # in chunks: trimesh's candidate lists for a million points at once take ~3 GB
     dist = np.empty(len(points))

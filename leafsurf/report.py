@@ -70,7 +70,7 @@ def plot_fit(fit, path: str | os.PathLike, *, points: np.ndarray | None = None,
     _axes(ax, u, names)
 
     ax = fig.add_subplot(gs[0, 3], projection="3d")
-    mesh = fit.mesh(resolution=2 if fit.method == "cub" else None)
+    mesh = fit.mesh(resolution=2 if fit.curved_between_vertices else None)
     p = mesh.vertices
     ax.plot_trisurf(p[:, 0], p[:, 1], p[:, 2], triangles=mesh.faces, color="tab:green",
                     linewidth=0.1, edgecolor="0.3", alpha=0.9, shade=True)

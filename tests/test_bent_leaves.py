@@ -52,7 +52,8 @@ def test_3d_distances_follow_the_curved_surface_of_a_lin_midrib_fit():
     from leafsurf.fit import distances_3d
 
     fit = default_fit("sugarbeet_ando_2", "lin")
-    assert type(fit.frame).__name__ == "MidribFrame"
+    assert type(fit.frame).__name__ == "MidribFrame" and fit.curved_between_vertices
+    assert not default_fit("soybean_ando_1", "lin").curved_between_vertices
     on = fit.to_scan(fit.vertices[fit.triangles].mean(axis=1))
     d = distances_3d(fit, on) / fit.stats["median_spacing_3d"]
     assert d.max() < 0.25 and np.median(d) < 0.02
