@@ -14,7 +14,7 @@ which end of their main axis is the base).
 An exploration, not a leafsurf feature: the closing notes say what it found and why the
 package was left as it is.
 
-Run:  python benchmarks/explore_midrib.py --fits     (37 s on this project's 2-core machine)
+Run:  python benchmarks/explore_midrib.py --fits     (34 s on this project's 2-core machine)
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ _ENDS = midrib._geodesic_ends
 def _swapped_ends(pts: np.ndarray, k: int):
     """The package's two ends in the other order (and the distances from the new first)."""
     ia, ib, _ = _ENDS(pts, k)
-    return ib, ia, dijkstra(midrib._knn_graph(pts, k), indices=ia)
+    return ib, ia, dijkstra(midrib._knn_graph(pts, k), indices=ib)
 
 
 def lateral_excursion(rib) -> float:
