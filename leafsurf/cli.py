@@ -495,10 +495,36 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: options that name a PNG figure to write (``library show -o`` too)
+_PNG_OPTIONS = ("report", "png", "figure")
+
+
+def _check_outputs_and_units(args: argparse.Namespace) -> None:
+    """Refuse, before any work, a figure path that is not .png (the figures are PNG: a
+    'report.pdf' would get PNG bytes) and a ``--units`` that is not a length unit leafsurf
+    knows (it would be stored, then read as metres by the USD export)."""
+    from pathlib import Path
+
+    from .units import meters_per_unit
+
+    names = list(_PNG_OPTIONS)
+    if getattr(args, "library_command", None) == "show":
+        names.append("output")
+    for name in names:
+        value = getattr(args, name, None)
+        if value is not None and Path(value).suffix.lower() != ".png":
+            flag = "-o" if name == "output" else f"--{name}"
+            raise LeafsurfError(f"{flag}: the figure is a PNG: expected a .png path, got "
+                                f"{value!r}")
+    if getattr(args, "units", None) is not None:
+        meters_per_unit(args.units, strict=True, what="--units")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        _check_outputs_and_units(args)
         return int(args.func(args) or 0)
     except (LeafsurfError, ValueError, OSError) as exc:
         print(f"leafsurf: error: {exc}", file=sys.stderr)

@@ -235,6 +235,17 @@ def test_cli_errors_write_nothing(tmp_path, capsys):
     (tmp_path / "empty.usda").write_text("#usda 1.0\n")
     check("light", tmp_path / "empty.usda", "--sun", "60,0", "-o", tmp_path / "l.csv",
           ["empty.usda", "no leaves"])
+    # figures are PNG, and units must be ones the exports can convert: refused before any
+    # work (a 'report.pdf' got PNG bytes; '--units furlong' was stored, then read as metres)
+    check("fit", "sample:soybean_ando_1", "--report", tmp_path / "r.pdf",
+          ["--report", "r.pdf", ".png"])
+    check("library", "show", "soybean", "-o", tmp_path / "m.svg", ["-o", "m.svg"])
+    check("place", "soybean", "--length", 1, "-o", tmp_path / "x.usda", "--png",
+          tmp_path / "x.jpg", ["--png", "x.jpg"])
+    check("fit", "sample:soybean_ando_1", "--units", "furlong", "-o", tmp_path / "f.json",
+          ["--units", "'furlong'", "mm"])
+    check("library", "add", "sample:soybean_ando_1", "--species", "x", "--library",
+          tmp_path / "lib", "--units", "parsec", ["'parsec'"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["empty.usda", "junk.usda"]
     # and through the installed command, as a user runs it
     r = _cli("place", "no such species", "--length", 1, "-o", tmp_path / "x.usda")
