@@ -153,12 +153,20 @@ def _library(path: str | None, *, create: bool = False):
 
 
 def _cmd_library_add(args) -> int:
-    from .library import add_scans
+    from pathlib import Path
 
-    lib = _library(args.library, create=True)
+    from .library import templates_from_scans
+
+    # an existing library is opened (and checked) first; a new one is made only once every
+    # scan has been fitted, so a bad scan leaves nothing behind
+    new = args.library is not None and not Path(args.library).exists()
+    lib = None if new else _library(args.library)
     scans = [_scan_path(s) for s in args.scans]
-    names = add_scans(lib, scans, args.species, method=args.method, accuracy=args.accuracy,
-                      rule=args.rule, frame=args.frame, units=args.units)
+    templates = templates_from_scans(scans, args.species, method=args.method,
+                                     accuracy=args.accuracy, rule=args.rule,
+                                     frame=args.frame, units=args.units)
+    lib = _library(args.library, create=True) if new else lib
+    names = [lib.add(t) for t in templates]
     for scan, name in zip(scans, names):
         print(f"{scan} -> {lib.root}/{name} ({args.species})")
     return 0

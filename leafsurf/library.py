@@ -55,7 +55,8 @@ from ._errors import FormatError, LeafsurfError, NotFoundError
 from .template import LeafTemplate, load_template
 
 __all__ = ["Library", "MeanTemplate", "species_mean", "species_slug", "half_widths",
-           "plot_mean", "add_scans", "library_rows", "LIBRARY_FORMAT", "LIBRARY_VERSION"]
+           "plot_mean", "add_scans", "templates_from_scans", "library_rows", "LIBRARY_FORMAT",
+           "LIBRARY_VERSION"]
 
 LIBRARY_FORMAT = "leafsurf-library"
 LIBRARY_VERSION = 1
@@ -601,11 +602,11 @@ def plot_mean(lib_or_templates: "Library | Iterable[LeafTemplate]", species: str
 
 
 # ============================================================================ CLI helpers
-def add_scans(lib: Library, paths: Iterable[str | os.PathLike], species: str, *,
-              method: str = "lin", accuracy: float | str = "5%", blade_only: bool = True,
-              **fit_options) -> list[str]:
-    """Fit each scan (:func:`leafsurf.fit.fit_leaf`), normalize it into a template and add
-    it to ``lib``; returns the names, in the order of ``paths``.
+def templates_from_scans(paths: Iterable[str | os.PathLike], species: str, *,
+                         method: str = "lin", accuracy: float | str = "5%",
+                         blade_only: bool = True, **fit_options) -> list[LeafTemplate]:
+    """Fit each scan (:func:`leafsurf.fit.fit_leaf`) and normalize it into a template of
+    ``species``, in the order of ``paths``.
 
     Options go to ``fit_leaf``; ``base`` (if given) also to
     :func:`leafsurf.template.template_from_fit`.
@@ -613,13 +614,20 @@ def add_scans(lib: Library, paths: Iterable[str | os.PathLike], species: str, *,
     from .fit import fit_leaf
     from .template import template_from_fit
 
-    names = []
+    out = []
     for p in paths:
         fit = fit_leaf(p, method=method, accuracy=accuracy, blade_only=blade_only,
                        **fit_options)
-        tmpl = template_from_fit(fit, species=species, base=fit_options.get("base"))
-        names.append(lib.add(tmpl))
-    return names
+        out.append(template_from_fit(fit, species=species, base=fit_options.get("base")))
+    return out
+
+
+def add_scans(lib: Library, paths: Iterable[str | os.PathLike], species: str,
+              **options) -> list[str]:
+    """Fit the scans into templates (:func:`templates_from_scans`, same options) and add
+    them to ``lib``; returns their names, in the order of ``paths``. All are fitted before
+    any is added, so a scan that cannot be fitted leaves the library as it was."""
+    return [lib.add(t) for t in templates_from_scans(paths, species, **options)]
 
 
 def library_rows(lib: Library, species: str | None = None) -> list[dict]:

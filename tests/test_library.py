@@ -275,3 +275,9 @@ def test_add_scans_and_rows(tmp_path):
     rows = library_rows(lib)
     assert len(rows) == 1 and rows[0]["name"] == names[0] and rows[0]["species"] == "sugar beet"
     assert rows[0]["n_vertices"] == len(real_leaves()[names[0]][1].vertices)
+    # all scans are fitted before any is added: a bad one leaves the library as it was
+    before = sorted(p.relative_to(lib.root) for p in lib.root.rglob("*"))
+    with pytest.raises(LeafsurfError, match="missing.xyz"):
+        add_scans(lib, [f"{SCAN_DIR}/soybean_ando_1.xyz", tmp_path / "missing.xyz"],
+                  "soybean", accuracy="5%")
+    assert sorted(p.relative_to(lib.root) for p in lib.root.rglob("*")) == before

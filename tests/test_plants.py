@@ -246,6 +246,9 @@ def test_cli_errors_write_nothing(tmp_path, capsys):
           ["--units", "'furlong'", "mm"])
     check("library", "add", "sample:soybean_ando_1", "--species", "x", "--library",
           tmp_path / "lib", "--units", "parsec", ["'parsec'"])
+    # a new library is made only once every scan is fitted
+    check("library", "add", tmp_path / "missing.xyz", "--species", "x", "--library",
+          tmp_path / "lib", ["missing.xyz"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["empty.usda", "junk.usda"]
     # and through the installed command, as a user runs it
     r = _cli("place", "no such species", "--length", 1, "-o", tmp_path / "x.usda")
