@@ -191,10 +191,11 @@ def _pick_columns(columns, ncols: int, path, line) -> tuple[int, int, int]:
 # text: .xyz .txt .csv .asc
 # --------------------------------------------------------------------------------------------
 
-def _fields(line: bytes, comma: bool) -> list[bytes]:
-    """The fields of one text line: comma-separated (then stripped) or whitespace-separated."""
-    if comma:
-        fields = [f.strip() for f in line.split(b",")]
+def _fields(line: bytes, sep: bytes | None) -> list[bytes]:
+    """The fields of one text line: separated by ``sep`` (b',' or b';', then stripped) or,
+    with None, by whitespace."""
+    if sep:
+        fields = [f.strip() for f in line.split(sep)]
         return [] if fields == [b""] else fields
     return line.split()
 
@@ -219,7 +220,7 @@ def _split_header(data: bytes) -> tuple[int, int]:
     while offset < len(data):
         end = data.find(b"\n", offset)
         end = len(data) if end < 0 else end
-        fields = data[offset:end].replace(b",", b" ").split()
+        fields = data[offset:end].replace(b",", b" ").replace(b";", b" ").split()
         if fields and _is_number(fields[0]):
             break
         offset = end + 1
@@ -227,17 +228,18 @@ def _split_header(data: bytes) -> tuple[int, int]:
     return offset, skipped
 
 
-def _data_lines(body: bytes, first_line: int, comma: bool):
+def _data_lines(body: bytes, first_line: int, sep: bytes | None):
     """Yield (1-based line number, fields) for the non-blank lines of ``body``."""
     for i, raw in enumerate(body.split(b"\n")):
-        fields = _fields(raw, comma)
+        fields = _fields(raw, sep)
         if fields:
             yield first_line + i, fields
 
 
-def _find_bad_line(body: bytes, first_line: int, path: str, ncols: int, comma: bool) -> None:
+def _find_bad_line(body: bytes, first_line: int, path: str, ncols: int,
+                   sep: bytes | None) -> None:
     """Raise the ScanReadError for the first malformed line (slow; only after a failure)."""
-    for line, fields in _data_lines(body, first_line, comma):
+    for line, fields in _data_lines(body, first_line, sep):
         for j, f in enumerate(fields):
             if not _is_number(f):
                 what = "empty field" if not f else \
@@ -248,9 +250,9 @@ def _find_bad_line(body: bytes, first_line: int, path: str, ncols: int, comma: b
                                 "(inconsistent column count)", path, line)
 
 
-def _line_of_row(body: bytes, first_line: int, row: int, comma: bool) -> int:
+def _line_of_row(body: bytes, first_line: int, row: int, sep: bytes | None) -> int:
     """1-based line number of the ``row``-th (0-based) data line."""
-    for k, (line, _) in enumerate(_data_lines(body, first_line, comma)):
+    for k, (line, _) in enumerate(_data_lines(body, first_line, sep)):
         if k == row:
             return line
     raise IndexError(row)   # pragma: no cover
@@ -258,13 +260,13 @@ def _line_of_row(body: bytes, first_line: int, row: int, comma: bool) -> int:
 
 def read_text(path: str, *, columns: Sequence[int] | None = None
               ) -> tuple[np.ndarray, tuple[int, int, int]]:
-    """Read a whitespace- or comma-separated text scan.
+    """Read a whitespace-, comma- or semicolon-separated text scan.
 
     Leading lines that are blank or whose first field is not a number are a header and are
     skipped; blank lines are ignored everywhere. Every other line must hold the same number
-    (at least 3) of numeric fields, separated by commas if the first data line has a comma,
-    else by whitespace; extra columns (normals, colour, ...) are ignored. Parsing is numpy's
-    C reader (about 1 s for 10**6 lines); a line-by-line pass runs only to locate an error.
+    (at least 3) of numeric fields (decimal points), separated by semicolons if the first
+    data line has one, else by commas if it has one, else by whitespace; extra columns
+    (normals, colour, ...) are ignored. Parsing is numpy's C reader (about 1 s for 10**6 lines); a line-by-line pass runs only to locate an error.
 
     Parameters
     ----------
@@ -298,27 +300,28 @@ def read_text(path: str, *, columns: Sequence[int] | None = None
         raise ScanReadError(f"no numeric data after {skipped} header line(s)", path)
     first_line = skipped + 1
     end = body.find(b"\n")
-    comma = b"," in (body if end < 0 else body[:end])
-    ncols = len(_fields(body if end < 0 else body[:end], comma))
+    first = body if end < 0 else body[:end]
+    sep = b";" if b";" in first else (b"," if b"," in first else None)
+    ncols = len(_fields(first, sep))
     if ncols < 3:
         raise ScanReadError(f"only {ncols} column(s); need at least 3 (x y z)", path,
                             first_line)
     cols = _pick_columns(columns, ncols, path, first_line)
     try:
-        values = np.loadtxt(io.BytesIO(body), dtype=np.float64, delimiter="," if comma else None,
-                            comments=None, ndmin=2)
+        values = np.loadtxt(io.BytesIO(body), dtype=np.float64,
+                            delimiter=sep.decode() if sep else None, comments=None, ndmin=2)
     except ValueError as exc:
-        _find_bad_line(body, first_line, path, ncols, comma)
+        _find_bad_line(body, first_line, path, ncols, sep)
         raise ScanReadError(f"cannot parse the numbers ({exc})", path) from None
     if values.shape[1] != ncols:      # pragma: no cover - loadtxt checks this itself
-        _find_bad_line(body, first_line, path, ncols, comma)
+        _find_bad_line(body, first_line, path, ncols, sep)
     pts = np.ascontiguousarray(values[:, cols])
     finite = np.isfinite(pts).all(axis=1)
     if not finite.all():
         row = int(np.flatnonzero(~finite)[0])
         raise ScanReadError(f"non-finite coordinate (NaN or inf); "
                             f"{int(np.count_nonzero(~finite))} point(s) affected", path,
-                            _line_of_row(body, first_line, row, comma))
+                            _line_of_row(body, first_line, row, sep))
     return pts, cols
 
 
@@ -634,7 +637,8 @@ def _npy_writer(path, cloud, *, binary=True):
 
 
 register_format("text", [".xyz", ".txt", ".csv", ".asc"], _text_reader, _text_writer,
-                "text, whitespace or comma separated, optional header, extra columns ignored")
+                "text, whitespace, comma or semicolon separated, optional header, extra columns "
+                "ignored")
 register_format("ply", [".ply"], _ply_reader, write_ply, "PLY ascii or binary (vertex x y z)")
 register_format("pcd", [".pcd"], _pcd_reader, write_pcd,
                 "PCL point cloud data, ascii or binary (not binary_compressed)")

@@ -264,7 +264,8 @@ def test_columns_option_picks_xyz(tmp_path, leaf, columns):
 
 
 @pytest.mark.parametrize("layout", ["tabs", "crlf", "bom", "blank-lines", "two-header-lines",
-                                    "comma-space", "no-final-newline", "cloudcompare"])
+                                    "comma-space", "no-final-newline", "cloudcompare",
+                                    "semicolons"])
 def test_text_layouts(tmp_path, leaf, layout):
     body = text_of(leaf)
     if layout == "tabs":
@@ -284,9 +285,19 @@ def test_text_layouts(tmp_path, leaf, layout):
         body = body.rstrip("\n")
     elif layout == "cloudcompare":
         body = "//X Y Z\n" + body
+    elif layout == "semicolons":                 # a spreadsheet's CSV in many locales
+        body = "x;y;z\n" + text_of(leaf, sep="; ")
     path = tmp_path / "leaf.asc"
     path.write_text(body, encoding="utf-8")
     np.testing.assert_array_equal(read_scan(path).points, leaf)
+
+
+def test_decimal_commas_are_a_clear_error(tmp_path, leaf):
+    """Semicolon-separated with decimal commas: not guessed at, refused naming the line."""
+    path = tmp_path / "leaf.csv"
+    path.write_text(text_of(leaf[:5], sep=";") + "1,5;2,5;3,5\n")
+    with pytest.raises(ScanReadError, match=r"leaf.csv, line 6: non-numeric field '1,5'"):
+        read_scan(path)
 
 
 def test_las_round_trip(tmp_path, leaf):
