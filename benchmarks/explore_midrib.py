@@ -9,12 +9,15 @@ the blade length, the petiole length, the centre line's largest lateral excursio
 base-tip chord (as a fraction of the blade length: a straight blade's midrib should stay
 near 0) and, with ``--fits``, the default LIN and CUB fits' point counts of the two folded
 scans (the only ones fitted in the midrib frame; the others use the midrib only to decide
-which end of their main axis is the base).
+which end of their main axis is the base), and the midrib lengths of a synthetic 60-long
+leaf bent by 200 and 270 degrees (tests/test_midrib.py's). ``--refine N`` sets the whole
+cloud's refinement passes (the package's default is 2).
 
 An exploration, not a leafsurf feature: the closing notes say what it found and why the
 package was left as it is.
 
 Run:  python benchmarks/explore_midrib.py --fits     (34 s on this project's 2-core machine)
+      python benchmarks/explore_midrib.py --fits --refine 0    (no refinement)
 """
 
 from __future__ import annotations
@@ -69,11 +72,29 @@ def fitted(points: np.ndarray, swapped: bool) -> str:
         midrib._geodesic_ends = _ENDS
 
 
+def synthetic_bends() -> str:
+    """Midrib lengths of the synthetic 60-long leaf of tests/test_midrib.py bent by 200 and
+    270 degrees (and twisted by 30)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from leafsurf.synthetic import synthetic_leaf
+    from test_midrib import bend
+
+    leaf = synthetic_leaf("ovate", "flat", n=3000, seed=2).points
+    return ", ".join(f"{a} deg: {midrib.find_midrib(bend(leaf, a, 30, 'flat', seed=s)[0]).length:.1f}"
+                     for a, s in ((200, 200), (270, 3)))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fits", action="store_true",
                     help="also fit the two folded scans both ways (LIN/CUB point counts)")
+    ap.add_argument("--refine", type=int, default=None,
+                    help="refinement passes of the whole cloud's centre line (default: the "
+                    "package's)")
     args = ap.parse_args(argv)
+    if args.refine is not None:
+        midrib.find_midrib.__kwdefaults__["refine"] = args.refine
+    print(f"refinement passes: {midrib.find_midrib.__kwdefaults__['refine']}")
     print(f"{'scan':17s} {'as is: L':>9s} {'petiole':>7s} {'lateral':>7s}   "
           f"{'swapped: L':>10s} {'petiole':>7s} {'lateral':>7s}   {'shuffled: L':>11s} "
           f"{'petiole':>7s}")
@@ -91,6 +112,7 @@ def main(argv=None) -> int:
             pts = read_scan(SCANS / f"{name}.xyz").points
             print(f"{name:17s} as is {fitted(pts, False):>7s}   swapped {fitted(pts, True):>7s}",
                   flush=True)
+    print(f"\nsynthetic leaf, 60 long: midrib {synthetic_bends()}")
     return 0
 
 
