@@ -30,3 +30,13 @@ def check_choice(value: str, name: str, choices: Iterable[str]) -> str:
     if value not in choices:
         raise ValueError(f"{name}: {value!r} is not one of {', '.join(map(repr, choices))}")
     return value
+
+
+def check_resolution(value) -> int | None:
+    """A mesh resolution: None (the default) or an integer >= 1 (``True`` is not one)."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer, float)) \
+            or value != int(value) or int(value) < 1:
+        raise ValueError(f"resolution: expected an integer >= 1, got {value!r}")
+    return int(value)

@@ -41,7 +41,7 @@ import numpy as np
 from ._atomic import atomic_write, check_document, read_json
 from ._errors import FittingError, FormatError
 from ._tol import tol
-from ._validate import check_choice
+from ._validate import check_choice, check_resolution
 from .approximate import LP_MARGIN as _LP_MARGIN
 from .clean import clean as clean_cloud
 from .frame import PlaneFrame, check_height_field, fit_plane_frame
@@ -249,10 +249,11 @@ class LeafFit:
         """
         import trimesh
 
+        resolution = check_resolution(resolution)
         to = self.to_scan if frame == "scan" else (lambda p: np.asarray(p, float))
-        if self.method == "lin" and not resolution:
+        if self.method == "lin" and resolution is None:
             return trimesh.Trimesh(to(self.vertices), self.triangles, process=False)
-        r = int(resolution or 4)
+        r = 4 if resolution is None else resolution
         pts, tris, tri_of = _subdivide(self.vertices[:, :2], self.triangles, r)
         h = self.surface._eval(tri_of, pts[:, 0].copy(), pts[:, 1].copy())
         local = np.column_stack([pts, h])

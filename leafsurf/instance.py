@@ -61,7 +61,7 @@ import numpy as np
 import trimesh
 
 from ._errors import LeafsurfError
-from ._validate import check_choice
+from ._validate import check_choice, check_resolution
 
 __all__ = ["instance", "to_turtle_frame", "TEMPLATE_TO_SURFACE", "SharedLeafMesh",
            "SharedMeshError", "FoldError", "clear_cache", "cache_info", "BEND_PROFILES",
@@ -601,9 +601,7 @@ def _build(template, length, *, width, bend, bend_profile, bending, twist, curl,
         if not (math.isfinite(width) and width > 0):
             raise ValueError(f"width: expected a positive finite number, got {width!r}")
         width_scale = width / (length * aspect)
-    if resolution is not None and (isinstance(resolution, bool) or resolution != int(resolution)
-                                   or int(resolution) < 1):
-        raise ValueError(f"resolution: expected an integer >= 1, got {resolution!r}")
+    resolution = check_resolution(resolution)
     if template.method == "lin" and resolution is None:
         pts, faces = template.flat_mesh()
     else:

@@ -39,6 +39,7 @@ import numpy as np
 
 from ._atomic import atomic_write, check_document, read_json
 from ._errors import FittingError, FormatError
+from ._validate import check_resolution
 
 __all__ = ["LeafTemplate", "template_from_fit", "load_template", "TEMPLATE_FORMAT",
            "TEMPLATE_VERSION", "transport_frames"]
@@ -167,11 +168,12 @@ class LeafTemplate:
         triangle split into ``resolution**2`` (default 4) and the cubic evaluated there, so
         the mesh is smooth. Shared vertices are merged.
         """
-        if self.method == "lin" and not resolution:
+        resolution = check_resolution(resolution)
+        if self.method == "lin" and resolution is None:
             return self.vertices.copy(), self.triangles.copy()
         from .fit import _subdivide
 
-        r = int(resolution or 4)
+        r = 4 if resolution is None else resolution
         pts, faces, tri_of = _subdivide(self.vertices[:, :2], self.triangles, r)
         h = self.surface._eval(tri_of, pts[:, 0].copy(), pts[:, 1].copy())
         key = np.round(pts / 1e-12).astype(np.int64)

@@ -58,6 +58,8 @@ def test_3d_distances_follow_the_curved_surface_of_a_lin_midrib_fit():
     d = distances_3d(fit, on) / fit.stats["median_spacing_3d"]
     assert d.max() < 0.25 and np.median(d) < 0.02
     assert fit.stats["rms_3d_over_spacing"] < 0.8
+    with pytest.raises(ValueError, match="resolution: expected an integer >= 1"):
+        fit.mesh(resolution=0)
 
 
 def test_accuracy_is_the_same_length_in_either_frame():

@@ -274,9 +274,12 @@ def test_profiles_and_errors(templates):
         instance(t, -1.0)
     with pytest.raises(ValueError, match="width"):
         instance(t, 1.0, width=0.0)
-    for bad in (0, 2.5, True):
+    for bad in (0, 2.5, True, -1, "4"):
         with pytest.raises(ValueError, match="resolution: expected an integer >= 1"):
             instance(t, 1.0, resolution=bad)
+        # the template's own meshes too (0 gave the default mesh, -1 a numpy einsum error)
+        with pytest.raises(ValueError, match="resolution: expected an integer >= 1"):
+            t.mesh(resolution=bad)
     assert len(instance(t, 1.0, resolution=2.0).faces) == len(instance(t, 1.0, resolution=2).faces)
     half = instance(templates["beet_cub"], 1.0, bending=0.5)
     keep = instance(templates["beet_cub"], 1.0)
