@@ -40,3 +40,14 @@ def check_resolution(value) -> int | None:
             or value != int(value) or int(value) < 1:
         raise ValueError(f"resolution: expected an integer >= 1, got {value!r}")
     return int(value)
+
+
+def check_positive(value, name: str) -> float:
+    """``value`` as a positive finite float, or ValueError naming ``name``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not (np.isfinite(v) and v > 0):
+        raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
+    return v

@@ -41,7 +41,7 @@ from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
 from ._tol import tol
-from ._validate import check_array, check_choice
+from ._validate import check_array, check_choice, check_positive
 
 __all__ = [
     "NoiseEstimate",
@@ -834,17 +834,6 @@ class DenoisedSurface:
                 f"outliers={int(self.outliers.sum())})")
 
 
-def _positive(value, name: str) -> float:
-    """``value`` as a positive finite float, or ValueError naming ``name``."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a positive number, got {value!r}") from None
-    if not np.isfinite(v) or v <= 0:
-        raise ValueError(f"{name}: expected a positive number, got {value!r}")
-    return v
-
-
 def denoise(points, *, method: str = "ici", sigma: float | None = None,
             scales=(1.25, 1.75, 2.5, 3.5, 5.0, 7.0), bandwidth: float | None = None,
             gamma: float = 2.5, cutoff: float = 2.0, robust: bool = True,
@@ -944,11 +933,11 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     """
     pts = check_array(points, "points", (None, 3))
     method = check_choice(method, "method", DENOISE_METHODS)
-    gamma = _positive(gamma, "gamma")
-    cutoff = _positive(cutoff, "cutoff")
+    gamma = check_positive(gamma, "gamma")
+    cutoff = check_positive(cutoff, "cutoff")
     if cutoff <= 1.0:
         raise ValueError(f"cutoff: expected a number > 1, got {cutoff!r}")
-    tukey_c = _positive(tukey_c, "tukey_c")
+    tukey_c = check_positive(tukey_c, "tukey_c")
     if isinstance(n_iter, bool) or not isinstance(n_iter, (int, np.integer)) or n_iter < 0:
         raise ValueError(f"n_iter: expected an int >= 0, got {n_iter!r}")
     k = _check_k(k, len(pts), "quadric")
@@ -977,7 +966,7 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
             raise ValueError(f"scales: expected increasing positive numbers, got {scales!r}")
         h = sc * s
     else:
-        h = np.array([2.0 * s if bandwidth is None else _positive(bandwidth, "bandwidth")])
+        h = np.array([2.0 * s if bandwidth is None else check_positive(bandwidth, "bandwidth")])
     # the floor is a fraction of the z-range; a perfectly flat leaf (z-range 0) gets one of
     # the (x, y) extent at rounding level instead, so that no scale is zero
     floor = _SIGMA_FLOOR_REL * max(est.z_range,

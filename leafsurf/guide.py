@@ -28,6 +28,7 @@ import numpy as np
 
 from ._atomic import atomic_write
 from ._errors import FittingError, LeafsurfError
+from ._validate import check_positive
 from .library import Library, half_widths, relief_at, species_mean
 from .template import LeafTemplate
 
@@ -195,8 +196,8 @@ def guide_from_template(template: LeafTemplate, n: int = 30, *, length: float | 
     """
     from .reduce import Reducer
 
-    if length is not None and not (np.isfinite(length) and length > 0):
-        raise ValueError(f"length: expected a positive blade length, got {length!r}")
+    if length is not None:
+        length = check_positive(length, "length")
     st, h, n_edge = sample_mean_surface(template, spacing=spacing)
     ring = _ring_indices(st[:n_edge])
     if n < len(ring):

@@ -61,7 +61,7 @@ import numpy as np
 import trimesh
 
 from ._errors import LeafsurfError
-from ._validate import check_choice, check_resolution
+from ._validate import check_choice, check_positive, check_resolution
 
 __all__ = ["instance", "to_turtle_frame", "TEMPLATE_TO_SURFACE", "SharedLeafMesh",
            "SharedMeshError", "FoldError", "clear_cache", "cache_info", "BEND_PROFILES",
@@ -583,9 +583,7 @@ def instance(template, length: float = 1.0, *, width: float | None = None,
 def _build(template, length, *, width, bend, bend_profile, bending, twist, curl,
            resolution) -> SharedLeafMesh:
     """The uncached instance (validation, meshing, deformation)."""
-    length = float(length)
-    if not (math.isfinite(length) and length > 0):
-        raise ValueError(f"length: expected a positive finite number, got {length!r}")
+    length = check_positive(length, "length")
     for name, v in (("bend", bend), ("twist", twist), ("curl", curl)):
         if not math.isfinite(float(v)):
             raise ValueError(f"{name}: expected a finite angle in degrees, got {v!r}")
@@ -597,9 +595,7 @@ def _build(template, length, *, width, bend, bend_profile, bending, twist, curl,
     aspect = template.aspect
     width_scale = 1.0
     if width is not None:
-        width = float(width)
-        if not (math.isfinite(width) and width > 0):
-            raise ValueError(f"width: expected a positive finite number, got {width!r}")
+        width = check_positive(width, "width")
         width_scale = width / (length * aspect)
     resolution = check_resolution(resolution)
     if template.method == "lin" and resolution is None:

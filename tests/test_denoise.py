@@ -293,11 +293,11 @@ def test_bad_points():
     (dict(sigma=-1.0), "sigma: expected a number >= 0"),
     (dict(scales=(2.0, 1.0)), "scales: expected increasing positive"),
     (dict(scales=()), "scales: expected increasing positive"),
-    (dict(gamma=0), "gamma: expected a positive number"),
+    (dict(gamma=0), "gamma: expected a positive finite number"),
     (dict(cutoff=1.0), "cutoff: expected a number > 1"),
     (dict(n_iter=-1), "n_iter: expected an int >= 0"),
-    (dict(method="fixed", bandwidth=-2.0), "bandwidth: expected a positive number"),
-    (dict(tukey_c="x"), "tukey_c: expected a positive number"),
+    (dict(method="fixed", bandwidth=-2.0), "bandwidth: expected a positive finite number"),
+    (dict(tukey_c="x"), "tukey_c: expected a positive finite number"),
 ])
 def test_denoise_bad_parameters(kwargs, match):
     pts = synthetic_leaf("ovate", "flat", n=300).points
