@@ -131,7 +131,11 @@ class FoldCheck:
 
     def __str__(self) -> str:
         verdict = "single-valued height field" if self.is_height_field else "FOLDS over its plane"
-        return (f"{verdict}: {100 * self.fold_fraction:.1f}% of points lie over another sheet, "
+        return f"{verdict}: {self.summary()}"
+
+    def summary(self) -> str:
+        """The measurements alone: share over another sheet, near-vertical, thickness/width."""
+        return (f"{100 * self.fold_fraction:.1f}% of points lie over another sheet, "
                 f"{100 * self.steep_fraction:.1f}% are near-vertical, thickness/width "
                 f"{self.thickness_ratio:.2f}")
 
