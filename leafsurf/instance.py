@@ -76,6 +76,8 @@ TEMPLATE_TO_SURFACE.flags.writeable = False
 
 BEND_PROFILES = ("uniform", "tip")
 _BENDINGS = ("keep", "remove")
+#: largest total bend, degrees either way: a full turn (beyond it the blade lies over itself)
+MAX_BEND = 360.0
 
 #: spine samples (rotation field integration), material grid for the length compensation
 _SPINE_SAMPLES = 2049
@@ -511,8 +513,8 @@ def instance(template, length: float = 1.0, *, width: float | None = None,
         Maximum blade width, caller's units: scales the lateral coordinate t only. Default:
         the template's own aspect (``length * template.aspect``).
     bend : float
-        Total bend angle along the midrib, degrees; positive droops the blade toward its
-        abaxial side (-z), the usual drooping leaf.
+        Total bend angle along the midrib, degrees, at most a full turn either way;
+        positive droops the blade toward its abaxial side (-z), the usual drooping leaf.
     bend_profile : {'uniform', 'tip'}, callable or (j,) array
         How the bend is distributed over s in [0, 1] (see :func:`curvature_profile`):
         ``'uniform'`` constant curvature, ``'tip'`` curvature proportional to s, a callable
@@ -587,6 +589,9 @@ def _build(template, length, *, width, bend, bend_profile, bending, twist, curl,
     for name, v in (("bend", bend), ("twist", twist), ("curl", curl)):
         if not math.isfinite(float(v)):
             raise ValueError(f"{name}: expected a finite angle in degrees, got {v!r}")
+    if abs(float(bend)) > MAX_BEND:
+        raise ValueError(f"bend: at most {MAX_BEND:g} degrees either way (a full turn: beyond "
+                         f"it the blade lies over itself), got {bend!r}")
     if isinstance(bending, str):
         check_choice(bending, "bending", _BENDINGS)
     elif not math.isfinite(float(bending)):

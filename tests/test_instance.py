@@ -270,6 +270,9 @@ def test_profiles_and_errors(templates):
         instance(t, 1.0, bend=10, bend_profile="middle")
     with pytest.raises(ValueError, match="bending"):
         instance(t, 1.0, bending="straight")
+    for bend in (361.0, -720.0):                  # more than a full turn lies over itself
+        with pytest.raises(ValueError, match="bend: at most 360 degrees"):
+            instance(t, 1.0, bend=bend)
     with pytest.raises(ValueError, match="length"):
         instance(t, -1.0)
     with pytest.raises(ValueError, match="width"):
