@@ -104,6 +104,9 @@ class Library(Mapping):
 
     def __init__(self, path: str | os.PathLike, *, create: bool = True):
         self.root = Path(path)
+        if self.root.exists() and not self.root.is_dir():
+            raise LeafsurfError(f"{self.root}: not a leaf library (a library is a directory, "
+                                "this is a file)")
         if not self.root.is_dir():
             if not create:
                 raise LeafsurfError(f"{self.root}: no such leaf library (directory)")

@@ -246,6 +246,9 @@ def test_cli_errors_write_nothing(tmp_path, capsys):
           ["--units", "'furlong'", "mm"])
     check("library", "add", "sample:soybean_ando_1", "--species", "x", "--library",
           tmp_path / "lib", "--units", "parsec", ["'parsec'"])
+    # a file is no library (was "[Errno 17] File exists")
+    (tmp_path / "empty.usda").write_text("#usda 1.0\n")
+    check("library", "list", "--library", tmp_path / "empty.usda", ["empty.usda", "a file"])
     # a new library is made only once every scan is fitted
     check("library", "add", tmp_path / "missing.xyz", "--species", "x", "--library",
           tmp_path / "lib", ["missing.xyz"])
