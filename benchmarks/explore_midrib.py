@@ -13,8 +13,8 @@ which end of their main axis is the base), and the midrib lengths of a synthetic
 leaf bent by 200 and 270 degrees (tests/test_midrib.py's). ``--refine N`` sets the whole
 cloud's refinement passes (the package's default is 2).
 
-An exploration, not a leafsurf feature: the closing notes say what it found and why the
-package was left as it is.
+An exploration, not a leafsurf feature: the README's *Known limit* paragraph (Bent leaves) says
+what it found and why the package was left as it is.
 
 Run:  python benchmarks/explore_midrib.py --fits     (34 s on this project's 2-core machine)
       python benchmarks/explore_midrib.py --fits --refine 0    (no refinement)
