@@ -644,16 +644,8 @@ def _choose_frame(points: np.ndarray, frame: str, base):
     opts = {} if base is None else {"base": base}
     fr, reason = choose_frame(points, frame=frame, **opts)
     blade = np.ones(len(points), bool)
-    if hasattr(fr, "midrib"):
-        if fr.midrib.blade_mask is not None:
-            blade = np.asarray(fr.midrib.blade_mask, bool)
-        fold = check_height_field(fr.to_local(points[blade]))
-        if not fold.is_height_field:       # a thick blob, a rolled-up leaf: no sheet to fit
-            plane = check_height_field(fit_plane_frame(points).to_local(points))
-            raise FittingError(
-                "the cloud is no single sheet in either frame, so no leaf surface leafsurf "
-                f"can fit: over its least-squares plane {plane.summary()}; straightened "
-                f"along its midrib {fold.summary()}")
+    if hasattr(fr, "midrib") and fr.midrib.blade_mask is not None:
+        blade = np.asarray(fr.midrib.blade_mask, bool)
     return fr, reason, blade
 
 

@@ -165,7 +165,7 @@ class Library(Mapping):
         if not d.is_dir():
             known = ", ".join(repr(s) for s in self.species()) or "none"
             raise NotFoundError(f"no species {species!r} in the library {self.root} "
-                           f"(known: {known})")
+                                f"(known: {known})")
         return d
 
     def path(self, species: str, name: str) -> Path:
@@ -188,7 +188,7 @@ class Library(Mapping):
         p = self.path(species, name)
         if not p.is_file():
             raise NotFoundError(f"no template {name!r} for species {species!r} "
-                           f"(there are: {', '.join(self.names(species))})")
+                                f"(there are: {', '.join(self.names(species))})")
         return load_template(p)
 
     def __getitem__(self, species: str) -> list[LeafTemplate]:

@@ -852,6 +852,12 @@ def choose_frame(points, *, frame: str = "auto", spacing: float | None = None,
     reason : str
         One or two sentences for the report. With the midrib frame, the petiole (if any) is in
         ``frame.midrib.blade_mask``.
+
+    Raises
+    ------
+    FittingError
+        With the midrib frame, when the blade is no height field in (s, t, h) either (a thick
+        blob, a leaf rolled up on itself): no frame makes it a sheet.
     """
     check_choice(frame, "frame", FRAMES)
     pts = check_array(points, "points", (None, 3))
@@ -865,6 +871,13 @@ def choose_frame(points, *, frame: str = "auto", spacing: float | None = None,
     mf = MidribFrame(find_midrib(pts, spacing=spacing, **midrib_options))
     m = mf.midrib
     fm = check_height_field(mf.to_local(pts[m.blade_mask]), spacing=spacing)
+    if not fm.is_height_field:             # a thick blob, a rolled-up leaf: no sheet to fit
+        if frame == "midrib":
+            fc = check_height_field(fit_plane_frame(pts).to_local(pts), spacing=spacing)
+        raise FittingError(
+            "the cloud is no single sheet in either frame, so no leaf surface leafsurf can "
+            f"fit: over its least-squares plane {fc.summary()}; straightened along its midrib "
+            f"{fm.summary()}")
     why = "asked for" if frame == "midrib" else f"over the plane, {fc}"
     pet = (f", petiole {m.petiole_length:.3g} long left out of the blade"
            if m.petiole_length > 0 else "")

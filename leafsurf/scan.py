@@ -266,7 +266,8 @@ def read_text(path: str, *, columns: Sequence[int] | None = None
     skipped; blank lines are ignored everywhere. Every other line must hold the same number
     (at least 3) of numeric fields (decimal points), separated by semicolons if the first
     data line has one, else by commas if it has one, else by whitespace; extra columns
-    (normals, colour, ...) are ignored. Parsing is numpy's C reader (about 1 s for 10**6 lines); a line-by-line pass runs only to locate an error.
+    (normals, colour, ...) are ignored. Parsing is numpy's C reader (about 1 s for 10**6
+    lines); a line-by-line pass runs only to locate an error.
 
     Parameters
     ----------
