@@ -1,22 +1,32 @@
-"""How much the midrib depends on which of its two ends the centre line is traced from.
+"""How stable the midrib is, and which end its centre line is best traced from.
 
-``leafsurf.midrib.find_midrib`` finds the two geodesic ends of the cloud by farthest-point
-sweeps that start at the cloud's first point, bins the points by their graph distance from
-the first end found, and refines the centre line through the bins' centroids (a
-principal-curve iteration). This script traces each shared scan's midrib as the package does
-("as is"), from the other end ("swapped"), and with the points shuffled (seed 1), and prints
-the blade length, the petiole length, the centre line's largest lateral excursion from its
-base-tip chord (as a fraction of the blade length: a straight blade's midrib should stay
-near 0) and, with ``--fits``, the default LIN and CUB fits' point counts of the two folded
-scans (the only ones fitted in the midrib frame; the others use the midrib only to decide
-which end of their main axis is the base), and the midrib lengths of a synthetic 60-long
-leaf bent by 200 and 270 degrees (tests/test_midrib.py's). ``--refine N`` sets the whole
-cloud's refinement passes (the package's default is 2).
+``leafsurf.midrib.find_midrib`` finds the two geodesic ends of the cloud (farthest-point
+sweeps from the extreme points of its main axes), bins the points by their graph distance
+from one end and refines the centre line through the bins' centroids (a principal-curve
+iteration that does not converge to one curve, so the end it starts from matters); where
+that end turns out to be the base, it traces again from the tip. This script prints:
 
-An exploration, not a leafsurf feature: the README's *Known limit* paragraph (Bent leaves) says
-what it found and why the package was left as it is.
+* per shared scan, the blade length and petiole length as the package finds them, with the
+  points shuffled, traced from the base instead, and for three random 98 % subsets of the
+  points (``+``/``-``: on which side of the cloud's main axis the base lies; ``A``: the base
+  decision was flagged ambiguous; ``w``: the refinement wandered and the midrib was
+  recomputed without it), and the centre line's largest lateral excursion from its
+  base-tip chord (a fraction of the blade length: a straight blade's midrib should stay
+  near 0);
+* the synthetic check behind the tip rule: leaves of length 60 (two outlines' seeds, flat
+  and cupped) bent by 90, 180, 200 and 270 degrees and twisted by 30, each in two
+  orientations, traced from the tip and from the base: RMS distance of the midrib from the
+  true centre line, error of its length and of the twist at the tip;
+* with ``--fits``, the default LIN and CUB point counts of the two folded scans (the only
+  ones fitted in the midrib frame; the others use the midrib only to decide which end of
+  their main axis is the base) traced from the tip and from the base.
 
-Run:  python benchmarks/explore_midrib.py --fits     (34 s on this project's 2-core machine)
+An exploration, not a leafsurf feature: the README's *Known limit* paragraph (Bent leaves)
+says what it found.
+
+``--refine N`` sets the whole cloud's refinement passes (the package's default is 2).
+
+Run:  python benchmarks/explore_midrib.py --fits     (85 s on this project's 2-core machine)
       python benchmarks/explore_midrib.py --fits --refine 0    (no refinement)
 """
 
@@ -24,25 +34,33 @@ from __future__ import annotations
 
 import argparse
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
-from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 import leafsurf.midrib as midrib
 from leafsurf import fit_leaf, read_scan
 from leafsurf.clean import clean
+from leafsurf.synthetic import synthetic_leaf
 
-SCANS = Path(__file__).resolve().parents[2] / "shared" / "leaf-scans"
+ROOT = Path(__file__).resolve().parents[1]
+SCANS = ROOT.parent / "shared" / "leaf-scans"
 NAMES = [f"{s}_ando_{i}" for s in ("soybean", "sugarbeet") for i in (1, 2, 3, 4)]
 FOLDED = ("sugarbeet_ando_2", "sugarbeet_ando_4")
-_ENDS = midrib._geodesic_ends
 
 
-def _swapped_ends(pts: np.ndarray, k: int):
-    """The package's two ends in the other order (and the distances from the new first)."""
-    ia, ib, _ = _ENDS(pts, k)
-    return ib, ia, dijkstra(midrib._knn_graph(pts, k), indices=ib)
+@contextmanager
+def traced_from(end: str):
+    """Trace the centre line from ``end`` ('tip', the package's rule, or 'base')."""
+    keep = midrib._TRACE_FROM_TIP
+    midrib._TRACE_FROM_TIP = end == "tip"
+    try:
+        yield
+    finally:
+        midrib._TRACE_FROM_TIP = keep
 
 
 def lateral_excursion(rib) -> float:
@@ -56,38 +74,88 @@ def lateral_excursion(rib) -> float:
     return float(np.abs(off @ lat).max() / np.linalg.norm(lat) / rib.length)
 
 
-def traced(points: np.ndarray, swapped: bool):
-    midrib._geodesic_ends = _swapped_ends if swapped else _ENDS
-    try:
-        return midrib.find_midrib(points)
-    finally:
-        midrib._geodesic_ends = _ENDS
+def describe(rib, pts: np.ndarray) -> str:
+    axis = np.linalg.svd(pts - pts.mean(axis=0), full_matrices=False)[2][0]
+    side = "+" if (rib.base - pts.mean(axis=0)) @ axis > 0 else "-"
+    flags = ("A" if "AMBIGUOUS" in rib.base_reason else "") + \
+            ("w" if "wandered" in rib.base_reason else "")
+    return f"{side}{rib.length:.1f}/{rib.petiole_length:.1f}{flags}"
 
 
-def fitted(points: np.ndarray, swapped: bool) -> str:
-    midrib._geodesic_ends = _swapped_ends if swapped else _ENDS
-    try:
-        return "/".join(str(fit_leaf(points, method=m).n_points) for m in ("lin", "cub"))
-    finally:
-        midrib._geodesic_ends = _ENDS
+def scan_table() -> None:
+    print("blade/petiole length (scan units); +/- side of the base along the main axis, "
+          "A ambiguous, w wandered")
+    print(f"{'scan':17s} {'as is':>13s} {'lateral':>7s} {'shuffled':>13s} {'from base':>13s}"
+          f"   three 98 % subsets")
+    for name in NAMES:
+        pts = clean(read_scan(SCANS / f"{name}.xyz"))[0].points
+        rng = np.random.default_rng(1)
+        rib = midrib.find_midrib(pts)
+        shuffled = midrib.find_midrib(pts[rng.permutation(len(pts))])
+        with traced_from("base"):
+            base = midrib.find_midrib(pts)
+        subsets = [midrib.find_midrib(pts[rng.permutation(len(pts))[:int(0.98 * len(pts))]])
+                   for _ in range(3)]
+        print(f"{name:17s} {describe(rib, pts):>13s} {lateral_excursion(rib):7.3f} "
+              f"{describe(shuffled, pts):>13s} {describe(base, pts):>13s}   "
+              + " ".join(describe(r, pts) for r in subsets), flush=True)
 
 
-def synthetic_bends() -> str:
-    """Midrib lengths of the synthetic 60-long leaf of tests/test_midrib.py bent by 200 and
-    270 degrees (and twisted by 30)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from leafsurf.synthetic import synthetic_leaf
-    from test_midrib import bend
+def bend(pts: np.ndarray, angle_deg: float, twist_deg: float, height: str, seed: int):
+    """tests/test_midrib.py's bend, with the true centre line (2001, 3) in scan coordinates."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_midrib import bend as bend_leaf
 
-    leaf = synthetic_leaf("ovate", "flat", n=3000, seed=2).points
-    return ", ".join(f"{a} deg: {midrib.find_midrib(bend(leaf, a, 30, 'flat', seed=s)[0]).length:.1f}"
-                     for a, s in ((200, 200), (270, 3)))
+    p, _ = bend_leaf(pts, angle_deg, twist_deg, height, seed=seed)
+    r = 60 / np.radians(angle_deg)
+    x = np.linspace(0, 60, 2001)
+    c = np.column_stack([r * np.sin(x / r), 0 * x, r * (1 - np.cos(x / r))])
+    return p, Rotation.random(random_state=seed).apply(c) + [10.0, -5, 3]
+
+
+def synthetic_table() -> None:
+    print("\nsynthetic leaves, 60 long, twisted by 30 degrees (2 outlines x flat/cupped x 2 "
+          "orientations per angle)")
+    print(f"{'angle':>5s} {'traced from':>11s} {'RMS off the true line':>21s} "
+          f"{'length error':>12s} {'twist error (deg)':>17s}")
+    cases = {}
+    for height in ("flat", "cupped"):
+        for lseed in (2, 5):
+            leaf = synthetic_leaf("ovate", height, n=3000, seed=lseed).points
+            for angle in (90, 180, 200, 270):
+                for seed in (angle, 7):
+                    p, true = bend(leaf, angle, 30, height, seed)
+                    for end in ("tip", "base"):
+                        with traced_from(end):
+                            rib = midrib.find_midrib(p)
+                        d = cKDTree(true).query(rib.curve)[0]
+                        cases.setdefault((angle, end), []).append(
+                            (np.sqrt(np.mean(d ** 2)), abs(rib.length - 60) / 60,
+                             abs(np.degrees(rib.twist[-1]) - 30)))
+    for angle in (90, 180, 200, 270, "all"):
+        for end in ("tip", "base"):
+            rows = np.array([v for (a, e), vals in cases.items() for v in vals
+                             if e == end and angle in (a, "all")])
+            m = rows.mean(axis=0)
+            print(f"{angle!s:>5s} {end:>11s} {m[0]:21.2f} {100 * m[1]:11.1f}% {m[2]:17.1f}")
+
+
+def fits_table() -> None:
+    print("\ndefault fits (LIN/CUB points) of the scans fitted in the midrib frame")
+    for name in FOLDED:
+        pts = read_scan(SCANS / f"{name}.xyz").points
+        out = []
+        for end in ("tip", "base"):
+            with traced_from(end):
+                out.append("/".join(str(fit_leaf(pts, method=m).n_points)
+                                    for m in ("lin", "cub")))
+        print(f"{name:17s} from the tip {out[0]:>7s}   from the base {out[1]:>7s}", flush=True)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fits", action="store_true",
-                    help="also fit the two folded scans both ways (LIN/CUB point counts)")
+                    help="also fit the two folded scans traced from either end")
     ap.add_argument("--refine", type=int, default=None,
                     help="refinement passes of the whole cloud's centre line (default: the "
                     "package's)")
@@ -95,24 +163,10 @@ def main(argv=None) -> int:
     if args.refine is not None:
         midrib.find_midrib.__kwdefaults__["refine"] = args.refine
     print(f"refinement passes: {midrib.find_midrib.__kwdefaults__['refine']}")
-    print(f"{'scan':17s} {'as is: L':>9s} {'petiole':>7s} {'lateral':>7s}   "
-          f"{'swapped: L':>10s} {'petiole':>7s} {'lateral':>7s}   {'shuffled: L':>11s} "
-          f"{'petiole':>7s}")
-    for name in NAMES:
-        pts = clean(read_scan(SCANS / f"{name}.xyz"))[0].points
-        a, b = traced(pts, False), traced(pts, True)
-        perm = np.random.default_rng(1).permutation(len(pts))
-        c = traced(pts[perm], False)
-        print(f"{name:17s} {a.length:9.1f} {a.petiole_length:7.1f} {lateral_excursion(a):7.3f}   "
-              f"{b.length:10.1f} {b.petiole_length:7.1f} {lateral_excursion(b):7.3f}   "
-              f"{c.length:11.1f} {c.petiole_length:7.1f}", flush=True)
+    scan_table()
+    synthetic_table()
     if args.fits:
-        print("\ndefault fits (LIN/CUB points) of the scans fitted in the midrib frame")
-        for name in FOLDED:
-            pts = read_scan(SCANS / f"{name}.xyz").points
-            print(f"{name:17s} as is {fitted(pts, False):>7s}   swapped {fitted(pts, True):>7s}",
-                  flush=True)
-    print(f"\nsynthetic leaf, 60 long: midrib {synthetic_bends()}")
+        fits_table()
     return 0
 
 

@@ -185,6 +185,10 @@ class LeafFit:
         ``z_range`` is what the accuracy is a fraction of (:func:`accuracy_range`),
         ``height_range`` the span of the fitted heights in the fitting frame.
     history : History
+    extra : dict
+        Everything else the fit found: ``frame_reason``, ``noise``, ``petiole`` (None, or its
+        ``length``, unit ``direction`` away from the blade and ``attachment`` point, scan
+        coordinates and units), ...
     """
 
     frame: PlaneFrame
@@ -494,7 +498,8 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     fr, frame_reason, blade = _choose_frame(cloud.points, frame, base)
     petiole = None
     if hasattr(fr, "midrib"):
-        petiole = (float(fr.midrib.petiole_length), fr.midrib.petiole_direction.tolist())
+        petiole = (float(fr.midrib.petiole_length), fr.midrib.petiole_direction.tolist(),
+                   fr.midrib.base.tolist())
     if blade_only and blade.all():
         from .midrib import find_midrib
 
@@ -503,7 +508,8 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
             blade = np.asarray(mid.blade_mask, bool)
             fr = fit_plane_frame(cloud.points[blade])
             frame_reason += f"; petiole ({mid.petiole_length:.3g} long) left out"
-            petiole = (float(mid.petiole_length), mid.petiole_direction.tolist())
+            petiole = (float(mid.petiole_length), mid.petiole_direction.tolist(),
+                       mid.base.tolist())
     local = fr.to_local(cloud.points[blade])
     source_index = source_index[blade]
     xy, z, first = merge_duplicates(local[:, :2], local[:, 2])
@@ -553,7 +559,8 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
                                    "approximate": bool(approximate),
                                    "triangles": triangles,
                                    "petiole": None if petiole is None else
-                                   {"length": petiole[0], "direction": petiole[1]}})
+                                   {"length": petiole[0], "direction": petiole[1],
+                                    "attachment": petiole[2]}})
     if compact:
         fit = _compact(fit, red, xy, target, threshold)
     elif approximate:

@@ -9,16 +9,23 @@ again. :func:`choose_frame` picks the plane frame or the midrib frame for a clou
 
 Method
 ------
-1. *Ends.* On the symmetric k-nearest-neighbour graph of the cloud, the point farthest (in
-   graph distance) from an arbitrary point is one end; the point farthest from that one is the
-   other. Geodesic (graph) distance follows the blade however it bends, where a straight
-   principal axis does not.
-2. *Centre line.* The points are binned by their geodesic distance from the first end; the
-   bins' centroids, smoothed by a local-linear kernel, give a first curve. It is refined twice:
-   every point is projected onto the curve (its arc length s), the points are re-binned by s
-   (cross-sections perpendicular to the curve) and the curve is re-fitted through the
-   cross-sections' centroids. The curve therefore runs through the *centroid* of each
-   cross-section: on a cupped blade it lies slightly inside the cup, not on the surface.
+1. *Ends.* On the symmetric k-nearest-neighbour graph of the cloud, repeated farthest-point
+   sweeps (the point farthest, in graph distance, from the point farthest from a start) are
+   run from the extreme points of the cloud's two main axes; the farthest-apart pair they
+   find are the ends. Geodesic (graph) distance follows the blade however it bends, where a
+   straight principal axis does not. Nothing depends on the order of the points (beyond
+   rounding).
+2. *Centre line.* The points are binned by their geodesic distance from one end, first the
+   one farther from the cloud's centroid; the bins' centroids, smoothed by a local-quadratic
+   kernel, give a first curve. It is refined twice: every point is projected onto the curve
+   (its arc length s), the points are re-binned by s (cross-sections perpendicular to the
+   curve) and the curve is re-fitted through the cross-sections' centroids. The curve
+   therefore runs through the *centroid* of each cross-section: on a cupped blade it lies
+   slightly inside the cup, not on the surface. Where that end turns out to be the base
+   (step 3), the line is traced again from the other end, the tip: traced from the tip, it
+   followed bent synthetic leaves more closely and gave the folded scans smoother
+   straightened blades (``benchmarks/explore_midrib.py``; the refinement does not converge
+   to one curve, so the end it starts from matters).
 3. *Width and petiole.* Each cross-section's width is the 2-98 % range of its points along the
    section's own major axis. A petiole is a run of narrow sections (width below
    ``petiole_width`` x the blade's width) at one end that is long compared with a tapering tip;
@@ -56,6 +63,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -86,6 +94,8 @@ _TWIST_BINS = 2.0
 #: double sweeps of the farthest-point search for the ends (a first sweep from an arbitrary
 #: point often ends at a corner of a wide blade's base, the next one at the base's middle)
 _SWEEPS = 6
+#: trace the centre line from the tip (module docstring, step 2); False: from the base
+_TRACE_FROM_TIP = True
 #: refinement passes of the centre line (project, re-bin, re-fit)
 _REFINE = 2
 #: a refined blade longer than this times the geodesic end-to-end distance has wandered
@@ -264,21 +274,41 @@ def _knn_graph(pts: np.ndarray, k: int) -> coo_matrix:
     return g.maximum(g.T)
 
 
-def _geodesic_ends(pts: np.ndarray, k: int) -> tuple[int, int, np.ndarray]:
-    """Two far ends of the cloud in graph distance (repeated farthest-point sweeps) and the
-    distance from the first, (n,) (inf off the largest connected piece of the graph)."""
-    g = _knn_graph(pts, k)
-    _, lab = connected_components(g, directed=False)
-    main = np.flatnonzero(lab == np.argmax(np.bincount(lab)))
-    a, b = -1, int(main[0])
-    for _ in range(_SWEEPS):                       # farthest from the farthest, until stable
+def _sweep(g, start: int) -> tuple[int, int]:
+    """Repeated farthest-point sweeps from ``start`` (the farthest point from the farthest
+    point, until it repeats): two far ends of the graph ``g``."""
+    a, b = -1, start
+    for _ in range(_SWEEPS):
         db = dijkstra(g, indices=b)
         c = int(np.argmax(np.where(np.isfinite(db), db, -1)))
         if c == a:
             break
-        a, b, da = b, c, db
-    da = dijkstra(g, indices=b)
-    return b, a, da
+        a, b = b, c
+    return a, b
+
+
+def _geodesic_ends(pts: np.ndarray, k: int) -> tuple[int, int, np.ndarray]:
+    """The two ends of the cloud and the graph distances from them, (2, n) (inf off the
+    largest connected piece of the graph).
+
+    The ends are the farthest-apart pair (in graph distance) of the farthest-point sweeps
+    started at the extreme points of the cloud's two main axes; the first is the one farther
+    from the centroid. Neither depends on the order of the points."""
+    g = _knn_graph(pts, k)
+    _, lab = connected_components(g, directed=False)
+    main = np.flatnonzero(lab == np.argmax(np.bincount(lab)))
+    c = pts[main] - pts[main].mean(axis=0)
+    axes = np.linalg.svd(c, full_matrices=False)[2][:2]
+    starts = sorted({int(main[f(c @ ax)]) for ax in axes for f in (np.argmin, np.argmax)})
+    best = None
+    for start in starts:
+        a, b = _sweep(g, start)
+        d = dijkstra(g, indices=[a, b])
+        if best is None or d[0, b] > best[0]:
+            best = (float(d[0, b]), a, b, d)
+    _, a, b, d = best
+    far = np.linalg.norm(pts[[a, b]] - pts[main].mean(axis=0), axis=1)
+    return (a, b, d) if far[0] >= far[1] else (b, a, d[::-1])
 
 
 def _bin_centroids(pts: np.ndarray, key: np.ndarray, width: float
@@ -606,6 +636,68 @@ def _blade_frame(pts: np.ndarray, spine: _Spine, width: float
     return lat_k, phi - phi[0], s
 
 
+def _centre_line(pts: np.ndarray, dist: np.ndarray, start: np.ndarray, width: float,
+                 refine: int) -> tuple[_Spine, np.ndarray]:
+    """Steps 1-2: the centre line of the whole cloud traced from the end at ``start`` (3,)
+    (``dist``: the points' graph distances from it, (n,)), oriented from that end, and the
+    points' arc lengths along it (n,)."""
+    spine, s = _refine(pts, _fit_spine(pts, dist, width), width, refine)
+    ends = spine.point(np.array([0.0, spine.length]))
+    if np.linalg.norm(ends[0] - start) > np.linalg.norm(ends[1] - start):
+        spine = _Spine(spine.length - spine.s[::-1], spine.point(spine.s)[::-1])
+        s = spine.project(pts)
+    return spine, s
+
+
+class _Base(NamedTuple):
+    """Step 3's decision on a centre line: which end (0 = its start) is the base, whether a
+    petiole was found there and its length, why, and the cross-sections' (s, width)."""
+
+    end: int
+    petiole: bool
+    run: float
+    reason: str
+    ws: np.ndarray
+    ww: np.ndarray
+
+
+def _choose_base(pts: np.ndarray, spine: _Spine, s: np.ndarray, width: float,
+                 want: np.ndarray | None, petiole_width: float, min_petiole: float) -> _Base:
+    """Step 3: petiole and base on the centre line ``spine`` (points at arc lengths ``s``)."""
+    d = pts - spine.point(s)
+    a_, b_ = _cross_coords(d, spine, s)
+    ws, ww = _widths(s, a_, b_, width)
+    L_all = spine.length
+    w_ref = float(np.quantile(ww, 0.9))
+    thr = petiole_width * w_ref
+    run = (_narrow_run(ws, ww, thr, True), _narrow_run(ws, ww, thr, False))
+    end = int(np.argmax(run))
+    petiole = run[end] >= max(3 * width, min_petiole * (L_all - run[end]))
+    centroid = float(np.sum(ww * ws) / np.sum(ww)) / L_all
+    if want is not None:
+        end_pts = spine.point(np.array([0.0, L_all]))
+        base_end = int(np.argmin(np.linalg.norm(end_pts - want, axis=1)))
+        reason = (f"base= point given: the {'first' if base_end == 0 else 'second'} end of the "
+                  f"geodesic is nearer it "
+                  f"({np.linalg.norm(end_pts[base_end] - want):.3g} vs "
+                  f"{np.linalg.norm(end_pts[1 - base_end] - want):.3g} scan units)")
+        petiole = petiole and end == base_end
+    elif petiole:
+        base_end = end
+        reason = (f"petiole: sections narrower than {thr:.3g} ({petiole_width:g} x blade width "
+                  f"{w_ref:.3g}) over {run[end]:.3g} scan units at this end, "
+                  f"{run[1 - end]:.3g} at the other")
+    else:
+        base_end = 0 if centroid < 0.5 else 1
+        frac = centroid if base_end == 0 else 1 - centroid
+        reason = (f"no petiole; the blade's width centroid lies at {100 * frac:.0f} % of its "
+                  "length from this end (leaves are widest below the middle)")
+        if abs(centroid - 0.5) < 0.03:
+            reason += "; AMBIGUOUS, nearly symmetric: name the base with base="
+    return _Base(base_end, bool(petiole), float(run[base_end]) if petiole else 0.0, reason,
+                 ws, ww)
+
+
 def _parse_base(base) -> np.ndarray | None:
     if base is None or (isinstance(base, str) and check_choice(base, "base", ("auto",))):
         return None
@@ -663,53 +755,23 @@ def find_midrib(points, *, base=None, spacing: float | None = None,
         spacing = float(np.median(pos)) if len(pos) else 0.0
     if not spacing > 0:
         raise FittingError("all points coincide: no midrib")
-    ia, ib, da = _geodesic_ends(pts, k)
-    total = float(da[ib])
+    ends = _geodesic_ends(pts, k)
+    total = float(ends[2][0, ends[1]])
     width = float(bin_width) if bin_width else max(2.5 * spacing, total / 120.0)
 
-    # 1-2. the centre line of the whole cloud, from end a to end b
-    spine, s = _refine(pts, _fit_spine(pts, da, width), width, refine)
-    if np.linalg.norm(spine.point(np.array([0.0]))[0] - pts[ia]) > \
-            np.linalg.norm(spine.point(np.array([spine.length]))[0] - pts[ia]):
-        spine = _Spine(spine.length - spine.s[::-1], spine.point(spine.s)[::-1])
-        s = spine.project(pts) - 0.0
-    d = pts - spine.point(s)
-    a_, b_ = _cross_coords(d, spine, s)
-    ws, ww = _widths(s, a_, b_, width)
-
-    # 3. petiole and base
+    # 1-3. the centre line traced from the first end, and the base; traced again from the
+    # other end if the first was the base (so it is traced from the tip: module docstring)
+    for first in (0, 1):
+        spine, s = _centre_line(pts, ends[2][first], pts[ends[first]], width, refine)
+        dec = _choose_base(pts, spine, s, width, want, petiole_width, min_petiole)
+        if dec.end == (1 if _TRACE_FROM_TIP else 0):
+            break
+    petiole, r, reason, ws, ww = dec.petiole, dec.run, dec.reason, dec.ws, dec.ww
     L_all = spine.length
-    w_ref = float(np.quantile(ww, 0.9))
-    thr = petiole_width * w_ref
-    run = (_narrow_run(ws, ww, thr, True), _narrow_run(ws, ww, thr, False))
-    end = int(np.argmax(run))
-    petiole = run[end] >= max(3 * width, min_petiole * (L_all - run[end]))
-    centroid = float(np.sum(ww * ws) / np.sum(ww)) / L_all
-    if want is not None:
-        end_pts = spine.point(np.array([0.0, L_all]))
-        base_end = int(np.argmin(np.linalg.norm(end_pts - want, axis=1)))
-        reason = (f"base= point given: the {'first' if base_end == 0 else 'second'} end of the "
-                  f"geodesic is nearer it "
-                  f"({np.linalg.norm(end_pts[base_end] - want):.3g} vs "
-                  f"{np.linalg.norm(end_pts[1 - base_end] - want):.3g} scan units)")
-        petiole = petiole and end == base_end
-    elif petiole:
-        base_end = end
-        reason = (f"petiole: sections narrower than {thr:.3g} ({petiole_width:g} x blade width "
-                  f"{w_ref:.3g}) over {run[end]:.3g} scan units at this end, "
-                  f"{run[1 - end]:.3g} at the other")
-    else:
-        base_end = 0 if centroid < 0.5 else 1
-        frac = centroid if base_end == 0 else 1 - centroid
-        reason = (f"no petiole; the blade's width centroid lies at {100 * frac:.0f} % of its "
-                  "length from this end (leaves are widest below the middle)")
-        if abs(centroid - 0.5) < 0.03:
-            reason += "; AMBIGUOUS, nearly symmetric: name the base with base="
-    if base_end == 1:                              # orient the curve from the base
+    if dec.end == 1:                               # orient the curve from the base
         spine = _Spine(spine.length - spine.s[::-1], spine.point(spine.s)[::-1])
         s = L_all - s
         ws, ww = (L_all - ws)[::-1], ww[::-1]
-    r = run[base_end] if petiole else 0.0
 
     blade = np.ones(len(pts), bool)
     pet_curve = spine.point(np.array([r]))

@@ -302,8 +302,9 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
     arc length up to the outline's tip), with the midrib curve and twist carried into
     template coordinates. Plane-frame fits are
     straightened about the chord between the outline's two extremes along the frame's main
-    axis (the base is the one nearer the base :func:`leafsurf.midrib.find_midrib` detects;
-    ``base`` names it when the ends are ambiguous); L is that chord, the projected length;
+    axis (the base is the one nearer the base :func:`leafsurf.midrib.find_midrib` detects,
+    or the attachment of a petiole the fit left out; ``base`` names it when the ends are
+    ambiguous); L is that chord, the projected length;
     the relief is the height field over the plane turned so the chord runs along +x,
     shifted so the base is at the origin; their bending is a straight midrib (the arch stays
     in the relief).
@@ -334,8 +335,10 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
             raise FittingError("template_from_fit needs a freshly computed fit (with .data) "
                                "for a plane-frame fit")
         local = fit.data
-        opts = {} if base is None else {"base": base}
-        mid = find_midrib(fr.to_scan(local), **opts)
+        pet = (fit.extra or {}).get("petiole")
+        if base is None and pet and pet["length"] > 0 and "attachment" in pet:
+            base = pet["attachment"]               # where the left-out petiole was attached
+        mid = find_midrib(fr.to_scan(local), **({} if base is None else {"base": base}))
         # the midrib runs along the frame's main axis, between the outline's extremes along
         # it (robust on roundish blades, where a fitted centre line can wander); the end
         # nearer the detected base is the base
@@ -360,7 +363,6 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
         bend_s = np.linspace(0.0, 1.0, 21)
         curve = np.column_stack([bend_s, np.zeros_like(bend_s), np.zeros_like(bend_s)])
         twist = np.zeros_like(bend_s)
-        pet = (fit.extra or {}).get("petiole")
         petiole = (pet["length"] if pet else float(mid.petiole_length)) / L
         frame_kind = "plane"
     # the relief must be counter-clockwise in (s, t) (a mirrored frame would flip it)

@@ -128,6 +128,27 @@ def test_template_normalized_and_area(name, method, tmp_path):
     assert back(s, tt) == pytest.approx(t(s, tt), nan_ok=True)
 
 
+def test_blade_only_template_is_based_where_its_petiole_was():
+    """Regression: a plane-frame fit that left its petiole out gave the template's midrib only
+    the blade, whose base was then the end of its wider half: wrong for a blade widest above
+    the middle (here an obovate blade on a stalk), a coin toss for an even one
+    (sugarbeet_ando_3's width centroid: 49 %). The petiole's attachment now names the base."""
+    from leafsurf.synthetic import ovate_outline, synthetic_leaf
+
+    obovate = ovate_outline()[::-1] * [-1.0, 1.0] + [60.0, 0.0]    # widest at 60 %, CCW
+    blade = synthetic_leaf(obovate, "cupped", n=3000, seed=1).points
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-30, 0, 150)
+    stalk = np.column_stack([x, rng.uniform(-1, 1, 150), -0.01 * x ** 2])
+    fit = fit_leaf(np.vstack([blade, stalk]), method="lin", accuracy="5%", blade_only=True)
+    pet = fit.extra["petiole"]
+    assert pet["length"] > 20 and np.linalg.norm(np.subtract(pet["attachment"], 0)) < 8
+    t = template_from_fit(fit, species="x")
+    s, w = t.width_profile.T
+    assert w[(s > 0.55) & (s < 0.75)].mean() > 1.1 * w[(s > 0.25) & (s < 0.45)].mean()
+    assert t.petiole_length * t.length > 20
+
+
 def test_template_file_errors(tmp_path):
     t = template_from_fit(default_fit("soybean_ando_1", "cub"), species="soybean")
     d = t.to_dict()

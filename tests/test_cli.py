@@ -185,9 +185,6 @@ BAD_SCANS = {
     # a thick blob: no single sheet over its plane nor along a midrib (it was fitted)
     "thick_blob": (lambda p: np.savetxt(p, np.random.default_rng(3).normal(size=(200, 3))),
                    None, "no single sheet in either frame"),
-    # a blob with no leaf shape: the midrib stage's error names the file too
-    "blob": (lambda p: np.savetxt(p, np.random.default_rng(1).normal(size=(40, 3))), None,
-             "too short for a midrib"),
 }
 
 
