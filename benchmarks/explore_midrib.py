@@ -13,10 +13,10 @@ that end turns out to be the base, it traces again from the tip. This script pri
   recomputed without it), and the centre line's largest lateral excursion from its
   base-tip chord (a fraction of the blade length: a straight blade's midrib should stay
   near 0);
-* the synthetic check behind the tip rule: leaves of length 60 (two outlines' seeds, flat
-  and cupped) bent by 90, 180, 200 and 270 degrees and twisted by 30, each in two
-  orientations, traced from the tip and from the base: RMS distance of the midrib from the
-  true centre line, error of its length and of the twist at the tip;
+* the synthetic check behind the tip rule: leaves of length 60 (three seeds, flat and
+  cupped) bent by 90, 180, 200 and 270 degrees and twisted by 30, traced from the tip and
+  from the base: RMS distance of the midrib from the true centre line, error of its length
+  and of the twist at the tip;
 * with ``--fits``, the default LIN and CUB point counts of the two folded scans (the only
   ones fitted in the midrib frame; the others use the midrib only to decide which end of
   their main axis is the base) traced from the tip and from the base.
@@ -114,24 +114,24 @@ def bend(pts: np.ndarray, angle_deg: float, twist_deg: float, height: str, seed:
 
 
 def synthetic_table() -> None:
-    print("\nsynthetic leaves, 60 long, twisted by 30 degrees (2 outlines x flat/cupped x 2 "
-          "orientations per angle)")
+    print("\nsynthetic leaves, 60 long, twisted by 30 degrees (3 seeds x flat/cupped per "
+          "angle)")
     print(f"{'angle':>5s} {'traced from':>11s} {'RMS off the true line':>21s} "
           f"{'length error':>12s} {'twist error (deg)':>17s}")
     cases = {}
     for height in ("flat", "cupped"):
-        for lseed in (2, 5):
+        for lseed in (2, 5, 8):
             leaf = synthetic_leaf("ovate", height, n=3000, seed=lseed).points
             for angle in (90, 180, 200, 270):
-                for seed in (angle, 7):
-                    p, true = bend(leaf, angle, 30, height, seed)
-                    for end in ("tip", "base"):
-                        with traced_from(end):
-                            rib = midrib.find_midrib(p)
-                        d = cKDTree(true).query(rib.curve)[0]
-                        cases.setdefault((angle, end), []).append(
-                            (np.sqrt(np.mean(d ** 2)), abs(rib.length - 60) / 60,
-                             abs(np.degrees(rib.twist[-1]) - 30)))
+                # one orientation each: the midrib does not depend on it
+                p, true = bend(leaf, angle, 30, height, angle)
+                for end in ("tip", "base"):
+                    with traced_from(end):
+                        rib = midrib.find_midrib(p)
+                    d = cKDTree(true).query(rib.curve)[0]
+                    cases.setdefault((angle, end), []).append(
+                        (np.sqrt(np.mean(d ** 2)), abs(rib.length - 60) / 60,
+                         abs(np.degrees(rib.twist[-1]) - 30)))
     for angle in (90, 180, 200, 270, "all"):
         for end in ("tip", "base"):
             rows = np.array([v for (a, e), vals in cases.items() for v in vals

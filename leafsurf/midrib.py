@@ -100,6 +100,10 @@ _TRACE_FROM_TIP = True
 _REFINE = 2
 #: a refined blade longer than this times the geodesic end-to-end distance has wandered
 _MAX_STRETCH = 1.25
+#: ... and so has one farther than this fraction of the blade's width from the unrefined
+#: line anywhere (on 64 synthetic bent leaves the good refinements moved it 0.01-0.23 of the
+#: width, the four that went 3-5 from the true line 0.34-0.49)
+_MAX_MOVE = 0.3
 #: degree of the local-polynomial smoothing of the centre line
 _DEGREE = 2
 #: bisection steps of the closest-point solve before the Newton polish (bracket / 2**40)
@@ -734,7 +738,8 @@ def find_midrib(points, *, base=None, spacing: float | None = None,
         Refinement passes of the centre line (project, re-bin by arc length, re-fit). On a
         roundish blade this principal-curve iteration can wander (the curve grows loops); if
         the blade comes out more than 1.25 x longer than the geodesic distance between the
-        ends, the midrib is recomputed without refinement and ``base_reason`` says so.
+        ends, or anywhere more than 0.3 x its width away from the unrefined line, the
+        unrefined midrib is returned and ``base_reason`` says so.
 
     Returns
     -------
@@ -807,17 +812,26 @@ def find_midrib(points, *, base=None, spacing: float | None = None,
                        width)
     if petiole:
         reason += f"; petiole {r:.3g} scan units long"
-    if refine > 0 and L > _MAX_STRETCH * max(total - r, width):
-        rib = find_midrib(pts, base=base, spacing=spacing, bin_width=bin_width,
-                          petiole_width=petiole_width, min_petiole=min_petiole, k=k, refine=0)
-        note = (f"; refined centre line wandered (length {L:.3g} vs geodesic {total - r:.3g}): "
-                "recomputed without refinement")
-        return dataclasses.replace(rib, base_reason=rib.base_reason + note)
-    return Midrib(curve=final.point(final.s), arclength=final.s.copy(), tangent=t_k,
-                  lateral=lat_k, normal=n_k, twist=twist, length=float(L),
-                  width_profile=np.column_stack([ws2, ww2]), petiole_length=float(r),
-                  petiole_direction=pdir, petiole_curve=pet_curve, blade_mask=blade,
-                  base_reason=reason, spacing=float(spacing), bin_width=float(width))
+    rib = Midrib(curve=final.point(final.s), arclength=final.s.copy(), tangent=t_k,
+                 lateral=lat_k, normal=n_k, twist=twist, length=float(L),
+                 width_profile=np.column_stack([ws2, ww2]), petiole_length=float(r),
+                 petiole_direction=pdir, petiole_curve=pet_curve, blade_mask=blade,
+                 base_reason=reason, spacing=float(spacing), bin_width=float(width))
+    if refine == 0:
+        return rib
+    # the refinement corrects the first curve; if it stretched the blade or moved it far
+    # from the unrefined curve, it has wandered (grown a loop): keep the unrefined one
+    plain = find_midrib(pts, base=base, spacing=spacing, bin_width=bin_width,
+                        petiole_width=petiole_width, min_petiole=min_petiole, k=k, refine=0)
+    moved = float(cKDTree(plain.curve).query(rib.curve)[0].max()) / max(rib.max_width, width)
+    if L > _MAX_STRETCH * max(total - r, width):
+        note = f"length {L:.3g} vs geodesic {total - r:.3g}"
+    elif moved > _MAX_MOVE:
+        note = f"{moved:.2f} x the blade's width away from the unrefined line"
+    else:
+        return rib
+    return dataclasses.replace(plain, base_reason=plain.base_reason + (
+        f"; refined centre line wandered ({note}): recomputed without refinement"))
 
 
 # --------------------------------------------------------------------------------------------

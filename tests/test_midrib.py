@@ -193,6 +193,25 @@ def test_midrib_does_not_depend_on_the_scan_orientation(angles):
     np.testing.assert_allclose((got.curve - move) @ R, ref.curve, atol=1e-6 * ref.length)
 
 
+def test_refinement_that_wanders_from_the_unrefined_line_is_dropped():
+    """Regression: on this cupped leaf bent by 90 degrees the refinement passes turned the
+    centre line into an S, 0.49 of the blade's width from the unrefined line and 4.85 (RMS)
+    from the true one, without stretching it enough for the length check; the unrefined line
+    (0.73 from the truth) is now kept."""
+    from scipy.spatial import cKDTree
+
+    leaf = synthetic_leaf("ovate", "cupped", n=3000, seed=8).points
+    p, _ = bend(leaf, 90, 30, "cupped", seed=90)
+    r = 60 / np.radians(90)
+    x = np.linspace(0, 60, 2001)
+    true = Rotation.random(random_state=90).apply(
+        np.column_stack([r * np.sin(x / r), 0 * x, r * (1 - np.cos(x / r))])) + [10.0, -5, 3]
+    rib = find_midrib(p)
+    assert "away from the unrefined line" in rib.base_reason
+    assert rms(cKDTree(true).query(rib.curve)[0]) < 1.0
+    assert rib.length == pytest.approx(60.0, rel=0.03)
+
+
 @pytest.mark.parametrize("name", ["soybean_ando_4", "sugarbeet_ando_4"])
 def test_midrib_does_not_depend_on_the_order_of_the_points(scans, name):
     """Regression: the ends' sweeps started at the cloud's first point and the centre line was
