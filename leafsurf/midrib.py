@@ -25,7 +25,9 @@ Method
    (step 3), the line is traced again from the other end, the tip: traced from the tip, it
    followed bent synthetic leaves more closely and gave the folded scans smoother
    straightened blades (``benchmarks/explore_midrib.py``; the refinement does not converge
-   to one curve, so the end it starts from matters).
+   to one curve, so the end it starts from matters). A refinement that stretches the blade
+   or moves the line far from the first one has wandered, and the first line is kept
+   (``refine`` in :func:`find_midrib`).
 3. *Width and petiole.* Each cross-section's width is the 2-98 % range of its points along the
    section's own major axis. A petiole is a run of narrow sections (width below
    ``petiole_width`` x the blade's width) at one end that is long compared with a tapering tip;
