@@ -103,7 +103,7 @@ _REFINE = 2
 #: a refined blade longer than this times the geodesic end-to-end distance has wandered
 _MAX_STRETCH = 1.25
 #: ... and so has one farther than this fraction of the blade's width from the unrefined
-#: line anywhere (on 64 synthetic bent leaves the good refinements moved it 0.01-0.23 of the
+#: line anywhere (on 64 synthetic bent leaves the other refinements moved it 0.01-0.23 of the
 #: width, the four that went 3-5 from the true line 0.34-0.49)
 _MAX_MOVE = 0.3
 #: degree of the local-polynomial smoothing of the centre line
