@@ -17,6 +17,9 @@ that end turns out to be the base, it traces again from the tip. This script pri
   cupped) bent by 90, 180, 200 and 270 degrees and twisted by 30, traced from the tip and
   from the base: RMS distance of the midrib from the true centre line, error of its length
   and of the twist at the tip;
+* with ``--guard``, what the wander guard sees (``leafsurf.midrib._MAX_MOVE``): on 64
+  synthetic bent leaves, how far the refinement moves the line from the unrefined one and
+  how far each is from the true line;
 * with ``--fits``, the default LIN and CUB point counts of the two folded scans (the only
   ones fitted in the midrib frame; the others use the midrib only to decide which end of
   their main axis is the base) traced from the tip and from the base.
@@ -26,7 +29,8 @@ says what it found.
 
 ``--refine N`` sets the whole cloud's refinement passes (the package's default is 2).
 
-Run:  python benchmarks/explore_midrib.py --fits     (85 s on this project's 2-core machine)
+Run:  python benchmarks/explore_midrib.py --fits     (99 s on this project's 2-core machine)
+      python benchmarks/explore_midrib.py --guard
       python benchmarks/explore_midrib.py --fits --refine 0    (no refinement)
 """
 
@@ -140,6 +144,39 @@ def synthetic_table() -> None:
             print(f"{angle!s:>5s} {end:>11s} {m[0]:21.2f} {100 * m[1]:11.1f}% {m[2]:17.1f}")
 
 
+def guard_table() -> None:
+    """What the wander guard (``midrib._MAX_MOVE``) sees: on 64 synthetic bent leaves, how far
+    the refinement moves the line from the unrefined one (fraction of the blade's width), and
+    how far each is from the true line."""
+    keep = midrib._MAX_MOVE
+    rows = []
+    try:
+        midrib._MAX_MOVE = np.inf                      # the refinement without the guard
+        for height in ("flat", "cupped"):
+            for lseed in range(2, 10):
+                leaf = synthetic_leaf("ovate", height, n=3000, seed=lseed).points
+                for angle in (90, 180, 200, 270):
+                    p, true = bend(leaf, angle, 30, height, angle)
+                    refined = midrib.find_midrib(p)
+                    plain = midrib.find_midrib(p, refine=0)
+                    if "wandered" in refined.base_reason:
+                        continue                       # stretched: the length check drops it
+                    moved = cKDTree(plain.curve).query(refined.curve)[0].max() / max(
+                        refined.max_width, refined.bin_width)
+                    err = [np.sqrt(np.mean(cKDTree(true).query(r.curve)[0] ** 2))
+                           for r in (refined, plain)]
+                    rows.append((moved, *err))
+    finally:
+        midrib._MAX_MOVE = keep
+    rows = np.array(rows)
+    out = rows[:, 0] > keep
+    print(f"\nwander guard on 64 synthetic leaves ({len(rows)} not already dropped as stretched):"
+          f" refinements kept (move <= {keep}) moved the line {rows[~out, 0].min():.2f}-"
+          f"{rows[~out, 0].max():.2f} of the width; dropped: {int(out.sum())}, moved "
+          + ", ".join(f"{m:.2f} (refined {a:.2f} vs unrefined {b:.2f} off the true line)"
+                      for m, a, b in rows[out]))
+
+
 def fits_table() -> None:
     print("\ndefault fits (LIN/CUB points) of the scans fitted in the midrib frame")
     for name in FOLDED:
@@ -156,6 +193,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fits", action="store_true",
                     help="also fit the two folded scans traced from either end")
+    ap.add_argument("--guard", action="store_true",
+                    help="also show what the wander guard sees on 64 synthetic leaves")
     ap.add_argument("--refine", type=int, default=None,
                     help="refinement passes of the whole cloud's centre line (default: the "
                     "package's)")
@@ -165,6 +204,8 @@ def main(argv=None) -> int:
     print(f"refinement passes: {midrib.find_midrib.__kwdefaults__['refine']}")
     scan_table()
     synthetic_table()
+    if args.guard:
+        guard_table()
     if args.fits:
         fits_table()
     return 0
