@@ -54,6 +54,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SCANS = ROOT.parent / "shared" / "leaf-scans"
 NAMES = [f"{s}_ando_{i}" for s in ("soybean", "sugarbeet") for i in (1, 2, 3, 4)]
 FOLDED = ("sugarbeet_ando_2", "sugarbeet_ando_4")
+sys.path.insert(0, str(ROOT / "tests"))
+from test_midrib import bend as bend_leaf  # noqa: E402  (the tests' bent synthetic leaf)
 
 
 @contextmanager
@@ -107,9 +109,6 @@ def scan_table() -> None:
 
 def bend(pts: np.ndarray, angle_deg: float, twist_deg: float, height: str, seed: int):
     """tests/test_midrib.py's bend, with the true centre line (2001, 3) in scan coordinates."""
-    sys.path.insert(0, str(ROOT / "tests"))
-    from test_midrib import bend as bend_leaf
-
     p, _ = bend_leaf(pts, angle_deg, twist_deg, height, seed=seed)
     r = 60 / np.radians(angle_deg)
     x = np.linspace(0, 60, 2001)

@@ -496,10 +496,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         cleaning = report.to_dict()
         cleaning.pop("keep", None)
     fr, frame_reason, blade = _choose_frame(cloud.points, frame, base)
-    petiole = None
-    if hasattr(fr, "midrib"):
-        petiole = (float(fr.midrib.petiole_length), fr.midrib.petiole_direction.tolist(),
-                   fr.midrib.base.tolist())
+    petiole = _petiole_record(fr.midrib) if hasattr(fr, "midrib") else None
     if blade_only and blade.all():
         from .midrib import find_midrib
 
@@ -508,8 +505,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
             blade = np.asarray(mid.blade_mask, bool)
             fr = fit_plane_frame(cloud.points[blade])
             frame_reason += f"; petiole ({mid.petiole_length:.3g} long) left out"
-            petiole = (float(mid.petiole_length), mid.petiole_direction.tolist(),
-                       mid.base.tolist())
+            petiole = _petiole_record(mid)
     local = fr.to_local(cloud.points[blade])
     source_index = source_index[blade]
     xy, z, first = merge_duplicates(local[:, :2], local[:, 2])
@@ -558,15 +554,20 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
                                    "n_outside_outline": n_excluded,
                                    "approximate": bool(approximate),
                                    "triangles": triangles,
-                                   "petiole": None if petiole is None else
-                                   {"length": petiole[0], "direction": petiole[1],
-                                    "attachment": petiole[2]}})
+                                   "petiole": petiole})
     if compact:
         fit = _compact(fit, red, xy, target, threshold)
     elif approximate:
         fit = _approximate(fit, xy, z)
     fit = _with_error_stats(fit, xy, z, target if rule == "denoised" else None)
     return _with_3d_stats(fit, fit.to_scan(fit.data))
+
+
+def _petiole_record(midrib) -> dict:
+    """``extra['petiole']`` of a fit: the petiole's length, its unit direction away from the
+    blade and its attachment (the blade's base), scan coordinates and units."""
+    return {"length": float(midrib.petiole_length),
+            "direction": midrib.petiole_direction.tolist(), "attachment": midrib.base.tolist()}
 
 
 def distances_3d(fit: LeafFit, points: np.ndarray) -> np.ndarray:

@@ -303,7 +303,8 @@ def _geodesic_ends(pts: np.ndarray, k: int) -> tuple[int, int, np.ndarray]:
     g = _knn_graph(pts, k)
     _, lab = connected_components(g, directed=False)
     main = np.flatnonzero(lab == np.argmax(np.bincount(lab)))
-    c = pts[main] - pts[main].mean(axis=0)
+    centre = pts[main].mean(axis=0)
+    c = pts[main] - centre
     axes = np.linalg.svd(c, full_matrices=False)[2][:2]
     starts = sorted({int(main[f(c @ ax)]) for ax in axes for f in (np.argmin, np.argmax)})
     best = None
@@ -313,7 +314,7 @@ def _geodesic_ends(pts: np.ndarray, k: int) -> tuple[int, int, np.ndarray]:
         if best is None or d[0, b] > best[0]:
             best = (float(d[0, b]), a, b, d)
     _, a, b, d = best
-    far = np.linalg.norm(pts[[a, b]] - pts[main].mean(axis=0), axis=1)
+    far = np.linalg.norm(pts[[a, b]] - centre, axis=1)
     return (a, b, d) if far[0] >= far[1] else (b, a, d[::-1])
 
 
@@ -661,7 +662,7 @@ class _Base(NamedTuple):
 
     end: int
     petiole: bool
-    run: float
+    petiole_length: float
     reason: str
     ws: np.ndarray
     ww: np.ndarray
@@ -773,7 +774,7 @@ def find_midrib(points, *, base=None, spacing: float | None = None,
         dec = _choose_base(pts, spine, s, width, want, petiole_width, min_petiole)
         if dec.end == (1 if _TRACE_FROM_TIP else 0):
             break
-    petiole, r, reason, ws, ww = dec.petiole, dec.run, dec.reason, dec.ws, dec.ww
+    petiole, r, reason, ws, ww = dec.petiole, dec.petiole_length, dec.reason, dec.ws, dec.ww
     L_all = spine.length
     if dec.end == 1:                               # orient the curve from the base
         spine = _Spine(spine.length - spine.s[::-1], spine.point(spine.s)[::-1])
