@@ -145,28 +145,20 @@ def _cmd_table(args) -> int:
     return 0
 
 
-def _library(path: str | None, *, create: bool = False):
-    """The library at ``path`` (default the bundled one); only ``library add`` creates one."""
+def _library(path: str | None):
+    """The existing library at ``path`` (default the bundled one)."""
     from .library import Library
 
-    return Library.default() if path is None else Library(path, create=create)
+    return Library.default() if path is None else Library(path, create=False)
 
 
 def _cmd_library_add(args) -> int:
-    from pathlib import Path
+    from .library import add_scans
 
-    from .library import templates_from_scans
-
-    # an existing library is opened (and checked) first; a new one is made only once every
-    # scan has been fitted, so a bad scan leaves nothing behind
-    new = args.library is not None and not Path(args.library).exists()
-    lib = None if new else _library(args.library)
     scans = [_scan_path(s) for s in args.scans]
-    templates = templates_from_scans(scans, args.species, method=args.method,
-                                     accuracy=args.accuracy, rule=args.rule,
-                                     frame=args.frame, units=args.units)
-    lib = _library(args.library, create=True) if new else lib
-    names = [lib.add(t) for t in templates]
+    lib, names = add_scans(_library(None) if args.library is None else args.library,
+                           scans, args.species, method=args.method, accuracy=args.accuracy,
+                           rule=args.rule, frame=args.frame, units=args.units)
     for scan, name in zip(scans, names):
         print(f"{scan} -> {lib.root}/{name} ({args.species})")
     return 0

@@ -625,12 +625,27 @@ def templates_from_scans(paths: Iterable[str | os.PathLike], species: str, *,
     return out
 
 
-def add_scans(lib: Library, paths: Iterable[str | os.PathLike], species: str,
-              **options) -> list[str]:
+def add_scans(lib: "Library | str | os.PathLike", paths: Iterable[str | os.PathLike],
+              species: str, **options) -> tuple[Library, list[str]]:
     """Fit the scans into templates (:func:`templates_from_scans`, same options) and add
-    them to ``lib``; returns their names, in the order of ``paths``. All are fitted before
-    any is added, so a scan that cannot be fitted leaves the library as it was."""
-    return [lib.add(t) for t in templates_from_scans(paths, species, **options)]
+    them to ``lib``.
+
+    All are fitted before any is added, so a scan that cannot be fitted leaves the library
+    as it was. ``lib`` may be a path: an existing library there is opened (and checked)
+    before any fitting, a missing one is created only once every scan has been fitted.
+
+    Returns
+    -------
+    (Library, list of str)
+        The library and the templates' names, in the order of ``paths``.
+    """
+    if not isinstance(lib, Library):
+        path = Path(lib)
+        lib = Library(path, create=False) if path.exists() else path
+    templates = templates_from_scans(paths, species, **options)
+    if not isinstance(lib, Library):
+        lib = Library(lib, create=True)
+    return lib, [lib.add(t) for t in templates]
 
 
 def library_rows(lib: Library, species: str | None = None) -> list[dict]:

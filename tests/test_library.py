@@ -268,8 +268,9 @@ def test_species_mean_of_real_leaves(full_library, species, tmp_path):
 
 def test_add_scans_and_rows(tmp_path):
     lib = Library(tmp_path / "lib")
-    names = add_scans(lib, [f"{SCAN_DIR}/sugarbeet_ando_2.xyz"], "sugar beet",
-                      accuracy="5%")
+    same, names = add_scans(lib, [f"{SCAN_DIR}/sugarbeet_ando_2.xyz"], "sugar beet",
+                            accuracy="5%")
+    assert same is lib
     assert names == ["sugarbeet_ando_2"]
     assert same_template(lib.load("sugar beet", names[0]), real_leaves()[names[0]][1])
     rows = library_rows(lib)
@@ -281,3 +282,13 @@ def test_add_scans_and_rows(tmp_path):
         add_scans(lib, [f"{SCAN_DIR}/soybean_ando_1.xyz", tmp_path / "missing.xyz"],
                   "soybean", accuracy="5%")
     assert sorted(p.relative_to(lib.root) for p in lib.root.rglob("*")) == before
+    # a path: a new library is made only once every scan has been fitted
+    new = tmp_path / "new" / "lib"
+    with pytest.raises(LeafsurfError, match="missing.xyz"):
+        add_scans(new, [tmp_path / "missing.xyz"], "soybean")
+    assert not new.exists()
+    made, names = add_scans(new, [f"{SCAN_DIR}/sugarbeet_ando_2.xyz"], "sugar beet",
+                            accuracy="5%")
+    assert made.root == new and made.species() == ["sugar beet"] and names == [names[0]]
+    again, _ = add_scans(str(new), [], "sugar beet")             # an existing one is opened
+    assert again.names("sugar beet") == names
