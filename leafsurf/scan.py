@@ -408,8 +408,44 @@ def _parse_pcd_header(fh, path: str) -> tuple[dict[str, list[str]], int]:
             return header, nline
 
 
+def _pcd_compressed_xyz(data: bytes, npts: int, fields: list[str], dtype: np.dtype,
+                        path: str) -> np.ndarray:
+    """x, y, z of PCD ``DATA binary_compressed``: two little-endian uint32 (compressed and
+    uncompressed size), then one LZF block holding the fields one after the other (all the
+    points' first field, then all their second, ...), as PCL writes it."""
+    try:
+        import lzf
+    except ImportError:
+        raise ScanReadError("reading PCD 'DATA binary_compressed' needs the LZF codec: pip "
+                            "install python-lzf (or leafsurf[pcd])", path) from None
+    if len(data) < 8:
+        raise ScanReadError("binary_compressed PCD data is truncated: no size words", path)
+    packed, unpacked = (int(v) for v in np.frombuffer(data[:8], "<u4"))
+    need = npts * dtype.itemsize
+    if unpacked != need:
+        raise ScanReadError(f"binary_compressed PCD: {unpacked} bytes uncompressed, but "
+                            f"{npts} points of {dtype.itemsize} bytes are {need}", path)
+    if len(data) - 8 < packed:
+        raise ScanReadError(f"binary_compressed PCD data is truncated: {len(data) - 8} "
+                            f"bytes for a block of {packed}", path)
+    try:
+        raw = lzf.decompress(data[8:8 + packed], unpacked) if unpacked else b""
+    except ValueError:
+        raw = None
+    if raw is None or len(raw) != unpacked:
+        raise ScanReadError("binary_compressed PCD data is corrupt (LZF block does not "
+                            f"decompress to {unpacked} bytes)", path)
+    starts = np.cumsum([0] + [dtype[i].itemsize * npts for i in range(len(fields))])
+    cols = []
+    for c in "xyz":
+        i = fields.index(c)
+        cols.append(np.frombuffer(raw, dtype[i], count=npts, offset=int(starts[i])))
+    return np.column_stack(cols).astype(np.float64) if npts else np.empty((0, 3))
+
+
 def read_pcd(path: str) -> np.ndarray:
-    """Read the x, y, z fields of a PCL ``.pcd`` file (DATA ascii or binary).
+    """Read the x, y, z fields of a PCL ``.pcd`` file (DATA ascii, binary or
+    binary_compressed; the last needs the ``python-lzf`` package).
 
     Points with a non-finite x, y or z are dropped: in PCL they mark "no return" (an organised
     cloud from a depth camera stores one point per pixel).
@@ -464,8 +500,7 @@ def read_pcd(path: str) -> np.ndarray:
         rec = np.frombuffer(rest, dtype=dtype, count=npts)
         pts = np.column_stack([rec[f"{c}_{fields.index(c)}"] for c in "xyz"]).astype(np.float64)
     elif kind == "binary_compressed":
-        raise ScanReadError("PCD 'DATA binary_compressed' is not supported; convert it with "
-                            "PCL's pcl_convert_pcd_ascii_binary (mode 1, binary)", path)
+        pts = _pcd_compressed_xyz(rest, npts, fields, dtype, path)
     else:
         raise ScanReadError(f"unknown PCD DATA kind {kind!r}", path)
     if kind == "ascii" and len(pts) != npts:
@@ -642,7 +677,7 @@ register_format("text", [".xyz", ".txt", ".csv", ".asc"], _text_reader, _text_wr
                 "ignored")
 register_format("ply", [".ply"], _ply_reader, write_ply, "PLY ascii or binary (vertex x y z)")
 register_format("pcd", [".pcd"], _pcd_reader, write_pcd,
-                "PCL point cloud data, ascii or binary (not binary_compressed)")
+                "PCL point cloud data, ascii, binary or binary_compressed")
 register_format("npy", [".npy"], _npy_reader, _npy_writer, "NumPy (n, >=3) array")
 register_format("las", [".las", ".laz"], _las_reader, None,
                 "LAS/LAZ lidar (needs the optional laspy)")

@@ -194,6 +194,12 @@ def _pcd_bytes(rec: np.ndarray, fields, sizes, types, counts, data: str, *,
             f"DATA {data}\n").encode()
     if data == "binary":
         return head + rec.tobytes()
+    if data == "binary_compressed":           # PCL's layout: field after field, one LZF block
+        import lzf
+
+        raw = b"".join(np.ascontiguousarray(rec[name]).tobytes() for name in rec.dtype.names)
+        packed = lzf.compress(raw)
+        return head + np.array([len(packed), len(raw)], "<u4").tobytes() + packed
     rows = []
     for r in rec:
         vals = []
@@ -205,7 +211,7 @@ def _pcd_bytes(rec: np.ndarray, fields, sizes, types, counts, data: str, *,
     return head + ("\n".join(rows) + "\n").encode()
 
 
-@pytest.mark.parametrize("data", ["ascii", "binary"])
+@pytest.mark.parametrize("data", ["ascii", "binary", "binary_compressed"])
 def test_pcd_with_mixed_fields_as_pcl_writes_it(tmp_path, leaf, data):
     """float32 x y z after other fields, a packed rgb, a 2-vector: typical PCL output."""
     n = len(leaf)
@@ -222,6 +228,32 @@ def test_pcd_with_mixed_fields_as_pcl_writes_it(tmp_path, leaf, data):
                                 [1, 1, 1, 1, 1, 2], data))
     back = read_scan(path)
     np.testing.assert_array_equal(back.points, leaf.astype("f4").astype("f8"))
+
+
+@pytest.mark.parametrize("encoding", ["BINARY_COMPRESSED", "BINARY", "ASCII"])
+def test_real_scan_as_pypcd4_writes_it(tmp_path, encoding):
+    """A real scan written by another PCD implementation (pypcd4, which compresses with
+    liblzf as PCL does) reads back exactly."""
+    from pypcd4 import Encoding, PointCloud as Pcd
+
+    pts = np.loadtxt(SCAN_DIR / "soybean_ando_1.xyz")
+    path = tmp_path / "soybean_ando_1.pcd"
+    Pcd.from_xyz_points(pts.astype("f4")).save(path, encoding=getattr(Encoding, encoding))
+    assert ("binary_compressed" in path.read_bytes()[:400].decode("latin-1").lower()) == (
+        encoding == "BINARY_COMPRESSED")
+    # (its ascii prints 10 decimals)
+    np.testing.assert_allclose(read_scan(path).points, pts.astype("f4").astype("f8"), rtol=0,
+                               atol=0 if encoding != "ASCII" else 1e-10)
+
+
+def test_compressed_pcd_without_the_codec_says_what_to_install(tmp_path, leaf, monkeypatch):
+    rec = np.zeros(len(leaf), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
+    path = tmp_path / "c.pcd"
+    path.write_bytes(_pcd_bytes(rec, ["x", "y", "z"], [4, 4, 4], ["F", "F", "F"], [1, 1, 1],
+                                "binary_compressed"))
+    monkeypatch.setitem(sys.modules, "lzf", None)          # as if python-lzf were missing
+    with pytest.raises(ScanReadError, match=r"pip install python-lzf \(or leafsurf\[pcd\]\)"):
+        read_scan(path)
 
 
 def test_organised_pcd_drops_nan_points(tmp_path, leaf):
@@ -438,8 +470,15 @@ BAD_BINARY = [
     ("a.ply", b"ply\nformat ascii 1.0\nelement face 0\nproperty list uchar int vertex_indices\n"
               b"end_header\n", "no 'vertex' element", None),
     ("a.pcd", b"", "empty file", None),
-    ("a.pcd", _pcd_head("binary_compressed").encode() + b"\0" * 16,
-     "binary_compressed' is not supported", None),
+    ("a.pcd", _pcd_head("binary_compressed").encode() + b"\0" * 4, "no size words", None),
+    ("a.pcd", _pcd_head("binary_compressed").encode()
+     + np.array([10, 200], "<u4").tobytes() + b"\0" * 10, "200 bytes uncompressed, but 20 "
+     "points of 12 bytes are 240", None),
+    ("a.pcd", _pcd_head("binary_compressed").encode()
+     + np.array([50, 240], "<u4").tobytes() + b"\0" * 10, "truncated: 10 bytes for a block "
+     "of 50", None),
+    ("a.pcd", _pcd_head("binary_compressed").encode()
+     + np.array([12, 240], "<u4").tobytes() + b"\xff" * 12, "corrupt", None),
     ("a.pcd", _pcd_head("binary").encode() + b"\0" * 100, "truncated", None),
     ("a.pcd", b"VERSION 0.7\nFIELDS x y z\n", "ends before its DATA line", 3),
     ("a.pcd", b"VERSION 0.7\nFOO 1\nDATA ascii\n", "unknown PCD header entry 'FOO'", 2),
