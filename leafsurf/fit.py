@@ -471,8 +471,6 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         ``frame='plane'`` and the leaf folds over its reference plane, or the data is
         degenerate.
     """
-    from .denoise import denoise, noise_estimate
-
     method = check_choice(method, "method", METHODS)
     rule = check_choice(rule, "rule", RULE_CHOICES)
     check_choice(frame, "frame", ("auto", "plane", "midrib"))
@@ -506,6 +504,66 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
             fr = fit_plane_frame(cloud.points[blade])
             frame_reason += f"; petiole ({mid.petiole_length:.3g} long) left out"
             petiole = _petiole_record(mid)
+    opts = dict(method=method, accuracy=acc, rule=rule, initial=initial, k=k,
+                max_points=max_points, approximate=approximate, compact=compact,
+                triangles=triangles, gradient_neighbors=gradient_neighbors,
+                progress=progress, cloud=cloud, source_index=source_index,
+                cleaning=cleaning)
+    fit = _fit_in_frame(fr, blade, frame_reason, petiole, **opts)
+    other = _unrefined_alternative(cloud.points, fr, base)
+    if other is not None:                      # two centre lines: the more compact fit
+        fr2, blade2 = other
+        fit2 = _fit_in_frame(fr2, blade2, frame_reason, _petiole_record(fr2.midrib), **opts)
+        n1, n2 = fit.n_points, fit2.n_points
+        if n2 < n1:
+            return _with_frame_note(fit2, f"; centre line not refined (blade "
+                                          f"{fr2.midrib.length:.3g} long): {n2} points, "
+                                          f"{n1} on the refined one")
+        return _with_frame_note(fit, f"; refined centre line: {n1} points, {n2} on the "
+                                     "unrefined one")
+    return fit
+
+
+def _with_frame_note(fit: "LeafFit", note: str) -> "LeafFit":
+    extra = dict(fit.extra)
+    extra["frame_reason"] = extra["frame_reason"] + note
+    return dataclasses.replace(fit, extra=extra)
+
+
+def _unrefined_alternative(points: np.ndarray, fr, base):
+    """For a midrib frame whose centre line was refined: the frame on the unrefined centre
+    line and its blade mask, when it differs, takes the same base and is a sheet
+    in its (s, t, h); else None. The two centre lines suit different leaves (README, *Bent
+    leaves*): :func:`fit_leaf` fits in both and keeps the one that needs fewer points."""
+    from .midrib import MidribFrame, find_midrib
+
+    rib = getattr(fr, "midrib", None)
+    if rib is None or rib.blade_mask is None:
+        return None
+    plain = find_midrib(points, refine=0, spacing=rib.spacing,
+                        **({} if base is None else {"base": base}))
+    if (plain.curve.shape == rib.curve.shape and np.array_equal(plain.curve, rib.curve)) or \
+            np.linalg.norm(plain.base - rib.base) > 0.25 * rib.length:
+        return None                            # the same line, or the other end as base
+    mf = MidribFrame(plain)
+    blade = np.asarray(plain.blade_mask, bool)
+    if not check_height_field(mf.to_local(points[blade]), spacing=rib.spacing).is_height_field:
+        return None
+    return mf, blade
+
+
+def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None, *,
+                  method: str, accuracy: float, rule: str, initial, k: int,
+                  max_points: int | None, approximate: bool, compact: bool, triangles: str,
+                  gradient_neighbors: int, progress, cloud: PointCloud,
+                  source_index: np.ndarray, cleaning: dict | None) -> "LeafFit":
+    """:func:`fit_leaf` once its frame is chosen: the blade's points ``cloud.points[blade]``
+    in frame ``fr``, their outline, noise, denoised surface, reduction and 3D statistics."""
+    from .denoise import denoise, noise_estimate
+
+    acc = accuracy
+
+
     local = fr.to_local(cloud.points[blade])
     source_index = source_index[blade]
     xy, z, first = merge_duplicates(local[:, :2], local[:, 2])

@@ -5,6 +5,7 @@ normalized, versioned and keep their blade area."""
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -83,6 +84,43 @@ def test_accuracy_is_the_same_length_in_either_frame():
     assert midrib.stats["threshold"] == pytest.approx(plane.stats["threshold"], rel=1e-3)
     assert midrib.stats["threshold"] == pytest.approx(0.05 * midrib.stats["z_range"])
     assert midrib.stats["height_range"] < 0.9 * midrib.stats["z_range"]
+
+
+_TWO_LINES = re.compile(r"(centre line not refined \(blade ([\d.]+) long\)|refined centre "
+                        r"line): (\d+) points, (\d+) on the (un)?refined one")
+
+
+@pytest.mark.parametrize("method", ["lin", "cub"])
+def test_midrib_fit_keeps_the_more_compact_centre_line(method):
+    """The refined centre line suits clean bends, the unrefined one noisy scans (README,
+    *Bent leaves*): a midrib-frame fit is made on both and keeps the one that needs fewer
+    points. On sugarbeet_ando_2 the unrefined one: 35 LIN points instead of 53, 24 CUB
+    instead of 43, with the same 3D RMS (0.73x the spacing)."""
+    fit = default_fit("sugarbeet_ando_2", method)
+    m = _TWO_LINES.search(fit.extra["frame_reason"])
+    assert m and m[1].startswith("centre line not refined"), fit.extra["frame_reason"]
+    assert int(m[3]) == fit.n_points < 0.8 * int(m[4])
+    assert fit.frame.midrib.length == pytest.approx(float(m[2]), rel=1e-3)
+    assert fit.stats["rms_3d_over_spacing"] < 0.8
+    # sugarbeet_ando_4's refinement wandered and was dropped: one centre line, one fit
+    f4 = default_fit("sugarbeet_ando_4", method)
+    assert "wandered" in f4.frame.midrib.base_reason
+    assert not _TWO_LINES.search(f4.extra["frame_reason"])
+
+
+def test_refined_centre_line_is_kept_where_it_fits_with_fewer_points():
+    """A synthetic leaf bent by 90 degrees and twisted by 30, in the midrib frame (it is
+    still a height field over its plane): the refined line's fit is the more compact (14
+    LIN points against 17 when this was written)."""
+    from leafsurf.synthetic import synthetic_leaf
+    from test_midrib import bend
+
+    leaf = synthetic_leaf("ovate", "flat", n=3000, seed=2, noise=0.3).points
+    pts, _ = bend(leaf, 90, 30, "flat", seed=90)
+    fit = fit_leaf(pts, method="lin", frame="midrib")
+    m = _TWO_LINES.search(fit.extra["frame_reason"])
+    assert m and m[1] == "refined centre line", fit.extra["frame_reason"]
+    assert int(m[3]) == fit.n_points < int(m[4])
 
 
 def test_midrib_fit_round_trips_and_reports(tmp_path):
