@@ -22,7 +22,11 @@ that end turns out to be the base, it traces again from the tip. This script pri
   how far each is from the true line;
 * with ``--fits``, the default LIN and CUB point counts of the two folded scans (the only
   ones fitted in the midrib frame; the others use the midrib only to decide which end of
-  their main axis is the base) traced from the tip and from the base.
+  their main axis is the base) traced from the tip and from the base;
+* with ``--pick``, what the fit's choice of centre line does (a midrib-frame fit is made on
+  the refined and on the unrefined line and keeps the one with fewer points): on the 24
+  synthetic leaves, clean and with noise of 0.3 (0.5 % of the length), the LIN points and
+  each line's distance from the true one and twist error.
 
 An exploration, not a leafsurf feature: the README's *Known limit* paragraph (Bent leaves)
 says what it found.
@@ -32,6 +36,7 @@ says what it found.
 Run:  python benchmarks/explore_midrib.py --fits     (99 s on this project's 2-core machine)
       python benchmarks/explore_midrib.py --guard
       python benchmarks/explore_midrib.py --fits --refine 0    (no refinement)
+      python benchmarks/explore_midrib.py --pick
 """
 
 from __future__ import annotations
@@ -188,12 +193,51 @@ def fits_table() -> None:
         print(f"{name:17s} from the tip {out[0]:>7s}   from the base {out[1]:>7s}", flush=True)
 
 
+def pick_table() -> None:
+    """What the fit's choice of centre line does (``leafsurf.fit``: a midrib-frame fit is made
+    on the refined and the unrefined line and keeps the one with fewer points): on the 24
+    synthetic leaves, clean and with noise, LIN point counts and each line's distance from
+    the true one and twist error, for the refined line, the unrefined one and the fit's."""
+    import re
+
+    print("\nthe fit's centre line (LIN, 1 %, midrib frame) on the 24 synthetic leaves; "
+          "refinements that wandered left out")
+    print(f"{'noise':>5s} {'leaves':>6s} {'line':>10s} {'LIN points':>10s} {'RMS off':>8s} "
+          f"{'twist error':>11s}")
+    for noise in (0.0, 0.3):
+        rows = []
+        for height in ("flat", "cupped"):
+            for lseed in (2, 5, 8):
+                leaf = synthetic_leaf("ovate", height, n=3000, seed=lseed, noise=noise).points
+                for angle in (90, 180, 200, 270):
+                    p, true = bend(leaf, angle, 30, height, angle)
+                    fit = fit_leaf(p, method="lin", frame="midrib")
+                    m = re.search(r"(\d+) points, (\d+) on the (un)?refined one",
+                                  fit.extra["frame_reason"])
+                    if m is None:
+                        continue                        # one line: the refinement wandered
+                    kept, other = int(m[1]), int(m[2])
+                    counts = (kept, other) if m[3] else (other, kept)   # (refined, unrefined)
+                    lines = (midrib.find_midrib(p), midrib.find_midrib(p, refine=0),
+                             fit.frame.midrib)
+                    rows.append([(n, np.sqrt(np.mean(cKDTree(true).query(r.curve)[0] ** 2)),
+                                  abs(np.degrees(r.twist[-1]) - 30))
+                                 for n, r in zip((*counts, fit.n_points), lines)])
+        a = np.array(rows)
+        for j, name in enumerate(("refined", "unrefined", "the fit's")):
+            print(f"{noise:5.1f} {len(a):6d} {name:>10s} {a[:, j, 0].sum():10.0f} "
+                  f"{a[:, j, 1].mean():8.2f} {a[:, j, 2].mean():11.1f}", flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fits", action="store_true",
                     help="also fit the two folded scans traced from either end")
     ap.add_argument("--guard", action="store_true",
                     help="also show what the wander guard sees on 64 synthetic leaves")
+    ap.add_argument("--pick", action="store_true",
+                    help="also show what the fit's choice between the refined and the "
+                    "unrefined centre line does on 24 synthetic leaves, clean and noisy")
     ap.add_argument("--refine", type=int, default=None,
                     help="refinement passes of the whole cloud's centre line (default: the "
                     "package's)")
@@ -207,6 +251,8 @@ def main(argv=None) -> int:
         guard_table()
     if args.fits:
         fits_table()
+    if args.pick:
+        pick_table()
     return 0
 
 

@@ -525,7 +525,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         _check_outputs_and_units(args)
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()                      # a closed pipe shows here, not at exit
+        return code
+    except BrokenPipeError:
+        # the reader of our stdout left (``leafsurf ... | head``): no traceback, no message;
+        # stdout goes to devnull so that the interpreter's final flush does not fail again
+        # (the Python docs' recipe, "Note on SIGPIPE")
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except (LeafsurfError, ValueError, OSError) as exc:
         print(f"leafsurf: error: {exc}", file=sys.stderr)
         return 1

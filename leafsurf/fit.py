@@ -417,7 +417,10 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     frame : {'auto', 'plane', 'midrib'}
         The fitting frame: the least-squares plane (height z over it), or the curvilinear
         midrib frame (s, t, h) for leaves that bend or fold over their plane. ``'auto'`` takes
-        the plane where the cloud is a single-valued height field over it.
+        the plane where the cloud is a single-valued height field over it. In the midrib
+        frame the leaf is fitted along the refined centre line and, where it differs, along
+        the unrefined one, and the fit with fewer points is kept (ties: the refined line);
+        ``extra['frame_reason']`` gives both counts.
     initial : see :func:`initial_ring`
         The initial points (default: the outline simplified to one point spacing).
     k : int
@@ -516,9 +519,10 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         fit2 = _fit_in_frame(fr2, blade2, frame_reason, _petiole_record(fr2.midrib), **opts)
         n1, n2 = fit.n_points, fit2.n_points
         if n2 < n1:
-            return _with_frame_note(fit2, f"; centre line not refined (blade "
-                                          f"{fr2.midrib.length:.3g} long): {n2} points, "
-                                          f"{n1} on the refined one")
+            m = fr2.midrib
+            return _with_frame_note(fit2, f"; centre line not refined (blade {m.length:.3g}"
+                                          f" long, petiole {m.petiole_length:.3g}): {n2} "
+                                          f"points, {n1} on the refined one")
         return _with_frame_note(fit, f"; refined centre line: {n1} points, {n2} on the "
                                      "unrefined one")
     return fit
@@ -562,8 +566,6 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
     from .denoise import denoise, noise_estimate
 
     acc = accuracy
-
-
     local = fr.to_local(cloud.points[blade])
     source_index = source_index[blade]
     xy, z, first = merge_duplicates(local[:, :2], local[:, 2])

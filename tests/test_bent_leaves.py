@@ -48,8 +48,8 @@ def test_3d_distances_follow_the_curved_surface_of_a_lin_midrib_fit():
     points on it (its triangles' centroids, mapped back) are on the surface the 3D distances
     are measured to. Regression: they were measured to the flat triangles between the mapped
     vertices, which cut across the arch: such points were up to 1.67 spacings (median 0.13)
-    off it on sugarbeet_ando_2, and its LIN fit's 3D RMS read 0.94x the spacing (now 0.74x,
-    as its CUB fit's 0.73x)."""
+    off it on sugarbeet_ando_2, and its LIN fit's 3D RMS read 0.94x the spacing (then 0.74x,
+    now 0.73x as its CUB fit's)."""
     from leafsurf.fit import distances_3d
 
     fit = default_fit("sugarbeet_ando_2", "lin")
@@ -74,7 +74,7 @@ def test_accuracy_is_the_same_length_in_either_frame():
     normal = np.linalg.svd(c, full_matrices=False)[2][2]
     assert s["z_range"] == pytest.approx(np.ptp(c @ normal), rel=1e-5)
     assert s["height_range"] == pytest.approx(np.ptp(fit.data[:, 2]))
-    assert s["height_range"] < 0.3 * s["z_range"]        # 3.4 of 13.4 mm: the arch is gone
+    assert s["height_range"] < 0.3 * s["z_range"]        # 3.3 of 13.3 mm: the arch is gone
     assert s["threshold"] == pytest.approx(0.01 * s["z_range"])
     assert accuracy_range(fit.frame, fit.data[:, :2], fit.data[:, 2]) == pytest.approx(
         s["z_range"], rel=1e-5)                        # (the fitted xy are snapped)
@@ -86,8 +86,8 @@ def test_accuracy_is_the_same_length_in_either_frame():
     assert midrib.stats["height_range"] < 0.9 * midrib.stats["z_range"]
 
 
-_TWO_LINES = re.compile(r"(centre line not refined \(blade ([\d.]+) long\)|refined centre "
-                        r"line): (\d+) points, (\d+) on the (un)?refined one")
+_TWO_LINES = re.compile(r"(centre line not refined \(blade ([\d.]+) long, petiole [\d.]+\)|"
+                        r"refined centre line): (\d+) points, (\d+) on the (un)?refined one")
 
 
 @pytest.mark.parametrize("method", ["lin", "cub"])

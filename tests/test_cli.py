@@ -54,6 +54,21 @@ def test_module_has_main_guard():
         assert 'if __name__ == "__main__":' in fh.read()
 
 
+def test_closed_stdout_pipe_is_quiet():
+    """``leafsurf samples | head -0``: the reader is gone before anything is written; the
+    command stops with exit code 1 and no traceback or message."""
+    import os
+
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        res = subprocess.run([sys.executable, "-m", "leafsurf.cli", "samples"], stdout=w,
+                             stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(w)
+    assert res.returncode == 1 and res.stderr == ""
+
+
 def test_fit_subprocess_writes_fit_and_report(tmp_path):
     out, rep = tmp_path / "leaf.json", tmp_path / "leaf.png"
     res = _run("fit", scan_path("soybean_ando_1"), "--accuracy", "5%", "-o", out,

@@ -218,8 +218,8 @@ def _means(res: dict) -> dict:
 def test_guide_beats_random_points(species):
     """Half of the seed's claim: N guide points fit a held-back leaf better than N random
     points (mean over the four held-back leaves; measured soybean 1.28 vs 1.43 mm, sugar
-    beet 0.81 vs 0.91 mm). (Sugar beet against even spacing: 0.90 vs 0.80 mm at N = 20,
-    0.81 vs 0.72 at 30, 0.66 vs 0.66 at 40, 0.61 vs 0.59 at 50: not a result.)"""
+    beet 0.74 vs 0.92 mm). (Sugar beet against even spacing: 0.89 vs 0.84 mm at N = 20,
+    0.74 vs 0.71 at 30, 0.651 vs 0.649 at 40, 0.614 vs 0.613 at 50: not a result.)"""
     m = _means(holdouts(N, "u", species))
     assert m["guide"] < 0.95 * m["random_mean"]
 
