@@ -535,10 +535,11 @@ def _with_frame_note(fit: "LeafFit", note: str) -> "LeafFit":
 
 
 def _unrefined_alternative(points: np.ndarray, fr, base):
-    """For a midrib frame whose centre line was refined: the frame on the unrefined centre
-    line and its blade mask, when it differs, takes the same base and is a sheet
-    in its (s, t, h); else None. The two centre lines suit different leaves (README, *Bent
-    leaves*): :func:`fit_leaf` fits in both and keeps the one that needs fewer points."""
+    """The frame along the unrefined centre line of a midrib frame ``fr``, and its blade
+    mask; None for a plane frame, or when that line is the refined one (the refinement was
+    dropped), takes the other end as the base, or is no sheet in its (s, t, h). The two
+    lines suit different leaves (README, *Bent leaves*): :func:`fit_leaf` fits along both
+    and keeps the fit with fewer points."""
     from .midrib import MidribFrame, find_midrib
 
     rib = getattr(fr, "midrib", None)
@@ -546,9 +547,10 @@ def _unrefined_alternative(points: np.ndarray, fr, base):
         return None
     plain = find_midrib(points, refine=0, spacing=rib.spacing,
                         **({} if base is None else {"base": base}))
-    if (plain.curve.shape == rib.curve.shape and np.array_equal(plain.curve, rib.curve)) or \
-            np.linalg.norm(plain.base - rib.base) > 0.25 * rib.length:
-        return None                            # the same line, or the other end as base
+    same_line = np.array_equal(plain.curve, rib.curve)
+    other_base = np.linalg.norm(plain.base - rib.base) > 0.25 * rib.length
+    if same_line or other_base:
+        return None
     mf = MidribFrame(plain)
     blade = np.asarray(plain.blade_mask, bool)
     if not check_height_field(mf.to_local(points[blade]), spacing=rib.spacing).is_height_field:
@@ -565,7 +567,6 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
     in frame ``fr``, their outline, noise, denoised surface, reduction and 3D statistics."""
     from .denoise import denoise, noise_estimate
 
-    acc = accuracy
     local = fr.to_local(cloud.points[blade])
     source_index = source_index[blade]
     xy, z, first = merge_duplicates(local[:, :2], local[:, 2])
@@ -594,12 +595,12 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
     metric = lin_metric(xy, target) if triangles == "metric" else None
     # a flat leaf's z-range is rounding noise: never ask for less than that
     extent = float(np.ptp(xy, axis=0).max())
-    threshold = max(acc * z_range, tol.degenerate * extent)
+    threshold = max(accuracy * z_range, tol.degenerate * extent)
     core_rule = "max" if rule == "denoised" else rule
     red = Reducer(xy, target, ring, method=method, gradients=gradients, threshold=threshold,
                   rule=core_rule, k=k, max_points=max_points,
                   metric=metric).run(progress=progress)
-    fit = _fit_from_reducer(red, frame=fr, method=method, rule=rule, accuracy=acc,
+    fit = _fit_from_reducer(red, frame=fr, method=method, rule=rule, accuracy=accuracy,
                             z_range=z_range, threshold=threshold, source_index=source_index,
                             outline=outline, cloud=cloud, cleaning=cleaning, raw=z,
                             extra={"frame_reason": frame_reason,
