@@ -212,7 +212,7 @@ def pick_table() -> None:
                 for angle in (90, 180, 200, 270):
                     p, true = bend(leaf, angle, 30, height, angle)
                     fit = fit_leaf(p, method="lin", frame="midrib")
-                    m = re.search(r"(\d+) points, (\d+) on the (un)?refined one",
+                    m = re.search(r"(\d+) points, (\d+) along the (un)?refined one",
                                   fit.extra["frame_reason"])
                     if m is None:
                         continue                        # one line: the refinement wandered

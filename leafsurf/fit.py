@@ -520,11 +520,12 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         n1, n2 = fit.n_points, fit2.n_points
         if n2 < n1:
             m = fr2.midrib
-            return _with_frame_note(fit2, f"; centre line not refined (blade {m.length:.3g}"
-                                          f" long, petiole {m.petiole_length:.3g}): {n2} "
-                                          f"points, {n1} on the refined one")
-        return _with_frame_note(fit, f"; refined centre line: {n1} points, {n2} on the "
-                                     "unrefined one")
+            return _with_frame_note(fit2, f"; fitted along the unrefined centre line instead"
+                                          f" (blade {m.length:.3g} long, petiole "
+                                          f"{m.petiole_length:.3g}): {n2} points, {n1} along "
+                                          "the refined one")
+        return _with_frame_note(fit, f"; fitted along the refined centre line: {n1} points, "
+                                     f"{n2} along the unrefined one")
     return fit
 
 

@@ -86,8 +86,9 @@ def test_accuracy_is_the_same_length_in_either_frame():
     assert midrib.stats["height_range"] < 0.9 * midrib.stats["z_range"]
 
 
-_TWO_LINES = re.compile(r"(centre line not refined \(blade ([\d.]+) long, petiole [\d.]+\)|"
-                        r"refined centre line): (\d+) points, (\d+) on the (un)?refined one")
+_TWO_LINES = re.compile(r"fitted along the (unrefined centre line instead \(blade ([\d.]+) "
+                        r"long, petiole [\d.]+\)|refined centre line): (\d+) points, (\d+) "
+                        r"along the (un)?refined one")
 
 
 @pytest.mark.parametrize("method", ["lin", "cub"])
@@ -98,7 +99,7 @@ def test_midrib_fit_keeps_the_more_compact_centre_line(method):
     instead of 43, with the same 3D RMS (0.73x the spacing)."""
     fit = default_fit("sugarbeet_ando_2", method)
     m = _TWO_LINES.search(fit.extra["frame_reason"])
-    assert m and m[1].startswith("centre line not refined"), fit.extra["frame_reason"]
+    assert m and m[1].startswith("unrefined"), fit.extra["frame_reason"]
     assert int(m[3]) == fit.n_points < 0.8 * int(m[4])
     assert fit.frame.midrib.length == pytest.approx(float(m[2]), rel=1e-3)
     assert fit.stats["rms_3d_over_spacing"] < 0.8
