@@ -162,9 +162,9 @@ def guard_table() -> None:
                 for angle in (90, 180, 200, 270):
                     p, true = bend(leaf, angle, 30, height, angle)
                     refined = midrib.find_midrib(p)
-                    plain = midrib.find_midrib(p, refine=0)
                     if "wandered" in refined.base_reason:
                         continue                       # stretched: the length check drops it
+                    plain = refined.unrefined          # what the guard compares it with
                     moved = cKDTree(plain.curve).query(refined.curve)[0].max() / max(
                         refined.max_width, refined.bin_width)
                     err = [np.sqrt(np.mean(cKDTree(true).query(r.curve)[0] ** 2))
@@ -218,8 +218,10 @@ def pick_table() -> None:
                         continue                        # one line: the refinement wandered
                     kept, other = int(m[1]), int(m[2])
                     counts = (kept, other) if m[3] else (other, kept)   # (refined, unrefined)
-                    lines = (midrib.find_midrib(p), midrib.find_midrib(p, refine=0),
-                             fit.frame.midrib)
+                    refined = midrib.find_midrib(p)
+                    plain = (refined.unrefined if refined.unrefined is not None
+                             else midrib.find_midrib(p, refine=0))
+                    lines = (refined, plain, fit.frame.midrib)
                     rows.append([(n, np.sqrt(np.mean(cKDTree(true).query(r.curve)[0] ** 2)),
                                   abs(np.degrees(r.twist[-1]) - 30))
                                  for n, r in zip((*counts, fit.n_points), lines)])

@@ -513,7 +513,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
                 progress=progress, cloud=cloud, source_index=source_index,
                 cleaning=cleaning)
     fit = _fit_in_frame(fr, blade, frame_reason, petiole, **opts)
-    other = _unrefined_alternative(cloud.points, fr, base)
+    other = _unrefined_alternative(cloud.points, fr)
     if other is not None:                      # two centre lines: the more compact fit
         fr2, blade2 = other
         fit2 = _fit_in_frame(fr2, blade2, frame_reason, _petiole_record(fr2.midrib), **opts)
@@ -535,22 +535,17 @@ def _with_frame_note(fit: "LeafFit", note: str) -> "LeafFit":
     return dataclasses.replace(fit, extra=extra)
 
 
-def _unrefined_alternative(points: np.ndarray, fr, base):
-    """The frame along the unrefined centre line of a midrib frame ``fr``, and its blade
-    mask; None for a plane frame, or when that line is the refined one (the refinement was
-    dropped), takes the other end as the base, or is no sheet in its (s, t, h). The two
-    lines suit different leaves (README, *Bent leaves*): :func:`fit_leaf` fits along both
-    and keeps the fit with fewer points."""
-    from .midrib import MidribFrame, find_midrib
+def _unrefined_alternative(points: np.ndarray, fr):
+    """The frame along the unrefined centre line of a midrib frame ``fr``
+    (``fr.midrib.unrefined``), and its blade mask; None for a plane frame, or when there is
+    no such line (the refinement was dropped), it takes the other end as the base, or is no
+    sheet in its (s, t, h). The two lines suit different leaves (README, *Bent leaves*):
+    :func:`fit_leaf` fits along both and keeps the fit with fewer points."""
+    from .midrib import MidribFrame
 
     rib = getattr(fr, "midrib", None)
-    if rib is None or rib.blade_mask is None:
-        return None
-    plain = find_midrib(points, refine=0, spacing=rib.spacing,
-                        **({} if base is None else {"base": base}))
-    same_line = np.array_equal(plain.curve, rib.curve)
-    other_base = np.linalg.norm(plain.base - rib.base) > 0.25 * rib.length
-    if same_line or other_base:
+    plain = None if rib is None else rib.unrefined
+    if plain is None or np.linalg.norm(plain.base - rib.base) > 0.25 * rib.length:
         return None
     mf = MidribFrame(plain)
     blade = np.asarray(plain.blade_mask, bool)

@@ -560,6 +560,11 @@ class Midrib:
         Median point spacing used, scan units.
     bin_width : float
         Cross-section bin width along the midrib, scan units.
+    unrefined : Midrib or None
+        The midrib traced without refinement, which :func:`find_midrib` computes to check the
+        refined one, when the refined one was kept; None otherwise (no refinement asked
+        for, it wandered and this is the unrefined midrib, or read back from a dictionary,
+        which does not store it).
     """
 
     curve: np.ndarray
@@ -577,6 +582,7 @@ class Midrib:
     base_reason: str
     spacing: float
     bin_width: float
+    unrefined: "Midrib | None" = field(default=None, repr=False, compare=False)
 
     @property
     def base(self) -> np.ndarray:
@@ -832,7 +838,7 @@ def find_midrib(points, *, base=None, spacing: float | None = None,
     elif moved > _MAX_MOVE:
         note = f"{moved:.2f} x the blade's width away from the unrefined line"
     else:
-        return rib
+        return dataclasses.replace(rib, unrefined=plain)
     return dataclasses.replace(plain, base_reason=plain.base_reason + (
         f"; refined centre line wandered ({note}): recomputed without refinement"))
 

@@ -144,6 +144,10 @@ def test_frame_dict_round_trip():
     frame = MidribFrame(find_midrib(p))
     back = MidribFrame.from_dict(json.loads(json.dumps(frame.to_dict())))
     assert np.allclose(back.to_local(p), frame.to_local(p), atol=1e-9)
+    # the unrefined line the refined one was checked against is kept, not stored
+    plain = find_midrib(p, refine=0)
+    np.testing.assert_array_equal(frame.midrib.unrefined.curve, plain.curve)
+    assert plain.unrefined is None and back.midrib.unrefined is None
 
 
 def test_bad_input_names_the_parameter():
@@ -207,7 +211,7 @@ def test_refinement_that_wanders_from_the_unrefined_line_is_dropped():
     true = Rotation.random(random_state=90).apply(
         np.column_stack([r * np.sin(x / r), 0 * x, r * (1 - np.cos(x / r))])) + [10.0, -5, 3]
     rib = find_midrib(p)
-    assert "away from the unrefined line" in rib.base_reason
+    assert "away from the unrefined line" in rib.base_reason and rib.unrefined is None
     assert rms(cKDTree(true).query(rib.curve)[0]) < 1.0
     assert rib.length == pytest.approx(60.0, rel=0.03)
 
