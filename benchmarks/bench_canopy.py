@@ -21,8 +21,8 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from leafsurf.canopy import from_interpretations, layout
-from leafsurf.export.usd_canopy import read_usd_canopy_triangles, write_usd_canopy
+from leafsurf.canopy.scene import from_interpretations, layout
+from leafsurf.canopy.usd import read_usd_canopy_triangles, write_usd_canopy
 
 
 def blade(length: float, width: float, bend: float, nu: int = 21, nv: int = 6) -> trimesh.Trimesh:

@@ -15,13 +15,14 @@ import time
 
 import numpy as np
 
-from leafsurf.fit import fit_leaf
-from leafsurf.instance import cache_info, clear_cache, instance
-from leafsurf.template import template_from_fit
+from leafsurf.data import sample_scan
+from leafsurf.fitting.fit import fit_leaf
+from leafsurf.library.instance import cache_info, clear_cache, instance
+from leafsurf.library.template import template_from_fit
 
 
 def main(n: int = 50_000) -> dict:
-    t = template_from_fit(fit_leaf("/work/shared/leaf-scans/soybean_ando_1.xyz", method="cub",
+    t = template_from_fit(fit_leaf(sample_scan("soybean_ando_1"), method="cub",
                                    accuracy="5%"), species="soybean")
     rng = np.random.default_rng(0)
     lengths = [4.0, 6.0, 8.0, 10.0, 12.0]

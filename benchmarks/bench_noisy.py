@@ -40,7 +40,7 @@ SCANS = os.path.join(HERE, "..", "leafsurf", "data", "scans")
 
 
 def row(source, method: str, truth=None) -> dict:
-    from leafsurf.fit import fit_leaf, surface_errors
+    from leafsurf.fitting.fit import fit_leaf, surface_errors
 
     seed = fit_leaf(source, method=method, accuracy="1%", rule="max")
     plain = fit_leaf(source, method=method, accuracy="1%", rule="denoised", approximate=False,
@@ -92,8 +92,8 @@ def lin_bound(fit) -> int:
     optimistic, never pessimistic."""
     from scipy.spatial import Delaunay
 
-    from leafsurf.denoise import denoise
-    from leafsurf.interpolate import local_quadratic_hessians
+    from leafsurf.fitting.denoise import denoise
+    from leafsurf.fitting.interpolate import local_quadratic_hessians
 
     d = fit.data
     xy = d[:, :2]
@@ -117,8 +117,8 @@ def lin_bound(fit) -> int:
 
 def ddt_rows(scan: str) -> list[str]:
     """Delaunay vs data-dependent flips for the same points (the compact LIN fit's)."""
-    from leafsurf.approximate import compare_triangulations, data_dependent_flips
-    from leafsurf.fit import fit_leaf
+    from leafsurf.fitting.approximate import compare_triangulations, data_dependent_flips
+    from leafsurf.fitting.fit import fit_leaf
 
     fit = fit_leaf(scan, method="lin", accuracy="1%", rule="denoised", approximate=False,
                    triangles="delaunay")
@@ -155,7 +155,7 @@ def main() -> None:
                   f"{r['seed']:5d} {r['plain']:5d} {r['ours']:5d} {r['ours_d']:5d} "
                   f"{'' if r['bound'] is None else r['bound']:>5} {100 * r['fewer']:5.0f}% "
                   f"{r['scan_pct']:5.1f}% {r['file_pct']:5.1f}% {r['rms_noise']:9.2f} {r['max_dn']:9.3f}")
-    from leafsurf.synthetic import synthetic_leaf
+    from leafsurf.scans.synthetic import synthetic_leaf
 
     print("\nsynthetic leaves (ovate, known truth, 5000 points):")
     for height, noise in (("cupped", 0.1), ("grooved", 0.1), ("grooved", 0.2)):

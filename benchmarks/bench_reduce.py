@@ -1,5 +1,5 @@
-"""Greedy reduction at scan scale: incremental (leafsurf.reduce.Reducer) against the naive
-re-fit (leafsurf.reduce.naive_reduce), measured in the same run.
+"""Greedy reduction at scan scale: incremental (leafsurf.fitting.reduce.Reducer) against the naive
+re-fit (leafsurf.fitting.naive.naive_reduce), measured in the same run.
 
 Run:  python benchmarks/bench_reduce.py            (about 2 minutes on 2 cores)
       python benchmarks/bench_reduce.py --quick    (skips the naive CUB run and 1M points)
@@ -26,7 +26,7 @@ import numpy as np
 def _height(x, y):
     """A lobed leaf's relief: the synthetic 'grooved' blade plus veins-like ripples, so that
     1 % of the z-range takes a few hundred points."""
-    from leafsurf.synthetic import HEIGHTS
+    from leafsurf.scans.synthetic import HEIGHTS
 
     return HEIGHTS["grooved"](x, y) + 0.4 * np.sin(x / 2.5) * np.cos(y / 3.0)
 
@@ -36,7 +36,7 @@ def _leaf(n: int, seed: int = 1):
     which come first and are the initial ring, so every point is inside it)."""
     import shapely
 
-    from leafsurf.synthetic import lobed_outline, synthetic_leaf
+    from leafsurf.scans.synthetic import lobed_outline, synthetic_leaf
 
     poly = lobed_outline(n=120)
     poly = poly[[i for i in range(len(poly)) if i == 0 or np.any(poly[i] != poly[i - 1])]]
@@ -50,8 +50,9 @@ def _leaf(n: int, seed: int = 1):
 
 
 def compare_naive(n: int, method: str, accuracy: float) -> dict:
-    from leafsurf.interpolate import local_quadratic_gradients
-    from leafsurf.reduce import Reducer, naive_reduce
+    from leafsurf.fitting.interpolate import local_quadratic_gradients
+    from leafsurf.fitting.naive import naive_reduce
+    from leafsurf.fitting.reduce import Reducer
 
     pts, ring = _leaf(n)
     xy, z = pts[:, :2], pts[:, 2]
@@ -71,8 +72,8 @@ def compare_naive(n: int, method: str, accuracy: float) -> dict:
 
 def one_size(n: int, accuracy: float) -> dict:
     """Child process: time the outline and the reduction of an n-point leaf; peak RSS."""
-    from leafsurf.outline import leaf_outline
-    from leafsurf.reduce import Reducer
+    from leafsurf.fitting.outline import leaf_outline
+    from leafsurf.fitting.reduce import Reducer
 
     pts, ring = _leaf(n, seed=5)
     xy, z = pts[:, :2], pts[:, 2]

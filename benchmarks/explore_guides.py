@@ -1,7 +1,7 @@
 """Other digitising guides than the reduction of the species mean (issue 5's guide claim).
 
 The seed derived its digitising guidelines from the reduced point sets of several leaves.
-leafsurf's guide (:func:`leafsurf.guide.guide_from_template`) runs the greedy reduction on the
+leafsurf's guide (:func:`leafsurf.library.guide.guide_from_template`) runs the greedy reduction on the
 species mean surface. This script tries guides made from the individual leaves' reductions
 instead, with the check of ``tests/test_guide.py`` (each scan of a species held back in turn,
 templates of the other three made as the bundled library's: CUB at 1 %; a LIN fit through the
@@ -33,14 +33,14 @@ from pathlib import Path
 import numpy as np
 from scipy.cluster.vq import kmeans2
 
-from leafsurf.fit import fit_leaf, merge_duplicates
-from leafsurf.guide import (_nearest_distance, _ring_indices, farthest_point_order,
+from leafsurf.fitting.fit import fit_leaf, merge_duplicates
+from leafsurf.library.guide import (_nearest_distance, _ring_indices, farthest_point_order,
                             guide_from_template, lateral_from_u, lin_rms_through,
                             nearest_unique, points_in_template_frame, relative_width,
                             sample_mean_surface)
-from leafsurf.library import species_mean
-from leafsurf.reduce import Reducer
-from leafsurf.template import template_from_fit
+from leafsurf.library.store import species_mean
+from leafsurf.fitting.reduce import Reducer
+from leafsurf.library.template import template_from_fit
 
 SCANS = Path(__file__).resolve().parents[2] / "shared" / "leaf-scans"
 SPECIES = {"soybean": [f"soybean_ando_{i}" for i in range(1, 5)],

@@ -1,6 +1,6 @@
 """How stable the midrib is, and which end its centre line is best traced from.
 
-``leafsurf.midrib.find_midrib`` finds the two geodesic ends of the cloud (farthest-point
+``leafsurf.fitting.midrib.find_midrib`` finds the two geodesic ends of the cloud (farthest-point
 sweeps from the extreme points of its main axes), bins the points by their graph distance
 from one end and refines the centre line through the bins' centroids (a principal-curve
 iteration that does not converge to one curve, so the end it starts from matters); where
@@ -17,7 +17,7 @@ that end turns out to be the base, it traces again from the tip. This script pri
   cupped) bent by 90, 180, 200 and 270 degrees and twisted by 30, traced from the tip and
   from the base: RMS distance of the midrib from the true centre line, error of its length
   and of the twist at the tip;
-* with ``--guard``, what the wander guard sees (``leafsurf.midrib._MAX_MOVE``): on 64
+* with ``--guard``, what the wander guard sees (``leafsurf.fitting.midrib._MAX_MOVE``): on 64
   synthetic bent leaves, how far the refinement moves the line from the unrefined one and
   how far each is from the true line;
 * with ``--fits``, the default LIN and CUB point counts of the two folded scans (the only
@@ -50,10 +50,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-import leafsurf.midrib as midrib
+import leafsurf.fitting.midrib as midrib
 from leafsurf import fit_leaf, read_scan
-from leafsurf.clean import clean
-from leafsurf.synthetic import synthetic_leaf
+from leafsurf.scans.clean import clean
+from leafsurf.scans.synthetic import synthetic_leaf
 
 ROOT = Path(__file__).resolve().parents[1]
 SCANS = ROOT.parent / "shared" / "leaf-scans"
@@ -194,7 +194,7 @@ def fits_table() -> None:
 
 
 def pick_table() -> None:
-    """What the fit's choice of centre line does (``leafsurf.fit``: a midrib-frame fit is made
+    """What the fit's choice of centre line does (``leafsurf.fitting.fit``: a midrib-frame fit is made
     on the refined and the unrefined line and keeps the one with fewer points): on the 24
     synthetic leaves, clean and with noise, LIN point counts and each line's distance from
     the true one and twist error, for the refined line, the unrefined one and the fit's."""

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-import leafsurf.fit as fit_module
+import leafsurf.fitting.fit as fit_module
 
 SCANS = Path(__file__).resolve().parents[2] / "shared" / "leaf-scans"
 

@@ -26,7 +26,7 @@ ROOT = os.path.join(HERE, "..")
 
 def library_at(root: str, accuracy: str) -> "object":
     from leafsurf.data import sample_scans
-    from leafsurf.library import Library, add_scans
+    from leafsurf.library.store import Library, add_scans
 
     lib = Library(os.path.join(root, accuracy.replace("%", "pct")))
     scans = sample_scans()
@@ -41,8 +41,8 @@ def library_at(root: str, accuracy: str) -> "object":
 
 
 def main() -> None:
-    from leafsurf.light import intercept
-    from leafsurf.plants import build_canopy
+    from leafsurf.canopy.light import intercept
+    from leafsurf.canopy.plants import build_canopy
 
     t0 = time.perf_counter()
     model = os.path.join(ROOT, "lsystem_examples", "soybean_rows.py")

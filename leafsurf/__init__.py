@@ -1,51 +1,54 @@
 """leafsurf: accurate, compact leaf surfaces from 3D leaf scans.
 
-The pipeline, one module per stage:
+The subpackages follow the pipeline; each may import only those before it (and the core
+modules ``_errors``, ``_tol``, ``_validate``, ``_atomic``, ``units``, ``_lazy``):
 
-* fitting: :mod:`~leafsurf.scan` (reading) -> :mod:`~leafsurf.clean` ->
-  :mod:`~leafsurf.frame` (reference plane) or :mod:`~leafsurf.midrib` (curvilinear frame) ->
-  :mod:`~leafsurf.outline` -> :mod:`~leafsurf.triangulation` -> :mod:`~leafsurf.interpolate`
-  (LIN, CUB) -> :mod:`~leafsurf.reduce` (greedy; its core is :mod:`leafsurf._tin`), with
-  :mod:`~leafsurf.denoise` and :mod:`~leafsurf.approximate` for noisy scans ->
-  :mod:`~leafsurf.fit` (the whole fit and its file);
-* library: :mod:`~leafsurf.template` -> :mod:`~leafsurf.library`, :mod:`~leafsurf.guide`;
-* placing: :mod:`~leafsurf.instance` -> :mod:`~leafsurf.export` (USD, PlantGL .geom, meshes),
-  :mod:`~leafsurf.lpy` (for .lpy models);
-* canopies: :mod:`~leafsurf.lsystem` (L-strings, L-Py's turtle, Python L-systems) ->
-  :mod:`~leafsurf.plants` -> :mod:`~leafsurf.canopy` -> :mod:`~leafsurf.light`.
+1. :mod:`leafsurf.export` -- writers for meshes: USD, PlantGL ``.geom``, glTF, PLY, OBJ, STL;
+2. :mod:`leafsurf.scans` -- reading, cleaning and synthesising leaf point clouds;
+3. :mod:`leafsurf.fitting` -- frame, outline, triangulation, LIN / CUB interpolants, greedy
+   reduction, denoising, the whole fit and its report;
+4. :mod:`leafsurf.library` -- leaf templates, species libraries, placed (bent) leaves,
+   digitising guides;
+5. :mod:`leafsurf.lsystem` -- L-strings, L-Py's turtle, ``.lpy`` files, the L-Py adapter;
+6. :mod:`leafsurf.canopy` -- plant models, canopies, their USD / CARIBU files, light.
+
+The command line (:mod:`leafsurf.cli`) is a thin layer over these. Every public name below is
+imported on first use, so ``import leafsurf`` is cheap.
 """
 
 from ._errors import (FittingError, FormatError, LeafsurfError, MissingDependencyError,
                       NotFoundError, NumericalWarning, ScanReadError)
+from ._lazy import attach as _attach
 
 __version__ = "0.1.0"
 
-from .scan import PointCloud, read_scan, write_scan  # noqa: E402
-from .clean import CleanReport, clean  # noqa: E402
-from .frame import PlaneFrame, check_height_field, fit_plane_frame  # noqa: E402
-from .outline import Outline, leaf_outline, simplify_outline  # noqa: E402
-from .triangulation import Triangulation, triangulate  # noqa: E402
-from .interpolate import (CloughTocherInterpolant, LinearInterpolant,  # noqa: E402
-                          local_quadratic_gradients)
-from .reduce import History, Reducer, naive_reduce  # noqa: E402
-from .fit import LeafFit, fit_leaf, load_fit  # noqa: E402
-from .template import LeafTemplate, load_template, template_from_fit  # noqa: E402
-from .library import Library, species_mean  # noqa: E402
-from .guide import digitising_guide  # noqa: E402
-from .instance import instance, to_turtle_frame  # noqa: E402
-from .canopy import Canopy, layout, write_canopy  # noqa: E402
-from .plants import build_canopy, grow, load_model  # noqa: E402
-from .light import LightResult, intercept  # noqa: E402
+_ERRORS = ["LeafsurfError", "ScanReadError", "FormatError", "FittingError",
+           "MissingDependencyError", "NotFoundError", "NumericalWarning"]
 
-__all__ = [
-    "LeafsurfError", "ScanReadError", "FormatError", "FittingError", "MissingDependencyError",
-    "NotFoundError", "NumericalWarning",
-    "PointCloud", "read_scan", "write_scan", "CleanReport", "clean",
-    "PlaneFrame", "fit_plane_frame", "check_height_field",
-    "Outline", "leaf_outline", "simplify_outline", "Triangulation", "triangulate",
-    "LinearInterpolant", "CloughTocherInterpolant", "local_quadratic_gradients",
-    "Reducer", "History", "naive_reduce", "LeafFit", "fit_leaf", "load_fit",
-    "LeafTemplate", "load_template", "template_from_fit", "Library", "species_mean",
-    "digitising_guide", "instance", "to_turtle_frame", "Canopy", "layout", "write_canopy",
-    "build_canopy", "grow", "load_model", "intercept", "LightResult",
-]
+__getattr__, _dir, _public = _attach(__name__, {
+    "scans.cloud": ["PointCloud", "read_scan", "write_scan"],
+    "scans.clean": ["CleanReport", "clean"],
+    "fitting.frame": ["PlaneFrame", "check_height_field", "fit_plane_frame"],
+    "fitting.outline": ["Outline", "leaf_outline", "simplify_outline"],
+    "fitting.triangulation": ["Triangulation", "triangulate"],
+    "fitting.interpolate": ["CloughTocherInterpolant", "LinearInterpolant",
+                            "local_quadratic_gradients"],
+    "fitting.reduce": ["History", "Reducer"],
+    "fitting.naive": ["naive_reduce"],
+    "fitting.fit": ["LeafFit", "fit_leaf", "load_fit"],
+    "library.template": ["LeafTemplate", "load_template", "template_from_fit"],
+    "library.store": ["Library", "species_mean"],
+    "library.guide": ["digitising_guide"],
+    "library.instance": ["instance", "to_turtle_frame"],
+    "canopy.scene": ["Canopy", "layout", "write_canopy"],
+    "canopy.plants": ["build_canopy", "grow", "load_model"],
+    "canopy.light": ["LightResult", "intercept"],
+})
+__all__ = _ERRORS + _public
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_public))
+
+
+from . import _compat  # noqa: E402,F401  (old flat module names, e.g. leafsurf.fit)

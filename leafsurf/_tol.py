@@ -16,7 +16,7 @@ class Tolerances:
     #: relative tolerance for floating comparisons of errors against the stop threshold.
     stop_rtol: float = 1e-12
     #: a cloud whose fraction of points lying over a second sheet exceeds this is not a
-    #: height field over its plane (see :func:`leafsurf.frame.check_height_field`).
+    #: height field over its plane (see :func:`leafsurf.fitting.frame.check_height_field`).
     fold_fraction: float = 0.15
     #: ... or whose thickness along the plane normal exceeds this fraction of its width.
     thickness_ratio: float = 0.75

@@ -1,7 +1,7 @@
 """Length units: their names and their size in metres.
 
 One table for every place that converts units: USD's ``metersPerUnit``
-(:mod:`leafsurf.export.usd`), plant models' ``UNITS`` (:mod:`leafsurf.plants`). The sizes are
+(:mod:`leafsurf.export.usd`), plant models' ``UNITS`` (:mod:`leafsurf.canopy.plants`). The sizes are
 those of ``pxr.UsdGeom.LinearUnits`` where USD has the unit (checked in the tests); this
 module does not import pxr.
 

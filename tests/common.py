@@ -2,7 +2,7 @@
 ``tests/common.py``): synthetic leaves with known surfaces, degenerate inputs, rigid motions,
 scan-line striped sampling, the shared real scans, exact rational predicates, and the helper
 that restricts a cloud to the inside of its initial ring (so that
-:func:`leafsurf.reduce.naive_reduce`, which needs every point inside, applies).
+:func:`leafsurf.fitting.naive.naive_reduce`, which needs every point inside, applies).
 
 Everything random takes a seed; nothing here depends on test order.
 """
@@ -17,10 +17,10 @@ import numpy as np
 import shapely
 
 from leafsurf import clean, read_scan
-from leafsurf.fit import merge_duplicates
-from leafsurf.frame import fit_plane_frame
-from leafsurf.outline import leaf_outline, simplify_outline
-from leafsurf.synthetic import HEIGHTS, lobed_outline, ovate_outline, synthetic_leaf
+from leafsurf.fitting.fit import merge_duplicates
+from leafsurf.fitting.frame import fit_plane_frame
+from leafsurf.fitting.outline import leaf_outline, simplify_outline
+from leafsurf.scans.synthetic import HEIGHTS, lobed_outline, ovate_outline, synthetic_leaf
 
 # --------------------------------------------------------------------------- the shared scans
 #: ../shared next to the checkout (as on CI): scans, L-Py reference runs, PlantGL formats
@@ -41,7 +41,7 @@ def scan_path(name: str) -> str:
 def default_fit(name: str, method: str = "lin", accuracy: str = "1%"):
     """``fit_leaf`` of a shared scan with default options, computed once per test session
     (several modules check the same fits; do not modify the result)."""
-    from leafsurf.fit import fit_leaf
+    from leafsurf.fitting.fit import fit_leaf
 
     return fit_leaf(scan_path(name), method=method, accuracy=accuracy)
 
@@ -88,7 +88,7 @@ OUTLINE_NAMES = ("ovate", "lobed")
 
 def leaf_points(outline="ovate", height="cupped", n: int = 2000, *, grid: bool = False,
                 noise: float = 0.0, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """(xy (n, 2), z (n,)) of :func:`leafsurf.synthetic.synthetic_leaf`."""
+    """(xy (n, 2), z (n,)) of :func:`leafsurf.scans.synthetic.synthetic_leaf`."""
     leaf = synthetic_leaf(outline, height, n=n, grid=grid, noise=noise, seed=seed)
     return leaf.points[:, :2].copy(), leaf.points[:, 2].copy()
 
@@ -99,7 +99,7 @@ def true_polygon(name: str) -> shapely.Polygon:
 
 def lobed_sinus_directions(lobes: int = 5, radius: float = 40.0, depth: float = 0.6):
     """Centre, unit directions and tip radius of the re-entrant sinuses of
-    :func:`leafsurf.synthetic.lobed_outline` (its radius is smallest at integer phase)."""
+    :func:`leafsurf.scans.synthetic.lobed_outline` (its radius is smallest at integer phase)."""
     centre = np.array([0.08 * radius, 0.0])
     th = -0.85 * np.pi + np.arange(lobes + 1) / lobes * 1.7 * np.pi
     return centre, np.column_stack([np.cos(th), np.sin(th)]), radius * (1.0 - depth)
@@ -162,7 +162,7 @@ DEGENERATE = _degenerate()
 # --------------------------------------------------------------------------- rings and restriction
 def auto_ring(xy: np.ndarray, *, tolerance: float | None = None) -> tuple[np.ndarray, "object"]:
     """The pipeline's initial ring: the alpha-shape outline simplified to ``tolerance``
-    (default: one point spacing, as :func:`leafsurf.fit.fit_leaf`). Returns (ring, outline)."""
+    (default: one point spacing, as :func:`leafsurf.fitting.fit.fit_leaf`). Returns (ring, outline)."""
     outline = leaf_outline(xy)
     tl = outline.alpha / 2.5 if tolerance is None else tolerance
     return outline.indices[simplify_outline(outline, tolerance=tl)], outline

@@ -1,4 +1,4 @@
-"""Tests of leafsurf.approximate: least-squares vertex values and data-dependent flips.
+"""Tests of leafsurf.fitting.approximate: least-squares vertex values and data-dependent flips.
 
 From the mathematics: exact data on a plane (LIN) or a quadratic (CUB, exact gradients) is
 reproduced; the design matrix is the interpolants' basis; on a noisy synthetic leaf the
@@ -17,16 +17,16 @@ import pytest
 
 from common import auto_ring
 from leafsurf._errors import FittingError
-from leafsurf.approximate import (compact_triangulation, compare_triangulations,
+from leafsurf.fitting.approximate import (compact_triangulation, compare_triangulations,
                                   data_dependent_flips, design_matrix, error_summary,
                                   fit_vertex_values, locate_points, refine_lin,
                                   surface_residuals)
-from leafsurf.interpolate import (CloughTocherInterpolant, LinearInterpolant,
+from leafsurf.fitting.interpolate import (CloughTocherInterpolant, LinearInterpolant,
                                   _signed_double_areas, local_quadratic_gradients,
                                   triangle_neighbors)
-from leafsurf.reduce import Reducer
-from leafsurf.synthetic import HEIGHTS, synthetic_leaf
-from leafsurf.triangulation import triangulate
+from leafsurf.fitting.reduce import Reducer
+from leafsurf.scans.synthetic import HEIGHTS, synthetic_leaf
+from leafsurf.fitting.triangulation import triangulate
 
 
 # ----------------------------------------------------------------------------------------
@@ -372,7 +372,7 @@ def test_refine_lin_beats_each_step_alone():
 
 # ------------------------------------------------------------------ minimax values
 def _lin_problem(n=4000, seed=3, located=False):
-    from leafsurf.approximate import design_matrix, locate_points
+    from leafsurf.fitting.approximate import design_matrix, locate_points
 
     rng = np.random.default_rng(seed)
     vxy = np.vstack([[[0, 0], [1, 0], [1, 1], [0, 1]], rng.random((40, 2))])
@@ -387,7 +387,7 @@ def _lin_problem(n=4000, seed=3, located=False):
 
 
 def test_minimax_values():
-    from leafsurf.approximate import minimax_values
+    from leafsurf.fitting.approximate import minimax_values
 
     A, z = _lin_problem()
     x, e = minimax_values(A, z)
@@ -404,11 +404,11 @@ def test_minimax_values():
 def test_large_band_fit_stays_in_the_band(monkeypatch):
     """On a large scan the least-absolute-error refinement is replaced by least squares
     moved into the band: still within it, and closer to the data than the minimax values."""
-    import leafsurf.approximate as approx
-    from leafsurf.fit import _lin_band_fit
-    from leafsurf.reduce import Reducer
-    from leafsurf.synthetic import synthetic_leaf
-    from leafsurf.approximate import compact_triangulation
+    import leafsurf.fitting.approximate as approx
+    from leafsurf.fitting.fit import _lin_band_fit
+    from leafsurf.fitting.reduce import Reducer
+    from leafsurf.scans.synthetic import synthetic_leaf
+    from leafsurf.fitting.approximate import compact_triangulation
     from scipy.spatial import ConvexHull
 
     leaf = synthetic_leaf("ovate", "cupped", n=3000, noise=0.1, seed=7)
@@ -419,7 +419,7 @@ def test_large_band_fit_stays_in_the_band(monkeypatch):
     thr = 0.3
     small = _lin_band_fit(red.xy, z, vxy, ids, tris, thr)
     e_small = _lin_band_fit(red.xy, z, vxy, ids, tris, thr, refine=False)[4]
-    import leafsurf.fit as fitmod
+    import leafsurf.fitting.fit as fitmod
 
     monkeypatch.setattr(fitmod, "LAE_MAX_POINTS", 500)
     big = _lin_band_fit(red.xy, z, vxy, ids, tris, thr)
@@ -437,7 +437,7 @@ def test_large_band_fit_stays_in_the_band(monkeypatch):
 def test_binding_points_set_every_planes_maximum():
     """The lifted hull's vertices per triangle carry the maximum deviation from any plane,
     so a minimax program on them alone is exact."""
-    from leafsurf.approximate import binding_points, minimax_values
+    from leafsurf.fitting.approximate import binding_points, minimax_values
 
     A, z, ti, at = _lin_problem(n=6000, located=True)
     rows = binding_points(ti, at, z)

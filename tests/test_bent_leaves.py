@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from leafsurf import FormatError
-from leafsurf.fit import fit_leaf
-from leafsurf.report import plot_fit
-from leafsurf.template import LeafTemplate, load_template, template_from_fit
+from leafsurf.fitting.fit import fit_leaf
+from leafsurf.fitting.report import plot_fit
+from leafsurf.library.template import LeafTemplate, load_template, template_from_fit
 
 from common import SCAN_DIR as SCANS, default_fit
 
@@ -50,7 +50,7 @@ def test_3d_distances_follow_the_curved_surface_of_a_lin_midrib_fit():
     vertices, which cut across the arch: such points were up to 1.67 spacings (median 0.13)
     off it on sugarbeet_ando_2, and its LIN fit's 3D RMS read 0.94x the spacing (then 0.74x,
     now 0.73x as its CUB fit's)."""
-    from leafsurf.fit import distances_3d
+    from leafsurf.fitting.fit import distances_3d
 
     fit = default_fit("sugarbeet_ando_2", "lin")
     assert type(fit.frame).__name__ == "MidribFrame" and fit.curved_between_vertices
@@ -65,7 +65,7 @@ def test_3d_distances_follow_the_curved_surface_of_a_lin_midrib_fit():
 
 def test_accuracy_is_the_same_length_in_either_frame():
     """1 % is of the z-range over the leaf's plane, whatever the frame fitted in."""
-    from leafsurf.fit import accuracy_range
+    from leafsurf.fitting.fit import accuracy_range
 
     fit = default_fit("sugarbeet_ando_2", "lin")          # folded: midrib frame
     s = fit.stats
@@ -113,7 +113,7 @@ def test_refined_centre_line_is_kept_where_it_fits_with_fewer_points():
     """A synthetic leaf bent by 90 degrees and twisted by 30, in the midrib frame (it is
     still a height field over its plane): the refined line's fit is the more compact (14
     LIN points against 17 when this was written)."""
-    from leafsurf.synthetic import synthetic_leaf
+    from leafsurf.scans.synthetic import synthetic_leaf
     from test_midrib import bend
 
     leaf = synthetic_leaf("ovate", "flat", n=3000, seed=2, noise=0.3).points
@@ -127,7 +127,7 @@ def test_refined_centre_line_is_kept_where_it_fits_with_fewer_points():
 def test_midrib_fit_round_trips_and_reports(tmp_path):
     import matplotlib.image as mpimg
 
-    from leafsurf.fit import load_fit
+    from leafsurf.fitting.fit import load_fit
 
     fit = default_fit("sugarbeet_ando_4", "cub")
     assert fit.extra["petiole"]["length"] > 10          # the long scanned petiole
@@ -172,7 +172,7 @@ def test_blade_only_template_is_based_where_its_petiole_was():
     the blade, whose base was then the end of its wider half: wrong for a blade widest above
     the middle (here an obovate blade on a stalk), a coin toss for an even one
     (sugarbeet_ando_3's width centroid: 49 %). The petiole's attachment now names the base."""
-    from leafsurf.synthetic import ovate_outline, synthetic_leaf
+    from leafsurf.scans.synthetic import ovate_outline, synthetic_leaf
 
     obovate = ovate_outline()[::-1] * [-1.0, 1.0] + [60.0, 0.0]    # widest at 60 %, CCW
     blade = synthetic_leaf(obovate, "cupped", n=3000, seed=1).points

@@ -11,10 +11,10 @@ from pxr import Usd, UsdGeom
 from scipy.spatial.transform import Rotation
 
 from leafsurf._errors import FormatError
-from leafsurf.canopy import (Canopy, Stems, decompose, from_interpretations, layout,
+from leafsurf.canopy.scene import (Canopy, Stems, decompose, from_interpretations, layout,
                              stem_mesh, write_canopy)
-from leafsurf.export.caribu import decode_label, encode_label, read_can, write_can
-from leafsurf.export.usd_canopy import read_usd_canopy_triangles, write_usd_canopy
+from leafsurf.canopy.caribu import decode_label, encode_label, read_can, write_can
+from leafsurf.canopy.usd import read_usd_canopy_triangles, write_usd_canopy
 from leafsurf.lsystem import interpret
 from test_export import compliance_errors, leaf_mesh
 

@@ -1,4 +1,4 @@
-"""Tests of leafsurf.clean: duplicates, detached fragments, statistical outliers, the report."""
+"""Tests of leafsurf.scans.clean: duplicates, detached fragments, statistical outliers, the report."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from leafsurf.clean import (CleanReport, clean, duplicate_mask, fragment_mask, median_spacing,
+from leafsurf.scans.clean import (CleanReport, clean, duplicate_mask, fragment_mask, median_spacing,
                             outlier_mask)
-from leafsurf.scan import PointCloud, read_scan
-from leafsurf.synthetic import synthetic_leaf
+from leafsurf.scans.cloud import PointCloud, read_scan
+from leafsurf.scans.synthetic import synthetic_leaf
 from common import SCAN_DIR
 
 SCANS = SCAN_DIR
@@ -285,7 +285,12 @@ def test_cleaning_real_scans_is_gentle(name):
     cloud = read_scan(SCANS / name)
     out, rep = clean(cloud)
     assert rep.removed < 0.03 * len(cloud)
-    assert rep.steps[0].removed == 0                         # no duplicates in these files
+    if name.startswith(("soybean_ando", "sugarbeet_ando")):
+        assert rep.steps[0].removed == 0                     # no duplicates in these files
+    else:
+        # the 4dplantreg files repeat a few float32 points (maize leaf1: 115 exact, 25 near
+        # duplicates of 86,050)
+        assert rep.steps[0].removed < 0.002 * len(cloud)
     labels = brute_components(out.points, 4.0 * rep.spacing)
     sizes = np.bincount(labels)
     assert sizes.max() > 0.97 * len(out)

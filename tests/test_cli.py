@@ -16,7 +16,7 @@ import pytest
 
 from common import scan_path
 from leafsurf.cli import build_parser, main
-from leafsurf.fit import load_fit
+from leafsurf.fitting.fit import load_fit
 
 
 def _supports(sub: str, option: str) -> bool:
@@ -47,10 +47,10 @@ def _png_ok(path):
 
 
 # --------------------------------------------------------------------------- fit
-def test_module_has_main_guard():
+def test_module_runs_as_a_script():
     import leafsurf.cli
 
-    with open(leafsurf.cli.__file__) as fh:
+    with open(leafsurf.cli.__file__.replace("__init__.py", "__main__.py")) as fh:
         assert 'if __name__ == "__main__":' in fh.read()
 
 

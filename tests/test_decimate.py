@@ -1,4 +1,4 @@
-"""Tests for leafsurf.decimate: removing the vertices a LIN band fit does not need keeps every
+"""Tests for leafsurf.fitting.decimate: removing the vertices a LIN band fit does not need keeps every
 error within the threshold, keeps the outline, and leaves a valid triangulation."""
 
 from __future__ import annotations
@@ -8,13 +8,13 @@ import pytest
 import shapely
 from scipy.spatial import ConvexHull
 
-from leafsurf.approximate import surface_residuals
-from leafsurf.decimate import decimate_lin
-from leafsurf.denoise import denoise
-from leafsurf.fit import _prefix_fit
-from leafsurf.reduce import Reducer
-from leafsurf.synthetic import synthetic_leaf
-from leafsurf.triangulation import lin_metric
+from leafsurf.fitting.approximate import surface_residuals
+from leafsurf.fitting.decimate import decimate_lin
+from leafsurf.fitting.denoise import denoise
+from leafsurf.fitting.fit import _prefix_fit
+from leafsurf.fitting.reduce import Reducer
+from leafsurf.scans.synthetic import synthetic_leaf
+from leafsurf.fitting.triangulation import lin_metric
 
 
 def _areas(vxy, tris):
@@ -92,7 +92,7 @@ def test_decimation_order_and_errors(band_fit):
 def test_polygon_triangulations():
     from math import comb
 
-    from leafsurf.decimate import _polygon_triangulations
+    from leafsurf.fitting.decimate import _polygon_triangulations
 
     for k in range(3, 9):                    # a convex k-gon has Catalan(k - 2) of them
         a = 2 * np.pi * np.arange(k) / k
@@ -114,8 +114,8 @@ def test_more_star_triangulations_free_more_vertices(monkeypatch):
     """Trying other triangulations of a star than its Delaunay one (edge-collapse fans and
     the rest) removes more vertices, within the same band (the whole fit of soybean_ando_4:
     98 points with Delaunay alone, 84 with the default, measured)."""
-    import leafsurf.decimate as dec
-    from leafsurf.fit import fit_leaf
+    import leafsurf.fitting.decimate as dec
+    from leafsurf.fitting.fit import fit_leaf
 
     from common import default_fit, scan_path
 

@@ -1,4 +1,4 @@
-"""Tests of leafsurf.denoise against known truth: synthetic leaves with Gaussian noise of known
+"""Tests of leafsurf.fitting.denoise against known truth: synthetic leaves with Gaussian noise of known
 sigma, and real scans (Ando, Ozasa & Guo 2021; MIT, Copyright (c) 2020 oceam) put in a
 height-field frame by a local SVD plane fit."""
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import shapely
 
-from leafsurf.denoise import DenoisedSurface, NoiseEstimate, denoise, noise_estimate
-from leafsurf.synthetic import synthetic_leaf
+from leafsurf.fitting.denoise import DenoisedSurface, NoiseEstimate, denoise, noise_estimate
+from leafsurf.scans.synthetic import synthetic_leaf
 from common import SCAN_DIR
 
 SCANS = SCAN_DIR

@@ -280,7 +280,7 @@ def test_unit_table_is_usds():
     from pxr import UsdGeom
 
     from leafsurf import LeafsurfError
-    from leafsurf.plants import PlantModel
+    from leafsurf.canopy.plants import PlantModel
     from leafsurf.units import UNITS
 
     usd = {"nm": "nanometers", "um": "micrometers", "mm": "millimeters", "cm": "centimeters",

@@ -1,4 +1,4 @@
-"""Tests of leafsurf.fit: the whole pipeline on the shared scans, the fit file, the mesh.
+"""Tests of leafsurf.fitting.fit: the whole pipeline on the shared scans, the fit file, the mesh.
 
 Every height-field scan fits at 5 % and 1 % with LIN and CUB within its bound (checked
 independently by evaluating the saved surface at the fitted points), the folded sugar beets
@@ -17,7 +17,7 @@ import pytest
 from common import (FOLDED_SCANS, HEIGHT_FIELD_SCANS, default_fit, leaf_in_3d,
                     random_rotation, scan_path)
 from leafsurf import FittingError, FormatError, read_scan
-from leafsurf.fit import FIT_VERSION, LeafFit, fit_leaf, load_fit, merge_duplicates, parse_accuracy
+from leafsurf.fitting.fit import FIT_VERSION, LeafFit, fit_leaf, load_fit, merge_duplicates, parse_accuracy
 
 
 #: fit_leaf is gaining a ``frame=`` option (plane or midrib); ask for the plane where it exists
@@ -379,7 +379,7 @@ def test_merge_duplicates_takes_mean_height():
 def test_leaf_with_duplicated_points_fits(method):
     """Repeated coordinates (exact copies, and same (x, y) with another height) are merged to
     their mean height before the triangulation; the fit neither crashes nor loses the leaf."""
-    from leafsurf.synthetic import synthetic_leaf
+    from leafsurf.scans.synthetic import synthetic_leaf
 
     leaf = synthetic_leaf("lobed", "cupped", n=3000, grid=True, seed=1)
     pts = leaf.points

@@ -1,4 +1,4 @@
-"""Tests of leafsurf.frame (least-squares plane frame, fold check) and leafsurf.outline
+"""Tests of leafsurf.fitting.frame (least-squares plane frame, fold check) and leafsurf.fitting.outline
 (alpha-shape outline, its simplification to the initial points).
 
 From the mathematics: the frame is a rigid motion (exact round trip, orthonormal axes, z the
@@ -17,8 +17,8 @@ from common import (DEGENERATE, FOLDED_SCANS, HEIGHT_FIELD_SCANS, PLANES, leaf_i
                     leaf_points, lobed_sinus_directions, random_rotation, scan_height_field,
                     scan_path, striped_points, true_polygon)
 from leafsurf import FittingError, clean, read_scan
-from leafsurf.frame import PlaneFrame, check_height_field, fit_plane_frame
-from leafsurf.outline import Outline, auto_alpha, leaf_outline, simplify_outline
+from leafsurf.fitting.frame import PlaneFrame, check_height_field, fit_plane_frame
+from leafsurf.fitting.outline import Outline, auto_alpha, leaf_outline, simplify_outline
 
 
 # =========================================================================== plane frame
@@ -323,7 +323,7 @@ def test_fewest_simplification_of_real_outlines():
     On sugarbeet_ando_4 the shortest cycle of chords crosses itself where two parts of the
     outline come within two tolerances; those chords are forbidden and the cycle searched
     again."""
-    from leafsurf._simplify import shortcuts, shortest_cycle
+    from leafsurf.fitting._simplify import shortcuts, shortest_cycle
     from common import default_fit
 
     for name in ("soybean_ando_1", "sugarbeet_ando_4"):

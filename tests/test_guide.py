@@ -1,4 +1,4 @@
-"""Tests for leafsurf.guide: the digitising guide of a species (greedy reduction of the species
+"""Tests for leafsurf.library.guide: the digitising guide of a species (greedy reduction of the species
 mean), its CSV and figure, the map of a fit's points into its template frame, and the seed's
 claim checked on held-back soybean scans."""
 
@@ -15,11 +15,11 @@ import shapely
 from test_library import SCAN_DIR, SCANS, real_leaves, templates_of
 
 from leafsurf import LeafsurfError
-from leafsurf.guide import (GUIDE_CLASSES, classify, digitising_guide, guide_from_template,
+from leafsurf.library.guide import (GUIDE_CLASSES, classify, digitising_guide, guide_from_template,
                             holdout_errors, lateral_from_u, lin_rms_through,
                             nearest_unique, plot_guide, points_in_template_frame,
                             relative_width, write_guide_csv)
-from leafsurf.library import Library, relief_at, species_mean
+from leafsurf.library.store import Library, relief_at, species_mean
 
 N = 30
 
@@ -155,8 +155,8 @@ def test_nearest_unique_and_lin_rms():
 def library_leaves(species: str = "soybean") -> dict:
     """Name -> (fit, template) made as the bundled library's are (CUB at 1 %): the guide a
     user gets comes from those templates."""
-    from leafsurf.fit import fit_leaf
-    from leafsurf.template import template_from_fit
+    from leafsurf.fitting.fit import fit_leaf
+    from leafsurf.library.template import template_from_fit
 
     out = {}
     for name in SCANS[species]:

@@ -1,4 +1,4 @@
-"""Tests for leafsurf.instance: scaling, bending, twist, curl, frames and the cache."""
+"""Tests for leafsurf.library.instance: scaling, bending, twist, curl, frames and the cache."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from leafsurf.instance import (TEMPLATE_TO_SURFACE, FoldError, SharedLeafMesh, SharedMeshError,
+from leafsurf.library.instance import (TEMPLATE_TO_SURFACE, FoldError, SharedLeafMesh, SharedMeshError,
                                cache_info, clear_cache, instance, to_turtle_frame)
 from leafsurf.lsystem import interpret
 from common import SCAN_DIR
@@ -16,8 +16,8 @@ SCANS = str(SCAN_DIR)
 
 @pytest.fixture(scope="session")
 def templates():
-    from leafsurf.fit import fit_leaf
-    from leafsurf.template import template_from_fit
+    from leafsurf.fitting.fit import fit_leaf
+    from leafsurf.library.template import template_from_fit
 
     out = {}
     # the sugar beet at 3 % of its z-range over the plane (13.8 mm): 0.41 mm, about what 5 %
@@ -37,7 +37,7 @@ def _res(key):
 
 def _midrib_length(t, L=1.0, **kw):
     """Length of the instanced midrib: relief points (s, 0, h0(s)) placed with the blade."""
-    from leafsurf.instance import _deform, _midrib_height
+    from leafsurf.library.instance import _deform, _midrib_height
 
     s = np.linspace(0.0, 1.0, 401)
     mid = np.column_stack([s, 0 * s, _midrib_height(t, s)])
@@ -97,7 +97,7 @@ AREA_OK = [  # (template, options): blade area within 0.5 % of the undeformed on
     ("beet_cub", dict(curl=90)), ("beet_cub", dict(bend=60, twist=45)),
     ("beet_cub", dict(bend=115, twist=57, curl=46)),
     # the strongly cupped soybean (margins ~0.2 L above the midrib), bends to 180 degrees
-    # (the sections' exact-area correction in leafsurf.instance)
+    # (the sections' exact-area correction in leafsurf.library.instance)
     ("soy_lin", dict(bend=90)), ("soy_lin", dict(bend=180)),
     ("soy_lin", dict(bend=180, bend_profile="tip")), ("soy_lin", dict(bend=-90)),
     ("soy_cub", dict(bend=90)), ("soy_cub", dict(bend=180)),
@@ -128,7 +128,7 @@ def test_bend_angle_of_a_flat_straightened_leaf(templates):
     # uniform 90 degree droop of the straightened LIN leaf: the tip lies ~ on the quarter
     # circle of radius 2/pi (the midrib's relief h0 lifts it a little)
     t = templates["soy_lin"]
-    from leafsurf.instance import _deform, _midrib_height
+    from leafsurf.library.instance import _deform, _midrib_height
 
     s = np.linspace(0, 1, 201)
     mid = np.column_stack([s, 0 * s, 0 * s + _midrib_height(t, s)])

@@ -1,4 +1,4 @@
-"""Tests of leafsurf.interpolate and leafsurf._ct_kernels, from the mathematics.
+"""Tests of leafsurf.fitting.interpolate and leafsurf.fitting._ct_kernels, from the mathematics.
 
 LIN reproduces planes, CUB reproduces quadratics given exact gradients (both edge rules),
 CUB is C0 and C1 across every outer and inner edge, equals scipy's Clough–Tocher on the same
@@ -16,16 +16,16 @@ import shapely
 from scipy.interpolate import CloughTocher2DInterpolator, LinearNDInterpolator
 from scipy.spatial import Delaunay
 
-from leafsurf import _ct_kernels as K
+from leafsurf.fitting import _ct_kernels as K
 from leafsurf._errors import FittingError, NumericalWarning
-from leafsurf.interpolate import (
+from leafsurf.fitting.interpolate import (
     CloughTocherInterpolant,
     LinearInterpolant,
     local_quadratic_gradients,
     triangle_neighbors,
     triangulation_gradients,
 )
-from leafsurf.synthetic import HEIGHTS, lobed_outline, synthetic_leaf
+from leafsurf.scans.synthetic import HEIGHTS, lobed_outline, synthetic_leaf
 
 RULES = ("mean", "scipy")
 

@@ -1,4 +1,4 @@
-"""Tests for leafsurf.library: the on-disk layout and round trips, name allocation, concurrent
+"""Tests for leafsurf.library.store: the on-disk layout and round trips, name allocation, concurrent
 writers (real processes), and the species mean (identity, mirror symmetry, linearity in the
 relief, the real soybean and sugar beet means), on the eight shared scans."""
 
@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from leafsurf import FormatError, LeafsurfError, NotFoundError
-from leafsurf.library import (Library, add_scans, half_widths, library_rows, plot_mean,
+from leafsurf.library.store import (Library, add_scans, half_widths, library_rows, plot_mean,
                               relief_at, species_mean, species_slug)
-from leafsurf.template import LeafTemplate, load_template
+from leafsurf.library.template import LeafTemplate, load_template
 from common import SCAN_DIR as _SCANS
 
 SCANS = {"soybean": [f"soybean_ando_{i}" for i in range(1, 5)],
@@ -31,8 +31,8 @@ SCAN_DIR = str(_SCANS)
 def real_leaves() -> dict:
     """name -> (fit, template) for the eight shared scans (LIN, 5 %, blade only); built once
     per test session (shared with test_guide)."""
-    from leafsurf.fit import fit_leaf
-    from leafsurf.template import template_from_fit
+    from leafsurf.fitting.fit import fit_leaf
+    from leafsurf.library.template import template_from_fit
 
     out = {}
     for species, names in SCANS.items():
@@ -160,8 +160,8 @@ def test_default_library_exists_or_says_why():
 # ---------------------------------------------------------------------------- concurrency
 WRITER = textwrap.dedent("""
     import sys, time
-    from leafsurf.library import Library
-    from leafsurf.template import load_template
+    from leafsurf.library.store import Library
+    from leafsurf.library.template import load_template
     root, src, start, tag = sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4]
     t = load_template(src)
     lib = Library(root)

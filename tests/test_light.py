@@ -12,8 +12,8 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from leafsurf.canopy import from_interpretations, layout
-from leafsurf.light import (intercept, plot_light, sky_directions, sun_direction,
+from leafsurf.canopy.scene import from_interpretations, layout
+from leafsurf.canopy.light import (intercept, plot_light, sky_directions, sun_direction,
                             write_light_csv)
 from test_export import leaf_mesh
 

@@ -1,4 +1,4 @@
-"""Tests for leafsurf.lpy: the leaf in the turtle-surface frame, PlantGL entry points."""
+"""Tests for leafsurf.lsystem.lpy: the leaf in the turtle-surface frame, PlantGL entry points."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from leafsurf import MissingDependencyError
-from leafsurf.instance import TEMPLATE_TO_SURFACE, instance
-from leafsurf.lpy import leaf_geometry, leaf_mesh_local, register_surface
+from leafsurf.library.instance import TEMPLATE_TO_SURFACE, instance
+from leafsurf.lsystem.lpy import leaf_geometry, leaf_mesh_local, register_surface
 from leafsurf.lsystem import interpret
 
 HAVE_PLANTGL = importlib.util.find_spec("openalea") is not None and \
@@ -18,10 +18,11 @@ HAVE_PLANTGL = importlib.util.find_spec("openalea") is not None and \
 
 @pytest.fixture(scope="session")
 def template():
-    from leafsurf.fit import fit_leaf
-    from leafsurf.template import template_from_fit
+    from leafsurf.data import sample_scan
+    from leafsurf.fitting.fit import fit_leaf
+    from leafsurf.library.template import template_from_fit
 
-    return template_from_fit(fit_leaf("/work/shared/leaf-scans/soybean_ando_1.xyz",
+    return template_from_fit(fit_leaf(sample_scan("soybean_ando_1"),
                                       method="lin", accuracy="5%"), species="soybean")
 
 
@@ -80,7 +81,7 @@ def test_plantgl_triangle_set(template):       # pragma: no cover - conda-only
 
 
 def test_species_name_through_the_library(template):
-    lib = pytest.importorskip("leafsurf.library")
+    lib = pytest.importorskip("leafsurf.library.store")
     try:
         default = lib.Library.default()
         if "soybean" not in default:

@@ -1,4 +1,4 @@
-"""Tests of leafsurf.midrib: bent synthetic leaves with known geometry, petioles, real scans."""
+"""Tests of leafsurf.fitting.midrib: bent synthetic leaves with known geometry, petioles, real scans."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from leafsurf.clean import clean
-from leafsurf.frame import PlaneFrame, check_height_field, fit_plane_frame
-from leafsurf.midrib import MidribFrame, choose_frame, find_midrib
-from leafsurf.scan import read_scan
-from leafsurf.synthetic import ovate_outline, synthetic_leaf
+from leafsurf.scans.clean import clean
+from leafsurf.fitting.frame import PlaneFrame, check_height_field, fit_plane_frame
+from leafsurf.fitting.midrib import MidribFrame, choose_frame, find_midrib
+from leafsurf.scans.cloud import read_scan
+from leafsurf.scans.synthetic import ovate_outline, synthetic_leaf
 from common import SCAN_DIR
 
 SCANS = SCAN_DIR

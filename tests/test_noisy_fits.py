@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull, cKDTree
 
-from leafsurf.denoise import denoise
-from leafsurf.fit import _lin_band_fit, _prefix_fit, fit_leaf, surface_errors
-from leafsurf.reduce import Reducer
-from leafsurf.synthetic import synthetic_leaf
+from leafsurf.fitting.denoise import denoise
+from leafsurf.fitting.fit import _lin_band_fit, _prefix_fit, fit_leaf, surface_errors
+from leafsurf.fitting.reduce import Reducer
+from leafsurf.scans.synthetic import synthetic_leaf
 
 from common import SCAN_DIR as SCANS, default_fit
 
@@ -143,7 +143,7 @@ def test_band_fit_stays_close_to_the_target(greedy_on_denoised):
     width, not anywhere inside it."""
     red, xy, target, thr = greedy_on_denoised
     ids, tris, values, _, err = _prefix_fit(red, red.n_vertices, xy, target, "lin", thr)
-    from leafsurf.approximate import surface_residuals
+    from leafsurf.fitting.approximate import surface_residuals
 
     r = surface_residuals(xy, target, red.xy[ids], values, tris, method="lin",
                           outside="project")

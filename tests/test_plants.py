@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from leafsurf.lsystem import LSystemError, format_lstring, interpret, read_lpy
-from leafsurf.plants import build_canopy, grow, load_model, plot_canopy
+from leafsurf.canopy.plants import build_canopy, grow, load_model, plot_canopy
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "lsystem_examples"
@@ -121,8 +121,8 @@ def test_canopy_of_templates(rosette_canopy):
 
 
 def test_canopy_usd_round_trip(rosette_canopy, tmp_path):
-    from leafsurf.canopy import write_canopy
-    from leafsurf.export.usd_canopy import read_usd_canopy_triangles
+    from leafsurf.canopy.scene import write_canopy
+    from leafsurf.canopy.usd import read_usd_canopy_triangles
 
     path = write_canopy(tmp_path / "c.usdc", rosette_canopy)
     tris, lab = read_usd_canopy_triangles(path)
@@ -148,7 +148,7 @@ def test_bad_model(tmp_path):
 
 
 def test_bundled_library():
-    from leafsurf.library import Library
+    from leafsurf.library.store import Library
 
     lib = Library.default()
     assert lib.species() == ["soybean", "sugar beet"]
@@ -280,7 +280,7 @@ def test_cli_library_and_guide(tmp_path):
 
 def test_model_that_places_its_plants_gets_a_plant_id_each():
     from leafsurf.lsystem import parse_lstring
-    from leafsurf.plants import plant_groups
+    from leafsurf.canopy.plants import plant_groups
 
     g = plant_groups(parse_lstring("F[@M(1,0,0)FLeaf(1,0)][+F]Leaf(2,0)[@M(2,0,0)[F]Leaf(3,0)]",
                                    names={"Leaf"}))

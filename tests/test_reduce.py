@@ -1,4 +1,4 @@
-"""Tests of leafsurf.reduce: the incremental greedy reduction and its naive oracle.
+"""Tests of leafsurf.fitting.reduce: the incremental greedy reduction and its naive oracle.
 
 The stop rules hold on the returned reducer; ``step()`` inserts the ``k`` points of largest
 error; the errors it keeps are those of an interpolant rebuilt from its triangles; the
@@ -17,9 +17,10 @@ import pytest
 from common import (CURVED, QUADRATICS, auto_ring, inside_outline, leaf_points,
                     restrict_to_ring, scan_height_field)
 from leafsurf import FittingError
-from leafsurf.interpolate import (CloughTocherInterpolant, LinearInterpolant,
+from leafsurf.fitting.interpolate import (CloughTocherInterpolant, LinearInterpolant,
                                   local_quadratic_gradients)
-from leafsurf.reduce import Reducer, naive_reduce, p99, snap_xy
+from leafsurf.fitting.naive import naive_reduce
+from leafsurf.fitting.reduce import Reducer, p99, snap_xy
 
 
 @functools.lru_cache(maxsize=None)
@@ -334,7 +335,7 @@ def _rolled(n=3000):
 def test_metric_triangles_need_fewer_lin_points_and_errors_stay_exact():
     """LIN greedy with the Hessian metric: the incremental errors are still those of the
     LIN surface on its triangles, and a rolled leaf needs far fewer points."""
-    from leafsurf.triangulation import lin_metric
+    from leafsurf.fitting.triangulation import lin_metric
 
     xy, z, ring = _rolled()
     thr = 0.01 * np.ptp(z)

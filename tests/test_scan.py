@@ -1,4 +1,4 @@
-"""Tests of leafsurf.scan (reading and writing scans) and leafsurf._atomic."""
+"""Tests of leafsurf.scans.cloud (reading and writing scans) and leafsurf._atomic."""
 
 from __future__ import annotations
 
@@ -16,9 +16,9 @@ import pytest
 
 from leafsurf._atomic import atomic_write
 from leafsurf._errors import LeafsurfError, ScanReadError
-from leafsurf.scan import (FORMATS, MIN_POINTS, READERS, WRITERS, PointCloud, formats,
+from leafsurf.scans.cloud import (FORMATS, MIN_POINTS, READERS, WRITERS, PointCloud, formats,
                            read_scan, write_scan)
-from leafsurf.synthetic import synthetic_leaf
+from leafsurf.scans.synthetic import synthetic_leaf
 from common import SCAN_DIR
 
 SCANS = SCAN_DIR
@@ -350,7 +350,7 @@ def test_las_without_laspy_says_how_to_install(tmp_path, leaf):
     path = tmp_path / "leaf.las"
     path.write_bytes(b"LASF")
     code = ("import sys; sys.modules['laspy'] = None\n"
-            "from leafsurf.scan import read_scan\n"
+            "from leafsurf.scans.cloud import read_scan\n"
             "from leafsurf._errors import MissingDependencyError\n"
             "try:\n    read_scan(sys.argv[1])\n"
             "except MissingDependencyError as e:\n"

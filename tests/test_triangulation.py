@@ -1,5 +1,5 @@
-"""Tests of leafsurf.triangulation (constrained Delaunay inside the outline) and the exact
-predicates of leafsurf._tin.
+"""Tests of leafsurf.fitting.triangulation (constrained Delaunay inside the outline) and the exact
+predicates of leafsurf.fitting._tin.
 
 Every triangulation checked here is counter-clockwise, tiles the outline polygon exactly (the
 doubled areas are summed in integers on the snapped grid), keeps every outline edge, and is
@@ -18,10 +18,10 @@ from common import (canonical_triangles, doubled_area_int, doubled_polygon_area_
                     incircle_exact, integer_circle_points, leaf_points, orient_exact,
                     restrict_to_ring, auto_ring)
 from leafsurf import FittingError
-from leafsurf._tin import incircle, orient
-from leafsurf.outline import leaf_outline
-from leafsurf.reduce import snap_xy
-from leafsurf.triangulation import (MAX_ANISOTROPY, Triangulation, is_constrained_delaunay,
+from leafsurf.fitting._tin import incircle, orient
+from leafsurf.fitting.outline import leaf_outline
+from leafsurf.fitting.reduce import snap_xy
+from leafsurf.fitting.triangulation import (MAX_ANISOTROPY, Triangulation, is_constrained_delaunay,
                                     lin_metric, triangulate)
 
 

@@ -153,7 +153,7 @@ def write_usd(path: str | os.PathLike, items: Items, *,
 
 
 # --- canopies (PointInstancer) -----------------------------------------------------------------
-# Canopies live in :mod:`leafsurf.export.usd_canopy`: ``write_usd_canopy`` builds on
+# Canopies live in :mod:`leafsurf.canopy.usd`: ``write_usd_canopy`` builds on
 # ``_new_stage``, ``_define_mesh`` (one Mesh per leaf shape under an ``over``
 # ``/<root>/leaves/prototypes``) and ``_save``, with a ``UsdGeom.PointInstancer`` at
 # ``/<root>/leaves``; ``read_usd_canopy_triangles`` expands the instances with

@@ -8,7 +8,14 @@ Plain Python (numpy only): L-Py and PlantGL are not needed.
   :class:`LeafPlacement` (position and Heading/Left/Up frame, world coordinates) for each leaf
   module and a :class:`StemSegment` for each ``F``; frames match L-Py's to ~1e-15.
 - :class:`LSystem` is a parametric L-system written in Python (axiom, productions,
-  decomposition and interpretation rules as functions).
+  decomposition and interpretation rules as functions); :func:`read_lpy` reads an ``.lpy``
+  file into one.
+- :mod:`leafsurf.lsystem.lpy` is the adapter for L-Py models: ``leaf_geometry`` and
+  ``register_surface`` put library leaves into PlantGL shapes (imported on use; it alone needs
+  :mod:`leafsurf.library`).
+
+May import: :mod:`leafsurf.library` (the adapter only), :mod:`leafsurf.export` and the core
+modules.
 """
 
 from .lstring import (LStringSyntaxError, LSystemError, Module, format_lstring,

@@ -1,0 +1,489 @@
+"""Light interception by a canopy: parallel-ray casting from the sun or a discretized sky.
+
+For each light direction, parallel rays are cast on a regular (or jittered) grid of the plane
+perpendicular to the direction, covering the canopy's bounding box projected along it; the
+first triangle a ray hits intercepts the ray's flux. Each ray stands for the flux through its
+grid cell, so a leaf's intercepted flux is (cells hit) x (cell area) x (irradiance normal to
+the beam).
+
+Conventions (world frame, z up):
+
+* **elevation** from the horizontal, degrees (90 = zenith);
+* **azimuth** clockwise from north seen from above, degrees, north = +y and east = +x
+  (0 = light from +y, 90 = light from +x); the unit vector *towards* the light is
+  ``(sin az cos el, cos az cos el, sin el)``;
+* results are **fractions of the flux incident on the ground area** (a horizontal rectangle,
+  by default the canopy's xy bounding box): a leaf's ``fraction`` is its intercepted flux
+  divided by the flux that reaches that ground area without a canopy, i.e. by the horizontal
+  irradiance x ground area. ``area = fraction x ground_area`` is the horizontal area whose
+  light the leaf intercepts (units²): for one direction, the leaf's shadow on the ground.
+
+The canopy is isolated (not replicated periodically), and rays cover the whole projected
+bounding box: at low elevations a tall canopy can intercept light that would have reached the
+ground outside its footprint, so the total can exceed 1.
+
+Ray casting uses Embree through ``embreex`` when installed (``pip install embreex``), else a
+numba z-buffer that tests every ray sample against each triangle's projection (exact for
+parallel rays, same results). ``engine='triangle'`` uses trimesh's own intersector, which
+needs ``rtree``.
+
+Examples
+--------
+>>> import trimesh
+>>> square = trimesh.Trimesh([[0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], [[0, 1, 2], [0, 2, 3]])
+>>> r = intercept(square, sun=(90, 0), rays=10_000)
+>>> round(float(r.area[0]), 6), round(r.total, 6)
+(1.0, 1.0)
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from .._atomic import atomic_write
+from .._validate import check_array, check_choice
+
+__all__ = [
+    "LightResult",
+    "intercept",
+    "sun_direction",
+    "sky_directions",
+    "write_light_csv",
+    "plot_light",
+    "SKIES",
+    "ENGINES",
+]
+
+SKIES = ("uoc", "soc")
+ENGINES = ("auto", "embree", "zbuffer", "triangle")
+_VIEWS = ("top", "oblique")
+
+
+# --- directions --------------------------------------------------------------------------------
+
+def sun_direction(elevation: float | np.ndarray, azimuth: float | np.ndarray) -> np.ndarray:
+    """Unit vector(s) towards the light, (3,) or (k, 3), from elevation and azimuth in degrees
+    (see the module docstring for the convention).
+
+    Examples
+    --------
+    >>> sun_direction(90, 0).round(12).tolist(), sun_direction(0, 90).round(12).tolist()
+    ([0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
+    """
+    el, az = np.radians(elevation), np.radians(azimuth)
+    return np.stack([np.sin(az) * np.cos(el), np.cos(az) * np.cos(el),
+                     np.sin(el) * np.ones_like(az)], axis=-1)
+
+
+def sky_directions(sky: str = "uoc", n: int = 46) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A sky discretized into ``n`` directions of equal solid angle, and their weights.
+
+    Directions lie on a golden spiral over the upper hemisphere: ``sin(elevation)`` is
+    ``(k + 1/2) / n`` (equal solid angle ``2 pi / n`` each) and the azimuth turns by the golden
+    angle. Radiance: ``'uoc'`` uniform overcast, L constant; ``'soc'`` standard overcast
+    (Moon & Spencer 1942), ``L ∝ (1 + 2 sin el) / 3``. Weights are each direction's share of
+    the horizontal irradiance, ``∝ L sin(el)``, and sum to 1.
+
+    Returns
+    -------
+    elevation, azimuth : (n,) float
+        Degrees, convention of the module docstring.
+    weights : (n,) float
+    """
+    check_choice(sky, "sky", SKIES)
+    if n < 1:
+        raise ValueError(f"n: expected >= 1, got {n}")
+    k = np.arange(n)
+    s = (k + 0.5) / n                                         # sin(elevation)
+    elevation = np.degrees(np.arcsin(s))
+    azimuth = np.degrees(k * np.pi * (3 - np.sqrt(5))) % 360
+    radiance = np.ones(n) if sky == "uoc" else (1 + 2 * s) / 3
+    w = radiance * s
+    return elevation, azimuth, w / w.sum()
+
+
+# --- scenes ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _Scene:
+    triangles: np.ndarray        # (m, 3, 3)
+    leaf: np.ndarray             # (m,) leaf index, -1 for stems
+    n_leaves: int
+    labels: dict                 # name -> (n_leaves,) array
+
+
+def _scene(obj, *, stems: bool = True) -> _Scene:
+    from .scene import Canopy, TriangleLabels, stem_mesh
+    if isinstance(obj, tuple) and len(obj) == 2 and isinstance(obj[1], TriangleLabels):
+        # world triangles and their labels, as read back from a canopy file
+        tris, lab = obj
+        inst = np.asarray(lab.instance)
+        keep = inst >= 0 if not stems else np.ones(len(inst), bool)
+        ids, first, leaf = np.unique(inst, return_index=True, return_inverse=True)
+        leaf = leaf.ravel()
+        if len(ids) and ids[0] < 0:                        # stems: leaf -1
+            leaf, ids, first = leaf - 1, ids[1:], first[1:]
+        labels = {"plant_id": lab.plant_id[first], "leaf_id": lab.leaf_id[first],
+                  "rank": lab.rank[first], "species": lab.species[first]}
+        return _Scene(np.asarray(tris, float)[keep], leaf[keep], len(ids), labels)
+    if isinstance(obj, Canopy):
+        tris, lab = obj.world_triangles()
+        leaf = lab.instance
+        if stems and len(obj.stems):
+            smesh, _ = stem_mesh(obj.stems)
+            tris = np.concatenate([tris, np.asarray(smesh.triangles)])
+            leaf = np.concatenate([leaf, np.full(len(smesh.faces), -1, dtype=np.int64)])
+        labels = {"plant_id": obj.plant_id, "leaf_id": obj.leaf_id, "rank": obj.rank,
+                  "species": obj.species}
+        return _Scene(tris, leaf, len(obj), labels)
+    meshes = [obj] if isinstance(obj, trimesh.Trimesh) else list(obj)
+    if not meshes:
+        raise ValueError("canopy_or_meshes: expected a Canopy or at least one mesh")
+    for i, m in enumerate(meshes):
+        if not isinstance(m, trimesh.Trimesh):
+            raise TypeError(f"canopy_or_meshes[{i}]: expected trimesh.Trimesh, got "
+                            f"{type(m).__name__}")
+    tris = np.concatenate([np.asarray(m.triangles, dtype=float) for m in meshes])
+    leaf = np.repeat(np.arange(len(meshes)), [len(m.faces) for m in meshes])
+    n = len(meshes)
+    labels = {"plant_id": np.zeros(n, np.int64), "leaf_id": np.arange(n), "rank": np.arange(n),
+              "species": np.full(n, "", dtype=str)}
+    return _Scene(tris, leaf, n, labels)
+
+
+def _triangle_areas(tris: np.ndarray) -> np.ndarray:
+    return 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]),
+                                axis=1)
+
+
+class _ZBuffer:
+    """First hits of parallel rays by rasterizing the triangles onto the rays' grid.
+
+    Duck-types the ``intersects_first(origins, directions)`` of trimesh's intersectors for
+    the grids :func:`_grid` makes (all directions equal).
+    """
+
+    def __init__(self, tris: np.ndarray):
+        self.tris = np.ascontiguousarray(tris, dtype=np.float64)
+        self.grid = None                                      # set by _grid: (u, v, shape)
+
+    def intersects_first(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        from ._zbuffer import first_hits
+        u, v, nu, nv, u0, v0, hu, hv = self.grid
+        travel = directions[0]                                # depth grows along the rays
+        su, sv = origins @ u, origins @ v
+        tu, tv, td = self.tris @ u, self.tris @ v, self.tris @ travel
+        return first_hits(np.ascontiguousarray(tu), np.ascontiguousarray(tv),
+                          np.ascontiguousarray(td), su.reshape(nu, nv), sv.reshape(nu, nv),
+                          u0, v0, hu, hv).ravel()
+
+
+def _intersector(tris: np.ndarray, engine: str):
+    if engine in ("auto", "embree"):
+        try:
+            from trimesh.ray.ray_pyembree import RayMeshIntersector
+            mesh = trimesh.Trimesh(tris.reshape(-1, 3), np.arange(3 * len(tris)).reshape(-1, 3),
+                                   process=False, validate=False)
+            return RayMeshIntersector(mesh), "embree"
+        except (ImportError, ValueError):
+            if engine == "embree":
+                from .._errors import MissingDependencyError
+                raise MissingDependencyError(
+                    "engine='embree' needs embreex: pip install embreex "
+                    "(or pip install 'leafsurf[ray]')") from None
+    if engine == "triangle":
+        from trimesh.ray.ray_triangle import RayMeshIntersector
+        mesh = trimesh.Trimesh(tris.reshape(-1, 3), np.arange(3 * len(tris)).reshape(-1, 3),
+                               process=False, validate=False)
+        return RayMeshIntersector(mesh), "triangle"
+    return _ZBuffer(tris), "zbuffer"
+
+
+# --- results -----------------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class LightResult:
+    """Interception by each leaf, as fractions of the flux incident on the ground area.
+
+    Attributes
+    ----------
+    fraction : (n,) float
+        Per leaf, intercepted flux / flux incident on the ground area.
+    area : (n,) float
+        ``fraction * ground_area``, units²: the horizontal area whose light the leaf
+        intercepts.
+    leaf_area : (n,) float
+        One-sided leaf area, units².
+    total : float
+        Canopy (leaves) total fraction, ``fraction.sum()``.
+    stem_fraction : float
+        Fraction intercepted by stems.
+    ground_area : float
+        Area of ``domain``, units².
+    domain : (4,) float
+        Ground rectangle ``(xmin, ymin, xmax, ymax)``.
+    directions : (k, 3) float
+        Unit vectors towards the light sources.
+    weights : (k,) float
+        Share of the horizontal irradiance from each direction (sum 1).
+    rays : int
+        Rays cast in all.
+    engine : str
+        'embree', 'zbuffer' or 'triangle'.
+    labels : dict of (n,) arrays
+        plant_id, leaf_id, rank, species of each leaf.
+    """
+
+    fraction: np.ndarray
+    area: np.ndarray
+    leaf_area: np.ndarray
+    total: float
+    stem_fraction: float
+    ground_area: float
+    domain: np.ndarray
+    directions: np.ndarray
+    weights: np.ndarray
+    rays: int
+    engine: str
+    labels: dict
+
+    @property
+    def relative_irradiance(self) -> np.ndarray:
+        """(n,) intercepted flux per unit leaf area over the horizontal irradiance: 1 for an
+        unshaded horizontal leaf (0 for leaves of zero area)."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(self.leaf_area > 0, self.area / self.leaf_area, 0.0)
+
+
+def _grid(direction: np.ndarray, lo: np.ndarray, hi: np.ndarray, rays: int, jitter: bool,
+          rng: np.random.Generator, intersector=None) -> tuple[np.ndarray, float]:
+    """Ray origins (r, 3) over the bounding box [lo, hi] projected along ``direction``, and
+    the area of one cell of the grid (in the plane perpendicular to the direction)."""
+    d = direction
+    helper = np.array([1.0, 0, 0]) if abs(d[0]) < 0.9 else np.array([0, 1.0, 0])
+    u = np.cross(d, helper)
+    u /= np.linalg.norm(u)
+    v = np.cross(d, u)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                        for z in (lo[2], hi[2])])
+    centre = 0.5 * (lo + hi)
+    cu, cv = (corners - centre) @ u, (corners - centre) @ v
+    pad = 1e-9 * max(np.ptp(cu), np.ptp(cv), 1e-300)
+    u0, u1, v0, v1 = cu.min() - pad, cu.max() + pad, cv.min() - pad, cv.max() + pad
+    wu, wv = u1 - u0, v1 - v0
+    if wu <= 0 or wv <= 0:
+        raise ValueError("the canopy's projection along the light has zero area")
+    nu = max(1, int(round(np.sqrt(rays * wu / wv))))
+    nv = max(1, int(np.ceil(rays / nu)))
+    hu, hv = wu / nu, wv / nv
+    gu, gv = np.meshgrid(u0 + (np.arange(nu) + 0.5) * hu, v0 + (np.arange(nv) + 0.5) * hv,
+                         indexing="ij")
+    su, sv = gu.ravel(), gv.ravel()
+    if jitter:
+        su = su + rng.uniform(-0.5, 0.5, su.shape) * hu
+        sv = sv + rng.uniform(-0.5, 0.5, sv.shape) * hv
+    far = np.linalg.norm(hi - lo) + 1.0
+    if isinstance(intersector, _ZBuffer):
+        intersector.grid = (u, v, nu, nv, u0 + centre @ u, v0 + centre @ v, hu, hv)
+    origins = centre + su[:, None] * u + sv[:, None] * v + far * d
+    return origins, hu * hv
+
+
+def intercept(canopy_or_meshes, *, sun: tuple[float, float] | None = None,
+              sky: str | tuple | None = None, sky_n: int = 46, rays: int = 100_000,
+              jitter: bool = False, seed: int = 0, domain=None, stems: bool = True,
+              engine: str = "auto") -> LightResult:
+    """Light intercepted by each leaf of a canopy, by ray casting.
+
+    Parameters
+    ----------
+    canopy_or_meshes : Canopy, trimesh.Trimesh or sequence of Trimesh
+        A :class:`~leafsurf.canopy.scene.Canopy` (leaves = instances, stems block light), or
+        world-space meshes, one per leaf.
+    sun : (elevation_deg, azimuth_deg), optional
+        One parallel beam (see the module docstring for angles).
+    sky : {'uoc', 'soc'} or (elevation, azimuth, weights) arrays, optional
+        A sky of :func:`sky_directions` with ``sky_n`` directions, or given directions and
+        weights (normalized to sum 1). Exactly one of ``sun`` and ``sky``.
+    rays : int
+        Rays per direction, over the projected bounding box.
+    jitter : bool
+        Jitter each ray uniformly in its grid cell (stratified sampling; seeded) instead of
+        casting through cell centres.
+    seed : int
+        Seed of the jitter.
+    domain : (xmin, ymin, xmax, ymax), optional
+        Ground rectangle the fractions refer to; default the xy bounding box of the canopy.
+    stems : bool
+        Include a Canopy's stems as occluders.
+    engine : {'auto', 'embree', 'zbuffer', 'triangle'}
+        Ray engine; 'auto' uses Embree when embreex is installed, else 'zbuffer' (numba).
+
+    Returns
+    -------
+    LightResult
+    """
+    check_choice(engine, "engine", ENGINES)
+    if (sun is None) == (sky is None):
+        raise ValueError("give exactly one of sun=(elevation, azimuth) and sky=...")
+    if sun is not None:
+        el, az = (float(a) for a in sun)
+        elev, azim, weights = np.array([el]), np.array([az]), np.array([1.0])
+    elif isinstance(sky, str):
+        elev, azim, weights = sky_directions(sky, sky_n)
+    else:
+        elev, azim, weights = (np.atleast_1d(np.asarray(a, dtype=float)) for a in sky)
+        if not (elev.shape == azim.shape == weights.shape) or np.any(weights < 0) \
+                or weights.sum() <= 0:
+            raise ValueError("sky: expected (elevation, azimuth, weights) arrays of one "
+                             "length, weights >= 0 and not all zero")
+        weights = weights / weights.sum()
+    if np.any(elev <= 0) or np.any(elev > 90):
+        raise ValueError(f"elevation: expected in (0, 90] degrees, got {elev.min()}")
+    if rays < 1:
+        raise ValueError(f"rays: expected >= 1, got {rays}")
+    scene = _scene(canopy_or_meshes, stems=stems)
+    tris = scene.triangles
+    if len(tris) == 0:
+        raise ValueError("canopy_or_meshes: no triangles to intercept light")
+    lo, hi = tris.reshape(-1, 3).min(axis=0), tris.reshape(-1, 3).max(axis=0)
+    if domain is None:
+        dom = np.array([lo[0], lo[1], hi[0], hi[1]])
+    else:
+        dom = check_array(domain, "domain", (4,))
+    ground = float((dom[2] - dom[0]) * (dom[3] - dom[1]))
+    if ground <= 0:
+        raise ValueError(f"domain: expected a rectangle of positive area, got {tuple(dom)}")
+    intersector, used = _intersector(tris, engine)
+    rng = np.random.default_rng(seed)
+    dirs = sun_direction(elev, azim).reshape(-1, 3)
+    per_face = np.zeros(len(tris))
+    n_rays = 0
+    for d, w in zip(dirs, weights):
+        if w == 0:
+            continue
+        origins, cell = _grid(d, lo, hi, rays, jitter, rng, intersector)
+        hit = np.asarray(intersector.intersects_first(
+            origins, np.broadcast_to(-d, origins.shape).copy()), dtype=np.int64)
+        n_rays += len(origins)
+        hit = hit[hit >= 0]
+        # flux fraction of one ray: cell area (normal to the beam) / (ground area * sin el)
+        per_face += np.bincount(hit, minlength=len(tris)) * (w * cell / (ground * d[2]))
+    leaf_mask = scene.leaf >= 0
+    fraction = np.bincount(scene.leaf[leaf_mask], weights=per_face[leaf_mask],
+                           minlength=scene.n_leaves)
+    leaf_area = np.bincount(scene.leaf[leaf_mask], weights=_triangle_areas(tris[leaf_mask]),
+                            minlength=scene.n_leaves)
+    return LightResult(fraction, fraction * ground, leaf_area, float(fraction.sum()),
+                       float(per_face[~leaf_mask].sum()), ground, dom, dirs, weights, n_rays,
+                       used, scene.labels)
+
+
+# --- output ------------------------------------------------------------------------------------
+
+_CSV_COLUMNS = ("leaf", "plant_id", "leaf_id", "rank", "species", "leaf_area",
+                "intercepted_area", "fraction", "relative_irradiance")
+
+
+def write_light_csv(path: str | os.PathLike, result: LightResult) -> Path:
+    """One row per leaf: leaf (instance index), plant_id, leaf_id, rank, species, leaf_area,
+    intercepted_area (units²), fraction (of the flux on the ground area), relative_irradiance.
+
+    Floats are written with 17 significant digits (``repr``); written atomically.
+    """
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(_CSV_COLUMNS)
+    lab = result.labels
+    rel = result.relative_irradiance
+    for i in range(len(result.fraction)):
+        writer.writerow([i, int(lab["plant_id"][i]), int(lab["leaf_id"][i]), int(lab["rank"][i]),
+                         str(lab["species"][i]), repr(float(result.leaf_area[i])),
+                         repr(float(result.area[i])), repr(float(result.fraction[i])),
+                         repr(float(rel[i]))])
+    with atomic_write(path) as fh:
+        fh.write(buf.getvalue())
+    return Path(path)
+
+
+def _view_basis(view: str, elevation: float, azimuth: float):
+    if view == "top":
+        return np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, 1.0])
+    toward = sun_direction(elevation, azimuth)                 # from the scene to the camera
+    right = np.cross(-toward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    return right, np.cross(right, -toward), toward
+
+
+def plot_light(path_png: str | os.PathLike, canopy_or_meshes, result: LightResult, *,
+               view: str = "top", elevation: float = 35.0, azimuth: float = 200.0,
+               size: tuple[int, int] = (800, 800), dpi: int = 100, cmap: str = "viridis",
+               stems: bool = True) -> Path:
+    """Render the canopy's triangles coloured by each leaf's relative irradiance, as a PNG.
+
+    Parameters
+    ----------
+    path_png : str or path-like
+        Written atomically.
+    canopy_or_meshes : Canopy, Trimesh or sequence of Trimesh
+        What ``result`` was computed for.
+    result : LightResult
+    view : {'top', 'oblique'}
+        Orthographic view from above (x right, y up), or from ``elevation`` / ``azimuth``
+        degrees (module convention), drawn back to front.
+    size : (int, int)
+        Image width and height, pixels.
+    dpi : int
+    cmap : str
+        Matplotlib colormap of :attr:`LightResult.relative_irradiance`; stems are grey.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.collections import PolyCollection
+    from matplotlib.colors import Normalize
+    from matplotlib.figure import Figure
+    import matplotlib as mpl
+
+    check_choice(view, "view", _VIEWS)
+    scene = _scene(canopy_or_meshes, stems=stems)
+    if scene.n_leaves != len(result.fraction):
+        raise ValueError(f"result: has {len(result.fraction)} leaves, the canopy "
+                         f"{scene.n_leaves}")
+    right, up, toward = _view_basis(view, elevation, azimuth)
+    tris = scene.triangles
+    xy = np.stack([tris @ right, tris @ up], axis=-1)             # (m, 3, 2)
+    order = np.argsort((tris @ toward).mean(axis=1), kind="stable")   # far to near
+    rel = result.relative_irradiance
+    vmax = max(float(rel.max()) if len(rel) else 1.0, 1e-12)
+    norm = Normalize(0.0, vmax)
+    colors = np.empty((len(tris), 4))
+    is_leaf = scene.leaf >= 0
+    colors[is_leaf] = mpl.colormaps[cmap](norm(rel[scene.leaf[is_leaf]]))
+    colors[~is_leaf] = (0.5, 0.5, 0.5, 1.0)
+    fig = Figure(figsize=(size[0] / dpi, size[1] / dpi), dpi=dpi)
+    FigureCanvasAgg(fig)
+    ax = fig.add_axes((0.08, 0.06, 0.74, 0.88))
+    ax.add_collection(PolyCollection(xy[order], facecolors=colors[order],
+                                     edgecolors=colors[order], linewidths=0.2))   # no seams
+    ax.set_xlim(xy[..., 0].min(), xy[..., 0].max())
+    ax.set_ylim(xy[..., 1].min(), xy[..., 1].max())
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_title(f"{view} view, total intercepted fraction {result.total:.3f}")
+    cax = fig.add_axes((0.85, 0.15, 0.03, 0.7))
+    fig.colorbar(mpl.cm.ScalarMappable(norm=norm, cmap=cmap), cax=cax,
+                 label="relative irradiance")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    with atomic_write(path_png, "wb") as fh:
+        fh.write(buf.getvalue())
+    return Path(path_png)

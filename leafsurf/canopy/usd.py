@@ -1,0 +1,308 @@
+"""USD canopies: every leaf shape once, every leaf as one ``UsdGeom.PointInstancer`` instance.
+
+Layout of a written stage (``flatten=False``)::
+
+    /<root>                     Xform, defaultPrim, kind = assembly
+        /leaves                 PointInstancer: protoIndices, positions (point3f),
+                                orientations (quath) or orientationsf (quatf), scales (float3),
+                                extent; per-instance primvars (interpolation 'vertex', one
+                                value per instance): plant_id, leaf_id, rank (int[]),
+                                species (token[], indexed)
+            /prototypes         over (not defined: hidden from traversals and rendering,
+                                drawn only through the instancer)
+                /<shape name>   Mesh, the leaf in its own frame (see ``usd._define_mesh``)
+        /stems                  Mesh of open frusta, primvar plant_id (uniform, per face)
+
+With ``flatten=True`` the leaves are one ``/<root>/leaves`` Mesh in world coordinates instead,
+with per-face (``uniform``) primvars instance, plant_id, leaf_id, rank and species.
+
+The per-instance transform is what ``UsdGeomPointInstancer`` composes: scale, then
+orientation, then translation, i.e. the canopy's ``M = T R S`` (see
+:func:`leafsurf.canopy.scene.decompose`); non-uniform and negative scales are kept. ``orientations``
+is USD's half-precision quaternion (about 3 significant digits, rotations within ~1e-3 rad);
+``orientation_precision='float'`` writes ``orientationsf`` (quatf) instead, which newer USD
+readers (24.x and later) prefer when authored.
+
+Examples
+--------
+>>> import os, tempfile, trimesh
+>>> from leafsurf.canopy.scene import from_interpretations, layout
+>>> pos, rot = layout(3, rotate=False)
+>>> canopy = from_interpretations([[np.eye(4)]] * 3, [trimesh.creation.box()], positions=pos)
+>>> path = write_usd_canopy(os.path.join(tempfile.mkdtemp(), "c.usda"), canopy)
+>>> tris, labels = read_usd_canopy_triangles(path)
+>>> tris.shape, labels.plant_id[::12].tolist()
+((36, 3, 3), [0, 1, 2])
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from pxr import Sdf, Usd, UsdGeom, Vt
+
+from .._validate import check_choice
+from ..export import MeshArrays, mesh_arrays, sanitize_name, unique_names
+from ..export.usd import _define_mesh, _new_stage, _save, meters_per_unit, open_stage
+
+__all__ = ["write_usd_canopy", "read_usd_canopy_triangles"]
+
+_SUFFIXES = (".usda", ".usdc", ".usd")
+_PRECISIONS = ("half", "float")
+_LEAF_COLOR = (0.2, 0.5, 0.1)
+_STEM_COLOR = (0.45, 0.35, 0.2)
+
+
+def _resolve_mpu(value, units) -> float:
+    if value is None:
+        mpu = meters_per_unit(units)
+    elif isinstance(value, str):
+        mpu = meters_per_unit(value)
+    else:
+        mpu = float(value)
+    if not np.isfinite(mpu) or mpu <= 0:
+        raise ValueError(f"meters_per_unit: expected a positive number, got {value!r}")
+    return mpu
+
+
+def _int_primvar(api: UsdGeom.PrimvarsAPI, name: str, values: np.ndarray, interp) -> None:
+    pv = api.CreatePrimvar(name, Sdf.ValueTypeNames.IntArray, interp)
+    pv.Set(Vt.IntArray.FromNumpy(np.ascontiguousarray(values, dtype=np.int32)))
+
+
+def _token_primvar(api: UsdGeom.PrimvarsAPI, name: str, values: np.ndarray, interp) -> None:
+    """An indexed token primvar: the distinct strings once, an index per element."""
+    uniq, inverse = np.unique(np.asarray(values, dtype=str), return_inverse=True)
+    pv = api.CreatePrimvar(name, Sdf.ValueTypeNames.TokenArray, interp)
+    pv.Set(Vt.TokenArray([str(u) for u in uniq]))
+    pv.SetIndices(Vt.IntArray.FromNumpy(inverse.astype(np.int32).ravel()))
+
+
+def _define_instancer(stage: Usd.Stage, path: Sdf.Path, canopy, precision: str
+                      ) -> UsdGeom.PointInstancer:
+    from .scene import decompose
+    pi = UsdGeom.PointInstancer.Define(stage, path)
+    protos_path = path.AppendChild("prototypes")
+    targets = []
+    for i, (name, mesh) in enumerate(zip(unique_names(canopy.prototype_names),
+                                          canopy.prototypes)):
+        arr = mesh_arrays(mesh, f"prototypes[{i}]")
+        proto = _define_mesh(stage, protos_path.AppendChild(name), arr, _LEAF_COLOR)
+        targets.append(proto.GetPath())
+    # Define() authored the container as 'def'; an 'over' keeps the prototypes out of default
+    # traversals (they are drawn only through the instancer)
+    stage.GetPrimAtPath(protos_path).SetSpecifier(Sdf.SpecifierOver)
+    pi.CreatePrototypesRel().SetTargets(targets)
+    translation, quat, scale = decompose(canopy.matrix)
+    pi.CreateProtoIndicesAttr(Vt.IntArray.FromNumpy(canopy.proto_index.astype(np.int32)))
+    pi.CreatePositionsAttr(Vt.Vec3fArray.FromNumpy(translation.astype(np.float32)))
+    xyzw = np.ascontiguousarray(quat[:, [1, 2, 3, 0]])              # Gf quaternions: (i, j, k, w)
+    if precision == "half":
+        pi.CreateOrientationsAttr(Vt.QuathArray.FromNumpy(xyzw.astype(np.float16)))
+    else:
+        pi.CreateOrientationsfAttr(Vt.QuatfArray.FromNumpy(xyzw.astype(np.float32)))
+    pi.CreateScalesAttr(Vt.Vec3fArray.FromNumpy(scale.astype(np.float32)))
+    api = UsdGeom.PrimvarsAPI(pi)
+    for name in ("plant_id", "leaf_id", "rank"):
+        _int_primvar(api, name, getattr(canopy, name), UsdGeom.Tokens.vertex)
+    _token_primvar(api, "species", canopy.species, UsdGeom.Tokens.vertex)
+    t = Usd.TimeCode.Default()
+    pi.CreateExtentAttr(pi.ComputeExtentAtTime(t, t))
+    return pi
+
+
+def _define_flat_leaves(stage: Usd.Stage, path: Sdf.Path, canopy) -> UsdGeom.Mesh:
+    mesh, instance = canopy.flatten()
+    mesh_usd = _define_mesh(stage, path, mesh_arrays(mesh, "leaves"), _LEAF_COLOR)
+    api = UsdGeom.PrimvarsAPI(mesh_usd)
+    labels = canopy.labels(instance)
+    _int_primvar(api, "instance", instance, UsdGeom.Tokens.uniform)
+    for name in ("plant_id", "leaf_id", "rank"):
+        _int_primvar(api, name, getattr(labels, name), UsdGeom.Tokens.uniform)
+    _token_primvar(api, "species", labels.species, UsdGeom.Tokens.uniform)
+    return mesh_usd
+
+
+def _define_stems(stage: Usd.Stage, path: Sdf.Path, canopy, sections: int) -> None:
+    from .scene import stem_mesh
+    mesh, segment = stem_mesh(canopy.stems, sections=sections)
+    if len(mesh.faces) == 0:
+        return
+    arr = MeshArrays(np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64),
+                     np.asarray(mesh.vertex_normals, float), None)
+    usd_mesh = _define_mesh(stage, path, arr, _STEM_COLOR)
+    _int_primvar(UsdGeom.PrimvarsAPI(usd_mesh), "plant_id", canopy.stems.plant_id[segment],
+                 UsdGeom.Tokens.uniform)
+
+
+def write_usd_canopy(path: str | os.PathLike, canopy, *, flatten: bool = False,
+                     meters_per_unit: float | str | None = None,
+                     orientation_precision: str = "half", stems: bool = True,
+                     stem_sections: int = 8, root_name: str = "canopy") -> Path:
+    """Write a :class:`~leafsurf.canopy.scene.Canopy` as a USD stage, leaves instanced.
+
+    Parameters
+    ----------
+    path : str or path-like
+        ``.usda`` (text), ``.usdc`` or ``.usd`` (crate); written atomically.
+    canopy : Canopy
+        World coordinates, z up (declared as ``upAxis = Z``).
+    flatten : bool
+        Write the leaves as one world-space Mesh with per-face primvars instead of a
+        PointInstancer.
+    meters_per_unit : float, str or None
+        Size of one canopy unit in metres, or a unit name; default from ``canopy.units``.
+    orientation_precision : {'half', 'float'}
+        ``orientations`` (quath, read by every USD version) or ``orientationsf`` (quatf).
+    stems : bool
+        Write the stems (one Mesh of open frusta).
+    stem_sections : int
+        Vertices around each stem ring.
+    root_name : str
+        Name of the root Xform, the defaultPrim.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    check_choice(Path(path).suffix.lower(), "path suffix", _SUFFIXES)
+    check_choice(orientation_precision, "orientation_precision", _PRECISIONS)
+    mpu = _resolve_mpu(meters_per_unit, canopy.units)
+    stage, root = _new_stage(mpu=mpu, up_axis="Z", root_name=sanitize_name(root_name))
+    Usd.ModelAPI(root.GetPrim()).SetKind("assembly")
+    leaves = root.GetPath().AppendChild("leaves")
+    if len(canopy):
+        if flatten:
+            _define_flat_leaves(stage, leaves, canopy)
+        else:
+            _define_instancer(stage, leaves, canopy, orientation_precision)
+    if stems and len(canopy.stems):
+        _define_stems(stage, root.GetPath().AppendChild("stems"), canopy, stem_sections)
+    return _save(stage, path)
+
+
+# --- reading back ------------------------------------------------------------------------------
+
+def _mesh_triangles(mesh: UsdGeom.Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points (n, 3), triangles (m, 3) fanned from the polygons, and the face of each."""
+    points = np.asarray(mesh.GetPointsAttr().Get(), dtype=np.float64).reshape(-1, 3)
+    counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(), dtype=np.int64)
+    indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(), dtype=np.int64)
+    if len(counts) and np.all(counts == 3):
+        tris, face = indices.reshape(-1, 3), np.arange(len(counts))
+    else:
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        face = np.repeat(np.arange(len(counts)), np.maximum(counts - 2, 0))
+        k = np.concatenate([np.arange(1, c - 1) for c in counts if c >= 3]) if len(face) else \
+            np.zeros(0, np.int64)
+        s = starts[face]
+        tris = np.column_stack([indices[s], indices[s + k], indices[s + k + 1]])
+    if mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded:
+        tris = tris[:, ::-1]
+    return points, tris.reshape(-1, 3), face
+
+
+def _primvar(prim: Usd.Prim, name: str, n: int, fill, dtype) -> np.ndarray:
+    pv = UsdGeom.PrimvarsAPI(prim).GetPrimvar(name)
+    if not pv or not pv.HasValue():
+        return np.full(n, fill, dtype=dtype)
+    values = pv.ComputeFlattened()
+    out = np.array([str(v) for v in values] if dtype is str else np.asarray(values), dtype=dtype)
+    if out.shape != (n,):
+        raise ValueError(f"{prim.GetPath()}: primvar {name} has {len(out)} values, "
+                         f"expected {n}")
+    return out
+
+
+def _row(m) -> np.ndarray:
+    return np.array(m, dtype=np.float64).reshape(4, 4)
+
+
+def _instancer_triangles(pi: UsdGeom.PointInstancer, cache: UsdGeom.XformCache, t):
+    """World triangles of every instance, in instance order, with the instance of each."""
+    proto_paths = pi.GetPrototypesRel().GetTargets()
+    stage = pi.GetPrim().GetStage()
+    local = []                                   # per prototype: (f, 3, 3) in proto-root frame
+    for path in proto_paths:
+        root = stage.GetPrimAtPath(path)
+        parts = []
+        for prim in Usd.PrimRange(root, Usd.PrimAllPrimsPredicate):
+            if not prim.IsA(UsdGeom.Mesh):
+                continue
+            pts, tris, _ = _mesh_triangles(UsdGeom.Mesh(prim))
+            rel, _ = cache.ComputeRelativeTransform(prim, root)
+            m = _row(rel)
+            parts.append((pts @ m[:3, :3] + m[3, :3])[tris])
+        local.append(np.concatenate(parts) if parts else np.zeros((0, 3, 3)))
+    xf = pi.ComputeInstanceTransformsAtTime(t, t)      # proto root xform included
+    inst_m = np.asarray(xf, dtype=np.float64).reshape(-1, 4, 4)
+    inst_m = inst_m @ _row(cache.GetLocalToWorldTransform(pi.GetPrim()))
+    proto_index = np.asarray(pi.GetProtoIndicesAttr().Get(t), dtype=np.int64)
+    counts = np.array([len(x) for x in local], dtype=np.int64)
+    per = counts[proto_index]
+    offsets = np.concatenate([[0], np.cumsum(per)[:-1]]).astype(np.int64)
+    out = np.empty((int(per.sum()), 3, 3))
+    for p, tris in enumerate(local):
+        inst = np.flatnonzero(proto_index == p)
+        if not len(inst) or not len(tris):
+            continue
+        m = inst_m[inst]                                         # row-vector convention
+        world = np.einsum("fcj,kji->kfci", tris, m[:, :3, :3]) + m[:, None, None, 3, :3]
+        rows = offsets[inst, None] + np.arange(len(tris))[None, :]
+        out[rows.ravel()] = world.reshape(-1, 3, 3)
+    return out, np.repeat(np.arange(len(proto_index)), per), len(proto_index)
+
+
+def read_usd_canopy_triangles(path: str | os.PathLike):
+    """World-space triangles of every leaf of a canopy stage, with their labels.
+
+    Leaves are the instances of every ``UsdGeom.PointInstancer`` (expanded with
+    ``ComputeInstanceTransformsAtTime``) and every Mesh with a ``leaf_id`` primvar (a
+    flattened canopy); stems and other meshes are left out.
+
+    Returns
+    -------
+    triangles : (m, 3, 3) float
+        Stage units; for files from :func:`write_usd_canopy`, in the order of
+        :meth:`Canopy.world_triangles` (float32 positions, half or float orientations).
+    labels : leafsurf.canopy.scene.TriangleLabels
+        ``instance`` counts instances across the stage's instancers (or is the flattened
+        mesh's ``instance`` primvar); plant_id, leaf_id, rank, species from the primvars (-1 /
+        '' where missing).
+    """
+    from .scene import TriangleLabels
+    stage = open_stage(path)
+    t = Usd.TimeCode.Default()
+    cache = UsdGeom.XformCache(t)
+    tris_parts, labels_parts = [], []
+    base = 0
+    for prim in stage.Traverse():
+        if prim.IsA(UsdGeom.PointInstancer):
+            tris, inst, n = _instancer_triangles(UsdGeom.PointInstancer(prim), cache, t)
+            per_inst = [_primvar(prim, name, n, -1, np.int64)
+                        for name in ("plant_id", "leaf_id", "rank")]
+            species = _primvar(prim, "species", n, "", str)
+            tris_parts.append(tris)
+            labels_parts.append(TriangleLabels(inst + base, *(a[inst] for a in per_inst),
+                                               species[inst]))
+            base += n
+        elif prim.IsA(UsdGeom.Mesh) and UsdGeom.PrimvarsAPI(prim).HasPrimvar("leaf_id"):
+            mesh = UsdGeom.Mesh(prim)
+            pts, tris, face = _mesh_triangles(mesh)
+            m = _row(cache.GetLocalToWorldTransform(prim))
+            n_faces = len(mesh.GetFaceVertexCountsAttr().Get())
+            inst = _primvar(prim, "instance", n_faces, -1, np.int64)
+            per_face = [_primvar(prim, name, n_faces, -1, np.int64)
+                        for name in ("plant_id", "leaf_id", "rank")]
+            species = _primvar(prim, "species", n_faces, "", str)
+            tris_parts.append((pts @ m[:3, :3] + m[3, :3])[tris])
+            labels_parts.append(TriangleLabels(inst[face], *(a[face] for a in per_face),
+                                               species[face]))
+    if not tris_parts:
+        return np.zeros((0, 3, 3)), TriangleLabels(*(np.zeros(0, np.int64),) * 4,
+                                                   np.zeros(0, str))
+    return (np.concatenate(tris_parts),
+            TriangleLabels(*(np.concatenate([getattr(lab, f) for lab in labels_parts])
+                             for f in TriangleLabels._fields)))

@@ -1,0 +1,177 @@
+"""``leafsurf fit``, ``table``, ``formats``, ``samples``: fitting scans."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from ._common import (_columns, _initial, _out_path, _point, _progress_bar,
+                      _scan_path)
+
+
+def _cmd_fit(args) -> int:
+    from ..fitting.fit import fit_leaf
+    from ..fitting.report import plot_fit
+
+    args.scan = _scan_path(args.scan)
+
+    progress, bar = _progress_bar(0, "fitting")
+    try:
+        fit = fit_leaf(args.scan, method=args.method, accuracy=args.accuracy, rule=args.rule,
+                       frame=args.frame, initial=_initial(args.initial), k=args.k,
+                       max_points=args.max_points, clean=not args.no_clean, units=args.units,
+                       columns=_columns(args.columns), approximate=args.approximate,
+                       base=_point(args.base, "--base"), blade_only=args.blade_only,
+                       triangles=args.triangles, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    if args.output:
+        fit.save(_out_path(args.output))
+    if args.report:
+        plot_fit(fit, _out_path(args.report))
+    summary = {"scan": args.scan, "method": fit.method, "rule": fit.rule,
+               "accuracy": fit.accuracy, "units": fit.units,
+               "triangles": fit.extra.get("triangles"), **fit.stats,
+               "output": args.output, "report": args.report}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        s = fit.stats
+        u = f" {fit.units}" if fit.units else ""
+        units_note = "" if fit.units else " (scan units unknown: give --units)"
+        print(f"{args.scan}: {s['n_scan_points']} points -> {s['n_points']} significant points "
+              f"({s['n_initial']} initial), {fit.method.upper()} at {100 * fit.accuracy:g}% "
+              f"of the z-range {s['z_range']:.4g}{u}{units_note}")
+        if "height_range" in s and hasattr(fit.frame, "midrib"):
+            print(f"  (z-range over the leaf's plane; the midrib frame's heights span "
+                  f"{s['height_range']:.4g}{u})")
+        noise = fit.extra.get("noise", {})
+        print(f"  frame: {fit.extra.get('frame_reason', '')}")
+        if fit.extra.get("triangles") == "metric":
+            print("  triangles: Delaunay under the surface's Hessian metric (anisotropic)")
+        print(f"  noise estimate: RMS {noise.get('rms', float('nan')):.4g}{u} "
+              f"({noise.get('rms_percent', float('nan')):.2f}% of the z-range), robust sigma "
+              f"{noise.get('sigma', float('nan')):.4g}{u} "
+              f"({noise.get('sigma_percent', float('nan')):.2f}%)"
+              + (f"; fit RMS / noise RMS {s['rms_over_noise']:.2f}"
+                 if "rms_over_noise" in s else ""))
+        if noise.get("noisier_share"):
+            print(f"  locally noisier on {100 * noise['noisier_share']:.1f}% of the points "
+                  "(smoothed more there)")
+        print(f"  vertical error over the raw points: max {s['max_error']:.4g}, RMS "
+              f"{s['rms_error']:.4g}, 99th percentile {s['p99_error']:.4g}{u}"
+              + (f"; max against the denoised surface {s['max_error_denoised']:.4g}"
+                 if "max_error_denoised" in s else ""))
+        print(f"  3D distance to the surface: RMS {s['rms_3d']:.4g}{u} "
+              f"({s['rms_3d_over_spacing']:.2f} x the median point spacing)")
+        print(f"  {s['n_outside']} points outside the initial outline, {s['n_blocked']} could "
+              f"not be inserted")
+        left_out = fit.extra.get("n_outside_outline", 0)
+        if left_out:
+            share = 100 * left_out / (left_out + s["n_scan_points"])
+            print(f"  {left_out} points ({share:.1f}%) lie beyond the leaf's outline and were not "
+                  "fitted (sparse strips or patches the alpha shape left out)")
+        rule = f"stop rule '{fit.rule}' ({s['rule_error']:.4g} vs {s['threshold']:.4g})"
+        if fit.extra.get("approximate"):
+            print(f"  greedy {'met' if s['greedy_converged'] else 'did NOT meet'} the stop rule; "
+                  f"after the least-squares refit: {rule} {'met' if s['converged'] else 'not met'}")
+        else:
+            print(f"  {rule} {'met' if s['converged'] else 'NOT met'}")
+        if fit.cleaning:
+            print("  cleaning: " + "; ".join(f"{st['name']} -{st['removed']}"
+                                             for st in fit.cleaning["steps"]))
+        for what, path in (("fit", args.output), ("report", args.report)):
+            if path:
+                print(f"  {what}: {path}")
+    return 0
+
+
+def _cmd_table(args) -> int:
+    from ..fitting.table import leaf_table, format_table
+
+    rows = leaf_table([_scan_path(s) for s in args.scans], accuracies=args.accuracies,
+                      methods=args.methods, clean=not args.no_clean, rules=args.rules,
+                      frame=args.frame)
+    print(json.dumps(rows, indent=2) if args.json else format_table(rows))
+    # a scan that cannot be read is bad input (exit 1); one that cannot be fitted as asked
+    # (a folded leaf in the seed's plane frame) is a result, shown in its row
+    unread = [r["scan"] for r in rows if r.get("error_type") == "ScanReadError"]
+    if unread:
+        print(f"leafsurf: error: could not read: {', '.join(unread)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _cmd_formats(args) -> int:
+    from ..scans.cloud import formats
+
+    for name, exts in formats().items():
+        print(f"{name:6s} {' '.join(exts)}")
+    return 0
+
+
+def _cmd_samples(args) -> int:
+    from ..data import sample_scans
+
+    for name, path in sample_scans().items():
+        print(f"sample:{name:18s} {path}")
+    return 0
+
+
+def register(sub) -> None:
+    """Add this module's commands to the ``leafsurf`` subparsers ``sub``."""
+    f = sub.add_parser("fit", help="fit one scan: LIN or CUB surface with greedy reduction")
+    f.add_argument("scan", help="scan file (.xyz .txt .csv .ply .pcd .npy .las), or "
+                   "sample:NAME for a bundled scan (see 'leafsurf samples')")
+    f.add_argument("--method", choices=("lin", "cub"), default="lin")
+    f.add_argument("--accuracy", default="1%", help="target as %% of the z-range (default 1%%)")
+    f.add_argument("--rule", choices=("denoised", "max", "rms", "p99"), default="denoised",
+                   help="error measure that must reach the accuracy: 'denoised' (default: max "
+                   "against a denoised surface), 'max' (the seed's: max over the raw points), "
+                   "'rms', 'p99' (over the raw points)")
+    f.add_argument("--frame", choices=("auto", "plane", "midrib"), default="auto",
+                   help="fitting frame: least-squares plane, or curvilinear along the midrib "
+                   "for leaves that bend over their plane (default: auto)")
+    f.add_argument("--base", default=None, help="X,Y,Z (scan coordinates) near the blade's "
+                   "base, when its ends are ambiguous (midrib frame)")
+    f.add_argument("--blade-only", action="store_true",
+                   help="leave a scanned petiole out of a plane-frame fit too")
+    g = f.add_mutually_exclusive_group()
+    g.add_argument("--approximate", dest="approximate", action="store_true", default=None,
+                   help="least-squares vertex heights over all points (default for every "
+                   "rule but 'max')")
+    g.add_argument("--interpolate", dest="approximate", action="store_false",
+                   help="vertices keep their sample heights")
+    f.add_argument("--triangles", choices=("auto", "delaunay", "metric"), default="auto",
+                   help="Delaunay, or Delaunay under the surface's Hessian metric (anisotropic "
+                        "triangles; default for LIN with the 'denoised' rule)")
+    f.add_argument("--initial", default=None, help=(
+        "initial points: 'auto' (outline simplified to one point spacing), 'tol:T' "
+        "(simplification tolerance, scan units), N (a count), or point indices / a file"))
+    f.add_argument("-k", type=int, default=1, help="points inserted per greedy step")
+    f.add_argument("--max-points", type=int, default=None, help="budget of selected points")
+    f.add_argument("--units", default=None, help="units of the scan coordinates (e.g. mm)")
+    f.add_argument("--columns", default=None, help="x,y,z columns of a text scan, e.g. 0,1,2")
+    f.add_argument("--no-clean", action="store_true", help="skip duplicate/fragment/outlier removal")
+    f.add_argument("-o", "--output", default=None, help="write the fit file (JSON)")
+    f.add_argument("--report", default=None, help="write the report figure (PNG)")
+    f.add_argument("--json", action="store_true", help="print a machine-readable summary")
+    f.set_defaults(func=_cmd_fit)
+
+    t = sub.add_parser("table", help="the seed's Table 1 for the given scans")
+    t.add_argument("scans", nargs="+")
+    t.add_argument("--accuracies", nargs="+", default=["5%", "1%"])
+    t.add_argument("--methods", nargs="+", default=["lin", "cub"], choices=("lin", "cub"))
+    t.add_argument("--rules", nargs="+", default=["max", "denoised"],
+                   choices=("max", "denoised", "rms", "p99"),
+                   help="stop rules, the seed's 'max' first (default: max denoised)")
+    t.add_argument("--frame", choices=("auto", "plane", "midrib"), default="auto")
+    t.add_argument("--no-clean", action="store_true")
+    t.add_argument("--json", action="store_true")
+    t.set_defaults(func=_cmd_table)
+
+    fm = sub.add_parser("formats", help="list the scan formats leafsurf reads")
+    fm.set_defaults(func=_cmd_formats)
+    sm = sub.add_parser("samples", help="list the bundled real leaf scans")
+    sm.set_defaults(func=_cmd_samples)

@@ -1,0 +1,1061 @@
+"""Noise estimation and robust, feature-preserving smoothing of leaf height fields.
+
+Today's scans carry noise of a few % of the z-range (the shared scans: RMS 1-6 %, with heavy
+tails); a greedy reduction that bounds the max vertical error then ends up interpolating
+noise. This module
+
+* estimates the noise level of a scan (:func:`noise_estimate`), and
+* replaces the raw heights by a robust, locally adaptive moving-least-squares surface
+  (:func:`denoise`) whose residuals match the noise, not the shape.
+
+Frame
+-----
+All functions take ``points : (n, 3) float`` in the *height-field frame*: (x, y) in the
+leaf's least-squares plane, z the height over it, in scan units. Noise is measured and
+removed along z (vertical residuals), consistent with the vertical error the greedy
+reduction bounds.
+
+Examples
+--------
+>>> from leafsurf.scans.synthetic import synthetic_leaf
+>>> leaf = synthetic_leaf("ovate", "cupped", n=4000, noise=0.2, seed=3)
+>>> est = noise_estimate(leaf.points)
+>>> bool(abs(est.sigma - 0.2) < 0.03)
+True
+>>> surf = denoise(leaf.points, sigma=est.sigma)
+>>> err = surf.z_smooth - leaf.truth(leaf.points[:, 0], leaf.points[:, 1])
+>>> bool(np.sqrt(np.mean(err ** 2)) < 0.5 * 0.2)
+True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numba
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.stats import chi2
+
+from .._tol import tol
+from .._validate import check_array, check_choice, check_positive
+
+__all__ = [
+    "NoiseEstimate",
+    "noise_estimate",
+    "DenoisedSurface",
+    "denoise",
+    "NOISE_MODELS",
+    "DENOISE_METHODS",
+]
+
+#: local models of :func:`noise_estimate`, with their number of coefficients.
+NOISE_MODELS = {"plane": 3, "quadric": 6}
+#: methods of :func:`denoise`.
+DENOISE_METHODS = ("ici", "fixed")
+
+# Numerical constants of this module. (They belong with the others in ``leafsurf._tol``;
+# kept here until that file's owner moves them.)
+#: a local least-squares system counts as rank deficient when a pivot (R diagonal in the
+#: noise estimate, Cholesky pivot in the smoother) falls below this fraction of its scale.
+_RANK_RTOL = 1e-8
+#: the noise level used as a robust scale is at least this fraction of the z-range, so that
+#: noise-free input does not turn every model-bias residual into an "outlier".
+_SIGMA_FLOOR_REL = 1e-3
+#: radius of the erosion of the ICI picks, in units of the largest bandwidth (see
+#: :class:`DenoisedSurface`): 1 would guarantee the field never exceeds a pick; 0.7 keeps a
+#: 1-unit-deep groove to 10 % on the synthetic test leaf while single noisy picks shrink
+#: the bandwidth over half the area (0.7^2) -- the shared scans then reach 2-5 % of their
+#: points at 1 % (measured with benchmarks/bench_noisy.py)
+_EROSION = 0.7
+#: local noise (see :func:`_local_noise`): the residual scale at a point is the median of
+#: the first pass's absolute residuals over its ``_LOCAL_K`` nearest neighbours, and counts
+#: as higher than the scan's where it exceeds the scan's median by ``_LOCAL_RATIO``. For
+#: Gaussian noise the median of 48 absolute residuals has a relative standard error of
+#: 0.17, so 1.5 is three of them: chance fluctuations stay below it. (Measured: 1.25 lets
+#: the synthetic groove of tests/test_denoise.py lose more than 10 % of its depth.)
+_LOCAL_K = 48
+_LOCAL_RATIO = 1.5
+#: points per batch in the batched least squares of :func:`noise_estimate`.
+_CHUNK = 100_000
+
+
+# --------------------------------------------------------------------------- noise estimate
+
+@dataclass(frozen=True)
+class NoiseEstimate:
+    """The noise level of a scan, measured along z in the height-field frame.
+
+    Attributes
+    ----------
+    sigma : float
+        Robust estimate of the standard deviation of the vertical noise, scan units.
+    sigma_percent : float
+        ``sigma`` as a percentage of ``z_range``.
+    z_range : float
+        The range the percentages are of, scan units: ``max(z) - min(z)`` unless
+        :func:`noise_estimate` was given another (a fit gives the z-range over the leaf's
+        plane, :func:`leafsurf.fitting.fit.accuracy_range`).
+    k : int
+        Neighbourhood size (the point itself included).
+    per_point : (n,) float
+        Per-point noise ``sqrt(RSS_i / (k - p))`` of the local fit around each point, scan
+        units; NaN where the neighbourhood was rank deficient.
+    model : str
+        The local model, ``'plane'`` or ``'quadric'``.
+    spacing : float
+        Typical point spacing ``1 / sqrt(density)`` in (x, y), scan units.
+    rms : float
+        RMS of the noise, tails included: ``sqrt(mean(per_point**2))``, scan units. Since
+        ``E[RSS_i] = sigma_i^2 (k - p)`` for any zero-mean noise, not only Gaussian, this is
+        an unbiased estimate of the noise variance where the local model holds. It equals
+        ``sigma`` for Gaussian noise and exceeds it when the noise has heavy tails (the
+        shared scans: 1.1-2.2x); it is the floor of the RMS distance of *any* surface from
+        the raw points, so fits are compared with it (``stats['rms_over_noise']``).
+    rms_percent : float
+        ``rms`` as a percentage of ``z_range``.
+    """
+
+    sigma: float
+    sigma_percent: float
+    z_range: float
+    k: int
+    per_point: np.ndarray = field(repr=False)
+    model: str = "quadric"
+    spacing: float = float("nan")
+    rms: float = float("nan")
+    rms_percent: float = float("nan")
+
+
+def _design(dxy: np.ndarray, p: int) -> np.ndarray:
+    """Monomials ``[1, u, v(, u^2, uv, v^2)]`` of local coordinates.
+
+    Parameters
+    ----------
+    dxy : (..., 2) float
+        Local (scaled) coordinates.
+    p : int
+        3 (plane) or 6 (quadric).
+
+    Returns
+    -------
+    (..., p) float
+    """
+    u, v = dxy[..., 0], dxy[..., 1]
+    cols = [np.ones_like(u), u, v]
+    if p == 6:
+        cols += [u * u, u * v, v * v]
+    return np.stack(cols, axis=-1)
+
+
+def _local_rss(points: np.ndarray, idx: np.ndarray, p: int) -> np.ndarray:
+    """Residual sum of squares of the vertical least-squares fit over each neighbourhood.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        Height-field frame.
+    idx : (m, k) int
+        Neighbour indices, column 0 the centre point.
+    p : int
+        Number of model coefficients (3 or 6).
+
+    Returns
+    -------
+    (m,) float
+        RSS, scan units squared; NaN for rank-deficient neighbourhoods.
+    """
+    nb = points[idx]                                   # (m, k, 3)
+    dxy = nb[..., :2] - nb[:, :1, :2]
+    scale = np.sqrt(np.mean(np.sum(dxy ** 2, axis=-1), axis=1))
+    scale[scale == 0] = 1.0
+    X = _design(dxy / scale[:, None, None], p)         # (m, k, p), well scaled
+    z = nb[..., 2] - nb[:, :1, 2]
+    q, r = np.linalg.qr(X)
+    diag = np.abs(np.diagonal(r, axis1=1, axis2=2))
+    rank_ok = diag.min(axis=1) > _RANK_RTOL * diag.max(axis=1)
+    proj = np.einsum("mkp,mk->mp", q, z)
+    rss = np.sum(z * z, axis=1) - np.sum(proj * proj, axis=1)
+    rss = np.maximum(rss, 0.0)
+    return np.where(rank_ok, rss, np.nan)
+
+
+def _spacing_from_knn(dist: np.ndarray) -> float:
+    """Typical spacing ``1/sqrt(density)`` from k-NN distances (column 0 = the point itself).
+
+    For points of density rho, ``pi * rho * d_j^2`` (d_j the distance to the j-th other point)
+    has mean j; the median over points makes it robust to margins and clusters.
+    """
+    j = dist.shape[1] - 1
+    return float(np.sqrt(np.median(np.pi * dist[:, -1] ** 2 / j)))
+
+
+def noise_estimate(points, *, k: int = 12, model: str = "quadric",
+                   z_range: float | None = None) -> NoiseEstimate:
+    """Estimate the vertical noise of a scan from local least-squares fits.
+
+    Around every point, its ``k`` nearest neighbours in (x, y) -- **the point itself
+    included** -- are fitted with a local model ``z = f(x, y)`` by vertical least squares.
+    The per-point noise is ``s_i = sqrt(RSS_i / (k - p))``, ``p`` the number of coefficients
+    (3 for a plane, 6 for a quadric): dividing by the residual degrees of freedom rather than
+    by ``k`` makes ``s_i**2`` unbiased for Gaussian noise when the model holds. The summary is
+    ``sigma = sqrt(median(s_i**2) / m_nu)``, ``m_nu = chi2.median(nu) / nu``, ``nu = k - p``:
+    the median resists outliers, margins and folds, and ``m_nu`` makes it consistent for
+    Gaussian noise (the median of a chi-square is below its mean).
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        Height-field frame, scan units. ``n > k``.
+    k : int
+        Neighbourhood size including the point, ``k >= p + 2``.
+    model : {'quadric', 'plane'}
+        Local model. A plane over 12 neighbours counts the surface's curvature as noise:
+        on a surface with curvature ``kappa`` over neighbourhoods of radius ``r`` it adds
+        roughly ``(kappa r^2 / 8)^2`` to the variance, which is large in a midrib groove or on
+        a rolled margin. The quadric absorbs curvature and is the default; its bias comes only
+        from third derivatives and is negligible at scan spacing. The quadric has fewer
+        degrees of freedom per point (6 instead of 9 for k = 12), which the median over
+        thousands of points easily absorbs.
+    z_range : float, optional
+        The range the percentages are of (default: the extent of ``points`` in z; a fit in
+        the midrib frame passes the z-range over the leaf's plane, see
+        :func:`leafsurf.fitting.fit.accuracy_range`).
+
+    Returns
+    -------
+    NoiseEstimate
+
+    Raises
+    ------
+    ValueError
+        Bad shape, non-finite values, unknown model, ``k`` too small or too large.
+    """
+    pts = check_array(points, "points", (None, 3))
+    model = check_choice(model, "model", NOISE_MODELS)
+    k = _check_k(k, len(pts), model)
+    if z_range is not None and not (np.isfinite(z_range) and z_range >= 0):
+        raise ValueError(f"z_range: expected a finite length >= 0, got {z_range!r}")
+    order = _spatial_order(pts[:, :2])
+    dist, idx = _knn(pts[order], k)
+    est = _noise_from_knn(pts[order], dist, idx, model, z_range)
+    per_point = np.empty(len(pts))
+    per_point[order] = est.per_point
+    return dataclasses.replace(est, per_point=per_point)
+
+
+def _check_k(k, n: int, model: str) -> int:
+    """``k`` as an int with ``p + 2 <= k < n`` (``p`` the model's coefficients), or ValueError."""
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)):
+        raise ValueError(f"k: expected an int, got {k!r}")
+    k = int(k)
+    p = NOISE_MODELS[model]
+    if k < p + 2:
+        raise ValueError(f"k: expected k >= {p + 2} for model {model!r}, got {k}")
+    if n <= k:
+        raise ValueError(f"points: expected more than k = {k} points, got {n}")
+    return k
+
+
+def _spatial_order(xy: np.ndarray, per_cell: float = 16.0) -> np.ndarray:
+    """A permutation that sorts ``xy`` (n, 2) by cells of ~``per_cell`` points (row-major).
+
+    Processing neighbourhood queries in this order keeps the gathered neighbours in cache,
+    which matters from ~10^5 points on (3x at 10^6).
+    """
+    lo = xy.min(axis=0)
+    ext = np.maximum(np.ptp(xy, axis=0), 1e-300)
+    cell = max(float(np.sqrt(ext[0] * ext[1] * per_cell / len(xy))), float(ext.max()) * 1e-6)
+    ij = np.floor((xy - lo) / cell).astype(np.int64)
+    return np.lexsort((ij[:, 1], ij[:, 0]))
+
+
+def _knn(pts: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` nearest neighbours in (x, y) of every point, the point itself in column 0.
+
+    Returns
+    -------
+    dist : (n, k) float
+        Distances, scan units, increasing along rows.
+    idx : (n, k) int
+        Indices into ``pts``.
+    """
+    dist, idx = cKDTree(pts[:, :2]).query(pts[:, :2], k=k, workers=-1)
+    idx[:, 0] = np.arange(len(pts))        # the centre first, even with duplicated (x, y)
+    return dist, idx
+
+
+def _noise_from_knn(pts: np.ndarray, dist: np.ndarray, idx: np.ndarray,
+                    model: str, z_range: float | None = None) -> NoiseEstimate:
+    """:func:`noise_estimate` from precomputed neighbourhoods (see :func:`_knn`)."""
+    n, k = idx.shape
+    p = NOISE_MODELS[model]
+    nu = k - p
+    s2 = np.empty(n)
+    for start in range(0, n, _CHUNK):
+        stop = min(start + _CHUNK, n)
+        s2[start:stop] = _local_rss(pts, idx[start:stop], p) / nu
+    good = np.isfinite(s2)
+    if not np.any(good):
+        raise ValueError("points: every neighbourhood is rank deficient (collinear (x, y)?)")
+    sigma = float(np.sqrt(np.median(s2[good]) / (chi2.median(nu) / nu)))
+    if z_range is None:
+        z_range = float(np.ptp(pts[:, 2]))
+    spacing = _spacing_from_knn(dist)
+    rms = float(np.sqrt(np.mean(s2[good])))
+    pct, rms_pct = (100.0 * v / z_range if z_range > 0 else float("nan") for v in (sigma, rms))
+    return NoiseEstimate(sigma, pct, z_range, k, np.sqrt(s2), model, spacing, rms, rms_pct)
+
+
+# --------------------------------------------------------------------------- the smoother
+
+@numba.njit(cache=True, inline="always")
+def _kernel(t2: float, cut2: float, ec: float) -> float:
+    """Gaussian ``exp(-t^2/2)`` shifted down and truncated to vanish continuously at ``t = cut``."""
+    if t2 >= cut2:
+        return 0.0
+    return (np.exp(-0.5 * t2) - ec) / (1.0 - ec)
+
+
+@numba.njit(cache=True)
+def _chol_solve2(A, b, e1, out_c, out_g, rtol):
+    """Cholesky-factor the 6x6 SPD ``A`` in place; solve ``A c = b`` and ``A g = e1``.
+
+    Returns False if a pivot is below ``rtol`` times the largest diagonal entry.
+    """
+    n = A.shape[0]
+    dmax = 0.0
+    for i in range(n):
+        dmax = max(dmax, A[i, i])
+    if dmax <= 0.0:
+        return False
+    for j in range(n):
+        s = A[j, j]
+        for l in range(j):
+            s -= A[j, l] * A[j, l]
+        if s <= rtol * dmax:
+            return False
+        d = np.sqrt(s)
+        A[j, j] = d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for l in range(j):
+                s -= A[i, l] * A[j, l]
+            A[i, j] = s / d
+    for rhs, out in ((b, out_c), (e1, out_g)):
+        for i in range(n):                      # forward: L y = rhs
+            s = rhs[i]
+            for l in range(i):
+                s -= A[i, l] * out[l]
+            out[i] = s / A[i, i]
+        for i in range(n - 1, -1, -1):          # backward: L^T x = y
+            s = out[i]
+            for l in range(i + 1, n):
+                s -= A[l, i] * out[l]
+            out[i] = s / A[i, i]
+    return True
+
+
+@numba.njit(cache=True, inline="always")
+def _cell_block(xq, yq, x0, y0, cell, nx, ny):
+    """The 3 x 3 block of grid cells around a query, clipped to the grid, as index ranges
+    ``ix0:ix1, iy0:iy1``: every point within one cell size of the query lies in it."""
+    cx = int(np.floor((xq - x0) / cell))
+    cy = int(np.floor((yq - y0) / cell))
+    return max(cx - 1, 0), min(cx + 2, nx), max(cy - 1, 0), min(cy + 2, ny)
+
+
+#: powers of u and v in the quadratic basis (1, u, v, u^2, uv, v^2) of the local fits
+_PU = np.array([0, 1, 0, 2, 1, 0], np.int64)
+_PV = np.array([0, 0, 1, 0, 1, 2], np.int64)
+
+
+@numba.njit(parallel=True, cache=True)
+def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
+                    scales, cut, rtol, variance=True):
+    """Weighted local quadratic fits at several bandwidths, for every query location.
+
+    Points ``px, py, pz`` (robust weights ``pw``) are sorted by grid cell (cells of size
+    ``cell >= cut * max(scales)``, ``cell_start`` the CSR offsets, ``nx * ny`` cells with the
+    origin at ``x0, y0``). ``scales`` is (nq, M): the bandwidths of each query. For each
+    query and scale ``h``, the model
+    ``z = c0 + c1 u + c2 v + c3 u^2 + c4 uv + c5 v^2``, ``(u, v) = (x - qx, y - qy) / h``, is
+    fitted with weights ``pw_j * K(|d_j| / h)``.
+
+    The normal equations of a quadratic need only the weighted moments ``sum w dx^i dy^j``
+    of degree <= 4 (15 of them; 21 entries of the 6x6 matrix share them): each neighbour's
+    monomials are computed once and added to every scale's moments with that scale's
+    weight; the matrix of scale ``h`` is then read off the moments divided by ``h^(i+j)``.
+
+    Returns
+    -------
+    est, gx, gy : (nq, M) float
+        ``c0``, ``c1 / h``, ``c2 / h`` (NaN where rank deficient).
+    lnorm2 : (nq, M) float
+        ``sum_j l_j^2`` of the equivalent kernel ``est = sum_j l_j z_j``: the variance of
+        ``est`` per unit noise variance (NaN unless ``variance``).
+    g0 : (nq, M) float
+        ``(A^-1)_00``: the self-influence of a data point at the query is ``pw_i * g0``.
+    """
+    nq = qx.size
+    M = scales.shape[1]
+    cut2 = cut * cut
+    ec = np.exp(-0.5 * cut2)
+    est = np.full((nq, M), np.nan)
+    gx = np.full((nq, M), np.nan)
+    gy = np.full((nq, M), np.nan)
+    lnorm2 = np.full((nq, M), np.nan)
+    g0 = np.full((nq, M), np.nan)
+    # entry (a, e) of the normal matrix is moment kidx[a, e] (degree deg[a, e])
+    kidx = np.empty((6, 6), np.int64)
+    deg = np.empty((6, 6), np.int64)
+    for a in range(6):
+        for e in range(6):
+            d = _PU[a] + _PU[e] + _PV[a] + _PV[e]
+            kidx[a, e] = d * (d + 1) // 2 + _PV[a] + _PV[e]
+            deg[a, e] = d
+    for q in numba.prange(nq):
+        S = np.zeros((M, 15))                  # sum w mu_k
+        T = np.zeros((M, 15))                  # sum w^2 mu_k (the variance)
+        Z = np.zeros((M, 6))                   # sum w z mu_k, k < 6
+        mu = np.empty(15)                      # dx^i dy^j, i + j <= 4, by degree then j
+        lim = np.empty(M)
+        xq = qx[q]
+        yq = qy[q]
+        hmax = 0.0
+        for m in range(M):
+            h = scales[q, m]
+            hmax = max(hmax, h)
+            lim[m] = cut2 * h * h
+        R2 = (cut * hmax) ** 2
+        ix0, ix1, iy0, iy1 = _cell_block(xq, yq, x0, y0, cell, nx, ny)
+        for ix in range(ix0, ix1):
+            for iy in range(iy0, iy1):
+                c = ix * ny + iy
+                for j in range(cell_start[c], cell_start[c + 1]):
+                    wj = pw[j]
+                    if wj <= 0.0:
+                        continue
+                    dx = px[j] - xq
+                    dy = py[j] - yq
+                    d2 = dx * dx + dy * dy
+                    if d2 >= R2:
+                        continue
+                    x2 = dx * dx
+                    y2 = dy * dy
+                    xy = dx * dy
+                    mu[0] = 1.0
+                    mu[1] = dx
+                    mu[2] = dy
+                    mu[3] = x2
+                    mu[4] = xy
+                    mu[5] = y2
+                    mu[6] = x2 * dx
+                    mu[7] = x2 * dy
+                    mu[8] = dx * y2
+                    mu[9] = y2 * dy
+                    mu[10] = x2 * x2
+                    mu[11] = x2 * xy
+                    mu[12] = x2 * y2
+                    mu[13] = xy * y2
+                    mu[14] = y2 * y2
+                    zj = pz[j]
+                    for m in range(M):
+                        if d2 >= lim[m]:
+                            continue
+                        h = scales[q, m]
+                        w = wj * _kernel(d2 / (h * h), cut2, ec)
+                        if w <= 0.0:
+                            continue
+                        wz = w * zj
+                        for k in range(6):
+                            Z[m, k] += wz * mu[k]
+                        for k in range(15):
+                            S[m, k] += w * mu[k]
+                        if variance:
+                            w2 = w * w
+                            for k in range(15):
+                                T[m, k] += w2 * mu[k]
+        e1 = np.zeros(6)
+        e1[0] = 1.0
+        cvec = np.empty(6)
+        gvec = np.empty(6)
+        A = np.empty((6, 6))
+        B = np.empty((6, 6))
+        b = np.empty(6)
+        inv = np.empty(5)                      # h^-d, d = 0..4
+        for m in range(M):
+            h = scales[q, m]
+            inv[0] = 1.0
+            for d in range(1, 5):
+                inv[d] = inv[d - 1] / h
+            for a in range(6):
+                b[a] = Z[m, a] * inv[_PU[a] + _PV[a]]
+                for e in range(6):
+                    A[a, e] = S[m, kidx[a, e]] * inv[deg[a, e]]
+                    if variance:
+                        B[a, e] = T[m, kidx[a, e]] * inv[deg[a, e]]
+            if not _chol_solve2(A, b, e1, cvec, gvec, rtol):
+                continue
+            est[q, m] = cvec[0]
+            gx[q, m] = cvec[1] / h
+            gy[q, m] = cvec[2] / h
+            g0[q, m] = gvec[0]
+            if not variance:
+                continue
+            s = 0.0
+            for a in range(6):
+                t = 0.0
+                for e in range(6):
+                    t += B[a, e] * gvec[e]
+                s += gvec[a] * t
+            lnorm2[q, m] = s
+    return est, gx, gy, lnorm2, g0
+
+
+@dataclass(frozen=True)
+class _Grid:
+    """Points sorted into square cells for radius searches inside numba kernels."""
+
+    x0: float
+    y0: float
+    cell: float
+    nx: int
+    ny: int
+    order: np.ndarray       # (n,) int: sorted position -> original index
+    cell_start: np.ndarray  # (nx * ny + 1,) int
+
+
+def _build_grid(xy: np.ndarray, radius: float) -> _Grid:
+    """Bin ``xy`` (n, 2) into cells of side >= ``radius`` (enlarged if the grid would be huge)."""
+    lo = xy.min(axis=0)
+    ext = np.ptp(xy, axis=0)
+    cell = float(radius)
+    max_cells = max(4 * len(xy), 1024)
+    while np.prod(np.floor(ext / cell) + 1) > max_cells:
+        cell *= 2.0
+    nx, ny = (np.floor(ext / cell) + 1).astype(np.int64)
+    ij = np.floor((xy - lo) / cell).astype(np.int64)
+    ij[:, 0] = np.minimum(ij[:, 0], nx - 1)
+    ij[:, 1] = np.minimum(ij[:, 1], ny - 1)
+    key = ij[:, 0] * ny + ij[:, 1]
+    order = np.argsort(key, kind="stable")
+    counts = np.bincount(key, minlength=nx * ny)
+    cell_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return _Grid(float(lo[0]), float(lo[1]), cell, int(nx), int(ny), order, cell_start)
+
+
+def _ici_select(est: np.ndarray, std: np.ndarray, gamma: float, atol: float) -> np.ndarray:
+    """Intersection-of-confidence-intervals choice of scale (Goldenshluger & Nemirovski;
+    Katkovnik's LPA-ICI).
+
+    Scales are ordered small to large. The chosen scale is the largest ``m`` for which the
+    intervals ``est_j +- gamma * std_j``, ``j <= m`` (valid ``j`` only), still intersect: the
+    larger bandwidths are used as long as they agree with the smaller ones within noise.
+
+    Parameters
+    ----------
+    est, std : (nq, M) float
+        Estimates and their standard deviations; NaN where the fit failed.
+    gamma : float
+        Interval half-width in standard deviations.
+    atol : float
+        Absolute slack added to the intersection test (scan units).
+
+    Returns
+    -------
+    (nq,) int
+        Chosen scale index, -1 where no scale is valid.
+    """
+    valid = np.isfinite(est) & np.isfinite(std)
+    lo = np.where(valid, est - gamma * std, -np.inf)
+    hi = np.where(valid, est + gamma * std, np.inf)
+    L = np.maximum.accumulate(lo, axis=1)
+    U = np.minimum.accumulate(hi, axis=1)
+    ok = np.logical_and.accumulate(L <= U + atol, axis=1) & valid
+    M = est.shape[1]
+    # last True in each row, -1 if none
+    rev = ok[:, ::-1]
+    last = M - 1 - np.argmax(rev, axis=1)
+    return np.where(ok.any(axis=1), last, -1)
+
+
+def _tukey(t: np.ndarray, c: float) -> np.ndarray:
+    """Tukey's biweight ``(1 - (t/c)^2)^2`` for ``|t| < c``, else 0."""
+    a = np.clip(1.0 - (t / c) ** 2, 0.0, None)
+    return a * a
+
+
+@numba.njit(parallel=True, cache=True)
+def _field_reduce(qx, qy, px, py, val, cell_start, x0, y0, cell, nx, ny, radius, minimum):
+    """Over the points within ``radius`` of each query, the minimum of ``val`` (finite
+    entries; ``minimum=True``) or its kernel-weighted mean (truncated Gaussian, ``radius`` = 2
+    standard deviations); NaN where there are none.
+
+    Same grid as :func:`_mls_multiscale` (``cell >= radius``)."""
+    nq = qx.size
+    out = np.full(nq, np.nan)
+    cut2 = 4.0
+    ec = np.exp(-0.5 * cut2)
+    r2 = radius * radius
+    for q in numba.prange(nq):
+        xq = qx[q]
+        yq = qy[q]
+        sw = 0.0
+        sv = 0.0
+        lo = np.inf
+        ix0, ix1, iy0, iy1 = _cell_block(xq, yq, x0, y0, cell, nx, ny)
+        for ix in range(ix0, ix1):
+            for iy in range(iy0, iy1):
+                c = ix * ny + iy
+                for j in range(cell_start[c], cell_start[c + 1]):
+                    v = val[j]
+                    if not np.isfinite(v):
+                        continue
+                    dx = px[j] - xq
+                    dy = py[j] - yq
+                    d2 = dx * dx + dy * dy
+                    if d2 >= r2:
+                        continue
+                    if minimum:
+                        lo = min(lo, v)
+                        continue
+                    w = _kernel(cut2 * d2 / r2, cut2, ec)
+                    sw += w
+                    sv += w * v
+        if minimum:
+            if lo < np.inf:
+                out[q] = lo
+        elif sw > 0.0:
+            out[q] = sv / sw
+    return out
+
+
+class DenoisedSurface:
+    """A robust, locally adaptive moving-least-squares surface ``z = f(x, y)``.
+
+    Built by :func:`denoise`; evaluate with ``surf(x, y)`` and ``surf.gradient(x, y)``.
+    At every location the surface is the value of a weighted local quadratic fit (weights:
+    truncated Gaussian kernel times the points' robust weights) at a bandwidth ``h(x, y)``.
+
+    With ``method='ici'`` the bandwidth is a smooth field. At each data point the
+    intersection-of-confidence-intervals rule picks one of the ``bandwidths``; each pick is
+    lowered to the smallest pick within ``0.7 R`` (a grey-scale erosion, ``R =
+    max(bandwidths)``), and the field is the kernel-weighted mean of the log of those values
+    over a radius ``R``. A bandwidth that jumped from point to point would give a surface
+    with steps as large as the noise it removes, which a greedy reduction bounding the
+    maximum error would then chase; the smooth field gives a smooth surface. The erosion
+    lets a feature's small bandwidth cover its surroundings, so the blending does not raise
+    it much.
+
+    Attributes
+    ----------
+    points : (n, 3) float
+        The input, height-field frame, scan units.
+    z_smooth : (n,) float
+        Smoothed heights at the data points, scan units.
+    weights : (n,) float
+        Robust (Tukey) weights in [0, 1]; 0 for points rejected as outliers.
+    scale_index : (n,) int
+        The ICI pick at each data point (index into ``bandwidths``; -1 where none).
+    bandwidth : (n,) float
+        The bandwidth used at each data point, scan units.
+    bandwidths : (M,) float
+        The candidate bandwidths ``h``, scan units (the kernel vanishes at ``cutoff * h``).
+    sigma : float
+        Robust noise level used for the outlier weights, scan units.
+    noise_rms : float
+        Noise RMS (tails included) used for the ICI intervals, scan units.
+    point_noise : (n,) float or None
+        Per data point, the noise RMS its ICI intervals used where that differs from
+        ``noise_rms`` (the local noise of :func:`denoise`), scan units.
+    spacing : float
+        Point spacing the bandwidths are tied to, scan units.
+    gamma, cutoff : float
+        ICI interval half-width (in standard deviations) and kernel support (in ``h``).
+    method : str
+        ``'ici'`` or ``'fixed'``.
+    """
+
+    def __init__(self, points: np.ndarray, *, weights: np.ndarray, bandwidths: np.ndarray,
+                 sigma: float, spacing: float, gamma: float, cutoff: float, method: str,
+                 noise_rms: float | None = None, picks: np.ndarray | None = None,
+                 point_noise: np.ndarray | None = None):
+        self.points = points
+        self.weights = weights
+        self.bandwidths = np.asarray(bandwidths, float)
+        self.sigma = float(sigma)
+        self.noise_rms = float(sigma if noise_rms is None else noise_rms)
+        self.point_noise = point_noise
+        self.spacing = float(spacing)
+        self.gamma = float(gamma)
+        self.cutoff = float(cutoff)
+        self.method = method
+        self._grid = _build_grid(points[:, :2], self.cutoff * self.bandwidths.max())
+        o = self._grid.order
+        self._sorted = (np.ascontiguousarray(points[o, 0]), np.ascontiguousarray(points[o, 1]),
+                        np.ascontiguousarray(points[o, 2]), np.ascontiguousarray(weights[o]))
+        z_range = float(np.ptp(points[:, 2]))
+        self._atol = 1e-9 * max(z_range, 1.0)
+        self._log_h = None
+        if len(self.bandwidths) > 1:
+            sel = self._ici_picks(points[:, 0], points[:, 1]) if picks is None else picks
+            logh = np.where(sel >= 0, np.log(self.bandwidths[np.maximum(sel, 0)]), np.nan)
+            px, py = self._sorted[:2]
+            self._log_h = self._field(px, py, np.ascontiguousarray(logh[o]), minimum=True,
+                                      radius=_EROSION * self.bandwidths.max())
+        else:
+            sel = np.zeros(len(points), np.int64)
+        z, g, lev, h = self._evaluate(points[:, 0], points[:, 1])
+        self.z_smooth = z
+        self._grad = g
+        self.scale_index = sel
+        self.bandwidth = h
+        #: (n,) self-influence ``dz_smooth_i / dz_i`` of each data point.
+        self.leverage = lev * weights
+
+    # evaluation ---------------------------------------------------------------------------
+    def _fits(self, x: np.ndarray, y: np.ndarray, scales: np.ndarray, variance: bool = True):
+        """Local quadratic fits at ``scales`` (nq, M) per query; outputs of
+        :func:`_mls_multiscale` in the queries' order."""
+        gr = self._grid
+        px, py, pz, pw = self._sorted
+        order = _spatial_order(np.column_stack([x, y])) if len(x) > 1000 else np.arange(len(x))
+        out = _mls_multiscale(
+            np.ascontiguousarray(x[order]), np.ascontiguousarray(y[order]),
+            px, py, pz, pw, gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
+            np.ascontiguousarray(scales[order]), self.cutoff, _RANK_RTOL, variance)
+        res = tuple(np.empty_like(a) for a in out)
+        for dst, src in zip(res, out):
+            dst[order] = src
+        return res
+
+    def _ici_picks(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """ICI choice of bandwidth index at ``(x, y)`` (-1 where no fit is well posed)."""
+        scales = np.broadcast_to(self.bandwidths, (len(x), len(self.bandwidths)))
+        est, _, _, ln2, _ = self._fits(x, y, scales)
+        rms = self.noise_rms if self.point_noise is None else self.point_noise[:, None]
+        return _ici_select(est, rms * np.sqrt(ln2), self.gamma, self._atol)
+
+    def bandwidth_at(self, x, y) -> np.ndarray:
+        """The bandwidth field h(x, y), scan units (NaN far from the data)."""
+        x = np.asarray(x, float).ravel()
+        y = np.asarray(y, float).ravel()
+        if self._log_h is None:
+            return np.full(len(x), self.bandwidths[0])
+        return np.exp(self._field(x, y, self._log_h, minimum=False))
+
+    def _field(self, x, y, sorted_values, *, minimum: bool, radius: float | None = None
+               ) -> np.ndarray:
+        """Minimum or kernel mean of per-point values (in grid order) within ``radius``
+        (default ``max(bandwidths)``) of ``(x, y)``."""
+        gr = self._grid
+        px, py = self._sorted[:2]
+        return _field_reduce(x, y, px, py, sorted_values, gr.cell_start, gr.x0, gr.y0,
+                             gr.cell, gr.nx, gr.ny,
+                             float(self.bandwidths.max() if radius is None else radius), minimum)
+
+    def _evaluate(self, x: np.ndarray, y: np.ndarray):
+        """Fit at query locations; returns (z, grad (m, 2), g0, bandwidth)."""
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        h = self.bandwidth_at(x, y)
+        ok = np.isfinite(h)
+        est, gx, gy, _, g0 = self._fits(x, y, np.where(ok, h, self.bandwidths[0])[:, None],
+                                        variance=False)
+        z = np.where(ok, est[:, 0], np.nan)
+        grad = np.column_stack([gx[:, 0], gy[:, 0]])
+        grad[~ok | ~np.isfinite(z)] = np.nan
+        lev = np.where(ok, g0[:, 0], np.nan)
+        return z, grad, lev, h
+
+    def __call__(self, x, y) -> np.ndarray:
+        """Smoothed height at ``(x, y)``.
+
+        Parameters
+        ----------
+        x, y : array_like, broadcastable, scan units (height-field frame)
+
+        Returns
+        -------
+        ndarray of the broadcast shape
+            Heights, scan units; NaN where no bandwidth has a well-posed fit (no or too few
+            data points within ``cutoff * max(bandwidths)``, i.e. outside the leaf).
+        """
+        xb, yb = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        z = self._evaluate(xb.ravel(), yb.ravel())[0]
+        return z.reshape(xb.shape)
+
+    def gradient(self, x, y) -> np.ndarray:
+        """Slope ``(dz/dx, dz/dy)`` of the local quadratic at ``(x, y)``.
+
+        This is the local-polynomial derivative estimate (the fit's linear coefficients at the
+        chosen bandwidth), not the derivative of ``self(x, y)`` including the moving weights;
+        the two agree to the fit's accuracy and the former is the statistically better one.
+
+        Returns
+        -------
+        ndarray of shape ``broadcast(x, y).shape + (2,)``
+            Dimensionless (z units per x unit); NaN outside the leaf.
+        """
+        xb, yb = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        g = self._evaluate(xb.ravel(), yb.ravel())[1]
+        return g.reshape(xb.shape + (2,))
+
+    # derived quantities --------------------------------------------------------------------
+    @property
+    def gradients(self) -> np.ndarray:
+        """(n, 2) float: slopes at the data points (vertex gradients for CUB)."""
+        return self._grad
+
+    @cached_property
+    def residuals(self) -> np.ndarray:
+        """(n,) float: ``z - z_smooth``, scan units."""
+        return self.points[:, 2] - self.z_smooth
+
+    @cached_property
+    def residual_rms(self) -> float:
+        """RMS of the residuals of the inliers (not :attr:`outliers`), scan units."""
+        r = self.residuals[~self.outliers]
+        return float(np.sqrt(np.mean(r * r)))
+
+    @property
+    def outliers(self) -> np.ndarray:
+        """(n,) bool: points rejected by the robust weighting (weight 0) or unsupported
+        (``z_smooth`` NaN: too few neighbours for any bandwidth). Drop these before fitting."""
+        return (self.weights <= 0) | ~np.isfinite(self.z_smooth)
+
+    def __repr__(self) -> str:
+        return (f"DenoisedSurface(n={len(self.points)}, method={self.method!r}, "
+                f"sigma={self.sigma:.4g}, bandwidths={np.round(self.bandwidths, 4).tolist()}, "
+                f"outliers={int(self.outliers.sum())})")
+
+
+def denoise(points, *, method: str = "ici", sigma: float | None = None,
+            scales=(1.25, 1.75, 2.5, 3.5, 5.0, 7.0), bandwidth: float | None = None,
+            gamma: float = 2.5, cutoff: float = 2.0, robust: bool = True,
+            n_iter: int = 2, tukey_c: float = 4.685, k: int = 12,
+            local_noise: bool = True) -> DenoisedSurface:
+    """Smooth a noisy height field with a robust, feature-preserving local quadratic fit.
+
+    The surface at a location is the value of a local quadratic ``z = f(x, y)`` fitted by
+    weighted least squares to the points around it, with a Gaussian kernel
+    ``exp(-d^2 / 2h^2)`` shifted and truncated to vanish continuously at ``d = cutoff * h``,
+    times a robust weight per point.
+
+    **Bandwidth rule** (``method='ici'``, the default). The bandwidths are tied to the point
+    spacing ``s = 1/sqrt(density)``: ``h_m = scales[m] * s``. At each data point the fit is
+    made at all of them and the largest one whose estimate agrees with all smaller ones is
+    picked: the confidence intervals ``est_m +- gamma * rms * ||l_m||`` (``l_m`` the fit's
+    equivalent kernel, so ``rms * ||l_m||`` is the estimate's standard deviation for noise of
+    RMS ``rms``) must intersect (LPA-ICI, Katkovnik 1999; Goldenshluger & Nemirovski 1997).
+    On the smooth blade the large bandwidths agree and the noise is averaged over
+    ~``4 (h/s)^2`` points; across a midrib groove or a fold the large bandwidths are biased
+    by more than the noise, disagree, and the small ones are kept, so the feature survives.
+    The picks are then made into a smooth bandwidth field (see :class:`DenoisedSurface`),
+    so that the surface is smooth too. Noise-free input is reproduced up to the quadratic's
+    fit error at ``scales[0] * s``. The smallest scale (1.25 s, ~20 points in the support)
+    is the least that keeps a quadratic well posed at a one-sided margin; the largest
+    (7 s, ~600 points) reduces the noise ~25x, enough that what remains of it is well below
+    1 % of a leaf's z-range on today's scans (noise 1-6 % of it). ``gamma = 2.5`` lies in
+    Katkovnik's range (1.5-3); ``rms`` is the noise RMS, tails included
+    (:attr:`NoiseEstimate.rms`): the scans' noise is heavy-tailed, and intervals from the
+    robust ``sigma`` alone would be too narrow, making false small picks that roughen the
+    surface.
+
+    **Local noise** (``local_noise=True``, with ``robust``). Where the first pass's residuals
+    are well above the scan's typical (their median over 48 neighbours more than 1.5x the
+    scan's median; :func:`_local_noise`), the noise there is taken to be that much larger
+    and the intervals of the next passes widen by the same factor, so that a noisier patch
+    of the scan (grazing incidence, a misregistered overlap) is smoothed as much as its noise
+    needs. On the shared scans this takes the default LIN fit from 921 to 822 points summed
+    over the eight (soybean_ando_3 195 -> 161) with the fit's RMS still within 1.06x the
+    noise; the synthetic groove keeps its depth exactly (benchmarks/bench_noisy.py,
+    tests/test_denoise.py).
+
+    ``method='fixed'`` uses one bandwidth everywhere: ``bandwidth`` (scan units), default
+    ``2 * s``.
+
+    **Robustness.** The fit is iteratively reweighted ``n_iter`` times with Tukey's biweight of
+    the leave-one-out residual ``(z_i - z_smooth_i) / (1 - leverage_i)`` in units of ``sigma``
+    (constant ``tukey_c``); points beyond ``tukey_c * sigma`` get weight 0 and no longer pull
+    the surface.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        Height-field frame (z = height over the leaf's plane), scan units.
+    method : {'ici', 'fixed'}
+        Locally adaptive or single bandwidth.
+    sigma : float or None
+        Robust noise standard deviation along z, scan units; default
+        ``noise_estimate(points, k=k).sigma`` (quadric model). The ICI intervals use it
+        times the estimate's ``rms / sigma`` (the weight of the noise's tails).
+    scales : sequence of float
+        Bandwidths of ``'ici'`` in units of the spacing, increasing, positive.
+    bandwidth : float or None
+        Bandwidth of ``'fixed'``, scan units.
+    gamma : float
+        ICI interval half-width, standard deviations.
+    cutoff : float
+        Kernel support radius in bandwidths (> 1).
+    robust : bool
+        Reweight against outliers.
+    n_iter : int
+        Number of reweighting passes (>= 0; ignored if not ``robust``).
+    tukey_c : float
+        Tukey constant, in units of ``sigma`` (4.685: 95 % efficiency on Gaussian noise).
+    k : int
+        Neighbourhood size of the noise and spacing estimates.
+    local_noise : bool
+        Widen the ICI intervals where the scan is locally noisier (see above).
+
+    Returns
+    -------
+    DenoisedSurface
+
+    Raises
+    ------
+    ValueError
+        Bad shapes, non-finite values or parameters out of range (the message names them).
+
+    Notes
+    -----
+    Cost: one pass over the neighbours within ``cutoff * max(h)`` per location, all
+    bandwidths at once (twice: without and with the robust weights), then one at the chosen
+    bandwidth per reweighting, in a parallel numba kernel over a uniform grid; ``n_iter + 1`` passes
+    in total. Near the margin the neighbourhood is one-sided; the quadratic reproduces
+    quadratic surfaces exactly there (no first-order bias, unlike kernel averaging), and the
+    larger variance of the one-sided fit is part of the ICI interval.
+    """
+    pts = check_array(points, "points", (None, 3))
+    method = check_choice(method, "method", DENOISE_METHODS)
+    gamma = check_positive(gamma, "gamma")
+    cutoff = check_positive(cutoff, "cutoff")
+    if cutoff <= 1.0:
+        raise ValueError(f"cutoff: expected a number > 1, got {cutoff!r}")
+    tukey_c = check_positive(tukey_c, "tukey_c")
+    if isinstance(n_iter, bool) or not isinstance(n_iter, (int, np.integer)) or n_iter < 0:
+        raise ValueError(f"n_iter: expected an int >= 0, got {n_iter!r}")
+    k = _check_k(k, len(pts), "quadric")
+    order = _spatial_order(pts[:, :2])
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(len(order))
+    dist, idx = _knn(pts[order], k)
+    est = _noise_from_knn(pts[order], dist, idx, "quadric")
+    idx = order[idx[inverse]]                          # neighbourhoods in the input's indices
+    s = est.spacing
+    if sigma is None:
+        sigma = est.sigma
+    else:
+        try:
+            sigma = float(sigma)
+        except (TypeError, ValueError):
+            raise ValueError(f"sigma: expected a number >= 0, got {sigma!r}") from None
+        if not np.isfinite(sigma) or sigma < 0:
+            raise ValueError(f"sigma: expected a number >= 0, got {sigma!r}")
+    if not s > 0:
+        raise ValueError("points: (x, y) are degenerate (zero spacing)")
+    if method == "ici":
+        sc = np.asarray(scales, float)
+        if sc.ndim != 1 or sc.size < 1 or not np.all(np.isfinite(sc)) or np.any(sc <= 0) \
+                or np.any(np.diff(sc) <= 0):
+            raise ValueError(f"scales: expected increasing positive numbers, got {scales!r}")
+        h = sc * s
+    else:
+        h = np.array([2.0 * s if bandwidth is None else check_positive(bandwidth, "bandwidth")])
+    # the floor is a fraction of the z-range; a perfectly flat leaf (z-range 0) gets one of
+    # the (x, y) extent at rounding level instead, so that no scale is zero
+    floor = _SIGMA_FLOOR_REL * max(est.z_range,
+                                   tol.degenerate * float(np.ptp(pts[:, :2], axis=0).max()))
+    sig = max(sigma, floor)
+    # the variance of a linear smoother's estimate is (noise RMS)^2 ||l||^2 for any noise;
+    # with heavy tails that RMS exceeds the robust sigma by the estimate's ratio of the two
+    # (noise-free input: the "noise" the estimate sees is model bias, below the floor)
+    tails = max(1.0, est.rms / max(est.sigma, floor))
+    w = np.ones(len(pts))
+    kw = dict(bandwidths=h, sigma=sig, spacing=s, gamma=gamma, cutoff=cutoff, method=method,
+              noise_rms=sig * tails)
+    surf = DenoisedSurface(pts, weights=w, **kw)
+    for i in range(n_iter if robust else 0):
+        w = _robust_weights(pts[:, 2] - surf.z_smooth, surf.leverage, idx, sig, tukey_c)
+        if i == 0 and method == "ici" and local_noise:
+            kw["point_noise"] = _local_noise(pts, pts[:, 2] - surf.z_smooth, sig) * sig * tails
+        # the bandwidths are picked again once, with the outliers down-weighted (and the
+        # local noise); the last pass keeps those picks (the multiscale fits are most of
+        # the cost)
+        surf = DenoisedSurface(pts, weights=w, **kw,
+                               picks=None if i == 0 else surf.scale_index)
+    return surf
+
+
+def _local_noise(pts: np.ndarray, resid: np.ndarray, sigma: float) -> np.ndarray:
+    """How much noisier than the scan's typical the residuals are around each point: the
+    median absolute residual over the point's ``_LOCAL_K`` nearest neighbours over the scan's
+    median absolute residual (at least ``0.6745 * sigma``, the value for Gaussian noise of
+    that sigma), where that exceeds ``_LOCAL_RATIO``; else 1. (n,) float, >= 1.
+
+    Scanner noise is not the same everywhere: it grows at grazing incidence and where two
+    views overlap misregistered (soybean_ando_3 has patches of 2-4 mm scatter; the scan's
+    robust noise sigma is 0.84 mm). With one noise level for the whole scan the ICI intervals are
+    too narrow in such patches, the small bandwidths are picked there and the surface follows
+    the scatter. The residuals are those of the first, feature-preserving pass, so a groove
+    or a margin the first pass followed does not count as noise."""
+    tree = cKDTree(pts[:, :2])
+    a = np.abs(resid)
+    local = np.empty(len(pts))
+    for start in range(0, len(pts), _CHUNK):           # (chunk, 48) at a time
+        stop = min(start + _CHUNK, len(pts))
+        _, nb = tree.query(pts[start:stop, :2], k=min(_LOCAL_K, len(pts)), workers=-1)
+        vals = a[nb]
+        if not np.isnan(vals).any():                   # (4x faster than nanmedian)
+            local[start:stop] = np.median(vals, axis=1)
+            continue
+        with warnings.catch_warnings():                # all-NaN rows: unsupported points
+            warnings.simplefilter("ignore", RuntimeWarning)
+            local[start:stop] = np.nanmedian(vals, axis=1)
+    ref = max(float(np.nanmedian(a)), 0.6745 * sigma)
+    ratio = np.where(np.isfinite(local), local / ref, 1.0)
+    return np.where(ratio > _LOCAL_RATIO, ratio, 1.0)
+
+
+def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, sigma: float,
+                    c: float) -> np.ndarray:
+    """Tukey weights of the leave-one-out residuals, standardized by a *local* robust scale.
+
+    The scale at point ``i`` is ``max(sigma, 1.4826 * median_j |e_j|)`` over its neighbours
+    ``j`` (``idx[i]``, the point included): an isolated outlier stands out from its
+    neighbours, whereas a patch where the fit is biased (a feature sharper than the
+    bandwidth, nearly noise-free data) raises its own scale and is not rejected wholesale.
+
+    Parameters
+    ----------
+    resid : (n,) float
+        ``z - z_smooth``, scan units (NaN where the fit failed).
+    leverage : (n,) float
+        Self-influence of each point on its own fit.
+    idx : (n, k) int
+        Neighbourhoods.
+    sigma : float
+        Global noise level, scan units (> 0).
+    c : float
+        Tukey constant in units of the scale.
+
+    Returns
+    -------
+    (n,) float
+        Weights in [0, 1]; 0 where the fit failed (unsupported points).
+    """
+    lev = np.where(np.isfinite(leverage), leverage, 0.0)
+    e = resid / np.clip(1.0 - lev, 0.05, None)
+    ok = np.isfinite(e)
+    ae = np.where(ok, np.abs(e), np.nan)
+    with warnings.catch_warnings():                    # all-NaN rows: isolated points
+        warnings.simplefilter("ignore", RuntimeWarning)
+        local = 1.4826 * np.nanmedian(ae[idx], axis=1)
+    scale = np.fmax(sigma, local)
+    w = _tukey(np.where(ok, e, np.inf) / scale, c)
+    return np.where(ok, w, 0.0)

@@ -1,0 +1,1009 @@
+"""Fitting a leaf scan: the pipeline of Loch, Belward & Hanan, end to end.
+
+``fit_leaf(scan)`` runs: cleaning (:mod:`leafsurf.scans.clean`) -> least-squares reference plane
+(:mod:`leafsurf.fitting.frame`) -> height field z = f(x, y) over it -> concave outline and initial
+points (:mod:`leafsurf.fitting.outline`) -> greedy reduction with a LIN or CUB interpolant inside the
+outline (:mod:`leafsurf.fitting.reduce`). The result is a :class:`LeafFit`: the frame, the outline,
+the selected points, their triangles and (CUB) gradients, the error statistics and history.
+
+The fit file
+------------
+:meth:`LeafFit.save` writes JSON, readable without leafsurf::
+
+    {"format": "leafsurf-fit", "version": 1,
+     "method": "lin" | "cub", "rule": "max" | "rms" | "p99", "accuracy": 0.01,
+     "units": "mm" | null, "source": "path" | null,
+     "frame": {"kind": "plane", "origin": [3], "axes": [[3],[3],[3]], "singular_values": [3]},
+     "vertices": [[x, y, z], ...],      # fitting frame, scan units; z = height over the plane
+     "gradients": [[dz/dx, dz/dy], ...] | null,   # CUB vertex gradients
+     "triangles": [[i, j, k], ...],     # counter-clockwise, indices into "vertices"
+     "n_initial": int,                  # the first n_initial vertices are the initial points
+     "vertex_source_index": [int, ...], # row of each vertex in the scan file
+     "outline": [[x, y], ...],          # full concave outline, fitting frame
+     "stats": {...}, "history": {...}, "cleaning": {...}}
+
+``version`` is checked on load: a file of another version, or with a missing field, raises
+:class:`leafsurf.FormatError`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from .._atomic import atomic_write, check_document, read_json
+from .._errors import FittingError, FormatError
+from .._tol import tol
+from .._validate import check_choice, check_resolution
+from .approximate import LP_MARGIN as _LP_MARGIN
+from ..scans.clean import clean as clean_cloud
+from .frame import PlaneFrame, check_height_field, fit_plane_frame
+from .outline import Outline, leaf_outline, simplify_outline
+from .reduce import METHODS, History, Reducer, snap_xy
+from ..scans.cloud import PointCloud, read_scan
+from .triangulation import lin_metric
+
+__all__ = ["LeafFit", "fit_leaf", "merge_duplicates", "load_fit", "FIT_FORMAT", "FIT_VERSION",
+           "parse_accuracy", "initial_ring", "accuracy_range"]
+
+FIT_FORMAT = "leafsurf-fit"
+FIT_VERSION = 1
+
+
+#: points per call of trimesh's closest-point query in :func:`distances_3d`
+_DISTANCE_CHUNK = 50_000
+#: fewest points a fit takes: the noise estimate fits a quadric to each point's 12 neighbours
+_MIN_FIT_POINTS = 13
+
+
+def parse_accuracy(value: float | str) -> float:
+    """Accuracy as a fraction of the z-range: ``0.01``, ``'1%'`` and ``'0.01'`` all mean 1 %.
+
+    Raises ValueError for anything not in (0, 1].
+    """
+    text = str(value).strip()
+    try:
+        acc = float(text[:-1]) / 100.0 if text.endswith("%") else float(text)
+    except ValueError:
+        raise ValueError(f"accuracy: {value!r} is not a number or a percentage like '1%'") from None
+    if not (0.0 < acc <= 1.0):
+        raise ValueError(f"accuracy: must be in (0, 100%], got {value!r}")
+    return acc
+
+
+def merge_duplicates(xy: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Merge points whose (x, y) snap to the same grid point (:func:`leafsurf.fitting.reduce.snap_xy`),
+    giving them their mean height: the least-squares value of a height field there.
+
+    Returns
+    -------
+    xy : (m, 2) float, z : (m,) float
+        The merged points (first occurrence's location).
+    first : (m,) int
+        Index of each merged point's first occurrence in the input.
+    """
+    ixy, _ = snap_xy(xy)
+    key = ixy[:, 0] * (1 << 32) + ixy[:, 1]
+    _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    if len(first) == len(xy):
+        return xy, z, np.arange(len(xy))
+    order = np.argsort(first)                 # keep input order
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    grp = rank[inverse.ravel()]
+    zsum = np.bincount(grp, weights=z, minlength=len(first))
+    cnt = np.bincount(grp, minlength=len(first))
+    first = first[order]
+    return xy[first], zsum / cnt, first
+
+
+def initial_ring(outline: Outline, initial: Any, *, spacing: float,
+                 source_index: np.ndarray | None = None) -> np.ndarray:
+    """The initial points, as a counter-clockwise ring of point ids.
+
+    ``initial`` is one of: ``None`` or ``'auto'`` (the outline simplified to a tolerance of one
+    point spacing), a float tolerance given as ``('tolerance', t)`` or ``'tol:T'``, a count
+    ``int`` / ``('count', n)`` / ``'N'``, or a sequence of point ids (rows of the scan file when
+    ``source_index`` is given) in outline order.
+    """
+    if initial is None or (isinstance(initial, str) and initial == "auto"):
+        return outline.indices[simplify_outline(outline, tolerance=spacing)]
+    if isinstance(initial, str):
+        if initial.startswith("tol:"):
+            return outline.indices[simplify_outline(outline, tolerance=float(initial[4:]))]
+        if initial.isdigit():
+            return outline.indices[simplify_outline(outline, count=int(initial))]
+        raise ValueError(f"initial: {initial!r} is not 'auto', 'tol:T', a count or indices")
+    if isinstance(initial, tuple) and len(initial) == 2 and initial[0] in ("tolerance", "count"):
+        kw = {initial[0]: initial[1]}
+        return outline.indices[simplify_outline(outline, **kw)]
+    if isinstance(initial, (int, np.integer)):
+        return outline.indices[simplify_outline(outline, count=int(initial))]
+    ids = np.asarray(initial, dtype=np.int64).ravel()
+    if source_index is not None:
+        where = {int(s): i for i, s in enumerate(source_index)}
+        missing = [int(i) for i in ids if int(i) not in where]
+        if missing:
+            raise FittingError(f"initial points {missing[:5]} are not among the fitted points "
+                               "(removed by cleaning or merged as duplicates)")
+        ids = np.asarray([where[int(i)] for i in ids], np.int64)
+    return ids
+
+
+def accuracy_range(frame, xy: np.ndarray, z: np.ndarray) -> float:
+    """The z-range an accuracy is a fraction of (scan units), for points ``(xy, z)`` of ``frame``.
+
+    It is the points' extent normal to their least-squares plane. In the plane frame that is
+    ``ptp(z)``. In the midrib frame the height ``h`` spans only the relief left after
+    straightening (sugarbeet_ando_2: 3.4 mm of h against 13.4 mm over the plane), so the
+    range is measured over the points' own least-squares plane in scan coordinates: an
+    accuracy then means the same length whichever frame the leaf is fitted in, and the
+    noise is the same fraction of it.
+    """
+    if isinstance(frame, PlaneFrame):
+        return float(np.ptp(z))
+    pts = frame.to_scan(np.column_stack([xy, z]))
+    return float(np.ptp(fit_plane_frame(pts).to_local(pts)[:, 2]))
+
+
+def _orient_ring(ring: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    p = xy[ring]
+    area = 0.5 * float(np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(p[:, 1], np.roll(p[:, 0], -1)))
+    if area == 0:
+        raise FittingError("the initial points enclose no area")
+    return ring if area > 0 else ring[::-1].copy()
+
+
+@dataclass(frozen=True, eq=False)
+class LeafFit:
+    """A fitted, reduced leaf surface.
+
+    Attributes
+    ----------
+    frame : PlaneFrame or MidribFrame
+        Scan coordinates <-> fitting frame: rigid for the plane (x, y, height z), curvilinear
+        for the midrib frame (s, t, h).
+    method : {'lin', 'cub'}
+    vertices : (v, 3) float
+        Selected points in the fitting frame (x, y, height), scan units; the first
+        ``n_initial`` are the initial points, the rest in insertion order.
+    triangles : (m, 3) int
+        Counter-clockwise triangles, indices into ``vertices``.
+    gradients : (v, 2) float or None
+        Vertex gradients (CUB).
+    outline : (b, 2) float
+        The full concave outline of the leaf, fitting frame.
+    stats : dict
+        Error statistics over all fitted points (max, rms, p99, threshold, ...);
+        ``z_range`` is what the accuracy is a fraction of (:func:`accuracy_range`),
+        ``height_range`` the span of the fitted heights in the fitting frame.
+    history : History
+    extra : dict
+        Everything else the fit found: ``frame_reason``, ``noise``, ``petiole`` (None, or its
+        ``length``, unit ``direction`` away from the blade and ``attachment`` point, scan
+        coordinates and units), ...
+    """
+
+    frame: PlaneFrame
+    method: str
+    rule: str
+    accuracy: float
+    vertices: np.ndarray
+    triangles: np.ndarray
+    gradients: np.ndarray | None
+    n_initial: int
+    vertex_source_index: np.ndarray
+    outline: np.ndarray
+    stats: dict
+    history: History
+    units: str | None = None
+    source: str | None = None
+    cleaning: dict | None = None
+    extra: dict = field(default_factory=dict)
+    #: (n, 3) the fitted (cleaned, merged) points in the fitting frame, when the fit was just
+    #: computed (not stored in the fit file)
+    data: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def n_points(self) -> int:
+        """Number of selected (significant) points."""
+        return len(self.vertices)
+
+    @cached_property
+    def surface(self) -> Callable:
+        """The fitted height field as a scipy-style callable ``f(x, y)`` (NaN outside the
+        outline) with ``f.gradient(x, y)``, in the fitting frame."""
+        from .interpolate import CloughTocherInterpolant, LinearInterpolant
+
+        xy = self.vertices[:, :2]
+        z = self.vertices[:, 2]
+        if self.method == "lin":
+            return LinearInterpolant(xy, z, self.triangles)
+        return CloughTocherInterpolant(xy, z, self.triangles, self.gradients, edge_rule="mean")
+
+    def __call__(self, x, y=None):
+        return self.surface(x, y) if y is not None else self.surface(x)
+
+    def to_scan(self, local) -> np.ndarray:
+        """Fitting-frame points (n, 3) -> scan coordinates."""
+        return self.frame.to_scan(local)
+
+    @property
+    def curved_between_vertices(self) -> bool:
+        """Whether the surface in scan coordinates is curved inside its triangles: CUB, or
+        any fit in a midrib frame (a LIN surface is flat in (s, t, h), not in the scan). Its
+        :meth:`mesh` then needs a ``resolution`` to follow the surface."""
+        return self.method == "cub" or not isinstance(self.frame, PlaneFrame)
+
+    def mesh(self, *, resolution: int | None = None, frame: str = "scan"):
+        """The fitted surface as a :class:`trimesh.Trimesh` in scan coordinates (or in the
+        fitting frame with ``frame='local'``: the straightened leaf for a midrib fit).
+
+        LIN: the reduced triangulation itself (in a midrib frame its corners mapped to the
+        scan, flat between them: give a ``resolution`` to follow the bend). CUB: each
+        triangle subdivided ``resolution`` times per edge (default 4) and the cubic
+        evaluated at the new vertices.
+        """
+        import trimesh
+
+        resolution = check_resolution(resolution)
+        to = self.to_scan if frame == "scan" else (lambda p: np.asarray(p, float))
+        if self.method == "lin" and resolution is None:
+            return trimesh.Trimesh(to(self.vertices), self.triangles, process=False)
+        r = 4 if resolution is None else resolution
+        pts, tris, tri_of = _subdivide(self.vertices[:, :2], self.triangles, r)
+        h = self.surface._eval(tri_of, pts[:, 0].copy(), pts[:, 1].copy())
+        local = np.column_stack([pts, h])
+        return trimesh.Trimesh(to(local), tris, process=False)
+
+    # ------------------------------------------------------------------ file
+    def to_dict(self) -> dict:
+        return {
+            "format": FIT_FORMAT,
+            "version": FIT_VERSION,
+            "method": self.method,
+            "rule": self.rule,
+            "accuracy": self.accuracy,
+            "units": self.units,
+            "source": self.source,
+            "frame": _frame_to_dict(self.frame),
+            "vertices": self.vertices.tolist(),
+            "gradients": None if self.gradients is None else self.gradients.tolist(),
+            "triangles": self.triangles.tolist(),
+            "n_initial": int(self.n_initial),
+            "vertex_source_index": self.vertex_source_index.tolist(),
+            "outline": self.outline.tolist(),
+            "stats": self.stats,
+            "history": self.history.to_dict(),
+            "cleaning": self.cleaning,
+            "extra": self.extra,
+        }
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the fit file (JSON, see the module docstring), atomically."""
+        with atomic_write(path, "w") as fh:
+            json.dump(self.to_dict(), fh, allow_nan=True)
+
+    @classmethod
+    def from_dict(cls, d: dict, *, path: str | None = None) -> "LeafFit":
+        where = check_document(
+            d, format=FIT_FORMAT, version=FIT_VERSION, path=path, what="fit file",
+            fields=("method", "rule", "accuracy", "frame", "vertices", "gradients", "triangles",
+                    "n_initial", "vertex_source_index", "outline", "stats", "history"))
+        try:
+            h = d["history"]
+            hist = History(np.asarray(h["n_points"], int), np.asarray(h["max_error"], float),
+                           np.asarray(h["rms_error"], float),
+                           np.asarray(h["p99_n_points"], int), np.asarray(h["p99_error"], float))
+            return cls(
+                frame=_frame_from_dict(d["frame"]), method=d["method"], rule=d["rule"],
+                accuracy=float(d["accuracy"]),
+                vertices=np.asarray(d["vertices"], float).reshape(-1, 3),
+                triangles=np.asarray(d["triangles"], np.int64).reshape(-1, 3),
+                gradients=None if d["gradients"] is None
+                else np.asarray(d["gradients"], float).reshape(-1, 2),
+                n_initial=int(d["n_initial"]),
+                vertex_source_index=np.asarray(d["vertex_source_index"], np.int64),
+                outline=np.asarray(d["outline"], float).reshape(-1, 2), stats=dict(d["stats"]),
+                history=hist, units=d.get("units"), source=d.get("source"),
+                cleaning=d.get("cleaning"), extra=d.get("extra") or {})
+        except (KeyError, TypeError, ValueError) as exc:
+            raise FormatError(f"{where}malformed fit file: {exc}") from None
+
+
+def _frame_to_dict(frame) -> dict:
+    d = frame.to_dict()
+    d.setdefault("kind", "plane")
+    return d
+
+
+def _frame_from_dict(d: dict):
+    kind = d.get("kind", "plane")
+    if kind == "plane":
+        return PlaneFrame.from_dict(d)
+    if kind == "midrib":
+        from .midrib import MidribFrame
+        return MidribFrame.from_dict(d)
+    raise FormatError(f"unknown frame kind {kind!r}")
+
+
+def load_fit(path: str | os.PathLike) -> LeafFit:
+    """Read a fit file written by :meth:`LeafFit.save`."""
+    path = os.fspath(path)
+    return LeafFit.from_dict(read_json(path), path=path)
+
+
+def _subdivide(xy: np.ndarray, tris: np.ndarray, r: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split every triangle into r*r similar ones. Returns the points (not shared between
+    triangles), the faces, and the triangle each point was made in (int64)."""
+    ij = [(i, j) for i in range(r + 1) for j in range(r + 1 - i)]
+    idx = {v: k for k, v in enumerate(ij)}
+    bary = np.array([[1 - (i + j) / r, i / r, j / r] for i, j in ij])
+    local = []
+    for i in range(r):
+        for j in range(r - i):
+            local.append((idx[(i, j)], idx[(i + 1, j)], idx[(i, j + 1)]))
+            if i + j < r - 1:
+                local.append((idx[(i + 1, j)], idx[(i + 1, j + 1)], idx[(i, j + 1)]))
+    local = np.asarray(local)
+    corners = xy[tris]                                   # (m, 3, 2)
+    pts = np.einsum("kc,mcd->mkd", bary, corners).reshape(-1, 2)
+    off = (np.arange(len(tris)) * len(ij))[:, None, None]
+    faces = (local[None] + off).reshape(-1, 3)
+    return pts, faces, np.repeat(np.arange(len(tris), dtype=np.int64), len(ij))
+
+
+RULE_CHOICES = ("denoised", "max", "rms", "p99")
+TRIANGLE_CHOICES = ("auto", "delaunay", "metric")
+
+
+def _scan_name(scan) -> str | None:
+    """The file a ``fit_leaf`` scan argument came from, if any."""
+    if isinstance(scan, (str, os.PathLike)):
+        return os.fspath(scan)
+    return getattr(scan, "source", None) or None
+
+
+def _names_the_scan(func):
+    """Prefix a FittingError's message with the scan's file when it does not name it yet
+    (the frame, midrib and reduction stages do not know the file)."""
+    @functools.wraps(func)
+    def wrapper(scan, *args, **kwargs):
+        try:
+            return func(scan, *args, **kwargs)
+        except FittingError as exc:
+            name = _scan_name(scan)
+            if name is None or str(exc).startswith(name):
+                raise
+            raise FittingError(f"{name}: {exc}") from exc
+    return wrapper
+
+
+@_names_the_scan
+def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str = "lin",
+             accuracy: float | str = 0.01, rule: str = "denoised", frame: str = "auto",
+             initial: Any = None, k: int = 1, max_points: int | None = None,
+             clean: bool = True, approximate: bool | None = None, units: str | None = None,
+             columns: Sequence[int] | None = None, base=None, blade_only: bool = False,
+             compact: bool | None = None, triangles: str = "auto",
+             gradient_neighbors: int = 20,
+             progress: Callable[[int, float], None] | None = None) -> LeafFit:
+    """Fit a leaf scan with the greedy reduction.
+
+    Parameters
+    ----------
+    scan : path, PointCloud or (n, 3) array
+        The scan (scan units).
+    method : {'lin', 'cub'}
+        Piecewise linear or Clough-Tocher cubic interpolant.
+    accuracy : float or str
+        Target, as a fraction of the z-range (``0.01`` or ``'1%'``): the fitted points'
+        extent normal to their least-squares plane (:func:`accuracy_range`), the same
+        length in either frame.
+    rule : {'denoised', 'max', 'rms', 'p99'}
+        What must be within ``accuracy x z-range``. ``'max'`` is the seed's rule: the maximum
+        vertical error over the raw points, the surface interpolating them. ``'denoised'``:
+        the maximum against a denoised reference surface (:func:`leafsurf.fitting.denoise.denoise`),
+        so that noise is not interpolated. ``'rms'`` and ``'p99'``: the RMS and the 99th
+        percentile of the vertical errors over the raw points.
+    frame : {'auto', 'plane', 'midrib'}
+        The fitting frame: the least-squares plane (height z over it), or the curvilinear
+        midrib frame (s, t, h) for leaves that bend or fold over their plane. ``'auto'`` takes
+        the plane where the cloud is a single-valued height field over it. In the midrib
+        frame the leaf is fitted along the refined centre line and, where it differs, along
+        the unrefined one, and the fit with fewer points is kept (ties: the refined line);
+        ``extra['frame_reason']`` gives both counts.
+    initial : see :func:`initial_ring`
+        The initial points (default: the outline simplified to one point spacing).
+    k : int
+        Points inserted per greedy step.
+    max_points : int, optional
+        Budget of selected points.
+    clean : bool
+        Remove duplicates, detached fragments and outliers first (:func:`leafsurf.scans.clean.clean`).
+    approximate : bool, optional
+        Choose the vertex heights (and CUB gradients) by least squares over all raw points
+        of their triangles instead of interpolating samples (:mod:`leafsurf.fitting.approximate`).
+        Default: on for every rule but the seed's ``'max'``.
+    units : str, optional
+        Units of the scan's coordinates (overrides what the file says).
+    columns : (3,) int, optional
+        Columns of a text scan to read as x, y, z.
+    base : (3,) float, optional
+        A point near the blade's base (petiole attachment), scan coordinates, for the midrib
+        frame when the ends are ambiguous.
+    compact : bool, optional
+        With ``rule='denoised'`` (the default there): keep the greedy's order of points but
+        only the shortest prefix of it whose approximating fit is still within the accuracy
+        of the denoised surface (LIN: vertex values of least absolute error within it, by
+        linear programming; CUB: least squares Lawson-reweighted toward the minimax fit).
+        LIN then also drops the prefix's vertices that the band no longer needs
+        (:func:`leafsurf.fitting.decimate.decimate_lin`). An interpolating fit touches the surface
+        at its vertices and errs to one side between them; the approximating one balances
+        the error, so it needs fewer points for the same maximum error (CUB 21-45 %, LIN
+        33-53 % with its metric triangles and decimation, on the shared scans:
+        benchmarks/bench_noisy.py).
+    triangles : {'auto', 'delaunay', 'metric'}
+        How the selected points are triangulated: Delaunay, or Delaunay under the metric
+        of the surface's Hessian (:func:`leafsurf.fitting.triangulation.lin_metric`: long triangles
+        where the leaf is straight, short across its bends), which a LIN surface needs fewer
+        points with. ``'auto'``: ``'metric'`` for LIN with ``rule='denoised'`` (the Hessian
+        of the smooth surface), else Delaunay (the seed's; CUB's error is not governed by
+        the Hessian, and measured it gains nothing).
+    blade_only : bool
+        Leave a scanned petiole out of a plane-frame fit too (found with
+        :func:`leafsurf.fitting.midrib.find_midrib`); the midrib frame always fits the blade alone.
+    gradient_neighbors : int
+        Neighbours of the local quadratic fit that estimates CUB vertex gradients.
+    progress : callable, optional
+        ``progress(n_points, max_error)``, called during long reductions.
+
+    Raises
+    ------
+    ScanReadError
+        The scan cannot be read.
+    FittingError
+        ``frame='plane'`` and the leaf folds over its reference plane, or the data is
+        degenerate.
+    """
+    method = check_choice(method, "method", METHODS)
+    rule = check_choice(rule, "rule", RULE_CHOICES)
+    check_choice(frame, "frame", ("auto", "plane", "midrib"))
+    triangles = check_choice(triangles, "triangles", TRIANGLE_CHOICES)
+    if triangles == "auto":
+        triangles = "metric" if method == "lin" and rule == "denoised" else "delaunay"
+    acc = parse_accuracy(accuracy)
+    if approximate is None:
+        approximate = rule != "max"
+    if compact is None:
+        compact = rule == "denoised" and approximate
+    if compact and rule != "denoised":
+        raise ValueError("compact: only with rule='denoised' (the maximum against a smooth "
+                         "surface is what the shortened fit keeps)")
+    cloud = _as_cloud(scan, units=units, columns=columns)
+    source_index = np.arange(len(cloud))
+    cleaning = None
+    if clean:
+        cloud, report = clean_cloud(cloud)
+        source_index = np.flatnonzero(report.keep)
+        cleaning = report.to_dict()
+        cleaning.pop("keep", None)
+    fr, frame_reason, blade = _choose_frame(cloud.points, frame, base)
+    petiole = _petiole_record(fr.midrib) if hasattr(fr, "midrib") else None
+    if blade_only and blade.all():
+        from .midrib import find_midrib
+
+        mid = find_midrib(cloud.points, **({} if base is None else {"base": base}))
+        if mid.petiole_length > 0:
+            blade = np.asarray(mid.blade_mask, bool)
+            fr = fit_plane_frame(cloud.points[blade])
+            frame_reason += f"; petiole ({mid.petiole_length:.3g} long) left out"
+            petiole = _petiole_record(mid)
+    opts = dict(method=method, accuracy=acc, rule=rule, initial=initial, k=k,
+                max_points=max_points, approximate=approximate, compact=compact,
+                triangles=triangles, gradient_neighbors=gradient_neighbors,
+                progress=progress, cloud=cloud, source_index=source_index,
+                cleaning=cleaning)
+    fit = _fit_in_frame(fr, blade, frame_reason, petiole, **opts)
+    other = _unrefined_alternative(cloud.points, fr)
+    if other is not None:                      # two centre lines: the more compact fit
+        fr2, blade2 = other
+        fit2 = _fit_in_frame(fr2, blade2, frame_reason, _petiole_record(fr2.midrib), **opts)
+        n1, n2 = fit.n_points, fit2.n_points
+        if n2 < n1:
+            m = fr2.midrib
+            return _with_frame_note(fit2, f"; fitted along the unrefined centre line instead"
+                                          f" (blade {m.length:.3g} long, petiole "
+                                          f"{m.petiole_length:.3g}): {n2} points, {n1} along "
+                                          "the refined one")
+        return _with_frame_note(fit, f"; fitted along the refined centre line: {n1} points, "
+                                     f"{n2} along the unrefined one")
+    return fit
+
+
+def _with_frame_note(fit: "LeafFit", note: str) -> "LeafFit":
+    extra = dict(fit.extra)
+    extra["frame_reason"] = extra["frame_reason"] + note
+    return dataclasses.replace(fit, extra=extra)
+
+
+def _unrefined_alternative(points: np.ndarray, fr):
+    """The frame along the unrefined centre line of a midrib frame ``fr``
+    (``fr.midrib.unrefined``), and its blade mask; None for a plane frame, or when there is
+    no such line (the refinement was dropped), it takes the other end as the base, or is no
+    sheet in its (s, t, h). The two lines suit different leaves (README, *Bent leaves*):
+    :func:`fit_leaf` fits along both and keeps the fit with fewer points."""
+    from .midrib import MidribFrame
+
+    rib = getattr(fr, "midrib", None)
+    plain = None if rib is None else rib.unrefined
+    if plain is None or np.linalg.norm(plain.base - rib.base) > 0.25 * rib.length:
+        return None
+    mf = MidribFrame(plain)
+    blade = np.asarray(plain.blade_mask, bool)
+    if not check_height_field(mf.to_local(points[blade]), spacing=rib.spacing).is_height_field:
+        return None
+    return mf, blade
+
+
+def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None, *,
+                  method: str, accuracy: float, rule: str, initial, k: int,
+                  max_points: int | None, approximate: bool, compact: bool, triangles: str,
+                  gradient_neighbors: int, progress, cloud: PointCloud,
+                  source_index: np.ndarray, cleaning: dict | None) -> "LeafFit":
+    """:func:`fit_leaf` once its frame is chosen: the blade's points ``cloud.points[blade]``
+    in frame ``fr``, their outline, noise, denoised surface, reduction and 3D statistics."""
+    from .denoise import denoise, noise_estimate
+
+    local = fr.to_local(cloud.points[blade])
+    source_index = source_index[blade]
+    xy, z, first = merge_duplicates(local[:, :2], local[:, 2])
+    source_index = source_index[first]
+    outline, inside = _outline_and_inside(xy)
+    n_excluded = int(np.count_nonzero(~inside))
+    xy, z, source_index = xy[inside], z[inside], source_index[inside]
+    data = np.column_stack([xy, z])
+    z_range = accuracy_range(fr, xy, z)
+    if len(data) < _MIN_FIT_POINTS:
+        raise FittingError(f"only {len(data)} points to fit (after cleaning and the outline); a "
+                           f"fit needs at least {_MIN_FIT_POINTS} (the noise estimate's 12 "
+                           "neighbours of each point)")
+    noise = noise_estimate(data, z_range=z_range)
+    surf = None
+    target = z
+    if rule == "denoised":
+        surf = denoise(data, sigma=noise.sigma)
+        target = np.where(np.isfinite(surf.z_smooth), surf.z_smooth, z)
+    ring = _orient_ring(initial_ring(outline, initial, spacing=outline.alpha / 2.5,
+                                     source_index=source_index), xy)
+    gradients = None
+    if method == "cub":
+        from .interpolate import local_quadratic_gradients
+        gradients = local_quadratic_gradients(xy, target, xy, k=gradient_neighbors)
+    metric = lin_metric(xy, target) if triangles == "metric" else None
+    # a flat leaf's z-range is rounding noise: never ask for less than that
+    extent = float(np.ptp(xy, axis=0).max())
+    threshold = max(accuracy * z_range, tol.degenerate * extent)
+    core_rule = "max" if rule == "denoised" else rule
+    red = Reducer(xy, target, ring, method=method, gradients=gradients, threshold=threshold,
+                  rule=core_rule, k=k, max_points=max_points,
+                  metric=metric).run(progress=progress)
+    fit = _fit_from_reducer(red, frame=fr, method=method, rule=rule, accuracy=accuracy,
+                            z_range=z_range, threshold=threshold, source_index=source_index,
+                            outline=outline, cloud=cloud, cleaning=cleaning, raw=z,
+                            extra={"frame_reason": frame_reason,
+                                   "noise": {"sigma": noise.sigma,
+                                             "sigma_percent": noise.sigma_percent,
+                                             "rms": noise.rms,
+                                             "rms_percent": noise.rms_percent,
+                                             "k": noise.k, "model": noise.model,
+                                             "noisier_share": _noisier_share(surf)},
+                                   "spacing": noise.spacing,
+                                   "n_merged": int(len(local) - len(first)),
+                                   "n_outside_outline": n_excluded,
+                                   "approximate": bool(approximate),
+                                   "triangles": triangles,
+                                   "petiole": petiole})
+    if compact:
+        fit = _compact(fit, red, xy, target, threshold)
+    elif approximate:
+        fit = _approximate(fit, xy, z)
+    fit = _with_error_stats(fit, xy, z, target if rule == "denoised" else None)
+    return _with_3d_stats(fit, fit.to_scan(fit.data))
+
+
+def _petiole_record(midrib) -> dict:
+    """``extra['petiole']`` of a fit: the petiole's length, its unit direction away from the
+    blade and its attachment (the blade's base), scan coordinates and units."""
+    return {"length": float(midrib.petiole_length),
+            "direction": midrib.petiole_direction.tolist(), "attachment": midrib.base.tolist()}
+
+
+def distances_3d(fit: LeafFit, points: np.ndarray) -> np.ndarray:
+    """Distance (scan units) from each scan point (n, 3) to the fitted surface in scan
+    coordinates: to its mesh, refined 4 times per edge for CUB and for any fit in a midrib
+    frame (there flat triangles in (s, t, h) are curved in scan coordinates, and the mesh of
+    their corners alone cuts across the bend)."""
+    import trimesh
+
+    mesh = fit.mesh(resolution=4 if fit.curved_between_vertices else None)
+    points = np.asarray(points, float)
+    # in chunks: trimesh's candidate lists for a million points at once take ~3 GB
+    dist = np.empty(len(points))
+    for start in range(0, len(points), _DISTANCE_CHUNK):
+        stop = min(start + _DISTANCE_CHUNK, len(points))
+        dist[start:stop] = trimesh.proximity.closest_point(mesh, points[start:stop])[1]
+    return dist
+
+
+def _with_3d_stats(fit: LeafFit, points: np.ndarray) -> LeafFit:
+    """Add the 3D distances from the fitted points (scan coordinates) to the surface."""
+    from scipy.spatial import cKDTree
+
+    d = distances_3d(fit, points)
+    nn, _ = cKDTree(points).query(points, k=2, workers=-1)
+    spacing = float(np.median(nn[:, 1]))
+    st = dict(fit.stats)
+    st.update(rms_3d=float(np.sqrt(np.mean(d ** 2))), max_3d=float(d.max()),
+              median_spacing_3d=spacing, rms_3d_over_spacing=float(np.sqrt(np.mean(d ** 2)))
+              / spacing)
+    return dataclasses.replace(fit, stats=st)
+
+
+def _noisier_share(surf) -> float | None:
+    """Share of the fitted points where the denoiser found the scan locally noisier than its
+    typical and smoothed more (:func:`leafsurf.fitting.denoise.denoise`'s local noise); None without
+    a denoised surface."""
+    if surf is None:
+        return None
+    if surf.point_noise is None:
+        return 0.0
+    return float(np.mean(surf.point_noise > surf.noise_rms))
+
+
+def _outline_and_inside(xy: np.ndarray) -> tuple[Outline, np.ndarray]:
+    """The leaf's concave outline, and which points to fit: those inside it or within half
+    a point spacing of it. Points farther out (isolated points, sparse strips the alpha
+    shape left out) are not fitted, so no triangle reaches out to them. The outline's
+    indices are remapped to the kept points."""
+    import shapely
+
+    outline = leaf_outline(xy)
+    tol = 0.5 * outline.alpha / 2.5
+    inside = shapely.covers(outline.polygon.buffer(tol), shapely.points(xy))
+    inside[outline.indices] = True
+    remap = np.cumsum(inside) - 1
+    return Outline(remap[outline.indices], outline.xy, outline.alpha), inside
+
+
+def _as_cloud(scan, *, units, columns) -> PointCloud:
+    if isinstance(scan, (str, os.PathLike)):
+        return read_scan(scan, units=units, columns=columns)
+    if isinstance(scan, PointCloud):
+        return scan if units is None else PointCloud(scan.points, units, scan.source,
+                                                     scan.columns)
+    return PointCloud(np.asarray(scan, float), units)
+
+
+def _choose_frame(points: np.ndarray, frame: str, base):
+    """(frame object, reason, blade mask over ``points``). (Errors do not name the scan:
+    :func:`fit_leaf`'s wrapper does.)"""
+    if frame == "plane":
+        fr = fit_plane_frame(points)
+        fold = check_height_field(fr.to_local(points))
+        if not fold.is_height_field:
+            raise FittingError(f"the leaf folds over its reference plane ({fold}); a "
+                               "height field over the plane would fit it wrongly: use the "
+                               "midrib frame (frame='midrib' or 'auto')")
+        return fr, f"plane frame (asked for): {fold}", np.ones(len(points), bool)
+    from .midrib import choose_frame
+
+    opts = {} if base is None else {"base": base}
+    fr, reason = choose_frame(points, frame=frame, **opts)
+    blade = np.ones(len(points), bool)
+    if hasattr(fr, "midrib") and fr.midrib.blade_mask is not None:
+        blade = np.asarray(fr.midrib.blade_mask, bool)
+    return fr, reason, blade
+
+
+def _fit_from_reducer(red: Reducer, *, frame, method, rule, accuracy, z_range, threshold,
+                      source_index, outline, cloud, cleaning, raw, extra) -> LeafFit:
+    verts = red.vertices
+    remap = np.full(len(red.xy), -1, np.int64)
+    remap[verts] = np.arange(len(verts))
+    tris = remap[red.triangles]
+    xyz = np.column_stack([red.xy[verts], red.z[verts]])
+    grads = None if method == "lin" else red.gradients[verts]
+    stats = {
+        "n_scan_points": int(len(red.z)),
+        "n_initial": int(len(red.ring)),
+        "n_points": int(len(verts)),
+        "z_range": z_range,
+        "height_range": float(np.ptp(raw)),
+        "threshold": threshold,
+        "n_outside": int(np.count_nonzero(red.outside)),
+        "n_blocked": red.n_blocked,
+        "greedy_converged": bool(_rule_value(red, "max" if rule == "denoised" else rule)
+                                 <= threshold),
+    }
+    return LeafFit(frame=frame, method=method, rule=rule, accuracy=accuracy, vertices=xyz,
+                   triangles=tris, gradients=grads, n_initial=len(red.ring),
+                   vertex_source_index=source_index[verts], outline=outline.xy, stats=stats,
+                   history=red.history, units=cloud.units, source=cloud.source,
+                   cleaning=cleaning, extra=extra, data=np.column_stack([red.xy, raw]))
+
+
+def _approximate(fit: LeafFit, xy: np.ndarray, z: np.ndarray) -> LeafFit:
+    """Replace the vertex values (and CUB gradients) by least squares over the raw points."""
+    from .approximate import fit_vertex_values
+
+    values, grads = fit_vertex_values(xy, z, fit.vertices[:, :2], fit.triangles,
+                                      method=fit.method, gradients=fit.gradients,
+                                      initial_values=fit.vertices[:, 2], outside="project")
+    v = fit.vertices.copy()
+    v[:, 2] = values
+    return dataclasses.replace(fit, vertices=v, gradients=grads if fit.method == "cub" else None)
+
+
+#: Lawson iterations of the compact fit: reweighting the least squares by the residuals
+#: moves it toward the minimax (smallest maximum error) fit
+MINIMAX_ITERATIONS = 8
+#: damping toward the initial values (CUB: the local-quadratic gradients) in the compact
+#: fit's least squares, relative to the data's weight per unknown (see
+#: :func:`leafsurf.fitting.approximate.fit_vertex_values`). The Lawson reweighting leaves a few
+#: gradients nearly unconstrained: with the default 1e-6 they ran to slopes of 54
+#: (sugarbeet_ando_4 CUB at 5 %) and 13 (soybean_ando_3 at 1 %), spikes in the surface; 1e-3
+#: keeps every slope of the eight scans' fits at 5 and 1 % below 7 and needs the same or fewer
+#: points (measured)
+COMPACT_DAMPING = 1e-3
+#: seconds a linear program of the LIN band fit may take (past it: the minimax program falls
+#: back to least squares, the refinement keeps the minimax values)
+_LP_TIME_LIMIT = 30.0
+#: above this many points the LIN band fit's refinement is least squares moved into the band
+#: instead of the least-absolute-error program (which has an unknown per point: it took 55 s
+#: on a 300,000-point leaf, measured)
+LAE_MAX_POINTS = 20_000
+
+
+def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.ndarray,
+                  tris: np.ndarray, threshold: float, refine: bool = True):
+    """LIN vertex values with every error within ``threshold``, by linear programming.
+
+    First the minimax values (smallest maximum error ``e``; a linear program in the values
+    and ``e``). If ``e`` is within the threshold, then among all values that keep every
+    error within it, the ones of least total absolute error (so the surface stays as close
+    to the target as the band allows, not anywhere inside it). Vertices no point depends on
+    keep their target value. ``refine=False`` stops at the minimax values (enough to know
+    whether the threshold can be met). Returns the :func:`_prefix_fit` tuple (its error is
+    ``e`` when that misses the threshold), or None when the solver does not finish (the
+    caller then uses least squares).
+    """
+    import scipy.sparse as sp
+    from scipy.optimize import linprog
+
+    from .approximate import (binding_points, design_matrix, fit_vertex_values,
+                              locate_points, lp_scale, minimax_values)
+
+    ti, at, _ = locate_points(xy, vxy, tris, outside="project")
+    A = design_matrix(vxy, tris, ti, at, method="lin").tocsr()
+    npt, nv = A.shape
+    free = np.asarray(abs(A).sum(axis=0)).ravel() == 0
+
+    def values_of(x):
+        v = x[:nv].copy()
+        v[free] = target[ids][free]
+        return v, float(np.abs(target - A @ v).max())
+
+    # minimax: the smallest maximum error e, over the points that can bind it (exact)
+    rows = binding_points(ti, at, target)
+    mm = minimax_values(A[rows], target[rows], time_limit=_LP_TIME_LIMIT)
+    if mm is None:
+        return None
+    values, err = values_of(mm[0])
+    band = threshold * (1 - _LP_MARGIN)      # inside, for the solver's feasibility tolerance
+    if err > band or not refine:
+        return ids, tris, values, None, err
+    if npt > LAE_MAX_POINTS:
+        # (a least-absolute-error program has an unknown per point: on large scans, the
+        # least-squares values moved toward the minimax ones just far enough to be in the band)
+        ls, _ = fit_vertex_values(xy, target, vxy, tris, method="lin", initial_values=values,
+                                  outside="project", regularization=1e-9)
+        values = _toward_band(A, target, ls, values, band)
+        return ids, tris, values, None, float(np.abs(target - A @ values).max())
+    # least absolute error within the band: unknowns (v, s), -s <= target - A v <= s
+    scale = lp_scale(target)                  # heights near unit size for HiGHS's tolerances
+    b_ub = np.concatenate([target, -target]) / scale
+    eye = sp.identity(npt, format="csr")
+    a_ub = sp.vstack([sp.hstack([A, -eye]), sp.hstack([-A, -eye])]).tocsc()
+    cost = np.concatenate([np.zeros(nv), np.ones(npt)])
+    res = linprog(cost, A_ub=a_ub, b_ub=b_ub,
+                  bounds=[(None, None)] * nv + [(0.0, band / scale)] * npt,
+                  method="highs", options={"time_limit": _LP_TIME_LIMIT})
+    if res.status == 0:
+        v2, e2 = values_of(res.x * scale)
+        if e2 <= threshold:
+            values, err = v2, e2
+    return ids, tris, values, None, err
+
+
+def _toward_band(A, target: np.ndarray, ls: np.ndarray, minimax: np.ndarray,
+                 band: float) -> np.ndarray:
+    """The least-squares values ``ls``, moved along the segment to the (feasible) minimax
+    values until every error is within ``band``: the maximum error is convex along the
+    segment, so bisection finds the point nearest the least squares."""
+    def worst(t):
+        return float(np.abs(target - A @ (ls + t * (minimax - ls))).max())
+
+    if worst(0.0) <= band:
+        return ls
+    lo, hi = 0.0, 1.0
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if worst(mid) <= band else (mid, hi)
+    return ls + hi * (minimax - ls)
+
+
+def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method: str,
+                threshold: float | None = None, refine: bool = True):
+    """Approximating fit of ``target`` on the first ``n`` selected points of ``red``:
+    (vertex ids, triangles into them, values, gradients or None, max |error|).
+
+    LIN with a ``threshold``: the values are the least-absolute-error ones within it
+    (:func:`_lin_band_fit`, a linear program: the exact minimax question). Otherwise the
+    vertex values are least squares, then Lawson-reweighted toward the minimax fit
+    (weights multiplied by the absolute residuals, ``MINIMAX_ITERATIONS`` times); the fit of
+    smallest maximum error is kept. (Data-dependent flips were tried here too: on the shared
+    scans they did not lower the maximum, see benchmarks/bench_noisy.py.)"""
+    from .approximate import compact_triangulation, fit_vertex_values, surface_residuals
+    from .triangulation import triangulate
+
+    order = red.vertices[:n]
+    m = len(red.ring)
+    tri = triangulate(xy, red.ring, interior=order[m:], metric=red.metric)
+    ids, tris0 = compact_triangulation(tri.triangles)
+    vxy = tri.points[ids]
+    if method == "lin" and threshold is not None:
+        band = _lin_band_fit(xy, target, vxy, ids, tris0, threshold, refine)
+        if band is not None:
+            return band
+    best = None
+    weights = np.ones(len(target))
+    for _ in range(MINIMAX_ITERATIONS + 1):
+        tris = tris0
+        values, grads = fit_vertex_values(
+            xy, target, vxy, tris, method=method,
+            gradients=None if method == "lin" else red.gradients[ids],
+            initial_values=target[ids], outside="project", weights=weights,
+            regularization=COMPACT_DAMPING)
+        res = np.abs(surface_residuals(xy, target, vxy, values, tris, method=method,
+                                       gradients=grads))
+        err = float(res.max())
+        if best is None or err < best[4]:
+            best = (ids, tris, values, grads, err)
+        if err == 0.0:                                 # exact (a plane): nothing to reweight
+            break
+        weights = weights * res
+        weights = weights / weights.mean() + 1e-3
+    return best
+
+
+def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold: float,
+               pos: dict):
+    """The LIN prefix fit ``best`` without the vertices it does not need
+    (:func:`leafsurf.fitting.decimate.decimate_lin`, latest-inserted first: ``pos`` maps a point id
+    to its place in the greedy's order), then the least-absolute-error values within the
+    threshold on what is left."""
+    from .decimate import decimate_lin
+
+    ids, tris, values, _, _ = best
+    order = np.argsort([-pos[int(v)] for v in ids], kind="stable")
+    try:
+        keep, tris, values = decimate_lin(
+            xy, target, red.xy[ids], values, tris, threshold=threshold, order=order,
+            metric=None if red.metric is None else red.metric[ids])
+    except ValueError:
+        # (the prefix's values miss the threshold by rounding: refine them, keep the vertices)
+        keep = np.ones(len(ids), bool)
+    new_id = np.cumsum(keep) - 1
+    ids, tris = ids[keep], new_id[tris]
+    band = _lin_band_fit(xy, target, red.xy[ids], ids, tris, threshold)
+    if band is not None and band[4] <= threshold:
+        return band
+    # (the solver ran out of time: the decimation's own values are within the threshold)
+    from .approximate import surface_residuals
+
+    err = np.abs(surface_residuals(xy, target, red.xy[ids], values[keep], tris, method="lin",
+                                   outside="project")).max()
+    return ids, tris, values[keep], None, float(err)
+
+
+def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
+             threshold: float) -> LeafFit:
+    """The shortest prefix of the greedy order whose approximating fit meets ``threshold``
+    (bisection on the prefix length; the error is nearly monotone in it), LIN without the
+    vertices it then does not need, as a LeafFit."""
+    lo, hi = len(red.ring), red.n_vertices
+    # (LIN: the bisection needs only the minimax values; the chosen prefix is decimated and
+    # refined after)
+    best = _prefix_fit(red, hi, xy, target, fit.method, threshold, refine=False)
+    if best[4] > threshold:
+        # least squares does not meet the maximum with all the greedy's points: keep the
+        # interpolating fit, which does
+        return dataclasses.replace(fit, extra=dict(fit.extra, compact=False))
+    while hi - lo > max(1, (hi - lo) // 64 if hi - lo > 256 else 1):
+        mid = (lo + hi) // 2
+        cand = _prefix_fit(red, mid, xy, target, fit.method, threshold, refine=False)
+        if cand[4] <= threshold:
+            hi, best = mid, cand
+        else:
+            lo = mid
+    # a point id's place in the greedy's order (the initial ring first)
+    pos = {int(v): i for i, v in enumerate(red.vertices)}
+    if fit.method == "lin":
+        best = _decimated(red, best, xy, target, threshold, pos)
+    ids, tris, values, grads, _ = best
+    # keep the fit's vertex order: the initial ring first, then the greedy's insertion order
+    order = np.argsort([pos[int(v)] for v in ids], kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    ids, values, tris = ids[order], np.asarray(values)[order], rank[tris]
+    grads = None if grads is None else np.asarray(grads)[order]
+    vertices = np.column_stack([red.xy[ids], values])
+    st = dict(fit.stats, n_points=int(len(ids)), n_greedy_points=int(red.n_vertices))
+    return dataclasses.replace(
+        fit, vertices=vertices, triangles=tris, gradients=grads, stats=st,
+        vertex_source_index=fit.vertex_source_index[[pos[int(v)] for v in ids]],
+        n_initial=int(np.count_nonzero(np.isin(ids, red.ring))),
+        extra=dict(fit.extra, compact=True))
+
+
+def surface_errors(fit: LeafFit, xy: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Signed vertical errors ``z - f(x, y)`` of points (fitting frame) against the fit.
+
+    Points outside the fitted outline are measured at their projection onto the nearest
+    outline edge, with that edge's triangle, as the greedy reduction measures them."""
+    from .approximate import surface_residuals
+
+    return surface_residuals(xy, z, fit.vertices[:, :2], fit.vertices[:, 2], fit.triangles,
+                             method=fit.method, gradients=fit.gradients, outside="project")
+
+
+def _with_error_stats(fit: LeafFit, xy: np.ndarray, z: np.ndarray,
+                      target: np.ndarray | None) -> LeafFit:
+    """The fit with its final error statistics (vertical, fitting frame) filled in."""
+    from .reduce import p99
+
+    err = np.abs(surface_errors(fit, xy, z))
+    st = dict(fit.stats)
+    st.update(max_error=float(err.max()), rms_error=float(np.sqrt(np.mean(err ** 2))),
+              p99_error=p99(err))
+    if target is not None:
+        et = np.abs(surface_errors(fit, xy, target))
+        st.update(max_error_denoised=float(et.max()),
+                  rms_error_denoised=float(np.sqrt(np.mean(et ** 2))))
+    measure = {"max": st["max_error"], "rms": st["rms_error"], "p99": st["p99_error"],
+               "denoised": st.get("max_error_denoised", np.nan)}[fit.rule]
+    st["rule_error"] = float(measure)
+    # the greedy's stop rule holds for the surface it built ("greedy_converged"); after a
+    # least-squares refit of the vertex values the same measure is reported here again
+    st["converged"] = bool(measure <= st["threshold"] * (1 + 1e-9))
+    # the RMS from the raw points against the noise RMS (tails included): like with like
+    noise_rms = fit.extra.get("noise", {}).get("rms")
+    if noise_rms:
+        st["rms_over_noise"] = st["rms_error"] / noise_rms
+    return dataclasses.replace(fit, stats=st)
+
+
+def _rule_value(red: Reducer, rule: str) -> float:
+    if rule == "max":
+        err = red.errors[~red.blocked_mask]
+        return float(err.max()) if len(err) else 0.0
+    return red.rms_error if rule == "rms" else red.p99_error

@@ -1,0 +1,154 @@
+"""The report figure of a fit (matplotlib, rendered to PNG).
+
+Panels: all scan points; the selected points with the initial ones in bold; the reduced
+triangulation coloured by mean vertex height; the fitted surface shaded in a green scale;
+error against number of points (maximum, RMS, 99th percentile; the maximum is not monotone).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from .._atomic import atomic_write
+
+__all__ = ["plot_fit"]
+
+
+def plot_fit(fit, path: str | os.PathLike, *, points: np.ndarray | None = None,
+             dpi: int = 110) -> None:
+    """Render the report of ``fit`` (:class:`leafsurf.fitting.fit.LeafFit`) to a PNG at ``path``.
+
+    Parameters
+    ----------
+    points : (n, 3) float, optional
+        All scan points in the fitting frame (drawn in the first panel); the selected points
+        are drawn if not given.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LightSource
+    from matplotlib.tri import Triangulation as MplTri
+
+    v = fit.vertices
+    title = os.path.basename(fit.source) if fit.source else "leaf"
+    fig = plt.figure(figsize=(20, 9), constrained_layout=True)
+    gs = fig.add_gridspec(2, 4)
+    midrib = type(fit.frame).__name__ == "MidribFrame"
+    names = ("s", "t") if midrib else ("x", "y")
+    u = f" ({fit.units})" if fit.units else ""
+    outline = np.vstack([fit.outline, fit.outline[:1]])
+
+    ax = fig.add_subplot(gs[0, 0])
+    pts = points if points is not None else (fit.data if fit.data is not None else v)
+    ax.scatter(pts[:, 0], pts[:, 1], s=1, c="0.4", lw=0)
+    ax.plot(outline[:, 0], outline[:, 1], "-", c="tab:red", lw=0.8)
+    ax.set_title(f"{title}: {fit.stats['n_scan_points']} scan points and outline"
+                 + (" (straightened)" if midrib else ""))
+    _axes(ax, u, names)
+
+    ax = fig.add_subplot(gs[0, 1])
+    ax.triplot(v[:, 0], v[:, 1], fit.triangles, c="0.8", lw=0.4)
+    ax.scatter(v[fit.n_initial:, 0], v[fit.n_initial:, 1], s=4, c="tab:blue", lw=0,
+               label=f"inserted ({fit.n_points - fit.n_initial})")
+    ax.scatter(v[:fit.n_initial, 0], v[:fit.n_initial, 1], s=28, c="k", lw=0,
+               label=f"initial ({fit.n_initial})")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"{fit.n_points} selected points ({fit.method.upper()}, "
+                 f"{100 * fit.accuracy:g}% {fit.rule})")
+    _axes(ax, u, names)
+
+    ax = fig.add_subplot(gs[0, 2])
+    zc = v[fit.triangles, 2].mean(axis=1)
+    tpc = ax.tripcolor(MplTri(v[:, 0], v[:, 1], fit.triangles), facecolors=zc, cmap="viridis",
+                       edgecolors="w", lw=0.2)
+    fig.colorbar(tpc, ax=ax, shrink=0.8, label=f"mean vertex height{u}")
+    ax.set_title(f"{len(fit.triangles)} triangles, coloured by height")
+    _axes(ax, u, names)
+
+    ax = fig.add_subplot(gs[0, 3], projection="3d")
+    mesh = fit.mesh(resolution=2 if fit.curved_between_vertices else None)
+    p = mesh.vertices
+    ax.plot_trisurf(p[:, 0], p[:, 1], p[:, 2], triangles=mesh.faces, color="tab:green",
+                    linewidth=0.1, edgecolor="0.3", alpha=0.9, shade=True)
+    if fit.data is not None:
+        raw = fit.to_scan(fit.data)[:: max(1, len(fit.data) // 1500)]
+        ax.scatter(raw[:, 0], raw[:, 1], raw[:, 2], s=1, c="k", alpha=0.3)
+    span = np.ptp(p, axis=0).max() / 2
+    c = p.mean(axis=0)
+    ax.set_xlim(c[0] - span, c[0] + span)
+    ax.set_ylim(c[1] - span, c[1] + span)
+    ax.set_zlim(c[2] - span, c[2] + span)
+    ax.set_title("fitted surface in scan coordinates")
+
+    ax = fig.add_subplot(gs[1, 0:2])
+    x0, y0 = fit.outline.min(axis=0)
+    x1, y1 = fit.outline.max(axis=0)
+    n = 400
+    gx, gy = np.meshgrid(np.linspace(x0, x1, n), np.linspace(y0, y1, int(n * (y1 - y0) / (x1 - x0)) + 2))
+    h = fit(gx, gy)
+    dx = (x1 - x0) / (n - 1)
+    shade = LightSource(azdeg=315, altdeg=40).shade(
+        np.nan_to_num(h, nan=np.nanmin(h)), cmap=plt.get_cmap("Greens"), vert_exag=1.0,
+        dx=dx, dy=dx, blend_mode="soft")
+    shade[np.isnan(h)] = 1.0
+    ax.imshow(shade, origin="lower", extent=(x0, x1, gy[0, 0], gy[-1, 0]), interpolation="bilinear")
+    ax.set_title("fitted surface, shaded")
+    _axes(ax, u, names)
+
+    ax = fig.add_subplot(gs[1, 2])
+    hist = fit.history
+    zr = fit.stats["z_range"]
+    ax.plot(hist.n_points, 100 * hist.max_error / zr, c="tab:red", lw=0.8, label="max")
+    ax.plot(hist.n_points, 100 * hist.rms_error / zr, c="tab:blue", lw=0.8, label="RMS")
+    ax.plot(hist.p99_n_points, 100 * hist.p99_error / zr, "o-", c="tab:green", ms=2, lw=0.8,
+            label="99th pct")
+    ax.axhline(100 * fit.accuracy, c="k", ls=":", lw=0.8, label="accuracy")
+    if fit.extra.get("compact"):
+        ax.axvline(fit.n_points, c="0.4", ls="--", lw=0.8,
+                   label=f"kept by the approximating fit ({fit.n_points})")
+    ax.set_yscale("log")
+    ax.set_xlabel("number of points")
+    ax.set_ylabel("vertical error, % of z-range")
+    ax.set_title("error against number of points (greedy, interpolating)")
+    ax.legend(fontsize=8)
+
+    ax = fig.add_subplot(gs[1, 3])
+    ax.axis("off")
+    st = fit.stats
+    noise = fit.extra.get("noise", {})
+    lines = [f"frame: {fit.extra.get('frame_reason', type(fit.frame).__name__)}"]
+    if midrib:
+        lines.append(f"base: {fit.frame.midrib.base_reason}")
+    lines += [
+        f"noise estimate: RMS {noise.get('rms', float('nan')):.3g}{u} "
+        f"({noise.get('rms_percent', float('nan')):.2f}% of z-range), robust sigma "
+        f"{noise.get('sigma', float('nan')):.3g}{u}"
+        + (f"; locally noisier on {100 * noise['noisier_share']:.0f}%"
+           if noise.get("noisier_share") else ""),
+        f"vertical error (raw points): max {st.get('max_error', float('nan')):.3g}, "
+        f"RMS {st.get('rms_error', float('nan')):.3g}, p99 {st.get('p99_error', float('nan')):.3g}",
+    ]
+    if "max_error_denoised" in st:
+        lines.append(f"max error vs denoised surface: {st['max_error_denoised']:.3g}")
+    if "rms_3d" in st:
+        lines.append(f"3D distance to surface: RMS {st['rms_3d']:.3g}, max {st['max_3d']:.3g} "
+                     f"(median spacing {st['median_spacing_3d']:.3g})")
+    lines.append(f"{st['n_points']} of {st['n_scan_points']} points "
+                 f"({100 * st['n_points'] / st['n_scan_points']:.1f}%)")
+    import textwrap
+
+    ax.text(0, 1, "\n".join(textwrap.fill(t, 60) for t in lines), va="top", fontsize=9,
+            family="monospace", transform=ax.transAxes)
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=dpi)
+    plt.close(fig)
+
+
+def _axes(ax, u: str, names=("x", "y")) -> None:
+    ax.set_aspect("equal")
+    ax.set_xlabel(f"{names[0]}{u}")
+    ax.set_ylabel(f"{names[1]}{u}")

@@ -1,0 +1,188 @@
+"""Triangulations inside the leaf outline: the :class:`Triangulation` data type and
+:func:`triangulate`, a constrained Delaunay triangulation of given points whose constrained
+edges are the outline (so no triangle ever bridges two lobes).
+
+The construction is the incremental one of :mod:`leafsurf.fitting._tin` (exact predicates on a snapped
+grid): ear clipping of the outline, Lawson flips to the constrained Delaunay triangulation, then
+insertion of the interior points with flips that never cross the outline.
+
+:func:`lin_metric` gives the *anisotropic* alternative for piecewise linear fits: a metric tensor
+per point from the surface's Hessian, under which the flips make triangles long where the leaf
+is straight and short across its bends (see :class:`leafsurf.fitting.reduce.Reducer`, ``metric``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from .._tol import tol
+from .._validate import check_array
+
+__all__ = ["Triangulation", "triangulate", "is_constrained_delaunay", "lin_metric"]
+
+#: neighbours of the local quadratic fit that estimates the Hessian in :func:`lin_metric`
+METRIC_NEIGHBORS = 30
+#: largest ratio of a :func:`lin_metric` tensor's eigenvalues (the triangles' aspect ratio
+#: is at most its square root)
+MAX_ANISOTROPY = 20.0
+
+
+@dataclass(frozen=True)
+class Triangulation:
+    """Triangles over points in the plane.
+
+    Attributes
+    ----------
+    points : (n, 2) float
+        Vertex coordinates (fitting frame). May include points no triangle uses.
+    triangles : (m, 3) int
+        Counter-clockwise vertex indices into ``points``.
+    neighbors : (m, 3) int
+        ``neighbors[t, k]`` is the triangle across the edge opposite ``triangles[t, k]``,
+        -1 on the outline.
+    """
+
+    points: np.ndarray
+    triangles: np.ndarray
+    neighbors: np.ndarray
+
+    @cached_property
+    def areas(self) -> np.ndarray:
+        """(m,) float: triangle areas (positive: counter-clockwise)."""
+        p = self.points[self.triangles]
+        d1 = p[:, 1] - p[:, 0]
+        d2 = p[:, 2] - p[:, 0]
+        return 0.5 * (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+
+    @property
+    def area(self) -> float:
+        return float(self.areas.sum())
+
+    @cached_property
+    def vertices(self) -> np.ndarray:
+        """(v,) int: the point ids used by some triangle, sorted."""
+        return np.unique(self.triangles)
+
+    @cached_property
+    def boundary_edges(self) -> np.ndarray:
+        """(b, 2) int: outline edges, directed counter-clockwise (interior on the left)."""
+        t, k = np.nonzero(self.neighbors < 0)
+        tri = self.triangles
+        return np.column_stack([tri[t, (k + 1) % 3], tri[t, (k + 2) % 3]])
+
+
+def lin_metric(xy, z, *, k: int = METRIC_NEIGHBORS,
+               max_anisotropy: float = MAX_ANISOTROPY) -> np.ndarray:
+    """Metric tensors that shape triangles for a piecewise linear (LIN) surface.
+
+    The error of linear interpolation over a small triangle is set by the surface's Hessian
+    H: for a quadratic it is largest along the directions of large curvature, and the
+    triangles with the least maximum error for their area are equilateral under the metric
+    |H| (H's eigenvectors, absolute eigenvalues; D'Azevedo & Simpson 1989, Nadler 1986):
+    long where the leaf is straight (along an arched midrib, a fold, a cylindrical roll),
+    short across the bend. On the eight shared scans a Delaunay triangulation under this
+    metric lets the compact LIN fit at 1 % use up to 6 % fewer points than under the
+    Euclidean one (-1 to 6 %, 2 % on the median scan; ``python benchmarks/bench_noisy.py``).
+
+    H comes from a least-squares quadratic on each point's ``k`` nearest neighbours
+    (:func:`leafsurf.fitting.interpolate.local_quadratic_hessians`); give ``z`` smooth (a
+    denoised surface): the Hessian of raw noise is noise. Each tensor is scaled to
+    determinant 1 (only its shape matters to the Delaunay criterion) and its smaller
+    eigenvalue raised to at least ``1 / max_anisotropy`` of the larger, so flat or
+    umbilic spots (and saddles with equal curvatures) get round triangles, and no
+    triangle gets slivered by a noisy estimate.
+
+    Parameters
+    ----------
+    xy : (n, 2) float
+        Point locations (fitting frame).
+    z : (n,) float
+        Heights there (smooth).
+    k : int
+        Neighbours per quadratic fit (>= 6).
+    max_anisotropy : float
+        Largest eigenvalue ratio (>= 1; 1 gives the identity: plain Delaunay).
+
+    Returns
+    -------
+    (n, 3) float
+        ``(m11, m12, m22)`` of the symmetric positive definite tensor at each point.
+    """
+    from .interpolate import local_quadratic_hessians
+
+    xy = check_array(xy, "xy", (None, 2))
+    z = check_array(z, "z", (len(xy),))
+    try:
+        ratio = float(max_anisotropy)
+    except (TypeError, ValueError):
+        ratio = float("nan")
+    if not np.isfinite(ratio) or ratio < 1:
+        raise ValueError(f"max_anisotropy: expected a number >= 1, got {max_anisotropy!r}")
+    h = local_quadratic_hessians(xy, z, xy, k=k)
+    H = np.stack([h[:, [0, 1]], h[:, [1, 2]]], axis=1)          # (n, 2, 2)
+    lam, vec = np.linalg.eigh(H)
+    lam = np.abs(lam)
+    top = lam.max(axis=1, keepdims=True)
+    # a curvature that moves z by a rounding error over the whole leaf is no curvature
+    extent = max(float(np.ptp(xy, axis=0).max()), 1e-300)
+    flat = top <= tol.degenerate * max(float(np.ptp(z)), extent) / extent ** 2
+    lam = np.where(flat, 1.0, np.maximum(lam, top / ratio))
+    lam = lam / np.sqrt(lam.prod(axis=1, keepdims=True))
+    M = np.einsum("nij,nj,nkj->nik", vec, lam, vec)
+    return np.column_stack([M[:, 0, 0], M[:, 0, 1], M[:, 1, 1]])
+
+
+def triangulate(xy, ring, *, interior=None, metric=None) -> Triangulation:
+    """Constrained Delaunay triangulation of a simple polygon and interior points.
+
+    Parameters
+    ----------
+    xy : (n, 2) float
+        All points (fitting frame); ``ring`` and ``interior`` index into it. The points are
+        snapped as in :func:`leafsurf.fitting.reduce.snap_xy`, and the result holds the snapped ones.
+    ring : (m,) int
+        Counter-clockwise simple polygon: its edges are the constraints.
+    interior : (k,) int, optional
+        Points inside the polygon to add as vertices.
+    metric : (n, 3) float, optional
+        Delaunay under these local metrics (:func:`lin_metric`) instead of the Euclidean
+        one; the result then depends on the order of ``interior`` (as in the greedy
+        reduction that chose them).
+    """
+    from .reduce import Reducer
+
+    xy = check_array(xy, "xy", (None, 2))
+    r = Reducer(xy, np.zeros(len(xy)), ring, threshold=-1.0, metric=metric)
+    for p in (() if interior is None else interior):
+        r.insert(int(p))
+    return Triangulation(r.xy, r.triangles, r.neighbors)
+
+
+def is_constrained_delaunay(tri: Triangulation) -> bool:
+    """True if every edge shared by two triangles passes the empty-circle test (the
+    opposite vertex of the neighbour is not strictly inside the circumcircle). Exact in
+    rational arithmetic; O(m), for tests."""
+    from fractions import Fraction
+
+    P = [(Fraction(x), Fraction(y)) for x, y in tri.points.tolist()]
+    T = tri.triangles.tolist()
+    N = tri.neighbors.tolist()
+    for t, (tv, tn) in enumerate(zip(T, N)):
+        for k in range(3):
+            u = tn[k]
+            if u < 0:
+                continue
+            d = [v for v in T[u] if v not in tv][0]
+            a, b, c = (P[v] for v in tv)
+            dx, dy = P[d]
+            rows = [(px - dx, py - dy) for px, py in (a, b, c)]
+            m = [(x, y, x * x + y * y) for x, y in rows]
+            det = (m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+                   - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+                   + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]))
+            if det > 0:
+                return False
+    return True

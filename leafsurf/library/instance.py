@@ -1,0 +1,638 @@
+"""Leaf instances: a template scaled to a blade length and bent, twisted and curled.
+
+Frames and units
+----------------
+Meshes come out in the **template frame** scaled by ``length``: base of the blade at the
+origin, midrib along +x, +y lateral (the leaf's left seen from above, tip ahead), +z adaxial
+(upper side), in the caller's units. :data:`TEMPLATE_TO_SURFACE` / :func:`to_turtle_frame`
+turn this into the PlantGL / L-Py turtle-surface frame (local x = Up, y = -Left, z = Heading).
+
+The deformation (a Cosserat-rod map)
+------------------------------------
+Each cross-section ``s = const`` of the blade is carried rigidly by a frame R(s) along the
+midrib: a material point of the reference leaf at spine position s with section offset
+``b = (0, t, h - h0(s))`` (h0 = the relief height of the midrib) goes to
+``M(sigma) + R(sigma) b``. R integrates a body angular velocity ``omega(s) = f * omega_ref(s) +
+(twist rate, bend curvature, 0)`` (the template's measured bending scaled by ``f``, 1 for
+``'keep'``, plus the extra droop and twist), and the midrib M follows R, so the midrib keeps its
+shape in the body frame and **its length exactly**. Curl maps each section's t onto a circular
+arc (arc length = t).
+
+Bending a leaf with relief is not an isometry by itself (an exact one does not exist for a
+cupped blade): fibres above the midrib are stretched by about ``1 + kappa (h - h0)``, twisted
+fibres by ``sqrt(1 + tau**2 r**2)`` (the helicoid) and curled sections by ``1 - kappa_c (h -
+h0)``. leafsurf compensates: (1) under curl each section is re-parametrized so that its arc
+length is kept exactly (``t -> integral dt / (1 - kappa_c (h - h0))``); (2) each section is
+then scaled about the midrib by a factor c(s) that keeps its area to first order (c - 1 is
+about ``-kappa`` times the section's mean relief over the midrib: strongly cupped leaves get
+slightly narrower where they bend), and (3) c(s) is then corrected until each section's strip
+of a fine material grid has its reference area (damped, smoothed along s, keeping the best
+iterate): that removes the second-order stretch of cupped and twisted blades. The midrib is
+not touched by any of these, so **its length and its bend angle are exact** (to the spine
+discretization, ~1e-4). Measured area errors (``tests/test_instance.py``, 0.5 % asserted):
+on the cupped soybean_ando_1 templates (margins ~0.2 L above the midrib) at most 0.2 % for
+bends of -90 to 180 degrees, 90-degree twists and curls and their combinations; on the
+sugarbeet_ando_4 template at most 0.25 % (templates fitted at 5 % from the shared scans).
+A deformation whose curvature radius falls below the blade's relief raises
+:class:`FoldError` instead of folding.
+
+The reference is the template with its measured bending (``'keep'`` and factors) or
+straightened (``'remove'``); with no extra deformation the instance is that reference, i.e.
+``template.mesh()`` (or ``template.mesh(bending='remove')``) up to the spine discretization.
+
+Caching
+-------
+:func:`instance` caches its meshes per template (by identity, weakly) and rounded parameters
+(9 significant digits): a canopy of 10,000 leaves of a few shapes builds a few meshes. The
+returned mesh is **shared**: a :class:`SharedLeafMesh` (a ``trimesh.Trimesh``) whose arrays
+are read-only and whose setters and in-place transforms raise :class:`SharedMeshError`; use
+``mesh.copy()`` (a plain, private Trimesh) or ``instance(..., copy=True)`` to modify one.
+Copying costs ~0.3 ms a mesh, 100x more than a cache hit, which is why it is not the default.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from collections import OrderedDict
+from typing import Callable, NamedTuple, Sequence, Union
+
+import numpy as np
+import trimesh
+
+from .._errors import LeafsurfError
+from .._validate import check_choice, check_positive, check_resolution
+
+__all__ = ["instance", "to_turtle_frame", "TEMPLATE_TO_SURFACE", "SharedLeafMesh",
+           "SharedMeshError", "FoldError", "clear_cache", "cache_info", "BEND_PROFILES",
+           "curvature_profile"]
+
+#: (3, 3) rotation taking template coordinates (x midrib, y lateral, z adaxial) to the L-Py /
+#: PlantGL turtle-surface local frame (x -> Up, y -> -Left, z -> Heading): local = (z, -y, x).
+TEMPLATE_TO_SURFACE: np.ndarray = np.array([[0.0, 0.0, 1.0],
+                                            [0.0, -1.0, 0.0],
+                                            [1.0, 0.0, 0.0]])
+TEMPLATE_TO_SURFACE.flags.writeable = False
+
+BEND_PROFILES = ("uniform", "tip")
+_BENDINGS = ("keep", "remove")
+#: largest total bend, degrees either way: a full turn (beyond it the blade lies over itself)
+MAX_BEND = 360.0
+
+#: spine samples (rotation field integration), material grid for the length compensation
+_SPINE_SAMPLES = 2049
+_GRID_S, _GRID_T = 241, 97
+_COMPENSATION_ITERATIONS = 4
+_EXACT_AREA_ITERATIONS = 8
+_AREA_SMOOTHING = 3.0       # grid rows, standard deviation of the smoothing of c(s)
+#: per-template cache size (LRU)
+CACHE_SIZE = 256
+
+BendProfile = Union[str, Callable[[np.ndarray], np.ndarray], Sequence[float], np.ndarray]
+
+
+class SharedMeshError(LeafsurfError, AttributeError):
+    """A cached, shared instance mesh was about to be modified; ``copy()`` it first."""
+
+
+class FoldError(LeafsurfError, ValueError):
+    """The asked bend, twist or curl would fold the blade onto itself (a curvature radius
+    smaller than the blade's relief)."""
+
+
+# ---------------------------------------------------------------------------- shared meshes
+def _frozen_setter(name: str):
+    base = getattr(trimesh.Trimesh, name)
+
+    def fset(self, value):
+        if self.__dict__.get("_leafsurf_frozen", False):
+            raise SharedMeshError(
+                f"this mesh is shared by leafsurf's instance cache: setting .{name} would "
+                f"change every leaf using it; call .copy() first (or instance(..., copy=True))")
+        base.fset(self, value)
+
+    return property(base.fget, fset, doc=base.__doc__)
+
+
+def _frozen_method(name: str):
+    base = getattr(trimesh.Trimesh, name)
+
+    def method(self, *args, **kwargs):
+        if self.__dict__.get("_leafsurf_frozen", False):
+            raise SharedMeshError(
+                f"this mesh is shared by leafsurf's instance cache: .{name}() would change "
+                f"every leaf using it; call .copy() first (or instance(..., copy=True))")
+        return base(self, *args, **kwargs)
+
+    method.__name__ = name
+    method.__doc__ = base.__doc__
+    return method
+
+
+class SharedLeafMesh(trimesh.Trimesh):
+    """A read-only ``trimesh.Trimesh`` shared through the instance cache.
+
+    Reading works as on any Trimesh (``vertices``, ``faces``, ``vertex_normals``,
+    ``visual.uv``, ``area``, exporters). Arrays are not writeable, and setting ``vertices``,
+    ``faces``, normals or ``visual``, or calling an in-place transform, raises
+    :class:`SharedMeshError`. ``copy()`` returns a plain, mutable ``trimesh.Trimesh``.
+    """
+
+    vertices = _frozen_setter("vertices")
+    faces = _frozen_setter("faces")
+    vertex_normals = _frozen_setter("vertex_normals")
+    face_normals = _frozen_setter("face_normals")
+    visual = _frozen_setter("visual")
+    for _m in ("apply_transform", "apply_translation", "apply_scale", "invert", "fix_normals",
+               "update_faces", "update_vertices", "merge_vertices", "remove_unreferenced_vertices",
+               "process", "subdivide_to_size", "rezero"):
+        if hasattr(trimesh.Trimesh, _m):
+            locals()[_m] = _frozen_method(_m)
+    del _m
+
+    def _freeze(self) -> "SharedLeafMesh":
+        for arr in (self.vertices, self.faces, self.vertex_normals, self.face_normals,
+                    self.visual.uv):
+            arr.flags.writeable = False
+        self.__dict__["_leafsurf_frozen"] = True
+        return self
+
+
+# ---------------------------------------------------------------------------- small helpers
+def _hat(w: np.ndarray) -> np.ndarray:
+    """(k, 3) vectors -> (k, 3, 3) cross-product matrices."""
+    z = np.zeros(len(w))
+    return np.stack([np.stack([z, -w[:, 2], w[:, 1]], -1),
+                     np.stack([w[:, 2], z, -w[:, 0]], -1),
+                     np.stack([-w[:, 1], w[:, 0], z], -1)], 1)
+
+
+def _exp(rv: np.ndarray) -> np.ndarray:
+    """Rotation matrices (k, 3, 3) of rotation vectors (k, 3) (Rodrigues)."""
+    th = np.linalg.norm(rv, axis=1)
+    k = _hat(rv / np.where(th > 0, th, 1.0)[:, None])
+    s, c = np.sin(th)[:, None, None], np.cos(th)[:, None, None]
+    return np.eye(3) + s * k + (1 - c) * (k @ k)
+
+
+def _log(r: np.ndarray) -> np.ndarray:
+    """Rotation vectors (k, 3) of rotation matrices (k, 3, 3) (angles below pi)."""
+    c = np.clip((np.trace(r, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
+    th = np.arccos(c)
+    v = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], 1)
+    f = np.where(th > 1e-8, th / np.where(th > 1e-8, 2 * np.sin(th), 1.0), 0.5)
+    return v * f[:, None]
+
+
+def _orthonormal(frames: np.ndarray) -> np.ndarray:
+    """Nearest rotations (k, 3, 3) to matrices (k, 3, 3)."""
+    u, _, vt = np.linalg.svd(frames)
+    return u @ vt
+
+
+def _interp_rows(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """np.interp of every column of ``fp (k, ...)`` at ``x``: result (len(x), ...)."""
+    flat = fp.reshape(len(fp), -1)
+    out = np.column_stack([np.interp(x, xp, flat[:, j]) for j in range(flat.shape[1])])
+    return out.reshape((len(x),) + fp.shape[1:])
+
+
+def curvature_profile(bend_profile: BendProfile, s: np.ndarray) -> np.ndarray:
+    """The bend distribution at midrib positions ``s`` (units of the blade length), scaled so
+    that its integral over [0, 1] is 1 (0 outside [0, 1]).
+
+    Parameters
+    ----------
+    bend_profile : {'uniform', 'tip'}, callable or (j,) array
+        ``'uniform'``: constant curvature (a circular arc); ``'tip'``: curvature proportional
+        to s (the droop grows toward the tip); a callable ``kappa(s)`` on arrays of s in
+        [0, 1]; or curvature samples at ``j >= 2`` equally spaced s from 0 to 1.
+    s : (k,) float
+
+    Raises
+    ------
+    ValueError
+        An unknown name, a profile of fewer than two samples, non-finite values, or one that
+        integrates to zero.
+    """
+    s = np.asarray(s, float)
+    inside = (s >= 0) & (s <= 1)
+    u = np.linspace(0.0, 1.0, 1001)
+    if isinstance(bend_profile, str):
+        check_choice(bend_profile, "bend_profile", BEND_PROFILES)
+        f = (lambda x: np.ones_like(x)) if bend_profile == "uniform" else (lambda x: 2.0 * x)
+    elif callable(bend_profile):
+        def f(x):
+            return np.broadcast_to(np.asarray(bend_profile(x), float), x.shape)
+    else:
+        samples = np.asarray(bend_profile, float)
+        if samples.ndim != 1 or len(samples) < 2:
+            raise ValueError(f"bend_profile: expected a name, a callable or a (j,) array with "
+                             f"j >= 2, got shape {samples.shape}")
+        grid = np.linspace(0.0, 1.0, len(samples))
+
+        def f(x):
+            return np.interp(x, grid, samples)
+    fu = f(u)
+    if not np.all(np.isfinite(fu)):
+        raise ValueError("bend_profile: non-finite curvature values")
+    total = float(np.sum((fu[1:] + fu[:-1]) / 2) * (u[1] - u[0]))
+    if abs(total) < 1e-12:
+        raise ValueError("bend_profile: the profile integrates to 0 over [0, 1]; it cannot "
+                         "carry a total bend angle")
+    return np.where(inside, f(np.clip(s, 0, 1)) / total, 0.0)
+
+
+# ---------------------------------------------------------------------------- the rod map
+class _Spine(NamedTuple):
+    s: np.ndarray          # (K,) spine samples
+    rot: np.ndarray        # (K, 3, 3) body frame, columns (tangent, lateral, normal)
+    mid: np.ndarray        # (K, 3) the midrib curve (t = 0, h = h0)
+
+
+def _integrate(s: np.ndarray, omega: np.ndarray, i0: int, r0: np.ndarray) -> np.ndarray:
+    """Frames (K, 3, 3) with R' = R hat(omega) (body angular velocity on intervals (K-1, 3)),
+    R[i0] = r0."""
+    steps = _exp(omega * np.diff(s)[:, None])
+    rot = np.empty((len(s), 3, 3))
+    rot[i0] = r0
+    for k in range(i0, len(s) - 1):
+        rot[k + 1] = rot[k] @ steps[k]
+    for k in range(i0 - 1, -1, -1):
+        rot[k] = rot[k + 1] @ steps[k].T
+    return rot
+
+
+def _reference_omega(template, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The template's measured bending as body angular velocity on the intervals of ``s``
+    (zero outside the measured midrib) and its frame at s = 0."""
+    tan, lat, nor = template.frames
+    fr = _orthonormal(np.stack([tan, lat, nor], axis=2))
+    bs = np.asarray(template.bend_s, float)
+    w = _log(np.einsum("kji,kjl->kil", fr[:-1], fr[1:])) / np.diff(bs)[:, None]
+    mid = (s[1:] + s[:-1]) / 2
+    j = np.searchsorted(bs, mid) - 1
+    ok = (j >= 0) & (j < len(w))
+    omega = np.zeros((len(mid), 3))
+    omega[ok] = w[j[ok]]
+    r0 = _orthonormal(_interp_rows(np.array([0.0]), bs, fr))[0]
+    return omega, r0
+
+
+def _midrib_height(template, s: np.ndarray) -> np.ndarray:
+    """h0(s): the relief height on the midrib t = 0, NaNs (midrib outside the outline)
+    filled by linear interpolation, constant beyond the ends."""
+    h = np.asarray(template(s, np.zeros_like(s)), float)
+    ok = np.isfinite(h)
+    if not ok.any():
+        return np.zeros_like(s)
+    return np.interp(s, s[ok], h[ok])
+
+
+def _build_spine(s: np.ndarray, omega: np.ndarray, i0: int, r0: np.ndarray,
+                 mid_tangent_body: np.ndarray, mid0: np.ndarray) -> _Spine:
+    rot = _integrate(s, omega, i0, r0)
+    d = np.einsum("kij,kj->ki", rot, mid_tangent_body)
+    seg = (d[1:] + d[:-1]) / 2 * np.diff(s)[:, None]
+    mid = np.vstack([np.zeros(3), np.cumsum(seg, axis=0)])
+    mid += mid0 - mid[i0]
+    return _Spine(s, rot, mid)
+
+
+def _place(spine: _Spine, sigma: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Points M(sigma) + R(sigma) b, for sigma (n,) and body offsets b (n, 3)."""
+    m = _interp_rows(sigma, spine.s, spine.mid)
+    r = _interp_rows(sigma, spine.s, spine.rot)
+    return m + np.einsum("nij,nj->ni", r, b)
+
+
+def _curl(t: np.ndarray, dh: np.ndarray, kc: float) -> np.ndarray:
+    """Section offsets (n, 3) = (0, y, z) of (t, h - h0) with t on an arc of curvature kc."""
+    a = kc * t
+    y_arc = t * np.sinc(a / np.pi)
+    z_arc = t * (a / 2) * np.sinc(a / (2 * np.pi)) ** 2
+    return np.column_stack([np.zeros_like(t), y_arc - dh * np.sin(a), z_arc + dh * np.cos(a)])
+
+
+def _cumulative_from(d: np.ndarray, j0: int, axis: int) -> np.ndarray:
+    """Cumulative sums of increments ``d`` (one fewer than nodes along ``axis``) with the
+    value 0 at node ``j0``."""
+    c = np.cumsum(d, axis=axis)
+    shape = list(d.shape)
+    shape[axis] = 1
+    c = np.concatenate([np.zeros(shape), c], axis=axis)
+    return c - np.take(c, [j0], axis=axis)
+
+
+def _grid_interp(gs, gt, values, s, t):
+    from scipy.interpolate import RegularGridInterpolator
+
+    f = RegularGridInterpolator((gs, gt), values, bounds_error=False, fill_value=None)
+    return f(np.column_stack([s, t]))
+
+
+def _with_node(lo: float, hi: float, n: int, node: float = 0.0) -> tuple[np.ndarray, int]:
+    """About n samples from lo to hi with ``node`` one of them; (samples, index of node)."""
+    lo, hi = min(lo, node), max(hi, node)
+    span = hi - lo
+    k0 = int(round((node - lo) / span * (n - 1))) if span > 0 else 0
+    a = np.linspace(lo, node, k0 + 1) if k0 > 0 else np.array([node])
+    b = np.linspace(node, hi, max(n - k0, 2))[1:] if hi > node else np.array([])
+    return np.concatenate([a, b]), k0
+
+
+def _deform(template, pts: np.ndarray, *, width_scale: float, bend: float, profile,
+            bending, twist: float, curl: float) -> tuple[np.ndarray, np.ndarray]:
+    """Template-frame positions (unit blade length) of relief points ``pts (n, 3)``, and the
+    curl angle of each point (radians); see the module docstring for the construction."""
+    s_v, t_v, h_v = pts[:, 0], pts[:, 1] * width_scale, pts[:, 2]
+    # spine samples covering the blade and [0, 1]
+    s_sp, i0 = _with_node(min(s_v.min(), 0.0) - 1e-3, max(s_v.max(), 1.0) + 1e-3,
+                          _SPINE_SAMPLES)
+    h0_sp = _midrib_height(template, s_sp)
+    if bending == "remove":
+        omega_ref, r0, factor = np.zeros((len(s_sp) - 1, 3)), np.eye(3), 1.0
+    else:
+        omega_ref, r0 = _reference_omega(template, s_sp)
+        factor = 1.0 if bending == "keep" else float(bending)
+    # the reference (the leaf as measured, or straightened): the frame's x axis integrated,
+    # then the midrib lifted by h0; its tangent in the body frame is carried by the bending
+    axis = _build_spine(s_sp, omega_ref, i0, r0, np.tile([1.0, 0.0, 0.0], (len(s_sp), 1)),
+                        np.zeros(3))
+    ref = _Spine(s_sp, axis.rot, axis.mid + h0_sp[:, None] * axis.rot[:, :, 2])
+    tangent_body = np.einsum("kji,kj->ki", ref.rot, np.gradient(ref.mid, s_sp, axis=0))
+    mid_sp = (s_sp[1:] + s_sp[:-1]) / 2
+    omega = factor * omega_ref
+    omega[:, 1] += bend * curvature_profile(profile, mid_sp)
+    omega[:, 0] += twist * ((mid_sp >= 0) & (mid_sp <= 1))
+    same = factor == 1.0 and bend == 0 and twist == 0
+    dfm = ref if same else _build_spine(s_sp, omega, i0, r0, tangent_body, ref.mid[i0])
+    dh_v = h_v - np.interp(s_v, s_sp, h0_sp)
+    width = max(template.aspect * width_scale, 1e-12)
+    kc = 2.0 * curl / width
+    if same and curl == 0:
+        b = np.column_stack([np.zeros_like(t_v), t_v, dh_v])
+        return _place(ref, s_v, b), np.zeros_like(s_v)
+
+    # material grid: relief heights (filled outside the outline by the nearest value)
+    gs, is0 = _with_node(s_v.min(), s_v.max(), _GRID_S)
+    gt, jt0 = _with_node(t_v.min(), t_v.max(), _GRID_T)
+    S, T = np.meshgrid(gs, gt, indexing="ij")
+    H = np.asarray(template(S.ravel(), T.ravel() / width_scale), float).reshape(S.shape)
+    ok = np.isfinite(H)
+    if not ok.all():
+        from scipy.interpolate import NearestNDInterpolator
+
+        near = NearestNDInterpolator(np.column_stack([S[ok], T[ok]]), H[ok])
+        H[~ok] = near(S[~ok], T[~ok])
+    DH = H - np.interp(gs, s_sp, h0_sp)[:, None]
+
+    # 1. every section keeps its length under curl: the offset h - h0 along the arc's normal
+    #    shortens the arc by (1 - kc (h - h0)), so t -> tc = integral of dt / (1 - kc (h - h0))
+    #    from the midrib (exact in the section plane)
+    if curl != 0:
+        lam = 1.0 - kc * DH
+        if np.any(lam[ok] <= 0):
+            raise FoldError(f"curl: the curled sections fold (curvature radius "
+                            f"{abs(1 / kc):.3g} below the relief {np.abs(DH[ok]).max():.3g}, "
+                            f"units of the blade length); curl it less")
+        lam = np.maximum(lam, 0.05)
+        mid_l = (lam[:, 1:] + lam[:, :-1]) / 2
+        TC = _cumulative_from(np.diff(T, axis=1) / mid_l, jt0, axis=1)
+    else:
+        TC = T
+    B = _curl(TC.ravel(), DH.ravel(), kc)
+    # 2. the blade area: along the spine the map stretches by lam = |g + omega x b| (g the
+    #    midrib's body-frame tangent, b the section offset) where the reference stretches by
+    #    lam_ref; each section is scaled about the midrib by c(s) so that its area, to first
+    #    order c * sum(w lam / lam_ref), stays sum(w) (w: the reference area density).
+    #    c = 1 on the midrib's own length; c - 1 is about -kappa * (mean relief over the midrib)
+    Bref = np.column_stack([np.zeros(S.size), T.ravel(), DH.ravel()])
+    lam_ref = _stretch(s_sp, tangent_body, omega_ref * (bending != "remove"), S.ravel(), Bref)
+    X = _place(ref, S.ravel(), Bref).reshape(S.shape + (3,))
+    w = np.linalg.norm(np.cross(np.gradient(X, gs, axis=0), np.gradient(X, gt, axis=1)), axis=2)
+    w = np.where(ok, w, 0.0)
+    g = _interp_rows(S.ravel(), s_sp, tangent_body)
+    c = np.ones(len(gs))
+    for _ in range(_COMPENSATION_ITERATIONS):
+        v = _stretch(s_sp, tangent_body, omega, S.ravel(), B * np.repeat(c, S.shape[1])[:, None],
+                     along=True)
+        if np.any((np.einsum("ij,ij->i", v, g) <= 0) & ok.ravel()):
+            raise FoldError("bend/twist: the blade folds (the midrib's curvature radius is "
+                            "below the blade's relief); bend or twist it less")
+        ratio = (np.linalg.norm(v, axis=1) / lam_ref).reshape(S.shape)
+        tot = np.sum(w * ratio, axis=1)
+        c = np.where(tot > 0, np.sum(w, axis=1) / np.where(tot > 0, tot, 1.0), 1.0)
+    # 3. then the sections' areas exactly (to the grid): the first-order c above leaves the
+    #    second-order stretch of strongly cupped or twisted blades; a section's area grows
+    #    about as c, so c is corrected by the ratio of the reference to the deformed area of
+    #    its strip of the material grid, a few times
+    a_ref = _row_area(X, gs, gt, ok)
+    best_c, best_err = c.copy(), np.inf
+    for _ in range(_EXACT_AREA_ITERATIONS):
+        xd = _place(dfm, S.ravel(), B * np.repeat(c, S.shape[1])[:, None]).reshape(X.shape)
+        a_def = _row_area(xd, gs, gt, ok)
+        err = float(np.sum(np.abs(a_def - a_ref)))
+        if err < best_err:
+            best_c, best_err = c.copy(), err
+        # damped and smoothed along s: a strip's area is not exactly proportional to its c
+        # (its stretch along the spine depends on c and on its neighbours' through dc/ds)
+        r = np.where((a_def > 0) & (a_ref > 0), a_ref / np.where(a_def > 0, a_def, 1.0), 1.0)
+        c = _smooth(c * np.sqrt(r), _AREA_SMOOTHING)
+    c = best_c
+    # the vertices
+    tc_v = t_v + (_grid_interp(gs, gt, TC - T, s_v, t_v) if curl != 0 else 0.0)
+    b_v = _curl(tc_v, dh_v, kc) * np.interp(s_v, gs, c)[:, None]
+    return _place(dfm, s_v, b_v), kc * tc_v
+
+
+def _smooth(c: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian smoothing of a profile along its samples (edges held by reflection)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    return gaussian_filter1d(c, sigma, mode="nearest")
+
+
+def _row_area(X: np.ndarray, gs: np.ndarray, gt: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Area of each grid row (section) of the grid surface ``X (ns, nt, 3)``, inside ``ok``."""
+    w = np.linalg.norm(np.cross(np.gradient(X, gs, axis=0), np.gradient(X, gt, axis=1)), axis=2)
+    dt = np.gradient(gt)
+    return np.sum(np.where(ok, w, 0.0) * dt, axis=1)
+
+
+def _stretch(s_sp, tangent_body, omega, sigma, b, *, along=False):
+    """``g(sigma) + omega(sigma) x b`` (body frame; ``along``) or its norm: the map's
+    stretch along the spine at section offsets ``b (n, 3)``."""
+    j = np.clip(np.searchsorted(s_sp, sigma) - 1, 0, len(omega) - 1)
+    v = _interp_rows(sigma, s_sp, tangent_body) + np.cross(omega[j], b)
+    return v if along else np.linalg.norm(v, axis=1)
+
+
+# ---------------------------------------------------------------------------- the cache
+_CACHE: "weakref.WeakKeyDictionary[object, OrderedDict]" = weakref.WeakKeyDictionary()
+_STATS = {"hits": 0, "misses": 0}
+
+
+def _r(x) -> float:
+    return float(f"{float(x):.9g}")
+
+
+def _profile_key(p):
+    if isinstance(p, str):
+        return p
+    if callable(p):
+        return ("callable", id(p), p)
+    a = np.asarray(p, float)
+    return ("array", a.shape, a.tobytes())
+
+
+def clear_cache() -> None:
+    """Forget every cached instance mesh."""
+    _CACHE.clear()
+    _STATS["hits"] = _STATS["misses"] = 0
+
+
+def cache_info() -> dict:
+    """``{'hits', 'misses', 'templates', 'meshes'}`` of the instance cache."""
+    return dict(_STATS, templates=len(_CACHE), meshes=sum(len(v) for v in _CACHE.values()))
+
+
+# ---------------------------------------------------------------------------- public API
+def instance(template, length: float = 1.0, *, width: float | None = None,
+             bend: float = 0.0, bend_profile: BendProfile = "uniform",
+             bending: str | float = "keep", twist: float = 0.0, curl: float = 0.0,
+             resolution: int | None = None, copy: bool = False) -> trimesh.Trimesh:
+    """A leaf mesh: ``template`` scaled to ``length`` and bent, twisted and curled.
+
+    Parameters
+    ----------
+    template : leafsurf.library.template.LeafTemplate
+    length : float
+        Blade length (base to tip along the midrib), caller's units.
+    width : float, optional
+        Maximum blade width, caller's units: scales the lateral coordinate t only. Default:
+        the template's own aspect (``length * template.aspect``).
+    bend : float
+        Total bend angle along the midrib, degrees, at most a full turn either way;
+        positive droops the blade toward its abaxial side (-z), the usual drooping leaf.
+    bend_profile : {'uniform', 'tip'}, callable or (j,) array
+        How the bend is distributed over s in [0, 1] (see :func:`curvature_profile`):
+        ``'uniform'`` constant curvature, ``'tip'`` curvature proportional to s, a callable
+        ``kappa(s)`` or curvature samples at equally spaced s; scaled to integrate to 1.
+    bending : {'keep', 'remove'} or float
+        The template's measured bending (midrib curve and twist): kept, removed (the
+        straightened relief), or scaled by a factor (0 = remove, 1 = keep).
+    twist : float
+        Extra twist about the midrib, degrees, growing linearly from the base to the tip
+        (right-handed about the midrib: +y turns toward +z).
+    curl : float
+        Roll of the blade across the midrib, degrees: the angle by which the margins of the
+        widest section roll up (toward +z); every section lies on an arc of curvature
+        ``2 curl / width``, isometric in t.
+    resolution : int, optional
+        CUB: each triangle split into ``resolution**2`` (default 4) and the cubic evaluated
+        there. LIN: its own facets unless given (then split the same way). Strong bends of
+        LIN leaves need a resolution: the bend is applied at the vertices only.
+    copy : bool
+        Return a private, mutable ``trimesh.Trimesh`` instead of the shared cached one.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        Template frame scaled by ``length`` (base at the origin, midrib +x, lateral +y,
+        adaxial +z), caller's units, with vertex normals (upper side) and UVs
+        (``visual.uv``: u = s, v = t / width + 0.5, normalized leaf coordinates). A
+        :class:`SharedLeafMesh` (read-only, shared by the cache) unless ``copy``.
+
+    Raises
+    ------
+    ValueError
+        A non-positive length or width, non-finite angles, an unknown option.
+    FoldError
+        The deformation would fold the blade (curvature radius below its relief).
+
+    Examples
+    --------
+    >>> m = instance(template, 12.0, bend=60, bend_profile='tip')   # doctest: +SKIP
+    >>> from leafsurf.library.instance import to_turtle_frame
+    >>> local = to_turtle_frame(m)                                  # doctest: +SKIP
+    """
+    key = (_r(length), None if width is None else _r(width), _r(bend),
+           _profile_key(bend_profile),
+           bending if isinstance(bending, str) else ("factor", _r(bending)),
+           _r(twist), _r(curl), None if resolution is None else int(resolution))
+    try:
+        per = _CACHE[template]
+    except KeyError:
+        per = _CACHE.setdefault(template, OrderedDict())
+    except TypeError:
+        raise TypeError(f"template: expected a LeafTemplate, got {type(template).__name__}") \
+            from None
+    mesh = per.get(key)
+    if mesh is not None:
+        _STATS["hits"] += 1
+        per.move_to_end(key)
+        return mesh.copy() if copy else mesh
+    _STATS["misses"] += 1
+    mesh = _build(template, length, width=width, bend=bend, bend_profile=bend_profile,
+                  bending=bending, twist=twist, curl=curl, resolution=resolution)
+    per[key] = mesh
+    if len(per) > CACHE_SIZE:
+        per.popitem(last=False)
+    return mesh.copy() if copy else mesh
+
+
+def _build(template, length, *, width, bend, bend_profile, bending, twist, curl,
+           resolution) -> SharedLeafMesh:
+    """The uncached instance (validation, meshing, deformation)."""
+    length = check_positive(length, "length")
+    for name, v in (("bend", bend), ("twist", twist), ("curl", curl)):
+        if not math.isfinite(float(v)):
+            raise ValueError(f"{name}: expected a finite angle in degrees, got {v!r}")
+    if abs(float(bend)) > MAX_BEND:
+        raise ValueError(f"bend: at most {MAX_BEND:g} degrees either way (a full turn: beyond "
+                         f"it the blade lies over itself), got {bend!r}")
+    if isinstance(bending, str):
+        check_choice(bending, "bending", _BENDINGS)
+    elif not math.isfinite(float(bending)):
+        raise ValueError(f"bending: expected 'keep', 'remove' or a finite factor, got "
+                         f"{bending!r}")
+    aspect = template.aspect
+    width_scale = 1.0
+    if width is not None:
+        width = check_positive(width, "width")
+        width_scale = width / (length * aspect)
+    resolution = check_resolution(resolution)
+    if template.method == "lin" and resolution is None:
+        pts, faces = template.flat_mesh()
+    else:
+        pts, faces = template.flat_mesh(resolution=4 if resolution is None else int(resolution))
+    pts = np.asarray(pts, float)
+    faces = np.asarray(faces, np.int64)
+    kw = dict(width_scale=width_scale, profile=bend_profile, bending=bending)
+    xyz, _ = _deform(template, pts, bend=math.radians(float(bend)),
+                     twist=math.radians(float(twist)), curl=math.radians(float(curl)), **kw)
+    mesh = SharedLeafMesh(xyz * length, faces, process=False, validate=False)
+    uv = np.column_stack([pts[:, 0], pts[:, 1] / max(aspect, 1e-12) + 0.5])
+    trimesh.Trimesh.visual.fset(mesh, trimesh.visual.TextureVisuals(uv=uv))
+    mesh.vertex_normals  # computed now, then frozen with the rest
+    mesh.metadata["leafsurf"] = {"species": template.species, "length": length,
+                                 "width": width, "bend": float(bend), "twist": float(twist),
+                                 "curl": float(curl), "frame": "template"}
+    return mesh._freeze()
+
+
+def to_turtle_frame(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """A copy of a template-frame ``mesh`` in the L-Py / PlantGL turtle-surface frame.
+
+    Template (x midrib, y lateral, z adaxial) -> surface local (x = Up, y = -Left,
+    z = Heading): ``local = (z, -y, x)`` (:data:`TEMPLATE_TO_SURFACE`, a proper rotation,
+    so winding and normals stay consistent). Drawn by the turtle (``~``, ``@g``, ``PglShape``)
+    the leaf then extends from the turtle position along Heading, its upper side facing Up and
+    its +y side toward Left.
+    """
+    out = mesh.copy()
+    m = np.eye(4)
+    m[:3, :3] = TEMPLATE_TO_SURFACE
+    out.apply_transform(m)
+    return out

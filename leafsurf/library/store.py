@@ -1,0 +1,662 @@
+"""Species leaf libraries: normalized leaf templates collected per species, and species means.
+
+On-disk layout (readable without leafsurf)
+------------------------------------------
+A library is a directory::
+
+    <root>/
+        library.json                  {"format": "leafsurf-library", "version": 1}
+        .lock                         lock file (filelock) taken by writers
+        <species-slug>/
+            _species.json             {"species": "<species name as given>"}
+            <name>.json               one leaf template (see :mod:`leafsurf.library.template`)
+            ...
+
+There is **no index**: the templates of a species are the ``*.json`` files of its directory
+(``_species.json`` and names starting with ``.`` or ``_`` excepted), listed in name order.
+The species slug is the species name lower-cased with every run of characters other than
+``a-z``, ``0-9`` replaced by ``-`` (``'sugar beet'`` -> ``sugar-beet``); ``_species.json``
+keeps the name as first given, so species whose names differ only in case or punctuation
+share a directory (and the first name). Template names match ``[A-Za-z0-9][A-Za-z0-9._-]*``.
+
+Concurrency: every file is written atomically (a temporary file in the same directory,
+fsync'ed, renamed onto its name: :func:`leafsurf._atomic.atomic_write`), so a reader sees a
+template either completely or not at all, without locking. Writers (:meth:`Library.add`) take
+``<root>/.lock`` while they create a species directory, allocate a free name and write the
+file, so two processes adding at once never pick the same name and nothing is lost. Without
+an index there is nothing else to keep consistent.
+
+Species mean
+------------
+:func:`species_mean` puts the templates of a species on a common domain, s in [0, 1] along
+the midrib and the relative width u = t / w(s) in [-1, 1] (w = the template's left half-width
+for t >= 0 and its right half-width for t < 0, measured on its outline), averages the left and
+right half-widths and the relief h(s, u) and returns them with their standard deviations
+(:class:`MeanTemplate`), including the mean as an ordinary LIN :class:`LeafTemplate`.
+Parts of an outline outside 0 <= s <= 1 (basal lobes behind the petiole attachment) are left
+out; a template whose outline stops short of s = 1 counts as width 0 there and is left out
+of the relief mean there.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import warnings
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .._atomic import atomic_write
+from .._errors import FormatError, LeafsurfError, NotFoundError
+from .template import LeafTemplate, load_template
+
+__all__ = ["Library", "MeanTemplate", "species_mean", "species_slug", "half_widths",
+           "plot_mean", "add_scans", "templates_from_scans", "library_rows", "LIBRARY_FORMAT",
+           "LIBRARY_VERSION"]
+
+LIBRARY_FORMAT = "leafsurf-library"
+LIBRARY_VERSION = 1
+_MANIFEST = "library.json"
+_SPECIES_FILE = "_species.json"
+_LOCK = ".lock"
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+#: seconds a writer waits for the library lock before giving up
+LOCK_TIMEOUT = 60.0
+
+
+def species_slug(species: str) -> str:
+    """Directory name of a species: lower case, runs of other characters than a-z, 0-9 -> '-'.
+
+    >>> species_slug("Sugar beet")
+    'sugar-beet'
+    """
+    slug = re.sub(r"[^a-z0-9]+", "-", str(species).lower()).strip("-")
+    if not slug:
+        raise ValueError(f"species: {species!r} has no letters or digits")
+    return slug
+
+
+def _clean_name(text: str) -> str:
+    """A template name from free text (a file stem): invalid characters -> '_'."""
+    name = re.sub(r"[^A-Za-z0-9._-]+", "_", text).lstrip("._-")
+    return name or "leaf"
+
+
+class Library(Mapping):
+    """A directory of leaf templates by species (layout in the module docstring).
+
+    A read-only mapping species -> list of templates: ``len(lib)`` is the number of species,
+    iteration yields the species names, ``species in lib`` tests one (by its slug, so case
+    and punctuation do not matter). :meth:`add` writes.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The library root.
+    create : bool
+        Create the directory (and its ``library.json``) if missing; otherwise a missing
+        directory raises :class:`LeafsurfError`.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, create: bool = True):
+        self.root = Path(path)
+        if self.root.exists() and not self.root.is_dir():
+            raise LeafsurfError(f"{self.root}: not a leaf library (a library is a directory, "
+                                "this is a file)")
+        if not self.root.is_dir():
+            if not create:
+                raise LeafsurfError(f"{self.root}: no such leaf library (directory)")
+            self.root.mkdir(parents=True, exist_ok=True)
+        self._check_manifest()
+
+    @classmethod
+    def default(cls) -> "Library":
+        """The bundled library (``leafsurf/data/templates``, the repository's ``templates/``)."""
+        from importlib import resources
+
+        where = resources.files("leafsurf.data") / "templates"
+        path = Path(str(where))
+        if not path.is_dir():
+            raise LeafsurfError(f"the bundled leaf library is not installed: {path} does not "
+                                "exist (it should be the repository's templates/ directory)")
+        return cls(path, create=False)
+
+    # ------------------------------------------------------------------ layout
+    def _check_manifest(self) -> None:
+        m = self.root / _MANIFEST
+        if not m.exists():
+            return
+        try:
+            d = json.loads(m.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise FormatError(f"{m}: not a leaf library manifest ({exc})") from None
+        if not isinstance(d, dict) or d.get("format") != LIBRARY_FORMAT:
+            raise FormatError(f"{m}: not a leafsurf library (format != {LIBRARY_FORMAT!r})")
+        if d.get("version") != LIBRARY_VERSION:
+            raise FormatError(f"{m}: unknown library version {d.get('version')!r}; this "
+                              f"leafsurf reads version {LIBRARY_VERSION}")
+
+    def _lock(self):
+        from filelock import FileLock
+
+        return FileLock(str(self.root / _LOCK), timeout=LOCK_TIMEOUT)
+
+    def _species_dirs(self) -> dict[str, Path]:
+        """slug -> directory, for every species directory."""
+        out = {}
+        for d in sorted(self.root.iterdir()):
+            if d.is_dir() and not d.name.startswith((".", "_")):
+                out[d.name] = d
+        return out
+
+    @staticmethod
+    def _species_name(d: Path) -> str:
+        try:
+            return str(json.loads((d / _SPECIES_FILE).read_text(encoding="utf-8"))["species"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return d.name
+
+    def _dir_of(self, species: str) -> Path:
+        d = self.root / species_slug(species)
+        if not d.is_dir():
+            known = ", ".join(repr(s) for s in self.species()) or "none"
+            raise NotFoundError(f"no species {species!r} in the library {self.root} "
+                                f"(known: {known})")
+        return d
+
+    def path(self, species: str, name: str) -> Path:
+        """File of one template (it may not exist)."""
+        return self.root / species_slug(species) / f"{name}.json"
+
+    # ------------------------------------------------------------------ reading
+    def species(self) -> list[str]:
+        """The species names, sorted by slug."""
+        return [self._species_name(d) for d in self._species_dirs().values()]
+
+    def names(self, species: str) -> list[str]:
+        """Template names of a species, sorted (:class:`NotFoundError`, a KeyError, if unknown)."""
+        d = self._dir_of(species)
+        return sorted(p.stem for p in d.glob("*.json")
+                      if not p.name.startswith((".", "_")))
+
+    def load(self, species: str, name: str) -> LeafTemplate:
+        """One template (:class:`NotFoundError`, a KeyError, if there is none of that name)."""
+        p = self.path(species, name)
+        if not p.is_file():
+            raise NotFoundError(f"no template {name!r} for species {species!r} "
+                                f"(there are: {', '.join(self.names(species))})")
+        return load_template(p)
+
+    def __getitem__(self, species: str) -> list[LeafTemplate]:
+        return [self.load(species, n) for n in self.names(species)]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.species())
+
+    def __len__(self) -> int:
+        return len(self._species_dirs())
+
+    def __contains__(self, species) -> bool:
+        try:
+            return (self.root / species_slug(str(species))).is_dir()
+        except ValueError:
+            return False
+
+    @property
+    def n_templates(self) -> int:
+        """Number of templates over all species."""
+        return sum(len(self.names(s)) for s in self._species_dirs())
+
+    def __repr__(self) -> str:
+        return f"Library({str(self.root)!r}, species={self.species()!r})"
+
+    # ------------------------------------------------------------------ writing
+    def add(self, template: LeafTemplate, *, name: str | None = None,
+            overwrite: bool = False) -> str:
+        """Store a template under its species; returns its name.
+
+        Parameters
+        ----------
+        template : LeafTemplate
+        name : str, optional
+            Default: the stem of ``template.source`` (or ``'leaf'``), with ``-2``, ``-3``, ...
+            appended until free. A given name is used as is.
+        overwrite : bool
+            Replace an existing template of the given ``name`` (otherwise that raises
+            :class:`LeafsurfError`).
+        """
+        if not isinstance(template, LeafTemplate):
+            raise TypeError(f"template: expected a LeafTemplate, got {type(template).__name__}")
+        if name is not None and not _NAME_RE.match(name):
+            raise ValueError(f"name: {name!r} must match {_NAME_RE.pattern}")
+        slug = species_slug(template.species)
+        with self._lock():
+            self._write_manifest()
+            d = self.root / slug
+            if not d.is_dir():
+                # built aside and renamed, so readers never see a species without its name
+                tmp = self.root / f".{slug}.{os.getpid()}.new"
+                tmp.mkdir()
+                with atomic_write(tmp / _SPECIES_FILE) as fh:
+                    json.dump({"species": template.species}, fh)
+                os.rename(tmp, d)
+            if name is None:
+                stem = os.path.splitext(os.path.basename(template.source or ""))[0]
+                base = _clean_name(stem) if stem else "leaf"
+                name, k = base, 1
+                while (d / f"{name}.json").exists():
+                    k += 1
+                    name = f"{base}-{k}"
+            elif (d / f"{name}.json").exists() and not overwrite:
+                raise LeafsurfError(f"{d / (name + '.json')} exists; pass overwrite=True to "
+                                    "replace it")
+            template.save(d / f"{name}.json")
+        return name
+
+    def _write_manifest(self) -> None:
+        m = self.root / _MANIFEST
+        if not m.exists():
+            with atomic_write(m) as fh:
+                json.dump({"format": LIBRARY_FORMAT, "version": LIBRARY_VERSION}, fh)
+
+    # ------------------------------------------------------------------ means
+    def mean(self, species: str, **options) -> LeafTemplate:
+        """The species mean template (:func:`species_mean`; the spread is in its ``stats``)."""
+        return species_mean(self[species], **options).template
+
+
+# ============================================================================ species mean
+def half_widths(outline: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Left (t >= 0) and right (t < 0) half-widths of a blade outline at stations ``s``.
+
+    Parameters
+    ----------
+    outline : (b, 2) float
+        Closed polygon in (s, t), units of the blade length.
+    s : (j,) float
+
+    Returns
+    -------
+    left, right : (j,) float
+        ``max(0, max t)`` and ``max(0, -min t)`` over the cross-section of the blade at each
+        s (0 where the line s = const misses it).
+    """
+    import shapely
+
+    poly = shapely.Polygon(outline)
+    if not poly.is_valid:
+        poly = shapely.make_valid(poly)
+    lo = float(np.min(outline[:, 1])) - 1.0
+    hi = float(np.max(outline[:, 1])) + 1.0
+    lines = shapely.linestrings([[[si, lo], [si, hi]] for si in np.asarray(s, float)])
+    left = np.zeros(len(lines))
+    right = np.zeros(len(lines))
+    for i, cut in enumerate(shapely.intersection(lines, poly)):
+        if cut.is_empty:
+            continue
+        b = cut.bounds                       # (s0, t0, s1, t1)
+        left[i] = max(0.0, b[3])
+        right[i] = max(0.0, -b[1])
+    return left, right
+
+
+def _boundary_edges(triangles: np.ndarray) -> np.ndarray:
+    """(b, 2) vertex pairs of the edges used by exactly one triangle."""
+    e = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]],
+                                triangles[:, [2, 0]]]), axis=1)
+    uniq, count = np.unique(e, axis=0, return_counts=True)
+    return uniq[count == 1]
+
+
+def relief_at(template: LeafTemplate, st: np.ndarray) -> np.ndarray:
+    """The relief h at (s, t) points, also just outside the triangulated domain.
+
+    Inside, ``template(st)``. A point outside (the reduced triangulation can be a little
+    smaller than the outline; or rounding on the outline itself) takes the value at its
+    nearest point on the triangulation's boundary (linear along the boundary edge), as the
+    greedy reduction measures such points.
+
+    Parameters
+    ----------
+    st : (n, 2) float, units of the blade length
+
+    Returns
+    -------
+    (n,) float
+    """
+    st = np.asarray(st, float).reshape(-1, 2)
+    h = np.asarray(template(st), float).reshape(-1)
+    bad = ~np.isfinite(h)
+    if bad.any():
+        v = template.vertices
+        e = _boundary_edges(template.triangles)
+        a, b = v[e[:, 0]], v[e[:, 1]]
+        d = b[:, :2] - a[:, :2]
+        q = st[bad]
+        rel = q[:, None, :] - a[None, :, :2]
+        lam = np.clip(np.einsum("pek,ek->pe", rel, d) / np.maximum(np.einsum("ek,ek->e", d, d),
+                                                                    1e-300), 0.0, 1.0)
+        foot = a[None, :, :2] + lam[..., None] * d[None]
+        k = np.argmin(np.sum((foot - q[:, None, :]) ** 2, axis=2), axis=1)
+        lk = lam[np.arange(len(q)), k]
+        h[bad] = (1 - lk) * a[k, 2] + lk * b[k, 2]
+    return h
+
+
+@dataclass(frozen=True, eq=False)
+class MeanTemplate:
+    """The mean of a species' templates on the normalized domain, with its spread.
+
+    Attributes
+    ----------
+    species : str
+    s : (j,) float
+        Stations along the midrib, 0 (base) to 1 (tip), units of the blade length.
+    u : (k,) float
+        Relative widths, -1 (right margin) to 1 (left margin); t = u * width_left(s) for
+        u >= 0 and u * width_right(s) for u < 0.
+    width_left, width_right : (j,) float
+        Mean half-widths (units of the blade length); a template contributes 0 where it
+        does not reach s.
+    width_left_std, width_right_std : (j,) float
+        Their standard deviations over the templates (ddof=0).
+    relief, relief_std : (j, k) float
+        Mean and standard deviation (ddof=0) of h(s, u) over the templates that reach s
+        (units of the blade length); NaN where none does.
+    count : (j, k) int
+        Number of templates averaged at each node.
+    length, length_std : float
+        Mean and standard deviation of the blade lengths, in ``template.units``.
+    sources : list of str
+        The templates' sources.
+    template : LeafTemplate
+        The mean as a LIN template: the (s, u) grid mapped to (s, t) with the mean
+        half-widths, triangulated (constrained Delaunay) inside the mean outline.
+    """
+
+    species: str
+    s: np.ndarray
+    u: np.ndarray
+    width_left: np.ndarray
+    width_right: np.ndarray
+    width_left_std: np.ndarray
+    width_right_std: np.ndarray
+    relief: np.ndarray
+    relief_std: np.ndarray
+    count: np.ndarray
+    length: float
+    length_std: float
+    sources: list
+    template: LeafTemplate
+
+    @property
+    def outline(self) -> np.ndarray:
+        """(b, 2) the mean outline in (s, t), counter-clockwise."""
+        return self.template.outline
+
+    def grid_st(self, width_left=None, width_right=None) -> tuple[np.ndarray, np.ndarray]:
+        """(S, T), each (j, k): the (s, u) grid in (s, t) with the given (default: mean)
+        half-widths."""
+        wl = self.width_left if width_left is None else width_left
+        wr = self.width_right if width_right is None else width_right
+        return _grid_st(self.s, self.u, wl, wr)
+
+
+def _grid_st(s, u, wl, wr) -> tuple[np.ndarray, np.ndarray]:
+    S = np.repeat(np.asarray(s, float)[:, None], len(u), axis=1)
+    T = np.where(u[None, :] >= 0, u[None, :] * np.asarray(wl)[:, None],
+                 u[None, :] * np.asarray(wr)[:, None])
+    return S, T
+
+
+def _relief_grid(t: LeafTemplate, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """(j, k) h of one template on the (s, u) grid; NaN at stations beyond its outline."""
+    wl, wr = half_widths(t.outline, s)
+    S, T = _grid_st(s, u, wl, wr)
+    h = relief_at(t, np.column_stack([S.ravel(), T.ravel()])).reshape(S.shape)
+    s0, s1 = float(t.outline[:, 0].min()), float(t.outline[:, 0].max())
+    off = (s < s0 - 1e-9) | (s > s1 + 1e-9)
+    h[off] = np.nan
+    return h
+
+
+def _mean_outline_ring(S: np.ndarray, T: np.ndarray) -> list[tuple[int, int]]:
+    """Counter-clockwise boundary of the (j, k) grid: right margin (k = 0) base to tip, tip
+    column, left margin (k = -1) tip to base, base column."""
+    j, k = S.shape
+    ring = [(a, 0) for a in range(j)]
+    ring += [(j - 1, b) for b in range(1, k)]
+    ring += [(a, k - 1) for a in range(j - 2, -1, -1)]
+    ring += [(0, b) for b in range(k - 2, 0, -1)]
+    return ring
+
+
+def _grid_template(species: str, S, T, H, *, length: float, units, sources) -> LeafTemplate:
+    """A LIN template on the mapped grid: nodes merged where they coincide (a zero
+    half-width), the boundary of the grid as the outline, constrained Delaunay inside."""
+    from .template import _width_profile
+    from ..fitting.triangulation import triangulate
+
+    j, k = S.shape
+    pts = np.column_stack([S.ravel(), T.ravel()])
+    key = np.round(pts / 1e-12).astype(np.int64)
+    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    inv = inv.ravel()
+    uniq = pts[first]
+    hval = H.ravel()[first]
+    ring_nodes = [inv[a * k + b] for a, b in _mean_outline_ring(S, T)]
+    ring = [ring_nodes[0]]
+    for r in ring_nodes[1:]:
+        if r != ring[-1]:
+            ring.append(r)
+    if ring[-1] == ring[0]:
+        ring.pop()
+    ring = np.asarray(ring, np.int64)
+    interior = np.setdiff1d(np.unique(inv), ring)
+    tri = triangulate(uniq, ring, interior=interior)
+    used = np.unique(tri.triangles)
+    remap = np.full(len(uniq), -1, np.int64)
+    remap[used] = np.arange(len(used))
+    st = tri.points[used]
+    h = hval[used]
+    if not np.all(np.isfinite(h)):
+        from scipy.spatial import cKDTree
+
+        ok = np.isfinite(h)
+        _, near = cKDTree(st[ok]).query(st[~ok])
+        h[~ok] = h[ok][near]
+    outline = tri.points[ring]
+    wp = _width_profile(outline)
+    bend_s = np.linspace(0.0, 1.0, 21)
+    tmpl = LeafTemplate(
+        species=species, method="lin", vertices=np.column_stack([st, h]),
+        triangles=remap[tri.triangles], gradients=None, bend_s=bend_s,
+        midrib=np.column_stack([bend_s, np.zeros(21), np.zeros(21)]), twist=np.zeros(21),
+        outline=outline, width_profile=wp, area=0.0, length=float(length),
+        width=float(wp[:, 1].max() * length), petiole_length=0.0, units=units,
+        source=f"mean of {len(sources)} templates", accuracy=None, rule=None, frame="plane")
+    return tmpl
+
+
+def species_mean(templates: Sequence[LeafTemplate], *, n_s: int = 41,
+                 n_u: int = 21) -> MeanTemplate:
+    """The mean leaf of a species and its spread (see the module docstring).
+
+    Parameters
+    ----------
+    templates : sequence of LeafTemplate
+        One species (the first template's species names the mean).
+    n_s, n_u : int
+        Grid size along s in [0, 1] and u in [-1, 1] (``n_u`` odd, so u = 0, the midrib, is
+        a grid line).
+
+    Returns
+    -------
+    MeanTemplate
+        The spread is also stored in ``template.stats['mean']`` (JSON lists), so a saved
+        mean template keeps it.
+    """
+    from dataclasses import replace
+
+    templates = list(templates)
+    if not templates:
+        raise LeafsurfError("species_mean: no templates")
+    if n_s < 3 or n_u < 3 or n_u % 2 == 0:
+        raise ValueError(f"n_s, n_u: need n_s >= 3 and odd n_u >= 3, got {n_s}, {n_u}")
+    s = np.linspace(0.0, 1.0, n_s)
+    u = np.linspace(-1.0, 1.0, n_u)
+    widths = np.array([half_widths(t.outline, s) for t in templates])      # (n, 2, j)
+    reliefs = np.array([_relief_grid(t, s, u) for t in templates])          # (n, j, k)
+    count = np.sum(np.isfinite(reliefs), axis=0)
+    with warnings.catch_warnings():                # all-NaN nodes (no template) stay NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        relief = np.nanmean(reliefs, axis=0)
+        relief_std = np.nanstd(reliefs, axis=0)
+    wl, wr = widths[:, 0].mean(axis=0), widths[:, 1].mean(axis=0)
+    wl_sd, wr_sd = widths[:, 0].std(axis=0), widths[:, 1].std(axis=0)
+    lengths = np.array([t.length for t in templates], float)
+    sources = [t.source or "" for t in templates]
+    S, T = _grid_st(s, u, wl, wr)
+    species = templates[0].species
+    tmpl = _grid_template(species, S, T, relief, length=float(lengths.mean()),
+                          units=templates[0].units, sources=sources)
+
+    def lst(a):
+        return np.where(np.isfinite(a), a, None).tolist()
+
+    stats = {"n_templates": len(templates), "sources": sources,
+             "length_std": float(lengths.std()),
+             "mean": {"s": s.tolist(), "u": u.tolist(), "width_left": wl.tolist(),
+                      "width_right": wr.tolist(), "width_left_std": wl_sd.tolist(),
+                      "width_right_std": wr_sd.tolist(), "relief": lst(relief),
+                      "relief_std": lst(relief_std), "count": count.tolist()}}
+    tmpl = replace(tmpl, stats=stats)
+    tmpl = replace(tmpl, area=float(tmpl.mesh().area))
+    return MeanTemplate(species=species, s=s, u=u, width_left=wl, width_right=wr,
+                        width_left_std=wl_sd, width_right_std=wr_sd, relief=relief,
+                        relief_std=relief_std, count=count, length=float(lengths.mean()),
+                        length_std=float(lengths.std()), sources=sources, template=tmpl)
+
+
+# ============================================================================ figure
+def _templates_of(lib_or_templates, species: str) -> list[LeafTemplate]:
+    if isinstance(lib_or_templates, Library):
+        return lib_or_templates[species]
+    ts = list(lib_or_templates)
+    slug = species_slug(species)
+    same = [t for t in ts if species_slug(t.species) == slug]
+    return same or ts
+
+
+def plot_mean(lib_or_templates: "Library | Iterable[LeafTemplate]", species: str,
+              path_png: str | os.PathLike, *, dpi: int = 120) -> MeanTemplate:
+    """Figure of a species mean: the mean outline with a +-1 sd band of the half-widths
+    (and each template's outline), the mean relief h(s, t) as an image with contours, and
+    the relief's standard deviation. Axes in units of the blade length. Written atomically;
+    returns the mean.
+    """
+    import io
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    ts = _templates_of(lib_or_templates, species)
+    m = species_mean(ts)
+    fig = Figure(figsize=(13, 4.6))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 3)
+    ax = axes[0]
+    for t in ts:
+        o = np.vstack([t.outline, t.outline[:1]])
+        ax.plot(o[:, 0], o[:, 1], color="0.7", lw=0.6)
+    ax.fill_between(m.s, m.width_left - m.width_left_std, m.width_left + m.width_left_std,
+                    color="tab:green", alpha=0.3, lw=0, label="±1 sd")
+    ax.fill_between(m.s, -(m.width_right - m.width_right_std),
+                    -(m.width_right + m.width_right_std), color="tab:green", alpha=0.3, lw=0)
+    o = np.vstack([m.outline, m.outline[:1]])
+    ax.plot(o[:, 0], o[:, 1], color="tab:green", lw=1.8, label="mean outline")
+    ax.axhline(0, color="0.4", lw=0.5, ls=":")
+    ax.set_title(f"{m.species}: mean outline (n = {len(ts)})")
+    ax.legend(loc="upper right", fontsize=8)
+    S, T = m.grid_st()
+    for ax, data, title, cmap in ((axes[1], m.relief, "mean relief h", "viridis"),
+                                  (axes[2], m.relief_std, "relief sd", "magma")):
+        pc = ax.pcolormesh(S, T, np.ma.masked_invalid(data), shading="gouraud", cmap=cmap)
+        if np.isfinite(data).sum() > 4 and np.nanmax(data) > np.nanmin(data):
+            ax.contour(S, T, np.ma.masked_invalid(data), levels=8, colors="k",
+                       linewidths=0.5)
+        ax.plot(o[:, 0], o[:, 1], color="k", lw=0.8)
+        fig.colorbar(pc, ax=ax, shrink=0.8, label="units of blade length")
+        ax.set_title(title)
+    for ax in axes:
+        ax.set_aspect("equal")
+        ax.set_xlabel("s (blade lengths)")
+    axes[0].set_ylabel("t (blade lengths, + = left)")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    with atomic_write(path_png, "wb") as fh:
+        fh.write(buf.getvalue())
+    return m
+
+
+# ============================================================================ CLI helpers
+def templates_from_scans(paths: Iterable[str | os.PathLike], species: str, *,
+                         method: str = "lin", accuracy: float | str = "5%",
+                         blade_only: bool = True, **fit_options) -> list[LeafTemplate]:
+    """Fit each scan (:func:`leafsurf.fitting.fit.fit_leaf`) and normalize it into a template of
+    ``species``, in the order of ``paths``.
+
+    Options go to ``fit_leaf``; ``base`` (if given) also to
+    :func:`leafsurf.library.template.template_from_fit`.
+    """
+    from ..fitting.fit import fit_leaf
+    from .template import template_from_fit
+
+    out = []
+    for p in paths:
+        fit = fit_leaf(p, method=method, accuracy=accuracy, blade_only=blade_only,
+                       **fit_options)
+        out.append(template_from_fit(fit, species=species, base=fit_options.get("base")))
+    return out
+
+
+def add_scans(lib: "Library | str | os.PathLike", paths: Iterable[str | os.PathLike],
+              species: str, **options) -> tuple[Library, list[str]]:
+    """Fit the scans into templates (:func:`templates_from_scans`, same options) and add
+    them to ``lib``.
+
+    All are fitted before any is added, so a scan that cannot be fitted leaves the library
+    as it was. ``lib`` may be a path: an existing library there is opened (and checked)
+    before any fitting, a missing one is created only once every scan has been fitted.
+
+    Returns
+    -------
+    (Library, list of str)
+        The library and the templates' names, in the order of ``paths``.
+    """
+    if not isinstance(lib, Library):
+        path = Path(lib)
+        lib = Library(path, create=False) if path.exists() else path
+    templates = templates_from_scans(paths, species, **options)
+    if not isinstance(lib, Library):
+        lib = Library(lib, create=True)
+    return lib, [lib.add(t) for t in templates]
+
+
+def library_rows(lib: Library, species: str | None = None) -> list[dict]:
+    """One dict per template (for ``leafsurf library list/show``): species, name, source,
+    method, n_vertices, length, width, units, area (blade lengths squared), aspect."""
+    rows = []
+    for sp in ([species] if species is not None else lib.species()):
+        for name in lib.names(sp):
+            t = lib.load(sp, name)
+            rows.append({"species": t.species, "name": name, "source": t.source,
+                         "method": t.method, "n_vertices": len(t.vertices),
+                         "length": t.length, "width": t.width, "units": t.units,
+                         "area": t.area, "aspect": t.aspect})
+    return rows

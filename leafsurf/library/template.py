@@ -1,0 +1,392 @@
+"""Normalized leaf templates: a fitted leaf as a reusable shape.
+
+Template coordinates
+--------------------
+The base of the blade (petiole attachment) is at the origin, the midrib runs along +x from
+0 to 1 (unit blade length), +y is lateral (the leaf's left when seen from above with the tip
+ahead), +z the adaxial normal (the scanned side: scanners view the upper side). Lengths are in
+units of the blade length L.
+
+A template keeps its **relief** apart from its **bending**:
+
+* relief: the reduced triangulation in the straightened leaf, vertices (s, t, h) with s the
+  arc length along the midrib, t the lateral offset, h the offset along the normal, the
+  triangles, the method and (CUB) the vertex gradients (dh/ds, dh/dt);
+* bending: the midrib as a curve ``midrib (k, 3)`` sampled at ``bend_s (k,)`` (starting at the
+  origin along +x) and the twist of the blade about it ``twist (k,)`` (radians).
+
+Placing a leaf maps (s, t, h) to ``C(s) + t lat(s) + h nor(s)`` along a midrib C with frame
+(tangent, lat, nor): the template's own bending, none (a straight midrib: the relief alone), or
+any other (see :mod:`leafsurf.library.instance`).
+
+File format (JSON, readable without leafsurf)
+---------------------------------------------
+``{"format": "leafsurf-template", "version": 1, "species", "method", "relief": {"vertices",
+"triangles", "gradients"}, "bending": {"s", "midrib", "twist"}, "outline", "width_profile",
+"area", "length", "width", "petiole_length", "units", "source", "accuracy", "rule", "frame",
+"license", "attribution", "stats"}``. Every field is required; a file of another version is
+refused with :class:`leafsurf.FormatError`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field, replace
+from functools import cached_property
+
+import numpy as np
+
+from .._atomic import atomic_write, check_document, read_json
+from .._errors import FittingError, FormatError
+from .._validate import check_resolution
+
+__all__ = ["LeafTemplate", "template_from_fit", "load_template", "TEMPLATE_FORMAT",
+           "TEMPLATE_VERSION", "transport_frames"]
+
+TEMPLATE_FORMAT = "leafsurf-template"
+#: refinement of CUB triangles at which the stored blade area is measured
+AREA_RESOLUTION = 4
+TEMPLATE_VERSION = 1
+
+ANDO_LICENSE = ("MIT License, Copyright (c) 2020 oceam (scan data from "
+                "oceam/LeafSurfaceReconstruction)")
+ANDO_ATTRIBUTION = ("Ando, R., Ozasa, Y. & Guo, W. (2021). Robust Surface Reconstruction of "
+                    "Plant Leaves from 3D Point Clouds. Plant Phenomics, 2021, 3184185. "
+                    "doi:10.34133/2021/3184185")
+
+
+def transport_frames(curve: np.ndarray, twist: np.ndarray | None = None,
+                     n0=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, ...]:
+    """Frames along a polyline: tangent, lateral and normal (each (k, 3)), rotation-minimizing
+    (double reflection, Wang et al. 2008) from the normal ``n0`` (made perpendicular to the
+    first tangent) at the first sample, then rotated about the tangent by ``twist``
+    (radians, (k,))."""
+    from ..fitting.midrib import _transport
+
+    c = np.asarray(curve, float)
+    d = np.gradient(c, axis=0)
+    tan = d / np.linalg.norm(d, axis=1, keepdims=True)
+    n = np.asarray(n0, float)
+    n = n - (n @ tan[0]) * tan[0]
+    nor = _transport(tan, c, n / np.linalg.norm(n))
+    lat = np.cross(nor, tan)
+    if twist is not None:
+        a = np.asarray(twist, float)[:, None]
+        lat, nor = np.cos(a) * lat + np.sin(a) * nor, -np.sin(a) * lat + np.cos(a) * nor
+    return tan, lat, nor
+
+
+@dataclass(frozen=True, eq=False)
+class LeafTemplate:
+    """A normalized leaf shape (see the module docstring for the coordinates).
+
+    Attributes
+    ----------
+    species : str
+    method : {'lin', 'cub'}
+    vertices : (v, 3) float
+        Relief vertices (s, t, h), units of the blade length.
+    triangles : (m, 3) int
+        Counter-clockwise in (s, t).
+    gradients : (v, 2) float or None
+        CUB vertex gradients (dh/ds, dh/dt).
+    bend_s : (k,) float
+        Arc length of the midrib samples, 0 to 1.
+    midrib : (k, 3) float
+        The measured midrib, template coordinates (starts at the origin along +x).
+    twist : (k,) float
+        Twist of the blade about the midrib, radians.
+    outline : (b, 2) float
+        Blade outline in (s, t), counter-clockwise.
+    width_profile : (j, 2) float
+        Columns (s, width): the blade's width across t at s, units of the blade length.
+    area : float
+        Blade area of the fitted surface with its measured bending (the leaf as scanned), in
+        units of the blade length squared: ``mesh(resolution=AREA_RESOLUTION).area`` for
+        CUB, the reduced triangulation's area for LIN.
+    length, width : float
+        The original blade length and maximum width, in ``units``.
+    petiole_length : float
+        Petiole length in units of the blade length (0 when none was scanned).
+    """
+
+    species: str
+    method: str
+    vertices: np.ndarray
+    triangles: np.ndarray
+    gradients: np.ndarray | None
+    bend_s: np.ndarray
+    midrib: np.ndarray
+    twist: np.ndarray
+    outline: np.ndarray
+    width_profile: np.ndarray
+    area: float
+    length: float
+    width: float
+    petiole_length: float = 0.0
+    units: str | None = None
+    source: str | None = None
+    accuracy: float | None = None
+    rule: str | None = None
+    frame: str = "plane"
+    license: str = ""
+    attribution: str = ""
+    stats: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ evaluation
+    @cached_property
+    def surface(self):
+        """h = f(s, t), a scipy-style callable (NaN outside the outline) with ``gradient``."""
+        from ..fitting.interpolate import CloughTocherInterpolant, LinearInterpolant
+
+        st = self.vertices[:, :2]
+        h = self.vertices[:, 2]
+        if self.method == "lin":
+            return LinearInterpolant(st, h, self.triangles)
+        return CloughTocherInterpolant(st, h, self.triangles, self.gradients, edge_rule="mean")
+
+    def __call__(self, s, t=None):
+        """The relief height h(s, t) (units of the blade length)."""
+        return self.surface(s, t) if t is not None else self.surface(s)
+
+    @property
+    def aspect(self) -> float:
+        """Maximum width over length."""
+        return float(self.width / self.length) if self.length else float("nan")
+
+    @cached_property
+    def frames(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(tangent, lateral, normal) of the measured bending at ``bend_s``, each (k, 3)."""
+        return transport_frames(self.midrib, self.twist)
+
+    # ------------------------------------------------------------------ meshing
+    def flat_mesh(self, *, resolution: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The relief as (points (p, 3) of (s, t, h), faces (f, 3)), before any bending.
+
+        LIN: the reduced triangulation itself (``resolution`` ignored unless given). CUB: every
+        triangle split into ``resolution**2`` (default 4) and the cubic evaluated there, so
+        the mesh is smooth. Shared vertices are merged.
+        """
+        resolution = check_resolution(resolution)
+        if self.method == "lin" and resolution is None:
+            return self.vertices.copy(), self.triangles.copy()
+        from ..fitting.fit import _subdivide
+
+        r = 4 if resolution is None else resolution
+        pts, faces, tri_of = _subdivide(self.vertices[:, :2], self.triangles, r)
+        h = self.surface._eval(tri_of, pts[:, 0].copy(), pts[:, 1].copy())
+        key = np.round(pts / 1e-12).astype(np.int64)
+        _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        return np.column_stack([pts[first], h[first]]), inv.ravel()[faces]
+
+    def bend_points(self, sth: np.ndarray, *, bending: str = "keep") -> np.ndarray:
+        """Map relief points (s, t, h) to template coordinates with the measured bending
+        (``'keep'``) or none (``'remove'``: the straightened leaf)."""
+        sth = np.asarray(sth, float)
+        if bending == "remove":
+            return sth.copy()
+        if bending != "keep":
+            raise ValueError(f"bending: {bending!r} is not one of 'keep', 'remove'")
+        tan, lat, nor = self.frames
+        s = np.clip(sth[:, 0], self.bend_s[0], self.bend_s[-1])
+        c = np.column_stack([np.interp(s, self.bend_s, self.midrib[:, j]) for j in range(3)])
+        # beyond the ends the midrib continues straight along its end tangents
+        over = sth[:, 0] - s
+        c += over[:, None] * np.where((over > 0)[:, None], tan[-1], tan[0])
+        ln = np.column_stack([np.interp(s, self.bend_s, lat[:, j]) for j in range(3)])
+        nn = np.column_stack([np.interp(s, self.bend_s, nor[:, j]) for j in range(3)])
+        return c + sth[:, 1:2] * ln + sth[:, 2:3] * nn
+
+    def mesh(self, *, resolution: int | None = None, bending: str = "keep"):
+        """The template as a :class:`trimesh.Trimesh` in template coordinates (unit length),
+        with vertex normals and UVs (u = s, v = t / width + 0.5)."""
+        import trimesh
+
+        pts, faces = self.flat_mesh(resolution=resolution)
+        xyz = self.bend_points(pts, bending=bending)
+        m = trimesh.Trimesh(xyz, faces, process=False)
+        uv = np.column_stack([pts[:, 0], pts[:, 1] / max(self.aspect, 1e-12) + 0.5])
+        m.visual = trimesh.visual.TextureVisuals(uv=uv)
+        return m
+
+    def instance(self, length: float = 1.0, **options):
+        """This leaf scaled to ``length`` and bent, twisted, curled: see
+        :func:`leafsurf.library.instance.instance` (cached; the mesh returned is shared and
+        read-only unless ``copy=True``)."""
+        from .instance import instance
+
+        return instance(self, length, **options)
+
+    # ------------------------------------------------------------------ file
+    def to_dict(self) -> dict:
+        return {
+            "format": TEMPLATE_FORMAT, "version": TEMPLATE_VERSION,
+            "species": self.species, "method": self.method,
+            "relief": {"vertices": self.vertices.tolist(), "triangles": self.triangles.tolist(),
+                       "gradients": None if self.gradients is None else self.gradients.tolist()},
+            "bending": {"s": self.bend_s.tolist(), "midrib": self.midrib.tolist(),
+                        "twist": self.twist.tolist()},
+            "outline": self.outline.tolist(), "width_profile": self.width_profile.tolist(),
+            "area": self.area, "length": self.length, "width": self.width,
+            "petiole_length": self.petiole_length, "units": self.units, "source": self.source,
+            "accuracy": self.accuracy, "rule": self.rule, "frame": self.frame,
+            "license": self.license, "attribution": self.attribution, "stats": self.stats,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict, *, path: str | None = None) -> "LeafTemplate":
+        where = check_document(
+            d, format=TEMPLATE_FORMAT, version=TEMPLATE_VERSION, path=path, what="template",
+            fields=("species", "method", "relief", "bending", "outline", "width_profile",
+                    "area", "length", "width", "petiole_length", "units", "source", "accuracy",
+                    "rule", "frame", "license", "attribution", "stats"))
+        missing = [f"relief.{k}" for k in ("vertices", "triangles", "gradients")
+                   if k not in d.get("relief", {})]
+        missing += [f"bending.{k}" for k in ("s", "midrib", "twist")
+                    if k not in d.get("bending", {})]
+        if missing:
+            raise FormatError(f"{where}missing field(s) {', '.join(missing)}")
+        try:
+            r, b = d["relief"], d["bending"]
+            return cls(
+                species=str(d["species"]), method=d["method"],
+                vertices=np.asarray(r["vertices"], float).reshape(-1, 3),
+                triangles=np.asarray(r["triangles"], np.int64).reshape(-1, 3),
+                gradients=None if r["gradients"] is None
+                else np.asarray(r["gradients"], float).reshape(-1, 2),
+                bend_s=np.asarray(b["s"], float), midrib=np.asarray(b["midrib"], float).reshape(-1, 3),
+                twist=np.asarray(b["twist"], float),
+                outline=np.asarray(d["outline"], float).reshape(-1, 2),
+                width_profile=np.asarray(d["width_profile"], float).reshape(-1, 2),
+                area=float(d["area"]), length=float(d["length"]), width=float(d["width"]),
+                petiole_length=float(d["petiole_length"]), units=d["units"], source=d["source"],
+                accuracy=d["accuracy"], rule=d["rule"], frame=d["frame"], license=d["license"],
+                attribution=d["attribution"], stats=dict(d["stats"]))
+        except (TypeError, ValueError, KeyError) as exc:
+            raise FormatError(f"{where}malformed template: {exc}") from None
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the template file (JSON), atomically."""
+        with atomic_write(path, "w") as fh:
+            json.dump(self.to_dict(), fh)
+
+
+def load_template(path: str | os.PathLike) -> LeafTemplate:
+    """Read a template file."""
+    path = os.fspath(path)
+    return LeafTemplate.from_dict(read_json(path), path=path)
+
+
+# ---------------------------------------------------------------------------- from a fit
+def _width_profile(outline: np.ndarray, n: int = 41) -> np.ndarray:
+    """Width across t of the outline polygon at n stations along s."""
+    import shapely
+
+    poly = shapely.Polygon(outline)
+    s0, _, s1, _ = poly.bounds
+    s = np.linspace(max(s0, 0.0), min(s1, 1.0), n)
+    lo, hi = outline[:, 1].min() - 1, outline[:, 1].max() + 1
+    w = []
+    for si in s:
+        cut = poly.intersection(shapely.LineString([(si, lo), (si, hi)]))
+        w.append(cut.length)
+    return np.column_stack([s, w])
+
+
+def template_from_fit(fit, *, species: str, license: str | None = None,
+                      attribution: str | None = None, base=None) -> LeafTemplate:
+    """Normalize a :class:`leafsurf.fitting.fit.LeafFit` into a template.
+
+    Midrib-frame fits are already in (s, t, h): divided by the blade length L (the midrib's
+    arc length up to the outline's tip), with the midrib curve and twist carried into
+    template coordinates. Plane-frame fits are
+    straightened about the chord between the outline's two extremes along the frame's main
+    axis (the base is the one nearer the base :func:`leafsurf.fitting.midrib.find_midrib` detects,
+    or the attachment of a petiole the fit left out; ``base`` names it when the ends are
+    ambiguous); L is that chord, the projected length;
+    the relief is the height field over the plane turned so the chord runs along +x,
+    shifted so the base is at the origin; their bending is a straight midrib (the arch stays
+    in the relief).
+    """
+    from ..fitting.midrib import MidribFrame, find_midrib
+
+    fr = fit.frame
+    if isinstance(fr, MidribFrame):
+        m = fr.midrib
+        # the blade ends where its outline does: a midrib that runs on past the last blade
+        # points (over a sparse or folded tip) does not lengthen the leaf
+        L = float(min(m.length, fit.outline[:, 0].max()))
+        sth = fit.vertices.copy()
+        R = np.vstack([m.tangent[0], m.lateral[0], m.normal[0]])
+        keep = m.arclength <= L
+        s_k = np.append(m.arclength[keep], L) if m.arclength[keep][-1] < L else m.arclength[keep]
+        c_k = np.column_stack([np.interp(s_k, m.arclength, m.curve[:, j]) for j in range(3)])
+        curve = (c_k - m.curve[0]) @ R.T / L
+        bend_s = s_k / L
+        twist = np.interp(s_k, m.arclength, np.asarray(m.twist, float))
+        outline_st = fit.outline / L
+        vertices = sth / L
+        petiole = float(m.petiole_length) / L
+        frame_kind = "midrib"
+        grads = fit.gradients
+    else:
+        if fit.data is None:
+            raise FittingError("template_from_fit needs a freshly computed fit (with .data) "
+                               "for a plane-frame fit")
+        local = fit.data
+        pet = (fit.extra or {}).get("petiole")
+        if base is None and pet and pet["length"] > 0 and "attachment" in pet:
+            base = pet["attachment"]               # where the left-out petiole was attached
+        mid = find_midrib(fr.to_scan(local), **({} if base is None else {"base": base}))
+        # the midrib runs along the frame's main axis, between the outline's extremes along
+        # it (robust on roundish blades, where a fitted centre line can wander); the end
+        # nearer the detected base is the base
+        o = fit.outline
+        lo, hi = o[np.argmin(o[:, 0])], o[np.argmax(o[:, 0])]
+        bl = fr.to_local(mid.base[None])[0, :2]
+        b2, t2 = (lo, hi) if np.linalg.norm(bl - lo) <= np.linalg.norm(bl - hi) else (hi, lo)
+        ax = t2 - b2
+        L = float(np.linalg.norm(ax))
+        if L == 0:
+            raise FittingError("base and tip coincide: no midrib")
+        ex = ax / L
+        ey = np.array([-ex[1], ex[0]])
+        rot = np.vstack([ex, ey])
+        h0 = float(fit(b2[0], b2[1])) if np.isfinite(fit(b2[0], b2[1])) else float(
+            fit.vertices[np.argmin(np.linalg.norm(fit.vertices[:, :2] - b2, axis=1)), 2])
+        st = (fit.vertices[:, :2] - b2) @ rot.T
+        vertices = np.column_stack([st, fit.vertices[:, 2] - h0]) / L
+        outline_st = ((fit.outline - b2) @ rot.T) / L
+        # gradients turn with the (s, t) axes: (dh/ds, dh/dt) = R (dz/dx, dz/dy)
+        grads = None if fit.gradients is None else fit.gradients @ rot.T
+        bend_s = np.linspace(0.0, 1.0, 21)
+        curve = np.column_stack([bend_s, np.zeros_like(bend_s), np.zeros_like(bend_s)])
+        twist = np.zeros_like(bend_s)
+        petiole = (pet["length"] if pet else float(mid.petiole_length)) / L
+        frame_kind = "plane"
+    # the relief must be counter-clockwise in (s, t) (a mirrored frame would flip it)
+    p = vertices[fit.triangles, :2]
+    cross = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
+             - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0]))
+    tris = fit.triangles if np.sum(cross) > 0 else fit.triangles[:, [0, 2, 1]]
+    from shapely import Polygon
+
+    if not Polygon(outline_st).exterior.is_ccw:
+        outline_st = outline_st[::-1].copy()
+    wp = _width_profile(outline_st)
+    src = fit.source
+    is_ando = bool(src) and "_ando_" in os.path.basename(src)
+    tmpl = LeafTemplate(
+        species=species, method=fit.method, vertices=vertices, triangles=tris, gradients=grads,
+        bend_s=bend_s, midrib=curve, twist=twist, outline=outline_st, width_profile=wp,
+        area=0.0, length=L, width=float(wp[:, 1].max() * L),
+        petiole_length=petiole, units=fit.units, source=os.path.basename(src) if src else None,
+        accuracy=fit.accuracy, rule=fit.rule, frame=frame_kind,
+        license=license if license is not None else (ANDO_LICENSE if is_ando else ""),
+        attribution=attribution if attribution is not None else (ANDO_ATTRIBUTION if is_ando
+                                                                 else ""),
+        stats={k: fit.stats[k] for k in ("n_points", "n_scan_points", "max_error", "rms_error")
+               if k in fit.stats})
+    return replace(tmpl, area=float(tmpl.mesh(resolution=AREA_RESOLUTION if fit.method == "cub"
+                                              else None).area))

@@ -1,0 +1,776 @@
+"""Reading and writing leaf scans as point clouds.
+
+A scan is read into a :class:`PointCloud`: an ``(n, 3)`` float64 array of points in the scan's
+own units plus a little metadata (units, source file, which text columns were read). Every
+supported format is in one registry, :data:`FORMATS`, mapping a format name to its file
+extensions, its reader and (where there is one) its writer; :func:`formats` lists them.
+
+Every reader ends in the same checks, so a scan that leafsurf accepts has at least
+:data:`MIN_POINTS` finite points that are neither all coincident nor all on one line. Bad input
+raises :class:`~leafsurf._errors.ScanReadError` naming the file and, for text, the 1-based line.
+
+Examples
+--------
+>>> import os, tempfile
+>>> import numpy as np
+>>> from leafsurf.scans.synthetic import synthetic_leaf
+>>> path = os.path.join(tempfile.mkdtemp(), "leaf.xyz")
+>>> write_scan(path, PointCloud(synthetic_leaf(n=50).points, units="mm"))
+>>> cloud = read_scan(path, units="mm")
+>>> cloud.points.shape, cloud.units
+((50, 3), 'mm')
+>>> sorted(formats())
+['las', 'npy', 'pcd', 'ply', 'text']
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import os
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .._atomic import atomic_write
+from .._errors import MissingDependencyError, ScanReadError
+from .._tol import tol
+from .._validate import check_array, check_choice
+
+__all__ = [
+    "MIN_POINTS",
+    "PointCloud",
+    "ScanFormat",
+    "FORMATS",
+    "READERS",
+    "WRITERS",
+    "register_format",
+    "formats",
+    "read_scan",
+    "write_scan",
+    "check_scan_points",
+]
+
+#: fewest points a scan may have to be accepted.
+MIN_POINTS = 10
+
+
+# --------------------------------------------------------------------------------------------
+# the core type
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class PointCloud:
+    """A scanned point cloud: points plus metadata. Immutable; derived values are cached.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        Points (x, y, z) in scan units. Stored as a read-only float64 copy-free view where
+        possible.
+    units : str or None
+        Length unit of the coordinates ('mm', 'm', ...); None means unknown.
+    source : str or None
+        Path of the file the points came from.
+    columns : (3,) tuple of int or None
+        For text and ``.npy`` scans, the 0-based columns read as x, y, z.
+
+    Examples
+    --------
+    >>> cloud = PointCloud([[0, 0, 0], [2, 1, 0], [0, 3, 1]], units="mm")
+    >>> len(cloud), cloud.extent.tolist()
+    (3, [2.0, 3.0, 1.0])
+    """
+
+    points: np.ndarray
+    units: str | None = None
+    source: str | None = None
+    columns: tuple[int, int, int] | None = None
+
+    def __post_init__(self):
+        pts = check_array(self.points, "points", (None, 3))
+        if pts.flags.writeable:
+            pts = pts.copy() if pts is self.points else pts
+            pts.flags.writeable = False
+        object.__setattr__(self, "points", pts)
+        if self.source is not None:
+            object.__setattr__(self, "source", os.fspath(self.source))
+        if self.columns is not None:
+            object.__setattr__(self, "columns", tuple(int(c) for c in self.columns))
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def __repr__(self) -> str:
+        units = self.units or "unknown units"
+        src = f", source={self.source!r}" if self.source else ""
+        return f"PointCloud({len(self)} points, {units}{src})"
+
+    @cached_property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) float: per-axis minimum (row 0) and maximum (row 1), scan units."""
+        if len(self) == 0:
+            return np.full((2, 3), np.nan)
+        return np.vstack([self.points.min(axis=0), self.points.max(axis=0)])
+
+    @cached_property
+    def extent(self) -> np.ndarray:
+        """(3,) float: size of the axis-aligned bounding box along x, y, z, scan units."""
+        return self.bounds[1] - self.bounds[0]
+
+    @cached_property
+    def centroid(self) -> np.ndarray:
+        """(3,) float: mean of the points, scan units."""
+        return self.points.mean(axis=0)
+
+    def subset(self, keep: np.ndarray) -> "PointCloud":
+        """A new cloud with the points selected by a boolean mask or index array ``keep``;
+        the metadata is kept."""
+        return dataclasses.replace(self, points=self.points[np.asarray(keep)])
+
+
+# --------------------------------------------------------------------------------------------
+# checks shared by all readers
+# --------------------------------------------------------------------------------------------
+
+def check_scan_points(points: np.ndarray, path: str | None = None) -> np.ndarray:
+    """Check that ``points`` make a usable scan, or raise :class:`ScanReadError`.
+
+    A usable scan has at least :data:`MIN_POINTS` points, all finite, that are neither all
+    coincident nor all collinear. Degeneracy is judged from the singular values of the centred
+    points: their RMS spread across the principal direction must exceed ``tol.degenerate``
+    times the cloud's extent (the largest side of its bounding box).
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        Candidate points, scan units.
+    path : str or None
+        File named in the error.
+
+    Returns
+    -------
+    (n, 3) float64
+        ``points`` unchanged.
+    """
+    n = len(points)
+    if n == 0:
+        raise ScanReadError("no points", path)
+    finite = np.isfinite(points).all(axis=1)
+    if not finite.all():
+        row = int(np.flatnonzero(~finite)[0])
+        raise ScanReadError(f"non-finite coordinate (NaN or inf) at point {row}; "
+                            f"{int(np.count_nonzero(~finite))} point(s) affected", path)
+    if n < MIN_POINTS:
+        raise ScanReadError(f"only {n} point(s); a scan needs at least {MIN_POINTS}", path)
+    extent = float(np.ptp(points, axis=0).max())
+    if extent <= tol.degenerate * float(np.abs(points).max()):
+        raise ScanReadError(f"all {n} points coincide", path)
+    sv = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    if sv[1] / np.sqrt(n) <= tol.degenerate * extent:
+        raise ScanReadError(f"all {n} points are collinear (on one line): not a surface", path)
+    return points
+
+
+def _pick_columns(columns, ncols: int, path, line) -> tuple[int, int, int]:
+    if columns is None:
+        columns = (0, 1, 2)
+    cols = tuple(int(c) for c in columns)
+    if len(cols) != 3 or len(set(cols)) != 3 or min(cols) < 0:
+        raise ValueError(f"columns: expected 3 distinct non-negative column indices, "
+                         f"got {tuple(columns)!r}")
+    if max(cols) >= ncols:
+        raise ScanReadError(f"columns={cols} asks for column {max(cols)} (0-based) but there "
+                            f"are only {ncols} column(s)", path, line)
+    return cols
+
+
+# --------------------------------------------------------------------------------------------
+# text: .xyz .txt .csv .asc
+# --------------------------------------------------------------------------------------------
+
+def _fields(line: bytes, sep: bytes | None) -> list[bytes]:
+    """The fields of one text line: separated by ``sep`` (b',' or b';', then stripped) or,
+    with None, by whitespace."""
+    if sep:
+        fields = [f.strip() for f in line.split(sep)]
+        return [] if fields == [b""] else fields
+    return line.split()
+
+
+def _is_number(field: bytes) -> bool:
+    if not field or b"_" in field:          # float() accepts 1_000, numpy does not
+        return False
+    try:
+        float(field)
+    except ValueError:
+        return False
+    return True
+
+
+def _split_header(data: bytes) -> tuple[int, int]:
+    """Skip leading header lines (blank, or whose first field is not a number).
+
+    Returns the byte offset of the first data line and the number of lines skipped.
+    """
+    offset = 0
+    skipped = 0
+    while offset < len(data):
+        end = data.find(b"\n", offset)
+        end = len(data) if end < 0 else end
+        fields = data[offset:end].replace(b",", b" ").replace(b";", b" ").split()
+        if fields and _is_number(fields[0]):
+            break
+        offset = end + 1
+        skipped += 1
+    return offset, skipped
+
+
+def _data_lines(body: bytes, first_line: int, sep: bytes | None):
+    """Yield (1-based line number, fields) for the non-blank lines of ``body``."""
+    for i, raw in enumerate(body.split(b"\n")):
+        fields = _fields(raw, sep)
+        if fields:
+            yield first_line + i, fields
+
+
+def _find_bad_line(body: bytes, first_line: int, path: str, ncols: int,
+                   sep: bytes | None) -> None:
+    """Raise the ScanReadError for the first malformed line (slow; only after a failure)."""
+    for line, fields in _data_lines(body, first_line, sep):
+        for j, f in enumerate(fields):
+            if not _is_number(f):
+                what = "empty field" if not f else \
+                    f"non-numeric field {f.decode('utf-8', errors='replace')!r}"
+                raise ScanReadError(f"{what} (field {j + 1})", path, line)
+        if len(fields) != ncols:
+            raise ScanReadError(f"{len(fields)} fields, expected {ncols} "
+                                "(inconsistent column count)", path, line)
+
+
+def _line_of_row(body: bytes, first_line: int, row: int, sep: bytes | None) -> int:
+    """1-based line number of the ``row``-th (0-based) data line."""
+    for k, (line, _) in enumerate(_data_lines(body, first_line, sep)):
+        if k == row:
+            return line
+    raise IndexError(row)   # pragma: no cover
+
+
+def read_text(path: str, *, columns: Sequence[int] | None = None
+              ) -> tuple[np.ndarray, tuple[int, int, int]]:
+    """Read a whitespace-, comma- or semicolon-separated text scan.
+
+    Leading lines that are blank or whose first field is not a number are a header and are
+    skipped; blank lines are ignored everywhere. Every other line must hold the same number
+    (at least 3) of numeric fields (decimal points), separated by semicolons if the first
+    data line has one, else by commas if it has one, else by whitespace; extra columns
+    (normals, colour, ...) are ignored. Parsing is numpy's C reader (about 1 s for 10**6
+    lines); a line-by-line pass runs only to locate an error.
+
+    Parameters
+    ----------
+    path : str
+        The file.
+    columns : (3,) sequence of int or None
+        0-based columns holding x, y, z; default (0, 1, 2).
+
+    Returns
+    -------
+    points : (n, 3) float64
+        Scan units, all finite.
+    columns : (3,) tuple of int
+        The columns read.
+
+    Raises
+    ------
+    ScanReadError
+        Empty file, no data, non-numeric or empty field, fewer than 3 or inconsistent columns,
+        NaN or inf; the message names the file and the 1-based line.
+    """
+    with open(path, "rb") as fh:
+        data = fh.read()
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    if not data or data.isspace():
+        raise ScanReadError("empty file", path)
+    offset, skipped = _split_header(data)
+    body = data[offset:]
+    if not body or body.isspace():
+        raise ScanReadError(f"no numeric data after {skipped} header line(s)", path)
+    first_line = skipped + 1
+    end = body.find(b"\n")
+    first = body if end < 0 else body[:end]
+    sep = b";" if b";" in first else (b"," if b"," in first else None)
+    ncols = len(_fields(first, sep))
+    if ncols < 3:
+        raise ScanReadError(f"only {ncols} column(s); need at least 3 (x y z)", path,
+                            first_line)
+    cols = _pick_columns(columns, ncols, path, first_line)
+    try:
+        values = np.loadtxt(io.BytesIO(body), dtype=np.float64,
+                            delimiter=sep.decode() if sep else None, comments=None, ndmin=2)
+    except ValueError as exc:
+        _find_bad_line(body, first_line, path, ncols, sep)
+        raise ScanReadError(f"cannot parse the numbers ({exc})", path) from None
+    if values.shape[1] != ncols:      # pragma: no cover - loadtxt checks this itself
+        _find_bad_line(body, first_line, path, ncols, sep)
+    pts = np.ascontiguousarray(values[:, cols])
+    finite = np.isfinite(pts).all(axis=1)
+    if not finite.all():
+        row = int(np.flatnonzero(~finite)[0])
+        raise ScanReadError(f"non-finite coordinate (NaN or inf); "
+                            f"{int(np.count_nonzero(~finite))} point(s) affected", path,
+                            _line_of_row(body, first_line, row, sep))
+    return pts, cols
+
+
+# --------------------------------------------------------------------------------------------
+# binary formats
+# --------------------------------------------------------------------------------------------
+
+def read_npy(path: str, *, columns: Sequence[int] | None = None
+             ) -> tuple[np.ndarray, tuple[int, int, int]]:
+    """Read an ``(n, >=3)`` numeric ``.npy`` array; ``columns`` picks x, y, z (default 0, 1, 2).
+
+    Returns
+    -------
+    points : (n, 3) float64
+    columns : (3,) tuple of int
+    """
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as exc:
+        raise ScanReadError(f"not a readable .npy array ({exc})", path) from None
+    if arr.dtype.kind not in "iuf" or arr.ndim != 2 or arr.shape[1] < 3:
+        raise ScanReadError(f"expected a numeric (n, >=3) array, got dtype {arr.dtype} and "
+                            f"shape {arr.shape}", path)
+    cols = _pick_columns(columns, arr.shape[1], path, None)
+    return np.ascontiguousarray(arr[:, cols], dtype=np.float64), cols
+
+
+def read_ply(path: str) -> tuple[np.ndarray, str | None]:
+    """Read the x, y, z vertex properties of an ascii or binary PLY file (with plyfile).
+
+    A header comment ``units <name>`` (as written by :func:`write_ply`) gives the units.
+
+    Returns
+    -------
+    points : (n, 3) float64
+    units : str or None
+    """
+    import plyfile
+
+    try:
+        ply = plyfile.PlyData.read(path)
+    except Exception as exc:     # plyfile raises several types for malformed files
+        raise ScanReadError(f"not a readable PLY file ({exc})", path) from None
+    if "vertex" not in ply:
+        raise ScanReadError("PLY file has no 'vertex' element", path)
+    vertex = ply["vertex"].data
+    names = vertex.dtype.names or ()
+    missing = [c for c in "xyz" if c not in names]
+    if missing:
+        raise ScanReadError(f"PLY vertex element lacks propert{'ies' if len(missing) > 1 else 'y'}"
+                            f" {', '.join(missing)}", path)
+    pts = np.column_stack([np.asarray(vertex[c], dtype=np.float64) for c in "xyz"])
+    units = None
+    for comment in ply.comments:
+        words = comment.split()
+        if len(words) == 2 and words[0].lower() == "units":
+            units = words[1]
+    return pts, units
+
+
+_PCD_TYPES = {("F", 4): "f4", ("F", 8): "f8", ("I", 1): "i1", ("I", 2): "i2", ("I", 4): "i4",
+              ("I", 8): "i8", ("U", 1): "u1", ("U", 2): "u2", ("U", 4): "u4", ("U", 8): "u8"}
+_PCD_KEYS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT",
+             "POINTS", "DATA")
+
+
+def _parse_pcd_header(fh, path: str) -> tuple[dict[str, list[str]], int]:
+    header: dict[str, list[str]] = {}
+    nline = 0
+    while True:
+        raw = fh.readline()
+        nline += 1
+        if not raw:
+            raise ScanReadError("PCD header ends before its DATA line", path, nline)
+        words = raw.decode("latin-1").split()
+        if not words or words[0].startswith("#"):
+            continue
+        key = words[0].upper()
+        if key not in _PCD_KEYS:
+            raise ScanReadError(f"unknown PCD header entry {words[0]!r}", path, nline)
+        header[key] = words[1:]
+        if key == "DATA":
+            return header, nline
+
+
+def _pcd_compressed_xyz(data: bytes, npts: int, fields: list[str], dtype: np.dtype,
+                        path: str) -> np.ndarray:
+    """x, y, z of PCD ``DATA binary_compressed``: two little-endian uint32 (compressed and
+    uncompressed size), then one LZF block holding the fields one after the other (all the
+    points' first field, then all their second, ...), as PCL writes it."""
+    try:
+        import lzf
+    except ImportError:
+        raise ScanReadError("reading PCD 'DATA binary_compressed' needs the LZF codec: pip "
+                            "install python-lzf (or leafsurf[pcd])", path) from None
+    if len(data) < 8:
+        raise ScanReadError("binary_compressed PCD data is truncated: no size words", path)
+    packed, unpacked = (int(v) for v in np.frombuffer(data[:8], "<u4"))
+    need = npts * dtype.itemsize
+    if unpacked != need:
+        raise ScanReadError(f"binary_compressed PCD: {unpacked} bytes uncompressed, but "
+                            f"{npts} points of {dtype.itemsize} bytes are {need}", path)
+    if len(data) - 8 < packed:
+        raise ScanReadError(f"binary_compressed PCD data is truncated: {len(data) - 8} "
+                            f"bytes for a block of {packed}", path)
+    try:
+        raw = lzf.decompress(data[8:8 + packed], unpacked) if unpacked else b""
+    except ValueError:
+        raw = None
+    if raw is None or len(raw) != unpacked:
+        raise ScanReadError("binary_compressed PCD data is corrupt (LZF block does not "
+                            f"decompress to {unpacked} bytes)", path)
+    starts = np.cumsum([0] + [dtype[i].itemsize * npts for i in range(len(fields))])
+    cols = []
+    for c in "xyz":
+        i = fields.index(c)
+        cols.append(np.frombuffer(raw, dtype[i], count=npts, offset=int(starts[i])))
+    return np.column_stack(cols).astype(np.float64) if npts else np.empty((0, 3))
+
+
+def read_pcd(path: str) -> np.ndarray:
+    """Read the x, y, z fields of a PCL ``.pcd`` file (DATA ascii, binary or
+    binary_compressed; the last needs the ``python-lzf`` package).
+
+    Points with a non-finite x, y or z are dropped: in PCL they mark "no return" (an organised
+    cloud from a depth camera stores one point per pixel).
+
+    Returns
+    -------
+    (n, 3) float64
+        The finite points, scan units.
+    """
+    with open(path, "rb") as fh:
+        if not fh.read(1):
+            raise ScanReadError("empty file", path)
+        fh.seek(0)
+        head, nhead = _parse_pcd_header(fh, path)
+        rest = fh.read()
+    try:
+        fields = head["FIELDS"]
+        sizes = [int(s) for s in head["SIZE"]]
+        types = [t.upper() for t in head["TYPE"]]
+        counts = [int(c) for c in head.get("COUNT", ["1"] * len(fields))]
+        npts = int(head["POINTS"][0]) if "POINTS" in head else (
+            int(head["WIDTH"][0]) * int(head.get("HEIGHT", ["1"])[0]))
+        kind = head["DATA"][0].lower()
+    except (KeyError, IndexError, ValueError) as exc:
+        raise ScanReadError(f"malformed PCD header ({exc!r})", path) from None
+    if not (len(fields) == len(sizes) == len(types) == len(counts)):
+        raise ScanReadError("PCD header: FIELDS, SIZE, TYPE and COUNT differ in length", path)
+    missing = [c for c in "xyz" if c not in fields]
+    if missing:
+        raise ScanReadError(f"PCD file has no field(s) {', '.join(missing)}", path)
+    try:
+        dtype = np.dtype([(f"{name}_{i}", "<" + _PCD_TYPES[(t, s)], (c,) if c > 1 else ())
+                          for i, (name, s, t, c) in enumerate(zip(fields, sizes, types, counts))])
+    except KeyError as exc:
+        raise ScanReadError(f"PCD header: unsupported TYPE/SIZE {exc.args[0]}", path) from None
+    offsets = np.cumsum([0] + counts)
+    col = {name: int(offsets[i]) for i, name in enumerate(fields)}
+    if kind == "ascii":
+        ncols = int(offsets[-1])
+        try:
+            values = np.loadtxt(io.BytesIO(rest), dtype=np.float64, comments=None, ndmin=2)
+            if values.size and values.shape[1] != ncols:
+                raise ValueError("column count")
+        except ValueError as exc:
+            _find_bad_line(rest, nhead + 1, path, ncols, False)
+            raise ScanReadError(f"cannot parse the numbers ({exc})", path) from None
+        pts = values[:, [col["x"], col["y"], col["z"]]] if values.size else np.empty((0, 3))
+    elif kind == "binary":
+        if len(rest) < npts * dtype.itemsize:
+            raise ScanReadError(f"binary PCD data is truncated: {len(rest)} bytes for "
+                                f"{npts} points of {dtype.itemsize} bytes", path)
+        rec = np.frombuffer(rest, dtype=dtype, count=npts)
+        pts = np.column_stack([rec[f"{c}_{fields.index(c)}"] for c in "xyz"]).astype(np.float64)
+    elif kind == "binary_compressed":
+        pts = _pcd_compressed_xyz(rest, npts, fields, dtype, path)
+    else:
+        raise ScanReadError(f"unknown PCD DATA kind {kind!r}", path)
+    if kind == "ascii" and len(pts) != npts:
+        raise ScanReadError(f"header declares {npts} points, found {len(pts)}", path)
+    return pts[np.isfinite(pts).all(axis=1)]
+
+
+def _import_laspy():
+    try:
+        import laspy
+    except ImportError:
+        raise MissingDependencyError(
+            "reading LAS/LAZ scans needs laspy: pip install leafsurf[las] "
+            "(or pip install laspy; for .laz also pip install lazrs)") from None
+    return laspy
+
+
+def read_las(path: str) -> np.ndarray:
+    """Read the scaled x, y, z of a LAS or LAZ file (needs the optional ``laspy``).
+
+    Returns
+    -------
+    (n, 3) float64
+        Coordinates in the file's units (often metres, not declared by leafsurf).
+    """
+    laspy = _import_laspy()
+    try:
+        las = laspy.read(path)
+    except Exception as exc:   # laspy raises LaspyException and others
+        hint = ("; reading .laz needs a LAZ backend: pip install lazrs"
+                if path.lower().endswith(".laz") and "laz" in str(exc).lower() else "")
+        raise ScanReadError(f"not a readable LAS/LAZ file ({exc}){hint}", path) from None
+    return np.column_stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)]
+                           ).astype(np.float64)
+
+
+# --------------------------------------------------------------------------------------------
+# writers
+# --------------------------------------------------------------------------------------------
+
+def write_text(path: str, cloud: PointCloud) -> None:
+    """Write ``x y z`` per line (``.csv``: comma-separated with an ``x,y,z`` header), with 17
+    significant digits so that a read gives back the same float64 values."""
+    csv = path.lower().endswith(".csv")
+    sep = "," if csv else " "
+    with atomic_write(path, "w") as fh:
+        if csv:
+            fh.write("x,y,z\n")
+        np.savetxt(fh, cloud.points, fmt="%.17g", delimiter=sep)
+
+
+def write_npy(path: str, cloud: PointCloud) -> None:
+    """Write the ``(n, 3)`` float64 points as ``.npy``."""
+    with atomic_write(path, "wb") as fh:
+        np.save(fh, np.asarray(cloud.points), allow_pickle=False)
+
+
+def write_ply(path: str, cloud: PointCloud, *, binary: bool = True) -> None:
+    """Write a PLY vertex element with double x, y, z; units go in a ``units`` comment."""
+    import plyfile
+
+    vertex = np.empty(len(cloud), dtype=[("x", "f8"), ("y", "f8"), ("z", "f8")])
+    for i, c in enumerate("xyz"):
+        vertex[c] = cloud.points[:, i]
+    comments = [f"units {cloud.units}"] if cloud.units and " " not in cloud.units else []
+    ply = plyfile.PlyData([plyfile.PlyElement.describe(vertex, "vertex")], text=not binary,
+                          comments=comments)
+    with atomic_write(path, "wb") as fh:
+        ply.write(fh)
+
+
+def write_pcd(path: str, cloud: PointCloud, *, binary: bool = True) -> None:
+    """Write a PCD v0.7 file with double (F 8) fields x y z, DATA binary or ascii."""
+    n = len(cloud)
+    header = ("# .PCD v0.7 - Point Cloud Data file format (written by leafsurf)\n"
+              "VERSION 0.7\nFIELDS x y z\nSIZE 8 8 8\nTYPE F F F\nCOUNT 1 1 1\n"
+              f"WIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\n"
+              f"DATA {'binary' if binary else 'ascii'}\n")
+    with atomic_write(path, "wb") as fh:
+        fh.write(header.encode("ascii"))
+        if binary:
+            fh.write(np.ascontiguousarray(cloud.points, dtype="<f8").tobytes())
+        else:
+            np.savetxt(fh, cloud.points, fmt="%.17g")
+
+
+# --------------------------------------------------------------------------------------------
+# the registry
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ScanFormat:
+    """One scan file format.
+
+    Attributes
+    ----------
+    name : str
+        Short name ('text', 'ply', ...), accepted by ``read_scan(format=...)``.
+    extensions : tuple of str
+        Lower-case file extensions with the dot.
+    reader : callable
+        ``reader(path, columns=...) -> dict`` with key ``points`` and optional ``columns``,
+        ``units`` (private protocol, see :func:`read_scan`).
+    writer : callable or None
+        ``writer(path, cloud, binary=...)``; None if leafsurf cannot write the format.
+    description : str
+        One line for listings.
+    """
+
+    name: str
+    extensions: tuple[str, ...]
+    reader: Callable[..., dict]
+    writer: Callable[..., None] | None
+    description: str
+
+
+#: format name -> ScanFormat
+FORMATS: dict[str, ScanFormat] = {}
+#: extension -> reader, for every registered format
+READERS: dict[str, Callable[..., dict]] = {}
+#: extension -> writer, for the formats leafsurf can write
+WRITERS: dict[str, Callable[..., None]] = {}
+
+
+def register_format(name: str, extensions: Sequence[str], reader: Callable[..., dict],
+                    writer: Callable[..., None] | None = None, description: str = "") -> None:
+    """Add (or replace) a scan format in :data:`FORMATS`, :data:`READERS` and :data:`WRITERS`."""
+    exts = tuple(e.lower() if e.startswith(".") else "." + e.lower() for e in extensions)
+    FORMATS[name] = ScanFormat(name, exts, reader, writer, description)
+    for e in exts:
+        READERS[e] = reader
+        if writer is not None:
+            WRITERS[e] = writer
+
+
+def formats(*, writable: bool = False) -> dict[str, tuple[str, ...]]:
+    """Supported formats: name -> extensions (only those leafsurf can write, if ``writable``)."""
+    return {f.name: f.extensions for f in FORMATS.values() if f.writer or not writable}
+
+
+def _text_reader(path, *, columns=None):
+    pts, cols = read_text(path, columns=columns)
+    return {"points": pts, "columns": cols}
+
+
+def _npy_reader(path, *, columns=None):
+    pts, cols = read_npy(path, columns=columns)
+    return {"points": pts, "columns": cols}
+
+
+def _ply_reader(path, *, columns=None):
+    pts, units = read_ply(path)
+    return {"points": pts, "units": units}
+
+
+def _pcd_reader(path, *, columns=None):
+    return {"points": read_pcd(path)}
+
+
+def _las_reader(path, *, columns=None):
+    return {"points": read_las(path)}
+
+
+def _text_writer(path, cloud, *, binary=True):
+    write_text(path, cloud)
+
+
+def _npy_writer(path, cloud, *, binary=True):
+    write_npy(path, cloud)
+
+
+register_format("text", [".xyz", ".txt", ".csv", ".asc"], _text_reader, _text_writer,
+                "text, whitespace, comma or semicolon separated, optional header, extra columns "
+                "ignored")
+register_format("ply", [".ply"], _ply_reader, write_ply, "PLY ascii or binary (vertex x y z)")
+register_format("pcd", [".pcd"], _pcd_reader, write_pcd,
+                "PCL point cloud data, ascii, binary or binary_compressed")
+register_format("npy", [".npy"], _npy_reader, _npy_writer, "NumPy (n, >=3) array")
+register_format("las", [".las", ".laz"], _las_reader, None,
+                "LAS/LAZ lidar (needs the optional laspy)")
+
+
+def _format_for(path: str, format: str | None, table: dict) -> Callable:
+    if format is not None:
+        by_ext = {e: f.name for f in FORMATS.values() for e in f.extensions}
+        name = by_ext.get(format.lower() if format.startswith(".") else "." + format.lower(),
+                          format)
+        check_choice(name, "format", FORMATS)
+        ext = FORMATS[name].extensions[0]
+        if table is WRITERS and FORMATS[name].writer is None:
+            raise ValueError(f"format: leafsurf cannot write {name!r}; writable formats: "
+                             f"{', '.join(formats(writable=True))}")
+        return table[ext]
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in table:
+        what = f"extension {ext!r}" if ext else "no extension"
+        listed = ", ".join(sorted(table))
+        if table is WRITERS:
+            raise ValueError(f"path: cannot write scans with {what}; writable: {listed}")
+        raise ScanReadError(f"unknown scan format ({what}); supported: {listed}", path)
+    return table[ext]
+
+
+def read_scan(path: str | os.PathLike, *, columns: Sequence[int] | None = None,
+              units: str | None = None, format: str | None = None) -> PointCloud:
+    """Read a scan file into a :class:`PointCloud`.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The scan. Its extension picks the reader (see :func:`formats`) unless ``format`` is
+        given.
+    columns : (3,) sequence of int or None
+        For text and ``.npy`` scans, the 0-based columns holding x, y, z (default 0, 1, 2).
+    units : str or None
+        Length unit of the coordinates, kept as metadata; None (default) means unknown, or
+        what the file declares (PLY ``units`` comment).
+    format : str or None
+        Format name (``'text'``, ``'ply'``, ``'pcd'``, ``'npy'``, ``'las'``) or extension,
+        overriding the file's extension.
+
+    Returns
+    -------
+    PointCloud
+        ``points`` (n, 3) float64 in scan units, n >= :data:`MIN_POINTS`.
+
+    Raises
+    ------
+    ScanReadError
+        Missing, empty, malformed, too small or degenerate scan, or unknown extension; the
+        message names the file (and, for text, the 1-based line).
+    MissingDependencyError
+        A LAS/LAZ file without laspy installed.
+    ValueError
+        Malformed arguments (``columns``, ``format``).
+    """
+    path = os.fspath(path)
+    reader = _format_for(path, format, READERS)
+    if columns is not None and reader not in (_text_reader, _npy_reader):
+        raise ValueError("columns: applies to text and .npy scans only")
+    if os.path.isdir(path):
+        raise ScanReadError("is a directory, not a scan file", path)
+    if not os.path.exists(path):
+        raise ScanReadError("no such file", path)
+    try:
+        got = reader(path, columns=columns)
+    except OSError as exc:
+        raise ScanReadError(f"cannot read ({exc.strerror or exc})", path) from None
+    pts = check_scan_points(got["points"], path)
+    return PointCloud(pts, units=units if units is not None else got.get("units"),
+                      source=path, columns=got.get("columns"))
+
+
+def write_scan(path: str | os.PathLike, cloud: PointCloud | np.ndarray, *,
+               format: str | None = None, binary: bool = True) -> None:
+    """Write a cloud (or an ``(n, 3)`` array) atomically: the target is complete or untouched.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Target; its extension picks the writer unless ``format`` is given.
+    cloud : PointCloud or (n, 3) float
+        Points, scan units.
+    format : str or None
+        Format name or extension overriding the path's extension.
+    binary : bool
+        For PLY and PCD, binary (default) or ascii data.
+    """
+    path = os.fspath(path)
+    if not isinstance(cloud, PointCloud):
+        cloud = PointCloud(cloud)
+    writer = _format_for(path, format, WRITERS)
+    writer(path, cloud, binary=binary)
