@@ -47,8 +47,9 @@ def test_read_lpy_errors(tmp_path):
     with pytest.raises(LSystemError, match="no such"):
         read_lpy(tmp_path / "missing.lpy")
     bad = tmp_path / "block.lpy"
-    bad.write_text("Axiom: A\nderivation length: 1\nproduction:\nA :\n    produce B\nendlsystem\n")
-    with pytest.raises(LSystemError, match="line 4"):
+    bad.write_text("Axiom: A\nderivation length: 1\nproduction:\nA >> B :\n    produce B\n"
+                   "endlsystem\n")
+    with pytest.raises(LSystemError, match="line 4: the new right context '>>'"):
         read_lpy(bad)
     noax = tmp_path / "noaxiom.lpy"
     noax.write_text("x = 1\n")

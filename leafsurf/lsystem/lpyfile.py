@@ -1,57 +1,248 @@
-"""Run simple ``.lpy`` files without L-Py.
+"""Run ``.lpy`` models without L-Py: :func:`read_lpy`.
 
-:func:`read_lpy` reads the common subset of L-Py's file syntax (``doc/user/filesyntax.rst``)
-into a :class:`~leafsurf.lsystem.LSystem`:
+The file is translated (:mod:`leafsurf.lsystem.lpysource`: sections, rules, Python blocks,
+line numbers kept), its Python runs in one namespace that has L-Py's names
+(:mod:`leafsurf.lsystem.lpyruntime`), and the rules are applied by
+:mod:`leafsurf.lsystem.engine`. :meth:`LpyLSystem.derive` follows L-Py's ``Lsystem.derive``:
+``Start()``, then for each step ``StartEach()``, the production rules of the active groups,
+the decomposition rules (to ``maximum depth``), ``EndEach()``; then ``End()``. ``EndEach`` and
+``End`` that take the L-string may return a new one. ``Stop()`` ends the derivation after the
+current step.
 
-* the Python code before ``Axiom:`` (constants, functions, ``extern(NAME=default)`` whose
-  values ``parameters=`` overrides, ``module A, B`` declarations);
-* ``Axiom:`` and ``derivation length:`` (Python expressions allowed in module arguments);
-* ``production:`` rules written on one line, ``Pred(a, b) --> successor``, whose successor
-  arguments are Python expressions of the predecessor's parameters and the globals.
-
-Interpretation / homomorphism rules (which draw PlantGL geometry) are skipped: leafsurf
-interprets the derived string itself (:func:`leafsurf.lsystem.interpret`), with its own leaves
-at the ``Leaf`` modules. Anything else (rule blocks with ``produce``, context-sensitive or
-stochastic rules, decomposition, groups) raises :class:`LSystemError` naming the line, rather
-than deriving a different plant than L-Py would.
+Interpretation (homomorphism) rules are read and checked but not applied: leafsurf interprets
+the derived string itself (:func:`leafsurf.lsystem.interpret`), with its own leaves at the leaf
+modules. What the reader does not implement is refused with
+:class:`~leafsurf.lsystem.errors.UnsupportedConstructError` naming the construct and its line
+(``docs/lpy_support.md`` has the table); a failure of the model's own code is one
+:class:`~leafsurf.lsystem.errors.ModelRunError` naming the file and line.
 """
 
 from __future__ import annotations
 
+import inspect
 import os
-import re
 from typing import Any, Mapping
 
-from .lstring import LSystemError, Module, RawArg, parse_lstring
-from .parametric import LSystem
+from .._errors import LeafsurfError
+from .engine import Rule, RuleEngine, to_modules
+from .errors import (ModelFileError, ModelRunError, UnsupportedConstructError,
+                     max_modules_limit, model_error)
+from .lpyruntime import Lstring, LpyRuntime
+from .lpysource import LpyProgram, translate
+from .lstring import LSystemError, Module, format_lstring, parse_lstring
 
-__all__ = ["read_lpy", "LPY_SECTIONS"]
+__all__ = ["read_lpy", "LpyLSystem", "LPY_SECTIONS", "declared_module_names",
+           "parse_lpy_lstring"]
 
 LPY_SECTIONS = ("production:", "interpretation:", "homomorphism:", "decomposition:",
                 "endlsystem")
-_RULE = re.compile(r"^\s*([A-Za-z_@~][\w@]*)\s*(\(([^)]*)\))?\s*-->\s*(.*?)\s*$")
-_STOP = "###### INITIALISATION ######"
+_HOOKS = ("Start", "StartEach", "EndEach", "End")
 
 
-def _evaluator(template: list[Module], namespace: dict):
-    """A function of parameter bindings giving the modules of ``template`` with every
-    non-literal argument evaluated as Python."""
-    code = [[compile(str(a), "<lpy>", "eval") if isinstance(a, RawArg) else None
-             for a in m.args] for m in template]
-
-    def build(bindings: Mapping[str, Any]) -> list[Module]:
-        out = []
-        for m, cs in zip(template, code):
-            args = tuple(eval(c, namespace, dict(bindings)) if c is not None else a
-                         for a, c in zip(m.args, cs))
-            out.append(Module(m.name, args))
-        return out
-
-    return build
+def _read_text(path: str) -> str:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return fh.read()
+    except FileNotFoundError:
+        raise LSystemError(f"{path}: no such L-Py model") from None
+    except UnicodeDecodeError as exc:
+        raise LSystemError(f"{path}: not a text file (UTF-8): {exc.reason} at byte "
+                           f"{exc.start}") from None
+    except OSError as exc:
+        raise LSystemError(f"{path}: cannot read the model: {exc.strerror or exc}") from None
 
 
-def read_lpy(path: str | os.PathLike, parameters: Mapping[str, Any] | None = None) -> LSystem:
-    """Read an ``.lpy`` file (the subset in the module docstring) as an :class:`LSystem`.
+def declared_module_names(path: str | os.PathLike) -> set[str]:
+    """The module names an ``.lpy`` file declares (``module A, LeafR(l)``)."""
+    path = os.fspath(path)
+    return translate(_read_text(path), path).names
+
+
+def parse_lpy_lstring(text: str, names) -> list[Module]:
+    """Parse an L-string printed by L-Py for a model that declares ``names``: declared names
+    are matched first (longest first), so ``LeafR(80)`` of a model declaring ``LeafR`` is one
+    module, not ``Leaf`` then ``R(80)``."""
+    return parse_lstring(text, names=set(names))
+
+
+class _Run:
+    """One execution of the model's code: its runtime, namespace and rule engine."""
+
+    def __init__(self, program: LpyProgram, parameters: Mapping[str, Any], max_modules):
+        self.program = program
+        path = program.path
+        self.runtime = rt = LpyRuntime(path, parameters, program.names)
+        ns = rt.namespace
+        if program.init_code.strip():
+            self._exec(program.init_code, "the INITIALISATION section")
+            init = ns.get("__initialiseContext__")
+            if callable(init):
+                self._call(init, "__initialiseContext__", rt.context)
+            for key in ("__functions__", "__curves__"):
+                for item in ns.get(key, ()) or ():
+                    if isinstance(item, (tuple, list)) and len(item) == 2:
+                        ns[item[0]] = item[1]
+        self._exec(program.code, "the model's code")
+        if not program.has_axiom:
+            raise LSystemError(f"{path}: no 'Axiom:' line")
+        limit, how = max_modules_limit(max_modules)
+        depth = {}
+        for section in ("decomposition", "interpretation"):
+            fn = ns.get(f"__lpy_depth_{section}__")
+            if fn is not None:
+                depth[section] = self._int(fn, f"'maximum depth:' of the {section} rules")
+        rules = [Rule(spec, ns[spec.function]) for spec in program.rules]
+        self.engine = RuleEngine(rules, ignore=program.ignore, consider=program.consider,
+                                 max_depth=depth, max_modules=limit, limit_text=how,
+                                 before_call=rt.clear)
+        length = ns.get("__lpy_derivation_length__")
+        self.derivation_length = 1 if length is None else self._int(length,
+                                                                   "'derivation length:'")
+
+    # ----------------------------------------------------------------- guarded calls
+    def _fail(self, exc: Exception, what: str) -> Exception:
+        if isinstance(exc, ModelFileError) and exc.line is None:
+            line = model_error(exc, self.program.path).line
+            if isinstance(exc, UnsupportedConstructError):
+                return UnsupportedConstructError(exc.reason.split(" is not supported")[0],
+                                                 self.program.path, line)
+            return type(exc)(exc.reason, self.program.path, line)
+        if isinstance(exc, LeafsurfError):
+            return exc
+        return model_error(exc, self.program.path, what)
+
+    def _exec(self, code: str, what: str) -> None:
+        try:
+            exec(compile(code, self.program.path, "exec"), self.runtime.namespace)
+        except Exception as exc:  # noqa: BLE001 - the model's own error, with its line
+            raise self._fail(exc, f"in {what}") from None
+
+    def _call(self, fn, what: str, *args):
+        try:
+            return fn(*args)
+        except Exception as exc:  # noqa: BLE001
+            raise self._fail(exc, f"in {what}") from None
+
+    def _int(self, fn, what: str) -> int:
+        value = self._call(fn, what)
+        try:
+            if int(value) != value:
+                raise ValueError
+            return int(value)
+        except (TypeError, ValueError):
+            raise ModelFileError(f"{what} must be a whole number, got {value!r}",
+                                 self.program.path) from None
+
+    def _hook(self, name: str, lstring: list[Module]):
+        fn = self.runtime.namespace.get(name)
+        if not callable(fn):
+            return lstring
+        try:
+            nargs = len([p for p in inspect.signature(fn).parameters.values()
+                         if p.default is p.empty and p.kind in (p.POSITIONAL_ONLY,
+                                                               p.POSITIONAL_OR_KEYWORD)])
+        except (TypeError, ValueError):
+            nargs = 0
+        if nargs >= 2:
+            raise UnsupportedConstructError(f"{name}(lstring, scene) (the scene needs PlantGL)",
+                                            self.program.path, fn.__code__.co_firstlineno)
+        result = self._call(fn, f"{name}()", *([Lstring(lstring)] if nargs == 1 else []))
+        if nargs == 1 and result is not None and name in ("EndEach", "End"):
+            if isinstance(result, str):
+                result = parse_lstring(result, names=self.program.names)
+            return _reindexed(to_modules(result, f"{name}()"))
+        return lstring
+
+    # ----------------------------------------------------------------- derivation
+    def axiom(self) -> list[Module]:
+        return to_modules(self._call(self.runtime.namespace["__lpy_axiom__"], "the axiom"),
+                          "the axiom")
+
+    def derive(self, steps: int) -> list[Module]:
+        rt, engine = self.runtime, self.engine
+        s = self.axiom()
+        engine._check_size(len(s), "the axiom")
+        self._hook("Start", s)
+        for it in range(steps):
+            rt.iteration = it
+            s = self._hook("StartEach", s) or s
+            step = f"{self.program.path}: derivation step {it + 1}"
+            try:
+                s = engine.produce(s, rt.group, step)
+                s = engine.rewrite(s, "decomposition", rt.group, step)
+            except Exception as exc:  # noqa: BLE001
+                raise self._fail(exc, f"at derivation step {it + 1}") from None
+            s = self._hook("EndEach", s)
+            if rt.stopped:
+                break
+        s = self._hook("End", s)
+        return _reindexed(s)
+
+
+def _reindexed(modules: list[Module]) -> list[Module]:
+    return [m if m.index == k else m.with_index(k) for k, m in enumerate(modules)]
+
+
+class LpyLSystem:
+    """An ``.lpy`` model read by :func:`read_lpy`.
+
+    Attributes
+    ----------
+    path : str
+    names : set of str
+        The module names it declares.
+    derivation_length : int
+        Its ``derivation length:`` (with the ``extern`` parameters given).
+    """
+
+    def __init__(self, path: str, parameters: Mapping[str, Any] | None = None, *,
+                 max_modules: int | None = None):
+        self.path = os.fspath(path)
+        self.parameters = dict(parameters or {})
+        self.max_modules = max_modules
+        self.program = translate(_read_text(self.path), self.path)
+        self._first: _Run | None = _Run(self.program, self.parameters, max_modules)
+        self.derivation_length = self._first.derivation_length
+
+    @property
+    def names(self) -> set[str]:
+        return set(self.program.names)
+
+    @property
+    def rules(self):
+        """The rules as read (:class:`~leafsurf.lsystem.lpysource.RuleSpec`)."""
+        return list(self.program.rules)
+
+    def derive(self, derivation_length: int | None = None) -> list[Module]:
+        """Derive the L-string as L-Py does (``derivation_length`` steps, default the
+        model's); each module's ``index`` its position. The model's code runs afresh for each
+        call after the first, so calls are independent."""
+        run, self._first = self._first, None
+        if run is None:
+            run = _Run(self.program, self.parameters, self.max_modules)
+        n = run.derivation_length if derivation_length is None else int(derivation_length)
+        if n < 0:
+            raise LSystemError(f"derivation_length: must be >= 0, got {n}")
+        return run.derive(n)
+
+    def interpret(self, modules=None, **turtle_options):
+        """Run leafsurf's turtle (:func:`leafsurf.lsystem.interpret`) on the derived string."""
+        from .turtle import interpret
+
+        modules = self.derive() if modules is None else modules
+        turtle_options.setdefault("names", self.names)
+        return interpret(modules, **turtle_options)
+
+    def __str__(self) -> str:
+        return format_lstring(self.derive())
+
+    def __repr__(self) -> str:
+        return f"LpyLSystem({self.path!r}, {len(self.program.rules)} rules)"
+
+
+def read_lpy(path: str | os.PathLike, parameters: Mapping[str, Any] | None = None, *,
+             max_modules: int | None = None) -> LpyLSystem:
+    """Read an ``.lpy`` model (L-Py's language: see ``docs/lpy_support.md``).
 
     Parameters
     ----------
@@ -60,91 +251,17 @@ def read_lpy(path: str | os.PathLike, parameters: Mapping[str, Any] | None = Non
     parameters : mapping, optional
         Values for the model's ``extern(...)`` parameters, as ``Lsystem(path, parameters)``
         takes them in L-Py.
+    max_modules : int, optional
+        Limit on the modules of a derived string (default ``LEAFSURF_MAX_MODULES`` or
+        1,000,000, lowered to what the machine's memory holds).
+
+    Raises
+    ------
+    LpySyntaxError, UnsupportedConstructError, ModelRunError
+        With the file and line: not L-Py's syntax, a construct the reader does not implement,
+        the model's own code failed.
     """
-    path = os.fspath(path)
-    try:
-        text = open(path, encoding="utf-8").read()
-    except FileNotFoundError:
-        raise LSystemError(f"{path}: no such L-Py model") from None
-    text = text.split(_STOP)[0]
-    params = dict(parameters or {})
-    namespace: dict[str, Any] = {}
+    return LpyLSystem(os.fspath(path), parameters, max_modules=max_modules)
 
-    def extern(**kw):
-        for k, v in kw.items():
-            namespace[k] = params.get(k, v)
 
-    namespace["extern"] = extern
-    header: list[str] = []
-    names: set[str] = set()
-    axiom = None
-    length: Any = 1
-    section = "header"
-    rules: list[tuple[int, str]] = []
-    for lineno, raw in enumerate(text.splitlines(), 1):
-        line = raw.split("#")[0].rstrip() if not raw.lstrip().startswith("#") else ""
-        stripped = line.strip()
-        low = stripped.lower()
-        if section == "header":
-            if low.startswith("module ") or low.startswith("module\t"):
-                names.update(n.strip().split("(")[0] for n in stripped[7:].split(","))
-                continue
-            if low.startswith("axiom:"):
-                axiom = (lineno, stripped[6:].strip())
-                section = "lsystem"
-                continue
-            if low.startswith("derivation length:"):
-                length = (lineno, stripped.split(":", 1)[1].strip())
-                continue
-            header.append(raw)
-            continue
-        if low.startswith("derivation length:"):
-            length = (lineno, stripped.split(":", 1)[1].strip())
-            continue
-        if low in LPY_SECTIONS:
-            section = low
-            if low == "endlsystem":
-                break
-            continue
-        if not stripped:
-            continue
-        if low.startswith(("group ", "endgroup", "maximum depth:", "consider:", "ignore:")):
-            raise LSystemError(f"{path}, line {lineno}: '{stripped}' is not supported")
-        if section == "production:":
-            rules.append((lineno, stripped))
-        elif section == "decomposition:":
-            raise LSystemError(f"{path}, line {lineno}: decomposition rules are not supported")
-        # interpretation / homomorphism rules are skipped (see the module docstring)
-    if axiom is None:
-        raise LSystemError(f"{path}: no 'Axiom:' line")
-    try:
-        exec(compile("\n".join(header), path, "exec"), namespace)
-    except Exception as exc:  # noqa: BLE001 - report the model's own error with its file
-        raise LSystemError(f"{path}: the model's Python code failed: {exc!r}") from None
-    if isinstance(length, tuple):
-        length = eval(length[1], namespace)
-    def parsed(lstring: str, lineno: int):
-        try:
-            return parse_lstring(lstring, names=names)
-        except LSystemError as exc:            # the parser's message, with file and line
-            raise LSystemError(f"{path}, line {lineno}: {exc}") from None
-
-    productions = {}
-    for lineno, rule in rules:
-        m = _RULE.match(rule)
-        if not m or rule.rstrip().endswith(":"):
-            raise LSystemError(f"{path}, line {lineno}: only one-line rules 'Pred(args) --> "
-                               f"successor' are supported, got {rule!r}")
-        name, _, arglist, succ = m.groups()
-        pnames = [a.strip() for a in (arglist or "").split(",") if a.strip()]
-        build = _evaluator(parsed(succ, lineno), namespace)
-
-        def rule_fn(*args, _build=build, _pnames=tuple(pnames), _name=name):
-            if len(args) != len(_pnames):
-                return None
-            return _build(dict(zip(_pnames, args)))
-
-        productions[name] = rule_fn
-        names.add(name)
-    ax = _evaluator(parsed(axiom[1], axiom[0]), namespace)({})
-    return LSystem(ax, derivation_length=int(length), productions=productions, names=names)
+__all__ += ["ModelRunError"]

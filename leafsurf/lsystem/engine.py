@@ -1,0 +1,311 @@
+"""The rule engine of L-Py models: matching with contexts, rule groups, decomposition depth.
+
+It knows nothing of the ``.lpy`` text (that is :mod:`leafsurf.lsystem.lpysource`): it gets
+:class:`Rule` objects (a :class:`~leafsurf.lsystem.lpysource.RuleSpec` and the Python function
+making its successor) and rewrites lists of :class:`~leafsurf.lsystem.Module`.
+
+Semantics (L-Py's): a production step rewrites the string left to right; at each module the
+active rules are tried in order (those of the group chosen with ``useGroup``, then those of
+group 0) and the first whose predecessor, contexts and function accept replaces the modules it
+matched (a function returning ``None``, a rule without ``produce``, does not apply). A left
+context looks back over ignored modules (``ignore:``; or those not in ``consider:``), over
+whole branches ``[...]`` and out of the current branch; a right context looks forward over
+ignored modules and whole branches, and stops at the end of the current branch. ``<<`` (new
+left context) looks back in the string being produced. After each step the decomposition
+rules rewrite every module recursively, at most ``maximum depth`` rules deep.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+from .errors import LSystemSizeError
+from .lpysource import PatternModule, RuleSpec
+from .lstring import LSystemError, Module
+
+__all__ = ["Rule", "RuleEngine", "to_modules"]
+
+#: deepest ``maximum depth:`` accepted (decomposition recurses once per level)
+MAX_DEPTH_LIMIT = 500
+
+
+@dataclass
+class Rule:
+    """A rule and the function giving its successor (a list of ``(name, args)``, or None)."""
+
+    spec: RuleSpec
+    function: Callable[..., Any]
+
+
+def to_modules(value: Any, where: str) -> list[Module]:
+    """Modules of what a rule or a hook returned: ``(name, args)`` pairs, Modules, or an
+    L-string object (anything iterable of those)."""
+    out = []
+    for item in value:
+        if isinstance(item, Module):
+            out.append(item)
+        elif isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], str):
+            out.append(Module(item[0], tuple(item[1])))
+        else:
+            raise LSystemError(f"{where}: cannot use {item!r} as a module")
+    return out
+
+
+def _bind(module: Module, pattern: PatternModule) -> list | None:
+    """The values ``pattern`` binds in ``module``, or None if it does not match."""
+    if module.name != pattern.name:
+        return None
+    args = module.args
+    pargs = pattern.args
+    if pattern.star:
+        fixed = len(pargs) - 1
+        if len(args) < fixed:
+            return None
+    elif len(args) != len(pargs):
+        return None
+    out = []
+    for k, (kind, value) in enumerate(pargs):
+        if kind == "var":
+            out.append(args[k])
+        elif kind == "const":
+            if args[k] != value:
+                return None
+        else:                                   # *args: the rest
+            out.append(tuple(args[k:]))
+            break
+    return out
+
+
+def _bracket_table(modules: Sequence[Module]) -> list[int]:
+    """For each ``[`` the index of its ``]`` and for each ``]`` that of its ``[`` (-1 else)."""
+    table = [-1] * len(modules)
+    stack = []
+    for k, m in enumerate(modules):
+        if m.name == "[":
+            stack.append(k)
+        elif m.name == "]" and stack:
+            o = stack.pop()
+            table[o], table[k] = k, o
+    return table
+
+
+class RuleEngine:
+    """Rewrites strings with a model's rules.
+
+    Parameters
+    ----------
+    rules : sequence of Rule
+        In the order of the file.
+    ignore, consider : set of str
+        Module names a context skips (``ignore:``), or the only ones it sees (``consider:``).
+    max_depth : dict
+        ``maximum depth`` of the 'decomposition' and 'interpretation' rules (default 1).
+    max_modules : int
+        Limit on the length of a derived string, checked as it grows.
+    limit_text : str
+        What the limit is and how to raise it (for the message).
+    before_call : callable
+        Called before each rule function (L-Py clears its ``nproduce`` buffer there).
+    """
+
+    def __init__(self, rules: Sequence[Rule], *, ignore=(), consider=(), max_depth=None,
+                 max_modules: int = 1_000_000, limit_text: str = "",
+                 before_call: Callable[[], None] = lambda: None):
+        self.ignore = frozenset(ignore)
+        self.consider = frozenset(consider)
+        self.max_depth = {"decomposition": 1, "interpretation": 1, **(max_depth or {})}
+        for section, depth in self.max_depth.items():
+            if not 1 <= int(depth) <= MAX_DEPTH_LIMIT:
+                raise LSystemError(f"maximum depth of the {section} rules: expected 1 to "
+                                   f"{MAX_DEPTH_LIMIT}, got {depth}")
+        self.max_modules = int(max_modules)
+        self.limit_text = limit_text
+        self.before_call = before_call
+        self.tables: dict[str, dict[int, dict[str, list[Rule]]]] = {}
+        for rule in rules:
+            by_group = self.tables.setdefault(rule.spec.section, {})
+            by_group.setdefault(rule.spec.group, {}).setdefault(
+                rule.spec.predecessor[0].name, []).append(rule)
+        self.contextual = any(r.spec.contextual for r in rules)
+
+    # ----------------------------------------------------------------- rule lookup
+    def _candidates(self, section: str, group: int, name: str) -> list[Rule]:
+        groups = self.tables.get(section)
+        if not groups:
+            return []
+        first = groups.get(group, {}).get(name, [])
+        if group == 0:
+            return first
+        return first + groups.get(0, {}).get(name, [])
+
+    def _skip(self, name: str) -> bool:
+        return name not in self.consider if self.consider else name in self.ignore
+
+    # ----------------------------------------------------------------- contexts
+    def _left(self, s, i: int, pattern, table) -> list | None:
+        """Bind a left context ending before ``s[i]``; ``table`` the bracket table of ``s``
+        (None: found on the fly, for the string being produced)."""
+        j, out = i - 1, []
+        for p in reversed(pattern):
+            while j >= 0:
+                name = s[j].name
+                if name == "]":
+                    j = (table[j] if table is not None else _open_of(s, j)) - 1
+                elif name == "[" or self._skip(name):
+                    j -= 1
+                else:
+                    break
+            if j < 0:
+                return None
+            b = _bind(s[j], p)
+            if b is None:
+                return None
+            out = b + out
+            j -= 1
+        return out
+
+    def _right(self, s, j: int, pattern, table) -> list | None:
+        n, out = len(s), []
+        for p in pattern:
+            if p.name == "[":
+                while j < n and self._skip(s[j].name):
+                    j += 1
+                if j >= n or s[j].name != "[":
+                    return None
+                j += 1
+                continue
+            if p.name == "]":
+                depth = 0
+                while j < n:
+                    name = s[j].name
+                    if name == "[":
+                        depth += 1
+                    elif name == "]":
+                        if depth == 0:
+                            break
+                        depth -= 1
+                    j += 1
+                if j >= n:
+                    return None
+                j += 1
+                continue
+            while j < n:
+                name = s[j].name
+                if name == "[":
+                    j = table[j] + 1
+                elif self._skip(name):
+                    j += 1
+                else:
+                    break
+            if j >= n or s[j].name == "]":
+                return None
+            b = _bind(s[j], p)
+            if b is None:
+                return None
+            out.extend(b)
+            j += 1
+        return out
+
+    # ----------------------------------------------------------------- one rule
+    def _try(self, rule: Rule, s, i: int, out, table) -> list | None:
+        spec = rule.spec
+        k = len(spec.predecessor)
+        if i + k > len(s):
+            return None
+        values: list = []
+        if spec.new_left:
+            b = self._left(out, len(out), spec.new_left, None)
+            if b is None:
+                return None
+            values += b
+        if spec.left:
+            b = self._left(s, i, spec.left, table)
+            if b is None:
+                return None
+            values += b
+        for off, p in enumerate(spec.predecessor):
+            b = _bind(s[i + off], p)
+            if b is None:
+                return None
+            values += b
+        if spec.right:
+            b = self._right(s, i + k, spec.right, table)
+            if b is None:
+                return None
+            values += b
+        self.before_call()
+        result = rule.function(*values)
+        if result is None:
+            return None
+        return to_modules(result, f"the rule on line {spec.line}")
+
+    def _check_size(self, n: int, step: str) -> None:
+        if n > self.max_modules:
+            raise LSystemSizeError(f"{step}: the L-string grew past {self.max_modules:,} "
+                                   f"modules ({self.limit_text})")
+
+    # ----------------------------------------------------------------- passes
+    def produce(self, s: list[Module], group: int, step: str) -> list[Module]:
+        """One production step of ``s`` with the rules of ``group`` (and group 0)."""
+        if "production" not in self.tables:
+            return s
+        table = _bracket_table(s) if self.contextual else None
+        out: list[Module] = []
+        i, n = 0, len(s)
+        while i < n:
+            m = s[i]
+            for rule in self._candidates("production", group, m.name):
+                res = self._try(rule, s, i, out, table)
+                if res is not None:
+                    out.extend(res)
+                    i += len(rule.spec.predecessor)
+                    break
+            else:
+                out.append(m)
+                i += 1
+            if len(out) > self.max_modules:
+                self._check_size(len(out), step)
+        return out
+
+    def rewrite(self, s: list[Module], section: str, group: int, step: str) -> list[Module]:
+        """Decomposition (or interpretation) of ``s``: every module rewritten recursively,
+        at most the section's ``maximum depth`` rules deep."""
+        if section not in self.tables:
+            return s
+        out: list[Module] = []
+        self._rewrite(s, section, group, 0, self.max_depth[section], out, step)
+        return out
+
+    def _rewrite(self, s, section, group, depth, max_depth, out, step) -> None:
+        i, n = 0, len(s)
+        while i < n:
+            m = s[i]
+            for rule in self._candidates(section, group, m.name):
+                res = self._try(rule, s, i, out, None)
+                if res is not None:
+                    if depth + 1 < max_depth:
+                        self._rewrite(res, section, group, depth + 1, max_depth, out, step)
+                    else:
+                        out.extend(res)
+                    i += len(rule.spec.predecessor)
+                    break
+            else:
+                out.append(m)
+                i += 1
+            if len(out) > self.max_modules:
+                self._check_size(len(out), step)
+
+
+def _open_of(s, j: int) -> int:
+    """Index of the ``[`` matching the ``]`` at ``s[j]`` (0 if unmatched)."""
+    depth = 0
+    for k in range(j, -1, -1):
+        name = s[k].name
+        if name == "]":
+            depth += 1
+        elif name == "[":
+            depth -= 1
+            if depth == 0:
+                return k
+    return 0

@@ -1,0 +1,141 @@
+"""Errors of L-system models: where in the model file, which construct, which limit.
+
+All are :class:`~leafsurf.lsystem.LSystemError` (so :class:`leafsurf.LeafsurfError`): the CLI
+prints their message (one line naming the file and line) and exits 1.
+"""
+
+from __future__ import annotations
+
+import os
+import traceback
+
+from .lstring import LSystemError
+
+__all__ = ["ModelFileError", "LpySyntaxError", "UnsupportedConstructError", "ModelRunError",
+           "LSystemSizeError", "model_error", "DEFAULT_MAX_MODULES", "max_modules_limit"]
+
+
+class ModelFileError(LSystemError):
+    """A problem at a place in a model file.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong.
+    path : str or None
+        The model file.
+    line : int or None
+        1-based line in that file, where known.
+    """
+
+    def __init__(self, message: str, path: str | os.PathLike | None = None,
+                 line: int | None = None):
+        self.path = None if path is None else os.fspath(path)
+        self.line = line
+        self.reason = message
+        where = ""
+        if self.path is not None:
+            where = self.path + (f", line {line}" if line is not None else "") + ": "
+        super().__init__(where + message)
+
+
+class LpySyntaxError(ModelFileError):
+    """The ``.lpy`` text is not L-Py's file syntax (a rule without ``-->`` or ``:``, a bad
+    predecessor, an unbalanced successor...)."""
+
+
+class UnsupportedConstructError(ModelFileError):
+    """An L-Py construct that leafsurf's reader does not implement: refused rather than
+    deriving a different L-string than L-Py would. ``construct`` names it."""
+
+    def __init__(self, construct: str, path=None, line=None, hint: str = ""):
+        self.construct = construct
+        super().__init__(f"{construct} is not supported by leafsurf's L-Py reader"
+                         + (f" ({hint})" if hint else "")
+                         + "; run the model with L-Py (conda install -c conda-forge -c openalea3 "
+                           "openalea.lpy)", path, line)
+
+
+class ModelRunError(ModelFileError):
+    """The model's own Python code failed (a syntax error, an exception in a rule, in
+    ``Start``/``End``, in ``lsystem(age)``); ``error`` is the original exception."""
+
+    def __init__(self, message: str, path=None, line=None, error: BaseException | None = None):
+        self.error = error
+        super().__init__(message, path, line)
+
+
+class LSystemSizeError(LSystemError):
+    """A derivation would grow past the module limit (or the memory of the machine)."""
+
+
+#: modules one derivation may produce unless raised (``max_modules=``, ``--max-modules``,
+#: the environment variable ``LEAFSURF_MAX_MODULES``)
+DEFAULT_MAX_MODULES = 1_000_000
+#: a rough size of one module of a derived string in memory (object, tuple of args, floats),
+#: for the estimate against the machine's memory; the old and the new string are both alive
+BYTES_PER_MODULE = 400
+
+
+def _available_memory() -> int | None:
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):     # not POSIX: no estimate
+        return None
+
+
+def max_modules_limit(requested: int | None = None) -> tuple[int, str]:
+    """The module limit of a derivation and what it is, for the messages.
+
+    ``requested`` (else ``LEAFSURF_MAX_MODULES``, else :data:`DEFAULT_MAX_MODULES`), lowered
+    to what the machine's available memory holds (two strings of ``BYTES_PER_MODULE`` per
+    module). Returns ``(limit, explanation)``.
+    """
+    source = "max_modules"
+    if requested is None:
+        env = os.environ.get("LEAFSURF_MAX_MODULES")
+        if env:
+            try:
+                requested = int(env)
+            except ValueError:
+                raise LSystemError(f"LEAFSURF_MAX_MODULES: expected a whole number of "
+                                   f"modules, got {env!r}") from None
+            source = "LEAFSURF_MAX_MODULES"
+        else:
+            requested, source = DEFAULT_MAX_MODULES, "the default limit"
+    requested = int(requested)
+    if requested < 1:
+        raise LSystemError(f"{source}: the module limit must be >= 1, got {requested}")
+    how = (f"{source} {requested:,} modules per derivation; raise it with --max-modules N or "
+           "the environment variable LEAFSURF_MAX_MODULES")
+    avail = _available_memory()
+    if avail is not None and requested * 2 * BYTES_PER_MODULE > avail:
+        fits = max(1, avail // (2 * BYTES_PER_MODULE))
+        return int(fits), (f"{fits:,} modules: what the {avail / 2**30:.1f} GiB of memory "
+                           f"available holds (asked: {how})")
+    return requested, how
+
+
+def model_error(exc: BaseException, path: str | os.PathLike, what: str = "") -> ModelRunError:
+    """One :class:`ModelRunError` for an exception raised by a user's model file ``path``:
+    the file, the line of the innermost frame in that file (or the syntax error's line), the
+    exception's type and message."""
+    path = os.fspath(path)
+    line = None
+    if isinstance(exc, SyntaxError) and exc.filename and _same(exc.filename, path):
+        line = exc.lineno
+    else:
+        for frame, lineno in traceback.walk_tb(exc.__traceback__):
+            if _same(frame.f_code.co_filename, path):
+                line = lineno
+    detail = (exc.msg if isinstance(exc, SyntaxError) else str(exc)) or ""
+    text = type(exc).__name__ + (f": {detail}" if detail else "")
+    return ModelRunError((f"{what}: " if what else "") + text, path, line, exc)
+
+
+def _same(a: str, b: str) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.abspath(a) == os.path.abspath(b)
+

@@ -1,0 +1,257 @@
+"""The namespace a model's Python code runs in: the names L-Py gives it.
+
+``produce`` / ``nproduce`` (as translated by :mod:`leafsurf.lsystem.lpysource`),
+``getIterationNb``, ``useGroup``, ``getGroup``, ``Stop``, ``forward``, ``isForward``,
+``Lstring``, ``extern``, ``context()`` (with ``context.turtle.setSurface``, ``context[name]``,
+``context.options``), the functions of :mod:`math`, and, for the ``INITIALISATION`` section
+written by L-Py's editor, its scalars and functions; PlantGL objects there (materials, curves)
+are stand-ins that refuse to be evaluated or printed (:class:`PlantGLStandIn`).
+"""
+
+from __future__ import annotations
+
+import builtins
+import math
+from typing import Any, Mapping
+
+from .errors import UnsupportedConstructError
+from .lstring import LSystemError, Module, format_lstring, parse_lstring
+
+__all__ = ["LpyRuntime", "Lstring", "PlantGLStandIn"]
+
+
+class Lstring(list):
+    """An L-string as L-Py's ``Lstring``: a list of :class:`Module` printed as L-Py prints
+    it; made from text (``Lstring('F(1)A')``) or from modules."""
+
+    def __init__(self, value: Any = (), names=()):
+        if isinstance(value, str):
+            value = parse_lstring(value, names=names)
+        super().__init__(Module(m[0], tuple(m[1])) if isinstance(m, tuple) else m
+                         for m in value)
+
+    def __str__(self) -> str:
+        return format_lstring(self)
+
+    __repr__ = __str__
+
+
+class PlantGLStandIn:
+    """A PlantGL object made by the ``INITIALISATION`` section without PlantGL: kept so the
+    section runs (a material handed to the turtle, a curve put in the namespace) but refused
+    as soon as the model evaluates or prints it, since PlantGL's numbers cannot be promised."""
+
+    def __init__(self, kind: str, *args, **kwargs):
+        object.__setattr__(self, "_kind", kind)
+        object.__setattr__(self, "name", kwargs.get("name", ""))
+        object.__setattr__(self, "_where", (None, None))
+
+    def _refuse(self, what: str):
+        path, line = self._where
+        label = f"{self._kind} {self.name!r}" if self.name else self._kind
+        raise UnsupportedConstructError(
+            f"{what} the PlantGL {label} of the INITIALISATION section", path, line,
+            "leafsurf reads the section's scalars and plain values; its curves need PlantGL")
+
+    def __setattr__(self, key, value):
+        object.__setattr__(self, key, value)
+
+    def __getattr__(self, key):
+        if key.startswith("__"):
+            raise AttributeError(key)
+        self._refuse(f"using '.{key}' of")
+
+    def __call__(self, *args, **kwargs):
+        self._refuse("evaluating")
+
+    def __repr__(self):
+        self._refuse("printing")
+
+    __str__ = __repr__
+
+    def __iter__(self):
+        self._refuse("iterating over")
+
+
+class _StandInModule:
+    """``openalea.plantgl.all`` (and ``.math``) inside the INITIALISATION section without
+    PlantGL: every name is a stand-in constructor."""
+
+    def __init__(self, where):
+        self._where = where
+
+    def __getattr__(self, kind):
+        if kind.startswith("__"):
+            raise AttributeError(kind)
+
+        def make(*args, **kwargs):
+            obj = PlantGLStandIn(kind, *args, **kwargs)
+            object.__setattr__(obj, "_where", self._where)
+            return obj
+        return make
+
+
+class _Turtle:
+    """What a model may ask of the turtle before drawing: surfaces and materials are
+    recorded (leafsurf's own leaves are placed at the leaf modules)."""
+
+    def __init__(self):
+        self.surfaces: dict[str, Any] = {}
+        self.materials: dict[int, Any] = {}
+
+    def setSurface(self, name, geometry):
+        self.surfaces[name] = geometry
+
+    def setMaterial(self, index, material):
+        self.materials[int(index)] = material
+
+    def __getattr__(self, key):
+        if key.startswith("__"):
+            raise AttributeError(key)
+        return lambda *a, **k: None            # setColorList, setWidth... change no string
+
+
+class _Options:
+    def setSelection(self, *args, **kwargs):   # L-Py's editor options: no effect on strings
+        return None
+
+    def __getattr__(self, key):
+        if key.startswith("__"):
+            raise AttributeError(key)
+        return lambda *a, **k: None
+
+
+class ReaderContext:
+    """``context()``: the model's namespace as a mapping, with a ``turtle`` and ``options``.
+    ``leafsurf_reader`` tells :func:`leafsurf.lsystem.lpy.register_surface` it runs without
+    L-Py (the surface is recorded, not built)."""
+
+    leafsurf_reader = True
+
+    def __init__(self, namespace: dict):
+        self._ns = namespace
+        self.turtle = _Turtle()
+        self.options = _Options()
+        self.animation_timestep = None
+
+    def __getitem__(self, key):
+        return self._ns[key]
+
+    def __setitem__(self, key, value):
+        self._ns[key] = value
+
+    def __contains__(self, key):
+        return key in self._ns
+
+    def get(self, key, default=None):
+        return self._ns.get(key, default)
+
+    def turtle_(self):
+        return self.turtle
+
+
+class LpyRuntime:
+    """State of one model's run: the namespace, the ``nproduce`` buffer, the iteration number,
+    the active rule group.
+
+    Parameters
+    ----------
+    path : str
+        The model file (for messages).
+    parameters : mapping
+        Values of the model's ``extern(...)`` parameters.
+    names : set of str
+        Declared module names (for ``Lstring('...')``).
+    """
+
+    def __init__(self, path: str, parameters: Mapping[str, Any], names=()):
+        self.path = path
+        self.parameters = dict(parameters)
+        self.used_parameters: set[str] = set()
+        self.names = set(names)
+        self.buffer: list = []
+        self.iteration = 0
+        self.group = 0
+        self.stopped = False
+        self.namespace: dict[str, Any] = {}
+        self.context = ReaderContext(self.namespace)
+        self._build()
+
+    def _build(self) -> None:
+        ns = self.namespace
+        for k in dir(math):
+            if not k.startswith("_"):
+                ns[k] = getattr(math, k)
+        ns.update({
+            "__name__": "__lpy__", "__file__": self.path,
+            "__lpy_produce__": self.produce, "__lpy_nproduce__": self.nproduce,
+            "nproduce": self.nproduce_lstring, "getIterationNb": self.get_iteration,
+            "useGroup": self.use_group, "getGroup": lambda: self.group,
+            "Stop": self.stop, "forward": lambda: None, "isForward": lambda: True,
+            "backward": self.backward, "extern": self.extern, "context": self.get_context,
+            "Lstring": lambda value=(): Lstring(value, self.names),
+            "AxialTree": lambda value=(): Lstring(value, self.names),
+        })
+        ns["__builtins__"] = dict(vars(builtins), __import__=self._import)
+
+    # ----------------------------------------------------------------- L-Py's names
+    def produce(self, items: list) -> list:
+        out = self.buffer + items
+        self.buffer = []
+        return out
+
+    def nproduce(self, items: list) -> None:
+        self.buffer.extend(items)
+
+    def nproduce_lstring(self, value) -> None:
+        """``nproduce(lstring)`` called as a function (L-Py allows both forms)."""
+        self.buffer.extend(Lstring(value, self.names))
+
+    def clear(self) -> None:
+        self.buffer = []
+
+    def get_iteration(self) -> int:
+        return self.iteration
+
+    def use_group(self, group) -> None:
+        self.group = int(group)
+
+    def stop(self) -> None:
+        self.stopped = True
+
+    def backward(self) -> None:
+        raise UnsupportedConstructError("backward() (a right-to-left derivation)", self.path)
+
+    def extern(self, **kw) -> None:
+        for k, v in kw.items():
+            self.namespace[k] = self.parameters.get(k, v)
+            self.used_parameters.add(k)
+
+    def get_context(self) -> ReaderContext:
+        return self.context
+
+    def _import(self, name, globals=None, locals=None, fromlist=(), level=0):
+        if name == "openalea.plantgl.all" or name.startswith("openalea.plantgl"):
+            try:
+                return builtins.__import__(name, globals, locals, fromlist, level)
+            except ImportError:
+                mod = _StandInModule((self.path, None))
+                if fromlist:
+                    return mod
+                root = type("openalea", (), {})()
+                root.plantgl = type("plantgl", (), {})()
+                root.plantgl.all = mod
+                root.plantgl.math = mod
+                return root
+        if name == "openalea.lpy" or name.startswith("openalea.lpy."):
+            raise UnsupportedConstructError(f"'import {name}' in the model", self.path,
+                                            None, "it needs L-Py itself")
+        return builtins.__import__(name, globals, locals, fromlist, level)
+
+
+def check_plain(value: Any, what: str) -> None:
+    """Refuse a stand-in where a number is needed (kept for callers that check early)."""
+    if isinstance(value, PlantGLStandIn):
+        value._refuse(f"{what}:")
+    if not isinstance(value, (int, float, str, bool, tuple, list, type(None))):
+        raise LSystemError(f"{what}: unexpected {type(value).__name__}")

@@ -1,0 +1,436 @@
+"""Read the text of an ``.lpy`` file: sections, rules, Python blocks, line numbers.
+
+:func:`translate` turns L-Py's file syntax (``doc/user/filesyntax.rst``) into plain Python
+with the **same line numbers** plus a description of the L-system (:class:`LpyProgram`):
+
+* every rule becomes a function ``__lpy_rule_K__(params)`` defined on the rule's own line
+  (a one-line rule ``pred --> succ`` returns its successor; a multi-line rule ``pred :`` keeps
+  its Python body), its parameters those of the predecessor and its contexts in order;
+* ``produce SUCC`` becomes ``return __lpy_produce__([...])`` and ``nproduce SUCC``
+  ``__lpy_nproduce__([...])``, anywhere (rule bodies, functions of the header); a successor
+  is a list of ``(name, (arg, ...))`` whose arguments are the Python expressions written;
+* ``Axiom:``, ``derivation length:`` and ``maximum depth:`` become lambdas evaluated after
+  the code ran; ``module``, ``ignore:``, ``consider:``, ``group N:``, ``endgroup``, the
+  section headers and ``endlsystem`` become blank lines.
+
+So a traceback of the model's code points at the ``.lpy`` file's own lines. The rule engine
+(:mod:`leafsurf.lsystem.engine`) runs the result. What this reader does not implement raises
+:class:`~leafsurf.lsystem.errors.UnsupportedConstructError` naming the construct and its line.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+from .errors import LpySyntaxError, UnsupportedConstructError
+from .lstring import LSystemError, RawArg, TURTLE_MODULE_NAMES, parse_lstring
+
+__all__ = ["translate", "LpyProgram", "RuleSpec", "PatternModule", "INIT_MARK", "SECTIONS"]
+
+#: the line separating the model from L-Py's editor data (scalars, curves, materials)
+INIT_MARK = "###### INITIALISATION ######"
+SECTIONS = {"production:": "production", "decomposition:": "decomposition",
+            "interpretation:": "interpretation", "homomorphism:": "interpretation"}
+_PRODUCE = re.compile(r"(?<![\w.])(nproduce|produce)\b")
+_GROUP = re.compile(r"^group\s*(.*?)\s*:$")
+_IDENT = re.compile(r"^[A-Za-z_]\w*$")
+
+
+@dataclass(frozen=True)
+class PatternModule:
+    """One module of a rule's predecessor or context: ``name`` and its arguments, each
+    ``('var', name)`` (binds the value), ``('const', value)`` (must be equal) or
+    ``('star', name)`` (binds the tuple of all the arguments: ``A(*args)``)."""
+
+    name: str
+    args: tuple = ()
+
+    @property
+    def star(self) -> bool:
+        return any(kind == "star" for kind, _ in self.args)
+
+
+@dataclass
+class RuleSpec:
+    """A rule as read: where it is, what it matches, the function that makes its successor."""
+
+    section: str                   # 'production', 'decomposition' or 'interpretation'
+    group: int
+    line: int
+    text: str                      # the predecessor as written
+    function: str                  # name of its function in the translated code
+    predecessor: list[PatternModule]
+    left: list[PatternModule] = field(default_factory=list)
+    right: list[PatternModule] = field(default_factory=list)
+    new_left: list[PatternModule] = field(default_factory=list)
+    params: tuple[str, ...] = ()
+
+    @property
+    def contextual(self) -> bool:
+        return bool(self.left or self.right or self.new_left)
+
+
+@dataclass
+class LpyProgram:
+    """An ``.lpy`` file translated: Python source (same lines) and the L-system's parts."""
+
+    path: str
+    code: str
+    init_code: str                  # the INITIALISATION section ('' if none), same lines
+    init_line: int                  # its first line in the file
+    names: set[str]                 # declared module names
+    rules: list[RuleSpec]
+    has_axiom: bool
+    ignore: set[str] = field(default_factory=set)
+    consider: set[str] = field(default_factory=set)
+
+
+def _strip_comment(line: str) -> str:
+    """``line`` without a trailing ``# comment`` (quotes respected)."""
+    quote = None
+    for i, c in enumerate(line):
+        if quote:
+            if c == quote:
+                quote = None
+        elif c in "'\"":
+            quote = c
+        elif c == "#":
+            return line[:i]
+    return line
+
+
+def _split_top(text: str, seps: tuple[str, ...]) -> list[tuple[str, str]]:
+    """Split ``text`` at the separators outside parentheses and quotes: [(sep_before, part)]."""
+    parts, depth, quote, start, sep, i = [], 0, None, 0, "", 0
+    while i < len(text):
+        c = text[i]
+        if quote:
+            quote = None if c == quote else quote
+        elif c in "'\"":
+            quote = c
+        elif c in "([{":
+            depth += 1
+        elif c in ")]}" and depth:
+            depth -= 1
+        elif depth == 0:
+            hit = next((s for s in seps if text.startswith(s, i)), None)
+            if hit:
+                parts.append((sep, text[start:i]))
+                sep, i = hit, i + len(hit)
+                start = i
+                continue
+        i += 1
+    parts.append((sep, text[start:]))
+    return parts
+
+
+class _Translator:
+    def __init__(self, text: str, path: str):
+        self.path = path
+        body, mark, init = text.partition(INIT_MARK)
+        self.lines = body.split("\n")
+        self.init_code = ("\n" * (len(self.lines) - 1) + init.split("\n", 1)[-1]
+                          if mark and "\n" in init else "")
+        self.init_line = len(self.lines) if mark else 0
+        self.names = self._declared()
+        self.known = self.names | TURTLE_MODULE_NAMES
+        self.rules: list[RuleSpec] = []
+        self.ignore: set[str] = set()
+        self.consider: set[str] = set()
+        self.has_axiom = False
+
+    # ---------------------------------------------------------------- errors
+    def unsupported(self, construct: str, line: int, hint: str = ""):
+        return UnsupportedConstructError(construct, self.path, line, hint)
+
+    def syntax(self, message: str, line: int):
+        return LpySyntaxError(message, self.path, line)
+
+    # ---------------------------------------------------------------- module names
+    def _declared(self) -> set[str]:
+        names: set[str] = set()
+        for k, raw in enumerate(self.lines, 1):
+            if re.match(r"^module\s", raw):
+                names.update(self._module_decl(raw, k))
+        return names
+
+    def _module_decl(self, raw: str, lineno: int) -> set[str]:
+        """``module A, B(x, y): scale = 1, C`` -> {'A', 'B', 'C'}."""
+        text = _strip_comment(raw)[len("module"):].strip()
+        out = set()
+        for _, part in _split_top(text, (",",)):
+            part = part.strip()
+            if not part:
+                continue
+            name = re.match(r"^([^\s(:]+)", part)
+            rest = part[name.end():].strip() if name else part
+            if rest.startswith("("):
+                depth = 0
+                for i, c in enumerate(rest):
+                    depth += (c == "(") - (c == ")")
+                    if depth == 0:
+                        rest = rest[i + 1:].strip()
+                        break
+            if rest.startswith(":"):
+                opt = rest[1:].strip().replace(" ", "")
+                if opt and not re.match(r"^scale=\d+$", opt):
+                    raise self.unsupported(f"the module option {opt!r}", lineno)
+            elif rest and not rest.startswith("="):
+                raise self.syntax(f"cannot read the module declaration {part!r}", lineno)
+            if rest.startswith("="):
+                raise self.unsupported("a module alias ('module A = B')", lineno)
+            if not name:
+                raise self.syntax(f"cannot read the module declaration {part!r}", lineno)
+            out.add(name.group(1))
+        return out
+
+    # ---------------------------------------------------------------- L-strings
+    def modules(self, text: str, lineno: int, *, fragment: bool = True):
+        try:
+            mods = parse_lstring(text, names=self.known, default_names=False,
+                                 check_brackets=not fragment)
+        except LSystemError as exc:
+            raise self.syntax(str(exc), lineno) from None
+        for m in mods:
+            if len(m.name) > 1 and m.name not in self.known:
+                raise self.unsupported(
+                    f"the undeclared module name {m.name!r}", lineno,
+                    f"L-Py reads it as {len(m.name)} one-letter modules; declare it with "
+                    f"'module {m.name}'")
+        return mods
+
+    def successor(self, text: str, lineno: int, *, balanced: bool = False) -> str:
+        """Python expression of the list of ``(name, (args...))`` of successor ``text``
+        (``balanced``: its brackets must balance, as in an axiom or a one-line rule)."""
+        text = text.strip()
+        if text in ("", "*"):
+            return "[]"
+        items = []
+        for m in self.modules(text, lineno, fragment=not balanced):
+            args = [str(a) if isinstance(a, RawArg) else repr(a) for a in m.args]
+            if any(a.lstrip().startswith("*") for a in args):
+                items.append(f"({m.name!r}, ({', '.join(args)},))")
+            else:
+                items.append(f"({m.name!r}, ({''.join(a + ', ' for a in args)}))")
+        return "[" + ", ".join(items) + "]"
+
+    def pattern(self, text: str, lineno: int, what: str) -> list[PatternModule]:
+        out = []
+        for m in self.modules(text, lineno):
+            args = []
+            for a in m.args:
+                if isinstance(a, RawArg):
+                    s = str(a).strip()
+                    if _IDENT.match(s):
+                        args.append(("var", s))
+                    elif s.startswith("*") and _IDENT.match(s[1:].strip()):
+                        args.append(("star", s[1:].strip()))
+                    else:
+                        raise self.unsupported(f"the condition {s!r} in a {what}", lineno,
+                                               "test it in a multi-line rule's body instead")
+                else:
+                    args.append(("const", a))
+            out.append(PatternModule(m.name, tuple(args)))
+        return out
+
+    # ---------------------------------------------------------------- produce statements
+    def python_line(self, line: str, lineno: int) -> str:
+        """A line of Python with its ``produce`` / ``nproduce`` statement translated."""
+        code = _strip_comment(line)
+        m = None
+        for cand in _PRODUCE.finditer(code):
+            before = code[:cand.start()]
+            if not before.strip() or before.rstrip().endswith(":"):
+                if _in_string(before):
+                    continue
+                m = cand
+                break
+        if m is None:
+            return line
+        succ = code[m.end():]
+        if m.group(1) == "produce" and succ.strip().startswith("*") and succ.strip() != "*":
+            raise self.unsupported("'produce' followed by something after '*'", lineno)
+        expr = self.successor(succ, lineno)
+        call = ("return __lpy_produce__(" if m.group(1) == "produce"
+                else "__lpy_nproduce__(") + expr + ")"
+        return code[:m.start()] + call
+
+    # ---------------------------------------------------------------- the file
+    def run(self) -> LpyProgram:
+        out: list[str] = []
+        section, group = None, 0
+        in_body: RuleSpec | None = None
+        depth_seen: dict[str, int] = {}
+        for lineno, raw in enumerate(self.lines, 1):
+            code = _strip_comment(raw).rstrip()
+            stripped = code.strip()
+            low = stripped.lower()
+            indented = bool(code) and code[0].isspace()
+            # a multi-line rule's body: indented lines (and blank lines) after its header
+            if in_body is not None:
+                if not stripped or indented:
+                    out.append(self.python_line(raw, lineno) if stripped else "")
+                    continue
+                in_body = None
+            if not stripped:
+                out.append(raw if section is None else "")
+                continue
+            if indented:
+                if section is not None:
+                    raise self.syntax("an indented line outside a rule's body", lineno)
+                out.append(self.python_line(raw, lineno))
+                continue
+            directive = self.directive(stripped, low, lineno, section)
+            if directive is not None:
+                kind, value = directive
+                if kind == "section":
+                    section = value
+                elif kind == "end":
+                    section, group = None, 0
+                elif kind == "group":
+                    group = value
+                elif kind == "depth":
+                    if section not in ("decomposition", "interpretation"):
+                        raise self.syntax("'maximum depth:' belongs to a decomposition: or "
+                                          "interpretation: section", lineno)
+                    if section in depth_seen:
+                        raise self.syntax(f"a second 'maximum depth:' for the {section} rules "
+                                          f"(the first is on line {depth_seen[section]})",
+                                          lineno)
+                    depth_seen[section] = lineno
+                    out.append(f"__lpy_depth_{section}__ = lambda: ({value})")
+                    continue
+                elif kind == "code":
+                    out.append(value)
+                    continue
+                out.append("")
+                continue
+            if section is None:
+                out.append(self.python_line(raw, lineno))
+                continue
+            rule, line_code = self.rule(stripped, lineno, section, group)
+            out.append(line_code)
+            self.rules.append(rule)
+            if stripped.endswith(":") and "-->" not in stripped:
+                in_body = rule
+        return LpyProgram(self.path, "\n".join(out), self.init_code, self.init_line,
+                          self.names, self.rules, self.has_axiom, self.ignore, self.consider)
+
+    def directive(self, stripped: str, low: str, lineno: int, section):
+        """(kind, value) of an L-system line at column 0, or None for code / a rule."""
+        if low in SECTIONS:
+            return "section", SECTIONS[low]
+        if low == "endlsystem":
+            return "end", None
+        if low.startswith("module ") or low.startswith("module\t"):
+            return "module", None
+        if low.startswith("axiom:"):
+            self.has_axiom = True
+            expr = self.successor(stripped[len("axiom:"):], lineno, balanced=True)
+            return "code", f"__lpy_axiom__ = lambda: {expr}"
+        if low.startswith("derivation length:"):
+            value = stripped.split(":", 1)[1].strip()
+            if not value:
+                raise self.syntax("'derivation length:' without a value", lineno)
+            return "code", f"__lpy_derivation_length__ = lambda: ({value})"
+        if low.startswith("maximum depth:"):
+            value = stripped.split(":", 1)[1].strip()
+            if not value:
+                raise self.syntax("'maximum depth:' without a value", lineno)
+            return "depth", value
+        if low.startswith(("ignore:", "consider:")):
+            kind, _, value = stripped.partition(":")
+            names = {m.name for m in self.modules(value, lineno)}
+            (self.ignore if kind.lower() == "ignore" else self.consider).update(names)
+            if self.ignore and self.consider:
+                raise self.unsupported("'ignore:' and 'consider:' in one model", lineno)
+            return "ignore", None
+        m = _GROUP.match(stripped)
+        if m:
+            try:
+                return "group", int(m.group(1))
+            except ValueError:
+                raise self.syntax(f"'group' takes a whole number, got {m.group(1)!r}",
+                                  lineno) from None
+        if low == "endgroup":
+            return "group", 0
+        if section is not None and low.startswith(("stochastic", "production stochastic")):
+            raise self.unsupported(f"{stripped!r}", lineno)
+        return None
+
+    def rule(self, stripped: str, lineno: int, section: str, group: int):
+        if "-->" in stripped:
+            head, _, succ = stripped.partition("-->")
+            one_line = True
+        elif stripped.endswith(":"):
+            head, succ, one_line = stripped[:-1], "", False
+        else:
+            raise self.syntax(f"expected a rule 'predecessor --> successor' or "
+                              f"'predecessor :' followed by its body, got {stripped!r}", lineno)
+        head = head.strip()
+        if not head:
+            raise self.syntax("a rule without a predecessor", lineno)
+        parts = _split_top(head, ("<<", ">>", "<", ">"))
+        seps = [s for s, _ in parts[1:]]
+        if ">>" in seps:
+            raise self.unsupported("the new right context '>>'", lineno,
+                                   "it needs a backward derivation")
+        allowed = (["<<"], ["<"], [">"], ["<", ">"], ["<<", "<"], ["<<", ">"],
+                   ["<<", "<", ">"], [])
+        if seps not in allowed:
+            raise self.syntax(f"cannot read the contexts of the predecessor {head!r}", lineno)
+        new_left = left = right = []
+        texts = [p for _, p in parts]
+        idx = 0
+        if "<<" in seps:
+            new_left = self.pattern(texts[idx], lineno, "context")
+            idx += 1
+        if "<" in seps:
+            left = self.pattern(texts[idx], lineno, "context")
+            idx += 1
+        pred_text = texts[idx]
+        predecessor = self.pattern(pred_text, lineno, "predecessor")
+        if ">" in seps:
+            right = self.pattern(texts[idx + 1], lineno, "context")
+        if not predecessor:
+            raise self.syntax(f"the rule {head!r} has no predecessor module", lineno)
+        for ctx in (left, new_left):
+            if any(p.name in "[]" for p in ctx):
+                raise self.unsupported("a bracket in a left context", lineno)
+        if any(p.name in "[]" for p in predecessor):
+            raise self.unsupported("a bracket in a rule's predecessor", lineno)
+        if section != "production" and (left or right or new_left):
+            raise self.unsupported(f"context in a {section} rule", lineno)
+        params: list[str] = []
+        for p in new_left + left + predecessor + right:
+            for kind, v in p.args:
+                if kind in ("var", "star"):
+                    if v in params:
+                        raise self.unsupported(f"the parameter name {v!r} twice in one rule",
+                                               lineno)
+                    params.append(v)
+        fn = f"__lpy_rule_{len(self.rules)}__"
+        spec = RuleSpec(section, group, lineno, head, fn, predecessor, left, right, new_left,
+                        tuple(params))
+        sig = ", ".join(params)
+        if one_line:
+            code = f"def {fn}({sig}): return __lpy_produce__({self.successor(succ, lineno, balanced=True)})"
+        else:
+            code = f"def {fn}({sig}):"
+        return spec, code
+
+
+def _in_string(before: str) -> bool:
+    return before.count("'") % 2 == 1 or before.count('"') % 2 == 1
+
+
+def translate(text: str, path: str) -> LpyProgram:
+    """Translate the text of ``.lpy`` file ``path`` (see the module docstring).
+
+    Raises
+    ------
+    LpySyntaxError, UnsupportedConstructError
+        With the file and line.
+    """
+    return _Translator(text, path).run()
