@@ -70,22 +70,39 @@ def _lpy_constant(text: str, name: str, default: str) -> str:
 
 
 def load_model(path: str | os.PathLike) -> PlantModel:
-    """Read a plant model from a ``.py`` or ``.lpy`` file (see the module docstring)."""
+    """Read a plant model from a ``.py`` or ``.lpy`` file (see the module docstring).
+
+    Raises
+    ------
+    leafsurf.lsystem.errors.ModelRunError
+        The model's code fails (a syntax error, an exception): one message with the file, the
+        line in it and the error.
+    """
     path = os.fspath(path)
     if not os.path.exists(path):
         raise LeafsurfError(f"{path}: no such plant model")
     name = os.path.splitext(os.path.basename(path))[0]
     if path.endswith(".py"):
+        from ..lsystem.errors import model_error
+
         spec = importlib.util.spec_from_file_location(f"leafsurf_model_{name}", path)
         mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
+        try:
+            spec.loader.exec_module(mod)
+        except LeafsurfError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - the model's own error, with its line
+            raise model_error(exc, path, "the model failed to load") from None
         for attr in ("lsystem", "SPECIES"):
             if not hasattr(mod, attr):
                 raise LeafsurfError(f"{path}: a plant model defines lsystem(age) and SPECIES")
-        return PlantModel(name, mod.lsystem, mod.SPECIES, getattr(mod, "UNITS", "mm"),
+        return PlantModel(name, _guarded(mod.lsystem, path), mod.SPECIES,
+                          getattr(mod, "UNITS", "mm"),
                           tuple(getattr(mod, "LEAF", ("length", "bend"))))
     if path.endswith(".lpy"):
-        text = open(path, encoding="utf-8").read()
+        from ..lsystem.lpyfile import _read_text
+
+        text = _read_text(path)
 
         def lsys(age: int, _path=path):
             return _lpy_lsystem(_path, age)
@@ -95,8 +112,50 @@ def load_model(path: str | os.PathLike) -> PlantModel:
     raise LeafsurfError(f"{path}: a plant model is a .py or .lpy file")
 
 
+class _GuardedLSystem:
+    """A ``.py`` model's L-system whose ``derive`` reports the model's errors with its line."""
+
+    def __init__(self, lsystem, path: str):
+        self._lsystem, self._path = lsystem, path
+
+    def derive(self, *args, **kwargs):
+        from ..lsystem.errors import model_error
+
+        from ..lsystem.errors import LSystemSizeError
+
+        try:
+            return self._lsystem.derive(*args, **kwargs)
+        except LSystemSizeError as exc:
+            raise LSystemSizeError(f"{self._path}: {exc}") from None
+        except LeafsurfError:
+            raise
+        except Exception as exc:  # noqa: BLE001
+            raise model_error(exc, self._path, "deriving the model's L-system") from None
+
+    def __getattr__(self, key):
+        return getattr(self._lsystem, key)
+
+
+def _guarded(lsystem_fn: Callable, path: str) -> Callable:
+    """``lsystem(age)`` of a ``.py`` model with its errors reported as the model's."""
+    def lsystem(age: int):
+        from ..lsystem.errors import model_error
+
+        try:
+            result = lsystem_fn(age)
+        except LeafsurfError:
+            raise
+        except Exception as exc:  # noqa: BLE001
+            raise model_error(exc, path, f"lsystem({age})") from None
+        return _GuardedLSystem(result, path)
+
+    lsystem.__wrapped__ = lsystem_fn
+    return lsystem
+
+
 class _LpyDerivation:
-    """What :func:`grow` needs of an L-Py run: ``derive()`` giving the L-string."""
+    """What :func:`grow` needs of an L-Py run: ``derive()`` giving the L-string, read with the
+    module names the model declares (``module LeafR`` makes ``LeafR(80)`` one module)."""
 
     def __init__(self, path: str, age: int):
         self.path, self.age = path, age
@@ -104,10 +163,11 @@ class _LpyDerivation:
     def derive(self):
         from openalea.lpy import Lsystem  # noqa: PLC0415 - optional, conda-only
 
-        from ..lsystem import parse_lstring
+        from ..lsystem.lpyfile import declared_module_names, parse_lpy_lstring
 
+        names = declared_module_names(self.path)
         ls = Lsystem(self.path, {"AGE": self.age})
-        return parse_lstring(str(ls.derive()), names={"Leaf"})
+        return parse_lpy_lstring(str(ls.derive()), names)
 
 
 def _lpy_lsystem(path: str, age: int):

@@ -3,7 +3,8 @@
 Library code raises :class:`leafsurf.LeafsurfError`; here it is printed (``leafsurf: error:
 ...``) and the exit code is 1 (2 for usage errors, as argparse does). Output files are written
 atomically, so a failed command leaves nothing half-written. One module per group of commands
-(:mod:`~leafsurf.cli.fit`, :mod:`~leafsurf.cli.library`, :mod:`~leafsurf.cli.canopy`), each with
+(:mod:`~leafsurf.cli.fit`, :mod:`~leafsurf.cli.library`, :mod:`~leafsurf.cli.canopy`,
+:mod:`~leafsurf.cli.lsystem`), each with
 a ``register(subparsers)``; nothing heavy is imported until a command runs.
 """
 
@@ -18,11 +19,12 @@ from .._errors import LeafsurfError
 from . import canopy as _canopy
 from . import fit as _fit
 from . import library as _library
+from . import lsystem as _lsystem
 
 __all__ = ["main", "build_parser"]
 
 #: the command modules, in the order of ``leafsurf --help``
-COMMANDS = (_fit, _library, _canopy)
+COMMANDS = (_fit, _library, _canopy, _lsystem)
 
 
 def build_parser() -> argparse.ArgumentParser:

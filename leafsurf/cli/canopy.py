@@ -10,8 +10,10 @@ from ._common import (_library, _out_path, _progress_bar)
 def _cmd_canopy(args) -> int:
     from ..canopy.scene import write_canopy
     from ..canopy.plants import build_canopy, load_model, plot_canopy
+    from .lsystem import _limit_env
 
-    model = load_model(args.model)
+    _limit_env(args)
+    model = load_model(args.model)     # the model's own errors: one message, file and line
     progress, bar = _progress_bar(args.plants, "plants")
     try:
         canopy = build_canopy(model, plants=args.plants, rows=args.rows, spacing=args.spacing,
@@ -74,6 +76,8 @@ def register(sub) -> None:
     cp.add_argument("--row-spacing", type=float, default=None, help="between rows, m")
     cp.add_argument("--age", type=int, default=10, help="derivation steps")
     cp.add_argument("--seed", type=int, default=0)
+    cp.add_argument("--max-modules", type=int, default=None, help="limit on the modules of "
+                    "the model's derived string (default 1,000,000, or LEAFSURF_MAX_MODULES)")
     cp.add_argument("--library", default=None)
     cp.add_argument("--flatten", action="store_true", help="USD: flattened meshes instead "
                     "of a PointInstancer")

@@ -8,8 +8,11 @@ Plain Python (numpy only): L-Py and PlantGL are not needed.
   :class:`LeafPlacement` (position and Heading/Left/Up frame, world coordinates) for each leaf
   module and a :class:`StemSegment` for each ``F``; frames match L-Py's to ~1e-15.
 - :class:`LSystem` is a parametric L-system written in Python (axiom, productions,
-  decomposition and interpretation rules as functions); :func:`read_lpy` reads an ``.lpy``
-  file into one.
+  decomposition and interpretation rules as functions); :func:`read_lpy` runs an ``.lpy``
+  file (L-Py's language: multi-line rules, contexts, groups, decomposition, ``Start``/``End``...)
+  without L-Py: :mod:`~leafsurf.lsystem.lpysource` translates the text,
+  :mod:`~leafsurf.lsystem.engine` applies the rules, :mod:`~leafsurf.lsystem.lpyruntime` is the
+  namespace with L-Py's names.
 - :mod:`leafsurf.lsystem.lpy` is the adapter for L-Py models: ``leaf_geometry`` and
   ``register_surface`` put library leaves into PlantGL shapes (imported on use; it alone needs
   :mod:`leafsurf.library`).
@@ -20,8 +23,10 @@ modules.
 
 from .lstring import (LStringSyntaxError, LSystemError, Module, format_lstring,
                       parse_lstring)
+from .errors import (LpySyntaxError, LSystemSizeError, ModelFileError, ModelRunError,
+                     UnsupportedConstructError)
 from .parametric import LSystem
-from .lpyfile import read_lpy
+from .lpyfile import LpyLSystem, read_lpy
 from .turtle import (Interpretation, LeafPlacement, StemSegment, TurtleWarning,
                      UnsupportedModuleError, interpret)
 
@@ -39,4 +44,10 @@ __all__ = [
     "LStringSyntaxError",
     "UnsupportedModuleError",
     "TurtleWarning",
+    "LpyLSystem",
+    "ModelFileError",
+    "LpySyntaxError",
+    "UnsupportedConstructError",
+    "ModelRunError",
+    "LSystemSizeError",
 ]

@@ -102,17 +102,17 @@ def max_modules_limit(requested: int | None = None) -> tuple[int, str]:
                                    f"modules, got {env!r}") from None
             source = "LEAFSURF_MAX_MODULES"
         else:
-            requested, source = DEFAULT_MAX_MODULES, "the default limit"
+            requested, source = DEFAULT_MAX_MODULES, "the default"
     requested = int(requested)
     if requested < 1:
         raise LSystemError(f"{source}: the module limit must be >= 1, got {requested}")
-    how = (f"{source} {requested:,} modules per derivation; raise it with --max-modules N or "
-           "the environment variable LEAFSURF_MAX_MODULES")
+    how = (f"limit: {requested:,} modules per derivation, from {source}; raise it with "
+           "--max-modules N or the environment variable LEAFSURF_MAX_MODULES")
     avail = _available_memory()
     if avail is not None and requested * 2 * BYTES_PER_MODULE > avail:
         fits = max(1, avail // (2 * BYTES_PER_MODULE))
-        return int(fits), (f"{fits:,} modules: what the {avail / 2**30:.1f} GiB of memory "
-                           f"available holds (asked: {how})")
+        return int(fits), (f"limit: {fits:,} modules, what the {avail / 2**30:.1f} GiB of "
+                           f"memory available holds; asked for {requested:,} from {source}")
     return requested, how
 
 

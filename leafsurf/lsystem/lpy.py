@@ -166,13 +166,21 @@ def register_surface(turtle_or_context, name: str, template, *, length: float = 
     length in model units). ``turtle_or_context`` is a PlantGL turtle or an L-Py context
     (``context()`` in the model, or ``context`` in ``__initialiseContext__``).
 
+    Under leafsurf's own reader (:func:`leafsurf.lsystem.read_lpy`, no L-Py: ``context()``
+    is its :class:`~leafsurf.lsystem.lpyruntime.ReaderContext`) the surface is only recorded
+    (``context().turtle.surfaces[name]`` is the template): leafsurf draws its own leaves, and
+    PlantGL is not needed. Returns None there.
+
     Raises
     ------
     leafsurf.MissingDependencyError
-        PlantGL is not installed.
+        PlantGL is not installed (and the model runs in L-Py).
     """
     from ..export.plantgl import import_plantgl
 
+    if getattr(turtle_or_context, "leafsurf_reader", False):
+        turtle_or_context.turtle.setSurface(name, template)
+        return None
     import_plantgl()
     geom = leaf_geometry(template, length, library=library, name=name, **options)
     turtle = getattr(turtle_or_context, "turtle", turtle_or_context)

@@ -25,7 +25,7 @@ from typing import Any, Mapping
 
 from .._errors import LeafsurfError
 from .engine import Rule, RuleEngine, to_modules
-from .errors import (ModelFileError, ModelRunError, UnsupportedConstructError,
+from .errors import (ModelFileError, UnsupportedConstructError,
                      max_modules_limit, model_error)
 from .lpyruntime import Lstring, LpyRuntime
 from .lpysource import LpyProgram, translate
@@ -193,6 +193,8 @@ class LpyLSystem:
         The module names it declares.
     derivation_length : int
         Its ``derivation length:`` (with the ``extern`` parameters given).
+    externs : set of str
+        The names its ``extern(...)`` calls declare.
     """
 
     def __init__(self, path: str, parameters: Mapping[str, Any] | None = None, *,
@@ -203,6 +205,7 @@ class LpyLSystem:
         self.program = translate(_read_text(self.path), self.path)
         self._first: _Run | None = _Run(self.program, self.parameters, max_modules)
         self.derivation_length = self._first.derivation_length
+        self.externs = set(self._first.runtime.used_parameters)
 
     @property
     def names(self) -> set[str]:
@@ -263,5 +266,3 @@ def read_lpy(path: str | os.PathLike, parameters: Mapping[str, Any] | None = Non
     """
     return LpyLSystem(os.fspath(path), parameters, max_modules=max_modules)
 
-
-__all__ += ["ModelRunError"]

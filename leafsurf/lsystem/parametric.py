@@ -36,6 +36,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
+from .errors import LSystemSizeError, max_modules_limit
 from .lstring import LSystemError, Module, format_lstring, parse_lstring
 from .turtle import Interpretation, interpret
 
@@ -63,6 +64,10 @@ class LSystem:
     names : iterable of str, optional
         Multi-character module names to recognise in string axioms and replacements (like
         L-Py's ``module`` declarations); the rule names are always added.
+    max_modules : int, optional
+        Limit on the modules of a derived string, checked as it grows (default
+        ``LEAFSURF_MAX_MODULES`` or 1,000,000, lowered to what the machine's memory holds):
+        :class:`~leafsurf.lsystem.errors.LSystemSizeError` past it.
 
     Notes
     -----
@@ -78,7 +83,8 @@ class LSystem:
                  productions: Mapping[str, Rule] | None = None,
                  decompositions: Mapping[str, Rule] | None = None,
                  interpretations: Mapping[str, Rule] | None = None,
-                 max_depth: int = 1, names: Iterable[str] = ()):
+                 max_depth: int = 1, names: Iterable[str] = (),
+                 max_modules: int | None = None):
         if int(derivation_length) < 0:
             raise ValueError(f"derivation_length: must be >= 0, got {derivation_length}")
         if int(max_depth) < 1:
@@ -90,6 +96,9 @@ class LSystem:
         self.interpretations: dict[str, Rule] = dict(interpretations or {})
         self._names = set(names)
         self._axiom = axiom
+        self.max_modules = max_modules
+        self._limit: tuple[int, str] = (0, "")
+        self._parsed: dict[tuple[str, bool], list[Module]] = {}   # replacement strings read
 
     # --- rule registration
     def production(self, name: str) -> Callable[[Rule], Rule]:
@@ -125,7 +134,13 @@ class LSystem:
         if value is None:
             return []
         if isinstance(value, str):
-            return parse_lstring(value, names=self.names, check_brackets=not fragment)
+            key = (value, fragment)
+            hit = self._parsed.get(key)
+            if hit is None:
+                hit = parse_lstring(value, names=self.names, check_brackets=not fragment)
+                if len(self._parsed) < 10_000:
+                    self._parsed[key] = hit
+            return list(hit)
         if isinstance(value, Module):
             return [value]
         if isinstance(value, tuple) and value and isinstance(value[0], str):
@@ -165,6 +180,9 @@ class LSystem:
                 new = [x.with_index(m.index) for x in new]
             out.extend(new)
             changed = True
+            if len(out) > self._limit[0]:
+                raise LSystemSizeError(f"{what} rule for {m.name}: the L-string grew past "
+                                       f"{self._limit[0]:,} modules ({self._limit[1]})")
         return out, changed
 
     def _recursive(self, modules: list[Module], table: Mapping[str, Rule], what: str,
@@ -191,6 +209,7 @@ class LSystem:
             The derived L-string, each module's ``index`` its position.
         """
         n = self.derivation_length if derivation_length is None else int(derivation_length)
+        self._limit = max_modules_limit(self.max_modules)
         modules = self.axiom
         for _ in range(n):
             modules, _changed = self._apply(modules, self.productions, "production", False)
@@ -211,6 +230,7 @@ class LSystem:
             ``angle``, ``width``, ...).
         """
         modules = self.derive() if modules is None else _reindex(list(modules))
+        self._limit = max_modules_limit(self.max_modules)
         modules = self._recursive(modules, self.interpretations, "interpretation", True)
         turtle_options.setdefault("names", self.names)
         return interpret(modules, **turtle_options)
