@@ -1,0 +1,213 @@
+"""leafsurf's reader of L-Py's language (``read_lpy``) against real L-Py runs, on small models
+of each construct (``tests/lpy_models``: the L-string each must give and why, or the refusal),
+and through the command line (``leafsurf lsystem derive``, ``leafsurf canopy``): a model's
+errors are one message with the file and line, runaway models stop at the module limit.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from common import SHARED_DIR
+from leafsurf.lsystem import (LSystem, LSystemError, LSystemSizeError, ModelRunError,
+                              TurtleWarning, UnsupportedConstructError, format_lstring,
+                              interpret, read_lpy)
+from leafsurf.lsystem.errors import max_modules_limit
+from leafsurf.lsystem.lpyfile import declared_module_names, parse_lpy_lstring
+from leafsurf.lsystem.lpysource import translate
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS_DIR = Path(__file__).resolve().parent / "lpy_models"
+REFERENCE_DIR = SHARED_DIR / "lpy-reference"
+REFERENCES = ["basic", "branching", "phyllotaxis", "rosette", "multiline", "groups", "context",
+              "decomposition", "startend"]
+FRAME_KEYS = ("position", "heading", "left", "up")
+
+
+def _reference(name: str) -> dict:
+    path = REFERENCE_DIR / f"{name}.reference.json"
+    if not path.exists():
+        pytest.skip(f"L-Py reference runs not found: {path} (../shared beside the checkout)")
+    return json.loads(path.read_text())
+
+
+def _meta(path: Path) -> dict:
+    return dict(re.findall(r"^# (\w+): (.*)$", path.read_text(), re.M))
+
+
+# ----------------------------------------------------------------------------- real L-Py runs
+
+@pytest.mark.parametrize("name", REFERENCES)
+def test_reference_models_derive_and_place_leaves_as_lpy(name, capsys):
+    ref = _reference(name)
+    modules = read_lpy(REFERENCE_DIR / f"{name}.lpy").derive()
+    assert format_lstring(modules) == ref["lstring"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TurtleWarning)
+        leaves = [p for p in interpret(modules).leaves if p.name == "Leaf"]
+    assert [p.index for p in leaves] == [e["index"] for e in ref["leaves"]]
+    assert [list(p.args) for p in leaves] == [e["args"] for e in ref["leaves"]]
+    for p, e in zip(leaves, ref["leaves"]):
+        for key in FRAME_KEYS:
+            np.testing.assert_allclose(getattr(p, key), e[key], rtol=0, atol=1e-9)
+    if name == "startend":                      # End() ran once, after the five steps
+        assert capsys.readouterr().out == "steps 5\n"
+
+
+def test_derive_twice_gives_the_same_string():
+    """Module-level state (startend's count) is fresh for each derivation."""
+    lsys = read_lpy(REFERENCE_DIR / "startend.lpy") if REFERENCE_DIR.exists() else None
+    if lsys is None:
+        pytest.skip("no ../shared/lpy-reference")
+    assert format_lstring(lsys.derive()) == format_lstring(lsys.derive())
+
+
+# ----------------------------------------------------------------------------- own models
+
+MODEL_FILES = sorted(MODELS_DIR.glob("*.lpy"))
+
+
+@pytest.mark.parametrize("path", MODEL_FILES, ids=[p.stem for p in MODEL_FILES])
+def test_construct_models(path):
+    meta = _meta(path)
+    params = json.loads(meta.get("parameters", "{}"))
+    if "expect" in meta:
+        assert format_lstring(read_lpy(path, params).derive()) == meta["expect"], meta["why"]
+        return
+    kind = UnsupportedConstructError if "refuse" in meta else ModelRunError
+    with pytest.raises(kind) as info:
+        read_lpy(path, params).derive()
+    err = info.value
+    assert err.path == str(path) and err.line == int(meta["line"])
+    assert re.search(meta.get("refuse") or meta["error"], str(err))
+    assert str(err).startswith(f"{path}, line {meta['line']}: ")
+
+
+def test_translation_keeps_the_lines():
+    for path in MODEL_FILES + sorted(REFERENCE_DIR.glob("*.lpy")):
+        if "refuse" in _meta(path):
+            continue
+        text = path.read_text()
+        program = translate(text, str(path))
+        body = text.split("###### INITIALISATION ######")[0]
+        assert program.code.count("\n") == body.count("\n")
+
+
+def test_declared_names_and_lpy_strings():
+    """With L-Py, its printed string is read knowing the model's declared names."""
+    names = declared_module_names(MODELS_DIR / "module_declaration.lpy")
+    assert names == {"A", "LeafR"}
+    got = parse_lpy_lstring("F(1)LeafR(80)A(2)", names)
+    assert [(m.name, m.args) for m in got] == [("F", (1,)), ("LeafR", (80,)), ("A", (2,))]
+    plain = parse_lpy_lstring("F(1)LeafR(80)", set())
+    assert [m.name for m in plain] == ["F", "Leaf", "R"]      # what went wrong before
+
+
+def test_context_and_register_surface_without_lpy(tmp_path):
+    model = tmp_path / "soy.lpy"
+    model.write_text("from leafsurf.lsystem.lpy import register_surface\n"
+                     "register_surface(context(), 'soy', 'soybean')\n"
+                     "module Leaf\nAxiom: F ~('soy', 2) Leaf(1, 0)\nderivation length: 1\n"
+                     "production:\nLeaf(l, b) --> Leaf(l + 1, b)\nendlsystem\n")
+    lsys = read_lpy(model)
+    assert format_lstring(lsys.derive()) == "F~('soy',2)Leaf(2,0)"
+
+
+def test_examples_derive_through_the_reader():
+    for path in sorted((ROOT / "lsystem_examples").glob("*.lpy")):
+        modules = read_lpy(path, {"AGE": 3}).derive()
+        assert any(m.name == "Leaf" for m in modules), path
+
+
+# ----------------------------------------------------------------------------- limits
+
+def test_module_limit_as_the_string_grows(tmp_path, monkeypatch):
+    model = tmp_path / "expo.lpy"
+    model.write_text("Axiom: A\nderivation length: 40\nproduction:\nA --> AA\nendlsystem\n")
+    with pytest.raises(LSystemSizeError, match=r"step 10: .*past 1,000 modules.*--max-modules"):
+        read_lpy(model, max_modules=1000).derive()
+    monkeypatch.setenv("LEAFSURF_MAX_MODULES", "100")
+    with pytest.raises(LSystemSizeError, match="from LEAFSURF_MAX_MODULES"):
+        read_lpy(model).derive()
+    lsys = LSystem("A", derivation_length=40, productions={"A": lambda: "AA"})
+    with pytest.raises(LSystemSizeError, match="past 100 modules"):
+        lsys.derive()
+    monkeypatch.setenv("LEAFSURF_MAX_MODULES", "many")
+    with pytest.raises(LSystemError, match="LEAFSURF_MAX_MODULES: expected a whole number"):
+        lsys.derive()
+
+
+def test_module_limit_is_lowered_to_the_memory():
+    limit, text = max_modules_limit(10 ** 15)
+    if not hasattr(os, "sysconf"):
+        pytest.skip("no memory estimate on this platform")
+    assert limit < 10 ** 15 and "memory available" in text
+
+
+# ----------------------------------------------------------------------------- command line
+
+def _cli(*args, cwd=None, env=None):
+    return subprocess.run([sys.executable, "-m", "leafsurf.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd,
+                          env={**os.environ, "PYTHONPATH": str(ROOT), **(env or {})},
+                          timeout=300)
+
+
+def test_cli_derive_prints_lpy_string():
+    ref = _reference("startend")
+    run = _cli("lsystem", "derive", REFERENCE_DIR / "startend.lpy")
+    assert run.returncode == 0, run.stderr
+    assert run.stdout == ref["lstring"] + "\n"
+    assert run.stderr == "steps 5\n"            # what the model prints goes to stderr
+    run = _cli("lsystem", "derive", ROOT / "lsystem_examples" / "soybean_shoot.lpy",
+               "--age", 3, "--json")
+    out = json.loads(run.stdout)
+    assert out["steps"] == 3 and out["leaves"] == 3 and out["lstring"].startswith("_(2)F(18)")
+
+
+def test_cli_model_errors_are_one_message(tmp_path):
+    """A failing model (.py or .lpy, syntax or runtime) ends in one line naming the file and
+    the line and the error, exit 1, no traceback and no output file."""
+    bad_py = tmp_path / "bad.py"
+    bad_py.write_text("SPECIES = 'soybean'\n\ndef lsystem(age):\n    return 1 / 0\n")
+    syntax_py = tmp_path / "syntax.py"
+    syntax_py.write_text("SPECIES = 'soybean'\ndef lsystem(age)\n    pass\n")
+    cases = [(["lsystem", "derive", MODELS_DIR / "error_in_rule.lpy"],
+              "error_in_rule.lpy, line 9: .*ZeroDivisionError: division by zero"),
+             (["canopy", MODELS_DIR / "error_syntax.lpy", "-o", tmp_path / "a.usda"],
+              "error_syntax.lpy, line 6: .*SyntaxError"),
+             (["canopy", bad_py, "-o", tmp_path / "b.usda"],
+              r"bad.py, line 4: lsystem\(10\): ZeroDivisionError"),
+             (["lsystem", "derive", syntax_py, "--age", 2],
+              "syntax.py, line 2: .*SyntaxError: expected ':'")]
+    for args, pattern in cases:
+        run = _cli(*args)
+        assert run.returncode == 1, (args, run.stderr)
+        assert "Traceback" not in run.stderr and run.stderr.count("\n") == 1, run.stderr
+        assert re.search(pattern, run.stderr), run.stderr
+    assert not list(tmp_path.glob("*.usda"))
+
+
+def test_cli_runaway_models_stop_at_the_limit(tmp_path):
+    lpy = tmp_path / "expo.lpy"
+    lpy.write_text("Axiom: A\nderivation length: 40\nproduction:\nA --> AA\nendlsystem\n")
+    py = tmp_path / "expo.py"
+    py.write_text("from leafsurf.lsystem import LSystem\nSPECIES = 'soybean'\n\n"
+                  "def lsystem(age):\n    return LSystem('A', derivation_length=age, "
+                  "productions={'A': lambda: 'AA'})\n")
+    for args in (["lsystem", "derive", lpy, "--max-modules", 5000],
+                 ["canopy", py, "--age", 40, "-o", tmp_path / "c.usda", "--max-modules", 5000]):
+        run = _cli(*args)
+        assert run.returncode == 1 and "Traceback" not in run.stderr, run.stderr
+        assert re.search(r"expo\.(lpy|py): .*past 5,000 modules.*raise it with --max-modules",
+                         run.stderr), run.stderr
+    assert not list(tmp_path.glob("*.usda"))
