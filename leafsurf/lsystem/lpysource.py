@@ -35,6 +35,9 @@ SECTIONS = {"production:": "production", "decomposition:": "decomposition",
 _PRODUCE = re.compile(r"(?<![\w.])(nproduce|produce)\b")
 _GROUP = re.compile(r"^group\s*(.*?)\s*:$")
 _IDENT = re.compile(r"^[A-Za-z_]\w*$")
+#: modules whose parameters L-Py fills by interpreting the string during the derivation
+QUERY_MODULES = frozenset({"?P", "?H", "?U", "?L", "?R", "?F", "?I", "GetPos", "GetHead",
+                           "GetUp", "GetLeft", "GetRight", "GetFrame"})
 
 
 @dataclass(frozen=True)
@@ -150,9 +153,13 @@ class _Translator:
     # ---------------------------------------------------------------- module names
     def _declared(self) -> set[str]:
         names: set[str] = set()
+        self.scales: set[str] = set()
         for k, raw in enumerate(self.lines, 1):
             if re.match(r"^module\s", raw):
                 names.update(self._module_decl(raw, k))
+                if len(self.scales) > 1:
+                    raise self.unsupported("modules of several scales (a multiscale "
+                                           "L-system)", k)
         return names
 
     def _module_decl(self, raw: str, lineno: int) -> set[str]:
@@ -176,6 +183,8 @@ class _Translator:
                 opt = rest[1:].strip().replace(" ", "")
                 if opt and not re.match(r"^scale=\d+$", opt):
                     raise self.unsupported(f"the module option {opt!r}", lineno)
+                if opt:
+                    self.scales.add(opt)
             elif rest and not rest.startswith("="):
                 raise self.syntax(f"cannot read the module declaration {part!r}", lineno)
             if rest.startswith("="):
@@ -193,6 +202,8 @@ class _Translator:
         except LSystemError as exc:
             raise self.syntax(str(exc), lineno) from None
         for m in mods:
+            if m.name == "%":
+                raise self.unsupported("the cut module '%'", lineno)
             if len(m.name) > 1 and m.name not in self.known:
                 raise self.unsupported(
                     f"the undeclared module name {m.name!r}", lineno,
@@ -400,8 +411,13 @@ class _Translator:
                 raise self.unsupported("a bracket in a left context", lineno)
         if any(p.name in "[]" for p in predecessor):
             raise self.unsupported("a bracket in a rule's predecessor", lineno)
-        if section != "production" and (left or right or new_left):
-            raise self.unsupported(f"context in a {section} rule", lineno)
+        if section == "decomposition" and (left or right or new_left):
+            raise self.unsupported("context in a decomposition rule", lineno)
+        for p in new_left + left + predecessor + right:
+            if p.name in QUERY_MODULES:
+                raise self.unsupported(f"the query module {p.name!r} in a rule", lineno,
+                                       "its parameters come from interpreting the string "
+                                       "during the derivation")
         params: list[str] = []
         for p in new_left + left + predecessor + right:
             for kind, v in p.args:

@@ -123,6 +123,10 @@ class Module:
     def __str__(self) -> str:
         return format_module(self)
 
+    def __getitem__(self, k):
+        """Parameter ``k`` (L-Py's ``module[k]``)."""
+        return self.args[k]
+
     def with_index(self, index: int) -> "Module":
         """Return a copy of this module with ``index`` set."""
         return Module(self.name, self.args, index)
