@@ -12,7 +12,8 @@ context looks back over ignored modules (``ignore:``; or those not in ``consider
 whole branches ``[...]`` and out of the current branch; a right context looks forward over
 ignored modules and whole branches, and stops at the end of the current branch. ``<<`` (new
 left context) looks back in the string being produced. After each step the decomposition
-rules rewrite every module recursively, at most ``maximum depth`` rules deep.
+rules make passes over the string like a production step, at most ``maximum depth`` of them,
+until one applies no rule. A cut ``%`` drops itself and the rest of its branch.
 """
 
 from __future__ import annotations
@@ -139,6 +140,12 @@ class RuleEngine:
             return first
         return first + groups.get(0, {}).get(name, [])
 
+    def active(self, section: str, group: int) -> bool:
+        """Whether ``group`` (with group 0) has rules of ``section`` (L-Py skips an empty
+        production pass: it then does not end the derivation)."""
+        groups = self.tables.get(section, {})
+        return bool(groups.get(group) or groups.get(0))
+
     def _skip(self, name: str) -> bool:
         return name not in self.consider if self.consider else name in self.ignore
 
@@ -246,55 +253,64 @@ class RuleEngine:
                                    f"modules ({self.limit_text})")
 
     # ----------------------------------------------------------------- passes
-    def produce(self, s: list[Module], group: int, step: str) -> list[Module]:
-        """One production step of ``s`` with the rules of ``group`` (and group 0)."""
-        if "production" not in self.tables:
-            return s
+    def produce(self, s: list[Module], group: int, step: str) -> tuple[list[Module], bool]:
+        """One production step: the new string and whether any rule applied."""
+        return self.step(s, "production", group, step)
+
+    def step(self, s: list[Module], section: str, group: int, step: str
+             ) -> tuple[list[Module], bool]:
+        """One pass of the ``section`` rules of ``group`` (and group 0) over ``s``, left to
+        right: the new string and whether any rule applied. A cut ``%`` drops itself and the
+        rest of its branch (up to its ``]``, or to the end of the string), as L-Py does."""
+        if section not in self.tables:
+            return s, False
         table = _bracket_table(s) if self.contextual else None
         out: list[Module] = []
+        matched = False
         i, n = 0, len(s)
         while i < n:
             m = s[i]
-            for rule in self._candidates("production", group, m.name):
+            if m.name == "%":
+                i = _end_of_branch(s, i)
+                continue
+            for rule in self._candidates(section, group, m.name):
                 res = self._try(rule, s, i, out, table)
                 if res is not None:
                     out.extend(res)
                     i += len(rule.spec.predecessor)
+                    matched = True
                     break
             else:
                 out.append(m)
                 i += 1
             if len(out) > self.max_modules:
                 self._check_size(len(out), step)
-        return out
+        return out, matched
 
-    def rewrite(self, s: list[Module], section: str, group: int, step: str) -> list[Module]:
-        """Decomposition (or interpretation) of ``s``: every module rewritten recursively,
-        at most the section's ``maximum depth`` rules deep."""
-        if section not in self.tables:
-            return s
-        out: list[Module] = []
-        self._rewrite(s, section, group, 0, self.max_depth[section], out, step)
-        return out
+    def decompose(self, s: list[Module], group: int, step: str) -> tuple[list[Module], bool]:
+        """The decomposition passes after a production step: at most ``maximum depth``
+        passes, until one applies no rule. Returns the string and whether any rule applied."""
+        any_match = False
+        for _ in range(self.max_depth["decomposition"]):
+            s, matched = self.step(s, "decomposition", group, step)
+            if not matched:
+                break
+            any_match = True
+        return s, any_match
 
-    def _rewrite(self, s, section, group, depth, max_depth, out, step) -> None:
-        i, n = 0, len(s)
-        while i < n:
-            m = s[i]
-            for rule in self._candidates(section, group, m.name):
-                res = self._try(rule, s, i, out, None)
-                if res is not None:
-                    if depth + 1 < max_depth:
-                        self._rewrite(res, section, group, depth + 1, max_depth, out, step)
-                    else:
-                        out.extend(res)
-                    i += len(rule.spec.predecessor)
-                    break
-            else:
-                out.append(m)
-                i += 1
-            if len(out) > self.max_modules:
-                self._check_size(len(out), step)
+
+def _end_of_branch(s, i: int) -> int:
+    """Index of the ``]`` closing the branch that holds ``s[i]`` (``len(s)`` if none)."""
+    depth = 0
+    for k in range(i + 1, len(s)):
+        name = s[k].name
+        if name == "[":
+            depth += 1
+        elif name == "]":
+            if depth == 0:
+                return k
+            depth -= 1
+    return len(s)
 
 
 def _open_of(s, j: int) -> int:

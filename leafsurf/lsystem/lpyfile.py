@@ -5,9 +5,10 @@ line numbers kept), its Python runs in one namespace that has L-Py's names
 (:mod:`leafsurf.lsystem.lpyruntime`), and the rules are applied by
 :mod:`leafsurf.lsystem.engine`. :meth:`LpyLSystem.derive` follows L-Py's ``Lsystem.derive``:
 ``Start()``, then for each step ``StartEach()``, the production rules of the active groups,
-the decomposition rules (to ``maximum depth``), ``EndEach()``; then ``End()``. ``EndEach`` and
-``End`` that take the L-string may return a new one. ``Stop()`` ends the derivation after the
-current step.
+the decomposition passes (to ``maximum depth``), ``EndEach()``; then ``End()``. ``Start``,
+``StartEach``, ``EndEach`` and ``End`` that take the L-string may return a new one. As in
+L-Py, a step that applies no rule ends the derivation (``End`` is then not called), and so
+does ``Stop()``.
 
 Interpretation (homomorphism) rules are read and checked but not applied: leafsurf interprets
 the derived string itself (:func:`leafsurf.lsystem.interpret`), with its own leaves at the leaf
@@ -133,7 +134,9 @@ class _Run:
             raise ModelFileError(f"{what} must be a whole number, got {value!r}",
                                  self.program.path) from None
 
-    def _hook(self, name: str, lstring: list[Module]):
+    def _hook(self, name: str, lstring: list[Module]) -> list[Module]:
+        """Call the model's ``name`` function if it has one (with the L-string if it takes
+        an argument); a returned L-string replaces the string, as in L-Py."""
         fn = self.runtime.namespace.get(name)
         if not callable(fn):
             return lstring
@@ -143,15 +146,22 @@ class _Run:
                                                                p.POSITIONAL_OR_KEYWORD)])
         except (TypeError, ValueError):
             nargs = 0
+        line = getattr(getattr(fn, "__code__", None), "co_firstlineno", None)
         if nargs >= 2:
             raise UnsupportedConstructError(f"{name}(lstring, scene) (the scene needs PlantGL)",
-                                            self.program.path, fn.__code__.co_firstlineno)
+                                            self.program.path, line)
         result = self._call(fn, f"{name}()", *([Lstring(lstring)] if nargs == 1 else []))
-        if nargs == 1 and result is not None and name in ("EndEach", "End"):
-            if isinstance(result, str):
-                result = parse_lstring(result, names=self.program.names)
+        if isinstance(result, tuple) and len(result) >= 2 and name in ("EndEach", "End"):
+            result = result[0]                  # (lstring, scene)
+        if result is None:
+            return lstring
+        if isinstance(result, str):
+            result = parse_lstring(result, names=self.program.names)
+        try:
             return _reindexed(to_modules(result, f"{name}()"))
-        return lstring
+        except (TypeError, LSystemError):
+            raise ModelFileError(f"{name}() returned {type(result).__name__}, not an L-string",
+                                 self.program.path, line) from None
 
     # ----------------------------------------------------------------- derivation
     def axiom(self) -> list[Module]:
@@ -159,23 +169,35 @@ class _Run:
                           "the axiom")
 
     def derive(self, steps: int) -> list[Module]:
+        """L-Py's ``Lsystem.derive``: ``Start``; then per step ``StartEach``, the production
+        rules, the decomposition passes, ``EndEach``; the derivation ends early when a step
+        applies no rule (and ``End`` is then not called, as in L-Py) or after ``Stop()``;
+        ``End`` after the last step."""
         rt, engine = self.runtime, self.engine
         s = self.axiom()
         engine._check_size(len(s), "the axiom")
-        self._hook("Start", s)
-        for it in range(steps):
-            rt.iteration = it
-            s = self._hook("StartEach", s) or s
-            step = f"{self.program.path}: derivation step {it + 1}"
+        rt.iteration = 0
+        s = self._hook("Start", s)
+        if not self.program.rules or not s:
+            return _reindexed(self._hook("End", s) if steps == self.derivation_length else s)
+        done, matching = 0, True
+        while matching and done < steps:
+            rt.iteration = done
+            s = self._hook("StartEach", s)
+            step = f"{self.program.path}: derivation step {done + 1}"
             try:
-                s = engine.produce(s, rt.group, step)
-                s = engine.rewrite(s, "decomposition", rt.group, step)
+                if engine.active("production", rt.group):
+                    s, matching = engine.produce(s, rt.group, step)
+                s, decomposed = engine.decompose(s, rt.group, step)
+                matching = matching or decomposed
             except Exception as exc:  # noqa: BLE001
-                raise self._fail(exc, f"at derivation step {it + 1}") from None
+                raise self._fail(exc, f"at derivation step {done + 1}") from None
             s = self._hook("EndEach", s)
             if rt.stopped:
                 break
-        s = self._hook("End", s)
+            done += 1
+        if done == steps:
+            s = self._hook("End", s)
         return _reindexed(s)
 
 
@@ -226,6 +248,7 @@ class LpyLSystem:
         n = run.derivation_length if derivation_length is None else int(derivation_length)
         if n < 0:
             raise LSystemError(f"derivation_length: must be >= 0, got {n}")
+        run.derivation_length = n              # L-Py's derive(n) with n steps to the end
         return run.derive(n)
 
     def interpret(self, modules=None, **turtle_options):

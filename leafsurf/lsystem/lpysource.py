@@ -202,8 +202,6 @@ class _Translator:
         except LSystemError as exc:
             raise self.syntax(str(exc), lineno) from None
         for m in mods:
-            if m.name == "%":
-                raise self.unsupported("the cut module '%'", lineno)
             if len(m.name) > 1 and m.name not in self.known:
                 raise self.unsupported(
                     f"the undeclared module name {m.name!r}", lineno,
@@ -411,8 +409,6 @@ class _Translator:
                 raise self.unsupported("a bracket in a left context", lineno)
         if any(p.name in "[]" for p in predecessor):
             raise self.unsupported("a bracket in a rule's predecessor", lineno)
-        if section == "decomposition" and (left or right or new_left):
-            raise self.unsupported("context in a decomposition rule", lineno)
         for p in new_left + left + predecessor + right:
             if p.name in QUERY_MODULES:
                 raise self.unsupported(f"the query module {p.name!r} in a rule", lineno,
