@@ -240,6 +240,8 @@ class _Translator:
                                                "test it in a multi-line rule's body instead")
                 else:
                     args.append(("const", a))
+            if not (m.name[0].isalpha() or m.name[0] == "_" or m.name in self.known):
+                raise self.syntax(f"{m.name!r} is not a module name (in a {what})", lineno)
             out.append(PatternModule(m.name, tuple(args)))
         return out
 
@@ -380,6 +382,9 @@ class _Translator:
         head = head.strip()
         if not head:
             raise self.syntax("a rule without a predecessor", lineno)
+        if len(_split_top(head, (":",))) > 1:
+            raise self.unsupported("a condition in the rule's header ('pred : condition')",
+                                   lineno, "test it in a multi-line rule's body")
         parts = _split_top(head, ("<<", ">>", "<", ">"))
         seps = [s for s, _ in parts[1:]]
         if ">>" in seps:
