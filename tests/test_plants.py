@@ -47,9 +47,9 @@ def test_read_lpy_errors(tmp_path):
     with pytest.raises(LSystemError, match="no such"):
         read_lpy(tmp_path / "missing.lpy")
     bad = tmp_path / "block.lpy"
-    bad.write_text("Axiom: A\nderivation length: 1\nproduction:\nA >> B :\n    produce B\n"
+    bad.write_text("Axiom: A\nderivation length: 1\nproduction:\nA >> B < C :\n    produce B\n"
                    "endlsystem\n")
-    with pytest.raises(LSystemError, match="line 4: the new right context '>>'"):
+    with pytest.raises(LSystemError, match="line 4: cannot read the contexts"):
         read_lpy(bad)
     noax = tmp_path / "noaxiom.lpy"
     noax.write_text("x = 1\n")

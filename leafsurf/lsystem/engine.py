@@ -11,7 +11,8 @@ matched (a function returning ``None``, a rule without ``produce``, does not app
 context looks back over ignored modules (``ignore:``; or those not in ``consider:``), over
 whole branches ``[...]`` and out of the current branch; a right context looks forward over
 ignored modules and whole branches, and stops at the end of the current branch. ``<<`` (new
-left context) looks back in the string being produced. After each step the decomposition
+left context) looks back in the string being produced. After ``backward()`` a step runs right
+to left and ``>>`` (new right context) looks at the string produced on the right. After each step the decomposition
 rules make passes over the string like a production step, at most ``maximum depth`` of them,
 until one applies no rule. A cut ``%`` drops itself and the rest of its branch.
 """
@@ -124,15 +125,21 @@ class RuleEngine:
         self.limit_text = limit_text
         self.before_call = before_call
         self.tables: dict[str, dict[int, dict[str, list[Rule]]]] = {}
+        self.backward_tables: dict[str, dict[int, dict[str, list[Rule]]]] = {}
         for rule in rules:
-            by_group = self.tables.setdefault(rule.spec.section, {})
-            by_group.setdefault(rule.spec.group, {}).setdefault(
-                rule.spec.predecessor[0].name, []).append(rule)
+            spec = rule.spec
+            if spec.applies(True):
+                self.tables.setdefault(spec.section, {}).setdefault(spec.group, {}).setdefault(
+                    spec.predecessor[0].name, []).append(rule)
+            if spec.applies(False):
+                self.backward_tables.setdefault(spec.section, {}).setdefault(
+                    spec.group, {}).setdefault(spec.predecessor[-1].name, []).append(rule)
         self.contextual = any(r.spec.contextual for r in rules)
 
     # ----------------------------------------------------------------- rule lookup
-    def _candidates(self, section: str, group: int, name: str) -> list[Rule]:
-        groups = self.tables.get(section)
+    def _candidates(self, section: str, group: int, name: str, forward: bool = True
+                    ) -> list[Rule]:
+        groups = (self.tables if forward else self.backward_tables).get(section)
         if not groups:
             return []
         first = groups.get(group, {}).get(name, [])
@@ -140,10 +147,10 @@ class RuleEngine:
             return first
         return first + groups.get(0, {}).get(name, [])
 
-    def active(self, section: str, group: int) -> bool:
+    def active(self, section: str, group: int, forward: bool = True) -> bool:
         """Whether ``group`` (with group 0) has rules of ``section`` (L-Py skips an empty
         production pass: it then does not end the derivation)."""
-        groups = self.tables.get(section, {})
+        groups = (self.tables if forward else self.backward_tables).get(section, {})
         return bool(groups.get(group) or groups.get(0))
 
     def _skip(self, name: str) -> bool:
@@ -200,7 +207,7 @@ class RuleEngine:
             while j < n:
                 name = s[j].name
                 if name == "[":
-                    j = table[j] + 1
+                    j = (table[j] if table is not None else _close_of(s, j)) + 1
                 elif self._skip(name):
                     j += 1
                 else:
@@ -215,10 +222,13 @@ class RuleEngine:
         return out
 
     # ----------------------------------------------------------------- one rule
-    def _try(self, rule: Rule, s, i: int, out, table) -> list | None:
+    def _try(self, rule: Rule, s, i: int, out, table, forward: bool = True) -> list | None:
+        """Apply ``rule`` with its predecessor starting at ``s[i]``: its successor's modules,
+        or None. ``out`` is the string being produced (forward: what is left of ``s[i]``;
+        backward: what is right of it, as a view in string order)."""
         spec = rule.spec
         k = len(spec.predecessor)
-        if i + k > len(s):
+        if i < 0 or i + k > len(s):
             return None
         values: list = []
         if spec.new_left:
@@ -241,6 +251,11 @@ class RuleEngine:
             if b is None:
                 return None
             values += b
+        if spec.new_right:
+            b = self._right(out, 0, spec.new_right, None)
+            if b is None:
+                return None
+            values += b
         self.before_call()
         result = rule.function(*values)
         if result is None:
@@ -253,15 +268,18 @@ class RuleEngine:
                                    f"modules ({self.limit_text})")
 
     # ----------------------------------------------------------------- passes
-    def produce(self, s: list[Module], group: int, step: str) -> tuple[list[Module], bool]:
+    def produce(self, s: list[Module], group: int, step: str, forward: bool = True
+                ) -> tuple[list[Module], bool]:
         """One production step: the new string and whether any rule applied."""
-        return self.step(s, "production", group, step)
+        return self.step(s, "production", group, step, forward)
 
-    def step(self, s: list[Module], section: str, group: int, step: str
-             ) -> tuple[list[Module], bool]:
+    def step(self, s: list[Module], section: str, group: int, step: str,
+             forward: bool = True) -> tuple[list[Module], bool]:
         """One pass of the ``section`` rules of ``group`` (and group 0) over ``s``, left to
         right: the new string and whether any rule applied. A cut ``%`` drops itself and the
         rest of its branch (up to its ``]``, or to the end of the string), as L-Py does."""
+        if not forward:
+            return self._step_backward(s, section, group, step)
         if section not in self.tables:
             return s, False
         table = _bracket_table(s) if self.contextual else None
@@ -287,12 +305,42 @@ class RuleEngine:
                 self._check_size(len(out), step)
         return out, matched
 
-    def decompose(self, s: list[Module], group: int, step: str) -> tuple[list[Module], bool]:
+    def _step_backward(self, s, section, group, step) -> tuple[list[Module], bool]:
+        """A pass right to left (after L-Py's ``backward()``): a predecessor is matched
+        ending at each module, and ``>>`` looks at the string already produced on the
+        right."""
+        if section not in self.backward_tables:
+            return s, False
+        table = _bracket_table(s) if self.contextual else None
+        rev: list[Module] = []                  # the new string, last module first
+        view = _Reversed(rev)
+        matched = False
+        i = len(s) - 1
+        while i >= 0:
+            m = s[i]
+            for rule in self._candidates(section, group, m.name, False):
+                k = len(rule.spec.predecessor)
+                res = self._try(rule, s, i - k + 1, view, table, False)
+                if res is not None:
+                    rev.extend(reversed(res))
+                    i -= k
+                    matched = True
+                    break
+            else:
+                rev.append(m)
+                i -= 1
+            if len(rev) > self.max_modules:
+                self._check_size(len(rev), step)
+        rev.reverse()
+        return rev, matched
+
+    def decompose(self, s: list[Module], group: int, step: str, forward: bool = True
+                  ) -> tuple[list[Module], bool]:
         """The decomposition passes after a production step: at most ``maximum depth``
         passes, until one applies no rule. Returns the string and whether any rule applied."""
         any_match = False
         for _ in range(self.max_depth["decomposition"]):
-            s, matched = self.step(s, "decomposition", group, step)
+            s, matched = self.step(s, "decomposition", group, step, forward)
             if not matched:
                 break
             any_match = True
@@ -311,6 +359,33 @@ def _end_of_branch(s, i: int) -> int:
                 return k
             depth -= 1
     return len(s)
+
+
+class _Reversed:
+    """A list built backwards, seen in string order (``view[0]`` is its last item)."""
+
+    def __init__(self, items: list):
+        self.items = items
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, j: int):
+        return self.items[len(self.items) - 1 - j]
+
+
+def _close_of(s, j: int) -> int:
+    """Index of the ``]`` matching the ``[`` at ``s[j]`` (``len(s) - 1`` if unmatched)."""
+    depth = 0
+    for k in range(j, len(s)):
+        name = s[k].name
+        if name == "[":
+            depth += 1
+        elif name == "]":
+            depth -= 1
+            if depth == 0:
+                return k
+    return len(s) - 1
 
 
 def _open_of(s, j: int) -> int:

@@ -186,9 +186,9 @@ class _Run:
             s = self._hook("StartEach", s)
             step = f"{self.program.path}: derivation step {done + 1}"
             try:
-                if engine.active("production", rt.group):
-                    s, matching = engine.produce(s, rt.group, step)
-                s, decomposed = engine.decompose(s, rt.group, step)
+                if engine.active("production", rt.group, rt.forward):
+                    s, matching = engine.produce(s, rt.group, step, rt.forward)
+                s, decomposed = engine.decompose(s, rt.group, step, rt.forward)
                 matching = matching or decomposed
             except Exception as exc:  # noqa: BLE001
                 raise self._fail(exc, f"at derivation step {done + 1}") from None

@@ -1,7 +1,8 @@
 """The namespace a model's Python code runs in: the names L-Py gives it.
 
 ``produce`` / ``nproduce`` (as translated by :mod:`leafsurf.lsystem.lpysource`),
-``getIterationNb``, ``useGroup``, ``getGroup``, ``Stop``, ``forward``, ``isForward``,
+``getIterationNb``, ``useGroup``, ``getGroup``, ``Stop``, ``forward``, ``backward``,
+``isForward``,
 ``Lstring``, ``extern``, ``context()`` (with ``context.turtle.setSurface``, ``context[name]``,
 ``context.options``), the functions of :mod:`math`, and, for the ``INITIALISATION`` section
 written by L-Py's editor, its scalars and functions; PlantGL objects there (materials, curves)
@@ -173,6 +174,7 @@ class LpyRuntime:
         self.iteration = 0
         self.group = 0
         self.stopped = False
+        self.forward = True
         self.namespace: dict[str, Any] = {}
         self.context = ReaderContext(self.namespace)
         self._build()
@@ -187,7 +189,7 @@ class LpyRuntime:
             "__lpy_produce__": self.produce, "__lpy_nproduce__": self.nproduce,
             "nproduce": self.nproduce_lstring, "getIterationNb": self.get_iteration,
             "useGroup": self.use_group, "getGroup": lambda: self.group,
-            "Stop": self.stop, "forward": lambda: None, "isForward": lambda: True,
+            "Stop": self.stop, "forward": self.set_forward, "isForward": lambda: self.forward,
             "backward": self.backward, "extern": self.extern, "context": self.get_context,
             "Lstring": lambda value=(): Lstring(value, self.names),
             "AxialTree": lambda value=(): Lstring(value, self.names),
@@ -220,7 +222,10 @@ class LpyRuntime:
         self.stopped = True
 
     def backward(self) -> None:
-        raise UnsupportedConstructError("backward() (a right-to-left derivation)", self.path)
+        self.forward = False
+
+    def set_forward(self) -> None:
+        self.forward = True
 
     def extern(self, **kw) -> None:
         for k, v in kw.items():

@@ -67,11 +67,17 @@ class RuleSpec:
     left: list[PatternModule] = field(default_factory=list)
     right: list[PatternModule] = field(default_factory=list)
     new_left: list[PatternModule] = field(default_factory=list)
+    new_right: list[PatternModule] = field(default_factory=list)
     params: tuple[str, ...] = ()
 
     @property
     def contextual(self) -> bool:
-        return bool(self.left or self.right or self.new_left)
+        return bool(self.left or self.right or self.new_left or self.new_right)
+
+    def applies(self, forward: bool) -> bool:
+        """Whether the rule is used in a derivation in that direction (``<<`` forward only,
+        ``>>`` backward only)."""
+        return not (self.new_right if forward else self.new_left)
 
 
 @dataclass
@@ -387,14 +393,12 @@ class _Translator:
                                    lineno, "test it in a multi-line rule's body")
         parts = _split_top(head, ("<<", ">>", "<", ">"))
         seps = [s for s, _ in parts[1:]]
-        if ">>" in seps:
-            raise self.unsupported("the new right context '>>'", lineno,
-                                   "it needs a backward derivation")
-        allowed = (["<<"], ["<"], [">"], ["<", ">"], ["<<", "<"], ["<<", ">"],
-                   ["<<", "<", ">"], [])
-        if seps not in allowed:
+        order = ["<<", "<", ">", ">>"]
+        if len(set(seps)) != len(seps) or seps != sorted(seps, key=order.index):
             raise self.syntax(f"cannot read the contexts of the predecessor {head!r}", lineno)
-        new_left = left = right = []
+        if "<<" in seps and ">>" in seps:
+            raise self.unsupported("a rule with both new contexts '<<' and '>>'", lineno)
+        new_left = left = right = new_right = []
         texts = [p for _, p in parts]
         idx = 0
         if "<<" in seps:
@@ -406,21 +410,27 @@ class _Translator:
         pred_text = texts[idx]
         predecessor = self.pattern(pred_text, lineno, "predecessor")
         if ">" in seps:
-            right = self.pattern(texts[idx + 1], lineno, "context")
+            idx += 1
+            right = self.pattern(texts[idx], lineno, "context")
+        if ">>" in seps:
+            idx += 1
+            new_right = self.pattern(texts[idx], lineno, "context")
         if not predecessor:
             raise self.syntax(f"the rule {head!r} has no predecessor module", lineno)
         for ctx in (left, new_left):
             if any(p.name in "[]" for p in ctx):
                 raise self.unsupported("a bracket in a left context", lineno)
+        if section != "production" and (new_left or new_right):
+            raise self.unsupported(f"a new context ('<<', '>>') in a {section} rule", lineno)
         if any(p.name in "[]" for p in predecessor):
             raise self.unsupported("a bracket in a rule's predecessor", lineno)
-        for p in new_left + left + predecessor + right:
+        for p in new_left + left + predecessor + right + new_right:
             if p.name in QUERY_MODULES:
                 raise self.unsupported(f"the query module {p.name!r} in a rule", lineno,
                                        "its parameters come from interpreting the string "
                                        "during the derivation")
         params: list[str] = []
-        for p in new_left + left + predecessor + right:
+        for p in new_left + left + predecessor + right + new_right:
             for kind, v in p.args:
                 if kind in ("var", "star"):
                     if v in params:
@@ -429,7 +439,7 @@ class _Translator:
                     params.append(v)
         fn = f"__lpy_rule_{len(self.rules)}__"
         spec = RuleSpec(section, group, lineno, head, fn, predecessor, left, right, new_left,
-                        tuple(params))
+                        new_right, tuple(params))
         sig = ", ".join(params)
         if one_line:
             code = f"def {fn}({sig}): return __lpy_produce__({self.successor(succ, lineno, balanced=True)})"
