@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from common import SHARED_DIR
+from leafsurf import LeafsurfError
 from leafsurf.lsystem import (LSystem, LSystemError, LSystemSizeError, ModelRunError,
                               TurtleWarning, UnsupportedConstructError, format_lstring,
                               interpret, read_lpy)
@@ -211,3 +212,18 @@ def test_cli_runaway_models_stop_at_the_limit(tmp_path):
         assert re.search(r"expo\.(lpy|py): .*past 5,000 modules.*raise it with --max-modules",
                          run.stderr), run.stderr
     assert not list(tmp_path.glob("*.usda"))
+
+
+def test_py_model_errors_name_the_model_line(tmp_path):
+    from leafsurf.canopy.plants import grow, load_model
+
+    model = tmp_path / "rule.py"
+    model.write_text("from leafsurf.lsystem import LSystem\nSPECIES = 'soybean'\n\n"
+                     "def grow_a(n):\n    return [('F', 1 / (n - 2)), ('A', n + 1)]\n\n"
+                     "def lsystem(age):\n    return LSystem('A(0)', derivation_length=age, "
+                     "productions={'A': grow_a})\n")
+    with pytest.raises(ModelRunError, match=r"rule\.py, line 5: .*ZeroDivisionError"):
+        grow(load_model(model), 5)
+    model.write_text("SPECIES = 'soybean'\n\ndef lsystem(age):\n    return 3\n")
+    with pytest.raises(LeafsurfError, match=r"lsystem\(2\) returned int"):
+        grow(load_model(model), 2)

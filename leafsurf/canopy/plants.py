@@ -147,6 +147,9 @@ def _guarded(lsystem_fn: Callable, path: str) -> Callable:
             raise
         except Exception as exc:  # noqa: BLE001
             raise model_error(exc, path, f"lsystem({age})") from None
+        if not callable(getattr(result, "derive", None)):
+            raise LeafsurfError(f"{path}: lsystem({age}) returned {type(result).__name__}, "
+                                "not an L-system (an object with derive())")
         return _GuardedLSystem(result, path)
 
     lsystem.__wrapped__ = lsystem_fn
