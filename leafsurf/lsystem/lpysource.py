@@ -10,7 +10,8 @@ with the **same line numbers** plus a description of the L-system (:class:`LpyPr
   ``__lpy_nproduce__([...])``, anywhere (rule bodies, functions of the header); a successor
   is a list of ``(name, (arg, ...))`` whose arguments are the Python expressions written;
 * ``Axiom:``, ``derivation length:`` and ``maximum depth:`` become lambdas evaluated after
-  the code ran; ``module``, ``ignore:``, ``consider:``, ``group N:``, ``endgroup``, the
+  the code ran (an ``Axiom:`` followed by an indented Python block is a function whose
+  ``produce`` gives the axiom); ``module``, ``ignore:``, ``consider:``, ``group N:``, ``endgroup``, the
   section headers and ``endlsystem`` become blank lines.
 
 So a traceback of the model's code points at the ``.lpy`` file's own lines. The rule engine
@@ -277,7 +278,7 @@ class _Translator:
     def run(self) -> LpyProgram:
         out: list[str] = []
         section, group = None, 0
-        in_body: RuleSpec | None = None
+        in_body: RuleSpec | bool | None = None
         depth_seen: dict[str, int] = {}
         for lineno, raw in enumerate(self.lines, 1):
             code = _strip_comment(raw).rstrip()
@@ -321,6 +322,13 @@ class _Translator:
                 elif kind == "code":
                     out.append(value)
                     continue
+                elif kind == "axiom block":
+                    if self._body_follows(lineno):
+                        out.append("def __lpy_axiom__():")
+                        in_body = True          # its Python body: produce gives the axiom
+                    else:
+                        out.append("__lpy_axiom__ = lambda: []")
+                    continue
                 out.append("")
                 continue
             if section is None:
@@ -334,6 +342,14 @@ class _Translator:
         return LpyProgram(self.path, "\n".join(out), self.init_code, self.init_line,
                           self.names, self.rules, self.has_axiom, self.ignore, self.consider)
 
+    def _body_follows(self, lineno: int) -> bool:
+        """Whether the next non-blank line after ``lineno`` (1-based) is indented."""
+        for raw in self.lines[lineno:]:
+            code = _strip_comment(raw).rstrip()
+            if code.strip():
+                return code[0].isspace()
+        return False
+
     def directive(self, stripped: str, low: str, lineno: int, section):
         """(kind, value) of an L-system line at column 0, or None for code / a rule."""
         if low in SECTIONS:
@@ -344,6 +360,8 @@ class _Translator:
             return "module", None
         if low.startswith("axiom:"):
             self.has_axiom = True
+            if not stripped[len("axiom:"):].strip():
+                return "axiom block", None
             expr = self.successor(stripped[len("axiom:"):], lineno, balanced=True)
             return "code", f"__lpy_axiom__ = lambda: {expr}"
         if low.startswith("derivation length:"):
