@@ -6,6 +6,7 @@ errors are one message with the file and line, runaway models stop at the module
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import re
@@ -81,6 +82,9 @@ MODEL_FILES = sorted(MODELS_DIR.glob("*.lpy"))
 def test_construct_models(path):
     meta = _meta(path)
     params = json.loads(meta.get("parameters", "{}"))
+    if meta.get("without") == "plantgl" and importlib.util.find_spec("openalea") is not None \
+            and importlib.util.find_spec("openalea.plantgl") is not None:
+        pytest.skip("PlantGL is installed: its objects are real, not refused")
     if "expect" in meta:
         assert format_lstring(read_lpy(path, params).derive()) == meta["expect"], meta["why"]
         return

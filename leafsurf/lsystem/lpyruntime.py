@@ -38,9 +38,10 @@ class Lstring(list):
 
 
 class PlantGLStandIn:
-    """A PlantGL object made by the ``INITIALISATION`` section without PlantGL: kept so the
-    section runs (a material handed to the turtle, a curve put in the namespace) but refused
-    as soon as the model evaluates or prints it, since PlantGL's numbers cannot be promised."""
+    """A PlantGL object made without PlantGL (in the ``INITIALISATION`` section or the
+    model's code): kept so the code runs (a material handed to the turtle, a curve put in the
+    namespace) but refused as soon as the model computes with it or prints it, since
+    PlantGL's numbers cannot be promised."""
 
     def __init__(self, kind: str, *args, **kwargs):
         object.__setattr__(self, "_kind", kind)
@@ -51,8 +52,9 @@ class PlantGLStandIn:
         path, line = self._where
         label = f"{self._kind} {self.name!r}" if self.name else self._kind
         raise UnsupportedConstructError(
-            f"{what} the PlantGL {label} of the INITIALISATION section", path, line,
-            "leafsurf reads the section's scalars and plain values; its curves need PlantGL")
+            f"{what} the PlantGL {label}", path, line,
+            "PlantGL is not installed: leafsurf's reader keeps PlantGL objects (curves, "
+            "vectors, materials) only where the model does not compute with them")
 
     def __setattr__(self, key, value):
         object.__setattr__(self, key, value)
@@ -72,6 +74,20 @@ class PlantGLStandIn:
 
     def __iter__(self):
         self._refuse("iterating over")
+
+
+def _refusing(what: str):
+    def method(self, *args, **kwargs):
+        self._refuse(what)
+    return method
+
+
+for _name in ("__float__", "__int__", "__index__", "__bool__", "__len__", "__getitem__",
+              "__add__", "__radd__", "__sub__", "__rsub__", "__mul__", "__rmul__",
+              "__truediv__", "__rtruediv__", "__neg__", "__abs__", "__lt__", "__le__",
+              "__gt__", "__ge__", "__eq__", "__ne__"):
+    setattr(PlantGLStandIn, _name, _refusing(f"using ({_name.strip('_')})"))
+del _name
 
 
 class _StandInModule:
