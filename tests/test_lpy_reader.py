@@ -231,3 +231,23 @@ def test_py_model_errors_name_the_model_line(tmp_path):
     model.write_text("SPECIES = 'soybean'\n\ndef lsystem(age):\n    return 3\n")
     with pytest.raises(LeafsurfError, match=r"lsystem\(2\) returned int"):
         grow(load_model(model), 2)
+
+
+def test_derive_command_age_and_parameters():
+    """``--age`` is the AGE extern where the model has one, else the number of steps;
+    ``-D`` sets any extern."""
+    from leafsurf.cli.lsystem import _parameters, derive_model
+
+    shoot = str(ROOT / "lsystem_examples" / "soybean_shoot.lpy")
+    modules, steps = derive_model(shoot, 2, {})
+    assert steps == 2 and sum(m.name == "Leaf" for m in modules) == 2
+    iteration = str(MODELS_DIR / "iteration_nb.lpy")
+    assert format_lstring(derive_model(iteration, 2, {})[0]) == "F(0)F(1)A"
+    params = _parameters(["N=3", "NAME=soy"])
+    assert params == {"N": 3, "NAME": "soy"}
+    extern = str(MODELS_DIR / "extern_parameters.lpy")
+    assert format_lstring(derive_model(extern, None, params)[0]) == "F(1)F(1)F(1)A(3)"
+    with pytest.raises(LeafsurfError, match="-D: expected NAME=VALUE"):
+        _parameters(["3=N"])
+    with pytest.raises(LeafsurfError, match="--age: must be >= 0"):
+        derive_model(extern, -1, {})

@@ -168,9 +168,16 @@ class _LpyDerivation:
 
         from ..lsystem.lpyfile import declared_module_names, parse_lpy_lstring
 
+        from ..lsystem.errors import model_error
+
         names = declared_module_names(self.path)
-        ls = Lsystem(self.path, {"AGE": self.age})
-        return parse_lpy_lstring(str(ls.derive()), names)
+        try:
+            text = str(Lsystem(self.path, {"AGE": self.age}).derive())
+        except LeafsurfError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - L-Py's error in the model, one message
+            raise model_error(exc, self.path, "deriving with L-Py") from None
+        return parse_lpy_lstring(text, names)
 
 
 def _lpy_lsystem(path: str, age: int):
