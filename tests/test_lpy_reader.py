@@ -86,7 +86,10 @@ def test_construct_models(path):
             and importlib.util.find_spec("openalea.plantgl") is not None:
         pytest.skip("PlantGL is installed: its objects are real, not refused")
     if "expect" in meta:
-        assert format_lstring(read_lpy(path, params).derive()) == meta["expect"], meta["why"]
+        modules = read_lpy(path, params).derive()
+        assert format_lstring(modules) == meta["expect"], meta["why"]
+        if "modules" in meta:
+            assert len(modules) == int(meta["modules"])
         return
     kind = UnsupportedConstructError if "refuse" in meta else ModelRunError
     with pytest.raises(kind) as info:
@@ -113,7 +116,7 @@ def test_declared_names_and_lpy_strings():
     assert names == {"A", "LeafR"}
     got = parse_lpy_lstring("F(1)LeafR(80)A(2)", names)
     assert [(m.name, m.args) for m in got] == [("F", (1,)), ("LeafR", (80,)), ("A", (2,))]
-    plain = parse_lpy_lstring("F(1)LeafR(80)", set())
+    plain = parse_lpy_lstring("F(1)LeafR(80)", {"Leaf"})
     assert [m.name for m in plain] == ["F", "Leaf", "R"]      # what went wrong before
 
 

@@ -29,8 +29,8 @@ from .engine import Rule, RuleEngine, to_modules
 from .errors import (ModelFileError, UnsupportedConstructError,
                      max_modules_limit, model_error)
 from .lpyruntime import Lstring, LpyRuntime
-from .lpysource import LpyProgram, translate
-from .lstring import LSystemError, Module, format_lstring, parse_lstring
+from .lpysource import LpyProgram, parse_lpy, translate
+from .lstring import LSystemError, Module, format_lstring
 
 __all__ = ["read_lpy", "LpyLSystem", "LPY_SECTIONS", "declared_module_names",
            "parse_lpy_lstring"]
@@ -60,10 +60,10 @@ def declared_module_names(path: str | os.PathLike) -> set[str]:
 
 
 def parse_lpy_lstring(text: str, names) -> list[Module]:
-    """Parse an L-string printed by L-Py for a model that declares ``names``: declared names
-    are matched first (longest first), so ``LeafR(80)`` of a model declaring ``LeafR`` is one
-    module, not ``Leaf`` then ``R(80)``."""
-    return parse_lstring(text, names=set(names))
+    """Parse an L-string printed by L-Py for a model that declares ``names``, as L-Py reads
+    it: declared names are matched first (longest first), so ``LeafR(80)`` of a model
+    declaring ``LeafR`` is one module, not ``Leaf`` then ``R(80)``."""
+    return parse_lpy(text, names)
 
 
 class _Run:
@@ -156,7 +156,7 @@ class _Run:
         if result is None:
             return lstring
         if isinstance(result, str):
-            result = parse_lstring(result, names=self.program.names)
+            result = parse_lpy(result, self.program.names)
         try:
             return _reindexed(to_modules(result, f"{name}()"))
         except (TypeError, LSystemError):

@@ -16,7 +16,7 @@ import math
 from typing import Any, Mapping
 
 from .errors import UnsupportedConstructError
-from .lstring import LSystemError, Module, format_lstring, parse_lstring
+from .lstring import LSystemError, Module, format_lstring
 
 __all__ = ["LpyRuntime", "Lstring", "PlantGLStandIn"]
 
@@ -27,7 +27,9 @@ class Lstring(list):
 
     def __init__(self, value: Any = (), names=()):
         if isinstance(value, str):
-            value = parse_lstring(value, names=names)
+            from .lpysource import parse_lpy
+
+            value = parse_lpy(value, names)
         super().__init__(Module(m[0], tuple(m[1])) if isinstance(m, tuple) else m
                          for m in value)
 

@@ -27,7 +27,8 @@ from dataclasses import dataclass, field
 from .errors import LpySyntaxError, UnsupportedConstructError
 from .lstring import LSystemError, RawArg, TURTLE_MODULE_NAMES, parse_lstring
 
-__all__ = ["translate", "LpyProgram", "RuleSpec", "PatternModule", "INIT_MARK", "SECTIONS"]
+__all__ = ["translate", "parse_lpy", "LpyProgram", "RuleSpec", "PatternModule", "INIT_MARK",
+           "SECTIONS"]
 
 #: the line separating the model from L-Py's editor data (scalars, curves, materials)
 INIT_MARK = "###### INITIALISATION ######"
@@ -94,6 +95,14 @@ class LpyProgram:
     has_axiom: bool
     ignore: set[str] = field(default_factory=set)
     consider: set[str] = field(default_factory=set)
+
+
+def parse_lpy(text: str, names, *, fragment: bool = False):
+    """Read an L-string as L-Py does for a model declaring ``names``: declared and
+    predefined (turtle) names are one module each, longest first; any other letter is a
+    module of its own (``Internode(1)`` undeclared is ``I n t e r n o d e(1)``)."""
+    return parse_lstring(text, names=set(names) | TURTLE_MODULE_NAMES, default_names=False,
+                         auto_names=False, check_brackets=not fragment)
 
 
 def _strip_comment(line: str) -> str:
@@ -204,17 +213,9 @@ class _Translator:
     # ---------------------------------------------------------------- L-strings
     def modules(self, text: str, lineno: int, *, fragment: bool = True):
         try:
-            mods = parse_lstring(text, names=self.known, default_names=False,
-                                 check_brackets=not fragment)
+            return parse_lpy(text, self.names, fragment=fragment)
         except LSystemError as exc:
             raise self.syntax(str(exc), lineno) from None
-        for m in mods:
-            if len(m.name) > 1 and m.name not in self.known:
-                raise self.unsupported(
-                    f"the undeclared module name {m.name!r}", lineno,
-                    f"L-Py reads it as {len(m.name)} one-letter modules; declare it with "
-                    f"'module {m.name}'")
-        return mods
 
     def successor(self, text: str, lineno: int, *, balanced: bool = False) -> str:
         """Python expression of the list of ``(name, (args...))`` of successor ``text``
@@ -267,6 +268,8 @@ class _Translator:
         if m is None:
             return line
         succ = code[m.end():]
+        if m.group(1) == "nproduce" and succ.lstrip().startswith("("):
+            return line                         # nproduce(lstring), the function
         if m.group(1) == "produce" and succ.strip().startswith("*") and succ.strip() != "*":
             raise self.unsupported("'produce' followed by something after '*'", lineno)
         expr = self.successor(succ, lineno)
