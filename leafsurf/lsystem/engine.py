@@ -12,9 +12,10 @@ context looks back over ignored modules (``ignore:``; or those not in ``consider
 whole branches ``[...]`` and out of the current branch; a right context looks forward over
 ignored modules and whole branches, and stops at the end of the current branch. ``<<`` (new
 left context) looks back in the string being produced. After ``backward()`` a step runs right
-to left and ``>>`` (new right context) looks at the string produced on the right. After each step the decomposition
-rules make passes over the string like a production step, at most ``maximum depth`` of them,
-until one applies no rule. A cut ``%`` drops itself and the rest of its branch.
+to left and ``>>`` (new right context) looks at the string produced on the right. After each
+step the decomposition rules make passes over the string like a production step, at most
+``maximum depth`` of them, until one applies no rule. A cut ``%`` drops itself and the rest of
+its branch.
 """
 
 from __future__ import annotations

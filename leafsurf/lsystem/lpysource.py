@@ -11,8 +11,8 @@ with the **same line numbers** plus a description of the L-system (:class:`LpyPr
   is a list of ``(name, (arg, ...))`` whose arguments are the Python expressions written;
 * ``Axiom:``, ``derivation length:`` and ``maximum depth:`` become lambdas evaluated after
   the code ran (an ``Axiom:`` followed by an indented Python block is a function whose
-  ``produce`` gives the axiom); ``module``, ``ignore:``, ``consider:``, ``group N:``, ``endgroup``, the
-  section headers and ``endlsystem`` become blank lines.
+  ``produce`` gives the axiom); ``module``, ``ignore:``, ``consider:``, ``group N:``,
+  ``endgroup``, the section headers and ``endlsystem`` become blank lines.
 
 So a traceback of the model's code points at the ``.lpy`` file's own lines. The rule engine
 (:mod:`leafsurf.lsystem.engine`) runs the result. What this reader does not implement raises
@@ -463,7 +463,8 @@ class _Translator:
                         new_right, tuple(params))
         sig = ", ".join(params)
         if one_line:
-            code = f"def {fn}({sig}): return __lpy_produce__({self.successor(succ, lineno, balanced=True)})"
+            expr = self.successor(succ, lineno, balanced=True)
+            code = f"def {fn}({sig}): return __lpy_produce__({expr})"
         else:
             code = f"def {fn}({sig}):"
         return spec, code
