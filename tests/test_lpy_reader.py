@@ -254,3 +254,13 @@ def test_derive_command_age_and_parameters():
         _parameters(["3=N"])
     with pytest.raises(LeafsurfError, match="--age: must be >= 0"):
         derive_model(extern, -1, {})
+
+
+def test_step_limit_before_the_work(monkeypatch):
+    lsys = read_lpy(MODELS_DIR / "iteration_nb.lpy")
+    with pytest.raises(LSystemSizeError, match="derivation length 200,000: more than the "
+                       "limit of 100,000 .*LEAFSURF_MAX_STEPS"):
+        lsys.derive(200_000)
+    monkeypatch.setenv("LEAFSURF_MAX_STEPS", "2")
+    with pytest.raises(LSystemSizeError, match="limit of 2 "):
+        LSystem("A", derivation_length=3).derive()

@@ -12,7 +12,8 @@ import traceback
 from .lstring import LSystemError
 
 __all__ = ["ModelFileError", "LpySyntaxError", "UnsupportedConstructError", "ModelRunError",
-           "LSystemSizeError", "model_error", "DEFAULT_MAX_MODULES", "max_modules_limit"]
+           "LSystemSizeError", "model_error", "DEFAULT_MAX_MODULES", "max_modules_limit",
+           "DEFAULT_MAX_STEPS", "check_steps"]
 
 
 class ModelFileError(LSystemError):
@@ -75,6 +76,27 @@ DEFAULT_MAX_MODULES = 1_000_000
 #: a rough size of one module of a derived string in memory (object, tuple of args, floats),
 #: for the estimate against the machine's memory; the old and the new string are both alive
 BYTES_PER_MODULE = 400
+
+
+#: derivation steps one derivation may take unless raised (``LEAFSURF_MAX_STEPS``): a model
+#: whose string does not grow would otherwise run as long as the age asked
+DEFAULT_MAX_STEPS = 100_000
+
+
+def check_steps(steps: int, what: str = "derivation length") -> int:
+    """``steps`` if it is within the step limit (``LEAFSURF_MAX_STEPS``, default
+    :data:`DEFAULT_MAX_STEPS`), else :class:`LSystemSizeError` before any work."""
+    env = os.environ.get("LEAFSURF_MAX_STEPS")
+    try:
+        limit = int(env) if env else DEFAULT_MAX_STEPS
+    except ValueError:
+        raise LSystemError(f"LEAFSURF_MAX_STEPS: expected a whole number of steps, got "
+                           f"{env!r}") from None
+    if int(steps) > limit:
+        raise LSystemSizeError(f"{what} {int(steps):,}: more than the limit of {limit:,} "
+                               "derivation steps; raise it with the environment variable "
+                               "LEAFSURF_MAX_STEPS")
+    return int(steps)
 
 
 def _available_memory() -> int | None:

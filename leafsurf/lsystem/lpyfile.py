@@ -26,7 +26,7 @@ from typing import Any, Mapping
 
 from .._errors import LeafsurfError
 from .engine import Rule, RuleEngine, to_modules
-from .errors import (ModelFileError, UnsupportedConstructError,
+from .errors import (ModelFileError, UnsupportedConstructError, check_steps,
                      max_modules_limit, model_error)
 from .lpyruntime import Lstring, LpyRuntime
 from .lpysource import LpyProgram, parse_lpy, translate
@@ -248,6 +248,7 @@ class LpyLSystem:
         n = run.derivation_length if derivation_length is None else int(derivation_length)
         if n < 0:
             raise LSystemError(f"derivation_length: must be >= 0, got {n}")
+        check_steps(n, f"{self.path}: derivation length")
         run.derivation_length = n              # L-Py's derive(n) with n steps to the end
         return run.derive(n)
 

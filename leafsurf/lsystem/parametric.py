@@ -36,7 +36,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-from .errors import LSystemSizeError, max_modules_limit
+from .errors import LSystemSizeError, check_steps, max_modules_limit
 from .lstring import LSystemError, Module, format_lstring, parse_lstring
 from .turtle import Interpretation, interpret
 
@@ -209,6 +209,7 @@ class LSystem:
             The derived L-string, each module's ``index`` its position.
         """
         n = self.derivation_length if derivation_length is None else int(derivation_length)
+        check_steps(n)
         self._limit = max_modules_limit(self.max_modules)
         modules = self.axiom
         for _ in range(n):
