@@ -7,8 +7,13 @@ A *plant model* is an L-system that grows with age and names its leaves ``Leaf(l
   ``SPECIES`` (a species of the leaf library) and ``UNITS`` (e.g. ``'mm'``), as in
   ``lsystem_examples/*.py``, or
 * an ``.lpy`` file with ``extern(AGE=...)`` and a ``SPECIES = '...'`` line: run by L-Py when it
-  is installed, otherwise read by :func:`leafsurf.lsystem.lpyfile.read_lpy` (the subset of the
-  file syntax simple models use).
+  is installed (its string read with the module names the model declares), otherwise by
+  :func:`leafsurf.lsystem.lpyfile.read_lpy` (L-Py's language; ``docs/lpy_support.md`` lists
+  what it supports and refuses).
+
+A model's own failure (a syntax error, an exception in a rule or in ``lsystem(age)``) is one
+:class:`~leafsurf.lsystem.errors.ModelRunError` naming the model file and its line; a
+derivation stops at the module limit (:func:`leafsurf.lsystem.errors.max_modules_limit`).
 
 :func:`grow` derives the model at an age and interprets it with leafsurf's turtle (L-Py's
 frames); :func:`build_canopy` places plants on a layout, each leaf an instance of a template of
