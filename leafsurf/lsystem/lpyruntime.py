@@ -16,7 +16,7 @@ import math
 from typing import Any, Mapping
 
 from .errors import UnsupportedConstructError
-from .lstring import LSystemError, Module, format_lstring
+from .lstring import Module, format_lstring
 
 __all__ = ["LpyRuntime", "Lstring", "PlantGLStandIn"]
 
@@ -165,9 +165,6 @@ class ReaderContext:
     def get(self, key, default=None):
         return self._ns.get(key, default)
 
-    def turtle_(self):
-        return self.turtle
-
 
 class LpyRuntime:
     """State of one model's run: the namespace, the ``nproduce`` buffer, the iteration number,
@@ -267,14 +264,10 @@ class LpyRuntime:
                 root.plantgl.math = mod
                 return root
         if name == "openalea.lpy" or name.startswith("openalea.lpy."):
-            raise UnsupportedConstructError(f"'import {name}' in the model", self.path,
-                                            None, "it needs L-Py itself")
+            try:
+                return builtins.__import__(name, globals, locals, fromlist, level)
+            except ImportError:
+                raise UnsupportedConstructError(f"'import {name}' in the model", self.path,
+                                                None, "it needs L-Py itself") from None
         return builtins.__import__(name, globals, locals, fromlist, level)
 
-
-def check_plain(value: Any, what: str) -> None:
-    """Refuse a stand-in where a number is needed (kept for callers that check early)."""
-    if isinstance(value, PlantGLStandIn):
-        value._refuse(f"{what}:")
-    if not isinstance(value, (int, float, str, bool, tuple, list, type(None))):
-        raise LSystemError(f"{what}: unexpected {type(value).__name__}")
