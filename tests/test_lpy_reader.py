@@ -51,11 +51,12 @@ def _meta(path: Path) -> dict:
 @pytest.mark.parametrize("name", REFERENCES)
 def test_reference_models_derive_and_place_leaves_as_lpy(name, capsys):
     ref = _reference(name)
-    modules = read_lpy(REFERENCE_DIR / f"{name}.lpy").derive()
+    lsys = read_lpy(REFERENCE_DIR / f"{name}.lpy")
+    modules = lsys.derive()
     assert format_lstring(modules) == ref["lstring"]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TurtleWarning)
-        leaves = [p for p in interpret(modules).leaves if p.name == "Leaf"]
+        leaves = [p for p in lsys.interpret(modules).leaves if p.name == "Leaf"]
     assert [p.index for p in leaves] == [e["index"] for e in ref["leaves"]]
     assert [list(p.args) for p in leaves] == [e["args"] for e in ref["leaves"]]
     for p, e in zip(leaves, ref["leaves"]):
@@ -90,6 +91,12 @@ def test_construct_models(path):
         assert format_lstring(modules) == meta["expect"], meta["why"]
         if "modules" in meta:
             assert len(modules) == int(meta["modules"])
+        if "leaf_z" in meta:                    # drawn after the interpretation rules
+            leaves = read_lpy(path, params).interpret().leaves
+            assert [p.position[2] for p in leaves] == pytest.approx(
+                [float(z) for z in meta["leaf_z"].split()])
+            assert [p.index for p in leaves] == [i for i, m in enumerate(modules)
+                                                 if m.name == "Leaf"]
         return
     kind = UnsupportedConstructError if "refuse" in meta else ModelRunError
     with pytest.raises(kind) as info:

@@ -210,8 +210,13 @@ def _grow(model, age: int):
         model = load_model(model)
     if int(age) < 0:
         raise ValueError(f"age: must be >= 0, got {age}")
-    modules = list(model.lsystem(int(age)).derive())
-    return interpret(modules, leaf_modules={"Leaf": model.leaf_params}), plant_groups(modules)
+    lsys = model.lsystem(int(age))
+    modules = list(lsys.derive())
+    drawn = modules
+    if callable(getattr(lsys, "homomorphism", None)):   # an .lpy's interpretation rules
+        drawn = lsys.homomorphism(modules, keep={"Leaf"})
+    return (interpret(drawn, leaf_modules={"Leaf": model.leaf_params}),
+            plant_groups(modules))
 
 
 def plant_groups(modules) -> np.ndarray:

@@ -335,6 +335,46 @@ class RuleEngine:
         rev.reverse()
         return rev, matched
 
+    def homomorphism(self, s: list[Module], group: int, keep=frozenset()) -> list[Module]:
+        """The interpretation (homomorphism) rules applied to ``s`` as L-Py does before
+        drawing: each module rewritten recursively, at most ``maximum depth`` rules deep;
+        what a rule produces keeps the index of the module it replaces. Modules named in
+        ``keep`` (the leaves leafsurf draws itself) are left as they are."""
+        out: list[Module] = []
+        if self.active("interpretation", group):
+            self._homomorphism(s, group, self.max_depth["interpretation"], frozenset(keep),
+                               out, None)
+            return out
+        return list(s)
+
+    def _homomorphism(self, s, group, depth, keep, out, index) -> None:
+        table = _bracket_table(s) if self.contextual else None
+        i, n = 0, len(s)
+        while i < n:
+            m = s[i]
+            if m.name == "%":
+                i = _end_of_branch(s, i)
+                continue
+            res = None
+            if m.name not in keep:
+                for rule in self._candidates("interpretation", group, m.name):
+                    res = self._try(rule, s, i, [], table)
+                    if res is not None:
+                        k = len(rule.spec.predecessor)
+                        break
+            at = m.index if index is None else index
+            if res is None:
+                out.append(m if index is None else m.with_index(at))
+                i += 1
+                continue
+            if depth > 1:
+                self._homomorphism(res, group, depth - 1, keep, out, at)
+            else:
+                out.extend(x.with_index(at) for x in res)
+            i += k
+            if len(out) > self.max_modules:
+                self._check_size(len(out), "interpretation rules")
+
     def decompose(self, s: list[Module], group: int, step: str, forward: bool = True
                   ) -> tuple[list[Module], bool]:
         """The decomposition passes after a production step: at most ``maximum depth``

@@ -10,9 +10,10 @@ the decomposition passes (to ``maximum depth``), ``EndEach()``; then ``End()``. 
 L-Py, a step that applies no rule ends the derivation (``End`` is then not called), and so
 does ``Stop()``.
 
-Interpretation (homomorphism) rules are read and checked but not applied: leafsurf interprets
-the derived string itself (:func:`leafsurf.lsystem.interpret`), with its own leaves at the leaf
-modules. What the reader does not implement is refused with
+Interpretation (homomorphism) rules do not change the derived string (L-Py's ``derive()``);
+:meth:`LpyLSystem.homomorphism` applies them before leafsurf's turtle draws the string
+(:meth:`LpyLSystem.interpret`, :func:`leafsurf.canopy.plants.grow`), except to the leaf
+modules, which leafsurf draws itself with its own leaves. What the reader does not implement is refused with
 :class:`~leafsurf.lsystem.errors.UnsupportedConstructError` naming the construct and its line
 (``docs/lpy_support.md`` has the table); a failure of the model's own code is one
 :class:`~leafsurf.lsystem.errors.ModelRunError` naming the file and line.
@@ -245,6 +246,7 @@ class LpyLSystem:
         run, self._first = self._first, None
         if run is None:
             run = _Run(self.program, self.parameters, self.max_modules)
+        self._last = run
         n = run.derivation_length if derivation_length is None else int(derivation_length)
         if n < 0:
             raise LSystemError(f"derivation_length: must be >= 0, got {n}")
@@ -252,13 +254,31 @@ class LpyLSystem:
         run.derivation_length = n              # L-Py's derive(n) with n steps to the end
         return run.derive(n)
 
+    def homomorphism(self, modules: list[Module], keep=("Leaf", "~", "surface")
+                     ) -> list[Module]:
+        """``modules`` (a string this model derived) with the model's interpretation rules
+        applied as L-Py applies them before drawing (the group and the model's state of the
+        last derivation), except to the modules named in ``keep``: the leaves leafsurf draws
+        itself, whose rules draw PlantGL geometry. The result's modules keep the indices of
+        the modules they come from."""
+        run = getattr(self, "_last", None) or self._first
+        if run is None:
+            run = self._last = _Run(self.program, self.parameters, self.max_modules)
+        try:
+            return run.engine.homomorphism(modules, run.runtime.group, keep)
+        except Exception as exc:  # noqa: BLE001
+            raise run._fail(exc, "in an interpretation rule") from None
+
     def interpret(self, modules=None, **turtle_options):
-        """Run leafsurf's turtle (:func:`leafsurf.lsystem.interpret`) on the derived string."""
-        from .turtle import interpret
+        """Run leafsurf's turtle (:func:`leafsurf.lsystem.interpret`) on the derived string,
+        after the interpretation rules (:meth:`homomorphism`; the leaf modules are left to
+        leafsurf)."""
+        from .turtle import _leaf_spec, interpret
 
         modules = self.derive() if modules is None else modules
+        keep = set(_leaf_spec(turtle_options.get("leaf_modules")))
         turtle_options.setdefault("names", self.names)
-        return interpret(modules, **turtle_options)
+        return interpret(self.homomorphism(modules, keep), **turtle_options)
 
     def __str__(self) -> str:
         return format_lstring(self.derive())
