@@ -57,6 +57,8 @@ def test_reference_models_derive_and_place_leaves_as_lpy(name, capsys):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TurtleWarning)
         leaves = [p for p in lsys.interpret(modules).leaves if p.name == "Leaf"]
+        plain = [p for p in interpret(modules).leaves if p.name == "Leaf"]
+    assert [p.index for p in plain] == [p.index for p in leaves]   # no interpretation rules
     assert [p.index for p in leaves] == [e["index"] for e in ref["leaves"]]
     assert [list(p.args) for p in leaves] == [e["args"] for e in ref["leaves"]]
     for p, e in zip(leaves, ref["leaves"]):

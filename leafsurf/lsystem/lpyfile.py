@@ -13,8 +13,9 @@ does ``Stop()``.
 Interpretation (homomorphism) rules do not change the derived string (L-Py's ``derive()``);
 :meth:`LpyLSystem.homomorphism` applies them before leafsurf's turtle draws the string
 (:meth:`LpyLSystem.interpret`, :func:`leafsurf.canopy.plants.grow`), except to the leaf
-modules, which leafsurf draws itself with its own leaves. What the reader does not implement is refused with
-:class:`~leafsurf.lsystem.errors.UnsupportedConstructError` naming the construct and its line
+modules, which leafsurf draws itself with its own leaves. What the reader does not implement
+is refused with :class:`~leafsurf.lsystem.errors.UnsupportedConstructError` naming the
+construct and its line
 (``docs/lpy_support.md`` has the table); a failure of the model's own code is one
 :class:`~leafsurf.lsystem.errors.ModelRunError` naming the file and line.
 """
