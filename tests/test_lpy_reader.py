@@ -273,3 +273,14 @@ def test_step_limit_before_the_work(monkeypatch):
     monkeypatch.setenv("LEAFSURF_MAX_STEPS", "2")
     with pytest.raises(LSystemSizeError, match="limit of 2 "):
         LSystem("A", derivation_length=3).derive()
+
+
+def test_undeclared_leaf_is_named_in_the_canopy_error(tmp_path):
+    from leafsurf.canopy.plants import build_canopy
+
+    model = tmp_path / "noleaf.lpy"
+    model.write_text("extern(AGE=3)\nSPECIES = 'soybean'\nmodule A\nAxiom: A\n"
+                     "derivation length: AGE\nproduction:\nA --> F [ +(30) Leaf(10, 5) ] A\n"
+                     "endlsystem\n")
+    with pytest.raises(LeafsurfError, match="declare 'module Leaf'"):
+        build_canopy(model, age=2)

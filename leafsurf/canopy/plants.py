@@ -65,6 +65,11 @@ class PlantModel:
     leaf_params: tuple[str, ...] = ("length", "bend")
 
     @property
+    def path_is_lpy(self) -> bool:
+        """Whether the model is an ``.lpy`` file (its lsystem is read from L-Py's text)."""
+        return getattr(self.lsystem, "lpy", False)
+
+    @property
     def meters_per_unit(self) -> float:
         return meters_per_unit(self.units, strict=True, what=f"model {self.name}: units")
 
@@ -111,6 +116,8 @@ def load_model(path: str | os.PathLike) -> PlantModel:
 
         def lsys(age: int, _path=path):
             return _lpy_lsystem(_path, age)
+
+        lsys.lpy = True
 
         return PlantModel(name, lsys, _lpy_constant(text, "SPECIES", "soybean"),
                           _lpy_constant(text, "UNITS", "mm"))
@@ -284,7 +291,10 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
     interp, group = _grow(model, age)
     if not interp.leaves:
         raise LeafsurfError(f"{model.name} at age {age}: the L-string has no Leaf modules, "
-                            "so there is no leaf to place (grow it longer)")
+                            "so there is no leaf to place (grow it longer"
+                            + ("; or declare 'module Leaf': as in L-Py, an undeclared name "
+                               "is read one letter a module" if model.path_is_lpy else "")
+                            + ")")
     n_sub = int(group.max()) + 1 if len(group) else 1
     rng = np.random.default_rng(seed)
     protos: dict[tuple[int, float], int] = {}
