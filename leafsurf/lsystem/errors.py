@@ -50,7 +50,7 @@ class UnsupportedConstructError(ModelFileError):
     deriving a different L-string than L-Py would. ``construct`` names it."""
 
     def __init__(self, construct: str, path=None, line=None, hint: str = ""):
-        self.construct = construct
+        self.construct, self.hint = construct, hint
         super().__init__(f"{construct} is not supported by leafsurf's L-Py reader"
                          + (f" ({hint})" if hint else "")
                          + "; run the model with L-Py (conda install -c conda-forge -c openalea3 "

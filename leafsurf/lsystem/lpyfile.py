@@ -107,8 +107,8 @@ class _Run:
         if isinstance(exc, ModelFileError) and exc.line is None:
             line = model_error(exc, self.program.path).line
             if isinstance(exc, UnsupportedConstructError):
-                return UnsupportedConstructError(exc.reason.split(" is not supported")[0],
-                                                 self.program.path, line)
+                return UnsupportedConstructError(exc.construct, self.program.path, line,
+                                                 exc.hint)
             return type(exc)(exc.reason, self.program.path, line)
         if isinstance(exc, LeafsurfError):
             return exc
