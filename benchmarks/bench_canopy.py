@@ -24,6 +24,8 @@ from scipy.spatial.transform import Rotation
 from leafsurf.canopy.scene import from_interpretations, layout
 from leafsurf.canopy.usd import read_usd_canopy_triangles, write_usd_canopy
 
+from _results import write_results
+
 
 def blade(length: float, width: float, bend: float, nu: int = 21, nv: int = 6) -> trimesh.Trimesh:
     """A leaf in the L-Py surface frame: base at the origin, midrib +z, upper side +x."""
@@ -86,6 +88,15 @@ def main() -> None:
               f"read back {dr:5.2f} s ({len(tris):,} triangles)")
     (ti, si, _), (tf, sf, _) = rows["instanced"], rows["flattened"]
     print(f"flattened / instanced: time x{tf / ti:.1f}, size x{sf / si:.1f}")
+    write_results(
+        "bench_canopy", "Canopies: USD PointInstancer against flattened meshes",
+        ["USD file", "write (s)", "size (MB)", "read back (s)"],
+        [[label, f"{dt:.2f}", f"{size / 1e6:.2f}", f"{dr:.2f}"]
+         for label, (dt, size, dr) in rows.items()],
+        notes=f"{len(canopy):,} leaves ({args.plants:,} plants x {args.leaves}) of "
+              f"{len(canopy.prototypes)} shapes, {canopy.n_triangles:,} triangles, written by "
+              "`leafsurf.canopy.usd.write_usd_canopy` and read back.",
+        extra=f"Flattened / instanced: time x{tf / ti:.1f}, size x{sf / si:.1f}.")
     print(f"files in {out}")
 
 

@@ -20,6 +20,8 @@ from leafsurf.fitting.fit import fit_leaf
 from leafsurf.library.instance import cache_info, clear_cache, instance
 from leafsurf.library.template import template_from_fit
 
+from _results import write_results
+
 
 def main(n: int = 50_000) -> dict:
     t = template_from_fit(fit_leaf(sample_scan("soybean_ando_1"), method="cub",
@@ -47,6 +49,14 @@ def main(n: int = 50_000) -> dict:
            "uncached_per_s": uncached, "ratio": cached / uncached}
     print(f"{n} leaves from {misses} meshes: {cached:,.0f} leaves/s from cache, "
           f"{uncached:,.1f} meshes/s uncached, ratio {cached / uncached:,.0f}x")
+    write_results("bench_instance", "Placed leaves: instancing from the cache",
+                  ["leaves", "distinct meshes", "cached leaves/s", "uncached meshes/s",
+                   "cached / uncached", "target"],
+                  [[f"{n:,}", misses, f"{cached:,.0f}", f"{uncached:,.1f}",
+                    f"{cached / uncached:,.0f}x", ">= 50,000 cached leaves/s"]],
+                  notes="Leaves drawn from 4 twists x 5 lengths x 3 bends of the soybean_ando_1 "
+                        "CUB template (5 %): every distinct mesh is built once, the rest are "
+                        "cache hits (`LeafTemplate.instance` is cached).")
     return out
 
 

@@ -35,6 +35,8 @@ import time
 
 import numpy as np
 
+from _results import write_results
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 SCANS = os.path.join(HERE, "..", "leafsurf", "data", "scans")
 
@@ -147,9 +149,16 @@ def main() -> None:
           f"{'ours':>5s} {'oursD':>5s} {'bound':>5s} {'fewer':>6s} {'%scan':>6s} {'%file':>6s} "
           f"{'rms/noise':>9s} {'maxdn/thr':>9s}")
     t0 = time.perf_counter()
+    table = []
     for scan in scans:
         for m in methods:
             r = row(scan, m)
+            table.append([os.path.basename(scan)[:-4], m.upper(), r["n"], f"{r['noise_pct']:.2f}",
+                          f"{r['sigma_pct']:.2f}", r["seed"], r["plain"], r["ours"],
+                          r["ours_d"] if m == "lin" else "",
+                          "" if r["bound"] is None else r["bound"], f"{100 * r['fewer']:.0f} %",
+                          f"{r['scan_pct']:.1f}", f"{r['file_pct']:.1f}",
+                          f"{r['rms_noise']:.2f}"])
             print(f"{os.path.basename(scan)[:-4]:20s} {m:3s} {r['n']:6d} {r['noise_pct']:6.2f} "
                   f"{r['sigma_pct']:6.2f} "
                   f"{r['seed']:5d} {r['plain']:5d} {r['ours']:5d} {r['ours_d']:5d} "
@@ -171,6 +180,19 @@ def main() -> None:
         for line in ddt_rows(scan):
             print(line)
     print(f"\n({time.perf_counter() - t0:.0f} s)")
+    write_results(
+        "bench_noisy", "Noisy scans: compact fits at 1 % of the z-range",
+        ["scan", "method", "points", "noise %", "sigma %", "seed", "plain", "ours",
+         "ours, Delaunay", "bound", "fewer", "% of points", "% of file", "RMS / noise"],
+        table, notes=(
+            "\"seed\": points of the seed's rule (maximum over the raw points, interpolating); "
+            "\"plain\": the interpolating greedy on the denoised surface; \"ours\": the compact "
+            "approximating fit (the default) at the same maximum error against it; \"ours, "
+            "Delaunay\": LIN with Delaunay instead of metric triangles; \"bound\": an "
+            "asymptotic lower bound for any LIN surface with the same outline ring and error "
+            "(optimistic); \"fewer\": 1 - ours / plain; noise: the noise RMS (tails "
+            "included) as % of the z-range, sigma its robust core; RMS / noise: RMS vertical "
+            "distance from the raw points over the noise RMS."))
 
 
 if __name__ == "__main__":

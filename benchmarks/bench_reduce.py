@@ -22,6 +22,8 @@ import time
 
 import numpy as np
 
+from _results import write_results
+
 
 def _height(x, y):
     """A lobed leaf's relief: the synthetic 'grooved' blade plus veins-like ripples, so that
@@ -108,6 +110,7 @@ def main() -> None:
     if a.child:
         print(json.dumps(one_size(int(a.child[0]), float(a.child[1]))))
         return
+    table = []
     print("== 10,000-point synthetic lobed leaf to 1 %: incremental vs naive re-fit ==")
     print("   (120 initial outline points; both compute the same vertex gradients beforehand)")
     for method in ("lin",) if a.quick else ("lin", "cub"):
@@ -116,16 +119,30 @@ def main() -> None:
               f"{r['t_incremental']:.3f} s, naive {r['t_naive']:.1f} s, speed-up "
               f"{r['speedup']:.0f}x (target {100 if method == 'lin' else 50}x); "
               f"same sequence: {r['same_sequence']}")
+        table.append([f"10,000-point leaf to 1 %, {method.upper()}",
+                      f">= {100 if method == 'lin' else 50}x faster than the naive re-fit",
+                      f"{r['speedup']:.0f}x ({r['t_incremental']:.3f} s vs {r['t_naive']:.1f} s)"
+                      + (", same sequence" if r["same_sequence"] else ", DIFFERENT sequence")])
     print("== scan scale, LIN to 1 % (fresh process per size; JIT warmed first) ==")
     sizes = (100_000,) if a.quick else (100_000, 1_000_000)
     res = {n: run_size(n, 0.01) for n in sizes}
     for n, r in res.items():
         print(f"n={n:>9,d}: reduction {r['t_reduce']:.2f} s -> {r['points']} points; "
               f"(outline of the cloud {r['t_outline']:.2f} s); peak RSS {r['peak_rss_mb']:.0f} MB")
+        table.append([f"{n:,} points to 1 %, LIN", "< 15 s, < 1.5 GB" if n >= 1_000_000 else "",
+                      f"{r['t_reduce']:.2f} s reduction (+{r['t_outline']:.2f} s for the "
+                      f"cloud's outline), {r['peak_rss_mb']:.0f} MB peak RSS, {r['points']} points"])
     if len(res) == 2:
         t1, t2 = (res[n]["t_reduce"] for n in sizes)
         print(f"time(1M) / time(100k) = {t2 / t1:.1f} (target <= 12); 1M total {t2:.1f} s "
               f"(target < 15 s); peak {res[1_000_000]['peak_rss_mb']:.0f} MB (target < 1500)")
+        table.append(["time(1M) / time(100k)", "<= 12", f"{t2 / t1:.1f}"])
+    write_results("bench_reduce", "Greedy reduction at scan scale", ["case", "target", "measured"],
+                  table, notes="The incremental greedy (`leafsurf.fitting.reduce`, numba) against "
+                  "the naive re-fit (`leafsurf.fitting.naive`), measured in the same run on "
+                  "synthetic lobed leaves; each large size in a fresh process, its reduction "
+                  "time the best of three runs. The denoising of the default rule comes on top "
+                  "(`--rule max` skips it).")
 
 
 if __name__ == "__main__":
