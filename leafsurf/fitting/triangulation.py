@@ -81,7 +81,7 @@ def lin_metric(xy, z, *, k: int = METRIC_NEIGHBORS,
     The error of linear interpolation over a small triangle is set by the surface's Hessian
     H: for a quadratic it is largest along the directions of large curvature, and the
     triangles with the least maximum error for their area are equilateral under the metric
-    |H| (H's eigenvectors, absolute eigenvalues; D'Azevedo & Simpson 1989, Nadler 1986):
+    ``|H|`` (H's eigenvectors, absolute eigenvalues; D'Azevedo & Simpson 1989, Nadler 1986):
     long where the leaf is straight (along an arched midrib, a fold, a cylindrical roll),
     short across the bend. On the eight shared scans a Delaunay triangulation under this
     metric lets the compact LIN fit at 1 % use up to 6 % fewer points than under the

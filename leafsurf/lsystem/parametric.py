@@ -49,7 +49,7 @@ class LSystem:
 
     Parameters
     ----------
-    axiom : str or sequence of Module / (name, *args) tuples
+    axiom : str or sequence of Module / ``(name, *args)`` tuples
         The starting L-string.
     derivation_length : int, default 1
         Number of derivation steps of :meth:`derive`.
