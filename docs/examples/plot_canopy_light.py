@@ -8,7 +8,7 @@ and compute the light each leaf intercepts under a 60-degree sun.
 
 The same from the command line::
 
-    leafsurf canopy lsystem_examples/soybean_rows.py --plants 1 --age 6 -o rows.usdc --png rows.png
+    leafsurf canopy lsystem_examples/soybean_rows.py --plants 1 --age 10 -o rows.usdc --png rows.png
     leafsurf light rows.usdc --sun 60,180 -o light.csv --png light.png
 """
 
@@ -28,7 +28,7 @@ from leafsurf.canopy.plants import build_canopy
 from leafsurf.canopy.usd import write_usd_canopy
 
 model = Path(leafsurf.__file__).resolve().parents[1] / "lsystem_examples" / "soybean_rows.py"
-canopy = build_canopy(model, plants=1, age=6)
+canopy = build_canopy(model, plants=1, age=10)
 print(f"{len(canopy)} leaves of {len(canopy.prototypes)} shapes, units: {canopy.units}")
 
 # %%
