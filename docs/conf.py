@@ -18,7 +18,9 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
+#: the checkout; a copy of docs/ built elsewhere (as tests/test_docs.py does, so that a test
+#: writes nothing into the checkout) names it in LEAFSURF_ROOT
+ROOT = Path(os.environ.get("LEAFSURF_ROOT", HERE.parent)).resolve()
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(HERE))
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -137,7 +139,8 @@ def _include_results(app, docname, source) -> None:
     if docname != "benchmarks":
         return
     files = sorted((ROOT / "benchmarks" / "results").glob("*.md"))
-    parts = [f"\n```{{include}} ../benchmarks/results/{f.name}\n```\n" for f in files]
+    parts = [f"\n```{{include}} {Path(os.path.relpath(f, HERE)).as_posix()}\n```\n"
+             for f in files]
     if not files:
         parts = ["\nNo results yet: run the scripts in `benchmarks/`.\n"]
     source[0] += "".join(parts)

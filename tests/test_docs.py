@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -50,11 +51,15 @@ def test_sphinx_builds_without_warnings(tmp_path):
     pytest.importorskip("sphinx", reason="the docs extra is not installed: pip install -e '.[docs]'")
     for extension in ("pydata_sphinx_theme", "numpydoc", "myst_parser", "sphinx_gallery"):
         pytest.importorskip(extension, reason="the docs extra is not installed")
+    # a copy of docs/, so that the build (API stubs, gallery) writes nothing into the checkout
+    src = tmp_path / "docs"
+    shutil.copytree(DOCS, src, ignore=shutil.ignore_patterns(
+        "_build", "api", "auto_examples", "cli_reference.md", "__pycache__"))
     out = tmp_path / "html"
-    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
+    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT), LEAFSURF_ROOT=str(ROOT))
     proc = subprocess.run(
         [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
-         "-d", str(tmp_path / "doctrees"), str(DOCS), str(out)],
+         "-d", str(tmp_path / "doctrees"), str(src), str(out)],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-6000:]
     for page in ("index", "fitting", "library", "placing", "models", "canopies", "formats",
