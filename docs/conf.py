@@ -52,6 +52,8 @@ suppress_warnings = ["myst.header"]
 
 # --------------------------------------------------------------------------- API reference
 SUBPACKAGES = ("scans", "fitting", "library", "lsystem", "canopy", "export")
+#: modules whose public names a subpackage's page lists too (not re-exported by the package)
+EXTRA_MODULES = {"lsystem": ("lpy",)}
 autosummary_generate = True
 autosummary_imported_members = False
 autodoc_default_options = {"members": True, "inherited-members": False}
@@ -64,7 +66,7 @@ add_module_names = False
 
 
 
-def _targets(mod) -> list[str]:
+def _targets(mod, relative_to: str | None = None) -> list[str]:
     """The public classes and functions of a subpackage by the dotted path where each is
     defined (``~leafsurf.scans.clean.clean``: a name can equal its module's), sorted by name."""
     out = []
@@ -72,8 +74,11 @@ def _targets(mod) -> list[str]:
         obj = getattr(mod, n)
         if not (inspect.isclass(obj) or inspect.isfunction(obj)):
             continue                                 # constants: described in their modules
-        where = obj.__module__.removeprefix(mod.__name__ + ".")
-        out.append(f"~{where}.{obj.__qualname__}" if where != mod.__name__ else
+        package = relative_to or mod.__name__
+        if obj.__module__ != mod.__name__ and not obj.__module__.startswith(package):
+            continue                                 # re-exported from elsewhere
+        where = obj.__module__.removeprefix(package + ".")
+        out.append(f"~{where}.{obj.__qualname__}" if where != package else
                    f"~{obj.__qualname__}")
     return out
 
@@ -90,6 +95,9 @@ def _api_pages() -> None:
                  "   :no-members:", "", f".. currentmodule:: leafsurf.{name}", "",
                  ".. autosummary::", "   :toctree: generated", ""]
         lines += [f"   {t}" for t in _targets(mod)]
+        for extra in EXTRA_MODULES.get(name, ()):
+            sub = importlib.import_module(f"leafsurf.{name}.{extra}")
+            lines += [f"   {t}" for t in _targets(sub, relative_to=mod.__name__)]
         text = "\n".join(lines) + "\n"
         path = api / f"{name}.rst"
         if not path.exists() or path.read_text() != text:
