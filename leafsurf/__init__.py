@@ -16,14 +16,14 @@ The command line (:mod:`leafsurf.cli`) is a thin layer over these. Every public 
 imported on first use, so ``import leafsurf`` is cheap.
 """
 
-from ._errors import (FittingError, FormatError, LeafsurfError, MissingDependencyError,
-                      NotFoundError, NumericalWarning, ScanReadError)
+from ._errors import (FittingError, FormatError, LeafsurfError, LimitError,
+                      MissingDependencyError, NotFoundError, NumericalWarning, ScanReadError)
 from ._lazy import attach as _attach
 
 __version__ = "0.1.0"
 
 _ERRORS = ["LeafsurfError", "ScanReadError", "FormatError", "FittingError",
-           "MissingDependencyError", "NotFoundError", "NumericalWarning"]
+           "MissingDependencyError", "NotFoundError", "LimitError", "NumericalWarning"]
 
 __getattr__, _dir, _public = _attach(__name__, {
     "scans.cloud": ["PointCloud", "read_scan", "write_scan"],

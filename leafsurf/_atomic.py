@@ -14,10 +14,13 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import tempfile
 from typing import IO, Iterator
 
-__all__ = ["atomic_write", "read_json", "check_document"]
+__all__ = ["atomic_write", "read_json", "check_document", "temporary_prefix",
+           "stale_temporaries", "stale_in_directory", "remove_stale_temporaries", "remove_paths",
+           "pid_alive"]
 
 _MODES = ("w", "wb")
 
@@ -33,6 +36,82 @@ def _umask() -> int:
 _UMASK = _umask()
 
 
+#: a temporary's name: ``.<name>.pid<pid>.<anything>`` (a second leading dot: a temporary
+#: that usd-core made of ours)
+_TEMP_RE = re.compile(r"^\.+(?P<base>.+?)\.pid(?P<pid>\d+)\.")
+
+
+def temporary_prefix(path: str | os.PathLike) -> str:
+    """The name prefix of this process's temporaries for ``path``: ``.<name>.pid<pid>.``, so
+    a temporary left by a killed writer can be told from one being written
+    (:func:`stale_temporaries`)."""
+    return f".{os.path.basename(os.fspath(path))}.pid{os.getpid()}."
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists (on this machine)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:                   # exists, owned by someone else
+        return True
+    except OSError:
+        return False
+    return True
+
+
+def stale_in_directory(directory: str | os.PathLike, base: str | None = None) -> list[str]:
+    """Temporaries in ``directory`` (of writes to ``base`` only, if given) whose writer is
+    gone: entries ``.<name>.pid<pid>.*`` whose pid is not alive, sorted."""
+    directory = os.fspath(directory)
+    try:
+        entries = os.listdir(directory)
+    except OSError:
+        return []
+    out = []
+    for entry in sorted(entries):
+        m = _TEMP_RE.match(entry)
+        if m is None or (base is not None and m["base"] != base):
+            continue
+        pid = int(m["pid"])
+        if pid != os.getpid() and not pid_alive(pid):
+            out.append(os.path.join(directory, entry))
+    return out
+
+
+def stale_temporaries(path: str | os.PathLike) -> list[str]:
+    """Temporaries of writes to ``path`` whose writer is gone (killed before it could remove
+    them): the entries ``.<name>.pid<pid>.*`` next to ``path`` whose pid is not alive."""
+    directory, base = os.path.split(os.path.abspath(os.fspath(path)))
+    return stale_in_directory(directory, base)
+
+
+def remove_paths(paths) -> list[str]:
+    """Remove files or directories (those that cannot be removed are skipped); returns the
+    removed ones."""
+    import shutil
+
+    gone = []
+    for tmp in paths:
+        try:
+            if os.path.isdir(tmp) and not os.path.islink(tmp):
+                shutil.rmtree(tmp)
+            else:
+                os.unlink(tmp)
+        except OSError:
+            continue
+        gone.append(os.fspath(tmp))
+    return gone
+
+
+def remove_stale_temporaries(path: str | os.PathLike) -> list[str]:
+    """Remove :func:`stale_temporaries` of ``path`` (files or directories); returns them."""
+    return remove_paths(stale_temporaries(path))
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "w", *,
                  encoding: str | None = "utf-8") -> Iterator[IO]:
@@ -41,7 +120,9 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", *,
     The temporary file lives in the same directory (so :func:`os.replace` is an atomic rename
     on one file system); it is flushed and fsync'ed before the rename. If the ``with`` block
     raises, the temporary file is removed, ``path`` is left as it was (absent or with its old
-    content) and the exception propagates.
+    content) and the exception propagates. The temporary is named ``.<name>.pid<pid>.*.tmp``;
+    temporaries of earlier writes to ``path`` whose process is gone (killed) are removed
+    first (:func:`remove_stale_temporaries`).
 
     Parameters
     ----------
@@ -61,8 +142,8 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", *,
         raise ValueError(f"mode: {mode!r} is not one of {', '.join(map(repr, _MODES))}")
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix="." + os.path.basename(path) + ".",
-                               suffix=".tmp")
+    remove_stale_temporaries(path)
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=temporary_prefix(path), suffix=".tmp")
     try:
         try:
             perm = os.stat(path).st_mode & 0o7777
@@ -97,8 +178,15 @@ def read_json(path: str | os.PathLike) -> object:
             return json.load(fh)
     except FileNotFoundError:
         raise FormatError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise FormatError(f"{path}: a directory, not a JSON file") from None
+    except UnicodeDecodeError as exc:
+        raise FormatError(f"{path}: not a text (JSON) file: byte {exc.start} is not UTF-8 "
+                          "(a binary file?)") from None
     except json.JSONDecodeError as exc:
         raise FormatError(f"{path}: not JSON ({exc})") from None
+    except RecursionError:
+        raise FormatError(f"{path}: not JSON this reader can take (nested too deeply)") from None
 
 
 def check_document(d: object, *, format: str, version: int, fields, path: str | None,

@@ -13,11 +13,58 @@ __all__ = [
     "NumericalWarning",
     "MissingDependencyError",
     "NotFoundError",
+    "LimitError",
+    "SkippedScanWarning",
+    "option_hint",
+    "cli_wording",
 ]
+
+#: python phrase -> command-line phrase of every hint made by :func:`option_hint`
+_HINTS: dict[str, str] = {}
+
+
+def option_hint(keyword: str, value: str, *, cli_value: str | None = None) -> str:
+    """The phrase naming a keyword argument in a message (``frame='midrib'``), registered so
+    that the command line words it as its option (``--frame midrib``: :func:`cli_wording`).
+
+    Parameters
+    ----------
+    keyword : str
+        The Python keyword (``'frame'``, ``'base'``).
+    value : str
+        Its value as Python source (``"'midrib'"``, ``"(x, y, z)"``).
+    cli_value : str, optional
+        The option's value on the command line (default: ``value`` without quotes).
+
+    Examples
+    --------
+    >>> option_hint("frame", "'midrib'")
+    "frame='midrib'"
+    >>> cli_wording("use frame='midrib'")
+    'use --frame midrib'
+    """
+    python = f"{keyword}={value}"
+    cli = cli_value if cli_value is not None else value.strip("'\"")
+    _HINTS[python] = f"--{keyword.replace('_', '-')} {cli}"
+    return python
+
+
+def cli_wording(message: str) -> str:
+    """``message`` with every registered :func:`option_hint` phrase in its command-line
+    form."""
+    for python, cli in _HINTS.items():
+        message = message.replace(python, cli)
+    return message
 
 
 class LeafsurfError(Exception):
-    """Root of every error leafsurf raises on purpose."""
+    """Root of every error leafsurf raises on purpose.
+
+    ``option`` (optional, class or instance attribute): the keyword argument (and command
+    line option) the error is about, e.g. ``'accuracy'``.
+    """
+
+    option: str | None = None
 
 
 class ScanReadError(LeafsurfError):
@@ -64,6 +111,26 @@ class NotFoundError(LeafsurfError, KeyError):
 
     def __str__(self) -> str:                 # KeyError's would quote the message
         return str(self.args[0]) if self.args else ""
+
+
+class LimitError(LeafsurfError, ValueError):
+    """A size asked for is over a limit of :mod:`leafsurf._limits` (the message says which
+    and the environment variable that raises it). ``limit`` names the limit."""
+
+    def __init__(self, message: str, *, limit: str | None = None):
+        super().__init__(message)
+        self.limit = limit
+
+
+class SkippedScanWarning(UserWarning):
+    """A scan of a batch could not be used and was skipped (``errors='skip'``): the message
+    says the scan and why; ``path`` and ``error`` (the :class:`LeafsurfError`) are kept."""
+
+    def __init__(self, message: str, path: str | None = None,
+                 error: BaseException | None = None):
+        super().__init__(message)
+        self.path = path
+        self.error = error
 
 
 class NumericalWarning(UserWarning):

@@ -24,7 +24,7 @@ ALLOWED = {
     "canopy": {"lsystem", "library", "export"},
     "data": set(),
 }
-CORE = {"_errors", "_tol", "_validate", "_atomic", "units", "_lazy", "_compat", "data"}
+CORE = {"_errors", "_tol", "_validate", "_atomic", "_limits", "units", "_lazy", "_compat", "data"}
 
 
 def _module_name(path: Path) -> str:

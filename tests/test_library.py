@@ -152,7 +152,9 @@ def test_default_library_exists_or_says_why():
     except LeafsurfError as exc:
         assert "bundled" in str(exc)
     else:
-        assert lib.root.name == "templates"
+        # the per-user library (a temporary one in the tests: conftest.py) reads the bundled
+        assert [x.root.name for x in lib.also] == ["templates"]
+        assert lib.also[0].root == Library.bundled().root
         for species in lib:
             assert all(isinstance(t, LeafTemplate) for t in lib[species])
 

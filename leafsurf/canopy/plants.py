@@ -161,6 +161,11 @@ def plant_groups(modules) -> np.ndarray:
     return np.unique(group, return_inverse=True)[1].ravel()
 
 
+#: bytes of memory a canopy takes per leaf, building and writing it (measured about 550
+#: for the build of soybean_shoot canopies; the writers take as much again and more)
+BYTES_PER_LEAF = 2048
+
+
 def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
                  rows: int | None = None, spacing: float = 0.5,
                  row_spacing: float | None = None, age: int = 10, seed: int = 0,
@@ -182,6 +187,13 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
     progress : callable, optional
         ``progress(done, total)`` per plant.
 
+    Raises
+    ------
+    LimitError
+        More plants, or plants x leaves, than the limits of :mod:`leafsurf._limits`
+        (``LEAFSURF_LIMIT_PLANTS``, ``LEAFSURF_LIMIT_LEAVES``), or more memory than the
+        machine has available; checked before the plants are laid out and built.
+
     Returns
     -------
     leafsurf.canopy.scene.Canopy
@@ -193,6 +205,11 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
     from ..library.instance import instance, to_turtle_frame
     from ..library.store import Library
 
+    from .._errors import option_hint
+    from .._limits import check_limit, check_memory
+
+    asked = option_hint("plants", str(plants))
+    check_limit("plants", plants, what=asked)
     if not isinstance(model, PlantModel):
         model = load_model(model)
     lib = Library.default() if library is None else library
@@ -205,6 +222,10 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
     if not interp.leaves:
         raise LeafsurfError(f"{model.name} at age {age}: the L-string has no Leaf modules, "
                             "so there is no leaf to place (grow it longer)")
+    n_leaves = plants * len(interp.leaves)
+    what = f"{asked} of {model.name} at age {age} ({len(interp.leaves)} leaves each)"
+    check_limit("leaves", n_leaves, what=what)
+    check_memory(n_leaves * BYTES_PER_LEAF, what=f"{what}: {n_leaves} leaves")
     n_sub = int(group.max()) + 1 if len(group) else 1
     rng = np.random.default_rng(seed)
     protos: dict[tuple[int, float], int] = {}

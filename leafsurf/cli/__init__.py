@@ -35,34 +35,53 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-#: options that name a PNG figure to write (``library show -o`` too)
-_PNG_OPTIONS = ("report", "png", "figure")
+def _suffixes(kind: str | tuple[str, ...] | None) -> tuple[str, ...] | None:
+    """The suffixes an output of ``kind`` may have: a tuple as is; ``'mesh'`` the export
+    writers', ``'canopy'`` the canopy writers'."""
+    if kind == "mesh":
+        from ..export import writers
+
+        return tuple(writers())
+    if kind == "canopy":
+        from ..canopy.scene import canopy_writers
+
+        return tuple(canopy_writers())
+    return kind
 
 
 def _check_outputs_and_units(args: argparse.Namespace) -> None:
-    """Refuse, before any work, a figure path that is not .png (the figures are PNG: a
-    'report.pdf' would get PNG bytes) and a ``--units`` that is not a length unit leafsurf
-    knows (it would be stored, then read as metres by the USD export)."""
-    from pathlib import Path
+    """Refuse, before any work, an output that cannot be written as asked: each command lists
+    its outputs (``set_defaults(outputs=((dest, flag, suffixes), ...))``), and each is checked
+    by :func:`leafsurf.cli._common.check_output` (an existing directory, an unwritable place,
+    a wrong suffix: a 'report.pdf' would get PNG bytes). A ``--units`` that is not a length
+    unit leafsurf knows is refused too (it would be stored, then read as metres by the USD
+    export)."""
+    from ._common import check_output
 
-    from ..units import meters_per_unit
-
-    names = list(_PNG_OPTIONS)
-    if getattr(args, "library_command", None) == "show":
-        names.append("output")
-    for name in names:
-        value = getattr(args, name, None)
-        if value is not None and Path(value).suffix.lower() != ".png":
-            flag = "-o" if name == "output" else f"--{name}"
-            raise LeafsurfError(f"{flag}: the figure is a PNG: expected a .png path, got "
-                                f"{value!r}")
+    for dest, flag, kind in getattr(args, "outputs", ()):
+        value = getattr(args, dest, None)
+        if value is not None:
+            check_output(str(value), flag, _suffixes(kind))
     if getattr(args, "units", None) is not None:
+        from ..units import meters_per_unit
+
         meters_per_unit(args.units, strict=True, what="--units")
 
 
+def error_message(exc: BaseException) -> str:
+    """The one-line message the command line prints for ``exc``: library wording of options
+    (``frame='midrib'``) turned into the command line's (``--frame midrib``)."""
+    from .._errors import cli_wording
+
+    return cli_wording(str(exc))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    from ._common import negative_values_joined
+
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(negative_values_joined([str(a) for a in argv]))
     try:
         _check_outputs_and_units(args)
         code = int(args.func(args) or 0)
@@ -77,5 +96,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
     except (LeafsurfError, ValueError, OSError) as exc:
-        print(f"leafsurf: error: {exc}", file=sys.stderr)
+        print(f"leafsurf: error: {error_message(exc)}", file=sys.stderr)
         return 1
+    except MemoryError:
+        print("leafsurf: error: out of memory; make the job smaller (see the limits in "
+              "'leafsurf --help')", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("leafsurf: interrupted", file=sys.stderr)
+        return 130

@@ -2,17 +2,27 @@
 
 from __future__ import annotations
 
-
 from .._errors import LeafsurfError
-from ._common import (_library, _out_path, _progress_bar)
+from ._common import (_library, _out_path, _progress_bar, integer, numbers, positive)
+
+
+def _sun_check(vals: list) -> str | None:
+    """Why an ELEVATION,AZIMUTH pair is refused, or None."""
+    if 0.0 < vals[0] <= 90.0:
+        return None
+    return ("the elevation must be in (0, 90] degrees: a sun at or below the horizon sends "
+            "no direct light (use --sky for diffuse light)")
 
 
 def _cmd_canopy(args) -> int:
-    from ..canopy.scene import write_canopy
+    from .._errors import option_hint
+    from .._limits import check_limit
     from ..canopy.plants import build_canopy, load_model, plot_canopy
+    from ..canopy.scene import write_canopy
 
+    check_limit("plants", args.plants, what=option_hint("plants", str(args.plants)))
     model = load_model(args.model)
-    progress, bar = _progress_bar(args.plants, "plants")
+    progress, bar = _progress_bar(args.plants, "building", unit="plants")
     try:
         canopy = build_canopy(model, plants=args.plants, rows=args.rows, spacing=args.spacing,
                               row_spacing=args.row_spacing, age=args.age, seed=args.seed,
@@ -34,10 +44,14 @@ def _cmd_canopy(args) -> int:
 
 
 def _cmd_light(args) -> int:
-    from ..export.usd import read_usd_trimeshes
-    from ..canopy.usd import read_usd_canopy_triangles
+    from .._limits import check_limit
     from ..canopy.light import intercept, plot_light, write_light_csv
+    from ..canopy.usd import read_usd_canopy_triangles
+    from ..export.usd import read_usd_trimeshes
 
+    check_limit("rays", args.rays, what=f"--rays {args.rays}")
+    if (args.sun is None) == (args.sky is None):
+        raise LeafsurfError("give one of --sun ELEVATION,AZIMUTH and --sky uoc|soc")
     scene = read_usd_canopy_triangles(args.canopy)
     if len(scene[0]) == 0:
         # not a canopy: every Mesh of the stage is one leaf (a leaf from 'leafsurf place')
@@ -45,16 +59,7 @@ def _cmd_light(args) -> int:
         if not scene:
             raise LeafsurfError(f"{args.canopy}: no leaves (no UsdGeom.PointInstancer and no "
                                 "Mesh with triangles)")
-    if (args.sun is None) == (args.sky is None):
-        raise LeafsurfError("give one of --sun ELEVATION,AZIMUTH and --sky uoc|soc")
-    sun = None
-    if args.sun is not None:
-        try:
-            el, az = (float(v) for v in args.sun.split(","))
-        except ValueError:
-            raise LeafsurfError(f"--sun: expected ELEVATION,AZIMUTH in degrees, got "
-                                f"{args.sun!r}") from None
-        sun = (el, az)
+    sun = None if args.sun is None else tuple(args.sun)
     res = intercept(scene, sun=sun, sky=args.sky, rays=args.rays, seed=args.seed)
     write_light_csv(_out_path(args.output), res)
     if args.png:
@@ -68,29 +73,38 @@ def register(sub) -> None:
     """Add this module's commands to the ``leafsurf`` subparsers ``sub``."""
     cp = sub.add_parser("canopy", help="plants of an L-system model on rows, as one scene")
     cp.add_argument("model", help="plant model: .py (plain-Python L-system) or .lpy")
-    cp.add_argument("--plants", type=int, default=1)
-    cp.add_argument("--rows", type=int, default=None)
-    cp.add_argument("--spacing", type=float, default=0.5, help="between plants in a row, m")
-    cp.add_argument("--row-spacing", type=float, default=None, help="between rows, m")
-    cp.add_argument("--age", type=int, default=10, help="derivation steps")
-    cp.add_argument("--seed", type=int, default=0)
+    cp.add_argument("--plants", type=integer("number of plants"), default=1,
+                    help="number of plants (limit: env LEAFSURF_LIMIT_PLANTS)")
+    cp.add_argument("--rows", type=integer("rows of plants"), default=None)
+    cp.add_argument("--spacing", type=positive("metres between plants in a row"),
+                    default=0.5, help="between plants in a row, m")
+    cp.add_argument("--row-spacing", type=positive("metres between rows"), default=None,
+                    help="between rows, m")
+    cp.add_argument("--age", type=integer("derivation steps", lo=0), default=10,
+                    help="derivation steps")
+    cp.add_argument("--seed", type=integer("random seed", lo=0), default=0)
     cp.add_argument("--library", default=None)
     cp.add_argument("--flatten", action="store_true", help="USD: flattened meshes instead "
                     "of a PointInstancer")
     cp.add_argument("-o", "--output", required=True,
                     help="file; .usda/.usdc/.usd (instanced), .glb, .ply, .can (CARIBU)")
     cp.add_argument("--png", default=None, help="PNG preview")
-    cp.set_defaults(func=_cmd_canopy)
+    cp.set_defaults(func=_cmd_canopy, outputs=(("output", "-o", "canopy"),
+                                               ("png", "--png", (".png",))))
 
     lt = sub.add_parser("light", help="light intercepted by each leaf of a USD canopy")
     lt.add_argument("canopy", help="a canopy written by 'leafsurf canopy' (.usd*), or any USD "
                     "stage whose meshes are leaves (one from 'leafsurf place')")
-    lt.add_argument("--sun", default=None, help="ELEVATION,AZIMUTH in degrees "
-                    "(azimuth clockwise from north = +y)")
+    lt.add_argument("--sun", default=None,
+                    type=numbers(2, "ELEVATION,AZIMUTH of the sun in degrees",
+                                 check=_sun_check),
+                    help="ELEVATION,AZIMUTH in degrees (azimuth clockwise from north = +y)")
     lt.add_argument("--sky", default=None, choices=("uoc", "soc"),
                     help="uniform or standard overcast sky instead of the sun")
-    lt.add_argument("--rays", type=int, default=200_000)
-    lt.add_argument("--seed", type=int, default=0)
+    lt.add_argument("--rays", type=integer("rays traced"), default=200_000,
+                    help="rays traced (limit: env LEAFSURF_LIMIT_RAYS)")
+    lt.add_argument("--seed", type=integer("random seed", lo=0), default=0)
     lt.add_argument("-o", "--output", required=True, help="CSV, one row per leaf")
     lt.add_argument("--png", default=None, help="PNG of the canopy coloured by interception")
-    lt.set_defaults(func=_cmd_light)
+    lt.set_defaults(func=_cmd_light, outputs=(("output", "-o", (".csv",)),
+                                              ("png", "--png", (".png",))))

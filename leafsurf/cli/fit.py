@@ -5,8 +5,56 @@ from __future__ import annotations
 import json
 import sys
 
-from ._common import (_columns, _initial, _out_path, _point, _progress_bar,
-                      _scan_path)
+from ._common import (_columns, _initial, _out_path, _progress_bar, _scan_path, integer,
+                      numbers)
+
+
+def _check_accuracy(value: str, option: str = "--accuracy") -> float:
+    """An accuracy option parsed and checked against its floor, before any work."""
+    from .._limits import check_floor, limit
+    from ..fitting.fit import parse_accuracy
+
+    return check_floor("min_accuracy", parse_accuracy(value), what=f"{option} {value}",
+                       shown=f"{100 * limit('min_accuracy'):g}%")
+
+
+def _check_fit_sizes(args) -> None:
+    """The limits of a fit, before any work: the accuracy's floor and the points budget."""
+    from .._limits import check_limit
+
+    _check_accuracy(args.accuracy)
+    if args.max_points is not None:
+        check_limit("fit_points", args.max_points, what=f"--max-points {args.max_points}")
+
+
+def _fit_summary(args, fit) -> dict:
+    """The ``--json`` summary of a fit: options, stats, the frame (name and reason), the
+    noise estimate, the petiole and whether the blade's base was ambiguous."""
+    from .._errors import cli_wording
+
+    reason = cli_wording(fit.extra.get("frame_reason", ""))
+    return {"scan": args.scan, "method": fit.method, "rule": fit.rule,
+            "accuracy": fit.accuracy, "units": fit.units,
+            "triangles": fit.extra.get("triangles"), **fit.stats,
+            "frame": {"name": "midrib" if hasattr(fit.frame, "midrib") else "plane",
+                      "reason": reason},
+            "noise": fit.extra.get("noise"), "petiole": fit.extra.get("petiole"),
+            "base_ambiguous": "AMBIGUOUS" in reason,
+            "output": args.output, "report": args.report}
+
+
+def _not_converged_warning(fit, max_points: int | None = None) -> str | None:
+    """The stderr warning of a fit whose stop rule was not met, else None."""
+    s = fit.stats
+    if s.get("converged", True):
+        return None
+    if max_points is not None and fit.n_points >= max_points:
+        advice = f"the --max-points {max_points} budget stopped it"
+    else:
+        advice = "try --rule denoised, or a larger --accuracy"
+    return (f"leafsurf: warning: {fit.source or 'the scan'}: the stop rule '{fit.rule}' was "
+            f"not met ({s['rule_error']:.4g} vs {s['threshold']:.4g}): the fit is less "
+            f"accurate than --accuracy {100 * fit.accuracy:g}% asks ({advice})")
 
 
 def _cmd_fit(args) -> int:
@@ -14,6 +62,7 @@ def _cmd_fit(args) -> int:
     from ..fitting.report import plot_fit
 
     args.scan = _scan_path(args.scan)
+    _check_fit_sizes(args)
 
     progress, bar = _progress_bar(0, "fitting")
     try:
@@ -21,7 +70,7 @@ def _cmd_fit(args) -> int:
                        frame=args.frame, initial=_initial(args.initial), k=args.k,
                        max_points=args.max_points, clean=not args.no_clean, units=args.units,
                        columns=_columns(args.columns), approximate=args.approximate,
-                       base=_point(args.base, "--base"), blade_only=args.blade_only,
+                       base=args.base, blade_only=args.blade_only,
                        triangles=args.triangles, progress=progress)
     finally:
         if bar is not None:
@@ -30,10 +79,10 @@ def _cmd_fit(args) -> int:
         fit.save(_out_path(args.output))
     if args.report:
         plot_fit(fit, _out_path(args.report))
-    summary = {"scan": args.scan, "method": fit.method, "rule": fit.rule,
-               "accuracy": fit.accuracy, "units": fit.units,
-               "triangles": fit.extra.get("triangles"), **fit.stats,
-               "output": args.output, "report": args.report}
+    warning = _not_converged_warning(fit, args.max_points)
+    if warning:
+        print(warning, file=sys.stderr)
+    summary = _fit_summary(args, fit)
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
@@ -47,7 +96,7 @@ def _cmd_fit(args) -> int:
             print(f"  (z-range over the leaf's plane; the midrib frame's heights span "
                   f"{s['height_range']:.4g}{u})")
         noise = fit.extra.get("noise", {})
-        print(f"  frame: {fit.extra.get('frame_reason', '')}")
+        print(f"  frame: {summary['frame']['reason']}")
         if fit.extra.get("triangles") == "metric":
             print("  triangles: Delaunay under the surface's Hessian metric (anisotropic)")
         print(f"  noise estimate: RMS {noise.get('rms', float('nan')):.4g}{u} "
@@ -87,18 +136,45 @@ def _cmd_fit(args) -> int:
     return 0
 
 
+def _check_scans(paths: list[str]) -> None:
+    """Read every scan of a table and check its size before any fit, so that a missing or
+    too small scan fails at once (not after minutes of fitting the others): one
+    :class:`LeafsurfError` naming each bad scan and why."""
+    from .._errors import LeafsurfError
+    from ..fitting.fit import _MIN_FIT_POINTS
+    from ..scans.cloud import read_scan
+
+    bad = []
+    for p in paths:
+        try:
+            n = len(read_scan(p))
+        except LeafsurfError as exc:
+            bad.append(str(exc))
+            continue
+        if n < _MIN_FIT_POINTS:
+            bad.append(f"{p}: only {n} points; a fit needs at least {_MIN_FIT_POINTS}")
+    if bad:
+        raise LeafsurfError(f"{len(bad)} of {len(paths)} scan(s) cannot be used, nothing was "
+                            "fitted: " + "; ".join(bad))
+
+
 def _cmd_table(args) -> int:
     from ..fitting.table import leaf_table, format_table
 
-    rows = leaf_table([_scan_path(s) for s in args.scans], accuracies=args.accuracies,
+    scans = [_scan_path(s) for s in args.scans]
+    for acc in args.accuracies:
+        _check_accuracy(acc, "--accuracies")
+    _check_scans(scans)
+    rows = leaf_table(scans, accuracies=args.accuracies,
                       methods=args.methods, clean=not args.no_clean, rules=args.rules,
                       frame=args.frame)
     print(json.dumps(rows, indent=2) if args.json else format_table(rows))
-    # a scan that cannot be read is bad input (exit 1); one that cannot be fitted as asked
-    # (a folded leaf in the seed's plane frame) is a result, shown in its row
-    unread = [r["scan"] for r in rows if r.get("error_type") == "ScanReadError"]
+    # a scan that cannot be fitted as asked (a folded leaf in the seed's plane frame) is a
+    # result, shown in its row; one that cannot be read was refused above
+    unread = [f"{r['scan']} ({r['error']})" for r in rows
+              if r.get("error_type") == "ScanReadError"]
     if unread:
-        print(f"leafsurf: error: could not read: {', '.join(unread)}", file=sys.stderr)
+        print(f"leafsurf: error: could not read: {'; '.join(unread)}", file=sys.stderr)
         return 1
     return 0
 
@@ -133,8 +209,10 @@ def register(sub) -> None:
     f.add_argument("--frame", choices=("auto", "plane", "midrib"), default="auto",
                    help="fitting frame: least-squares plane, or curvilinear along the midrib "
                    "for leaves that bend over their plane (default: auto)")
-    f.add_argument("--base", default=None, help="X,Y,Z (scan coordinates) near the blade's "
-                   "base, when its ends are ambiguous (midrib frame)")
+    f.add_argument("--base", default=None, type=numbers(3, "X,Y,Z of a point near the "
+                   "blade's base, scan coordinates"),
+                   help="X,Y,Z (scan coordinates) near the blade's base, when its ends are "
+                   "ambiguous (midrib frame)")
     f.add_argument("--blade-only", action="store_true",
                    help="leave a scanned petiole out of a plane-frame fit too")
     g = f.add_mutually_exclusive_group()
@@ -149,15 +227,18 @@ def register(sub) -> None:
     f.add_argument("--initial", default=None, help=(
         "initial points: 'auto' (outline simplified to one point spacing), 'tol:T' "
         "(simplification tolerance, scan units), N (a count), or point indices / a file"))
-    f.add_argument("-k", type=int, default=1, help="points inserted per greedy step")
-    f.add_argument("--max-points", type=int, default=None, help="budget of selected points")
+    f.add_argument("-k", type=integer("points inserted per greedy step"), default=1,
+                   help="points inserted per greedy step")
+    f.add_argument("--max-points", type=integer("budget of selected points", lo=3),
+                   default=None, help="budget of selected points")
     f.add_argument("--units", default=None, help="units of the scan coordinates (e.g. mm)")
     f.add_argument("--columns", default=None, help="x,y,z columns of a text scan, e.g. 0,1,2")
     f.add_argument("--no-clean", action="store_true", help="skip duplicate/fragment/outlier removal")
     f.add_argument("-o", "--output", default=None, help="write the fit file (JSON)")
     f.add_argument("--report", default=None, help="write the report figure (PNG)")
     f.add_argument("--json", action="store_true", help="print a machine-readable summary")
-    f.set_defaults(func=_cmd_fit)
+    f.set_defaults(func=_cmd_fit, outputs=(("output", "-o", (".json",)),
+                                           ("report", "--report", (".png",))))
 
     t = sub.add_parser("table", help="the seed's Table 1 for the given scans")
     t.add_argument("scans", nargs="+")

@@ -3,37 +3,69 @@
 from __future__ import annotations
 
 import json
+import sys
 
-from ._common import (_library, _out_path, _scan_path)
+from ._common import (_library, _out_path, _scan_path, factor_or, integer, number, positive)
 
 
 def _cmd_library_add(args) -> int:
-    from ..library.store import add_scans
+    import warnings
+
+    from .._errors import SkippedScanWarning, cli_wording
+    from ..library.store import Library, add_scans
 
     scans = [_scan_path(s) for s in args.scans]
-    lib, names = add_scans(_library(None) if args.library is None else args.library,
-                           scans, args.species, method=args.method, accuracy=args.accuracy,
-                           rule=args.rule, frame=args.frame, units=args.units)
+    target = Library.default() if args.library is None else args.library
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SkippedScanWarning)
+        lib, names = add_scans(target, scans, args.species, errors="skip",
+                               method=args.method, accuracy=args.accuracy, rule=args.rule,
+                               frame=args.frame, units=args.units)
     for scan, name in zip(scans, names):
-        print(f"{scan} -> {lib.root}/{name} ({args.species})")
-    return 0
+        if name is not None:
+            print(f"{scan} -> {lib.root}/{name} ({args.species})")
+    failed = [w.message for w in caught if isinstance(w.message, SkippedScanWarning)]
+    for w in caught:
+        if not isinstance(w.message, SkippedScanWarning):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    for msg in failed:
+        print(f"leafsurf: error: {cli_wording(str(msg))}", file=sys.stderr)
+    if failed and len(failed) < len(scans):
+        print(f"leafsurf: {len(scans) - len(failed)} of {len(scans)} scans added, "
+              f"{len(failed)} not", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _report_temporaries(lib) -> None:
+    """Say on stderr which leftovers of interrupted writes a library holds (readers skip
+    them; the next write removes them)."""
+    tmps = lib.temporaries()
+    if tmps:
+        print(f"leafsurf: note: {lib.root} holds {len(tmps)} leftover temporar"
+              f"{'y' if len(tmps) == 1 else 'ies'} of interrupted writes (ignored; the next "
+              f"'library add' removes them): " + ", ".join(str(t) for t in tmps),
+              file=sys.stderr)
 
 
 def _cmd_library_list(args) -> int:
     from ..library.store import library_rows
 
     lib = _library(args.library)
-    rows = library_rows(lib, args.species)
+    errors: list[str] = []
+    rows = library_rows(lib, args.species, errors=errors)
+    _report_temporaries(lib)
     if args.json:
         print(json.dumps(rows, indent=2))
-        return 0
-    print(f"{'species':12s} {'name':28s} {'method':6s} {'verts':>5s} {'length':>7s} "
-          f"{'width':>6s} {'area':>6s}  source")
-    for r in rows:
-        u = r["units"] or ""
-        print(f"{r['species']:12s} {r['name']:28s} {r['method']:6s} {r['n_vertices']:5d} "
-              f"{r['length']:7.2f} {r['width']:6.2f} {r['area']:6.3f}  {r['source']} {u}")
-    return 0
+    else:
+        print(f"{'species':12s} {'name':28s} {'method':6s} {'verts':>5s} {'length':>7s} "
+              f"{'width':>6s} {'area':>6s}  source")
+        for r in rows:
+            u = r["units"] or ""
+            print(f"{r['species']:12s} {r['name']:28s} {r['method']:6s} {r['n_vertices']:5d} "
+                  f"{r['length']:7.2f} {r['width']:6.2f} {r['area']:6.3f}  {r['source']} {u}")
+    for msg in errors:
+        print(f"leafsurf: error: {msg}", file=sys.stderr)
+    return 1 if errors else 0
 
 
 def _cmd_library_show(args) -> int:
@@ -70,6 +102,21 @@ def _template_of(lib, species: str, which: str | None):
     return lib.load(species, which)
 
 
+def _check_triangles(tmpl, resolution: int | None) -> None:
+    """The triangle budget of a placed leaf, before meshing: a template's triangles times
+    ``resolution**2`` (CUB default 4; LIN without one: its own triangles)."""
+    from .._limits import check_limit
+
+    if resolution is None:
+        r = 1 if tmpl.method == "lin" else 4
+    else:
+        r = resolution
+    what = f"--resolution {resolution}" if resolution is not None else "the default resolution"
+    check_limit("triangles", len(tmpl.triangles) * r * r,
+                what=f"{what} of {tmpl.source or 'the template'} "
+                f"({len(tmpl.triangles)} triangles x {r}^2)")
+
+
 def _cmd_place(args) -> int:
     from ..export import SceneItem, write
     from ..export.usd import meters_per_unit
@@ -77,10 +124,10 @@ def _cmd_place(args) -> int:
 
     lib = _library(args.library)
     tmpl = _template_of(lib, args.species, args.template)
+    _check_triangles(tmpl, args.resolution)
     mesh = instance(tmpl, args.length, width=args.width, bend=args.bend,
                     bend_profile=args.bend_profile, twist=args.twist, curl=args.curl,
-                    bending=args.bending if args.bending in ("keep", "remove")
-                    else float(args.bending), resolution=args.resolution, copy=True)
+                    bending=args.bending, resolution=args.resolution, copy=True)
     out = _out_path(args.output)
     kw = {}
     if out.lower().endswith((".usd", ".usda", ".usdc")):
@@ -103,7 +150,9 @@ def register(sub) -> None:
     la = lsub.add_parser("add", help="fit scans and add them as templates of a species")
     la.add_argument("scans", nargs="+")
     la.add_argument("--species", required=True)
-    la.add_argument("--library", default=None, help="library directory (default: the bundled one)")
+    la.add_argument("--library", default=None, help="library directory (default: the per-user "
+                    "library, $LEAFSURF_LIBRARY or the user data dir; the bundled one is "
+                    "always read too)")
     la.add_argument("--method", choices=("lin", "cub"), default="cub")
     la.add_argument("--accuracy", default="1%")
     la.add_argument("--rule", choices=("denoised", "max", "rms", "p99"), default="denoised")
@@ -119,34 +168,44 @@ def register(sub) -> None:
     ls_.add_argument("species")
     ls_.add_argument("--library", default=None)
     ls_.add_argument("-o", "--output", required=True, help="PNG")
-    ls_.set_defaults(func=_cmd_library_show)
+    ls_.set_defaults(func=_cmd_library_show, outputs=(("output", "-o", (".png",)),))
 
     gd = sub.add_parser("guide", help="where to digitise a leaf of a species (CSV + figure)")
     gd.add_argument("species")
-    gd.add_argument("-n", type=int, default=30, help="number of locations")
-    gd.add_argument("--length", type=float, default=None,
+    gd.add_argument("-n", type=integer("number of locations"), default=30,
+                    help="number of locations")
+    gd.add_argument("--length", type=number("blade length"), default=None,
                     help="blade length of the leaf to digitise (scales the locations)")
     gd.add_argument("--library", default=None)
     gd.add_argument("-o", "--output", required=True, help="CSV")
     gd.add_argument("--figure", default=None, help="PNG of the locations over the mean leaf")
-    gd.set_defaults(func=_cmd_guide)
+    gd.set_defaults(func=_cmd_guide, outputs=(("output", "-o", (".csv",)),
+                                              ("figure", "--figure", (".png",))))
 
     pl = sub.add_parser("place", help="one leaf of a species, scaled and bent, as USD/PlantGL/mesh")
     pl.add_argument("species")
-    pl.add_argument("--length", type=float, required=True, help="blade length (template units)")
-    pl.add_argument("--width", type=float, default=None, help="max blade width (default: "
-                    "the template's aspect)")
-    pl.add_argument("--bend", type=float, default=0.0, help="droop of the midrib, degrees")
+    pl.add_argument("--length", type=positive("blade length, template units"), required=True,
+                    help="blade length (template units)")
+    pl.add_argument("--width", type=positive("maximum blade width, template units"),
+                    default=None, help="max blade width (default: the template's aspect)")
+    pl.add_argument("--bend", type=number("droop of the midrib, degrees"), default=0.0,
+                    help="droop of the midrib, degrees")
     pl.add_argument("--bend-profile", default="uniform", choices=("uniform", "tip"))
-    pl.add_argument("--twist", type=float, default=0.0, help="twist about the midrib, degrees")
-    pl.add_argument("--curl", type=float, default=0.0, help="roll across the midrib, degrees")
+    pl.add_argument("--twist", type=number("twist about the midrib, degrees"), default=0.0,
+                    help="twist about the midrib, degrees")
+    pl.add_argument("--curl", type=number("roll across the midrib, degrees"), default=0.0,
+                    help="roll across the midrib, degrees")
     pl.add_argument("--bending", default="keep",
+                    type=factor_or(("keep", "remove"), "the template's measured bending"),
                     help="the template's measured bending: keep, remove or a factor")
     pl.add_argument("--template", default=None, help="template name, or 'mean' (default: "
                     "the species' first)")
-    pl.add_argument("--resolution", type=int, default=None, help="CUB refinement")
+    pl.add_argument("--resolution", type=integer("CUB refinement: each triangle split in "
+                    "resolution^2"), default=None,
+                    help="CUB refinement (limit: env LEAFSURF_LIMIT_TRIANGLES)")
     pl.add_argument("--library", default=None)
     pl.add_argument("-o", "--output", required=True,
                     help="file; format from the suffix (.usda .usdc .usd .geom .glb .ply .obj .stl)")
     pl.add_argument("--png", default=None, help="PNG preview")
-    pl.set_defaults(func=_cmd_place)
+    pl.set_defaults(func=_cmd_place, outputs=(("output", "-o", "mesh"),
+                                              ("png", "--png", (".png",))))

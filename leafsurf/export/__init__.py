@@ -30,6 +30,7 @@ from typing import Callable, Iterable, Iterator, NamedTuple, Sequence, Union
 import numpy as np
 import trimesh
 
+from .._atomic import remove_stale_temporaries, temporary_prefix
 from .._errors import LeafsurfError
 from .._validate import check_array
 
@@ -238,7 +239,8 @@ def _atomic_path(path: str | os.PathLike) -> Iterator[str]:
     if not os.path.isdir(directory):         # usd-core would silently create it
         raise FileNotFoundError(f"{path}: directory {directory} does not exist")
     suffix = Path(base).suffix
-    tmp = os.path.join(directory, f".{base}.{uuid.uuid4().hex}.tmp{suffix}")
+    remove_stale_temporaries(path)
+    tmp = os.path.join(directory, f"{temporary_prefix(path)}{uuid.uuid4().hex}.tmp{suffix}")
     try:
         yield tmp
         if not os.path.exists(tmp):

@@ -39,7 +39,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .._atomic import atomic_write, check_document, read_json
-from .._errors import FittingError, FormatError
+from .._errors import FittingError, FormatError, option_hint
 from .._tol import tol
 from .._validate import check_choice, check_resolution
 from .approximate import LP_MARGIN as _LP_MARGIN
@@ -702,7 +702,7 @@ def _choose_frame(points: np.ndarray, frame: str, base):
         if not fold.is_height_field:
             raise FittingError(f"the leaf folds over its reference plane ({fold}); a "
                                "height field over the plane would fit it wrongly: use the "
-                               "midrib frame (frame='midrib' or 'auto')")
+                               f"midrib frame ({option_hint('frame', repr('midrib'))})")
         return fr, f"plane frame (asked for): {fold}", np.ones(len(points), bool)
     from .midrib import choose_frame
 

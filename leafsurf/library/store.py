@@ -51,7 +51,8 @@ from pathlib import Path
 import numpy as np
 
 from .._atomic import atomic_write
-from .._errors import FormatError, LeafsurfError, NotFoundError
+from .._errors import FormatError, LeafsurfError, NotFoundError, SkippedScanWarning
+from .._validate import check_choice
 from .template import LeafTemplate, load_template
 
 __all__ = ["Library", "MeanTemplate", "species_mean", "species_slug", "half_widths",
@@ -86,6 +87,29 @@ def _clean_name(text: str) -> str:
     return name or "leaf"
 
 
+#: environment variable naming the per-user library (default: platformdirs' user data dir)
+LIBRARY_ENV = "LEAFSURF_LIBRARY"
+
+
+def user_library_path() -> Path:
+    """Where ``leafsurf library add`` without ``--library`` writes: ``$LEAFSURF_LIBRARY``, or
+    ``platformdirs.user_data_dir("leafsurf")/library`` (``~/.local/share/leafsurf/library`` on
+    Linux). It need not exist yet."""
+    env = os.environ.get(LIBRARY_ENV)
+    if env:
+        return Path(env).expanduser()
+    from platformdirs import user_data_dir
+
+    return Path(user_data_dir("leafsurf")) / "library"
+
+
+def bundled_library_path() -> Path:
+    """The bundled library (``leafsurf/data/templates``, the repository's ``templates/``)."""
+    from importlib import resources
+
+    return Path(str(resources.files("leafsurf.data") / "templates"))
+
+
 class Library(Mapping):
     """A directory of leaf templates by species (layout in the module docstring).
 
@@ -93,37 +117,55 @@ class Library(Mapping):
     iteration yields the species names, ``species in lib`` tests one (by its slug, so case
     and punctuation do not matter). :meth:`add` writes.
 
+    A library may also *search* read-only libraries after its own directory (``also``): it
+    then shows their species and templates too (its own first; a template of the same name
+    in its own directory hides theirs), and writes only into its own directory.
+    :meth:`default` is the per-user library searching the bundled one.
+
     Parameters
     ----------
     path : str or path-like
         The library root.
-    create : bool
+    create : bool or 'on_write'
         Create the directory (and its ``library.json``) if missing; otherwise a missing
-        directory raises :class:`LeafsurfError`.
+        directory raises :class:`LeafsurfError`. ``'on_write'``: a missing directory is an
+        empty library until :meth:`add` creates it.
+    also : sequence of Library
+        Read-only libraries searched after this one.
     """
 
-    def __init__(self, path: str | os.PathLike, *, create: bool = True):
+    def __init__(self, path: str | os.PathLike, *, create: bool | str = True,
+                 also: Sequence["Library"] = ()):
         self.root = Path(path)
+        self.also = tuple(also)
         if self.root.exists() and not self.root.is_dir():
             raise LeafsurfError(f"{self.root}: not a leaf library (a library is a directory, "
                                 "this is a file)")
         if not self.root.is_dir():
             if not create:
                 raise LeafsurfError(f"{self.root}: no such leaf library (directory)")
-            self.root.mkdir(parents=True, exist_ok=True)
+            if create != "on_write":
+                self.root.mkdir(parents=True, exist_ok=True)
         self._check_manifest()
 
     @classmethod
-    def default(cls) -> "Library":
-        """The bundled library (``leafsurf/data/templates``, the repository's ``templates/``)."""
-        from importlib import resources
-
-        where = resources.files("leafsurf.data") / "templates"
-        path = Path(str(where))
+    def bundled(cls) -> "Library":
+        """The bundled library, read by every :meth:`default` library."""
+        path = bundled_library_path()
         if not path.is_dir():
             raise LeafsurfError(f"the bundled leaf library is not installed: {path} does not "
                                 "exist (it should be the repository's templates/ directory)")
         return cls(path, create=False)
+
+    @classmethod
+    def default(cls) -> "Library":
+        """The per-user library (:func:`user_library_path`, created on the first
+        :meth:`add`) searching the bundled one (:meth:`bundled`), which it never writes."""
+        bundled = cls.bundled()
+        user = user_library_path()
+        if user.resolve() == bundled.root.resolve():
+            return bundled
+        return cls(user, create="on_write", also=(bundled,))
 
     # ------------------------------------------------------------------ layout
     def _check_manifest(self) -> None:
@@ -132,7 +174,7 @@ class Library(Mapping):
             return
         try:
             d = json.loads(m.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
+        except (OSError, ValueError) as exc:
             raise FormatError(f"{m}: not a leaf library manifest ({exc})") from None
         if not isinstance(d, dict) or d.get("format") != LIBRARY_FORMAT:
             raise FormatError(f"{m}: not a leafsurf library (format != {LIBRARY_FORMAT!r})")
@@ -145,13 +187,21 @@ class Library(Mapping):
 
         return FileLock(str(self.root / _LOCK), timeout=LOCK_TIMEOUT)
 
+    def _roots(self) -> list[Path]:
+        """This library's directory (if it exists) and the searched ones, in search order."""
+        roots = [self.root] if self.root.is_dir() else []
+        for lib in self.also:
+            roots += [r for r in lib._roots() if r not in roots]
+        return roots
+
     def _species_dirs(self) -> dict[str, Path]:
-        """slug -> directory, for every species directory."""
-        out = {}
-        for d in sorted(self.root.iterdir()):
-            if d.is_dir() and not d.name.startswith((".", "_")):
-                out[d.name] = d
-        return out
+        """slug -> directory (the first in search order), for every species directory."""
+        out: dict[str, Path] = {}
+        for root in self._roots():
+            for d in sorted(root.iterdir()):
+                if d.is_dir() and not d.name.startswith((".", "_")):
+                    out.setdefault(d.name, d)
+        return dict(sorted(out.items()))
 
     @staticmethod
     def _species_name(d: Path) -> str:
@@ -160,17 +210,27 @@ class Library(Mapping):
         except (OSError, ValueError, KeyError, TypeError):
             return d.name
 
-    def _dir_of(self, species: str) -> Path:
-        d = self.root / species_slug(species)
-        if not d.is_dir():
+    def _dirs_of(self, species: str) -> list[Path]:
+        """The species' directories, in search order (:class:`NotFoundError` if none)."""
+        slug = species_slug(species)
+        dirs = [r / slug for r in self._roots() if (r / slug).is_dir()]
+        if not dirs:
             known = ", ".join(repr(s) for s in self.species()) or "none"
-            raise NotFoundError(f"no species {species!r} in the library {self.root} "
+            raise NotFoundError(f"no species {species!r} in the library {self._where()} "
                                 f"(known: {known})")
-        return d
+        return dirs
+
+    def _where(self) -> str:
+        return " + ".join(str(r) for r in [self.root, *(x.root for x in self.also)])
 
     def path(self, species: str, name: str) -> Path:
-        """File of one template (it may not exist)."""
-        return self.root / species_slug(species) / f"{name}.json"
+        """File of one template: the first in search order that exists, else where
+        :meth:`add` would write it."""
+        slug = species_slug(species)
+        for r in self._roots():
+            if (r / slug / f"{name}.json").is_file():
+                return r / slug / f"{name}.json"
+        return self.root / slug / f"{name}.json"
 
     # ------------------------------------------------------------------ reading
     def species(self) -> list[str]:
@@ -179,9 +239,8 @@ class Library(Mapping):
 
     def names(self, species: str) -> list[str]:
         """Template names of a species, sorted (:class:`NotFoundError`, a KeyError, if unknown)."""
-        d = self._dir_of(species)
-        return sorted(p.stem for p in d.glob("*.json")
-                      if not p.name.startswith((".", "_")))
+        return sorted({p.stem for d in self._dirs_of(species) for p in d.glob("*.json")
+                       if not p.name.startswith((".", "_"))})
 
     def load(self, species: str, name: str) -> LeafTemplate:
         """One template (:class:`NotFoundError`, a KeyError, if there is none of that name)."""
@@ -202,29 +261,46 @@ class Library(Mapping):
 
     def __contains__(self, species) -> bool:
         try:
-            return (self.root / species_slug(str(species))).is_dir()
+            slug = species_slug(str(species))
         except ValueError:
             return False
+        return any((r / slug).is_dir() for r in self._roots())
 
     @property
     def n_templates(self) -> int:
         """Number of templates over all species."""
         return sum(len(self.names(s)) for s in self._species_dirs())
 
+    def temporaries(self) -> list[Path]:
+        """Leftovers of interrupted writes in this library's own directory: temporary files
+        and species directories whose writer is gone
+        (:func:`leafsurf._atomic.stale_in_directory`). Readers skip them; the next
+        :meth:`add` removes them."""
+        from .._atomic import stale_in_directory
+
+        if not self.root.is_dir():
+            return []
+        dirs = [self.root] + [d for d in sorted(self.root.iterdir())
+                              if d.is_dir() and not d.name.startswith((".", "_"))]
+        return [Path(p) for d in dirs for p in stale_in_directory(d)]
+
     def __repr__(self) -> str:
-        return f"Library({str(self.root)!r}, species={self.species()!r})"
+        also = f", also={[str(x.root) for x in self.also]!r}" if self.also else ""
+        return f"Library({str(self.root)!r}{also}, species={self.species()!r})"
 
     # ------------------------------------------------------------------ writing
     def add(self, template: LeafTemplate, *, name: str | None = None,
             overwrite: bool = False) -> str:
-        """Store a template under its species; returns its name.
+        """Store a template under its species, in this library's own directory; returns its
+        name. Leftover temporaries of killed writers are removed first (:meth:`temporaries`).
 
         Parameters
         ----------
         template : LeafTemplate
         name : str, optional
             Default: the stem of ``template.source`` (or ``'leaf'``), with ``-2``, ``-3``, ...
-            appended until free. A given name is used as is.
+            appended until free (also of the searched libraries' names). A given name is used
+            as is.
         overwrite : bool
             Replace an existing template of the given ``name`` (otherwise that raises
             :class:`LeafsurfError`).
@@ -234,21 +310,28 @@ class Library(Mapping):
         if name is not None and not _NAME_RE.match(name):
             raise ValueError(f"name: {name!r} must match {_NAME_RE.pattern}")
         slug = species_slug(template.species)
+        self.root.mkdir(parents=True, exist_ok=True)
         with self._lock():
+            self._remove_temporaries()
             self._write_manifest()
             d = self.root / slug
             if not d.is_dir():
                 # built aside and renamed, so readers never see a species without its name
-                tmp = self.root / f".{slug}.{os.getpid()}.new"
+                tmp = self.root / f".{slug}.pid{os.getpid()}.new"
+                if tmp.is_dir():                  # ours: a killed writer had our pid
+                    import shutil
+
+                    shutil.rmtree(tmp)
                 tmp.mkdir()
                 with atomic_write(tmp / _SPECIES_FILE) as fh:
                     json.dump({"species": template.species}, fh)
                 os.rename(tmp, d)
+            taken = set(self.names(template.species))
             if name is None:
                 stem = os.path.splitext(os.path.basename(template.source or ""))[0]
                 base = _clean_name(stem) if stem else "leaf"
                 name, k = base, 1
-                while (d / f"{name}.json").exists():
+                while name in taken or (d / f"{name}.json").exists():
                     k += 1
                     name = f"{base}-{k}"
             elif (d / f"{name}.json").exists() and not overwrite:
@@ -256,6 +339,11 @@ class Library(Mapping):
                                     "replace it")
             template.save(d / f"{name}.json")
         return name
+
+    def _remove_temporaries(self) -> list[str]:
+        from .._atomic import remove_paths
+
+        return remove_paths(self.temporaries())
 
     def _write_manifest(self) -> None:
         m = self.root / _MANIFEST
@@ -607,54 +695,88 @@ def plot_mean(lib_or_templates: "Library | Iterable[LeafTemplate]", species: str
 # ============================================================================ CLI helpers
 def templates_from_scans(paths: Iterable[str | os.PathLike], species: str, *,
                          method: str = "lin", accuracy: float | str = "5%",
-                         blade_only: bool = True, **fit_options) -> list[LeafTemplate]:
+                         blade_only: bool = True, errors: str = "raise",
+                         **fit_options) -> list[LeafTemplate | None]:
     """Fit each scan (:func:`leafsurf.fitting.fit.fit_leaf`) and normalize it into a template of
     ``species``, in the order of ``paths``.
 
     Options go to ``fit_leaf``; ``base`` (if given) also to
     :func:`leafsurf.library.template.template_from_fit`.
+
+    Parameters
+    ----------
+    errors : {'raise', 'skip'}
+        A scan that cannot be read or fitted (a :class:`LeafsurfError`): raise at once
+        (``'raise'``), or give None in its place and warn with a :class:`SkippedScanWarning`
+        saying the scan and why (``'skip'``).
     """
     from ..fitting.fit import fit_leaf
     from .template import template_from_fit
 
-    out = []
+    check_choice(errors, "errors", ("raise", "skip"))
+    out: list[LeafTemplate | None] = []
     for p in paths:
-        fit = fit_leaf(p, method=method, accuracy=accuracy, blade_only=blade_only,
-                       **fit_options)
-        out.append(template_from_fit(fit, species=species, base=fit_options.get("base")))
+        try:
+            fit = fit_leaf(p, method=method, accuracy=accuracy, blade_only=blade_only,
+                           **fit_options)
+            out.append(template_from_fit(fit, species=species, base=fit_options.get("base")))
+        except LeafsurfError as exc:
+            if errors == "raise":
+                raise
+            message = str(exc)
+            if os.fspath(p) not in message:
+                message = f"{os.fspath(p)}: {message}"
+            warnings.warn(SkippedScanWarning(message, os.fspath(p), exc), stacklevel=2)
+            out.append(None)
     return out
 
 
 def add_scans(lib: "Library | str | os.PathLike", paths: Iterable[str | os.PathLike],
-              species: str, **options) -> tuple[Library, list[str]]:
+              species: str, *, errors: str = "raise",
+              **options) -> tuple[Library | None, list[str | None]]:
     """Fit the scans into templates (:func:`templates_from_scans`, same options) and add
     them to ``lib``.
 
-    All are fitted before any is added, so a scan that cannot be fitted leaves the library
-    as it was. ``lib`` may be a path: an existing library there is opened (and checked)
-    before any fitting, a missing one is created only once every scan has been fitted.
+    With ``errors='raise'`` (the default) all are fitted before any is added, so a scan that
+    cannot be fitted leaves the library as it was. With ``errors='skip'`` the scans that can
+    be fitted are added, and each one that cannot gets None in the names and a
+    :class:`SkippedScanWarning` with the reason. ``lib`` may be a path: an existing library
+    there is opened (and checked) before any fitting, a missing one is created only once
+    there is a template to add (with none, the library returned is None).
 
     Returns
     -------
-    (Library, list of str)
+    (Library or None, list of str or None)
         The library and the templates' names, in the order of ``paths``.
     """
     if not isinstance(lib, Library):
         path = Path(lib)
         lib = Library(path, create=False) if path.exists() else path
-    templates = templates_from_scans(paths, species, **options)
+    templates = templates_from_scans(paths, species, errors=errors, **options)
+    if not any(t is not None for t in templates):
+        return (lib if isinstance(lib, Library) else None), [None] * len(templates)
     if not isinstance(lib, Library):
         lib = Library(lib, create=True)
-    return lib, [lib.add(t) for t in templates]
+    return lib, [None if t is None else lib.add(t) for t in templates]
 
 
-def library_rows(lib: Library, species: str | None = None) -> list[dict]:
+def library_rows(lib: Library, species: str | None = None, *,
+                 errors: list | None = None) -> list[dict]:
     """One dict per template (for ``leafsurf library list/show``): species, name, source,
-    method, n_vertices, length, width, units, area (blade lengths squared), aspect."""
+    method, n_vertices, length, width, units, area (blade lengths squared), aspect.
+
+    ``errors``: a list to append the message of each template file that cannot be read (it
+    names the file) instead of raising :class:`FormatError` at the first."""
     rows = []
     for sp in ([species] if species is not None else lib.species()):
         for name in lib.names(sp):
-            t = lib.load(sp, name)
+            try:
+                t = lib.load(sp, name)
+            except FormatError as exc:
+                if errors is None:
+                    raise
+                errors.append(str(exc))
+                continue
             rows.append({"species": t.species, "name": name, "source": t.source,
                          "method": t.method, "n_vertices": len(t.vertices),
                          "length": t.length, "width": t.width, "units": t.units,

@@ -249,7 +249,7 @@ class LeafTemplate:
             raise FormatError(f"{where}missing field(s) {', '.join(missing)}")
         try:
             r, b = d["relief"], d["bending"]
-            return cls(
+            tmpl = cls(
                 species=str(d["species"]), method=d["method"],
                 vertices=np.asarray(r["vertices"], float).reshape(-1, 3),
                 triangles=np.asarray(r["triangles"], np.int64).reshape(-1, 3),
@@ -263,13 +263,54 @@ class LeafTemplate:
                 petiole_length=float(d["petiole_length"]), units=d["units"], source=d["source"],
                 accuracy=d["accuracy"], rule=d["rule"], frame=d["frame"], license=d["license"],
                 attribution=d["attribution"], stats=dict(d["stats"]))
-        except (TypeError, ValueError, KeyError) as exc:
+        except (TypeError, ValueError, KeyError, OverflowError) as exc:
             raise FormatError(f"{where}malformed template: {exc}") from None
+        problem = _template_problem(tmpl)
+        if problem:
+            raise FormatError(f"{where}malformed template: {problem}")
+        return tmpl
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the template file (JSON), atomically."""
         with atomic_write(path, "w") as fh:
             json.dump(self.to_dict(), fh)
+
+
+def _template_problem(t: LeafTemplate) -> str | None:
+    """What makes a template unusable (non-finite values, triangle indices out of range,
+    wrong shapes, a length that is not positive), or None."""
+    if t.method not in ("lin", "cub"):
+        return f"method {t.method!r} is not 'lin' or 'cub'"
+    arrays = {"relief.vertices": t.vertices, "bending.s": t.bend_s, "bending.midrib": t.midrib,
+              "bending.twist": t.twist, "outline": t.outline, "width_profile": t.width_profile}
+    if t.gradients is not None:
+        arrays["relief.gradients"] = t.gradients
+    for name, a in arrays.items():
+        bad = int(np.count_nonzero(~np.isfinite(a)))
+        if bad:
+            return f"{name}: {bad} non-finite value(s) (NaN or inf)"
+    for name in ("area", "length", "width", "petiole_length"):
+        v = getattr(t, name)
+        if not np.isfinite(v) or v < 0:
+            return f"{name}: {v!r} is not a finite number >= 0"
+    if not t.length > 0:
+        return f"length: {t.length!r} is not positive"
+    n = len(t.vertices)
+    if len(t.triangles) == 0:
+        return "relief.triangles: no triangles"
+    if n < 3 or t.triangles.min() < 0 or t.triangles.max() >= n:
+        return (f"relief.triangles: vertex indices must be in [0, {n - 1}], found "
+                f"{int(t.triangles.min())}..{int(t.triangles.max())}")
+    if t.gradients is not None and len(t.gradients) != n:
+        return f"relief.gradients: {len(t.gradients)} rows for {n} vertices"
+    if t.method == "cub" and t.gradients is None:
+        return "relief.gradients: a CUB template needs them"
+    if not (len(t.bend_s) == len(t.midrib) == len(t.twist)) or len(t.bend_s) < 2:
+        return (f"bending: s, midrib and twist have {len(t.bend_s)}, {len(t.midrib)}, "
+                f"{len(t.twist)} rows (need the same number, at least 2)")
+    if len(t.outline) < 3:
+        return f"outline: {len(t.outline)} points (need at least 3)"
+    return None
 
 
 def load_template(path: str | os.PathLike) -> LeafTemplate:
