@@ -17,13 +17,15 @@ imported on first use, so ``import leafsurf`` is cheap.
 """
 
 from ._errors import (FittingError, FormatError, LeafsurfError, LimitError,
-                      MissingDependencyError, NotFoundError, NumericalWarning, ScanReadError)
+                      MissingDependencyError, NotFoundError, NumericalWarning, ScanReadError,
+                      SkippedScanWarning)
 from ._lazy import attach as _attach
 
 __version__ = "0.1.0"
 
 _ERRORS = ["LeafsurfError", "ScanReadError", "FormatError", "FittingError",
-           "MissingDependencyError", "NotFoundError", "LimitError", "NumericalWarning"]
+           "MissingDependencyError", "NotFoundError", "LimitError", "NumericalWarning",
+           "SkippedScanWarning"]
 
 __getattr__, _dir, _public = _attach(__name__, {
     "scans.cloud": ["PointCloud", "read_scan", "write_scan"],

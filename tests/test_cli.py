@@ -159,16 +159,17 @@ def test_table_rows_and_not_fitted(capsys):
 
 
 def test_table_unreadable_scan_exits_1(tmp_path, capsys):
-    """A scan that cannot be read is bad input: the table still shows the others, and the
-    command fails (a folded leaf the plane frame cannot fit is a result, exit 0, above)."""
+    """A scan that cannot be read is bad input: every scan is read before any fit, so the
+    command fails at once naming it and why (a folded leaf the plane frame cannot fit is a
+    result, exit 0, above)."""
     missing = tmp_path / "missing.xyz"
     rc = main(["table", str(missing), scan_path("soybean_ando_1"), "--accuracies", "5%",
                "--methods", "lin", *TABLE_SEED])
     assert rc == 1
     out, err = capsys.readouterr()
-    assert "missing.xyz  not fitted: " in out and "no such file" in out
-    assert any("soybean_ando_1" in ln and "not fitted" not in ln for ln in out.splitlines())
-    assert err.strip() == "leafsurf: error: could not read: missing.xyz"
+    assert out == ""
+    assert err.strip() == (f"leafsurf: error: 1 of 2 scan(s) cannot be used, nothing was "
+                           f"fitted: {missing}: no such file")
 
 
 def test_table_json_subprocess():

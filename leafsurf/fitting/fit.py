@@ -60,6 +60,8 @@ FIT_VERSION = 1
 #: points per call of trimesh's closest-point query in :func:`distances_3d`
 _DISTANCE_CHUNK = 50_000
 #: fewest points a fit takes: the noise estimate fits a quadric to each point's 12 neighbours
+#: how a message names the midrib frame (the command line words it ``--frame midrib``)
+_MIDRIB_HINT = option_hint("frame", "'midrib'")
 _MIN_FIT_POINTS = 13
 
 
@@ -702,7 +704,7 @@ def _choose_frame(points: np.ndarray, frame: str, base):
         if not fold.is_height_field:
             raise FittingError(f"the leaf folds over its reference plane ({fold}); a "
                                "height field over the plane would fit it wrongly: use the "
-                               f"midrib frame ({option_hint('frame', repr('midrib'))})")
+                               f"midrib frame ({_MIDRIB_HINT})")
         return fr, f"plane frame (asked for): {fold}", np.ones(len(points), bool)
     from .midrib import choose_frame
 

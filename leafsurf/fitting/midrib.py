@@ -74,6 +74,9 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from .._errors import FittingError, option_hint
+
+#: how a message names the base point (the command line words it ``--base X,Y,Z``)
+_BASE_HINT = option_hint("base", "(x, y, z)", cli_value="X,Y,Z")
 from .._validate import check_array, check_choice
 from .frame import PlaneFrame, check_height_field, fit_plane_frame
 
@@ -706,8 +709,7 @@ def _choose_base(pts: np.ndarray, spine: _Spine, s: np.ndarray, width: float,
         reason = (f"no petiole; the blade's width centroid lies at {100 * frac:.0f} % of its "
                   "length from this end (leaves are widest below the middle)")
         if abs(centroid - 0.5) < 0.03:
-            reason += ("; AMBIGUOUS, nearly symmetric: name the base with "
-                       + option_hint("base", "(x, y, z)", cli_value="X,Y,Z"))
+            reason += "; AMBIGUOUS, nearly symmetric: name the base with " + _BASE_HINT
     return _Base(base_end, bool(petiole), float(run[base_end]) if petiole else 0.0, reason,
                  ws, ww)
 
