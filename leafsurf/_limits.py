@@ -42,8 +42,7 @@ LIMITS = {lim.name: lim for lim in (
     Limit("triangles", 5_000_000, "triangles in one leaf mesh (place --resolution)"),
     Limit("plants", 100_000, "plants in one canopy (canopy --plants)"),
     Limit("leaves", 500_000, "leaves in one canopy (plants x leaves per plant)"),
-    Limit("fit_points", 200_000, "points a fit may select (fit --max-points, and the points "
-          "a very small --accuracy would insert)"),
+    Limit("fit_points", 200_000, "points a fit may select (fit --max-points)"),
     Limit("rays", 50_000_000, "rays traced for the light a canopy intercepts (light --rays)"),
     Limit("min_accuracy", 1e-4, "smallest fit accuracy, as a fraction of the z-range "
           "(fit --accuracy; below it the fit interpolates the scanner's noise point by point)"),
@@ -79,7 +78,8 @@ def _fmt(value: float) -> str:
 
 
 def _env_value(value: float) -> str:
-    return str(int(value)) if value == int(value) else f"{value:g}"
+    """``value`` as an environment variable takes it (no thousands separators)."""
+    return str(int(value)) if value >= 1 and value == int(value) else f"{value:g}"
 
 
 def check_limit(name: str, value: float, *, what: str) -> float:

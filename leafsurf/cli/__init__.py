@@ -26,8 +26,17 @@ COMMANDS = (_fit, _library, _canopy)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="leafsurf", description=(
-        "Accurate, compact leaf surfaces from 3D leaf scans (after Loch, Belward & Hanan)."))
+    from .._limits import LIMITS, _env_value
+
+    limits = "\n".join(f"  {lim.env}={_env_value(lim.default)}: {lim.meaning}"
+                       for lim in LIMITS.values())
+    p = argparse.ArgumentParser(
+        prog="leafsurf", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Accurate, compact leaf surfaces from 3D leaf scans (after Loch, Belward "
+                    "& Hanan).",
+        epilog="limits, checked before the work (raise one with its environment variable):\n"
+               + limits + "\nper-user library: $LEAFSURF_LIBRARY (default: the user data "
+               "directory's leafsurf/library); the bundled library is always read too")
     p.add_argument("--version", action="version", version=f"leafsurf {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     for module in COMMANDS:
@@ -99,7 +108,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"leafsurf: error: {error_message(exc)}", file=sys.stderr)
         return 1
     except MemoryError:
-        print("leafsurf: error: out of memory; make the job smaller (see the limits in "
+        print("leafsurf: error: out of memory; make the job smaller (the limits are in "
               "'leafsurf --help')", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
