@@ -1,8 +1,13 @@
 """The ``leafsurf`` command line: a thin layer over the library API.
 
 Library code raises :class:`leafsurf.LeafsurfError`; here it is printed (``leafsurf: error:
-...``) and the exit code is 1 (2 for usage errors, as argparse does). Output files are written
-atomically, so a failed command leaves nothing half-written. One module per group of commands
+...``, with the library's keyword phrases such as ``frame='midrib'`` worded as options,
+``--frame midrib``) and the exit code is 1 (2 for usage errors, as argparse does: option
+values are checked by the ``type=`` functions of :mod:`leafsurf.cli._common`, naming the
+option). Before any work, each command's outputs are checked (an existing directory, an
+unwritable place, a wrong suffix) and so are the sizes it is asked for
+(:mod:`leafsurf._limits`). Output files are written atomically, so a failed command leaves
+nothing half-written. One module per group of commands
 (:mod:`~leafsurf.cli.fit`, :mod:`~leafsurf.cli.library`, :mod:`~leafsurf.cli.canopy`), each with
 a ``register(subparsers)``; nothing heavy is imported until a command runs.
 """
