@@ -39,7 +39,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .._atomic import atomic_write, check_document, read_json
-from .._errors import FittingError, FormatError
+from .._errors import FittingError, FormatError, option_hint
 from .._tol import tol
 from .._validate import check_choice, check_resolution
 from .approximate import LP_MARGIN as _LP_MARGIN
@@ -60,6 +60,8 @@ FIT_VERSION = 1
 #: points per call of trimesh's closest-point query in :func:`distances_3d`
 _DISTANCE_CHUNK = 50_000
 #: fewest points a fit takes: the noise estimate fits a quadric to each point's 12 neighbours
+#: how a message names the midrib frame (the command line words it ``--frame midrib``)
+_MIDRIB_HINT = option_hint("frame", "'midrib'")
 _MIN_FIT_POINTS = 13
 
 
@@ -702,7 +704,7 @@ def _choose_frame(points: np.ndarray, frame: str, base):
         if not fold.is_height_field:
             raise FittingError(f"the leaf folds over its reference plane ({fold}); a "
                                "height field over the plane would fit it wrongly: use the "
-                               "midrib frame (frame='midrib' or 'auto')")
+                               f"midrib frame ({_MIDRIB_HINT})")
         return fr, f"plane frame (asked for): {fold}", np.ones(len(points), bool)
     from .midrib import choose_frame
 
