@@ -43,6 +43,10 @@ LIMITS = {lim.name: lim for lim in (
     Limit("plants", 100_000, "plants in one canopy (canopy --plants)"),
     Limit("leaves", 500_000, "leaves in one canopy (plants x leaves per plant)"),
     Limit("fit_points", 200_000, "points a fit may select (fit --max-points)"),
+    Limit("modules", 1_000_000, "modules of one derived L-string (lsystem derive, canopy: "
+          "--max-modules)"),
+    Limit("steps", 100_000, "derivation steps of one L-system (lsystem derive --age, canopy "
+          "--age)"),
     Limit("rays", 50_000_000, "rays traced for the light a canopy intercepts (light --rays)"),
     Limit("min_accuracy", 1e-4, "smallest fit accuracy, as a fraction of the z-range "
           "(fit --accuracy; below it the fit interpolates the scanner's noise point by point)"),

@@ -152,14 +152,14 @@ def test_module_limit_as_the_string_grows(tmp_path, monkeypatch):
     model.write_text("Axiom: A\nderivation length: 40\nproduction:\nA --> AA\nendlsystem\n")
     with pytest.raises(LSystemSizeError, match=r"step 10: .*past 1,000 modules.*--max-modules"):
         read_lpy(model, max_modules=1000).derive()
-    monkeypatch.setenv("LEAFSURF_MAX_MODULES", "100")
-    with pytest.raises(LSystemSizeError, match="from LEAFSURF_MAX_MODULES"):
+    monkeypatch.setenv("LEAFSURF_LIMIT_MODULES", "100")
+    with pytest.raises(LSystemSizeError, match="from LEAFSURF_LIMIT_MODULES"):
         read_lpy(model).derive()
     lsys = LSystem("A", derivation_length=40, productions={"A": lambda: "AA"})
     with pytest.raises(LSystemSizeError, match="past 100 modules"):
         lsys.derive()
-    monkeypatch.setenv("LEAFSURF_MAX_MODULES", "many")
-    with pytest.raises(LSystemError, match="LEAFSURF_MAX_MODULES: expected a whole number"):
+    monkeypatch.setenv("LEAFSURF_LIMIT_MODULES", "many")
+    with pytest.raises(LeafsurfError, match="LEAFSURF_LIMIT_MODULES: expected a positive number"):
         lsys.derive()
 
 
@@ -268,9 +268,9 @@ def test_derive_command_age_and_parameters():
 def test_step_limit_before_the_work(monkeypatch):
     lsys = read_lpy(MODELS_DIR / "iteration_nb.lpy")
     with pytest.raises(LSystemSizeError, match="derivation length 200,000: more than the "
-                       "limit of 100,000 .*LEAFSURF_MAX_STEPS"):
+                       "limit of 100,000 .*LEAFSURF_LIMIT_STEPS"):
         lsys.derive(200_000)
-    monkeypatch.setenv("LEAFSURF_MAX_STEPS", "2")
+    monkeypatch.setenv("LEAFSURF_LIMIT_STEPS", "2")
     with pytest.raises(LSystemSizeError, match="limit of 2 "):
         LSystem("A", derivation_length=3).derive()
 

@@ -14,7 +14,7 @@ def _limit_env(args) -> None:
         if args.max_modules < 1:
             raise LeafsurfError(f"--max-modules: expected a positive number of modules, got "
                                 f"{args.max_modules}")
-        os.environ["LEAFSURF_MAX_MODULES"] = str(args.max_modules)
+        os.environ["LEAFSURF_LIMIT_MODULES"] = str(args.max_modules)
 
 
 def _parameters(values) -> dict:
@@ -97,7 +97,7 @@ def register(sub) -> None:
     d.add_argument("-D", "--define", action="append", metavar="NAME=VALUE",
                    help="an extern(...) parameter of the model (repeatable)")
     d.add_argument("--max-modules", type=int, default=None, help="limit on the modules of "
-                   "the derived string (default 1,000,000, or LEAFSURF_MAX_MODULES)")
+                   "the derived string (default 1,000,000; env LEAFSURF_LIMIT_MODULES)")
     d.add_argument("--json", action="store_true", help="one JSON object: model, age, steps, "
                    "modules, leaves, lstring")
     d.set_defaults(func=_cmd_derive)

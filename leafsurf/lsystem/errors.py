@@ -9,11 +9,12 @@ from __future__ import annotations
 import os
 import traceback
 
+from .._errors import LimitError
+from .._limits import LIMITS, available_memory, limit
 from .lstring import LSystemError
 
 __all__ = ["ModelFileError", "LpySyntaxError", "UnsupportedConstructError", "ModelRunError",
-           "LSystemSizeError", "model_error", "DEFAULT_MAX_MODULES", "max_modules_limit",
-           "DEFAULT_MAX_STEPS", "check_steps"]
+           "LSystemSizeError", "model_error", "max_modules_limit", "check_steps"]
 
 
 class ModelFileError(LSystemError):
@@ -66,71 +67,46 @@ class ModelRunError(ModelFileError):
         super().__init__(message, path, line)
 
 
-class LSystemSizeError(LSystemError):
-    """A derivation would grow past the module limit (or the memory of the machine)."""
+class LSystemSizeError(LSystemError, LimitError):
+    """A derivation would grow past the module or step limit (or the machine's memory)."""
 
 
-#: modules one derivation may produce unless raised (``max_modules=``, ``--max-modules``,
-#: the environment variable ``LEAFSURF_MAX_MODULES``)
-DEFAULT_MAX_MODULES = 1_000_000
 #: a rough size of one module of a derived string in memory (object, tuple of args, floats),
 #: for the estimate against the machine's memory; the old and the new string are both alive
 BYTES_PER_MODULE = 400
 
 
-#: derivation steps one derivation may take unless raised (``LEAFSURF_MAX_STEPS``): a model
-#: whose string does not grow would otherwise run as long as the age asked
-DEFAULT_MAX_STEPS = 100_000
-
-
 def check_steps(steps: int, what: str = "derivation length") -> int:
-    """``steps`` if it is within the step limit (``LEAFSURF_MAX_STEPS``, default
-    :data:`DEFAULT_MAX_STEPS`), else :class:`LSystemSizeError` before any work."""
-    env = os.environ.get("LEAFSURF_MAX_STEPS")
-    try:
-        limit = int(env) if env else DEFAULT_MAX_STEPS
-    except ValueError:
-        raise LSystemError(f"LEAFSURF_MAX_STEPS: expected a whole number of steps, got "
-                           f"{env!r}") from None
-    if int(steps) > limit:
-        raise LSystemSizeError(f"{what} {int(steps):,}: more than the limit of {limit:,} "
+    """``steps`` if it is within the step limit (:mod:`leafsurf._limits` ``'steps'``,
+    environment variable ``LEAFSURF_LIMIT_STEPS``), else :class:`LSystemSizeError` before any
+    work."""
+    cap = int(limit("steps"))
+    if int(steps) > cap:
+        raise LSystemSizeError(f"{what} {int(steps):,}: more than the limit of {cap:,} "
                                "derivation steps; raise it with the environment variable "
-                               "LEAFSURF_MAX_STEPS")
+                               f"{LIMITS['steps'].env}", limit="steps")
     return int(steps)
-
-
-def _available_memory() -> int | None:
-    try:
-        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):     # not POSIX: no estimate
-        return None
 
 
 def max_modules_limit(requested: int | None = None) -> tuple[int, str]:
     """The module limit of a derivation and what it is, for the messages.
 
-    ``requested`` (else ``LEAFSURF_MAX_MODULES``, else :data:`DEFAULT_MAX_MODULES`), lowered
-    to what the machine's available memory holds (two strings of ``BYTES_PER_MODULE`` per
-    module). Returns ``(limit, explanation)``.
+    ``requested`` (else the ``'modules'`` limit of :mod:`leafsurf._limits`, environment
+    variable ``LEAFSURF_LIMIT_MODULES``), lowered to what the machine's available memory holds
+    (two strings of ``BYTES_PER_MODULE`` per module). Returns ``(limit, explanation)``.
     """
-    source = "max_modules"
+    env = LIMITS["modules"].env
     if requested is None:
-        env = os.environ.get("LEAFSURF_MAX_MODULES")
-        if env:
-            try:
-                requested = int(env)
-            except ValueError:
-                raise LSystemError(f"LEAFSURF_MAX_MODULES: expected a whole number of "
-                                   f"modules, got {env!r}") from None
-            source = "LEAFSURF_MAX_MODULES"
-        else:
-            requested, source = DEFAULT_MAX_MODULES, "the default"
+        source = env if os.environ.get(env, "").strip() else "the default"
+        requested = int(limit("modules"))
+    else:
+        source = "max_modules"
     requested = int(requested)
     if requested < 1:
         raise LSystemError(f"{source}: the module limit must be >= 1, got {requested}")
     how = (f"limit: {requested:,} modules per derivation, from {source}; raise it with "
-           "--max-modules N or the environment variable LEAFSURF_MAX_MODULES")
-    avail = _available_memory()
+           f"--max-modules N or the environment variable {env}")
+    avail = available_memory()
     if avail is not None and requested * 2 * BYTES_PER_MODULE > avail:
         fits = max(1, avail // (2 * BYTES_PER_MODULE))
         return int(fits), (f"limit: {fits:,} modules, what the {avail / 2**30:.1f} GiB of "

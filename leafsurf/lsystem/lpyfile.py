@@ -300,7 +300,7 @@ def read_lpy(path: str | os.PathLike, parameters: Mapping[str, Any] | None = Non
         Values for the model's ``extern(...)`` parameters, as ``Lsystem(path, parameters)``
         takes them in L-Py.
     max_modules : int, optional
-        Limit on the modules of a derived string (default ``LEAFSURF_MAX_MODULES`` or
+        Limit on the modules of a derived string (default ``LEAFSURF_LIMIT_MODULES`` or
         1,000,000, lowered to what the machine's memory holds).
 
     Raises

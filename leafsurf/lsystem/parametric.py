@@ -66,7 +66,7 @@ class LSystem:
         L-Py's ``module`` declarations); the rule names are always added.
     max_modules : int, optional
         Limit on the modules of a derived string, checked as it grows (default
-        ``LEAFSURF_MAX_MODULES`` or 1,000,000, lowered to what the machine's memory holds):
+        ``LEAFSURF_LIMIT_MODULES`` or 1,000,000, lowered to what the machine's memory holds):
         :class:`~leafsurf.lsystem.errors.LSystemSizeError` past it.
 
     Notes
