@@ -20,7 +20,7 @@ import pytest
 
 from common import SHARED_DIR
 from leafsurf import LeafsurfError
-from leafsurf.lsystem import (LSystem, LSystemError, LSystemSizeError, ModelRunError,
+from leafsurf.lsystem import (LSystem, LSystemSizeError, ModelRunError,
                               TurtleWarning, UnsupportedConstructError, format_lstring,
                               interpret, read_lpy)
 from leafsurf.lsystem.errors import max_modules_limit
