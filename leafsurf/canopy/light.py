@@ -52,6 +52,8 @@ from .._validate import check_array, check_choice
 
 __all__ = [
     "LightResult",
+    "LitScene",
+    "prepare",
     "intercept",
     "sun_direction",
     "sky_directions",
@@ -63,6 +65,7 @@ __all__ = [
 
 SKIES = ("uoc", "soc")
 ENGINES = ("auto", "embree", "zbuffer", "triangle")
+MAX_RAYS = 50_000_000           # per direction: 1.2 GB of ray origins and directions
 _VIEWS = ("top", "oblique")
 
 
@@ -210,12 +213,14 @@ def _intersector(tris: np.ndarray, engine: str):
 
 @dataclass(frozen=True, eq=False)
 class LightResult:
-    """Interception by each leaf, as fractions of the flux incident on the ground area.
+    """Interception (and absorption) by each leaf, as fractions of the flux incident on the
+    ground area.
 
     Attributes
     ----------
     fraction : (n,) float
-        Per leaf, intercepted flux / flux incident on the ground area.
+        Per leaf, intercepted flux of the incoming (unscattered) light / flux incident on the
+        ground area.
     area : (n,) float
         ``fraction * ground_area``, units²: the horizontal area whose light the leaf
         intercepts.
@@ -234,11 +239,25 @@ class LightResult:
     weights : (k,) float
         Share of the horizontal irradiance from each direction (sum 1).
     rays : int
-        Rays cast in all.
+        Rays cast in all (primary rays; scattered rays in ``scatter``).
     engine : str
         'embree', 'zbuffer' or 'triangle'.
     labels : dict of (n,) arrays
         plant_id, leaf_id, rank, species of each leaf.
+    absorbed : (n,) float
+        Per leaf, absorbed flux / flux incident on the ground area: with scattering, of the
+        incoming and of the scattered light; without, ``fraction x (1 - r - t)`` (the leaf's
+        own scattering lost).
+    incident : (n,) float
+        Per leaf, all flux reaching the leaf (both sides, incoming and scattered) / flux on
+        the ground area; ``fraction`` without scattering.
+    hits : (n,) int
+        Primary rays that hit each leaf (its sampling: the per-leaf error falls as about
+        ``hits ** -0.75`` on a regular grid).
+    scatter : dict or None
+        With scattering, the fate of the incoming flux (fractions of the ground's):
+        'soil_absorbed', 'stem_absorbed', 'escaped', 'residual' (left after the last bounce),
+        'scattered_rays'.
     """
 
     fraction: np.ndarray
@@ -253,13 +272,26 @@ class LightResult:
     rays: int
     engine: str
     labels: dict
+    absorbed: np.ndarray | None = None
+    incident: np.ndarray | None = None
+    hits: np.ndarray | None = None
+    scatter: dict | None = None
 
     @property
     def relative_irradiance(self) -> np.ndarray:
         """(n,) intercepted flux per unit leaf area over the horizontal irradiance: 1 for an
         unshaded horizontal leaf (0 for leaves of zero area)."""
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(self.leaf_area > 0, self.area / self.leaf_area, 0.0)
+        return _per_area(self.area, self.leaf_area)
+
+    @property
+    def relative_absorbed(self) -> np.ndarray:
+        """(n,) absorbed flux per unit leaf area over the horizontal irradiance."""
+        return _per_area(self.absorbed * self.ground_area, self.leaf_area)
+
+
+def _per_area(value: np.ndarray, leaf_area: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(leaf_area > 0, value / np.where(leaf_area > 0, leaf_area, 1.0), 0.0)
 
 
 def _grid(direction: np.ndarray, lo: np.ndarray, hi: np.ndarray, rays: int, jitter: bool,
@@ -296,41 +328,61 @@ def _grid(direction: np.ndarray, lo: np.ndarray, hi: np.ndarray, rays: int, jitt
     return origins, hu * hv
 
 
-def intercept(canopy_or_meshes, *, sun: tuple[float, float] | None = None,
-              sky: str | tuple | None = None, sky_n: int = 46, rays: int = 100_000,
-              jitter: bool = False, seed: int = 0, domain=None, stems: bool = True,
-              engine: str = "auto") -> LightResult:
-    """Light intercepted by each leaf of a canopy, by ray casting.
+@dataclass(eq=False)
+class LitScene:
+    """A canopy made ready for many light directions: triangles, leaf of each, ground
+    rectangle, and the ray engine (its acceleration structure built once).
 
-    Parameters
-    ----------
-    canopy_or_meshes : Canopy, trimesh.Trimesh or sequence of Trimesh
-        A :class:`~leafsurf.canopy.scene.Canopy` (leaves = instances, stems block light), or
-        world-space meshes, one per leaf.
-    sun : (elevation_deg, azimuth_deg), optional
-        One parallel beam (see the module docstring for angles).
-    sky : {'uoc', 'soc'} or (elevation, azimuth, weights) arrays, optional
-        A sky of :func:`sky_directions` with ``sky_n`` directions, or given directions and
-        weights (normalized to sum 1). Exactly one of ``sun`` and ``sky``.
-    rays : int
-        Rays per direction, over the projected bounding box.
-    jitter : bool
-        Jitter each ray uniformly in its grid cell (stratified sampling; seeded) instead of
-        casting through cell centres.
-    seed : int
-        Seed of the jitter.
-    domain : (xmin, ymin, xmax, ymax), optional
-        Ground rectangle the fractions refer to; default the xy bounding box of the canopy.
-    stems : bool
-        Include a Canopy's stems as occluders.
-    engine : {'auto', 'embree', 'zbuffer', 'triangle'}
-        Ray engine; 'auto' uses Embree when embreex is installed, else 'zbuffer' (numba).
+    Make one with :func:`prepare`; :func:`intercept` and
+    :func:`leafsurf.canopy.daylight.light_day` accept it in place of a canopy.
+    """
 
-    Returns
-    -------
-    LightResult
+    scene: _Scene
+    lo: np.ndarray
+    hi: np.ndarray
+    domain: np.ndarray
+    ground: float
+    intersector: object
+    engine: str
+    stems: bool
+
+    @property
+    def n_leaves(self) -> int:
+        return self.scene.n_leaves
+
+
+def prepare(canopy_or_meshes, *, domain=None, stems: bool = True, engine: str = "auto",
+            scatter: bool = False) -> LitScene:
+    """Build the :class:`LitScene` of a canopy (see :func:`intercept` for the parameters).
+
+    ``scatter=True`` needs an engine that traces rays in any direction: 'auto' then picks
+    Embree, else trimesh's 'triangle' intersector; 'zbuffer' is refused.
     """
     check_choice(engine, "engine", ENGINES)
+    if isinstance(canopy_or_meshes, LitScene):
+        return canopy_or_meshes
+    if scatter and engine == "zbuffer":
+        raise ValueError("engine: 'zbuffer' casts parallel rays only; scattering needs "
+                         "'embree' (pip install embreex), 'triangle' or 'auto'")
+    scene = _scene(canopy_or_meshes, stems=stems)
+    tris = scene.triangles
+    if len(tris) == 0:
+        raise ValueError("canopy_or_meshes: no triangles to intercept light")
+    lo, hi = tris.reshape(-1, 3).min(axis=0), tris.reshape(-1, 3).max(axis=0)
+    if domain is None:
+        dom = np.array([lo[0], lo[1], hi[0], hi[1]])
+    else:
+        dom = check_array(domain, "domain", (4,))
+    ground = float((dom[2] - dom[0]) * (dom[3] - dom[1]))
+    if ground <= 0:
+        raise ValueError(f"domain: expected a rectangle of positive area, got {tuple(dom)}")
+    intersector, used = _intersector(tris, engine)
+    if scatter and used == "zbuffer":
+        intersector, used = _intersector(tris, "triangle")
+    return LitScene(scene, lo, hi, dom, ground, intersector, used, stems)
+
+
+def _directions(sun, sky, sky_n) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if (sun is None) == (sky is None):
         raise ValueError("give exactly one of sun=(elevation, azimuth) and sky=...")
     if sun is not None:
@@ -345,45 +397,111 @@ def intercept(canopy_or_meshes, *, sun: tuple[float, float] | None = None,
             raise ValueError("sky: expected (elevation, azimuth, weights) arrays of one "
                              "length, weights >= 0 and not all zero")
         weights = weights / weights.sum()
-    if np.any(elev <= 0) or np.any(elev > 90):
+    if np.any(~np.isfinite(elev)) or np.any(elev <= 0) or np.any(elev > 90):
         raise ValueError(f"elevation: expected in (0, 90] degrees, got {elev.min()}")
-    if rays < 1:
-        raise ValueError(f"rays: expected >= 1, got {rays}")
-    scene = _scene(canopy_or_meshes, stems=stems)
-    tris = scene.triangles
-    if len(tris) == 0:
-        raise ValueError("canopy_or_meshes: no triangles to intercept light")
-    lo, hi = tris.reshape(-1, 3).min(axis=0), tris.reshape(-1, 3).max(axis=0)
-    if domain is None:
-        dom = np.array([lo[0], lo[1], hi[0], hi[1]])
-    else:
-        dom = check_array(domain, "domain", (4,))
-    ground = float((dom[2] - dom[0]) * (dom[3] - dom[1]))
-    if ground <= 0:
-        raise ValueError(f"domain: expected a rectangle of positive area, got {tuple(dom)}")
-    intersector, used = _intersector(tris, engine)
+    return elev, azim, weights
+
+
+def intercept(canopy_or_meshes, *, sun: tuple[float, float] | None = None,
+              sky: str | tuple | None = None, sky_n: int = 46, rays: int = 100_000,
+              jitter: bool = False, seed: int = 0, domain=None, stems: bool = True,
+              engine: str = "auto", scatter: bool = False, optics=None,
+              bounces: int = 30) -> LightResult:
+    """Light intercepted and absorbed by each leaf of a canopy, by ray casting.
+
+    Parameters
+    ----------
+    canopy_or_meshes : Canopy, trimesh.Trimesh, sequence of Trimesh or LitScene
+        A :class:`~leafsurf.canopy.scene.Canopy` (leaves = instances, stems block light),
+        world-space meshes, one per leaf, or a :func:`prepare` d scene (then ``domain``,
+        ``stems`` and ``engine`` are its own).
+    sun : (elevation_deg, azimuth_deg), optional
+        One parallel beam (see the module docstring for angles).
+    sky : {'uoc', 'soc'} or (elevation, azimuth, weights) arrays, optional
+        A sky of :func:`sky_directions` with ``sky_n`` directions, or given directions and
+        weights (normalized to sum 1). Exactly one of ``sun`` and ``sky``.
+    rays : int
+        Rays per direction, over the projected bounding box (at most ``MAX_RAYS``).
+    jitter : bool
+        Jitter each ray uniformly in its grid cell (stratified sampling; seeded) instead of
+        casting through cell centres.
+    seed : int
+        Seed of the jitter and of the scattering's random walks.
+    domain : (xmin, ymin, xmax, ymax), optional
+        Ground rectangle the fractions refer to; default the xy bounding box of the canopy.
+    stems : bool
+        Include a Canopy's stems as occluders (black: they absorb what they intercept).
+    engine : {'auto', 'embree', 'zbuffer', 'triangle'}
+        Ray engine; 'auto' uses Embree when embreex is installed, else 'zbuffer' (numba).
+    scatter : bool
+        Trace the light the leaves reflect and transmit and the soil reflects (Monte Carlo,
+        :mod:`~leafsurf.canopy.scatter`), so ``absorbed`` counts scattered light too.
+    optics : Optics or dict of species -> Optics, optional
+        Leaf and soil optical properties (default :data:`~leafsurf.canopy.scatter.PAR`).
+    bounces : int
+        Scattering events followed per ray at most.
+
+    Returns
+    -------
+    LightResult
+    """
+    from .scatter import face_optics, trace
+    elev, azim, weights = _directions(sun, sky, sky_n)
+    if not (1 <= rays <= MAX_RAYS):
+        raise ValueError(f"rays: expected 1 to {MAX_RAYS}, got {rays}")
+    lit = prepare(canopy_or_meshes, domain=domain, stems=stems, engine=engine,
+                  scatter=scatter)
+    scene, tris = lit.scene, lit.scene.triangles
+    r_face, t_face, soil = face_optics(optics, scene)
     rng = np.random.default_rng(seed)
     dirs = sun_direction(elev, azim).reshape(-1, 3)
     per_face = np.zeros(len(tris))
+    hits_face = np.zeros(len(tris), dtype=np.int64)
+    walk: dict = {}
     n_rays = 0
     for d, w in zip(dirs, weights):
         if w == 0:
             continue
-        origins, cell = _grid(d, lo, hi, rays, jitter, rng, intersector)
-        hit = np.asarray(intersector.intersects_first(
-            origins, np.broadcast_to(-d, origins.shape).copy()), dtype=np.int64)
+        origins, cell = _grid(d, lit.lo, lit.hi, rays, jitter, rng,
+                              None if scatter else lit.intersector)
         n_rays += len(origins)
-        hit = hit[hit >= 0]
         # flux fraction of one ray: cell area (normal to the beam) / (ground area * sin el)
-        per_face += np.bincount(hit, minlength=len(tris)) * (w * cell / (ground * d[2]))
+        w_ray = w * cell / (lit.ground * d[2])
+        if scatter:
+            part = trace(lit, origins, np.broadcast_to(-d, origins.shape),
+                         np.full(len(origins), w_ray), r_face=r_face, t_face=t_face,
+                         soil=soil, bounces=bounces, rng=rng)
+            for k, v in part.items():
+                walk[k] = walk.get(k, 0) + v
+            continue
+        hit = np.asarray(lit.intersector.intersects_first(
+            origins, np.broadcast_to(-d, origins.shape).copy()), dtype=np.int64)
+        hit = hit[hit >= 0]
+        count = np.bincount(hit, minlength=len(tris))
+        hits_face += count
+        per_face += count * w_ray
     leaf_mask = scene.leaf >= 0
-    fraction = np.bincount(scene.leaf[leaf_mask], weights=per_face[leaf_mask],
+    info = None
+    if scatter:
+        per_face, hits_face = walk["first"], walk["first_hits"]
+        absorbed_face, incident_face = walk["absorbed"], walk["incident"]
+        info = {k: walk[k] for k in ("soil_absorbed", "stem_absorbed", "escaped", "residual",
+                                     "scattered_rays")}
+    else:
+        absorbed_face = per_face * (1.0 - r_face - t_face)
+        incident_face = per_face
+
+    def per_leaf(values):
+        return np.bincount(scene.leaf[leaf_mask], weights=values[leaf_mask],
                            minlength=scene.n_leaves)
-    leaf_area = np.bincount(scene.leaf[leaf_mask], weights=_triangle_areas(tris[leaf_mask]),
-                            minlength=scene.n_leaves)
-    return LightResult(fraction, fraction * ground, leaf_area, float(fraction.sum()),
-                       float(per_face[~leaf_mask].sum()), ground, dom, dirs, weights, n_rays,
-                       used, scene.labels)
+
+    fraction = per_leaf(per_face)
+    leaf_area = per_leaf(_triangle_areas(tris))
+    hits = np.rint(per_leaf(hits_face.astype(float))).astype(np.int64)
+    return LightResult(fraction, fraction * lit.ground, leaf_area, float(fraction.sum()),
+                       float(per_face[~leaf_mask].sum()), lit.ground, lit.domain, dirs,
+                       weights, n_rays, lit.engine, scene.labels, per_leaf(absorbed_face),
+                       per_leaf(incident_face), hits, info)
 
 
 # --- output ------------------------------------------------------------------------------------

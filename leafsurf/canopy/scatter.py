@@ -1,0 +1,209 @@
+"""Scattering in a canopy: leaves reflect and transmit, the soil reflects (Monte Carlo).
+
+Every primary ray of :func:`leafsurf.canopy.light.intercept` (``scatter=True``) is followed
+through the canopy. At a leaf it deposits the absorbed share ``w (1 - r - t)`` of its weight
+``w`` (an expected-value estimator) and goes on, with the same weight, with probability
+``r + t``: reflected (probability ``r``) into the hemisphere it came from, or transmitted
+(``t``) into the other, both Lambertian (cosine-weighted about the leaf's normal). A ray that
+leaves the canopy downwards meets the soil, a horizontal Lambertian plane at
+``z = min(0, lowest point of the scene)`` that absorbs ``1 - soil`` and reflects upwards with
+probability ``soil``; a ray leaving upwards escapes. Stems are black. After ``bounces``
+scattering events the remaining weight is reported as ``residual``. The estimator is
+unbiased; its noise falls as 1/sqrt(rays).
+
+The canopy is isolated, as in :mod:`~leafsurf.canopy.light`: light scattered out of its
+bounding box is lost, and the soil reflects only light that reached it through the ray grid.
+
+Optical properties are per species (:class:`Optics`). The defaults :data:`PAR` and
+:data:`NIR` are the values commonly used for green leaves and a moderately dark soil in
+canopy radiation models: leaf scattering coefficient (r + t) 0.15 in PAR and 0.9 in NIR,
+PAR soil reflectance 0.10 (de Pury & Farquhar 1997, Plant Cell Environ. 20:537, Table 3;
+Goudriaan 1977, *Crop micrometeorology*, PUDOC, ch. 2), split into reflectance 0.10 and
+transmittance 0.05 in PAR and 0.45 / 0.45 in NIR (Jacquemoud & Baret 1990's PROSPECT spectra
+of green leaves average about these in 400-700 and 700-1300 nm); NIR soil reflectance 0.25.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Optics", "PAR", "NIR", "face_optics", "trace"]
+
+_EPS = 1e-7                  # ray offset off a surface, times the scene's size
+
+
+@dataclass(frozen=True)
+class Optics:
+    """Hemispherical reflectance and transmittance of a leaf, and the soil's reflectance.
+
+    Parameters
+    ----------
+    reflectance, transmittance : float
+        Leaf, Lambertian, the same on both sides; ``reflectance + transmittance < 1``.
+    soil : float
+        Soil reflectance, Lambertian, in [0, 1).
+    """
+
+    reflectance: float = 0.10
+    transmittance: float = 0.05
+    soil: float = 0.10
+
+    def __post_init__(self):
+        for name in ("reflectance", "transmittance", "soil"):
+            v = float(getattr(self, name))
+            if not (0.0 <= v < 1.0):
+                raise ValueError(f"optics: {name} {v!r} is not in [0, 1)")
+        if self.reflectance + self.transmittance >= 1.0:
+            raise ValueError(f"optics: reflectance + transmittance = "
+                             f"{self.reflectance + self.transmittance:g}, expected < 1")
+
+    @property
+    def absorptance(self) -> float:
+        """``1 - reflectance - transmittance``."""
+        return 1.0 - self.reflectance - self.transmittance
+
+
+PAR = Optics(0.10, 0.05, 0.10)
+NIR = Optics(0.45, 0.45, 0.25)
+
+
+def face_optics(optics, scene) -> tuple[np.ndarray, np.ndarray, float]:
+    """Per-triangle reflectance and transmittance (stems 0, 0), and the soil reflectance.
+
+    Parameters
+    ----------
+    optics : Optics, dict of species name -> Optics, or None
+        A dict may hold a ``''`` entry for the leaves of species it does not name; otherwise
+        those take :data:`PAR`. The soil reflectance is the default entry's (or PAR's).
+    scene : light._Scene
+    """
+    default = PAR
+    per_species: dict = {}
+    if isinstance(optics, Optics):
+        default = optics
+    elif isinstance(optics, dict):
+        for k, v in optics.items():
+            if not isinstance(v, Optics):
+                raise TypeError(f"optics[{k!r}]: expected Optics, got {type(v).__name__}")
+        per_species = dict(optics)
+        default = per_species.pop("", PAR)
+    elif optics is not None:
+        raise TypeError(f"optics: expected Optics or a dict of them, got "
+                        f"{type(optics).__name__}")
+    species = np.asarray(scene.labels["species"], dtype=str)
+    r_leaf = np.full(scene.n_leaves, default.reflectance)
+    t_leaf = np.full(scene.n_leaves, default.transmittance)
+    for name, o in per_species.items():
+        sel = species == name
+        r_leaf[sel], t_leaf[sel] = o.reflectance, o.transmittance
+    is_leaf = scene.leaf >= 0
+    r = np.where(is_leaf, r_leaf[np.where(is_leaf, scene.leaf, 0)], 0.0)
+    t = np.where(is_leaf, t_leaf[np.where(is_leaf, scene.leaf, 0)], 0.0)
+    return r, t, float(default.soil)
+
+
+def _cosine_directions(normals: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(k, 3) unit vectors, cosine-weighted about each unit normal."""
+    k = len(normals)
+    u1, u2 = rng.random(k), rng.random(k)
+    rad, phi = np.sqrt(u1), 2 * np.pi * u2
+    x, y, z = rad * np.cos(phi), rad * np.sin(phi), np.sqrt(np.maximum(1.0 - u1, 0.0))
+    helper = np.where(np.abs(normals[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    a = np.cross(normals, helper)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = np.cross(normals, a)
+    return x[:, None] * a + y[:, None] * b + z[:, None] * normals
+
+
+def _unit_normals(tris: np.ndarray) -> np.ndarray:
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    return n / np.where(norm > 0, norm, 1.0)
+
+
+def trace(lit, origins: np.ndarray, directions: np.ndarray, weights: np.ndarray, *,
+          r_face: np.ndarray, t_face: np.ndarray, soil: float, bounces: int = 30,
+          rng: np.random.Generator) -> dict:
+    """Follow rays through the scene with scattering.
+
+    Parameters
+    ----------
+    lit : light.LitScene
+        Its intersector must answer ``intersects_id`` (Embree or trimesh's).
+    origins, directions : (k, 3) float
+        Primary rays, scene units; directions unit vectors.
+    weights : (k,) float
+        Flux each ray carries (any unit; results are in the same).
+    r_face, t_face : (m,) float
+        Reflectance and transmittance of each triangle.
+    soil : float
+        Soil reflectance.
+    bounces : int
+        Scattering events followed at most.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    dict
+        Per triangle (m,): 'first' (flux of the primary rays), 'first_hits' (their count),
+        'incident' (all flux reaching it), 'absorbed'; totals 'soil_absorbed',
+        'stem_absorbed', 'escaped', 'residual'; 'scattered_rays' traced after the primary.
+    """
+    if not (0 <= bounces <= 1000):
+        raise ValueError(f"bounces: expected 0 to 1000, got {bounces}")
+    tris = lit.scene.triangles
+    m = len(tris)
+    normals = _unit_normals(tris)
+    soil_z = min(0.0, float(lit.lo[2]))
+    eps = _EPS * (float(np.linalg.norm(lit.hi - lit.lo)) + 1.0)
+    absorptance = 1.0 - r_face - t_face
+    out = {"first": np.zeros(m), "first_hits": np.zeros(m, np.int64), "incident": np.zeros(m),
+           "absorbed": np.zeros(m), "soil_absorbed": 0.0, "escaped": 0.0, "residual": 0.0,
+           "scattered_rays": 0}
+    o = np.asarray(origins, dtype=float)
+    d = np.asarray(directions, dtype=float)
+    w = np.asarray(weights, dtype=float)
+    for bounce in range(bounces + 1):
+        if len(o) == 0:
+            break
+        if bounce:
+            out["scattered_rays"] += len(o)
+        tri, ray, loc = lit.intersector.intersects_id(o, d, multiple_hits=False,
+                                                      return_locations=True)
+        tri, ray = np.asarray(tri, np.int64), np.asarray(ray, np.int64)
+        wl = w[ray]
+        if bounce == 0:
+            out["first"] += np.bincount(tri, weights=wl, minlength=m)
+            out["first_hits"] += np.bincount(tri, minlength=m)
+        out["incident"] += np.bincount(tri, weights=wl, minlength=m)
+        out["absorbed"] += np.bincount(tri, weights=wl * absorptance[tri], minlength=m)
+        # leaves: reflected or transmitted, or absorbed
+        u = rng.random(len(tri))
+        r, t = r_face[tri], t_face[tri]
+        go = u < r + t
+        n_in = normals[tri] * -np.sign(np.einsum("ij,ij->i", d[ray], normals[tri]))[:, None]
+        side = np.where(u < r, 1.0, -1.0)[go, None] * n_in[go]
+        new_d = [_cosine_directions(side, rng)]
+        new_o = [np.asarray(loc, float)[go] + eps * side]
+        new_w = [wl[go]]
+        # misses: the soil below, or the sky
+        missed = np.ones(len(o), bool)
+        missed[ray] = False
+        down = missed & (d[:, 2] < 0)
+        out["escaped"] += float(w[missed & ~down].sum())
+        wd = w[down]
+        out["soil_absorbed"] += float(wd.sum() * (1.0 - soil))
+        back = rng.random(len(wd)) < soil
+        od, dd = o[down][back], d[down][back]
+        s = (soil_z - od[:, 2]) / dd[:, 2]
+        up = np.broadcast_to([0.0, 0.0, 1.0], od.shape)
+        new_d.append(_cosine_directions(np.ascontiguousarray(up), rng))
+        new_o.append(od + s[:, None] * dd + eps * up)
+        new_w.append(wd[back])
+        o, d, w = np.concatenate(new_o), np.concatenate(new_d), np.concatenate(new_w)
+    out["residual"] = float(w.sum())
+    stem = lit.scene.leaf < 0
+    out["stem_absorbed"] = float(out["absorbed"][stem].sum())
+    return out
