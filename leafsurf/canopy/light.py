@@ -507,12 +507,15 @@ def intercept(canopy_or_meshes, *, sun: tuple[float, float] | None = None,
 # --- output ------------------------------------------------------------------------------------
 
 _CSV_COLUMNS = ("leaf", "plant_id", "leaf_id", "rank", "species", "leaf_area",
-                "intercepted_area", "fraction", "relative_irradiance")
+                "intercepted_area", "fraction", "relative_irradiance", "absorbed_area",
+                "relative_absorbed", "rays_hit")
 
 
 def write_light_csv(path: str | os.PathLike, result: LightResult) -> Path:
     """One row per leaf: leaf (instance index), plant_id, leaf_id, rank, species, leaf_area,
-    intercepted_area (units²), fraction (of the flux on the ground area), relative_irradiance.
+    intercepted_area (units²), fraction (of the flux on the ground area),
+    relative_irradiance, absorbed_area (units², ``absorbed x ground_area``),
+    relative_absorbed (absorbed flux per leaf area over the horizontal irradiance), rays_hit.
 
     Floats are written with 17 significant digits (``repr``); written atomically.
     """
@@ -520,12 +523,14 @@ def write_light_csv(path: str | os.PathLike, result: LightResult) -> Path:
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(_CSV_COLUMNS)
     lab = result.labels
-    rel = result.relative_irradiance
+    rel, rel_abs = result.relative_irradiance, result.relative_absorbed
     for i in range(len(result.fraction)):
         writer.writerow([i, int(lab["plant_id"][i]), int(lab["leaf_id"][i]), int(lab["rank"][i]),
                          str(lab["species"][i]), repr(float(result.leaf_area[i])),
                          repr(float(result.area[i])), repr(float(result.fraction[i])),
-                         repr(float(rel[i]))])
+                         repr(float(rel[i])),
+                         repr(float(result.absorbed[i] * result.ground_area)),
+                         repr(float(rel_abs[i])), int(result.hits[i])])
     with atomic_write(path) as fh:
         fh.write(buf.getvalue())
     return Path(path)
@@ -540,8 +545,8 @@ def _view_basis(view: str, elevation: float, azimuth: float):
     return right, np.cross(right, -toward), toward
 
 
-def plot_light(path_png: str | os.PathLike, canopy_or_meshes, result: LightResult, *,
-               view: str = "top", elevation: float = 35.0, azimuth: float = 200.0,
+def plot_light(path_png: str | os.PathLike, canopy_or_meshes, result: LightResult | None = None,
+               *, values=None, label: str = "relative irradiance", view: str = "top", elevation: float = 35.0, azimuth: float = 200.0,
                size: tuple[int, int] = (800, 800), dpi: int = 100, cmap: str = "viridis",
                stems: bool = True) -> Path:
     """Render the canopy's triangles coloured by each leaf's relative irradiance, as a PNG.
@@ -552,7 +557,13 @@ def plot_light(path_png: str | os.PathLike, canopy_or_meshes, result: LightResul
         Written atomically.
     canopy_or_meshes : Canopy, Trimesh or sequence of Trimesh
         What ``result`` was computed for.
-    result : LightResult
+    result : LightResult, optional
+        Colours by its relative irradiance; or give ``values``.
+    values : (n,) float, optional
+        One value per leaf to colour by instead (e.g. :attr:`DayLight.absorbed`), named
+        ``label`` on the colour bar.
+    label : str
+        Colour bar label.
     view : {'top', 'oblique'}
         Orthographic view from above (x right, y up), or from ``elevation`` / ``azimuth``
         degrees (module convention), drawn back to front.
@@ -574,14 +585,16 @@ def plot_light(path_png: str | os.PathLike, canopy_or_meshes, result: LightResul
 
     check_choice(view, "view", _VIEWS)
     scene = _scene(canopy_or_meshes, stems=stems)
-    if scene.n_leaves != len(result.fraction):
-        raise ValueError(f"result: has {len(result.fraction)} leaves, the canopy "
-                         f"{scene.n_leaves}")
+    if (result is None) == (values is None):
+        raise ValueError("give one of result and values")
+    rel = result.relative_irradiance if values is None else np.asarray(values, dtype=float)
+    if scene.n_leaves != len(rel):
+        raise ValueError(f"{'result' if values is None else 'values'}: has {len(rel)} "
+                         f"leaves, the canopy {scene.n_leaves}")
     right, up, toward = _view_basis(view, elevation, azimuth)
     tris = scene.triangles
     xy = np.stack([tris @ right, tris @ up], axis=-1)             # (m, 3, 2)
     order = np.argsort((tris @ toward).mean(axis=1), kind="stable")   # far to near
-    rel = result.relative_irradiance
     vmax = max(float(rel.max()) if len(rel) else 1.0, 1e-12)
     norm = Normalize(0.0, vmax)
     colors = np.empty((len(tris), 4))
@@ -596,10 +609,11 @@ def plot_light(path_png: str | os.PathLike, canopy_or_meshes, result: LightResul
     ax.set_xlim(xy[..., 0].min(), xy[..., 0].max())
     ax.set_ylim(xy[..., 1].min(), xy[..., 1].max())
     ax.set_aspect("equal", adjustable="box")
-    ax.set_title(f"{view} view, total intercepted fraction {result.total:.3f}")
+    ax.set_title(f"{view} view, total intercepted fraction {result.total:.3f}"
+                 if values is None else f"{view} view, {label}")
     cax = fig.add_axes((0.85, 0.15, 0.03, 0.7))
     fig.colorbar(mpl.cm.ScalarMappable(norm=norm, cmap=cmap), cax=cax,
-                 label="relative irradiance")
+                 label=label)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     with atomic_write(path_png, "wb") as fh:

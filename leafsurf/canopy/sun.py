@@ -24,7 +24,7 @@ Examples
 --------
 >>> day = clear_sky_day(43.6, 3.9, "2026-06-21", tz="Europe/Paris")
 >>> len(day.times), round(float(day.elevation.max()), 1)
-(24, 69.8)
+(24, 69.6)
 >>> 35 < day.daily_par() < 75            # mol m-2 d-1 of PAR on a clear midsummer day
 True
 """

@@ -47,7 +47,7 @@ from .._validate import check_choice
 from ..export import MeshArrays, mesh_arrays, sanitize_name, unique_names
 from ..export.usd import _define_mesh, _new_stage, _save, meters_per_unit, open_stage
 
-__all__ = ["write_usd_canopy", "read_usd_canopy_triangles"]
+__all__ = ["write_usd_canopy", "read_usd_canopy_triangles", "write_leaf_primvar"]
 
 _SUFFIXES = (".usda", ".usdc", ".usd")
 _PRECISIONS = ("half", "float")
@@ -306,3 +306,78 @@ def read_usd_canopy_triangles(path: str | os.PathLike):
     return (np.concatenate(tris_parts),
             TriangleLabels(*(np.concatenate([getattr(lab, f) for lab in labels_parts])
                              for f in TriangleLabels._fields)))
+
+
+# --- results back on the geometry --------------------------------------------------------------
+
+def _colors(values: np.ndarray, cmap: str, vmax: float | None) -> np.ndarray:
+    import matplotlib as mpl
+    top = float(np.max(values)) if vmax is None and len(values) else (vmax or 1.0)
+    scaled = np.clip(values / max(top, 1e-300), 0.0, 1.0)
+    return np.asarray(mpl.colormaps[cmap](scaled))[:, :3].astype(np.float32)
+
+
+def write_leaf_primvar(path: str | os.PathLike, values, *, name: str = "par_absorbed",
+                       output: str | os.PathLike | None = None, color: bool = True,
+                       cmap: str = "viridis", vmax: float | None = None,
+                       doc: str = "") -> Path:
+    """Write one value per leaf onto a canopy stage as a float primvar (and colours).
+
+    Leaves are counted as :func:`read_usd_canopy_triangles` counts them: the instances of
+    each PointInstancer in traversal order, then flattened meshes by their ``instance``
+    primvar. On a PointInstancer the primvar is per instance (``vertex`` interpolation, as
+    its other primvars); on a flattened mesh per face (``uniform``). With ``color``, the
+    same goes into ``primvars:displayColor`` (colormap ``cmap`` over ``[0, vmax]``,
+    ``vmax`` default the largest value), so a USD viewer colours the leaves by it.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A canopy from :func:`write_usd_canopy` (or any stage it reads).
+    values : (n,) float
+        One per leaf, e.g. PAR absorbed, mol m-2 d-1.
+    name : str
+        Primvar name (a USD identifier).
+    output : str or path-like, optional
+        Where to write the stage (default ``path`` itself); written atomically.
+    doc : str
+        Documentation of the primvar (its unit), authored on the attribute.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    values = np.asarray(values, dtype=float)
+    if values.ndim != 1 or not np.all(np.isfinite(values)):
+        raise ValueError(f"values: expected (n,) finite floats, got shape {values.shape}")
+    if not Sdf.Path.IsValidIdentifier(name):
+        raise ValueError(f"name: {name!r} is not a valid USD identifier")
+    stage = open_stage(path)
+    t = Usd.TimeCode.Default()
+    targets = []                                     # (prim, interpolation, leaf per element)
+    base = 0
+    for prim in stage.Traverse():
+        if prim.IsA(UsdGeom.PointInstancer):
+            n = len(UsdGeom.PointInstancer(prim).GetProtoIndicesAttr().Get(t) or [])
+            targets.append((prim, UsdGeom.Tokens.vertex, base + np.arange(n)))
+            base += n
+        elif prim.IsA(UsdGeom.Mesh) and UsdGeom.PrimvarsAPI(prim).HasPrimvar("leaf_id"):
+            n_faces = len(UsdGeom.Mesh(prim).GetFaceVertexCountsAttr().Get())
+            targets.append((prim, UsdGeom.Tokens.uniform,
+                            _primvar(prim, "instance", n_faces, -1, np.int64)))
+    n_leaves = max([base] + [int(lf.max()) + 1 for _, _, lf in targets if len(lf)])
+    if not targets:
+        raise ValueError(f"{path}: no PointInstancer and no leaf Mesh to write {name} on")
+    if len(values) != n_leaves:
+        raise ValueError(f"values: {len(values)} values for the {n_leaves} leaves of {path}")
+    colors = _colors(values, cmap, vmax) if color else None
+    for prim, interp, leaf in targets:
+        api = UsdGeom.PrimvarsAPI(prim)
+        pv = api.CreatePrimvar(name, Sdf.ValueTypeNames.FloatArray, interp)
+        pv.Set(Vt.FloatArray.FromNumpy(values[leaf].astype(np.float32)))
+        if doc:
+            pv.GetAttr().SetDocumentation(doc)
+        if colors is not None:
+            dc = api.CreatePrimvar("displayColor", Sdf.ValueTypeNames.Color3fArray, interp)
+            dc.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(colors[leaf])))
+    return _save(stage, path if output is None else output)

@@ -33,34 +33,118 @@ def _cmd_canopy(args) -> int:
     return 0
 
 
-def _cmd_light(args) -> int:
-    from ..export.usd import read_usd_trimeshes
-    from ..canopy.usd import read_usd_canopy_triangles
-    from ..canopy.light import intercept, plot_light, write_light_csv
+def _pair(value: str | None, option: str, what: str):
+    if value is None:
+        return None
+    try:
+        a, b = (float(v) for v in value.split(","))
+    except ValueError:
+        raise LeafsurfError(f"{option}: expected {what}, got {value!r}") from None
+    return a, b
 
-    scene = read_usd_canopy_triangles(args.canopy)
+
+def _optics(args):
+    from ..canopy.scatter import Optics
+    try:
+        return Optics(args.reflectance, args.transmittance, args.soil_reflectance)
+    except ValueError as exc:
+        raise LeafsurfError(f"--reflectance/--transmittance/--soil-reflectance: {exc}") from None
+
+
+def _light_scene(path: str):
+    from ..export.usd import open_stage, read_usd_trimeshes
+    from ..canopy.usd import read_usd_canopy_triangles
+    from pxr import UsdGeom
+
+    scene = read_usd_canopy_triangles(path)
     if len(scene[0]) == 0:
         # not a canopy: every Mesh of the stage is one leaf (a leaf from 'leafsurf place')
-        scene = read_usd_trimeshes(args.canopy)
+        scene = read_usd_trimeshes(path)
         if not scene:
-            raise LeafsurfError(f"{args.canopy}: no leaves (no UsdGeom.PointInstancer and no "
+            raise LeafsurfError(f"{path}: no leaves (no UsdGeom.PointInstancer and no "
                                 "Mesh with triangles)")
-    if (args.sun is None) == (args.sky is None):
-        raise LeafsurfError("give one of --sun ELEVATION,AZIMUTH and --sky uoc|soc")
-    sun = None
-    if args.sun is not None:
-        try:
-            el, az = (float(v) for v in args.sun.split(","))
-        except ValueError:
-            raise LeafsurfError(f"--sun: expected ELEVATION,AZIMUTH in degrees, got "
-                                f"{args.sun!r}") from None
-        sun = (el, az)
-    res = intercept(scene, sun=sun, sky=args.sky, rays=args.rays, seed=args.seed)
+    return scene, float(UsdGeom.GetStageMetersPerUnit(open_stage(path)))
+
+
+def _cmd_light(args) -> int:
+    site = _pair(args.site, "--site", "LATITUDE,LONGITUDE in degrees")
+    sun = _pair(args.sun, "--sun", "ELEVATION,AZIMUTH in degrees")
+    if site is not None and sun is not None:
+        raise LeafsurfError("give --site (a day's course) or --sun (one direction), not both")
+    if site is None and (sun is None) == (args.sky is None):
+        raise LeafsurfError("give one of --site LAT,LON (with --date), --sun "
+                            "ELEVATION,AZIMUTH and --sky uoc|soc")
+    if site is None and (args.date or args.weather or args.tz or args.plot_day):
+        raise LeafsurfError("--date, --tz, --weather and --plot-day need --site LAT,LON")
+    if site is not None and args.date is None and args.weather is None:
+        raise LeafsurfError("--site: give --date YYYY-MM-DD (or --weather FILE of one day)")
+    if args.write_usd is not None and args.write_usd != "" \
+            and not args.write_usd.lower().endswith((".usda", ".usdc", ".usd")):
+        raise LeafsurfError(f"--write-usd: {args.write_usd!r} is not a .usda/.usdc/.usd path")
+    optics = _optics(args)
+    scene, mpu = _light_scene(args.canopy)
+    if site is not None:
+        return _light_day(args, scene, mpu, site, optics)
+    from ..canopy.light import intercept, plot_light, write_light_csv
+
+    res = intercept(scene, sun=sun, sky=args.sky, sky_n=args.sky_n, rays=args.rays,
+                    seed=args.seed, scatter=args.scatter, optics=optics)
     write_light_csv(_out_path(args.output), res)
+    if args.write_usd is not None:
+        _write_usd(args, res.relative_absorbed, "relative_absorbed",
+                   "absorbed flux per leaf area / horizontal irradiance above the canopy")
     if args.png:
         plot_light(_out_path(args.png), scene, res)
-    print(f"{args.canopy}: {len(res.fraction)} leaves intercept {100 * res.total:.1f}% of the "
-          f"incident light ({res.rays} rays, {res.engine}) -> {args.output}")
+    absorbed = res.absorbed.sum()
+    print(f"{args.canopy}: {len(res.fraction)} leaves intercept {100 * res.total:.1f}% and "
+          f"absorb {100 * absorbed:.1f}% of the incident light"
+          f"{' (with scattering)' if args.scatter else ''} ({res.rays} rays, {res.engine}) "
+          f"-> {args.output}")
+    return 0
+
+
+def _write_usd(args, values, name: str, doc: str) -> None:
+    from ..canopy.usd import write_leaf_primvar
+    out = args.write_usd or args.canopy
+    write_leaf_primvar(args.canopy, values, name=name, output=_out_path(out), doc=doc)
+
+
+def _light_day(args, scene, mpu: float, site, optics) -> int:
+    from ..canopy.daylight import light_day, plot_day, write_day_csv
+    from ..canopy.light import plot_light
+    from ..canopy.sun import clear_sky_day, weather_day
+
+    lat, lon = site
+    if args.weather:
+        day = weather_day(args.weather, lat, lon, args.date, tz=args.tz,
+                          times_at=args.times_at)
+    else:
+        day = clear_sky_day(lat, lon, args.date, tz=args.tz)
+    progress, bar = _progress_bar(1 + int(day.sunlit.sum()), "directions")
+    try:
+        res = light_day(scene, day, rays=args.rays, sky=args.sky or "soc", sky_n=args.sky_n,
+                        scatter=args.scatter, optics=optics, seed=args.seed,
+                        meters_per_unit=mpu,
+                        progress=None if progress is None
+                        else (lambda done, total: progress(done, 0.0)))
+    finally:
+        if bar is not None:
+            bar.close()
+    write_day_csv(_out_path(args.output), res)
+    if args.write_usd is not None:
+        _write_usd(args, res.absorbed, "par_absorbed",
+                   "PAR absorbed over the day, mol m-2 d-1 of leaf area")
+    if args.png:
+        plot_light(_out_path(args.png), scene, values=res.absorbed,
+                   label="PAR absorbed, mol m$^{-2}$ d$^{-1}$")
+    if args.plot_day:
+        plot_day(_out_path(args.plot_day), res)
+    print(f"{args.canopy}: {day.times[0].date()} at {lat:g},{lon:g} ({day.source}): "
+          f"{day.daily_par():.1f} mol m-2 d-1 of PAR above the canopy; "
+          f"{len(res.absorbed)} leaves absorb {res.absorbed_total.sum():.3g} mol "
+          f"({res.canopy_absorbed.sum() * day.step_seconds * 1e-6:.1f} mol m-2 of ground)"
+          f"{' with scattering' if args.scatter else ''} ({res.rays} rays, {res.engine}) "
+          f"-> {args.output}")
     return 0
 
 
@@ -82,15 +166,37 @@ def register(sub) -> None:
     cp.add_argument("--png", default=None, help="PNG preview")
     cp.set_defaults(func=_cmd_canopy)
 
-    lt = sub.add_parser("light", help="light intercepted by each leaf of a USD canopy")
+    lt = sub.add_parser("light", help="light intercepted and absorbed by each leaf of a USD "
+                        "canopy: one direction, a sky, or a day's course at a site")
     lt.add_argument("canopy", help="a canopy written by 'leafsurf canopy' (.usd*), or any USD "
                     "stage whose meshes are leaves (one from 'leafsurf place')")
     lt.add_argument("--sun", default=None, help="ELEVATION,AZIMUTH in degrees "
                     "(azimuth clockwise from north = +y)")
     lt.add_argument("--sky", default=None, choices=("uoc", "soc"),
-                    help="uniform or standard overcast sky instead of the sun")
-    lt.add_argument("--rays", type=int, default=200_000)
+                    help="uniform or standard overcast sky instead of the sun; with --site, "
+                    "the diffuse light's sky (default soc)")
+    lt.add_argument("--sky-n", type=int, default=46, help="directions of the sky")
+    lt.add_argument("--site", default=None, help="LATITUDE,LONGITUDE in degrees (north, east "
+                    "positive): the day's course of the sun and sky (needs pvlib)")
+    lt.add_argument("--date", default=None, help="with --site: local date YYYY-MM-DD")
+    lt.add_argument("--tz", default=None, help="with --site: IANA time zone (default the "
+                    "longitude's fixed offset)")
+    lt.add_argument("--weather", default=None, help="with --site: hourly CSV of measured "
+                    "radiation (columns time, global [, diffuse], W m-2) instead of clear sky")
+    lt.add_argument("--times-at", default="middle", choices=("middle", "start", "end"),
+                    help="--weather: what a row's time stamps (default middle)")
+    lt.add_argument("--scatter", action="store_true", help="follow the light leaves reflect "
+                    "and transmit and the soil reflects (Monte Carlo; Embree if installed)")
+    lt.add_argument("--reflectance", type=float, default=0.10, help="leaf PAR reflectance")
+    lt.add_argument("--transmittance", type=float, default=0.05,
+                    help="leaf PAR transmittance")
+    lt.add_argument("--soil-reflectance", type=float, default=0.10)
+    lt.add_argument("--rays", type=int, default=200_000, help="rays per direction")
     lt.add_argument("--seed", type=int, default=0)
     lt.add_argument("-o", "--output", required=True, help="CSV, one row per leaf")
-    lt.add_argument("--png", default=None, help="PNG of the canopy coloured by interception")
+    lt.add_argument("--write-usd", nargs="?", const="", default=None, metavar="PATH",
+                    help="write per-leaf absorbed light as a primvar (and displayColor) onto "
+                    "the canopy's USD, in place or to PATH")
+    lt.add_argument("--png", default=None, help="PNG of the canopy coloured by the light")
+    lt.add_argument("--plot-day", default=None, help="with --site: PNG of the day's course")
     lt.set_defaults(func=_cmd_light)
