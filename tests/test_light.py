@@ -173,7 +173,10 @@ def test_light_csv(tmp_path, canopy):
     rows = list(csv.DictReader(path.open()))
     assert len(rows) == len(canopy)
     assert list(rows[0]) == ["leaf", "plant_id", "leaf_id", "rank", "species", "leaf_area",
-                             "intercepted_area", "fraction", "relative_irradiance"]
+                             "intercepted_area", "fraction", "relative_irradiance",
+                             "absorbed_area", "relative_absorbed", "rays_hit"]
+    # without scattering a leaf absorbs (1 - r - t) of what it intercepts (PAR: 0.85)
+    np.testing.assert_allclose([float(row["absorbed_area"]) for row in rows], 0.85 * r.area)
     np.testing.assert_array_equal([float(row["fraction"]) for row in rows], r.fraction)
     assert [int(row["plant_id"]) for row in rows] == canopy.plant_id.tolist()
 

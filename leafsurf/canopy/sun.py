@@ -332,7 +332,7 @@ def read_weather(path: str | os.PathLike, *, tz: str | None = None) -> dict:
             raise LeafsurfError(f"{path}, line {line}: diffuse {diff[-1]:g} W m-2 is above "
                                 f"global {glob[-1]:g}")
     idx = pd.DatetimeIndex([t.tz_convert(tz) for t in times])
-    dt = np.diff(idx.asi8) / 1e9
+    dt = np.diff(np.asarray((idx - idx[0]).total_seconds(), dtype=float))
     if np.any(dt <= 0):
         k = int(np.flatnonzero(dt <= 0)[0])
         raise LeafsurfError(f"{path}, line {k + 3}: time {times[k + 1]} does not follow "

@@ -76,6 +76,9 @@ def _cmd_light(args) -> int:
                             "ELEVATION,AZIMUTH and --sky uoc|soc")
     if site is None and (args.date or args.weather or args.tz or args.plot_day):
         raise LeafsurfError("--date, --tz, --weather and --plot-day need --site LAT,LON")
+    if site is not None:
+        from ..canopy.sun import check_site
+        site = check_site(*site)
     if site is not None and args.date is None and args.weather is None:
         raise LeafsurfError("--site: give --date YYYY-MM-DD (or --weather FILE of one day)")
     if args.write_usd is not None and args.write_usd != "" \
