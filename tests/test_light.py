@@ -189,3 +189,29 @@ def test_plot_light_png(tmp_path, canopy, view):
     assert image.shape[:2] == (480, 640)
     assert image[..., :3].std() > 0.05                       # not blank
     assert len(np.unique(image[..., :3].reshape(-1, 3), axis=0)) > 20
+
+
+# --- the instanced engine ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("sun", [(90, 0), (35, 250)])
+def test_instanced_engine_equals_the_zbuffer(tmp_path, canopy, sun):
+    """Prototypes + transforms rasterized as they are (never expanded) give the z-buffer's
+    hits on the world triangles, from the Canopy and from its USD PointInstancer."""
+    from leafsurf.canopy._instanced import read_usd_instanced
+    from leafsurf.canopy.usd import read_usd_canopy_triangles, write_usd_canopy
+    a = intercept(canopy, sun=sun, rays=50_000, engine="zbuffer")
+    b = intercept(canopy, sun=sun, rays=50_000, engine="instanced")
+    assert b.engine == "instanced"
+    np.testing.assert_array_equal(a.hits, b.hits)
+    np.testing.assert_allclose(a.fraction, b.fraction, rtol=1e-12)
+    assert b.stem_fraction == pytest.approx(a.stem_fraction, rel=1e-12)
+    np.testing.assert_allclose(b.leaf_area, canopy.leaf_areas(), rtol=1e-12)
+    np.testing.assert_allclose(b.absorbed, 0.85 * b.fraction)
+    path = write_usd_canopy(tmp_path / "c.usdc", canopy)
+    c = intercept(read_usd_instanced(path, stems=False), sun=sun, rays=50_000,
+                  engine="instanced")
+    d = intercept(read_usd_canopy_triangles(path), sun=sun, rays=50_000, engine="zbuffer")
+    np.testing.assert_allclose(c.fraction, d.fraction, rtol=1e-6)      # the same file's leaves
+    assert c.labels["species"].tolist() == canopy.species.tolist()
+    with pytest.raises(ValueError, match="parallel rays only"):
+        intercept(canopy, sun=sun, engine="instanced", scatter=True)

@@ -64,7 +64,7 @@ __all__ = [
 ]
 
 SKIES = ("uoc", "soc")
-ENGINES = ("auto", "embree", "zbuffer", "triangle")
+ENGINES = ("auto", "embree", "zbuffer", "triangle", "instanced")
 MAX_RAYS = 50_000_000           # per direction: 1.2 GB of ray origins and directions
 _VIEWS = ("top", "oblique")
 
@@ -360,10 +360,15 @@ def prepare(canopy_or_meshes, *, domain=None, stems: bool = True, engine: str = 
     """
     check_choice(engine, "engine", ENGINES)
     if isinstance(canopy_or_meshes, LitScene):
+        if scatter and canopy_or_meshes.engine in ("zbuffer", "instanced"):
+            raise ValueError(f"scatter: the scene was prepared for engine "
+                             f"'{canopy_or_meshes.engine}', which casts parallel rays only")
         return canopy_or_meshes
-    if scatter and engine == "zbuffer":
-        raise ValueError("engine: 'zbuffer' casts parallel rays only; scattering needs "
+    if scatter and engine in ("zbuffer", "instanced"):
+        raise ValueError(f"engine: '{engine}' casts parallel rays only; scattering needs "
                          "'embree' (pip install embreex), 'triangle' or 'auto'")
+    if engine == "instanced":
+        return _prepare_instanced(canopy_or_meshes, domain, stems)
     scene = _scene(canopy_or_meshes, stems=stems)
     tris = scene.triangles
     if len(tris) == 0:
@@ -380,6 +385,55 @@ def prepare(canopy_or_meshes, *, domain=None, stems: bool = True, engine: str = 
     if scatter and used == "zbuffer":
         intersector, used = _intersector(tris, "triangle")
     return LitScene(scene, lo, hi, dom, ground, intersector, used, stems)
+
+
+def _prepare_instanced(obj, domain, stems: bool) -> LitScene:
+    from ._instanced import InstancedScene, from_canopy
+    from .scene import Canopy
+    if isinstance(obj, Canopy):
+        obj = from_canopy(obj, stems=stems)
+    elif not isinstance(obj, InstancedScene):
+        raise TypeError("engine='instanced': expected a Canopy or an InstancedScene "
+                        f"(leafsurf.canopy._instanced.read_usd_instanced), got "
+                        f"{type(obj).__name__}")
+    lo, hi = obj.lo, obj.hi
+    dom = np.array([lo[0], lo[1], hi[0], hi[1]]) if domain is None else \
+        check_array(domain, "domain", (4,))
+    ground = float((dom[2] - dom[0]) * (dom[3] - dom[1]))
+    if ground <= 0:
+        raise ValueError(f"domain: expected a rectangle of positive area, got {tuple(dom)}")
+    return LitScene(obj, lo, hi, dom, ground, None, "instanced", stems)
+
+
+def _intercept_instanced(lit: LitScene, dirs, weights, rays, jitter, rng, optics
+                         ) -> LightResult:
+    from ._instanced import first_hits
+    from .scatter import leaf_optics
+    sc = lit.scene
+    per_inst = np.zeros(len(sc.inst_proto))
+    hits_inst = np.zeros(len(sc.inst_proto), dtype=np.int64)
+    n_rays = 0
+    for d, w in zip(dirs, weights):
+        if w == 0:
+            continue
+        zb = _ZBuffer(np.zeros((0, 3, 3)))
+        origins, cell = _grid(d, lit.lo, lit.hi, rays, jitter, rng, zb)
+        u, v, nu, nv, u0, v0, hu, hv = zb.grid
+        travel = -d
+        su, sv = (origins @ u).reshape(nu, nv), (origins @ v).reshape(nu, nv)
+        hit = first_hits(sc.proto_tris, sc.proto_start, sc.inst_proto, sc.inst_m, u, v,
+                         travel, su, sv, u0, v0, hu, hv).ravel()
+        n_rays += len(origins)
+        count = np.bincount(hit[hit >= 0], minlength=len(sc.inst_proto))
+        hits_inst += count
+        per_inst += count * (w * cell / (lit.ground * d[2]))
+    n = sc.n_leaves
+    fraction = per_inst[:n]
+    r_leaf, t_leaf, _ = leaf_optics(optics, sc.labels["species"])
+    absorbed = fraction * (1.0 - r_leaf - t_leaf)
+    return LightResult(fraction, fraction * lit.ground, sc.leaf_area, float(fraction.sum()),
+                       float(per_inst[n:].sum()), lit.ground, lit.domain, dirs, weights,
+                       n_rays, "instanced", sc.labels, absorbed, fraction, hits_inst[:n], None)
 
 
 def _directions(sun, sky, sky_n) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -431,8 +485,10 @@ def intercept(canopy_or_meshes, *, sun: tuple[float, float] | None = None,
         Ground rectangle the fractions refer to; default the xy bounding box of the canopy.
     stems : bool
         Include a Canopy's stems as occluders (black: they absorb what they intercept).
-    engine : {'auto', 'embree', 'zbuffer', 'triangle'}
+    engine : {'auto', 'embree', 'zbuffer', 'triangle', 'instanced'}
         Ray engine; 'auto' uses Embree when embreex is installed, else 'zbuffer' (numba).
+        'instanced' is the z-buffer on a Canopy's prototypes and transforms, never
+        expanded to world triangles (large canopies; no scattering).
     scatter : bool
         Trace the light the leaves reflect and transmit and the soil reflects (Monte Carlo,
         :mod:`~leafsurf.canopy.scatter`), so ``absorbed`` counts scattered light too.
@@ -451,10 +507,12 @@ def intercept(canopy_or_meshes, *, sun: tuple[float, float] | None = None,
         raise ValueError(f"rays: expected 1 to {MAX_RAYS}, got {rays}")
     lit = prepare(canopy_or_meshes, domain=domain, stems=stems, engine=engine,
                   scatter=scatter)
-    scene, tris = lit.scene, lit.scene.triangles
-    r_face, t_face, soil = face_optics(optics, scene)
     rng = np.random.default_rng(seed)
     dirs = sun_direction(elev, azim).reshape(-1, 3)
+    if lit.engine == "instanced":
+        return _intercept_instanced(lit, dirs, weights, rays, jitter, rng, optics)
+    scene, tris = lit.scene, lit.scene.triangles
+    r_face, t_face, soil = face_optics(optics, scene)
     per_face = np.zeros(len(tris))
     hits_face = np.zeros(len(tris), dtype=np.int64)
     walk: dict = {}

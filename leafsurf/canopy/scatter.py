@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Optics", "PAR", "NIR", "face_optics", "trace"]
+__all__ = ["Optics", "PAR", "NIR", "leaf_optics", "face_optics", "trace"]
 
 _EPS = 1e-7                  # ray offset off a surface, times the scene's size
 
@@ -69,16 +69,9 @@ PAR = Optics(0.10, 0.05, 0.10)
 NIR = Optics(0.45, 0.45, 0.25)
 
 
-def face_optics(optics, scene) -> tuple[np.ndarray, np.ndarray, float]:
-    """Per-triangle reflectance and transmittance (stems 0, 0), and the soil reflectance.
-
-    Parameters
-    ----------
-    optics : Optics, dict of species name -> Optics, or None
-        A dict may hold a ``''`` entry for the leaves of species it does not name; otherwise
-        those take :data:`PAR`. The soil reflectance is the default entry's (or PAR's).
-    scene : light._Scene
-    """
+def leaf_optics(optics, species) -> tuple[np.ndarray, np.ndarray, float]:
+    """Per-leaf reflectance and transmittance from the leaves' species, and the soil's
+    reflectance (``optics`` as in :func:`face_optics`)."""
     default = PAR
     per_species: dict = {}
     if isinstance(optics, Optics):
@@ -92,16 +85,30 @@ def face_optics(optics, scene) -> tuple[np.ndarray, np.ndarray, float]:
     elif optics is not None:
         raise TypeError(f"optics: expected Optics or a dict of them, got "
                         f"{type(optics).__name__}")
-    species = np.asarray(scene.labels["species"], dtype=str)
-    r_leaf = np.full(scene.n_leaves, default.reflectance)
-    t_leaf = np.full(scene.n_leaves, default.transmittance)
+    species = np.asarray(species, dtype=str)
+    r_leaf = np.full(len(species), default.reflectance)
+    t_leaf = np.full(len(species), default.transmittance)
     for name, o in per_species.items():
         sel = species == name
         r_leaf[sel], t_leaf[sel] = o.reflectance, o.transmittance
+    return r_leaf, t_leaf, float(default.soil)
+
+
+def face_optics(optics, scene) -> tuple[np.ndarray, np.ndarray, float]:
+    """Per-triangle reflectance and transmittance (stems 0, 0), and the soil reflectance.
+
+    Parameters
+    ----------
+    optics : Optics, dict of species name -> Optics, or None
+        A dict may hold a ``''`` entry for the leaves of species it does not name; otherwise
+        those take :data:`PAR`. The soil reflectance is the default entry's (or PAR's).
+    scene : light._Scene
+    """
+    r_leaf, t_leaf, soil = leaf_optics(optics, scene.labels["species"])
     is_leaf = scene.leaf >= 0
     r = np.where(is_leaf, r_leaf[np.where(is_leaf, scene.leaf, 0)], 0.0)
     t = np.where(is_leaf, t_leaf[np.where(is_leaf, scene.leaf, 0)], 0.0)
-    return r, t, float(default.soil)
+    return r, t, soil
 
 
 def _cosine_directions(normals: np.ndarray, rng: np.random.Generator) -> np.ndarray:
