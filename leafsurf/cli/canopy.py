@@ -51,11 +51,15 @@ def _optics(args):
         raise LeafsurfError(f"--reflectance/--transmittance/--soil-reflectance: {exc}") from None
 
 
-def _light_scene(path: str):
+def _light_scene(path: str, engine: str):
     from ..export.usd import open_stage, read_usd_trimeshes
     from ..canopy.usd import read_usd_canopy_triangles
     from pxr import UsdGeom
 
+    mpu = float(UsdGeom.GetStageMetersPerUnit(open_stage(path)))
+    if engine == "instanced":
+        from ..canopy._instanced import read_usd_instanced
+        return read_usd_instanced(path), mpu
     scene = read_usd_canopy_triangles(path)
     if len(scene[0]) == 0:
         # not a canopy: every Mesh of the stage is one leaf (a leaf from 'leafsurf place')
@@ -63,7 +67,7 @@ def _light_scene(path: str):
         if not scene:
             raise LeafsurfError(f"{path}: no leaves (no UsdGeom.PointInstancer and no "
                                 "Mesh with triangles)")
-    return scene, float(UsdGeom.GetStageMetersPerUnit(open_stage(path)))
+    return scene, mpu
 
 
 def _cmd_light(args) -> int:
@@ -85,13 +89,19 @@ def _cmd_light(args) -> int:
             and not args.write_usd.lower().endswith((".usda", ".usdc", ".usd")):
         raise LeafsurfError(f"--write-usd: {args.write_usd!r} is not a .usda/.usdc/.usd path")
     optics = _optics(args)
-    scene, mpu = _light_scene(args.canopy)
+    if args.scatter and args.engine in ("zbuffer", "instanced"):
+        raise LeafsurfError(f"--scatter: --engine {args.engine} casts parallel rays only "
+                            "(use auto, embree or triangle)")
+    if args.png and args.engine == "instanced":
+        raise LeafsurfError("--png: not with --engine instanced (the picture draws every "
+                            "world triangle); write --write-usd and view the USD instead")
+    scene, mpu = _light_scene(args.canopy, args.engine)
     if site is not None:
         return _light_day(args, scene, mpu, site, optics)
     from ..canopy.light import intercept, plot_light, write_light_csv
 
     res = intercept(scene, sun=sun, sky=args.sky, sky_n=args.sky_n, rays=args.rays,
-                    seed=args.seed, scatter=args.scatter, optics=optics)
+                    seed=args.seed, scatter=args.scatter, optics=optics, engine=args.engine)
     write_light_csv(_out_path(args.output), res)
     if args.write_usd is not None:
         _write_usd(args, res.relative_absorbed, "relative_absorbed",
@@ -127,6 +137,7 @@ def _light_day(args, scene, mpu: float, site, optics) -> int:
     try:
         res = light_day(scene, day, rays=args.rays, sky=args.sky or "soc", sky_n=args.sky_n,
                         scatter=args.scatter, optics=optics, seed=args.seed,
+                        engine=args.engine,
                         meters_per_unit=mpu,
                         progress=None if progress is None
                         else (lambda done, total: progress(done, 0.0)))
@@ -195,6 +206,11 @@ def register(sub) -> None:
                     help="leaf PAR transmittance")
     lt.add_argument("--soil-reflectance", type=float, default=0.10)
     lt.add_argument("--rays", type=int, default=200_000, help="rays per direction")
+    lt.add_argument("--engine", default="auto",
+                    choices=("auto", "embree", "zbuffer", "triangle", "instanced"),
+                    help="ray engine: auto = Embree if installed, else the numba z-buffer; "
+                    "instanced = the z-buffer on the PointInstancer's prototypes, never "
+                    "expanded (large canopies, no --scatter)")
     lt.add_argument("--seed", type=int, default=0)
     lt.add_argument("-o", "--output", required=True, help="CSV, one row per leaf")
     lt.add_argument("--write-usd", nargs="?", const="", default=None, metavar="PATH",
