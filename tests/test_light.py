@@ -139,6 +139,11 @@ def test_bad_options():
 
 @pytest.fixture
 def canopy():
+    return small_canopy()
+
+
+def small_canopy():
+    """4 plants x 4 leaves on 2 rows, species a and b, stems, in cm."""
     blade = leaf_mesh(9, 7)
     frames = []
     for h in range(4):
