@@ -11,10 +11,12 @@ resident memory):
    --rows 20 --spacing 0.2 --age 50``: 50,000 leaves of 52 shapes, 57 million world
    triangles) unless ``--out`` already holds it;
 2. a clear day at Montpellier (``leafsurf light ... --site 43.6,3.9 --date 2026-07-01
-   --tz Europe/Paris --engine instanced``: hourly sun + standard overcast sky), twice with
-   different ray jitter seeds: the per-leaf error of one run is the spread of the two
+   --tz Europe/Paris --engine instanced``: hourly sun + standard overcast sky), writing the
+   per-leaf PAR back onto the USD;
+3. the per-leaf error: one sun direction (noon, elevation 65 azimuth 180) cast twice with
+   different ray jitter seeds; the error of one cast is the spread of the two
    (``|a - b| / sqrt 2``), reported against the rays that hit the leaf;
-3. the baseline, in the same run: a 40-plant (2,000-leaf) canopy of the same model through
+4. the baseline, in the same run: a 40-plant (2,000-leaf) canopy of the same model through
    the same day with world triangles (``--engine auto``, Embree when installed) and with
    ``--engine instanced``.
 
@@ -64,7 +66,7 @@ def column(path: Path, name: str) -> np.ndarray:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rays", type=int, default=1_000_000, help="rays per direction")
-    ap.add_argument("--sky-n", type=int, default=16)
+    ap.add_argument("--sky-n", type=int, default=8)
     ap.add_argument("--out", default="/tmp/leafsurf-bench-light")
     a = ap.parse_args()
     out = Path(a.out)
@@ -80,12 +82,16 @@ def main() -> None:
              "50", "-o", str(small)])
     common = [*DAY, "--rays", str(a.rays), "--sky-n", str(a.sky_n)]
     runs = {}
+    w, m, msg = run(["light", str(big), *common, "--engine", "instanced", "-o",
+                     str(out / "day0.csv"), "--write-usd", str(out / "lit.usdc")])
+    rows.append(("50,000 leaves, a day, --engine instanced, --write-usd", w, m))
+    runs[0] = msg
+    print(rows[-1], msg, flush=True)
     for seed in (0, 1):
-        w, m, msg = run(["light", str(big), *common, "--engine", "instanced", "--seed",
-                         str(seed), "-o", str(out / f"day{seed}.csv"),
-                         *(["--write-usd", str(out / "lit.usdc")] if seed == 0 else [])])
-        rows.append((f"50,000 leaves, a day, instanced engine (seed {seed})", w, m))
-        runs[seed] = msg
+        w, m, msg = run(["light", str(big), "--sun", "65,180", "--rays", str(a.rays),
+                         "--engine", "instanced", "--seed", str(seed), "-o",
+                         str(out / f"sun{seed}.csv")])
+        rows.append((f"50,000 leaves, one sun direction (seed {seed})", w, m))
         print(rows[-1], msg, flush=True)
     base = {}
     for engine in ("auto", "instanced"):
@@ -94,11 +100,12 @@ def main() -> None:
         base[engine] = (w, m, msg)
         rows.append((f"2,000 leaves, a day, --engine {engine}", w, m))
         print(rows[-1], msg, flush=True)
-    a0, a1 = (column(out / f"day{s}.csv", "par_absorbed_mol_m2_d") for s in (0, 1))
-    hits = column(out / "day0.csv", "rays_hit")
+    a0, a1 = (column(out / f"sun{s}.csv", "absorbed_area") for s in (0, 1))
+    hits = column(out / "sun0.csv", "rays_hit")
+    day_hits = column(out / "day0.csv", "rays_hit")
     lit = (a0 + a1) > 0
     rel = np.abs(a0 - a1)[lit] / (0.5 * (a0 + a1)[lit]) / np.sqrt(2)
-    bins = [(0, 100), (100, 300), (300, 1000), (1000, 10 ** 9)]
+    bins = [(1, 10), (10, 30), (30, 100), (100, 300), (300, 10 ** 9)]
     err_rows = []
     for lo, hi in bins:
         sel = (hits[lit] >= lo) & (hits[lit] < hi)
@@ -121,10 +128,12 @@ def main() -> None:
         f"Baseline in the same run (2,000 leaves): instanced / world-triangle engine wall "
         f"clock {base['instanced'][0] / base['auto'][0]:.2f}, peak memory "
         f"{base['instanced'][1] / base['auto'][1]:.2f}.", "",
-        f"Leaves hit by at least one ray over the day: {int((hits > 0).sum()):,} of "
-        f"{len(hits):,}; rays per leaf over the day: median {np.median(hits):.0f}, "
-        f"5-95 % {np.percentile(hits, 5):.0f}-{np.percentile(hits, 95):.0f}.", "",
-        "Per-leaf error of one run (PAR absorbed per leaf area, from two seeds):", "",
+        f"Leaves hit by at least one ray over the day: {int((day_hits > 0).sum()):,} of "
+        f"{len(day_hits):,}; rays per leaf over the day (all directions): median "
+        f"{np.median(day_hits):.0f}, 5-95 % {np.percentile(day_hits, 5):.0f}-"
+        f"{np.percentile(day_hits, 95):.0f}.", "",
+        f"Per-leaf error of one direction at {a.rays:,} rays (absorbed flux, two seeds), by "
+        "the rays that hit the leaf:", "",
         "| rays hitting the leaf | leaves | median error | 90th percentile |",
         "|---|---:|---:|---:|",
         *[f"| {b} | {n:,} | {100 * m:.1f} % | {100 * p:.1f} % |" for b, n, m, p in err_rows],
