@@ -89,7 +89,7 @@ def main() -> None:
     print(rows[-1], msg, flush=True)
     for seed in (0, 1):
         w, m, msg = run(["light", str(big), "--sun", "65,180", "--rays", str(a.rays),
-                         "--engine", "instanced", "--seed", str(seed), "-o",
+                         "--engine", "instanced", "--jitter", "--seed", str(seed), "-o",
                          str(out / f"sun{seed}.csv")])
         rows.append((f"50,000 leaves, one sun direction (seed {seed})", w, m))
         print(rows[-1], msg, flush=True)

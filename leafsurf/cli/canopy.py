@@ -101,7 +101,8 @@ def _cmd_light(args) -> int:
     from ..canopy.light import intercept, plot_light, write_light_csv
 
     res = intercept(scene, sun=sun, sky=args.sky, sky_n=args.sky_n, rays=args.rays,
-                    seed=args.seed, scatter=args.scatter, optics=optics, engine=args.engine)
+                    seed=args.seed, jitter=args.jitter, scatter=args.scatter, optics=optics,
+                    engine=args.engine)
     write_light_csv(_out_path(args.output), res)
     if args.write_usd is not None:
         _write_usd(args, res.relative_absorbed, "relative_absorbed",
@@ -211,7 +212,10 @@ def register(sub) -> None:
                     help="ray engine: auto = Embree if installed, else the numba z-buffer; "
                     "instanced = the z-buffer on the PointInstancer's prototypes, never "
                     "expanded (large canopies, no --scatter)")
-    lt.add_argument("--seed", type=int, default=0)
+    lt.add_argument("--seed", type=int, default=0, help="of the ray jitter and the "
+                    "scattering")
+    lt.add_argument("--jitter", action="store_true", help="--sun/--sky: jitter each ray in "
+                    "its grid cell (seeded; a day's course always jitters)")
     lt.add_argument("-o", "--output", required=True, help="CSV, one row per leaf")
     lt.add_argument("--write-usd", nargs="?", const="", default=None, metavar="PATH",
                     help="write per-leaf absorbed light as a primvar (and displayColor) onto "
