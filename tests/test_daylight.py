@@ -214,3 +214,24 @@ def test_cli_light_errors_write_nothing(tmp_path, canopy, capsys, argv, match): 
     assert main(["light", str(usd), *argv, "--rays", "1000", "-o", str(out)]) != 0
     assert match in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_cli_light_instanced_engine(tmp_path, canopy):  # noqa: F811
+    """--engine instanced reads the PointInstancer as it is; without stems in the way it
+    gives the world-triangle engine's leaves; --jitter seeds change the rays."""
+    usd = write_usd_canopy(tmp_path / "c.usdc", canopy, stems=False)
+    outs = {}
+    for engine, extra in (("zbuffer", []), ("instanced", []),
+                          ("instanced", ["--jitter", "--seed", "1"])):
+        out = tmp_path / f"{engine}{len(extra)}.csv"
+        assert main(["light", str(usd), "--sun", "60,200", "--rays", "20000", "--engine",
+                     engine, *extra, "-o", str(out)]) == 0
+        outs[engine, len(extra)] = np.array([float(r["fraction"]) for r in
+                                             csv.DictReader(out.open())])
+    np.testing.assert_allclose(outs["instanced", 0], outs["zbuffer", 0], rtol=1e-9)
+    assert not np.array_equal(outs["instanced", 3], outs["instanced", 0])
+    np.testing.assert_allclose(outs["instanced", 3].sum(), outs["instanced", 0].sum(),
+                               rtol=0.02)
+    assert main(["light", str(usd), "--sun", "60,200", "--engine", "instanced", "--scatter",
+                 "-o", str(tmp_path / "x.csv")]) == 1
+    assert not (tmp_path / "x.csv").exists()
