@@ -24,8 +24,10 @@ File format (JSON, readable without leafsurf)
 ``{"format": "leafsurf-template", "version": 1, "species", "method", "relief": {"vertices",
 "triangles", "gradients"}, "bending": {"s", "midrib", "twist"}, "outline", "width_profile",
 "area", "length", "width", "petiole_length", "units", "source", "accuracy", "rule", "frame",
-"license", "attribution", "stats"}``. Every field is required; a file of another version is
-refused with :class:`leafsurf.FormatError`.
+"license", "attribution", "stats"}``, each required, and the optional ``"plant", "label",
+"rank", "metadata"`` (where the leaf came from a labelled whole plant: see
+:mod:`leafsurf.scans.labelled`; files without them load with None and ``{}``). A file of
+another version is refused with :class:`leafsurf.FormatError`.
 """
 
 from __future__ import annotations
@@ -109,6 +111,15 @@ class LeafTemplate:
         The original blade length and maximum width, in ``units``.
     petiole_length : float
         Petiole length in units of the blade length (0 when none was scanned).
+    plant : str or None
+        File name of the whole-plant scan the leaf was cut from (None for a single-leaf scan).
+    label : int or None
+        The leaf's organ label in that scan.
+    rank : int or None
+        Rank of the leaf on its plant, 1 the lowest insertion along the stem (None if unknown).
+    metadata : dict
+        Free-form plant metadata (``genotype``, ``treatment``, ``day``, ...: str values), e.g.
+        from the plant file's name.
     """
 
     species: str
@@ -133,6 +144,10 @@ class LeafTemplate:
     license: str = ""
     attribution: str = ""
     stats: dict = field(default_factory=dict)
+    plant: str | None = None
+    label: int | None = None
+    rank: int | None = None
+    metadata: dict = field(default_factory=dict)
 
     # ------------------------------------------------------------------ evaluation
     @cached_property
@@ -220,7 +235,9 @@ class LeafTemplate:
 
     # ------------------------------------------------------------------ file
     def to_dict(self) -> dict:
-        return {
+        """The JSON document; the whole-plant fields only where set (so single-leaf templates
+        are written as before)."""
+        d = {
             "format": TEMPLATE_FORMAT, "version": TEMPLATE_VERSION,
             "species": self.species, "method": self.method,
             "relief": {"vertices": self.vertices.tolist(), "triangles": self.triangles.tolist(),
@@ -233,6 +250,10 @@ class LeafTemplate:
             "accuracy": self.accuracy, "rule": self.rule, "frame": self.frame,
             "license": self.license, "attribution": self.attribution, "stats": self.stats,
         }
+        if (self.plant, self.label, self.rank) != (None, None, None) or self.metadata:
+            d.update(plant=self.plant, label=self.label, rank=self.rank,
+                     metadata=dict(self.metadata))
+        return d
 
     @classmethod
     def from_dict(cls, d: dict, *, path: str | None = None) -> "LeafTemplate":
@@ -262,7 +283,11 @@ class LeafTemplate:
                 area=float(d["area"]), length=float(d["length"]), width=float(d["width"]),
                 petiole_length=float(d["petiole_length"]), units=d["units"], source=d["source"],
                 accuracy=d["accuracy"], rule=d["rule"], frame=d["frame"], license=d["license"],
-                attribution=d["attribution"], stats=dict(d["stats"]))
+                attribution=d["attribution"], stats=dict(d["stats"]),
+                plant=d.get("plant"),
+                label=None if d.get("label") is None else int(d["label"]),
+                rank=None if d.get("rank") is None else int(d["rank"]),
+                metadata=dict(d.get("metadata") or {}))
         except (TypeError, ValueError, KeyError) as exc:
             raise FormatError(f"{where}malformed template: {exc}") from None
 

@@ -1,0 +1,526 @@
+"""Species libraries built from whole labelled plants, leaf by leaf, on an executor.
+
+:func:`build_library` reads each labelled plant (:func:`leafsurf.scans.labelled.read_labelled`),
+cuts it into leaves (:func:`~leafsurf.scans.labelled.split_organs`), fits every leaf on an
+executor and stores the templates as they come back. The executor is anything with the
+:mod:`concurrent.futures` interface (``submit`` returning futures): a
+:class:`distributed.Client` (a ``LocalCluster`` of worker processes, or an existing cluster by
+its scheduler address), or, in-process, a one-thread :class:`~concurrent.futures.ThreadPoolExecutor`:
+the same code either way.
+
+Guarantees
+----------
+* Workers only compute: each returns its template as a JSON document (or the reason it
+  failed); this process is the one writer, and stores each template atomically as it arrives
+  (:meth:`leafsurf.library.store.Library.add`), so stopping the run at any moment loses nothing
+  stored.
+* A leaf's template is named ``<plant file stem>-L<label>`` and records its build key in
+  ``stats['build_key']``: the SHA-256 of its points (float64 bytes), the species and the fit
+  options. A rerun skips every leaf whose stored template has the same key (so the same
+  options), refits those whose options changed, and refits the leaves that failed last time
+  only with ``retry_failed=True``.
+* A leaf that cannot be fitted, or whose worker died more often than the scheduler allows, is
+  recorded as failed with its reason; the batch goes on.
+* The run manifest ``<library>/build.json`` (written atomically, at least every
+  :data:`MANIFEST_EVERY` seconds and at the end, also after an interruption) lists the
+  inputs, the options, and per leaf: plant, label, rank, name, status (``done``, ``stored``
+  before, ``failed``), reason, fit seconds, points.
+
+Examples
+--------
+>>> import os, tempfile
+>>> import numpy as np
+>>> from leafsurf.scans.synthetic import synthetic_leaf
+>>> leaf = synthetic_leaf(n=400, seed=1).points
+>>> rows = np.column_stack([leaf, np.ones(len(leaf))])
+>>> d = tempfile.mkdtemp()
+>>> np.savetxt(os.path.join(d, "plant1.txt"), rows, header="x y z label")
+>>> report = build_library([os.path.join(d, "plant1.txt")], os.path.join(d, "lib"),
+...                        species="synthetic", method="lin", accuracy="5%", rule="max",
+...                        min_points=100)
+>>> report.counts, report.names
+({'done': 1}, ['plant1-L1'])
+>>> build_library([os.path.join(d, "plant1.txt")], os.path.join(d, "lib"), species="synthetic",
+...               method="lin", accuracy="5%", rule="max", min_points=100).counts
+{'stored': 1}
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import json
+import os
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .._atomic import atomic_write
+from .._errors import FormatError, LeafsurfError, MissingDependencyError
+from .store import Library, _clean_name
+
+__all__ = ["LeafJob", "BuildReport", "build_library", "plant_jobs", "fit_job", "local_executor",
+           "dask_client", "BUILD_FORMAT", "BUILD_VERSION", "MANIFEST", "MAX_WORKERS",
+           "FIT_OPTIONS"]
+
+BUILD_FORMAT = "leafsurf-build"
+BUILD_VERSION = 1
+#: the run manifest, in the library root
+MANIFEST = "build.json"
+#: seconds between manifest writes during a run
+MANIFEST_EVERY = 2.0
+#: most worker processes a local cluster may be asked for
+MAX_WORKERS = 512
+#: fit options a build passes to :func:`leafsurf.fitting.fit.fit_leaf` (and into the key)
+FIT_OPTIONS = ("method", "accuracy", "rule", "frame", "blade_only", "max_points", "clean",
+               "approximate", "compact", "units")
+
+
+@dataclass(frozen=True, eq=False)
+class LeafJob:
+    """One leaf to fit: its points and where it came from.
+
+    Attributes
+    ----------
+    key : str
+        Build key (hex SHA-256 of the points, species and options).
+    name : str
+        Template name in the library.
+    plant : str
+        The plant file's base name.
+    path : str
+        The plant file.
+    label, rank : int, int or None
+    points : (m, 3) float
+        Scan units.
+    metadata : dict of str
+    """
+
+    key: str
+    name: str
+    plant: str
+    path: str
+    label: int
+    rank: int | None
+    points: np.ndarray
+    metadata: dict = field(default_factory=dict)
+
+
+@dataclass
+class BuildReport:
+    """What a build did.
+
+    Attributes
+    ----------
+    library : Path
+    leaves : list of dict
+        One manifest entry per leaf of this run, in input order.
+    skipped : list of dict
+        Labels not fitted (stem, ``skip_labels``, too few points): plant, label, reason.
+    seconds : float
+        Wall time of the run.
+    """
+
+    library: Path
+    leaves: list
+    skipped: list
+    seconds: float
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """status -> number of leaves (``done`` fitted now, ``stored`` before, ``failed``)."""
+        out: dict[str, int] = {}
+        for e in self.leaves:
+            out[e["status"]] = out.get(e["status"], 0) + 1
+        return out
+
+    @property
+    def failed(self) -> list[dict]:
+        return [e for e in self.leaves if e["status"] == "failed"]
+
+    @property
+    def names(self) -> list[str]:
+        """Names of the templates now in the library (done or stored before)."""
+        return [e["name"] for e in self.leaves if e["status"] in ("done", "stored")]
+
+
+# ============================================================================ jobs
+def _options_key(species: str, options: dict) -> str:
+    return json.dumps({"species": species, **options}, sort_keys=True, default=str)
+
+
+def leaf_key(points: np.ndarray, species: str, options: dict) -> str:
+    """The build key of a leaf: SHA-256 of its points (C-order float64) and the options."""
+    h = hashlib.sha256(np.ascontiguousarray(points, np.float64).tobytes())
+    h.update(_options_key(species, options).encode())
+    return h.hexdigest()
+
+
+def plant_jobs(path: str | os.PathLike, *, species: str, options: dict,
+               label: int | str | None = None, columns: Sequence[int] | None = None,
+               skip_labels: Sequence[int] = (), stem_label: int | None = None,
+               min_points: int | None = None, metadata_pattern: str | None = None,
+               up: Sequence[float] = (0.0, 0.0, 1.0)) -> tuple[list[LeafJob], list[dict]]:
+    """The leaves of one labelled plant file as jobs, and the labels skipped.
+
+    See :func:`build_library` for the parameters.
+    """
+    from ..scans.labelled import (MIN_ORGAN_POINTS, filename_metadata, read_labelled,
+                                  split_organs)
+
+    path = os.fspath(path)
+    meta = filename_metadata(path, metadata_pattern)
+    cloud = read_labelled(path, label=label, columns=columns, units=options.get("units"))
+    organs, skipped = split_organs(
+        cloud, skip_labels=skip_labels, stem_label=stem_label,
+        min_points=MIN_ORGAN_POINTS if min_points is None else min_points, up=up)
+    plant = os.path.basename(path)
+    stem = _clean_name(os.path.splitext(plant)[0])
+    jobs = [LeafJob(key=leaf_key(o.points, species, options), name=f"{stem}-L{o.label}",
+                    plant=plant, path=path, label=o.label, rank=o.rank, points=o.points,
+                    metadata=dict(meta)) for o in organs]
+    return jobs, [{"plant": plant, "label": lab, "reason": why} for lab, why in skipped]
+
+
+def fit_job(job: LeafJob, species: str, options: dict) -> dict:
+    """Fit one leaf (runs on a worker): ``{"key", "status": "done", "template": <JSON dict>,
+    "seconds", "maxrss_kb"}`` or ``{"key", "status": "failed", "reason", ...}``.
+
+    Never raises for a leaf that cannot be fitted: the reason is returned.
+    """
+    import resource
+
+    from ..fitting.fit import fit_leaf
+    from .template import template_from_fit
+
+    t0 = time.perf_counter()
+    out = {"key": job.key}
+    opts = dict(options)
+    units = opts.pop("units", None)
+    try:
+        fit = fit_leaf(job.points, units=units, **opts)
+        tmpl = template_from_fit(fit, species=species)
+        tmpl = replace(tmpl, source=f"{job.plant}:{job.label}", plant=job.plant,
+                       label=int(job.label), rank=job.rank, metadata=dict(job.metadata),
+                       stats={**tmpl.stats, "build_key": job.key})
+        out.update(status="done", template=tmpl.to_dict())
+    except (LeafsurfError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        out.update(status="failed", reason=f"{type(exc).__name__}: {exc}")
+    except Exception as exc:        # a bug on one leaf must not abort the batch: report it
+        out.update(status="failed", reason=f"unexpected {type(exc).__name__}: {exc}")
+    out["seconds"] = time.perf_counter() - t0
+    out["maxrss_kb"] = int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+    out["pid"] = os.getpid()
+    return out
+
+
+# ============================================================================ executors
+def local_executor() -> cf.Executor:
+    """The in-process executor: one worker thread (the fits run one at a time, beside the
+    writer)."""
+    return cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="leafsurf-fit")
+
+
+def _import_distributed():
+    try:
+        import distributed
+    except ImportError:
+        raise MissingDependencyError(
+            "building on a Dask cluster needs dask.distributed: pip install 'leafsurf[dask]' "
+            "(or build in-process with --workers 0)") from None
+    return distributed
+
+
+def dask_client(*, workers: int | None = None, scheduler: str | None = None):
+    """A :class:`distributed.Client`: to the scheduler at ``scheduler`` (``tcp://host:8786``),
+    or to a new ``LocalCluster`` of ``workers`` processes of one thread each (default: the
+    machine's cores). The caller closes it (and its cluster: ``client.cluster``)."""
+    distributed = _import_distributed()
+    if scheduler is not None:
+        try:
+            return distributed.Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise LeafsurfError(f"--scheduler: cannot connect to {scheduler!r} ({exc})"
+                                ) from None
+    n = (os.cpu_count() or 1) if workers is None else int(workers)
+    cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                       dashboard_address=None)
+    return distributed.Client(cluster)
+
+
+def _is_dask(executor) -> bool:
+    mod = type(executor).__module__ or ""
+    return mod.startswith("distributed")
+
+
+def _wait_first(executor, futures) -> set:
+    if _is_dask(executor):
+        import distributed
+
+        return set(distributed.wait(list(futures), return_when="FIRST_COMPLETED").done)
+    return cf.wait(list(futures), return_when=cf.FIRST_COMPLETED).done
+
+
+def _submit(executor, job: LeafJob, species: str, options: dict):
+    if _is_dask(executor):
+        return executor.submit(fit_job, job, species, options, pure=False)
+    return executor.submit(fit_job, job, species, options)
+
+
+# ============================================================================ manifest
+def _read_manifest(path: Path) -> dict:
+    if not path.is_file():
+        return {}
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise FormatError(f"{path}: not a build manifest ({exc})") from None
+    if not isinstance(d, dict) or d.get("format") != BUILD_FORMAT:
+        raise FormatError(f"{path}: not a leafsurf build manifest (format != {BUILD_FORMAT!r})")
+    if d.get("version") != BUILD_VERSION:
+        raise FormatError(f"{path}: unknown build manifest version {d.get('version')!r}; this "
+                          f"leafsurf reads version {BUILD_VERSION}")
+    return d
+
+
+def _write_manifest(path: Path, doc: dict) -> None:
+    with atomic_write(path, "w") as fh:
+        json.dump(doc, fh, indent=1)
+
+
+def _stored_key(lib: Library, species: str, name: str) -> str | None:
+    p = lib.path(species, name)
+    if not p.is_file():
+        return None
+    try:
+        return json.loads(p.read_text(encoding="utf-8")).get("stats", {}).get("build_key")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+# ============================================================================ the build
+def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLike | Library,
+                  *, species: str, executor=None, workers: int | None = 0,
+                  scheduler: str | None = None, retry_failed: bool = False,
+                  label: int | str | None = None, columns: Sequence[int] | None = None,
+                  skip_labels: Sequence[int] = (), stem_label: int | None = None,
+                  min_points: int | None = None, metadata_pattern: str | None = None,
+                  up: Sequence[float] = (0.0, 0.0, 1.0), max_pending: int | None = None,
+                  progress: Callable[[dict], None] | None = None,
+                  on_plant: Callable[[str, int], None] | None = None,
+                  method: str = "cub", accuracy: float | str = "1%",
+                  rule: str = "denoised", frame: str = "auto", units: str | None = None,
+                  blade_only: bool = True, **fit_options) -> BuildReport:
+    """Fit every leaf of labelled whole-plant scans into templates of ``species``.
+
+    Parameters
+    ----------
+    inputs : iterable of path
+        Labelled plant files (text, PLY, LAS: :func:`leafsurf.scans.labelled.read_labelled`).
+    library : path or Library
+        Created if missing.
+    species : str
+    executor : concurrent.futures.Executor or distributed.Client, optional
+        Where the fits run (not closed here). Default: from ``scheduler`` / ``workers``.
+    workers : int or None
+        Without ``executor`` or ``scheduler``: 0 fits in this process (a local executor);
+        N > 0 on a new Dask ``LocalCluster`` of N worker processes; None, the machine's cores
+        on a ``LocalCluster``. At most :data:`MAX_WORKERS`.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``tcp://host:8786``).
+    retry_failed : bool
+        Refit the leaves the manifest lists as failed with the same key (otherwise they stay
+        failed and are not refitted).
+    label, columns : see :func:`~leafsurf.scans.labelled.read_labelled`
+    skip_labels, stem_label, min_points, up : see :func:`~leafsurf.scans.labelled.split_organs`
+    metadata_pattern : str, optional
+        :func:`~leafsurf.scans.labelled.filename_metadata` pattern for each plant file.
+    max_pending : int, optional
+        Leaves submitted and not yet back at any time (default 4 per worker, at least 4):
+        bounds the memory of the points in flight.
+    progress : callable(entry), optional
+        Called with each leaf's manifest entry as it finishes (or is found stored).
+    on_plant : callable(path, n_leaves), optional
+        Called as each plant file has been read.
+    method, accuracy, rule, frame, units, blade_only, **fit_options
+        :func:`leafsurf.fitting.fit.fit_leaf` options (``max_points``, ``clean``,
+        ``approximate``, ``compact``); they enter the build key.
+
+    Returns
+    -------
+    BuildReport
+
+    Raises
+    ------
+    LeafsurfError
+        Bad options (before any work), an unreadable plant file (the leaves stored before it
+        stay stored), a manifest that is not one.
+    MissingDependencyError
+        Dask asked for (``workers`` > 0, ``scheduler``) but ``distributed`` is not installed.
+    """
+    from ..fitting.fit import fit_leaf  # noqa: F401  (fail here, not on every worker)
+
+    unknown = set(fit_options) - set(FIT_OPTIONS)
+    if unknown:
+        raise ValueError(f"build_library: unknown fit option(s) {', '.join(sorted(unknown))}; "
+                         f"known: {', '.join(FIT_OPTIONS)}")
+    if workers is not None and not 0 <= int(workers) <= MAX_WORKERS:
+        raise ValueError(f"workers: must be 0 (in-process) to {MAX_WORKERS}, got {workers}")
+    if max_pending is not None and not 1 <= int(max_pending) <= 100_000:
+        raise ValueError(f"max_pending: must be 1 to 100000, got {max_pending}")
+    options = {"method": method, "accuracy": accuracy, "rule": rule, "frame": frame,
+               "units": units, "blade_only": blade_only, **fit_options}
+    inputs = [os.fspath(p) for p in inputs]
+    if not inputs:
+        raise ValueError("inputs: no plant files given")
+    for p in inputs:
+        if not os.path.isfile(p):
+            raise LeafsurfError(f"{p}: no such plant file")
+    lib = library if isinstance(library, Library) else Library(library, create=True)
+    mpath = lib.root / MANIFEST
+    previous = {e["key"]: e for e in _read_manifest(mpath).get("leaves", [])
+                if isinstance(e, dict) and "key" in e}
+
+    own = None
+    if executor is None:
+        if scheduler is not None or workers is None or int(workers) > 0:
+            own = executor = dask_client(workers=workers, scheduler=scheduler)
+        else:
+            own = executor = local_executor()
+    if max_pending is None:
+        n = _n_workers(executor)
+        max_pending = max(4, 4 * n)
+
+    t_start = time.time()
+    entries: dict[str, dict] = {}         # key -> entry, this run
+    order: list[str] = []
+    skipped: list[dict] = []
+    pending: dict = {}                    # future -> job
+    names: dict[str, str] = {}            # name -> plant path, for collisions
+    last_write = [0.0]
+
+    def document() -> dict:
+        kept = {k: e for k, e in previous.items() if k not in entries}
+        return {"format": BUILD_FORMAT, "version": BUILD_VERSION, "species": species,
+                "inputs": inputs, "options": options,
+                "executor": _describe(executor), "started": t_start,
+                "seconds": time.time() - t_start,
+                "counts": _count([entries[k] for k in order]),
+                "leaves": [entries[k] for k in order] + list(kept.values()),
+                "skipped_labels": skipped}
+
+    def save(force: bool = False) -> None:
+        now = time.time()
+        if force or now - last_write[0] >= MANIFEST_EVERY:
+            _write_manifest(mpath, document())
+            last_write[0] = now
+
+    def finish(job: LeafJob, status: str, **info) -> None:
+        e = {"key": job.key, "plant": job.plant, "label": job.label, "rank": job.rank,
+             "name": job.name, "n_points": len(job.points), "status": status, **info}
+        entries[job.key] = e
+        if progress is not None:
+            progress(e)
+        save()
+
+    def harvest(futs) -> None:
+        for fut in futs:
+            job = pending.pop(fut)
+            try:
+                res = fut.result()
+            except BaseException as exc:    # worker died too often, cancelled, ...
+                if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+                    raise
+                finish(job, "failed", reason=f"{type(exc).__name__}: {exc}", seconds=None)
+                continue
+            info = {"seconds": res.get("seconds"), "maxrss_kb": res.get("maxrss_kb"),
+                    "pid": res.get("pid")}
+            if res["status"] == "done":
+                from .template import LeafTemplate
+
+                lib.add(LeafTemplate.from_dict(res["template"]), name=job.name, overwrite=True)
+                finish(job, "done", **info)
+            else:
+                finish(job, "failed", reason=res["reason"], **info)
+
+    try:
+        for path in inputs:
+            jobs, skip = plant_jobs(path, species=species, options=options, label=label,
+                                    columns=columns, skip_labels=skip_labels,
+                                    stem_label=stem_label, min_points=min_points,
+                                    metadata_pattern=metadata_pattern, up=up)
+            skipped.extend(skip)
+            if on_plant is not None:
+                on_plant(path, len(jobs))
+            for job in jobs:
+                job = _unique_name(job, names)
+                if job.key in entries:          # the same leaf twice in the inputs
+                    continue
+                order.append(job.key)
+                if _stored_key(lib, species, job.name) == job.key:
+                    finish(job, "stored", seconds=None)
+                    continue
+                prev = previous.get(job.key)
+                if prev is not None and prev.get("status") == "failed" and not retry_failed:
+                    finish(job, "failed", reason=prev.get("reason"), seconds=None,
+                           note="failed before; not retried (retry_failed)")
+                    continue
+                while len(pending) >= max_pending:
+                    harvest(_wait_first(executor, pending))
+                pending[_submit(executor, job, species, options)] = job
+        while pending:
+            harvest(_wait_first(executor, pending))
+    finally:
+        for fut in pending:
+            fut.cancel()
+        save(force=True)
+        if own is not None:
+            _close(own)
+    return BuildReport(library=lib.root, leaves=[entries[k] for k in order], skipped=skipped,
+                       seconds=time.time() - t_start)
+
+
+def _unique_name(job: LeafJob, names: dict[str, str]) -> LeafJob:
+    """Plants of the same file name in different folders get ``-2``, ``-3`` names."""
+    name, k = job.name, 1
+    while names.get(name, job.path) != job.path:
+        k += 1
+        name = f"{job.name}-{k}"
+    names[name] = job.path
+    return job if name == job.name else replace(job, name=name)
+
+
+def _count(entries) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for e in entries:
+        out[e["status"]] = out.get(e["status"], 0) + 1
+    return out
+
+
+def _n_workers(executor) -> int:
+    if _is_dask(executor):
+        try:
+            return max(1, len(executor.scheduler_info().get("workers", {})))
+        except Exception:       # pragma: no cover - a scheduler that does not answer
+            return 1
+    return int(getattr(executor, "_max_workers", 1) or 1)
+
+
+def _describe(executor) -> str:
+    if _is_dask(executor):
+        return f"dask {executor.scheduler.address} ({_n_workers(executor)} workers)"
+    return f"{type(executor).__name__} ({_n_workers(executor)} workers, in-process)"
+
+
+def _close(executor) -> None:
+    if _is_dask(executor):
+        cluster = getattr(executor, "cluster", None)
+        executor.close()
+        if cluster is not None:
+            cluster.close()
+    else:
+        executor.shutdown(wait=True, cancel_futures=True)
+
