@@ -120,6 +120,7 @@ def register(sub) -> None:
     ls_.add_argument("--library", default=None)
     ls_.add_argument("-o", "--output", required=True, help="PNG")
     ls_.set_defaults(func=_cmd_library_show)
+    register_build(lsub)
 
     gd = sub.add_parser("guide", help="where to digitise a leaf of a species (CSV + figure)")
     gd.add_argument("species")
@@ -150,3 +151,131 @@ def register(sub) -> None:
                     help="file; format from the suffix (.usda .usdc .usd .geom .glb .ply .obj .stl)")
     pl.add_argument("--png", default=None, help="PNG preview")
     pl.set_defaults(func=_cmd_place)
+
+
+# ---------------------------------------------------------------- library build (issue #21)
+def _labels(value: str | None, option: str) -> tuple[int, ...]:
+    if not value:
+        return ()
+    try:
+        return tuple(int(v) for v in value.split(","))
+    except ValueError:
+        from .._errors import LeafsurfError
+
+        raise LeafsurfError(f"{option}: expected comma-separated integer labels like 0,3, got "
+                            f"{value!r}") from None
+
+
+def _label_column(value: str | None):
+    if value is None:
+        return None
+    return int(value) if value.lstrip("-").isdigit() else value
+
+
+def _build_progress():
+    """(on_plant, progress, close) for a tqdm bar over leaves on stderr (None off a tty)."""
+    import sys
+
+    if not sys.stderr.isatty():
+        return None, None, lambda: None
+    from tqdm import tqdm
+
+    bar = tqdm(total=0, desc="leaves", unit="leaf")
+    failed = [0]
+
+    def on_plant(path, n):
+        bar.total += n
+        bar.refresh()
+
+    def progress(entry):
+        failed[0] += entry["status"] == "failed"
+        bar.update(1)
+        bar.set_postfix_str(f"failed {failed[0]}")
+
+    return on_plant, progress, bar.close
+
+
+def _cmd_library_build(args) -> int:
+    import sys
+
+    from ..library.build import build_library, dask_client, local_executor
+    from ._common import _columns
+
+    if args.workers is None and args.scheduler is None:
+        try:
+            import distributed  # noqa: F401
+            workers = None
+        except ImportError:
+            print("leafsurf: dask.distributed is not installed (pip install 'leafsurf[dask]'): "
+                  "fitting in this process", file=sys.stderr)
+            workers = 0
+    else:
+        workers = args.workers
+    lib = args.library if args.library is not None else _library(None).root
+    opts = dict(species=args.species, retry_failed=args.retry_failed,
+                label=_label_column(args.label_column), columns=_columns(args.columns),
+                skip_labels=_labels(args.skip_labels, "--skip-labels"),
+                stem_label=args.stem_label, min_points=args.min_points,
+                metadata_pattern=args.metadata_pattern, method=args.method,
+                accuracy=args.accuracy, rule=args.rule, frame=args.frame, units=args.units)
+    # fail on bad options before a cluster is started
+    from ..library.build import MAX_WORKERS
+
+    if workers is not None and not 0 <= workers <= MAX_WORKERS:
+        raise ValueError(f"--workers: must be 0 (in-process) to {MAX_WORKERS}, got {workers}")
+    if args.min_points is not None and args.min_points < 10:
+        raise ValueError(f"--min-points: must be at least 10, got {args.min_points}")
+    executor = (local_executor() if workers == 0 and args.scheduler is None
+                else dask_client(workers=workers, scheduler=args.scheduler))
+    on_plant, progress, close = _build_progress()
+    try:
+        report = build_library(args.inputs, lib, executor=executor, progress=progress,
+                               on_plant=on_plant, **opts)
+    finally:
+        close()
+        from ..library.build import _close
+
+        _close(executor)
+    for s in report.skipped:
+        print(f"{s['plant']} label {s['label']}: skipped ({s['reason']})")
+    for e in report.failed:
+        print(f"{e['plant']} label {e['label']}: FAILED: {e.get('reason')}")
+    c = report.counts
+    print(f"{args.species}: {c.get('done', 0)} leaves fitted, {c.get('stored', 0)} already "
+          f"stored, {c.get('failed', 0)} failed, {len(report.skipped)} labels skipped, in "
+          f"{report.seconds:.1f} s -> {report.library} (manifest build.json)")
+    return 3 if report.failed else 0
+
+
+def register_build(lsub) -> None:
+    """``leafsurf library build``: the parser, added to the ``library`` subparsers."""
+    lbd = lsub.add_parser("build", help="fit every leaf of labelled whole-plant scans into a "
+                          "species library (in parallel, on Dask)")
+    lbd.add_argument("inputs", nargs="+", help="labelled plant scans (text x y z label, PLY, LAS)")
+    lbd.add_argument("--species", required=True)
+    lbd.add_argument("--library", default=None, help="library directory (created if missing; "
+                     "default: the bundled one)")
+    par = lbd.add_mutually_exclusive_group()
+    par.add_argument("--workers", type=int, default=None, help="Dask LocalCluster worker "
+                     "processes (default: the cores); 0: in this process, without Dask")
+    par.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler "
+                     "(tcp://host:8786)")
+    lbd.add_argument("--retry-failed", action="store_true",
+                     help="refit the leaves that failed in an earlier run")
+    lbd.add_argument("--label-column", default=None, help="text: 0-based column or header name "
+                     "(default 'label', else 3); PLY: vertex property (default label/instance); "
+                     "LAS: dimension (default classification)")
+    lbd.add_argument("--columns", default=None, help="text: 0-based x,y,z columns (default 0,1,2)")
+    lbd.add_argument("--stem-label", type=int, default=None,
+                     help="the stem's label: skipped, and the leaves ranked by insertion height")
+    lbd.add_argument("--skip-labels", default=None, help="labels that are not leaves, e.g. 0,3")
+    lbd.add_argument("--min-points", type=int, default=None,
+                     help="fewest points of a leaf label (default 200); fewer: skipped, reported")
+    lbd.add_argument("--metadata-pattern", default=None, help="plant metadata from the file "
+                     "name: '{genotype}_{treatment}_{day}' or a regex with (?P<name>...) groups")
+    lbd.add_argument("--method", choices=("lin", "cub"), default="cub")
+    lbd.add_argument("--accuracy", default="1%")
+    lbd.add_argument("--rule", choices=("denoised", "max", "rms", "p99"), default="denoised")
+    lbd.add_argument("--frame", choices=("auto", "plane", "midrib"), default="auto")
+    lbd.add_argument("--units", default=None)
+    lbd.set_defaults(func=_cmd_library_build)

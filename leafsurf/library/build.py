@@ -404,12 +404,12 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
 
     def document() -> dict:
         kept = {k: e for k, e in previous.items() if k not in entries}
+        now = [entries[k] for k in order if k in entries]
         return {"format": BUILD_FORMAT, "version": BUILD_VERSION, "species": species,
                 "inputs": inputs, "options": options,
                 "executor": _describe(executor), "started": t_start,
                 "seconds": time.time() - t_start,
-                "counts": _count([entries[k] for k in order]),
-                "leaves": [entries[k] for k in order] + list(kept.values()),
+                "counts": _count(now), "leaves": now + list(kept.values()),
                 "skipped_labels": skipped}
 
     def save(force: bool = False) -> None:

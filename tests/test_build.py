@@ -1,0 +1,296 @@
+"""Species libraries from whole labelled plants (issue #21): labelled plant files, the build on
+a local executor and on a real Dask ``LocalCluster`` of 2 worker processes, the manifest,
+reruns, a worker killed mid-run, a bad leaf among good ones, and leaves by rank.
+
+The plants are real leaf scans (Ando soybean and sugar beet, a 4dplantreg tomato cotyledon,
+subsampled so that each fit takes about a second) placed on a synthetic stem, so every leaf's
+rank is known; the real labelled plants in ``../shared/plant-scans`` are read too.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from common import SHARED_DIR, scan_path
+
+from leafsurf import read_scan
+from leafsurf._errors import ScanReadError
+from leafsurf.library.build import MANIFEST, build_library
+from leafsurf.library.store import Library
+from leafsurf.scans.labelled import filename_metadata, read_labelled, split_organs
+
+PLANT_DIR = SHARED_DIR / "plant-scans"
+#: small, quick fits (about a second each on an idle core)
+FIT = dict(method="lin", accuracy="10%", rule="rms", min_points=100, stem_label=0)
+#: plant file -> its leaves bottom to top: (scan, subsampling step)
+PLANTS = {
+    "g1_wet_d10.txt": [("soybean_ando_3", 5), ("sugarbeet_ando_3", 5)],
+    "g2_dry_d12.txt": [("soybean_ando_1", 5), ("tomato_4dplantreg_0305_cotyledonB", 15)],
+}
+PATTERN = "{genotype}_{treatment}_d{day}"
+
+
+def _stem(height: float, n: int = 300) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    a = rng.uniform(0, 2 * np.pi, n)
+    return np.column_stack([2 * np.cos(a), 2 * np.sin(a), rng.uniform(0, height, n)])
+
+
+def _plant_rows(leaves, *, labels=None) -> np.ndarray:
+    """A plant: stem (label 0) and each leaf moved beside it, one above the other (the
+    labels are given out of height order, to check the ranks)."""
+    parts, top = [], 0.0
+    placed = []
+    for scan, step in leaves:
+        pts = read_scan(scan_path(scan)).points[::step]
+        pts = pts - pts.mean(axis=0)
+        ext = np.ptp(pts, axis=0)
+        top += ext[2] + 10
+        placed.append(pts + [3 + ext[0] / 2 + 0.5, 0, top])
+        top += ext[2] + 10
+    labels = labels or list(range(len(leaves), 0, -1))
+    for lab, pts in zip(labels, placed):
+        parts.append(np.column_stack([pts, np.full(len(pts), lab)]))
+    parts.insert(0, np.column_stack([_stem(top + 10), np.zeros(300)]))
+    return np.vstack(parts)
+
+
+@pytest.fixture(scope="module")
+def plants(tmp_path_factory):
+    if not (SHARED_DIR / "leaf-scans").is_dir():
+        pytest.skip(f"the shared scans are not at {SHARED_DIR}")
+    d = tmp_path_factory.mktemp("plants")
+    paths = []
+    for name, leaves in PLANTS.items():
+        p = d / name
+        np.savetxt(p, _plant_rows(leaves), header="x y z label", fmt="%.6f %.6f %.6f %d")
+        paths.append(str(p))
+    return paths
+
+
+@pytest.fixture(scope="module")
+def bad_plant(plants, tmp_path_factory):
+    """A plant with a good leaf, a collinear 'leaf' (label 5: cannot be fitted) and a label of
+    20 points (too few: skipped)."""
+    rows = _plant_rows([("sugarbeet_ando_3", 5)])
+    line = np.column_stack([np.linspace(50, 90, 150), np.zeros(150), np.full(150, 5.0),
+                            np.full(150, 5)])
+    few = np.column_stack([np.random.default_rng(1).normal(size=(20, 3)) + [40, 40, 40],
+                           np.full(20, 9)])
+    p = tmp_path_factory.mktemp("bad") / "g3_wet_d10.txt"
+    np.savetxt(p, np.vstack([rows, line, few]), header="x y z label",
+               fmt="%.6f %.6f %.6f %d")
+    return str(p)
+
+
+@pytest.fixture(scope="module")
+def reference(plants, tmp_path_factory):
+    """The library built in this process (the local executor)."""
+    root = tmp_path_factory.mktemp("ref") / "lib"
+    report = build_library(plants, root, species="mixed", workers=0,
+                           metadata_pattern=PATTERN, **FIT)
+    return root, report
+
+
+@pytest.fixture(scope="module")
+def client():
+    distributed = pytest.importorskip("distributed")
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                       dashboard_address=None)
+    c = distributed.Client(cluster)
+
+    def warm():       # the first fit in a fresh process loads the fitting code (numba)
+        from leafsurf.fitting.fit import fit_leaf
+        from leafsurf.scans.synthetic import synthetic_leaf
+
+        fit_leaf(synthetic_leaf(n=200).points, method="lin", accuracy="10%", rule="rms")
+        return os.getpid()
+
+    c.run(warm)
+    yield c
+    c.close()
+    cluster.close()
+
+
+def _docs(root) -> dict:
+    lib = Library(root, create=False)
+    return {n: json.loads(lib.path("mixed", n).read_text()) for n in lib.names("mixed")}
+
+
+# ------------------------------------------------------------------------------ reading
+def test_read_real_labelled_plant_and_rank_leaves():
+    path = PLANT_DIR / "tomato_4dplantreg_0305_labelled.txt"
+    if not path.is_file():
+        pytest.skip(f"no {path}")
+    cloud = read_labelled(path)
+    assert cloud.counts() == {0: 4876, 1: 10964, 2: 8552, 3: 403}    # README of plant-scans
+    organs, skipped = split_organs(cloud, stem_label=0, skip_labels=[3])
+    assert [o.label for o in organs] == [1, 2]
+    assert sorted(o.rank for o in organs) == [1, 2]
+    assert skipped == [(0, "stem"), (3, "skip-labels")]
+    by_column = read_labelled(path, label=3)
+    assert np.array_equal(by_column.labels, cloud.labels)
+
+
+def test_labelled_formats_and_errors(tmp_path):
+    rows = _plant_rows([("sugarbeet_ando_4", 8)])
+    # text with the label in the first column, by number and by header name
+    txt = tmp_path / "p.csv"
+    np.savetxt(txt, rows[:, [3, 0, 1, 2]], header="organ,x,y,z", delimiter=",", comments="",
+               fmt="%d,%.6f,%.6f,%.6f")
+    a = read_labelled(txt, label="organ", columns=(1, 2, 3))
+    b = read_labelled(txt, label=0, columns=(1, 2, 3))
+    assert np.array_equal(a.labels, rows[:, 3]) and np.array_equal(b.points, a.points)
+    with pytest.raises(ScanReadError, match="p.csv, line 1: --label-column: no column named 'leaf'"):
+        read_labelled(txt, label="leaf", columns=(1, 2, 3))
+    with pytest.raises(ScanReadError, match="not an integer"):
+        read_labelled(txt, label=1, columns=(0, 2, 3))
+    # PLY with an 'instance' property
+    import plyfile
+
+    v = np.array([tuple(r) for r in rows], dtype=[("x", "f8"), ("y", "f8"), ("z", "f8"),
+                                                    ("instance", "i4")])
+    ply = tmp_path / "p.ply"
+    plyfile.PlyData([plyfile.PlyElement.describe(v, "vertex")]).write(str(ply))
+    c = read_labelled(ply)
+    assert c.label_name == "instance" and np.array_equal(c.labels, rows[:, 3])
+    # LAS classification
+    laspy = pytest.importorskip("laspy")
+    las = laspy.LasData(laspy.LasHeader(point_format=3, version="1.2"))
+    las.header.scales = [1e-4] * 3
+    las.x, las.y, las.z = rows[:, 0], rows[:, 1], rows[:, 2]
+    las.classification = rows[:, 3].astype(np.uint8)
+    lp = tmp_path / "p.las"
+    las.write(str(lp))
+    d = read_labelled(lp)
+    assert np.array_equal(d.labels, rows[:, 3])
+    with pytest.raises(ScanReadError, match="no LAS dimension 'organ'"):
+        read_labelled(lp, label="organ")
+    organs, _ = split_organs(d, stem_label=0)
+    assert [o.rank for o in organs] == [1]
+    with pytest.raises(ScanReadError, match="stem label 7 not in the plant"):
+        split_organs(d, stem_label=7)
+
+
+def test_filename_metadata():
+    assert filename_metadata("x/B73_dry_d12.txt", PATTERN) == {
+        "genotype": "B73", "treatment": "dry", "day": "12"}
+    with pytest.raises(ValueError, match="does not match the file name 'plant'"):
+        filename_metadata("plant.ply", PATTERN)
+
+
+# ------------------------------------------------------------------------------ build
+def test_build_in_process_records_plant_label_rank_and_manifest(reference, plants):
+    root, report = reference
+    assert report.counts == {"done": 4}
+    lib = Library(root, create=False)
+    names = lib.names("mixed")
+    assert names == ["g1_wet_d10-L1", "g1_wet_d10-L2", "g2_dry_d12-L1", "g2_dry_d12-L2"]
+    t = lib.load("mixed", "g1_wet_d10-L2")       # label 2 is the lower leaf: rank 1
+    assert (t.plant, t.label, t.rank) == ("g1_wet_d10.txt", 2, 1)
+    assert t.metadata == {"genotype": "g1", "treatment": "wet", "day": "10"}
+    assert lib.load("mixed", "g1_wet_d10-L1").rank == 2
+    m = json.loads((root / MANIFEST).read_text())
+    assert m["format"] == "leafsurf-build" and m["inputs"] == plants
+    assert m["options"]["accuracy"] == "10%"
+    assert {e["status"] for e in m["leaves"]} == {"done"}
+    assert {(s["label"], s["reason"]) for s in m["skipped_labels"]} == {(0, "stem")}
+    # a rerun with the same options fits nothing
+    again = build_library(plants, root, species="mixed", workers=0, metadata_pattern=PATTERN,
+                          **FIT)
+    assert again.counts == {"stored": 4}
+
+
+def test_cluster_build_equals_in_process(reference, plants, client, tmp_path):
+    ref_root, _ = reference
+    report = build_library(plants, tmp_path / "lib", species="mixed", executor=client,
+                           metadata_pattern=PATTERN, **FIT)
+    assert report.counts == {"done": 4}
+    assert len({e["pid"] for e in report.leaves}) == 2          # both workers fitted
+    assert _docs(tmp_path / "lib") == _docs(ref_root)
+
+
+def test_worker_killed_mid_run_loses_nothing(reference, plants, client, tmp_path):
+    ref_root, _ = reference
+    root = tmp_path / "lib"
+    pids = client.run(os.getpid)
+    killed = []
+    first = {}
+
+    def progress(entry):
+        if not killed:          # the first leaf is stored: kill the other worker
+            first["name"], first["pid"] = entry["name"], entry["pid"]
+            victim = next(p for p in pids.values() if p != entry["pid"])
+            os.kill(victim, signal.SIGKILL)
+            killed.append(victim)
+            first["doc"] = Library(root).path("mixed", entry["name"]).read_text()
+
+    report = build_library(plants, root, species="mixed", executor=client, progress=progress,
+                           metadata_pattern=PATTERN, **FIT)
+    assert report.counts == {"done": 4}                 # its leaf was refitted elsewhere
+    assert killed[0] not in {e["pid"] for e in report.leaves}
+    assert Library(root).path("mixed", first["name"]).read_text() == first["doc"]
+    assert _docs(root) == _docs(ref_root)
+    client.wait_for_workers(2, timeout=60)
+
+
+def test_interrupted_run_keeps_stored_and_rerun_fits_the_rest(reference, plants, tmp_path):
+    ref_root, _ = reference
+    root = tmp_path / "lib"
+
+    def stop_after_two(entry, seen=[]):
+        seen.append(entry)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        build_library(plants, root, species="mixed", workers=0, progress=stop_after_two,
+                      metadata_pattern=PATTERN, **FIT)
+    lib = Library(root, create=False)
+    assert len(lib.names("mixed")) == 2
+    assert len(json.loads((root / MANIFEST).read_text())["leaves"]) == 2
+    again = build_library(plants, root, species="mixed", workers=0, metadata_pattern=PATTERN,
+                          **FIT)
+    assert again.counts == {"stored": 2, "done": 2}
+    assert _docs(root) == _docs(ref_root)
+
+
+def test_bad_leaf_is_reported_and_the_rest_stored(bad_plant, client, tmp_path):
+    root = tmp_path / "lib"
+    report = build_library([bad_plant], root, species="mixed", executor=client, **FIT)
+    assert report.counts == {"done": 1, "failed": 1}
+    (bad,) = report.failed
+    assert bad["label"] == 5 and "collinear" in bad["reason"]
+    assert {(s["label"], s["reason"]) for s in report.skipped} == {(0, "stem"),
+                                                                  (9, "20 points < 100")}
+    assert Library(root).names("mixed") == ["g3_wet_d10-L1"]
+    # failed leaves stay failed on a rerun unless asked
+    again = build_library([bad_plant], root, species="mixed", workers=0, **FIT)
+    assert again.counts == {"stored": 1, "failed": 1}
+    assert "not retried" in again.failed[0]["note"]
+    retry = build_library([bad_plant], root, species="mixed", workers=0, retry_failed=True,
+                          **FIT)
+    assert retry.counts == {"stored": 1, "failed": 1} and "note" not in retry.failed[0]
+
+
+def test_cli_build_exit_code_and_messages(bad_plant, tmp_path):
+    env = {**os.environ,
+           "PYTHONPATH": os.path.dirname(os.path.dirname(os.path.abspath(__file__)))}
+    cmd = [sys.executable, "-m", "leafsurf", "library", "build", bad_plant, "--species",
+           "mixed", "--library", str(tmp_path / "lib"), "--workers", "0", "--stem-label", "0",
+           "--min-points", "100", "--method", "lin", "--accuracy", "10%", "--rule", "rms"]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 3, r.stderr
+    assert "label 5: FAILED: ScanReadError" in r.stdout
+    assert "label 9: skipped (20 points < 100)" in r.stdout
+    assert "1 leaves fitted" in r.stdout
+    r = subprocess.run(cmd[:9] + ["--workers", "-1"], capture_output=True, text=True,
+                       env=env, timeout=60)
+    assert r.returncode == 1 and "--workers: must be 0" in r.stderr
