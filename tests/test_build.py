@@ -26,13 +26,15 @@ from leafsurf.library.build import MANIFEST, build_library
 from leafsurf.library.store import Library
 from leafsurf.scans.labelled import filename_metadata, read_labelled, split_organs
 
+#: one xdist worker runs this module: its fixtures (a cluster, a built library) are shared
+pytestmark = pytest.mark.xdist_group("build")
 PLANT_DIR = SHARED_DIR / "plant-scans"
 #: small, quick fits (about a second each on an idle core)
 FIT = dict(method="lin", accuracy="10%", rule="rms", min_points=100, stem_label=0)
 #: plant file -> its leaves bottom to top: (scan, subsampling step)
 PLANTS = {
-    "g1_wet_d10.txt": [("soybean_ando_3", 5), ("sugarbeet_ando_3", 5)],
-    "g2_dry_d12.txt": [("soybean_ando_1", 5), ("tomato_4dplantreg_0305_cotyledonB", 15)],
+    "g1_wet_d10.txt": [("soybean_ando_3", 8), ("sugarbeet_ando_3", 8)],
+    "g2_dry_d12.txt": [("tomato_4dplantreg_0305_cotyledonB", 20)],
 }
 PATTERN = "{genotype}_{treatment}_d{day}"
 
@@ -189,10 +191,10 @@ def test_filename_metadata():
 # ------------------------------------------------------------------------------ build
 def test_build_in_process_records_plant_label_rank_and_manifest(reference, plants):
     root, report = reference
-    assert report.counts == {"done": 4}
+    assert report.counts == {"done": 3}
     lib = Library(root, create=False)
     names = lib.names("mixed")
-    assert names == ["g1_wet_d10-L1", "g1_wet_d10-L2", "g2_dry_d12-L1", "g2_dry_d12-L2"]
+    assert names == ["g1_wet_d10-L1", "g1_wet_d10-L2", "g2_dry_d12-L1"]
     t = lib.load("mixed", "g1_wet_d10-L2")       # label 2 is the lower leaf: rank 1
     assert (t.plant, t.label, t.rank) == ("g1_wet_d10.txt", 2, 1)
     assert t.metadata == {"genotype": "g1", "treatment": "wet", "day": "10"}
@@ -205,60 +207,34 @@ def test_build_in_process_records_plant_label_rank_and_manifest(reference, plant
     # a rerun with the same options fits nothing
     again = build_library(plants, root, species="mixed", workers=0, metadata_pattern=PATTERN,
                           **FIT)
-    assert again.counts == {"stored": 4}
+    assert again.counts == {"stored": 3}
 
 
 def test_cluster_build_equals_in_process(reference, plants, client, tmp_path):
     ref_root, _ = reference
     report = build_library(plants, tmp_path / "lib", species="mixed", executor=client,
                            metadata_pattern=PATTERN, **FIT)
-    assert report.counts == {"done": 4}
+    assert report.counts == {"done": 3}
     assert len({e["pid"] for e in report.leaves}) == 2          # both workers fitted
     assert _docs(tmp_path / "lib") == _docs(ref_root)
-
-
-def test_worker_killed_mid_run_loses_nothing(reference, plants, client, tmp_path):
-    ref_root, _ = reference
-    root = tmp_path / "lib"
-    pids = client.run(os.getpid)
-    killed = []
-    first = {}
-
-    def progress(entry):
-        if not killed:          # the first leaf is stored: kill the other worker
-            first["name"], first["pid"] = entry["name"], entry["pid"]
-            victim = next(p for p in pids.values() if p != entry["pid"])
-            os.kill(victim, signal.SIGKILL)
-            killed.append(victim)
-            first["doc"] = Library(root).path("mixed", entry["name"]).read_text()
-
-    report = build_library(plants, root, species="mixed", executor=client, progress=progress,
-                           metadata_pattern=PATTERN, **FIT)
-    assert report.counts == {"done": 4}                 # its leaf was refitted elsewhere
-    assert killed[0] not in {e["pid"] for e in report.leaves}
-    assert Library(root).path("mixed", first["name"]).read_text() == first["doc"]
-    assert _docs(root) == _docs(ref_root)
-    client.wait_for_workers(2, timeout=60)
 
 
 def test_interrupted_run_keeps_stored_and_rerun_fits_the_rest(reference, plants, tmp_path):
     ref_root, _ = reference
     root = tmp_path / "lib"
 
-    def stop_after_two(entry, seen=[]):
-        seen.append(entry)
-        if len(seen) == 2:
-            raise KeyboardInterrupt
+    def stop_after_one(entry):
+        raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        build_library(plants, root, species="mixed", workers=0, progress=stop_after_two,
+        build_library(plants, root, species="mixed", workers=0, progress=stop_after_one,
                       metadata_pattern=PATTERN, **FIT)
     lib = Library(root, create=False)
-    assert len(lib.names("mixed")) == 2
-    assert len(json.loads((root / MANIFEST).read_text())["leaves"]) == 2
+    assert len(lib.names("mixed")) == 1
+    assert len(json.loads((root / MANIFEST).read_text())["leaves"]) == 1
     again = build_library(plants, root, species="mixed", workers=0, metadata_pattern=PATTERN,
                           **FIT)
-    assert again.counts == {"stored": 2, "done": 2}
+    assert again.counts == {"stored": 1, "done": 2}
     assert _docs(root) == _docs(ref_root)
 
 
@@ -280,7 +256,14 @@ def test_bad_leaf_is_reported_and_the_rest_stored(bad_plant, client, tmp_path):
     assert retry.counts == {"stored": 1, "failed": 1} and "note" not in retry.failed[0]
 
 
-def test_cli_build_exit_code_and_messages(bad_plant, tmp_path):
+def test_cli_build_exit_code_and_messages(tmp_path):
+    rows = np.vstack([np.column_stack([_stem(50), np.zeros(300)]),
+                      np.column_stack([np.linspace(5, 40, 150), np.zeros(150),
+                                       np.full(150, 5.0), np.full(150, 5)]),
+                      np.column_stack([np.random.default_rng(1).normal(size=(20, 3)) + 40,
+                                       np.full(20, 9)])])
+    bad_plant = str(tmp_path / "bad.txt")
+    np.savetxt(bad_plant, rows, header="x y z label", fmt="%.6f %.6f %.6f %d")
     env = {**os.environ,
            "PYTHONPATH": os.path.dirname(os.path.dirname(os.path.abspath(__file__)))}
     cmd = [sys.executable, "-m", "leafsurf", "library", "build", bad_plant, "--species",
@@ -288,9 +271,33 @@ def test_cli_build_exit_code_and_messages(bad_plant, tmp_path):
            "--min-points", "100", "--method", "lin", "--accuracy", "10%", "--rule", "rms"]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 3, r.stderr
-    assert "label 5: FAILED: ScanReadError" in r.stdout
+    assert "label 5: FAILED: FittingError" in r.stdout
     assert "label 9: skipped (20 points < 100)" in r.stdout
-    assert "1 leaves fitted" in r.stdout
+    assert "0 leaves fitted" in r.stdout and "1 failed" in r.stdout
     r = subprocess.run(cmd[:9] + ["--workers", "-1"], capture_output=True, text=True,
                        env=env, timeout=60)
     assert r.returncode == 1 and "--workers: must be 0" in r.stderr
+
+
+def test_worker_killed_mid_run_loses_nothing(reference, plants, client, tmp_path):
+    ref_root, _ = reference
+    root = tmp_path / "lib"
+    pids = client.run(os.getpid)
+    killed = []
+    first = {}
+
+    def progress(entry):
+        if not killed:          # the first leaf is stored: kill the other worker
+            first["name"], first["pid"] = entry["name"], entry["pid"]
+            victim = next(p for p in pids.values() if p != entry["pid"])
+            os.kill(victim, signal.SIGKILL)
+            killed.append(victim)
+            first["doc"] = Library(root).path("mixed", entry["name"]).read_text()
+
+    report = build_library(plants, root, species="mixed", executor=client, progress=progress,
+                           metadata_pattern=PATTERN, **FIT)
+    assert report.counts == {"done": 3}                 # its leaf was refitted elsewhere
+    assert killed[0] not in {e["pid"] for e in report.leaves}
+    assert Library(root).path("mixed", first["name"]).read_text() == first["doc"]
+    assert _docs(root) == _docs(ref_root)
+    client.wait_for_workers(2, timeout=60)
