@@ -301,3 +301,42 @@ def test_worker_killed_mid_run_loses_nothing(reference, plants, client, tmp_path
     assert Library(root).path("mixed", first["name"]).read_text() == first["doc"]
     assert _docs(root) == _docs(ref_root)
     client.wait_for_workers(2, timeout=60)
+
+
+# ------------------------------------------------------------------------------ by rank
+def test_mean_by_rank_interpolates_between_ranks(reference, tmp_path):
+    from dataclasses import replace
+
+    from leafsurf.cli import main
+    from leafsurf.library.store import rank_mean, species_mean
+    from leafsurf.lsystem.lpy import resolve_template
+
+    root, _ = reference
+    ref = Library(root, create=False)
+    a, b, c = (ref.load("mixed", n) for n in ("g1_wet_d10-L2", "g1_wet_d10-L1",
+                                              "g2_dry_d12-L1"))
+    assert (a.rank, b.rank, c.rank) == (1, 2, 1)
+    ts = [a, c, replace(b, rank=3)]                      # no leaf of rank 2
+    m1, m3 = species_mean([a, c]), species_mean([b])
+    assert np.array_equal(rank_mean(ts, 1).width_left, m1.width_left)
+    m2 = rank_mean(ts, 2)
+    assert np.allclose(m2.width_left, (m1.width_left + m3.width_left) / 2)
+    assert np.allclose(m2.width_right_std, (m1.width_right_std + m3.width_right_std) / 2)
+    assert m2.length == pytest.approx((m1.length + m3.length) / 2)
+    assert m2.template.stats["rank"] == {"rank": 2, "from": [1, 3], "weight": 0.5}
+    assert rank_mean(ts, 7).template.stats["rank"]["from"] == [3]     # beyond: the nearest
+    with pytest.raises(ValueError, match="rank: a leaf rank is an integer >= 1"):
+        rank_mean(ts, 0)
+    lib = Library(tmp_path / "lib")
+    for t in ts:
+        lib.add(t)
+    got = lib.mean("mixed", rank=2)
+    assert np.allclose(got.vertices, m2.template.vertices)
+    assert np.allclose(resolve_template("mixed", library=lib, rank=2).vertices, got.vertices)
+    png = tmp_path / "ranks.png"
+    assert main(["library", "show", "mixed", "--library", str(lib.root), "--by-rank",
+                 "-o", str(png)]) == 0
+    import matplotlib.image
+
+    img = matplotlib.image.imread(png)
+    assert img.shape[:2] == (600, 1440) and img[..., :3].std() > 0.05     # drawn, not blank

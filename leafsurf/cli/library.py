@@ -40,6 +40,8 @@ def _cmd_library_show(args) -> int:
     from ..library.store import plot_mean
 
     lib = _library(args.library)
+    if getattr(args, "by_rank", False):
+        return _show_by_rank(lib, args)
     mean = plot_mean(lib, args.species, _out_path(args.output))
     n = len(lib[args.species])
     print(f"{args.species}: mean of {n} templates -> {args.output}")
@@ -119,6 +121,8 @@ def register(sub) -> None:
     ls_.add_argument("species")
     ls_.add_argument("--library", default=None)
     ls_.add_argument("-o", "--output", required=True, help="PNG")
+    ls_.add_argument("--by-rank", action="store_true", help="the mean shape of each leaf rank "
+                     "on the plant (libraries built from whole plants)")
     ls_.set_defaults(func=_cmd_library_show)
     register_build(lsub)
 
@@ -245,6 +249,17 @@ def _cmd_library_build(args) -> int:
           f"stored, {c.get('failed', 0)} failed, {len(report.skipped)} labels skipped, in "
           f"{report.seconds:.1f} s -> {report.library} (manifest build.json)")
     return 3 if report.failed else 0
+
+
+def _show_by_rank(lib, args) -> int:
+    from ..library.store import plot_ranks
+
+    means = plot_ranks(lib, args.species, _out_path(args.output))
+    for r, m in means.items():
+        print(f"{args.species} rank {r}: mean of {len(m.sources)} templates, length "
+              f"{m.length:.4g} +- {m.length_std:.2g} {m.template.units or ''}")
+    print(f"-> {args.output}")
+    return 0
 
 
 def register_build(lsub) -> None:

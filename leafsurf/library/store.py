@@ -36,6 +36,15 @@ right half-widths and the relief h(s, u) and returns them with their standard de
 Parts of an outline outside 0 <= s <= 1 (basal lobes behind the petiole attachment) are left
 out; a template whose outline stops short of s = 1 counts as width 0 there and is left out
 of the relief mean there.
+
+Leaves by rank
+--------------
+Templates built from whole plants (:mod:`leafsurf.library.build`) know their rank on the plant
+(1 the lowest leaf). :func:`rank_mean` is the mean of the templates of one rank, the spread
+being across the plants; for a rank without templates between two ranks with some, the two
+neighbouring ranks' means blended linearly (widths, relief, length and their standard
+deviations, weight ``(r - r0) / (r1 - r0)``); beyond the ranks scanned, the nearest rank's
+mean. ``template.stats['rank']`` says which (``{"rank", "from": [r0, r1], "weight"}``).
 """
 
 from __future__ import annotations
@@ -54,7 +63,7 @@ from .._atomic import atomic_write
 from .._errors import FormatError, LeafsurfError, NotFoundError
 from .template import LeafTemplate, load_template
 
-__all__ = ["Library", "MeanTemplate", "species_mean", "species_slug", "half_widths",
+__all__ = ["Library", "MeanTemplate", "species_mean", "rank_mean", "plot_ranks", "species_slug", "half_widths",
            "plot_mean", "add_scans", "templates_from_scans", "library_rows", "LIBRARY_FORMAT",
            "LIBRARY_VERSION"]
 
@@ -264,8 +273,11 @@ class Library(Mapping):
                 json.dump({"format": LIBRARY_FORMAT, "version": LIBRARY_VERSION}, fh)
 
     # ------------------------------------------------------------------ means
-    def mean(self, species: str, **options) -> LeafTemplate:
-        """The species mean template (:func:`species_mean`; the spread is in its ``stats``)."""
+    def mean(self, species: str, *, rank: int | None = None, **options) -> LeafTemplate:
+        """The species mean template (:func:`species_mean`; the spread is in its ``stats``);
+        with ``rank``, the mean leaf of that rank on the plant (:func:`rank_mean`)."""
+        if rank is not None:
+            return rank_mean(self[species], rank, **options).template
         return species_mean(self[species], **options).template
 
 
@@ -540,6 +552,161 @@ def species_mean(templates: Sequence[LeafTemplate], *, n_s: int = 41,
                         width_left_std=wl_sd, width_right_std=wr_sd, relief=relief,
                         relief_std=relief_std, count=count, length=float(lengths.mean()),
                         length_std=float(lengths.std()), sources=sources, template=tmpl)
+
+
+# ============================================================================ by rank
+def _mean_from_grids(species, s, u, wl, wr, wl_sd, wr_sd, relief, relief_std, count, *,
+                     length, length_std, units, sources, extra) -> MeanTemplate:
+    """A MeanTemplate (and its LIN template) from mean grids, as :func:`species_mean` makes
+    them; ``extra`` goes into the template's stats."""
+    from dataclasses import replace
+
+    S, T = _grid_st(s, u, wl, wr)
+    tmpl = _grid_template(species, S, T, relief, length=float(length), units=units,
+                          sources=sources)
+
+    def lst(a):
+        return np.where(np.isfinite(a), a, None).tolist()
+
+    stats = {"n_templates": len(sources), "sources": sources, "length_std": float(length_std),
+             "mean": {"s": s.tolist(), "u": u.tolist(), "width_left": wl.tolist(),
+                      "width_right": wr.tolist(), "width_left_std": wl_sd.tolist(),
+                      "width_right_std": wr_sd.tolist(), "relief": lst(relief),
+                      "relief_std": lst(relief_std), "count": np.asarray(count).tolist()},
+             **extra}
+    tmpl = replace(tmpl, stats=stats)
+    tmpl = replace(tmpl, area=float(tmpl.mesh().area))
+    return MeanTemplate(species=species, s=s, u=u, width_left=wl, width_right=wr,
+                        width_left_std=wl_sd, width_right_std=wr_sd, relief=relief,
+                        relief_std=relief_std, count=np.asarray(count), length=float(length),
+                        length_std=float(length_std), sources=sources, template=tmpl)
+
+
+def _blend(a, b, w):
+    """(1 - w) a + w b, taking the finite one where the other is NaN."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    out = (1 - w) * a + w * b
+    return np.where(np.isnan(a), b, np.where(np.isnan(b), a, out))
+
+
+def template_ranks(templates: Iterable[LeafTemplate]) -> dict[int, list[LeafTemplate]]:
+    """rank -> the templates of that rank (those without a rank left out), by rank."""
+    out: dict[int, list[LeafTemplate]] = {}
+    for t in templates:
+        if t.rank is not None:
+            out.setdefault(int(t.rank), []).append(t)
+    return dict(sorted(out.items()))
+
+
+def rank_mean(templates: Sequence[LeafTemplate], rank: int, **options) -> MeanTemplate:
+    """The mean leaf of one rank on the plant, with its spread across plants (see the module
+    docstring: interpolated between the neighbouring ranks where there are no templates of
+    ``rank``, the nearest rank's beyond those scanned).
+
+    Parameters
+    ----------
+    templates : sequence of LeafTemplate
+        One species; those without a rank are left out.
+    rank : int
+        1 the lowest leaf on the plant.
+    **options
+        ``n_s``, ``n_u`` of :func:`species_mean`.
+
+    Raises
+    ------
+    LeafsurfError
+        No template has a rank (they were not built from whole plants with a stem label), or
+        ``rank`` < 1.
+    """
+    from dataclasses import replace
+
+    if int(rank) != rank or rank < 1:
+        raise ValueError(f"rank: a leaf rank is an integer >= 1, got {rank!r}")
+    rank = int(rank)
+    by_rank = template_ranks(templates)
+    if not by_rank:
+        raise LeafsurfError("rank: no template of this species has a rank (ranks come from "
+                            "whole plants built with --stem-label: leafsurf library build)")
+    ranks = list(by_rank)
+    lower = [r for r in ranks if r <= rank]
+    upper = [r for r in ranks if r >= rank]
+    r0 = lower[-1] if lower else upper[0]
+    r1 = upper[0] if upper else lower[-1]
+    m0 = species_mean(by_rank[r0], **options)
+    if r0 == r1:
+        m = m0
+        info = {"rank": rank, "from": [r0], "weight": 0.0}
+        return replace(m, template=replace(m.template, stats={**m.template.stats,
+                                                               "rank": info}))
+    m1 = species_mean(by_rank[r1], **options)
+    w = (rank - r0) / (r1 - r0)
+    return _mean_from_grids(
+        m0.species, m0.s, m0.u, _blend(m0.width_left, m1.width_left, w),
+        _blend(m0.width_right, m1.width_right, w), _blend(m0.width_left_std, m1.width_left_std, w),
+        _blend(m0.width_right_std, m1.width_right_std, w), _blend(m0.relief, m1.relief, w),
+        _blend(m0.relief_std, m1.relief_std, w), m0.count + m1.count,
+        length=(1 - w) * m0.length + w * m1.length,
+        length_std=(1 - w) * m0.length_std + w * m1.length_std,
+        units=m0.template.units, sources=m0.sources + m1.sources,
+        extra={"rank": {"rank": rank, "from": [r0, r1], "weight": w}})
+
+
+def plot_ranks(lib_or_templates: "Library | Iterable[LeafTemplate]", species: str,
+               path_png: str | os.PathLike, *, dpi: int = 120) -> dict[int, MeanTemplate]:
+    """Figure of a species' leaves by rank: the mean outline of each rank scaled by its mean
+    blade length, stacked from the lowest rank up, with the +-1 sd band of the half-widths;
+    and the blade length by rank (mean +-1 sd across plants, each template a dot). Written
+    atomically; returns rank -> mean."""
+    import io
+
+    from matplotlib import colormaps
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    ts = _templates_of(lib_or_templates, species)
+    by_rank = template_ranks(ts)
+    if not by_rank:
+        raise LeafsurfError(f"{species}: no template has a rank (build the library from whole "
+                            "plants with --stem-label)")
+    means = {r: species_mean(v) for r, v in by_rank.items()}
+    fig = Figure(figsize=(12, 5))
+    FigureCanvasAgg(fig)
+    ax, bx = fig.subplots(1, 2, gridspec_kw={"width_ratios": [2, 1]})
+    cmap = colormaps["viridis"]
+    step = max(2.2 * max(float(np.max(m.width_left + m.width_right)) * m.length
+                         for m in means.values()), 1e-9)
+    for i, (r, m) in enumerate(means.items()):
+        c = cmap(i / max(len(means) - 1, 1))
+        y0 = i * step
+        L = m.length
+        o = np.vstack([m.outline, m.outline[:1]]) * L
+        ax.fill_between(m.s * L, y0 + (m.width_left - m.width_left_std) * L,
+                        y0 + (m.width_left + m.width_left_std) * L, color=c, alpha=0.25, lw=0)
+        ax.fill_between(m.s * L, y0 - (m.width_right - m.width_right_std) * L,
+                        y0 - (m.width_right + m.width_right_std) * L, color=c, alpha=0.25, lw=0)
+        ax.plot(o[:, 0], y0 + o[:, 1], color=c, lw=1.6)
+        ax.text(-0.02 * step, y0, f"rank {r} (n = {len(by_rank[r])})", ha="right",
+                va="center", fontsize=8)
+    units = ts[0].units or "scan units"
+    ax.set_aspect("equal")
+    ax.set_yticks([])
+    ax.set_xlabel(f"along the midrib ({units})")
+    ax.set_title(f"{species}: mean outline by rank (±1 sd)")
+    rs = list(means)
+    bx.errorbar(rs, [means[r].length for r in rs], yerr=[means[r].length_std for r in rs],
+                fmt="o-", color="tab:green", capsize=3, label="mean ±1 sd")
+    for r, v in by_rank.items():
+        bx.plot([r] * len(v), [t.length for t in v], ".", color="0.5")
+    bx.set_xlabel("rank (1 = lowest leaf)")
+    bx.set_ylabel(f"blade length ({units})")
+    bx.set_xticks(rs)
+    bx.legend(fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    with atomic_write(path_png, "wb") as fh:
+        fh.write(buf.getvalue())
+    return means
 
 
 # ============================================================================ figure

@@ -76,12 +76,14 @@ class LocalLeafMesh(NamedTuple):
 _RESOLVED: dict = {}
 
 
-def resolve_template(template_or_species, *, library=None):
+def resolve_template(template_or_species, *, library=None, rank: int | None = None):
     """A LeafTemplate as is, or the species mean of ``library`` (default
-    ``Library.default()``), resolved once per (library, species)."""
+    ``Library.default()``; of the leaves of that ``rank`` on the plant if given), resolved
+    once per (library, species, rank)."""
     if not isinstance(template_or_species, str):
         return template_or_species
-    key = (id(library), template_or_species)
+    key = (id(library), template_or_species) if rank is None else (
+        id(library), template_or_species, int(rank))
     hit = _RESOLVED.get(key)
     if hit is not None and hit[0] is library:
         return hit[1]
@@ -94,7 +96,8 @@ def resolve_template(template_or_species, *, library=None):
         lib = Library.default()
     else:
         lib = library
-    template = lib.mean(template_or_species)
+    template = (lib.mean(template_or_species) if rank is None
+                else lib.mean(template_or_species, rank=rank))
     _RESOLVED[key] = (library, template)
     return template
 
@@ -123,7 +126,7 @@ def _triangle_set(pgl, local: LocalLeafMesh, name: str):
 
 
 def leaf_geometry(template_or_species, length: float = 1.0, *, library=None,
-                  color=None, name: str = "leaf", **options):
+                  color=None, name: str = "leaf", rank: int | None = None, **options):
     """A ``pgl.TriangleSet`` of the leaf in the turtle-surface frame, for ``PglShape`` / ``@g``.
 
     Parameters
@@ -136,6 +139,10 @@ def leaf_geometry(template_or_species, length: float = 1.0, *, library=None,
         Linear RGB in [0, 1]: then a ``pgl.Shape`` with that material is returned instead.
     name : str
         Geometry name (an identifier).
+    rank : int, optional
+        With a species name: the mean leaf of that rank on the plant (1 the lowest;
+        :meth:`leafsurf.library.store.Library.mean`), interpolated between the neighbouring
+        ranks where the library has none of it.
     **options
         ``width, bend, bend_profile, bending, twist, curl, resolution`` of
         :func:`leafsurf.library.instance.instance` (angles in degrees).
@@ -148,6 +155,8 @@ def leaf_geometry(template_or_species, length: float = 1.0, *, library=None,
     from ..export.plantgl import import_plantgl
 
     pgl = import_plantgl()
+    if rank is not None:
+        template_or_species = resolve_template(template_or_species, library=library, rank=rank)
     ts = _triangle_set(pgl, leaf_mesh_local(template_or_species, length, library=library,
                                             **options), name)
     if color is None:
