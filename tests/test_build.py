@@ -340,3 +340,21 @@ def test_mean_by_rank_interpolates_between_ranks(reference, tmp_path):
 
     img = matplotlib.image.imread(png)
     assert img.shape[:2] == (600, 1440) and img[..., :3].std() > 0.05     # drawn, not blank
+
+
+def test_template_plant_fields_are_optional_in_the_file(tmp_path):
+    from dataclasses import replace
+
+    from leafsurf.library.template import load_template
+
+    lib = Library.default()
+    sp = lib.species()[0]
+    old = lib.load(sp, lib.names(sp)[0])          # a file written before these fields
+    assert (old.plant, old.label, old.rank, old.metadata) == (None, None, None, {})
+    assert "plant" not in old.to_dict()           # single-leaf templates are written as before
+    new = replace(old, plant="B73_dry_d12.ply", label=4, rank=2, metadata={"day": "12"})
+    new.save(tmp_path / "t.json")
+    back = load_template(tmp_path / "t.json")
+    assert (back.plant, back.label, back.rank, back.metadata) == (
+        "B73_dry_d12.ply", 4, 2, {"day": "12"})
+    assert np.array_equal(back.vertices, old.vertices)

@@ -1,0 +1,188 @@
+"""Build a species library from whole labelled plants with ``leafsurf library build`` on 1 and 2
+Dask workers (a ``LocalCluster`` of worker processes), each the whole command from a cold
+process, in the same run; write the table to ``benchmarks/results/bench_build.md``.
+
+Run from the repository root (``../shared`` beside the checkout)::
+
+    python benchmarks/bench_build.py [--workers 1,2] [--maize-step 16] [--out DIR]
+
+The plants:
+
+* the real labelled tomato seedling (``../shared/plant-scans``, 24,795 points: cotyledons of
+  10,964 and 8,552 points; the 403-point apex bud is below ``--min-points 500``, so skipped);
+* the real labelled maize seedling, every ``--maize-step``-th point kept (default 16: its
+  leaves of 86,082, 109,027 and 32,005 points become about 5.4k, 6.8k and 2k, so that a run
+  takes minutes and not an hour);
+* two plants assembled from the eight Ando scans of ``../shared/leaf-scans`` (soybean and sugar
+  beet, 2.3k-7.3k points each, all points), four leaves each, placed one above the other
+  beside a synthetic stem (label 0), so they run anywhere the shared scans are.
+
+Figures, from each run's ``build.json`` (fit seconds and peak RSS as measured on the workers):
+leaves per minute of the whole command, speed-up over 1 worker, peak memory per worker,
+and the scheduler overhead per leaf: (wall time of the build x workers - the sum of the fit
+times) / leaves, as a % of the mean fit time (it includes each worker's first import of the
+fitting code, and the idle tail when fewer leaves than workers remain).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared"
+ANDO = ["soybean_ando_1", "soybean_ando_2", "soybean_ando_3", "soybean_ando_4",
+        "sugarbeet_ando_1", "sugarbeet_ando_2", "sugarbeet_ando_3", "sugarbeet_ando_4"]
+
+
+def read_xyz(path: Path) -> np.ndarray:
+    return np.loadtxt(path, comments="#", ndmin=2)
+
+
+def assembled_plant(scans: list[str]) -> np.ndarray:
+    """``x y z label`` rows: a synthetic stem (label 0) and the scans as leaves 1..n beside it,
+    bottom to top."""
+    rng = np.random.default_rng(0)
+    parts, top = [], 0.0
+    for k, name in enumerate(scans, 1):
+        pts = read_xyz(SHARED / "leaf-scans" / f"{name}.xyz")[:, :3]
+        pts = pts - pts.mean(axis=0)
+        ext = np.ptp(pts, axis=0)
+        top += ext[2] + 10
+        parts.append(np.column_stack([pts + [3 + ext[0] / 2 + 0.5, 0, top],
+                                      np.full(len(pts), k)]))
+        top += ext[2] + 10
+    a = rng.uniform(0, 2 * np.pi, 500)
+    stem = np.column_stack([2 * np.cos(a), 2 * np.sin(a), rng.uniform(0, top + 10, 500),
+                            np.zeros(500)])
+    return np.vstack([stem] + parts)
+
+
+def make_inputs(d: Path, maize_step: int) -> list[str]:
+    plants = SHARED / "plant-scans"
+    tomato = d / "tomato_0305.txt"
+    np.savetxt(tomato, read_xyz(plants / "tomato_4dplantreg_0305_labelled.txt"),
+               header="x y z label", fmt="%.6f %.6f %.6f %d")
+    maize = d / "maize_0313.txt"
+    np.savetxt(maize, read_xyz(plants / "maize_4dplantreg_0313_labelled.txt")[::maize_step],
+               header="x y z label", fmt="%.6f %.6f %.6f %d")
+    out = [str(tomato), str(maize)]
+    for i in range(2):
+        p = d / f"ando_plant{i + 1}.txt"
+        np.savetxt(p, assembled_plant(ANDO[i::2]), header="x y z label",
+                   fmt="%.6f %.6f %.6f %d")
+        out.append(str(p))
+    return out
+
+
+def run(inputs: list[str], workers: int, lib: Path) -> dict:
+    cmd = [sys.executable, "-m", "leafsurf", "library", "build", *inputs, "--species", "bench",
+           "--library", str(lib), "--workers", str(workers), "--stem-label", "0",
+           "--min-points", "500"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - t0
+    if r.returncode not in (0, 3):
+        raise SystemExit(f"{' '.join(cmd)} failed ({r.returncode}):\n{r.stderr[-3000:]}")
+    m = json.loads((lib / "build.json").read_text())
+    leaves = [e for e in m["leaves"] if e["status"] in ("done", "failed")]
+    fits = [e["seconds"] for e in leaves if e.get("seconds") is not None]
+    peaks = {}
+    for e in leaves:
+        if e.get("pid") is not None:
+            peaks[e["pid"]] = max(peaks.get(e["pid"], 0), e["maxrss_kb"])
+    n = len(leaves)
+    overhead = (m["seconds"] * workers - sum(fits)) / n
+    return {"workers": workers, "wall": wall, "build": m["seconds"], "leaves": n,
+            "failed": sum(e["status"] == "failed" for e in leaves),
+            "fit_mean": float(np.mean(fits)), "fit_sum": float(np.sum(fits)),
+            "per_min": 60 * n / wall, "peak_mb": max(peaks.values()) / 1024,
+            "overhead_s": overhead, "overhead_pct": 100 * overhead / float(np.mean(fits)),
+            "points": [e["n_points"] for e in leaves], "stdout": r.stdout.strip()}
+
+
+def machine() -> str:
+    mem = "?"
+    try:
+        with open("/proc/meminfo") as fh:
+            kb = int(fh.readline().split()[1])
+        mem = f"{kb / 2**20:.1f} GiB"
+    except OSError:
+        pass
+    load = os.getloadavg()
+    return (f"{os.cpu_count()} cores, {mem} memory, Python {platform.python_version()}, "
+            f"{platform.system()}; load average at the start {load[0]:.1f} (1 min), "
+            f"{load[2]:.1f} (15 min)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--workers", default="1,2")
+    ap.add_argument("--maize-step", type=int, default=16)
+    ap.add_argument("--out", default=None, help="scratch directory (default: a temporary one)")
+    ap.add_argument("--results", default=str(ROOT / "benchmarks" / "results" / "bench_build.md"))
+    args = ap.parse_args()
+    workers = [int(w) for w in args.workers.split(",")]
+    d = Path(args.out or tempfile.mkdtemp(prefix="bench_build_"))
+    d.mkdir(parents=True, exist_ok=True)
+    where = machine()
+    inputs = make_inputs(d, args.maize_step)
+    rows = []
+    for w in workers:
+        res = run(inputs, w, d / f"lib_w{w}")
+        rows.append(res)
+        print(f"{w} worker(s): {res['leaves']} leaves in {res['wall']:.1f} s, "
+              f"{res['per_min']:.1f} leaves/min, fit {res['fit_mean']:.1f} s/leaf, overhead "
+              f"{res['overhead_pct']:.1f} %, peak {res['peak_mb']:.0f} MB/worker", flush=True)
+    base = rows[0]
+    cmd = "python benchmarks/bench_build.py " + " ".join(sys.argv[1:])
+    lines = [
+        "# bench_build: a species library from whole labelled plants on Dask", "",
+        f"Command: `{cmd.strip()}` (each row: `leafsurf library build ... --workers N "
+        "--stem-label 0 --min-points 500`, default fit options: CUB, 1 %, denoised; a cold "
+        "process and a new LocalCluster each)", "",
+        f"Machine: {where}.", "",
+        f"Plants: the real tomato seedling (2 cotyledons), the real maize seedling every "
+        f"{args.maize_step}th point (3 leaves), two plants of 4 Ando leaves on a synthetic "
+        f"stem: {base['leaves']} leaves of {min(base['points'])}-{max(base['points'])} "
+        f"points.", "",
+        "| workers | leaves | failed | whole command (s) | leaves / min | speed-up | mean fit "
+        "(s/leaf) | peak RSS per worker (MB) | overhead per leaf (s) | overhead (% of fit) |",
+        "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['workers']} | {r['leaves']} | {r['failed']} | {r['wall']:.1f} | "
+                     f"{r['per_min']:.2f} | {base['wall'] / r['wall']:.2f} | "
+                     f"{r['fit_mean']:.2f} | {r['peak_mb']:.0f} | {r['overhead_s']:.2f} | "
+                     f"{r['overhead_pct']:.1f} |")
+    # on paper: n leaves on N workers at the measured per-leaf cost of the widest run
+    r = rows[-1]
+    per_leaf = (r["fit_sum"] + r["overhead_s"] * r["leaves"]) / r["leaves"]   # worker-seconds
+    start = r["wall"] - r["build"]
+    lines += ["", f"On paper, from the {r['workers']}-worker row ({per_leaf:.1f} worker-seconds "
+              f"per leaf, fit and overhead; {start:.0f} s of start-up): time = start-up + "
+              "leaves x worker-seconds per leaf / workers.", "",
+              "| leaves | 1 worker | 8 workers | 32 workers | 128 workers |", "|---|---|---|---|---|"]
+    for n, label in ((3000, "3,000 (300 plants x 10)"), (100_000, "100,000")):
+        cells = []
+        for w in (1, 8, 32, 128):
+            t = start + n * per_leaf / w
+            cells.append(f"{t / 3600:.1f} h" if t >= 3600 else f"{t / 60:.0f} min")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    text = "\n".join(lines) + "\n"
+    Path(args.results).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.results).write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
