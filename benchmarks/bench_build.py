@@ -4,18 +4,21 @@ process, in the same run; write the table to ``benchmarks/results/bench_build.md
 
 Run from the repository root (``../shared`` beside the checkout)::
 
-    python benchmarks/bench_build.py [--workers 1,2] [--maize-step 16] [--out DIR]
+    python benchmarks/bench_build.py [--workers 1,2] [--tomato-step 4] [--maize-step 32]
+                                     [--ando-plants 1] [--out DIR]
 
-The plants:
+The plants (subsampled so that the whole run takes minutes, with leaves of the 1k-7k points
+of the single-leaf scans):
 
-* the real labelled tomato seedling (``../shared/plant-scans``, 24,795 points: cotyledons of
-  10,964 and 8,552 points; the 403-point apex bud is below ``--min-points 500``, so skipped);
-* the real labelled maize seedling, every ``--maize-step``-th point kept (default 16: its
-  leaves of 86,082, 109,027 and 32,005 points become about 5.4k, 6.8k and 2k, so that a run
-  takes minutes and not an hour);
-* two plants assembled from the eight Ando scans of ``../shared/leaf-scans`` (soybean and sugar
-  beet, 2.3k-7.3k points each, all points), four leaves each, placed one above the other
-  beside a synthetic stem (label 0), so they run anywhere the shared scans are.
+* the real labelled tomato seedling (``../shared/plant-scans``, 24,795 points), every
+  ``--tomato-step``-th point (default 4: cotyledons of 10,964 and 8,552 points become 2,741
+  and 2,138; the apex bud, 101, is below ``--min-points 500``, so skipped);
+* the real labelled maize seedling, every ``--maize-step``-th point (default 32: its
+  leaves of 86,082, 109,027 and 32,005 points become 2,690, 3,407 and 1,000);
+* ``--ando-plants`` plants (1 or 2) assembled from the eight Ando scans of
+  ``../shared/leaf-scans`` (soybean and sugar beet, 2.3k-7.3k points, all points), four
+  leaves each, placed one above the other beside a synthetic stem (label 0), so they run
+  anywhere the shared scans are.
 
 Figures, from each run's ``build.json`` (fit seconds and peak RSS as measured on the workers):
 leaves per minute of the whole command, speed-up over 1 worker, peak memory per worker,
@@ -67,16 +70,16 @@ def assembled_plant(scans: list[str]) -> np.ndarray:
     return np.vstack([stem] + parts)
 
 
-def make_inputs(d: Path, maize_step: int) -> list[str]:
+def make_inputs(d: Path, tomato_step: int, maize_step: int, ando_plants: int) -> list[str]:
     plants = SHARED / "plant-scans"
     tomato = d / "tomato_0305.txt"
-    np.savetxt(tomato, read_xyz(plants / "tomato_4dplantreg_0305_labelled.txt"),
+    np.savetxt(tomato, read_xyz(plants / "tomato_4dplantreg_0305_labelled.txt")[::tomato_step],
                header="x y z label", fmt="%.6f %.6f %.6f %d")
     maize = d / "maize_0313.txt"
     np.savetxt(maize, read_xyz(plants / "maize_4dplantreg_0313_labelled.txt")[::maize_step],
                header="x y z label", fmt="%.6f %.6f %.6f %d")
     out = [str(tomato), str(maize)]
-    for i in range(2):
+    for i in range(ando_plants):
         p = d / f"ando_plant{i + 1}.txt"
         np.savetxt(p, assembled_plant(ANDO[i::2]), header="x y z label",
                    fmt="%.6f %.6f %.6f %d")
@@ -128,7 +131,9 @@ def machine() -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--workers", default="1,2")
-    ap.add_argument("--maize-step", type=int, default=16)
+    ap.add_argument("--tomato-step", type=int, default=4)
+    ap.add_argument("--maize-step", type=int, default=32)
+    ap.add_argument("--ando-plants", type=int, default=1, choices=(1, 2))
     ap.add_argument("--out", default=None, help="scratch directory (default: a temporary one)")
     ap.add_argument("--results", default=str(ROOT / "benchmarks" / "results" / "bench_build.md"))
     args = ap.parse_args()
@@ -136,7 +141,7 @@ def main() -> None:
     d = Path(args.out or tempfile.mkdtemp(prefix="bench_build_"))
     d.mkdir(parents=True, exist_ok=True)
     where = machine()
-    inputs = make_inputs(d, args.maize_step)
+    inputs = make_inputs(d, args.tomato_step, args.maize_step, args.ando_plants)
     rows = []
     for w in workers:
         res = run(inputs, w, d / f"lib_w{w}")
@@ -152,9 +157,9 @@ def main() -> None:
         "--stem-label 0 --min-points 500`, default fit options: CUB, 1 %, denoised; a cold "
         "process and a new LocalCluster each)", "",
         f"Machine: {where}.", "",
-        f"Plants: the real tomato seedling (2 cotyledons), the real maize seedling every "
-        f"{args.maize_step}th point (3 leaves), two plants of 4 Ando leaves on a synthetic "
-        f"stem: {base['leaves']} leaves of {min(base['points'])}-{max(base['points'])} "
+        f"Plants: the real tomato seedling every {args.tomato_step}th point (2 cotyledons), "
+        f"the real maize seedling every {args.maize_step}th point (3 leaves), "
+        f"{args.ando_plants} plant(s) of 4 Ando leaves on a synthetic stem: {base['leaves']} leaves of {min(base['points'])}-{max(base['points'])} "
         f"points.", "",
         "| workers | leaves | failed | whole command (s) | leaves / min | speed-up | mean fit "
         "(s/leaf) | peak RSS per worker (MB) | overhead per leaf (s) | overhead (% of fit) |",

@@ -358,3 +358,14 @@ def test_template_plant_fields_are_optional_in_the_file(tmp_path):
     assert (back.plant, back.label, back.rank, back.metadata) == (
         "B73_dry_d12.ply", 4, 2, {"day": "12"})
     assert np.array_equal(back.vertices, old.vertices)
+
+
+def test_without_dask_the_message_says_what_to_install(plants, tmp_path, monkeypatch):
+    from leafsurf._errors import MissingDependencyError
+
+    monkeypatch.setitem(sys.modules, "distributed", None)       # as if not installed
+    with pytest.raises(MissingDependencyError, match=r"pip install 'leafsurf\[dask\]'"):
+        build_library(plants, tmp_path / "lib", species="mixed", workers=2, **FIT)
+    assert not (tmp_path / "lib").exists()                     # nothing created
+    with pytest.raises(ValueError, match="workers: must be 0"):
+        build_library(plants, tmp_path / "lib", species="mixed", workers=10_000, **FIT)

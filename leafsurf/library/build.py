@@ -257,11 +257,22 @@ def _is_dask(executor) -> bool:
 
 
 def _wait_first(executor, futures) -> set:
-    if _is_dask(executor):
-        import distributed
+    """The futures done, waiting for one in short steps (so that Ctrl-C is seen at once)."""
+    futures = list(futures)
+    while True:
+        if _is_dask(executor):
+            import asyncio
 
-        return set(distributed.wait(list(futures), return_when="FIRST_COMPLETED").done)
-    return cf.wait(list(futures), return_when=cf.FIRST_COMPLETED).done
+            import distributed
+
+            try:
+                done = distributed.wait(futures, timeout=0.5, return_when="FIRST_COMPLETED").done
+            except (TimeoutError, asyncio.TimeoutError):
+                done = ()
+        else:
+            done = cf.wait(futures, timeout=0.5, return_when=cf.FIRST_COMPLETED).done
+        if done:
+            return set(done)
 
 
 def _submit(executor, job: LeafJob, species: str, options: dict):
@@ -379,6 +390,10 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
     for p in inputs:
         if not os.path.isfile(p):
             raise LeafsurfError(f"{p}: no such plant file")
+    needs_dask = executor is None and (scheduler is not None or workers is None
+                                       or int(workers) > 0)
+    if needs_dask:
+        _import_distributed()          # before anything is created
     lib = library if isinstance(library, Library) else Library(library, create=True)
     mpath = lib.root / MANIFEST
     previous = {e["key"]: e for e in _read_manifest(mpath).get("leaves", [])
@@ -386,7 +401,7 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
 
     own = None
     if executor is None:
-        if scheduler is not None or workers is None or int(workers) > 0:
+        if needs_dask:
             own = executor = dask_client(workers=workers, scheduler=scheduler)
         else:
             own = executor = local_executor()
@@ -403,7 +418,10 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
     last_write = [0.0]
 
     def document() -> dict:
-        kept = {k: e for k, e in previous.items() if k not in entries}
+        # earlier runs' leaves of other plants stay listed; this run's replace their own
+        here = {(e["plant"], e["label"]) for e in entries.values()}
+        kept = {k: e for k, e in previous.items()
+                if k not in entries and (e.get("plant"), e.get("label")) not in here}
         now = [entries[k] for k in order if k in entries]
         return {"format": BUILD_FORMAT, "version": BUILD_VERSION, "species": species,
                 "inputs": inputs, "options": options,
@@ -453,6 +471,7 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
                                     stem_label=stem_label, min_points=min_points,
                                     metadata_pattern=metadata_pattern, up=up)
             skipped.extend(skip)
+            save()
             if on_plant is not None:
                 on_plant(path, len(jobs))
             for job in jobs:
