@@ -100,6 +100,7 @@ def run(inputs: list[str], workers: int, lib: Path) -> dict:
     m = json.loads((lib / "build.json").read_text())
     leaves = [e for e in m["leaves"] if e["status"] in ("done", "failed")]
     fits = [e["seconds"] for e in leaves if e.get("seconds") is not None]
+    cpus = [e["cpu_seconds"] for e in leaves if e.get("cpu_seconds") is not None]
     peaks = {}
     for e in leaves:
         if e.get("pid") is not None:
@@ -109,6 +110,7 @@ def run(inputs: list[str], workers: int, lib: Path) -> dict:
     return {"workers": workers, "wall": wall, "build": m["seconds"], "leaves": n,
             "failed": sum(e["status"] == "failed" for e in leaves),
             "fit_mean": float(np.mean(fits)), "fit_sum": float(np.sum(fits)),
+            "cpu_mean": float(np.mean(cpus)), "load": os.getloadavg()[0],
             "per_min": 60 * n / wall, "peak_mb": max(peaks.values()) / 1024,
             "overhead_s": overhead, "overhead_pct": 100 * overhead / float(np.mean(fits)),
             "points": [e["n_points"] for e in leaves], "stdout": r.stdout.strip()}
@@ -162,20 +164,26 @@ def main() -> None:
         f"{args.ando_plants} plant(s) of 4 Ando leaves on a synthetic stem: {base['leaves']} leaves of {min(base['points'])}-{max(base['points'])} "
         f"points.", "",
         "| workers | leaves | failed | whole command (s) | leaves / min | speed-up | mean fit "
-        "(s/leaf) | peak RSS per worker (MB) | overhead per leaf (s) | overhead (% of fit) |",
-        "|---|---|---|---|---|---|---|---|---|---|"]
+        "(s/leaf, wall) | mean fit (CPU s/leaf) | peak RSS per worker (MB) | overhead per leaf "
+        "(s) | overhead (% of fit) | load after |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['workers']} | {r['leaves']} | {r['failed']} | {r['wall']:.1f} | "
                      f"{r['per_min']:.2f} | {base['wall'] / r['wall']:.2f} | "
-                     f"{r['fit_mean']:.2f} | {r['peak_mb']:.0f} | {r['overhead_s']:.2f} | "
-                     f"{r['overhead_pct']:.1f} |")
-    # on paper: n leaves on N workers at the measured per-leaf cost of the widest run
+                     f"{r['fit_mean']:.2f} | {r['cpu_mean']:.2f} | {r['peak_mb']:.0f} | "
+                     f"{r['overhead_s']:.2f} | {r['overhead_pct']:.1f} | {r['load']:.1f} |")
+    # on paper, N workers on N idle cores: the fit's CPU time (1-worker row) + the overhead
+    # per leaf (widest row) per leaf, divided by N, after the widest row's start-up
     r = rows[-1]
-    per_leaf = (r["fit_sum"] + r["overhead_s"] * r["leaves"]) / r["leaves"]   # worker-seconds
+    over = max(r["overhead_s"], 0.0)
+    per_leaf = base["cpu_mean"] + over
     start = r["wall"] - r["build"]
-    lines += ["", f"On paper, from the {r['workers']}-worker row ({per_leaf:.1f} worker-seconds "
-              f"per leaf, fit and overhead; {start:.0f} s of start-up): time = start-up + "
-              "leaves x worker-seconds per leaf / workers.", "",
+    lines += ["", "On paper, for N workers on N otherwise idle cores: time = start-up + leaves x "
+              f"(fit CPU time + overhead per leaf) / N = {start:.0f} s + leaves x "
+              f"({base['cpu_mean']:.1f} + {over:.1f}) s / N (the CPU time of the 1-worker "
+              f"row's fits, the overhead and the start-up of the {r['workers']}-worker row). "
+              "On a busy machine a fit also waits for a core: its wall time over its CPU time "
+              "above says how much.", "",
               "| leaves | 1 worker | 8 workers | 32 workers | 128 workers |", "|---|---|---|---|---|"]
     for n, label in ((3000, "3,000 (300 plants x 10)"), (100_000, "100,000")):
         cells = []

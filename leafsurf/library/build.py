@@ -187,7 +187,8 @@ def plant_jobs(path: str | os.PathLike, *, species: str, options: dict,
 
 def fit_job(job: LeafJob, species: str, options: dict) -> dict:
     """Fit one leaf (runs on a worker): ``{"key", "status": "done", "template": <JSON dict>,
-    "seconds", "maxrss_kb"}`` or ``{"key", "status": "failed", "reason", ...}``.
+    "seconds", "cpu_seconds", "maxrss_kb", "pid"}`` (wall and CPU time of the fit, peak
+    resident memory of the worker process, KiB) or ``{"key", "status": "failed", "reason", ...}``.
 
     Never raises for a leaf that cannot be fitted: the reason is returned.
     """
@@ -197,6 +198,7 @@ def fit_job(job: LeafJob, species: str, options: dict) -> dict:
     from .template import template_from_fit
 
     t0 = time.perf_counter()
+    c0 = time.thread_time()
     out = {"key": job.key}
     opts = dict(options)
     units = opts.pop("units", None)
@@ -212,6 +214,7 @@ def fit_job(job: LeafJob, species: str, options: dict) -> dict:
     except Exception as exc:        # a bug on one leaf must not abort the batch: report it
         out.update(status="failed", reason=f"unexpected {type(exc).__name__}: {exc}")
     out["seconds"] = time.perf_counter() - t0
+    out["cpu_seconds"] = time.thread_time() - c0
     out["maxrss_kb"] = int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
     out["pid"] = os.getpid()
     return out
@@ -454,8 +457,8 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
                     raise
                 finish(job, "failed", reason=f"{type(exc).__name__}: {exc}", seconds=None)
                 continue
-            info = {"seconds": res.get("seconds"), "maxrss_kb": res.get("maxrss_kb"),
-                    "pid": res.get("pid")}
+            info = {"seconds": res.get("seconds"), "cpu_seconds": res.get("cpu_seconds"),
+                    "maxrss_kb": res.get("maxrss_kb"), "pid": res.get("pid")}
             if res["status"] == "done":
                 from .template import LeafTemplate
 
