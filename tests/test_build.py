@@ -105,7 +105,7 @@ def reference(plants, tmp_path_factory):
 def client():
     distributed = pytest.importorskip("distributed")
     cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                       dashboard_address=None)
+                                       dashboard_address=":0")
     c = distributed.Client(cluster)
 
     def warm():       # the first fit in a fresh process loads the fitting code (numba)
@@ -274,7 +274,7 @@ def test_cli_build_exit_code_and_messages(tmp_path):
     assert "label 5: FAILED: FittingError" in r.stdout
     assert "label 9: skipped (20 points < 100)" in r.stdout
     assert "0 leaves fitted" in r.stdout and "1 failed" in r.stdout
-    r = subprocess.run(cmd[:9] + ["--workers", "-1"], capture_output=True, text=True,
+    r = subprocess.run(cmd[:10] + ["--workers", "-1"], capture_output=True, text=True,
                        env=env, timeout=60)
     assert r.returncode == 1 and "--workers: must be 0" in r.stderr
 
@@ -300,7 +300,6 @@ def test_worker_killed_mid_run_loses_nothing(reference, plants, client, tmp_path
     assert killed[0] not in {e["pid"] for e in report.leaves}
     assert Library(root).path("mixed", first["name"]).read_text() == first["doc"]
     assert _docs(root) == _docs(ref_root)
-    client.wait_for_workers(2, timeout=60)
 
 
 # ------------------------------------------------------------------------------ by rank

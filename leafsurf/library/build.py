@@ -250,7 +250,7 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None):
                                 ) from None
     n = (os.cpu_count() or 1) if workers is None else int(workers)
     cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address=None)
+                                       dashboard_address=":0")
     return distributed.Client(cluster)
 
 
