@@ -229,12 +229,23 @@ def _cmd_library_build(args) -> int:
         raise ValueError(f"--workers: must be 0 (in-process) to {MAX_WORKERS}, got {workers}")
     if args.min_points is not None and args.min_points < 10:
         raise ValueError(f"--min-points: must be at least 10, got {args.min_points}")
+    import os
+
+    for p in args.inputs:
+        if not os.path.isfile(p):
+            from .._errors import LeafsurfError
+
+            raise LeafsurfError(f"{p}: no such plant file")
     executor = (local_executor() if workers == 0 and args.scheduler is None
                 else dask_client(workers=workers, scheduler=args.scheduler))
     on_plant, progress, close = _build_progress()
     try:
         report = build_library(args.inputs, lib, executor=executor, progress=progress,
                                on_plant=on_plant, **opts)
+    except KeyboardInterrupt:
+        print(f"leafsurf: interrupted: the templates stored so far stay in {lib}; the same "
+              "command again goes on from there", file=sys.stderr)
+        return 130
     finally:
         close()
         from ..library.build import _close
