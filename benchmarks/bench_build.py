@@ -184,6 +184,9 @@ def main() -> None:
               f"row's fits, the overhead and the start-up of the {r['workers']}-worker row). "
               "On a busy machine a fit also waits for a core: its wall time over its CPU time "
               "above says how much.", "",
+              "Speed-up and overhead are wall-clock figures: where the load average exceeds "
+              "the cores (the table's load), they measure how the cores were shared with other "
+              "work at the time as much as the build.", "",
               "| leaves | 1 worker | 8 workers | 32 workers | 128 workers |", "|---|---|---|---|---|"]
     for n, label in ((3000, "3,000 (300 plants x 10)"), (100_000, "100,000")):
         cells = []
