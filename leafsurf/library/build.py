@@ -249,8 +249,10 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None):
             raise LeafsurfError(f"--scheduler: cannot connect to {scheduler!r} ({exc})"
                                 ) from None
     n = (os.cpu_count() or 1) if workers is None else int(workers)
+    import logging
+
     cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address=":0")
+                                       dashboard_address=":0", silence_logs=logging.ERROR)
     return distributed.Client(cluster)
 
 
