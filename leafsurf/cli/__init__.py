@@ -8,7 +8,8 @@ option). Before any work, each command's outputs are checked (an existing direct
 unwritable place, a wrong suffix) and so are the sizes it is asked for
 (:mod:`leafsurf._limits`). Output files are written atomically, so a failed command leaves
 nothing half-written. One module per group of commands
-(:mod:`~leafsurf.cli.fit`, :mod:`~leafsurf.cli.library`, :mod:`~leafsurf.cli.canopy`,
+(:mod:`~leafsurf.cli.fit`, :mod:`~leafsurf.cli.library` with :mod:`~leafsurf.cli.build`,
+:mod:`~leafsurf.cli.canopy`,
 :mod:`~leafsurf.cli.lsystem`), each with
 a ``register(subparsers)``; nothing heavy is imported until a command runs.
 """

@@ -6,6 +6,7 @@ import json
 import sys
 
 from ._common import (_library, _out_path, _scan_path, factor_or, integer, number, positive)
+from .build import register_build
 
 
 def _cmd_library_add(args) -> int:
@@ -72,6 +73,8 @@ def _cmd_library_show(args) -> int:
     from ..library.store import plot_mean
 
     lib = _library(args.library)
+    if getattr(args, "by_rank", False):
+        return _show_by_rank(lib, args)
     mean = plot_mean(lib, args.species, _out_path(args.output))
     n = len(lib[args.species])
     print(f"{args.species}: mean of {n} templates -> {args.output}")
@@ -168,7 +171,10 @@ def register(sub) -> None:
     ls_.add_argument("species")
     ls_.add_argument("--library", default=None)
     ls_.add_argument("-o", "--output", required=True, help="PNG")
+    ls_.add_argument("--by-rank", action="store_true", help="the mean shape of each leaf rank "
+                     "on the plant (libraries built from whole plants)")
     ls_.set_defaults(func=_cmd_library_show, outputs=(("output", "-o", (".png",)),))
+    register_build(lsub)
 
     gd = sub.add_parser("guide", help="where to digitise a leaf of a species (CSV + figure)")
     gd.add_argument("species")
@@ -209,3 +215,14 @@ def register(sub) -> None:
     pl.add_argument("--png", default=None, help="PNG preview")
     pl.set_defaults(func=_cmd_place, outputs=(("output", "-o", "mesh"),
                                               ("png", "--png", (".png",))))
+
+
+def _show_by_rank(lib, args) -> int:
+    from ..library.store import plot_ranks
+
+    means = plot_ranks(lib, args.species, _out_path(args.output))
+    for r, m in means.items():
+        print(f"{args.species} rank {r}: mean of {len(m.sources)} templates, length "
+              f"{m.length:.4g} +- {m.length_std:.2g} {m.template.units or ''}")
+    print(f"-> {args.output}")
+    return 0
