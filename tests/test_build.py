@@ -276,7 +276,7 @@ def test_cli_build_exit_code_and_messages(tmp_path):
     assert "0 leaves fitted" in r.stdout and "1 failed" in r.stdout
     r = subprocess.run(cmd[:10] + ["--workers", "-1"], capture_output=True, text=True,
                        env=env, timeout=60)
-    assert r.returncode == 1 and "--workers: must be 0" in r.stderr
+    assert r.returncode == 2 and "argument --workers: expected an integer >= 0" in r.stderr
 
 
 def test_worker_killed_mid_run_loses_nothing(reference, plants, client, tmp_path):
