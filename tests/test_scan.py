@@ -16,8 +16,8 @@ import pytest
 
 from leafsurf._atomic import atomic_write
 from leafsurf._errors import LeafsurfError, ScanReadError
-from leafsurf.scans.cloud import (FORMATS, MIN_POINTS, READERS, WRITERS, PointCloud, formats,
-                           read_scan, write_scan)
+from leafsurf.scans.cloud import (FORMATS, MIN_POINTS, READERS, WRITERS, PointCloud,
+                                  check_scan_points, formats, read_scan, write_scan)
 from leafsurf.scans.synthetic import synthetic_leaf
 from common import SCAN_DIR
 
@@ -602,3 +602,80 @@ def test_atomic_write_bad_mode(tmp_path):
         with atomic_write(tmp_path / "x", "a"):
             pass
     assert os.listdir(tmp_path) == []
+
+
+# --------------------------------------------------------------------------------------------
+# extreme coordinates: said at reading time, naming the file, the point and what is wrong
+# --------------------------------------------------------------------------------------------
+
+needs_scans = pytest.mark.skipif(not (SCANS / "soybean_ando_1.xyz").is_file(),
+                                 reason=f"the shared scans are not at {SCANS}")
+
+
+def _extreme(kind: str) -> np.ndarray:
+    pts = np.loadtxt(SCANS / "soybean_ando_1.xyz")
+    if kind == "outlier":
+        pts[5] = 1e300
+    elif kind == "huge":
+        pts = pts * 1e300
+    else:
+        pts = pts * 1e-300
+    return pts
+
+
+EXTREME = {
+    # before: "all 3471 points are collinear"
+    "outlier": (r"line 6: 1 point\(s\) lie more than 1e\+06 times the scan's size \(1\d\.\d "
+                r"scan units\) from the others, first point 5 at \(1e\+300, 1e\+300, 1e\+300\)"),
+    # before: scipy's "floating point overflow ... value of p", without the file
+    "huge": r"line \d+: coordinates up to 1.28e\+302 \(point \d+\), beyond the 1e\+12",
+    # before: "need at least 3 points for a reference plane, got 1"
+    "tiny": r"the scan spans only 3.1e-299 scan units \(x 3.03e-299, y 3.1e-299, z 2.6e-299\), "
+            r"less than the 1e-12",
+}
+
+
+@needs_scans
+@pytest.mark.parametrize("kind", sorted(EXTREME))
+def test_extreme_coordinates_are_diagnosed_when_read(tmp_path, kind):
+    path = tmp_path / "leaf.xyz"
+    np.savetxt(path, _extreme(kind))
+    with pytest.raises(ScanReadError, match=EXTREME[kind]) as err:
+        read_scan(path)
+    assert str(err.value).startswith(f"{path}")
+    # the binary formats say the same (without a line)
+    npy = tmp_path / "leaf.npy"
+    np.save(npy, _extreme(kind))
+    with pytest.raises(ScanReadError, match=EXTREME[kind].split(": ", 1)[-1]) as err:
+        read_scan(npy)
+    assert err.value.path == str(npy) and err.value.line is None
+
+
+@needs_scans
+@pytest.mark.parametrize("kind", sorted(EXTREME))
+def test_extreme_arrays_are_diagnosed_before_fitting(kind):
+    from leafsurf.fitting.fit import fit_leaf
+
+    with pytest.raises(ScanReadError, match=EXTREME[kind].split(": ", 1)[-1]):
+        fit_leaf(_extreme(kind))
+
+
+@needs_scans
+def test_extreme_scan_through_the_cli(tmp_path):
+    np.savetxt(tmp_path / "leaf.xyz", _extreme("outlier"))
+    res = subprocess.run([sys.executable, "-m", "leafsurf", "fit", "leaf.xyz", "-o", "f.json",
+                          "--report", "r.png"], cwd=tmp_path, capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert res.returncode == 1
+    assert res.stderr.startswith("leafsurf: error: leaf.xyz, line 6: 1 point(s) lie more")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["leaf.xyz"]
+
+
+def test_far_point_in_a_small_scan_is_named():
+    pts = synthetic_leaf(n=60, seed=2).points
+    pts[17] = [1e9, 0.0, 0.0]
+    with pytest.raises(ScanReadError, match=r"first point 17 at \(1e\+09, 0, 0\)"):
+        check_scan_points(pts)
+    # a point 1000 times off is a stray the cleaning removes, not a corrupt value
+    pts[17] = [1e5, 0.0, 0.0]
+    assert check_scan_points(pts) is pts

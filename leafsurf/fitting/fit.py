@@ -47,7 +47,7 @@ from ..scans.clean import clean as clean_cloud
 from .frame import PlaneFrame, check_height_field, fit_plane_frame
 from .outline import Outline, leaf_outline, simplify_outline
 from .reduce import METHODS, History, Reducer, snap_xy
-from ..scans.cloud import PointCloud, read_scan
+from ..scans.cloud import PointCloud, check_scan_points, read_scan
 from .triangulation import lin_metric
 
 __all__ = ["LeafFit", "fit_leaf", "merge_duplicates", "load_fit", "FIT_FORMAT", "FIT_VERSION",
@@ -494,6 +494,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     if clean:
         cloud, report = clean_cloud(cloud)
         source_index = np.flatnonzero(report.keep)
+        _check_cleaned(cloud, report)
         cleaning = report.to_dict()
         cleaning.pop("keep", None)
     fr, frame_reason, blade = _choose_frame(cloud.points, frame, base)
@@ -527,6 +528,19 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         return _with_frame_note(fit, f"; fitted along the refined centre line: {n1} points, "
                                      f"{n2} along the unrefined one")
     return fit
+
+
+def _check_cleaned(cloud: PointCloud, report) -> None:
+    """The cleaned cloud must still make a scan (:func:`check_scan_points`), or FittingError
+    saying that the cleaning left too little."""
+    from .._errors import ScanReadError
+
+    try:
+        check_scan_points(cloud.points)
+    except ScanReadError as exc:
+        raise FittingError(f"after cleaning ({report.removed} of "
+                           f"{report.removed + len(cloud)} points removed): {exc.reason}; "
+                           "try clean=False (--no-clean)") from None
 
 
 def _with_frame_note(fit: "LeafFit", note: str) -> "LeafFit":
@@ -688,9 +702,12 @@ def _as_cloud(scan, *, units, columns) -> PointCloud:
     if isinstance(scan, (str, os.PathLike)):
         return read_scan(scan, units=units, columns=columns)
     if isinstance(scan, PointCloud):
-        return scan if units is None else PointCloud(scan.points, units, scan.source,
-                                                     scan.columns)
-    return PointCloud(np.asarray(scan, float), units)
+        cloud = scan if units is None else PointCloud(scan.points, units, scan.source,
+                                                      scan.columns)
+    else:
+        cloud = PointCloud(np.asarray(scan, float), units)
+    check_scan_points(cloud.points, cloud.source)
+    return cloud
 
 
 def _choose_frame(points: np.ndarray, frame: str, base):

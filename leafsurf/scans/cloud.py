@@ -26,6 +26,7 @@ Examples
 from __future__ import annotations
 
 import dataclasses
+import functools
 import io
 import os
 from dataclasses import dataclass
@@ -41,6 +42,9 @@ from .._validate import check_array, check_choice
 
 __all__ = [
     "MIN_POINTS",
+    "MAX_COORDINATE",
+    "MIN_EXTENT",
+    "FAR_FACTOR",
     "PointCloud",
     "ScanFormat",
     "FORMATS",
@@ -55,6 +59,13 @@ __all__ = [
 
 #: fewest points a scan may have to be accepted.
 MIN_POINTS = 10
+#: largest coordinate magnitude (scan units) a scan may have: far beyond any leaf in any
+#: length unit, and far enough from float64's overflow (1e308) for squared distances
+MAX_COORDINATE = 1e12
+#: smallest extent (largest side of the bounding box, scan units) a scan may have
+MIN_EXTENT = 1e-12
+#: a point this many times the scan's size away from the others is a corrupt value
+FAR_FACTOR = 1e6
 
 
 # --------------------------------------------------------------------------------------------
@@ -135,13 +146,16 @@ class PointCloud:
 # checks shared by all readers
 # --------------------------------------------------------------------------------------------
 
-def check_scan_points(points: np.ndarray, path: str | None = None) -> np.ndarray:
+def check_scan_points(points: np.ndarray, path: str | None = None, *,
+                      line_of: Callable[[int], int] | None = None) -> np.ndarray:
     """Check that ``points`` make a usable scan, or raise :class:`ScanReadError`.
 
-    A usable scan has at least :data:`MIN_POINTS` points, all finite, that are neither all
-    coincident nor all collinear. Degeneracy is judged from the singular values of the centred
-    points: their RMS spread across the principal direction must exceed ``tol.degenerate``
-    times the cloud's extent (the largest side of its bounding box).
+    A usable scan has at least :data:`MIN_POINTS` points, all finite, within
+    :data:`MAX_COORDINATE` of the origin, with no point :data:`FAR_FACTOR` times the scan's
+    size away from the others (a corrupt value), spanning at least :data:`MIN_EXTENT`, and
+    neither all coincident nor all collinear. Degeneracy is judged from the singular values
+    of the centred points: their RMS spread across the principal direction must exceed
+    ``tol.degenerate`` times the cloud's extent (the largest side of its bounding box).
 
     Parameters
     ----------
@@ -149,12 +163,27 @@ def check_scan_points(points: np.ndarray, path: str | None = None) -> np.ndarray
         Candidate points, scan units.
     path : str or None
         File named in the error.
+    line_of : callable, optional
+        ``line_of(row)``: the 1-based line of the 0-based point ``row`` in a text file, for
+        the error.
 
     Returns
     -------
     (n, 3) float64
         ``points`` unchanged.
+
+    Examples
+    --------
+    >>> from leafsurf.scans.synthetic import synthetic_leaf
+    >>> pts = synthetic_leaf(n=50).points
+    >>> check_scan_points(pts * 1e-300)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    leafsurf._errors.ScanReadError: the scan spans only ... scan units (x ...), less than the 1e-12 leafsurf accepts: are the units right?
     """
+    def line(row: int) -> int | None:
+        return None if line_of is None else line_of(row)
+
     n = len(points)
     if n == 0:
         raise ScanReadError("no points", path)
@@ -162,16 +191,65 @@ def check_scan_points(points: np.ndarray, path: str | None = None) -> np.ndarray
     if not finite.all():
         row = int(np.flatnonzero(~finite)[0])
         raise ScanReadError(f"non-finite coordinate (NaN or inf) at point {row}; "
-                            f"{int(np.count_nonzero(~finite))} point(s) affected", path)
+                            f"{int(np.count_nonzero(~finite))} point(s) affected", path,
+                            line(row))
     if n < MIN_POINTS:
         raise ScanReadError(f"only {n} point(s); a scan needs at least {MIN_POINTS}", path)
-    extent = float(np.ptp(points, axis=0).max())
+    far = _far_points(points)
+    if far is not None:
+        rows, size = far
+        row = int(rows[0])
+        raise ScanReadError(
+            f"{len(rows)} point(s) lie more than {FAR_FACTOR:.0e} times the scan's size "
+            f"({_g(size)} scan units) from the others, first point {row} at "
+            f"({', '.join(_g(v) for v in points[row])}): a corrupt value or a stray point; "
+            "remove it from the file", path, line(row))
+    big = np.abs(points).max(axis=1)
+    if big.max() > MAX_COORDINATE:
+        row = int(np.argmax(big))
+        raise ScanReadError(
+            f"coordinates up to {_g(big[row])} (point {row}), beyond the "
+            f"{MAX_COORDINATE:.0e} scan units from the origin leafsurf accepts: are the units "
+            "right?", path, line(row))
+    sides = np.ptp(points, axis=0)
+    extent = float(sides.max())
     if extent <= tol.degenerate * float(np.abs(points).max()):
         raise ScanReadError(f"all {n} points coincide", path)
+    if extent < MIN_EXTENT:
+        raise ScanReadError(
+            f"the scan spans only {_g(extent)} scan units (x {_g(sides[0])}, y "
+            f"{_g(sides[1])}, z {_g(sides[2])}), less than the {MIN_EXTENT:.0e} leafsurf "
+            "accepts: are the units right?", path)
     sv = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
     if sv[1] / np.sqrt(n) <= tol.degenerate * extent:
         raise ScanReadError(f"all {n} points are collinear (on one line): not a surface", path)
     return points
+
+
+def _g(value: float) -> str:
+    return f"{float(value):.3g}"
+
+
+def _far_points(points: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """Points :data:`FAR_FACTOR` times the scan's size away from the others, where the size
+    is the largest distance from the coordinate-wise median among the nearest 90 % of the
+    points (both from a regular subsample of about 4096 points, for speed). Returns (their rows, the size), or None if there are none (or they are most of
+    the scan: then the scan has no core to measure from). Computed in a scale-free way, so
+    that a point at 1e300 does not overflow."""
+    step = max(1, len(points) // 4096)              # the median of a regular subsample
+    sample = points[::step]
+    med = np.median(sample, axis=0)
+    size = float(np.quantile(np.abs(sample - med).max(axis=1), 0.9))   # Chebyshev: no overflow
+    if size == 0.0:                 # most points coincide: the other checks judge that
+        return None
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    if np.all(hi - med <= FAR_FACTOR * size) and np.all(med - lo <= FAR_FACTOR * size):
+        return None                                 # the common case: one cheap pass
+    dev = np.abs(points - med).max(axis=1)
+    far = np.flatnonzero(dev > FAR_FACTOR * size)
+    if len(far) == 0 or len(far) > 0.1 * len(points):
+        return None
+    return far, size
 
 
 def _pick_columns(columns, ncols: int, path, line) -> tuple[int, int, int]:
@@ -643,7 +721,22 @@ def formats(*, writable: bool = False) -> dict[str, tuple[str, ...]]:
 
 def _text_reader(path, *, columns=None):
     pts, cols = read_text(path, columns=columns)
-    return {"points": pts, "columns": cols}
+    return {"points": pts, "columns": cols, "line_of": functools.partial(_text_line, path)}
+
+
+def _text_line(path: str, row: int) -> int:
+    """1-based line of the ``row``-th point of a text scan (reads the file again: only for
+    an error message)."""
+    with open(path, "rb") as fh:
+        data = fh.read()
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    offset, skipped = _split_header(data)
+    body = data[offset:]
+    end = body.find(b"\n")
+    first = body if end < 0 else body[:end]
+    sep = b";" if b";" in first else (b"," if b"," in first else None)
+    return _line_of_row(body, skipped + 1, row, sep)
 
 
 def _npy_reader(path, *, columns=None):
@@ -749,7 +842,7 @@ def read_scan(path: str | os.PathLike, *, columns: Sequence[int] | None = None,
         got = reader(path, columns=columns)
     except OSError as exc:
         raise ScanReadError(f"cannot read ({exc.strerror or exc})", path) from None
-    pts = check_scan_points(got["points"], path)
+    pts = check_scan_points(got["points"], path, line_of=got.get("line_of"))
     return PointCloud(pts, units=units if units is not None else got.get("units"),
                       source=path, columns=got.get("columns"))
 
