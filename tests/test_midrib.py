@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from scipy.integrate import trapezoid
 from scipy.spatial.transform import Rotation
 
 from leafsurf.scans.clean import clean
@@ -117,7 +118,7 @@ def with_petiole(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 def test_petiole_is_detected_and_masked():
     p, is_blade = with_petiole()
     rib = find_midrib(p)
-    stalk = np.trapezoid(np.sqrt(1 + (0.02 * np.linspace(-30, 0, 301)) ** 2), dx=0.1)  # 31.6
+    stalk = trapezoid(np.sqrt(1 + (0.02 * np.linspace(-30, 0, 301)) ** 2), dx=0.1)  # 31.6
     assert rib.petiole_length == pytest.approx(stalk, rel=0.15)
     assert "petiole" in rib.base_reason
     assert np.mean(rib.blade_mask[~is_blade]) < 0.1            # the stalk is left out
