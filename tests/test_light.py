@@ -5,6 +5,7 @@ canopy input, CSV and PNG output."""
 from __future__ import annotations
 
 import csv
+import importlib.util
 
 import matplotlib.image
 import numpy as np
@@ -16,6 +17,10 @@ from leafsurf.canopy.scene import from_interpretations, layout
 from leafsurf.canopy.light import (intercept, plot_light, sky_directions, sun_direction,
                             write_light_csv)
 from test_export import leaf_mesh
+
+#: embreex is in the 'test' extra; without it the Embree tests skip (the z-buffer ones run)
+needs_embree = pytest.mark.skipif(importlib.util.find_spec("embreex") is None,
+                                  reason="embreex is not installed (pip install embreex)")
 
 
 def square(x0=0.0, y0=0.0, z=0.0, size=1.0) -> trimesh.Trimesh:
@@ -82,7 +87,7 @@ def test_curved_leaf_under_vertical_sun_intercepts_projected_area():
 
 @pytest.mark.parametrize("sun, lower", [((90, 0), 0.5), ((60, 270), 1 - (1.5 - 1 / np.sqrt(3))),
                                         ((60, 90), 1.0)])
-@pytest.mark.parametrize("engine", ["embree", "zbuffer"])
+@pytest.mark.parametrize("engine", [pytest.param("embree", marks=needs_embree), "zbuffer"])
 def test_leaf_under_another_is_shaded_by_the_overlap(sun, lower, engine):
     """Top square [0,1]^2 at z=1 over [0.5,1.5]x[0,1] at z=0: the top one's shadow on z=0 is
     shifted by cot(elevation) away from the sun, the lower leaf loses exactly the overlap."""
@@ -114,6 +119,7 @@ def test_error_decreases_with_rays():
     assert errors[2] < errors[0] / 10, errors
 
 
+@needs_embree
 @pytest.mark.parametrize("sun", [(90, 0), (55, 10), (25, 200)])
 def test_engines_agree(sun):
     """Embree and the z-buffer pick the same first hits (a leaf over a larger square)."""
