@@ -233,7 +233,17 @@ def test_write_canopy_mesh_formats(tmp_path, canopy, suffix):
     back = trimesh.load(path, force="mesh", process=False)
     stems, _ = stem_mesh(canopy.stems)
     assert len(back.faces) == canopy.n_triangles + len(stems.faces)
-    assert back.area == pytest.approx(canopy.leaf_areas().sum() + stems.area, rel=1e-5)
+    # glTF is in metres (the canopy is in cm); PLY in the canopy's own units
+    scale = 0.01 if suffix == ".glb" else 1.0
+    assert back.area == pytest.approx((canopy.leaf_areas().sum() + stems.area) * scale ** 2,
+                                      rel=1e-5)
     if suffix == ".ply":                                     # one mesh, leaves first
         tris, _ = canopy.world_triangles()
         np.testing.assert_allclose(back.triangles[:len(tris)], tris, atol=1e-4)
+
+
+def test_write_canopy_ply_in_the_units_asked_for(tmp_path, canopy):
+    path = write_canopy(tmp_path / "c.ply", canopy, output_units="m")
+    back = trimesh.load(path, force="mesh", process=False)
+    tris, _ = canopy.world_triangles()
+    np.testing.assert_allclose(back.triangles[:len(tris)], tris / 100, atol=1e-6)

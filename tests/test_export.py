@@ -410,3 +410,84 @@ def test_plantgl_missing_gives_install_instruction(leaf):
         assert isinstance(info.value, ImportError)
     with pytest.raises(MissingDependencyError, match=re.escape("openalea3 openalea.lpy")):
         plantgl.import_lpy()
+
+
+# --- units of the mesh formats -----------------------------------------------------------------
+
+def _box_mm() -> trimesh.Trimesh:
+    """A 120 x 40 x 2 mm box: a leaf-sized object."""
+    return trimesh.creation.box(extents=(120.0, 40.0, 2.0))
+
+
+@pytest.mark.parametrize("suffix, output_units, extents", [
+    (".glb", None, (0.12, 0.04, 0.002)),          # glTF 2.0 is in metres by its spec
+    (".glb", "m", (0.12, 0.04, 0.002)),
+    (".ply", None, (120.0, 40.0, 2.0)),           # no unit in the format: the items' own
+    (".obj", "cm", (12.0, 4.0, 0.2)),             # ... or the ones asked for
+    (".stl", "in", (120 / 25.4, 40 / 25.4, 2 / 25.4)),
+])
+def test_mesh_formats_are_written_in_their_units(tmp_path, suffix, output_units, extents):
+    path = write_mesh(tmp_path / f"leaf{suffix}", _box_mm(), units="mm",
+                      output_units=output_units)
+    back = trimesh.load(path, force="mesh", process=False)
+    np.testing.assert_allclose(back.extents, extents, rtol=1e-6)
+
+
+def test_glb_scene_nodes_are_in_metres(tmp_path, scene):
+    path = write_mesh(tmp_path / "scene.glb", scene, units="cm")
+    back = trimesh.load(path, process=False)
+    for item, name in zip(scene, ["leaf_A__left_", "leaf_A__left__2", "Shape"]):
+        np.testing.assert_allclose(back.geometry[name].vertices, item.mesh.vertices / 100,
+                                   atol=1e-7)
+
+
+@pytest.mark.parametrize("suffix, units, output_units, message", [
+    (".glb", "mm", "mm", "output_units: glTF is in metres by its specification"),
+    (".ply", "furlong", None, "units: 'furlong' is not a known length unit"),
+    (".ply", "mm", "parsec", "output_units: 'parsec' is not a known length unit"),
+    (".stl", None, "mm", "output_units: 'mm' asked for, but the items' units are unknown"),
+])
+def test_mesh_units_errors_name_the_option(tmp_path, suffix, units, output_units, message):
+    with pytest.raises(LeafsurfError, match=message):
+        write_mesh(tmp_path / f"leaf{suffix}", _box_mm(), units=units, output_units=output_units)
+    assert os.listdir(tmp_path) == []
+
+
+def _leafsurf(*args, cwd):
+    import subprocess
+    import sys
+
+    repo = Path(__file__).resolve().parents[1]
+    return subprocess.run([sys.executable, "-m", "leafsurf", *map(str, args)], cwd=cwd,
+                          capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(repo)})
+
+
+def test_place_writes_glb_in_metres_and_says_the_units(tmp_path):
+    """A 120 mm soybean leaf: 0.12 m in the .glb (it imported as 120 m in Blender before),
+    mm in the .ply, cm when asked; the CLI says which."""
+    got = {}
+    for name, extra in [("leaf.glb", []), ("leaf.ply", []), ("leaf_cm.obj",
+                                                              ["--output-units", "cm"])]:
+        res = _leafsurf("place", "soybean", "--length", "120", "-o", name, *extra, cwd=tmp_path)
+        assert res.returncode == 0, res.stderr
+        got[name] = (res.stdout, trimesh.load(tmp_path / name, force="mesh").extents)
+    assert got["leaf.glb"][0].rstrip().endswith("-> leaf.glb (in m)")
+    assert got["leaf.ply"][0].rstrip().endswith("-> leaf.ply (in mm)")
+    assert got["leaf_cm.obj"][0].rstrip().endswith("-> leaf_cm.obj (in cm)")
+    mm = got["leaf.ply"][1]
+    assert 100 < mm.max() <= 120.5                  # a 120 mm blade, bent by the template
+    np.testing.assert_allclose(got["leaf.glb"][1], mm / 1000, rtol=1e-5)
+    np.testing.assert_allclose(got["leaf_cm.obj"][1], mm / 10, rtol=1e-6)
+
+
+@pytest.mark.parametrize("output, units, message", [
+    ("leaf.glb", "mm", "--output-units: glTF is in metres by its specification"),
+    ("leaf.ply", "furlong", "--output-units: 'furlong' is not a known length unit"),
+    ("leaf.usda", "m", "--output-units: only for .glb .ply .obj .stl"),
+])
+def test_place_bad_output_units(tmp_path, output, units, message):
+    res = _leafsurf("place", "soybean", "--length", "120", "-o", output, "--output-units",
+                    units, cwd=tmp_path)
+    assert res.returncode == 1 and message in res.stderr and res.stdout == ""
+    assert os.listdir(tmp_path) == []

@@ -676,7 +676,9 @@ def write_canopy(path: str | os.PathLike, canopy: Canopy, **kwargs) -> Path:
     """Write a canopy with the writer for the suffix of ``path`` (see :func:`canopy_writers`).
 
     Mesh formats (glb, ply, obj, stl) get world-space leaves (:meth:`Canopy.to_items`); their
-    labels are lost except glb node names ``p<plant>_l<leaf>``.
+    labels are lost except glb node names ``p<plant>_l<leaf>``. glb is written in metres
+    (glTF's unit) from the canopy's ``units``; ply, obj and stl in the canopy's units or in
+    ``output_units`` (see :func:`leafsurf.export.mesh.write_mesh`).
     """
     import importlib
     from ..export import UnsupportedFormatError
@@ -689,5 +691,6 @@ def write_canopy(path: str | os.PathLike, canopy: Canopy, **kwargs) -> Path:
     writer = getattr(importlib.import_module(module), function)
     if module.endswith(".mesh"):
         stems = kwargs.pop("stems", True)
+        kwargs.setdefault("units", canopy.units)        # glb in metres, the others as asked
         return writer(path, canopy.to_items(stems=stems), **kwargs)
     return writer(path, canopy, **kwargs)

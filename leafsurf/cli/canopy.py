@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 
 from .._errors import LeafsurfError
 from ._common import (_library, _out_path, _progress_bar)
@@ -11,6 +12,9 @@ def _cmd_canopy(args) -> int:
     from ..canopy.scene import write_canopy
     from ..canopy.plants import build_canopy, load_model, plot_canopy
 
+    from .library import _check_output_units
+
+    _check_output_units(os.path.splitext(args.output)[1].lower(), args.output_units)
     model = load_model(args.model)
     progress, bar = _progress_bar(args.plants, "plants")
     try:
@@ -23,12 +27,21 @@ def _cmd_canopy(args) -> int:
         if bar is not None:
             bar.close()
     kw = {"flatten": True} if args.flatten else {}
-    write_canopy(_out_path(args.output), canopy, **kw)
+    out = _out_path(args.output)
+    written_in = ""
+    suffix = os.path.splitext(out)[1].lower()
+    if suffix in (".glb", ".ply", ".obj", ".stl"):
+        from ..export.mesh import mesh_units
+        from .library import _units_note
+
+        kw["output_units"] = args.output_units
+        written_in = _units_note(mesh_units(suffix[1:], canopy.units, args.output_units)[1])
+    write_canopy(out, canopy, **kw)
     if args.png:
         plot_canopy(_out_path(args.png), canopy)
     print(f"{model.name} at age {args.age}: {args.plants} cop{'y' if args.plants == 1 else 'ies'} "
           f"of the model, {len(canopy)} leaves, "
-          f"{len(canopy.prototypes)} distinct leaf shapes -> {args.output}"
+          f"{len(canopy.prototypes)} distinct leaf shapes -> {args.output}{written_in}"
           + (f", preview {args.png}" if args.png else ""))
     return 0
 
@@ -79,6 +92,8 @@ def register(sub) -> None:
                     "of a PointInstancer")
     cp.add_argument("-o", "--output", required=True,
                     help="file; .usda/.usdc/.usd (instanced), .glb, .ply, .can (CARIBU)")
+    cp.add_argument("--output-units", default=None,
+                    help="units of a .ply/.obj/.stl (default: the canopy's); .glb is metres")
     cp.add_argument("--png", default=None, help="PNG preview")
     cp.set_defaults(func=_cmd_canopy)
 

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
 
+from .._errors import LeafsurfError
 from ._common import (_library, _out_path, _scan_path)
 
 
@@ -75,6 +77,7 @@ def _cmd_place(args) -> int:
     from ..export.usd import meters_per_unit
     from ..library.instance import instance
 
+    _check_output_units(os.path.splitext(args.output)[1].lower(), args.output_units)
     lib = _library(args.library)
     tmpl = _template_of(lib, args.species, args.template)
     mesh = instance(tmpl, args.length, width=args.width, bend=args.bend,
@@ -83,8 +86,15 @@ def _cmd_place(args) -> int:
                     else float(args.bending), resolution=args.resolution, copy=True)
     out = _out_path(args.output)
     kw = {}
-    if out.lower().endswith((".usd", ".usda", ".usdc")):
+    written_in = ""
+    suffix = os.path.splitext(out)[1].lower()
+    if suffix in (".usd", ".usda", ".usdc"):
         kw["meters_per_unit"] = meters_per_unit(tmpl.units)
+    if suffix in (".glb", ".ply", ".obj", ".stl"):
+        from ..export.mesh import mesh_units
+
+        kw.update(units=tmpl.units, output_units=args.output_units)
+        written_in = _units_note(mesh_units(suffix[1:], tmpl.units, args.output_units)[1])
     write(out, [SceneItem(args.species.replace(" ", "_"), mesh)], **kw)
     if args.png:
         from ..canopy.plants import plot_mesh
@@ -92,8 +102,27 @@ def _cmd_place(args) -> int:
         plot_mesh(_out_path(args.png), mesh, title=f"{args.species} ({tmpl.source}), length "
                   f"{args.length:g} {tmpl.units or ''}, bend {args.bend:g} deg")
     print(f"{args.species} leaf ({tmpl.source or 'mean'}): {len(mesh.faces)} triangles, "
-          f"area {mesh.area:.4g} {tmpl.units or 'units'}^2 -> {args.output}")
+          f"area {mesh.area:.4g} {tmpl.units or 'units'}^2 -> {args.output}{written_in}")
     return 0
+
+
+def _check_output_units(suffix: str, value: str | None) -> None:
+    """``--output-units`` before the work: a known unit, for a mesh file, metres for .glb."""
+    if value is None:
+        return
+    from ..units import meters_per_unit, unit_key
+
+    if suffix not in (".glb", ".ply", ".obj", ".stl"):
+        raise LeafsurfError(f"--output-units: only for .glb .ply .obj .stl, not {suffix!r}")
+    meters_per_unit(value, strict=True, what="--output-units")
+    if suffix == ".glb" and unit_key(value) != "m":
+        raise LeafsurfError(f"--output-units: glTF is in metres by its specification; got "
+                            f"{value!r} for a .glb")
+
+
+def _units_note(units: str | None) -> str:
+    """What the CLI says after a mesh file's name about the units it is written in."""
+    return f" (in {units})" if units else " (units unknown: coordinates as they are)"
 
 
 def register(sub) -> None:
@@ -148,5 +177,7 @@ def register(sub) -> None:
     pl.add_argument("--library", default=None)
     pl.add_argument("-o", "--output", required=True,
                     help="file; format from the suffix (.usda .usdc .usd .geom .glb .ply .obj .stl)")
+    pl.add_argument("--output-units", default=None,
+                    help="units of a .ply/.obj/.stl (default: the template's); .glb is metres")
     pl.add_argument("--png", default=None, help="PNG preview")
     pl.set_defaults(func=_cmd_place)

@@ -6,6 +6,10 @@ its UVs as ``TEXCOORD_0``. The other formats hold one mesh, so the leaves are co
 ``texture_u``/``texture_v``), ``.obj`` (points, ``vt``, ``vn``; no ``.mtl`` side file) and
 ``.stl`` (float32 triangles only, vertices unshared).
 
+Units: glTF 2.0 is in metres by its specification, so ``.glb`` is written in metres, converted
+from the items' ``units``; PLY, OBJ and STL carry no unit and are written in ``output_units``
+(default: the items' own units). Without ``units`` the coordinates are written as they are.
+
 Examples
 --------
 >>> import os, tempfile, trimesh
@@ -27,15 +31,68 @@ from trimesh.visual import TextureVisuals
 from trimesh.visual.material import PBRMaterial
 
 from .._atomic import atomic_write
+from .._errors import LeafsurfError
 from .._validate import check_choice
+from ..units import meters_per_unit, unit_key
 from . import Items, MeshArrays, SceneItem, as_items, mesh_arrays, unique_names
 
-__all__ = ["write_mesh", "FILE_TYPES"]
+__all__ = ["write_mesh", "mesh_units", "FILE_TYPES"]
 
 FILE_TYPES = ("glb", "ply", "obj", "stl")
 
 #: decimals of OBJ coordinates (fixed-point text)
 OBJ_DIGITS = 10
+
+
+def mesh_units(file_type: str, units: str | None, output_units: str | None = None
+               ) -> tuple[float, str | None]:
+    """The scale factor from ``units`` to the file's units, and the file's units.
+
+    Parameters
+    ----------
+    file_type : {'glb', 'ply', 'obj', 'stl'}
+    units : str or None
+        Units of the items' coordinates; None: unknown (written as they are).
+    output_units : str or None
+        Units to write PLY, OBJ and STL in (default ``units``); for glb only metres.
+
+    Returns
+    -------
+    factor : float
+        Multiply the coordinates by it.
+    units : str or None
+        The units of the written file ('m' for glb when ``units`` is known).
+
+    Raises
+    ------
+    LeafsurfError
+        An unknown unit, a unit other than metres for glb, or ``output_units`` without
+        ``units``.
+
+    Examples
+    --------
+    >>> mesh_units("glb", "mm"), mesh_units("ply", "mm", "cm"), mesh_units("stl", None)
+    ((0.001, 'm'), (0.1, 'cm'), (1.0, None))
+    """
+    if file_type == "glb":
+        if output_units is not None and unit_key(output_units) != "m":
+            raise LeafsurfError(f"output_units: glTF is in metres by its specification; "
+                                f"got {output_units!r} for a .glb")
+        output_units = "m"
+    if unit_key(units) is None:
+        if output_units is not None and file_type != "glb":
+            raise LeafsurfError(f"output_units: {output_units!r} asked for, but the items' "
+                                "units are unknown (nothing to convert from)")
+        return 1.0, None
+    src = meters_per_unit(units, strict=True, what="units")
+    if output_units is None:
+        return 1.0, unit_key(units)
+    dst = meters_per_unit(output_units, strict=True, what="output_units")
+    return src / dst, unit_key(output_units)
+
+
+def _scaled(arr: MeshArrays, factor: float) -> MeshArrays:
+    return arr if factor == 1.0 else arr._replace(points=arr.points * factor)
 
 
 def _trimesh(arr: MeshArrays, color=None) -> trimesh.Trimesh:
@@ -50,9 +107,11 @@ def _trimesh(arr: MeshArrays, color=None) -> trimesh.Trimesh:
                            visual=visual, process=False)
 
 
-def _concatenated(items: list[SceneItem]) -> trimesh.Trimesh:
-    """All leaves in one mesh; UVs kept only if every leaf has them."""
-    arrays = [mesh_arrays(it.mesh, f"items[{i}].mesh") for i, it in enumerate(items)]
+def _concatenated(items: list[SceneItem], factor: float = 1.0) -> trimesh.Trimesh:
+    """All leaves in one mesh, coordinates times ``factor``; UVs kept only if every leaf has
+    them."""
+    arrays = [_scaled(mesh_arrays(it.mesh, f"items[{i}].mesh"), factor)
+              for i, it in enumerate(items)]
     offsets = np.cumsum([0] + [len(a.points) for a in arrays[:-1]])
     uvs = None
     if all(a.uvs is not None for a in arrays):
@@ -63,11 +122,11 @@ def _concatenated(items: list[SceneItem]) -> trimesh.Trimesh:
     return _trimesh(joined)
 
 
-def _glb_bytes(items: list[SceneItem]) -> bytes:
+def _glb_bytes(items: list[SceneItem], factor: float = 1.0) -> bytes:
     scene = trimesh.Scene()
     for i, (item, name) in enumerate(zip(items, unique_names(it.name for it in items))):
-        scene.add_geometry(_trimesh(mesh_arrays(item.mesh, f"items[{i}].mesh"), item.color),
-                           geom_name=name, node_name=name)
+        arr = _scaled(mesh_arrays(item.mesh, f"items[{i}].mesh"), factor)
+        scene.add_geometry(_trimesh(arr, item.color), geom_name=name, node_name=name)
     return trimesh.exchange.gltf.export_glb(scene, include_normals=True)
 
 
@@ -79,7 +138,8 @@ def _obj_text(mesh: trimesh.Trimesh) -> str:
                    if not line.startswith(("mtllib ", "usemtl ")))
 
 
-def write_mesh(path: str | os.PathLike, items: Items, *, file_type: str | None = None) -> Path:
+def write_mesh(path: str | os.PathLike, items: Items, *, file_type: str | None = None,
+               units: str | None = None, output_units: str | None = None) -> Path:
     """Write leaf meshes as ``.glb``, ``.ply``, ``.obj`` or ``.stl`` via trimesh.
 
     Parameters
@@ -87,9 +147,16 @@ def write_mesh(path: str | os.PathLike, items: Items, *, file_type: str | None =
     path : str or path-like
         Target file, written atomically.
     items : trimesh.Trimesh, SceneItem or sequence of them
-        Coordinates in scene units, written as they are.
+        Coordinates in scene units (``units``).
     file_type : {'glb', 'ply', 'obj', 'stl'}, optional
         Defaults to the suffix of ``path``.
+    units : str, optional
+        Units of the items' coordinates ('mm', 'm', ...; see :mod:`leafsurf.units`). glb is
+        then written in metres (glTF's unit), the others in ``output_units``. None: unknown,
+        the coordinates are written as they are.
+    output_units : str, optional
+        Units to write PLY, OBJ and STL in (default ``units``); for glb only 'm'. See
+        :func:`mesh_units`.
 
     Returns
     -------
@@ -98,14 +165,23 @@ def write_mesh(path: str | os.PathLike, items: Items, *, file_type: str | None =
     Notes
     -----
     Precision: glb, ply and stl store float32; obj stores ``OBJ_DIGITS`` decimals.
+
+    Examples
+    --------
+    >>> import os, tempfile, trimesh
+    >>> path = os.path.join(tempfile.mkdtemp(), "leaf.glb")
+    >>> _ = write_mesh(path, trimesh.creation.box(extents=(120, 40, 1)), units="mm")
+    >>> trimesh.load(path).extents.round(6).tolist()                       # metres
+    [0.12, 0.04, 0.001]
     """
     file_type = check_choice((file_type or Path(path).suffix.lstrip(".")).lower(),
                              "file_type", FILE_TYPES)
+    factor, _ = mesh_units(file_type, units, output_units)
     items = as_items(items)
     if file_type == "glb":
-        data: bytes | str = _glb_bytes(items)
+        data: bytes | str = _glb_bytes(items, factor)
     else:
-        mesh = _concatenated(items)
+        mesh = _concatenated(items, factor)
         if file_type == "obj":
             data = _obj_text(mesh)
         else:

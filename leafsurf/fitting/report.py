@@ -74,7 +74,7 @@ def report_figure(fit, *, points: np.ndarray | None = None):
     ax.scatter(pts[:, 0], pts[:, 1], s=1, c="0.4", lw=0)
     ax.plot(outline[:, 0], outline[:, 1], "-", c="tab:red", lw=0.8)
     ax.set_title(f"{title}: {fit.stats['n_scan_points']} scan points and outline"
-                 + (" (straightened)" if midrib else ""))
+                 + (" (straightened)" if midrib else ""), fontsize=10 if midrib else None)
     _axes(ax, u, names)
 
     ax = fig.add_subplot(gs[0, 1])
@@ -112,6 +112,7 @@ def report_figure(fit, *, points: np.ndarray | None = None):
     ax.set_xlabel(f"x{u}")
     ax.set_ylabel(f"y{u}")
     ax.set_zlabel(f"z{u}")
+    ax.set_box_aspect(None, zoom=0.85)               # room for the z label
     ax.set_title("fitted surface in scan coordinates")
 
     ax = fig.add_subplot(gs[1, 0:2])
