@@ -7,6 +7,7 @@ from __future__ import annotations
 
 __all__ = [
     "LeafsurfError",
+    "OptionError",
     "ScanReadError",
     "FormatError",
     "FittingError",
@@ -18,6 +19,11 @@ __all__ = [
 
 class LeafsurfError(Exception):
     """Root of every error leafsurf raises on purpose."""
+
+
+class OptionError(LeafsurfError, ValueError):
+    """An argument or option has a bad value: the message names it (``accuracy: ...``). A
+    ``ValueError`` too, as Python's convention for a bad argument value."""
 
 
 class ScanReadError(LeafsurfError):

@@ -6,10 +6,12 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+from ._errors import OptionError
+
 
 def check_array(value, name: str, shape: Sequence[int | None], *, dtype=np.float64,
                 finite: bool = True) -> np.ndarray:
-    """Return ``value`` as an array of ``shape`` (``None`` = any length), or raise ValueError.
+    """Return ``value`` as an array of ``shape`` (``None`` = any length), or raise OptionError (a ValueError).
 
     The message names the parameter, the expected and the received shape, e.g.
     ``points: expected shape (n, 3), got (10, 2)``.
@@ -17,18 +19,18 @@ def check_array(value, name: str, shape: Sequence[int | None], *, dtype=np.float
     arr = np.asarray(value, dtype=dtype)
     want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
     if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
-        raise ValueError(f"{name}: expected shape {want}, got {tuple(arr.shape)}")
+        raise OptionError(f"{name}: expected shape {want}, got {tuple(arr.shape)}")
     if finite and arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
         bad = int(np.count_nonzero(~np.isfinite(arr)))
-        raise ValueError(f"{name}: {bad} non-finite value(s) (NaN or inf)")
+        raise OptionError(f"{name}: {bad} non-finite value(s) (NaN or inf)")
     return arr
 
 
 def check_choice(value: str, name: str, choices: Iterable[str]) -> str:
-    """Return ``value`` if it is one of ``choices``, else raise ValueError listing them."""
+    """Return ``value`` if it is one of ``choices``, else raise OptionError listing them."""
     choices = tuple(choices)
     if value not in choices:
-        raise ValueError(f"{name}: {value!r} is not one of {', '.join(map(repr, choices))}")
+        raise OptionError(f"{name}: {value!r} is not one of {', '.join(map(repr, choices))}")
     return value
 
 
@@ -38,16 +40,26 @@ def check_resolution(value) -> int | None:
         return None
     if isinstance(value, bool) or not isinstance(value, (int, np.integer, float)) \
             or value != int(value) or int(value) < 1:
-        raise ValueError(f"resolution: expected an integer >= 1, got {value!r}")
+        raise OptionError(f"resolution: expected an integer >= 1, got {value!r}")
     return int(value)
 
 
 def check_positive(value, name: str) -> float:
-    """``value`` as a positive finite float, or ValueError naming ``name``."""
+    """``value`` as a positive finite float, or OptionError naming ``name``."""
     try:
         v = float(value)
     except (TypeError, ValueError):
         v = float("nan")
     if not (np.isfinite(v) and v > 0):
-        raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
+        raise OptionError(f"{name}: expected a positive finite number, got {value!r}")
     return v
+
+
+def check_count(value, name: str, *, minimum: int = 1) -> int:
+    """``value`` as an int >= ``minimum``: an integer (numpy's too), not a bool, float or
+    string; else OptionError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise OptionError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+    if int(value) < minimum:
+        raise OptionError(f"{name}: expected an integer >= {minimum}, got {int(value)}")
+    return int(value)

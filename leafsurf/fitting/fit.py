@@ -39,9 +39,9 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .._atomic import atomic_write, check_document, read_json
-from .._errors import FittingError, FormatError
+from .._errors import FittingError, FormatError, OptionError
 from .._tol import tol
-from .._validate import check_choice, check_resolution
+from .._validate import check_choice, check_count, check_resolution
 from .approximate import LP_MARGIN as _LP_MARGIN
 from ..scans.clean import clean as clean_cloud
 from .frame import PlaneFrame, check_height_field, fit_plane_frame
@@ -66,15 +66,15 @@ _MIN_FIT_POINTS = 13
 def parse_accuracy(value: float | str) -> float:
     """Accuracy as a fraction of the z-range: ``0.01``, ``'1%'`` and ``'0.01'`` all mean 1 %.
 
-    Raises ValueError for anything not in (0, 1].
+    Raises OptionError (a ValueError) for anything not in (0, 1].
     """
     text = str(value).strip()
     try:
         acc = float(text[:-1]) / 100.0 if text.endswith("%") else float(text)
     except ValueError:
-        raise ValueError(f"accuracy: {value!r} is not a number or a percentage like '1%'") from None
+        raise OptionError(f"accuracy: {value!r} is not a number or a percentage like '1%'") from None
     if not (0.0 < acc <= 1.0):
-        raise ValueError(f"accuracy: must be in (0, 100%], got {value!r}")
+        raise OptionError(f"accuracy: must be in (0, 100%], got {value!r}")
     return acc
 
 
@@ -120,7 +120,7 @@ def initial_ring(outline: Outline, initial: Any, *, spacing: float,
             return outline.indices[simplify_outline(outline, tolerance=float(initial[4:]))]
         if initial.isdigit():
             return outline.indices[simplify_outline(outline, count=int(initial))]
-        raise ValueError(f"initial: {initial!r} is not 'auto', 'tol:T', a count or indices")
+        raise OptionError(f"initial: {initial!r} is not 'auto', 'tol:T', a count or indices")
     if isinstance(initial, tuple) and len(initial) == 2 and initial[0] in ("tolerance", "count"):
         kw = {initial[0]: initial[1]}
         return outline.indices[simplify_outline(outline, **kw)]
@@ -481,12 +481,16 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     if triangles == "auto":
         triangles = "metric" if method == "lin" and rule == "denoised" else "delaunay"
     acc = parse_accuracy(accuracy)
+    k = check_count(k, "k")
+    if max_points is not None:
+        max_points = check_count(max_points, "max_points")
+    gradient_neighbors = check_count(gradient_neighbors, "gradient_neighbors", minimum=6)
     if approximate is None:
         approximate = rule != "max"
     if compact is None:
         compact = rule == "denoised" and approximate
     if compact and rule != "denoised":
-        raise ValueError("compact: only with rule='denoised' (the maximum against a smooth "
+        raise OptionError("compact: only with rule='denoised' (the maximum against a smooth "
                          "surface is what the shortened fit keeps)")
     cloud = _as_cloud(scan, units=units, columns=columns)
     source_index = np.arange(len(cloud))

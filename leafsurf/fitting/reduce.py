@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _tin
-from .._errors import FittingError
+from .._errors import FittingError, OptionError
 from .._tol import tol
 from .._validate import check_array, check_choice
 
@@ -148,11 +148,11 @@ class Reducer:
         if not (np.isfinite(threshold) and threshold >= 0) and threshold != -1:
             raise ValueError(f"threshold: must be a finite number >= 0, got {threshold}")
         if int(k) < 1:
-            raise ValueError(f"k: must be at least 1, got {k}")
+            raise OptionError(f"k: must be at least 1, got {k}")
         self.k = int(k)
         self.max_points = n if max_points is None else int(max_points)
         if self.max_points < len(ring):
-            raise ValueError(f"max_points: {self.max_points} is fewer than the "
+            raise OptionError(f"max_points: {self.max_points} is fewer than the "
                              f"{len(ring)} initial points")
         if gradients is None:
             if self.method == "cub":

@@ -36,7 +36,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .._atomic import atomic_write
-from .._errors import MissingDependencyError, ScanReadError
+from .._errors import MissingDependencyError, OptionError, ScanReadError
 from .._tol import tol
 from .._validate import check_array, check_choice
 
@@ -257,7 +257,7 @@ def _pick_columns(columns, ncols: int, path, line) -> tuple[int, int, int]:
         columns = (0, 1, 2)
     cols = tuple(int(c) for c in columns)
     if len(cols) != 3 or len(set(cols)) != 3 or min(cols) < 0:
-        raise ValueError(f"columns: expected 3 distinct non-negative column indices, "
+        raise OptionError(f"columns: expected 3 distinct non-negative column indices, "
                          f"got {tuple(columns)!r}")
     if max(cols) >= ncols:
         raise ScanReadError(f"columns={cols} asks for column {max(cols)} (0-based) but there "
@@ -784,7 +784,7 @@ def _format_for(path: str, format: str | None, table: dict) -> Callable:
         check_choice(name, "format", FORMATS)
         ext = FORMATS[name].extensions[0]
         if table is WRITERS and FORMATS[name].writer is None:
-            raise ValueError(f"format: leafsurf cannot write {name!r}; writable formats: "
+            raise OptionError(f"format: leafsurf cannot write {name!r}; writable formats: "
                              f"{', '.join(formats(writable=True))}")
         return table[ext]
     ext = os.path.splitext(path)[1].lower()
@@ -792,7 +792,7 @@ def _format_for(path: str, format: str | None, table: dict) -> Callable:
         what = f"extension {ext!r}" if ext else "no extension"
         listed = ", ".join(sorted(table))
         if table is WRITERS:
-            raise ValueError(f"path: cannot write scans with {what}; writable: {listed}")
+            raise OptionError(f"path: cannot write scans with {what}; writable: {listed}")
         raise ScanReadError(f"unknown scan format ({what}); supported: {listed}", path)
     return table[ext]
 
@@ -833,7 +833,7 @@ def read_scan(path: str | os.PathLike, *, columns: Sequence[int] | None = None,
     path = os.fspath(path)
     reader = _format_for(path, format, READERS)
     if columns is not None and reader not in (_text_reader, _npy_reader):
-        raise ValueError("columns: applies to text and .npy scans only")
+        raise OptionError("columns: applies to text and .npy scans only")
     if os.path.isdir(path):
         raise ScanReadError("is a directory, not a scan file", path)
     if not os.path.exists(path):
