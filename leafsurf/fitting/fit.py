@@ -39,15 +39,15 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .._atomic import atomic_write, check_document, read_json
-from .._errors import FittingError, FormatError, option_hint
+from .._errors import FittingError, FormatError, OptionError, option_hint
 from .._tol import tol
-from .._validate import check_choice, check_resolution
+from .._validate import check_choice, check_count, check_resolution
 from .approximate import LP_MARGIN as _LP_MARGIN
 from ..scans.clean import clean as clean_cloud
 from .frame import PlaneFrame, check_height_field, fit_plane_frame
 from .outline import Outline, leaf_outline, simplify_outline
 from .reduce import METHODS, History, Reducer, snap_xy
-from ..scans.cloud import PointCloud, read_scan
+from ..scans.cloud import PointCloud, check_scan_points, read_scan
 from .triangulation import lin_metric
 
 __all__ = ["LeafFit", "fit_leaf", "merge_duplicates", "load_fit", "FIT_FORMAT", "FIT_VERSION",
@@ -68,15 +68,15 @@ _MIN_FIT_POINTS = 13
 def parse_accuracy(value: float | str) -> float:
     """Accuracy as a fraction of the z-range: ``0.01``, ``'1%'`` and ``'0.01'`` all mean 1 %.
 
-    Raises ValueError for anything not in (0, 1].
+    Raises OptionError (a ValueError) for anything not in (0, 1].
     """
     text = str(value).strip()
     try:
         acc = float(text[:-1]) / 100.0 if text.endswith("%") else float(text)
     except ValueError:
-        raise ValueError(f"accuracy: {value!r} is not a number or a percentage like '1%'") from None
+        raise OptionError(f"accuracy: {value!r} is not a number or a percentage like '1%'") from None
     if not (0.0 < acc <= 1.0):
-        raise ValueError(f"accuracy: must be in (0, 100%], got {value!r}")
+        raise OptionError(f"accuracy: must be in (0, 100%], got {value!r}")
     return acc
 
 
@@ -122,7 +122,7 @@ def initial_ring(outline: Outline, initial: Any, *, spacing: float,
             return outline.indices[simplify_outline(outline, tolerance=float(initial[4:]))]
         if initial.isdigit():
             return outline.indices[simplify_outline(outline, count=int(initial))]
-        raise ValueError(f"initial: {initial!r} is not 'auto', 'tol:T', a count or indices")
+        raise OptionError(f"initial: {initial!r} is not 'auto', 'tol:T', a count or indices")
     if isinstance(initial, tuple) and len(initial) == 2 and initial[0] in ("tolerance", "count"):
         kw = {initial[0]: initial[1]}
         return outline.indices[simplify_outline(outline, **kw)]
@@ -483,12 +483,16 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     if triangles == "auto":
         triangles = "metric" if method == "lin" and rule == "denoised" else "delaunay"
     acc = parse_accuracy(accuracy)
+    k = check_count(k, "k")
+    if max_points is not None:
+        max_points = check_count(max_points, "max_points")
+    gradient_neighbors = check_count(gradient_neighbors, "gradient_neighbors", minimum=6)
     if approximate is None:
         approximate = rule != "max"
     if compact is None:
         compact = rule == "denoised" and approximate
     if compact and rule != "denoised":
-        raise ValueError("compact: only with rule='denoised' (the maximum against a smooth "
+        raise OptionError("compact: only with rule='denoised' (the maximum against a smooth "
                          "surface is what the shortened fit keeps)")
     cloud = _as_cloud(scan, units=units, columns=columns)
     source_index = np.arange(len(cloud))
@@ -496,6 +500,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     if clean:
         cloud, report = clean_cloud(cloud)
         source_index = np.flatnonzero(report.keep)
+        _check_cleaned(cloud, report)
         cleaning = report.to_dict()
         cleaning.pop("keep", None)
     fr, frame_reason, blade = _choose_frame(cloud.points, frame, base)
@@ -529,6 +534,19 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         return _with_frame_note(fit, f"; fitted along the refined centre line: {n1} points, "
                                      f"{n2} along the unrefined one")
     return fit
+
+
+def _check_cleaned(cloud: PointCloud, report) -> None:
+    """The cleaned cloud must still make a scan (:func:`check_scan_points`), or FittingError
+    saying that the cleaning left too little."""
+    from .._errors import ScanReadError
+
+    try:
+        check_scan_points(cloud.points)
+    except ScanReadError as exc:
+        raise FittingError(f"after cleaning ({report.removed} of "
+                           f"{report.removed + len(cloud)} points removed): {exc.reason}; "
+                           "try clean=False (--no-clean)") from None
 
 
 def _with_frame_note(fit: "LeafFit", note: str) -> "LeafFit":
@@ -690,9 +708,12 @@ def _as_cloud(scan, *, units, columns) -> PointCloud:
     if isinstance(scan, (str, os.PathLike)):
         return read_scan(scan, units=units, columns=columns)
     if isinstance(scan, PointCloud):
-        return scan if units is None else PointCloud(scan.points, units, scan.source,
-                                                     scan.columns)
-    return PointCloud(np.asarray(scan, float), units)
+        cloud = scan if units is None else PointCloud(scan.points, units, scan.source,
+                                                      scan.columns)
+    else:
+        cloud = PointCloud(np.asarray(scan, float), units)
+    check_scan_points(cloud.points, cloud.source)
+    return cloud
 
 
 def _choose_frame(points: np.ndarray, frame: str, base):
