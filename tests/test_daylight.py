@@ -17,7 +17,7 @@ from leafsurf._errors import LeafsurfError
 from leafsurf.canopy.daylight import light_day, plot_day, write_day_csv
 from leafsurf.canopy.light import plot_light, sky_directions
 from leafsurf.canopy.sun import clear_sky_day, day_times, solar_position, weather_day
-from leafsurf.canopy.turbid import G, gap_fraction, random_layer
+from leafsurf.canopy.turbid import gap_fraction, random_layer
 from leafsurf.canopy.usd import write_leaf_primvar, write_usd_canopy
 from leafsurf.cli import main
 from test_light import canopy  # noqa: F401  (fixture)

@@ -11,12 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common import SHARED_DIR
 from leafsurf.lsystem import LSystemError, format_lstring, interpret, read_lpy
 from leafsurf.canopy.plants import build_canopy, grow, load_model, plot_canopy
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "lsystem_examples"
-REF = ROOT.parent / "shared" / "lpy-reference"
+REF = SHARED_DIR / "lpy-reference"
 MODELS = ["soybean_shoot", "sugarbeet_rosette", "soybean_rows"]
 
 

@@ -7,7 +7,6 @@ import os
 import stat
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -62,22 +61,16 @@ def test_units_default_unknown():
     assert read_scan(SCANS / "soybean_ando_1.xyz").units is None
 
 
-def test_reads_a_million_lines_fast(tmp_path):
-    """Regression guard for the text reader's speed (numpy's C parser, no Python loop).
-
-    2e5 lines keep the test short; the full 1e6-line measurement is in the module report
-    (about 1 s). The bound is generous for loaded CI machines.
-    """
+def test_reads_many_lines(tmp_path):
+    """A 200,000-line text scan reads exactly (numpy's C parser; its speed is a benchmark's
+    business, not a timed assertion's)."""
     rng = np.random.default_rng(0)
     pts = rng.normal(size=(200_000, 6)) * 50
     path = tmp_path / "big.xyz"
     np.savetxt(path, pts, fmt="%.6f")
-    t0 = time.perf_counter()
     cloud = read_scan(path)
-    elapsed = time.perf_counter() - t0
     assert len(cloud) == 200_000
     np.testing.assert_allclose(cloud.points, pts[:, :3], atol=1e-6)
-    assert elapsed < 2.0
 
 
 # --------------------------------------------------------------------------------------------

@@ -96,7 +96,9 @@ def _cmd_fit(args) -> int:
             print(f"  (z-range over the leaf's plane; the midrib frame's heights span "
                   f"{s['height_range']:.4g}{u})")
         noise = fit.extra.get("noise", {})
-        print(f"  frame: {summary['frame']['reason']}")
+        reason = summary['frame']['reason']
+        print("  " + (reason if reason.startswith(("plane frame", "midrib frame"))
+                     else f"frame: {reason}"))
         if fit.extra.get("triangles") == "metric":
             print("  triangles: Delaunay under the surface's Hessian metric (anisotropic)")
         print(f"  noise estimate: RMS {noise.get('rms', float('nan')):.4g}{u} "
