@@ -154,12 +154,5 @@ def _include_results(app, docname, source) -> None:
     source[0] += "".join(parts)
 
 
-def _optional_pages(app, docname, source) -> None:
-    """List the pages other work adds (``lpy_support.md``) in the index when they exist."""
-    if docname == "index" and (HERE / "lpy_support.md").exists():
-        source[0] = source[0].replace("\napi\n", "\napi\nlpy_support\n", 1)
-
-
 def setup(app):
     app.connect("source-read", _include_results)
-    app.connect("source-read", _optional_pages)
