@@ -271,7 +271,7 @@ def test_cli_build_exit_code_and_messages(tmp_path):
            "--min-points", "100", "--method", "lin", "--accuracy", "10%", "--rule", "rms"]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 3, r.stderr
-    assert "label 5: FAILED: FittingError" in r.stdout
+    assert "label 5: FAILED: ScanReadError" in r.stdout and "collinear" in r.stdout
     assert "label 9: skipped (20 points < 100)" in r.stdout
     assert "0 leaves fitted" in r.stdout and "1 failed" in r.stdout
     r = subprocess.run(cmd[:10] + ["--workers", "-1"], capture_output=True, text=True,

@@ -31,7 +31,7 @@ import io
 import os
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Callable, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 
@@ -336,6 +336,57 @@ def _line_of_row(body: bytes, first_line: int, row: int, sep: bytes | None) -> i
     raise IndexError(row)   # pragma: no cover
 
 
+class TextTable(NamedTuple):
+    """A text scan split into its header and its numeric body (:func:`text_table`)."""
+
+    path: str
+    data: bytes          # the whole file, without a UTF-8 byte-order mark
+    offset: int          # where the body starts in ``data``
+    skipped: int         # header lines before it
+    body: bytes
+    sep: bytes | None    # b";", b"," or None (whitespace)
+    ncols: int           # fields on the body's first line
+    first_line: int      # 1-based line number of the body's first line
+
+    def values(self) -> np.ndarray:
+        """The body as an (n, ncols) float64 array; :class:`ScanReadError` names the first
+        bad line."""
+        try:
+            return np.loadtxt(io.BytesIO(self.body), dtype=np.float64,
+                              delimiter=self.sep.decode() if self.sep else None,
+                              comments=None, ndmin=2)
+        except ValueError as exc:
+            _find_bad_line(self.body, self.first_line, self.path, self.ncols, self.sep)
+            raise ScanReadError(f"cannot parse the numbers ({exc})", self.path) from None
+
+
+def text_table(path: str) -> TextTable:
+    """Split a text scan into header and body and find its separator and column count (the
+    first steps of :func:`read_text`, shared with the labelled-plant reader).
+
+    Raises
+    ------
+    ScanReadError
+        An empty file, or no numeric data after the header.
+    """
+    with open(path, "rb") as fh:
+        data = fh.read()
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    if not data or data.isspace():
+        raise ScanReadError("empty file", path)
+    offset, skipped = _split_header(data)
+    body = data[offset:]
+    if not body or body.isspace():
+        raise ScanReadError(f"no numeric data after {skipped} header line(s)", path)
+    first_line = skipped + 1
+    end = body.find(b"\n")
+    first = body if end < 0 else body[:end]
+    sep = b";" if b";" in first else (b"," if b"," in first else None)
+    ncols = len(_fields(first, sep))
+    return TextTable(path, data, offset, skipped, body, sep, ncols, first_line)
+
+
 def read_text(path: str, *, columns: Sequence[int] | None = None
               ) -> tuple[np.ndarray, tuple[int, int, int]]:
     """Read a whitespace-, comma- or semicolon-separated text scan.
@@ -367,31 +418,13 @@ def read_text(path: str, *, columns: Sequence[int] | None = None
         Empty file, no data, non-numeric or empty field, fewer than 3 or inconsistent columns,
         NaN or inf; the message names the file and the 1-based line.
     """
-    with open(path, "rb") as fh:
-        data = fh.read()
-    if data.startswith(b"\xef\xbb\xbf"):
-        data = data[3:]
-    if not data or data.isspace():
-        raise ScanReadError("empty file", path)
-    offset, skipped = _split_header(data)
-    body = data[offset:]
-    if not body or body.isspace():
-        raise ScanReadError(f"no numeric data after {skipped} header line(s)", path)
-    first_line = skipped + 1
-    end = body.find(b"\n")
-    first = body if end < 0 else body[:end]
-    sep = b";" if b";" in first else (b"," if b"," in first else None)
-    ncols = len(_fields(first, sep))
+    table = text_table(path)
+    body, sep, ncols, first_line = table.body, table.sep, table.ncols, table.first_line
     if ncols < 3:
         raise ScanReadError(f"only {ncols} column(s); need at least 3 (x y z)", path,
                             first_line)
     cols = _pick_columns(columns, ncols, path, first_line)
-    try:
-        values = np.loadtxt(io.BytesIO(body), dtype=np.float64,
-                            delimiter=sep.decode() if sep else None, comments=None, ndmin=2)
-    except ValueError as exc:
-        _find_bad_line(body, first_line, path, ncols, sep)
-        raise ScanReadError(f"cannot parse the numbers ({exc})", path) from None
+    values = table.values()
     if values.shape[1] != ncols:      # pragma: no cover - loadtxt checks this itself
         _find_bad_line(body, first_line, path, ncols, sep)
     pts = np.ascontiguousarray(values[:, cols])

@@ -32,7 +32,6 @@ Examples
 
 from __future__ import annotations
 
-import io
 import os
 import re
 from collections.abc import Sequence
@@ -42,7 +41,7 @@ import numpy as np
 
 from .._errors import ScanReadError
 from .._validate import check_array
-from .cloud import MIN_POINTS, _fields, _find_bad_line, _split_header, check_scan_points
+from .cloud import MIN_POINTS, check_scan_points, text_table
 
 __all__ = ["LabelledCloud", "Organ", "read_labelled", "split_organs", "filename_metadata",
            "MIN_ORGAN_POINTS", "MAX_LABELS"]
@@ -145,21 +144,9 @@ def _text_header_names(data: bytes, offset: int) -> list[str]:
 
 
 def _read_text_labelled(path: str, label, columns) -> tuple[np.ndarray, np.ndarray, str]:
-    with open(path, "rb") as fh:
-        data = fh.read()
-    if data.startswith(b"\xef\xbb\xbf"):
-        data = data[3:]
-    if not data or data.isspace():
-        raise ScanReadError("empty file", path)
-    offset, skipped = _split_header(data)
-    body = data[offset:]
-    if not body or body.isspace():
-        raise ScanReadError(f"no numeric data after {skipped} header line(s)", path)
-    first_line = skipped + 1
-    end = body.find(b"\n")
-    first = body if end < 0 else body[:end]
-    sep = b";" if b";" in first else (b"," if b"," in first else None)
-    ncols = len(_fields(first, sep))
+    table = text_table(path)
+    data, offset, skipped = table.data, table.offset, table.skipped
+    ncols, first_line = table.ncols, table.first_line
     names = _text_header_names(data, offset)
     if label is None:
         label = "label" if "label" in names else 3
@@ -181,12 +168,7 @@ def _read_text_labelled(path: str, label, columns) -> tuple[np.ndarray, np.ndarr
     if col in cols:
         raise ScanReadError(f"--label-column: column {col} is also an x, y, z column {cols}",
                             path)
-    try:
-        values = np.loadtxt(io.BytesIO(body), dtype=np.float64,
-                            delimiter=sep.decode() if sep else None, comments=None, ndmin=2)
-    except ValueError as exc:
-        _find_bad_line(body, first_line, path, ncols, sep)
-        raise ScanReadError(f"cannot parse the numbers ({exc})", path) from None
+    values = table.values()
     return np.ascontiguousarray(values[:, cols]), _labels_from(values[:, col], path, what), what
 
 
