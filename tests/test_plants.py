@@ -17,7 +17,7 @@ from leafsurf.canopy.plants import build_canopy, grow, load_model, plot_canopy
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "lsystem_examples"
 REF = ROOT.parent / "shared" / "lpy-reference"
-MODELS = ["soybean_shoot", "sugarbeet_rosette", "soybean_rows"]
+MODELS = ["soybean_shoot", "sugarbeet_rosette", "soybean_rows", "maize"]
 
 
 def _png_ok(path: Path) -> None:
@@ -295,3 +295,20 @@ def test_model_that_places_its_plants_gets_a_plant_id_each():
                         for p in range(6)])
     d = np.linalg.norm(centres[:, None] - centres[None], axis=2)
     assert d[~np.eye(6, dtype=bool)].min() > 100
+
+
+def test_maize_is_distichous_with_leaves_by_rank():
+    """maize.py: successive leaves turned by 180 degrees about the stem, blade lengths and
+    insertion angles set by rank (rank 1 the lowest), every blade arching more with age."""
+    it = grow(EXAMPLES / "maize.py", 8)
+    assert len(it.leaves) == 8
+    heads = np.array([lf.heading for lf in it.leaves])
+    side = heads[:, :2] / np.linalg.norm(heads[:, :2], axis=1, keepdims=True)
+    # alternate sides: each leaf's horizontal heading opposite to the one below
+    np.testing.assert_allclose(np.einsum("ij,ij->i", side[1:], side[:-1]), -1.0, atol=1e-9)
+    length = [lf.params["length"] for lf in it.leaves]
+    assert length == sorted(length) and length[0] < 0.6 * length[-1]
+    elevation = np.degrees(np.arcsin(heads[:, 2]))
+    assert np.all(np.diff(elevation) > 0)              # upper leaves more erect
+    bend = [lf.params["bend"] for lf in it.leaves]
+    assert bend == sorted(bend, reverse=True)          # the oldest arches most

@@ -496,7 +496,93 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         source_index = np.flatnonzero(report.keep)
         cleaning = report.to_dict()
         cleaning.pop("keep", None)
+    opts = dict(method=method, accuracy=acc, rule=rule, initial=initial, k=k,
+                max_points=max_points, approximate=approximate, compact=compact,
+                triangles=triangles, gradient_neighbors=gradient_neighbors,
+                progress=progress, cloud=cloud, source_index=source_index,
+                cleaning=cleaning)
     fr, frame_reason, blade = _choose_frame(cloud.points, frame, base)
+    fit = _fit_chosen(fr, frame_reason, blade, base=base, blade_only=blade_only, **opts)
+    if frame != "auto" or not isinstance(fr, PlaneFrame):
+        return fit
+    fold = check_height_field(fr.to_local(cloud.points))
+    if not near_fold(fold):
+        return fit
+    from .midrib import choose_frame
+
+    try:                                     # near the thresholds: fit in both, keep the better
+        mf, why = choose_frame(cloud.points, frame="midrib",
+                               **({} if base is None else {"base": base}))
+        why = why.replace("(asked for)", "(compared with the plane frame)")
+        blade2 = np.asarray(mf.midrib.blade_mask, bool)
+        other = _fit_chosen(mf, why, blade2, base=base, blade_only=False, **opts)
+    except FittingError as exc:
+        return _with_comparison(fit, None, f"the midrib frame failed: {exc}")
+    return _better_frame(fit, other)
+
+
+#: a plane-frame fit is compared with the midrib frame's when its fold check is this close to
+#: the thresholds (fractions of ``tol.fold_fraction`` and ``tol.thickness_ratio``) or this many
+#: of its points are near-vertical (edge-on in the plane frame): the Ando height-field scans
+#: score at most 0.4, 0.78 and 4.7 %, the arched leaves of issue 20 0.9-1.0 and 19-25 %
+_NEAR_FOLD, _NEAR_THICK, _NEAR_STEEP = 0.5, 0.8, 0.10
+#: 3D RMS / spacing within this factor counts as equal: then the fit with fewer points wins
+_RMS_TIE = 1.1
+
+
+def near_fold(fold) -> bool:
+    """Whether a plane frame's :class:`~leafsurf.fitting.frame.FoldCheck` is close enough to
+    the fold thresholds (or edge-on enough) that :func:`fit_leaf` with ``frame='auto'`` fits
+    the leaf in the midrib frame too and keeps the better fit."""
+    return (fold.fold_fraction >= _NEAR_FOLD * tol.fold_fraction
+            or fold.thickness_ratio >= _NEAR_THICK * tol.thickness_ratio
+            or fold.steep_fraction >= _NEAR_STEEP)
+
+
+def _frame_summary(fit: "LeafFit") -> dict:
+    st = fit.stats
+    return {"kind": "plane" if isinstance(fit.frame, PlaneFrame) else "midrib",
+            "n_points": int(fit.n_points),
+            "rms_3d_over_spacing": float(st.get("rms_3d_over_spacing", np.nan)),
+            "rms_over_noise": float(st.get("rms_over_noise", np.nan)),
+            "noise_rms_percent": float(fit.extra["noise"]["rms_percent"])}
+
+
+def _better_frame(plane: "LeafFit", midrib: "LeafFit") -> "LeafFit":
+    """Of two fits of one leaf, the one that represents the scan better: lower 3D RMS over
+    the point spacing, and when those are within :data:`_RMS_TIE` of each other, fewer
+    points (ties: the plane frame). Both are reported in ``extra['frame_comparison']``."""
+    a = plane.stats["rms_3d_over_spacing"]
+    b = midrib.stats["rms_3d_over_spacing"]
+    if max(a, b) <= _RMS_TIE * min(a, b):
+        keep_midrib = midrib.n_points < plane.n_points
+        how = "3D RMS / spacing within 10 %, so the fewer points"
+    else:
+        keep_midrib = b < a
+        how = "the lower 3D RMS / spacing"
+    kept, lost = (midrib, plane) if keep_midrib else (plane, midrib)
+    note = (f"fitted in both frames (the plane frame's fold check is near its thresholds), "
+            f"kept the {'midrib' if keep_midrib else 'plane'} frame by {how}: "
+            f"{kept.n_points} points, 3D RMS {kept.stats['rms_3d_over_spacing']:.2f} x spacing; "
+            f"the {'plane' if keep_midrib else 'midrib'} frame: {lost.n_points} points, "
+            f"{lost.stats['rms_3d_over_spacing']:.2f} x spacing")
+    return _with_comparison(kept, lost, note)
+
+
+def _with_comparison(kept: "LeafFit", other: "LeafFit | None", note: str) -> "LeafFit":
+    extra = dict(kept.extra)
+    extra["frame_reason"] = extra["frame_reason"] + "; " + note
+    extra["frame_comparison"] = {"kept": _frame_summary(kept),
+                                 "other": None if other is None else _frame_summary(other),
+                                 "note": note}
+    return dataclasses.replace(kept, extra=extra)
+
+
+def _fit_chosen(fr, frame_reason: str, blade: np.ndarray, *, base, blade_only: bool,
+                **opts) -> "LeafFit":
+    """:func:`fit_leaf` in a chosen frame: the petiole left out where asked, and in a midrib
+    frame the more compact of the fits along the refined and the unrefined centre lines."""
+    cloud = opts["cloud"]
     petiole = _petiole_record(fr.midrib) if hasattr(fr, "midrib") else None
     if blade_only and blade.all():
         from .midrib import find_midrib
@@ -507,11 +593,6 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
             fr = fit_plane_frame(cloud.points[blade])
             frame_reason += f"; petiole ({mid.petiole_length:.3g} long) left out"
             petiole = _petiole_record(mid)
-    opts = dict(method=method, accuracy=acc, rule=rule, initial=initial, k=k,
-                max_points=max_points, approximate=approximate, compact=compact,
-                triangles=triangles, gradient_neighbors=gradient_neighbors,
-                progress=progress, cloud=cloud, source_index=source_index,
-                cleaning=cleaning)
     fit = _fit_in_frame(fr, blade, frame_reason, petiole, **opts)
     other = _unrefined_alternative(cloud.points, fr)
     if other is not None:                      # two centre lines: the more compact fit

@@ -42,7 +42,7 @@ from .._errors import FittingError, FormatError
 from .._validate import check_resolution
 
 __all__ = ["LeafTemplate", "template_from_fit", "load_template", "TEMPLATE_FORMAT",
-           "TEMPLATE_VERSION", "transport_frames"]
+           "TEMPLATE_VERSION", "transport_frames", "planar_bending", "POSES"]
 
 TEMPLATE_FORMAT = "leafsurf-template"
 #: refinement of CUB triangles at which the stored blade area is measured
@@ -54,6 +54,16 @@ ANDO_LICENSE = ("MIT License, Copyright (c) 2020 oceam (scan data from "
 ANDO_ATTRIBUTION = ("Ando, R., Ozasa, Y. & Guo, W. (2021). Robust Surface Reconstruction of "
                     "Plant Leaves from 3D Point Clouds. Plant Phenomics, 2021, 3184185. "
                     "doi:10.34133/2021/3184185")
+
+PRBONN_LICENSE = ("MIT License, Copyright (c) 2020 Nived Chebrolu, Federico Magistri, Thomas "
+                  "Läbe, and Cyrill Stachniss, University of Bonn (scan data from "
+                  "PRBonn/4d_plant_registration)")
+PRBONN_ATTRIBUTION = ("Chebrolu, N., Magistri, F., Läbe, T. & Stachniss, C. (2021). "
+                      "Registration of spatio-temporal point clouds of plants for "
+                      "phenotyping. PLoS ONE 16(2): e0247243")
+#: scan file name part -> (license, attribution) of the shared scans' sources
+_KNOWN_SOURCES = {"_ando_": (ANDO_LICENSE, ANDO_ATTRIBUTION),
+                  "_4dplantreg_": (PRBONN_LICENSE, PRBONN_ATTRIBUTION)}
 
 
 def transport_frames(curve: np.ndarray, twist: np.ndarray | None = None,
@@ -294,8 +304,66 @@ def _width_profile(outline: np.ndarray, n: int = 41) -> np.ndarray:
     return np.column_stack([s, w])
 
 
+#: what :func:`template_from_fit` does with the scan's pose (see :func:`planar_bending`)
+POSES = ("remove", "keep")
+
+
+def planar_bending(bend_s: np.ndarray, curve: np.ndarray,
+                   twist: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The leaf's own arch, apart from its pose in the scanner.
+
+    A midrib measured in a scan turns three ways: about the blade's lateral axis (the arch:
+    the blade bending toward its upper or lower side, its shape), about its normal (a
+    sideways swing) and about its tangent (a twist); the last two come mostly from how the
+    leaf hung. This keeps the first alone: the body angular velocity of the measured frames
+    (:func:`transport_frames` with ``twist``) about the lateral axis, integrated into a
+    planar midrib in the template's (x, z) plane with the same arc length, and no twist.
+
+    Parameters
+    ----------
+    bend_s : (k,) float
+        Arc length of the samples, units of the blade length (0 to 1).
+    curve : (k, 3) float
+        The measured midrib, template coordinates (starting at the origin along +x).
+    twist : (k,) float
+        The measured twist, radians.
+
+    Returns
+    -------
+    curve : (k, 3) float
+        The planar midrib (y = 0), template coordinates.
+    twist : (k,) float
+        Zeros.
+    pose : dict
+        What was taken out: ``sideways`` the measured midrib's largest lateral deviation
+        from its arch plane and ``twist_degrees`` the largest |twist|, both in units of the
+        blade length / degrees.
+    """
+    from .instance import _log, _orthonormal
+
+    bs = np.asarray(bend_s, float)
+    c = np.asarray(curve, float)
+    tan, lat, nor = transport_frames(c, twist)
+    fr = _orthonormal(np.stack([tan, lat, nor], axis=2))
+    ds = np.diff(bs)
+    w = _log(np.einsum("kji,kjl->kil", fr[:-1], fr[1:]))     # rotation vector per interval
+    theta = np.concatenate([[0.0], np.cumsum(w[:, 1])])        # pitch about the lateral axis
+    mid = 0.5 * (theta[1:] + theta[:-1])
+    step = np.column_stack([np.cos(mid), np.zeros_like(mid), -np.sin(mid)]) * ds[:, None]
+    planar = np.vstack([np.zeros(3), np.cumsum(step, axis=0)])
+    # the measured curve's deviation from the plane through its start spanned by +x and the
+    # direction of its largest extent normal to x
+    q = c - c[0]
+    _, _, vt = np.linalg.svd(q[:, 1:] - q[:, 1:].mean(axis=0), full_matrices=False)
+    off = q[:, 1:] @ np.array([-vt[0, 1], vt[0, 0]])
+    pose = {"sideways": float(np.ptp(off)),
+            "twist_degrees": float(np.degrees(np.abs(np.asarray(twist, float)).max()))}
+    return planar, np.zeros(len(bs)), pose
+
+
 def template_from_fit(fit, *, species: str, license: str | None = None,
-                      attribution: str | None = None, base=None) -> LeafTemplate:
+                      attribution: str | None = None, base=None,
+                      pose: str = "remove") -> LeafTemplate:
     """Normalize a :class:`leafsurf.fitting.fit.LeafFit` into a template.
 
     Midrib-frame fits are already in (s, t, h): divided by the blade length L (the midrib's
@@ -308,7 +376,16 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
     the relief is the height field over the plane turned so the chord runs along +x,
     shifted so the base is at the origin; their bending is a straight midrib (the arch stays
     in the relief).
+
+    ``pose='remove'`` (the default) keeps of a midrib-frame fit's bending only the arch in
+    the leaf's own plane (:func:`planar_bending`): the sideways swing and the twist it had
+    in the scanner are its pose, not its shape, and are recorded in ``stats['scan_pose']``;
+    ``pose='keep'`` keeps the measured midrib and twist as they were.
     """
+    from .._validate import check_choice
+
+    check_choice(pose, "pose", POSES)
+    scan_pose = None
     from ..fitting.midrib import MidribFrame, find_midrib
 
     fr = fit.frame
@@ -325,6 +402,8 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
         curve = (c_k - m.curve[0]) @ R.T / L
         bend_s = s_k / L
         twist = np.interp(s_k, m.arclength, np.asarray(m.twist, float))
+        if pose == "remove":
+            curve, twist, scan_pose = planar_bending(bend_s, curve, twist)
         outline_st = fit.outline / L
         vertices = sth / L
         petiole = float(m.petiole_length) / L
@@ -376,17 +455,19 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
         outline_st = outline_st[::-1].copy()
     wp = _width_profile(outline_st)
     src = fit.source
-    is_ando = bool(src) and "_ando_" in os.path.basename(src)
+    known = next((v for k, v in _KNOWN_SOURCES.items()
+                  if src and k in os.path.basename(src)), ("", ""))
     tmpl = LeafTemplate(
         species=species, method=fit.method, vertices=vertices, triangles=tris, gradients=grads,
         bend_s=bend_s, midrib=curve, twist=twist, outline=outline_st, width_profile=wp,
         area=0.0, length=L, width=float(wp[:, 1].max() * L),
         petiole_length=petiole, units=fit.units, source=os.path.basename(src) if src else None,
         accuracy=fit.accuracy, rule=fit.rule, frame=frame_kind,
-        license=license if license is not None else (ANDO_LICENSE if is_ando else ""),
-        attribution=attribution if attribution is not None else (ANDO_ATTRIBUTION if is_ando
-                                                                 else ""),
+        license=license if license is not None else known[0],
+        attribution=attribution if attribution is not None else known[1],
         stats={k: fit.stats[k] for k in ("n_points", "n_scan_points", "max_error", "rms_error")
                if k in fit.stats})
+    if scan_pose is not None:
+        tmpl.stats["scan_pose"] = scan_pose
     return replace(tmpl, area=float(tmpl.mesh(resolution=AREA_RESOLUTION if fit.method == "cub"
                                               else None).area))

@@ -28,6 +28,11 @@ __all__ = [
     "HEIGHTS",
     "OUTLINES",
     "synthetic_leaf",
+    "strap_outline",
+    "valley",
+    "CREASES",
+    "creased_leaf",
+    "arched_strap",
 ]
 
 HeightFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -68,6 +73,110 @@ def lobed_outline(radius: float = 40.0, lobes: int = 5, depth: float = 0.6, n: i
     # close through a short petiole notch at the base (the origin side)
     base = np.array([[-0.08 * radius, 0.0]])
     return np.vstack([pts, base]) + np.array([0.08 * radius, 0.0])
+
+
+def strap_outline(length: float = 100.0, width: float = 10.0, n: int = 400) -> np.ndarray:
+    """A grass blade: parallel margins over most of its length, the base (ligule end) square
+    and full width, the last ``2 * width`` tapering to a blunt tip. Base at x = 0, tip at
+    x = ``length``, the midrib along y = 0.
+
+    Returns
+    -------
+    (n, 2) float
+        Counter-clockwise polygon vertices (not closed).
+    """
+    m = n // 2
+    x = np.linspace(0.0, length, m)
+    taper = np.clip((length - x) / (2.0 * width), 0.0, 1.0) ** 0.5
+    half = 0.5 * width * np.maximum(taper, 0.08)
+    lower = np.column_stack([x, -half])
+    upper = np.column_stack([x[::-1], half[::-1]])
+    return np.vstack([lower, upper])
+
+
+def _vfold(x, y):
+    """V-folded along the midrib: height proportional to |y| (a crease at y = 0), slope 0.3."""
+    return 0.3 * np.abs(np.asarray(y, float)) + 0.0 * np.asarray(x, float)
+
+
+def valley(width: float, *, depth: float = 1.0, offset: float = 2.5) -> HeightFn:
+    """A flat strap with one V-shaped valley (a vein) along x: ``depth`` deep, ``width`` wide
+    (scan units) at the top, centred at y = ``offset``; a shallow tilt across (slope 0.05) so
+    the z-range is not the valley alone."""
+    half = 0.5 * float(width)
+
+    def fn(x, y):
+        y = np.asarray(y, float)
+        v = depth * np.clip(1.0 - np.abs(y - offset) / half, 0.0, None)
+        return 0.05 * y - v + 0.0 * np.asarray(x, float)
+
+    return fn
+
+
+#: the creased synthetic leaves of :func:`creased_leaf`: kind -> valley width in point spacings
+#: (None: the V-fold along the midrib)
+CREASES: dict[str, float | None] = {"vfold": None, "valley1": 1.0, "valley2": 2.0,
+                                    "valley3": 3.0}
+
+
+def creased_leaf(kind: str = "vfold", *, n: int = 6000, noise_percent: float = 0.0,
+                 seed: int | None = 0) -> SyntheticLeaf:
+    """A strap leaf (:func:`strap_outline`, 100 x 10) with a crease whose truth is known.
+
+    Parameters
+    ----------
+    kind : {'vfold', 'valley1', 'valley2', 'valley3'}
+        ``'vfold'``: V-folded along its midrib (:func:`_vfold`); ``'valleyK'``: flat with a
+        V-shaped valley K point spacings wide (:func:`valley`), the spacing being
+        ``sqrt(area / n)``.
+    n : int
+        Points, scattered uniformly.
+    noise_percent : float
+        Gaussian noise on z, standard deviation in percent of the true surface's z-range
+        over the samples.
+    seed : int or None
+    """
+    if kind not in CREASES:
+        raise ValueError(f"kind: {kind!r} is not one of {sorted(CREASES)}")
+    outline = strap_outline()
+    spacing = float(np.sqrt(shapely.Polygon(outline).area / n))
+    fn = _vfold if CREASES[kind] is None else valley(CREASES[kind] * spacing)
+    clean = synthetic_leaf(outline, fn, n=n, seed=seed)
+    sigma = 0.01 * noise_percent * float(np.ptp(clean.points[:, 2]))
+    if sigma <= 0:
+        return clean
+    rng = np.random.default_rng(None if seed is None else seed + 1)
+    pts = clean.points.copy()
+    pts[:, 2] += rng.normal(0.0, sigma, size=len(pts))
+    return SyntheticLeaf(pts, fn, outline, sigma)
+
+
+def arched_strap(arch_degrees: float = 120.0, *, n: int = 6000, length: float = 100.0,
+                 width: float = 10.0, fold: float = 0.3, noise: float = 0.0,
+                 seed: int | None = 0) -> np.ndarray:
+    """Points of a V-folded strap leaf (:func:`strap_outline`, height ``fold * |t|`` over
+    its midrib) bent along a circular arc in the (x, z) plane through ``arch_degrees``
+    (the midrib's tangent turns from +x by that much: 180 is a U, more hangs the tip below
+    the base's level back toward it). Uniform over the blade's area.
+
+    Returns
+    -------
+    (n, 3) float
+        Scan coordinates: the base at the origin, the midrib starting along +x, the arch
+        bending toward +z; Gaussian noise of standard deviation ``noise`` along the normal.
+    """
+    rng = np.random.default_rng(seed)
+    flat = synthetic_leaf(strap_outline(length, width), lambda x, y: fold * np.abs(y), n=n,
+                          seed=seed)
+    s, t, h = flat.points.T
+    if noise > 0:
+        h = h + rng.normal(0.0, noise, size=len(h))
+    theta = np.radians(float(arch_degrees))
+    if theta == 0:
+        return np.column_stack([s, t, h])
+    r = length / theta
+    a = s / r
+    return np.column_stack([r * np.sin(a) - h * np.sin(a), t, r * (1 - np.cos(a)) + h * np.cos(a)])
 
 
 def _flat(x, y):

@@ -1,0 +1,69 @@
+"""Creases against the default rule (issue 20): synthetic strap leaves V-folded along their
+midrib, or with a valley 1-3 point spacings wide (:func:`leafsurf.scans.synthetic.creased_leaf`),
+clean and with noise of 0.1-3 % of the z-range, fitted at 1 % with the default rule
+(``'denoised'``) and the seed's (``'max'``), against the TRUE surface.
+
+Run:  python benchmarks/bench_creases.py           (LIN and CUB, about 2 minutes on 2 cores)
+      python benchmarks/bench_creases.py --quick   (LIN, clean and 1 % noise)
+
+Columns: rms% / max% the RMS and maximum deviation of the fit from the true surface over the
+samples' (x, y), along the fit's normal, in % of the true z-range; pts the fitted points;
+rms/noise the RMS deviation from the truth over the noise RMS (noisy rows).
+Targets: clean: default rms within 10 % of the seed's, default max <= 3 x 1 %;
+noisy: default rms <= 0.7 x the noise RMS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+
+def deviation(fit, leaf) -> tuple[float, float]:
+    """RMS and max |fit - truth| (% of the true z-range) at the samples' (x, y), measured
+    along the fit's frame normal."""
+    xy = leaf.points[:, :2]
+    truth = np.column_stack([xy, leaf.truth(xy[:, 0], xy[:, 1])])
+    local = fit.frame.to_local(truth)
+    f = np.asarray(fit(local[:, 0], local[:, 1]), float)
+    ok = np.isfinite(f)
+    d = np.abs(f[ok] - local[ok, 2])
+    zr = float(np.ptp(truth[:, 2]))
+    return 100 * float(np.sqrt(np.mean(d ** 2))) / zr, 100 * float(d.max()) / zr
+
+
+def main(argv=None) -> int:
+    from leafsurf.fitting.fit import fit_leaf
+    from leafsurf.scans.synthetic import CREASES, creased_leaf
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args(argv)
+    methods = ("lin",) if args.quick else ("lin", "cub")
+    noises = (0.0, 1.0) if args.quick else (0.0, 0.1, 0.5, 1.0, 3.0)
+    print(f"{'leaf':8s} {'noise%':>6s} {'m':3s} | {'default rms% max% pts':>22s} | "
+          f"{'seed rms% max% pts':>20s} | rms/noise def seed")
+    for kind in CREASES:
+        for pct in noises:
+            leaf = creased_leaf(kind, noise_percent=pct, seed=1)
+            for method in methods:
+                cols = []
+                for rule in ("denoised", "max"):
+                    fit = fit_leaf(leaf.points, method=method, accuracy="1%", rule=rule)
+                    cols.append((*deviation(fit, leaf), fit.n_points))
+                zr = float(np.ptp(leaf.truth(leaf.points[:, 0], leaf.points[:, 1])))
+                ratio = ("" if pct == 0 else
+                         f"{cols[0][0] / pct:6.2f} {cols[1][0] / pct:6.2f}")
+                print(f"{kind:8s} {pct:6.1f} {method:3s} | {cols[0][0]:7.2f} {cols[0][1]:6.2f} "
+                      f"{cols[0][2]:6d} | {cols[1][0]:6.2f} {cols[1][1]:6.2f} {cols[1][2]:6d} | "
+                      f"{ratio}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
