@@ -12,6 +12,8 @@ from leafsurf.lsystem import LSystem
 
 SPECIES = "maize"
 UNITS = "mm"
+#: blade width over length: an adult maize blade (the library's are seedling leaves)
+ASPECT = 0.09
 LEAF = ("length", "bend")
 
 

@@ -300,6 +300,7 @@ def test_model_that_places_its_plants_gets_a_plant_id_each():
 def test_maize_is_distichous_with_leaves_by_rank():
     """maize.py: successive leaves turned by 180 degrees about the stem, blade lengths and
     insertion angles set by rank (rank 1 the lowest), every blade arching more with age."""
+    assert load_model(EXAMPLES / "maize.py").aspect == load_model(EXAMPLES / "maize.lpy").aspect
     it = grow(EXAMPLES / "maize.py", 8)
     assert len(it.leaves) == 8
     heads = np.array([lf.heading for lf in it.leaves])

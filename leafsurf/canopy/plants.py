@@ -58,10 +58,33 @@ class PlantModel:
     species: str
     units: str = "mm"
     leaf_params: tuple[str, ...] = ("length", "bend")
+    #: maximum blade width over blade length of its leaves (``ASPECT`` in the model), None:
+    #: the templates' own (a grass model sets it: the library's blades may be seedlings')
+    aspect: float | None = None
 
     @property
     def meters_per_unit(self) -> float:
         return meters_per_unit(self.units, strict=True, what=f"model {self.name}: units")
+
+
+def _aspect(value, path: str) -> float | None:
+    """A model's ``ASPECT``: None, or a number in (0, 2]."""
+    if value is None:
+        return None
+    try:
+        a = float(value)
+    except (TypeError, ValueError):
+        a = float("nan")
+    if not 0 < a <= 2:
+        raise LeafsurfError(f"{path}: ASPECT (maximum blade width over length) must be a "
+                            f"number in (0, 2], got {value!r}")
+    return a
+
+
+def _lpy_number(text: str, name: str) -> float | None:
+    """A ``NAME = 0.1`` line of an .lpy file, or None."""
+    m = re.search(rf"^{name}\s*=\s*([0-9.eE+-]+)\s*(#.*)?$", text, re.M)
+    return float(m.group(1)) if m else None
 
 
 def _lpy_constant(text: str, name: str, default: str) -> str:
@@ -83,7 +106,8 @@ def load_model(path: str | os.PathLike) -> PlantModel:
             if not hasattr(mod, attr):
                 raise LeafsurfError(f"{path}: a plant model defines lsystem(age) and SPECIES")
         return PlantModel(name, mod.lsystem, mod.SPECIES, getattr(mod, "UNITS", "mm"),
-                          tuple(getattr(mod, "LEAF", ("length", "bend"))))
+                          tuple(getattr(mod, "LEAF", ("length", "bend"))),
+                          _aspect(getattr(mod, "ASPECT", None), path))
     if path.endswith(".lpy"):
         text = open(path, encoding="utf-8").read()
 
@@ -91,7 +115,8 @@ def load_model(path: str | os.PathLike) -> PlantModel:
             return _lpy_lsystem(_path, age)
 
         return PlantModel(name, lsys, _lpy_constant(text, "SPECIES", "soybean"),
-                          _lpy_constant(text, "UNITS", "mm"))
+                          _lpy_constant(text, "UNITS", "mm"),
+                          aspect=_aspect(_lpy_number(text, "ASPECT"), path))
     raise LeafsurfError(f"{path}: a plant model is a .py or .lpy file")
 
 
@@ -217,7 +242,8 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
             params = leaf.params or {}
             key = (k, round(float(params.get("bend", 0.0)) / bend_step) * bend_step)
             if key not in protos:
-                m = instance(templates[k], 1.0, bend=key[1], resolution=resolution)
+                m = instance(templates[k], 1.0, width=model.aspect, bend=key[1],
+                             resolution=resolution)
                 meshes.append(to_turtle_frame(m))
                 names.append(f"{model.species.replace(' ', '_')}_{k}_bend{key[1]:g}")
                 protos[key] = len(meshes) - 1

@@ -1059,3 +1059,116 @@ def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, si
     scale = np.fmax(sigma, local)
     w = _tukey(np.where(ok, e, np.inf) / scale, c)
     return np.where(ok, w, 0.0)
+
+
+# --------------------------------------------------------------------------- creases
+#: neighbours of the one-sided robust plane fits of :func:`restore_creases`
+_CREASE_K = 24
+#: a point's smoothed height counts as biased where the mean residual over its neighbours
+#: exceeds this many standard errors of that mean
+_CREASE_Z = 4.0
+#: directions of the one-sided stencils
+_CREASE_DIRS = 8
+#: points per batch of one-sided fits
+_CREASE_CHUNK = 20_000
+
+
+def restore_creases(points, z_smooth, *, sigma: float, noise_rms: float | None = None,
+                    k: int = _CREASE_K) -> tuple[np.ndarray, np.ndarray]:
+    """Put back the creases a smooth surface rounded: a V-fold along a midrib, a valley a
+    few spacings wide.
+
+    A local quadratic cannot follow a crease (a kink in the surface), so
+    :func:`denoise` rounds it off by about the slope change times its smallest bandwidth,
+    with the same sign over the crease's neighbourhood. Noise leaves residuals of mixed
+    sign. So where the residuals ``z - z_smooth`` over a point's ``k`` neighbours have a
+    mean more than ``_CREASE_Z`` of its standard errors from zero (a bias, not noise), the
+    height there is replaced by a one-sided robust plane fit: a plane through the point's
+    neighbours, iteratively reweighted (Tukey biweight in units of the noise) from the
+    nearest ones outward, so that the neighbours across the crease (far from the plane of
+    the point's own side) get no weight -- the piecewise fit of robust / sharp-feature MLS
+    (Fleishman, Cohen-Or & Silva 2005; Oztireli, Guennebaud & Gross 2009).
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        Height-field frame, scan units.
+    z_smooth : (n,) float
+        The smooth surface at the points (NaN where it has none).
+    sigma : float
+        Robust noise standard deviation, scan units.
+    noise_rms : float, optional
+        Noise RMS with its tails (default ``sigma``): the standard error of the residuals'
+        mean is ``noise_rms / sqrt(k)``.
+    k : int
+        Neighbours of each fit.
+
+    Returns
+    -------
+    z : (n,) float
+        ``z_smooth`` with the crease points' heights replaced.
+    crease : (n,) bool
+        The points replaced.
+    """
+    pts = check_array(points, "points", (None, 3))
+    zs = np.asarray(z_smooth, float)
+    n = len(pts)
+    k = min(int(k), n)
+    if k < 6:
+        return zs.copy(), np.zeros(n, bool)
+    sig = max(float(sigma), _SIGMA_FLOOR_REL * max(float(np.ptp(pts[:, 2])), 1e-300))
+    rms = max(sig, float(noise_rms) if noise_rms is not None else sig)
+    r = pts[:, 2] - zs
+    tree = cKDTree(pts[:, :2])
+    _, nb = tree.query(pts[:, :2], k=k, workers=-1)
+    rn = r[nb]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        smooth_ms = np.nanmean(rn ** 2, axis=1)
+    # candidates: the smooth surface misses the neighbourhood by more than noise does (the
+    # mean of k squared noise residuals is rms^2 within about sqrt(2 / k) of it)
+    crease = np.isfinite(smooth_ms) & np.isfinite(zs)
+    crease &= smooth_ms > (1.0 + _CREASE_Z * np.sqrt(2.0 / k)) * rms ** 2
+    out = zs.copy()
+    cand = np.flatnonzero(crease)
+    for start in range(0, len(cand), _CREASE_CHUNK):
+        idx = cand[start:start + _CREASE_CHUNK]
+        out[idx], better = _one_sided(pts, nb[idx], idx, smooth_ms[idx])
+        crease[idx[~better]] = False
+        out[idx[~better]] = zs[idx[~better]]
+    return out, crease
+
+
+def _one_sided(pts: np.ndarray, nb: np.ndarray, idx: np.ndarray,
+               smooth_ms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The best one-sided plane fit at points ``idx`` over their neighbours ``nb`` (m, k):
+    (height at each point, whether it fits the neighbourhood better than the smooth surface
+    did, its mean square residual ``smooth_ms``)."""
+    k = nb.shape[1]
+    q = pts[nb]                                        # (m, k, 3)
+    d = q[:, :, :2] - pts[idx, None, :2]
+    zz = q[:, :, 2]
+    A = np.concatenate([np.ones(d.shape[:2] + (1,)), d], axis=2)     # (m, k, 3)
+    dist2 = np.sum(d ** 2, axis=2)
+    h2 = np.median(dist2[:, -1]) + 1e-300
+    g = np.exp(-dist2 / h2)
+    # one-sided stencils (as ENO schemes choose them): the half-discs through the point in
+    # _CREASE_DIRS directions; the one a crease does not cross fits a plane best
+    ang = np.linspace(0.0, 2.0 * np.pi, _CREASE_DIRS, endpoint=False)
+    dirs = np.column_stack([np.cos(ang), np.sin(ang)])
+    side = np.einsum("mkj,dj->mdk", d, dirs) >= -1e-12 * np.sqrt(h2)  # (m, D, k)
+    w = side * g[:, None, :]
+    AtW = A[:, None, :, :] * w[..., None]                            # (m, D, k, 3)
+    M = np.einsum("mdki,mkj->mdij", AtW, A) + 1e-9 * h2 * np.eye(3)
+    b = np.einsum("mdki,mk->mdi", AtW, zz)
+    c = np.linalg.solve(M, b[..., None])[..., 0]                      # (m, D, 3)
+    res = zz[:, None, :] - np.einsum("mki,mdi->mdk", A, c)
+    wsum = np.maximum(w.sum(axis=2), 1e-300)
+    ok = side.sum(axis=2) >= 6
+    score = np.where(ok, np.sum(w * res ** 2, axis=2) / wsum, np.inf)
+    best = np.argmin(score, axis=1)
+    one = c[np.arange(len(idx)), best, 0]
+    # replace only where the one-sided plane explains the neighbourhood better than the
+    # smooth surface does (a kink, not a curved patch the smooth surface follows)
+    better = score[np.arange(len(idx)), best] < 0.5 * smooth_ms
+    return one, better

@@ -642,7 +642,7 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
                   source_index: np.ndarray, cleaning: dict | None) -> "LeafFit":
     """:func:`fit_leaf` once its frame is chosen: the blade's points ``cloud.points[blade]``
     in frame ``fr``, their outline, noise, denoised surface, reduction and 3D statistics."""
-    from .denoise import denoise, noise_estimate
+    from .denoise import denoise, noise_estimate, restore_creases
 
     local = fr.to_local(cloud.points[blade])
     source_index = source_index[blade]
@@ -660,9 +660,14 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
     noise = noise_estimate(data, z_range=z_range)
     surf = None
     target = z
+    n_crease = 0
     if rule == "denoised":
         surf = denoise(data, sigma=noise.sigma)
         target = np.where(np.isfinite(surf.z_smooth), surf.z_smooth, z)
+        # the creases (a V-fold midrib, a vein's valley) the smooth surface rounded
+        target, crease = restore_creases(data, target, sigma=noise.sigma,
+                                         noise_rms=surf.noise_rms)
+        n_crease = int(crease.sum())
     ring = _orient_ring(initial_ring(outline, initial, spacing=outline.alpha / 2.5,
                                      source_index=source_index), xy)
     gradients = None
@@ -689,6 +694,7 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
                                              "noisier_share": _noisier_share(surf)},
                                    "spacing": noise.spacing,
                                    "n_merged": int(len(local) - len(first)),
+                                   "n_crease_points": n_crease,
                                    "n_outside_outline": n_excluded,
                                    "approximate": bool(approximate),
                                    "triangles": triangles,

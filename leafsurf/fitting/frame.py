@@ -7,7 +7,7 @@ plane) and back. It is a rigid motion, so distances and units are unchanged.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -121,6 +121,8 @@ class FoldCheck:
         Fraction of points whose local normal is within about 11 degrees of the plane.
     is_height_field : bool
         ``fold_fraction <= tol.fold_fraction`` and ``thickness_ratio <= tol.thickness_ratio``.
+    over_sheet : (n,) bool or None
+        The points counted in ``fold_fraction``.
     """
 
     thickness_ratio: float
@@ -128,6 +130,8 @@ class FoldCheck:
     steep_fraction: float
     spacing: float
     is_height_field: bool
+    #: (n,) bool, which points lie over another sheet (None when not computed)
+    over_sheet: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def __str__(self) -> str:
         verdict = "single-valued height field" if self.is_height_field else "FOLDS over its plane"
@@ -175,4 +179,4 @@ def check_height_field(local_points, *, spacing: float | None = None, sheet_gap:
     steep = float(np.mean(np.abs(vec[:, 2, 0]) < 0.2))
     frac = float(bad.mean())
     ok = frac <= tol.fold_fraction and thickness <= tol.thickness_ratio
-    return FoldCheck(thickness, frac, steep, float(spacing), ok)
+    return FoldCheck(thickness, frac, steep, float(spacing), ok, bad)

@@ -915,6 +915,33 @@ class MidribFrame:
 # choosing the frame
 # --------------------------------------------------------------------------------------------
 
+def where_folded(local: np.ndarray, fold, length: float) -> str:
+    """Where along the midrib a blade lies over itself, and what the user can do: a sentence
+    for the error of a blade no frame makes a sheet (a rolled or crumpled one).
+
+    Parameters
+    ----------
+    local : (n, 3) float
+        The blade's points in the midrib frame (s, t, h), scan units.
+    fold : FoldCheck
+        Their :func:`~leafsurf.fitting.frame.check_height_field` (with ``over_sheet``).
+    length : float
+        The blade length, scan units.
+    """
+    bad = None if fold.over_sheet is None else np.asarray(fold.over_sheet, bool)
+    what = ("The blade is rolled or folded onto itself (a young grass leaf still in its "
+            "whorl, a crumpled blade): crop the scan to the part that is one open sheet, or "
+            "scan the leaf flattened out; `leafsurf library add` skips such a scan and "
+            "fits the others.")
+    if bad is None or not bad.any() or length <= 0:
+        return what
+    s = local[bad, 0]
+    lo, hi = (float(v) for v in np.percentile(s, [5, 95]))
+    return (f"The points over another sheet lie from {100 * lo / length:.0f} % to "
+            f"{100 * hi / length:.0f} % of the blade length from its base (s = {lo:.3g} to "
+            f"{hi:.3g}). " + what)
+
+
 def choose_frame(points, *, frame: str = "auto", spacing: float | None = None,
                  **midrib_options) -> tuple[PlaneFrame | MidribFrame, str]:
     """The fitting frame for a leaf cloud, and why it was chosen.
@@ -962,7 +989,7 @@ def choose_frame(points, *, frame: str = "auto", spacing: float | None = None,
         raise FittingError(
             "the cloud is no single sheet in either frame, so no leaf surface leafsurf can "
             f"fit: over its least-squares plane {fc.summary()}; straightened along its midrib "
-            f"{fm.summary()}")
+            f"{fm.summary()}. {where_folded(mf.to_local(pts[m.blade_mask]), fm, m.length)}")
     why = "asked for" if frame == "midrib" else f"over the plane, {fc}"
     pet = (f", petiole {m.petiole_length:.3g} long left out of the blade"
            if m.petiole_length > 0 else "")

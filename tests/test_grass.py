@@ -1,0 +1,163 @@
+"""Grass leaves and strongly arched leaves (issue 20): creased synthetic straps with known
+truth, the frame chosen by comparison near the fold thresholds, U-shaped blades in the
+midrib frame, a rolled blade's message, the arch kept apart from the scan's pose, and the
+maize scans (a fixed subsample of ../shared, so the tests stay fast)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common import SCAN_DIR, scan_height_field, HEIGHT_FIELD_SCANS
+from leafsurf import FittingError
+from leafsurf.fitting.fit import fit_leaf, near_fold
+from leafsurf.fitting.frame import check_height_field, fit_plane_frame
+from leafsurf.library.template import PRBONN_LICENSE, planar_bending, template_from_fit
+from leafsurf.scans.synthetic import CREASES, arched_strap, creased_leaf, strap_outline
+
+#: every k-th point of the maize scans in the tests (86k and 109k points in the files)
+MAIZE_STEP = 16
+
+
+def _maize(leaf: int):
+    path = SCAN_DIR / f"maize_4dplantreg_0313_leaf{leaf}.xyz"
+    if not path.exists():
+        pytest.skip(f"no shared scans at {SCAN_DIR}")
+    from leafsurf import read_scan
+    from leafsurf.scans.cloud import PointCloud
+
+    c = read_scan(path)
+    return PointCloud(c.points[::MAIZE_STEP], "mm", str(path))
+
+
+@pytest.mark.parametrize("kind", sorted(CREASES))
+def test_creased_leaves_have_known_truth_and_noise(kind):
+    clean = creased_leaf(kind, n=3000, seed=4)
+    x, y, z = clean.points.T
+    np.testing.assert_allclose(z, clean.truth(x, y), atol=1e-12)
+    noisy = creased_leaf(kind, n=3000, noise_percent=1.0, seed=4)
+    resid = noisy.points[:, 2] - noisy.truth(*noisy.points[:, :2].T)
+    assert np.std(resid) == pytest.approx(0.01 * np.ptp(z), rel=0.1)
+    assert noisy.noise == pytest.approx(0.01 * np.ptp(z))
+    with pytest.raises(ValueError, match="kind"):
+        creased_leaf("ridge")
+
+
+def test_strap_outline_is_parallel_sided_with_a_full_base():
+    import shapely
+
+    o = strap_outline(100, 10)
+    poly = shapely.Polygon(o)
+    assert poly.is_valid and poly.exterior.is_ccw
+    for x in (0.5, 20, 50, 79):
+        cut = poly.intersection(shapely.LineString([(x, -20), (x, 20)]))
+        assert cut.length == pytest.approx(10, rel=0.01)
+
+
+def test_vfold_keeps_its_crease_with_the_seed_rule():
+    """The seed's rule keeps a V-fold's crease at 1 % (the reference the default rule is
+    measured against in benchmarks/bench_creases.py)."""
+    leaf = creased_leaf("vfold", n=2500, seed=1)
+    fit = fit_leaf(leaf.points, accuracy="1%", rule="max", frame="plane")
+    xy = leaf.points[:, :2]
+    truth = np.column_stack([xy, leaf.truth(*xy.T)])
+    loc = fit.frame.to_local(truth)
+    d = np.abs(fit(loc[:, 0], loc[:, 1]) - loc[:, 2])
+    assert np.nanmax(d) <= 0.03 * np.ptp(truth[:, 2])
+
+
+def test_height_field_scans_are_not_near_the_fold_thresholds():
+    """The six Ando height-field scans keep their single plane-frame fit (no second fit)."""
+    for name in HEIGHT_FIELD_SCANS:
+        xy, z = scan_height_field(name)
+        assert not near_fold(check_height_field(np.column_stack([xy, z]))), name
+
+
+def test_near_threshold_leaf_is_fitted_in_both_frames_and_the_better_kept():
+    """A strap arched by 30 degrees: the plane frame sees it nearly edge-on (thickness /
+    width about 0.6), so it is fitted in both frames and the one with the lower 3D RMS over
+    the spacing (then fewer points) is kept; both are reported."""
+    pts = arched_strap(30, n=1500, seed=2, noise=0.02)
+    fold = check_height_field(fit_plane_frame(pts).to_local(pts))
+    assert fold.is_height_field and near_fold(fold)
+    fit = fit_leaf(pts, accuracy="5%")
+    cmp_ = fit.extra["frame_comparison"]
+    kinds = {cmp_["kept"]["kind"], cmp_["other"]["kind"]}
+    assert kinds == {"plane", "midrib"}
+    kept, other = cmp_["kept"], cmp_["other"]
+    assert (kept["rms_3d_over_spacing"] <= 1.1 * other["rms_3d_over_spacing"])
+    assert "fitted in both frames" in fit.extra["frame_reason"]
+
+
+@pytest.mark.parametrize("arch", [180, 220])
+def test_u_shaped_and_over_arched_blades_fit_in_the_midrib_frame(arch):
+    pts = arched_strap(arch, n=1500, seed=3, noise=0.02)
+    fit = fit_leaf(pts, accuracy="5%")
+    assert type(fit.frame).__name__ == "MidribFrame"
+    assert fit.frame.midrib.length == pytest.approx(100, rel=0.1)
+    assert fit.stats["rms_3d_over_spacing"] < 1.0
+
+
+def test_rolled_blade_message_says_where_and_what_to_do():
+    """A strap rolled into a tube over its base half: no frame makes it a sheet; the error
+    says where along the blade and what the user can do."""
+    rng = np.random.default_rng(5)
+    n = 3000
+    s = rng.uniform(0, 60, n)
+    u = rng.uniform(-0.5, 0.5, n)
+    roll = np.where(s < 30, 2 * np.pi * 0.95, 0.3)        # base half rolled nearly shut
+    width = 12.0
+    r = width / roll
+    a = u * roll
+    pts = np.column_stack([s, r * np.sin(a), r * (1 - np.cos(a))])
+    with pytest.raises(FittingError) as exc:
+        fit_leaf(pts, accuracy="5%")
+    msg = str(exc.value)
+    assert "no single sheet" in msg and "of the blade length" in msg
+    assert "library add" in msg and "crop" in msg
+
+
+def test_planar_bending_keeps_the_arch_and_drops_swing_and_twist():
+    s = np.linspace(0, 1, 61)
+    th = 1.2 * s                                       # arch: the tangent turns by 1.2 rad
+    arch = np.column_stack([np.sin(th) / 1.2, 0 * s, (1 - np.cos(th)) / 1.2])
+    swing = arch + np.column_stack([0 * s, 0.08 * s ** 2, 0 * s])
+    d = np.r_[0, np.cumsum(np.linalg.norm(np.diff(swing, axis=0), axis=1))]
+    curve, twist, pose = planar_bending(d / d[-1], swing / d[-1], 0.4 * s)
+    assert np.all(curve[:, 1] == 0) and np.all(twist == 0)
+    np.testing.assert_allclose(curve, arch / (d[-1] / 1.0) * 1.0, atol=0.03)
+    assert pose["twist_degrees"] == pytest.approx(np.degrees(0.4))
+    seg = np.linalg.norm(np.diff(curve, axis=0), axis=1)
+    np.testing.assert_allclose(seg, np.diff(d / d[-1]), rtol=1e-9)       # same arc length
+
+
+def test_template_keeps_the_arch_in_the_leafs_plane():
+    """A bent and twisted synthetic leaf in the midrib frame: the template keeps the arch
+    in its own (x, z) plane and records the twist as the scan's pose; a placed leaf with
+    bending='keep' deviates sideways by at most 2 % of its length."""
+    from leafsurf.library.instance import instance
+    from leafsurf.scans.synthetic import synthetic_leaf
+    from test_midrib import bend
+
+    leaf = synthetic_leaf("ovate", "flat", n=2000, seed=2, noise=0.2).points
+    pts, _ = bend(leaf, 90, 30, "flat", seed=90)
+    fit = fit_leaf(pts, method="lin", accuracy="5%", frame="midrib")
+    t = template_from_fit(fit, species="x")
+    assert np.abs(t.midrib[:, 1]).max() == 0 and np.all(t.twist == 0)
+    assert t.stats["scan_pose"]["twist_degrees"] > 10
+    assert t.midrib[-1, 2] > 0.3                       # the arch is kept
+    m = instance(t, 100.0)
+    assert np.abs(m.vertices[:, 1]).max() <= max(0.02 * 100, 0.6 * t.aspect * 100)
+    kept = template_from_fit(fit, species="x", pose="keep")
+    np.testing.assert_allclose(kept.twist[-1], fit.frame.midrib.twist[-1], atol=0.2)
+
+
+def test_maize_template_is_a_strap_with_no_petiole_and_its_license():
+    fit = fit_leaf(_maize(1), method="lin", accuracy="5%", blade_only=True)
+    t = template_from_fit(fit, species="maize")
+    assert t.license == PRBONN_LICENSE and "PLoS ONE" in t.attribution
+    assert t.petiole_length == 0
+    wp = t.width_profile
+    inner = wp[(wp[:, 0] > 0.05) & (wp[:, 0] < 0.7)]
+    # a strap: near-parallel margins, the base (ligule end) wide
+    assert inner[:, 1].min() > 0.6 * inner[:, 1].max()
