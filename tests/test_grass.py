@@ -66,6 +66,40 @@ def test_vfold_keeps_its_crease_with_the_seed_rule():
     assert np.nanmax(d) <= 0.03 * np.ptp(truth[:, 2])
 
 
+def test_default_rule_keeps_the_vfold_crease():
+    """The default rule's fit of a clean V-folded strap stays within 3x the accuracy of the
+    true surface (issue 20: it was 6.7 % at 1 % before the creases were restored), and the
+    restored crease points lie along the fold."""
+    from leafsurf.fitting.denoise import denoise, noise_estimate, restore_creases
+
+    leaf = creased_leaf("vfold", seed=1)              # 6000 points, as bench_creases.py
+    p = leaf.points
+    est = noise_estimate(p)
+    surf = denoise(p, sigma=est.sigma)
+    z, crease = restore_creases(p, surf.z_smooth, sigma=est.sigma, noise_rms=surf.noise_rms)
+    assert crease.any() and np.percentile(np.abs(p[crease, 1]), 90) < 1.5
+    truth = leaf.truth(*p[:, :2].T)
+    ok = np.isfinite(z) & np.isfinite(surf.z_smooth)
+    assert np.max(np.abs(z - truth)[ok]) < 0.5 * np.max(np.abs(surf.z_smooth - truth)[ok])
+    fit = fit_leaf(p, accuracy="1%", frame="plane")
+    assert fit.extra["n_crease_points"] > 0
+    loc = fit.frame.to_local(np.column_stack([p[:, :2], truth]))
+    d = np.abs(fit(loc[:, 0], loc[:, 1]) - loc[:, 2])
+    assert np.nanmax(d) <= 0.03 * np.ptp(truth)
+
+
+def test_restore_creases_leaves_noise_and_smooth_surfaces_alone():
+    from leafsurf.fitting.denoise import denoise, noise_estimate, restore_creases
+    from leafsurf.scans.synthetic import synthetic_leaf
+
+    leaf = synthetic_leaf("ovate", "cupped", n=3000, noise=0.2, seed=3)
+    est = noise_estimate(leaf.points)
+    surf = denoise(leaf.points, sigma=est.sigma)
+    _, crease = restore_creases(leaf.points, surf.z_smooth, sigma=est.sigma,
+                                noise_rms=surf.noise_rms)
+    assert crease.mean() < 0.01
+
+
 def test_height_field_scans_are_not_near_the_fold_thresholds():
     """The six Ando height-field scans keep their single plane-frame fit (no second fit)."""
     for name in HEIGHT_FIELD_SCANS:
