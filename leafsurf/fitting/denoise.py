@@ -1064,9 +1064,12 @@ def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, si
 # --------------------------------------------------------------------------- creases
 #: neighbours of the one-sided robust plane fits of :func:`restore_creases`
 _CREASE_K = 24
-#: a point's smoothed height counts as biased where the mean residual over its neighbours
-#: exceeds this many standard errors of that mean
-_CREASE_Z = 4.0
+#: a point is a crease candidate where the mean square residual of the smooth surface over
+#: its neighbours exceeds this many times the noise variance (the noise's own is 1 within
+#: about sqrt(2 / k)). 8 leaves the Ando scans as they were (no point of soybean_ando_1 or _3
+#: passes it; at 2.2 they gained 5-12 % crease points and LIN 2.1-2.4x the points) and
+#: keeps the clean V-fold's crease (3.7 % of its points)
+_CREASE_MS = 8.0
 #: directions of the one-sided stencils
 _CREASE_DIRS = 8
 #: points per batch of one-sided fits
@@ -1079,15 +1082,16 @@ def restore_creases(points, z_smooth, *, sigma: float, noise_rms: float | None =
     few spacings wide.
 
     A local quadratic cannot follow a crease (a kink in the surface), so
-    :func:`denoise` rounds it off by about the slope change times its smallest bandwidth,
-    with the same sign over the crease's neighbourhood. Noise leaves residuals of mixed
-    sign. So where the residuals ``z - z_smooth`` over a point's ``k`` neighbours have a
-    mean more than ``_CREASE_Z`` of its standard errors from zero (a bias, not noise), the
-    height there is replaced by a one-sided robust plane fit: a plane through the point's
-    neighbours, iteratively reweighted (Tukey biweight in units of the noise) from the
-    nearest ones outward, so that the neighbours across the crease (far from the plane of
-    the point's own side) get no weight -- the piecewise fit of robust / sharp-feature MLS
-    (Fleishman, Cohen-Or & Silva 2005; Oztireli, Guennebaud & Gross 2009).
+    :func:`denoise` rounds it off by about the slope change times its smallest bandwidth:
+    near the crease the smooth surface misses the points by far more than the noise does.
+    Where the mean square residual ``(z - z_smooth)^2`` over a point's ``k`` neighbours
+    exceeds ``_CREASE_MS`` times the noise variance, and a one-sided plane fits that
+    neighbourhood at least twice as well as the smooth surface, the height there is
+    replaced by the one-sided plane's: the best of the planes through the point's
+    neighbours in a half-disc on one side of it (the stencil choice of ENO schemes), so
+    that a point near a crease takes its own side's plane and no neighbour across the
+    crease pulls it -- the piecewise fit of robust / sharp-feature MLS (Fleishman, Cohen-Or
+    & Silva 2005; Oztireli, Guennebaud & Gross 2009).
 
     Parameters
     ----------
@@ -1125,10 +1129,9 @@ def restore_creases(points, z_smooth, *, sigma: float, noise_rms: float | None =
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         smooth_ms = np.nanmean(rn ** 2, axis=1)
-    # candidates: the smooth surface misses the neighbourhood by more than noise does (the
-    # mean of k squared noise residuals is rms^2 within about sqrt(2 / k) of it)
+    # candidates: the smooth surface misses the neighbourhood by far more than noise does
     crease = np.isfinite(smooth_ms) & np.isfinite(zs)
-    crease &= smooth_ms > (1.0 + _CREASE_Z * np.sqrt(2.0 / k)) * rms ** 2
+    crease &= smooth_ms > _CREASE_MS * rms ** 2
     out = zs.copy()
     cand = np.flatnonzero(crease)
     for start in range(0, len(cand), _CREASE_CHUNK):
