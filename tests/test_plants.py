@@ -151,13 +151,17 @@ def test_bundled_library():
     from leafsurf.library.store import Library
 
     lib = Library.default()
-    assert lib.species() == ["soybean", "sugar beet"]
-    for sp in lib.species():
+    assert lib.species() == ["maize", "soybean", "sugar beet"]
+    for sp in ("soybean", "sugar beet"):
         ts = lib[sp]
         assert len(ts) == 4
         for t in ts:
             assert "MIT" in t.license and "Ando" in t.attribution
             assert t.units == "mm" and t.method == "cub"
+    for t in lib["maize"]:                    # the expanded blades of the maize seedling
+        assert "MIT" in t.license and "Chebrolu" in t.attribution
+        assert t.units == "mm" and t.method == "cub" and t.petiole_length == 0
+        assert t.source.startswith("maize_4dplantreg_0313_leaf")
 
 
 def _cli(*args, cwd=None):
