@@ -51,7 +51,7 @@ from ..scans.cloud import PointCloud, read_scan
 from .triangulation import lin_metric
 
 __all__ = ["LeafFit", "fit_leaf", "merge_duplicates", "load_fit", "FIT_FORMAT", "FIT_VERSION",
-           "parse_accuracy", "initial_ring", "accuracy_range"]
+           "parse_accuracy", "initial_ring", "accuracy_range", "near_fold"]
 
 FIT_FORMAT = "leafsurf-fit"
 FIT_VERSION = 1
@@ -420,7 +420,10 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         the plane where the cloud is a single-valued height field over it. In the midrib
         frame the leaf is fitted along the refined centre line and, where it differs, along
         the unrefined one, and the fit with fewer points is kept (ties: the refined line);
-        ``extra['frame_reason']`` gives both counts.
+        ``extra['frame_reason']`` gives both counts. Where the plane frame's fold check is
+        near its thresholds or the leaf is edge-on in it (:func:`near_fold`), ``'auto'``
+        fits in both frames and keeps the fit with the lower 3D RMS over the point spacing
+        (within 10 %: the fewer points); ``extra['frame_comparison']`` reports both.
     initial : see :func:`initial_ring`
         The initial points (default: the outline simplified to one point spacing).
     k : int
