@@ -8,7 +8,8 @@ Run:  python benchmarks/bench_creases.py           (LIN and CUB, about 2 minutes
 
 Columns: rms% / max% the RMS and maximum deviation of the fit from the true surface over the
 samples' (x, y), along the fit's normal, in % of the true z-range; pts the fitted points;
-rms/noise the RMS deviation from the truth over the noise RMS (noisy rows).
+rms/noise the RMS deviation from the truth over the noise RMS (noisy rows); "creases" the
+default rule with ``creases=True`` (rms% max% pts).
 Targets: clean: default rms within 10 % of the seed's, default max <= 3 x 1 %;
 noisy: default rms <= 0.7 x the noise RMS.
 """
@@ -53,15 +54,17 @@ def main(argv=None) -> int:
             leaf = creased_leaf(kind, noise_percent=pct, seed=1)
             for method in methods:
                 cols = []
-                for rule in ("denoised", "max"):
-                    fit = fit_leaf(leaf.points, method=method, accuracy="1%", rule=rule)
+                for rule, creases in (("denoised", False), ("max", False), ("denoised", True)):
+                    fit = fit_leaf(leaf.points, method=method, accuracy="1%", rule=rule,
+                                   creases=creases)
                     cols.append((*deviation(fit, leaf), fit.n_points))
                 zr = float(np.ptp(leaf.truth(leaf.points[:, 0], leaf.points[:, 1])))
                 ratio = ("" if pct == 0 else
                          f"{cols[0][0] / pct:6.2f} {cols[1][0] / pct:6.2f}")
                 print(f"{kind:8s} {pct:6.1f} {method:3s} | {cols[0][0]:7.2f} {cols[0][1]:6.2f} "
                       f"{cols[0][2]:6d} | {cols[1][0]:6.2f} {cols[1][1]:6.2f} {cols[1][2]:6d} | "
-                      f"{ratio}", flush=True)
+                      f"{ratio} | creases {cols[2][0]:.2f} {cols[2][1]:.2f} {cols[2][2]}",
+                      flush=True)
     return 0
 
 

@@ -66,11 +66,11 @@ def test_vfold_keeps_its_crease_with_the_seed_rule():
     assert np.nanmax(d) <= 0.03 * np.ptp(truth[:, 2])
 
 
-def test_default_rule_keeps_the_vfold_crease():
+def test_restored_creases_keep_the_vfold_crease():
     """The default rule's fit of a clean V-folded strap at 1 %: its maximum deviation from the
-    true surface was 6.7 % before the creases were restored, 4.3 % (LIN) with them (issue
-    20 asks for 3 %: not met with the gate that leaves the Ando scans alone); the restored
-    crease points lie along the fold."""
+    true surface is 6.7 % without the creases restored, 4.3 % (LIN) with them
+    (``creases=True``; issue 20 asks for 3 %); the restored crease points lie along the
+    fold."""
     from leafsurf.fitting.denoise import denoise, noise_estimate, restore_creases
 
     leaf = creased_leaf("vfold", seed=1)              # 6000 points, as bench_creases.py
@@ -82,7 +82,8 @@ def test_default_rule_keeps_the_vfold_crease():
     truth = leaf.truth(*p[:, :2].T)
     ok = np.isfinite(z) & np.isfinite(surf.z_smooth)
     assert np.max(np.abs(z - truth)[ok]) < 0.9 * np.max(np.abs(surf.z_smooth - truth)[ok])
-    fit = fit_leaf(p, accuracy="1%", frame="plane")
+    assert fit_leaf(p, accuracy="1%", frame="plane").extra["n_crease_points"] == 0  # opt-in
+    fit = fit_leaf(p, accuracy="1%", frame="plane", creases=True)
     assert fit.extra["n_crease_points"] > 0
     loc = fit.frame.to_local(np.column_stack([p[:, :2], truth]))
     d = np.abs(fit(loc[:, 0], loc[:, 1]) - loc[:, 2])

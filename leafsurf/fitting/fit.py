@@ -394,7 +394,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
              clean: bool = True, approximate: bool | None = None, units: str | None = None,
              columns: Sequence[int] | None = None, base=None, blade_only: bool = False,
              compact: bool | None = None, triangles: str = "auto",
-             gradient_neighbors: int = 20,
+             gradient_neighbors: int = 20, creases: bool = False,
              progress: Callable[[int, float], None] | None = None) -> LeafFit:
     """Fit a leaf scan with the greedy reduction.
 
@@ -466,6 +466,11 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         :func:`leafsurf.fitting.midrib.find_midrib`); the midrib frame always fits the blade alone.
     gradient_neighbors : int
         Neighbours of the local quadratic fit that estimates CUB vertex gradients.
+    creases : bool
+        With ``rule='denoised'``: put back the creases (a V-fold midrib, a vein's valley) the
+        denoised surface rounded (:func:`leafsurf.fitting.denoise.restore_creases`). Off by
+        default: on the low-noise real scans it also fires on real detail and takes more
+        points (sugarbeet_ando_1 LIN 93 -> 117, maize leaf1 CUB 551 -> 826).
     progress : callable, optional
         ``progress(n_points, max_error)``, called during long reductions.
 
@@ -503,7 +508,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
                 max_points=max_points, approximate=approximate, compact=compact,
                 triangles=triangles, gradient_neighbors=gradient_neighbors,
                 progress=progress, cloud=cloud, source_index=source_index,
-                cleaning=cleaning)
+                cleaning=cleaning, creases=bool(creases))
     fr, frame_reason, blade = _choose_frame(cloud.points, frame, base)
     fit = _fit_chosen(fr, frame_reason, blade, base=base, blade_only=blade_only, **opts)
     if frame != "auto" or not isinstance(fr, PlaneFrame):
@@ -642,7 +647,8 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
                   method: str, accuracy: float, rule: str, initial, k: int,
                   max_points: int | None, approximate: bool, compact: bool, triangles: str,
                   gradient_neighbors: int, progress, cloud: PointCloud,
-                  source_index: np.ndarray, cleaning: dict | None) -> "LeafFit":
+                  source_index: np.ndarray, cleaning: dict | None,
+                  creases: bool = False) -> "LeafFit":
     """:func:`fit_leaf` once its frame is chosen: the blade's points ``cloud.points[blade]``
     in frame ``fr``, their outline, noise, denoised surface, reduction and 3D statistics."""
     from .denoise import denoise, noise_estimate, restore_creases
@@ -667,10 +673,10 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
     if rule == "denoised":
         surf = denoise(data, sigma=noise.sigma)
         target = np.where(np.isfinite(surf.z_smooth), surf.z_smooth, z)
-        # the creases (a V-fold midrib, a vein's valley) the smooth surface rounded
-        target, crease = restore_creases(data, target, sigma=noise.sigma,
-                                         noise_rms=surf.noise_rms)
-        n_crease = int(crease.sum())
+        if creases:              # a V-fold midrib, a vein's valley the smooth surface rounded
+            target, crease = restore_creases(data, target, sigma=noise.sigma,
+                                             noise_rms=surf.noise_rms)
+            n_crease = int(crease.sum())
     ring = _orient_ring(initial_ring(outline, initial, spacing=outline.alpha / 2.5,
                                      source_index=source_index), xy)
     gradients = None
