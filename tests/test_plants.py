@@ -221,7 +221,7 @@ def test_cli_errors_write_nothing(tmp_path, capsys):
         _clean_error(capsys, argv, *words)
 
     check("place", "no such species", "--length", 1, "-o", tmp_path / "x.usda",
-          ["'no such species'", "known: 'soybean', 'sugar beet'"])
+          ["'no such species'", "known: 'maize', 'soybean', 'sugar beet'"])
     check("place", "soybean", "--template", "nope", "--length", 1, "-o", tmp_path / "x.usda",
           ["'nope'", "soybean_ando_1"])
     check("guide", "maize", "-n", 10, "-o", tmp_path / "g.csv", ["'maize'"])

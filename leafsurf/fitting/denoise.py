@@ -1147,7 +1147,6 @@ def _one_sided(pts: np.ndarray, nb: np.ndarray, idx: np.ndarray,
     """The best one-sided plane fit at points ``idx`` over their neighbours ``nb`` (m, k):
     (height at each point, whether it fits the neighbourhood better than the smooth surface
     did, its mean square residual ``smooth_ms``)."""
-    k = nb.shape[1]
     q = pts[nb]                                        # (m, k, 3)
     d = q[:, :, :2] - pts[idx, None, :2]
     zz = q[:, :, 2]
