@@ -224,10 +224,10 @@ def test_cli_errors_write_nothing(tmp_path, capsys):
           ["'no such species'", "known: 'maize', 'soybean', 'sugar beet'"])
     check("place", "soybean", "--template", "nope", "--length", 1, "-o", tmp_path / "x.usda",
           ["'nope'", "soybean_ando_1"])
-    check("guide", "maize", "-n", 10, "-o", tmp_path / "g.csv", ["'maize'"])
+    check("guide", "wheat", "-n", 10, "-o", tmp_path / "g.csv", ["'wheat'"])
     check("guide", "soybean", "-n", 10, "--length", -1, "-o", tmp_path / "g.csv",
           ["length", "-1"])
-    check("library", "show", "maize", "-o", tmp_path / "m.png", ["'maize'"])
+    check("library", "show", "wheat", "-o", tmp_path / "m.png", ["'wheat'"])
     # reading commands do not create a library where there is none
     check("library", "list", "--library", tmp_path / "nolib", ["nolib", "no such leaf library"])
     check("canopy", tmp_path / "missing.lpy", "-o", tmp_path / "c.usdc", ["missing.lpy"])
