@@ -35,10 +35,14 @@ class _Alias(importlib.abc.MetaPathFinder, importlib.abc.Loader):
         return None
 
     def create_module(self, spec):
-        return importlib.import_module(MOVED[spec.name])
+        module = importlib.import_module(MOVED[spec.name])
+        self._spec = module.__spec__           # the import system overwrites it next
+        return module
 
     def exec_module(self, module):
-        pass
+        # keep the module's own spec: with the alias's, its relative imports would warn
+        # (__package__ != __spec__.parent) and pickle would name the old module
+        module.__spec__ = self._spec
 
 
 if not any(isinstance(f, _Alias) for f in sys.meta_path):

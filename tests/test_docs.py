@@ -33,7 +33,8 @@ def test_command_table_has_every_option():
     rows = {command: options for command, options, _ in cli_rows()}
     assert "`--library LIBRARY`" in rows["leafsurf library add SCANS..."]
     assert "`--units UNITS`" in rows["leafsurf fit SCAN"]
-    by_command = {c.split(" ", 2)[1] if not c.startswith("leafsurf library ") else
+    nested = ("leafsurf library ", "leafsurf lsystem ")      # commands with subcommands
+    by_command = {c.split(" ", 2)[1] if not c.startswith(nested) else
                   " ".join(c.split()[1:3]): o for c, o in rows.items()}
     n = 0
     for command, parser, _ in _subcommands(build_parser()):

@@ -109,6 +109,7 @@ def test_old_module_names_still_import(old):
 
     module = importlib.import_module(f"leafsurf.{old}")
     assert module.__name__.startswith("leafsurf.")
+    assert module.__spec__.name == module.__name__          # its own spec, not the alias's
 
 
 def test_import_leafsurf_is_light():
