@@ -17,7 +17,9 @@ from leafsurf.scans.synthetic import ovate_outline, synthetic_leaf
 from common import SCAN_DIR
 
 SCANS = SCAN_DIR
-ALL_SCANS = sorted(p.name for p in SCANS.glob("*.xyz"))
+#: the Ando scans and the tomato cotyledons (the maize blades, 32k-109k points, have their own
+#: subsampled tests in test_grass.py)
+ALL_SCANS = sorted(p.name for p in SCANS.glob("*.xyz") if not p.name.startswith("maize"))
 WIDTH = 36.0
 
 
