@@ -26,6 +26,7 @@ Writes the table to ``benchmarks/results/bench_light.md``.
 from __future__ import annotations
 
 import argparse
+import tempfile
 import csv
 import os
 import platform
@@ -67,9 +68,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--rays", type=int, default=1_000_000, help="rays per direction")
     ap.add_argument("--sky-n", type=int, default=8)
-    ap.add_argument("--out", default="/tmp/leafsurf-bench-light")
+    ap.add_argument("--out", default=None, help="folder for the canopies and CSVs it writes "
+                    "(default: a new temporary folder)")
     a = ap.parse_args()
-    out = Path(a.out)
+    out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="leafsurf-bench-light-"))
     out.mkdir(parents=True, exist_ok=True)
     big, small = out / "big.usdc", out / "small.usdc"
     rows = []
