@@ -26,13 +26,13 @@ Writes the table to ``benchmarks/results/bench_light.md``.
 from __future__ import annotations
 
 import argparse
-import tempfile
 import csv
 import os
 import platform
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
