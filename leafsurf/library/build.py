@@ -58,8 +58,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .._atomic import atomic_write
-from .._errors import FormatError, LeafsurfError, MissingDependencyError
+from .._atomic import atomic_write, check_document, read_json
+from .._errors import LeafsurfError, MissingDependencyError
 from .store import Library, _clean_name
 
 __all__ = ["LeafJob", "BuildReport", "build_library", "plant_jobs", "fit_job", "local_executor",
@@ -288,17 +288,13 @@ def _submit(executor, job: LeafJob, species: str, options: dict):
 
 # ============================================================================ manifest
 def _read_manifest(path: Path) -> dict:
+    """The build manifest at ``path`` ({} when there is none yet); :class:`FormatError`
+    naming the file when it is not one this leafsurf reads."""
     if not path.is_file():
         return {}
-    try:
-        d = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise FormatError(f"{path}: not a build manifest ({exc})") from None
-    if not isinstance(d, dict) or d.get("format") != BUILD_FORMAT:
-        raise FormatError(f"{path}: not a leafsurf build manifest (format != {BUILD_FORMAT!r})")
-    if d.get("version") != BUILD_VERSION:
-        raise FormatError(f"{path}: unknown build manifest version {d.get('version')!r}; this "
-                          f"leafsurf reads version {BUILD_VERSION}")
+    d = read_json(path)
+    check_document(d, format=BUILD_FORMAT, version=BUILD_VERSION, fields=(), path=str(path),
+                   what="build manifest")
     return d
 
 
