@@ -349,30 +349,42 @@ def _deform(template, pts: np.ndarray, *, width_scale: float, bend: float, profi
     # spine samples covering the blade and [0, 1]
     s_sp, i0 = _with_node(min(s_v.min(), 0.0) - 1e-3, max(s_v.max(), 1.0) + 1e-3,
                           _SPINE_SAMPLES)
-    h0_sp = _midrib_height(template, s_sp)
-    if bending == "remove":
-        omega_ref, r0, factor = np.zeros((len(s_sp) - 1, 3)), np.eye(3), 1.0
-    else:
-        omega_ref, r0 = _reference_omega(template, s_sp)
-        factor = 1.0 if bending == "keep" else float(bending)
-    # the reference (the leaf as measured, or straightened): the frame's x axis integrated,
-    # then the midrib lifted by h0; its tangent in the body frame is carried by the bending
-    axis = _build_spine(s_sp, omega_ref, i0, r0, np.tile([1.0, 0.0, 0.0], (len(s_sp), 1)),
+    # the reference: the leaf as measured. The rod runs along the arch of the midrib,
+    # A = axis + a(s) nor (the template's bending, the axis, then the arch a(s) of the
+    # midrib's relief height lifted along the normal), carrying the axis frame R (sections
+    # offset b = (0, t, h - a(s)) from A, exactly the template's axis + t lat + h nor); A's
+    # tangent in that frame is g = (|A'|, 0, 0) turned by its pitch P (P e_x = g / |g|).
+    # The factor f scales R's angular velocity and P's angle alike, so 'remove' (0)
+    # straightens the arch too (g = |A'| e_x: the midrib keeps its length), and a section
+    # keeps its relief relative to the arch; the rest of h0 - a stays as relief.
+    a_sp = np.interp(s_sp, *template.midrib_arch)
+    omega_ref, r0_ref = _reference_omega(template, s_sp)
+    axis = _build_spine(s_sp, omega_ref, i0, r0_ref, np.tile([1.0, 0.0, 0.0], (len(s_sp), 1)),
                         np.zeros(3))
-    ref = _Spine(s_sp, axis.rot, axis.mid + h0_sp[:, None] * axis.rot[:, :, 2])
-    tangent_body = np.einsum("kji,kj->ki", ref.rot, np.gradient(ref.mid, s_sp, axis=0))
+    ref = _Spine(s_sp, axis.rot, axis.mid + a_sp[:, None] * axis.rot[:, :, 2])
+    g_ref = np.einsum("kji,kj->ki", axis.rot, np.gradient(ref.mid, s_sp, axis=0))
+    factor = {"keep": 1.0, "remove": 0.0}[bending] if isinstance(bending, str) else float(bending)
+    same = factor == 1.0 and bend == 0 and twist == 0
+    if same and curl == 0:
+        # the template as measured, exactly
+        b = np.column_stack([np.zeros_like(t_v), t_v, h_v])
+        return _place(axis, s_v, b), np.zeros_like(s_v)
+    if factor == 1.0:
+        g_def, r0 = g_ref, r0_ref
+    else:
+        pitch = _exp(factor * _log(_align_x(g_ref)))
+        g_def = pitch[:, :, 0] * np.linalg.norm(g_ref, axis=1)[:, None]
+        r0 = _exp(factor * _log(r0_ref[None]))[0]
     mid_sp = (s_sp[1:] + s_sp[:-1]) / 2
+    u = g_def[1:] + g_def[:-1]
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
     omega = factor * omega_ref
     omega[:, 1] += bend * curvature_profile(profile, mid_sp)
-    omega[:, 0] += twist * ((mid_sp >= 0) & (mid_sp <= 1))
-    same = factor == 1.0 and bend == 0 and twist == 0
-    dfm = ref if same else _build_spine(s_sp, omega, i0, r0, tangent_body, ref.mid[i0])
-    dh_v = h_v - np.interp(s_v, s_sp, h0_sp)
+    omega += (twist * ((mid_sp >= 0) & (mid_sp <= 1)))[:, None] * u     # about the midrib
+    dfm = ref if same else _build_spine(s_sp, omega, i0, r0, g_def, ref.mid[i0])
+    dh_v = h_v - np.interp(s_v, s_sp, a_sp)
     width = max(template.aspect * width_scale, 1e-12)
     kc = 2.0 * curl / width
-    if same and curl == 0:
-        b = np.column_stack([np.zeros_like(t_v), t_v, dh_v])
-        return _place(ref, s_v, b), np.zeros_like(s_v)
 
     # material grid: relief heights (filled outside the outline by the nearest value)
     gs, is0 = _with_node(s_v.min(), s_v.max(), _GRID_S)
@@ -385,7 +397,7 @@ def _deform(template, pts: np.ndarray, *, width_scale: float, bend: float, profi
 
         near = NearestNDInterpolator(np.column_stack([S[ok], T[ok]]), H[ok])
         H[~ok] = near(S[~ok], T[~ok])
-    DH = H - np.interp(gs, s_sp, h0_sp)[:, None]
+    DH = H - np.interp(gs, s_sp, a_sp)[:, None]
 
     # 1. every section keeps its length under curl: the offset h - h0 along the arc's normal
     #    shortens the arc by (1 - kc (h - h0)), so t -> tc = integral of dt / (1 - kc (h - h0))
@@ -408,14 +420,14 @@ def _deform(template, pts: np.ndarray, *, width_scale: float, bend: float, profi
     #    order c * sum(w lam / lam_ref), stays sum(w) (w: the reference area density).
     #    c = 1 on the midrib's own length; c - 1 is about -kappa * (mean relief over the midrib)
     Bref = np.column_stack([np.zeros(S.size), T.ravel(), DH.ravel()])
-    lam_ref = _stretch(s_sp, tangent_body, omega_ref * (bending != "remove"), S.ravel(), Bref)
+    lam_ref = _stretch(s_sp, g_ref, omega_ref, S.ravel(), Bref)
     X = _place(ref, S.ravel(), Bref).reshape(S.shape + (3,))
     w = np.linalg.norm(np.cross(np.gradient(X, gs, axis=0), np.gradient(X, gt, axis=1)), axis=2)
     w = np.where(ok, w, 0.0)
-    g = _interp_rows(S.ravel(), s_sp, tangent_body)
+    g = _interp_rows(S.ravel(), s_sp, g_def)
     c = np.ones(len(gs))
     for _ in range(_COMPENSATION_ITERATIONS):
-        v = _stretch(s_sp, tangent_body, omega, S.ravel(), B * np.repeat(c, S.shape[1])[:, None],
+        v = _stretch(s_sp, g_def, omega, S.ravel(), B * np.repeat(c, S.shape[1])[:, None],
                      along=True)
         if np.any((np.einsum("ij,ij->i", v, g) <= 0) & ok.ravel()):
             raise FoldError("bend/twist: the blade folds (the midrib's curvature radius is "
@@ -444,6 +456,16 @@ def _deform(template, pts: np.ndarray, *, width_scale: float, bend: float, profi
     tc_v = t_v + (_grid_interp(gs, gt, TC - T, s_v, t_v) if curl != 0 else 0.0)
     b_v = _curl(tc_v, dh_v, kc) * np.interp(s_v, gs, c)[:, None]
     return _place(dfm, s_v, b_v), kc * tc_v
+
+
+def _align_x(g: np.ndarray) -> np.ndarray:
+    """Rotations (k, 3, 3) taking +x onto the directions of ``g (k, 3)`` by the smallest turn
+    (about +x cross g)."""
+    u = g / np.linalg.norm(g, axis=1, keepdims=True)
+    axis = np.cross(np.array([1.0, 0.0, 0.0]), u)
+    ang = np.arctan2(np.linalg.norm(axis, axis=1), u[:, 0])
+    n = np.linalg.norm(axis, axis=1, keepdims=True)
+    return _exp(axis / np.where(n > 0, n, 1.0) * ang[:, None])
 
 
 def _smooth(c: np.ndarray, sigma: float) -> np.ndarray:

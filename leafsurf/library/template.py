@@ -44,7 +44,7 @@ from .._errors import FittingError, FormatError
 from .._validate import check_resolution
 
 __all__ = ["LeafTemplate", "template_from_fit", "load_template", "TEMPLATE_FORMAT",
-           "TEMPLATE_VERSION", "transport_frames", "planar_bending", "POSES"]
+           "TEMPLATE_VERSION", "transport_frames", "planar_bending", "POSES", "midrib_arch"]
 
 TEMPLATE_FORMAT = "leafsurf-template"
 #: refinement of CUB triangles at which the stored blade area is measured
@@ -181,6 +181,21 @@ class LeafTemplate:
         return float(self.width / self.length) if self.length else float("nan")
 
     @cached_property
+    def midrib_arch(self) -> tuple[np.ndarray, np.ndarray]:
+        """The arch of the midrib's relief height: samples ``(s (k,), a (k,))``.
+
+        h0(s) = h(s, 0), the relief on the midrib, smoothed (:func:`midrib_arch`): the
+        large-scale rise and fall of the midrib that a plane-frame fit keeps in the relief.
+        Placing a leaf counts it as bending (removed by ``bending='remove'``, scaled by a
+        factor); the rest of h0, and every section's relief relative to it, is shape.
+        """
+        lo = min(float(self.vertices[:, 0].min()), 0.0) - 1e-3
+        hi = max(float(self.vertices[:, 0].max()), 1.0) + 1e-3
+        s = np.linspace(lo, hi, ARCH_SAMPLES)
+        h0 = np.asarray(self(s, np.zeros_like(s)), float)
+        return s, midrib_arch(s, h0)
+
+    @cached_property
     def frames(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(tangent, lateral, normal) of the measured bending at ``bend_s``, each (k, 3)."""
         return transport_frames(self.midrib, self.twist)
@@ -205,14 +220,22 @@ class LeafTemplate:
         _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
         return np.column_stack([pts[first], h[first]]), inv.ravel()[faces]
 
-    def bend_points(self, sth: np.ndarray, *, bending: str = "keep") -> np.ndarray:
+    def bend_points(self, sth: np.ndarray, *, bending: str | float = "keep") -> np.ndarray:
         """Map relief points (s, t, h) to template coordinates with the measured bending
-        (``'keep'``) or none (``'remove'``: the straightened leaf)."""
+        (``'keep'``: the leaf as scanned), none (``'remove'``: the straightened leaf, its
+        midrib a straight line along +x of the measured midrib's length, the arch of the
+        midrib's relief height included, see :mod:`leafsurf.library.instance`) or the
+        bending scaled by a factor (0 = remove, 1 = keep)."""
         sth = np.asarray(sth, float)
-        if bending == "remove":
-            return sth.copy()
+        if isinstance(bending, str) and bending not in ("keep", "remove"):
+            raise ValueError(f"bending: {bending!r} is not one of 'keep', 'remove' or a factor")
         if bending != "keep":
-            raise ValueError(f"bending: {bending!r} is not one of 'keep', 'remove'")
+            from .instance import _deform
+
+            flat, _ = self.flat_mesh(resolution=2 if self.method == "cub" else None)
+            xyz, _ = _deform(self, np.vstack([flat, sth]), width_scale=1.0, bend=0.0,
+                             profile="uniform", bending=bending, twist=0.0, curl=0.0)
+            return xyz[len(flat):]
         tan, lat, nor = self.frames
         s = np.clip(sth[:, 0], self.bend_s[0], self.bend_s[-1])
         c = np.column_stack([np.interp(s, self.bend_s, self.midrib[:, j]) for j in range(3)])
@@ -223,13 +246,25 @@ class LeafTemplate:
         nn = np.column_stack([np.interp(s, self.bend_s, nor[:, j]) for j in range(3)])
         return c + sth[:, 1:2] * ln + sth[:, 2:3] * nn
 
-    def mesh(self, *, resolution: int | None = None, bending: str = "keep"):
+    def mesh(self, *, resolution: int | None = None, bending: str | float = "keep"):
         """The template as a :class:`trimesh.Trimesh` in template coordinates (unit length),
-        with vertex normals and UVs (u = s, v = t / width + 0.5)."""
+        with vertex normals and UVs (u = s, v = t / width + 0.5); ``bending`` as in
+        :meth:`bend_points` (anything but ``'keep'`` is
+        :func:`leafsurf.library.instance.instance` at unit length with no extra
+        deformation)."""
         import trimesh
 
         pts, faces = self.flat_mesh(resolution=resolution)
-        xyz = self.bend_points(pts, bending=bending)
+        if bending == "keep":
+            xyz = self.bend_points(pts)
+        else:
+            if isinstance(bending, str) and bending != "remove":
+                raise ValueError(f"bending: {bending!r} is not one of 'keep', 'remove' or a "
+                                 f"factor")
+            from .instance import _deform
+
+            xyz, _ = _deform(self, pts, width_scale=1.0, bend=0.0, profile="uniform",
+                             bending=bending, twist=0.0, curl=0.0)
         m = trimesh.Trimesh(xyz, faces, process=False)
         uv = np.column_stack([pts[:, 0], pts[:, 1] / max(self.aspect, 1e-12) + 0.5])
         m.visual = trimesh.visual.TextureVisuals(uv=uv)
@@ -396,6 +431,52 @@ def _centred_base(outline: np.ndarray, base: np.ndarray, tip: np.ndarray, *,
         return base
     _, t0, _, t1 = cut.bounds
     return base + 0.5 * (t0 + t1) * L * ey
+
+
+#: samples of :attr:`LeafTemplate.midrib_arch` over the template's s range
+ARCH_SAMPLES = 2049
+#: the arch's smoothing, units of the blade length: a running median over ARCH_MEDIAN (it
+#: takes out spikes shorter than half of it, e.g. a CUB overshoot at a squared base), then a
+#: Gaussian of standard deviation ARCH_SIGMA (the relief's wiggles along the crease)
+ARCH_MEDIAN = 0.05
+ARCH_SIGMA = 0.004
+
+
+def midrib_arch(s: np.ndarray, h0: np.ndarray) -> np.ndarray:
+    """The arch of a midrib height profile: ``h0`` between its first and last finite values
+    (inner NaNs filled by linear interpolation), smoothed by a running median over
+    :data:`ARCH_MEDIAN` and a Gaussian of :data:`ARCH_SIGMA` (both in units of s, the blade
+    length; mirrored at the ends), held constant beyond them.
+
+    Parameters
+    ----------
+    s : (k,) float
+        Equally spaced midrib positions, units of the blade length.
+    h0 : (k,) float
+        Relief height on the midrib at ``s`` (NaN where it is outside the outline).
+
+    Returns
+    -------
+    (k,) float
+        The arch a(s), units of the blade length (zeros if h0 has no finite value).
+    """
+    from scipy.ndimage import gaussian_filter1d, median_filter
+
+    s = np.asarray(s, float)
+    h0 = np.asarray(h0, float)
+    ok = np.isfinite(h0)
+    if not ok.any() or len(s) < 3:
+        return np.zeros_like(s)
+    # smoothed over the midrib's part inside the outline only, mirrored at its ends (a
+    # spike at an end then counts twice, not as the value held beyond it), then held
+    # constant beyond
+    i0, i1 = np.flatnonzero(ok)[[0, -1]]
+    h = np.interp(s[i0:i1 + 1], s[ok], h0[ok])
+    ds = (s[-1] - s[0]) / (len(s) - 1)
+    size = max(int(round(ARCH_MEDIAN / ds)) | 1, 1)
+    a = gaussian_filter1d(median_filter(h, size=size, mode="reflect"), ARCH_SIGMA / ds,
+                          mode="reflect")
+    return np.interp(s, s[i0:i1 + 1], a)
 
 
 #: what :func:`template_from_fit` does with the scan's pose (see :func:`planar_bending`)
