@@ -61,15 +61,19 @@ def test_no_deformation_is_the_template_mesh(templates, key, bending):
     assert m.area / 100.0 == pytest.approx(ref.area, rel=2e-3)
 
 
-def test_scaling_length_and_width(templates):
+@pytest.mark.parametrize("bending", ["keep", "remove"])
+def test_scaling_length_and_width(templates, bending):
     t = templates["soy_cub"]
-    a = instance(t, 1.0, bending="remove")
-    b = instance(t, 7.5, bending="remove")
+    a = instance(t, 1.0, bending=bending)
+    b = instance(t, 7.5, bending=bending)
     np.testing.assert_allclose(b.vertices, 7.5 * a.vertices, atol=1e-12)
     w = 2.0 * 7.5 * t.aspect
-    c = instance(t, 7.5, width=w, bending="remove")       # t scaled only
-    np.testing.assert_allclose(c.vertices[:, 1], 2.0 * b.vertices[:, 1], atol=1e-12)
-    np.testing.assert_allclose(c.vertices[:, [0, 2]], b.vertices[:, [0, 2]], atol=1e-12)
+    c = instance(t, 7.5, width=w, bending=bending)       # t scaled only
+    # exactly for the leaf as measured; the straightened one has its sections' areas kept
+    # (the area correction depends on the width a little)
+    tol = 1e-12 if bending == "keep" else 0.01 * 7.5
+    np.testing.assert_allclose(c.vertices[:, 1], 2.0 * b.vertices[:, 1], atol=2 * tol)
+    np.testing.assert_allclose(c.vertices[:, [0, 2]], b.vertices[:, [0, 2]], atol=tol)
     extent = np.ptp(b.vertices[:, 1])
     assert extent == pytest.approx(7.5 * t.aspect, rel=0.05)   # template width = max width
 
@@ -222,7 +226,8 @@ def test_template_to_surface_mapping_with_lsystem_placement(templates):
     assert np.linalg.det(TEMPLATE_TO_SURFACE) == pytest.approx(1.0)
     # the actual mesh, placed by the placement's matrix
     t = templates["soy_lin"]
-    m = to_turtle_frame(instance(t, 2.0, bending="remove"))
+    assert t.frame == "plane"       # its measured bending is straight: the leaf is its relief
+    m = to_turtle_frame(instance(t, 2.0))
     world = trimesh.transformations.transform_points(m.vertices, placement.matrix)
     pts, _ = t.flat_mesh()
     base = np.argmin(np.abs(pts[:, 0]) + np.abs(pts[:, 1]))

@@ -39,7 +39,8 @@ def test_local_mesh_is_the_instance_in_the_surface_frame(template):
 
 
 def test_local_frame_conventions(template):
-    loc = leaf_mesh_local(template, 2.0, bending="remove")
+    assert template.frame == "plane"    # a straight measured bending: the leaf is its relief
+    loc = leaf_mesh_local(template, 2.0)
     pts, _ = template.flat_mesh()
     np.testing.assert_allclose(loc.points[:, 2], 2.0 * pts[:, 0])    # midrib along +z
     assert loc.points[:, 2].max() == pytest.approx(2.0, abs=0.05)
@@ -50,7 +51,7 @@ def test_local_frame_conventions(template):
     side = pts[:, 1] > 0.1
     assert np.all((world[side] - pl.position) @ pl.left > 0)
     # a positive bend droops toward -Up
-    bent = leaf_mesh_local(template, 2.0, bending="remove", bend=60)
+    bent = leaf_mesh_local(template, 2.0, bend=60)
     tip = np.argmax(pts[:, 0])
     assert bent.points[tip, 0] < loc.points[tip, 0] - 0.3
 
