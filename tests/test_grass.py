@@ -341,9 +341,8 @@ def test_placed_bundled_maize_is_a_keeled_strap_in_its_own_plane():
     (the scan's pose kept out): the midrib stays in the leaf's own plane (sideways at most
     2 % of the length; 1.0 % measured) with the scanned bending kept, and a curl leaves it
     there; the V-fold's keel is in the relief (the midrib below both halves of the blade); the
-    species mean is a strap wide at its base. (A twist swings these plane-frame templates'
-    midrib sideways, 13-15 % of the length at 45 degrees: their arch is in the relief, and the
-    twist turns it with the sections; not asserted.)"""
+    species mean is a strap wide at its base. (Straightened, a twist keeps the midrib on its
+    line: tests/test_pose.py.)"""
     from leafsurf.library.instance import instance
     from leafsurf.library.store import Library
 

@@ -9,20 +9,52 @@ turn this into the PlantGL / L-Py turtle-surface frame (local x = Up, y = -Left,
 
 The deformation (a Cosserat-rod map)
 ------------------------------------
-Each cross-section ``s = const`` of the blade is carried rigidly by a frame R(s) along the
-midrib: a material point of the reference leaf at spine position s with section offset
-``b = (0, t, h - h0(s))`` (h0 = the relief height of the midrib) goes to
-``M(sigma) + R(sigma) b``. R integrates a body angular velocity ``omega(s) = f * omega_ref(s) +
-(twist rate, bend curvature, 0)`` (the template's measured bending scaled by ``f``, 1 for
-``'keep'``, plus the extra droop and twist), and the midrib M follows R, so the midrib keeps its
-shape in the body frame and **its length exactly**. Curl maps each section's t onto a circular
-arc (arc length = t).
+The template's **bending** is its measured midrib curve and twist (the axis, with frames
+R(s)) *and* the arch of its midrib's relief height: a(s), the relief h0(s) = h(s, 0) on the
+midrib smoothed (:attr:`~leafsurf.library.template.LeafTemplate.midrib_arch`: a running
+median over 5 % and a Gaussian of 0.4 % of the length). A plane-frame fit (all the bundled
+maize, soybean and sugar-beet templates but two) has a straight axis and its whole arch in
+a(s); a midrib-frame fit has its arch in the axis and a small a(s). The rod runs along
+``A(s) = axis(s) + a(s) nor(s)``; its tangent in the frame R is ``g(s) = |A'| P(s) e_x``,
+P the pitch of the arch. Each cross-section ``s = const`` is carried rigidly by R: a material
+point at spine position s with section offset ``b = (0, t, h - a(s))`` goes to
+``M(sigma) + R(sigma) b``. R integrates a body angular velocity ``omega(s) = f * omega_ref(s)
++ (0, bend curvature, 0) + twist rate * g / |g|`` and the pitch becomes ``P^f``, where f
+scales the measured bending (1 for ``'keep'``, 0 for ``'remove'``, else the factor); the
+midrib M follows R with tangent g. So:
+
+* ``'keep'`` (f = 1) with nothing else is the template as measured, exactly:
+  ``axis + t lat + h nor``;
+* ``'remove'`` (f = 0) is the **straightened leaf**: its midrib a straight line along +x of
+  the arch's length, untwisted, its sections placed as they were about the arch (the rest
+  of h0 - a, wiggles of the crease or a squared base's overshoot, stays as relief);
+  ``bend``, ``twist`` and ``curl`` then act on that straight, untwisted leaf: a twist keeps
+  its midrib on the line, a bend turns it in the leaf's own (x, z) plane;
+* a factor scales the arch and the measured bending alike (0.5 halves the arch's height).
+
+The midrib keeps its shape in the body frame up to the factor and **its length exactly**.
+Curl maps each section's t onto a circular arc (arc length = t). A twist and a bend
+together compose as the turtle's ``/`` and ``&`` do: the bend is about the twisting blade's
+lateral axis, so the midrib leaves its plane (``bending='remove', bend=60, twist=45`` on
+the maize templates: 13-14 % of the length sideways).
+
+Measured (``python benchmarks/explore_pose.py``; asserted in ``tests/test_pose.py``): the
+midrib points (s, 0, h0(s)) placed with the blade under ``'remove'`` lie within 0.19 % of the
+midrib's length from a line on a synthetic arched, V-folded strap fitted from noisy points
+(arch 4.9 % of the length from a line), within 0.53 and 0.35 % on the two bundled maize
+templates (from 3 % of the length on: before it leaf2's squared base has a 0.19 L CUB
+overshoot in its relief, which stays) and within 0.56 % on the eight soybean and sugar-beet
+templates (1.5-17 % with the arch kept); the same with a 45 degree twist; a 60 degree bend
+stays in the (x, z) plane and turns the midrib by 51.6-53.1 degrees between its chords over
+[0.05, 0.09] and [0.91, 0.95] (51.6 for a uniform bend); the sampled midrib polylines
+(the crease's wiggles included; the arch itself keeps its length exactly) change length by
+at most 2.1e-3, the blade areas by at most 0.31 %.
 
 Bending a leaf with relief is not an isometry by itself (an exact one does not exist for a
-cupped blade): fibres above the midrib are stretched by about ``1 + kappa (h - h0)``, twisted
+cupped blade): fibres above the midrib are stretched by about ``1 + kappa (h - a)``, twisted
 fibres by ``sqrt(1 + tau**2 r**2)`` (the helicoid) and curled sections by ``1 - kappa_c (h -
-h0)``. leafsurf compensates: (1) under curl each section is re-parametrized so that its arc
-length is kept exactly (``t -> integral dt / (1 - kappa_c (h - h0))``); (2) each section is
+a)``. leafsurf compensates: (1) under curl each section is re-parametrized so that its arc
+length is kept exactly (``t -> integral dt / (1 - kappa_c (h - a))``); (2) each section is
 then scaled about the midrib by a factor c(s) that keeps its area to first order (c - 1 is
 about ``-kappa`` times the section's mean relief over the midrib: strongly cupped leaves get
 slightly narrower where they bend), and (3) c(s) is then corrected until each section's strip
@@ -36,9 +68,9 @@ sugarbeet_ando_4 template at most 0.25 % (templates fitted at 5 % from the share
 A deformation whose curvature radius falls below the blade's relief raises
 :class:`FoldError` instead of folding.
 
-The reference is the template with its measured bending (``'keep'`` and factors) or
-straightened (``'remove'``); with no extra deformation the instance is that reference, i.e.
-``template.mesh()`` (or ``template.mesh(bending='remove')``) up to the spine discretization.
+The area is kept relative to the template as measured, for every bending: with no extra
+deformation ``'keep'`` is ``template.mesh()`` (to the spine discretization) and ``'remove'``
+or a factor is ``template.mesh(bending=...)``, which places the relief through this map.
 
 Caching
 -------
@@ -542,8 +574,10 @@ def instance(template, length: float = 1.0, *, width: float | None = None,
         ``'uniform'`` constant curvature, ``'tip'`` curvature proportional to s, a callable
         ``kappa(s)`` or curvature samples at equally spaced s; scaled to integrate to 1.
     bending : {'keep', 'remove'} or float
-        The template's measured bending (midrib curve and twist): kept, removed (the
-        straightened relief), or scaled by a factor (0 = remove, 1 = keep).
+        The template's measured bending (midrib curve, twist and the arch of the midrib's
+        relief height): kept (the leaf as scanned), removed (the straightened leaf: a
+        straight, untwisted midrib of the same length), or scaled by a factor (0 = remove,
+        1 = keep).
     twist : float
         Extra twist about the midrib, degrees, growing linearly from the base to the tip
         (right-handed about the midrib: +y turns toward +z).

@@ -16,8 +16,11 @@ A template keeps its **relief** apart from its **bending**:
   origin along +x) and the twist of the blade about it ``twist (k,)`` (radians).
 
 Placing a leaf maps (s, t, h) to ``C(s) + t lat(s) + h nor(s)`` along a midrib C with frame
-(tangent, lat, nor): the template's own bending, none (a straight midrib: the relief alone), or
-any other (see :mod:`leafsurf.library.instance`).
+(tangent, lat, nor): the template's own bending (:meth:`LeafTemplate.mesh`), or any other (see
+:mod:`leafsurf.library.instance`). A plane-frame template's bending is a straight line and
+its midrib's arch is in the relief, h0(s) = h(s, 0); placing counts the smoothed arch
+(:attr:`LeafTemplate.midrib_arch`) as bending too, so ``bending='remove'`` is a straight,
+untwisted leaf whatever the frame.
 
 File format (JSON, readable without leafsurf)
 ---------------------------------------------
