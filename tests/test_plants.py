@@ -138,6 +138,37 @@ def test_canopy_preview_png(rosette_canopy, tmp_path):
     _png_ok(tmp_path / "c.png")
 
 
+def test_preview_coarsening_keeps_leaves_whole(rosette_canopy, tmp_path):
+    """Over its triangle budget the preview coarsens each leaf (vertex clustering) instead of
+    dropping triangles at random, which drew a maize canopy as scattered dots: the coarse
+    canopy keeps its area and its outline (few boundary edges more than the original)."""
+    import trimesh
+
+    from leafsurf.canopy.plants import _preview_triangles, cluster_triangles
+
+    tris, lab = rosette_canopy.world_triangles()
+    budget = len(tris) // 5
+    coarse, idx = _preview_triangles(tris, budget)
+    assert len(coarse) <= budget and len(coarse) > budget // 4
+    area = lambda t: 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]),
+                                          axis=1).sum()
+    assert area(coarse) == pytest.approx(area(tris), rel=0.05)
+    # every plant is still there, with its share of the area
+    for pid in np.unique(lab.plant_id):
+        a0 = area(tris[lab.plant_id == pid])
+        assert area(coarse[lab.plant_id[idx] == pid]) == pytest.approx(a0, rel=0.08)
+    # no holes: boundary edges of the merged soup grow by far less than random dropping
+    def boundary(t):
+        m = trimesh.Trimesh(t.reshape(-1, 3), np.arange(t.size // 3).reshape(-1, 3))
+        m.merge_vertices(digits_vertex=6)
+        return len(trimesh.grouping.group_rows(m.edges_sorted, require_count=1))
+    assert boundary(coarse) < 1.5 * boundary(tris)
+    with pytest.raises(ValueError, match="cell"):
+        cluster_triangles(tris, 0.0)
+    plot_canopy(tmp_path / "c.png", rosette_canopy, max_triangles=budget)
+    _png_ok(tmp_path / "c.png")
+
+
 def test_bad_model(tmp_path):
     from leafsurf import LeafsurfError
 

@@ -35,7 +35,7 @@ from .._errors import LeafsurfError
 from ..units import UNITS, meters_per_unit
 
 __all__ = ["PlantModel", "load_model", "grow", "build_canopy", "plant_groups", "plot_canopy",
-           "plot_mesh", "UNIT_METERS"]
+           "cluster_triangles", "plot_mesh", "UNIT_METERS"]
 
 #: metres per unit of the length units a model may declare (the table of leafsurf.units)
 UNIT_METERS = UNITS
@@ -380,9 +380,67 @@ class _PlacedLeaf:
     length: float
 
 
+def cluster_triangles(tris: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Coarsen a triangle soup by vertex clustering (Rossignac & Borrel 1993).
+
+    Every vertex moves to the mean of the vertices in its cube of side ``cell``; triangles
+    whose corners fall into fewer than three distinct cubes vanish and repeated ones are
+    kept once. Unlike dropping triangles at random this leaves no holes: each leaf stays a
+    closed sheet, only coarser.
+
+    Parameters
+    ----------
+    tris : (n, 3, 3) float array
+        Triangles, in any length unit.
+    cell : float
+        Side of the clustering cubes, in the unit of ``tris`` (> 0).
+
+    Returns
+    -------
+    coarse : (m, 3, 3) float array
+        The kept triangles at their clustered corners.
+    index : (m,) int array
+        For each kept triangle, the index in ``tris`` of one triangle it stands for (to carry
+        per-triangle labels such as the plant).
+    """
+    if not cell > 0:
+        raise ValueError(f"cell: expected a positive size, got {cell!r}")
+    v = tris.reshape(-1, 3)
+    key = np.floor((v - v.min(axis=0)) / cell).astype(np.int64)
+    _, vid, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    vid = vid.ravel()
+    centre = np.zeros((len(counts), 3))
+    np.add.at(centre, vid, v)
+    centre /= counts[:, None]
+    corners = vid.reshape(-1, 3)
+    ok = ((corners[:, 0] != corners[:, 1]) & (corners[:, 1] != corners[:, 2])
+          & (corners[:, 0] != corners[:, 2]))
+    idx = np.flatnonzero(ok)
+    _, first = np.unique(np.sort(corners[idx], axis=1), axis=0, return_index=True)
+    idx = idx[np.sort(first)]
+    return centre[corners[idx]], idx
+
+
+def _preview_triangles(tris: np.ndarray, max_triangles: int) -> tuple[np.ndarray, np.ndarray]:
+    """At most ``max_triangles`` triangles standing for ``tris``: clustered ever coarser."""
+    if len(tris) <= max_triangles:
+        return tris, np.arange(len(tris))
+    extent = float(np.ptp(tris.reshape(-1, 3), axis=0).max())
+    cell = extent / 2000.0
+    while True:
+        coarse, idx = cluster_triangles(tris, cell)
+        if len(coarse) <= max_triangles:
+            return coarse, idx
+        cell *= 1.4
+
+
 def plot_canopy(path_png: str | os.PathLike, canopy, *, max_triangles: int = 60_000,
                 dpi: int = 100) -> None:
-    """A PNG preview of a canopy: leaves seen obliquely, coloured by plant (atomic write)."""
+    """A PNG preview of a canopy: leaves seen obliquely, coloured by plant (atomic write).
+
+    Canopies of more than ``max_triangles`` triangles are drawn coarsened by
+    :func:`cluster_triangles` (matplotlib's painter's algorithm slows down beyond that).
+    """
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -392,11 +450,8 @@ def plot_canopy(path_png: str | os.PathLike, canopy, *, max_triangles: int = 60_
     from .._atomic import atomic_write
 
     tris, lab = canopy.world_triangles()
-    if len(tris) > max_triangles:
-        keep = np.random.default_rng(0).choice(len(tris), max_triangles, replace=False)
-        tris, plant = tris[keep], lab.plant_id[keep]
-    else:
-        plant = lab.plant_id
+    tris, keep = _preview_triangles(tris, max_triangles)
+    plant = lab.plant_id[keep]
     fig = plt.figure(figsize=(9, 7))
     ax = fig.add_subplot(projection="3d")
     nrm = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
