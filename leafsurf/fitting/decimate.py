@@ -111,47 +111,38 @@ def _retriangulate(link: list[int], vxy: np.ndarray, metric) -> np.ndarray | Non
     return new if np.all(_twice_areas(vxy[new]) > 0) else None
 
 
-#: reweighted least-squares rounds of :func:`_minimax_lower_bound` (each a small lstsq)
-LOWER_BOUND_ROUNDS = 8
-
-
-def _minimax_lower_bound(A: np.ndarray, b: np.ndarray, limit: float,
-                         rounds: int = LOWER_BOUND_ROUNDS) -> float:
-    """A lower bound on ``min_x max |b - A x|``, computed until it exceeds ``limit``.
-
-    For weights ``w >= 0`` summing to 1, ``min_x sum w r(x)^2 <= sum w r(x*)^2 <= e*^2``
-    at the minimax solution ``x*``: the square root of any weighted least-squares optimum is
-    a lower bound on the minimax error ``e*``. Lawson's reweighting (``w <- w |r|``) raises it
-    toward ``e*``; a few rounds of a small lstsq each (microseconds against the linear
-    program's tens of milliseconds) rule out most removals that the program would refuse.
-    Exact: it never refuses a removal the program would accept.
-    """
-    w = np.full(len(b), 1.0 / max(len(b), 1))
-    bound = 0.0
-    for _ in range(rounds):
-        s = np.sqrt(w)
-        x = np.linalg.lstsq(A * s[:, None], b * s, rcond=None)[0]
-        r = np.abs(b - A @ x)
-        bound = max(bound, float(np.sqrt(np.sum(w * r * r))))
-        if bound > limit or not np.any(r > 0):
-            break
-        w = w * r
-        w /= w.sum()
-    return bound * (1.0 - 1e-9)                   # room for rounding: stays a lower bound
+#: where the local program's values come from once a removal is found within the threshold:
+#: 'highs' (:func:`leafsurf.fitting.approximate.minimax_values`, as before the exact solver:
+#: the same vertices and values as that solver chose among the optimal ones) or 'exact'
+#: (:func:`leafsurf.fitting._chebyshev.chebyshev_fit`'s own optimal values; measured at 1 %,
+#: LIN: soybean_ando_1 123 points instead of 125, soybean_ando_3 and sugarbeet_ando_2 as
+#: many, other points)
+VALUES_FROM = "highs"
 
 
 def _minimax(target: np.ndarray, A: np.ndarray, c: np.ndarray, threshold: float):
     """Values x minimising max |target - (A x + c)|, if that is within the threshold.
 
-    A removal whose exact lower bound (:func:`_minimax_lower_bound`) already exceeds the
-    threshold is refused without solving the linear program: the same answer, found
-    cheaply."""
-    from .approximate import minimax_values
+    Decided by the exact small-program solver (:func:`leafsurf.fitting._chebyshev.chebyshev_fit`):
+    a removal whose certified lower bound exceeds the threshold is refused (HiGHS, whose
+    answer is feasible, hence no better, would refuse it too: the same decision, in a
+    millisecond or less instead of HiGHS's set-up and solve). The others, about one removal
+    tried in ten, are given to HiGHS as before (``VALUES_FROM = 'highs'``), so that the values,
+    among the optimal ones when several are, are those it chooses; or the exact solver's
+    own are used (``'exact'``). Where the exact solver does not finish, HiGHS decides."""
+    from ._chebyshev import chebyshev_fit
 
     limit = threshold * (1 - _LP_MARGIN)
-    if A.shape[1] and _minimax_lower_bound(A, target - c, limit) > limit:
-        return None
-    mm = minimax_values(A, target - c)
+    b = target - c
+    exact = chebyshev_fit(A, b) if A.shape[1] else None
+    if exact is not None:
+        if exact[2] > limit:
+            return None
+        if VALUES_FROM == "exact":
+            return exact[0] if exact[1] <= limit else None
+    from .approximate import minimax_values
+
+    mm = minimax_values(A, b)
     if mm is None or mm[1] > limit:
         return None
     return mm[0]
