@@ -97,6 +97,7 @@ def _simplex(A, b, max_iter):
         basis[i] = ncol + i
     in_basis = np.zeros(ncol, np.bool_)
     y = np.zeros(m)
+    yk = np.zeros(k)
     col = np.empty(m)
     alpha = np.empty(m)
     tol_rc = 1e-12
@@ -127,10 +128,10 @@ def _simplex(A, b, max_iter):
             best = tol_rc
             q = -1
             bland = degenerate >= _DEGENERATE_RUN
+            yk[:] = y[:k]
+            ax = A @ yk                             # (BLAS)
             for p in range(n):
-                ya = 0.0
-                for j in range(k):
-                    ya += y[j] * A[p, j]
+                ya = ax[p]
                 if phase == 1:
                     r_plus = -ya - y[k]
                     r_minus = ya - y[k]
@@ -280,7 +281,7 @@ def _simplex(A, b, max_iter):
             w[bi] += beta[i]
         elif bi < ncol:
             w[bi - n] -= beta[i]
-    return status, y[:k].copy(), y[k], w, basis
+    return status, y[:k].copy(), y[k], w, basis, it
 
 
 def chebyshev_fit(A: np.ndarray, b: np.ndarray, *, max_iterations: int | None = None
@@ -314,7 +315,7 @@ def chebyshev_fit(A: np.ndarray, b: np.ndarray, *, max_iterations: int | None = 
     if k == 0:
         return np.zeros(0), scale, scale
     cap = MAX_ITERATIONS_PER_ROW * (n + k) if max_iterations is None else int(max_iterations)
-    status, x, _, w, _ = _simplex(A, b / scale, cap)
+    status, x, _, w, _, _ = _simplex(A, b / scale, cap)
     if status != 0 or not np.all(np.isfinite(x)):
         return None
     x = x * scale

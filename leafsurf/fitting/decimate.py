@@ -111,55 +111,62 @@ def _retriangulate(link: list[int], vxy: np.ndarray, metric) -> np.ndarray | Non
     return new if np.all(_twice_areas(vxy[new]) > 0) else None
 
 
-#: where the local program's values come from once a removal is found within the threshold:
-#: 'highs' (:func:`leafsurf.fitting.approximate.minimax_values`, as before the exact solver:
-#: the same vertices and values as that solver chose among the optimal ones) or 'exact'
-#: (:func:`leafsurf.fitting._chebyshev.chebyshev_fit`'s own optimal values; measured at 1 %,
-#: LIN: soybean_ando_1 123 points instead of 125, soybean_ando_3 and sugarbeet_ando_2 as
-#: many, other points)
+#: where the local program's values come from once a removal is found within the threshold
+#: (the removals refused are decided by the exact solver, :func:`_exact_minimax`): 'highs'
+#: (:func:`leafsurf.fitting.approximate.minimax_values` over the points that can bind, as
+#: before the exact solver: the same vertices and values, HiGHS choosing among the optimal
+#: values when several are) or 'exact' (:func:`leafsurf.fitting._chebyshev.chebyshev_fit`'s
+#: own; measured at 1 %, LIN: soybean_ando_1 123 points instead of 125, soybean_ando_3 and
+#: sugarbeet_ando_2 as many, but other points)
 VALUES_FROM = "highs"
 
 
-def _minimax(target: np.ndarray, A: np.ndarray, c: np.ndarray, threshold: float):
-    """Values x minimising max |target - (A x + c)|, if that is within the threshold.
+def _exact_minimax(target: np.ndarray, A: np.ndarray, c: np.ndarray, threshold: float):
+    """The exact small-program solver's answer to "is min_x max |target - (A x + c)| within
+    the threshold?": False (no: its certified lower bound exceeds it), None (it may be, or
+    the solver did not finish: ask HiGHS), or its values when its error is within it.
 
-    Decided by the exact small-program solver (:func:`leafsurf.fitting._chebyshev.chebyshev_fit`):
-    a removal whose certified lower bound exceeds the threshold is refused (HiGHS, whose
-    answer is feasible, hence no better, would refuse it too: the same decision, in a
-    millisecond or less instead of HiGHS's set-up and solve). The others, about one removal
-    tried in ten, are given to HiGHS as before (``VALUES_FROM = 'highs'``), so that the values,
-    among the optimal ones when several are, are those it chooses; or the exact solver's
-    own are used (``'exact'``). Where the exact solver does not finish, HiGHS decides."""
+    HiGHS, whose answer is feasible, hence no better than the optimum, would refuse every
+    removal refused here: the same decision, in a millisecond or less instead of HiGHS's
+    set-up and solve (:func:`leafsurf.fitting._chebyshev.chebyshev_fit`)."""
     from ._chebyshev import chebyshev_fit
 
+    if not A.shape[1]:
+        return None
     limit = threshold * (1 - _LP_MARGIN)
-    b = target - c
-    exact = chebyshev_fit(A, b) if A.shape[1] else None
-    if exact is not None:
-        if exact[2] > limit:
-            return None
-        if VALUES_FROM == "exact":
-            return exact[0] if exact[1] <= limit else None
+    exact = chebyshev_fit(A, target - c)
+    if exact is None:
+        return None
+    if exact[2] > limit:
+        return False
+    return exact[0] if exact[1] <= limit else None
+
+
+def _minimax(target: np.ndarray, A: np.ndarray, c: np.ndarray, threshold: float):
+    """Values x minimising max |target - (A x + c)| (HiGHS,
+    :func:`leafsurf.fitting.approximate.minimax_values`), if that is within the threshold."""
     from .approximate import minimax_values
 
-    mm = minimax_values(A, b)
+    limit = threshold * (1 - _LP_MARGIN)
+    mm = minimax_values(A, target - c)
     if mm is None or mm[1] > limit:
         return None
     return mm[0]
 
 
-def _rows(rows_v: np.ndarray, rows_w: np.ndarray, lk: np.ndarray, col: dict,
+def _rows(rows_v: np.ndarray, rows_w: np.ndarray, col: np.ndarray,
           values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The local program's rows: each point's value ``A x + c`` in the free values ``x``
-    (the vertices ``lk``, column ``col[u]``), the other vertices' values fixed."""
-    A = np.zeros((len(rows_v), len(lk)))
+    (vertex ``u`` free in column ``col[u] >= 0``; ``col`` -1 for the other vertices, whose
+    values are fixed)."""
+    A = np.zeros((len(rows_v), int(col.max(initial=-1)) + 1))
     c = np.zeros(len(rows_v))
     for j in range(3):
-        vj = rows_v[:, j]
-        is_free = np.isin(vj, lk)
+        cj = col[rows_v[:, j]]
+        is_free = cj >= 0
         idx = np.flatnonzero(is_free)
-        np.add.at(A, (idx, [col[int(u)] for u in vj[idx]]), rows_w[idx, j])
-        c[~is_free] += rows_w[~is_free, j] * values[vj[~is_free]]
+        np.add.at(A, (idx, cj[idx]), rows_w[idx, j])
+        c[~is_free] += rows_w[~is_free, j] * values[rows_v[~is_free, j]]
     return A, c
 
 
@@ -389,8 +396,9 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
         region -= set(star)
         dep = [binding_of(t) for t in sorted(region)]
         dep = np.concatenate(dep) if dep else np.zeros(0, np.int64)
-        col = {int(u): j for j, u in enumerate(lk)}
-        A_dep, c_dep = _rows(pv[dep], pw[dep], lk, col, values)
+        col = np.full(len(vxy), -1, np.int64)
+        col[lk] = np.arange(len(lk))
+        A_dep, c_dep = _rows(pv[dep], pw[dep], col, values)
         x = None
         floor = _min_angle(vxy, [tri_list[t] for t in star]) * ANGLE_GUARD
         for new in _star_triangulations(link, vxy, metric, tries, floor):
@@ -400,16 +408,32 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
                 best = np.argmax(b.min(axis=2), axis=1)
                 cav_w = b[np.arange(len(cav)), best]
                 cav_v = new[best]
-                # only the points that can bind the new triangles' maximum error enter
+                A_cav, c_cav = _rows(cav_v, cav_w, col, values)
+                rows_all = np.concatenate([dep, cav])
+            else:
+                rows_all = dep
+            if len(rows_all) == 0:
+                break
+            # decided on all the star's points (the exact solver's time grows little with
+            # the rows, the hulls below cost more than it)
+            if len(cav):
+                exact = _exact_minimax(target[rows_all], np.vstack([A_dep, A_cav]),
+                                       np.concatenate([c_dep, c_cav]), threshold)
+            else:
+                exact = _exact_minimax(target[rows_all], A_dep, c_dep, threshold)
+            if exact is False:
+                continue
+            if len(cav):
+                # HiGHS's program, as before: only the points that can bind the new
+                # triangles' maximum error enter (the same rows, the same values)
                 cav_bind = _star_binding(best, cav, at, target, hulls)
-                A_cav, c_cav = _rows(cav_v[cav_bind], cav_w[cav_bind], lk, col, values)
-                A, c = np.vstack([A_dep, A_cav]), np.concatenate([c_dep, c_cav])
+                A = np.vstack([A_dep, A_cav[cav_bind]])
+                c = np.concatenate([c_dep, c_cav[cav_bind]])
                 rows_p = np.concatenate([dep, cav[cav_bind]])
             else:
                 A, c, rows_p = A_dep, c_dep, dep
-            if len(rows_p) == 0:
-                break
-            x = _minimax(target[rows_p], A, c, threshold)
+            x = exact if VALUES_FROM == "exact" and exact is not None else \
+                _minimax(target[rows_p], A, c, threshold)
             if x is not None:
                 break
         if x is None:
