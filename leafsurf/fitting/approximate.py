@@ -597,7 +597,8 @@ def minimax_values(A, b, *, max_iterations: int | None = None):
     return x, float(np.abs(b - A @ x).max(initial=0.0))
 
 
-def binding_points(tri_index, at, z, *, keep=None) -> np.ndarray:
+def binding_points(tri_index, at, z, *, keep=None,
+                   cache: dict[bytes, np.ndarray] | None = None) -> np.ndarray:
     """The points that can bind a LIN surface's maximum error: per triangle, the vertices
     of the convex hull of its points lifted to (x, y, z).
 
@@ -617,6 +618,11 @@ def binding_points(tri_index, at, z, *, keep=None) -> np.ndarray:
     keep : (n,) bool, optional
         Points to keep in any case (e.g. those measured on the outline, whose hull in a
         triangle is degenerate).
+    cache : dict, optional
+        Hulls already computed, by the bytes of a triangle's lifted points (in the order
+        given): a triangle whose points, positions and heights are the same as in an earlier
+        call (the nested triangulations of a bisection share most of theirs) is looked up,
+        not recomputed; the answer is the same.
 
     Returns
     -------
@@ -635,10 +641,20 @@ def binding_points(tri_index, at, z, *, keep=None) -> np.ndarray:
         if len(rows) <= 8:
             out.append(rows)
             continue
+        key = None
+        if cache is not None:
+            key = pts[rows].tobytes()
+            hit = cache.get(key)
+            if hit is not None:
+                out.append(rows[hit])
+                continue
         try:
-            out.append(rows[ConvexHull(pts[rows]).vertices])
+            where = ConvexHull(pts[rows]).vertices
         except (QhullError, ValueError):                    # flat or degenerate: keep all
-            out.append(rows)
+            where = np.arange(len(rows))
+        if key is not None:
+            cache[key] = where
+        out.append(rows[where])
     return np.unique(np.concatenate(out)) if out else np.zeros(0, np.int64)
 
 

@@ -901,7 +901,8 @@ LAE_MAX_POINTS = 20_000
 
 
 def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.ndarray,
-                  tris: np.ndarray, threshold: float, refine: bool = True):
+                  tris: np.ndarray, threshold: float, refine: bool = True,
+                  hulls: dict | None = None):
     """LIN vertex values with every error within ``threshold``, by linear programming.
 
     First the minimax values (smallest maximum error ``e``; a linear program in the values
@@ -911,7 +912,8 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
     keep their target value. ``refine=False`` stops at the minimax values (enough to know
     whether the threshold can be met). Returns the :func:`_prefix_fit` tuple (its error is
     ``e`` when that misses the threshold), or None when the solver does not finish (the
-    caller then uses least squares).
+    caller then uses least squares). ``hulls``: a cache for
+    :func:`leafsurf.fitting.approximate.binding_points` shared by the calls of one fit.
     """
     import scipy.sparse as sp
     from scipy.optimize import linprog
@@ -930,7 +932,7 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
         return v, float(np.abs(target - A @ v).max())
 
     # minimax: the smallest maximum error e, over the points that can bind it (exact)
-    rows = binding_points(ti, at, target)
+    rows = binding_points(ti, at, target, cache=hulls)
     mm = minimax_values(A[rows], target[rows], max_iterations=_lp_iterations(2 * len(rows)))
     if mm is None:
         return None
@@ -979,7 +981,8 @@ def _toward_band(A, target: np.ndarray, ls: np.ndarray, minimax: np.ndarray,
 
 
 def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method: str,
-                threshold: float | None = None, refine: bool = True):
+                threshold: float | None = None, refine: bool = True,
+                hulls: dict | None = None):
     """Approximating fit of ``target`` on the first ``n`` selected points of ``red``:
     (vertex ids, triangles into them, values, gradients or None, max |error|).
 
@@ -998,7 +1001,7 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
     ids, tris0 = compact_triangulation(tri.triangles)
     vxy = tri.points[ids]
     if method == "lin" and threshold is not None:
-        band = _lin_band_fit(xy, target, vxy, ids, tris0, threshold, refine)
+        band = _lin_band_fit(xy, target, vxy, ids, tris0, threshold, refine, hulls)
         if band is not None:
             return band
     best = None
@@ -1023,7 +1026,7 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
 
 
 def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold: float,
-               pos: dict):
+               pos: dict, hulls: dict | None = None):
     """The LIN prefix fit ``best`` without the vertices it does not need
     (:func:`leafsurf.fitting.decimate.decimate_lin`, latest-inserted first: ``pos`` maps a point id
     to its place in the greedy's order), then the least-absolute-error values within the
@@ -1041,7 +1044,7 @@ def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold
         keep = np.ones(len(ids), bool)
     new_id = np.cumsum(keep) - 1
     ids, tris = ids[keep], new_id[tris]
-    band = _lin_band_fit(xy, target, red.xy[ids], ids, tris, threshold)
+    band = _lin_band_fit(xy, target, red.xy[ids], ids, tris, threshold, hulls=hulls)
     if band is not None and band[4] <= threshold:
         return band
     # (the solver ran out of time: the decimation's own values are within the threshold)
@@ -1060,14 +1063,16 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
     lo, hi = len(red.ring), red.n_vertices
     # (LIN: the bisection needs only the minimax values; the chosen prefix is decimated and
     # refined after)
-    best = _prefix_fit(red, hi, xy, target, fit.method, threshold, refine=False)
+    hulls: dict = {}                          # binding points by triangle, for every prefix
+    best = _prefix_fit(red, hi, xy, target, fit.method, threshold, refine=False, hulls=hulls)
     if best[4] > threshold:
         # least squares does not meet the maximum with all the greedy's points: keep the
         # interpolating fit, which does
         return dataclasses.replace(fit, extra=dict(fit.extra, compact=False))
     while hi - lo > max(1, (hi - lo) // 64 if hi - lo > 256 else 1):
         mid = (lo + hi) // 2
-        cand = _prefix_fit(red, mid, xy, target, fit.method, threshold, refine=False)
+        cand = _prefix_fit(red, mid, xy, target, fit.method, threshold, refine=False,
+                           hulls=hulls)
         if cand[4] <= threshold:
             hi, best = mid, cand
         else:
@@ -1075,7 +1080,7 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
     # a point id's place in the greedy's order (the initial ring first)
     pos = {int(v): i for i, v in enumerate(red.vertices)}
     if fit.method == "lin":
-        best = _decimated(red, best, xy, target, threshold, pos)
+        best = _decimated(red, best, xy, target, threshold, pos, hulls)
     ids, tris, values, grads, _ = best
     # keep the fit's vertex order: the initial ring first, then the greedy's insertion order
     order = np.argsort([pos[int(v)] for v in ids], kind="stable")
