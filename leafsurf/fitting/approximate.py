@@ -49,6 +49,7 @@ Examples
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
@@ -459,16 +460,43 @@ def fit_vertex_values(xy, z, vertices_xy, triangles, *, method: str = "lin", gra
     cholmod needed), followed by one step of iterative refinement on the normal-equation
     residual. About 0.05 s for 10,000 points and 1,000 vertices (CUB: 3,000 unknowns).
     """
+    prep = _ls_setup(xy, z, vertices_xy, triangles, method=method, gradients=gradients,
+                     initial_values=initial_values, neighbors=neighbors, outside=outside)
+    return _ls_solve(prep, weights=weights, regularization=regularization,
+                     fit_gradients=fit_gradients)
+
+
+@dataclass(frozen=True)
+class _LeastSquares:
+    """What :func:`fit_vertex_values` solves, before the weights: the data, the initial
+    unknowns and the design matrix (the triangles located once for repeated solves with
+    other weights, as the compact fit's Lawson rounds do)."""
+
+    z: np.ndarray
+    vxy: np.ndarray
+    tri: np.ndarray
+    method: str
+    u0: np.ndarray
+    g0: np.ndarray | None
+    A: sp.csr_matrix                    # (n, v) LIN, (n, 3v) CUB: the full basis
+
+    def residuals(self, values: np.ndarray, gradients: np.ndarray | None = None) -> np.ndarray:
+        """``z - f(at)`` of the surface with these unknowns (the points as located, so the
+        same as :func:`surface_residuals` with the same ``outside``; NaN for dropped ones)."""
+        u = values if self.method == "lin" else np.concatenate(
+            [values, gradients[:, 0], gradients[:, 1]])
+        return self.z - self.A @ u
+
+
+def _ls_setup(xy, z, vertices_xy, triangles, *, method: str = "lin", gradients=None,
+              initial_values=None, neighbors=None, outside: str = "extrapolate"
+              ) -> _LeastSquares:
+    """The checked inputs and the design matrix of :func:`fit_vertex_values`."""
     xy, z = _check_data(xy, z)
     vxy, tri = _check_mesh(vertices_xy, triangles)
     check_choice(method, "method", METHODS)
     check_choice(outside, "outside", OUTSIDE)
-    if not (np.isfinite(regularization) and regularization >= 0):
-        raise ValueError(f"regularization: expected a finite number >= 0, got {regularization!r}")
-    n, nv = xy.shape[0], vxy.shape[0]
-    w = np.ones(n) if weights is None else check_array(weights, "weights", (n,))
-    if np.any(w < 0):
-        raise ValueError("weights: expected non-negative values")
+    nv = vxy.shape[0]
     if initial_values is None:
         _, nearest = cKDTree(xy).query(vxy)
         u0 = z[nearest].astype(np.float64)
@@ -480,9 +508,22 @@ def fit_vertex_values(xy, z, vertices_xy, triangles, *, method: str = "lin", gra
             g0 = local_quadratic_gradients(xy, z, vxy)
         else:
             g0 = np.array(check_array(gradients, "gradients", (nv, 2)), dtype=np.float64)
-
     ti, at, _ = locate_points(xy, vxy, tri, neighbors, outside=outside)
     A = design_matrix(vxy, tri, ti, at, method=method)
+    return _LeastSquares(z=z, vxy=vxy, tri=tri, method=method, u0=u0, g0=g0, A=A)
+
+
+def _ls_solve(prep: _LeastSquares, *, weights=None, regularization: float = 1e-6,
+              fit_gradients: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`fit_vertex_values` on a prepared problem (:func:`_ls_setup`)."""
+    if not (np.isfinite(regularization) and regularization >= 0):
+        raise ValueError(f"regularization: expected a finite number >= 0, got {regularization!r}")
+    z, vxy, tri, method, u0, g0, A = (prep.z, prep.vxy, prep.tri, prep.method, prep.u0,
+                                      prep.g0, prep.A)
+    n, nv = len(z), vxy.shape[0]
+    w = np.ones(n) if weights is None else check_array(weights, "weights", (n,))
+    if np.any(w < 0):
+        raise ValueError("weights: expected non-negative values")
     if method == "lin":
         x0, scale = u0, np.ones(nv)
         b = z - A @ x0

@@ -992,7 +992,7 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
     (weights multiplied by the absolute residuals, ``MINIMAX_ITERATIONS`` times); the fit of
     smallest maximum error is kept. (Data-dependent flips were tried here too: on the shared
     scans they did not lower the maximum, see benchmarks/bench_noisy.py.)"""
-    from .approximate import compact_triangulation, fit_vertex_values, surface_residuals
+    from .approximate import _ls_setup, _ls_solve, compact_triangulation
     from .triangulation import triangulate
 
     order = red.vertices[:n]
@@ -1006,15 +1006,14 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
             return band
     best = None
     weights = np.ones(len(target))
+    # (the triangulation is the same in every round: its points are located once)
+    prep = _ls_setup(xy, target, vxy, tris0, method=method,
+                     gradients=None if method == "lin" else red.gradients[ids],
+                     initial_values=target[ids], outside="project")
     for _ in range(MINIMAX_ITERATIONS + 1):
         tris = tris0
-        values, grads = fit_vertex_values(
-            xy, target, vxy, tris, method=method,
-            gradients=None if method == "lin" else red.gradients[ids],
-            initial_values=target[ids], outside="project", weights=weights,
-            regularization=COMPACT_DAMPING)
-        res = np.abs(surface_residuals(xy, target, vxy, values, tris, method=method,
-                                       gradients=grads))
+        values, grads = _ls_solve(prep, weights=weights, regularization=COMPACT_DAMPING)
+        res = np.abs(prep.residuals(values, grads))
         err = float(res.max())
         if best is None or err < best[4]:
             best = (ids, tris, values, grads, err)
