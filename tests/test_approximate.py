@@ -471,3 +471,22 @@ def test_binding_points_set_every_planes_maximum():
     # collinear points (measured on an outline edge): all kept
     line = np.column_stack([np.linspace(0, 1, 20), np.zeros(20)])
     assert len(binding_points(np.zeros(20, int), line, np.sin(line[:, 0]))) == 20
+
+
+def test_binding_points_cache_gives_the_same_rows():
+    """A hull cache shared by calls (the compact fit's bisection) gives the rows of an
+    uncached call, and a triangle whose points moved is not taken from it."""
+    from leafsurf.fitting.approximate import binding_points
+
+    _, z, ti, at = _lin_problem(n=6000, located=True)
+    cache: dict = {}
+    want = binding_points(ti, at, z)
+    np.testing.assert_array_equal(binding_points(ti, at, z, cache=cache), want)
+    n_hulls = len(cache)
+    assert n_hulls > 0
+    np.testing.assert_array_equal(binding_points(ti, at, z, cache=cache), want)
+    assert len(cache) == n_hulls                               # all from the cache
+    moved = z.copy()
+    moved[ti == ti[0]] *= -1.0                                 # one triangle's heights flipped
+    np.testing.assert_array_equal(binding_points(ti, at, moved, cache=cache),
+                                  binding_points(ti, at, moved))

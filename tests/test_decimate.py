@@ -127,36 +127,18 @@ def test_more_star_triangulations_free_more_vertices(monkeypatch):
     assert default["n_points"] <= 0.92 * delaunay["n_points"]
 
 
-def test_minimax_lower_bound_never_exceeds_the_program():
-    """The reweighted least-squares bound is a lower bound on the minimax error (so refusing a
-    removal on it refuses only what the linear program would), and it gets close."""
-    from leafsurf.fitting.approximate import minimax_values
-    from leafsurf.fitting.decimate import _minimax_lower_bound
-
-    rng = np.random.default_rng(3)
-    ratios = []
-    for trial in range(40):
-        n, k = rng.integers(6, 80), rng.integers(1, 8)
-        A = rng.random((n, k)) * (rng.random((n, k)) < 0.6)
-        b = rng.standard_t(2, n) if trial % 2 else rng.normal(size=n)
-        e = minimax_values(A, b)[1]
-        lb = _minimax_lower_bound(A, b, np.inf)
-        assert lb <= e * (1 + 1e-7)
-        ratios.append(lb / e if e > 0 else 1.0)
-    assert np.median(ratios) > 0.8
-
-
-def test_lower_bound_changes_no_decimation(band_fit, monkeypatch):
-    """With the bound switched off (every removal solved by the program) the decimation
-    keeps the same vertices, triangles and values."""
+def test_exact_solver_changes_no_decimation(band_fit, monkeypatch):
+    """With the exact solver switched off (every removal tried decided by HiGHS over the
+    points that can bind, as before it) the decimation keeps the same vertices, triangles and
+    values: the solver only refuses what HiGHS would refuse."""
     import leafsurf.fitting.decimate as dec
 
-    red, target, thr, ids, tris0, values0, outline = band_fit
+    red, target, thr, ids, tris0, values0, _ = band_fit
     vxy = red.xy[ids]
-    with_bound = decimate_lin(red.xy, target, vxy, values0, tris0, threshold=thr)
-    monkeypatch.setattr(dec, "_minimax_lower_bound", lambda A, b, limit: 0.0)
-    without = decimate_lin(red.xy, target, vxy, values0, tris0, threshold=thr)
-    for a, b in zip(with_bound, without):
+    with_exact = decimate_lin(red.xy, target, vxy, values0, tris0, threshold=thr)
+    monkeypatch.setattr(dec, "_exact_minimax", lambda target, A, c, threshold: None)
+    highs_only = decimate_lin(red.xy, target, vxy, values0, tris0, threshold=thr)
+    for a, b in zip(with_exact, highs_only):
         np.testing.assert_array_equal(a, b)
 
 

@@ -1,0 +1,101 @@
+"""Tests for leafsurf.fitting._chebyshev: the exact solver of the decimation's small minimax
+programs gives HiGHS's optimum (never worse, certified by its dual bound) on the programs of a
+real scan's fit, on tied and rank-deficient programs, and the known Chebyshev errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from leafsurf.fitting._chebyshev import chebyshev_fit
+from leafsurf.fitting.approximate import minimax_values
+
+
+def _agrees_with_highs(A, b, scale):
+    """chebyshev_fit's answer against HiGHS's: the same optimum, ``lower <= optimum <=
+    upper`` with the gap at rounding level; ``scale``: the size the errors are judged at."""
+    got = chebyshev_fit(A, b)
+    assert got is not None
+    x, upper, lower = got
+    e_highs = minimax_values(A, b)[1]
+    assert upper == pytest.approx(float(np.abs(b - A @ x).max()), abs=1e-12 * scale)
+    assert upper <= e_highs + 1e-10 * scale          # never worse than HiGHS's feasible answer
+    assert lower <= e_highs + 1e-12 * scale          # a true lower bound
+    assert upper - lower <= 1e-8 * scale              # certified optimal
+    return upper, e_highs
+
+
+@pytest.fixture(scope="module")
+def real_programs():
+    """The local programs the decimation of soybean_ando_1 (LIN, 1 %) solves, recorded as
+    the fit runs them (each still answered by the real solver)."""
+    import leafsurf.fitting.decimate as dec
+    from leafsurf.fitting.fit import fit_leaf
+
+    from common import scan_path
+
+    seen = []
+    solve = dec._exact_minimax
+
+    def record(target, A, c, threshold):
+        seen.append((A.copy(), target - c, threshold))
+        return solve(target, A, c, threshold)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(dec, "_exact_minimax", record)
+    try:
+        fit_leaf(scan_path("soybean_ando_1"), method="lin", accuracy="1%")
+    finally:
+        mp.undo()
+    return seen
+
+
+def test_equals_highs_on_a_real_fits_programs(real_programs):
+    assert len(real_programs) > 200
+    gaps = []
+    for A, b, threshold in real_programs:
+        upper, e_highs = _agrees_with_highs(A, b, threshold)
+        gaps.append((e_highs - upper) / threshold)
+    # HiGHS stops within its tolerance of the optimum; the exact solver at it
+    assert np.median(np.abs(gaps)) < 1e-9
+    assert max(gaps) < 1e-4
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_equals_highs_on_tied_and_rank_deficient_programs(seed):
+    """Barycentric-like sparse rows rounded to a coarse grid (ties everywhere: degenerate
+    vertices), integer targets, a zero column (an unknown no row depends on) and a repeated
+    one (rank-deficient)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(20):
+        n, k = int(rng.integers(3, 300)), int(rng.integers(1, 25))
+        A = np.round(rng.random((n, k)) * (rng.random((n, k)) < 3.0 / k), 1)
+        b = np.round(rng.normal(size=n) * 5) + 20.0
+        if k > 2:
+            A[:, 0] = 0.0
+            A[:, 2] = A[:, 1]
+        _agrees_with_highs(A, b, float(np.abs(b).max()))
+
+
+def test_known_chebyshev_errors():
+    # a constant: half the range, at the mid-range
+    b = np.array([3.0, -1.0, 7.0, 2.0])
+    x, upper, lower = chebyshev_fit(np.ones((4, 1)), b)
+    assert x[0] == pytest.approx(3.0) and upper == pytest.approx(4.0) and lower == pytest.approx(4.0)
+    # the best line to t^2 on [0, 1]: error 1/8 (equioscillation at 0, 1/2, 1)
+    t = np.linspace(0.0, 1.0, 201)
+    x, upper, lower = chebyshev_fit(np.column_stack([np.ones_like(t), t]), t ** 2)
+    assert upper == pytest.approx(0.125, abs=1e-14) and lower == pytest.approx(0.125, abs=1e-13)
+    np.testing.assert_allclose(x, [-0.125, 1.0], atol=1e-13)
+    # exact data: error 0 (any scale), and a program with no unknowns
+    A = np.random.default_rng(0).random((30, 4))
+    x, upper, _ = chebyshev_fit(A, 1e-3 * (A @ [1.0, -2.0, 0.5, 3.0]))
+    assert upper <= 1e-17
+    assert chebyshev_fit(np.zeros((3, 0)), np.array([1.0, -2.0, 0.5]))[1:] == (2.0, 2.0)
+
+
+def test_iteration_cap_gives_none():
+    rng = np.random.default_rng(1)
+    A, b = rng.random((200, 10)), rng.normal(size=200)
+    assert chebyshev_fit(A, b, max_iterations=3) is None
+    assert chebyshev_fit(A, b) is not None
