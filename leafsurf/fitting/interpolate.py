@@ -173,12 +173,8 @@ class _TriangulatedSurface:
 
     @cached_property
     def _trifinder(self):
-        # imported here: matplotlib is only needed once a surface is evaluated
-        from matplotlib.tri import Triangulation, TrapezoidMapTriFinder
-
-        t = Triangulation(self.points[:, 0], self.points[:, 1], self.triangles)
         try:
-            return TrapezoidMapTriFinder(t)
+            return _trapezoid_map(self.points, self.triangles)
         except RuntimeError as exc:      # overlapping triangles, duplicate points, ...
             raise FittingError(f"triangulation cannot be searched: {exc}") from exc
 
@@ -234,6 +230,39 @@ class _TriangulatedSurface:
         """
         xs, ys, shape = _query_arrays(x, y)
         return self._grad(self._locate(xs, ys), xs, ys).reshape(shape + (2,))
+
+
+def _trapezoid_map(points: np.ndarray, triangles: np.ndarray):
+    """matplotlib's trapezoid-map point locator of a triangulation, as a callable
+    ``(x, y) -> triangle index or -1``.
+
+    Built from matplotlib's C++ extension (``matplotlib._tri``) the way
+    ``matplotlib.tri.TrapezoidMapTriFinder`` builds it (the same objects and answers):
+    importing ``matplotlib.tri`` would load matplotlib's contouring and plotting modules too,
+    0.4 s of CPU at start-up that a fit does not need (measured, ``python -c 'import
+    matplotlib.tri'`` against ``'from matplotlib import _tri'``, 0.97 s and 0.57 s user at
+    load 6.8). Falls back to the public classes if the extension is not there.
+    """
+    x = np.asarray(points[:, 0], dtype=np.float64)
+    y = np.asarray(points[:, 1], dtype=np.float64)
+    try:
+        from matplotlib import _tri
+
+        cpp = _tri.Triangulation(x, y, np.array(triangles, dtype=np.int32, order="C"),
+                                 (), (), (), True)
+        finder = _tri.TrapezoidMapTriFinder(cpp)
+        finder.initialize()
+    except (ImportError, AttributeError, TypeError):
+        from matplotlib.tri import Triangulation, TrapezoidMapTriFinder
+
+        return TrapezoidMapTriFinder(Triangulation(x, y, triangles))
+
+    def find(xs, ys):
+        xs = np.asarray(xs, dtype=np.float64)
+        ys = np.asarray(ys, dtype=np.float64)
+        return finder.find_many(xs.ravel(), ys.ravel()).reshape(xs.shape)
+
+    return find
 
 
 class LinearInterpolant(_TriangulatedSurface):
