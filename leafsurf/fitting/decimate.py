@@ -175,13 +175,19 @@ def _polygon_triangulations(p: np.ndarray, limit: int):
     each a (k - 2, 3) array of positions into ``p``, by the recursion on the triangle over
     the edge (0, k - 1); a triangle must be counter-clockwise and hold no other vertex."""
     k = len(p)
+    # every triangle (i, m, j), i < m < j, at once: counter-clockwise, no other vertex in it
+    # or on its edges
+    tri = np.array([(i, m, j) for i in range(k) for m in range(i + 1, k)
+                    for j in range(m + 1, k)], np.int64).reshape(-1, 3)
+    a, b, c = (p[tri[:, n]][:, None, :] for n in range(3))
+    o = p[None, :, :]
+    inside = (_cross(a, b, o) >= 0) & (_cross(b, c, o) >= 0) & (_cross(c, a, o) >= 0)
+    inside[np.arange(len(tri))[:, None], tri] = False        # (its own vertices)
+    good = (_cross(a[:, 0], b[:, 0], c[:, 0]) > 0) & ~inside.any(axis=1)
+    table = dict(zip(map(tuple, tri.tolist()), good.tolist()))
 
     def ok(i, m, j):
-        a, b, c = p[i], p[m], p[j]
-        if _cross(a, b, c) <= 0:
-            return False
-        o = np.delete(p, [i, m, j], axis=0)
-        return not np.any((_cross(a, b, o) >= 0) & (_cross(b, c, o) >= 0) & (_cross(c, a, o) >= 0))
+        return table[(i, m, j)]
 
     memo: dict[tuple[int, int], list] = {}
 
