@@ -257,13 +257,11 @@ def _star_triangulations(link: list[int], vxy: np.ndarray, metric, tries: int,
 def _min_angle(vxy: np.ndarray, tris) -> float:
     """The smallest angle (radians) of the triangles ``tris`` (m, 3) of vertices ``vxy``."""
     p = vxy[np.asarray(tris, np.int64)]
-    out = np.inf
-    for i in range(3):
-        a = p[:, (i + 1) % 3] - p[:, i]
-        b = p[:, (i + 2) % 3] - p[:, i]
-        cos = np.sum(a * b, axis=1) / (np.hypot(*a.T) * np.hypot(*b.T))
-        out = min(out, float(np.arccos(np.clip(cos, -1.0, 1.0)).min()))
-    return out
+    a = p[:, [1, 2, 0]] - p                        # at each corner, its two edges
+    b = p[:, [2, 0, 1]] - p
+    cos = np.sum(a * b, axis=2) / (np.hypot(a[..., 0], a[..., 1])
+                                   * np.hypot(b[..., 0], b[..., 1]))
+    return float(np.arccos(np.clip(cos, -1.0, 1.0)).min()) if len(p) else np.inf
 
 
 def _hull_points(p: np.ndarray, at: np.ndarray, target: np.ndarray,
