@@ -81,7 +81,8 @@ def test_known_chebyshev_errors():
     # a constant: half the range, at the mid-range
     b = np.array([3.0, -1.0, 7.0, 2.0])
     x, upper, lower = chebyshev_fit(np.ones((4, 1)), b)
-    assert x[0] == pytest.approx(3.0) and upper == pytest.approx(4.0) and lower == pytest.approx(4.0)
+    assert x[0] == pytest.approx(3.0)
+    assert upper == pytest.approx(4.0) and lower == pytest.approx(4.0)
     # the best line to t^2 on [0, 1]: error 1/8 (equioscillation at 0, 1/2, 1)
     t = np.linspace(0.0, 1.0, 201)
     x, upper, lower = chebyshev_fit(np.column_stack([np.ones_like(t), t]), t ** 2)
