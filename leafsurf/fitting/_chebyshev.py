@@ -2,8 +2,11 @@
 
 ``min_x max_i |b_i - a_i . x|`` for a dense ``A`` (n, k) with few unknowns (tens) and tens to
 hundreds of rows: the local programs of :func:`leafsurf.fitting.decimate.decimate_lin`.
-HiGHS (:func:`scipy.optimize.linprog`) solves each in milliseconds, most of it set-up; this
-solves them in tens of microseconds.
+Measured on the 486 programs of soybean_ando_1's LIN fit at 1 % (median 501 rows, 18
+unknowns, 50 simplex iterations): 0.3-0.4 s for all of them here, 7.8 s through HiGHS
+(:func:`scipy.optimize.linprog`, most of it set-up), at load 6. Programs of hundreds of
+unknowns (the compact fit's global ones) are slower here than in HiGHS: 0.5-10 s against
+0.1-0.4 s.
 
 The program solved is the dual of the minimax problem, in standard form (Cheney, *Introduction
 to approximation theory*, ch. 2; the simplex on it is the exchange algorithm of Stiefel):
@@ -14,13 +17,15 @@ whose simplex multipliers are ``(x, e)``: the primal values and the minimax erro
 iteration brings in the point of largest violation ``|b_i - a_i . x| - e`` (Dantzig's rule),
 Bland's rule after a run of degenerate steps (no cycling); phase 1 starts from artificial
 columns, and an artificial left in the basis at zero marks a redundant row (a rank-deficient
-``A``, e.g. an unknown no row depends on: its value is then 0).
+``A``, e.g. an unknown no row depends on: its value is then whatever the basis gives, and
+does not change the error).
 
 What comes back is certified: ``upper = max |b - A x|`` for the returned ``x`` (a feasible
-error), and ``lower = b . (u - v) - |A^T (u - v)|_1 max|x|`` (a lower bound on the optimum for
-any x with ``max|x|`` as large, from the dual weights). At an optimal basis both equal the
-optimum to rounding (~1e-15 relative); a caller that must not be wrong decides on ``lower``
-to refuse and on ``upper`` to accept.
+error), and ``lower = b . (u - v) - 2 |A^T (u - v)|_1 max|x|`` (from the dual weights: a
+lower bound on the optimum, the last term the rounding of ``A^T (u - v) = 0``, for an
+optimum within twice ``max|x|``). At an optimal basis both equal the optimum to rounding
+(the gap was at most 6e-9 of the threshold on soybean_ando_1's programs, measured); a caller
+that must not be wrong refuses on ``lower`` and accepts on ``upper``.
 
 Units: those of ``b`` (heights, any scale: the program is solved on ``b / max|b|``).
 """
@@ -32,8 +37,9 @@ from numba import njit
 
 __all__ = ["chebyshev_fit"]
 
-#: simplex iterations allowed, per row and unknown of the program (measured on the shared
-#: scans' local programs: at most 0.5 per row; past the cap the caller falls back to HiGHS)
+#: simplex iterations allowed, per row and unknown of the program (past the cap the caller
+#: falls back to HiGHS; soybean_ando_1's local programs took at most 95 for 500-700 rows and
+#: unknowns, measured)
 MAX_ITERATIONS_PER_ROW = 20
 #: consecutive degenerate steps (no gain) before Bland's rule takes over
 _DEGENERATE_RUN = 50
