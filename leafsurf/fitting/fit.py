@@ -915,9 +915,6 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
     caller then uses least squares). ``hulls``: a cache for
     :func:`leafsurf.fitting.approximate.binding_points` shared by the calls of one fit.
     """
-    import scipy.sparse as sp
-    from scipy.optimize import linprog
-
     from .approximate import (binding_points, design_matrix, fit_vertex_values,
                               locate_points, lp_scale, minimax_values)
 
@@ -947,20 +944,51 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
                                   outside="project", regularization=1e-9)
         values = _toward_band(A, target, ls, values, band)
         return ids, tris, values, None, float(np.abs(target - A @ values).max())
-    # least absolute error within the band: unknowns (v, s), -s <= target - A v <= s
+    # least absolute error within the band
     scale = lp_scale(target)                  # heights near unit size for HiGHS's tolerances
-    b_ub = np.concatenate([target, -target]) / scale
-    eye = sp.identity(npt, format="csr")
-    a_ub = sp.vstack([sp.hstack([A, -eye]), sp.hstack([-A, -eye])]).tocsc()
-    cost = np.concatenate([np.zeros(nv), np.ones(npt)])
-    res = linprog(cost, A_ub=a_ub, b_ub=b_ub,
-                  bounds=[(None, None)] * nv + [(0.0, band / scale)] * npt,
-                  method="highs", options={"maxiter": _lp_iterations(a_ub.shape[0])})
-    if res.status == 0:
-        v2, e2 = values_of(res.x * scale)
+    res = _least_absolute_error(A, target / scale, band / scale)
+    if res is not None:
+        v2, e2 = values_of(res * scale)
         if e2 <= threshold:
             values, err = v2, e2
     return ids, tris, values, None, err
+
+
+#: how the LIN band fit's least-absolute-error program is solved: 'standard' (the
+#: least-absolute-deviations standard form by HiGHS's interior point method and crossover,
+#: falling back to 'inequality' if it does not finish) or 'inequality' (the form it was
+#: solved in before, by HiGHS's simplex). Measured on sugarbeet_ando_1 (7,287 points, 93
+#: vertices, at load 9): 7.4 s 'inequality', 1.0 s 'standard' (3.6 s by the simplex), the
+#: vertex values the same to 1.1e-11 (the optimum is unique)
+LAE_FORM = "standard"
+
+
+def _least_absolute_error(A, target: np.ndarray, band: float) -> np.ndarray | None:
+    """The values ``v`` minimising ``sum |target - A v|`` with every ``|target - A v| <= band``
+    (a linear program), or None if HiGHS does not finish.
+
+    'standard' form (:data:`LAE_FORM`): unknowns ``(v, p, q)``, ``A v + p - q = target``,
+    ``0 <= p, q <= band``, minimise ``sum(p + q)``: ``n`` equality rows where the other form
+    has ``2n`` inequalities (unknowns ``(v, s)``, ``-s <= target - A v <= s``, ``s <= band``);
+    both have the same optimum."""
+    import scipy.sparse as sp
+    from scipy.optimize import linprog
+
+    npt, nv = A.shape
+    eye = sp.identity(npt, format="csr")
+    if LAE_FORM == "standard":
+        a_eq = sp.hstack([A, eye, -eye]).tocsc()
+        res = linprog(np.concatenate([np.zeros(nv), np.ones(2 * npt)]), A_eq=a_eq, b_eq=target,
+                      bounds=[(None, None)] * nv + [(0.0, band)] * (2 * npt),
+                      method="highs-ipm", options={"maxiter": _lp_iterations(2 * npt)})
+        if res.status == 0:
+            return res.x[:nv]
+    a_ub = sp.vstack([sp.hstack([A, -eye]), sp.hstack([-A, -eye])]).tocsc()
+    res = linprog(np.concatenate([np.zeros(nv), np.ones(npt)]), A_ub=a_ub,
+                  b_ub=np.concatenate([target, -target]),
+                  bounds=[(None, None)] * nv + [(0.0, band)] * npt,
+                  method="highs", options={"maxiter": _lp_iterations(a_ub.shape[0])})
+    return res.x[:nv] if res.status == 0 else None
 
 
 def _toward_band(A, target: np.ndarray, ls: np.ndarray, minimax: np.ndarray,
