@@ -1,0 +1,42 @@
+"""The LIN band fit's least-absolute-error program: its standard form (interior point and
+crossover) gives the values of the inequality form it was solved in before (simplex)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import ConvexHull
+
+import leafsurf.fitting.fit as fit_mod
+from leafsurf.fitting.approximate import design_matrix, locate_points
+from leafsurf.fitting.denoise import denoise
+from leafsurf.fitting.reduce import Reducer
+from leafsurf.scans.synthetic import synthetic_leaf
+
+
+@pytest.mark.parametrize("seed", [7, 11])
+def test_standard_form_gives_the_inequality_forms_values(seed, monkeypatch):
+    leaf = synthetic_leaf("ovate", "cupped", n=3000, noise=0.1, seed=seed)
+    pts = leaf.points
+    target = denoise(pts).z_smooth
+    thr = 0.01 * np.ptp(target)
+    red = Reducer(pts[:, :2], target, ConvexHull(pts[:, :2]).vertices, method="lin",
+                  threshold=thr).run()
+    ids, tris, _, _, err = fit_mod._prefix_fit(red, red.n_vertices, pts[:, :2], target, "lin",
+                                               thr, refine=False)
+    assert err <= thr
+    ti, at, _ = locate_points(red.xy, red.xy[ids], tris, outside="project")
+    A = design_matrix(red.xy[ids], tris, ti, at, method="lin").tocsr()
+    used = np.asarray(abs(A).sum(axis=0)).ravel() > 0      # (vertices no point depends on
+    band = thr * (1 - fit_mod._LP_MARGIN)                  # are free in both forms)
+    got = {}
+    for form in ("standard", "inequality"):
+        monkeypatch.setattr(fit_mod, "LAE_FORM", form)
+        got[form] = fit_mod._least_absolute_error(A, target, band)
+    for v in got.values():
+        assert v is not None
+        assert np.abs(target - A @ v).max() <= band * (1 + 1e-7)
+    l1 = {f: np.abs(target - A @ v).sum() for f, v in got.items()}
+    assert l1["standard"] == pytest.approx(l1["inequality"], rel=1e-9)
+    np.testing.assert_allclose(got["standard"][used], got["inequality"][used],
+                               atol=1e-6 * thr)
