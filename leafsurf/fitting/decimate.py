@@ -111,64 +111,62 @@ def _retriangulate(link: list[int], vxy: np.ndarray, metric) -> np.ndarray | Non
     return new if np.all(_twice_areas(vxy[new]) > 0) else None
 
 
-#: reweighted least-squares rounds of :func:`_minimax_lower_bound` (each a small lstsq)
-LOWER_BOUND_ROUNDS = 8
+#: where the local program's values come from once a removal is found within the threshold
+#: (the removals refused are decided by the exact solver, :func:`_exact_minimax`): 'highs'
+#: (:func:`leafsurf.fitting.approximate.minimax_values` over the points that can bind, as
+#: before the exact solver: the same vertices and values, HiGHS choosing among the optimal
+#: values when several are) or 'exact' (:func:`leafsurf.fitting._chebyshev.chebyshev_fit`'s
+#: own; measured at 1 %, LIN: soybean_ando_1 123 points instead of 125, soybean_ando_3 and
+#: sugarbeet_ando_2 as many, but other points)
+VALUES_FROM = "highs"
 
 
-def _minimax_lower_bound(A: np.ndarray, b: np.ndarray, limit: float,
-                         rounds: int = LOWER_BOUND_ROUNDS) -> float:
-    """A lower bound on ``min_x max |b - A x|``, computed until it exceeds ``limit``.
+def _exact_minimax(target: np.ndarray, A: np.ndarray, c: np.ndarray, threshold: float):
+    """The exact small-program solver's answer to "is min_x max |target - (A x + c)| within
+    the threshold?": False (no: its certified lower bound exceeds it), None (it may be, or
+    the solver did not finish: ask HiGHS), or its values when its error is within it.
 
-    For weights ``w >= 0`` summing to 1, ``min_x sum w r(x)^2 <= sum w r(x*)^2 <= e*^2``
-    at the minimax solution ``x*``: the square root of any weighted least-squares optimum is
-    a lower bound on the minimax error ``e*``. Lawson's reweighting (``w <- w |r|``) raises it
-    toward ``e*``; a few rounds of a small lstsq each (microseconds against the linear
-    program's tens of milliseconds) rule out most removals that the program would refuse.
-    Exact: it never refuses a removal the program would accept.
-    """
-    w = np.full(len(b), 1.0 / max(len(b), 1))
-    bound = 0.0
-    for _ in range(rounds):
-        s = np.sqrt(w)
-        x = np.linalg.lstsq(A * s[:, None], b * s, rcond=None)[0]
-        r = np.abs(b - A @ x)
-        bound = max(bound, float(np.sqrt(np.sum(w * r * r))))
-        if bound > limit or not np.any(r > 0):
-            break
-        w = w * r
-        w /= w.sum()
-    return bound * (1.0 - 1e-9)                   # room for rounding: stays a lower bound
+    HiGHS, whose answer is feasible, hence no better than the optimum, would refuse every
+    removal refused here: the same decision, in a millisecond or less instead of HiGHS's
+    set-up and solve (:func:`leafsurf.fitting._chebyshev.chebyshev_fit`)."""
+    from ._chebyshev import chebyshev_fit
+
+    if not A.shape[1]:
+        return None
+    limit = threshold * (1 - _LP_MARGIN)
+    exact = chebyshev_fit(A, target - c)
+    if exact is None:
+        return None
+    if exact[2] > limit:
+        return False
+    return exact[0] if exact[1] <= limit else None
 
 
 def _minimax(target: np.ndarray, A: np.ndarray, c: np.ndarray, threshold: float):
-    """Values x minimising max |target - (A x + c)|, if that is within the threshold.
-
-    A removal whose exact lower bound (:func:`_minimax_lower_bound`) already exceeds the
-    threshold is refused without solving the linear program: the same answer, found
-    cheaply."""
+    """Values x minimising max |target - (A x + c)| (HiGHS,
+    :func:`leafsurf.fitting.approximate.minimax_values`), if that is within the threshold."""
     from .approximate import minimax_values
 
     limit = threshold * (1 - _LP_MARGIN)
-    if A.shape[1] and _minimax_lower_bound(A, target - c, limit) > limit:
-        return None
     mm = minimax_values(A, target - c)
     if mm is None or mm[1] > limit:
         return None
     return mm[0]
 
 
-def _rows(rows_v: np.ndarray, rows_w: np.ndarray, lk: np.ndarray, col: dict,
+def _rows(rows_v: np.ndarray, rows_w: np.ndarray, col: np.ndarray,
           values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The local program's rows: each point's value ``A x + c`` in the free values ``x``
-    (the vertices ``lk``, column ``col[u]``), the other vertices' values fixed."""
-    A = np.zeros((len(rows_v), len(lk)))
+    (vertex ``u`` free in column ``col[u] >= 0``; ``col`` -1 for the other vertices, whose
+    values are fixed)."""
+    A = np.zeros((len(rows_v), int(col.max(initial=-1)) + 1))
     c = np.zeros(len(rows_v))
     for j in range(3):
-        vj = rows_v[:, j]
-        is_free = np.isin(vj, lk)
+        cj = col[rows_v[:, j]]
+        is_free = cj >= 0
         idx = np.flatnonzero(is_free)
-        np.add.at(A, (idx, [col[int(u)] for u in vj[idx]]), rows_w[idx, j])
-        c[~is_free] += rows_w[~is_free, j] * values[vj[~is_free]]
+        np.add.at(A, (idx, cj[idx]), rows_w[idx, j])
+        c[~is_free] += rows_w[~is_free, j] * values[rows_v[~is_free, j]]
     return A, c
 
 
@@ -177,13 +175,19 @@ def _polygon_triangulations(p: np.ndarray, limit: int):
     each a (k - 2, 3) array of positions into ``p``, by the recursion on the triangle over
     the edge (0, k - 1); a triangle must be counter-clockwise and hold no other vertex."""
     k = len(p)
+    # every triangle (i, m, j), i < m < j, at once: counter-clockwise, no other vertex in it
+    # or on its edges
+    tri = np.array([(i, m, j) for i in range(k) for m in range(i + 1, k)
+                    for j in range(m + 1, k)], np.int64).reshape(-1, 3)
+    a, b, c = (p[tri[:, n]][:, None, :] for n in range(3))
+    o = p[None, :, :]
+    inside = (_cross(a, b, o) >= 0) & (_cross(b, c, o) >= 0) & (_cross(c, a, o) >= 0)
+    inside[np.arange(len(tri))[:, None], tri] = False        # (its own vertices)
+    good = (_cross(a[:, 0], b[:, 0], c[:, 0]) > 0) & ~inside.any(axis=1)
+    table = dict(zip(map(tuple, tri.tolist()), good.tolist()))
 
     def ok(i, m, j):
-        a, b, c = p[i], p[m], p[j]
-        if _cross(a, b, c) <= 0:
-            return False
-        o = np.delete(p, [i, m, j], axis=0)
-        return not np.any((_cross(a, b, o) >= 0) & (_cross(b, c, o) >= 0) & (_cross(c, a, o) >= 0))
+        return table[(i, m, j)]
 
     memo: dict[tuple[int, int], list] = {}
 
@@ -253,13 +257,11 @@ def _star_triangulations(link: list[int], vxy: np.ndarray, metric, tries: int,
 def _min_angle(vxy: np.ndarray, tris) -> float:
     """The smallest angle (radians) of the triangles ``tris`` (m, 3) of vertices ``vxy``."""
     p = vxy[np.asarray(tris, np.int64)]
-    out = np.inf
-    for i in range(3):
-        a = p[:, (i + 1) % 3] - p[:, i]
-        b = p[:, (i + 2) % 3] - p[:, i]
-        cos = np.sum(a * b, axis=1) / (np.hypot(*a.T) * np.hypot(*b.T))
-        out = min(out, float(np.arccos(np.clip(cos, -1.0, 1.0)).min()))
-    return out
+    a = p[:, [1, 2, 0]] - p                        # at each corner, its two edges
+    b = p[:, [2, 0, 1]] - p
+    cos = np.sum(a * b, axis=2) / (np.hypot(a[..., 0], a[..., 1])
+                                   * np.hypot(b[..., 0], b[..., 1]))
+    return float(np.arccos(np.clip(cos, -1.0, 1.0)).min()) if len(p) else np.inf
 
 
 def _hull_points(p: np.ndarray, at: np.ndarray, target: np.ndarray,
@@ -398,8 +400,9 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
         region -= set(star)
         dep = [binding_of(t) for t in sorted(region)]
         dep = np.concatenate(dep) if dep else np.zeros(0, np.int64)
-        col = {int(u): j for j, u in enumerate(lk)}
-        A_dep, c_dep = _rows(pv[dep], pw[dep], lk, col, values)
+        col = np.full(len(vxy), -1, np.int64)
+        col[lk] = np.arange(len(lk))
+        A_dep, c_dep = _rows(pv[dep], pw[dep], col, values)
         x = None
         floor = _min_angle(vxy, [tri_list[t] for t in star]) * ANGLE_GUARD
         for new in _star_triangulations(link, vxy, metric, tries, floor):
@@ -409,16 +412,32 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
                 best = np.argmax(b.min(axis=2), axis=1)
                 cav_w = b[np.arange(len(cav)), best]
                 cav_v = new[best]
-                # only the points that can bind the new triangles' maximum error enter
+                A_cav, c_cav = _rows(cav_v, cav_w, col, values)
+                rows_all = np.concatenate([dep, cav])
+            else:
+                rows_all = dep
+            if len(rows_all) == 0:
+                break
+            # decided on all the star's points (the exact solver's time grows little with
+            # the rows, the hulls below cost more than it)
+            if len(cav):
+                exact = _exact_minimax(target[rows_all], np.vstack([A_dep, A_cav]),
+                                       np.concatenate([c_dep, c_cav]), threshold)
+            else:
+                exact = _exact_minimax(target[rows_all], A_dep, c_dep, threshold)
+            if exact is False:
+                continue
+            if len(cav):
+                # HiGHS's program, as before: only the points that can bind the new
+                # triangles' maximum error enter (the same rows, the same values)
                 cav_bind = _star_binding(best, cav, at, target, hulls)
-                A_cav, c_cav = _rows(cav_v[cav_bind], cav_w[cav_bind], lk, col, values)
-                A, c = np.vstack([A_dep, A_cav]), np.concatenate([c_dep, c_cav])
+                A = np.vstack([A_dep, A_cav[cav_bind]])
+                c = np.concatenate([c_dep, c_cav[cav_bind]])
                 rows_p = np.concatenate([dep, cav[cav_bind]])
             else:
                 A, c, rows_p = A_dep, c_dep, dep
-            if len(rows_p) == 0:
-                break
-            x = _minimax(target[rows_p], A, c, threshold)
+            x = exact if VALUES_FROM == "exact" and exact is not None else \
+                _minimax(target[rows_p], A, c, threshold)
             if x is not None:
                 break
         if x is None:

@@ -901,7 +901,8 @@ LAE_MAX_POINTS = 20_000
 
 
 def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.ndarray,
-                  tris: np.ndarray, threshold: float, refine: bool = True):
+                  tris: np.ndarray, threshold: float, refine: bool = True,
+                  hulls: dict | None = None):
     """LIN vertex values with every error within ``threshold``, by linear programming.
 
     First the minimax values (smallest maximum error ``e``; a linear program in the values
@@ -911,11 +912,9 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
     keep their target value. ``refine=False`` stops at the minimax values (enough to know
     whether the threshold can be met). Returns the :func:`_prefix_fit` tuple (its error is
     ``e`` when that misses the threshold), or None when the solver does not finish (the
-    caller then uses least squares).
+    caller then uses least squares). ``hulls``: a cache for
+    :func:`leafsurf.fitting.approximate.binding_points` shared by the calls of one fit.
     """
-    import scipy.sparse as sp
-    from scipy.optimize import linprog
-
     from .approximate import (binding_points, design_matrix, fit_vertex_values,
                               locate_points, lp_scale, minimax_values)
 
@@ -930,7 +929,7 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
         return v, float(np.abs(target - A @ v).max())
 
     # minimax: the smallest maximum error e, over the points that can bind it (exact)
-    rows = binding_points(ti, at, target)
+    rows = binding_points(ti, at, target, cache=hulls)
     mm = minimax_values(A[rows], target[rows], max_iterations=_lp_iterations(2 * len(rows)))
     if mm is None:
         return None
@@ -945,20 +944,51 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
                                   outside="project", regularization=1e-9)
         values = _toward_band(A, target, ls, values, band)
         return ids, tris, values, None, float(np.abs(target - A @ values).max())
-    # least absolute error within the band: unknowns (v, s), -s <= target - A v <= s
+    # least absolute error within the band
     scale = lp_scale(target)                  # heights near unit size for HiGHS's tolerances
-    b_ub = np.concatenate([target, -target]) / scale
-    eye = sp.identity(npt, format="csr")
-    a_ub = sp.vstack([sp.hstack([A, -eye]), sp.hstack([-A, -eye])]).tocsc()
-    cost = np.concatenate([np.zeros(nv), np.ones(npt)])
-    res = linprog(cost, A_ub=a_ub, b_ub=b_ub,
-                  bounds=[(None, None)] * nv + [(0.0, band / scale)] * npt,
-                  method="highs", options={"maxiter": _lp_iterations(a_ub.shape[0])})
-    if res.status == 0:
-        v2, e2 = values_of(res.x * scale)
+    res = _least_absolute_error(A, target / scale, band / scale)
+    if res is not None:
+        v2, e2 = values_of(res * scale)
         if e2 <= threshold:
             values, err = v2, e2
     return ids, tris, values, None, err
+
+
+#: how the LIN band fit's least-absolute-error program is solved: 'standard' (the
+#: least-absolute-deviations standard form by HiGHS's interior point method and crossover,
+#: falling back to 'inequality' if it does not finish) or 'inequality' (the form it was
+#: solved in before, by HiGHS's simplex). Measured on sugarbeet_ando_1 (7,287 points, 93
+#: vertices, at load 9): 7.4 s 'inequality', 1.0 s 'standard' (3.6 s by the simplex), the
+#: vertex values the same to 1.1e-11 (the optimum is unique)
+LAE_FORM = "standard"
+
+
+def _least_absolute_error(A, target: np.ndarray, band: float) -> np.ndarray | None:
+    """The values ``v`` minimising ``sum |target - A v|`` with every ``|target - A v| <= band``
+    (a linear program), or None if HiGHS does not finish.
+
+    'standard' form (:data:`LAE_FORM`): unknowns ``(v, p, q)``, ``A v + p - q = target``,
+    ``0 <= p, q <= band``, minimise ``sum(p + q)``: ``n`` equality rows where the other form
+    has ``2n`` inequalities (unknowns ``(v, s)``, ``-s <= target - A v <= s``, ``s <= band``);
+    both have the same optimum."""
+    import scipy.sparse as sp
+    from scipy.optimize import linprog
+
+    npt, nv = A.shape
+    eye = sp.identity(npt, format="csr")
+    if LAE_FORM == "standard":
+        a_eq = sp.hstack([A, eye, -eye]).tocsc()
+        res = linprog(np.concatenate([np.zeros(nv), np.ones(2 * npt)]), A_eq=a_eq, b_eq=target,
+                      bounds=[(None, None)] * nv + [(0.0, band)] * (2 * npt),
+                      method="highs-ipm", options={"maxiter": _lp_iterations(2 * npt)})
+        if res.status == 0:
+            return res.x[:nv]
+    a_ub = sp.vstack([sp.hstack([A, -eye]), sp.hstack([-A, -eye])]).tocsc()
+    res = linprog(np.concatenate([np.zeros(nv), np.ones(npt)]), A_ub=a_ub,
+                  b_ub=np.concatenate([target, -target]),
+                  bounds=[(None, None)] * nv + [(0.0, band)] * npt,
+                  method="highs", options={"maxiter": _lp_iterations(a_ub.shape[0])})
+    return res.x[:nv] if res.status == 0 else None
 
 
 def _toward_band(A, target: np.ndarray, ls: np.ndarray, minimax: np.ndarray,
@@ -979,7 +1009,8 @@ def _toward_band(A, target: np.ndarray, ls: np.ndarray, minimax: np.ndarray,
 
 
 def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method: str,
-                threshold: float | None = None, refine: bool = True):
+                threshold: float | None = None, refine: bool = True,
+                hulls: dict | None = None):
     """Approximating fit of ``target`` on the first ``n`` selected points of ``red``:
     (vertex ids, triangles into them, values, gradients or None, max |error|).
 
@@ -989,7 +1020,7 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
     (weights multiplied by the absolute residuals, ``MINIMAX_ITERATIONS`` times); the fit of
     smallest maximum error is kept. (Data-dependent flips were tried here too: on the shared
     scans they did not lower the maximum, see benchmarks/bench_noisy.py.)"""
-    from .approximate import compact_triangulation, fit_vertex_values, surface_residuals
+    from .approximate import _ls_setup, _ls_solve, compact_triangulation
     from .triangulation import triangulate
 
     order = red.vertices[:n]
@@ -998,20 +1029,19 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
     ids, tris0 = compact_triangulation(tri.triangles)
     vxy = tri.points[ids]
     if method == "lin" and threshold is not None:
-        band = _lin_band_fit(xy, target, vxy, ids, tris0, threshold, refine)
+        band = _lin_band_fit(xy, target, vxy, ids, tris0, threshold, refine, hulls)
         if band is not None:
             return band
     best = None
     weights = np.ones(len(target))
+    # (the triangulation is the same in every round: its points are located once)
+    prep = _ls_setup(xy, target, vxy, tris0, method=method,
+                     gradients=None if method == "lin" else red.gradients[ids],
+                     initial_values=target[ids], outside="project")
     for _ in range(MINIMAX_ITERATIONS + 1):
         tris = tris0
-        values, grads = fit_vertex_values(
-            xy, target, vxy, tris, method=method,
-            gradients=None if method == "lin" else red.gradients[ids],
-            initial_values=target[ids], outside="project", weights=weights,
-            regularization=COMPACT_DAMPING)
-        res = np.abs(surface_residuals(xy, target, vxy, values, tris, method=method,
-                                       gradients=grads))
+        values, grads = _ls_solve(prep, weights=weights, regularization=COMPACT_DAMPING)
+        res = np.abs(prep.residuals(values, grads))
         err = float(res.max())
         if best is None or err < best[4]:
             best = (ids, tris, values, grads, err)
@@ -1023,7 +1053,7 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
 
 
 def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold: float,
-               pos: dict):
+               pos: dict, hulls: dict | None = None):
     """The LIN prefix fit ``best`` without the vertices it does not need
     (:func:`leafsurf.fitting.decimate.decimate_lin`, latest-inserted first: ``pos`` maps a point id
     to its place in the greedy's order), then the least-absolute-error values within the
@@ -1041,7 +1071,7 @@ def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold
         keep = np.ones(len(ids), bool)
     new_id = np.cumsum(keep) - 1
     ids, tris = ids[keep], new_id[tris]
-    band = _lin_band_fit(xy, target, red.xy[ids], ids, tris, threshold)
+    band = _lin_band_fit(xy, target, red.xy[ids], ids, tris, threshold, hulls=hulls)
     if band is not None and band[4] <= threshold:
         return band
     # (the solver ran out of time: the decimation's own values are within the threshold)
@@ -1060,14 +1090,16 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
     lo, hi = len(red.ring), red.n_vertices
     # (LIN: the bisection needs only the minimax values; the chosen prefix is decimated and
     # refined after)
-    best = _prefix_fit(red, hi, xy, target, fit.method, threshold, refine=False)
+    hulls: dict = {}                          # binding points by triangle, for every prefix
+    best = _prefix_fit(red, hi, xy, target, fit.method, threshold, refine=False, hulls=hulls)
     if best[4] > threshold:
         # least squares does not meet the maximum with all the greedy's points: keep the
         # interpolating fit, which does
         return dataclasses.replace(fit, extra=dict(fit.extra, compact=False))
     while hi - lo > max(1, (hi - lo) // 64 if hi - lo > 256 else 1):
         mid = (lo + hi) // 2
-        cand = _prefix_fit(red, mid, xy, target, fit.method, threshold, refine=False)
+        cand = _prefix_fit(red, mid, xy, target, fit.method, threshold, refine=False,
+                           hulls=hulls)
         if cand[4] <= threshold:
             hi, best = mid, cand
         else:
@@ -1075,7 +1107,7 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
     # a point id's place in the greedy's order (the initial ring first)
     pos = {int(v): i for i, v in enumerate(red.vertices)}
     if fit.method == "lin":
-        best = _decimated(red, best, xy, target, threshold, pos)
+        best = _decimated(red, best, xy, target, threshold, pos, hulls)
     ids, tris, values, grads, _ = best
     # keep the fit's vertex order: the initial ring first, then the greedy's insertion order
     order = np.argsort([pos[int(v)] for v in ids], kind="stable")
