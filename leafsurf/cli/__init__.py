@@ -103,10 +103,10 @@ def _one_blas_thread() -> None:
     unless the user chose otherwise, by setting :data:`BLAS_THREAD_VARIABLES` before numpy is
     imported (the variables are read when the library loads; afterwards this changes nothing).
 
-    A fit's linear algebra is thousands of small problems (the decimation's lower bounds are
-    lstsq calls on a few hundred rows): OpenBLAS's threads only wait for each other there. A
-    1000 x 25 lstsq took 1.5 ms on one thread and 345 ms on two on this project's 2-core
-    machine under load 13 (measured); the fit of soybean_ando_1 spent 72 of its 128 s in them.
+    A fit's linear algebra is thousands of small problems (least squares on a few hundred
+    rows): OpenBLAS's threads only wait for each other there. A 1000 x 25 lstsq took 1.5 ms
+    on one thread and 345 ms on two on this project's 2-core machine under load 13
+    (measured, when the decimation still used such lstsq lower bounds).
     """
     import os
 
