@@ -297,3 +297,25 @@ def test_add_scans_and_rows(tmp_path):
     assert made.root == new and made.species() == ["sugar beet"] and names == [names[0]]
     again, _ = add_scans(str(new), [], "sugar beet")             # an existing one is opened
     assert again.names("sugar beet") == names
+
+
+@pytest.mark.parametrize("species", ["maize", "soybean", "sugar beet"])
+def test_bundled_mean_base_at_origin_and_previewed_whole(species):
+    """The species mean of the bundled templates has its base at the origin and its midrib
+    along +x, as every template (``leafsurf place maize --template mean --png`` drew its x axis
+    from ~60 mm: the preview centred its cube on the vertices' mean, which a mesh denser at
+    one end pulls off, leaving the base outside the axes)."""
+    from leafsurf.canopy.plants import _cube_limits
+    from leafsurf.library.instance import instance
+
+    mean = Library.bundled().mean(species)
+    assert mean.outline[:, 0].min() == pytest.approx(0.0, abs=1e-9)
+    assert mean.outline[:, 0].max() == pytest.approx(1.0, abs=1e-9)
+    np.testing.assert_allclose(mean.midrib[0], 0.0, atol=1e-12)
+    m = instance(mean, 600.0, bend=60)
+    assert m.vertices[:, 0].min() == pytest.approx(0.0, abs=1e-6)
+    base = m.vertices[np.argmin(m.vertices[:, 0])]
+    assert abs(base[1]) < 0.3 * 600 and abs(base[2]) < 0.05 * 600
+    lo, hi = _cube_limits(m.vertices)
+    assert np.all(lo <= m.vertices.min(axis=0)) and np.all(hi >= m.vertices.max(axis=0))
+    np.testing.assert_allclose(hi - lo, np.ptp(m.vertices, axis=0).max())

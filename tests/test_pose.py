@@ -153,3 +153,30 @@ def test_bundled_maize_remove_gives_a_straight_midrib_that_bends_in_its_plane():
         assert np.abs(b60[:, 1]).max() <= 0.02 * L
         turn = _turn(s, b60, (0.05, 0.09), (0.91, 0.95))         # clear of the base
         assert turn == pytest.approx(60 * 0.86, abs=3.0), t.source
+
+
+def _plane_deviation(m):
+    """Largest distance of the points from their least-squares plane."""
+    q = m - m.mean(axis=0)
+    return float(np.abs(q @ np.linalg.svd(q)[2][2]).max())
+
+
+def test_every_bundled_template_keeps_its_arch_in_its_own_plane():
+    """Issue 20 item 5 on the whole bundled library: under ``'keep'`` with nothing asked for,
+    every template's midrib stays in the leaf's own (x, z) plane, within 2 % of its length
+    sideways (measured: 0 on all ten; the two midrib-frame sugar beets as first built, with
+    the scanner's pose kept, swung 54 and 46 % sideways with 51 degrees of twist), and a
+    midrib-frame template records the pose that was taken out."""
+    from leafsurf.library.store import Library
+
+    lib = Library.bundled()
+    for sp in lib.species():
+        for t in lib[sp]:
+            s, keep = _midrib(t)
+            L = _length(keep)
+            assert np.abs(keep[:, 1]).max() <= 0.02 * L, t.source
+            assert _plane_deviation(keep) <= 0.02 * L, t.source
+            assert np.all(t.midrib[:, 1] == 0) and np.all(t.twist == 0), t.source
+            if t.frame == "midrib":
+                pose = t.stats["scan_pose"]
+                assert pose["sideways"] > 0.02 and pose["twist_degrees"] > 10, t.source

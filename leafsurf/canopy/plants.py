@@ -477,6 +477,22 @@ def plot_canopy(path_png: str | os.PathLike, canopy, *, max_triangles: int = 60_
     plt.close(fig)
 
 
+def _cube_limits(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Axis limits (lo (3,), hi (3,)) of an equal-scaled 3D view holding every point: a cube
+    of the points' largest extent centred on their bounding box (not on their mean, which a
+    mesh denser at one end pulls off centre, leaving the other end outside the axes).
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        Any units; the limits are in the same.
+    """
+    p = np.asarray(points, float).reshape(-1, 3)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    c, r = (lo + hi) / 2, max(float((hi - lo).max()) / 2, 1e-12)
+    return c - r, c + r
+
+
 def plot_mesh(path_png: str | os.PathLike, mesh, *, title: str = "", dpi: int = 100) -> None:
     """A PNG preview of one leaf mesh (atomic write)."""
     import matplotlib
@@ -491,10 +507,10 @@ def plot_mesh(path_png: str | os.PathLike, mesh, *, title: str = "", dpi: int = 
     ax = fig.add_subplot(projection="3d")
     ax.plot_trisurf(p[:, 0], p[:, 1], p[:, 2], triangles=mesh.faces, color="tab:green",
                     linewidth=0.05, edgecolor="0.3", shade=True)
-    c, r = p.mean(axis=0), np.ptp(p, axis=0).max() / 2
-    ax.set_xlim(c[0] - r, c[0] + r)
-    ax.set_ylim(c[1] - r, c[1] + r)
-    ax.set_zlim(c[2] - r, c[2] + r)
+    lo, hi = _cube_limits(p)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
     ax.set_title(title)
     with atomic_write(path_png, "wb") as fh:
         fig.savefig(fh, format="png", dpi=dpi)
