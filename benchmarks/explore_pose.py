@@ -2,8 +2,7 @@
 arched, V-folded strap (tests/test_pose.py's), the midrib points (s, 0, h0(s)) placed with
 the blade: with ``bending='keep'`` (the leaf as scanned), ``'remove'`` (straightened),
 ``'remove'`` and a 45 degree twist, and ``'remove'`` and a 60 degree bend; each midrib's
-largest distance from its least-squares line (from 3 % of the length on for maize, whose
-leaf2 has a 0.19 L CUB overshoot at its squared base), its length change, the blade area's
+largest distance from its least-squares line, its length change, the blade area's
 change, its sideways |y| and the turn between its chords over s in [0.05, 0.09] and
 [0.91, 0.95] (a uniform 60 degree bend: 51.6 degrees), all in units of the midrib's length.
 
@@ -39,7 +38,7 @@ def rows():
     for sp in ("maize", "soybean", "sugar beet"):
         items += [(t.source.replace(".xyz", ""), t) for t in lib[sp]]
     for name, t in items:
-        lo = 0.03 if "maize" in name else 0.0
+        lo = 0.0
         s, keep = T._midrib(t)
         L = T._length(keep)
         _, flat = T._midrib(t, bending="remove")

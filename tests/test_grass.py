@@ -369,3 +369,68 @@ def test_placed_bundled_maize_is_a_keeled_strap_in_its_own_plane():
                    axis=0)
     assert np.max(np.abs(w - want) / want) <= 0.10
     assert w[0] >= 0.6 * w.max()
+
+
+def _fill_samples(t, per_triangle: int = 30, seed: int = 0) -> np.ndarray:
+    """Random points (n, 2) in (s, t) over the triangles a template's fill added."""
+    ft = t.triangles[t.stats["filled"]["first_triangle"]:]
+    w = np.random.default_rng(seed).dirichlet([1.0, 1.0, 1.0], size=(len(ft), per_triangle))
+    return np.einsum("mkj,mjd->mkd", w, t.vertices[ft][:, :, :2]).reshape(-1, 2)
+
+
+def _check_fill_within_data(t) -> None:
+    """The relief over the filled gaps lies within the range of the fitted relief's heights
+    (no cubic overshoot), and the midrib does not rise over the squared base: over the first
+    3 % of the blade it stays below its highest point over the next 12 % plus 1 % of the
+    length."""
+    from leafsurf.library.fill import BASE_REACH
+
+    fs = t.stats["filled"]
+    data = t.vertices[:fs["first_vertex"], 2]
+    p = _fill_samples(t)
+    h = t(p[:, 0], p[:, 1])
+    assert np.all(np.isfinite(h))
+    assert data.min() - 1e-12 <= h.min() and h.max() <= data.max() + 1e-12, t.source
+    s0 = float(t.vertices[:, 0].min())
+    base = np.linspace(s0, s0 + 0.03, 61)
+    above = np.linspace(s0 + 0.03, s0 + 0.15, 121)
+    h0 = lambda s: t(s, np.zeros_like(s))                          # noqa: E731
+    assert np.nanmax(h0(base)) <= np.nanmax(h0(above)) + 0.01, t.source
+    assert BASE_REACH > 0.03
+
+
+def test_filled_base_and_notches_have_no_overshoot_on_the_real_maize():
+    """Issue 20 item 5 follow-up: leaf2's squared base rose 0.19 L over the midrib at s =
+    0.014-0.021 (a cubic overshoot of the base fill's triangles, between a base vertex whose
+    fitted gradient is -15.6 along s and the far margin); the fill is now linear, its base
+    line carries the ragged margin's vertices (so it follows the blade's cross-section
+    instead of bridging it) and its corners are clamped to the margin's heights."""
+    from leafsurf.library.store import Library
+
+    for t in Library.bundled()["maize"]:
+        assert t.stats["filled"]["base_squared"]
+        _check_fill_within_data(t)
+
+
+def test_filled_base_of_a_synthetic_cub_strap_has_no_overshoot():
+    """A V-folded strap (fold 0.5 |y|, noise 0.05) with three margin bites and an oblique base
+    cut across its whole width, fitted CUB at 2 %: the fill stays within the data's relief,
+    and the base line's added vertices (a corner and the ragged margin's vertices projected
+    onto it) carry heights of that margin, not extrapolations."""
+    from leafsurf.scans.synthetic import gapped_strap
+
+    leaf = gapped_strap(n=2500, width=12.0, fold=0.5, noise=0.05, oblique_base=1.0, seed=1)
+    t = template_from_fit(fit_leaf(leaf.points, method="cub", accuracy="2%", frame="plane"),
+                          species="x")
+    fs = t.stats["filled"]
+    assert fs["base_squared"] and fs["notches"] >= 3
+    _check_fill_within_data(t)
+    # the base line's added vertices: at the base station, each with the height of the margin
+    # vertex it projects (a section of the V-fold, not one height held across it)
+    added = t.vertices[fs["first_vertex"]:]
+    s0 = float(t.vertices[:, 0].min())
+    on_base = added[np.abs(added[:, 0] - s0) < 1e-12]
+    assert len(on_base) >= 2                    # a corner and a projected margin vertex
+    data = t.vertices[:fs["first_vertex"], 2]
+    for h in on_base[:, 2]:                     # copied (or clamped) from the margin
+        assert np.min(np.abs(data - h)) <= 1e-12

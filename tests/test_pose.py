@@ -130,9 +130,8 @@ def test_template_mesh_remove_is_the_straightened_instance(strap):
 
 def test_bundled_maize_remove_gives_a_straight_midrib_that_bends_in_its_plane():
     """The bundled maize templates (plane frame, the arch in the relief): 'remove' straightens
-    the midrib (<= 1 % of its length from a line from 3 % of the length on; before it the
-    relief of leaf2's squared base rises 0.19 L over the midrib, a CUB overshoot of the base
-    fill, which is relief and stays), keeps its length (1e-3; its sampled polyline, wiggles
+    the midrib (<= 1 % of its length from a line, the squared base included: its fill is
+    linear, with no overshoot), keeps its length (1e-3; its sampled polyline, wiggles
     of the crease included, to 1.5e-3) and area (0.5 %); a 45 degree twist keeps it on its
     line, a 60 degree bend turns it by 60 degrees in its plane, and 'keep' has it in the
     leaf's plane."""
@@ -143,12 +142,12 @@ def test_bundled_maize_remove_gives_a_straight_midrib_that_bends_in_its_plane():
         L = _length(keep)
         assert np.abs(keep[:, 1]).max() <= 0.02 * L
         _, flat = _midrib(t, bending="remove")
-        assert _line_deviation(s, flat, lo=0.03) <= 0.01 * L, t.source
+        assert _line_deviation(s, flat) <= 0.01 * L, t.source
         assert _length(flat) == pytest.approx(L, rel=1.5e-3)
         assert instance(t, 1.0, bending="remove").area == pytest.approx(
             instance(t, 1.0).area, rel=0.005)
         _, tw = _midrib(t, bending="remove", twist=45)
-        assert _line_deviation(s, tw, lo=0.03) <= 0.02 * L
+        assert _line_deviation(s, tw) <= 0.02 * L
         _, b60 = _midrib(t, bending="remove", bend=60)
         assert np.abs(b60[:, 1]).max() <= 0.02 * L
         turn = _turn(s, b60, (0.05, 0.09), (0.91, 0.95))         # clear of the base

@@ -10,14 +10,22 @@ the template's (s, t) plane (units of the blade length):
 * a notch is a stretch of the triangulation's boundary between two boundary vertices whose
   chord is at most ``mouth`` long and lies outside the blade; the largest such stretches
   (no two overlapping) are closed by their chords and triangulated from their own vertices,
-  so the fill adds no vertex and its relief is the interpolant between the vertices around
-  the gap (LIN linear, CUB with those vertices' gradients);
+  so the fill adds no vertex;
 * a ragged or oblique base is squared: two corner vertices at the base station s0 (the
   lowest s of the blade) at the lateral extent of the blade over ``s0 .. s0 + base``, their
-  heights and gradients from the nearest boundary vertex (h extended along its gradient),
-  and the region between them and the blade triangulated.
+  heights and gradients from the nearest boundary vertex (h extended along its gradient,
+  clamped to the heights of the ragged margin), the ragged margin's vertices projected
+  along s onto the base line between a corner and the lowest vertex (heights kept: the
+  squared base follows the blade's cross-section instead of bridging it), and the region
+  between them and the blade triangulated.
 
-Nothing else of the relief changes: the fitted triangles are kept as they are.
+The fill's triangles and vertices are appended (``report['first_triangle']``,
+``report['first_vertex']``) and a template's relief is **linear** over those triangles, CUB
+included (:attr:`leafsurf.library.template.LeafTemplate.surface`): the cubic with the data
+vertices' gradients overshoots across a gap (the bundled maize leaf2's squared base rose
+0.19 L over its midrib, between a base vertex whose fitted gradient is -15.6 along s and the
+far margin), a linear triangle stays within its vertices' heights. Nothing else of the
+relief changes: the fitted triangles are kept as they are.
 """
 
 from __future__ import annotations
@@ -210,12 +218,15 @@ def fill_gaps(vertices: np.ndarray, triangles: np.ndarray, gradients: np.ndarray
         The filled regions in (s, t), for the outline.
     report : dict
         ``notches`` (count), ``filled_area`` (units of the blade length squared),
-        ``base_squared`` (bool).
+        ``base_squared`` (bool), ``first_triangle`` and ``first_vertex`` (the fill's
+        triangles and vertices are those from these indices on; a template's relief is
+        linear over them).
     """
     v = np.asarray(vertices, float).copy()
     tri = np.asarray(triangles, np.int64).copy()
     g = None if gradients is None else np.asarray(gradients, float).copy()
     mouth = MOUTH_WIDTHS * width if mouth is None else float(mouth)
+    first, first_vertex = len(tri), len(v)
     polys: list[np.ndarray] = []
     new_tris = []
     area = 0.0
@@ -247,11 +258,29 @@ def fill_gaps(vertices: np.ndarray, triangles: np.ndarray, gradients: np.ndarray
     if new_tris:
         tri = np.vstack([tri] + new_tris)
     return v, tri, g, polys, {"notches": count, "filled_area": float(area),
-                              "base_squared": squared}
+                              "base_squared": squared, "first_triangle": first,
+                              "first_vertex": first_vertex}
 
 
 def _area(xy: np.ndarray) -> float:
     return 0.5 * float(np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1]))
+
+
+def _base_projections(pts: np.ndarray, corner: np.ndarray) -> np.ndarray:
+    """Positions into ``pts`` (a ragged base's margin, from its far end to the lowest
+    vertex ``pts[-1]``, (n, 2) in (s, t)) whose projections along s onto the base line
+    between the lowest vertex and ``corner`` (at the lowest vertex's s) make a monotone run
+    from the lowest vertex toward the corner: each strictly farther from the lowest vertex's
+    t than the last, none reaching the corner's t, and none already on the base line."""
+    s0, t0, tc = float(pts[-1, 0]), float(pts[-1, 1]), float(corner[1])
+    span = tc - t0
+    out, last = [], 0.0
+    for i in range(len(pts) - 2, 0, -1):            # from the lowest vertex outward
+        f = (float(pts[i, 1]) - t0) / span if span else 0.0
+        if last + 1e-3 < f < 1.0 - 1e-3 and pts[i, 0] > s0 + 1e-9:
+            out.append(i)
+            last = f
+    return np.asarray(out[::-1], np.int64)          # nearest the corner first
 
 
 def _square_base(v, tri, g, width):
@@ -297,11 +326,22 @@ def _square_base(v, tri, g, width):
         if (not gpoly.is_valid or gpoly.area < 1e-3 * BASE_REACH * (t_hi - t_lo)
                 or gpoly.intersection(blade).area > 1e-6 * blade.area):
             continue
-        # the corner vertex: h extended from the nearest boundary vertex along its gradient
+        # the corner vertex: h extended from the nearest boundary vertex along its gradient,
+        # clamped to the heights of the gap's margin (an extrapolated gradient overshoots)
+        hp = allv[ring[part], 2]
         k = int(ring[part][int(np.argmin(np.linalg.norm(pts - c, axis=1)))])
         h = allv[k, 2] + (float(allg[k] @ (c - allv[k, :2])) if allg is not None else 0.0)
-        idx = np.concatenate([[len(allv)], ring[part][::-1]])
-        cand_v = np.vstack([allv, [c[0], c[1], h]])
+        h = float(np.clip(h, hp.min(), hp.max()))
+        # the base line from the corner to the lowest vertex carries the ragged margin's
+        # vertices projected onto it along s (their heights kept), so the squared base
+        # follows the blade's cross-section just above it instead of bridging it
+        proj = _base_projections(pts, c)
+        new_v = np.vstack([[c[0], c[1], h],
+                           np.column_stack([np.full(len(proj), s0), pts[proj, 1],
+                                            allv[ring[part][proj], 2]])])
+        n0 = len(allv)
+        idx = np.concatenate([[n0], n0 + 1 + np.arange(len(proj)), ring[part][::-1]])
+        cand_v = np.vstack([allv, new_v])
         pxy = cand_v[idx, :2]
         if not _ccw(pxy):
             idx, pxy = idx[::-1], pxy[::-1]
@@ -310,7 +350,7 @@ def _square_base(v, tri, g, width):
             continue
         allv = cand_v
         if allg is not None:
-            allg = np.vstack([allg, allg[k]])
+            allg = np.vstack([allg, allg[k], allg[ring[part][proj]]])
         tris.append(idx[t])
         polys.append(pxy)
     if not polys:

@@ -27,7 +27,7 @@ midrib M follows R with tangent g. So:
   ``axis + t lat + h nor``;
 * ``'remove'`` (f = 0) is the **straightened leaf**: its midrib a straight line along +x of
   the arch's length, untwisted, its sections placed as they were about the arch (the rest
-  of h0 - a, wiggles of the crease or a squared base's overshoot, stays as relief);
+  of h0 - a, wiggles of the crease, stays as relief);
   ``bend``, ``twist`` and ``curl`` then act on that straight, untwisted leaf: a twist keeps
   its midrib on the line, a bend turns it in the leaf's own (x, z) plane;
 * a factor scales the arch and the measured bending alike (0.5 halves the arch's height).
@@ -41,14 +41,13 @@ the maize templates: 13-14 % of the length sideways).
 Measured (``python benchmarks/explore_pose.py``; asserted in ``tests/test_pose.py``): the
 midrib points (s, 0, h0(s)) placed with the blade under ``'remove'`` lie within 0.19 % of the
 midrib's length from a line on a synthetic arched, V-folded strap fitted from noisy points
-(arch 4.9 % of the length from a line), within 0.53 and 0.35 % on the two bundled maize
-templates (from 3 % of the length on: before it leaf2's squared base has a 0.19 L CUB
-overshoot in its relief, which stays) and within 0.56 % on the eight soybean and sugar-beet
-templates (1.5-17 % with the arch kept); the same with a 45 degree twist; a 60 degree bend
+(arch 4.9 % of the length from a line), within 0.53 and 0.41 % on the two bundled maize
+templates (their squared bases included: the fill is linear) and within 0.56 % on the eight
+soybean and sugar-beet templates (1.5-16 % with the arch kept); the same with a 45 degree twist; a 60 degree bend
 stays in the (x, z) plane and turns the midrib by 51.6-53.1 degrees between its chords over
 [0.05, 0.09] and [0.91, 0.95] (51.6 for a uniform bend); the sampled midrib polylines
 (the crease's wiggles included; the arch itself keeps its length exactly) change length by
-at most 2.1e-3, the blade areas by at most 0.31 %.
+at most 2.1e-3, the blade areas by at most 0.15 %.
 
 Bending a leaf with relief is not an isometry by itself (an exact one does not exist for a
 cupped blade): fibres above the midrib are stretched by about ``1 + kappa (h - a)``, twisted

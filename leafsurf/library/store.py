@@ -588,6 +588,10 @@ def _grid_template(species: str, S, T, H, *, length: float, units, sources) -> L
     return tmpl
 
 
+#: smallest mean half-width kept at a grid station, units of the blade length (smaller is 0)
+MIN_HALF_WIDTH = 1e-6
+
+
 def species_mean(templates: Sequence[LeafTemplate], *, n_s: int = 41,
                  n_u: int = 21) -> MeanTemplate:
     """The mean leaf of a species and its spread (see the module docstring).
@@ -623,6 +627,10 @@ def species_mean(templates: Sequence[LeafTemplate], *, n_s: int = 41,
         relief = np.nanmean(reliefs, axis=0)
         relief_std = np.nanstd(reliefs, axis=0)
     wl, wr = widths[:, 0].mean(axis=0), widths[:, 1].mean(axis=0)
+    # a half-width below MIN_HALF_WIDTH is the outline touching the station (a tip vertex
+    # a hair past s = 1): its grid nodes are one point, not a sliver the triangulation's
+    # snapping would merge into duplicates
+    wl, wr = (np.where(w < MIN_HALF_WIDTH, 0.0, w) for w in (wl, wr))
     wl_sd, wr_sd = widths[:, 0].std(axis=0), widths[:, 1].std(axis=0)
     lengths = np.array([t.length for t in templates], float)
     sources = [t.source or "" for t in templates]

@@ -165,14 +165,22 @@ class LeafTemplate:
     # ------------------------------------------------------------------ evaluation
     @cached_property
     def surface(self):
-        """h = f(s, t), a scipy-style callable (NaN outside the outline) with ``gradient``."""
+        """h = f(s, t), a scipy-style callable (NaN outside the outline) with ``gradient``:
+        LIN, or CUB (Clough-Tocher) linear over the triangles a fill added
+        (``stats['filled']['first_triangle']`` on, :mod:`leafsurf.library.fill`)."""
         from ..fitting.interpolate import CloughTocherInterpolant, LinearInterpolant
 
         st = self.vertices[:, :2]
         h = self.vertices[:, 2]
         if self.method == "lin":
             return LinearInterpolant(st, h, self.triangles)
-        return CloughTocherInterpolant(st, h, self.triangles, self.gradients, edge_rule="mean")
+        f = CloughTocherInterpolant(st, h, self.triangles, self.gradients, edge_rule="mean")
+        first = (self.stats.get("filled") or {}).get("first_triangle")
+        if first is not None:
+            # the gaps filled in the template (:mod:`leafsurf.library.fill`) are linear: no
+            # cubic overshoot of far-apart data gradients across them
+            f.control[int(first):] = _linear_control(h[self.triangles[int(first):]])
+        return f
 
     def __call__(self, s, t=None):
         """The relief height h(s, t) (units of the blade length)."""
@@ -347,6 +355,18 @@ class LeafTemplate:
         """Write the template file (JSON), atomically."""
         with atomic_write(path, "w") as fh:
             json.dump(self.to_dict(), fh)
+
+
+def _linear_control(z: np.ndarray) -> np.ndarray:
+    """Clough-Tocher Bezier ordinates (m, 19) of the plane through each triangle's vertex
+    heights ``z (m, 3)`` (layout of :mod:`leafsurf.fitting._ct_kernels`): a linear function's
+    ordinates are its values at the domain points, barycentric combinations of z."""
+    z = np.asarray(z, float)
+    c = z.mean(axis=1)                                   # the centroid's value
+    nxt, prv = np.roll(z, -1, axis=1), np.roll(z, 1, axis=1)
+    a, b = np.roll(z, -1, axis=1), np.roll(z, -2, axis=1)  # micro-triangle k: V(k+1), V(k+2), C
+    return np.column_stack([z, (2 * z + nxt) / 3, (2 * z + prv) / 3, (2 * z + c[:, None]) / 3,
+                            (a + b + c[:, None]) / 3, (z + 2 * c[:, None]) / 3, c])
 
 
 def _template_problem(t: LeafTemplate) -> str | None:
