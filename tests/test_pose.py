@@ -179,3 +179,29 @@ def test_every_bundled_template_keeps_its_arch_in_its_own_plane():
             if t.frame == "midrib":
                 pose = t.stats["scan_pose"]
                 assert pose["sideways"] > 0.02 and pose["twist_degrees"] > 10, t.source
+
+
+def test_midrib_length_is_the_placed_midribs_length_under_every_bending():
+    """``LeafTemplate.midrib_length``: the arc of the midrib with its relief's arch, which
+    'keep', 'remove' and a 60 degree bend all keep (to the spine discretization), in units
+    of ``length`` (the chord of a plane-frame template; measured 0.9996-1.126 on the bundled
+    templates, 1.0 to 4e-4 on the midrib-frame sugarbeet_ando_2)."""
+    from leafsurf.library.store import Library
+
+    lib = Library.bundled()
+    got = []
+    for sp in lib.species():
+        for t in lib[sp]:
+            s, a = t.midrib_arch
+            k = (s >= 0) & (s <= 1)
+            sa = np.column_stack([s[k], 0 * s[k], a[k]])
+            for kw in ({}, {"bending": "remove"}, {"bending": "remove", "bend": np.radians(60)}):
+                opts = dict(bend=0.0, twist=0.0, curl=0.0, profile="uniform", bending="keep",
+                            width_scale=1.0)
+                opts.update(kw)
+                pts, _ = t.flat_mesh(resolution=2 if t.method == "cub" else None)
+                xyz, _ = _deform(t, np.vstack([pts, sa]), **opts)
+                placed = _length(xyz[len(pts):])
+                assert placed == pytest.approx(t.midrib_length, rel=2e-3), (t.source, kw)
+            got.append(t.midrib_length)
+    assert 1.0 <= min(got) + 1e-3 and max(got) <= 1.13

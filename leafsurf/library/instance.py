@@ -561,7 +561,11 @@ def instance(template, length: float = 1.0, *, width: float | None = None,
     ----------
     template : leafsurf.library.template.LeafTemplate
     length : float
-        Blade length (base to tip along the midrib), caller's units.
+        Blade length, caller's units: the template's blade length scaled, the chord from
+        base to tip for a plane-frame template (the midrib itself, its relief's arch
+        included, is :attr:`~leafsurf.library.template.LeafTemplate.midrib_length` times
+        it, 0.9996-1.126 on the bundled templates, under every bending), the midrib's arc for
+        a midrib-frame one.
     width : float, optional
         Maximum blade width, caller's units: scales the lateral coordinate t only. Default:
         the template's own aspect (``length * template.aspect``).

@@ -207,6 +207,24 @@ class LeafTemplate:
         return s, midrib_arch(s, h0)
 
     @cached_property
+    def midrib_length(self) -> float:
+        """Arc length of the placed midrib, units of the blade length :attr:`length`.
+
+        The midrib as :func:`leafsurf.library.instance.instance` carries it, the arch of its
+        relief included (the points ``(s, 0, a(s))``, s from 0 to 1, with the measured
+        bending); every bending, bend, twist and curl keeps this length. ``length`` (and the
+        ``length`` of an instance) is the chord from base to tip for a plane-frame template
+        and the measured midrib's arc for a midrib-frame one, so an instance of ``length`` L
+        has a midrib ``midrib_length * L`` long: 0.9996-1.126 on the bundled templates.
+        """
+        s, a = self.midrib_arch
+        k = (s >= 0.0) & (s <= 1.0)
+        s = np.concatenate([[0.0], s[k], [1.0]])
+        a = np.interp(s, *self.midrib_arch)
+        pts = self.bend_points(np.column_stack([s, np.zeros_like(s), a]))
+        return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+
+    @cached_property
     def frames(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(tangent, lateral, normal) of the measured bending at ``bend_s``, each (k, 3)."""
         return transport_frames(self.midrib, self.twist)
