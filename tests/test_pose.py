@@ -130,9 +130,8 @@ def test_template_mesh_remove_is_the_straightened_instance(strap):
 
 def test_bundled_maize_remove_gives_a_straight_midrib_that_bends_in_its_plane():
     """The bundled maize templates (plane frame, the arch in the relief): 'remove' straightens
-    the midrib (<= 1 % of its length from a line from 3 % of the length on; before it the
-    relief of leaf2's squared base rises 0.19 L over the midrib, a CUB overshoot of the base
-    fill, which is relief and stays), keeps its length (1e-3; its sampled polyline, wiggles
+    the midrib (<= 1 % of its length from a line, the squared base included: its fill is
+    linear, with no overshoot), keeps its length (1e-3; its sampled polyline, wiggles
     of the crease included, to 1.5e-3) and area (0.5 %); a 45 degree twist keeps it on its
     line, a 60 degree bend turns it by 60 degrees in its plane, and 'keep' has it in the
     leaf's plane."""
@@ -143,13 +142,66 @@ def test_bundled_maize_remove_gives_a_straight_midrib_that_bends_in_its_plane():
         L = _length(keep)
         assert np.abs(keep[:, 1]).max() <= 0.02 * L
         _, flat = _midrib(t, bending="remove")
-        assert _line_deviation(s, flat, lo=0.03) <= 0.01 * L, t.source
+        assert _line_deviation(s, flat) <= 0.01 * L, t.source
         assert _length(flat) == pytest.approx(L, rel=1.5e-3)
         assert instance(t, 1.0, bending="remove").area == pytest.approx(
             instance(t, 1.0).area, rel=0.005)
         _, tw = _midrib(t, bending="remove", twist=45)
-        assert _line_deviation(s, tw, lo=0.03) <= 0.02 * L
+        assert _line_deviation(s, tw) <= 0.02 * L
         _, b60 = _midrib(t, bending="remove", bend=60)
         assert np.abs(b60[:, 1]).max() <= 0.02 * L
         turn = _turn(s, b60, (0.05, 0.09), (0.91, 0.95))         # clear of the base
         assert turn == pytest.approx(60 * 0.86, abs=3.0), t.source
+
+
+def _plane_deviation(m):
+    """Largest distance of the points from their least-squares plane."""
+    q = m - m.mean(axis=0)
+    return float(np.abs(q @ np.linalg.svd(q)[2][2]).max())
+
+
+def test_every_bundled_template_keeps_its_arch_in_its_own_plane():
+    """Issue 20 item 5 on the whole bundled library: under ``'keep'`` with nothing asked for,
+    every template's midrib stays in the leaf's own (x, z) plane, within 2 % of its length
+    sideways (measured: 0 on all ten; the two midrib-frame sugar beets as first built, with
+    the scanner's pose kept, swung 54 and 46 % sideways with 51 degrees of twist), and a
+    midrib-frame template records the pose that was taken out."""
+    from leafsurf.library.store import Library
+
+    lib = Library.bundled()
+    for sp in lib.species():
+        for t in lib[sp]:
+            s, keep = _midrib(t)
+            L = _length(keep)
+            assert np.abs(keep[:, 1]).max() <= 0.02 * L, t.source
+            assert _plane_deviation(keep) <= 0.02 * L, t.source
+            assert np.all(t.midrib[:, 1] == 0) and np.all(t.twist == 0), t.source
+            if t.frame == "midrib":
+                pose = t.stats["scan_pose"]
+                assert pose["sideways"] > 0.02 and pose["twist_degrees"] > 10, t.source
+
+
+def test_midrib_length_is_the_placed_midribs_length_under_every_bending():
+    """``LeafTemplate.midrib_length``: the arc of the midrib with its relief's arch, which
+    'keep', 'remove' and a 60 degree bend all keep (to the spine discretization), in units
+    of ``length`` (the chord of a plane-frame template; measured 0.9996-1.126 on the bundled
+    templates, 1.0 to 4e-4 on the midrib-frame sugarbeet_ando_2)."""
+    from leafsurf.library.store import Library
+
+    lib = Library.bundled()
+    got = []
+    for sp in lib.species():
+        for t in lib[sp]:
+            s, a = t.midrib_arch
+            k = (s >= 0) & (s <= 1)
+            sa = np.column_stack([s[k], 0 * s[k], a[k]])
+            for kw in ({}, {"bending": "remove"}, {"bending": "remove", "bend": np.radians(60)}):
+                opts = dict(bend=0.0, twist=0.0, curl=0.0, profile="uniform", bending="keep",
+                            width_scale=1.0)
+                opts.update(kw)
+                pts, _ = t.flat_mesh(resolution=2 if t.method == "cub" else None)
+                xyz, _ = _deform(t, np.vstack([pts, sa]), **opts)
+                placed = _length(xyz[len(pts):])
+                assert placed == pytest.approx(t.midrib_length, rel=2e-3), (t.source, kw)
+            got.append(t.midrib_length)
+    assert 1.0 <= min(got) + 1e-3 and max(got) <= 1.13
