@@ -57,8 +57,6 @@ FIT_FORMAT = "leafsurf-fit"
 FIT_VERSION = 1
 
 
-#: points per call of trimesh's closest-point query in :func:`distances_3d`
-_DISTANCE_CHUNK = 50_000
 #: fewest points a fit takes: the noise estimate fits a quadric to each point's 12 neighbours
 #: how a message names the midrib frame (the command line words it ``--frame midrib``)
 _MIDRIB_HINT = option_hint("frame", "'midrib'")
@@ -255,15 +253,20 @@ class LeafFit:
         """
         import trimesh
 
+        return trimesh.Trimesh(*self.mesh_arrays(resolution=resolution, frame=frame),
+                               process=False)
+
+    def mesh_arrays(self, *, resolution: int | None = None,
+                    frame: str = "scan") -> tuple[np.ndarray, np.ndarray]:
+        """The vertices (v, 3) and triangles (m, 3) of :meth:`mesh`, without trimesh."""
         resolution = check_resolution(resolution)
         to = self.to_scan if frame == "scan" else (lambda p: np.asarray(p, float))
         if self.method == "lin" and resolution is None:
-            return trimesh.Trimesh(to(self.vertices), self.triangles, process=False)
+            return to(self.vertices), self.triangles
         r = 4 if resolution is None else resolution
         pts, tris, tri_of = _subdivide(self.vertices[:, :2], self.triangles, r)
         h = self.surface._eval(tri_of, pts[:, 0].copy(), pts[:, 1].copy())
-        local = np.column_stack([pts, h])
-        return trimesh.Trimesh(to(local), tris, process=False)
+        return to(np.column_stack([pts, h])), tris
 
     # ------------------------------------------------------------------ file
     def to_dict(self) -> dict:
@@ -290,8 +293,11 @@ class LeafFit:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the fit file (JSON, see the module docstring), atomically."""
+        # (json.dumps encodes in C in one go; json.dump to a file runs the pure-Python
+        # encoder chunk by chunk: 1.2 s against 0.4 s for a fit of 37,636 vertices. Same text.)
+        text = json.dumps(self.to_dict(), allow_nan=True)
         with atomic_write(path, "w") as fh:
-            json.dump(self.to_dict(), fh, allow_nan=True)
+            fh.write(text)
 
     @classmethod
     def from_dict(cls, d: dict, *, path: str | None = None) -> "LeafFit":
@@ -516,11 +522,10 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
                 triangles=triangles, gradient_neighbors=gradient_neighbors,
                 progress=progress, cloud=cloud, source_index=source_index,
                 cleaning=cleaning, creases=bool(creases))
-    fr, frame_reason, blade = _choose_frame(cloud.points, frame, base)
+    fr, frame_reason, blade, fold = _choose_frame(cloud.points, frame, base)
     fit = _fit_chosen(fr, frame_reason, blade, base=base, blade_only=blade_only, **opts)
     if frame != "auto" or not isinstance(fr, PlaneFrame):
         return fit
-    fold = check_height_field(fr.to_local(cloud.points))
     if not near_fold(fold):
         return fit
     from .midrib import choose_frame
@@ -747,17 +752,16 @@ def distances_3d(fit: LeafFit, points: np.ndarray) -> np.ndarray:
     """Distance (scan units) from each scan point (n, 3) to the fitted surface in scan
     coordinates: to its mesh, refined 4 times per edge for CUB and for any fit in a midrib
     frame (there flat triangles in (s, t, h) are curved in scan coordinates, and the mesh of
-    their corners alone cuts across the bend)."""
-    import trimesh
+    their corners alone cuts across the bend).
 
-    mesh = fit.mesh(resolution=4 if fit.curved_between_vertices else None)
-    points = np.asarray(points, float)
-    # in chunks: trimesh's candidate lists for a million points at once take ~3 GB
-    dist = np.empty(len(points))
-    for start in range(0, len(points), _DISTANCE_CHUNK):
-        stop = min(start + _DISTANCE_CHUNK, len(points))
-        dist[start:stop] = trimesh.proximity.closest_point(mesh, points[start:stop])[1]
-    return dist
+    Exact to rounding (:func:`leafsurf.fitting._distance.mesh_distances`, a numba kernel over a
+    grid of triangles). trimesh's ``closest_point``, used before, now and then missed the
+    nearest triangle of a subdivided CUB mesh by up to 5e-8 mm (soybean_ando_1, measured).
+    """
+    from ._distance import mesh_distances
+
+    verts, faces = fit.mesh_arrays(resolution=4 if fit.curved_between_vertices else None)
+    return mesh_distances(verts, faces, np.asarray(points, float))
 
 
 def _with_3d_stats(fit: LeafFit, points: np.ndarray) -> LeafFit:
@@ -794,7 +798,9 @@ def _outline_and_inside(xy: np.ndarray) -> tuple[Outline, np.ndarray]:
 
     outline = leaf_outline(xy)
     tol = 0.5 * outline.alpha / 2.5
-    inside = shapely.covers(outline.polygon.buffer(tol), shapely.points(xy))
+    zone = outline.polygon.buffer(tol)
+    shapely.prepare(zone)            # (prepared: 0.15 s for 100,000 points instead of 3.2 s)
+    inside = shapely.covers(zone, shapely.points(xy))
     inside[outline.indices] = True
     remap = np.cumsum(inside) - 1
     return Outline(remap[outline.indices], outline.xy, outline.alpha), inside
@@ -813,24 +819,29 @@ def _as_cloud(scan, *, units, columns) -> PointCloud:
 
 
 def _choose_frame(points: np.ndarray, frame: str, base):
-    """(frame object, reason, blade mask over ``points``). (Errors do not name the scan:
-    :func:`fit_leaf`'s wrapper does.)"""
+    """(frame object, reason, blade mask over ``points``, the plane frame's
+    :class:`~leafsurf.fitting.frame.FoldCheck` or None when the midrib frame was asked for).
+    (Errors do not name the scan: :func:`fit_leaf`'s wrapper does.)"""
+    if frame == "midrib":
+        plane_check = None
+    else:                     # (checked once: the near-fold test of fit_leaf reuses it)
+        plane = fit_plane_frame(points)
+        plane_check = (plane, check_height_field(plane.to_local(points)))
     if frame == "plane":
-        fr = fit_plane_frame(points)
-        fold = check_height_field(fr.to_local(points))
+        fr, fold = plane_check
         if not fold.is_height_field:
             raise FittingError(f"the leaf folds over its reference plane ({fold}); a "
                                "height field over the plane would fit it wrongly: use the "
                                f"midrib frame ({_MIDRIB_HINT})")
-        return fr, f"plane frame (asked for): {fold}", np.ones(len(points), bool)
+        return fr, f"plane frame (asked for): {fold}", np.ones(len(points), bool), fold
     from .midrib import choose_frame
 
     opts = {} if base is None else {"base": base}
-    fr, reason = choose_frame(points, frame=frame, **opts)
+    fr, reason = choose_frame(points, frame=frame, plane_check=plane_check, **opts)
     blade = np.ones(len(points), bool)
     if hasattr(fr, "midrib") and fr.midrib.blade_mask is not None:
         blade = np.asarray(fr.midrib.blade_mask, bool)
-    return fr, reason, blade
+    return fr, reason, blade, None if plane_check is None else plane_check[1]
 
 
 def _fit_from_reducer(red: Reducer, *, frame, method, rule, accuracy, z_range, threshold,

@@ -88,7 +88,7 @@ STRAP_LENGTH_WIDTHS = 8.0
 #: how a message names the base point (the command line words it ``--base X,Y,Z``)
 _BASE_HINT = option_hint("base", "(x, y, z)", cli_value="X,Y,Z")
 from .._validate import check_array, check_choice
-from .frame import PlaneFrame, check_height_field, fit_plane_frame
+from .frame import FoldCheck, PlaneFrame, check_height_field, fit_plane_frame
 
 __all__ = ["Midrib", "MidribFrame", "find_midrib", "choose_frame", "FRAMES"]
 
@@ -1072,6 +1072,7 @@ def where_rolled(local: np.ndarray, fold, frame=None) -> str | None:
 
 
 def choose_frame(points, *, frame: str = "auto", spacing: float | None = None,
+                 plane_check: tuple[PlaneFrame, FoldCheck] | None = None,
                  **midrib_options) -> tuple[PlaneFrame | MidribFrame, str]:
     """The fitting frame for a leaf cloud, and why it was chosen.
 
@@ -1084,6 +1085,9 @@ def choose_frame(points, *, frame: str = "auto", spacing: float | None = None,
         (:func:`~leafsurf.fitting.frame.check_height_field`), the midrib frame otherwise.
     spacing : float, optional
         Median point spacing, scan units.
+    plane_check : (PlaneFrame, FoldCheck), optional
+        ``fit_plane_frame(points)`` and its ``check_height_field`` (with this ``spacing``),
+        when the caller has them already: they are not computed again.
     **midrib_options
         Passed to :func:`find_midrib` (``base``, ``bin_width``, ...).
 
@@ -1103,8 +1107,11 @@ def choose_frame(points, *, frame: str = "auto", spacing: float | None = None,
     check_choice(frame, "frame", FRAMES)
     pts = check_array(points, "points", (None, 3))
     if frame in ("auto", "plane"):
-        plane = fit_plane_frame(pts)
-        fc = check_height_field(plane.to_local(pts), spacing=spacing)
+        if plane_check is None:
+            plane = fit_plane_frame(pts)
+            fc = check_height_field(plane.to_local(pts), spacing=spacing)
+        else:
+            plane, fc = plane_check
         if frame == "plane":
             return plane, f"plane frame (asked for); {fc}"
         if fc.is_height_field:

@@ -78,8 +78,9 @@ def _boundary_loops(tri: np.ndarray, keep: np.ndarray, xy: np.ndarray) -> list[n
     """Boundary loops (vertex index arrays, CCW for outer loops) of the kept triangles."""
     t = tri[keep]
     edges = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
-    key = np.sort(edges, axis=1)
-    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    pair = np.sort(edges, axis=1).astype(np.int64)
+    key = pair[:, 0] * (int(pair[:, 1].max(initial=0)) + 1) + pair[:, 1]   # one int an edge
+    _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
     bnd = edges[cnt[inv.ravel()] == 1]              # directed, interior on the left
     if len(bnd) == 0:
         return []
