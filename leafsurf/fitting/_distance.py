@@ -26,12 +26,20 @@ __all__ = ["mesh_distances"]
 _MAX_CELLS = 4_000_000
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, error_model="numpy")
 def _point_triangle_d2(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """Squared distance from point p to triangle abc (Ericson, Real-Time Collision Detection
-    5.1.5: the Voronoi region of p among the vertices, edges and face)."""
+    5.1.5: the Voronoi region of p among the vertices, edges and face); a triangle of zero
+    area is the union of its edges."""
     abx, aby, abz = bx - ax, by - ay, bz - az
     acx, acy, acz = cx - ax, cy - ay, cz - az
+    nx = aby * acz - abz * acy
+    ny = abz * acx - abx * acz
+    nz = abx * acy - aby * acx
+    if nx * nx + ny * ny + nz * nz == 0.0:
+        return min(_segment_d2(px, py, pz, ax, ay, az, bx, by, bz),
+                   _segment_d2(px, py, pz, bx, by, bz, cx, cy, cz),
+                   _segment_d2(px, py, pz, cx, cy, cz, ax, ay, az))
     apx, apy, apz = px - ax, py - ay, pz - az
     d1 = abx * apx + aby * apy + abz * apz
     d2 = acx * apx + acy * apy + acz * apz
@@ -68,10 +76,6 @@ def _point_triangle_d2(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
                             qz = bz + w * (cz - bz)
                         else:
                             den = va + vb + vc
-                            if den == 0.0:        # degenerate triangle: its longest edge
-                                return min(_segment_d2(px, py, pz, ax, ay, az, bx, by, bz),
-                                           _segment_d2(px, py, pz, bx, by, bz, cx, cy, cz),
-                                           _segment_d2(px, py, pz, cx, cy, cz, ax, ay, az))
                             v = vb / den
                             w = vc / den
                             qx = ax + abx * v + acx * w
@@ -140,7 +144,7 @@ def _shell_bound(p, c, r, lo, h, nc):
     return best
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, error_model="numpy")
 def _distances(pts, v, f, lo, h, nc, start, items):
     n = pts.shape[0]
     out = np.empty(n)
@@ -223,6 +227,8 @@ def mesh_distances(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) 
         raise ValueError(f"points: must be (n, 3), got {p.shape}")
     if f.min() < 0 or f.max() >= len(v):
         raise ValueError(f"faces: indices must be in [0, {len(v)}), got {f.min()}..{f.max()}")
+    if not (np.isfinite(v).all() and np.isfinite(p).all()):
+        raise ValueError("mesh_distances: vertices and points must be finite")
     if len(p) == 0:
         return np.empty(0)
     lo, h, nc = _grid(v, f)

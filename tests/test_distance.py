@@ -1,0 +1,87 @@
+"""Tests of leafsurf.fitting._distance.mesh_distances, the exact point-to-mesh distance kernel
+behind a fit's 3D statistics: equal to the brute-force minimum over every triangle (trimesh's
+own closest point on a triangle) on real fits and on synthetic meshes, never more than what
+trimesh's r-tree search (the old path) found, and right for points far off the mesh.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from common import scan_path
+from leafsurf.fitting._distance import mesh_distances
+from leafsurf.fitting.fit import distances_3d, fit_leaf
+
+
+def _brute(vertices, faces, points) -> np.ndarray:
+    """Distance to the nearest triangle, every triangle tried (trimesh's exact per-triangle
+    closest point)."""
+    tri = vertices[faces]
+    out = np.empty(len(points))
+    for i, p in enumerate(points):
+        cp = trimesh.triangles.closest_point(tri, np.repeat(p[None], len(tri), axis=0))
+        out[i] = np.linalg.norm(cp - p, axis=1).min()
+    return out
+
+
+@pytest.fixture(scope="module", params=[("soybean_ando_1", "lin"), ("soybean_ando_1", "cub"),
+                                        ("sugarbeet_ando_2", "lin")],
+                ids=["soybean-lin", "soybean-cub", "sugarbeet-midrib"])
+def real_fit(request):
+    name, method = request.param
+    return fit_leaf(scan_path(name), method=method, rule="max", accuracy="5%")
+
+
+def test_real_fits_equal_brute_force_and_trimesh(real_fit):
+    verts, faces = real_fit.mesh_arrays(
+        resolution=4 if real_fit.curved_between_vertices else None)
+    pts = real_fit.to_scan(real_fit.data)
+    rng = np.random.default_rng(0)
+    # the fitted points, and points off the surface (up to 3 leaf widths: outside the grid)
+    width = float(np.ptp(pts, axis=0).max())
+    off = pts[rng.integers(0, len(pts), 40)] + rng.normal(0, 1, (40, 3)) * width
+    sub = np.vstack([pts[rng.integers(0, len(pts), 60)], off])
+    np.testing.assert_allclose(mesh_distances(verts, faces, sub), _brute(verts, faces, sub),
+                               rtol=0, atol=1e-12)
+    # against the old path on every fitted point: never farther, and the same but where
+    # trimesh's candidate search missed the nearest triangle (5e-8 on soybean CUB)
+    new = distances_3d(real_fit, pts)
+    old = trimesh.proximity.closest_point(real_fit.mesh(
+        resolution=4 if real_fit.curved_between_vertices else None), pts)[1]
+    assert np.all(new <= old + 1e-12)
+    np.testing.assert_allclose(new, old, rtol=0, atol=1e-6)
+    assert np.mean(np.abs(new - old) < 1e-12) > 0.99
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_synthetic_meshes_equal_brute_force(seed):
+    """A crumpled sheet with slivers and zero-area triangles, points near and far."""
+    rng = np.random.default_rng(seed)
+    g = np.linspace(0, 10, 9)
+    x, y = np.meshgrid(g, g)
+    z = np.sin(x) * np.cos(y) + rng.normal(0, 0.3, x.shape)
+    v = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+    idx = np.arange(81).reshape(9, 9)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    f = np.vstack([np.column_stack([a, b, d]), np.column_stack([a, d, c])])
+    # degenerate: a zero-area triangle (a repeated vertex) and a collinear one, far off
+    v = np.vstack([v, [[20, 20, 5], [21, 21, 5], [22, 22, 5]]])
+    f = np.vstack([f, [[81, 81, 82], [81, 82, 83]]])
+    pts = np.vstack([rng.uniform(-2, 12, (150, 3)) * [1, 1, 0.3],
+                     rng.uniform(-40, 60, (50, 3)), [[21.5, 21.5, 6.0]]])
+    np.testing.assert_allclose(mesh_distances(v, f, pts), _brute(v, f, pts), rtol=0,
+                               atol=1e-12)
+
+
+def test_single_triangle_and_bad_input():
+    v = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    f = np.array([[0, 1, 2]])
+    d = mesh_distances(v, f, np.array([[0.2, 0.2, 3.0], [2.0, 0.0, 0.0], [-1, -1, 0]]))
+    np.testing.assert_allclose(d, [3.0, 1.0, np.sqrt(2.0)], atol=1e-15)
+    assert mesh_distances(v, f, np.empty((0, 3))).shape == (0,)
+    with pytest.raises(ValueError, match="faces"):
+        mesh_distances(v, np.array([[0, 1, 3]]), v)
+    with pytest.raises(ValueError, match="points"):
+        mesh_distances(v, f, np.zeros((2, 2)))
