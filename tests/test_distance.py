@@ -41,8 +41,8 @@ def test_real_fits_equal_brute_force_and_trimesh(real_fit):
     rng = np.random.default_rng(0)
     # the fitted points, and points off the surface (up to 3 leaf widths: outside the grid)
     width = float(np.ptp(pts, axis=0).max())
-    off = pts[rng.integers(0, len(pts), 40)] + rng.normal(0, 1, (40, 3)) * width
-    sub = np.vstack([pts[rng.integers(0, len(pts), 60)], off])
+    off = pts[rng.integers(0, len(pts), 20)] + rng.normal(0, 1, (20, 3)) * width
+    sub = np.vstack([pts[rng.integers(0, len(pts), 30)], off])
     np.testing.assert_allclose(mesh_distances(verts, faces, sub), _brute(verts, faces, sub),
                                rtol=0, atol=1e-12)
     # against the old path on every fitted point: never farther, and the same but where

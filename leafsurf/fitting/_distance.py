@@ -7,9 +7,9 @@ synthetic clouds (``tests/test_distance.py``), about 20x faster on a 100,000-poi
 
 The triangles are binned into a uniform 3D grid by their bounding boxes. A query visits the
 grid cells in shells of growing Chebyshev radius around its own cell, tests every triangle
-listed there exactly (Ericson's closest point on a triangle), and stops once the nearest
-distance found is no more than the distance to the first shell not yet visited: every
-triangle outside the visited block lies beyond it, so the answer is exact whatever the mesh
+listed there exactly (Ericson's closest point on a triangle), skipping cells no nearer than
+the best distance so far, and stops once that distance is no more than the distance to the
+first shell not yet visited: every triangle outside the visited block lies beyond it, so the answer is exact whatever the mesh
 (a height field, a midrib frame's curved sheet, a subdivided CUB surface).
 
 Units and frame: whatever the inputs share (the fit's scan coordinates and units).
@@ -144,6 +144,22 @@ def _shell_bound(p, c, r, lo, h, nc):
     return best
 
 
+@numba.njit(cache=True)
+def _cell_d2(p, i, j, k, lo, h):
+    """Squared distance from point p to the box of grid cell (i, j, k). A triangle's point
+    nearest to p lies in a cell the triangle is listed in, so a cell no nearer than the best
+    distance found cannot hold a nearer triangle point."""
+    d2 = 0.0
+    idx = (i, j, k)
+    for a in range(3):
+        x0 = lo[a] + idx[a] * h
+        if p[a] < x0:
+            d2 += (x0 - p[a]) ** 2
+        elif p[a] > x0 + h:
+            d2 += (p[a] - x0 - h) ** 2
+    return d2
+
+
 @numba.njit(parallel=True, cache=True, error_model="numpy")
 def _distances(pts, v, f, lo, h, nc, start, items):
     n = pts.shape[0]
@@ -163,6 +179,8 @@ def _distances(pts, v, f, lo, h, nc, start, items):
                     for k in range(max(c[2] - r, 0), min(c[2] + r, nc[2] - 1) + 1):
                         if not (eij or abs(k - c[2]) == r):
                             continue            # inside the shell: visited before
+                        if _cell_d2(p, i, j, k, lo, h) >= best:
+                            continue            # no triangle's nearest part lies in it
                         cell = (i * nc[1] + j) * nc[2] + k
                         for s in range(start[cell], start[cell + 1]):
                             t = items[s]

@@ -800,7 +800,10 @@ def _outline_and_inside(xy: np.ndarray) -> tuple[Outline, np.ndarray]:
     tol = 0.5 * outline.alpha / 2.5
     zone = outline.polygon.buffer(tol)
     shapely.prepare(zone)            # (prepared: 0.15 s for 100,000 points instead of 3.2 s)
-    inside = shapely.covers(zone, shapely.points(xy))
+    # covers = contains or on the boundary: point objects only for the few not contained
+    inside = shapely.contains_xy(zone, xy[:, 0], xy[:, 1])
+    rest = np.flatnonzero(~inside)
+    inside[rest] = shapely.covers(zone, shapely.points(xy[rest]))
     inside[outline.indices] = True
     remap = np.cumsum(inside) - 1
     return Outline(remap[outline.indices], outline.xy, outline.alpha), inside

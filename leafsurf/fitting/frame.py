@@ -161,9 +161,12 @@ def check_height_field(local_points, *, spacing: float | None = None, sheet_gap:
     q = check_array(local_points, "local_points", (None, 3))
     sv = np.linalg.svd(q - q.mean(axis=0), compute_uv=False)
     thickness = float(sv[2] / sv[1]) if sv[1] > 0 else np.inf
+    from ._frame_kernels import normal_z
+
     tree3 = cKDTree(q)
-    if spacing is None:
-        d, _ = tree3.query(q, k=2, workers=-1)
+    k = min(12, len(q))
+    d, nb = tree3.query(q, k=k, workers=-1)
+    if spacing is None:              # (the nearest neighbour is the 12-query's second column)
         spacing = float(np.median(d[:, 1]))
     pairs = cKDTree(q[:, :2]).query_pairs(spacing, output_type="ndarray")
     bad = np.zeros(len(q), bool)
@@ -171,12 +174,7 @@ def check_height_field(local_points, *, spacing: float | None = None, sheet_gap:
         far = np.linalg.norm(q[pairs[:, 0]] - q[pairs[:, 1]], axis=1) > sheet_gap * spacing
         bad[pairs[far, 0]] = True
         bad[pairs[far, 1]] = True
-    k = min(12, len(q))
-    _, nb = tree3.query(q, k=k, workers=-1)
-    nbp = q[nb] - q[nb].mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", nbp, nbp)
-    _, vec = np.linalg.eigh(cov)
-    steep = float(np.mean(np.abs(vec[:, 2, 0]) < 0.2))
+    steep = float(np.mean(np.abs(normal_z(np.ascontiguousarray(q), nb)) < 0.2))
     frac = float(bad.mean())
     ok = frac <= tol.fold_fraction and thickness <= tol.thickness_ratio
     return FoldCheck(thickness, frac, steep, float(spacing), ok, bad)
