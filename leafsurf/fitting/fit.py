@@ -768,8 +768,10 @@ def _with_3d_stats(fit: LeafFit, points: np.ndarray) -> LeafFit:
     """Add the 3D distances from the fitted points (scan coordinates) to the surface."""
     from scipy.spatial import cKDTree
 
+    from .._knn import knn_query
+
     d = distances_3d(fit, points)
-    nn, _ = cKDTree(points).query(points, k=2, workers=-1)
+    nn, _ = knn_query(cKDTree(points), points, 2)
     spacing = float(np.median(nn[:, 1]))
     st = dict(fit.stats)
     st.update(rms_3d=float(np.sqrt(np.mean(d ** 2))), max_3d=float(d.max()),

@@ -161,11 +161,12 @@ def check_height_field(local_points, *, spacing: float | None = None, sheet_gap:
     q = check_array(local_points, "local_points", (None, 3))
     sv = np.linalg.svd(q - q.mean(axis=0), compute_uv=False)
     thickness = float(sv[2] / sv[1]) if sv[1] > 0 else np.inf
+    from .._knn import knn_query
     from ._frame_kernels import normal_z
 
     tree3 = cKDTree(q)
     k = min(12, len(q))
-    d, nb = tree3.query(q, k=k, workers=-1)
+    d, nb = knn_query(tree3, q, k)
     if spacing is None:              # (the nearest neighbour is the 12-query's second column)
         spacing = float(np.median(d[:, 1]))
     pairs = cKDTree(q[:, :2]).query_pairs(spacing, output_type="ndarray")

@@ -23,6 +23,7 @@ import shapely
 from scipy.spatial import Delaunay, cKDTree
 
 from .._errors import FittingError
+from .._knn import knn_query
 from .._validate import check_array, check_choice
 
 __all__ = ["Outline", "auto_alpha", "leaf_outline", "simplify_outline", "SIMPLIFY_METHODS"]
@@ -70,7 +71,7 @@ def auto_alpha(xy, *, factor: float = 2.5) -> float:
     the 4th nearest neighbour (robust to scan-line striping, see the module docstring)."""
     xy = check_array(xy, "xy", (None, 2))
     k = min(5, len(xy))
-    d, _ = cKDTree(xy).query(xy, k=k, workers=-1)
+    d, _ = knn_query(cKDTree(xy), xy, k)
     return factor * float(np.median(d[:, -1]))
 
 

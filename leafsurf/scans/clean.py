@@ -33,6 +33,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from .._knn import knn_query
 from .._validate import check_array, check_choice
 from .cloud import PointCloud
 
@@ -101,7 +102,7 @@ def median_spacing(points) -> float:
 def _nn_distance(pts: np.ndarray) -> np.ndarray:
     if len(pts) < 2:
         return np.zeros(len(pts))
-    dist, _ = cKDTree(pts).query(pts, k=2, workers=-1)
+    dist, _ = knn_query(cKDTree(pts), pts, 2)
     return dist[:, 1]
 
 
@@ -182,7 +183,7 @@ def _outliers(pts: np.ndarray, k: int, n_sigma: float, method: str, floor: float
     if knn is not None and knn[0].shape[1] >= k + 1:
         dist = knn[0][:, :k + 1]
     else:
-        dist, _ = cKDTree(pts).query(pts, k=k + 1, workers=-1)
+        dist, _ = knn_query(cKDTree(pts), pts, k + 1)
     mean_d = dist[:, 1:].mean(axis=1)
     med = float(np.median(mean_d))
     if method == "pcl":
@@ -256,7 +257,7 @@ def _components(pts: np.ndarray, radius: float,
         ok = dist[:, 1:] < radius
     else:
         tree = cKDTree(pts)
-        dist, nbr = tree.query(pts, k=k + 1, distance_upper_bound=radius, workers=-1)
+        dist, nbr = knn_query(tree, pts, k + 1, distance_upper_bound=radius)
         ok = np.isfinite(dist[:, 1:])
     rows = np.broadcast_to(np.arange(n)[:, None], ok.shape)[ok]
     cols = nbr[:, 1:][ok]
@@ -486,7 +487,7 @@ def clean(cloud: PointCloud | np.ndarray, *, duplicates: bool = True, outliers: 
             kq = min(max(_LINK_K, int(opts["outliers"]["k"])) + 1, len(cur))
             tree = cKDTree(cur)
             shared = {"of": len(index), "tree": tree,
-                      "knn": tree.query(cur, k=kq, workers=-1)}
+                      "knn": knn_query(tree, cur, kq)}
         knn = shared.get("knn") if shared.get("of") == len(index) else None
         if name == "duplicates":
             keep, info = _duplicates(cur, float(o["near"]), spacing or None)
