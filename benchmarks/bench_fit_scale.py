@@ -109,6 +109,8 @@ def main() -> None:
                     help="also run the baseline's default rule at 1M points (long)")
     ap.add_argument("--baseline-dir", type=Path,
                     default=Path(tempfile.gettempdir()) / f"leafsurf-baseline-{BASELINE}")
+    ap.add_argument("--tree", type=Path, default=REPO,
+                    help="the tree under test (default: this checkout)")
     ap.add_argument("--data-dir", type=Path,
                     default=Path(tempfile.gettempdir()) / "leafsurf-bench-fit-scale")
     a = ap.parse_args()
@@ -116,30 +118,35 @@ def main() -> None:
     sizes = (100_000,) if a.quick else (100_000, 1_000_000)
     leaves = {n: make_leaf(n, a.data_dir / f"leaf{n // 1000}k.xyz") for n in sizes}
     warm = make_leaf(5_000, a.data_dir / "leaf5k.xyz")
-    trees = {"new": REPO}
+    trees = {"new": a.tree}
     if not a.no_baseline:
         trees["baseline"] = baseline_tree(a.baseline_dir)
     for name, tree in trees.items():            # warm numba's cache, untimed
         for rule in ("max", None):
             run_fit(tree, warm, rule, a.data_dir / f"warm-{name}.json")
     cases = []
-    for n in sizes:
+    for n in sizes:                   # the smaller leaf first, each rule on both trees
         for rule in ("max", None):
             for name in trees:
                 if (name == "baseline" and n >= 1_000_000 and rule is None
                         and not a.baseline_1m_default):
                     continue
                 cases.append((n, rule, name))
-    res = {}
+    res: dict = {}
     for n, rule, name in cases:
         r = run_fit(trees[name], leaves[n], rule, a.data_dir / f"{name}-{n}-{rule}.json")
         res[n, rule, name] = r
         print(f"{name:8s} n={n:>9,d} rule={rule or 'default':8s} wall {r['wall']:6.1f} s, user "
               f"{r['user']:6.1f} s, peak {r['rss_mb']:5.0f} MB, load {r['load']:.1f}: "
               f"{r['n_points']} points", flush=True)
+        record(res, sizes, trees, done=len(res) == len(cases))
+
+
+def record(res: dict, sizes, trees, *, done: bool) -> None:
+    """Write the table of the cases measured so far (after each one: a long run cut short
+    still leaves its results)."""
     rows = []
-    for n, rule, name in cases:
-        r = res[n, rule, name]
+    for (n, rule, name), r in res.items():
         base = res.get((n, rule, "baseline"))
         cmp = "" if name == "baseline" or base is None else same_points(r, base)
         target = ""
@@ -148,7 +155,7 @@ def main() -> None:
         rows.append([f"{n:,}", rule or "default (denoised)", name, f"{r['wall']:.1f}",
                      f"{r['user']:.1f}", f"{r['rss_mb']:.0f}", f"{r['load']:.1f}",
                      r["n_points"], cmp, target])
-    extra = []
+    extra = [] if done else ["(run cut short: the cases not in the table were not measured)"]
     if len(sizes) == 2:
         for rule in ("max", None):
             for name in trees:
@@ -157,8 +164,9 @@ def main() -> None:
                     extra.append(f"- time(1M) / time(100k), {name}, rule "
                                  f"{rule or 'default'}: wall {big['wall'] / small['wall']:.1f}, "
                                  f"user CPU {big['user'] / small['user']:.1f} (target <= 12)")
-    for line in extra:
-        print(line)
+    if done:
+        for line in extra:
+            print(line)
     write_results(
         "bench_fit_scale", "The whole fit command at scan scale",
         ["points", "rule", "tree", "wall s", "user CPU s", "peak MB", "load", "points kept",
@@ -169,7 +177,6 @@ def main() -> None:
               f"1-minute load average before the run: the machine is shared, so compare the "
               f"user CPU where the load differs.",
         extra="\n".join(extra))
-
 
 if __name__ == "__main__":
     main()

@@ -1,7 +1,15 @@
-"""Tests of leafsurf.fitting._distance.mesh_distances, the exact point-to-mesh distance kernel
-behind a fit's 3D statistics: equal to the brute-force minimum over every triangle (trimesh's
-own closest point on a triangle) on real fits and on synthetic meshes, never more than what
-trimesh's r-tree search (the old path) found, and right for points far off the mesh.
+"""The kernels that make a fit of a million points fast, each against the path it replaced,
+on real scans and synthetic clouds:
+
+* ``leafsurf.fitting._distance.mesh_distances`` (the 3D statistics): equal to the brute-force
+  minimum over every triangle (trimesh's own closest point on a triangle), never more than
+  what trimesh's r-tree search (the old path) found, right for points far off the mesh;
+* ``leafsurf.fitting._locate.find_triangles`` (point location): matplotlib's trapezoid map's
+  triangles;
+* ``leafsurf.fitting._frame_kernels.normal_z`` (the fold check's steep points): numpy's
+  ``einsum`` + ``eigh``, bitwise;
+* ``leafsurf._knn.knn_query`` (neighbour queries in grid order): scipy's plain query, bitwise;
+* the outline's inside test: shapely's ``covers`` of every point.
 """
 
 from __future__ import annotations
@@ -10,9 +18,17 @@ import numpy as np
 import pytest
 import trimesh
 
-from common import scan_path
+from scipy.spatial import cKDTree
+
+from common import leaf_in_3d, scan_path
+from leafsurf import clean, read_scan
+from leafsurf._knn import knn_query
 from leafsurf.fitting._distance import mesh_distances
-from leafsurf.fitting.fit import distances_3d, fit_leaf
+from leafsurf.fitting._frame_kernels import normal_z
+from leafsurf.fitting._locate import find_triangles
+from leafsurf.fitting.fit import _outline_and_inside, distances_3d, fit_leaf
+from leafsurf.fitting.frame import fit_plane_frame
+from leafsurf.fitting.interpolate import LinearInterpolant
 
 
 def _brute(vertices, faces, points) -> np.ndarray:
@@ -85,3 +101,52 @@ def test_single_triangle_and_bad_input():
         mesh_distances(v, np.array([[0, 1, 3]]), v)
     with pytest.raises(ValueError, match="points"):
         mesh_distances(v, f, np.zeros((2, 2)))
+
+
+def test_point_location_equals_the_trapezoid_map(real_fit):
+    """Every fitted point, points outside, and a clockwise copy of the triangles."""
+    if not hasattr(real_fit.frame, "normal"):
+        pytest.skip("midrib frame: the same triangulation code as the plane's")
+    vxy, tri = real_fit.vertices[:, :2], real_fit.triangles
+    rng = np.random.default_rng(1)
+    lo, hi = vxy.min(axis=0), vxy.max(axis=0)
+    q = np.vstack([real_fit.data[:, :2], rng.uniform(lo - 2, hi + 2, (3000, 2)),
+                   vxy[:50] + 1e-3])
+    old = LinearInterpolant(vxy, np.zeros(len(vxy)), tri).find_triangle(q)
+    new = find_triangles(vxy, tri, q[:, 0], q[:, 1])
+    assert np.array_equal(new, old)
+    assert np.array_equal(find_triangles(vxy, tri[:, ::-1], q[:, 0], q[:, 1]), old)
+
+
+@pytest.mark.parametrize("name", ["soybean_ando_1", "sugarbeet_ando_2", "maize_4dplantreg_0313_leaf1"])
+def test_normals_and_neighbour_queries_equal_the_old_path(name):
+    pts = clean(read_scan(scan_path(name)))[0].points
+    q = fit_plane_frame(pts).to_local(pts)
+    tree = cKDTree(q)
+    d0, nb0 = tree.query(q, k=12, workers=-1)
+    d1, nb1 = knn_query(tree, q, 12)
+    assert np.array_equal(d0, d1) and np.array_equal(nb0, nb1)
+    nbp = q[nb0] - q[nb0].mean(axis=1, keepdims=True)
+    _, vec = np.linalg.eigh(np.einsum("nki,nkj->nij", nbp, nbp))
+    assert np.array_equal(normal_z(np.ascontiguousarray(q), nb0), vec[:, 2, 0])
+
+
+def test_neighbour_query_of_a_large_random_cloud_and_the_inside_test():
+    """Above knn_query's threshold (grid order used); the inside test against covers."""
+    import shapely
+
+    pts = leaf_in_3d("ovate", "cupped", 30_000, seed=4)
+    pts = pts[np.random.default_rng(0).permutation(len(pts))]
+    tree = cKDTree(pts)
+    for kw in ({}, {"distance_upper_bound": 0.2}):
+        d0, i0 = tree.query(pts, k=9, workers=-1, **kw)
+        d1, i1 = knn_query(tree, pts, 9, **kw)
+        assert np.array_equal(d0, d1) and np.array_equal(i0, i1)
+    xy = fit_plane_frame(pts).to_local(pts)[:, :2]
+    from leafsurf.fitting.outline import leaf_outline
+
+    _, inside = _outline_and_inside(xy)
+    outline = leaf_outline(xy)
+    old = shapely.covers(outline.polygon.buffer(0.5 * outline.alpha / 2.5), shapely.points(xy))
+    old[outline.indices] = True
+    assert np.array_equal(inside, old)
