@@ -8,7 +8,7 @@ on real scans and synthetic clouds:
   triangles;
 * ``leafsurf.fitting._frame_kernels.normal_z`` (the fold check's steep points): numpy's
   ``einsum`` + ``eigh``, bitwise;
-* ``leafsurf._knn.knn_query`` (neighbour queries in grid order): scipy's plain query, bitwise;
+* ``leafsurf.scans._knn.knn_query`` (neighbour queries in grid order): scipy's plain query, bitwise;
 * the outline's inside test: shapely's ``covers`` of every point.
 """
 
@@ -22,7 +22,7 @@ from scipy.spatial import cKDTree
 
 from common import leaf_in_3d, scan_path
 from leafsurf import clean, read_scan
-from leafsurf._knn import knn_query
+from leafsurf.scans._knn import knn_query
 from leafsurf.fitting._distance import mesh_distances
 from leafsurf.fitting._frame_kernels import normal_z
 from leafsurf.fitting._locate import find_triangles

@@ -283,7 +283,7 @@ def _knn(pts: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     idx : (n, k) int
         Indices into ``pts``.
     """
-    from .._knn import knn_query
+    from ..scans._knn import knn_query
 
     xy = np.ascontiguousarray(pts[:, :2])
     dist, idx = knn_query(cKDTree(xy), xy, k)   # (in grid order: the same, 3x faster at 1M)

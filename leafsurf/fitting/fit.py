@@ -768,7 +768,7 @@ def _with_3d_stats(fit: LeafFit, points: np.ndarray) -> LeafFit:
     """Add the 3D distances from the fitted points (scan coordinates) to the surface."""
     from scipy.spatial import cKDTree
 
-    from .._knn import knn_query
+    from ..scans._knn import knn_query
 
     d = distances_3d(fit, points)
     nn, _ = knn_query(cKDTree(points), points, 2)

@@ -161,7 +161,7 @@ def check_height_field(local_points, *, spacing: float | None = None, sheet_gap:
     q = check_array(local_points, "local_points", (None, 3))
     sv = np.linalg.svd(q - q.mean(axis=0), compute_uv=False)
     thickness = float(sv[2] / sv[1]) if sv[1] > 0 else np.inf
-    from .._knn import knn_query
+    from ..scans._knn import knn_query
     from ._frame_kernels import normal_z
 
     tree3 = cKDTree(q)

@@ -23,7 +23,7 @@ import shapely
 from scipy.spatial import Delaunay, cKDTree
 
 from .._errors import FittingError
-from .._knn import knn_query
+from ..scans._knn import knn_query
 from .._validate import check_array, check_choice
 
 __all__ = ["Outline", "auto_alpha", "leaf_outline", "simplify_outline", "SIMPLIFY_METHODS"]

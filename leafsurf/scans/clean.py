@@ -33,7 +33,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from .._knn import knn_query
+from ._knn import knn_query
 from .._validate import check_array, check_choice
 from .cloud import PointCloud
 
