@@ -105,8 +105,6 @@ def test_single_triangle_and_bad_input():
 
 def test_point_location_equals_the_trapezoid_map(real_fit):
     """Every fitted point, points outside, and a clockwise copy of the triangles."""
-    if not hasattr(real_fit.frame, "normal"):
-        pytest.skip("midrib frame: the same triangulation code as the plane's")
     vxy, tri = real_fit.vertices[:, :2], real_fit.triangles
     rng = np.random.default_rng(1)
     lo, hi = vxy.min(axis=0), vxy.max(axis=0)
