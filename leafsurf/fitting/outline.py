@@ -23,6 +23,7 @@ import shapely
 from scipy.spatial import Delaunay, cKDTree
 
 from .._errors import FittingError
+from ..scans._knn import knn_query
 from .._validate import check_array, check_choice
 
 __all__ = ["Outline", "auto_alpha", "leaf_outline", "simplify_outline", "SIMPLIFY_METHODS"]
@@ -70,7 +71,7 @@ def auto_alpha(xy, *, factor: float = 2.5) -> float:
     the 4th nearest neighbour (robust to scan-line striping, see the module docstring)."""
     xy = check_array(xy, "xy", (None, 2))
     k = min(5, len(xy))
-    d, _ = cKDTree(xy).query(xy, k=k, workers=-1)
+    d, _ = knn_query(cKDTree(xy), xy, k)
     return factor * float(np.median(d[:, -1]))
 
 
@@ -78,8 +79,9 @@ def _boundary_loops(tri: np.ndarray, keep: np.ndarray, xy: np.ndarray) -> list[n
     """Boundary loops (vertex index arrays, CCW for outer loops) of the kept triangles."""
     t = tri[keep]
     edges = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
-    key = np.sort(edges, axis=1)
-    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    pair = np.sort(edges, axis=1).astype(np.int64)
+    key = pair[:, 0] * (int(pair[:, 1].max(initial=0)) + 1) + pair[:, 1]   # one int an edge
+    _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
     bnd = edges[cnt[inv.ravel()] == 1]              # directed, interior on the left
     if len(bnd) == 0:
         return []
