@@ -106,8 +106,10 @@ def main(argv=None) -> int:
         cases.append(("sugarbeet_ando_2", "lin", ("--frame", "midrib")))
 
     with baseline_tree(args.baseline, args.baseline_tree) as base:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=base,
-                             capture_output=True, text=True, check=True).stdout.strip()
+        git = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=base,
+                             capture_output=True, text=True)
+        # a --baseline-tree that is an exported tree (git archive) is named by --baseline
+        rev = git.stdout.strip() if git.returncode == 0 else args.baseline
         for tree in (ROOT, base):                         # numba's cache, as on a second run
             for method in args.methods:
                 run_fit(tree, "soybean_ando_1", method, "5%")

@@ -248,11 +248,17 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None):
         except (OSError, TimeoutError) as exc:
             raise LeafsurfError(f"--scheduler: cannot connect to {scheduler!r} ({exc})"
                                 ) from None
-    n = (os.cpu_count() or 1) if workers is None else int(workers)
+    cores = os.cpu_count() or 1
+    n = cores if workers is None else int(workers)
     import logging
 
+    # the fit's numba kernels run in parallel threads: with one thread per core in all (not
+    # cores x workers) the workers do not take cores from each other (Dask's nanny already
+    # sets the BLAS/OpenMP variables to one thread)
+    env = {"NUMBA_NUM_THREADS": os.environ.get("NUMBA_NUM_THREADS", str(max(1, cores // n)))}
     cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address=":0", silence_logs=logging.ERROR)
+                                       dashboard_address=":0", silence_logs=logging.ERROR,
+                                       env=env)
     return distributed.Client(cluster)
 
 
