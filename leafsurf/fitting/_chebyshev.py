@@ -87,6 +87,41 @@ _REFACTOR = 16
 
 
 @njit(cache=True)
+def _entering(A, q, n, k, binv, col, alpha):
+    """alpha = B^-1 (+-a_q, 1): column q of the dual (q < n: +a_q, else -a_(q-n)) in the basis."""
+    p = q if q < n else q - n
+    sgn = 1.0 if q < n else -1.0
+    for j in range(k):
+        col[j] = sgn * A[p, j]
+    col[k] = 1.0
+    m = k + 1
+    for i in range(m):
+        s = 0.0
+        for j in range(m):
+            s += binv[i, j] * col[j]
+        alpha[i] = s
+
+
+@njit(cache=True)
+def _pivot(binv, beta, alpha, row, clamp):
+    """Pivot the basis inverse and the basic values on ``row`` (column ``alpha``); with
+    ``clamp``, basic values that rounding pushed below 0 are set to 0."""
+    m = len(beta)
+    piv = alpha[row]
+    for j in range(m):
+        binv[row, j] /= piv
+    beta[row] /= piv
+    for i in range(m):
+        if i != row and alpha[i] != 0.0:
+            f = alpha[i]
+            for j in range(m):
+                binv[i, j] -= f * binv[row, j]
+            beta[i] -= f * beta[row]
+            if clamp and beta[i] < 0.0:
+                beta[i] = 0.0
+
+
+@njit(cache=True)
 def _simplex(A, b, max_iter):
     """Dual of min max |b - A x| in standard form; returns (status, x, e, w_signed).
 
@@ -159,16 +194,7 @@ def _simplex(A, b, max_iter):
                 status = 0
                 break
             # the entering column in the basis: alpha = B^-1 (+-a_q, 1)
-            p = q if q < n else q - n
-            sgn = 1.0 if q < n else -1.0
-            for j in range(k):
-                col[j] = sgn * A[p, j]
-            col[k] = 1.0
-            for i in range(m):
-                s = 0.0
-                for j in range(m):
-                    s += binv[i, j] * col[j]
-                alpha[i] = s
+            _entering(A, q, n, k, binv, col, alpha)
             # ratio test, two passes (Harris): the smallest ratio with room 1e-12, then among
             # the rows within it the largest pivot (a stable one), or in Bland's mode the
             # smallest column in Bland's order
@@ -197,19 +223,7 @@ def _simplex(A, b, max_iter):
                 status = 2
                 break
             degenerate = degenerate + 1 if r_best <= 1e-15 else 0
-            # pivot
-            piv = alpha[lv]
-            for j in range(m):
-                binv[lv, j] /= piv
-            beta[lv] /= piv
-            for i in range(m):
-                if i != lv and alpha[i] != 0.0:
-                    f = alpha[i]
-                    for j in range(m):
-                        binv[i, j] -= f * binv[lv, j]
-                    beta[i] -= f * beta[lv]
-                    if beta[i] < 0.0:
-                        beta[i] = 0.0
+            _pivot(binv, beta, alpha, lv, True)
             old = basis[lv]
             if old < ncol:
                 in_basis[old] = False
@@ -244,24 +258,8 @@ def _simplex(A, b, max_iter):
                     for j in range(k):
                         s += binv[i, j] * sgn * A[p, j]
                     if abs(s) > 1e-9:
-                        for j in range(k):
-                            col[j] = sgn * A[p, j]
-                        col[k] = 1.0
-                        for i2 in range(m):
-                            s2 = 0.0
-                            for j in range(m):
-                                s2 += binv[i2, j] * col[j]
-                            alpha[i2] = s2
-                        piv = alpha[i]
-                        for j in range(m):
-                            binv[i, j] /= piv
-                        beta[i] /= piv
-                        for i2 in range(m):
-                            if i2 != i and alpha[i2] != 0.0:
-                                f = alpha[i2]
-                                for j in range(m):
-                                    binv[i2, j] -= f * binv[i, j]
-                                beta[i2] -= f * beta[i]
+                        _entering(A, q2, n, k, binv, col, alpha)
+                        _pivot(binv, beta, alpha, i, False)
                         basis[i] = q2
                         in_basis[q2] = True
                         break
