@@ -108,6 +108,27 @@ def _inv(x):  # pragma: no cover - compiled
     return 1.0 / x if x != 0.0 else 1e300
 
 
+@numba.njit(inline="always")
+def _push_children(lo, hi, a, stack, dist, top, ox, oy, oz, ix, iy, iz, best
+                   ):  # pragma: no cover - compiled
+    """Push the children ``a`` and ``a + 1`` of an inner node that the ray enters (before
+    ``best``) onto ``stack``/``dist``, the nearer one last (popped first); the new top."""
+    ea = _entry(lo, hi, a, ox, oy, oz, ix, iy, iz, best)
+    eb = _entry(lo, hi, a + 1, ox, oy, oz, ix, iy, iz, best)
+    if ea > eb:
+        a, ea, eb = a + 1, eb, ea
+        b = a - 1
+    else:
+        b = a + 1
+    if eb < np.inf:
+        top += 1
+        stack[top], dist[top] = b, eb
+    if ea < np.inf:
+        top += 1
+        stack[top], dist[top] = a, ea
+    return top
+
+
 @numba.njit(parallel=True, cache=True)
 def _cast(origins, directions, tris, p_lo, p_hi, p_first, p_count, p_order, p_root,
           inst_proto, inst_inv, t_lo, t_hi, t_first, t_count, t_order
@@ -140,20 +161,8 @@ def _cast(origins, directions, tris, p_lo, p_hi, p_first, p_count, p_order, p_ro
                 continue
             top -= 1
             if t_count[node] == 0:            # near child popped first
-                a = t_first[node]
-                ea = _entry(t_lo, t_hi, a, ox, oy, oz, ix, iy, iz, best)
-                eb = _entry(t_lo, t_hi, a + 1, ox, oy, oz, ix, iy, iz, best)
-                if ea > eb:
-                    a, ea, eb = a + 1, eb, ea
-                    b = a - 1
-                else:
-                    b = a + 1
-                if eb < np.inf:
-                    top += 1
-                    stack[top], dist[top] = b, eb
-                if ea < np.inf:
-                    top += 1
-                    stack[top], dist[top] = a, ea
+                top = _push_children(t_lo, t_hi, t_first[node], stack, dist, top,
+                                     ox, oy, oz, ix, iy, iz, best)
                 continue
             for j in range(t_first[node], t_first[node] + t_count[node]):
                 inst = t_order[j]
@@ -181,20 +190,8 @@ def _cast(origins, directions, tris, p_lo, p_hi, p_first, p_count, p_order, p_ro
                         continue
                     ptop -= 1
                     if p_count[pn] == 0:
-                        a = root + p_first[pn]
-                        ea = _entry(p_lo, p_hi, a, lx, ly, lz, jx, jy, jz, best)
-                        eb = _entry(p_lo, p_hi, a + 1, lx, ly, lz, jx, jy, jz, best)
-                        if ea > eb:
-                            a, ea, eb = a + 1, eb, ea
-                            b = a - 1
-                        else:
-                            b = a + 1
-                        if eb < np.inf:
-                            ptop += 1
-                            pstack[ptop], pdist[ptop] = b, eb
-                        if ea < np.inf:
-                            ptop += 1
-                            pstack[ptop], pdist[ptop] = a, ea
+                        ptop = _push_children(p_lo, p_hi, root + p_first[pn], pstack, pdist,
+                                              ptop, lx, ly, lz, jx, jy, jz, best)
                         continue
                     for q in range(p_first[pn], p_first[pn] + p_count[pn]):
                         t = p_order[q]
