@@ -22,9 +22,13 @@ of the single-leaf scans):
 
 Figures, from each run's ``build.json`` (fit seconds and peak RSS as measured on the workers):
 leaves per minute of the whole command, speed-up over 1 worker, peak memory per worker,
-and the scheduler overhead per leaf: (wall time of the build x workers - the sum of the fit
-times) / leaves, as a % of the mean fit time (it includes each worker's first import of the
-fitting code, and the idle tail when fewer leaves than workers remain).
+and the overhead per leaf: (wall time of the build x workers - the sum of the fit times) /
+leaves, as a % of the mean fit time, split by the workers' task times (``build.json``'s
+``started``/``ended``) into the part between a worker's leaves and around each fit inside its
+task (the scheduler's overhead per leaf: sending the leaf, returning and storing the
+template), and the part before each worker's first leaf and after its last (the first plant
+being read, and the idle tail when fewer leaves than workers remain; it does not grow with
+the number of leaves).
 """
 
 from __future__ import annotations
@@ -107,13 +111,36 @@ def run(inputs: list[str], workers: int, lib: Path) -> dict:
             peaks[e["pid"]] = max(peaks.get(e["pid"], 0), e["maxrss_kb"])
     n = len(leaves)
     overhead = (m["seconds"] * workers - sum(fits)) / n
+    between, ends = timeline(leaves, m["started"], m["started"] + m["seconds"], workers)
     return {"workers": workers, "wall": wall, "build": m["seconds"], "leaves": n,
             "failed": sum(e["status"] == "failed" for e in leaves),
             "fit_mean": float(np.mean(fits)), "fit_sum": float(np.sum(fits)),
             "cpu_mean": float(np.mean(cpus)), "load": os.getloadavg()[0],
             "per_min": 60 * n / wall, "peak_mb": max(peaks.values()) / 1024,
             "overhead_s": overhead, "overhead_pct": 100 * overhead / float(np.mean(fits)),
+            "between_s": between / n, "between_pct": 100 * between / n / float(np.mean(fits)),
+            "ends_s": ends / n,
             "points": [e["n_points"] for e in leaves], "stdout": r.stdout.strip()}
+
+
+def timeline(leaves: list[dict], t0: float, t1: float, workers: int) -> tuple[float, float]:
+    """The workers' time not spent fitting, in seconds summed over the workers, split into
+    (between a worker's leaves and inside a task around its fit: the scheduler's and the
+    task's own overhead, per leaf), and (before a worker's first leaf and after its last:
+    start-up while the first plant is read, and the idle tail when fewer leaves than workers
+    remain). ``t0``, ``t1``: the build's start and end (epoch seconds)."""
+    by_pid: dict = {}
+    for e in leaves:
+        if e.get("started") is not None:
+            by_pid.setdefault(e["pid"], []).append(e)
+    between = ends = 0.0
+    for tasks in by_pid.values():
+        tasks.sort(key=lambda e: e["started"])
+        ends += (tasks[0]["started"] - t0) + (t1 - tasks[-1]["ended"])
+        between += sum(b["started"] - a["ended"] for a, b in zip(tasks, tasks[1:]))
+        between += sum(e["ended"] - e["started"] - e["seconds"] for e in tasks)
+    ends += (workers - len(by_pid)) * (t1 - t0)        # a worker given no leaf at all
+    return between, ends
 
 
 def machine() -> str:
@@ -150,7 +177,8 @@ def main() -> None:
         rows.append(res)
         print(f"{w} worker(s): {res['leaves']} leaves in {res['wall']:.1f} s, "
               f"{res['per_min']:.1f} leaves/min, fit {res['fit_mean']:.1f} s/leaf, overhead "
-              f"{res['overhead_pct']:.1f} %, peak {res['peak_mb']:.0f} MB/worker", flush=True)
+              f"{res['overhead_pct']:.1f} % (between leaves {res['between_pct']:.1f} %), peak "
+              f"{res['peak_mb']:.0f} MB/worker", flush=True)
     base = rows[0]
     cmd = "python benchmarks/bench_build.py " + " ".join(sys.argv[1:])
     lines = [
@@ -165,23 +193,28 @@ def main() -> None:
         f"points.", "",
         "| workers | leaves | failed | whole command (s) | leaves / min | speed-up | mean fit "
         "(s/leaf, wall) | mean fit (CPU s/leaf) | peak RSS per worker (MB) | overhead per leaf "
-        "(s) | overhead (% of fit) | load after |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        "(s) | overhead (% of fit) | of it between leaves (s) | between leaves (% of fit) "
+        "| of it at start and end (s) | load after |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['workers']} | {r['leaves']} | {r['failed']} | {r['wall']:.1f} | "
                      f"{r['per_min']:.2f} | {base['wall'] / r['wall']:.2f} | "
                      f"{r['fit_mean']:.2f} | {r['cpu_mean']:.2f} | {r['peak_mb']:.0f} | "
-                     f"{r['overhead_s']:.2f} | {r['overhead_pct']:.1f} | {r['load']:.1f} |")
+                     f"{r['overhead_s']:.2f} | {r['overhead_pct']:.1f} | "
+                     f"{r['between_s']:.2f} | {r['between_pct']:.1f} | {r['ends_s']:.2f} | "
+                     f"{r['load']:.1f} |")
     # on paper, N workers on N idle cores: the fit's CPU time (1-worker row) + the overhead
     # per leaf (widest row) per leaf, divided by N, after the widest row's start-up
     r = rows[-1]
-    over = max(r["overhead_s"], 0.0)
+    over = max(r["between_s"], 0.0)
     per_leaf = base["cpu_mean"] + over
-    start = r["wall"] - r["build"]
+    # start-up: the cluster's, and each worker's wait for the first plant and for the last leaf
+    start = r["wall"] - r["build"] + r["ends_s"] * r["leaves"] / r["workers"]
     lines += ["", "On paper, for N workers on N otherwise idle cores: time = start-up + leaves x "
-              f"(fit CPU time + overhead per leaf) / N = {start:.0f} s + leaves x "
-              f"({base['cpu_mean']:.1f} + {over:.1f}) s / N (the CPU time of the 1-worker "
-              f"row's fits, the overhead and the start-up of the {r['workers']}-worker row). "
+              f"(fit CPU time + overhead between leaves) / N = {start:.0f} s + leaves x "
+              f"({base['cpu_mean']:.1f} + {over:.2f}) s / N (the CPU time of the 1-worker "
+              f"row's fits; the overhead between leaves, and the start-up with the time at "
+              f"start and end, of the {r['workers']}-worker row). "
               "On a busy machine a fit also waits for a core: its wall time over its CPU time "
               "above says how much.", "",
               "Speed-up and overhead are wall-clock figures: where the load average exceeds "

@@ -2,10 +2,10 @@
 
 Every xdist worker (and every ``leafsurf`` subprocess a test starts) would otherwise compile the
 same kernels for itself on a fresh checkout: about 80 s of CPU each. ``conftest.py`` runs this
-script in two processes at once, with disjoint halves of the work, and then a third that only
-loads what they cached; the tests then start with a warm cache.
+script in processes that compile disjoint parts of the work two at a time, and then one that
+only loads what they cached; the tests then start with a warm cache.
 
-    python tests/_numba_warmup.py reduce|prep|fit
+    python tests/_numba_warmup.py reduce|prep|light|fit
 """
 
 from __future__ import annotations
@@ -63,7 +63,50 @@ def fit_part() -> None:
         fit_leaf(_leaf(1500, noise=0.3, seed=1), method=method, accuracy="1%")
 
 
-PARTS = {"reduce": reduce_part, "prep": prep_part, "fit": fit_part}
+def light_part() -> None:
+    """The light engines (z-buffer, instanced, the scattered rays' BVH), the fitted surfaces'
+    evaluation and the triangulation's flips: kernels the fits above do not call."""
+    import trimesh
+    from scipy.spatial.transform import Rotation
+
+    from leafsurf.canopy.light import intercept
+    from leafsurf.canopy.scene import from_interpretations, layout
+    from leafsurf.fitting.approximate import data_dependent_flips
+    from leafsurf.fitting.fit import fit_leaf
+
+    s, t = (a.ravel() for a in np.meshgrid(np.linspace(0, 1, 6), np.linspace(0, 1, 5),
+                                           indexing="ij"))
+    y = (2 * t - 1) * np.sin(np.pi * (0.06 + 0.88 * s))
+    idx = np.arange(30).reshape(6, 5)
+    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
+    blade = trimesh.Trimesh(np.column_stack([0.2 * s ** 2, y, 5 * s]),
+                            np.vstack([np.column_stack([a.ravel(), d.ravel(), c.ravel()]),
+                                       np.column_stack([a.ravel(), c.ravel(), b.ravel()])]),
+                            process=False)
+    frames = []
+    for h in range(2):
+        m = np.eye(4)
+        m[:3, :3] = Rotation.from_euler("zy", [90 * h, 60], degrees=True).as_matrix()
+        m[:3, 3] = (0, 0, 2.0 + 2 * h)
+        frames.append(m)
+    pos, rot = layout(2, rows=1, spacing=8.0, seed=2)
+    canopy = from_interpretations([frames] * 2, [blade], positions=pos, rotations=rot,
+                                  stems=[[((0, 0, 0), (0, 0, 5), 0.3)]] * 2, units="cm")
+    for engine in ("zbuffer", "instanced"):
+        intercept(canopy, sun=(60, 180), rays=2_000, engine=engine)
+    intercept(canopy, sun=(60, 180), rays=500, engine="instanced", scatter=True)
+    leaf = _leaf(800, noise=0.3, seed=3)
+    for method in ("cub", "lin"):
+        fit = fit_leaf(leaf, method=method, accuracy="2%", rule="max")
+        xy = fit.vertices[:, :2]
+        fit.surface(xy[:, 0], xy[:, 1])
+        fit.surface.gradient(xy[:, 0], xy[:, 1])
+    # (the last fit is the LIN one, in its fitting frame)
+    local = fit.frame.to_local(leaf)
+    data_dependent_flips(local[:, :2], local[:, 2], xy, fit.vertices[:, 2], fit.triangles)
+
+
+PARTS = {"reduce": reduce_part, "prep": prep_part, "fit": fit_part, "light": light_part}
 
 if __name__ == "__main__":
     PARTS[sys.argv[1]]()

@@ -77,7 +77,8 @@ def _skip_without_shared(items) -> None:
 @pytest.hookimpl(tryfirst=True)
 def pytest_sessionstart(session):
     """Before xdist starts its workers, fill numba's on-disk cache (``tests/_numba_warmup.py``):
-    two processes compile disjoint halves of the kernels at once, a third the rest. Otherwise
+    two processes compile disjoint halves of the fit's kernels at once, then two more the
+    light engines' kernels and what the whole fits need beyond the first two. Otherwise
     each worker, and each ``leafsurf`` subprocess started before the cache is written, compiles
     the same kernels for itself (about 80 s of CPU each on a fresh checkout). A warm cache takes
     a few seconds. A failure here only costs time: the tests then compile and report."""
@@ -106,7 +107,7 @@ def pytest_sessionstart(session):
                 failed.append(f"{part}: {last[0]}")
 
     run("reduce", "prep")
-    run("fit")
+    run("light", "fit")
     config._numba_warmup = (time.perf_counter() - start, failed)
 
 

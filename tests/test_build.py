@@ -217,6 +217,28 @@ def test_cluster_build_equals_in_process(reference, plants, client, tmp_path):
     assert report.counts == {"done": 3}
     assert len({e["pid"] for e in report.leaves}) == 2          # both workers fitted
     assert _docs(tmp_path / "lib") == _docs(ref_root)
+    # each leaf's task times on its worker (what benchmarks/bench_build.py splits the
+    # overhead by): the fit inside the task, the task inside the build
+    doc = json.loads((tmp_path / "lib" / MANIFEST).read_text())
+    for e in doc["leaves"]:
+        assert doc["started"] <= e["started"] <= e["ended"] <= doc["started"] + doc["seconds"]
+        assert e["ended"] - e["started"] >= e["seconds"] > 0
+
+
+def test_cluster_workers_start_with_the_fitting_code_and_one_numba_thread_per_core():
+    """The LocalCluster that ``build`` starts: its workers import the fitting code as they
+    start (Dask ``preload``), not in their first leaf's task, and share the cores' threads."""
+    pytest.importorskip("distributed")
+    from leafsurf.library.build import _close, dask_client
+
+    client = dask_client(workers=2)
+    try:
+        got = client.run(lambda: ("leafsurf.fitting.fit" in sys.modules,
+                                  os.environ.get("NUMBA_NUM_THREADS")))
+    finally:
+        _close(client)
+    threads = os.environ.get("NUMBA_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // 2)))
+    assert list(got.values()) == [(True, threads)] * 2
 
 
 def test_interrupted_run_keeps_stored_and_rerun_fits_the_rest(reference, plants, tmp_path):

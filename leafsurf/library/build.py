@@ -24,7 +24,8 @@ Guarantees
 * The run manifest ``<library>/build.json`` (written atomically, at least every
   :data:`MANIFEST_EVERY` seconds and at the end, also after an interruption) lists the
   inputs, the options, and per leaf: plant, label, rank, name, status (``done``, ``stored``
-  before, ``failed``), reason, fit seconds, points.
+  before, ``failed``), reason, fit seconds, points, and when the task started and ended on
+  its worker.
 
 Examples
 --------
@@ -187,13 +188,15 @@ def plant_jobs(path: str | os.PathLike, *, species: str, options: dict,
 
 def fit_job(job: LeafJob, species: str, options: dict) -> dict:
     """Fit one leaf (runs on a worker): ``{"key", "status": "done", "template": <JSON dict>,
-    "seconds", "cpu_seconds", "maxrss_kb", "pid"}`` (wall and CPU time of the fit, peak
-    resident memory of the worker process, KiB) or ``{"key", "status": "failed", "reason", ...}``.
+    "seconds", "cpu_seconds", "maxrss_kb", "pid", "started", "ended"}`` (wall and CPU time of
+    the fit, peak resident memory of the worker process, KiB, and when the task started and
+    ended on the worker, seconds since the epoch) or ``{"key", "status": "failed", "reason", ...}``.
 
     Never raises for a leaf that cannot be fitted: the reason is returned.
     """
     import resource
 
+    started = time.time()
     from ..fitting.fit import fit_leaf
     from .template import template_from_fit
 
@@ -217,6 +220,7 @@ def fit_job(job: LeafJob, species: str, options: dict) -> dict:
     out["cpu_seconds"] = time.thread_time() - c0
     out["maxrss_kb"] = int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
     out["pid"] = os.getpid()
+    out["started"], out["ended"] = started, time.time()
     return out
 
 
@@ -256,9 +260,11 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None):
     # cores x workers) the workers do not take cores from each other (Dask's nanny already
     # sets the BLAS/OpenMP variables to one thread)
     env = {"NUMBA_NUM_THREADS": os.environ.get("NUMBA_NUM_THREADS", str(max(1, cores // n)))}
+    # each worker imports the fitting code as it starts (leafsurf.library._worker), so that the
+    # first leaf it is given does not pay for it
     cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                        dashboard_address=":0", silence_logs=logging.ERROR,
-                                       env=env)
+                                       env=env, preload=["leafsurf.library._worker"])
     return distributed.Client(cluster)
 
 
@@ -418,7 +424,8 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
 
     t_start = time.time()
     entries: dict[str, dict] = {}         # key -> entry, this run
-    order: list[str] = []
+    order: list[str] = []                 # keys in input order (the manifest's order)
+    seen: set[str] = set()
     skipped: list[dict] = []
     pending: dict = {}                    # future -> job
     names: dict[str, str] = {}            # name -> plant path, for collisions
@@ -462,7 +469,8 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
                 finish(job, "failed", reason=f"{type(exc).__name__}: {exc}", seconds=None)
                 continue
             info = {"seconds": res.get("seconds"), "cpu_seconds": res.get("cpu_seconds"),
-                    "maxrss_kb": res.get("maxrss_kb"), "pid": res.get("pid")}
+                    "maxrss_kb": res.get("maxrss_kb"), "pid": res.get("pid"),
+                    "started": res.get("started"), "ended": res.get("ended")}
             if res["status"] == "done":
                 from .template import LeafTemplate
 
@@ -481,11 +489,17 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
             save()
             if on_plant is not None:
                 on_plant(path, len(jobs))
+            todo = []
             for job in jobs:
                 job = _unique_name(job, names)
-                if job.key in entries:          # the same leaf twice in the inputs
+                if job.key in seen:             # the same leaf twice in the inputs
                     continue
+                seen.add(job.key)
                 order.append(job.key)
+                todo.append(job)
+            # a plant's largest leaves first: the run then ends on small ones, and no worker
+            # idles long while another finishes the last large fit
+            for job in sorted(todo, key=lambda j: len(j.points), reverse=True):
                 if _stored_key(lib, species, job.name) == job.key:
                     finish(job, "stored", seconds=None)
                     continue
