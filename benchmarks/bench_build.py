@@ -34,6 +34,7 @@ the number of leaves).
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -137,7 +138,7 @@ def timeline(leaves: list[dict], t0: float, t1: float, workers: int) -> tuple[fl
     for tasks in by_pid.values():
         tasks.sort(key=lambda e: e["started"])
         ends += (tasks[0]["started"] - t0) + (t1 - tasks[-1]["ended"])
-        between += sum(b["started"] - a["ended"] for a, b in zip(tasks, tasks[1:]))
+        between += sum(b["started"] - a["ended"] for a, b in itertools.pairwise(tasks))
         between += sum(e["ended"] - e["started"] - e["seconds"] for e in tasks)
     ends += (workers - len(by_pid)) * (t1 - t0)        # a worker given no leaf at all
     return between, ends
