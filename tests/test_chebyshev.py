@@ -100,3 +100,55 @@ def test_iteration_cap_gives_none():
     A, b = rng.random((200, 10)), rng.normal(size=200)
     assert chebyshev_fit(A, b, max_iterations=3) is None
     assert chebyshev_fit(A, b) is not None
+
+
+@pytest.fixture(scope="module")
+def compact_runs():
+    """soybean_ando_1 (LIN, 1 %) fitted twice: as it runs (the bisection of the compact fit
+    decided by the exact solver, its programs recorded), and with every step asked of HiGHS
+    (the exact decision withheld), as before."""
+    import leafsurf.fitting._chebyshev as cheb
+    import leafsurf.fitting.fit as fit_mod
+
+    from common import scan_path
+
+    seen = []
+    solve = cheb.chebyshev_fit
+
+    def record(A, b, **kw):
+        got = solve(A, b, **kw)
+        if hasattr(A, "tocsr"):                        # (the prefix programs: sparse)
+            seen.append((A.tocsr().copy(), np.array(b), got))
+        return got
+
+    mp = pytest.MonkeyPatch()
+    try:
+        mp.setattr(cheb, "chebyshev_fit", record)
+        exact = fit_mod.fit_leaf(scan_path("soybean_ando_1"), method="lin", accuracy="1%")
+        mp.undo()
+        mp.setattr(fit_mod, "_lin_prefix_exact", lambda *a, **k: (None, None))
+        highs = fit_mod.fit_leaf(scan_path("soybean_ando_1"), method="lin", accuracy="1%")
+    finally:
+        mp.undo()
+    return seen, exact, highs
+
+
+def test_equals_highs_on_the_compact_fits_sparse_programs(compact_runs):
+    """The bisection's programs (thousands of sparse rows, 100-220 unknowns): the exact
+    solver's optimum is HiGHS's (never worse), certified."""
+    seen, exact, _ = compact_runs
+    assert len(seen) >= 5
+    threshold = exact.stats["threshold"]
+    for A, b, got in seen:
+        assert A.shape[1] > 50 and A.shape[0] > 1000
+        assert got is not None                       # solved, not handed back to HiGHS
+        _agrees_with_highs(A, b, threshold)
+
+
+def test_compact_fit_decided_exactly_keeps_highs_points(compact_runs):
+    """The same selected points and vertex values as the bisection asked of HiGHS alone."""
+    _, exact, highs = compact_runs
+    assert exact.extra["compact"] and highs.extra["compact"]
+    np.testing.assert_array_equal(exact.vertex_source_index, highs.vertex_source_index)
+    np.testing.assert_array_equal(exact.triangles, highs.triangles)
+    np.testing.assert_allclose(exact.vertices, highs.vertices, rtol=0, atol=1e-12)

@@ -56,10 +56,10 @@ def _rank(q, n):
 
 
 @njit(cache=True)
-def _refactor(A, basis, binv, beta):
+def _refactor(indptr, indices, data, k, basis, binv, beta):
     """Recompute ``binv`` (the basis inverse) and ``beta`` from the basis columns, against
     the drift of repeated updates. False if the basis matrix is singular."""
-    n, k = A.shape
+    n = len(indptr) - 1
     m = k + 1
     B = np.zeros((m, m))
     for i in range(m):
@@ -67,18 +67,55 @@ def _refactor(A, basis, binv, beta):
         if q < 2 * n:
             sgn = 1.0 if q < n else -1.0
             p = q if q < n else q - n
-            for j in range(k):
-                B[j, i] = sgn * A[p, j]
+            for t in range(indptr[p], indptr[p + 1]):
+                B[indices[t], i] += sgn * data[t]
             B[k, i] = 1.0
         else:
             B[q - 2 * n, i] = 1.0
-    if abs(np.linalg.det(B)) == 0.0:
+    if not _invert(B, binv):
         return False
-    inv = np.linalg.inv(B)
+    for i in range(m):
+        beta[i] = max(binv[i, k], 0.0)
+    return True
+
+
+@njit(cache=True)
+def _invert(B, out):
+    """``out = B^-1`` by Gauss-Jordan elimination with partial pivoting (``B`` is
+    overwritten); False if a pivot is exactly zero (singular).
+
+    (Not ``np.linalg.inv``: OpenBLAS runs it on threads that, on a busy machine of two
+    cores, made one refactorisation of a 200-row basis cost milliseconds to tens of
+    milliseconds instead of about one: 25 ms against 2 ms per simplex iteration, measured at
+    load 10.)"""
+    m = B.shape[0]
     for i in range(m):
         for j in range(m):
-            binv[i, j] = inv[i, j]
-        beta[i] = max(inv[i, k], 0.0)
+            out[i, j] = 1.0 if i == j else 0.0
+    for c in range(m):
+        r = c
+        big = abs(B[c, c])
+        for i in range(c + 1, m):
+            if abs(B[i, c]) > big:
+                big = abs(B[i, c])
+                r = i
+        if big == 0.0:
+            return False
+        if r != c:
+            for j in range(m):
+                B[c, j], B[r, j] = B[r, j], B[c, j]
+                out[c, j], out[r, j] = out[r, j], out[c, j]
+        piv = B[c, c]
+        for j in range(m):
+            B[c, j] /= piv
+            out[c, j] /= piv
+        for i in range(m):
+            f = B[i, c]
+            if i != c and f != 0.0:
+                for j in range(c, m):
+                    B[i, j] -= f * B[c, j]
+                for j in range(m):
+                    out[i, j] -= f * out[c, j]
     return True
 
 
@@ -86,20 +123,24 @@ def _refactor(A, basis, binv, beta):
 _REFACTOR = 16
 
 
-@njit(cache=True)
-def _entering(A, q, n, k, binv, col, alpha):
-    """alpha = B^-1 (+-a_q, 1): column q of the dual (q < n: +a_q, else -a_(q-n)) in the basis."""
+@njit(cache=True, inline="always")
+def _in_basis_row(indptr, indices, data, k, q, binv, i):
+    """Row ``i`` of ``B^-1`` times the dual's column ``q`` (q < n: (+a_q, 1), else
+    (-a_(q-n), 1)): a sparse row ``a`` costs its non-zeros, not ``k``."""
+    n = len(indptr) - 1
     p = q if q < n else q - n
     sgn = 1.0 if q < n else -1.0
-    for j in range(k):
-        col[j] = sgn * A[p, j]
-    col[k] = 1.0
-    m = k + 1
-    for i in range(m):
-        s = 0.0
-        for j in range(m):
-            s += binv[i, j] * col[j]
-        alpha[i] = s
+    s = binv[i, k]
+    for t in range(indptr[p], indptr[p + 1]):
+        s += binv[i, indices[t]] * sgn * data[t]
+    return s
+
+
+@njit(cache=True)
+def _entering(indptr, indices, data, k, q, binv, alpha):
+    """alpha = B^-1 (+-a_q, 1): column q of the dual (q < n: +a_q, else -a_(q-n)) in the basis."""
+    for i in range(k + 1):
+        alpha[i] = _in_basis_row(indptr, indices, data, k, q, binv, i)
 
 
 @njit(cache=True)
@@ -122,11 +163,12 @@ def _pivot(binv, beta, alpha, row, clamp):
 
 
 @njit(cache=True)
-def _simplex(A, b, max_iter):
-    """Dual of min max |b - A x| in standard form; returns (status, x, e, w_signed).
+def _simplex(indptr, indices, data, k, b, max_iter):
+    """Dual of min max |b - A x| in standard form, ``A`` (n, k) given by its CSR arrays;
+    returns (status, x, e, w_signed, basis, iterations).
 
     status 0: optimal; 1: iteration cap; 2: numerical trouble (no pivot)."""
-    n, k = A.shape
+    n = len(indptr) - 1
     m = k + 1
     ncol = 2 * n
     # basis: entries < ncol are real columns (j < n: +a_j, else -a_{j-n}), ncol + i artificial i
@@ -138,8 +180,6 @@ def _simplex(A, b, max_iter):
         basis[i] = ncol + i
     in_basis = np.zeros(ncol, np.bool_)
     y = np.zeros(m)
-    yk = np.zeros(k)
-    col = np.empty(m)
     alpha = np.empty(m)
     tol_rc = 1e-12
     tol_piv = 1e-11
@@ -152,27 +192,28 @@ def _simplex(A, b, max_iter):
             it += 1
             # multipliers y = c_B B^-1 (phase 1: -1 on artificials; phase 2: b or -b)
             for j in range(m):
-                s = 0.0
-                for i in range(m):
-                    bi = basis[i]
-                    if bi >= ncol:
-                        ci = -1.0 if phase == 1 else 0.0
-                    elif phase == 1:
-                        ci = 0.0
-                    elif bi < n:
-                        ci = b[bi]
-                    else:
-                        ci = -b[bi - n]
-                    s += ci * binv[i, j]
-                y[j] = s
+                y[j] = 0.0
+            for i in range(m):
+                bi = basis[i]
+                if bi >= ncol:
+                    ci = -1.0 if phase == 1 else 0.0
+                elif phase == 1:
+                    ci = 0.0
+                elif bi < n:
+                    ci = b[bi]
+                else:
+                    ci = -b[bi - n]
+                if ci != 0.0:
+                    for j in range(m):
+                        y[j] += ci * binv[i, j]
             # pricing: reduced cost of +a_p is cp - y.(a_p, 1), of -a_p: -cp - y.(-a_p, 1)
             best = tol_rc
             q = -1
             bland = degenerate >= _DEGENERATE_RUN
-            yk[:] = y[:k]
-            ax = A @ yk                             # (BLAS)
             for p in range(n):
-                ya = ax[p]
+                ya = 0.0
+                for t in range(indptr[p], indptr[p + 1]):
+                    ya += data[t] * y[indices[t]]
                 if phase == 1:
                     r_plus = -ya - y[k]
                     r_minus = ya - y[k]
@@ -194,7 +235,7 @@ def _simplex(A, b, max_iter):
                 status = 0
                 break
             # the entering column in the basis: alpha = B^-1 (+-a_q, 1)
-            _entering(A, q, n, k, binv, col, alpha)
+            _entering(indptr, indices, data, k, q, binv, alpha)
             # ratio test, two passes (Harris): the smallest ratio with room 1e-12, then among
             # the rows within it the largest pivot (a stable one), or in Bland's mode the
             # smallest column in Bland's order
@@ -231,7 +272,7 @@ def _simplex(A, b, max_iter):
             in_basis[q] = True
             pivots += 1
             if pivots % _REFACTOR == 0:
-                if not _refactor(A, basis, binv, beta):
+                if not _refactor(indptr, indices, data, k, basis, binv, beta):
                     status = 2
                     break
         if status != 0:
@@ -252,20 +293,15 @@ def _simplex(A, b, max_iter):
                 for q2 in range(ncol):
                     if in_basis[q2]:
                         continue
-                    p = q2 if q2 < n else q2 - n
-                    sgn = 1.0 if q2 < n else -1.0
-                    s = binv[i, k]
-                    for j in range(k):
-                        s += binv[i, j] * sgn * A[p, j]
-                    if abs(s) > 1e-9:
-                        _entering(A, q2, n, k, binv, col, alpha)
+                    if abs(_in_basis_row(indptr, indices, data, k, q2, binv, i)) > 1e-9:
+                        _entering(indptr, indices, data, k, q2, binv, alpha)
                         _pivot(binv, beta, alpha, i, False)
                         basis[i] = q2
                         in_basis[q2] = True
                         break
             status = 1
     if status == 0:                             # the final basis, accurately
-        if _refactor(A, basis, binv, beta):
+        if _refactor(indptr, indices, data, k, basis, binv, beta):
             for j in range(m):
                 s = 0.0
                 for i in range(m):
@@ -288,14 +324,32 @@ def _simplex(A, b, max_iter):
     return status, y[:k].copy(), y[k], w, basis, it
 
 
-def chebyshev_fit(A: np.ndarray, b: np.ndarray, *, max_iterations: int | None = None
+def _csr(A) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
+    """(indptr, indices, data, n, k) of ``A``: a dense array's non-zeros by row, or a scipy
+    sparse matrix's CSR arrays."""
+    if hasattr(A, "tocsr"):
+        A = A.tocsr()
+        return (A.indptr.astype(np.int64), A.indices.astype(np.int64),
+                np.asarray(A.data, np.float64), *A.shape)
+    A = np.asarray(A, dtype=np.float64)
+    if A.ndim != 2:
+        raise ValueError(f"A: expected a 2-D array, got shape {A.shape}")
+    rows, cols = np.nonzero(A)
+    indptr = np.zeros(A.shape[0] + 1, np.int64)
+    np.cumsum(np.bincount(rows, minlength=A.shape[0]), out=indptr[1:])
+    return indptr, cols.astype(np.int64), A[rows, cols], *A.shape
+
+
+def chebyshev_fit(A, b: np.ndarray, *, max_iterations: int | None = None
                   ) -> tuple[np.ndarray, float, float] | None:
-    """The minimax fit ``min_x max |b - A x|`` of a small dense program, with bounds.
+    """The minimax fit ``min_x max |b - A x|``, with bounds.
 
     Parameters
     ----------
-    A : (n, k) float
-        The linear map (dense), n >= 1 rows.
+    A : (n, k) float, dense or scipy sparse
+        The linear map, n >= 1 rows. Each simplex iteration costs the non-zeros of ``A``
+        plus ``k**2``: a LIN design matrix (three per row) of thousands of rows and a few
+        hundred unknowns is solved in tens of milliseconds.
     b : (n,) float
         Targets, any units.
     max_iterations : int, optional
@@ -308,9 +362,8 @@ def chebyshev_fit(A: np.ndarray, b: np.ndarray, *, max_iterations: int | None = 
         optimum (see the module's docstring), both in the units of ``b``. None if the simplex
         did not finish (iteration cap, or no pivot: the caller should use a general solver).
     """
-    A = np.ascontiguousarray(A, dtype=np.float64)
+    indptr, indices, data, n, k = _csr(A)
     b = np.ascontiguousarray(b, dtype=np.float64)
-    n, k = A.shape
     scale = float(np.max(np.abs(b), initial=0.0))
     if not np.isfinite(scale):
         return None
@@ -319,7 +372,7 @@ def chebyshev_fit(A: np.ndarray, b: np.ndarray, *, max_iterations: int | None = 
     if k == 0:
         return np.zeros(0), scale, scale
     cap = MAX_ITERATIONS_PER_ROW * (n + k) if max_iterations is None else int(max_iterations)
-    status, x, _, w, _, _ = _simplex(A, b / scale, cap)
+    status, x, _, w, _, _ = _simplex(indptr, indices, data, k, b / scale, cap)
     if status != 0 or not np.all(np.isfinite(x)):
         return None
     x = x * scale

@@ -916,6 +916,31 @@ def _lp_iterations(rows: int) -> int:
 LAE_MAX_POINTS = 20_000
 
 
+def _prefix_mesh(red: Reducer, n: int, xy: np.ndarray):
+    """The triangulation of the first ``n`` selected points of ``red`` (the initial ring
+    first): (vertex ids into ``xy``, triangles into them, the vertices' (x, y))."""
+    from .approximate import compact_triangulation
+    from .triangulation import triangulate
+
+    order = red.vertices[:n]
+    tri = triangulate(xy, red.ring, interior=order[len(red.ring):], metric=red.metric)
+    ids, tris = compact_triangulation(tri.triangles)
+    return ids, tris, tri.points[ids]
+
+
+def _lin_program(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, tris: np.ndarray,
+                 hulls: dict | None = None):
+    """The LIN minimax program of a triangulation: (design matrix (points, vertices) CSR,
+    the rows that can bind the maximum error (sorted point ids), the vertices no point
+    depends on (bool))."""
+    from .approximate import binding_points, design_matrix, locate_points
+
+    ti, at, _ = locate_points(xy, vxy, tris, outside="project")
+    A = design_matrix(vxy, tris, ti, at, method="lin").tocsr()
+    free = np.asarray(abs(A).sum(axis=0)).ravel() == 0
+    return A, binding_points(ti, at, target, cache=hulls), free
+
+
 def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.ndarray,
                   tris: np.ndarray, threshold: float, refine: bool = True,
                   hulls: dict | None = None):
@@ -931,13 +956,10 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
     caller then uses least squares). ``hulls``: a cache for
     :func:`leafsurf.fitting.approximate.binding_points` shared by the calls of one fit.
     """
-    from .approximate import (binding_points, design_matrix, fit_vertex_values,
-                              locate_points, lp_scale, minimax_values)
+    from .approximate import fit_vertex_values, lp_scale, minimax_values
 
-    ti, at, _ = locate_points(xy, vxy, tris, outside="project")
-    A = design_matrix(vxy, tris, ti, at, method="lin").tocsr()
+    A, rows, free = _lin_program(xy, target, vxy, tris, hulls)
     npt, nv = A.shape
-    free = np.asarray(abs(A).sum(axis=0)).ravel() == 0
 
     def values_of(x):
         v = x[:nv].copy()
@@ -945,7 +967,6 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
         return v, float(np.abs(target - A @ v).max())
 
     # minimax: the smallest maximum error e, over the points that can bind it (exact)
-    rows = binding_points(ti, at, target, cache=hulls)
     mm = minimax_values(A[rows], target[rows], max_iterations=_lp_iterations(2 * len(rows)))
     if mm is None:
         return None
@@ -1036,14 +1057,9 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
     (weights multiplied by the absolute residuals, ``MINIMAX_ITERATIONS`` times); the fit of
     smallest maximum error is kept. (Data-dependent flips were tried here too: on the shared
     scans they did not lower the maximum, see benchmarks/bench_noisy.py.)"""
-    from .approximate import _ls_setup, _ls_solve, compact_triangulation
-    from .triangulation import triangulate
+    from .approximate import _ls_setup, _ls_solve
 
-    order = red.vertices[:n]
-    m = len(red.ring)
-    tri = triangulate(xy, red.ring, interior=order[m:], metric=red.metric)
-    ids, tris0 = compact_triangulation(tri.triangles)
-    vxy = tri.points[ids]
+    ids, tris0, vxy = _prefix_mesh(red, n, xy)
     if method == "lin" and threshold is not None:
         band = _lin_band_fit(xy, target, vxy, ids, tris0, threshold, refine, hulls)
         if band is not None:
@@ -1098,28 +1114,82 @@ def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold
     return ids, tris, values[keep], None, float(err)
 
 
+def _lin_prefix_exact(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray,
+                      threshold: float, hulls: dict | None = None):
+    """Can the LIN approximating fit on the first ``n`` selected points of ``red`` meet
+    ``threshold``? Decided by the exact minimax solver
+    (:func:`leafsurf.fitting._chebyshev.chebyshev_fit`) over the points that can bind:
+    (False, None) when its certified lower bound exceeds the threshold (HiGHS's feasible
+    answer can be no better, so :func:`_prefix_fit` says no too); (True, fit) when its
+    values' maximum error over all points is within ``threshold * (1 - LP_MARGIN)``, ``fit``
+    the :func:`_prefix_fit` tuple of those values; (None, None) in between or when the
+    solver does not finish (the caller asks :func:`_prefix_fit`).
+
+    The bisection of :func:`_compact` needs only this decision for all but the chosen
+    prefix: measured on soybean_ando_1 (LIN, 1 %, 2,000-2,500 rows, 120-220 unknowns), the
+    nine programs took 0.42 s here against 2.0 s through HiGHS, at load 9."""
+    from ._chebyshev import chebyshev_fit
+
+    ids, tris, vxy = _prefix_mesh(red, n, xy)
+    A, rows, free = _lin_program(xy, target, vxy, tris, hulls)
+    got = chebyshev_fit(A[rows], target[rows], max_iterations=_lp_iterations(2 * len(rows)))
+    if got is None:
+        return None, None
+    x, _, lower = got
+    if lower > threshold:
+        return False, None
+    values = x.copy()
+    values[free] = target[ids][free]
+    err = float(np.abs(target - A @ values).max())
+    if err <= threshold * (1 - _LP_MARGIN):
+        return True, (ids, tris, values, None, err)
+    return None, None
+
+
 def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
              threshold: float) -> LeafFit:
     """The shortest prefix of the greedy order whose approximating fit meets ``threshold``
     (bisection on the prefix length; the error is nearly monotone in it), LIN without the
-    vertices it then does not need, as a LeafFit."""
+    vertices it then does not need, as a LeafFit.
+
+    LIN: each step of the bisection is decided by the exact solver
+    (:func:`_lin_prefix_exact`), HiGHS only where that cannot decide; the chosen prefix's
+    values are HiGHS's (:func:`_prefix_fit`, as before: the decimation starts from them)."""
     lo, hi = len(red.ring), red.n_vertices
     # (LIN: the bisection needs only the minimax values; the chosen prefix is decimated and
     # refined after)
     hulls: dict = {}                          # binding points by triangle, for every prefix
-    best = _prefix_fit(red, hi, xy, target, fit.method, threshold, refine=False, hulls=hulls)
-    if best[4] > threshold:
+
+    def meets(n: int):
+        """(whether the prefix of n points meets the threshold, its fit, whether that fit
+        is the exact solver's)"""
+        if fit.method == "lin":
+            ok, cand = _lin_prefix_exact(red, n, xy, target, threshold, hulls)
+            if ok is not None:
+                return ok, cand, True
+        cand = _prefix_fit(red, n, xy, target, fit.method, threshold, refine=False,
+                           hulls=hulls)
+        return cand[4] <= threshold, cand, False
+
+    ok, best, best_exact = meets(hi)
+    if not ok:
         # least squares does not meet the maximum with all the greedy's points: keep the
         # interpolating fit, which does
         return dataclasses.replace(fit, extra=dict(fit.extra, compact=False))
     while hi - lo > max(1, (hi - lo) // 64 if hi - lo > 256 else 1):
         mid = (lo + hi) // 2
-        cand = _prefix_fit(red, mid, xy, target, fit.method, threshold, refine=False,
-                           hulls=hulls)
-        if cand[4] <= threshold:
-            hi, best = mid, cand
+        ok, cand, cand_exact = meets(mid)
+        if ok:
+            hi, best, best_exact = mid, cand, cand_exact
         else:
             lo = mid
+    if best_exact:
+        # the chosen prefix's values from HiGHS, as before (the decimation starts from
+        # them); the exact ones if HiGHS's miss the threshold (it stopped short of the
+        # optimum)
+        highs = _prefix_fit(red, hi, xy, target, "lin", threshold, refine=False, hulls=hulls)
+        if highs[4] <= threshold:
+            best = highs
     # a point id's place in the greedy's order (the initial ring first)
     pos = {int(v): i for i, v in enumerate(red.vertices)}
     if fit.method == "lin":

@@ -209,9 +209,20 @@ class _Spine:
         return t, lat, np.cross(t, lat)
 
     # -- closest point --------------------------------------------------------------------
+    def _unit_tangent(self, s: np.ndarray) -> np.ndarray:
+        """T(s) alone, (m,) -> (m, 3): :meth:`tangent`'s first output, the same numbers,
+        without the second derivative (the closest-point bisection needs only T)."""
+        below, above, sc = self._split(s)
+        d1 = self._dc(sc)
+        t = d1 / np.linalg.norm(d1, axis=1)[:, None]
+        t[below] = self._end_t[0]
+        t[above] = self._end_t[1]
+        return t
+
     def _f(self, p: np.ndarray, s: np.ndarray) -> np.ndarray:
         """(p - c(s)) . T(s): zero where p lies in the plane perpendicular to the curve at s."""
-        return np.einsum("ij,ij->i", p - self.point(s), self.tangent(s)[0])
+        s = np.asarray(s, float)
+        return np.einsum("ij,ij->i", p - self.point(s), self._unit_tangent(s))
 
     def project(self, points) -> np.ndarray:
         """Arc length s of each point's foot on the (extended) curve, (m,).
