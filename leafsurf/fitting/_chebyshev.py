@@ -1,12 +1,14 @@
-"""Small linear Chebyshev (minimax) fits, exactly, by a dense revised simplex in numba.
+"""Linear Chebyshev (minimax) fits, exactly, by a revised simplex in numba on sparse rows.
 
-``min_x max_i |b_i - a_i . x|`` for a dense ``A`` (n, k) with few unknowns (tens) and tens to
-hundreds of rows: the local programs of :func:`leafsurf.fitting.decimate.decimate_lin`.
-Measured on the 486 programs of soybean_ando_1's LIN fit at 1 % (median 501 rows, 18
-unknowns, 50 simplex iterations): 0.3-0.4 s for all of them here, 7.8 s through HiGHS
-(:func:`scipy.optimize.linprog`, most of it set-up), at load 6. Programs of hundreds of
-unknowns (the compact fit's global ones) are slower here than in HiGHS: 0.5-10 s against
-0.1-0.4 s.
+``min_x max_i |b_i - a_i . x|`` for an ``A`` (n, k) with few unknowns (tens to a few
+hundred) and tens to thousands of rows, each row with few non-zeros: the local programs of
+:func:`leafsurf.fitting.decimate.decimate_lin` and the prefix programs of the compact fit's
+bisection (:func:`leafsurf.fitting.fit._lin_prefix_exact`). ``A`` is taken by rows (CSR): an
+iteration costs the non-zeros of ``A`` plus ``k**2`` for the dense basis inverse. Measured
+at load 7: the 486 local programs of soybean_ando_1's LIN fit at 1 % (median 501 rows, 18
+unknowns) 0.3 s of CPU in all; its nine prefix programs (2,000-2,500 rows, 121-218 unknowns)
+0.01-0.06 s each, against 0.13-0.53 s through HiGHS (:func:`scipy.optimize.linprog`); at
+309-404 unknowns (the same scan at 0.5 %) 0.2-0.5 s, about HiGHS's.
 
 The program solved is the dual of the minimax problem, in standard form (Cheney, *Introduction
 to approximation theory*, ch. 2; the simplex on it is the exchange algorithm of Stiefel):
@@ -119,7 +121,9 @@ def _invert(B, out):
     return True
 
 
-#: pivots between two refactorisations of the basis inverse
+#: pivots between two refactorisations of the basis inverse: at least this many, and at
+#: least a quarter of the basis size (a refactorisation costs the cube of the size, a pivot
+#: its square: so that they cost about the same in all)
 _REFACTOR = 16
 
 
@@ -186,6 +190,7 @@ def _simplex(indptr, indices, data, k, b, max_iter):
     status = 1
     it = 0
     pivots = 0
+    refactor = max(_REFACTOR, m // 4)
     for phase in (1, 2):
         degenerate = 0
         while it < max_iter:
@@ -271,7 +276,7 @@ def _simplex(indptr, indices, data, k, b, max_iter):
             basis[lv] = q
             in_basis[q] = True
             pivots += 1
-            if pivots % _REFACTOR == 0:
+            if pivots % refactor == 0:
                 if not _refactor(indptr, indices, data, k, basis, binv, beta):
                     status = 2
                     break

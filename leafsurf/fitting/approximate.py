@@ -49,7 +49,7 @@ Examples
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Mapping
 
 import numpy as np
@@ -483,6 +483,9 @@ class _LeastSquares:
     u0: np.ndarray
     g0: np.ndarray | None
     A: sp.csr_matrix                    # (n, v) LIN, (n, 3v) CUB: the full basis
+    #: what does not depend on the weights, by ``fit_gradients``: (scaled design matrix, its
+    #: transpose, the initial residual, initial unknowns, scales), made by the first solve
+    _fixed: dict = field(default_factory=dict, compare=False, repr=False)
 
     def residuals(self, values: np.ndarray, gradients: np.ndarray | None = None) -> np.ndarray:
         """``z - f(at)`` of the surface with these unknowns (the points as located, so the
@@ -522,12 +525,38 @@ def _ls_solve(prep: _LeastSquares, *, weights=None, regularization: float = 1e-6
     """:func:`fit_vertex_values` on a prepared problem (:func:`_ls_setup`)."""
     if not (np.isfinite(regularization) and regularization >= 0):
         raise ValueError(f"regularization: expected a finite number >= 0, got {regularization!r}")
-    z, vxy, tri, method, u0, g0, A = (prep.z, prep.vxy, prep.tri, prep.method, prep.u0,
-                                      prep.g0, prep.A)
-    n, nv = len(z), vxy.shape[0]
+    n, nv = len(prep.z), prep.vxy.shape[0]
     w = np.ones(n) if weights is None else check_array(weights, "weights", (n,))
     if np.any(w < 0):
         raise ValueError("weights: expected non-negative values")
+    fixed = prep._fixed.get(fit_gradients)
+    if fixed is None:
+        fixed = prep._fixed[fit_gradients] = _ls_fixed(prep, fit_gradients)
+    As, AsT, b, x0, scale = fixed
+    N = (AsT @ sp.diags(w) @ As).tocsc()
+    diag = N.diagonal()
+    lam = regularization * (float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0)
+    N = (N + lam * sp.identity(N.shape[0], format="csc")).tocsc()
+    rhs = AsT @ (w * b)
+    lu = _spd_factor(N)
+    dx = _spd_solve(lu, rhs)
+    dx = dx + _spd_solve(lu, rhs - N @ dx)        # one step of iterative refinement
+    x = x0 + scale * dx
+    if prep.method == "lin":
+        return x, None
+    if not fit_gradients:
+        return x, prep.g0
+    return x[:nv].copy(), np.column_stack([x[nv:2 * nv], x[2 * nv:]])
+
+
+def _ls_fixed(prep: _LeastSquares, fit_gradients: bool):
+    """The parts of :func:`_ls_solve`'s system that the weights do not change: the design
+    matrix in scaled unknowns ``x' = x / scale`` and its transpose, the residual ``b`` of the
+    initial unknowns ``x0``, and ``scale`` (made once per problem: the Lawson rounds of the
+    compact fit solve the same one with new weights)."""
+    z, vxy, tri, method, u0, g0, A = (prep.z, prep.vxy, prep.tri, prep.method, prep.u0,
+                                      prep.g0, prep.A)
+    nv = vxy.shape[0]
     if method == "lin":
         x0, scale = u0, np.ones(nv)
         b = z - A @ x0
@@ -543,20 +572,7 @@ def _ls_solve(prep: _LeastSquares, *, weights=None, regularization: float = 1e-6
             x0, scale = u0, np.ones(nv)
     # b is the residual of the initial fit: solve for the correction dx = x - x0
     As = A @ sp.diags(scale)                      # unknowns x' = x / scale
-    N = (As.T @ sp.diags(w) @ As).tocsc()
-    diag = N.diagonal()
-    lam = regularization * (float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0)
-    N = (N + lam * sp.identity(N.shape[0], format="csc")).tocsc()
-    rhs = As.T @ (w * b)
-    lu = _spd_factor(N)
-    dx = _spd_solve(lu, rhs)
-    dx = dx + _spd_solve(lu, rhs - N @ dx)        # one step of iterative refinement
-    x = x0 + scale * dx
-    if method == "lin":
-        return x, None
-    if not fit_gradients:
-        return x, g0
-    return x[:nv].copy(), np.column_stack([x[nv:2 * nv], x[2 * nv:]])
+    return As, As.T, b, x0, scale
 
 
 def _spd_factor(N: sp.csc_matrix):

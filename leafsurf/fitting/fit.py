@@ -1114,6 +1114,14 @@ def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold
     return ids, tris, values[keep], None, float(err)
 
 
+#: prefixes of more vertices than this are decided by HiGHS alone: the exact solver keeps a
+#: dense basis inverse of (vertices + 1)^2 numbers, where HiGHS factorises sparsely.
+#: Measured at load 7 on soybean_ando_1's prefix programs: 121-218 vertices (at 1 %)
+#: 0.01-0.06 s each, HiGHS's 0.13-0.53 s; 309-404 vertices (at 0.5 %) 0.2-0.5 s, HiGHS's
+#: 0.2-1.3 s: about even there
+EXACT_MAX_VERTICES = 400
+
+
 def _lin_prefix_exact(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray,
                       threshold: float, hulls: dict | None = None):
     """Can the LIN approximating fit on the first ``n`` selected points of ``red`` meet
@@ -1130,6 +1138,8 @@ def _lin_prefix_exact(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray,
     nine programs took 0.42 s here against 2.0 s through HiGHS, at load 9."""
     from ._chebyshev import chebyshev_fit
 
+    if n > EXACT_MAX_VERTICES:
+        return None, None
     ids, tris, vxy = _prefix_mesh(red, n, xy)
     A, rows, free = _lin_program(xy, target, vxy, tris, hulls)
     got = chebyshev_fit(A[rows], target[rows], max_iterations=_lp_iterations(2 * len(rows)))
