@@ -209,20 +209,23 @@ class _Spine:
         return t, lat, np.cross(t, lat)
 
     # -- closest point --------------------------------------------------------------------
-    def _unit_tangent(self, s: np.ndarray) -> np.ndarray:
-        """T(s) alone, (m,) -> (m, 3): :meth:`tangent`'s first output, the same numbers,
-        without the second derivative (the closest-point bisection needs only T)."""
+    def _f(self, p: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """(p - c(s)) . T(s): zero where p lies in the plane perpendicular to the curve at s.
+
+        (:meth:`point` and :meth:`tangent`'s T, the same numbers, with the ends located once
+        and without the second derivative: the closest-point bisection calls this 40 times.)"""
+        s = np.asarray(s, float)
         below, above, sc = self._split(s)
+        c = self._c(sc)
         d1 = self._dc(sc)
         t = d1 / np.linalg.norm(d1, axis=1)[:, None]
-        t[below] = self._end_t[0]
-        t[above] = self._end_t[1]
-        return t
-
-    def _f(self, p: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """(p - c(s)) . T(s): zero where p lies in the plane perpendicular to the curve at s."""
-        s = np.asarray(s, float)
-        return np.einsum("ij,ij->i", p - self.point(s), self._unit_tangent(s))
+        if below.any():
+            c[below] = self._end_c[0] + (s[below] - self.s[0])[:, None] * self._end_t[0]
+            t[below] = self._end_t[0]
+        if above.any():
+            c[above] = self._end_c[1] + (s[above] - self.s[-1])[:, None] * self._end_t[1]
+            t[above] = self._end_t[1]
+        return np.einsum("ij,ij->i", p - c, t)
 
     def project(self, points) -> np.ndarray:
         """Arc length s of each point's foot on the (extended) curve, (m,).
