@@ -86,10 +86,10 @@ def _invert(B, out):
     """``out = B^-1`` by Gauss-Jordan elimination with partial pivoting (``B`` is
     overwritten); False if a pivot is exactly zero (singular).
 
-    (Not ``np.linalg.inv``: OpenBLAS runs it on threads that, on a busy machine of two
-    cores, made one refactorisation of a 200-row basis cost milliseconds to tens of
-    milliseconds instead of about one: 25 ms against 2 ms per simplex iteration, measured at
-    load 10.)"""
+    (Not ``np.linalg.inv``: where BLAS runs on more than one thread, as in a program that
+    calls the library without the command line's ``OPENBLAS_NUM_THREADS=1``, OpenBLAS's
+    threads on a busy machine of two cores made a simplex iteration over a 200-row basis
+    cost 25 ms instead of 2 ms, measured at load 10.)"""
     m = B.shape[0]
     for i in range(m):
         for j in range(m):
