@@ -1,12 +1,14 @@
-"""Small linear Chebyshev (minimax) fits, exactly, by a dense revised simplex in numba.
+"""Linear Chebyshev (minimax) fits, exactly, by a revised simplex in numba on sparse rows.
 
-``min_x max_i |b_i - a_i . x|`` for a dense ``A`` (n, k) with few unknowns (tens) and tens to
-hundreds of rows: the local programs of :func:`leafsurf.fitting.decimate.decimate_lin`.
-Measured on the 486 programs of soybean_ando_1's LIN fit at 1 % (median 501 rows, 18
-unknowns, 50 simplex iterations): 0.3-0.4 s for all of them here, 7.8 s through HiGHS
-(:func:`scipy.optimize.linprog`, most of it set-up), at load 6. Programs of hundreds of
-unknowns (the compact fit's global ones) are slower here than in HiGHS: 0.5-10 s against
-0.1-0.4 s.
+``min_x max_i |b_i - a_i . x|`` for an ``A`` (n, k) with few unknowns (tens to a few
+hundred) and tens to thousands of rows, each row with few non-zeros: the local programs of
+:func:`leafsurf.fitting.decimate.decimate_lin` and the prefix programs of the compact fit's
+bisection (:func:`leafsurf.fitting.fit._lin_prefix_exact`). ``A`` is taken by rows (CSR): an
+iteration costs the non-zeros of ``A`` plus ``k**2`` for the dense basis inverse. Measured
+at load 7: the 486 local programs of soybean_ando_1's LIN fit at 1 % (median 501 rows, 18
+unknowns) 0.3 s of CPU in all; its nine prefix programs (2,000-2,500 rows, 121-218 unknowns)
+0.01-0.06 s each, against 0.13-0.53 s through HiGHS (:func:`scipy.optimize.linprog`); at
+309-404 unknowns (the same scan at 0.5 %) 0.2-0.5 s, about HiGHS's.
 
 The program solved is the dual of the minimax problem, in standard form (Cheney, *Introduction
 to approximation theory*, ch. 2; the simplex on it is the exchange algorithm of Stiefel):
@@ -56,10 +58,10 @@ def _rank(q, n):
 
 
 @njit(cache=True)
-def _refactor(A, basis, binv, beta):
+def _refactor(indptr, indices, data, k, basis, binv, beta):
     """Recompute ``binv`` (the basis inverse) and ``beta`` from the basis columns, against
     the drift of repeated updates. False if the basis matrix is singular."""
-    n, k = A.shape
+    n = len(indptr) - 1
     m = k + 1
     B = np.zeros((m, m))
     for i in range(m):
@@ -67,39 +69,82 @@ def _refactor(A, basis, binv, beta):
         if q < 2 * n:
             sgn = 1.0 if q < n else -1.0
             p = q if q < n else q - n
-            for j in range(k):
-                B[j, i] = sgn * A[p, j]
+            for t in range(indptr[p], indptr[p + 1]):
+                B[indices[t], i] += sgn * data[t]
             B[k, i] = 1.0
         else:
             B[q - 2 * n, i] = 1.0
-    if abs(np.linalg.det(B)) == 0.0:
+    if not _invert(B, binv):
         return False
-    inv = np.linalg.inv(B)
     for i in range(m):
-        for j in range(m):
-            binv[i, j] = inv[i, j]
-        beta[i] = max(inv[i, k], 0.0)
+        beta[i] = max(binv[i, k], 0.0)
     return True
 
 
-#: pivots between two refactorisations of the basis inverse
+@njit(cache=True)
+def _invert(B, out):
+    """``out = B^-1`` by Gauss-Jordan elimination with partial pivoting (``B`` is
+    overwritten); False if a pivot is exactly zero (singular).
+
+    (Not ``np.linalg.inv``: where BLAS runs on more than one thread, as in a program that
+    calls the library without the command line's ``OPENBLAS_NUM_THREADS=1``, OpenBLAS's
+    threads on a busy machine of two cores made a simplex iteration over a 200-row basis
+    cost 25 ms instead of 2 ms, measured at load 10.)"""
+    m = B.shape[0]
+    for i in range(m):
+        for j in range(m):
+            out[i, j] = 1.0 if i == j else 0.0
+    for c in range(m):
+        r = c
+        big = abs(B[c, c])
+        for i in range(c + 1, m):
+            if abs(B[i, c]) > big:
+                big = abs(B[i, c])
+                r = i
+        if big == 0.0:
+            return False
+        if r != c:
+            for j in range(m):
+                B[c, j], B[r, j] = B[r, j], B[c, j]
+                out[c, j], out[r, j] = out[r, j], out[c, j]
+        piv = B[c, c]
+        for j in range(m):
+            B[c, j] /= piv
+            out[c, j] /= piv
+        for i in range(m):
+            f = B[i, c]
+            if i != c and f != 0.0:
+                for j in range(c, m):
+                    B[i, j] -= f * B[c, j]
+                for j in range(m):
+                    out[i, j] -= f * out[c, j]
+    return True
+
+
+#: pivots between two refactorisations of the basis inverse: at least this many, and at
+#: least a quarter of the basis size (a refactorisation costs the cube of the size, a pivot
+#: its square: so that they cost about the same in all)
 _REFACTOR = 16
 
 
-@njit(cache=True)
-def _entering(A, q, n, k, binv, col, alpha):
-    """alpha = B^-1 (+-a_q, 1): column q of the dual (q < n: +a_q, else -a_(q-n)) in the basis."""
+@njit(cache=True, inline="always")
+def _in_basis_row(indptr, indices, data, k, q, binv, i):
+    """Row ``i`` of ``B^-1`` times the dual's column ``q`` (q < n: (+a_q, 1), else
+    (-a_(q-n), 1)): a sparse row ``a`` costs its non-zeros, not ``k``."""
+    n = len(indptr) - 1
     p = q if q < n else q - n
     sgn = 1.0 if q < n else -1.0
-    for j in range(k):
-        col[j] = sgn * A[p, j]
-    col[k] = 1.0
-    m = k + 1
-    for i in range(m):
-        s = 0.0
-        for j in range(m):
-            s += binv[i, j] * col[j]
-        alpha[i] = s
+    s = binv[i, k]
+    for t in range(indptr[p], indptr[p + 1]):
+        s += binv[i, indices[t]] * sgn * data[t]
+    return s
+
+
+@njit(cache=True)
+def _entering(indptr, indices, data, k, q, binv, alpha):
+    """alpha = B^-1 (+-a_q, 1): column q of the dual (q < n: +a_q, else -a_(q-n)) in the basis."""
+    for i in range(k + 1):
+        alpha[i] = _in_basis_row(indptr, indices, data, k, q, binv, i)
 
 
 @njit(cache=True)
@@ -122,11 +167,12 @@ def _pivot(binv, beta, alpha, row, clamp):
 
 
 @njit(cache=True)
-def _simplex(A, b, max_iter):
-    """Dual of min max |b - A x| in standard form; returns (status, x, e, w_signed).
+def _simplex(indptr, indices, data, k, b, max_iter):
+    """Dual of min max |b - A x| in standard form, ``A`` (n, k) given by its CSR arrays;
+    returns (status, x, e, w_signed, basis, iterations).
 
     status 0: optimal; 1: iteration cap; 2: numerical trouble (no pivot)."""
-    n, k = A.shape
+    n = len(indptr) - 1
     m = k + 1
     ncol = 2 * n
     # basis: entries < ncol are real columns (j < n: +a_j, else -a_{j-n}), ncol + i artificial i
@@ -138,41 +184,41 @@ def _simplex(A, b, max_iter):
         basis[i] = ncol + i
     in_basis = np.zeros(ncol, np.bool_)
     y = np.zeros(m)
-    yk = np.zeros(k)
-    col = np.empty(m)
     alpha = np.empty(m)
     tol_rc = 1e-12
     tol_piv = 1e-11
     status = 1
     it = 0
     pivots = 0
+    refactor = max(_REFACTOR, m // 4)
     for phase in (1, 2):
         degenerate = 0
         while it < max_iter:
             it += 1
             # multipliers y = c_B B^-1 (phase 1: -1 on artificials; phase 2: b or -b)
             for j in range(m):
-                s = 0.0
-                for i in range(m):
-                    bi = basis[i]
-                    if bi >= ncol:
-                        ci = -1.0 if phase == 1 else 0.0
-                    elif phase == 1:
-                        ci = 0.0
-                    elif bi < n:
-                        ci = b[bi]
-                    else:
-                        ci = -b[bi - n]
-                    s += ci * binv[i, j]
-                y[j] = s
+                y[j] = 0.0
+            for i in range(m):
+                bi = basis[i]
+                if bi >= ncol:
+                    ci = -1.0 if phase == 1 else 0.0
+                elif phase == 1:
+                    ci = 0.0
+                elif bi < n:
+                    ci = b[bi]
+                else:
+                    ci = -b[bi - n]
+                if ci != 0.0:
+                    for j in range(m):
+                        y[j] += ci * binv[i, j]
             # pricing: reduced cost of +a_p is cp - y.(a_p, 1), of -a_p: -cp - y.(-a_p, 1)
             best = tol_rc
             q = -1
             bland = degenerate >= _DEGENERATE_RUN
-            yk[:] = y[:k]
-            ax = A @ yk                             # (BLAS)
             for p in range(n):
-                ya = ax[p]
+                ya = 0.0
+                for t in range(indptr[p], indptr[p + 1]):
+                    ya += data[t] * y[indices[t]]
                 if phase == 1:
                     r_plus = -ya - y[k]
                     r_minus = ya - y[k]
@@ -194,7 +240,7 @@ def _simplex(A, b, max_iter):
                 status = 0
                 break
             # the entering column in the basis: alpha = B^-1 (+-a_q, 1)
-            _entering(A, q, n, k, binv, col, alpha)
+            _entering(indptr, indices, data, k, q, binv, alpha)
             # ratio test, two passes (Harris): the smallest ratio with room 1e-12, then among
             # the rows within it the largest pivot (a stable one), or in Bland's mode the
             # smallest column in Bland's order
@@ -230,8 +276,8 @@ def _simplex(A, b, max_iter):
             basis[lv] = q
             in_basis[q] = True
             pivots += 1
-            if pivots % _REFACTOR == 0:
-                if not _refactor(A, basis, binv, beta):
+            if pivots % refactor == 0:
+                if not _refactor(indptr, indices, data, k, basis, binv, beta):
                     status = 2
                     break
         if status != 0:
@@ -252,20 +298,15 @@ def _simplex(A, b, max_iter):
                 for q2 in range(ncol):
                     if in_basis[q2]:
                         continue
-                    p = q2 if q2 < n else q2 - n
-                    sgn = 1.0 if q2 < n else -1.0
-                    s = binv[i, k]
-                    for j in range(k):
-                        s += binv[i, j] * sgn * A[p, j]
-                    if abs(s) > 1e-9:
-                        _entering(A, q2, n, k, binv, col, alpha)
+                    if abs(_in_basis_row(indptr, indices, data, k, q2, binv, i)) > 1e-9:
+                        _entering(indptr, indices, data, k, q2, binv, alpha)
                         _pivot(binv, beta, alpha, i, False)
                         basis[i] = q2
                         in_basis[q2] = True
                         break
             status = 1
     if status == 0:                             # the final basis, accurately
-        if _refactor(A, basis, binv, beta):
+        if _refactor(indptr, indices, data, k, basis, binv, beta):
             for j in range(m):
                 s = 0.0
                 for i in range(m):
@@ -288,14 +329,32 @@ def _simplex(A, b, max_iter):
     return status, y[:k].copy(), y[k], w, basis, it
 
 
-def chebyshev_fit(A: np.ndarray, b: np.ndarray, *, max_iterations: int | None = None
+def _csr(A) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
+    """(indptr, indices, data, n, k) of ``A``: a dense array's non-zeros by row, or a scipy
+    sparse matrix's CSR arrays."""
+    if hasattr(A, "tocsr"):
+        A = A.tocsr()
+        return (A.indptr.astype(np.int64), A.indices.astype(np.int64),
+                np.asarray(A.data, np.float64), *A.shape)
+    A = np.asarray(A, dtype=np.float64)
+    if A.ndim != 2:
+        raise ValueError(f"A: expected a 2-D array, got shape {A.shape}")
+    rows, cols = np.nonzero(A)
+    indptr = np.zeros(A.shape[0] + 1, np.int64)
+    np.cumsum(np.bincount(rows, minlength=A.shape[0]), out=indptr[1:])
+    return indptr, cols.astype(np.int64), A[rows, cols], *A.shape
+
+
+def chebyshev_fit(A, b: np.ndarray, *, max_iterations: int | None = None
                   ) -> tuple[np.ndarray, float, float] | None:
-    """The minimax fit ``min_x max |b - A x|`` of a small dense program, with bounds.
+    """The minimax fit ``min_x max |b - A x|``, with bounds.
 
     Parameters
     ----------
-    A : (n, k) float
-        The linear map (dense), n >= 1 rows.
+    A : (n, k) float, dense or scipy sparse
+        The linear map, n >= 1 rows. Each simplex iteration costs the non-zeros of ``A``
+        plus ``k**2``: a LIN design matrix (three per row) of thousands of rows and a few
+        hundred unknowns is solved in tens of milliseconds.
     b : (n,) float
         Targets, any units.
     max_iterations : int, optional
@@ -308,9 +367,8 @@ def chebyshev_fit(A: np.ndarray, b: np.ndarray, *, max_iterations: int | None = 
         optimum (see the module's docstring), both in the units of ``b``. None if the simplex
         did not finish (iteration cap, or no pivot: the caller should use a general solver).
     """
-    A = np.ascontiguousarray(A, dtype=np.float64)
+    indptr, indices, data, n, k = _csr(A)
     b = np.ascontiguousarray(b, dtype=np.float64)
-    n, k = A.shape
     scale = float(np.max(np.abs(b), initial=0.0))
     if not np.isfinite(scale):
         return None
@@ -319,7 +377,7 @@ def chebyshev_fit(A: np.ndarray, b: np.ndarray, *, max_iterations: int | None = 
     if k == 0:
         return np.zeros(0), scale, scale
     cap = MAX_ITERATIONS_PER_ROW * (n + k) if max_iterations is None else int(max_iterations)
-    status, x, _, w, _, _ = _simplex(A, b / scale, cap)
+    status, x, _, w, _, _ = _simplex(indptr, indices, data, k, b / scale, cap)
     if status != 0 or not np.all(np.isfinite(x)):
         return None
     x = x * scale
