@@ -130,29 +130,15 @@ class NoiseEstimate:
     rms_percent: float = float("nan")
 
 
-def _design(dxy: np.ndarray, p: int) -> np.ndarray:
-    """Monomials ``[1, u, v(, u^2, uv, v^2)]`` of local coordinates.
-
-    Parameters
-    ----------
-    dxy : (..., 2) float
-        Local (scaled) coordinates.
-    p : int
-        3 (plane) or 6 (quadric).
-
-    Returns
-    -------
-    (..., p) float
-    """
-    u, v = dxy[..., 0], dxy[..., 1]
-    cols = [np.ones_like(u), u, v]
-    if p == 6:
-        cols += [u * u, u * v, v * v]
-    return np.stack(cols, axis=-1)
-
-
 def _local_rss(points: np.ndarray, idx: np.ndarray, p: int) -> np.ndarray:
     """Residual sum of squares of the vertical least-squares fit over each neighbourhood.
+
+    The model is the monomials ``[1, u, v(, u^2, uv, v^2)]`` of the local coordinates
+    ``(u, v) = (x - x_c, y - y_c) / r``, ``c`` the centre point and ``r`` the RMS distance
+    of the neighbours from it in (x, y) (1 where all coincide), against ``z - z_c``: by
+    Householder QR per neighbourhood in a numba kernel
+    (:func:`leafsurf.fitting._noise_kernels.local_rss`), which gives numpy's batched ``qr``
+    result to rounding without its (m, k, p) temporaries.
 
     Parameters
     ----------
@@ -166,21 +152,13 @@ def _local_rss(points: np.ndarray, idx: np.ndarray, p: int) -> np.ndarray:
     Returns
     -------
     (m,) float
-        RSS, scan units squared; NaN for rank-deficient neighbourhoods.
+        RSS, scan units squared; NaN for rank-deficient neighbourhoods (the smallest
+        ``|R_jj|`` at most ``_RANK_RTOL`` times the largest).
     """
-    nb = points[idx]                                   # (m, k, 3)
-    dxy = nb[..., :2] - nb[:, :1, :2]
-    scale = np.sqrt(np.mean(np.sum(dxy ** 2, axis=-1), axis=1))
-    scale[scale == 0] = 1.0
-    X = _design(dxy / scale[:, None, None], p)         # (m, k, p), well scaled
-    z = nb[..., 2] - nb[:, :1, 2]
-    q, r = np.linalg.qr(X)
-    diag = np.abs(np.diagonal(r, axis1=1, axis2=2))
-    rank_ok = diag.min(axis=1) > _RANK_RTOL * diag.max(axis=1)
-    proj = np.einsum("mkp,mk->mp", q, z)
-    rss = np.sum(z * z, axis=1) - np.sum(proj * proj, axis=1)
-    rss = np.maximum(rss, 0.0)
-    return np.where(rank_ok, rss, np.nan)
+    from ._noise_kernels import local_rss
+
+    return local_rss(np.ascontiguousarray(points, dtype=float),
+                     np.ascontiguousarray(idx, dtype=np.intp), int(p), _RANK_RTOL)
 
 
 def _spacing_from_knn(dist: np.ndarray) -> float:
@@ -283,10 +261,10 @@ def _knn(pts: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     idx : (n, k) int
         Indices into ``pts``.
     """
-    from ..scans._knn import knn_query
-
     xy = np.ascontiguousarray(pts[:, :2])
-    dist, idx = knn_query(cKDTree(xy), xy, k)   # (in grid order: the same, 3x faster at 1M)
+    # (callers pass the points in _spatial_order: the tree is built and queried in it, 3x
+    # faster at 1M than in random order)
+    dist, idx = cKDTree(xy).query(xy, k=k, workers=-1)
     idx[:, 0] = np.arange(len(pts))        # the centre first, even with duplicated (x, y)
     return dist, idx
 
@@ -297,10 +275,7 @@ def _noise_from_knn(pts: np.ndarray, dist: np.ndarray, idx: np.ndarray,
     n, k = idx.shape
     p = NOISE_MODELS[model]
     nu = k - p
-    s2 = np.empty(n)
-    for start in range(0, n, _CHUNK):
-        stop = min(start + _CHUNK, n)
-        s2[start:stop] = _local_rss(pts, idx[start:stop], p) / nu
+    s2 = _local_rss(pts, idx, p) / nu
     good = np.isfinite(s2)
     if not np.any(good):
         raise ValueError("points: every neighbourhood is rank deficient (collinear (x, y)?)")

@@ -522,7 +522,8 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
                 triangles=triangles, gradient_neighbors=gradient_neighbors,
                 progress=progress, cloud=cloud, source_index=source_index,
                 cleaning=cleaning, creases=bool(creases))
-    fr, frame_reason, blade, fold = _choose_frame(cloud.points, frame, base)
+    fr, frame_reason, blade, fold = _choose_frame(
+        cloud.points, frame, base, neighbours=None if cleaning is None else report.knn)
     fit = _fit_chosen(fr, frame_reason, blade, base=base, blade_only=blade_only, **opts)
     if frame != "auto" or not isinstance(fr, PlaneFrame):
         return fit
@@ -766,12 +767,10 @@ def distances_3d(fit: LeafFit, points: np.ndarray) -> np.ndarray:
 
 def _with_3d_stats(fit: LeafFit, points: np.ndarray) -> LeafFit:
     """Add the 3D distances from the fitted points (scan coordinates) to the surface."""
-    from scipy.spatial import cKDTree
-
-    from ..scans._knn import knn_query
+    from ..scans._knn import SortedTree
 
     d = distances_3d(fit, points)
-    nn, _ = knn_query(cKDTree(points), points, 2)
+    nn, _ = SortedTree(points).self_knn(2)
     spacing = float(np.median(nn[:, 1]))
     st = dict(fit.stats)
     st.update(rms_3d=float(np.sqrt(np.mean(d ** 2))), max_3d=float(d.max()),
@@ -823,15 +822,18 @@ def _as_cloud(scan, *, units, columns) -> PointCloud:
     return cloud
 
 
-def _choose_frame(points: np.ndarray, frame: str, base):
+def _choose_frame(points: np.ndarray, frame: str, base, neighbours=None):
     """(frame object, reason, blade mask over ``points``, the plane frame's
     :class:`~leafsurf.fitting.frame.FoldCheck` or None when the midrib frame was asked for).
+    ``neighbours``: the 3D nearest neighbours of ``points`` that the cleaning found
+    (:attr:`leafsurf.scans.clean.CleanReport.knn`), for the fold check.
     (Errors do not name the scan: :func:`fit_leaf`'s wrapper does.)"""
     if frame == "midrib":
         plane_check = None
     else:                     # (checked once: the near-fold test of fit_leaf reuses it)
         plane = fit_plane_frame(points)
-        plane_check = (plane, check_height_field(plane.to_local(points)))
+        plane_check = (plane, check_height_field(plane.to_local(points),
+                                                 neighbours=neighbours))
     if frame == "plane":
         fr, fold = plane_check
         if not fold.is_height_field:

@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .._errors import FittingError
 from .._tol import tol
@@ -144,7 +143,8 @@ class FoldCheck:
                 f"{self.thickness_ratio:.2f}")
 
 
-def check_height_field(local_points, *, spacing: float | None = None, sheet_gap: float = 8.0) -> FoldCheck:
+def check_height_field(local_points, *, spacing: float | None = None, sheet_gap: float = 8.0,
+                       neighbours: tuple[np.ndarray, np.ndarray] | None = None) -> FoldCheck:
     """Detect a leaf that folds back over its reference plane.
 
     Parameters
@@ -157,19 +157,28 @@ def check_height_field(local_points, *, spacing: float | None = None, sheet_gap:
         Two points closer than ``spacing`` in (x, y) are on different sheets when more than
         ``sheet_gap * spacing`` apart in 3D. 8 separates the shared scans cleanly: the flat and
         cupped ones score at most 6%, the arched sugar beet leaves above 40%.
+    neighbours : ((n, j) float, (n, j) int), optional
+        The nearest neighbours in 3D of each point, itself first (distances in scan units,
+        indices into ``local_points``), ``j >= 12``, when the caller has them (from any
+        rigid frame: distances do not depend on it; :func:`leafsurf.scans.clean.clean`
+        reports them): the 12 nearest are not queried again.
     """
     q = check_array(local_points, "local_points", (None, 3))
     sv = np.linalg.svd(q - q.mean(axis=0), compute_uv=False)
     thickness = float(sv[2] / sv[1]) if sv[1] > 0 else np.inf
-    from ..scans._knn import knn_query
+    from ..scans._knn import SortedTree
     from ._frame_kernels import normal_z
 
-    tree3 = cKDTree(q)
     k = min(12, len(q))
-    d, nb = knn_query(tree3, q, k)
+    if (neighbours is not None and neighbours[1].shape[1] >= k
+            and neighbours[1].shape[0] == len(q)):
+        d, nb = neighbours[0][:, :k], np.ascontiguousarray(neighbours[1][:, :k])
+    else:
+        d, nb = SortedTree(q).self_knn(k)
     if spacing is None:              # (the nearest neighbour is the 12-query's second column)
         spacing = float(np.median(d[:, 1]))
-    pairs = cKDTree(q[:, :2]).query_pairs(spacing, output_type="ndarray")
+    xy = SortedTree(q[:, :2])     # (in grid order: built 3x faster, the same pairs)
+    pairs = xy.to_input(xy.tree.query_pairs(spacing, output_type="ndarray"))
     bad = np.zeros(len(q), bool)
     if len(pairs):
         far = np.linalg.norm(q[pairs[:, 0]] - q[pairs[:, 1]], axis=1) > sheet_gap * spacing

@@ -4,13 +4,17 @@ scipy's ``cKDTree.query`` walks the tree once per query point; over a million po
 random order (a synthetic cloud, merged scans) each walk misses the cache. Querying them
 sorted into grid cells and putting the answers back in place gives the same arrays, 3x
 faster (1M points, k = 12: 31.8 s against 10.4 s on a loaded machine, bitwise equal).
+:class:`SortedTree` also builds the tree over the points in that order (a third of the time
+of building it over a million points in random order), for queries of the points' own
+neighbours (:meth:`SortedTree.self_knn`) and of balls around them.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-__all__ = ["knn_query"]
+__all__ = ["knn_query", "SortedTree"]
 
 #: below this many query points the order is not worth computing
 _MIN_SORTED = 20_000
@@ -42,3 +46,63 @@ def knn_query(tree, pts: np.ndarray, k: int, **kwargs) -> tuple[np.ndarray, np.n
     dist[order] = d
     idx[order] = i
     return dist, idx
+
+
+class SortedTree:
+    """A ``cKDTree`` over ``pts`` (n, d) stored in :func:`coherent_order`, answering in the
+    points' own indices.
+
+    Query answers are those of ``cKDTree(pts)``: the same distances bit for bit (the same
+    coordinate differences, summed in the same order); indices differ only in the order of
+    neighbours at exactly equal distances.
+
+    Parameters
+    ----------
+    pts : (n, d) float
+        Points, any units.
+    """
+
+    def __init__(self, pts: np.ndarray):
+        pts = np.asarray(pts, dtype=float)
+        self.n = len(pts)
+        self.order = coherent_order(pts) if self.n >= _MIN_SORTED and pts.ndim == 2 else None
+        self.sorted_points = pts if self.order is None else pts[self.order]
+        self.tree = cKDTree(self.sorted_points)
+        # sorted position -> input index, with the tree's "no neighbour" index n kept as n
+        self._back = None if self.order is None else np.append(self.order, self.n)
+
+    def to_input(self, idx: np.ndarray) -> np.ndarray:
+        """Indices into the sorted points (the tree's) -> indices into ``pts``."""
+        return idx if self._back is None else self._back[idx]
+
+    def self_knn(self, k: int, **kwargs) -> tuple[np.ndarray, np.ndarray]:
+        """Each point's ``k`` nearest points (itself among them): ``cKDTree(pts).query(pts,
+        k=k, workers=-1, **kwargs)``, rows in input order.
+
+        Returns
+        -------
+        dist : (n, k) float
+            Distances, increasing along rows (inf past ``distance_upper_bound``).
+        idx : (n, k) int
+            Indices into ``pts`` (``n`` where there is no neighbour).
+        """
+        d, i = self.tree.query(self.sorted_points, k=k, workers=-1, **kwargs)
+        if self.order is None:
+            return d, i
+        dist = np.empty_like(d)
+        idx = np.empty_like(i)
+        dist[self.order] = d
+        idx[self.order] = self._back[i]
+        return dist, idx
+
+    def query(self, x: np.ndarray, k: int, **kwargs) -> tuple[np.ndarray, np.ndarray]:
+        """The ``k`` nearest points of ``pts`` to each of ``x`` (m, d): distances and indices
+        into ``pts``."""
+        d, i = self.tree.query(x, k=k, workers=-1, **kwargs)
+        return d, self.to_input(i)
+
+    def ball(self, x: np.ndarray, r: float) -> list[np.ndarray]:
+        """For each of ``x`` (m, d), the indices into ``pts`` of the points within distance
+        ``r`` (at most ``r``, unsorted)."""
+        found = self.tree.query_ball_point(x, r, workers=-1, return_sorted=False)
+        return [self.to_input(np.asarray(f, dtype=np.intp)) for f in found]

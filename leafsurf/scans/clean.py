@@ -26,14 +26,14 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from ._knn import knn_query
+from ._knn import SortedTree, knn_query
 from .._validate import check_array, check_choice
 from .cloud import PointCloud
 
@@ -99,6 +99,14 @@ def median_spacing(points) -> float:
     return float(np.median(dist))
 
 
+def _spacing_of(pts: np.ndarray, knn: tuple[np.ndarray, np.ndarray] | None) -> float:
+    """:func:`median_spacing` of ``pts``, from ``knn`` (a query of these points for at least
+    2 neighbours) where no point coincides with another."""
+    if knn is not None and knn[0].shape[1] >= 2 and len(pts) >= 2 and np.all(knn[0][:, 1] > 0):
+        return float(np.median(knn[0][:, 1]))
+    return median_spacing(pts)
+
+
 def _nn_distance(pts: np.ndarray) -> np.ndarray:
     if len(pts) < 2:
         return np.zeros(len(pts))
@@ -110,7 +118,24 @@ def _nn_distance(pts: np.ndarray) -> np.ndarray:
 # duplicates
 # --------------------------------------------------------------------------------------------
 
-def _duplicates(pts: np.ndarray, near: float, spacing: float | None) -> tuple[np.ndarray, dict]:
+def _pairs_within(pts: np.ndarray, radius: float,
+                  knn: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+    """The pairs ``(i, j)``, ``i < j``, of points at most ``radius`` apart: what
+    ``cKDTree(pts).query_pairs(radius)`` returns, read off ``knn`` (a query of these points,
+    no distance bound) where every point's farthest listed neighbour is farther than
+    ``radius``, so that its list holds all the points within it."""
+    if knn is not None:
+        dist, idx = knn
+        if dist.shape[1] >= len(pts) or (len(dist) and dist[:, -1].min() > radius):
+            rows = np.broadcast_to(np.arange(len(pts))[:, None], idx.shape)
+            m = (dist <= radius) & (idx > rows)
+            return np.column_stack([rows[m], idx[m]])
+    return cKDTree(pts).query_pairs(radius, output_type="ndarray")
+
+
+def _duplicates(pts: np.ndarray, near: float, spacing: float | None,
+                knn: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, dict]:
+    """(``knn``: a query of these points, no distance bound, when the caller has it.)"""
     n = len(pts)
     keep = np.ones(n, dtype=bool)
     radius = 0.0
@@ -122,8 +147,7 @@ def _duplicates(pts: np.ndarray, near: float, spacing: float | None) -> tuple[np
         radius = near * spacing
     if n < 2:
         return keep, {"exact": 0, "near": 0, "radius": radius}
-    tree = cKDTree(pts)
-    pairs = tree.query_pairs(radius, output_type="ndarray")
+    pairs = _pairs_within(pts, radius, knn)
     exact = 0
     if len(pairs):
         # greedy in input order: j goes if an earlier point within the radius is kept; every
@@ -236,7 +260,7 @@ def outlier_mask(points, *, k: int = 8, n_sigma: float = 3.0, method: str = "pcl
 
 def _components(pts: np.ndarray, radius: float,
                 knn: tuple[np.ndarray, np.ndarray] | None = None,
-                tree: cKDTree | None = None) -> np.ndarray:
+                ball: Callable[[np.ndarray, float], list] | None = None) -> np.ndarray:
     """Labels of the connected components of the graph linking points within ``radius``.
 
     Exact, without listing every pair: first the components of the sub-graph of edges to the
@@ -245,27 +269,31 @@ def _components(pts: np.ndarray, radius: float,
     radius-graph edge that the first pass missed and that joins two different components
     has an end outside the largest one, so the second pass finds it.
 
-    ``knn`` and ``tree``: a query of these points for at least :data:`_LINK_K` + 1
-    neighbours (no distance bound) and its tree, when the caller has them (the outlier step
-    reuses them). The neighbours closer than ``radius`` are what a query bounded by it
-    returns (scipy's bound is strict).
+    ``knn`` and ``ball``: a query of these points for at least :data:`_LINK_K` + 1
+    neighbours (no distance bound), and ``ball(which, r)``, the indices of the points within
+    ``r`` of each of ``pts[which]``, when the caller has them (the outlier step reuses the
+    query). The neighbours closer than ``radius`` are what a query bounded by it returns
+    (scipy's bound is strict).
     """
     n = len(pts)
     k = min(_LINK_K, n - 1)
-    if knn is not None and tree is not None and knn[0].shape[1] >= k + 1:
+    if knn is not None and ball is not None and knn[0].shape[1] >= k + 1:
         dist, nbr = knn[0][:, :k + 1], knn[1][:, :k + 1]
         ok = dist[:, 1:] < radius
     else:
         tree = cKDTree(pts)
         dist, nbr = knn_query(tree, pts, k + 1, distance_upper_bound=radius)
         ok = np.isfinite(dist[:, 1:])
+
+        def ball(which, r):
+            return tree.query_ball_point(pts[which], r, workers=-1, return_sorted=False)
     rows = np.broadcast_to(np.arange(n)[:, None], ok.shape)[ok]
     cols = nbr[:, 1:][ok]
     _, labels = connected_components(_graph(rows, cols, n), directed=False)
     sizes = np.bincount(labels)
     out = np.flatnonzero(labels != np.argmax(sizes))
     if len(out):
-        found = tree.query_ball_point(pts[out], radius, workers=-1, return_sorted=False)
+        found = ball(out, radius)
         counts = np.fromiter(map(len, found), dtype=np.intp, count=len(out))
         extra_cols = np.concatenate([np.asarray(f, dtype=np.intp) for f in found])
         extra_rows = np.repeat(out, counts)
@@ -280,13 +308,13 @@ def _graph(rows: np.ndarray, cols: np.ndarray, n: int) -> coo_matrix:
 
 
 def _fragments(pts: np.ndarray, radius_factor: float, spacing: float | None,
-               keep_fraction: float, knn=None, tree=None) -> tuple[np.ndarray, dict]:
+               keep_fraction: float, knn=None, ball=None) -> tuple[np.ndarray, dict]:
     n = len(pts)
     if n < 2:
         return np.ones(n, dtype=bool), {"radius": 0.0, "sizes": []}
     spacing = median_spacing(pts) if spacing is None else float(spacing)
     radius = radius_factor * spacing
-    labels = _components(pts, radius, knn, tree)
+    labels = _components(pts, radius, knn, ball)
     sizes = np.bincount(labels)
     kept = sizes >= keep_fraction * sizes.max()
     dropped = np.sort(sizes[~kept])[::-1]
@@ -374,6 +402,11 @@ class CleanReport:
         In the order run.
     keep : (n_input,) bool
         Keep-mask on the input points.
+    knn : ((n_output, k) float, (n_output, k) int) or None
+        The nearest neighbours (k = 13 with the default ``k``) of each kept point among the
+        kept points, itself first, in 3D: distances (scan units, increasing along rows)
+        and indices into the cleaned cloud; what ``cKDTree(cleaned).query(cleaned, k)``
+        gives, ties aside. None when no step ran. (The fit's fold check reuses it.)
     """
 
     n_input: int
@@ -383,6 +416,7 @@ class CleanReport:
     source: str | None
     steps: list[CleanStep]
     keep: np.ndarray = field(repr=False)
+    knn: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
 
     @property
     def removed(self) -> int:
@@ -405,6 +439,89 @@ class CleanReport:
         return {"source": self.source, "units": self.units, "n_input": self.n_input,
                 "n_output": self.n_output, "removed": self.removed, "spacing": self.spacing,
                 "steps": [s.to_dict() for s in self.steps]}
+
+
+class _Neighbours:
+    """The ``k`` nearest neighbours of each point of a shrinking subset of a cloud, from one
+    tree over the whole cloud: one query serves every cleaning step (and the fold check of
+    a fit after it), instead of a tree and a query per step.
+
+    When a step removes points, the rows whose listed neighbours all survive keep them
+    (renumbered); the other rows, few unless many points go, are asked again of the
+    whole cloud's tree for more neighbours, the removed ones dropped. The lists are then
+    those of a query of the subset itself: the same distances, indices differing only in
+    the order of neighbours at exactly equal distances.
+
+    Attributes
+    ----------
+    dist : (m, k) float
+        Distances to the current points' neighbours, increasing along rows, scan units.
+    idx : (m, k) int
+        Their indices among the current points (column 0 normally the point itself).
+    """
+
+    def __init__(self, pts: np.ndarray, k: int):
+        self.pts = pts
+        self.tree = SortedTree(pts)
+        self.k = min(int(k), len(pts))
+        self.dist, self.idx = self.tree.self_knn(self.k)
+        self.index = np.arange(len(pts))            # input index of each current point
+
+    @property
+    def knn(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.dist, self.idx
+
+    def restrict(self, keep: np.ndarray) -> None:
+        """Keep only the current points where ``keep`` (m,) bool is True."""
+        if keep.all():
+            return
+        m = int(np.count_nonzero(keep))
+        new_id = np.cumsum(keep) - 1
+        new_id[~keep] = -1
+        k = min(self.k, m)
+        hit = ~keep[self.idx].all(axis=1) | (k < self.k)
+        dist = self.dist[keep][:, :k]
+        idx = new_id[self.idx[keep][:, :k]]
+        self.index = self.index[keep]
+        redo = np.flatnonzero(hit[keep])
+        if len(redo):
+            cur_of_input = np.full(len(self.pts), -1, dtype=np.intp)
+            cur_of_input[self.index] = np.arange(m)
+            dist[redo], idx[redo] = self._requery(self.pts[self.index[redo]], k, cur_of_input)
+        self.dist, self.idx = dist, idx
+
+    def _requery(self, x: np.ndarray, k: int, cur_of_input: np.ndarray):
+        """The ``k`` nearest current points to each of ``x``: distances and current indices."""
+        n_all = len(self.pts)
+        dist = np.empty((len(x), k))
+        idx = np.empty((len(x), k), dtype=np.intp)
+        todo = np.arange(len(x))
+        kk = min(2 * self.k, n_all)
+        while len(todo):
+            d, i = self.tree.query(x[todo], kk)
+            d, i = d.reshape(len(todo), kk), i.reshape(len(todo), kk)
+            c = cur_of_input[i]
+            alive = c >= 0
+            done = alive.sum(axis=1) >= k
+            if kk == n_all:
+                done[:] = True                       # (every current point is listed)
+            for r in np.flatnonzero(done):
+                sel = np.flatnonzero(alive[r])[:k]
+                dist[todo[r]] = d[r, sel]
+                idx[todo[r]] = c[r, sel]
+            todo = todo[~done]
+            kk = min(2 * kk, n_all)
+        return dist, idx
+
+    def ball(self, which: np.ndarray, r: float) -> list[np.ndarray]:
+        """The current points within ``r`` (at most) of each current point ``which``."""
+        cur_of_input = np.full(len(self.pts), -1, dtype=np.intp)
+        cur_of_input[self.index] = np.arange(len(self.index))
+        out = []
+        for f in self.tree.ball(self.pts[self.index[which]], r):
+            c = cur_of_input[f]
+            out.append(c[c >= 0])
+        return out
 
 
 _STEP_PARAMS = {
@@ -464,33 +581,30 @@ def clean(cloud: PointCloud | np.ndarray, *, duplicates: bool = True, outliers: 
     pts = cloud.points
     n = len(pts)
     spacing = params.get("spacing")
+    enabled = {"duplicates": duplicates, "outliers": outliers, "fragments": fragments}
+    # one tree and one neighbour query of the input serve the spacing and every step
+    # (_Neighbours): 3 trees, 2 queries and a pair search before
+    nbrs = None
+    if n > 1 and (spacing is None or any(enabled.values())):
+        nbrs = _Neighbours(pts, max(_LINK_K, int(opts["outliers"]["k"])) + 1)
     if spacing is None:
         try:
-            spacing = median_spacing(pts)
+            spacing = _spacing_of(pts, None if nbrs is None else nbrs.knn)
         except ValueError:                      # fewer than 2 distinct points
             spacing = 0.0
     spacing = float(spacing)
     u = f" {cloud.units}" if cloud.units else ""
     index = np.arange(n)                      # input index of each current point
     steps: list[CleanStep] = []
-    enabled = {"duplicates": duplicates, "outliers": outliers, "fragments": fragments}
-    # one neighbour query serves the fragment and outlier steps while no step between them
-    # removes a point (0.4 of the cleaning time of a million points, measured)
-    shared: dict = {}
     for name in _ORDER:
         o = dict(opts[name])
         if not enabled[name]:
             steps.append(CleanStep(name, False, 0, "skipped (switched off)", o))
             continue
         cur = pts[index]
-        if name in ("fragments", "outliers") and "of" not in shared and len(cur) > 1:
-            kq = min(max(_LINK_K, int(opts["outliers"]["k"])) + 1, len(cur))
-            tree = cKDTree(cur)
-            shared = {"of": len(index), "tree": tree,
-                      "knn": knn_query(tree, cur, kq)}
-        knn = shared.get("knn") if shared.get("of") == len(index) else None
+        knn = None if nbrs is None or len(cur) < 2 else nbrs.knn
         if name == "duplicates":
-            keep, info = _duplicates(cur, float(o["near"]), spacing or None)
+            keep, info = _duplicates(cur, float(o["near"]), spacing or None, knn)
             reason = (f"{info['exact']} exact, {info['near']} closer than "
                       f"{_fmt(info['radius'])}{u} ({_fmt(o['near'])} x spacing) to an "
                       "earlier point")
@@ -506,7 +620,8 @@ def clean(cloud: PointCloud | np.ndarray, *, duplicates: bool = True, outliers: 
             o["threshold"] = info["threshold"]
         else:
             keep, info = _fragments(cur, float(o["radius_factor"]), spacing or None,
-                                    float(o["keep_fraction"]), knn, shared.get("tree"))
+                                    float(o["keep_fraction"]), knn,
+                                    None if knn is None else nbrs.ball)
             sizes = info["sizes"]
             shown = ", ".join(map(str, sizes[:5])) + (", ..." if len(sizes) > 5 else "")
             reason = (f"{len(sizes)} detached piece(s)"
@@ -517,7 +632,12 @@ def clean(cloud: PointCloud | np.ndarray, *, duplicates: bool = True, outliers: 
             o["dropped_sizes"] = sizes
         steps.append(CleanStep(name, True, int(np.count_nonzero(~keep)), reason, o))
         index = index[keep]
+        if nbrs is not None and len(index) > 1:
+            nbrs.restrict(keep)
+        elif len(index) < 2:
+            nbrs = None
     mask = np.zeros(n, dtype=bool)
     mask[index] = True
-    report = CleanReport(n, len(index), spacing, cloud.units, cloud.source, steps, mask)
+    report = CleanReport(n, len(index), spacing, cloud.units, cloud.source, steps, mask,
+                         None if nbrs is None else nbrs.knn)
     return cloud.subset(index), report
