@@ -7,8 +7,9 @@ on real scans and synthetic clouds:
 * ``leafsurf.fitting._locate.find_triangles`` (point location): matplotlib's trapezoid map's
   triangles;
 * ``leafsurf.fitting._frame_kernels.normal_z`` (the fold check's steep points): numpy's
-  ``einsum`` + ``eigh``, bitwise;
-* ``leafsurf.scans._knn.knn_query`` (neighbour queries in grid order): scipy's plain query, bitwise;
+  ``einsum`` + ``eigh``, to rounding (Jacobi rotations), the same steep points;
+* ``leafsurf.scans._knn.knn_query`` and ``SortedTree`` (neighbour queries in grid order, trees
+  built in it): scipy's plain query, bitwise (indices: ties aside);
 * the outline's inside test: shapely's ``covers`` of every point.
 """
 
@@ -22,7 +23,7 @@ from scipy.spatial import cKDTree
 
 from common import leaf_in_3d, scan_path
 from leafsurf import clean, read_scan
-from leafsurf.scans._knn import knn_query
+from leafsurf.scans._knn import SortedTree, knn_query
 from leafsurf.fitting._distance import mesh_distances
 from leafsurf.fitting._frame_kernels import normal_z
 from leafsurf.fitting._locate import find_triangles
@@ -126,7 +127,12 @@ def test_normals_and_neighbour_queries_equal_the_old_path(name):
     assert np.array_equal(d0, d1) and np.array_equal(nb0, nb1)
     nbp = q[nb0] - q[nb0].mean(axis=1, keepdims=True)
     _, vec = np.linalg.eigh(np.einsum("nki,nkj->nij", nbp, nbp))
-    assert np.array_equal(normal_z(np.ascontiguousarray(q), nb0), vec[:, 2, 0])
+    nz = normal_z(np.ascontiguousarray(q), nb0)
+    assert np.allclose(np.abs(nz), np.abs(vec[:, 2, 0]), rtol=0, atol=1e-12)
+    assert np.array_equal(np.abs(nz) < 0.2, np.abs(vec[:, 2, 0]) < 0.2)
+    d2, nb2 = SortedTree(q).self_knn(12)
+    assert np.array_equal(d2, d0)
+    assert np.mean(nb2 == nb0) > 0.999          # (the rest: neighbours at equal distances)
 
 
 def test_neighbour_query_of_a_large_random_cloud_and_the_inside_test():
@@ -140,6 +146,18 @@ def test_neighbour_query_of_a_large_random_cloud_and_the_inside_test():
         d0, i0 = tree.query(pts, k=9, workers=-1, **kw)
         d1, i1 = knn_query(tree, pts, 9, **kw)
         assert np.array_equal(d0, d1) and np.array_equal(i0, i1)
+        d2, i2 = SortedTree(pts).self_knn(9, **kw)   # (random coordinates: no ties)
+        assert np.array_equal(d0, d2) and np.array_equal(i0, i2)
+    st = SortedTree(pts)
+    x = pts[::97] + 0.01
+    d3, i3 = st.query(x, 5)
+    d0, i0 = tree.query(x, k=5)
+    assert np.array_equal(d0, d3) and np.array_equal(i0, i3)
+    balls = st.ball(x, 0.3)
+    assert all(np.array_equal(np.sort(b), sorted(a)) for a, b in
+               zip(tree.query_ball_point(x, 0.3), balls))
+    pairs = st.to_input(st.tree.query_pairs(0.05, output_type="ndarray"))
+    assert set(map(tuple, np.sort(pairs, axis=1).tolist())) == tree.query_pairs(0.05)
     xy = fit_plane_frame(pts).to_local(pts)[:, :2]
     from leafsurf.fitting.outline import leaf_outline
 
