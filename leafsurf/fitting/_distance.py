@@ -161,42 +161,52 @@ def _cell_d2(p, i, j, k, lo, h):
 
 
 @numba.njit(parallel=True, cache=True, error_model="numpy")
-def _distances(pts, v, f, lo, h, nc, start, items):
+def _distances(pts, v, f, lo, h, nc, start, items, order):
+    """Distance of each ``pts[q]`` to the mesh, the points visited in ``order`` (neighbours
+    one after another: the triangles they test stay in cache)."""
     n = pts.shape[0]
     out = np.empty(n)
-    for q in numba.prange(n):
-        p = pts[q]
+    block = 1024
+    for blk in numba.prange((n + block - 1) // block):
         c = np.empty(3, np.int64)
-        for a in range(3):
-            c[a] = min(max(int(np.floor((p[a] - lo[a]) / h)), 0), nc[a] - 1)
-        best = np.inf
-        r = 0
-        while True:
-            for i in range(max(c[0] - r, 0), min(c[0] + r, nc[0] - 1) + 1):
-                ei = abs(i - c[0]) == r
-                for j in range(max(c[1] - r, 0), min(c[1] + r, nc[1] - 1) + 1):
-                    eij = ei or abs(j - c[1]) == r
-                    for k in range(max(c[2] - r, 0), min(c[2] + r, nc[2] - 1) + 1):
-                        if not (eij or abs(k - c[2]) == r):
-                            continue            # inside the shell: visited before
-                        if _cell_d2(p, i, j, k, lo, h) >= best:
-                            continue            # no triangle's nearest part lies in it
-                        cell = (i * nc[1] + j) * nc[2] + k
-                        for s in range(start[cell], start[cell + 1]):
-                            t = items[s]
-                            a, b, cc = f[t, 0], f[t, 1], f[t, 2]
-                            d2 = _point_triangle_d2(p[0], p[1], p[2],
-                                                    v[a, 0], v[a, 1], v[a, 2],
-                                                    v[b, 0], v[b, 1], v[b, 2],
-                                                    v[cc, 0], v[cc, 1], v[cc, 2])
-                            if d2 < best:
-                                best = d2
-            bound = _shell_bound(p, c, r, lo, h, nc)
-            if bound == np.inf or (bound > 0.0 and best <= bound * bound):
-                break
-            r += 1
-        out[q] = np.sqrt(best)
+        for qi in range(blk * block, min(n, (blk + 1) * block)):
+            q = order[qi]
+            out[q] = _distance_one(pts[q], v, f, lo, h, nc, start, items, c)
     return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _distance_one(p, v, f, lo, h, nc, start, items, c):
+    """Distance of point ``p`` to the mesh (``c``: a work array of 3 ints)."""
+    for a in range(3):
+        c[a] = min(max(int(np.floor((p[a] - lo[a]) / h)), 0), nc[a] - 1)
+    best = np.inf
+    r = 0
+    while True:
+        for i in range(max(c[0] - r, 0), min(c[0] + r, nc[0] - 1) + 1):
+            ei = abs(i - c[0]) == r
+            for j in range(max(c[1] - r, 0), min(c[1] + r, nc[1] - 1) + 1):
+                eij = ei or abs(j - c[1]) == r
+                for k in range(max(c[2] - r, 0), min(c[2] + r, nc[2] - 1) + 1):
+                    if not (eij or abs(k - c[2]) == r):
+                        continue            # inside the shell: visited before
+                    if _cell_d2(p, i, j, k, lo, h) >= best:
+                        continue            # no triangle's nearest part lies in it
+                    cell = (i * nc[1] + j) * nc[2] + k
+                    for s in range(start[cell], start[cell + 1]):
+                        t = items[s]
+                        a, b, cc = f[t, 0], f[t, 1], f[t, 2]
+                        d2 = _point_triangle_d2(p[0], p[1], p[2],
+                                                v[a, 0], v[a, 1], v[a, 2],
+                                                v[b, 0], v[b, 1], v[b, 2],
+                                                v[cc, 0], v[cc, 1], v[cc, 2])
+                        if d2 < best:
+                            best = d2
+        bound = _shell_bound(p, c, r, lo, h, nc)
+        if bound == np.inf or (bound > 0.0 and best <= bound * bound):
+            break
+        r += 1
+    return np.sqrt(best)
 
 
 def _grid(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
@@ -251,4 +261,7 @@ def mesh_distances(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) 
         return np.empty(0)
     lo, h, nc = _grid(v, f)
     start, items = _bin_triangles(v, f, lo, h, nc)
-    return _distances(p, v, f, lo, h, nc, start, items)
+    from ..scans._knn import coherent_order
+
+    order = coherent_order(p) if len(p) > 1 else np.arange(len(p))
+    return _distances(p, v, f, lo, h, nc, start, items, order)
