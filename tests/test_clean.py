@@ -294,3 +294,70 @@ def test_cleaning_real_scans_is_gentle(name):
     labels = brute_components(out.points, 4.0 * rep.spacing)
     sizes = np.bincount(labels)
     assert sizes.max() > 0.97 * len(out)
+
+
+# --------------------------------------------------------------------------------------------
+# the shared neighbour query (one tree and one query for every step) against the plain paths
+# --------------------------------------------------------------------------------------------
+
+def _steps_one_by_one(pts: np.ndarray, near=0.05, radius_factor=4.0, keep_fraction=1.0,
+                      k=8) -> np.ndarray:
+    """The cleaning as its three public steps, each with its own tree and query (the
+    duplicates by scipy's ``query_pairs``), the spacing of the input: the keep-mask."""
+    spacing = median_spacing(pts)
+    index = np.arange(len(pts))
+    index = index[duplicate_mask(pts, near=near, spacing=spacing)]
+    index = index[fragment_mask(pts[index], radius_factor=radius_factor, spacing=spacing,
+                                keep_fraction=keep_fraction)]
+    index = index[outlier_mask(pts[index], k=k)]
+    keep = np.zeros(len(pts), bool)
+    keep[index] = True
+    return keep
+
+
+@pytest.mark.parametrize("name", ["maize_4dplantreg_0313_leaf3", "soybean_ando_2",
+                                  "sugarbeet_ando_1", "tomato_4dplantreg_0306_cotyledonA"])
+@pytest.mark.parametrize("opts", [{}, {"near": 0.5}, {"radius_factor": 1.2, "keep_fraction": 0.0}])
+def test_shared_query_keeps_the_rows_of_the_separate_steps(name, opts):
+    """Every step removes points on some of these (up to 2,547 duplicates with near=0.5,
+    fragments at radius 1.2): the shared query, cut down after each step, gives the same
+    rows as three separate trees; and the report's lists are a fresh query of the cleaned
+    cloud (distances bit for bit, indices up to neighbours at equal distances)."""
+    pts = read_scan(SCANS / f"{name}.xyz").points
+    cloud, report = clean(pts, **opts)
+    np.testing.assert_array_equal(report.keep, _steps_one_by_one(pts, **opts))
+    d0, i0 = cKDTree(cloud.points).query(cloud.points, k=14)   # (14: ties with the 14th)
+    d1, i1 = report.knn
+    np.testing.assert_array_equal(d1, d0[:, :13])
+    swapped = np.flatnonzero((i1 != i0[:, :13]).any(axis=1))
+    tied = np.flatnonzero((np.diff(d0, axis=1) == 0).any(axis=1))
+    assert np.all(np.isin(swapped, tied))
+
+
+def test_shared_query_of_a_large_cloud_with_duplicates_and_fragments():
+    """Above the grid-order threshold (30,000 points in random order), with near-duplicates,
+    a detached cluster and strays: the same rows as the separate steps."""
+    rng = np.random.default_rng(5)
+    leaf = synthetic_leaf("ovate", "cupped", n=30_000, noise=0.02, seed=2).points
+    dup = leaf[rng.choice(len(leaf), 300, replace=False)] + rng.normal(size=(300, 3)) * 1e-4
+    blob = rng.normal(size=(200, 3)) * 0.2 + leaf.max(axis=0) + 5.0
+    stray = leaf[rng.choice(len(leaf), 20)] + [0.0, 0.0, 3.0]
+    pts = np.vstack([leaf, dup, blob, stray])[rng.permutation(len(leaf) + 520)]
+    cloud, report = clean(pts)
+    assert report.steps[0].removed >= 290 and report.steps[1].removed >= 200
+    np.testing.assert_array_equal(report.keep, _steps_one_by_one(pts))
+    np.testing.assert_array_equal(report.knn[0], cKDTree(cloud.points).query(cloud.points, k=13)[0])
+
+
+def test_fragment_components_equal_scipys_labels():
+    """The union-find labels are scipy's connected_components labels of the radius graph,
+    numbered alike (by each component's smallest index), on a sheet with detached pieces."""
+    from leafsurf.scans.clean import _components
+
+    rng = np.random.default_rng(3)
+    g = np.mgrid[0:40, 0:40, 0:1].reshape(3, -1).T * 1.0
+    pieces = [rng.normal(size=(m, 3)) * 0.3 + c for m, c in
+              ((50, [60, 5, 0]), (7, [-20, 0, 0]), (1, [0, 80, 0]), (300, [20, 20, 9]))]
+    pts = np.vstack([pieces[0], g, *pieces[1:]])[rng.permutation(1600 + 358)]
+    for radius in (1.0, 1.5, 4.0):
+        np.testing.assert_array_equal(_components(pts, radius), brute_components(pts, radius))

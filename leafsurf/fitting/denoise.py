@@ -248,7 +248,9 @@ def _spatial_order(xy: np.ndarray, per_cell: float = 16.0) -> np.ndarray:
     ext = np.maximum(np.ptp(xy, axis=0), 1e-300)
     cell = max(float(np.sqrt(ext[0] * ext[1] * per_cell / len(xy))), float(ext.max()) * 1e-6)
     ij = np.floor((xy - lo) / cell).astype(np.int64)
-    return np.lexsort((ij[:, 1], ij[:, 0]))
+    from ..scans._knn import row_major_order
+
+    return row_major_order(ij)          # (np.lexsort((ij[:, 1], ij[:, 0])), 4x faster)
 
 
 def _knn(pts: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:

@@ -30,7 +30,17 @@ def coherent_order(pts: np.ndarray) -> np.ndarray:
     ext = np.maximum(span[ax], 1e-300)
     cell = max(float(np.sqrt(ext[0] * ext[1] * _PER_CELL / len(pts))), float(ext.max()) * 1e-6)
     ij = np.floor((pts[:, ax] - pts[:, ax].min(axis=0)) / cell).astype(np.int64)
-    return np.lexsort((ij[:, 1], ij[:, 0]))
+    return row_major_order(ij)
+
+
+def row_major_order(ij: np.ndarray) -> np.ndarray:
+    """``np.lexsort((ij[:, 1], ij[:, 0]))`` for cell indices ``ij`` (n, 2) int >= 0: one
+    stable argsort of ``ij[:, 0] * (max(ij[:, 1]) + 1) + ij[:, 1]`` (the same permutation,
+    a quarter of the time at a million points)."""
+    span = int(ij[:, 1].max()) + 1 if len(ij) else 1
+    if len(ij) and int(ij[:, 0].max()) >= np.iinfo(np.int64).max // span:  # pragma: no cover
+        return np.lexsort((ij[:, 1], ij[:, 0]))
+    return np.argsort(ij[:, 0] * span + ij[:, 1], kind="stable")
 
 
 def knn_query(tree, pts: np.ndarray, k: int, **kwargs) -> tuple[np.ndarray, np.ndarray]:

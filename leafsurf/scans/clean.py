@@ -29,8 +29,6 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ._knn import SortedTree, knn_query
@@ -275,36 +273,30 @@ def _components(pts: np.ndarray, radius: float,
     query). The neighbours closer than ``radius`` are what a query bounded by it returns
     (scipy's bound is strict).
     """
+    from . import _components as uf
+
     n = len(pts)
     k = min(_LINK_K, n - 1)
     if knn is not None and ball is not None and knn[0].shape[1] >= k + 1:
         dist, nbr = knn[0][:, :k + 1], knn[1][:, :k + 1]
-        ok = dist[:, 1:] < radius
     else:
         tree = cKDTree(pts)
         dist, nbr = knn_query(tree, pts, k + 1, distance_upper_bound=radius)
-        ok = np.isfinite(dist[:, 1:])
 
         def ball(which, r):
             return tree.query_ball_point(pts[which], r, workers=-1, return_sorted=False)
-    rows = np.broadcast_to(np.arange(n)[:, None], ok.shape)[ok]
-    cols = nbr[:, 1:][ok]
-    _, labels = connected_components(_graph(rows, cols, n), directed=False)
+    parent = np.arange(n)
+    uf.union_knn(parent, np.ascontiguousarray(dist), np.ascontiguousarray(nbr), float(radius))
+    labels = uf.labels(parent)
     sizes = np.bincount(labels)
     out = np.flatnonzero(labels != np.argmax(sizes))
     if len(out):
         found = ball(out, radius)
         counts = np.fromiter(map(len, found), dtype=np.intp, count=len(out))
         extra_cols = np.concatenate([np.asarray(f, dtype=np.intp) for f in found])
-        extra_rows = np.repeat(out, counts)
-        _, labels = connected_components(
-            _graph(np.concatenate([rows, extra_rows]), np.concatenate([cols, extra_cols]), n),
-            directed=False)
+        uf.union_edges(parent, np.repeat(out, counts), extra_cols)
+        labels = uf.labels(parent)
     return labels
-
-
-def _graph(rows: np.ndarray, cols: np.ndarray, n: int) -> coo_matrix:
-    return coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n, n))
 
 
 def _fragments(pts: np.ndarray, radius_factor: float, spacing: float | None,
