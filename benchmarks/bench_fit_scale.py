@@ -4,6 +4,7 @@ cold process, against a baseline tree (main at 32dc502) measured in the same run
 Run:  python benchmarks/bench_fit_scale.py              (about 15 minutes on 2 idle cores)
       python benchmarks/bench_fit_scale.py --quick      (100k only, both trees: ~3 minutes)
       python benchmarks/bench_fit_scale.py --no-baseline
+      python benchmarks/bench_fit_scale.py --rule max  (one rule: bench_fit_scale_max.md)
 
 Prints and records, never asserts. The targets (issue 21, item 3): 1M points to 1 % in < 30 s
 with ``--rule max`` and < 60 s with the default rule; time(1M) / time(100k) <= 12; the same
@@ -104,6 +105,8 @@ def same_points(a: dict, b: dict) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="100k points only")
+    ap.add_argument("--rule", choices=("max", "default"), default=None,
+                    help="one rule only (results then in bench_fit_scale_RULE.md)")
     ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--baseline-1m-default", action="store_true",
                     help="also run the baseline's default rule at 1M points (long)")
@@ -121,12 +124,13 @@ def main() -> None:
     trees = {"new": a.tree}
     if not a.no_baseline:
         trees["baseline"] = baseline_tree(a.baseline_dir)
+    rules = {None: ("max", None), "max": ("max",), "default": (None,)}[a.rule]
     for name, tree in trees.items():            # warm numba's cache, untimed
-        for rule in ("max", None):
+        for rule in rules:
             run_fit(tree, warm, rule, a.data_dir / f"warm-{name}.json")
     cases = []
     for n in sizes:                   # the smaller leaf first, each rule on both trees
-        for rule in ("max", None):
+        for rule in rules:
             for name in trees:
                 if (name == "baseline" and n >= 1_000_000 and rule is None
                         and not a.baseline_1m_default):
@@ -139,10 +143,12 @@ def main() -> None:
         print(f"{name:8s} n={n:>9,d} rule={rule or 'default':8s} wall {r['wall']:6.1f} s, user "
               f"{r['user']:6.1f} s, peak {r['rss_mb']:5.0f} MB, load {r['load']:.1f}: "
               f"{r['n_points']} points", flush=True)
-        record(res, sizes, trees, done=len(res) == len(cases))
+        record(res, sizes, trees, done=len(res) == len(cases), rules=rules,
+               name="bench_fit_scale" + ("" if a.rule is None else f"_{a.rule}"))
 
 
-def record(res: dict, sizes, trees, *, done: bool) -> None:
+def record(res: dict, sizes, trees, *, done: bool, rules=("max", None),
+           name: str = "bench_fit_scale") -> None:
     """Write the table of the cases measured so far (after each one: a long run cut short
     still leaves its results)."""
     rows = []
@@ -157,18 +163,18 @@ def record(res: dict, sizes, trees, *, done: bool) -> None:
                      r["n_points"], cmp, target])
     extra = [] if done else ["(run cut short: the cases not in the table were not measured)"]
     if len(sizes) == 2:
-        for rule in ("max", None):
-            for name in trees:
-                big, small = res.get((sizes[1], rule, name)), res.get((sizes[0], rule, name))
+        for rule in rules:
+            for tree in trees:
+                big, small = res.get((sizes[1], rule, tree)), res.get((sizes[0], rule, tree))
                 if big and small:
-                    extra.append(f"- time(1M) / time(100k), {name}, rule "
+                    extra.append(f"- time(1M) / time(100k), {tree}, rule "
                                  f"{rule or 'default'}: wall {big['wall'] / small['wall']:.1f}, "
                                  f"user CPU {big['user'] / small['user']:.1f} (target <= 12)")
     if done:
         for line in extra:
             print(line)
     write_results(
-        "bench_fit_scale", "The whole fit command at scan scale",
+        name, "The whole fit command at scan scale",
         ["points", "rule", "tree", "wall s", "user CPU s", "peak MB", "load", "points kept",
          "same points as baseline", "target"], rows,
         notes=f"`leafsurf fit LEAF --accuracy 1%` on synthetic ovate cupped leaves with noise "

@@ -90,6 +90,12 @@ def test_synthetic_meshes_equal_brute_force(seed):
                      rng.uniform(-40, 60, (50, 3)), [[21.5, 21.5, 6.0]]])
     np.testing.assert_allclose(mesh_distances(v, f, pts), _brute(v, f, pts), rtol=0,
                                atol=1e-12)
+    # the visiting order changes nothing, bit for bit; a non-permutation is refused
+    d0 = mesh_distances(v, f, pts)
+    assert np.array_equal(mesh_distances(v, f, pts, order=rng.permutation(len(pts))), d0)
+    assert np.array_equal(mesh_distances(v, f, pts, order=np.arange(len(pts))), d0)
+    with pytest.raises(ValueError, match="order"):
+        mesh_distances(v, f, pts, order=np.zeros(len(pts), int))
 
 
 def test_single_triangle_and_bad_input():

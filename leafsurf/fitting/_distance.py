@@ -227,7 +227,8 @@ def _grid(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
     return lo, h, nc
 
 
-def mesh_distances(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
+def mesh_distances(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, *,
+                   order: np.ndarray | None = None) -> np.ndarray:
     """Distance from each point to the nearest point of a triangle mesh.
 
     Parameters
@@ -238,6 +239,9 @@ def mesh_distances(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) 
         Triangles, indices into ``vertices`` (orientation does not matter); m >= 1.
     points : (n, 3) float
         Query points.
+    order : (n,) int, optional
+        A permutation of the points to visit them in, neighbours one after another (only
+        the speed depends on it); default :func:`leafsurf.scans._knn.coherent_order`.
 
     Returns
     -------
@@ -263,5 +267,12 @@ def mesh_distances(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) 
     start, items = _bin_triangles(v, f, lo, h, nc)
     from ..scans._knn import coherent_order
 
-    order = coherent_order(p) if len(p) > 1 else np.arange(len(p))
+    if order is None:
+        order = coherent_order(p) if len(p) > 1 else np.arange(len(p))
+    order = np.asarray(order, dtype=np.int64)
+    if order.shape != (len(p),) or (len(p) and (
+            order.min() < 0 or order.max() >= len(p)
+            or not np.all(np.bincount(order, minlength=len(p)) == 1))):
+        raise ValueError(f"order: must be a permutation of the {len(p)} points, got shape "
+                         f"{order.shape}")
     return _distances(p, v, f, lo, h, nc, start, items, order)

@@ -749,7 +749,8 @@ def _petiole_record(midrib) -> dict:
             "direction": midrib.petiole_direction.tolist(), "attachment": midrib.base.tolist()}
 
 
-def distances_3d(fit: LeafFit, points: np.ndarray) -> np.ndarray:
+def distances_3d(fit: LeafFit, points: np.ndarray, *, order: np.ndarray | None = None
+                 ) -> np.ndarray:
     """Distance (scan units) from each scan point (n, 3) to the fitted surface in scan
     coordinates: to its mesh, refined 4 times per edge for CUB and for any fit in a midrib
     frame (there flat triangles in (s, t, h) are curved in scan coordinates, and the mesh of
@@ -762,15 +763,16 @@ def distances_3d(fit: LeafFit, points: np.ndarray) -> np.ndarray:
     from ._distance import mesh_distances
 
     verts, faces = fit.mesh_arrays(resolution=4 if fit.curved_between_vertices else None)
-    return mesh_distances(verts, faces, np.asarray(points, float))
+    return mesh_distances(verts, faces, np.asarray(points, float), order=order)
 
 
 def _with_3d_stats(fit: LeafFit, points: np.ndarray) -> LeafFit:
     """Add the 3D distances from the fitted points (scan coordinates) to the surface."""
     from ..scans._knn import SortedTree
 
-    d = distances_3d(fit, points)
-    nn, _ = SortedTree(points).self_knn(2)
+    tree = SortedTree(points)        # (its grid order serves the distances too)
+    d = distances_3d(fit, points, order=tree.order)
+    nn, _ = tree.self_knn(2)
     spacing = float(np.median(nn[:, 1]))
     st = dict(fit.stats)
     st.update(rms_3d=float(np.sqrt(np.mean(d ** 2))), max_3d=float(d.max()),
