@@ -511,19 +511,22 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     cloud = _as_cloud(scan, units=units, columns=columns)
     source_index = np.arange(len(cloud))
     cleaning = None
+    neighbours = None        # the cleaning's 3D neighbour lists, for the fold check
     if clean:
         cloud, report = clean_cloud(cloud)
         source_index = np.flatnonzero(report.keep)
         _check_cleaned(cloud, report)
         cleaning = report.to_dict()
         cleaning.pop("keep", None)
+        neighbours = report.knn
+        del report
     opts = dict(method=method, accuracy=acc, rule=rule, initial=initial, k=k,
                 max_points=max_points, approximate=approximate, compact=compact,
                 triangles=triangles, gradient_neighbors=gradient_neighbors,
                 progress=progress, cloud=cloud, source_index=source_index,
                 cleaning=cleaning, creases=bool(creases))
-    fr, frame_reason, blade, fold = _choose_frame(
-        cloud.points, frame, base, neighbours=None if cleaning is None else report.knn)
+    fr, frame_reason, blade, fold = _choose_frame(cloud.points, frame, base, neighbours)
+    del neighbours           # (208 MB at a million points: not kept through the fit)
     fit = _fit_chosen(fr, frame_reason, blade, base=base, blade_only=blade_only, **opts)
     if frame != "auto" or not isinstance(fr, PlaneFrame):
         return fit
