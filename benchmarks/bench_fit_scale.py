@@ -144,11 +144,11 @@ def main() -> None:
               f"{r['user']:6.1f} s, peak {r['rss_mb']:5.0f} MB, load {r['load']:.1f}: "
               f"{r['n_points']} points", flush=True)
         record(res, sizes, trees, done=len(res) == len(cases), rules=rules,
-               name="bench_fit_scale" + ("" if a.rule is None else f"_{a.rule}"))
+               stem="bench_fit_scale" + ("" if a.rule is None else f"_{a.rule}"))
 
 
 def record(res: dict, sizes, trees, *, done: bool, rules=("max", None),
-           name: str = "bench_fit_scale") -> None:
+           stem: str = "bench_fit_scale") -> None:
     """Write the table of the cases measured so far (after each one: a long run cut short
     still leaves its results)."""
     rows = []
@@ -174,7 +174,8 @@ def record(res: dict, sizes, trees, *, done: bool, rules=("max", None),
         for line in extra:
             print(line)
     write_results(
-        name, "The whole fit command at scan scale",
+        stem, "The whole fit command at scan scale" + ("" if stem == "bench_fit_scale" else
+                                                        f" ({stem.rsplit('_', 1)[1]} rule)"),
         ["points", "rule", "tree", "wall s", "user CPU s", "peak MB", "load", "points kept",
          "same points as baseline", "target"], rows,
         notes=f"`leafsurf fit LEAF --accuracy 1%` on synthetic ovate cupped leaves with noise "
