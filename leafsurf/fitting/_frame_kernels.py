@@ -7,7 +7,7 @@ import numpy as np
 
 #: Jacobi sweeps stop once the off-diagonal part is below this fraction of the matrix
 _JACOBI_RTOL = 1e-15
-#: at most this many sweeps (3x3: quadratic convergence, 3-5 sweeps in practice)
+#: at most this many sweeps (Jacobi converges quadratically: a few suffice)
 _JACOBI_SWEEPS = 50
 
 
@@ -68,8 +68,8 @@ def normal_z(q: np.ndarray, nb: np.ndarray) -> np.ndarray:
     The covariance as ``q[nb] - q[nb].mean(axis=1)`` and ``einsum('nki,nkj->nij')`` compute
     it, without the (n, k, 3) temporaries; its eigenvector by Jacobi rotations
     (:func:`smallest_eigvec_z`), which agrees with ``np.linalg.eigh`` to rounding
-    (``tests/test_scale_kernels.py``) at a tenth of its cost per 3x3 matrix: 0.3 s of CPU
-    instead of 3.0 s for a million points.
+    (``tests/test_scale_kernels.py``) without its call and allocations per 3x3 matrix: about
+    1.1 s of CPU instead of 3.0 s for a million points in random order (measured at load 7).
     """
     n, k = nb.shape
     out = np.empty(n)

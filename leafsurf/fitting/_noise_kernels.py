@@ -5,7 +5,8 @@ the scaled local coordinates of :func:`leafsurf.fitting.denoise._design`) by Hou
 (LAPACK ``dgeqr2``'s reflectors), its residual sum of squares the squared norm of the
 trailing part of ``Q^T z``. numpy's batched ``qr`` on the same (m, k, p) designs gives the
 same RSS to rounding (``tests/test_denoise.py`` compares them on the shared scans) but needs
-the (m, k, 3) gather and the (m, k, p) ``Q`` in memory: 3.6 s of a million points' 8.5 s.
+the (m, k, 3) gather and the (m, k, p) ``Q`` in memory (its ``qr`` alone took 3.6 s of a
+million points' 8.5 s of noise estimate; the kernel 1.1 s of CPU, measured at load 7).
 """
 
 from __future__ import annotations

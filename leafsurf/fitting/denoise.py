@@ -250,7 +250,7 @@ def _spatial_order(xy: np.ndarray, per_cell: float = 16.0) -> np.ndarray:
     ij = np.floor((xy - lo) / cell).astype(np.int64)
     from ..scans._knn import row_major_order
 
-    return row_major_order(ij)          # (np.lexsort((ij[:, 1], ij[:, 0])), 4x faster)
+    return row_major_order(ij)          # (= np.lexsort((ij[:, 1], ij[:, 0])), faster)
 
 
 def _knn(pts: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:

@@ -4,8 +4,8 @@ on use).
 The components and their labels are scipy's ``connected_components(..., directed=False)``
 of the same edges: scipy numbers the components in the order of their smallest point index,
 and so does :func:`labels` (each root is its component's smallest index). Without the
-(n, k) row/column arrays and the sparse matrix conversions: a million points' 12-neighbour
-graph in a tenth of a second instead of about 1.5 s.
+(n, k) row/column arrays and the sparse matrix conversions (0.6 s of CPU for the
+12-neighbour graph of a million points in random order, measured at load 7).
 """
 
 from __future__ import annotations

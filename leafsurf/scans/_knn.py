@@ -35,8 +35,8 @@ def coherent_order(pts: np.ndarray) -> np.ndarray:
 
 def row_major_order(ij: np.ndarray) -> np.ndarray:
     """``np.lexsort((ij[:, 1], ij[:, 0]))`` for cell indices ``ij`` (n, 2) int >= 0: one
-    stable argsort of ``ij[:, 0] * (max(ij[:, 1]) + 1) + ij[:, 1]`` (the same permutation,
-    a quarter of the time at a million points)."""
+    stable argsort of ``ij[:, 0] * (max(ij[:, 1]) + 1) + ij[:, 1]``: the same permutation
+    (:func:`coherent_order` of a million points 0.24 s of CPU instead of 0.36)."""
     span = int(ij[:, 1].max()) + 1 if len(ij) else 1
     if len(ij) and int(ij[:, 0].max()) >= np.iinfo(np.int64).max // span:  # pragma: no cover
         return np.lexsort((ij[:, 1], ij[:, 0]))
