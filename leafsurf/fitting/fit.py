@@ -511,18 +511,22 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     cloud = _as_cloud(scan, units=units, columns=columns)
     source_index = np.arange(len(cloud))
     cleaning = None
+    neighbours = None        # the cleaning's 3D neighbour lists, for the fold check
     if clean:
         cloud, report = clean_cloud(cloud)
         source_index = np.flatnonzero(report.keep)
         _check_cleaned(cloud, report)
         cleaning = report.to_dict()
         cleaning.pop("keep", None)
+        neighbours = report.knn
+        del report
     opts = dict(method=method, accuracy=acc, rule=rule, initial=initial, k=k,
                 max_points=max_points, approximate=approximate, compact=compact,
                 triangles=triangles, gradient_neighbors=gradient_neighbors,
                 progress=progress, cloud=cloud, source_index=source_index,
                 cleaning=cleaning, creases=bool(creases))
-    fr, frame_reason, blade, fold = _choose_frame(cloud.points, frame, base)
+    fr, frame_reason, blade, fold = _choose_frame(cloud.points, frame, base, neighbours)
+    del neighbours           # (208 MB at a million points: not kept through the fit)
     fit = _fit_chosen(fr, frame_reason, blade, base=base, blade_only=blade_only, **opts)
     if frame != "auto" or not isinstance(fr, PlaneFrame):
         return fit
@@ -748,7 +752,8 @@ def _petiole_record(midrib) -> dict:
             "direction": midrib.petiole_direction.tolist(), "attachment": midrib.base.tolist()}
 
 
-def distances_3d(fit: LeafFit, points: np.ndarray) -> np.ndarray:
+def distances_3d(fit: LeafFit, points: np.ndarray, *, order: np.ndarray | None = None
+                 ) -> np.ndarray:
     """Distance (scan units) from each scan point (n, 3) to the fitted surface in scan
     coordinates: to its mesh, refined 4 times per edge for CUB and for any fit in a midrib
     frame (there flat triangles in (s, t, h) are curved in scan coordinates, and the mesh of
@@ -761,17 +766,16 @@ def distances_3d(fit: LeafFit, points: np.ndarray) -> np.ndarray:
     from ._distance import mesh_distances
 
     verts, faces = fit.mesh_arrays(resolution=4 if fit.curved_between_vertices else None)
-    return mesh_distances(verts, faces, np.asarray(points, float))
+    return mesh_distances(verts, faces, np.asarray(points, float), order=order)
 
 
 def _with_3d_stats(fit: LeafFit, points: np.ndarray) -> LeafFit:
     """Add the 3D distances from the fitted points (scan coordinates) to the surface."""
-    from scipy.spatial import cKDTree
+    from ..scans._knn import SortedTree
 
-    from ..scans._knn import knn_query
-
-    d = distances_3d(fit, points)
-    nn, _ = knn_query(cKDTree(points), points, 2)
+    tree = SortedTree(points)        # (its grid order serves the distances too)
+    d = distances_3d(fit, points, order=tree.order)
+    nn, _ = tree.self_knn(2)
     spacing = float(np.median(nn[:, 1]))
     st = dict(fit.stats)
     st.update(rms_3d=float(np.sqrt(np.mean(d ** 2))), max_3d=float(d.max()),
@@ -823,15 +827,18 @@ def _as_cloud(scan, *, units, columns) -> PointCloud:
     return cloud
 
 
-def _choose_frame(points: np.ndarray, frame: str, base):
+def _choose_frame(points: np.ndarray, frame: str, base, neighbours=None):
     """(frame object, reason, blade mask over ``points``, the plane frame's
     :class:`~leafsurf.fitting.frame.FoldCheck` or None when the midrib frame was asked for).
+    ``neighbours``: the 3D nearest neighbours of ``points`` that the cleaning found
+    (:attr:`leafsurf.scans.clean.CleanReport.knn`), for the fold check.
     (Errors do not name the scan: :func:`fit_leaf`'s wrapper does.)"""
     if frame == "midrib":
         plane_check = None
     else:                     # (checked once: the near-fold test of fit_leaf reuses it)
         plane = fit_plane_frame(points)
-        plane_check = (plane, check_height_field(plane.to_local(points)))
+        plane_check = (plane, check_height_field(plane.to_local(points),
+                                                 neighbours=neighbours))
     if frame == "plane":
         fr, fold = plane_check
         if not fold.is_height_field:
