@@ -37,6 +37,8 @@ from functools import cached_property
 
 import numba
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from scipy.special import gammaincinv
 
@@ -718,6 +720,9 @@ class DenoisedSurface:
         self.bandwidth = h
         #: (n,) self-influence ``dz_smooth_i / dz_i`` of each data point.
         self.leverage = lev * weights
+        #: (n,) bool: data points of a line feature whose ``z_smooth`` is not this smooth
+        #: field's (see :func:`denoise`, **Creases**)
+        self.crease_points = np.zeros(len(points), bool)
 
     # evaluation ---------------------------------------------------------------------------
     def _fits(self, x: np.ndarray, y: np.ndarray, scales: np.ndarray, variance: bool = True):
@@ -840,7 +845,7 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
             scales=(1.25, 1.75, 2.5, 3.5, 5.0, 7.0), bandwidth: float | None = None,
             gamma: float = 2.5, cutoff: float = 2.0, robust: bool = True,
             n_iter: int = 2, tukey_c: float = 4.685, k: int = 12,
-            local_noise: bool = True) -> DenoisedSurface:
+            local_noise: bool = True, creases: bool = True) -> DenoisedSurface:
     """Smooth a noisy height field with a robust, feature-preserving local quadratic fit.
 
     The surface at a location is the value of a local quadratic ``z = f(x, y)`` fitted by
@@ -948,6 +953,7 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     inverse[order] = np.arange(len(order))
     dist, idx = _knn(pts[order], k)
     est = _noise_from_knn(pts[order], dist, idx, "quadric")
+    crease_free = _crease_free_rms(est.per_point ** 2, idx)
     idx = order[idx[inverse]]                          # neighbourhoods in the input's indices
     s = est.spacing
     if sigma is None:
@@ -991,7 +997,62 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
         # the cost)
         surf = DenoisedSurface(pts, weights=w, **kw,
                                picks=None if i == 0 else surf.scale_index)
+    if creases and robust:
+        surf = _keep_line_features(pts, surf, w, kw, max(sig, crease_free))
     return surf
+
+
+def _keep_line_features(pts: np.ndarray, surf: DenoisedSurface, w: np.ndarray,
+                        kw: dict, scale: float) -> DenoisedSurface:
+    """``surf`` with the line features it smoothed away put back (see :func:`denoise`,
+    **Creases**); ``surf`` itself where there are none. ``w`` are the robust weights of
+    its last pass, ``kw`` its other arguments, ``scale`` the noise RMS the features'
+    residuals are measured in (:func:`_crease_free_rms`), scan units."""
+    sig, s = scale, surf.spacing
+    feat = _line_features(pts, surf.residuals, sig, s)
+    if not feat.any():
+        return surf
+    # the smooth surface without the feature's points (they pulled it over a kernel's
+    # width); its residuals show the rest of the feature, and so on
+    for _ in range(_LINE_ROUNDS):
+        again = DenoisedSurface(pts, weights=np.where(feat, 0.0, w), **kw)
+        more = _line_features(pts, pts[:, 2] - again.z_smooth, sig, s) & ~feat
+        if not more.any():
+            break
+        feat |= more
+    z = again.z_smooth.copy()
+    idx = np.flatnonzero(feat)
+    z[idx] = _feature_heights(pts, idx, max(surf.sigma, sig))
+    again.z_smooth = z
+    again.crease_points = feat
+    again.__dict__.pop("residuals", None)
+    again.__dict__.pop("residual_rms", None)
+    return again
+
+
+#: the mean over the points of the least per-point noise variance of the 12-neighbour
+#: quadric fits that contain a point (:func:`_crease_free_rms`), for Gaussian noise of unit
+#: variance: 0.450-0.460 measured on scattered leaves of 3000-20000 points, noise 0.05-1
+#: (synthetic_leaf('ovate', 'cupped'); measured on the branch ``crease``)
+_MIN_S2_GAUSS = 0.453
+
+
+def _crease_free_rms(s2: np.ndarray, idx: np.ndarray) -> float:
+    """The noise RMS (tails included) from each point's best-fitting neighbourhood, scan
+    units: for point ``i`` the least per-point variance ``s2_j`` (:func:`noise_estimate`)
+    over the neighbourhoods ``idx[j]`` that contain it, averaged over the points and
+    divided by ``_MIN_S2_GAUSS``.
+
+    A crease raises the residuals of every neighbourhood that straddles it, but a point
+    near it also belongs to a neighbourhood on its own side that fits; an outlier spoils
+    every neighbourhood it is in. So this counts heavy tails as noise and resolved creases
+    not (the clean V-fold: :attr:`NoiseEstimate.rms` 3.9x the robust sigma, this 1.0x;
+    sugarbeet_ando_3, heavy-tailed: 2.2x and 2.3x)."""
+    val = np.where(np.isfinite(s2), s2, np.inf)
+    best = np.full(len(s2), np.inf)
+    np.minimum.at(best, idx.ravel(), np.repeat(val, idx.shape[1]))
+    ok = np.isfinite(best)
+    return float(np.sqrt(np.mean(best[ok]) / _MIN_S2_GAUSS)) if ok.any() else 0.0
 
 
 def _local_noise(pts: np.ndarray, resid: np.ndarray, sigma: float) -> np.ndarray:
@@ -1064,6 +1125,89 @@ def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, si
 
 
 # --------------------------------------------------------------------------- creases
+#: line features (:func:`_line_features`): a residual counts as large beyond
+#: ``_LINE_T * sigma``; its same-sign neighbours within ``_LINE_R`` spacings of at least
+#: ``_LINE_REL`` of its size must number ``_LINE_N`` and lie along a line (across / along
+#: spread below ``_LINE_RATIO``, along spread above a quarter of the radius); the feature
+#: is then every large residual connected to such a one by steps of ``_LINE_STEP``
+#: spacings.
+#: Chosen on the synthetic creased leaves and the eight shared scans (see denoise's notes).
+_LINE_T = 7.0
+_LINE_R = 5.0
+_LINE_REL = 0.3
+_LINE_N = 8
+_LINE_STEP = 2.5
+#: rounds of smoothing without the features found so far and looking for more
+_LINE_ROUNDS = 3
+_LINE_RATIO = 0.35
+#: a one-sided plane replaces a feature point's height where its mean square residual is
+#: within this many noise variances (else the point keeps its own height)
+_FEATURE_FIT = 4.0
+
+
+def _line_features(pts: np.ndarray, resid: np.ndarray, sigma: float,
+                   spacing: float) -> np.ndarray:
+    """The points whose residuals from a smooth surface are large, of one sign and lined
+    up with their neighbours' -- a crease or a narrow valley the surface rounded, not an
+    outlier (alone), nor a noisier patch (residuals of both signs, over an area). (n,) bool.
+
+    Parameters
+    ----------
+    pts : (n, 3) float
+        Height-field frame, scan units.
+    resid : (n,) float
+        ``z - z_smooth``, scan units (NaN where the surface has none).
+    sigma : float
+        Robust noise level, scan units (> 0).
+    spacing : float
+        Point spacing, scan units.
+    """
+    n = len(pts)
+    out = np.zeros(n, bool)
+    r = np.where(np.isfinite(resid), resid, 0.0)
+    big = np.abs(r) > _LINE_T * sigma
+    cand = np.flatnonzero(big)
+    if len(cand) < _LINE_N:
+        return out
+    tree = cKDTree(pts[cand, :2])                     # the large residuals only
+    sgn = np.sign(r)
+    for i, nb in zip(cand, tree.query_ball_point(pts[cand, :2], _LINE_R * spacing,
+                                                 workers=-1)):
+        j = cand[np.asarray(nb, np.int64)]
+        j = j[(sgn[j] == sgn[i]) & (np.abs(r[j]) >= _LINE_REL * abs(r[i]))]
+        if len(j) < _LINE_N:
+            continue
+        xy = pts[j, :2] - pts[j, :2].mean(axis=0)
+        lo, hi = np.linalg.eigvalsh(xy.T @ xy / len(j))
+        if hi > 0 and lo < _LINE_RATIO ** 2 * hi and hi > (0.25 * _LINE_R * spacing) ** 2:
+            out[i] = True
+    if not out.any():
+        return out
+    # the whole of each feature: the connected sets of large residuals within _LINE_STEP
+    # spacings of each other that contain a lined-up one (of either sign: a rounded crease
+    # leaves residuals of one sign along it and of the other beside it)
+    pairs = tree.query_pairs(_LINE_STEP * spacing, output_type="ndarray")
+    m = len(cand)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+    _, label = connected_components(graph, directed=False)
+    out[cand] = np.isin(label, np.unique(label[out[cand]]))
+    return out
+
+
+def _feature_heights(pts: np.ndarray, idx: np.ndarray, sigma: float) -> np.ndarray:
+    """Heights at the line-feature points ``idx``: the best one-sided plane's
+    (:func:`_one_sided` over ``_CREASE_K`` neighbours) where it fits its half-disc within
+    ``_FEATURE_FIT`` noise variances -- a point beside a V-fold's crease --, else the
+    point's own height (the bottom of a valley narrower than any kernel). (m,) float."""
+    k = min(_CREASE_K, len(pts))
+    _, nb = cKDTree(pts[:, :2]).query(pts[idx, :2], k=k, workers=-1)
+    z = pts[idx, 2].copy()
+    for start in range(0, len(idx), _CREASE_CHUNK):
+        sl = slice(start, start + _CREASE_CHUNK)
+        one, _, score = _one_sided(pts, nb[sl], idx[sl], np.zeros(len(idx[sl])))
+        ok = score <= _FEATURE_FIT * sigma ** 2
+        z[sl] = np.where(ok, one, z[sl])
+    return z
 #: neighbours of the one-sided robust plane fits of :func:`restore_creases`
 _CREASE_K = 24
 #: a point is a crease candidate where the mean square residual of the smooth surface over
@@ -1138,17 +1282,18 @@ def restore_creases(points, z_smooth, *, sigma: float, noise_rms: float | None =
     cand = np.flatnonzero(crease)
     for start in range(0, len(cand), _CREASE_CHUNK):
         idx = cand[start:start + _CREASE_CHUNK]
-        out[idx], better = _one_sided(pts, nb[idx], idx, smooth_ms[idx])
+        out[idx], better, _ = _one_sided(pts, nb[idx], idx, smooth_ms[idx])
         crease[idx[~better]] = False
         out[idx[~better]] = zs[idx[~better]]
     return out, crease
 
 
 def _one_sided(pts: np.ndarray, nb: np.ndarray, idx: np.ndarray,
-               smooth_ms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+               smooth_ms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The best one-sided plane fit at points ``idx`` over their neighbours ``nb`` (m, k):
     (height at each point, whether it fits the neighbourhood better than the smooth surface
-    did, its mean square residual ``smooth_ms``)."""
+    did -- its mean square residual ``smooth_ms`` --, the plane's weighted mean square
+    residual over its half-disc, scan units squared)."""
     q = pts[nb]                                        # (m, k, 3)
     d = q[:, :, :2] - pts[idx, None, :2]
     zz = q[:, :, 2]
@@ -1174,5 +1319,5 @@ def _one_sided(pts: np.ndarray, nb: np.ndarray, idx: np.ndarray,
     one = c[np.arange(len(idx)), best, 0]
     # replace only where the one-sided plane explains the neighbourhood better than the
     # smooth surface does (a kink, not a curved patch the smooth surface follows)
-    better = score[np.arange(len(idx)), best] < 0.5 * smooth_ms
-    return one, better
+    s = score[np.arange(len(idx)), best]
+    return one, s < 0.5 * smooth_ms, s

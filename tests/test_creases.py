@@ -1,0 +1,90 @@
+"""Creases under the default rule (issue 20, item 3): the denoiser keeps the line features the
+data resolves (a V-fold's crease, a valley 2-3 spacings wide) on synthetic creased straps with
+known truth (:func:`leafsurf.scans.synthetic.creased_leaf`, 6000 points as in
+benchmarks/bench_creases.py), and finds none on the shared scans, whose denoised surfaces (and
+so benchmarks/bench_noisy.py's fits) stay exactly as they were."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from leafsurf.fitting.denoise import denoise
+from leafsurf.scans.synthetic import creased_leaf
+from common import SCAN_DIR
+
+
+def deviation(surf, leaf) -> tuple[float, float]:
+    """RMS and maximum |z_smooth - truth| at the samples, as fractions of the true z-range."""
+    p = leaf.points
+    truth = leaf.truth(p[:, 0], p[:, 1])
+    d = np.abs(surf.z_smooth - truth)
+    d = d[np.isfinite(d)]
+    zr = float(np.ptp(truth))
+    return float(np.sqrt(np.mean(d ** 2))) / zr, float(d.max()) / zr
+
+
+@pytest.fixture(scope="module")
+def vfold():
+    leaf = creased_leaf("vfold", seed=1)
+    return leaf, denoise(leaf.points), denoise(leaf.points, creases=False)
+
+
+def test_clean_vfold_keeps_its_crease(vfold):
+    """Clean V-fold: the plain local quadratics are 0.42 % RMS and 5.7 % at most off the true
+    surface; keeping the crease, 0.14 % and 4.8 % (measured). The features lie along the
+    fold (|t| < 1.5, the strap 10 wide)."""
+    leaf, surf, plain = vfold
+    (rms, mx), (rms0, mx0) = deviation(surf, leaf), deviation(plain, leaf)
+    assert rms0 > 0.004 and mx0 > 0.05
+    assert rms < 0.4 * rms0 and mx < 0.05
+    f = surf.crease_points
+    assert f.sum() > 100 and np.percentile(np.abs(leaf.points[f, 1]), 90) < 1.5
+    assert not plain.crease_points.any()
+
+
+def test_vfold_with_little_noise_keeps_its_crease():
+    """0.1 % noise: plain 0.47 % RMS (4.7x the noise), 6.0 % max; now 0.22 %, 3.8 %."""
+    leaf = creased_leaf("vfold", noise_percent=0.1, seed=1)
+    rms, mx = deviation(denoise(leaf.points), leaf)
+    assert rms < 0.003 and mx < 0.045
+
+
+@pytest.mark.parametrize("kind, rms_max", [("valley2", 0.02), ("valley3", 0.02)])
+def test_clean_valleys_two_and_three_spacings_wide_survive(kind, rms_max):
+    """A valley 2 or 3 spacings wide: the plain fits are 10.4 % and 9.7 % RMS off the truth
+    (they treat the valley's bottom as outliers and smooth the rest over it); with the
+    features kept 1.3 % and 1.4 % (max 17 % and 22 %: the valleys' shallow edges)."""
+    leaf = creased_leaf(kind, seed=1)
+    surf = denoise(leaf.points)
+    rms, _ = deviation(surf, leaf)
+    assert rms < rms_max
+    valley = np.abs(leaf.points[:, 1] - 2.5) < 1.0
+    assert surf.crease_points[valley].mean() > 0.3
+    assert np.mean(np.abs(leaf.points[surf.crease_points, 1] - 2.5) < 1.5) > 0.8
+
+
+@pytest.mark.parametrize("name", ["sugarbeet_ando_3", "soybean_ando_2"])
+def test_shared_scans_have_no_line_features(name):
+    """The heavy-tailed noise of the shared scans (sugarbeet_ando_3: noise RMS 2.2x its robust
+    sigma) makes no line feature: their denoised surfaces are exactly the plain ones."""
+    from leafsurf.fitting.fit import fit_leaf
+    import leafsurf.fitting.denoise as dn
+
+    seen = []
+    real = dn.denoise
+
+    def spy(data, **kw):                 # the fit's own height-field data, not a mock
+        surf = real(data, **kw)
+        seen.append((data, surf))
+        return surf
+
+    dn.denoise = spy
+    try:
+        fit_leaf(SCAN_DIR / f"{name}.xyz", accuracy="5%", approximate=False,
+                 triangles="delaunay")
+    finally:
+        dn.denoise = real
+    data, surf = seen[0]
+    assert not surf.crease_points.any()
+    np.testing.assert_array_equal(surf.z_smooth, real(data, creases=False).z_smooth)
