@@ -3,8 +3,12 @@ midrib, or with a valley 1-3 point spacings wide (:func:`leafsurf.scans.syntheti
 clean and with noise of 0.1-3 % of the z-range, fitted at 1 % with the default rule
 (``'denoised'``) and the seed's (``'max'``), against the TRUE surface.
 
-Run:  python benchmarks/bench_creases.py           (LIN and CUB, about 2 minutes on 2 cores)
+Run:  python benchmarks/bench_creases.py           (LIN and CUB, every kind and noise: the
+                                                   default rule's compact fits of creased
+                                                   leaves take 30-300 s each under load)
       python benchmarks/bench_creases.py --quick   (LIN, clean and 1 % noise)
+      python benchmarks/bench_creases.py --kinds vfold --noises 0 0.1 --methods lin
+Writes benchmarks/results/bench_creases.md (the rows it ran).
 
 Columns: rms% / max% the RMS and maximum deviation of the fit from the true surface over the
 samples' (x, y), along the fit's normal, in % of the true z-range; pts the fitted points;
@@ -23,6 +27,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 
 def deviation(fit, leaf) -> tuple[float, float]:
@@ -44,12 +49,17 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--kinds", nargs="+", choices=sorted(CREASES), default=list(CREASES))
+    ap.add_argument("--noises", nargs="+", type=float, default=None,
+                    help="noise levels, %% of the z-range")
+    ap.add_argument("--methods", nargs="+", choices=("lin", "cub"), default=None)
     args = ap.parse_args(argv)
-    methods = ("lin",) if args.quick else ("lin", "cub")
-    noises = (0.0, 1.0) if args.quick else (0.0, 0.1, 0.5, 1.0, 3.0)
+    methods = args.methods or (("lin",) if args.quick else ("lin", "cub"))
+    noises = args.noises or ((0.0, 1.0) if args.quick else (0.0, 0.1, 0.5, 1.0, 3.0))
+    rows = []
     print(f"{'leaf':8s} {'noise%':>6s} {'m':3s} | {'default rms% max% pts':>22s} | "
           f"{'seed rms% max% pts':>20s} | rms/noise def seed")
-    for kind in CREASES:
+    for kind in args.kinds:
         for pct in noises:
             leaf = creased_leaf(kind, noise_percent=pct, seed=1)
             for method in methods:
@@ -65,6 +75,20 @@ def main(argv=None) -> int:
                       f"{cols[0][2]:6d} | {cols[1][0]:6.2f} {cols[1][1]:6.2f} {cols[1][2]:6d} | "
                       f"{ratio} | creases {cols[2][0]:.2f} {cols[2][1]:.2f} {cols[2][2]}",
                       flush=True)
+                rows.append([kind, f"{pct:g}", method.upper(),
+                             *(f"{v:.2f}" for v in cols[0][:2]), str(cols[0][2]),
+                             *(f"{v:.2f}" for v in cols[1][:2]), str(cols[1][2]),
+                             "" if pct == 0 else f"{cols[0][0] / pct:.2f}",
+                             "" if pct == 0 else f"{cols[1][0] / pct:.2f}"])
+    from _results import write_results
+    write_results("bench_creases", "Creased synthetic leaves at 1 %: default rule against the "
+                  "seed's, against the true surface",
+                  ["leaf", "noise %", "method", "default RMS %", "default max %",
+                   "default points", "seed RMS %", "seed max %", "seed points",
+                   "default RMS / noise", "seed RMS / noise"], rows,
+                  notes="Deviations from the TRUE surface at the samples' (x, y), % of the "
+                  "true z-range. Targets (issue 20): clean: default RMS within 10 % of the "
+                  "seed's, default max <= 3 %; noisy: default RMS <= 0.7 x the noise.")
     return 0
 
 

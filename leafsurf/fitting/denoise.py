@@ -663,6 +663,11 @@ class DenoisedSurface:
         Smoothed heights at the data points, scan units.
     weights : (n,) float
         Robust (Tukey) weights in [0, 1]; 0 for points rejected as outliers.
+    crease_points : (n,) bool
+        Points of a line feature (a crease, a narrow valley) that :func:`denoise` kept: their
+        ``z_smooth`` is a one-sided plane's height or their own, not this smooth field's
+        (``surf(x, y)`` is the smooth field everywhere; the features' points were left out
+        of it).
     scale_index : (n,) int
         The ICI pick at each data point (index into ``bandwidths``; -1 where none).
     bandwidth : (n,) float
@@ -883,6 +888,26 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     noise; the synthetic groove keeps its depth exactly (benchmarks/bench_noisy.py,
     tests/test_denoise.py).
 
+    **Creases** (``creases=True``, with ``robust``). A local quadratic cannot follow a
+    crease (a V-fold along a midrib) nor a valley narrower than its kernel: at its smallest
+    bandwidth it still rounds them, and the Tukey weights reject a narrow valley's bottom as
+    outliers. A crease and an outlier differ in their neighbours: an outlier stands alone,
+    a noisier patch has residuals of both signs over an area, a rounded crease leaves large
+    residuals of one sign *lined up* along it (:func:`_line_features`: beyond 7 times the
+    noise RMS without the creases' share, :func:`_crease_free_rms`; at least 8 of one sign
+    and comparable size within 5 spacings, their spread across the line under 0.35 of that
+    along it). Where there are such features, the surface is smoothed again without their
+    points (three rounds, each finding what the last one's residuals show), and the
+    feature points keep the height of their best one-sided plane (the half-disc that the
+    crease does not cross, as in ENO stencils and the piecewise fits of sharp-feature MLS,
+    Fleishman, Cohen-Or & Silva 2005) where it fits within the noise, else their own: the
+    seed rule's value, only there. Measured (tests/test_creases.py, surface against the
+    truth, % of the z-range): clean V-fold 0.42 -> 0.14 RMS, 5.7 -> 4.8 max; 0.1 % noise
+    0.47 -> 0.22 RMS; clean valleys 2 and 3 spacings wide 10.4 -> 1.3 and 9.7 -> 1.4 RMS.
+    From 0.5 % noise on, a V-fold's rounding (3 noise sigmas at the crease) is below the
+    detection and the surface is the plain one. None of the eight shared scans has such a
+    feature: their surfaces are unchanged (bit for bit).
+
     ``method='fixed'`` uses one bandwidth everywhere: ``bandwidth`` (scan units), default
     ``2 * s``.
 
@@ -919,6 +944,8 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
         Neighbourhood size of the noise and spacing estimates.
     local_noise : bool
         Widen the ICI intervals where the scan is locally noisier (see above).
+    creases : bool
+        Keep the line features the data resolves (see above; :attr:`DenoisedSurface.crease_points`).
 
     Returns
     -------
