@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from common import SCAN_DIR
 
 from leafsurf.fitting.denoise import denoise
 from leafsurf.scans.synthetic import creased_leaf
-from common import SCAN_DIR
 
 
 def deviation(surf, leaf) -> tuple[float, float]:
@@ -68,8 +68,8 @@ def test_clean_valleys_two_and_three_spacings_wide_survive(kind, rms_max):
 def test_shared_scans_have_no_line_features(name):
     """The heavy-tailed noise of the shared scans (sugarbeet_ando_3: noise RMS 2.2x its robust
     sigma) makes no line feature: their denoised surfaces are exactly the plain ones."""
-    from leafsurf.fitting.fit import fit_leaf
     import leafsurf.fitting.denoise as dn
+    from leafsurf.fitting.fit import fit_leaf
 
     seen = []
     real = dn.denoise

@@ -1073,8 +1073,9 @@ def _crease_free_rms(s2: np.ndarray, idx: np.ndarray) -> float:
     A crease raises the residuals of every neighbourhood that straddles it, but a point
     near it also belongs to a neighbourhood on its own side that fits; an outlier spoils
     every neighbourhood it is in. So this counts heavy tails as noise and resolved creases
-    not (the clean V-fold: :attr:`NoiseEstimate.rms` 3.9x the robust sigma, this 1.0x;
-    sugarbeet_ando_3, heavy-tailed: 2.2x and 2.3x)."""
+    not (the V-fold of :func:`leafsurf.scans.synthetic.creased_leaf` with 0.1 % noise:
+    :attr:`NoiseEstimate.rms` 4.0x the true noise, this 1.4x; sugarbeet_ando_3, whose noise
+    is heavy-tailed: 2.2x and 2.3x its robust sigma)."""
     val = np.where(np.isfinite(s2), s2, np.inf)
     best = np.full(len(s2), np.inf)
     np.minimum.at(best, idx.ravel(), np.repeat(val, idx.shape[1]))
