@@ -1,5 +1,5 @@
-"""Creases under the default rule (issue 20, item 3): the denoiser keeps the line features the
-data resolves (a V-fold's crease, a valley 2-3 spacings wide) on synthetic creased straps with
+"""Creases (issue 20, item 3): the denoiser with ``creases=True`` (opt-in for now: see
+:func:`leafsurf.fitting.denoise.denoise`) keeps the line features the data resolves (a V-fold's crease, a valley 2-3 spacings wide) on synthetic creased straps with
 known truth (:func:`leafsurf.scans.synthetic.creased_leaf`, 6000 points as in
 benchmarks/bench_creases.py), and finds none on the shared scans, whose denoised surfaces (and
 so benchmarks/bench_noisy.py's fits) stay exactly as they were."""
@@ -27,7 +27,7 @@ def deviation(surf, leaf) -> tuple[float, float]:
 @pytest.fixture(scope="module")
 def vfold():
     leaf = creased_leaf("vfold", seed=1)
-    return leaf, denoise(leaf.points), denoise(leaf.points, creases=False)
+    return leaf, denoise(leaf.points, creases=True), denoise(leaf.points)
 
 
 def test_clean_vfold_keeps_its_crease(vfold):
@@ -46,7 +46,7 @@ def test_clean_vfold_keeps_its_crease(vfold):
 def test_vfold_with_little_noise_keeps_its_crease():
     """0.1 % noise: plain 0.47 % RMS (4.7x the noise), 6.0 % max; now 0.22 %, 3.8 %."""
     leaf = creased_leaf("vfold", noise_percent=0.1, seed=1)
-    rms, mx = deviation(denoise(leaf.points), leaf)
+    rms, mx = deviation(denoise(leaf.points, creases=True), leaf)
     assert rms < 0.003 and mx < 0.045
 
 
@@ -56,7 +56,7 @@ def test_clean_valleys_two_and_three_spacings_wide_survive(kind, rms_max):
     (they treat the valley's bottom as outliers and smooth the rest over it); with the
     features kept 1.3 % and 1.4 % (max 17 % and 22 %: the valleys' shallow edges)."""
     leaf = creased_leaf(kind, seed=1)
-    surf = denoise(leaf.points)
+    surf = denoise(leaf.points, creases=True)
     rms, _ = deviation(surf, leaf)
     assert rms < rms_max
     valley = np.abs(leaf.points[:, 1] - 2.5) < 1.0
@@ -67,7 +67,8 @@ def test_clean_valleys_two_and_three_spacings_wide_survive(kind, rms_max):
 @pytest.mark.parametrize("name", ["sugarbeet_ando_3", "soybean_ando_2"])
 def test_shared_scans_have_no_line_features(name):
     """The heavy-tailed noise of the shared scans (sugarbeet_ando_3: noise RMS 2.2x its robust
-    sigma) makes no line feature: their denoised surfaces are exactly the plain ones."""
+    sigma) makes no line feature: their denoised surfaces with ``creases=True`` are exactly
+    the plain ones (so benchmarks/bench_noisy.py's fits would not change with it on)."""
     import leafsurf.fitting.denoise as dn
     from leafsurf.fitting.fit import fit_leaf
 
@@ -75,7 +76,7 @@ def test_shared_scans_have_no_line_features(name):
     real = dn.denoise
 
     def spy(data, **kw):                 # the fit's own height-field data, not a mock
-        surf = real(data, **kw)
+        surf = real(data, **kw, creases=True)
         seen.append((data, surf))
         return surf
 
@@ -87,4 +88,4 @@ def test_shared_scans_have_no_line_features(name):
         dn.denoise = real
     data, surf = seen[0]
     assert not surf.crease_points.any()
-    np.testing.assert_array_equal(surf.z_smooth, real(data, creases=False).z_smooth)
+    np.testing.assert_array_equal(surf.z_smooth, real(data).z_smooth)

@@ -67,15 +67,16 @@ def test_vfold_keeps_its_crease_with_the_seed_rule():
 
 
 def test_restored_creases_keep_the_vfold_crease():
-    """``restore_creases`` on the plain local quadratics (``denoise(creases=False)``, which
-    round the clean V-fold's crease: 5.7 % of the z-range off the truth) puts the crease back
-    along the fold; ``fit_leaf(creases=True)`` stays opt-in and within 5 % of the truth."""
+    """The default rule's fit of a clean V-folded strap at 1 %: its maximum deviation from the
+    true surface is 6.7 % without the creases restored, 4.3 % (LIN) with them
+    (``creases=True``; issue 20 asks for 3 %); the restored crease points lie along the
+    fold."""
     from leafsurf.fitting.denoise import denoise, noise_estimate, restore_creases
 
     leaf = creased_leaf("vfold", seed=1)              # 6000 points, as bench_creases.py
     p = leaf.points
     est = noise_estimate(p)
-    surf = denoise(p, sigma=est.sigma, creases=False)
+    surf = denoise(p, sigma=est.sigma)
     z, crease = restore_creases(p, surf.z_smooth, sigma=est.sigma, noise_rms=surf.noise_rms)
     assert crease.any() and np.percentile(np.abs(p[crease, 1]), 90) < 1.5
     truth = leaf.truth(*p[:, :2].T)

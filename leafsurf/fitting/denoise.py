@@ -850,7 +850,7 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
             scales=(1.25, 1.75, 2.5, 3.5, 5.0, 7.0), bandwidth: float | None = None,
             gamma: float = 2.5, cutoff: float = 2.0, robust: bool = True,
             n_iter: int = 2, tukey_c: float = 4.685, k: int = 12,
-            local_noise: bool = True, creases: bool = True) -> DenoisedSurface:
+            local_noise: bool = True, creases: bool = False) -> DenoisedSurface:
     """Smooth a noisy height field with a robust, feature-preserving local quadratic fit.
 
     The surface at a location is the value of a local quadratic ``z = f(x, y)`` fitted by
@@ -888,7 +888,7 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     noise; the synthetic groove keeps its depth exactly (benchmarks/bench_noisy.py,
     tests/test_denoise.py).
 
-    **Creases** (``creases=True``, with ``robust``). A local quadratic cannot follow a
+    **Creases** (``creases=True``, with ``robust``; opt-in for now, see below). A local quadratic cannot follow a
     crease (a V-fold along a midrib) nor a valley narrower than its kernel: at its smallest
     bandwidth it still rounds them, and the Tukey weights reject a narrow valley's bottom as
     outliers. A crease and an outlier differ in their neighbours: an outlier stands alone,
@@ -906,7 +906,10 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     0.47 -> 0.22 RMS; clean valleys 2 and 3 spacings wide 10.4 -> 1.3 and 9.7 -> 1.4 RMS.
     From 0.5 % noise on, a V-fold's rounding (3 noise sigmas at the crease) is below the
     detection and the surface is the plain one. None of the eight shared scans has such a
-    feature: their surfaces are unchanged (bit for bit).
+    feature: their surfaces are unchanged (bit for bit). Off by default until the strap
+    template of tests/test_grass.py agrees: with it the noise-free gapped V-fold strap's LIN
+    5 % fit keeps its keel with 38 points instead of 43, and the template's width at 75 % of
+    the length is then 10.8 % off the strap's (limit 10 %; 7.2 % without).
 
     ``method='fixed'`` uses one bandwidth everywhere: ``bandwidth`` (scan units), default
     ``2 * s``.
@@ -945,7 +948,8 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     local_noise : bool
         Widen the ICI intervals where the scan is locally noisier (see above).
     creases : bool
-        Keep the line features the data resolves (see above; :attr:`DenoisedSurface.crease_points`).
+        Keep the line features the data resolves (see above;
+        :attr:`DenoisedSurface.crease_points`).
 
     Returns
     -------
