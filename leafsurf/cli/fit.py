@@ -71,7 +71,8 @@ def _cmd_fit(args) -> int:
                        max_points=args.max_points, clean=not args.no_clean, units=args.units,
                        columns=_columns(args.columns), approximate=args.approximate,
                        base=args.base, blade_only=args.blade_only,
-                       triangles=args.triangles, progress=progress)
+                       triangles=args.triangles, creases=not args.no_creases,
+                       progress=progress)
     finally:
         if bar is not None:
             bar.close()
@@ -217,6 +218,9 @@ def register(sub) -> None:
                    "ambiguous (midrib frame)")
     f.add_argument("--blade-only", action="store_true",
                    help="leave a scanned petiole out of a plane-frame fit too")
+    f.add_argument("--no-creases", action="store_true",
+                   help="with the 'denoised' rule: smooth over creases and narrow valleys "
+                   "too (default: keep the ones the data resolves, e.g. a V-folded midrib)")
     g = f.add_mutually_exclusive_group()
     g.add_argument("--approximate", dest="approximate", action="store_true", default=None,
                    help="least-squares vertex heights over all points (default for every "

@@ -853,7 +853,7 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
             scales=(1.25, 1.75, 2.5, 3.5, 5.0, 7.0), bandwidth: float | None = None,
             gamma: float = 2.5, cutoff: float = 2.0, robust: bool = True,
             n_iter: int = 2, tukey_c: float = 4.685, k: int = 12,
-            local_noise: bool = True, creases: bool = False) -> DenoisedSurface:
+            local_noise: bool = True, creases: bool = True) -> DenoisedSurface:
     """Smooth a noisy height field with a robust, feature-preserving local quadratic fit.
 
     The surface at a location is the value of a local quadratic ``z = f(x, y)`` fitted by
@@ -1047,10 +1047,13 @@ def _keep_line_features(pts: np.ndarray, surf: DenoisedSurface, w: np.ndarray,
     if not feat.any():
         return surf
     # the smooth surface without the feature's points (they pulled it over a kernel's
-    # width); its residuals show the rest of the feature, and so on
+    # width); its residuals show the rest of the feature, and so on: new lined-up runs,
+    # and large residuals next to the feature found so far (its ends and its edges, where
+    # the support of a line is one-sided)
     for _ in range(_LINE_ROUNDS):
         again = DenoisedSurface(pts, weights=np.where(feat, 0.0, w), **kw)
-        more = _line_features(pts, pts[:, 2] - again.z_smooth, sig, s) & ~feat
+        resid = pts[:, 2] - again.z_smooth
+        more = (_line_features(pts, resid, sig, s) | _next_to(pts, feat, resid, sig, s)) & ~feat
         if not more.any():
             break
         feat |= more
@@ -1168,12 +1171,12 @@ def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, si
 #: spacings.
 #: Chosen on the synthetic creased leaves and the eight shared scans (see denoise's notes).
 _LINE_T = 7.0
-_LINE_R = 5.0
+_LINE_R = 7.0
 _LINE_REL = 0.3
 _LINE_N = 8
 _LINE_STEP = 2.5
 #: rounds of smoothing without the features found so far and looking for more
-_LINE_ROUNDS = 3
+_LINE_ROUNDS = 8
 _LINE_RATIO = 0.35
 #: a one-sided plane replaces a feature point's height where its mean square residual is
 #: within this many noise variances (else the point keeps its own height)
@@ -1229,6 +1232,21 @@ def _line_features(pts: np.ndarray, resid: np.ndarray, sigma: float,
     return out
 
 
+def _next_to(pts: np.ndarray, feat: np.ndarray, resid: np.ndarray, sigma: float,
+             spacing: float) -> np.ndarray:
+    """The points with large residuals (beyond ``_LINE_T * sigma``) within ``_LINE_STEP``
+    spacings of a feature point ``feat``: a line feature's continuation, which needs no
+    support of its own (hysteresis, as in edge tracking). (n,) bool."""
+    r = np.where(np.isfinite(resid), resid, 0.0)
+    big = np.flatnonzero((np.abs(r) > _LINE_T * sigma) & ~feat)
+    out = np.zeros(len(pts), bool)
+    if len(big) == 0 or not feat.any():
+        return out
+    d, _ = cKDTree(pts[feat, :2]).query(pts[big, :2], k=1, workers=-1)
+    out[big[d <= _LINE_STEP * spacing]] = True
+    return out
+
+
 def _feature_heights(pts: np.ndarray, idx: np.ndarray, sigma: float) -> np.ndarray:
     """Heights at the line-feature points ``idx``: the best one-sided plane's
     (:func:`_one_sided` over ``_CREASE_K`` neighbours) where it fits its half-disc within
@@ -1239,96 +1257,25 @@ def _feature_heights(pts: np.ndarray, idx: np.ndarray, sigma: float) -> np.ndarr
     z = pts[idx, 2].copy()
     for start in range(0, len(idx), _CREASE_CHUNK):
         sl = slice(start, start + _CREASE_CHUNK)
-        one, _, score = _one_sided(pts, nb[sl], idx[sl], np.zeros(len(idx[sl])))
+        one, score = _one_sided(pts, nb[sl], idx[sl])
         ok = score <= _FEATURE_FIT * sigma ** 2
         z[sl] = np.where(ok, one, z[sl])
     return z
-#: neighbours of the one-sided robust plane fits of :func:`restore_creases`
+
+
+#: neighbours of the one-sided plane fits of :func:`_feature_heights`
 _CREASE_K = 24
-#: a point is a crease candidate where the mean square residual of the smooth surface over
-#: its neighbours exceeds this many times the noise variance (the noise's own is 1 within
-#: about sqrt(2 / k)). 8 leaves the Ando scans as they were (no point of soybean_ando_1 or _3
-#: passes it; at 2.2 they gained 5-12 % crease points and LIN 2.1-2.4x the points) and
-#: keeps the clean V-fold's crease (3.7 % of its points)
-_CREASE_MS = 8.0
 #: directions of the one-sided stencils
 _CREASE_DIRS = 8
 #: points per batch of one-sided fits
 _CREASE_CHUNK = 20_000
 
 
-def restore_creases(points, z_smooth, *, sigma: float, noise_rms: float | None = None,
-                    k: int = _CREASE_K) -> tuple[np.ndarray, np.ndarray]:
-    """Put back the creases a smooth surface rounded: a V-fold along a midrib, a valley a
-    few spacings wide.
-
-    A local quadratic cannot follow a crease (a kink in the surface), so
-    :func:`denoise` rounds it off by about the slope change times its smallest bandwidth:
-    near the crease the smooth surface misses the points by far more than the noise does.
-    Where the mean square residual ``(z - z_smooth)^2`` over a point's ``k`` neighbours
-    exceeds ``_CREASE_MS`` times the noise variance, and a one-sided plane fits that
-    neighbourhood at least twice as well as the smooth surface, the height there is
-    replaced by the one-sided plane's: the best of the planes through the point's
-    neighbours in a half-disc on one side of it (the stencil choice of ENO schemes), so
-    that a point near a crease takes its own side's plane and no neighbour across the
-    crease pulls it -- the piecewise fit of robust / sharp-feature MLS (Fleishman, Cohen-Or
-    & Silva 2005; Oztireli, Guennebaud & Gross 2009).
-
-    Parameters
-    ----------
-    points : (n, 3) float
-        Height-field frame, scan units.
-    z_smooth : (n,) float
-        The smooth surface at the points (NaN where it has none).
-    sigma : float
-        Robust noise standard deviation, scan units.
-    noise_rms : float, optional
-        Noise RMS with its tails (default ``sigma``): the standard error of the residuals'
-        mean is ``noise_rms / sqrt(k)``.
-    k : int
-        Neighbours of each fit.
-
-    Returns
-    -------
-    z : (n,) float
-        ``z_smooth`` with the crease points' heights replaced.
-    crease : (n,) bool
-        The points replaced.
-    """
-    pts = check_array(points, "points", (None, 3))
-    zs = np.asarray(z_smooth, float)
-    n = len(pts)
-    k = min(int(k), n)
-    if k < 6:
-        return zs.copy(), np.zeros(n, bool)
-    sig = max(float(sigma), _SIGMA_FLOOR_REL * max(float(np.ptp(pts[:, 2])), 1e-300))
-    rms = max(sig, float(noise_rms) if noise_rms is not None else sig)
-    r = pts[:, 2] - zs
-    tree = cKDTree(pts[:, :2])
-    _, nb = tree.query(pts[:, :2], k=k, workers=-1)
-    rn = r[nb]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        smooth_ms = np.nanmean(rn ** 2, axis=1)
-    # candidates: the smooth surface misses the neighbourhood by far more than noise does
-    crease = np.isfinite(smooth_ms) & np.isfinite(zs)
-    crease &= smooth_ms > _CREASE_MS * rms ** 2
-    out = zs.copy()
-    cand = np.flatnonzero(crease)
-    for start in range(0, len(cand), _CREASE_CHUNK):
-        idx = cand[start:start + _CREASE_CHUNK]
-        out[idx], better, _ = _one_sided(pts, nb[idx], idx, smooth_ms[idx])
-        crease[idx[~better]] = False
-        out[idx[~better]] = zs[idx[~better]]
-    return out, crease
-
-
-def _one_sided(pts: np.ndarray, nb: np.ndarray, idx: np.ndarray,
-               smooth_ms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _one_sided(pts: np.ndarray, nb: np.ndarray,
+               idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The best one-sided plane fit at points ``idx`` over their neighbours ``nb`` (m, k):
-    (height at each point, whether it fits the neighbourhood better than the smooth surface
-    did -- its mean square residual ``smooth_ms`` --, the plane's weighted mean square
-    residual over its half-disc, scan units squared)."""
+    (height at each point, scan units; the plane's weighted mean square residual over its
+    half-disc, scan units squared)."""
     q = pts[nb]                                        # (m, k, 3)
     d = q[:, :, :2] - pts[idx, None, :2]
     zz = q[:, :, 2]
@@ -1351,8 +1298,5 @@ def _one_sided(pts: np.ndarray, nb: np.ndarray, idx: np.ndarray,
     ok = side.sum(axis=2) >= 6
     score = np.where(ok, np.sum(w * res ** 2, axis=2) / wsum, np.inf)
     best = np.argmin(score, axis=1)
-    one = c[np.arange(len(idx)), best, 0]
-    # replace only where the one-sided plane explains the neighbourhood better than the
-    # smooth surface does (a kink, not a curved patch the smooth surface follows)
-    s = score[np.arange(len(idx)), best]
-    return one, s < 0.5 * smooth_ms, s
+    rows = np.arange(len(idx))
+    return c[rows, best, 0], score[rows, best]

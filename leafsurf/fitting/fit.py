@@ -402,7 +402,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
              clean: bool = True, approximate: bool | None = None, units: str | None = None,
              columns: Sequence[int] | None = None, base=None, blade_only: bool = False,
              compact: bool | None = None, triangles: str = "auto",
-             gradient_neighbors: int = 20, creases: bool = False,
+             gradient_neighbors: int = 20, creases: bool = True,
              progress: Callable[[int, float], None] | None = None) -> LeafFit:
     """Fit a leaf scan with the greedy reduction.
 
@@ -475,10 +475,11 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     gradient_neighbors : int
         Neighbours of the local quadratic fit that estimates CUB vertex gradients.
     creases : bool
-        With ``rule='denoised'``: put back the creases (a V-fold midrib, a vein's valley) the
-        denoised surface rounded (:func:`leafsurf.fitting.denoise.restore_creases`). Off by
-        default: on the low-noise real scans it also fires on real detail and takes more
-        points (sugarbeet_ando_1 LIN 93 -> 117, maize leaf1 CUB 551 -> 826).
+        With ``rule='denoised'``: keep the line features the data resolves (a V-fold
+        midrib's crease, a valley a few spacings wide) in the denoised surface instead of
+        rounding them (:func:`leafsurf.fitting.denoise.denoise`, **Creases**);
+        ``extra['n_crease_points']`` counts the points taken for such features. On by
+        default; none of the eight shared scans has one (their fits are unchanged).
     progress : callable, optional
         ``progress(n_points, max_error)``, called during long reductions.
 
@@ -676,7 +677,7 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
                   creases: bool = False) -> "LeafFit":
     """:func:`fit_leaf` once its frame is chosen: the blade's points ``cloud.points[blade]``
     in frame ``fr``, their outline, noise, denoised surface, reduction and 3D statistics."""
-    from .denoise import denoise, noise_estimate, restore_creases
+    from .denoise import denoise, noise_estimate
 
     local = fr.to_local(cloud.points[blade])
     source_index = source_index[blade]
@@ -696,12 +697,9 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
     target = z
     n_crease = 0
     if rule == "denoised":
-        surf = denoise(data, sigma=noise.sigma)
+        surf = denoise(data, sigma=noise.sigma, creases=creases)
         target = np.where(np.isfinite(surf.z_smooth), surf.z_smooth, z)
-        if creases:              # a V-fold midrib, a vein's valley the smooth surface rounded
-            target, crease = restore_creases(data, target, sigma=noise.sigma,
-                                             noise_rms=surf.noise_rms)
-            n_crease = int(crease.sum())
+        n_crease = int(surf.crease_points.sum())
     ring = _orient_ring(initial_ring(outline, initial, spacing=outline.alpha / 2.5,
                                      source_index=source_index), xy)
     gradients = None
