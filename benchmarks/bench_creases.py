@@ -12,8 +12,8 @@ Writes benchmarks/results/bench_creases.md (the rows it ran).
 
 Columns: rms% / max% the RMS and maximum deviation of the fit from the true surface over the
 samples' (x, y), along the fit's normal, in % of the true z-range; pts the fitted points;
-rms/noise the RMS deviation from the truth over the noise RMS (noisy rows); "creases" the
-default rule with ``creases=True`` (rms% max% pts).
+rms/noise the RMS deviation from the truth over the noise RMS (noisy rows); "no creases" the
+default rule with ``creases=False`` (rms% max% pts: the surface smoothed over the creases).
 Targets: clean: default rms within 10 % of the seed's, default max <= 3 x 1 %;
 noisy: default rms <= 0.7 x the noise RMS.
 """
@@ -64,7 +64,7 @@ def main(argv=None) -> int:
             leaf = creased_leaf(kind, noise_percent=pct, seed=1)
             for method in methods:
                 cols = []
-                for rule, creases in (("denoised", False), ("max", False), ("denoised", True)):
+                for rule, creases in (("denoised", True), ("max", False), ("denoised", False)):
                     fit = fit_leaf(leaf.points, method=method, accuracy="1%", rule=rule,
                                    creases=creases)
                     cols.append((*deviation(fit, leaf), fit.n_points))
@@ -73,19 +73,21 @@ def main(argv=None) -> int:
                          f"{cols[0][0] / pct:6.2f} {cols[1][0] / pct:6.2f}")
                 print(f"{kind:8s} {pct:6.1f} {method:3s} | {cols[0][0]:7.2f} {cols[0][1]:6.2f} "
                       f"{cols[0][2]:6d} | {cols[1][0]:6.2f} {cols[1][1]:6.2f} {cols[1][2]:6d} | "
-                      f"{ratio} | creases {cols[2][0]:.2f} {cols[2][1]:.2f} {cols[2][2]}",
+                      f"{ratio} | no creases {cols[2][0]:.2f} {cols[2][1]:.2f} {cols[2][2]}",
                       flush=True)
                 rows.append([kind, f"{pct:g}", method.upper(),
                              *(f"{v:.2f}" for v in cols[0][:2]), str(cols[0][2]),
                              *(f"{v:.2f}" for v in cols[1][:2]), str(cols[1][2]),
                              "" if pct == 0 else f"{cols[0][0] / pct:.2f}",
-                             "" if pct == 0 else f"{cols[1][0] / pct:.2f}"])
+                             "" if pct == 0 else f"{cols[1][0] / pct:.2f}",
+                             *(f"{v:.2f}" for v in cols[2][:2]), str(cols[2][2])])
     from _results import write_results
     write_results("bench_creases", "Creased synthetic leaves at 1 %: default rule against the "
                   "seed's, against the true surface",
                   ["leaf", "noise %", "method", "default RMS %", "default max %",
                    "default points", "seed RMS %", "seed max %", "seed points",
-                   "default RMS / noise", "seed RMS / noise"], rows,
+                   "default RMS / noise", "seed RMS / noise", "no-creases RMS %",
+                   "no-creases max %", "no-creases points"], rows,
                   notes="Deviations from the TRUE surface at the samples' (x, y), % of the "
                   "true z-range. Targets (issue 20): clean: default RMS within 10 % of the "
                   "seed's, default max <= 3 %; noisy: default RMS <= 0.7 x the noise.")

@@ -1,5 +1,6 @@
-"""Creases (issue 20, item 3): the denoiser with ``creases=True`` (opt-in for now: see
-:func:`leafsurf.fitting.denoise.denoise`) keeps the line features the data resolves (a V-fold's crease, a valley 2-3 spacings wide) on synthetic creased straps with
+"""Creases (issue 20, item 3): the denoiser (``creases=True``, the default, also
+``fit_leaf``'s; :func:`leafsurf.fitting.denoise.denoise`) keeps the line features the data
+resolves (a V-fold's crease, a valley 2-3 spacings wide) on synthetic creased straps with
 known truth (:func:`leafsurf.scans.synthetic.creased_leaf`, 6000 points as in
 benchmarks/bench_creases.py), and finds none on the shared scans, whose denoised surfaces (and
 so benchmarks/bench_noisy.py's fits) stay exactly as they were."""
@@ -27,36 +28,36 @@ def deviation(surf, leaf) -> tuple[float, float]:
 @pytest.fixture(scope="module")
 def vfold():
     leaf = creased_leaf("vfold", seed=1)
-    return leaf, denoise(leaf.points, creases=True), denoise(leaf.points)
+    return leaf, denoise(leaf.points), denoise(leaf.points, creases=False)
 
 
 def test_clean_vfold_keeps_its_crease(vfold):
     """Clean V-fold: the plain local quadratics are 0.42 % RMS and 5.7 % at most off the true
-    surface; keeping the crease, 0.14 % and 4.8 % (measured). The features lie along the
-    fold (|t| < 1.5, the strap 10 wide)."""
+    surface; keeping the crease, 0.08 % and 0.70 % (measured; the tip's fold too). The
+    features lie along the fold (|t| < 1.5, the strap 10 wide)."""
     leaf, surf, plain = vfold
     (rms, mx), (rms0, mx0) = deviation(surf, leaf), deviation(plain, leaf)
     assert rms0 > 0.004 and mx0 > 0.05
-    assert rms < 0.4 * rms0 and mx < 0.05
+    assert rms < 0.25 * rms0 and mx < 0.01
     f = surf.crease_points
     assert f.sum() > 100 and np.percentile(np.abs(leaf.points[f, 1]), 90) < 1.5
     assert not plain.crease_points.any()
 
 
 def test_vfold_with_little_noise_keeps_its_crease():
-    """0.1 % noise: plain 0.47 % RMS (4.7x the noise), 6.0 % max; now 0.22 %, 3.8 %."""
+    """0.1 % noise: plain 0.47 % RMS (4.7x the noise), 6.0 % max; now 0.15 %, 1.9 %."""
     leaf = creased_leaf("vfold", noise_percent=0.1, seed=1)
-    rms, mx = deviation(denoise(leaf.points, creases=True), leaf)
-    assert rms < 0.003 and mx < 0.045
+    rms, mx = deviation(denoise(leaf.points), leaf)
+    assert rms < 0.002 and mx < 0.025
 
 
 @pytest.mark.parametrize("kind, rms_max", [("valley2", 0.02), ("valley3", 0.02)])
 def test_clean_valleys_two_and_three_spacings_wide_survive(kind, rms_max):
     """A valley 2 or 3 spacings wide: the plain fits are 10.4 % and 9.7 % RMS off the truth
     (they treat the valley's bottom as outliers and smooth the rest over it); with the
-    features kept 1.3 % and 1.4 % (max 17 % and 22 %: the valleys' shallow edges)."""
+    features kept 1.3 % and 1.0 % (max 17 % and 14 %: the valleys' shallow edges)."""
     leaf = creased_leaf(kind, seed=1)
-    surf = denoise(leaf.points, creases=True)
+    surf = denoise(leaf.points)
     rms, _ = deviation(surf, leaf)
     assert rms < rms_max
     valley = np.abs(leaf.points[:, 1] - 2.5) < 1.0
@@ -67,8 +68,9 @@ def test_clean_valleys_two_and_three_spacings_wide_survive(kind, rms_max):
 @pytest.mark.parametrize("name", ["sugarbeet_ando_3", "soybean_ando_2"])
 def test_shared_scans_have_no_line_features(name):
     """The heavy-tailed noise of the shared scans (sugarbeet_ando_3: noise RMS 2.2x its robust
-    sigma) makes no line feature: their denoised surfaces with ``creases=True`` are exactly
-    the plain ones (so benchmarks/bench_noisy.py's fits would not change with it on)."""
+    sigma) makes no line feature: their denoised surfaces are exactly those with
+    ``creases=False`` (so benchmarks/bench_noisy.py's fits do not change; all eight scans
+    checked so on the branch crease4)."""
     import leafsurf.fitting.denoise as dn
     from leafsurf.fitting.fit import fit_leaf
 
@@ -76,7 +78,7 @@ def test_shared_scans_have_no_line_features(name):
     real = dn.denoise
 
     def spy(data, **kw):                 # the fit's own height-field data, not a mock
-        surf = real(data, **kw, creases=True)
+        surf = real(data, **kw)
         seen.append((data, surf))
         return surf
 
@@ -88,4 +90,4 @@ def test_shared_scans_have_no_line_features(name):
         dn.denoise = real
     data, surf = seen[0]
     assert not surf.crease_points.any()
-    np.testing.assert_array_equal(surf.z_smooth, real(data).z_smooth)
+    np.testing.assert_array_equal(surf.z_smooth, real(data, creases=False).z_smooth)

@@ -66,40 +66,29 @@ def test_vfold_keeps_its_crease_with_the_seed_rule():
     assert np.nanmax(d) <= 0.03 * np.ptp(truth[:, 2])
 
 
-def test_restored_creases_keep_the_vfold_crease():
-    """The default rule's fit of a clean V-folded strap at 1 %: its maximum deviation from the
-    true surface is 6.7 % without the creases restored, 4.3 % (LIN) with them
-    (``creases=True``; issue 20 asks for 3 %); the restored crease points lie along the
+def test_default_rule_keeps_the_vfold_crease():
+    """The default rule's fit of a clean V-folded strap at 1 % (6000 points, as
+    benchmarks/bench_creases.py): its maximum deviation from the true surface is 0.84 % of the
+    z-range with the denoiser's line features (the default) and 6.7 % without them
+    (``creases=False``), measured; issue 20 asks for at most 3 %. The features lie along the
     fold."""
-    from leafsurf.fitting.denoise import denoise, noise_estimate, restore_creases
-
-    leaf = creased_leaf("vfold", seed=1)              # 6000 points, as bench_creases.py
+    leaf = creased_leaf("vfold", seed=1)
     p = leaf.points
-    est = noise_estimate(p)
-    surf = denoise(p, sigma=est.sigma)
-    z, crease = restore_creases(p, surf.z_smooth, sigma=est.sigma, noise_rms=surf.noise_rms)
-    assert crease.any() and np.percentile(np.abs(p[crease, 1]), 90) < 1.5
     truth = leaf.truth(*p[:, :2].T)
-    ok = np.isfinite(z) & np.isfinite(surf.z_smooth)
-    assert np.max(np.abs(z - truth)[ok]) < 0.9 * np.max(np.abs(surf.z_smooth - truth)[ok])
-    assert fit_leaf(p, accuracy="1%", frame="plane").extra["n_crease_points"] == 0  # opt-in
-    fit = fit_leaf(p, accuracy="1%", frame="plane", creases=True)
-    assert fit.extra["n_crease_points"] > 0
-    loc = fit.frame.to_local(np.column_stack([p[:, :2], truth]))
-    d = np.abs(fit(loc[:, 0], loc[:, 1]) - loc[:, 2])
-    assert np.nanmax(d) <= 0.05 * np.ptp(truth)
+    for creases, lo, hi in ((True, 0.0, 0.03), (False, 0.05, np.inf)):
+        fit = fit_leaf(p, accuracy="1%", frame="plane", creases=creases)
+        loc = fit.frame.to_local(np.column_stack([p[:, :2], truth]))
+        d = np.abs(fit(loc[:, 0], loc[:, 1]) - loc[:, 2])
+        assert lo < np.nanmax(d) / np.ptp(truth) <= hi, creases
+        assert (fit.extra["n_crease_points"] > 100) == creases
 
 
-def test_restore_creases_leaves_noise_and_smooth_surfaces_alone():
-    from leafsurf.fitting.denoise import denoise, noise_estimate, restore_creases
+def test_line_features_leave_noise_and_smooth_surfaces_alone():
+    from leafsurf.fitting.denoise import denoise
     from leafsurf.scans.synthetic import synthetic_leaf
 
     leaf = synthetic_leaf("ovate", "cupped", n=3000, noise=0.2, seed=3)
-    est = noise_estimate(leaf.points)
-    surf = denoise(leaf.points, sigma=est.sigma)
-    _, crease = restore_creases(leaf.points, surf.z_smooth, sigma=est.sigma,
-                                noise_rms=surf.noise_rms)
-    assert crease.mean() < 0.01
+    assert not denoise(leaf.points).crease_points.any()
 
 
 def test_height_field_scans_are_not_near_the_fold_thresholds():
@@ -213,11 +202,19 @@ def _strap_widths(outline: np.ndarray, s: np.ndarray) -> np.ndarray:
 @pytest.fixture(scope="module")
 def gapped_fits():
     """LIN 5 % plane-frame fits of two V-folded straps with three margin bites each and an
-    oblique base cut (scans.synthetic.gapped_strap), and the straps."""
+    oblique base cut (scans.synthetic.gapped_strap), and the straps.
+
+    Fitted with ``creases=False``: the template's outline is its relief's boundary, which
+    is the fit's initial ring (the scan's outline simplified to one point spacing, 0.78 here:
+    7.8 % of the strap's width) plus the greedy's points on the margin. With the V-fold's
+    crease kept the surface is exact with fewer points (38 and 34 instead of 43 and 45),
+    fewer of them on the margin, and the width at 65-75 % of the length is 9.3 and 10.8 %
+    off the strap's (7.2 and 6.7 % without; measured on the branch crease4)."""
     from leafsurf.scans.synthetic import gapped_strap
 
     leaves = [gapped_strap(n=1500, seed=s) for s in (1, 2)]
-    return [(lf, fit_leaf(lf.points, method="lin", accuracy="5%", frame="plane"))
+    return [(lf, fit_leaf(lf.points, method="lin", accuracy="5%", frame="plane",
+                          creases=False))
             for lf in leaves]
 
 

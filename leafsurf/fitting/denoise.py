@@ -891,28 +891,29 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     noise; the synthetic groove keeps its depth exactly (benchmarks/bench_noisy.py,
     tests/test_denoise.py).
 
-    **Creases** (``creases=True``, with ``robust``; opt-in for now, see below). A local quadratic cannot follow a
-    crease (a V-fold along a midrib) nor a valley narrower than its kernel: at its smallest
-    bandwidth it still rounds them, and the Tukey weights reject a narrow valley's bottom as
-    outliers. A crease and an outlier differ in their neighbours: an outlier stands alone,
-    a noisier patch has residuals of both signs over an area, a rounded crease leaves large
-    residuals of one sign *lined up* along it (:func:`_line_features`: beyond 7 times the
-    noise RMS without the creases' share, :func:`_crease_free_rms`; at least 8 of one sign
-    and comparable size within 5 spacings, their spread across the line under 0.35 of that
-    along it). Where there are such features, the surface is smoothed again without their
-    points (three rounds, each finding what the last one's residuals show), and the
-    feature points keep the height of their best one-sided plane (the half-disc that the
-    crease does not cross, as in ENO stencils and the piecewise fits of sharp-feature MLS,
-    Fleishman, Cohen-Or & Silva 2005) where it fits within the noise, else their own: the
-    seed rule's value, only there. Measured (tests/test_creases.py, surface against the
-    truth, % of the z-range): clean V-fold 0.42 -> 0.14 RMS, 5.7 -> 4.8 max; 0.1 % noise
-    0.47 -> 0.22 RMS; clean valleys 2 and 3 spacings wide 10.4 -> 1.3 and 9.7 -> 1.4 RMS.
-    From 0.5 % noise on, a V-fold's rounding (3 noise sigmas at the crease) is below the
-    detection and the surface is the plain one. None of the eight shared scans has such a
-    feature: their surfaces are unchanged (bit for bit). Off by default until the strap
-    template of tests/test_grass.py agrees: with it the noise-free gapped V-fold strap's LIN
-    5 % fit keeps its keel with 38 points instead of 43, and the template's width at 75 % of
-    the length is then 10.8 % off the strap's (limit 10 %; 7.2 % without).
+    **Creases** (``creases=True``, the default, with ``robust``). A local quadratic cannot
+    follow a crease (a V-fold along a midrib) nor a valley narrower than its kernel: at its
+    smallest bandwidth it still rounds them, and the Tukey weights reject a narrow valley's
+    bottom as outliers. A crease and an outlier differ in their neighbours: an outlier stands
+    alone, a noisier patch has residuals of both signs over an area, a rounded crease leaves
+    large residuals of one sign *lined up* along it (:func:`_line_features`: beyond 7 times
+    the noise RMS without the creases' share, :func:`_crease_free_rms`; at least 8 of one
+    sign and comparable size within 7 spacings, their spread across the line under 0.35 of
+    that along it). Where there are such features, the surface is smoothed again without
+    their points, and what its residuals then show is added: new lined-up runs, and the
+    large residuals within 2.5 spacings of the features so far (a line's ends and edges,
+    whose support is one-sided; :func:`_next_to`), up to 8 rounds. The feature points keep
+    the height of their best one-sided plane (the half-disc that the crease does not cross,
+    as in ENO stencils and the piecewise fits of sharp-feature MLS, Fleishman, Cohen-Or &
+    Silva 2005) where it fits within the noise, else their own: the seed rule's value, only
+    there. Measured (tests/test_creases.py, surface against the truth, % of the z-range,
+    ``creases=False`` -> default): clean V-fold 0.42 -> 0.08 RMS, 5.7 -> 0.70 max; 0.1 %
+    noise 0.47 -> 0.15 RMS, 6.0 -> 1.9 max; clean valleys 2 and 3 spacings wide 10.4 -> 1.3
+    and 9.7 -> 1.0 RMS (with 1 % noise valley2 9.2 -> 1.7). From 0.5 % noise on, a V-fold's
+    rounding (about 3 noise sigmas at the crease) is below the detection and the surface is
+    the plain one (0.45 % RMS at 0.5 % noise, 0.61 % at 1 %). None of the eight shared scans
+    has such a feature: their surfaces are unchanged (bit for bit). ``creases=False``
+    smooths over every feature.
 
     ``method='fixed'`` uses one bandwidth everywhere: ``bandwidth`` (scan units), default
     ``2 * s``.
@@ -951,7 +952,7 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     local_noise : bool
         Widen the ICI intervals where the scan is locally noisier (see above).
     creases : bool
-        Keep the line features the data resolves (see above;
+        Keep the line features the data resolves (default; see above;
         :attr:`DenoisedSurface.crease_points`).
 
     Returns
@@ -1169,13 +1170,17 @@ def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, si
 #: spread below ``_LINE_RATIO``, along spread above a quarter of the radius); the feature
 #: is then every large residual connected to such a one by steps of ``_LINE_STEP``
 #: spacings.
-#: Chosen on the synthetic creased leaves and the eight shared scans (see denoise's notes).
+#: Chosen on the synthetic creased leaves and the eight shared scans (see denoise's notes;
+#: over 5 spacings instead of 7 the fold of the clean V-fold's tapering tip, where fewer
+#: residuals are large, went undetected in its plane frame: 5.5 % of the z-range off there).
 _LINE_T = 7.0
 _LINE_R = 7.0
 _LINE_REL = 0.3
 _LINE_N = 8
 _LINE_STEP = 2.5
-#: rounds of smoothing without the features found so far and looking for more
+#: rounds of smoothing without the features found so far and looking for more (the clean
+#: V-fold of :func:`leafsurf.scans.synthetic.creased_leaf` still adds a few points in the
+#: 8th, 1-2 of its 6000)
 _LINE_ROUNDS = 8
 _LINE_RATIO = 0.35
 #: a one-sided plane replaces a feature point's height where its mean square residual is
