@@ -91,3 +91,22 @@ def test_shared_scans_have_no_line_features(name):
     data, surf = seen[0]
     assert not surf.crease_points.any()
     np.testing.assert_array_equal(surf.z_smooth, real(data, creases=False).z_smooth)
+
+
+def test_cli_fit_keeps_creases_unless_told_not_to(tmp_path, capsys):
+    """``leafsurf fit`` keeps a V-fold's crease by default (the JSON summary counts its
+    points, the text says so) and ``--no-creases`` smooths it."""
+    import json
+
+    from leafsurf.cli import main
+
+    leaf = creased_leaf("vfold", n=2500, seed=1)
+    scan = tmp_path / "vfold.xyz"
+    np.savetxt(scan, leaf.points)
+    assert main(["fit", str(scan), "--accuracy", "5%", "--frame", "plane", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["crease_points"] > 50
+    assert main(["fit", str(scan), "--accuracy", "5%", "--frame", "plane"]) == 0
+    assert "creases kept" in capsys.readouterr().out
+    assert main(["fit", str(scan), "--accuracy", "5%", "--frame", "plane", "--json",
+                 "--no-creases"]) == 0
+    assert json.loads(capsys.readouterr().out)["crease_points"] == 0

@@ -39,6 +39,7 @@ def _fit_summary(args, fit) -> dict:
             "frame": {"name": "midrib" if hasattr(fit.frame, "midrib") else "plane",
                       "reason": reason},
             "noise": fit.extra.get("noise"), "petiole": fit.extra.get("petiole"),
+            "crease_points": fit.extra.get("n_crease_points", 0),
             "base_ambiguous": "AMBIGUOUS" in reason,
             "output": args.output, "report": args.report}
 
@@ -108,6 +109,9 @@ def _cmd_fit(args) -> int:
               f"({noise.get('sigma_percent', float('nan')):.2f}%)"
               + (f"; fit RMS / noise RMS {s['rms_over_noise']:.2f}"
                  if "rms_over_noise" in s else ""))
+        if fit.extra.get("n_crease_points"):
+            print(f"  creases kept: {fit.extra['n_crease_points']} points on lined-up sharp "
+                  "features (a fold, a narrow valley) not smoothed (--no-creases smooths them)")
         if noise.get("noisier_share"):
             print(f"  locally noisier on {100 * noise['noisier_share']:.1f}% of the points "
                   "(smoothed more there)")
