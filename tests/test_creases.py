@@ -33,29 +33,29 @@ def vfold():
 
 def test_clean_vfold_keeps_its_crease(vfold):
     """Clean V-fold: the plain local quadratics are 0.42 % RMS and 5.7 % at most off the true
-    surface; keeping the crease, 0.08 % and 0.70 % (measured; the tip's fold too). The
+    surface; keeping the crease, 0.02 % and 0.34 % (measured; the tip's fold too). The
     features lie along the fold (|t| < 1.5, the strap 10 wide)."""
     leaf, surf, plain = vfold
     (rms, mx), (rms0, mx0) = deviation(surf, leaf), deviation(plain, leaf)
     assert rms0 > 0.004 and mx0 > 0.05
-    assert rms < 0.25 * rms0 and mx < 0.01
+    assert rms < 0.1 * rms0 and mx < 0.006
     f = surf.crease_points
     assert f.sum() > 100 and np.percentile(np.abs(leaf.points[f, 1]), 90) < 1.5
     assert not plain.crease_points.any()
 
 
 def test_vfold_with_little_noise_keeps_its_crease():
-    """0.1 % noise: plain 0.47 % RMS (4.7x the noise), 6.0 % max; now 0.15 %, 1.9 %."""
+    """0.1 % noise: plain 0.47 % RMS (4.7x the noise), 6.0 % max; now 0.05 %, 0.72 %."""
     leaf = creased_leaf("vfold", noise_percent=0.1, seed=1)
     rms, mx = deviation(denoise(leaf.points), leaf)
-    assert rms < 0.002 and mx < 0.025
+    assert rms < 0.001 and mx < 0.012
 
 
-@pytest.mark.parametrize("kind, rms_max", [("valley2", 0.02), ("valley3", 0.02)])
+@pytest.mark.parametrize("kind, rms_max", [("valley2", 0.012), ("valley3", 0.01)])
 def test_clean_valleys_two_and_three_spacings_wide_survive(kind, rms_max):
     """A valley 2 or 3 spacings wide: the plain fits are 10.4 % and 9.7 % RMS off the truth
     (they treat the valley's bottom as outliers and smooth the rest over it); with the
-    features kept 1.3 % and 1.0 % (max 17 % and 14 %: the valleys' shallow edges)."""
+    features kept 0.80 % and 0.64 % (max 13 % and 10 %: the valleys' outer walls)."""
     leaf = creased_leaf(kind, seed=1)
     surf = denoise(leaf.points)
     rms, _ = deviation(surf, leaf)

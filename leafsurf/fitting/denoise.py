@@ -901,15 +901,17 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     sign and comparable size within 7 spacings, their spread across the line under 0.35 of
     that along it). Where there are such features, the surface is smoothed again without
     their points, and what its residuals then show is added: new lined-up runs, and the
-    large residuals within 2.5 spacings of the features so far (a line's ends and edges,
-    whose support is one-sided; :func:`_next_to`), up to 8 rounds. The feature points keep
+    residuals beyond 3.5 times that noise RMS within 2.5 spacings of the features so far (a
+    line's ends and edges, whose support is one-sided: the low threshold of a hysteresis;
+    :func:`_next_to`), up to 8 rounds. The feature points keep
     the height of their best one-sided plane (the half-disc that the crease does not cross,
     as in ENO stencils and the piecewise fits of sharp-feature MLS, Fleishman, Cohen-Or &
     Silva 2005) where it fits within the noise, else their own: the seed rule's value, only
     there. Measured (tests/test_creases.py, surface against the truth, % of the z-range,
-    ``creases=False`` -> default): clean V-fold 0.42 -> 0.08 RMS, 5.7 -> 0.70 max; 0.1 %
-    noise 0.47 -> 0.15 RMS, 6.0 -> 1.9 max; clean valleys 2 and 3 spacings wide 10.4 -> 1.3
-    and 9.7 -> 1.0 RMS (with 1 % noise valley2 9.2 -> 1.7). From 0.5 % noise on, a V-fold's
+    ``creases=False`` -> default): clean V-fold 0.42 -> 0.02 RMS, 5.7 -> 0.34 max; 0.1 %
+    noise 0.47 -> 0.05 RMS, 6.0 -> 0.72 max; clean valleys 2 and 3 spacings wide 10.4 -> 0.80
+    and 9.7 -> 0.64 RMS (max 13 and 10 %: the outer walls, whose residuals are below the
+    threshold, which the valley itself raises), with 1 % noise valley2 9.2 -> 0.96. From 0.5 % noise on, a V-fold's
     rounding (about 3 noise sigmas at the crease) is below the detection and the surface is
     the plain one (0.45 % RMS at 0.5 % noise, 0.61 % at 1 %). None of the eight shared scans
     has such a feature: their surfaces are unchanged (bit for bit). ``creases=False``
@@ -1178,6 +1180,9 @@ _LINE_R = 7.0
 _LINE_REL = 0.3
 _LINE_N = 8
 _LINE_STEP = 2.5
+#: the residual, in the same units, beyond which a point next to a feature joins it
+#: (:func:`_next_to`; the low threshold of a hysteresis)
+_NEXT_T = 3.5
 #: rounds of smoothing without the features found so far and looking for more (the clean
 #: V-fold of :func:`leafsurf.scans.synthetic.creased_leaf` still adds a few points in the
 #: 8th, 1-2 of its 6000)
@@ -1239,11 +1244,11 @@ def _line_features(pts: np.ndarray, resid: np.ndarray, sigma: float,
 
 def _next_to(pts: np.ndarray, feat: np.ndarray, resid: np.ndarray, sigma: float,
              spacing: float) -> np.ndarray:
-    """The points with large residuals (beyond ``_LINE_T * sigma``) within ``_LINE_STEP``
+    """The points with large residuals (beyond ``_NEXT_T * sigma``) within ``_LINE_STEP``
     spacings of a feature point ``feat``: a line feature's continuation, which needs no
     support of its own (hysteresis, as in edge tracking). (n,) bool."""
     r = np.where(np.isfinite(resid), resid, 0.0)
-    big = np.flatnonzero((np.abs(r) > _LINE_T * sigma) & ~feat)
+    big = np.flatnonzero((np.abs(r) > _NEXT_T * sigma) & ~feat)
     out = np.zeros(len(pts), bool)
     if len(big) == 0 or not feat.any():
         return out
