@@ -51,11 +51,11 @@ def test_vfold_with_little_noise_keeps_its_crease():
     assert rms < 0.001 and mx < 0.012
 
 
-@pytest.mark.parametrize("kind, rms_max", [("valley2", 0.012), ("valley3", 0.01)])
+@pytest.mark.parametrize("kind, rms_max", [("valley2", 0.006), ("valley3", 0.004)])
 def test_clean_valleys_two_and_three_spacings_wide_survive(kind, rms_max):
     """A valley 2 or 3 spacings wide: the plain fits are 10.4 % and 9.7 % RMS off the truth
     (they treat the valley's bottom as outliers and smooth the rest over it); with the
-    features kept 0.80 % and 0.64 % (max 13 % and 10 %: the valleys' outer walls)."""
+    features kept 0.37 % and 0.22 % (max 7.9 % and 6.8 %: the valleys' outer walls)."""
     leaf = creased_leaf(kind, seed=1)
     surf = denoise(leaf.points)
     rms, _ = deviation(surf, leaf)

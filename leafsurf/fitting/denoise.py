@@ -894,28 +894,30 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     **Creases** (``creases=True``, the default, with ``robust``). A local quadratic cannot
     follow a crease (a V-fold along a midrib) nor a valley narrower than its kernel: at its
     smallest bandwidth it still rounds them, and the Tukey weights reject a narrow valley's
-    bottom as outliers. A crease and an outlier differ in their neighbours: an outlier stands
-    alone, a noisier patch has residuals of both signs over an area, a rounded crease leaves
-    large residuals of one sign *lined up* along it (:func:`_line_features`: beyond 7 times
-    the noise RMS without the creases' share, :func:`_crease_free_rms`; at least 8 of one
-    sign and comparable size within 7 spacings, their spread across the line under 0.35 of
-    that along it). Where there are such features, the surface is smoothed again without
+    bottom as outliers. A crease and an outlier differ in their neighbours: an outlier
+    stands alone, a noisier patch has residuals of both signs over an area, a rounded crease
+    leaves large residuals of one sign *lined up* along it (:func:`_line_features`: beyond 7
+    times the noise RMS without the creases' share, :func:`_crease_free_rms`; at least 8 of
+    one sign and comparable size within 7 spacings, their spread across the line under 0.35
+    of that along it). Where there are such features, the surface is smoothed again without
     their points, and what its residuals then show is added: new lined-up runs, and the
     residuals beyond 3.5 times that noise RMS within 2.5 spacings of the features so far (a
     line's ends and edges, whose support is one-sided: the low threshold of a hysteresis;
-    :func:`_next_to`), up to 8 rounds. The feature points keep
-    the height of their best one-sided plane (the half-disc that the crease does not cross,
-    as in ENO stencils and the piecewise fits of sharp-feature MLS, Fleishman, Cohen-Or &
-    Silva 2005) where it fits within the noise, else their own: the seed rule's value, only
-    there. Measured (tests/test_creases.py, surface against the truth, % of the z-range,
-    ``creases=False`` -> default): clean V-fold 0.42 -> 0.02 RMS, 5.7 -> 0.34 max; 0.1 %
-    noise 0.47 -> 0.05 RMS, 6.0 -> 0.72 max; clean valleys 2 and 3 spacings wide 10.4 -> 0.80
-    and 9.7 -> 0.64 RMS (max 13 and 10 %: the outer walls, whose residuals are below the
-    threshold, which the valley itself raises), with 1 % noise valley2 9.2 -> 0.96. From 0.5 % noise on, a V-fold's
-    rounding (about 3 noise sigmas at the crease) is below the detection and the surface is
-    the plain one (0.45 % RMS at 0.5 % noise, 0.61 % at 1 %). None of the eight shared scans
-    has such a feature: their surfaces are unchanged (bit for bit). ``creases=False``
-    smooths over every feature.
+    :func:`_next_to`), up to 8 rounds. The feature points keep the height of their best
+    one-sided plane (the half-disc that the crease does not cross, as in ENO stencils and
+    the piecewise fits of sharp-feature MLS, Fleishman, Cohen-Or & Silva 2005) where it fits
+    within the noise, else their own: the seed rule's value, only there (within the robust
+    noise sigma's variances: the noise RMS the features are found with counts a valley's own
+    misfit, and a one-sided plane of the flat beside a valley 2 spacings wide passed that on
+    its outer walls, 13 % of the z-range off the truth). Measured (tests/test_creases.py,
+    surface against the truth, % of the z-range, ``creases=False`` -> default): clean V-fold
+    0.42 -> 0.02 RMS, 5.7 -> 0.34 max; 0.1 % noise 0.47 -> 0.05 RMS, 6.0 -> 0.72 max; clean
+    valleys 2 and 3 spacings wide 10.4 -> 0.37 and 9.7 -> 0.22 RMS (max 7.9 and 6.8 %: the
+    valleys' outer walls), with 1 % noise valley2 9.2 -> 0.59. From 0.5 % noise on, a
+    V-fold's rounding (about 3 noise sigmas at the crease) is below the detection and the
+    surface is the plain one (0.45 % RMS at 0.5 % noise, 0.61 % at 1 %). None of the eight
+    shared scans has such a feature: their surfaces are unchanged (bit for bit).
+    ``creases=False`` smooths over every feature.
 
     ``method='fixed'`` uses one bandwidth everywhere: ``bandwidth`` (scan units), default
     ``2 * s``.
@@ -1062,7 +1064,7 @@ def _keep_line_features(pts: np.ndarray, surf: DenoisedSurface, w: np.ndarray,
         feat |= more
     z = again.z_smooth.copy()
     idx = np.flatnonzero(feat)
-    z[idx] = _feature_heights(pts, idx, max(surf.sigma, sig))
+    z[idx] = _feature_heights(pts, idx, surf.sigma)
     again.z_smooth = z
     again.crease_points = feat
     again.__dict__.pop("residuals", None)
