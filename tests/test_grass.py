@@ -207,7 +207,7 @@ def gapped_fits():
     Fitted with ``creases=False``: the template's outline is its relief's boundary, which
     is the fit's initial ring (the scan's outline simplified to one point spacing, 0.78 here:
     7.8 % of the strap's width) plus the greedy's points on the margin. With the V-fold's
-    crease kept the surface is exact with fewer points (38 and 34 instead of 43 and 45),
+    crease kept the surface is exact with fewer points (39 and 36 instead of 43 and 45),
     fewer of them on the margin, and the width at 65-75 % of the length is 9.3 and 10.8 %
     off the strap's (7.2 and 6.7 % without; measured on the branch crease4)."""
     from leafsurf.scans.synthetic import gapped_strap
