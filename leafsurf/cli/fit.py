@@ -39,6 +39,7 @@ def _fit_summary(args, fit) -> dict:
             "frame": {"name": "midrib" if hasattr(fit.frame, "midrib") else "plane",
                       "reason": reason},
             "noise": fit.extra.get("noise"), "petiole": fit.extra.get("petiole"),
+            "crease_points": fit.extra.get("n_crease_points", 0),
             "base_ambiguous": "AMBIGUOUS" in reason,
             "output": args.output, "report": args.report}
 
@@ -71,7 +72,8 @@ def _cmd_fit(args) -> int:
                        max_points=args.max_points, clean=not args.no_clean, units=args.units,
                        columns=_columns(args.columns), approximate=args.approximate,
                        base=args.base, blade_only=args.blade_only,
-                       triangles=args.triangles, progress=progress)
+                       triangles=args.triangles, creases=not args.no_creases,
+                       progress=progress)
     finally:
         if bar is not None:
             bar.close()
@@ -107,6 +109,9 @@ def _cmd_fit(args) -> int:
               f"({noise.get('sigma_percent', float('nan')):.2f}%)"
               + (f"; fit RMS / noise RMS {s['rms_over_noise']:.2f}"
                  if "rms_over_noise" in s else ""))
+        if fit.extra.get("n_crease_points"):
+            print(f"  creases kept: {fit.extra['n_crease_points']} points on lined-up sharp "
+                  "features (a fold, a narrow valley) not smoothed (--no-creases smooths them)")
         if noise.get("noisier_share"):
             print(f"  locally noisier on {100 * noise['noisier_share']:.1f}% of the points "
                   "(smoothed more there)")
@@ -217,6 +222,9 @@ def register(sub) -> None:
                    "ambiguous (midrib frame)")
     f.add_argument("--blade-only", action="store_true",
                    help="leave a scanned petiole out of a plane-frame fit too")
+    f.add_argument("--no-creases", action="store_true",
+                   help="with the 'denoised' rule: smooth over creases and narrow valleys "
+                   "too (default: keep the ones the data resolves, e.g. a V-folded midrib)")
     g = f.add_mutually_exclusive_group()
     g.add_argument("--approximate", dest="approximate", action="store_true", default=None,
                    help="least-squares vertex heights over all points (default for every "

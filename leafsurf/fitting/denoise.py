@@ -37,6 +37,8 @@ from functools import cached_property
 
 import numba
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from scipy.special import gammaincinv
 
@@ -641,6 +643,11 @@ class DenoisedSurface:
         Smoothed heights at the data points, scan units.
     weights : (n,) float
         Robust (Tukey) weights in [0, 1]; 0 for points rejected as outliers.
+    crease_points : (n,) bool
+        Points of a line feature (a crease, a narrow valley) that :func:`denoise` kept: their
+        ``z_smooth`` is a one-sided plane's height or their own, not this smooth field's
+        (``surf(x, y)`` is the smooth field everywhere; the features' points were left out
+        of it).
     scale_index : (n,) int
         The ICI pick at each data point (index into ``bandwidths``; -1 where none).
     bandwidth : (n,) float
@@ -698,6 +705,9 @@ class DenoisedSurface:
         self.bandwidth = h
         #: (n,) self-influence ``dz_smooth_i / dz_i`` of each data point.
         self.leverage = lev * weights
+        #: (n,) bool: data points of a line feature whose ``z_smooth`` is not this smooth
+        #: field's (see :func:`denoise`, **Creases**)
+        self.crease_points = np.zeros(len(points), bool)
 
     # evaluation ---------------------------------------------------------------------------
     def _fits(self, x: np.ndarray, y: np.ndarray, scales: np.ndarray, variance: bool = True):
@@ -820,7 +830,7 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
             scales=(1.25, 1.75, 2.5, 3.5, 5.0, 7.0), bandwidth: float | None = None,
             gamma: float = 2.5, cutoff: float = 2.0, robust: bool = True,
             n_iter: int = 2, tukey_c: float = 4.685, k: int = 12,
-            local_noise: bool = True) -> DenoisedSurface:
+            local_noise: bool = True, creases: bool = True) -> DenoisedSurface:
     """Smooth a noisy height field with a robust, feature-preserving local quadratic fit.
 
     The surface at a location is the value of a local quadratic ``z = f(x, y)`` fitted by
@@ -858,6 +868,34 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     noise; the synthetic groove keeps its depth exactly (benchmarks/bench_noisy.py,
     tests/test_denoise.py).
 
+    **Creases** (``creases=True``, the default, with ``robust``). A local quadratic cannot
+    follow a crease (a V-fold along a midrib) nor a valley narrower than its kernel: at its
+    smallest bandwidth it still rounds them, and the Tukey weights reject a narrow valley's
+    bottom as outliers. A crease and an outlier differ in their neighbours: an outlier
+    stands alone, a noisier patch has residuals of both signs over an area, a rounded crease
+    leaves large residuals of one sign *lined up* along it (:func:`_line_features`: beyond 7
+    times the noise RMS without the creases' share, :func:`_crease_free_rms`; at least 8 of
+    one sign and comparable size within 7 spacings, their spread across the line under 0.35
+    of that along it). Where there are such features, the surface is smoothed again without
+    their points, and what its residuals then show is added: new lined-up runs, and the
+    residuals beyond 3.5 times that noise RMS within 2.5 spacings of the features so far (a
+    line's ends and edges, whose support is one-sided: the low threshold of a hysteresis;
+    :func:`_next_to`), up to 8 rounds. The feature points keep the height of their best
+    one-sided plane (the half-disc that the crease does not cross, as in ENO stencils and
+    the piecewise fits of sharp-feature MLS, Fleishman, Cohen-Or & Silva 2005) where it fits
+    within the noise, else their own: the seed rule's value, only there (within the robust
+    noise sigma's variances: the noise RMS the features are found with counts a valley's own
+    misfit, and a one-sided plane of the flat beside a valley 2 spacings wide passed that on
+    its outer walls, 13 % of the z-range off the truth). Measured (tests/test_creases.py,
+    surface against the truth, % of the z-range, ``creases=False`` -> default): clean V-fold
+    0.42 -> 0.02 RMS, 5.7 -> 0.34 max; 0.1 % noise 0.47 -> 0.05 RMS, 6.0 -> 0.72 max; clean
+    valleys 2 and 3 spacings wide 10.4 -> 0.37 and 9.7 -> 0.22 RMS (max 7.9 and 6.8 %: the
+    valleys' outer walls), with 1 % noise valley2 9.2 -> 0.59. From 0.5 % noise on, a
+    V-fold's rounding (about 3 noise sigmas at the crease) is below the detection and the
+    surface is the plain one (0.45 % RMS at 0.5 % noise, 0.61 % at 1 %). None of the eight
+    shared scans has such a feature: their surfaces are unchanged (bit for bit).
+    ``creases=False`` smooths over every feature.
+
     ``method='fixed'`` uses one bandwidth everywhere: ``bandwidth`` (scan units), default
     ``2 * s``.
 
@@ -894,6 +932,9 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
         Neighbourhood size of the noise and spacing estimates.
     local_noise : bool
         Widen the ICI intervals where the scan is locally noisier (see above).
+    creases : bool
+        Keep the line features the data resolves (default; see above;
+        :attr:`DenoisedSurface.crease_points`).
 
     Returns
     -------
@@ -928,6 +969,7 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     inverse[order] = np.arange(len(order))
     dist, idx = _knn(pts[order], k)
     est = _noise_from_knn(pts[order], dist, idx, "quadric")
+    crease_free = _crease_free_rms(est.per_point ** 2, idx)
     idx = order[idx[inverse]]                          # neighbourhoods in the input's indices
     s = est.spacing
     if sigma is None:
@@ -971,7 +1013,66 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
         # the cost)
         surf = DenoisedSurface(pts, weights=w, **kw,
                                picks=None if i == 0 else surf.scale_index)
+    if creases and robust:
+        surf = _keep_line_features(pts, surf, w, kw, max(sig, crease_free))
     return surf
+
+
+def _keep_line_features(pts: np.ndarray, surf: DenoisedSurface, w: np.ndarray,
+                        kw: dict, scale: float) -> DenoisedSurface:
+    """``surf`` with the line features it smoothed away put back (see :func:`denoise`,
+    **Creases**); ``surf`` itself where there are none. ``w`` are the robust weights of
+    its last pass, ``kw`` its other arguments, ``scale`` the noise RMS the features'
+    residuals are measured in (:func:`_crease_free_rms`), scan units."""
+    sig, s = scale, surf.spacing
+    feat = _line_features(pts, surf.residuals, sig, s)
+    if not feat.any():
+        return surf
+    # the smooth surface without the feature's points (they pulled it over a kernel's
+    # width); its residuals show the rest of the feature, and so on: new lined-up runs,
+    # and large residuals next to the feature found so far (its ends and its edges, where
+    # the support of a line is one-sided)
+    for _ in range(_LINE_ROUNDS):
+        again = DenoisedSurface(pts, weights=np.where(feat, 0.0, w), **kw)
+        resid = pts[:, 2] - again.z_smooth
+        more = (_line_features(pts, resid, sig, s) | _next_to(pts, feat, resid, sig, s)) & ~feat
+        if not more.any():
+            break
+        feat |= more
+    z = again.z_smooth.copy()
+    idx = np.flatnonzero(feat)
+    z[idx] = _feature_heights(pts, idx, surf.sigma)
+    again.z_smooth = z
+    again.crease_points = feat
+    again.__dict__.pop("residuals", None)
+    again.__dict__.pop("residual_rms", None)
+    return again
+
+
+#: the mean over the points of the least per-point noise variance of the 12-neighbour
+#: quadric fits that contain a point (:func:`_crease_free_rms`), for Gaussian noise of unit
+#: variance: 0.450-0.460 measured on scattered leaves of 3000-20000 points, noise 0.05-1
+#: (synthetic_leaf('ovate', 'cupped'); measured on the branch ``crease``)
+_MIN_S2_GAUSS = 0.453
+
+
+def _crease_free_rms(s2: np.ndarray, idx: np.ndarray) -> float:
+    """The noise RMS (tails included) from each point's best-fitting neighbourhood, scan
+    units: for point ``i`` the least per-point variance ``s2_j`` (:func:`noise_estimate`)
+    over the neighbourhoods ``idx[j]`` that contain it, averaged over the points and
+    divided by ``_MIN_S2_GAUSS``.
+
+    A crease raises the residuals of every neighbourhood that straddles it, but a point
+    near it also belongs to a neighbourhood on its own side that fits; an outlier spoils
+    every neighbourhood it is in. So this counts heavy tails as noise and resolved creases
+    not (the V-fold of :func:`leafsurf.scans.synthetic.creased_leaf` with 0.1 % noise:
+    :attr:`NoiseEstimate.rms` 4.0x the true noise, this 1.4x; sugarbeet_ando_3, whose noise
+    is heavy-tailed: 2.2x and 2.3x its robust sigma)."""
+    val = np.where(np.isfinite(s2), s2, np.inf)
+    best = np.full(len(s2), np.inf)
+    np.minimum.at(best, idx.ravel(), np.repeat(val, idx.shape[1]))
+    ok = np.isfinite(best)
+    return float(np.sqrt(np.mean(best[ok]) / _MIN_S2_GAUSS)) if ok.any() else 0.0
 
 
 def _local_noise(pts: np.ndarray, resid: np.ndarray, sigma: float) -> np.ndarray:
@@ -1044,91 +1145,126 @@ def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, si
 
 
 # --------------------------------------------------------------------------- creases
-#: neighbours of the one-sided robust plane fits of :func:`restore_creases`
+#: line features (:func:`_line_features`): a residual counts as large beyond
+#: ``_LINE_T * sigma``; its same-sign neighbours within ``_LINE_R`` spacings of at least
+#: ``_LINE_REL`` of its size must number ``_LINE_N`` and lie along a line (across / along
+#: spread below ``_LINE_RATIO``, along spread above a quarter of the radius); the feature
+#: is then every large residual connected to such a one by steps of ``_LINE_STEP``
+#: spacings.
+#: Chosen on the synthetic creased leaves and the eight shared scans (see denoise's notes;
+#: over 5 spacings instead of 7 the fold of the clean V-fold's tapering tip, where fewer
+#: residuals are large, went undetected in its plane frame: 5.5 % of the z-range off there).
+_LINE_T = 7.0
+_LINE_R = 7.0
+_LINE_REL = 0.3
+_LINE_N = 8
+_LINE_STEP = 2.5
+#: the residual, in the same units, beyond which a point next to a feature joins it
+#: (:func:`_next_to`; the low threshold of a hysteresis)
+_NEXT_T = 3.5
+#: rounds of smoothing without the features found so far and looking for more (the clean
+#: V-fold of :func:`leafsurf.scans.synthetic.creased_leaf` still adds a few points in the
+#: 8th, 1-2 of its 6000)
+_LINE_ROUNDS = 8
+_LINE_RATIO = 0.35
+#: a one-sided plane replaces a feature point's height where its mean square residual is
+#: within this many noise variances (else the point keeps its own height)
+_FEATURE_FIT = 4.0
+
+
+def _line_features(pts: np.ndarray, resid: np.ndarray, sigma: float,
+                   spacing: float) -> np.ndarray:
+    """The points whose residuals from a smooth surface are large, of one sign and lined
+    up with their neighbours' -- a crease or a narrow valley the surface rounded, not an
+    outlier (alone), nor a noisier patch (residuals of both signs, over an area). (n,) bool.
+
+    Parameters
+    ----------
+    pts : (n, 3) float
+        Height-field frame, scan units.
+    resid : (n,) float
+        ``z - z_smooth``, scan units (NaN where the surface has none).
+    sigma : float
+        Robust noise level, scan units (> 0).
+    spacing : float
+        Point spacing, scan units.
+    """
+    n = len(pts)
+    out = np.zeros(n, bool)
+    r = np.where(np.isfinite(resid), resid, 0.0)
+    big = np.abs(r) > _LINE_T * sigma
+    cand = np.flatnonzero(big)
+    if len(cand) < _LINE_N:
+        return out
+    tree = cKDTree(pts[cand, :2])                     # the large residuals only
+    sgn = np.sign(r)
+    for i, nb in zip(cand, tree.query_ball_point(pts[cand, :2], _LINE_R * spacing,
+                                                 workers=-1)):
+        j = cand[np.asarray(nb, np.int64)]
+        j = j[(sgn[j] == sgn[i]) & (np.abs(r[j]) >= _LINE_REL * abs(r[i]))]
+        if len(j) < _LINE_N:
+            continue
+        xy = pts[j, :2] - pts[j, :2].mean(axis=0)
+        lo, hi = np.linalg.eigvalsh(xy.T @ xy / len(j))
+        if hi > 0 and lo < _LINE_RATIO ** 2 * hi and hi > (0.25 * _LINE_R * spacing) ** 2:
+            out[i] = True
+    if not out.any():
+        return out
+    # the whole of each feature: the connected sets of large residuals within _LINE_STEP
+    # spacings of each other that contain a lined-up one (of either sign: a rounded crease
+    # leaves residuals of one sign along it and of the other beside it)
+    pairs = tree.query_pairs(_LINE_STEP * spacing, output_type="ndarray")
+    m = len(cand)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+    _, label = connected_components(graph, directed=False)
+    out[cand] = np.isin(label, np.unique(label[out[cand]]))
+    return out
+
+
+def _next_to(pts: np.ndarray, feat: np.ndarray, resid: np.ndarray, sigma: float,
+             spacing: float) -> np.ndarray:
+    """The points with large residuals (beyond ``_NEXT_T * sigma``) within ``_LINE_STEP``
+    spacings of a feature point ``feat``: a line feature's continuation, which needs no
+    support of its own (hysteresis, as in edge tracking). (n,) bool."""
+    r = np.where(np.isfinite(resid), resid, 0.0)
+    big = np.flatnonzero((np.abs(r) > _NEXT_T * sigma) & ~feat)
+    out = np.zeros(len(pts), bool)
+    if len(big) == 0 or not feat.any():
+        return out
+    d, _ = cKDTree(pts[feat, :2]).query(pts[big, :2], k=1, workers=-1)
+    out[big[d <= _LINE_STEP * spacing]] = True
+    return out
+
+
+def _feature_heights(pts: np.ndarray, idx: np.ndarray, sigma: float) -> np.ndarray:
+    """Heights at the line-feature points ``idx``: the best one-sided plane's
+    (:func:`_one_sided` over ``_CREASE_K`` neighbours) where it fits its half-disc within
+    ``_FEATURE_FIT`` noise variances -- a point beside a V-fold's crease --, else the
+    point's own height (the bottom of a valley narrower than any kernel). (m,) float."""
+    k = min(_CREASE_K, len(pts))
+    _, nb = cKDTree(pts[:, :2]).query(pts[idx, :2], k=k, workers=-1)
+    z = pts[idx, 2].copy()
+    for start in range(0, len(idx), _CREASE_CHUNK):
+        sl = slice(start, start + _CREASE_CHUNK)
+        one, score = _one_sided(pts, nb[sl], idx[sl])
+        ok = score <= _FEATURE_FIT * sigma ** 2
+        z[sl] = np.where(ok, one, z[sl])
+    return z
+
+
+#: neighbours of the one-sided plane fits of :func:`_feature_heights`
 _CREASE_K = 24
-#: a point is a crease candidate where the mean square residual of the smooth surface over
-#: its neighbours exceeds this many times the noise variance (the noise's own is 1 within
-#: about sqrt(2 / k)). 8 leaves the Ando scans as they were (no point of soybean_ando_1 or _3
-#: passes it; at 2.2 they gained 5-12 % crease points and LIN 2.1-2.4x the points) and
-#: keeps the clean V-fold's crease (3.7 % of its points)
-_CREASE_MS = 8.0
 #: directions of the one-sided stencils
 _CREASE_DIRS = 8
 #: points per batch of one-sided fits
 _CREASE_CHUNK = 20_000
 
 
-def restore_creases(points, z_smooth, *, sigma: float, noise_rms: float | None = None,
-                    k: int = _CREASE_K) -> tuple[np.ndarray, np.ndarray]:
-    """Put back the creases a smooth surface rounded: a V-fold along a midrib, a valley a
-    few spacings wide.
-
-    A local quadratic cannot follow a crease (a kink in the surface), so
-    :func:`denoise` rounds it off by about the slope change times its smallest bandwidth:
-    near the crease the smooth surface misses the points by far more than the noise does.
-    Where the mean square residual ``(z - z_smooth)^2`` over a point's ``k`` neighbours
-    exceeds ``_CREASE_MS`` times the noise variance, and a one-sided plane fits that
-    neighbourhood at least twice as well as the smooth surface, the height there is
-    replaced by the one-sided plane's: the best of the planes through the point's
-    neighbours in a half-disc on one side of it (the stencil choice of ENO schemes), so
-    that a point near a crease takes its own side's plane and no neighbour across the
-    crease pulls it -- the piecewise fit of robust / sharp-feature MLS (Fleishman, Cohen-Or
-    & Silva 2005; Oztireli, Guennebaud & Gross 2009).
-
-    Parameters
-    ----------
-    points : (n, 3) float
-        Height-field frame, scan units.
-    z_smooth : (n,) float
-        The smooth surface at the points (NaN where it has none).
-    sigma : float
-        Robust noise standard deviation, scan units.
-    noise_rms : float, optional
-        Noise RMS with its tails (default ``sigma``): the standard error of the residuals'
-        mean is ``noise_rms / sqrt(k)``.
-    k : int
-        Neighbours of each fit.
-
-    Returns
-    -------
-    z : (n,) float
-        ``z_smooth`` with the crease points' heights replaced.
-    crease : (n,) bool
-        The points replaced.
-    """
-    pts = check_array(points, "points", (None, 3))
-    zs = np.asarray(z_smooth, float)
-    n = len(pts)
-    k = min(int(k), n)
-    if k < 6:
-        return zs.copy(), np.zeros(n, bool)
-    sig = max(float(sigma), _SIGMA_FLOOR_REL * max(float(np.ptp(pts[:, 2])), 1e-300))
-    rms = max(sig, float(noise_rms) if noise_rms is not None else sig)
-    r = pts[:, 2] - zs
-    tree = cKDTree(pts[:, :2])
-    _, nb = tree.query(pts[:, :2], k=k, workers=-1)
-    rn = r[nb]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        smooth_ms = np.nanmean(rn ** 2, axis=1)
-    # candidates: the smooth surface misses the neighbourhood by far more than noise does
-    crease = np.isfinite(smooth_ms) & np.isfinite(zs)
-    crease &= smooth_ms > _CREASE_MS * rms ** 2
-    out = zs.copy()
-    cand = np.flatnonzero(crease)
-    for start in range(0, len(cand), _CREASE_CHUNK):
-        idx = cand[start:start + _CREASE_CHUNK]
-        out[idx], better = _one_sided(pts, nb[idx], idx, smooth_ms[idx])
-        crease[idx[~better]] = False
-        out[idx[~better]] = zs[idx[~better]]
-    return out, crease
-
-
-def _one_sided(pts: np.ndarray, nb: np.ndarray, idx: np.ndarray,
-               smooth_ms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _one_sided(pts: np.ndarray, nb: np.ndarray,
+               idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The best one-sided plane fit at points ``idx`` over their neighbours ``nb`` (m, k):
-    (height at each point, whether it fits the neighbourhood better than the smooth surface
-    did, its mean square residual ``smooth_ms``)."""
+    (height at each point, scan units; the plane's weighted mean square residual over its
+    half-disc, scan units squared)."""
     q = pts[nb]                                        # (m, k, 3)
     d = q[:, :, :2] - pts[idx, None, :2]
     zz = q[:, :, 2]
@@ -1151,8 +1287,5 @@ def _one_sided(pts: np.ndarray, nb: np.ndarray, idx: np.ndarray,
     ok = side.sum(axis=2) >= 6
     score = np.where(ok, np.sum(w * res ** 2, axis=2) / wsum, np.inf)
     best = np.argmin(score, axis=1)
-    one = c[np.arange(len(idx)), best, 0]
-    # replace only where the one-sided plane explains the neighbourhood better than the
-    # smooth surface does (a kink, not a curved patch the smooth surface follows)
-    better = score[np.arange(len(idx)), best] < 0.5 * smooth_ms
-    return one, better
+    rows = np.arange(len(idx))
+    return c[rows, best, 0], score[rows, best]
