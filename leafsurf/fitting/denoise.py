@@ -1281,7 +1281,7 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
         # the bandwidths are picked again once, with the outliers down-weighted (and the
         # local noise); the last pass keeps those picks (the multiscale fits are most of
         # the cost)
-        surf = DenoisedSurface(pts, weights=w, **kw,
+        surf = DenoisedSurface(pts, weights=w, **kw, like=surf if i > 0 else None,
                                picks=None if i == 0 else surf.scale_index)
     return surf
 
