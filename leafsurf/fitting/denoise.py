@@ -79,6 +79,9 @@ _EROSION = 0.7
 #: the synthetic groove of tests/test_denoise.py lose more than 10 % of its depth.)
 _LOCAL_K = 48
 _LOCAL_RATIO = 1.5
+#: rings of grid cells around a point searched first for its k nearest neighbours
+#: (:func:`_knn_median`): 3 rings of 7 x 7 cells hold about 120 points for k = 48
+_KNN_RINGS = 3
 #: points per batch in the batched least squares of :func:`noise_estimate`.
 _CHUNK = 100_000
 #: a bandwidth of the field within this relative distance of a candidate bandwidth is that
@@ -737,12 +740,12 @@ class _Grid:
     cell_start: np.ndarray  # (nx * ny + 1,) int
 
 
-def _build_grid(xy: np.ndarray, radius: float) -> _Grid:
-    """Bin ``xy`` (n, 2) into square cells of side ``radius / _GRID_SUBDIV`` (enlarged if the
-    grid would have more than ``4 n`` cells), for searches within ``radius`` or less."""
+def _build_grid(xy: np.ndarray, radius: float, subdiv: int = _GRID_SUBDIV) -> _Grid:
+    """Bin ``xy`` (n, 2) into square cells of side ``radius / subdiv`` (enlarged if the grid
+    would have more than ``4 n`` cells), for searches within ``radius`` or less."""
     lo = xy.min(axis=0)
     ext = np.ptp(xy, axis=0)
-    cell = float(radius) / _GRID_SUBDIV
+    cell = float(radius) / subdiv
     max_cells = max(4 * len(xy), 1024)
     while np.prod(np.floor(ext / cell) + 1) > max_cells:
         cell *= 2.0
@@ -755,6 +758,14 @@ def _build_grid(xy: np.ndarray, radius: float) -> _Grid:
     counts = np.bincount(key, minlength=nx * ny)
     cell_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     return _Grid(float(lo[0]), float(lo[1]), cell, int(nx), int(ny), order, cell_start)
+
+
+def _visit_order(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """An order to visit query locations in so that consecutive ones share neighbours
+    (:func:`_spatial_order`; the identity for a few)."""
+    if len(x) <= 1000:
+        return np.arange(len(x))
+    return _spatial_order(np.column_stack([x, y]))
 
 
 def _ici_select(est: np.ndarray, std: np.ndarray, gamma: float, atol: float) -> np.ndarray:
@@ -955,16 +966,17 @@ class DenoisedSurface:
             sel, h = self._take_field(like, picks)
         elif len(self.bandwidths) > 1:
             if picks is None:
-                sel, fits = self._ici_picks(points[:, 0], points[:, 1])
+                sel, fits = self._ici_picks(points[:, 0], points[:, 1], order=o)
             else:
                 sel = picks
             logh = np.where(sel >= 0, np.log(self.bandwidths[np.maximum(sel, 0)]), np.nan)
             px, py = self._sorted[:2]
             self._log_h = self._field(px, py, np.ascontiguousarray(logh[o]), minimum=True,
-                                      radius=_EROSION * self.bandwidths.max())
+                                      radius=_EROSION * self.bandwidths.max(),
+                                      order=np.arange(len(o)))
         else:
             sel = np.zeros(len(points), np.int64)
-        z, g, lev, h = self._evaluate(points[:, 0], points[:, 1], h=h, fits=fits)
+        z, g, lev, h = self._evaluate(points[:, 0], points[:, 1], h=h, fits=fits, order=o)
         self.z_smooth = z
         self._grad = g
         self.scale_index = sel
@@ -973,12 +985,15 @@ class DenoisedSurface:
         self.leverage = lev * weights
 
     # evaluation ---------------------------------------------------------------------------
-    def _fits(self, x: np.ndarray, y: np.ndarray, scales: np.ndarray, variance: bool = True):
+    def _fits(self, x: np.ndarray, y: np.ndarray, scales: np.ndarray, variance: bool = True,
+              order: np.ndarray | None = None):
         """Local quadratic fits at ``scales`` (nq, M) per query; outputs of
-        :func:`_mls_multiscale` in the queries' order."""
+        :func:`_mls_multiscale` in the queries' order. ``order``: the order to visit the
+        queries in, neighbours after neighbours (default :func:`_spatial_order`)."""
         gr = self._grid
         px, py, pz, pw = self._sorted
-        order = _spatial_order(np.column_stack([x, y])) if len(x) > 1000 else np.arange(len(x))
+        if order is None:
+            order = _visit_order(x, y)
         out = _mls_multiscale(
             np.ascontiguousarray(x[order]), np.ascontiguousarray(y[order]),
             px, py, pz, pw, gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
@@ -988,11 +1003,12 @@ class DenoisedSurface:
             dst[order] = src
         return res
 
-    def _ici_picks(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, tuple]:
+    def _ici_picks(self, x: np.ndarray, y: np.ndarray, order: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, tuple]:
         """ICI choice of bandwidth index at ``(x, y)`` (-1 where no fit is well posed), and
         the fits at every bandwidth it was made from (:meth:`_fits`' outputs)."""
         scales = np.broadcast_to(self.bandwidths, (len(x), len(self.bandwidths)))
-        fits = self._fits(x, y, scales)
+        fits = self._fits(x, y, scales, order=order)
         est, ln2 = fits[0], fits[3]
         rms = self.noise_rms if self.point_noise is None else self.point_noise[:, None]
         return _ici_select(est, rms * np.sqrt(ln2), self.gamma, self._atol), fits
@@ -1016,34 +1032,44 @@ class DenoisedSurface:
 
     def bandwidth_at(self, x, y) -> np.ndarray:
         """The bandwidth field h(x, y), scan units (NaN far from the data)."""
-        x = np.asarray(x, float).ravel()
-        y = np.asarray(y, float).ravel()
+        return self._bandwidth_at(np.asarray(x, float).ravel(), np.asarray(y, float).ravel())
+
+    def _bandwidth_at(self, x: np.ndarray, y: np.ndarray, order: np.ndarray | None = None
+                      ) -> np.ndarray:
+        """:meth:`bandwidth_at` of 1-D ``x, y``, visited in ``order`` (see :meth:`_fits`)."""
         if self._log_h is None:
             return np.full(len(x), self.bandwidths[0])
-        return np.exp(self._field(x, y, self._log_h, minimum=False))
+        return np.exp(self._field(x, y, self._log_h, minimum=False, order=order))
 
-    def _field(self, x, y, sorted_values, *, minimum: bool, radius: float | None = None
-               ) -> np.ndarray:
+    def _field(self, x, y, sorted_values, *, minimum: bool, radius: float | None = None,
+               order: np.ndarray | None = None) -> np.ndarray:
         """Minimum or kernel mean of per-point values (in grid order) within ``radius``
-        (default ``max(bandwidths)``) of ``(x, y)``."""
+        (default ``max(bandwidths)``) of ``(x, y)``, the queries visited in ``order`` (see
+        :meth:`_fits`)."""
         gr = self._grid
         px, py = self._sorted[:2]
-        return _field_reduce(x, y, px, py, sorted_values, gr.cell_start, gr.x0, gr.y0,
-                             gr.cell, gr.nx, gr.ny,
-                             float(self.bandwidths.max() if radius is None else radius), minimum)
+        if order is None:
+            order = _visit_order(x, y)
+        out = np.empty(len(x))
+        out[order] = _field_reduce(
+            np.ascontiguousarray(x[order]), np.ascontiguousarray(y[order]), px, py,
+            sorted_values, gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
+            float(self.bandwidths.max() if radius is None else radius), minimum)
+        return out
 
     def _evaluate(self, x: np.ndarray, y: np.ndarray, *, h: np.ndarray | None = None,
-                  fits: tuple | None = None):
+                  fits: tuple | None = None, order: np.ndarray | None = None):
         """Fit at query locations; returns (z, grad (m, 2), g0, bandwidth).
 
         ``h``: the bandwidth field at the queries, if known. ``fits``: :meth:`_fits`' outputs
         at the same queries at every bandwidth (same weights); where the field's bandwidth
         is one of them (the field's rounding aside, :data:`_SAME_BANDWIDTH`), that fit is
-        taken instead of being made again."""
+        taken instead of being made again. ``order``: the order to visit the queries in
+        (see :meth:`_fits`)."""
         x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
         if h is None:
-            h = self.bandwidth_at(x, y)
+            h = self._bandwidth_at(x, y, order)
         ok = np.isfinite(h)
         hq = np.where(ok, h, self.bandwidths[0])
         col = np.full(len(x), -1)
@@ -1051,10 +1077,12 @@ class DenoisedSurface:
             for m, hm in enumerate(self.bandwidths):
                 col[(col < 0) & (np.abs(hq - hm) <= _SAME_BANDWIDTH * hm)] = m
         est, gx, gy, g0 = (np.empty(len(x)) for _ in range(4))
-        new = np.flatnonzero(col < 0)
+        # the queries still to fit, in the visiting order if one is given
+        new = np.flatnonzero(col < 0) if order is None else order[col[order] < 0]
         old = np.flatnonzero(col >= 0)
         if len(new):
-            e, a, b, _, g = self._fits(x[new], y[new], hq[new][:, None], variance=False)
+            e, a, b, _, g = self._fits(x[new], y[new], hq[new][:, None], variance=False,
+                                       order=None if order is None else np.arange(len(new)))
             est[new], gx[new], gy[new], g0[new] = e[:, 0], a[:, 0], b[:, 0], g[:, 0]
         if len(old):
             c = col[old]
@@ -1298,22 +1326,115 @@ def _local_noise(pts: np.ndarray, resid: np.ndarray, sigma: float) -> np.ndarray
     too narrow in such patches, the small bandwidths are picked there and the surface follows
     the scatter. The residuals are those of the first, feature-preserving pass, so a groove
     or a margin the first pass followed does not count as noise."""
-    tree = cKDTree(pts[:, :2])
     a = np.abs(resid)
-    local = np.empty(len(pts))
-    for start in range(0, len(pts), _CHUNK):           # (chunk, 48) at a time
-        stop = min(start + _CHUNK, len(pts))
-        _, nb = tree.query(pts[start:stop, :2], k=min(_LOCAL_K, len(pts)), workers=-1)
-        vals = a[nb]
-        if not np.isnan(vals).any():                   # (4x faster than nanmedian)
-            local[start:stop] = np.median(vals, axis=1)
-            continue
-        with warnings.catch_warnings():                # all-NaN rows: unsupported points
-            warnings.simplefilter("ignore", RuntimeWarning)
-            local[start:stop] = np.nanmedian(vals, axis=1)
+    local = _knn_median(pts[:, :2], a, min(_LOCAL_K, len(pts)))
     ref = max(float(np.nanmedian(a)), 0.6745 * sigma)
     ratio = np.where(np.isfinite(local), local / ref, 1.0)
     return np.where(ratio > _LOCAL_RATIO, ratio, 1.0)
+
+
+def _knn_median(xy: np.ndarray, val: np.ndarray, k: int) -> np.ndarray:
+    """For each point of ``xy`` (n, 2), the median of the finite ``val`` (n,) over its ``k``
+    nearest points in (x, y), itself included (``np.nanmedian`` of ``val[nb]``, ``nb`` the
+    rows of ``cKDTree(xy).query(xy, k)``; which of several points at exactly the k-th
+    distance is taken may differ); NaN where none is finite. (n,) float.
+
+    A grid and a numba kernel: each point's neighbours are the k closest of the
+    ``_KNN_RINGS`` rings of cells around its own, which cover 1.2 times the k-th neighbour's
+    typical distance (from the density over the occupied cells); one more ring where those
+    hold fewer than k within the distance they cover."""
+    n = len(xy)
+    if n == 0:
+        return np.empty(0)
+    rk = float(np.sqrt(k / (np.pi * _occupied_density(xy))))
+    gr = _build_grid(xy, 1.2 * rk, subdiv=_KNN_RINGS)
+    o = gr.order
+    out = np.empty(n)
+    out[o] = _knn_median_kernel(np.ascontiguousarray(xy[o, 0]), np.ascontiguousarray(xy[o, 1]),
+                                np.ascontiguousarray(val[o]), gr.cell_start, gr.x0, gr.y0,
+                                gr.cell, gr.nx, gr.ny, k, _KNN_RINGS)
+    return out
+
+
+def _occupied_density(xy: np.ndarray, per_cell: float = 16.0) -> float:
+    """Points per unit area of (x, y) over the cells (of ~``per_cell`` points on average over
+    the bounding box) that hold any: the leaf's density, not the box's. > 0."""
+    lo = xy.min(axis=0)
+    ext = np.maximum(np.ptp(xy, axis=0), 1e-300)
+    cell = max(float(np.sqrt(ext[0] * ext[1] * per_cell / len(xy))), float(ext.max()) * 1e-6)
+    ij = np.floor((xy - lo) / cell).astype(np.int64)
+    occupied = len(np.unique(ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]))
+    return len(xy) / (occupied * cell * cell)
+
+
+@numba.njit(parallel=True, cache=True)
+def _knn_median_kernel(px, py, val, cell_start, x0, y0, cell, nx, ny, k, rings):
+    """:func:`_knn_median` over points sorted by grid cell (see :func:`_mls_multiscale`)."""
+    n = px.size
+    out = np.full(n, np.nan)
+    nchunk = (n + _QUERY_CHUNK - 1) // _QUERY_CHUNK
+    for ch in numba.prange(nchunk):
+        cap = 4 * k
+        d2 = np.empty(cap)
+        vv = np.empty(cap)
+        fin = np.empty(k)
+        for q in range(ch * _QUERY_CHUNK, min(n, (ch + 1) * _QUERY_CHUNK)):
+            xq = px[q]
+            yq = py[q]
+            cx = min(max(int(np.floor((xq - x0) / cell)), 0), nx - 1)
+            cy = min(max(int(np.floor((yq - y0) / cell)), 0), ny - 1)
+            # the distance to the query's cell's nearest side: with t rings of cells around
+            # it, every point within t * cell + edge lies in the block
+            edge = max(min(xq - (x0 + cx * cell), x0 + (cx + 1) * cell - xq,
+                           yq - (y0 + cy * cell), y0 + (cy + 1) * cell - yq), 0.0)
+            t = rings
+            while True:
+                ix0, ix1 = max(cx - t, 0), min(cx + t + 1, nx)
+                iy0, iy1 = max(cy - t, 0), min(cy + t + 1, ny)
+                m = 0
+                for ix in range(ix0, ix1):
+                    m += cell_start[ix * ny + iy1] - cell_start[ix * ny + iy0]
+                if m > cap:
+                    cap = 2 * m
+                    d2 = np.empty(cap)
+                    vv = np.empty(cap)
+                m = 0
+                for ix in range(ix0, ix1):
+                    for j in range(cell_start[ix * ny + iy0], cell_start[ix * ny + iy1]):
+                        dx = px[j] - xq
+                        dy = py[j] - yq
+                        d2[m] = dx * dx + dy * dy
+                        vv[m] = val[j]
+                        m += 1
+                whole = ix0 == 0 and iy0 == 0 and ix1 == nx and iy1 == ny
+                r = t * cell + edge
+                inside = 0
+                for j in range(m):
+                    inside += d2[j] < r * r
+                if inside >= k or whole:
+                    break
+                t += 1
+            # the k-th smallest distance; the points closer, then as many at it as needed
+            dk = np.partition(d2[:m], k - 1)[k - 1]
+            c = 0
+            f = 0
+            for j in range(m):
+                if d2[j] < dk:
+                    c += 1
+                    if np.isfinite(vv[j]):
+                        fin[f] = vv[j]
+                        f += 1
+            for j in range(m):
+                if c >= k:
+                    break
+                if d2[j] == dk:
+                    c += 1
+                    if np.isfinite(vv[j]):
+                        fin[f] = vv[j]
+                        f += 1
+            if f > 0:
+                out[q] = np.median(fin[:f])
+    return out
 
 
 def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, sigma: float,
