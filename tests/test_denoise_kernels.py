@@ -1,0 +1,179 @@
+"""The denoiser's numba kernels against their definitions, computed directly with numpy: the
+weighted local quadratic fits at several bandwidths (estimate, slope, variance, self-influence),
+the minimum and kernel-mean fields, the k-nearest-neighbour medians of the local noise; and
+the surface's shortcuts (the ICI fits taken for the data points' fits, a pass taking the
+previous one's bandwidth field) against the paths they replace."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+import leafsurf.fitting.denoise as dn
+from leafsurf.scans.synthetic import synthetic_leaf
+from common import SCAN_DIR
+
+CUT = 2.0
+
+
+@pytest.fixture(scope="module")
+def leaf():
+    """A noisy cupped leaf (4000 points) with robust weights in [0, 1], some of them 0."""
+    pts = synthetic_leaf("ovate", "cupped", n=4000, noise=0.05, seed=5).points
+    rng = np.random.default_rng(5)
+    w = np.where(rng.random(len(pts)) < 0.05, 0.0, rng.random(len(pts)) ** 0.2)
+    return pts, w
+
+
+def reference_fit(pts, w, xq, yq, h):
+    """The weighted quadratic fit at (xq, yq), bandwidth h, by its definition: (est, gx, gy,
+    lnorm2, g0), NaN if fewer than 6 points weigh in."""
+    d = pts[:, :2] - (xq, yq)
+    t2 = np.sum(d * d, axis=1) / h ** 2
+    ec = np.exp(-0.5 * CUT ** 2)
+    k = np.where(t2 < CUT ** 2, (np.exp(-0.5 * t2) - ec) / (1 - ec), 0.0) * w
+    use = k > 0
+    if use.sum() < 6:
+        return (np.nan,) * 5
+    u, v = d[use, 0] / h, d[use, 1] / h
+    X = np.column_stack([np.ones_like(u), u, v, u * u, u * v, v * v])
+    A = X.T @ (k[use, None] * X)
+    Ainv = np.linalg.inv(A)
+    c = Ainv @ (X.T @ (k[use] * pts[use, 2]))
+    ell = k[use] * (X @ Ainv[:, 0])                # the equivalent kernel of c0
+    return c[0], c[1] / h, c[2] / h, float(ell @ ell), Ainv[0, 0]
+
+
+def kernel_fits(pts, w, qx, qy, scales, variance=True, reach=None):
+    """The kernel's fits, over a grid for searches within ``reach`` (default the largest
+    support)."""
+    h = np.atleast_2d(scales)
+    gr = dn._build_grid(pts[:, :2], CUT * h.max() if reach is None else reach)
+    o = gr.order
+    px, py, pz = (np.ascontiguousarray(pts[o, i]) for i in range(3))
+    return dn._mls_multiscale(np.ascontiguousarray(qx), np.ascontiguousarray(qy), px, py, pz,
+                              np.ascontiguousarray(w[o]), gr.cell_start, gr.x0, gr.y0,
+                              gr.cell, gr.nx, gr.ny, np.ascontiguousarray(h), CUT,
+                              dn._RANK_RTOL, variance)
+
+
+def test_multiscale_fits_equal_their_definition(leaf):
+    pts, w = leaf
+    s = dn.noise_estimate(pts).spacing
+    bw = np.array([1.25, 1.75, 2.5, 3.5, 5.0, 7.0]) * s
+    rng = np.random.default_rng(1)
+    # data points, points just off the blade, and one far outside it
+    qx = np.concatenate([pts[rng.choice(len(pts), 150, replace=False), 0],
+                         rng.uniform(pts[:, 0].min(), pts[:, 0].max(), 40), [1e3]])
+    qy = np.concatenate([pts[rng.choice(len(pts), 150, replace=False), 1],
+                         rng.uniform(pts[:, 1].min(), pts[:, 1].max(), 40), [1e3]])
+    scales = np.broadcast_to(bw, (len(qx), len(bw))).copy()
+    scales[::7] = scales[::7, ::-1]                # the kernel sorts each query's scales
+    got = kernel_fits(pts, w, qx, qy, scales)
+    want = np.array([[reference_fit(pts, w, qx[q], qy[q], scales[q, m])
+                      for m in range(len(bw))] for q in range(len(qx))])   # (nq, M, 5)
+    for i, name in enumerate(("est", "gx", "gy", "lnorm2", "g0")):
+        a, b = got[i], want[..., i]
+        ok = np.isfinite(b) & np.isfinite(a)
+        assert ok.sum() > 0.8 * a.size, name
+        # the fits the kernel calls rank deficient are those with too few points or a
+        # pivot below _RANK_RTOL; where it made one, it is the definition's to rounding
+        assert np.array_equal(np.isfinite(a), np.isfinite(a) & np.isfinite(b)), name
+        scale = np.abs(b[ok]).max()
+        assert np.max(np.abs(a[ok] - b[ok])) <= 1e-8 * scale, name
+    assert np.all(np.isnan(got[0][-1]))            # nothing within reach of (1e3, 1e3)
+
+
+def test_single_bandwidth_fits_equal_the_multiscale_ones(leaf):
+    """The evaluation pass (one bandwidth per query) and the ICI pass (all of them) make the
+    same fit at the same bandwidth over the same grid: the surface takes one for the other."""
+    pts, w = leaf
+    s = dn.noise_estimate(pts).spacing
+    bw = np.array([1.25, 2.5, 5.0, 7.0]) * s
+    qx, qy = pts[::10, 0], pts[::10, 1]
+    multi = kernel_fits(pts, w, qx, qy, np.broadcast_to(bw, (len(qx), len(bw))))
+    for m in range(len(bw)):
+        one = kernel_fits(pts, w, qx, qy, np.full((len(qx), 1), bw[m]), variance=False,
+                          reach=CUT * bw.max())
+        for i in (0, 1, 2, 4):
+            np.testing.assert_array_equal(one[i][:, 0], multi[i][:, m])
+
+
+@pytest.mark.parametrize("minimum", [True, False])
+def test_fields_equal_their_definition(leaf, minimum):
+    pts, _ = leaf
+    rng = np.random.default_rng(2)
+    val = rng.normal(size=len(pts))
+    val[rng.random(len(pts)) < 0.1] = np.nan
+    radius = 1.3
+    gr = dn._build_grid(pts[:, :2], radius)
+    o = gr.order
+    qx = np.concatenate([pts[::17, 0], [1e3]])
+    qy = np.concatenate([pts[::17, 1], [1e3]])
+    got = dn._field_reduce(qx, qy, np.ascontiguousarray(pts[o, 0]),
+                           np.ascontiguousarray(pts[o, 1]), np.ascontiguousarray(val[o]),
+                           gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny, radius, minimum)
+    d2 = (pts[None, :, 0] - qx[:, None]) ** 2 + (pts[None, :, 1] - qy[:, None]) ** 2
+    use = (d2 < radius ** 2) & np.isfinite(val)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        if minimum:
+            want = np.min(np.where(use, val, np.inf), axis=1)
+            want[~np.isfinite(want)] = np.nan
+        else:
+            ec = np.exp(-2.0)
+            k = np.where(use, (np.exp(-2.0 * d2 / radius ** 2) - ec) / (1 - ec), 0.0)
+            want = np.sum(k * np.where(use, val, 0.0), axis=1) / np.sum(k, axis=1)
+    assert np.array_equal(np.isnan(got), np.isnan(want)) and np.isnan(got[-1])
+    if minimum:
+        np.testing.assert_array_equal(got, want)
+    else:
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+def knn_nanmedian(xy, val, k):
+    _, nb = cKDTree(xy).query(xy, k=k)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmedian(val[nb], axis=1)
+
+
+@pytest.mark.parametrize("case", ["scan", "cluster", "line", "tiny"])
+def test_knn_median_equals_cKDTree_and_nanmedian(case):
+    rng = np.random.default_rng(3)
+    if case == "scan":
+        xy = np.loadtxt(SCAN_DIR / "soybean_ando_3.xyz", usecols=(0, 1))
+    elif case == "cluster":            # a dense blob in a sparse field: density varies 100x
+        xy = np.concatenate([rng.normal(size=(2000, 2)) * 0.05, rng.random((500, 2)) * 10])
+    elif case == "line":               # nearly collinear: the cells' rings grow along it
+        xy = np.column_stack([np.linspace(0, 50, 800), rng.normal(size=800) * 1e-3])
+    else:
+        xy = rng.random((30, 2))
+    val = np.abs(rng.normal(size=len(xy)))
+    val[rng.random(len(xy)) < 0.1] = np.nan
+    k = min(dn._LOCAL_K, len(xy))
+    np.testing.assert_array_equal(dn._knn_median(xy, val, k), knn_nanmedian(xy, val, k))
+
+
+def test_surface_shortcuts_equal_the_paths_they_replace(leaf):
+    """The data points' heights taken from the ICI fits equal a fresh fit at the field's
+    bandwidth; a surface taking the previous pass's bandwidth field (like=) equals one that
+    makes it again from the same picks."""
+    pts, w = leaf
+    s = dn.noise_estimate(pts).spacing
+    kw = dict(bandwidths=np.array([1.25, 2.5, 5.0, 7.0]) * s, sigma=0.05, spacing=s,
+              gamma=2.5, cutoff=CUT, method="ici")
+    first = dn.DenoisedSurface(pts, weights=w, **kw)
+    fresh = first._evaluate(pts[:, 0], pts[:, 1])            # no ICI fits to take
+    np.testing.assert_allclose(first.z_smooth, fresh[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(first.gradients, fresh[1], rtol=0, atol=1e-10)
+    w2 = np.clip(w * 1.1, 0, 1)
+    made = dn.DenoisedSurface(pts, weights=w2, **kw, picks=first.scale_index)
+    taken = dn.DenoisedSurface(pts, weights=w2, **kw, like=first)
+    np.testing.assert_array_equal(taken.bandwidth, made.bandwidth)
+    np.testing.assert_array_equal(taken.z_smooth, made.z_smooth)
+    with pytest.raises(ValueError, match="like"):
+        dn.DenoisedSurface(pts[:100], weights=w[:100], **kw, like=first)
