@@ -1468,9 +1468,13 @@ def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, si
     e = resid / np.clip(1.0 - lev, 0.05, None)
     ok = np.isfinite(e)
     ae = np.where(ok, np.abs(e), np.nan)
-    with warnings.catch_warnings():                    # all-NaN rows: isolated points
-        warnings.simplefilter("ignore", RuntimeWarning)
-        local = 1.4826 * np.nanmedian(ae[idx], axis=1)
+    vals = ae[idx]
+    if ok.all():                                       # (np.median: 4x faster than nanmedian)
+        local = 1.4826 * np.median(vals, axis=1)
+    else:
+        with warnings.catch_warnings():                # all-NaN rows: isolated points
+            warnings.simplefilter("ignore", RuntimeWarning)
+            local = 1.4826 * np.nanmedian(vals, axis=1)
     scale = np.fmax(sigma, local)
     w = _tukey(np.where(ok, e, np.inf) / scale, c)
     return np.where(ok, w, 0.0)
