@@ -998,10 +998,13 @@ class DenoisedSurface:
             np.ascontiguousarray(x[order]), np.ascontiguousarray(y[order]),
             px, py, pz, pw, gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
             np.ascontiguousarray(scales[order]), self.cutoff, _RANK_RTOL, variance)
-        res = tuple(np.empty_like(a) for a in out)
-        for dst, src in zip(res, out):
-            dst[order] = src
-        return res
+        res = list(out)
+        del out
+        for i, src in enumerate(res):                  # one (nq, M) temporary at a time
+            res[i] = np.empty_like(src)
+            res[i][order] = src
+            del src
+        return tuple(res)
 
     def _ici_picks(self, x: np.ndarray, y: np.ndarray, order: np.ndarray | None = None
                    ) -> tuple[np.ndarray, tuple]:
@@ -1011,7 +1014,8 @@ class DenoisedSurface:
         fits = self._fits(x, y, scales, order=order)
         est, ln2 = fits[0], fits[3]
         rms = self.noise_rms if self.point_noise is None else self.point_noise[:, None]
-        return _ici_select(est, rms * np.sqrt(ln2), self.gamma, self._atol), fits
+        sel = _ici_select(est, rms * np.sqrt(ln2), self.gamma, self._atol)
+        return sel, fits[:3] + (None,) + fits[4:]     # (the variances are not needed again)
 
     def _take_field(self, like: DenoisedSurface, picks: np.ndarray | None
                     ) -> tuple[np.ndarray, np.ndarray]:
