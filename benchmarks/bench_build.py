@@ -20,6 +20,11 @@ of the single-leaf scans):
   leaves each, placed one above the other beside a synthetic stem (label 0), so they run
   anywhere the shared scans are.
 
+Every worker runs numba on one thread (``NUMBA_NUM_THREADS=1``), so that N workers use N
+cores and the speed-up over 1 worker is what the added cores give: left to leafsurf's default
+(cores / workers threads), a single worker's parallel kernels would use both cores of a
+2-core machine.
+
 Figures, from each run's ``build.json`` (fit seconds and peak RSS as measured on the workers):
 leaves per minute of the whole command, speed-up over 1 worker, peak memory per worker,
 and the overhead per leaf: (wall time of the build x workers - the sum of the fit times) /
@@ -96,7 +101,10 @@ def run(inputs: list[str], workers: int, lib: Path) -> dict:
     cmd = [sys.executable, "-m", "leafsurf", "library", "build", *inputs, "--species", "bench",
            "--library", str(lib), "--workers", str(workers), "--stem-label", "0",
            "--min-points", "500"]
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    # every worker's numba kernels on one thread, so that N workers use N cores and the
+    # speed-up over 1 worker is what the added cores give (leafsurf's own default, cores /
+    # workers threads, would let a single worker's parallel kernels use both cores)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "NUMBA_NUM_THREADS": "1"}
     t0 = time.perf_counter()
     r = subprocess.run(cmd, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
@@ -186,7 +194,8 @@ def main() -> None:
         "# bench_build: a species library from whole labelled plants on Dask", "",
         f"Command: `{cmd.strip()}` (each row: `leafsurf library build ... --workers N "
         "--stem-label 0 --min-points 500`, default fit options: CUB, 1 %, denoised; a cold "
-        "process and a new LocalCluster each)", "",
+        "process and a new LocalCluster each; numba on one thread per worker, "
+        "`NUMBA_NUM_THREADS=1`, so that N workers use N cores)", "",
         f"Machine: {where}.", "",
         f"Plants: the real tomato seedling every {args.tomato_step}th point (2 cotyledons), "
         f"the real maize seedling every {args.maize_step}th point (3 leaves), "

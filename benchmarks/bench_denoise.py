@@ -5,7 +5,8 @@ the z-range, already in the height-field frame), in this tree and, for the sizes
 cache warm; its compile time not counted).
 
 Run:  python benchmarks/bench_denoise.py
-      python benchmarks/bench_denoise.py --baseline /work/main --baseline-sizes 100000
+      python benchmarks/bench_denoise.py --baseline DIR --baseline-sizes 100000   (DIR: another
+      source tree, e.g. `git archive 32dc502` unpacked)
 
 Prints and records (``benchmarks/results/bench_denoise.md``) wall and CPU seconds (all
 threads) and, against the baseline, the largest difference of the denoised heights over the
