@@ -66,32 +66,12 @@ def fit_part() -> None:
 def light_part() -> None:
     """The light engines (z-buffer, instanced, the scattered rays' BVH), the fitted surfaces'
     evaluation and the triangulation's flips: kernels the fits above do not call."""
-    import trimesh
-    from scipy.spatial.transform import Rotation
-
     from leafsurf.canopy.light import intercept
-    from leafsurf.canopy.scene import from_interpretations, layout
     from leafsurf.fitting.approximate import data_dependent_flips
     from leafsurf.fitting.fit import fit_leaf
+    from test_light import small_canopy        # (this script's folder is on sys.path)
 
-    s, t = (a.ravel() for a in np.meshgrid(np.linspace(0, 1, 6), np.linspace(0, 1, 5),
-                                           indexing="ij"))
-    y = (2 * t - 1) * np.sin(np.pi * (0.06 + 0.88 * s))
-    idx = np.arange(30).reshape(6, 5)
-    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
-    blade = trimesh.Trimesh(np.column_stack([0.2 * s ** 2, y, 5 * s]),
-                            np.vstack([np.column_stack([a.ravel(), d.ravel(), c.ravel()]),
-                                       np.column_stack([a.ravel(), c.ravel(), b.ravel()])]),
-                            process=False)
-    frames = []
-    for h in range(2):
-        m = np.eye(4)
-        m[:3, :3] = Rotation.from_euler("zy", [90 * h, 60], degrees=True).as_matrix()
-        m[:3, 3] = (0, 0, 2.0 + 2 * h)
-        frames.append(m)
-    pos, rot = layout(2, rows=1, spacing=8.0, seed=2)
-    canopy = from_interpretations([frames] * 2, [blade], positions=pos, rotations=rot,
-                                  stems=[[((0, 0, 0), (0, 0, 5), 0.3)]] * 2, units="cm")
+    canopy = small_canopy()
     for engine in ("zbuffer", "instanced"):
         intercept(canopy, sun=(60, 180), rays=2_000, engine=engine)
     intercept(canopy, sun=(60, 180), rays=500, engine="instanced", scatter=True)
