@@ -57,7 +57,8 @@ def main(argv=None) -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=[100_000, 1_000_000])
     ap.add_argument("--baseline", type=Path, help="another source tree (its PYTHONPATH)")
     ap.add_argument("--baseline-sizes", type=int, nargs="*", default=[100_000])
-    ap.add_argument("--out-dir", type=Path, default=Path(tempfile.gettempdir()) / "leafsurf-bench-denoise")
+    ap.add_argument("--out-dir", type=Path,
+                    default=Path(tempfile.gettempdir()) / "leafsurf-bench-denoise")
     a = ap.parse_args(argv)
     import numpy as np
 

@@ -190,7 +190,8 @@ def fit_job(job: LeafJob, species: str, options: dict) -> dict:
     """Fit one leaf (runs on a worker): ``{"key", "status": "done", "template": <JSON dict>,
     "seconds", "cpu_seconds", "maxrss_kb", "pid", "started", "ended"}`` (wall and CPU time of
     the fit, peak resident memory of the worker process, KiB, and when the task started and
-    ended on the worker, seconds since the epoch) or ``{"key", "status": "failed", "reason", ...}``.
+    ended on the worker, seconds since the epoch) or
+    ``{"key", "status": "failed", "reason", ...}``.
 
     Never raises for a leaf that cannot be fitted: the reason is returned.
     """
