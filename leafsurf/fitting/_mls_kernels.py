@@ -1,0 +1,601 @@
+"""numba kernels of the denoiser (:mod:`leafsurf.fitting.denoise`): radius searches over a
+grid of cells, the multiscale weighted quadratic fits of its moving-least-squares surface,
+the minimum / kernel-mean fields of per-point values, and the k-nearest-neighbour medians of
+its local noise.
+
+Every kernel works on points sorted by grid cell (:func:`_build_grid`): ``px, py, pz, pw``
+are the sorted coordinates, heights and weights, ``cell_start`` the first sorted index of
+each cell (``nx * ny + 1``), ``(x0, y0)`` the grid's corner and ``cell`` its side, in the
+height-field frame's units (scan units).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+#: grid cells per kernel radius: the radius searches of the numba kernels visit the cells that
+#: meet the query's disc, about ``pi (1 + 0.7 / _GRID_SUBDIV)^2 R^2`` of area instead of the
+#: ``9 R^2`` of a 3 x 3 block of cells of side R
+_GRID_SUBDIV = 4
+#: queries per work item of the parallel kernels (each item has its own buffers)
+_QUERY_CHUNK = 64
+#: fastmath flags of the accumulation loops: sums may be reassociated (and so vectorized;
+#: the order of a sum changes its rounding only) and multiply-adds fused; no other licence
+#: (NaN and infinity keep their meaning)
+_SUM_FLAGS = {"reassoc", "contract"}
+
+
+@numba.njit(cache=True, inline="always")
+def _exp_quarter(y: float) -> float:
+    """``exp(y)`` for ``-1/4 <= y <= 0``, as arithmetic that vectorizes: the Taylor polynomial
+    of degree 12 (remainder below ``0.25^13 / 13! = 2e-18``), in Horner form."""
+    p = 1.0 / 479001600.0
+    p = p * y + 1.0 / 39916800.0
+    p = p * y + 1.0 / 3628800.0
+    p = p * y + 1.0 / 362880.0
+    p = p * y + 1.0 / 40320.0
+    p = p * y + 1.0 / 5040.0
+    p = p * y + 1.0 / 720.0
+    p = p * y + 1.0 / 120.0
+    p = p * y + 1.0 / 24.0
+    p = p * y + 1.0 / 6.0
+    p = p * y + 0.5
+    p = p * y + 1.0
+    return p * y + 1.0
+
+
+@numba.njit(cache=True)
+def _squarings(xmin: float) -> int:
+    """The number ``s`` of squarings with ``exp(x) = exp(x / 2^s)^(2^s)`` and ``|x| / 2^s <= 1/4``
+    for every ``xmin <= x <= 0``."""
+    s = 0
+    a = -xmin
+    while a > 0.25:
+        a *= 0.5
+        s += 1
+    return s
+
+
+@numba.njit(cache=True)
+def _exp_neg(x: float, s: int) -> float:
+    """``exp(x)`` for ``-2^s / 4 <= x <= 0`` as :func:`_kernel_weights` computes it (relative
+    error a few ``2^s`` ulp)."""
+    e = _exp_quarter(x * 0.5 ** s)
+    for _ in range(s):
+        e *= e
+    return e
+
+
+@numba.njit(cache=True, fastmath=_SUM_FLAGS)
+def _kernel_weights(n, d2, pw, ihh, cut2, ec, s, out):
+    """``out[:n] = pw * K(d2 * ihh)``: the robust weights times the truncated Gaussian
+    ``(exp(-t^2/2) - ec) / (1 - ec)`` of ``t^2 = d2 / h^2`` (``ihh = 1 / h^2``), 0 from
+    ``t^2 >= cut2`` on; ``ec = exp(-cut2 / 2)`` as :func:`_exp_neg` computes it with ``s``
+    squarings. Innermost loops without calls, so that they vectorize."""
+    a = -0.5 * ihh * 0.5 ** s
+    for j in range(n):
+        out[j] = _exp_quarter(d2[j] * a)
+    for _ in range(s):
+        for j in range(n):
+            out[j] *= out[j]
+    iden = 1.0 / (1.0 - ec)
+    for j in range(n):
+        k = (out[j] - ec) * iden
+        out[j] = pw[j] * k if d2[j] * ihh < cut2 else 0.0
+
+
+@numba.njit(cache=True, fastmath=_SUM_FLAGS)
+def _moments(n, w, dxs, dys, z, S, Z):
+    """The weighted moments of a neighbourhood: ``S[k] = sum_j w_j mu_k(j)`` (k < 15) and
+    ``Z[k] = sum_j w_j z_j mu_k(j)`` (k < 6), ``mu`` = 1, dx, dy, dx^2, dx dy, dy^2, dx^3,
+    dx^2 dy, dx dy^2, dy^3, dx^4, dx^3 dy, dx^2 dy^2, dx dy^3, dy^4 (by degree, then the power
+    of dy). Two loops of 12 and 9 sums: one of 21 spills the vector registers."""
+    s0 = s1 = s2 = s3 = s4 = s5 = 0.0
+    z0 = z1 = z2 = z3 = z4 = z5 = 0.0
+    for j in range(n):
+        wj = w[j]
+        dx = dxs[j]
+        dy = dys[j]
+        zj = z[j]
+        wx = wj * dx
+        wy = wj * dy
+        wxx = wx * dx
+        wxy = wx * dy
+        wyy = wy * dy
+        s0 += wj
+        s1 += wx
+        s2 += wy
+        s3 += wxx
+        s4 += wxy
+        s5 += wyy
+        z0 += wj * zj
+        z1 += wx * zj
+        z2 += wy * zj
+        z3 += wxx * zj
+        z4 += wxy * zj
+        z5 += wyy * zj
+    s6 = s7 = s8 = s9 = s10 = s11 = s12 = s13 = s14 = 0.0
+    for j in range(n):
+        wj = w[j]
+        dx = dxs[j]
+        dy = dys[j]
+        wxx = wj * dx * dx
+        wxy = wj * dx * dy
+        wyy = wj * dy * dy
+        s6 += wxx * dx
+        s7 += wxx * dy
+        s8 += wxy * dy
+        s9 += wyy * dy
+        s10 += wxx * dx * dx
+        s11 += wxx * dx * dy
+        s12 += wxx * dy * dy
+        s13 += wxy * dy * dy
+        s14 += wyy * dy * dy
+    S[0] = s0
+    S[1] = s1
+    S[2] = s2
+    S[3] = s3
+    S[4] = s4
+    S[5] = s5
+    S[6] = s6
+    S[7] = s7
+    S[8] = s8
+    S[9] = s9
+    S[10] = s10
+    S[11] = s11
+    S[12] = s12
+    S[13] = s13
+    S[14] = s14
+    Z[0] = z0
+    Z[1] = z1
+    Z[2] = z2
+    Z[3] = z3
+    Z[4] = z4
+    Z[5] = z5
+
+
+@numba.njit(cache=True, fastmath=_SUM_FLAGS)
+def _lnorm2(n, w, dxs, dys, g):
+    """``sum_j l_j^2``, ``l_j = w_j (g0 + g1 dx + g2 dy + g3 dx^2 + g4 dx dy + g5 dy^2)``: the
+    squared norm of the equivalent kernel of the fit's constant term when ``g`` is the first
+    column of the inverse normal matrix (in unscaled coordinates)."""
+    g0, g1, g2, g3, g4, g5 = g[0], g[1], g[2], g[3], g[4], g[5]
+    s = 0.0
+    for j in range(n):
+        dx = dxs[j]
+        dy = dys[j]
+        l = w[j] * (g0 + dx * (g1 + g3 * dx + g4 * dy) + dy * (g2 + g5 * dy))
+        s += l * l
+    return s
+
+
+@numba.njit(cache=True)
+def _chol_solve2(A, b, e1, out_c, out_g, rtol):
+    """Cholesky-factor the SPD ``A`` (6 x 6; only its lower triangle is read) in place;
+    solve ``A c = b`` and ``A g = e1``.
+
+    Returns False if a pivot is below ``rtol`` times the largest diagonal entry.
+    """
+    n = A.shape[0]
+    dmax = 0.0
+    for i in range(n):
+        dmax = max(dmax, A[i, i])
+    if dmax <= 0.0:
+        return False
+    for j in range(n):
+        s = A[j, j]
+        for l in range(j):
+            s -= A[j, l] * A[j, l]
+        if s <= rtol * dmax:
+            return False
+        d = np.sqrt(s)
+        A[j, j] = d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for l in range(j):
+                s -= A[i, l] * A[j, l]
+            A[i, j] = s / d
+    for rhs, out in ((b, out_c), (e1, out_g)):
+        for i in range(n):                      # forward: L y = rhs
+            s = rhs[i]
+            for l in range(i):
+                s -= A[i, l] * out[l]
+            out[i] = s / A[i, i]
+        for i in range(n - 1, -1, -1):          # backward: L^T x = y
+            s = out[i]
+            for l in range(i + 1, n):
+                s -= A[l, i] * out[l]
+            out[i] = s / A[i, i]
+    return True
+
+
+@numba.njit(cache=True, inline="always")
+def _column_rows(ix, xq, yq, R, x0, y0, cell, ny):
+    """The rows ``lo:hi`` of grid column ``ix`` whose cells meet the disc of radius ``R``
+    around ``(xq, yq)`` (``hi <= lo`` if none)."""
+    cx = x0 + ix * cell
+    dx = max(cx - xq, 0.0, xq - (cx + cell))
+    if dx >= R:
+        return 0, 0
+    hy = np.sqrt(R * R - dx * dx)
+    lo = int(np.floor((yq - hy - y0) / cell))
+    hi = int(np.floor((yq + hy - y0) / cell)) + 1
+    return max(lo, 0), min(hi, ny)
+
+
+@numba.njit(cache=True, inline="always")
+def _disc_columns(xq, R, x0, cell, nx):
+    """The grid columns ``ix0:ix1`` that meet ``[xq - R, xq + R]``."""
+    ix0 = int(np.floor((xq - R - x0) / cell))
+    ix1 = int(np.floor((xq + R - x0) / cell)) + 1
+    return max(ix0, 0), min(ix1, nx)
+
+
+@numba.njit(cache=True)
+def _disc_count(xq, yq, R, cell_start, x0, y0, cell, nx, ny):
+    """Number of points in the grid cells that meet the disc of radius ``R``."""
+    ix0, ix1 = _disc_columns(xq, R, x0, cell, nx)
+    n = 0
+    for ix in range(ix0, ix1):
+        lo, hi = _column_rows(ix, xq, yq, R, x0, y0, cell, ny)
+        if hi > lo:
+            n += cell_start[ix * ny + hi] - cell_start[ix * ny + lo]
+    return n
+
+
+@numba.njit(cache=True)
+def _gather(xq, yq, R, R2, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny, buf):
+    """The points of positive weight with ``d^2 < R2`` from ``(xq, yq)`` into the rows of
+    ``buf``: 0 dx, 1 dy, 2 z, 3 weight, 4 d^2 (grid order); their number. ``R`` is the
+    search radius (>= sqrt(R2))."""
+    gx = buf[0]
+    gy = buf[1]
+    gz = buf[2]
+    gw = buf[3]
+    gd = buf[4]
+    n = 0
+    ix0, ix1 = _disc_columns(xq, R, x0, cell, nx)
+    for ix in range(ix0, ix1):
+        lo, hi = _column_rows(ix, xq, yq, R, x0, y0, cell, ny)
+        if hi <= lo:
+            continue
+        for j in range(cell_start[ix * ny + lo], cell_start[ix * ny + hi]):
+            dx = px[j] - xq
+            dy = py[j] - yq
+            d2 = dx * dx + dy * dy
+            wj = pw[j]
+            if d2 < R2 and wj > 0.0:
+                gx[n] = dx
+                gy[n] = dy
+                gz[n] = pz[j]
+                gw[n] = wj
+                gd[n] = d2
+                n += 1
+    return n
+
+
+@numba.njit(cache=True)
+def _keep_within(n, lim, buf):
+    """Keep, in place and in order, the gathered points (rows 0-4 of ``buf``, see
+    :func:`_gather`) with ``d^2 < lim``; their number."""
+    gx = buf[0]
+    gy = buf[1]
+    gz = buf[2]
+    gw = buf[3]
+    gd = buf[4]
+    k = 0
+    for j in range(n):
+        d2 = gd[j]
+        gx[k] = gx[j]
+        gy[k] = gy[j]
+        gz[k] = gz[j]
+        gw[k] = gw[j]
+        gd[k] = d2
+        k += d2 < lim
+    return k
+
+
+#: powers of u and v in the quadratic basis (1, u, v, u^2, uv, v^2) of the local fits
+_PU = np.array([0, 1, 0, 2, 1, 0], np.int64)
+_PV = np.array([0, 0, 1, 0, 1, 2], np.int64)
+#: rows of a query's buffer in :func:`_mls_multiscale`: the gathered points (dx, dy, z,
+#: robust weight, d^2) and the weights of the current bandwidth
+_BUF_ROWS = 6
+
+
+@numba.njit(parallel=True, cache=True)
+def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
+                    scales, cut, rtol, variance=True):
+    """Weighted local quadratic fits at several bandwidths, for every query location.
+
+    Points ``px, py, pz`` (robust weights ``pw``) are sorted by grid cell (square cells of
+    side ``cell``, ``cell_start`` the CSR offsets, ``nx * ny`` cells with the origin at
+    ``x0, y0``, row ``iy`` of column ``ix`` at ``ix * ny + iy``). ``scales`` is (nq, M): the
+    bandwidths of each query. For each query and scale ``h``, the model
+    ``z = c0 + c1 u + c2 v + c3 u^2 + c4 uv + c5 v^2``, ``(u, v) = (x - qx, y - qy) / h``, is
+    fitted with weights ``pw_j * K(|d_j| / h)`` (:func:`_kernel_weights`; support
+    ``cut * h``).
+
+    The normal equations of a quadratic need only the weighted moments ``sum w dx^i dy^j``
+    of degree <= 4 (15 of them; the 21 entries of the 6x6 matrix share them). A query's
+    neighbours within ``cut * max(h)`` are gathered once; the scales are then taken from
+    the largest down, the neighbours outside each support dropped as it shrinks, so that
+    every scale visits only its own support. The matrix of scale ``h`` is read off the
+    moments divided by ``h^(i+j)``; the variance of the estimate is the squared norm of its
+    equivalent kernel, ``sum_j (w_j phi_j . A^-1 e_0)^2``.
+
+    Returns
+    -------
+    est, gx, gy : (nq, M) float
+        ``c0``, ``c1 / h``, ``c2 / h`` (NaN where rank deficient).
+    lnorm2 : (nq, M) float
+        ``sum_j l_j^2`` of the equivalent kernel ``est = sum_j l_j z_j``: the variance of
+        ``est`` per unit noise variance (NaN unless ``variance``).
+    g0 : (nq, M) float
+        ``(A^-1)_00``: the self-influence of a data point at the query is ``pw_i * g0``.
+    """
+    nq = qx.size
+    M = scales.shape[1]
+    cut2 = cut * cut
+    s = _squarings(-0.5 * cut2)
+    ec = _exp_neg(-0.5 * cut2, s)
+    est = np.full((nq, M), np.nan)
+    gx = np.full((nq, M), np.nan)
+    gy = np.full((nq, M), np.nan)
+    lnorm2 = np.full((nq, M), np.nan)
+    g0 = np.full((nq, M), np.nan)
+    # entry (a, e) of the normal matrix is moment kidx[a, e] (degree deg[a, e])
+    kidx = np.empty((6, 6), np.int64)
+    deg = np.empty((6, 6), np.int64)
+    for a in range(6):
+        for e in range(6):
+            d = _PU[a] + _PU[e] + _PV[a] + _PV[e]
+            kidx[a, e] = d * (d + 1) // 2 + _PV[a] + _PV[e]
+            deg[a, e] = d
+    nchunk = (nq + _QUERY_CHUNK - 1) // _QUERY_CHUNK
+    for ch in numba.prange(nchunk):
+        cap = 0
+        buf = np.empty((_BUF_ROWS, 1))
+        S = np.empty(15)
+        Z = np.empty(6)
+        hs = np.empty(M)
+        om = np.empty(M, np.int64)
+        e1 = np.zeros(6)
+        e1[0] = 1.0
+        cvec = np.empty(6)
+        gvec = np.empty(6)
+        gsc = np.empty(6)
+        A = np.empty((6, 6))
+        b = np.empty(6)
+        inv = np.empty(5)                      # h^-d, d = 0..4
+        for q in range(ch * _QUERY_CHUNK, min(nq, (ch + 1) * _QUERY_CHUNK)):
+            xq = qx[q]
+            yq = qy[q]
+            for m in range(M):                 # the query's scales, increasing
+                h = scales[q, m]
+                i = m
+                while i > 0 and hs[i - 1] > h:
+                    hs[i] = hs[i - 1]
+                    om[i] = om[i - 1]
+                    i -= 1
+                hs[i] = h
+                om[i] = m
+            R2 = cut2 * hs[M - 1] * hs[M - 1]
+            R = np.sqrt(R2) * (1.0 + 1e-12)    # (a cell at the disc's rim is not missed)
+            need = _disc_count(xq, yq, R, cell_start, x0, y0, cell, nx, ny) + 1
+            if need > cap:
+                cap = max(need, 2 * cap)
+                buf = np.empty((_BUF_ROWS, cap))
+            n = _gather(xq, yq, R, R2, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny, buf)
+            w = buf[5]
+            for i in range(M - 1, -1, -1):
+                h = hs[i]
+                if i < M - 1:
+                    n = _keep_within(n, cut2 * h * h, buf)
+                _kernel_weights(n, buf[4], buf[3], 1.0 / (h * h), cut2, ec, s, w)
+                _moments(n, w, buf[0], buf[1], buf[2], S, Z)
+                inv[0] = 1.0
+                for d in range(1, 5):
+                    inv[d] = inv[d - 1] / h
+                for a in range(6):
+                    b[a] = Z[a] * inv[_PU[a] + _PV[a]]
+                    for e in range(a + 1):
+                        A[a, e] = S[kidx[a, e]] * inv[deg[a, e]]
+                if not _chol_solve2(A, b, e1, cvec, gvec, rtol):
+                    continue
+                m = om[i]
+                est[q, m] = cvec[0]
+                gx[q, m] = cvec[1] / h
+                gy[q, m] = cvec[2] / h
+                g0[q, m] = gvec[0]
+                if variance:
+                    for a in range(6):
+                        gsc[a] = gvec[a] * inv[_PU[a] + _PV[a]]
+                    lnorm2[q, m] = _lnorm2(n, w, buf[0], buf[1], gsc)
+    return est, gx, gy, lnorm2, g0
+
+
+@dataclass(frozen=True)
+class _Grid:
+    """Points sorted into square cells for radius searches inside numba kernels."""
+
+    x0: float
+    y0: float
+    cell: float
+    nx: int
+    ny: int
+    order: np.ndarray       # (n,) int: sorted position -> original index
+    cell_start: np.ndarray  # (nx * ny + 1,) int
+
+
+def _build_grid(xy: np.ndarray, radius: float, subdiv: int = _GRID_SUBDIV) -> _Grid:
+    """Bin ``xy`` (n, 2) into square cells of side ``radius / subdiv`` (enlarged if the grid
+    would have more than ``4 n`` cells), for searches within ``radius`` or less."""
+    lo = xy.min(axis=0)
+    ext = np.ptp(xy, axis=0)
+    cell = float(radius) / subdiv
+    max_cells = max(4 * len(xy), 1024)
+    while np.prod(np.floor(ext / cell) + 1) > max_cells:
+        cell *= 2.0
+    nx, ny = (np.floor(ext / cell) + 1).astype(np.int64)
+    ij = np.floor((xy - lo) / cell).astype(np.int64)
+    ij[:, 0] = np.minimum(ij[:, 0], nx - 1)
+    ij[:, 1] = np.minimum(ij[:, 1], ny - 1)
+    key = ij[:, 0] * ny + ij[:, 1]
+    order = np.argsort(key, kind="stable")
+    counts = np.bincount(key, minlength=nx * ny)
+    cell_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return _Grid(float(lo[0]), float(lo[1]), cell, int(nx), int(ny), order, cell_start)
+
+
+@numba.njit(cache=True, fastmath=_SUM_FLAGS)
+def _weighted_sum(j0, j1, xq, yq, px, py, val, r2, ec):
+    """Over points ``j0:j1`` within ``sqrt(r2)`` of ``(xq, yq)`` with a finite value, the sums
+    of the truncated Gaussian weights (2 standard deviations at ``sqrt(r2)``,
+    ``ec = exp(-2)`` as :func:`_exp_neg` computes it) and of the weights times the values."""
+    a = -2.0 / r2 * 0.125                   # exp(-t^2 / 2) = exp(a d^2 / 8)^8, t = 2 d / r
+    iden = 1.0 / (1.0 - ec)
+    sw = 0.0
+    sv = 0.0
+    for j in range(j0, j1):
+        dx = px[j] - xq
+        dy = py[j] - yq
+        d2 = dx * dx + dy * dy
+        v = val[j]
+        e = _exp_quarter(d2 * a)
+        e *= e
+        e *= e
+        e *= e
+        ok = (d2 < r2) & np.isfinite(v)
+        w = (e - ec) * iden if ok else 0.0
+        sw += w
+        sv += w * v if ok else 0.0
+    return sw, sv
+
+
+@numba.njit(cache=True)
+def _range_min(j0, j1, xq, yq, px, py, val, r2):
+    """The least finite ``val`` of points ``j0:j1`` within ``sqrt(r2)`` of ``(xq, yq)``
+    (inf if none)."""
+    lo = np.inf
+    for j in range(j0, j1):
+        dx = px[j] - xq
+        dy = py[j] - yq
+        v = val[j]
+        if dx * dx + dy * dy < r2 and v < lo and np.isfinite(v):
+            lo = v
+    return lo
+
+
+@numba.njit(parallel=True, cache=True)
+def _field_reduce(qx, qy, px, py, val, cell_start, x0, y0, cell, nx, ny, radius, minimum):
+    """Over the points within ``radius`` of each query, the minimum of ``val`` (finite
+    entries; ``minimum=True``) or its kernel-weighted mean (truncated Gaussian, ``radius`` = 2
+    standard deviations); NaN where there are none.
+
+    Same grid as :func:`_mls_multiscale` (any cell size)."""
+    nq = qx.size
+    out = np.full(nq, np.nan)
+    r2 = radius * radius
+    R = radius * (1.0 + 1e-12)
+    ec = _exp_neg(-2.0, 3)
+    nchunk = (nq + _QUERY_CHUNK - 1) // _QUERY_CHUNK
+    for ch in numba.prange(nchunk):
+        for q in range(ch * _QUERY_CHUNK, min(nq, (ch + 1) * _QUERY_CHUNK)):
+            xq = qx[q]
+            yq = qy[q]
+            sw = 0.0
+            sv = 0.0
+            lo = np.inf
+            ix0, ix1 = _disc_columns(xq, R, x0, cell, nx)
+            for ix in range(ix0, ix1):
+                r0, r1 = _column_rows(ix, xq, yq, R, x0, y0, cell, ny)
+                if r1 <= r0:
+                    continue
+                j0 = cell_start[ix * ny + r0]
+                j1 = cell_start[ix * ny + r1]
+                if minimum:
+                    lo = min(lo, _range_min(j0, j1, xq, yq, px, py, val, r2))
+                else:
+                    a, b = _weighted_sum(j0, j1, xq, yq, px, py, val, r2, ec)
+                    sw += a
+                    sv += b
+            if minimum:
+                if lo < np.inf:
+                    out[q] = lo
+            elif sw > 0.0:
+                out[q] = sv / sw
+    return out
+
+
+@numba.njit(parallel=True, cache=True)
+def _knn_median_kernel(px, py, val, cell_start, x0, y0, cell, nx, ny, k, rings):
+    """:func:`_knn_median` over points sorted by grid cell (see :func:`_mls_multiscale`)."""
+    n = px.size
+    out = np.full(n, np.nan)
+    nchunk = (n + _QUERY_CHUNK - 1) // _QUERY_CHUNK
+    for ch in numba.prange(nchunk):
+        cap = 4 * k
+        d2 = np.empty(cap)
+        vv = np.empty(cap)
+        fin = np.empty(k)
+        for q in range(ch * _QUERY_CHUNK, min(n, (ch + 1) * _QUERY_CHUNK)):
+            xq = px[q]
+            yq = py[q]
+            cx = min(max(int(np.floor((xq - x0) / cell)), 0), nx - 1)
+            cy = min(max(int(np.floor((yq - y0) / cell)), 0), ny - 1)
+            # the distance to the query's cell's nearest side: with t rings of cells around
+            # it, every point within t * cell + edge lies in the block
+            edge = max(min(xq - (x0 + cx * cell), x0 + (cx + 1) * cell - xq,
+                           yq - (y0 + cy * cell), y0 + (cy + 1) * cell - yq), 0.0)
+            t = rings
+            while True:
+                ix0, ix1 = max(cx - t, 0), min(cx + t + 1, nx)
+                iy0, iy1 = max(cy - t, 0), min(cy + t + 1, ny)
+                m = 0
+                for ix in range(ix0, ix1):
+                    m += cell_start[ix * ny + iy1] - cell_start[ix * ny + iy0]
+                if m > cap:
+                    cap = 2 * m
+                    d2 = np.empty(cap)
+                    vv = np.empty(cap)
+                m = 0
+                for ix in range(ix0, ix1):
+                    for j in range(cell_start[ix * ny + iy0], cell_start[ix * ny + iy1]):
+                        dx = px[j] - xq
+                        dy = py[j] - yq
+                        d2[m] = dx * dx + dy * dy
+                        vv[m] = val[j]
+                        m += 1
+                whole = ix0 == 0 and iy0 == 0 and ix1 == nx and iy1 == ny
+                r = t * cell + edge
+                inside = 0
+                for j in range(m):
+                    inside += d2[j] < r * r
+                if inside >= k or whole:
+                    break
+                t += 1
+            # the k-th smallest distance; the points closer, then as many at it as needed
+            dk = np.partition(d2[:m], k - 1)[k - 1]
+            c = 0
+            f = 0
+            for j in range(m):
+                if d2[j] < dk:
+                    c += 1
+                    if np.isfinite(vv[j]):
+                        fin[f] = vv[j]
+                        f += 1
+            for j in range(m):
+                if c >= k:
+                    break
+                if d2[j] == dk:
+                    c += 1
+                    if np.isfinite(vv[j]):
+                        fin[f] = vv[j]
+                        f += 1
+            if f > 0:
+                out[q] = np.median(fin[:f])
+    return out
