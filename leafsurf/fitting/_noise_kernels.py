@@ -1,7 +1,7 @@
 """numba kernel of :func:`leafsurf.fitting.denoise.noise_estimate`'s local fits.
 
 Per neighbourhood, the vertical least-squares fit of ``z = f(u, v)`` (plane or quadric in
-the scaled local coordinates of :func:`leafsurf.fitting.denoise._design`) by Householder QR
+the local coordinates scaled by their RMS distance from the centre) by Householder QR
 (LAPACK ``dgeqr2``'s reflectors), its residual sum of squares the squared norm of the
 trailing part of ``Q^T z``. numpy's batched ``qr`` on the same (m, k, p) designs gives the
 same RSS to rounding (``tests/test_denoise.py`` compares them on the shared scans) but needs
