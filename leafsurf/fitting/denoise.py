@@ -254,13 +254,9 @@ def _spatial_order(xy: np.ndarray, per_cell: float = 16.0) -> np.ndarray:
     Processing neighbourhood queries in this order keeps the gathered neighbours in cache,
     which matters from ~10^5 points on (3x at 10^6).
     """
-    lo = xy.min(axis=0)
-    ext = np.maximum(np.ptp(xy, axis=0), 1e-300)
-    cell = max(float(np.sqrt(ext[0] * ext[1] * per_cell / len(xy))), float(ext.max()) * 1e-6)
-    ij = np.floor((xy - lo) / cell).astype(np.int64)
-    from ..scans._knn import row_major_order
+    from ..scans._knn import cell_order
 
-    return row_major_order(ij)          # (= np.lexsort((ij[:, 1], ij[:, 0])), faster)
+    return cell_order(xy, per_cell)
 
 
 def _knn(pts: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -928,10 +924,9 @@ def _knn_median(xy: np.ndarray, val: np.ndarray, k: int) -> np.ndarray:
 def _occupied_density(xy: np.ndarray, per_cell: float = 16.0) -> float:
     """Points per unit area of (x, y) over the cells (of ~``per_cell`` points on average over
     the bounding box) that hold any: the leaf's density, not the box's. > 0."""
-    lo = xy.min(axis=0)
-    ext = np.maximum(np.ptp(xy, axis=0), 1e-300)
-    cell = max(float(np.sqrt(ext[0] * ext[1] * per_cell / len(xy))), float(ext.max()) * 1e-6)
-    ij = np.floor((xy - lo) / cell).astype(np.int64)
+    from ..scans._knn import grid_cells
+
+    ij, cell = grid_cells(xy, per_cell)
     occupied = len(np.unique(ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]))
     return len(xy) / (occupied * cell * cell)
 

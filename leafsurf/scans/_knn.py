@@ -25,12 +25,22 @@ _PER_CELL = 64
 def coherent_order(pts: np.ndarray) -> np.ndarray:
     """A permutation of ``pts`` (n, d) that visits them cell by cell of a square grid over
     their two widest axes (cells of about :data:`_PER_CELL` points)."""
-    span = np.ptp(pts, axis=0)
-    ax = np.argsort(span)[::-1][:2]
-    ext = np.maximum(span[ax], 1e-300)
-    cell = max(float(np.sqrt(ext[0] * ext[1] * _PER_CELL / len(pts))), float(ext.max()) * 1e-6)
-    ij = np.floor((pts[:, ax] - pts[:, ax].min(axis=0)) / cell).astype(np.int64)
-    return row_major_order(ij)
+    ax = np.argsort(np.ptp(pts, axis=0))[::-1][:2]
+    return cell_order(pts[:, ax], _PER_CELL)
+
+
+def cell_order(xy: np.ndarray, per_cell: float) -> np.ndarray:
+    """A permutation that sorts ``xy`` (n, 2) by the cells of :func:`grid_cells` (row-major
+    over the cells)."""
+    return row_major_order(grid_cells(xy, per_cell)[0])
+
+
+def grid_cells(xy: np.ndarray, per_cell: float) -> tuple[np.ndarray, float]:
+    """The square cells of about ``per_cell`` points (on average over the bounding box) that
+    hold the points ``xy`` (n, 2): each point's cell indices (n, 2) int >= 0, and the side."""
+    ext = np.maximum(np.ptp(xy, axis=0), 1e-300)
+    cell = max(float(np.sqrt(ext[0] * ext[1] * per_cell / len(xy))), float(ext.max()) * 1e-6)
+    return np.floor((xy - xy.min(axis=0)) / cell).astype(np.int64), cell
 
 
 def row_major_order(ij: np.ndarray) -> np.ndarray:
