@@ -454,6 +454,17 @@ class DenoisedSurface:
         #: field's (see :func:`denoise`, **Creases**)
         self.crease_points = np.zeros(len(points), bool)
 
+    def _set_feature_heights(self, feature: np.ndarray, heights: np.ndarray) -> None:
+        """Give the line-feature points ``feature`` (n,) bool the data-point heights
+        ``heights`` (one per feature point, scan units) instead of this smooth field's, and
+        drop what was cached from the old heights."""
+        z = self.z_smooth.copy()
+        z[feature] = heights
+        self.z_smooth = z
+        self.crease_points = feature
+        for name in ("residuals", "residual_rms"):        # (the cached properties over z)
+            self.__dict__.pop(name, None)
+
     # evaluation ---------------------------------------------------------------------------
     def _fits(self, x: np.ndarray, y: np.ndarray, scales: np.ndarray, variance: bool = True,
               order: np.ndarray | None = None):
@@ -843,13 +854,7 @@ def _keep_line_features(pts: np.ndarray, surf: DenoisedSurface, w: np.ndarray,
         if not more.any():
             break
         feat |= more
-    z = again.z_smooth.copy()
-    idx = np.flatnonzero(feat)
-    z[idx] = _feature_heights(pts, idx, surf.sigma)
-    again.z_smooth = z
-    again.crease_points = feat
-    again.__dict__.pop("residuals", None)
-    again.__dict__.pop("residual_rms", None)
+    again._set_feature_heights(feat, _feature_heights(pts, np.flatnonzero(feat), surf.sigma))
     return again
 
 
