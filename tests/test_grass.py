@@ -202,19 +202,12 @@ def _strap_widths(outline: np.ndarray, s: np.ndarray) -> np.ndarray:
 @pytest.fixture(scope="module")
 def gapped_fits():
     """LIN 5 % plane-frame fits of two V-folded straps with three margin bites each and an
-    oblique base cut (scans.synthetic.gapped_strap), and the straps.
-
-    Fitted with ``creases=False``: the template's outline is its relief's boundary, which
-    is the fit's initial ring (the scan's outline simplified to one point spacing, 0.78 here:
-    7.8 % of the strap's width) plus the greedy's points on the margin. With the V-fold's
-    crease kept the surface is exact with fewer points (39 and 36 instead of 43 and 45),
-    fewer of them on the margin, and the width at 65-75 % of the length is 9.3 and 10.8 %
-    off the strap's (7.2 and 6.7 % without; measured on the branch crease4)."""
+    oblique base cut (scans.synthetic.gapped_strap), and the straps, with the default options
+    (the V-fold's crease kept: 39 and 36 points)."""
     from leafsurf.scans.synthetic import gapped_strap
 
     leaves = [gapped_strap(n=1500, seed=s) for s in (1, 2)]
-    return [(lf, fit_leaf(lf.points, method="lin", accuracy="5%", frame="plane",
-                          creases=False))
+    return [(lf, fit_leaf(lf.points, method="lin", accuracy="5%", frame="plane"))
             for lf in leaves]
 
 

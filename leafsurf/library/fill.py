@@ -39,8 +39,11 @@ __all__ = ["STRAP_BASE_WIDTH", "boundary_ring", "fill_gaps", "is_strap", "notche
 #: a blade is a strap when its width at 5 % of its length is at least this fraction of its
 #: largest width (the eight Ando dicot templates: at most 0.40; the maize blades: 0.71)
 STRAP_BASE_WIDTH = 0.6
-#: notch mouths up to this many blade widths are closed
-MOUTH_WIDTHS = 1.0
+#: notch mouths up to this many blade widths are closed. The mouth runs between the relief's
+#: boundary vertices, which lie up to a few point spacings beyond a bite's edges: the fewer
+#: points a fit needs, the wider it is (a gapped strap fitted with its crease kept had a
+#: bite of 0.8 widths at the scan with a mouth of 1.15 widths, left open at 1.0)
+MOUTH_WIDTHS = 1.5
 #: the base is squared to the blade's extent over this fraction of the blade length
 BASE_REACH = 0.08
 
