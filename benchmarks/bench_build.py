@@ -1,11 +1,13 @@
 """Build a species library from whole labelled plants with ``leafsurf library build`` on 1 and 2
 Dask workers (a ``LocalCluster`` of worker processes), each the whole command from a cold
-process, in the same run; write the table to ``benchmarks/results/bench_build.md``.
+process, in the same run, ``--repeat`` times interleaved (the table gives each count's median
+run, and every run beside what a second core gave at that moment: two CPU-bound Python loops
+together against one alone); write the table to ``benchmarks/results/bench_build.md``.
 
 Run from the repository root (``../shared`` beside the checkout)::
 
     python benchmarks/bench_build.py [--workers 1,2] [--tomato-step 4] [--maize-step 32]
-                                     [--ando-plants 1] [--out DIR]
+                                     [--ando-plants 1] [--repeat 2] [--out DIR]
 
 The plants (subsampled so that the whole run takes minutes, with leaves of the 1k-7k points
 of the single-leaf scans):
@@ -15,10 +17,11 @@ of the single-leaf scans):
   and 2,138; the apex bud, 101, is below ``--min-points 500``, so skipped);
 * the real labelled maize seedling, every ``--maize-step``-th point (default 32: its
   leaves of 86,082, 109,027 and 32,005 points become 2,690, 3,407 and 1,000);
-* ``--ando-plants`` plants (1 or 2) assembled from the eight Ando scans of
+* ``--ando-plants`` plants (1 to 4) assembled from the eight Ando scans of
   ``../shared/leaf-scans`` (soybean and sugar beet, 2.3k-7.3k points, all points), four
   leaves each, placed one above the other beside a synthetic stem (label 0), so they run
-  anywhere the shared scans are.
+  anywhere the shared scans are; plants 3 and 4 are plants 1 and 2 with every leaf turned
+  180 degrees about the vertical (other points, the same fitting work).
 
 Every worker runs numba on one thread (``NUMBA_NUM_THREADS=1``), so that N workers use N
 cores and the speed-up over 1 worker is what the added cores give: left to leafsurf's default
@@ -61,17 +64,21 @@ def read_xyz(path: Path) -> np.ndarray:
     return np.loadtxt(path, comments="#", ndmin=2)
 
 
-def assembled_plant(scans: list[str]) -> np.ndarray:
+def assembled_plant(scans: list[str], turned: bool = False) -> np.ndarray:
     """``x y z label`` rows: a synthetic stem (label 0) and the scans as leaves 1..n beside it,
-    bottom to top."""
+    bottom to top; ``turned``: each leaf turned 180 degrees about the vertical, on the other
+    side of the stem (other points, the same fitting work)."""
     rng = np.random.default_rng(0)
     parts, top = [], 0.0
     for k, name in enumerate(scans, 1):
         pts = read_xyz(SHARED / "leaf-scans" / f"{name}.xyz")[:, :3]
         pts = pts - pts.mean(axis=0)
+        if turned:
+            pts = pts * [-1, -1, 1]
         ext = np.ptp(pts, axis=0)
         top += ext[2] + 10
-        parts.append(np.column_stack([pts + [3 + ext[0] / 2 + 0.5, 0, top],
+        side = -1 if turned else 1
+        parts.append(np.column_stack([pts + [side * (3 + ext[0] / 2 + 0.5), 0, top],
                                       np.full(len(pts), k)]))
         top += ext[2] + 10
     a = rng.uniform(0, 2 * np.pi, 500)
@@ -91,7 +98,7 @@ def make_inputs(d: Path, tomato_step: int, maize_step: int, ando_plants: int) ->
     out = [str(tomato), str(maize)]
     for i in range(ando_plants):
         p = d / f"ando_plant{i + 1}.txt"
-        np.savetxt(p, assembled_plant(ANDO[i::2]), header="x y z label",
+        np.savetxt(p, assembled_plant(ANDO[i % 2::2], turned=i >= 2), header="x y z label",
                    fmt="%.6f %.6f %.6f %d")
         out.append(str(p))
     return out
@@ -152,6 +159,25 @@ def timeline(leaves: list[dict], t0: float, t1: float, workers: int) -> tuple[fl
     return between, ends
 
 
+#: a CPU-bound loop of pure Python (no memory traffic to speak of), ~2 s on this machine
+_SPIN = "s = 0\nfor i in range(40_000_000):\n    s += i * i\n"
+
+
+def core_scaling() -> tuple[float, float]:
+    """What a second core gives at this moment, for comparison with the build's speed-up:
+    (seconds of one CPU-bound process alone, speed-up of two run together = 2 x alone /
+    the two's makespan). 2.0 on two idle cores; less where the cores are shared."""
+    def spin(n: int) -> float:
+        t0 = time.perf_counter()
+        procs = [subprocess.Popen([sys.executable, "-c", _SPIN]) for _ in range(n)]
+        for p in procs:
+            p.wait()
+        return time.perf_counter() - t0
+
+    alone = spin(1)
+    return alone, 2 * alone / spin(2)
+
+
 def machine() -> str:
     mem = "?"
     try:
@@ -171,7 +197,9 @@ def main() -> None:
     ap.add_argument("--workers", default="1,2")
     ap.add_argument("--tomato-step", type=int, default=4)
     ap.add_argument("--maize-step", type=int, default=32)
-    ap.add_argument("--ando-plants", type=int, default=1, choices=(1, 2))
+    ap.add_argument("--ando-plants", type=int, default=1, choices=(1, 2, 3, 4))
+    ap.add_argument("--repeat", type=int, default=2,
+                    help="runs of each worker count, interleaved (the table gives the median)")
     ap.add_argument("--out", default=None, help="scratch directory (default: a temporary one)")
     ap.add_argument("--results", default=str(ROOT / "benchmarks" / "results" / "bench_build.md"))
     args = ap.parse_args()
@@ -180,14 +208,24 @@ def main() -> None:
     d.mkdir(parents=True, exist_ok=True)
     where = machine()
     inputs = make_inputs(d, args.tomato_step, args.maize_step, args.ando_plants)
-    rows = []
-    for w in workers:
-        res = run(inputs, w, d / f"lib_w{w}")
-        rows.append(res)
-        print(f"{w} worker(s): {res['leaves']} leaves in {res['wall']:.1f} s, "
-              f"{res['per_min']:.1f} leaves/min, fit {res['fit_mean']:.1f} s/leaf, overhead "
-              f"{res['overhead_pct']:.1f} % (between leaves {res['between_pct']:.1f} %), peak "
-              f"{res['peak_mb']:.0f} MB/worker", flush=True)
+    if not 1 <= args.repeat <= 10:
+        raise SystemExit("--repeat: 1 to 10")
+    runs: dict[int, list[dict]] = {w: [] for w in workers}
+    scaling = []
+    for k in range(args.repeat):
+        # the worker counts interleaved, and what a second core gives measured beside them,
+        # so that a change in the machine's load shows in all of them
+        scaling.append(core_scaling())
+        for w in workers:
+            res = run(inputs, w, d / f"lib_w{w}_{k}")
+            runs[w].append(res)
+            print(f"{w} worker(s), run {k + 1}: {res['leaves']} leaves in {res['wall']:.1f} s, "
+                  f"{res['per_min']:.1f} leaves/min, fit {res['fit_mean']:.1f} s/leaf, "
+                  f"overhead {res['overhead_pct']:.1f} % (between leaves "
+                  f"{res['between_pct']:.1f} %), peak {res['peak_mb']:.0f} MB/worker",
+                  flush=True)
+    # each worker count's median run (by the whole command's time)
+    rows = [sorted(runs[w], key=lambda r: r["wall"])[(len(runs[w]) - 1) // 2] for w in workers]
     base = rows[0]
     cmd = "python benchmarks/bench_build.py " + " ".join(sys.argv[1:])
     lines = [
@@ -195,7 +233,8 @@ def main() -> None:
         f"Command: `{cmd.strip()}` (each row: `leafsurf library build ... --workers N "
         "--stem-label 0 --min-points 500`, default fit options: CUB, 1 %, denoised; a cold "
         "process and a new LocalCluster each; numba on one thread per worker, "
-        "`NUMBA_NUM_THREADS=1`, so that N workers use N cores)", "",
+        "`NUMBA_NUM_THREADS=1`, so that N workers use N cores). Each row is the median of "
+        f"{args.repeat} run(s) of that worker count (by the whole command's time).", "",
         f"Machine: {where}.", "",
         f"Plants: the real tomato seedling every {args.tomato_step}th point (2 cotyledons), "
         f"the real maize seedling every {args.maize_step}th point (3 leaves), "
@@ -213,6 +252,15 @@ def main() -> None:
                      f"{r['overhead_s']:.2f} | {r['overhead_pct']:.1f} | "
                      f"{r['between_s']:.2f} | {r['between_pct']:.1f} | {r['ends_s']:.2f} | "
                      f"{r['load']:.1f} |")
+    lines += ["", f"Every run ({args.repeat} of each, interleaved), whole command in s, and "
+              "what a second core gave just before each round (two CPU-bound Python loops "
+              "together against one alone: 2.00 on two idle cores):", "",
+              "| round | " + " | ".join(f"{w} worker(s)" for w in workers)
+              + " | speed-up | second core |", "|---" * (len(workers) + 3) + "|"]
+    for k in range(args.repeat):
+        walls = [runs[w][k]["wall"] for w in workers]
+        lines.append(f"| {k + 1} | " + " | ".join(f"{x:.1f}" for x in walls)
+                     + f" | {walls[0] / walls[-1]:.2f} | {scaling[k][1]:.2f} |")
     # on paper, N workers on N idle cores: the fit's CPU time (1-worker row) + the overhead
     # per leaf (widest row) per leaf, divided by N, after the widest row's start-up
     r = rows[-1]
