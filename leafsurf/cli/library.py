@@ -124,7 +124,6 @@ def _check_triangles(tmpl, resolution: int | None) -> None:
 
 def _cmd_place(args) -> int:
     from ..export import SceneItem, write
-    from ..export.usd import meters_per_unit
     from ..library.instance import instance
 
     _check_output_units(os.path.splitext(args.output)[1].lower(), args.output_units)
@@ -139,6 +138,8 @@ def _cmd_place(args) -> int:
     written_in = ""
     suffix = os.path.splitext(out)[1].lower()
     if suffix in (".usd", ".usda", ".usdc"):
+        from ..export.usd import meters_per_unit        # (pxr: only for a USD file)
+
         kw["meters_per_unit"] = meters_per_unit(tmpl.units)
     if suffix in (".glb", ".ply", ".obj", ".stl"):
         from ..export.mesh import mesh_units

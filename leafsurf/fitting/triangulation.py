@@ -21,7 +21,7 @@ import numpy as np
 from .._tol import tol
 from .._validate import check_array
 
-__all__ = ["Triangulation", "triangulate", "is_constrained_delaunay", "lin_metric"]
+__all__ = ["Triangulation", "triangulate", "is_constrained_delaunay", "lin_metric", "subdivide"]
 
 #: neighbours of the local quadratic fit that estimates the Hessian in :func:`lin_metric`
 METRIC_NEIGHBORS = 30
@@ -186,3 +186,28 @@ def is_constrained_delaunay(tri: Triangulation) -> bool:
             if det > 0:
                 return False
     return True
+
+
+def subdivide(xy: np.ndarray, tris: np.ndarray, r: int
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split every triangle of ``tris`` (m, 3) over the points ``xy`` (n, 2) into ``r*r``
+    similar ones. Returns the points ((m * (r+1)(r+2)/2, 2), not shared between triangles),
+    the faces, and the triangle each point was made in (int64).
+
+    (Here rather than in :mod:`leafsurf.fitting.fit`, so that meshing a template does not
+    import the whole fit.)"""
+    ij = [(i, j) for i in range(r + 1) for j in range(r + 1 - i)]
+    idx = {v: k for k, v in enumerate(ij)}
+    bary = np.array([[1 - (i + j) / r, i / r, j / r] for i, j in ij])
+    local = []
+    for i in range(r):
+        for j in range(r - i):
+            local.append((idx[(i, j)], idx[(i + 1, j)], idx[(i, j + 1)]))
+            if i + j < r - 1:
+                local.append((idx[(i + 1, j)], idx[(i + 1, j + 1)], idx[(i, j + 1)]))
+    local = np.asarray(local)
+    corners = xy[tris]                                   # (m, 3, 2)
+    pts = np.einsum("kc,mcd->mkd", bary, corners).reshape(-1, 2)
+    off = (np.arange(len(tris)) * len(ij))[:, None, None]
+    faces = (local[None] + off).reshape(-1, 3)
+    return pts, faces, np.repeat(np.arange(len(tris), dtype=np.int64), len(ij))

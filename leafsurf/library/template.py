@@ -240,10 +240,10 @@ class LeafTemplate:
         resolution = check_resolution(resolution)
         if self.method == "lin" and resolution is None:
             return self.vertices.copy(), self.triangles.copy()
-        from ..fitting.fit import _subdivide
+        from ..fitting.triangulation import subdivide
 
         r = 4 if resolution is None else resolution
-        pts, faces, tri_of = _subdivide(self.vertices[:, :2], self.triangles, r)
+        pts, faces, tri_of = subdivide(self.vertices[:, :2], self.triangles, r)
         h = self.surface._eval(tri_of, pts[:, 0].copy(), pts[:, 1].copy())
         key = np.round(pts / 1e-12).astype(np.int64)
         _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
