@@ -49,6 +49,7 @@ from .outline import Outline, leaf_outline, simplify_outline
 from .reduce import METHODS, History, Reducer, snap_xy
 from ..scans.cloud import PointCloud, check_scan_points, read_scan
 from .triangulation import lin_metric
+from .triangulation import subdivide as _subdivide  # (its old place, for callers)
 
 __all__ = ["LeafFit", "fit_leaf", "merge_duplicates", "load_fit", "FIT_FORMAT", "FIT_VERSION",
            "parse_accuracy", "initial_ring", "accuracy_range", "near_fold"]
@@ -346,27 +347,6 @@ def load_fit(path: str | os.PathLike) -> LeafFit:
     """Read a fit file written by :meth:`LeafFit.save`."""
     path = os.fspath(path)
     return LeafFit.from_dict(read_json(path), path=path)
-
-
-def _subdivide(xy: np.ndarray, tris: np.ndarray, r: int
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Split every triangle into r*r similar ones. Returns the points (not shared between
-    triangles), the faces, and the triangle each point was made in (int64)."""
-    ij = [(i, j) for i in range(r + 1) for j in range(r + 1 - i)]
-    idx = {v: k for k, v in enumerate(ij)}
-    bary = np.array([[1 - (i + j) / r, i / r, j / r] for i, j in ij])
-    local = []
-    for i in range(r):
-        for j in range(r - i):
-            local.append((idx[(i, j)], idx[(i + 1, j)], idx[(i, j + 1)]))
-            if i + j < r - 1:
-                local.append((idx[(i + 1, j)], idx[(i + 1, j + 1)], idx[(i, j + 1)]))
-    local = np.asarray(local)
-    corners = xy[tris]                                   # (m, 3, 2)
-    pts = np.einsum("kc,mcd->mkd", bary, corners).reshape(-1, 2)
-    off = (np.arange(len(tris)) * len(ij))[:, None, None]
-    faces = (local[None] + off).reshape(-1, 3)
-    return pts, faces, np.repeat(np.arange(len(tris), dtype=np.int64), len(ij))
 
 
 RULE_CHOICES = ("denoised", "max", "rms", "p99")
