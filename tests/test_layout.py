@@ -119,3 +119,25 @@ def test_import_leafsurf_is_light():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
     assert out.strip() == "[]"
+
+
+@pytest.mark.parametrize("flag", ["--version", "--help"])
+def test_version_and_help_take_under_0_3_s(flag):
+    """``leafsurf --version`` and ``--help`` import nothing heavy: the whole process takes
+    under 0.3 s of CPU (user + system, the interpreter's start included; CPU rather than wall
+    time, which a busy machine inflates), the median of three runs."""
+    import os
+    import resource
+    import statistics
+
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        p for p in (str(PKG.parent), os.environ.get("PYTHONPATH")) if p))
+
+    def cpu_of_one_run() -> float:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        subprocess.run([sys.executable, "-m", "leafsurf", flag], capture_output=True,
+                       check=True, env=env)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+    assert statistics.median(cpu_of_one_run() for _ in range(3)) < 0.3
