@@ -1,0 +1,185 @@
+"""Start-up of ``leafsurf fit`` on the shared scans: the whole command from a cold process,
+and how much of it comes before and around the fitting; write the table to
+``benchmarks/results/bench_startup.md``.
+
+Run from the repository root::
+
+    python benchmarks/bench_startup.py [--methods lin,cub] [--repeat 3] [--checkout DIR]
+                                       [--scans soybean_ando_1,...] [--no-write]
+
+Each run is ``python -m leafsurf fit sample:NAME --method M --accuracy 1% -o FILE`` (the
+default rule) in a new process with numba's cache warm (a first, untimed run of each scan fills
+it), started through a small probe that changes nothing in the command and records:
+
+* ``wall`` and ``cpu`` (user + system, from the child's resource usage) of the process, and
+  the main thread's CPU time (what remains on the critical path when the loading thread and
+  numba's worker threads have a core of their own);
+* ``to fit_leaf``: from the process's start to the call of :func:`leafsurf.fitting.fit.fit_leaf`
+  (the interpreter, the imports, the parsing of the options);
+* ``kernel loads``: the main thread's time in numba's ``Dispatcher.compile`` (loading cached
+  kernels at their first call, or waiting for the thread that loads them ahead), and how many;
+* ``start-up``: the sum of the two, the share of the wall time that is not fitting.
+
+The median of ``--repeat`` runs is shown. ``--checkout DIR`` measures another checkout (its
+``leafsurf`` first on ``PYTHONPATH``), e.g. main's, for a before/after on the same machine;
+the 1-minute load average is printed with each row, since the machine may be shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SCANS = ("soybean_ando_1", "soybean_ando_2", "soybean_ando_3", "soybean_ando_4",
+         "sugarbeet_ando_1", "sugarbeet_ando_2", "sugarbeet_ando_3", "sugarbeet_ando_4")
+
+#: run in the child: time the first call of fit_leaf and the main thread's kernel loading
+#: (patched in as the modules finish importing, so nothing is imported earlier than the
+#: command imports it), then the command itself
+PROBE = r"""
+import sys, time, json, threading, importlib.util
+T = {"t_fit_leaf": None, "loading": 0.0, "loads": 0}
+_depth = threading.local()
+
+def _patch_dispatcher(mod):
+    orig = mod.Dispatcher.compile
+    def compile(self, sig):
+        if threading.current_thread() is not threading.main_thread():
+            return orig(self, sig)
+        d = getattr(_depth, "d", 0)
+        _depth.d = d + 1
+        t = time.perf_counter()
+        try:
+            return orig(self, sig)
+        finally:
+            _depth.d = d
+            if d == 0:
+                T["loading"] += time.perf_counter() - t
+                T["loads"] += 1
+    mod.Dispatcher.compile = compile
+
+def _patch_fit(mod):
+    orig = mod.fit_leaf
+    def fit_leaf(*a, **k):
+        if T["t_fit_leaf"] is None:
+            T["t_fit_leaf"] = time.time()
+        return orig(*a, **k)
+    mod.fit_leaf = fit_leaf
+
+WATCH = {"numba.core.dispatcher": _patch_dispatcher, "leafsurf.fitting.fit": _patch_fit}
+
+class _Hook:
+    def find_spec(self, name, path=None, target=None):
+        if name not in WATCH:
+            return None
+        sys.meta_path.remove(self)
+        try:
+            spec = importlib.util.find_spec(name)
+        finally:
+            sys.meta_path.insert(0, self)
+        run = spec.loader.exec_module
+        def exec_module(module, _run=run, _then=WATCH[name]):
+            _run(module)
+            _then(module)
+        spec.loader.exec_module = exec_module
+        return spec
+
+sys.meta_path.insert(0, _Hook())
+out = sys.argv[1]
+from leafsurf.cli import main
+rc = main(sys.argv[2:])
+T["main_cpu"] = time.thread_time()
+with open(out, "w") as fh:
+    json.dump(T, fh)
+sys.exit(rc)
+"""
+
+
+def run_once(scan: str, method: str, checkout: Path, tmp: Path, keep: Path | None = None
+             ) -> dict:
+    """One cold ``leafsurf fit`` of ``sample:scan``: wall, cpu, time to fit_leaf, kernel
+    loading in the main thread, the main thread's CPU (seconds). ``keep``: a directory to
+    write the fit file to (``{scan}-{method}.json``)."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        p for p in (str(checkout), os.environ.get("PYTHONPATH")) if p))
+    probe_out = tmp / "probe.json"
+    cmd = [sys.executable, "-c", PROBE, str(probe_out), "fit", f"sample:{scan}",
+           "--method", method, "--accuracy", "1%",
+           "-o", str((keep or tmp) / f"{scan}-{method}.json")]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.time()
+    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL, cwd=tmp)
+    wall = time.time() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    probe = json.loads(probe_out.read_text())
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    to_fit = probe["t_fit_leaf"] - t0
+    return {"wall": wall, "cpu": cpu, "to_fit_leaf": to_fit, "loading": probe["loading"],
+            "loads": probe["loads"], "startup": to_fit + probe["loading"],
+            "main_cpu": probe["main_cpu"], "load_avg": os.getloadavg()[0]}
+
+
+def median_run(scan: str, method: str, checkout: Path, repeat: int, tmp: Path,
+               keep: Path | None = None) -> dict:
+    runs = [run_once(scan, method, checkout, tmp, keep) for _ in range(repeat)]
+    return {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--methods", default="lin,cub")
+    ap.add_argument("--scans", default=",".join(SCANS))
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--checkout", type=Path, default=ROOT,
+                    help="the checkout whose leafsurf runs (default this one)")
+    ap.add_argument("--no-write", action="store_true", help="print only")
+    ap.add_argument("--no-warm", action="store_true",
+                    help="no untimed first run (numba's cache is known to be warm)")
+    ap.add_argument("--keep", type=Path, default=None,
+                    help="a directory to keep the fit files in ({scan}-{method}.json)")
+    args = ap.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for scan in args.scans.split(","):
+            for method in args.methods.split(","):
+                if not args.no_warm:
+                    run_once(scan, method, args.checkout, tmp)      # numba's cache warm
+                r = median_run(scan, method, args.checkout, args.repeat, tmp, args.keep)
+                row = [scan, method.upper(), f"{r['wall']:.2f}", f"{r['cpu']:.2f}",
+                       f"{r['main_cpu']:.2f}",
+                       f"{r['to_fit_leaf']:.2f}", f"{r['loading']:.2f} ({r['loads']:.0f})",
+                       f"{r['startup']:.2f} ({100 * r['startup'] / r['wall']:.0f} %)",
+                       f"{r['load_avg']:.1f}"]
+                rows.append(row)
+                print("  ".join(row), flush=True)
+    if args.no_write:
+        return
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _results import write_results
+
+    write_results(
+        "bench_startup", "Start-up of `leafsurf fit` (cold process, warm numba cache)",
+        ["scan", "method", "wall s", "cpu s", "main thread cpu s", "to fit_leaf s",
+         "kernel loads s (n)", "start-up s (share)", "load"], rows,
+        notes=f"Median of {args.repeat} cold processes each, checkout {args.checkout}. "
+              "'to fit_leaf': process start to the call of fit_leaf (interpreter, imports, "
+              "options); 'kernel loads': the main thread's time in numba's Dispatcher.compile "
+              "(cached kernels loaded at their first call, or waited for); 'start-up': their "
+              "sum; 'main thread cpu': the main thread's CPU time (the critical path when "
+              "the other threads have a core of their own). 'load': the 1-minute load "
+              "average after the runs (a shared machine inflates wall times; this one shares "
+              "its 2 cores between sessions, each getting its share whatever its niceness).")
+
+
+if __name__ == "__main__":
+    main()
