@@ -115,6 +115,60 @@ def _one_blas_thread() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line on ``argv`` (default ``sys.argv[1:]``) and return its exit code.
+
+    Called without ``argv``, as the ``leafsurf`` script and ``python -m leafsurf`` call it,
+    it is the program: when the command is done it ends the process itself
+    (:func:`_end_process`), without the interpreter's teardown of every module.
+    """
+    code = _main(argv)
+    if argv is None:
+        _end_process(code)
+    return code
+
+
+def _end_process(code: int) -> None:
+    """End the process now with exit code ``code``, as a normal exit would but without the
+    interpreter's teardown of every loaded module (numba's, scipy's, LLVM's objects): 0.4-0.9 s
+    of CPU after a fit at load 5-7, measured as 'python -c "...main(); os._exit()"' against a
+    normal exit (about a tenth of a small fit's whole command).
+
+    What a normal exit does that matters is done first: the standard streams are flushed and
+    the :mod:`atexit` functions run (logging, multiprocessing, temporary directories, Dask).
+    Returns (and the exit is the normal one) when anything else could need the teardown: a
+    profiler or tracer (cProfile, coverage write their data at exit), ``python -i``, another
+    non-daemon thread still running, or a stream that cannot be flushed.
+    """
+    import atexit
+    import os
+    import threading
+
+    monitoring = getattr(sys, "monitoring", None)     # (Python 3.12's tools, coverage's too)
+    if (sys.getprofile() is not None or sys.gettrace() is not None or sys.flags.inspect
+            or (monitoring is not None
+                and any(monitoring.get_tool(i) is not None for i in range(6)))):
+        return
+    if any(t is not threading.main_thread() and t.is_alive() and not t.daemon
+           for t in threading.enumerate()):
+        return
+    run_exit_functions = getattr(atexit, "_run_exitfuncs", None)
+    if run_exit_functions is None:
+        return
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        return
+    run_exit_functions()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
+    os._exit(code)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     from ._common import negative_values_joined
 
     _one_blas_thread()
