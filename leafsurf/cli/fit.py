@@ -63,7 +63,6 @@ def _cmd_fit(args) -> int:
 
     _preload.start(_preload.fit_kernels(args.method, args.rule))   # while fit.py imports
     from ..fitting.fit import fit_leaf
-    from ..fitting.report import plot_fit
 
     args.scan = _scan_path(args.scan)
     _check_fit_sizes(args)
@@ -83,6 +82,8 @@ def _cmd_fit(args) -> int:
     if args.output:
         fit.save(_out_path(args.output))
     if args.report:
+        from ..fitting.report import plot_fit
+
         plot_fit(fit, _out_path(args.report))
     warning = _not_converged_warning(fit, args.max_points)
     if warning:
