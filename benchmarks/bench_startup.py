@@ -95,12 +95,17 @@ class _Hook:
 
 sys.meta_path.insert(0, _Hook())
 out = sys.argv[1]
+
+def _write():
+    T["main_cpu"] = time.thread_time()
+    with open(out, "w") as fh:
+        json.dump(T, fh)
+
+import atexit
+atexit.register(_write)               # (the command ends the process itself, after these)
+sys.argv = ["leafsurf", *sys.argv[2:]]
 from leafsurf.cli import main
-rc = main(sys.argv[2:])
-T["main_cpu"] = time.thread_time()
-with open(out, "w") as fh:
-    json.dump(T, fh)
-sys.exit(rc)
+sys.exit(main())
 """
 
 
