@@ -152,6 +152,9 @@ def main() -> None:
     ap.add_argument("--keep", type=Path, default=None,
                     help="a directory to keep the fit files in ({scan}-{method}.json)")
     args = ap.parse_args()
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _results import write_results      # (now: it notes the load when the runs start)
+
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -169,14 +172,12 @@ def main() -> None:
                 print("  ".join(row), flush=True)
     if args.no_write:
         return
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from _results import write_results
-
     write_results(
-        "bench_startup", "Start-up of `leafsurf fit` (cold process, warm numba cache)",
+        "bench_startup", "Start-up of the fit command (cold process, warm numba cache)",
         ["scan", "method", "wall s", "cpu s", "main thread cpu s", "to fit_leaf s",
          "kernel loads s (n)", "start-up s (share)", "load"], rows,
-        notes=f"Median of {args.repeat} cold processes each, checkout {args.checkout}. "
+        notes=f"Median of {args.repeat} cold processes each"
+              + ("" if args.checkout.resolve() == ROOT else f", checkout {args.checkout}") + ". "
               "'to fit_leaf': process start to the call of fit_leaf (interpreter, imports, "
               "options); 'kernel loads': the main thread's time in numba's Dispatcher.compile "
               "(cached kernels loaded at their first call, or waited for); 'start-up': their "
