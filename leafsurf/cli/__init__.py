@@ -129,9 +129,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _end_process(code: int) -> None:
     """End the process now with exit code ``code``, as a normal exit would but without the
-    interpreter's teardown of every loaded module (numba's, scipy's, LLVM's objects): 0.4-0.9 s
-    of CPU after a fit at load 5-7, measured as 'python -c "...main(); os._exit()"' against a
-    normal exit (about a tenth of a small fit's whole command).
+    interpreter's teardown of every loaded module (numba's, scipy's, LLVM's objects): after a
+    fit of sugarbeet_ando_3 at load 5.6, 0.1-0.5 s of CPU and 0.1-1.5 s of wall (medians 0.35 s
+    and 1.3 s of 5 interleaved pairs, the same command ending normally and by ``os._exit``).
 
     What a normal exit does that matters is done first: the standard streams are flushed and
     the :mod:`atexit` functions run (logging, multiprocessing, temporary directories, Dask).
