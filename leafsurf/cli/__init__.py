@@ -199,13 +199,3 @@ def _main(argv: Sequence[str] | None) -> int:
     except KeyboardInterrupt:
         print("leafsurf: interrupted", file=sys.stderr)
         return 130
-    finally:
-        _stop_preload()
-
-
-def _stop_preload() -> None:
-    """Stop the thread that loads a fit's numba kernels ahead (:mod:`leafsurf.fitting._preload`),
-    if a command started it: after a failed command the process need not wait for it."""
-    preload = sys.modules.get("leafsurf.fitting._preload")
-    if preload is not None:
-        preload.stop()

@@ -59,9 +59,6 @@ def _not_converged_warning(fit, max_points: int | None = None) -> str | None:
 
 
 def _cmd_fit(args) -> int:
-    from ..fitting import _preload
-
-    _preload.start(_preload.fit_kernels(args.method, args.rule))   # while fit.py imports
     from ..fitting.fit import fit_leaf
 
     args.scan = _scan_path(args.scan)

@@ -14,9 +14,6 @@ from .build import register_build
 def _cmd_library_add(args) -> int:
     import warnings
 
-    from ..fitting import _preload
-
-    _preload.start(_preload.fit_kernels(args.method, args.rule))   # while the fit imports
     from .._errors import SkippedScanWarning, cli_wording
     from ..library.store import Library, add_scans
 

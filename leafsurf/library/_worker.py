@@ -5,17 +5,9 @@ each worker is given (where it cost every worker 1-2 s of a fit's time on an idl
 
 A worker of a cluster that leafsurf did not start (``--scheduler``) imports the same code on its
 first leaf.
-
-It also starts loading the fits' numba kernels from numba's cache in a thread
-(:mod:`leafsurf.fitting._preload`, LIN's and CUB's), first, so that the loading runs beside
-these imports.
 """
 
 from __future__ import annotations
 
-from ..fitting import _preload
-
-_preload.start(_preload.fit_kernels("cub") + _preload.fit_kernels("lin"))
-
-from ..fitting.fit import fit_leaf  # noqa: E402,F401
-from .template import template_from_fit  # noqa: E402,F401
+from ..fitting.fit import fit_leaf  # noqa: F401
+from .template import template_from_fit  # noqa: F401
