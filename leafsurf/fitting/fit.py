@@ -42,7 +42,6 @@ from .._atomic import atomic_write, check_document, read_json
 from .._errors import FittingError, FormatError, OptionError, option_hint
 from .._tol import tol
 from .._validate import check_choice, check_count, check_resolution
-from . import _preload
 from .approximate import LP_MARGIN as _LP_MARGIN
 from ..scans.clean import clean as clean_cloud
 from .frame import PlaneFrame, check_height_field, fit_plane_frame
@@ -490,7 +489,6 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     if compact and rule != "denoised":
         raise OptionError("compact: only with rule='denoised' (the maximum against a smooth "
                          "surface is what the shortened fit keeps)")
-    _preload.start(_preload.fit_kernels(method, rule))     # (once a process: while we read)
     cloud = _as_cloud(scan, units=units, columns=columns)
     source_index = np.arange(len(cloud))
     cleaning = None
