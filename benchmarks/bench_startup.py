@@ -12,12 +12,12 @@ default rule) in a new process with numba's cache warm (a first, untimed run of 
 it), started through a small probe that changes nothing in the command and records:
 
 * ``wall`` and ``cpu`` (user + system, from the child's resource usage) of the process, and
-  the main thread's CPU time (what remains on the critical path when the loading thread and
-  numba's worker threads have a core of their own);
+  the main thread's CPU time (what remains on the critical path when numba's worker threads
+  have a core of their own);
 * ``to fit_leaf``: from the process's start to the call of :func:`leafsurf.fitting.fit.fit_leaf`
   (the interpreter, the imports, the parsing of the options);
 * ``kernel loads``: the main thread's time in numba's ``Dispatcher.compile`` (loading cached
-  kernels at their first call, or waiting for the thread that loads them ahead), and how many;
+  kernels at their first call), and how many;
 * ``start-up``: the sum of the two, the share of the wall time that is not fitting.
 
 The median of ``--repeat`` runs is shown. ``--checkout DIR`` measures another checkout (its
@@ -104,8 +104,8 @@ def _write():
 import atexit
 atexit.register(_write)               # (the command ends the process itself, after these)
 sys.argv = ["leafsurf", *sys.argv[2:]]
-from leafsurf.cli import main
-sys.exit(main())
+import leafsurf.cli as _cli
+sys.exit(getattr(_cli, "run", _cli.main)())   # (the program's entry; main in older trees)
 """
 
 
@@ -180,9 +180,9 @@ def main() -> None:
               + ("" if args.checkout.resolve() == ROOT else f", checkout {args.checkout}") + ". "
               "'to fit_leaf': process start to the call of fit_leaf (interpreter, imports, "
               "options); 'kernel loads': the main thread's time in numba's Dispatcher.compile "
-              "(cached kernels loaded at their first call, or waited for); 'start-up': their "
+              "(cached kernels loaded at their first call); 'start-up': their "
               "sum; 'main thread cpu': the main thread's CPU time (the critical path when "
-              "the other threads have a core of their own). 'load': the 1-minute load "
+              "numba's threads have a core of their own). 'load': the 1-minute load "
               "average after the runs (a shared machine inflates wall times; this one shares "
               "its 2 cores between sessions, each getting its share whatever its niceness).")
 

@@ -115,15 +115,17 @@ def _one_blas_thread() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line on ``argv`` (default ``sys.argv[1:]``) and return its exit code.
+    """Run the command line on ``argv`` (default ``sys.argv[1:]``) and return its exit code."""
+    return _main(argv)
 
-    Called without ``argv``, as the ``leafsurf`` script and ``python -m leafsurf`` call it,
-    it is the program: when the command is done it ends the process itself
-    (:func:`_end_process`), without the interpreter's teardown of every module.
-    """
-    code = _main(argv)
-    if argv is None:
-        _end_process(code)
+
+def run() -> int:
+    """The ``leafsurf`` program (the console script and ``python -m leafsurf``): run the
+    command line on ``sys.argv[1:]``, then end the process with its exit code
+    (:func:`_end_process`), without the interpreter's teardown of every module. Returns the
+    exit code only where the process must end normally (see :func:`_end_process`)."""
+    code = _main(None)
+    _end_process(code)
     return code
 
 
