@@ -60,7 +60,6 @@ def _not_converged_warning(fit, max_points: int | None = None) -> str | None:
 
 def _cmd_fit(args) -> int:
     from ..fitting.fit import fit_leaf
-    from ..fitting.report import plot_fit
 
     args.scan = _scan_path(args.scan)
     _check_fit_sizes(args)
@@ -80,6 +79,8 @@ def _cmd_fit(args) -> int:
     if args.output:
         fit.save(_out_path(args.output))
     if args.report:
+        from ..fitting.report import plot_fit
+
         plot_fit(fit, _out_path(args.report))
     warning = _not_converged_warning(fit, args.max_points)
     if warning:
