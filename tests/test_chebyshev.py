@@ -25,24 +25,35 @@ def _agrees_with_highs(A, b, scale):
     return upper, e_highs
 
 
+def _dense(cols, weights, k):
+    """The (n, k) matrix of fixed-width sparse rows (see chebyshev_rows)."""
+    A = np.zeros((len(cols), k))
+    i, j = np.nonzero(cols >= 0)
+    np.add.at(A, (i, cols[i, j]), weights[i, j])
+    return A
+
+
 @pytest.fixture(scope="module")
 def real_programs():
-    """The local programs the decimation of soybean_ando_1 (LIN, 1 %) solves, recorded as
-    the fit runs them (each still answered by the real solver)."""
+    """The local programs the decimation of soybean_ando_1 (LIN, 1 %) decides, recorded as
+    the fit runs them (each still answered by the real solver): (A dense, b, threshold,
+    the rows as given to chebyshev_rows, the decision)."""
     import leafsurf.fitting.decimate as dec
     from leafsurf.fitting.fit import fit_leaf
 
     from common import scan_path
 
     seen = []
-    solve = dec._exact_minimax
+    solve = dec._exact_refuses
 
-    def record(target, A, c, threshold):
-        seen.append((A.copy(), target - c, threshold))
-        return solve(target, A, c, threshold)
+    def record(cols, weights, rhs, k, group, x0, threshold):
+        got = solve(cols, weights, rhs, k, group, x0, threshold)
+        seen.append((_dense(cols, weights, k), rhs.copy(), threshold,
+                     (cols.copy(), weights.copy(), group.copy(), x0.copy()), got))
+        return got
 
     mp = pytest.MonkeyPatch()
-    mp.setattr(dec, "_exact_minimax", record)
+    mp.setattr(dec, "_exact_refuses", record)
     try:
         fit_leaf(scan_path("soybean_ando_1"), method="lin", accuracy="1%")
     finally:
@@ -53,12 +64,59 @@ def real_programs():
 def test_equals_highs_on_a_real_fits_programs(real_programs):
     assert len(real_programs) > 200
     gaps = []
-    for A, b, threshold in real_programs:
+    for A, b, threshold, *_ in real_programs:
         upper, e_highs = _agrees_with_highs(A, b, threshold)
         gaps.append((e_highs - upper) / threshold)
     # HiGHS stops within its tolerance of the optimum; the exact solver at it
     assert np.median(np.abs(gaps)) < 1e-9
     assert max(gaps) < 1e-4
+
+
+def test_row_generation_gives_the_full_programs_answer(real_programs):
+    """chebyshev_rows on the decimation's real programs: run to the end, the optimum of
+    chebyshev_fit over all rows (certified); stopped early as the decimation stops it, the
+    same refusals as the full program's lower bound gives."""
+    from leafsurf.fitting._chebyshev import chebyshev_rows
+
+    assert len(real_programs) > 200
+    refused = 0
+    for A, b, threshold, (cols, weights, group, x0), decided in real_programs:
+        full = chebyshev_fit(A, b)
+        got = chebyshev_rows(cols, weights, b, A.shape[1], group=group, x0=x0)
+        assert got is not None and full is not None
+        x, upper, lower, rounds = got
+        assert upper == pytest.approx(float(np.abs(b - A @ x).max()), abs=1e-12 * threshold)
+        assert upper == pytest.approx(full[1], abs=1e-9 * threshold)
+        assert lower <= full[1] + 1e-12 * threshold and upper - lower <= 1e-7 * threshold
+        limit = threshold * (1 - 1e-4)
+        assert decided == (full[2] > limit)
+        refused += decided
+    assert refused > 100
+
+
+def test_row_generation_on_many_rows():
+    """A piecewise-linear minimax fit on 20,000 noisy rows of 3 entries (a LIN fit's shape):
+    the same optimum as the simplex over all rows and as HiGHS, from a subset of them."""
+    from scipy.sparse import csr_matrix
+
+    from leafsurf.fitting._chebyshev import chebyshev_rows
+
+    rng = np.random.default_rng(3)
+    n, k = 20_000, 40
+    cols = np.sort(rng.choice(k, (n, 3)), axis=1)
+    cols[:, 1] = np.where(cols[:, 1] == cols[:, 0], -1, cols[:, 1])
+    w = rng.dirichlet(np.ones(3), n)
+    b = np.sin(cols.clip(0) @ [0.1, 0.2, 0.3]) + 0.05 * rng.normal(size=n)
+    A = csr_matrix(_dense(cols, w, k))
+    x, upper, lower, rounds = chebyshev_rows(cols, w, b, k, group=cols[:, 0].clip(0))
+    full = chebyshev_fit(A, b)
+    assert upper == pytest.approx(full[1], rel=1e-10) and lower <= full[1] * (1 + 1e-12)
+    assert upper == pytest.approx(minimax_values(A, b)[1], rel=1e-6)
+    assert rounds > 1
+    # stopped early: a refusal is certified, an acceptance checked on every row
+    assert chebyshev_rows(cols, w, b, k, refuse_above=0.5 * upper)[2] > 0.5 * upper
+    x, up, *_ = chebyshev_rows(cols, w, b, k, accept_below=2 * upper)
+    assert up <= 2 * upper and up == pytest.approx(float(np.abs(b - A @ x).max()), rel=1e-12)
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -113,17 +171,17 @@ def compact_runs():
     from common import scan_path
 
     seen = []
-    solve = cheb.chebyshev_fit
+    solve = cheb.chebyshev_rows
 
-    def record(A, b, **kw):
-        got = solve(A, b, **kw)
-        if hasattr(A, "tocsr"):                        # (the prefix programs: sparse)
-            seen.append((A.tocsr().copy(), np.array(b), got))
+    def record(cols, weights, b, k, **kw):
+        got = solve(cols, weights, b, k, **kw)
+        if len(b) > 1000 and k > 50:                   # (the prefix programs)
+            seen.append((cols.copy(), weights.copy(), np.array(b), k, kw, got))
         return got
 
     mp = pytest.MonkeyPatch()
     try:
-        mp.setattr(cheb, "chebyshev_fit", record)
+        mp.setattr(cheb, "chebyshev_rows", record)
         exact = fit_mod.fit_leaf(scan_path("soybean_ando_1"), method="lin", accuracy="1%")
         mp.undo()
         mp.setattr(fit_mod, "_lin_prefix_exact", lambda *a, **k: (None, None))
@@ -134,15 +192,31 @@ def compact_runs():
 
 
 def test_equals_highs_on_the_compact_fits_sparse_programs(compact_runs):
-    """The bisection's programs (thousands of sparse rows, 100-220 unknowns): the exact
-    solver's optimum is HiGHS's (never worse), certified."""
+    """The bisection's programs (thousands of rows, 100-220 unknowns, all of the scan's
+    points): solved by row generation to the end, HiGHS's optimum over all rows (never
+    worse), certified; stopped early as the bisection stops it, the same decision."""
+    from scipy.sparse import csr_matrix
+
+    from leafsurf.fitting._chebyshev import chebyshev_rows
+
     seen, exact, _ = compact_runs
     assert len(seen) >= 5
     threshold = exact.stats["threshold"]
-    for A, b, got in seen:
-        assert A.shape[1] > 50 and A.shape[0] > 1000
+    for cols, weights, b, k, kw, got in seen:
         assert got is not None                       # solved, not handed back to HiGHS
-        _agrees_with_highs(A, b, threshold)
+        A = csr_matrix(_dense(cols, weights, k))
+        x, upper, lower, rounds = chebyshev_rows(cols, weights, b, k, group=kw["group"],
+                                                 x0=kw["x0"])
+        assert rounds >= 2
+        e_highs = minimax_values(A, b)[1]
+        assert upper <= e_highs + 1e-10 * threshold
+        assert lower <= e_highs + 1e-12 * threshold and upper - lower <= 1e-8 * threshold
+        if got[2] > kw["refuse_above"]:                # refused: so is the optimum
+            assert lower > kw["refuse_above"]
+        elif got[1] <= kw["accept_below"]:             # accepted: checked on every row
+            assert got[1] == pytest.approx(float(np.abs(b - A @ got[0]).max()), rel=1e-12)
+        else:                                          # neither: solved to the end
+            assert got[1] == pytest.approx(upper, rel=1e-9)
 
 
 def test_compact_fit_decided_exactly_keeps_highs_points(compact_runs):

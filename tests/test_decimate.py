@@ -136,7 +136,7 @@ def test_exact_solver_changes_no_decimation(band_fit, monkeypatch):
     red, target, thr, ids, tris0, values0, _ = band_fit
     vxy = red.xy[ids]
     with_exact = decimate_lin(red.xy, target, vxy, values0, tris0, threshold=thr)
-    monkeypatch.setattr(dec, "_exact_minimax", lambda target, A, c, threshold: None)
+    monkeypatch.setattr(dec, "_exact_refuses", lambda *args: False)
     highs_only = decimate_lin(red.xy, target, vxy, values0, tris0, threshold=thr)
     for a, b in zip(with_exact, highs_only):
         np.testing.assert_array_equal(a, b)

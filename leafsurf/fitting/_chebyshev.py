@@ -43,8 +43,14 @@ __all__ = ["chebyshev_fit"]
 #: falls back to HiGHS; soybean_ando_1's local programs took at most 95 for 500-700 rows and
 #: unknowns, measured)
 MAX_ITERATIONS_PER_ROW = 20
-#: consecutive degenerate steps (no gain) before Bland's rule takes over
+#: consecutive degenerate steps (no gain) before Bland's rule takes over (in phase 1: this
+#: many more than the basis size, as driving the artificials out of the basis takes up to one
+#: degenerate step each)
 _DEGENERATE_RUN = 50
+#: in Bland's mode the leaving row is the smallest in Bland's order among those whose pivot
+#: is at least this fraction of the largest tied one (measured: pivots of 2e-9 against 1 on a
+#: prefix program of a 300,000-point leaf made the basis singular a few steps later)
+_BLAND_PIVOT = 1e-3
 
 
 @njit(cache=True, inline="always")
@@ -214,7 +220,7 @@ def _simplex(indptr, indices, data, k, b, max_iter):
             # pricing: reduced cost of +a_p is cp - y.(a_p, 1), of -a_p: -cp - y.(-a_p, 1)
             best = tol_rc
             q = -1
-            bland = degenerate >= _DEGENERATE_RUN
+            bland = degenerate >= _DEGENERATE_RUN + (m if phase == 1 else 0)
             for p in range(n):
                 ya = 0.0
                 for t in range(indptr[p], indptr[p + 1]):
@@ -254,12 +260,20 @@ def _simplex(indptr, indices, data, k, b, max_iter):
                     r_max = min(r_max, (beta[i] + 1e-12) / alpha[i])
             lv = -1
             r_best = np.inf
+            top = 0.0
+            for i in range(m):
+                if alpha[i] > tol_a and beta[i] / alpha[i] <= r_max:
+                    top = max(top, alpha[i])
             for i in range(m):
                 if alpha[i] > tol_a and beta[i] / alpha[i] <= r_max:
                     if lv < 0:
                         lv = i
                     elif bland:
-                        if _rank(basis[i], n) < _rank(basis[lv], n):
+                        # (Bland's smallest column, among the pivots not far below the
+                        # largest one: a tiny pivot makes the basis nearly singular)
+                        if alpha[i] >= _BLAND_PIVOT * top and (
+                                alpha[lv] < _BLAND_PIVOT * top
+                                or _rank(basis[i], n) < _rank(basis[lv], n)):
                             lv = i
                     elif alpha[i] > alpha[lv]:
                         lv = i
@@ -385,3 +399,168 @@ def chebyshev_fit(A, b: np.ndarray, *, max_iterations: int | None = None
     g = float(np.abs(A.T @ w).sum())
     lower = float(b @ w) - g * float(np.abs(x).max(initial=0.0)) * 2.0
     return x, upper, min(lower, upper)
+
+
+# --------------------------------------------------------------------------------------
+# programs of many rows: solved on the rows that can bind, found by constraint generation
+# --------------------------------------------------------------------------------------
+
+#: rounds of constraint generation before :func:`chebyshev_rows` gives up (None: the caller
+#: then uses a general solver); each round adds, per group of rows, the worst violator of
+#: each sign (measured: 3-12 rounds on the compact fit's programs)
+MAX_ROUNDS = 200
+
+
+@njit(cache=True)
+def _subset_csr(cols, w, rows):
+    """CSR arrays (indptr, indices, data) of the rows ``rows`` of the fixed-width sparse
+    matrix (``cols`` (n, r) column per entry, -1 for none; ``w`` (n, r) its weight; zero
+    weights dropped)."""
+    r = cols.shape[1]
+    indptr = np.zeros(len(rows) + 1, np.int64)
+    for i in range(len(rows)):
+        c = 0
+        for j in range(r):
+            if cols[rows[i], j] >= 0 and w[rows[i], j] != 0.0:
+                c += 1
+        indptr[i + 1] = indptr[i] + c
+    indices = np.empty(indptr[-1], np.int64)
+    data = np.empty(indptr[-1])
+    t = 0
+    for i in range(len(rows)):
+        for j in range(r):
+            if cols[rows[i], j] >= 0 and w[rows[i], j] != 0.0:
+                indices[t] = cols[rows[i], j]
+                data[t] = w[rows[i], j]
+                t += 1
+    return indptr, indices, data
+
+
+@njit(cache=True)
+def _row_residuals(cols, w, b, x, out):
+    """``out = b - W x`` for the fixed-width sparse ``W`` (see :func:`_subset_csr`)."""
+    for i in range(len(b)):
+        s = b[i]
+        for j in range(cols.shape[1]):
+            c = cols[i, j]
+            if c >= 0:
+                s -= w[i, j] * x[c]
+        out[i] = s
+
+
+@njit(cache=True)
+def _violators(r, group, ngroups, level, chosen):
+    """Per group of rows, the row not yet chosen of largest ``r`` above ``level`` and the one
+    of smallest ``r`` below ``-level``, marked chosen; returns how many."""
+    hi = np.full(ngroups, -1, np.int64)
+    lo = np.full(ngroups, -1, np.int64)
+    for i in range(len(r)):
+        if chosen[i]:
+            continue
+        g = group[i]
+        if r[i] > level and (hi[g] < 0 or r[i] > r[hi[g]]):
+            hi[g] = i
+        if r[i] < -level and (lo[g] < 0 or r[i] < r[lo[g]]):
+            lo[g] = i
+    added = 0
+    for g in range(ngroups):
+        if hi[g] >= 0:
+            chosen[hi[g]] = True
+            added += 1
+        if lo[g] >= 0:
+            chosen[lo[g]] = True
+            added += 1
+    return added
+
+
+@njit(cache=True)
+def _lower_bound(indptr, indices, data, k, b, x, w):
+    """The dual weights' certified lower bound on the optimum (see the module docstring):
+    ``b . w - 2 |A^T w|_1 max|x|``, for the rows of the CSR arrays."""
+    g = np.zeros(k)
+    bw = 0.0
+    for i in range(len(indptr) - 1):
+        bw += b[i] * w[i]
+        for t in range(indptr[i], indptr[i + 1]):
+            g[indices[t]] += data[t] * w[i]
+    gs = 0.0
+    for j in range(k):
+        gs += abs(g[j])
+    xm = 0.0
+    for j in range(k):
+        xm = max(xm, abs(x[j]))
+    return bw - 2.0 * gs * xm
+
+
+def chebyshev_rows(cols, weights, b: np.ndarray, k: int, *, group=None, x0=None,
+                   refuse_above: float = np.inf, accept_below: float = -np.inf,
+                   max_rounds: int = MAX_ROUNDS):
+    """The minimax fit ``min_x max_i |b_i - sum_j weights[i, j] x[cols[i, j]]|`` of many
+    rows, by constraint generation: the simplex of :func:`chebyshev_fit` on a subset of the
+    rows, its values checked on all rows, the worst violators added, until none is left
+    (the optimum over all rows: a row that no solution violates cannot change it).
+
+    Parameters
+    ----------
+    cols : (n, r) int
+        Each row's unknowns (-1: none), r a few (a LIN design matrix: 3).
+    weights : (n, r) float
+        Their coefficients.
+    b : (n,) float
+        Targets, any units.
+    k : int
+        Number of unknowns.
+    group : (n,) int, optional
+        A group per row (a LIN fit: the point's triangle): each round adds, per group, the
+        row of largest and of smallest residual beyond the subset's error. Default: one.
+    x0 : (k,) float, optional
+        Values whose per-group extreme rows start the subset (default zeros).
+    refuse_above, accept_below : float
+        Stop early, with the subset's answer, once its certified lower bound exceeds
+        ``refuse_above`` (the optimum over all rows can only be larger) or its values'
+        error over all rows is within ``accept_below``.
+
+    Returns
+    -------
+    (x, upper, lower, rounds) or None
+        As :func:`chebyshev_fit`: ``upper = max |b - W x|`` over all rows (inf when stopped
+        by ``refuse_above`` before the check), ``lower`` a certified lower bound on the
+        optimum over all rows; None if the simplex did not finish or the rounds ran out.
+    """
+    cols = np.ascontiguousarray(cols, np.int64)
+    w = np.ascontiguousarray(weights, np.float64)
+    b = np.ascontiguousarray(b, np.float64)
+    n = len(b)
+    if n == 0 or k == 0:
+        return None
+    group = np.zeros(n, np.int64) if group is None else np.ascontiguousarray(group, np.int64)
+    ngroups = int(group.max()) + 1
+    r = np.empty(n)
+    _row_residuals(cols, w, b, np.zeros(k) if x0 is None else np.asarray(x0, float), r)
+    chosen = np.zeros(n, np.bool_)
+    _violators(r, group, ngroups, 0.0, chosen)
+    if not chosen.any():
+        chosen[0] = True
+    for rounds in range(1, max_rounds + 1):
+        rows = np.flatnonzero(chosen)
+        indptr, indices, data = _subset_csr(cols, w, rows)
+        bs = b[rows]
+        scale = float(np.max(np.abs(bs)))
+        if scale == 0.0:
+            x, lower = np.zeros(k), 0.0
+        else:
+            status, x, _, wd, _, _ = _simplex(indptr, indices, data, k, bs / scale,
+                                              MAX_ITERATIONS_PER_ROW * (len(rows) + k))
+            if status != 0 or not np.all(np.isfinite(x)):
+                return None
+            x = x * scale
+            lower = float(_lower_bound(indptr, indices, data, k, bs, x, wd))
+        if lower > refuse_above:
+            return x, np.inf, lower, rounds
+        _row_residuals(cols, w, b, x, r)
+        upper = float(np.abs(r).max())
+        level = float(np.abs(r[rows]).max())
+        if upper <= accept_below or upper <= level:
+            return x, upper, min(lower, upper), rounds
+        _violators(r, group, ngroups, level, chosen)
+    return None

@@ -111,35 +111,27 @@ def _retriangulate(link: list[int], vxy: np.ndarray, metric) -> np.ndarray | Non
     return new if np.all(_twice_areas(vxy[new]) > 0) else None
 
 
-#: where the local program's values come from once a removal is found within the threshold
-#: (the removals refused are decided by the exact solver, :func:`_exact_minimax`): 'highs'
-#: (:func:`leafsurf.fitting.approximate.minimax_values` over the points that can bind, as
-#: before the exact solver: the same vertices and values, HiGHS choosing among the optimal
-#: values when several are) or 'exact' (:func:`leafsurf.fitting._chebyshev.chebyshev_fit`'s
-#: own; measured at 1 %, LIN: soybean_ando_1 123 points instead of 125, soybean_ando_3 and
-#: sugarbeet_ando_2 as many, but other points)
-VALUES_FROM = "highs"
+def _exact_refuses(cols: np.ndarray, weights: np.ndarray, rhs: np.ndarray, k: int,
+                   group: np.ndarray, x0: np.ndarray, threshold: float) -> bool:
+    """The exact solver's answer to "does ``min_x max |rhs - W x|`` exceed the threshold?"
+    (``W``: ``weights`` at the columns ``cols``, see
+    :func:`leafsurf.fitting._chebyshev.chebyshev_rows`): True only when its certified lower
+    bound does. HiGHS, whose answer is feasible, hence no better than the optimum, would
+    refuse every removal refused here: the same decision, in a millisecond or less instead of
+    HiGHS's set-up and solve. False (ask HiGHS) otherwise, and when the solver does not finish.
 
+    The rows are the star's points (all of them) and the neighbours' binding ones; the
+    solver works on those that bind, by constraint generation from each triangle's (``group``)
+    extreme rows at the current values ``x0``: at 10^6 points a star holds 10^4-10^5 points,
+    of which a few dozen enter."""
+    from ._chebyshev import chebyshev_rows
 
-def _exact_minimax(target: np.ndarray, A: np.ndarray, c: np.ndarray, threshold: float):
-    """The exact small-program solver's answer to "is min_x max |target - (A x + c)| within
-    the threshold?": False (no: its certified lower bound exceeds it), None (it may be, or
-    the solver did not finish: ask HiGHS), or its values when its error is within it.
-
-    HiGHS, whose answer is feasible, hence no better than the optimum, would refuse every
-    removal refused here: the same decision, in a millisecond or less instead of HiGHS's
-    set-up and solve (:func:`leafsurf.fitting._chebyshev.chebyshev_fit`)."""
-    from ._chebyshev import chebyshev_fit
-
-    if not A.shape[1]:
-        return None
-    limit = threshold * (1 - _LP_MARGIN)
-    exact = chebyshev_fit(A, target - c)
-    if exact is None:
-        return None
-    if exact[2] > limit:
+    if not k:
         return False
-    return exact[0] if exact[1] <= limit else None
+    limit = threshold * (1 - _LP_MARGIN)
+    got = chebyshev_rows(cols, weights, rhs, k, group=group, x0=x0, refuse_above=limit,
+                         accept_below=limit)
+    return got is not None and got[2] > limit
 
 
 def _minimax(target: np.ndarray, A: np.ndarray, c: np.ndarray, threshold: float):
@@ -347,6 +339,8 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
     tris = np.array(triangles, dtype=np.int64).reshape(-1, 3)
     if metric is not None:
         metric = check_array(metric, "metric", (len(vxy), 3))
+    from ._decimate_kernels import local_rows, star_locate
+
     ti, at, _ = locate_points(xy, vxy, tris, outside="project")
     bary = _barycentric(at, vxy[tris[ti]])
     # per point: its triangle and the three (vertex, weight) of its value
@@ -361,16 +355,16 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
     vt: list[set[int]] = [set() for _ in range(len(vxy))]
     for t, (a, b, c) in enumerate(tri_list):
         vt[a].add(t), vt[b].add(t), vt[c].add(t)
-    pts_of_tri: list[set[int]] = [set() for _ in range(len(tris))]
-    for p, t in enumerate(ti.tolist()):
-        pts_of_tri[t].add(p)
+    # each triangle's points, sorted ids (arrays: a scan of 10^6 points has 10^4 a triangle)
+    by_tri = np.argsort(ti, kind="stable")
+    cuts = np.searchsorted(ti[by_tri], np.arange(len(tris) + 1))
+    pts_of_tri: list[np.ndarray] = [by_tri[cuts[t]:cuts[t + 1]] for t in range(len(tris))]
     bind: dict[int, np.ndarray] = {}          # triangle -> its points that can bind
     hulls: dict[bytes, np.ndarray] = {}       # point set -> its points that can bind (per vertex)
 
     def binding_of(t: int) -> np.ndarray:
         if t not in bind:
-            bind[t] = _hull_points(np.fromiter(sorted(pts_of_tri[t]), np.int64), at, target,
-                                   hulls)
+            bind[t] = _hull_points(pts_of_tri[t], at, target, hulls)
         return bind[t]
 
     tries = STAR_TRIANGULATIONS if tries is None else int(tries)
@@ -385,7 +379,7 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
         link = _link(v, star, tri_list)
         if link is None:
             continue
-        cav = np.fromiter(sorted(set().union(*(pts_of_tri[t] for t in star))), np.int64)
+        cav = np.sort(np.concatenate([pts_of_tri[t] for t in star]))
         # the free values: the link's vertices and their neighbours (measured: 2-5 % fewer
         # vertices than freeing the link's alone), and the points whose value depends on them
         free = set(link)
@@ -398,46 +392,49 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
         for u in lk.tolist():
             region |= vt[u]
         region -= set(star)
-        dep = [binding_of(t) for t in sorted(region)]
+        region = sorted(region)
+        dep = [binding_of(t) for t in region]
+        dep_group = np.repeat(np.arange(len(region)), [len(d) for d in dep])
         dep = np.concatenate(dep) if dep else np.zeros(0, np.int64)
         col = np.full(len(vxy), -1, np.int64)
         col[lk] = np.arange(len(lk))
-        A_dep, c_dep = _rows(pv[dep], pw[dep], col, values)
+        # the rows of the exact decision, (column, weight) x 3 a row and the fixed part moved
+        # to the right-hand side; the dense ones of HiGHS's program only when it is asked
+        n_dep = len(dep)
+        cols = np.empty((n_dep + len(cav), 3), np.int64)
+        rhs = np.empty(n_dep + len(cav))
+        local_rows(pv[dep], pw[dep], col, values, target[dep], cols[:n_dep], rhs[:n_dep])
+        dense_dep = None
         x = None
         floor = _min_angle(vxy, [tri_list[t] for t in star]) * ANGLE_GUARD
         for new in _star_triangulations(link, vxy, metric, tries, floor):
             # the star's points, located in the new triangles
             if len(cav):
-                b = _barycentric(at[cav][:, None, :], vxy[new][None])
-                best = np.argmax(b.min(axis=2), axis=1)
-                cav_w = b[np.arange(len(cav)), best]
+                best, cav_w = star_locate(at[cav], vxy[new])
                 cav_v = new[best]
-                A_cav, c_cav = _rows(cav_v, cav_w, col, values)
-                rows_all = np.concatenate([dep, cav])
-            else:
-                rows_all = dep
-            if len(rows_all) == 0:
+                local_rows(cav_v, cav_w, col, values, target[cav], cols[n_dep:], rhs[n_dep:])
+            if n_dep + len(cav) == 0:
                 break
-            # decided on all the star's points (the exact solver's time grows little with
-            # the rows, the hulls below cost more than it)
-            if len(cav):
-                exact = _exact_minimax(target[rows_all], np.vstack([A_dep, A_cav]),
-                                       np.concatenate([c_dep, c_cav]), threshold)
-            else:
-                exact = _exact_minimax(target[rows_all], A_dep, c_dep, threshold)
-            if exact is False:
+            weights = np.concatenate([pw[dep], cav_w]) if len(cav) else pw[dep]
+            group = np.concatenate([dep_group, len(region) + best]) if len(cav) else dep_group
+            # decided on all the star's points and the neighbours' binding ones, by the exact
+            # solver on the rows that bind (constraint generation: the same decision)
+            if _exact_refuses(cols, weights, rhs, len(lk), group, values[lk], threshold):
                 continue
+            if dense_dep is None:
+                dense_dep = _rows(pv[dep], pw[dep], col, values)
+            A_dep, c_dep = dense_dep
             if len(cav):
                 # HiGHS's program, as before: only the points that can bind the new
                 # triangles' maximum error enter (the same rows, the same values)
                 cav_bind = _star_binding(best, cav, at, target, hulls)
-                A = np.vstack([A_dep, A_cav[cav_bind]])
-                c = np.concatenate([c_dep, c_cav[cav_bind]])
+                A_cav, c_cav = _rows(cav_v[cav_bind], cav_w[cav_bind], col, values)
+                A = np.vstack([A_dep, A_cav])
+                c = np.concatenate([c_dep, c_cav])
                 rows_p = np.concatenate([dep, cav[cav_bind]])
             else:
                 A, c, rows_p = A_dep, c_dep, dep
-            x = exact if VALUES_FROM == "exact" and exact is not None else \
-                _minimax(target[rows_p], A, c, threshold)
+            x = _minimax(target[rows_p], A, c, threshold)
             if x is not None:
                 break
         if x is None:
@@ -454,20 +451,18 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
         for k, (a, b, cc) in enumerate(new.tolist()):
             tri_list.append((a, b, cc))
             alive_t.append(True)
-            pts_of_tri.append(set())
+            pts_of_tri.append(cav[best == k] if len(cav) else np.zeros(0, np.int64))
             for u in (a, b, cc):
                 vt[u].add(first + k)
         if len(cav):
             pv[cav] = cav_v
             pw[cav] = cav_w
-            for p, t in zip(cav.tolist(), (first + best).tolist()):
-                pts_of_tri[t].add(p)
             for k in range(len(new)):             # the new triangles' hulls, known already
-                hit = hulls.get(cav[best == k].tobytes())
+                hit = hulls.get(pts_of_tri[first + k].tobytes())
                 if hit is not None:
                     bind[first + k] = hit
         for t in star:
-            pts_of_tri[t] = set()
+            pts_of_tri[t] = np.zeros(0, np.int64)
             bind.pop(t, None)
     out = np.asarray([t for t, ok in zip(tri_list, alive_t) if ok], np.int64).reshape(-1, 3)
     return keep, out, values

@@ -927,10 +927,15 @@ def _prefix_mesh(red: Reducer, n: int, xy: np.ndarray):
     from .approximate import compact_triangulation
     from .triangulation import triangulate
 
+    # (on the prefix's points alone, on the Reducer's grid: the same triangles as over all
+    # points, without a scan-sized Reducer per prefix)
     order = red.vertices[:n]
-    tri = triangulate(xy, red.ring, interior=order[len(red.ring):], metric=red.metric)
-    ids, tris = compact_triangulation(tri.triangles)
-    return ids, tris, tri.points[ids]
+    tri = triangulate(red.xy[order], np.arange(len(red.ring)),
+                      interior=np.arange(len(red.ring), n),
+                      metric=None if red.metric is None else red.metric[order],
+                      grid=red.ixy[order])
+    ids, tris = compact_triangulation(order[tri.triangles])
+    return ids, tris, red.xy[ids]
 
 
 def _lin_program(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, tris: np.ndarray,
@@ -1128,10 +1133,11 @@ EXACT_MAX_VERTICES = 400
 
 
 def _lin_prefix_exact(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray,
-                      threshold: float, hulls: dict | None = None):
+                      threshold: float):
     """Can the LIN approximating fit on the first ``n`` selected points of ``red`` meet
-    ``threshold``? Decided by the exact minimax solver
-    (:func:`leafsurf.fitting._chebyshev.chebyshev_fit`) over the points that can bind:
+    ``threshold``? Decided by the exact minimax solver over all points, by constraint
+    generation (:func:`leafsurf.fitting._chebyshev.chebyshev_rows`: the simplex on the rows
+    that bind, found from each triangle's extreme points; the same optimum as over all rows):
     (False, None) when its certified lower bound exceeds the threshold (HiGHS's feasible
     answer can be no better, so :func:`_prefix_fit` says no too); (True, fit) when its
     values' maximum error over all points is within ``threshold * (1 - LP_MARGIN)``, ``fit``
@@ -1139,24 +1145,31 @@ def _lin_prefix_exact(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray,
     solver does not finish (the caller asks :func:`_prefix_fit`).
 
     The bisection of :func:`_compact` needs only this decision for all but the chosen
-    prefix: measured on soybean_ando_1 (LIN, 1 %, 2,000-2,500 rows, 120-220 unknowns), the
-    nine programs took 0.42 s here against 2.0 s through HiGHS, at load 9."""
-    from ._chebyshev import chebyshev_fit
+    prefix. No convex hulls (:func:`leafsurf.fitting.approximate.binding_points`), no
+    scan-sized program: a prefix of a 10^6-point leaf is decided in a few simplex solves
+    over a few hundred rows and as many passes over the points."""
+    from ._chebyshev import chebyshev_rows
+    from .approximate import design_matrix, locate_points
 
     if n > EXACT_MAX_VERTICES:
         return None, None
     ids, tris, vxy = _prefix_mesh(red, n, xy)
-    A, rows, free = _lin_program(xy, target, vxy, tris, hulls)
-    got = chebyshev_fit(A[rows], target[rows], max_iterations=_lp_iterations(2 * len(rows)))
+    ti, at, _ = locate_points(xy, vxy, tris, outside="project")
+    A = design_matrix(vxy, tris, ti, at, method="lin")      # (3 entries a row)
+    margin = threshold * (1 - _LP_MARGIN)
+    got = chebyshev_rows(A.indices.reshape(-1, 3), A.data.reshape(-1, 3), target, len(ids),
+                         group=ti, x0=target[ids], refuse_above=threshold,
+                         accept_below=margin)
     if got is None:
         return None, None
-    x, _, lower = got
+    x, _, lower, _ = got
     if lower > threshold:
         return False, None
     values = x.copy()
+    free = np.asarray(abs(A).sum(axis=0)).ravel() == 0      # (no point depends on them)
     values[free] = target[ids][free]
     err = float(np.abs(target - A @ values).max())
-    if err <= threshold * (1 - _LP_MARGIN):
+    if err <= margin:
         return True, (ids, tris, values, None, err)
     return None, None
 
@@ -1179,7 +1192,7 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
         """(whether the prefix of n points meets the threshold, its fit, whether that fit
         is the exact solver's)"""
         if fit.method == "lin":
-            ok, cand = _lin_prefix_exact(red, n, xy, target, threshold, hulls)
+            ok, cand = _lin_prefix_exact(red, n, xy, target, threshold)
             if ok is not None:
                 return ok, cand, True
         cand = _prefix_fit(red, n, xy, target, fit.method, threshold, refine=False,

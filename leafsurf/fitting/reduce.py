@@ -130,11 +130,17 @@ class Reducer:
         such flips could cycle: at most :data:`leafsurf.fitting._tin.METRIC_FLIPS` per insertion,
         then the triangulation is left as it is (always valid, only less well shaped).
         Default: Euclidean (exact).
+    grid : (n, 2) int, optional
+        The points' coordinates on a snapping grid chosen already (:attr:`ixy` of a Reducer
+        over a superset of these points, at the same rows as ``xy``, which must then be that
+        Reducer's snapped :attr:`xy`): a Reducer over a few points of a larger one shares its
+        grid, so its geometric tests and coordinates are the same. Default: the grid over
+        these points' own extent (:func:`snap_xy`).
     """
 
     def __init__(self, xy, z, ring, *, method: str = "lin", gradients=None,
                  threshold: float = 0.0, rule: str = "max", k: int = 1,
-                 max_points: int | None = None, metric=None):
+                 max_points: int | None = None, metric=None, grid=None):
         xy = check_array(xy, "xy", (None, 2))
         n = len(xy)
         self.z = check_array(z, "z", (n,))
@@ -160,7 +166,11 @@ class Reducer:
             gradients = np.zeros((n, 2))
         g = check_array(gradients, "gradients", (n, 2))
         self.metric = None if metric is None else _check_metric(metric, n)
-        self.ixy, self.xy = snap_xy(xy)
+        if grid is None:
+            self.ixy, self.xy = snap_xy(xy)
+        else:
+            self.ixy = np.ascontiguousarray(check_array(grid, "grid", (n, 2), dtype=np.int64))
+            self.xy = xy
         # internal order: a Morton (Z-order) curve over the grid, so that the points of one
         # triangle sit close together in memory (the linked lists are walked constantly);
         # the Morton key is one-to-one on the grid, so it also finds duplicate (x, y)

@@ -135,7 +135,7 @@ def lin_metric(xy, z, *, k: int = METRIC_NEIGHBORS,
     return np.column_stack([M[:, 0, 0], M[:, 0, 1], M[:, 1, 1]])
 
 
-def triangulate(xy, ring, *, interior=None, metric=None) -> Triangulation:
+def triangulate(xy, ring, *, interior=None, metric=None, grid=None) -> Triangulation:
     """Constrained Delaunay triangulation of a simple polygon and interior points.
 
     Parameters
@@ -151,11 +151,17 @@ def triangulate(xy, ring, *, interior=None, metric=None) -> Triangulation:
         Delaunay under these local metrics (:func:`lin_metric`) instead of the Euclidean
         one; the result then depends on the order of ``interior`` (as in the greedy
         reduction that chose them).
+    grid : (n, 2) int, optional
+        The points' coordinates on the grid of a larger set they were snapped with
+        (:class:`leafsurf.fitting.reduce.Reducer`'s ``grid``; ``xy`` then the snapped
+        coordinates): the triangulation of a few of a Reducer's points, ``xy = red.xy[ids]``,
+        ``grid = red.ixy[ids]``, is the one :func:`triangulate` gives on all of them, at a cost
+        that does not grow with the points left out.
     """
     from .reduce import Reducer
 
     xy = check_array(xy, "xy", (None, 2))
-    r = Reducer(xy, np.zeros(len(xy)), ring, threshold=-1.0, metric=metric)
+    r = Reducer(xy, np.zeros(len(xy)), ring, threshold=-1.0, metric=metric, grid=grid)
     for p in (() if interior is None else interior):
         r.insert(int(p))
     return Triangulation(r.xy, r.triangles, r.neighbors)
