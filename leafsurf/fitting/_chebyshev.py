@@ -127,6 +127,8 @@ def _invert(B, out):
     return True
 
 
+#: no basis to start from (:func:`_simplex` then starts with phase 1)
+_COLD = np.zeros(0, np.int64)
 #: pivots between two refactorisations of the basis inverse: at least this many, and at
 #: least a quarter of the basis size (a refactorisation costs the cube of the size, a pivot
 #: its square: so that they cost about the same in all)
@@ -173,9 +175,33 @@ def _pivot(binv, beta, alpha, row, clamp):
 
 
 @njit(cache=True)
-def _simplex(indptr, indices, data, k, b, max_iter):
+def _drive_out(indptr, indices, data, k, binv, beta, alpha, basis, in_basis):
+    """Pivot the artificials still basic (at zero) out where a real column can replace them;
+    where none can, the row is redundant and the artificial stays, at zero."""
+    m = k + 1
+    ncol = 2 * (len(indptr) - 1)
+    for i in range(m):
+        if basis[i] < ncol:
+            continue
+        for q2 in range(ncol):
+            if in_basis[q2]:
+                continue
+            if abs(_in_basis_row(indptr, indices, data, k, q2, binv, i)) > 1e-9:
+                _entering(indptr, indices, data, k, q2, binv, alpha)
+                _pivot(binv, beta, alpha, i, False)
+                basis[i] = q2
+                in_basis[q2] = True
+                break
+
+
+@njit(cache=True)
+def _simplex(indptr, indices, data, k, b, max_iter, basis0):
     """Dual of min max |b - A x| in standard form, ``A`` (n, k) given by its CSR arrays;
     returns (status, x, e, w_signed, basis, iterations).
+
+    ``basis0``: a feasible basis to start phase 2 from (the final basis of the same program
+    on fewer rows, renumbered: a dual basis stays feasible when columns, the primal's rows,
+    are added), or an empty array (phase 1 from the artificial basis).
 
     status 0: optimal; 1: iteration cap; 2: numerical trouble (no pivot)."""
     n = len(indptr) - 1
@@ -185,19 +211,40 @@ def _simplex(indptr, indices, data, k, b, max_iter):
     basis = np.empty(m, np.int64)
     binv = np.eye(m)
     beta = np.zeros(m)                          # basic variables' values
-    beta[k] = 1.0                               # d = (0, ..., 0, 1): artificials start at d
-    for i in range(m):
-        basis[i] = ncol + i
     in_basis = np.zeros(ncol, np.bool_)
     y = np.zeros(m)
     alpha = np.empty(m)
+    warm = False
+    if basis0.shape[0] == m:
+        for i in range(m):
+            basis[i] = basis0[i]
+            if basis[i] < ncol:
+                in_basis[basis[i]] = True
+        if _refactor(indptr, indices, data, k, basis, binv, beta):
+            warm = True
+            for i in range(m):
+                if binv[i, k] < -1e-9:          # (not feasible after all: start cold)
+                    warm = False
+        if not warm:
+            for i in range(ncol):
+                in_basis[i] = False
+    if not warm:
+        for i in range(m):
+            basis[i] = ncol + i
+            beta[i] = 0.0
+            for j in range(m):
+                binv[i, j] = 1.0 if i == j else 0.0
+        beta[k] = 1.0                           # d = (0, ..., 0, 1): artificials start at d
+    else:
+        _drive_out(indptr, indices, data, k, binv, beta, alpha, basis, in_basis)
     tol_rc = 1e-12
     tol_piv = 1e-11
     status = 1
     it = 0
     pivots = 0
     refactor = max(_REFACTOR, m // 4)
-    for phase in (1, 2):
+    phase = 2 if warm else 1
+    while phase <= 2:
         degenerate = 0
         while it < max_iter:
             it += 1
@@ -306,19 +353,9 @@ def _simplex(indptr, indices, data, k, b, max_iter):
                 break
             # drive the artificials still basic (at zero) out where a real column can replace
             # them; where none can, the row is redundant and the artificial stays, at zero
-            for i in range(m):
-                if basis[i] < ncol:
-                    continue
-                for q2 in range(ncol):
-                    if in_basis[q2]:
-                        continue
-                    if abs(_in_basis_row(indptr, indices, data, k, q2, binv, i)) > 1e-9:
-                        _entering(indptr, indices, data, k, q2, binv, alpha)
-                        _pivot(binv, beta, alpha, i, False)
-                        basis[i] = q2
-                        in_basis[q2] = True
-                        break
+            _drive_out(indptr, indices, data, k, binv, beta, alpha, basis, in_basis)
             status = 1
+        phase += 1
     if status == 0:                             # the final basis, accurately
         if _refactor(indptr, indices, data, k, basis, binv, beta):
             for j in range(m):
@@ -391,7 +428,7 @@ def chebyshev_fit(A, b: np.ndarray, *, max_iterations: int | None = None
     if k == 0:
         return np.zeros(0), scale, scale
     cap = MAX_ITERATIONS_PER_ROW * (n + k) if max_iterations is None else int(max_iterations)
-    status, x, _, w, _, _ = _simplex(indptr, indices, data, k, b / scale, cap)
+    status, x, _, w, _, _ = _simplex(indptr, indices, data, k, b / scale, cap, _COLD)
     if status != 0 or not np.all(np.isfinite(x)):
         return None
     x = x * scale
@@ -451,7 +488,7 @@ def _row_residuals(cols, w, b, x, out):
 @njit(cache=True)
 def _violators(r, group, ngroups, level, chosen):
     """Per group of rows, the row not yet chosen of largest ``r`` above ``level`` and the one
-    of smallest ``r`` below ``-level``, marked chosen; returns how many."""
+    of smallest ``r`` below ``-level``: marked chosen, and returned (by group)."""
     hi = np.full(ngroups, -1, np.int64)
     lo = np.full(ngroups, -1, np.int64)
     for i in range(len(r)):
@@ -462,15 +499,29 @@ def _violators(r, group, ngroups, level, chosen):
             hi[g] = i
         if r[i] < -level and (lo[g] < 0 or r[i] < r[lo[g]]):
             lo[g] = i
+    out = np.empty(2 * ngroups, np.int64)
     added = 0
     for g in range(ngroups):
-        if hi[g] >= 0:
-            chosen[hi[g]] = True
-            added += 1
-        if lo[g] >= 0:
-            chosen[lo[g]] = True
-            added += 1
-    return added
+        for i in (hi[g], lo[g]):
+            if i >= 0:
+                chosen[i] = True
+                out[added] = i
+                added += 1
+    return out[:added]
+
+
+@njit(cache=True)
+def _renumber(basis, n_old, n_new):
+    """A basis of the dual on ``n_old`` rows as a basis on ``n_new`` rows (the first
+    ``n_old`` the same, in the same order)."""
+    out = basis.copy()
+    for i in range(len(basis)):
+        q = basis[i]
+        if q >= 2 * n_old:
+            out[i] = q + 2 * (n_new - n_old)
+        elif q >= n_old:
+            out[i] = q + (n_new - n_old)
+    return out
 
 
 @njit(cache=True)
@@ -538,23 +589,29 @@ def chebyshev_rows(cols, weights, b: np.ndarray, k: int, *, group=None, x0=None,
     r = np.empty(n)
     _row_residuals(cols, w, b, np.zeros(k) if x0 is None else np.asarray(x0, float), r)
     chosen = np.zeros(n, np.bool_)
-    _violators(r, group, ngroups, 0.0, chosen)
-    if not chosen.any():
+    rows = _violators(r, group, ngroups, 0.0, chosen)
+    if not len(rows):
+        rows = np.zeros(1, np.int64)
         chosen[0] = True
+    basis = _COLD
+    n_old = 0
     for rounds in range(1, max_rounds + 1):
-        rows = np.flatnonzero(chosen)
+        # (the rows in the order they came: the last round's basis is this round's start)
         indptr, indices, data = _subset_csr(cols, w, rows)
         bs = b[rows]
         scale = float(np.max(np.abs(bs)))
         if scale == 0.0:
             x, lower = np.zeros(k), 0.0
         else:
-            status, x, _, wd, _, _ = _simplex(indptr, indices, data, k, bs / scale,
-                                              MAX_ITERATIONS_PER_ROW * (len(rows) + k))
+            start = _renumber(basis, n_old, len(rows)) if len(basis) else _COLD
+            status, x, _, wd, basis, _ = _simplex(indptr, indices, data, k, bs / scale,
+                                                  MAX_ITERATIONS_PER_ROW * (len(rows) + k),
+                                                  start)
             if status != 0 or not np.all(np.isfinite(x)):
                 return None
             x = x * scale
             lower = float(_lower_bound(indptr, indices, data, k, bs, x, wd))
+        n_old = len(rows)
         if lower > refuse_above:
             return x, np.inf, lower, rounds
         _row_residuals(cols, w, b, x, r)
@@ -562,5 +619,5 @@ def chebyshev_rows(cols, weights, b: np.ndarray, k: int, *, group=None, x0=None,
         level = float(np.abs(r[rows]).max())
         if upper <= accept_below or upper <= level:
             return x, upper, min(lower, upper), rounds
-        _violators(r, group, ngroups, level, chosen)
+        rows = np.concatenate([rows, _violators(r, group, ngroups, level, chosen)])
     return None

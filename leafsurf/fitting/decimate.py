@@ -399,27 +399,38 @@ def decimate_lin(xy, target, vertices_xy, values, triangles, *, threshold: float
         col = np.full(len(vxy), -1, np.int64)
         col[lk] = np.arange(len(lk))
         # the rows of the exact decision, (column, weight) x 3 a row and the fixed part moved
-        # to the right-hand side; the dense ones of HiGHS's program only when it is asked
-        n_dep = len(dep)
-        cols = np.empty((n_dep + len(cav), 3), np.int64)
-        rhs = np.empty(n_dep + len(cav))
-        local_rows(pv[dep], pw[dep], col, values, target[dep], cols[:n_dep], rhs[:n_dep])
+        # to the right-hand side, the neighbours' first, then the star's (rewritten for each
+        # re-triangulation tried); the dense ones of HiGHS's program only when it is asked
+        n_dep, n_cav = len(dep), len(cav)
+        cols = np.empty((n_dep + n_cav, 3), np.int64)
+        rhs = np.empty(n_dep + n_cav)
+        weights = np.empty((n_dep + n_cav, 3))
+        group = np.empty(n_dep + n_cav, np.int64)
+        weights[:n_dep] = pw[dep]
+        group[:n_dep] = dep_group
+        local_rows(pv[dep], weights[:n_dep], col, values, target[dep], cols[:n_dep],
+                   rhs[:n_dep])
+        at_cav, target_cav = at[cav], target[cav]
+        best = group[n_dep:]                       # (a view: the new triangle of each point)
+        cav_w = weights[n_dep:]
         dense_dep = None
         x = None
         floor = _min_angle(vxy, [tri_list[t] for t in star]) * ANGLE_GUARD
         for new in _star_triangulations(link, vxy, metric, tries, floor):
-            # the star's points, located in the new triangles
-            if len(cav):
-                best, cav_w = star_locate(at[cav], vxy[new])
-                cav_v = new[best]
-                local_rows(cav_v, cav_w, col, values, target[cav], cols[n_dep:], rhs[n_dep:])
-            if n_dep + len(cav) == 0:
+            if n_dep + n_cav == 0:
                 break
-            weights = np.concatenate([pw[dep], cav_w]) if len(cav) else pw[dep]
-            group = np.concatenate([dep_group, len(region) + best]) if len(cav) else dep_group
+            # the star's points, located in the new triangles, and their rows
+            cav_v = np.empty((n_cav, 3), np.int64)
+            star_locate(at_cav, vxy, new, col, values, target_cav, best, cav_v, cav_w,
+                        cols[n_dep:], rhs[n_dep:])
             # decided on all the star's points and the neighbours' binding ones, by the exact
-            # solver on the rows that bind (constraint generation: the same decision)
-            if _exact_refuses(cols, weights, rhs, len(lk), group, values[lk], threshold):
+            # solver on the rows that bind (constraint generation: the same decision), the
+            # star's rows grouped by their new triangle
+            group[n_dep:] += len(region)
+            refused = _exact_refuses(cols, weights, rhs, len(lk), group, values[lk],
+                                     threshold)
+            group[n_dep:] -= len(region)
+            if refused:
                 continue
             if dense_dep is None:
                 dense_dep = _rows(pv[dep], pw[dep], col, values)
