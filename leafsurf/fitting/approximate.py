@@ -617,6 +617,32 @@ def lp_scale(b) -> float:
     return float(2.0 ** np.round(np.log2(m)))
 
 
+def _minimax_rows(A: sp.csr_matrix) -> sp.csc_matrix:
+    """The inequality rows ``[[A, -1], [-A, -1]]`` (2n, k + 1) of the minimax program, in
+    CSC: column by column, the stored entries of ``A``'s column (explicit zeros included),
+    then their negatives ``n`` rows down, and the error's column of -1. The arrays
+    ``sp.vstack([sp.hstack([A, -col]), sp.hstack([-A, -col])]).tocsc()`` gives, built
+    directly (its sparse stacking cost more than HiGHS's solve on the decimation's small
+    programs)."""
+    n, k = A.shape
+    ac = A.tocsc()
+    ac.sort_indices()
+    counts = np.diff(ac.indptr)
+    indptr = np.zeros(k + 2, np.int64)
+    indptr[1:k + 1] = np.cumsum(2 * counts)
+    indptr[k + 1] = indptr[k] + 2 * n
+    starts = np.repeat(indptr[:k], counts) if k else np.zeros(0, np.int64)
+    pos = np.arange(ac.nnz) - np.repeat(ac.indptr[:k], counts) + starts
+    width = np.repeat(counts, counts)
+    indices = np.empty(indptr[-1], np.int64)
+    data = np.empty(indptr[-1])
+    indices[pos], data[pos] = ac.indices, ac.data
+    indices[pos + width], data[pos + width] = ac.indices + n, -ac.data
+    indices[indptr[k]:] = np.arange(2 * n)
+    data[indptr[k]:] = -1.0
+    return sp.csc_matrix((data, indices, indptr), shape=(2 * n, k + 1))
+
+
 def minimax_values(A, b, *, max_iterations: int | None = None):
     """Unknowns ``x`` minimising ``max |b - A x|``: the minimax (Chebyshev) fit, by linear
     programming (HiGHS through :func:`scipy.optimize.linprog`; unknowns ``x`` and the
@@ -646,8 +672,7 @@ def minimax_values(A, b, *, max_iterations: int | None = None):
     A = sp.csr_matrix(A)
     b = np.asarray(b, float)
     n, k = A.shape
-    col = sp.csr_matrix(np.ones((n, 1)))
-    a_ub = sp.vstack([sp.hstack([A, -col]), sp.hstack([-A, -col])]).tocsc()
+    a_ub = _minimax_rows(A)
     scale = lp_scale(b)                       # the solution scales with b: x(b / s) = x(b) / s
     res = linprog(np.r_[np.zeros(k), 1.0], A_ub=a_ub, b_ub=np.r_[b, -b] / scale,
                   bounds=[(None, None)] * k + [(0.0, None)], method="highs",

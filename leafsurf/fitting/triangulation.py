@@ -161,10 +161,48 @@ def triangulate(xy, ring, *, interior=None, metric=None, grid=None) -> Triangula
     from .reduce import Reducer
 
     xy = check_array(xy, "xy", (None, 2))
+    if interior is None or len(interior) == 0:
+        return _polygon(xy, ring, metric, grid)
     r = Reducer(xy, np.zeros(len(xy)), ring, threshold=-1.0, metric=metric, grid=grid)
     for p in (() if interior is None else interior):
         r.insert(int(p))
     return Triangulation(r.xy, r.triangles, r.neighbors)
+
+
+def _polygon(xy: np.ndarray, ring, metric, grid) -> Triangulation:
+    """:func:`triangulate` without interior points: the ear clipping and Lawson flips of the
+    :class:`leafsurf.fitting.reduce.Reducer`'s set-up (which do not use the metric), on
+    the same grid, with the same checks and errors, without the Reducer's per-point state
+    (the decimation triangulates thousands of small star polygons)."""
+    from . import _tin
+    from .._errors import FittingError
+    from .reduce import _check_metric, _morton, snap_xy
+
+    n = len(xy)
+    ring = np.asarray(ring, dtype=np.int64)
+    if ring.ndim != 1 or len(ring) < 3:
+        raise FittingError(f"the initial outline needs at least 3 points, got {len(ring)}")
+    if len(np.unique(ring)) != len(ring) or ring.min() < 0 or ring.max() >= n:
+        raise FittingError("initial outline indices must be distinct point indices")
+    if metric is not None:
+        _check_metric(metric, n)
+    if grid is None:
+        ixy, fxy = snap_xy(xy)
+    else:
+        ixy, fxy = np.ascontiguousarray(check_array(grid, "grid", (n, 2), dtype=np.int64)), xy
+    key = np.sort(_morton(ixy))
+    if np.any(key[1:] == key[:-1]):
+        raise FittingError("two or more points share the same (x, y) after snapping: "
+                           "merge duplicates first")
+    m = len(ring)
+    tv = np.full((m, 3), -1, np.int64)
+    tn = np.full((m, 3), -1, np.int64)
+    tc = np.zeros((m, 3), np.bool_)
+    nt = _tin.ear_clip(ring, np.ascontiguousarray(ixy[:, 0]), np.ascontiguousarray(ixy[:, 1]),
+                       tv, tn, tc)
+    if nt < 0:
+        raise FittingError("the initial outline is not a simple counter-clockwise polygon")
+    return Triangulation(fxy, tv[:nt].copy(), tn[:nt].copy())
 
 
 def is_constrained_delaunay(tri: Triangulation) -> bool:
