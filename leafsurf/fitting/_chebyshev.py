@@ -585,39 +585,68 @@ def chebyshev_rows(cols, weights, b: np.ndarray, k: int, *, group=None, x0=None,
     if n == 0 or k == 0:
         return None
     group = np.zeros(n, np.int64) if group is None else np.ascontiguousarray(group, np.int64)
-    ngroups = int(group.max()) + 1
+    x0 = np.zeros(k) if x0 is None else np.ascontiguousarray(x0, np.float64)
+    status, x, upper, lower, rounds = _generate(cols, w, b, int(k), group, x0,
+                                                float(refuse_above), float(accept_below),
+                                                int(max_rounds))
+    if status != 0:
+        return None
+    return x, upper, lower, rounds
+
+
+@njit(cache=True)
+def _generate(cols, w, b, k, group, x0, refuse_above, accept_below, max_rounds):
+    """:func:`chebyshev_rows`'s rounds, in one compiled call (the decimation asks hundreds
+    of small programs a fit: per-call overhead would cost more than their simplex):
+    (status 0 or 1: failed, x, upper, lower, rounds)."""
+    n = len(b)
+    ngroups = 0
+    for i in range(n):
+        ngroups = max(ngroups, group[i] + 1)
     r = np.empty(n)
-    _row_residuals(cols, w, b, np.zeros(k) if x0 is None else np.asarray(x0, float), r)
+    _row_residuals(cols, w, b, x0, r)
     chosen = np.zeros(n, np.bool_)
     rows = _violators(r, group, ngroups, 0.0, chosen)
-    if not len(rows):
+    if len(rows) == 0:
         rows = np.zeros(1, np.int64)
         chosen[0] = True
     basis = _COLD
     n_old = 0
+    x = np.zeros(k)
     for rounds in range(1, max_rounds + 1):
         # (the rows in the order they came: the last round's basis is this round's start)
         indptr, indices, data = _subset_csr(cols, w, rows)
-        bs = b[rows]
-        scale = float(np.max(np.abs(bs)))
+        bs = np.empty(len(rows))
+        scale = 0.0
+        for i in range(len(rows)):
+            bs[i] = b[rows[i]]
+            scale = max(scale, abs(bs[i]))
         if scale == 0.0:
-            x, lower = np.zeros(k), 0.0
+            x = np.zeros(k)
+            lower = 0.0
         else:
             start = _renumber(basis, n_old, len(rows)) if len(basis) else _COLD
-            status, x, _, wd, basis, _ = _simplex(indptr, indices, data, k, bs / scale,
-                                                  MAX_ITERATIONS_PER_ROW * (len(rows) + k),
-                                                  start)
-            if status != 0 or not np.all(np.isfinite(x)):
-                return None
-            x = x * scale
-            lower = float(_lower_bound(indptr, indices, data, k, bs, x, wd))
+            status, xs, _, wd, basis, _ = _simplex(indptr, indices, data, k, bs / scale,
+                                                   MAX_ITERATIONS_PER_ROW * (len(rows) + k),
+                                                   start)
+            if status != 0:
+                return 1, x, np.inf, -np.inf, rounds
+            for j in range(k):
+                if not np.isfinite(xs[j]):
+                    return 1, x, np.inf, -np.inf, rounds
+            x = xs * scale
+            lower = _lower_bound(indptr, indices, data, k, bs, x, wd)
         n_old = len(rows)
         if lower > refuse_above:
-            return x, np.inf, lower, rounds
+            return 0, x, np.inf, lower, rounds
         _row_residuals(cols, w, b, x, r)
-        upper = float(np.abs(r).max())
-        level = float(np.abs(r[rows]).max())
+        upper = 0.0
+        for i in range(n):
+            upper = max(upper, abs(r[i]))
+        level = 0.0
+        for i in range(len(rows)):
+            level = max(level, abs(r[rows[i]]))
         if upper <= accept_below or upper <= level:
-            return x, upper, min(lower, upper), rounds
-        rows = np.concatenate([rows, _violators(r, group, ngroups, level, chosen)])
-    return None
+            return 0, x, upper, min(lower, upper), rounds
+        rows = np.concatenate((rows, _violators(r, group, ngroups, level, chosen)))
+    return 1, x, np.inf, -np.inf, max_rounds
