@@ -490,3 +490,23 @@ def test_binding_points_cache_gives_the_same_rows():
     moved[ti == ti[0]] *= -1.0                                 # one triangle's heights flipped
     np.testing.assert_array_equal(binding_points(ti, at, moved, cache=cache),
                                   binding_points(ti, at, moved))
+
+
+def test_minimax_rows_are_the_sparse_stacking():
+    """minimax_values's CSC rows, built directly, are the arrays of the sparse stacking they
+    replace (data, indices and pointers; explicit zeros kept, as HiGHS got them)."""
+    import scipy.sparse as sp
+
+    from leafsurf.fitting.approximate import _minimax_rows
+
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        n, k = int(rng.integers(1, 200)), int(rng.integers(1, 25))
+        A = sp.csr_matrix(np.round(rng.random((n, k)) * (rng.random((n, k)) < 0.2), 2))
+        A.data[::3] = 0.0                                    # explicit zeros
+        col = sp.csr_matrix(np.ones((n, 1)))
+        want = sp.vstack([sp.hstack([A, -col]), sp.hstack([-A, -col])]).tocsc()
+        got = _minimax_rows(A)
+        assert got.shape == want.shape
+        for name in ("indptr", "indices", "data"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name))

@@ -8,6 +8,7 @@ import pytest
 import shapely
 from scipy.spatial import ConvexHull
 
+from leafsurf import FittingError
 from leafsurf.fitting.approximate import surface_residuals
 from leafsurf.fitting.decimate import decimate_lin
 from leafsurf.fitting.denoise import denoise
@@ -179,3 +180,47 @@ def test_hull_cache_changes_no_decimation(band_fit, monkeypatch):
     without = decimate_lin(red.xy, target, vxy, values0, tris0, threshold=thr, metric=metric)
     for a, b in zip(cached, without):
         np.testing.assert_array_equal(a, b)
+
+
+def test_star_locate_is_the_barycentric_argmax():
+    """The numba location of a star's points in a re-triangulation gives, bit for bit, the
+    triangles and barycentric coordinates of _barycentric and argmax(min) (points inside,
+    on edges and vertices, outside by rounding), and the rows of the local program."""
+    from leafsurf.fitting._decimate_kernels import local_rows, star_locate
+    from leafsurf.fitting.decimate import _barycentric, _retriangulate
+
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        k = int(rng.integers(3, 10))
+        a = np.sort(rng.random(k)) * 2 * np.pi
+        vxy = np.column_stack([np.cos(a), np.sin(a)]) * (0.5 + rng.random((k, 1))) * 30
+        try:
+            new = _retriangulate(list(range(k)), vxy, None)
+        except FittingError:                               # (not a simple polygon)
+            continue
+        if new is None:
+            continue
+        w = rng.dirichlet(np.ones(3), 300)
+        at = np.einsum("pj,pjd->pd", w, vxy[new[rng.integers(0, len(new), 300)]])
+        at[:20] = vxy[rng.integers(0, k, 20)]                       # on vertices
+        e = new[rng.integers(0, len(new), 20)]
+        at[20:40] = 0.5 * (vxy[e[:, 0]] + vxy[e[:, 1]])             # on edges
+        b = _barycentric(at[:, None, :], vxy[new][None])
+        want_best = np.argmax(b.min(axis=2), axis=1)
+        want_w = b[np.arange(len(at)), want_best]
+        col = np.where(rng.random(k) < 0.5, np.arange(k), -1)
+        values, target = rng.normal(size=k), rng.normal(size=len(at))
+        best = np.empty(len(at), np.int64)
+        pv = np.empty((len(at), 3), np.int64)
+        pw = np.empty((len(at), 3))
+        cols = np.empty((len(at), 3), np.int64)
+        rhs = np.empty(len(at))
+        star_locate(at, vxy, new, col, values, target, best, pv, pw, cols, rhs)
+        np.testing.assert_array_equal(best, want_best)
+        np.testing.assert_array_equal(pw, want_w)
+        np.testing.assert_array_equal(pv, new[want_best])
+        cols2, rhs2 = np.empty_like(cols), np.empty_like(rhs)
+        local_rows(pv, pw, col, values, target, cols2, rhs2)
+        np.testing.assert_array_equal(cols, cols2)
+        np.testing.assert_array_equal(rhs, rhs2)
+        np.testing.assert_array_equal(cols, col[pv])

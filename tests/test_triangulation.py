@@ -377,3 +377,103 @@ def test_identity_metric_is_delaunay():
     a = triangulate(xy, ring, interior=inner, metric=np.tile([1.0, 0.0, 1.0], (400, 1)))
     b = triangulate(xy, ring, interior=inner)
     assert canonical_triangles(a.triangles) == canonical_triangles(b.triangles)
+
+
+# --------------------------------------------------------------------------- fast paths
+def _denoised_scan(name: str, with_ring: bool = False):
+    """A shared scan's points inside their initial ring and its denoised heights (the
+    reduction's input: smooth, as the metric wants)."""
+    from common import scan_height_field
+    from leafsurf.fitting.denoise import denoise
+
+    xy, z = scan_height_field(name)
+    ring, _ = auto_ring(xy)
+    xy, z, ring, _ = restrict_to_ring(xy, z, ring)
+    smooth = denoise(np.column_stack([xy, z])).z_smooth
+    z = np.where(np.isfinite(smooth), smooth, z)
+    return (xy, z, ring) if with_ring else (xy, z)
+
+
+def test_polygon_without_interior_points_is_the_reducers_setup():
+    """triangulate() of a polygon alone (the decimation's star polygons) runs the ear
+    clipping and flips directly: the same triangles, neighbours and snapped points as the
+    Reducer's set-up, and the same errors, on 2,000 random polygons (a third on a coarse
+    grid: collinear and duplicate corners)."""
+    from leafsurf.fitting.reduce import Reducer
+
+    rng = np.random.default_rng(0)
+    n_err = 0
+    for trial in range(2000):
+        k = int(rng.integers(3, 12))
+        a = np.sort(rng.random(k)) * 2 * np.pi
+        xy = np.column_stack([np.cos(a), np.sin(a)]) * (0.5 + rng.random((k, 1)))
+        xy *= 100 * rng.random()
+        if trial % 3 == 0:
+            xy = np.round(xy)
+        try:
+            fast, e_fast = triangulate(xy, np.arange(k)), None
+        except FittingError as e:
+            fast, e_fast = None, str(e)
+        try:
+            red, e_red = Reducer(xy, np.zeros(k), np.arange(k), threshold=-1.0), None
+        except FittingError as e:
+            red, e_red = None, str(e)
+        assert e_fast == e_red
+        if e_fast:
+            n_err += 1
+            continue
+        np.testing.assert_array_equal(fast.triangles, red.triangles)
+        np.testing.assert_array_equal(fast.neighbors, red.neighbors)
+        np.testing.assert_array_equal(fast.points, red.xy)
+    assert 20 < n_err < 500                          # (both kinds of input were tried)
+
+
+def test_triangulation_of_a_reducers_points_on_its_grid():
+    """The prefix meshes of the compact fit (a few of a Reducer's points triangulated on its
+    grid) are the triangulations of the same points among all of the scan's (the Reducer
+    that built them before): soybean_ando_1, every 7th prefix, under the metric."""
+    from leafsurf.fitting.approximate import compact_triangulation
+    from leafsurf.fitting.fit import _prefix_mesh
+    from leafsurf.fitting.reduce import Reducer
+
+    xy, z = _denoised_scan("soybean_ando_1")
+    met = lin_metric(xy, z)
+    ring = _denoised_scan("soybean_ando_1", with_ring=True)[2]
+    red = Reducer(xy, z, ring, threshold=0.01 * np.ptp(z), metric=met).run()
+    assert red.n_vertices > 150
+    for n in range(len(ring), red.n_vertices + 1, 7):
+        order = red.vertices[:n]
+        whole = triangulate(xy, ring, interior=order[len(ring):], metric=met)
+        ids, tris = compact_triangulation(whole.triangles)
+        got = _prefix_mesh(red, n, xy)
+        np.testing.assert_array_equal(got[0], ids)
+        np.testing.assert_array_equal(got[1], tris)
+        np.testing.assert_array_equal(got[2], whole.points[ids])
+
+
+def test_metric_computed_on_request_is_lin_metric():
+    """LinMetric's rows are lin_metric's bit for bit, whatever rows are asked for together;
+    a greedy reduction that asks for them as it inserts points (and its heap's candidates
+    in batches) builds the same triangulation as with all of them, from a fraction."""
+    from leafsurf.fitting.reduce import Reducer
+    from leafsurf.fitting.triangulation import LinMetric
+
+    xy, z, ring = _denoised_scan("sugarbeet_ando_1", with_ring=True)
+    full = lin_metric(xy, z)
+    lazy = LinMetric(xy, z)
+    rng = np.random.default_rng(2)
+    for size in (1, 2, 17, 500):
+        ids = rng.choice(len(xy), size, replace=False)
+        np.testing.assert_array_equal(lazy[ids], full[ids])
+        np.testing.assert_array_equal(lazy.row(int(ids[0])), full[ids[0]])
+    thr = 0.01 * np.ptp(z)
+    whole = Reducer(xy, z, ring, threshold=thr, metric=lin_metric(xy, z)).run()
+    lazy = LinMetric(xy, z)
+    red = Reducer(xy, z, ring, threshold=thr, metric=lazy).run()
+    np.testing.assert_array_equal(red.vertices, whole.vertices)
+    np.testing.assert_array_equal(red.triangles, whole.triangles)
+    np.testing.assert_array_equal(red.history.max_error, whole.history.max_error)
+    assert lazy.n_computed < 0.3 * len(xy)
+    np.testing.assert_array_equal(red.metric[red.vertices], whole.metric[red.vertices])
+    with pytest.raises(ValueError, match="max_anisotropy"):
+        LinMetric(xy, z, max_anisotropy=0.5)

@@ -129,7 +129,9 @@ class Reducer:
         (anisotropic triangles), not under the Euclidean metric. Since the tensors vary,
         such flips could cycle: at most :data:`leafsurf.fitting._tin.METRIC_FLIPS` per insertion,
         then the triangulation is left as it is (always valid, only less well shaped).
-        Default: Euclidean (exact).
+        Default: Euclidean (exact). A :class:`leafsurf.fitting.triangulation.LinMetric`
+        (tensors computed on request) is asked for each point's just before it is inserted
+        (the same tensors, hence the same result, as the array of all of them).
     grid : (n, 2) int, optional
         The points' coordinates on a snapping grid chosen already (:attr:`ixy` of a Reducer
         over a superset of these points, at the same rows as ``xy``, which must then be that
@@ -165,7 +167,13 @@ class Reducer:
                 raise ValueError("gradients: required for method='cub'")
             gradients = np.zeros((n, 2))
         g = check_array(gradients, "gradients", (n, 2))
-        self.metric = None if metric is None else _check_metric(metric, n)
+        # (a metric computed on request, :class:`leafsurf.fitting.triangulation.LinMetric`:
+        # asked for each point just before it is inserted)
+        self._lazy = metric is not None and getattr(metric, "lazy", False)
+        if self._lazy and len(metric) != n:
+            raise OptionError(f"metric: expected {n} rows, got {len(metric)}")
+        self.metric = None if metric is None else metric if self._lazy else \
+            _check_metric(metric, n)
         if grid is None:
             self.ixy, self.xy = snap_xy(xy)
         else:
@@ -210,6 +218,10 @@ class Reducer:
         self.gy = g[q, 1].copy()
         if self.metric is None:
             self.mt = np.ones((1, 3))                    # unused
+        elif self._lazy:
+            self.mt = np.ones((n, 3))                    # (vertices' rows filled on use)
+            self.mt[self.inv[self.ring]] = self.metric[self.ring]
+            self.S[_tin.S_METRIC] = 1
         else:
             self.mt = self.metric[q].copy()
             self.S[_tin.S_METRIC] = 1
@@ -295,6 +307,9 @@ class Reducer:
         self._p99.append((self.n_vertices, p99(self.perr)))
 
     def _core(self, nsteps: int) -> None:
+        if self._lazy:
+            self._core_lazy(nsteps)
+            return
         chunk = 256
         while nsteps > 0:
             steps = min(nsteps, chunk)
@@ -304,6 +319,35 @@ class Reducer:
             nsteps -= steps
             if self.nhist - before < steps:      # done before the chunk was used up
                 break
+
+    def _core_lazy(self, nsteps: int) -> None:
+        """:meth:`_core` with the metric asked for on the way: one step at a time, each
+        after the metric of the point it inserts (the top of the heap, as the core's step
+        finds it) is in place; where it is not known yet, also that of every point the heap
+        holds (the candidates of the next steps, in one batch). With ``k > 1`` the points
+        of a step are not known before it: the whole metric first."""
+        if self.k > 1:
+            if not self._known_all:
+                self.mt[:] = self.metric[self.perm]
+                self._known_all = True
+            self._lazy = False
+            self._core(nsteps)
+            self._lazy = True
+            return
+        for _ in range(nsteps):
+            if self.done():
+                break
+            # (done() left the heap's top current: the point the step will insert)
+            self._metric_for(int(self.hp[0]), self.hp[: self.S[_tin.S_HEAP]])
+            self._reserve(int(self.S[_tin.S_NTRI]) + 2 * self.k + 8)
+            self._run_core(1)
+
+    _known_all = False
+
+    def _metric_for(self, p: int, batch: np.ndarray | None = None) -> None:
+        """The metric of data point ``p`` in the core's array (computed with those of the
+        points ``batch`` if it is not known yet)."""
+        self.mt[self.inv[p]] = self.metric.row(p, () if batch is None else batch)
 
     def _run_core(self, nsteps: int) -> None:
         self.nhist = _tin.run(
@@ -346,6 +390,8 @@ class Reducer:
     def insert(self, p: int) -> bool:
         """Insert data point ``p`` as a vertex now, whatever its error (False if it cannot
         be: already a vertex, or blocked outside the outline)."""
+        if self._lazy:
+            self._metric_for(int(p))
         p = int(self.inv[int(p)])
         if self.is_vertex[p] or self.blocked[p]:
             return False
