@@ -1,14 +1,22 @@
 """Linear Chebyshev (minimax) fits, exactly, by a revised simplex in numba on sparse rows.
 
 ``min_x max_i |b_i - a_i . x|`` for an ``A`` (n, k) with few unknowns (tens to a few
-hundred) and tens to thousands of rows, each row with few non-zeros: the local programs of
-:func:`leafsurf.fitting.decimate.decimate_lin` and the prefix programs of the compact fit's
-bisection (:func:`leafsurf.fitting.fit._lin_prefix_exact`). ``A`` is taken by rows (CSR): an
-iteration costs the non-zeros of ``A`` plus ``k**2`` for the dense basis inverse. Measured
-at load 7: the 486 local programs of soybean_ando_1's LIN fit at 1 % (median 501 rows, 18
-unknowns) 0.3 s of CPU in all; its nine prefix programs (2,000-2,500 rows, 121-218 unknowns)
-0.01-0.06 s each, against 0.13-0.53 s through HiGHS (:func:`scipy.optimize.linprog`); at
-309-404 unknowns (the same scan at 0.5 %) 0.2-0.5 s, about HiGHS's.
+hundred), each row with few non-zeros: the local programs of
+:func:`leafsurf.fitting.decimate.decimate_lin` (hundreds of rows) and the prefix programs of
+the compact fit's bisection (:func:`leafsurf.fitting.fit._lin_prefix_exact`: a row per scan
+point, up to millions). ``A`` is taken by rows (CSR): an iteration costs the non-zeros of
+``A`` plus ``k**2`` for the dense basis inverse.
+
+:func:`chebyshev_fit` solves over all the rows given. :func:`chebyshev_rows` solves programs
+of many rows by constraint generation: the simplex on a subset (each group's rows of largest
+and smallest residual at a starting guess: a LIN fit's triangles), its values checked on all
+rows in one pass, the worst violators of each group added, the next round started from the
+last round's basis (a basis of the dual stays feasible when rows, the dual's columns, are
+added), until no row is violated: the optimum over all rows, certified as below, from a few
+hundred of them. A caller that needs only whether the optimum exceeds a threshold stops as
+soon as a subset's lower bound does (a subset's optimum is a lower bound of the whole's) or
+a subset's values meet it on every row. Measured by ``python benchmarks/bench_compact.py``
+(the compact fit alone, before and after).
 
 The program solved is the dual of the minimax problem, in standard form (Cheney, *Introduction
 to approximation theory*, ch. 2; the simplex on it is the exchange algorithm of Stiefel):

@@ -648,9 +648,11 @@ def minimax_values(A, b, *, max_iterations: int | None = None):
     programming (HiGHS through :func:`scipy.optimize.linprog`; unknowns ``x`` and the
     error ``e``, ``-e <= b - A x <= e``).
 
-    (Solving on a growing subset of the rows, adding the violated ones, was tried on a
+    (Solving on a growing subset of the rows, adding the violated ones, was tried here on a
     300,000-point leaf: the near-active rows are many and spread over every triangle, and
-    without warm starts the rounds cost as much as one program over all rows.)
+    without warm starts the rounds cost as much as one program over all rows. The exact
+    solver's :func:`leafsurf.fitting._chebyshev.chebyshev_rows` does it with warm starts;
+    the compact fit asks HiGHS only for the values it keeps.)
 
     Parameters
     ----------

@@ -12,9 +12,13 @@ Heckbert (1995, section 6) describe; here the decimation checks the band exactly
 One removal: the vertex's star (its triangles) is re-triangulated, the points of the star
 are located in the new triangles, and the values of the star polygon's vertices and of their
 neighbours are re-chosen by a small minimax linear program over the points whose value
-depends on them (only those that can bind: :func:`leafsurf.fitting.approximate.binding_points`), all
-other values fixed (a global program per trial would cost a scan-sized solve each). The
-removal is kept if that minimax error is within the threshold. The re-triangulations tried,
+depends on them, all other values fixed (a global program per trial would cost a scan-sized
+solve each). The removal is kept if that minimax error is within the threshold: refused when
+the exact solver's certified lower bound, over the star's points and the neighbours' that can
+bind (:func:`leafsurf.fitting.approximate.binding_points`), exceeds it (by constraint
+generation, :func:`leafsurf.fitting._chebyshev.chebyshev_rows`: a star of a 10^6-point scan
+holds 10^4-10^5 points, of which a few dozen enter the solves), otherwise decided by HiGHS
+over the points that can bind, whose values are kept. The re-triangulations tried,
 until one is within it: Delaunay inside the star polygon (under the metric if one is given),
 then the fans an edge collapse onto each of its vertices would leave, then other
 triangulations of the polygon, up to :data:`STAR_TRIANGULATIONS` in all, the others only if

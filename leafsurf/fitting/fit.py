@@ -1129,9 +1129,11 @@ def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold
 
 #: prefixes of more vertices than this are decided by HiGHS alone: the exact solver keeps a
 #: dense basis inverse of (vertices + 1)^2 numbers, where HiGHS factorises sparsely.
-#: Measured at load 7 on soybean_ando_1's prefix programs: 121-218 vertices (at 1 %)
-#: 0.01-0.06 s each, HiGHS's 0.13-0.53 s; 309-404 vertices (at 0.5 %) 0.2-0.5 s, HiGHS's
-#: 0.2-1.3 s: about even there
+#: Measured at load 5 on the prefixes of soybean_ando_1's fit at 0.5 % (``leafsurf fit
+#: sample:soybean_ando_1 --accuracy 0.5%``, 3,466 points, each prefix's decision timed
+#: alone): 300-400 vertices 0.10-0.24 s, HiGHS over the points that can bind 0.11-0.19 s:
+#: about even there (at 1 %, 121-218 vertices: 0.015-0.066 s against 0.07-0.14 s; on a
+#: 10^6-point leaf HiGHS's program needs the convex hulls of all points first)
 EXACT_MAX_VERTICES = 400
 
 
