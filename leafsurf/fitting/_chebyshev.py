@@ -577,7 +577,8 @@ def chebyshev_rows(cols, weights, b: np.ndarray, k: int, *, group=None, x0=None,
     refuse_above, accept_below : float
         Stop early, with the subset's answer, once its certified lower bound exceeds
         ``refuse_above`` (the optimum over all rows can only be larger) or its values'
-        error over all rows is within ``accept_below``.
+        error over all rows is within ``accept_below`` (``x0``'s, before any solve: then
+        ``rounds`` is 0 and ``lower`` 0).
 
     Returns
     -------
@@ -613,6 +614,11 @@ def _generate(cols, w, b, k, group, x0, refuse_above, accept_below, max_rounds):
         ngroups = max(ngroups, group[i] + 1)
     r = np.empty(n)
     _row_residuals(cols, w, b, x0, r)
+    upper = 0.0
+    for i in range(n):
+        upper = max(upper, abs(r[i]))
+    if upper <= accept_below:                  # the start meets it already: no solve
+        return 0, x0.copy(), upper, 0.0, 0
     chosen = np.zeros(n, np.bool_)
     rows = _violators(r, group, ngroups, 0.0, chosen)
     if len(rows) == 0:
