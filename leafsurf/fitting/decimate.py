@@ -216,10 +216,17 @@ def _polygon_triangulations(p: np.ndarray, limit: int):
 
 def _fan(link: list[int], vxy: np.ndarray, u: int) -> np.ndarray | None:
     """The fan of the star polygon ``link`` from its ``u``-th vertex (the triangulation an
-    edge collapse onto that vertex leaves), or None if it is not counter-clockwise."""
-    ids = np.roll(np.asarray(link, np.int64), -u)
-    new = np.column_stack([np.full(len(ids) - 2, ids[0]), ids[1:-1], ids[2:]])
-    return new if np.all(_twice_areas(vxy[new]) > 0) else None
+    edge collapse onto that vertex leaves), or None if it is not counter-clockwise.
+
+    (In Python floats: a star has a handful of corners, and numpy's per-call cost was most
+    of the time; the same operations as :func:`_twice_areas`, so the same signs.)"""
+    ids = [int(i) for i in link[u:]] + [int(i) for i in link[:u]]
+    p = vxy[ids].tolist()
+    ax, ay = p[0]
+    for (bx, by), (cx, cy) in zip(p[1:-1], p[2:]):
+        if not (bx - ax) * (cy - ay) - (cx - ax) * (by - ay) > 0:
+            return None
+    return np.array([(ids[0], b, c) for b, c in zip(ids[1:-1], ids[2:])], np.int64)
 
 
 def _star_triangulations(link: list[int], vxy: np.ndarray, metric, tries: int,
