@@ -711,7 +711,7 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
         from .interpolate import local_quadratic_gradients
         gradients = local_quadratic_gradients(xy, target, xy, k=gradient_neighbors)
     # (the metric at the points the greedy inserts, computed as it inserts them: the same
-    # tensors as lin_metric's over all points, 9 s of them on a 10^6-point leaf)
+    # tensors as lin_metric's over all points: 11 s of CPU on a 10^6-point leaf, at load 5)
     from .triangulation import LinMetric
     metric = LinMetric(xy, target) if triangles == "metric" else None
     # a flat leaf's z-range is rounding noise: never ask for less than that

@@ -119,8 +119,10 @@ class LinMetric:
     """:func:`lin_metric`'s tensors, each computed when first asked for.
 
     A greedy reduction needs the metric at its vertices only (tens to hundreds of a scan's
-    points; :class:`leafsurf.fitting.reduce.Reducer` asks for each before inserting it): a
-    10^6-point leaf's metric over all points took 9 s, for the 90 its fit used. The tensors
+    points; :class:`leafsurf.fitting.reduce.Reducer` asks for each before inserting it, with
+    the candidates its heap holds, in batches): a 10^6-point leaf's metric over all points
+    took 11 s of CPU (load 5), for the 90 points its greedy inserted; asked this way, 349 rows
+    were computed (the synthetic leaf of ``benchmarks/bench_fit_scale.py``). The tensors
     are those :func:`lin_metric` gives at the same rows, bit for bit (the same neighbours of
     one k-d tree, the same fits and arithmetic row by row).
 
