@@ -21,7 +21,8 @@ import numpy as np
 from .._tol import tol
 from .._validate import check_array
 
-__all__ = ["Triangulation", "triangulate", "is_constrained_delaunay", "lin_metric", "subdivide"]
+__all__ = ["Triangulation", "triangulate", "is_constrained_delaunay", "lin_metric", "LinMetric",
+           "subdivide"]
 
 #: neighbours of the local quadratic fit that estimates the Hessian in :func:`lin_metric`
 METRIC_NEIGHBORS = 30
@@ -111,31 +112,109 @@ def lin_metric(xy, z, *, k: int = METRIC_NEIGHBORS,
     (n, 3) float
         ``(m11, m12, m22)`` of the symmetric positive definite tensor at each point.
     """
-    from .interpolate import local_quadratic_hessians
-
-    xy = check_array(xy, "xy", (None, 2))
-    z = check_array(z, "z", (len(xy),))
-    try:
-        ratio = float(max_anisotropy)
-    except (TypeError, ValueError):
-        ratio = float("nan")
-    if not np.isfinite(ratio) or ratio < 1:
-        raise ValueError(f"max_anisotropy: expected a number >= 1, got {max_anisotropy!r}")
-    h = local_quadratic_hessians(xy, z, xy, k=k)
-    H = np.stack([h[:, [0, 1]], h[:, [1, 2]]], axis=1)          # (n, 2, 2)
-    lam, vec = np.linalg.eigh(H)
-    lam = np.abs(lam)
-    top = lam.max(axis=1, keepdims=True)
-    # a curvature that moves z by a rounding error over the whole leaf is no curvature
-    extent = max(float(np.ptp(xy, axis=0).max()), 1e-300)
-    flat = top <= tol.degenerate * max(float(np.ptp(z)), extent) / extent ** 2
-    lam = np.where(flat, 1.0, np.maximum(lam, top / ratio))
-    lam = lam / np.sqrt(lam.prod(axis=1, keepdims=True))
-    M = np.einsum("nij,nj,nkj->nik", vec, lam, vec)
-    return np.column_stack([M[:, 0, 0], M[:, 0, 1], M[:, 1, 1]])
+    metric = LinMetric(xy, z, k=k, max_anisotropy=max_anisotropy)
+    return metric[np.arange(len(metric))]
 
 
-def triangulate(xy, ring, *, interior=None, metric=None) -> Triangulation:
+class LinMetric:
+    """:func:`lin_metric`'s tensors, each computed when first asked for.
+
+    A greedy reduction needs the metric at its vertices only (tens to hundreds of a scan's
+    points; :class:`leafsurf.fitting.reduce.Reducer` asks for each before inserting it, with
+    the candidates its heap holds, in batches): a 10^6-point leaf's metric over all points
+    took 11 s of CPU (load 5), for the 90 points its greedy inserted; asked this way, 349 rows
+    were computed (the synthetic leaf of ``benchmarks/bench_fit_scale.py``). The tensors
+    are those :func:`lin_metric` gives at the same rows, bit for bit (the same neighbours of
+    one k-d tree, the same fits and arithmetic row by row).
+
+    Parameters
+    ----------
+    xy, z, k, max_anisotropy
+        As :func:`lin_metric`.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> xy = rng.random((500, 2))
+    >>> z = xy[:, 0] ** 2 + 0.1 * xy[:, 1] ** 2
+    >>> m = LinMetric(xy, z)
+    >>> bool(np.array_equal(m[[3, 7]], lin_metric(xy, z)[[3, 7]])), m.n_computed
+    (True, 2)
+    """
+
+    #: read by :class:`leafsurf.fitting.reduce.Reducer`: rows are computed on request
+    lazy = True
+
+    def __init__(self, xy, z, *, k: int = METRIC_NEIGHBORS,
+                 max_anisotropy: float = MAX_ANISOTROPY):
+        self.xy = np.ascontiguousarray(check_array(xy, "xy", (None, 2)))
+        self.z = np.ascontiguousarray(check_array(z, "z", (len(self.xy),)))
+        try:
+            ratio = float(max_anisotropy)
+        except (TypeError, ValueError):
+            ratio = float("nan")
+        if not np.isfinite(ratio) or ratio < 1:
+            raise ValueError(f"max_anisotropy: expected a number >= 1, got {max_anisotropy!r}")
+        self.k, self.ratio = k, ratio
+        n = len(self.xy)
+        # a curvature that moves z by a rounding error over the whole leaf is no curvature
+        self._extent = max(float(np.ptp(self.xy, axis=0).max()), 1e-300) if n else 1.0
+        self._flat = tol.degenerate * max(float(np.ptp(self.z)) if n else 0.0,
+                                          self._extent) / self._extent ** 2
+        self._rows = np.zeros((n, 3))
+        self._known = np.zeros(n, bool)
+        self._tree = None
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (len(self.xy), 3)
+
+    @property
+    def n_computed(self) -> int:
+        """How many rows have been computed so far."""
+        return int(self._known.sum())
+
+    def __getitem__(self, ids) -> np.ndarray:
+        """The tensors ``(m11, m12, m22)`` of the rows ``ids`` (an index array, a list or an
+        int), computing the missing ones."""
+        ids = np.asarray(ids, dtype=np.int64)
+        want = np.unique(ids[~self._known[ids]])
+        if len(want):
+            self._rows[want] = self._compute(want)
+            self._known[want] = True
+        return self._rows[ids]
+
+    def row(self, p: int, prefetch=()) -> np.ndarray:
+        """The tensor of row ``p`` (3,); if it is not known yet, computed together with
+        those of the rows ``prefetch`` (likely to be asked for next: one batch is much
+        cheaper than many single rows)."""
+        if not self._known[p]:
+            self[np.append(np.asarray(prefetch, dtype=np.int64), p)]
+        return self._rows[p].copy()
+
+    def _compute(self, ids: np.ndarray) -> np.ndarray:
+        from scipy.spatial import cKDTree
+
+        from .interpolate import local_quadratic_hessians
+
+        if self._tree is None:
+            self._tree = cKDTree(self.xy)
+        h = local_quadratic_hessians(self.xy, self.z, self.xy[ids], k=self.k, tree=self._tree)
+        H = np.stack([h[:, [0, 1]], h[:, [1, 2]]], axis=1)          # (n, 2, 2)
+        lam, vec = np.linalg.eigh(H)
+        lam = np.abs(lam)
+        top = lam.max(axis=1, keepdims=True)
+        flat = top <= self._flat
+        lam = np.where(flat, 1.0, np.maximum(lam, top / self.ratio))
+        lam = lam / np.sqrt(lam.prod(axis=1, keepdims=True))
+        M = np.einsum("nij,nj,nkj->nik", vec, lam, vec)
+        return np.column_stack([M[:, 0, 0], M[:, 0, 1], M[:, 1, 1]])
+
+
+def triangulate(xy, ring, *, interior=None, metric=None, grid=None) -> Triangulation:
     """Constrained Delaunay triangulation of a simple polygon and interior points.
 
     Parameters
@@ -151,14 +230,58 @@ def triangulate(xy, ring, *, interior=None, metric=None) -> Triangulation:
         Delaunay under these local metrics (:func:`lin_metric`) instead of the Euclidean
         one; the result then depends on the order of ``interior`` (as in the greedy
         reduction that chose them).
+    grid : (n, 2) int, optional
+        The points' coordinates on the grid of a larger set they were snapped with
+        (:class:`leafsurf.fitting.reduce.Reducer`'s ``grid``; ``xy`` then the snapped
+        coordinates): the triangulation of a few of a Reducer's points, ``xy = red.xy[ids]``,
+        ``grid = red.ixy[ids]``, is the one :func:`triangulate` gives on all of them, at a cost
+        that does not grow with the points left out.
     """
     from .reduce import Reducer
 
     xy = check_array(xy, "xy", (None, 2))
-    r = Reducer(xy, np.zeros(len(xy)), ring, threshold=-1.0, metric=metric)
+    if interior is None or len(interior) == 0:
+        return _polygon(xy, ring, metric, grid)
+    r = Reducer(xy, np.zeros(len(xy)), ring, threshold=-1.0, metric=metric, grid=grid)
     for p in (() if interior is None else interior):
         r.insert(int(p))
     return Triangulation(r.xy, r.triangles, r.neighbors)
+
+
+def _polygon(xy: np.ndarray, ring, metric, grid) -> Triangulation:
+    """:func:`triangulate` without interior points: the ear clipping and Lawson flips of the
+    :class:`leafsurf.fitting.reduce.Reducer`'s set-up (which do not use the metric), on
+    the same grid, with the same checks and errors, without the Reducer's per-point state
+    (the decimation triangulates thousands of small star polygons)."""
+    from . import _tin
+    from .._errors import FittingError
+    from .reduce import _check_metric, _morton, snap_xy
+
+    n = len(xy)
+    ring = np.asarray(ring, dtype=np.int64)
+    if ring.ndim != 1 or len(ring) < 3:
+        raise FittingError(f"the initial outline needs at least 3 points, got {len(ring)}")
+    if len(np.unique(ring)) != len(ring) or ring.min() < 0 or ring.max() >= n:
+        raise FittingError("initial outline indices must be distinct point indices")
+    if metric is not None:
+        _check_metric(metric, n)
+    if grid is None:
+        ixy, fxy = snap_xy(xy)
+    else:
+        ixy, fxy = np.ascontiguousarray(check_array(grid, "grid", (n, 2), dtype=np.int64)), xy
+    key = np.sort(_morton(ixy))
+    if np.any(key[1:] == key[:-1]):
+        raise FittingError("two or more points share the same (x, y) after snapping: "
+                           "merge duplicates first")
+    m = len(ring)
+    tv = np.full((m, 3), -1, np.int64)
+    tn = np.full((m, 3), -1, np.int64)
+    tc = np.zeros((m, 3), np.bool_)
+    nt = _tin.ear_clip(ring, np.ascontiguousarray(ixy[:, 0]), np.ascontiguousarray(ixy[:, 1]),
+                       tv, tn, tc)
+    if nt < 0:
+        raise FittingError("the initial outline is not a simple counter-clockwise polygon")
+    return Triangulation(fxy, tv[:nt].copy(), tn[:nt].copy())
 
 
 def is_constrained_delaunay(tri: Triangulation) -> bool:
