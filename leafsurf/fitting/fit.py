@@ -48,8 +48,7 @@ from .frame import PlaneFrame, check_height_field, fit_plane_frame
 from .outline import Outline, leaf_outline, simplify_outline
 from .reduce import METHODS, History, Reducer, snap_xy
 from ..scans.cloud import PointCloud, check_scan_points, read_scan
-from .triangulation import lin_metric
-from .triangulation import subdivide as _subdivide  # (its old place, for callers)
+from .triangulation import LinMetric, subdivide
 
 __all__ = ["LeafFit", "fit_leaf", "merge_duplicates", "load_fit", "FIT_FORMAT", "FIT_VERSION",
            "parse_accuracy", "initial_ring", "accuracy_range", "near_fold"]
@@ -265,7 +264,7 @@ class LeafFit:
         if self.method == "lin" and resolution is None:
             return to(self.vertices), self.triangles
         r = 4 if resolution is None else resolution
-        pts, tris, tri_of = _subdivide(self.vertices[:, :2], self.triangles, r)
+        pts, tris, tri_of = subdivide(self.vertices[:, :2], self.triangles, r)
         h = self.surface._eval(tri_of, pts[:, 0].copy(), pts[:, 1].copy())
         return to(np.column_stack([pts, h])), tris
 
@@ -692,7 +691,6 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
         gradients = local_quadratic_gradients(xy, target, xy, k=gradient_neighbors)
     # (the metric at the points the greedy inserts, computed as it inserts them: the same
     # tensors as lin_metric's over all points: 11 s of CPU on a 10^6-point leaf, at load 5)
-    from .triangulation import LinMetric
     metric = LinMetric(xy, target) if triangles == "metric" else None
     # a flat leaf's z-range is rounding noise: never ask for less than that
     extent = float(np.ptp(xy, axis=0).max())
