@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+import leafsurf.fitting._mls_kernels as mk
 import leafsurf.fitting.denoise as dn
 from leafsurf.scans.synthetic import synthetic_leaf
 from common import SCAN_DIR
@@ -47,17 +48,25 @@ def reference_fit(pts, w, xq, yq, h):
     return c[0], c[1] / h, c[2] / h, float(ell @ ell), Ainv[0, 0]
 
 
-def kernel_fits(pts, w, qx, qy, scales, variance=True, reach=None):
-    """The kernel's fits, over a grid for searches within ``reach`` (default the largest
-    support)."""
+def kernel_fits(pts, w, qx, qy, scales, variance=True, reach=None, noise=None,
+                gamma=2.5, atol=1e-9):
+    """The kernel's fits (est, gx, gy, lnorm2 (NaN unless ``variance``), g0), over a grid for
+    searches within ``reach`` (default the largest support); with ``noise`` (a float or one
+    per query), also its ICI picks."""
     h = np.atleast_2d(scales)
     gr = dn._build_grid(pts[:, :2], CUT * h.max() if reach is None else reach)
     o = gr.order
     px, py, pz = (np.ascontiguousarray(pts[o, i]) for i in range(3))
-    return dn._mls_multiscale(np.ascontiguousarray(qx), np.ascontiguousarray(qy), px, py, pz,
-                              np.ascontiguousarray(w[o]), gr.cell_start, gr.x0, gr.y0,
-                              gr.cell, gr.nx, gr.ny, np.ascontiguousarray(h), CUT,
-                              dn._RANK_RTOL, variance)
+    out = np.full((5 if variance else 4, len(qx), h.shape[1]), np.nan)
+    rms = np.empty(0) if noise is None else np.atleast_1d(np.asarray(noise, float))
+    pick = np.full(len(qx) if noise is not None else 0, -1, np.int64)
+    dn._mls_multiscale(np.ascontiguousarray(qx), np.ascontiguousarray(qy),
+                       np.arange(len(qx)), px, py, pz, np.ascontiguousarray(w[o]),
+                       gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
+                       np.ascontiguousarray(h), CUT, dn._RANK_RTOL, out, rms, gamma, atol, pick)
+    lnorm2 = out[4] if variance else np.full(out[0].shape, np.nan)
+    fits = (out[0], out[1], out[2], lnorm2, out[3])
+    return fits if noise is None else (fits, pick)
 
 
 def test_multiscale_fits_equal_their_definition(leaf):
@@ -75,21 +84,26 @@ def test_multiscale_fits_equal_their_definition(leaf):
     got = kernel_fits(pts, w, qx, qy, scales)
     want = np.array([[reference_fit(pts, w, qx[q], qy[q], scales[q, m])
                       for m in range(len(bw))] for q in range(len(qx))])   # (nq, M, 5)
+    posed = want[..., 3] < 1.0             # the estimate's variance below the noise's
     for i, name in enumerate(("est", "gx", "gy", "lnorm2", "g0")):
         a, b = got[i], want[..., i]
         ok = np.isfinite(b) & np.isfinite(a)
         assert ok.sum() > 0.8 * a.size, name
         # the fits the kernel calls rank deficient are those with too few points or a
-        # pivot below _RANK_RTOL; where it made one, it is the definition's to rounding
-        assert np.array_equal(np.isfinite(a), np.isfinite(a) & np.isfinite(b)), name
+        # pivot below _RANK_RTOL; where it made one, it is the definition's to rounding:
+        # to 1e-10 where the fit is well posed, and 1e-7 where it barely is (off the blade,
+        # variances up to 10^6 noise variances: the rounding of either way grows with them)
         scale = np.abs(b[ok]).max()
-        assert np.max(np.abs(a[ok] - b[ok])) <= 1e-8 * scale, name
+        well = ok & posed
+        assert np.max(np.abs(a[well] - b[well])) <= 1e-10 * np.abs(b[well]).max(), name
+        assert np.max(np.abs(a[ok] - b[ok])) <= 1e-7 * scale, name
     assert np.all(np.isnan(got[0][-1]))            # nothing within reach of (1e3, 1e3)
 
 
 def test_single_bandwidth_fits_equal_the_multiscale_ones(leaf):
     """The evaluation pass (one bandwidth per query) and the ICI pass (all of them) make the
-    same fit at the same bandwidth over the same grid: the surface takes one for the other."""
+    same fit at the same bandwidth over the same grid, to rounding (their sums run in
+    another order): the surface takes one for the other."""
     pts, w = leaf
     s = dn.noise_estimate(pts).spacing
     bw = np.array([1.25, 2.5, 5.0, 7.0]) * s
@@ -99,7 +113,52 @@ def test_single_bandwidth_fits_equal_the_multiscale_ones(leaf):
         one = kernel_fits(pts, w, qx, qy, np.full((len(qx), 1), bw[m]), variance=False,
                           reach=CUT * bw.max())
         for i in (0, 1, 2, 4):
-            np.testing.assert_array_equal(one[i][:, 0], multi[i][:, m])
+            a, b = one[i][:, 0], multi[i][:, m]
+            assert np.array_equal(np.isfinite(a), np.isfinite(b))
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.nanmax(np.abs(b)))
+
+
+@pytest.mark.parametrize("per_query", [False, True])
+def test_kernel_ici_picks_equal_ici_select(leaf, per_query):
+    """The picks the multiscale kernel makes itself are :func:`_ici_select`'s of its own
+    estimates and variances, bit for bit: with one noise level or one per query, and where
+    some fits are rank deficient (queries off the blade)."""
+    pts, w = leaf
+    s = dn.noise_estimate(pts).spacing
+    bw = np.array([1.25, 1.75, 2.5, 3.5, 5.0, 7.0]) * s
+    rng = np.random.default_rng(4)
+    lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
+    q = np.concatenate([pts[::5, :2], rng.uniform(lo, hi, (300, 2))])
+    noise = rng.uniform(0.02, 0.2, len(q)) if per_query else 0.05
+    (est, _, _, lnorm2, _), pick = kernel_fits(pts, w, q[:, 0], q[:, 1], bw, noise=noise,
+                                               gamma=2.5, atol=1e-9)
+    rms = noise[:, None] if per_query else noise
+    want = dn._ici_select(est, rms * np.sqrt(lnorm2), 2.5, 1e-9)
+    assert np.isnan(est).any() and (want < len(bw) - 1).sum() > 20   # not only top picks
+    np.testing.assert_array_equal(pick, want)
+
+
+def test_selection_and_medians_equal_numpy():
+    """The in-place k-th smallest and median of the k-NN medians, and the neighbourhood
+    medians of the robust weights, give numpy's values (duplicates, NaN, odd and even
+    counts)."""
+    rng = np.random.default_rng(6)
+    for n in (1, 2, 3, 12, 47, 48, 300):
+        for kind in range(3):
+            a = [rng.random(n), rng.integers(0, 3, n).astype(float), np.sort(rng.random(n))][kind]
+            k = int(rng.integers(0, n))
+            b = np.concatenate([a, np.full(8, -1.0)])
+            assert mk._kth_smallest(b, n, k) == np.partition(a, k)[k]
+            assert np.all(b[n:] == -1.0)                       # nothing past n touched
+            assert mk._median_inplace(a.copy(), n) == np.median(a)
+    val = np.abs(rng.normal(size=3000))
+    val[rng.random(3000) < 0.2] = np.nan
+    idx = rng.integers(0, 3000, (5000, 12))
+    idx[::50] = np.flatnonzero(np.isnan(val))[0]               # rows of NaN only
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        want = np.nanmedian(val[idx], axis=1)
+    np.testing.assert_array_equal(mk._neighbour_medians(val, idx), want)
 
 
 @pytest.mark.parametrize("minimum", [True, False])
@@ -113,7 +172,7 @@ def test_fields_equal_their_definition(leaf, minimum):
     o = gr.order
     qx = np.concatenate([pts[::17, 0], [1e3]])
     qy = np.concatenate([pts[::17, 1], [1e3]])
-    got = dn._field_reduce(qx, qy, np.ascontiguousarray(pts[o, 0]),
+    got = dn._field_reduce(qx, qy, np.arange(len(qx)), np.ascontiguousarray(pts[o, 0]),
                            np.ascontiguousarray(pts[o, 1]), np.ascontiguousarray(val[o]),
                            gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny, radius, minimum)
     d2 = (pts[None, :, 0] - qx[:, None]) ** 2 + (pts[None, :, 1] - qy[:, None]) ** 2
@@ -177,3 +236,10 @@ def test_surface_shortcuts_equal_the_paths_they_replace(leaf):
     np.testing.assert_array_equal(taken.z_smooth, made.z_smooth)
     with pytest.raises(ValueError, match="like"):
         dn.DenoisedSurface(pts[:100], weights=w[:100], **kw, like=first)
+    # a surface sharing the first one's grid (support=) equals one that sorts the points again
+    shared = dn.DenoisedSurface(pts, weights=w2, **kw, picks=first.scale_index,
+                                support=first._support)
+    np.testing.assert_array_equal(shared.z_smooth, made.z_smooth)
+    np.testing.assert_array_equal(shared.gradients, made.gradients)
+    with pytest.raises(ValueError, match="support"):
+        dn.DenoisedSurface(pts[:100], weights=w[:100], **kw, support=first._support)

@@ -70,70 +70,78 @@ def _exp_neg(x: float, s: int) -> float:
 
 
 @numba.njit(cache=True, fastmath=_SUM_FLAGS)
-def _kernel_weights(n, d2, pw, ihh, cut2, ec, s, out):
-    """``out[:n] = pw * K(d2 * ihh)``: the robust weights times the truncated Gaussian
-    ``(exp(-t^2/2) - ec) / (1 - ec)`` of ``t^2 = d2 / h^2`` (``ihh = 1 / h^2``), 0 from
-    ``t^2 >= cut2`` on; ``ec = exp(-cut2 / 2)`` as :func:`_exp_neg` computes it with ``s``
-    squarings. Innermost loops without calls, so that they vectorize."""
+def _kernel_moments(n, dxs, dys, z, pw, ihh, cut2, ec, s, w, S, Z):
+    """The kernel weights of ``n`` neighbours and their weighted moments.
+
+    ``w[:n] = pw * (exp(-t^2/2) - ec)`` for ``t^2 = d^2 / h^2 < cut2``, else 0 (``d^2 = dx^2 +
+    dy^2``, ``ihh = 1 / h^2``, ``ec = exp(-cut2 / 2)`` as :func:`_exp_neg` computes it with
+    ``s`` squarings): the robust weights times the truncated Gaussian ``(exp(-t^2/2) - ec) /
+    (1 - ec)`` *times* ``1 - ec`` (a constant factor of all the weights changes no fit: the
+    caller divides the inverse normal matrix by it). Then ``S[k] = sum_j w_j mu_k(j)``
+    (k < 15) and ``Z[k] = sum_j w_j z_j mu_k(j)`` (k < 6), ``mu`` = 1, dx, dy, dx^2, dx dy,
+    dy^2, dx^3, dx^2 dy, dx dy^2, dy^3, dx^4, dx^3 dy, dx^2 dy^2, dx dy^3, dy^4 (by degree,
+    then the power of dy).
+
+    Innermost loops without calls or branches, so that they vectorize; the sums in loops of
+    6, 6 and 9 (more spill the vector registers). (This machine's vector units, not memory,
+    bound them: the weights' normalisation in the loop had become a division there, and the
+    support test a masked load.)"""
     a = -0.5 * ihh * 0.5 ** s
     for j in range(n):
-        out[j] = _exp_quarter(d2[j] * a)
+        x = dxs[j]
+        y = dys[j]
+        w[j] = _exp_quarter((x * x + y * y) * a)
     for _ in range(s):
         for j in range(n):
-            out[j] *= out[j]
-    iden = 1.0 / (1.0 - ec)
-    for j in range(n):
-        k = (out[j] - ec) * iden
-        out[j] = pw[j] * k if d2[j] * ihh < cut2 else 0.0
-
-
-@numba.njit(cache=True, fastmath=_SUM_FLAGS)
-def _moments(n, w, dxs, dys, z, S, Z):
-    """The weighted moments of a neighbourhood: ``S[k] = sum_j w_j mu_k(j)`` (k < 15) and
-    ``Z[k] = sum_j w_j z_j mu_k(j)`` (k < 6), ``mu`` = 1, dx, dy, dx^2, dx dy, dy^2, dx^3,
-    dx^2 dy, dx dy^2, dy^3, dx^4, dx^3 dy, dx^2 dy^2, dx dy^3, dy^4 (by degree, then the power
-    of dy). Two loops of 12 and 9 sums: one of 21 spills the vector registers."""
+            w[j] *= w[j]
     s0 = s1 = s2 = s3 = s4 = s5 = 0.0
-    z0 = z1 = z2 = z3 = z4 = z5 = 0.0
     for j in range(n):
-        wj = w[j]
-        dx = dxs[j]
-        dy = dys[j]
-        zj = z[j]
-        wx = wj * dx
-        wy = wj * dy
-        wxx = wx * dx
-        wxy = wx * dy
-        wyy = wy * dy
+        x = dxs[j]
+        y = dys[j]
+        inside = (x * x + y * y) * ihh < cut2
+        wj = (pw[j] * (w[j] - ec)) * inside
+        w[j] = wj
+        wx = wj * x
+        wy = wj * y
         s0 += wj
         s1 += wx
         s2 += wy
-        s3 += wxx
-        s4 += wxy
-        s5 += wyy
-        z0 += wj * zj
-        z1 += wx * zj
-        z2 += wy * zj
-        z3 += wxx * zj
-        z4 += wxy * zj
-        z5 += wyy * zj
+        s3 += wx * x
+        s4 += wx * y
+        s5 += wy * y
+    z0 = z1 = z2 = z3 = z4 = z5 = 0.0
+    for j in range(n):
+        x = dxs[j]
+        y = dys[j]
+        wz = w[j] * z[j]
+        wzx = wz * x
+        wzy = wz * y
+        z0 += wz
+        z1 += wzx
+        z2 += wzy
+        z3 += wzx * x
+        z4 += wzx * y
+        z5 += wzy * y
     s6 = s7 = s8 = s9 = s10 = s11 = s12 = s13 = s14 = 0.0
     for j in range(n):
         wj = w[j]
-        dx = dxs[j]
-        dy = dys[j]
-        wxx = wj * dx * dx
-        wxy = wj * dx * dy
-        wyy = wj * dy * dy
-        s6 += wxx * dx
-        s7 += wxx * dy
-        s8 += wxy * dy
-        s9 += wyy * dy
-        s10 += wxx * dx * dx
-        s11 += wxx * dx * dy
-        s12 += wxx * dy * dy
-        s13 += wxy * dy * dy
-        s14 += wyy * dy * dy
+        x = dxs[j]
+        y = dys[j]
+        xx = x * x
+        xy = x * y
+        yy = y * y
+        wxx = wj * xx
+        wxy = wj * xy
+        wyy = wj * yy
+        s6 += wxx * x
+        s7 += wxx * y
+        s8 += wxy * y
+        s9 += wyy * y
+        s10 += wxx * xx
+        s11 += wxx * xy
+        s12 += wxx * yy
+        s13 += wxy * yy
+        s14 += wyy * yy
     S[0] = s0
     S[1] = s1
     S[2] = s2
@@ -173,13 +181,14 @@ def _lnorm2(n, w, dxs, dys, g):
 
 
 @numba.njit(cache=True)
-def _chol_solve2(A, b, e1, out_c, out_g, rtol):
+def _chol_solve2(A, b, out_c, out_g, rtol, rpiv):
     """Cholesky-factor the SPD ``A`` (6 x 6; only its lower triangle is read) in place;
-    solve ``A c = b`` and ``A g = e1``.
+    solve ``A c = b`` and ``A g = e_0`` (both right-hand sides in the same sweeps; the
+    pivots' reciprocals in ``rpiv`` (6,), so that each takes one division).
 
     Returns False if a pivot is below ``rtol`` times the largest diagonal entry.
     """
-    n = A.shape[0]
+    n = 6
     dmax = 0.0
     for i in range(n):
         dmax = max(dmax, A[i, i])
@@ -191,24 +200,29 @@ def _chol_solve2(A, b, e1, out_c, out_g, rtol):
             s -= A[j, l] * A[j, l]
         if s <= rtol * dmax:
             return False
-        d = np.sqrt(s)
-        A[j, j] = d
+        r = 1.0 / np.sqrt(s)
+        rpiv[j] = r
         for i in range(j + 1, n):
             s = A[i, j]
             for l in range(j):
                 s -= A[i, l] * A[j, l]
-            A[i, j] = s / d
-    for rhs, out in ((b, out_c), (e1, out_g)):
-        for i in range(n):                      # forward: L y = rhs
-            s = rhs[i]
-            for l in range(i):
-                s -= A[i, l] * out[l]
-            out[i] = s / A[i, i]
-        for i in range(n - 1, -1, -1):          # backward: L^T x = y
-            s = out[i]
-            for l in range(i + 1, n):
-                s -= A[l, i] * out[l]
-            out[i] = s / A[i, i]
+            A[i, j] = s * r
+    for i in range(n):                          # forward: L y = rhs
+        s = b[i]
+        t = 1.0 if i == 0 else 0.0
+        for l in range(i):
+            s -= A[i, l] * out_c[l]
+            t -= A[i, l] * out_g[l]
+        out_c[i] = s * rpiv[i]
+        out_g[i] = t * rpiv[i]
+    for i in range(n - 1, -1, -1):              # backward: L^T x = y
+        s = out_c[i]
+        t = out_g[i]
+        for l in range(i + 1, n):
+            s -= A[l, i] * out_c[l]
+            t -= A[l, i] * out_g[l]
+        out_c[i] = s * rpiv[i]
+        out_g[i] = t * rpiv[i]
     return True
 
 
@@ -249,104 +263,151 @@ def _disc_count(xq, yq, R, cell_start, x0, y0, cell, nx, ny):
 @numba.njit(cache=True)
 def _gather(xq, yq, R, R2, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny, buf):
     """The points of positive weight with ``d^2 < R2`` from ``(xq, yq)`` into the rows of
-    ``buf``: 0 dx, 1 dy, 2 z, 3 weight, 4 d^2 (grid order); their number. ``R`` is the
-    search radius (>= sqrt(R2))."""
+    ``buf``: 0 dx, 1 dy, 2 z, 3 weight (grid order); their number. ``R`` is the search
+    radius (>= sqrt(R2)).
+
+    Every point is written (to the next free place) and the count advanced only if it is
+    taken: no branch on the data. The loops run over slices, so that their indices are
+    known to be non-negative (numba's wrap-around of negative indices otherwise costs a
+    compare and a select on every load: the gather took twice as long)."""
     gx = buf[0]
     gy = buf[1]
     gz = buf[2]
     gw = buf[3]
-    gd = buf[4]
     n = 0
     ix0, ix1 = _disc_columns(xq, R, x0, cell, nx)
     for ix in range(ix0, ix1):
         lo, hi = _column_rows(ix, xq, yq, R, x0, y0, cell, ny)
         if hi <= lo:
             continue
-        for j in range(cell_start[ix * ny + lo], cell_start[ix * ny + hi]):
-            dx = px[j] - xq
-            dy = py[j] - yq
-            d2 = dx * dx + dy * dy
-            wj = pw[j]
-            if d2 < R2 and wj > 0.0:
-                gx[n] = dx
-                gy[n] = dy
-                gz[n] = pz[j]
-                gw[n] = wj
-                gd[n] = d2
-                n += 1
+        j0 = cell_start[ix * ny + lo]
+        j1 = cell_start[ix * ny + hi]
+        ax = px[j0:j1]
+        ay = py[j0:j1]
+        az = pz[j0:j1]
+        aw = pw[j0:j1]
+        for t in range(j1 - j0):
+            dx = ax[t] - xq
+            dy = ay[t] - yq
+            wj = aw[t]
+            gx[n] = dx
+            gy[n] = dy
+            gz[n] = az[t]
+            gw[n] = wj
+            n += (dx * dx + dy * dy < R2) & (wj > 0.0)
     return n
 
 
 @numba.njit(cache=True)
 def _keep_within(n, lim, buf):
-    """Keep, in place and in order, the gathered points (rows 0-4 of ``buf``, see
-    :func:`_gather`) with ``d^2 < lim``; their number."""
+    """Keep, in place and in order, the gathered points (rows 0-3 of ``buf``, see
+    :func:`_gather`) with ``dx^2 + dy^2 < lim``; their number."""
     gx = buf[0]
     gy = buf[1]
     gz = buf[2]
     gw = buf[3]
-    gd = buf[4]
     k = 0
     for j in range(n):
-        d2 = gd[j]
-        gx[k] = gx[j]
-        gy[k] = gy[j]
+        dx = gx[j]
+        dy = gy[j]
+        gx[k] = dx
+        gy[k] = dy
         gz[k] = gz[j]
         gw[k] = gw[j]
-        gd[k] = d2
-        k += d2 < lim
+        k += dx * dx + dy * dy < lim
     return k
+
+
+@numba.njit(cache=True)
+def _ici_pick(est, lnorm2, noise, gamma, atol):
+    """Intersection-of-confidence-intervals choice among one query's fits (scales small to
+    large): :func:`leafsurf.fitting.denoise._ici_select` of the row ``est``, ``noise *
+    sqrt(lnorm2)``, operation for operation (the same picks, bit for bit). -1 if none."""
+    lo_max = -np.inf
+    hi_min = np.inf
+    pick = -1
+    for m in range(est.size):
+        e = est[m]
+        sd = noise * np.sqrt(lnorm2[m])
+        valid = np.isfinite(e) and np.isfinite(sd)
+        if valid:
+            lo_max = max(lo_max, e - gamma * sd)
+            hi_min = min(hi_min, e + gamma * sd)
+        if not lo_max <= hi_min + atol:
+            break
+        if valid:
+            pick = m
+    return pick
 
 
 #: powers of u and v in the quadratic basis (1, u, v, u^2, uv, v^2) of the local fits
 _PU = np.array([0, 1, 0, 2, 1, 0], np.int64)
 _PV = np.array([0, 0, 1, 0, 1, 2], np.int64)
 #: rows of a query's buffer in :func:`_mls_multiscale`: the gathered points (dx, dy, z,
-#: robust weight, d^2) and the weights of the current bandwidth
-_BUF_ROWS = 6
+#: robust weight) and the weights of the current bandwidth
+_BUF_ROWS = 5
+
+
+@numba.njit(cache=True)
+def _solve_scale(h, S, Z, kidx, deg, inv, A, b, cvec, gvec, rpiv, rtol):
+    """The fit of scale ``h`` from its moments ``S, Z`` (:func:`_kernel_moments`): the normal
+    matrix of the basis in ``(u, v) = (dx, dy) / h`` read off the moments divided by
+    ``h^(i+j)``, solved for the coefficients ``cvec`` and the inverse's first column
+    ``gvec``; False where rank deficient."""
+    inv[0] = 1.0
+    for d in range(1, 5):
+        inv[d] = inv[d - 1] / h
+    for a in range(6):
+        b[a] = Z[a] * inv[_PU[a] + _PV[a]]
+        for e in range(a + 1):
+            A[a, e] = S[kidx[a, e]] * inv[deg[a, e]]
+    return _chol_solve2(A, b, cvec, gvec, rtol, rpiv)
 
 
 @numba.njit(parallel=True, cache=True)
-def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
-                    scales, cut, rtol, variance=True):
-    """Weighted local quadratic fits at several bandwidths, for every query location.
+def _mls_multiscale(qx, qy, order, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
+                    scales, cut, rtol, out, noise, gamma, atol, pick):
+    """Weighted local quadratic fits at several bandwidths for query locations, and their ICI
+    choice of bandwidth.
 
     Points ``px, py, pz`` (robust weights ``pw``) are sorted by grid cell (square cells of
     side ``cell``, ``cell_start`` the CSR offsets, ``nx * ny`` cells with the origin at
-    ``x0, y0``, row ``iy`` of column ``ix`` at ``ix * ny + iy``). ``scales`` is (nq, M): the
-    bandwidths of each query. For each query and scale ``h``, the model
+    ``x0, y0``, row ``iy`` of column ``ix`` at ``ix * ny + iy``). The queries are
+    ``(qx[r], qy[r])`` for ``r`` in ``order``, visited in that order (neighbours after
+    neighbours keep the points in cache); ``scales`` is (1, M), the same bandwidths for
+    every query, or (len(qx), M), a row per query. For each query and scale ``h``, the model
     ``z = c0 + c1 u + c2 v + c3 u^2 + c4 uv + c5 v^2``, ``(u, v) = (x - qx, y - qy) / h``, is
-    fitted with weights ``pw_j * K(|d_j| / h)`` (:func:`_kernel_weights`; support
-    ``cut * h``).
+    fitted with weights ``pw_j * K(|d_j| / h)`` (:func:`_kernel_moments`; support ``cut * h``).
 
     The normal equations of a quadratic need only the weighted moments ``sum w dx^i dy^j``
     of degree <= 4 (15 of them; the 21 entries of the 6x6 matrix share them). A query's
     neighbours within ``cut * max(h)`` are gathered once; the scales are then taken from
     the largest down, the neighbours outside each support dropped as it shrinks, so that
-    every scale visits only its own support. The matrix of scale ``h`` is read off the
-    moments divided by ``h^(i+j)``; the variance of the estimate is the squared norm of its
-    equivalent kernel, ``sum_j (w_j phi_j . A^-1 e_0)^2``.
+    every scale visits only its own support. The variance of the estimate is the squared
+    norm of its equivalent kernel, ``sum_j (w_j phi_j . A^-1 e_0)^2``.
 
-    Returns
-    -------
-    est, gx, gy : (nq, M) float
-        ``c0``, ``c1 / h``, ``c2 / h`` (NaN where rank deficient).
-    lnorm2 : (nq, M) float
-        ``sum_j l_j^2`` of the equivalent kernel ``est = sum_j l_j z_j``: the variance of
-        ``est`` per unit noise variance (NaN unless ``variance``).
-    g0 : (nq, M) float
-        ``(A^-1)_00``: the self-influence of a data point at the query is ``pw_i * g0``.
+    Writes, at row ``r`` of each (len(qx), M) plane of ``out`` (filled with NaN by the
+    caller; NaN stays where a fit is rank deficient): ``out[0]`` = ``c0``, ``out[1]``,
+    ``out[2]`` = ``c1 / h``, ``c2 / h``, ``out[3]`` = ``(A^-1)_00`` (the self-influence of a
+    data point at the query is ``pw_i`` times it) and, if ``out`` has a fifth plane,
+    ``out[4]`` = the
+    variance of ``c0`` per unit noise variance, ``sum_j l_j^2`` of the equivalent kernel
+    ``c0 = sum_j l_j z_j``.
+
+    ``noise``: empty, or the noise RMS per query ((len(qx),) or (1,) for all, scan units):
+    then ``pick[r]`` is the ICI choice (:func:`_ici_pick`, ``gamma``, ``atol``) among the
+    query's scales, which must then be increasing.
     """
-    nq = qx.size
+    nq = order.size
     M = scales.shape[1]
+    per_query = scales.shape[0] > 1
+    ici = noise.size > 0
+    lnorm = out.shape[0] > 4
+    variance = ici or lnorm
     cut2 = cut * cut
     s = _squarings(-0.5 * cut2)
     ec = _exp_neg(-0.5 * cut2, s)
-    est = np.full((nq, M), np.nan)
-    gx = np.full((nq, M), np.nan)
-    gy = np.full((nq, M), np.nan)
-    lnorm2 = np.full((nq, M), np.nan)
-    g0 = np.full((nq, M), np.nan)
+    norm = 1.0 - ec                            # the kernel weights' factor (_kernel_moments)
     # entry (a, e) of the normal matrix is moment kidx[a, e] (degree deg[a, e])
     kidx = np.empty((6, 6), np.int64)
     deg = np.empty((6, 6), np.int64)
@@ -363,19 +424,24 @@ def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
         Z = np.empty(6)
         hs = np.empty(M)
         om = np.empty(M, np.int64)
-        e1 = np.zeros(6)
-        e1[0] = 1.0
+        qe = np.empty(M)
+        ql = np.empty(M)
         cvec = np.empty(6)
         gvec = np.empty(6)
         gsc = np.empty(6)
+        rpiv = np.empty(6)
         A = np.empty((6, 6))
         b = np.empty(6)
         inv = np.empty(5)                      # h^-d, d = 0..4
         for q in range(ch * _QUERY_CHUNK, min(nq, (ch + 1) * _QUERY_CHUNK)):
-            xq = qx[q]
-            yq = qy[q]
+            r = order[q]
+            xq = qx[r]
+            yq = qy[r]
+            row = r if per_query else 0
             for m in range(M):                 # the query's scales, increasing
-                h = scales[q, m]
+                h = scales[row, m]
+                qe[m] = np.nan
+                ql[m] = np.nan
                 i = m
                 while i > 0 and hs[i - 1] > h:
                     hs[i] = hs[i - 1]
@@ -390,32 +456,29 @@ def _mls_multiscale(qx, qy, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
                 cap = max(need, 2 * cap)
                 buf = np.empty((_BUF_ROWS, cap))
             n = _gather(xq, yq, R, R2, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny, buf)
-            w = buf[5]
             for i in range(M - 1, -1, -1):
                 h = hs[i]
                 if i < M - 1:
                     n = _keep_within(n, cut2 * h * h, buf)
-                _kernel_weights(n, buf[4], buf[3], 1.0 / (h * h), cut2, ec, s, w)
-                _moments(n, w, buf[0], buf[1], buf[2], S, Z)
-                inv[0] = 1.0
-                for d in range(1, 5):
-                    inv[d] = inv[d - 1] / h
-                for a in range(6):
-                    b[a] = Z[a] * inv[_PU[a] + _PV[a]]
-                    for e in range(a + 1):
-                        A[a, e] = S[kidx[a, e]] * inv[deg[a, e]]
-                if not _chol_solve2(A, b, e1, cvec, gvec, rtol):
+                _kernel_moments(n, buf[0], buf[1], buf[2], buf[3], 1.0 / (h * h), cut2, ec, s,
+                                buf[4], S, Z)
+                if not _solve_scale(h, S, Z, kidx, deg, inv, A, b, cvec, gvec, rpiv, rtol):
                     continue
                 m = om[i]
-                est[q, m] = cvec[0]
-                gx[q, m] = cvec[1] / h
-                gy[q, m] = cvec[2] / h
-                g0[q, m] = gvec[0]
+                out[0, r, m] = cvec[0]
+                out[1, r, m] = cvec[1] / h
+                out[2, r, m] = cvec[2] / h
+                out[3, r, m] = gvec[0] * norm      # (the weights' factor, _kernel_moments)
+                qe[m] = cvec[0]
                 if variance:
                     for a in range(6):
                         gsc[a] = gvec[a] * inv[_PU[a] + _PV[a]]
-                    lnorm2[q, m] = _lnorm2(n, w, buf[0], buf[1], gsc)
-    return est, gx, gy, lnorm2, g0
+                    l2 = _lnorm2(n, buf[4], buf[0], buf[1], gsc)
+                    ql[m] = l2
+                    if lnorm:
+                        out[4, r, m] = l2
+            if ici:
+                pick[r] = _ici_pick(qe, ql, noise[r if noise.size > 1 else 0], gamma, atol)
 
 
 @dataclass(frozen=True)
@@ -460,11 +523,14 @@ def _weighted_sum(j0, j1, xq, yq, px, py, val, r2, ec):
     iden = 1.0 / (1.0 - ec)
     sw = 0.0
     sv = 0.0
-    for j in range(j0, j1):
-        dx = px[j] - xq
-        dy = py[j] - yq
+    ax = px[j0:j1]                          # (slices: indices known to be >= 0, see _gather)
+    ay = py[j0:j1]
+    av = val[j0:j1]
+    for t in range(j1 - j0):
+        dx = ax[t] - xq
+        dy = ay[t] - yq
         d2 = dx * dx + dy * dy
-        v = val[j]
+        v = av[t]
         e = _exp_quarter(d2 * a)
         e *= e
         e *= e
@@ -481,32 +547,39 @@ def _range_min(j0, j1, xq, yq, px, py, val, r2):
     """The least finite ``val`` of points ``j0:j1`` within ``sqrt(r2)`` of ``(xq, yq)``
     (inf if none)."""
     lo = np.inf
-    for j in range(j0, j1):
-        dx = px[j] - xq
-        dy = py[j] - yq
-        v = val[j]
+    ax = px[j0:j1]
+    ay = py[j0:j1]
+    av = val[j0:j1]
+    for t in range(j1 - j0):
+        dx = ax[t] - xq
+        dy = ay[t] - yq
+        v = av[t]
         if dx * dx + dy * dy < r2 and v < lo and np.isfinite(v):
             lo = v
     return lo
 
 
 @numba.njit(parallel=True, cache=True)
-def _field_reduce(qx, qy, px, py, val, cell_start, x0, y0, cell, nx, ny, radius, minimum):
+def _field_reduce(qx, qy, order, px, py, val, cell_start, x0, y0, cell, nx, ny, radius,
+                  minimum):
     """Over the points within ``radius`` of each query, the minimum of ``val`` (finite
     entries; ``minimum=True``) or its kernel-weighted mean (truncated Gaussian, ``radius`` = 2
-    standard deviations); NaN where there are none.
+    standard deviations); NaN where there are none. (len(qx),) float.
 
-    Same grid as :func:`_mls_multiscale` (any cell size)."""
-    nq = qx.size
-    out = np.full(nq, np.nan)
+    The queries ``(qx[r], qy[r])`` are visited for ``r`` in ``order`` (see
+    :func:`_mls_multiscale`; the others stay NaN). Same grid as :func:`_mls_multiscale` (any
+    cell size)."""
+    nq = order.size
+    out = np.full(qx.size, np.nan)
     r2 = radius * radius
     R = radius * (1.0 + 1e-12)
     ec = _exp_neg(-2.0, 3)
     nchunk = (nq + _QUERY_CHUNK - 1) // _QUERY_CHUNK
     for ch in numba.prange(nchunk):
         for q in range(ch * _QUERY_CHUNK, min(nq, (ch + 1) * _QUERY_CHUNK)):
-            xq = qx[q]
-            yq = qy[q]
+            r = order[q]
+            xq = qx[r]
+            yq = qy[r]
             sw = 0.0
             sv = 0.0
             lo = np.inf
@@ -525,10 +598,70 @@ def _field_reduce(qx, qy, px, py, val, cell_start, x0, y0, cell, nx, ny, radius,
                     sv += b
             if minimum:
                 if lo < np.inf:
-                    out[q] = lo
+                    out[r] = lo
             elif sw > 0.0:
-                out[q] = sv / sw
+                out[r] = sv / sw
     return out
+
+
+@numba.njit(cache=True)
+def _kth_smallest(a, n, k):
+    """The ``k``-th smallest (0-based) of ``a[:n]``, rearranging ``a[:n]`` so that none before
+    position ``k`` is larger and none after it smaller (Hoare's quickselect with
+    median-of-three pivots; ``np.partition`` without its copy)."""
+    lo = 0
+    hi = n - 1
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if a[mid] < a[lo]:
+            a[mid], a[lo] = a[lo], a[mid]
+        if a[hi] < a[lo]:
+            a[hi], a[lo] = a[lo], a[hi]
+        if a[hi] < a[mid]:
+            a[hi], a[mid] = a[mid], a[hi]
+        pivot = a[mid]
+        i = lo
+        j = hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return a[k]
+
+
+@numba.njit(cache=True)
+def _kth_smallest_of(a, n, k, tmp):
+    """:func:`_kth_smallest` of ``a[:n]``, leaving ``a`` as it is (``tmp``: room for ``n``).
+    (The copy is made here, not in the caller's parallel loop: numba's parfor pass
+    miscompiled a slice assignment there, ``tmp[:m] = d2[:m]``, into wrong results.)"""
+    for j in range(n):
+        tmp[j] = a[j]
+    return _kth_smallest(tmp, n, k)
+
+
+@numba.njit(cache=True)
+def _median_inplace(a, n):
+    """``np.median(a[:n])`` of ``n >= 1`` values without NaN (the same value: the middle one,
+    or the mean ``(a + b) / 2`` of the middle two), rearranging ``a[:n]``."""
+    half = n >> 1
+    if n & 1:
+        return _kth_smallest(a, n, half)
+    lo = _kth_smallest(a, n, half - 1)
+    hi = a[half]
+    for j in range(half + 1, n):
+        hi = min(hi, a[j])
+    return (lo + hi) / 2
 
 
 @numba.njit(parallel=True, cache=True)
@@ -541,6 +674,7 @@ def _knn_median_kernel(px, py, val, cell_start, x0, y0, cell, nx, ny, k, rings):
         cap = 4 * k
         d2 = np.empty(cap)
         vv = np.empty(cap)
+        tmp = np.empty(cap)
         fin = np.empty(k)
         for q in range(ch * _QUERY_CHUNK, min(n, (ch + 1) * _QUERY_CHUNK)):
             xq = px[q]
@@ -562,14 +696,22 @@ def _knn_median_kernel(px, py, val, cell_start, x0, y0, cell, nx, ny, k, rings):
                     cap = 2 * m
                     d2 = np.empty(cap)
                     vv = np.empty(cap)
+                    tmp = np.empty(cap)
                 m = 0
                 for ix in range(ix0, ix1):
-                    for j in range(cell_start[ix * ny + iy0], cell_start[ix * ny + iy1]):
-                        dx = px[j] - xq
-                        dy = py[j] - yq
-                        d2[m] = dx * dx + dy * dy
-                        vv[m] = val[j]
-                        m += 1
+                    j0 = cell_start[ix * ny + iy0]
+                    j1 = cell_start[ix * ny + iy1]
+                    ax = px[j0:j1]                 # (slices: see _gather)
+                    ay = py[j0:j1]
+                    av = val[j0:j1]
+                    bd = d2[m:]
+                    bv = vv[m:]
+                    for j in range(j1 - j0):
+                        dx = ax[j] - xq
+                        dy = ay[j] - yq
+                        bd[j] = dx * dx + dy * dy
+                        bv[j] = av[j]
+                    m += j1 - j0
                 whole = ix0 == 0 and iy0 == 0 and ix1 == nx and iy1 == ny
                 r = t * cell + edge
                 inside = 0
@@ -579,7 +721,7 @@ def _knn_median_kernel(px, py, val, cell_start, x0, y0, cell, nx, ny, k, rings):
                     break
                 t += 1
             # the k-th smallest distance; the points closer, then as many at it as needed
-            dk = np.partition(d2[:m], k - 1)[k - 1]
+            dk = _kth_smallest_of(d2, m, k - 1, tmp)
             c = 0
             f = 0
             for j in range(m):
@@ -597,5 +739,27 @@ def _knn_median_kernel(px, py, val, cell_start, x0, y0, cell, nx, ny, k, rings):
                         fin[f] = vv[j]
                         f += 1
             if f > 0:
-                out[q] = np.median(fin[:f])
+                out[q] = _median_inplace(fin, f)
+    return out
+
+
+@numba.njit(parallel=True, cache=True)
+def _neighbour_medians(val, idx):
+    """``np.nanmedian(val[idx], axis=1)`` of ``val`` (n,) over the neighbourhoods ``idx``
+    (m, k) int (the same values; NaN where none of a row's values is finite), without the
+    (m, k) array of values or numpy's per-row partitions."""
+    m, k = idx.shape
+    out = np.full(m, np.nan)
+    rows = 1024
+    for ch in numba.prange((m + rows - 1) // rows):
+        buf = np.empty(k)
+        for i in range(ch * rows, min(m, (ch + 1) * rows)):
+            f = 0
+            for j in range(k):
+                v = val[idx[i, j]]
+                if np.isfinite(v):
+                    buf[f] = v
+                    f += 1
+            if f > 0:
+                out[i] = _median_inplace(buf, f)
     return out

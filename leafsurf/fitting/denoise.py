@@ -43,7 +43,8 @@ from scipy.special import gammaincinv
 
 from .._tol import tol
 from .._validate import check_array, check_choice, check_positive
-from ._mls_kernels import _build_grid, _field_reduce, _knn_median_kernel, _mls_multiscale
+from ._mls_kernels import (_Grid, _build_grid, _field_reduce, _knn_median_kernel,
+                           _mls_multiscale)
 
 __all__ = [
     "NoiseEstimate",
@@ -345,6 +346,37 @@ def _ici_select(est: np.ndarray, std: np.ndarray, gamma: float, atol: float) -> 
     return np.where(ok.any(axis=1), last, -1)
 
 
+@dataclass(frozen=True)
+class _Support:
+    """Points sorted into the grid of a smoother's searches: what every
+    :class:`DenoisedSurface` over the same points with the same largest support shares
+    (their weights aside).
+
+    Attributes
+    ----------
+    grid : leafsurf.fitting._mls_kernels._Grid
+        Cells of a quarter of ``radius``; ``grid.order`` maps sorted positions to the points.
+    x, y, z : (n,) float
+        The points' coordinates in grid order, height-field frame, scan units.
+    radius : float
+        The searches' radius the grid was made for, ``cutoff * max(bandwidths)``, scan units.
+    """
+
+    grid: _Grid
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    radius: float
+
+    @classmethod
+    def of(cls, points: np.ndarray, radius: float) -> _Support:
+        """``points`` (n, 3) sorted into a grid for searches within ``radius``."""
+        grid = _build_grid(points[:, :2], radius)
+        o = grid.order
+        return cls(grid, *(np.ascontiguousarray(points[o, i]) for i in range(3)),
+                   float(radius))
+
+
 def _tukey(t: np.ndarray, c: float) -> np.ndarray:
     """Tukey's biweight ``(1 - (t/c)^2)^2`` for ``|t| < c``, else 0."""
     a = np.clip(1.0 - (t / c) ** 2, 0.0, None)
@@ -406,11 +438,14 @@ class DenoisedSurface:
                  sigma: float, spacing: float, gamma: float, cutoff: float, method: str,
                  noise_rms: float | None = None, picks: np.ndarray | None = None,
                  point_noise: np.ndarray | None = None,
-                 like: DenoisedSurface | None = None):
+                 like: DenoisedSurface | None = None, support: _Support | None = None):
         """Fit the surface (see the class docstring). ``picks``, (n,) int: ICI picks to use
         instead of making them; ``like``: a surface over the same points with the same
         bandwidths and cutoff whose picks and bandwidth field to take (:func:`denoise`'s last
-        pass: its weights differ, its picks not)."""
+        pass: its weights differ, its picks not); ``support``: the points sorted into the
+        grid of the searches (:class:`_Support`, as ``_support`` of a surface over the
+        same points with the same largest support), to take instead of sorting them
+        again."""
         self.points = points
         self.weights = weights
         self.bandwidths = np.asarray(bandwidths, float)
@@ -421,29 +456,46 @@ class DenoisedSurface:
         self.gamma = float(gamma)
         self.cutoff = float(cutoff)
         self.method = method
-        self._grid = _build_grid(points[:, :2], self.cutoff * self.bandwidths.max())
+        radius = self.cutoff * self.bandwidths.max()
+        if support is None:
+            support = _Support.of(points, radius)
+        elif support.radius != radius or len(support.x) != len(points):
+            raise ValueError(f"support: expected the grid of {len(points)} points for searches "
+                             f"within {radius}, got {len(support.x)} within {support.radius}")
+        self._support = support
+        self._grid = support.grid
         o = self._grid.order
-        self._sorted = (np.ascontiguousarray(points[o, 0]), np.ascontiguousarray(points[o, 1]),
-                        np.ascontiguousarray(points[o, 2]), np.ascontiguousarray(weights[o]))
+        self._sorted = (support.x, support.y, support.z, np.ascontiguousarray(weights[o]))
         z_range = float(np.ptp(points[:, 2]))
         self._atol = 1e-9 * max(z_range, 1.0)
         self._log_h = None
+        # at the data points everything is computed in grid order (the kernels then read and
+        # write their arrays in sequence) and put into the points' order at the end
+        px, py = self._sorted[:2]
+        grid_order = np.arange(len(o))
         fits = h = None
         if like is not None:
             sel, h = self._take_field(like, picks)
+            h = h[o]
         elif len(self.bandwidths) > 1:
             if picks is None:
-                sel, fits = self._ici_picks(points[:, 0], points[:, 1], order=o)
+                noise = self.noise_rms if point_noise is None else point_noise[o]
+                sel_o, fits = self._ici_picks(px, py, noise, order=grid_order)
+                sel = np.empty_like(sel_o)
+                sel[o] = sel_o
             else:
                 sel = picks
-            logh = np.where(sel >= 0, np.log(self.bandwidths[np.maximum(sel, 0)]), np.nan)
-            px, py = self._sorted[:2]
-            self._log_h = self._field(px, py, np.ascontiguousarray(logh[o]), minimum=True,
-                                      radius=_EROSION * self.bandwidths.max(),
-                                      order=np.arange(len(o)))
+                sel_o = sel[o]
+            logh = np.where(sel_o >= 0, np.log(self.bandwidths[np.maximum(sel_o, 0)]), np.nan)
+            self._log_h = self._field(px, py, logh, minimum=True,
+                                      radius=_EROSION * self.bandwidths.max(), order=grid_order)
         else:
             sel = np.zeros(len(points), np.int64)
-        z, g, lev, h = self._evaluate(points[:, 0], points[:, 1], h=h, fits=fits, order=o)
+        res = self._evaluate(px, py, h=h, fits=fits, order=grid_order)
+        del fits
+        z, g, lev, h = (np.empty_like(a) for a in res)
+        for a, a_o in zip((z, g, lev, h), res):
+            a[o] = a_o
         self.z_smooth = z
         self._grad = g
         self.scale_index = sel
@@ -466,37 +518,50 @@ class DenoisedSurface:
             self.__dict__.pop(name, None)
 
     # evaluation ---------------------------------------------------------------------------
-    def _fits(self, x: np.ndarray, y: np.ndarray, scales: np.ndarray, variance: bool = True,
-              order: np.ndarray | None = None):
-        """Local quadratic fits at ``scales`` (nq, M) per query; outputs of
-        :func:`_mls_multiscale` in the queries' order. ``order``: the order to visit the
-        queries in, neighbours after neighbours (default :func:`_spatial_order`)."""
+    def _fits(self, x: np.ndarray, y: np.ndarray, scales: np.ndarray, *,
+              order: np.ndarray | None = None, noise=None, variance: bool = False
+              ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Local quadratic fits at ``(x, y)`` (1-D), at ``scales`` (1, M) (the same for every
+        query) or (len(x), M) (a row per query), by :func:`_mls_multiscale`.
+
+        ``order``: the queries to fit, in the order to visit them (neighbours after
+        neighbours; default all of them in :func:`_visit_order`); the others' rows stay NaN.
+        ``noise``: the noise RMS, a float or one per query (scan units), to make the ICI
+        picks with. ``variance``: also return the estimates' variances.
+
+        Returns
+        -------
+        fits : (4, len(x), M) float, or (5, ...) with ``variance``
+            Estimate, slope x, slope y, self-influence per unit weight (and the variance per
+            unit noise variance), NaN where rank deficient.
+        picks : (len(x),) int or None
+            The ICI picks (-1 where none), with ``noise``.
+        """
         gr = self._grid
         px, py, pz, pw = self._sorted
         if order is None:
             order = _visit_order(x, y)
-        out = _mls_multiscale(
-            np.ascontiguousarray(x[order]), np.ascontiguousarray(y[order]),
-            px, py, pz, pw, gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
-            np.ascontiguousarray(scales[order]), self.cutoff, _RANK_RTOL, variance)
-        res = list(out)
-        del out
-        for i, src in enumerate(res):                  # one (nq, M) temporary at a time
-            res[i] = np.empty_like(src)
-            res[i][order] = src
-            del src
-        return tuple(res)
+        out = np.full((5 if variance else 4, len(x), scales.shape[1]), np.nan)
+        if noise is None:
+            rms = np.empty(0)
+        else:
+            rms = np.ascontiguousarray(np.broadcast_to(noise, (1,) if np.ndim(noise) == 0
+                                                       else (len(x),)), dtype=float)
+        pick = np.full(len(x) if noise is not None else 0, -1, np.int64)
+        _mls_multiscale(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(y, dtype=float),
+                        np.ascontiguousarray(order, dtype=np.int64), px, py, pz, pw,
+                        gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
+                        np.ascontiguousarray(scales, dtype=float), self.cutoff, _RANK_RTOL, out,
+                        rms, self.gamma, self._atol, pick)
+        return out, (pick if noise is not None else None)
 
-    def _ici_picks(self, x: np.ndarray, y: np.ndarray, order: np.ndarray | None = None
-                   ) -> tuple[np.ndarray, tuple]:
-        """ICI choice of bandwidth index at ``(x, y)`` (-1 where no fit is well posed), and
-        the fits at every bandwidth it was made from (:meth:`_fits`' outputs)."""
-        scales = np.broadcast_to(self.bandwidths, (len(x), len(self.bandwidths)))
-        fits = self._fits(x, y, scales, order=order)
-        est, ln2 = fits[0], fits[3]
-        rms = self.noise_rms if self.point_noise is None else self.point_noise[:, None]
-        sel = _ici_select(est, rms * np.sqrt(ln2), self.gamma, self._atol)
-        return sel, fits[:3] + (None,) + fits[4:]     # (the variances are not needed again)
+    def _ici_picks(self, x: np.ndarray, y: np.ndarray, noise, order: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """ICI choice of bandwidth index at ``(x, y)`` (-1 where no fit is well posed) with
+        the noise RMS ``noise`` (a float or one per query, scan units), and the fits at every
+        bandwidth it was made from (:meth:`_fits`' outputs: (4, len(x), M))."""
+        fits, sel = self._fits(x, y, self.bandwidths[None, :], order=order, noise=noise)
+        return sel, fits
 
     def _take_field(self, like: DenoisedSurface, picks: np.ndarray | None
                     ) -> tuple[np.ndarray, np.ndarray]:
@@ -535,15 +600,14 @@ class DenoisedSurface:
         px, py = self._sorted[:2]
         if order is None:
             order = _visit_order(x, y)
-        out = np.empty(len(x))
-        out[order] = _field_reduce(
-            np.ascontiguousarray(x[order]), np.ascontiguousarray(y[order]), px, py,
-            sorted_values, gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
+        return _field_reduce(
+            np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(y, dtype=float),
+            np.ascontiguousarray(order, dtype=np.int64), px, py, sorted_values,
+            gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
             float(self.bandwidths.max() if radius is None else radius), minimum)
-        return out
 
     def _evaluate(self, x: np.ndarray, y: np.ndarray, *, h: np.ndarray | None = None,
-                  fits: tuple | None = None, order: np.ndarray | None = None):
+                  fits: np.ndarray | None = None, order: np.ndarray | None = None):
         """Fit at query locations; returns (z, grad (m, 2), g0, bandwidth).
 
         ``h``: the bandwidth field at the queries, if known. ``fits``: :meth:`_fits`' outputs
@@ -561,18 +625,19 @@ class DenoisedSurface:
         if fits is not None:
             for m, hm in enumerate(self.bandwidths):
                 col[(col < 0) & (np.abs(hq - hm) <= _SAME_BANDWIDTH * hm)] = m
-        est, gx, gy, g0 = (np.empty(len(x)) for _ in range(4))
+        new = col < 0
         # the queries still to fit, in the visiting order if one is given
-        new = np.flatnonzero(col < 0) if order is None else order[col[order] < 0]
-        old = np.flatnonzero(col >= 0)
-        if len(new):
-            e, a, b, _, g = self._fits(x[new], y[new], hq[new][:, None], variance=False,
-                                       order=None if order is None else np.arange(len(new)))
-            est[new], gx[new], gy[new], g0[new] = e[:, 0], a[:, 0], b[:, 0], g[:, 0]
-        if len(old):
-            c = col[old]
-            est[old], gx[old], gy[old], g0[old] = (f[old, c] for f in (fits[0], fits[1],
-                                                                        fits[2], fits[4]))
+        if order is None:
+            idx = np.flatnonzero(new)
+            visit = idx[_visit_order(x[idx], y[idx])]
+        else:
+            visit = order[new[order]]
+        res = self._fits(x, y, hq[:, None], order=visit)[0][:, :, 0]
+        if fits is not None:
+            old = np.flatnonzero(~new)
+            for k in range(4):
+                res[k, old] = fits[k, old, col[old]]
+        est, gx, gy, g0 = res
         z = np.where(ok, est, np.nan)
         grad = np.column_stack([gx, gy])
         grad[~ok | ~np.isfinite(z)] = np.nan
