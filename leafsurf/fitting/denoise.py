@@ -884,6 +884,7 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     kw = dict(bandwidths=h, sigma=sig, spacing=s, gamma=gamma, cutoff=cutoff, method=method,
               noise_rms=sig * tails)
     surf = DenoisedSurface(pts, weights=w, **kw)
+    kw["support"] = surf._support        # (every later surface: the same points and grid)
     for i in range(n_iter if robust else 0):
         w = _robust_weights(pts[:, 2] - surf.z_smooth, surf.leverage, idx, sig, tukey_c)
         if i == 0 and method == "ici" and local_noise:
