@@ -44,7 +44,7 @@ from scipy.special import gammaincinv
 from .._tol import tol
 from .._validate import check_array, check_choice, check_positive
 from ._mls_kernels import (_Grid, _build_grid, _field_reduce, _knn_median_kernel,
-                           _mls_multiscale)
+                           _mls_multiscale, _neighbour_medians)
 
 __all__ = [
     "NoiseEstimate",
@@ -998,7 +998,8 @@ def _occupied_density(xy: np.ndarray, per_cell: float = 16.0) -> float:
     from ..scans._knn import grid_cells
 
     ij, cell = grid_cells(xy, per_cell)
-    occupied = len(np.unique(ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]))
+    # (a count of the distinct cells: np.unique sorted all the keys, 0.3 s at 10^6 points)
+    occupied = np.count_nonzero(np.bincount(ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]))
     return len(xy) / (occupied * cell * cell)
 
 
@@ -1033,13 +1034,8 @@ def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, si
     e = resid / np.clip(1.0 - lev, 0.05, None)
     ok = np.isfinite(e)
     ae = np.where(ok, np.abs(e), np.nan)
-    vals = ae[idx]
-    if ok.all():                                       # (np.median: 4x faster than nanmedian)
-        local = 1.4826 * np.median(vals, axis=1)
-    else:
-        with warnings.catch_warnings():                # all-NaN rows: isolated points
-            warnings.simplefilter("ignore", RuntimeWarning)
-            local = 1.4826 * np.nanmedian(vals, axis=1)
+    # np.nanmedian(ae[idx], axis=1) (NaN for all-NaN rows: isolated points), in a kernel
+    local = 1.4826 * _neighbour_medians(ae, np.ascontiguousarray(idx, dtype=np.int64))
     scale = np.fmax(sigma, local)
     w = _tukey(np.where(ok, e, np.inf) / scale, c)
     return np.where(ok, w, 0.0)
