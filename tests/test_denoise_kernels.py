@@ -243,3 +243,20 @@ def test_surface_shortcuts_equal_the_paths_they_replace(leaf):
     np.testing.assert_array_equal(shared.gradients, made.gradients)
     with pytest.raises(ValueError, match="support"):
         dn.DenoisedSurface(pts[:100], weights=w[:100], **kw, support=first._support)
+
+
+def test_denoise_takes_a_given_noise_estimate(leaf):
+    """denoise(noise=noise_estimate(points)) (as a fit calls it: the estimate made first,
+    with the fit's z-range) equals denoise(points), bit for bit; a foreign estimate is
+    refused."""
+    pts, _ = leaf
+    want = dn.denoise(pts)
+    est = dn.noise_estimate(pts, z_range=2.0 * np.ptp(pts[:, 2]))
+    got = dn.denoise(pts, noise=est)
+    for a in ("z_smooth", "scale_index", "weights", "crease_points", "bandwidth", "leverage"):
+        np.testing.assert_array_equal(getattr(got, a), getattr(want, a), err_msg=a)
+    assert got.sigma == want.sigma and got.noise_rms == want.noise_rms
+    with pytest.raises(ValueError, match="noise"):
+        dn.denoise(pts[:-1], noise=est)
+    with pytest.raises(ValueError, match="noise"):
+        dn.denoise(pts, noise=dn.noise_estimate(pts, k=16))

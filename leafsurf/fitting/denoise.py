@@ -128,6 +128,10 @@ class NoiseEstimate:
         the raw points, so fits are compared with it (``stats['rms_over_noise']``).
     rms_percent : float
         ``rms`` as a percentage of ``z_range``.
+    neighbours : (n, k) int
+        Each point's ``k`` nearest neighbours in (x, y), indices into the points, the point
+        itself first: the neighbourhoods of ``per_point`` (None if the estimate was made
+        without them).
     """
 
     sigma: float
@@ -139,6 +143,20 @@ class NoiseEstimate:
     spacing: float = float("nan")
     rms: float = float("nan")
     rms_percent: float = float("nan")
+    #: the spatial order the estimate visited the points in, (n,) int, and the
+    #: neighbourhoods in it, (n, k) int into that order (:func:`denoise` takes them instead
+    #: of searching again)
+    _order: np.ndarray | None = field(default=None, repr=False, compare=False)
+    _knn: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def neighbours(self) -> np.ndarray | None:
+        """(n, k) int: see the class docstring."""
+        if self._order is None:
+            return None
+        inverse = np.empty_like(self._order)
+        inverse[self._order] = np.arange(len(self._order))
+        return self._order[self._knn[inverse]]
 
 
 def _local_rss(points: np.ndarray, idx: np.ndarray, p: int) -> np.ndarray:
@@ -233,7 +251,7 @@ def noise_estimate(points, *, k: int = 12, model: str = "quadric",
     est = _noise_from_knn(pts[order], dist, idx, model, z_range)
     per_point = np.empty(len(pts))
     per_point[order] = est.per_point
-    return dataclasses.replace(est, per_point=per_point)
+    return dataclasses.replace(est, per_point=per_point, _order=order, _knn=idx)
 
 
 def _check_k(k, n: int, model: str) -> int:
@@ -710,7 +728,8 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
             scales=(1.25, 1.75, 2.5, 3.5, 5.0, 7.0), bandwidth: float | None = None,
             gamma: float = 2.5, cutoff: float = 2.0, robust: bool = True,
             n_iter: int = 2, tukey_c: float = 4.685, k: int = 12,
-            local_noise: bool = True, creases: bool = True) -> DenoisedSurface:
+            local_noise: bool = True, creases: bool = True,
+            noise: NoiseEstimate | None = None) -> DenoisedSurface:
     """Smooth a noisy height field with a robust, feature-preserving local quadratic fit.
 
     The surface at a location is the value of a local quadratic ``z = f(x, y)`` fitted by
@@ -815,6 +834,10 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     creases : bool
         Keep the line features the data resolves (default; see above;
         :attr:`DenoisedSurface.crease_points`).
+    noise : NoiseEstimate or None
+        ``noise_estimate(points, k=k)`` (any ``z_range``), if already made: its noise levels
+        and neighbourhoods are taken instead of being found again (a fit makes it first;
+        1.5 s of the neighbour search and fits at 10^6 points). ``sigma`` defaults to its.
 
     Returns
     -------
@@ -844,12 +867,18 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     if isinstance(n_iter, bool) or not isinstance(n_iter, (int, np.integer)) or n_iter < 0:
         raise ValueError(f"n_iter: expected an int >= 0, got {n_iter!r}")
     k = _check_k(k, len(pts), "quadric")
-    order = _spatial_order(pts[:, :2])
+    if noise is None:
+        order = _spatial_order(pts[:, :2])
+        dist, idx = _knn(pts[order], k)
+        est = _noise_from_knn(pts[order], dist, idx, "quadric")
+        per_point = est.per_point                      # (in `order`)
+        del dist
+    else:
+        est, order, idx = _given_noise(noise, pts, k)
+        per_point = est.per_point[order]
     inverse = np.empty_like(order)
     inverse[order] = np.arange(len(order))
-    dist, idx = _knn(pts[order], k)
-    est = _noise_from_knn(pts[order], dist, idx, "quadric")
-    crease_free = _crease_free_rms(est.per_point ** 2, idx)
+    crease_free = _crease_free_rms(per_point ** 2, idx)
     idx = order[idx[inverse]]                          # neighbourhoods in the input's indices
     s = est.spacing
     if sigma is None:
@@ -897,6 +926,23 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     if creases and robust:
         surf = _keep_line_features(pts, surf, w, kw, max(sig, crease_free))
     return surf
+
+
+def _given_noise(noise, pts: np.ndarray, k: int
+                 ) -> tuple[NoiseEstimate, np.ndarray, np.ndarray]:
+    """:func:`denoise`'s ``noise``, checked against its points and ``k``, with its z-range
+    that of the points (as :func:`denoise` measures it), and the spatial order and the
+    neighbourhoods (in that order) it was made with."""
+    if not isinstance(noise, NoiseEstimate) or noise._order is None:
+        raise ValueError("noise: expected the NoiseEstimate of noise_estimate(points), got "
+                         f"{type(noise).__name__}")
+    if noise.k != k or noise.model != "quadric" or len(noise.per_point) != len(pts):
+        raise ValueError(f"noise: expected the quadric estimate of these {len(pts)} points "
+                         f"with k = {k}, got {noise.model!r} of {len(noise.per_point)} points "
+                         f"with k = {noise.k}")
+    z_range = float(np.ptp(pts[:, 2]))
+    est = dataclasses.replace(noise, z_range=z_range)
+    return est, noise._order, noise._knn
 
 
 def _keep_line_features(pts: np.ndarray, surf: DenoisedSurface, w: np.ndarray,
