@@ -701,7 +701,7 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
     target = z
     n_crease = 0
     if rule == "denoised":
-        surf = denoise(data, sigma=noise.sigma, creases=creases)
+        surf = denoise(data, noise=noise, creases=creases)   # (its neighbourhoods too)
         target = np.where(np.isfinite(surf.z_smooth), surf.z_smooth, z)
         n_crease = int(surf.crease_points.sum())
     ring = _orient_ring(initial_ring(outline, initial, spacing=outline.alpha / 2.5,
