@@ -103,7 +103,9 @@ def test_multiscale_fits_equal_their_definition(leaf):
 def test_single_bandwidth_fits_equal_the_multiscale_ones(leaf):
     """The evaluation pass (one bandwidth per query) and the ICI pass (all of them) make the
     same fit at the same bandwidth over the same grid, to rounding (their sums run in
-    another order): the surface takes one for the other."""
+    another order; where the fit is well posed 1e-12, the slopes 1e-10, and 1e-9 where it
+    barely is, at the margin at the smallest bandwidth): the surface takes one for the
+    other."""
     pts, w = leaf
     s = dn.noise_estimate(pts).spacing
     bw = np.array([1.25, 2.5, 5.0, 7.0]) * s
@@ -112,10 +114,14 @@ def test_single_bandwidth_fits_equal_the_multiscale_ones(leaf):
     for m in range(len(bw)):
         one = kernel_fits(pts, w, qx, qy, np.full((len(qx), 1), bw[m]), variance=False,
                           reach=CUT * bw.max())
+        posed = multi[3][:, m] < 1.0           # the estimate's variance below the noise's
         for i in (0, 1, 2, 4):
             a, b = one[i][:, 0], multi[i][:, m]
             assert np.array_equal(np.isfinite(a), np.isfinite(b))
-            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.nanmax(np.abs(b)))
+            scale = np.nanmax(np.abs(b))
+            tol = 1e-10 if i in (1, 2) else 1e-12
+            np.testing.assert_allclose(a[posed], b[posed], rtol=tol, atol=tol * scale)
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * scale)
 
 
 @pytest.mark.parametrize("per_query", [False, True])

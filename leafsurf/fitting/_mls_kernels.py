@@ -260,24 +260,36 @@ def _disc_count(xq, yq, R, cell_start, x0, y0, cell, nx, ny):
     return n
 
 
-@numba.njit(cache=True)
-def _gather(xq, yq, R, R2, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny, buf):
-    """The points of positive weight with ``d^2 < R2`` from ``(xq, yq)`` into the rows of
-    ``buf``: 0 dx, 1 dy, 2 z, 3 weight (grid order); their number. ``R`` is the search
-    radius (>= sqrt(R2)).
+#: bins of the squared distance from a cell's centre that a run's neighbours are sorted into
+#: (:func:`_gather_run`): a query's support ends within one bin of the prefix it visits
+_RING_BINS = 128
+#: runs of queries per work item of :func:`_mls_multiscale` (each item has its own buffers)
+_RUN_CHUNK = 4
 
-    Every point is written (to the next free place) and the count advanced only if it is
-    taken: no branch on the data. The loops run over slices, so that their indices are
-    known to be non-negative (numba's wrap-around of negative indices otherwise costs a
-    compare and a select on every load: the gather took twice as long)."""
-    gx = buf[0]
-    gy = buf[1]
-    gz = buf[2]
-    gw = buf[3]
+
+@numba.njit(cache=True)
+def _gather_run(xc, yc, Ru, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny, T, tb, ends, B):
+    """The points of positive weight within ``Ru`` of ``(xc, yc)`` into the rows of ``B``
+    (0 dx, 1 dy from the centre, 2 z, 3 weight), sorted by the bin of their squared distance
+    (``_RING_BINS`` equal bins over ``[0, Ru^2)``; grid order within a bin); ``ends[b]`` is
+    where bin ``b - 1`` ends (``ends[0] = 0``). ``T``, ``tb``: room for the candidates. Their
+    number.
+
+    First every point of the cells that meet the disc is written to the next free place of
+    ``T`` and the count advanced only if it is taken (no branch on the data; the loops run
+    over slices, whose indices are known to be non-negative: numba's wrap-around of negative
+    indices otherwise costs a compare and a select on every load), then a counting sort."""
+    Ru2 = Ru * Ru
+    to_bin = _RING_BINS / Ru2
+    tx = T[0]
+    ty = T[1]
+    tz = T[2]
+    tw = T[3]
     n = 0
-    ix0, ix1 = _disc_columns(xq, R, x0, cell, nx)
+    R = Ru * (1.0 + 1e-12)                    # (a cell at the disc's rim is not missed)
+    ix0, ix1 = _disc_columns(xc, R, x0, cell, nx)
     for ix in range(ix0, ix1):
-        lo, hi = _column_rows(ix, xq, yq, R, x0, y0, cell, ny)
+        lo, hi = _column_rows(ix, xc, yc, R, x0, y0, cell, ny)
         if hi <= lo:
             continue
         j0 = cell_start[ix * ny + lo]
@@ -287,35 +299,68 @@ def _gather(xq, yq, R, R2, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny, buf
         az = pz[j0:j1]
         aw = pw[j0:j1]
         for t in range(j1 - j0):
-            dx = ax[t] - xq
-            dy = ay[t] - yq
+            dx = ax[t] - xc
+            dy = ay[t] - yc
+            d2 = dx * dx + dy * dy
             wj = aw[t]
-            gx[n] = dx
-            gy[n] = dy
-            gz[n] = az[t]
-            gw[n] = wj
-            n += (dx * dx + dy * dy < R2) & (wj > 0.0)
+            tx[n] = dx
+            ty[n] = dy
+            tz[n] = az[t]
+            tw[n] = wj
+            tb[n] = min(int(d2 * to_bin), _RING_BINS - 1)
+            n += (d2 < Ru2) & (wj > 0.0)
+    for b in range(_RING_BINS + 1):
+        ends[b] = 0
+    for j in range(n):
+        ends[tb[j] + 1] += 1
+    for b in range(_RING_BINS):
+        ends[b + 1] += ends[b]                # ends[b]: where bin b starts
+    bx = B[0]
+    by = B[1]
+    bz = B[2]
+    bw = B[3]
+    for j in range(n):
+        b = tb[j]
+        k = ends[b]
+        bx[k] = tx[j]
+        by[k] = ty[j]
+        bz[k] = tz[j]
+        bw[k] = tw[j]
+        ends[b] = k + 1                       # ends[b]: where bin b ends
+    for b in range(_RING_BINS, 0, -1):
+        ends[b] = ends[b - 1]
+    ends[0] = 0
     return n
 
 
 @numba.njit(cache=True)
-def _keep_within(n, lim, buf):
-    """Keep, in place and in order, the gathered points (rows 0-3 of ``buf``, see
-    :func:`_gather`) with ``dx^2 + dy^2 < lim``; their number."""
-    gx = buf[0]
-    gy = buf[1]
-    gz = buf[2]
-    gw = buf[3]
+def _query_runs(qx, qy, order, x0, y0, cell, nx, ny):
+    """The runs of consecutive queries (``qx[r], qy[r]``, ``r`` in ``order``) in one grid cell:
+    their starts in ``order`` ((nr + 1,) int, the last ``len(order)``) and each run's cell
+    (``ix * ny + iy``; -1 for a query outside the grid, a run of its own)."""
+    nq = order.size
+    key = np.empty(nq, np.int64)
+    for q in range(nq):
+        r = order[q]
+        fx = np.floor((qx[r] - x0) / cell)
+        fy = np.floor((qy[r] - y0) / cell)
+        if fx >= 0 and fx < nx and fy >= 0 and fy < ny:
+            key[q] = int(fx) * ny + int(fy)
+        else:
+            key[q] = -1 - q
+    nr = 0
+    for q in range(nq):
+        nr += q == 0 or key[q] != key[q - 1]
+    starts = np.empty(nr + 1, np.int64)
+    cells = np.empty(nr, np.int64)
     k = 0
-    for j in range(n):
-        dx = gx[j]
-        dy = gy[j]
-        gx[k] = dx
-        gy[k] = dy
-        gz[k] = gz[j]
-        gw[k] = gw[j]
-        k += dx * dx + dy * dy < lim
-    return k
+    for q in range(nq):
+        if q == 0 or key[q] != key[q - 1]:
+            starts[k] = q
+            cells[k] = max(key[q], -1)
+            k += 1
+    starts[nr] = nq
+    return starts, cells
 
 
 @numba.njit(cache=True)
@@ -343,9 +388,6 @@ def _ici_pick(est, lnorm2, noise, gamma, atol):
 #: powers of u and v in the quadratic basis (1, u, v, u^2, uv, v^2) of the local fits
 _PU = np.array([0, 1, 0, 2, 1, 0], np.int64)
 _PV = np.array([0, 0, 1, 0, 1, 2], np.int64)
-#: rows of a query's buffer in :func:`_mls_multiscale`: the gathered points (dx, dy, z,
-#: robust weight) and the weights of the current bandwidth
-_BUF_ROWS = 5
 
 
 @numba.njit(cache=True)
@@ -373,32 +415,35 @@ def _mls_multiscale(qx, qy, order, px, py, pz, pw, cell_start, x0, y0, cell, nx,
     Points ``px, py, pz`` (robust weights ``pw``) are sorted by grid cell (square cells of
     side ``cell``, ``cell_start`` the CSR offsets, ``nx * ny`` cells with the origin at
     ``x0, y0``, row ``iy`` of column ``ix`` at ``ix * ny + iy``). The queries are
-    ``(qx[r], qy[r])`` for ``r`` in ``order``, visited in that order (neighbours after
-    neighbours keep the points in cache); ``scales`` is (1, M), the same bandwidths for
-    every query, or (len(qx), M), a row per query. For each query and scale ``h``, the model
-    ``z = c0 + c1 u + c2 v + c3 u^2 + c4 uv + c5 v^2``, ``(u, v) = (x - qx, y - qy) / h``, is
-    fitted with weights ``pw_j * K(|d_j| / h)`` (:func:`_kernel_moments`; support ``cut * h``).
+    ``(qx[r], qy[r])`` for ``r`` in ``order``, visited in that order (best by grid cell: see
+    below); ``scales`` is (1, M), the same bandwidths for every query, or (len(qx), M), a
+    row per query. For each query and scale ``h``, the model ``z = c0 + c1 u + c2 v + c3 u^2
+    + c4 uv + c5 v^2``, ``(u, v) = (x - qx, y - qy) / h``, is fitted with weights ``pw_j *
+    K(|d_j| / h)`` (:func:`_kernel_moments`; support ``cut * h``).
 
     The normal equations of a quadratic need only the weighted moments ``sum w dx^i dy^j``
-    of degree <= 4 (15 of them; the 21 entries of the 6x6 matrix share them). A query's
-    neighbours within ``cut * max(h)`` are gathered once; the scales are then taken from
-    the largest down, the neighbours outside each support dropped as it shrinks, so that
-    every scale visits only its own support. The variance of the estimate is the squared
-    norm of its equivalent kernel, ``sum_j (w_j phi_j . A^-1 e_0)^2``.
+    of degree <= 4 (15 of them; the 21 entries of the 6x6 matrix share them). Consecutive
+    queries in one grid cell (a run) share their neighbours: those within the largest
+    support of any of them are gathered once, sorted by their distance from the cell's
+    centre (:func:`_gather_run`). A query at ``delta`` from the centre then takes, for each
+    scale, the prefix of them within ``cut * h + |delta|`` of the centre (its support and a
+    thin rim of points outside it, whose kernel weight is 0): no search or compaction per
+    query or per scale, for a third more points summed (the default scales on the synthetic
+    leaves of 10^5 and 10^6 points: 1,540 and 1,570 a query instead of their supports'
+    1,160 and 1,180, measured). The variance of the estimate is the squared norm of its
+    equivalent kernel, ``sum_j (w_j phi_j . A^-1 e_0)^2``.
 
     Writes, at row ``r`` of each (len(qx), M) plane of ``out`` (filled with NaN by the
     caller; NaN stays where a fit is rank deficient): ``out[0]`` = ``c0``, ``out[1]``,
     ``out[2]`` = ``c1 / h``, ``c2 / h``, ``out[3]`` = ``(A^-1)_00`` (the self-influence of a
     data point at the query is ``pw_i`` times it) and, if ``out`` has a fifth plane,
-    ``out[4]`` = the
-    variance of ``c0`` per unit noise variance, ``sum_j l_j^2`` of the equivalent kernel
-    ``c0 = sum_j l_j z_j``.
+    ``out[4]`` = the variance of ``c0`` per unit noise variance, ``sum_j l_j^2`` of the
+    equivalent kernel ``c0 = sum_j l_j z_j``.
 
     ``noise``: empty, or the noise RMS per query ((len(qx),) or (1,) for all, scan units):
     then ``pick[r]`` is the ICI choice (:func:`_ici_pick`, ``gamma``, ``atol``) among the
     query's scales, which must then be increasing.
     """
-    nq = order.size
     M = scales.shape[1]
     per_query = scales.shape[0] > 1
     ici = noise.size > 0
@@ -416,10 +461,15 @@ def _mls_multiscale(qx, qy, order, px, py, pz, pw, cell_start, x0, y0, cell, nx,
             d = _PU[a] + _PU[e] + _PV[a] + _PV[e]
             kidx[a, e] = d * (d + 1) // 2 + _PV[a] + _PV[e]
             deg[a, e] = d
-    nchunk = (nq + _QUERY_CHUNK - 1) // _QUERY_CHUNK
-    for ch in numba.prange(nchunk):
+    starts, cells = _query_runs(qx, qy, order, x0, y0, cell, nx, ny)
+    nr = cells.size
+    for ch in numba.prange((nr + _RUN_CHUNK - 1) // _RUN_CHUNK):
         cap = 0
-        buf = np.empty((_BUF_ROWS, 1))
+        T = np.empty((4, 1))
+        tb = np.empty(1, np.int64)
+        B = np.empty((4, 1))
+        Q = np.empty((3, 1))                   # a query's dx, dy and kernel weights
+        ends = np.empty(_RING_BINS + 1, np.int64)
         S = np.empty(15)
         Z = np.empty(6)
         hs = np.empty(M)
@@ -433,52 +483,83 @@ def _mls_multiscale(qx, qy, order, px, py, pz, pw, cell_start, x0, y0, cell, nx,
         A = np.empty((6, 6))
         b = np.empty(6)
         inv = np.empty(5)                      # h^-d, d = 0..4
-        for q in range(ch * _QUERY_CHUNK, min(nq, (ch + 1) * _QUERY_CHUNK)):
-            r = order[q]
-            xq = qx[r]
-            yq = qy[r]
-            row = r if per_query else 0
-            for m in range(M):                 # the query's scales, increasing
-                h = scales[row, m]
-                qe[m] = np.nan
-                ql[m] = np.nan
-                i = m
-                while i > 0 and hs[i - 1] > h:
-                    hs[i] = hs[i - 1]
-                    om[i] = om[i - 1]
-                    i -= 1
-                hs[i] = h
-                om[i] = m
-            R2 = cut2 * hs[M - 1] * hs[M - 1]
-            R = np.sqrt(R2) * (1.0 + 1e-12)    # (a cell at the disc's rim is not missed)
-            need = _disc_count(xq, yq, R, cell_start, x0, y0, cell, nx, ny) + 1
+        for run in range(ch * _RUN_CHUNK, min(nr, (ch + 1) * _RUN_CHUNK)):
+            q0 = starts[run]
+            q1 = starts[run + 1]
+            if cells[run] >= 0:                # the centre of the run's cell
+                ixc = cells[run] // ny
+                xc = x0 + (ixc + 0.5) * cell
+                yc = y0 + (cells[run] - ixc * ny + 0.5) * cell
+            else:                              # a query outside the grid, alone
+                xc = qx[order[q0]]
+                yc = qy[order[q0]]
+            Ru = 0.0                           # the run's neighbours: within Ru of the centre
+            for q in range(q0, q1):
+                r = order[q]
+                row = r if per_query else 0
+                hmax = 0.0
+                for m in range(M):
+                    hmax = max(hmax, scales[row, m])
+                dq = np.sqrt((qx[r] - xc) ** 2 + (qy[r] - yc) ** 2)
+                Ru = max(Ru, dq + cut * hmax * (1.0 + 1e-12))
+            if not Ru > 0.0:
+                continue
+            need = _disc_count(xc, yc, Ru * (1.0 + 1e-12), cell_start, x0, y0, cell, nx,
+                               ny) + 1
             if need > cap:
                 cap = max(need, 2 * cap)
-                buf = np.empty((_BUF_ROWS, cap))
-            n = _gather(xq, yq, R, R2, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny, buf)
-            for i in range(M - 1, -1, -1):
-                h = hs[i]
-                if i < M - 1:
-                    n = _keep_within(n, cut2 * h * h, buf)
-                _kernel_moments(n, buf[0], buf[1], buf[2], buf[3], 1.0 / (h * h), cut2, ec, s,
-                                buf[4], S, Z)
-                if not _solve_scale(h, S, Z, kidx, deg, inv, A, b, cvec, gvec, rpiv, rtol):
-                    continue
-                m = om[i]
-                out[0, r, m] = cvec[0]
-                out[1, r, m] = cvec[1] / h
-                out[2, r, m] = cvec[2] / h
-                out[3, r, m] = gvec[0] * norm      # (the weights' factor, _kernel_moments)
-                qe[m] = cvec[0]
-                if variance:
-                    for a in range(6):
-                        gsc[a] = gvec[a] * inv[_PU[a] + _PV[a]]
-                    l2 = _lnorm2(n, buf[4], buf[0], buf[1], gsc)
-                    ql[m] = l2
-                    if lnorm:
-                        out[4, r, m] = l2
-            if ici:
-                pick[r] = _ici_pick(qe, ql, noise[r if noise.size > 1 else 0], gamma, atol)
+                T = np.empty((4, cap))
+                tb = np.empty(cap, np.int64)
+                B = np.empty((4, cap))
+                Q = np.empty((3, cap))
+            nu = _gather_run(xc, yc, Ru, px, py, pz, pw, cell_start, x0, y0, cell, nx, ny,
+                             T, tb, ends, B)
+            to_bin = _RING_BINS / (Ru * Ru)
+            for q in range(q0, q1):
+                r = order[q]
+                row = r if per_query else 0
+                for m in range(M):             # the query's scales, increasing
+                    h = scales[row, m]
+                    qe[m] = np.nan
+                    ql[m] = np.nan
+                    i = m
+                    while i > 0 and hs[i - 1] > h:
+                        hs[i] = hs[i - 1]
+                        om[i] = om[i - 1]
+                        i -= 1
+                    hs[i] = h
+                    om[i] = m
+                ox = qx[r] - xc
+                oy = qy[r] - yc
+                dq = np.sqrt(ox * ox + oy * oy)
+                for i in range(M - 1, -1, -1):  # the largest first: its prefix holds all
+                    h = hs[i]
+                    t = (cut * h * (1.0 + 1e-12) + dq) ** 2 * to_bin
+                    n = nu if t >= _RING_BINS - 1 else ends[int(t) + 1]
+                    if i == M - 1:             # the neighbours from the query
+                        for j in range(n):
+                            Q[0, j] = B[0, j] - ox
+                            Q[1, j] = B[1, j] - oy
+                    _kernel_moments(n, Q[0], Q[1], B[2], B[3], 1.0 / (h * h), cut2, ec, s,
+                                    Q[2], S, Z)
+                    if not _solve_scale(h, S, Z, kidx, deg, inv, A, b, cvec, gvec, rpiv,
+                                        rtol):
+                        continue
+                    m = om[i]
+                    out[0, r, m] = cvec[0]
+                    out[1, r, m] = cvec[1] / h
+                    out[2, r, m] = cvec[2] / h
+                    out[3, r, m] = gvec[0] * norm  # (the weights' factor, _kernel_moments)
+                    qe[m] = cvec[0]
+                    if variance:
+                        for a in range(6):
+                            gsc[a] = gvec[a] * inv[_PU[a] + _PV[a]]
+                        l2 = _lnorm2(n, Q[2], Q[0], Q[1], gsc)
+                        ql[m] = l2
+                        if lnorm:
+                            out[4, r, m] = l2
+                if ici:
+                    pick[r] = _ici_pick(qe, ql, noise[r if noise.size > 1 else 0], gamma, atol)
 
 
 @dataclass(frozen=True)
@@ -523,7 +604,7 @@ def _weighted_sum(j0, j1, xq, yq, px, py, val, r2, ec):
     iden = 1.0 / (1.0 - ec)
     sw = 0.0
     sv = 0.0
-    ax = px[j0:j1]                          # (slices: indices known to be >= 0, see _gather)
+    ax = px[j0:j1]                          # (slices: indices known >= 0, see _gather_run)
     ay = py[j0:j1]
     av = val[j0:j1]
     for t in range(j1 - j0):
@@ -701,7 +782,7 @@ def _knn_median_kernel(px, py, val, cell_start, x0, y0, cell, nx, ny, k, rings):
                 for ix in range(ix0, ix1):
                     j0 = cell_start[ix * ny + iy0]
                     j1 = cell_start[ix * ny + iy1]
-                    ax = px[j0:j1]                 # (slices: see _gather)
+                    ax = px[j0:j1]                 # (slices: see _gather_run)
                     ay = py[j0:j1]
                     av = val[j0:j1]
                     bd = d2[m:]

@@ -543,7 +543,8 @@ class DenoisedSurface:
         query) or (len(x), M) (a row per query), by :func:`_mls_multiscale`.
 
         ``order``: the queries to fit, in the order to visit them (neighbours after
-        neighbours; default all of them in :func:`_visit_order`); the others' rows stay NaN.
+        neighbours; default all of them by the cells of the searches' grid,
+        :meth:`_cell_order`); the others' rows stay NaN.
         ``noise``: the noise RMS, a float or one per query (scan units), to make the ICI
         picks with. ``variance``: also return the estimates' variances.
 
@@ -558,7 +559,7 @@ class DenoisedSurface:
         gr = self._grid
         px, py, pz, pw = self._sorted
         if order is None:
-            order = _visit_order(x, y)
+            order = self._cell_order(x, y)
         out = np.full((5 if variance else 4, len(x), scales.shape[1]), np.nan)
         if noise is None:
             rms = np.empty(0)
@@ -572,6 +573,17 @@ class DenoisedSurface:
                         np.ascontiguousarray(scales, dtype=float), self.cutoff, _RANK_RTOL, out,
                         rms, self.gamma, self._atol, pick)
         return out, (pick if noise is not None else None)
+
+    def _cell_order(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The queries ``x, y`` (1-D) by the cell of the searches' grid they fall in (those
+        outside it first): the order :func:`_mls_multiscale` shares neighbours in."""
+        gr = self._grid
+        with np.errstate(invalid="ignore"):
+            ix = np.floor((x - gr.x0) / gr.cell)
+            iy = np.floor((y - gr.y0) / gr.cell)
+        inside = (ix >= 0) & (ix < gr.nx) & (iy >= 0) & (iy < gr.ny)
+        key = np.where(inside, np.where(inside, ix, 0) * gr.ny + np.where(inside, iy, 0), -1)
+        return np.argsort(key, kind="stable")
 
     def _ici_picks(self, x: np.ndarray, y: np.ndarray, noise, order: np.ndarray | None = None
                    ) -> tuple[np.ndarray, np.ndarray]:
@@ -647,7 +659,7 @@ class DenoisedSurface:
         # the queries still to fit, in the visiting order if one is given
         if order is None:
             idx = np.flatnonzero(new)
-            visit = idx[_visit_order(x[idx], y[idx])]
+            visit = idx[self._cell_order(x[idx], y[idx])]
         else:
             visit = order[new[order]]
         res = self._fits(x, y, hq[:, None], order=visit)[0][:, :, 0]
