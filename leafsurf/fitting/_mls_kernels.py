@@ -731,6 +731,37 @@ def _kth_smallest_of(a, n, k, tmp):
     return _kth_smallest(tmp, n, k)
 
 
+#: bins of the squared distance in :func:`_kth_within`
+_KTH_BINS = 32
+
+
+@numba.njit(cache=True)
+def _kth_within(d2, m, k, r2, bins, hist, tmp):
+    """The ``k``-th smallest (1-based) of ``d2[:m]``, of which at least ``k`` are below
+    ``r2``: a histogram of ``[0, r2)`` in ``_KTH_BINS`` bins (the bin of a value never
+    decreases with it, so the k-th is in the bin where the counts reach ``k``), then a
+    selection among that bin's few values (:func:`_kth_smallest`) instead of among all."""
+    to_bin = _KTH_BINS / r2
+    for b in range(_KTH_BINS + 1):
+        hist[b] = 0
+    for j in range(m):
+        v = d2[j]
+        b = min(int(v * to_bin), _KTH_BINS) if v < r2 else _KTH_BINS
+        bins[j] = b
+        hist[b] += 1
+    below = 0
+    b = 0
+    while below + hist[b] < k:
+        below += hist[b]
+        b += 1
+    nb = 0
+    for j in range(m):
+        if bins[j] == b:
+            tmp[nb] = d2[j]
+            nb += 1
+    return _kth_smallest(tmp, nb, k - below - 1)
+
+
 @numba.njit(cache=True)
 def _median_inplace(a, n):
     """``np.median(a[:n])`` of ``n >= 1`` values without NaN (the same value: the middle one,
@@ -756,6 +787,8 @@ def _knn_median_kernel(px, py, val, cell_start, x0, y0, cell, nx, ny, k, rings):
         d2 = np.empty(cap)
         vv = np.empty(cap)
         tmp = np.empty(cap)
+        bins = np.empty(cap, np.int64)
+        hist = np.empty(_KTH_BINS + 1, np.int64)
         fin = np.empty(k)
         for q in range(ch * _QUERY_CHUNK, min(n, (ch + 1) * _QUERY_CHUNK)):
             xq = px[q]
@@ -778,6 +811,7 @@ def _knn_median_kernel(px, py, val, cell_start, x0, y0, cell, nx, ny, k, rings):
                     d2 = np.empty(cap)
                     vv = np.empty(cap)
                     tmp = np.empty(cap)
+                    bins = np.empty(cap, np.int64)
                 m = 0
                 for ix in range(ix0, ix1):
                     j0 = cell_start[ix * ny + iy0]
@@ -802,7 +836,10 @@ def _knn_median_kernel(px, py, val, cell_start, x0, y0, cell, nx, ny, k, rings):
                     break
                 t += 1
             # the k-th smallest distance; the points closer, then as many at it as needed
-            dk = _kth_smallest_of(d2, m, k - 1, tmp)
+            if inside >= k:
+                dk = _kth_within(d2, m, k, r * r, bins, hist, tmp)
+            else:                              # (all the points, fewer than k within r)
+                dk = _kth_smallest_of(d2, m, k - 1, tmp)
             c = 0
             f = 0
             for j in range(m):
