@@ -57,7 +57,8 @@ def kernel_fits(pts, w, qx, qy, scales, variance=True, reach=None, noise=None,
     gr = dn._build_grid(pts[:, :2], CUT * h.max() if reach is None else reach)
     o = gr.order
     px, py, pz = (np.ascontiguousarray(pts[o, i]) for i in range(3))
-    out = np.full((5 if variance else 4, len(qx), h.shape[1]), np.nan)
+    # (not NaN: the kernel must write every entry of the rows it visits, NaN included)
+    out = np.full((5 if variance else 4, len(qx), h.shape[1]), -7.0)
     rms = np.empty(0) if noise is None else np.atleast_1d(np.asarray(noise, float))
     pick = np.full(len(qx) if noise is not None else 0, -1, np.int64)
     dn._mls_multiscale(np.ascontiguousarray(qx), np.ascontiguousarray(qy),

@@ -433,12 +433,12 @@ def _mls_multiscale(qx, qy, order, px, py, pz, pw, cell_start, x0, y0, cell, nx,
     1,160 and 1,180, measured). The variance of the estimate is the squared norm of its
     equivalent kernel, ``sum_j (w_j phi_j . A^-1 e_0)^2``.
 
-    Writes, at row ``r`` of each (len(qx), M) plane of ``out`` (filled with NaN by the
-    caller; NaN stays where a fit is rank deficient): ``out[0]`` = ``c0``, ``out[1]``,
-    ``out[2]`` = ``c1 / h``, ``c2 / h``, ``out[3]`` = ``(A^-1)_00`` (the self-influence of a
-    data point at the query is ``pw_i`` times it) and, if ``out`` has a fifth plane,
-    ``out[4]`` = the variance of ``c0`` per unit noise variance, ``sum_j l_j^2`` of the
-    equivalent kernel ``c0 = sum_j l_j z_j``.
+    Writes, at row ``r`` of each (len(qx), M) plane of ``out`` (NaN where a fit is rank
+    deficient; the rows of queries not in ``order`` are left as they are): ``out[0]`` =
+    ``c0``, ``out[1]``, ``out[2]`` = ``c1 / h``, ``c2 / h``, ``out[3]`` = ``(A^-1)_00`` (the
+    self-influence of a data point at the query is ``pw_i`` times it) and, if ``out`` has a
+    fifth plane, ``out[4]`` = the variance of ``c0`` per unit noise variance, ``sum_j
+    l_j^2`` of the equivalent kernel ``c0 = sum_j l_j z_j``.
 
     ``noise``: empty, or the noise RMS per query ((len(qx),) or (1,) for all, scan units):
     then ``pick[r]`` is the ICI choice (:func:`_ici_pick`, ``gamma``, ``atol``) among the
@@ -502,7 +502,11 @@ def _mls_multiscale(qx, qy, order, px, py, pz, pw, cell_start, x0, y0, cell, nx,
                     hmax = max(hmax, scales[row, m])
                 dq = np.sqrt((qx[r] - xc) ** 2 + (qy[r] - yc) ** 2)
                 Ru = max(Ru, dq + cut * hmax * (1.0 + 1e-12))
-            if not Ru > 0.0:
+            if not Ru > 0.0:                   # (NaN queries)
+                for q in range(q0, q1):
+                    for k in range(out.shape[0]):
+                        for m in range(M):
+                            out[k, order[q], m] = np.nan
                 continue
             need = _disc_count(xc, yc, Ru * (1.0 + 1e-12), cell_start, x0, y0, cell, nx,
                                ny) + 1
@@ -529,6 +533,9 @@ def _mls_multiscale(qx, qy, order, px, py, pz, pw, cell_start, x0, y0, cell, nx,
                         i -= 1
                     hs[i] = h
                     om[i] = m
+                for k in range(out.shape[0]):
+                    for m in range(M):
+                        out[k, r, m] = np.nan
                 ox = qx[r] - xc
                 oy = qy[r] - yc
                 dq = np.sqrt(ox * ox + oy * oy)

@@ -560,7 +560,9 @@ class DenoisedSurface:
         px, py, pz, pw = self._sorted
         if order is None:
             order = self._cell_order(x, y)
-        out = np.full((5 if variance else 4, len(x), scales.shape[1]), np.nan)
+        shape = (5 if variance else 4, len(x), scales.shape[1])
+        # (the kernel writes every row it visits, NaN included: the others need filling)
+        out = np.empty(shape) if len(order) == len(x) else np.full(shape, np.nan)
         if noise is None:
             rms = np.empty(0)
         else:
