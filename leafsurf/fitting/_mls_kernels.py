@@ -180,52 +180,6 @@ def _lnorm2(n, w, dxs, dys, g):
     return s
 
 
-@numba.njit(cache=True)
-def _chol_solve2(A, b, out_c, out_g, rtol, rpiv):
-    """Cholesky-factor the SPD ``A`` (6 x 6; only its lower triangle is read) in place;
-    solve ``A c = b`` and ``A g = e_0`` (both right-hand sides in the same sweeps; the
-    pivots' reciprocals in ``rpiv`` (6,), so that each takes one division).
-
-    Returns False if a pivot is below ``rtol`` times the largest diagonal entry.
-    """
-    n = 6
-    dmax = 0.0
-    for i in range(n):
-        dmax = max(dmax, A[i, i])
-    if dmax <= 0.0:
-        return False
-    for j in range(n):
-        s = A[j, j]
-        for l in range(j):
-            s -= A[j, l] * A[j, l]
-        if s <= rtol * dmax:
-            return False
-        r = 1.0 / np.sqrt(s)
-        rpiv[j] = r
-        for i in range(j + 1, n):
-            s = A[i, j]
-            for l in range(j):
-                s -= A[i, l] * A[j, l]
-            A[i, j] = s * r
-    for i in range(n):                          # forward: L y = rhs
-        s = b[i]
-        t = 1.0 if i == 0 else 0.0
-        for l in range(i):
-            s -= A[i, l] * out_c[l]
-            t -= A[i, l] * out_g[l]
-        out_c[i] = s * rpiv[i]
-        out_g[i] = t * rpiv[i]
-    for i in range(n - 1, -1, -1):              # backward: L^T x = y
-        s = out_c[i]
-        t = out_g[i]
-        for l in range(i + 1, n):
-            s -= A[l, i] * out_c[l]
-            t -= A[l, i] * out_g[l]
-        out_c[i] = s * rpiv[i]
-        out_g[i] = t * rpiv[i]
-    return True
-
-
 @numba.njit(cache=True, inline="always")
 def _column_rows(ix, xq, yq, R, x0, y0, cell, ny):
     """The rows ``lo:hi`` of grid column ``ix`` whose cells meet the disc of radius ``R``
@@ -385,25 +339,126 @@ def _ici_pick(est, lnorm2, noise, gamma, atol):
     return pick
 
 
-#: powers of u and v in the quadratic basis (1, u, v, u^2, uv, v^2) of the local fits
-_PU = np.array([0, 1, 0, 2, 1, 0], np.int64)
-_PV = np.array([0, 0, 1, 0, 1, 2], np.int64)
-
-
 @numba.njit(cache=True)
-def _solve_scale(h, S, Z, kidx, deg, inv, A, b, cvec, gvec, rpiv, rtol):
+def _solve_scale(h, S, Z, cvec, gvec, rtol):
     """The fit of scale ``h`` from its moments ``S, Z`` (:func:`_kernel_moments`): the normal
-    matrix of the basis in ``(u, v) = (dx, dy) / h`` read off the moments divided by
-    ``h^(i+j)``, solved for the coefficients ``cvec`` and the inverse's first column
-    ``gvec``; False where rank deficient."""
-    inv[0] = 1.0
-    for d in range(1, 5):
-        inv[d] = inv[d - 1] / h
-    for a in range(6):
-        b[a] = Z[a] * inv[_PU[a] + _PV[a]]
-        for e in range(a + 1):
-            A[a, e] = S[kidx[a, e]] * inv[deg[a, e]]
-    return _chol_solve2(A, b, cvec, gvec, rtol, rpiv)
+    matrix of the basis in ``(u, v) = (dx, dy) / h``, read off the moments divided by
+    ``h^(i+j)``, Cholesky-factored, solved for the coefficients ``cvec`` and the inverse's
+    first column ``gvec``; False where rank deficient (a pivot at most ``rtol`` times the
+    largest diagonal entry; both right-hand sides, ``b`` and ``e_0``, in the same sweeps).
+    Written out in scalars: loops over 6 x 6 arrays took twice as long (330 and 160 ns)."""
+    i1 = 1.0 / h
+    i2 = i1 * i1
+    i3 = i2 * i1
+    i4 = i2 * i2
+    a00 = S[0]
+    a10 = S[1] * i1
+    a11 = S[3] * i2
+    a20 = S[2] * i1
+    a21 = S[4] * i2
+    a22 = S[5] * i2
+    a30 = S[3] * i2
+    a31 = S[6] * i3
+    a32 = S[7] * i3
+    a33 = S[10] * i4
+    a40 = S[4] * i2
+    a41 = S[7] * i3
+    a42 = S[8] * i3
+    a43 = S[11] * i4
+    a44 = S[12] * i4
+    a50 = S[5] * i2
+    a51 = S[8] * i3
+    a52 = S[9] * i3
+    a53 = S[12] * i4
+    a54 = S[13] * i4
+    a55 = S[14] * i4
+    b0 = Z[0]
+    b1 = Z[1] * i1
+    b2 = Z[2] * i1
+    b3 = Z[3] * i2
+    b4 = Z[4] * i2
+    b5 = Z[5] * i2
+    dmax = max(a00, a11, a22, a33, a44, a55)
+    if not dmax > 0.0:
+        return False
+    lim = rtol * dmax
+    s = a00
+    if s <= lim:
+        return False
+    r0 = 1.0 / np.sqrt(s)
+    l10 = (a10) * r0
+    l20 = (a20) * r0
+    l30 = (a30) * r0
+    l40 = (a40) * r0
+    l50 = (a50) * r0
+    s = a11 - l10 * l10
+    if s <= lim:
+        return False
+    r1 = 1.0 / np.sqrt(s)
+    l21 = (a21 - l20 * l10) * r1
+    l31 = (a31 - l30 * l10) * r1
+    l41 = (a41 - l40 * l10) * r1
+    l51 = (a51 - l50 * l10) * r1
+    s = a22 - l20 * l20 - l21 * l21
+    if s <= lim:
+        return False
+    r2 = 1.0 / np.sqrt(s)
+    l32 = (a32 - l30 * l20 - l31 * l21) * r2
+    l42 = (a42 - l40 * l20 - l41 * l21) * r2
+    l52 = (a52 - l50 * l20 - l51 * l21) * r2
+    s = a33 - l30 * l30 - l31 * l31 - l32 * l32
+    if s <= lim:
+        return False
+    r3 = 1.0 / np.sqrt(s)
+    l43 = (a43 - l40 * l30 - l41 * l31 - l42 * l32) * r3
+    l53 = (a53 - l50 * l30 - l51 * l31 - l52 * l32) * r3
+    s = a44 - l40 * l40 - l41 * l41 - l42 * l42 - l43 * l43
+    if s <= lim:
+        return False
+    r4 = 1.0 / np.sqrt(s)
+    l54 = (a54 - l50 * l40 - l51 * l41 - l52 * l42 - l53 * l43) * r4
+    s = a55 - l50 * l50 - l51 * l51 - l52 * l52 - l53 * l53 - l54 * l54
+    if s <= lim:
+        return False
+    r5 = 1.0 / np.sqrt(s)
+    y0 = (b0) * r0
+    y1 = (b1 - l10 * y0) * r1
+    y2 = (b2 - l20 * y0 - l21 * y1) * r2
+    y3 = (b3 - l30 * y0 - l31 * y1 - l32 * y2) * r3
+    y4 = (b4 - l40 * y0 - l41 * y1 - l42 * y2 - l43 * y3) * r4
+    y5 = (b5 - l50 * y0 - l51 * y1 - l52 * y2 - l53 * y3 - l54 * y4) * r5
+    t0 = r0
+    t1 = (-l10 * t0) * r1
+    t2 = (-l20 * t0 - l21 * t1) * r2
+    t3 = (-l30 * t0 - l31 * t1 - l32 * t2) * r3
+    t4 = (-l40 * t0 - l41 * t1 - l42 * t2 - l43 * t3) * r4
+    t5 = (-l50 * t0 - l51 * t1 - l52 * t2 - l53 * t3 - l54 * t4) * r5
+    x5 = (y5) * r5
+    x4 = (y4 - l54 * x5) * r4
+    x3 = (y3 - l43 * x4 - l53 * x5) * r3
+    x2 = (y2 - l32 * x3 - l42 * x4 - l52 * x5) * r2
+    x1 = (y1 - l21 * x2 - l31 * x3 - l41 * x4 - l51 * x5) * r1
+    x0 = (y0 - l10 * x1 - l20 * x2 - l30 * x3 - l40 * x4 - l50 * x5) * r0
+    g5 = (t5) * r5
+    g4 = (t4 - l54 * g5) * r4
+    g3 = (t3 - l43 * g4 - l53 * g5) * r3
+    g2 = (t2 - l32 * g3 - l42 * g4 - l52 * g5) * r2
+    g1 = (t1 - l21 * g2 - l31 * g3 - l41 * g4 - l51 * g5) * r1
+    g0 = (t0 - l10 * g1 - l20 * g2 - l30 * g3 - l40 * g4 - l50 * g5) * r0
+    cvec[0] = x0
+    cvec[1] = x1
+    cvec[2] = x2
+    cvec[3] = x3
+    cvec[4] = x4
+    cvec[5] = x5
+    gvec[0] = g0
+    gvec[1] = g1
+    gvec[2] = g2
+    gvec[3] = g3
+    gvec[4] = g4
+    gvec[5] = g5
+    return True
+
 
 
 @numba.njit(parallel=True, cache=True)
@@ -453,14 +508,6 @@ def _mls_multiscale(qx, qy, order, px, py, pz, pw, cell_start, x0, y0, cell, nx,
     s = _squarings(-0.5 * cut2)
     ec = _exp_neg(-0.5 * cut2, s)
     norm = 1.0 - ec                            # the kernel weights' factor (_kernel_moments)
-    # entry (a, e) of the normal matrix is moment kidx[a, e] (degree deg[a, e])
-    kidx = np.empty((6, 6), np.int64)
-    deg = np.empty((6, 6), np.int64)
-    for a in range(6):
-        for e in range(6):
-            d = _PU[a] + _PU[e] + _PV[a] + _PV[e]
-            kidx[a, e] = d * (d + 1) // 2 + _PV[a] + _PV[e]
-            deg[a, e] = d
     starts, cells = _query_runs(qx, qy, order, x0, y0, cell, nx, ny)
     nr = cells.size
     for ch in numba.prange((nr + _RUN_CHUNK - 1) // _RUN_CHUNK):
@@ -479,10 +526,6 @@ def _mls_multiscale(qx, qy, order, px, py, pz, pw, cell_start, x0, y0, cell, nx,
         cvec = np.empty(6)
         gvec = np.empty(6)
         gsc = np.empty(6)
-        rpiv = np.empty(6)
-        A = np.empty((6, 6))
-        b = np.empty(6)
-        inv = np.empty(5)                      # h^-d, d = 0..4
         for run in range(ch * _RUN_CHUNK, min(nr, (ch + 1) * _RUN_CHUNK)):
             q0 = starts[run]
             q1 = starts[run + 1]
@@ -549,8 +592,7 @@ def _mls_multiscale(qx, qy, order, px, py, pz, pw, cell_start, x0, y0, cell, nx,
                             Q[1, j] = B[1, j] - oy
                     _kernel_moments(n, Q[0], Q[1], B[2], B[3], 1.0 / (h * h), cut2, ec, s,
                                     Q[2], S, Z)
-                    if not _solve_scale(h, S, Z, kidx, deg, inv, A, b, cvec, gvec, rpiv,
-                                        rtol):
+                    if not _solve_scale(h, S, Z, cvec, gvec, rtol):
                         continue
                     m = om[i]
                     out[0, r, m] = cvec[0]
@@ -558,9 +600,14 @@ def _mls_multiscale(qx, qy, order, px, py, pz, pw, cell_start, x0, y0, cell, nx,
                     out[2, r, m] = cvec[2] / h
                     out[3, r, m] = gvec[0] * norm  # (the weights' factor, _kernel_moments)
                     qe[m] = cvec[0]
-                    if variance:
-                        for a in range(6):
-                            gsc[a] = gvec[a] * inv[_PU[a] + _PV[a]]
+                    if variance:                # (the basis in dx, dy: divided by h^deg)
+                        i1 = 1.0 / h
+                        gsc[0] = gvec[0]
+                        gsc[1] = gvec[1] * i1
+                        gsc[2] = gvec[2] * i1
+                        gsc[3] = gvec[3] * (i1 * i1)
+                        gsc[4] = gvec[4] * (i1 * i1)
+                        gsc[5] = gvec[5] * (i1 * i1)
                         l2 = _lnorm2(n, Q[2], Q[0], Q[1], gsc)
                         ql[m] = l2
                         if lnorm:
