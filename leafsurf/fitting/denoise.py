@@ -850,8 +850,9 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
         :attr:`DenoisedSurface.crease_points`).
     noise : NoiseEstimate or None
         ``noise_estimate(points, k=k)`` (any ``z_range``), if already made: its noise levels
-        and neighbourhoods are taken instead of being found again (a fit makes it first;
-        1.5 s of the neighbour search and fits at 10^6 points). ``sigma`` defaults to its.
+        and neighbourhoods are taken instead of being found again (a fit makes it first; the
+        neighbour search and the local fits are a tenth of the CPU time of ``denoise`` at
+        10^6 points). ``sigma`` defaults to its.
 
     Returns
     -------
