@@ -43,7 +43,8 @@ from scipy.special import gammaincinv
 
 from .._tol import tol
 from .._validate import check_array, check_choice, check_positive
-from ._mls_kernels import _build_grid, _field_reduce, _knn_median_kernel, _mls_multiscale
+from ._mls_kernels import (_Grid, _build_grid, _field_reduce, _knn_median_kernel,
+                           _mls_multiscale, _neighbour_medians)
 
 __all__ = [
     "NoiseEstimate",
@@ -127,6 +128,10 @@ class NoiseEstimate:
         the raw points, so fits are compared with it (``stats['rms_over_noise']``).
     rms_percent : float
         ``rms`` as a percentage of ``z_range``.
+    neighbours : (n, k) int
+        Each point's ``k`` nearest neighbours in (x, y), indices into the points, the point
+        itself first: the neighbourhoods of ``per_point`` (None if the estimate was made
+        without them).
     """
 
     sigma: float
@@ -138,6 +143,20 @@ class NoiseEstimate:
     spacing: float = float("nan")
     rms: float = float("nan")
     rms_percent: float = float("nan")
+    #: the spatial order the estimate visited the points in, (n,) int, and the
+    #: neighbourhoods in it, (n, k) int into that order (:func:`denoise` takes them instead
+    #: of searching again)
+    _order: np.ndarray | None = field(default=None, repr=False, compare=False)
+    _knn: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def neighbours(self) -> np.ndarray | None:
+        """(n, k) int: see the class docstring."""
+        if self._order is None:
+            return None
+        inverse = np.empty_like(self._order)
+        inverse[self._order] = np.arange(len(self._order))
+        return self._order[self._knn[inverse]]
 
 
 def _local_rss(points: np.ndarray, idx: np.ndarray, p: int) -> np.ndarray:
@@ -232,7 +251,7 @@ def noise_estimate(points, *, k: int = 12, model: str = "quadric",
     est = _noise_from_knn(pts[order], dist, idx, model, z_range)
     per_point = np.empty(len(pts))
     per_point[order] = est.per_point
-    return dataclasses.replace(est, per_point=per_point)
+    return dataclasses.replace(est, per_point=per_point, _order=order, _knn=idx)
 
 
 def _check_k(k, n: int, model: str) -> int:
@@ -345,6 +364,37 @@ def _ici_select(est: np.ndarray, std: np.ndarray, gamma: float, atol: float) -> 
     return np.where(ok.any(axis=1), last, -1)
 
 
+@dataclass(frozen=True)
+class _Support:
+    """Points sorted into the grid of a smoother's searches: what every
+    :class:`DenoisedSurface` over the same points with the same largest support shares
+    (their weights aside).
+
+    Attributes
+    ----------
+    grid : leafsurf.fitting._mls_kernels._Grid
+        Cells of a quarter of ``radius``; ``grid.order`` maps sorted positions to the points.
+    x, y, z : (n,) float
+        The points' coordinates in grid order, height-field frame, scan units.
+    radius : float
+        The searches' radius the grid was made for, ``cutoff * max(bandwidths)``, scan units.
+    """
+
+    grid: _Grid
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    radius: float
+
+    @classmethod
+    def of(cls, points: np.ndarray, radius: float) -> _Support:
+        """``points`` (n, 3) sorted into a grid for searches within ``radius``."""
+        grid = _build_grid(points[:, :2], radius)
+        o = grid.order
+        return cls(grid, *(np.ascontiguousarray(points[o, i]) for i in range(3)),
+                   float(radius))
+
+
 def _tukey(t: np.ndarray, c: float) -> np.ndarray:
     """Tukey's biweight ``(1 - (t/c)^2)^2`` for ``|t| < c``, else 0."""
     a = np.clip(1.0 - (t / c) ** 2, 0.0, None)
@@ -406,11 +456,14 @@ class DenoisedSurface:
                  sigma: float, spacing: float, gamma: float, cutoff: float, method: str,
                  noise_rms: float | None = None, picks: np.ndarray | None = None,
                  point_noise: np.ndarray | None = None,
-                 like: DenoisedSurface | None = None):
+                 like: DenoisedSurface | None = None, support: _Support | None = None):
         """Fit the surface (see the class docstring). ``picks``, (n,) int: ICI picks to use
         instead of making them; ``like``: a surface over the same points with the same
         bandwidths and cutoff whose picks and bandwidth field to take (:func:`denoise`'s last
-        pass: its weights differ, its picks not)."""
+        pass: its weights differ, its picks not); ``support``: the points sorted into the
+        grid of the searches (:class:`_Support`, as ``_support`` of a surface over the
+        same points with the same largest support), to take instead of sorting them
+        again."""
         self.points = points
         self.weights = weights
         self.bandwidths = np.asarray(bandwidths, float)
@@ -421,29 +474,46 @@ class DenoisedSurface:
         self.gamma = float(gamma)
         self.cutoff = float(cutoff)
         self.method = method
-        self._grid = _build_grid(points[:, :2], self.cutoff * self.bandwidths.max())
+        radius = self.cutoff * self.bandwidths.max()
+        if support is None:
+            support = _Support.of(points, radius)
+        elif support.radius != radius or len(support.x) != len(points):
+            raise ValueError(f"support: expected the grid of {len(points)} points for searches "
+                             f"within {radius}, got {len(support.x)} within {support.radius}")
+        self._support = support
+        self._grid = support.grid
         o = self._grid.order
-        self._sorted = (np.ascontiguousarray(points[o, 0]), np.ascontiguousarray(points[o, 1]),
-                        np.ascontiguousarray(points[o, 2]), np.ascontiguousarray(weights[o]))
+        self._sorted = (support.x, support.y, support.z, np.ascontiguousarray(weights[o]))
         z_range = float(np.ptp(points[:, 2]))
         self._atol = 1e-9 * max(z_range, 1.0)
         self._log_h = None
+        # at the data points everything is computed in grid order (the kernels then read and
+        # write their arrays in sequence) and put into the points' order at the end
+        px, py = self._sorted[:2]
+        grid_order = np.arange(len(o))
         fits = h = None
         if like is not None:
             sel, h = self._take_field(like, picks)
+            h = h[o]
         elif len(self.bandwidths) > 1:
             if picks is None:
-                sel, fits = self._ici_picks(points[:, 0], points[:, 1], order=o)
+                noise = self.noise_rms if point_noise is None else point_noise[o]
+                sel_o, fits = self._ici_picks(px, py, noise, order=grid_order)
+                sel = np.empty_like(sel_o)
+                sel[o] = sel_o
             else:
                 sel = picks
-            logh = np.where(sel >= 0, np.log(self.bandwidths[np.maximum(sel, 0)]), np.nan)
-            px, py = self._sorted[:2]
-            self._log_h = self._field(px, py, np.ascontiguousarray(logh[o]), minimum=True,
-                                      radius=_EROSION * self.bandwidths.max(),
-                                      order=np.arange(len(o)))
+                sel_o = sel[o]
+            logh = np.where(sel_o >= 0, np.log(self.bandwidths[np.maximum(sel_o, 0)]), np.nan)
+            self._log_h = self._field(px, py, logh, minimum=True,
+                                      radius=_EROSION * self.bandwidths.max(), order=grid_order)
         else:
             sel = np.zeros(len(points), np.int64)
-        z, g, lev, h = self._evaluate(points[:, 0], points[:, 1], h=h, fits=fits, order=o)
+        res = self._evaluate(px, py, h=h, fits=fits, order=grid_order)
+        del fits
+        z, g, lev, h = (np.empty_like(a) for a in res)
+        for a, a_o in zip((z, g, lev, h), res):
+            a[o] = a_o
         self.z_smooth = z
         self._grad = g
         self.scale_index = sel
@@ -466,37 +536,64 @@ class DenoisedSurface:
             self.__dict__.pop(name, None)
 
     # evaluation ---------------------------------------------------------------------------
-    def _fits(self, x: np.ndarray, y: np.ndarray, scales: np.ndarray, variance: bool = True,
-              order: np.ndarray | None = None):
-        """Local quadratic fits at ``scales`` (nq, M) per query; outputs of
-        :func:`_mls_multiscale` in the queries' order. ``order``: the order to visit the
-        queries in, neighbours after neighbours (default :func:`_spatial_order`)."""
+    def _fits(self, x: np.ndarray, y: np.ndarray, scales: np.ndarray, *,
+              order: np.ndarray | None = None, noise=None, variance: bool = False
+              ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Local quadratic fits at ``(x, y)`` (1-D), at ``scales`` (1, M) (the same for every
+        query) or (len(x), M) (a row per query), by :func:`_mls_multiscale`.
+
+        ``order``: the queries to fit, in the order to visit them (neighbours after
+        neighbours; default all of them by the cells of the searches' grid,
+        :meth:`_cell_order`); the others' rows stay NaN.
+        ``noise``: the noise RMS, a float or one per query (scan units), to make the ICI
+        picks with. ``variance``: also return the estimates' variances.
+
+        Returns
+        -------
+        fits : (4, len(x), M) float, or (5, ...) with ``variance``
+            Estimate, slope x, slope y, self-influence per unit weight (and the variance per
+            unit noise variance), NaN where rank deficient.
+        picks : (len(x),) int or None
+            The ICI picks (-1 where none), with ``noise``.
+        """
         gr = self._grid
         px, py, pz, pw = self._sorted
         if order is None:
-            order = _visit_order(x, y)
-        out = _mls_multiscale(
-            np.ascontiguousarray(x[order]), np.ascontiguousarray(y[order]),
-            px, py, pz, pw, gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
-            np.ascontiguousarray(scales[order]), self.cutoff, _RANK_RTOL, variance)
-        res = list(out)
-        del out
-        for i, src in enumerate(res):                  # one (nq, M) temporary at a time
-            res[i] = np.empty_like(src)
-            res[i][order] = src
-            del src
-        return tuple(res)
+            order = self._cell_order(x, y)
+        shape = (5 if variance else 4, len(x), scales.shape[1])
+        # (the kernel writes every row it visits, NaN included: the others need filling)
+        out = np.empty(shape) if len(order) == len(x) else np.full(shape, np.nan)
+        if noise is None:
+            rms = np.empty(0)
+        else:
+            rms = np.ascontiguousarray(np.broadcast_to(noise, (1,) if np.ndim(noise) == 0
+                                                       else (len(x),)), dtype=float)
+        pick = np.full(len(x) if noise is not None else 0, -1, np.int64)
+        _mls_multiscale(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(y, dtype=float),
+                        np.ascontiguousarray(order, dtype=np.int64), px, py, pz, pw,
+                        gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
+                        np.ascontiguousarray(scales, dtype=float), self.cutoff, _RANK_RTOL, out,
+                        rms, self.gamma, self._atol, pick)
+        return out, (pick if noise is not None else None)
 
-    def _ici_picks(self, x: np.ndarray, y: np.ndarray, order: np.ndarray | None = None
-                   ) -> tuple[np.ndarray, tuple]:
-        """ICI choice of bandwidth index at ``(x, y)`` (-1 where no fit is well posed), and
-        the fits at every bandwidth it was made from (:meth:`_fits`' outputs)."""
-        scales = np.broadcast_to(self.bandwidths, (len(x), len(self.bandwidths)))
-        fits = self._fits(x, y, scales, order=order)
-        est, ln2 = fits[0], fits[3]
-        rms = self.noise_rms if self.point_noise is None else self.point_noise[:, None]
-        sel = _ici_select(est, rms * np.sqrt(ln2), self.gamma, self._atol)
-        return sel, fits[:3] + (None,) + fits[4:]     # (the variances are not needed again)
+    def _cell_order(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The queries ``x, y`` (1-D) by the cell of the searches' grid they fall in (those
+        outside it first): the order :func:`_mls_multiscale` shares neighbours in."""
+        gr = self._grid
+        with np.errstate(invalid="ignore"):
+            ix = np.floor((x - gr.x0) / gr.cell)
+            iy = np.floor((y - gr.y0) / gr.cell)
+        inside = (ix >= 0) & (ix < gr.nx) & (iy >= 0) & (iy < gr.ny)
+        key = np.where(inside, np.where(inside, ix, 0) * gr.ny + np.where(inside, iy, 0), -1)
+        return np.argsort(key, kind="stable")
+
+    def _ici_picks(self, x: np.ndarray, y: np.ndarray, noise, order: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """ICI choice of bandwidth index at ``(x, y)`` (-1 where no fit is well posed) with
+        the noise RMS ``noise`` (a float or one per query, scan units), and the fits at every
+        bandwidth it was made from (:meth:`_fits`' outputs: (4, len(x), M))."""
+        fits, sel = self._fits(x, y, self.bandwidths[None, :], order=order, noise=noise)
+        return sel, fits
 
     def _take_field(self, like: DenoisedSurface, picks: np.ndarray | None
                     ) -> tuple[np.ndarray, np.ndarray]:
@@ -535,15 +632,14 @@ class DenoisedSurface:
         px, py = self._sorted[:2]
         if order is None:
             order = _visit_order(x, y)
-        out = np.empty(len(x))
-        out[order] = _field_reduce(
-            np.ascontiguousarray(x[order]), np.ascontiguousarray(y[order]), px, py,
-            sorted_values, gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
+        return _field_reduce(
+            np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(y, dtype=float),
+            np.ascontiguousarray(order, dtype=np.int64), px, py, sorted_values,
+            gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
             float(self.bandwidths.max() if radius is None else radius), minimum)
-        return out
 
     def _evaluate(self, x: np.ndarray, y: np.ndarray, *, h: np.ndarray | None = None,
-                  fits: tuple | None = None, order: np.ndarray | None = None):
+                  fits: np.ndarray | None = None, order: np.ndarray | None = None):
         """Fit at query locations; returns (z, grad (m, 2), g0, bandwidth).
 
         ``h``: the bandwidth field at the queries, if known. ``fits``: :meth:`_fits`' outputs
@@ -561,18 +657,19 @@ class DenoisedSurface:
         if fits is not None:
             for m, hm in enumerate(self.bandwidths):
                 col[(col < 0) & (np.abs(hq - hm) <= _SAME_BANDWIDTH * hm)] = m
-        est, gx, gy, g0 = (np.empty(len(x)) for _ in range(4))
+        new = col < 0
         # the queries still to fit, in the visiting order if one is given
-        new = np.flatnonzero(col < 0) if order is None else order[col[order] < 0]
-        old = np.flatnonzero(col >= 0)
-        if len(new):
-            e, a, b, _, g = self._fits(x[new], y[new], hq[new][:, None], variance=False,
-                                       order=None if order is None else np.arange(len(new)))
-            est[new], gx[new], gy[new], g0[new] = e[:, 0], a[:, 0], b[:, 0], g[:, 0]
-        if len(old):
-            c = col[old]
-            est[old], gx[old], gy[old], g0[old] = (f[old, c] for f in (fits[0], fits[1],
-                                                                        fits[2], fits[4]))
+        if order is None:
+            idx = np.flatnonzero(new)
+            visit = idx[self._cell_order(x[idx], y[idx])]
+        else:
+            visit = order[new[order]]
+        res = self._fits(x, y, hq[:, None], order=visit)[0][:, :, 0]
+        if fits is not None:
+            old = np.flatnonzero(~new)
+            for k in range(4):
+                res[k, old] = fits[k, old, col[old]]
+        est, gx, gy, g0 = res
         z = np.where(ok, est, np.nan)
         grad = np.column_stack([gx, gy])
         grad[~ok | ~np.isfinite(z)] = np.nan
@@ -645,7 +742,8 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
             scales=(1.25, 1.75, 2.5, 3.5, 5.0, 7.0), bandwidth: float | None = None,
             gamma: float = 2.5, cutoff: float = 2.0, robust: bool = True,
             n_iter: int = 2, tukey_c: float = 4.685, k: int = 12,
-            local_noise: bool = True, creases: bool = True) -> DenoisedSurface:
+            local_noise: bool = True, creases: bool = True,
+            noise: NoiseEstimate | None = None) -> DenoisedSurface:
     """Smooth a noisy height field with a robust, feature-preserving local quadratic fit.
 
     The surface at a location is the value of a local quadratic ``z = f(x, y)`` fitted by
@@ -750,6 +848,11 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     creases : bool
         Keep the line features the data resolves (default; see above;
         :attr:`DenoisedSurface.crease_points`).
+    noise : NoiseEstimate or None
+        ``noise_estimate(points, k=k)`` (any ``z_range``), if already made: its noise levels
+        and neighbourhoods are taken instead of being found again (a fit makes it first; the
+        neighbour search and the local fits are a tenth of the CPU time of ``denoise`` at
+        10^6 points). ``sigma`` defaults to its.
 
     Returns
     -------
@@ -779,12 +882,18 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     if isinstance(n_iter, bool) or not isinstance(n_iter, (int, np.integer)) or n_iter < 0:
         raise ValueError(f"n_iter: expected an int >= 0, got {n_iter!r}")
     k = _check_k(k, len(pts), "quadric")
-    order = _spatial_order(pts[:, :2])
+    if noise is None:
+        order = _spatial_order(pts[:, :2])
+        dist, idx = _knn(pts[order], k)
+        est = _noise_from_knn(pts[order], dist, idx, "quadric")
+        per_point = est.per_point                      # (in `order`)
+        del dist
+    else:
+        est, order, idx = _given_noise(noise, pts, k)
+        per_point = est.per_point[order]
     inverse = np.empty_like(order)
     inverse[order] = np.arange(len(order))
-    dist, idx = _knn(pts[order], k)
-    est = _noise_from_knn(pts[order], dist, idx, "quadric")
-    crease_free = _crease_free_rms(est.per_point ** 2, idx)
+    crease_free = _crease_free_rms(per_point ** 2, idx)
     idx = order[idx[inverse]]                          # neighbourhoods in the input's indices
     s = est.spacing
     if sigma is None:
@@ -819,6 +928,7 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     kw = dict(bandwidths=h, sigma=sig, spacing=s, gamma=gamma, cutoff=cutoff, method=method,
               noise_rms=sig * tails)
     surf = DenoisedSurface(pts, weights=w, **kw)
+    kw["support"] = surf._support        # (every later surface: the same points and grid)
     for i in range(n_iter if robust else 0):
         w = _robust_weights(pts[:, 2] - surf.z_smooth, surf.leverage, idx, sig, tukey_c)
         if i == 0 and method == "ici" and local_noise:
@@ -831,6 +941,23 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     if creases and robust:
         surf = _keep_line_features(pts, surf, w, kw, max(sig, crease_free))
     return surf
+
+
+def _given_noise(noise, pts: np.ndarray, k: int
+                 ) -> tuple[NoiseEstimate, np.ndarray, np.ndarray]:
+    """:func:`denoise`'s ``noise``, checked against its points and ``k``, with its z-range
+    that of the points (as :func:`denoise` measures it), and the spatial order and the
+    neighbourhoods (in that order) it was made with."""
+    if not isinstance(noise, NoiseEstimate) or noise._order is None:
+        raise ValueError("noise: expected the NoiseEstimate of noise_estimate(points), got "
+                         f"{type(noise).__name__}")
+    if noise.k != k or noise.model != "quadric" or len(noise.per_point) != len(pts):
+        raise ValueError(f"noise: expected the quadric estimate of these {len(pts)} points "
+                         f"with k = {k}, got {noise.model!r} of {len(noise.per_point)} points "
+                         f"with k = {noise.k}")
+    z_range = float(np.ptp(pts[:, 2]))
+    est = dataclasses.replace(noise, z_range=z_range)
+    return est, noise._order, noise._knn
 
 
 def _keep_line_features(pts: np.ndarray, surf: DenoisedSurface, w: np.ndarray,
@@ -932,7 +1059,8 @@ def _occupied_density(xy: np.ndarray, per_cell: float = 16.0) -> float:
     from ..scans._knn import grid_cells
 
     ij, cell = grid_cells(xy, per_cell)
-    occupied = len(np.unique(ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]))
+    # (a count of the distinct cells: np.unique sorted all the keys, 0.3 s at 10^6 points)
+    occupied = np.count_nonzero(np.bincount(ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]))
     return len(xy) / (occupied * cell * cell)
 
 
@@ -967,13 +1095,8 @@ def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, si
     e = resid / np.clip(1.0 - lev, 0.05, None)
     ok = np.isfinite(e)
     ae = np.where(ok, np.abs(e), np.nan)
-    vals = ae[idx]
-    if ok.all():                                       # (np.median: 4x faster than nanmedian)
-        local = 1.4826 * np.median(vals, axis=1)
-    else:
-        with warnings.catch_warnings():                # all-NaN rows: isolated points
-            warnings.simplefilter("ignore", RuntimeWarning)
-            local = 1.4826 * np.nanmedian(vals, axis=1)
+    # np.nanmedian(ae[idx], axis=1) (NaN for all-NaN rows: isolated points), in a kernel
+    local = 1.4826 * _neighbour_medians(ae, np.ascontiguousarray(idx, dtype=np.int64))
     scale = np.fmax(sigma, local)
     w = _tukey(np.where(ok, e, np.inf) / scale, c)
     return np.where(ok, w, 0.0)
