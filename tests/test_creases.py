@@ -51,18 +51,23 @@ def test_vfold_with_little_noise_keeps_its_crease():
     assert rms < 0.001 and mx < 0.012
 
 
-@pytest.mark.parametrize("kind, rms_max", [("valley2", 0.006), ("valley3", 0.004)])
-def test_clean_valleys_two_and_three_spacings_wide_survive(kind, rms_max):
+@pytest.mark.parametrize("kind, rms_max, max_max", [("valley2", 0.001, 0.03),
+                                                    ("valley3", 0.0005, 0.005)])
+def test_clean_valleys_two_and_three_spacings_wide_survive(kind, rms_max, max_max):
     """A valley 2 or 3 spacings wide: the plain fits are 10.4 % and 9.7 % RMS off the truth
     (they treat the valley's bottom as outliers and smooth the rest over it); with the
-    features kept 0.37 % and 0.22 % (max 7.9 % and 6.8 %: the valleys' outer walls)."""
+    features kept 0.04 % and 0.003 %, max 2.7 % (by the tip's margin) and 0.17 % (measured;
+    before the noise RMS was measured again without the features, its valleys' outer walls
+    were 7.9 % and 6.8 % off). The features and the points beside them that take a
+    one-sided plane's height lie by the valley (y = 2.5, 0.25 spacings = 0.1 wide)."""
     leaf = creased_leaf(kind, seed=1)
     surf = denoise(leaf.points)
-    rms, _ = deviation(surf, leaf)
-    assert rms < rms_max
+    rms, mx = deviation(surf, leaf)
+    assert rms < rms_max and mx < max_max
     valley = np.abs(leaf.points[:, 1] - 2.5) < 1.0
     assert surf.crease_points[valley].mean() > 0.3
-    assert np.mean(np.abs(leaf.points[surf.crease_points, 1] - 2.5) < 1.5) > 0.8
+    off = np.abs(leaf.points[surf.crease_points, 1] - 2.5)
+    assert np.mean(off < 2.5) > 0.95 and off.max() < 3.5
 
 
 @pytest.mark.parametrize("name", ["sugarbeet_ando_3", "soybean_ando_2"])

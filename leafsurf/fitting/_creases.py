@@ -14,14 +14,29 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 
-def _keep_line_features(pts: np.ndarray, surf, w: np.ndarray, kw: dict, scale: float):
+def _keep_line_features(pts: np.ndarray, surf, w: np.ndarray, kw: dict, scale: float,
+                        s2: np.ndarray | None = None, idx: np.ndarray | None = None,
+                        floor: float = 0.0):
     """``surf`` (a :class:`~leafsurf.fitting.denoise.DenoisedSurface`) with the line
     features it smoothed away put back (see :func:`~leafsurf.fitting.denoise.denoise`,
     **Creases**): a new surface of its type made with ``kw``; ``surf`` itself where there
-    are none. ``w`` are the robust weights of its last pass, ``kw`` its other arguments, ``scale`` the noise RMS the features'
-    residuals are measured in (:func:`_crease_free_rms`), scan units."""
+    are none.
+
+    ``w`` are the robust weights of its last pass, ``kw`` its other arguments, ``scale``
+    the noise RMS the features' residuals are first measured in (:func:`_crease_free_rms`),
+    scan units. With the per-point variances ``s2`` and neighbourhoods ``idx`` of that
+    estimate (input indices), once features are found the scale is measured again without
+    them (a valley narrower than the estimate's neighbourhoods spoils every one that
+    straddles it, and so the first scale), never below ``floor`` nor above ``scale``."""
     sig, s = scale, surf.spacing
-    feat = _line_features(pts, surf.residuals, sig, s)
+    pn = kw.get("point_noise")
+    local = 1.0 if pn is None else pn / kw["noise_rms"]     # the local noise's factor, >= 1
+
+    def found(resid, sig, near=None, only=None):
+        return (_line_features(pts, resid, sig, s)
+                | _strip_features(pts, resid, sig * local, s, near, only))
+
+    feat = found(surf.residuals, sig)
     if not feat.any():
         return surf
     # the smooth surface without the feature's points (they pulled it over a kernel's
@@ -29,13 +44,23 @@ def _keep_line_features(pts: np.ndarray, surf, w: np.ndarray, kw: dict, scale: f
     # and large residuals next to the feature found so far (its ends and its edges, where
     # the support of a line is one-sided)
     for _ in range(_LINE_ROUNDS):
+        if s2 is not None:
+            sig = max(floor, min(sig, _crease_free_rms(s2, idx, exclude=feat)))
         again = type(surf)(pts, weights=np.where(feat, 0.0, w), **kw)
         resid = pts[:, 2] - again.z_smooth
-        more = (_line_features(pts, resid, sig, s) | _next_to(pts, feat, resid, sig, s)) & ~feat
+        near = _within(pts, feat, _LINE_STEP * s)
+        more = (found(resid, sig, near, _within(pts, feat, _STRIP_L * s) & ~feat)
+                | _next_to(pts, feat, resid, sig, s)) & ~feat
         if not more.any():
             break
         feat |= more
-    again._set_feature_heights(feat, _feature_heights(pts, np.flatnonzero(feat), surf.sigma))
+    # the points beside the features: their smooth heights' kernels still reach across
+    zone = _within(pts, feat, _ZONE * s) & ~feat & np.isfinite(again.z_smooth)
+    heights = np.empty(len(pts))
+    heights[feat] = _feature_heights(pts, np.flatnonzero(feat), surf.sigma)
+    heights[zone] = _feature_heights(pts, np.flatnonzero(zone), surf.sigma,
+                                     again.z_smooth[zone], _ZONE_K)
+    again._set_feature_heights(feat | zone, heights[feat | zone])
     return again
 
 
@@ -46,22 +71,24 @@ def _keep_line_features(pts: np.ndarray, surf, w: np.ndarray, kw: dict, scale: f
 _MIN_S2_GAUSS = 0.453
 
 
-def _crease_free_rms(s2: np.ndarray, idx: np.ndarray) -> float:
+def _crease_free_rms(s2: np.ndarray, idx: np.ndarray,
+                     exclude: np.ndarray | None = None) -> float:
     """The noise RMS (tails included) from each point's best-fitting neighbourhood, scan
-    units: for point ``i`` the least per-point variance ``s2_j`` (:func:`~leafsurf.fitting.denoise.noise_estimate`)
-    over the neighbourhoods ``idx[j]`` that contain it, averaged over the points and
-    divided by ``_MIN_S2_GAUSS``.
+    units: for point ``i`` the least per-point variance ``s2_j``
+    (:func:`~leafsurf.fitting.denoise.noise_estimate`) over the neighbourhoods ``idx[j]``
+    that contain it, averaged over the points (but those ``exclude``, (n,) bool, if
+    given) and divided by ``_MIN_S2_GAUSS``.
 
     A crease raises the residuals of every neighbourhood that straddles it, but a point
     near it also belongs to a neighbourhood on its own side that fits; an outlier spoils
     every neighbourhood it is in. So this counts heavy tails as noise and resolved creases
     not (the V-fold of :func:`leafsurf.scans.synthetic.creased_leaf` with 0.1 % noise:
-    :attr:`leafsurf.fitting.denoise.NoiseEstimate.rms` 4.0x the true noise, this 1.4x; sugarbeet_ando_3, whose noise
-    is heavy-tailed: 2.2x and 2.3x its robust sigma)."""
+    :attr:`~leafsurf.fitting.denoise.NoiseEstimate.rms` 4.0x the true noise, this 1.4x;
+    sugarbeet_ando_3, whose noise is heavy-tailed: 2.2x and 2.3x its robust sigma)."""
     val = np.where(np.isfinite(s2), s2, np.inf)
     best = np.full(len(s2), np.inf)
     np.minimum.at(best, idx.ravel(), np.repeat(val, idx.shape[1]))
-    ok = np.isfinite(best)
+    ok = np.isfinite(best) if exclude is None else np.isfinite(best) & ~exclude
     return float(np.sqrt(np.mean(best[ok]) / _MIN_S2_GAUSS)) if ok.any() else 0.0
 
 
@@ -72,9 +99,10 @@ def _crease_free_rms(s2: np.ndarray, idx: np.ndarray) -> float:
 #: spread below ``_LINE_RATIO``, along spread above a quarter of the radius); the feature
 #: is then every large residual connected to such a one by steps of ``_LINE_STEP``
 #: spacings.
-#: Chosen on the synthetic creased leaves and the eight shared scans (see :func:`~leafsurf.fitting.denoise.denoise`;
-#: over 5 spacings instead of 7 the fold of the clean V-fold's tapering tip, where fewer
-#: residuals are large, went undetected in its plane frame: 5.5 % of the z-range off there).
+#: Chosen on the synthetic creased leaves and the eight shared scans (see
+#: :func:`~leafsurf.fitting.denoise.denoise`; over 5 spacings instead of 7 the fold of the
+#: clean V-fold's tapering tip, where fewer residuals are large, went undetected in its
+#: plane frame: 5.5 % of the z-range off there).
 _LINE_T = 7.0
 _LINE_R = 7.0
 _LINE_REL = 0.3
@@ -118,17 +146,7 @@ def _line_features(pts: np.ndarray, resid: np.ndarray, sigma: float,
     if len(cand) < _LINE_N:
         return out
     tree = cKDTree(pts[cand, :2])                     # the large residuals only
-    sgn = np.sign(r)
-    for i, nb in zip(cand, tree.query_ball_point(pts[cand, :2], _LINE_R * spacing,
-                                                 workers=-1)):
-        j = cand[np.asarray(nb, np.int64)]
-        j = j[(sgn[j] == sgn[i]) & (np.abs(r[j]) >= _LINE_REL * abs(r[i]))]
-        if len(j) < _LINE_N:
-            continue
-        xy = pts[j, :2] - pts[j, :2].mean(axis=0)
-        lo, hi = np.linalg.eigvalsh(xy.T @ xy / len(j))
-        if hi > 0 and lo < _LINE_RATIO ** 2 * hi and hi > (0.25 * _LINE_R * spacing) ** 2:
-            out[i] = True
+    out[cand] = _lined_up(pts[cand, :2], np.sign(r[cand]), np.abs(r[cand]), spacing)
     if not out.any():
         return out
     # the whole of each feature: the connected sets of large residuals within _LINE_STEP
@@ -140,6 +158,159 @@ def _line_features(pts: np.ndarray, resid: np.ndarray, sigma: float,
     _, label = connected_components(graph, directed=False)
     out[cand] = np.isin(label, np.unique(label[out[cand]]))
     return out
+
+
+#: residuals averaged along lines (:func:`_strip_features`): strips ``_STRIP_W`` spacings
+#: either side of a line through a point, ``_STRIP_L`` spacings either way along it, in
+#: ``_STRIP_DIRS`` directions over a half turn; flanking strips ``_STRIP_F`` spacings to
+#: either side; a residual counts ``_STRIP_CLIP`` local noise RMS at most (an outlier
+#: moves a strip's mean by that over its count); points with residuals beyond
+#: ``_STRIP_CAND`` noise RMS are tried; a line is a strip mean ``_STRIP_Z`` standard
+#: errors from zero. Chosen on the synthetic creased leaves and the eight shared scans
+#: (measured on the branch crease5: with the local noise RMS the shared scans' largest
+#: strip score that passes the shape tests is below 6, the V-fold's crease at 0.5 % noise
+#: scores 10 at the median)
+_STRIP_L = 16.0
+_STRIP_W = 0.5
+_STRIP_F = 1.25
+_STRIP_DIRS = 16
+_STRIP_CLIP = 4.0
+_STRIP_CAND = 1.5
+_STRIP_Z = 9.0
+#: strip hits lined up with a point's (itself included) that make it a line
+_STRIP_N = 4
+#: candidates per batch of strip sums
+_STRIP_CHUNK = 256
+
+
+def _strip_scores(xy: np.ndarray, rs: np.ndarray, cand: np.ndarray, spacing: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Strip means of the clipped, noise-scaled residuals ``rs`` (n,) about the candidate
+    points ``cand`` (m,), in the direction where the centre strip's mean has the point's
+    sign and the largest score. Returns (score = mean x sqrt(count), signed, (m,); the
+    perpendicular strip's mean over the centre's, (m,); the two flanking strips' means
+    times the centre's sign, (m, 2); the counts of the centre and of the emptier flank,
+    (m, 2)). ``xy`` scan units."""
+    ang = np.linspace(0.0, np.pi, _STRIP_DIRS, endpoint=False)
+    u = np.column_stack([np.cos(ang), np.sin(ang)])
+    v = np.column_stack([-u[:, 1], u[:, 0]])
+    half, w, off = _STRIP_L * spacing, _STRIP_W * spacing, _STRIP_F * spacing
+    # (a uniform cloud has pi L^2 points within L spacings; denser patches' strips are cut
+    # short, which only lowers their scores)
+    k = int(min(len(xy), np.ceil(1.5 * np.pi * _STRIP_L ** 2)))
+    tree = cKDTree(xy)
+    m = len(cand)
+    score, perp = np.zeros(m), np.zeros(m)
+    flanks, count = np.zeros((m, 2)), np.zeros((m, 2))
+    for start in range(0, m, _STRIP_CHUNK):
+        c = cand[start:start + _STRIP_CHUNK]
+        b = len(c)
+        rows = np.arange(b)
+        dist, nb = tree.query(xy[c], k=k, distance_upper_bound=half, workers=-1)
+        ok = np.isfinite(dist)
+        nb = np.where(ok, nb, 0)
+        d = xy[nb] - xy[c, None, :]                              # (b, k, 2)
+        val = np.where(ok, rs[nb], 0.0)                          # (b, k)
+        sel = ok[:, :, None] & (np.abs(d @ v.T) <= w)            # the centre strips (b, k, D)
+        n = sel.sum(axis=1)
+        mean = np.einsum("bkd,bk->bd", sel, val) / np.maximum(n, 1)
+        z = mean * np.sqrt(n)
+        own = np.sign(rs[c])[:, None]
+        best = np.argmax(np.where(np.sign(z) == own, np.abs(z), -1.0), axis=1)
+        centre = mean[rows, best]
+        sgn = np.sign(centre)
+        # the flanking strips in the best direction only
+        across = np.einsum("bkj,bj->bk", d, v[best])
+        side = []
+        for shift in (-off, off):
+            f = ok & (np.abs(across - shift) <= w)
+            nf = f.sum(axis=1)
+            side.append((np.sum(f * val, axis=1) / np.maximum(nf, 1), nf))
+        sl = slice(start, start + b)
+        score[sl] = z[rows, best]
+        ortho = mean[rows, (best + _STRIP_DIRS // 2) % _STRIP_DIRS]
+        perp[sl] = np.where(centre != 0, ortho / np.where(centre != 0, centre, 1.0), 1.0)
+        flanks[sl] = np.column_stack([sgn * side[0][0], sgn * side[1][0]])
+        count[sl] = np.column_stack([n[rows, best], np.minimum(side[0][1], side[1][1])])
+    return score, perp, flanks, count
+
+
+def _strip_features(pts: np.ndarray, resid: np.ndarray, noise: np.ndarray,
+                    spacing: float, near: np.ndarray | None = None,
+                    only: np.ndarray | None = None) -> np.ndarray:
+    """The points of a line feature too shallow for its points' residuals to show it one
+    by one (:func:`_line_features`), found by averaging the residuals ALONG lines: at a
+    point whose residual is beyond ``_STRIP_CAND`` noise RMS, the mean residual over a
+    strip a spacing wide through it, in the direction where that is largest, is
+    ``_STRIP_Z`` standard errors from zero (a crease rounded by the smoother: its
+    residuals have one sign all along it), the strip across it has less than half that
+    mean (a line, not a patch), and both strips beside it have the other sign (the
+    smoother's rounding passes between: a seam between two offset scan passes has one
+    sign on each side, a stripe of noisier points the same); and such points are lined
+    up with others (:func:`_lined_up`). As the anisotropic supports of sharp-feature MLS
+    (Fleishman, Cohen-Or & Silva 2005) average along a feature, not across it. (n,) bool.
+
+    Parameters
+    ----------
+    pts : (n, 3) float
+        Height-field frame, scan units.
+    resid : (n,) float
+        ``z - z_smooth``, scan units (NaN where the surface has none).
+    noise : (n,) float
+        Each point's noise RMS (the local noise where it is larger), scan units (> 0).
+    spacing : float
+        Point spacing, scan units.
+    """
+    out = np.zeros(len(pts), bool)
+    r = np.where(np.isfinite(resid), resid, 0.0)
+    rs = np.clip(r / noise, -_STRIP_CLIP, _STRIP_CLIP)
+    cand = np.flatnonzero(np.abs(rs) > _STRIP_CAND)
+    if len(cand) < _LINE_N:
+        return out
+    if only is not None:
+        cand = cand[only[cand]]
+    if len(cand) == 0:
+        return out
+    score, perp, flanks, count = _strip_scores(pts[:, :2], rs, cand, spacing)
+    line = ((np.abs(score) >= _STRIP_Z) & np.all(count >= _LINE_N, axis=1)
+            & (count[:, 1] >= 0.5 * count[:, 0]) & (np.abs(perp) < 0.5))
+    hit = line & np.all(flanks < 0.0, axis=1)
+    found = cand[hit]
+    if len(found) >= _LINE_N:
+        out[found[_lined_up(pts[found, :2], np.sign(score[hit]), np.abs(score[hit]),
+                            spacing, _STRIP_N)]] = True
+    if near is not None:
+        out[cand[line & near[cand]]] = True
+    return out
+
+
+def _lined_up(xy: np.ndarray, sign: np.ndarray, size: np.ndarray, spacing: float,
+              least: int = _LINE_N) -> np.ndarray:
+    """Which of the points ``xy`` (m, 2) have at least ``_LINE_N`` of the same ``sign``
+    and a ``size`` of at least ``_LINE_REL`` of theirs within ``_LINE_R`` spacings, lying
+    along a line (spread across under ``_LINE_RATIO`` of that along, along over a quarter
+    of the radius). (m,) bool."""
+    out = np.zeros(len(xy), bool)
+    tree = cKDTree(xy)
+    for i, nb in enumerate(tree.query_ball_point(xy, _LINE_R * spacing, workers=-1)):
+        j = np.asarray(nb, np.int64)
+        j = j[(sign[j] == sign[i]) & (size[j] >= _LINE_REL * size[i])]
+        if len(j) < least:
+            continue
+        d = xy[j] - xy[j].mean(axis=0)
+        lo, hi = np.linalg.eigvalsh(d.T @ d / len(j))
+        if hi > 0 and lo < _LINE_RATIO ** 2 * hi and hi > (0.25 * _LINE_R * spacing) ** 2:
+            out[i] = True
+    return out
+
+
+def _within(pts: np.ndarray, feat: np.ndarray, radius: float) -> np.ndarray:
+    """The points within ``radius`` (scan units) of a point ``feat`` (n,) bool, in (x, y).
+    (n,) bool."""
+    if not feat.any():
+        return np.zeros(len(pts), bool)
+    d, _ = cKDTree(pts[feat, :2]).query(pts[:, :2], k=1, workers=-1)
+    return d <= radius
 
 
 def _next_to(pts: np.ndarray, feat: np.ndarray, resid: np.ndarray, sigma: float,
@@ -157,24 +328,35 @@ def _next_to(pts: np.ndarray, feat: np.ndarray, resid: np.ndarray, sigma: float,
     return out
 
 
-def _feature_heights(pts: np.ndarray, idx: np.ndarray, sigma: float) -> np.ndarray:
-    """Heights at the line-feature points ``idx``: the best one-sided plane's
-    (:func:`_one_sided` over ``_CREASE_K`` neighbours) where it fits its half-disc within
-    ``_FEATURE_FIT`` noise variances -- a point beside a V-fold's crease --, else the
-    point's own height (the bottom of a valley narrower than any kernel). (m,) float."""
-    k = min(_CREASE_K, len(pts))
-    _, nb = cKDTree(pts[:, :2]).query(pts[idx, :2], k=k, workers=-1)
-    z = pts[idx, 2].copy()
+def _feature_heights(pts: np.ndarray, idx: np.ndarray, sigma: float,
+                     fallback: np.ndarray | None = None, k: int = 24) -> np.ndarray:
+    """Heights at the line-feature points ``idx`` or beside them: the best one-sided
+    plane's (:func:`_one_sided` over ``k`` neighbours) where it fits its half-disc within
+    ``_FEATURE_FIT`` noise variances -- a point beside a V-fold's crease, or beside a
+    valley --, else ``fallback`` (m,): the point's own height (the bottom of a valley
+    narrower than any kernel; the default) or the smooth surface's. (m,) float, scan
+    units.
+
+    (Over 48 neighbours, the features' planes average the noise more but pass the test
+    where they straddle a valley's wall: valley3 at 1 % noise 0.56 -> 0.61 x the noise
+    RMS off the truth; beside the features, where the smooth surface is the fallback, 48
+    do better than 24: the V-fold at 0.5 % noise 0.65 -> 0.63 x.)"""
+    z = (pts[idx, 2] if fallback is None else np.asarray(fallback, float)).copy()
+    if len(idx) == 0:
+        return z
+    _, nb = cKDTree(pts[:, :2]).query(pts[idx, :2], k=min(k, len(pts)), workers=-1)
     for start in range(0, len(idx), _CREASE_CHUNK):
         sl = slice(start, start + _CREASE_CHUNK)
         one, score = _one_sided(pts, nb[sl], idx[sl])
-        ok = score <= _FEATURE_FIT * sigma ** 2
-        z[sl] = np.where(ok, one, z[sl])
+        z[sl] = np.where(score <= _FEATURE_FIT * sigma ** 2, one, z[sl])
     return z
 
 
-#: neighbours of the one-sided plane fits of :func:`_feature_heights`
-_CREASE_K = 24
+#: the points within ``_ZONE`` spacings of a feature take a one-sided plane's height too
+#: (over ``_ZONE_K`` neighbours) where one fits: the smooth surface's kernels there still
+#: reach across the feature
+_ZONE = 2.5
+_ZONE_K = 48
 #: directions of the one-sided stencils
 _CREASE_DIRS = 8
 #: points per batch of one-sided fits

@@ -828,7 +828,8 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
         surf = DenoisedSurface(pts, weights=w, **kw, like=surf if i > 0 else None,
                                picks=None if i == 0 else surf.scale_index)
     if creases and robust:
-        surf = _keep_line_features(pts, surf, w, kw, max(sig, crease_free))
+        surf = _keep_line_features(pts, surf, w, kw, max(sig, crease_free),
+                                   (est.per_point ** 2)[inverse], idx, sig)
     return surf
 
 
