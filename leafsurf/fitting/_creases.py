@@ -117,8 +117,11 @@ _NEXT_T = 3.5
 _LINE_ROUNDS = 8
 _LINE_RATIO = 0.35
 #: a one-sided plane replaces a feature point's height where its mean square residual is
-#: within this many noise variances (else the point keeps its own height)
-_FEATURE_FIT = 4.0
+#: within this many noise variances (else the point keeps its own height). An unbiased
+#: plane's is about one; with 4 (before), at 3 % noise the flat's plane passed on a
+#: valley's upper walls: valley3's default LIN 1 % fit 0.73 x the noise RMS off the truth,
+#: 0.61 x with 2 (1.5: 0.58 x at the surface, 2: 0.60 x; measured on the branch crease5)
+_FEATURE_FIT = 2.0
 
 
 def _line_features(pts: np.ndarray, resid: np.ndarray, sigma: float,
