@@ -8,7 +8,10 @@ Run:  python benchmarks/bench_creases.py           (LIN and CUB, every kind and 
                                                    leaves take 30-300 s each under load)
       python benchmarks/bench_creases.py --quick   (LIN, clean and 1 % noise)
       python benchmarks/bench_creases.py --kinds vfold --noises 0 0.1 --methods lin
-Writes benchmarks/results/bench_creases.md (the rows it ran).
+      python benchmarks/bench_creases.py --kinds valley2 --merge ...   (keep the rows of
+                                                   earlier runs that this one does not redo)
+Writes benchmarks/results/bench_creases.md (the rows it ran; with --merge also the earlier
+rows it did not redo, and the earlier runs' commands).
 
 Columns: rms% / max% the RMS and maximum deviation of the fit from the true surface over the
 samples' (x, y), along the fit's normal, in % of the true z-range; pts the fitted points;
@@ -43,6 +46,20 @@ def deviation(fit, leaf) -> tuple[float, float]:
     return 100 * float(np.sqrt(np.mean(d ** 2))) / zr, 100 * float(d.max()) / zr
 
 
+def earlier_rows(path) -> tuple[list[list[str]], list[str]]:
+    """The table rows (cells as strings) and the commands (the run's and those it kept rows
+    of) of an earlier results file; nothing if there is none."""
+    import re
+
+    try:
+        text = open(path).read()
+    except OSError:
+        return [], []
+    rows = [[c.strip() for c in line.strip().strip("|").split("|")]
+            for line in text.splitlines() if line.startswith("| ")]
+    return rows[1:], re.findall(r"`(python benchmarks/bench_creases\.py[^`]*)`", text)
+
+
 def main(argv=None) -> int:
     from leafsurf.fitting.fit import fit_leaf
     from leafsurf.scans.synthetic import CREASES, creased_leaf
@@ -53,6 +70,9 @@ def main(argv=None) -> int:
     ap.add_argument("--noises", nargs="+", type=float, default=None,
                     help="noise levels, %% of the z-range")
     ap.add_argument("--methods", nargs="+", choices=("lin", "cub"), default=None)
+    ap.add_argument("--merge", action="store_true",
+                    help="keep the rows of benchmarks/results/bench_creases.md that this run "
+                    "does not redo")
     args = ap.parse_args(argv)
     methods = args.methods or (("lin",) if args.quick else ("lin", "cub"))
     noises = args.noises or ((0.0, 1.0) if args.quick else (0.0, 0.1, 0.5, 1.0, 3.0))
@@ -81,7 +101,18 @@ def main(argv=None) -> int:
                              "" if pct == 0 else f"{cols[0][0] / pct:.2f}",
                              "" if pct == 0 else f"{cols[1][0] / pct:.2f}",
                              *(f"{v:.2f}" for v in cols[2][:2]), str(cols[2][2])])
-    from _results import write_results
+    from _results import RESULTS, command, write_results
+    extra = ""
+    if args.merge:
+        old_rows, old_commands = earlier_rows(RESULTS / "bench_creases.md")
+        done = {tuple(r[:3]) for r in rows}
+        rows += [r for r in old_rows if tuple(r[:3]) not in done]
+        order = {k: i for i, k in enumerate(CREASES)}
+        rows.sort(key=lambda r: (order.get(r[0], 99), float(r[1]), r[2]))
+        runs = [c for c in old_commands if c != command()]
+        if runs:
+            extra = "Rows of earlier runs kept (`--merge`): " + "; ".join(
+                f"`{c}`" for c in runs)
     write_results("bench_creases", "Creased synthetic leaves at 1 %: default rule against the "
                   "seed's, against the true surface",
                   ["leaf", "noise %", "method", "default RMS %", "default max %",
@@ -90,7 +121,8 @@ def main(argv=None) -> int:
                    "no-creases max %", "no-creases points"], rows,
                   notes="Deviations from the TRUE surface at the samples' (x, y), % of the "
                   "true z-range. Targets (issue 20): clean: default RMS within 10 % of the "
-                  "seed's, default max <= 3 %; noisy: default RMS <= 0.7 x the noise.")
+                  "seed's, default max <= 3 %; noisy: default RMS <= 0.7 x the noise.",
+                  extra=extra)
     return 0
 
 
