@@ -70,6 +70,63 @@ def test_clean_valleys_two_and_three_spacings_wide_survive(kind, rms_max, max_ma
     assert np.mean(off < 2.5) > 0.95 and off.max() < 3.5
 
 
+def test_vfold_at_half_a_percent_noise_keeps_its_crease():
+    """0.5 % noise: the fold's rounding (the residuals within 0.35 spacings of the crease
+    3.1 noise RMS on average, 28 % of them beyond 4, none lined up beyond the 7 that
+    single residuals need) is found by averaging the residuals along lines; the surface
+    is then 0.39 x the noise RMS off the truth, the plain one 0.90 x (measured)."""
+    leaf = creased_leaf("vfold", noise_percent=0.5, seed=1)
+    noise = 0.005
+    surf = denoise(leaf.points)
+    rms, _ = deviation(surf, leaf)
+    rms0, _ = deviation(denoise(leaf.points, creases=False), leaf)
+    assert rms < 0.5 * noise and rms0 > 0.8 * noise
+    f = surf.crease_points
+    assert f.sum() > 500 and np.percentile(np.abs(leaf.points[f, 1]), 90) < 1.5
+
+
+@pytest.mark.parametrize("kind, ratio", [("valley2", 0.55), ("valley3", 0.65)])
+def test_valleys_at_three_percent_noise_survive(kind, ratio):
+    """3 % noise: a valley 2 or 3 spacings wide (26-27 noise RMS deep at the samples nearest
+    its bottom) is smoothed by the plain surface, 10.5 and 5.2 noise RMS short of its
+    bottom (2.4 and 1.5 x the noise RMS off the truth over the leaf); kept, 0.47 x and
+    0.60 x (measured)."""
+    leaf = creased_leaf(kind, noise_percent=3.0, seed=1)
+    surf = denoise(leaf.points)
+    rms, _ = deviation(surf, leaf)
+    rms0, _ = deviation(denoise(leaf.points, creases=False), leaf)
+    assert rms < ratio * 0.03 and rms0 > 1.3 * 0.03
+    assert np.mean(np.abs(leaf.points[surf.crease_points, 1] - 2.5) < 2.5) > 0.9
+
+
+def test_default_fit_of_a_noisy_vfold_is_within_the_noise():
+    """The default LIN 1 % fit of the V-fold with 0.5 % noise: 0.44 x the noise RMS off the
+    true surface with 61 points (the seed rule's 1.08 x with 1,383; without the line
+    features 0.91 x with 140; benchmarks/bench_creases.py); issue 20 asks for 0.7 x."""
+    from leafsurf.fitting.fit import fit_leaf
+
+    leaf = creased_leaf("vfold", noise_percent=0.5, seed=1)
+    p = leaf.points
+    fit = fit_leaf(p, accuracy="1%")
+    loc = fit.frame.to_local(np.column_stack([p[:, :2], leaf.truth(*p[:, :2].T)]))
+    d = fit(loc[:, 0], loc[:, 1]) - loc[:, 2]
+    zr = np.ptp(leaf.truth(*p[:, :2].T))
+    assert np.sqrt(np.nanmean(d ** 2)) / zr < 0.6 * 0.005
+    assert fit.n_points < 100
+
+
+def test_scan_line_offsets_of_a_real_maize_leaf_are_not_creases():
+    """maize leaf1 (86k points scanned in lines about 1.5 spacings apart, each line a little
+    offset from its neighbours): no line feature in its plane frame. (In the frame its
+    fit uses, strips 24 spacings long scoring 7 standard errors found 27 feature points
+    along single scan lines; 32 long at 9, none, measured.)"""
+    from leafsurf.fitting.frame import fit_plane_frame
+
+    pts = np.loadtxt(SCAN_DIR / "maize_4dplantreg_0313_leaf1.xyz")[:, :3]
+    surf = denoise(fit_plane_frame(pts).to_local(pts))
+    assert not surf.crease_points.any()
+
+
 @pytest.mark.parametrize("name", ["sugarbeet_ando_3", "soybean_ando_2"])
 def test_shared_scans_have_no_line_features(name):
     """The heavy-tailed noise of the shared scans (sugarbeet_ando_3: noise RMS 2.2x its robust
