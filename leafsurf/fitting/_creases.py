@@ -54,13 +54,18 @@ def _keep_line_features(pts: np.ndarray, surf, w: np.ndarray, kw: dict, scale: f
         if not more.any():
             break
         feat |= more
-    # the points beside the features: their smooth heights' kernels still reach across
+    # the points beside the features: their smooth heights' kernels still reach across;
+    # their one-sided planes replace them only where the two differ by more than the noise
     zone = _within(pts, feat, _ZONE * s) & ~feat & np.isfinite(again.z_smooth)
     heights = np.empty(len(pts))
-    heights[feat] = _feature_heights(pts, np.flatnonzero(feat), surf.sigma)
-    heights[zone] = _feature_heights(pts, np.flatnonzero(zone), surf.sigma,
-                                     again.z_smooth[zone], _ZONE_K)
-    again._set_feature_heights(feat | zone, heights[feat | zone])
+    heights[feat] = _feature_heights(pts, np.flatnonzero(feat), sig)
+    smooth = again.z_smooth[zone]
+    one = _feature_heights(pts, np.flatnonzero(zone), sig, smooth, _ZONE_K)
+    beside = np.zeros(len(pts), bool)
+    beside[np.flatnonzero(zone)[np.abs(one - smooth) > _ZONE_DIFF * sig]] = True
+    heights[beside] = one[beside[zone]]
+    kept = feat | beside
+    again._set_feature_heights(kept, heights[kept])
     return again
 
 
@@ -356,10 +361,15 @@ def _feature_heights(pts: np.ndarray, idx: np.ndarray, sigma: float,
 
 
 #: the points within ``_ZONE`` spacings of a feature take a one-sided plane's height too
-#: (over ``_ZONE_K`` neighbours) where one fits: the smooth surface's kernels there still
-#: reach across the feature
+#: (over ``_ZONE_K`` neighbours) where one fits and differs from the smooth height by more
+#: than ``_ZONE_DIFF`` noise RMS: the smooth surface's kernels there still reach across the
+#: feature. (Taking every fitting plane there, the real maize leaf2's CUB 1 % fit took 847
+#: points, 777 so, 711 with no such points, 714 on main; the V-fold at 0.5 % noise is 0.40 x
+#: the noise RMS off the truth so, 0.39 x with every plane, 0.50 x with none; measured on
+#: the branch crease5)
 _ZONE = 2.5
 _ZONE_K = 48
+_ZONE_DIFF = 1.0
 #: directions of the one-sided stencils
 _CREASE_DIRS = 8
 #: points per batch of one-sided fits
