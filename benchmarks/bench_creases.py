@@ -50,9 +50,10 @@ def earlier_rows(path) -> tuple[list[list[str]], list[str]]:
     """The table rows (cells as strings) and the commands (the run's and those it kept rows
     of) of an earlier results file; nothing if there is none."""
     import re
+    from pathlib import Path
 
     try:
-        text = open(path).read()
+        text = Path(path).read_text()
     except OSError:
         return [], []
     rows = [[c.strip() for c in line.strip().strip("|").split("|")]
@@ -88,7 +89,6 @@ def main(argv=None) -> int:
                     fit = fit_leaf(leaf.points, method=method, accuracy="1%", rule=rule,
                                    creases=creases)
                     cols.append((*deviation(fit, leaf), fit.n_points))
-                zr = float(np.ptp(leaf.truth(leaf.points[:, 0], leaf.points[:, 1])))
                 ratio = ("" if pct == 0 else
                          f"{cols[0][0] / pct:6.2f} {cols[1][0] / pct:6.2f}")
                 print(f"{kind:8s} {pct:6.1f} {method:3s} | {cols[0][0]:7.2f} {cols[0][1]:6.2f} "

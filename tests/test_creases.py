@@ -1,9 +1,11 @@
 """Creases (issue 20, item 3): the denoiser (``creases=True``, the default, also
 ``fit_leaf``'s; :func:`leafsurf.fitting.denoise.denoise`) keeps the line features the data
-resolves (a V-fold's crease, a valley 2-3 spacings wide) on synthetic creased straps with
-known truth (:func:`leafsurf.scans.synthetic.creased_leaf`, 6000 points as in
+resolves (a V-fold's crease, a valley 2-3 spacings wide, clean and in noise, where the
+residuals are averaged along lines) on synthetic creased straps with known truth
+(:func:`leafsurf.scans.synthetic.creased_leaf`, 6000 points as in
 benchmarks/bench_creases.py), and finds none on the shared scans, whose denoised surfaces (and
-so benchmarks/bench_noisy.py's fits) stay exactly as they were."""
+so benchmarks/bench_noisy.py's fits) stay exactly as they were, nor in a real maize leaf's
+scan lines."""
 
 from __future__ import annotations
 
@@ -33,22 +35,23 @@ def vfold():
 
 def test_clean_vfold_keeps_its_crease(vfold):
     """Clean V-fold: the plain local quadratics are 0.42 % RMS and 5.7 % at most off the true
-    surface; keeping the crease, 0.02 % and 0.34 % (measured; the tip's fold too). The
-    features lie along the fold (|t| < 1.5, the strap 10 wide)."""
+    surface; keeping the crease, 0.001 % and 0.07 % (measured; the tip's fold too: the
+    points beside the features take one-sided planes as well). The features lie along the
+    fold (|t| < 1.5, the strap 10 wide)."""
     leaf, surf, plain = vfold
     (rms, mx), (rms0, mx0) = deviation(surf, leaf), deviation(plain, leaf)
     assert rms0 > 0.004 and mx0 > 0.05
-    assert rms < 0.1 * rms0 and mx < 0.006
+    assert rms < 0.01 * rms0 and mx < 0.002
     f = surf.crease_points
     assert f.sum() > 100 and np.percentile(np.abs(leaf.points[f, 1]), 90) < 1.5
     assert not plain.crease_points.any()
 
 
 def test_vfold_with_little_noise_keeps_its_crease():
-    """0.1 % noise: plain 0.47 % RMS (4.7x the noise), 6.0 % max; now 0.05 %, 0.72 %."""
+    """0.1 % noise: plain 0.47 % RMS (4.7x the noise), 6.0 % max; now 0.040 %, 0.28 %."""
     leaf = creased_leaf("vfold", noise_percent=0.1, seed=1)
     rms, mx = deviation(denoise(leaf.points), leaf)
-    assert rms < 0.001 and mx < 0.012
+    assert rms < 0.0006 and mx < 0.005
 
 
 @pytest.mark.parametrize("kind, rms_max, max_max", [("valley2", 0.001, 0.03),
@@ -74,7 +77,7 @@ def test_vfold_at_half_a_percent_noise_keeps_its_crease():
     """0.5 % noise: the fold's rounding (the residuals within 0.35 spacings of the crease
     3.1 noise RMS on average, 28 % of them beyond 4, none lined up beyond the 7 that
     single residuals need) is found by averaging the residuals along lines; the surface
-    is then 0.39 x the noise RMS off the truth, the plain one 0.90 x (measured)."""
+    is then 0.40 x the noise RMS off the truth, the plain one 0.90 x (measured)."""
     leaf = creased_leaf("vfold", noise_percent=0.5, seed=1)
     noise = 0.005
     surf = denoise(leaf.points)
@@ -89,7 +92,7 @@ def test_vfold_at_half_a_percent_noise_keeps_its_crease():
 def test_valleys_at_three_percent_noise_survive(kind, ratio):
     """3 % noise: a valley 2 or 3 spacings wide (26-27 noise RMS deep at the samples nearest
     its bottom) is smoothed by the plain surface, 10.5 and 5.2 noise RMS short of its
-    bottom (2.4 and 1.5 x the noise RMS off the truth over the leaf); kept, 0.47 x and
+    bottom (2.4 and 1.5 x the noise RMS off the truth over the leaf); kept, 0.45 x and
     0.60 x (measured)."""
     leaf = creased_leaf(kind, noise_percent=3.0, seed=1)
     surf = denoise(leaf.points)
@@ -100,8 +103,8 @@ def test_valleys_at_three_percent_noise_survive(kind, ratio):
 
 
 def test_default_fit_of_a_noisy_vfold_is_within_the_noise():
-    """The default LIN 1 % fit of the V-fold with 0.5 % noise: 0.44 x the noise RMS off the
-    true surface with 61 points (the seed rule's 1.08 x with 1,383; without the line
+    """The default LIN 1 % fit of the V-fold with 0.5 % noise: 0.36 x the noise RMS off the
+    true surface with 60 points (the seed rule's 1.08 x with 1,383; without the line
     features 0.91 x with 140; benchmarks/bench_creases.py); issue 20 asks for 0.7 x."""
     from leafsurf.fitting.fit import fit_leaf
 
@@ -111,7 +114,7 @@ def test_default_fit_of_a_noisy_vfold_is_within_the_noise():
     loc = fit.frame.to_local(np.column_stack([p[:, :2], leaf.truth(*p[:, :2].T)]))
     d = fit(loc[:, 0], loc[:, 1]) - loc[:, 2]
     zr = np.ptp(leaf.truth(*p[:, :2].T))
-    assert np.sqrt(np.nanmean(d ** 2)) / zr < 0.6 * 0.005
+    assert np.sqrt(np.nanmean(d ** 2)) / zr < 0.5 * 0.005
     assert fit.n_points < 100
 
 

@@ -174,10 +174,13 @@ def _line_features(pts: np.ndarray, resid: np.ndarray, sigma: float,
 #: either side; a residual counts ``_STRIP_CLIP`` local noise RMS at most (an outlier
 #: moves a strip's mean by that over its count); points with residuals beyond
 #: ``_STRIP_CAND`` noise RMS are tried; a line is a strip mean ``_STRIP_Z`` standard
-#: errors from zero. Chosen on the synthetic creased leaves and the eight shared scans
-#: (measured on the branch crease5: with the local noise RMS the shared scans' largest
-#: strip score that passes the shape tests is below 6, the V-fold's crease at 0.5 % noise
-#: scores 10 at the median)
+#: errors from zero. Chosen on the synthetic creased leaves, the eight shared scans and the
+#: real maize leaves (measured on the branch crease5, in the frames their default fits
+#: use: the V-fold's crease at 0.5 % noise scores 10.2 at the median, 70 % of it 9 or
+#: more; the largest score that passes the shape tests is 4.0 on the shared scans (with
+#: the global noise RMS instead of the local one: 9.6 and 9.7 on soybean_ando_2 and _3, at
+#: seams between scan passes), 8.3 and 7.9 on maize leaf1 and leaf2 (along single scan
+#: lines; strips 12 spacings either way at 7 found 27 feature points on leaf1))
 _STRIP_L = 16.0
 _STRIP_W = 0.5
 _STRIP_F = 1.25
@@ -252,11 +255,16 @@ def _strip_features(pts: np.ndarray, resid: np.ndarray, noise: np.ndarray,
     strip a spacing wide through it, in the direction where that is largest, is
     ``_STRIP_Z`` standard errors from zero (a crease rounded by the smoother: its
     residuals have one sign all along it), the strip across it has less than half that
-    mean (a line, not a patch), and both strips beside it have the other sign (the
+    mean (a line, not a patch), both strips beside it have the other sign (the
     smoother's rounding passes between: a seam between two offset scan passes has one
-    sign on each side, a stripe of noisier points the same); and such points are lined
-    up with others (:func:`_lined_up`). As the anisotropic supports of sharp-feature MLS
-    (Fleishman, Cohen-Or & Silva 2005) average along a feature, not across it. (n,) bool.
+    sign on each side, a stripe of noisier points the same) and at least half its points
+    (a scan line, denser than the space between lines, is offset as a whole by the
+    scanner); and such points are lined up with others (:func:`_lined_up`). As the
+    anisotropic supports of sharp-feature MLS (Fleishman, Cohen-Or & Silva 2005) average
+    along a feature, not across it. Where ``near`` (n,) bool is given (the points next to
+    the features found so far), the strips there need not pass the side tests nor line up
+    (the continuation of a feature, as :func:`_next_to`); ``only`` (n,) bool restricts
+    the points tried. (n,) bool.
 
     Parameters
     ----------

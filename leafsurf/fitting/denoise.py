@@ -682,33 +682,47 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     noise; the synthetic groove keeps its depth exactly (benchmarks/bench_noisy.py,
     tests/test_denoise.py).
 
-    **Creases** (``creases=True``, the default, with ``robust``). A local quadratic cannot
-    follow a crease (a V-fold along a midrib) nor a valley narrower than its kernel: at its
-    smallest bandwidth it still rounds them, and the Tukey weights reject a narrow valley's
-    bottom as outliers. A crease and an outlier differ in their neighbours: an outlier
-    stands alone, a noisier patch has residuals of both signs over an area, a rounded crease
-    leaves large residuals of one sign *lined up* along it (:func:`_line_features`: beyond 7
-    times the noise RMS without the creases' share, :func:`_crease_free_rms`; at least 8 of
-    one sign and comparable size within 7 spacings, their spread across the line under 0.35
-    of that along it). Where there are such features, the surface is smoothed again without
-    their points, and what its residuals then show is added: new lined-up runs, and the
-    residuals beyond 3.5 times that noise RMS within 2.5 spacings of the features so far (a
-    line's ends and edges, whose support is one-sided: the low threshold of a hysteresis;
-    :func:`_next_to`), up to 8 rounds. The feature points keep the height of their best
-    one-sided plane (the half-disc that the crease does not cross, as in ENO stencils and
-    the piecewise fits of sharp-feature MLS, Fleishman, Cohen-Or & Silva 2005) where it fits
-    within the noise, else their own: the seed rule's value, only there (within the robust
-    noise sigma's variances: the noise RMS the features are found with counts a valley's own
-    misfit, and a one-sided plane of the flat beside a valley 2 spacings wide passed that on
-    its outer walls, 13 % of the z-range off the truth). Measured (tests/test_creases.py,
-    surface against the truth, % of the z-range, ``creases=False`` -> default): clean V-fold
-    0.42 -> 0.02 RMS, 5.7 -> 0.34 max; 0.1 % noise 0.47 -> 0.05 RMS, 6.0 -> 0.72 max; clean
-    valleys 2 and 3 spacings wide 10.4 -> 0.37 and 9.7 -> 0.22 RMS (max 7.9 and 6.8 %: the
-    valleys' outer walls), with 1 % noise valley2 9.2 -> 0.59. From 0.5 % noise on, a
-    V-fold's rounding (about 3 noise sigmas at the crease) is below the detection and the
-    surface is the plain one (0.45 % RMS at 0.5 % noise, 0.61 % at 1 %). None of the eight
-    shared scans has such a feature: their surfaces are unchanged (bit for bit).
-    ``creases=False`` smooths over every feature.
+    **Creases** (``creases=True``, the default, with ``robust``; the functions are in
+    ``leafsurf.fitting._creases``). A local quadratic cannot follow a crease (a V-fold
+    along a midrib) nor a valley narrower than its kernel: at its smallest bandwidth it
+    still rounds them, and the Tukey weights reject a narrow valley's bottom as outliers.
+    A crease and an outlier differ in their neighbours: an outlier stands alone, a noisier
+    patch has residuals of both signs over an area, a rounded crease leaves residuals of
+    one sign *along* it, and of the other on both sides. Two detectors find them:
+    (1) large residuals lined up (``_line_features``: beyond 7 times the noise RMS without
+    the creases' share, ``_crease_free_rms``; at least 8 of one sign and comparable size
+    within 7 spacings, their spread across the line under 0.35 of that along it);
+    (2) residuals averaged ALONG lines, for a crease too shallow for its residuals to show
+    one by one (``_strip_features``; as the anisotropic supports of sharp-feature MLS,
+    Fleishman, Cohen-Or & Silva 2005, average along a feature and not across it): through
+    a point whose residual is beyond 1.5 local noise RMS, the mean residual (each clipped
+    at 4) over a strip 1 spacing wide and 32 long, in the best of 16 directions, is 9
+    standard errors from zero, the strip across it has under half that mean, and the two
+    strips 1.25 spacings to either side have the other sign and at least half its points
+    (a seam between offset scan passes has one sign on each side; a scan line's own offset
+    is denser than the strips beside it); lined up with 3 other such points. Where there
+    are features, the noise RMS is measured again without them (a valley narrower than
+    the estimate's neighbourhoods spoilt all those across it), the surface is smoothed
+    again without their points, and what its residuals then show is added: new features,
+    strips that score next to the features so far (without the side test), and the
+    residuals beyond 3.5 times that noise RMS within 2.5 spacings of them (a line's ends
+    and edges: the low threshold of a hysteresis; ``_next_to``), up to 8 rounds. The
+    feature points keep the height of their best one-sided plane over 24 neighbours (the
+    half-disc that the crease does not cross, as in ENO stencils and the piecewise fits of
+    sharp-feature MLS) where its weighted mean square residual is within 2 robust noise
+    variances, else their own (the seed rule's value, only there); the points within 2.5
+    spacings of a feature take their best one-sided plane over 48 neighbours where it
+    fits so and differs from the smooth value by more than the noise RMS (the smooth
+    surface's kernels there still reach across the feature). Measured
+    (tests/test_creases.py, surface against the truth, % of the z-range,
+    ``creases=False`` -> default): clean V-fold 0.42 -> 0.001 RMS, 5.7 -> 0.07 max; 0.1 %
+    noise 0.47 -> 0.040 RMS; 0.5 % noise 0.90 -> 0.40 x the noise RMS; clean valleys 2 and
+    3 spacings wide 10.4 -> 0.04 and 9.7 -> 0.003 RMS (max 2.7 %, by the tip's margin, and
+    0.17 %); at 3 % noise 2.4 -> 0.45 x and 1.5 -> 0.60 x the noise RMS.
+    At 3 % noise a V-fold's rounding is not found, and the surface is the plain one (0.43 x
+    the noise RMS). None of the eight shared scans has such a feature: their surfaces are
+    unchanged, bit for bit (benchmarks/creases_shared.py). ``creases=False`` smooths over
+    every feature.
 
     ``method='fixed'`` uses one bandwidth everywhere: ``bandwidth`` (scan units), default
     ``2 * s``.
