@@ -267,3 +267,19 @@ def test_denoise_takes_a_given_noise_estimate(leaf):
         dn.denoise(pts[:-1], noise=est)
     with pytest.raises(ValueError, match="noise"):
         dn.denoise(pts, noise=dn.noise_estimate(pts, k=16))
+
+
+def test_robust_weights_kernel_and_numpy_medians_agree(monkeypatch):
+    """_robust_weights takes its neighbourhood medians from a kernel on large inputs and from
+    numpy on small ones: the same weights, NaN residuals (unsupported points) included."""
+    rng = np.random.default_rng(8)
+    n = 4000
+    resid = rng.normal(size=n)
+    resid[::97] = np.nan
+    lev = rng.random(n) * 0.3
+    idx = rng.integers(0, n, (n, 12))
+    idx[:, 0] = np.arange(n)
+    monkeypatch.setattr(dn, "_MEDIAN_KERNEL_MIN", 10 ** 9)
+    numpy_path = dn._robust_weights(resid, lev, idx, 0.5, 4.685)
+    monkeypatch.setattr(dn, "_MEDIAN_KERNEL_MIN", 0)
+    np.testing.assert_array_equal(dn._robust_weights(resid, lev, idx, 0.5, 4.685), numpy_path)

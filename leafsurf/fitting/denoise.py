@@ -85,6 +85,10 @@ _LOCAL_RATIO = 1.5
 #: rings of grid cells around a point searched first for its k nearest neighbours
 #: (:func:`_knn_median`): 3 rings of 7 x 7 cells hold about 120 points for k = 48
 _KNN_RINGS = 3
+#: points from which :func:`_robust_weights` takes its medians from a numba kernel
+#: (:func:`_neighbour_medians`): below, numpy's are as fast and a fresh process does not
+#: load the kernel (35 ms)
+_MEDIAN_KERNEL_MIN = 50_000
 #: points per batch in the batched least squares of :func:`noise_estimate`.
 _CHUNK = 100_000
 #: a bandwidth of the field within this relative distance of a candidate bandwidth is that
@@ -1095,8 +1099,14 @@ def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, si
     e = resid / np.clip(1.0 - lev, 0.05, None)
     ok = np.isfinite(e)
     ae = np.where(ok, np.abs(e), np.nan)
-    # np.nanmedian(ae[idx], axis=1) (NaN for all-NaN rows: isolated points), in a kernel
-    local = 1.4826 * _neighbour_medians(ae, np.ascontiguousarray(idx, dtype=np.int64))
+    if len(idx) >= _MEDIAN_KERNEL_MIN:                 # the same values, 2x at 10^6 points
+        local = 1.4826 * _neighbour_medians(ae, np.ascontiguousarray(idx, dtype=np.int64))
+    elif ok.all():                                     # (np.median: 4x faster than nanmedian)
+        local = 1.4826 * np.median(ae[idx], axis=1)
+    else:
+        with warnings.catch_warnings():                # all-NaN rows: isolated points
+            warnings.simplefilter("ignore", RuntimeWarning)
+            local = 1.4826 * np.nanmedian(ae[idx], axis=1)
     scale = np.fmax(sigma, local)
     w = _tukey(np.where(ok, e, np.inf) / scale, c)
     return np.where(ok, w, 0.0)
