@@ -283,3 +283,25 @@ def test_robust_weights_kernel_and_numpy_medians_agree(monkeypatch):
     numpy_path = dn._robust_weights(resid, lev, idx, 0.5, 4.685)
     monkeypatch.setattr(dn, "_MEDIAN_KERNEL_MIN", 0)
     np.testing.assert_array_equal(dn._robust_weights(resid, lev, idx, 0.5, 4.685), numpy_path)
+
+
+@pytest.mark.parametrize("variant", ["picks", "some NaN", "many low"])
+def test_erosion_spread_equals_the_minimum_field(leaf, variant):
+    """The surface's erosion of the picks (the few values below the largest spread over their
+    discs) equals the minimum field gathered at every point, bit for bit: with NaN values
+    (points without a pick) and with a tenth of the points below the largest."""
+    pts, w = leaf
+    s = dn.noise_estimate(pts).spacing
+    surf = dn.DenoisedSurface(pts, weights=w, bandwidths=np.array([1.25, 2.5, 5.0, 7.0]) * s,
+                              sigma=0.05, spacing=s, gamma=2.5, cutoff=CUT, method="ici")
+    sel = surf.scale_index[surf._grid.order]
+    v = np.where(sel >= 0, np.log(surf.bandwidths[np.maximum(sel, 0)]), np.nan)
+    rng = np.random.default_rng(9)
+    if variant == "some NaN":
+        v[rng.random(len(v)) < 0.02] = np.nan
+    elif variant == "many low":
+        v[rng.random(len(v)) < 0.1] = np.log(surf.bandwidths[1])
+    radius = dn._EROSION * surf.bandwidths.max()
+    want = surf._field(surf._sorted[0], surf._sorted[1], v, minimum=True, radius=radius,
+                       order=np.arange(len(v)))
+    np.testing.assert_array_equal(surf._erosion(v, radius), want)

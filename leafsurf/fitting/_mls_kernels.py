@@ -740,6 +740,36 @@ def _field_reduce(qx, qy, order, px, py, val, cell_start, x0, y0, cell, nx, ny, 
 
 
 @numba.njit(cache=True)
+def _spread_min(px, py, val, sources, cell_start, x0, y0, cell, nx, ny, radius, out):
+    """``out[q] = min(out[q], val[p])`` for every point ``q`` within ``radius`` of each source
+    ``p`` (indices into the points sorted by grid cell, see :func:`_mls_multiscale`): the
+    minimum field of :func:`_field_reduce` at the points themselves, spread from the few
+    points whose values are below the others' instead of gathered at every point (the same
+    distances, the same test). NaN entries of ``out`` stay NaN."""
+    r2 = radius * radius
+    R = radius * (1.0 + 1e-12)
+    for p in sources:
+        xp = px[p]
+        yp = py[p]
+        vp = val[p]
+        ix0, ix1 = _disc_columns(xp, R, x0, cell, nx)
+        for ix in range(ix0, ix1):
+            lo, hi = _column_rows(ix, xp, yp, R, x0, y0, cell, ny)
+            if hi <= lo:
+                continue
+            j0 = cell_start[ix * ny + lo]
+            j1 = cell_start[ix * ny + hi]
+            ax = px[j0:j1]                     # (slices: see _gather_run)
+            ay = py[j0:j1]
+            ao = out[j0:j1]
+            for t in range(j1 - j0):
+                dx = xp - ax[t]
+                dy = yp - ay[t]
+                if dx * dx + dy * dy < r2 and vp < ao[t]:
+                    ao[t] = vp
+
+
+@numba.njit(cache=True)
 def _kth_smallest(a, n, k):
     """The ``k``-th smallest (0-based) of ``a[:n]``, rearranging ``a[:n]`` so that none before
     position ``k`` is larger and none after it smaller (Hoare's quickselect with

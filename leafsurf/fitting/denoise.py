@@ -44,7 +44,7 @@ from scipy.special import gammaincinv
 from .._tol import tol
 from .._validate import check_array, check_choice, check_positive
 from ._mls_kernels import (_Grid, _build_grid, _field_reduce, _knn_median_kernel,
-                           _mls_multiscale, _neighbour_medians)
+                           _mls_multiscale, _neighbour_medians, _spread_min)
 
 __all__ = [
     "NoiseEstimate",
@@ -509,8 +509,7 @@ class DenoisedSurface:
                 sel = picks
                 sel_o = sel[o]
             logh = np.where(sel_o >= 0, np.log(self.bandwidths[np.maximum(sel_o, 0)]), np.nan)
-            self._log_h = self._field(px, py, logh, minimum=True,
-                                      radius=_EROSION * self.bandwidths.max(), order=grid_order)
+            self._log_h = self._erosion(logh, _EROSION * self.bandwidths.max())
         else:
             sel = np.zeros(len(points), np.int64)
         res = self._evaluate(px, py, h=h, fits=fits, order=grid_order)
@@ -641,6 +640,33 @@ class DenoisedSurface:
             np.ascontiguousarray(order, dtype=np.int64), px, py, sorted_values,
             gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
             float(self.bandwidths.max() if radius is None else radius), minimum)
+
+    def _erosion(self, sorted_values: np.ndarray, radius: float) -> np.ndarray:
+        """The minimum of the finite per-point values (in grid order) within ``radius`` of
+        each data point, in grid order (NaN where none): :meth:`_field` at the points.
+
+        The values are the picks' log-bandwidths, nearly all the largest: the few below it
+        spread their value over their disc (:func:`_spread_min`; serial, exact: the same
+        distances and test) where they are at most a quarter of the points; a point whose
+        own value is NaN is reduced over its disc as :meth:`_field` does."""
+        fin = np.isfinite(sorted_values)
+        if not fin.any():
+            return np.full(len(sorted_values), np.nan)
+        top = sorted_values[fin].max()
+        low = np.flatnonzero(fin & (sorted_values < top))
+        if len(low) > len(sorted_values) // 4:
+            return self._field(self._sorted[0], self._sorted[1], sorted_values, minimum=True,
+                               radius=radius, order=np.arange(len(sorted_values)))
+        gr = self._grid
+        px, py = self._sorted[:2]
+        out = np.where(fin, top, np.nan)
+        _spread_min(px, py, sorted_values, low, gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx,
+                    gr.ny, float(radius), out)
+        lone = np.flatnonzero(~fin)                     # (their disc may hold none)
+        if len(lone):
+            out[lone] = self._field(px, py, sorted_values, minimum=True, radius=radius,
+                                    order=lone)[lone]
+        return out
 
     def _evaluate(self, x: np.ndarray, y: np.ndarray, *, h: np.ndarray | None = None,
                   fits: np.ndarray | None = None, order: np.ndarray | None = None):
