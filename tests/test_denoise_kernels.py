@@ -279,14 +279,14 @@ def test_robust_weights_kernel_and_numpy_medians_agree(monkeypatch):
     lev = rng.random(n) * 0.3
     idx = rng.integers(0, n, (n, 12))
     idx[:, 0] = np.arange(n)
-    monkeypatch.setattr(dn, "_MEDIAN_KERNEL_MIN", 10 ** 9)
+    monkeypatch.setattr(dn, "_LARGE_CLOUD", 10 ** 9)
     numpy_path = dn._robust_weights(resid, lev, idx, 0.5, 4.685)
-    monkeypatch.setattr(dn, "_MEDIAN_KERNEL_MIN", 0)
+    monkeypatch.setattr(dn, "_LARGE_CLOUD", 0)
     np.testing.assert_array_equal(dn._robust_weights(resid, lev, idx, 0.5, 4.685), numpy_path)
 
 
 @pytest.mark.parametrize("variant", ["picks", "some NaN", "many low"])
-def test_erosion_spread_equals_the_minimum_field(leaf, variant):
+def test_erosion_spread_equals_the_minimum_field(leaf, variant, monkeypatch):
     """The surface's erosion of the picks (the few values below the largest spread over their
     discs) equals the minimum field gathered at every point, bit for bit: with NaN values
     (points without a pick) and with a tenth of the points below the largest."""
@@ -302,6 +302,7 @@ def test_erosion_spread_equals_the_minimum_field(leaf, variant):
     elif variant == "many low":
         v[rng.random(len(v)) < 0.1] = np.log(surf.bandwidths[1])
     radius = dn._EROSION * surf.bandwidths.max()
+    monkeypatch.setattr(dn, "_LARGE_CLOUD", 0)                 # (the spread on any cloud)
     want = surf._field(surf._sorted[0], surf._sorted[1], v, minimum=True, radius=radius,
                        order=np.arange(len(v)))
     np.testing.assert_array_equal(surf._erosion(v, radius), want)

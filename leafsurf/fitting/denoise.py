@@ -85,10 +85,12 @@ _LOCAL_RATIO = 1.5
 #: rings of grid cells around a point searched first for its k nearest neighbours
 #: (:func:`_knn_median`): 3 rings of 7 x 7 cells hold about 120 points for k = 48
 _KNN_RINGS = 3
-#: points from which :func:`_robust_weights` takes its medians from a numba kernel
-#: (:func:`_neighbour_medians`): below, numpy's are as fast and a fresh process does not
-#: load the kernel (35 ms)
-_MEDIAN_KERNEL_MIN = 50_000
+#: points from which the smoother takes two kernels that pay only on large clouds: the
+#: neighbourhood medians of :func:`_robust_weights` (:func:`_neighbour_medians`) and the
+#: spread erosion of the picks (:meth:`DenoisedSurface._erosion`). Below, numpy and the
+#: gathering kernel are about as fast, and a fresh process fitting a small leaf does not load
+#: them (15-40 ms each, measured)
+_LARGE_CLOUD = 50_000
 #: points per batch in the batched least squares of :func:`noise_estimate`.
 _CHUNK = 100_000
 #: a bandwidth of the field within this relative distance of a candidate bandwidth is that
@@ -645,16 +647,17 @@ class DenoisedSurface:
         """The minimum of the finite per-point values (in grid order) within ``radius`` of
         each data point, in grid order (NaN where none): :meth:`_field` at the points.
 
-        The values are the picks' log-bandwidths, nearly all the largest: the few below it
-        spread their value over their disc (:func:`_spread_min`; serial, exact: the same
-        distances and test) where they are at most a quarter of the points; a point whose
-        own value is NaN is reduced over its disc as :meth:`_field` does."""
+        The values are the picks' log-bandwidths, nearly all the largest: on a large cloud
+        (:data:`_LARGE_CLOUD`) the few below it spread their value over their disc
+        (:func:`_spread_min`; serial, exact: the same distances and test) where they are at
+        most a quarter of the points; a point whose own value is NaN is reduced over its
+        disc as :meth:`_field` does."""
         fin = np.isfinite(sorted_values)
         if not fin.any():
             return np.full(len(sorted_values), np.nan)
         top = sorted_values[fin].max()
         low = np.flatnonzero(fin & (sorted_values < top))
-        if len(low) > len(sorted_values) // 4:
+        if len(low) > len(sorted_values) // 4 or len(sorted_values) < _LARGE_CLOUD:
             return self._field(self._sorted[0], self._sorted[1], sorted_values, minimum=True,
                                radius=radius, order=np.arange(len(sorted_values)))
         gr = self._grid
@@ -1125,7 +1128,7 @@ def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, si
     e = resid / np.clip(1.0 - lev, 0.05, None)
     ok = np.isfinite(e)
     ae = np.where(ok, np.abs(e), np.nan)
-    if len(idx) >= _MEDIAN_KERNEL_MIN:                 # the same values, 2x at 10^6 points
+    if len(idx) >= _LARGE_CLOUD:                       # the same values, 2x at 10^6 points
         local = 1.4826 * _neighbour_medians(ae, np.ascontiguousarray(idx, dtype=np.int64))
     elif ok.all():                                     # (np.median: 4x faster than nanmedian)
         local = 1.4826 * np.median(ae[idx], axis=1)
