@@ -279,8 +279,12 @@ def test_robust_weights_kernel_and_numpy_medians_agree(monkeypatch):
     lev = rng.random(n) * 0.3
     idx = rng.integers(0, n, (n, 12))
     idx[:, 0] = np.arange(n)
+    idx[::97] = np.arange(0, n, 97)[:, None]               # rows of NaN only
     monkeypatch.setattr(dn, "_LARGE_CLOUD", 10 ** 9)
-    numpy_path = dn._robust_weights(resid, lev, idx, 0.5, 4.685)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                    # (no all-NaN warning either)
+        numpy_path = dn._robust_weights(resid, lev, idx, 0.5, 4.685)
+    assert np.all(numpy_path[::97] == 0.0)
     monkeypatch.setattr(dn, "_LARGE_CLOUD", 0)
     np.testing.assert_array_equal(dn._robust_weights(resid, lev, idx, 0.5, 4.685), numpy_path)
 

@@ -1128,14 +1128,16 @@ def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, si
     e = resid / np.clip(1.0 - lev, 0.05, None)
     ok = np.isfinite(e)
     ae = np.where(ok, np.abs(e), np.nan)
+    # np.nanmedian(ae[idx], axis=1), NaN for all-NaN rows (isolated points)
     if len(idx) >= _LARGE_CLOUD:                       # the same values, 2x at 10^6 points
         local = 1.4826 * _neighbour_medians(ae, np.ascontiguousarray(idx, dtype=np.int64))
     elif ok.all():                                     # (np.median: 4x faster than nanmedian)
         local = 1.4826 * np.median(ae[idx], axis=1)
     else:
-        with warnings.catch_warnings():                # all-NaN rows: isolated points
-            warnings.simplefilter("ignore", RuntimeWarning)
-            local = 1.4826 * np.nanmedian(ae[idx], axis=1)
+        vals = ae[idx]
+        some = np.isfinite(vals).any(axis=1)           # (nanmedian warns on the others)
+        local = np.full(len(vals), np.nan)
+        local[some] = 1.4826 * np.nanmedian(vals[some], axis=1)
     scale = np.fmax(sigma, local)
     w = _tukey(np.where(ok, e, np.inf) / scale, c)
     return np.where(ok, w, 0.0)
