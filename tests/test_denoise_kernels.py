@@ -267,3 +267,46 @@ def test_denoise_takes_a_given_noise_estimate(leaf):
         dn.denoise(pts[:-1], noise=est)
     with pytest.raises(ValueError, match="noise"):
         dn.denoise(pts, noise=dn.noise_estimate(pts, k=16))
+
+
+def test_robust_weights_kernel_and_numpy_medians_agree(monkeypatch):
+    """_robust_weights takes its neighbourhood medians from a kernel on large inputs and from
+    numpy on small ones: the same weights, NaN residuals (unsupported points) included."""
+    rng = np.random.default_rng(8)
+    n = 4000
+    resid = rng.normal(size=n)
+    resid[::97] = np.nan
+    lev = rng.random(n) * 0.3
+    idx = rng.integers(0, n, (n, 12))
+    idx[:, 0] = np.arange(n)
+    idx[::97] = np.arange(0, n, 97)[:, None]               # rows of NaN only
+    monkeypatch.setattr(dn, "_LARGE_CLOUD", 10 ** 9)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                    # (no all-NaN warning either)
+        numpy_path = dn._robust_weights(resid, lev, idx, 0.5, 4.685)
+    assert np.all(numpy_path[::97] == 0.0)
+    monkeypatch.setattr(dn, "_LARGE_CLOUD", 0)
+    np.testing.assert_array_equal(dn._robust_weights(resid, lev, idx, 0.5, 4.685), numpy_path)
+
+
+@pytest.mark.parametrize("variant", ["picks", "some NaN", "many low"])
+def test_erosion_spread_equals_the_minimum_field(leaf, variant, monkeypatch):
+    """The surface's erosion of the picks (the few values below the largest spread over their
+    discs) equals the minimum field gathered at every point, bit for bit: with NaN values
+    (points without a pick) and with a tenth of the points below the largest."""
+    pts, w = leaf
+    s = dn.noise_estimate(pts).spacing
+    surf = dn.DenoisedSurface(pts, weights=w, bandwidths=np.array([1.25, 2.5, 5.0, 7.0]) * s,
+                              sigma=0.05, spacing=s, gamma=2.5, cutoff=CUT, method="ici")
+    sel = surf.scale_index[surf._grid.order]
+    v = np.where(sel >= 0, np.log(surf.bandwidths[np.maximum(sel, 0)]), np.nan)
+    rng = np.random.default_rng(9)
+    if variant == "some NaN":
+        v[rng.random(len(v)) < 0.02] = np.nan
+    elif variant == "many low":
+        v[rng.random(len(v)) < 0.1] = np.log(surf.bandwidths[1])
+    radius = dn._EROSION * surf.bandwidths.max()
+    monkeypatch.setattr(dn, "_LARGE_CLOUD", 0)                 # (the spread on any cloud)
+    want = surf._field(surf._sorted[0], surf._sorted[1], v, minimum=True, radius=radius,
+                       order=np.arange(len(v)))
+    np.testing.assert_array_equal(surf._erosion(v, radius), want)

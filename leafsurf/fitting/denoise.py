@@ -42,7 +42,7 @@ from .._tol import tol
 from .._validate import check_array, check_choice, check_positive
 from ._creases import _crease_free_rms, _keep_line_features
 from ._mls_kernels import (_Grid, _build_grid, _field_reduce, _knn_median_kernel,
-                           _mls_multiscale, _neighbour_medians)
+                           _mls_multiscale, _neighbour_medians, _spread_min)
 
 __all__ = [
     "NoiseEstimate",
@@ -83,6 +83,12 @@ _LOCAL_RATIO = 1.5
 #: rings of grid cells around a point searched first for its k nearest neighbours
 #: (:func:`_knn_median`): 3 rings of 7 x 7 cells hold about 120 points for k = 48
 _KNN_RINGS = 3
+#: points from which the smoother takes two kernels that pay only on large clouds: the
+#: neighbourhood medians of :func:`_robust_weights` (:func:`_neighbour_medians`) and the
+#: spread erosion of the picks (:meth:`DenoisedSurface._erosion`). Below, numpy and the
+#: gathering kernel are about as fast, and a fresh process fitting a small leaf does not load
+#: them (15-40 ms each, measured)
+_LARGE_CLOUD = 50_000
 #: points per batch in the batched least squares of :func:`noise_estimate`.
 _CHUNK = 100_000
 #: a bandwidth of the field within this relative distance of a candidate bandwidth is that
@@ -503,8 +509,7 @@ class DenoisedSurface:
                 sel = picks
                 sel_o = sel[o]
             logh = np.where(sel_o >= 0, np.log(self.bandwidths[np.maximum(sel_o, 0)]), np.nan)
-            self._log_h = self._field(px, py, logh, minimum=True,
-                                      radius=_EROSION * self.bandwidths.max(), order=grid_order)
+            self._log_h = self._erosion(logh, _EROSION * self.bandwidths.max())
         else:
             sel = np.zeros(len(points), np.int64)
         res = self._evaluate(px, py, h=h, fits=fits, order=grid_order)
@@ -635,6 +640,34 @@ class DenoisedSurface:
             np.ascontiguousarray(order, dtype=np.int64), px, py, sorted_values,
             gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx, gr.ny,
             float(self.bandwidths.max() if radius is None else radius), minimum)
+
+    def _erosion(self, sorted_values: np.ndarray, radius: float) -> np.ndarray:
+        """The minimum of the finite per-point values (in grid order) within ``radius`` of
+        each data point, in grid order (NaN where none): :meth:`_field` at the points.
+
+        The values are the picks' log-bandwidths, nearly all the largest: on a large cloud
+        (:data:`_LARGE_CLOUD`) the few below it spread their value over their disc
+        (:func:`_spread_min`; serial, exact: the same distances and test) where they are at
+        most a quarter of the points; a point whose own value is NaN is reduced over its
+        disc as :meth:`_field` does."""
+        fin = np.isfinite(sorted_values)
+        if not fin.any():
+            return np.full(len(sorted_values), np.nan)
+        top = sorted_values[fin].max()
+        low = np.flatnonzero(fin & (sorted_values < top))
+        if len(low) > len(sorted_values) // 4 or len(sorted_values) < _LARGE_CLOUD:
+            return self._field(self._sorted[0], self._sorted[1], sorted_values, minimum=True,
+                               radius=radius, order=np.arange(len(sorted_values)))
+        gr = self._grid
+        px, py = self._sorted[:2]
+        out = np.where(fin, top, np.nan)
+        _spread_min(px, py, sorted_values, low, gr.cell_start, gr.x0, gr.y0, gr.cell, gr.nx,
+                    gr.ny, float(radius), out)
+        lone = np.flatnonzero(~fin)                     # (their disc may hold none)
+        if len(lone):
+            out[lone] = self._field(px, py, sorted_values, minimum=True, radius=radius,
+                                    order=lone)[lone]
+        return out
 
     def _evaluate(self, x: np.ndarray, y: np.ndarray, *, h: np.ndarray | None = None,
                   fits: np.ndarray | None = None, order: np.ndarray | None = None):
@@ -1057,8 +1090,16 @@ def _robust_weights(resid: np.ndarray, leverage: np.ndarray, idx: np.ndarray, si
     e = resid / np.clip(1.0 - lev, 0.05, None)
     ok = np.isfinite(e)
     ae = np.where(ok, np.abs(e), np.nan)
-    # np.nanmedian(ae[idx], axis=1) (NaN for all-NaN rows: isolated points), in a kernel
-    local = 1.4826 * _neighbour_medians(ae, np.ascontiguousarray(idx, dtype=np.int64))
+    # np.nanmedian(ae[idx], axis=1), NaN for all-NaN rows (isolated points)
+    if len(idx) >= _LARGE_CLOUD:                       # the same values, 2x at 10^6 points
+        local = 1.4826 * _neighbour_medians(ae, np.ascontiguousarray(idx, dtype=np.int64))
+    elif ok.all():                                     # (np.median: 4x faster than nanmedian)
+        local = 1.4826 * np.median(ae[idx], axis=1)
+    else:
+        vals = ae[idx]
+        some = np.isfinite(vals).any(axis=1)           # (nanmedian warns on the others)
+        local = np.full(len(vals), np.nan)
+        local[some] = 1.4826 * np.nanmedian(vals[some], axis=1)
     scale = np.fmax(sigma, local)
     w = _tukey(np.where(ok, e, np.inf) / scale, c)
     return np.where(ok, w, 0.0)
