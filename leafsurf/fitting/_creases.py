@@ -190,8 +190,6 @@ _STRIP_CAND = 1.5
 _STRIP_Z = 9.0
 #: strip hits lined up with a point's (itself included) that make it a line
 _STRIP_N = 4
-#: candidates per batch of strip sums
-_STRIP_CHUNK = 256
 
 
 def _strip_scores(xy: np.ndarray, rs: np.ndarray, cand: np.ndarray, spacing: float
@@ -201,49 +199,29 @@ def _strip_scores(xy: np.ndarray, rs: np.ndarray, cand: np.ndarray, spacing: flo
     sign and the largest score. Returns (score = mean x sqrt(count), signed, (m,); the
     perpendicular strip's mean over the centre's, (m,); the two flanking strips' means
     times the centre's sign, (m, 2); the counts of the centre and of the emptier flank,
-    (m, 2)). ``xy`` scan units."""
+    (m, 2)). ``xy`` scan units.
+
+    The strips of a point are over its ``k`` nearest points within ``_STRIP_L`` spacings
+    (a uniform cloud has pi L^2 points within L spacings; denser patches' strips are cut
+    short, which only lowers their scores), summed in a numba kernel
+    (:func:`leafsurf.fitting._crease_kernels.strip_scores`)."""
+    from ._crease_kernels import strip_scores
+    from ._mls_kernels import _build_grid
+
     ang = np.linspace(0.0, np.pi, _STRIP_DIRS, endpoint=False)
-    u = np.column_stack([np.cos(ang), np.sin(ang)])
-    v = np.column_stack([-u[:, 1], u[:, 0]])
-    half, w, off = _STRIP_L * spacing, _STRIP_W * spacing, _STRIP_F * spacing
-    # (a uniform cloud has pi L^2 points within L spacings; denser patches' strips are cut
-    # short, which only lowers their scores)
+    v = np.column_stack([-np.sin(ang), np.cos(ang)])          # the strips' normals
+    half = _STRIP_L * spacing
     k = int(min(len(xy), np.ceil(1.5 * np.pi * _STRIP_L ** 2)))
-    tree = cKDTree(xy)
-    m = len(cand)
-    score, perp = np.zeros(m), np.zeros(m)
-    flanks, count = np.zeros((m, 2)), np.zeros((m, 2))
-    for start in range(0, m, _STRIP_CHUNK):
-        c = cand[start:start + _STRIP_CHUNK]
-        b = len(c)
-        rows = np.arange(b)
-        dist, nb = tree.query(xy[c], k=k, distance_upper_bound=half, workers=-1)
-        ok = np.isfinite(dist)
-        nb = np.where(ok, nb, 0)
-        d = xy[nb] - xy[c, None, :]                              # (b, k, 2)
-        val = np.where(ok, rs[nb], 0.0)                          # (b, k)
-        sel = ok[:, :, None] & (np.abs(d @ v.T) <= w)            # the centre strips (b, k, D)
-        n = sel.sum(axis=1)
-        mean = np.einsum("bkd,bk->bd", sel, val) / np.maximum(n, 1)
-        z = mean * np.sqrt(n)
-        own = np.sign(rs[c])[:, None]
-        best = np.argmax(np.where(np.sign(z) == own, np.abs(z), -1.0), axis=1)
-        centre = mean[rows, best]
-        sgn = np.sign(centre)
-        # the flanking strips in the best direction only
-        across = np.einsum("bkj,bj->bk", d, v[best])
-        side = []
-        for shift in (-off, off):
-            f = ok & (np.abs(across - shift) <= w)
-            nf = f.sum(axis=1)
-            side.append((np.sum(f * val, axis=1) / np.maximum(nf, 1), nf))
-        sl = slice(start, start + b)
-        score[sl] = z[rows, best]
-        ortho = mean[rows, (best + _STRIP_DIRS // 2) % _STRIP_DIRS]
-        perp[sl] = np.where(centre != 0, ortho / np.where(centre != 0, centre, 1.0), 1.0)
-        flanks[sl] = np.column_stack([sgn * side[0][0], sgn * side[1][0]])
-        count[sl] = np.column_stack([n[rows, best], np.minimum(side[0][1], side[1][1])])
-    return score, perp, flanks, count
+    grid = _build_grid(xy, half)
+    o = grid.order
+    out = strip_scores(xy[cand, 0], xy[cand, 1], np.sign(rs[cand]), xy[o, 0], xy[o, 1],
+                       rs[o], grid.cell_start, grid.x0, grid.y0, grid.cell, grid.nx,
+                       grid.ny, half, k, v[:, 0].copy(), v[:, 1].copy(),
+                       _STRIP_W * spacing, _STRIP_F * spacing)
+    centre = out[:, 2]
+    perp = np.where(centre != 0, out[:, 1] / np.where(centre != 0, centre, 1.0), 1.0)
+    flanks = np.sign(centre)[:, None] * out[:, 3:5]
+    return out[:, 0], perp, flanks, out[:, 5:7]
 
 
 def _strip_features(pts: np.ndarray, resid: np.ndarray, noise: np.ndarray,
