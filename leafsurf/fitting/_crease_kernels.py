@@ -13,7 +13,22 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ._mls_kernels import _QUERY_CHUNK, _column_rows, _disc_columns, _disc_count, _kth_smallest_of
+from ._mls_kernels import (_QUERY_CHUNK, _SUM_FLAGS, _column_rows, _disc_columns, _disc_count,
+                           _kth_smallest_of)
+
+
+@numba.njit(cache=True, fastmath=_SUM_FLAGS)
+def _strip_sum(c, dxs, dys, val, nx_, ny_, w, off):
+    """Over the first ``c`` offsets ``(dxs, dys)`` with values ``val``, the sum and the count
+    of those whose distance along the normal ``(nx_, ny_)`` from ``off`` is at most ``w``
+    (a strip ``2 w`` wide, ``off`` beside the line through the origin)."""
+    sv = 0.0
+    sn = 0.0
+    for j in range(c):
+        inside = abs(dxs[j] * nx_ + dys[j] * ny_ - off) <= w
+        sv += val[j] if inside else 0.0
+        sn += 1.0 if inside else 0.0
+    return sv, sn
 
 
 @numba.njit(parallel=True, cache=True)
@@ -46,7 +61,7 @@ def strip_scores(qx, qy, qs, px, py, ps, cell_start, x0, y0, cell, nx, ny, half,
         dys = np.empty(cap)
         val = np.empty(cap)
         s = np.empty(D)
-        n = np.empty(D, np.int64)
+        n = np.empty(D)
         for q in range(q0, q1):
             xq = qx[q]
             yq = qy[q]
@@ -67,50 +82,36 @@ def strip_scores(qx, qy, qs, px, py, ps, cell_start, x0, y0, cell, nx, ny, half,
                         val[c] = ps[j]
                         c += 1
             # the k nearest: those at most as far as the k-th (ties are measure zero)
-            lim = np.inf
             if c > k:
                 lim = _kth_smallest_of(d2, c, k - 1, tmp)
-            for d in range(D):
-                s[d] = 0.0
-                n[d] = 0
-            for j in range(c):
-                if d2[j] > lim:
-                    continue
-                for d in range(D):
-                    if abs(dxs[j] * vx[d] + dys[j] * vy[d]) <= w:
-                        s[d] += val[j]
-                        n[d] += 1
+                kept = 0
+                for j in range(c):
+                    if d2[j] <= lim:
+                        dxs[kept] = dxs[j]
+                        dys[kept] = dys[j]
+                        val[kept] = val[j]
+                        kept += 1
+                c = kept
             best = 0
             top = -2.0
             own = qs[q]
             for d in range(D):
-                mean = s[d] / max(n[d], 1)
+                s[d], n[d] = _strip_sum(c, dxs, dys, val, vx[d], vy[d], w, 0.0)
+                mean = s[d] / max(n[d], 1.0)
                 z = mean * np.sqrt(n[d])
                 a = abs(z) if np.sign(z) == own else -1.0
                 if a > top:
                     top = a
                     best = d
-            centre = s[best] / max(n[best], 1)
+            centre = s[best] / max(n[best], 1.0)
             ortho = (best + D // 2) % D
-            sa = 0.0
-            sb = 0.0
-            na = 0
-            nb = 0
-            for j in range(c):
-                if d2[j] > lim:
-                    continue
-                across = dxs[j] * vx[best] + dys[j] * vy[best]
-                if abs(across + off) <= w:
-                    sa += val[j]
-                    na += 1
-                if abs(across - off) <= w:
-                    sb += val[j]
-                    nb += 1
+            sa, na = _strip_sum(c, dxs, dys, val, vx[best], vy[best], w, -off)
+            sb, nb = _strip_sum(c, dxs, dys, val, vx[best], vy[best], w, off)
             out[q, 0] = centre * np.sqrt(n[best])
-            out[q, 1] = s[ortho] / max(n[ortho], 1)
+            out[q, 1] = s[ortho] / max(n[ortho], 1.0)
             out[q, 2] = centre
-            out[q, 3] = sa / max(na, 1)
-            out[q, 4] = sb / max(nb, 1)
+            out[q, 3] = sa / max(na, 1.0)
+            out[q, 4] = sb / max(nb, 1.0)
             out[q, 5] = n[best]
             out[q, 6] = min(na, nb)
     return out
