@@ -41,7 +41,7 @@ the maize templates: 13-14 % of the length sideways).
 Measured (``python benchmarks/explore_pose.py``; asserted in ``tests/test_pose.py``): the
 midrib points (s, 0, h0(s)) placed with the blade under ``'remove'`` lie within 0.19 % of the
 midrib's length from a line on a synthetic arched, V-folded strap fitted from noisy points
-(arch 4.9 % of the length from a line), within 0.53 and 0.41 % on the two bundled maize
+(arch 4.9 % of the length from a line), within 0.53 and 0.40 % on the two bundled maize
 templates (their squared bases included: the fill is linear) and within 0.56 % on the eight
 soybean and sugar-beet templates (1.5-16 % with the arch kept); the same with a 45 degree twist; a 60 degree bend
 stays in the (x, z) plane and turns the midrib by 51.6-53.1 degrees between its chords over
