@@ -54,6 +54,20 @@ def machine() -> str:
             f"Python {platform.python_version()}, numpy {numpy.__version__}{load}")
 
 
+def user_env(*paths: str | Path, **extra: str) -> dict[str, str]:
+    """The environment of a command run as a user runs it, with ``paths`` first on
+    ``PYTHONPATH`` and the ``extra`` variables: Python's default of writing bytecode caches
+    (``PYTHONDONTWRITEBYTECODE`` unset, as in a user's shell; where this environment sets it,
+    every process would compile the package's modules from source, 0.2-0.3 s of a fit's
+    start-up measured here), so a timed run after an untimed one reads ``.pyc`` files."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    path = [str(p) for p in paths] + [p for p in [os.environ.get("PYTHONPATH")] if p]
+    if path:
+        env["PYTHONPATH"] = os.pathsep.join(path)
+    env.update(extra)
+    return env
+
+
 def command() -> str:
     """The command that ran this script, as a user would type it from the repository root."""
     script = os.path.relpath(os.path.abspath(sys.argv[0]), RESULTS.parent.parent)

@@ -38,7 +38,9 @@ def run_fit(tree: Path, scan: str, method: str, accuracy: str = "1%",
             options: tuple[str, ...] = ()) -> dict:
     """One cold ``leafsurf fit`` in ``tree``: wall and user CPU seconds, peak RSS (MiB),
     points, and the fit's vertices and their scan indices."""
-    env = dict(os.environ, PYTHONPATH=str(tree))
+    from _results import user_env
+
+    env = user_env(tree)
     fd, out_path = tempfile.mkstemp(suffix=".json", prefix="leafsurf-bench-fit-")
     os.close(fd)
     cmd = [sys.executable, "-m", "leafsurf", "fit", f"sample:{scan}", "--method", method,

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _results import write_results
+from _results import user_env, write_results
 
 REPO = Path(__file__).resolve().parents[1]
 BASELINE = "32dc502"
@@ -75,7 +75,7 @@ def run_fit(tree: Path, leaf: Path, rule: str | None, out: Path) -> dict:
     """One cold ``leafsurf fit`` process: wall, user CPU, peak RSS, load before, the fit."""
     cmd = [sys.executable, "-m", "leafsurf", "fit", str(leaf), "--accuracy", "1%", "-o",
            str(out)] + (["--rule", rule] if rule else [])
-    env = dict(os.environ, PYTHONPATH=str(tree))
+    env = user_env(tree)
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, cwd=str(tree), env=env, stdout=subprocess.DEVNULL,

@@ -114,8 +114,9 @@ def run_once(scan: str, method: str, checkout: Path, tmp: Path, keep: Path | Non
     """One cold ``leafsurf fit`` of ``sample:scan``: wall, cpu, time to fit_leaf, kernel
     loading in the main thread, the main thread's CPU (seconds). ``keep``: a directory to
     write the fit file to (``{scan}-{method}.json``)."""
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        p for p in (str(checkout), os.environ.get("PYTHONPATH")) if p))
+    from _results import user_env
+
+    env = user_env(checkout)
     probe_out = tmp / "probe.json"
     cmd = [sys.executable, "-c", PROBE, str(probe_out), "fit", f"sample:{scan}",
            "--method", method, "--accuracy", "1%",
