@@ -13,8 +13,14 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ._mls_kernels import (_QUERY_CHUNK, _SUM_FLAGS, _column_rows, _disc_columns, _disc_count,
-                           _kth_smallest_of)
+from ._mls_kernels import (
+    _QUERY_CHUNK,
+    _SUM_FLAGS,
+    _column_rows,
+    _disc_columns,
+    _disc_count,
+    _kth_smallest_of,
+)
 
 
 @numba.njit(cache=True, fastmath=_SUM_FLAGS)
