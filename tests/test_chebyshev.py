@@ -226,3 +226,35 @@ def test_compact_fit_decided_exactly_keeps_highs_points(compact_runs):
     np.testing.assert_array_equal(exact.vertex_source_index, highs.vertex_source_index)
     np.testing.assert_array_equal(exact.triangles, highs.triangles)
     np.testing.assert_allclose(exact.vertices, highs.vertices, rtol=0, atol=1e-12)
+
+
+def test_large_prefixes_of_many_points_are_decided_exactly_with_the_same_fit(monkeypatch):
+    """Above EXACT_MAX_VERTICES the exact solver decides a prefix where the points are many
+    for its vertices (n^3 <= EXACT_ROWS_FACTOR x points), and the compact fit is the one
+    HiGHS alone gives. (The limit lowered to 100 so that a 10,000-point leaf's prefixes are
+    in that regime: the real maize leaf1's, of 495-718 vertices over 85,511 points, take a
+    minute.)"""
+    import leafsurf.fitting.fit as fit_mod
+    from leafsurf.scans.synthetic import synthetic_leaf
+
+    pts = synthetic_leaf("ovate", "cupped", n=10_000, noise=0.02, seed=3).points
+    monkeypatch.setattr(fit_mod, "EXACT_MAX_VERTICES", 100)
+    decided = []
+    exact = fit_mod._lin_prefix_exact
+
+    def record(red, n, xy, *args):
+        got = exact(red, n, xy, *args)
+        decided.append((n, len(xy), got[0] is not None))
+        return got
+
+    monkeypatch.setattr(fit_mod, "_lin_prefix_exact", record)
+    fit = fit_mod.fit_leaf(pts, method="lin", accuracy="0.2%")
+    big = [(n, rows, ok) for n, rows, ok in decided if n > 100]
+    assert big and all(n ** 3 <= fit_mod.EXACT_ROWS_FACTOR * rows for n, rows, _ in big)
+    # decided there (a prefix whose optimum is within the margin of the threshold is handed
+    # on to HiGHS: 3 of these 10)
+    assert sum(ok for *_, ok in big) >= len(big) // 2
+    monkeypatch.setattr(fit_mod, "_lin_prefix_exact", lambda *a, **k: (None, None))
+    highs = fit_mod.fit_leaf(pts, method="lin", accuracy="0.2%")
+    np.testing.assert_array_equal(fit.vertices, highs.vertices)
+    np.testing.assert_array_equal(fit.triangles, highs.triangles)

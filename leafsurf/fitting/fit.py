@@ -1113,6 +1113,17 @@ def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold
 #: about even there (at 1 %, 121-218 vertices: 0.015-0.066 s against 0.07-0.14 s; on a
 #: 10^6-point leaf HiGHS's program needs the convex hulls of all points first)
 EXACT_MAX_VERTICES = 400
+#: larger prefixes are decided by the exact solver too where the points are many for their
+#: vertices (``n^3 <= EXACT_ROWS_FACTOR * points``, up to ``EXACT_LARGEST_VERTICES``): its
+#: time grows with the vertices (its dense basis inverse's updates, about as ``n^3``),
+#: HiGHS's with the points that can bind. Measured (CPU of each decision, idle; the same
+#: decisions and fit either way): the real maize leaf1 at 1 % (85,511 points, prefixes of
+#: 495-718 vertices) exact 0.12-1.32 s against HiGHS about 1.6 s, the whole LIN fit 33.8 s
+#: -> 24.5 s; soybean_ando_1 at 0.25 % (3,466 points, 551-726 vertices) exact 0.16-1.12 s
+#: against HiGHS 0.18-0.46 s, so HiGHS there (``n^3 / points`` 4.8e4-1.1e5 against the
+#: maize's 1.4e3-4.3e3)
+EXACT_ROWS_FACTOR = 10_000
+EXACT_LARGEST_VERTICES = 3000          # (a basis inverse of 72 MB)
 
 
 def _lin_prefix_exact(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray,
@@ -1134,7 +1145,8 @@ def _lin_prefix_exact(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray,
     from ._chebyshev import chebyshev_rows
     from .approximate import design_matrix, locate_points
 
-    if n > EXACT_MAX_VERTICES:
+    if n > EXACT_MAX_VERTICES and not (n <= EXACT_LARGEST_VERTICES
+                                       and n ** 3 <= EXACT_ROWS_FACTOR * len(xy)):
         return None, None
     ids, tris, vxy = _prefix_mesh(red, n, xy)
     ti, at, _ = locate_points(xy, vxy, tris, outside="project")
