@@ -3,9 +3,8 @@ midrib, or with a valley 1-3 point spacings wide (:func:`leafsurf.scans.syntheti
 clean and with noise of 0.1-3 % of the z-range, fitted at 1 % with the default rule
 (``'denoised'``) and the seed's (``'max'``), against the TRUE surface.
 
-Run:  python benchmarks/bench_creases.py           (LIN and CUB, every kind and noise: the
-                                                   default rule's compact fits of creased
-                                                   leaves take 30-300 s each under load)
+Run:  python benchmarks/bench_creases.py           (LIN and CUB, every kind and noise: 6 min
+                                                   idle, 40 leaves with 3 fits each)
       python benchmarks/bench_creases.py --quick   (LIN, clean and 1 % noise)
       python benchmarks/bench_creases.py --kinds vfold --noises 0 0.1 --methods lin
       python benchmarks/bench_creases.py --kinds valley2 --merge ...   (keep the rows of
