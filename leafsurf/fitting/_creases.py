@@ -13,6 +13,9 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from ._crease_kernels import strip_scores
+from ._mls_kernels import _build_grid
+
 
 def _keep_line_features(pts: np.ndarray, surf, w: np.ndarray, kw: dict, scale: float,
                         s2: np.ndarray | None = None, idx: np.ndarray | None = None,
@@ -205,9 +208,6 @@ def _strip_scores(xy: np.ndarray, rs: np.ndarray, cand: np.ndarray, spacing: flo
     (a uniform cloud has pi L^2 points within L spacings; denser patches' strips are cut
     short, which only lowers their scores), summed in a numba kernel
     (:func:`leafsurf.fitting._crease_kernels.strip_scores`)."""
-    from ._crease_kernels import strip_scores
-    from ._mls_kernels import _build_grid
-
     ang = np.linspace(0.0, np.pi, _STRIP_DIRS, endpoint=False)
     v = np.column_stack([-np.sin(ang), np.cos(ang)])          # the strips' normals
     half = _STRIP_L * spacing
