@@ -54,13 +54,14 @@ def strip_scores(qx, qy, qs, px, py, ps, cell_start, x0, y0, cell, nx, ny, half,
     D = vx.size
     out = np.zeros((m, 7))
     r2 = half * half
+    R = half * (1.0 + 1e-12)                   # (a cell at the disc's rim is not missed)
     nchunk = (m + _QUERY_CHUNK - 1) // _QUERY_CHUNK
     for ch in numba.prange(nchunk):
         q0 = ch * _QUERY_CHUNK
         q1 = min(m, q0 + _QUERY_CHUNK)
         cap = 1
         for q in range(q0, q1):
-            cap = max(cap, _disc_count(qx[q], qy[q], half, cell_start, x0, y0, cell, nx, ny))
+            cap = max(cap, _disc_count(qx[q], qy[q], R, cell_start, x0, y0, cell, nx, ny))
         d2 = np.empty(cap)
         tmp = np.empty(cap)
         dxs = np.empty(cap)
@@ -72,9 +73,9 @@ def strip_scores(qx, qy, qs, px, py, ps, cell_start, x0, y0, cell, nx, ny, half,
             xq = qx[q]
             yq = qy[q]
             c = 0
-            ix0, ix1 = _disc_columns(xq, half, x0, cell, nx)
+            ix0, ix1 = _disc_columns(xq, R, x0, cell, nx)
             for ix in range(ix0, ix1):
-                lo, hi = _column_rows(ix, xq, yq, half, x0, y0, cell, ny)
+                lo, hi = _column_rows(ix, xq, yq, R, x0, y0, cell, ny)
                 if hi <= lo:
                     continue
                 for j in range(cell_start[ix * ny + lo], cell_start[ix * ny + hi]):
