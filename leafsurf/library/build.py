@@ -242,6 +242,23 @@ def _import_distributed():
     return distributed
 
 
+#: Dask settings of the LocalCluster :func:`dask_client` makes (a cluster given by its address
+#: keeps its own): no statistical profiler on the workers (it samples the running fit's stack
+#: every 10 ms, for the dashboard's profile page); the periodic checks at intervals fit for
+#: tasks of seconds (Dask's defaults in brackets): the system monitor 2 s (0.5 s), the
+#: nanny's memory monitor 1 s (0.1 s), work stealing 1 s (0.1 s), the event loop's tick 0.2 s
+#: (0.02 s). An idle LocalCluster of 2 workers for 20 s: the workers 1.95 -> 0.26 s of CPU,
+#: the main process 0.97 -> 0.34 s (the first two alone: 1.06 and 1.04 s); on 2 cores the
+#: fits compete with that work.
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.scheduler.work-stealing-interval": "1s",
+    "distributed.admin.tick.interval": "200ms",
+}
+
+
 def dask_client(*, workers: int | None = None, scheduler: str | None = None):
     """A :class:`distributed.Client`: to the scheduler at ``scheduler`` (``tcp://host:8786``),
     or to a new ``LocalCluster`` of ``workers`` processes of one thread each (default: the
@@ -263,9 +280,12 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None):
     env = {"NUMBA_NUM_THREADS": os.environ.get("NUMBA_NUM_THREADS", str(max(1, cores // n)))}
     # each worker imports the fitting code as it starts (leafsurf.library._worker), so that the
     # first leaf it is given does not pay for it
-    cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address=":0", silence_logs=logging.ERROR,
-                                       env=env, preload=["leafsurf.library._worker"])
+    import dask
+
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):         # (the workers inherit it)
+        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                           dashboard_address=":0", silence_logs=logging.ERROR,
+                                           env=env, preload=["leafsurf.library._worker"])
     return distributed.Client(cluster)
 
 
