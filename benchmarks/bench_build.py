@@ -111,7 +111,9 @@ def run(inputs: list[str], workers: int, lib: Path) -> dict:
     # every worker's numba kernels on one thread, so that N workers use N cores and the
     # speed-up over 1 worker is what the added cores give (leafsurf's own default, cores /
     # workers threads, would let a single worker's parallel kernels use both cores)
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "NUMBA_NUM_THREADS": "1"}
+    from _results import user_env
+
+    env = user_env(ROOT, NUMBA_NUM_THREADS="1")
     t0 = time.perf_counter()
     r = subprocess.run(cmd, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0

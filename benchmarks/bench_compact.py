@@ -20,7 +20,6 @@ change to the compact fit shows here. Prints and records, never asserts.
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import tempfile
@@ -68,7 +67,9 @@ np.savez(dst, vertices=fit.vertices, triangles=fit.triangles,
 
 
 def _run(tree: Path, code: str, *args: str) -> None:
-    env = dict(os.environ, PYTHONPATH=str(tree))
+    from _results import user_env
+
+    env = user_env(tree)
     proc = subprocess.run([sys.executable, "-c", code, *args], cwd=str(tree), env=env,
                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     if proc.returncode != 0:

@@ -23,7 +23,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from _results import write_results
+from _results import user_env, write_results
 
 REPO = Path(__file__).resolve().parents[1]
 NOISE = 0.02            # as bench_fit_scale.py: the blade's z-range is 7.5, 0.26 %
@@ -45,7 +45,7 @@ print(json.dumps({"wall": wall, "cpu": cpu, "z_range": float(np.ptp(pts[:, 2]))}
 
 
 def run(tree: Path, n: int, out: Path) -> dict:
-    env = dict(os.environ, PYTHONPATH=str(tree))
+    env = user_env(tree)
     load = os.getloadavg()[0]
     res = subprocess.run([sys.executable, "-c", CHILD, str(n), str(NOISE), str(out)],
                          env=env, cwd=str(tree), check=True, capture_output=True, text=True)

@@ -24,7 +24,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from _results import write_results
+from _results import user_env, write_results
 
 REPO = Path(__file__).resolve().parents[1]
 SCANS = REPO.parent / "shared" / "leaf-scans"
@@ -36,7 +36,7 @@ def run(scan: Path, method: str, out: Path) -> tuple[dict | None, str, float, fl
     """(summary or None, first line of the error, wall s, user CPU s) of one cold fit."""
     cmd = [sys.executable, "-m", "leafsurf", "fit", str(scan), "--method", method,
            "--accuracy", "1%", "--json", "-o", str(out)]
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    env = user_env(REPO)
     t0 = os.times()
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=REPO)
     t1 = os.times()
