@@ -116,6 +116,39 @@ def test_default_fit_of_a_noisy_vfold_is_within_the_noise():
     zr = np.ptp(leaf.truth(*p[:, :2].T))
     assert np.sqrt(np.nanmean(d ** 2)) / zr < 0.5 * 0.005
     assert fit.n_points < 100
+    assert fit.extra["compact"]          # (noise half the accuracy: the compact fit)
+
+
+def _fit_deviation(fit, leaf) -> tuple[float, float]:
+    """RMS and maximum |fit - truth| at the samples (the fit's frame), fractions of the
+    true z-range."""
+    p = leaf.points
+    loc = fit.frame.to_local(np.column_stack([p[:, :2], leaf.truth(*p[:, :2].T)]))
+    d = np.abs(fit(loc[:, 0], loc[:, 1]) - loc[:, 2])
+    d = d[np.isfinite(d)]
+    zr = np.ptp(leaf.truth(*p[:, :2].T))
+    return float(np.sqrt(np.mean(d ** 2)) / zr), float(d.max() / zr)
+
+
+@pytest.mark.parametrize("kind, noise", [("vfold", 0.0), ("valley3", 0.0), ("vfold", 0.1)])
+@pytest.mark.parametrize("method", ["lin", "cub"])
+def test_default_fit_of_a_clean_crease_is_as_close_as_the_seed_rule(kind, noise, method):
+    """On a scan clean for the accuracy (noise sigma under a quarter of it) the default
+    rule keeps the greedy's points with least-squares heights (``extra['compact']`` False):
+    issue 20 asks its RMS from the true surface to be within 10 % of the seed rule's on
+    clean data (the compact fit's was 1.5-2.9x), its maximum within 3x the accuracy.
+    Measured (benchmarks/bench_creases.py), clean: RMS 0.15-0.97x the seed's, maximum
+    0.24-0.79 %, at most one point more; at 0.1 % noise (sigma a tenth of the accuracy) the
+    V-fold's RMS 0.22-0.83x the seed's."""
+    from leafsurf.fitting.fit import fit_leaf
+
+    leaf = creased_leaf(kind, noise_percent=noise, seed=1)
+    fit = fit_leaf(leaf.points, accuracy="1%", method=method)
+    seed = fit_leaf(leaf.points, accuracy="1%", method=method, rule="max", creases=False)
+    (rms, mx), (rms_seed, _) = _fit_deviation(fit, leaf), _fit_deviation(seed, leaf)
+    assert not fit.extra["compact"]
+    assert rms <= 1.1 * rms_seed and mx <= 0.01
+    assert fit.n_points <= 1.05 * seed.n_points
 
 
 def test_scan_line_offsets_of_a_real_maize_leaf_are_not_creases():

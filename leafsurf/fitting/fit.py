@@ -440,7 +440,12 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         at its vertices and errs to one side between them; the approximating one balances
         the error, so it needs fewer points for the same maximum error (CUB 21-45 %, LIN
         33-53 % with its metric triangles and decimation, on the shared scans:
-        benchmarks/bench_noisy.py).
+        benchmarks/bench_noisy.py). Where the scan is clean for the accuracy (its robust
+        noise sigma at most :data:`CLEAN_NOISE` of the threshold) and the least-squares
+        heights of all the greedy's points stay within the accuracy of the denoised
+        surface, those are kept instead (``extra['compact']`` False): a few more points,
+        but a smaller RMS from the true surface (on clean creased leaves the compact fit's
+        was 1.5-2.9x the seed rule's).
     triangles : {'auto', 'delaunay', 'metric'}
         How the selected points are triangulated: Delaunay, or Delaunay under the metric
         of the surface's Hessian (:func:`leafsurf.fitting.triangulation.lin_metric`: long triangles
@@ -717,7 +722,7 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
                                    "triangles": triangles,
                                    "petiole": petiole})
     if compact:
-        fit = _compact(fit, red, xy, target, threshold)
+        fit = _compact_or_least_squares(fit, red, xy, z, target, threshold, noise.sigma)
     elif approximate:
         fit = _approximate(fit, xy, z)
     fit = _with_error_stats(fit, xy, z, target if rule == "denoised" else None)
@@ -1231,6 +1236,31 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
         vertex_source_index=fit.vertex_source_index[[pos[int(v)] for v in ids]],
         n_initial=int(np.count_nonzero(np.isin(ids, red.ring))),
         extra=dict(fit.extra, compact=True))
+
+
+#: the compact fit is for scans whose noise is near the accuracy: where the robust noise
+#: sigma is at most this fraction of the threshold, the greedy's points do not chase noise,
+#: and their least-squares heights over the raw points (which average the noise) are kept
+#: when they stay within the threshold of the denoised surface. On the creased synthetic
+#: strap leaves (``python benchmarks/bench_creases.py``) the compact fit's RMS from the true
+#: surface was 1.5-2.9x the seed rule's on clean data; the least-squares fit's is 0.2-0.6x
+#: with fewer points than the seed's. The eight shared scans' sigmas are 0.8-4.3 % of the
+#: z-range: at 1 % they keep the compact fit.
+CLEAN_NOISE = 0.25
+
+
+def _compact_or_least_squares(fit: LeafFit, red: Reducer, xy: np.ndarray, z: np.ndarray,
+                              target: np.ndarray, threshold: float,
+                              sigma: float) -> LeafFit:
+    """The default rule's fit: on a scan clean for the accuracy (robust noise ``sigma`` at
+    most :data:`CLEAN_NOISE` x ``threshold``) the greedy's points with least-squares heights
+    over the raw points ``z``, if every error against the denoised ``target`` is within
+    ``threshold``; else the compact fit (:func:`_compact`). ``extra['compact']`` says which."""
+    if sigma <= CLEAN_NOISE * threshold:
+        ls = _approximate(fit, xy, z)
+        if np.abs(surface_errors(ls, xy, target)).max() <= threshold:
+            return dataclasses.replace(ls, extra=dict(ls.extra, compact=False))
+    return _compact(fit, red, xy, target, threshold)
 
 
 def surface_errors(fit: LeafFit, xy: np.ndarray, z: np.ndarray) -> np.ndarray:
