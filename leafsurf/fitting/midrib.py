@@ -209,66 +209,22 @@ class _Spine:
         return t, lat, np.cross(t, lat)
 
     # -- closest point --------------------------------------------------------------------
-    def _f(self, p: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """(p - c(s)) . T(s): zero where p lies in the plane perpendicular to the curve at s.
-
-        (:meth:`point` and :meth:`tangent`'s T, the same numbers, with the ends located once
-        and without the second derivative: the closest-point bisection calls this 40 times.)"""
-        s = np.asarray(s, float)
-        below, above, sc = self._split(s)
-        c = self._c(sc)
-        d1 = self._dc(sc)
-        t = d1 / np.linalg.norm(d1, axis=1)[:, None]
-        if below.any():
-            c[below] = self._end_c[0] + (s[below] - self.s[0])[:, None] * self._end_t[0]
-            t[below] = self._end_t[0]
-        if above.any():
-            c[above] = self._end_c[1] + (s[above] - self.s[-1])[:, None] * self._end_t[1]
-            t[above] = self._end_t[1]
-        return np.einsum("ij,ij->i", p - c, t)
-
     def project(self, points) -> np.ndarray:
         """Arc length s of each point's foot on the (extended) curve, (m,).
 
         The foot is the root of ``(p - c(s)) . T(s) = 0`` next to the nearest dense curve
         sample: bracketed a sample step either side (widened if needed), bisected, then
-        polished by Newton steps. Near a strongly curved stretch, a point farther from the
-        curve than its radius of curvature has several such roots; the one next to the nearest
-        sample is taken.
+        polished by Newton steps (:func:`leafsurf.fitting._midrib_kernels.project_points`).
+        Near a strongly curved stretch, a point farther from the curve than its radius of
+        curvature has several such roots; the one next to the nearest sample is taken.
         """
-        p = np.asarray(points, float)
+        from ._midrib_kernels import project_points
+
+        p = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
         _, i = self._tree.query(p)
-        s0 = self._grid[i]
-        lo = s0 - 1.5 * self._step
-        hi = s0 + 1.5 * self._step
-        flo = self._f(p, lo)
-        fhi = self._f(p, hi)
-        for _ in range(30):                        # widen brackets that miss the root
-            bad = ~((flo >= 0) & (fhi <= 0))
-            if not bad.any():
-                break
-            w = hi[bad] - lo[bad]
-            move_lo = bad & (flo < 0)
-            move_hi = bad & (fhi > 0)
-            lo[move_lo] -= w[move_lo[bad]]
-            hi[move_hi] += w[move_hi[bad]]
-            flo[move_lo] = self._f(p[move_lo], lo[move_lo])
-            fhi[move_hi] = self._f(p[move_hi], hi[move_hi])
-        for _ in range(_BISECT):
-            mid = 0.5 * (lo + hi)
-            fm = self._f(p, mid)
-            pos = fm >= 0
-            lo = np.where(pos, mid, lo)
-            hi = np.where(pos, hi, mid)
-        s = 0.5 * (lo + hi)
-        for _ in range(_NEWTON):
-            t, dt, speed = self.tangent(s)
-            d = p - self.point(s)
-            f = np.einsum("ij,ij->i", d, t)
-            df = -speed + np.einsum("ij,ij->i", d, dt)
-            step = np.where(df < 0, -f / np.where(df < 0, df, -1.0), 0.0)
-            s = s - np.clip(step, -self._step, self._step)
-        return s
+        return project_points(p, self._grid[i], float(self._step), self._c.x, self._c.c,
+                              self._dc.c, self._ddc.c, self._end_c, self._end_t, _BISECT,
+                              _NEWTON)
 
 
 def _arclength_resample(poly: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
