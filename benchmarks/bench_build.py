@@ -259,10 +259,18 @@ def main() -> None:
               "together against one alone: 2.00 on two idle cores):", "",
               "| round | " + " | ".join(f"{w} worker(s)" for w in workers)
               + " | speed-up | second core |", "|---" * (len(workers) + 3) + "|"]
+    paired = []
     for k in range(args.repeat):
         walls = [runs[w][k]["wall"] for w in workers]
+        paired.append(walls[0] / walls[-1])
         lines.append(f"| {k + 1} | " + " | ".join(f"{x:.1f}" for x in walls)
                      + f" | {walls[0] / walls[-1]:.2f} | {scaling[k][1]:.2f} |")
+    # a round's runs follow each other, so under nearly the same load: their ratio is the
+    # paired estimate of the speed-up, less sensitive to the load drifting between rounds
+    # than the ratio of the medians in the first table
+    lines += ["", f"Speed-up on {workers[-1]} workers: the median of the rounds' "
+              f"{float(np.median(paired)):.2f} (rounds {min(paired):.2f}-{max(paired):.2f}); "
+              f"of the first table's medians {base['wall'] / rows[-1]['wall']:.2f}."]
     # on paper, N workers on N idle cores: the fit's CPU time (1-worker row) + the overhead
     # per leaf (widest row) per leaf, divided by N, after the widest row's start-up
     r = rows[-1]
