@@ -1066,18 +1066,49 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
     prep = _ls_setup(xy, target, vxy, tris0, method=method,
                      gradients=None if method == "lin" else red.gradients[ids],
                      initial_values=target[ids], outside="project")
+    first = None
     for _ in range(MINIMAX_ITERATIONS + 1):
         tris = tris0
         values, grads = _ls_solve(prep, weights=weights, regularization=COMPACT_DAMPING)
         res = np.abs(prep.residuals(values, grads))
         err = float(res.max())
+        first = first or (values, grads)
         if best is None or err < best[4]:
             best = (ids, tris, values, grads, err)
         if err == 0.0:                                 # exact (a plane): nothing to reweight
             break
         weights = weights * res
         weights = weights / weights.mean() + 1e-3
+    if refine and threshold is not None and best[4] <= threshold:
+        best = _toward_least_squares(prep, first, best, threshold)
     return best
+
+
+def _toward_least_squares(prep, ls, best, threshold: float):
+    """The Lawson fit ``best`` (within ``threshold``) moved along the segment toward the
+    plain least-squares unknowns ``ls`` (values, gradients) as far as every error stays
+    within the threshold: the residuals are linear in the unknowns, so the maximum error is
+    convex along the segment and bisection finds the point nearest the least squares. The
+    same points with a smaller RMS: the Lawson weights that bring the maximum down spread
+    the error over the band (CUB valley 3 spacings wide, 0.5 % noise: see
+    benchmarks/bench_creases.py)."""
+    ids, tris, v1, g1, _ = best
+    v0, g0 = ls
+    r0, r1 = prep.residuals(v0, g0), prep.residuals(v1, g1)
+
+    def worst(t):
+        return float(np.abs(r1 + t * (r0 - r1)).max())
+
+    lo, hi = 0.0, 1.0                         # t: 0 the Lawson fit, 1 the least squares
+    if worst(hi) > threshold:
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if worst(mid) <= threshold else (lo, mid)
+        t = lo
+    else:
+        t = hi
+    grads = None if g1 is None else g1 + t * (g0 - g1)
+    return ids, tris, v1 + t * (v0 - v1), grads, worst(t)
 
 
 def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold: float,
@@ -1222,6 +1253,8 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
     pos = {int(v): i for i, v in enumerate(red.vertices)}
     if fit.method == "lin":
         best = _decimated(red, best, xy, target, threshold, pos, hulls)
+    else:                    # the chosen prefix's values again, as near least squares as fits
+        best = _prefix_fit(red, hi, xy, target, fit.method, threshold, refine=True)
     ids, tris, values, grads, _ = best
     # keep the fit's vertex order: the initial ring first, then the greedy's insertion order
     order = np.argsort([pos[int(v)] for v in ids], kind="stable")
