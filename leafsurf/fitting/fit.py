@@ -434,7 +434,8 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         With ``rule='denoised'`` (the default there): keep the greedy's order of points but
         only the shortest prefix of it whose approximating fit is still within the accuracy
         of the denoised surface (LIN: vertex values of least absolute error within it, by
-        linear programming; CUB: least squares Lawson-reweighted toward the minimax fit).
+        linear programming; CUB: least squares Lawson-reweighted toward the minimax fit,
+        then moved back toward plain least squares as far as the band allows).
         LIN then also drops the prefix's vertices that the band no longer needs
         (:func:`leafsurf.fitting.decimate.decimate_lin`). An interpolating fit touches the surface
         at its vertices and errs to one side between them; the approximating one balances
