@@ -442,9 +442,9 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         the error, so it needs fewer points for the same maximum error (CUB 21-45 %, LIN
         33-53 % with its metric triangles and decimation, on the shared scans:
         benchmarks/bench_noisy.py). Where the scan is clean for the accuracy (its robust
-        noise sigma at most :data:`CLEAN_NOISE` of the threshold) and the least-squares
-        heights of all the greedy's points stay within the accuracy of the denoised
-        surface, those are kept instead (``extra['compact']`` False): a few more points,
+        noise sigma at most :data:`CLEAN_NOISE` of the threshold) and the heights of all
+        the greedy's points by least squares against the denoised surface stay within the
+        accuracy of it, those are kept instead (``extra['compact']`` False): a few more points,
         but a smaller RMS from the true surface (on clean creased leaves the compact fit's
         was 1.5-2.9x the seed rule's).
     triangles : {'auto', 'delaunay', 'metric'}
@@ -723,7 +723,7 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
                                    "triangles": triangles,
                                    "petiole": petiole})
     if compact:
-        fit = _compact_or_least_squares(fit, red, xy, z, target, threshold, noise.sigma)
+        fit = _compact_or_least_squares(fit, red, xy, target, threshold, noise.sigma)
     elif approximate:
         fit = _approximate(fit, xy, z)
     fit = _with_error_stats(fit, xy, z, target if rule == "denoised" else None)
@@ -869,7 +869,8 @@ def _fit_from_reducer(red: Reducer, *, frame, method, rule, accuracy, z_range, t
 
 
 def _approximate(fit: LeafFit, xy: np.ndarray, z: np.ndarray) -> LeafFit:
-    """Replace the vertex values (and CUB gradients) by least squares over the raw points."""
+    """Replace the vertex values (and CUB gradients) by least squares over the points
+    ``(xy, z)`` (the raw points, or the denoised surface at them)."""
     from .approximate import fit_vertex_values
 
     values, grads = fit_vertex_values(xy, z, fit.vertices[:, :2], fit.triangles,
@@ -1073,7 +1074,8 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
         values, grads = _ls_solve(prep, weights=weights, regularization=COMPACT_DAMPING)
         res = np.abs(prep.residuals(values, grads))
         err = float(res.max())
-        first = first or (values, grads)
+        if first is None:                              # plain least squares
+            first = (values, grads)
         if best is None or err < best[4]:
             best = (ids, tris, values, grads, err)
         if err == 0.0:                                 # exact (a plane): nothing to reweight
@@ -1274,24 +1276,25 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
 
 #: the compact fit is for scans whose noise is near the accuracy: where the robust noise
 #: sigma is at most this fraction of the threshold, the greedy's points do not chase noise,
-#: and their least-squares heights over the raw points (which average the noise) are kept
-#: when they stay within the threshold of the denoised surface. On the creased synthetic
-#: strap leaves (``python benchmarks/bench_creases.py``) the compact fit's RMS from the true
-#: surface was 1.5-2.9x the seed rule's on clean data; the least-squares fit's is 0.2-0.6x
-#: with fewer points than the seed's. The eight shared scans' sigmas are 0.8-4.3 % of the
-#: z-range: at 1 % they keep the compact fit.
+#: and their heights of least squares against the denoised surface are kept when they stay
+#: within the threshold of it. On the creased synthetic strap leaves
+#: (``python benchmarks/bench_creases.py``) the compact fit's RMS from the true surface was
+#: 1.5-2.9x the seed rule's on clean data; the least-squares fit's is 0.2-0.97x with at most
+#: one point more. The eight shared scans' sigmas are 0.8-4.3 % of the z-range: at 1 % they keep the
+#: compact fit.
 CLEAN_NOISE = 0.25
 
 
-def _compact_or_least_squares(fit: LeafFit, red: Reducer, xy: np.ndarray, z: np.ndarray,
+def _compact_or_least_squares(fit: LeafFit, red: Reducer, xy: np.ndarray,
                               target: np.ndarray, threshold: float,
                               sigma: float) -> LeafFit:
     """The default rule's fit: on a scan clean for the accuracy (robust noise ``sigma`` at
-    most :data:`CLEAN_NOISE` x ``threshold``) the greedy's points with least-squares heights
-    over the raw points ``z``, if every error against the denoised ``target`` is within
-    ``threshold``; else the compact fit (:func:`_compact`). ``extra['compact']`` says which."""
+    most :data:`CLEAN_NOISE` x ``threshold``) the greedy's points with the heights (and CUB
+    gradients) of least squares against the denoised ``target``, if every error against it
+    is within ``threshold``; else the compact fit (:func:`_compact`). ``extra['compact']``
+    says which."""
     if sigma <= CLEAN_NOISE * threshold:
-        ls = _approximate(fit, xy, z)
+        ls = _approximate(fit, xy, target)
         if np.abs(surface_errors(ls, xy, target)).max() <= threshold:
             return dataclasses.replace(ls, extra=dict(ls.extra, compact=False))
     return _compact(fit, red, xy, target, threshold)
