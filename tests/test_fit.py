@@ -394,3 +394,21 @@ def test_leaf_with_duplicated_points_fits(method):
     # own (tilted) frame and stays a point of its own
     assert fit.extra["n_merged"] >= 600
     assert len(pts) <= fit.stats["n_scan_points"] <= len(pts) + 300
+
+
+@pytest.mark.parametrize("initial, why", [
+    ("tol:-1", "tolerance >= 0"), ("tol:", "no tolerance number"), ("0", "at least 3"),
+    (("count", 2), "at least 3"), (("tolerance", float("nan")), "finite"),
+    (("count", None), "no count number"), (True, "not one of its forms"),
+    ([4, 7], "fewer than 3"), ({"a": 1}, "not one of its forms")])
+def test_bad_initial_points_are_refused_before_the_work(initial, why):
+    """``initial`` is checked up front: an OptionError naming the option and what is wrong
+    (these raised a bare ValueError from the outline's simplification, found by
+    tests/test_properties.py)."""
+    from leafsurf._errors import OptionError
+    from leafsurf.fitting.fit import parse_initial
+
+    with pytest.raises(OptionError, match=f"initial: .*{why}"):
+        parse_initial(initial)
+    with pytest.raises(OptionError, match="initial: "):
+        fit_leaf(np.zeros((2, 3)), initial=initial)     # (no scan could be fitted: not read)

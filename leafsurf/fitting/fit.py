@@ -104,6 +104,55 @@ def merge_duplicates(xy: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndar
     return xy[first], zsum / cnt, first
 
 
+def parse_initial(initial: Any) -> tuple[str, Any]:
+    """``fit_leaf``'s ``initial`` option, checked: ``('auto', None)``, ``('tolerance', t)``
+    (t >= 0, finite), ``('count', n)`` (n >= 3) or ``('ids', (m,) int64)``.
+
+    Raises
+    ------
+    OptionError
+        ``initial`` is none of the forms :func:`initial_ring` takes, or out of range.
+    """
+    def bad(why: str) -> OptionError:
+        return OptionError(f"initial: {initial!r} {why} (expected 'auto', a tolerance "
+                           "'tol:T' or ('tolerance', T), a count N, 'N' or ('count', N), or "
+                           "point ids)")
+
+    if initial is None or (isinstance(initial, str) and initial == "auto"):
+        return "auto", None
+    if isinstance(initial, str):
+        if initial.startswith("tol:"):
+            kind, value = "tolerance", initial[4:]
+        elif initial.isdigit():
+            kind, value = "count", initial
+        else:
+            raise bad("is not one of its forms")
+    elif isinstance(initial, tuple) and len(initial) == 2 and initial[0] in ("tolerance",
+                                                                             "count"):
+        kind, value = initial
+    elif isinstance(initial, (bool, np.bool_)):
+        raise bad("is not one of its forms")
+    elif isinstance(initial, (int, np.integer)):
+        kind, value = "count", initial
+    else:
+        try:
+            ids = np.asarray(initial, dtype=np.int64).ravel()
+        except (TypeError, ValueError, OverflowError):
+            raise bad("is not one of its forms") from None
+        if len(ids) < 3:
+            raise bad("names fewer than 3 points")
+        return "ids", ids
+    try:
+        number = float(value) if kind == "tolerance" else int(value)
+    except (TypeError, ValueError, OverflowError):
+        raise bad(f"has no {kind} number") from None
+    if kind == "tolerance" and not (np.isfinite(number) and number >= 0):
+        raise bad("needs a finite tolerance >= 0")
+    if kind == "count" and number < 3:
+        raise bad("needs a count of at least 3")
+    return kind, number
+
+
 def initial_ring(outline: Outline, initial: Any, *, spacing: float,
                  source_index: np.ndarray | None = None) -> np.ndarray:
     """The initial points, as a counter-clockwise ring of point ids.
@@ -111,22 +160,14 @@ def initial_ring(outline: Outline, initial: Any, *, spacing: float,
     ``initial`` is one of: ``None`` or ``'auto'`` (the outline simplified to a tolerance of one
     point spacing), a float tolerance given as ``('tolerance', t)`` or ``'tol:T'``, a count
     ``int`` / ``('count', n)`` / ``'N'``, or a sequence of point ids (rows of the scan file when
-    ``source_index`` is given) in outline order.
+    ``source_index`` is given) in outline order (:func:`parse_initial`).
     """
-    if initial is None or (isinstance(initial, str) and initial == "auto"):
+    kind, value = parse_initial(initial)
+    if kind == "auto":
         return outline.indices[simplify_outline(outline, tolerance=spacing)]
-    if isinstance(initial, str):
-        if initial.startswith("tol:"):
-            return outline.indices[simplify_outline(outline, tolerance=float(initial[4:]))]
-        if initial.isdigit():
-            return outline.indices[simplify_outline(outline, count=int(initial))]
-        raise OptionError(f"initial: {initial!r} is not 'auto', 'tol:T', a count or indices")
-    if isinstance(initial, tuple) and len(initial) == 2 and initial[0] in ("tolerance", "count"):
-        kw = {initial[0]: initial[1]}
-        return outline.indices[simplify_outline(outline, **kw)]
-    if isinstance(initial, (int, np.integer)):
-        return outline.indices[simplify_outline(outline, count=int(initial))]
-    ids = np.asarray(initial, dtype=np.int64).ravel()
+    if kind in ("tolerance", "count"):
+        return outline.indices[simplify_outline(outline, **{kind: value})]
+    ids = value
     if source_index is not None:
         where = {int(s): i for i, s in enumerate(source_index)}
         missing = [int(i) for i in ids if int(i) not in where]
@@ -483,6 +524,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     if triangles == "auto":
         triangles = "metric" if method == "lin" and rule == "denoised" else "delaunay"
     acc = parse_accuracy(accuracy)
+    parse_initial(initial)                   # (checked before the work)
     k = check_count(k, "k")
     if max_points is not None:
         max_points = check_count(max_points, "max_points")
