@@ -1271,8 +1271,10 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
             ok, cand = _lin_prefix_exact(red, n, xy, target, threshold)
             if ok is not None:
                 return ok, cand, True
-        cand = _prefix_fit(red, n, xy, target, fit.method, threshold, refine=False,
-                           hulls=hulls)
+        # (LIN: HiGHS's minimax values only; CUB: moved toward least squares as far as the
+        # band allows, a few vector operations, so the chosen prefix's fit is final)
+        cand = _prefix_fit(red, n, xy, target, fit.method, threshold,
+                           refine=fit.method != "lin", hulls=hulls)
         return cand[4] <= threshold, cand, False
 
     ok, best, best_exact = meets(hi)
@@ -1298,8 +1300,6 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
     pos = {int(v): i for i, v in enumerate(red.vertices)}
     if fit.method == "lin":
         best = _decimated(red, best, xy, target, threshold, pos, hulls)
-    else:                    # the chosen prefix's values again, as near least squares as fits
-        best = _prefix_fit(red, hi, xy, target, fit.method, threshold, refine=True)
     ids, tris, values, grads, _ = best
     # keep the fit's vertex order: the initial ring first, then the greedy's insertion order
     order = np.argsort([pos[int(v)] for v in ids], kind="stable")
