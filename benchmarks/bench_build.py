@@ -258,19 +258,29 @@ def main() -> None:
               "what a second core gave just before each round (two CPU-bound Python loops "
               "together against one alone: 2.00 on two idle cores):", "",
               "| round | " + " | ".join(f"{w} worker(s)" for w in workers)
-              + " | speed-up | second core |", "|---" * (len(workers) + 3) + "|"]
-    paired = []
+              + " | speed-up | build phase: " + " | ".join(f"{w} worker(s)" for w in workers)
+              + " | its speed-up | second core |", "|---" * (2 * len(workers) + 4) + "|"]
+    paired, phase = [], []
     for k in range(args.repeat):
         walls = [runs[w][k]["wall"] for w in workers]
+        builds = [runs[w][k]["build"] for w in workers]
         paired.append(walls[0] / walls[-1])
+        phase.append(builds[0] / builds[-1])
         lines.append(f"| {k + 1} | " + " | ".join(f"{x:.1f}" for x in walls)
-                     + f" | {walls[0] / walls[-1]:.2f} | {scaling[k][1]:.2f} |")
+                     + f" | {paired[-1]:.2f} | " + " | ".join(f"{x:.1f}" for x in builds)
+                     + f" | {phase[-1]:.2f} | {scaling[k][1]:.2f} |")
     # a round's runs follow each other, so under nearly the same load: their ratio is the
     # paired estimate of the speed-up, less sensitive to the load drifting between rounds
-    # than the ratio of the medians in the first table
-    lines += ["", f"Speed-up on {workers[-1]} workers: the median of the rounds' "
-              f"{float(np.median(paired)):.2f} (rounds {min(paired):.2f}-{max(paired):.2f}); "
-              f"of the first table's medians {base['wall'] / rows[-1]['wall']:.2f}."]
+    # than the ratio of the medians in the first table. The build phase (the manifest's
+    # time: from the cluster being up to the last leaf stored) leaves out the start-up that
+    # every run pays once (imports, the cluster), which a build of thousands of leaves
+    # amortizes
+    lines += ["", f"Speed-up on {workers[-1]} workers, the whole command: the median of the "
+              f"rounds' {float(np.median(paired)):.2f} (rounds {min(paired):.2f}-"
+              f"{max(paired):.2f}; of the first table's medians "
+              f"{base['wall'] / rows[-1]['wall']:.2f}). The build phase alone (the manifest's "
+              f"time, from the cluster being up to the last leaf stored): {float(np.median(phase)):.2f} (rounds "
+              f"{min(phase):.2f}-{max(phase):.2f})."]
     # on paper, N workers on N idle cores: the fit's CPU time (1-worker row) + the overhead
     # per leaf (widest row) per leaf, divided by N, after the widest row's start-up
     r = rows[-1]
