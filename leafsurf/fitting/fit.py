@@ -1068,21 +1068,29 @@ def _least_absolute_error(A, target: np.ndarray, band: float) -> np.ndarray | No
     return res.x[:nv] if res.status == 0 else None
 
 
-def _toward_band(A, target: np.ndarray, ls: np.ndarray, minimax: np.ndarray,
-                 band: float) -> np.ndarray:
-    """The least-squares values ``ls``, moved along the segment to the (feasible) minimax
-    values until every error is within ``band``: the maximum error is convex along the
-    segment, so bisection finds the point nearest the least squares."""
+def _nearest_within(r_ls: np.ndarray, r_ok: np.ndarray, band: float) -> float:
+    """The smallest ``t`` in [0, 1] with every ``|r_ls + t (r_ok - r_ls)| <= band``: the
+    residuals of unknowns moved from the least-squares ones (``r_ls``) toward ones within the
+    band (``r_ok``, at t = 1). The residuals are linear in the unknowns, so the maximum error
+    is convex along the segment and bisection finds it."""
     def worst(t):
-        return float(np.abs(target - A @ (ls + t * (minimax - ls))).max())
+        return float(np.abs(r_ls + t * (r_ok - r_ls)).max())
 
     if worst(0.0) <= band:
-        return ls
+        return 0.0
     lo, hi = 0.0, 1.0
     for _ in range(40):
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if worst(mid) <= band else (mid, hi)
-    return ls + hi * (minimax - ls)
+    return hi
+
+
+def _toward_band(A, target: np.ndarray, ls: np.ndarray, minimax: np.ndarray,
+                 band: float) -> np.ndarray:
+    """The least-squares values ``ls``, moved along the segment to the (feasible) minimax
+    values until every error is within ``band`` (:func:`_nearest_within`)."""
+    t = _nearest_within(target - A @ ls, target - A @ minimax, band)
+    return ls + t * (minimax - ls)
 
 
 def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method: str,
@@ -1130,30 +1138,17 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
 
 
 def _toward_least_squares(prep, ls, best, threshold: float):
-    """The Lawson fit ``best`` (within ``threshold``) moved along the segment toward the
-    plain least-squares unknowns ``ls`` (values, gradients) as far as every error stays
-    within the threshold: the residuals are linear in the unknowns, so the maximum error is
-    convex along the segment and bisection finds the point nearest the least squares. The
-    same points with a smaller RMS: the Lawson weights that bring the maximum down spread
-    the error over the band (CUB valley 3 spacings wide, 0.5 % noise: see
-    benchmarks/bench_creases.py)."""
+    """The Lawson fit ``best`` (within ``threshold``) moved toward the plain least-squares
+    unknowns ``ls`` (values, gradients) as far as every error stays within the threshold
+    (:func:`_nearest_within`): the same points with a smaller RMS, where the Lawson weights
+    that bring the maximum down spread the error over the band (CUB valley 3 spacings wide,
+    0.5 % noise: see benchmarks/bench_creases.py)."""
     ids, tris, v1, g1, _ = best
     v0, g0 = ls
     r0, r1 = prep.residuals(v0, g0), prep.residuals(v1, g1)
-
-    def worst(t):
-        return float(np.abs(r1 + t * (r0 - r1)).max())
-
-    lo, hi = 0.0, 1.0                         # t: 0 the Lawson fit, 1 the least squares
-    if worst(hi) > threshold:
-        for _ in range(30):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if worst(mid) <= threshold else (lo, mid)
-        t = lo
-    else:
-        t = hi
-    grads = None if g1 is None else g1 + t * (g0 - g1)
-    return ids, tris, v1 + t * (v0 - v1), grads, worst(t)
+    t = _nearest_within(r0, r1, threshold)     # t: 0 the least squares, 1 the Lawson fit
+    grads = None if g1 is None else g0 + t * (g1 - g0)
+    return ids, tris, v0 + t * (v1 - v0), grads, float(np.abs(r0 + t * (r1 - r0)).max())
 
 
 def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold: float,
