@@ -10,9 +10,11 @@ Columns (all at 1 % of the z-range, LIN and CUB):
   plain     points of the plain interpolating greedy (Delaunay) on the denoised surface
   ours      points of the compact approximating fit at the same maximum error against the
             denoised surface (LIN: least-absolute-error vertex values within the band, a
-            linear program, on triangles that are Delaunay under the Hessian metric;
-            CUB: least squares Lawson-reweighted toward the minimax fit, Delaunay)
-  oursD     LIN: the same with Delaunay triangles (what the metric adds)
+            linear program, on triangles that are Delaunay under the Hessian metric,
+            then flipped to follow the data; CUB: least squares Lawson-reweighted toward
+            the minimax fit, Delaunay)
+  oursD     LIN: the same with Delaunay triangles (what the metric adds; the flips keep
+            the points)
   bound     LIN: asymptotic lower bound on the points of any LIN surface through the same
             outline ring with the same maximum error, from the denoised surface's Hessian
             (see lin_bound)

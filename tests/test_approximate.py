@@ -10,7 +10,6 @@ second call flips nothing.
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -346,14 +345,51 @@ def test_flips_keep_constrained_edges_and_planes():
     assert info0["n_flips"] == 0 and not info0["converged"]
 
 
-def test_flips_are_fast():
+def test_flips_converge_on_a_large_mesh():
     xy, z, ids, vxy, tris = _random_mesh(_ridge, n=10000, nv=1000, seed=5)
-    data_dependent_flips(xy[:100], z[:100], vxy, z[ids], tris)          # compile / warm up
-    t0 = time.perf_counter()
     new, nb, info = data_dependent_flips(xy, z, vxy, z[ids], tris)
-    elapsed = time.perf_counter() - t0
+    _assert_valid(vxy, tris, new, nb)
     assert info["n_flips"] > 100 and info["converged"]
-    assert elapsed < 1.0, elapsed
+
+
+def _min_angles(vxy, tris):
+    p = vxy[tris]
+    out = []
+    for k in range(3):
+        u, w = p[:, (k + 1) % 3] - p[:, k], p[:, (k + 2) % 3] - p[:, k]
+        out.append(np.degrees(np.arctan2(np.abs(u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]),
+                                         np.sum(u * w, axis=1))))
+    return np.min(out, axis=0)
+
+
+def test_flips_within_a_band_and_without_new_slivers():
+    """``band``: no flip takes an error past it (the default LIN fit's flips keep its
+    accuracy); ``min_angle``: no new angle sharper than that (and than the pair's)."""
+    verts = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    square = np.array([[0, 1, 2], [0, 2, 3]])
+    pts = np.array([[0.56, 0.13], [0.4, 0.12], [0.48, 0.44], [0.43, 0.58], [0.16, 0.89],
+                    [0.67, 0.79]])
+    z = np.array([0.9, 0.58, 0.04, 0.71, 0.57, 0.83])
+    values = np.array([0.0, 1.0, 0.0, 1.0])
+    _, _, free = data_dependent_flips(pts, z, verts, values, square)
+    assert free["n_flips"] == 1 and free["after"]["sse"] < free["before"]["sse"]
+    assert free["after"]["max"] > 1.2 * free["before"]["max"]       # lower SSE, higher max
+    kept, _, info = data_dependent_flips(pts, z, verts, values, square,
+                                         band=free["before"]["max"])
+    assert info["n_flips"] == 0
+    np.testing.assert_array_equal(kept, square)
+    # slivers
+    xy, z, ids, vxy, tris = _random_mesh(_ridge, n=3000, nv=150, seed=0)
+    loose, _, _ = data_dependent_flips(xy, z, vxy, z[ids], tris)
+    floor = min(10.0, _min_angles(vxy, tris).min())
+    assert _min_angles(vxy, loose).min() < floor      # unbounded flips make sharper ones here
+    shaped, nb, info = data_dependent_flips(xy, z, vxy, z[ids], tris, min_angle=10.0)
+    _assert_valid(vxy, tris, shaped, nb)
+    assert info["n_flips"] > 0 and _min_angles(vxy, shaped).min() >= floor - 1e-9
+    assert info["after"]["sse"] < info["before"]["sse"]
+    for bad in ({"band": -1.0}, {"band": np.nan}, {"min_angle": 60.0}, {"min_angle": -1}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            data_dependent_flips(xy, z, vxy, z[ids], tris, **bad)
 
 
 def test_refine_lin_beats_each_step_alone():

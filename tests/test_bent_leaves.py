@@ -49,7 +49,9 @@ def test_3d_distances_follow_the_curved_surface_of_a_lin_midrib_fit():
     are measured to. Regression: they were measured to the flat triangles between the mapped
     vertices, which cut across the arch: such points were up to 1.67 spacings (median 0.13)
     off it on sugarbeet_ando_2, and its LIN fit's 3D RMS read 0.94x the spacing (then 0.74x,
-    now 0.73x as its CUB fit's)."""
+    now 0.73x as its CUB fit's). What is left is the chord of the 4-times refined mesh: a
+    median of 0.021 spacings (max 0.24) with the data-dependent flips' longer triangles,
+    0.02 before them (measured)."""
     from leafsurf.fitting.fit import distances_3d
 
     fit = default_fit("sugarbeet_ando_2", "lin")
@@ -57,7 +59,7 @@ def test_3d_distances_follow_the_curved_surface_of_a_lin_midrib_fit():
     assert not default_fit("soybean_ando_1", "lin").curved_between_vertices
     on = fit.to_scan(fit.vertices[fit.triangles].mean(axis=1))
     d = distances_3d(fit, on) / fit.stats["median_spacing_3d"]
-    assert d.max() < 0.25 and np.median(d) < 0.02
+    assert d.max() < 0.25 and np.median(d) < 0.03
     assert fit.stats["rms_3d_over_spacing"] < 0.8
     with pytest.raises(ValueError, match="resolution: expected an integer >= 1"):
         fit.mesh(resolution=0)

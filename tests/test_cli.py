@@ -125,16 +125,23 @@ def test_fit_json_only(capsys):
 
 
 def test_fit_triangles_option(capsys):
-    """LIN with the denoised rule uses metric triangles unless told otherwise; the text
-    output says so, the JSON summary names them. (The text also says how many points lie
-    beyond the outline and are not fitted: here the sparse petiole strip.)"""
+    """LIN with the denoised rule uses metric triangles, then data-dependent flips, unless
+    told otherwise; the text output says so, the JSON summary names them. (The text also
+    says how many points lie beyond the outline and are not fitted: here the sparse petiole
+    strip.)"""
     scan = scan_path("sugarbeet_ando_3")
     assert main(["fit", scan, "--accuracy", "5%"]) == 0
     text = capsys.readouterr().out
-    assert "Hessian metric" in text
+    assert "Hessian metric, then" in text and "data-dependent edge flips" in text
     assert "131 points (4.4%) lie beyond the leaf's outline and were not fitted" in text
     assert main(["fit", scan, "--accuracy", "5%", "--triangles", "delaunay", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["triangles"] == "delaunay"
+    assert main(["fit", scan, "--accuracy", "5%", "--triangles", "metric"]) == 0
+    text = capsys.readouterr().out
+    assert "Hessian metric (anisotropic)" in text and "flips" not in text
+    assert main(["fit", scan, "--accuracy", "5%", "--method", "cub", "--triangles",
+                 "data"]) == 1
+    assert "triangles: 'data' only for LIN" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
         main(["fit", scan, "--triangles", "mesh"])
     assert exc.value.code == 2

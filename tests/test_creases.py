@@ -151,6 +151,28 @@ def test_default_fit_of_a_clean_crease_is_as_close_as_the_seed_rule(kind, noise,
     assert fit.n_points <= 1.05 * seed.n_points
 
 
+@pytest.mark.parametrize("kind, noise, method", [("valley2", 0.1, "lin"),
+                                                  ("valley3", 0.1, "lin"),
+                                                  ("valley3", 0.5, "cub")])
+def test_default_fit_of_a_noisy_crease_is_within_the_noise(kind, noise, method):
+    """Issue 20 asks the default 1 % fit of a noisy creased leaf to be at most 0.7x the noise
+    RMS off the true surface. Valley 3 wide missed it: LIN at 0.1 % noise 0.71x (valley 2
+    0.64x), the Delaunay triangles across the valley averaging it, and CUB at 0.5 % 0.72x,
+    the compact fit that only meets the maximum spreading its error over the band. With the
+    default LIN fit's data-dependent flips (``triangles='data'``) 0.65x (0.58x), with the
+    compact CUB fit's RMS limit on a creased scan (``COMPACT_RMS``) 0.54x (measured,
+    benchmarks/bench_creases.py)."""
+    from leafsurf.fitting.fit import fit_leaf
+
+    leaf = creased_leaf(kind, noise_percent=noise, seed=1)
+    fit = fit_leaf(leaf.points, accuracy="1%", method=method)
+    rms, _ = _fit_deviation(fit, leaf)
+    assert rms <= 0.7 * 0.01 * noise
+    assert fit.stats["max_error_denoised"] <= fit.stats["threshold"] * (1 + 1e-9)
+    assert (fit.extra["triangles"], fit.extra.get("n_flips", 0) > 0) == (
+        ("data", True) if method == "lin" else ("delaunay", False))
+
+
 def test_scan_line_offsets_of_a_real_maize_leaf_are_not_creases():
     """maize leaf1 (86k points scanned in lines about 1.5 spacings apart, each line a little
     offset from its neighbours): no line feature in its plane frame. (In the frame its

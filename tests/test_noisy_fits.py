@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull, cKDTree
 
+from leafsurf._errors import OptionError
 from leafsurf.fitting.denoise import denoise
 from leafsurf.fitting.fit import _lin_band_fit, _prefix_fit, fit_leaf, surface_errors
 from leafsurf.fitting.reduce import Reducer
@@ -56,7 +57,7 @@ def test_lin_compact_fit_meets_the_noisy_scan_targets(name):
     plain = fit_leaf(path, method="lin", accuracy="1%", approximate=False,
                      triangles="delaunay")
     s = ours.stats
-    assert ours.extra["triangles"] == "metric" and plain.extra["triangles"] == "delaunay"
+    assert ours.extra["triangles"] == "data" and plain.extra["triangles"] == "delaunay"
     assert s["max_error_denoised"] <= s["threshold"] * (1 + 1e-9)
     assert plain.stats["max_error_denoised"] <= s["threshold"] * (1 + 1e-9)
     assert s["rms_over_noise"] <= 1.1
@@ -75,6 +76,23 @@ def test_triangles_option():
     assert metric.stats["max_error"] <= metric.stats["threshold"] * (1 + 1e-9)
     with pytest.raises(ValueError, match="triangles: 'mesh' is not one of"):
         fit_leaf(path, triangles="mesh")
+    for opts in ({"method": "cub"}, {"rule": "max"}, {"compact": False}):
+        with pytest.raises(OptionError, match="triangles: 'data' only for LIN"):
+            fit_leaf(path, triangles="data", **opts)
+
+
+def test_data_dependent_flips_keep_the_points_and_the_band():
+    """The default LIN fit's flips (``triangles='data'``) against 'metric' alone: the same
+    points, every error against the denoised surface still within the accuracy, and the
+    RMS from it no larger."""
+    path = SCANS / "soybean_ando_4.xyz"
+    data = default_fit("soybean_ando_4", "lin")
+    metric = fit_leaf(path, method="lin", accuracy="1%", triangles="metric")
+    assert data.extra["triangles"] == "data" and data.extra["n_flips"] > 0
+    assert np.array_equal(data.vertex_source_index, metric.vertex_source_index)
+    assert not np.array_equal(np.sort(data.triangles, axis=1), np.sort(metric.triangles, axis=1))
+    assert data.stats["max_error_denoised"] <= data.stats["threshold"] * (1 + 1e-9)
+    assert data.stats["rms_error_denoised"] <= metric.stats["rms_error_denoised"]
 
 
 def test_noise_is_reported_as_rms_and_sigma():

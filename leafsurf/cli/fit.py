@@ -104,6 +104,9 @@ def _cmd_fit(args) -> int:
                      else f"frame: {reason}"))
         if fit.extra.get("triangles") == "metric":
             print("  triangles: Delaunay under the surface's Hessian metric (anisotropic)")
+        elif fit.extra.get("triangles") == "data":
+            print("  triangles: Delaunay under the surface's Hessian metric, then "
+                  f"{fit.extra.get('n_flips', 0)} data-dependent edge flips")
         print(f"  noise estimate: RMS {noise.get('rms', float('nan')):.4g}{u} "
               f"({noise.get('rms_percent', float('nan')):.2f}% of the z-range), robust sigma "
               f"{noise.get('sigma', float('nan')):.4g}{u} "
@@ -232,9 +235,11 @@ def register(sub) -> None:
                    "rule but 'max')")
     g.add_argument("--interpolate", dest="approximate", action="store_false",
                    help="vertices keep their sample heights")
-    f.add_argument("--triangles", choices=("auto", "delaunay", "metric"), default="auto",
-                   help="Delaunay, or Delaunay under the surface's Hessian metric (anisotropic "
-                        "triangles; default for LIN with the 'denoised' rule)")
+    f.add_argument("--triangles", choices=("auto", "delaunay", "metric", "data"), default="auto",
+                   help="Delaunay; Delaunay under the surface's Hessian metric (anisotropic "
+                        "triangles); or 'data': that metric, then edge flips that lower the "
+                        "error against the denoised surface within the accuracy (default for "
+                        "LIN with the 'denoised' rule)")
     f.add_argument("--initial", default=None, help=(
         "initial points: 'auto' (outline simplified to one point spacing), 'tol:T' "
         "(simplification tolerance, scan units), N (a count), or point indices / a file"))

@@ -849,6 +849,17 @@ def _plane_err(vxy, vz, a, b, c, x, y, zp):
     return abs(zp - ((1.0 - b1 - b2) * vz[a] + b1 * vz[b] + b2 * vz[c]))
 
 
+@njit(cache=True, inline="always")
+def _min_angle(vxy, a, b, c):
+    """The smallest interior angle of triangle (a, b, c), radians."""
+    best = np.pi
+    for (p, q, r) in ((a, b, c), (b, c, a), (c, a, b)):
+        ux, uy = vxy[q, 0] - vxy[p, 0], vxy[q, 1] - vxy[p, 1]
+        wx, wy = vxy[r, 0] - vxy[p, 0], vxy[r, 1] - vxy[p, 1]
+        best = min(best, np.arctan2(abs(ux * wy - uy * wx), ux * wx + uy * wy))
+    return best
+
+
 @njit(cache=True)
 def _tri_error(t, tv, vxy, vz, head, nxt, px, py, pz):
     """(sse, max) of the points of triangle t."""
@@ -890,8 +901,11 @@ def _side_of(vxy, a, d, x, y):
 
 @njit(cache=True)
 def _try_flip(t, k, vxy, vz, tv, tn, tc, px, py, pz, head, nxt, tsse, tmax, criterion,
-              rtol_area, rtol_gain, floor):
-    """Flip edge k of triangle t if that lowers the error; return the neighbour's slot or -1.
+              rtol_area, rtol_gain, floor, band, min_angle):
+    """Flip edge k of triangle t if that lowers the error, keeps every point's error
+    within ``band`` (or, where one was already past it, not above the quadrilateral's old
+    maximum) and makes no angle under ``min_angle`` (radians) sharper than the old pair's
+    sharpest; return the neighbour's slot or -1.
 
     Triangle t = (a, b, c) with edge k = (b, c) opposite a, neighbour u = (d, c, b) across
     it. The flip replaces them by t' = (a, b, d) and u' = (a, d, c), in the same slots.
@@ -933,6 +947,12 @@ def _try_flip(t, k, vxy, vz, tv, tn, tc, px, py, pz, head, nxt, tsse, tmax, crit
         new = max(m1, m2)
     if not (new < old - rtol_gain * old - floor):
         return -1
+    if max(m1, m2) > max(band, tmax[t], tmax[u]):
+        return -1
+    if min_angle > 0.0:                           # no new sliver (below min_angle, and
+        new_angle = min(_min_angle(vxy, a, b, d), _min_angle(vxy, a, d, c))
+        if new_angle < min(min_angle, _min_angle(vxy, a, b, c), _min_angle(vxy, d, c, b)):
+            return -1                             # sharper than the old pair's sharpest)
     # neighbours and constraint flags of the four outer edges
     jc = (j + 1) % 3                              # u = (d, c, b), rotated
     if tv[u, jc] != c:
@@ -978,7 +998,7 @@ def _try_flip(t, k, vxy, vz, tv, tn, tc, px, py, pz, head, nxt, tsse, tmax, crit
 
 @njit(cache=True)
 def _flip_passes(vxy, vz, tv, tn, tc, px, py, pz, head, nxt, tsse, tmax, criterion,
-                 max_passes, rtol_area, rtol_gain, floor):
+                 max_passes, rtol_area, rtol_gain, floor, band, min_angle):
     """Garland–Heckbert edge flips. Returns (flips, passes, converged).
 
     A pass sweeps every interior edge once; after each flip the four outer edges of the
@@ -1010,7 +1030,8 @@ def _flip_passes(vxy, vz, tv, tn, tc, px, py, pz, head, nxt, tsse, tmax, criteri
                     t = st[ns]
                     k = sk[ns]
                     u = _try_flip(t, k, vxy, vz, tv, tn, tc, px, py, pz, head, nxt, tsse,
-                                  tmax, criterion, rtol_area, rtol_gain, floor)
+                                  tmax, criterion, rtol_area, rtol_gain, floor, band,
+                                  min_angle)
                     if u < 0:
                         continue
                     nflip += 1
@@ -1049,6 +1070,7 @@ def _constraint_mask(triangles: np.ndarray, constrained) -> np.ndarray:
 
 def data_dependent_flips(xy, z, vertices_xy, values, triangles, neighbors=None, *,
                          constrained=None, max_passes: int = 10, criterion: str = "sse",
+                         band: float = np.inf, min_angle: float = 0.0,
                          ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Data-dependent triangulation of a LIN surface by edge flips (Garland & Heckbert).
 
@@ -1082,6 +1104,14 @@ def data_dependent_flips(xy, z, vertices_xy, values, triangles, neighbors=None, 
         Upper bound on the passes over all edges.
     criterion : {'sse', 'max'}
         The error a flip must lower.
+    band : float
+        No flip takes a point's vertical error above this (scan units; a quadrilateral
+        already past it may flip if its maximum does not rise): flips for a smaller RMS that
+        keep a fit within its accuracy. Default: no limit.
+    min_angle : float
+        Degrees: no flip makes a triangle with an angle under this that is sharper than
+        the sharpest angle of the two it replaces (no new slivers, which fold when the
+        leaf is bent). Default 0: any shape.
 
     Returns
     -------
@@ -1113,6 +1143,10 @@ def data_dependent_flips(xy, z, vertices_xy, values, triangles, neighbors=None, 
     crit = check_choice(criterion, "criterion", CRITERIA)
     if int(max_passes) != max_passes or max_passes < 0:
         raise ValueError(f"max_passes: expected an integer >= 0, got {max_passes!r}")
+    if not float(band) >= 0:
+        raise ValueError(f"band: expected a length >= 0, got {band!r}")
+    if not 0 <= float(min_angle) < 60:
+        raise ValueError(f"min_angle: expected degrees in [0, 60), got {min_angle!r}")
     ti, _, _ = locate_points(xy, vxy, tri, nb, outside="drop")
     inside = ti >= 0
     before = error_summary(np.where(inside, surface_residuals(
@@ -1128,7 +1162,8 @@ def data_dependent_flips(xy, z, vertices_xy, values, triangles, neighbors=None, 
     flips, passes, converged = _flip_passes(
         vxy, vz, tv, tn, tc, np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1]),
         z, head, nxt, np.zeros(m), np.zeros(m), _CRIT_SSE if crit == "sse" else _CRIT_MAX,
-        int(max_passes), tol.degenerate, _FLIP_RTOL, floor * floor if crit == "sse" else floor)
+        int(max_passes), tol.degenerate, _FLIP_RTOL, floor * floor if crit == "sse" else floor,
+        float(band), np.radians(float(min_angle)))
     r = np.full(len(z), np.nan)
     if np.any(inside):
         r[inside] = surface_residuals(xy[inside], z[inside], vxy, vz, tv, neighbors=tn,

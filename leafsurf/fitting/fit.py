@@ -390,7 +390,7 @@ def load_fit(path: str | os.PathLike) -> LeafFit:
 
 
 RULE_CHOICES = ("denoised", "max", "rms", "p99")
-TRIANGLE_CHOICES = ("auto", "delaunay", "metric")
+TRIANGLE_CHOICES = ("auto", "delaunay", "metric", "data")
 
 
 def _scan_name(scan) -> str | None:
@@ -488,12 +488,16 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         accuracy of it, those are kept instead (``extra['compact']`` False): a few more points,
         but a smaller RMS from the true surface (on clean creased leaves the compact fit's
         was 1.5-2.9x the seed rule's).
-    triangles : {'auto', 'delaunay', 'metric'}
+    triangles : {'auto', 'delaunay', 'metric', 'data'}
         How the selected points are triangulated: Delaunay, or Delaunay under the metric
         of the surface's Hessian (:func:`leafsurf.fitting.triangulation.lin_metric`: long triangles
         where the leaf is straight, short across its bends), which a LIN surface needs fewer
-        points with. ``'auto'``: ``'metric'`` for LIN with ``rule='denoised'`` (the Hessian
-        of the smooth surface), else Delaunay (the seed's; CUB's error is not governed by
+        points with; ``'data'`` (LIN with the compact fit only): that metric, then edges of
+        the final fit flipped where that lowers the squared error against the denoised
+        surface within the accuracy, the heights moved toward least squares in between
+        (:func:`_flipped_within`: a V-fold's crease becomes an edge; ``extra['n_flips']``).
+        ``'auto'``: ``'data'`` for LIN with ``rule='denoised'`` and the compact fit
+        (``'metric'`` without it), else Delaunay (the seed's; CUB's error is not governed by
         the Hessian, and measured it gains nothing).
     blade_only : bool
         Leave a scanned petiole out of a plane-frame fit too (found with
@@ -521,8 +525,6 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     rule = check_choice(rule, "rule", RULE_CHOICES)
     check_choice(frame, "frame", ("auto", "plane", "midrib"))
     triangles = check_choice(triangles, "triangles", TRIANGLE_CHOICES)
-    if triangles == "auto":
-        triangles = "metric" if method == "lin" and rule == "denoised" else "delaunay"
     acc = parse_accuracy(accuracy)
     parse_initial(initial)                   # (checked before the work)
     k = check_count(k, "k")
@@ -536,6 +538,13 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     if compact and rule != "denoised":
         raise OptionError("compact: only with rule='denoised' (the maximum against a smooth "
                          "surface is what the shortened fit keeps)")
+    if triangles == "auto":
+        triangles = (("data" if compact else "metric") if method == "lin" and rule == "denoised"
+                     else "delaunay")
+    if triangles == "data" and not (method == "lin" and compact):
+        raise OptionError("triangles: 'data' only for LIN with the compact fit of "
+                          "rule='denoised' (its flips keep the maximum against the denoised "
+                          "surface within the accuracy)")
     cloud = _as_cloud(scan, units=units, columns=columns)
     source_index = np.arange(len(cloud))
     cleaning = None
@@ -739,7 +748,7 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
         gradients = local_quadratic_gradients(xy, target, xy, k=gradient_neighbors)
     # (the metric at the points the greedy inserts, computed as it inserts them: the same
     # tensors as lin_metric's over all points: 11 s of CPU on a 10^6-point leaf, at load 5)
-    metric = LinMetric(xy, target) if triangles == "metric" else None
+    metric = LinMetric(xy, target) if triangles in ("metric", "data") else None
     # a flat leaf's z-range is rounding noise: never ask for less than that
     extent = float(np.ptp(xy, axis=0).max())
     threshold = max(accuracy * z_range, tol.degenerate * extent)
@@ -765,7 +774,10 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
                                    "triangles": triangles,
                                    "petiole": petiole})
     if compact:
-        fit = _compact_or_least_squares(fit, red, xy, target, threshold, noise.sigma)
+        fit = _compact_or_least_squares(fit, red, xy, target, threshold, noise.sigma,
+                                        creased=n_crease > 0)
+        if triangles == "data":
+            fit = _flipped_within(fit, xy, target, threshold)
     elif approximate:
         fit = _approximate(fit, xy, z)
     fit = _with_error_stats(fit, xy, z, target if rule == "denoised" else None)
@@ -1246,10 +1258,11 @@ def _lin_prefix_exact(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray,
 
 
 def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
-             threshold: float) -> LeafFit:
+             threshold: float, rms_limit: float = np.inf) -> LeafFit:
     """The shortest prefix of the greedy order whose approximating fit meets ``threshold``
     (bisection on the prefix length; the error is nearly monotone in it), LIN without the
-    vertices it then does not need, as a LeafFit.
+    vertices it then does not need, as a LeafFit. CUB: its RMS error must also be within
+    ``rms_limit`` (unless even all the greedy's points miss that).
 
     LIN: each step of the bisection is decided by the exact solver
     (:func:`_lin_prefix_exact`), HiGHS only where that cannot decide; the chosen prefix's
@@ -1270,9 +1283,20 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
         # band allows, a few vector operations, so the chosen prefix's fit is final)
         cand = _prefix_fit(red, n, xy, target, fit.method, threshold,
                            refine=fit.method != "lin", hulls=hulls)
-        return cand[4] <= threshold, cand, False
+        return cand[4] <= threshold and (limit == np.inf or rms(cand) <= limit), cand, False
 
+    def rms(cand) -> float:
+        """The RMS error of a CUB prefix fit against ``target``."""
+        from .approximate import surface_residuals
+        ids, tris, values, grads, _ = cand
+        r = surface_residuals(xy, target, red.xy[ids], values, tris, method="cub",
+                              gradients=grads)
+        return float(np.sqrt(np.mean(r * r)))
+
+    limit = np.inf                   # (the RMS limit, once all the greedy's points meet it)
     ok, best, best_exact = meets(hi)
+    if ok and fit.method == "cub" and rms_limit < np.inf and rms(best) <= rms_limit:
+        limit = rms_limit
     if not ok:
         # least squares does not meet the maximum with all the greedy's points: keep the
         # interpolating fit, which does
@@ -1320,21 +1344,77 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
 #: one point more. The eight shared scans' sigmas are 0.8-4.3 % of the z-range: at 1 % they keep the
 #: compact fit.
 CLEAN_NOISE = 0.25
+#: on a scan with creases (the denoised surface keeps line features, ``n_crease_points`` > 0),
+#: the compact CUB fit's RMS error against the denoised surface at most this fraction of the
+#: robust noise sigma. A C1 surface rounds a crease, and the shortest prefix that meets the
+#: maximum spreads its error over the band: valley 3 spacings wide at 0.5 % noise, RMS from
+#: the true surface 0.72x the noise's with the maximum alone, 0.54x with this (1,157 -> 1,376
+#: points). Not on scans without creases: sugarbeet_ando_1's CUB fit is at 0.48 of sigma, and
+#: 0.3 would take it from 50 to 60 points (measured, ``python benchmarks/bench_creases.py``)
+COMPACT_RMS = 0.3
 
 
 def _compact_or_least_squares(fit: LeafFit, red: Reducer, xy: np.ndarray,
                               target: np.ndarray, threshold: float,
-                              sigma: float) -> LeafFit:
+                              sigma: float, creased: bool = False) -> LeafFit:
     """The default rule's fit: on a scan clean for the accuracy (robust noise ``sigma`` at
     most :data:`CLEAN_NOISE` x ``threshold``) the greedy's points with the heights (and CUB
     gradients) of least squares against the denoised ``target``, if every error against it
     is within ``threshold``; else the compact fit (:func:`_compact`). ``extra['compact']``
-    says which."""
+    says which (the compact CUB fit on a scan with creases also keeps its RMS error within
+    :data:`COMPACT_RMS` x ``sigma``)."""
     if sigma <= CLEAN_NOISE * threshold:
         ls = _approximate(fit, xy, target)
         if np.abs(surface_errors(ls, xy, target)).max() <= threshold:
             return dataclasses.replace(ls, extra=dict(ls.extra, compact=False))
-    return _compact(fit, red, xy, target, threshold)
+    limit = COMPACT_RMS * sigma if creased and fit.method == "cub" else np.inf
+    return _compact(fit, red, xy, target, threshold, rms_limit=limit)
+
+
+#: rounds of (data-dependent flips, heights toward least squares) of the LIN default fit
+#: (:func:`_flipped_within`): valley 3 spacings wide at 0.1 % noise flips 140, 16, 2 and 1
+#: edges in its four; the eight shared scans flip 5-28 in the first, none in the second; the
+#: flips take 3-25 ms a round (measured)
+FLIP_ROUNDS = 4
+#: degrees: the flips make no triangle with a sharper angle than this unless the pair they
+#: replace had one as sharp. Without it the V-fold at 0.1 % noise came to 0.21x the noise
+#: RMS from its truth, but through slivers of 0.02-0.3 degrees (three points along the
+#: crease or a margin), and soybean_ando_1's LIN template at 5 % (slivers of 0.9 degrees)
+#: crossed itself 1-4 times bent by 150-180 degrees (tests/test_instance.py). With 5: no
+#: crossing, the V-fold 1.27x (1.33x without flips), valley 3 wide 0.65x (0.71x; measured)
+FLIP_MIN_ANGLE = 5.0
+
+
+def _flipped_within(fit: LeafFit, xy: np.ndarray, target: np.ndarray,
+                    threshold: float) -> LeafFit:
+    """The LIN fit with a data-dependent triangulation of its points: edge flips that lower
+    the sum of squared errors against the denoised ``target`` and keep every error within
+    ``threshold`` (:func:`leafsurf.fitting.approximate.data_dependent_flips`), alternated
+    with the heights moved toward the least-squares ones on the new triangles as far as the
+    threshold allows (:func:`_nearest_within`). Same points, same maximum bound, a smaller
+    RMS: a Delaunay triangle that straddles a crease (a V-fold's midrib) averages it away,
+    flipped, the crease becomes an edge."""
+    from .approximate import data_dependent_flips, fit_vertex_values, surface_residuals
+
+    vxy = fit.vertices[:, :2]
+    values, tris = fit.vertices[:, 2], fit.triangles
+    n_flips = 0
+    for _ in range(FLIP_ROUNDS):
+        tris, nb, info = data_dependent_flips(xy, target, vxy, values, tris, band=threshold,
+                                              min_angle=FLIP_MIN_ANGLE)
+        n_flips += info["n_flips"]
+        if not info["n_flips"]:
+            break
+        ls, _ = fit_vertex_values(xy, target, vxy, tris, initial_values=values, neighbors=nb,
+                                  outside="project")
+        r_ls, r_ok = (surface_residuals(xy, target, vxy, v, tris, neighbors=nb)
+                      for v in (ls, values))
+        t = _nearest_within(r_ls, r_ok, threshold)     # 0: the least squares, 1: as it was
+        values = ls + t * (values - ls)
+    v = fit.vertices.copy()
+    v[:, 2] = values
+    return dataclasses.replace(fit, vertices=v, triangles=np.asarray(tris, np.int64),
+                               extra=dict(fit.extra, n_flips=int(n_flips)))
 
 
 def surface_errors(fit: LeafFit, xy: np.ndarray, z: np.ndarray) -> np.ndarray:
