@@ -35,7 +35,8 @@ def _fit_summary(args, fit) -> dict:
     reason = cli_wording(fit.extra.get("frame_reason", ""))
     return {"scan": args.scan, "method": fit.method, "rule": fit.rule,
             "accuracy": fit.accuracy, "units": fit.units,
-            "triangles": fit.extra.get("triangles"), **fit.stats,
+            "triangles": fit.extra.get("triangles"), "n_flips": fit.extra.get("n_flips"),
+            **fit.stats,
             "frame": {"name": "midrib" if hasattr(fit.frame, "midrib") else "plane",
                       "reason": reason},
             "noise": fit.extra.get("noise"), "petiole": fit.extra.get("petiole"),

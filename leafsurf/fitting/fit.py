@@ -495,7 +495,8 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         points with; ``'data'`` (LIN with the compact fit only): that metric, then edges of
         the final fit flipped where that lowers the squared error against the denoised
         surface within the accuracy, the heights moved toward least squares in between
-        (:func:`_flipped_within`: a V-fold's crease becomes an edge; ``extra['n_flips']``).
+        (:func:`_flipped_within`: a valley's walls come to lie along edges;
+        ``extra['n_flips']``).
         ``'auto'``: ``'data'`` for LIN with ``rule='denoised'`` and the compact fit
         (``'metric'`` without it), else Delaunay (the seed's; CUB's error is not governed by
         the Hessian, and measured it gains nothing).
@@ -1349,8 +1350,9 @@ CLEAN_NOISE = 0.25
 #: robust noise sigma. A C1 surface rounds a crease, and the shortest prefix that meets the
 #: maximum spreads its error over the band: valley 3 spacings wide at 0.5 % noise, RMS from
 #: the true surface 0.72x the noise's with the maximum alone, 0.54x with this (1,157 -> 1,376
-#: points). Not on scans without creases: sugarbeet_ando_1's CUB fit is at 0.48 of sigma, and
-#: 0.3 would take it from 50 to 60 points (measured, ``python benchmarks/bench_creases.py``)
+#: points; ``python benchmarks/bench_creases.py``). Not on scans without creases:
+#: sugarbeet_ando_1's CUB fit at 1 % is at 0.48 of sigma, and 0.3 would take it from 50 to 60
+#: points (measured with the limit on every scan)
 COMPACT_RMS = 0.3
 
 
@@ -1392,8 +1394,8 @@ def _flipped_within(fit: LeafFit, xy: np.ndarray, target: np.ndarray,
     ``threshold`` (:func:`leafsurf.fitting.approximate.data_dependent_flips`), alternated
     with the heights moved toward the least-squares ones on the new triangles as far as the
     threshold allows (:func:`_nearest_within`). Same points, same maximum bound, a smaller
-    RMS: a Delaunay triangle that straddles a crease (a V-fold's midrib) averages it away,
-    flipped, the crease becomes an edge."""
+    RMS: a Delaunay triangle that straddles a crease averages it away; flipped, the crease
+    runs along edges, as far as no flip makes a sliver (:data:`FLIP_MIN_ANGLE`)."""
     from .approximate import data_dependent_flips, fit_vertex_values, surface_residuals
 
     vxy = fit.vertices[:, :2]
