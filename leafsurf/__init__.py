@@ -17,13 +17,13 @@ imported on first use, so ``import leafsurf`` is cheap.
 """
 
 from ._errors import (FittingError, FormatError, LeafsurfError, LimitError,
-                      MissingDependencyError, NotFoundError, NumericalWarning, ScanReadError,
-                      SkippedScanWarning)
+                      MissingDependencyError, NotFoundError, NumericalWarning, OptionError,
+                      ScanReadError, SkippedScanWarning)
 from ._lazy import attach as _attach
 
 __version__ = "0.1.0"
 
-_ERRORS = ["LeafsurfError", "ScanReadError", "FormatError", "FittingError",
+_ERRORS = ["LeafsurfError", "OptionError", "ScanReadError", "FormatError", "FittingError",
            "MissingDependencyError", "NotFoundError", "LimitError", "NumericalWarning",
            "SkippedScanWarning"]
 

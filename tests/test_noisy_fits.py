@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull, cKDTree
 
-from leafsurf._errors import OptionError
+from leafsurf import OptionError
 from leafsurf.fitting.denoise import denoise
 from leafsurf.fitting.fit import _lin_band_fit, _prefix_fit, fit_leaf, surface_errors
 from leafsurf.fitting.reduce import Reducer
