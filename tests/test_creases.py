@@ -137,9 +137,9 @@ def test_default_fit_of_a_clean_crease_is_as_close_as_the_seed_rule(kind, noise,
     rule keeps the greedy's points with least-squares heights (``extra['compact']`` False):
     issue 20 asks its RMS from the true surface to be within 10 % of the seed rule's on
     clean data (the compact fit's was 1.5-2.9x), its maximum within 3x the accuracy.
-    Measured (benchmarks/bench_creases.py), clean: RMS 0.2-0.97x the seed's, maximum
-    0.29-0.79 %, at most one point more; at 0.1 % noise (sigma a tenth of the accuracy) the
-    V-fold's RMS 0.17-0.83x the seed's."""
+    Measured (benchmarks/bench_creases.py, LIN with its data-dependent flips), clean: RMS
+    0.15-0.86x the seed's, maximum 0.29-0.76 %, at most one point more; at 0.1 % noise
+    (sigma a tenth of the accuracy) the V-fold's RMS 0.16-0.81x the seed's."""
     from leafsurf.fitting.fit import fit_leaf
 
     leaf = creased_leaf(kind, noise_percent=noise, seed=1)

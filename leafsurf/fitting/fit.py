@@ -1341,9 +1341,9 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
 #: and their heights of least squares against the denoised surface are kept when they stay
 #: within the threshold of it. On the creased synthetic strap leaves
 #: (``python benchmarks/bench_creases.py``) the compact fit's RMS from the true surface was
-#: 1.5-2.9x the seed rule's on clean data; the least-squares fit's is 0.2-0.97x with at most
-#: one point more. The eight shared scans' sigmas are 0.8-4.3 % of the z-range: at 1 % they keep the
-#: compact fit.
+#: 1.5-2.9x the seed rule's on clean data; the least-squares fit's (LIN with its flips) is
+#: 0.15-0.86x with at most one point more. The eight shared scans' sigmas are 0.8-4.3 % of the
+#: z-range: at 1 % they keep the compact fit.
 CLEAN_NOISE = 0.25
 #: on a scan with creases (the denoised surface keeps line features, ``n_crease_points`` > 0),
 #: the compact CUB fit's RMS error against the denoised surface at most this fraction of the
