@@ -1396,7 +1396,7 @@ def _flipped_within(fit: LeafFit, xy: np.ndarray, target: np.ndarray,
     threshold allows (:func:`_nearest_within`). Same points, same maximum bound, a smaller
     RMS: a Delaunay triangle that straddles a crease averages it away; flipped, the crease
     runs along edges, as far as no flip makes a sliver (:data:`FLIP_MIN_ANGLE`)."""
-    from .approximate import data_dependent_flips, fit_vertex_values, surface_residuals
+    from .approximate import _ls_setup, _ls_solve, data_dependent_flips
 
     vxy = fit.vertices[:, :2]
     values, tris = fit.vertices[:, 2], fit.triangles
@@ -1407,11 +1407,12 @@ def _flipped_within(fit: LeafFit, xy: np.ndarray, target: np.ndarray,
         n_flips += info["n_flips"]
         if not info["n_flips"]:
             break
-        ls, _ = fit_vertex_values(xy, target, vxy, tris, initial_values=values, neighbors=nb,
-                                  outside="project")
-        r_ls, r_ok = (surface_residuals(xy, target, vxy, v, tris, neighbors=nb)
-                      for v in (ls, values))
-        t = _nearest_within(r_ls, r_ok, threshold)     # 0: the least squares, 1: as it was
+        # (the points located once for the solve and both residuals, as the compact fit does)
+        prep = _ls_setup(xy, target, vxy, tris, initial_values=values, neighbors=nb,
+                         outside="project")
+        ls, _ = _ls_solve(prep)
+        # t: 0 the least squares, 1 the values as they were (within the band)
+        t = _nearest_within(prep.residuals(ls), prep.residuals(values), threshold)
         values = ls + t * (values - ls)
     v = fit.vertices.copy()
     v[:, 2] = values
