@@ -1146,22 +1146,23 @@ def _prefix_fit(red: Reducer, n: int, xy: np.ndarray, target: np.ndarray, method
         weights = weights * res
         weights = weights / weights.mean() + 1e-3
     if refine and threshold is not None and best[4] <= threshold:
-        best = _toward_least_squares(prep, first, best, threshold)
+        # (the Lawson weights that bring the maximum down spread the error over the band:
+        # CUB valley 3 spacings wide, 0.5 % noise, benchmarks/bench_creases.py)
+        best = (ids, tris0, *_toward_least_squares(prep, first, best[2:4], threshold))
     return best
 
 
-def _toward_least_squares(prep, ls, best, threshold: float):
-    """The Lawson fit ``best`` (within ``threshold``) moved toward the plain least-squares
-    unknowns ``ls`` (values, gradients) as far as every error stays within the threshold
-    (:func:`_nearest_within`): the same points with a smaller RMS, where the Lawson weights
-    that bring the maximum down spread the error over the band (CUB valley 3 spacings wide,
-    0.5 % noise: see benchmarks/bench_creases.py)."""
-    ids, tris, v1, g1, _ = best
-    v0, g0 = ls
+def _toward_least_squares(prep, ls, ok, threshold: float):
+    """Unknowns ``ok`` (values, gradients or None; every error within ``threshold``) moved
+    toward the plain least-squares ones ``ls`` as far as every error stays within it
+    (:func:`_nearest_within`), on the problem ``prep`` (made by
+    :func:`leafsurf.fitting.approximate._ls_setup`): the same points with a smaller RMS.
+    Returns (values, gradients, max |error|)."""
+    (v0, g0), (v1, g1) = ls, ok
     r0, r1 = prep.residuals(v0, g0), prep.residuals(v1, g1)
-    t = _nearest_within(r0, r1, threshold)     # t: 0 the least squares, 1 the Lawson fit
+    t = _nearest_within(r0, r1, threshold)     # t: 0 the least squares, 1 as they were
     grads = None if g1 is None else g0 + t * (g1 - g0)
-    return ids, tris, v0 + t * (v1 - v0), grads, float(np.abs(r0 + t * (r1 - r0)).max())
+    return v0 + t * (v1 - v0), grads, float(np.abs(r0 + t * (r1 - r0)).max())
 
 
 def _decimated(red: Reducer, best, xy: np.ndarray, target: np.ndarray, threshold: float,
@@ -1393,9 +1394,9 @@ def _flipped_within(fit: LeafFit, xy: np.ndarray, target: np.ndarray,
     the sum of squared errors against the denoised ``target`` and keep every error within
     ``threshold`` (:func:`leafsurf.fitting.approximate.data_dependent_flips`), alternated
     with the heights moved toward the least-squares ones on the new triangles as far as the
-    threshold allows (:func:`_nearest_within`). Same points, same maximum bound, a smaller
-    RMS: a Delaunay triangle that straddles a crease averages it away; flipped, the crease
-    runs along edges, as far as no flip makes a sliver (:data:`FLIP_MIN_ANGLE`)."""
+    threshold allows (:func:`_toward_least_squares`). Same points, same maximum bound, a
+    smaller RMS: a Delaunay triangle that straddles a crease averages it away; flipped, the
+    crease runs along edges, as far as no flip makes a sliver (:data:`FLIP_MIN_ANGLE`)."""
     from .approximate import _ls_setup, _ls_solve, data_dependent_flips
 
     vxy = fit.vertices[:, :2]
@@ -1407,13 +1408,9 @@ def _flipped_within(fit: LeafFit, xy: np.ndarray, target: np.ndarray,
         n_flips += info["n_flips"]
         if not info["n_flips"]:
             break
-        # (the points located once for the solve and both residuals, as the compact fit does)
         prep = _ls_setup(xy, target, vxy, tris, initial_values=values, neighbors=nb,
                          outside="project")
-        ls, _ = _ls_solve(prep)
-        # t: 0 the least squares, 1 the values as they were (within the band)
-        t = _nearest_within(prep.residuals(ls), prep.residuals(values), threshold)
-        values = ls + t * (values - ls)
+        values, _, _ = _toward_least_squares(prep, _ls_solve(prep), (values, None), threshold)
     v = fit.vertices.copy()
     v[:, 2] = values
     return dataclasses.replace(fit, vertices=v, triangles=np.asarray(tris, np.int64),
