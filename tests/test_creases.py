@@ -151,7 +151,8 @@ def test_default_fit_of_a_clean_crease_is_as_close_as_the_seed_rule(kind, noise,
     assert fit.n_points <= 1.05 * seed.n_points
 
 
-@pytest.mark.parametrize("kind, noise, method", [("valley2", 0.1, "lin"),
+@pytest.mark.parametrize("kind, noise, method", [("vfold", 0.1, "lin"),
+                                                  ("valley2", 0.1, "lin"),
                                                   ("valley3", 0.1, "lin"),
                                                   ("valley3", 0.5, "cub")])
 def test_default_fit_of_a_noisy_crease_is_within_the_noise(kind, noise, method):
@@ -161,7 +162,10 @@ def test_default_fit_of_a_noisy_crease_is_within_the_noise(kind, noise, method):
     the compact fit that only meets the maximum spreading its error over the band. With the
     default LIN fit's data-dependent flips (``triangles='data'``) 0.65x (0.58x), with the
     compact CUB fit's RMS limit on a creased scan (``COMPACT_RMS``) 0.54x (measured,
-    benchmarks/bench_creases.py)."""
+    benchmarks/bench_creases.py). At 0.1 % noise the V-fold was 1.27x with the flips alone
+    and valley 2 and 3 0.58x and 0.65x; the greedy going on past the accuracy until the
+    least squares is within half the noise sigma of the denoised surface (``CREASE_RMS``)
+    takes them to 0.29x, 0.36x and 0.35x."""
     from leafsurf.fitting.fit import fit_leaf
 
     leaf = creased_leaf(kind, noise_percent=noise, seed=1)
@@ -171,6 +175,8 @@ def test_default_fit_of_a_noisy_crease_is_within_the_noise(kind, noise, method):
     assert fit.stats["max_error_denoised"] <= fit.stats["threshold"] * (1 + 1e-9)
     assert (fit.extra["triangles"], fit.extra.get("n_flips", 0) > 0) == (
         ("data", True) if method == "lin" else ("delaunay", False))
+    # (0.1 % noise is about a tenth of the threshold: the scan is clean for the accuracy)
+    assert (fit.extra["crease_rounds"] > 0) == (noise == 0.1)
 
 
 def test_scan_line_offsets_of_a_real_maize_leaf_are_not_creases():

@@ -151,6 +151,21 @@ def test_done_and_step_when_nothing_to_do():
     assert r.n_vertices == len(r.ring)
 
 
+@pytest.mark.parametrize("method", ["lin", "cub"])
+def test_run_to_goes_on_as_one_run_to_the_smaller_threshold(method):
+    """``run_to`` lowers the threshold and goes on from where the greedy stopped: the same
+    insertions, in the same order, as one run to the smaller threshold (the default rule's
+    greedy goes on so on creased scans)."""
+    once = _reducer("ovate", "grooved", method, acc=0.005).run()
+    r = _reducer("ovate", "grooved", method, acc=0.01).run()
+    n = r.n_vertices
+    r.run_to(0.5 * r.threshold)
+    assert r.n_vertices > n and r.max_error <= r.threshold
+    np.testing.assert_array_equal(r.inserted, once.inserted)
+    with pytest.raises(ValueError, match="threshold: must be finite and between 0"):
+        r.run_to(2 * r.threshold)
+
+
 @pytest.mark.parametrize("k", [1, 7])
 @pytest.mark.parametrize("budget_extra", [1, 50, 123])
 def test_max_points_budget(k, budget_extra):

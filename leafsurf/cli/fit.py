@@ -41,6 +41,7 @@ def _fit_summary(args, fit) -> dict:
                       "reason": reason},
             "noise": fit.extra.get("noise"), "petiole": fit.extra.get("petiole"),
             "crease_points": fit.extra.get("n_crease_points", 0),
+            "crease_rounds": fit.extra.get("crease_rounds", 0),
             "base_ambiguous": "AMBIGUOUS" in reason,
             "output": args.output, "report": args.report}
 
@@ -108,6 +109,10 @@ def _cmd_fit(args) -> int:
         elif fit.extra.get("triangles") == "data":
             print("  triangles: Delaunay under the surface's Hessian metric, then "
                   f"{fit.extra.get('n_flips', 0)} data-dependent edge flips")
+        if fit.extra.get("crease_rounds"):
+            print(f"  creases: the greedy went on {fit.extra['crease_rounds']} round(s) past "
+                  "the accuracy, until the fit's RMS error against the denoised surface was "
+                  "within half the noise sigma")
         print(f"  noise estimate: RMS {noise.get('rms', float('nan')):.4g}{u} "
               f"({noise.get('rms_percent', float('nan')):.2f}% of the z-range), robust sigma "
               f"{noise.get('sigma', float('nan')):.4g}{u} "

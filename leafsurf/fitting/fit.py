@@ -757,6 +757,10 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
     red = Reducer(xy, target, ring, method=method, gradients=gradients, threshold=threshold,
                   rule=core_rule, k=k, max_points=max_points,
                   metric=metric).run(progress=progress)
+    crease_rounds = 0
+    crease_limit = _crease_rms_limit(n_crease > 0, noise.sigma, threshold) if compact else None
+    if crease_limit is not None:
+        crease_rounds = _greedy_for_creases(red, xy, target, threshold, crease_limit)
     fit = _fit_from_reducer(red, frame=fr, method=method, rule=rule, accuracy=accuracy,
                             z_range=z_range, threshold=threshold, source_index=source_index,
                             outline=outline, cloud=cloud, cleaning=cleaning, raw=z,
@@ -770,6 +774,7 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
                                    "spacing": noise.spacing,
                                    "n_merged": int(len(local) - len(first)),
                                    "n_crease_points": n_crease,
+                                   "crease_rounds": crease_rounds,
                                    "n_outside_outline": n_excluded,
                                    "approximate": bool(approximate),
                                    "triangles": triangles,
@@ -1372,6 +1377,65 @@ def _compact_or_least_squares(fit: LeafFit, red: Reducer, xy: np.ndarray,
             return dataclasses.replace(ls, extra=dict(ls.extra, compact=False))
     limit = COMPACT_RMS * sigma if creased and fit.method == "cub" else np.inf
     return _compact(fit, red, xy, target, threshold, rms_limit=limit)
+
+
+#: on a scan with creases that is clean for the accuracy (robust noise sigma at most
+#: :data:`CLEAN_NOISE` x the threshold), the default rule's greedy goes on past the threshold
+#: until the least-squares fit of its points has an RMS error against the denoised surface
+#: of at most this fraction of sigma (:func:`_greedy_for_creases`). A fit that meets the
+#: maximum spreads its error along a crease: the V-fold strap at 0.1 % noise, LIN at 1 %,
+#: was 1.27x the noise RMS from its true surface with the greedy's 58 points, 0.29x with 79
+#: (valley 2 and 3 spacings wide: 0.58x and 0.65x before, 0.36x and 0.35x with 545 and 560
+#: points instead of 466 and 422; valley 3 wide CUB 0.61x -> 0.52x, 1,449 -> 1,593 points;
+#: ``python benchmarks/bench_creases.py``)
+CREASE_RMS = 0.5
+#: ... where that RMS error, ``CREASE_RMS x sigma``, is at least this fraction of the
+#: threshold: below it the noise is too small to matter at the accuracy (a clean scan's
+#: sigma is near 0), the greedy's points are kept, and the rounds needed are bounded
+#: (:data:`_CREASE_SHRINK`)
+CREASE_RMS_FLOOR = 0.04
+#: the greedy's threshold shrinks by this factor a round: with :data:`CREASE_RMS_FLOOR`, at
+#: most 20 rounds (a fit's RMS error is at most its maximum)
+_CREASE_SHRINK = 0.85
+
+
+def _crease_rms_limit(creased: bool, sigma: float, threshold: float) -> float | None:
+    """The RMS error against the denoised surface that the default rule's points must allow
+    on this scan (:data:`CREASE_RMS`), or None where the greedy's points are kept."""
+    limit = CREASE_RMS * sigma
+    if creased and sigma <= CLEAN_NOISE * threshold and limit >= CREASE_RMS_FLOOR * threshold:
+        return limit
+    return None
+
+
+def _greedy_for_creases(red: Reducer, xy: np.ndarray, target: np.ndarray, threshold: float,
+                        limit: float) -> int:
+    """Run the greedy ``red`` on past ``threshold`` (a smaller threshold each round) until
+    the least squares of its points against the denoised ``target`` (heights, CUB also
+    gradients) has an RMS error of at most ``limit`` (:func:`_crease_rms_limit`), or the
+    greedy is done. Returns the rounds run (0: the greedy's points already met it; the
+    caller fits the points it leaves again)."""
+    from .approximate import fit_vertex_values, surface_residuals
+
+    t, rounds = threshold, 0
+    while True:
+        verts = red.vertices
+        remap = np.full(len(red.xy), -1, np.int64)
+        remap[verts] = np.arange(len(verts))
+        tris = remap[red.triangles]
+        grads = None if red.method == "lin" else red.gradients[verts]
+        values, grads = fit_vertex_values(xy, target, red.xy[verts], tris, method=red.method,
+                                          gradients=grads, initial_values=red.z[verts],
+                                          outside="project")
+        r = surface_residuals(xy, target, red.xy[verts], values, tris, method=red.method,
+                              gradients=grads)
+        if np.sqrt(np.mean(r * r)) <= limit or t <= limit:
+            return rounds
+        t *= _CREASE_SHRINK
+        red.run_to(t)
+        rounds += 1
+        if red.max_error > t:          # the point budget is spent, or no point is left
+            return rounds
 
 
 #: rounds of (data-dependent flips, heights toward least squares) of the LIN default fit

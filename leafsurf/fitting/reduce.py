@@ -387,6 +387,17 @@ class Reducer:
             self._record_p99()
         return self
 
+    def run_to(self, threshold: float, *, progress=None) -> "Reducer":
+        """Lower the stop rule's threshold to ``threshold`` and :meth:`run` on from where the
+        greedy stopped (the points inserted so far stay, in their order). Returns self."""
+        threshold = float(threshold)
+        if not (np.isfinite(threshold) and 0 <= threshold <= self.threshold):
+            raise ValueError(f"threshold: must be finite and between 0 and the current "
+                             f"{self.threshold}, got {threshold}")
+        self.threshold = threshold
+        self.F[_tin.F_THR] = threshold
+        return self.run(progress=progress)
+
     def insert(self, p: int) -> bool:
         """Insert data point ``p`` as a vertex now, whatever its error (False if it cannot
         be: already a vertex, or blocked outside the outline)."""
