@@ -903,10 +903,7 @@ def _choose_frame(points: np.ndarray, frame: str, base, neighbours=None):
 
 def _fit_from_reducer(red: Reducer, *, frame, method, rule, accuracy, z_range, threshold,
                       source_index, outline, cloud, cleaning, raw, extra) -> LeafFit:
-    verts = red.vertices
-    remap = np.full(len(red.xy), -1, np.int64)
-    remap[verts] = np.arange(len(verts))
-    tris = remap[red.triangles]
+    verts, tris = red.vertices, red.vertex_triangles
     xyz = np.column_stack([red.xy[verts], red.z[verts]])
     grads = None if method == "lin" else red.gradients[verts]
     stats = {
@@ -1419,10 +1416,7 @@ def _greedy_for_creases(red: Reducer, xy: np.ndarray, target: np.ndarray, thresh
 
     t, rounds = threshold, 0
     while True:
-        verts = red.vertices
-        remap = np.full(len(red.xy), -1, np.int64)
-        remap[verts] = np.arange(len(verts))
-        tris = remap[red.triangles]
+        verts, tris = red.vertices, red.vertex_triangles
         grads = None if red.method == "lin" else red.gradients[verts]
         values, grads = fit_vertex_values(xy, target, red.xy[verts], tris, method=red.method,
                                           gradients=grads, initial_values=red.z[verts],

@@ -440,6 +440,15 @@ class Reducer:
         return self.perm[self.tv[: self.S[_tin.S_NTRI]]]
 
     @property
+    def vertex_triangles(self) -> np.ndarray:
+        """(m, 3) int: :attr:`triangles` as indices into :attr:`vertices` (a mesh of the
+        selected points alone)."""
+        verts = self.vertices
+        remap = np.full(len(self.xy), -1, np.int64)
+        remap[verts] = np.arange(len(verts))
+        return remap[self.triangles]
+
+    @property
     def neighbors(self) -> np.ndarray:
         """(m, 3) int: neighbour across the edge opposite each vertex, -1 on the outline."""
         return self.tn[: self.S[_tin.S_NTRI]].copy()
