@@ -17,11 +17,12 @@ of the single-leaf scans):
   and 2,138; the apex bud, 101, is below ``--min-points 500``, so skipped);
 * the real labelled maize seedling, every ``--maize-step``-th point (default 32: its
   leaves of 86,082, 109,027 and 32,005 points become 2,690, 3,407 and 1,000);
-* ``--ando-plants`` plants (1 to 4) assembled from the eight Ando scans of
+* ``--ando-plants`` plants (1 to 8) assembled from the eight Ando scans of
   ``../shared/leaf-scans`` (soybean and sugar beet, 2.3k-7.3k points, all points), four
   leaves each, placed one above the other beside a synthetic stem (label 0), so they run
   anywhere the shared scans are; plants 3 and 4 are plants 1 and 2 with every leaf turned
-  180 degrees about the vertical (other points, the same fitting work).
+  180 degrees about the vertical, plants 5-6 and 7-8 turned 90 and 270 degrees (other
+  points, the same fitting work).
 
 Every worker runs numba on one thread (``NUMBA_NUM_THREADS=1``), so that N workers use N
 cores and the speed-up over 1 worker is what the added cores give: left to leafsurf's default
@@ -64,22 +65,25 @@ def read_xyz(path: Path) -> np.ndarray:
     return np.loadtxt(path, comments="#", ndmin=2)
 
 
-def assembled_plant(scans: list[str], turned: bool = False) -> np.ndarray:
+#: exact rotations about the vertical by 0, 180, 90 and 270 degrees (x, y rows)
+_QUARTER_TURNS = (np.array([[1, 0], [0, 1]]), np.array([[-1, 0], [0, -1]]),
+                  np.array([[0, -1], [1, 0]]), np.array([[0, 1], [-1, 0]]))
+
+
+def assembled_plant(scans: list[str], turn: int = 0) -> np.ndarray:
     """``x y z label`` rows: a synthetic stem (label 0) and the scans as leaves 1..n beside it,
-    bottom to top; ``turned``: each leaf turned 180 degrees about the vertical, on the other
-    side of the stem (other points, the same fitting work)."""
+    bottom to top; ``turn`` 0-3: each leaf and its place beside the stem turned about the
+    vertical by 0, 180, 90 or 270 degrees (other points, the same fitting work)."""
     rng = np.random.default_rng(0)
+    rot = _QUARTER_TURNS[turn]
     parts, top = [], 0.0
     for k, name in enumerate(scans, 1):
         pts = read_xyz(SHARED / "leaf-scans" / f"{name}.xyz")[:, :3]
         pts = pts - pts.mean(axis=0)
-        if turned:
-            pts = pts * [-1, -1, 1]
         ext = np.ptp(pts, axis=0)
         top += ext[2] + 10
-        side = -1 if turned else 1
-        parts.append(np.column_stack([pts + [side * (3 + ext[0] / 2 + 0.5), 0, top],
-                                      np.full(len(pts), k)]))
+        xy = (pts[:, :2] + [3 + ext[0] / 2 + 0.5, 0]) @ rot.T
+        parts.append(np.column_stack([xy, pts[:, 2] + top, np.full(len(pts), k)]))
         top += ext[2] + 10
     a = rng.uniform(0, 2 * np.pi, 500)
     stem = np.column_stack([2 * np.cos(a), 2 * np.sin(a), rng.uniform(0, top + 10, 500),
@@ -98,7 +102,7 @@ def make_inputs(d: Path, tomato_step: int, maize_step: int, ando_plants: int) ->
     out = [str(tomato), str(maize)]
     for i in range(ando_plants):
         p = d / f"ando_plant{i + 1}.txt"
-        np.savetxt(p, assembled_plant(ANDO[i % 2::2], turned=i >= 2), header="x y z label",
+        np.savetxt(p, assembled_plant(ANDO[i % 2::2], turn=i // 2), header="x y z label",
                    fmt="%.6f %.6f %.6f %d")
         out.append(str(p))
     return out
@@ -199,7 +203,7 @@ def main() -> None:
     ap.add_argument("--workers", default="1,2")
     ap.add_argument("--tomato-step", type=int, default=4)
     ap.add_argument("--maize-step", type=int, default=32)
-    ap.add_argument("--ando-plants", type=int, default=1, choices=(1, 2, 3, 4))
+    ap.add_argument("--ando-plants", type=int, default=1, choices=range(1, 9))
     ap.add_argument("--repeat", type=int, default=2,
                     help="runs of each worker count, interleaved (the table gives the median)")
     ap.add_argument("--out", default=None, help="scratch directory (default: a temporary one)")

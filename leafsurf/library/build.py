@@ -443,7 +443,8 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
         n = _n_workers(executor)
         max_pending = max(4, 4 * n)
 
-    t_start = time.time()
+    t_start = time.time()                 # (epoch, for the manifest; durations by t0)
+    t0 = time.perf_counter()
     entries: dict[str, dict] = {}         # key -> entry, this run
     order: list[str] = []                 # keys in input order (the manifest's order)
     seen: set[str] = set()
@@ -461,7 +462,7 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
         return {"format": BUILD_FORMAT, "version": BUILD_VERSION, "species": species,
                 "inputs": inputs, "options": options,
                 "executor": _describe(executor), "started": t_start,
-                "seconds": time.time() - t_start,
+                "seconds": time.perf_counter() - t0,
                 "counts": _count(now), "leaves": now + list(kept.values()),
                 "skipped_labels": skipped}
 
@@ -541,7 +542,7 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
         if own is not None:
             _close(own)
     return BuildReport(library=lib.root, leaves=[entries[k] for k in order], skipped=skipped,
-                       seconds=time.time() - t_start)
+                       seconds=time.perf_counter() - t0)
 
 
 def _unique_name(job: LeafJob, names: dict[str, str]) -> LeafJob:
