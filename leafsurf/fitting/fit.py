@@ -510,7 +510,11 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         midrib's crease, a valley a few spacings wide) in the denoised surface instead of
         rounding them (:func:`leafsurf.fitting.denoise.denoise`, **Creases**);
         ``extra['n_crease_points']`` counts the points taken for such features. On by
-        default; none of the eight shared scans has one (their fits are unchanged).
+        default; none of the eight shared scans has one (their fits are unchanged). On a
+        scan with such features that is clean for the accuracy, the greedy also goes on
+        past the accuracy until the least squares of its points is within half the noise
+        sigma of the denoised surface in RMS (:data:`CREASE_RMS`; ``extra['crease_rounds']``
+        says how many rounds it took).
     progress : callable, optional
         ``progress(n_points, max_error)``, called during long reductions.
 
