@@ -236,3 +236,24 @@ def test_cli_fit_keeps_creases_unless_told_not_to(tmp_path, capsys):
     assert main(["fit", str(scan), "--accuracy", "5%", "--frame", "plane", "--json",
                  "--no-creases"]) == 0
     assert json.loads(capsys.readouterr().out)["crease_points"] == 0
+
+
+def test_cli_fit_says_when_the_greedy_went_on_for_a_crease(tmp_path, capsys):
+    """A V-fold with 0.5 % noise fitted at 5 % is clean for that accuracy: the greedy goes on
+    past it (``crease_rounds`` in the JSON summary, a line in the text) until the least
+    squares is within half the noise sigma of the denoised surface; the fit still meets
+    the accuracy."""
+    import json
+
+    from leafsurf.cli import main
+
+    leaf = creased_leaf("vfold", n=2500, noise_percent=0.5, seed=1)
+    scan = tmp_path / "vfold.xyz"
+    np.savetxt(scan, leaf.points)
+    assert main(["fit", str(scan), "--accuracy", "5%", "--frame", "plane", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["crease_rounds"] > 0
+    assert out["max_error_denoised"] <= out["threshold"] * (1 + 1e-9)
+    assert out["rms_error_denoised"] <= 0.5 * out["noise"]["sigma"]
+    assert main(["fit", str(scan), "--accuracy", "5%", "--frame", "plane"]) == 0
+    assert "creases: the greedy went on" in capsys.readouterr().out

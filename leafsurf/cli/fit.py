@@ -111,8 +111,8 @@ def _cmd_fit(args) -> int:
                   f"{fit.extra.get('n_flips', 0)} data-dependent edge flips")
         if fit.extra.get("crease_rounds"):
             print(f"  creases: the greedy went on {fit.extra['crease_rounds']} round(s) past "
-                  "the accuracy, until the fit's RMS error against the denoised surface was "
-                  "within half the noise sigma")
+                  "the accuracy, for an RMS error against the denoised surface within half "
+                  "the noise sigma")
         print(f"  noise estimate: RMS {noise.get('rms', float('nan')):.4g}{u} "
               f"({noise.get('rms_percent', float('nan')):.2f}% of the z-range), robust sigma "
               f"{noise.get('sigma', float('nan')):.4g}{u} "
