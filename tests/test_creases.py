@@ -257,3 +257,29 @@ def test_cli_fit_says_when_the_greedy_went_on_for_a_crease(tmp_path, capsys):
     assert out["rms_error_denoised"] <= 0.5 * out["noise"]["sigma"]
     assert main(["fit", str(scan), "--accuracy", "5%", "--frame", "plane"]) == 0
     assert "creases: the greedy went on" in capsys.readouterr().out
+
+
+def test_crease_rounds_stop_at_their_growth_bound_and_not_where_the_compact_fit_is_used():
+    """The rounds of :func:`leafsurf.fitting.fit._greedy_for_creases` end at about
+    ``CREASE_GROWTH`` times the greedy's points however small the RMS asked (a round is
+    finished: every error within its threshold), and do not start where the least squares
+    of the greedy's points misses the threshold (the compact fit is used there)."""
+    from common import auto_ring
+
+    from leafsurf.fitting import fit as F
+    from leafsurf.fitting.reduce import Reducer
+
+    leaf = creased_leaf("vfold", n=2500, noise_percent=0.5, seed=1)
+    xy, z = leaf.points[:, :2], leaf.points[:, 2]
+    ring, _ = auto_ring(xy)
+    thr = 0.05 * np.ptp(z)
+    red = Reducer(xy, z, ring, threshold=thr).run()
+    n0 = red.n_vertices
+    rounds = F._greedy_for_creases(red, xy, z, thr, limit=1e-9 * thr)
+    assert rounds > 0 and F.CREASE_GROWTH * n0 <= red.n_vertices <= 2 * F.CREASE_GROWTH * n0
+    assert red.max_error <= red.threshold < thr
+    # the raw noisy heights with a threshold of one noise sigma: least squares misses it
+    red = Reducer(xy, z, ring, threshold=leaf.noise).run()
+    n0 = red.n_vertices
+    assert F._greedy_for_creases(red, xy, z, leaf.noise, limit=1e-9) == 0
+    assert red.n_vertices == n0

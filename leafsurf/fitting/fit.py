@@ -1381,9 +1381,10 @@ def _compact_or_least_squares(fit: LeafFit, red: Reducer, xy: np.ndarray,
 
 
 #: on a scan with creases that is clean for the accuracy (robust noise sigma at most
-#: :data:`CLEAN_NOISE` x the threshold), the default rule's greedy goes on past the threshold
-#: until the least-squares fit of its points has an RMS error against the denoised surface
-#: of at most this fraction of sigma (:func:`_greedy_for_creases`). A fit that meets the
+#: :data:`CLEAN_NOISE` x the threshold, and the least squares of the greedy's points within
+#: it), the default rule's greedy goes on past the threshold until the least-squares fit of
+#: its points has an RMS error against the denoised surface of at most this fraction of
+#: sigma (:func:`_greedy_for_creases`). A fit that meets the
 #: maximum spreads its error along a crease: the V-fold strap at 0.1 % noise, LIN at 1 %,
 #: was 1.27x the noise RMS from its true surface with the greedy's 58 points, 0.29x with 79
 #: (valley 2 and 3 spacings wide: 0.58x and 0.65x before, 0.36x and 0.35x with 545 and 560
@@ -1395,6 +1396,11 @@ CREASE_RMS = 0.5
 #: sigma is near 0), the greedy's points are kept, and the rounds needed are bounded
 #: (:data:`_CREASE_SHRINK`)
 CREASE_RMS_FLOOR = 0.04
+#: ... with about this many times the greedy's points at the accuracy at most. A real creased
+#: scan can be clean for a coarse accuracy: maize leaf2 (sigma 1.2 % of the z-range) at 10 %
+#: took 506 LIN points without this bound (183 without the rounds; 572 at 1 %), 276 with it.
+#: The creased synthetic leaves at 0.1 % noise needed 1.10-1.36x (measured)
+CREASE_GROWTH = 1.5
 #: the greedy's threshold shrinks by this factor a round: with :data:`CREASE_RMS_FLOOR`, at
 #: most 20 rounds (a fit's RMS error is at most its maximum)
 _CREASE_SHRINK = 0.85
@@ -1411,14 +1417,19 @@ def _crease_rms_limit(creased: bool, sigma: float, threshold: float) -> float | 
 
 def _greedy_for_creases(red: Reducer, xy: np.ndarray, target: np.ndarray, threshold: float,
                         limit: float) -> int:
-    """Run the greedy ``red`` on past ``threshold`` (a smaller threshold each round) until
-    the least squares of its points against the denoised ``target`` (heights, CUB also
-    gradients) has an RMS error of at most ``limit`` (:func:`_crease_rms_limit`), or the
-    greedy is done. Returns the rounds run (0: the greedy's points already met it; the
-    caller fits the points it leaves again)."""
+    """Where the least squares of the greedy ``red``'s points against the denoised
+    ``target`` keeps every error within ``threshold`` (the default rule then keeps those
+    points rather than the compact fit), run it on past ``threshold`` (a smaller threshold
+    each round) until the least squares of its points (heights, CUB also
+    gradients) has an RMS error of at most ``limit`` (:func:`_crease_rms_limit`), or it
+    has :data:`CREASE_GROWTH` times its points at ``threshold`` (a round is finished, so
+    that every error is within the round's threshold: at most one round's points more), or
+    it is done. Returns the rounds run (0: the greedy's points already met it; the caller
+    fits the points it leaves again)."""
     from .approximate import fit_vertex_values, surface_residuals
 
     t, rounds = threshold, 0
+    budget = int(CREASE_GROWTH * red.n_vertices)
     while True:
         verts, tris = red.vertices, red.vertex_triangles
         grads = None if red.method == "lin" else red.gradients[verts]
@@ -1427,7 +1438,9 @@ def _greedy_for_creases(red: Reducer, xy: np.ndarray, target: np.ndarray, thresh
                                           outside="project")
         r = surface_residuals(xy, target, red.xy[verts], values, tris, method=red.method,
                               gradients=grads)
-        if np.sqrt(np.mean(r * r)) <= limit or t <= limit:
+        if rounds == 0 and np.abs(r).max() > threshold:
+            return 0                   # (the compact fit then: no rounds)
+        if np.sqrt(np.mean(r * r)) <= limit or t <= limit or red.n_vertices >= budget:
             return rounds
         t *= _CREASE_SHRINK
         red.run_to(t)
