@@ -1352,6 +1352,12 @@ def _compact(fit: LeafFit, red: Reducer, xy: np.ndarray, target: np.ndarray,
 #: 0.15-0.86x with at most one point more. The eight shared scans' sigmas are 0.8-4.3 % of the
 #: z-range: at 1 % they keep the compact fit.
 CLEAN_NOISE = 0.25
+
+
+def _clean_for(sigma: float, threshold: float) -> bool:
+    """Whether a scan of robust noise ``sigma`` is clean for ``threshold``
+    (:data:`CLEAN_NOISE`; both in scan units)."""
+    return sigma <= CLEAN_NOISE * threshold
 #: on a scan with creases (the denoised surface keeps line features, ``n_crease_points`` > 0),
 #: the compact CUB fit's RMS error against the denoised surface at most this fraction of the
 #: robust noise sigma. A C1 surface rounds a crease, and the shortest prefix that meets the
@@ -1372,7 +1378,7 @@ def _compact_or_least_squares(fit: LeafFit, red: Reducer, xy: np.ndarray,
     is within ``threshold``; else the compact fit (:func:`_compact`). ``extra['compact']``
     says which (the compact CUB fit on a scan with creases also keeps its RMS error within
     :data:`COMPACT_RMS` x ``sigma``)."""
-    if sigma <= CLEAN_NOISE * threshold:
+    if _clean_for(sigma, threshold):
         ls = _approximate(fit, xy, target)
         if np.abs(surface_errors(ls, xy, target)).max() <= threshold:
             return dataclasses.replace(ls, extra=dict(ls.extra, compact=False))
@@ -1410,7 +1416,7 @@ def _crease_rms_limit(creased: bool, sigma: float, threshold: float) -> float | 
     """The RMS error against the denoised surface that the default rule's points must allow
     on this scan (:data:`CREASE_RMS`), or None where the greedy's points are kept."""
     limit = CREASE_RMS * sigma
-    if creased and sigma <= CLEAN_NOISE * threshold and limit >= CREASE_RMS_FLOOR * threshold:
+    if creased and _clean_for(sigma, threshold) and limit >= CREASE_RMS_FLOOR * threshold:
         return limit
     return None
 
