@@ -1432,18 +1432,17 @@ def _greedy_for_creases(red: Reducer, xy: np.ndarray, target: np.ndarray, thresh
     that every error is within the round's threshold: at most one round's points more), or
     it is done. Returns the rounds run (0: the greedy's points already met it; the caller
     fits the points it leaves again)."""
-    from .approximate import fit_vertex_values, surface_residuals
+    from .approximate import _ls_setup, _ls_solve
 
     t, rounds = threshold, 0
     budget = int(CREASE_GROWTH * red.n_vertices)
     while True:
         verts, tris = red.vertices, red.vertex_triangles
-        grads = None if red.method == "lin" else red.gradients[verts]
-        values, grads = fit_vertex_values(xy, target, red.xy[verts], tris, method=red.method,
-                                          gradients=grads, initial_values=red.z[verts],
-                                          outside="project")
-        r = surface_residuals(xy, target, red.xy[verts], values, tris, method=red.method,
-                              gradients=grads)
+        # (fit_vertex_values's least squares, with its points located once for the residuals)
+        prep = _ls_setup(xy, target, red.xy[verts], tris, method=red.method,
+                         gradients=None if red.method == "lin" else red.gradients[verts],
+                         initial_values=red.z[verts], outside="project")
+        r = prep.residuals(*_ls_solve(prep))
         if rounds == 0 and np.abs(r).max() > threshold:
             return 0                   # (the compact fit then: no rounds)
         if np.sqrt(np.mean(r * r)) <= limit or t <= limit or red.n_vertices >= budget:
