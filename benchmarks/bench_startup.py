@@ -18,7 +18,13 @@ it), started through a small probe that changes nothing in the command and recor
   (the interpreter, the imports, the parsing of the options);
 * ``kernel loads``: the main thread's time in numba's ``Dispatcher.compile`` (loading cached
   kernels at their first call), and how many;
-* ``start-up``: the sum of the two, the share of the wall time that is not fitting.
+* ``start-up``: the sum of the two, the share of the wall time that is not fitting;
+* ``libraries alone``: a process without leafsurf that imports the libraries the command
+  imports (numpy, scipy's sparse, spatial and linalg, shapely, numba; scipy.optimize for LIN)
+  and calls one trivial kernel from numba's on-disk cache, which sets up numba's target: the
+  least that any command built on these libraries takes, the baseline of the start-up;
+* ``warm fit``: the same fit run again in the process that has just run it (nothing left
+  to import or load: the fitting alone).
 
 The median of ``--repeat`` runs is shown. ``--checkout DIR`` measures another checkout (its
 ``leafsurf`` first on ``PYTHONPATH``), e.g. main's, for a before/after on the same machine;
@@ -109,6 +115,81 @@ sys.exit(getattr(_cli, "run", _cli.main)())   # (the program's entry; main in ol
 """
 
 
+#: run in the child for the "libraries alone" baseline: argv[1] is a directory holding
+#: ``_floor_kernel.py``, argv[2] the method (LIN also imports scipy.optimize)
+FLOOR_PROBE = r"""
+import sys
+import numpy, scipy.sparse, scipy.spatial, scipy.linalg, shapely, numba
+if sys.argv[2] == "lin":
+    import scipy.optimize
+sys.path.insert(0, sys.argv[1])
+import _floor_kernel
+_floor_kernel.total(numpy.ones(3))
+import os
+os._exit(0)             # (no interpreter teardown: leafsurf's command ends the same way)
+"""
+
+FLOOR_KERNEL = """import numba
+
+
+@numba.njit(cache=True)
+def total(a):
+    s = 0.0
+    for x in a:
+        s += x
+    return s
+"""
+
+#: run in the child for the "warm fit": the command twice in one process, the second timed
+WARM_PROBE = r"""
+import contextlib, io, json, sys, time
+import leafsurf.cli as cli
+argv = sys.argv[2:]
+with contextlib.redirect_stdout(io.StringIO()):
+    cli.main(argv)
+t = time.perf_counter()
+with contextlib.redirect_stdout(io.StringIO()):
+    cli.main(argv)
+with open(sys.argv[1], "w") as fh:
+    json.dump({"warm": time.perf_counter() - t}, fh)
+"""
+
+
+def _timed(cmd: list[str], env: dict, cwd: Path) -> tuple[float, float]:
+    """Wall and CPU (user + system) seconds of a child process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL, cwd=cwd)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def floor_run(method: str, tmp: Path) -> float:
+    """Wall seconds of the "libraries alone" baseline (:data:`FLOOR_PROBE`) in a new
+    process, numba's cache of its kernel warm."""
+    from _results import user_env
+
+    kernel_dir = tmp / "floor"
+    if not (kernel_dir / "_floor_kernel.py").exists():
+        kernel_dir.mkdir(exist_ok=True)
+        (kernel_dir / "_floor_kernel.py").write_text(FLOOR_KERNEL)
+        _timed([sys.executable, "-c", FLOOR_PROBE, str(kernel_dir), method], user_env(), tmp)
+    return _timed([sys.executable, "-c", FLOOR_PROBE, str(kernel_dir), method],
+                  user_env(), tmp)[0]
+
+
+def warm_run(scan: str, method: str, checkout: Path, tmp: Path) -> float:
+    """Seconds of the fit run a second time in one process (:data:`WARM_PROBE`)."""
+    from _results import user_env
+
+    out = tmp / "warm.json"
+    _timed([sys.executable, "-c", WARM_PROBE, str(out), "fit", f"sample:{scan}", "--method",
+            method, "--accuracy", "1%", "-o", str(tmp / f"{scan}-{method}-warm.json")],
+           user_env(checkout), tmp)
+    return json.loads(out.read_text())["warm"]
+
+
 def run_once(scan: str, method: str, checkout: Path, tmp: Path, keep: Path | None = None
              ) -> dict:
     """One cold ``leafsurf fit`` of ``sample:scan``: wall, cpu, time to fit_leaf, kernel
@@ -136,7 +217,15 @@ def run_once(scan: str, method: str, checkout: Path, tmp: Path, keep: Path | Non
 
 def median_run(scan: str, method: str, checkout: Path, repeat: int, tmp: Path,
                keep: Path | None = None) -> dict:
-    runs = [run_once(scan, method, checkout, tmp, keep) for _ in range(repeat)]
+    """Medians of ``repeat`` rounds, each a cold fit (:func:`run_once`), the libraries alone
+    (:func:`floor_run`) and the warm fit (:func:`warm_run`), interleaved so that a change
+    of the machine's load weighs on all three alike."""
+    runs = []
+    for _ in range(repeat):
+        r = run_once(scan, method, checkout, tmp, keep)
+        r["floor"] = floor_run(method, tmp)
+        r["warm"] = warm_run(scan, method, checkout, tmp)
+        runs.append(r)
     return {k: statistics.median(r[k] for r in runs) for k in runs[0]}
 
 
@@ -168,7 +257,8 @@ def main() -> None:
                        f"{r['main_cpu']:.2f}",
                        f"{r['to_fit_leaf']:.2f}", f"{r['loading']:.2f} ({r['loads']:.0f})",
                        f"{r['startup']:.2f} ({100 * r['startup'] / r['wall']:.0f} %)",
-                       f"{r['load_avg']:.1f}"]
+                       f"{r['floor']:.2f}", f"{r['warm']:.2f}",
+                       f"{r['floor'] + r['warm']:.2f}", f"{r['load_avg']:.1f}"]
                 rows.append(row)
                 print("  ".join(row), flush=True)
     if args.no_write:
@@ -176,13 +266,20 @@ def main() -> None:
     write_results(
         "bench_startup", "Start-up of the fit command (cold process, warm numba cache)",
         ["scan", "method", "wall s", "cpu s", "main thread cpu s", "to fit_leaf s",
-         "kernel loads s (n)", "start-up s (share)", "load"], rows,
+         "kernel loads s (n)", "start-up s (share)", "libraries alone s", "warm fit s",
+         "libraries + warm fit s", "load"], rows,
         notes=f"Median of {args.repeat} cold processes each"
               + ("" if args.checkout.resolve() == ROOT else f", checkout {args.checkout}") + ". "
               "'to fit_leaf': process start to the call of fit_leaf (interpreter, imports, "
               "options); 'kernel loads': the main thread's time in numba's Dispatcher.compile "
               "(cached kernels loaded at their first call); 'start-up': their "
-              "sum; 'main thread cpu': the main thread's CPU time (the critical path when "
+              "sum; 'libraries alone': a process without leafsurf that imports numpy, scipy "
+              "(sparse, spatial, linalg; optimize for LIN), shapely and numba and calls one "
+              "trivial cached numba kernel (the baseline: the least a command on these "
+              "libraries takes); 'warm fit': the same fit again in the process that has just "
+              "run it (the fitting alone); 'libraries + warm fit': what the command would "
+              "take if leafsurf's own imports and kernel loads cost nothing; "
+              "'main thread cpu': the main thread's CPU time (the critical path when "
               "numba's threads have a core of their own). 'load': the 1-minute load "
               "average after the runs (a shared machine inflates wall times; this one shares "
               "its 2 cores between sessions, each getting its share whatever its niceness).")
