@@ -5,7 +5,7 @@ residuals are averaged along lines) on synthetic creased straps with known truth
 (:func:`leafsurf.scans.synthetic.creased_leaf`, 6000 points as in
 benchmarks/bench_creases.py), and finds none on the shared scans, whose denoised surfaces (and
 so benchmarks/bench_noisy.py's fits) stay exactly as they were, nor in a real maize leaf's
-scan lines."""
+scan lines, nor in the second layer of stem points under a tomato cotyledon's base."""
 
 from __future__ import annotations
 
@@ -217,6 +217,38 @@ def test_shared_scans_have_no_line_features(name):
     data, surf = seen[0]
     assert not surf.crease_points.any()
     np.testing.assert_array_equal(surf.z_smooth, real(data, creases=False).z_smooth)
+
+
+@pytest.mark.parametrize("name", ["tomato_4dplantreg_0305_cotyledonA",
+                                  "tomato_4dplantreg_0306_cotyledonA"])
+def test_a_second_layer_of_stem_points_is_not_kept_as_a_crease(name):
+    """The tomato cotyledons' labels hold stem points under their bases: a second layer
+    4-20 spacings below the blade, whose residuals line up. It is a layer
+    (:func:`leafsurf.fitting._creases._layers`), not a line feature of the blade: the
+    denoised surface is the one with ``creases=False``, and the default CUB fit at 1 % of
+    0305 A has 76 points (461 when the layer was kept as a crease: a cliff the greedy
+    traced)."""
+    import leafsurf.fitting.denoise as dn
+    from leafsurf.fitting.fit import fit_leaf
+
+    seen = []
+    real = dn.denoise
+
+    def spy(data, **kw):                 # the fit's own height-field data, not a mock
+        surf = real(data, **kw)
+        seen.append((data, surf))
+        return surf
+
+    dn.denoise = spy
+    try:
+        fit = fit_leaf(SCAN_DIR / f"{name}.xyz", method="cub", accuracy="1%")
+    finally:
+        dn.denoise = real
+    data, surf = seen[0]
+    assert fit.extra["n_crease_points"] == 0 and not surf.crease_points.any()
+    np.testing.assert_array_equal(surf.z_smooth, real(data, creases=False).z_smooth)
+    if name.endswith("0305_cotyledonA"):
+        assert len(fit.vertices) <= 100
 
 
 def test_cli_fit_keeps_creases_unless_told_not_to(tmp_path, capsys):

@@ -42,21 +42,33 @@ def _keep_line_features(pts: np.ndarray, surf, w: np.ndarray, kw: dict, scale: f
     feat = found(surf.residuals, sig)
     if not feat.any():
         return surf
+    # second layers of the scan found as features (:func:`_layers`) are left out of the
+    # smooth surfaces below and of the features, whatever joins them later
+    xy_tree = cKDTree(pts[:, :2])
+    layer = _layers(pts, feat, s, xy_tree)
+    feat &= ~layer
     # the smooth surface without the feature's points (they pulled it over a kernel's
     # width); its residuals show the rest of the feature, and so on: new lined-up runs,
     # and large residuals next to the feature found so far (its ends and its edges, where
     # the support of a line is one-sided)
     for _ in range(_LINE_ROUNDS):
         if s2 is not None:
-            sig = max(floor, min(sig, _crease_free_rms(s2, idx, exclude=feat)))
-        again = type(surf)(pts, weights=np.where(feat, 0.0, w), **kw)
+            sig = max(floor, min(sig, _crease_free_rms(s2, idx, exclude=feat | layer)))
+        again = type(surf)(pts, weights=np.where(feat | layer, 0.0, w), **kw)
         resid = pts[:, 2] - again.z_smooth
-        near = _within(pts, feat, _LINE_STEP * s)
-        more = (found(resid, sig, near, _within(pts, feat, _STRIP_L * s) & ~feat)
-                | _next_to(pts, feat, resid, sig, s)) & ~feat
+        if feat.any():
+            near = _within(pts, feat, _LINE_STEP * s)
+            more = (found(resid, sig, near, _within(pts, feat, _STRIP_L * s) & ~feat)
+                    | _next_to(pts, feat, resid, sig, s))
+        else:                   # (all that was found is a layer: look again without it)
+            more = found(resid, sig)
+        more &= ~(feat | layer)
         if not more.any():
             break
-        feat |= more
+        layer |= _layers(pts, feat | more, s, xy_tree)
+        feat = (feat | more) & ~layer
+    if not feat.any():
+        return surf
     # the points beside the features: their smooth heights' kernels still reach across;
     # their one-sided planes replace them only where the two differ by more than the noise
     zone = _within(pts, feat, _ZONE * s) & ~feat & np.isfinite(again.z_smooth)
@@ -295,6 +307,45 @@ def _lined_up(xy: np.ndarray, sign: np.ndarray, size: np.ndarray, spacing: float
         lo, hi = np.linalg.eigvalsh(d.T @ d / len(j))
         if hi > 0 and lo < _LINE_RATIO ** 2 * hi and hi > (0.25 * _LINE_R * spacing) ** 2:
             out[i] = True
+    return out
+
+
+#: a line feature is a second layer of the scan, not a crease of the surface
+#: (:func:`_layers`), where at least ``_LAYER_SHARE`` of its points have another
+#: point within one spacing in (x, y) but more than ``_LAYER_GAP`` spacings above or below
+#: (a wall steeper than 76 degrees). Measured in the denoiser's frame and spacing: no point
+#: of the synthetic creased leaves (V-fold, valleys 1-3 spacings wide, noise 0-3 %) has such
+#: a neighbour; the line features of the real scans that have any -- a tomato cotyledon's
+#: stem points under its base (0305 A and 0306 A: 77 % and 66 % of their 123 and 97
+#: points) and maize leaf2's margin curled over its base (81 % of 166) -- are one such
+#: component each. Kept as a crease, the layer became a cliff that the greedy traced with
+#: hundreds of points: 461 CUB points on tomato 0305 A at 1 %, 76 without.
+_LAYER_GAP = 4.0
+_LAYER_SHARE = 1.0 / 3.0
+
+
+def _layers(pts: np.ndarray, feat: np.ndarray, spacing: float, xy_tree: cKDTree
+            ) -> np.ndarray:
+    """The points of ``feat`` (n,) bool in components (points connected by steps of
+    ``_LINE_STEP`` spacings in (x, y)) that are second layers of the scan, not line
+    features of its surface: a curled-over margin, stem points under the blade
+    (:data:`_LAYER_GAP`, :data:`_LAYER_SHARE`). (n,) bool. ``pts`` in the height-field
+    frame, ``spacing`` in scan units, ``xy_tree`` the tree of ``pts[:, :2]``."""
+    out = np.zeros(len(pts), bool)
+    idx = np.flatnonzero(feat)
+    if len(idx) == 0:
+        return out
+    near = xy_tree.query_ball_point(pts[idx, :2], spacing, workers=-1)
+    layered = np.array([np.abs(pts[j, 2] - pts[i, 2]).max() > _LAYER_GAP * spacing
+                        for i, j in zip(idx, near)])
+    if not layered.any():
+        return out
+    pairs = cKDTree(pts[idx, :2]).query_pairs(_LINE_STEP * spacing, output_type="ndarray")
+    m = len(idx)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+    n_comp, label = connected_components(graph, directed=False)
+    share = np.bincount(label, weights=layered, minlength=n_comp) / np.bincount(label)
+    out[idx[share[label] >= _LAYER_SHARE]] = True
     return out
 
 

@@ -830,8 +830,11 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     standard errors from zero, the strip across it has under half that mean, and the two
     strips 1.25 spacings to either side have the other sign and at least half its points
     (a seam between offset scan passes has one sign on each side; a scan line's own offset
-    is denser than the strips beside it); lined up with 3 other such points. Where there
-    are features, the noise RMS is measured again without them (a valley narrower than
+    is denser than the strips beside it); lined up with 3 other such points. A feature
+    that is a second layer of the scan is none (``_layers``: a third of its points or more
+    have another point within one spacing across (x, y) but more than 4 spacings above or
+    below; stem points under a blade, a margin curled over it): its points are left out of
+    the features and of the smoothings that follow. Where there are features, the noise RMS is measured again without them (a valley narrower than
     the estimate's neighbourhoods spoilt all those across it), the surface is smoothed
     again without their points, and what its residuals then show is added: new features,
     strips that score next to the features so far (without the side test), and the

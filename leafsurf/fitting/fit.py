@@ -507,8 +507,8 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         Neighbours of the local quadratic fit that estimates CUB vertex gradients.
     creases : bool
         With ``rule='denoised'``: keep the line features the data resolves (a V-fold
-        midrib's crease, a valley a few spacings wide) in the denoised surface instead of
-        rounding them (:func:`leafsurf.fitting.denoise.denoise`, **Creases**);
+        midrib's crease, a valley a few spacings wide; not a second layer of the scan, as
+        stem points under the blade) in the denoised surface instead of rounding them (:func:`leafsurf.fitting.denoise.denoise`, **Creases**);
         ``extra['n_crease_points']`` counts the points taken for such features. On by
         default; none of the eight shared scans has one (their fits are unchanged). On a
         scan with such features that is clean for the accuracy, the greedy also goes on
@@ -1402,10 +1402,12 @@ CREASE_RMS = 0.5
 #: sigma is near 0), the greedy's points are kept, and the rounds needed are bounded
 #: (:data:`_CREASE_SHRINK`)
 CREASE_RMS_FLOOR = 0.04
-#: ... with about this many times the greedy's points at the accuracy at most. A real creased
-#: scan can be clean for a coarse accuracy: maize leaf2 (sigma 1.2 % of the z-range) at 10 %
-#: took 506 LIN points without this bound (183 without the rounds; 572 at 1 %), 276 with it.
-#: The creased synthetic leaves at 0.1 % noise needed 1.10-1.36x (measured)
+#: ... with about this many times the greedy's points at the accuracy at most. A creased
+#: scan can be clean for a coarse accuracy, where half the noise sigma is far below the
+#: threshold: the V-fold of :func:`leafsurf.scans.synthetic.creased_leaf` at 0.5 % noise
+#: and 5 % took 126 LIN points without this bound, 83 with it (at 1 % noise and 10 %: 81
+#: and 56). The creased synthetic leaves at 0.1 % noise and 1 % needed 1.10-1.36x
+#: (measured)
 CREASE_GROWTH = 1.5
 #: the greedy's threshold shrinks by this factor a round: with :data:`CREASE_RMS_FLOOR`, at
 #: most 20 rounds (a fit's RMS error is at most its maximum)
