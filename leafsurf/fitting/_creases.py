@@ -168,17 +168,13 @@ def _line_features(pts: np.ndarray, resid: np.ndarray, sigma: float,
     cand = np.flatnonzero(big)
     if len(cand) < _LINE_N:
         return out
-    tree = cKDTree(pts[cand, :2])                     # the large residuals only
     out[cand] = _lined_up(pts[cand, :2], np.sign(r[cand]), np.abs(r[cand]), spacing)
     if not out.any():
         return out
     # the whole of each feature: the connected sets of large residuals within _LINE_STEP
     # spacings of each other that contain a lined-up one (of either sign: a rounded crease
     # leaves residuals of one sign along it and of the other beside it)
-    pairs = tree.query_pairs(_LINE_STEP * spacing, output_type="ndarray")
-    m = len(cand)
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
-    _, label = connected_components(graph, directed=False)
+    _, label = _components(pts[cand, :2], _LINE_STEP * spacing)
     out[cand] = np.isin(label, np.unique(label[out[cand]]))
     return out
 
@@ -340,13 +336,19 @@ def _layers(pts: np.ndarray, feat: np.ndarray, spacing: float, xy_tree: cKDTree
                         for i, j in zip(idx, near)])
     if not layered.any():
         return out
-    pairs = cKDTree(pts[idx, :2]).query_pairs(_LINE_STEP * spacing, output_type="ndarray")
-    m = len(idx)
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
-    n_comp, label = connected_components(graph, directed=False)
+    n_comp, label = _components(pts[idx, :2], _LINE_STEP * spacing)
     share = np.bincount(label, weights=layered, minlength=n_comp) / np.bincount(label)
     out[idx[share[label] >= _LAYER_SHARE]] = True
     return out
+
+
+def _components(xy: np.ndarray, step: float) -> tuple[int, np.ndarray]:
+    """The connected sets of the points ``xy`` (m, 2) by steps of at most ``step``: their
+    number and each point's label (m,) int."""
+    pairs = cKDTree(xy).query_pairs(step, output_type="ndarray")
+    m = len(xy)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+    return connected_components(graph, directed=False)
 
 
 def _within(pts: np.ndarray, feat: np.ndarray, radius: float) -> np.ndarray:
