@@ -191,32 +191,38 @@ def test_scan_line_offsets_of_a_real_maize_leaf_are_not_creases():
     assert not surf.crease_points.any()
 
 
-@pytest.mark.parametrize("name", ["sugarbeet_ando_3", "soybean_ando_2"])
-def test_shared_scans_have_no_line_features(name):
-    """The heavy-tailed noise of the shared scans (sugarbeet_ando_3: noise RMS 2.2x its robust
-    sigma) makes no line feature: their denoised surfaces are exactly those with
-    ``creases=False`` (so benchmarks/bench_noisy.py's fits do not change; all eight scans
-    checked so on the branch crease4)."""
+def _fit_and_its_denoised(path, **options):
+    """``fit_leaf(path, **options)``, the height-field data it denoised and the denoised
+    surface it got (the fit's own, caught on the way: not a mock)."""
     import leafsurf.fitting.denoise as dn
     from leafsurf.fitting.fit import fit_leaf
 
     seen = []
     real = dn.denoise
 
-    def spy(data, **kw):                 # the fit's own height-field data, not a mock
+    def spy(data, **kw):
         surf = real(data, **kw)
         seen.append((data, surf))
         return surf
 
     dn.denoise = spy
     try:
-        fit_leaf(SCAN_DIR / f"{name}.xyz", accuracy="5%", approximate=False,
-                 triangles="delaunay")
+        fit = fit_leaf(path, **options)
     finally:
         dn.denoise = real
-    data, surf = seen[0]
+    return fit, *seen[0]
+
+
+@pytest.mark.parametrize("name", ["sugarbeet_ando_3", "soybean_ando_2"])
+def test_shared_scans_have_no_line_features(name):
+    """The heavy-tailed noise of the shared scans (sugarbeet_ando_3: noise RMS 2.2x its robust
+    sigma) makes no line feature: their denoised surfaces are exactly those with
+    ``creases=False`` (so benchmarks/bench_noisy.py's fits do not change; all eight scans
+    checked so on the branch crease4)."""
+    _, data, surf = _fit_and_its_denoised(SCAN_DIR / f"{name}.xyz", accuracy="5%",
+                                          approximate=False, triangles="delaunay")
     assert not surf.crease_points.any()
-    np.testing.assert_array_equal(surf.z_smooth, real(data, creases=False).z_smooth)
+    np.testing.assert_array_equal(surf.z_smooth, denoise(data, creases=False).z_smooth)
 
 
 @pytest.mark.parametrize("name", ["tomato_4dplantreg_0305_cotyledonA",
@@ -228,25 +234,10 @@ def test_a_second_layer_of_stem_points_is_not_kept_as_a_crease(name):
     denoised surface is the one with ``creases=False``, and the default CUB fit at 1 % of
     0305 A has 76 points (461 when the layer was kept as a crease: a cliff the greedy
     traced)."""
-    import leafsurf.fitting.denoise as dn
-    from leafsurf.fitting.fit import fit_leaf
-
-    seen = []
-    real = dn.denoise
-
-    def spy(data, **kw):                 # the fit's own height-field data, not a mock
-        surf = real(data, **kw)
-        seen.append((data, surf))
-        return surf
-
-    dn.denoise = spy
-    try:
-        fit = fit_leaf(SCAN_DIR / f"{name}.xyz", method="cub", accuracy="1%")
-    finally:
-        dn.denoise = real
-    data, surf = seen[0]
+    fit, data, surf = _fit_and_its_denoised(SCAN_DIR / f"{name}.xyz", method="cub",
+                                            accuracy="1%")
     assert fit.extra["n_crease_points"] == 0 and not surf.crease_points.any()
-    np.testing.assert_array_equal(surf.z_smooth, real(data, creases=False).z_smooth)
+    np.testing.assert_array_equal(surf.z_smooth, denoise(data, creases=False).z_smooth)
     if name.endswith("0305_cotyledonA"):
         assert len(fit.vertices) <= 100
 

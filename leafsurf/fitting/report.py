@@ -19,6 +19,9 @@ from .._atomic import atomic_write
 
 __all__ = ["plot_fit", "report_figure"]
 
+#: scan names longer than this get a line of their own in the first panel's title
+_TITLE_NAME_CHARS = 24
+
 
 def plot_fit(fit, path: str | os.PathLike, *, points: np.ndarray | None = None,
              dpi: int = 110) -> None:
@@ -73,7 +76,9 @@ def report_figure(fit, *, points: np.ndarray | None = None):
     pts = points if points is not None else (fit.data if fit.data is not None else v)
     ax.scatter(pts[:, 0], pts[:, 1], s=1, c="0.4", lw=0)
     ax.plot(outline[:, 0], outline[:, 1], "-", c="tab:red", lw=0.8)
-    ax.set_title(f"{title}: {fit.stats['n_scan_points']} scan points and outline"
+    # (a long scan name on a line of its own: the panel is a quarter of the figure wide)
+    sep = "\n" if len(title) > _TITLE_NAME_CHARS else ": "
+    ax.set_title(f"{title}{sep}{fit.stats['n_scan_points']} scan points and outline"
                  + (" (straightened)" if midrib else ""), fontsize=10 if midrib else None)
     _axes(ax, u, names)
 
