@@ -202,13 +202,9 @@ def run_once(scan: str, method: str, checkout: Path, tmp: Path, keep: Path | Non
     cmd = [sys.executable, "-c", PROBE, str(probe_out), "fit", f"sample:{scan}",
            "--method", method, "--accuracy", "1%",
            "-o", str((keep or tmp) / f"{scan}-{method}.json")]
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.time()
-    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL, cwd=tmp)
-    wall = time.time() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.time()                  # (the epoch: the probe stamps fit_leaf's call so)
+    wall, cpu = _timed(cmd, env, tmp)
     probe = json.loads(probe_out.read_text())
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     to_fit = probe["t_fit_leaf"] - t0
     return {"wall": wall, "cpu": cpu, "to_fit_leaf": to_fit, "loading": probe["loading"],
             "loads": probe["loads"], "startup": to_fit + probe["loading"],
