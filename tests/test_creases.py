@@ -229,7 +229,7 @@ def test_shared_scans_have_no_line_features(name):
                                   "tomato_4dplantreg_0306_cotyledonA"])
 def test_a_second_layer_of_stem_points_is_not_kept_as_a_crease(name):
     """The tomato cotyledons' labels hold stem points under their bases: a second layer
-    4-20 spacings below the blade, whose residuals line up. It is a layer
+    up to 14 spacings below the blade, whose residuals line up. It is a layer
     (:func:`leafsurf.fitting._creases._layers`), not a line feature of the blade: the
     denoised surface is the one with ``creases=False``, and the default CUB fit at 1 % of
     0305 A has 76 points (461 when the layer was kept as a crease: a cliff the greedy
