@@ -171,12 +171,12 @@ def floor_run(method: str, tmp: Path) -> float:
     from _results import user_env
 
     kernel_dir = tmp / "floor"
+    cmd = [sys.executable, "-c", FLOOR_PROBE, str(kernel_dir), method]
     if not (kernel_dir / "_floor_kernel.py").exists():
         kernel_dir.mkdir(exist_ok=True)
         (kernel_dir / "_floor_kernel.py").write_text(FLOOR_KERNEL)
-        _timed([sys.executable, "-c", FLOOR_PROBE, str(kernel_dir), method], user_env(), tmp)
-    return _timed([sys.executable, "-c", FLOOR_PROBE, str(kernel_dir), method],
-                  user_env(), tmp)[0]
+        _timed(cmd, user_env(), tmp)                  # (fills numba's cache of the kernel)
+    return _timed(cmd, user_env(), tmp)[0]
 
 
 def warm_run(scan: str, method: str, checkout: Path, tmp: Path) -> float:

@@ -73,9 +73,9 @@ def _keep_line_features(pts: np.ndarray, surf, w: np.ndarray, kw: dict, scale: f
     # their one-sided planes replace them only where the two differ by more than the noise
     zone = _within(pts, feat, _ZONE * s) & ~feat & np.isfinite(again.z_smooth)
     heights = np.empty(len(pts))
-    heights[feat] = _feature_heights(pts, np.flatnonzero(feat), sig)
+    heights[feat] = _feature_heights(pts, np.flatnonzero(feat), sig, xy_tree)
     smooth = again.z_smooth[zone]
-    one = _feature_heights(pts, np.flatnonzero(zone), sig, smooth, _ZONE_K)
+    one = _feature_heights(pts, np.flatnonzero(zone), sig, xy_tree, smooth, _ZONE_K)
     beside = np.zeros(len(pts), bool)
     beside[np.flatnonzero(zone)[np.abs(one - smooth) > _ZONE_DIFF * sig]] = True
     heights[beside] = one[beside[zone]]
@@ -375,14 +375,14 @@ def _next_to(pts: np.ndarray, feat: np.ndarray, resid: np.ndarray, sigma: float,
     return out
 
 
-def _feature_heights(pts: np.ndarray, idx: np.ndarray, sigma: float,
+def _feature_heights(pts: np.ndarray, idx: np.ndarray, sigma: float, xy_tree: cKDTree,
                      fallback: np.ndarray | None = None, k: int = 24) -> np.ndarray:
     """Heights at the line-feature points ``idx`` or beside them: the best one-sided
     plane's (:func:`_one_sided` over ``k`` neighbours) where it fits its half-disc within
     ``_FEATURE_FIT`` noise variances -- a point beside a V-fold's crease, or beside a
     valley --, else ``fallback`` (m,): the point's own height (the bottom of a valley
     narrower than any kernel; the default) or the smooth surface's. (m,) float, scan
-    units.
+    units. ``xy_tree``: the tree of ``pts[:, :2]``.
 
     (Over 48 neighbours, the features' planes average the noise more but pass the test
     where they straddle a valley's wall: valley3 at 1 % noise 0.56 -> 0.61 x the noise
@@ -391,7 +391,7 @@ def _feature_heights(pts: np.ndarray, idx: np.ndarray, sigma: float,
     z = (pts[idx, 2] if fallback is None else np.asarray(fallback, float)).copy()
     if len(idx) == 0:
         return z
-    _, nb = cKDTree(pts[:, :2]).query(pts[idx, :2], k=min(k, len(pts)), workers=-1)
+    _, nb = xy_tree.query(pts[idx, :2], k=min(k, len(pts)), workers=-1)
     for start in range(0, len(idx), _CREASE_CHUNK):
         sl = slice(start, start + _CREASE_CHUNK)
         one, score = _one_sided(pts, nb[sl], idx[sl])

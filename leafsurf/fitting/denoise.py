@@ -834,8 +834,9 @@ def denoise(points, *, method: str = "ici", sigma: float | None = None,
     that is a second layer of the scan is none (``_layers``: a third of its points or more
     have another point within one spacing across (x, y) but more than 4 spacings above or
     below; stem points under a blade, a margin curled over it): its points are left out of
-    the features and of the smoothings that follow. Where there are features, the noise RMS is measured again without them (a valley narrower than
-    the estimate's neighbourhoods spoilt all those across it), the surface is smoothed
+    the features and of the smoothings that follow. Where there are features, the noise
+    RMS is measured again without them (a valley narrower than the estimate's
+    neighbourhoods spoilt all those across it), the surface is smoothed
     again without their points, and what its residuals then show is added: new features,
     strips that score next to the features so far (without the side test), and the
     residuals beyond 3.5 times that noise RMS within 2.5 spacings of them (a line's ends

@@ -508,7 +508,8 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     creases : bool
         With ``rule='denoised'``: keep the line features the data resolves (a V-fold
         midrib's crease, a valley a few spacings wide; not a second layer of the scan, as
-        stem points under the blade) in the denoised surface instead of rounding them (:func:`leafsurf.fitting.denoise.denoise`, **Creases**);
+        stem points under the blade) in the denoised surface instead of rounding them
+        (:func:`leafsurf.fitting.denoise.denoise`, **Creases**);
         ``extra['n_crease_points']`` counts the points taken for such features. On by
         default; none of the eight shared scans has one (their fits are unchanged). On a
         scan with such features that is clean for the accuracy, the greedy also goes on
