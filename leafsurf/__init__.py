@@ -16,16 +16,16 @@ The command line (:mod:`leafsurf.cli`) is a thin layer over these. Every public 
 imported on first use, so ``import leafsurf`` is cheap.
 """
 
-from ._errors import (FittingError, FormatError, LeafsurfError, LimitError,
-                      MissingDependencyError, NotFoundError, NumericalWarning, OptionError,
-                      ScanReadError, SkippedScanWarning)
+from ._errors import (DetachedPieceWarning, FittingError, FormatError, LeafsurfError,
+                      LimitError, MissingDependencyError, NotFoundError, NumericalWarning,
+                      OptionError, ScanReadError, SkippedScanWarning)
 from ._lazy import attach as _attach
 
 __version__ = "0.1.0"
 
 _ERRORS = ["LeafsurfError", "OptionError", "ScanReadError", "FormatError", "FittingError",
            "MissingDependencyError", "NotFoundError", "LimitError", "NumericalWarning",
-           "SkippedScanWarning"]
+           "SkippedScanWarning", "DetachedPieceWarning"]
 
 __getattr__, _dir, _public = _attach(__name__, {
     "scans.cloud": ["PointCloud", "read_scan", "write_scan"],

@@ -18,9 +18,9 @@ import re
 import tempfile
 from typing import IO, Iterator
 
-__all__ = ["atomic_write", "read_json", "read_csv_rows", "check_document", "temporary_prefix",
-           "stale_temporaries", "stale_in_directory", "remove_stale_temporaries", "remove_paths",
-           "pid_alive"]
+__all__ = ["atomic_write", "finite_json", "read_json", "read_csv_rows", "check_document",
+           "temporary_prefix", "stale_temporaries", "stale_in_directory",
+           "remove_stale_temporaries", "remove_paths", "pid_alive"]
 
 _MODES = ("w", "wb")
 
@@ -163,6 +163,19 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", *,
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def finite_json(obj: object) -> object:
+    """``obj`` (dicts, lists, tuples, numbers, strings, None) with every non-finite float
+    (NaN, inf) replaced by None: JSON has no NaN, and readers other than Python's refuse the
+    bare ``NaN`` that ``json.dumps`` writes. Other values are returned as they are."""
+    if isinstance(obj, float):
+        return obj if obj - obj == 0.0 else None
+    if isinstance(obj, dict):
+        return {k: finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite_json(v) for v in obj]
+    return obj
 
 
 def read_json(path: str | os.PathLike) -> object:

@@ -139,5 +139,12 @@ class SkippedScanWarning(UserWarning):
         self.error = error
 
 
+class DetachedPieceWarning(UserWarning):
+    """The cleaning of a scan dropped a detached piece as large as a leaf's part
+    (:data:`leafsurf.fitting.fit.LARGE_PIECE` of the kept points or more): a second leaf in
+    the scan, or a part of this one cut off by a gap. The message says its size and what
+    to do."""
+
+
 class NumericalWarning(UserWarning):
     """Numerical trouble that did not stop the computation (ill-conditioned fit, ...)."""

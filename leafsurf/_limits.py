@@ -42,7 +42,7 @@ LIMITS = {lim.name: lim for lim in (
     Limit("triangles", 5_000_000, "triangles in one leaf mesh (place --resolution)"),
     Limit("plants", 100_000, "plants in one canopy (canopy --plants)"),
     Limit("leaves", 500_000, "leaves in one canopy (plants x leaves per plant)"),
-    Limit("fit_points", 200_000, "points a fit may select (fit --max-points)"),
+    Limit("fit_points", 200_000, "points a fit may select (fit --max-points, -k)"),
     Limit("modules", 1_000_000, "modules of one derived L-string (lsystem derive, canopy: "
           "--max-modules)"),
     Limit("steps", 100_000, "derivation steps of one L-system (lsystem derive --age, canopy "

@@ -321,3 +321,27 @@ def test_output_directory_is_created_only_on_success(tmp_path, capsys):
     assert rc == 0
     assert load_fit(out).n_points > 0
     assert sorted(p.name for p in out.parent.iterdir()) == ["o.json"]
+
+
+def _strict_json(text: str):
+    """Parse JSON as readers other than Python's do: no NaN or Infinity."""
+    def refuse(constant):
+        raise ValueError(f"{constant} is not JSON")
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_fit_json_and_fit_file_are_strict_json_for_a_flat_scan(tmp_path, capsys):
+    """A flat scan (all heights equal) has no noise estimate in percent of its z-range: the
+    summary and the fit file say null there, not the bare NaN other JSON readers refuse."""
+    xy = np.random.default_rng(0).uniform(0, 10, (500, 2))
+    scan = tmp_path / "flat.xyz"
+    np.savetxt(scan, np.column_stack([xy, np.zeros(len(xy))]))
+    out = tmp_path / "flat.fit.json"
+    assert main(["fit", str(scan), "--json", "-o", str(out)]) == 0
+    summary = _strict_json(capsys.readouterr().out)
+    assert summary["n_points"] >= 3
+    assert None in summary["noise"].values()
+    _strict_json(out.read_text())
+    assert load_fit(out).n_points == summary["n_points"]
+    assert main(["table", str(scan), "--json"]) == 0
+    _strict_json(capsys.readouterr().out)

@@ -33,8 +33,8 @@ def _fit(name, method, accuracy, initial=None):
 
 
 def _data_errors(fit: LeafFit) -> np.ndarray:
-    """|z - f(x, y)| of the fitted points, from the fit's own (rebuilt) surface; NaN for
-    points outside its final outline."""
+    """|z - f(x, y)| of the fitted points, from the fit's own (rebuilt) surface (points
+    outside its triangulation at their projection onto it)."""
     d = fit.data
     return np.abs(d[:, 2] - fit(d[:, 0], d[:, 1]))
 
@@ -53,13 +53,18 @@ def test_height_field_scans_fit_within_accuracy(name, method, accuracy):
     assert s["n_initial"] == fit.n_initial >= 3
     assert s["n_initial"] < s["n_points"] < s["n_scan_points"] == len(fit.data)
     e = _data_errors(fit)
-    inside = np.isfinite(e)
-    assert np.count_nonzero(~inside) <= s["n_outside"]
-    # the bound, for every point inside the fitted outline
-    assert np.max(e[inside]) / s["z_range"] <= acc * (1 + 1e-9)
+    # the fit is defined at every fitted point (those outside its triangulation measured at
+    # their projection onto it) and its errors there are the fit's statistics
+    assert np.isfinite(e).all()
+    assert np.sqrt(np.mean(e ** 2)) == pytest.approx(s["rms_error"], rel=1e-2)
+    # the bound, for every point (only those the triangulation covers if some outer points
+    # could not be inserted)
+    d = fit.data
+    covered = np.isfinite(fit.surface(d[:, 0], d[:, 1]))
+    assert np.count_nonzero(~covered) <= s["n_outside"]
+    assert np.max(e if s["n_blocked"] == 0 else e[covered]) / s["z_range"] <= acc * (1 + 1e-9)
     if s["n_blocked"] == 0:
         assert s["max_error"] <= s["threshold"]
-    # stats agree with the rebuilt surface where it is defined
     assert s["rms_error"] > 0 and s["p99_error"] <= s["max_error"]
     assert fit.method == method and fit.accuracy == acc and fit.rule == "max"
 
@@ -281,9 +286,19 @@ def test_bad_accuracy(bad):
 
 
 @pytest.mark.parametrize("value, expected", [("1%", 0.01), ("0.01", 0.01), (0.01, 0.01),
-                                             (" 5 % ".replace(" ", ""), 0.05), ("100%", 1.0), (1, 1.0)])
+                                             (" 5 % ".replace(" ", ""), 0.05), ("100%", 1.0),
+                                             (0.25, 0.25), ("30%", 0.3)])
 def test_parse_accuracy(value, expected):
     assert parse_accuracy(value) == pytest.approx(expected)
+
+
+@pytest.mark.parametrize("bare, percent", [("0.5", "50%"), ("1", "100%"), (1, "100%"),
+                                           ("5", "500%")])
+def test_a_bare_accuracy_that_reads_as_a_percentage_is_refused(bare, percent):
+    """``--accuracy 1`` would be 100 % of the z-range (a fraction): a user who typed it
+    meant 1 %, so it is refused with both readings spelled out."""
+    with pytest.raises(ValueError, match=f"would be {percent}; write '{bare}%'"):
+        parse_accuracy(bare)
 
 
 def test_bad_method_and_rule():
@@ -412,3 +427,43 @@ def test_bad_initial_points_are_refused_before_the_work(initial, why):
         parse_initial(initial)
     with pytest.raises(OptionError, match="initial: "):
         fit_leaf(np.zeros((2, 3)), initial=initial)     # (no scan could be fitted: not read)
+
+
+def test_the_fit_is_a_scipy_style_callable_over_its_whole_outline():
+    """``fit(x, y)``, ``fit((x, y))`` (scipy's tuple) and ``fit(xy)`` agree; between the
+    triangulation and the outline (the margin the initial ring cuts off) the height is the
+    triangulation's boundary's, NaN only outside the outline; the repr is one line."""
+    fit = _fit("soybean_ando_1", "cub", "1%")
+    x, y = fit.data[:, 0], fit.data[:, 1]
+    z = fit(x, y)
+    np.testing.assert_array_equal(fit((x, y)), z)
+    np.testing.assert_array_equal(fit(fit.data[:, :2]), z)
+    assert fit((x[:2], y[:2])).shape == (2,)
+    margin = np.isnan(fit.surface(x, y))
+    assert margin.any() and np.isfinite(z).all()
+    far = fit.outline.max(axis=0) + 10 * np.ptp(fit.outline, axis=0)
+    assert np.isnan(fit(*far))
+    with pytest.raises(ValueError, match="must be \\(x, y\\)"):
+        fit((x, y, x))
+    text = repr(fit)
+    assert "\n" not in text and len(text) < 200 and f"{fit.n_points} points" in text
+
+
+def test_a_second_leaf_dropped_by_the_cleaning_is_reported():
+    """Two real leaves in one scan, 200 mm apart: the cleaning keeps the larger as the leaf
+    and drops the other (3,008 points) as a detached piece, which is said (a stray patch,
+    at most 0.9 % of the kept points on the shared scans, is not)."""
+    from leafsurf import DetachedPieceWarning
+    from leafsurf.scans.cloud import read_scan
+
+    soy = read_scan(scan_path("soybean_ando_1")).points
+    beet = read_scan(scan_path("sugarbeet_ando_3")).points
+    beet = beet - beet.mean(axis=0) + soy.mean(axis=0) + [200.0, 0.0, 0.0]
+    with pytest.warns(DetachedPieceWarning, match=r"1 detached piece\(s\) of 3008 points "
+                                                  r"\(the leaf kept has 3466\)"):
+        fit = fit_leaf(np.vstack([soy, beet]), accuracy="5%", rule="max")
+    assert fit.stats["n_scan_points"] == 3466
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DetachedPieceWarning)
+        fit_leaf(scan_path("soybean_ando_2"), accuracy="5%", rule="max", frame="plane")

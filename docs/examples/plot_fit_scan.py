@@ -34,7 +34,7 @@ noise = fit.extra["noise"]
 print(f"noise RMS: {noise['rms']:.2f} mm ({noise['rms_percent']:.1f} % of the z-range)")
 
 # %%
-# The surface is a scipy-style callable in the fitting frame, NaN outside the outline.
+# The fit is a scipy-style callable in the fitting frame, NaN outside the outline.
 z = fit(fit.data[:5, 0], fit.data[:5, 1])
 print(z)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
+from .._atomic import finite_json
 from ._common import (_columns, _initial, _out_path, _progress_bar, _scan_path, integer,
                       numbers)
 
@@ -19,12 +20,14 @@ def _check_accuracy(value: str, option: str = "--accuracy") -> float:
 
 
 def _check_fit_sizes(args) -> None:
-    """The limits of a fit, before any work: the accuracy's floor and the points budget."""
+    """The limits of a fit, before any work: the accuracy's floor, the points budget and the
+    points inserted per step (at most as many as a fit may select)."""
     from .._limits import check_limit
 
     _check_accuracy(args.accuracy)
     if args.max_points is not None:
         check_limit("fit_points", args.max_points, what=f"--max-points {args.max_points}")
+    check_limit("fit_points", args.k, what=f"-k {args.k}")
 
 
 def _fit_summary(args, fit) -> dict:
@@ -66,18 +69,29 @@ def _cmd_fit(args) -> int:
     args.scan = _scan_path(args.scan)
     _check_fit_sizes(args)
 
+    import warnings
+
+    from .._errors import DetachedPieceWarning, cli_wording
+
     progress, bar = _progress_bar(0, "fitting")
     try:
-        fit = fit_leaf(args.scan, method=args.method, accuracy=args.accuracy, rule=args.rule,
-                       frame=args.frame, initial=_initial(args.initial), k=args.k,
-                       max_points=args.max_points, clean=not args.no_clean, units=args.units,
-                       columns=_columns(args.columns), approximate=args.approximate,
-                       base=args.base, blade_only=args.blade_only,
-                       triangles=args.triangles, creases=not args.no_creases,
-                       progress=progress)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", DetachedPieceWarning)
+            fit = fit_leaf(args.scan, method=args.method, accuracy=args.accuracy,
+                           rule=args.rule, frame=args.frame, initial=_initial(args.initial),
+                           k=args.k, max_points=args.max_points, clean=not args.no_clean,
+                           units=args.units, columns=_columns(args.columns),
+                           approximate=args.approximate, base=args.base,
+                           blade_only=args.blade_only, triangles=args.triangles,
+                           creases=not args.no_creases, progress=progress)
     finally:
         if bar is not None:
             bar.close()
+    for w in caught:
+        if isinstance(w.message, DetachedPieceWarning):
+            print(f"leafsurf: warning: {cli_wording(str(w.message))}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     if args.output:
         fit.save(_out_path(args.output))
     if args.report:
@@ -89,7 +103,7 @@ def _cmd_fit(args) -> int:
         print(warning, file=sys.stderr)
     summary = _fit_summary(args, fit)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json.dumps(finite_json(summary), indent=2))
     else:
         s = fit.stats
         u = f" {fit.units}" if fit.units else ""
@@ -185,7 +199,7 @@ def _cmd_table(args) -> int:
     rows = leaf_table(scans, accuracies=args.accuracies,
                       methods=args.methods, clean=not args.no_clean, rules=args.rules,
                       frame=args.frame)
-    print(json.dumps(rows, indent=2) if args.json else format_table(rows))
+    print(json.dumps(finite_json(rows), indent=2) if args.json else format_table(rows))
     # a scan that cannot be fitted as asked (a folded leaf in the seed's plane frame) is a
     # result, shown in its row; one that cannot be read was refused above
     unread = [f"{r['scan']} ({r['error']})" for r in rows

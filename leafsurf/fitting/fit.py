@@ -38,8 +38,9 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .._atomic import atomic_write, check_document, read_json
+from .._atomic import atomic_write, check_document, finite_json, read_json
 from .._errors import FittingError, FormatError, OptionError, option_hint
+from .._limits import check_limit
 from .._tol import tol
 from .._validate import check_choice, check_count, check_resolution
 from .approximate import LP_MARGIN as _LP_MARGIN
@@ -63,16 +64,38 @@ _MIDRIB_HINT = option_hint("frame", "'midrib'")
 _MIN_FIT_POINTS = 13
 
 
+#: a detached piece the cleaning drops is reported (:class:`leafsurf.DetachedPieceWarning`)
+#: from this fraction of the kept points
+LARGE_PIECE = 0.1
+
+#: relative distance within which a query point is on the outline (:meth:`LeafFit.__call__`)
+OUTLINE_TOLERANCE = 1e-4
+
+#: the largest accuracy given as a bare fraction (25 %): a larger bare number is a
+#: percentage without its sign (:func:`parse_accuracy`)
+MAX_BARE_ACCURACY = 0.25
+
+
 def parse_accuracy(value: float | str) -> float:
     """Accuracy as a fraction of the z-range: ``0.01``, ``'1%'`` and ``'0.01'`` all mean 1 %.
 
-    Raises OptionError (a ValueError) for anything not in (0, 1].
+    A bare number is a fraction, so ``'1'`` would be 100 % and ``'0.5'`` 50 %: what a user
+    who means a percentage types. Bare numbers above ``MAX_BARE_ACCURACY`` are refused with
+    the percentage spelled out; with a ``%`` sign anything in (0, 100 %] is taken.
+
+    Raises OptionError (a ValueError) for anything else.
     """
     text = str(value).strip()
+    percent = text.endswith("%")
     try:
-        acc = float(text[:-1]) / 100.0 if text.endswith("%") else float(text)
+        acc = float(text[:-1]) / 100.0 if percent else float(text)
     except ValueError:
         raise OptionError(f"accuracy: {value!r} is not a number or a percentage like '1%'") from None
+    if not percent and np.isfinite(acc) and acc > MAX_BARE_ACCURACY:
+        raise OptionError(
+            f"accuracy: a bare number is a fraction of the z-range, so {value!r} would be "
+            f"{acc:.0%}; write '{text}%' for {text} percent (a bare number is taken up to "
+            f"{MAX_BARE_ACCURACY:g}, a percentage up to 100%)")
     if not (0.0 < acc <= 1.0):
         raise OptionError(f"accuracy: must be in (0, 100%], got {value!r}")
     return acc
@@ -259,8 +282,9 @@ class LeafFit:
 
     @cached_property
     def surface(self) -> Callable:
-        """The fitted height field as a scipy-style callable ``f(x, y)`` (NaN outside the
-        outline) with ``f.gradient(x, y)``, in the fitting frame."""
+        """The fitted height field as a scipy-style callable ``f(x, y)`` with
+        ``f.gradient(x, y)``, in the fitting frame: the interpolant over the triangulation,
+        NaN outside it (see :meth:`__call__` for the whole outline)."""
         from .interpolate import CloughTocherInterpolant, LinearInterpolant
 
         xy = self.vertices[:, :2]
@@ -269,8 +293,56 @@ class LeafFit:
             return LinearInterpolant(xy, z, self.triangles)
         return CloughTocherInterpolant(xy, z, self.triangles, self.gradients, edge_rule="mean")
 
-    def __call__(self, x, y=None):
-        return self.surface(x, y) if y is not None else self.surface(x)
+    def __call__(self, x, y=None) -> np.ndarray:
+        """The fitted height at ``(x, y)``, fitting frame and scan units, scipy-style:
+        ``f(x, y)`` (broadcast), ``f((x, y))`` or ``f(xy)`` with ``xy`` of shape ``(..., 2)``.
+
+        The triangulation covers the polygon of the selected boundary points, which cuts
+        off a margin of the outline up to about a point spacing wide (the initial points
+        are the outline simplified to that tolerance) and outer points the reduction left
+        out. There the height is that of the nearest point of the triangulation's boundary:
+        where the fit's error statistics measure those scan points. NaN outside the outline
+        (:attr:`outline`).
+        """
+        from .approximate import locate_points
+        from .interpolate import _query_arrays
+
+        xs, ys, shape = _query_arrays(x, y)
+        surface = self.surface
+        z = surface(xs, ys)
+        miss = np.flatnonzero(np.isnan(z))
+        if len(miss):
+            import shapely
+
+            polygon, tolerance = self._outline_polygon
+            miss = miss[shapely.dwithin(polygon, shapely.points(xs[miss], ys[miss]),
+                                        tolerance)]
+        if len(miss):
+            tri, at, _ = locate_points(np.column_stack([xs[miss], ys[miss]]), surface.points,
+                                       surface.triangles, surface.neighbors)
+            z[miss] = surface._eval(tri, np.ascontiguousarray(at[:, 0]),
+                                    np.ascontiguousarray(at[:, 1]))
+        return z.reshape(shape)
+
+    @cached_property
+    def _outline_polygon(self):
+        """:attr:`outline` as a shapely polygon (repaired if it touches itself), and the
+        distance within which a point is on it: ``OUTLINE_TOLERANCE`` of its size (the
+        outline's vertices are the margin's points as the outline computed them, which can
+        differ from :attr:`data` in the last digits: 3e-5 mm on sugarbeet_ando_2)."""
+        import shapely
+
+        polygon = shapely.Polygon(self.outline)
+        if not polygon.is_valid:
+            polygon = shapely.make_valid(polygon)
+        return polygon, OUTLINE_TOLERANCE * float(np.ptp(self.outline, axis=0).max())
+
+    def __repr__(self) -> str:
+        units = f" {self.units}" if self.units else ""
+        return (f"<LeafFit {self.method.upper()} {self.rule} at {self.accuracy:.3g} of the "
+                f"z-range: {self.n_points} points, {len(self.triangles)} triangles, "
+                f"{type(self.frame).__name__}{units}"
+                + (f", from {os.path.basename(self.source)}" if self.source else "") + ">")
 
     def to_scan(self, local) -> np.ndarray:
         """Fitting-frame points (n, 3) -> scan coordinates."""
@@ -326,17 +398,18 @@ class LeafFit:
             "n_initial": int(self.n_initial),
             "vertex_source_index": self.vertex_source_index.tolist(),
             "outline": self.outline.tolist(),
-            "stats": self.stats,
-            "history": self.history.to_dict(),
-            "cleaning": self.cleaning,
-            "extra": self.extra,
+            # (the small parts: NaN as null, JSON has no NaN; the arrays above are finite)
+            "stats": finite_json(self.stats),
+            "history": finite_json(self.history.to_dict()),
+            "cleaning": finite_json(self.cleaning),
+            "extra": finite_json(self.extra),
         }
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the fit file (JSON, see the module docstring), atomically."""
         # (json.dumps encodes in C in one go; json.dump to a file runs the pure-Python
         # encoder chunk by chunk: 1.2 s against 0.4 s for a fit of 37,636 vertices. Same text.)
-        text = json.dumps(self.to_dict(), allow_nan=True)
+        text = json.dumps(self.to_dict(), allow_nan=False)
         with atomic_write(path, "w") as fh:
             fh.write(text)
 
@@ -533,7 +606,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     triangles = check_choice(triangles, "triangles", TRIANGLE_CHOICES)
     acc = parse_accuracy(accuracy)
     parse_initial(initial)                   # (checked before the work)
-    k = check_count(k, "k")
+    k = check_limit("fit_points", check_count(k, "k"), what=f"k={k}")
     if max_points is not None:
         max_points = check_count(max_points, "max_points")
     gradient_neighbors = check_count(gradient_neighbors, "gradient_neighbors", minimum=6)
@@ -559,6 +632,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         cloud, report = clean_cloud(cloud)
         source_index = np.flatnonzero(report.keep)
         _check_cleaned(cloud, report)
+        _warn_large_pieces(report)
         cleaning = report.to_dict()
         cleaning.pop("keep", None)
         neighbours = report.knn
@@ -688,6 +762,29 @@ def _check_cleaned(cloud: PointCloud, report) -> None:
         raise FittingError(f"after cleaning ({report.removed} of "
                            f"{report.removed + len(cloud)} points removed): {exc.reason}; "
                            "try clean=False (--no-clean)") from None
+
+
+def _warn_large_pieces(report) -> None:
+    """Warn (:class:`leafsurf.DetachedPieceWarning`) when the cleaning dropped a detached
+    piece of at least ``LARGE_PIECE`` of the kept points: stray points and patches are a
+    few percent (57 of 3,466 on soybean_ando_2), a second leaf or a part of this one
+    behind a gap is not, and a fit of what is left is then not the user's leaf."""
+    import warnings
+
+    from .._errors import DetachedPieceWarning
+
+    step = next((st for st in report.steps if st.name == "fragments" and st.enabled), None)
+    sizes = [] if step is None else step.params.get("dropped_sizes", [])
+    large = [size for size in sizes if size >= LARGE_PIECE * report.n_output]
+    if large:
+        where = f"{report.source}: " if report.source else ""
+        radius = step.params["radius"]
+        warnings.warn(DetachedPieceWarning(
+            f"{where}the cleaning dropped {len(large)} detached piece(s) of "
+            f"{', '.join(map(str, large[:5]))} points (the leaf kept has {report.n_output}), "
+            f"apart from it by more than {radius:.4g}{' ' + report.units if report.units else ''}:"
+            " a second leaf in the scan, or a part of this one cut off by a gap; fit one "
+            "leaf per scan, or keep every piece with clean=False (--no-clean)"), stacklevel=3)
 
 
 def _with_frame_note(fit: "LeafFit", note: str) -> "LeafFit":

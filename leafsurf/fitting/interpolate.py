@@ -135,7 +135,13 @@ def triangle_neighbors(triangles: np.ndarray) -> np.ndarray:
 
 
 def _query_arrays(x, y) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
-    """Flatten the query ``f(x, y)`` (broadcast) or ``f(xy)`` (``(..., 2)``)."""
+    """Flatten the query ``f(x, y)`` (broadcast), ``f((x, y))`` (a tuple of coordinate
+    arrays, as scipy's interpolators take it) or ``f(xy)`` (an array ``(..., 2)``)."""
+    if y is None and isinstance(x, tuple):
+        if len(x) != 2:
+            raise ValueError(f"xy: a tuple of query coordinates must be (x, y), got {len(x)} "
+                             "of them")
+        x, y = x
     if y is None:
         xy = np.asarray(x, dtype=np.float64)
         if xy.ndim == 0 or xy.shape[-1] != 2:
