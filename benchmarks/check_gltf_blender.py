@@ -1,13 +1,15 @@
-"""A placed leaf's .glb imported into Blender (bpy from PyPI) has its real size in metres.
+"""A placed leaf's .glb imported into Blender (bpy from PyPI) has its real size in metres and
+lies as it does in leafsurf (glTF is Y-up, Blender Z-up like leafsurf: its importer turns the
+axes back, so the dimensions along x, y and z must be the PLY's).
 
 Run:  python benchmarks/check_gltf_blender.py [BLENDER_PYTHON]
 
 Writes ``leafsurf place soybean --length 120 -o leaf.glb`` (a 120 mm blade) and the same leaf
 as ``.ply`` (mm) in a temporary directory with this Python, then imports the .glb with
 Blender's glTF importer in BLENDER_PYTHON (a Python where ``pip install bpy`` worked; default:
-this one) and prints the imported object's largest dimension, the PLY's in mm, and their
-ratio (expected 0.001: the glb is in metres). Exits 1 if the ratio is off by more than 1e-4
-relative, 2 if no Python with bpy is given or found.
+this one) and prints the imported object's dimensions along x, y, z, the PLY's extents in mm,
+and their ratios (expected 0.001 on each axis: the glb is in metres, and Y-up). Exits 1 if a
+ratio is off by more than 1e-4 relative, 2 if no Python with bpy is given or found.
 """
 
 from __future__ import annotations
@@ -42,12 +44,13 @@ def main(blender_python: str = sys.executable) -> int:
         out = subprocess.run([blender_python, "-c", _IMPORT, os.path.join(tmp, "leaf.glb")],
                              capture_output=True, text=True, check=True)
         dims = json.loads(out.stdout.strip().splitlines()[-1])
-        ply_mm = float(trimesh.load(os.path.join(tmp, "leaf.ply"), force="mesh").extents.max())
-    blender_m = max(max(d) for d in dims)
-    ratio = blender_m / ply_mm
-    print(f"Blender imports the .glb at {blender_m:.5g} m; the .ply is {ply_mm:.5g} mm; "
-          f"ratio {ratio:.6g} (expected 0.001)")
-    return 0 if abs(ratio / 1e-3 - 1) < 1e-4 else 1
+        ply_mm = trimesh.load(os.path.join(tmp, "leaf.ply"), force="mesh").extents
+    blender_m = max(dims, key=max)
+    ratios = [b / p for b, p in zip(blender_m, ply_mm)]
+    print("Blender imports the .glb at " + " x ".join(f"{b:.5g}" for b in blender_m)
+          + " m (x, y, z); the .ply is " + " x ".join(f"{p:.5g}" for p in ply_mm)
+          + " mm; ratios " + ", ".join(f"{r:.6g}" for r in ratios) + " (expected 0.001)")
+    return 0 if all(abs(r / 1e-3 - 1) < 1e-4 for r in ratios) else 1
 
 
 if __name__ == "__main__":

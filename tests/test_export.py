@@ -15,11 +15,12 @@ from pxr import Gf, Sdf, Usd, UsdGeom
 from trimesh.visual import TextureVisuals
 
 import geom_grammar
+from leafsurf import OptionError
 from leafsurf._errors import LeafsurfError, MissingDependencyError
 from leafsurf.export import (SceneItem, UnsupportedFormatError, _atomic_path, sanitize_name,
                              unique_names, write, writers)
 from leafsurf.export.geom import PLANTGL_KEYWORDS, read_geom, write_geom
-from leafsurf.export.mesh import write_mesh
+from leafsurf.export.mesh import Z_UP_TO_Y_UP, write_mesh
 from leafsurf.export.usd import meters_per_unit, read_usd_meshes, write_usd
 from common import SHARED_DIR
 
@@ -309,6 +310,8 @@ def test_usd_options_checked(tmp_path, leaf):
 def test_mesh_formats_round_trip(tmp_path, leaf, suffix, atol):
     path = write_mesh(tmp_path / f"leaf{suffix}", leaf)
     back = trimesh.load(path, process=False, force="mesh")
+    if suffix == ".glb":                       # glTF is Y-up: back to leafsurf's Z-up
+        back.vertices = back.vertices @ Z_UP_TO_Y_UP
     if suffix != ".stl":                       # STL does not share vertices
         np.testing.assert_allclose(back.vertices, leaf.vertices, atol=atol)
         np.testing.assert_array_equal(back.faces, leaf.faces)
@@ -323,7 +326,7 @@ def test_glb_keeps_the_scene(tmp_path, scene):
     assert sorted(back.geometry) == sorted(["leaf_A__left_", "leaf_A__left__2", "Shape"])
     for item, name in zip(scene, ["leaf_A__left_", "leaf_A__left__2", "Shape"]):
         g = back.geometry[name]
-        np.testing.assert_allclose(g.vertices, item.mesh.vertices, atol=1e-6)
+        np.testing.assert_allclose(g.vertices, item.mesh.vertices @ Z_UP_TO_Y_UP.T, atol=1e-6)
         np.testing.assert_array_equal(g.faces, item.mesh.faces)
         np.testing.assert_allclose(g.visual.material.baseColorFactor[:3],
                                    np.round(255 * np.array(item.color)), atol=1)
@@ -420,8 +423,8 @@ def _box_mm() -> trimesh.Trimesh:
 
 
 @pytest.mark.parametrize("suffix, output_units, extents", [
-    (".glb", None, (0.12, 0.04, 0.002)),          # glTF 2.0 is in metres by its spec
-    (".glb", "m", (0.12, 0.04, 0.002)),
+    (".glb", None, (0.12, 0.002, 0.04)),          # glTF 2.0 is in metres and Y-up by its spec
+    (".glb", "m", (0.12, 0.002, 0.04)),
     (".ply", None, (120.0, 40.0, 2.0)),           # no unit in the format: the items' own
     (".obj", "cm", (12.0, 4.0, 0.2)),             # ... or the ones asked for
     (".stl", "in", (120 / 25.4, 40 / 25.4, 2 / 25.4)),
@@ -437,8 +440,8 @@ def test_glb_scene_nodes_are_in_metres(tmp_path, scene):
     path = write_mesh(tmp_path / "scene.glb", scene, units="cm")
     back = trimesh.load(path, process=False)
     for item, name in zip(scene, ["leaf_A__left_", "leaf_A__left__2", "Shape"]):
-        np.testing.assert_allclose(back.geometry[name].vertices, item.mesh.vertices / 100,
-                                   atol=1e-7)
+        np.testing.assert_allclose(back.geometry[name].vertices,
+                                   item.mesh.vertices @ Z_UP_TO_Y_UP.T / 100, atol=1e-7)
 
 
 @pytest.mark.parametrize("suffix, units, output_units, message", [
@@ -477,7 +480,7 @@ def test_place_writes_glb_in_metres_and_says_the_units(tmp_path):
     assert got["leaf_cm.obj"][0].rstrip().endswith("-> leaf_cm.obj (in cm)")
     mm = got["leaf.ply"][1]
     assert 100 < mm.max() <= 120.5                  # a 120 mm blade, bent by the template
-    np.testing.assert_allclose(got["leaf.glb"][1], mm / 1000, rtol=1e-5)
+    np.testing.assert_allclose(got["leaf.glb"][1], mm[[0, 2, 1]] / 1000, rtol=1e-5)  # Y-up
     np.testing.assert_allclose(got["leaf_cm.obj"][1], mm / 10, rtol=1e-6)
 
 
@@ -491,3 +494,43 @@ def test_place_bad_output_units(tmp_path, output, units, message):
                     units, cwd=tmp_path)
     assert res.returncode == 1 and message in res.stderr and res.stdout == ""
     assert os.listdir(tmp_path) == []
+
+
+def test_glb_is_y_up_so_a_flat_leaf_lies_flat(tmp_path):
+    """glTF 2.0 is Y-up: a leaf lying flat (normals +z in leafsurf's Z-up frame) has its
+    normals +Y in the .glb, and its length along x, its width along -z."""
+    flat = trimesh.Trimesh([[0, 0, 0], [120, 0, 0], [60, 20, 0]], [[0, 1, 2]], process=False)
+    path = write_mesh(tmp_path / "flat.glb", flat, units="mm")
+    back = trimesh.load(path, process=False, force="mesh")
+    np.testing.assert_allclose(back.face_normals, [[0, 1, 0]], atol=1e-7)
+    np.testing.assert_allclose(back.vertices, [[0, 0, 0], [0.12, 0, 0], [0.06, 0, -0.02]],
+                               atol=1e-7)
+
+
+def test_write_takes_the_units_the_placed_leaf_carries(tmp_path):
+    """``write`` has one ``units`` keyword for every format, and a placed leaf carries its
+    template's units: the same call writes a USD stage in mm and a glTF in metres (a 120 mm
+    leaf was 120 m long in the .glb, and ``meters_per_unit`` made the other writers fail with
+    a raw TypeError)."""
+    from leafsurf.export import items_units, write
+    from leafsurf.library.store import Library
+
+    leaf = Library.bundled().load("soybean", "soybean_ando_1").instance(120.0)
+    assert items_units(leaf) == "mm"
+    length_mm = leaf.extents[0]
+    glb = trimesh.load(write(tmp_path / "leaf.glb", leaf), force="mesh", process=False)
+    assert glb.extents[0] == pytest.approx(length_mm / 1000, rel=1e-6)
+    stage = Usd.Stage.Open(str(write(tmp_path / "leaf.usdc", leaf)))
+    assert UsdGeom.GetStageMetersPerUnit(stage) == pytest.approx(1e-3)
+    ply = trimesh.load(write(tmp_path / "leaf.ply", leaf, output_units="cm"), process=False)
+    assert ply.extents[0] == pytest.approx(length_mm / 10, rel=1e-6)
+    write(tmp_path / "leaf.geom", leaf, units="mm")              # PlantGL: no units
+    # USD's own keyword still works; a keyword a writer does not take is named
+    write(tmp_path / "old.usda", leaf, meters_per_unit="cm")
+    assert UsdGeom.GetStageMetersPerUnit(Usd.Stage.Open(str(tmp_path / "old.usda"))) == 0.01
+    with pytest.raises(OptionError, match=r"meters_per_unit: not an option of the \.glb writer"
+                                          r" \(it takes units, file_type, output_units\)"):
+        write(tmp_path / "x.glb", leaf, meters_per_unit="mm")
+    with pytest.raises(OptionError, match="units and meters_per_unit: give one of them"):
+        write(tmp_path / "x.usdc", leaf, units="mm", meters_per_unit=0.001)
+    assert not (tmp_path / "x.glb").exists() and not (tmp_path / "x.usdc").exists()

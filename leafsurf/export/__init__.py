@@ -44,6 +44,7 @@ __all__ = [
     "sanitize_name",
     "unique_names",
     "write",
+    "items_units",
     "writers",
     "get_writer",
 ]
@@ -295,7 +296,8 @@ def get_writer(suffix: str) -> Callable[..., Path]:
     return getattr(module, entry.function)
 
 
-def write(path: str | os.PathLike, items: Items, **kwargs) -> Path:
+def write(path: str | os.PathLike, items: Items, *, units: str | None = None,
+          **kwargs) -> Path:
     """Write ``items`` to ``path`` with the writer registered for its suffix.
 
     Parameters
@@ -303,12 +305,60 @@ def write(path: str | os.PathLike, items: Items, **kwargs) -> Path:
     path : str or path-like
         Target file; its suffix picks the format (see :func:`writers`).
     items : trimesh.Trimesh, SceneItem or sequence of them
+    units : str, optional
+        Units of the items' coordinates ('mm', 'cm', 'm', ...; :mod:`leafsurf.units`), the
+        same keyword for every format: USD's ``metersPerUnit``, glTF's conversion to metres,
+        the units PLY, OBJ and STL are written in (or converted from, with
+        ``output_units``); PlantGL's ``.geom`` has no units and ignores it. Default: the
+        units the meshes carry (``mesh.metadata['leafsurf']['units']``, which
+        :meth:`leafsurf.Template.instance` sets), when they all say the same.
     **kwargs
-        Passed to the writer (e.g. ``precision`` for ``.geom``, ``meters_per_unit`` for USD).
+        The writer's own options (e.g. ``precision`` for ``.geom``, ``output_units`` for the
+        mesh formats, ``up_axis`` for USD); an option the writer does not have is refused
+        with the ones it has.
 
     Returns
     -------
     pathlib.Path
         The written file.
+
+    Raises
+    ------
+    OptionError
+        An option the format's writer does not take, or ``units`` and USD's
+        ``meters_per_unit`` both given.
     """
-    return get_writer(Path(path).suffix)(path, items, **kwargs)
+    import inspect
+
+    from .._errors import OptionError
+
+    suffix = Path(path).suffix
+    writer = get_writer(suffix)
+    options = [name for name in inspect.signature(writer).parameters
+               if name not in ("path", "items")]
+    unknown = sorted(set(kwargs) - set(options))
+    if unknown:
+        others = [name for name in options if name != "units"]
+        raise OptionError(f"{', '.join(unknown)}: not an option of the {suffix} writer "
+                          f"(it takes units{''.join(', ' + name for name in others)})")
+    if "meters_per_unit" in kwargs:                      # (USD's own spelling of units)
+        if units is not None:
+            raise OptionError("units and meters_per_unit: give one of them (both say the "
+                              "size of the items' unit)")
+    else:
+        units = items_units(items) if units is None else units
+        if units is not None and "meters_per_unit" in options:
+            kwargs["meters_per_unit"] = units
+        elif units is not None and "units" in options:
+            kwargs["units"] = units
+    return writer(path, items, **kwargs)
+
+
+def items_units(items: Items) -> str | None:
+    """The units the meshes of ``items`` carry (``mesh.metadata['leafsurf']['units']``),
+    when every mesh says the same; else None."""
+    meshes = [it.mesh if isinstance(it, SceneItem) else it
+              for it in ([items] if isinstance(items, (trimesh.Trimesh, SceneItem)) else items)]
+    found = {(getattr(m, "metadata", None) or {}).get("leafsurf", {}).get("units")
+             for m in meshes}
+    return found.pop() if len(found) == 1 else None

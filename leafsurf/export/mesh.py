@@ -6,9 +6,12 @@ its UVs as ``TEXCOORD_0``. The other formats hold one mesh, so the leaves are co
 ``texture_u``/``texture_v``), ``.obj`` (points, ``vt``, ``vn``; no ``.mtl`` side file) and
 ``.stl`` (float32 triangles only, vertices unshared).
 
-Units: glTF 2.0 is in metres by its specification, so ``.glb`` is written in metres, converted
-from the items' ``units``; PLY, OBJ and STL carry no unit and are written in ``output_units``
-(default: the items' own units). Without ``units`` the coordinates are written as they are.
+Units and axes: glTF 2.0 is in metres and Y-up by its specification, so ``.glb`` is written in
+metres, converted from the items' ``units``, and turned from leafsurf's Z-up frame (L-Py's and
+USD's here) into Y-up (:data:`Z_UP_TO_Y_UP`: a leaf lying flat stays flat in Blender or
+three.js); PLY, OBJ and STL carry no unit or axis convention and are written as they are, in
+``output_units`` (default: the items' own units). Without ``units`` the coordinates are
+written unscaled.
 
 Examples
 --------
@@ -122,10 +125,21 @@ def _concatenated(items: list[SceneItem], factor: float = 1.0) -> trimesh.Trimes
     return _trimesh(joined)
 
 
+#: leafsurf's Z-up frame (x, y, z) -> glTF's Y-up frame (x, z, -y): a rotation of -90 degrees
+#: about x (glTF 2.0, "Coordinate System and Units": +Y is up)
+Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+def _y_up(arr: MeshArrays) -> MeshArrays:
+    """``arr`` with points and normals in glTF's Y-up frame (:data:`Z_UP_TO_Y_UP`)."""
+    return arr._replace(points=arr.points @ Z_UP_TO_Y_UP.T,
+                        normals=None if arr.normals is None else arr.normals @ Z_UP_TO_Y_UP.T)
+
+
 def _glb_bytes(items: list[SceneItem], factor: float = 1.0) -> bytes:
     scene = trimesh.Scene()
     for i, (item, name) in enumerate(zip(items, unique_names(it.name for it in items))):
-        arr = _scaled(mesh_arrays(item.mesh, f"items[{i}].mesh"), factor)
+        arr = _y_up(_scaled(mesh_arrays(item.mesh, f"items[{i}].mesh"), factor))
         scene.add_geometry(_trimesh(arr, item.color), geom_name=name, node_name=name)
     return trimesh.exchange.gltf.export_glb(scene, include_normals=True)
 
@@ -171,8 +185,8 @@ def write_mesh(path: str | os.PathLike, items: Items, *, file_type: str | None =
     >>> import os, tempfile, trimesh
     >>> path = os.path.join(tempfile.mkdtemp(), "leaf.glb")
     >>> _ = write_mesh(path, trimesh.creation.box(extents=(120, 40, 1)), units="mm")
-    >>> trimesh.load(path).extents.round(6).tolist()                       # metres
-    [0.12, 0.04, 0.001]
+    >>> trimesh.load(path).extents.round(6).tolist()             # metres, Y-up: z is y
+    [0.12, 0.001, 0.04]
     """
     file_type = check_choice((file_type or Path(path).suffix.lstrip(".")).lower(),
                              "file_type", FILE_TYPES)
