@@ -177,3 +177,40 @@ def test_instanced_scatter_equals_embree_on_world_triangles():
         np.testing.assert_array_equal(a.hits, b.hits)
         np.testing.assert_allclose(a.absorbed, b.absorbed, rtol=1e-6)
         assert a.scatter["scattered_rays"] == b.scatter["scattered_rays"]
+
+
+def test_the_triangle_engine_traces_in_batches_with_the_same_hits():
+    """trimesh's pure-Python intersector holds every (ray, candidate) pair, and a low sun's
+    rays have nearly every triangle as a candidate (a 30-leaf canopy at 5 degrees took 3.2 MB
+    a ray and ran out of memory): the engine gives it batches bounded by
+    TRIANGLE_BATCH_BYTES, with the hits of one call over all the rays."""
+    import numpy as np
+    from trimesh.ray.ray_triangle import RayMeshIntersector
+
+    from leafsurf.canopy import light
+
+    squares = [trimesh.creation.box(extents=(1, 1, 0.01)).subdivide().subdivide()
+               .apply_translation((x, 0, z)) for x, z in [(0, 1), (0.5, 0)]]
+    tris = np.vstack([m.triangles for m in squares])
+    engine, name = light._intersector(tris, "triangle")
+    assert name == "triangle"
+    assert engine.batch * light.TRIANGLE_PAIR_BYTES * len(tris) <= light.TRIANGLE_BATCH_BYTES
+    engine.batch = 37                                   # several batches, one ragged
+    rng = np.random.default_rng(0)
+    origins = np.column_stack([rng.uniform(-1, 2, 500), rng.uniform(-1, 1, 500),
+                               np.full(500, 3.0)])
+    directions = np.tile([0.3, 0.1, -1.0], (500, 1))
+    whole = RayMeshIntersector(trimesh.Trimesh(tris.reshape(-1, 3),
+                                               np.arange(3 * len(tris)).reshape(-1, 3),
+                                               process=False))
+    first = engine.intersects_first(origins, directions)
+    np.testing.assert_array_equal(first, whole.intersects_first(origins, directions))
+    assert (first >= 0).sum() > 50
+    tri, ray, loc = engine.intersects_id(origins, directions, multiple_hits=False,
+                                         return_locations=True)
+    tri0, ray0, loc0 = whole.intersects_id(origins, directions, multiple_hits=False,
+                                           return_locations=True)
+    order, order0 = np.argsort(ray), np.argsort(ray0)
+    np.testing.assert_array_equal(ray[order], ray0[order0])
+    np.testing.assert_array_equal(tri[order], tri0[order0])
+    np.testing.assert_allclose(loc[order], loc0[order0])

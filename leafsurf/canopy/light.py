@@ -207,8 +207,46 @@ def _intersector(tris: np.ndarray, engine: str):
         from trimesh.ray.ray_triangle import RayMeshIntersector
         mesh = trimesh.Trimesh(tris.reshape(-1, 3), np.arange(3 * len(tris)).reshape(-1, 3),
                                process=False, validate=False)
-        return RayMeshIntersector(mesh), "triangle"
+        return _Batched(RayMeshIntersector(mesh), len(tris)), "triangle"
     return _ZBuffer(tris), "zbuffer"
+
+
+#: bytes trimesh's pure-Python intersector holds per (ray, candidate triangle) pair, and the
+#: memory one batch of rays may take with it. Its candidates are the triangles whose boxes
+#: meet the ray's box, so a low sun's rays (boxes across the scene) have nearly all of them:
+#: 3.2 MB a ray, 87 bytes a pair, on the 36,558 triangles of a 30-leaf soybean canopy at
+#: 5 degrees (2.8 GB for 800 rays; 20,000 rays ran a 24 GB machine out of memory).
+TRIANGLE_PAIR_BYTES = 100
+TRIANGLE_BATCH_BYTES = 256 * 2 ** 20
+
+
+class _Batched:
+    """trimesh's ``ray_triangle`` intersector, given the rays in batches small enough that
+    every triangle being a candidate of every ray stays within ``TRIANGLE_BATCH_BYTES``
+    (the same hits: the rays are independent)."""
+
+    def __init__(self, intersector, n_triangles: int):
+        self.intersector = intersector
+        self.batch = max(1, int(TRIANGLE_BATCH_BYTES // (TRIANGLE_PAIR_BYTES * n_triangles)))
+
+    def _batches(self, n: int):
+        return (slice(a, min(n, a + self.batch)) for a in range(0, n, self.batch))
+
+    def intersects_first(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        out = np.empty(len(origins), np.int64)
+        for b in self._batches(len(origins)):
+            out[b] = self.intersector.intersects_first(origins[b], directions[b])
+        return out
+
+    def intersects_id(self, origins: np.ndarray, directions: np.ndarray, **kwargs):
+        parts = []
+        for b in self._batches(len(origins)):
+            part = self.intersector.intersects_id(origins[b], directions[b], **kwargs)
+            parts.append((np.asarray(part[0], np.int64), np.asarray(part[1], np.int64) + b.start,
+                          *(np.asarray(x) for x in part[2:])))
+        if not parts:
+            return self.intersector.intersects_id(origins, directions, **kwargs)
+        return tuple(np.concatenate(column) for column in zip(*parts))
 
 
 # --- results -----------------------------------------------------------------------------------
