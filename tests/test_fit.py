@@ -190,8 +190,21 @@ def test_load_malformed_and_missing(tmp_path, fit_dict):
         load_fit(tmp_path / "absent.json")
     d = dict(fit_dict)
     d["history"] = {"n_points": [1]}
-    with pytest.raises(FormatError, match="malformed"):
+    with pytest.raises(FormatError, match="malformed fit file: no field 'max_error'"):
         load_fit(_write(tmp_path, d))
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"method": "quad"}, "method 'quad' is not one of lin, cub"),
+    ({"triangles": [[0, 1, 10 ** 6]]}, "triangles index vertices outside 0"),
+    ({"method": "cub", "gradients": None}, r"a CUB fit needs gradients of shape \("),
+    ({"n_initial": 1}, "n_initial 1 is not in 3"),
+])
+def test_a_fit_file_that_contradicts_itself_fails_when_read(tmp_path, fit_dict, change,
+                                                            message):
+    """Not later, at the first evaluation, with a message about arrays."""
+    with pytest.raises(FormatError, match=f"f.json: malformed fit file: {message}"):
+        load_fit(_write(tmp_path, {**fit_dict, **change}))
 
 
 # --------------------------------------------------------------------------- mesh

@@ -233,3 +233,14 @@ def test_midrib_does_not_depend_on_the_order_of_the_points(scans, name):
     np.testing.assert_array_equal(got.blade_mask, ref.blade_mask[perm])
     np.testing.assert_allclose(got.curve, ref.curve, atol=1e-6 * ref.length)
     assert got.base_reason == ref.base_reason
+
+
+def test_a_scan_written_twice_has_a_midrib():
+    """Every point duplicated (a scan saved twice, fitted with --no-clean): the spacing
+    ignores the exact duplicates, so the midrib is the single scan's, not "all points
+    coincide"."""
+    pts = read_scan(SCAN_DIR / "sugarbeet_ando_4.xyz").points
+    once, twice = find_midrib(pts), find_midrib(np.vstack([pts, pts]))
+    assert twice.length == pytest.approx(once.length, rel=1e-12)
+    assert len(twice.blade_mask) == 2 * len(pts)
+    np.testing.assert_array_equal(twice.blade_mask, np.tile(once.blade_mask, 2))

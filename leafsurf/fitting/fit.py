@@ -424,7 +424,7 @@ class LeafFit:
             hist = History(np.asarray(h["n_points"], int), np.asarray(h["max_error"], float),
                            np.asarray(h["rms_error"], float),
                            np.asarray(h["p99_n_points"], int), np.asarray(h["p99_error"], float))
-            return cls(
+            fit = cls(
                 frame=_frame_from_dict(d["frame"]), method=d["method"], rule=d["rule"],
                 accuracy=float(d["accuracy"]),
                 vertices=np.asarray(d["vertices"], float).reshape(-1, 3),
@@ -436,8 +436,34 @@ class LeafFit:
                 outline=np.asarray(d["outline"], float).reshape(-1, 2), stats=dict(d["stats"]),
                 history=hist, units=d.get("units"), source=d.get("source"),
                 cleaning=d.get("cleaning"), extra=d.get("extra") or {})
-        except (KeyError, TypeError, ValueError) as exc:
+        except KeyError as exc:
+            raise FormatError(f"{where}malformed fit file: no field {exc} (in its frame or "
+                              "history)") from None
+        except (TypeError, ValueError) as exc:
             raise FormatError(f"{where}malformed fit file: {exc}") from None
+        problem = _inconsistency(fit)
+        if problem:
+            raise FormatError(f"{where}malformed fit file: {problem}")
+        return fit
+
+
+def _inconsistency(fit: LeafFit) -> str | None:
+    """What makes a fit read from a file unusable (its method, triangles, gradients or
+    vertex rows disagreeing), or None; so that a bad file fails when read, not when used."""
+    n = len(fit.vertices)
+    if fit.method not in METHODS:
+        return f"method {fit.method!r} is not one of {', '.join(METHODS)}"
+    if len(fit.triangles) == 0:
+        return "no triangles"
+    if fit.triangles.min() < 0 or fit.triangles.max() >= n:
+        return f"triangles index vertices outside 0..{n - 1}"
+    if fit.method == "cub" and (fit.gradients is None or fit.gradients.shape != (n, 2)):
+        return f"a CUB fit needs gradients of shape ({n}, 2)"
+    if len(fit.vertex_source_index) != n:
+        return f"vertex_source_index has {len(fit.vertex_source_index)} rows for {n} vertices"
+    if not 3 <= fit.n_initial <= n:
+        return f"n_initial {fit.n_initial} is not in 3..{n}"
+    return None
 
 
 def _frame_to_dict(frame) -> dict:

@@ -714,6 +714,14 @@ def _parse_base(base) -> np.ndarray | None:
     return check_array(base, "base", (3,))
 
 
+def _with_points_of(rib: "Midrib", inverse: np.ndarray) -> "Midrib":
+    """``rib``, found on distinct points, with its blade masks on the points ``inverse``
+    maps to them (``np.unique``'s ``return_inverse``)."""
+    unrefined = None if rib.unrefined is None else _with_points_of(rib.unrefined, inverse)
+    mask = None if rib.blade_mask is None else rib.blade_mask[inverse]
+    return dataclasses.replace(rib, blade_mask=mask, unrefined=unrefined)
+
+
 def find_midrib(points, *, base=None, spacing: float | None = None,
                 bin_width: float | None = None, petiole_width: float = 0.2,
                 min_petiole: float = 0.12, k: int = _GRAPH_K, refine: int = _REFINE) -> Midrib:
@@ -758,10 +766,19 @@ def find_midrib(points, *, base=None, spacing: float | None = None,
     """
     pts = check_array(points, "points", (None, 3))
     if len(pts) < 10:
-        raise FittingError(f"need at least 10 points for a midrib, got {len(pts)}")
+        raise FittingError(f"need at least 10 distinct points for a midrib, got {len(pts)}")
     want = _parse_base(base)
     if spacing is None:
         d, _ = cKDTree(pts).query(pts, k=2, workers=-1)
+        if np.any(d[:, 1] == 0):
+            # exact duplicates (a scan saved twice, fitted uncleaned) carry no shape but
+            # crowd the neighbour graphs: the midrib of the distinct points, its blade mask
+            # taken back to every point
+            distinct, inverse = np.unique(pts, axis=0, return_inverse=True)
+            rib = find_midrib(distinct, base=base, bin_width=bin_width,
+                              petiole_width=petiole_width, min_petiole=min_petiole, k=k,
+                              refine=refine)
+            return _with_points_of(rib, inverse.ravel())
         pos = d[:, 1][d[:, 1] > 0]
         spacing = float(np.median(pos)) if len(pos) else 0.0
     if not spacing > 0:
