@@ -47,6 +47,8 @@ LIMITS = {lim.name: lim for lim in (
           "--max-modules)"),
     Limit("steps", 100_000, "derivation steps of one L-system (lsystem derive --age, canopy "
           "--age)"),
+    Limit("leaf_size", 1e6, "blade length or width of one leaf, template units (place "
+          "--length, --width; Template.instance)"),
     Limit("rays", 50_000_000, "rays traced for the light a canopy intercepts (light --rays)"),
     Limit("min_accuracy", 1e-4, "smallest fit accuracy, as a fraction of the z-range "
           "(fit --accuracy; below it the fit interpolates the scanner's noise point by point)"),
@@ -77,13 +79,18 @@ def limit(name: str) -> float:
     return value
 
 
+def _whole(value: float) -> bool:
+    """A whole number small enough to print in full (not 1e300's 301 digits)."""
+    return 1 <= value < 1e15 and value == int(value)
+
+
 def _fmt(value: float) -> str:
-    return f"{value:,.0f}" if value >= 1 and value == int(value) else f"{value:g}"
+    return f"{value:,.0f}" if _whole(value) else f"{value:g}"
 
 
 def _env_value(value: float) -> str:
     """``value`` as an environment variable takes it (no thousands separators)."""
-    return str(int(value)) if value >= 1 and value == int(value) else f"{value:g}"
+    return str(int(value)) if _whole(value) else f"{value:g}"
 
 
 def check_limit(name: str, value: float, *, what: str) -> float:

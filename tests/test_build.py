@@ -21,8 +21,10 @@ import pytest
 from common import SHARED_DIR, scan_path
 
 from leafsurf import read_scan
-from leafsurf._errors import ScanReadError
-from leafsurf.library.build import MANIFEST, build_library
+from leafsurf._errors import LeafsurfError, ScanReadError
+from leafsurf._errors import FormatError
+from leafsurf.library.build import (MANIFEST, _save_manifest, build_library, merge_manifest,
+                                    normal_options)
 from leafsurf.library.store import Library
 from leafsurf.scans.labelled import filename_metadata, read_labelled, split_organs
 
@@ -201,7 +203,7 @@ def test_build_in_process_records_plant_label_rank_and_manifest(reference, plant
     assert lib.load("mixed", "g1_wet_d10-L1").rank == 2
     m = json.loads((root / MANIFEST).read_text())
     assert m["format"] == "leafsurf-build" and m["inputs"] == plants
-    assert m["options"]["accuracy"] == "10%"
+    assert m["options"]["accuracy"] == 0.1          # normalized: '10%' and 0.1 are one key
     assert {e["status"] for e in m["leaves"]} == {"done"}
     assert {(s["label"], s["reason"]) for s in m["skipped_labels"]} == {(0, "stem")}
     # a rerun with the same options fits nothing
@@ -296,6 +298,17 @@ def test_cli_build_exit_code_and_messages(tmp_path):
     assert "label 5: FAILED: ScanReadError" in r.stdout and "collinear" in r.stdout
     assert "label 9: skipped (20 points < 100)" in r.stdout
     assert "0 leaves fitted" in r.stdout and "1 failed" in r.stdout
+    # a rerun does not retry it, and says so and how
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 3, r.stderr
+    assert ("label 5: FAILED (failed in an earlier run, not retried: --retry-failed refits "
+            "it): ScanReadError") in r.stdout
+    # an address that is not one names the option, before anything is created
+    r = subprocess.run(cmd[:10] + ["--scheduler", "notaurl", "--library",
+                                   str(tmp_path / "lib2")], capture_output=True, text=True,
+                       env=env, timeout=60)
+    assert r.returncode == 1 and "--scheduler: expected a Dask scheduler address" in r.stderr
+    assert not (tmp_path / "lib2").exists()
     r = subprocess.run(cmd[:10] + ["--workers", "-1"], capture_output=True, text=True,
                        env=env, timeout=60)
     assert r.returncode == 2 and "argument --workers: expected an integer >= 0" in r.stderr
@@ -390,3 +403,127 @@ def test_without_dask_the_message_says_what_to_install(plants, tmp_path, monkeyp
     assert not (tmp_path / "lib").exists()                     # nothing created
     with pytest.raises(ValueError, match="workers: must be 0"):
         build_library(plants, tmp_path / "lib", species="mixed", workers=10_000, **FIT)
+
+
+# ------------------------------------------------------------------------------ names, checks
+def _copy_library(reference, tmp_path):
+    import shutil
+
+    root = tmp_path / "lib"
+    shutil.copytree(reference[0], root)
+    return root
+
+
+def test_plant_files_of_the_same_name_keep_their_own_templates(reference, plants, tmp_path):
+    """day1/plant.txt and day2/plant.txt (another plant) get templates of their own; a rerun
+    of either maps to its names (so resumes); the manifest lists both."""
+    root = _copy_library(reference, tmp_path)
+    name = os.path.basename(plants[1])
+    rows = np.loadtxt(plants[1])
+    for day, scale in (("day1", 1.0), ("day2", 1.5)):
+        (tmp_path / day).mkdir()
+        out = rows.copy()
+        out[:, :3] *= scale
+        np.savetxt(tmp_path / day / name, out, header="x y z label", fmt="%.6f %.6f %.6f %d")
+    day1, day2 = (str(tmp_path / d / name) for d in ("day1", "day2"))
+    # day1 is the reference's plant, copied: the same points and options, its template
+    first = build_library([day1], root, species="mixed", workers=0, **FIT)
+    assert first.counts == {"stored": 1} and first.names == ["g2_dry_d12-L1"]
+    second = build_library([day2], root, species="mixed", workers=0, **FIT)
+    assert second.counts == {"done": 1} and second.names == ["day2-g2_dry_d12-L1"]
+    lib = Library(root, create=False)
+    assert lib.names("mixed") == ["day2-g2_dry_d12-L1", "g1_wet_d10-L1", "g1_wet_d10-L2",
+                                  "g2_dry_d12-L1"]
+    t1, t2 = (lib.load("mixed", n) for n in ("g2_dry_d12-L1", "day2-g2_dry_d12-L1"))
+    assert t2.length == pytest.approx(1.5 * t1.length, rel=0.05)
+    assert t2.stats["build_input"] == os.path.realpath(day2)
+    # reruns, the accuracy spelled otherwise (the key normalizes it): nothing fitted
+    opts = {**FIT, "accuracy": 0.1}
+    for path, expect in ((day2, "day2-g2_dry_d12-L1"), (day1, "g2_dry_d12-L1")):
+        again = build_library([path], root, species="mixed", workers=0, **opts)
+        assert again.counts == {"stored": 1} and again.names == [expect]
+    both = build_library([day1, day2], root, species="mixed", workers=0, **FIT)
+    assert both.names == ["g2_dry_d12-L1", "day2-g2_dry_d12-L1"]
+    doc = json.loads((root / MANIFEST).read_text())
+    assert sorted(e["name"] for e in doc["leaves"]) == sorted(lib.names("mixed"))
+    assert {day1, day2} <= set(doc["inputs"])
+
+
+def test_options_are_normalized_for_the_key():
+    a = normal_options({"accuracy": "1%", "units": "millimetre", "method": "cub"})
+    assert a == normal_options({"accuracy": 0.01, "units": "mm", "method": "cub"})
+    assert a == {"accuracy": 0.01, "units": "mm", "method": "cub"}
+
+
+def test_a_failing_build_leaves_nothing_behind(reference, plants, tmp_path):
+    """Bad options and inputs are refused before anything is created or fitted; an existing
+    library's manifest and templates stay as they were."""
+    garbage = tmp_path / "garbage.xyz"
+    garbage.write_text("not a plant\n")
+    new = tmp_path / "new"
+    cases = [
+        (dict(metadata_pattern="{genotype}_{day}_{extra}_{more}"), [plants[0]],
+         "--metadata-pattern: .* does not match"),
+        (dict(label="nope"), [plants[0]], "no column named 'nope'"),
+        (dict(species="!!!"), [plants[0]], "species: '!!!' has no letters or digits"),
+        ({}, [plants[0], str(garbage)], "garbage.xyz"),
+        (dict(rule="best"), [plants[0]], "rule: 'best' is not one of"),
+        (dict(stem_label=7), [plants[0]], "stem label 7 not in the plant"),
+    ]
+    existing = _copy_library(reference, tmp_path)
+    before = {p: p.read_bytes() for p in existing.rglob("*") if p.is_file()}
+    for kw, inputs, match in cases:
+        opts = {**FIT, "species": "mixed", **kw}
+        for root in (new, existing):
+            with pytest.raises((LeafsurfError, ValueError), match=match):
+                build_library(inputs, root, workers=0, **opts)
+        assert not new.exists(), kw
+        assert {p: p.read_bytes() for p in existing.rglob("*") if p.is_file()} == before, kw
+    with pytest.raises(LeafsurfError, match="cannot write the leaf library /proc/leaflib"):
+        build_library([plants[0]], "/proc/leaflib", species="mixed", workers=0, **FIT)
+
+
+def test_malformed_manifest_is_named(reference, plants, tmp_path):
+    root = _copy_library(reference, tmp_path)
+    for doc, what in (({"format": "leafsurf-build", "version": 1, "leaves": 5}, "'leaves'"),
+                      ({"format": "leafsurf-build", "version": 1, "leaves": [{"x": 1}]},
+                       "'leaves'"),
+                      ({"format": "leafsurf-build", "version": 1, "inputs": 3}, "'inputs'")):
+        (root / MANIFEST).write_text(json.dumps(doc))
+        with pytest.raises(FormatError, match=f"{root / MANIFEST}: {what} must be a list"):
+            build_library(plants, root, species="mixed", workers=0, **FIT)
+        assert json.loads((root / MANIFEST).read_text()) == doc
+
+
+_WRITER = """
+import sys
+from leafsurf.library.build import _save_manifest
+from leafsurf.library.store import Library
+
+lib, tag = Library(sys.argv[1]), sys.argv[2]
+leaves = []
+for i in range(40):
+    leaves.append({"key": f"{tag}{i}", "name": f"{tag}-L{i}", "status": "done"})
+    _save_manifest(lib, {"format": "leafsurf-build", "version": 1, "inputs": [tag],
+                         "leaves": list(leaves)})
+"""
+
+
+def test_concurrent_builds_keep_each_others_manifest_entries(tmp_path):
+    """Two processes writing their runs' manifests into one library at once (each write
+    merges with the file under the library's lock): every entry of both is kept."""
+    lib = Library(tmp_path / "lib")
+    env = {**os.environ,
+           "PYTHONPATH": os.path.dirname(os.path.dirname(os.path.abspath(__file__)))}
+    procs = [subprocess.Popen([sys.executable, "-c", _WRITER, str(lib.root), tag], env=env)
+             for tag in ("a", "b")]
+    assert [p.wait(timeout=120) for p in procs] == [0, 0]
+    doc = json.loads((lib.root / MANIFEST).read_text())
+    assert sorted(e["key"] for e in doc["leaves"]) == sorted(
+        f"{t}{i}" for t in "ab" for i in range(40))
+    assert sorted(doc["inputs"]) == ["a", "b"]
+    # a run's entry replaces the earlier one of the same key or name, and no other
+    run = {"inputs": ["a"], "leaves": [{"key": "new", "name": "a-L3", "status": "done"}]}
+    merged = merge_manifest(doc, run, {"a-L3"})
+    assert len(merged["leaves"]) == 80 and merged["leaves"][0]["key"] == "new"
+    assert "a3" not in {e["key"] for e in merged["leaves"]}

@@ -292,7 +292,7 @@ def test_library_add_uses_the_user_library_and_reports_each_failure(tmp_path):
     assert sorted(p.name for p in (BUNDLED / "soybean").iterdir()) == before
     stored = sorted(p.name for p in (user / "soybean").iterdir())
     assert stored == ["_species.json", "soybean_ando_1-2.json"], stored
-    assert f"-> {user}/soybean_ando_1-2 (soybean)" in res.stdout
+    assert f"-> {user}/soybean/soybean_ando_1-2.json (soybean)" in res.stdout
     # both are read: the user's template and the bundled ones
     res = _run("library", "list", "--species", "soybean", "--json", env=env)
     assert res.returncode == 0, res.stderr

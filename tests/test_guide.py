@@ -245,3 +245,23 @@ def test_guide_beats_evenly_spaced_points():
     """The seed's claim in full: better than N evenly spaced points as well."""
     m = _means(holdouts(N, "u"))
     assert m["guide"] < m["even"]
+
+
+def test_more_locations_than_the_mean_surface_has_are_refused(soy_mean):
+    with pytest.raises(ValueError, match=r"n: at most \d+ \(the points the mean surface is "
+                       "sampled at"):
+        guide_from_template(soy_mean, 100_000)
+
+
+def test_guide_option_errors_are_usage_errors_as_place_s(tmp_path, capsys):
+    """``guide --length -3`` is an option error as ``place --length -3`` is: exit 2, the
+    option named, nothing written."""
+    from leafsurf.cli import main
+
+    for argv in (["guide", "soybean", "--length", "-3", "-o", str(tmp_path / "g.csv")],
+                 ["place", "soybean", "--length", "-3", "-o", str(tmp_path / "p.ply")]):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 2
+        assert "argument --length: expected a positive number" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []

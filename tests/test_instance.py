@@ -292,3 +292,25 @@ def test_profiles_and_errors(templates):
     half = instance(templates["beet_cub"], 1.0, bending=0.5)
     keep = instance(templates["beet_cub"], 1.0)
     assert not np.allclose(half.vertices, keep.vertices)
+
+
+def test_options_checked_whatever_the_bend_and_sizes_limited(templates, monkeypatch):
+    """An unknown bend profile is refused also without a bend; a length or width over the
+    leaf-size limit is refused before the work (raised by its environment variable); an
+    instance whose coordinates overflow is a ValueError, not a mesh of inf."""
+    from leafsurf import LimitError
+
+    t = templates["soy_lin"]
+    with pytest.raises(ValueError, match="bend_profile: 'foo' is not one of"):
+        instance(t, 10.0, bend_profile="foo")
+    for kw, what in ((dict(length=1e300), "length: 1e\\+300 leaf size is over the limit"),
+                     (dict(length=10.0, width=1e7), "width: 10,000,000 leaf size is over")):
+        with pytest.raises(LimitError, match=what) as exc:
+            instance(t, **kw)
+        assert "LEAFSURF_LIMIT_LEAF_SIZE=" in str(exc.value)
+    monkeypatch.setenv("LEAFSURF_LIMIT_LEAF_SIZE", "1e308")
+    with pytest.raises(ValueError, match="overflow"):
+        instance(t, 1e308, width=1e308, bend=30)
+    monkeypatch.setenv("LEAFSURF_LIMIT_LEAF_SIZE", "nan")
+    with pytest.raises(LimitError, match="LEAFSURF_LIMIT_LEAF_SIZE: expected a positive"):
+        instance(t, 10.0)

@@ -17,8 +17,9 @@ import numpy as np
 import pytest
 
 from leafsurf import FormatError, LeafsurfError, NotFoundError
-from leafsurf.library.store import (Library, add_scans, half_widths, library_rows, plot_mean,
-                              relief_at, species_mean, species_slug)
+from leafsurf.library.store import (AlreadyStoredWarning, Library, add_scans, half_widths,
+                                    library_rows, plot_mean, relief_at, scan_key, species_mean,
+                                    species_slug)
 from leafsurf.library.template import LeafTemplate, load_template
 from common import SCAN_DIR as _SCANS
 
@@ -271,16 +272,29 @@ def test_species_mean_of_real_leaves(full_library, species, tmp_path):
     plot_mean(ts, species, tmp_path / "mean2.png")
 
 
+def _without_scan_key(t: LeafTemplate) -> LeafTemplate:
+    return replace(t, stats={k: v for k, v in t.stats.items() if k != "scan_key"})
+
+
 def test_add_scans_and_rows(tmp_path):
     lib = Library(tmp_path / "lib")
-    same, names = add_scans(lib, [f"{SCAN_DIR}/sugarbeet_ando_2.xyz"], "sugar beet",
-                            accuracy="5%")
+    scan = f"{SCAN_DIR}/sugarbeet_ando_2.xyz"
+    same, names = add_scans(lib, [scan], "sugar beet", method="lin", accuracy="5%")
     assert same is lib
     assert names == ["sugarbeet_ando_2"]
-    assert same_template(lib.load("sugar beet", names[0]), real_leaves()[names[0]][1])
+    stored = lib.load("sugar beet", names[0])
+    assert stored.stats["scan_key"] == scan_key(scan, {"method": "lin", "accuracy": 0.05})
+    assert same_template(_without_scan_key(stored), real_leaves()[names[0]][1])
     rows = library_rows(lib)
     assert len(rows) == 1 and rows[0]["name"] == names[0] and rows[0]["species"] == "sugar beet"
     assert rows[0]["n_vertices"] == len(real_leaves()[names[0]][1].vertices)
+    # the same scan with the same options again (also given twice, the accuracy spelled
+    # otherwise): not fitted, not stored again, said so; its name is the stored template's
+    with pytest.warns(AlreadyStoredWarning, match="already in the library as "
+                      "sugar beet/sugarbeet_ando_2") as rec:
+        _, again = add_scans(lib, [scan, scan], "sugar beet", method="lin", accuracy=0.05)
+    assert again == names * 2 and len(rec) == 2
+    assert lib.names("sugar beet") == names
     # all scans are fitted before any is added: a bad one leaves the library as it was
     before = sorted(p.relative_to(lib.root) for p in lib.root.rglob("*"))
     with pytest.raises(LeafsurfError, match="missing.xyz"):
@@ -293,10 +307,120 @@ def test_add_scans_and_rows(tmp_path):
         add_scans(new, [tmp_path / "missing.xyz"], "soybean")
     assert not new.exists()
     made, names = add_scans(new, [f"{SCAN_DIR}/sugarbeet_ando_2.xyz"], "sugar beet",
-                            accuracy="5%")
+                            method="lin", accuracy="5%")
     assert made.root == new and made.species() == ["sugar beet"] and names == [names[0]]
     again, _ = add_scans(str(new), [], "sugar beet")             # an existing one is opened
     assert again.names("sugar beet") == names
+
+
+def test_add_scans_checks_the_species_and_the_library_before_fitting(tmp_path):
+    """A bad species name or a library that cannot be written is refused before any scan
+    is read (the scan here does not exist: fitting first would have said so), and nothing is
+    created."""
+    missing = tmp_path / "missing.xyz"
+    with pytest.raises(ValueError, match=r"species: '!!!' has no letters or digits"):
+        add_scans(tmp_path / "lib", [missing], "!!!")
+    with pytest.raises(LeafsurfError, match="cannot write the leaf library /proc/leaflib"):
+        add_scans("/proc/leaflib", [missing], "soybean")
+    (tmp_path / "afile").write_text("")
+    with pytest.raises(LeafsurfError, match="afile/lib: .*afile is not a directory"):
+        add_scans(tmp_path / "afile" / "lib", [missing], "soybean")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+def test_add_defaults_are_the_cli_defaults():
+    import inspect
+
+    from leafsurf.cli import build_parser
+    from leafsurf.library.store import templates_from_scans
+
+    args = build_parser().parse_args(["library", "add", "x.xyz", "--species", "soybean"])
+    sig = inspect.signature(templates_from_scans).parameters
+    assert (sig["method"].default, sig["accuracy"].default) == (args.method, args.accuracy)
+    assert (args.method, args.accuracy) == ("cub", "1%")
+
+
+def test_bundled_library_refuses_writes(monkeypatch):
+    bundled = Library.bundled()
+    before = sorted(p.relative_to(bundled.root) for p in bundled.root.rglob("*"))
+    t = bundled.load("soybean", "soybean_ando_1")
+    for lib in (bundled, Library(bundled.root, create=False), Library(bundled.root)):
+        assert lib.read_only
+        with pytest.raises(LeafsurfError, match="the bundled leaf library is read-only"):
+            lib.add(t, name="written")
+    monkeypatch.setenv("LEAFSURF_LIBRARY", str(bundled.root))
+    with pytest.raises(LeafsurfError, match="read-only"):
+        Library.default().add(t)
+    with pytest.raises(LeafsurfError, match="read-only"):
+        add_scans(Library.default(), ["missing.xyz"], "soybean")
+    assert sorted(p.relative_to(bundled.root) for p in bundled.root.rglob("*")) == before
+
+
+def test_unexpandable_library_variable_is_an_error(monkeypatch):
+    from leafsurf.library.store import user_library_path
+
+    monkeypatch.setenv("LEAFSURF_LIBRARY", "~no_such_user_leafsurf/x")
+    with pytest.raises(LeafsurfError, match=r"\$LEAFSURF_LIBRARY: cannot expand"):
+        user_library_path()
+
+
+def test_what_a_library_directory_is(tmp_path, full_library):
+    """A library directory holds library.json or a species folder, or nothing; a folder that
+    is not named by a species slug is reported by name and the rest listed; a species
+    without templates is named when its templates are needed."""
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "a.txt").write_text("x")
+    with pytest.raises(LeafsurfError, match="notes: not a leaf library"):
+        Library(tmp_path / "notes", create=False)
+    with pytest.raises(LeafsurfError, match="notes: not a leaf library"):
+        Library(tmp_path / "notes")
+    (tmp_path / "empty").mkdir()
+    assert len(Library(tmp_path / "empty", create=False)) == 0
+    lib = Library(tmp_path / "lib")
+    lib.add(full_library.load("soybean", "soybean_ando_1"))
+    (lib.root / "Bean").mkdir()
+    lib.add(full_library.load("soybean", "soybean_ando_2"))
+    (lib.root / "Bean" / "x.json").write_bytes((lib.root / "soybean" /
+                                                "soybean_ando_1.json").read_bytes())
+    assert lib.species() == ["soybean"]
+    errors: list = []
+    rows = library_rows(lib, errors=errors)
+    assert [r["name"] for r in rows] == ["soybean_ando_1", "soybean_ando_2"]
+    assert len(errors) == 1 and f"{lib.root / 'Bean'}: not a species folder" in errors[0]
+    assert "'bean'" in errors[0]
+    empty = lib.root / "emptysp"
+    empty.mkdir()
+    (empty / "_species.json").write_text('{"species": "emptysp"}')
+    assert lib["emptysp"] == []
+    for call in (lambda: lib.templates("emptysp"), lambda: lib.mean("emptysp")):
+        with pytest.raises(NotFoundError, match="species 'emptysp' has no templates"):
+            call()
+
+
+def test_mean_of_templates_in_different_units(tmp_path):
+    """Lengths are converted to the most common unit before they are averaged; templates
+    without units are not averaged with templates in units."""
+    mm = [replace(t, units="mm") for t in templates_of("soybean")]
+    ref = species_mean(mm)
+    mixed = [mm[0], replace(mm[1], units="cm", length=mm[1].length / 10), mm[2],
+             replace(mm[3], units="millimetre")]
+    m = species_mean(mixed)
+    assert m.template.units == "mm"
+    assert m.length == pytest.approx(ref.length) and m.length_std == pytest.approx(ref.length_std)
+    in_cm = species_mean(mixed, units="cm")
+    assert in_cm.length == pytest.approx(ref.length / 10)
+    with pytest.raises(LeafsurfError, match="templates without units .* cannot be averaged"):
+        species_mean([mm[0], replace(mm[1], units=None)])
+    assert species_mean([replace(t, units=None) for t in mm]).template.units is None
+
+
+def test_template_from_fit_needs_a_species_name():
+    from leafsurf.library.template import template_from_fit
+
+    fit = real_leaves()["soybean_ando_1"][0]
+    for bad in (None, "!!!", ""):
+        with pytest.raises(ValueError, match="species"):
+            template_from_fit(fit, species=bad)
 
 
 @pytest.mark.parametrize("species", ["maize", "soybean", "sugar beet"])
@@ -319,3 +443,28 @@ def test_bundled_mean_base_at_origin_and_previewed_whole(species):
     lo, hi = _cube_limits(m.vertices)
     assert np.all(lo <= m.vertices.min(axis=0)) and np.all(hi >= m.vertices.max(axis=0))
     np.testing.assert_allclose(hi - lo, np.ptp(m.vertices, axis=0).max())
+
+
+def test_cli_names_the_empty_species_and_the_bad_folder(tmp_path, full_library, capsys):
+    """``place``/``show`` of a species without templates name it (exit 1, nothing written);
+    ``library list`` lists the good rows and names a folder that is not a species folder."""
+    from leafsurf.cli import main
+
+    lib = Library(tmp_path / "lib")
+    lib.add(full_library.load("soybean", "soybean_ando_1"))
+    (lib.root / "emptysp").mkdir()
+    (lib.root / "emptysp" / "_species.json").write_text('{"species": "emptysp"}')
+    (lib.root / "Bean").mkdir()
+    out = tmp_path / "out"
+    for argv in (["place", "emptysp", "--length", "5", "-o", str(out / "es.ply")],
+                 ["library", "show", "emptysp", "-o", str(out / "es.png")]):
+        assert main([*argv, "--library", str(lib.root)]) == 1
+        assert "species 'emptysp' has no templates" in capsys.readouterr().err
+    assert not out.exists()
+    assert main(["library", "list", "--library", str(lib.root)]) == 1
+    res = capsys.readouterr()
+    assert "soybean_ando_1" in res.out and f"{lib.root / 'Bean'}: not a species folder" in res.err
+    assert main(["place", "soybean", "--library", str(lib.root), "--length", "1e300", "-o",
+                 str(out / "big.ply")]) == 1
+    assert "--length: 1e+300 leaf size is over the limit" in capsys.readouterr().err
+    assert not (out / "big.ply").exists()

@@ -50,7 +50,7 @@ def _build_progress():
 def _cmd_library_build(args) -> int:
     import sys
 
-    from ..library.build import build_library, dask_client, local_executor
+    from ..library.build import build_library
     from ._common import _columns
 
     if args.workers is None and args.scheduler is None:
@@ -63,51 +63,58 @@ def _cmd_library_build(args) -> int:
             workers = 0
     else:
         workers = args.workers
+    _check_scheduler(args.scheduler)
     lib = args.library if args.library is not None else _library(None).root
-    opts = dict(species=args.species, retry_failed=args.retry_failed,
-                label=_label_column(args.label_column), columns=_columns(args.columns),
-                skip_labels=_labels(args.skip_labels, "--skip-labels"),
-                stem_label=args.stem_label, min_points=args.min_points,
-                metadata_pattern=args.metadata_pattern, method=args.method,
-                accuracy=args.accuracy, rule=args.rule, frame=args.frame, units=args.units)
-    # fail on bad options before a cluster is started
-    from ..library.build import MAX_WORKERS
     from .fit import _check_accuracy
 
-    if workers is not None and not 0 <= workers <= MAX_WORKERS:
-        raise ValueError(f"--workers: must be 0 (in-process) to {MAX_WORKERS}, got {workers}")
     _check_accuracy(args.accuracy)
-    import os
-
-    for p in args.inputs:
-        if not os.path.isfile(p):
-            from .._errors import LeafsurfError
-
-            raise LeafsurfError(f"{p}: no such plant file")
-    executor = (local_executor() if workers == 0 and args.scheduler is None
-                else dask_client(workers=workers, scheduler=args.scheduler))
     on_plant, progress, close = _build_progress()
+    # the library checks everything (options, species, the library, every plant file) before
+    # it starts the cluster or creates anything
     try:
-        report = build_library(args.inputs, lib, executor=executor, progress=progress,
-                               on_plant=on_plant, **opts)
+        report = build_library(
+            args.inputs, lib, workers=workers, scheduler=args.scheduler, progress=progress,
+            on_plant=on_plant, species=args.species, retry_failed=args.retry_failed,
+            label=_label_column(args.label_column), columns=_columns(args.columns),
+            skip_labels=_labels(args.skip_labels, "--skip-labels"),
+            stem_label=args.stem_label, min_points=args.min_points,
+            metadata_pattern=args.metadata_pattern, method=args.method,
+            accuracy=args.accuracy, rule=args.rule, frame=args.frame, units=args.units)
     except KeyboardInterrupt:
         print(f"leafsurf: interrupted: the templates stored so far stay in {lib}; the same "
               "command again goes on from there", file=sys.stderr)
         return 130
     finally:
         close()
-        from ..library.build import _close
+    _print_report(args, report)
+    return 3 if report.failed else 0
 
-        _close(executor)
+
+def _check_scheduler(address: str | None) -> None:
+    """``--scheduler`` before any work: ``[tcp://]host:port`` (or another Dask protocol)."""
+    if address is None:
+        return
+    from .._errors import LeafsurfError
+
+    rest = address.split("://", 1)[-1]
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit():
+        raise LeafsurfError(f"--scheduler: expected a Dask scheduler address like "
+                            f"tcp://host:8786, got {address!r}")
+
+
+def _print_report(args, report) -> None:
+    """The build's outcome: skipped labels, failed leaves (saying those not retried), counts."""
     for s in report.skipped:
         print(f"{s['plant']} label {s['label']}: skipped ({s['reason']})")
     for e in report.failed:
-        print(f"{e['plant']} label {e['label']}: FAILED: {e.get('reason')}")
+        again = (" (failed in an earlier run, not retried: --retry-failed refits it)"
+                 if e.get("note") else "")
+        print(f"{e['plant']} label {e['label']}: FAILED{again}: {e.get('reason')}")
     c = report.counts
     print(f"{args.species}: {c.get('done', 0)} leaves fitted, {c.get('stored', 0)} already "
           f"stored, {c.get('failed', 0)} failed, {len(report.skipped)} labels skipped, in "
           f"{report.seconds:.1f} s -> {report.library} (manifest build.json)")
-    return 3 if report.failed else 0
 
 
 def register_build(lsub) -> None:

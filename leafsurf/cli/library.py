@@ -15,21 +15,26 @@ def _cmd_library_add(args) -> int:
     import warnings
 
     from .._errors import SkippedScanWarning, cli_wording
-    from ..library.store import Library, add_scans
+    from ..library.store import AlreadyStoredWarning, Library, add_scans
 
     scans = [_scan_path(s) for s in args.scans]
     target = Library.default() if args.library is None else args.library
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SkippedScanWarning)
+        warnings.simplefilter("always", AlreadyStoredWarning)
         lib, names = add_scans(target, scans, args.species, errors="skip",
                                method=args.method, accuracy=args.accuracy, rule=args.rule,
                                frame=args.frame, units=args.units)
-    for scan, name in zip(scans, names):
-        if name is not None:
-            print(f"{scan} -> {lib.root}/{name} ({args.species})")
+    known = {w.message.path for w in caught
+             if isinstance(w.message, AlreadyStoredWarning) and w.message.name is not None}
+    for scan, name in dict.fromkeys(zip(scans, names)):
+        if name is not None and scan not in known:
+            print(f"{scan} -> {lib.path(args.species, name)} ({args.species})")
     failed = [w.message for w in caught if isinstance(w.message, SkippedScanWarning)]
     for w in caught:
-        if not isinstance(w.message, SkippedScanWarning):
+        if isinstance(w.message, AlreadyStoredWarning):
+            print(f"leafsurf: note: {w.message}", file=sys.stderr)
+        elif not isinstance(w.message, SkippedScanWarning):
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     for msg in failed:
         print(f"leafsurf: error: {cli_wording(str(msg))}", file=sys.stderr)
@@ -77,10 +82,10 @@ def _cmd_library_show(args) -> int:
     lib = _library(args.library)
     if getattr(args, "by_rank", False):
         return _show_by_rank(lib, args)
-    mean = plot_mean(lib, args.species, _out_path(args.output))
-    n = len(lib[args.species])
-    print(f"{args.species}: mean of {n} templates -> {args.output}")
-    del mean
+    templates = lib.templates(args.species)        # (a species without any: said before)
+    mean = plot_mean(templates, args.species, _out_path(args.output))
+    print(f"{args.species}: mean of {len(mean.sources)} templates, length {mean.length:.4g} "
+          f"{mean.template.units or ''} -> {args.output}")
     return 0
 
 
@@ -92,8 +97,11 @@ def _cmd_guide(args) -> int:
     rows = digitising_guide(lib, args.species, args.n, length=args.length)
     write_guide_csv(_out_path(args.output), rows)
     if args.figure:
-        plot_guide(_out_path(args.figure), species_mean(lib[args.species]).template, rows)
-    print(f"{args.species}: {len(rows)} digitising locations -> {args.output}"
+        plot_guide(_out_path(args.figure), species_mean(lib.templates(args.species)).template,
+                   rows)
+    fewer = (f" (fewer than the {args.n} asked: these reproduce the mean surface)"
+             if len(rows) < args.n else "")
+    print(f"{args.species}: {len(rows)} digitising locations{fewer} -> {args.output}"
           + (f", figure {args.figure}" if args.figure else ""))
     return 0
 
@@ -103,7 +111,7 @@ def _template_of(lib, species: str, which: str | None):
     if which == "mean":
         return lib.mean(species)
     if which is None:
-        return lib[species][0]
+        return lib.templates(species)[0]
     return lib.load(species, which)
 
 
@@ -124,8 +132,11 @@ def _check_triangles(tmpl, resolution: int | None) -> None:
 
 def _cmd_place(args) -> int:
     from ..export import SceneItem, write
-    from ..library.instance import instance
+    from ..library.instance import check_leaf_size, instance
 
+    check_leaf_size(args.length, what="--length")
+    if args.width is not None:
+        check_leaf_size(args.width, what="--width")
     _check_output_units(os.path.splitext(args.output)[1].lower(), args.output_units)
     lib = _library(args.library)
     tmpl = _template_of(lib, args.species, args.template)
@@ -210,7 +221,7 @@ def register(sub) -> None:
     gd.add_argument("species")
     gd.add_argument("-n", type=integer("number of locations"), default=30,
                     help="number of locations")
-    gd.add_argument("--length", type=number("blade length"), default=None,
+    gd.add_argument("--length", type=positive("blade length"), default=None,
                     help="blade length of the leaf to digitise (scales the locations)")
     gd.add_argument("--library", default=None)
     gd.add_argument("-o", "--output", required=True, help="CSV")
@@ -250,9 +261,13 @@ def register(sub) -> None:
 
 
 def _show_by_rank(lib, args) -> int:
-    from ..library.store import plot_ranks
+    from ..library.store import plot_ranks, template_ranks
 
-    means = plot_ranks(lib, args.species, _out_path(args.output))
+    templates = lib.templates(args.species)
+    if not template_ranks(templates):                 # (before the output's folder is made)
+        raise LeafsurfError(f"{args.species}: no template has a rank (build the library from "
+                            "whole plants with --stem-label)")
+    means = plot_ranks(templates, args.species, _out_path(args.output))
     for r, m in means.items():
         print(f"{args.species} rank {r}: mean of {len(m.sources)} templates, length "
               f"{m.length:.4g} +- {m.length_std:.2g} {m.template.units or ''}")

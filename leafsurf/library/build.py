@@ -14,18 +14,32 @@ Guarantees
   failed); this process is the one writer, and stores each template atomically as it arrives
   (:meth:`leafsurf.library.store.Library.add`), so stopping the run at any moment loses nothing
   stored.
-* A leaf's template is named ``<plant file stem>-L<label>`` and records its build key in
-  ``stats['build_key']``: the SHA-256 of its points (float64 bytes), the species and the fit
-  options. A rerun skips every leaf whose stored template has the same key (so the same
-  options), refits those whose options changed, and refits the leaves that failed last time
-  only with ``retry_failed=True``.
+* A leaf's template is named ``<prefix>-L<label>``, the prefix chosen once per plant file
+  (:func:`plant_prefix`): the file's stem (``plant``), or, when templates of that prefix in
+  the species come from another plant file, the stem with its folder (``day2-plant``), else
+  with a hash of the file's path (``plant-1a2b3c4d``). So plant files of the same name in
+  different folders never overwrite each other's templates, and a rerun of the same file
+  maps to the same names. Each template records its build key in ``stats['build_key']``
+  (the SHA-256 of its points as float64 bytes, the species and the fit options, normalized:
+  ``accuracy`` as a fraction, ``units`` as :func:`leafsurf.units.unit_key`) and its plant
+  file's real path in ``stats['build_input']``. A rerun skips every leaf whose stored
+  template has the same key (so the same options), refits those whose options changed, and
+  refits the leaves that failed last time only with ``retry_failed=True``.
+* Everything that can be checked is checked before anything is created or fitted: the
+  options, the species name, that the library can be written, and every plant file (read,
+  its labels split, its name matched against ``metadata_pattern``); so a bad option or
+  input leaves no library directory and no manifest behind, and an existing manifest as it
+  was.
 * A leaf that cannot be fitted, or whose worker died more often than the scheduler allows, is
   recorded as failed with its reason; the batch goes on.
 * The run manifest ``<library>/build.json`` (written atomically, at least every
-  :data:`MANIFEST_EVERY` seconds and at the end, also after an interruption) lists the
-  inputs, the options, and per leaf: plant, label, rank, name, status (``done``, ``stored``
-  before, ``failed``), reason, fit seconds, points, and when the task started and ended on
-  its worker.
+  :data:`MANIFEST_EVERY` seconds and at the end, also after an interruption once a leaf is
+  done) lists the inputs, the options, and per leaf: plant, path, label, rank, name, status
+  (``done``, ``stored`` before, ``failed``), reason, fit seconds, points, and when the task
+  started and ended on its worker. It is merged with the manifest on disk under the
+  library's lock at every write, so builds into one library at the same time keep each
+  other's entries (the top-level ``inputs`` are all the runs' plant files, the ``options``
+  and ``counts`` the last run's).
 
 Examples
 --------
@@ -61,10 +75,11 @@ import numpy as np
 
 from .._atomic import atomic_write, check_document, read_json
 from .._errors import LeafsurfError, MissingDependencyError
-from .store import Library, _clean_name
+from .store import Library, _clean_name, normal_options
 
 __all__ = ["LeafJob", "BuildReport", "build_library", "plant_jobs", "fit_job", "local_executor",
-           "dask_client", "BUILD_FORMAT", "BUILD_VERSION", "MANIFEST", "MAX_WORKERS",
+           "dask_client", "plant_prefix", "prefix_candidates", "normal_options", "check_plants",
+           "merge_manifest", "BUILD_FORMAT", "BUILD_VERSION", "MANIFEST", "MAX_WORKERS",
            "FIT_OPTIONS"]
 
 BUILD_FORMAT = "leafsurf-build"
@@ -98,6 +113,8 @@ class LeafJob:
     points : (m, 3) float
         Scan units.
     metadata : dict of str
+    input_id : str
+        The plant file's real path (``os.path.realpath``), recorded in the template.
     """
 
     key: str
@@ -108,6 +125,7 @@ class LeafJob:
     rank: int | None
     points: np.ndarray
     metadata: dict = field(default_factory=dict)
+    input_id: str = ""
 
 
 @dataclass
@@ -164,10 +182,12 @@ def plant_jobs(path: str | os.PathLike, *, species: str, options: dict,
                label: int | str | None = None, columns: Sequence[int] | None = None,
                skip_labels: Sequence[int] = (), stem_label: int | None = None,
                min_points: int | None = None, metadata_pattern: str | None = None,
-               up: Sequence[float] = (0.0, 0.0, 1.0)) -> tuple[list[LeafJob], list[dict]]:
+               up: Sequence[float] = (0.0, 0.0, 1.0),
+               prefix: str | None = None) -> tuple[list[LeafJob], list[dict]]:
     """The leaves of one labelled plant file as jobs, and the labels skipped.
 
-    See :func:`build_library` for the parameters.
+    See :func:`build_library` for the parameters; ``prefix`` starts the templates' names
+    (default the file's stem; :func:`plant_prefix` chooses one that is not another plant's).
     """
     from ..scans.labelled import (MIN_ORGAN_POINTS, filename_metadata, read_labelled,
                                   split_organs)
@@ -179,10 +199,10 @@ def plant_jobs(path: str | os.PathLike, *, species: str, options: dict,
         cloud, skip_labels=skip_labels, stem_label=stem_label,
         min_points=MIN_ORGAN_POINTS if min_points is None else min_points, up=up)
     plant = os.path.basename(path)
-    stem = _clean_name(os.path.splitext(plant)[0])
+    stem = prefix or _clean_name(os.path.splitext(plant)[0])
     jobs = [LeafJob(key=leaf_key(o.points, species, options), name=f"{stem}-L{o.label}",
                     plant=plant, path=path, label=o.label, rank=o.rank, points=o.points,
-                    metadata=dict(meta)) for o in organs]
+                    metadata=dict(meta), input_id=os.path.realpath(path)) for o in organs]
     return jobs, [{"plant": plant, "label": lab, "reason": why} for lab, why in skipped]
 
 
@@ -211,7 +231,8 @@ def fit_job(job: LeafJob, species: str, options: dict) -> dict:
         tmpl = template_from_fit(fit, species=species)
         tmpl = replace(tmpl, source=f"{job.plant}:{job.label}", plant=job.plant,
                        label=int(job.label), rank=job.rank, metadata=dict(job.metadata),
-                       stats={**tmpl.stats, "build_key": job.key})
+                       stats={**tmpl.stats, "build_key": job.key,
+                              "build_input": job.input_id or os.path.realpath(job.path)})
         out.update(status="done", template=tmpl.to_dict())
     except (LeafsurfError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
         out.update(status="failed", reason=f"{type(exc).__name__}: {exc}")
@@ -267,7 +288,7 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None):
     if scheduler is not None:
         try:
             return distributed.Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:
             raise LeafsurfError(f"--scheduler: cannot connect to {scheduler!r} ({exc})"
                                 ) from None
     cores = os.cpu_count() or 1
@@ -322,13 +343,29 @@ def _submit(executor, job: LeafJob, species: str, options: dict):
 # ============================================================================ manifest
 def _read_manifest(path: Path) -> dict:
     """The build manifest at ``path`` ({} when there is none yet); :class:`FormatError`
-    naming the file when it is not one this leafsurf reads."""
+    naming the file when it is not one this leafsurf reads (also when its ``leaves`` is not
+    a list of entries with a ``key``, or ``inputs`` not a list)."""
+    from .._errors import FormatError
+
     if not path.is_file():
         return {}
     d = read_json(path)
-    check_document(d, format=BUILD_FORMAT, version=BUILD_VERSION, fields=(), path=str(path),
-                   what="build manifest")
+    where = check_document(d, format=BUILD_FORMAT, version=BUILD_VERSION, fields=(),
+                           path=str(path), what="build manifest")
+    leaves = d.get("leaves", [])
+    if not isinstance(leaves, list) or not all(isinstance(e, dict) and isinstance(
+            e.get("key"), str) for e in leaves):
+        raise FormatError(f"{where}'leaves' must be a list of leaf entries each with a "
+                          f"'key' (got {_short(leaves)}); fix or remove the file")
+    if not isinstance(d.get("inputs", []), list):
+        raise FormatError(f"{where}'inputs' must be a list of plant files (got "
+                          f"{_short(d.get('inputs'))}); fix or remove the file")
     return d
+
+
+def _short(value) -> str:
+    text = json.dumps(value, default=str)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _write_manifest(path: Path, doc: dict) -> None:
@@ -336,14 +373,94 @@ def _write_manifest(path: Path, doc: dict) -> None:
         json.dump(doc, fh, indent=1)
 
 
-def _stored_key(lib: Library, species: str, name: str) -> str | None:
+def merge_manifest(on_disk: dict, run: dict, names: set[str]) -> dict:
+    """``run`` (this run's manifest) with the leaves of ``on_disk`` (the manifest as it is
+    now: earlier or concurrent runs) that this run did not redo: those of another key and
+    of a template name not in ``names`` (this run's). The inputs are the union, in order."""
+    keys = {e["key"] for e in run["leaves"]}
+    kept = [e for e in on_disk.get("leaves", [])
+            if e["key"] not in keys and e.get("name") not in names]
+    inputs = list(dict.fromkeys([*on_disk.get("inputs", []), *run["inputs"]]))
+    return {**run, "inputs": inputs, "leaves": run["leaves"] + kept}
+
+
+def _stored_doc(lib: Library, species: str, name: str) -> dict | None:
+    """The stored template's ``stats`` (None if there is none of that name)."""
+    if not lib.root.is_dir():
+        return None
     p = lib.path(species, name)
     if not p.is_file():
         return None
     try:
-        return json.loads(p.read_text(encoding="utf-8")).get("stats", {}).get("build_key")
+        stats = json.loads(p.read_text(encoding="utf-8")).get("stats", {})
     except (OSError, ValueError, AttributeError):
-        return None
+        return {}
+    return stats if isinstance(stats, dict) else {}
+
+
+def _stored_key(lib: Library, species: str, name: str) -> str | None:
+    stats = _stored_doc(lib, species, name)
+    return None if stats is None else stats.get("build_key")
+
+
+# ============================================================================ names
+def prefix_candidates(path: str | os.PathLike) -> list[str]:
+    """The name prefixes a plant file's templates may take, in order of preference: its stem
+    (``plant``), its folder and stem (``day2-plant``), its stem and a hash of its real path
+    (``plant-1a2b3c4d``)."""
+    real = os.path.realpath(os.fspath(path))
+    stem = _clean_name(os.path.splitext(os.path.basename(real))[0])
+    parent = os.path.basename(os.path.dirname(real))
+    digest = hashlib.sha256(real.encode()).hexdigest()[:8]
+    out = [stem]
+    if parent:
+        out.append(_clean_name(f"{parent}-{stem}"))
+    out.append(f"{stem}-{digest}")
+    return list(dict.fromkeys(out))
+
+
+def _owners(lib: Library, species: str, prefix: str, input_id: str, keys: set[str],
+            claimed: dict[str, str]) -> set[str]:
+    """Who holds the template names ``<prefix>-L<label>`` of the species: 'ours' (a stored
+    template of one of ``keys``, of this plant file, or built before plant files were
+    recorded) and/or 'other' (another plant file's, stored or claimed in this run)."""
+    import re
+
+    out: set[str] = set()
+    if prefix in claimed:
+        out.add("ours" if claimed[prefix] == input_id else "other")
+    if not lib.root.is_dir() or species not in lib:
+        return out
+    pattern = re.compile(re.escape(prefix) + r"-L-?\d+")
+    for name in lib.names(species):
+        if not pattern.fullmatch(name):
+            continue
+        stats = _stored_doc(lib, species, name) or {}
+        mine = (stats.get("build_key") in keys or stats.get("build_input") in (None, input_id))
+        out.add("ours" if mine else "other")
+    return out
+
+
+def plant_prefix(lib: Library, species: str, path: str | os.PathLike, keys: Iterable[str],
+                 claimed: dict[str, str]) -> str:
+    """The name prefix of a plant file's templates (:func:`prefix_candidates`): the first
+    that already holds this file's templates and no other file's; else the first that holds
+    no other file's. ``keys``: the build keys of its leaves; ``claimed``: prefix -> real
+    path of the plant files of this run so far (updated)."""
+    input_id = os.path.realpath(os.fspath(path))
+    keys = set(keys)
+    cands = prefix_candidates(path)
+    owners = {c: _owners(lib, species, c, input_id, keys, claimed) for c in cands}
+    free = [c for c in cands if "other" not in owners[c]]
+    chosen = next((c for c in free if "ours" in owners[c]), free[0] if free else None)
+    k = 2
+    while chosen is None:           # (a hash collision of real paths)
+        c = f"{cands[-1]}-{k}"
+        if "other" not in _owners(lib, species, c, input_id, keys, claimed):
+            chosen = c
+        k += 1
+    claimed[chosen] = input_id
+    return chosen
 
 
 # ============================================================================ the build
@@ -408,30 +525,21 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
     """
     from ..fitting.fit import fit_leaf  # noqa: F401  (fail here, not on every worker)
 
-    unknown = set(fit_options) - set(FIT_OPTIONS)
-    if unknown:
-        raise ValueError(f"build_library: unknown fit option(s) {', '.join(sorted(unknown))}; "
-                         f"known: {', '.join(FIT_OPTIONS)}")
-    if workers is not None and not 0 <= int(workers) <= MAX_WORKERS:
-        raise ValueError(f"workers: must be 0 (in-process) to {MAX_WORKERS}, got {workers}")
-    if max_pending is not None and not 1 <= int(max_pending) <= 100_000:
-        raise ValueError(f"max_pending: must be 1 to 100000, got {max_pending}")
-    options = {"method": method, "accuracy": accuracy, "rule": rule, "frame": frame,
-               "units": units, "blade_only": blade_only, **fit_options}
+    options = _check_build_options(species, workers, max_pending, fit_options, dict(
+        method=method, accuracy=accuracy, rule=rule, frame=frame, units=units,
+        blade_only=blade_only))
     inputs = [os.fspath(p) for p in inputs]
-    if not inputs:
-        raise ValueError("inputs: no plant files given")
-    for p in inputs:
-        if not os.path.isfile(p):
-            raise LeafsurfError(f"{p}: no such plant file")
+    read = dict(label=label, columns=columns, skip_labels=skip_labels, stem_label=stem_label,
+                min_points=min_points, metadata_pattern=metadata_pattern, up=up)
+    check_plants(inputs, species=species, options=options, **read)
     needs_dask = executor is None and (scheduler is not None or workers is None
                                        or int(workers) > 0)
     if needs_dask:
         _import_distributed()          # before anything is created
-    lib = library if isinstance(library, Library) else Library(library, create=True)
+    lib = library if isinstance(library, Library) else Library(library, create="on_write")
+    lib.check_writable()
     mpath = lib.root / MANIFEST
-    previous = {e["key"]: e for e in _read_manifest(mpath).get("leaves", [])
-                if isinstance(e, dict) and "key" in e}
+    previous = {e["key"]: e for e in _read_manifest(mpath).get("leaves", [])}
 
     own = None
     if executor is None:
@@ -450,31 +558,27 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
     seen: set[str] = set()
     skipped: list[dict] = []
     pending: dict = {}                    # future -> job
-    names: dict[str, str] = {}            # name -> plant path, for collisions
+    claimed: dict[str, str] = {}          # name prefix -> plant file (real path), this run
     last_write = [0.0]
 
     def document() -> dict:
-        # earlier runs' leaves of other plants stay listed; this run's replace their own
-        here = {(e["plant"], e["label"]) for e in entries.values()}
-        kept = {k: e for k, e in previous.items()
-                if k not in entries and (e.get("plant"), e.get("label")) not in here}
         now = [entries[k] for k in order if k in entries]
         return {"format": BUILD_FORMAT, "version": BUILD_VERSION, "species": species,
                 "inputs": inputs, "options": options,
                 "executor": _describe(executor), "started": t_start,
                 "seconds": time.perf_counter() - t0,
-                "counts": _count(now), "leaves": now + list(kept.values()),
-                "skipped_labels": skipped}
+                "counts": _count(now), "leaves": now, "skipped_labels": skipped}
 
     def save(force: bool = False) -> None:
         now = time.time()
         if force or now - last_write[0] >= MANIFEST_EVERY:
-            _write_manifest(mpath, document())
+            _save_manifest(lib, document())
             last_write[0] = now
 
     def finish(job: LeafJob, status: str, **info) -> None:
-        e = {"key": job.key, "plant": job.plant, "label": job.label, "rank": job.rank,
-             "name": job.name, "n_points": len(job.points), "status": status, **info}
+        e = {"key": job.key, "plant": job.plant, "path": job.input_id, "label": job.label,
+             "rank": job.rank, "name": job.name, "n_points": len(job.points),
+             "status": status, **info}
         entries[job.key] = e
         if progress is not None:
             progress(e)
@@ -501,19 +605,19 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
             else:
                 finish(job, "failed", reason=res["reason"], **info)
 
+    completed = False
     try:
         for path in inputs:
-            jobs, skip = plant_jobs(path, species=species, options=options, label=label,
-                                    columns=columns, skip_labels=skip_labels,
-                                    stem_label=stem_label, min_points=min_points,
-                                    metadata_pattern=metadata_pattern, up=up)
+            jobs, skip = plant_jobs(path, species=species, options=options, **read)
+            prefix = plant_prefix(lib, species, path, [j.key for j in jobs], claimed)
+            jobs = [replace(j, name=f"{prefix}-L{j.label}") for j in jobs]
             skipped.extend(skip)
-            save()
+            if entries:
+                save()
             if on_plant is not None:
                 on_plant(path, len(jobs))
             todo = []
             for job in jobs:
-                job = _unique_name(job, names)
                 if job.key in seen:             # the same leaf twice in the inputs
                     continue
                 seen.add(job.key)
@@ -535,24 +639,62 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
                 pending[_submit(executor, job, species, options)] = job
         while pending:
             harvest(_wait_first(executor, pending))
+        completed = True
     finally:
         for fut in pending:
             fut.cancel()
-        save(force=True)
+        # a run that did nothing (it failed first) leaves no library and no manifest behind,
+        # and an existing manifest as it was
+        if completed or entries:
+            save(force=True)
         if own is not None:
             _close(own)
     return BuildReport(library=lib.root, leaves=[entries[k] for k in order], skipped=skipped,
                        seconds=time.perf_counter() - t0)
 
 
-def _unique_name(job: LeafJob, names: dict[str, str]) -> LeafJob:
-    """Plants of the same file name in different folders get ``-2``, ``-3`` names."""
-    name, k = job.name, 1
-    while names.get(name, job.path) != job.path:
-        k += 1
-        name = f"{job.name}-{k}"
-    names[name] = job.path
-    return job if name == job.name else replace(job, name=name)
+def _check_build_options(species: str, workers, max_pending, fit_options: dict,
+                         options: dict) -> dict:
+    """The build's options checked (before any work) and normalized (:func:`normal_options`)."""
+    from .._validate import check_choice
+    from .store import species_slug
+
+    species_slug(species)
+    unknown = set(fit_options) - set(FIT_OPTIONS)
+    if unknown:
+        raise ValueError(f"build_library: unknown fit option(s) {', '.join(sorted(unknown))}; "
+                         f"known: {', '.join(FIT_OPTIONS)}")
+    if workers is not None and not 0 <= int(workers) <= MAX_WORKERS:
+        raise ValueError(f"workers: must be 0 (in-process) to {MAX_WORKERS}, got {workers}")
+    if max_pending is not None and not 1 <= int(max_pending) <= 100_000:
+        raise ValueError(f"max_pending: must be 1 to 100000, got {max_pending}")
+    check_choice(options["method"], "method", ("lin", "cub"))
+    check_choice(options["rule"], "rule", ("denoised", "max", "rms", "p99"))
+    check_choice(options["frame"], "frame", ("auto", "plane", "midrib"))
+    return normal_options({**options, **fit_options})
+
+
+def check_plants(inputs: Sequence[str], *, species: str, options: dict, **read) -> None:
+    """Every plant file read and split as the build will (:func:`plant_jobs`, the points
+    then dropped), so that a bad file, label column or ``metadata_pattern`` is reported
+    before anything is created or fitted. Costs one more read of each file."""
+    if not inputs:
+        raise ValueError("inputs: no plant files given")
+    for p in inputs:
+        if not os.path.isfile(p):
+            raise LeafsurfError(f"{p}: no such plant file")
+    for p in inputs:
+        plant_jobs(p, species=species, options=options, **read)
+
+
+def _save_manifest(lib: Library, run: dict) -> None:
+    """Write this run's manifest merged with the one on disk (:func:`merge_manifest`), under
+    the library's lock (the library is created first if need be)."""
+    lib.create()
+    mpath = lib.root / MANIFEST
+    names = {e["name"] for e in run["leaves"]}
+    with lib._lock():
+        _write_manifest(mpath, merge_manifest(_read_manifest(mpath), run, names))
 
 
 def _count(entries) -> dict[str, int]:

@@ -202,6 +202,9 @@ def guide_from_template(template: LeafTemplate, n: int = 30, *, length: float | 
     ring = _ring_indices(st[:n_edge])
     if n < len(ring):
         raise ValueError(f"n: at least {len(ring)} (the initial points), got {n}")
+    if n > len(st):
+        raise ValueError(f"n: at most {len(st)} (the points the mean surface is sampled at, "
+                         f"spacing {spacing:g} blade lengths), got {n}")
     red = Reducer(st, h, ring, method="lin", threshold=-1.0)
     dist = _nearest_distance(st, ring)
     tried = np.zeros(len(st), bool)
@@ -245,7 +248,7 @@ def digitising_guide(library: "Library | Sequence[LeafTemplate]", species: str, 
         ``spacing``, ``outline_tol``, ``midrib_tol`` (see :func:`guide_from_template`).
     """
     if isinstance(library, Library):
-        templates = library[species]
+        templates = library.templates(species)
     else:
         from .store import species_slug
 

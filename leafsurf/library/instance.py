@@ -96,6 +96,7 @@ from .._validate import check_choice, check_positive, check_resolution
 
 __all__ = ["instance", "to_turtle_frame", "TEMPLATE_TO_SURFACE", "SharedLeafMesh",
            "SharedMeshError", "FoldError", "clear_cache", "cache_info", "BEND_PROFILES",
+           "check_leaf_size",
            "curvature_profile"]
 
 #: (3, 3) rotation taking template coordinates (x midrib, y lateral, z adaxial) to the L-Py /
@@ -106,6 +107,15 @@ TEMPLATE_TO_SURFACE: np.ndarray = np.array([[0.0, 0.0, 1.0],
 TEMPLATE_TO_SURFACE.flags.writeable = False
 
 BEND_PROFILES = ("uniform", "tip")
+def check_leaf_size(value: float, *, what: str) -> float:
+    """Return ``value`` if it is within the ``leaf_size`` limit of :mod:`leafsurf._limits`
+    (a blade length or width, template units; ``$LEAFSURF_LIMIT_LEAF_SIZE`` raises it),
+    else raise :class:`leafsurf.LimitError` saying ``what`` asked for it."""
+    from .._limits import check_limit
+
+    return check_limit("leaf_size", value, what=what)
+
+
 _BENDINGS = ("keep", "remove")
 #: largest total bend, degrees either way: a full turn (beyond it the blade lies over itself)
 MAX_BEND = 360.0
@@ -645,6 +655,11 @@ def _build(template, length, *, width, bend, bend_profile, bending, twist, curl,
            resolution) -> SharedLeafMesh:
     """The uncached instance (validation, meshing, deformation)."""
     length = check_positive(length, "length")
+    check_leaf_size(length, what="length")
+    if width is not None:
+        check_leaf_size(check_positive(width, "width"), what="width")
+    if isinstance(bend_profile, str):           # checked whatever the bend (also 0)
+        check_choice(bend_profile, "bend_profile", BEND_PROFILES)
     for name, v in (("bend", bend), ("twist", twist), ("curl", curl)):
         if not math.isfinite(float(v)):
             raise ValueError(f"{name}: expected a finite angle in degrees, got {v!r}")
@@ -671,13 +686,23 @@ def _build(template, length, *, width, bend, bend_profile, bending, twist, curl,
     kw = dict(width_scale=width_scale, profile=bend_profile, bending=bending)
     xyz, _ = _deform(template, pts, bend=math.radians(float(bend)),
                      twist=math.radians(float(twist)), curl=math.radians(float(curl)), **kw)
-    mesh = SharedLeafMesh(xyz * length, faces, process=False, validate=False)
+    with np.errstate(over="ignore", invalid="ignore"):
+        xyz = xyz * length
+        big = float(np.max(np.abs(xyz))) if xyz.size else 0.0
+    # the normals and the area take products of two coordinates: those must be finite too
+    if not (np.all(np.isfinite(xyz)) and math.isfinite(16.0 * big * big)):
+        raise ValueError(f"length {length!r}"
+                         + ("" if width is None else f", width {width!r}")
+                         + ": the leaf's coordinates, normals or area overflow (not finite); "
+                         "give a smaller length or width")
+    mesh = SharedLeafMesh(xyz, faces, process=False, validate=False)
     uv = np.column_stack([pts[:, 0], pts[:, 1] / max(aspect, 1e-12) + 0.5])
     trimesh.Trimesh.visual.fset(mesh, trimesh.visual.TextureVisuals(uv=uv))
     mesh.vertex_normals  # computed now, then frozen with the rest
     mesh.metadata["leafsurf"] = {"species": template.species, "length": length,
                                  "width": width, "bend": float(bend), "twist": float(twist),
-                                 "curl": float(curl), "frame": "template"}
+                                 "curl": float(curl), "frame": "template",
+                                 "units": template.units}
     return mesh._freeze()
 
 

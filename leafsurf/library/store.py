@@ -12,6 +12,13 @@ A library is a directory::
             <name>.json               one leaf template (see :mod:`leafsurf.library.template`)
             ...
 
+A directory is a library if it holds ``library.json`` or at least one species folder (a
+subfolder with ``_species.json``); a missing or empty directory is a new, empty library; any
+other directory is refused (:class:`LeafsurfError`), for reading and writing. A subfolder
+whose name is not a species slug (``Bean``) is not a species folder: readers leave it out and
+:meth:`Library.problems` names it. The bundled library is read-only: every write to it is
+refused, however it is opened (:meth:`Library.check_writable`).
+
 There is **no index**: the templates of a species are the ``*.json`` files of its directory
 (``_species.json`` and names starting with ``.`` or ``_`` excepted), listed in name order.
 The species slug is the species name lower-cased with every run of characters other than
@@ -62,10 +69,11 @@ import numpy as np
 from .._atomic import atomic_write
 from .._errors import FormatError, LeafsurfError, NotFoundError, SkippedScanWarning
 from .._validate import check_choice
-from .template import LeafTemplate, load_template
+from .template import LeafTemplate, load_template, species_slug
 
-__all__ = ["Library", "MeanTemplate", "species_mean", "rank_mean", "plot_ranks", "species_slug", "half_widths",
-           "plot_mean", "add_scans", "templates_from_scans", "library_rows", "LIBRARY_FORMAT",
+__all__ = ["Library", "MeanTemplate", "species_mean", "mean_units", "template_length",
+           "AlreadyStoredWarning", "scan_key", "ADD_DEFAULTS", "rank_mean", "plot_ranks",
+           "species_slug", "half_widths", "plot_mean", "add_scans", "templates_from_scans", "library_rows", "LIBRARY_FORMAT",
            "LIBRARY_VERSION"]
 
 LIBRARY_FORMAT = "leafsurf-library"
@@ -78,18 +86,6 @@ _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 _ZERO_WIDTH = 1e-7
 #: seconds a writer waits for the library lock before giving up
 LOCK_TIMEOUT = 60.0
-
-
-def species_slug(species: str) -> str:
-    """Directory name of a species: lower case, runs of other characters than a-z, 0-9 -> '-'.
-
-    >>> species_slug("Sugar beet")
-    'sugar-beet'
-    """
-    slug = re.sub(r"[^a-z0-9]+", "-", str(species).lower()).strip("-")
-    if not slug:
-        raise ValueError(f"species: {species!r} has no letters or digits")
-    return slug
 
 
 def _clean_name(text: str) -> str:
@@ -108,10 +104,53 @@ def user_library_path() -> Path:
     Linux). It need not exist yet."""
     env = os.environ.get(LIBRARY_ENV)
     if env:
-        return Path(env).expanduser()
+        try:
+            return Path(env).expanduser()
+        except RuntimeError as exc:            # '~nouser/x': no such user's home
+            raise LeafsurfError(f"${LIBRARY_ENV}: cannot expand {env!r} ({exc}); give the "
+                                "library's path") from None
     from platformdirs import user_data_dir
 
     return Path(user_data_dir("leafsurf")) / "library"
+
+
+def _is_species_dir(d: Path) -> bool:
+    """A species folder: a directory named by a species slug (not starting with . or _)."""
+    if not d.is_dir() or d.name.startswith((".", "_")):
+        return False
+    try:
+        return species_slug(d.name) == d.name
+    except ValueError:
+        return False
+
+
+def _is_bundled(root: Path) -> bool:
+    try:
+        return root.resolve() == bundled_library_path().resolve()
+    except (OSError, RuntimeError):
+        return False
+
+
+def _why_not_writable(root: Path) -> str | None:
+    """Why a library at ``root`` could not be created or written (None if it can): the
+    nearest existing directory of ``root`` (itself or an ancestor) is tried with a temporary
+    file, removed at once."""
+    import tempfile
+
+    from .._atomic import temporary_prefix
+
+    here = root.absolute()
+    while not here.exists() and here != here.parent:
+        here = here.parent
+    if not here.is_dir():
+        return f"{here} is not a directory"
+    try:
+        fd, tmp = tempfile.mkstemp(dir=here, prefix=temporary_prefix("probe"), suffix=".tmp")
+    except OSError as exc:
+        return f"{here}: {exc.strerror or exc}"
+    os.close(fd)
+    os.unlink(tmp)
+    return None
 
 
 def bundled_library_path() -> Path:
@@ -143,12 +182,23 @@ class Library(Mapping):
         empty library until :meth:`add` creates it.
     also : sequence of Library
         Read-only libraries searched after this one.
+    read_only : bool
+        Refuse every write (:meth:`add`, :meth:`create`) with a :class:`LeafsurfError`.
+        The bundled library is always read-only, however it is opened.
+
+    Raises
+    ------
+    LeafsurfError
+        ``path`` is a file, or a directory that is not empty and not a library (no
+        ``library.json`` and no species folder, see the module docstring); or, without
+        ``create``, missing.
     """
 
     def __init__(self, path: str | os.PathLike, *, create: bool | str = True,
-                 also: Sequence["Library"] = ()):
+                 also: Sequence["Library"] = (), read_only: bool = False):
         self.root = Path(path)
         self.also = tuple(also)
+        self.read_only = bool(read_only) or _is_bundled(self.root)
         if self.root.exists() and not self.root.is_dir():
             raise LeafsurfError(f"{self.root}: not a leaf library (a library is a directory, "
                                 "this is a file)")
@@ -156,8 +206,9 @@ class Library(Mapping):
             if not create:
                 raise LeafsurfError(f"{self.root}: no such leaf library (directory)")
             if create != "on_write":
-                self.root.mkdir(parents=True, exist_ok=True)
+                self.create()
         self._check_manifest()
+        self._check_is_library()
 
     @classmethod
     def bundled(cls) -> "Library":
@@ -166,7 +217,7 @@ class Library(Mapping):
         if not path.is_dir():
             raise LeafsurfError(f"the bundled leaf library is not installed: {path} does not "
                                 "exist (it should be the repository's templates/ directory)")
-        return cls(path, create=False)
+        return cls(path, create=False, read_only=True)
 
     @classmethod
     def default(cls) -> "Library":
@@ -179,6 +230,47 @@ class Library(Mapping):
         return cls(user, create="on_write", also=(bundled,))
 
     # ------------------------------------------------------------------ layout
+    def _check_is_library(self) -> None:
+        """A directory is a library if it holds ``library.json``, a species folder (a
+        subfolder with ``_species.json``), or nothing (a new, empty library)."""
+        if not self.root.is_dir() or (self.root / _MANIFEST).is_file():
+            return
+        entries = [e for e in self.root.iterdir() if not e.name.startswith(".")]
+        if not entries or any((e / _SPECIES_FILE).is_file() for e in entries if e.is_dir()):
+            return
+        raise LeafsurfError(f"{self.root}: not a leaf library (no {_MANIFEST} and no species "
+                            f"folder with a {_SPECIES_FILE}; a new library needs a missing or "
+                            "empty directory)")
+
+    def check_writable(self) -> None:
+        """Raise :class:`LeafsurfError` saying why, if :meth:`add` could not write here:
+        a read-only library (the bundled one), or a directory that cannot be created or
+        written (tried with a temporary file). Nothing is left behind."""
+        if self.read_only:
+            raise LeafsurfError(f"{self.root}: the bundled leaf library is read-only (never "
+                                "written); add to your own library: --library DIR, or "
+                                f"${LIBRARY_ENV}" if _is_bundled(self.root) else
+                                f"{self.root}: this leaf library is opened read-only")
+        why = _why_not_writable(self.root)
+        if why:
+            raise LeafsurfError(f"cannot write the leaf library {self.root}: {why}")
+
+    def create(self) -> None:
+        """Create the library's directory and ``library.json`` if missing
+        (:class:`LeafsurfError` saying why it cannot; always for a read-only library)."""
+        if self.read_only:
+            self.check_writable()
+        if self.root.is_dir() and (self.root / _MANIFEST).is_file():
+            return
+        self.check_writable()
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise LeafsurfError(f"cannot create the leaf library {self.root}: "
+                                f"{exc.strerror or exc}") from None
+        with self._lock():
+            self._write_manifest()
+
     def _check_manifest(self) -> None:
         m = self.root / _MANIFEST
         if not m.exists():
@@ -206,13 +298,40 @@ class Library(Mapping):
         return roots
 
     def _species_dirs(self) -> dict[str, Path]:
-        """slug -> directory (the first in search order), for every species directory."""
+        """slug -> directory (the first in search order), for every species directory
+        (folders whose name is not a slug are left out: :meth:`problems`)."""
         out: dict[str, Path] = {}
         for root in self._roots():
             for d in sorted(root.iterdir()):
-                if d.is_dir() and not d.name.startswith((".", "_")):
+                if _is_species_dir(d):
                     out.setdefault(d.name, d)
         return dict(sorted(out.items()))
+
+    def problems(self) -> list[str]:
+        """What in the libraries' directories is left out, one message each naming the
+        folder: subfolders whose name is not a species slug (``Bean``: the species folder
+        of 'Bean' is ``bean``)."""
+        out = []
+        for root in self._roots():
+            for d in sorted(root.iterdir()):
+                if d.is_dir() and not d.name.startswith((".", "_")) and not _is_species_dir(d):
+                    try:
+                        hint = f"the folder of species {d.name!r} would be {species_slug(d.name)!r}"
+                    except ValueError:
+                        hint = "it has no letters or digits"
+                    out.append(f"{d}: not a species folder, ignored (a species folder is named "
+                               f"by its slug: lower case a-z, 0-9 and '-'; {hint})")
+        return out
+
+    def templates(self, species: str) -> list[LeafTemplate]:
+        """The templates of a species, at least one (:class:`NotFoundError` naming the
+        species and the library when it has none, or is unknown)."""
+        ts = self[species]
+        if not ts:
+            raise NotFoundError(f"species {species!r} has no templates in the library "
+                                f"{self._where()} (its folder "
+                                f"{self._dirs_of(species)[0]} holds none)")
+        return ts
 
     @staticmethod
     def _species_name(d: Path) -> str:
@@ -321,7 +440,7 @@ class Library(Mapping):
         if name is not None and not _NAME_RE.match(name):
             raise ValueError(f"name: {name!r} must match {_NAME_RE.pattern}")
         slug = species_slug(template.species)
-        self.root.mkdir(parents=True, exist_ok=True)
+        self.create()
         with self._lock():
             self._remove_temporaries()
             self._write_manifest()
@@ -367,8 +486,8 @@ class Library(Mapping):
         """The species mean template (:func:`species_mean`; the spread is in its ``stats``);
         with ``rank``, the mean leaf of that rank on the plant (:func:`rank_mean`)."""
         if rank is not None:
-            return rank_mean(self[species], rank, **options).template
-        return species_mean(self[species], **options).template
+            return rank_mean(self.templates(species), rank, **options).template
+        return species_mean(self.templates(species), **options).template
 
 
 # ============================================================================ species mean
@@ -592,8 +711,50 @@ def _grid_template(species: str, S, T, H, *, length: float, units, sources) -> L
 MIN_HALF_WIDTH = 1e-6
 
 
+def mean_units(templates: Sequence[LeafTemplate]) -> str | None:
+    """The unit a mean of ``templates`` gives its length in: the most common of their units
+    (:func:`leafsurf.units.unit_key`; a tie goes to the first template's), None when none
+    has one.
+
+    Raises
+    ------
+    LeafsurfError
+        Templates with a unit mixed with templates without one (their lengths cannot be
+        compared), or with a unit name :mod:`leafsurf.units` does not know; the message names
+        them.
+    """
+    from ..units import UNITS, unit_key
+
+    keys = [unit_key(t.units) for t in templates]
+    if all(k is None for k in keys):
+        return None
+    bare = [t.source or t.species for t, k in zip(templates, keys) if k is None]
+    if bare:
+        raise LeafsurfError(f"templates without units ({', '.join(bare[:5])}"
+                            f"{', ...' if len(bare) > 5 else ''}) cannot be averaged with "
+                            "templates in units: their blade lengths are not comparable (refit "
+                            "them with --units, or keep them in another species)")
+    unknown = sorted({k for k in keys if k not in UNITS})
+    if unknown and len(set(keys)) > 1:
+        known = ", ".join(sorted(set(keys) - set(unknown)))
+        raise LeafsurfError(f"unknown length unit(s) {', '.join(map(repr, unknown))} cannot be "
+                            f"converted to average with templates in {known}")
+    counts = {k: keys.count(k) for k in keys}
+    return max(dict.fromkeys(keys), key=lambda k: counts[k])
+
+
+def template_length(t: LeafTemplate, units: str | None) -> float:
+    """A template's blade length in ``units`` (as it is when either has no unit)."""
+    from ..units import UNITS, unit_key
+
+    have, want = unit_key(t.units), unit_key(units)
+    if have is None or want is None or have == want or have not in UNITS or want not in UNITS:
+        return float(t.length)
+    return float(t.length) * UNITS[have] / UNITS[want]
+
+
 def species_mean(templates: Sequence[LeafTemplate], *, n_s: int = 41,
-                 n_u: int = 21) -> MeanTemplate:
+                 n_u: int = 21, units: str | None = None) -> MeanTemplate:
     """The mean leaf of a species and its spread (see the module docstring).
 
     Parameters
@@ -603,6 +764,11 @@ def species_mean(templates: Sequence[LeafTemplate], *, n_s: int = 41,
     n_s, n_u : int
         Grid size along s in [0, 1] and u in [-1, 1] (``n_u`` odd, so u = 0, the midrib, is
         a grid line).
+    units : str, optional
+        The unit of the mean's length (and its spread). Default :func:`mean_units`: the
+        most common of the templates' units; the others' lengths are converted
+        (:mod:`leafsurf.units`). Templates without units cannot be averaged with templates
+        in units (:class:`LeafsurfError`).
 
     Returns
     -------
@@ -615,6 +781,7 @@ def species_mean(templates: Sequence[LeafTemplate], *, n_s: int = 41,
     templates = list(templates)
     if not templates:
         raise LeafsurfError("species_mean: no templates")
+    units = mean_units(templates) if units is None else units
     if n_s < 3 or n_u < 3 or n_u % 2 == 0:
         raise ValueError(f"n_s, n_u: need n_s >= 3 and odd n_u >= 3, got {n_s}, {n_u}")
     s = np.linspace(0.0, 1.0, n_s)
@@ -632,12 +799,12 @@ def species_mean(templates: Sequence[LeafTemplate], *, n_s: int = 41,
     # snapping would merge into duplicates
     wl, wr = (np.where(w < MIN_HALF_WIDTH, 0.0, w) for w in (wl, wr))
     wl_sd, wr_sd = widths[:, 0].std(axis=0), widths[:, 1].std(axis=0)
-    lengths = np.array([t.length for t in templates], float)
+    lengths = np.array([template_length(t, units) for t in templates], float)
     sources = [t.source or "" for t in templates]
     S, T = _grid_st(s, u, wl, wr)
     species = templates[0].species
     tmpl = _grid_template(species, S, T, relief, length=float(lengths.mean()),
-                          units=templates[0].units, sources=sources)
+                          units=units, sources=sources)
 
     def lst(a):
         return np.where(np.isfinite(a), a, None).tolist()
@@ -729,6 +896,7 @@ def rank_mean(templates: Sequence[LeafTemplate], rank: int, **options) -> MeanTe
     if not by_rank:
         raise LeafsurfError("rank: no template of this species has a rank (ranks come from "
                             "whole plants built with --stem-label: leafsurf library build)")
+    options.setdefault("units", mean_units([t for ts in by_rank.values() for t in ts]))
     ranks = list(by_rank)
     lower = [r for r in ranks if r <= rank]
     upper = [r for r in ranks if r >= rank]
@@ -770,7 +938,8 @@ def plot_ranks(lib_or_templates: "Library | Iterable[LeafTemplate]", species: st
     if not by_rank:
         raise LeafsurfError(f"{species}: no template has a rank (build the library from whole "
                             "plants with --stem-label)")
-    means = {r: species_mean(v) for r, v in by_rank.items()}
+    units = mean_units([t for v in by_rank.values() for t in v])
+    means = {r: species_mean(v, units=units) for r, v in by_rank.items()}
     fig = Figure(figsize=(12, 5))
     FigureCanvasAgg(fig)
     ax, bx = fig.subplots(1, 2, gridspec_kw={"width_ratios": [2, 1]})
@@ -789,7 +958,7 @@ def plot_ranks(lib_or_templates: "Library | Iterable[LeafTemplate]", species: st
         ax.plot(o[:, 0], y0 + o[:, 1], color=c, lw=1.6)
         ax.text(-0.02 * step, y0, f"rank {r} (n = {len(by_rank[r])})", ha="right",
                 va="center", fontsize=8)
-    units = ts[0].units or "scan units"
+    units = units or "scan units"
     ax.set_aspect("equal")
     ax.set_yticks([])
     ax.set_xlabel(f"along the midrib ({units})")
@@ -798,7 +967,7 @@ def plot_ranks(lib_or_templates: "Library | Iterable[LeafTemplate]", species: st
     bx.errorbar(rs, [means[r].length for r in rs], yerr=[means[r].length_std for r in rs],
                 fmt="o-", color="tab:green", capsize=3, label="mean ±1 sd")
     for r, v in by_rank.items():
-        bx.plot([r] * len(v), [t.length for t in v], ".", color="0.5")
+        bx.plot([r] * len(v), [template_length(t, units) for t in v], ".", color="0.5")
     bx.set_xlabel("rank (1 = lowest leaf)")
     bx.set_ylabel(f"blade length ({units})")
     bx.set_xticks(rs)
@@ -814,7 +983,7 @@ def plot_ranks(lib_or_templates: "Library | Iterable[LeafTemplate]", species: st
 # ============================================================================ figure
 def _templates_of(lib_or_templates, species: str) -> list[LeafTemplate]:
     if isinstance(lib_or_templates, Library):
-        return lib_or_templates[species]
+        return lib_or_templates.templates(species)
     ts = list(lib_or_templates)
     slug = species_slug(species)
     same = [t for t in ts if species_slug(t.species) == slug]
@@ -874,12 +1043,29 @@ def plot_mean(lib_or_templates: "Library | Iterable[LeafTemplate]", species: str
 
 
 # ============================================================================ CLI helpers
+class AlreadyStoredWarning(UserWarning):
+    """A scan given to :func:`add_scans` was not fitted: the same scan (its file's bytes)
+    with the same options is already a template of the species, or was given twice. The
+    message says which; ``path`` and ``name`` (the template it is) are kept."""
+
+    def __init__(self, message: str, path: str, name: str | None):
+        super().__init__(message)
+        self.path = path
+        self.name = name
+
+
+#: the defaults of ``leafsurf library add`` (and of :func:`add_scans`)
+ADD_DEFAULTS = {"method": "cub", "accuracy": "1%"}
+
+
 def templates_from_scans(paths: Iterable[str | os.PathLike], species: str, *,
-                         method: str = "lin", accuracy: float | str = "5%",
+                         method: str = ADD_DEFAULTS["method"],
+                         accuracy: float | str = ADD_DEFAULTS["accuracy"],
                          blade_only: bool = True, errors: str = "raise",
                          **fit_options) -> list[LeafTemplate | None]:
     """Fit each scan (:func:`leafsurf.fitting.fit.fit_leaf`) and normalize it into a template of
-    ``species``, in the order of ``paths``.
+    ``species``, in the order of ``paths``. The defaults are those of ``leafsurf library
+    add``: CUB, 1 %.
 
     Options go to ``fit_leaf``; ``base`` (if given) also to
     :func:`leafsurf.library.template.template_from_fit`.
@@ -895,6 +1081,7 @@ def templates_from_scans(paths: Iterable[str | os.PathLike], species: str, *,
     from .template import template_from_fit
 
     check_choice(errors, "errors", ("raise", "skip"))
+    species_slug(species)
     out: list[LeafTemplate | None] = []
     for p in paths:
         try:
@@ -912,11 +1099,77 @@ def templates_from_scans(paths: Iterable[str | os.PathLike], species: str, *,
     return out
 
 
+def normal_options(options: dict) -> dict:
+    """Fit options as they enter the build key: ``accuracy`` as a fraction
+    (:func:`leafsurf.fitting.fit.parse_accuracy`: ``'1%'`` and ``0.01`` are one option) and
+    ``units`` as its :func:`leafsurf.units.unit_key` (``'millimetre'`` is ``'mm'``)."""
+    from ..fitting.fit import parse_accuracy
+    from ..units import unit_key
+
+    out = dict(options)
+    if out.get("accuracy") is not None:
+        out["accuracy"] = float(parse_accuracy(out["accuracy"]))
+    out["units"] = unit_key(out.get("units"))
+    return out
+
+
+def scan_key(path: str | os.PathLike, options: Mapping) -> str | None:
+    """SHA-256 of a scan file's bytes and the fit options (normalized as a build's:
+    :func:`normal_options`); None when the file cannot be read (the
+    fit then says why). Stored as ``stats['scan_key']`` by :func:`add_scans`."""
+    import hashlib
+
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+    except (OSError, TypeError):
+        return None
+    try:
+        opts = normal_options({**ADD_DEFAULTS, "blade_only": True, **options})
+    except ValueError:
+        return None                       # (a bad option: the fit says so)
+    h.update(json.dumps(opts, sort_keys=True, default=str).encode())
+    return h.hexdigest()
+
+
+def _stored_scan_keys(lib: Library, species: str) -> dict[str, str]:
+    """scan key -> template name, for the species' templates added by :func:`add_scans`."""
+    if species not in lib:
+        return {}
+    out: dict[str, str] = {}
+    for name in lib.names(species):
+        try:
+            stats = json.loads(lib.path(species, name).read_text(encoding="utf-8")).get("stats")
+        except (OSError, ValueError, AttributeError):
+            continue
+        if isinstance(stats, dict) and isinstance(stats.get("scan_key"), str):
+            out.setdefault(stats["scan_key"], name)
+    return out
+
+
+def _open_for_adding(lib: "Library | str | os.PathLike") -> Library:
+    """``lib`` as a Library that can be written (checked now; a missing one is created only
+    by the first :meth:`Library.add`)."""
+    if not isinstance(lib, Library):
+        lib = Library(Path(lib), create="on_write")
+    lib.check_writable()
+    return lib
+
+
 def add_scans(lib: "Library | str | os.PathLike", paths: Iterable[str | os.PathLike],
               species: str, *, errors: str = "raise",
               **options) -> tuple[Library | None, list[str | None]]:
-    """Fit the scans into templates (:func:`templates_from_scans`, same options) and add
-    them to ``lib``.
+    """Fit the scans into templates (:func:`templates_from_scans`, same options and
+    defaults: CUB, 1 %, as ``leafsurf library add``) and add them to ``lib``.
+
+    Before any fitting, the species name and that the library can be written (created) are
+    checked (:meth:`Library.check_writable`: a read-only library, such as the bundled one,
+    or an unwritable place raise :class:`LeafsurfError`). A scan whose file (its bytes)
+    was already added to the species with the same options (``stats['scan_key']``,
+    :func:`scan_key`), or that is given twice, is not fitted again: its name is the stored
+    template's, with an :class:`AlreadyStoredWarning`.
 
     With ``errors='raise'`` (the default) all are fitted before any is added, so a scan that
     cannot be fitted leaves the library as it was. With ``errors='skip'`` the scans that can
@@ -930,15 +1183,42 @@ def add_scans(lib: "Library | str | os.PathLike", paths: Iterable[str | os.PathL
     (Library or None, list of str or None)
         The library and the templates' names, in the order of ``paths``.
     """
-    if not isinstance(lib, Library):
-        path = Path(lib)
-        lib = Library(path, create=False) if path.exists() else path
-    templates = templates_from_scans(paths, species, errors=errors, **options)
-    if not any(t is not None for t in templates):
-        return (lib if isinstance(lib, Library) else None), [None] * len(templates)
-    if not isinstance(lib, Library):
-        lib = Library(lib, create=True)
-    return lib, [None if t is None else lib.add(t) for t in templates]
+    from dataclasses import replace
+
+    check_choice(errors, "errors", ("raise", "skip"))
+    species_slug(species)
+    lib = _open_for_adding(lib)
+    paths = list(paths)
+    keys = [scan_key(p, options) for p in paths]
+    stored = _stored_scan_keys(lib, species) if lib.root.is_dir() else {}
+    first: dict[str, int] = {}
+    todo: list[int] = []
+    for i, (p, k) in enumerate(zip(paths, keys)):
+        if k is not None and k in stored:
+            warnings.warn(AlreadyStoredWarning(
+                f"{os.fspath(p)}: already in the library as {species}/{stored[k]} (the same "
+                "scan with the same options): not added again", os.fspath(p), stored[k]),
+                stacklevel=2)
+        elif k is not None and k in first:
+            warnings.warn(AlreadyStoredWarning(
+                f"{os.fspath(p)}: given twice (the same scan as {os.fspath(paths[first[k]])}): "
+                "added once", os.fspath(p), None), stacklevel=2)
+        else:
+            if k is not None:
+                first[k] = i
+            todo.append(i)
+    templates = templates_from_scans([paths[i] for i in todo], species, errors=errors,
+                                     **options)
+    names: list[str | None] = [stored.get(k) for k in keys]
+    for i, t in zip(todo, templates):
+        if t is not None:
+            if keys[i] is not None:
+                t = replace(t, stats={**t.stats, "scan_key": keys[i]})
+            names[i] = lib.add(t)
+    for i, k in enumerate(keys):                  # the second of a scan given twice
+        if names[i] is None and k is not None and k in first and first[k] != i:
+            names[i] = names[first[k]]
+    return (lib if lib.root.is_dir() else None), names
 
 
 def library_rows(lib: Library, species: str | None = None, *,
@@ -947,8 +1227,12 @@ def library_rows(lib: Library, species: str | None = None, *,
     method, n_vertices, length, width, units, area (blade lengths squared), aspect.
 
     ``errors``: a list to append the message of each template file that cannot be read (it
-    names the file) instead of raising :class:`FormatError` at the first."""
+    names the file), and of each folder that is not a species folder
+    (:meth:`Library.problems`), instead of raising :class:`FormatError` at the first (the
+    folders are then left out without a word)."""
     rows = []
+    if errors is not None and species is None:
+        errors.extend(lib.problems())
     for sp in ([species] if species is not None else lib.species()):
         for name in lib.names(sp):
             try:

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
@@ -577,6 +578,18 @@ def planar_bending(bend_s: np.ndarray, curve: np.ndarray,
     return planar, np.zeros(len(bs)), pose
 
 
+def species_slug(species: str) -> str:
+    """Directory name of a species: lower case, runs of other characters than a-z, 0-9 -> '-'.
+
+    >>> species_slug("Sugar beet")
+    'sugar-beet'
+    """
+    slug = re.sub(r"[^a-z0-9]+", "-", str(species).lower()).strip("-")
+    if not slug:
+        raise ValueError(f"species: {species!r} has no letters or digits")
+    return slug
+
+
 def template_from_fit(fit, *, species: str, license: str | None = None,
                       attribution: str | None = None, base=None,
                       pose: str = "remove", fill: bool | None = None) -> LeafTemplate:
@@ -606,8 +619,15 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
     the width and the base as wide as the blade above it. What was filled is recorded in
     ``stats['filled']``.
     """
+    from .._errors import OptionError
     from .._validate import check_choice
 
+    if not isinstance(species, str):
+        raise OptionError(f"species: expected the species' name (a str), got {species!r}")
+    try:
+        species_slug(species)
+    except ValueError as exc:
+        raise OptionError(str(exc)) from None
     check_choice(pose, "pose", POSES)
     scan_pose = None
     from ..fitting.midrib import MidribFrame, find_midrib
