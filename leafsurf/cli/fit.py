@@ -196,9 +196,14 @@ def _cmd_table(args) -> int:
     for acc in args.accuracies:
         _check_accuracy(acc, "--accuracies")
     _check_scans(scans)
+    from .._errors import cli_wording
+
     rows = leaf_table(scans, accuracies=args.accuracies,
                       methods=args.methods, clean=not args.no_clean, rules=args.rules,
                       frame=args.frame)
+    for r in rows:                       # (the rows' reasons in the options' CLI words)
+        if "error" in r:
+            r["error"] = cli_wording(r["error"])
     print(json.dumps(finite_json(rows), indent=2) if args.json else format_table(rows))
     # a scan that cannot be fitted as asked (a folded leaf in the seed's plane frame) is a
     # result, shown in its row; one that cannot be read was refused above

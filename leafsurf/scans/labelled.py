@@ -129,7 +129,7 @@ def _labels_from(values: np.ndarray, path: str, what: str) -> np.ndarray:
     bad = ~np.isfinite(v) | (v != np.round(v))
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise ScanReadError(f"{what}: label {v[i]!r} at point {i} is not an integer "
+        raise ScanReadError(f"{what}: label {float(v[i]):g} at point {i} is not an integer "
                             "(is this the label column?)", path)
     return v.astype(np.int64)
 
