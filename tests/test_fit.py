@@ -480,3 +480,18 @@ def test_a_second_leaf_dropped_by_the_cleaning_is_reported():
     with warnings.catch_warnings():
         warnings.simplefilter("error", DetachedPieceWarning)
         fit_leaf(scan_path("soybean_ando_2"), accuracy="5%", rule="max", frame="plane")
+
+
+@pytest.mark.parametrize("units, expected", [("MM", "mm"), ("millimetres", "mm"), (None, None)])
+def test_units_are_stored_by_their_key(units, expected):
+    assert _fit_units(units) == expected
+
+
+@pytest.mark.parametrize("bad", ["parsec", "bananas", 5])
+def test_a_units_that_is_no_length_unit_is_refused_before_the_work(bad):
+    with pytest.raises(ValueError, match=r"units: .* is not a length unit \(one of nm, um, mm"):
+        fit_leaf(scan_path("soybean_ando_4"), units=bad, accuracy="5%", rule="max")
+
+
+def _fit_units(units):
+    return fit_leaf(scan_path("soybean_ando_4"), units=units, accuracy="5%", rule="max").units

@@ -633,6 +633,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     acc = parse_accuracy(accuracy)
     parse_initial(initial)                   # (checked before the work)
     k = check_limit("fit_points", check_count(k, "k"), what=f"k={k}")
+    units = _known_units(units)
     if max_points is not None:
         max_points = check_count(max_points, "max_points")
     gradient_neighbors = check_count(gradient_neighbors, "gradient_neighbors", minimum=6)
@@ -986,6 +987,21 @@ def _outline_and_inside(xy: np.ndarray) -> tuple[Outline, np.ndarray]:
     inside[outline.indices] = True
     remap = np.cumsum(inside) - 1
     return Outline(remap[outline.indices], outline.xy, outline.alpha), inside
+
+
+def _known_units(units: Any) -> str | None:
+    """``units`` as its :func:`leafsurf.units.unit_key` ('Millimetres' -> 'mm'), None for
+    none; an OptionError for anything that is not a length unit (a typo would otherwise be
+    stored with the fit and its templates, and read as metres where they are converted)."""
+    from ..units import UNITS, unit_key
+
+    if units is None:
+        return None
+    key = unit_key(units) if isinstance(units, str) else ""
+    if key is not None and key not in UNITS:
+        raise OptionError(f"units: {units!r} is not a length unit (one of "
+                          f"{', '.join(UNITS)}, or spelled out)")
+    return key
 
 
 def _as_cloud(scan, *, units, columns) -> PointCloud:
