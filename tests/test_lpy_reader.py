@@ -251,14 +251,18 @@ def test_derive_command_age_and_parameters():
     from leafsurf.cli.lsystem import _parameters, derive_model
 
     shoot = str(ROOT / "lsystem_examples" / "soybean_shoot.lpy")
-    modules, steps = derive_model(shoot, 2, {})
-    assert steps == 2 and sum(m.name == "Leaf" for m in modules) == 2
+    modules, steps, age = derive_model(shoot, 2, {})
+    assert steps == 2 and age == 2 and sum(m.name == "Leaf" for m in modules) == 2
     iteration = str(MODELS_DIR / "iteration_nb.lpy")
     assert format_lstring(derive_model(iteration, 2, {})[0]) == "F(0)F(1)A"
     params = _parameters(["N=3", "NAME=soy"])
     assert params == {"N": 3, "NAME": "soy"}
     extern = str(MODELS_DIR / "extern_parameters.lpy")
-    assert format_lstring(derive_model(extern, None, params)[0]) == "F(1)F(1)F(1)A(3)"
+    assert format_lstring(derive_model(extern, None, {"N": 3})[0]) == "F(1)F(1)F(1)A(3)"
+    # a -D name the model does not declare is refused, naming the model's externs
+    with pytest.raises(LeafsurfError, match=r"-D NAME: .*extern_parameters.lpy has no extern "
+                       r"parameter 'NAME' \(its extern\(\.\.\.\) parameters: N\)"):
+        derive_model(extern, None, params)
     with pytest.raises(LeafsurfError, match="-D: expected NAME=VALUE"):
         _parameters(["3=N"])
     with pytest.raises(LeafsurfError, match="--age: must be >= 0"):
@@ -284,3 +288,58 @@ def test_undeclared_leaf_is_named_in_the_canopy_error(tmp_path):
                      "endlsystem\n")
     with pytest.raises(LeafsurfError, match="declare 'module Leaf'"):
         build_canopy(model, age=2)
+
+
+def test_derive_command_names_its_options_and_the_age_used(tmp_path, capsys):
+    """``--max-modules`` is named as the option (not as the environment variable it once set,
+    nor does it outlive the command); ``--json`` gives the age used; ``--age`` with
+    ``-D AGE`` and ``-D`` of a name the model does not declare are refused; a ``.py`` model's
+    unbalanced string names the model."""
+    from leafsurf.cli import main
+
+    shoot = ROOT / "lsystem_examples" / "soybean_shoot.lpy"
+    assert main(["lsystem", "derive", str(shoot), "--max-modules", "10"]) == 1
+    err = capsys.readouterr().err
+    assert "from --max-modules; raise it with --max-modules N" in err, err
+    assert "from LEAFSURF_LIMIT_MODULES" not in err
+    assert "from the default" in max_modules_limit()[1]       # the option is gone after it
+    assert main(["lsystem", "derive", str(shoot), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["age"] == 12 and out["steps"] == 12           # the model's extern(AGE=12)
+    for argv, words in ((["--age", "2", "-D", "AGE=4"], ["--age 2 and -D AGE=4", "once"]),
+                        (["-D", "NOPE=3"], ["-D NOPE", "no extern parameter 'NOPE'",
+                                            "parameters: AGE"])):
+        assert main(["lsystem", "derive", str(shoot), *argv]) == 1
+        err = capsys.readouterr().err
+        assert err.startswith("leafsurf: error: ") and all(w in err for w in words), err
+    py = tmp_path / "open.py"
+    py.write_text("from leafsurf.lsystem import LSystem\nSPECIES = 'soybean'\n\n"
+                  "def lsystem(age=2):\n    ls = LSystem('A', derivation_length=age)\n"
+                  "    ls.production('A')(lambda: '[F A')\n    return ls\n")
+    assert main(["lsystem", "derive", str(py), "--json"]) == 1
+    assert f"{py}: derived L-string: 2 '[' never closed" in capsys.readouterr().err
+    py.write_text(py.read_text().replace("'[F A'", "'F A'"))
+    assert main(["lsystem", "derive", str(py), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["age"] == 2    # lsystem(age=2)'s default
+
+
+def test_turtle_names_the_module_as_written():
+    """A refused turtle module is named as the string writes it (``Elasticity``, L-Py's
+    alias), not as leafsurf's turtle dispatches it (``@Ts``)."""
+    from leafsurf.lsystem import UnsupportedModuleError, interpret
+
+    with pytest.raises(UnsupportedModuleError, match=r"^Elasticity\(0\.2\) at module 1: "
+                       "tropism is not implemented") as info:
+        interpret("F(1) Elasticity(0.2) F(1)")
+    assert info.value.module.name == "Elasticity" and info.value.module_index == 1
+
+
+def test_reader_interpret_names_the_model_of_a_refused_turtle_module(tmp_path):
+    model = tmp_path / "stretch.lpy"
+    model.write_text("module Leaf\nAxiom: F(1)\nderivation length: 1\nproduction:\n"
+                     "F(x) --> F(x) LineTo(0, 0, 5) Leaf(1, 0)\nendlsystem\n")
+    from leafsurf.lsystem import ModelTurtleError
+
+    with pytest.raises(ModelTurtleError, match=r"stretch\.lpy, line 5: the turtle module "
+                       r"LineTo\(0,0,5\): not implemented in leafsurf's turtle"):
+        read_lpy(model).interpret()

@@ -256,14 +256,13 @@ def test_cli_errors_write_nothing(tmp_path, capsys):
     check("place", "soybean", "--template", "nope", "--length", 1, "-o", tmp_path / "x.usda",
           ["'nope'", "soybean_ando_1"])
     check("guide", "wheat", "-n", 10, "-o", tmp_path / "g.csv", ["'wheat'"])
-    check("guide", "soybean", "-n", 10, "--length", -1, "-o", tmp_path / "g.csv",
-          ["length", "-1"])
+    # (guide --length -1 is a usage error, as place's: test_guide.py)
     check("library", "show", "wheat", "-o", tmp_path / "m.png", ["'wheat'"])
     # reading commands do not create a library where there is none
     check("library", "list", "--library", tmp_path / "nolib", ["nolib", "no such leaf library"])
     check("canopy", tmp_path / "missing.lpy", "-o", tmp_path / "c.usdc", ["missing.lpy"])
     check("canopy", EXAMPLES / "soybean_shoot.py", "--age", 0, "-o", tmp_path / "c.usdc",
-          ["soybean_shoot at age 0", "no Leaf modules"])
+          ["soybean_shoot.py at age 0", "no Leaf modules"])
     check("light", tmp_path / "missing.usdc", "--sun", "60,0", "-o", tmp_path / "l.csv",
           ["missing.usdc", "no such file"])
     (tmp_path / "junk.usda").write_text("not a USD layer\n")
@@ -348,5 +347,236 @@ def test_maize_is_distichous_with_leaves_by_rank():
     assert length == sorted(length) and length[0] < 0.6 * length[-1]
     elevation = np.degrees(np.arcsin(heads[:, 2]))
     assert np.all(np.diff(elevation) > 0)              # upper leaves more erect
+    # every blade arches 12 degrees more each step, up to 100 degrees for blades of 400 mm
+    # and longer, less for the short lowest ones (which stay above the soil)
     bend = [lf.params["bend"] for lf in it.leaves]
-    assert bend == sorted(bend, reverse=True)          # the oldest arches most
+    cap = [100 * min(1.0, n / 400) for n in length]
+    assert bend == pytest.approx([min(25 + 12 * (7 - k), c) for k, c in enumerate(cap)])
+    older = [lf.params["bend"] for lf in grow(EXAMPLES / "maize.py", 9).leaves[:8]]
+    assert all(b1 >= b0 for b0, b1 in zip(bend, older)) and older != bend
+
+
+# ----------------------------------------------------------------------------- user testing
+
+_INTERP_PY = '''from leafsurf.lsystem import LSystem
+SPECIES = "soybean"
+UNITS = "mm"
+
+
+def lsystem(age=3):
+    ls = LSystem([("A", 0)], derivation_length=age, names={"A", "I", "Leaf"})
+
+    @ls.production("A")
+    def a(n):
+        return [("I", 20), "[", ("&", 60), ("Leaf", 30.0, 0), "]", ("/", 180), ("A", n + 1)]
+
+    @ls.interpretation("I")
+    def i(l):
+        return [("F", l)]
+    return ls
+'''
+_INTERP_LPY = """extern(AGE=3)
+SPECIES = 'soybean'
+module A, I, Leaf
+Axiom: A(0)
+derivation length: AGE
+production:
+A(n) --> I(20) [ &(60) Leaf(30.0, 0) ] /(180) A(n+1)
+interpretation:
+I(l) --> F(l)
+endlsystem
+"""
+
+
+def test_py_and_lpy_models_apply_their_interpretation_rules_alike(tmp_path):
+    """The interpretation rules of a .py model are drawn as an .lpy's are (they were ignored:
+    every leaf at the origin): the two forms of one model give the same leaf frames, in
+    grow() and in the canopy."""
+    py, lpy = tmp_path / "interp.py", tmp_path / "interp.lpy"
+    py.write_text(_INTERP_PY)
+    lpy.write_text(_INTERP_LPY)
+    a, b = grow(py), grow(lpy)                          # both at their own default age, 3
+    assert [lf.position[2] for lf in a.leaves] == pytest.approx([20, 40, 60])
+    for x, y in zip(a.leaves, b.leaves):
+        for key in ("position", "heading", "left", "up"):
+            np.testing.assert_allclose(getattr(x, key), getattr(y, key), atol=1e-12)
+        assert x.index == y.index and x.params == y.params
+    ca, cb = build_canopy(py, plants=2), build_canopy(lpy, plants=2)
+    np.testing.assert_allclose(ca.matrix, cb.matrix, atol=1e-9)
+
+
+def test_lpy_settings_are_the_models_evaluated_names(tmp_path):
+    """SPECIES, UNITS and ASPECT of an .lpy are what its code makes them (an extern, a tuple
+    assignment, an expression); a missing SPECIES or a bad value is refused with the file
+    (and the line where it is set), as for .py models."""
+    from leafsurf.lsystem import ModelFileError
+
+    body = "module Leaf\nAxiom: F(10) Leaf(50, 0)\nderivation length: AGE\nproduction:\n"
+    cases = {"extern(AGE=1, SPECIES='maize', UNITS='cm')\n": ("maize", "cm", None, 1),
+             "AGE = 0\nSPECIES, UNITS = 'maize', 'cm'\nASPECT = 0.05 * 2\n":
+                 ("maize", "cm", 0.1, 0)}       # no AGE extern: its derivation length
+    for k, (head, (species, units, aspect, age)) in enumerate(cases.items()):
+        path = tmp_path / f"m{k}.lpy"
+        path.write_text(head + body)
+        model = load_model(path)
+        assert (model.species, model.units, model.aspect) == (species, units, aspect)
+        assert model.age() == age and model.path == str(path)
+    bad = tmp_path / "bad.lpy"
+    for head, words in (("", ["bad.lpy: no SPECIES"]),
+                        ("SPECIES = 3\n", ["bad.lpy, line 1: SPECIES", "got 3"]),
+                        ("SPECIES = 'soybean'\n\nUNITS = 'parsec'\n",
+                         ["bad.lpy, line 3: UNITS", "'parsec'"]),
+                        ("SPECIES = 'soybean'\nASPECT = 7\n", ["bad.lpy, line 2: ASPECT"])):
+        bad.write_text(head + body.replace("AGE", "1"))
+        with pytest.raises(ModelFileError) as info:
+            load_model(bad)
+        assert all(w in str(info.value) for w in words), str(info.value)
+
+
+_BAD_LEAVES = [
+    ("-50, 0", "length must be a finite number > 0, got -50"),
+    ("0, 0", "length must be a finite number > 0, got 0"),
+    ("float('nan'), 0", "length must be a finite number > 0, got nan"),
+    ("'long', 0", "length must be a finite number > 0, got 'long'"),
+    ("5, float('inf')", "bend must be a finite number of degrees, at most 360 either way, "
+                        "got inf"),
+    ("20, 400", "bend must be a finite number of degrees, at most 360 either way, got 400"),
+    ("5", "Leaf takes 2 parameters (length, bend), got 1"),
+    ("1e9, 0", "length 1e+09 mm is over the limit of 30000 mm (30 m); raise it with "
+               "LEAFSURF_LIMIT_LEAF_LENGTH"),
+]
+
+
+@pytest.mark.parametrize("args, message", _BAD_LEAVES, ids=[a for a, _ in _BAD_LEAVES])
+def test_bad_leaf_parameters_name_the_model_and_the_leaf(tmp_path, capsys, args, message):
+    model = tmp_path / "lv.lpy"
+    model.write_text("SPECIES = 'soybean'\nmodule Leaf\nAxiom: F(10) Leaf(20, 0) F(5) "
+                     f"Leaf({args})\nderivation length: 0\nproduction:\nendlsystem\n")
+    with pytest.raises(LSystemError) as info:
+        grow(model)
+    assert str(info.value).startswith(f"{model}: leaf 2 (module 3, Leaf(")
+    assert message in str(info.value)
+    _clean_error(capsys, ["canopy", model, "-o", tmp_path / "c.usdc"], "leaf 2 (module 3",
+                 message)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lv.lpy"]
+
+
+def test_leaf_length_limit_from_the_environment(tmp_path, monkeypatch):
+    model = tmp_path / "long.py"
+    model.write_text("from leafsurf.lsystem import LSystem\nSPECIES = 'soybean'\n"
+                     "UNITS = 'cm'\n\ndef lsystem(age):\n"
+                     "    return LSystem('F(10) Leaf(300, 0)')\n")
+    assert len(grow(model, 1).leaves) == 1                 # 3 m: within the default 30 m
+    monkeypatch.setenv("LEAFSURF_LIMIT_LEAF_LENGTH", "2")
+    with pytest.raises(LSystemError, match=r"long\.py: leaf 1 .*length 300 cm is over the "
+                       r"limit of 200 cm \(2 m\)"):
+        grow(model, 1)
+
+
+def test_leaves_below_the_ground_warn(tmp_path, capsys):
+    """A leaf reaching below z = 0 is a warning from the API and one line on stderr from the
+    command (the canopy is still written)."""
+    from leafsurf.canopy.plants import BelowGroundWarning, below_ground
+    from leafsurf.cli import main
+
+    model = tmp_path / "down.lpy"
+    model.write_text("SPECIES = 'soybean'\nmodule Leaf\nAxiom: F(5) [ &(170) Leaf(40, 0) ] "
+                     "F(50) [ &(30) Leaf(40, 0) ]\nderivation length: 0\nproduction:\n"
+                     "endlsystem\n")
+    with pytest.warns(BelowGroundWarning, match=r"down\.lpy at age 0: 2 of 4 leaves reach "
+                      r"below the ground \(z = 0\), down to z = -3\d\.\d mm"):
+        canopy = build_canopy(model, plants=2)
+    n, z = below_ground(canopy)
+    assert n == 2 and -40 < z < -30
+    assert main(["canopy", str(model), "-o", str(tmp_path / "c.usdc")]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("leafsurf: warning: ") and err.count("\n") == 1, err
+    assert "1 of 2 leaves reach below the ground" in err
+    assert (tmp_path / "c.usdc").exists()
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_bundled_models_stay_above_the_ground(name):
+    """At their documented ages (their own default ages; the README's maize canopy) no leaf
+    of the bundled examples reaches below the ground."""
+    from leafsurf.canopy.plants import below_ground
+
+    for suffix in (".lpy", ".py"):
+        canopy = build_canopy(EXAMPLES / f"{name}{suffix}", plants=2, rows=1)
+        assert below_ground(canopy) == (0, 0.0), (name, suffix)
+    if name == "maize":
+        canopy = build_canopy(EXAMPLES / "maize.lpy", plants=6, rows=2, spacing=0.5,
+                              row_spacing=0.75, age=10)
+        assert len(canopy) == 60 and below_ground(canopy) == (0, 0.0)
+
+
+def test_canopy_age_defaults_to_the_models_own(tmp_path, capsys):
+    """Without --age a canopy grows to the model's extern(AGE=...) default (lsystem(age=...)
+    for .py models, else 10), and the messages say the age used."""
+    from leafsurf.cli import main
+
+    lpy = tmp_path / "young.lpy"
+    lpy.write_text("extern(AGE=2)\nSPECIES = 'soybean'\nmodule A, Leaf\nAxiom: A\n"
+                   "derivation length: AGE\nproduction:\nA --> F(10) [ &(40) Leaf(20, 0) ] "
+                   "/(137.5) A\nendlsystem\n")
+    assert len(build_canopy(lpy)) == 2
+    assert main(["canopy", str(lpy), "-o", str(tmp_path / "c.usdc")]) == 0
+    assert capsys.readouterr().out.startswith("young at age 2: 1 copy of the model, 2 leaves")
+    py = tmp_path / "young.py"
+    py.write_text("from leafsurf.lsystem import LSystem\nSPECIES = 'soybean'\n\n"
+                  "def lsystem(age=3):\n    return LSystem('A', derivation_length=age, "
+                  "productions={'A': lambda: 'F(10)[&(40)Leaf(20,0)]/(137.5)A'})\n")
+    assert len(grow(py).leaves) == 3
+    py.write_text(py.read_text().replace("age=3", "age"))
+    assert load_model(py).age() == 10 and len(grow(py).leaves) == 10
+    _clean_error(capsys, ["canopy", lpy, "--age", 0, "-o", tmp_path / "d.usdc"],
+                 "young.lpy at age 0: the L-string has no Leaf modules")
+
+
+def test_turtle_refusal_names_the_model_its_line_and_spelling(tmp_path, capsys):
+    """A turtle module leafsurf does not draw is refused naming the model file, the line that
+    writes it and the name the model uses (Elasticity, not L-Py's canonical @Ts)."""
+    from leafsurf.lsystem import ModelTurtleError
+
+    model = tmp_path / "trop.lpy"
+    model.write_text("extern(AGE=3)\nSPECIES='soybean'\nmodule A, Leaf\n"
+                     "Axiom: @Tp(0,0,-1) Elasticity(0.2) A\nderivation length: AGE\n"
+                     "production:\nA --> F(10) [ &(45) Leaf(20, 0) ] /(137.5) A\nendlsystem\n")
+    with pytest.raises(ModelTurtleError) as info:
+        grow(model)
+    assert info.value.path == str(model) and info.value.line == 4
+    assert str(info.value).startswith(f"{model}, line 4: the turtle module Elasticity(0.2): "
+                                      "tropism is not implemented")
+    _clean_error(capsys, ["canopy", model, "-o", tmp_path / "c.usdc"], "line 4",
+                 "Elasticity(0.2)")
+
+
+def test_copies_of_a_multi_plant_model_keep_its_rows():
+    """Each copy of soybean_rows (six plants in two rows along x) keeps the rows along x:
+    its plants turn about their own bases, not the copy about its first plant."""
+    canopy = build_canopy(EXAMPLES / "soybean_rows.lpy", plants=2, age=3, spacing=2)
+    bases = np.array([canopy.matrix[canopy.plant_id == p][:, :2, 3].mean(axis=0)
+                      for p in range(12)])
+    for copy in range(2):
+        rows = bases[6 * copy:6 * copy + 6].reshape(2, 3, 2)
+        np.testing.assert_allclose(rows[..., 1], rows[:, :1, 1].repeat(3, axis=1), atol=1e-9)
+        np.testing.assert_allclose(np.diff(rows[..., 0], axis=1), 150.0, atol=1e-9)
+        np.testing.assert_allclose(rows[1, 0] - rows[0, 0], [0.0, 450.0], atol=1e-9)
+
+
+def test_more_rows_than_plants_is_refused(tmp_path, capsys):
+    with pytest.raises(LSystemError.__mro__[1], match=r"rows=5: more rows than plants "
+                       r"\(plants=3\)"):
+        build_canopy(EXAMPLES / "soybean_shoot.py", plants=3, rows=5)
+    _clean_error(capsys, ["canopy", EXAMPLES / "soybean_shoot.py", "--plants", 3, "--rows", 5,
+                          "-o", tmp_path / "c.usdc"], "--rows 5: more rows than plants",
+                 "--plants 3")
+    assert not list(tmp_path.iterdir())
+
+
+def test_maize_stops_at_its_tassel():
+    """maize makes 20 leaves, then its apex is the tassel: an old plant keeps 20 leaves of
+    positive lengths (its quadratic length by rank went below zero after rank 21)."""
+    for suffix in (".lpy", ".py"):
+        it = grow(EXAMPLES / f"maize{suffix}", 40)
+        assert len(it.leaves) == 20 and min(lf.params["length"] for lf in it.leaves) == 120

@@ -6,10 +6,17 @@ A *plant model* is an L-system that grows with age and names its leaves ``Leaf(l
 * a plain-Python file defining ``lsystem(age) -> leafsurf.lsystem.LSystem`` and the constants
   ``SPECIES`` (a species of the leaf library) and ``UNITS`` (e.g. ``'mm'``), as in
   ``lsystem_examples/*.py``, or
-* an ``.lpy`` file with ``extern(AGE=...)`` and a ``SPECIES = '...'`` line: run by L-Py when it
-  is installed (its string read with the module names the model declares), otherwise by
+* an ``.lpy`` file with ``extern(AGE=...)`` whose code defines ``SPECIES`` (and optionally
+  ``UNITS``, ``ASPECT``; read from the model's names once its code has run): run by L-Py when
+  it is installed (its string read with the module names the model declares), otherwise by
   :func:`leafsurf.lsystem.lpyfile.read_lpy` (L-Py's language; ``docs/lpy_support.md`` lists
   what it supports and refuses).
+
+Both apply their interpretation rules before leafsurf's turtle draws the string (except to
+the ``Leaf`` modules). Without an age a model grows to its own default
+(:meth:`PlantModel.age`). Every ``Leaf`` is checked before a leaf is made
+(:func:`check_leaves`), and leaves reaching below the ground warn
+(:class:`BelowGroundWarning`).
 
 A model's own failure (a syntax error, an exception in a rule or in ``lsystem(age)``) is one
 :class:`~leafsurf.lsystem.errors.ModelRunError` naming the model file and its line; a
@@ -32,10 +39,11 @@ from typing import Callable
 import numpy as np
 
 from .._errors import LeafsurfError
-from ..units import UNITS, meters_per_unit
+from ..units import UNITS, meters_per_unit, unit_key
 
-__all__ = ["PlantModel", "load_model", "grow", "build_canopy", "plant_groups", "plot_canopy",
-           "cluster_triangles", "plot_mesh", "UNIT_METERS"]
+__all__ = ["PlantModel", "load_model", "grow", "build_canopy", "plant_groups", "plant_bases",
+           "check_leaves", "leaf_length_limit", "below_ground", "BelowGroundWarning",
+           "plot_canopy", "cluster_triangles", "plot_mesh", "UNIT_METERS", "DEFAULT_AGE"]
 
 #: metres per unit of the length units a model may declare (the table of leafsurf.units)
 UNIT_METERS = UNITS
@@ -66,6 +74,11 @@ class PlantModel:
     #: maximum blade width over blade length of its leaves (``ASPECT`` in the model), None:
     #: the templates' own (a grass model sets it: the library's blades may be seedlings')
     aspect: float | None = None
+    #: the model file (for messages)
+    path: str | None = None
+    #: the age the model grows to when none is given: an ``.lpy``'s ``extern(AGE=...)``
+    #: default, a ``.py``'s default of ``lsystem(age=...)``; None: :data:`DEFAULT_AGE`
+    default_age: int | None = None
 
     @property
     def path_is_lpy(self) -> bool:
@@ -76,30 +89,179 @@ class PlantModel:
     def meters_per_unit(self) -> float:
         return meters_per_unit(self.units, strict=True, what=f"model {self.name}: units")
 
+    @property
+    def where(self) -> str:
+        """The model as messages name it: its file, else its name."""
+        return self.path or self.name
 
-def _aspect(value, path: str) -> float | None:
+    def age(self, age: int | None = None) -> int:
+        """``age``, or the model's own default (:attr:`default_age`, else
+        :data:`DEFAULT_AGE`) when it is None."""
+        if age is None:
+            return DEFAULT_AGE if self.default_age is None else int(self.default_age)
+        return int(age)
+
+
+#: the age of a model that declares none (no ``extern(AGE=...)``, no default of ``age``)
+DEFAULT_AGE = 10
+
+
+def _setting_line(text: str, name: str) -> int | None:
+    """The first line of ``text`` (1-based) that assigns or declares ``name``, or None."""
+    pat = re.compile(rf"(?<![\w.'\"]){name}\s*(=|,)|^\s*\(?\s*{name}\b")
+    for k, raw in enumerate(text.split("\n"), 1):
+        code = raw.split("#", 1)[0]
+        if pat.search(code):
+            return k
+    return None
+
+
+def _setting_error(path: str, text: str, name: str, message: str):
+    from ..lsystem.errors import ModelFileError
+
+    return ModelFileError(f"{name}: {message}", path, _setting_line(text, name))
+
+
+def _aspect(value, path: str, text: str = "") -> float | None:
     """A model's ``ASPECT``: None, or a number in (0, 2]."""
     if value is None:
         return None
     try:
-        a = float(value)
+        a = float(value) if not isinstance(value, (bool, str)) else float("nan")
     except (TypeError, ValueError):
         a = float("nan")
     if not 0 < a <= 2:
-        raise LeafsurfError(f"{path}: ASPECT (maximum blade width over length) must be a "
-                            f"number in (0, 2], got {value!r}")
+        raise _setting_error(path, text, "ASPECT", "the maximum blade width over length must "
+                             f"be a number in (0, 2], got {value!r}")
     return a
 
 
-def _lpy_number(text: str, name: str) -> float | None:
-    """A ``NAME = 0.1`` line of an .lpy file, or None."""
-    m = re.search(rf"^{name}\s*=\s*([0-9.eE+-]+)\s*(#.*)?$", text, re.M)
-    return float(m.group(1)) if m else None
+_MISSING = object()
 
 
-def _lpy_constant(text: str, name: str, default: str) -> str:
-    m = re.search(rf"^{name}\s*=\s*['\"]([^'\"]+)['\"]", text, re.M)
-    return m.group(1) if m else default
+def _settings(get: Callable[[str], object], path: str, text: str) -> dict:
+    """The checked ``SPECIES``, ``UNITS`` (default ``'mm'``) and ``ASPECT`` of a model whose
+    evaluated names ``get(name)`` gives (``_MISSING`` when the model does not define it)."""
+    species = get("SPECIES")
+    if species is _MISSING:
+        from ..lsystem.errors import ModelFileError
+
+        raise ModelFileError("no SPECIES: a plant model names the species of its leaves in "
+                             "the leaf library (SPECIES = 'soybean')", path)
+    if not isinstance(species, str) or not species.strip():
+        raise _setting_error(path, text, "SPECIES", "expected the name of a species of the "
+                             f"leaf library (a string), got {species!r}")
+    units = get("UNITS")
+    units = "mm" if units is _MISSING else units
+    if not isinstance(units, str) or unit_key(units) not in UNITS:
+        raise _setting_error(path, text, "UNITS", f"expected one of {', '.join(UNITS)}, got "
+                             f"{units!r}")
+    aspect = get("ASPECT")
+    return {"species": species, "units": units,
+            "aspect": _aspect(None if aspect is _MISSING else aspect, path, text)}
+
+
+def _py_default_age(fn: Callable, path: str) -> int | None:
+    """The default of a ``.py`` model's ``lsystem(age=...)``, or None."""
+    import inspect
+
+    try:
+        params = list(inspect.signature(fn).parameters.values())
+    except (TypeError, ValueError):
+        return None
+    if not params or params[0].default is params[0].empty:
+        return None
+    return _checked_age(params[0].default, path, "the default of lsystem(age)")
+
+
+def _checked_age(value, path: str, what: str) -> int:
+    from ..lsystem.errors import ModelFileError
+
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not np.isfinite(value) or value != int(value) or value < 0:
+        raise ModelFileError(f"{what} must be a whole number >= 0, got {value!r}", path)
+    return int(value)
+
+
+def _load_py(path: str, name: str) -> PlantModel:
+    from ..lsystem.errors import model_error
+    from ..lsystem.lpyfile import _read_text
+
+    spec = importlib.util.spec_from_file_location(f"leafsurf_model_{name}", path)
+    mod = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(mod)
+    except LeafsurfError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - the model's own error, with its line
+        raise model_error(exc, path, "the model failed to load") from None
+    if not callable(getattr(mod, "lsystem", None)):
+        raise LeafsurfError(f"{path}: a plant model defines lsystem(age) and SPECIES")
+    text = _read_text(path)
+    settings = _settings(lambda key: getattr(mod, key, _MISSING), path, text)
+    return PlantModel(name, _guarded(mod.lsystem, path), settings["species"],
+                      settings["units"], tuple(getattr(mod, "LEAF", ("length", "bend"))),
+                      settings["aspect"], path, _py_default_age(mod.lsystem, path))
+
+
+def _lpy_names(path: str) -> tuple[Callable[[str], object], int | None, bool]:
+    """(``get(name)`` of the ``.lpy`` model's evaluated names, its default age, whether it
+    has an ``AGE`` extern): its code run by leafsurf's reader (or by L-Py when the reader
+    refuses the model and L-Py is installed). The default age is the ``AGE`` extern's
+    default, else the model's ``derivation length:`` (its age is then its number of
+    steps)."""
+    from ..lsystem.errors import UnsupportedConstructError
+    from ..lsystem.lpyfile import read_lpy
+
+    try:
+        lsys = read_lpy(path)
+    except UnsupportedConstructError as exc:
+        try:
+            from openalea.lpy import Lsystem  # noqa: PLC0415 - optional, conda-only
+        except ImportError:
+            raise exc from None
+        return _lpy_context_names(Lsystem, path)
+    ns = lsys._first.runtime.namespace
+    if "AGE" in lsys.externs:
+        return (lambda key: ns.get(key, _MISSING)), _checked_age(
+            ns["AGE"], path, "the AGE extern's default"), True
+    return (lambda key: ns.get(key, _MISSING)), lsys.derivation_length, False
+
+
+def _lpy_context_names(lsystem_class, path: str):
+    """:func:`_lpy_names` by L-Py itself."""
+    from ..lsystem.errors import model_error
+
+    try:
+        lsys = lsystem_class(path)
+        ctx = lsys.context()
+    except Exception as exc:  # noqa: BLE001 - L-Py's error in the model, one message
+        raise model_error(exc, path, "reading the model with L-Py") from None
+
+    def get(key):
+        try:
+            return ctx[key]
+        except Exception:  # noqa: BLE001 - L-Py's context raises its own error for a miss
+            return _MISSING
+    age = get("AGE")
+    if age is _MISSING:
+        return get, getattr(lsys, "derivationLength", None), False
+    return get, _checked_age(age, path, "the AGE extern's default"), True
+
+
+def _load_lpy(path: str, name: str) -> PlantModel:
+    from ..lsystem.lpyfile import _read_text
+
+    text = _read_text(path)
+    get, age, has_age = _lpy_names(path)
+    settings = _settings(get, path, text)
+
+    def lsys(age: int, _path=path):
+        return _lpy_lsystem(_path, age, has_age)
+
+    lsys.lpy = True
+    return PlantModel(name, lsys, settings["species"], settings["units"],
+                      aspect=settings["aspect"], path=path, default_age=age)
 
 
 def load_model(path: str | os.PathLike) -> PlantModel:
@@ -116,36 +278,9 @@ def load_model(path: str | os.PathLike) -> PlantModel:
         raise LeafsurfError(f"{path}: no such plant model")
     name = os.path.splitext(os.path.basename(path))[0]
     if path.endswith(".py"):
-        from ..lsystem.errors import model_error
-
-        spec = importlib.util.spec_from_file_location(f"leafsurf_model_{name}", path)
-        mod = importlib.util.module_from_spec(spec)
-        try:
-            spec.loader.exec_module(mod)
-        except LeafsurfError:
-            raise
-        except Exception as exc:  # noqa: BLE001 - the model's own error, with its line
-            raise model_error(exc, path, "the model failed to load") from None
-        for attr in ("lsystem", "SPECIES"):
-            if not hasattr(mod, attr):
-                raise LeafsurfError(f"{path}: a plant model defines lsystem(age) and SPECIES")
-        return PlantModel(name, _guarded(mod.lsystem, path), mod.SPECIES,
-                          getattr(mod, "UNITS", "mm"),
-                          tuple(getattr(mod, "LEAF", ("length", "bend"))),
-                          _aspect(getattr(mod, "ASPECT", None), path))
+        return _load_py(path, name)
     if path.endswith(".lpy"):
-        from ..lsystem.lpyfile import _read_text
-
-        text = _read_text(path)
-
-        def lsys(age: int, _path=path):
-            return _lpy_lsystem(_path, age)
-
-        lsys.lpy = True
-
-        return PlantModel(name, lsys, _lpy_constant(text, "SPECIES", "soybean"),
-                          _lpy_constant(text, "UNITS", "mm"),
-                          aspect=_aspect(_lpy_number(text, "ASPECT"), path))
+        return _load_lpy(path, name)
     raise LeafsurfError(f"{path}: a plant model is a .py or .lpy file")
 
 
@@ -158,19 +293,45 @@ class _GuardedLSystem:
     def derive(self, *args, **kwargs):
         from ..lsystem.errors import model_error
 
-        from ..lsystem.errors import LSystemSizeError
-
         try:
             return self._lsystem.derive(*args, **kwargs)
-        except LSystemSizeError as exc:
-            raise LSystemSizeError(f"{self._path}: {exc}") from None
-        except LeafsurfError:
-            raise
+        except LeafsurfError as exc:
+            raise _with_path(exc, self._path) from None
         except Exception as exc:  # noqa: BLE001
             raise model_error(exc, self._path, "deriving the model's L-system") from None
 
+    def homomorphism(self, modules, keep=()):
+        """The model's interpretation rules applied (``LSystem.homomorphism``), its errors
+        reported as the model's; ``modules`` unchanged if the L-system has no such rules."""
+        from ..lsystem.errors import model_error
+
+        fn = getattr(self._lsystem, "homomorphism", None)
+        if not callable(fn):
+            return list(modules)
+        try:
+            return fn(modules, keep=keep)
+        except LeafsurfError as exc:
+            raise _with_path(exc, self._path) from None
+        except Exception as exc:  # noqa: BLE001
+            raise model_error(exc, self._path, "in an interpretation rule") from None
+
     def __getattr__(self, key):
         return getattr(self._lsystem, key)
+
+
+def _with_path(exc: LeafsurfError, path: str) -> LeafsurfError:
+    """``exc`` naming the model file ``path`` (a size limit or an L-string error of the
+    model's derivation); an error that names its file already is returned as it is."""
+    from ..lsystem.errors import LSystemSizeError, ModelFileError
+    from ..lsystem.lstring import LSystemError
+
+    if isinstance(exc, ModelFileError) or str(exc).startswith(path):
+        return exc
+    if isinstance(exc, LSystemSizeError):
+        return LSystemSizeError(f"{path}: {exc}", limit=getattr(exc, "limit", None))
+    if type(exc) is LSystemError:
+        return LSystemError(f"{path}: {exc}")
+    return exc
 
 
 def _guarded(lsystem_fn: Callable, path: str) -> Callable:
@@ -197,8 +358,8 @@ class _LpyDerivation:
     """What :func:`grow` needs of an L-Py run: ``derive()`` giving the L-string, read with the
     module names the model declares (``module LeafR`` makes ``LeafR(80)`` one module)."""
 
-    def __init__(self, path: str, age: int):
-        self.path, self.age = path, age
+    def __init__(self, path: str, age: int, steps: int | None = None):
+        self.path, self.age, self.steps = path, age, steps
 
     def derive(self):
         from openalea.lpy import Lsystem  # noqa: PLC0415 - optional, conda-only
@@ -209,7 +370,8 @@ class _LpyDerivation:
 
         names = declared_module_names(self.path)
         try:
-            text = str(Lsystem(self.path, {"AGE": self.age}).derive())
+            lsys = Lsystem(self.path, {"AGE": self.age})
+            text = str(lsys.derive() if self.steps is None else lsys.derive(self.steps))
         except LeafsurfError:
             raise
         except Exception as exc:  # noqa: BLE001 - L-Py's error in the model, one message
@@ -217,38 +379,152 @@ class _LpyDerivation:
         return parse_lpy_lstring(text, names)
 
 
-def _lpy_lsystem(path: str, age: int):
+class _Steps:
+    """An ``.lpy`` model without an ``AGE`` extern read by leafsurf: ``derive()`` runs
+    ``steps`` derivation steps (the age is its number of steps, as in ``lsystem derive``)."""
+
+    def __init__(self, lsys, steps: int):
+        self._lsys, self._steps = lsys, steps
+
+    def derive(self):
+        return self._lsys.derive(self._steps)
+
+    def __getattr__(self, key):
+        return getattr(self._lsys, key)
+
+
+def _lpy_lsystem(path: str, age: int, has_age: bool = True):
+    """The derivation of ``.lpy`` model ``path`` at ``age``: its ``AGE`` extern if it has
+    one, else ``age`` derivation steps."""
     try:
         import openalea.lpy  # noqa: F401
     except ImportError:
         from ..lsystem.lpyfile import read_lpy
 
-        return read_lpy(path, {"AGE": age})
-    return _LpyDerivation(path, age)
+        if has_age:
+            return read_lpy(path, {"AGE": age})
+        return _Steps(read_lpy(path), age)
+    return _LpyDerivation(path, age, None if has_age else age)
 
 
-def grow(model: PlantModel | str | os.PathLike, age: int):
+def grow(model: PlantModel | str | os.PathLike, age: int | None = None):
     """Derive ``model`` at ``age`` and interpret it: a
     :class:`leafsurf.lsystem.Interpretation` (leaf placements with their ``length`` and
-    ``bend`` parameters, and stem segments), model units."""
+    ``bend`` parameters, and stem segments), model units.
+
+    Parameters
+    ----------
+    model : PlantModel or path
+    age : int, optional
+        Default: the model's own (:meth:`PlantModel.age`: its ``extern(AGE=...)`` or
+        ``lsystem(age=...)`` default, else :data:`DEFAULT_AGE`).
+
+    Raises
+    ------
+    leafsurf.lsystem.errors.ModelFileError
+        A ``Leaf`` module of the derived string has parameters leafsurf cannot draw (a
+        length that is not a finite number > 0 or over the limit, a bend out of range, a
+        wrong number of parameters): the model file, the leaf and its module.
+    """
     return _grow(model, age)[0]
 
 
-def _grow(model, age: int):
-    """(interpretation, plant group of every module): see :func:`plant_groups`."""
+def _grow(model, age: int | None):
+    """(interpretation, plant group of every module (see :func:`plant_groups`), the derived
+    modules)."""
     from ..lsystem import interpret
+    from ..lsystem.turtle import UnsupportedModuleError, model_turtle_error
 
     if not isinstance(model, PlantModel):
         model = load_model(model)
-    if int(age) < 0:
+    age = model.age(age)
+    if age < 0:
         raise ValueError(f"age: must be >= 0, got {age}")
-    lsys = model.lsystem(int(age))
+    lsys = model.lsystem(age)
     modules = list(lsys.derive())
     drawn = modules
-    if callable(getattr(lsys, "homomorphism", None)):   # an .lpy's interpretation rules
+    if callable(getattr(lsys, "homomorphism", None)):   # the model's interpretation rules
         drawn = lsys.homomorphism(modules, keep={"Leaf"})
-    return (interpret(drawn, leaf_modules={"Leaf": model.leaf_params}),
-            plant_groups(modules))
+    check_leaves(drawn, model)
+    try:
+        result = interpret(drawn, leaf_modules={"Leaf": model.leaf_params})
+    except UnsupportedModuleError as exc:
+        raise model_turtle_error(exc, model.where) from None
+    return result, plant_groups(modules), modules
+
+
+def leaf_length_limit() -> float:
+    """The longest leaf length a model may ask for, metres: the ``leaf_length`` limit of
+    :mod:`leafsurf._limits` (``LEAFSURF_LIMIT_LEAF_LENGTH`` if set; a
+    :class:`leafsurf.LimitError` when that is not a positive number)."""
+    from .._limits import limit
+
+    return limit("leaf_length")
+
+
+def _number(value) -> float | None:
+    """``value`` as a float if it is a real number (not a bool, not a string), else None."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+            value, (int, float, np.integer, np.floating)):
+        return None
+    try:
+        return float(value)
+    except OverflowError:
+        return float("inf") if value > 0 else float("-inf")
+
+
+def check_leaves(modules, model: PlantModel) -> None:
+    """Refuse the first ``Leaf`` module of ``modules`` (a derived, interpreted string) whose
+    parameters leafsurf cannot draw: one message naming the model file, the leaf (1-based,
+    in string order), its module (position in the derived string) and the parameter.
+
+    Parameters
+    ----------
+    modules : sequence of Module
+    model : PlantModel
+        Its ``leaf_params`` name the parameters (``length``, ``bend``), its units the
+        length's.
+
+    Raises
+    ------
+    leafsurf.lsystem.errors.ModelFileError
+        A wrong number of parameters; a length that is not a finite number > 0 or is longer
+        than :func:`leaf_length_limit`; a bend that is not a finite number within
+        ``MAX_BEND`` degrees either way.
+    LimitError
+        ``LEAFSURF_LIMIT_LEAF_LENGTH`` is not a positive number.
+    """
+    from ..library.instance import MAX_BEND
+    from ..lsystem.errors import LSystemSizeError, ModelFileError
+
+    names = model.leaf_params
+    max_len = leaf_length_limit() / model.meters_per_unit
+    n = 0
+    for m in modules:
+        if m.name != "Leaf":
+            continue
+        n += 1
+        where = f"leaf {n} (module {m.index}, {m})"
+        if len(m.args) != len(names):
+            raise ModelFileError(f"{where}: Leaf takes {len(names)} parameters "
+                                 f"({', '.join(names)}), got {len(m.args)}", model.where)
+        params = dict(zip(names, m.args))
+        if "length" in params:
+            length = _number(params["length"])
+            if length is None or not (np.isfinite(length) and length > 0):
+                raise ModelFileError(f"{where}: length must be a finite number > 0, got "
+                                     f"{params['length']!r}", model.where)
+            if length > max_len:
+                raise LSystemSizeError(
+                    f"{model.where}: {where}: length {length:g} {model.units} is over the "
+                    f"limit of {max_len:g} {model.units} ({leaf_length_limit():g} m); raise it "
+                    f"with LEAFSURF_LIMIT_LEAF_LENGTH=<metres>", limit="leaf_length")
+        if "bend" in params:
+            bend = _number(params["bend"])
+            if bend is None or not (np.isfinite(bend) and abs(bend) <= MAX_BEND):
+                raise ModelFileError(f"{where}: bend must be a finite number of degrees, at "
+                                     f"most {MAX_BEND:g} either way, got {params['bend']!r}",
+                                     model.where)
 
 
 def plant_groups(modules) -> np.ndarray:
@@ -280,16 +556,22 @@ BYTES_PER_LEAF = 2048
 
 def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
                  rows: int | None = None, spacing: float = 0.5,
-                 row_spacing: float | None = None, age: int = 10, seed: int = 0,
+                 row_spacing: float | None = None, age: int | None = None, seed: int = 0,
                  library=None, resolution: int | None = 3, bend_step: float = 5.0,
                  progress: Callable[[int, int], None] | None = None):
     """A canopy of ``plants`` plants of ``model`` at ``age`` on rows.
 
     Parameters
     ----------
+    rows : int, optional
+        Number of rows (at most ``plants``); default about square.
     spacing, row_spacing : float
         Distance between plants in a row and between rows, **metres** (converted to the
         model's units).
+    age : int, optional
+        Default: the model's own (:meth:`PlantModel.age`: an ``.lpy``'s ``extern(AGE=...)``
+        default or its ``derivation length:``, a ``.py``'s ``lsystem(age=...)`` default,
+        else :data:`DEFAULT_AGE`).
     library : Library, optional
         Where the species' templates come from (default: the bundled library).
     resolution : int
@@ -305,16 +587,26 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
         More plants, or plants x leaves, than the limits of :mod:`leafsurf._limits`
         (``LEAFSURF_LIMIT_PLANTS``, ``LEAFSURF_LIMIT_LEAVES``), or more memory than the
         machine has available; checked before the plants are laid out and built.
+    leafsurf.lsystem.errors.ModelFileError
+        A leaf of the model cannot be drawn (:func:`check_leaves`, or its bend folds the
+        template): the model file and the leaf.
+
+    Warns
+    -----
+    BelowGroundWarning
+        Leaves reach below the ground plane z = 0: how many and how far.
 
     Returns
     -------
     leafsurf.canopy.scene.Canopy
         World coordinates in the model's units (z up); leaves carry plant id, leaf id, rank
         (order of the leaf on its plant) and species. A model that places several plants
-        itself (:func:`plant_groups`) gives each of them its own plant id.
+        itself (:func:`plant_groups`) gives each of them its own plant id; a copy of such a
+        model keeps the model's layout of its plants (its origin at the copy's position)
+        and turns each of its plants by the copy's angle about the plant's own base (its
+        ``@M`` position), so the model's rows stay rows.
     """
     from .scene import from_interpretations, layout
-    from ..library.instance import instance, to_turtle_frame
     from ..library.store import Library
 
     from .._errors import option_hint
@@ -322,17 +614,21 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
 
     asked = option_hint("plants", str(plants))
     check_limit("plants", plants, what=asked)
+    if rows is not None and rows > plants:
+        raise LeafsurfError(f"{option_hint('rows', str(rows))}: more rows than plants "
+                            f"({asked}); give at most {plants} rows")
     if not isinstance(model, PlantModel):
         model = load_model(model)
+    age = model.age(age)
     lib = Library.default() if library is None else library
     templates = lib[model.species]
     per_m = 1.0 / model.meters_per_unit
     pos, rot = layout(plants, rows=rows, spacing=spacing * per_m,
                       row_spacing=None if row_spacing is None else row_spacing * per_m,
                       seed=seed)
-    interp, group = _grow(model, age)
+    interp, group, bases = _grow_groups(model, age)
     if not interp.leaves:
-        raise LeafsurfError(f"{model.name} at age {age}: the L-string has no Leaf modules, "
+        raise LeafsurfError(f"{model.where} at age {age}: the L-string has no Leaf modules, "
                             "so there is no leaf to place (grow it longer"
                             + ("; or declare 'module Leaf': as in L-Py, an undeclared name "
                                "is read one letter a module" if model.path_is_lpy else "")
@@ -341,34 +637,120 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
     what = f"{asked} of {model.name} at age {age} ({len(interp.leaves)} leaves each)"
     check_limit("leaves", n_leaves, what=what)
     check_memory(n_leaves * BYTES_PER_LEAF, what=f"{what}: {n_leaves} leaves")
-    n_sub = int(group.max()) + 1 if len(group) else 1
+    n_sub = len(bases)
     rng = np.random.default_rng(seed)
     protos: dict[tuple[int, float], int] = {}
     meshes, names = [], []
     plant_leaves = []          # one list per plant: layout copy x plant of the model
     for i in range(plants):
         leaves = [[] for _ in range(n_sub)]
-        for leaf in interp.leaves:
+        for n, leaf in enumerate(interp.leaves, 1):
             k = int(rng.integers(len(templates)))
             params = leaf.params or {}
             key = (k, round(float(params.get("bend", 0.0)) / bend_step) * bend_step)
             if key not in protos:
-                m = instance(templates[k], 1.0, width=model.aspect, bend=key[1],
-                             resolution=resolution)
-                meshes.append(to_turtle_frame(m))
+                meshes.append(_prototype(templates[k], key[1], model, n, leaf, resolution))
                 names.append(f"{model.species.replace(' ', '_')}_{k}_bend{key[1]:g}")
                 protos[key] = len(meshes) - 1
+            matrix = np.array(leaf.matrix, dtype=float)
+            matrix[:3, 3] -= bases[group[leaf.index]]
             leaves[group[leaf.index]].append(
-                _PlacedLeaf(leaf.matrix, protos[key], float(params.get("length", 1.0))))
+                _PlacedLeaf(matrix, protos[key], float(params.get("length", 1.0))))
         plant_leaves.extend(leaves)
         if progress is not None:
             progress(i + 1, plants)
-    stems = [[st for st in interp.stems if group[st.index] == g] for g in range(n_sub)]
-    return from_interpretations(
-        plant_leaves, meshes, positions=np.repeat(pos, n_sub, axis=0),
-        rotations=np.repeat(rot, n_sub), prototype=lambda p: p.prototype,
-        scale=lambda p: p.length, species=model.species, prototype_names=names,
-        stems=stems * plants, units=model.units)
+    stems = [[(st.start - bases[g], st.end - bases[g], st.radius, st.top_radius)
+              for st in interp.stems if group[st.index] == g] for g in range(n_sub)]
+    positions, rotations = _sub_plant_placement(pos, rot, bases)
+    canopy = from_interpretations(
+        plant_leaves, meshes, positions=positions, rotations=rotations,
+        prototype=lambda p: p.prototype, scale=lambda p: p.length, species=model.species,
+        prototype_names=names, stems=stems * plants, units=model.units)
+    _warn_below_ground(canopy, model, age)
+    return canopy
+
+
+def _grow_groups(model: PlantModel, age: int):
+    """(interpretation, plant group of every module, (g, 3) base of every plant the model
+    places itself: its ``@M`` position; the origin for the plant outside such branches)."""
+    interp, group, modules = _grow(model, age)
+    return interp, group, plant_bases(modules, group)
+
+
+def plant_bases(modules, group: np.ndarray) -> np.ndarray:
+    """The base of each plant of :func:`plant_groups`: the position its ``@M`` moves the
+    turtle to (x, y, z), or the origin for the plant of the modules outside such branches.
+    Returns (g, 3) float."""
+    n = int(group.max()) + 1 if len(group) else 1
+    bases = np.zeros((n, 3))
+    seen = set()
+    for i, m in enumerate(modules):
+        if m.name == "@M" and i > 0 and modules[i - 1].name == "[" and group[i] not in seen:
+            seen.add(group[i])
+            args = [a for a in m.args[:3]]
+            if len(args) == 1 and isinstance(args[0], (tuple, list, np.ndarray)):
+                args = list(args[0])[:3]
+            for k, a in enumerate(args):
+                value = _number(a)
+                bases[group[i], k] = 0.0 if value is None or not np.isfinite(value) else value
+    return bases
+
+
+def _sub_plant_placement(pos: np.ndarray, rot: np.ndarray, bases: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """World positions and rotations of every plant of every copy of a model: copy ``i``
+    puts the model's origin at ``pos[i]`` and turns each of its plants by ``rot[i]`` about
+    the plant's own base ``bases[g]`` (the model's layout of its plants is kept)."""
+    world = pos[:, None, :] + bases[None, :, :]
+    return world.reshape(-1, 3), np.repeat(rot, len(bases))
+
+
+def _prototype(template, bend: float, model: PlantModel, n: int, leaf, resolution):
+    """The leaf mesh of ``template`` bent by ``bend`` degrees in the turtle's frame; a bend
+    that folds the blade is refused naming the model and the leaf."""
+    from ..library.instance import instance, to_turtle_frame
+    from ..lsystem.errors import ModelFileError
+
+    try:
+        m = instance(template, 1.0, width=model.aspect, bend=bend, resolution=resolution)
+    except (ValueError, LeafsurfError) as exc:
+        raise ModelFileError(f"leaf {n} (module {leaf.index}, Leaf{tuple(leaf.args)}): "
+                             f"{exc}", model.where) from None
+    return to_turtle_frame(m)
+
+
+class BelowGroundWarning(UserWarning):
+    """Leaves of a canopy reach below the ground plane z = 0."""
+
+
+def below_ground(canopy) -> tuple[int, float]:
+    """(number of leaves with a point below z = 0, lowest z of a leaf point; 0.0 if none)
+    of ``canopy`` (its prototypes' vertices under each leaf's matrix)."""
+    lowest = np.zeros(len(canopy.matrix))
+    for p, mesh in enumerate(canopy.prototypes):
+        idx = np.flatnonzero(canopy.proto_index == p)
+        if not len(idx):
+            continue
+        v = np.asarray(mesh.vertices, dtype=float)
+        step = max(1, 5_000_000 // max(1, len(v)))
+        for lo in range(0, len(idx), step):
+            part = idx[lo:lo + step]
+            m = canopy.matrix[part]
+            z = m[:, 2, :3] @ v.T + m[:, 2, 3:4]
+            lowest[part] = z.min(axis=1)
+    below = lowest < 0
+    return int(below.sum()), float(lowest.min()) if below.any() else 0.0
+
+
+def _warn_below_ground(canopy, model: PlantModel, age: int) -> None:
+    import warnings
+
+    n, z = below_ground(canopy)
+    if n:
+        unit = f" {model.units}" if model.units else ""
+        warnings.warn(f"{model.where} at age {age}: {n} of {len(canopy.matrix)} leaves reach "
+                      f"below the ground (z = 0), down to z = {z:.3g}{unit}",
+                      BelowGroundWarning, stacklevel=3)
 
 
 @dataclass(frozen=True)
@@ -469,8 +851,8 @@ def plot_canopy(path_png: str | os.PathLike, canopy, *, max_triangles: int = 60_
     ax.set_xlabel(f"x{u}")
     ax.set_ylabel(f"y{u}")
     ax.set_zlabel(f"z{u}")
-    n_pl = len(np.unique(canopy.plant_id))
-    ax.set_title(f"{n_pl} cop{'y' if n_pl == 1 else 'ies'} of the model, {len(canopy)} leaves, "
+    n_pl = len(np.unique(canopy.plant_id))       # (plants: a model may place several)
+    ax.set_title(f"{n_pl} plant{'' if n_pl == 1 else 's'}, {len(canopy)} leaves, "
                  f"{len(canopy.prototypes)} leaf shapes")
     with atomic_write(path_png, "wb") as fh:
         fig.savefig(fh, format="png", dpi=dpi)

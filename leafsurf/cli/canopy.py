@@ -18,28 +18,45 @@ def _sun_check(vals: list) -> str | None:
 
 
 def _cmd_canopy(args) -> int:
+    """``leafsurf canopy``: with ``--max-modules`` as the module limit while it runs."""
+    from .lsystem import _module_limit
+
+    with _module_limit(args):
+        return _canopy(args)
+
+
+def _canopy(args) -> int:
+    """Build the canopy of ``args.model`` and write it (warnings of leaves below the ground
+    as one line on stderr)."""
+    import warnings
+
     from .._errors import option_hint
     from .._limits import check_limit
-    from ..canopy.plants import build_canopy, load_model, plot_canopy
+    from ..canopy.plants import BelowGroundWarning, build_canopy, load_model, plot_canopy
     from ..canopy.scene import write_canopy
-    from .lsystem import _limit_env
-
     from .library import _check_output_units
 
     check_limit("plants", args.plants, what=option_hint("plants", str(args.plants)))
     _check_output_units(os.path.splitext(args.output)[1].lower(), args.output_units)
-    _limit_env(args)
+    if args.rows is not None and args.rows > args.plants:
+        raise LeafsurfError(f"--rows {args.rows}: more rows than plants (--plants "
+                            f"{args.plants}); give at most {args.plants} rows")
     model = load_model(args.model)     # the model's own errors: one message, file and line
+    age = model.age(args.age)          # --age, else the model's own default
     progress, bar = _progress_bar(args.plants, "building", unit="plants")
     try:
-        canopy = build_canopy(model, plants=args.plants, rows=args.rows, spacing=args.spacing,
-                              row_spacing=args.row_spacing, age=args.age, seed=args.seed,
-                              library=_library(args.library) if args.library else None,
-                              progress=None if progress is None
-                              else (lambda done, total: progress(done, 0.0)))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", BelowGroundWarning)
+            canopy = build_canopy(model, plants=args.plants, rows=args.rows,
+                                  spacing=args.spacing, row_spacing=args.row_spacing, age=age,
+                                  seed=args.seed,
+                                  library=_library(args.library) if args.library else None,
+                                  progress=None if progress is None
+                                  else (lambda done, total: progress(done, 0.0)))
     finally:
         if bar is not None:
             bar.close()
+    _report_warnings(caught)
     kw = {"flatten": True} if args.flatten else {}
     out = _out_path(args.output)
     written_in = ""
@@ -53,11 +70,25 @@ def _cmd_canopy(args) -> int:
     write_canopy(out, canopy, **kw)
     if args.png:
         plot_canopy(_out_path(args.png), canopy)
-    print(f"{model.name} at age {args.age}: {args.plants} cop{'y' if args.plants == 1 else 'ies'} "
+    print(f"{model.name} at age {age}: {args.plants} cop{'y' if args.plants == 1 else 'ies'} "
           f"of the model, {len(canopy)} leaves, "
           f"{len(canopy.prototypes)} distinct leaf shapes -> {args.output}{written_in}"
           + (f", preview {args.png}" if args.png else ""))
     return 0
+
+
+def _report_warnings(caught) -> None:
+    """Leaves below the ground as one line on stderr; other warnings shown as they came."""
+    import sys
+    import warnings
+
+    from ..canopy.plants import BelowGroundWarning
+
+    for w in caught:
+        if isinstance(w.message, BelowGroundWarning):
+            print(f"leafsurf: warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
 
 
 def _optics(args, species):
@@ -235,8 +266,10 @@ def register(sub) -> None:
                     default=0.5, help="between plants in a row, m")
     cp.add_argument("--row-spacing", type=positive("metres between rows"), default=None,
                     help="between rows, m")
-    cp.add_argument("--age", type=integer("derivation steps", lo=0), default=10,
-                    help="derivation steps")
+    cp.add_argument("--age", type=integer("derivation steps", lo=0), default=None,
+                    help="the model's age: an .lpy's AGE extern (else its number of "
+                    "derivation steps), a .py's lsystem(age) (default: the model's own: "
+                    "extern(AGE=...), 'derivation length:' or lsystem(age=...); else 10)")
     cp.add_argument("--seed", type=integer("random seed", lo=0), default=0)
     cp.add_argument("--max-modules", type=integer("modules of the derived string"),
                     default=None, help="limit on the modules of the model's derived string "

@@ -2,19 +2,28 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+from typing import Iterator
 
 from .._errors import LeafsurfError
 
 
-def _limit_env(args) -> None:
-    """``--max-modules`` reaches every derivation of this process (.py models too)."""
-    if args.max_modules is not None:
-        if args.max_modules < 1:
-            raise LeafsurfError(f"--max-modules: expected a positive number of modules, got "
-                                f"{args.max_modules}")
-        os.environ["LEAFSURF_LIMIT_MODULES"] = str(args.max_modules)
+@contextlib.contextmanager
+def _module_limit(args) -> Iterator[None]:
+    """While the command runs, ``--max-modules`` is the module limit of every derivation of
+    this process (.py models too), and the messages name the option."""
+    from ..lsystem.errors import set_module_limit
+
+    if args.max_modules is not None and args.max_modules < 1:
+        raise LeafsurfError(f"--max-modules: expected a positive number of modules, got "
+                            f"{args.max_modules}")
+    set_module_limit(args.max_modules, "--max-modules")
+    try:
+        yield
+    finally:
+        set_module_limit(None)
 
 
 def _parameters(values) -> dict:
@@ -35,47 +44,69 @@ def _parameters(values) -> dict:
 
 
 def derive_model(path: str, age: int | None, parameters: dict):
-    """(modules, steps) of the model at ``path``: an ``.lpy`` read by leafsurf (``--age`` is
-    its ``AGE`` extern when it declares one, else the number of steps), or a ``.py`` plant
-    model's ``lsystem(age)``."""
+    """(modules, steps, age) of the model at ``path``: an ``.lpy`` read by leafsurf
+    (``--age`` is its ``AGE`` extern when it declares one, else the number of steps; age
+    None: the model's own), or a ``.py`` plant model's ``lsystem(age)`` (age None: the
+    default of its ``age`` argument, else 10). ``age`` in the result is the age used."""
     if age is not None and age < 0:
         raise LeafsurfError(f"--age: must be >= 0, got {age}")
     if path.endswith(".lpy"):
-        from ..lsystem.lpyfile import read_lpy
-
-        params = dict(parameters)
-        if age is not None:
-            params.setdefault("AGE", age)
-        lsys = read_lpy(path, params)
-        steps = None if age is None or "AGE" in lsys.externs else age
-        modules = lsys.derive(steps)
-        return modules, lsys.derivation_length if steps is None else steps
+        return _derive_lpy(path, age, parameters)
     if path.endswith(".py"):
         from ..canopy.plants import load_model
 
-        if age is None:
-            raise LeafsurfError("--age: a .py plant model needs an age (lsystem(age))")
         if parameters:
-            raise LeafsurfError("-D: parameters are extern values of .lpy models")
+            raise LeafsurfError(f"-D {next(iter(parameters))}=...: -D sets extern(...) "
+                                "parameters of .lpy models; a .py model has none")
+        if not os.path.exists(path):
+            raise LeafsurfError(f"{path}: no such model")
         model = load_model(path)
-        return list(model.lsystem(age).derive()), age
+        used = model.age(age)
+        return list(model.lsystem(used).derive()), used, used
     if not os.path.exists(path):
         raise LeafsurfError(f"{path}: no such model")
     raise LeafsurfError(f"{path}: a model is an .lpy or .py file")
 
 
+def _derive_lpy(path: str, age: int | None, parameters: dict):
+    """:func:`derive_model` of an ``.lpy`` model; ``-D`` names must be its externs, and
+    ``--age`` with ``-D AGE=...`` is refused."""
+    from ..lsystem.lpyfile import read_lpy
+
+    if age is not None and "AGE" in parameters:
+        raise LeafsurfError(f"--age {age} and -D AGE={parameters['AGE']!r}: give the age "
+                            "once")
+    params = dict(parameters)
+    if age is not None:
+        params["AGE"] = age
+    lsys = read_lpy(path, params)
+    unknown = sorted(set(parameters) - lsys.externs)
+    if unknown:
+        known = ", ".join(sorted(lsys.externs)) or "none"
+        raise LeafsurfError(f"-D {unknown[0]}: {path} has no extern parameter "
+                            f"{unknown[0]!r} (its extern(...) parameters: {known})")
+    has_age = "AGE" in lsys.externs
+    steps = None if age is None or has_age else age
+    modules = lsys.derive(steps)
+    steps = lsys.derivation_length if steps is None else steps
+    if has_age:
+        used = params.get("AGE", lsys._last.runtime.namespace.get("AGE"))
+    else:
+        used = steps
+    return modules, steps, used
+
+
 def _cmd_derive(args) -> int:
     from ..lsystem import format_lstring
 
-    import contextlib
     import sys
 
-    _limit_env(args)
-    with contextlib.redirect_stdout(sys.stderr):     # what the model prints: not the string
-        modules, steps = derive_model(args.model, args.age, _parameters(args.define))
+    with _module_limit(args), contextlib.redirect_stdout(sys.stderr):
+        # what the model prints goes to stderr: not the string
+        modules, steps, age = derive_model(args.model, args.age, _parameters(args.define))
     text = format_lstring(modules)
     if args.json:
-        print(json.dumps({"model": args.model, "age": args.age, "steps": steps,
+        print(json.dumps({"model": args.model, "age": age, "steps": steps,
                           "modules": len(modules),
                           "leaves": sum(m.name == "Leaf" for m in modules),
                           "lstring": text}))
@@ -93,7 +124,8 @@ def register(sub) -> None:
     d.add_argument("model", help="an .lpy model (L-Py's language) or a .py plant model")
     d.add_argument("--age", type=int, default=None, help="the model's AGE extern if it "
                    "declares one, else the number of derivation steps (default: the model's "
-                   "'derivation length:'); a .py model's lsystem(age)")
+                   "own AGE or 'derivation length:'); a .py model's lsystem(age) (default: "
+                   "its age argument's default, else 10)")
     d.add_argument("-D", "--define", action="append", metavar="NAME=VALUE",
                    help="an extern(...) parameter of the model (repeatable)")
     d.add_argument("--max-modules", type=int, default=None, help="limit on the modules of "

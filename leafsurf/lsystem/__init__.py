@@ -21,14 +21,14 @@ May import: :mod:`leafsurf.library` (the adapter only), :mod:`leafsurf.export` a
 modules.
 """
 
-from .lstring import (LStringSyntaxError, LSystemError, Module, format_lstring,
-                      parse_lstring)
+from .lstring import (MODULE_ALIASES, TURTLE_MODULE_NAMES, LStringSyntaxError,
+                      LSystemError, Module, format_lstring, parse_lstring)
 from .errors import (LpySyntaxError, LSystemSizeError, ModelFileError, ModelRunError,
                      UnsupportedConstructError)
 from .parametric import LSystem
 from .lpyfile import LpyLSystem, read_lpy
-from .turtle import (Interpretation, LeafPlacement, StemSegment, TurtleWarning,
-                     UnsupportedModuleError, interpret)
+from .turtle import (Interpretation, LeafPlacement, ModelTurtleError, StemSegment,
+                     TurtleWarning, UnsupportedModuleError, interpret)
 
 __all__ = [
     "parse_lstring",
@@ -43,6 +43,7 @@ __all__ = [
     "LSystemError",
     "LStringSyntaxError",
     "UnsupportedModuleError",
+    "ModelTurtleError",
     "TurtleWarning",
     "LpyLSystem",
     "ModelFileError",
@@ -50,4 +51,6 @@ __all__ = [
     "UnsupportedConstructError",
     "ModelRunError",
     "LSystemSizeError",
+    "TURTLE_MODULE_NAMES",
+    "MODULE_ALIASES",
 ]

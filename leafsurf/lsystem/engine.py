@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 from .errors import LSystemSizeError
-from .lpysource import PatternModule, RuleSpec
+from .lpysource import PatternModule, RuleSpec, canonical
 from .lstring import LSystemError, Module
 
 __all__ = ["Rule", "RuleEngine", "to_modules"]
@@ -43,13 +43,14 @@ class Rule:
 
 def to_modules(value: Any, where: str) -> list[Module]:
     """Modules of what a rule or a hook returned: ``(name, args)`` pairs, Modules, or an
-    L-string object (anything iterable of those)."""
+    L-string object (anything iterable of those), under L-Py's canonical names
+    (:func:`~leafsurf.lsystem.lpysource.canonical`)."""
     out = []
     for item in value:
         if isinstance(item, Module):
-            out.append(item)
+            out.append(canonical(item))
         elif isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], str):
-            out.append(Module(item[0], tuple(item[1])))
+            out.append(canonical(Module(item[0], tuple(item[1]))))
         else:
             raise LSystemError(f"{where}: cannot use {item!r} as a module")
     return out

@@ -14,7 +14,8 @@ from .._limits import LIMITS, available_memory, limit
 from .lstring import LSystemError
 
 __all__ = ["ModelFileError", "LpySyntaxError", "UnsupportedConstructError", "ModelRunError",
-           "LSystemSizeError", "model_error", "max_modules_limit", "check_steps"]
+           "LSystemSizeError", "model_error", "max_modules_limit", "set_module_limit",
+           "check_steps"]
 
 
 class ModelFileError(LSystemError):
@@ -88,6 +89,29 @@ def check_steps(steps: int, what: str = "derivation length") -> int:
     return int(steps)
 
 
+#: (limit, the option that gave it) of :func:`set_module_limit`, or None
+_OPTION_LIMIT: tuple[int, str] | None = None
+
+
+def set_module_limit(limit_: int | None, source: str = "--max-modules") -> None:
+    """Make ``limit_`` the module limit of every derivation of this process that asks for
+    none (``.py`` models too), named ``source`` in the messages (the command line's
+    ``--max-modules``); None: back to ``LEAFSURF_LIMIT_MODULES`` or the default.
+
+    Raises
+    ------
+    LSystemError
+        ``limit_`` is not a whole number >= 1.
+    """
+    global _OPTION_LIMIT
+    if limit_ is None:
+        _OPTION_LIMIT = None
+        return
+    if isinstance(limit_, bool) or int(limit_) != limit_ or limit_ < 1:
+        raise LSystemError(f"{source}: expected a positive number of modules, got {limit_}")
+    _OPTION_LIMIT = (int(limit_), source)
+
+
 def max_modules_limit(requested: int | None = None) -> tuple[int, str]:
     """The module limit of a derivation and what it is, for the messages.
 
@@ -96,7 +120,9 @@ def max_modules_limit(requested: int | None = None) -> tuple[int, str]:
     (two strings of ``BYTES_PER_MODULE`` per module). Returns ``(limit, explanation)``.
     """
     env = LIMITS["modules"].env
-    if requested is None:
+    if requested is None and _OPTION_LIMIT is not None:
+        requested, source = _OPTION_LIMIT
+    elif requested is None:
         source = env if os.environ.get(env, "").strip() else "the default"
         requested = int(limit("modules"))
     else:

@@ -349,13 +349,17 @@ class LpyLSystem:
     def interpret(self, modules=None, **turtle_options):
         """Run leafsurf's turtle (:func:`leafsurf.lsystem.interpret`) on the derived string,
         after the interpretation rules (:meth:`homomorphism`; the leaf modules are left to
-        leafsurf)."""
-        from .turtle import _leaf_spec, interpret
+        leafsurf). A turtle module it does not draw is refused naming the model
+        (:class:`~leafsurf.lsystem.ModelTurtleError`)."""
+        from .turtle import UnsupportedModuleError, _leaf_spec, interpret, model_turtle_error
 
         modules = self.derive() if modules is None else modules
         keep = set(_leaf_spec(turtle_options.get("leaf_modules")))
         turtle_options.setdefault("names", self.names)
-        return interpret(self.homomorphism(modules, keep), **turtle_options)
+        try:
+            return interpret(self.homomorphism(modules, keep), **turtle_options)
+        except UnsupportedModuleError as exc:
+            raise model_turtle_error(exc, self.path) from None
 
     def __str__(self) -> str:
         return format_lstring(self.derive())

@@ -42,7 +42,10 @@ class Lstring(list):
             value = parse_lpy(value, self.names)
         elif isinstance(value, Module):
             value = [value]
-        return [Module(m[0], tuple(m[1])) if isinstance(m, tuple) else m for m in value]
+        from .lpysource import canonical
+
+        return [canonical(Module(m[0], tuple(m[1])) if isinstance(m, tuple) else m, self.names)
+                for m in value]
 
     # L-Py's Lstring takes text where it takes modules: ``lstring += 'B'``,
     # ``lstring.append('A(1)')``, ``lstring == 'BSA'`` (compared module by module)

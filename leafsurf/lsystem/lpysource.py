@@ -25,10 +25,11 @@ import re
 from dataclasses import dataclass, field
 
 from .errors import LpySyntaxError, UnsupportedConstructError
-from .lstring import LSystemError, RawArg, TURTLE_MODULE_NAMES, parse_lstring
+from .lstring import (MODULE_ALIASES, LSystemError, Module, RawArg, TURTLE_MODULE_NAMES,
+                      parse_lstring)
 
-__all__ = ["translate", "parse_lpy", "LpyProgram", "RuleSpec", "PatternModule", "INIT_MARK",
-           "SECTIONS"]
+__all__ = ["translate", "parse_lpy", "canonical", "LpyProgram", "RuleSpec", "PatternModule",
+           "INIT_MARK", "SECTIONS"]
 
 #: the line separating the model from L-Py's editor data (scalars, curves, materials)
 INIT_MARK = "###### INITIALISATION ######"
@@ -61,6 +62,17 @@ QUERY_MODULES = frozenset({"?P", "?H", "?U", "?L", "?R", "?F", "?I", "GetPos", "
 FILLED_QUERIES = {"?P": "position", "GetPos": "position", "?H": "heading", "GetHead": "heading",
                   "?U": "up", "GetUp": "up", "?L": "left", "GetLeft": "left",
                   "?R": "right", "GetRight": "right"}
+
+
+#: L-Py's pattern-matching modules (``ePatternMatching`` in predefinedmodules.cpp) that the
+#: reader does not implement: refused in predecessors and contexts, with their feature
+PATTERN_ONLY = {
+    "x": "L-Py's repetition pattern x(...)", "all": "L-Py's repetition pattern all(...)",
+    "repexp": "L-Py's repetition pattern repexp(...)",
+    "or": "L-Py's alternative pattern or(...)", "||": "L-Py's alternative pattern ||(...)",
+    "=]": "L-Py's exact closing bracket '=]'", "any": "L-Py's module 'any' (any module)",
+    "GetModule": "L-Py's module capture 'GetModule'",
+}
 
 
 @dataclass(frozen=True)
@@ -132,8 +144,20 @@ def parse_lpy(text: str, names, *, fragment: bool = False):
     """Read an L-string as L-Py does for a model declaring ``names``: declared and
     predefined (turtle) names are one module each, longest first; any other letter is a
     module of its own (``Internode(1)`` undeclared is ``I n t e r n o d e(1)``)."""
-    return parse_lstring(text, names=set(names) | TURTLE_MODULE_NAMES, default_names=False,
-                         auto_names=False, check_brackets=not fragment)
+    names = set(names)
+    modules = parse_lstring(text, names=names | TURTLE_MODULE_NAMES, default_names=False,
+                            auto_names=False, check_brackets=not fragment)
+    return [canonical(m, names) for m in modules]
+
+
+def canonical(m: Module, declared=()) -> Module:
+    """``m`` under L-Py's canonical name of its module class (``Left(30)`` is ``+(30)``,
+    ``SB`` is ``[``: :data:`~leafsurf.lsystem.lstring.MODULE_ALIASES`), as L-Py reads,
+    matches and prints it; a name the model declares itself is kept."""
+    name = MODULE_ALIASES.get(m.name)
+    if name is None or m.name in declared:
+        return m
+    return Module(name, m.args, m.index)
 
 
 def _strip_comment(line: str) -> str:
@@ -277,6 +301,13 @@ class _Translator:
 
     def pattern(self, text: str, lineno: int, what: str) -> list[PatternModule]:
         out = []
+        try:
+            found = parse_lpy(text, self.names | set(PATTERN_ONLY), fragment=True)
+        except LSystemError as exc:
+            raise self.syntax(str(exc), lineno) from None
+        for m in found:
+            if m.name in PATTERN_ONLY and m.name not in self.names:
+                raise self.unsupported(f"{PATTERN_ONLY[m.name]} ('{m}') in a {what}", lineno)
         for m in self.modules(text, lineno):
             args = []
             for a in m.args:

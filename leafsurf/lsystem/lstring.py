@@ -27,6 +27,8 @@ __all__ = [
     "LSystemError",
     "LStringSyntaxError",
     "TURTLE_MODULE_NAMES",
+    "MODULE_ALIASES",
+    "canonical_name",
     "parse_lstring",
     "format_lstring",
     "format_module",
@@ -81,7 +83,33 @@ TURTLE_MODULE_NAMES: frozenset[str] = frozenset({
     "StartScreenProjection", "EndScreenProjection", "InterpolateColors",
     "TextureScale", "TextureUScale", "TextureVScale", "TextureTranslation", "TextureRotation",
     "TextureTransformation", "TextureBaseColor", "InterpolateTextureBaseColors",
+    "TextureVCoeff", "GetIterator",
 })
+
+#: L-Py's second names of its predefined modules (``ModuleClass(name, alias)`` in
+#: ``src/cpp/predefinedmodules.cpp``, with the screen-projection, box and horizontal-roll
+#: modules of L-Py 3.15): an alias is the same module class as its canonical name, so in
+#: L-Py it matches the same rules, acts as the same bracket and prints under the canonical
+#: name (``Left(30)`` is ``+(30)``).
+MODULE_ALIASES: dict[str, str] = {
+    "SB": "[", "EB": "]", "MoveTo": "@M", "SetHead": "@R", "Left": "+", "Right": "-",
+    "Up": "^", "Down": "&", "RollL": "/", "RollR": "\\", "TurnAround": "|",
+    "RollToVert": "@v", "RollToHorizontal": "@h", "IncWidth": "_", "DecWidth": "!",
+    "IncColor": ";", "DecColor": ",", "Elasticity": "@Ts", "Tropism": "@Tp",
+    "SetScale": "@D", "MultScale": "@Di", "DivScale": "@Dd", "Box": "@B", "Quad": "@b",
+    "StartScreenProjection": "@2D", "EndScreenProjection": "@3D",
+    "GetPos": "?P", "GetHead": "?H", "GetUp": "?U", "GetLeft": "?L", "GetRight": "?R",
+    "GetFrame": "?F", "GetIterator": "?I", "StartGC": "@Gc", "EndGC": "@Ge", "BP": "{",
+    "EP": "}", "PP": ".", "Sphere": "@O", "Circle": "@o", "Label": "@L", "PglShape": "@g",
+    "TextureVCoeff": "TextureVScale",
+}
+
+
+def canonical_name(name: str) -> str:
+    """The canonical name of an L-Py module name (``'Left'`` -> ``'+'``); other names are
+    returned as they are (:data:`MODULE_ALIASES`)."""
+    return MODULE_ALIASES.get(name, name)
+
 
 #: Names known by default besides the turtle modules.
 DEFAULT_EXTRA_NAMES: frozenset[str] = frozenset({"Leaf"})

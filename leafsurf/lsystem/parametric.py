@@ -218,6 +218,29 @@ class LSystem:
         _check_brackets(modules)
         return _reindex(modules)
 
+    def homomorphism(self, modules: Sequence[Module], keep: Iterable[str] = ()
+                     ) -> list[Module]:
+        """``modules`` (a string this L-system derived) with its interpretation rules
+        applied, as :meth:`interpret` draws them, except to the modules named in ``keep``
+        (the leaves leafsurf draws itself); what a rule produces keeps the index of the
+        module it replaces (as :meth:`leafsurf.lsystem.LpyLSystem.homomorphism`).
+
+        Parameters
+        ----------
+        modules : sequence of Module
+            A derived L-string.
+        keep : iterable of str
+            Module names left as they are.
+
+        Returns
+        -------
+        list of Module
+        """
+        self._limit = max_modules_limit(self.max_modules)
+        kept = set(keep)
+        table = {k: v for k, v in self.interpretations.items() if k not in kept}
+        return self._recursive(_reindex(list(modules)), table, "interpretation", True)
+
     def interpret(self, modules: Sequence[Module] | None = None, **turtle_options
                   ) -> Interpretation:
         """Apply the interpretation rules, then run the turtle (:func:`interpret`).
@@ -230,9 +253,8 @@ class LSystem:
             Passed to :func:`~leafsurf.lsystem.interpret` (``leaf_modules``, ``step``,
             ``angle``, ``width``, ...).
         """
-        modules = self.derive() if modules is None else _reindex(list(modules))
-        self._limit = max_modules_limit(self.max_modules)
-        modules = self._recursive(modules, self.interpretations, "interpretation", True)
+        modules = self.derive() if modules is None else modules
+        modules = self.homomorphism(modules)
         turtle_options.setdefault("names", self.names)
         return interpret(modules, **turtle_options)
 

@@ -48,6 +48,7 @@ are accepted: they have no effect while elasticity is 0.
 
 from __future__ import annotations
 
+import re
 import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -55,13 +56,16 @@ from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .lstring import LSystemError, Module, as_modules
+from .errors import ModelFileError
+from .lstring import MODULE_ALIASES, LSystemError, Module, as_modules
 
 __all__ = [
     "LPY_DEG_TO_RAD",
     "GEOM_EPSILON",
     "DEFAULT_LEAF_MODULES",
     "UnsupportedModuleError",
+    "ModelTurtleError",
+    "model_turtle_error",
     "TurtleWarning",
     "LeafPlacement",
     "StemSegment",
@@ -88,7 +92,68 @@ _VERTICAL = np.array([0.0, 0.0, 1.0])
 
 
 class UnsupportedModuleError(LSystemError, NotImplementedError):
-    """A predefined L-Py module whose effect on the turtle is not implemented (or not verified)."""
+    """A predefined L-Py module whose effect on the turtle is not implemented (or not verified).
+
+    Attributes
+    ----------
+    module : Module or None
+        The module refused, as it was given (its name as written: ``Elasticity``, not
+        ``@Ts``).
+    module_index : int or None
+        Its position in the string drawn.
+    detail : str
+        Why, without the module's name and position.
+    """
+
+    module: Module | None = None
+    module_index: int | None = None
+
+    @property
+    def detail(self) -> str:
+        return str(self.args[0] if self.args else "").split(": ", 1)[-1]
+
+
+class ModelTurtleError(UnsupportedModuleError, ModelFileError):
+    """:class:`UnsupportedModuleError` in a model's string, naming the model file (and the
+    line where the module is written, when it can be known)."""
+
+
+def model_turtle_error(exc: UnsupportedModuleError, path: str | None) -> ModelTurtleError:
+    """The turtle's refusal ``exc`` of a module of model ``path``'s string: naming the model
+    file, the module as the model writes it (``Elasticity(0.2)``, not L-Py's canonical
+    ``@Ts(0.2)``), the line when one line of the model writes it, else its position in the
+    derived string."""
+    module = exc.module
+    if module is None:
+        return ModelTurtleError(f"a turtle module: {exc.detail}", path, None)
+    spelling, line = _written(module.name, path)
+    shown = spelling + str(module)[len(module.name):]
+    where = f" (module {exc.module_index} of the derived string)" if line is None else ""
+    err = ModelTurtleError(f"the turtle module {shown}{where}: {exc.detail}", path, line)
+    err.module, err.module_index = module, exc.module_index
+    return err
+
+
+def _written(name: str, path: str | None) -> tuple[str, int | None]:
+    """How the model file ``path`` writes the module ``name`` (its canonical name or one of
+    L-Py's aliases of it) and the line, when that spelling is on one line only; else the
+    spelling the file uses (``name`` if none or several) and None."""
+    canonical = MODULE_ALIASES.get(name, name)
+    spellings = [canonical] + [a for a, c in MODULE_ALIASES.items() if c == canonical]
+    try:
+        with open(path, encoding="utf-8") as fh:
+            lines = fh.read().split("\n")
+    except (OSError, TypeError, UnicodeDecodeError):
+        return name, None
+    hits = []
+    for spelling in spellings:
+        pat = re.compile(r"(?<![\w@?])" + re.escape(spelling) + r"(?!\w)")
+        hits.extend((spelling, k) for k, raw in enumerate(lines, 1)
+                    if pat.search(raw.split("#", 1)[0]))
+    if len(hits) == 1:
+        return hits[0]
+    spelled = {sp for sp, _ in hits}
+    return (spelled.pop() if len(spelled) == 1 else name), None
 
 
 class TurtleWarning(UserWarning):
@@ -488,7 +553,15 @@ class Turtle:
         self._index = module.index if module.index is not None else self._index + 1
         handler = _HANDLERS.get(_ALIASES.get(module.name, module.name))
         if handler is not None:
-            handler(self, module.args)
+            try:
+                handler(self, module.args)
+            except UnsupportedModuleError as exc:
+                if exc.module is not None:
+                    raise
+                err = UnsupportedModuleError(f"{module} at module {self._index}: "
+                                             f"{exc.detail}")
+                err.module, err.module_index = module, self._index
+                raise err from None
 
 
 # ----------------------------------------------------------------------------- dispatch
@@ -634,14 +707,8 @@ for _name in ("@D", "@Di", "@Dd", "iRollL", "iRollR", "LineTo", "OLineTo", "Line
               "LeftReflection", "UpReflection", "HeadingReflection", "@2D", "@3D", "@B", "@b"):
     _HANDLERS[_name] = _unsupported(_name)
 
-_ALIASES: dict[str, str] = {
-    "SB": "[", "EB": "]", "MoveTo": "@M", "SetHead": "@R", "Left": "+", "Right": "-",
-    "Up": "^", "Down": "&", "RollL": "/", "RollR": "\\", "TurnAround": "|",
-    "RollToVert": "@v", "RollToHorizontal": "@h", "IncWidth": "_", "DecWidth": "!",
-    "IncColor": ";", "DecColor": ",", "Elasticity": "@Ts", "Tropism": "@Tp",
-    "SetScale": "@D", "MultScale": "@Di", "DivScale": "@Dd", "Box": "@B", "Quad": "@b",
-    "StartScreenProjection": "@2D", "EndScreenProjection": "@3D",
-}
+#: L-Py's aliases of its predefined modules (the same module classes)
+_ALIASES: dict[str, str] = MODULE_ALIASES
 
 
 # ----------------------------------------------------------------------------- interpret
