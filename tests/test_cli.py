@@ -168,6 +168,18 @@ def test_formats_and_version(capsys):
     assert res.returncode == 0 and "leafsurf" in res.stdout
 
 
+def test_fit_help_names_every_scan_extension(capsys):
+    """The fit help's list of scan files is written out (no import of the readers at --help
+    time), so it is checked against the readers' table here."""
+    from leafsurf.scans.cloud import FORMATS
+    with pytest.raises(SystemExit):
+        main(["fit", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for fmt in FORMATS.values():
+        for ext in fmt.extensions:
+            assert ext + " " in text or ext + ")" in text, ext
+
+
 # --------------------------------------------------------------------------- table
 def test_table_rows_and_not_fitted(capsys):
     scans = [scan_path("soybean_ando_1"), scan_path("sugarbeet_ando_4")]

@@ -296,9 +296,16 @@ def test_library_add_uses_the_user_library_and_reports_each_failure(tmp_path):
     # both are read: the user's template and the bundled ones
     res = _run("library", "list", "--species", "soybean", "--json", env=env)
     assert res.returncode == 0, res.stderr
-    names = [r["name"] for r in json.loads(res.stdout)]
+    rows = json.loads(res.stdout)
+    names = [r["name"] for r in rows]
     assert names == ["soybean_ando_1", "soybean_ando_1-2", "soybean_ando_2", "soybean_ando_3",
                      "soybean_ando_4"]
+    # each says which library it is in, in the table too
+    assert [r["bundled"] for r in rows] == [True, False, True, True, True]
+    assert rows[1]["library"] == str(user)
+    res = _run("library", "list", "--species", "soybean", env=env)
+    lines = res.stdout.splitlines()
+    assert " own " in lines[2] and " bundled " in lines[1] and lines[-1] == f"(own: {user})"
     # every scan bad: nothing is created
     res = _run("library", "add", "missing.xyz", "--species", "x", "--library", "new",
                cwd=tmp_path, env=env)

@@ -16,7 +16,7 @@ import pytest
 
 from common import (FOLDED_SCANS, HEIGHT_FIELD_SCANS, default_fit, leaf_in_3d,
                     random_rotation, scan_path)
-from leafsurf import FittingError, FormatError, read_scan
+from leafsurf import FittingError, FormatError, OptionError, read_scan
 from leafsurf.fitting.fit import FIT_VERSION, LeafFit, fit_leaf, load_fit, merge_duplicates, parse_accuracy
 
 
@@ -283,8 +283,14 @@ def test_initial_by_user_indices():
 
 def test_initial_indices_not_in_the_fit():
     rows = _fit("soybean_ando_4", "lin", "5%").vertex_source_index[:10].tolist()
-    with pytest.raises(FittingError, match="not among the fitted points"):
+    # a row past the end of the file is named as such, before any work
+    with pytest.raises(OptionError, match=r"\[10000000\] are not rows of the scan \(it has "):
         fit_leaf(scan_path("soybean_ando_4"), accuracy="5%", initial=rows + [10 ** 7])
+    # a row of the file that the fit merged away (an exact duplicate of row 0)
+    points = read_scan(scan_path("soybean_ando_4")).points
+    doubled = np.vstack([points, points[:1]])
+    with pytest.raises(FittingError, match="not among the fitted points"):
+        fit_leaf(doubled, accuracy="5%", initial=rows[:3] + [len(points)])
     with pytest.raises(ValueError, match="initial"):
         fit_leaf(scan_path("soybean_ando_4"), accuracy="5%", initial="many")
 

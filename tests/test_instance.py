@@ -7,7 +7,8 @@ import pytest
 import trimesh
 
 from leafsurf.library.instance import (TEMPLATE_TO_SURFACE, FoldError, SharedLeafMesh, SharedMeshError,
-                               cache_info, clear_cache, instance, to_turtle_frame)
+                               cache_info, clear_cache, instance, measured_turning,
+                               to_turtle_frame)
 from leafsurf.lsystem import interpret
 from common import SCAN_DIR
 
@@ -278,6 +279,12 @@ def test_profiles_and_errors(templates):
     for bend in (361.0, -720.0):                  # more than a full turn lies over itself
         with pytest.raises(ValueError, match="bend: at most 360 degrees"):
             instance(t, 1.0, bend=bend)
+    beet = templates["beet_cub"]                  # a measured midrib: a factor scales it
+    turning = measured_turning(beet)
+    assert 30 < turning < 180
+    instance(beet, 1.0, bending=-2.0)             # under a full turn: placed
+    with pytest.raises(ValueError, match="bending: a factor of 1e[+]06 turns the template"):
+        instance(beet, 1.0, bending=1e6)
     with pytest.raises(ValueError, match="length"):
         instance(t, -1.0)
     with pytest.raises(ValueError, match="width"):

@@ -82,6 +82,22 @@ def test_examples_lpy_and_python_describe_the_same_plant(name):
         assert x.params == y.params
 
 
+def test_lpy_model_code_runs_once_per_derivation(tmp_path, capsys):
+    """Reading a .lpy model for its names is its first derivation's reading: a model that
+    prints prints once for a canopy at its own age; a later or other-age derivation reads
+    the model afresh (the same L-string as the first)."""
+    path = tmp_path / "shoot.lpy"
+    path.write_text('print("model code ran")\n' + (EXAMPLES / "soybean_shoot.lpy").read_text())
+    model = load_model(path)
+    first = format_lstring(model.lsystem(model.age()).derive())
+    assert capsys.readouterr().out.count("model code ran") == 1
+    assert format_lstring(model.lsystem(model.age()).derive()) == first
+    model.lsystem(3).derive()
+    assert capsys.readouterr().out.count("model code ran") == 2
+    build_canopy(load_model(path), plants=1)
+    assert capsys.readouterr().out.count("model code ran") == 1
+
+
 @pytest.mark.parametrize("name", MODELS)
 def test_examples_have_a_header_saying_how_to_run(name):
     text = (EXAMPLES / f"{name}.lpy").read_text()

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import gzip
+import io
 import json
 import os
+import re
 import stat
 import subprocess
 import sys
@@ -407,6 +410,23 @@ def test_bad_text_names_file_and_line(tmp_path, content, fragment, line):
     assert (f", line {line}:" in msg) == (line is not None)
 
 
+@pytest.mark.parametrize("encode, fragment", [
+    (lambda text: gzip.compress(text.encode()), "gzip-compressed file: decompress it"),
+    (lambda text: text.encode("utf-16"), "UTF-16 text: save it as UTF-8"),
+    (lambda text: text.encode() + b"\x00\x01", "binary data (NUL bytes)"),
+    (lambda text: text.replace("e+", "D+").replace("e-", "D-").encode(),
+     "Fortran D exponent (1.257302210933932962D-01)"),
+], ids=["gzip", "utf-16", "nul", "fortran-d"])
+def test_not_plain_text_says_what_it_is(tmp_path, encode, fragment):
+    """Files a text reader can't read are named for what they are, not "no numeric data"."""
+    path = tmp_path / "scan.xyz"
+    buf = io.StringIO()
+    np.savetxt(buf, np.random.default_rng(0).normal(size=(30, 3)), fmt="%.18e")
+    path.write_bytes(encode("x y z\n" + buf.getvalue()))
+    with pytest.raises(ScanReadError, match=re.escape(fragment)):
+        read_scan(path)
+
+
 def test_missing_file_and_directory(tmp_path):
     with pytest.raises(ScanReadError, match="no such file") as err:
         read_scan(tmp_path / "nope.xyz")
@@ -508,6 +528,7 @@ def test_bad_binary_files(tmp_path, name, content, fragment, line):
     (np.zeros((20, 2)), "(n, >=3) array"),
     (np.array(["a", "b"]), "numeric"),
     (np.full((20, 3), 1.0), "coincide"),
+    (np.random.default_rng(0).normal(size=(40, 3)) * 1e-4 + 1e6, "subtract an offset"),
     (np.column_stack([np.arange(20.0)] * 3), "collinear"),
     (np.vstack([np.eye(3)] * 4) * [1, 1, np.nan], "non-finite"),
 ])

@@ -204,12 +204,12 @@ def _load_py(path: str, name: str) -> PlantModel:
                       settings["aspect"], path, _py_default_age(mod.lsystem, path))
 
 
-def _lpy_names(path: str) -> tuple[Callable[[str], object], int | None, bool]:
+def _lpy_names(path: str) -> tuple[Callable[[str], object], int | None, bool, object]:
     """(``get(name)`` of the ``.lpy`` model's evaluated names, its default age, whether it
-    has an ``AGE`` extern): its code run by leafsurf's reader (or by L-Py when the reader
-    refuses the model and L-Py is installed). The default age is the ``AGE`` extern's
-    default, else the model's ``derivation length:`` (its age is then its number of
-    steps)."""
+    has an ``AGE`` extern, the L-system read by leafsurf's reader or None): its code run by
+    leafsurf's reader (or by L-Py when the reader refuses the model and L-Py is installed).
+    The default age is the ``AGE`` extern's default, else the model's ``derivation length:``
+    (its age is then its number of steps)."""
     from ..lsystem.errors import UnsupportedConstructError
     from ..lsystem.lpyfile import read_lpy
 
@@ -224,8 +224,8 @@ def _lpy_names(path: str) -> tuple[Callable[[str], object], int | None, bool]:
     ns = lsys._first.runtime.namespace
     if "AGE" in lsys.externs:
         return (lambda key: ns.get(key, _MISSING)), _checked_age(
-            ns["AGE"], path, "the AGE extern's default"), True
-    return (lambda key: ns.get(key, _MISSING)), lsys.derivation_length, False
+            ns["AGE"], path, "the AGE extern's default"), True, lsys
+    return (lambda key: ns.get(key, _MISSING)), lsys.derivation_length, False, lsys
 
 
 def _lpy_context_names(lsystem_class, path: str):
@@ -245,23 +245,31 @@ def _lpy_context_names(lsystem_class, path: str):
             return _MISSING
     age = get("AGE")
     if age is _MISSING:
-        return get, getattr(lsys, "derivationLength", None), False
-    return get, _checked_age(age, path, "the AGE extern's default"), True
+        return get, getattr(lsys, "derivationLength", None), False, None
+    return get, _checked_age(age, path, "the AGE extern's default"), True, None
 
 
 def _load_lpy(path: str, name: str) -> PlantModel:
     from ..lsystem.lpyfile import _read_text
 
     text = _read_text(path)
-    get, age, has_age = _lpy_names(path)
+    get, default_age, has_age, first = _lpy_names(path)
     settings = _settings(get, path, text)
+    # the L-system read for the names is the first derivation's, where it is the one
+    # _lpy_lsystem would read again (L-Py not installed; the default AGE): the model's code
+    # then runs once (its prints print once), and later derivations read it afresh
+    unused = [first] if first is not None and not _lpy_installed() else []
 
     def lsys(age: int, _path=path):
+        if unused and (not has_age or age == default_age):
+            read = unused.pop()
+            return read if has_age else _Steps(read, age)
+        unused.clear()
         return _lpy_lsystem(_path, age, has_age)
 
     lsys.lpy = True
     return PlantModel(name, lsys, settings["species"], settings["units"],
-                      aspect=settings["aspect"], path=path, default_age=age)
+                      aspect=settings["aspect"], path=path, default_age=default_age)
 
 
 def load_model(path: str | os.PathLike) -> PlantModel:
@@ -393,12 +401,18 @@ class _Steps:
         return getattr(self._lsys, key)
 
 
+def _lpy_installed() -> bool:
+    try:
+        import openalea.lpy  # noqa: F401 - optional, conda-only
+    except ImportError:
+        return False
+    return True
+
+
 def _lpy_lsystem(path: str, age: int, has_age: bool = True):
     """The derivation of ``.lpy`` model ``path`` at ``age``: its ``AGE`` extern if it has
     one, else ``age`` derivation steps."""
-    try:
-        import openalea.lpy  # noqa: F401
-    except ImportError:
+    if not _lpy_installed():
         from ..lsystem.lpyfile import read_lpy
 
         if has_age:

@@ -49,7 +49,21 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     for module in COMMANDS:
         module.register(sub)
+    _record_long_options(sub)
     return p
+
+
+def _record_long_options(sub: argparse._SubParsersAction) -> None:
+    """Give every (sub)command's namespace the set of its long options' names, as keyword
+    spellings (``max_points`` for ``--max-points``), for :func:`error_message`."""
+    for parser in sub.choices.values():
+        nested = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        if nested:
+            _record_long_options(nested[0])
+            continue
+        names = {o[2:].replace("-", "_") for a in parser._actions for o in a.option_strings
+                 if o.startswith("--")}
+        parser.set_defaults(long_options=frozenset(names))
 
 
 def _suffixes(kind: str | tuple[str, ...] | None) -> tuple[str, ...] | None:
@@ -85,12 +99,21 @@ def _check_outputs_and_units(args: argparse.Namespace) -> None:
         meters_per_unit(args.units, strict=True, what="--units")
 
 
-def error_message(exc: BaseException) -> str:
+def error_message(exc: BaseException, long_options: frozenset[str] = frozenset()) -> str:
     """The one-line message the command line prints for ``exc``: library wording of options
-    (``frame='midrib'``) turned into the command line's (``--frame midrib``)."""
+    (``frame='midrib'``) turned into the command line's (``--frame midrib``), and a message
+    that starts with the keyword of one of the command's options (``max_points: ...``) with
+    the option (``--max-points: ...``)."""
+    import re
+
     from .._errors import cli_wording
 
-    return cli_wording(str(exc))
+    message = cli_wording(str(exc))
+    keyword = re.match(r"([a-z][a-z0-9_]*):", message)
+    if keyword and keyword.group(1) in long_options:
+        name = keyword.group(1)
+        message = f"--{name.replace('_', '-')}" + message[len(name):]
+    return message
 
 
 #: the BLAS libraries' thread-count variables that :func:`main` sets to 1 unless the user set
@@ -192,7 +215,8 @@ def _main(argv: Sequence[str] | None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
     except (LeafsurfError, ValueError, OSError) as exc:
-        print(f"leafsurf: error: {error_message(exc)}", file=sys.stderr)
+        print(f"leafsurf: error: {error_message(exc, getattr(args, 'long_options', frozenset()))}",
+              file=sys.stderr)
         return 1
     except MemoryError:
         print("leafsurf: error: out of memory; make the job smaller (the limits are in "

@@ -321,8 +321,9 @@ def register(sub) -> None:
                     help="CSV species,band,reflectance,transmittance: per-species PAR and "
                     "NIR optical properties ('*' other species, 'soil' the ground)")
     lt.add_argument("--bands", default="par,nir", choices=("par,nir", "par"),
-                    help="with --site: wavebands absorbed per leaf (NIR from 0.52 of the "
-                    "shortwave)")
+                    metavar="{par,nir | par}",
+                    help="with --site: wavebands absorbed per leaf, 'par,nir' (default; NIR "
+                    "from 0.52 of the shortwave) or 'par'")
     lt.add_argument("--rays", type=integer("rays per direction"), default=200_000,
                     help="rays per direction (limit: env LEAFSURF_LIMIT_RAYS)")
     lt.add_argument("--engine", default="auto",

@@ -234,7 +234,7 @@ def _cmd_samples(args) -> int:
 def register(sub) -> None:
     """Add this module's commands to the ``leafsurf`` subparsers ``sub``."""
     f = sub.add_parser("fit", help="fit one scan: LIN or CUB surface with greedy reduction")
-    f.add_argument("scan", help="scan file (.xyz .txt .csv .ply .pcd .npy .las), or "
+    f.add_argument("scan", help="scan file (.xyz .txt .csv .asc .ply .pcd .npy .las .laz), or "
                    "sample:NAME for a bundled scan (see 'leafsurf samples')")
     f.add_argument("--method", choices=("lin", "cub"), default="lin")
     f.add_argument("--accuracy", default="1%", help="target as %% of the z-range (default 1%%)")

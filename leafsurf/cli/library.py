@@ -66,11 +66,16 @@ def _cmd_library_list(args) -> int:
         print(json.dumps(rows, indent=2))
     else:
         print(f"{'species':12s} {'name':28s} {'method':6s} {'verts':>5s} {'length':>7s} "
-              f"{'width':>6s} {'area':>6s}  source")
+              f"{'width':>6s} {'area':>6s} {'library':7s}  source")
         for r in rows:
             u = r["units"] or ""
+            where = "bundled" if r["bundled"] else "own"
             print(f"{r['species']:12s} {r['name']:28s} {r['method']:6s} {r['n_vertices']:5d} "
-                  f"{r['length']:7.2f} {r['width']:6.2f} {r['area']:6.3f}  {r['source']} {u}")
+                  f"{r['length']:7.2f} {r['width']:6.2f} {r['area']:6.3f} {where:7s}  "
+                  f"{r['source']} {u}")
+        own = sorted({r["library"] for r in rows if not r["bundled"]})
+        if own:
+            print(f"(own: {', '.join(own)})")
     for msg in errors:
         print(f"leafsurf: error: {msg}", file=sys.stderr)
     return 1 if errors else 0

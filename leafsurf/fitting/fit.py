@@ -176,6 +176,18 @@ def parse_initial(initial: Any) -> tuple[str, Any]:
     return kind, number
 
 
+def _check_initial_rows(initial: Any, n: int) -> None:
+    """Raise :class:`OptionError` if ``initial`` lists point ids that are not rows 0..n-1 of
+    the scan (before any work: later they would look like points the cleaning removed)."""
+    kind, ids = parse_initial(initial)
+    if kind != "ids":
+        return
+    bad = [int(i) for i in ids if not 0 <= int(i) < n]
+    if bad:
+        raise OptionError(f"initial: point ids {bad[:5]} are not rows of the scan (it has {n} "
+                          f"points, rows 0 to {n - 1})")
+
+
 def initial_ring(outline: Outline, initial: Any, *, spacing: float,
                  source_index: np.ndarray | None = None) -> np.ndarray:
     """The initial points, as a counter-clockwise ring of point ids.
@@ -196,7 +208,8 @@ def initial_ring(outline: Outline, initial: Any, *, spacing: float,
         missing = [int(i) for i in ids if int(i) not in where]
         if missing:
             raise FittingError(f"initial points {missing[:5]} are not among the fitted points "
-                               "(removed by cleaning or merged as duplicates)")
+                               "(removed by cleaning, merged as duplicates, cut off with the "
+                               "petiole or outside the outline)")
         ids = np.asarray([where[int(i)] for i in ids], np.int64)
     return ids
 
@@ -652,6 +665,7 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
                           "rule='denoised' (its flips keep the maximum against the denoised "
                           "surface within the accuracy)")
     cloud = _as_cloud(scan, units=units, columns=columns)
+    _check_initial_rows(initial, len(cloud))
     source_index = np.arange(len(cloud))
     cleaning = None
     neighbours = None        # the cleaning's 3D neighbour lists, for the fold check

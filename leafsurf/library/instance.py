@@ -304,6 +304,15 @@ def _integrate(s: np.ndarray, omega: np.ndarray, i0: int, r0: np.ndarray) -> np.
     return rot
 
 
+def measured_turning(template) -> float:
+    """The total angle (degrees) through which the template's measured midrib frame turns,
+    base to tip (bend and twist together; 0 for a template without a measured midrib)."""
+    tan, lat, nor = template.frames
+    fr = _orthonormal(np.stack([tan, lat, nor], axis=2))
+    steps = _log(np.einsum("kji,kjl->kil", fr[:-1], fr[1:]))
+    return float(np.degrees(np.linalg.norm(steps, axis=1).sum()))
+
+
 def _reference_omega(template, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The template's measured bending as body angular velocity on the intervals of ``s``
     (zero outside the measured midrib) and its frame at s = 0."""
@@ -671,6 +680,14 @@ def _build(template, length, *, width, bend, bend_profile, bending, twist, curl,
     elif not math.isfinite(float(bending)):
         raise ValueError(f"bending: expected 'keep', 'remove' or a finite factor, got "
                          f"{bending!r}")
+    else:
+        turning = measured_turning(template)
+        if abs(float(bending)) * turning > MAX_BEND:
+            raise ValueError(
+                f"bending: a factor of {float(bending):g} turns the template's measured "
+                f"midrib ({turning:.3g} degrees) through {abs(float(bending)) * turning:.4g} "
+                f"degrees, more than a full turn ({MAX_BEND:g}); at most "
+                f"{MAX_BEND / turning:.3g} either way for this template")
     aspect = template.aspect
     width_scale = 1.0
     if width is not None:

@@ -1224,7 +1224,9 @@ def add_scans(lib: "Library | str | os.PathLike", paths: Iterable[str | os.PathL
 def library_rows(lib: Library, species: str | None = None, *,
                  errors: list | None = None) -> list[dict]:
     """One dict per template (for ``leafsurf library list/show``): species, name, source,
-    method, n_vertices, length, width, units, area (blade lengths squared), aspect.
+    method, n_vertices, length, width, units, area (blade lengths squared), aspect, and
+    library (the directory its file is in: ``lib`` itself or one it searches, such as the
+    bundled library) and bundled (whether that is the bundled library).
 
     ``errors``: a list to append the message of each template file that cannot be read (it
     names the file), and of each folder that is not a species folder
@@ -1242,8 +1244,10 @@ def library_rows(lib: Library, species: str | None = None, *,
                     raise
                 errors.append(str(exc))
                 continue
+            root = lib.path(sp, name).parent.parent
             rows.append({"species": t.species, "name": name, "source": t.source,
                          "method": t.method, "n_vertices": len(t.vertices),
                          "length": t.length, "width": t.width, "units": t.units,
-                         "area": t.area, "aspect": t.aspect})
+                         "area": t.area, "aspect": t.aspect, "library": str(root),
+                         "bundled": _is_bundled(root)})
     return rows

@@ -29,6 +29,7 @@ import dataclasses
 import functools
 import io
 import os
+import re
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Callable, NamedTuple, Sequence
@@ -213,8 +214,14 @@ def check_scan_points(points: np.ndarray, path: str | None = None, *,
             "right?", path, line(row))
     sides = np.ptp(points, axis=0)
     extent = float(sides.max())
-    if extent <= tol.degenerate * float(np.abs(points).max()):
+    if extent == 0.0:
         raise ScanReadError(f"all {n} points coincide", path)
+    if extent <= tol.degenerate * float(np.abs(points).max()):
+        raise ScanReadError(
+            f"the scan spans only {_g(extent)} scan units but lies {_g(np.abs(points).max())} "
+            f"from the origin, less than {tol.degenerate:.0e} of that distance: too "
+            "little for accurate geometry in floating point; subtract an offset from the "
+            "coordinates (or use finer units)", path)
     if extent < MIN_EXTENT:
         raise ScanReadError(
             f"the scan spans only {_g(extent)} scan units (x {_g(sides[0])}, y "
@@ -286,6 +293,26 @@ def _is_number(field: bytes) -> bool:
     except ValueError:
         return False
     return True
+
+
+#: a number with a Fortran double-precision exponent (1.5D+02), which numpy does not read
+_FORTRAN_NUMBER = re.compile(rb"(?<![\w.])[-+]?(\d+\.?\d*|\.\d+)[dD][-+]?\d+(?![\w.])")
+
+#: leading bytes of files that are not plain text, and what they are
+_NOT_TEXT = {b"\x1f\x8b": "a gzip-compressed file: decompress it first (gunzip)",
+             b"PK\x03\x04": "a zip archive: extract the scan from it first",
+             b"\xff\xfe": "UTF-16 text: save it as UTF-8 (or ASCII)",
+             b"\xfe\xff": "UTF-16 text: save it as UTF-8 (or ASCII)"}
+
+
+def _refuse_non_text(data: bytes, path: str) -> None:
+    """Raise :class:`ScanReadError` naming what ``data`` is if it is not plain text."""
+    for magic, what in _NOT_TEXT.items():
+        if data.startswith(magic):
+            raise ScanReadError(f"not a text scan: {what}", path)
+    if b"\x00" in data[:4096]:
+        raise ScanReadError("not a text scan: binary data (NUL bytes); is the file's "
+                            "extension right?", path)
 
 
 def _split_header(data: bytes) -> tuple[int, int]:
@@ -375,9 +402,15 @@ def text_table(path: str) -> TextTable:
         data = data[3:]
     if not data or data.isspace():
         raise ScanReadError("empty file", path)
+    _refuse_non_text(data, path)
     offset, skipped = _split_header(data)
     body = data[offset:]
     if not body or body.isspace():
+        fortran = _FORTRAN_NUMBER.search(data)
+        if fortran:
+            raise ScanReadError(
+                f"numbers written with a Fortran D exponent ({fortran.group().decode()}); "
+                "write them with E (1.5E+02) and read the file again", path)
         raise ScanReadError(f"no numeric data after {skipped} header line(s)", path)
     first_line = skipped + 1
     end = body.find(b"\n")
