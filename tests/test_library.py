@@ -423,6 +423,21 @@ def test_template_from_fit_needs_a_species_name():
             template_from_fit(fit, species=bad)
 
 
+def test_template_from_a_fit_file_says_what_it_needs(tmp_path):
+    """A plane-frame fit read back from its file has no points to find the midrib from: the
+    error says so and names the scan to fit again (a fresh fit of it normalizes)."""
+    from leafsurf import FittingError
+    from leafsurf.fitting.fit import load_fit
+    from leafsurf.library.template import template_from_fit
+
+    fit = real_leaves()["soybean_ando_1"][0]
+    assert type(fit.frame).__name__ == "PlaneFrame"
+    fit.save(tmp_path / "a.fit.json")
+    with pytest.raises(FittingError, match=r"read from a fit file \(load_fit\) has none; fit "
+                       r"the scan \(.*soybean_ando_1.xyz\) again"):
+        template_from_fit(load_fit(tmp_path / "a.fit.json"), species="soybean")
+
+
 @pytest.mark.parametrize("species", ["maize", "soybean", "sugar beet"])
 def test_bundled_mean_base_at_origin_and_previewed_whole(species):
     """The species mean of the bundled templates has its base at the origin and its midrib

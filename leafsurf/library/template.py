@@ -618,6 +618,16 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
     petiole, wide at the base, as grass leaves), where the margin is convex at the scale of
     the width and the base as wide as the blade above it. What was filled is recorded in
     ``stats['filled']``.
+
+    Raises
+    ------
+    FittingError
+        A plane-frame fit without its fitted points: one read from a fit file
+        (:func:`leafsurf.fitting.fit.load_fit`), which stores the surface but not the
+        points the midrib is found from (a midrib-frame fit carries its midrib and is
+        normalized from the file alone).
+    OptionError
+        A species name without letters or digits, an unknown ``pose``.
     """
     from .._errors import OptionError
     from .._validate import check_choice
@@ -655,8 +665,11 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
         grads = fit.gradients
     else:
         if fit.data is None:
-            raise FittingError("template_from_fit needs a freshly computed fit (with .data) "
-                               "for a plane-frame fit")
+            raise FittingError(
+                "template_from_fit: a plane-frame fit needs its fitted points (.data) to find "
+                "the midrib, and a fit read from a fit file (load_fit) has none; fit the scan "
+                f"({fit.source or 'its file'}) again with fit_leaf, or add it with 'leafsurf "
+                "library add'")
         local = fit.data
         pet = (fit.extra or {}).get("petiole")
         if base is None and pet and pet["length"] > 0 and "attachment" in pet:
