@@ -118,7 +118,7 @@ def report_figure(fit, *, points: np.ndarray | None = None):
     ax.set_ylabel(f"y{u}")
     ax.set_zlabel(f"z{u}")
     ax.set_box_aspect(None, zoom=0.85)               # room for the z label
-    ax.set_title("fitted surface in scan coordinates")
+    ax.set_title("fitted surface in scan coordinates", y=0.93)   # (3D axes: close to the box)
 
     ax = fig.add_subplot(gs[1, 0:2])
     x0, y0 = fit.outline.min(axis=0)
@@ -161,14 +161,15 @@ def report_figure(fit, *, points: np.ndarray | None = None):
         f"{noise.get('sigma', float('nan')):.3g}{un}"
         + (f"; locally noisier on {100 * noise['noisier_share']:.0f}%"
            if noise.get("noisier_share") else ""),
-        f"vertical error (raw points): max {st.get('max_error', float('nan')):.3g}, "
-        f"RMS {st.get('rms_error', float('nan')):.3g}, p99 {st.get('p99_error', float('nan')):.3g}",
+        f"vertical error (raw points): max {st.get('max_error', float('nan')):.3g}{un}, "
+        f"RMS {st.get('rms_error', float('nan')):.3g}{un}, "
+        f"p99 {st.get('p99_error', float('nan')):.3g}{un}",
     ]
     if "max_error_denoised" in st:
-        lines.append(f"max error vs denoised surface: {st['max_error_denoised']:.3g}")
+        lines.append(f"max error vs denoised surface: {st['max_error_denoised']:.3g}{un}")
     if "rms_3d" in st:
-        lines.append(f"3D distance to surface: RMS {st['rms_3d']:.3g}, max {st['max_3d']:.3g} "
-                     f"(median spacing {st['median_spacing_3d']:.3g})")
+        lines.append(f"3D distance to surface: RMS {st['rms_3d']:.3g}{un}, max "
+                     f"{st['max_3d']:.3g}{un} (median spacing {st['median_spacing_3d']:.3g}{un})")
     lines.append(f"{st['n_points']} of {st['n_scan_points']} points "
                  f"({100 * st['n_points'] / st['n_scan_points']:.1f}%)")
     import textwrap
