@@ -137,6 +137,18 @@ def test_day_integral_follows_beer_lambert():
     assert res.rays >= 60_000 * (46 + up.sum())
 
 
+def test_polar_night_casts_no_sky():
+    """A day without light (Svalbard at the winter solstice) is all zeros, from one ray per
+    sky direction (for the leaves' labels and areas), not a sky's worth of rays."""
+    layer = random_layer(1.0, "spherical", width=WIDTH, leaf=LEAF, height=HEIGHT, seed=4)
+    day = clear_sky_day(78.2, 15.6, "2026-12-21", tz="UTC")
+    assert not day.sunlit.any() and not np.any(day.diffuse_par > 0)
+    res = light_day(layer, day, rays=60_000, sky_n=46, meters_per_unit=1.0)
+    assert res.rays <= 46
+    assert len(res.absorbed) == len(res.leaf_area) > 0 and np.all(res.leaf_area > 0)
+    assert not res.absorbed.any() and not res.intercepted.any()
+
+
 # --- results on the geometry -------------------------------------------------------------------
 
 @pytest.mark.parametrize("flatten", [False, True])

@@ -234,6 +234,8 @@ def test_cli_place_canopy_light(tmp_path):
     head, row = (tmp_path / "leaf_light.csv").read_text().splitlines()
     area, hit = (float(v) for v in row.split(",")[5:7])
     assert 0 < hit < area                          # a bent leaf shades part of itself
+    assert row.split(",")[4] == "soybean"          # the placed leaf's species, from its stage
+    assert "1 leaf intercepts" in r.stdout
     r = _cli("place", "sugar beet", "--length", 150, "--bend", 60, "-o", tmp_path / "leaf.geom")
     assert r.returncode == 0, r.stderr
     assert "TriangleSet" in (tmp_path / "leaf.geom").read_text()

@@ -187,9 +187,16 @@ def light_day(canopy_or_meshes, day, *, rays: int = 100_000, sky: str = "soc",
     hits = np.zeros(n, np.int64)
     n_rays = 0
     labels = leaf_area = None
+    # a day without diffuse light (the polar night: none at all) casts no sky rays; with
+    # no sun either, one ray (the leaves' labels and areas) stands for the day's none
+    dark_sky = not any(np.any(incoming[b][1] > 0) for b in bands)
     for j in range(total):                  # the sky (j = 0), then each sunlit step
+        if j == 0 and dark_sky and len(steps):
+            continue
         where = dict(sky=sky, sky_n=sky_n) if j == 0 else \
             dict(sun=(day.elevation[steps[j - 1]], day.azimuth[steps[j - 1]]))
+        if j == 0 and dark_sky:
+            kw = {**kw, "rays": 1}
         fraction, absorbed, res = _cast(lit, bands, seed=seed + j, **where, **kw)
         hits += res.hits
         n_rays += res.rays

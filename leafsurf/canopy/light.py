@@ -158,8 +158,9 @@ def _scene(obj, *, stems: bool = True) -> _Scene:
     tris = np.concatenate([np.asarray(m.triangles, dtype=float) for m in meshes])
     leaf = np.repeat(np.arange(len(meshes)), [len(m.faces) for m in meshes])
     n = len(meshes)
+    species = [(m.metadata.get("leafsurf") or {}).get("species") or "" for m in meshes]
     labels = {"plant_id": np.zeros(n, np.int64), "leaf_id": np.arange(n), "rank": np.arange(n),
-              "species": np.full(n, "", dtype=str)}
+              "species": np.asarray(species, dtype=str)}
     return _Scene(tris, leaf, n, labels)
 
 

@@ -190,8 +190,9 @@ def _cmd_light(args) -> int:
     if args.png:
         plot_light(_out_path(args.png), scene, res)
     absorbed = res.absorbed.sum()
-    print(f"{args.canopy}: {len(res.fraction)} leaves intercept {100 * res.total:.1f}% and "
-          f"absorb {100 * absorbed:.1f}% of the incident light"
+    n = len(res.fraction)
+    print(f"{args.canopy}: {n} {'leaf intercepts' if n == 1 else 'leaves intercept'} "
+          f"{100 * res.total:.1f}% and {'absorbs' if n == 1 else 'absorb'} {100 * absorbed:.1f}% of the incident light"
           f"{' (with scattering)' if args.scatter else ''} ({res.rays} rays, {res.engine}) "
           f"-> {args.output}")
     return 0
@@ -247,7 +248,8 @@ def _light_day(args, scene, mpu: float, site, optics) -> int:
         f"of {day.daily_nir():.1f} above)")
     print(f"{args.canopy}: {day.times[0].date()} at {lat:g},{lon:g} ({day.source}): "
           f"{day.daily_par():.1f} mol m-2 d-1 of PAR above the canopy; "
-          f"{len(res.absorbed)} leaves absorb {res.absorbed_total.sum():.3g} mol of PAR "
+          f"{len(res.absorbed)} {'leaf absorbs' if len(res.absorbed) == 1 else 'leaves absorb'} "
+          f"{res.absorbed_total.sum():.3g} mol of PAR "
           f"({res.canopy_absorbed.sum() * day.step_seconds * 1e-6:.1f} mol m-2 of ground)"
           f"{nir}"
           f"{' with scattering' if args.scatter else ''} ({res.rays} rays, {res.engine}) "

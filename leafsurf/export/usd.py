@@ -5,7 +5,8 @@ Layout of a written stage::
     /<root>                 Xform, defaultPrim, kind = component
         /<leaf name>        Mesh: points, faceVertexCounts/Indices, normals (vertex),
                             primvars:st (vertex, texCoord2f), primvars:displayColor (constant),
-                            extent, subdivisionScheme = none
+                            primvars:species (constant token, when the mesh records its
+                            species, as a placed leaf does), extent, subdivisionScheme = none
 
 Stage metadata: ``upAxis`` (Z by default, leafsurf's frame) and ``metersPerUnit``. The file
 format follows the suffix: ``.usda`` text, ``.usdc`` crate, ``.usd`` crate.
@@ -148,8 +149,20 @@ def write_usd(path: str | os.PathLike, items: Items, *,
     arrays = [mesh_arrays(it.mesh, f"items[{i}].mesh") for i, it in enumerate(items)]
     stage, root = _new_stage(mpu=mpu, up_axis=up_axis, root_name=sanitize_name(root_name))
     for item, name, arr in zip(items, unique_names(it.name for it in items), arrays):
-        _define_mesh(stage, root.GetPath().AppendChild(name), arr, item.color)
+        mesh = _define_mesh(stage, root.GetPath().AppendChild(name), arr, item.color)
+        species = _species_of(item.mesh)
+        if species:
+            UsdGeom.PrimvarsAPI(mesh).CreatePrimvar(
+                "species", Sdf.ValueTypeNames.Token, UsdGeom.Tokens.constant).Set(species)
     return _save(stage, path)
+
+
+def _species_of(mesh) -> str | None:
+    """The species a leaf mesh records (``mesh.metadata['leafsurf']['species']``, as
+    :func:`leafsurf.instance` sets it), or None."""
+    info = getattr(mesh, "metadata", {}).get("leafsurf")
+    species = info.get("species") if isinstance(info, dict) else None
+    return str(species) if species else None
 
 
 # --- canopies (PointInstancer) -----------------------------------------------------------------
@@ -219,9 +232,22 @@ def read_usd_meshes(path: str | os.PathLike) -> list[tuple[str, np.ndarray]]:
 
 def read_usd_trimeshes(path: str | os.PathLike) -> list:
     """Every ``UsdGeom.Mesh`` of a stage with triangles, as a ``trimesh.Trimesh`` in world
-    coordinates (corners not merged), in stage order (see :func:`read_usd_meshes`)."""
+    coordinates (corners not merged), in stage order (see :func:`read_usd_meshes`); a
+    mesh's constant ``species`` primvar (what :func:`write_usd` writes for a placed leaf)
+    is its ``metadata['leafsurf']['species']``."""
     import trimesh
 
-    return [trimesh.Trimesh(vertices=tris.reshape(-1, 3),
-                            faces=np.arange(3 * len(tris)).reshape(-1, 3), process=False)
-            for _, tris in read_usd_meshes(path) if len(tris)]
+    stage = open_stage(path)
+    out = []
+    for prim_path, tris in read_usd_meshes(path):
+        if not len(tris):
+            continue
+        mesh = trimesh.Trimesh(vertices=tris.reshape(-1, 3),
+                               faces=np.arange(3 * len(tris)).reshape(-1, 3), process=False)
+        primvar = UsdGeom.PrimvarsAPI(stage.GetPrimAtPath(prim_path)).GetPrimvar("species")
+        if primvar and primvar.GetInterpolation() == UsdGeom.Tokens.constant:
+            species = primvar.Get()
+            if species:
+                mesh.metadata["leafsurf"] = {"species": str(species)}
+        out.append(mesh)
+    return out
