@@ -191,8 +191,9 @@ def _cmd_light(args) -> int:
         plot_light(_out_path(args.png), scene, res)
     absorbed = res.absorbed.sum()
     n = len(res.fraction)
-    print(f"{args.canopy}: {n} {'leaf intercepts' if n == 1 else 'leaves intercept'} "
-          f"{100 * res.total:.1f}% and {'absorbs' if n == 1 else 'absorb'} {100 * absorbed:.1f}% of the incident light"
+    verbs = ("leaf intercepts", "absorbs") if n == 1 else ("leaves intercept", "absorb")
+    print(f"{args.canopy}: {n} {verbs[0]} {100 * res.total:.1f}% and {verbs[1]} "
+          f"{100 * absorbed:.1f}% of the incident light"
           f"{' (with scattering)' if args.scatter else ''} ({res.rays} rays, {res.engine}) "
           f"-> {args.output}")
     return 0
