@@ -267,3 +267,8 @@ def _columns(value: str | None):
         raise LeafsurfError(f"--columns: expected three 0-based column numbers like 0,1,2, "
                             f"got {value!r}") from None
     return cols
+
+
+def count(n: int, singular: str, plural: str | None = None) -> str:
+    """``n`` and the noun in its number: ``count(1, 'leaf', 'leaves')`` is '1 leaf'."""
+    return f"{n} {singular if n == 1 else (plural or singular + 's')}"

@@ -3,7 +3,7 @@ local executor or a Dask cluster (:mod:`leafsurf.library.build`)."""
 
 from __future__ import annotations
 
-from ._common import _library, integer
+from ._common import _library, count, integer
 
 
 def _labels(value: str | None, option: str) -> tuple[int, ...]:
@@ -112,8 +112,9 @@ def _print_report(args, report) -> None:
                  if e.get("note") else "")
         print(f"{e['plant']} label {e['label']}: FAILED{again}: {e.get('reason')}")
     c = report.counts
-    print(f"{args.species}: {c.get('done', 0)} leaves fitted, {c.get('stored', 0)} already "
-          f"stored, {c.get('failed', 0)} failed, {len(report.skipped)} labels skipped, in "
+    print(f"{args.species}: {count(c.get('done', 0), 'leaf', 'leaves')} fitted, "
+          f"{c.get('stored', 0)} already stored, {c.get('failed', 0)} failed, "
+          f"{count(len(report.skipped), 'label')} skipped, in "
           f"{report.seconds:.1f} s -> {report.library} (manifest build.json)")
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 
 from .._errors import LeafsurfError
-from ._common import (_library, _out_path, _progress_bar, integer, number, numbers,
+from ._common import (_library, _out_path, _progress_bar, count, integer, number, numbers,
                       positive)
 
 
@@ -70,9 +70,9 @@ def _canopy(args) -> int:
     write_canopy(out, canopy, **kw)
     if args.png:
         plot_canopy(_out_path(args.png), canopy)
-    print(f"{model.name} at age {age}: {args.plants} cop{'y' if args.plants == 1 else 'ies'} "
-          f"of the model, {len(canopy)} leaves, "
-          f"{len(canopy.prototypes)} distinct leaf shapes -> {args.output}{written_in}"
+    print(f"{model.name} at age {age}: {count(args.plants, 'copy', 'copies')} of the model, "
+          f"{count(len(canopy), 'leaf', 'leaves')}, "
+          f"{count(len(canopy.prototypes), 'distinct leaf shape')} -> {args.output}{written_in}"
           + (f", preview {args.png}" if args.png else ""))
     return 0
 
@@ -191,8 +191,9 @@ def _cmd_light(args) -> int:
         plot_light(_out_path(args.png), scene, res)
     absorbed = res.absorbed.sum()
     n = len(res.fraction)
-    verbs = ("leaf intercepts", "absorbs") if n == 1 else ("leaves intercept", "absorb")
-    print(f"{args.canopy}: {n} {verbs[0]} {100 * res.total:.1f}% and {verbs[1]} "
+    verbs = ("intercepts", "absorbs") if n == 1 else ("intercept", "absorb")
+    print(f"{args.canopy}: {count(n, 'leaf', 'leaves')} {verbs[0]} {100 * res.total:.1f}% "
+          f"and {verbs[1]} "
           f"{100 * absorbed:.1f}% of the incident light"
           f"{' (with scattering)' if args.scatter else ''} ({res.rays} rays, {res.engine}) "
           f"-> {args.output}")
@@ -249,7 +250,7 @@ def _light_day(args, scene, mpu: float, site, optics) -> int:
         f"of {day.daily_nir():.1f} above)")
     print(f"{args.canopy}: {day.times[0].date()} at {lat:g},{lon:g} ({day.source}): "
           f"{day.daily_par():.1f} mol m-2 d-1 of PAR above the canopy; "
-          f"{len(res.absorbed)} {'leaf absorbs' if len(res.absorbed) == 1 else 'leaves absorb'} "
+          f"{count(len(res.absorbed), 'leaf absorbs', 'leaves absorb')} "
           f"{res.absorbed_total.sum():.3g} mol of PAR "
           f"({res.canopy_absorbed.sum() * day.step_seconds * 1e-6:.1f} mol m-2 of ground)"
           f"{nir}"

@@ -81,8 +81,8 @@ from .._errors import FittingError, option_hint
 #: a leaf whose blade (beyond a narrow run at one end) is at least this many times as long as
 #: its width (the 90th percentile of the section widths) is a strap, and its narrow run is
 #: blade, not petiole. The narrowest petiolate blade of the shared scans, sugarbeet_ando_2,
-#: has 5.4; a grass blade 10 or more (a sorghum-like strap narrowing to its base:
-#: tests/test_grass.py)
+#: has 5.0-5.3 (over the centre lines the fit tries); a grass blade 10 or more (a
+#: sorghum-like strap narrowing to its base: tests/test_grass.py)
 STRAP_LENGTH_WIDTHS = 8.0
 
 #: how a message names the base point (the command line words it ``--base X,Y,Z``)
