@@ -51,6 +51,8 @@ LIMITS = {lim.name: lim for lim in (
           "--length, --width; Template.instance)"),
     Limit("leaf_length", 30.0, "length of one leaf a plant model asks for, metres (canopy, "
           "grow; 30 m is longer than any leaf, the raffia palm's 25 m included)"),
+    Limit("labels", 10_000, "distinct labels in one labelled plant file (library build; "
+          "more: is --label-column the organ label?)"),
     Limit("rays", 50_000_000, "rays traced for the light a canopy intercepts (light --rays)"),
     Limit("min_accuracy", 1e-4, "smallest fit accuracy, as a fraction of the z-range "
           "(fit --accuracy; below it the fit interpolates the scanner's noise point by point)"),

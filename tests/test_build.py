@@ -527,3 +527,170 @@ def test_concurrent_builds_keep_each_others_manifest_entries(tmp_path):
     merged = merge_manifest(doc, run, {"a-L3"})
     assert len(merged["leaves"]) == 80 and merged["leaves"][0]["key"] == "new"
     assert "a3" not in {e["key"] for e in merged["leaves"]}
+
+
+# ------------------------------------------------------------------------------ bad inputs
+def _write_plant(path, rows, labels=None) -> str:
+    """``rows`` (x y z label) as a text plant file, the labels as written (``labels``: the
+    label column's text, one per row); the header is line 1, row i is line i + 2."""
+    labels = [f"{v:d}" for v in rows[:, 3].astype(np.int64)] if labels is None else labels
+    with open(path, "w") as fh:
+        fh.write("x y z label\n")
+        for (x, y, z), lab in zip(rows[:, :3], labels):
+            fh.write(f"{x:.6f} {y:.6f} {z:.6f} {lab}\n")
+    return str(path)
+
+
+def test_text_plant_errors_name_the_line_and_ply_the_point(tmp_path):
+    rows = _plant_rows([("sugarbeet_ando_4", 8)])
+    labels = [f"{v:d}" for v in rows[:, 3].astype(int)]
+    labels[500] = "1.5"                                 # line 502
+    p = _write_plant(tmp_path / "floatlabel.txt", rows, labels)
+    with pytest.raises(ScanReadError, match=r"floatlabel.txt, line 502: label: label 1.5 is "
+                                            r"not an integer \(is this the label column\?\)$"):
+        read_labelled(p)
+    nan = rows.copy()
+    nan[10, 1] = np.nan                                 # line 12
+    p = _write_plant(tmp_path / "nan.txt", nan)
+    with pytest.raises(ScanReadError, match=r"nan.txt, line 12: non-finite coordinate \(NaN or "
+                                            r"inf\); 1 point\(s\) affected"):
+        read_labelled(p)
+    # the same through the command line: the file and line, exit 1, nothing created
+    from leafsurf.cli import main
+
+    lib = tmp_path / "lib"
+    assert main(["library", "build", p, "--species", "s", "--library", str(lib),
+                 "--workers", "0"]) == 1
+    assert not lib.exists()
+    # a PLY file has no lines: the 0-based point
+    import plyfile
+
+    v = np.array([tuple(r) for r in rows], dtype=[("x", "f8"), ("y", "f8"), ("z", "f8"),
+                                                    ("label", "f8")])
+    v["label"][7] = 2.25
+    ply = tmp_path / "p.ply"
+    plyfile.PlyData([plyfile.PlyElement.describe(v, "vertex")]).write(str(ply))
+    with pytest.raises(ScanReadError, match=r"p.ply: label: label 2.25 at point 7 is not an "
+                                            "integer"):
+        read_labelled(ply)
+
+
+def test_labels_not_exact_in_float64_are_refused(tmp_path):
+    """Labels of 2**53 or more in magnitude: 1e19 (beyond int64) and 2**53 + 1 (read as
+    2**53, merging with it) are refused, naming the file and line; 2**53 - 1 is read."""
+    rows = _plant_rows([("sugarbeet_ando_4", 8)])
+    n = len(rows)
+    for big in ("1e19", "-1e19", "9007199254740993", "9007199254740992"):
+        labels = ["1"] * (n // 2) + [big] * (n - n // 2)
+        p = _write_plant(tmp_path / "big.txt", rows, labels)
+        with pytest.raises(ScanReadError, match=rf"big.txt, line {n // 2 + 2}: label: label "
+                                                r".* is too large: labels must be under 2\*\*53"):
+            read_labelled(p)
+    labels = ["9007199254740991"] * (n // 2) + ["-9007199254740991"] * (n - n // 2)
+    cloud = read_labelled(_write_plant(tmp_path / "ok.txt", rows, labels))
+    assert cloud.counts() == {-(2**53 - 1): n - n // 2, 2**53 - 1: n // 2}
+
+
+def test_labels_limit_is_a_limit(tmp_path, monkeypatch):
+    """The most distinct labels of a plant file: in ``leafsurf --help``'s limits, raised by
+    LEAFSURF_LIMIT_LABELS, checked before anything is created."""
+    from leafsurf._errors import LimitError
+    from leafsurf.cli import build_parser
+
+    assert "LEAFSURF_LIMIT_LABELS=10000: distinct labels in one labelled plant file" in (
+        build_parser().format_help())
+    rows = _plant_rows([("sugarbeet_ando_4", 8)])
+    rows[:, 3] = np.arange(len(rows)) % 30
+    p = _write_plant(tmp_path / "many.txt", rows)
+    assert len(read_labelled(p).counts()) == 30
+    monkeypatch.setenv("LEAFSURF_LIMIT_LABELS", "20")
+    with pytest.raises(LimitError, match=r"many.txt: 'label': 30 labels is over the limit of "
+                                         r"20 distinct labels .* LEAFSURF_LIMIT_LABELS=30$"):
+        build_library([p], tmp_path / "lib", species="s", workers=0, **FIT)
+    assert not (tmp_path / "lib").exists()
+    monkeypatch.setenv("LEAFSURF_LIMIT_LABELS", "30")
+    assert len(read_labelled(p).counts()) == 30
+
+
+def test_no_leaf_to_fit_is_an_error_and_creates_nothing(tmp_path, capsys):
+    from leafsurf.cli import main
+
+    rows = _plant_rows([("sugarbeet_ando_4", 8)])           # stem 0 (300 points), leaf 1
+    stem = _write_plant(tmp_path / "stem.txt", rows[:300])
+    own = rows.copy()
+    own[:, 3] = np.arange(len(own))
+    own = _write_plant(tmp_path / "own.txt", own)
+    plant = _write_plant(tmp_path / "plant.txt", rows)
+    lib = tmp_path / "lib"
+    cases = [
+        ([stem, "--stem-label", "0"], "stem.txt: its only label is the stem (--stem-label 0)"),
+        ([stem, "--min-points", "400"],
+         "stem.txt: its only label has fewer points than --min-points 400"),
+        ([plant, "--stem-label", "0", "--min-points", "100000"],
+         "plant.txt: of its 2 labels, 1 is the stem (--stem-label 0), 1 has fewer points "
+         "than --min-points 100000"),
+        ([own], f"own.txt: all {len(rows)} of its labels have fewer points than --min-points"),
+        ([plant, stem, "--skip-labels", "0,1"],
+         "the 2 plant files: all 3 of their labels are in --skip-labels 0,1"),
+    ]
+    for argv, words in cases:
+        code = main(["library", "build", *argv, "--species", "s", "--library", str(lib),
+                     "--workers", "0"])
+        out, err = capsys.readouterr()
+        words = words if words.startswith("the ") else f"{tmp_path}/{words}"
+        assert code == 1 and err.startswith(f"leafsurf: error: no leaf to fit in {words}"), err
+        assert err.rstrip().endswith("; nothing created") and len(err.splitlines()) == 1
+        assert out == "" and not lib.exists(), argv
+    with pytest.raises(LeafsurfError, match=r"stem.txt: its only label is the stem "
+                                            r"\(stem_label=0\); nothing created"):
+        build_library([stem], lib, species="s", workers=0, stem_label=0)
+    assert not lib.exists()
+
+
+def test_skipped_labels_are_listed_up_to_20_then_counted(tmp_path, capsys):
+    from leafsurf.cli import main
+
+    rows = _plant_rows([("sugarbeet_ando_4", 8)])
+    few = np.column_stack([np.random.default_rng(2).normal(size=(30, 3)) + 80,
+                           np.arange(100, 130)])              # 30 labels of 1 point
+    p = _write_plant(tmp_path / "p.txt", np.vstack([rows, few]))
+    assert main(["library", "build", p, "--species", "s", "--library", str(tmp_path / "lib"),
+                 "--workers", "0", "--stem-label", "0", "--min-points", "100", "--method",
+                 "lin", "--accuracy", "10%", "--rule", "rms"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    listed = [ln for ln in out if ": skipped (" in ln]
+    assert listed[0] == "p.txt label 0: skipped (stem)"
+    assert listed[1] == "p.txt label 100: skipped (1 point < 100)" and len(listed) == 20
+    assert "... and 11 more labels skipped (11 with too few points)" in out
+    assert "s: 1 leaf fitted, 0 already stored, 0 failed, 31 labels skipped" in out[-1]
+
+
+def test_a_plant_file_given_twice_is_built_once(plants, tmp_path, capsys):
+    """The same file by several spellings: built once, the others noted as dropped, the
+    manifest lists it once; another file of the same points: its leaves noted as the first
+    file's."""
+    from leafsurf.cli import main
+
+    one = plants[1]
+    again = os.path.join(os.path.dirname(one), ".", os.path.basename(one))
+    root = tmp_path / "lib"
+    report = build_library([one, again, one], root, species="mixed", workers=0, **FIT)
+    assert report.counts == {"done": 1} and len(report.skipped) == 1
+    assert report.notes == [f"{again}: the same file as {one}, given again: dropped (each "
+                            "plant file is built once)"] + [
+        f"{one}: the same file as {one}, given again: dropped (each plant file is built once)"]
+    assert json.loads((root / MANIFEST).read_text())["inputs"] == [one]
+    # a copy elsewhere: its leaf is the first file's (the same points), stored once
+    copy = tmp_path / "copy.txt"
+    copy.write_bytes(open(one, "rb").read())
+    assert main(["library", "build", one, str(copy), again, "--species", "mixed", "--library",
+                 str(root), "--workers", "0", "--method", "lin", "--accuracy", "10%",
+                 "--rule", "rms", "--min-points", "100", "--stem-label", "0"]) == 0
+    out, err = capsys.readouterr()
+    assert err.splitlines() == [
+        f"leafsurf: note: {again}: the same file as {one}, given again: dropped (each plant "
+        "file is built once)",
+        f"leafsurf: note: {copy}: its leaf is already among {one}'s leaves (the same points): "
+        f"fitted and stored once, under {one}'s names"]
+    assert out.count("label 0: skipped (stem)") == 2 and "1 already stored" in out
+    assert Library(root).names("mixed") == ["g2_dry_d12-L1"]

@@ -5,6 +5,12 @@ from __future__ import annotations
 
 from ._common import _library, count, integer
 
+#: most "skipped" lines the report prints, one per label (then one line for the rest)
+MAX_SKIPPED_LINES = 20
+#: why labels were skipped (:func:`leafsurf.library.build.skip_kinds`), in the report's words
+_SKIP_WORDS = {"stem": "the stem", "skip-labels": "in --skip-labels",
+               "too few points": "with too few points"}
+
 
 def _labels(value: str | None, option: str) -> tuple[int, ...]:
     if not value:
@@ -104,9 +110,14 @@ def _check_scheduler(address: str | None) -> None:
 
 
 def _print_report(args, report) -> None:
-    """The build's outcome: skipped labels, failed leaves (saying those not retried), counts."""
-    for s in report.skipped:
-        print(f"{s['plant']} label {s['label']}: skipped ({s['reason']})")
+    """The build's outcome: notes (inputs dropped) on stderr; skipped labels (the first
+    :data:`MAX_SKIPPED_LINES`, then their count), failed leaves (saying those not retried),
+    counts."""
+    import sys
+
+    for note in report.notes:
+        print(f"leafsurf: note: {note}", file=sys.stderr)
+    _print_skipped(report.skipped)
     for e in report.failed:
         again = (" (failed in an earlier run, not retried: --retry-failed refits it)"
                  if e.get("note") else "")
@@ -116,6 +127,19 @@ def _print_report(args, report) -> None:
           f"{c.get('stored', 0)} already stored, {c.get('failed', 0)} failed, "
           f"{count(len(report.skipped), 'label')} skipped, in "
           f"{report.seconds:.1f} s -> {report.library} (manifest build.json)")
+
+
+def _print_skipped(skipped) -> None:
+    """One line per skipped label, the first :data:`MAX_SKIPPED_LINES`; then one line for
+    the rest, by why they were skipped."""
+    from ..library.build import skip_kinds
+
+    for s in skipped[:MAX_SKIPPED_LINES]:
+        print(f"{s['plant']} label {s['label']}: skipped ({s['reason']})")
+    rest = skipped[MAX_SKIPPED_LINES:]
+    if rest:
+        why = ", ".join(f"{n} {_SKIP_WORDS[kind]}" for kind, n in skip_kinds(rest).items())
+        print(f"... and {count(len(rest), 'more label')} skipped ({why})")
 
 
 def register_build(lsub) -> None:

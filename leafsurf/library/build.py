@@ -74,13 +74,13 @@ from pathlib import Path
 import numpy as np
 
 from .._atomic import atomic_write, check_document, read_json
-from .._errors import LeafsurfError, MissingDependencyError
+from .._errors import LeafsurfError, MissingDependencyError, option_hint
 from .store import Library, _clean_name, normal_options
 
 __all__ = ["LeafJob", "BuildReport", "build_library", "plant_jobs", "fit_job", "local_executor",
            "dask_client", "plant_prefix", "prefix_candidates", "normal_options", "check_plants",
-           "merge_manifest", "BUILD_FORMAT", "BUILD_VERSION", "MANIFEST", "MAX_WORKERS",
-           "FIT_OPTIONS"]
+           "merge_manifest", "unique_inputs", "skip_kinds", "BUILD_FORMAT", "BUILD_VERSION",
+           "MANIFEST", "MAX_WORKERS", "FIT_OPTIONS"]
 
 BUILD_FORMAT = "leafsurf-build"
 BUILD_VERSION = 1
@@ -141,12 +141,16 @@ class BuildReport:
         Labels not fitted (stem, ``skip_labels``, too few points): plant, label, reason.
     seconds : float
         Wall time of the run.
+    notes : list of str
+        What the build dropped: a plant file given again (the same real path), a plant
+        file whose leaves are those of another (the same points: fitted once).
     """
 
     library: Path
     leaves: list
     skipped: list
     seconds: float
+    notes: list = field(default_factory=list)
 
     @property
     def counts(self) -> dict[str, int]:
@@ -518,8 +522,8 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
     Raises
     ------
     LeafsurfError
-        Bad options (before any work), an unreadable plant file (the leaves stored before it
-        stay stored), a manifest that is not one.
+        Bad options or no leaf to fit in the inputs (before any work), an unreadable plant
+        file (the leaves stored before it stay stored), a manifest that is not one.
     MissingDependencyError
         Dask asked for (``workers`` > 0, ``scheduler``) but ``distributed`` is not installed.
     """
@@ -528,7 +532,7 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
     options = _check_build_options(species, workers, max_pending, fit_options, dict(
         method=method, accuracy=accuracy, rule=rule, frame=frame, units=units,
         blade_only=blade_only))
-    inputs = [os.fspath(p) for p in inputs]
+    inputs, notes = unique_inputs(inputs)
     read = dict(label=label, columns=columns, skip_labels=skip_labels, stem_label=stem_label,
                 min_points=min_points, metadata_pattern=metadata_pattern, up=up)
     check_plants(inputs, species=species, options=options, **read)
@@ -558,6 +562,7 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
     seen: set[str] = set()
     skipped: list[dict] = []
     pending: dict = {}                    # future -> job
+    owner: dict[str, str] = {}            # key -> the plant file whose leaf it is, this run
     claimed: dict[str, str] = {}          # name prefix -> plant file (real path), this run
     last_write = [0.0]
 
@@ -621,8 +626,10 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
                 if job.key in seen:             # the same leaf twice in the inputs
                     continue
                 seen.add(job.key)
+                owner[job.key] = path
                 order.append(job.key)
                 todo.append(job)
+            notes.extend(_same_leaves_notes(path, jobs, owner))
             # a plant's largest leaves first: the run then ends on small ones, and no worker
             # idles long while another finishes the last large fit
             for job in sorted(todo, key=lambda j: len(j.points), reverse=True):
@@ -650,7 +657,60 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
         if own is not None:
             _close(own)
     return BuildReport(library=lib.root, leaves=[entries[k] for k in order], skipped=skipped,
-                       seconds=time.perf_counter() - t0)
+                       seconds=time.perf_counter() - t0, notes=notes)
+
+
+def unique_inputs(inputs: Iterable[str | os.PathLike]) -> tuple[list[str], list[str]]:
+    """The plant files, each once (by real path, the first spelling kept), and a note for
+    each one dropped.
+
+    Examples
+    --------
+    >>> kept, notes = unique_inputs(["day1/plant.txt", "./day1/plant.txt", "day2/plant.txt"])
+    >>> kept
+    ['day1/plant.txt', 'day2/plant.txt']
+    >>> print(*notes)  # doctest: +NORMALIZE_WHITESPACE
+    ./day1/plant.txt: the same file as day1/plant.txt, given again: dropped (each plant
+    file is built once)
+    """
+    kept: dict[str, str] = {}
+    notes = []
+    for p in map(os.fspath, inputs):
+        real = os.path.realpath(p)
+        if real in kept:
+            notes.append(f"{p}: the same file as {kept[real]}, given again: dropped (each "
+                         "plant file is built once)")
+        else:
+            kept[real] = p
+    return list(kept.values()), notes
+
+
+def _same_leaves_notes(path: str, jobs: Sequence[LeafJob], owner: dict[str, str]) -> list[str]:
+    """One note per other plant file whose leaves some of ``path``'s are (the same points
+    and options, so the same key: fitted and stored once, under that file's names)."""
+    others: dict[str, int] = {}
+    for job in jobs:
+        first = owner.get(job.key, path)
+        if first != path:
+            others[first] = others.get(first, 0) + 1
+
+    def share(n: int) -> str:
+        if n < len(jobs):
+            return f"{n} of its {len(jobs)} leaves {'is' if n == 1 else 'are'}"
+        return "its leaf is" if n == 1 else f"its {n} leaves are"
+
+    return [f"{path}: {share(n)} already among {other}'s leaves (the same points): fitted and "
+            f"stored once, under {other}'s names" for other, n in others.items()]
+
+
+def skip_kinds(skipped: Iterable[dict]) -> dict[str, int]:
+    """Skipped labels by why: ``{'stem': n, 'skip-labels': n, 'too few points': n}`` (the
+    kinds present, in that order)."""
+    out = {"stem": 0, "skip-labels": 0, "too few points": 0}
+    for s in skipped:
+        kind = s["reason"] if s["reason"] in ("stem", "skip-labels") else "too few points"
+        out[kind] += 1
+    return {k: n for k, n in out.items() if n}
 
 
 def _check_build_options(species: str, workers, max_pending, fit_options: dict,
@@ -676,15 +736,52 @@ def _check_build_options(species: str, workers, max_pending, fit_options: dict,
 
 def check_plants(inputs: Sequence[str], *, species: str, options: dict, **read) -> None:
     """Every plant file read and split as the build will (:func:`plant_jobs`, the points
-    then dropped), so that a bad file, label column or ``metadata_pattern`` is reported
-    before anything is created or fitted. Costs one more read of each file."""
+    then dropped), so that a bad file, label column or ``metadata_pattern``, or inputs
+    without a leaf to fit, are reported before anything is created or fitted. Costs one
+    more read of each file."""
     if not inputs:
         raise ValueError("inputs: no plant files given")
     for p in inputs:
         if not os.path.isfile(p):
             raise LeafsurfError(f"{p}: no such plant file")
+    n_leaves, skipped = 0, []
     for p in inputs:
-        plant_jobs(p, species=species, options=options, **read)
+        jobs, skip = plant_jobs(p, species=species, options=options, **read)
+        n_leaves += len(jobs)
+        skipped.extend(skip)
+    if not n_leaves:
+        raise LeafsurfError(_no_leaf_message(inputs, skipped, read))
+
+
+def _no_leaf_message(inputs: Sequence[str], skipped: Sequence[dict], read: dict) -> str:
+    """Why no label of ``inputs`` is a leaf to fit: the skipped labels, by the option that
+    skipped them."""
+    from ..scans.labelled import MIN_ORGAN_POINTS
+
+    where, its = ((inputs[0], "its") if len(inputs) == 1 else
+                  (f"the {len(inputs)} plant files", "their"))
+    min_points = MIN_ORGAN_POINTS if read.get("min_points") is None else read["min_points"]
+    skip = [int(x) for x in read.get("skip_labels") or ()]
+    skip_hint = option_hint("skip_labels", repr(skip), cli_value=",".join(map(str, skip)))
+    why = {"stem": ("is", "are",
+                    f"the stem ({option_hint('stem_label', str(read.get('stem_label')))})"),
+           "skip-labels": ("is", "are", f"in {skip_hint}"),
+           "too few points": ("has", "have",
+                              f"fewer points than {option_hint('min_points', str(min_points))}")}
+
+    def said(kind: str, n: int) -> str:
+        one, many, what = why[kind]
+        return f"{one if n == 1 else many} {what}"
+
+    kinds = skip_kinds(skipped)
+    if len(kinds) == 1:
+        ((kind, n),) = kinds.items()
+        head = f"{its} only label" if n == 1 else f"all {n} of {its} labels"
+        reason = f"{head} {said(kind, n)}"
+    else:
+        reason = f"of {its} {len(skipped)} labels, " + ", ".join(
+            f"{n} {said(kind, n)}" for kind, n in kinds.items())
+    return f"no leaf to fit in {where}: {reason}; nothing created"
 
 
 def _save_manifest(lib: Library, run: dict) -> None:

@@ -32,24 +32,28 @@ Examples
 
 from __future__ import annotations
 
+import functools
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .._errors import ScanReadError
+from .._limits import check_limit
 from .._validate import check_array
-from .cloud import MIN_POINTS, check_scan_points, text_table
+from .cloud import MIN_POINTS, _text_line, check_scan_points, text_table
 
 __all__ = ["LabelledCloud", "Organ", "read_labelled", "split_organs", "filename_metadata",
-           "MIN_ORGAN_POINTS", "MAX_LABELS"]
+           "MIN_ORGAN_POINTS", "LABEL_BOUND"]
 
 #: default fewest points of a leaf label for it to be fitted (fewer: reported and skipped)
 MIN_ORGAN_POINTS = 200
-#: most distinct labels a plant file may have (more: the label column is probably wrong)
-MAX_LABELS = 10_000
+#: labels are read as float64 (text, LAS), exact only below 2**53 in magnitude: a larger one
+#: is refused (two of them could read as one label). The most distinct labels of a file is
+#: the limit ``labels`` (:mod:`leafsurf._limits`).
+LABEL_BOUND = 2**53
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,15 +127,55 @@ class Organ:
 
 
 # ------------------------------------------------------------------------------ reading
-def _labels_from(values: np.ndarray, path: str, what: str) -> np.ndarray:
-    """Integer labels from a float column, or ScanReadError naming the first bad one."""
+def _labels_from(values: np.ndarray, path: str, what: str,
+                 line_of: Callable[[int], int] | None = None) -> np.ndarray:
+    """Integer labels from a column, or ScanReadError naming the first bad one.
+
+    Parameters
+    ----------
+    values : (n,) number
+        The label column.
+    path : str
+        The file, for the error.
+    what : str
+        Where the labels come from (``'label'``, ``'column 3'``), for the error.
+    line_of : callable, optional
+        ``line_of(row)``: the 1-based line of point ``row`` in a text file; without it the
+        error names the 0-based point.
+
+    Returns
+    -------
+    (n,) int64
+
+    Raises
+    ------
+    ScanReadError
+        A label that is not a finite integer, or not below :data:`LABEL_BOUND` in magnitude.
+    """
     v = np.asarray(values, float)
     bad = ~np.isfinite(v) | (v != np.round(v))
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise ScanReadError(f"{what}: label {float(v[i]):g} at point {i} is not an integer "
-                            "(is this the label column?)", path)
+        raise ScanReadError(f"{what}: label {float(v[i]):g}{_at_point(i, line_of)} is not an "
+                            "integer (is this the label column?)", path, _line(i, line_of))
+    huge = np.abs(v) >= LABEL_BOUND
+    if huge.any():
+        i = int(np.flatnonzero(huge)[0])
+        raise ScanReadError(f"{what}: label {float(v[i]):g}{_at_point(i, line_of)} is too "
+                            f"large: labels must be under 2**53 = {LABEL_BOUND} in magnitude to "
+                            "be read exactly (is this the label column?)", path,
+                            _line(i, line_of))
     return v.astype(np.int64)
+
+
+def _line(row: int, line_of: Callable[[int], int] | None) -> int | None:
+    """The 1-based line of point ``row`` (None without ``line_of``: not a text file)."""
+    return None if line_of is None else line_of(row)
+
+
+def _at_point(row: int, line_of: Callable[[int], int] | None) -> str:
+    """``' at point 12'`` where there is no line to name (PLY, LAS), else ``''``."""
+    return f" at point {row}" if line_of is None else ""
 
 
 def _text_header_names(data: bytes, offset: int) -> list[str]:
@@ -144,6 +188,7 @@ def _text_header_names(data: bytes, offset: int) -> list[str]:
 
 
 def _read_text_labelled(path: str, label, columns) -> tuple[np.ndarray, np.ndarray, str]:
+    """(points, labels, label name) of a text plant file; errors name the line."""
     table = text_table(path)
     data, offset, skipped = table.data, table.offset, table.skipped
     ncols, first_line = table.ncols, table.first_line
@@ -169,7 +214,15 @@ def _read_text_labelled(path: str, label, columns) -> tuple[np.ndarray, np.ndarr
         raise ScanReadError(f"--label-column: column {col} is also an x, y, z column {cols}",
                             path)
     values = table.values()
-    return np.ascontiguousarray(values[:, cols]), _labels_from(values[:, col], path, what), what
+    line_of = functools.partial(_text_line, path)
+    pts = np.ascontiguousarray(values[:, cols])
+    finite = np.isfinite(pts).all(axis=1)
+    if not finite.all():          # (worded as the single-leaf reader's)
+        row = int(np.flatnonzero(~finite)[0])
+        raise ScanReadError(f"non-finite coordinate (NaN or inf); "
+                            f"{int(np.count_nonzero(~finite))} point(s) affected", path,
+                            line_of(row))
+    return pts, _labels_from(values[:, col], path, what, line_of), what
 
 
 def _read_ply_labelled(path: str, label) -> tuple[np.ndarray, np.ndarray, str]:
@@ -218,6 +271,10 @@ def _read_las_labelled(path: str, label) -> tuple[np.ndarray, np.ndarray, str]:
     return pts, _labels_from(np.asarray(las[label], np.float64), path, label), label
 
 
+#: the extensions of text plant files
+_TEXT = (".txt", ".xyz", ".csv", ".asc")
+
+
 def read_labelled(path: str | os.PathLike, *, label: int | str | None = None,
                   columns: Sequence[int] | None = None,
                   units: str | None = None) -> LabelledCloud:
@@ -240,18 +297,21 @@ def read_labelled(path: str | os.PathLike, *, label: int | str | None = None,
     Raises
     ------
     ScanReadError
-        Unreadable file, no such label column or property, non-integer labels, or points
-        that are not a scan (see :func:`leafsurf.scans.cloud.check_scan_points`); the message
-        names the file.
+        Unreadable file, no such label column or property, non-integer labels or labels not
+        under :data:`LABEL_BOUND` in magnitude, or points that are not a scan (see
+        :func:`leafsurf.scans.cloud.check_scan_points`); the message names the file, and in
+        a text file the line.
+    LimitError
+        More distinct labels than the limit ``labels`` (``LEAFSURF_LIMIT_LABELS``).
     """
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise ScanReadError("no such file" if not os.path.exists(path) else "not a file", path)
     ext = os.path.splitext(path)[1].lower()
-    if columns is not None and ext not in (".txt", ".xyz", ".csv", ".asc"):
+    if columns is not None and ext not in _TEXT:
         raise ValueError("columns: applies to text plant scans only")
     try:
-        if ext in (".txt", ".xyz", ".csv", ".asc"):
+        if ext in _TEXT:
             pts, lab, what = _read_text_labelled(path, label, columns)
         elif ext == ".ply":
             pts, lab, what = _read_ply_labelled(path, label)
@@ -262,11 +322,9 @@ def read_labelled(path: str | os.PathLike, *, label: int | str | None = None,
                                 ".csv .asc .ply .las .laz", path)
     except OSError as exc:
         raise ScanReadError(f"cannot read ({exc.strerror or exc})", path) from None
-    check_scan_points(pts, path)
-    n_labels = len(np.unique(lab))
-    if n_labels > MAX_LABELS:
-        raise ScanReadError(f"{n_labels} distinct labels in {what!r} (limit {MAX_LABELS}): "
-                            "is it the label column?", path)
+    check_scan_points(pts, path,
+                      line_of=functools.partial(_text_line, path) if ext in _TEXT else None)
+    check_limit("labels", len(np.unique(lab)), what=f"{path}: {what!r}")
     return LabelledCloud(pts, lab, units=units, source=path, label_name=what)
 
 
@@ -336,7 +394,7 @@ def split_organs(cloud: LabelledCloud, *, skip_labels: Sequence[int] = (),
         elif lab in skip:
             skipped.append((lab, "skip-labels"))
         elif n < min_points:
-            skipped.append((lab, f"{n} points < {int(min_points)}"))
+            skipped.append((lab, f"{n} point{'' if n == 1 else 's'} < {int(min_points)}"))
         else:
             leaves.append(lab)
     organs = []
