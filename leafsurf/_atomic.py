@@ -204,7 +204,8 @@ def read_json(path: str | os.PathLike) -> object:
 
 def read_csv_rows(path: str | os.PathLike, what: str, error: type | None = None
                   ) -> list[list[str]]:
-    """The rows of a UTF-8 CSV file (:func:`csv.reader`), raising ``error`` (default
+    """The rows of a UTF-8 CSV file (:func:`csv.reader`; a byte-order mark, as spreadsheets
+    write "CSV UTF-8", is skipped), raising ``error`` (default
     :class:`leafsurf.FormatError`) that names the file and ``what`` it is when it cannot be
     read, is not text, or is not CSV (e.g. a field over the csv module's size limit)."""
     import csv
@@ -214,7 +215,7 @@ def read_csv_rows(path: str | os.PathLike, what: str, error: type | None = None
     error = FormatError if error is None else error
     path = os.fspath(path)
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
             return list(csv.reader(fh))
     except OSError as exc:
         raise error(f"{path}: cannot read the {what} ({exc.strerror})") from None

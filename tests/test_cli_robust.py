@@ -466,7 +466,8 @@ def test_sigkill_in_a_library_is_reported_and_cleaned(tmp_path):
     assert res.returncode == 0, res.stderr
     assert "2 leftover temporaries of interrupted writes" in res.stderr
     assert ".soybean_ando_4-2.json.pid" in res.stderr
-    assert len(res.stdout.splitlines()) == 2                # the header and soybean_ando_4
+    # the header, soybean_ando_4 and the line naming the library
+    assert len(res.stdout.splitlines()) == 3 and res.stdout.splitlines()[2].startswith("(own: ")
     name = lib.add(Library.bundled().load("soybean", "soybean_ando_4"))
     assert name == "soybean_ando_4-2" and lib.temporaries() == []
     assert [n for n in _names(root) if n != ".lock"] == ["library.json", "soybean"]

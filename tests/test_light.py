@@ -13,6 +13,7 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from leafsurf import LimitError
 from leafsurf.canopy.scene import from_interpretations, layout
 from leafsurf.canopy.light import (intercept, plot_light, sky_directions, sun_direction,
                             write_light_csv)
@@ -135,6 +136,23 @@ def test_engines_agree(sun):
 def test_bad_options():
     with pytest.raises(ValueError, match="exactly one"):
         intercept(square(), sun=(90, 0), sky="uoc")
+    # the rays limit is on all the rays, the sky's directions together (before the sky
+    # of 10^8 directions is made)
+    with pytest.raises(LimitError, match=r"rays: 1 per direction x 100000000 direction"):
+        intercept(square(), sky="uoc", sky_n=10 ** 8, rays=1)
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match="rays: expected an integer >= 1"):
+            intercept(square(), sun=(90, 0), rays=bad)
+
+
+def test_a_long_thin_canopy_gets_the_rays_asked_for():
+    """A row of leaves 10^4 times as long as wide: one row of cells, not round(sqrt(rays x
+    10^4)) > rays of them."""
+    row = trimesh.util.concatenate([square(x0=10.0 * i) for i in range(1000)])
+    row.vertices[:, 1] *= 0.01
+    res = intercept(row, sun=(90, 0), rays=100_000, jitter=True)
+    assert res.rays == 100_000
+    assert res.total == pytest.approx(0.1, rel=0.05)
     with pytest.raises(ValueError, match="elevation"):
         intercept(square(), sun=(-5, 0))
     with pytest.raises(ValueError, match="sky"):

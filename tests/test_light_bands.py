@@ -65,12 +65,21 @@ def test_read_optics_keeps_the_defaults_it_does_not_override(tmp_path):
     ("soil,par,0.1,0.2\n", 2, "soil transmits nothing"),
     ("soybean,par,0.1,\n", 2, "transmittance ''"),
     (",par,0.1,0.05\n", 2, "empty species"),
+    ("soybean,par,0.1,0.05,9\n", 2, "5 fields, the header has 4"),
 ])
 def test_read_optics_errors_name_the_file_and_line(tmp_path, body, line, match):
     path = write(tmp_path, body)
     with pytest.raises(FormatError, match=re.escape(match)) as info:
         read_optics(path, species=["soybean"])
     assert f"{path}, line {line}" in str(info.value)
+
+
+def test_read_optics_with_a_byte_order_mark(tmp_path):
+    """Spreadsheets' "CSV UTF-8" starts with a BOM: the header's first column is read."""
+    path = tmp_path / "o.csv"
+    path.write_bytes("species,band,reflectance,transmittance\nsoybean,par,0.08,0.04\n"
+                     .encode("utf-8-sig"))
+    assert read_optics(path).par["soybean"] == Optics(0.08, 0.04, PAR.soil)
 
 
 def test_read_optics_needs_its_columns(tmp_path):

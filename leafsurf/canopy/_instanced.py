@@ -9,6 +9,7 @@ in a few hundred MB. First hits are per leaf (which triangle of it is not kept).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numba
@@ -162,40 +163,30 @@ def read_usd_instanced(path, *, stems: bool = True) -> InstancedScene:
     """An :class:`InstancedScene` straight from a canopy stage's PointInstancer(s): the
     prototypes' meshes and ``ComputeInstanceTransformsAtTime``, stems from the ``stems``
     Mesh; flattened leaf meshes are not read (use the other engines)."""
-    from pxr import Usd, UsdGeom
-    from ..export.usd import open_stage
-    from .usd import _mesh_triangles, _primvar, _row
+    from pxr import UsdGeom
+    from ..export.usd import mesh_triangles, open_stage, read_time, row_matrix, to_z_up
+    from .usd import _primvar, instancer_parts
 
     stage = open_stage(path)
-    t = Usd.TimeCode.Default()
+    path = os.fspath(path)
+    t = read_time(stage)
+    up = to_z_up(stage)
     cache = UsdGeom.XformCache(t)
     protos, proto_index, mats, labels, stem_parts = [], [], [], [], []
     for prim in stage.Traverse():
         if prim.IsA(UsdGeom.PointInstancer):
             pi = UsdGeom.PointInstancer(prim)
-            base = len(protos)
-            for target in pi.GetPrototypesRel().GetTargets():
-                root = stage.GetPrimAtPath(target)
-                parts = []
-                for p in Usd.PrimRange(root, Usd.PrimAllPrimsPredicate):
-                    if p.IsA(UsdGeom.Mesh):
-                        pts, tri, _ = _mesh_triangles(UsdGeom.Mesh(p))
-                        rel, _ = cache.ComputeRelativeTransform(p, root)
-                        r = _row(rel)
-                        parts.append((pts @ r[:3, :3] + r[3, :3])[tri])
-                protos.append(np.concatenate(parts) if parts else np.zeros((0, 3, 3)))
-            xf = np.asarray(pi.ComputeInstanceTransformsAtTime(t, t), float).reshape(-1, 4, 4)
-            xf = xf @ _row(cache.GetLocalToWorldTransform(prim))
+            local, idx, xf, visible = instancer_parts(pi, cache, t, up, path)
+            proto_index.append(idx + len(protos))
+            protos += local
             mats.append(np.transpose(xf, (0, 2, 1)))                # column-vector convention
-            idx = np.asarray(pi.GetProtoIndicesAttr().Get(t), dtype=np.int64)
-            proto_index.append(idx + base)
-            n = len(idx)
-            labels.append({name: _primvar(prim, name, n, -1, np.int64)
+            n = len(pi.GetProtoIndicesAttr().Get(t))
+            labels.append({name: _primvar(prim, name, n, -1, np.int64)[visible]
                            for name in ("plant_id", "leaf_id", "rank")}
-                          | {"species": _primvar(prim, "species", n, "", str)})
+                          | {"species": _primvar(prim, "species", n, "", str)[visible]})
         elif stems and prim.IsA(UsdGeom.Mesh) and prim.GetName() == "stems":
-            pts, tri, _ = _mesh_triangles(UsdGeom.Mesh(prim))
-            r = _row(cache.GetLocalToWorldTransform(prim))
+            pts, tri, _ = mesh_triangles(UsdGeom.Mesh(prim), t, path)
+            r = row_matrix(cache.GetLocalToWorldTransform(prim)) @ up
             stem_parts.append((pts @ r[:3, :3] + r[3, :3])[tri])
     if not protos:
         raise ValueError(f"{path}: no UsdGeom.PointInstancer (the 'instanced' engine reads "

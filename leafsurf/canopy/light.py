@@ -67,7 +67,6 @@ __all__ = [
 
 SKIES = ("uoc", "soc")
 ENGINES = ("auto", "embree", "zbuffer", "triangle", "instanced")
-MAX_RAYS = 50_000_000           # per direction: 1.2 GB of ray origins and directions
 _VIEWS = ("top", "oblique")
 
 
@@ -353,7 +352,9 @@ def _grid(direction: np.ndarray, lo: np.ndarray, hi: np.ndarray, rays: int, jitt
     wu, wv = u1 - u0, v1 - v0
     if wu <= 0 or wv <= 0:
         raise ValueError("the canopy's projection along the light has zero area")
-    nu = max(1, int(round(np.sqrt(rays * wu / wv))))
+    # about square cells; a canopy much longer than wide gets one row of ``rays`` cells
+    # (not round(sqrt(rays * wu / wv)) > rays of them)
+    nu = min(rays, max(1, int(round(np.sqrt(rays * wu / wv)))))
     nv = max(1, int(np.ceil(rays / nu)))
     hu, hv = wu / nu, wv / nv
     gu, gv = np.meshgrid(u0 + (np.arange(nu) + 0.5) * hu, v0 + (np.arange(nv) + 0.5) * hv,
@@ -422,7 +423,10 @@ def prepare(canopy_or_meshes, *, domain=None, stems: bool = True, engine: str = 
         dom = check_array(domain, "domain", (4,))
     ground = float((dom[2] - dom[0]) * (dom[3] - dom[1]))
     if ground <= 0:
-        raise ValueError(f"domain: expected a rectangle of positive area, got {tuple(dom)}")
+        raise ValueError("domain: expected a rectangle of positive area, got x "
+                         f"{dom[0]:g} to {dom[2]:g}, y {dom[1]:g} to {dom[3]:g}"
+                         + ("" if domain is not None else " (the leaves' extent: do they "
+                            "stand edge-on to the ground, a Y-up scene read as Z-up?)"))
     intersector, used = _intersector(tris, engine)
     if scatter and used == "zbuffer":
         intersector, used = _intersector(tris, "triangle")
@@ -443,7 +447,10 @@ def _prepare_instanced(obj, domain, stems: bool) -> LitScene:
         check_array(domain, "domain", (4,))
     ground = float((dom[2] - dom[0]) * (dom[3] - dom[1]))
     if ground <= 0:
-        raise ValueError(f"domain: expected a rectangle of positive area, got {tuple(dom)}")
+        raise ValueError("domain: expected a rectangle of positive area, got x "
+                         f"{dom[0]:g} to {dom[2]:g}, y {dom[1]:g} to {dom[3]:g}"
+                         + ("" if domain is not None else " (the leaves' extent: do they "
+                            "stand edge-on to the ground, a Y-up scene read as Z-up?)"))
     return LitScene(obj, lo, hi, dom, ground, None, "instanced", stems)
 
 
@@ -513,6 +520,25 @@ def _scatter_instanced(lit: LitScene, dirs, weights, rays, jitter, rng, r_leaf, 
                        walk["incident"][:n], walk["first_hits"][:n], info)
 
 
+def _check_rays(rays, sun, sky, sky_n) -> None:
+    """Refuse, before any work, ``rays`` per direction that are not a count >= 1 or that
+    make with the directions more rays than the ``rays`` limit
+    (:data:`leafsurf._limits.LIMITS`; a sky of ``sky_n`` directions casts ``rays`` each)."""
+    from .._limits import check_limit
+
+    for name, value in (("rays", rays), ("sky_n", sky_n)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
+    if sun is not None:
+        n_dirs = 1
+    elif isinstance(sky, str):
+        n_dirs = int(sky_n)
+    else:
+        n_dirs = len(np.atleast_1d(np.asarray(sky[0], dtype=float)))
+    check_limit("rays", int(rays) * n_dirs,
+                what=f"rays: {rays} per direction x {n_dirs} direction(s)")
+
+
 def _directions(sun, sky, sky_n) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if (sun is None) == (sky is None):
         raise ValueError("give exactly one of sun=(elevation, azimuth) and sky=...")
@@ -552,7 +578,8 @@ def intercept(canopy_or_meshes, *, sun: tuple[float, float] | None = None,
         A sky of :func:`sky_directions` with ``sky_n`` directions, or given directions and
         weights (normalized to sum 1). Exactly one of ``sun`` and ``sky``.
     rays : int
-        Rays per direction, over the projected bounding box (at most ``MAX_RAYS``).
+        Rays per direction, over the projected bounding box (at most the ``rays`` limit,
+        :data:`leafsurf._limits.LIMITS`, over all directions together).
     jitter : bool
         Jitter each ray uniformly in its grid cell (stratified sampling; seeded) instead of
         casting through cell centres.
@@ -587,9 +614,8 @@ def intercept(canopy_or_meshes, *, sun: tuple[float, float] | None = None,
     """
     from .scatter import BANDS, band_optics, face_optics, trace
     check_choice(band, "band", tuple(BANDS))
+    _check_rays(rays, sun, sky, sky_n)
     elev, azim, weights = _directions(sun, sky, sky_n)
-    if not (1 <= rays <= MAX_RAYS):
-        raise ValueError(f"rays: expected 1 to {MAX_RAYS}, got {rays}")
     lit = prepare(canopy_or_meshes, domain=domain, stems=stems, engine=engine,
                   scatter=scatter)
     rng = np.random.default_rng(seed)

@@ -191,6 +191,9 @@ def read_optics(path: str | os.PathLike, *, species=None) -> SpectralOptics:
         if not any(c.strip() for c in row):
             continue
         where = f"{path}, line {line}"
+        if len(row) > len(header) and any(c.strip() for c in row[len(header):]):
+            raise FormatError(f"{where}: {len(row)} fields, the header has {len(header)} "
+                              f"({', '.join(header)})")
         if len(row) < len(header):
             row = row + [""] * (len(header) - len(row))
         sp, band = row[cols["species"]].strip(), row[cols["band"]].strip().lower()

@@ -43,9 +43,20 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, Vt
 
+from .._errors import FormatError
 from .._validate import check_choice
 from ..export import MeshArrays, mesh_arrays, sanitize_name, unique_names
-from ..export.usd import _define_mesh, _new_stage, _save, meters_per_unit, open_stage
+from ..export.usd import (
+    _define_mesh,
+    _new_stage,
+    _save,
+    mesh_triangles,
+    meters_per_unit,
+    open_stage,
+    read_time,
+    row_matrix,
+    to_z_up,
+)
 
 __all__ = ["write_usd_canopy", "read_usd_canopy_triangles", "write_leaf_primvar"]
 
@@ -185,25 +196,6 @@ def write_usd_canopy(path: str | os.PathLike, canopy, *, flatten: bool = False,
 
 # --- reading back ------------------------------------------------------------------------------
 
-def _mesh_triangles(mesh: UsdGeom.Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Points (n, 3), triangles (m, 3) fanned from the polygons, and the face of each."""
-    points = np.asarray(mesh.GetPointsAttr().Get(), dtype=np.float64).reshape(-1, 3)
-    counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(), dtype=np.int64)
-    indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(), dtype=np.int64)
-    if len(counts) and np.all(counts == 3):
-        tris, face = indices.reshape(-1, 3), np.arange(len(counts))
-    else:
-        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        face = np.repeat(np.arange(len(counts)), np.maximum(counts - 2, 0))
-        k = np.concatenate([np.arange(1, c - 1) for c in counts if c >= 3]) if len(face) else \
-            np.zeros(0, np.int64)
-        s = starts[face]
-        tris = np.column_stack([indices[s], indices[s + k], indices[s + k + 1]])
-    if mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded:
-        tris = tris[:, ::-1]
-    return points, tris.reshape(-1, 3), face
-
-
 def _primvar(prim: Usd.Prim, name: str, n: int, fill, dtype) -> np.ndarray:
     pv = UsdGeom.PrimvarsAPI(prim).GetPrimvar(name)
     if not pv or not pv.HasValue():
@@ -216,30 +208,72 @@ def _primvar(prim: Usd.Prim, name: str, n: int, fill, dtype) -> np.ndarray:
     return out
 
 
-def _row(m) -> np.ndarray:
-    return np.array(m, dtype=np.float64).reshape(4, 4)
+def instancer_parts(pi: UsdGeom.PointInstancer, cache: UsdGeom.XformCache, t, up: np.ndarray,
+                    path: str) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
+    """What a PointInstancer instances, as the readers need it.
 
+    Returns
+    -------
+    prototypes : list of (f, 3, 3) float
+        Each prototype's triangles in its root's frame.
+    proto_index : (k,) int
+        The prototype of each visible instance (``invisibleIds`` are left out, as
+        ``ComputeInstanceTransformsAtTime`` leaves them out).
+    matrices : (k, 4, 4) float
+        Their world matrices (row-vector convention), times ``up`` (:func:`to_z_up`).
+    visible : (k,) int
+        Their rows in the instancer's per-instance arrays (its primvars).
 
-def _instancer_triangles(pi: UsdGeom.PointInstancer, cache: UsdGeom.XformCache, t):
-    """World triangles of every instance, in instance order, with the instance of each."""
-    proto_paths = pi.GetPrototypesRel().GetTargets()
+    Raises
+    ------
+    leafsurf.FormatError
+        No prototypes, a prototype that does not exist, protoIndices out of range or not
+        one per position, a prototype mesh that is not one: the file and the prim named.
+    """
+    where = f"{path}: {pi.GetPath()}"
+    targets = pi.GetPrototypesRel().GetTargets()
+    if not targets:
+        raise FormatError(f"{where}: a PointInstancer without prototypes")
     stage = pi.GetPrim().GetStage()
-    local = []                                   # per prototype: (f, 3, 3) in proto-root frame
-    for path in proto_paths:
-        root = stage.GetPrimAtPath(path)
+    prototypes = []
+    for target in targets:
+        root = stage.GetPrimAtPath(target)
+        if not root:
+            raise FormatError(f"{where}: its prototype {target} does not exist")
         parts = []
         for prim in Usd.PrimRange(root, Usd.PrimAllPrimsPredicate):
-            if not prim.IsA(UsdGeom.Mesh):
-                continue
-            pts, tris, _ = _mesh_triangles(UsdGeom.Mesh(prim))
-            rel, _ = cache.ComputeRelativeTransform(prim, root)
-            m = _row(rel)
-            parts.append((pts @ m[:3, :3] + m[3, :3])[tris])
-        local.append(np.concatenate(parts) if parts else np.zeros((0, 3, 3)))
-    xf = pi.ComputeInstanceTransformsAtTime(t, t)      # proto root xform included
-    inst_m = np.asarray(xf, dtype=np.float64).reshape(-1, 4, 4)
-    inst_m = inst_m @ _row(cache.GetLocalToWorldTransform(pi.GetPrim()))
-    proto_index = np.asarray(pi.GetProtoIndicesAttr().Get(t), dtype=np.int64)
+            if prim.IsA(UsdGeom.Mesh):
+                pts, tris, _ = mesh_triangles(UsdGeom.Mesh(prim), t, path)
+                m = row_matrix(cache.ComputeRelativeTransform(prim, root)[0])
+                parts.append((pts @ m[:3, :3] + m[3, :3])[tris])
+        prototypes.append(np.concatenate(parts) if parts else np.zeros((0, 3, 3)))
+    proto_index = np.asarray(pi.GetProtoIndicesAttr().Get(t) or [], dtype=np.int64)
+    positions = pi.GetPositionsAttr().Get(t)
+    n = len(proto_index)
+    if positions is not None and len(positions) != n:
+        raise FormatError(f"{where}: {n} protoIndices for {len(positions)} positions (one "
+                          "each)")
+    if n and (proto_index.min() < 0 or proto_index.max() >= len(prototypes)):
+        bad = int(proto_index[(proto_index < 0) | (proto_index >= len(prototypes))][0])
+        raise FormatError(f"{where}: protoIndices has {bad}, not one of its "
+                          f"{len(prototypes)} prototypes")
+    mask = np.asarray(pi.ComputeMaskAtTime(t), dtype=bool)          # empty: all visible
+    visible = np.flatnonzero(mask) if len(mask) else np.arange(n)
+    matrices = np.asarray(pi.ComputeInstanceTransformsAtTime(t, t), dtype=np.float64)
+    matrices = matrices.reshape(-1, 4, 4)
+    if len(matrices) != len(visible):
+        raise FormatError(f"{where}: USD computes {len(matrices)} instance transforms for "
+                          f"{len(visible)} visible instances (positions, orientations or "
+                          "scales of the wrong length?)")
+    matrices = matrices @ row_matrix(cache.GetLocalToWorldTransform(pi.GetPrim())) @ up
+    return prototypes, proto_index[visible], matrices, visible
+
+
+def _instancer_triangles(pi: UsdGeom.PointInstancer, cache: UsdGeom.XformCache, t,
+                         up: np.ndarray, path: str):
+    """World triangles of every visible instance, in instance order, the instance of each
+    (0.. in the visible order) and the visible instances' rows (:func:`instancer_parts`)."""
+    local, proto_index, inst_m, visible = instancer_parts(pi, cache, t, up, path)
     counts = np.array([len(x) for x in local], dtype=np.int64)
     per = counts[proto_index]
     offsets = np.concatenate([[0], np.cumsum(per)[:-1]]).astype(np.int64)
@@ -252,7 +286,7 @@ def _instancer_triangles(pi: UsdGeom.PointInstancer, cache: UsdGeom.XformCache, 
         world = np.einsum("fcj,kji->kfci", tris, m[:, :3, :3]) + m[:, None, None, 3, :3]
         rows = offsets[inst, None] + np.arange(len(tris))[None, :]
         out[rows.ravel()] = world.reshape(-1, 3, 3)
-    return out, np.repeat(np.arange(len(proto_index)), per), len(proto_index)
+    return out, np.repeat(np.arange(len(proto_index)), per), visible
 
 
 def read_usd_canopy_triangles(path: str | os.PathLike, *, stems: bool = False):
@@ -277,25 +311,29 @@ def read_usd_canopy_triangles(path: str | os.PathLike, *, stems: bool = False):
     """
     from .scene import TriangleLabels
     stage = open_stage(path)
-    t = Usd.TimeCode.Default()
+    path = os.fspath(path)
+    t = read_time(stage)
+    up = to_z_up(stage)
     cache = UsdGeom.XformCache(t)
     tris_parts, labels_parts, stem_parts = [], [], []
     base = 0
     for prim in stage.Traverse():
         if prim.IsA(UsdGeom.PointInstancer):
-            tris, inst, n = _instancer_triangles(UsdGeom.PointInstancer(prim), cache, t)
-            per_inst = [_primvar(prim, name, n, -1, np.int64)
+            tris, inst, visible = _instancer_triangles(UsdGeom.PointInstancer(prim), cache, t,
+                                                       up, path)
+            n = len(UsdGeom.PointInstancer(prim).GetProtoIndicesAttr().Get(t))
+            per_inst = [_primvar(prim, name, n, -1, np.int64)[visible]
                         for name in ("plant_id", "leaf_id", "rank")]
-            species = _primvar(prim, "species", n, "", str)
+            species = _primvar(prim, "species", n, "", str)[visible]
             tris_parts.append(tris)
             labels_parts.append(TriangleLabels(inst + base, *(a[inst] for a in per_inst),
                                                species[inst]))
-            base += n
+            base += len(visible)
         elif prim.IsA(UsdGeom.Mesh) and UsdGeom.PrimvarsAPI(prim).HasPrimvar("leaf_id"):
             mesh = UsdGeom.Mesh(prim)
-            pts, tris, face = _mesh_triangles(mesh)
-            m = _row(cache.GetLocalToWorldTransform(prim))
-            n_faces = len(mesh.GetFaceVertexCountsAttr().Get())
+            pts, tris, face = mesh_triangles(mesh, t, path)
+            m = row_matrix(cache.GetLocalToWorldTransform(prim)) @ up
+            n_faces = len(mesh.GetFaceVertexCountsAttr().Get(t))
             inst = _primvar(prim, "instance", n_faces, -1, np.int64)
             per_face = [_primvar(prim, name, n_faces, -1, np.int64)
                         for name in ("plant_id", "leaf_id", "rank")]
@@ -304,8 +342,8 @@ def read_usd_canopy_triangles(path: str | os.PathLike, *, stems: bool = False):
             labels_parts.append(TriangleLabels(inst[face], *(a[face] for a in per_face),
                                                species[face]))
         elif stems and prim.IsA(UsdGeom.Mesh) and prim.GetName() == "stems":
-            pts, tris, _ = _mesh_triangles(UsdGeom.Mesh(prim))
-            m = _row(cache.GetLocalToWorldTransform(prim))
+            pts, tris, _ = mesh_triangles(UsdGeom.Mesh(prim), t, path)
+            m = row_matrix(cache.GetLocalToWorldTransform(prim)) @ up
             stem_parts.append((pts @ m[:3, :3] + m[3, :3])[tris])
     for st in stem_parts:
         k = len(st)
@@ -335,10 +373,12 @@ def write_leaf_primvar(path: str | os.PathLike, values, *, name: str = "par_abso
                        doc: str = "") -> Path:
     """Write one value per leaf onto a canopy stage as a float primvar (and colours).
 
-    Leaves are counted as :func:`read_usd_canopy_triangles` counts them: the instances of
-    each PointInstancer in traversal order, then flattened meshes by their ``instance``
-    primvar. On a PointInstancer the primvar is per instance (``vertex`` interpolation, as
-    its other primvars); on a flattened mesh per face (``uniform``). With ``color``, the
+    Leaves are counted as :func:`read_usd_canopy_triangles` counts them: the visible
+    instances of each PointInstancer in traversal order, then flattened meshes by their
+    ``instance`` primvar; in a stage with neither, each Mesh with triangles is a leaf (a
+    leaf from ``leafsurf place``). On a PointInstancer the primvar is per instance
+    (``vertex`` interpolation, as its other primvars; NaN on invisible ones); on a
+    flattened mesh per face (``uniform``); on a one-leaf Mesh ``constant``. With ``color``, the
     same goes into ``primvars:displayColor`` (colormap ``cmap`` over ``[0, vmax]``,
     ``vmax`` default the largest value), so a USD viewer colours the leaves by it.
 
@@ -365,31 +405,55 @@ def write_leaf_primvar(path: str | os.PathLike, values, *, name: str = "par_abso
     if not Sdf.Path.IsValidIdentifier(name):
         raise ValueError(f"name: {name!r} is not a valid USD identifier")
     stage = open_stage(path)
-    t = Usd.TimeCode.Default()
-    targets = []                                     # (prim, interpolation, leaf per element)
-    base = 0
-    for prim in stage.Traverse():
-        if prim.IsA(UsdGeom.PointInstancer):
-            n = len(UsdGeom.PointInstancer(prim).GetProtoIndicesAttr().Get(t) or [])
-            targets.append((prim, UsdGeom.Tokens.vertex, base + np.arange(n)))
-            base += n
-        elif prim.IsA(UsdGeom.Mesh) and UsdGeom.PrimvarsAPI(prim).HasPrimvar("leaf_id"):
-            n_faces = len(UsdGeom.Mesh(prim).GetFaceVertexCountsAttr().Get())
-            targets.append((prim, UsdGeom.Tokens.uniform,
-                            _primvar(prim, "instance", n_faces, -1, np.int64)))
-    n_leaves = max([base] + [int(lf.max()) + 1 for _, _, lf in targets if len(lf)])
+    targets = _leaf_targets(stage, os.fspath(path))
     if not targets:
-        raise ValueError(f"{path}: no PointInstancer and no leaf Mesh to write {name} on")
+        raise ValueError(f"{path}: no PointInstancer and no Mesh with triangles to write "
+                         f"{name} on")
+    n_leaves = max((int(lf.max()) + 1 for _, _, lf in targets if np.any(lf >= 0)), default=0)
     if len(values) != n_leaves:
         raise ValueError(f"values: {len(values)} values for the {n_leaves} leaves of {path}")
     colors = _colors(values, cmap, vmax) if color else None
     for prim, interp, leaf in targets:
         api = UsdGeom.PrimvarsAPI(prim)
+        per = np.where(leaf >= 0, values[np.maximum(leaf, 0)], np.nan)   # NaN: not a leaf
         pv = api.CreatePrimvar(name, Sdf.ValueTypeNames.FloatArray, interp)
-        pv.Set(Vt.FloatArray.FromNumpy(values[leaf].astype(np.float32)))
+        pv.Set(Vt.FloatArray.FromNumpy(per.astype(np.float32)))
         if doc:
             pv.GetAttr().SetDocumentation(doc)
         if colors is not None:
+            rgb = np.where((leaf >= 0)[:, None], colors[np.maximum(leaf, 0)], 0.5)
             dc = api.CreatePrimvar("displayColor", Sdf.ValueTypeNames.Color3fArray, interp)
-            dc.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(colors[leaf])))
+            dc.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(rgb, dtype=np.float32)))
     return _save(stage, path if output is None else output)
+
+
+def _leaf_targets(stage: Usd.Stage, path: str) -> list[tuple[Usd.Prim, str, np.ndarray]]:
+    """Where a stage's leaves take one value each, in the readers' leaf order: (prim,
+    interpolation, leaf of each element, -1 where the element is no leaf).
+
+    Each PointInstancer's instances (``vertex``; invisible ones -1: the readers leave them
+    out) and each flattened leaf mesh's faces (``uniform``, by their ``instance``
+    primvar); a stage with neither is leaves that are each one Mesh with triangles
+    (``constant``, as ``leafsurf place`` writes them and
+    :func:`leafsurf.export.usd.read_usd_trimeshes` reads them), in stage order."""
+    t = read_time(stage)
+    targets = []
+    base = 0
+    for prim in stage.Traverse():
+        if prim.IsA(UsdGeom.PointInstancer):
+            mask = np.asarray(UsdGeom.PointInstancer(prim).ComputeMaskAtTime(t), dtype=bool)
+            n = len(UsdGeom.PointInstancer(prim).GetProtoIndicesAttr().Get(t) or [])
+            visible = mask if len(mask) else np.ones(n, dtype=bool)
+            leaf = np.full(n, -1, dtype=np.int64)
+            leaf[visible] = base + np.arange(int(visible.sum()))
+            targets.append((prim, UsdGeom.Tokens.vertex, leaf))
+            base += int(visible.sum())
+        elif prim.IsA(UsdGeom.Mesh) and UsdGeom.PrimvarsAPI(prim).HasPrimvar("leaf_id"):
+            n_faces = len(UsdGeom.Mesh(prim).GetFaceVertexCountsAttr().Get(t) or [])
+            targets.append((prim, UsdGeom.Tokens.uniform,
+                            _primvar(prim, "instance", n_faces, -1, np.int64)))
+    if targets:
+        return targets
+    meshes = [prim for prim in stage.Traverse() if prim.IsA(UsdGeom.Mesh)
+              and len(mesh_triangles(UsdGeom.Mesh(prim), t, path)[1])]
+    return [(prim, UsdGeom.Tokens.constant, np.array([i])) for i, prim in enumerate(meshes)]

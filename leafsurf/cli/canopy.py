@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 
 from .._errors import LeafsurfError
 from ._common import (_library, _out_path, _progress_bar, count, integer, number, numbers,
@@ -79,7 +80,6 @@ def _canopy(args) -> int:
 
 def _report_warnings(caught) -> None:
     """Leaves below the ground as one line on stderr; other warnings shown as they came."""
-    import sys
     import warnings
 
     from ..canopy.plants import BelowGroundWarning
@@ -118,8 +118,8 @@ def _species(scene) -> list[str]:
         values = scene[1].species
     elif hasattr(scene, "labels"):
         values = scene.labels["species"]
-    else:                                               # one leaf per mesh: no species
-        return []
+    else:                                   # one leaf per mesh: the species it records
+        values = [(m.metadata.get("leafsurf") or {}).get("species") or "" for m in scene]
     return sorted(set(np.asarray(values, dtype=str).tolist()) - {""})
 
 
@@ -129,25 +129,36 @@ def _light_scene(path: str, engine: str):
     from ..canopy.usd import read_usd_canopy_triangles
     from pxr import UsdGeom
 
-    mpu = float(UsdGeom.GetStageMetersPerUnit(open_stage(path)))
+    stage = open_stage(path)
+    mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
     if engine == "instanced":
         from ..canopy._instanced import read_usd_instanced
-        return read_usd_instanced(path), mpu
-    scene = read_usd_canopy_triangles(path, stems=True)   # stems block light, as instanced
-    if not np.any(scene[1].instance >= 0):
-        # not a canopy: every Mesh of the stage is one leaf (a leaf from 'leafsurf place')
-        scene = read_usd_trimeshes(path)
-        if not scene:
-            raise LeafsurfError(f"{path}: no leaves (no UsdGeom.PointInstancer and no "
-                                "Mesh with triangles)")
+        scene = read_usd_instanced(path)
+    else:
+        scene = read_usd_canopy_triangles(path, stems=True)   # stems block light too
+        if not np.any(scene[1].instance >= 0):
+            # not a canopy: every Mesh of the stage is one leaf (a leaf from 'leafsurf place')
+            scene = read_usd_trimeshes(path)
+            if not scene:
+                raise LeafsurfError(f"{path}: no leaves (no UsdGeom.PointInstancer and no "
+                                    "Mesh with triangles)")
+    # (once the stage is read: what a stage does not declare, USD's fallback stands for)
+    if not UsdGeom.StageHasAuthoredMetersPerUnit(stage):
+        print(f"leafsurf: warning: {path} declares no metersPerUnit: USD's fallback, "
+              f"{mpu:g} m (centimetres), is its unit", file=sys.stderr)
+    if not stage.HasAuthoredMetadata(UsdGeom.Tokens.upAxis):
+        print(f"leafsurf: warning: {path} declares no upAxis: USD's fallback, "
+              f"{UsdGeom.GetStageUpAxis(stage)}, is its up", file=sys.stderr)
     return scene, mpu
 
 
 def _cmd_light(args) -> int:
     from .._limits import check_limit
 
-    check_limit("rays", args.rays, what=f"--rays {args.rays}")
     site = None if args.site is None else tuple(args.site)
+    n_dirs = args.sky_n if (args.sky is not None or site is not None) else 1
+    check_limit("rays", args.rays * n_dirs, what=f"--rays {args.rays}"
+                + (f" x --sky-n {args.sky_n} directions" if n_dirs > 1 else ""))
     sun = None if args.sun is None else tuple(args.sun)
     if site is not None and sun is not None:
         raise LeafsurfError("give --site (a day's course) or --sun (one direction), not both")
@@ -183,18 +194,21 @@ def _cmd_light(args) -> int:
     res = intercept(scene, sun=sun, sky=args.sky, sky_n=args.sky_n, rays=args.rays,
                     seed=args.seed, jitter=args.jitter, scatter=args.scatter, optics=optics,
                     engine=args.engine)
-    write_light_csv(_out_path(args.output), res)
-    if args.write_usd is not None:
+    if args.write_usd is not None:           # (first: the stage is what can be refused)
         _write_usd(args, res.relative_absorbed, "relative_absorbed",
                    "absorbed flux per leaf area / horizontal irradiance above the canopy")
+    write_light_csv(_out_path(args.output), res)
     if args.png:
         plot_light(_out_path(args.png), scene, res)
     absorbed = res.absorbed.sum()
     n = len(res.fraction)
     verbs = ("intercepts", "absorbs") if n == 1 else ("intercept", "absorb")
+    # (fractions of the light on the ground area: a low sun also lights an isolated
+    # stand's sides, and the leaves can take more than the ground under them receives)
+    sides = " (more than falls on the ground area: the sun lights the stand's sides)" \
+        if res.total > 1 else ""
     print(f"{args.canopy}: {count(n, 'leaf', 'leaves')} {verbs[0]} {100 * res.total:.1f}% "
-          f"and {verbs[1]} "
-          f"{100 * absorbed:.1f}% of the incident light"
+          f"and {verbs[1]} {100 * absorbed:.1f}% of the light on the ground area{sides}"
           f"{' (with scattering)' if args.scatter else ''} ({res.rays} rays, {res.engine}) "
           f"-> {args.output}")
     return 0
@@ -232,13 +246,13 @@ def _light_day(args, scene, mpu: float, site, optics) -> int:
     finally:
         if bar is not None:
             bar.close()
-    write_day_csv(_out_path(args.output), res)
-    if args.write_usd is not None:
+    if args.write_usd is not None:           # (first: the stage is what can be refused)
         more = () if res.nir_absorbed is None else [
             (res.nir_absorbed, "nir_absorbed", "NIR absorbed over the day, MJ m-2 d-1 of leaf "
              "area")]
         _write_usd(args, res.absorbed, "par_absorbed",
                    "PAR absorbed over the day, mol m-2 d-1 of leaf area", more)
+    write_day_csv(_out_path(args.output), res)
     if args.png:
         plot_light(_out_path(args.png), scene, values=res.absorbed,
                    label="PAR absorbed, mol m$^{-2}$ d$^{-1}$")

@@ -194,37 +194,110 @@ def open_stage(path: str | os.PathLike) -> Usd.Stage:
     return stage
 
 
-def read_usd_meshes(path: str | os.PathLike) -> list[tuple[str, np.ndarray]]:
-    """The world-space triangles of every ``UsdGeom.Mesh`` of a stage.
+# --- reading stages written by any tool ---------------------------------------------------------
+# Readers take a stage at :func:`read_time`, in leafsurf's Z-up frame (:func:`to_z_up`), and
+# refuse, naming the file and the prim, what they cannot read (:func:`mesh_triangles`).
 
-    Polygons with more than 3 vertices are fanned. Each mesh's points are taken at the
-    default time and moved by ``ComputeLocalToWorldTransform``.
+#: row-vector matrix from a Y-up stage's world frame to leafsurf's Z-up one: (x, y, z) ->
+#: (x, -z, y), the inverse of the glTF export's turn
+Y_UP_TO_Z_UP = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]])
+
+
+def read_time(stage: Usd.Stage) -> Usd.TimeCode:
+    """The time a stage is read at: its start time code where it declares a time range (an
+    animation's first frame, as DCC tools write it), else the earliest time (each
+    attribute's first time sample, or its default value)."""
+    if stage.HasAuthoredTimeCodeRange():
+        return Usd.TimeCode(stage.GetStartTimeCode())
+    return Usd.TimeCode.EarliestTime()
+
+
+def to_z_up(stage: Usd.Stage) -> np.ndarray:
+    """(4, 4) row-vector matrix from the stage's world coordinates to Z-up ones: the
+    identity for a Z-up stage, :data:`Y_UP_TO_Z_UP` for a Y-up one."""
+    return Y_UP_TO_Z_UP if UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.y else np.eye(4)
+
+
+def row_matrix(m) -> np.ndarray:
+    """A ``Gf.Matrix4d`` as a (4, 4) array (row-vector convention: p' = [p, 1] @ M)."""
+    return np.array(m, dtype=np.float64).reshape(4, 4)
+
+
+def mesh_triangles(mesh: UsdGeom.Mesh, t: Usd.TimeCode | None = None, path: str = ""
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A mesh's points (n, 3) at time ``t`` (default :func:`read_time`), its polygons fanned
+    into triangles (m, 3) (counter-clockwise: a left-handed mesh's are turned), and the
+    face of each triangle.
+
+    Raises
+    ------
+    leafsurf.FormatError
+        Points, counts and indices that do not make a mesh (missing points, counts that do
+        not add up to the indices, an index past the points): the file ``path`` and the
+        prim named.
+    """
+    from .._errors import FormatError
+
+    t = read_time(mesh.GetPrim().GetStage()) if t is None else t
+    where = f"{path}: {mesh.GetPath()}"
+    raw = mesh.GetPointsAttr().Get(t)
+    counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(t) or [], dtype=np.int64)
+    indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(t) or [], dtype=np.int64)
+    if raw is None or len(raw) == 0:
+        if len(counts):
+            raise FormatError(f"{where}: a Mesh with faces and no points")
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0, np.int64)
+    points = np.asarray(raw, dtype=np.float64).reshape(-1, 3)
+    if np.any(counts < 0) or int(counts.sum()) != len(indices):
+        raise FormatError(f"{where}: faceVertexCounts add up to {int(counts.sum())} "
+                          f"corners, faceVertexIndices has {len(indices)}")
+    if len(indices) and (indices.min() < 0 or indices.max() >= len(points)):
+        bad = int(indices[(indices < 0) | (indices >= len(points))][0])
+        raise FormatError(f"{where}: faceVertexIndices has {bad}, not a point of its "
+                          f"{len(points)}")
+    if not np.isfinite(points).all():
+        raise FormatError(f"{where}: non-finite points (NaN or inf)")
+    if len(counts) and np.all(counts == 3):
+        tris, face = indices.reshape(-1, 3), np.arange(len(counts))
+    else:
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        face = np.repeat(np.arange(len(counts)), np.maximum(counts - 2, 0))
+        k = np.concatenate([np.arange(1, c - 1) for c in counts if c >= 3]) if len(face) else \
+            np.zeros(0, np.int64)
+        s = starts[face]
+        tris = np.column_stack([indices[s], indices[s + k], indices[s + k + 1]])
+    if mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded:
+        tris = tris[:, ::-1]
+    return points, tris.reshape(-1, 3), face
+
+
+def read_usd_meshes(path: str | os.PathLike) -> list[tuple[str, np.ndarray]]:
+    """The world-space triangles of every ``UsdGeom.Mesh`` of a stage, Z-up.
+
+    Polygons with more than 3 vertices are fanned. Each mesh's points are taken at
+    :func:`read_time`, moved by its local-to-world transform and, in a Y-up stage, turned
+    into leafsurf's Z-up frame (:func:`to_z_up`).
 
     Returns
     -------
     list of (str, (m, 3, 3) float)
         Prim path and triangles (corner coordinates), in stage order.
+
+    Raises
+    ------
+    leafsurf.FormatError
+        A mesh that is not one (:func:`mesh_triangles`), naming the file and the prim.
     """
     stage = open_stage(path)
+    t = read_time(stage)
+    cache = UsdGeom.XformCache(t)
+    up = to_z_up(stage)
     out = []
     for prim in stage.Traverse():
         if not prim.IsA(UsdGeom.Mesh):
             continue
-        mesh = UsdGeom.Mesh(prim)
-        points = np.asarray(mesh.GetPointsAttr().Get(), dtype=np.float64).reshape(-1, 3)
-        counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(), dtype=np.int64)
-        indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(), dtype=np.int64)
-        tris = []
-        start = 0
-        for c in counts:
-            face = indices[start:start + c]
-            tris += [(face[0], face[k], face[k + 1]) for k in range(1, c - 1)]
-            start += c
-        tris = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
-        if mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded:
-            tris = tris[:, ::-1]
-        # Gf matrices act on row vectors: p_world = [p, 1] @ M
-        m = np.array(mesh.ComputeLocalToWorldTransform(Usd.TimeCode.Default()), dtype=np.float64)
+        points, tris, _ = mesh_triangles(UsdGeom.Mesh(prim), t, os.fspath(path))
+        m = row_matrix(cache.GetLocalToWorldTransform(prim)) @ up
         world = points @ m[:3, :3] + m[3, :3]
         out.append((str(prim.GetPath()), world[tris]))
     return out
