@@ -449,6 +449,19 @@ def test_plant_files_of_the_same_name_keep_their_own_templates(reference, plants
     assert {day1, day2} <= set(doc["inputs"])
 
 
+def test_species_spelled_otherwise_is_the_libraries_species(reference, plants, tmp_path):
+    """'Mixed' into a library of 'mixed' (the same folder) is that species: its leaves are
+    already stored (nothing refitted, nothing renamed), and a template keeps 'mixed'."""
+    root = _copy_library(reference, tmp_path)
+    before = {p.name: p.read_bytes() for p in (root / "mixed").glob("*.json")}
+    n_templates = len([n for n in before if not n.startswith("_")])     # (not _species.json)
+    report = build_library(plants, root, species="Mixed", workers=0,
+                           metadata_pattern=PATTERN, **FIT)
+    assert report.counts.get("done", 0) == 0 and report.counts["stored"] == n_templates
+    assert {p.name: p.read_bytes() for p in (root / "mixed").glob("*.json")} == before
+    assert Library(root).species() == ["mixed"]
+
+
 def test_options_are_normalized_for_the_key():
     a = normal_options({"accuracy": "1%", "units": "millimetre", "method": "cub"})
     assert a == normal_options({"accuracy": 0.01, "units": "mm", "method": "cub"})

@@ -313,6 +313,16 @@ def test_add_scans_and_rows(tmp_path):
     assert again.names("sugar beet") == names
 
 
+def test_add_scans_under_the_libraries_spelling_of_the_species(tmp_path):
+    lib = Library(tmp_path / "lib")
+    scan = f"{SCAN_DIR}/sugarbeet_ando_2.xyz"
+    add_scans(lib, [scan], "sugar beet", method="lin", accuracy="5%")
+    with pytest.warns(AlreadyStoredWarning, match="already in the library as sugar beet/"):
+        add_scans(lib, [scan], "Sugar Beet", method="lin", accuracy="5%")
+    assert lib.species() == ["sugar beet"] and lib.species_named("SUGAR-beet") == "sugar beet"
+    assert lib.species_named("maize") == "maize"
+
+
 def test_add_scans_checks_the_species_and_the_library_before_fitting(tmp_path):
     """A bad species name or a library that cannot be written is refused before any scan
     is read (the scan here does not exist: fitting first would have said so), and nothing is

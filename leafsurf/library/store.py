@@ -362,6 +362,13 @@ class Library(Mapping):
                 return r / slug / f"{name}.json"
         return self.root / slug / f"{name}.json"
 
+    def species_named(self, species: str) -> str:
+        """The name ``species`` is stored under: that of the library's species with the same
+        folder (:func:`species_slug`) whatever its spelling (``'Tomato'`` is a library's
+        ``'tomato'``), else ``species`` itself."""
+        d = self._species_dirs().get(species_slug(species))
+        return species if d is None else self._species_name(d)
+
     # ------------------------------------------------------------------ reading
     def species(self) -> list[str]:
         """The species names, sorted by slug."""
@@ -1188,6 +1195,7 @@ def add_scans(lib: "Library | str | os.PathLike", paths: Iterable[str | os.PathL
     check_choice(errors, "errors", ("raise", "skip"))
     species_slug(species)
     lib = _open_for_adding(lib)
+    species = lib.species_named(species)      # ('Soybean' into a library's 'soybean': that)
     paths = list(paths)
     keys = [scan_key(p, options) for p in paths]
     stored = _stored_scan_keys(lib, species) if lib.root.is_dir() else {}
