@@ -141,7 +141,7 @@ def _cmd_fit(args) -> int:
                   "(smoothed more there)")
         print(f"  vertical error over the raw points: max {s['max_error']:.4g}, RMS "
               f"{s['rms_error']:.4g}, 99th percentile {s['p99_error']:.4g}{u}"
-              + (f"; max against the denoised surface {s['max_error_denoised']:.4g}"
+              + (f"; max against the denoised surface {s['max_error_denoised']:.4g}{u}"
                  if "max_error_denoised" in s else ""))
         print(f"  3D distance to the surface: RMS {s['rms_3d']:.4g}{u} "
               f"({s['rms_3d_over_spacing']:.2f} x the median point spacing)")
