@@ -21,7 +21,7 @@ from leafsurf.export import (SceneItem, UnsupportedFormatError, _atomic_path, sa
                              unique_names, write, writers)
 from leafsurf.export.geom import PLANTGL_KEYWORDS, read_geom, write_geom
 from leafsurf.export.mesh import Z_UP_TO_Y_UP, write_mesh
-from leafsurf.export.usd import meters_per_unit, read_usd_meshes, write_usd
+from leafsurf.export.usd import meters_per_unit, read_usd_meshes, read_usd_trimeshes, write_usd
 from common import SHARED_DIR
 
 EXAMPLES = SHARED_DIR / "plantgl-formats" / "geom-examples"
@@ -299,8 +299,16 @@ def test_usd_options_checked(tmp_path, leaf):
     with pytest.raises(ValueError, match="meters_per_unit"):
         write_usd(tmp_path / "x.usda", leaf, meters_per_unit=-1.0)
     path = write_usd(tmp_path / "y.usda", leaf, up_axis="Y")
-    assert UsdGeom.GetStageUpAxis(Usd.Stage.Open(str(path))) == UsdGeom.Tokens.y
+    stage = Usd.Stage.Open(str(path))
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.y
     assert compliance_errors(path) == []
+    # the geometry is turned Y-up (z along +y), and reads back Z-up as it was
+    (mesh,) = [UsdGeom.Mesh(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+    pts = np.asarray(mesh.GetPointsAttr().Get(), float)
+    np.testing.assert_allclose(pts, leaf.vertices @ np.array([[1, 0, 0], [0, 0, -1],
+                                                              [0, 1, 0]]), atol=1e-5)
+    (back,) = read_usd_trimeshes(path)
+    np.testing.assert_allclose(back.triangles, leaf.triangles, atol=1e-5)
 
 
 # --- trimesh formats ---------------------------------------------------------------------------

@@ -130,8 +130,9 @@ def write_usd(path: str | os.PathLike, items: Items, *,
     meters_per_unit : float, str or None
         Size of one scene unit in metres, or a unit name for :func:`meters_per_unit`.
     up_axis : {'Z', 'Y'}
-        Declared in the stage metadata only; the geometry is written as given (leafsurf's
-        frames are Z-up).
+        The stage's up axis. leafsurf's frames are Z-up: for 'Y' the points and normals are
+        turned into Y-up, (x, y, z) -> (x, z, -y) (as the glTF export does), so that a leaf
+        lying flat lies flat in a Y-up application and reads back as it was.
     root_name : str
         Name of the root Xform, the stage's defaultPrim.
 
@@ -147,6 +148,10 @@ def write_usd(path: str | os.PathLike, items: Items, *,
         raise ValueError(f"meters_per_unit: expected a positive number, got {meters_per_unit!r}")
     items = as_items(items)
     arrays = [mesh_arrays(it.mesh, f"items[{i}].mesh") for i, it in enumerate(items)]
+    if up_axis == "Y":
+        from .mesh import _y_up
+
+        arrays = [_y_up(a) for a in arrays]
     stage, root = _new_stage(mpu=mpu, up_axis=up_axis, root_name=sanitize_name(root_name))
     for item, name, arr in zip(items, unique_names(it.name for it in items), arrays):
         mesh = _define_mesh(stage, root.GetPath().AppendChild(name), arr, item.color)
