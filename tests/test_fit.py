@@ -501,3 +501,41 @@ def test_a_units_that_is_no_length_unit_is_refused_before_the_work(bad):
 
 def _fit_units(units):
     return fit_leaf(scan_path("soybean_ando_4"), units=units, accuracy="5%", rule="max").units
+
+
+# --------------------------------------------------------------------------- the fit as an object
+@pytest.mark.parametrize("method", ["lin", "cub"])
+def test_mesh_is_its_own_and_says_its_units(method, tmp_path):
+    """fit.mesh()'s arrays are new (editing them leaves the fit), it carries the fit's units
+    (which export.write then declares: a mm leaf was written as metres), and an unknown
+    frame is refused."""
+    from pxr import Usd, UsdGeom
+
+    from leafsurf.export import write
+
+    fit = fit_leaf(scan_path("soybean_ando_1"), method=method, accuracy="5%", units="mm")
+    vertices, triangles = fit.vertices.copy(), fit.triangles.copy()
+    for frame in ("scan", "local"):
+        mesh = fit.mesh(frame=frame)
+        assert mesh.metadata["leafsurf"]["units"] == "mm"
+        mesh.vertices[:, 2] += 10
+        mesh.faces[:] = mesh.faces[:, ::-1]
+    np.testing.assert_array_equal(fit.vertices, vertices)
+    np.testing.assert_array_equal(fit.triangles, triangles)
+    write(tmp_path / "fit.usda", fit.mesh())
+    stage = Usd.Stage.Open(str(tmp_path / "fit.usda"))
+    assert UsdGeom.GetStageMetersPerUnit(stage) == pytest.approx(0.001)
+    with pytest.raises(ValueError, match="frame: 'bogus' is not one of"):
+        fit.mesh(frame="bogus")
+
+
+def test_fit_pickles_after_it_was_evaluated():
+    """An evaluated fit (its point-location structure built) still pickles, for a worker
+    process, and the copy evaluates the same."""
+    import pickle
+
+    fit = fit_leaf(scan_path("soybean_ando_1"), method="cub", accuracy="5%")
+    q = fit.data[:50, :2]
+    z = fit(q)
+    again = pickle.loads(pickle.dumps(fit))
+    np.testing.assert_array_equal(again(q), z)

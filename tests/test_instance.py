@@ -321,3 +321,31 @@ def test_options_checked_whatever_the_bend_and_sizes_limited(templates, monkeypa
     monkeypatch.setenv("LEAFSURF_LIMIT_LEAF_SIZE", "nan")
     with pytest.raises(LimitError, match="LEAFSURF_LIMIT_LEAF_SIZE: expected a positive"):
         instance(t, 10.0)
+
+
+def test_shared_mesh_metadata_is_read_only_and_options_checked_before_the_cache(templates):
+    """The cached mesh's metadata can't be changed under the other leaves using it (a units
+    edit changed every later leaf's), a copy's can; a value is refused whatever is cached
+    (resolution 2.7 was taken as a cached 2); the template still pickles once used."""
+    import pickle
+
+    t = templates["soy_cub"]
+    m = instance(t, 12.0, bend=40, resolution=2)
+    with pytest.raises(SharedMeshError, match="metadata"):
+        m.metadata["leafsurf"]["units"] = "m"
+    with pytest.raises(SharedMeshError, match="metadata"):
+        m.metadata = {}
+    c = m.copy()
+    c.metadata["leafsurf"]["units"] = "m"
+    assert instance(t, 12.0, bend=40, resolution=2).metadata["leafsurf"]["units"] == t.units
+    assert to_turtle_frame(m).metadata["leafsurf"]["frame"] == "turtle"
+    for kw, match in ((dict(resolution=2.7), "resolution: expected an integer >= 1"),
+                      (dict(resolution=True), "resolution: expected an integer >= 1"),
+                      (dict(bend="40"), "bend: expected a number")):
+        with pytest.raises(ValueError, match=match):
+            instance(t, 12.0, **{"bend": 40, "resolution": 2, **kw})
+    for bad in (None, "abc", np.array([12.0]), True):
+        with pytest.raises(ValueError, match="length: expected a number"):
+            instance(t, bad)
+    assert len(pickle.loads(pickle.dumps(t)).mesh().faces) == len(t.mesh().faces)
+

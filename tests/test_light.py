@@ -136,6 +136,8 @@ def test_engines_agree(sun):
 def test_bad_options():
     with pytest.raises(ValueError, match="exactly one"):
         intercept(square(), sun=(90, 0), sky="uoc")
+    with pytest.raises(ValueError, match="exactly one"):
+        intercept(square())
     # the rays limit is on all the rays, the sky's directions together (before the sky
     # of 10^8 directions is made)
     with pytest.raises(LimitError, match=r"rays: 1 per direction x 100000000 direction"):

@@ -82,6 +82,21 @@ def test_examples_lpy_and_python_describe_the_same_plant(name):
         assert x.params == y.params
 
 
+def test_build_canopy_takes_a_library_directory_and_checks_its_counts():
+    from leafsurf.library.store import bundled_library_path
+
+    c = build_canopy(EXAMPLES / "soybean_shoot.py", plants=1, age=3,
+                     library=str(bundled_library_path()))
+    assert len(c) == 3 and set(c.species) == {"soybean"}
+    for kw, match in ((dict(plants=2.5), "plants: expected an integer >= 1, got 2.5"),
+                      (dict(plants=0), "plants: expected an integer >= 1, got 0"),
+                      (dict(plants=2, rows=1.5), "rows: expected an integer >= 1")):
+        with pytest.raises(ValueError, match=match):
+            build_canopy(EXAMPLES / "soybean_shoot.py", age=3, **kw)
+    with pytest.raises(TypeError, match="library: expected a Library or a library's dir"):
+        build_canopy(EXAMPLES / "soybean_shoot.py", plants=1, age=3, library=5)
+
+
 def test_lpy_model_code_runs_once_per_derivation(tmp_path, capsys):
     """Reading a .lpy model for its names is its first derivation's reading: a model that
     prints prints once for a canopy at its own age; a later or other-age derivation reads

@@ -529,6 +529,8 @@ def _check_rays(rays, sun, sky, sky_n) -> None:
     for name, value in (("rays", rays), ("sky_n", sky_n)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
             raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
+    if (sun is None) == (sky is None):
+        return                                 # (refused by _directions, which says why)
     if sun is not None:
         n_dirs = 1
     elif isinstance(sky, str):

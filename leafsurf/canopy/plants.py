@@ -586,8 +586,10 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
         Default: the model's own (:meth:`PlantModel.age`: an ``.lpy``'s ``extern(AGE=...)``
         default or its ``derivation length:``, a ``.py``'s ``lsystem(age=...)`` default,
         else :data:`DEFAULT_AGE`).
-    library : Library, optional
-        Where the species' templates come from (default: the bundled library).
+    library : Library or path, optional
+        Where the species' templates come from (a :class:`~leafsurf.library.store.Library`
+        or its directory; default :meth:`Library.default`: the per-user library, searching
+        the bundled one).
     resolution : int
         Refinement of CUB templates' triangles in the leaf meshes.
     bend_step : float
@@ -626,6 +628,11 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
     from .._errors import option_hint
     from .._limits import check_limit, check_memory
 
+    from .._validate import check_count
+
+    plants = check_count(plants, "plants")
+    if rows is not None:
+        rows = check_count(rows, "rows")
     asked = option_hint("plants", str(plants))
     check_limit("plants", plants, what=asked)
     if rows is not None and rows > plants:
@@ -634,7 +641,15 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
     if not isinstance(model, PlantModel):
         model = load_model(model)
     age = model.age(age)
-    lib = Library.default() if library is None else library
+    if library is None:
+        lib = Library.default()
+    elif isinstance(library, Library):
+        lib = library
+    elif isinstance(library, (str, os.PathLike)):
+        lib = Library(library, create=False)
+    else:
+        raise TypeError(f"library: expected a Library or a library's directory, got "
+                        f"{type(library).__name__}")
     templates = lib[model.species]
     per_m = 1.0 / model.meters_per_unit
     pos, rot = layout(plants, rows=rows, spacing=spacing * per_m,

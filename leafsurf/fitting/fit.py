@@ -314,8 +314,10 @@ class LeafFit:
         off a margin of the outline up to about a point spacing wide (the initial points
         are the outline simplified to that tolerance) and outer points the reduction left
         out. There the height is that of the nearest point of the triangulation's boundary:
-        where the fit's error statistics measure those scan points. NaN outside the outline
-        (:attr:`outline`).
+        where the fit's error statistics measure those scan points. NaN outside both the
+        outline (:attr:`outline`) and the triangulation (which, where it spans a concave
+        stretch of the margin, reaches up to about a point spacing beyond the outline: there
+        the height is the surface's own).
         """
         from .approximate import locate_points
         from .interpolate import _query_arrays
@@ -328,8 +330,9 @@ class LeafFit:
             import shapely
 
             polygon, tolerance = self._outline_polygon
-            miss = miss[shapely.dwithin(polygon, shapely.points(xs[miss], ys[miss]),
-                                        tolerance)]
+            with np.errstate(invalid="ignore"):            # (NaN queries: not within)
+                miss = miss[shapely.dwithin(polygon, shapely.points(xs[miss], ys[miss]),
+                                            tolerance)]
         if len(miss):
             tri, at, _ = locate_points(np.column_stack([xs[miss], ys[miss]]), surface.points,
                                        surface.triangles, surface.neighbors)
@@ -375,20 +378,27 @@ class LeafFit:
         LIN: the reduced triangulation itself (in a midrib frame its corners mapped to the
         scan, flat between them: give a ``resolution`` to follow the bend). CUB: each
         triangle subdivided ``resolution`` times per edge (default 4) and the cubic
-        evaluated at the new vertices.
+        evaluated at the new vertices. The mesh's arrays are its own (editing them leaves
+        the fit as it is); ``mesh.metadata['leafsurf']['units']`` is the fit's units (what
+        :func:`leafsurf.export.write` declares by default).
         """
         import trimesh
 
-        return trimesh.Trimesh(*self.mesh_arrays(resolution=resolution, frame=frame),
+        mesh = trimesh.Trimesh(*self.mesh_arrays(resolution=resolution, frame=frame),
                                process=False)
+        mesh.metadata["leafsurf"] = {"units": self.units, "frame": frame,
+                                     "source": self.source}
+        return mesh
 
     def mesh_arrays(self, *, resolution: int | None = None,
                     frame: str = "scan") -> tuple[np.ndarray, np.ndarray]:
-        """The vertices (v, 3) and triangles (m, 3) of :meth:`mesh`, without trimesh."""
+        """The vertices (v, 3) and triangles (m, 3) of :meth:`mesh`, without trimesh (new
+        arrays: not the fit's own)."""
+        check_choice(frame, "frame", ("scan", "local"))
         resolution = check_resolution(resolution)
-        to = self.to_scan if frame == "scan" else (lambda p: np.asarray(p, float))
+        to = self.to_scan if frame == "scan" else (lambda p: np.array(p, float))
         if self.method == "lin" and resolution is None:
-            return to(self.vertices), self.triangles
+            return to(self.vertices), self.triangles.copy()
         r = 4 if resolution is None else resolution
         pts, tris, tri_of = subdivide(self.vertices[:, :2], self.triangles, r)
         h = self.surface._eval(tri_of, pts[:, 0].copy(), pts[:, 1].copy())

@@ -177,6 +177,13 @@ class _TriangulatedSurface:
                 raise ValueError(f"neighbors: entries must lie in [-1, {m})")
             self.neighbors = np.ascontiguousarray(nb)
 
+    def __getstate__(self) -> dict:
+        """Pickled without the point-location structure (matplotlib's trapezoid map, not
+        picklable): it is built again at the first query."""
+        state = self.__dict__.copy()
+        state.pop("_trifinder", None)
+        return state
+
     @cached_property
     def _trifinder(self):
         try:

@@ -170,6 +170,28 @@ def _frozen_method(name: str):
     return method
 
 
+class _SharedDict(dict):
+    """A shared mesh's ``metadata`` (and its ``'leafsurf'`` entry): read as a dict, any change
+    refused with :class:`SharedMeshError`; copied (``copy.deepcopy``, pickling) as a plain
+    dict, so that ``mesh.copy()`` has metadata of its own."""
+
+    def _refuse(self, *args, **kwargs):
+        raise SharedMeshError("this mesh is shared by leafsurf's instance cache: changing its "
+                              "metadata would change every leaf using it; call .copy() first "
+                              "(or instance(..., copy=True))")
+
+    __setitem__ = __delitem__ = __ior__ = _refuse
+    update = pop = popitem = clear = setdefault = _refuse
+
+    def __deepcopy__(self, memo) -> dict:
+        import copy
+
+        return {k: copy.deepcopy(v, memo) for k, v in self.items()}
+
+    def __reduce__(self):
+        return dict, (dict(self),)
+
+
 class SharedLeafMesh(trimesh.Trimesh):
     """A read-only ``trimesh.Trimesh`` shared through the instance cache.
 
@@ -181,6 +203,7 @@ class SharedLeafMesh(trimesh.Trimesh):
 
     vertices = _frozen_setter("vertices")
     faces = _frozen_setter("faces")
+    # (metadata: a _SharedDict once frozen, and not to be replaced)
     vertex_normals = _frozen_setter("vertex_normals")
     face_normals = _frozen_setter("face_normals")
     visual = _frozen_setter("visual")
@@ -195,8 +218,15 @@ class SharedLeafMesh(trimesh.Trimesh):
         for arr in (self.vertices, self.faces, self.vertex_normals, self.face_normals,
                     self.visual.uv):
             arr.flags.writeable = False
+        self.metadata = _SharedDict({k: _SharedDict(v) if isinstance(v, dict) else v
+                                     for k, v in self.metadata.items()})
         self.__dict__["_leafsurf_frozen"] = True
         return self
+
+    def __setattr__(self, name: str, value) -> None:
+        if name == "metadata" and self.__dict__.get("_leafsurf_frozen", False):
+            _SharedDict._refuse(None)
+        super().__setattr__(name, value)
 
 
 # ---------------------------------------------------------------------------- small helpers
@@ -549,6 +579,19 @@ def _r(x) -> float:
     return float(f"{float(x):.9g}")
 
 
+def _number(value, name: str) -> float:
+    """``value`` (a real number, also numpy's, 0-d) as a float, or :class:`OptionError`
+    naming ``name``."""
+    from .._errors import OptionError
+
+    if isinstance(value, (bool, np.bool_, str, bytes)) or np.ndim(value) != 0:
+        raise OptionError(f"{name}: expected a number, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise OptionError(f"{name}: expected a number, got {value!r}") from None
+
+
 def _profile_key(p):
     if isinstance(p, str):
         return p
@@ -635,6 +678,14 @@ def instance(template, length: float = 1.0, *, width: float | None = None,
     >>> from leafsurf.library.instance import to_turtle_frame
     >>> local = to_turtle_frame(m)                                  # doctest: +SKIP
     """
+    # (checked before the cache key: a value the cache would round to a cached one, 2.7
+    # for a cached resolution 2, must be refused as the build refuses it)
+    resolution = check_resolution(resolution)
+    length, bend, twist, curl = (_number(v, name) for v, name in (
+        (length, "length"), (bend, "bend"), (twist, "twist"), (curl, "curl")))
+    width = None if width is None else _number(width, "width")
+    if not isinstance(bending, str):
+        bending = _number(bending, "bending")
     key = (_r(length), None if width is None else _r(width), _r(bend),
            _profile_key(bend_profile),
            bending if isinstance(bending, str) else ("factor", _r(bending)),
@@ -736,4 +787,7 @@ def to_turtle_frame(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     m = np.eye(4)
     m[:3, :3] = TEMPLATE_TO_SURFACE
     out.apply_transform(m)
+    info = out.metadata.get("leafsurf")
+    if isinstance(info, dict):
+        out.metadata["leafsurf"] = {**info, "frame": "turtle"}
     return out
