@@ -199,10 +199,22 @@ def test_load_malformed_and_missing(tmp_path, fit_dict):
     ({"triangles": [[0, 1, 10 ** 6]]}, "triangles index vertices outside 0"),
     ({"method": "cub", "gradients": None}, r"a CUB fit needs gradients of shape \("),
     ({"n_initial": 1}, "n_initial 1 is not in 3"),
+    ({"units": "furlong"}, "units 'furlong' is not a length unit"),
+    ("null vertex", r"non-finite \(null, NaN or inf\) vertex coordinates"),
+    ("short axes", r"frame: axes of shape \(1, 3\), expected a finite 3 x 3 matrix"),
+    ("skew axes", "frame: axes are not orthonormal"),
 ])
 def test_a_fit_file_that_contradicts_itself_fails_when_read(tmp_path, fit_dict, change,
                                                             message):
     """Not later, at the first evaluation, with a message about arrays."""
+    if isinstance(change, str):
+        d = json.loads(json.dumps(fit_dict))
+        if change == "null vertex":
+            d["vertices"][0][2] = None
+        else:
+            d["frame"]["axes"] = ([[1, 0, 0]] if change == "short axes"
+                                  else [[1, 0, 0], [1, 1, 0], [0, 0, 1]])
+        change = d
     with pytest.raises(FormatError, match=f"f.json: malformed fit file: {message}"):
         load_fit(_write(tmp_path, {**fit_dict, **change}))
 
@@ -539,3 +551,9 @@ def test_fit_pickles_after_it_was_evaluated():
     z = fit(q)
     again = pickle.loads(pickle.dumps(fit))
     np.testing.assert_array_equal(again(q), z)
+
+
+def test_progress_must_be_callable():
+    with pytest.raises(OptionError, match="progress: expected a callable"):
+        fit_leaf(scan_path("soybean_ando_1"), accuracy="5%", progress=5)
+

@@ -431,6 +431,8 @@ def test_template_from_fit_needs_a_species_name():
     for bad in (None, "!!!", ""):
         with pytest.raises(ValueError, match="species"):
             template_from_fit(fit, species=bad)
+    with pytest.raises(TypeError, match="fit: expected a LeafFit"):
+        template_from_fit("leaf.fit.json", species="soybean")
 
 
 def test_template_from_a_fit_file_says_what_it_needs(tmp_path):

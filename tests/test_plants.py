@@ -95,6 +95,13 @@ def test_build_canopy_takes_a_library_directory_and_checks_its_counts():
             build_canopy(EXAMPLES / "soybean_shoot.py", age=3, **kw)
     with pytest.raises(TypeError, match="library: expected a Library or a library's dir"):
         build_canopy(EXAMPLES / "soybean_shoot.py", plants=1, age=3, library=5)
+    with pytest.raises(ValueError, match="age: expected an integer >= 0, got 2.5"):
+        grow(EXAMPLES / "soybean_shoot.py", 2.5)
+    from leafsurf.canopy.scene import layout
+
+    for bad in (float("nan"), float("inf"), 0.0):
+        with pytest.raises(ValueError, match="spacing: expected a finite distance > 0"):
+            layout(4, spacing=bad)
 
 
 def test_lpy_model_code_runs_once_per_derivation(tmp_path, capsys):

@@ -427,6 +427,11 @@ def test_not_plain_text_says_what_it_is(tmp_path, encode, fragment):
         read_scan(path)
 
 
+def test_sample_name_in_python_says_where_samples_are():
+    with pytest.raises(ScanReadError, match=r"in Python it is leafsurf.data.sample_scan\(NAME\)"):
+        read_scan("sample:soybean_ando_1")
+
+
 def test_missing_file_and_directory(tmp_path):
     with pytest.raises(ScanReadError, match="no such file") as err:
         read_scan(tmp_path / "nope.xyz")

@@ -99,7 +99,9 @@ class PlantModel:
         :data:`DEFAULT_AGE`) when it is None."""
         if age is None:
             return DEFAULT_AGE if self.default_age is None else int(self.default_age)
-        return int(age)
+        from .._validate import check_count
+
+        return check_count(age, "age", minimum=0)
 
 
 #: the age of a model that declares none (no ``extern(AGE=...)``, no default of ``age``)

@@ -476,6 +476,21 @@ def _inconsistency(fit: LeafFit) -> str | None:
     n = len(fit.vertices)
     if fit.method not in METHODS:
         return f"method {fit.method!r} is not one of {', '.join(METHODS)}"
+    if fit.vertices.ndim != 2 or fit.vertices.shape[1] != 3:
+        return f"vertices of shape {fit.vertices.shape}, expected (n, 3)"
+    if not np.isfinite(fit.vertices).all():
+        return "non-finite (null, NaN or inf) vertex coordinates"
+    if fit.gradients is not None and not np.isfinite(fit.gradients).all():
+        return "non-finite (null, NaN or inf) gradients"
+    if isinstance(fit.frame, PlaneFrame):
+        why = _plane_frame_inconsistency(fit.frame)
+        if why:
+            return f"frame: {why}"
+    if fit.units is not None:
+        from ..units import UNITS, unit_key
+
+        if unit_key(fit.units) not in UNITS:
+            return f"units {fit.units!r} is not a length unit leafsurf knows"
     if len(fit.triangles) == 0:
         return "no triangles"
     if fit.triangles.min() < 0 or fit.triangles.max() >= n:
@@ -486,6 +501,19 @@ def _inconsistency(fit: LeafFit) -> str | None:
         return f"vertex_source_index has {len(fit.vertex_source_index)} rows for {n} vertices"
     if not 3 <= fit.n_initial <= n:
         return f"n_initial {fit.n_initial} is not in 3..{n}"
+    return None
+
+
+def _plane_frame_inconsistency(frame: PlaneFrame) -> str | None:
+    """What makes a plane frame read from a file unusable: an origin that is not 3 finite
+    numbers, axes that are not an orthonormal 3 x 3 matrix (to 1e-6)."""
+    origin, axes = np.asarray(frame.origin, float), np.asarray(frame.axes, float)
+    if origin.shape != (3,) or not np.isfinite(origin).all():
+        return f"origin of shape {origin.shape}, expected 3 finite numbers"
+    if axes.shape != (3, 3) or not np.isfinite(axes).all():
+        return f"axes of shape {axes.shape}, expected a finite 3 x 3 matrix"
+    if not np.allclose(axes @ axes.T, np.eye(3), atol=1e-6):
+        return "axes are not orthonormal"
     return None
 
 
@@ -660,6 +688,9 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     if max_points is not None:
         max_points = check_count(max_points, "max_points")
     gradient_neighbors = check_count(gradient_neighbors, "gradient_neighbors", minimum=6)
+    if progress is not None and not callable(progress):
+        raise OptionError(f"progress: expected a callable progress(n_points, max_error) or "
+                          f"None, got {progress!r}")
     if approximate is None:
         approximate = rule != "max"
     if compact is None:

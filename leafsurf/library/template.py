@@ -43,7 +43,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .._atomic import atomic_write, check_document, read_json
+from .._atomic import atomic_write, check_document, finite_json, read_json
 from .._errors import FittingError, FormatError
 from .._validate import check_resolution
 
@@ -373,7 +373,7 @@ class LeafTemplate:
     def save(self, path: str | os.PathLike) -> None:
         """Write the template file (JSON), atomically."""
         with atomic_write(path, "w") as fh:
-            json.dump(self.to_dict(), fh)
+            json.dump(finite_json(self.to_dict()), fh, allow_nan=False)    # NaN -> null
 
 
 def _linear_control(z: np.ndarray) -> np.ndarray:
@@ -632,6 +632,10 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
     from .._errors import OptionError
     from .._validate import check_choice
 
+    from ..fitting.fit import LeafFit
+
+    if not isinstance(fit, LeafFit):
+        raise TypeError(f"fit: expected a LeafFit (from fit_leaf), got {type(fit).__name__}")
     if not isinstance(species, str):
         raise OptionError(f"species: expected the species' name (a str), got {species!r}")
     try:

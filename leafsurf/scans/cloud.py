@@ -859,6 +859,9 @@ def _format_for(path: str, format: str | None, table: dict) -> Callable:
         listed = ", ".join(sorted(table))
         if table is WRITERS:
             raise OptionError(f"path: cannot write scans with {what}; writable: {listed}")
+        if str(path).startswith("sample:"):
+            raise ScanReadError("'sample:NAME' names a bundled scan on the command line; in "
+                                "Python it is leafsurf.data.sample_scan(NAME)", path)
         raise ScanReadError(f"unknown scan format ({what}); supported: {listed}", path)
     return table[ext]
 
