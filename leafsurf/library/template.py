@@ -631,7 +631,6 @@ def template_from_fit(fit, *, species: str, license: str | None = None,
     """
     from .._errors import OptionError
     from .._validate import check_choice
-
     from ..fitting.fit import LeafFit
 
     if not isinstance(fit, LeafFit):
