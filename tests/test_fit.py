@@ -557,3 +557,20 @@ def test_progress_must_be_callable():
     with pytest.raises(OptionError, match="progress: expected a callable"):
         fit_leaf(scan_path("soybean_ando_1"), accuracy="5%", progress=5)
 
+
+
+def test_array_scans_take_columns_and_refuse_what_they_cannot_use():
+    """columns= picks x, y, z out of a wider array (it was ignored); complex points and a
+    base of the wrong shape are refused by name, whatever the frame."""
+    points = read_scan(scan_path("soybean_ando_4")).points
+    wide = np.column_stack([np.arange(len(points)), points])
+    a = fit_leaf(points, accuracy="5%", **SEED)
+    b = fit_leaf(wide, columns=[1, 2, 3], accuracy="5%", **SEED)
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+    for bad in ([0, 1], [1, 2, 9], "1,2,3"):
+        with pytest.raises(OptionError, match="columns: expected three 0-based column"):
+            fit_leaf(wide, columns=bad, accuracy="5%")
+    with pytest.raises(OptionError, match="scan: complex-valued points"):
+        fit_leaf(points.astype(complex), accuracy="5%")
+    with pytest.raises(ValueError, match=r"base: expected shape \(3\)"):
+        fit_leaf(points, accuracy="5%", base=[1, 2])

@@ -688,6 +688,10 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     if max_points is not None:
         max_points = check_count(max_points, "max_points")
     gradient_neighbors = check_count(gradient_neighbors, "gradient_neighbors", minimum=6)
+    if base is not None:                  # (checked whatever the frame: not only when used)
+        from .midrib import _parse_base
+
+        _parse_base(base)
     if progress is not None and not callable(progress):
         raise OptionError(f"progress: expected a callable progress(n_points, max_error) or "
                           f"None, got {progress!r}")
@@ -1066,9 +1070,26 @@ def _as_cloud(scan, *, units, columns) -> PointCloud:
         cloud = scan if units is None else PointCloud(scan.points, units, scan.source,
                                                       scan.columns)
     else:
-        cloud = PointCloud(np.asarray(scan, float), units)
+        if np.iscomplexobj(scan):
+            raise OptionError("scan: complex-valued points; give real (x, y, z) coordinates")
+        points = np.asarray(scan, float)
+        if columns is not None:
+            points = _array_columns(points, columns)
+        cloud = PointCloud(points, units)
     check_scan_points(cloud.points, cloud.source)
     return cloud
+
+
+def _array_columns(points: np.ndarray, columns) -> np.ndarray:
+    """The x, y, z ``columns`` (three 0-based indices) of an (n, k) array of points."""
+    cols = list(columns) if not isinstance(columns, str) else None
+    if (cols is None or len(cols) != 3 or points.ndim != 2
+            or not all(isinstance(c, (int, np.integer)) and not isinstance(c, bool)
+                       and 0 <= c < points.shape[1] for c in cols)):
+        k = points.shape[1] if points.ndim == 2 else 0
+        raise OptionError(f"columns: expected three 0-based column numbers below {k} (the "
+                          f"array's columns), got {columns!r}")
+    return points[:, cols]
 
 
 def _choose_frame(points: np.ndarray, frame: str, base, neighbours=None):
