@@ -55,6 +55,17 @@ def check_positive(value, name: str) -> float:
     return v
 
 
+def check_number(value, name: str) -> float:
+    """``value`` (a real number, numpy's too, 0-d; not a bool or string) as a float, or
+    OptionError naming ``name``."""
+    if isinstance(value, (bool, np.bool_, str, bytes)) or np.ndim(value) != 0:
+        raise OptionError(f"{name}: expected a number, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise OptionError(f"{name}: expected a number, got {value!r}") from None
+
+
 def check_count(value, name: str, *, minimum: int = 1) -> int:
     """``value`` as an int >= ``minimum``: an integer (numpy's too), not a bool, float or
     string; else OptionError naming ``name``."""

@@ -16,7 +16,7 @@ import pytest
 
 from common import (FOLDED_SCANS, HEIGHT_FIELD_SCANS, default_fit, leaf_in_3d,
                     random_rotation, scan_path)
-from leafsurf import FittingError, FormatError, OptionError, read_scan
+from leafsurf import FittingError, FormatError, LeafsurfError, OptionError, read_scan
 from leafsurf.fitting.fit import FIT_VERSION, LeafFit, fit_leaf, load_fit, merge_duplicates, parse_accuracy
 
 
@@ -567,9 +567,12 @@ def test_array_scans_take_columns_and_refuse_what_they_cannot_use():
     a = fit_leaf(points, accuracy="5%", **SEED)
     b = fit_leaf(wide, columns=[1, 2, 3], accuracy="5%", **SEED)
     np.testing.assert_array_equal(a.vertices, b.vertices)
-    for bad in ([0, 1], [1, 2, 9], "1,2,3"):
-        with pytest.raises(OptionError, match="columns: expected three 0-based column"):
+    for bad in ([0, 1], [1, 1, 2], "1,2,3"):
+        with pytest.raises(OptionError, match="columns: expected 3 distinct non-negative"):
             fit_leaf(wide, columns=bad, accuracy="5%")
+    with pytest.raises(LeafsurfError, match=r"asks for column 9 \(0-based\) but there are "
+                       r"only 4 column"):
+        fit_leaf(wide, columns=[1, 2, 9], accuracy="5%")
     with pytest.raises(OptionError, match="scan: complex-valued points"):
         fit_leaf(points.astype(complex), accuracy="5%")
     with pytest.raises(ValueError, match=r"base: expected shape \(3\)"):

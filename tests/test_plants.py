@@ -100,7 +100,7 @@ def test_build_canopy_takes_a_library_directory_and_checks_its_counts():
     from leafsurf.canopy.scene import layout
 
     for bad in (float("nan"), float("inf"), 0.0):
-        with pytest.raises(ValueError, match="spacing: expected a finite distance > 0"):
+        with pytest.raises(ValueError, match="spacing: expected a positive finite number"):
             layout(4, spacing=bad)
 
 

@@ -51,6 +51,7 @@ import trimesh
 
 from .._atomic import atomic_write
 from .._validate import check_array, check_choice
+from ..export import leaf_info
 
 __all__ = [
     "LightResult",
@@ -157,7 +158,7 @@ def _scene(obj, *, stems: bool = True) -> _Scene:
     tris = np.concatenate([np.asarray(m.triangles, dtype=float) for m in meshes])
     leaf = np.repeat(np.arange(len(meshes)), [len(m.faces) for m in meshes])
     n = len(meshes)
-    species = [(m.metadata.get("leafsurf") or {}).get("species") or "" for m in meshes]
+    species = [leaf_info(m, "species") or "" for m in meshes]
     labels = {"plant_id": np.zeros(n, np.int64), "leaf_id": np.arange(n), "rank": np.arange(n),
               "species": np.asarray(species, dtype=str)}
     return _Scene(tris, leaf, n, labels)

@@ -37,7 +37,7 @@ from typing import Any, Callable, NamedTuple, Sequence
 import numpy as np
 import trimesh
 
-from .._validate import check_array
+from .._validate import check_array, check_positive
 
 __all__ = [
     "Canopy",
@@ -545,9 +545,9 @@ def layout(n_plants: int, *, rows: int | None = None, spacing: float = 1.0,
             pos = np.column_stack([pos, np.zeros(len(pos))])
         pos = check_array(pos, "positions", (n, 3))
     else:
-        for name, value in (("spacing", spacing), ("row_spacing", row_spacing)):
-            if value is not None and not (np.isfinite(float(value)) and float(value) > 0):
-                raise ValueError(f"{name}: expected a finite distance > 0, got {value!r}")
+        spacing = check_positive(spacing, "spacing")
+        if row_spacing is not None:
+            row_spacing = check_positive(row_spacing, "row_spacing")
         dy = spacing if row_spacing is None else float(row_spacing)
         n_rows = int(np.ceil(np.sqrt(n))) if rows is None else int(rows)
         if n_rows < 1:

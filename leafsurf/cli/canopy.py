@@ -119,7 +119,9 @@ def _species(scene) -> list[str]:
     elif hasattr(scene, "labels"):
         values = scene.labels["species"]
     else:                                   # one leaf per mesh: the species it records
-        values = [(m.metadata.get("leafsurf") or {}).get("species") or "" for m in scene]
+        from ..export import leaf_info
+
+        values = [leaf_info(m, "species") or "" for m in scene]
     return sorted(set(np.asarray(values, dtype=str).tolist()) - {""})
 
 

@@ -45,6 +45,7 @@ __all__ = [
     "unique_names",
     "write",
     "items_units",
+    "leaf_info",
     "writers",
     "get_writer",
 ]
@@ -354,11 +355,17 @@ def write(path: str | os.PathLike, items: Items, *, units: str | None = None,
     return writer(path, items, **kwargs)
 
 
+def leaf_info(mesh, key: str):
+    """What a leaf mesh records about itself, ``mesh.metadata['leafsurf'][key]`` (units,
+    species, ...: :func:`leafsurf.instance` and ``LeafFit.mesh`` set them), or None."""
+    info = (getattr(mesh, "metadata", None) or {}).get("leafsurf")
+    return info.get(key) if isinstance(info, dict) else None
+
+
 def items_units(items: Items) -> str | None:
     """The units the meshes of ``items`` carry (``mesh.metadata['leafsurf']['units']``),
     when every mesh says the same; else None."""
     meshes = [it.mesh if isinstance(it, SceneItem) else it
               for it in ([items] if isinstance(items, (trimesh.Trimesh, SceneItem)) else items)]
-    found = {(getattr(m, "metadata", None) or {}).get("leafsurf", {}).get("units")
-             for m in meshes}
+    found = {leaf_info(m, "units") for m in meshes}
     return found.pop() if len(found) == 1 else None

@@ -31,7 +31,8 @@ from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 from .._validate import check_choice
 from ..units import UNITS
 from ..units import meters_per_unit as _units_mpu
-from . import Items, MeshArrays, _atomic_path, as_items, mesh_arrays, sanitize_name, unique_names
+from . import (Items, MeshArrays, _atomic_path, as_items, leaf_info, mesh_arrays, sanitize_name,
+               unique_names)
 
 __all__ = ["write_usd", "read_usd_meshes", "read_usd_trimeshes", "open_stage", "meters_per_unit",
            "UNITS"]
@@ -155,19 +156,11 @@ def write_usd(path: str | os.PathLike, items: Items, *,
     stage, root = _new_stage(mpu=mpu, up_axis=up_axis, root_name=sanitize_name(root_name))
     for item, name, arr in zip(items, unique_names(it.name for it in items), arrays):
         mesh = _define_mesh(stage, root.GetPath().AppendChild(name), arr, item.color)
-        species = _species_of(item.mesh)
+        species = leaf_info(item.mesh, "species")
         if species:
             UsdGeom.PrimvarsAPI(mesh).CreatePrimvar(
-                "species", Sdf.ValueTypeNames.Token, UsdGeom.Tokens.constant).Set(species)
+                "species", Sdf.ValueTypeNames.Token, UsdGeom.Tokens.constant).Set(str(species))
     return _save(stage, path)
-
-
-def _species_of(mesh) -> str | None:
-    """The species a leaf mesh records (``mesh.metadata['leafsurf']['species']``, as
-    :func:`leafsurf.instance` sets it), or None."""
-    info = getattr(mesh, "metadata", {}).get("leafsurf")
-    species = info.get("species") if isinstance(info, dict) else None
-    return str(species) if species else None
 
 
 # --- canopies (PointInstancer) -----------------------------------------------------------------

@@ -1073,23 +1073,14 @@ def _as_cloud(scan, *, units, columns) -> PointCloud:
         if np.iscomplexobj(scan):
             raise OptionError("scan: complex-valued points; give real (x, y, z) coordinates")
         points = np.asarray(scan, float)
-        if columns is not None:
-            points = _array_columns(points, columns)
+        if columns is not None and points.ndim == 2:      # (the npy reader's choice)
+            from ..scans.cloud import _pick_columns
+
+            points = points[:, list(_pick_columns(columns, points.shape[1], None, None))]
         cloud = PointCloud(points, units)
     check_scan_points(cloud.points, cloud.source)
     return cloud
 
-
-def _array_columns(points: np.ndarray, columns) -> np.ndarray:
-    """The x, y, z ``columns`` (three 0-based indices) of an (n, k) array of points."""
-    cols = list(columns) if not isinstance(columns, str) else None
-    if (cols is None or len(cols) != 3 or points.ndim != 2
-            or not all(isinstance(c, (int, np.integer)) and not isinstance(c, bool)
-                       and 0 <= c < points.shape[1] for c in cols)):
-        k = points.shape[1] if points.ndim == 2 else 0
-        raise OptionError(f"columns: expected three 0-based column numbers below {k} (the "
-                          f"array's columns), got {columns!r}")
-    return points[:, cols]
 
 
 def _choose_frame(points: np.ndarray, frame: str, base, neighbours=None):

@@ -92,7 +92,7 @@ import numpy as np
 import trimesh
 
 from .._errors import LeafsurfError
-from .._validate import check_choice, check_positive, check_resolution
+from .._validate import check_choice, check_number, check_positive, check_resolution
 
 __all__ = ["instance", "to_turtle_frame", "TEMPLATE_TO_SURFACE", "SharedLeafMesh",
            "SharedMeshError", "FoldError", "clear_cache", "cache_info", "BEND_PROFILES",
@@ -579,19 +579,6 @@ def _r(x) -> float:
     return float(f"{float(x):.9g}")
 
 
-def _number(value, name: str) -> float:
-    """``value`` (a real number, also numpy's, 0-d) as a float, or :class:`OptionError`
-    naming ``name``."""
-    from .._errors import OptionError
-
-    if isinstance(value, (bool, np.bool_, str, bytes)) or np.ndim(value) != 0:
-        raise OptionError(f"{name}: expected a number, got {value!r}")
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise OptionError(f"{name}: expected a number, got {value!r}") from None
-
-
 def _profile_key(p):
     if isinstance(p, str):
         return p
@@ -681,11 +668,11 @@ def instance(template, length: float = 1.0, *, width: float | None = None,
     # (checked before the cache key: a value the cache would round to a cached one, 2.7
     # for a cached resolution 2, must be refused as the build refuses it)
     resolution = check_resolution(resolution)
-    length, bend, twist, curl = (_number(v, name) for v, name in (
+    length, bend, twist, curl = (check_number(v, name) for v, name in (
         (length, "length"), (bend, "bend"), (twist, "twist"), (curl, "curl")))
-    width = None if width is None else _number(width, "width")
+    width = None if width is None else check_number(width, "width")
     if not isinstance(bending, str):
-        bending = _number(bending, "bending")
+        bending = check_number(bending, "bending")
     key = (_r(length), None if width is None else _r(width), _r(bend),
            _profile_key(bend_profile),
            bending if isinstance(bending, str) else ("factor", _r(bending)),

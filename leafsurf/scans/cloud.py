@@ -262,10 +262,13 @@ def _far_points(points: np.ndarray) -> tuple[np.ndarray, float] | None:
 def _pick_columns(columns, ncols: int, path, line) -> tuple[int, int, int]:
     if columns is None:
         columns = (0, 1, 2)
-    cols = tuple(int(c) for c in columns)
+    try:
+        cols = tuple(int(c) for c in columns) if not isinstance(columns, str) else ()
+    except (TypeError, ValueError):
+        cols = ()
     if len(cols) != 3 or len(set(cols)) != 3 or min(cols) < 0:
         raise OptionError(f"columns: expected 3 distinct non-negative column indices, "
-                         f"got {tuple(columns)!r}")
+                         f"got {columns!r}")
     if max(cols) >= ncols:
         raise ScanReadError(f"columns={cols} asks for column {max(cols)} (0-based) but there "
                             f"are only {ncols} column(s)", path, line)
