@@ -165,7 +165,7 @@ def read_usd_instanced(path, *, stems: bool = True) -> InstancedScene:
     Mesh; flattened leaf meshes are not read (use the other engines)."""
     from pxr import UsdGeom
     from ..export.usd import mesh_triangles, open_stage, read_time, row_matrix, to_z_up
-    from .usd import _primvar, instancer_parts
+    from .usd import instance_labels, instancer_parts
 
     stage = open_stage(path)
     path = os.fspath(path)
@@ -180,10 +180,7 @@ def read_usd_instanced(path, *, stems: bool = True) -> InstancedScene:
             proto_index.append(idx + len(protos))
             protos += local
             mats.append(np.transpose(xf, (0, 2, 1)))                # column-vector convention
-            n = len(pi.GetProtoIndicesAttr().Get(t))
-            labels.append({name: _primvar(prim, name, n, -1, np.int64)[visible]
-                           for name in ("plant_id", "leaf_id", "rank")}
-                          | {"species": _primvar(prim, "species", n, "", str)[visible]})
+            labels.append(instance_labels(pi, t, visible))
         elif stems and prim.IsA(UsdGeom.Mesh) and prim.GetName() == "stems":
             pts, tri, _ = mesh_triangles(UsdGeom.Mesh(prim), t, path)
             r = row_matrix(cache.GetLocalToWorldTransform(prim)) @ up

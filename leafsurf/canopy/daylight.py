@@ -195,9 +195,8 @@ def light_day(canopy_or_meshes, day, *, rays: int = 100_000, sky: str = "soc",
             continue
         where = dict(sky=sky, sky_n=sky_n) if j == 0 else \
             dict(sun=(day.elevation[steps[j - 1]], day.azimuth[steps[j - 1]]))
-        if j == 0 and dark_sky:
-            kw = {**kw, "rays": 1}
-        fraction, absorbed, res = _cast(lit, bands, seed=seed + j, **where, **kw)
+        cast = {**kw, "rays": 1} if j == 0 and dark_sky else kw
+        fraction, absorbed, res = _cast(lit, bands, seed=seed + j, **where, **cast)
         hits += res.hits
         n_rays += res.rays
         labels, leaf_area = res.labels, res.leaf_area

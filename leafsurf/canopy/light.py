@@ -50,7 +50,7 @@ import numpy as np
 import trimesh
 
 from .._atomic import atomic_write
-from .._validate import check_array, check_choice
+from .._validate import check_array, check_choice, check_count
 from ..export import leaf_info
 
 __all__ = [
@@ -394,6 +394,18 @@ class LitScene:
         return self.scene.n_leaves
 
 
+def _ground_area(dom: np.ndarray, *, given: bool) -> float:
+    """The area of the domain rectangle ``(x0, y0, x1, y1)``, or ValueError if it has none
+    (``given``: the user's ``domain``, else the leaves' extent)."""
+    ground = float((dom[2] - dom[0]) * (dom[3] - dom[1]))
+    if ground <= 0:
+        raise ValueError("domain: expected a rectangle of positive area, got x "
+                         f"{dom[0]:g} to {dom[2]:g}, y {dom[1]:g} to {dom[3]:g}"
+                         + ("" if given else " (the leaves' extent: do they stand edge-on "
+                            "to the ground, a Y-up scene read as Z-up?)"))
+    return ground
+
+
 def prepare(canopy_or_meshes, *, domain=None, stems: bool = True, engine: str = "auto",
             scatter: bool = False) -> LitScene:
     """Build the :class:`LitScene` of a canopy (see :func:`intercept` for the parameters).
@@ -422,12 +434,7 @@ def prepare(canopy_or_meshes, *, domain=None, stems: bool = True, engine: str = 
         dom = np.array([lo[0], lo[1], hi[0], hi[1]])
     else:
         dom = check_array(domain, "domain", (4,))
-    ground = float((dom[2] - dom[0]) * (dom[3] - dom[1]))
-    if ground <= 0:
-        raise ValueError("domain: expected a rectangle of positive area, got x "
-                         f"{dom[0]:g} to {dom[2]:g}, y {dom[1]:g} to {dom[3]:g}"
-                         + ("" if domain is not None else " (the leaves' extent: do they "
-                            "stand edge-on to the ground, a Y-up scene read as Z-up?)"))
+    ground = _ground_area(dom, given=domain is not None)
     intersector, used = _intersector(tris, engine)
     if scatter and used == "zbuffer":
         intersector, used = _intersector(tris, "triangle")
@@ -446,12 +453,7 @@ def _prepare_instanced(obj, domain, stems: bool) -> LitScene:
     lo, hi = obj.lo, obj.hi
     dom = np.array([lo[0], lo[1], hi[0], hi[1]]) if domain is None else \
         check_array(domain, "domain", (4,))
-    ground = float((dom[2] - dom[0]) * (dom[3] - dom[1]))
-    if ground <= 0:
-        raise ValueError("domain: expected a rectangle of positive area, got x "
-                         f"{dom[0]:g} to {dom[2]:g}, y {dom[1]:g} to {dom[3]:g}"
-                         + ("" if domain is not None else " (the leaves' extent: do they "
-                            "stand edge-on to the ground, a Y-up scene read as Z-up?)"))
+    ground = _ground_area(dom, given=domain is not None)
     return LitScene(obj, lo, hi, dom, ground, None, "instanced", stems)
 
 
@@ -527,9 +529,8 @@ def _check_rays(rays, sun, sky, sky_n) -> None:
     (:data:`leafsurf._limits.LIMITS`; a sky of ``sky_n`` directions casts ``rays`` each)."""
     from .._limits import check_limit
 
-    for name, value in (("rays", rays), ("sky_n", sky_n)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-            raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
+    check_count(rays, "rays")
+    check_count(sky_n, "sky_n")
     if (sun is None) == (sky is None):
         return                                 # (refused by _directions, which says why)
     if sun is not None:

@@ -208,6 +208,25 @@ def _primvar(prim: Usd.Prim, name: str, n: int, fill, dtype) -> np.ndarray:
     return out
 
 
+def visible_instances(pi: UsdGeom.PointInstancer, t) -> tuple[int, np.ndarray]:
+    """(How many instances ``pi`` has, the rows of the visible ones): ``invisibleIds`` are
+    left out, as ``ComputeInstanceTransformsAtTime`` leaves them out."""
+    n = len(pi.GetProtoIndicesAttr().Get(t) or [])
+    mask = np.asarray(pi.ComputeMaskAtTime(t), dtype=bool)          # empty: all visible
+    return n, (np.flatnonzero(mask) if len(mask) else np.arange(n))
+
+
+def instance_labels(pi: UsdGeom.PointInstancer, t, visible: np.ndarray) -> dict:
+    """The visible instances' plant_id, leaf_id, rank (-1 where missing) and species ('')
+    from ``pi``'s per-instance primvars."""
+    n = len(pi.GetProtoIndicesAttr().Get(t) or [])
+    prim = pi.GetPrim()
+    labels = {name: _primvar(prim, name, n, -1, np.int64)[visible]
+              for name in ("plant_id", "leaf_id", "rank")}
+    labels["species"] = _primvar(prim, "species", n, "", str)[visible]
+    return labels
+
+
 def instancer_parts(pi: UsdGeom.PointInstancer, cache: UsdGeom.XformCache, t, up: np.ndarray,
                     path: str) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
     """What a PointInstancer instances, as the readers need it.
@@ -257,8 +276,7 @@ def instancer_parts(pi: UsdGeom.PointInstancer, cache: UsdGeom.XformCache, t, up
         bad = int(proto_index[(proto_index < 0) | (proto_index >= len(prototypes))][0])
         raise FormatError(f"{where}: protoIndices has {bad}, not one of its "
                           f"{len(prototypes)} prototypes")
-    mask = np.asarray(pi.ComputeMaskAtTime(t), dtype=bool)          # empty: all visible
-    visible = np.flatnonzero(mask) if len(mask) else np.arange(n)
+    _, visible = visible_instances(pi, t)
     matrices = np.asarray(pi.ComputeInstanceTransformsAtTime(t, t), dtype=np.float64)
     matrices = matrices.reshape(-1, 4, 4)
     if len(matrices) != len(visible):
@@ -321,13 +339,10 @@ def read_usd_canopy_triangles(path: str | os.PathLike, *, stems: bool = False):
         if prim.IsA(UsdGeom.PointInstancer):
             tris, inst, visible = _instancer_triangles(UsdGeom.PointInstancer(prim), cache, t,
                                                        up, path)
-            n = len(UsdGeom.PointInstancer(prim).GetProtoIndicesAttr().Get(t))
-            per_inst = [_primvar(prim, name, n, -1, np.int64)[visible]
-                        for name in ("plant_id", "leaf_id", "rank")]
-            species = _primvar(prim, "species", n, "", str)[visible]
+            lab = instance_labels(UsdGeom.PointInstancer(prim), t, visible)
             tris_parts.append(tris)
-            labels_parts.append(TriangleLabels(inst + base, *(a[inst] for a in per_inst),
-                                               species[inst]))
+            labels_parts.append(TriangleLabels(inst + base, *(lab[name][inst] for name in (
+                "plant_id", "leaf_id", "rank", "species"))))
             base += len(visible)
         elif prim.IsA(UsdGeom.Mesh) and UsdGeom.PrimvarsAPI(prim).HasPrimvar("leaf_id"):
             mesh = UsdGeom.Mesh(prim)
@@ -441,13 +456,11 @@ def _leaf_targets(stage: Usd.Stage, path: str) -> list[tuple[Usd.Prim, str, np.n
     base = 0
     for prim in stage.Traverse():
         if prim.IsA(UsdGeom.PointInstancer):
-            mask = np.asarray(UsdGeom.PointInstancer(prim).ComputeMaskAtTime(t), dtype=bool)
-            n = len(UsdGeom.PointInstancer(prim).GetProtoIndicesAttr().Get(t) or [])
-            visible = mask if len(mask) else np.ones(n, dtype=bool)
+            n, visible = visible_instances(UsdGeom.PointInstancer(prim), t)
             leaf = np.full(n, -1, dtype=np.int64)
-            leaf[visible] = base + np.arange(int(visible.sum()))
+            leaf[visible] = base + np.arange(len(visible))
             targets.append((prim, UsdGeom.Tokens.vertex, leaf))
-            base += int(visible.sum())
+            base += len(visible)
         elif prim.IsA(UsdGeom.Mesh) and UsdGeom.PrimvarsAPI(prim).HasPrimvar("leaf_id"):
             n_faces = len(UsdGeom.Mesh(prim).GetFaceVertexCountsAttr().Get(t) or [])
             targets.append((prim, UsdGeom.Tokens.uniform,

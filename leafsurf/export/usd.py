@@ -286,19 +286,22 @@ def read_usd_meshes(path: str | os.PathLike) -> list[tuple[str, np.ndarray]]:
     leafsurf.FormatError
         A mesh that is not one (:func:`mesh_triangles`), naming the file and the prim.
     """
-    stage = open_stage(path)
+    return [(str(prim.GetPath()), tris) for prim, tris in _world_meshes(open_stage(path),
+                                                                         os.fspath(path))]
+
+
+def _world_meshes(stage: Usd.Stage, path: str):
+    """Yield (prim, world triangles (m, 3, 3), Z-up) for every Mesh of an open ``stage`` (the
+    file ``path``, for errors): what :func:`read_usd_meshes` returns."""
     t = read_time(stage)
     cache = UsdGeom.XformCache(t)
     up = to_z_up(stage)
-    out = []
     for prim in stage.Traverse():
         if not prim.IsA(UsdGeom.Mesh):
             continue
-        points, tris, _ = mesh_triangles(UsdGeom.Mesh(prim), t, os.fspath(path))
+        points, tris, _ = mesh_triangles(UsdGeom.Mesh(prim), t, path)
         m = row_matrix(cache.GetLocalToWorldTransform(prim)) @ up
-        world = points @ m[:3, :3] + m[3, :3]
-        out.append((str(prim.GetPath()), world[tris]))
-    return out
+        yield prim, (points @ m[:3, :3] + m[3, :3])[tris]
 
 
 def read_usd_trimeshes(path: str | os.PathLike) -> list:
@@ -308,14 +311,13 @@ def read_usd_trimeshes(path: str | os.PathLike) -> list:
     is its ``metadata['leafsurf']['species']``."""
     import trimesh
 
-    stage = open_stage(path)
     out = []
-    for prim_path, tris in read_usd_meshes(path):
+    for prim, tris in _world_meshes(open_stage(path), os.fspath(path)):
         if not len(tris):
             continue
         mesh = trimesh.Trimesh(vertices=tris.reshape(-1, 3),
                                faces=np.arange(3 * len(tris)).reshape(-1, 3), process=False)
-        primvar = UsdGeom.PrimvarsAPI(stage.GetPrimAtPath(prim_path)).GetPrimvar("species")
+        primvar = UsdGeom.PrimvarsAPI(prim).GetPrimvar("species")
         if primvar and primvar.GetInterpolation() == UsdGeom.Tokens.constant:
             species = primvar.Get()
             if species:
