@@ -179,6 +179,70 @@ def test_instanced_scatter_equals_embree_on_world_triangles():
         assert a.scatter["scattered_rays"] == b.scatter["scattered_rays"]
 
 
+def test_the_bvh_engine_hits_what_trimesh_hits_on_world_triangles():
+    """engine='bvh' (numba, any direction; scattering without Embree): first hits of the
+    world triangles of a canopy with stems are trimesh's own ray-triangle hits, for a high
+    and a low sun and from below."""
+    import numpy as np
+
+    from leafsurf.canopy import light
+
+    tris = light.prepare(_random_instanced_canopy(1)).scene.triangles
+    bvh, name = light._intersector(tris, "bvh")
+    tri, _ = light._intersector(tris, "triangle")
+    assert name == "bvh"
+    rng = np.random.default_rng(4)
+    for d in ([0.1, 0.2, -1.0], [0.9, -0.3, -0.2], [0.2, 0.1, 1.0]):
+        d = np.asarray(d) / np.linalg.norm(d)
+        origins = rng.uniform([-5, -5, -2], [6, 5, 9], (3000, 3)) - 12 * d
+        dirs = np.tile(d, (3000, 1))
+        first = bvh.intersects_first(origins, dirs)
+        assert 200 < (first >= 0).sum() < 2900
+        np.testing.assert_array_equal(first, tri.intersects_first(origins, dirs))
+        t_b, r_b, loc_b = bvh.intersects_id(origins, dirs, return_locations=True)
+        np.testing.assert_array_equal(r_b, np.flatnonzero(first >= 0))
+        np.testing.assert_array_equal(t_b, first[r_b])
+        np.testing.assert_allclose(np.einsum("ij,ij->i", loc_b - origins[r_b], dirs[r_b])[:, None]
+                                   * dirs[r_b] + origins[r_b], loc_b, atol=1e-9)
+
+
+def test_scattering_without_embreex_is_traced_by_the_bvh(tmp_path):
+    """Without Embree, 'auto' scatters through the numba BVH: the same random walks as
+    Embree's when it is there (same hits in the same order), and trimesh's 'triangle'
+    engine (other hit order, so other random numbers) within Monte Carlo error; a batch of
+    rays that all miss (the triangle engine's batches) is no error."""
+    import numpy as np
+
+    c = _random_instanced_canopy(2)
+    kw = dict(sun=(35, 200), rays=4000, scatter=True, seed=5)
+    b = intercept(c, engine="bvh", **kw)
+    assert b.engine == "bvh" and b.scatter["scattered_rays"] > 300
+    if HAVE_EMBREE:
+        e = intercept(c, engine="embree", **kw)
+        np.testing.assert_array_equal(b.hits, e.hits)
+        np.testing.assert_allclose(b.absorbed, e.absorbed, rtol=1e-9)
+    from leafsurf.canopy import light
+
+    lit = light.prepare(c, engine="triangle", scatter=True)
+    lit.intersector.batch = 50                     # many batches: some of misses only
+    t = intercept(lit, **kw)
+    np.testing.assert_array_equal(t.hits, b.hits)  # the primary rays' first hits
+    assert t.absorbed.sum() == pytest.approx(b.absorbed.sum(), rel=0.03)
+    script = _WITHOUT_EMBREEX.split("def square")[0] + textwrap.dedent("""
+        import sys
+        sys.path.insert(0, %r)
+        from test_light_engines import _random_instanced_canopy
+        r = intercept(_random_instanced_canopy(2), **%r)
+        print(json.dumps({"engine": r.engine, "absorbed": r.absorbed.tolist()}))
+    """) % (str(REPO / "tests"), kw)
+    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert out["engine"] == "bvh"
+    np.testing.assert_allclose(out["absorbed"], b.absorbed, rtol=1e-9)
+
+
 def test_the_triangle_engine_traces_in_batches_with_the_same_hits():
     """trimesh's pure-Python intersector holds every (ray, candidate) pair, and a low sun's
     rays have nearly every triangle as a candidate (a 30-leaf canopy at 5 degrees took 3.2 MB

@@ -24,10 +24,12 @@ ground outside its footprint, so the total can exceed 1.
 
 Ray casting uses Embree through ``embreex`` when installed (``pip install embreex``), else a
 numba z-buffer that tests every ray sample against each triangle's projection (exact for
-parallel rays, same results). ``engine='triangle'`` uses trimesh's own intersector, which
-needs ``rtree``. ``engine='instanced'`` never makes world triangles: the z-buffer transforms
-each prototype triangle as it rasterizes it, and scattered rays go through a two-level BVH
-(:mod:`~leafsurf.canopy._bvh`).
+parallel rays, same results). ``engine='bvh'`` casts rays in any direction through the
+numba bounding volume hierarchy of :mod:`~leafsurf.canopy._bvh` (the world triangles as one
+prototype): the scattered rays of ``scatter=True`` without Embree. ``engine='triangle'`` uses
+trimesh's own pure-Python intersector (needs ``rtree``; slow, kept as an independent check).
+``engine='instanced'`` never makes world triangles: the z-buffer transforms each prototype
+triangle as it rasterizes it, and scattered rays go through the two-level BVH.
 
 Examples
 --------
@@ -67,7 +69,7 @@ __all__ = [
 ]
 
 SKIES = ("uoc", "soc")
-ENGINES = ("auto", "embree", "zbuffer", "triangle", "instanced")
+ENGINES = ("auto", "embree", "zbuffer", "bvh", "triangle", "instanced")
 _VIEWS = ("top", "oblique")
 
 
@@ -204,12 +206,44 @@ def _intersector(tris: np.ndarray, engine: str):
                 raise MissingDependencyError(
                     "engine='embree' needs embreex: pip install embreex "
                     "(or pip install 'leafsurf[ray]')") from None
+    if engine == "bvh":
+        return _WorldBVH(tris), "bvh"
     if engine == "triangle":
         from trimesh.ray.ray_triangle import RayMeshIntersector
         mesh = trimesh.Trimesh(tris.reshape(-1, 3), np.arange(3 * len(tris)).reshape(-1, 3),
                                process=False, validate=False)
         return _Batched(RayMeshIntersector(mesh), len(tris)), "triangle"
     return _ZBuffer(tris), "zbuffer"
+
+
+class _WorldBVH:
+    """Nearest hits of rays in any direction on world triangles, through the numba BVH of
+    :mod:`._bvh` (the triangles as one prototype, placed by the identity).
+
+    Duck-types trimesh's ``intersects_first`` and ``intersects_id``: triangles are hit from
+    both sides at ``t > 0`` (Moller-Trumbore), as Embree hits them.
+    """
+
+    def __init__(self, tris: np.ndarray):
+        from ._bvh import build
+        from ._instanced import _build
+        self.bvh = build(_build([tris], [0], np.eye(4)[None], {}, None))
+
+    def _cast(self, origins, directions):
+        from ._bvh import cast
+        inst, loc, _, tri = cast(self.bvh, origins, directions)
+        return np.where(inst >= 0, tri, -1), loc
+
+    def intersects_first(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        return self._cast(origins, directions)[0]
+
+    def intersects_id(self, origins: np.ndarray, directions: np.ndarray, *,
+                      multiple_hits: bool = False, return_locations: bool = False):
+        if multiple_hits:
+            raise ValueError("multiple_hits: the BVH engine finds the nearest hit only")
+        tri, loc = self._cast(origins, directions)
+        ray = np.flatnonzero(tri >= 0)
+        return (tri[ray], ray, loc[ray]) if return_locations else (tri[ray], ray)
 
 
 #: bytes trimesh's pure-Python intersector holds per (ray, candidate triangle) pair, and the
@@ -243,8 +277,9 @@ class _Batched:
         parts = []
         for b in self._batches(len(origins)):
             part = self.intersector.intersects_id(origins[b], directions[b], **kwargs)
+            # (a batch of misses gives its locations as shape (0,), not (0, 3))
             parts.append((np.asarray(part[0], np.int64), np.asarray(part[1], np.int64) + b.start,
-                          *(np.asarray(x) for x in part[2:])))
+                          *(np.asarray(x, float).reshape(-1, 3) for x in part[2:])))
         if not parts:
             return self.intersector.intersects_id(origins, directions, **kwargs)
         return tuple(np.concatenate(column) for column in zip(*parts))
@@ -282,7 +317,7 @@ class LightResult:
     rays : int
         Rays cast in all (primary rays; scattered rays in ``scatter``).
     engine : str
-        'embree', 'zbuffer' or 'triangle'.
+        'embree', 'zbuffer', 'bvh', 'triangle' or 'instanced'.
     labels : dict of (n,) arrays
         plant_id, leaf_id, rank, species of each leaf.
     absorbed : (n,) float
@@ -411,8 +446,8 @@ def prepare(canopy_or_meshes, *, domain=None, stems: bool = True, engine: str = 
     """Build the :class:`LitScene` of a canopy (see :func:`intercept` for the parameters).
 
     ``scatter=True`` needs an engine that traces rays in any direction: 'auto' then picks
-    Embree, else trimesh's 'triangle' intersector; 'zbuffer' is refused; 'instanced' traces
-    the scattered rays through a two-level BVH of the prototypes (:mod:`._bvh`).
+    Embree, else the numba 'bvh'; 'zbuffer' is refused; 'instanced' traces the scattered
+    rays through a two-level BVH of the prototypes (:mod:`._bvh`).
     """
     check_choice(engine, "engine", ENGINES)
     if isinstance(canopy_or_meshes, LitScene):
@@ -422,7 +457,7 @@ def prepare(canopy_or_meshes, *, domain=None, stems: bool = True, engine: str = 
         return canopy_or_meshes
     if scatter and engine == "zbuffer":
         raise ValueError(f"engine: '{engine}' casts parallel rays only; scattering needs "
-                         "'embree' (pip install embreex), 'triangle', 'instanced' or 'auto'")
+                         "'embree' (pip install embreex), 'bvh', 'triangle', 'instanced' or 'auto'")
     if engine == "instanced":
         return _prepare_instanced(canopy_or_meshes, domain, stems)
     scene = _scene(canopy_or_meshes, stems=stems)
@@ -437,7 +472,7 @@ def prepare(canopy_or_meshes, *, domain=None, stems: bool = True, engine: str = 
     ground = _ground_area(dom, given=domain is not None)
     intersector, used = _intersector(tris, engine)
     if scatter and used == "zbuffer":
-        intersector, used = _intersector(tris, "triangle")
+        intersector, used = _intersector(tris, "bvh")
     return LitScene(scene, lo, hi, dom, ground, intersector, used, stems)
 
 
@@ -593,9 +628,10 @@ def intercept(canopy_or_meshes, *, sun: tuple[float, float] | None = None,
         Ground rectangle the fractions refer to; default the xy bounding box of the canopy.
     stems : bool
         Include a Canopy's stems as occluders (black: they absorb what they intercept).
-    engine : {'auto', 'embree', 'zbuffer', 'triangle', 'instanced'}
-        Ray engine; 'auto' uses Embree when embreex is installed, else 'zbuffer' (numba).
-        'instanced' keeps a Canopy's prototypes and transforms, never expanded to world
+    engine : {'auto', 'embree', 'zbuffer', 'bvh', 'triangle', 'instanced'}
+        Ray engine; 'auto' uses Embree when embreex is installed, else 'zbuffer' (numba;
+        'bvh', numba too, for ``scatter=True``). 'triangle' is trimesh's pure-Python
+        intersector (slow; an independent check). 'instanced' keeps a Canopy's prototypes and transforms, never expanded to world
         triangles (large canopies): the z-buffer for the direct light, a two-level BVH
         (:mod:`~leafsurf.canopy._bvh`) for the rays of ``scatter=True``.
     scatter : bool

@@ -183,7 +183,7 @@ def _cmd_light(args) -> int:
         raise LeafsurfError("--bands needs --site (one direction or sky reports PAR only)")
     if args.scatter and args.engine == "zbuffer":
         raise LeafsurfError("--scatter: --engine zbuffer casts parallel rays only "
-                            "(use auto, embree, triangle or instanced)")
+                            "(use auto, embree, bvh, triangle or instanced)")
     if args.png and args.engine == "instanced":
         raise LeafsurfError("--png: not with --engine instanced (the picture draws every "
                             "world triangle); write --write-usd and view the USD instead")
@@ -347,8 +347,10 @@ def register(sub) -> None:
     lt.add_argument("--rays", type=integer("rays per direction"), default=200_000,
                     help="rays per direction (limit: env LEAFSURF_LIMIT_RAYS)")
     lt.add_argument("--engine", default="auto",
-                    choices=("auto", "embree", "zbuffer", "triangle", "instanced"),
-                    help="ray engine: auto = Embree if installed, else the numba z-buffer; "
+                    choices=("auto", "embree", "zbuffer", "bvh", "triangle", "instanced"),
+                    help="ray engine: auto = Embree if installed, else the numba z-buffer "
+                    "(with --scatter the numba bvh); triangle = trimesh's pure-Python "
+                    "intersector (slow; a check); "
                     "instanced = the PointInstancer's prototypes, never expanded (large "
                     "canopies; z-buffer, and a two-level BVH for --scatter)")
     lt.add_argument("--seed", type=integer("random seed", lo=0), default=0, help="of the ray jitter and the "
