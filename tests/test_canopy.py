@@ -182,6 +182,19 @@ def test_usd_canopy_flattened(tmp_path, canopy):
         np.testing.assert_array_equal(got, exp)
 
 
+def test_flatten_refused_for_mesh_formats(tmp_path, canopy):
+    """flatten is a USD writer's option: with a mesh or CARIBU suffix it was passed to a
+    writer that does not take it (a raw TypeError); now refused naming USD, nothing
+    written."""
+    from leafsurf.export import UnsupportedFormatError
+
+    for name in ("c.ply", "c.glb", "c.obj", "c.can"):
+        with pytest.raises(UnsupportedFormatError, match=r"flatten: USD output only "
+                           r"\(\.usda/\.usdc/\.usd\)"):
+            write_canopy(tmp_path / name, canopy, flatten=True)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_usd_canopy_options_checked(tmp_path, canopy):
     with pytest.raises(ValueError, match="orientation_precision"):
         write_usd_canopy(tmp_path / "c.usda", canopy, orientation_precision="double")

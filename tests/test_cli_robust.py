@@ -225,6 +225,20 @@ def _refused(capsys, argv, *words):
         assert w in err, (w, err)
 
 
+def test_canopy_flatten_needs_usd_output(tmp_path, capsys, monkeypatch):
+    """--flatten with .ply/.glb/.obj/.can built the whole canopy and then crashed with a
+    TypeError from the mesh writer; it is refused before the model is even loaded."""
+    import time
+
+    monkeypatch.chdir(tmp_path)
+    for name in ("c.ply", "c.glb", "c.obj", "c.can"):
+        t0 = time.perf_counter()
+        _refused(capsys, ["canopy", tmp_path / "missing.py", "--flatten", "-o", name],
+                 "--flatten: USD output only (.usda/.usdc/.usd)", name)
+        assert time.perf_counter() - t0 < 5
+    assert _names(tmp_path) == []
+
+
 def test_limits_checked_before_the_work(tmp_path, capsys, monkeypatch):
     # the issue's runaways, through the command as a user runs it
     res = _run("canopy", SHOOT, "--plants", "10000000", "-o", "c.usdc", cwd=tmp_path)

@@ -679,7 +679,9 @@ def write_canopy(path: str | os.PathLike, canopy: Canopy, **kwargs) -> Path:
     Mesh formats (glb, ply, obj, stl) get world-space leaves (:meth:`Canopy.to_items`); their
     labels are lost except glb node names ``p<plant>_l<leaf>``. glb is written in metres
     (glTF's unit) from the canopy's ``units``; ply, obj and stl in the canopy's units or in
-    ``output_units`` (see :func:`leafsurf.export.mesh.write_mesh`).
+    ``output_units`` (see :func:`leafsurf.export.mesh.write_mesh`). ``flatten=True`` (one
+    world-space leaf mesh instead of a PointInstancer) is for USD only: another suffix with
+    it raises :class:`~leafsurf.export.UnsupportedFormatError`.
     """
     import importlib
     from ..export import UnsupportedFormatError
@@ -689,6 +691,9 @@ def write_canopy(path: str | os.PathLike, canopy: Canopy, **kwargs) -> Path:
             f"cannot write a canopy as {suffix or 'a file without a suffix'!r}: supported "
             "suffixes are " + ", ".join(sorted(_CANOPY_WRITERS)))
     module, function, _ = _CANOPY_WRITERS[suffix]
+    if kwargs.get("flatten") and not module.endswith(".usd"):
+        raise UnsupportedFormatError(f"flatten: USD output only (.usda/.usdc/.usd), not "
+                                     f"{suffix!r}")
     writer = getattr(importlib.import_module(module), function)
     if module.endswith(".mesh"):
         stems = kwargs.pop("stems", True)

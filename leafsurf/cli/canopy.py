@@ -18,6 +18,10 @@ def _sun_check(vals: list) -> str | None:
             "no direct light (use --sky for diffuse light)")
 
 
+#: the suffixes of USD canopies (what --flatten applies to)
+_USD_SUFFIXES = (".usda", ".usdc", ".usd")
+
+
 def _cmd_canopy(args) -> int:
     """``leafsurf canopy``: with ``--max-modules`` as the module limit while it runs."""
     from .lsystem import _module_limit
@@ -38,6 +42,9 @@ def _canopy(args) -> int:
     from .library import _check_output_units
 
     check_limit("plants", args.plants, what=option_hint("plants", str(args.plants)))
+    if args.flatten and os.path.splitext(args.output)[1].lower() not in _USD_SUFFIXES:
+        raise LeafsurfError(f"--flatten: USD output only (.usda/.usdc/.usd), not "
+                            f"{args.output}")
     _check_output_units(os.path.splitext(args.output)[1].lower(), args.output_units)
     if args.rows is not None and args.rows > args.plants:
         raise LeafsurfError(f"--rows {args.rows}: more rows than plants (--plants "
@@ -295,8 +302,8 @@ def register(sub) -> None:
                     default=None, help="limit on the modules of the model's derived string "
                     "(default 1,000,000; env LEAFSURF_LIMIT_MODULES)")
     cp.add_argument("--library", default=None)
-    cp.add_argument("--flatten", action="store_true", help="USD: flattened meshes instead "
-                    "of a PointInstancer")
+    cp.add_argument("--flatten", action="store_true", help="USD output only: flattened "
+                    "meshes instead of a PointInstancer")
     cp.add_argument("-o", "--output", required=True,
                     help="file; .usda/.usdc/.usd (instanced), .glb, .ply, .can (CARIBU)")
     cp.add_argument("--output-units", default=None,
