@@ -349,3 +349,37 @@ def test_shared_mesh_metadata_is_read_only_and_options_checked_before_the_cache(
             instance(t, bad)
     assert len(pickle.loads(pickle.dumps(t)).mesh().faces) == len(t.mesh().faces)
 
+
+
+def test_template_arrays_and_unpickled_shared_meshes_stay_read_only(templates):
+    """A template's arrays are its own read-only copies (an in-place edit would leave its
+    cached surface and instances stale); a shared mesh sent to another process (pickled)
+    is as read-only there; the template's repr is one line."""
+    import dataclasses
+    import pickle
+
+    t = templates["soy_cub"]
+    for name in ("vertices", "triangles", "gradients", "midrib", "outline", "width_profile"):
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(t, name)[0] = 0
+    mine = np.array(t.vertices)
+    u = dataclasses.replace(t, vertices=mine)
+    mine[0, 2] += 1.0                                  # the caller's array stays the caller's
+    assert mine.flags.writeable and u.vertices[0, 2] == t.vertices[0, 2]
+    r = repr(t)
+    assert "\n" not in r and len(r) < 200 and r.startswith("<LeafTemplate 'soybean' CUB")
+    assert f"{len(t.vertices)} vertices" in r
+    m = instance(t, 7.0, bend=20)
+    again = pickle.loads(pickle.dumps(m))
+    assert isinstance(again, SharedLeafMesh)
+    np.testing.assert_array_equal(again.vertices, m.vertices)
+    assert again.metadata == m.metadata
+    with pytest.raises(ValueError, match="read-only"):
+        again.vertices[0, 0] = 1.0
+    with pytest.raises(SharedMeshError, match="metadata"):
+        again.metadata["leafsurf"]["units"] = "m"
+    with pytest.raises(SharedMeshError):
+        again.apply_scale(2.0)
+    c = again.copy()
+    c.vertices[0, 0] = 1.0
+    assert type(c) is trimesh.Trimesh

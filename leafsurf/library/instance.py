@@ -223,6 +223,14 @@ class SharedLeafMesh(trimesh.Trimesh):
         self.__dict__["_leafsurf_frozen"] = True
         return self
 
+    def __setstate__(self, state: dict) -> None:
+        # (unpickled arrays are writeable again: freeze them as the cache froze the original)
+        self.__dict__.update(state)
+        if self.__dict__.pop("_leafsurf_frozen", False):
+            self.metadata = {k: dict(v) if isinstance(v, dict) else v
+                             for k, v in self.metadata.items()}
+            self._freeze()
+
     def __setattr__(self, name: str, value) -> None:
         if name == "metadata" and self.__dict__.get("_leafsurf_frozen", False):
             _SharedDict._refuse(None)

@@ -97,6 +97,9 @@ def transport_frames(curve: np.ndarray, twist: np.ndarray | None = None,
 class LeafTemplate:
     """A normalized leaf shape (see the module docstring for the coordinates).
 
+    Its arrays are read-only copies of those it was made with (its surface and instances
+    are cached from them): make a changed template with :func:`dataclasses.replace`.
+
     Attributes
     ----------
     species : str
@@ -162,6 +165,27 @@ class LeafTemplate:
     label: int | None = None
     rank: int | None = None
     metadata: dict = field(default_factory=dict)
+
+    #: the array attributes, read-only copies (the surface and instances are cached from them)
+    _ARRAYS = ("vertices", "triangles", "gradients", "bend_s", "midrib", "twist", "outline",
+               "width_profile")
+
+    def __post_init__(self) -> None:
+        for name in self._ARRAYS:
+            value = getattr(self, name)
+            if value is None:
+                continue
+            arr = np.array(value, dtype=np.int64 if name == "triangles" else float)
+            arr.flags.writeable = False
+            object.__setattr__(self, name, arr)
+
+    def __repr__(self) -> str:
+        units = f" {self.units}" if self.units else ""
+        where = "".join(f", {k} {v}" for k, v in (("plant", self.plant), ("label", self.label),
+                                                   ("rank", self.rank)) if v is not None)
+        return (f"<LeafTemplate {self.species!r} {self.method.upper()}, {self.frame} frame: "
+                f"{len(self.vertices)} vertices, {len(self.triangles)} triangles, length "
+                f"{self.length:.4g}{units} x width {self.width:.4g}{units}{where}>")
 
     # ------------------------------------------------------------------ evaluation
     @cached_property
