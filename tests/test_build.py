@@ -540,6 +540,9 @@ def test_concurrent_builds_keep_each_others_manifest_entries(tmp_path):
     merged = merge_manifest(doc, run, {"a-L3"})
     assert len(merged["leaves"]) == 80 and merged["leaves"][0]["key"] == "new"
     assert "a3" not in {e["key"] for e in merged["leaves"]}
+    # a later run naming a file otherwise: the file is listed once, as first spelled
+    merged = merge_manifest(doc, {"inputs": ["./a", "b/../c"], "leaves": []}, set())
+    assert merged["inputs"] == [*doc["inputs"], "b/../c"]
 
 
 # ------------------------------------------------------------------------------ bad inputs

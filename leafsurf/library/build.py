@@ -380,11 +380,12 @@ def _write_manifest(path: Path, doc: dict) -> None:
 def merge_manifest(on_disk: dict, run: dict, names: set[str]) -> dict:
     """``run`` (this run's manifest) with the leaves of ``on_disk`` (the manifest as it is
     now: earlier or concurrent runs) that this run did not redo: those of another key and
-    of a template name not in ``names`` (this run's). The inputs are the union, in order."""
+    of a template name not in ``names`` (this run's). The inputs are the union, in order,
+    each file once by its real path (as :func:`unique_inputs`: the first spelling kept)."""
     keys = {e["key"] for e in run["leaves"]}
     kept = [e for e in on_disk.get("leaves", [])
             if e["key"] not in keys and e.get("name") not in names]
-    inputs = list(dict.fromkeys([*on_disk.get("inputs", []), *run["inputs"]]))
+    inputs, _ = unique_inputs([*on_disk.get("inputs", []), *run["inputs"]])
     return {**run, "inputs": inputs, "leaves": run["leaves"] + kept}
 
 
