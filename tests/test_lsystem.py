@@ -326,6 +326,22 @@ def test_lsystem_rules_decomposition_and_interpretation():
     assert lsys.derive(0) == [Module("A", (2,))]
 
 
+def test_python_lsystem_reads_lpy_aliases_as_their_canonical_modules():
+    """A .py L-system took L-Py's second names (MoveTo, SB/EB, Left...) literally: its string
+    printed MoveTo(...) where L-Py prints @M(...), and what compares names (the plants of a
+    canopy) missed them. They are the canonical modules, as in an .lpy model."""
+    lsys = LSystem([("SB",), ("MoveTo", 1, 2, 0), ("Left", 30), "A", ("EB",), "RollL(3)"],
+                   derivation_length=1, names={"A"})
+    lsys.production("Left")(lambda a: [("Right", a + 1), Module("SetHead", (0, 0, 1))])
+    assert format_lstring(lsys.derive()) == "[@M(1,2,0)-(31)@R(0,0,1)A]/(3)"
+    assert [m.name for m in lsys.axiom] == ["[", "@M", "+", "A", "]", "/"]
+    # a name the model declares is its own module, as L-Py keeps a declared name
+    assert format_lstring(LSystem([("Left", 30)], names={"Left"}).derive()) == "Left(30)"
+    both = LSystem("A", productions={"Left": "F", "+": "f"})
+    with pytest.raises(LSystemError, match="rules for both 'Left' and '\\+'"):
+        both.derive()
+
+
 def test_lsystem_rejects_bad_replacements():
     lsys = LSystem("A", derivation_length=1)
     lsys.production("A")(lambda: 3.5)

@@ -373,6 +373,28 @@ def test_model_that_places_its_plants_gets_a_plant_id_each():
     assert d[~np.eye(6, dtype=bool)].min() > 100
 
 
+def test_py_model_with_lpy_aliases_places_its_plants_like_the_canonical_one(tmp_path, capsys):
+    """soybean_rows.py written with L-Py's alternative names (SB/EB for [ ], MoveTo for @M)
+    collapsed to one plant and turned the model's rows; it gives the same canopy as the
+    canonical spelling, and derives the string L-Py prints."""
+    from leafsurf.cli import main
+
+    text = (EXAMPLES / "soybean_rows.py").read_text()
+    want = '["[", ("@M", x, y, 0), ("/", turn), ("_", 2), ("A", 0), "]"]'
+    assert want in text
+    alias = tmp_path / "rows_alias.py"
+    alias.write_text(text.replace(want, '["SB", ("MoveTo", x, y, 0), ("RollL", turn), '
+                                        '("IncWidth", 2), ("A", 0), "EB"]'))
+    ref = build_canopy(EXAMPLES / "soybean_rows.py", plants=1, age=3)
+    got = build_canopy(alias, plants=1, age=3)
+    assert sorted(set(got.plant_id.tolist())) == list(range(6))
+    np.testing.assert_array_equal(got.plant_id, ref.plant_id)
+    np.testing.assert_allclose(got.matrix, ref.matrix, atol=1e-12)
+    assert main(["lsystem", "derive", str(alias), "--age", "1"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("[@M(0,0,0)/(12)_(2)F(18)") and "MoveTo" not in out
+
+
 def test_maize_is_distichous_with_leaves_by_rank():
     """maize.py: successive leaves turned by 180 degrees about the stem, blade lengths and
     insertion angles set by rank (rank 1 the lowest), every blade arching more with age."""

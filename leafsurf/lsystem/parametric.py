@@ -37,7 +37,8 @@ from __future__ import annotations
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from .errors import LSystemSizeError, check_steps, max_modules_limit
-from .lstring import LSystemError, Module, format_lstring, parse_lstring
+from .lstring import (MODULE_ALIASES, LSystemError, Module, format_lstring,
+                      parse_lstring)
 from .turtle import Interpretation, interpret
 
 __all__ = ["LSystem"]
@@ -76,7 +77,11 @@ class LSystem:
     only when interpreting (:meth:`interpret`) and do not change the derived string; the
     modules they produce keep the index of the module they replace, as in L-Py.
     Context-sensitive rules, guards other than returning ``None``, and stochastic rules are
-    not supported.
+    not supported. L-Py's second names of its predefined modules
+    (:data:`~leafsurf.lsystem.lstring.MODULE_ALIASES`: ``MoveTo``, ``SB``/``EB``, ``Left``...)
+    are its canonical modules, as in an ``.lpy`` model: ``("MoveTo", 1, 0, 0)`` is
+    ``@M(1,0,0)`` (in the derived string, its printing, the plants a canopy finds), a rule for
+    ``Left`` is one for ``+``; a name given in ``names`` is kept as it is.
     """
 
     def __init__(self, axiom: str | Sequence[Module | tuple], *, derivation_length: int = 1,
@@ -130,6 +135,28 @@ class LSystem:
         return self._names | set(self.productions) | set(self.decompositions) | set(
             self.interpretations)
 
+    def _canonical(self, m: Module) -> Module:
+        """``m`` under L-Py's canonical name of its module class (``MoveTo`` is ``@M``,
+        ``SB``/``EB`` are ``[``/``]``: :data:`~leafsurf.lsystem.lstring.MODULE_ALIASES`), as
+        an ``.lpy`` model's modules are; a name the model declares (``names``) is kept."""
+        name = MODULE_ALIASES.get(m.name)
+        if name is None or m.name in self._names:
+            return m
+        return Module(name, m.args, m.index)
+
+    def _rules(self, table: Mapping[str, Rule], what: str) -> dict[str, Rule]:
+        """``table`` keyed by canonical module names (a rule for ``Left`` is one for ``+``);
+        rules for two names of one module are refused."""
+        out: dict[str, Rule] = {}
+        given: dict[str, str] = {}
+        for name, rule in table.items():
+            key = self._canonical(Module(name)).name
+            if key in out:
+                raise LSystemError(f"{what} rules for both {given[key]!r} and {name!r}: they "
+                                   f"are L-Py's names of one module ({key!r})")
+            out[key], given[key] = rule, name
+        return out
+
     def _coerce(self, value: Any, *, where: str, fragment: bool) -> list[Module]:
         if value is None:
             return []
@@ -137,14 +164,15 @@ class LSystem:
             key = (value, fragment)
             hit = self._parsed.get(key)
             if hit is None:
-                hit = parse_lstring(value, names=self.names, check_brackets=not fragment)
+                hit = [self._canonical(m) for m in
+                       parse_lstring(value, names=self.names, check_brackets=not fragment)]
                 if len(self._parsed) < 10_000:
                     self._parsed[key] = hit
             return list(hit)
         if isinstance(value, Module):
-            return [value]
+            return [self._canonical(value)]
         if isinstance(value, tuple) and value and isinstance(value[0], str):
-            return [Module(value[0], value[1:])]
+            return [self._canonical(Module(value[0], value[1:]))]
         if isinstance(value, (list, tuple)):
             out: list[Module] = []
             for item in value:
@@ -212,9 +240,11 @@ class LSystem:
         check_steps(n)
         self._limit = max_modules_limit(self.max_modules)
         modules = self.axiom
+        productions = self._rules(self.productions, "production")
+        decompositions = self._rules(self.decompositions, "decomposition")
         for _ in range(n):
-            modules, _changed = self._apply(modules, self.productions, "production", False)
-            modules = self._recursive(modules, self.decompositions, "decomposition", False)
+            modules, _changed = self._apply(modules, productions, "production", False)
+            modules = self._recursive(modules, decompositions, "decomposition", False)
         _check_brackets(modules)
         return _reindex(modules)
 
@@ -237,8 +267,9 @@ class LSystem:
         list of Module
         """
         self._limit = max_modules_limit(self.max_modules)
-        kept = set(keep)
-        table = {k: v for k, v in self.interpretations.items() if k not in kept}
+        kept = {self._canonical(Module(k)).name for k in keep}
+        table = {k: v for k, v in self._rules(self.interpretations, "interpretation").items()
+                 if k not in kept}
         return self._recursive(_reindex(list(modules)), table, "interpretation", True)
 
     def interpret(self, modules: Sequence[Module] | None = None, **turtle_options
