@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import warnings
 
-from ._errors import LeafsurfError
+from ._errors import LeafsurfError, OptionError
 
-__all__ = ["UNITS", "unit_key", "meters_per_unit"]
+__all__ = ["UNITS", "unit_key", "length_unit", "meters_per_unit"]
 
 #: length units and their size in metres
 UNITS: dict[str, float] = {
@@ -25,7 +25,9 @@ UNITS: dict[str, float] = {
     "in": 0.0254, "ft": 0.3048, "yd": 0.9144,
 }
 _ALIASES = {
-    "micrometer": "um", "micron": "um", "µm": "um", "millimeter": "mm", "millimetre": "mm",
+    "micrometer": "um", "micron": "um",
+    "\u00b5m": "um", "\u03bcm": "um",          # the micro sign, and the Greek mu of Unicode
+    "millimeter": "mm", "millimetre": "mm",
     "centimeter": "cm", "centimetre": "cm", "decimeter": "dm", "decimetre": "dm", "meter": "m",
     "metre": "m", "kilometer": "km", "kilometre": "km", "inch": "in", "inches": "in",
     "foot": "ft", "feet": "ft", "yard": "yd", "nanometer": "nm", "nanometre": "nm",
@@ -44,6 +46,30 @@ def unit_key(units: str | None) -> str | None:
     if key in _UNITLESS:
         return None
     return _ALIASES.get(key, _ALIASES.get(key.rstrip("s"), key))
+
+
+def length_unit(units, name: str = "units") -> str | None:
+    """``units`` as its :data:`UNITS` key (:func:`unit_key`: 'Millimetres' -> 'mm', 'µm' or
+    'μm' -> 'um'), None for no unit; :class:`~leafsurf.OptionError` naming ``name`` for
+    anything that is not a length unit (a typo would otherwise be stored with a fit and its
+    templates, and read as metres where they are converted).
+
+    Examples
+    --------
+    >>> length_unit("millimetres"), length_unit(None)
+    ('mm', None)
+    >>> length_unit("px")
+    Traceback (most recent call last):
+    ...
+    leafsurf._errors.OptionError: units: 'px' is not a length unit (one of nm, um, mm, cm, dm, m, km, in, ft, yd, or spelled out)
+    """
+    if units is None:
+        return None
+    key = unit_key(units) if isinstance(units, str) else ""
+    if key is not None and key not in UNITS:
+        raise OptionError(f"{name}: {units!r} is not a length unit (one of "
+                          f"{', '.join(UNITS)}, or spelled out)")
+    return key
 
 
 def meters_per_unit(units: str | None, *, strict: bool = False, what: str = "units") -> float:

@@ -487,3 +487,38 @@ def test_sigkill_in_a_library_is_reported_and_cleaned(tmp_path):
     assert [n for n in _names(root) if n != ".lock"] == ["library.json", "soybean"]
     assert _names(root / "soybean") == ["_species.json", "soybean_ando_4-2.json",
                                         "soybean_ando_4.json"]
+
+
+# --------------------------------------------------------------------------- units from files
+def test_units_a_file_declares_are_checked_by_fit_and_library_add(tmp_path, capsys):
+    """A PLY whose header comment says 'units px' is refused by fit (it fitted and wrote a
+    fit file load_fit refused) and by library add (it stored "units": "px"), naming the
+    file and the comment; spelled-out units are stored keyed, as --units' are."""
+    import plyfile
+
+    pts = np.loadtxt(scan_path("soybean_ando_1"))
+
+    def ply(name, comment):
+        vertex = np.empty(len(pts), dtype=[("x", "f4"), ("y", "f4"), ("z", "f4")])
+        for i, c in enumerate("xyz"):
+            vertex[c] = pts[:, i]
+        plyfile.PlyData([plyfile.PlyElement.describe(vertex, "vertex")],
+                        comments=[comment]).write(str(tmp_path / name))
+        return str(tmp_path / name)
+
+    px, spelled = ply("px.ply", "units px"), ply("mm.ply", "units millimetres")
+    out = tmp_path / "f.json"
+    assert main(["fit", px, "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert f"{px}: units 'px' (from the PLY header's comment 'units px') is not a length " \
+           "unit leafsurf knows" in err and "--units mm" in err
+    assert not out.exists()
+    lib = tmp_path / "lib"
+    assert main(["library", "add", px, "--species", "s", "--library", str(lib),
+                 "--accuracy", "5%"]) == 1
+    assert "units 'px'" in capsys.readouterr().err
+    assert not lib.exists() or not list(lib.glob("s/*.json"))
+    assert main(["library", "add", spelled, "--species", "s", "--library", str(lib),
+                 "--accuracy", "5%"]) == 0
+    (template,) = [p for p in lib.glob("s/*.json") if not p.name.startswith("_")]
+    assert json.loads(template.read_text())["units"] == "mm"

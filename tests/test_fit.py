@@ -18,6 +18,7 @@ from common import (FOLDED_SCANS, HEIGHT_FIELD_SCANS, default_fit, leaf_in_3d,
                     random_rotation, scan_path)
 from leafsurf import FittingError, FormatError, LeafsurfError, OptionError, read_scan
 from leafsurf.fitting.fit import FIT_VERSION, LeafFit, fit_leaf, load_fit, merge_duplicates, parse_accuracy
+from leafsurf.scans.cloud import PointCloud
 
 
 #: fit_leaf is gaining a ``frame=`` option (plane or midrib); ask for the plane where it exists
@@ -509,6 +510,22 @@ def test_units_are_stored_by_their_key(units, expected):
 def test_a_units_that_is_no_length_unit_is_refused_before_the_work(bad):
     with pytest.raises(ValueError, match=r"units: .* is not a length unit \(one of nm, um, mm"):
         fit_leaf(scan_path("soybean_ando_4"), units=bad, accuracy="5%", rule="max")
+
+
+def test_a_fit_of_a_pointcloud_or_a_file_keeps_keyed_units(tmp_path):
+    """Units from a PointCloud or a file are keyed and checked as ``units=`` is: a fit never
+    carries a name load_fit would refuse, and a fit file's spelled-out units read keyed."""
+    cloud = read_scan(scan_path("soybean_ando_4"))
+    with pytest.raises(ValueError, match="units: 'px' is not a length unit"):
+        fit_leaf(PointCloud(cloud.points, units="px"), accuracy="5%", rule="max")
+    fit = fit_leaf(PointCloud(cloud.points, units="millimetres"), accuracy="5%", rule="max")
+    assert fit.units == "mm"
+    path = tmp_path / "f.json"
+    fit.save(path)
+    doc = json.loads(path.read_text())
+    doc["units"] = "Millimetres"
+    path.write_text(json.dumps(doc))
+    assert load_fit(path).units == "mm"
 
 
 def _fit_units(units):

@@ -160,6 +160,43 @@ def test_ply_keeps_units_in_a_comment(tmp_path, leaf):
     assert read_scan(path, units="m").units == "m"    # the argument wins
 
 
+def _ply_with_comment(path, points, comment):
+    vertex = np.empty(len(points), dtype=[("x", "f8"), ("y", "f8"), ("z", "f8")])
+    for i, c in enumerate("xyz"):
+        vertex[c] = points[:, i]
+    plyfile.PlyData([plyfile.PlyElement.describe(vertex, "vertex")],
+                    comments=[comment]).write(str(path))
+
+
+def test_file_units_are_checked_and_keyed_like_the_argument(tmp_path, leaf):
+    """Units a PLY comment declares go through the check ``units=`` does: spelled out they
+    are keyed ('mm'); a name that is no length unit is refused naming the file and the
+    comment (it was stored, then refused by load_fit). (PLY comments are ASCII.)"""
+    for comment, key in [("units millimetres", "mm"), ("units microns", "um"),
+                         ("units MM", "mm")]:
+        path = tmp_path / "a.ply"
+        _ply_with_comment(path, leaf, comment)
+        assert read_scan(path).units == key
+    path = tmp_path / "px.ply"
+    _ply_with_comment(path, leaf, "units px")
+    with pytest.raises(ScanReadError) as err:
+        read_scan(path)
+    assert str(err.value).startswith(f"{path}: units 'px' (from the PLY header's comment "
+                                     "'units px') is not a length unit leafsurf knows")
+    assert "units='mm'" in str(err.value)
+    assert read_scan(path, units="millimetre").units == "mm"      # the argument wins
+    with pytest.raises(ValueError, match=r"units: 'px' is not a length unit"):
+        read_scan(tmp_path / "a.ply", units="px")
+
+
+def test_pointcloud_units_are_checked_and_keyed(leaf):
+    assert PointCloud(leaf, units="Millimetres").units == "mm"
+    assert PointCloud(leaf, units="\u03bcm").units == "um"
+    assert PointCloud(leaf, units="").units is None
+    with pytest.raises(ValueError, match=r"units: 'px' is not a length unit \(one of nm"):
+        PointCloud(leaf, units="px")
+
+
 @pytest.mark.parametrize("text", [True, False])
 def test_ply_written_by_plyfile_with_extra_properties(tmp_path, leaf, text):
     n = len(leaf)

@@ -457,7 +457,7 @@ class LeafFit:
                 n_initial=int(d["n_initial"]),
                 vertex_source_index=np.asarray(d["vertex_source_index"], np.int64),
                 outline=np.asarray(d["outline"], float).reshape(-1, 2), stats=dict(d["stats"]),
-                history=hist, units=d.get("units"), source=d.get("source"),
+                history=hist, units=_stored_units(d.get("units")), source=d.get("source"),
                 cleaning=d.get("cleaning"), extra=d.get("extra") or {})
         except KeyError as exc:
             raise FormatError(f"{where}malformed fit file: no field {exc} (in its frame or "
@@ -468,6 +468,14 @@ class LeafFit:
         if problem:
             raise FormatError(f"{where}malformed fit file: {problem}")
         return fit
+
+
+def _stored_units(units):
+    """A fit file's units as their :func:`leafsurf.units.unit_key` ('millimetres' -> 'mm');
+    a name that is no length unit stays as it is, for :func:`_inconsistency` to refuse."""
+    from ..units import unit_key
+
+    return unit_key(units) if isinstance(units, str) else units
 
 
 def _inconsistency(fit: LeafFit) -> str | None:
@@ -1050,17 +1058,11 @@ def _outline_and_inside(xy: np.ndarray) -> tuple[Outline, np.ndarray]:
 
 def _known_units(units: Any) -> str | None:
     """``units`` as its :func:`leafsurf.units.unit_key` ('Millimetres' -> 'mm'), None for
-    none; an OptionError for anything that is not a length unit (a typo would otherwise be
-    stored with the fit and its templates, and read as metres where they are converted)."""
-    from ..units import UNITS, unit_key
+    none; an OptionError for anything that is not a length unit
+    (:func:`leafsurf.units.length_unit`)."""
+    from ..units import length_unit
 
-    if units is None:
-        return None
-    key = unit_key(units) if isinstance(units, str) else ""
-    if key is not None and key not in UNITS:
-        raise OptionError(f"units: {units!r} is not a length unit (one of "
-                          f"{', '.join(UNITS)}, or spelled out)")
-    return key
+    return length_unit(units)
 
 
 def _as_cloud(scan, *, units, columns) -> PointCloud:

@@ -40,6 +40,7 @@ from .._atomic import atomic_write
 from .._errors import MissingDependencyError, OptionError, ScanReadError
 from .._tol import tol
 from .._validate import check_array, check_choice
+from ..units import length_unit
 
 __all__ = [
     "MIN_POINTS",
@@ -83,7 +84,9 @@ class PointCloud:
         Points (x, y, z) in scan units. Stored as a read-only float64 copy-free view where
         possible.
     units : str or None
-        Length unit of the coordinates ('mm', 'm', ...); None means unknown.
+        Length unit of the coordinates ('mm', 'm', 'millimetres', ...), stored as its
+        :func:`leafsurf.units.unit_key` ('mm'); None means unknown. Anything that is not a
+        length unit is refused (:func:`leafsurf.units.length_unit`).
     source : str or None
         Path of the file the points came from.
     columns : (3,) tuple of int or None
@@ -107,6 +110,7 @@ class PointCloud:
             pts = pts.copy() if pts is self.points else pts
             pts.flags.writeable = False
         object.__setattr__(self, "points", pts)
+        object.__setattr__(self, "units", length_unit(self.units))
         if self.source is not None:
             object.__setattr__(self, "source", os.fspath(self.source))
         if self.columns is not None:
@@ -530,6 +534,22 @@ def read_ply(path: str) -> tuple[np.ndarray, str | None]:
     return pts, units
 
 
+def _file_units(units: str | None, where: str, path: str) -> str | None:
+    """Units a file declares (``where``: how), as :func:`leafsurf.units.length_unit` keys
+    them, or ScanReadError naming the file and where they came from."""
+    from .._errors import option_hint
+
+    try:
+        return length_unit(units)
+    except OptionError:
+        from ..units import UNITS
+
+        raise ScanReadError(
+            f"units {units!r} ({where}) is not a length unit leafsurf knows "
+            f"({', '.join(UNITS)}, or spelled out); give the scan's units yourself, e.g. "
+            f"{option_hint('units', repr('mm'))}", path) from None
+
+
 _PCD_TYPES = {("F", 4): "f4", ("F", 8): "f8", ("I", 1): "i1", ("I", 2): "i2", ("I", 4): "i4",
               ("I", 8): "i8", ("U", 1): "u1", ("U", 2): "u2", ("U", 4): "u4", ("U", 8): "u8"}
 _PCD_KEYS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT",
@@ -815,7 +835,8 @@ def _npy_reader(path, *, columns=None):
 
 def _ply_reader(path, *, columns=None):
     pts, units = read_ply(path)
-    return {"points": pts, "units": units}
+    return {"points": pts, "units": units,
+            "units_from": f"from the PLY header's comment 'units {units}'"}
 
 
 def _pcd_reader(path, *, columns=None):
@@ -881,8 +902,9 @@ def read_scan(path: str | os.PathLike, *, columns: Sequence[int] | None = None,
     columns : (3,) sequence of int or None
         For text and ``.npy`` scans, the 0-based columns holding x, y, z (default 0, 1, 2).
     units : str or None
-        Length unit of the coordinates, kept as metadata; None (default) means unknown, or
-        what the file declares (PLY ``units`` comment).
+        Length unit of the coordinates, kept as metadata (as its
+        :func:`leafsurf.units.unit_key`: 'millimetres' is 'mm'); None (default) means
+        unknown, or what the file declares (PLY ``units`` comment), checked the same way.
     format : str or None
         Format name (``'text'``, ``'ply'``, ``'pcd'``, ``'npy'``, ``'las'``) or extension,
         overriding the file's extension.
@@ -900,9 +922,10 @@ def read_scan(path: str | os.PathLike, *, columns: Sequence[int] | None = None,
     MissingDependencyError
         A LAS/LAZ file without laspy installed.
     ValueError
-        Malformed arguments (``columns``, ``format``).
+        Malformed arguments (``columns``, ``format``, ``units``).
     """
     path = os.fspath(path)
+    units = length_unit(units)
     reader = _format_for(path, format, READERS)
     if columns is not None and reader not in (_text_reader, _npy_reader):
         raise OptionError("columns: applies to text and .npy scans only")
@@ -914,9 +937,10 @@ def read_scan(path: str | os.PathLike, *, columns: Sequence[int] | None = None,
         got = reader(path, columns=columns)
     except OSError as exc:
         raise ScanReadError(f"cannot read ({exc.strerror or exc})", path) from None
+    if units is None:
+        units = _file_units(got.get("units"), got.get("units_from", "from the file"), path)
     pts = check_scan_points(got["points"], path, line_of=got.get("line_of"))
-    return PointCloud(pts, units=units if units is not None else got.get("units"),
-                      source=path, columns=got.get("columns"))
+    return PointCloud(pts, units=units, source=path, columns=got.get("columns"))
 
 
 def write_scan(path: str | os.PathLike, cloud: PointCloud | np.ndarray, *,
