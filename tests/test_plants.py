@@ -218,6 +218,36 @@ def test_bad_model(tmp_path):
         load_model(p)
 
 
+@pytest.mark.parametrize("leaf, words", [
+    ('("size", "bend")', ["LEAF: the Leaf module's parameters ('size', 'bend') do not name "
+                          "'length'"]),
+    ('"length"', ["LEAF: expected a tuple of the names of the Leaf module's parameters",
+                  "got 'length'"]),
+    ('("length", 3)', ["LEAF: expected a tuple", "got ('length', 3)"]),
+    ('("length", "length")', ["LEAF: a parameter is named twice"]),
+])
+def test_py_model_leaf_names_checked_when_it_loads(tmp_path, capsys, leaf, words):
+    """A LEAF without 'length' gave every leaf a length of 1 unit, silently, and
+    LEAF = "length" was read as its letters; both are refused when the model loads, naming
+    the file and the line of LEAF, and nothing is written."""
+    from leafsurf.lsystem.errors import ModelFileError
+
+    model = tmp_path / "m.py"
+    model.write_text("from leafsurf.lsystem import LSystem\nSPECIES = 'soybean'\n"
+                     f"LEAF = {leaf}\n\ndef lsystem(age=1):\n"
+                     "    return LSystem('F(10) Leaf(30, 10)', names={'Leaf'})\n")
+    with pytest.raises(ModelFileError) as info:
+        load_model(model)
+    assert info.value.path == str(model) and info.value.line == 3
+    assert str(info.value).startswith(f"{model}, line 3: LEAF: ")
+    assert all(w in str(info.value) for w in words), str(info.value)
+    _clean_error(capsys, ["canopy", model, "-o", tmp_path / "c.usdc"], "m.py, line 3: LEAF",
+                 *words)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.py"]
+    model.write_text(model.read_text().replace(f"LEAF = {leaf}", 'LEAF = ["length", "x"]'))
+    assert load_model(model).leaf_params == ("length", "x")
+
+
 def test_bundled_library():
     from leafsurf.library.store import Library
 

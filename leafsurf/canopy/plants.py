@@ -202,8 +202,28 @@ def _load_py(path: str, name: str) -> PlantModel:
     text = _read_text(path)
     settings = _settings(lambda key: getattr(mod, key, _MISSING), path, text)
     return PlantModel(name, _guarded(mod.lsystem, path), settings["species"],
-                      settings["units"], tuple(getattr(mod, "LEAF", ("length", "bend"))),
+                      settings["units"], _leaf_names(getattr(mod, "LEAF", _MISSING), path,
+                                                     text),
                       settings["aspect"], path, _py_default_age(mod.lsystem, path))
+
+
+def _leaf_names(value, path: str, text: str) -> tuple[str, ...]:
+    """A ``.py`` model's ``LEAF``: a tuple or list of distinct parameter names (strings)
+    among which ``length`` (required: a leaf is placed at its length); default
+    ``('length', 'bend')``."""
+    if value is _MISSING:
+        return ("length", "bend")
+    example = "LEAF = ('length', 'bend')"
+    if not isinstance(value, (tuple, list)) or not all(isinstance(v, str) for v in value):
+        raise _setting_error(path, text, "LEAF", "expected a tuple of the names of the Leaf "
+                             f"module's parameters ({example}), got {value!r}")
+    if "length" not in value:
+        raise _setting_error(path, text, "LEAF", f"the Leaf module's parameters {tuple(value)}"
+                             " do not name 'length': a leaf is placed at its length "
+                             f"({example})")
+    if len(set(value)) != len(value):
+        raise _setting_error(path, text, "LEAF", f"a parameter is named twice in {value!r}")
+    return tuple(value)
 
 
 def _lpy_names(path: str) -> tuple[Callable[[str], object], int | None, bool, object]:
@@ -514,6 +534,9 @@ def check_leaves(modules, model: PlantModel) -> None:
     from ..lsystem.errors import LSystemSizeError, ModelFileError
 
     names = model.leaf_params
+    if "length" not in names:
+        raise ModelFileError(f"the Leaf module's parameters {tuple(names)} do not name "
+                             "'length': a leaf is placed at its length", model.where)
     max_len = leaf_length_limit() / model.meters_per_unit
     n = 0
     for m in modules:
@@ -686,7 +709,7 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
             matrix = np.array(leaf.matrix, dtype=float)
             matrix[:3, 3] -= bases[group[leaf.index]]
             leaves[group[leaf.index]].append(
-                _PlacedLeaf(matrix, protos[key], float(params.get("length", 1.0))))
+                _PlacedLeaf(matrix, protos[key], float(params["length"])))
         plant_leaves.extend(leaves)
         if progress is not None:
             progress(i + 1, plants)
