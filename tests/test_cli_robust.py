@@ -522,3 +522,24 @@ def test_units_a_file_declares_are_checked_by_fit_and_library_add(tmp_path, caps
                  "--accuracy", "5%"]) == 0
     (template,) = [p for p in lib.glob("s/*.json") if not p.name.startswith("_")]
     assert json.loads(template.read_text())["units"] == "mm"
+
+
+def test_outputs_with_an_unexpanded_tilde_go_home(tmp_path, capsys, monkeypatch):
+    """``--output=~/x/f.json`` (no shell expands '~' after '='): the path checked before the
+    work is the one written and printed, in $HOME; nothing is made under ./~ (the fit ran,
+    then failed naming a temporary file and left a '~' directory tree)."""
+    home, cwd = tmp_path / "home", tmp_path / "cwd"
+    home.mkdir()
+    cwd.mkdir()
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.chdir(cwd)
+    assert main(["fit", scan_path("soybean_ando_1"), "--accuracy", "5%", "--rule", "max",
+                 "--output=~/x/f.json", "--report=~/x/r.png", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["output"] == str(home / "x" / "f.json")
+    assert summary["report"] == str(home / "x" / "r.png")
+    assert _names(home / "x") == ["f.json", "r.png"] and _names(cwd) == []
+    assert main(["fit", scan_path("soybean_ando_1"), "--accuracy", "5%", "--rule", "max",
+                 "-o", "~/y/f.json"]) == 0
+    assert f"fit: {home / 'y' / 'f.json'}" in capsys.readouterr().out
+    assert _names(cwd) == []

@@ -89,10 +89,15 @@ def _check_outputs_and_units(args: argparse.Namespace) -> None:
     export)."""
     from ._common import check_output
 
+    import os
+
     for dest, flag, kind in getattr(args, "outputs", ()):
         value = getattr(args, dest, None)
         if value is not None:
             check_output(str(value), flag, _suffixes(kind))
+            # the path checked is the one written and printed: '~' expanded (a shell does
+            # not expand it in --output=~/f.json; unexpanded it was written under ./~)
+            setattr(args, dest, os.path.expanduser(str(value)))
     if getattr(args, "units", None) is not None:
         from ..units import meters_per_unit
 

@@ -230,11 +230,14 @@ def _scan_path(value: str) -> str:
 
 
 def _out_path(value: str | None) -> str | None:
-    """An output path; its directory is created (the file itself is written atomically)."""
+    """An output path with '~' expanded (as :func:`check_output` checked it); its directory
+    is created (the file itself is written atomically)."""
     if value:
         from pathlib import Path
 
-        Path(value).expanduser().resolve().parent.mkdir(parents=True, exist_ok=True)
+        path = Path(value).expanduser()
+        path.resolve().parent.mkdir(parents=True, exist_ok=True)
+        return str(path)
     return value
 
 
