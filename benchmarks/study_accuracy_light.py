@@ -33,7 +33,8 @@ def library_at(root: str, accuracy: str) -> "object":
     for species, prefix in (("soybean", "soybean"), ("sugar beet", "sugarbeet")):
         paths = [p for n, p in scans.items() if n.startswith(prefix)]
         opts = dict(method="lin", rule="max", units="mm")
-        if accuracy == "all":
+        if accuracy == "all":            # every point: under fit_leaf's accuracy floor
+            os.environ["LEAFSURF_LIMIT_MIN_ACCURACY"] = "1e-12"
             add_scans(lib, paths, species, accuracy=1e-12, **opts)
         else:
             add_scans(lib, paths, species, accuracy=accuracy, **opts)

@@ -543,3 +543,20 @@ def test_outputs_with_an_unexpanded_tilde_go_home(tmp_path, capsys, monkeypatch)
                  "-o", "~/y/f.json"]) == 0
     assert f"fit: {home / 'y' / 'f.json'}" in capsys.readouterr().out
     assert _names(cwd) == []
+
+
+def test_small_messages_say_what_is_true(tmp_path, capsys, monkeypatch):
+    """table's --accuracies names itself (it said 'accuracy:'); a folder given as the scan
+    is said to be one (it was 'unknown scan format (no extension)'); a flat leaf's noise
+    is not 'nan%' of its z-range of 0."""
+    monkeypatch.chdir(tmp_path)
+    _refused(capsys, ["table", "sample:soybean_ando_1", "--accuracies", "0"],
+             "--accuracies: must be in (0, 100%], got '0'")
+    (tmp_path / "scans").mkdir()
+    _refused(capsys, ["fit", "scans"], "scans: is a directory, not a scan file")
+    xy = np.random.default_rng(0).uniform(0, 10, (500, 2))
+    np.savetxt(tmp_path / "flat.xyz", np.column_stack([xy, np.zeros(len(xy))]))
+    assert main(["fit", "flat.xyz"]) == 0
+    out = capsys.readouterr().out
+    assert "nan" not in out
+    assert "noise estimate: RMS 0 (the z-range is 0: a flat leaf), robust sigma 0\n" in out

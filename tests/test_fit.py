@@ -528,6 +528,19 @@ def test_a_fit_of_a_pointcloud_or_a_file_keeps_keyed_units(tmp_path):
     assert load_fit(path).units == "mm"
 
 
+def test_accuracy_floor_is_the_command_lines(monkeypatch):
+    """fit_leaf refuses an accuracy under the limit min_accuracy, as fit --accuracy does
+    (it ran, interpolating the noise point by point), before the work; raised, it goes on."""
+    from leafsurf import LimitError
+
+    pts = read_scan(scan_path("soybean_ando_4")).points
+    with pytest.raises(LimitError, match=r"accuracy=1e-09: under the floor of 0.0001 .*"
+                       r"LEAFSURF_LIMIT_MIN_ACCURACY=1e-09"):
+        fit_leaf(pts, accuracy=1e-9)
+    monkeypatch.setenv("LEAFSURF_LIMIT_MIN_ACCURACY", "1e-6")
+    assert fit_leaf(pts[::10], accuracy="0.001%", rule="max").accuracy == pytest.approx(1e-5)
+
+
 def _fit_units(units):
     return fit_leaf(scan_path("soybean_ando_4"), units=units, accuracy="5%", rule="max").units
 

@@ -197,6 +197,26 @@ def test_pointcloud_units_are_checked_and_keyed(leaf):
         PointCloud(leaf, units="px")
 
 
+def test_ply_upper_case_xyz_and_missing_properties_listed(tmp_path, leaf):
+    """``X Y Z`` properties are read when they are the only ones of their name in any case;
+    a vertex element without them is refused listing the properties it has."""
+    def ply(path, names):
+        vertex = np.empty(len(leaf), dtype=[(n, "f8") for n in names])
+        for i, n in enumerate(names[:3]):
+            vertex[n] = leaf[:, i]
+        plyfile.PlyData([plyfile.PlyElement.describe(vertex, "vertex")]).write(str(path))
+        return path
+
+    np.testing.assert_array_equal(read_scan(ply(tmp_path / "u.ply", ["X", "Y", "Z"])).points,
+                                  leaf)
+    np.testing.assert_array_equal(
+        read_scan(ply(tmp_path / "m.ply", ["x", "y", "Z", "X"])).points, leaf)  # exact wins
+    with pytest.raises(ScanReadError, match=r"lacks properties x, y, z \(it has a, b, c\)"):
+        read_scan(ply(tmp_path / "abc.ply", ["a", "b", "c"]))
+    with pytest.raises(ScanReadError, match=r"lacks property z \(it has x, y, z2, Zq\)"):
+        read_scan(ply(tmp_path / "z.ply", ["x", "y", "z2", "Zq"]))
+
+
 @pytest.mark.parametrize("text", [True, False])
 def test_ply_written_by_plyfile_with_extra_properties(tmp_path, leaf, text):
     n = len(leaf)
@@ -476,6 +496,10 @@ def test_missing_file_and_directory(tmp_path):
     folder = tmp_path / "dir.xyz"
     folder.mkdir()
     with pytest.raises(ScanReadError, match="directory"):
+        read_scan(folder)
+    folder = tmp_path / "scans"                  # no extension: still said to be a folder
+    folder.mkdir()
+    with pytest.raises(ScanReadError, match="scans: is a directory, not a scan file"):
         read_scan(folder)
 
 

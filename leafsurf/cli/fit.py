@@ -11,11 +11,20 @@ from ._common import (_columns, _initial, _out_path, _progress_bar, _scan_path, 
 
 
 def _check_accuracy(value: str, option: str = "--accuracy") -> float:
-    """An accuracy option parsed and checked against its floor, before any work."""
+    """An accuracy option parsed and checked against its floor, before any work; the
+    errors name ``option`` (``--accuracies``: not the library's ``accuracy:``)."""
+    from .._errors import OptionError
     from .._limits import check_floor, limit
     from ..fitting.fit import parse_accuracy
 
-    return check_floor("min_accuracy", parse_accuracy(value), what=f"{option} {value}",
+    try:
+        acc = parse_accuracy(value)
+    except OptionError as exc:
+        message = str(exc)
+        if message.startswith("accuracy:"):
+            message = option + message[len("accuracy"):]
+        raise OptionError(message) from None
+    return check_floor("min_accuracy", acc, what=f"{option} {value}",
                        shown=f"{100 * limit('min_accuracy'):g}%")
 
 
@@ -61,6 +70,17 @@ def _not_converged_warning(fit, max_points: int | None = None) -> str | None:
     return (f"leafsurf: warning: {fit.source or 'the scan'}: the stop rule '{fit.rule}' was "
             f"not met ({s['rule_error']:.4g} vs {s['threshold']:.4g}): the fit is less "
             f"accurate than --accuracy {100 * fit.accuracy:g}% asks ({advice})")
+
+
+def _percent(value, of: str = "") -> str:
+    """A percentage of the z-range as printed after a value (``' (5.38% of the z-range)'``);
+    for a flat leaf (z-range 0: the percentage is NaN or None) ``' (the z-range is 0: a
+    flat leaf)'`` with ``of``, else nothing (it printed 'nan%')."""
+    import math
+
+    if value is None or not math.isfinite(value):
+        return " (the z-range is 0: a flat leaf)" if of else ""
+    return f" ({value:.2f}%{of})"
 
 
 def _cmd_fit(args) -> int:
@@ -127,10 +147,10 @@ def _cmd_fit(args) -> int:
             print(f"  creases: the greedy went on {fit.extra['crease_rounds']} round(s) past "
                   "the accuracy, for an RMS error against the denoised surface within half "
                   "the noise sigma")
-        print(f"  noise estimate: RMS {noise.get('rms', float('nan')):.4g}{u} "
-              f"({noise.get('rms_percent', float('nan')):.2f}% of the z-range), robust sigma "
-              f"{noise.get('sigma', float('nan')):.4g}{u} "
-              f"({noise.get('sigma_percent', float('nan')):.2f}%)"
+        print(f"  noise estimate: RMS {noise.get('rms', float('nan')):.4g}{u}"
+              f"{_percent(noise.get('rms_percent'), ' of the z-range')}, robust sigma "
+              f"{noise.get('sigma', float('nan')):.4g}{u}"
+              f"{_percent(noise.get('sigma_percent'))}"
               + (f"; fit RMS / noise RMS {s['rms_over_noise']:.2f}"
                  if "rms_over_noise" in s else ""))
         if fit.extra.get("n_crease_points"):

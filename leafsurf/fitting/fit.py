@@ -40,7 +40,7 @@ import numpy as np
 
 from .._atomic import atomic_write, check_document, finite_json, read_json
 from .._errors import FittingError, FormatError, OptionError, option_hint
-from .._limits import check_limit
+from .._limits import check_floor, check_limit
 from .._tol import tol
 from .._validate import check_choice, check_count, check_resolution
 from .approximate import LP_MARGIN as _LP_MARGIN
@@ -593,7 +593,8 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     accuracy : float or str
         Target, as a fraction of the z-range (``0.01`` or ``'1%'``): the fitted points'
         extent normal to their least-squares plane (:func:`accuracy_range`), the same
-        length in either frame.
+        length in either frame. At least the limit ``min_accuracy`` (0.01 %,
+        ``LEAFSURF_LIMIT_MIN_ACCURACY``), as on the command line.
     rule : {'denoised', 'max', 'rms', 'p99'}
         What must be within ``accuracy x z-range``. ``'max'`` is the seed's rule: the maximum
         vertical error over the raw points, the surface interpolating them. ``'denoised'``:
@@ -684,12 +685,14 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     FittingError
         ``frame='plane'`` and the leaf folds over its reference plane, or the data is
         degenerate.
+    LimitError
+        ``accuracy`` under the limit ``min_accuracy``, or ``k`` over ``fit_points``.
     """
     method = check_choice(method, "method", METHODS)
     rule = check_choice(rule, "rule", RULE_CHOICES)
     check_choice(frame, "frame", ("auto", "plane", "midrib"))
     triangles = check_choice(triangles, "triangles", TRIANGLE_CHOICES)
-    acc = parse_accuracy(accuracy)
+    acc = check_floor("min_accuracy", parse_accuracy(accuracy), what=f"accuracy={accuracy!r}")
     parse_initial(initial)                   # (checked before the work)
     k = check_limit("fit_points", check_count(k, "k"), what=f"k={k}")
     units = _known_units(units)

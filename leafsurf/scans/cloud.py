@@ -501,8 +501,27 @@ def read_npy(path: str, *, columns: Sequence[int] | None = None
     return np.ascontiguousarray(arr[:, cols], dtype=np.float64), cols
 
 
+def ply_xyz(vertex: np.ndarray, path: str) -> np.ndarray:
+    """The (n, 3) float64 x, y, z of a PLY vertex element's records: the properties ``x``,
+    ``y``, ``z``, or where one is missing its upper-case name (``X``) when exactly one
+    property has that name in any case; else ScanReadError listing the properties there
+    are."""
+    names = vertex.dtype.names or ()
+    picked, missing = [], []
+    for c in "xyz":
+        same = [n for n in names if n.lower() == c]
+        name = c if c in names else (same[0] if len(same) == 1 else None)
+        (picked if name else missing).append(name or c)
+    if missing:
+        raise ScanReadError(f"PLY vertex element lacks propert{'ies' if len(missing) > 1 else 'y'}"
+                            f" {', '.join(missing)} (it has {', '.join(names) or 'none'})",
+                            path)
+    return np.column_stack([np.asarray(vertex[c], dtype=np.float64) for c in picked])
+
+
 def read_ply(path: str) -> tuple[np.ndarray, str | None]:
-    """Read the x, y, z vertex properties of an ascii or binary PLY file (with plyfile).
+    """Read the x, y, z vertex properties of an ascii or binary PLY file (with plyfile;
+    ``X Y Z`` too, :func:`ply_xyz`).
 
     A header comment ``units <name>`` (as written by :func:`write_ply`) gives the units.
 
@@ -519,13 +538,7 @@ def read_ply(path: str) -> tuple[np.ndarray, str | None]:
         raise ScanReadError(f"not a readable PLY file ({exc})", path) from None
     if "vertex" not in ply:
         raise ScanReadError("PLY file has no 'vertex' element", path)
-    vertex = ply["vertex"].data
-    names = vertex.dtype.names or ()
-    missing = [c for c in "xyz" if c not in names]
-    if missing:
-        raise ScanReadError(f"PLY vertex element lacks propert{'ies' if len(missing) > 1 else 'y'}"
-                            f" {', '.join(missing)}", path)
-    pts = np.column_stack([np.asarray(vertex[c], dtype=np.float64) for c in "xyz"])
+    pts = ply_xyz(ply["vertex"].data, path)
     units = None
     for comment in ply.comments:
         words = comment.split()
@@ -926,11 +939,11 @@ def read_scan(path: str | os.PathLike, *, columns: Sequence[int] | None = None,
     """
     path = os.fspath(path)
     units = length_unit(units)
+    if os.path.isdir(path):            # (before the extension: a folder has none)
+        raise ScanReadError("is a directory, not a scan file", path)
     reader = _format_for(path, format, READERS)
     if columns is not None and reader not in (_text_reader, _npy_reader):
         raise OptionError("columns: applies to text and .npy scans only")
-    if os.path.isdir(path):
-        raise ScanReadError("is a directory, not a scan file", path)
     if not os.path.exists(path):
         raise ScanReadError("no such file", path)
     try:

@@ -43,7 +43,7 @@ import numpy as np
 from .._errors import ScanReadError
 from .._limits import check_limit
 from .._validate import check_array
-from .cloud import MIN_POINTS, _text_line, check_scan_points, text_table
+from .cloud import MIN_POINTS, _text_line, check_scan_points, ply_xyz, text_table
 
 __all__ = ["LabelledCloud", "Organ", "read_labelled", "split_organs", "filename_metadata",
            "MIN_ORGAN_POINTS", "LABEL_BOUND"]
@@ -246,10 +246,7 @@ def _read_ply_labelled(path: str, label) -> tuple[np.ndarray, np.ndarray, str]:
     if str(label) not in names:
         raise ScanReadError(f"--label-column: no PLY vertex property {label!r} (there are "
                             f"{', '.join(names)})", path)
-    missing = [c for c in "xyz" if c not in names]
-    if missing:
-        raise ScanReadError(f"PLY vertex element lacks {', '.join(missing)}", path)
-    pts = np.column_stack([np.asarray(v[c], np.float64) for c in "xyz"])
+    pts = ply_xyz(v, path)
     return pts, _labels_from(v[str(label)], path, str(label)), str(label)
 
 
