@@ -55,7 +55,8 @@ LIMITS = {lim.name: lim for lim in (
           "more: is --label-column the organ label?)"),
     Limit("rays", 50_000_000, "rays traced for the light a canopy intercepts (light --rays)"),
     Limit("min_accuracy", 1e-4, "smallest fit accuracy, as a fraction of the z-range "
-          "(fit --accuracy, fit_leaf(accuracy=...); below it the fit interpolates the scanner's noise point by point)"),
+          "(fit --accuracy, fit_leaf(accuracy=...); below it the fit interpolates the "
+          "scanner's noise point by point)"),
     Limit("memory_fraction", 0.8, "share of the machine's available memory one command may "
           "plan to use"),
 )}
