@@ -605,6 +605,23 @@ def test_bad_npy(tmp_path, array, fragment):
         read_scan(path)
 
 
+def test_npy_header_larger_than_the_file(tmp_path, leaf):
+    """A .npy header claiming (10**11, 3) float64 in a small file is refused naming the
+    file, before any allocation (it was a bare 'out of memory')."""
+    path = tmp_path / "huge.npy"
+    with open(path, "wb") as fh:
+        np.lib.format.write_array_header_1_0(
+            fh, {"descr": "<f8", "fortran_order": False, "shape": (10**11, 3)})
+        fh.write(np.ascontiguousarray(leaf).tobytes())
+    with pytest.raises(ScanReadError) as err:
+        read_scan(path)
+    assert str(err.value).startswith(f"{path}: the .npy header declares an array of shape "
+                                     "(100000000000, 3) and dtype float64 (2,400,000,000,000 "
+                                     f"bytes), but the file holds {leaf.nbytes:,} bytes")
+    np.save(path, leaf)                     # the same data with its true header reads
+    np.testing.assert_array_equal(read_scan(path).points, leaf)
+
+
 def test_errors_are_leafsurf_errors():
     assert issubclass(ScanReadError, LeafsurfError)
 

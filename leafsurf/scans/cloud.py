@@ -481,6 +481,34 @@ def read_text(path: str, *, columns: Sequence[int] | None = None
 # binary formats
 # --------------------------------------------------------------------------------------------
 
+def _check_npy_size(path: str) -> None:
+    """Refuse a ``.npy`` file whose header declares more data than the file holds (a
+    header claiming shape (10**11, 3) in a 41 kB file was an 'out of memory' naming no
+    file): ScanReadError naming the file, before anything is allocated. A malformed header
+    raises numpy's ValueError."""
+    fmt = np.lib.format
+    with open(path, "rb") as fh:
+        version = fmt.read_magic(fh)
+        if version == (1, 0):
+            shape, _, dtype = fmt.read_array_header_1_0(fh)
+        elif version == (2, 0):
+            shape, _, dtype = fmt.read_array_header_2_0(fh)
+        else:           # (3.0 has no public reader; np.load refuses any other version)
+            return
+        offset = fh.tell()
+    if dtype.hasobject:
+        raise ScanReadError(f"the array holds Python objects (dtype {dtype}), not numbers",
+                            path)
+    need = dtype.itemsize
+    for side in shape:
+        need *= int(side)
+    have = os.path.getsize(path) - offset
+    if need > have:
+        raise ScanReadError(f"the .npy header declares an array of shape {tuple(shape)} and "
+                            f"dtype {dtype} ({need:,} bytes), but the file holds {have:,} "
+                            "bytes of data: truncated or corrupt", path)
+
+
 def read_npy(path: str, *, columns: Sequence[int] | None = None
              ) -> tuple[np.ndarray, tuple[int, int, int]]:
     """Read an ``(n, >=3)`` numeric ``.npy`` array; ``columns`` picks x, y, z (default 0, 1, 2).
@@ -491,7 +519,8 @@ def read_npy(path: str, *, columns: Sequence[int] | None = None
     columns : (3,) tuple of int
     """
     try:
-        arr = np.load(path, allow_pickle=False)
+        _check_npy_size(path)
+        arr = np.load(path, mmap_mode="r", allow_pickle=False)   # (only x, y, z are copied)
     except (ValueError, OSError, EOFError) as exc:
         raise ScanReadError(f"not a readable .npy array ({exc})", path) from None
     if arr.dtype.kind not in "iuf" or arr.ndim != 2 or arr.shape[1] < 3:
