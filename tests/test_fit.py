@@ -7,6 +7,7 @@ are refused, the fit interpolates its vertices, and the fit file round-trips exa
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import inspect
 import json
@@ -539,6 +540,34 @@ def test_accuracy_floor_is_the_command_lines(monkeypatch):
         fit_leaf(pts, accuracy=1e-9)
     monkeypatch.setenv("LEAFSURF_LIMIT_MIN_ACCURACY", "1e-6")
     assert fit_leaf(pts[::10], accuracy="0.001%", rule="max").accuracy == pytest.approx(1e-5)
+
+
+def test_fit_arrays_are_read_only_copies(tmp_path):
+    """LeafFit is frozen and so are its arrays: an in-place edit would leave the cached
+    surface describing the old vertices. Arrays given to it are copied (the caller's stay
+    writeable); the fit still pickles, saves and loads, read-only after each."""
+    import pickle
+
+    fit = fit_leaf(scan_path("soybean_ando_4"), accuracy="5%", rule="max")
+    for name in ("vertices", "triangles", "vertex_source_index", "outline", "data"):
+        arr = getattr(fit, name)
+        assert not arr.flags.writeable, name
+        with pytest.raises(ValueError, match="read-only"):
+            arr[0] = 0
+    mine = np.array(fit.vertices)
+    copy = dataclasses.replace(fit, vertices=mine)
+    assert mine.flags.writeable and copy.vertices is not mine
+    mine[:, 2] += 1.0                        # the caller's edit does not reach the fit
+    np.testing.assert_array_equal(copy.vertices, fit.vertices)
+    xy = fit.data[:50, :2]
+    for back in (pickle.loads(pickle.dumps(fit)), _saved_and_loaded(fit, tmp_path)):
+        assert not back.vertices.flags.writeable and not back.triangles.flags.writeable
+        np.testing.assert_allclose(back(xy[:, 0], xy[:, 1]), fit(xy[:, 0], xy[:, 1]))
+
+
+def _saved_and_loaded(fit, tmp_path):
+    fit.save(tmp_path / "f.json")
+    return load_fit(tmp_path / "f.json")
 
 
 def _fit_units(units):

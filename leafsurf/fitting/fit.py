@@ -240,7 +240,7 @@ def _orient_ring(ring: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class LeafFit:
-    """A fitted, reduced leaf surface.
+    """A fitted, reduced leaf surface. Frozen, its arrays read-only (copies of those given).
 
     Attributes
     ----------
@@ -287,6 +287,28 @@ class LeafFit:
     #: (n, 3) the fitted (cleaned, merged) points in the fitting frame, when the fit was just
     #: computed (not stored in the fit file)
     data: np.ndarray | None = field(default=None, repr=False)
+
+    #: the array fields, read-only (:meth:`__post_init__`)
+    _ARRAYS = ("vertices", "triangles", "gradients", "vertex_source_index", "outline", "data")
+
+    def __post_init__(self):
+        """Make the arrays read-only, as the fit is frozen: an array edited in place would
+        leave :attr:`surface` (cached) describing the old one. A writeable array (the
+        caller's) is copied first, so the caller's own stays as it was, and writeable."""
+        for name in self._ARRAYS:
+            value = getattr(self, name)
+            if value is None:
+                continue
+            arr = np.asarray(value)
+            if arr.flags.writeable:
+                arr = arr.copy()
+                arr.flags.writeable = False
+            object.__setattr__(self, name, arr)
+
+    def __setstate__(self, state: dict) -> None:
+        """Unpickling: the arrays come back writeable; made read-only again."""
+        self.__dict__.update(state)
+        self.__post_init__()
 
     @property
     def n_points(self) -> int:
