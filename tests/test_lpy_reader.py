@@ -139,6 +139,33 @@ def test_context_and_register_surface_without_lpy(tmp_path):
     assert format_lstring(lsys.derive()) == "F~('soy',2)Leaf(2,0)"
 
 
+def test_newmodule_makes_the_module_it_names(tmp_path):
+    """newmodule('B', 1) / new('C') made modules literally named newmodule and new; they
+    are L-Py's: the module named by the first parameter (a Leaf made so is placed), and a
+    name that cannot be one is refused at its line."""
+    from leafsurf.canopy.plants import grow
+    from leafsurf.lsystem.errors import LpySyntaxError
+
+    model = tmp_path / "newleaf.lpy"
+    model.write_text("SPECIES = 'soybean'\nmodule Leaf\n"
+                     "Axiom: F(10) newmodule('Leaf', 30, 10)\nderivation length: 0\n"
+                     "endlsystem\n")
+    assert format_lstring(read_lpy(model).derive()) == "F(10)Leaf(30,10)"
+    leaves = grow(model).leaves
+    assert len(leaves) == 1 and leaves[0].params == {"length": 30, "bend": 10}
+    model.write_text("Axiom: F\nderivation length: 1\nproduction:\n"
+                     "F --> F newmodule('A B', 1)\nendlsystem\n")
+    with pytest.raises(LpySyntaxError) as info:
+        read_lpy(model)
+    assert info.value.line == 4 and "got 'A B'" in str(info.value)
+    # declaring a predefined name gives L-Py's module of that name (moduleclass.cpp's
+    # declare: 'Redeclaration of module'), so newmodule and Left stay L-Py's
+    model.write_text("module newmodule, Left, A\nAxiom: newmodule('B', 1) Left(3) A\n"
+                     "derivation length: 1\nproduction:\nLeft(a) --> Left(a + 1)\n"
+                     "A --> newmodule('Left', 5)\nendlsystem\n")
+    assert format_lstring(read_lpy(model).derive()) == "B(1)+(4)+(5)"
+
+
 def test_examples_derive_through_the_reader():
     for path in sorted((ROOT / "lsystem_examples").glob("*.lpy")):
         modules = read_lpy(path, {"AGE": 3}).derive()

@@ -335,8 +335,8 @@ def test_python_lsystem_reads_lpy_aliases_as_their_canonical_modules():
     lsys.production("Left")(lambda a: [("Right", a + 1), Module("SetHead", (0, 0, 1))])
     assert format_lstring(lsys.derive()) == "[@M(1,2,0)-(31)@R(0,0,1)A]/(3)"
     assert [m.name for m in lsys.axiom] == ["[", "@M", "+", "A", "]", "/"]
-    # a name the model declares is its own module, as L-Py keeps a declared name
-    assert format_lstring(LSystem([("Left", 30)], names={"Left"}).derive()) == "Left(30)"
+    # declared or not, as in L-Py (declaring a predefined name gives its module)
+    assert format_lstring(LSystem([("Left", 30)], names={"Left"}).derive()) == "+(30)"
     both = LSystem("A", productions={"Left": "F", "+": "f"})
     with pytest.raises(LSystemError, match="rules for both 'Left' and '\\+'"):
         both.derive()

@@ -180,10 +180,17 @@ def check_parameters(items: list, queries: bool = False) -> list:
     the L-string and its turtle draws it (``SetGuide(curve, length)``), which leafsurf does not
     promise; with ``queries`` (the model's rules query the turtle), so is a query module that
     L-Py would fill with a vector (``?P`` without parameters). Called from the model's line
-    that makes the modules, so the refusal names it."""
+    that makes the modules, so the refusal names it. L-Py's ``newmodule(name, ...)`` (``new``)
+    whose name is computed is made here."""
+    from .lpysource import NEW_MODULE, new_module
+
     global _PLANTGL_TYPES
     if not _PLANTGL_TYPES:
         _PLANTGL_TYPES = (PlantGLStandIn, *PLANTGL_TYPES)
+    if any(isinstance(item, tuple) and item and item[0] in NEW_MODULE for item in items):
+        items = [new_module(item[0], tuple(item[1]))
+                 if isinstance(item, tuple) and item and item[0] in NEW_MODULE else item
+                 for item in items]
     for item in items:
         args = item[1] if isinstance(item, tuple) else getattr(item, "args", ())
         if queries and (not args or len(args) == 1 and not isinstance(args[0], (int, float))):

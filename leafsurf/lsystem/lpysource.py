@@ -24,7 +24,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 
-from .errors import LpySyntaxError, UnsupportedConstructError
+from .errors import LpySyntaxError, ModelRunError, UnsupportedConstructError
 from .lstring import (MODULE_ALIASES, LSystemError, Module, RawArg, TURTLE_MODULE_NAMES,
                       parse_lstring)
 
@@ -145,17 +145,46 @@ def parse_lpy(text: str, names, *, fragment: bool = False):
     predefined (turtle) names are one module each, longest first; any other letter is a
     module of its own (``Internode(1)`` undeclared is ``I n t e r n o d e(1)``)."""
     names = set(names)
-    modules = parse_lstring(text, names=names | TURTLE_MODULE_NAMES, default_names=False,
-                            auto_names=False, check_brackets=not fragment)
+    modules = parse_lstring(text, names=names | TURTLE_MODULE_NAMES | NEW_MODULE,
+                            default_names=False, auto_names=False,
+                            check_brackets=not fragment)
     return [canonical(m, names) for m in modules]
+
+
+#: L-Py's predefined module ``new`` (alias ``newmodule``): ``newmodule('B', 1)`` makes the
+#: module named by its first parameter with the others, ``B(1)`` (``processConstruction``
+#: in L-Py's ``module.cpp``)
+NEW_MODULE = frozenset({"new", "newmodule"})
+
+
+def new_module(name: str, args: tuple) -> tuple[str, tuple] | None:
+    """``(name, args)`` of the module L-Py's ``new(...)`` / ``newmodule(...)`` makes (its
+    first parameter the name, the rest the parameters), or None when ``name`` is not that
+    module. A first parameter that is not a module name raises
+    :class:`~leafsurf.lsystem.errors.ModelRunError` (the model's error, as in L-Py)."""
+    if name not in NEW_MODULE:
+        return None
+    if not args or not isinstance(args[0], str) or not args[0].strip() \
+            or any(c in args[0] for c in " \t\n(),"):
+        got = "no parameter" if not args else repr(args[0])
+        raise ModelRunError(f"{name}(...): its first parameter is the name of the module it "
+                            f"makes (newmodule('B', 1) is B(1)), a string; got {got}")
+    return args[0], tuple(args[1:])
 
 
 def canonical(m: Module, declared=()) -> Module:
     """``m`` under L-Py's canonical name of its module class (``Left(30)`` is ``+(30)``,
     ``SB`` is ``[``: :data:`~leafsurf.lsystem.lstring.MODULE_ALIASES`), as L-Py reads,
-    matches and prints it; a name the model declares itself is kept."""
+    matches and prints it, also when the model declares the name (``module Left``: L-Py's
+    ``ModuleClassTable::declare`` gives the predefined module that has it; ``declared`` is
+    not used). ``newmodule('B', 1)`` (L-Py's ``new``) with its name written as a string is the
+    module it makes, ``B(1)``."""
+    if m.name in NEW_MODULE and m.args and isinstance(m.args[0], str) \
+            and not isinstance(m.args[0], RawArg):
+        name, args = new_module(m.name, m.args)
+        m = Module(name, args, m.index)
     name = MODULE_ALIASES.get(m.name)
-    if name is None or m.name in declared:
+    if name is None:
         return m
     return Module(name, m.args, m.index)
 

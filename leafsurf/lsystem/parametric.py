@@ -37,8 +37,7 @@ from __future__ import annotations
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from .errors import LSystemSizeError, check_steps, max_modules_limit
-from .lstring import (MODULE_ALIASES, LSystemError, Module, format_lstring,
-                      parse_lstring)
+from .lstring import MODULE_ALIASES, LSystemError, Module, format_lstring, parse_lstring
 from .turtle import Interpretation, interpret
 
 __all__ = ["LSystem"]
@@ -81,7 +80,7 @@ class LSystem:
     (:data:`~leafsurf.lsystem.lstring.MODULE_ALIASES`: ``MoveTo``, ``SB``/``EB``, ``Left``...)
     are its canonical modules, as in an ``.lpy`` model: ``("MoveTo", 1, 0, 0)`` is
     ``@M(1,0,0)`` (in the derived string, its printing, the plants a canopy finds), a rule for
-    ``Left`` is one for ``+``; a name given in ``names`` is kept as it is.
+    ``Left`` is one for ``+``.
     """
 
     def __init__(self, axiom: str | Sequence[Module | tuple], *, derivation_length: int = 1,
@@ -138,9 +137,10 @@ class LSystem:
     def _canonical(self, m: Module) -> Module:
         """``m`` under L-Py's canonical name of its module class (``MoveTo`` is ``@M``,
         ``SB``/``EB`` are ``[``/``]``: :data:`~leafsurf.lsystem.lstring.MODULE_ALIASES`), as
-        an ``.lpy`` model's modules are; a name the model declares (``names``) is kept."""
+        an ``.lpy`` model's modules are (also when ``names`` lists it, as declaring a
+        predefined name in L-Py gives its predefined module)."""
         name = MODULE_ALIASES.get(m.name)
-        if name is None or m.name in self._names:
+        if name is None:
             return m
         return Module(name, m.args, m.index)
 
