@@ -297,6 +297,10 @@ def test_unsupported_modules_raise_clearly():
             interpret(text)
         assert isinstance(info.value, NotImplementedError)
     interpret("@Ts(0)@Tp(0,0,-1)F@O(1)Frame@L('x')")  # no-ops and drawing-only modules
+    # '$' was read and silently ignored; in L-Py 3 it is GetModule, not a roll to vertical
+    with pytest.raises(UnsupportedModuleError, match=r"\$ at module 2: '\$' is L-Py's "
+                       r"GetModule .* its roll to vertical is @v"):
+        interpret("F&(30)$Leaf(1)")
 
 
 def test_rigid_motion_invariance():

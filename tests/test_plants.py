@@ -643,6 +643,30 @@ def test_turtle_refusal_names_the_model_its_line_and_spelling(tmp_path, capsys):
                  "Elasticity(0.2)")
 
 
+def test_dollar_is_refused_naming_the_model(tmp_path, capsys):
+    """'$' was drawn as nothing (a leaf then sat at the wrong frame, silently): L-Py 3 has no
+    turtle '$' (its GetModule is a pattern-matching module; the roll to vertical is @v), so a
+    .py model's '$' and an .lpy's are refused with the model and the line."""
+    from leafsurf.lsystem import ModelTurtleError
+
+    py = tmp_path / "dollar.py"
+    py.write_text("from leafsurf.lsystem import LSystem\nSPECIES = 'soybean'\n\n"
+                  "def lsystem(age=0):\n"
+                  "    return LSystem([('F', 10), ('&', 30), ('$',), ('Leaf', 20, 0)])\n")
+    with pytest.raises(ModelTurtleError) as info:
+        grow(py)
+    assert info.value.path == str(py) and info.value.line == 5
+    assert "roll to vertical is @v" in str(info.value)
+    lpy = tmp_path / "dollar.lpy"
+    lpy.write_text("SPECIES = 'soybean'\nmodule Leaf\nAxiom: F(10) &(30) $ Leaf(20, 0)\n"
+                   "derivation length: 0\nendlsystem\n")
+    _clean_error(capsys, ["canopy", lpy, "-o", tmp_path / "c.usdc"], "dollar.lpy, line 3",
+                 "GetModule '$'", "@v (RollToVert)")
+    # @v is L-Py's roll to vertical: Left horizontal after it
+    lpy.write_text(lpy.read_text().replace("$", "@v"))
+    assert abs(grow(lpy).leaves[0].left[2]) < 1e-12
+
+
 def test_copies_of_a_multi_plant_model_keep_its_rows():
     """Each copy of soybean_rows (six plants in two rows along x) keeps the rows along x:
     its plants turn about their own bases, not the copy about its first plant."""

@@ -40,9 +40,13 @@ _GROUP = re.compile(r"^group\s*(.*?)\s*:$")
 _IDENT = re.compile(r"^[A-Za-z_]\w*$")
 #: Python's compound statements (not allowed after a rule header's colon on its line)
 _COMPOUND = re.compile(r"^(if|for|while|try|with|def|class|elif|else)\b")
-#: L-Py's GET_MODULE: '$' right before a name captures a module ('$A(a)' in a pattern) or
-#: stands for the module a variable holds ('$a' in a successor); '$' alone is the turtle's
-_GET_MODULE = re.compile(r"\$(?=[A-Za-z_])")
+#: L-Py's GET_MODULE '$' (``predefinedmodules.cpp``: a pattern-matching module of L-Py 3,
+#: not a turtle command): before a name it captures a module ('$A(a)' in a pattern) or
+#: stands for the module a variable holds ('$a', also '$ a', in a successor)
+_GET_MODULE = re.compile(r"\$")
+#: why '$' is refused in a successor
+_GET_MODULE_HINT = ("'$name' is the module a variable holds; '$' is not a turtle command in "
+                    "L-Py 3: its roll to vertical is @v (RollToVert)")
 #: a test on a predecessor's parameter: ``s == Any``, ``n > 0``
 _CONDITION = re.compile(r"^([A-Za-z_]\w*)\s*(==|!=|<=|>=|<|>)\s*[^=].*$")
 #: wraps a rule function with the tests of its predecessor's parameters: where they fail
@@ -318,7 +322,8 @@ class _Translator:
         if text in ("", "*"):
             return "[]"
         if _GET_MODULE.search(_without_arguments(text)):
-            raise self.unsupported("L-Py's module variable '$name' in a successor", lineno)
+            raise self.unsupported("L-Py's GetModule '$' in a successor or an axiom", lineno,
+                                   _GET_MODULE_HINT)
         items = []
         for m in self.modules(text, lineno, fragment=not balanced):
             args = [str(a) if isinstance(a, RawArg) else repr(a) for a in m.args]
@@ -576,7 +581,8 @@ class _Translator:
             raise self.unsupported("a condition in the rule's header ('pred : condition')",
                                    lineno, "test it in a multi-line rule's body")
         if _GET_MODULE.search(_without_arguments(head)):
-            raise self.unsupported("L-Py's module capture '$A(a)' in a rule's pattern", lineno)
+            raise self.unsupported("L-Py's module capture '$A(a)' (GetModule '$') in a rule's "
+                                   "pattern", lineno)
         parts = _split_top(head, ("<<", ">>", "<", ">"))
         if len(_split_top(head, ("<<", ">>", "<", ">"), brackets=False)) != len(parts):
             # a context sign after an open '[' ('F [ < A', '[ I(x) [ < I(y)')

@@ -42,7 +42,8 @@ not verified against L-Py raise :class:`UnsupportedModuleError` rather than give
 frames: elasticity ``@Ts(e)`` with e > 0 (tropism), the scale modules ``@D``/``@Di``/``@Dd``,
 guides and sweeps, ``iRollL``/``iRollR``, ``LineTo`` and friends, ``EulerAngles``, reflections,
 ``@2D``/``@3D``, ``@B``/``@b``, partial ``@v(alpha)`` with 0 < alpha < 1, ``nF`` with a
-radius-variation function and ``SetColor(r,g,b)``. ``@Tp`` (tropism direction) and ``@Ts(0)``
+radius-variation function and ``SetColor(r,g,b)``; so is ``$``, which is L-Py 3's GetModule
+(module capture), not cpfg's roll to vertical (L-Py's is ``@v``). ``@Tp`` (tropism direction) and ``@Ts(0)``
 are accepted: they have no effect while elasticity is 0.
 """
 
@@ -702,6 +703,14 @@ _HANDLERS: dict[str, Callable[[Turtle, tuple], None]] = {
     "@Ts": lambda t, a: t.set_elasticity(0.0 if not a else _real(a, 0, "@Ts")),
     "@Tp": lambda t, a: None,
 }
+def _get_module(t: Turtle, args: tuple) -> None:
+    raise UnsupportedModuleError(
+        f"$ at module {t._index}: '$' is L-Py's GetModule (module capture in patterns), not a "
+        "turtle command in L-Py 3 (predefinedmodules.cpp); its roll to vertical is @v "
+        "(RollToVert)")
+
+
+_HANDLERS["$"] = _get_module
 for _name in ("@D", "@Di", "@Dd", "iRollL", "iRollR", "LineTo", "OLineTo", "LineRel",
               "OLineRel", "EulerAngles", "SetGuide", "EndGuide", "Sweep", "PositionOnGuide",
               "LeftReflection", "UpReflection", "HeadingReflection", "@2D", "@3D", "@B", "@b"):
