@@ -276,6 +276,21 @@ def test_bad_scan_subprocess(tmp_path, kind):
     _assert_nothing_written(tmp_path, ["bad.xyz"])
 
 
+def test_fit_reads_the_columns_a_csv_header_names(tmp_path, capsys):
+    """An ``id,x,y,z`` CSV is fitted as the scan it holds (it read id, x, y as x, y, z and
+    failed with 'only 12 points to fit'): the same points as the .xyz file."""
+    pts = np.loadtxt(scan_path("soybean_ando_1"))
+    scan = tmp_path / "ids.csv"
+    np.savetxt(scan, np.column_stack([np.arange(len(pts)), pts]), delimiter=",",
+               header="id,x,y,z", comments="", fmt="%.6f")
+    assert main(["fit", str(scan), "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert main(["fit", scan_path("soybean_ando_1"), "--json"]) == 0
+    want = json.loads(capsys.readouterr().out)
+    assert (got["n_scan_points"], got["n_points"]) == (want["n_scan_points"],
+                                                       want["n_points"]) == (3466, 125)
+
+
 def test_missing_file(tmp_path, capsys):
     missing = tmp_path / "nope.xyz"
     rc = main(["fit", str(missing), "-o", str(tmp_path / "o.json")])

@@ -377,6 +377,71 @@ def test_text_layouts(tmp_path, leaf, layout):
     np.testing.assert_array_equal(read_scan(path).points, leaf)
 
 
+@pytest.mark.parametrize("header, order, columns", [
+    ("id,x,y,z", None, (1, 2, 3)),           # an index first: it read id, x, y as x, y, z
+    ("z,y,x", [2, 1, 0], (2, 1, 0)),          # it was read mirrored, silently
+    ("# X Y Z nx", None, (0, 1, 2)),
+    ("label;Z;Y;X", [3, 2, 1, 0], (3, 2, 1)),
+])
+def test_header_naming_x_y_z_picks_the_columns(tmp_path, leaf, header, order, columns):
+    """A header line naming x, y and z (any case) says which columns they are; --columns
+    still wins."""
+    if header.startswith("id"):
+        table = np.column_stack([np.arange(len(leaf)), leaf])
+    elif header.startswith("#"):
+        table = np.column_stack([leaf, np.ones(len(leaf))])
+    elif header.startswith("label"):
+        table = np.column_stack([np.ones(len(leaf)), leaf[:, ::-1]])
+    else:
+        table = leaf[:, order]
+    sep = ";" if ";" in header else ("," if "," in header else " ")
+    path = tmp_path / "leaf.csv"
+    path.write_text(header + "\n" + text_of(table, sep=sep))
+    cloud = read_scan(path)
+    np.testing.assert_array_equal(cloud.points, leaf)
+    assert cloud.columns == columns
+    np.testing.assert_array_equal(read_scan(path, columns=(0, 1, 2)).points, table[:, :3])
+
+
+@pytest.mark.parametrize("layout", ["class-name-last", "ids-first", "ids-first-named",
+                                    "quoted", "trailing-comma"])
+def test_other_columns_may_hold_anything(tmp_path, leaf, layout):
+    """Only the x, y, z columns must be numbers: a class name in a 4th column was 'line 2:
+    non-numeric field', ids like p0 first with --columns 1,2,3 'no numeric data after 201
+    header line(s)'; spreadsheet quotes around numbers read too."""
+    body = text_of(leaf, sep=",").splitlines()
+    columns = None
+    if layout == "class-name-last":
+        text = "x,y,z,class\n" + "".join(f"{b},leaf\n" for b in body)
+    elif layout == "ids-first":
+        text = "".join(f"p{i},{b}\n" for i, b in enumerate(body))
+        columns = (1, 2, 3)
+    elif layout == "ids-first-named":
+        text = "id,x,y,z\n" + "".join(f"p{i},{b}\n" for i, b in enumerate(body))
+    elif layout == "quoted":
+        text = '"x","y","z"\n' + "".join(
+            ",".join(f'"{v}"' for v in b.split(",")) + "\n" for b in body)
+    else:
+        text = "".join(f"{b},\n" for b in body)
+    path = tmp_path / "leaf.csv"
+    path.write_text(text)
+    np.testing.assert_array_equal(read_scan(path, columns=columns).points, leaf)
+
+
+def test_x_y_z_fields_still_checked_when_other_columns_are_not_numbers(tmp_path, leaf):
+    rows = [f"{b},leaf" for b in text_of(leaf[:20], sep=",").splitlines()]
+    rows[5] = "1.0,abc,3.0,leaf"
+    path = tmp_path / "leaf.csv"
+    path.write_text("x,y,z,class\n" + "\n".join(rows) + "\n")
+    with pytest.raises(ScanReadError, match=r"leaf.csv, line 7: non-numeric field 'abc' "
+                                            r"\(field 2\)"):
+        read_scan(path)
+    rows[5] = "1.0,2.0,3.0"
+    path.write_text("x,y,z,class\n" + "\n".join(rows) + "\n")
+    with pytest.raises(ScanReadError, match=r"line 7: 3 fields, expected 4"):
+        read_scan(path)
+
+
 def test_decimal_commas_are_a_clear_error(tmp_path, leaf):
     """Semicolon-separated with decimal commas: not guessed at, refused naming the line."""
     path = tmp_path / "leaf.csv"

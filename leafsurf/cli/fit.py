@@ -293,7 +293,8 @@ def register(sub) -> None:
     f.add_argument("--max-points", type=integer("budget of selected points", lo=3),
                    default=None, help="budget of selected points")
     f.add_argument("--units", default=None, help="units of the scan coordinates (e.g. mm)")
-    f.add_argument("--columns", default=None, help="x,y,z columns of a text scan, e.g. 0,1,2")
+    f.add_argument("--columns", default=None, help="0-based x,y,z columns of a text scan, "
+                   "e.g. 1,2,3 (default: those its header names x, y, z, else 0,1,2)")
     f.add_argument("--no-clean", action="store_true", help="skip duplicate/fragment/outlier removal")
     f.add_argument("-o", "--output", default=None, help="write the fit file (JSON)")
     f.add_argument("--report", default=None, help="write the report figure (PNG)")

@@ -30,6 +30,7 @@ import functools
 import io
 import os
 import re
+import sys
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Callable, NamedTuple, Sequence
@@ -283,13 +284,53 @@ def _pick_columns(columns, ncols: int, path, line) -> tuple[int, int, int]:
 # text: .xyz .txt .csv .asc
 # --------------------------------------------------------------------------------------------
 
+def _unquote(field: bytes) -> bytes:
+    """A field without the double quotes a spreadsheet may put around it (``"1.5"``)."""
+    if len(field) >= 2 and field[:1] == b'"' and field[-1:] == b'"':
+        return field[1:-1].strip()
+    return field
+
+
 def _fields(line: bytes, sep: bytes | None) -> list[bytes]:
     """The fields of one text line: separated by ``sep`` (b',' or b';', then stripped) or,
-    with None, by whitespace."""
+    with None, by whitespace; double quotes around a field removed."""
     if sep:
-        fields = [f.strip() for f in line.split(sep)]
+        fields = [_unquote(f.strip()) for f in line.split(sep)]
         return [] if fields == [b""] else fields
-    return line.split()
+    return [_unquote(f) for f in line.split()]
+
+
+def _line_sep(line: bytes) -> bytes | None:
+    """A data line's separator: b';' if it has one, else b',' if it has one, else None
+    (whitespace)."""
+    return b";" if b";" in line else (b"," if b"," in line else None)
+
+
+def header_names(line: bytes | None, sep: bytes | None) -> tuple[str, ...]:
+    """The column names a header line gives (``#`` or ``//`` before them dropped), split
+    as the data lines below it are (``sep``, see :func:`_fields`; with whitespace data,
+    commas and semicolons separate names too); empty without a line.
+
+    Examples
+    --------
+    >>> header_names(b"# x y z label", None), header_names(b'"id","x","y","z"', b",")
+    (('x', 'y', 'z', 'label'), ('id', 'x', 'y', 'z'))
+    """
+    if line is None:
+        return ()
+    text = line.strip().lstrip(b"#/").strip()
+    if sep is None:
+        text = text.replace(b",", b" ").replace(b";", b" ")
+    return tuple(f.decode("utf-8", errors="replace") for f in _fields(text, sep))
+
+
+def xyz_columns(names: Sequence[str]) -> tuple[int, int, int] | None:
+    """The columns a header names x, y and z (case-insensitive, each exactly once), or
+    None."""
+    lower = [n.lower() for n in names]
+    if all(lower.count(c) == 1 for c in "xyz"):
+        return lower.index("x"), lower.index("y"), lower.index("z")
+    return None
 
 
 def _is_number(field: bytes) -> bool:
@@ -322,22 +363,39 @@ def _refuse_non_text(data: bytes, path: str) -> None:
                             "extension right?", path)
 
 
-def _split_header(data: bytes) -> tuple[int, int]:
-    """Skip leading header lines (blank, or whose first field is not a number).
+def _xyz_for(columns, header: bytes | None, sep: bytes | None) -> tuple[int, ...]:
+    """The x, y, z columns a data line is judged by: ``columns`` if given, else those the
+    header line names, else the first three."""
+    if columns is not None:
+        return tuple(columns)
+    return xyz_columns(header_names(header, sep)) or (0, 1, 2)
 
-    Returns the byte offset of the first data line and the number of lines skipped.
+
+def _split_header(data: bytes, columns=None) -> tuple[int, int, bytes | None]:
+    """Skip the leading header lines: blank, or without numbers in the x, y, z columns
+    (``columns``, else those the last header line names, else the first three: the other
+    columns of a data line may hold anything, ids or class names).
+
+    Returns the byte offset of the first data line, the number of lines skipped and the
+    last non-blank header line (None without one).
     """
     offset = 0
     skipped = 0
+    header = None
     while offset < len(data):
         end = data.find(b"\n", offset)
         end = len(data) if end < 0 else end
-        fields = data[offset:end].replace(b",", b" ").replace(b";", b" ").split()
-        if fields and _is_number(fields[0]):
-            break
+        line = data[offset:end]
+        sep = _line_sep(line)
+        fields = _fields(line, sep)
+        if fields:
+            picked = [fields[c] for c in _xyz_for(columns, header, sep) if c < len(fields)]
+            if picked and all(_is_number(f) for f in picked):
+                break
+            header = line
         offset = end + 1
         skipped += 1
-    return offset, skipped
+    return offset, skipped, header
 
 
 def _data_lines(body: bytes, first_line: int, sep: bytes | None):
@@ -349,10 +407,15 @@ def _data_lines(body: bytes, first_line: int, sep: bytes | None):
 
 
 def _find_bad_line(body: bytes, first_line: int, path: str, ncols: int,
-                   sep: bytes | None) -> None:
-    """Raise the ScanReadError for the first malformed line (slow; only after a failure)."""
+                   sep: bytes | None, columns: Sequence[int] | None = None) -> None:
+    """Raise the ScanReadError for the first malformed line (slow; only after a failure):
+    a field of ``columns`` (default: every field) that is not a number, or a line of
+    another number of fields than ``ncols``. Returns when there is none."""
     for line, fields in _data_lines(body, first_line, sep):
-        for j, f in enumerate(fields):
+        check = range(len(fields)) if columns is None else [c for c in columns
+                                                            if c < len(fields)]
+        for j in check:
+            f = fields[j]
             if not _is_number(f):
                 what = "empty field" if not f else \
                     f"non-numeric field {f.decode('utf-8', errors='replace')!r}"
@@ -381,28 +444,41 @@ class TextTable(NamedTuple):
     sep: bytes | None    # b";", b"," or None (whitespace)
     ncols: int           # fields on the body's first line
     first_line: int      # 1-based line number of the body's first line
+    names: tuple[str, ...]          # the last header line's column names (() without one)
+    columns: tuple[int, int, int]   # x, y, z: as asked, else as named, else 0, 1, 2
 
-    def values(self) -> np.ndarray:
-        """The body as an (n, ncols) float64 array; :class:`ScanReadError` names the first
-        bad line."""
-        try:
-            return np.loadtxt(io.BytesIO(self.body), dtype=np.float64,
-                              delimiter=self.sep.decode() if self.sep else None,
-                              comments=None, ndmin=2)
+    def values(self, columns: Sequence[int]) -> np.ndarray:
+        """The body's ``columns`` as an (n, len(columns)) float64 array. Only they must be
+        numbers (other columns may hold anything, every line the same number of fields);
+        :class:`ScanReadError` names the first bad line."""
+        cols = [int(c) for c in columns]
+        opts = dict(dtype=np.float64, delimiter=self.sep.decode() if self.sep else None,
+                    comments=None, ndmin=2, quotechar='"')
+        try:                       # (the common case: every field a number, in one pass)
+            return np.loadtxt(io.BytesIO(self.body), **opts)[:, cols]
+        except ValueError:
+            pass
+        _find_bad_line(self.body, self.first_line, self.path, self.ncols, self.sep, cols)
+        try:                       # other columns that are not numbers: left unparsed
+            return np.loadtxt(io.BytesIO(self.body), usecols=cols, **opts)
         except ValueError as exc:
-            _find_bad_line(self.body, self.first_line, self.path, self.ncols, self.sep)
             raise ScanReadError(f"cannot parse the numbers ({exc})", self.path) from None
 
 
-def text_table(path: str) -> TextTable:
-    """Split a text scan into header and body and find its separator and column count (the
-    first steps of :func:`read_text`, shared with the labelled-plant reader).
+def text_table(path: str, columns: Sequence[int] | None = None) -> TextTable:
+    """Split a text scan into header and body and find its separator, column count and x,
+    y, z columns (the first steps of :func:`read_text`, shared with the labelled-plant
+    reader). The header is told from the data by ``columns`` (see :func:`_split_header`).
 
     Raises
     ------
     ScanReadError
         An empty file, or no numeric data after the header.
+    OptionError
+        Malformed ``columns``.
     """
+    if columns is not None:
+        columns = _pick_columns(columns, sys.maxsize, path, None)
     with open(path, "rb") as fh:
         data = fh.read()
     if data.startswith(b"\xef\xbb\xbf"):
@@ -410,7 +486,7 @@ def text_table(path: str) -> TextTable:
     if not data or data.isspace():
         raise ScanReadError("empty file", path)
     _refuse_non_text(data, path)
-    offset, skipped = _split_header(data)
+    offset, skipped, header = _split_header(data, columns)
     body = data[offset:]
     if not body or body.isspace():
         fortran = _FORTRAN_NUMBER.search(data)
@@ -422,28 +498,52 @@ def text_table(path: str) -> TextTable:
     first_line = skipped + 1
     end = body.find(b"\n")
     first = body if end < 0 else body[:end]
-    sep = b";" if b";" in first else (b"," if b"," in first else None)
+    sep = _line_sep(first)
     ncols = len(_fields(first, sep))
-    return TextTable(path, data, offset, skipped, body, sep, ncols, first_line)
+    names = header_names(header, sep)
+    cols = columns if columns is not None else (xyz_columns(names) or (0, 1, 2))
+    return TextTable(path, data, offset, skipped, body, sep, ncols, first_line, names, cols)
+
+
+def _read_text(path: str, columns) -> tuple[np.ndarray, tuple[int, int, int], TextTable]:
+    """:func:`read_text`, and the :class:`TextTable` it read."""
+    table = text_table(path, columns)
+    body, sep, ncols, first_line = table.body, table.sep, table.ncols, table.first_line
+    if ncols < 3:
+        raise ScanReadError(f"only {ncols} column(s); need at least 3 (x y z)", path,
+                            first_line)
+    cols = _pick_columns(table.columns, ncols, path, first_line)
+    pts = np.ascontiguousarray(table.values(cols))
+    finite = np.isfinite(pts).all(axis=1)
+    if not finite.all():
+        row = int(np.flatnonzero(~finite)[0])
+        raise ScanReadError(f"non-finite coordinate (NaN or inf); "
+                            f"{int(np.count_nonzero(~finite))} point(s) affected", path,
+                            _line_of_row(body, first_line, row, sep))
+    return pts, cols, table
 
 
 def read_text(path: str, *, columns: Sequence[int] | None = None
               ) -> tuple[np.ndarray, tuple[int, int, int]]:
     """Read a whitespace-, comma- or semicolon-separated text scan.
 
-    Leading lines that are blank or whose first field is not a number are a header and are
-    skipped; blank lines are ignored everywhere. Every other line must hold the same number
-    (at least 3) of numeric fields (decimal points), separated by semicolons if the first
-    data line has one, else by commas if it has one, else by whitespace; extra columns
-    (normals, colour, ...) are ignored. Parsing is numpy's C reader (about 1 s for 10**6
-    lines); a line-by-line pass runs only to locate an error.
+    The x, y, z columns are ``columns``, else those the header's last line names ``x``,
+    ``y``, ``z`` (in any case: ``id,x,y,z`` reads columns 1, 2, 3; ``z,y,x`` reverses
+    them), else the first three. Leading lines that are blank or without numbers in those
+    columns are a header and are skipped; blank lines are ignored everywhere. Every other
+    line must hold the same number (at least 3) of fields, separated by semicolons if the
+    first data line has one, else by commas if it has one, else by whitespace; the x, y, z
+    fields must be numbers (decimal points; double quotes around them are dropped), the
+    other columns (normals, colour, ids, class names) are ignored. Parsing is numpy's C
+    reader (about 1 s for 10**6 lines); a line-by-line pass runs only to locate an error
+    or when the other columns are not all numbers.
 
     Parameters
     ----------
     path : str
         The file.
     columns : (3,) sequence of int or None
-        0-based columns holding x, y, z; default (0, 1, 2).
+        0-based columns holding x, y, z; default: as the header names them, else (0, 1, 2).
 
     Returns
     -------
@@ -455,25 +555,10 @@ def read_text(path: str, *, columns: Sequence[int] | None = None
     Raises
     ------
     ScanReadError
-        Empty file, no data, non-numeric or empty field, fewer than 3 or inconsistent columns,
-        NaN or inf; the message names the file and the 1-based line.
+        Empty file, no data, non-numeric or empty x, y or z field, fewer than 3 or
+        inconsistent columns, NaN or inf; the message names the file and the 1-based line.
     """
-    table = text_table(path)
-    body, sep, ncols, first_line = table.body, table.sep, table.ncols, table.first_line
-    if ncols < 3:
-        raise ScanReadError(f"only {ncols} column(s); need at least 3 (x y z)", path,
-                            first_line)
-    cols = _pick_columns(columns, ncols, path, first_line)
-    values = table.values()
-    if values.shape[1] != ncols:      # pragma: no cover - loadtxt checks this itself
-        _find_bad_line(body, first_line, path, ncols, sep)
-    pts = np.ascontiguousarray(values[:, cols])
-    finite = np.isfinite(pts).all(axis=1)
-    if not finite.all():
-        row = int(np.flatnonzero(~finite)[0])
-        raise ScanReadError(f"non-finite coordinate (NaN or inf); "
-                            f"{int(np.count_nonzero(~finite))} point(s) affected", path,
-                            _line_of_row(body, first_line, row, sep))
+    pts, cols, _ = _read_text(path, columns)
     return pts, cols
 
 
@@ -851,23 +936,31 @@ def formats(*, writable: bool = False) -> dict[str, tuple[str, ...]]:
 
 
 def _text_reader(path, *, columns=None):
-    pts, cols = read_text(path, columns=columns)
-    return {"points": pts, "columns": cols, "line_of": functools.partial(_text_line, path)}
+    pts, cols, table = _read_text(path, columns)
+    return {"points": pts, "columns": cols,
+            "line_of": functools.partial(_text_line, path, columns=columns),
+            "label_column": _label_column(table.names[:table.ncols], cols)}
 
 
-def _text_line(path: str, row: int) -> int:
-    """1-based line of the ``row``-th point of a text scan (reads the file again: only for
-    an error message)."""
-    with open(path, "rb") as fh:
-        data = fh.read()
-    if data.startswith(b"\xef\xbb\xbf"):
-        data = data[3:]
-    offset, skipped = _split_header(data)
-    body = data[offset:]
-    end = body.find(b"\n")
-    first = body if end < 0 else body[:end]
-    sep = b";" if b";" in first else (b"," if b"," in first else None)
-    return _line_of_row(body, skipped + 1, row, sep)
+#: header names of a column that labels organs (a labelled whole plant, for
+#: ``leafsurf library build``), lower-case
+LABEL_NAMES = ("label", "labels", "instance", "instance_id", "organ", "organ_id", "class",
+               "classification", "segment", "segment_id", "leaf_id", "scalar_label",
+               "semantic", "semantic_label")
+
+
+def _label_column(names: Sequence[str], xyz: Sequence[int]) -> tuple[str, int] | None:
+    """(name, column) of the first column other than x, y, z that a header names like an
+    organ label (:data:`LABEL_NAMES`), or None."""
+    return next(((n, i) for i, n in enumerate(names)
+                 if i not in xyz and n.lower() in LABEL_NAMES), None)
+
+
+def _text_line(path: str, row: int, columns=None) -> int:
+    """1-based line of the ``row``-th point of a text scan read with ``columns`` (reads the
+    file again: only for an error message)."""
+    table = text_table(path, columns)
+    return _line_of_row(table.body, table.first_line, row, table.sep)
 
 
 def _npy_reader(path, *, columns=None):

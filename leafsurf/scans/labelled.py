@@ -178,21 +178,18 @@ def _at_point(row: int, line_of: Callable[[int], int] | None) -> str:
     return f" at point {row}" if line_of is None else ""
 
 
-def _text_header_names(data: bytes, offset: int) -> list[str]:
-    """Column names from the last header line before the data (``#`` stripped)."""
-    head = data[:offset].decode("utf-8", errors="replace").splitlines()
-    head = [h for h in head if h.strip()]
-    if not head:
-        return []
-    return head[-1].lstrip("#").replace(",", " ").replace(";", " ").split()
-
-
 def _read_text_labelled(path: str, label, columns) -> tuple[np.ndarray, np.ndarray, str]:
-    """(points, labels, label name) of a text plant file; errors name the line."""
-    table = text_table(path)
-    data, offset, skipped = table.data, table.offset, table.skipped
-    ncols, first_line = table.ncols, table.first_line
-    names = _text_header_names(data, offset)
+    """(points, labels, label name) of a text plant file; errors name the line. The header
+    and the x, y, z columns are found as for a single leaf
+    (:func:`leafsurf.scans.cloud.text_table`: ``--columns``, else the columns the header
+    names x, y, z, else the first three)."""
+    if columns is not None:
+        cols = tuple(int(c) for c in columns)
+        if len(cols) != 3 or len(set(cols)) != 3 or min(cols) < 0:
+            raise ScanReadError(f"--columns: {cols} are not 3 distinct columns", path)
+    table = text_table(path, columns)
+    skipped, ncols, first_line = table.skipped, table.ncols, table.first_line
+    names = list(table.names)
     if label is None:
         label = "label" if "label" in names else 3
     if isinstance(label, str) and not label.lstrip("-").isdigit():
@@ -206,23 +203,23 @@ def _read_text_labelled(path: str, label, columns) -> tuple[np.ndarray, np.ndarr
     if not 0 <= col < ncols:
         raise ScanReadError(f"--label-column: column {col} (0-based) asked for but there are "
                             f"{ncols} column(s)", path, first_line)
-    cols = (0, 1, 2) if columns is None else tuple(int(c) for c in columns)
-    if len(cols) != 3 or len(set(cols)) != 3 or min(cols) < 0 or max(cols) >= ncols:
+    cols = table.columns
+    if max(cols) >= ncols:
         raise ScanReadError(f"--columns: {cols} are not 3 distinct columns of the {ncols}",
                             path, first_line)
     if col in cols:
         raise ScanReadError(f"--label-column: column {col} is also an x, y, z column {cols}",
                             path)
-    values = table.values()
-    line_of = functools.partial(_text_line, path)
-    pts = np.ascontiguousarray(values[:, cols])
+    values = table.values((*cols, col))
+    line_of = functools.partial(_text_line, path, columns=columns)
+    pts = np.ascontiguousarray(values[:, :3])
     finite = np.isfinite(pts).all(axis=1)
     if not finite.all():          # (worded as the single-leaf reader's)
         row = int(np.flatnonzero(~finite)[0])
         raise ScanReadError(f"non-finite coordinate (NaN or inf); "
                             f"{int(np.count_nonzero(~finite))} point(s) affected", path,
                             line_of(row))
-    return pts, _labels_from(values[:, col], path, what, line_of), what
+    return pts, _labels_from(values[:, 3], path, what, line_of), what
 
 
 def _read_ply_labelled(path: str, label) -> tuple[np.ndarray, np.ndarray, str]:
@@ -287,7 +284,8 @@ def read_labelled(path: str | os.PathLike, *, label: int | str | None = None,
         ``instance``). LAS: the dimension (default ``classification``; or an extra
         dimension's name).
     columns : (3,) int, optional
-        Text only: 0-based x, y, z columns (default 0, 1, 2).
+        Text only: 0-based x, y, z columns (default: those the header names ``x``, ``y``,
+        ``z``, else 0, 1, 2).
     units : str, optional
         Length unit of the coordinates (metadata).
 
@@ -319,8 +317,8 @@ def read_labelled(path: str | os.PathLike, *, label: int | str | None = None,
                                 ".csv .asc .ply .las .laz", path)
     except OSError as exc:
         raise ScanReadError(f"cannot read ({exc.strerror or exc})", path) from None
-    check_scan_points(pts, path,
-                      line_of=functools.partial(_text_line, path) if ext in _TEXT else None)
+    check_scan_points(pts, path, line_of=functools.partial(_text_line, path, columns=columns)
+                      if ext in _TEXT else None)
     check_limit("labels", len(np.unique(lab)), what=f"{path}: {what!r}")
     return LabelledCloud(pts, lab, units=units, source=path, label_name=what)
 
