@@ -303,6 +303,26 @@ def test_unsupported_modules_raise_clearly():
         interpret("F&(30)$Leaf(1)")
 
 
+def test_turtle_refuses_what_it_cannot_draw_naming_the_module():
+    """Bad parameters and non-finite frames are a TurtleModuleError naming the module and
+    its position, raised where the frame would stop being finite (not later, at the
+    canopy's matrices)."""
+    from leafsurf.lsystem import TurtleModuleError
+
+    cases = [("F('a')", 0, "parameter 1 must be a number, got 'a'"),
+             ("F+(1e999)F", 1, "parameter 1 must be a finite number, got inf"),
+             ("F(1e308)F(1e308)", 1, "the turtle's position [ 0.  0. inf] is not finite"),
+             ("f(1e308)f(1e308)", 1, "is not finite"), ("@M(1,1e999,0)", 0, "finite"),
+             ("@R(0,0,0)", 0, "heading vector is null"), (";(1e999)", 0, "finite number"),
+             ("F]", 1, "without a matching '['")]
+    for text, index, detail in cases:
+        with pytest.raises(TurtleModuleError) as info:
+            interpret(parse_lstring(text, check_brackets=False))
+        err = info.value
+        assert err.module_index == index and detail in err.detail, (text, str(err))
+        assert str(err).startswith(f"module {index} ({err.module}): "), str(err)
+
+
 def test_rigid_motion_invariance():
     a = quiet_interpret("F(1)[&(40)F(2)Leaf]/(70)F(1)Leaf").leaves
     b = quiet_interpret("@M(3,4,5)@R(0,1,0,1,0,0)F(1)[&(40)F(2)Leaf]/(70)F(1)Leaf").leaves

@@ -667,6 +667,44 @@ def test_dollar_is_refused_naming_the_model(tmp_path, capsys):
     assert abs(grow(lpy).leaves[0].left[2]) < 1e-12
 
 
+_BAD_TURTLE = [
+    ("F('a') Leaf(20, 0)", "module 0 (F('a')): parameter 1 must be a number, got 'a'"),
+    ("@R(0, 0, 0) Leaf(20, 0)", "module 0 (@R(0,0,0)): heading vector is null"),
+    ("+(float('inf')) F Leaf(20, 0)", "module 0 (+(inf)): parameter 1 must be a finite "
+                                      "number, got inf"),
+    ("F(1e308) F(1e308) Leaf(20, 0)", "module 1 (F(1e+308)): the turtle's position [ 0.  0. "
+                                      "inf] is not finite"),
+]
+
+
+@pytest.mark.parametrize("succ, message", _BAD_TURTLE, ids=[m for m, _ in _BAD_TURTLE])
+def test_turtle_errors_name_the_model_the_module_and_its_line(tmp_path, capsys, succ,
+                                                             message):
+    """What the turtle cannot draw (a parameter that is not a finite number, a null @R, a
+    position past the floating-point range) was a bare message ('F: parameter 1 must be a
+    number', 'placement.matrix: 9 non-finite value(s)') naming neither the model nor the
+    line; it is MODEL, line L: module N (NAME): why, for .lpy and .py models alike."""
+    from leafsurf.lsystem.errors import ModelFileError
+
+    lpy = tmp_path / "bad.lpy"
+    lpy.write_text("SPECIES = 'soybean'\nmodule Leaf, A\nAxiom: A\nderivation length: 1\n"
+                   f"production:\nA --> {succ}\nendlsystem\n")
+    with pytest.raises(ModelFileError) as info:
+        grow(lpy)
+    assert info.value.path == str(lpy) and info.value.line == 6
+    assert str(info.value).startswith(f"{lpy}, line 6: {message}"), str(info.value)
+    _clean_error(capsys, ["canopy", lpy, "-o", tmp_path / "c.usdc"], "bad.lpy, line 6",
+                 message)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.lpy"]
+    py = tmp_path / "bad.py"
+    axiom = succ.replace("float('inf')", "1e999")        # inf as a literal of an L-string
+    py.write_text("from leafsurf.lsystem import LSystem\nSPECIES = 'soybean'\n\n"
+                  f"def lsystem(age=1):\n    return LSystem({axiom!r}, names={{'Leaf'}})\n")
+    with pytest.raises(ModelFileError, match=r"bad\.py(, line 5)?: module \d \(") as info:
+        grow(py)
+    assert message.split(": ", 1)[1] in str(info.value)
+
+
 def test_copies_of_a_multi_plant_model_keep_its_rows():
     """Each copy of soybean_rows (six plants in two rows along x) keeps the rows along x:
     its plants turn about their own bases, not the copy about its first plant."""

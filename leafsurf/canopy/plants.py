@@ -469,7 +469,7 @@ def _grow(model, age: int | None):
     """(interpretation, plant group of every module (see :func:`plant_groups`), the derived
     modules)."""
     from ..lsystem import interpret
-    from ..lsystem.turtle import UnsupportedModuleError, model_turtle_error
+    from ..lsystem.turtle import TurtleModuleError, UnsupportedModuleError, model_turtle_error
 
     if not isinstance(model, PlantModel):
         model = load_model(model)
@@ -484,7 +484,7 @@ def _grow(model, age: int | None):
     check_leaves(drawn, model)
     try:
         result = interpret(drawn, leaf_modules={"Leaf": model.leaf_params})
-    except UnsupportedModuleError as exc:
+    except (UnsupportedModuleError, TurtleModuleError) as exc:
         raise model_turtle_error(exc, model.where) from None
     return result, plant_groups(modules), modules
 

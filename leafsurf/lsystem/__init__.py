@@ -28,7 +28,7 @@ from .errors import (LpySyntaxError, LSystemSizeError, ModelFileError, ModelRunE
 from .parametric import LSystem
 from .lpyfile import LpyLSystem, read_lpy
 from .turtle import (Interpretation, LeafPlacement, ModelTurtleError, StemSegment,
-                     TurtleWarning, UnsupportedModuleError, interpret)
+                     TurtleModuleError, TurtleWarning, UnsupportedModuleError, interpret)
 
 __all__ = [
     "parse_lstring",
@@ -44,6 +44,7 @@ __all__ = [
     "LStringSyntaxError",
     "UnsupportedModuleError",
     "ModelTurtleError",
+    "TurtleModuleError",
     "TurtleWarning",
     "LpyLSystem",
     "ModelFileError",

@@ -190,7 +190,8 @@ class _Run:
         query module of the string itself gets the vector's coordinates as its parameters
         (L-Py's ``ParamModule::_setValues``: ``x, y, z`` replace the first three, ``x, y``
         the first two, ``x`` a single number)."""
-        from .turtle import Turtle
+        from .turtle import (Turtle, TurtleModuleError, UnsupportedModuleError,
+                             model_turtle_error)
 
         indexed = [m.with_index(k) for k, m in enumerate(s)]
         drawn = self.engine.homomorphism(indexed, group, ())
@@ -201,7 +202,10 @@ class _Run:
         for m in drawn:
             kind = FILLED_QUERIES.get(m.name)
             if kind is None or m.index is None or indexed[m.index] is not m:
-                turtle.apply(m)
+                try:
+                    turtle.apply(m)
+                except (UnsupportedModuleError, TurtleModuleError) as exc:
+                    raise model_turtle_error(exc, self.program.path) from None
                 if not turned and m.name not in ("F", "f", "[", "]"):
                     st = turtle._state
                     turned = not all(np.array_equal(getattr(st, k), getattr(initial, k))
@@ -351,14 +355,15 @@ class LpyLSystem:
         after the interpretation rules (:meth:`homomorphism`; the leaf modules are left to
         leafsurf). A turtle module it does not draw is refused naming the model
         (:class:`~leafsurf.lsystem.ModelTurtleError`)."""
-        from .turtle import UnsupportedModuleError, _leaf_spec, interpret, model_turtle_error
+        from .turtle import (TurtleModuleError, UnsupportedModuleError, _leaf_spec, interpret,
+                             model_turtle_error)
 
         modules = self.derive() if modules is None else modules
         keep = set(_leaf_spec(turtle_options.get("leaf_modules")))
         turtle_options.setdefault("names", self.names)
         try:
             return interpret(self.homomorphism(modules, keep), **turtle_options)
-        except UnsupportedModuleError as exc:
+        except (UnsupportedModuleError, TurtleModuleError) as exc:
             raise model_turtle_error(exc, self.path) from None
 
     def __str__(self) -> str:

@@ -66,6 +66,7 @@ __all__ = [
     "DEFAULT_LEAF_MODULES",
     "UnsupportedModuleError",
     "ModelTurtleError",
+    "TurtleModuleError",
     "model_turtle_error",
     "TurtleWarning",
     "LeafPlacement",
@@ -119,11 +120,43 @@ class ModelTurtleError(UnsupportedModuleError, ModelFileError):
     line where the module is written, when it can be known)."""
 
 
-def model_turtle_error(exc: UnsupportedModuleError, path: str | None) -> ModelTurtleError:
+class TurtleModuleError(LSystemError):
+    """A module the turtle cannot draw with the parameters it has: a parameter that is not a
+    finite number, a null ``@R`` heading, a position past the floating-point range, a ``]``
+    without its ``[``...
+
+    Attributes
+    ----------
+    module : Module or None
+        The module, as it was given.
+    module_index : int or None
+        Its position in the string drawn.
+    detail : str
+        What is wrong, without the module's name and position.
+    """
+
+    module: Module | None = None
+    module_index: int | None = None
+    detail: str = ""
+
+
+def model_turtle_error(exc: UnsupportedModuleError | TurtleModuleError, path: str | None
+                       ) -> ModelFileError:
     """The turtle's refusal ``exc`` of a module of model ``path``'s string: naming the model
     file, the module as the model writes it (``Elasticity(0.2)``, not L-Py's canonical
     ``@Ts(0.2)``), the line when one line of the model writes it, else its position in the
-    derived string."""
+    derived string. A :class:`TurtleModuleError` (bad parameters) gives a
+    :class:`~leafsurf.lsystem.errors.ModelFileError` ``MODEL[, line L]: module N (NAME):
+    what``; an unsupported module a :class:`ModelTurtleError`."""
+    if isinstance(exc, TurtleModuleError):
+        module = exc.module
+        if module is None:
+            return ModelFileError(f"the turtle: {exc.detail or exc}", path, None)
+        spelling, line = _written(module.name, path)
+        shown = spelling + str(module)[len(module.name):]
+        err = ModelFileError(f"module {exc.module_index} ({shown}): {exc.detail}", path, line)
+        err.module, err.module_index = module, exc.module_index
+        return err
     module = exc.module
     if module is None:
         return ModelTurtleError(f"a turtle module: {exc.detail}", path, None)
@@ -457,19 +490,33 @@ class Turtle:
         s = self._state
         s.heading, s.up, s.left = h, u, left
 
+    def _place(self, p: np.ndarray) -> np.ndarray:
+        """``p`` as the new position, refused if it is not finite (a move past the
+        floating-point range, ``F(1e308) F(1e308)``)."""
+        if not np.isfinite(p).all():
+            with np.printoptions(precision=4):
+                raise LSystemError(f"module {self._index}: the turtle's position {p} is not "
+                                   "finite (a move past the floating-point range)")
+        self._state.position = p
+        return p
+
     def move_to(self, p: np.ndarray) -> None:
         """Set the position (``@M``)."""
-        self._state.position = np.asarray(p, dtype=float).copy()
+        self._place(np.asarray(p, dtype=float).copy())
 
     def shift(self, d: np.ndarray) -> None:
         """Add ``d`` to the position (``MoveRel``)."""
-        self._state.position = self._state.position + np.asarray(d, dtype=float)
+        with np.errstate(over="ignore", invalid="ignore"):
+            p = self._state.position + np.asarray(d, dtype=float)
+        self._place(p)
 
     # --- moves
     def move(self, length: float) -> None:
         """Move ``length`` along Heading without drawing (``f``)."""
         self._check_elasticity()
-        self._state.position = self._state.position + self._state.heading * length
+        with np.errstate(over="ignore", invalid="ignore"):
+            p = self._state.position + self._state.heading * length
+        self._place(p)
 
     def forward(self, length: float, top_radius: float | None = None) -> None:
         """Draw a segment of ``length`` along Heading and move (``F``).
@@ -487,7 +534,10 @@ class Turtle:
         s = self._state
         if length > GEOM_EPSILON:
             top = s.width if top_radius is None or top_radius <= -GEOM_EPSILON else top_radius
-            end = s.position + s.heading * length
+            with np.errstate(over="ignore", invalid="ignore"):
+                end = s.position + s.heading * length
+            if not np.isfinite(end).all():
+                self._place(end)                # refused: not finite
             self.stems.append(StemSegment(s.position.copy(), end.copy(), s.width, float(top),
                                           s.color, self._index))
             s.position = end
@@ -563,6 +613,14 @@ class Turtle:
                                              f"{exc.detail}")
                 err.module, err.module_index = module, self._index
                 raise err from None
+            except TurtleModuleError:
+                raise
+            except (LSystemError, OverflowError, ValueError, TypeError) as exc:
+                detail = str(exc).split(": ", 1)[-1] if isinstance(exc, LSystemError) \
+                    else f"{type(exc).__name__}: {exc}"
+                err = TurtleModuleError(f"module {self._index} ({module}): {detail}")
+                err.module, err.module_index, err.detail = module, self._index, detail
+                raise err from None
 
 
 # ----------------------------------------------------------------------------- dispatch
@@ -571,13 +629,22 @@ def _real(args: tuple, k: int, module: str) -> float:
     v = args[k]
     if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
         raise LSystemError(f"{module}: parameter {k + 1} must be a number, got {v!r}")
-    return float(v)
+    try:
+        x = float(v)
+    except OverflowError:
+        x = float("inf")
+    if not np.isfinite(x):
+        raise LSystemError(f"{module}: parameter {k + 1} must be a finite number, got {v!r}")
+    return x
 
 
 def _vec3(args: tuple, module: str) -> np.ndarray:
     """Vector from 0-3 numbers (missing = 0) or one 3-sequence, as PlantGL's Vector3(x,y,z)."""
     if len(args) == 1 and isinstance(args[0], (tuple, list, np.ndarray)):
-        return np.asarray(args[0], dtype=float).reshape(3)
+        v = np.asarray(args[0], dtype=float).reshape(3)
+        if not np.isfinite(v).all():
+            raise LSystemError(f"{module}: the vector must be finite numbers, got {args[0]!r}")
+        return v
     v = np.zeros(3)
     for k in range(min(3, len(args))):
         v[k] = _real(args, k, module)
