@@ -17,15 +17,15 @@ imported on first use, so ``import leafsurf`` is cheap.
 """
 
 from ._errors import (DetachedPieceWarning, FittingError, FormatError, LeafsurfError,
-                      LimitError, MissingDependencyError, NotFoundError, NumericalWarning,
-                      OptionError, ScanReadError, SkippedScanWarning)
+                      LimitError, MissingDependencyError, NotFoundError, NotOneLeafWarning,
+                      NumericalWarning, OptionError, ScanReadError, SkippedScanWarning)
 from ._lazy import attach as _attach
 
 __version__ = "0.1.0"
 
 _ERRORS = ["LeafsurfError", "OptionError", "ScanReadError", "FormatError", "FittingError",
            "MissingDependencyError", "NotFoundError", "LimitError", "NumericalWarning",
-           "SkippedScanWarning", "DetachedPieceWarning"]
+           "SkippedScanWarning", "DetachedPieceWarning", "NotOneLeafWarning"]
 
 __getattr__, _dir, _public = _attach(__name__, {
     "scans.cloud": ["PointCloud", "read_scan", "write_scan"],

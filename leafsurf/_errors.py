@@ -17,7 +17,9 @@ __all__ = [
     "LimitError",
     "SkippedScanWarning",
     "option_hint",
+    "cli_hint",
     "cli_wording",
+    "NotOneLeafWarning",
 ]
 
 #: python phrase -> command-line phrase of every hint made by :func:`option_hint`
@@ -44,9 +46,20 @@ def option_hint(keyword: str, value: str, *, cli_value: str | None = None) -> st
     >>> cli_wording("use frame='midrib'")
     'use --frame midrib'
     """
-    python = f"{keyword}={value}"
     cli = cli_value if cli_value is not None else value.strip("'\"")
-    _HINTS[python] = f"--{keyword.replace('_', '-')} {cli}"
+    return cli_hint(f"{keyword}={value}", f"--{keyword.replace('_', '-')} {cli}")
+
+
+def cli_hint(python: str, cli: str) -> str:
+    """Register a phrase of a message in Python's words (``clean=False``) with its command
+    line's (``--no-clean``), for :func:`cli_wording`; returns ``python``.
+
+    Examples
+    --------
+    >>> cli_wording("try " + cli_hint("clean=False", "--no-clean"))
+    'try --no-clean'
+    """
+    _HINTS[python] = cli
     return python
 
 
@@ -144,6 +157,14 @@ class DetachedPieceWarning(UserWarning):
     (:data:`leafsurf.fitting.fit.LARGE_PIECE` of the kept points or more): a second leaf in
     the scan, or a part of this one cut off by a gap. The message says its size and what
     to do."""
+
+
+class NotOneLeafWarning(UserWarning):
+    """The scan may not be one leaf: its header names an organ label column that a fit of
+    one leaf ignores (a labelled plant: ``leafsurf library build`` fits each leaf), or a
+    large share of its points lies beyond the fitted leaf's outline
+    (:data:`leafsurf.fitting.fit.BEYOND_OUTLINE`). The message says which and what to
+    do."""
 
 
 class NumericalWarning(UserWarning):

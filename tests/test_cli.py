@@ -291,6 +291,25 @@ def test_fit_reads_the_columns_a_csv_header_names(tmp_path, capsys):
                                                        want["n_points"]) == (3466, 125)
 
 
+def test_fit_of_a_labelled_plant_warns_on_stderr(capsys):
+    """A labelled plant fitted as one leaf (exit 0): stderr says the label column is ignored
+    and points to library build, and that 59 % of the points lie beyond the outline; stdout
+    does not blame 'sparse strips'."""
+    from common import SHARED_DIR
+
+    plant = SHARED_DIR / "plant-scans" / "tomato_4dplantreg_0305_labelled.txt"
+    assert main(["fit", str(plant)]) == 0
+    res = capsys.readouterr()
+    warnings = [ln for ln in res.err.splitlines() if ln.startswith("leafsurf: warning: ")]
+    assert len(warnings) == 2, res.err
+    assert "'label', looks like an organ label" in warnings[0]
+    assert "fit each leaf with leafsurf library build" in warnings[0]
+    assert "14603 of 24760 points (59.0%) lie beyond the outline" in warnings[1]
+    assert "14603 points (59.0%) lie beyond the leaf's outline and were not fitted (see the " \
+           "warning)" in res.out
+    assert "sparse strips" not in res.out
+
+
 def test_missing_file(tmp_path, capsys):
     missing = tmp_path / "nope.xyz"
     rc = main(["fit", str(missing), "-o", str(tmp_path / "o.json")])

@@ -15,7 +15,7 @@ import json
 import numpy as np
 import pytest
 
-from common import (FOLDED_SCANS, HEIGHT_FIELD_SCANS, default_fit, leaf_in_3d,
+from common import (FOLDED_SCANS, HEIGHT_FIELD_SCANS, SCAN_DIR, default_fit, leaf_in_3d,
                     random_rotation, scan_path)
 from leafsurf import FittingError, FormatError, LeafsurfError, OptionError, read_scan
 from leafsurf.fitting.fit import FIT_VERSION, LeafFit, fit_leaf, load_fit, merge_duplicates, parse_accuracy
@@ -568,6 +568,30 @@ def test_fit_arrays_are_read_only_copies(tmp_path):
 def _saved_and_loaded(fit, tmp_path):
     fit.save(tmp_path / "f.json")
     return load_fit(tmp_path / "f.json")
+
+
+def test_a_scan_mostly_beyond_the_outline_warns():
+    """A labelled plant of four organs fitted as one leaf: 59 % of its points lie beyond
+    the outline of the surface fitted. That is said (NotOneLeafWarning), not presumed to be
+    sparse strips; the shared single-leaf scans (up to 12 % on sugarbeet_ando_4) do not
+    warn."""
+    import warnings
+
+    from leafsurf import NotOneLeafWarning
+    from leafsurf.fitting.fit import BEYOND_OUTLINE, beyond_outline
+
+    plant = SCAN_DIR.parent / "plant-scans" / "tomato_4dplantreg_0305_labelled.txt"
+    with pytest.warns(NotOneLeafWarning) as caught:
+        fit = fit_leaf(plant)
+    n, share = beyond_outline(fit)
+    assert (n, round(share, 3)) == (14603, 0.59) and share > BEYOND_OUTLINE
+    msgs = [str(w.message) for w in caught if w.category is NotOneLeafWarning]
+    assert any(m.startswith(f"{plant}: 14603 of 24760 points (59.0%) lie beyond the outline")
+               and "the scan may not be one leaf (several organs" in m for m in msgs), msgs
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", NotOneLeafWarning)
+        fit = fit_leaf(scan_path("sugarbeet_ando_4"))
+    assert 0.1 < beyond_outline(fit)[1] < BEYOND_OUTLINE
 
 
 def _fit_units(units):

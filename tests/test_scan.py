@@ -442,6 +442,35 @@ def test_x_y_z_fields_still_checked_when_other_columns_are_not_numbers(tmp_path,
         read_scan(path)
 
 
+def test_organ_label_column_is_said_to_be_ignored(tmp_path, leaf):
+    """A header or PLY property naming an organ label (a labelled plant) warns that a fit
+    of one leaf ignores it and points to library build; ordinary extra columns do not."""
+    from leafsurf import NotOneLeafWarning
+
+    table = np.column_stack([leaf, np.ones(len(leaf))])
+    path = tmp_path / "plant.txt"
+    path.write_text("# x y z label\n" + text_of(table))
+    with pytest.warns(NotOneLeafWarning, match=r"plant.txt: its header's column 3 \(0-based\), "
+                      r"'label', looks like an organ label, which a fit of one leaf ignores: .*"
+                      r"fit each leaf with leafsurf.library.build.build_library"):
+        np.testing.assert_array_equal(read_scan(path).points, leaf)
+    vertex = np.empty(len(leaf), dtype=[("x", "f8"), ("y", "f8"), ("z", "f8"),
+                                        ("instance", "i4")])
+    for i, c in enumerate("xyz"):
+        vertex[c] = leaf[:, i]
+    vertex["instance"] = 1
+    ply = tmp_path / "plant.ply"
+    plyfile.PlyData([plyfile.PlyElement.describe(vertex, "vertex")]).write(str(ply))
+    with pytest.warns(NotOneLeafWarning, match=r"its vertex property 'instance' looks like"):
+        read_scan(ply)
+    import warnings
+
+    path.write_text("x y z nx\n" + text_of(table))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        read_scan(path)
+
+
 def test_decimal_commas_are_a_clear_error(tmp_path, leaf):
     """Semicolon-separated with decimal commas: not guessed at, refused naming the line."""
     path = tmp_path / "leaf.csv"

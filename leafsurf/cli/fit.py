@@ -84,19 +84,20 @@ def _percent(value, of: str = "") -> str:
 
 
 def _cmd_fit(args) -> int:
-    from ..fitting.fit import fit_leaf
+    from ..fitting.fit import BEYOND_OUTLINE, beyond_outline, fit_leaf
 
     args.scan = _scan_path(args.scan)
     _check_fit_sizes(args)
 
     import warnings
 
-    from .._errors import DetachedPieceWarning, cli_wording
+    from .._errors import DetachedPieceWarning, NotOneLeafWarning, cli_wording
 
     progress, bar = _progress_bar(0, "fitting")
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", DetachedPieceWarning)
+            warnings.simplefilter("always", NotOneLeafWarning)
             fit = fit_leaf(args.scan, method=args.method, accuracy=args.accuracy,
                            rule=args.rule, frame=args.frame, initial=_initial(args.initial),
                            k=args.k, max_points=args.max_points, clean=not args.no_clean,
@@ -108,7 +109,7 @@ def _cmd_fit(args) -> int:
         if bar is not None:
             bar.close()
     for w in caught:
-        if isinstance(w.message, DetachedPieceWarning):
+        if isinstance(w.message, (DetachedPieceWarning, NotOneLeafWarning)):
             print(f"leafsurf: warning: {cli_wording(str(w.message))}", file=sys.stderr)
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
@@ -167,11 +168,12 @@ def _cmd_fit(args) -> int:
               f"({s['rms_3d_over_spacing']:.2f} x the median point spacing)")
         print(f"  {s['n_outside']} points outside the initial outline, {s['n_blocked']} could "
               f"not be inserted")
-        left_out = fit.extra.get("n_outside_outline", 0)
+        left_out, share = beyond_outline(fit)
         if left_out:
-            share = 100 * left_out / (left_out + s["n_scan_points"])
-            print(f"  {left_out} points ({share:.1f}%) lie beyond the leaf's outline and were not "
-                  "fitted (sparse strips or patches the alpha shape left out)")
+            why = ("see the warning" if share > BEYOND_OUTLINE else
+                   "sparse strips or patches the alpha shape left out")
+            print(f"  {left_out} points ({100 * share:.1f}%) lie beyond the leaf's outline and "
+                  f"were not fitted ({why})")
         rule = f"stop rule '{fit.rule}' ({s['rule_error']:.4g} vs {s['threshold']:.4g})"
         if fit.extra.get("approximate"):
             print(f"  greedy {'met' if s['greedy_converged'] else 'did NOT meet'} the stop rule; "

@@ -764,14 +764,19 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     fr, frame_reason, blade, fold = _choose_frame(cloud.points, frame, base, neighbours)
     del neighbours           # (208 MB at a million points: not kept through the fit)
     fit = _fit_chosen(fr, frame_reason, blade, base=base, blade_only=blade_only, **opts)
-    if frame != "auto" or not isinstance(fr, PlaneFrame):
-        return fit
-    if not near_fold(fold):
-        return fit
+    if frame == "auto" and isinstance(fr, PlaneFrame) and near_fold(fold):
+        fit = _compared_with_midrib(fit, cloud.points, base, opts)
+    _warn_beyond_outline(fit)
+    return fit
+
+
+def _compared_with_midrib(fit: "LeafFit", points: np.ndarray, base, opts: dict) -> "LeafFit":
+    """A plane-frame fit whose fold check is near its thresholds, fitted in the midrib frame
+    too: the better of the two (:func:`_better_frame`)."""
     from .midrib import choose_frame
 
     try:                                     # near the thresholds: fit in both, keep the better
-        mf, why = choose_frame(cloud.points, frame="midrib",
+        mf, why = choose_frame(points, frame="midrib",
                                **({} if base is None else {"base": base}))
         why = why.replace("(asked for)", "(compared with the plane frame)")
         blade2 = np.asarray(mf.midrib.blade_mask, bool)
@@ -779,6 +784,40 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     except FittingError as exc:
         return _with_comparison(fit, None, f"the midrib frame failed: {exc}")
     return _better_frame(fit, other)
+
+
+#: a fit warns (:class:`leafsurf.NotOneLeafWarning`) when more than this share of its
+#: points lies beyond the leaf's outline: the sparse strips and patches the alpha shape
+#: leaves out are 0-4 % of the eight shared scans and 12 % of sugarbeet_ando_4 (LIN, 1 %);
+#: the tomato plant of PRBonn's labelled scans, fitted as one leaf, 59 %
+BEYOND_OUTLINE = 0.25
+
+
+def beyond_outline(fit: "LeafFit") -> tuple[int, float]:
+    """(number, share) of the points of a fit's blade that lie beyond its outline and were
+    not fitted (``extra['n_outside_outline']`` of them and the fitted ones)."""
+    n = int(fit.extra.get("n_outside_outline", 0) or 0)
+    total = n + int(fit.stats.get("n_scan_points", 0))
+    return n, (n / total if total else 0.0)
+
+
+def _warn_beyond_outline(fit: "LeafFit") -> None:
+    """:class:`leafsurf.NotOneLeafWarning` when more than :data:`BEYOND_OUTLINE` of the
+    points lie beyond the outline: the fit then represents only part of the scan."""
+    import warnings
+
+    from .._errors import NotOneLeafWarning, cli_hint
+
+    n, share = beyond_outline(fit)
+    if share <= BEYOND_OUTLINE:
+        return
+    where = f"{fit.source}: " if fit.source else ""
+    build = cli_hint("leafsurf.library.build.build_library", "leafsurf library build")
+    warnings.warn(NotOneLeafWarning(
+        f"{where}{n} of {n + fit.stats['n_scan_points']} points ({100 * share:.1f}%) lie "
+        "beyond the outline of the surface fitted and were left out: the scan may not be "
+        f"one leaf (several organs, as in a labelled plant, which {build} fits leaf by "
+        "leaf; or not a leaf at all), so the fit covers only part of it"), stacklevel=3)
 
 
 #: a plane-frame fit is compared with the midrib frame's when its fold check is this close to

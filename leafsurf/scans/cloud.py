@@ -644,6 +644,12 @@ def read_ply(path: str) -> tuple[np.ndarray, str | None]:
     points : (n, 3) float64
     units : str or None
     """
+    pts, units, _ = _read_ply(path)
+    return pts, units
+
+
+def _read_ply(path: str) -> tuple[np.ndarray, str | None, tuple[str, ...]]:
+    """:func:`read_ply`, and the names of the vertex properties."""
     import plyfile
 
     try:
@@ -652,13 +658,14 @@ def read_ply(path: str) -> tuple[np.ndarray, str | None]:
         raise ScanReadError(f"not a readable PLY file ({exc})", path) from None
     if "vertex" not in ply:
         raise ScanReadError("PLY file has no 'vertex' element", path)
-    pts = ply_xyz(ply["vertex"].data, path)
+    vertex = ply["vertex"].data
+    pts = ply_xyz(vertex, path)
     units = None
     for comment in ply.comments:
         words = comment.split()
         if len(words) == 2 and words[0].lower() == "units":
             units = words[1]
-    return pts, units
+    return pts, units, tuple(vertex.dtype.names or ())
 
 
 def _file_units(units: str | None, where: str, path: str) -> str | None:
@@ -937,9 +944,11 @@ def formats(*, writable: bool = False) -> dict[str, tuple[str, ...]]:
 
 def _text_reader(path, *, columns=None):
     pts, cols, table = _read_text(path, columns)
+    label = _label_column(table.names[:table.ncols], cols)
     return {"points": pts, "columns": cols,
             "line_of": functools.partial(_text_line, path, columns=columns),
-            "label_column": _label_column(table.names[:table.ncols], cols)}
+            "label_column": None if label is None else
+            f"its header's column {label[1]} (0-based), {label[0]!r},"}
 
 
 #: header names of a column that labels organs (a labelled whole plant, for
@@ -969,9 +978,11 @@ def _npy_reader(path, *, columns=None):
 
 
 def _ply_reader(path, *, columns=None):
-    pts, units = read_ply(path)
+    pts, units, names = _read_ply(path)
+    label = _label_column(names, ())
     return {"points": pts, "units": units,
-            "units_from": f"from the PLY header's comment 'units {units}'"}
+            "units_from": f"from the PLY header's comment 'units {units}'",
+            "label_column": None if label is None else f"its vertex property {label[0]!r}"}
 
 
 def _pcd_reader(path, *, columns=None):
@@ -1075,7 +1086,23 @@ def read_scan(path: str | os.PathLike, *, columns: Sequence[int] | None = None,
     if units is None:
         units = _file_units(got.get("units"), got.get("units_from", "from the file"), path)
     pts = check_scan_points(got["points"], path, line_of=got.get("line_of"))
+    if got.get("label_column"):
+        _warn_label_column(path, got["label_column"])
     return PointCloud(pts, units=units, source=path, columns=got.get("columns"))
+
+
+def _warn_label_column(path: str, what: str) -> None:
+    """:class:`~leafsurf.NotOneLeafWarning`: the scan has an organ label column a fit of one
+    leaf ignores (``what``: "its header's column 3 (0-based), 'label'")."""
+    import warnings
+
+    from .._errors import NotOneLeafWarning, cli_hint
+
+    build = cli_hint("leafsurf.library.build.build_library", "leafsurf library build")
+    warnings.warn(NotOneLeafWarning(
+        f"{path}: {what} looks like an organ label, which a fit of one leaf ignores: if the "
+        f"scan is a labelled plant of several organs, fit each leaf with {build} (it "
+        "reads the labels)"), stacklevel=3)
 
 
 def write_scan(path: str | os.PathLike, cloud: PointCloud | np.ndarray, *,
