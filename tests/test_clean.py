@@ -361,3 +361,54 @@ def test_fragment_components_equal_scipys_labels():
     pts = np.vstack([pieces[0], g, *pieces[1:]])[rng.permutation(1600 + 358)]
     for radius in (1.0, 1.5, 4.0):
         np.testing.assert_array_equal(_components(pts, radius), brute_components(pts, radius))
+
+
+def _float32_utm_ply(path) -> str:
+    """soybean_ando_1 in metres at UTM offsets, stored as float32 (as many exporters do):
+    x keeps 2 distinct values, the cleaning's duplicates leave a line."""
+    import plyfile
+
+    pts = np.loadtxt(SCAN_DIR / "soybean_ando_1.xyz") * 1e-3 + [500000.0, 4649776.0, 120.0]
+    vertex = np.empty(len(pts), dtype=[("x", "f4"), ("y", "f4"), ("z", "f4")])
+    for i, c in enumerate("xyz"):
+        vertex[c] = pts[:, i]
+    plyfile.PlyData([plyfile.PlyElement.describe(vertex, "vertex")]).write(str(path))
+    return str(path)
+
+
+def test_cleaning_failure_names_float32_precision_and_the_option(tmp_path, capsys):
+    """What the cleaning left is a line because float32 at 4.65e6 m is 0.5 m apart: said,
+    with the way out in the caller's words (clean=False in Python, --no-clean in the CLI);
+    float32 coordinates near the origin are not blamed."""
+    from leafsurf import FittingError
+    from leafsurf.cli import main
+    from leafsurf.fitting.fit import fit_leaf
+    from leafsurf.scans.cloud import float32_note
+
+    path = _float32_utm_ply(tmp_path / "utm.ply")
+    with pytest.raises(FittingError) as err:
+        fit_leaf(path)
+    msg = str(err.value)
+    assert msg.startswith(f"{path}: after cleaning (2450 of 3471 points removed): all 1021 "
+                          "points are collinear")
+    assert "the coordinates are float32 values (about 7 significant digits), which 4.65e+06 " \
+           "from the origin are 0.5 apart" in msg
+    assert msg.endswith("; try clean=False") and "--no-clean" not in msg
+    assert main(["fit", path]) == 1
+    err = capsys.readouterr().err
+    assert "float32 values" in err and err.rstrip().endswith("; try --no-clean")
+    assert "clean=False" not in err
+    near = np.loadtxt(SCAN_DIR / "soybean_ando_1.xyz").astype(np.float32).astype(float)
+    assert float32_note(near) == "" and float32_note(near[:, [0, 0, 0]]) == ""
+
+
+def test_too_few_points_message_mentions_cleaning_only_when_it_ran(tmp_path):
+    from leafsurf import FittingError
+    from leafsurf.fitting.fit import fit_leaf
+
+    pts = np.loadtxt(SCAN_DIR / "soybean_ando_1.xyz")[::115][:12]
+    with pytest.raises(FittingError, match=r"only \d+ points to fit \(after the outline\)"):
+        fit_leaf(pts, clean=False)
+    with pytest.raises(FittingError, match=r"only \d+ points to fit \(after cleaning and the "
+                                           r"outline\)"):
+        fit_leaf(pts)

@@ -39,7 +39,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .._atomic import atomic_write, check_document, finite_json, read_json
-from .._errors import FittingError, FormatError, OptionError, option_hint
+from .._errors import FittingError, FormatError, OptionError, cli_hint, option_hint
 from .._limits import check_floor, check_limit
 from .._tol import tol
 from .._validate import check_choice, check_count, check_resolution
@@ -61,6 +61,8 @@ FIT_VERSION = 1
 #: fewest points a fit takes: the noise estimate fits a quadric to each point's 12 neighbours
 #: how a message names the midrib frame (the command line words it ``--frame midrib``)
 _MIDRIB_HINT = option_hint("frame", "'midrib'")
+#: how a message names fitting without the cleaning (the command line: ``--no-clean``)
+_NO_CLEAN = cli_hint("clean=False", "--no-clean")
 _MIN_FIT_POINTS = 13
 
 
@@ -919,7 +921,7 @@ def _check_cleaned(cloud: PointCloud, report) -> None:
     except ScanReadError as exc:
         raise FittingError(f"after cleaning ({report.removed} of "
                            f"{report.removed + len(cloud)} points removed): {exc.reason}; "
-                           "try clean=False (--no-clean)") from None
+                           f"try {_NO_CLEAN}") from None
 
 
 def _warn_large_pieces(report) -> None:
@@ -942,7 +944,7 @@ def _warn_large_pieces(report) -> None:
             f"{', '.join(map(str, large[:5]))} points (the leaf kept has {report.n_output}), "
             f"apart from it by more than {radius:.4g}{' ' + report.units if report.units else ''}:"
             " a second leaf in the scan, or a part of this one cut off by a gap; fit one "
-            "leaf per scan, or keep every piece with clean=False (--no-clean)"), stacklevel=3)
+            f"leaf per scan, or keep every piece with {_NO_CLEAN}"), stacklevel=3)
 
 
 def _with_frame_note(fit: "LeafFit", note: str) -> "LeafFit":
@@ -990,7 +992,8 @@ def _fit_in_frame(fr, blade: np.ndarray, frame_reason: str, petiole: dict | None
     data = np.column_stack([xy, z])
     z_range = accuracy_range(fr, xy, z)
     if len(data) < _MIN_FIT_POINTS:
-        raise FittingError(f"only {len(data)} points to fit (after cleaning and the outline); a "
+        after = "cleaning and the outline" if cleaning is not None else "the outline"
+        raise FittingError(f"only {len(data)} points to fit (after {after}); a "
                            f"fit needs at least {_MIN_FIT_POINTS} (the noise estimate's 12 "
                            "neighbours of each point)")
     noise = noise_estimate(data, z_range=z_range)

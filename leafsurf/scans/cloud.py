@@ -220,7 +220,7 @@ def check_scan_points(points: np.ndarray, path: str | None = None, *,
     sides = np.ptp(points, axis=0)
     extent = float(sides.max())
     if extent == 0.0:
-        raise ScanReadError(f"all {n} points coincide", path)
+        raise ScanReadError(f"all {n} points coincide{float32_note(points)}", path)
     if extent <= tol.degenerate * float(np.abs(points).max()):
         raise ScanReadError(
             f"the scan spans only {_g(extent)} scan units but lies {_g(np.abs(points).max())} "
@@ -234,8 +234,28 @@ def check_scan_points(points: np.ndarray, path: str | None = None, *,
             "accepts: are the units right?", path)
     sv = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
     if sv[1] / np.sqrt(n) <= tol.degenerate * extent:
-        raise ScanReadError(f"all {n} points are collinear (on one line): not a surface", path)
+        raise ScanReadError(f"all {n} points are collinear (on one line): not a surface"
+                            f"{float32_note(points)}", path)
     return points
+
+
+def float32_note(points: np.ndarray) -> str:
+    """Why points may have collapsed onto a line or a point: ``'; the coordinates are float32
+    values ...'`` when every coordinate is a float32 value and float32's spacing at their
+    distance from the origin is over 1e-3 of the scan's size (a scan in metres at UTM
+    offsets, stored as float32, keeps 2 distinct x); else ``''``."""
+    pts = np.asarray(points, np.float64)
+    if len(pts) == 0:
+        return ""
+    far = float(np.abs(pts).max())
+    size = float(np.ptp(pts, axis=0).max())
+    step = float(np.spacing(np.float32(far)))
+    if step <= 1e-3 * size or not np.array_equal(pts.astype(np.float32), pts):
+        return ""
+    return (f"; the coordinates are float32 values (about 7 significant digits), which "
+            f"{_g(far)} from the origin are {_g(step)} apart while the points span {_g(size)}: "
+            "too coarse for the leaf; store them as float64 (double), or subtract an offset "
+            "(the plot's origin) before storing float32")
 
 
 def _g(value: float) -> str:
