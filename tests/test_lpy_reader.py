@@ -206,6 +206,20 @@ def _cli(*args, cwd=None, env=None):
                           timeout=300)
 
 
+def test_cli_derive_turtle_warnings_are_one_line_each(tmp_path):
+    """The turtle drawing a querying model's string warns as the model's, one line a kind
+    on stderr (they were raw Python warnings pointing at leafsurf's turtle.py)."""
+    model = tmp_path / "qw.lpy"
+    model.write_text("module A\nAxiom: ;(100) ;(200) F ?P(0, 0, 0) A\nderivation length: 1\n"
+                     "production:\n?P(x, y, z) < A --> A\nendlsystem\n")
+    run = _cli("lsystem", "derive", model)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout == ";(100);(200)F?P(0.0,0.0,1.0)A\n"
+    assert run.stderr.splitlines() == [
+        f"leafsurf: warning: {model}, line 2: module 0 (;(100)): invalid colour 100 (maximum "
+        "is 6); colour stays 1 (and 1 more module like it)"], run.stderr
+
+
 def test_cli_derive_prints_lpy_string():
     ref = _reference("startend")
     run = _cli("lsystem", "derive", REFERENCE_DIR / "startend.lpy")

@@ -587,6 +587,30 @@ def test_leaves_below_the_ground_warn(tmp_path, capsys):
     assert (tmp_path / "c.usdc").exists()
 
 
+def test_turtle_warnings_name_the_model_in_one_line_each(tmp_path, capsys):
+    """The turtle's warnings (an invalid width, colour) were raw Python warnings pointing at
+    leafsurf's turtle.py; they name the model, the line and the module, once per kind, and
+    the command prints each as one 'leafsurf: warning:' line."""
+    from leafsurf.cli import main
+    from leafsurf.lsystem import TurtleWarning
+
+    model = tmp_path / "warn.lpy"
+    model.write_text("SPECIES = 'soybean'\nmodule Leaf, A\nAxiom: A\nderivation length: 1\n"
+                     "production:\nA --> _(-3) ;(100) ;(200) F Leaf(20, 0)\nendlsystem\n")
+    with pytest.warns(TurtleWarning) as record:
+        grow(model)
+    messages = [str(w.message) for w in record if issubclass(w.category, TurtleWarning)]
+    assert messages == [
+        f"{model}, line 6: module 0 (_(-3)): invalid width -3.0 (must be positive); width "
+        "stays 0.1",
+        f"{model}, line 6: module 1 (;(100)): invalid colour 100 (maximum is 6); colour stays "
+        "1 (and 1 more module like it)"]
+    assert main(["canopy", str(model), "-o", str(tmp_path / "c.usdc")]) == 0
+    err = capsys.readouterr().err
+    assert err.splitlines() == [f"leafsurf: warning: {m}" for m in messages], err
+    assert "turtle.py" not in err and (tmp_path / "c.usdc").exists()
+
+
 @pytest.mark.parametrize("name", MODELS)
 def test_bundled_models_stay_above_the_ground(name):
     """At their documented ages (their own default ages; the README's maize canopy) no leaf

@@ -469,7 +469,8 @@ def _grow(model, age: int | None):
     """(interpretation, plant group of every module (see :func:`plant_groups`), the derived
     modules)."""
     from ..lsystem import interpret
-    from ..lsystem.turtle import TurtleModuleError, UnsupportedModuleError, model_turtle_error
+    from ..lsystem.turtle import (TurtleModuleError, UnsupportedModuleError,
+                                  model_turtle_error, model_warnings)
 
     if not isinstance(model, PlantModel):
         model = load_model(model)
@@ -483,7 +484,8 @@ def _grow(model, age: int | None):
         drawn = lsys.homomorphism(modules, keep={"Leaf"})
     check_leaves(drawn, model)
     try:
-        result = interpret(drawn, leaf_modules={"Leaf": model.leaf_params})
+        with model_warnings(model.where):           # the turtle's warnings name the model
+            result = interpret(drawn, leaf_modules={"Leaf": model.leaf_params})
     except (UnsupportedModuleError, TurtleModuleError) as exc:
         raise model_turtle_error(exc, model.where) from None
     return result, plant_groups(modules), modules

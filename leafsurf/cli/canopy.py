@@ -32,13 +32,14 @@ def _cmd_canopy(args) -> int:
 
 def _canopy(args) -> int:
     """Build the canopy of ``args.model`` and write it (warnings of leaves below the ground
-    as one line on stderr)."""
+    and of the turtle as one line each on stderr)."""
     import warnings
 
     from .._errors import option_hint
     from .._limits import check_limit
     from ..canopy.plants import BelowGroundWarning, build_canopy, load_model, plot_canopy
     from ..canopy.scene import write_canopy
+    from ..lsystem.turtle import TurtleWarning
     from .library import _check_output_units
 
     check_limit("plants", args.plants, what=option_hint("plants", str(args.plants)))
@@ -55,6 +56,7 @@ def _canopy(args) -> int:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", BelowGroundWarning)
+            warnings.simplefilter("always", TurtleWarning)
             canopy = build_canopy(model, plants=args.plants, rows=args.rows,
                                   spacing=args.spacing, row_spacing=args.row_spacing, age=age,
                                   seed=args.seed,
@@ -86,13 +88,15 @@ def _canopy(args) -> int:
 
 
 def _report_warnings(caught) -> None:
-    """Leaves below the ground as one line on stderr; other warnings shown as they came."""
+    """Leaves below the ground and the turtle's warnings (each naming the model) as one line
+    each on stderr; other warnings shown as they came."""
     import warnings
 
     from ..canopy.plants import BelowGroundWarning
+    from ..lsystem.turtle import TurtleWarning
 
     for w in caught:
-        if isinstance(w.message, BelowGroundWarning):
+        if isinstance(w.message, (BelowGroundWarning, TurtleWarning)):
             print(f"leafsurf: warning: {w.message}", file=sys.stderr)
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)

@@ -36,7 +36,8 @@ from .errors import (ModelFileError, UnsupportedConstructError, check_steps,
 from .lpyruntime import SCENE_STAND_IN, Lstring, LpyRuntime
 from .lpysource import FILLED_QUERIES, LpyProgram, parse_lpy, translate
 from .lstring import LSystemError, Module, format_lstring
-from .turtle import TurtleWarning
+from .turtle import (Turtle, TurtleModuleError, TurtleWarning, UnsupportedModuleError,
+                     model_turtle_error, model_warnings)
 
 __all__ = ["read_lpy", "LpyLSystem", "LPY_SECTIONS", "declared_module_names",
            "parse_lpy_lstring"]
@@ -190,9 +191,11 @@ class _Run:
         query module of the string itself gets the vector's coordinates as its parameters
         (L-Py's ``ParamModule::_setValues``: ``x, y, z`` replace the first three, ``x, y``
         the first two, ``x`` a single number)."""
-        from .turtle import (Turtle, TurtleModuleError, UnsupportedModuleError,
-                             model_turtle_error)
+        with model_warnings(self.program.path):     # the turtle's warnings name the model
+            return self._filled(s, group)
 
+    def _filled(self, s: list[Module], group: int) -> list[Module]:
+        """:meth:`_fill_queries` itself."""
         indexed = [m.with_index(k) for k, m in enumerate(s)]
         drawn = self.engine.homomorphism(indexed, group, ())
         turtle = Turtle()
@@ -355,8 +358,7 @@ class LpyLSystem:
         after the interpretation rules (:meth:`homomorphism`; the leaf modules are left to
         leafsurf). A turtle module it does not draw is refused naming the model
         (:class:`~leafsurf.lsystem.ModelTurtleError`)."""
-        from .turtle import (TurtleModuleError, UnsupportedModuleError, _leaf_spec, interpret,
-                             model_turtle_error)
+        from .turtle import _leaf_spec, interpret
 
         modules = self.derive() if modules is None else modules
         keep = set(_leaf_spec(turtle_options.get("leaf_modules")))

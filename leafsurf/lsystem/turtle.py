@@ -49,11 +49,12 @@ are accepted: they have no effect while elasticity is 0.
 
 from __future__ import annotations
 
+import contextlib
 import re
 import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Callable, Iterable, Mapping, Sequence
+from typing import Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -68,6 +69,8 @@ __all__ = [
     "ModelTurtleError",
     "TurtleModuleError",
     "model_turtle_error",
+    "model_turtle_warnings",
+    "model_warnings",
     "TurtleWarning",
     "LeafPlacement",
     "StemSegment",
@@ -168,6 +171,49 @@ def model_turtle_error(exc: UnsupportedModuleError | TurtleModuleError, path: st
     return err
 
 
+@contextlib.contextmanager
+def model_warnings(path: str | None) -> Iterator[None]:
+    """Within the block, the turtle's warnings (:class:`TurtleWarning`) are collected and,
+    after it, issued again naming the model ``path``, once per kind of problem
+    (:func:`model_turtle_warnings`); other warnings pass as they came."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", TurtleWarning)
+        yield
+    turtle = [w for w in caught if isinstance(w.message, TurtleWarning)
+              and w.message.module_index is not None]
+    for w in caught:
+        if not any(w is t for t in turtle):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    for message in model_turtle_warnings([w.message for w in turtle], path):
+        warnings.warn(TurtleWarning(message), stacklevel=3)
+
+
+def model_turtle_warnings(caught: Sequence[TurtleWarning], path: str | None) -> list[str]:
+    """The turtle's warnings ``caught`` while drawing model ``path``'s string, as messages
+    naming it: ``MODEL[, line L]: module N (NAME): what``, the module as the model writes it
+    and its line when one line writes it; one message per kind of problem (module and what,
+    numbers aside), the first module's, with how many more there were."""
+    groups: dict[tuple, list[TurtleWarning]] = {}
+    for w in caught:
+        name = None if w.module is None else w.module.name
+        groups.setdefault((name, re.sub(r"[-+]?\d[\w.+-]*", "#", w.detail)), []).append(w)
+    out = []
+    for items in groups.values():
+        w = items[0]
+        where, line = path or "", None
+        shown = ""
+        if w.module is not None:
+            spelling, line = _written(w.module.name, path)
+            shown = f" ({spelling}{str(w.module)[len(w.module.name):]})"
+        if where and line is not None:
+            where += f", line {line}"
+        more = (f" (and {len(items) - 1} more module{'s' if len(items) > 2 else ''} like it)"
+                if len(items) > 1 else "")
+        out.append((f"{where}: " if where else "")
+                   + f"module {w.module_index}{shown}: {w.detail}{more}")
+    return out
+
+
 def _written(name: str, path: str | None) -> tuple[str, int | None]:
     """How the model file ``path`` writes the module ``name`` (its canonical name or one of
     L-Py's aliases of it) and the line, when that spelling is on one line only; else the
@@ -191,7 +237,13 @@ def _written(name: str, path: str | None) -> tuple[str, int | None]:
 
 
 class TurtleWarning(UserWarning):
-    """The turtle refused an operation and went on, as PlantGL does (invalid width, colour, ...)."""
+    """The turtle refused an operation and went on, as PlantGL does (invalid width, colour,
+    ...). Raised by the turtle with ``module``, ``module_index`` and ``detail`` attributes
+    (what went wrong at which module); :func:`model_turtle_warnings` names the model."""
+
+    module: Module | None = None
+    module_index: int | None = None
+    detail: str = ""
 
 
 # ----------------------------------------------------------------------------- frame math
@@ -383,6 +435,7 @@ class Turtle:
         self._stack: list[_State] = []
         self.stems: list[StemSegment] = []
         self._index = -1
+        self._module: Module | None = None
 
     # --- read access
     position = property(lambda self: self._state.position.copy())
@@ -476,16 +529,14 @@ class Turtle:
             return
         u, lu = _unit(np.asarray(u, dtype=float))
         if lu < GEOM_EPSILON:
-            warnings.warn(f"@R at module {self._index}: up vector is null; only the heading "
-                          "is set", TurtleWarning, stacklevel=3)
+            self._warn("up vector is null; only the heading is set")
             self.tend_to(h)
             return
         left, nl = _unit(np.cross(u, h))
         if nl < GEOM_EPSILON:
             raise LSystemError(f"@R at module {self._index}: heading and up are colinear")
         if abs(float(np.dot(h, u))) > GEOM_EPSILON:
-            warnings.warn(f"@R at module {self._index}: re-orthogonalising the up vector",
-                          TurtleWarning, stacklevel=3)
+            self._warn("re-orthogonalising the up vector")
             u = np.cross(h, left)
         s = self._state
         s.heading, s.up, s.left = h, u, left
@@ -577,8 +628,8 @@ class Turtle:
         if w > -GEOM_EPSILON:
             self._state.width = float(w)
         else:
-            warnings.warn(f"module {self._index}: invalid width {w} (must be positive); width "
-                          f"stays {self._state.width}", TurtleWarning, stacklevel=3)
+            self._warn(f"invalid width {w} (must be positive); width stays "
+                       f"{self._state.width}")
 
     def set_color(self, c: int) -> None:
         """Set the colour index; out of ``[0, color_count)`` is refused with a warning."""
@@ -586,9 +637,8 @@ class Turtle:
         if 0 <= c < self.color_count:
             self._state.color = c
         else:
-            warnings.warn(f"module {self._index}: invalid colour {c} (maximum is "
-                          f"{self.color_count - 1}); colour stays {self._state.color}",
-                          TurtleWarning, stacklevel=3)
+            self._warn(f"invalid colour {c} (maximum is {self.color_count - 1}); colour "
+                       f"stays {self._state.color}")
 
     def set_elasticity(self, e: float) -> None:
         """Set elasticity (``@Ts``); any value > 0 raises :class:`UnsupportedModuleError`."""
@@ -598,10 +648,21 @@ class Turtle:
                 "against the L-Py reference runs); only @Ts(0) is accepted")
         self._state.elasticity = 0.0
 
+    def _warn(self, detail: str) -> None:
+        """A :class:`TurtleWarning` about the module being drawn: ``module N (NAME): detail``,
+        with ``module``, ``module_index`` and ``detail`` attributes (for the messages that
+        name the model)."""
+        m = self._module
+        w = TurtleWarning(f"module {self._index}" + ("" if m is None else f" ({m})")
+                          + f": {detail}")
+        w.module, w.module_index, w.detail = m, self._index, detail
+        warnings.warn(w, stacklevel=4)
+
     # --- interpretation of one module
     def apply(self, module: Module) -> None:
         """Apply one module to the turtle (unknown modules are ignored)."""
         self._index = module.index if module.index is not None else self._index + 1
+        self._module = module
         handler = _HANDLERS.get(_ALIASES.get(module.name, module.name))
         if handler is not None:
             try:
@@ -673,8 +734,7 @@ def _f(t: Turtle, args: tuple) -> None:
 
 def _nF(t: Turtle, args: tuple) -> None:
     if len(args) < 2:
-        warnings.warn(f"nF at module {t._index}: missing argument (nF(length, dlength)); "
-                      "ignored", TurtleWarning, stacklevel=3)
+        t._warn("missing argument (nF(length, dlength)); ignored")
         return
     if len(args) > 3:
         raise UnsupportedModuleError(
@@ -719,8 +779,7 @@ def _color_op(sign: int) -> Callable[[Turtle, tuple], None]:
 
 def _set_width(t: Turtle, args: tuple) -> None:
     if not args:
-        warnings.warn(f"SetWidth at module {t._index}: missing argument", TurtleWarning,
-                      stacklevel=3)
+        t._warn("missing argument; ignored")
     else:
         t.set_width(_real(args, 0, "SetWidth"))
 
