@@ -302,7 +302,7 @@ def test_fit_of_a_labelled_plant_warns_on_stderr(capsys):
     res = capsys.readouterr()
     warnings = [ln for ln in res.err.splitlines() if ln.startswith("leafsurf: warning: ")]
     assert len(warnings) == 2, res.err
-    assert "'label', looks like an organ label" in warnings[0]
+    assert "'label', holds 4 distinct values, as organ labels would" in warnings[0]
     assert "fit each leaf with leafsurf library build" in warnings[0]
     assert "14603 of 24760 points (59.0%) lie beyond the outline" in warnings[1]
     assert "14603 points (59.0%) lie beyond the leaf's outline and were not fitted (see the " \

@@ -443,32 +443,41 @@ def test_x_y_z_fields_still_checked_when_other_columns_are_not_numbers(tmp_path,
 
 
 def test_organ_label_column_is_said_to_be_ignored(tmp_path, leaf):
-    """A header or PLY property naming an organ label (a labelled plant) warns that a fit
-    of one leaf ignores it and points to library build; ordinary extra columns do not."""
+    """A header column or PLY property named like an organ label and holding a few
+    labels (a labelled plant) warns that a fit of one leaf ignores it and points to library
+    build; one label, a per-point index and ordinary extra columns do not."""
+    import warnings
+
     from leafsurf import NotOneLeafWarning
 
-    table = np.column_stack([leaf, np.ones(len(leaf))])
+    organs = np.repeat([0, 1, 2], [70, 70, 60])
     path = tmp_path / "plant.txt"
-    path.write_text("# x y z label\n" + text_of(table))
+    path.write_text("# x y z label\n" + text_of(np.column_stack([leaf, organs])))
     with pytest.warns(NotOneLeafWarning, match=r"plant.txt: its header's column 3 \(0-based\), "
-                      r"'label', looks like an organ label, which a fit of one leaf ignores: .*"
-                      r"fit each leaf with leafsurf.library.build.build_library"):
+                      r"'label', holds 3 distinct values, as organ labels would, which a fit "
+                      r"of one leaf ignores: .* fit each leaf with "
+                      r"leafsurf.library.build.build_library"):
         np.testing.assert_array_equal(read_scan(path).points, leaf)
+    path.write_text("x y z class\n" + "".join(f"{r} {'stem' if o else 'leaf'}\n" for r, o in
+                                                zip(text_of(leaf).splitlines(), organs)))
+    with pytest.warns(NotOneLeafWarning, match=r"'class', holds 2 distinct values"):
+        read_scan(path)
     vertex = np.empty(len(leaf), dtype=[("x", "f8"), ("y", "f8"), ("z", "f8"),
                                         ("instance", "i4")])
     for i, c in enumerate("xyz"):
         vertex[c] = leaf[:, i]
-    vertex["instance"] = 1
+    vertex["instance"] = organs
     ply = tmp_path / "plant.ply"
     plyfile.PlyData([plyfile.PlyElement.describe(vertex, "vertex")]).write(str(ply))
-    with pytest.warns(NotOneLeafWarning, match=r"its vertex property 'instance' looks like"):
+    with pytest.warns(NotOneLeafWarning, match=r"its vertex property 'instance' holds 3"):
         read_scan(ply)
-    import warnings
-
-    path.write_text("x y z nx\n" + text_of(table))
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        read_scan(path)
+    for header, extra in [("x y z label", np.ones(len(leaf))),        # one organ
+                          ("x y z label", np.arange(len(leaf))),      # a point index
+                          ("x y z nx", organs)]:
+        path.write_text(header + "\n" + text_of(np.column_stack([leaf, extra])))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            read_scan(path)
 
 
 def test_decimal_commas_are_a_clear_error(tmp_path, leaf):

@@ -668,8 +668,8 @@ def read_ply(path: str) -> tuple[np.ndarray, str | None]:
     return pts, units
 
 
-def _read_ply(path: str) -> tuple[np.ndarray, str | None, tuple[str, ...]]:
-    """:func:`read_ply`, and the names of the vertex properties."""
+def _read_ply(path: str) -> tuple[np.ndarray, str | None, np.ndarray]:
+    """:func:`read_ply`, and the vertex element's records."""
     import plyfile
 
     try:
@@ -685,7 +685,7 @@ def _read_ply(path: str) -> tuple[np.ndarray, str | None, tuple[str, ...]]:
         words = comment.split()
         if len(words) == 2 and words[0].lower() == "units":
             units = words[1]
-    return pts, units, tuple(vertex.dtype.names or ())
+    return pts, units, vertex
 
 
 def _file_units(units: str | None, where: str, path: str) -> str | None:
@@ -965,10 +965,11 @@ def formats(*, writable: bool = False) -> dict[str, tuple[str, ...]]:
 def _text_reader(path, *, columns=None):
     pts, cols, table = _read_text(path, columns)
     label = _label_column(table.names[:table.ncols], cols)
+    many = label is not None and _organ_labels(_text_column(table, label[1]), len(pts))
     return {"points": pts, "columns": cols,
             "line_of": functools.partial(_text_line, path, columns=columns),
-            "label_column": None if label is None else
-            f"its header's column {label[1]} (0-based), {label[0]!r},"}
+            "label_column": f"its header's column {label[1]} (0-based), {label[0]!r}, holds "
+                            f"{many} distinct values" if many else None}
 
 
 #: header names of a column that labels organs (a labelled whole plant, for
@@ -985,6 +986,24 @@ def _label_column(names: Sequence[str], xyz: Sequence[int]) -> tuple[str, int] |
                  if i not in xyz and n.lower() in LABEL_NAMES), None)
 
 
+def _text_column(table: TextTable, col: int) -> np.ndarray:
+    """Column ``col`` of a text scan's body: numbers, or where they are not, the fields as
+    bytes."""
+    try:
+        return table.values((col,))[:, 0]
+    except ScanReadError:
+        return np.array([f[col] for _, f in _data_lines(table.body, table.first_line,
+                                                        table.sep) if col < len(f)])
+
+
+def _organ_labels(values: np.ndarray, n: int) -> int:
+    """How many organs a label column names: its distinct values when there are several
+    and as few as organs are (at most one per :data:`MIN_POINTS` points: not a per-point
+    index), else 0."""
+    distinct = len(np.unique(values))
+    return distinct if 2 <= distinct <= n // MIN_POINTS else 0
+
+
 def _text_line(path: str, row: int, columns=None) -> int:
     """1-based line of the ``row``-th point of a text scan read with ``columns`` (reads the
     file again: only for an error message)."""
@@ -998,11 +1017,13 @@ def _npy_reader(path, *, columns=None):
 
 
 def _ply_reader(path, *, columns=None):
-    pts, units, names = _read_ply(path)
-    label = _label_column(names, ())
+    pts, units, vertex = _read_ply(path)
+    label = _label_column(vertex.dtype.names or (), ())
+    many = label is not None and _organ_labels(np.asarray(vertex[label[0]]), len(pts))
     return {"points": pts, "units": units,
             "units_from": f"from the PLY header's comment 'units {units}'",
-            "label_column": None if label is None else f"its vertex property {label[0]!r}"}
+            "label_column": f"its vertex property {label[0]!r} holds {many} distinct "
+                            "values" if many else None}
 
 
 def _pcd_reader(path, *, columns=None):
@@ -1066,7 +1087,8 @@ def read_scan(path: str | os.PathLike, *, columns: Sequence[int] | None = None,
         The scan. Its extension picks the reader (see :func:`formats`) unless ``format`` is
         given.
     columns : (3,) sequence of int or None
-        For text and ``.npy`` scans, the 0-based columns holding x, y, z (default 0, 1, 2).
+        For text and ``.npy`` scans, the 0-based columns holding x, y, z (default 0, 1, 2;
+        for text, the columns its header names x, y, z if it does: :func:`read_text`).
     units : str or None
         Length unit of the coordinates, kept as metadata (as its
         :func:`leafsurf.units.unit_key`: 'millimetres' is 'mm'); None (default) means
@@ -1079,6 +1101,13 @@ def read_scan(path: str | os.PathLike, *, columns: Sequence[int] | None = None,
     -------
     PointCloud
         ``points`` (n, 3) float64 in scan units, n >= :data:`MIN_POINTS`.
+
+    Warns
+    -----
+    NotOneLeafWarning
+        A text header column or PLY vertex property named like an organ label (``label``,
+        ``instance``, ...: :data:`LABEL_NAMES`) holding several labels, as few as organs:
+        a labelled plant, whose leaves ``leafsurf library build`` fits one by one.
 
     Raises
     ------
@@ -1113,16 +1142,17 @@ def read_scan(path: str | os.PathLike, *, columns: Sequence[int] | None = None,
 
 def _warn_label_column(path: str, what: str) -> None:
     """:class:`~leafsurf.NotOneLeafWarning`: the scan has an organ label column a fit of one
-    leaf ignores (``what``: "its header's column 3 (0-based), 'label'")."""
+    leaf ignores (``what``: "its header's column 3 (0-based), 'label', holds 4 distinct
+    values")."""
     import warnings
 
     from .._errors import NotOneLeafWarning, cli_hint
 
     build = cli_hint("leafsurf.library.build.build_library", "leafsurf library build")
     warnings.warn(NotOneLeafWarning(
-        f"{path}: {what} looks like an organ label, which a fit of one leaf ignores: if the "
-        f"scan is a labelled plant of several organs, fit each leaf with {build} (it "
-        "reads the labels)"), stacklevel=3)
+        f"{path}: {what}, as organ labels would, which a fit of one leaf ignores: if the "
+        f"scan is a labelled plant of several organs, fit each leaf with {build} (it reads "
+        "the labels)"), stacklevel=3)
 
 
 def write_scan(path: str | os.PathLike, cloud: PointCloud | np.ndarray, *,
