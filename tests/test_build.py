@@ -710,3 +710,11 @@ def test_a_plant_file_given_twice_is_built_once(plants, tmp_path, capsys):
         f"fitted and stored once, under {one}'s names"]
     assert out.count("label 0: skipped (stem)") == 2 and "1 already stored" in out
     assert Library(root).names("mixed") == ["g2_dry_d12-L1"]
+
+
+def test_labelled_units_are_keyed_and_checked(tmp_path):
+    """A labelled plant's units are keyed and checked as a single scan's are."""
+    p = _write_plant(tmp_path / "plant.txt", _plant_rows([("sugarbeet_ando_4", 8)]))
+    assert read_labelled(p, units="millimetres").units == "mm"
+    with pytest.raises(ValueError, match="units: 'px' is not a length unit"):
+        read_labelled(p, units="px")

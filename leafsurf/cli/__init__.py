@@ -87,9 +87,9 @@ def _check_outputs_and_units(args: argparse.Namespace) -> None:
     a wrong suffix: a 'report.pdf' would get PNG bytes). A ``--units`` that is not a length
     unit leafsurf knows is refused too (it would be stored, then read as metres by the USD
     export)."""
-    from ._common import check_output
-
     import os
+
+    from ._common import check_output
 
     for dest, flag, kind in getattr(args, "outputs", ()):
         value = getattr(args, dest, None)

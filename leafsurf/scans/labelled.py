@@ -43,6 +43,7 @@ import numpy as np
 from .._errors import ScanReadError
 from .._limits import check_limit
 from .._validate import check_array
+from ..units import length_unit
 from .cloud import MIN_POINTS, _text_line, check_scan_points, ply_xyz, text_table
 
 __all__ = ["LabelledCloud", "Organ", "read_labelled", "split_organs", "filename_metadata",
@@ -67,6 +68,7 @@ class LabelledCloud:
     labels : (n,) int
         Organ label of each point.
     units : str or None
+        Length unit, keyed and checked as :class:`~leafsurf.scans.cloud.PointCloud`'s.
     source : str or None
         The file read.
     label_name : str
@@ -86,6 +88,7 @@ class LabelledCloud:
             raise ValueError(f"labels: {len(lab)} labels for {len(pts)} points")
         object.__setattr__(self, "points", pts)
         object.__setattr__(self, "labels", lab.astype(np.int64))
+        object.__setattr__(self, "units", length_unit(self.units))     # (as PointCloud's)
 
     def __len__(self) -> int:
         return len(self.points)
