@@ -310,6 +310,52 @@ def test_derive_command_age_and_parameters():
         derive_model(extern, -1, {})
 
 
+def test_maximum_depth_and_derivation_length_name_the_file_and_line(tmp_path, monkeypatch):
+    """'maximum depth:' past 500 and 'derivation length: -3' (or an AGE extern of -1) were
+    refused without the file or the line ('maximum depth of the decomposition rules:
+    expected 1 to 500', 'derivation_length: must be >= 0'); they name both, the depth is
+    the max_depth limit (LEAFSURF_LIMIT_MAX_DEPTH raises it), and a deep interpretation
+    needs no deep Python stack."""
+    from leafsurf.lsystem.errors import ModelFileError
+
+    deep = tmp_path / "deep.lpy"
+    deep.write_text("Axiom: A\nderivation length: 1\nproduction:\ndecomposition:\n"
+                    "maximum depth: 1000000\nA --> B\nendlsystem\n")
+    with pytest.raises(LSystemSizeError, match=rf"^{re.escape(str(deep))}, line 5: 'maximum "
+                       r"depth:' of the decomposition rules 1,000,000: .*limit of 500 .*"
+                       r"LEAFSURF_LIMIT_MAX_DEPTH=1000000") as info:
+        read_lpy(deep)
+    assert info.value.limit == "max_depth"
+    run = _cli("lsystem", "derive", deep)
+    assert run.returncode == 1 and run.stderr.count("\n") == 1, run.stderr
+    assert f"{deep}, line 5: 'maximum depth:'" in run.stderr
+    deep.write_text(deep.read_text().replace("1000000", "0"))
+    with pytest.raises(ModelFileError, match=r"line 5: 'maximum depth:' of the decomposition "
+                       r"rules must be a whole number >= 1, got 0"):
+        read_lpy(deep)
+    monkeypatch.setenv("LEAFSURF_LIMIT_MAX_DEPTH", "5000")
+    levels = tmp_path / "levels.lpy"
+    levels.write_text("module A, Leaf\nAxiom: A(0)\nderivation length: 0\ninterpretation:\n"
+                      "maximum depth: 3000\nA(n) :\n  if n < 2999:\n    produce A(n + 1)\n"
+                      "  produce Leaf(1, 0)\nendlsystem\n")
+    lsys = read_lpy(levels)
+    assert format_lstring(lsys.homomorphism(lsys.derive(), keep=())) == "Leaf(1,0)"
+    monkeypatch.delenv("LEAFSURF_LIMIT_MAX_DEPTH")
+    neg = tmp_path / "neg.lpy"
+    neg.write_text("Axiom: A\nderivation length: -3\nproduction:\nA --> AB\nendlsystem\n")
+    for path, params, line, got in ((neg, {}, 2, "-3"),
+                                    (ROOT / "lsystem_examples" / "soybean_shoot.lpy",
+                                     {"AGE": -1}, 16, "-1")):
+        with pytest.raises(ModelFileError) as info:
+            read_lpy(path, params)
+        assert str(info.value) == (f"{path}, line {line}: 'derivation length:' must be a "
+                                   f"whole number >= 0, got {got}")
+    run = _cli("lsystem", "derive", ROOT / "lsystem_examples" / "soybean_shoot.lpy", "-D",
+               "AGE=-1")
+    assert run.returncode == 1 and "soybean_shoot.lpy, line 16: 'derivation length:'" in \
+        run.stderr, run.stderr
+
+
 def test_step_limit_before_the_work(monkeypatch):
     lsys = read_lpy(MODELS_DIR / "iteration_nb.lpy")
     with pytest.raises(LSystemSizeError, match="derivation length 200,000: more than the "

@@ -23,14 +23,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
+from .._limits import check_limit
 from .errors import LSystemSizeError
 from .lpysource import PatternModule, RuleSpec, canonical
 from .lstring import LSystemError, Module
 
 __all__ = ["Rule", "RuleEngine", "to_modules"]
 
-#: deepest ``maximum depth:`` accepted (decomposition recurses once per level)
-MAX_DEPTH_LIMIT = 500
 
 
 @dataclass
@@ -131,9 +130,11 @@ class RuleEngine:
         self.consider = frozenset(consider)
         self.max_depth = {"decomposition": 1, "interpretation": 1, **(max_depth or {})}
         for section, depth in self.max_depth.items():
-            if not 1 <= int(depth) <= MAX_DEPTH_LIMIT:
-                raise LSystemError(f"maximum depth of the {section} rules: expected 1 to "
-                                   f"{MAX_DEPTH_LIMIT}, got {depth}")
+            if int(depth) < 1:
+                raise LSystemError(f"maximum depth of the {section} rules: expected a whole "
+                                   f"number >= 1, got {depth}")
+            check_limit("max_depth", int(depth),
+                        what=f"maximum depth of the {section} rules {int(depth):,}")
         self.max_modules = int(max_modules)
         self.limit_text = limit_text
         self.before_call = before_call
@@ -382,9 +383,18 @@ class RuleEngine:
         return list(s)
 
     def _homomorphism(self, s, group, depth, keep, out, index) -> None:
+        """Rewrite ``s`` into ``out``, each successor rewritten again ``depth - 1`` levels
+        deep; with a stack of the strings being rewritten (not Python recursion, so a deep
+        ``maximum depth`` needs no deep call stack)."""
         table = _bracket_table(s) if self.contextual else None
-        i, n = 0, len(s)
-        while i < n:
+        stack: list[tuple] = []            # (string, position, depth, index, table) to resume
+        i = 0
+        while True:
+            if i >= len(s):
+                if not stack:
+                    return
+                s, i, depth, index, table = stack.pop()
+                continue
             m = s[i]
             if m.name == "%":
                 i = _end_of_branch(s, i)
@@ -401,11 +411,13 @@ class RuleEngine:
                 out.append(m if index is None else m.with_index(at))
                 i += 1
                 continue
-            if depth > 1:
-                self._homomorphism(res, group, depth - 1, keep, out, at)
-            else:
-                out.extend(x.with_index(at) for x in res)
             i += k
+            if depth > 1:
+                stack.append((s, i, depth, index, table))
+                s, i, depth, index = res, 0, depth - 1, at
+                table = _bracket_table(s) if self.contextual else None
+                continue
+            out.extend(x.with_index(at) for x in res)
             if len(out) > self.max_modules:
                 self._check_size(len(out), "interpretation rules")
 

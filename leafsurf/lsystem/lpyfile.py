@@ -31,8 +31,10 @@ import numpy as np
 
 from .._errors import LeafsurfError
 from .engine import Rule, RuleEngine, to_modules
-from .errors import (ModelFileError, UnsupportedConstructError, check_steps,
-                     max_modules_limit, model_error)
+from .._errors import LimitError
+from .._limits import check_limit
+from .errors import (LSystemSizeError, ModelFileError, UnsupportedConstructError,
+                     check_steps, max_modules_limit, model_error)
 from .lpyruntime import SCENE_STAND_IN, Lstring, LpyRuntime
 from .lpysource import FILLED_QUERIES, LpyProgram, parse_lpy, translate
 from .lstring import LSystemError, Module, format_lstring
@@ -103,15 +105,15 @@ class _Run:
         for section in ("decomposition", "interpretation"):
             fn = ns.get(f"__lpy_depth_{section}__")
             if fn is not None:
-                depth[section] = self._int(fn, f"'maximum depth:' of the {section} rules")
+                depth[section] = self._depth(fn, section)
         rules = [Rule(spec, ns[spec.function]) for spec in program.rules]
         self.engine = RuleEngine(rules, ignore=program.ignore, consider=program.consider,
                                  max_depth=depth, max_modules=limit, limit_text=how,
                                  before_call=rt.clear, leftover=rt.take_buffer,
                                  query_filler=self._fill_queries)
         length = ns.get("__lpy_derivation_length__")
-        self.derivation_length = 1 if length is None else self._int(length,
-                                                                   "'derivation length:'")
+        self.derivation_length = 1 if length is None else self._int(
+            length, "'derivation length:'", minimum=0)
 
     # ----------------------------------------------------------------- guarded calls
     def _fail(self, exc: Exception, what: str) -> Exception:
@@ -137,15 +139,37 @@ class _Run:
         except Exception as exc:  # noqa: BLE001
             raise self._fail(exc, f"in {what}") from None
 
-    def _int(self, fn, what: str) -> int:
+    def _int(self, fn, what: str, minimum: int | None = None) -> int:
+        """The whole number ``fn()`` of the model's ``what`` (``derivation length:``,
+        ``maximum depth:``), at least ``minimum``; else refused naming the file and the
+        line of the statement (the line of ``fn``)."""
         value = self._call(fn, what)
+        line = getattr(getattr(fn, "__code__", None), "co_firstlineno", None)
+        at_least = "" if minimum is None else f" >= {minimum}"
         try:
-            if int(value) != value:
+            if isinstance(value, bool) or int(value) != value:
                 raise ValueError
-            return int(value)
-        except (TypeError, ValueError):
-            raise ModelFileError(f"{what} must be a whole number, got {value!r}",
-                                 self.program.path) from None
+        except (TypeError, ValueError, OverflowError):
+            raise ModelFileError(f"{what} must be a whole number{at_least}, got {value!r}",
+                                 self.program.path, line) from None
+        if minimum is not None and value < minimum:
+            raise ModelFileError(f"{what} must be a whole number{at_least}, got {value!r}",
+                                 self.program.path, line)
+        return int(value)
+
+    def _depth(self, fn, section: str) -> int:
+        """The ``maximum depth:`` of the ``section`` rules: a whole number >= 1 within the
+        ``max_depth`` limit (``LEAFSURF_LIMIT_MAX_DEPTH``), else refused naming the file and
+        the line."""
+        what = f"'maximum depth:' of the {section} rules"
+        depth = self._int(fn, what, minimum=1)
+        line = fn.__code__.co_firstlineno
+        try:
+            check_limit("max_depth", depth, what=f"{what} {depth:,}")
+        except LimitError as exc:
+            raise LSystemSizeError(f"{self.program.path}, line {line}: {exc}",
+                                   limit="max_depth") from None
+        return depth
 
     def _hook(self, name: str, lstring: list[Module]) -> list[Module]:
         """Call the model's ``name`` function if it has one (with the L-string if it takes
