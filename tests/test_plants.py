@@ -248,6 +248,32 @@ def test_py_model_leaf_names_checked_when_it_loads(tmp_path, capsys, leaf, words
     assert load_model(model).leaf_params == ("length", "x")
 
 
+def test_py_rule_that_does_not_fit_its_module_names_the_rule(tmp_path, capsys):
+    """A rule for A(n) meeting A (no parameter) was a raw TypeError without a line; it is the
+    model's error at the line of the rule's function, naming the module. A TypeError inside
+    a rule's body is still reported at its own line."""
+    from leafsurf.lsystem import ModelRunError
+
+    model = tmp_path / "arity.py"
+    model.write_text("from leafsurf.lsystem import LSystem\nSPECIES = 'soybean'\n\n\n"
+                     "def lsystem(age=2):\n"
+                     "    ls = LSystem('A F', derivation_length=age, names={'A', 'Leaf'})\n\n"
+                     "    @ls.production('A')\n    def apex(n):\n"
+                     "        return [('F', 1), ('A', n + 1)]\n\n    return ls\n")
+    with pytest.raises(ModelRunError) as info:
+        grow(model)
+    err = info.value
+    assert err.path == str(model) and err.line in (8, 9), str(err)
+    assert "the production rule for A, apex(n), does not take the module A, which has no " \
+        "parameter" in str(err)
+    _clean_error(capsys, ["lsystem", "derive", model], f"arity.py, line {err.line}",
+                 "apex(n)", "module A")
+    model.write_text(model.read_text().replace("'A F'", "'A(0) F'").replace(
+        "('A', n + 1)", "('A', n + 'x')"))
+    with pytest.raises(ModelRunError, match=r"arity\.py, line 10: .*TypeError"):
+        grow(model)
+
+
 def test_bundled_library():
     from leafsurf.library.store import Library
 

@@ -199,7 +199,7 @@ class LSystem:
             if rule is None:
                 out.append(m)
                 continue
-            rep = rule(*m.args) if callable(rule) else rule
+            rep = _call_rule(rule, m, what) if callable(rule) else rule
             if rep is None:
                 out.append(m)
                 continue
@@ -297,6 +297,35 @@ class LSystem:
         return (f"LSystem(axiom={format_lstring(self.axiom)!r}, "
                 f"derivation_length={self.derivation_length}, "
                 f"productions={sorted(self.productions)})")
+
+
+def _call_rule(rule: Rule, m: Module, what: str) -> Any:
+    """``rule(*m.args)``; a rule whose parameters do not fit the module's (a rule for
+    ``A(n)`` meeting ``A``) is a :class:`~leafsurf.lsystem.errors.ModelRunError` naming the
+    file and line of the rule's function and the module, not a bare TypeError."""
+    try:
+        return rule(*m.args)
+    except TypeError as exc:
+        import inspect
+
+        try:
+            sig = inspect.signature(rule)
+            sig.bind(*m.args)
+        except TypeError as why:                # the module does not fit the rule
+            from .errors import ModelRunError
+
+            code = getattr(rule, "__code__", None)
+            name = getattr(rule, "__name__", "rule")
+            given = (f"{len(m.args)} parameter{'s' if len(m.args) != 1 else ''}"
+                     if m.args else "no parameter")
+            raise ModelRunError(
+                f"the {what} rule for {m.name}, {name}{sig}, does not take the module {m}, "
+                f"which has {given}: {why}",
+                None if code is None else code.co_filename,
+                None if code is None else code.co_firstlineno, exc) from None
+        except ValueError:                      # no signature (a builtin): the rule's error
+            pass
+        raise
 
 
 def _reindex(modules: list[Module]) -> list[Module]:
