@@ -274,6 +274,29 @@ def test_py_rule_that_does_not_fit_its_module_names_the_rule(tmp_path, capsys):
         grow(model)
 
 
+def test_unknown_species_names_the_model_and_its_species_line(tmp_path, capsys):
+    """A species the library does not have was refused without the model or its line; the
+    message names both (models.md), for .lpy and .py models, before anything is grown."""
+    from leafsurf.lsystem.errors import ModelFileError
+
+    lpy = tmp_path / "oak.lpy"
+    lpy.write_text("module Leaf\nSPECIES = 'oak'\nAxiom: F Leaf(10, 0)\n"
+                   "derivation length: 0\nendlsystem\n")
+    py = tmp_path / "oak.py"
+    py.write_text("from leafsurf.lsystem import LSystem\nSPECIES, UNITS = 'oak', 'mm'\n\n"
+                  "def lsystem(age=1):\n    return LSystem('F Leaf(10, 0)')\n")
+    for model in (lpy, py):
+        with pytest.raises(ModelFileError) as info:
+            build_canopy(model)
+        assert info.value.path == str(model) and info.value.line == 2
+        assert str(info.value).startswith(f"{model}, line 2: SPECIES: no species 'oak' in the "
+                                          "library ")
+        assert "(known: 'maize', 'soybean', 'sugar beet')" in str(info.value)
+        _clean_error(capsys, ["canopy", model, "-o", tmp_path / "c.usdc"],
+                     f"{model.name}, line 2: SPECIES: no species 'oak'")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["oak.lpy", "oak.py"]
+
+
 def test_bundled_library():
     from leafsurf.library.store import Library
 

@@ -677,7 +677,7 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
     else:
         raise TypeError(f"library: expected a Library or a library's directory, got "
                         f"{type(library).__name__}")
-    templates = lib[model.species]
+    templates = _species_templates(lib, model)
     per_m = 1.0 / model.meters_per_unit
     pos, rot = layout(plants, rows=rows, spacing=spacing * per_m,
                       row_spacing=None if row_spacing is None else row_spacing * per_m,
@@ -724,6 +724,22 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
         prototype_names=names, stems=stems * plants, units=model.units)
     _warn_below_ground(canopy, model, age)
     return canopy
+
+
+def _species_templates(lib, model: PlantModel) -> list:
+    """The templates of the model's species in ``lib``; a species the library does not have
+    is refused naming the model file and the line of its ``SPECIES``."""
+    from .._errors import NotFoundError
+
+    try:
+        return lib[model.species]
+    except NotFoundError as exc:
+        if model.path is None:
+            raise
+        from ..lsystem.lpyfile import _read_text
+
+        raise _setting_error(model.path, _read_text(model.path), "SPECIES",
+                             str(exc).strip("'\"")) from None
 
 
 def _grow_groups(model: PlantModel, age: int):
