@@ -310,6 +310,33 @@ def test_fit_of_a_labelled_plant_warns_on_stderr(capsys):
     assert "sparse strips" not in res.out
 
 
+def test_every_command_prints_leafsurf_warnings_as_one_line_each(tmp_path, capsys):
+    """leafsurf's warnings in table and library add (not only fit) are 'leafsurf: warning:'
+    lines in the command line's wording, each once, with no Python warning format (no
+    UserWarning, no line of leafsurf's source); library add and build take --no-clean,
+    which the cleaning's advice names."""
+    from common import SHARED_DIR
+
+    lines = (SHARED_DIR / "plant-scans" / "tomato_4dplantreg_0305_labelled.txt"
+             ).read_text().splitlines()[:7000]
+    plant = tmp_path / "part.txt"
+    plant.write_text("\n".join(lines) + "\n")
+    for argv in (["table", str(plant), "--accuracies", "5%"],
+                 ["library", "add", str(plant), "--species", "t", "--library",
+                  str(tmp_path / "lib")]):
+        assert main(argv) == 0
+        err = capsys.readouterr().err
+        warned = [ln for ln in err.splitlines() if ln.startswith("leafsurf: warning: ")]
+        assert len(warned) == len(set(warned)) == 2, err
+        assert "'label', holds 4 distinct values" in warned[0]
+        assert "keep every piece with --no-clean" in warned[1]
+        assert "Warning" not in err and "warnings.warn" not in err
+    assert main(["library", "add", str(plant), "--species", "t2", "--library",
+                 str(tmp_path / "lib"), "--no-clean"]) == 0
+    err = capsys.readouterr().err
+    assert "detached piece" not in err and "'label', holds 4 distinct values" in err
+
+
 def test_missing_file(tmp_path, capsys):
     missing = tmp_path / "nope.xyz"
     rc = main(["fit", str(missing), "-o", str(tmp_path / "o.json")])

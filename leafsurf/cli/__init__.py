@@ -206,6 +206,10 @@ def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(negative_values_joined([str(a) for a in argv]))
+    import warnings
+
+    shown = warnings.showwarning
+    warnings.showwarning = _warning_printer()
     try:
         _check_outputs_and_units(args)
         code = int(args.func(args) or 0)
@@ -230,3 +234,28 @@ def _main(argv: Sequence[str] | None) -> int:
     except KeyboardInterrupt:
         print("leafsurf: interrupted", file=sys.stderr)
         return 130
+    finally:
+        warnings.showwarning = shown
+
+
+def _warning_printer():
+    """A ``warnings.showwarning`` for one command: leafsurf's own warnings as one
+    ``leafsurf: warning: ...`` line in the command line's wording, each text once (their
+    text says where; the line of leafsurf's source that issued them is no use to a user),
+    others as Python shows them."""
+    import warnings
+
+    from .._errors import cli_wording
+
+    seen: set[str] = set()
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        if not getattr(category, "__module__", "").startswith("leafsurf."):
+            (file or sys.stderr).write(warnings.formatwarning(message, category, filename,
+                                                              lineno, line))
+            return
+        text = f"leafsurf: warning: {cli_wording(str(message))}"
+        if text not in seen:
+            seen.add(text)
+            print(text, file=file or sys.stderr)
+    return show

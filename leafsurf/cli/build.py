@@ -85,7 +85,8 @@ def _cmd_library_build(args) -> int:
             skip_labels=_labels(args.skip_labels, "--skip-labels"),
             stem_label=args.stem_label, min_points=args.min_points,
             metadata_pattern=args.metadata_pattern, method=args.method,
-            accuracy=args.accuracy, rule=args.rule, frame=args.frame, units=args.units)
+            accuracy=args.accuracy, rule=args.rule, frame=args.frame, units=args.units,
+            **({"clean": False} if args.no_clean else {}))
     except KeyboardInterrupt:
         print(f"leafsurf: interrupted: the templates stored so far stay in {lib}; the same "
               "command again goes on from there", file=sys.stderr)
@@ -174,4 +175,6 @@ def register_build(lsub) -> None:
     lbd.add_argument("--rule", choices=("denoised", "max", "rms", "p99"), default="denoised")
     lbd.add_argument("--frame", choices=("auto", "plane", "midrib"), default="auto")
     lbd.add_argument("--units", default=None)
+    lbd.add_argument("--no-clean", action="store_true",
+                     help="skip duplicate/fragment/outlier removal")
     lbd.set_defaults(func=_cmd_library_build)

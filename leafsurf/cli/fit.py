@@ -91,7 +91,7 @@ def _cmd_fit(args) -> int:
 
     import warnings
 
-    from .._errors import DetachedPieceWarning, NotOneLeafWarning, cli_wording
+    from .._errors import DetachedPieceWarning, NotOneLeafWarning
 
     progress, bar = _progress_bar(0, "fitting")
     try:
@@ -108,11 +108,8 @@ def _cmd_fit(args) -> int:
     finally:
         if bar is not None:
             bar.close()
-    for w in caught:
-        if isinstance(w.message, (DetachedPieceWarning, NotOneLeafWarning)):
-            print(f"leafsurf: warning: {cli_wording(str(w.message))}", file=sys.stderr)
-        else:
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    for w in caught:              # (printed by cli._warning_printer, after the progress bar)
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     if args.output:
         fit.save(_out_path(args.output))
     if args.report:

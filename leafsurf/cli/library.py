@@ -24,7 +24,8 @@ def _cmd_library_add(args) -> int:
         warnings.simplefilter("always", AlreadyStoredWarning)
         lib, names = add_scans(target, scans, args.species, errors="skip",
                                method=args.method, accuracy=args.accuracy, rule=args.rule,
-                               frame=args.frame, units=args.units)
+                               frame=args.frame, units=args.units,
+                               **({"clean": False} if args.no_clean else {}))
     known = {w.message.path for w in caught
              if isinstance(w.message, AlreadyStoredWarning) and w.message.name is not None}
     for scan, name in dict.fromkeys(zip(scans, names)):
@@ -207,6 +208,8 @@ def register(sub) -> None:
     la.add_argument("--rule", choices=("denoised", "max", "rms", "p99"), default="denoised")
     la.add_argument("--frame", choices=("auto", "plane", "midrib"), default="auto")
     la.add_argument("--units", default=None)
+    la.add_argument("--no-clean", action="store_true",
+                    help="skip duplicate/fragment/outlier removal")
     la.set_defaults(func=_cmd_library_add)
     ll = lsub.add_parser("list", help="list the templates")
     ll.add_argument("--library", default=None)
