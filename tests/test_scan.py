@@ -350,7 +350,7 @@ def test_columns_option_picks_xyz(tmp_path, leaf, columns):
 
 @pytest.mark.parametrize("layout", ["tabs", "crlf", "bom", "blank-lines", "two-header-lines",
                                     "comma-space", "no-final-newline", "cloudcompare",
-                                    "semicolons"])
+                                    "semicolons", "cr-only", "comment-lines"])
 def test_text_layouts(tmp_path, leaf, layout):
     body = text_of(leaf)
     if layout == "tabs":
@@ -372,8 +372,13 @@ def test_text_layouts(tmp_path, leaf, layout):
         body = "//X Y Z\n" + body
     elif layout == "semicolons":                 # a spreadsheet's CSV in many locales
         body = "x;y;z\n" + text_of(leaf, sep="; ")
+    elif layout == "cr-only":                    # classic Mac OS line ends
+        body = body.replace("\n", "\r")
+    elif layout == "comment-lines":              # '#' lines among the data (merged scans)
+        lines = body.splitlines()
+        body = "\n".join(["# part 1", *lines[:7], "  # part 2", *lines[7:]]) + "\n"
     path = tmp_path / "leaf.asc"
-    path.write_text(body, encoding="utf-8")
+    path.write_text(body, encoding="utf-8", newline="")
     np.testing.assert_array_equal(read_scan(path).points, leaf)
 
 
@@ -547,6 +552,10 @@ BAD_TEXT = [
      "4 fields, expected 3", 4),
     ("inconsistent-after-blank", lines(*GOOD[:3], "", "", "1 2", *GOOD[3:]),
      "2 fields, expected 3", 6),
+    ("non-numeric-after-comments", lines(*GOOD[:3], "# more", *GOOD[3:6], "1 x 2", *GOOD[6:]),
+     "non-numeric field 'x'", 8),
+    ("nan-after-comments", lines(*GOOD[:3], "# more", "#", *GOOD[3:6], "1 nan 3", *GOOD[6:]),
+     "non-finite", 9),
     ("nan", lines(*GOOD[:6], "1 nan 3", *GOOD[6:]), "non-finite", 7),
     ("inf-after-blank-lines", lines(*GOOD[:2], "", *GOOD[2:9], "-inf 1 2", *GOOD[9:]),
      "non-finite", 11),

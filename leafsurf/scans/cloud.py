@@ -419,8 +419,11 @@ def _split_header(data: bytes, columns=None) -> tuple[int, int, bytes | None]:
 
 
 def _data_lines(body: bytes, first_line: int, sep: bytes | None):
-    """Yield (1-based line number, fields) for the non-blank lines of ``body``."""
+    """Yield (1-based line number, fields) for the lines of ``body`` that are neither blank
+    nor comments (``#`` first)."""
     for i, raw in enumerate(body.split(b"\n")):
+        if raw.lstrip().startswith(b"#"):
+            continue
         fields = _fields(raw, sep)
         if fields:
             yield first_line + i, fields
@@ -473,7 +476,7 @@ class TextTable(NamedTuple):
         :class:`ScanReadError` names the first bad line."""
         cols = [int(c) for c in columns]
         opts = dict(dtype=np.float64, delimiter=self.sep.decode() if self.sep else None,
-                    comments=None, ndmin=2, quotechar='"')
+                    comments="#", ndmin=2, quotechar='"')
         try:                       # (the common case: every field a number, in one pass)
             return np.loadtxt(io.BytesIO(self.body), **opts)[:, cols]
         except ValueError:
@@ -506,6 +509,8 @@ def text_table(path: str, columns: Sequence[int] | None = None) -> TextTable:
     if not data or data.isspace():
         raise ScanReadError("empty file", path)
     _refuse_non_text(data, path)
+    if b"\n" not in data and b"\r" in data:      # classic Mac OS line ends (CR only)
+        data = data.replace(b"\r", b"\n")
     offset, skipped, header = _split_header(data, columns)
     body = data[offset:]
     if not body or body.isspace():
