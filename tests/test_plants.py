@@ -297,6 +297,49 @@ def test_unknown_species_names_the_model_and_its_species_line(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["oak.lpy", "oak.py"]
 
 
+def test_surface_leaves_are_placed_like_leaf_modules(tmp_path, capsys):
+    """~('soy', l) after register_surface(context(), 'soy', 'soybean', bend=30) was dropped
+    by grow and canopy ('the L-string has no Leaf modules'); it is a leaf of the model's
+    species, l long (the scale times the registered length), bent by the registered bend,
+    at the frame Leaf(l, 30) gets. What a canopy cannot place is refused naming the model,
+    the module and its line."""
+    from leafsurf.lsystem.errors import ModelFileError
+
+    head = ("extern(AGE=3)\nSPECIES = 'soybean'\n"
+            "from leafsurf.lsystem.lpy import register_surface\n"
+            "register_surface(context(), 'soy', 'soybean', bend=30, length=2)\n"
+            "module A, Leaf\nAxiom: A\nderivation length: AGE\nproduction:\n")
+    surf = tmp_path / "surf.lpy"
+    surf.write_text(head + "A --> F(10) [ &(50) ~('soy', 15) ] /(137.5) A\nendlsystem\n")
+    leaf = tmp_path / "leaf.lpy"
+    leaf.write_text(head + "A --> F(10) [ &(50) Leaf(30, 30) ] /(137.5) A\nendlsystem\n")
+    got, want = grow(surf).leaves, grow(leaf).leaves
+    assert len(got) == 3 and [p.params for p in got] == [{"length": 30.0, "bend": 30}] * 3
+    for a, b in zip(got, want):
+        np.testing.assert_array_equal(a.matrix, b.matrix)
+    a, b = build_canopy(surf, plants=2, seed=1), build_canopy(leaf, plants=2, seed=1)
+    np.testing.assert_allclose(a.matrix, b.matrix)
+    assert a.prototype_names == b.prototype_names
+    cases = [("~('other', 15)", 9, "no surface 'other' is registered (registered: 'soy')"),
+             ("~('soy', -1)", 9, "the scale must be a finite number > 0, got -1"),
+             ("~l", None, "no surface 'l' is registered")]     # cpfg's one-letter form
+    for succ, line, message in cases:
+        surf.write_text(head + f"A --> F(10) [ &(50) {succ} ] A\nendlsystem\n")
+        with pytest.raises(ModelFileError) as info:
+            grow(surf)
+        assert info.value.line == line and "module 3 (~" in str(info.value), str(info.value)
+        assert message in str(info.value)
+    surf.write_text(head.replace("bend=30", "twist=20") + "A --> F ~('soy', 1) A\nendlsystem\n")
+    with pytest.raises(ModelFileError, match=r"registered with twist=\.\.\.: a canopy places "
+                       r"~ leaves with their length and bend only"):
+        grow(surf)
+    surf.write_text(head.replace("'soy', 'soybean'", "'soy', 'maize'")
+                    + "A --> F ~('soy', 1) A\nendlsystem\n")
+    _clean_error(capsys, ["canopy", surf, "-o", tmp_path / "c.usdc"], "surf.lpy, line 9",
+                 "the surface 'soy' is 'maize', not the model's SPECIES 'soybean'")
+    assert not list(tmp_path.glob("*.usdc"))
+
+
 def test_bundled_library():
     from leafsurf.library.store import Library
 

@@ -408,6 +408,18 @@ class _LpyDerivation:
             raise model_error(exc, self.path, "deriving with L-Py") from None
         return parse_lpy_lstring(text, names)
 
+    @property
+    def surfaces(self) -> dict:
+        """The surfaces the model registers (:attr:`LpyLSystem.surfaces`), as leafsurf's
+        reader records them when it runs the model's code; {} when it refuses the model."""
+        from ..lsystem.errors import UnsupportedConstructError
+        from ..lsystem.lpyfile import read_lpy
+
+        try:
+            return read_lpy(self.path, {"AGE": self.age}).surfaces
+        except UnsupportedConstructError:
+            return {}
+
 
 class _Steps:
     """An ``.lpy`` model without an ``AGE`` extern read by leafsurf: ``derive()`` runs
@@ -481,7 +493,8 @@ def _grow(model, age: int | None):
     modules = list(lsys.derive())
     drawn = modules
     if callable(getattr(lsys, "homomorphism", None)):   # the model's interpretation rules
-        drawn = lsys.homomorphism(modules, keep={"Leaf"})
+        drawn = lsys.homomorphism(modules, keep={"Leaf", *SURFACE_MODULES})
+    drawn = _surface_leaves(drawn, model, getattr(lsys, "surfaces", None) or {})
     check_leaves(drawn, model)
     try:
         with model_warnings(model.where):           # the turtle's warnings name the model
@@ -489,6 +502,71 @@ def _grow(model, age: int | None):
     except (UnsupportedModuleError, TurtleModuleError) as exc:
         raise model_turtle_error(exc, model.where) from None
     return result, plant_groups(modules), modules
+
+
+#: L-Py's surface modules, ``~('soy', 2)`` (``~s(2)``: a one-letter name) and
+#: ``surface('soy', 2)``: a leaf where the model registered the surface's name with
+#: :func:`leafsurf.lsystem.lpy.register_surface`
+SURFACE_MODULES = ("~", "surface")
+#: the options of ``register_surface`` a canopy places (``library`` only as None: the
+#: canopy's library is ``--library``)
+_SURFACE_OPTIONS = {"length", "bend", "library"}
+
+
+def _surface_leaves(modules, model: PlantModel, surfaces: dict) -> list:
+    """``modules`` with each surface module (``~('soy', 2)``) a ``Leaf`` of the model's
+    parameters: ``length`` the scale times the surface's registered length, ``bend`` its
+    registered bend (:func:`_surface_leaf`)."""
+    out = None
+    for k, m in enumerate(modules):
+        if m.name in SURFACE_MODULES:
+            if out is None:
+                out = list(modules)
+            out[k] = _surface_leaf(m, model, surfaces)
+    return modules if out is None else out
+
+
+def _surface_leaf(m, model: PlantModel, surfaces: dict):
+    """The ``Leaf`` a canopy places at surface module ``m``: refused, naming the model, the
+    module and its line, when its surface is not one that ``register_surface`` registered
+    with the model's species, with options beyond ``length`` and ``bend``, or when its scale
+    is not a finite number > 0."""
+    from ..library.template import species_slug
+    from ..lsystem import Module
+    from ..lsystem.errors import ModelFileError
+    from ..lsystem.turtle import _written
+
+    spelling, line = _written(m.name, model.path)
+    where = f"module {m.index} ({spelling}{str(m)[len(m.name):]})"
+
+    def refuse(why: str):
+        return ModelFileError(f"{where}: {why}", model.where, line)
+
+    name = m.args[0] if m.args else None
+    if not isinstance(name, str):
+        raise refuse("a surface module names its surface first: ~('soy', 2)")
+    if name not in surfaces:
+        known = ", ".join(repr(k) for k in sorted(surfaces)) or "none"
+        raise refuse(f"no surface {name!r} is registered (registered: {known}); a canopy "
+                     f"places a leaf at ~ where the model registers it with the species, "
+                     f"register_surface(context(), {name!r}, {model.species!r})")
+    template, options = surfaces[name]
+    if not isinstance(template, str) or species_slug(template) != species_slug(model.species):
+        raise refuse(f"the surface {name!r} is {template!r}, not the model's SPECIES "
+                     f"{model.species!r}: a canopy places leaves of the model's species")
+    extra = sorted(k for k in options if k not in _SURFACE_OPTIONS
+                   or (k == "library" and options[k] is not None))
+    if extra:
+        raise refuse(f"the surface {name!r} is registered with {extra[0]}=...: a canopy "
+                     "places ~ leaves with their length and bend only (the library is "
+                     "--library)")
+    scale = m.args[1] if len(m.args) > 1 else 1
+    value = _number(scale)
+    if value is None or not (np.isfinite(value) and value > 0):
+        raise refuse(f"the scale must be a finite number > 0, got {scale!r}")
+    values = {"length": value * float(options.get("length", 1.0)),
+              "bend": options.get("bend", 0.0)}
+    return Module("Leaf", tuple(values.get(p) for p in model.leaf_params), m.index)
 
 
 def leaf_length_limit() -> float:
@@ -684,8 +762,9 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
                       seed=seed)
     interp, group, bases = _grow_groups(model, age)
     if not interp.leaves:
-        raise LeafsurfError(f"{model.where} at age {age}: the L-string has no Leaf modules, "
-                            "so there is no leaf to place (grow it longer"
+        raise LeafsurfError(f"{model.where} at age {age}: the L-string has no Leaf modules "
+                            "(nor ~ of a surface register_surface registered), so there is "
+                            "no leaf to place (grow it longer"
                             + ("; or declare 'module Leaf': as in L-Py, an undeclared name "
                                "is read one letter a module" if model.path_is_lpy else "")
                             + ")")

@@ -177,8 +177,11 @@ def register_surface(turtle_or_context, name: str, template, *, length: float = 
 
     Under leafsurf's own reader (:func:`leafsurf.lsystem.read_lpy`, no L-Py: ``context()``
     is its :class:`~leafsurf.lsystem.lpyruntime.ReaderContext`) the surface is only recorded
-    (``context().turtle.surfaces[name]`` is the template): leafsurf draws its own leaves, and
-    PlantGL is not needed. Returns None there.
+    (``context().turtle.surfaces[name]`` is the template, ``surface_options[name]`` the
+    options): leafsurf draws its own leaves, and PlantGL is not needed; a canopy
+    (:func:`leafsurf.build_canopy`) places a leaf of the model's species at each ``~`` of a
+    surface registered with that species' name, ``scale x length`` long, bent by ``bend``.
+    Returns None there.
 
     Raises
     ------
@@ -189,6 +192,8 @@ def register_surface(turtle_or_context, name: str, template, *, length: float = 
 
     if getattr(turtle_or_context, "leafsurf_reader", False):
         turtle_or_context.turtle.setSurface(name, template)
+        turtle_or_context.turtle.surface_options[name] = dict(length=length, library=library,
+                                                              **options)
         return None
     import_plantgl()
     geom = leaf_geometry(template, length, library=library, name=name, **options)

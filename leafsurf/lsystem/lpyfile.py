@@ -343,6 +343,18 @@ class LpyLSystem:
         return set(self.program.names)
 
     @property
+    def surfaces(self) -> dict[str, tuple]:
+        """The surfaces the model registered with :func:`leafsurf.lsystem.lpy.register_surface`
+        (or ``turtle.setSurface``) in its last derivation: name -> (template or species,
+        options of ``register_surface``, ``{}`` for a plain ``setSurface``)."""
+        run = getattr(self, "_last", None) or self._first
+        if run is None:
+            return {}
+        turtle = run.runtime.context.turtle
+        return {name: (value, dict(turtle.surface_options.get(name, {})))
+                for name, value in turtle.surfaces.items()}
+
+    @property
     def rules(self):
         """The rules as read (:class:`~leafsurf.lsystem.lpysource.RuleSpec`)."""
         return list(self.program.rules)

@@ -252,6 +252,9 @@ class _Turtle:
 
     def __init__(self):
         self.surfaces: dict[str, Any] = {}
+        #: the options :func:`leafsurf.lsystem.lpy.register_surface` gave each surface it
+        #: registered (``length``, ``library``, ``bend``...): what a canopy places at ``~``
+        self.surface_options: dict[str, dict] = {}
         self.materials: dict[int, Any] = {}
 
     def setSurface(self, name, geometry):
