@@ -74,3 +74,20 @@ def check_count(value, name: str, *, minimum: int = 1) -> int:
     if int(value) < minimum:
         raise OptionError(f"{name}: expected an integer >= {minimum}, got {int(value)}")
     return int(value)
+
+
+def freeze_arrays(obj, names: Iterable[str], dtypes: dict | None = None) -> None:
+    """Make the array attributes ``names`` of a frozen dataclass ``obj`` read-only (None
+    left as is): an array that already is read-only is kept, a writeable one (the caller's)
+    replaced by a read-only copy, so that the caller's array stays the caller's and an
+    in-place edit cannot leave what ``obj`` cached from it stale. ``dtypes``: name ->
+    dtype to convert to."""
+    for name in names:
+        value = getattr(obj, name)
+        if value is None:
+            continue
+        arr = np.asarray(value, dtype=(dtypes or {}).get(name))
+        if arr.flags.writeable:
+            arr = arr.copy()
+            arr.flags.writeable = False
+        object.__setattr__(obj, name, arr)

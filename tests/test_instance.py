@@ -366,6 +366,9 @@ def test_template_arrays_and_unpickled_shared_meshes_stay_read_only(templates):
     u = dataclasses.replace(t, vertices=mine)
     mine[0, 2] += 1.0                                  # the caller's array stays the caller's
     assert mine.flags.writeable and u.vertices[0, 2] == t.vertices[0, 2]
+    again = pickle.loads(pickle.dumps(u))
+    with pytest.raises(ValueError, match="read-only"):
+        again.vertices[0] = 0
     r = repr(t)
     assert "\n" not in r and len(r) < 200 and r.startswith("<LeafTemplate 'soybean' CUB")
     assert f"{len(t.vertices)} vertices" in r

@@ -42,7 +42,7 @@ from .._atomic import atomic_write, check_document, finite_json, read_json
 from .._errors import FittingError, FormatError, OptionError, cli_hint, option_hint
 from .._limits import check_floor, check_limit
 from .._tol import tol
-from .._validate import check_choice, check_count, check_resolution
+from .._validate import check_choice, check_count, check_resolution, freeze_arrays
 from .approximate import LP_MARGIN as _LP_MARGIN
 from ..scans.clean import clean as clean_cloud
 from .frame import PlaneFrame, check_height_field, fit_plane_frame
@@ -295,17 +295,8 @@ class LeafFit:
 
     def __post_init__(self):
         """Make the arrays read-only, as the fit is frozen: an array edited in place would
-        leave :attr:`surface` (cached) describing the old one. A writeable array (the
-        caller's) is copied first, so the caller's own stays as it was, and writeable."""
-        for name in self._ARRAYS:
-            value = getattr(self, name)
-            if value is None:
-                continue
-            arr = np.asarray(value)
-            if arr.flags.writeable:
-                arr = arr.copy()
-                arr.flags.writeable = False
-            object.__setattr__(self, name, arr)
+        leave :attr:`surface` (cached) describing the old one (:func:`freeze_arrays`)."""
+        freeze_arrays(self, self._ARRAYS)
 
     def __setstate__(self, state: dict) -> None:
         """Unpickling: the arrays come back writeable; made read-only again."""

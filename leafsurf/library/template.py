@@ -45,7 +45,7 @@ import numpy as np
 
 from .._atomic import atomic_write, check_document, finite_json, read_json
 from .._errors import FittingError, FormatError
-from .._validate import check_resolution
+from .._validate import check_resolution, freeze_arrays
 
 __all__ = ["LeafTemplate", "template_from_fit", "load_template", "TEMPLATE_FORMAT",
            "TEMPLATE_VERSION", "transport_frames", "planar_bending", "POSES", "midrib_arch"]
@@ -171,13 +171,13 @@ class LeafTemplate:
                "width_profile")
 
     def __post_init__(self) -> None:
-        for name in self._ARRAYS:
-            value = getattr(self, name)
-            if value is None:
-                continue
-            arr = np.array(value, dtype=np.int64 if name == "triangles" else float)
-            arr.flags.writeable = False
-            object.__setattr__(self, name, arr)
+        freeze_arrays(self, self._ARRAYS, {name: np.int64 if name == "triangles" else float
+                                           for name in self._ARRAYS})
+
+    def __setstate__(self, state: dict) -> None:
+        # (unpickled arrays are writeable again)
+        self.__dict__.update(state)
+        self.__post_init__()
 
     def __repr__(self) -> str:
         units = f" {self.units}" if self.units else ""
