@@ -13,6 +13,7 @@ Examples
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import re
 import tempfile
@@ -143,7 +144,12 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", *,
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
     remove_stale_temporaries(path)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=temporary_prefix(path), suffix=".tmp")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix=temporary_prefix(path), suffix=".tmp")
+    except OSError as exc:                # (named for the file asked for, not the temporary)
+        why = f"no folder {directory}" if (exc.errno == errno.ENOENT
+                                           and not os.path.isdir(directory)) else exc.strerror
+        raise type(exc)(exc.errno, why, path) from None
     try:
         try:
             perm = os.stat(path).st_mode & 0o7777

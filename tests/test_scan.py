@@ -888,3 +888,19 @@ def test_far_point_in_a_small_scan_is_named():
     # a point 1000 times off is a stray the cleaning removes, not a corrupt value
     pts[17] = [1e5, 0.0, 0.0]
     assert check_scan_points(pts) is pts
+
+
+def test_atomic_write_names_the_file_asked_for(tmp_path):
+    """A missing folder, or one that is a file: the error names the file asked for (it
+    named the temporary '.f.json.pid<pid>.<random>.tmp') and, when missing, the folder."""
+    target = tmp_path / "no" / "such" / "f.json"
+    with pytest.raises(FileNotFoundError) as exc:
+        with atomic_write(target) as fh:
+            fh.write("x")
+    assert exc.value.filename == str(target)
+    assert str(exc.value) == f"[Errno 2] no folder {target.parent}: '{target}'"
+    (tmp_path / "file").write_text("")
+    with pytest.raises(NotADirectoryError) as exc:
+        with atomic_write(tmp_path / "file" / "f.json") as fh:
+            fh.write("x")
+    assert exc.value.filename == str(tmp_path / "file" / "f.json") and ".tmp" not in str(exc.value)
