@@ -485,6 +485,11 @@ def test_model_that_places_its_plants_gets_a_plant_id_each():
     # the two placed plants are 0 and 1; what no branch places is one more plant, 2
     assert g.tolist() == [2, 0, 0, 0, 0, 0, 2, 2, 2, 2, 2, 1, 1, 1, 1, 1, 1, 1]
     assert plant_groups(parse_lstring("F[+F]Leaf(1,0)", names={"Leaf"})).tolist() == [0] * 6
+    # L-Py's second names are the same modules (SB is '[', MoveTo '@M')
+    alias = parse_lstring("SB MoveTo(1,0,0) F EB SB MoveTo(2,0,0) F EB", names={"Leaf"})
+    assert plant_groups(alias).tolist() == [0, 0, 0, 0, 1, 1, 1, 1]
+    from leafsurf.canopy.plants import plant_bases
+    assert plant_bases(alias, plant_groups(alias)).tolist() == [[1, 0, 0], [2, 0, 0]]
     c = build_canopy(EXAMPLES / "soybean_rows.py", plants=1, age=4)
     assert np.bincount(c.plant_id).tolist() == [4] * 6
     # each plant's leaves sit around its own base (150 mm apart, rows 450 mm apart)

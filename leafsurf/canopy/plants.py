@@ -650,8 +650,11 @@ def plant_groups(modules) -> np.ndarray:
     """Which plant each module belongs to, for models that place several plants themselves:
     every top-level branch that starts by moving the turtle (``[ @M(x, y, z) ...]``) is one
     plant, numbered in order from 0; modules outside such branches make one more plant after
-    them (or plant 0 when no branch places a plant). Returns (m,) int."""
-    names = [m.name for m in modules]
+    them (or plant 0 when no branch places a plant). L-Py's second names count as their
+    modules (``SB``, ``MoveTo``: :func:`leafsurf.lsystem.lstring.canonical_name`). Returns (m,) int."""
+    from ..lsystem.lstring import canonical_name
+
+    names = [canonical_name(m.name) for m in modules]
     group = np.full(len(names), -1, np.int64)
     depth, current, count = 0, -1, 0
     for i, name in enumerate(names):
@@ -832,11 +835,14 @@ def plant_bases(modules, group: np.ndarray) -> np.ndarray:
     """The base of each plant of :func:`plant_groups`: the position its ``@M`` moves the
     turtle to (x, y, z), or the origin for the plant of the modules outside such branches.
     Returns (g, 3) float."""
+    from ..lsystem.lstring import canonical_name
+
     n = int(group.max()) + 1 if len(group) else 1
     bases = np.zeros((n, 3))
     seen = set()
     for i, m in enumerate(modules):
-        if m.name == "@M" and i > 0 and modules[i - 1].name == "[" and group[i] not in seen:
+        if canonical_name(m.name) == "@M" and i > 0 \
+                and canonical_name(modules[i - 1].name) == "[" and group[i] not in seen:
             seen.add(group[i])
             args = [a for a in m.args[:3]]
             if len(args) == 1 and isinstance(args[0], (tuple, list, np.ndarray)):
