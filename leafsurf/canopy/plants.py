@@ -651,7 +651,8 @@ def plant_groups(modules) -> np.ndarray:
     every top-level branch that starts by moving the turtle (``[ @M(x, y, z) ...]``) is one
     plant, numbered in order from 0; modules outside such branches make one more plant after
     them (or plant 0 when no branch places a plant). L-Py's second names count as their
-    modules (``SB``, ``MoveTo``: :func:`leafsurf.lsystem.lstring.canonical_name`). Returns (m,) int."""
+    modules (``SB``, ``MoveTo``: :func:`leafsurf.lsystem.lstring.canonical_name`).
+    Returns (m,) int."""
     from ..lsystem.lstring import canonical_name
 
     names = [canonical_name(m.name) for m in modules]

@@ -43,8 +43,8 @@ frames: elasticity ``@Ts(e)`` with e > 0 (tropism), the scale modules ``@D``/``@
 guides and sweeps, ``iRollL``/``iRollR``, ``LineTo`` and friends, ``EulerAngles``, reflections,
 ``@2D``/``@3D``, ``@B``/``@b``, partial ``@v(alpha)`` with 0 < alpha < 1, ``nF`` with a
 radius-variation function and ``SetColor(r,g,b)``; so is ``$``, which is L-Py 3's GetModule
-(module capture), not cpfg's roll to vertical (L-Py's is ``@v``). ``@Tp`` (tropism direction) and ``@Ts(0)``
-are accepted: they have no effect while elasticity is 0.
+(module capture), not cpfg's roll to vertical (L-Py's is ``@v``). ``@Tp`` (tropism
+direction) and ``@Ts(0)`` are accepted: they have no effect while elasticity is 0.
 """
 
 from __future__ import annotations
