@@ -322,13 +322,13 @@ def test_maximum_depth_and_derivation_length_name_the_file_and_line(tmp_path, mo
     deep.write_text("Axiom: A\nderivation length: 1\nproduction:\ndecomposition:\n"
                     "maximum depth: 1000000\nA --> B\nendlsystem\n")
     with pytest.raises(LSystemSizeError, match=rf"^{re.escape(str(deep))}, line 5: 'maximum "
-                       r"depth:' of the decomposition rules 1,000,000: .*limit of 500 .*"
+                       r"depth: 1000000' of the decomposition rules: .*limit of 500 .*"
                        r"LEAFSURF_LIMIT_MAX_DEPTH=1000000") as info:
         read_lpy(deep)
     assert info.value.limit == "max_depth"
     run = _cli("lsystem", "derive", deep)
     assert run.returncode == 1 and run.stderr.count("\n") == 1, run.stderr
-    assert f"{deep}, line 5: 'maximum depth:'" in run.stderr
+    assert f"{deep}, line 5: 'maximum depth: 1000000'" in run.stderr
     deep.write_text(deep.read_text().replace("1000000", "0"))
     with pytest.raises(ModelFileError, match=r"line 5: 'maximum depth:' of the decomposition "
                        r"rules must be a whole number >= 1, got 0"):

@@ -165,7 +165,8 @@ class _Run:
         depth = self._int(fn, what, minimum=1)
         line = fn.__code__.co_firstlineno
         try:
-            check_limit("max_depth", depth, what=f"{what} {depth:,}")
+            check_limit("max_depth", depth,
+                        what=f"'maximum depth: {depth}' of the {section} rules")
         except LimitError as exc:
             raise LSystemSizeError(f"{self.program.path}, line {line}: {exc}",
                                    limit="max_depth") from None
