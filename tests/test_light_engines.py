@@ -278,3 +278,16 @@ def test_the_triangle_engine_traces_in_batches_with_the_same_hits():
     np.testing.assert_array_equal(ray[order], ray0[order0])
     np.testing.assert_array_equal(tri[order], tri0[order0])
     np.testing.assert_allclose(loc[order], loc0[order0])
+
+
+def test_progress_is_reported_after_each_direction():
+    """progress(done, total) after every direction of a sky, for the world-triangle and the
+    instanced engines, with and without scattering (a long sky run shows that it goes on)."""
+    c = _random_instanced_canopy(3)
+    for engine, scatter in (("zbuffer", False), ("bvh", True), ("instanced", False),
+                            ("instanced", True)):
+        calls = []
+        r = intercept(c, sky="uoc", sky_n=5, rays=500, engine=engine, scatter=scatter,
+                      progress=lambda done, total: calls.append((done, total)))
+        assert calls == [(k, 5) for k in range(1, 6)], (engine, scatter)
+        assert r.total > 0

@@ -492,8 +492,18 @@ def _prepare_instanced(obj, domain, stems: bool) -> LitScene:
     return LitScene(obj, lo, hi, dom, ground, None, "instanced", stems)
 
 
+def _lit_directions(dirs, weights, progress):
+    """The ``(direction, weight)`` pairs of weight > 0, calling ``progress(done, total)``
+    (if given) after each direction, those of weight 0 included."""
+    for j, (d, w) in enumerate(zip(dirs, weights)):
+        if w != 0:
+            yield d, w
+        if progress is not None:
+            progress(j + 1, len(dirs))
+
+
 def _intercept_instanced(lit: LitScene, dirs, weights, rays, jitter, rng, optics, band,
-                         scatter=False, bounces=30) -> LightResult:
+                         scatter=False, bounces=30, progress=None) -> LightResult:
     from ._instanced import first_hits
     from .scatter import BANDS, band_optics, leaf_optics
     sc = lit.scene
@@ -501,13 +511,11 @@ def _intercept_instanced(lit: LitScene, dirs, weights, rays, jitter, rng, optics
                                        BANDS[band])
     if scatter:
         return _scatter_instanced(lit, dirs, weights, rays, jitter, rng, r_leaf, t_leaf, soil,
-                                  bounces)
+                                  bounces, progress)
     per_inst = np.zeros(len(sc.inst_proto))
     hits_inst = np.zeros(len(sc.inst_proto), dtype=np.int64)
     n_rays = 0
-    for d, w in zip(dirs, weights):
-        if w == 0:
-            continue
+    for d, w in _lit_directions(dirs, weights, progress):
         zb = _ZBuffer(np.zeros((0, 3, 3)))
         origins, cell = _grid(d, lit.lo, lit.hi, rays, jitter, rng, zb)
         u, v, nu, nv, u0, v0, hu, hv = zb.grid
@@ -528,7 +536,7 @@ def _intercept_instanced(lit: LitScene, dirs, weights, rays, jitter, rng, optics
 
 
 def _scatter_instanced(lit: LitScene, dirs, weights, rays, jitter, rng, r_leaf, t_leaf,
-                       soil, bounces) -> LightResult:
+                       soil, bounces, progress=None) -> LightResult:
     """Monte Carlo scattering on an instanced scene: elements are instances (leaves, then
     the stems), traced through the two-level BVH."""
     from .scatter import trace
@@ -538,9 +546,7 @@ def _scatter_instanced(lit: LitScene, dirs, weights, rays, jitter, rng, r_leaf, 
     r_inst[:n], t_inst[:n] = r_leaf, t_leaf
     walk: dict = {}
     n_rays = 0
-    for d, w in zip(dirs, weights):
-        if w == 0:
-            continue
+    for d, w in _lit_directions(dirs, weights, progress):
         origins, cell = _grid(d, lit.lo, lit.hi, rays, jitter, rng, None)
         n_rays += len(origins)
         w_ray = w * cell / (lit.ground * d[2])
@@ -602,7 +608,7 @@ def intercept(canopy_or_meshes, *, sun: tuple[float, float] | None = None,
               sky: str | tuple | None = None, sky_n: int = 46, rays: int = 100_000,
               jitter: bool = False, seed: int = 0, domain=None, stems: bool = True,
               engine: str = "auto", scatter: bool = False, optics=None,
-              band: str = "par", bounces: int = 30) -> LightResult:
+              band: str = "par", bounces: int = 30, progress=None) -> LightResult:
     """Light intercepted and absorbed by each leaf of a canopy, by ray casting.
 
     Parameters
@@ -647,6 +653,8 @@ def intercept(canopy_or_meshes, *, sun: tuple[float, float] | None = None,
         taken as PAR's; for 'nir' it then falls back to the NIR defaults).
     bounces : int
         Scattering events followed per ray at most.
+    progress : callable(done, total), optional
+        Called after each light direction with the directions done and their number.
 
     Returns
     -------
@@ -662,16 +670,14 @@ def intercept(canopy_or_meshes, *, sun: tuple[float, float] | None = None,
     dirs = sun_direction(elev, azim).reshape(-1, 3)
     if lit.engine == "instanced":
         return _intercept_instanced(lit, dirs, weights, rays, jitter, rng, optics, band,
-                                    scatter, bounces)
+                                    scatter, bounces, progress)
     scene, tris = lit.scene, lit.scene.triangles
     r_face, t_face, soil = face_optics(band_optics(optics, band), scene, BANDS[band])
     per_face = np.zeros(len(tris))
     hits_face = np.zeros(len(tris), dtype=np.int64)
     walk: dict = {}
     n_rays = 0
-    for d, w in zip(dirs, weights):
-        if w == 0:
-            continue
+    for d, w in _lit_directions(dirs, weights, progress):
         origins, cell = _grid(d, lit.lo, lit.hi, rays, jitter, rng,
                               None if scatter else lit.intersector)
         n_rays += len(origins)

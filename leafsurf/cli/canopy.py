@@ -204,9 +204,17 @@ def _cmd_light(args) -> int:
         return _light_day(args, scene, mpu, site, optics)
     from ..canopy.light import intercept, plot_light, write_light_csv
 
-    res = intercept(scene, sun=sun, sky=args.sky, sky_n=args.sky_n, rays=args.rays,
-                    seed=args.seed, jitter=args.jitter, scatter=args.scatter, optics=optics,
-                    engine=args.engine)
+    progress, bar = (_progress_bar(n_dirs, "light", unit="directions") if n_dirs > 1
+                     else (None, None))
+    try:
+        res = intercept(scene, sun=sun, sky=args.sky, sky_n=args.sky_n, rays=args.rays,
+                        seed=args.seed, jitter=args.jitter, scatter=args.scatter,
+                        optics=optics, engine=args.engine,
+                        progress=None if progress is None
+                        else (lambda done, total: progress(done, 0.0)))
+    finally:
+        if bar is not None:
+            bar.close()
     if args.write_usd is not None:           # (first: the stage is what can be refused)
         _write_usd(args, res.relative_absorbed, "relative_absorbed",
                    "absorbed flux per leaf area / horizontal irradiance above the canopy")
@@ -248,7 +256,7 @@ def _light_day(args, scene, mpu: float, site, optics) -> int:
                           times_at=args.times_at)
     else:
         day = clear_sky_day(lat, lon, args.date, tz=args.tz)
-    progress, bar = _progress_bar(1 + int(day.sunlit.sum()), "directions")
+    progress, bar = _progress_bar(1 + int(day.sunlit.sum()), "light", unit="directions")
     try:
         res = light_day(scene, day, rays=args.rays, sky=args.sky or "soc", sky_n=args.sky_n,
                         scatter=args.scatter, optics=optics, seed=args.seed,
