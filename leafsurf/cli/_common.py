@@ -186,6 +186,16 @@ def check_output(value: str | None, option: str, suffixes: tuple[str, ...] | Non
 PROGRESS_EVERY = 10.0
 
 
+def show_warnings(caught) -> None:
+    """Show the warnings a command recorded (``warnings.catch_warnings(record=True)``, to
+    keep them apart from a progress bar), now: leafsurf's as one ``leafsurf: warning:``
+    line each (:func:`leafsurf.cli._warning_printer`), others as Python shows them."""
+    import warnings
+
+    for w in caught:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+
+
 def _progress_bar(total: int, desc: str, unit: str = "pt"):
     """A progress callback ``(n, max_error)`` on stderr and the tqdm bar to close (None).
 

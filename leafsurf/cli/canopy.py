@@ -7,7 +7,7 @@ import sys
 
 from .._errors import LeafsurfError
 from ._common import (_library, _out_path, _progress_bar, count, integer, number, numbers,
-                      positive)
+                      positive, show_warnings)
 
 
 def _sun_check(vals: list) -> str | None:
@@ -66,7 +66,7 @@ def _canopy(args) -> int:
     finally:
         if bar is not None:
             bar.close()
-    _report_warnings(caught)
+    show_warnings(caught)
     kw = {"flatten": True} if args.flatten else {}
     out = _out_path(args.output)
     written_in = ""
@@ -85,21 +85,6 @@ def _canopy(args) -> int:
           f"{count(len(canopy.prototypes), 'distinct leaf shape')} -> {args.output}{written_in}"
           + (f", preview {args.png}" if args.png else ""))
     return 0
-
-
-def _report_warnings(caught) -> None:
-    """Leaves below the ground and the turtle's warnings (each naming the model) as one line
-    each on stderr; other warnings shown as they came."""
-    import warnings
-
-    from ..canopy.plants import BelowGroundWarning
-    from ..lsystem.turtle import TurtleWarning
-
-    for w in caught:
-        if isinstance(w.message, (BelowGroundWarning, TurtleWarning)):
-            print(f"leafsurf: warning: {w.message}", file=sys.stderr)
-        else:
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
 
 
 def _optics(args, species):

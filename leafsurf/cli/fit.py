@@ -7,7 +7,7 @@ import sys
 
 from .._atomic import finite_json
 from ._common import (_columns, _initial, _out_path, _progress_bar, _scan_path, integer,
-                      numbers)
+                      numbers, show_warnings)
 
 
 def _check_accuracy(value: str, option: str = "--accuracy") -> float:
@@ -108,8 +108,7 @@ def _cmd_fit(args) -> int:
     finally:
         if bar is not None:
             bar.close()
-    for w in caught:              # (printed by cli._warning_printer, after the progress bar)
-        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    show_warnings(caught)                            # (after the progress bar)
     if args.output:
         fit.save(_out_path(args.output))
     if args.report:

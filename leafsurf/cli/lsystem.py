@@ -104,14 +104,14 @@ def _cmd_derive(args) -> int:
     import warnings
 
     from ..lsystem.turtle import TurtleWarning
-    from .canopy import _report_warnings
+    from ._common import show_warnings
 
     with _module_limit(args), contextlib.redirect_stdout(sys.stderr), \
             warnings.catch_warnings(record=True) as caught:
         # what the model prints goes to stderr: not the string
         warnings.simplefilter("always", TurtleWarning)
         modules, steps, age = derive_model(args.model, args.age, _parameters(args.define))
-    _report_warnings(caught)                 # the turtle's (query modules): one line each
+    show_warnings(caught)                    # the turtle's (query modules): one line each
     text = format_lstring(modules)
     if args.json:
         print(json.dumps({"model": args.model, "age": age, "steps": steps,
