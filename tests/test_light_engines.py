@@ -288,6 +288,6 @@ def test_progress_is_reported_after_each_direction():
                             ("instanced", True)):
         calls = []
         r = intercept(c, sky="uoc", sky_n=5, rays=500, engine=engine, scatter=scatter,
-                      progress=lambda done, total: calls.append((done, total)))
+                      progress=lambda done, total, calls=calls: calls.append((done, total)))
         assert calls == [(k, 5) for k in range(1, 6)], (engine, scatter)
         assert r.total > 0
