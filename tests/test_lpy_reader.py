@@ -364,6 +364,13 @@ def test_step_limit_before_the_work(monkeypatch):
     monkeypatch.setenv("LEAFSURF_LIMIT_STEPS", "2")
     with pytest.raises(LSystemSizeError, match="limit of 2 "):
         LSystem("A", derivation_length=3).derive()
+    # the model's own length: the file and the line of its 'derivation length:'
+    model = read_lpy(MODELS_DIR / "iteration_nb.lpy")
+    with open(MODELS_DIR / "iteration_nb.lpy") as fh:
+        line = next(i for i, text in enumerate(fh, 1) if text.startswith("derivation length"))
+    with pytest.raises(LSystemSizeError, match=rf"iteration_nb.lpy, line {line}: "
+                       r"derivation length 3: more than the limit of 2 "):
+        model.derive()
 
 
 def test_undeclared_leaf_is_named_in_the_canopy_error(tmp_path):

@@ -114,6 +114,9 @@ class _Run:
         length = ns.get("__lpy_derivation_length__")
         self.derivation_length = 1 if length is None else self._int(
             length, "'derivation length:'", minimum=0)
+        #: the line of the model's 'derivation length:' statement (None without one)
+        self.derivation_length_line = getattr(getattr(length, "__code__", None),
+                                              "co_firstlineno", None)
 
     # ----------------------------------------------------------------- guarded calls
     def _fail(self, exc: Exception, what: str) -> Exception:
@@ -371,7 +374,9 @@ class LpyLSystem:
         n = run.derivation_length if derivation_length is None else int(derivation_length)
         if n < 0:
             raise LSystemError(f"derivation_length: must be >= 0, got {n}")
-        check_steps(n, f"{self.path}: derivation length")
+        line = run.derivation_length_line if derivation_length is None else None
+        check_steps(n, f"{self.path}{'' if line is None else f', line {line}'}: "
+                    "derivation length")
         run.derivation_length = n              # L-Py's derive(n) with n steps to the end
         return run.derive(n)
 
