@@ -386,3 +386,21 @@ def test_template_arrays_and_unpickled_shared_meshes_stay_read_only(templates):
     c = again.copy()
     c.vertices[0, 0] = 1.0
     assert type(c) is trimesh.Trimesh
+
+
+def test_api_refuses_a_mesh_over_the_triangles_limit(templates, monkeypatch):
+    """instance() checks the triangles limit before meshing, as `leafsurf place` does (it
+    built 58000 triangles under a limit of 1000; resolution=5000 would allocate billions)."""
+    from leafsurf import LimitError
+
+    t = templates["beet_cub"]
+    n = len(t.triangles)
+    monkeypatch.setenv("LEAFSURF_LIMIT_TRIANGLES", str(n * 16))
+    clear_cache()
+    assert len(instance(t, 1.0).faces) == n * 16           # the default: at the limit, built
+    with pytest.raises(LimitError, match=rf"resolution 5 of .*\({n} triangles x 5\^2\): "
+                                         r".* over the limit .*LEAFSURF_LIMIT_TRIANGLES="):
+        instance(t, 1.0, resolution=5)
+    with pytest.raises(LimitError, match="resolution 5000"):
+        t.instance(1.0, resolution=5000)
+

@@ -96,7 +96,7 @@ from .._validate import check_choice, check_number, check_positive, check_resolu
 
 __all__ = ["instance", "to_turtle_frame", "TEMPLATE_TO_SURFACE", "SharedLeafMesh",
            "SharedMeshError", "FoldError", "clear_cache", "cache_info", "BEND_PROFILES",
-           "check_leaf_size",
+           "check_leaf_size", "check_triangles", "MAX_BEND",
            "curvature_profile"]
 
 #: (3, 3) rotation taking template coordinates (x midrib, y lateral, z adaxial) to the L-Py /
@@ -114,6 +114,22 @@ def check_leaf_size(value: float, *, what: str) -> float:
     from .._limits import check_limit
 
     return check_limit("leaf_size", value, what=what)
+
+
+def check_triangles(template, resolution: int | None) -> int:
+    """The number of triangles a placed leaf of ``template`` will have at ``resolution``
+    (its triangles times ``resolution**2``; CUB default 4, LIN without one its own
+    triangles), checked against the ``triangles`` limit of :mod:`leafsurf._limits` before
+    any meshing (``$LEAFSURF_LIMIT_TRIANGLES`` raises it); raises
+    :class:`leafsurf.LimitError` with the count, as ``leafsurf place`` does."""
+    from .._limits import check_limit
+
+    r = (1 if template.method == "lin" else 4) if resolution is None else int(resolution)
+    n = len(template.triangles)
+    what = f"resolution {resolution}" if resolution is not None else "the default resolution"
+    return int(check_limit("triangles", n * r * r,
+                           what=f"{what} of {template.source or 'the template'} "
+                           f"({n} triangles x {r}^2)"))
 
 
 _BENDINGS = ("keep", "remove")
@@ -740,6 +756,7 @@ def _build(template, length, *, width, bend, bend_profile, bending, twist, curl,
         width = check_positive(width, "width")
         width_scale = width / (length * aspect)
     resolution = check_resolution(resolution)
+    check_triangles(template, resolution)
     if template.method == "lin" and resolution is None:
         pts, faces = template.flat_mesh()
     else:
