@@ -245,6 +245,39 @@ def test_mean_is_linear_in_the_relief():
     np.testing.assert_allclose(m.relief_std, np.abs(m1.relief), atol=1e-9)
 
 
+def _placed_midrib(t: LeafTemplate, s: np.ndarray) -> np.ndarray:
+    """(k, 3) the midrib of ``t`` placed with its own bending (bending='keep')."""
+    return t.bend_points(np.column_stack([s, 0 * s, np.asarray(t(s, 0 * s), float)]))
+
+
+def test_mean_keeps_the_bending_of_midrib_frame_templates():
+    # a midrib-frame template keeps its arch in its midrib curve, not in the relief: the mean
+    # of that one template places like it (it was a flat leaf, z -1..1.7 against -59.9..0.3)
+    bundled = Library.bundled()
+    ts = {t.source: t for t in bundled.templates("sugar beet")}
+    droop = ts["sugarbeet_ando_2.xyz"]
+    assert droop.frame == "midrib"
+    m1 = species_mean([droop]).template
+    assert m1.frame == "midrib"
+    a, b = droop.instance(100.0).vertices, m1.instance(100.0).vertices
+    np.testing.assert_allclose(a.min(axis=0), b.min(axis=0), atol=0.5)
+    np.testing.assert_allclose(a.max(axis=0), b.max(axis=0), atol=0.5)
+    s = np.linspace(0.05, 0.95, 10)
+    np.testing.assert_allclose(_placed_midrib(m1, s), _placed_midrib(droop, s), atol=5e-3)
+    # the mean of the four (two plane-frame arches in the relief, two drooping midribs)
+    # carries their average arch: its placed midrib's height is the mean of theirs
+    every = bundled.templates("sugar beet")
+    m = species_mean(every).template
+    s = np.linspace(0.05, 0.7, 9)                 # every leaf reaches 0.7
+    z = np.array([_placed_midrib(t, s)[:, 2] for t in every])
+    zm = _placed_midrib(m, s)[:, 2]
+    np.testing.assert_allclose(zm - zm[0], (z - z[:, :1]).mean(axis=0), atol=0.03)
+    assert zm[-1] - zm[0] < -0.1                 # it droops (the flat mean rose by 0.07)
+    # a mean of plane-frame templates stays plane-frame and straight
+    soy = species_mean(bundled.templates("soybean")).template
+    assert soy.frame == "plane" and np.allclose(soy.midrib[:, 1:], 0)
+
+
 @pytest.mark.parametrize("species", list(SCANS))
 def test_species_mean_of_real_leaves(full_library, species, tmp_path):
     ts = full_library[species]
@@ -257,7 +290,8 @@ def test_species_mean_of_real_leaves(full_library, species, tmp_path):
     assert np.all(m.count[1:-1, :] >= 3)          # every leaf reaches 0 < s < 1 but one
     mt = full_library.mean(species)
     assert same_template(mt, m.template)
-    assert mt.method == "lin" and mt.species == species and mt.frame == "plane"
+    assert mt.method == "lin" and mt.species == species
+    assert mt.frame == ("plane" if all(t.frame == "plane" for t in ts) else "midrib")
     assert mt.stats["n_templates"] == 4 and len(mt.stats["mean"]["relief_std"]) == len(m.s)
     lengths = [t.length for t in ts]
     assert mt.length == pytest.approx(np.mean(lengths))
@@ -464,7 +498,8 @@ def test_bundled_mean_base_at_origin_and_previewed_whole(species):
     assert mean.outline[:, 0].max() == pytest.approx(1.0, abs=1e-9)
     np.testing.assert_allclose(mean.midrib[0], 0.0, atol=1e-12)
     m = instance(mean, 600.0, bend=60)
-    assert m.vertices[:, 0].min() == pytest.approx(0.0, abs=1e-6)
+    # (a drooping mean's blade edges at the base lean back by a few 1e-4 mm of 600 mm)
+    assert m.vertices[:, 0].min() == pytest.approx(0.0, abs=1e-3)
     base = m.vertices[np.argmin(m.vertices[:, 0])]
     assert abs(base[1]) < 0.3 * 600 and abs(base[2]) < 0.05 * 600
     lo, hi = _cube_limits(m.vertices)

@@ -39,7 +39,9 @@ Species mean
 the midrib and the relative width u = t / w(s) in [-1, 1] (w = the template's left half-width
 for t >= 0 and its right half-width for t < 0, measured on its outline), averages the left and
 right half-widths and the relief h(s, u) and returns them with their standard deviations
-(:class:`MeanTemplate`), including the mean as an ordinary LIN :class:`LeafTemplate`.
+(:class:`MeanTemplate`), including the mean as an ordinary LIN :class:`LeafTemplate` whose
+bending is the templates' mean bending (:func:`mean_bending`: a midrib-frame template's arch
+is in its midrib curve, a plane-frame one's in its relief; the mean carries both).
 Parts of an outline outside 0 <= s <= 1 (basal lobes behind the petiole attachment) are left
 out; a template whose outline stops short of s = 1 counts as width 0 there and is left out
 of the relief mean there.
@@ -73,7 +75,7 @@ from .template import LeafTemplate, load_template, species_slug
 
 __all__ = ["Library", "MeanTemplate", "species_mean", "mean_units", "template_length",
            "AlreadyStoredWarning", "scan_key", "ADD_DEFAULTS", "rank_mean", "plot_ranks",
-           "species_slug", "half_widths", "plot_mean", "add_scans", "templates_from_scans", "library_rows", "LIBRARY_FORMAT",
+           "species_slug", "half_widths", "mean_bending", "plot_mean", "add_scans", "templates_from_scans", "library_rows", "LIBRARY_FORMAT",
            "LIBRARY_VERSION"]
 
 LIBRARY_FORMAT = "leafsurf-library"
@@ -667,9 +669,55 @@ def _mean_outline_ring(S: np.ndarray, T: np.ndarray) -> list[tuple[int, int]]:
     return ring
 
 
-def _grid_template(species: str, S, T, H, *, length: float, units, sources) -> LeafTemplate:
+#: most midrib samples a mean's bending keeps (more: resampled evenly over [0, 1])
+_MAX_BEND_SAMPLES = 201
+
+
+def _midrib_at(t: LeafTemplate, s: np.ndarray) -> np.ndarray:
+    """(k, 3) a template's measured midrib at ``s``, continued straight along its end
+    tangents beyond its samples (as :meth:`LeafTemplate.bend_points` does)."""
+    bs, c = t.bend_s, t.midrib
+    q = np.clip(s, bs[0], bs[-1])
+    out = np.column_stack([np.interp(q, bs, c[:, j]) for j in range(3)])
+    tan = t.frames[0]
+    over = s - q
+    return out + over[:, None] * np.where((over > 0)[:, None], tan[-1], tan[0])
+
+
+def mean_bending(templates: Sequence[LeafTemplate],
+                 weights: Sequence[float] | None = None) -> tuple[np.ndarray, ...]:
+    """The (weighted) mean bending of templates: ``(bend_s (k,), midrib (k, 3), twist (k,))``.
+
+    A plane-frame template's bending is a straight midrib (its arch is in its relief, which
+    :func:`species_mean` averages); a midrib-frame one's arch is its midrib curve. Both are
+    averaged here, segment by segment along s: each segment of the mean midrib points along
+    the mean of the templates' segments and is as long as their mean length (so the mean of
+    one template is its own midrib, and the mean midrib keeps the templates' arc length);
+    the twist is the mean twist. ``bend_s``: the templates' own samples (their union, at most
+    :data:`_MAX_BEND_SAMPLES`, else that many evenly over [0, 1]).
+    """
+    ts = list(templates)
+    w = np.ones(len(ts)) if weights is None else np.asarray(weights, float)
+    w = w / w.sum()
+    s = np.unique(np.concatenate([np.clip(t.bend_s, 0.0, 1.0) for t in ts] + [[0.0, 1.0]]))
+    if len(s) > _MAX_BEND_SAMPLES:
+        s = np.linspace(0.0, 1.0, _MAX_BEND_SAMPLES)
+    seg = np.array([np.diff(_midrib_at(t, s), axis=0) for t in ts])          # (n, k-1, 3)
+    d = np.einsum("n,nkj->kj", w, seg)
+    length = np.einsum("n,nk->k", w, np.linalg.norm(seg, axis=2))
+    norm = np.linalg.norm(d, axis=1, keepdims=True)
+    d = np.where(norm > 1e-12, d / np.maximum(norm, 1e-300), [1.0, 0.0, 0.0]) * length[:, None]
+    start = np.einsum("n,nj->j", w, np.array([_midrib_at(t, s[:1])[0] for t in ts]))
+    midrib = np.vstack([start, start + np.cumsum(d, axis=0)])
+    twist = np.einsum("n,nk->k", w, np.array([np.interp(s, t.bend_s, t.twist) for t in ts]))
+    return s, midrib, twist
+
+
+def _grid_template(species: str, S, T, H, *, length: float, units, sources,
+                   bending: tuple | None = None) -> LeafTemplate:
     """A LIN template on the mapped grid: nodes merged where they coincide (a zero
-    half-width), the boundary of the grid as the outline, constrained Delaunay inside."""
+    half-width), the boundary of the grid as the outline, constrained Delaunay inside;
+    ``bending`` = (bend_s, midrib, twist) (default: straight, untwisted)."""
     from .template import _width_profile
     from ..fitting.triangulation import triangulate
 
@@ -703,14 +751,19 @@ def _grid_template(species: str, S, T, H, *, length: float, units, sources) -> L
         h[~ok] = h[ok][near]
     outline = tri.points[ring]
     wp = _width_profile(outline)
-    bend_s = np.linspace(0.0, 1.0, 21)
+    if bending is None:
+        bend_s = np.linspace(0.0, 1.0, 21)
+        bending = (bend_s, np.column_stack([bend_s, np.zeros(21), np.zeros(21)]), np.zeros(21))
+    bend_s, midrib, twist = bending
+    straight = (np.allclose(midrib[:, 1:], 0.0, atol=1e-9) and np.allclose(twist, 0.0)
+                and np.allclose(midrib[:, 0], bend_s, atol=1e-9))
     tmpl = LeafTemplate(
         species=species, method="lin", vertices=np.column_stack([st, h]),
-        triangles=remap[tri.triangles], gradients=None, bend_s=bend_s,
-        midrib=np.column_stack([bend_s, np.zeros(21), np.zeros(21)]), twist=np.zeros(21),
-        outline=outline, width_profile=wp, area=0.0, length=float(length),
+        triangles=remap[tri.triangles], gradients=None, bend_s=bend_s, midrib=midrib,
+        twist=twist, outline=outline, width_profile=wp, area=0.0, length=float(length),
         width=float(wp[:, 1].max() * length), petiole_length=0.0, units=units,
-        source=f"mean of {len(sources)} templates", accuracy=None, rule=None, frame="plane")
+        source=f"mean of {len(sources)} templates", accuracy=None, rule=None,
+        frame="plane" if straight else "midrib")
     return tmpl
 
 
@@ -811,7 +864,7 @@ def species_mean(templates: Sequence[LeafTemplate], *, n_s: int = 41,
     S, T = _grid_st(s, u, wl, wr)
     species = templates[0].species
     tmpl = _grid_template(species, S, T, relief, length=float(lengths.mean()),
-                          units=units, sources=sources)
+                          units=units, sources=sources, bending=mean_bending(templates))
 
     def lst(a):
         return np.where(np.isfinite(a), a, None).tolist()
@@ -832,14 +885,15 @@ def species_mean(templates: Sequence[LeafTemplate], *, n_s: int = 41,
 
 # ============================================================================ by rank
 def _mean_from_grids(species, s, u, wl, wr, wl_sd, wr_sd, relief, relief_std, count, *,
-                     length, length_std, units, sources, extra) -> MeanTemplate:
+                     length, length_std, units, sources, extra,
+                     bending=None) -> MeanTemplate:
     """A MeanTemplate (and its LIN template) from mean grids, as :func:`species_mean` makes
-    them; ``extra`` goes into the template's stats."""
+    them; ``extra`` goes into the template's stats, ``bending`` as in :func:`_grid_template`."""
     from dataclasses import replace
 
     S, T = _grid_st(s, u, wl, wr)
     tmpl = _grid_template(species, S, T, relief, length=float(length), units=units,
-                          sources=sources)
+                          sources=sources, bending=bending)
 
     def lst(a):
         return np.where(np.isfinite(a), a, None).tolist()
@@ -925,7 +979,8 @@ def rank_mean(templates: Sequence[LeafTemplate], rank: int, **options) -> MeanTe
         length=(1 - w) * m0.length + w * m1.length,
         length_std=(1 - w) * m0.length_std + w * m1.length_std,
         units=m0.template.units, sources=m0.sources + m1.sources,
-        extra={"rank": {"rank": rank, "from": [r0, r1], "weight": w}})
+        extra={"rank": {"rank": rank, "from": [r0, r1], "weight": w}},
+        bending=mean_bending([m0.template, m1.template], [1 - w, w]))
 
 
 def plot_ranks(lib_or_templates: "Library | Iterable[LeafTemplate]", species: str,
