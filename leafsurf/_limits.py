@@ -47,8 +47,8 @@ LIMITS = {lim.name: lim for lim in (
           "--max-modules)"),
     Limit("steps", 100_000, "derivation steps of one L-system (lsystem derive --age, canopy "
           "--age)"),
-    Limit("max_depth", 500, "passes of an .lpy model's decomposition rules per step, or "
-          "levels of its interpretation rules ('maximum depth:')"),
+    Limit("max_depth", 500, "passes of a model's decomposition rules per step, or levels "
+          "of its interpretation rules (.lpy 'maximum depth:', LSystem(max_depth=...))"),
     Limit("leaf_size", 1e6, "blade length or width of one leaf, template units (place "
           "--length, --width; Template.instance)"),
     Limit("leaf_length", 30.0, "length of one leaf a plant model asks for, metres (canopy, "

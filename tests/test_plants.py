@@ -4,6 +4,7 @@ describe the same plant, canopies of leafsurf leaves, and the CLI commands aroun
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -855,3 +856,20 @@ def test_maize_stops_at_its_tassel():
     for suffix in (".lpy", ".py"):
         it = grow(EXAMPLES / f"maize{suffix}", 40)
         assert len(it.leaves) == 20 and min(lf.params["length"] for lf in it.leaves) == 120
+
+
+def test_py_model_over_a_limit_names_its_line(tmp_path):
+    """LSystem(max_depth=10**6) in a .py model is over the max_depth limit (the .lpy
+    'maximum depth:' one): refused as a LimitError at the model's line (it named no file)."""
+    from leafsurf import LimitError
+    from leafsurf.canopy.plants import load_model
+
+    src = (ROOT / "lsystem_examples" / "soybean_shoot.py").read_text()
+    assert 'names={"A", "Leaf"})' in src
+    model = tmp_path / "deep.py"
+    model.write_text(src.replace('names={"A", "Leaf"})', 'names={"A", "Leaf"}, max_depth=10**6)'))
+    line = next(i for i, text in enumerate(src.splitlines(), 1) if "LSystem(" in text)
+    with pytest.raises(LimitError, match=rf"^{re.escape(str(model))}, line {line}: "
+                       r"lsystem\(3\): max_depth 1,000,000: .*LEAFSURF_LIMIT_MAX_DEPTH") as info:
+        load_model(model).lsystem(3)
+    assert info.value.limit == "max_depth"

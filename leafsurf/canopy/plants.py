@@ -367,11 +367,18 @@ def _with_path(exc: LeafsurfError, path: str) -> LeafsurfError:
 def _guarded(lsystem_fn: Callable, path: str) -> Callable:
     """``lsystem(age)`` of a ``.py`` model with its errors reported as the model's."""
     def lsystem(age: int):
-        from ..lsystem.errors import model_error
+        from ..lsystem.errors import ModelFileError, model_error
 
         try:
             result = lsystem_fn(age)
-        except LeafsurfError:
+        except ModelFileError:
+            raise                                   # (it names its file and line)
+        except LeafsurfError as exc:
+            # leafsurf's refusal of what the model asked for (LSystem(max_depth=10**6)):
+            # the same error, at the model's line
+            line = model_error(exc, path).line
+            if line is not None:
+                exc.args = (f"{path}, line {line}: lsystem({age}): {exc}", *exc.args[1:])
             raise
         except Exception as exc:  # noqa: BLE001
             raise model_error(exc, path, f"lsystem({age})") from None

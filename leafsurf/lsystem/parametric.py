@@ -36,6 +36,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
+from .._limits import check_limit
 from .errors import LSystemSizeError, check_steps, max_modules_limit
 from .lstring import MODULE_ALIASES, LSystemError, Module, format_lstring, parse_lstring
 from .turtle import Interpretation, interpret
@@ -93,6 +94,7 @@ class LSystem:
             raise ValueError(f"derivation_length: must be >= 0, got {derivation_length}")
         if int(max_depth) < 1:
             raise ValueError(f"max_depth: must be >= 1, got {max_depth}")
+        check_limit("max_depth", int(max_depth), what=f"max_depth {int(max_depth):,}")
         self.derivation_length = int(derivation_length)
         self.max_depth = int(max_depth)
         self.productions: dict[str, Rule] = dict(productions or {})
