@@ -404,3 +404,14 @@ def test_api_refuses_a_mesh_over_the_triangles_limit(templates, monkeypatch):
     with pytest.raises(LimitError, match="resolution 5000"):
         t.instance(1.0, resolution=5000)
 
+
+
+def test_curl_is_at_most_a_half_turn(templates):
+    """A curl beyond 180 degrees winds the margins over each other (-720 was accepted and
+    its cross-sections crossed themselves): refused by name, before the work."""
+    t = templates["soy_cub"]
+    for curl in (180.5, -181.0, -720.0, 1e9):
+        with pytest.raises(ValueError, match="curl: at most 180 degrees either way"):
+            instance(t, 1.0, curl=curl, bending="remove")
+    m = instance(t, 1.0, curl=-180.0, bending="remove")     # a half turn: placed
+    assert abs(m.area / instance(t, 1.0, bending="remove").area - 1) < 5e-3

@@ -96,7 +96,7 @@ from .._validate import check_choice, check_number, check_positive, check_resolu
 
 __all__ = ["instance", "to_turtle_frame", "TEMPLATE_TO_SURFACE", "SharedLeafMesh",
            "SharedMeshError", "FoldError", "clear_cache", "cache_info", "BEND_PROFILES",
-           "check_leaf_size", "check_triangles", "MAX_BEND",
+           "check_leaf_size", "check_triangles", "MAX_BEND", "MAX_CURL",
            "curvature_profile"]
 
 #: (3, 3) rotation taking template coordinates (x midrib, y lateral, z adaxial) to the L-Py /
@@ -135,6 +135,9 @@ def check_triangles(template, resolution: int | None) -> int:
 _BENDINGS = ("keep", "remove")
 #: largest total bend, degrees either way: a full turn (beyond it the blade lies over itself)
 MAX_BEND = 360.0
+#: largest curl, degrees either way: the margins of the widest section rolled by a half turn
+#: meet (the section a closed circle); beyond it they wind over each other
+MAX_CURL = 180.0
 
 #: spine samples (rotation field integration), material grid for the length compensation
 _SPINE_SAMPLES = 2049
@@ -659,8 +662,9 @@ def instance(template, length: float = 1.0, *, width: float | None = None,
         (right-handed about the midrib: +y turns toward +z).
     curl : float
         Roll of the blade across the midrib, degrees: the angle by which the margins of the
-        widest section roll up (toward +z); every section lies on an arc of curvature
-        ``2 curl / width``, isometric in t.
+        widest section roll up (toward +z), at most a half turn (:data:`MAX_CURL`, 180)
+        either way; every section lies on an arc of curvature ``2 curl / width``,
+        isometric in t.
     resolution : int, optional
         CUB: each triangle split into ``resolution**2`` (default 4) and the cubic evaluated
         there. LIN: its own facets unless given (then split the same way). Strong bends of
@@ -737,6 +741,9 @@ def _build(template, length, *, width, bend, bend_profile, bending, twist, curl,
     if abs(float(bend)) > MAX_BEND:
         raise ValueError(f"bend: at most {MAX_BEND:g} degrees either way (a full turn: beyond "
                          f"it the blade lies over itself), got {bend!r}")
+    if abs(float(curl)) > MAX_CURL:
+        raise ValueError(f"curl: at most {MAX_CURL:g} degrees either way (a half turn of each "
+                         f"margin: beyond it the margins wind over each other), got {curl!r}")
     if isinstance(bending, str):
         check_choice(bending, "bending", _BENDINGS)
     elif not math.isfinite(float(bending)):
