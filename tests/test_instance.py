@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from leafsurf.library.instance import (TEMPLATE_TO_SURFACE, FoldError, SharedLeafMesh, SharedMeshError,
-                               cache_info, clear_cache, instance, measured_turning,
+                               _deform, cache_info, clear_cache, instance, measured_turning,
                                to_turtle_frame)
 from leafsurf.lsystem import interpret
 from common import SCAN_DIR
@@ -405,7 +405,6 @@ def test_api_refuses_a_mesh_over_the_triangles_limit(templates, monkeypatch):
         t.instance(1.0, resolution=5000)
 
 
-
 def test_curl_is_at_most_a_half_turn(templates):
     """A curl beyond 180 degrees winds the margins over each other (-720 was accepted and
     its cross-sections crossed themselves): refused by name, before the work."""
@@ -415,3 +414,29 @@ def test_curl_is_at_most_a_half_turn(templates):
             instance(t, 1.0, curl=curl, bending="remove")
     m = instance(t, 1.0, curl=-180.0, bending="remove")     # a half turn: placed
     assert abs(m.area / instance(t, 1.0, bending="remove").area - 1) < 5e-3
+
+
+def test_bending_factor_limit_counts_the_arch_of_a_plane_frame_template(templates):
+    """A plane-frame template's bending is the arch of its midrib's relief: a factor scales
+    it, so the full-turn check counts it (it counted only the straight axis, 0 degrees, and
+    bending=100 turned a soybean midrib by ~3959 degrees, losing 25 % of its area)."""
+    t = templates["soy_cub"]
+    assert t.frame == "plane"
+    turning = measured_turning(t)
+    # the turning a factor produces: the range of the deformed midrib's direction
+    s = np.linspace(0.0, 1.0, 2001)
+    sa, a = t.midrib_arch
+    flat, _ = t.flat_mesh(resolution=2)
+    for f in (1.0, 2.0, -3.0):
+        xyz, _ = _deform(t, np.vstack([flat, np.column_stack([s, 0 * s, np.interp(s, sa, a)])]),
+                         width_scale=1.0, bend=0.0, profile="uniform", bending=f, twist=0.0,
+                         curl=0.0)
+        d = np.diff(xyz[len(flat):], axis=0)
+        produced = np.degrees(np.ptp(np.unwrap(np.arctan2(d[:, 2], d[:, 0]))))
+        assert produced == pytest.approx(abs(f) * turning, rel=0.05, abs=0.5)
+    limit = 360.0 / turning
+    assert 2 < limit < 30
+    instance(t, 1.0, bending=0.95 * limit)                  # under a full turn: placed
+    for f in (1.05 * limit, 100.0, -100.0):
+        with pytest.raises(ValueError, match="bending: a factor of .* more than a full turn"):
+            instance(t, 1.0, bending=f)

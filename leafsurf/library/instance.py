@@ -97,7 +97,7 @@ from .._validate import check_choice, check_number, check_positive, check_resolu
 __all__ = ["instance", "to_turtle_frame", "TEMPLATE_TO_SURFACE", "SharedLeafMesh",
            "SharedMeshError", "FoldError", "clear_cache", "cache_info", "BEND_PROFILES",
            "check_leaf_size", "check_triangles", "MAX_BEND", "MAX_CURL",
-           "curvature_profile"]
+           "measured_turning", "curvature_profile"]
 
 #: (3, 3) rotation taking template coordinates (x midrib, y lateral, z adaxial) to the L-Py /
 #: PlantGL turtle-surface local frame (x -> Up, y -> -Left, z -> Heading): local = (z, -y, x).
@@ -362,12 +362,33 @@ def _integrate(s: np.ndarray, omega: np.ndarray, i0: int, r0: np.ndarray) -> np.
 
 
 def measured_turning(template) -> float:
-    """The total angle (degrees) through which the template's measured midrib frame turns,
-    base to tip (bend and twist together; 0 for a template without a measured midrib)."""
-    tan, lat, nor = template.frames
-    fr = _orthonormal(np.stack([tan, lat, nor], axis=2))
-    steps = _log(np.einsum("kji,kjl->kil", fr[:-1], fr[1:]))
-    return float(np.degrees(np.linalg.norm(steps, axis=1).sum()))
+    """The angle (degrees) through which the template's measured bending turns its midrib,
+    base to tip: the total turning of the measured midrib frame (bend and twist together; 0
+    for a plane-frame template, whose axis is straight) plus the range of the direction of
+    the arch of its midrib's relief (:attr:`~leafsurf.library.template.LeafTemplate.
+    midrib_arch`, the whole bending of a plane-frame template). A bending factor f scales
+    both, so ``|f|`` times this is the turning a factor produces (an upper bound when frame
+    and arch turn about different axes)."""
+    s_v = np.asarray(template.vertices, float)[:, 0]
+    s_sp, i0 = _with_node(min(s_v.min(), 0.0) - 1e-3, max(s_v.max(), 1.0) + 1e-3,
+                          _SPINE_SAMPLES)
+    omega_ref, r0_ref = _reference_omega(template, s_sp)
+    frame = float(np.sum(np.linalg.norm(omega_ref, axis=1) * np.diff(s_sp)))
+    _, _, g_ref, _ = _reference_spines(template, s_sp, i0, omega_ref, r0_ref)
+    # the arch's pitch: a turn about the section's lateral axis (y) by the angle theta(s)
+    theta = _log(_align_x(g_ref))[:, 1]
+    return float(np.degrees(frame + np.ptp(theta)))
+
+
+def _reference_spines(template, s_sp, i0, omega_ref, r0_ref):
+    """(axis, ref, g_ref, a_sp): the measured axis spine, the rod along its arch
+    ``A = axis + a(s) nor``, A's tangent in the axis frame and the arch a at ``s_sp``."""
+    a_sp = np.interp(s_sp, *template.midrib_arch)
+    axis = _build_spine(s_sp, omega_ref, i0, r0_ref, np.tile([1.0, 0.0, 0.0], (len(s_sp), 1)),
+                        np.zeros(3))
+    ref = _Spine(s_sp, axis.rot, axis.mid + a_sp[:, None] * axis.rot[:, :, 2])
+    g_ref = np.einsum("kji,kj->ki", axis.rot, np.gradient(ref.mid, s_sp, axis=0))
+    return axis, ref, g_ref, a_sp
 
 
 def _reference_omega(template, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -464,12 +485,8 @@ def _deform(template, pts: np.ndarray, *, width_scale: float, bend: float, profi
     # The factor f scales R's angular velocity and P's angle alike, so 'remove' (0)
     # straightens the arch too (g = |A'| e_x: the midrib keeps its length), and a section
     # keeps its relief relative to the arch; the rest of h0 - a stays as relief.
-    a_sp = np.interp(s_sp, *template.midrib_arch)
     omega_ref, r0_ref = _reference_omega(template, s_sp)
-    axis = _build_spine(s_sp, omega_ref, i0, r0_ref, np.tile([1.0, 0.0, 0.0], (len(s_sp), 1)),
-                        np.zeros(3))
-    ref = _Spine(s_sp, axis.rot, axis.mid + a_sp[:, None] * axis.rot[:, :, 2])
-    g_ref = np.einsum("kji,kj->ki", axis.rot, np.gradient(ref.mid, s_sp, axis=0))
+    axis, ref, g_ref, a_sp = _reference_spines(template, s_sp, i0, omega_ref, r0_ref)
     factor = {"keep": 1.0, "remove": 0.0}[bending] if isinstance(bending, str) else float(bending)
     same = factor == 1.0 and bend == 0 and twist == 0
     if same and curl == 0:
@@ -656,7 +673,8 @@ def instance(template, length: float = 1.0, *, width: float | None = None,
         The template's measured bending (midrib curve, twist and the arch of the midrib's
         relief height): kept (the leaf as scanned), removed (the straightened leaf: a
         straight, untwisted midrib of the same length), or scaled by a factor (0 = remove,
-        1 = keep).
+        1 = keep), at most a full turn of the midrib: ``|factor| *``
+        :func:`measured_turning` (frame and arch) up to 360 degrees.
     twist : float
         Extra twist about the midrib, degrees, growing linearly from the base to the tip
         (right-handed about the midrib: +y turns toward +z).
@@ -754,7 +772,8 @@ def _build(template, length, *, width, bend, bend_profile, bending, twist, curl,
         if abs(float(bending)) * turning > MAX_BEND:
             raise ValueError(
                 f"bending: a factor of {float(bending):g} turns the template's measured "
-                f"midrib ({turning:.3g} degrees) through {abs(float(bending)) * turning:.4g} "
+                f"midrib and its arch ({turning:.3g} degrees) through "
+                f"{abs(float(bending)) * turning:.4g} "
                 f"degrees, more than a full turn ({MAX_BEND:g}); at most "
                 f"{MAX_BEND / turning:.3g} either way for this template")
     aspect = template.aspect
