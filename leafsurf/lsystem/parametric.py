@@ -61,7 +61,8 @@ class LSystem:
         parameters, or a constant replacement.
     max_depth : int, default 1
         Maximum recursion depth of decomposition and interpretation rules (L-Py's
-        ``maximum depth:``).
+        ``maximum depth:``), at most the ``max_depth`` limit (500;
+        ``LEAFSURF_LIMIT_MAX_DEPTH``).
     names : iterable of str, optional
         Multi-character module names to recognise in string axioms and replacements (like
         L-Py's ``module`` declarations); the rule names are always added.
