@@ -384,6 +384,67 @@ def test_add_defaults_are_the_cli_defaults():
     assert (args.method, args.accuracy) == ("cub", "1%")
 
 
+def test_scan_key_fills_the_options_defaults(tmp_path):
+    """The CLI passes rule='denoised', frame='auto' explicitly, Python leaves them out: one
+    key, so a scan added by either is 'not stored again' by the other."""
+    from leafsurf.cli import main
+
+    scan = f"{SCAN_DIR}/soybean_ando_4.xyz"
+    assert scan_key(scan, {}) == scan_key(scan, {"rule": "denoised", "frame": "auto",
+                                                 "method": "cub", "accuracy": 0.01,
+                                                 "units": None})
+    assert scan_key(scan, {}) != scan_key(scan, {"rule": "max"})
+    root = tmp_path / "lib"
+    assert main(["library", "add", scan, "--species", "soy", "--library", str(root),
+                 "--units", "mm", "--method", "lin", "--accuracy", "5%"]) == 0
+    with pytest.warns(AlreadyStoredWarning, match="already in the library as soy/"):
+        _, names = add_scans(root, [scan], "soy", units="mm", method="lin", accuracy="5%")
+    assert Library(root).names("soy") == names == ["soybean_ando_4"]
+
+
+def test_a_bundled_scan_is_not_stored_again_beside_its_bundled_template(tmp_path):
+    """The bundled templates carry no scan key, but their source is the sample scan's name:
+    adding the sample to your own library under the bundled species is a note, not a second
+    copy the species mean counts twice (it made a mean of 5 from 4 scans)."""
+    from leafsurf.data import sample_scan
+
+    lib = Library(tmp_path / "own", create="on_write", also=(Library.bundled(),))
+    for scan in (sample_scan("sugarbeet_ando_2"), f"{SCAN_DIR}/sugarbeet_ando_2.xyz"):
+        with pytest.warns(AlreadyStoredWarning, match="already in the bundled library as "
+                          "sugar beet/sugarbeet_ando_2"):
+            made, names = add_scans(lib, [scan], "Sugar Beet", units="mm")
+        assert made is None and names == ["sugarbeet_ando_2"]
+    assert not (tmp_path / "own").exists()
+    assert lib.mean("sugar beet").stats["n_templates"] == 4
+
+
+ADDER = textwrap.dedent("""
+    import sys, time
+    from leafsurf.library.store import add_scans
+    root, scan, start = sys.argv[1], sys.argv[2], float(sys.argv[3])
+    time.sleep(max(0.0, start - time.time()))
+    print(add_scans(root, [scan], "soy", method="lin", accuracy="5%")[1][0])
+""")
+
+
+def test_concurrent_adds_of_one_scan_store_it_once(tmp_path):
+    """Two processes add the same scan at the same moment: both fit it, but the 'already
+    stored' check is made again under the library's lock, so it is stored once."""
+    root = tmp_path / "lib"
+    start = time.time() + 5.0
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    procs = [subprocess.Popen([sys.executable, "-c", ADDER, str(root),
+                               f"{SCAN_DIR}/soybean_ando_4.xyz", str(start)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+             for _ in range(2)]
+    outs = [p.communicate(timeout=120) for p in procs]
+    for p, (_, err) in zip(procs, outs):
+        assert p.returncode == 0, err
+    assert [o.strip() for o, _ in outs] == ["soybean_ando_4"] * 2
+    assert Library(root).names("soy") == ["soybean_ando_4"]
+    assert any("stored meanwhile by another writer" in err for _, err in outs)
+
+
 def test_bundled_library_refuses_writes(monkeypatch):
     bundled = Library.bundled()
     before = sorted(p.relative_to(bundled.root) for p in bundled.root.rglob("*"))

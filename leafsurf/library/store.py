@@ -448,35 +448,40 @@ class Library(Mapping):
             raise TypeError(f"template: expected a LeafTemplate, got {type(template).__name__}")
         if name is not None and not _NAME_RE.match(name):
             raise ValueError(f"name: {name!r} must match {_NAME_RE.pattern}")
-        slug = species_slug(template.species)
         self.create()
         with self._lock():
-            self._remove_temporaries()
-            self._write_manifest()
-            d = self.root / slug
-            if not d.is_dir():
-                # built aside and renamed, so readers never see a species without its name
-                tmp = self.root / f".{slug}.pid{os.getpid()}.new"
-                if tmp.is_dir():                  # ours: a killed writer had our pid
-                    import shutil
+            return self._add_locked(template, name=name, overwrite=overwrite)
 
-                    shutil.rmtree(tmp)
-                tmp.mkdir()
-                with atomic_write(tmp / _SPECIES_FILE) as fh:
-                    json.dump({"species": template.species}, fh)
-                os.rename(tmp, d)
-            taken = set(self.names(template.species))
-            if name is None:
-                stem = os.path.splitext(os.path.basename(template.source or ""))[0]
-                base = _clean_name(stem) if stem else "leaf"
-                name, k = base, 1
-                while name in taken or (d / f"{name}.json").exists():
-                    k += 1
-                    name = f"{base}-{k}"
-            elif (d / f"{name}.json").exists() and not overwrite:
-                raise LeafsurfError(f"{d / (name + '.json')} exists; pass overwrite=True to "
-                                    "replace it")
-            template.save(d / f"{name}.json")
+    def _add_locked(self, template: LeafTemplate, *, name: str | None,
+                    overwrite: bool) -> str:
+        """:meth:`add`'s work, the library created and its lock held by the caller."""
+        slug = species_slug(template.species)
+        self._remove_temporaries()
+        self._write_manifest()
+        d = self.root / slug
+        if not d.is_dir():
+            # built aside and renamed, so readers never see a species without its name
+            tmp = self.root / f".{slug}.pid{os.getpid()}.new"
+            if tmp.is_dir():                  # ours: a killed writer had our pid
+                import shutil
+
+                shutil.rmtree(tmp)
+            tmp.mkdir()
+            with atomic_write(tmp / _SPECIES_FILE) as fh:
+                json.dump({"species": template.species}, fh)
+            os.rename(tmp, d)
+        taken = set(self.names(template.species))
+        if name is None:
+            stem = os.path.splitext(os.path.basename(template.source or ""))[0]
+            base = _clean_name(stem) if stem else "leaf"
+            name, k = base, 1
+            while name in taken or (d / f"{name}.json").exists():
+                k += 1
+                name = f"{base}-{k}"
+        elif (d / f"{name}.json").exists() and not overwrite:
+            raise LeafsurfError(f"{d / (name + '.json')} exists; pass overwrite=True to "
+                                "replace it")
+        template.save(d / f"{name}.json")
         return name
 
     def _remove_temporaries(self) -> list[str]:
@@ -1175,8 +1180,21 @@ def normal_options(options: dict) -> dict:
     return out
 
 
+def _fit_defaults() -> dict:
+    """:func:`leafsurf.fitting.fit.fit_leaf`'s keyword defaults: a scan key fills them in, so
+    an option given as its default (the CLI passes ``rule='denoised'``, ``frame='auto'``)
+    and an option left out make one key."""
+    import inspect
+
+    from ..fitting.fit import fit_leaf
+
+    return {k: p.default for k, p in inspect.signature(fit_leaf).parameters.items()
+            if p.default is not inspect.Parameter.empty}
+
+
 def scan_key(path: str | os.PathLike, options: Mapping) -> str | None:
-    """SHA-256 of a scan file's bytes and the fit options (normalized as a build's:
+    """SHA-256 of a scan file's bytes and the fit options (those not given filled in with
+    :data:`ADD_DEFAULTS` and ``fit_leaf``'s defaults, then normalized as a build's:
     :func:`normal_options`); None when the file cannot be read (the
     fit then says why). Stored as ``stats['scan_key']`` by :func:`add_scans`."""
     import hashlib
@@ -1189,7 +1207,8 @@ def scan_key(path: str | os.PathLike, options: Mapping) -> str | None:
     except (OSError, TypeError):
         return None
     try:
-        opts = normal_options({**ADD_DEFAULTS, "blade_only": True, **options})
+        opts = normal_options({**_fit_defaults(), **ADD_DEFAULTS, "blade_only": True,
+                               **options})
     except ValueError:
         return None                       # (a bad option: the fit says so)
     h.update(json.dumps(opts, sort_keys=True, default=str).encode())
@@ -1209,6 +1228,37 @@ def _stored_scan_keys(lib: Library, species: str) -> dict[str, str]:
         if isinstance(stats, dict) and isinstance(stats.get("scan_key"), str):
             out.setdefault(stats["scan_key"], name)
     return out
+
+
+def _searched_copy(lib: Library, species: str, path: str | os.PathLike) -> str | None:
+    """Where a library ``lib`` searches (the bundled one) already holds a template of
+    ``species`` from this very scan: a bundled sample scan (same file name and bytes as
+    :func:`leafsurf.data.sample_scans`' file) whose name is a searched template's source.
+    Those templates carry no scan key; storing the scan again would count it twice in the
+    species mean. Returns ``'<library>: <species>/<name>'`` or None."""
+    from ..data import sample_scans
+
+    p = Path(os.fspath(path))
+    sample = sample_scans().get(p.stem)
+    if sample is None or not p.is_file():
+        return None
+    try:
+        if p.resolve() != sample.resolve() and p.read_bytes() != sample.read_bytes():
+            return None
+    except OSError:
+        return None
+    for other in lib.also:
+        if species not in other:
+            continue
+        for name in other.names(species):
+            try:
+                source = other.load(species, name).source
+            except LeafsurfError:
+                continue
+            if source and os.path.basename(source) == p.name:
+                where = "the bundled library" if _is_bundled(other.root) else str(other.root)
+                return f"{where} as {other.species_named(species)}/{name}"
+    return None
 
 
 def _open_for_adding(lib: "Library | str | os.PathLike") -> Library:
@@ -1256,8 +1306,16 @@ def add_scans(lib: "Library | str | os.PathLike", paths: Iterable[str | os.PathL
     stored = _stored_scan_keys(lib, species) if lib.root.is_dir() else {}
     first: dict[str, int] = {}
     todo: list[int] = []
+    searched: dict[int, str] = {}
     for i, (p, k) in enumerate(zip(paths, keys)):
-        if k is not None and k in stored:
+        copy = _searched_copy(lib, species, p)
+        if copy is not None:
+            searched[i] = copy
+            warnings.warn(AlreadyStoredWarning(
+                f"{os.fspath(p)}: this scan is already in {copy} (read with your own): not "
+                "added again, so the species mean does not count it twice",
+                os.fspath(p), copy.rsplit("/", 1)[-1]), stacklevel=2)
+        elif k is not None and k in stored:
             warnings.warn(AlreadyStoredWarning(
                 f"{os.fspath(p)}: already in the library as {species}/{stored[k]} (the same "
                 "scan with the same options): not added again", os.fspath(p), stored[k]),
@@ -1272,12 +1330,28 @@ def add_scans(lib: "Library | str | os.PathLike", paths: Iterable[str | os.PathL
             todo.append(i)
     templates = templates_from_scans([paths[i] for i in todo], species, errors=errors,
                                      **options)
-    names: list[str | None] = [stored.get(k) for k in keys]
+    names: list[str | None] = [searched[i].rsplit("/", 1)[-1] if i in searched
+                               else stored.get(k) for i, k in enumerate(keys)]
     for i, t in zip(todo, templates):
-        if t is not None:
-            if keys[i] is not None:
-                t = replace(t, stats={**t.stats, "scan_key": keys[i]})
+        if t is None:
+            continue
+        if keys[i] is None:
             names[i] = lib.add(t)
+            continue
+        t = replace(t, stats={**t.stats, "scan_key": keys[i]})
+        lib.create()
+        with lib._lock():
+            # checked again under the lock: another writer may have stored the scan while
+            # this one fitted it
+            now = _stored_scan_keys(lib, species).get(keys[i])
+            if now is None:
+                names[i] = lib._add_locked(t, name=None, overwrite=False)
+        if now is not None:
+            names[i] = now
+            warnings.warn(AlreadyStoredWarning(
+                f"{os.fspath(paths[i])}: stored meanwhile by another writer as "
+                f"{species}/{now} (the same scan with the same options): not added again",
+                os.fspath(paths[i]), now), stacklevel=2)
     for i, k in enumerate(keys):                  # the second of a scan given twice
         if names[i] is None and k is not None and k in first and first[k] != i:
             names[i] = names[first[k]]
