@@ -542,3 +542,37 @@ def test_write_takes_the_units_the_placed_leaf_carries(tmp_path):
     with pytest.raises(OptionError, match="units and meters_per_unit: give one of them"):
         write(tmp_path / "x.usdc", leaf, units="mm", meters_per_unit=0.001)
     assert not (tmp_path / "x.glb").exists() and not (tmp_path / "x.usdc").exists()
+
+
+def test_leaves_in_different_units_are_converted_to_one(tmp_path):
+    """A 120 mm leaf and a 5 in leaf in one file: each keeps its size (the inch leaf is
+    converted to the first leaf's mm; the .glb in metres). They were written unscaled, the
+    mm leaf 118.8 m long in the .glb and metersPerUnit 1 in the USD."""
+    import leafsurf
+    from leafsurf.export import write
+
+    t = leafsurf.Library.bundled().templates("soybean")[0]
+    assert t.units == "mm"
+    a = t.instance(120.0)
+    b = t.instance(5.0, copy=True)
+    b.metadata["leafsurf"]["units"] = "in"
+    items = [SceneItem("a", a), SceneItem("b", b)]
+    write(tmp_path / "mixed.glb", items)
+    glb = trimesh.load(tmp_path / "mixed.glb")
+    ext = {name: g.extents for name, g in glb.geometry.items()}
+    assert len(ext) == 2
+    want = sorted([a.extents.max() * 1e-3, b.extents.max() * 0.0254])
+    np.testing.assert_allclose(sorted(e.max() for e in ext.values()), want, rtol=1e-5)
+    write(tmp_path / "mixed.usda", items)
+    stage = Usd.Stage.Open(str(tmp_path / "mixed.usda"))
+    assert UsdGeom.GetStageMetersPerUnit(stage) == pytest.approx(1e-3)
+    sizes = sorted(np.ptp(np.asarray(UsdGeom.Mesh(p).GetPointsAttr().Get()), axis=0).max()
+                   for p in stage.Traverse() if p.IsA(UsdGeom.Mesh))
+    np.testing.assert_allclose(sizes, sorted([a.extents.max(), b.extents.max() * 25.4]),
+                               rtol=1e-5)
+    assert b.metadata["leafsurf"]["units"] == "in"          # the caller's mesh untouched
+    # a mesh without units among meshes with units: its size is unknown, refused
+    bare = trimesh.Trimesh(a.vertices.copy(), a.faces.copy(), process=False)
+    with pytest.raises(LeafsurfError, match=r"different units \(mm, none\)"):
+        write(tmp_path / "bare.glb", [a, bare])
+    write(tmp_path / "bare.glb", [a, bare], units="mm")      # units given: as they are

@@ -312,7 +312,10 @@ def write(path: str | os.PathLike, items: Items, *, units: str | None = None,
         the units PLY, OBJ and STL are written in (or converted from, with
         ``output_units``); PlantGL's ``.geom`` has no units and ignores it. Default: the
         units the meshes carry (``mesh.metadata['leafsurf']['units']``, which
-        :meth:`leafsurf.Template.instance` sets), when they all say the same.
+        :meth:`leafsurf.Template.instance` sets). Meshes in different units (a leaf in mm
+        and one in inches) are converted to the first one's units, so that every leaf keeps
+        its size; meshes that carry units mixed with meshes that carry none are refused
+        (their size is unknown): give ``units`` to take every coordinate as it is.
     **kwargs
         The writer's own options (e.g. ``precision`` for ``.geom``, ``output_units`` for the
         mesh formats, ``up_axis`` for USD); an option the writer does not have is refused
@@ -328,6 +331,8 @@ def write(path: str | os.PathLike, items: Items, *, units: str | None = None,
     OptionError
         An option the format's writer does not take, or ``units`` and USD's
         ``meters_per_unit`` both given.
+    LeafsurfError
+        Without ``units``: some meshes carry units and others none.
     """
     import inspect
 
@@ -347,7 +352,8 @@ def write(path: str | os.PathLike, items: Items, *, units: str | None = None,
             raise OptionError("units and meters_per_unit: give one of them (both say the "
                               "size of the items' unit)")
     else:
-        units = items_units(items) if units is None else units
+        if units is None:
+            items, units = _in_common_units(items)
         if units is not None and "meters_per_unit" in options:
             kwargs["meters_per_unit"] = units
         elif units is not None and "units" in options:
@@ -369,3 +375,38 @@ def items_units(items: Items) -> str | None:
               for it in ([items] if isinstance(items, (trimesh.Trimesh, SceneItem)) else items)]
     found = {leaf_info(m, "units") for m in meshes}
     return found.pop() if len(found) == 1 else None
+
+
+def _in_common_units(items: Items) -> tuple[Items, str | None]:
+    """``items`` with every mesh in one unit, and that unit: as given when the meshes carry
+    the same units (or none), else each mesh scaled to the first mesh's units (a copy, its
+    metadata saying the new units). Raises :class:`LeafsurfError` naming the units found
+    when some meshes carry units and others none."""
+    import dataclasses
+
+    from ..units import meters_per_unit, unit_key
+
+    single = isinstance(items, (trimesh.Trimesh, SceneItem))
+    seq = [items] if single else list(items)
+    meshes = [it.mesh if isinstance(it, SceneItem) else it for it in seq]
+    declared = [leaf_info(m, "units") for m in meshes]
+    keys = [unit_key(u) if isinstance(u, str) else None for u in declared]
+    if len(set(keys)) <= 1:
+        return items, declared[0] if declared else None
+    if None in keys:
+        found = ", ".join(sorted({k or "none" for k in keys}))
+        raise LeafsurfError(f"items: the meshes carry different units ({found}) and some "
+                            f"carry none, so their sizes cannot be matched; give units= to "
+                            f"write every coordinate as it is")
+    target = declared[0]
+    mpu = meters_per_unit(target, strict=True)
+    out = []
+    for it, m, u in zip(seq, meshes, declared):
+        factor = meters_per_unit(u, strict=True) / mpu
+        if factor != 1.0:
+            m = m.copy()
+            m.apply_scale(factor)
+            m.metadata["leafsurf"] = {**m.metadata["leafsurf"], "units": target}
+            it = dataclasses.replace(it, mesh=m) if isinstance(it, SceneItem) else m
+        out.append(it)
+    return (out[0] if single else out), target
