@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import trimesh
@@ -440,3 +442,46 @@ def test_bending_factor_limit_counts_the_arch_of_a_plane_frame_template(template
     for f in (1.05 * limit, 100.0, -100.0):
         with pytest.raises(ValueError, match="bending: a factor of .* more than a full turn"):
             instance(t, 1.0, bending=f)
+
+
+def _flat_strip(left: float, right: float, ns: int = 21, nt: int = 41):
+    """A flat rectangular LIN template, unit length, from t = -right to t = left."""
+    from leafsurf.library.template import LeafTemplate, _width_profile
+
+    s, t = np.linspace(0, 1, ns), np.linspace(-right, left, nt)
+    S, T = np.meshgrid(s, t, indexing="ij")
+    tri = [[i * nt + j, (i + 1) * nt + j, (i + 1) * nt + j + 1] for i in range(ns - 1)
+           for j in range(nt - 1)]
+    tri += [[i * nt + j, (i + 1) * nt + j + 1, i * nt + j + 1] for i in range(ns - 1)
+            for j in range(nt - 1)]
+    outline = np.array([[0, -right], [1, -right], [1, left], [0, left]], float)
+    bs = np.linspace(0, 1, 21)
+    return LeafTemplate(species="strip", method="lin",
+                        vertices=np.column_stack([S.ravel(), T.ravel(), 0 * S.ravel()]),
+                        triangles=np.array(tri), gradients=None, bend_s=bs,
+                        midrib=np.column_stack([bs, 0 * bs, 0 * bs]), twist=0 * bs,
+                        outline=outline, width_profile=_width_profile(outline),
+                        area=left + right, length=1.0, width=left + right, units="mm")
+
+
+@pytest.mark.parametrize("left, right", [(0.15, 0.05), (0.1, 0.1)])
+def test_curl_rolls_each_margin_of_the_widest_section_by_the_angle(left, right):
+    """Curl rolls both margins by its angle, also when the widest section is off-centre
+    (one curvature 2 curl / width rolled the margins of a 0.15 / 0.05 strip by 90 / 30
+    degrees for curl 60); a symmetric strip is on one arc of curvature 2 curl / width."""
+    t = _flat_strip(left, right)
+    curl = math.radians(60.0)
+    m = instance(t, 1.0, curl=60.0)
+    uv, v = m.visual.uv, m.vertices
+    for side, half in ((1, left), (-1, right)):
+        k = np.isclose(uv[:, 0], 0.5) & np.isclose(t.vertices[:, 1], side * half)
+        assert k.sum() == 1
+        kc = curl / half                          # the margin, rolled by the angle asked
+        want = [side * math.sin(curl) / kc, (1 - math.cos(curl)) / kc]
+        np.testing.assert_allclose(v[k][0, 1:], want, atol=1e-4 * half)
+    if left == right:
+        kc = 2 * curl / (left + right)
+        tt = t.vertices[:, 1]
+        np.testing.assert_allclose(v[:, 1], np.sin(kc * tt) / kc, atol=2e-5)
+        np.testing.assert_allclose(v[:, 2], (1 - np.cos(kc * tt)) / kc, atol=2e-5)
+    assert m.area == pytest.approx(left + right, rel=1e-3)

@@ -434,8 +434,9 @@ def _place(spine: _Spine, sigma: np.ndarray, b: np.ndarray) -> np.ndarray:
     return m + np.einsum("nij,nj->ni", r, b)
 
 
-def _curl(t: np.ndarray, dh: np.ndarray, kc: float) -> np.ndarray:
-    """Section offsets (n, 3) = (0, y, z) of (t, h - h0) with t on an arc of curvature kc."""
+def _curl(t: np.ndarray, dh: np.ndarray, kc) -> np.ndarray:
+    """Section offsets (n, 3) = (0, y, z) of (t, h - h0) with t on an arc of curvature kc
+    (a float or one per point)."""
     a = kc * t
     y_arc = t * np.sinc(a / np.pi)
     z_arc = t * (a / 2) * np.sinc(a / (2 * np.pi)) ** 2
@@ -507,8 +508,11 @@ def _deform(template, pts: np.ndarray, *, width_scale: float, bend: float, profi
     omega += (twist * ((mid_sp >= 0) & (mid_sp <= 1)))[:, None] * u     # about the midrib
     dfm = ref if same else _build_spine(s_sp, omega, i0, r0, g_def, ref.mid[i0])
     dh_v = h_v - np.interp(s_v, s_sp, a_sp)
-    width = max(template.aspect * width_scale, 1e-12)
-    kc = 2.0 * curl / width
+    # curl: each side on an arc of its own curvature, curl over that side's half width at
+    # the widest section (so both margins there roll by the angle asked; one curvature,
+    # 2 curl / width, for a symmetric blade)
+    half_l, half_r = (width_scale * h for h in _widest_half_widths(template))
+    kc_l, kc_r = curl / half_l, curl / half_r
 
     # material grid: relief heights (filled outside the outline by the nearest value)
     gs, is0 = _with_node(s_v.min(), s_v.max(), _GRID_S)
@@ -526,18 +530,20 @@ def _deform(template, pts: np.ndarray, *, width_scale: float, bend: float, profi
     # 1. every section keeps its length under curl: the offset h - h0 along the arc's normal
     #    shortens the arc by (1 - kc (h - h0)), so t -> tc = integral of dt / (1 - kc (h - h0))
     #    from the midrib (exact in the section plane)
+    KC = np.where(T >= 0, kc_l, kc_r)
     if curl != 0:
-        lam = 1.0 - kc * DH
+        lam = 1.0 - KC * DH
         if np.any(lam[ok] <= 0):
             raise FoldError(f"curl: the curled sections fold (curvature radius "
-                            f"{abs(1 / kc):.3g} below the relief {np.abs(DH[ok]).max():.3g}, "
+                            f"{1 / max(abs(kc_l), abs(kc_r)):.3g} below the relief "
+                            f"{np.abs(DH[ok]).max():.3g}, "
                             f"units of the blade length); curl it less")
         lam = np.maximum(lam, 0.05)
         mid_l = (lam[:, 1:] + lam[:, :-1]) / 2
         TC = _cumulative_from(np.diff(T, axis=1) / mid_l, jt0, axis=1)
     else:
         TC = T
-    B = _curl(TC.ravel(), DH.ravel(), kc)
+    B = _curl(TC.ravel(), DH.ravel(), KC.ravel())
     # 2. the blade area: along the spine the map stretches by lam = |g + omega x b| (g the
     #    midrib's body-frame tangent, b the section offset) where the reference stretches by
     #    lam_ref; each section is scaled about the midrib by c(s) so that its area, to first
@@ -578,8 +584,31 @@ def _deform(template, pts: np.ndarray, *, width_scale: float, bend: float, profi
     c = best_c
     # the vertices
     tc_v = t_v + (_grid_interp(gs, gt, TC - T, s_v, t_v) if curl != 0 else 0.0)
-    b_v = _curl(tc_v, dh_v, kc) * np.interp(s_v, gs, c)[:, None]
-    return _place(dfm, s_v, b_v), kc * tc_v
+    kc_v = np.where(t_v >= 0, kc_l, kc_r)
+    b_v = _curl(tc_v, dh_v, kc_v) * np.interp(s_v, gs, c)[:, None]
+    return _place(dfm, s_v, b_v), kc_v * tc_v
+
+
+def _widest_half_widths(template) -> tuple[float, float]:
+    """Half widths (left t >= 0, right t < 0; units of the blade length) of the template's
+    widest section (the maximum of its width profile); a side the section misses counts
+    half the width."""
+    import shapely
+
+    wp = np.asarray(template.width_profile, float)
+    s0 = float(wp[np.argmax(wp[:, 1]), 0])
+    outline = np.asarray(template.outline, float)
+    poly = shapely.Polygon(outline)
+    if not poly.is_valid:
+        poly = shapely.make_valid(poly)
+    lo, hi = outline[:, 1].min() - 1.0, outline[:, 1].max() + 1.0
+    cut = poly.intersection(shapely.LineString([(s0, lo), (s0, hi)]))
+    half = max(float(template.aspect), 1e-12) / 2
+    if cut.is_empty:
+        return half, half
+    t = shapely.get_coordinates(cut)[:, 1]
+    left, right = float(t.max()), float(-t.min())
+    return (left if left > 1e-9 else half), (right if right > 1e-9 else half)
 
 
 def _align_x(g: np.ndarray) -> np.ndarray:
@@ -681,8 +710,10 @@ def instance(template, length: float = 1.0, *, width: float | None = None,
     curl : float
         Roll of the blade across the midrib, degrees: the angle by which the margins of the
         widest section roll up (toward +z), at most a half turn (:data:`MAX_CURL`, 180)
-        either way; every section lies on an arc of curvature ``2 curl / width``,
-        isometric in t.
+        either way, both margins by the same angle when the widest section is off-centre:
+        each side (t >= 0, t < 0) of every section lies on an arc of curvature ``curl /``
+        (that side's half width at the widest section), ``2 curl / width`` for a symmetric
+        blade, isometric in t.
     resolution : int, optional
         CUB: each triangle split into ``resolution**2`` (default 4) and the cubic evaluated
         there. LIN: its own facets unless given (then split the same way). Strong bends of
