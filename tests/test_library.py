@@ -445,6 +445,65 @@ def test_concurrent_adds_of_one_scan_store_it_once(tmp_path):
     assert any("stored meanwhile by another writer" in err for _, err in outs)
 
 
+def test_a_file_where_the_species_folder_would_be_is_refused_before_the_fit(tmp_path,
+                                                                            full_library):
+    """A file named as the species' folder: refused naming it before any scan is read (the
+    scan here is missing), no leftover temporaries; ``library list`` names it."""
+    from leafsurf.cli import main
+
+    lib = Library(tmp_path / "lib")
+    lib.add(full_library.load("soybean", "soybean_ando_1"))
+    (lib.root / "tomato").write_text("hello")
+    before = sorted(p.name for p in lib.root.iterdir())
+    with pytest.raises(LeafsurfError, match=r"lib/tomato: a file where the folder of species "
+                       "'Tomato' would be"):
+        add_scans(lib, [tmp_path / "missing.xyz"], "Tomato")
+    with pytest.raises(LeafsurfError, match="a file where the folder"):
+        lib.add(replace(full_library.load("soybean", "soybean_ando_1"), species="tomato"))
+    assert sorted(p.name for p in lib.root.iterdir()) == before
+    errors: list = []
+    assert [r["name"] for r in library_rows(lib, errors=errors)] == ["soybean_ando_1"]
+    assert len(errors) == 1 and "lib/tomato: a file where the folder of species" in errors[0]
+    assert main(["library", "list", "--library", str(lib.root)]) == 1
+
+
+def test_a_library_inside_another_is_refused(tmp_path, full_library):
+    from leafsurf.library.store import bundled_library_path
+
+    outer = Library(tmp_path / "outer")
+    outer.add(full_library.load("soybean", "soybean_ando_1"))
+    t = full_library.load("sugar beet", "sugarbeet_ando_1")
+    for inner in (outer.root / "tomato", outer.root / "soybean" / "deeper",
+                  bundled_library_path() / "mine"):
+        with pytest.raises(LeafsurfError, match="inside the leaf library .*a library cannot "
+                           "be made inside another"):
+            add_scans(inner, [tmp_path / "missing.xyz"], "soy")
+        with pytest.raises(LeafsurfError, match="inside the leaf library"):
+            Library(inner, create="on_write").add(t)
+        assert not inner.exists()
+    assert outer.species() == ["soybean"] and not outer.problems()
+
+
+def test_a_slug_named_folder_without_species_file_is_not_a_species(tmp_path, full_library):
+    """(a folder of fit files named 'fits' was listed as a species and its files read as
+    templates, though a library needs a species folder with a _species.json)"""
+    lib = Library(tmp_path / "lib")
+    lib.add(full_library.load("soybean", "soybean_ando_1"))
+    (lib.root / "fits").mkdir()
+    (lib.root / "fits" / "a.json").write_text("{}")
+    assert lib.species() == ["soybean"] and "fits" not in lib and len(lib) == 1
+    errors: list = []
+    assert len(library_rows(lib, errors=errors)) == 1
+    assert errors == [f"{lib.root / 'fits'}: not a species folder, ignored (it has no "
+                      "_species.json: leafsurf makes one in every species folder it writes)"]
+    with pytest.raises(LeafsurfError, match="fits: a folder without _species.json"):
+        add_scans(lib, [tmp_path / "missing.xyz"], "fits")
+    bare = tmp_path / "bare"
+    (bare / "fits").mkdir(parents=True)
+    with pytest.raises(LeafsurfError, match="not a leaf library"):
+        Library(bare, create=False)
+
+
 def test_bundled_library_refuses_writes(monkeypatch):
     bundled = Library.bundled()
     before = sorted(p.relative_to(bundled.root) for p in bundled.root.rglob("*"))

@@ -542,7 +542,7 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
     if needs_dask:
         _import_distributed()          # before anything is created
     lib = library if isinstance(library, Library) else Library(library, create="on_write")
-    lib.check_writable()
+    lib.check_writable(species)
     species = lib.species_named(species)      # ('Tomato' into a library's 'tomato': that)
     mpath = lib.root / MANIFEST
     previous = {e["key"]: e for e in _read_manifest(mpath).get("leaves", [])}

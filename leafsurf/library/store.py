@@ -117,13 +117,29 @@ def user_library_path() -> Path:
 
 
 def _is_species_dir(d: Path) -> bool:
-    """A species folder: a directory named by a species slug (not starting with . or _)."""
-    if not d.is_dir() or d.name.startswith((".", "_")):
+    """A species folder: a directory named by a species slug (not starting with . or _)
+    holding ``_species.json`` (as :meth:`Library._check_is_library` requires)."""
+    if not d.is_dir() or d.name.startswith((".", "_")) or not (d / _SPECIES_FILE).is_file():
         return False
     try:
         return species_slug(d.name) == d.name
     except ValueError:
         return False
+
+
+def _enclosing_library(root: Path) -> Path | None:
+    """The leaf library (a directory with ``library.json``, a species folder's parent, or
+    the bundled library) that ``root`` lies inside, if any."""
+    try:
+        here = root.expanduser().resolve()
+    except (OSError, RuntimeError):
+        here = root.absolute()
+    for anc in here.parents:
+        if (anc / _MANIFEST).is_file() or _is_bundled(anc):
+            return anc
+        if (anc / _SPECIES_FILE).is_file():
+            return anc.parent
+    return None
 
 
 def _is_bundled(root: Path) -> bool:
@@ -244,18 +260,42 @@ class Library(Mapping):
                             f"folder with a {_SPECIES_FILE}; a new library needs a missing or "
                             "empty directory)")
 
-    def check_writable(self) -> None:
+    def check_writable(self, species: str | None = None) -> None:
         """Raise :class:`LeafsurfError` saying why, if :meth:`add` could not write here:
-        a read-only library (the bundled one), or a directory that cannot be created or
-        written (tried with a temporary file). Nothing is left behind."""
+        a read-only library (the bundled one), a directory inside another library (or the
+        bundled one), or one that cannot be created or written (tried with a temporary
+        file); with ``species``, also a file or a foreign folder where its species folder
+        would be. Nothing is left behind."""
         if self.read_only:
             raise LeafsurfError(f"{self.root}: the bundled leaf library is read-only (never "
                                 "written); add to your own library: --library DIR, or "
                                 f"${LIBRARY_ENV}" if _is_bundled(self.root) else
                                 f"{self.root}: this leaf library is opened read-only")
+        outer = _enclosing_library(self.root)
+        if outer is not None:
+            raise LeafsurfError(f"{self.root}: inside the leaf library {outer}"
+                                f"{' (the bundled one)' if _is_bundled(outer) else ''}; a "
+                                "library cannot be made inside another (its folders would "
+                                "be read as the outer one's species): give a directory "
+                                "outside it")
         why = _why_not_writable(self.root)
         if why:
             raise LeafsurfError(f"cannot write the leaf library {self.root}: {why}")
+        if species is not None:
+            self._check_species_place(species)
+
+    def _check_species_place(self, species: str) -> None:
+        """:class:`LeafsurfError` if the folder of ``species`` cannot be made or used: a file
+        (or a dangling link) of its name, or a folder of its name that is not a species
+        folder (no ``_species.json``)."""
+        d = self.root / species_slug(species)
+        if d.is_symlink() and not d.exists() or d.exists() and not d.is_dir():
+            raise LeafsurfError(f"{d}: a file where the folder of species {species!r} would "
+                                "be; move it away, or add under another species name")
+        if d.is_dir() and not (d / _SPECIES_FILE).is_file():
+            raise LeafsurfError(f"{d}: a folder without {_SPECIES_FILE} where the folder of "
+                                f"species {species!r} would be (not a species folder); move "
+                                "it away, or add under another species name")
 
     def create(self) -> None:
         """Create the library's directory and ``library.json`` if missing
@@ -312,17 +352,33 @@ class Library(Mapping):
     def problems(self) -> list[str]:
         """What in the libraries' directories is left out, one message each naming the
         folder: subfolders whose name is not a species slug (``Bean``: the species folder
-        of 'Bean' is ``bean``)."""
+        of 'Bean' is ``bean``) or that have no ``_species.json``, and files named as a
+        species folder would be."""
         out = []
         for root in self._roots():
             for d in sorted(root.iterdir()):
-                if d.is_dir() and not d.name.startswith((".", "_")) and not _is_species_dir(d):
-                    try:
-                        hint = f"the folder of species {d.name!r} would be {species_slug(d.name)!r}"
-                    except ValueError:
-                        hint = "it has no letters or digits"
-                    out.append(f"{d}: not a species folder, ignored (a species folder is named "
-                               f"by its slug: lower case a-z, 0-9 and '-'; {hint})")
+                if d.name.startswith((".", "_")) or _is_species_dir(d):
+                    continue
+                try:
+                    slug_named = species_slug(d.name) == d.name
+                except ValueError:
+                    slug_named = False
+                if not d.is_dir():
+                    if slug_named:
+                        out.append(f"{d}: a file where the folder of species {d.name!r} "
+                                   "would be, ignored (a species folder is a directory)")
+                    continue
+                if slug_named:
+                    out.append(f"{d}: not a species folder, ignored (it has no "
+                               f"{_SPECIES_FILE}: leafsurf makes one in every species folder "
+                               "it writes)")
+                    continue
+                try:
+                    hint = f"the folder of species {d.name!r} would be {species_slug(d.name)!r}"
+                except ValueError:
+                    hint = "it has no letters or digits"
+                out.append(f"{d}: not a species folder, ignored (a species folder is named "
+                           f"by its slug: lower case a-z, 0-9 and '-'; {hint})")
         return out
 
     def templates(self, species: str) -> list[LeafTemplate]:
@@ -345,7 +401,7 @@ class Library(Mapping):
     def _dirs_of(self, species: str) -> list[Path]:
         """The species' directories, in search order (:class:`NotFoundError` if none)."""
         slug = species_slug(species)
-        dirs = [r / slug for r in self._roots() if (r / slug).is_dir()]
+        dirs = [r / slug for r in self._roots() if _is_species_dir(r / slug)]
         if not dirs:
             known = ", ".join(repr(s) for s in self.species()) or "none"
             raise NotFoundError(f"no species {species!r} in the library {self._where()} "
@@ -403,7 +459,7 @@ class Library(Mapping):
             slug = species_slug(str(species))
         except ValueError:
             return False
-        return any((r / slug).is_dir() for r in self._roots())
+        return any(_is_species_dir(r / slug) for r in self._roots())
 
     @property
     def n_templates(self) -> int:
@@ -456,6 +512,7 @@ class Library(Mapping):
                     overwrite: bool) -> str:
         """:meth:`add`'s work, the library created and its lock held by the caller."""
         slug = species_slug(template.species)
+        self._check_species_place(template.species)
         self._remove_temporaries()
         self._write_manifest()
         d = self.root / slug
@@ -1261,12 +1318,12 @@ def _searched_copy(lib: Library, species: str, path: str | os.PathLike) -> str |
     return None
 
 
-def _open_for_adding(lib: "Library | str | os.PathLike") -> Library:
-    """``lib`` as a Library that can be written (checked now; a missing one is created only
-    by the first :meth:`Library.add`)."""
+def _open_for_adding(lib: "Library | str | os.PathLike", species: str | None = None) -> Library:
+    """``lib`` as a Library that can be written, also for ``species`` (checked now; a
+    missing one is created only by the first :meth:`Library.add`)."""
     if not isinstance(lib, Library):
         lib = Library(Path(lib), create="on_write")
-    lib.check_writable()
+    lib.check_writable(species)
     return lib
 
 
@@ -1299,7 +1356,7 @@ def add_scans(lib: "Library | str | os.PathLike", paths: Iterable[str | os.PathL
 
     check_choice(errors, "errors", ("raise", "skip"))
     species_slug(species)
-    lib = _open_for_adding(lib)
+    lib = _open_for_adding(lib, species)
     species = lib.species_named(species)      # ('Soybean' into a library's 'soybean': that)
     paths = list(paths)
     keys = [scan_key(p, options) for p in paths]
