@@ -297,7 +297,13 @@ def test_library_add_uses_the_user_library_and_reports_each_failure(tmp_path):
     env = {"LEAFSURF_LIBRARY": str(user)}
     (tmp_path / "small.xyz").write_text("1 2 3\n4 5 6\n7 8 1\n2 2 2\n")
     before = sorted(p.name for p in (BUNDLED / "soybean").iterdir())
-    res = _run("library", "add", "sample:soybean_ando_1", "missing.xyz", "small.xyz",
+    # a leaf of the bundled scan's name (not its bytes: the bundled scan itself is not
+    # stored again beside its bundled template)
+    from leafsurf.data import sample_scan
+
+    lines = sample_scan("soybean_ando_1").read_text().splitlines(keepends=True)
+    (tmp_path / "soybean_ando_1.xyz").write_text("".join(lines[:-1]))
+    res = _run("library", "add", "soybean_ando_1.xyz", "missing.xyz", "small.xyz",
                "--species", "soybean", "--method", "lin", "--accuracy", "5%", cwd=tmp_path,
                env=env)
     _one_error(res, "missing.xyz: no such file", "small.xyz", "1 of 3 scans added")
