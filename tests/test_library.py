@@ -504,6 +504,28 @@ def test_a_slug_named_folder_without_species_file_is_not_a_species(tmp_path, ful
         Library(bare, create=False)
 
 
+def test_a_scan_without_units_is_refused_into_a_species_with_units(tmp_path, full_library):
+    """(it was stored, and then every mean of the species failed: show, guide, place)"""
+    from leafsurf import SkippedScanWarning
+
+    t = full_library.load("soybean", "soybean_ando_1")
+    lib = Library(tmp_path / "lib")
+    lib.add(replace(t, units="mm"))
+    scan = f"{SCAN_DIR}/soybean_ando_4.xyz"
+    with pytest.raises(LeafsurfError, match=r"soybean_ando_4.xyz: fitted without units, but "
+                       r"the templates of species 'soybean' are in mm"):
+        add_scans(lib, [scan], "soybean", method="lin", accuracy="5%")
+    with pytest.warns(SkippedScanWarning, match="fitted without units"):
+        _, names = add_scans(lib, [scan], "soybean", method="lin", accuracy="5%",
+                             errors="skip")
+    assert names == [None] and lib.names("soybean") == ["soybean_ando_1"]
+    # a species already mixed (files written by hand): the mean names the unitless files
+    lib.add(t, name="bare")
+    with pytest.raises(LeafsurfError, match=r"templates without units \(\S*lib/soybean/"
+                       r"bare.json\) cannot be averaged with its templates in mm"):
+        lib.mean("soybean")
+
+
 def test_bundled_library_refuses_writes(monkeypatch):
     bundled = Library.bundled()
     before = sorted(p.relative_to(bundled.root) for p in bundled.root.rglob("*"))

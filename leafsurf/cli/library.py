@@ -89,6 +89,7 @@ def _cmd_library_show(args) -> int:
     if getattr(args, "by_rank", False):
         return _show_by_rank(lib, args)
     templates = lib.templates(args.species)        # (a species without any: said before)
+    lib.check_units(args.species)
     mean = plot_mean(templates, args.species, _out_path(args.output))
     print(f"{args.species}: mean of {len(mean.sources)} templates, length {mean.length:.4g} "
           f"{mean.template.units or ''} -> {args.output}")

@@ -249,6 +249,7 @@ def digitising_guide(library: "Library | Sequence[LeafTemplate]", species: str, 
     """
     if isinstance(library, Library):
         templates = library.templates(species)
+        library.check_units(species)
     else:
         from .store import species_slug
 

@@ -553,9 +553,39 @@ class Library(Mapping):
                 json.dump({"format": LIBRARY_FORMAT, "version": LIBRARY_VERSION}, fh)
 
     # ------------------------------------------------------------------ means
+    def species_units(self, species: str) -> dict[str | None, list[Path]]:
+        """unit (:func:`leafsurf.units.unit_key`, None for none) -> the files of the
+        species' templates in it (unreadable files left out)."""
+        from ..units import unit_key
+
+        out: dict[str | None, list[Path]] = {}
+        if species not in self:
+            return out
+        for name in self.names(species):
+            try:
+                t = self.load(species, name)
+            except LeafsurfError:
+                continue
+            out.setdefault(unit_key(t.units), []).append(self.path(species, name))
+        return out
+
+    def check_units(self, species: str) -> None:
+        """:class:`LeafsurfError` naming the template files when a species mixes templates
+        without units with templates in units (their mean cannot be made)."""
+        units = self.species_units(species)
+        if None in units and len(units) > 1:
+            bare = [str(p) for p in units[None]]
+            have = ", ".join(sorted(k for k in units if k is not None))
+            raise LeafsurfError(
+                f"species {species!r}: templates without units ({', '.join(bare[:5])}"
+                f"{', ...' if len(bare) > 5 else ''}) cannot be averaged with its templates in "
+                f"{have}: their blade lengths are not comparable (refit them with --units, or "
+                "move them to a species of their own)")
+
     def mean(self, species: str, *, rank: int | None = None, **options) -> LeafTemplate:
         """The species mean template (:func:`species_mean`; the spread is in its ``stats``);
         with ``rank``, the mean leaf of that rank on the plant (:func:`rank_mean`)."""
+        self.check_units(species)
         if rank is not None:
             return rank_mean(self.templates(species), rank, **options).template
         return species_mean(self.templates(species), **options).template
@@ -1318,6 +1348,41 @@ def _searched_copy(lib: Library, species: str, path: str | os.PathLike) -> str |
     return None
 
 
+def _check_species_units(lib: Library, species: str, paths: list, templates: list, *,
+                         errors: str) -> list:
+    """Templates with units going into a species whose templates have none, or the other
+    way round, are refused (the species mean could not be made any more): raise, or (with
+    ``errors='skip'``) None in their place and a :class:`SkippedScanWarning`."""
+    from ..units import unit_key
+
+    have = set(lib.species_units(species)) if species in lib else set()
+    have |= {unit_key(t.units) for t in templates if t is not None}
+    if not (None in have and len(have) > 1):
+        return templates
+    stored = set(lib.species_units(species)) if species in lib else set()
+    # what the species is in: its stored templates' units, else the first new template's
+    ref = stored or {unit_key(next(t for t in templates if t is not None).units)}
+    unitless = ref == {None}
+    out = []
+    for p, t in zip(paths, templates):
+        if t is not None and (unit_key(t.units) is None) != unitless:
+            if unitless:
+                why = (f"{os.fspath(p)}: fitted in {t.units}, but the templates of species "
+                       f"{species!r} have no units")
+            else:
+                why = (f"{os.fspath(p)}: fitted without units, but the templates of species "
+                       f"{species!r} are in {', '.join(sorted(k for k in ref if k))}")
+            exc = LeafsurfError(why + ": their blade lengths could not be averaged (give "
+                                "the scan's unit with --units, units= in Python, or use "
+                                "another species)")
+            if errors == "raise":
+                raise exc
+            warnings.warn(SkippedScanWarning(str(exc), os.fspath(p), exc), stacklevel=3)
+            t = None
+        out.append(t)
+    return out
+
+
 def _open_for_adding(lib: "Library | str | os.PathLike", species: str | None = None) -> Library:
     """``lib`` as a Library that can be written, also for ``species`` (checked now; a
     missing one is created only by the first :meth:`Library.add`)."""
@@ -1387,6 +1452,8 @@ def add_scans(lib: "Library | str | os.PathLike", paths: Iterable[str | os.PathL
             todo.append(i)
     templates = templates_from_scans([paths[i] for i in todo], species, errors=errors,
                                      **options)
+    templates = _check_species_units(lib, species, [paths[i] for i in todo], templates,
+                                     errors=errors)
     names: list[str | None] = [searched[i].rsplit("/", 1)[-1] if i in searched
                                else stored.get(k) for i, k in enumerate(keys)]
     for i, t in zip(todo, templates):
