@@ -526,6 +526,25 @@ def test_a_scan_without_units_is_refused_into_a_species_with_units(tmp_path, ful
         lib.mean("soybean")
 
 
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d.update(relief=5), "'relief' must be an object"),
+    (lambda d: d.update(bending=None), "'bending' must be an object"),
+    (lambda d: d["bending"].update(midrib=[[0.0, 0.0, 0.0]] * len(d["bending"]["s"])),
+     "bending.midrib: samples 0 and 1 coincide"),
+    (lambda d: d["bending"].update(s=d["bending"]["s"][::-1]),
+     "bending.s: the midrib's arc lengths must increase"),
+])
+def test_a_corrupt_template_is_a_format_error_naming_its_file(tmp_path, change, message):
+    """(a relief or bending that is not an object raised a bare TypeError; a midrib of
+    zeros 'SVD did not converge' when placed, without the file)"""
+    d = Library.bundled().load("soybean", "soybean_ando_1").to_dict()
+    change(d)
+    path = tmp_path / "leaf.json"
+    path.write_text(json.dumps(d))
+    with pytest.raises(FormatError, match=f"{path}: malformed template: .*{message}"):
+        load_template(path)
+
+
 def test_bundled_library_refuses_writes(monkeypatch):
     bundled = Library.bundled()
     before = sorted(p.relative_to(bundled.root) for p in bundled.root.rglob("*"))

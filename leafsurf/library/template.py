@@ -361,10 +361,14 @@ class LeafTemplate:
             fields=("species", "method", "relief", "bending", "outline", "width_profile",
                     "area", "length", "width", "petiole_length", "units", "source", "accuracy",
                     "rule", "frame", "license", "attribution", "stats"))
+        for part in ("relief", "bending"):
+            if not isinstance(d.get(part), dict):
+                raise FormatError(f"{where}malformed template: {part!r} must be an object "
+                                  f"(JSON {{...}}), got {json.dumps(d.get(part))[:40]}")
         missing = [f"relief.{k}" for k in ("vertices", "triangles", "gradients")
-                   if k not in d.get("relief", {})]
+                   if k not in d["relief"]]
         missing += [f"bending.{k}" for k in ("s", "midrib", "twist")
-                    if k not in d.get("bending", {})]
+                    if k not in d["bending"]]
         if missing:
             raise FormatError(f"{where}missing field(s) {', '.join(missing)}")
         try:
@@ -444,6 +448,13 @@ def _template_problem(t: LeafTemplate) -> str | None:
     if not (len(t.bend_s) == len(t.midrib) == len(t.twist)) or len(t.bend_s) < 2:
         return (f"bending: s, midrib and twist have {len(t.bend_s)}, {len(t.midrib)}, "
                 f"{len(t.twist)} rows (need the same number, at least 2)")
+    if np.any(np.diff(t.bend_s) <= 0):
+        return "bending.s: the midrib's arc lengths must increase"
+    seg = np.linalg.norm(np.diff(t.midrib, axis=0), axis=1)
+    if np.any(seg <= 1e-12 * max(float(seg.max()), 1.0)):
+        k = int(np.argmax(seg <= 1e-12 * max(float(seg.max()), 1.0)))
+        return (f"bending.midrib: samples {k} and {k + 1} coincide (a midrib needs distinct "
+                "points: its direction is undefined)")
     if len(t.outline) < 3:
         return f"outline: {len(t.outline)} points (need at least 3)"
     return None
