@@ -545,6 +545,22 @@ def test_a_corrupt_template_is_a_format_error_naming_its_file(tmp_path, change, 
         load_template(path)
 
 
+def test_a_directory_or_dangling_link_named_json_is_not_a_template(tmp_path, full_library):
+    """(a folder 'dir.json' or a link to nothing in a species folder was listed as a template
+    and then 'not found', and list stopped listing the good ones)"""
+    lib = Library(tmp_path / "lib")
+    lib.add(full_library.load("soybean", "soybean_ando_1"))
+    (lib.root / "soybean" / "dir.json").mkdir()
+    (lib.root / "soybean" / "ghost.json").symlink_to(tmp_path / "nowhere.json")
+    assert lib.names("soybean") == ["soybean_ando_1"] and len(lib["soybean"]) == 1
+    errors: list = []
+    assert [r["name"] for r in library_rows(lib, errors=errors)] == ["soybean_ando_1"]
+    assert errors == [f"{lib.root / 'soybean' / 'dir.json'}: not a template file (a directory), "
+                      "ignored",
+                      f"{lib.root / 'soybean' / 'ghost.json'}: not a template file (a link to "
+                      "nothing), ignored"]
+
+
 def test_bundled_library_refuses_writes(monkeypatch):
     bundled = Library.bundled()
     before = sorted(p.relative_to(bundled.root) for p in bundled.root.rglob("*"))

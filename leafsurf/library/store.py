@@ -352,8 +352,8 @@ class Library(Mapping):
     def problems(self) -> list[str]:
         """What in the libraries' directories is left out, one message each naming the
         folder: subfolders whose name is not a species slug (``Bean``: the species folder
-        of 'Bean' is ``bean``) or that have no ``_species.json``, and files named as a
-        species folder would be."""
+        of 'Bean' is ``bean``) or that have no ``_species.json``, files named as a species
+        folder would be, and ``*.json`` entries of species folders that are not files."""
         out = []
         for root in self._roots():
             for d in sorted(root.iterdir()):
@@ -379,6 +379,13 @@ class Library(Mapping):
                     hint = "it has no letters or digits"
                 out.append(f"{d}: not a species folder, ignored (a species folder is named "
                            f"by its slug: lower case a-z, 0-9 and '-'; {hint})")
+        for d in self._species_dirs().values():
+            for p in sorted(d.glob("*.json")):
+                if not p.name.startswith((".", "_")) and not p.is_file():
+                    what = ("a directory" if p.is_dir() else
+                            "a link to nothing" if p.is_symlink() and not p.exists() else
+                            "not a regular file")
+                    out.append(f"{p}: not a template file ({what}), ignored")
         return out
 
     def templates(self, species: str) -> list[LeafTemplate]:
@@ -435,7 +442,7 @@ class Library(Mapping):
     def names(self, species: str) -> list[str]:
         """Template names of a species, sorted (:class:`NotFoundError`, a KeyError, if unknown)."""
         return sorted({p.stem for d in self._dirs_of(species) for p in d.glob("*.json")
-                       if not p.name.startswith((".", "_"))})
+                       if not p.name.startswith((".", "_")) and p.is_file()})
 
     def load(self, species: str, name: str) -> LeafTemplate:
         """One template (:class:`NotFoundError`, a KeyError, if there is none of that name)."""
@@ -1500,7 +1507,7 @@ def library_rows(lib: Library, species: str | None = None, *,
         for name in lib.names(sp):
             try:
                 t = lib.load(sp, name)
-            except FormatError as exc:
+            except LeafsurfError as exc:             # (FormatError, or a file unreadable)
                 if errors is None:
                     raise
                 errors.append(str(exc))
