@@ -561,6 +561,21 @@ def test_a_directory_or_dangling_link_named_json_is_not_a_template(tmp_path, ful
                       "nothing), ignored"]
 
 
+def test_cli_expands_the_tilde_of_library(tmp_path, monkeypatch, capsys):
+    """``--library=~/x`` (which the shell does not expand) is your home's x, not ./~/x."""
+    from leafsurf.cli import main
+
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    monkeypatch.chdir(tmp_path)
+    assert main(["library", "add", f"{SCAN_DIR}/soybean_ando_4.xyz", "--species", "soy",
+                 "--library=~/mylib", "--method", "lin", "--accuracy", "5%"]) == 0
+    assert Library(tmp_path / "home" / "mylib", create=False).names("soy") == ["soybean_ando_4"]
+    assert not (tmp_path / "~").exists()
+    capsys.readouterr()
+    assert main(["library", "list", "--library=~/mylib", "--json"]) == 0
+    assert [r["name"] for r in json.loads(capsys.readouterr().out)] == ["soybean_ando_4"]
+
+
 def test_bundled_library_refuses_writes(monkeypatch):
     bundled = Library.bundled()
     before = sorted(p.relative_to(bundled.root) for p in bundled.root.rglob("*"))

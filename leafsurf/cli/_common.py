@@ -251,11 +251,22 @@ def _out_path(value: str | None) -> str | None:
     return value
 
 
+def _library_path(path: str) -> str:
+    """A ``--library`` value with '~' expanded (the shell leaves ``--library=~/x`` alone)."""
+    from pathlib import Path
+
+    try:
+        return str(Path(path).expanduser())
+    except RuntimeError as exc:                # '~nouser/x': no such user's home
+        raise LeafsurfError(f"--library: cannot expand {path!r} ({exc})") from None
+
+
 def _library(path: str | None):
-    """The existing library at ``path`` (default the bundled one)."""
+    """The existing library at ``path`` ('~' expanded; default your own library searching
+    the bundled one)."""
     from ..library.store import Library
 
-    return Library.default() if path is None else Library(path, create=False)
+    return Library.default() if path is None else Library(_library_path(path), create=False)
 
 
 def _initial(value: str | None):

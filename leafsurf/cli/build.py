@@ -3,7 +3,7 @@ local executor or a Dask cluster (:mod:`leafsurf.library.build`)."""
 
 from __future__ import annotations
 
-from ._common import _library, count, integer
+from ._common import _library, _library_path, count, integer
 
 #: most "skipped" lines the report prints, one per label (then one line for the rest)
 MAX_SKIPPED_LINES = 20
@@ -70,7 +70,7 @@ def _cmd_library_build(args) -> int:
     else:
         workers = args.workers
     _check_scheduler(args.scheduler)
-    lib = args.library if args.library is not None else _library(None).root
+    lib = _library_path(args.library) if args.library is not None else _library(None).root
     from .fit import _check_accuracy
 
     _check_accuracy(args.accuracy)

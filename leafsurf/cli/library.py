@@ -7,7 +7,7 @@ import os
 import sys
 
 from .._errors import LeafsurfError
-from ._common import (_library, _out_path, _scan_path, factor_or, integer, number, positive)
+from ._common import (_library, _library_path, _out_path, _scan_path, factor_or, integer, number, positive)
 from .build import register_build
 
 
@@ -18,7 +18,7 @@ def _cmd_library_add(args) -> int:
     from ..library.store import AlreadyStoredWarning, Library, add_scans
 
     scans = [_scan_path(s) for s in args.scans]
-    target = Library.default() if args.library is None else args.library
+    target = Library.default() if args.library is None else _library_path(args.library)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SkippedScanWarning)
         warnings.simplefilter("always", AlreadyStoredWarning)
