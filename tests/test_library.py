@@ -650,6 +650,24 @@ def test_mean_of_templates_in_different_units(tmp_path):
     assert species_mean([replace(t, units=None) for t in mm]).template.units is None
 
 
+def test_mean_units_must_be_a_length_unit():
+    """(species_mean(..., units='furlong') relabelled the mean in furlongs)"""
+    from leafsurf import OptionError
+
+    ts = Library.bundled().templates("soybean")
+    for bad in ("furlong", "px", 3):
+        with pytest.raises(OptionError, match=f"units: {bad!r} is not a length unit"):
+            species_mean(ts, units=bad)
+    with pytest.raises(OptionError, match="furlong"):
+        Library.bundled().mean("soybean", units="furlong")
+    m = species_mean(ts, units="millimetres")
+    assert m.template.units == "mm" and m.length == pytest.approx(species_mean(ts).length)
+    assert species_mean(ts, units="cm").length == pytest.approx(m.length / 10)
+    with pytest.raises(LeafsurfError, match="'cm' asked for the mean, but its templates have "
+                       "no units"):
+        species_mean([replace(t, units=None) for t in ts], units="cm")
+
+
 def test_template_from_fit_needs_a_species_name():
     from leafsurf.library.template import template_from_fit
 

@@ -924,10 +924,12 @@ def species_mean(templates: Sequence[LeafTemplate], *, n_s: int = 41,
         Grid size along s in [0, 1] and u in [-1, 1] (``n_u`` odd, so u = 0, the midrib, is
         a grid line).
     units : str, optional
-        The unit of the mean's length (and its spread). Default :func:`mean_units`: the
-        most common of the templates' units; the others' lengths are converted
-        (:mod:`leafsurf.units`). Templates without units cannot be averaged with templates
-        in units (:class:`LeafsurfError`).
+        The unit of the mean's length (and its spread): a length unit of
+        :mod:`leafsurf.units` (:func:`leafsurf.units.length_unit`: another name is an
+        :class:`~leafsurf.OptionError`; stored as its short name). Default
+        :func:`mean_units`: the most common of the templates' units; the others' lengths
+        are converted. Templates without units cannot be averaged with templates in units,
+        nor given a unit (:class:`LeafsurfError`).
 
     Returns
     -------
@@ -940,7 +942,15 @@ def species_mean(templates: Sequence[LeafTemplate], *, n_s: int = 41,
     templates = list(templates)
     if not templates:
         raise LeafsurfError("species_mean: no templates")
-    units = mean_units(templates) if units is None else units
+    have = mean_units(templates)
+    if units is not None:
+        from ..units import length_unit
+
+        units = length_unit(units, "units")
+        if have is None and units is not None:
+            raise LeafsurfError(f"units: {units!r} asked for the mean, but its templates have "
+                                "no units (their lengths cannot be converted)")
+    units = have if units is None else units
     if n_s < 3 or n_u < 3 or n_u % 2 == 0:
         raise ValueError(f"n_s, n_u: need n_s >= 3 and odd n_u >= 3, got {n_s}, {n_u}")
     s = np.linspace(0.0, 1.0, n_s)
