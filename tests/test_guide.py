@@ -115,16 +115,25 @@ def test_guide_csv_and_figure(tmp_path, soy_mean, soy_guide):
     write_guide_csv(path, soy_guide)
     with open(path, newline="") as fh:
         got = list(csv.DictReader(fh))
-    assert list(got[0]) == ["rank", "s", "t", "u", "x_mm", "y_mm", "class", "h", "initial"]
+    # the fits have no units: the columns x, y are in the scans' units
+    assert soy_mean.units is None
+    assert list(got[0]) == ["rank", "s", "t", "u", "x", "y", "class", "h", "initial"]
     assert len(got) == N
     for row, r in zip(got, soy_guide):
         assert int(row["rank"]) == r.rank and row["class"] == r.kind
-        assert float(row["x_mm"]) == pytest.approx(r.x_mm, abs=1e-3)
+        assert float(row["x"]) == pytest.approx(r.x_mm, abs=1e-3)
         assert float(row["s"]) == pytest.approx(r.s, abs=1e-5)
         assert row["initial"] == str(int(r.initial))
     write_guide_csv(tmp_path / "plain.csv", guide_from_template(soy_mean, 5))
     header = (tmp_path / "plain.csv").read_text().splitlines()[0]
     assert header == "rank,s,t,u,class,h,initial"
+    # the columns are named by the template's unit (they were x_mm, y_mm whatever it was)
+    for units, head in (("mm", "x_mm,y_mm"), ("inch", "x_in,y_in"), ("cm", "x_cm,y_cm")):
+        rows = guide_from_template(replace(soy_mean, units=units), 5, length=5.0)
+        assert {r.units for r in rows} == {units}
+        write_guide_csv(tmp_path / "u.csv", rows)
+        header = (tmp_path / "u.csv").read_text().splitlines()[0]
+        assert header == f"rank,s,t,u,{head},class,h,initial"
     png = tmp_path / "guide.png"
     plot_guide(png, soy_mean, soy_guide)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000

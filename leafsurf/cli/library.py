@@ -231,7 +231,8 @@ def register(sub) -> None:
     gd.add_argument("-n", type=integer("number of locations"), default=30,
                     help="number of locations")
     gd.add_argument("--length", type=positive("blade length"), default=None,
-                    help="blade length of the leaf to digitise (scales the locations)")
+                    help="blade length of the leaf to digitise, in the species' units "
+                    "(scales the locations: columns x_<units>, y_<units>)")
     gd.add_argument("--library", default=None)
     gd.add_argument("-o", "--output", required=True, help="CSV")
     gd.add_argument("--figure", default=None, help="PNG of the locations over the mean leaf")

@@ -10,7 +10,9 @@ gauge).
 
 Coordinates: template coordinates (s, t) in units of the blade length (base at the origin,
 midrib along +s to the tip at s = 1, +t to the leaf's left seen from above); with the blade
-length ``length`` (mm) they become (x_mm, y_mm) = (s, t) * length.
+length ``length`` (in the template's units, :attr:`GuidePoint.units`) they become
+(x_mm, y_mm) = (s, t) * length, written as the columns ``x_<units>, y_<units>`` (``x_mm``,
+``x_in``; ``x, y`` without units).
 
 :func:`holdout_errors` checks the guide: on a scan left out of the mean, a LIN fit through
 the scan points nearest the guide's locations against fits through as many random or evenly
@@ -63,13 +65,16 @@ class GuidePoint(NamedTuple):
         [-1, 1] (-1 right margin, 0 midrib, 1 left margin); place the point at u times the
         half-width of the leaf at hand to follow its own outline.
     x_mm, y_mm : float or None
-        ``(s, t) * length`` when a blade length was given.
+        ``(s, t) * length`` when a blade length was given, in ``units`` (the attribute's
+        names are historical: mm only when the template is in mm).
     kind : {'outline', 'midrib', 'blade'}
         (written as the ``class`` column.)
     h : float
         Height of the species mean surface there (units of the blade length).
     initial : bool
         One of the reduction's initial points (base, widest points, tip: ranks 1-4).
+    units : str or None
+        The unit of ``length`` and of (x_mm, y_mm): the template's.
     """
 
     rank: int
@@ -81,6 +86,7 @@ class GuidePoint(NamedTuple):
     kind: str
     h: float
     initial: bool = False
+    units: str | None = None
 
 
 # ---------------------------------------------------------------------------- sampling
@@ -190,7 +196,7 @@ def guide_from_template(template: LeafTemplate, n: int = 30, *, length: float | 
     n : int
         Number of points (at least the 3-4 of the initial ring).
     length : float, optional
-        Blade length (mm): adds (x_mm, y_mm).
+        Blade length (in the template's units): adds (x_mm, y_mm).
     spacing, outline_tol, midrib_tol : float
         Units of the blade length.
     """
@@ -226,7 +232,7 @@ def guide_from_template(template: LeafTemplate, n: int = 30, *, length: float | 
         x = None if length is None else float(p[0] * length)
         y = None if length is None else float(p[1] * length)
         rows.append(GuidePoint(r, float(p[0]), float(p[1]), float(u), x, y, kind, float(h[i]),
-                               r <= len(ring)))
+                               r <= len(ring), template.units))
     return rows
 
 
@@ -242,8 +248,8 @@ def digitising_guide(library: "Library | Sequence[LeafTemplate]", species: str, 
     species : str
     n : int
     length : float, optional
-        Blade length of the leaf to digitise (mm): the rows then carry (x_mm, y_mm) from the
-        leaf base along the midrib.
+        Blade length of the leaf to digitise (in the species' units): the rows then carry
+        (x_mm, y_mm) from the leaf base along the midrib, in those units.
     **options
         ``spacing``, ``outline_tol``, ``midrib_tol`` (see :func:`guide_from_template`).
     """
@@ -263,13 +269,18 @@ def digitising_guide(library: "Library | Sequence[LeafTemplate]", species: str, 
 
 # ---------------------------------------------------------------------------- output
 def write_guide_csv(path: str | os.PathLike, rows: Sequence[GuidePoint]) -> None:
-    """Write the guide as CSV (atomically): ``rank,s,t,u[,x_mm,y_mm],class,h,initial``;
-    x_mm, y_mm only when the rows have them. s, t, h in units of the blade length, u the
-    relative width; initial is 1 for the reduction's initial points."""
+    """Write the guide as CSV (atomically): ``rank,s,t,u[,x_<units>,y_<units>],class,h,
+    initial``; x, y only when the rows have them, named by the rows' :attr:`GuidePoint.units`
+    (``x_mm``, ``x_in``; ``x, y`` without a unit). s, t, h in units of the blade length, u
+    the relative width; initial is 1 for the reduction's initial points."""
+    from ..units import unit_key
+
     with_mm = any(r.x_mm is not None for r in rows)
+    units = unit_key(rows[0].units) if rows else None
+    suffix = f"_{units}" if units else ""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["rank", "s", "t", "u"] + (["x_mm", "y_mm"] if with_mm else [])
+    w.writerow(["rank", "s", "t", "u"] + ([f"x{suffix}", f"y{suffix}"] if with_mm else [])
                + ["class", "h", "initial"])
     for r in rows:
         mm = [f"{r.x_mm:.3f}", f"{r.y_mm:.3f}"] if with_mm else []
