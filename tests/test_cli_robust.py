@@ -304,8 +304,8 @@ def test_library_add_uses_the_user_library_and_reports_each_failure(tmp_path):
     lines = sample_scan("soybean_ando_1").read_text().splitlines(keepends=True)
     (tmp_path / "soybean_ando_1.xyz").write_text("".join(lines[:-1]))
     res = _run("library", "add", "soybean_ando_1.xyz", "missing.xyz", "small.xyz",
-               "--species", "soybean", "--method", "lin", "--accuracy", "5%", cwd=tmp_path,
-               env=env)
+               "--species", "soybean", "--method", "lin", "--accuracy", "5%", "--units", "mm",
+               cwd=tmp_path, env=env)       # (in mm, as the bundled soybean templates are)
     _one_error(res, "missing.xyz: no such file", "small.xyz", "1 of 3 scans added")
     assert len([ln for ln in res.stderr.splitlines() if "error:" in ln]) == 2
     # the good scan went into the per-user library; the bundled one is untouched

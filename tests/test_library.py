@@ -576,6 +576,24 @@ def test_cli_expands_the_tilde_of_library(tmp_path, monkeypatch, capsys):
     assert [r["name"] for r in json.loads(capsys.readouterr().out)] == ["soybean_ando_4"]
 
 
+def test_library_add_checks_accuracy_once_before_reading_scans(tmp_path):
+    """(a bad --accuracy was each scan's error, after reading it, in Python's wording)"""
+    from leafsurf import OptionError
+
+    res = subprocess.run([sys.executable, "-m", "leafsurf", "library", "add", "missing1.xyz",
+                          "missing2.xyz", "--species", "soy", "--library", "lib",
+                          "--accuracy=200%"], cwd=tmp_path, capture_output=True, text=True)
+    assert res.returncode == 1
+    assert res.stderr.strip().splitlines() == [
+        "leafsurf: error: --accuracy: must be in (0, 100%], got '200%'"]
+    assert not (tmp_path / "lib").exists()
+    with pytest.raises(OptionError, match="accuracy: must be in"):
+        add_scans(tmp_path / "lib", [tmp_path / "missing.xyz"], "soy", accuracy="200%",
+                  errors="skip")
+    with pytest.raises(OptionError, match="units: 'furlong' is not a length unit"):
+        add_scans(tmp_path / "lib", [tmp_path / "missing.xyz"], "soy", units="furlong")
+
+
 def test_bundled_library_refuses_writes(monkeypatch):
     bundled = Library.bundled()
     before = sorted(p.relative_to(bundled.root) for p in bundled.root.rglob("*"))

@@ -17,6 +17,11 @@ def _cmd_library_add(args) -> int:
     from .._errors import SkippedScanWarning, cli_wording
     from ..library.store import AlreadyStoredWarning, Library, add_scans
 
+    from ..units import length_unit
+    from .fit import _check_accuracy
+
+    _check_accuracy(args.accuracy)                # once, before any scan is read
+    length_unit(args.units, "--units")
     scans = [_scan_path(s) for s in args.scans]
     target = Library.default() if args.library is None else _library_path(args.library)
     with warnings.catch_warnings(record=True) as caught:

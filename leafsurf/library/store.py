@@ -1436,8 +1436,13 @@ def add_scans(lib: "Library | str | os.PathLike", paths: Iterable[str | os.PathL
     """
     from dataclasses import replace
 
+    from ..fitting.fit import parse_accuracy
+    from ..units import length_unit
+
     check_choice(errors, "errors", ("raise", "skip"))
     species_slug(species)
+    parse_accuracy(options.get("accuracy", ADD_DEFAULTS["accuracy"]))   # once, not per scan
+    length_unit(options.get("units"), "units")
     lib = _open_for_adding(lib, species)
     species = lib.species_named(species)      # ('Soybean' into a library's 'soybean': that)
     paths = list(paths)
