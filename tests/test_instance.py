@@ -485,3 +485,19 @@ def test_curl_rolls_each_margin_of_the_widest_section_by_the_angle(left, right):
         np.testing.assert_allclose(v[:, 1], np.sin(kc * tt) / kc, atol=2e-5)
         np.testing.assert_allclose(v[:, 2], (1 - np.cos(kc * tt)) / kc, atol=2e-5)
     assert m.area == pytest.approx(left + right, rel=1e-3)
+
+
+@pytest.mark.parametrize("kw", [dict(bending="remove", bend=-90, twist=45, curl=40),
+                                dict(twist=180, curl=40), dict(bend=150, twist=180, curl=-60)])
+def test_bundled_blade_area_kept_under_twist_and_curl(kw):
+    """The blade keeps its area within 0.5 % (docs/placing.md) on the bundled soybean_ando_4
+    template too: a half-turn twist with a curl lost 2.5 % and bend -90, twist 45, curl 40
+    1.9 % (the per-section correction stalled; the mesh's flat triangles cut the curled
+    sections' chords); a common factor now brings the mesh's total area back."""
+    import leafsurf
+
+    t = next(x for x in leafsurf.Library.bundled().templates("soybean")
+             if x.source.startswith("soybean_ando_4"))
+    bending = kw.get("bending", "keep")
+    a0 = t.instance(100.0, bending=bending).area
+    assert t.instance(100.0, **kw).area == pytest.approx(a0, rel=5e-3)

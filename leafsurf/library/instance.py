@@ -58,8 +58,11 @@ then scaled about the midrib by a factor c(s) that keeps its area to first order
 about ``-kappa`` times the section's mean relief over the midrib: strongly cupped leaves get
 slightly narrower where they bend), and (3) c(s) is then corrected until each section's strip
 of a fine material grid has its reference area (damped, smoothed along s, keeping the best
-iterate): that removes the second-order stretch of cupped and twisted blades. The midrib is
-not touched by any of these, so **its length and its bend angle are exact** (to the spine
+iterate): that removes the second-order stretch of cupped and twisted blades; (4) under a
+bend, twist or curl a common factor on c(s) then brings the mesh's total area to the
+reference mesh's (secant steps; the row correction stalls under a half-turn twist with a
+curl, -2.5 % on soybean_ando_4, and flat triangles cut the chords of curled sections). The
+midrib is not touched by any of these, so **its length and its bend angle are exact** (to the spine
 discretization, ~1e-4). Measured area errors (``tests/test_instance.py``, 0.5 % asserted):
 on the cupped soybean_ando_1 templates (margins ~0.2 L above the midrib) at most 0.2 % for
 bends of -90 to 180 degrees, 90-degree twists and curls and their combinations; on the
@@ -145,6 +148,8 @@ _GRID_S, _GRID_T = 241, 97
 _COMPENSATION_ITERATIONS = 4
 _EXACT_AREA_ITERATIONS = 8
 _AREA_SMOOTHING = 3.0       # grid rows, standard deviation of the smoothing of c(s)
+_AREA_TOTAL_ITERATIONS = 4  # secant steps on a common factor of c(s), for the total area
+_AREA_TOTAL_TOLERANCE = 2e-4  # relative, of the blade's total area on the material grid
 #: per-template cache size (LRU)
 CACHE_SIZE = 256
 
@@ -471,9 +476,12 @@ def _with_node(lo: float, hi: float, n: int, node: float = 0.0) -> tuple[np.ndar
 
 
 def _deform(template, pts: np.ndarray, *, width_scale: float, bend: float, profile,
-            bending, twist: float, curl: float) -> tuple[np.ndarray, np.ndarray]:
+            bending, twist: float, curl: float,
+            faces: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Template-frame positions (unit blade length) of relief points ``pts (n, 3)``, and the
-    curl angle of each point (radians); see the module docstring for the construction."""
+    curl angle of each point (radians); see the module docstring for the construction.
+    ``faces``: the triangles over ``pts`` whose total area is kept (else the material
+    grid's)."""
     s_v, t_v, h_v = pts[:, 0], pts[:, 1] * width_scale, pts[:, 2]
     # spine samples covering the blade and [0, 1]
     s_sp, i0 = _with_node(min(s_v.min(), 0.0) - 1e-3, max(s_v.max(), 1.0) + 1e-3,
@@ -582,11 +590,48 @@ def _deform(template, pts: np.ndarray, *, width_scale: float, bend: float, profi
         r = np.where((a_def > 0) & (a_ref > 0), a_ref / np.where(a_def > 0, a_def, 1.0), 1.0)
         c = _smooth(c * np.sqrt(r), _AREA_SMOOTHING)
     c = best_c
-    # the vertices
+    # 4. the row iteration can stall or overshoot where the stretch along the spine grows
+    #    faster than c (a half-turn twist with a curl: -2 % of the area), and a mesh's flat
+    #    triangles cut the chords of a curled section: a common factor k on c then brings
+    #    the blade's total area (the mesh's, given its faces, else the grid's) to the
+    #    reference's (secant steps on k); only under a bend, twist or curl (a bending
+    #    alone is template.mesh(bending=...), which has no faces to give)
     tc_v = t_v + (_grid_interp(gs, gt, TC - T, s_v, t_v) if curl != 0 else 0.0)
     kc_v = np.where(t_v >= 0, kc_l, kc_r)
     b_v = _curl(tc_v, dh_v, kc_v) * np.interp(s_v, gs, c)[:, None]
+    if faces is not None:
+        bref_v = np.column_stack([np.zeros_like(t_v), t_v, dh_v])
+        total_ref = _mesh_area(_place(ref, s_v, bref_v), faces)
+
+        def total(k: float) -> float:
+            return _mesh_area(_place(dfm, s_v, k * b_v), faces) - total_ref
+    else:
+        total_ref = float(np.sum(a_ref))
+
+        def total(k: float) -> float:
+            xk = _place(dfm, S.ravel(), B * np.repeat(k * c, S.shape[1])[:, None])
+            return float(np.sum(_row_area(xk.reshape(X.shape), gs, gt, ok))) - total_ref
+
+    k0, f0 = 1.0, (total(1.0) if bend or twist or curl else 0.0)
+    if total_ref > 0 and abs(f0) > _AREA_TOTAL_TOLERANCE * total_ref:
+        k1 = 1.0 - f0 / total_ref
+        f1 = total(k1)
+        for _ in range(_AREA_TOTAL_ITERATIONS):
+            if abs(f1) <= _AREA_TOTAL_TOLERANCE * total_ref or f1 == f0:
+                break
+            k0, f0, k1 = k1, f1, k1 - f1 * (k1 - k0) / (f1 - f0)
+            f1 = total(k1)
+        if abs(f1) < abs(f0) and 0.5 < k1 < 2.0:
+            b_v = k1 * b_v
     return _place(dfm, s_v, b_v), kc_v * tc_v
+
+
+def _mesh_area(xyz: np.ndarray, faces: np.ndarray) -> float:
+    """Total area of the triangles ``faces`` over vertices ``xyz``."""
+    v = xyz[faces]
+    return float(np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1).sum()
+                 / 2)
+
 
 
 def _widest_half_widths(template) -> tuple[float, float]:
@@ -822,7 +867,8 @@ def _build(template, length, *, width, bend, bend_profile, bending, twist, curl,
     faces = np.asarray(faces, np.int64)
     kw = dict(width_scale=width_scale, profile=bend_profile, bending=bending)
     xyz, _ = _deform(template, pts, bend=math.radians(float(bend)),
-                     twist=math.radians(float(twist)), curl=math.radians(float(curl)), **kw)
+                     twist=math.radians(float(twist)), curl=math.radians(float(curl)),
+                     faces=faces, **kw)
     with np.errstate(over="ignore", invalid="ignore"):
         xyz = xyz * length
         big = float(np.max(np.abs(xyz))) if xyz.size else 0.0
