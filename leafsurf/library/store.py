@@ -13,8 +13,9 @@ A library is a directory::
             ...
 
 A directory is a library if it holds ``library.json`` or at least one species folder (a
-subfolder with ``_species.json``); a missing or empty directory is a new, empty library; any
-other directory is refused (:class:`LeafsurfError`), for reading and writing. A subfolder
+subfolder with ``_species.json``); an empty directory is an empty library, a missing one a
+new library for writing (``create=True`` or ``'on_write'``; ``create=False``, as the CLI's
+reading commands open it, refuses it); any other directory is refused (:class:`LeafsurfError`), for reading and writing. A subfolder
 whose name is not a species slug (``Bean``) is not a species folder: readers leave it out and
 :meth:`Library.problems` names it. The bundled library is read-only: every write to it is
 refused, however it is opened (:meth:`Library.check_writable`).
@@ -523,6 +524,13 @@ class Library(Mapping):
         self._remove_temporaries()
         self._write_manifest()
         d = self.root / slug
+        # the species as its folder (here or in a searched library) names it, not as this
+        # template spells it: one species, one name
+        named = self.species_named(template.species)
+        if template.species != named:
+            from dataclasses import replace
+
+            template = replace(template, species=named)
         if not d.is_dir():
             # built aside and renamed, so readers never see a species without its name
             tmp = self.root / f".{slug}.pid{os.getpid()}.new"
@@ -799,6 +807,8 @@ def mean_bending(templates: Sequence[LeafTemplate],
     w = np.ones(len(ts)) if weights is None else np.asarray(weights, float)
     w = w / w.sum()
     s = np.unique(np.concatenate([np.clip(t.bend_s, 0.0, 1.0) for t in ts] + [[0.0, 1.0]]))
+    s = s[np.concatenate([[True], np.diff(s) > 1e-9])]     # (one sample of samples a
+    s[-1] = 1.0                                              # rounding error apart)
     if len(s) > _MAX_BEND_SAMPLES:
         s = np.linspace(0.0, 1.0, _MAX_BEND_SAMPLES)
     seg = np.array([np.diff(_midrib_at(t, s), axis=0) for t in ts])          # (n, k-1, 3)
@@ -1162,11 +1172,12 @@ def _templates_of(lib_or_templates, species: str) -> list[LeafTemplate]:
 
 
 def plot_mean(lib_or_templates: "Library | Iterable[LeafTemplate]", species: str,
-              path_png: str | os.PathLike, *, dpi: int = 120) -> MeanTemplate:
+              path_png: str | os.PathLike, *, dpi: int = 120,
+              mean: MeanTemplate | None = None) -> MeanTemplate:
     """Figure of a species mean: the mean outline with a +-1 sd band of the half-widths
     (and each template's outline), the mean relief h(s, t) as an image with contours, and
     the relief's standard deviation. Axes in units of the blade length. Written atomically;
-    returns the mean.
+    returns the mean (``mean``: that of these templates, already made).
     """
     import io
 
@@ -1174,7 +1185,7 @@ def plot_mean(lib_or_templates: "Library | Iterable[LeafTemplate]", species: str
     from matplotlib.figure import Figure
 
     ts = _templates_of(lib_or_templates, species)
-    m = species_mean(ts)
+    m = species_mean(ts) if mean is None else mean
     fig = Figure(figsize=(13, 4.6))
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, 3)
