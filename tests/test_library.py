@@ -594,6 +594,53 @@ def test_library_add_checks_accuracy_once_before_reading_scans(tmp_path):
         add_scans(tmp_path / "lib", [tmp_path / "missing.xyz"], "soy", units="furlong")
 
 
+def test_a_species_keeps_the_librarys_spelling(tmp_path, capsys):
+    """Library.add into an existing species folder, and the CLI's line, use the library's
+    name for it ('soy-BEAN' into 'Soy bean' printed '(soy-BEAN)' and stored a second
+    spelling inside the folder)."""
+    from leafsurf.cli import main
+
+    t = Library.bundled().load("soybean", "soybean_ando_1")
+    lib = Library(tmp_path / "lib")
+    lib.add(replace(t, species="Soy bean"))
+    lib.add(replace(t, species="SOY-BEAN"))
+    assert lib.species() == ["Soy bean"]
+    assert {x.species for x in lib["soy bean"]} == {"Soy bean"}
+    assert lib.mean("soy bean").species == "Soy bean"
+    capsys.readouterr()
+    assert main(["library", "add", f"{SCAN_DIR}/soybean_ando_4.xyz", "--species", "soy-BEAN",
+                 "--library", str(lib.root), "--units", "mm", "--method", "lin",
+                 "--accuracy", "5%"]) == 0
+    assert capsys.readouterr().out.strip().endswith("soy-bean/soybean_ando_4.json (Soy bean)")
+    # into your own library, a species of the bundled one takes the bundled spelling
+    own = Library(tmp_path / "own", create="on_write", also=(Library.bundled(),))
+    own.add(replace(t, species="SOYBEAN"), name="mine")
+    assert json.loads((own.root / "soybean" / "_species.json").read_text()) == {
+        "species": "soybean"}
+    assert own.load("soybean", "mine").species == "soybean"
+
+
+def test_show_makes_no_folder_when_the_mean_fails_and_list_of_a_missing_library(tmp_path,
+                                                                                capsys):
+    from leafsurf.cli import main
+
+    t = Library.bundled().load("soybean", "soybean_ando_1")
+    lib = Library(tmp_path / "lib")
+    lib.add(t)
+    lib.add(replace(t, units=None), name="bare")          # the mean cannot be made
+    out = tmp_path / "out" / "a" / "mean.png"
+    assert main(["library", "show", "soybean", "--library", str(lib.root), "-o",
+                 str(out)]) == 1
+    assert "bare.json" in capsys.readouterr().err and not (tmp_path / "out").exists()
+    # a reading command refuses a missing library (docs/library.md says so) and lists an
+    # empty one as empty
+    assert main(["library", "list", "--library", str(tmp_path / "nope")]) == 1
+    assert "nope: no such leaf library" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["library", "list", "--library", str(tmp_path / "empty"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == []
+
+
 def test_bundled_library_refuses_writes(monkeypatch):
     bundled = Library.bundled()
     before = sorted(p.relative_to(bundled.root) for p in bundled.root.rglob("*"))

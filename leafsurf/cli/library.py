@@ -35,7 +35,9 @@ def _cmd_library_add(args) -> int:
              if isinstance(w.message, AlreadyStoredWarning) and w.message.name is not None}
     for scan, name in dict.fromkeys(zip(scans, names)):
         if name is not None and scan not in known:
-            print(f"{scan} -> {lib.path(args.species, name)} ({args.species})")
+            # the species as the library spells it ('soy-BEAN' into 'Soy bean': that)
+            print(f"{scan} -> {lib.path(args.species, name)} "
+                  f"({lib.species_named(args.species)})")
     failed = [w.message for w in caught if isinstance(w.message, SkippedScanWarning)]
     for w in caught:
         if isinstance(w.message, AlreadyStoredWarning):
@@ -93,9 +95,12 @@ def _cmd_library_show(args) -> int:
     lib = _library(args.library)
     if getattr(args, "by_rank", False):
         return _show_by_rank(lib, args)
+    from ..library.store import species_mean
+
     templates = lib.templates(args.species)        # (a species without any: said before)
     lib.check_units(args.species)
-    mean = plot_mean(templates, args.species, _out_path(args.output))
+    mean = species_mean(templates)                 # before the output's folder is made
+    plot_mean(templates, args.species, _out_path(args.output), mean=mean)
     print(f"{args.species}: mean of {len(mean.sources)} templates, length {mean.length:.4g} "
           f"{mean.template.units or ''} -> {args.output}")
     return 0
@@ -279,7 +284,8 @@ def _show_by_rank(lib, args) -> int:
     from ..library.store import plot_ranks, template_ranks
 
     templates = lib.templates(args.species)
-    if not template_ranks(templates):                 # (before the output's folder is made)
+    lib.check_units(args.species)                     # (before the output's folder is made)
+    if not template_ranks(templates):
         raise LeafsurfError(f"{args.species}: no template has a rank (build the library from "
                             "whole plants with --stem-label)")
     means = plot_ranks(templates, args.species, _out_path(args.output))
