@@ -400,6 +400,24 @@ def test_scan_key_fills_the_options_defaults(tmp_path):
     with pytest.warns(AlreadyStoredWarning, match="already in the library as soy/"):
         _, names = add_scans(root, [scan], "soy", units="mm", method="lin", accuracy="5%")
     assert Library(root).names("soy") == names == ["soybean_ando_4"]
+    # a keyword given as fit_leaf's default leaves the key as it is (a keyword fit_leaf
+    # gains later does not change every key)
+    assert scan_key(scan, {"clean": True}) == scan_key(scan, {})
+    # a template an earlier CLI add stored under the options as given (rule, frame in
+    # the key) is still found
+    from leafsurf.library.store import _scan_keys
+
+    path = Library(root).path("soy", "soybean_ando_4")
+    doc = json.loads(path.read_text())
+    given = {"rule": "denoised", "frame": "auto", "units": "mm", "method": "lin",
+             "accuracy": "5%"}
+    canonical, legacy = _scan_keys(scan, given)
+    assert canonical == doc["stats"]["scan_key"] != legacy
+    doc["stats"]["scan_key"] = legacy
+    path.write_text(json.dumps(doc))
+    with pytest.warns(AlreadyStoredWarning, match="already in the library as soy/"):
+        _, names = add_scans(root, [scan], "soy", **given)
+    assert Library(root).names("soy") == names == ["soybean_ando_4"]
 
 
 def test_a_bundled_scan_is_not_stored_again_beside_its_bundled_template(tmp_path):

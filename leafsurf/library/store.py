@@ -1296,9 +1296,7 @@ def normal_options(options: dict) -> dict:
 
 
 def _fit_defaults() -> dict:
-    """:func:`leafsurf.fitting.fit.fit_leaf`'s keyword defaults: a scan key fills them in, so
-    an option given as its default (the CLI passes ``rule='denoised'``, ``frame='auto'``)
-    and an option left out make one key."""
+    """:func:`leafsurf.fitting.fit.fit_leaf`'s keyword defaults."""
     import inspect
 
     from ..fitting.fit import fit_leaf
@@ -1307,11 +1305,23 @@ def _fit_defaults() -> dict:
             if p.default is not inspect.Parameter.empty}
 
 
-def scan_key(path: str | os.PathLike, options: Mapping) -> str | None:
-    """SHA-256 of a scan file's bytes and the fit options (those not given filled in with
-    :data:`ADD_DEFAULTS` and ``fit_leaf``'s defaults, then normalized as a build's:
-    :func:`normal_options`); None when the file cannot be read (the
-    fit then says why). Stored as ``stats['scan_key']`` by :func:`add_scans`."""
+def _key_options(options: Mapping) -> dict:
+    """The options a scan key hashes: :data:`ADD_DEFAULTS` and ``blade_only`` filled in,
+    the others left out where they are ``fit_leaf``'s default (the CLI passes
+    ``rule='denoised'``, ``frame='auto'``; Python leaves them out: one key), normalized as a
+    build's (:func:`normal_options`). A keyword ``fit_leaf`` gains later leaves keys as
+    they were."""
+    defaults = _fit_defaults()
+    given = {k: v for k, v in options.items()
+             if k in ADD_DEFAULTS or k not in defaults
+             or not (isinstance(v, (str, int, float, bool, type(None)))
+                     and type(v) is type(defaults[k]) and v == defaults[k])}
+    return normal_options({**ADD_DEFAULTS, "blade_only": True, **given})
+
+
+def _scan_keys(path: str | os.PathLike, options: Mapping) -> tuple[str | None, str | None]:
+    """:func:`scan_key`, and the key the same add stored before keys left out fit_leaf's
+    defaults (the options as given): a library written then still knows its scans."""
     import hashlib
 
     h = hashlib.sha256()
@@ -1320,14 +1330,25 @@ def scan_key(path: str | os.PathLike, options: Mapping) -> str | None:
             for chunk in iter(lambda: fh.read(1 << 20), b""):
                 h.update(chunk)
     except (OSError, TypeError):
-        return None
+        return None, None
+    keys = []
     try:
-        opts = normal_options({**_fit_defaults(), **ADD_DEFAULTS, "blade_only": True,
-                               **options})
+        for opts in (_key_options(options),
+                     normal_options({**ADD_DEFAULTS, "blade_only": True, **options})):
+            g = h.copy()
+            g.update(json.dumps(opts, sort_keys=True, default=str).encode())
+            keys.append(g.hexdigest())
     except ValueError:
-        return None                       # (a bad option: the fit says so)
-    h.update(json.dumps(opts, sort_keys=True, default=str).encode())
-    return h.hexdigest()
+        return None, None                 # (a bad option: the fit says so)
+    return keys[0], keys[1]
+
+
+def scan_key(path: str | os.PathLike, options: Mapping) -> str | None:
+    """SHA-256 of a scan file's bytes and the fit options (:func:`_key_options`: those given
+    as ``fit_leaf``'s default and those left out make one key); None when the file cannot
+    be read (the fit then says why). Stored as ``stats['scan_key']`` by
+    :func:`add_scans`."""
+    return _scan_keys(path, options)[0]
 
 
 def _stored_scan_keys(lib: Library, species: str) -> dict[str, str]:
@@ -1457,8 +1478,12 @@ def add_scans(lib: "Library | str | os.PathLike", paths: Iterable[str | os.PathL
     lib = _open_for_adding(lib, species)
     species = lib.species_named(species)      # ('Soybean' into a library's 'soybean': that)
     paths = list(paths)
-    keys = [scan_key(p, options) for p in paths]
+    both = [_scan_keys(p, options) for p in paths]
+    keys = [k for k, _ in both]
     stored = _stored_scan_keys(lib, species) if lib.root.is_dir() else {}
+    for (k, legacy) in both:               # a template stored under the earlier key
+        if k is not None and k not in stored and legacy in stored:
+            stored[k] = stored[legacy]
     first: dict[str, int] = {}
     todo: list[int] = []
     searched: dict[int, str] = {}
