@@ -4,6 +4,7 @@ describe the same plant, canopies of leafsurf leaves, and the CLI commands aroun
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -873,3 +874,13 @@ def test_py_model_over_a_limit_names_its_line(tmp_path):
                        r"lsystem\(3\): max_depth 1,000,000: .*LEAFSURF_LIMIT_MAX_DEPTH") as info:
         load_model(model).lsystem(3)
     assert info.value.limit == "max_depth"
+
+
+def test_loading_a_py_model_writes_nothing_beside_it(tmp_path, monkeypatch):
+    """A .py model is compiled and run, not imported: no __pycache__ folder appears in the
+    user's model folder (even where Python writes bytecode)."""
+    monkeypatch.setattr(sys, "dont_write_bytecode", False)
+    model = tmp_path / "shoot.py"
+    model.write_text((ROOT / "lsystem_examples" / "soybean_shoot.py").read_text())
+    assert len(grow(load_model(model)).leaves) > 0
+    assert sorted(os.listdir(tmp_path)) == ["shoot.py"]

@@ -192,7 +192,10 @@ def _load_py(path: str, name: str) -> PlantModel:
     spec = importlib.util.spec_from_file_location(f"leafsurf_model_{name}", path)
     mod = importlib.util.module_from_spec(spec)
     try:
-        spec.loader.exec_module(mod)
+        # (compiled here rather than by spec.loader.exec_module, which would write a
+        # __pycache__ folder beside the user's model)
+        with open(path, "rb") as fh:
+            exec(compile(fh.read(), path, "exec"), mod.__dict__)
     except LeafsurfError:
         raise
     except Exception as exc:  # noqa: BLE001 - the model's own error, with its line
