@@ -12,6 +12,7 @@ number (metres between plants in a row), got 'nan'``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 from typing import Callable
@@ -228,6 +229,19 @@ def _progress_bar(total: int, desc: str, unit: str = "pt"):
             bar.set_postfix_str(f"max error {max_error:.4g}")
 
     return update, bar
+
+
+@contextlib.contextmanager
+def counting_progress(total: int, desc: str, unit: str):
+    """A ``(done, total)`` progress callback for the library's loops (the build of a
+    canopy's plants, the light's directions): :func:`_progress_bar`'s, its bar closed at the
+    end."""
+    report, bar = _progress_bar(total, desc, unit)
+    try:
+        yield lambda done, _total: report(done, 0.0)
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 def _scan_path(value: str) -> str:

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 
 from .._errors import LeafsurfError
-from ._common import (_library, _out_path, _progress_bar, count, integer, number, numbers,
-                      positive, show_warnings)
+from ._common import (_library, _out_path, count, counting_progress, integer, number,
+                      numbers, positive, show_warnings)
 
 
 def _sun_check(vals: list) -> str | None:
@@ -52,20 +53,15 @@ def _canopy(args) -> int:
                             f"{args.plants}); give at most {args.plants} rows")
     model = load_model(args.model)     # the model's own errors: one message, file and line
     age = model.age(args.age)          # --age, else the model's own default
-    progress, bar = _progress_bar(args.plants, "building", unit="plants")
-    try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", BelowGroundWarning)
-            warnings.simplefilter("always", TurtleWarning)
-            canopy = build_canopy(model, plants=args.plants, rows=args.rows,
-                                  spacing=args.spacing, row_spacing=args.row_spacing, age=age,
-                                  seed=args.seed,
-                                  library=_library(args.library) if args.library else None,
-                                  progress=None if progress is None
-                                  else (lambda done, total: progress(done, 0.0)))
-    finally:
-        if bar is not None:
-            bar.close()
+    with counting_progress(args.plants, "building", "plants") as progress, \
+            warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", BelowGroundWarning)
+        warnings.simplefilter("always", TurtleWarning)
+        canopy = build_canopy(model, plants=args.plants, rows=args.rows,
+                              spacing=args.spacing, row_spacing=args.row_spacing, age=age,
+                              seed=args.seed,
+                              library=_library(args.library) if args.library else None,
+                              progress=progress)
     show_warnings(caught)
     kw = {"flatten": True} if args.flatten else {}
     out = _out_path(args.output)
@@ -189,17 +185,11 @@ def _cmd_light(args) -> int:
         return _light_day(args, scene, mpu, site, optics)
     from ..canopy.light import intercept, plot_light, write_light_csv
 
-    progress, bar = (_progress_bar(n_dirs, "light", unit="directions") if n_dirs > 1
-                     else (None, None))
-    try:
+    with (counting_progress(n_dirs, "light", "directions") if n_dirs > 1
+          else contextlib.nullcontext()) as progress:
         res = intercept(scene, sun=sun, sky=args.sky, sky_n=args.sky_n, rays=args.rays,
                         seed=args.seed, jitter=args.jitter, scatter=args.scatter,
-                        optics=optics, engine=args.engine,
-                        progress=None if progress is None
-                        else (lambda done, total: progress(done, 0.0)))
-    finally:
-        if bar is not None:
-            bar.close()
+                        optics=optics, engine=args.engine, progress=progress)
     if args.write_usd is not None:           # (first: the stage is what can be refused)
         _write_usd(args, res.relative_absorbed, "relative_absorbed",
                    "absorbed flux per leaf area / horizontal irradiance above the canopy")
@@ -241,17 +231,11 @@ def _light_day(args, scene, mpu: float, site, optics) -> int:
                           times_at=args.times_at)
     else:
         day = clear_sky_day(lat, lon, args.date, tz=args.tz)
-    progress, bar = _progress_bar(1 + int(day.sunlit.sum()), "light", unit="directions")
-    try:
+    with counting_progress(1 + int(day.sunlit.sum()), "light", "directions") as progress:
         res = light_day(scene, day, rays=args.rays, sky=args.sky or "soc", sky_n=args.sky_n,
                         scatter=args.scatter, optics=optics, seed=args.seed,
                         engine=args.engine, bands=tuple(args.bands.split(",")),
-                        meters_per_unit=mpu,
-                        progress=None if progress is None
-                        else (lambda done, total: progress(done, 0.0)))
-    finally:
-        if bar is not None:
-            bar.close()
+                        meters_per_unit=mpu, progress=progress)
     if args.write_usd is not None:           # (first: the stage is what can be refused)
         more = () if res.nir_absorbed is None else [
             (res.nir_absorbed, "nir_absorbed", "NIR absorbed over the day, MJ m-2 d-1 of leaf "
