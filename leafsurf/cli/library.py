@@ -98,7 +98,7 @@ def _cmd_library_show(args) -> int:
     from ..library.store import species_mean
 
     templates = lib.templates(args.species)        # (a species without any: said before)
-    lib.check_units(args.species)
+    lib.check_units(args.species, templates)
     mean = species_mean(templates)                 # before the output's folder is made
     plot_mean(templates, args.species, _out_path(args.output), mean=mean)
     print(f"{args.species}: mean of {len(mean.sources)} templates, length {mean.length:.4g} "
@@ -284,7 +284,7 @@ def _show_by_rank(lib, args) -> int:
     from ..library.store import plot_ranks, template_ranks
 
     templates = lib.templates(args.species)
-    lib.check_units(args.species)                     # (before the output's folder is made)
+    lib.check_units(args.species, templates)          # (before the output's folder is made)
     if not template_ranks(templates):
         raise LeafsurfError(f"{args.species}: no template has a rank (build the library from "
                             "whole plants with --stem-label)")

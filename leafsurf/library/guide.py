@@ -255,7 +255,7 @@ def digitising_guide(library: "Library | Sequence[LeafTemplate]", species: str, 
     """
     if isinstance(library, Library):
         templates = library.templates(species)
-        library.check_units(species)
+        library.check_units(species, templates)
     else:
         from .store import species_slug
 

@@ -568,26 +568,34 @@ class Library(Mapping):
                 json.dump({"format": LIBRARY_FORMAT, "version": LIBRARY_VERSION}, fh)
 
     # ------------------------------------------------------------------ means
-    def species_units(self, species: str) -> dict[str | None, list[Path]]:
+    def species_units(self, species: str, templates: Sequence[LeafTemplate] | None = None
+                      ) -> dict[str | None, list[Path]]:
         """unit (:func:`leafsurf.units.unit_key`, None for none) -> the files of the
-        species' templates in it (unreadable files left out)."""
+        species' templates in it (unreadable files left out). ``templates``: the species'
+        templates as :meth:`templates` loaded them (one per name, in order), not read
+        again."""
         from ..units import unit_key
 
         out: dict[str | None, list[Path]] = {}
         if species not in self:
             return out
-        for name in self.names(species):
+        names = self.names(species)
+        if templates is not None and len(templates) != len(names):
+            templates = None                    # (the folder changed since: read it again)
+        for i, name in enumerate(names):
             try:
-                t = self.load(species, name)
+                t = templates[i] if templates is not None else self.load(species, name)
             except LeafsurfError:
                 continue
             out.setdefault(unit_key(t.units), []).append(self.path(species, name))
         return out
 
-    def check_units(self, species: str) -> None:
+    def check_units(self, species: str, templates: Sequence[LeafTemplate] | None = None
+                    ) -> None:
         """:class:`LeafsurfError` naming the template files when a species mixes templates
-        without units with templates in units (their mean cannot be made)."""
-        units = self.species_units(species)
+        without units with templates in units (their mean cannot be made); ``templates`` as
+        for :meth:`species_units`."""
+        units = self.species_units(species, templates)
         if None in units and len(units) > 1:
             bare = [str(p) for p in units[None]]
             have = ", ".join(sorted(k for k in units if k is not None))
@@ -600,10 +608,11 @@ class Library(Mapping):
     def mean(self, species: str, *, rank: int | None = None, **options) -> LeafTemplate:
         """The species mean template (:func:`species_mean`; the spread is in its ``stats``);
         with ``rank``, the mean leaf of that rank on the plant (:func:`rank_mean`)."""
-        self.check_units(species)
+        templates = self.templates(species)
+        self.check_units(species, templates)
         if rank is not None:
-            return rank_mean(self.templates(species), rank, **options).template
-        return species_mean(self.templates(species), **options).template
+            return rank_mean(templates, rank, **options).template
+        return species_mean(templates, **options).template
 
 
 # ============================================================================ species mean
@@ -1404,11 +1413,10 @@ def _check_species_units(lib: Library, species: str, paths: list, templates: lis
     ``errors='skip'``) None in their place and a :class:`SkippedScanWarning`."""
     from ..units import unit_key
 
-    have = set(lib.species_units(species)) if species in lib else set()
-    have |= {unit_key(t.units) for t in templates if t is not None}
+    stored = set(lib.species_units(species)) if species in lib else set()
+    have = stored | {unit_key(t.units) for t in templates if t is not None}
     if not (None in have and len(have) > 1):
         return templates
-    stored = set(lib.species_units(species)) if species in lib else set()
     # what the species is in: its stored templates' units, else the first new template's
     ref = stored or {unit_key(next(t for t in templates if t is not None).units)}
     unitless = ref == {None}
