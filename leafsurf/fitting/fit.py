@@ -799,7 +799,7 @@ def _warn_beyond_outline(fit: "LeafFit") -> None:
     points lie beyond the outline: the fit then represents only part of the scan."""
     import warnings
 
-    from .._errors import NotOneLeafWarning, cli_hint
+    from .._errors import NotOneLeafWarning
 
     n, share = beyond_outline(fit)
     if share <= BEYOND_OUTLINE:
