@@ -20,6 +20,8 @@ import tempfile
 from typing import IO, Iterator
 
 __all__ = ["atomic_write", "finite_json", "read_json", "read_csv_rows", "check_document",
+           "FieldError", "field_rows", "field_number", "field_integer", "field_text",
+           "field_object", "json_excerpt",
            "temporary_prefix", "stale_temporaries", "stale_in_directory",
            "remove_stale_temporaries", "remove_paths", "pid_alive"]
 
@@ -248,3 +250,83 @@ def check_document(d: object, *, format: str, version: int, fields, path: str | 
     if missing:
         raise FormatError(f"{where}missing field(s) {', '.join(missing)}")
     return where
+
+
+# ---------------------------------------------------------------------------- document fields
+# The readers of leafsurf's JSON documents (fit files, templates) check each field's type and
+# shape as written, so that a file edited by hand or cut short fails when it is read, with the
+# file and the field named, not later with a numpy message or silently (a flat list reshaped,
+# a float index truncated).
+
+class FieldError(ValueError):
+    """A field of a leafsurf JSON document of the wrong type or shape (the reader names the
+    file)."""
+
+
+def json_excerpt(value) -> str:
+    """The first 40 characters of ``value`` as JSON, for messages."""
+    import json
+
+    return json.dumps(value, default=repr)[:40]
+
+
+def field_rows(value, name: str, columns: int | None, *, integer: bool = False):
+    """A JSON list as a numpy array of ``columns`` numbers per row ((n,) for None), of the
+    shape as written (an empty list is (0, columns)); int64 of whole numbers where
+    ``integer``."""
+    import numpy as np
+
+    if not isinstance(value, list):
+        raise FieldError(f"{name}: expected a list, got {json_excerpt(value)}")
+    try:
+        a = np.asarray(value, float)
+    except (TypeError, ValueError):
+        raise FieldError(f"{name}: expected a list of numbers"
+                         + ("" if columns is None else f", {columns} per row")) from None
+    want = (len(value),) if columns is None else (len(value), columns)
+    if a.shape != want and value:
+        shape = "(n,)" if columns is None else f"(n, {columns})"
+        raise FieldError(f"{name}: expected shape {shape}, got {a.shape}")
+    a = a.reshape(want if value else (0,) + want[1:])
+    if integer:
+        if not np.all(np.isfinite(a)) or np.any(a != np.round(a)):
+            raise FieldError(f"{name}: expected whole numbers")
+        return a.astype(np.int64)
+    return a
+
+
+def field_number(value, name: str) -> float:
+    """A JSON number (not a bool, a string or null) as a float."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise FieldError(f"{name}: expected a number, got {json_excerpt(value)}")
+    return float(value)
+
+
+def field_integer(value, name: str, *, minimum: int | None = None) -> int | None:
+    """A JSON integer (a whole float too), at least ``minimum``; None stays None."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or (isinstance(value, float) and not value.is_integer()):
+        raise FieldError(f"{name}: expected an integer, got {json_excerpt(value)}")
+    if minimum is not None and value < minimum:
+        raise FieldError(f"{name}: expected an integer >= {minimum}, got {int(value)}")
+    return int(value)
+
+
+def field_text(value, name: str, *, none: bool = False, empty: bool = False) -> str | None:
+    """A JSON string: None too where ``none``, '' only where ``empty``."""
+    if value is None and none:
+        return None
+    if not isinstance(value, str) or (not value and not empty):
+        want = "a non-empty string" if not empty else "a string"
+        raise FieldError(f"{name}: expected {want}{' or null' if none else ''}, got "
+                         f"{json_excerpt(value)}")
+    return value
+
+
+def field_object(value, name: str) -> dict:
+    """A JSON object, as a new dict."""
+    if not isinstance(value, dict):
+        raise FieldError(f"{name}: expected an object (JSON {{...}}), got {json_excerpt(value)}")
+    return dict(value)

@@ -221,6 +221,36 @@ def test_a_fit_file_that_contradicts_itself_fails_when_read(tmp_path, fit_dict, 
         load_fit(_write(tmp_path, {**fit_dict, **change}))
 
 
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d.update(frame=5), r"frame: expected an object \(JSON \{...\}\), got 5"),
+    (lambda d: d["frame"].update(kind="cone"), "frame: unknown kind 'cone'"),
+    (lambda d: d.update(triangles=[[a + 0.5 for a in t] for t in d["triangles"]]),
+     "triangles: expected whole numbers"),
+    (lambda d: d.update(triangles=[[0, 0, 1]] + d["triangles"]),
+     r"triangles: 1 degenerate \(zero-area\) triangle"),
+    (lambda d: d.update(vertices=[v[:2] for v in d["vertices"]]),
+     r"vertices: expected shape \(n, 3\), got \(\d+, 2\)"),
+    (lambda d: d.update(vertex_source_index=[i + 0.5 for i in d["vertex_source_index"]]),
+     "vertex_source_index: expected whole numbers"),
+    (lambda d: d.update(n_initial=3.7), "n_initial: expected an integer, got 3.7"),
+    (lambda d: d.update(accuracy="1%"), 'accuracy: expected a number, got "1%"'),
+    (lambda d: d.update(accuracy=-1), r"accuracy -1.0 is not a fraction of the z-range"),
+    (lambda d: d.update(outline=d["outline"][:2]), "outline: need at least 3 points"),
+    (lambda d: d["vertices"][0].__setitem__(0, 1e308), r"vertex coordinates up to 1e\+308"),
+    (lambda d: d["history"].update(n_points=[1]), "history: n_points, max_error and rms_error"),
+    (lambda d: d.update(stats=[]), "stats: expected an object"),
+])
+def test_a_fit_file_of_wrong_types_or_shapes_fails_when_read(tmp_path, fit_dict, change,
+                                                            message):
+    """(a flat list of vertices was reshaped, float indices truncated, a huge coordinate or
+    a degenerate triangle accepted and failing at the first use, a frame that is no object
+    a raw AttributeError)"""
+    d = json.loads(json.dumps(fit_dict))
+    change(d)
+    with pytest.raises(FormatError, match=f"f.json: malformed fit file: {message}"):
+        load_fit(_write(tmp_path, d))
+
 # --------------------------------------------------------------------------- mesh
 MESHES = [("lin", None), ("lin", 2), ("cub", None), ("cub", 3)]
 def test_lin_mesh_is_the_triangulation_in_scan_coordinates():

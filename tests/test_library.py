@@ -551,10 +551,41 @@ def test_a_scan_without_units_is_refused_into_a_species_with_units(tmp_path, ful
      "bending.midrib: samples 0 and 1 coincide"),
     (lambda d: d["bending"].update(s=d["bending"]["s"][::-1]),
      "bending.s: the midrib's arc lengths must increase"),
+    (lambda d: d["bending"].update(s=[x + 5 for x in d["bending"]["s"]]),
+     "the midrib must start at the origin"),
+    (lambda d: d.update(frame="banana"), "frame 'banana' is not one of 'plane', 'midrib'"),
+    (lambda d: d.update(species=5), "species: expected a non-empty string, got 5"),
+    (lambda d: d["relief"].update(triangles=[[a + 0.5 for a in t]
+                                             for t in d["relief"]["triangles"]]),
+     r"relief.triangles: expected whole numbers"),
+    (lambda d: d["relief"].update(triangles=[[0, 0, 1]] + d["relief"]["triangles"]),
+     r"relief.triangles: 1 degenerate \(zero-area\) triangle"),
+    (lambda d: d["relief"].update(vertices=[v[:2] for v in d["relief"]["vertices"]]),
+     r"relief.vertices: expected shape \(n, 3\), got \(\d+, 2\)"),
+    (lambda d: d["relief"].update(gradients=[1, 2, 3]),
+     r"relief.gradients: expected shape \(n, 2\), got \(3,\)"),
+    (lambda d: d.update(length=1e300), r"length: 1e\+300 is not in \(0, 1e\+12\]"),
+    (lambda d: d.update(width=0), r"width: 0.0 is not in"),
+    (lambda d: d.update(area=1e308), "area: 1e[+]308 is over"),
+    (lambda d: d["bending"].update(twist=[1e10] * len(d["bending"]["twist"])),
+     "bending.twist: values up to 1e[+]10; a twist is in radians"),
+    (lambda d: d.update(rank=0), "rank: expected an integer >= 1, got 0"),
+    (lambda d: d.update(label=2.7), "label: expected an integer, got 2.7"),
+    (lambda d: d.update(label=True), "label: expected an integer, got true"),
+    (lambda d: d.update(width_profile=[]), "width_profile: need at least 2 rows"),
+    (lambda d: d.update(units="furlong"), "units: 'furlong' is not a length unit"),
+    (lambda d: d.update(accuracy=-1), r"accuracy: -1.0 is not a fraction of the z-range"),
+    (lambda d: d.update(stats=[]), r"stats: expected an object"),
+    (lambda d: d.update(metadata={"day": [3]}), r"metadata: 'day' must be a string or a "
+     "number"),
+    (lambda d: d.update(source=3), "source: expected a non-empty string or null, got 3"),
 ])
 def test_a_corrupt_template_is_a_format_error_naming_its_file(tmp_path, change, message):
     """(a relief or bending that is not an object raised a bare TypeError; a midrib of
-    zeros 'SVD did not converge' when placed, without the file)"""
+    zeros 'SVD did not converge' when placed, without the file; a frame, species, unit or
+    rank of the wrong kind, float triangle indices (truncated), a flat list of vertices
+    (reshaped), a huge length (inf coordinates when placed) or a degenerate triangle were
+    accepted and failed later or never)"""
     d = Library.bundled().load("soybean", "soybean_ando_1").to_dict()
     change(d)
     path = tmp_path / "leaf.json"

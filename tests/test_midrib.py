@@ -153,6 +153,28 @@ def test_frame_dict_round_trip():
     assert plain.unrefined is None and back.midrib.unrefined is None
 
 
+
+def test_a_corrupt_midrib_frame_is_refused_naming_its_field():
+    """(a flat curve, a twist of another length or a null coordinate loaded and failed when
+    the fit was used, in scipy's words)"""
+    from leafsurf._atomic import FieldError
+
+    p, _ = bend(synthetic_leaf("ovate", "cupped", n=2000).points, 120, 20, "cupped")
+    good = MidribFrame(find_midrib(p)).to_dict()
+    for change, message in [
+            (lambda m: m.update(curve=[1, 2, 3]), r"frame.midrib.curve: expected shape "
+             r"\(n, 3\), got \(3,\)"),
+            (lambda m: m.update(twist=[0.0]), "frame.midrib.twist: 1 samples, the curve has"),
+            (lambda m: m["curve"][0].__setitem__(0, None), "frame.midrib.curve: non-finite"),
+            (lambda m: m.update(length="x"), 'frame.midrib.length: expected a number, got "x"'),
+            (lambda m: m.update(petiole_direction=[1, 0]),
+             "frame.midrib.petiole_direction: expected 3 numbers, got 2")]:
+        d = json.loads(json.dumps(good))
+        change(d["midrib"])
+        with pytest.raises(FieldError, match=message):
+            MidribFrame.from_dict(d)
+
+
 def test_bad_input_names_the_parameter():
     with pytest.raises(ValueError, match="points"):
         find_midrib(np.zeros((10, 2)))

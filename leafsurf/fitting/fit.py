@@ -38,7 +38,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .._atomic import atomic_write, check_document, finite_json, read_json
+from .._atomic import (FieldError, atomic_write, check_document, field_integer, field_number,
+                       field_object, field_rows, field_text, finite_json, read_json)
 from .._errors import FittingError, FormatError, OptionError, cli_hint, option_hint
 from .._limits import check_floor, check_limit
 from .._tol import tol
@@ -76,6 +77,9 @@ OUTLINE_TOLERANCE = 1e-4
 #: the largest accuracy given as a bare fraction (25 %): a larger bare number is a
 #: percentage without its sign (:func:`parse_accuracy`)
 MAX_BARE_ACCURACY = 0.25
+#: the largest vertex coordinate a fit file may give, scan units (a 30 m leaf in nanometres
+#: and 30x more; the templates' limit on lengths, :data:`leafsurf.library.template.MAX_SIZE`)
+MAX_COORDINATE = 1e12
 
 
 def parse_accuracy(value: float | str) -> float:
@@ -458,26 +462,35 @@ class LeafFit:
             fields=("method", "rule", "accuracy", "frame", "vertices", "gradients", "triangles",
                     "n_initial", "vertex_source_index", "outline", "stats", "history"))
         try:
-            h = d["history"]
-            hist = History(np.asarray(h["n_points"], int), np.asarray(h["max_error"], float),
-                           np.asarray(h["rms_error"], float),
-                           np.asarray(h["p99_n_points"], int), np.asarray(h["p99_error"], float))
+            h = field_object(d["history"], "history")
+            hist = History(field_rows(h["n_points"], "history.n_points", None, integer=True),
+                           field_rows(h["max_error"], "history.max_error", None),
+                           field_rows(h["rms_error"], "history.rms_error", None),
+                           field_rows(h["p99_n_points"], "history.p99_n_points", None,
+                                      integer=True),
+                           field_rows(h["p99_error"], "history.p99_error", None))
             fit = cls(
-                frame=_frame_from_dict(d["frame"]), method=d["method"], rule=d["rule"],
-                accuracy=float(d["accuracy"]),
-                vertices=np.asarray(d["vertices"], float).reshape(-1, 3),
-                triangles=np.asarray(d["triangles"], np.int64).reshape(-1, 3),
+                frame=_frame_from_dict(field_object(d["frame"], "frame")), method=d["method"],
+                rule=field_text(d["rule"], "rule"),
+                accuracy=field_number(d["accuracy"], "accuracy"),
+                vertices=field_rows(d["vertices"], "vertices", 3),
+                triangles=field_rows(d["triangles"], "triangles", 3, integer=True),
                 gradients=None if d["gradients"] is None
-                else np.asarray(d["gradients"], float).reshape(-1, 2),
-                n_initial=int(d["n_initial"]),
-                vertex_source_index=np.asarray(d["vertex_source_index"], np.int64),
-                outline=np.asarray(d["outline"], float).reshape(-1, 2), stats=dict(d["stats"]),
-                history=hist, units=_stored_units(d.get("units")), source=d.get("source"),
-                cleaning=d.get("cleaning"), extra=d.get("extra") or {})
+                else field_rows(d["gradients"], "gradients", 2),
+                n_initial=field_integer(d["n_initial"], "n_initial"),
+                vertex_source_index=field_rows(d["vertex_source_index"],
+                                               "vertex_source_index", None, integer=True),
+                outline=field_rows(d["outline"], "outline", 2),
+                stats=field_object(d["stats"], "stats"), history=hist,
+                units=_stored_units(d.get("units")),
+                source=field_text(d.get("source"), "source", none=True),
+                cleaning=None if d.get("cleaning") is None
+                else field_object(d["cleaning"], "cleaning"),
+                extra=field_object(d.get("extra") or {}, "extra"))
         except KeyError as exc:
             raise FormatError(f"{where}malformed fit file: no field {exc} (in its frame or "
                               "history)") from None
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:           # FieldError too
             raise FormatError(f"{where}malformed fit file: {exc}") from None
         problem = _inconsistency(fit)
         if problem:
@@ -524,6 +537,25 @@ def _inconsistency(fit: LeafFit) -> str | None:
         return f"vertex_source_index has {len(fit.vertex_source_index)} rows for {n} vertices"
     if not 3 <= fit.n_initial <= n:
         return f"n_initial {fit.n_initial} is not in 3..{n}"
+    if not 0 < fit.accuracy <= 1:
+        return f"accuracy {fit.accuracy!r} is not a fraction of the z-range in (0, 1]"
+    if len(fit.outline) < 3 or not np.isfinite(fit.outline).all():
+        return (f"outline: need at least 3 points, all finite (got {len(fit.outline)}, "
+                f"{int(np.count_nonzero(~np.isfinite(fit.outline).all(axis=1)))} not finite)")
+    if np.abs(fit.vertices).max() > MAX_COORDINATE:
+        return (f"vertex coordinates up to {np.abs(fit.vertices).max():.3g}, over "
+                f"{MAX_COORDINATE:g}")
+    h = fit.history
+    if not (len(h.n_points) == len(h.max_error) == len(h.rms_error)) \
+            or len(h.p99_n_points) != len(h.p99_error):
+        return ("history: n_points, max_error and rms_error (or p99_n_points and p99_error) "
+                "differ in length")
+    from .interpolate import _check_nondegenerate
+
+    try:
+        _check_nondegenerate(fit.vertices[:, :2], fit.triangles)
+    except ValueError as exc:
+        return str(exc)
     return None
 
 
@@ -553,7 +585,7 @@ def _frame_from_dict(d: dict):
     if kind == "midrib":
         from .midrib import MidribFrame
         return MidribFrame.from_dict(d)
-    raise FormatError(f"unknown frame kind {kind!r}")
+    raise FieldError(f"frame: unknown kind {kind!r} (not 'plane' or 'midrib')")
 
 
 def load_fit(path: str | os.PathLike) -> LeafFit:

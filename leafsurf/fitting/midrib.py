@@ -602,16 +602,39 @@ class Midrib:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Midrib":
-        arr = {k: np.asarray(d[k], float) for k in
-               ("curve", "arclength", "tangent", "lateral", "normal", "twist",
-                "petiole_direction", "petiole_curve")}
-        wp = np.asarray(d["width_profile"], float).reshape(-1, 2)
+        """The midrib of a fit file's frame; :class:`leafsurf._atomic.FieldError` (a
+        ValueError) for a field of the wrong type, shape, or a sample count that differs
+        between the curve and its frames."""
+        from .._atomic import FieldError, field_number, field_object, field_rows, field_text
+
+        d = field_object(d, "frame.midrib")
+        arr = {k: field_rows(d[k], f"frame.midrib.{k}", None if k in ("arclength", "twist")
+                             else 3) for k in ("curve", "arclength", "tangent", "lateral",
+                                               "normal", "twist", "petiole_curve")}
+        k = len(arr["curve"])
+        for name, a in arr.items():
+            if name != "petiole_curve" and len(a) != k:
+                raise FieldError(f"frame.midrib.{name}: {len(a)} samples, the curve has {k}")
+            if not np.isfinite(a).all():
+                raise FieldError(f"frame.midrib.{name}: non-finite values (null, NaN or inf)")
+        if k < 2:
+            raise FieldError(f"frame.midrib.curve: {k} samples (need at least 2)")
+        direction = field_rows(d["petiole_direction"], "frame.midrib.petiole_direction", None)
+        if direction.shape != (3,):
+            raise FieldError(f"frame.midrib.petiole_direction: expected 3 numbers, got "
+                             f"{direction.shape[0]}")
         m = d.get("blade_mask")
-        return cls(**arr, length=float(d["length"]), width_profile=wp,
-                   petiole_length=float(d["petiole_length"]),
-                   blade_mask=None if m is None else np.asarray(m, bool),
-                   base_reason=str(d["base_reason"]), spacing=float(d["spacing"]),
-                   bin_width=float(d["bin_width"]))
+        return cls(**arr, petiole_direction=direction,
+                   length=field_number(d["length"], "frame.midrib.length"),
+                   width_profile=field_rows(d["width_profile"], "frame.midrib.width_profile", 2),
+                   petiole_length=field_number(d["petiole_length"],
+                                               "frame.midrib.petiole_length"),
+                   blade_mask=None if m is None
+                   else field_rows(m, "frame.midrib.blade_mask", None).astype(bool),
+                   base_reason=field_text(d["base_reason"], "frame.midrib.base_reason",
+                                          empty=True),
+                   spacing=field_number(d["spacing"], "frame.midrib.spacing"),
+                   bin_width=field_number(d["bin_width"], "frame.midrib.bin_width"))
 
 
 def _blade_frame(pts: np.ndarray, spine: _Spine, width: float

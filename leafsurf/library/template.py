@@ -43,7 +43,9 @@ from functools import cached_property
 
 import numpy as np
 
-from .._atomic import atomic_write, check_document, finite_json, read_json
+from .._atomic import (FieldError, atomic_write, check_document, field_integer, field_number,
+                       field_object, field_rows, field_text, finite_json, json_excerpt,
+                       read_json)
 from .._errors import FittingError, FormatError
 from .._validate import check_resolution, freeze_arrays
 
@@ -135,8 +137,8 @@ class LeafTemplate:
     rank : int or None
         Rank of the leaf on its plant, 1 the lowest insertion along the stem (None if unknown).
     metadata : dict
-        Free-form plant metadata (``genotype``, ``treatment``, ``day``, ...: str values), e.g.
-        from the plant file's name.
+        Free-form plant metadata (``genotype``, ``treatment``, ``day``, ...: str values, or
+        numbers in a file written by hand), e.g. from the plant file's name.
     """
 
     species: str
@@ -374,24 +376,32 @@ class LeafTemplate:
         try:
             r, b = d["relief"], d["bending"]
             tmpl = cls(
-                species=str(d["species"]), method=d["method"],
-                vertices=np.asarray(r["vertices"], float).reshape(-1, 3),
-                triangles=np.asarray(r["triangles"], np.int64).reshape(-1, 3),
+                species=field_text(d["species"], "species"), method=d["method"],
+                vertices=field_rows(r["vertices"], "relief.vertices", 3),
+                triangles=field_rows(r["triangles"], "relief.triangles", 3, integer=True),
                 gradients=None if r["gradients"] is None
-                else np.asarray(r["gradients"], float).reshape(-1, 2),
-                bend_s=np.asarray(b["s"], float), midrib=np.asarray(b["midrib"], float).reshape(-1, 3),
-                twist=np.asarray(b["twist"], float),
-                outline=np.asarray(d["outline"], float).reshape(-1, 2),
-                width_profile=np.asarray(d["width_profile"], float).reshape(-1, 2),
-                area=float(d["area"]), length=float(d["length"]), width=float(d["width"]),
-                petiole_length=float(d["petiole_length"]), units=d["units"], source=d["source"],
-                accuracy=d["accuracy"], rule=d["rule"], frame=d["frame"], license=d["license"],
-                attribution=d["attribution"], stats=dict(d["stats"]),
-                plant=d.get("plant"),
-                label=None if d.get("label") is None else int(d["label"]),
-                rank=None if d.get("rank") is None else int(d["rank"]),
-                metadata=dict(d.get("metadata") or {}))
-        except (TypeError, ValueError, KeyError, OverflowError) as exc:
+                else field_rows(r["gradients"], "relief.gradients", 2),
+                bend_s=field_rows(b["s"], "bending.s", None),
+                midrib=field_rows(b["midrib"], "bending.midrib", 3),
+                twist=field_rows(b["twist"], "bending.twist", None),
+                outline=field_rows(d["outline"], "outline", 2),
+                width_profile=field_rows(d["width_profile"], "width_profile", 2),
+                area=field_number(d["area"], "area"),
+                length=field_number(d["length"], "length"),
+                width=field_number(d["width"], "width"),
+                petiole_length=field_number(d["petiole_length"], "petiole_length"),
+                units=_units(d["units"]), source=field_text(d["source"], "source", none=True),
+                accuracy=None if d["accuracy"] is None
+                else field_number(d["accuracy"], "accuracy"),
+                rule=field_text(d["rule"], "rule", none=True), frame=d["frame"],
+                license=field_text(d["license"], "license", empty=True),
+                attribution=field_text(d["attribution"], "attribution", empty=True),
+                stats=field_object(d["stats"], "stats"),
+                plant=field_text(d.get("plant"), "plant", none=True),
+                label=field_integer(d.get("label"), "label"),
+                rank=field_integer(d.get("rank"), "rank", minimum=1),
+                metadata=_metadata(d.get("metadata")))
+        except (TypeError, ValueError, KeyError, OverflowError) as exc:   # FieldError too
             raise FormatError(f"{where}malformed template: {exc}") from None
         problem = _template_problem(tmpl)
         if problem:
@@ -402,6 +412,33 @@ class LeafTemplate:
         """Write the template file (JSON), atomically."""
         with atomic_write(path, "w") as fh:
             json.dump(finite_json(self.to_dict()), fh, allow_nan=False)    # NaN -> null
+
+
+def _units(value) -> str | None:
+    """The template's length unit: None or a name :func:`leafsurf.units.length_unit` knows
+    (kept as written)."""
+    from .._errors import OptionError
+    from ..units import length_unit
+
+    if value is not None and not isinstance(value, str):
+        raise FieldError(f"units: expected a unit name or null, got {json_excerpt(value)}")
+    try:
+        length_unit(value)
+    except OptionError as exc:
+        raise FieldError(str(exc)) from None
+    return value
+
+
+def _metadata(value) -> dict:
+    """Plant metadata: an object of names to strings or numbers (None: ``{}``)."""
+    if value is None:
+        return {}
+    value = field_object(value, "metadata")
+    for k, v in value.items():
+        if isinstance(v, bool) or not isinstance(v, (str, int, float)):
+            raise FieldError(f"metadata: {k!r} must be a string or a number, got "
+                             f"{json_excerpt(v)}")
+    return value
 
 
 def _linear_control(z: np.ndarray) -> np.ndarray:
@@ -416,9 +453,20 @@ def _linear_control(z: np.ndarray) -> np.ndarray:
                             (a + b + c[:, None]) / 3, (z + 2 * c[:, None]) / 3, c])
 
 
+#: the frames a template is fitted in
+FRAMES = ("plane", "midrib")
+#: the largest blade length or width a template file may give (template units): 1e12 is a
+#: 30 m leaf in nanometres and 30x more, and keeps the placed coordinates finite
+MAX_SIZE = 1e12
+#: the largest coordinate, twist (radians) or area a template file may give, in units of the
+#: blade length (its own are about 1)
+MAX_RELATIVE = 1e6
+
+
 def _template_problem(t: LeafTemplate) -> str | None:
     """What makes a template unusable (non-finite values, triangle indices out of range,
-    wrong shapes, a length that is not positive), or None."""
+    degenerate triangles, a midrib that does not start at the origin, sizes that are not
+    positive, an unknown frame), or None."""
     if t.method not in ("lin", "cub"):
         return f"method {t.method!r} is not 'lin' or 'cub'"
     arrays = {"relief.vertices": t.vertices, "bending.s": t.bend_s, "bending.midrib": t.midrib,
@@ -429,12 +477,26 @@ def _template_problem(t: LeafTemplate) -> str | None:
         bad = int(np.count_nonzero(~np.isfinite(a)))
         if bad:
             return f"{name}: {bad} non-finite value(s) (NaN or inf)"
+        if name != "relief.gradients" and a.size and np.abs(a).max() > MAX_RELATIVE:
+            what = ("a twist is in radians" if name == "bending.twist" else
+                    "template coordinates are in units of the blade length")
+            return (f"{name}: values up to {np.abs(a).max():.3g}; {what} (at most "
+                    f"{MAX_RELATIVE:g})")
+    if not t.area <= MAX_RELATIVE:
+        return (f"area: {t.area!r} is over {MAX_RELATIVE:g} (units of the blade length "
+                "squared)")
     for name in ("area", "length", "width", "petiole_length"):
         v = getattr(t, name)
         if not np.isfinite(v) or v < 0:
             return f"{name}: {v!r} is not a finite number >= 0"
-    if not t.length > 0:
-        return f"length: {t.length!r} is not positive"
+    for name in ("length", "width"):
+        v = getattr(t, name)
+        if not 0 < v <= MAX_SIZE:
+            return f"{name}: {v!r} is not in (0, {MAX_SIZE:g}] (template units)"
+    if t.frame not in FRAMES:
+        return f"frame {t.frame!r} is not one of {', '.join(map(repr, FRAMES))}"
+    if t.accuracy is not None and not 0 < t.accuracy <= 1:
+        return f"accuracy: {t.accuracy!r} is not a fraction of the z-range in (0, 1]"
     n = len(t.vertices)
     if len(t.triangles) == 0:
         return "relief.triangles: no triangles"
@@ -455,8 +517,21 @@ def _template_problem(t: LeafTemplate) -> str | None:
         k = int(np.argmax(seg <= 1e-12 * max(float(seg.max()), 1.0)))
         return (f"bending.midrib: samples {k} and {k + 1} coincide (a midrib needs distinct "
                 "points: its direction is undefined)")
+    if abs(t.bend_s[0]) > 1e-9 or np.abs(t.midrib[0]).max() > 1e-9:
+        return ("bending: the midrib must start at the origin (s = 0, midrib (0, 0, 0)), got "
+                f"s {t.bend_s[0]:g} at {np.round(t.midrib[0], 6).tolist()}")
     if len(t.outline) < 3:
         return f"outline: {len(t.outline)} points (need at least 3)"
+    if len(t.width_profile) < 2 or np.any(np.diff(t.width_profile[:, 0]) <= 0) \
+            or np.any(t.width_profile[:, 1] < 0):
+        return ("width_profile: need at least 2 rows (s, width) with s increasing and "
+                "widths >= 0")
+    from ..fitting.interpolate import _check_nondegenerate
+
+    try:
+        _check_nondegenerate(t.vertices[:, :2], t.triangles)
+    except ValueError as exc:
+        return f"relief.{exc}"
     return None
 
 
