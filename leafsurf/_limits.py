@@ -41,6 +41,8 @@ class Limit:
 LIMITS = {lim.name: lim for lim in (
     Limit("triangles", 5_000_000, "triangles in one leaf mesh (place --resolution)"),
     Limit("plants", 100_000, "plants in one canopy (canopy --plants)"),
+    Limit("stand_size", 10_000.0, "metres of a canopy's stand of rows, along or across "
+          "them (canopy --spacing x plants in a row, --row-spacing x rows)"),
     Limit("leaves", 500_000, "leaves in one canopy (plants x leaves per plant)"),
     Limit("fit_points", 200_000, "points a fit may select (fit --max-points, -k)"),
     Limit("modules", 1_000_000, "modules of one derived L-string (lsystem derive, canopy: "

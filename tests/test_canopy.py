@@ -135,15 +135,31 @@ def test_stem_mesh_is_a_frustum_of_the_right_size():
 # --- USD -------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("suffix", [".usda", ".usdc"])
-@pytest.mark.parametrize("precision, atol", [("half", 2e-2), ("float", 1e-4)])
+@pytest.mark.parametrize("precision, atol", [("both", 1e-4), ("half", 2e-2), ("float", 1e-4)])
 def test_usd_canopy_valid_and_read_back(tmp_path, canopy, suffix, precision, atol):
-    path = write_usd_canopy(tmp_path / f"c{suffix}", canopy, orientation_precision=precision)
+    """(the default wrote half-precision orientations only: not unit quaternions, so USD's
+    instance transforms scaled the leaves, their areas up to 0.13 % low; now the quatf
+    orientations are written too, which USD reads first)"""
+    path = write_usd_canopy(tmp_path / f"c{suffix}", canopy,
+                            **({} if precision == "both" else
+                               {"orientation_precision": precision}))
     assert compliance_errors(path) == []
+    stage = Usd.Stage.Open(str(path))
+    pi = UsdGeom.PointInstancer(stage.GetPrimAtPath("/canopy/leaves"))
+    assert (pi.GetOrientationsAttr().HasAuthoredValue(),
+            pi.GetOrientationsfAttr().HasAuthoredValue()) == {
+        "both": (True, True), "half": (True, False), "float": (False, True)}[precision]
     tris, labels = read_usd_canopy_triangles(path)
     want, want_labels = canopy.world_triangles()
     np.testing.assert_allclose(tris, want, atol=atol)        # coordinates up to ~40 cm
     for got, exp in zip(labels, want_labels):
         np.testing.assert_array_equal(got, exp)
+    if precision != "half":
+        area = 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]),
+                                    axis=1)
+        area_want = 0.5 * np.linalg.norm(np.cross(want[:, 1] - want[:, 0],
+                                                  want[:, 2] - want[:, 0]), axis=1)
+        np.testing.assert_allclose(area.sum(), area_want.sum(), rtol=1e-6)
 
 
 def test_usd_canopy_stage_is_instanced(tmp_path, canopy):

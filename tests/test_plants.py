@@ -851,6 +851,48 @@ def test_more_rows_than_plants_is_refused(tmp_path, capsys):
     assert not list(tmp_path.iterdir())
 
 
+def test_rows_are_as_many_as_asked_and_share_the_plants_evenly():
+    """(``rows=3`` for 4 plants gave 2 rows, 6 for 7 gave 4, 4 for 5 gave 3, silently:
+    each row took ceil(plants / rows) plants and the last rows stayed empty)"""
+    from leafsurf.canopy.scene import layout
+
+    for n, rows, counts in ((4, 3, [2, 1, 1]), (7, 6, [2, 1, 1, 1, 1, 1]),
+                            (5, 4, [2, 1, 1, 1]), (10, None, [3, 3, 2, 2]),
+                            (10, 2, [5, 5]), (9, None, [3, 3, 3])):
+        pos, _ = layout(n, rows=rows, spacing=2.0, row_spacing=3.0, rotate=False)
+        ys, per = np.unique(pos[:, 1], return_counts=True)
+        assert per.tolist() == counts, (n, rows)
+        np.testing.assert_allclose(np.diff(ys), 3.0)
+        np.testing.assert_allclose(ys.mean(), 0.0, atol=1e-12)      # centred
+        # every row starts at the grid's first station, 2 apart along it
+        first = [pos[pos[:, 1] == y, 0].min() for y in ys]
+        np.testing.assert_allclose(first, first[0])
+        for y in ys:
+            np.testing.assert_allclose(np.diff(pos[pos[:, 1] == y, 0]), 2.0)
+    with pytest.raises(ValueError, match=r"rows: expected 1 to 3 \(the number of plants\)"):
+        layout(3, rows=4)
+
+
+def test_a_stand_too_large_is_refused_before_the_work(tmp_path, capsys, monkeypatch):
+    """(``--spacing 1e300`` wrote a USD of inf positions with exit 0; ``spacing=-1``
+    was named as -1000.0, after the conversion to millimetres)"""
+    from leafsurf import LimitError, OptionError
+
+    with pytest.raises(OptionError, match=r"spacing=-1: expected a positive finite number, "
+                       r"got -1$"):
+        build_canopy(EXAMPLES / "soybean_shoot.py", plants=4, spacing=-1)
+    with pytest.raises(LimitError, match=r"row_spacing=20000 x 1 gaps between rows = 20000 m: "
+                       r".* LEAFSURF_LIMIT_STAND_SIZE=20000"):
+        build_canopy(EXAMPLES / "soybean_shoot.py", plants=4, row_spacing=2e4)
+    _clean_error(capsys, ["canopy", EXAMPLES / "soybean_shoot.py", "--plants", 2,
+                          "--spacing", "1e300", "-o", tmp_path / "c.usdc"],
+                 "--spacing 1e+300 x 1 gaps between rows = 1e+300 m",
+                 "LEAFSURF_LIMIT_STAND_SIZE")
+    assert not list(tmp_path.iterdir())
+    monkeypatch.setenv("LEAFSURF_LIMIT_STAND_SIZE", "30000")
+    canopy = build_canopy(EXAMPLES / "soybean_shoot.py", plants=4, row_spacing=2e4, age=3)
+    assert np.ptp(canopy.matrix[:, 1, 3]) == pytest.approx(2e7, rel=1e-3)  # mm
+
 def test_maize_stops_at_its_tassel():
     """maize makes 20 leaves, then its apex is the tassel: an old plant keeps 20 leaves of
     positive lengths (its quadratic length by rank went below zero after rank 21)."""
@@ -884,3 +926,24 @@ def test_loading_a_py_model_writes_nothing_beside_it(tmp_path, monkeypatch):
     model.write_text((ROOT / "lsystem_examples" / "soybean_shoot.py").read_text())
     assert len(grow(load_model(model)).leaves) > 0
     assert sorted(os.listdir(tmp_path)) == ["shoot.py"]
+
+
+def test_a_failed_canopy_leaves_no_new_folders(tmp_path, capsys, monkeypatch):
+    """(-o's missing folders were made before the work; a failure after that, e.g. in the
+    writer, left them behind empty)"""
+    import leafsurf.canopy.scene as scene
+    from leafsurf.cli import main
+
+    def failing(path, canopy, **kw):
+        raise OSError(28, "No space left on device", str(path))
+
+    (tmp_path / "kept").mkdir()
+    argv = ["canopy", str(EXAMPLES / "soybean_shoot.py"), "--plants", "1", "--age", "3"]
+    with monkeypatch.context() as m:
+        m.setattr(scene, "write_canopy", failing)
+        assert main(argv + ["-o", str(tmp_path / "kept" / "new" / "deep" / "c.usdc")]) == 1
+    assert "No space left on device" in capsys.readouterr().err
+    assert [p.name for p in tmp_path.rglob("*")] == ["kept"]
+    # a command that succeeds keeps the folders it made
+    assert main(argv + ["-o", str(tmp_path / "made" / "c.usdc")]) == 0
+    assert (tmp_path / "made" / "c.usdc").is_file()

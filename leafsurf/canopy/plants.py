@@ -687,6 +687,28 @@ def plant_groups(modules) -> np.ndarray:
 BYTES_PER_LEAF = 2048
 
 
+def _check_stand(plants: int, rows: int | None, spacing: float,
+                 row_spacing: float | None) -> None:
+    """The spacings (metres) positive and the stand of :func:`leafsurf.canopy.scene.layout`
+    within the ``stand_size`` limit, named as the caller gave them, before any work."""
+    from .._errors import option_hint
+    from .._limits import check_limit
+    from .._validate import check_positive
+
+    check_positive(spacing, option_hint("spacing", f"{spacing!r}"))
+    if row_spacing is not None:
+        check_positive(row_spacing, option_hint("row_spacing", f"{row_spacing!r}"))
+    n_rows = int(np.ceil(np.sqrt(plants))) if rows is None else rows
+    per_row = -(-plants // n_rows)
+    along = spacing * (per_row - 1)
+    check_limit("stand_size", along, what=f"{option_hint('spacing', f'{spacing:g}')} x "
+                f"{per_row - 1} gaps in a row = {along:g} m")
+    name, dy = ("spacing", spacing) if row_spacing is None else ("row_spacing", row_spacing)
+    across = dy * (n_rows - 1)
+    check_limit("stand_size", across, what=f"{option_hint(name, f'{dy:g}')} x "
+                f"{n_rows - 1} gaps between rows = {across:g} m")
+
+
 def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
                  rows: int | None = None, spacing: float = 0.5,
                  row_spacing: float | None = None, age: int | None = None, seed: int = 0,
@@ -757,6 +779,7 @@ def build_canopy(model: PlantModel | str | os.PathLike, *, plants: int = 1,
     if rows is not None and rows > plants:
         raise LeafsurfError(f"{option_hint('rows', str(rows))}: more rows than plants "
                             f"({asked}); give at most {plants} rows")
+    _check_stand(plants, rows, spacing, row_spacing)
     if not isinstance(model, PlantModel):
         model = load_model(model)
     age = model.age(age)

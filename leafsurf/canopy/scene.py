@@ -516,8 +516,10 @@ def layout(n_plants: int, *, rows: int | None = None, spacing: float = 1.0,
     ----------
     n_plants : int
     rows : int, optional
-        Number of rows; the plants fill them in order, ``ceil(n_plants / rows)`` per row.
-        Default: about square, ``ceil(sqrt(n_plants))`` rows.
+        Number of rows, at most ``n_plants``; the plants share them as evenly as possible
+        (the first ``n_plants % rows`` rows one plant more), each row from the same first
+        station of a grid of ``ceil(n_plants / rows)`` stations. Default: about square,
+        ``ceil(sqrt(n_plants))`` rows.
     spacing : float
         Distance between plants along a row (x), canopy units.
     row_spacing : float, optional
@@ -550,14 +552,17 @@ def layout(n_plants: int, *, rows: int | None = None, spacing: float = 1.0,
             row_spacing = check_positive(row_spacing, "row_spacing")
         dy = spacing if row_spacing is None else float(row_spacing)
         n_rows = int(np.ceil(np.sqrt(n))) if rows is None else int(rows)
-        if n_rows < 1:
-            raise ValueError(f"rows: expected >= 1, got {rows}")
+        if not 1 <= n_rows <= n:
+            raise ValueError(f"rows: expected 1 to {n} (the number of plants), got {rows}")
         per_row = int(np.ceil(n / n_rows))
-        k = np.arange(n)
-        row, col = k // per_row, k % per_row
-        n_rows_used = int(row.max()) + 1
+        counts = np.full(n_rows, n // n_rows) + (np.arange(n_rows) < n % n_rows)
+        row = np.repeat(np.arange(n_rows), counts)
+        col = np.arange(n) - np.repeat(np.cumsum(counts) - counts, counts)
         x = (col - (per_row - 1) / 2) * spacing
-        y = (row - (n_rows_used - 1) / 2) * dy
+        y = (row - (n_rows - 1) / 2) * dy
+        if not (np.isfinite(x).all() and np.isfinite(y).all()):
+            raise ValueError(f"spacing {spacing:g} x {per_row} plants or row_spacing {dy:g} "
+                             f"x {n_rows} rows: the stand is too large for floating point")
         pos = np.column_stack([x, y, np.zeros(n)])
     rng = np.random.default_rng(seed)
     rot = rng.uniform(0.0, 2 * np.pi, n) if rotate else np.zeros(n)

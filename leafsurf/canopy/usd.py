@@ -4,7 +4,7 @@ Layout of a written stage (``flatten=False``)::
 
     /<root>                     Xform, defaultPrim, kind = assembly
         /leaves                 PointInstancer: protoIndices, positions (point3f),
-                                orientations (quath) or orientationsf (quatf), scales (float3),
+                                orientations (quath) and orientationsf (quatf), scales (float3),
                                 extent; per-instance primvars (interpolation 'vertex', one
                                 value per instance): plant_id, leaf_id, rank (int[]),
                                 species (token[], indexed)
@@ -18,10 +18,13 @@ with per-face (``uniform``) primvars instance, plant_id, leaf_id, rank and speci
 
 The per-instance transform is what ``UsdGeomPointInstancer`` composes: scale, then
 orientation, then translation, i.e. the canopy's ``M = T R S`` (see
-:func:`leafsurf.canopy.scene.decompose`); non-uniform and negative scales are kept. ``orientations``
-is USD's half-precision quaternion (about 3 significant digits, rotations within ~1e-3 rad);
-``orientation_precision='float'`` writes ``orientationsf`` (quatf) instead, which newer USD
-readers (24.x and later) prefer when authored.
+:func:`leafsurf.canopy.scene.decompose`); non-uniform and negative scales are kept. The rotation is
+written twice: ``orientationsf`` (quatf), which USD readers of 24.x and later use when it is
+authored, and ``orientations``, USD's half-precision quaternion that every version reads
+(about 3 significant digits: not quite a unit quaternion, so its rotation is off by ~1e-3 rad
+and scales the leaf by up to ~1e-3: leaf areas 0.13 % low, measured on a canopy of
+lsystem_examples/soybean_shoot.py).
+``orientation_precision='half'`` or ``'float'`` writes only the one.
 
 Examples
 --------
@@ -61,7 +64,7 @@ from ..export.usd import (
 __all__ = ["write_usd_canopy", "read_usd_canopy_triangles", "write_leaf_primvar"]
 
 _SUFFIXES = (".usda", ".usdc", ".usd")
-_PRECISIONS = ("half", "float")
+_PRECISIONS = ("both", "half", "float")
 _LEAF_COLOR = (0.2, 0.5, 0.1)
 _STEM_COLOR = (0.45, 0.35, 0.2)
 
@@ -110,9 +113,9 @@ def _define_instancer(stage: Usd.Stage, path: Sdf.Path, canopy, precision: str
     pi.CreateProtoIndicesAttr(Vt.IntArray.FromNumpy(canopy.proto_index.astype(np.int32)))
     pi.CreatePositionsAttr(Vt.Vec3fArray.FromNumpy(translation.astype(np.float32)))
     xyzw = np.ascontiguousarray(quat[:, [1, 2, 3, 0]])              # Gf quaternions: (i, j, k, w)
-    if precision == "half":
+    if precision in ("both", "half"):
         pi.CreateOrientationsAttr(Vt.QuathArray.FromNumpy(xyzw.astype(np.float16)))
-    else:
+    if precision in ("both", "float"):
         pi.CreateOrientationsfAttr(Vt.QuatfArray.FromNumpy(xyzw.astype(np.float32)))
     pi.CreateScalesAttr(Vt.Vec3fArray.FromNumpy(scale.astype(np.float32)))
     api = UsdGeom.PrimvarsAPI(pi)
@@ -150,7 +153,7 @@ def _define_stems(stage: Usd.Stage, path: Sdf.Path, canopy, sections: int) -> No
 
 def write_usd_canopy(path: str | os.PathLike, canopy, *, flatten: bool = False,
                      meters_per_unit: float | str | None = None,
-                     orientation_precision: str = "half", stems: bool = True,
+                     orientation_precision: str = "both", stems: bool = True,
                      stem_sections: int = 8, root_name: str = "canopy") -> Path:
     """Write a :class:`~leafsurf.canopy.scene.Canopy` as a USD stage, leaves instanced.
 
@@ -165,8 +168,9 @@ def write_usd_canopy(path: str | os.PathLike, canopy, *, flatten: bool = False,
         PointInstancer.
     meters_per_unit : float, str or None
         Size of one canopy unit in metres, or a unit name; default from ``canopy.units``.
-    orientation_precision : {'half', 'float'}
-        ``orientations`` (quath, read by every USD version) or ``orientationsf`` (quatf).
+    orientation_precision : {'both', 'half', 'float'}
+        Write ``orientationsf`` (quatf, what USD 24.x and later read when authored) and
+        ``orientations`` (quath, read by every USD version), or only the one.
     stems : bool
         Write the stems (one Mesh of open frusta).
     stem_sections : int

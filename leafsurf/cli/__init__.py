@@ -199,6 +199,20 @@ def _end_process(code: int) -> None:
 
 
 def _main(argv: Sequence[str] | None) -> int:
+    from ._common import _CREATED_FOLDERS, remove_created_folders
+
+    code = 1
+    try:
+        code = _run_command(argv)
+        return code
+    finally:
+        if code == 0:
+            _CREATED_FOLDERS.clear()
+        else:                                  # a failed command leaves no new empty folder
+            remove_created_folders()
+
+
+def _run_command(argv: Sequence[str] | None) -> int:
     from ._common import negative_values_joined
 
     _one_blas_thread()

@@ -253,16 +253,36 @@ def _scan_path(value: str) -> str:
     return value
 
 
+#: folders :func:`_out_path` created during this command, outermost first (removed again,
+#: when empty, by :func:`remove_created_folders` if the command fails)
+_CREATED_FOLDERS: list = []
+
+
 def _out_path(value: str | None) -> str | None:
-    """An output path with '~' expanded (as :func:`check_output` checked it); its directory
-    is created (the file itself is written atomically)."""
+    """An output path with '~' expanded (as :func:`check_output` checked it); its missing
+    folders are created (the file itself is written atomically) and recorded, so that a
+    command that fails later leaves none of them behind."""
     if value:
         from pathlib import Path
 
         path = Path(value).expanduser()
-        path.resolve().parent.mkdir(parents=True, exist_ok=True)
+        parent = path.resolve().parent
+        missing = [d for d in (parent, *parent.parents) if not d.exists()][::-1]
+        parent.mkdir(parents=True, exist_ok=True)
+        _CREATED_FOLDERS.extend(missing)
         return str(path)
     return value
+
+
+def remove_created_folders() -> None:
+    """Remove the folders :func:`_out_path` created, innermost first, where they are still
+    empty (after a failed command: nothing of it stays behind)."""
+    for folder in reversed(_CREATED_FOLDERS):
+        try:
+            folder.rmdir()
+        except OSError:
+            pass
+    _CREATED_FOLDERS.clear()
 
 
 def _library_path(path: str) -> str:
