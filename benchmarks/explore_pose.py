@@ -1,8 +1,9 @@
 """Issue 20 item 5: the measured arch as bending. For every bundled template and a synthetic
 arched, V-folded strap (tests/test_pose.py's), the midrib points (s, 0, h0(s)) placed with
 the blade: with ``bending='keep'`` (the leaf as scanned), ``'remove'`` (straightened),
-``'remove'`` and a 45 degree twist, and ``'remove'`` and a 60 degree bend; each midrib's
-largest distance from its least-squares line, its length change, the blade area's
+``'remove'`` and a 45 degree twist, ``'remove'`` and a 60 degree bend, and ``'remove'``
+with both (the bend follows the twisting blade, as the turtle's ``&`` after ``/``); each
+midrib's largest distance from its least-squares line, its length change, the blade area's
 change, its sideways |y| and the turn between its chords over s in [0.05, 0.09] and
 [0.91, 0.95] (a uniform 60 degree bend: 51.6 degrees), all in units of the midrib's length.
 
@@ -44,23 +45,25 @@ def rows():
         _, flat = T._midrib(t, bending="remove")
         _, tw = T._midrib(t, bending="remove", twist=45)
         _, b60 = T._midrib(t, bending="remove", bend=60)
+        _, both = T._midrib(t, bending="remove", bend=60, twist=45)
         res = 4 if t.method == "lin" else None
         area = (instance(t, 1.0, bending="remove", resolution=res).area
                 / instance(t, 1.0, resolution=res).area - 1)
         yield (name, t.frame, T._line_deviation(s, keep, lo) / L, np.abs(keep[:, 1]).max() / L,
                T._line_deviation(s, flat, lo) / L, T._length(flat) / L - 1, area,
                T._line_deviation(s, tw, lo) / L, np.abs(b60[:, 1]).max() / L,
-               T._turn(s, b60, (0.05, 0.09), (0.91, 0.95)))
+               T._turn(s, b60, (0.05, 0.09), (0.91, 0.95)), np.abs(both[:, 1]).max() / L)
 
 
 def main() -> None:
     print("| template | frame | keep: from a line | keep: sideways | remove: from a line | "
           "remove: length | remove: area | remove + twist 45: from a line | "
-          "remove + bend 60: sideways | remove + bend 60: turn (deg) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "remove + bend 60: sideways | remove + bend 60: turn (deg) | "
+          "remove + bend 60 + twist 45: sideways |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows():
         print(f"| {r[0]} | {r[1]} | {r[2]:.2%} | {r[3]:.2%} | {r[4]:.2%} | {r[5]:+.1e} | "
-              f"{r[6]:+.2%} | {r[7]:.2%} | {r[8]:.2%} | {r[9]:.1f} |")
+              f"{r[6]:+.2%} | {r[7]:.2%} | {r[8]:.2%} | {r[9]:.1f} | {r[10]:.2%} |")
 
 
 if __name__ == "__main__":
