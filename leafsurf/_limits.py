@@ -58,6 +58,7 @@ LIMITS = {lim.name: lim for lim in (
     Limit("labels", 10_000, "distinct labels in one labelled plant file (library build; "
           "more: is --label-column the organ label?)"),
     Limit("rays", 50_000_000, "rays traced for the light a canopy intercepts (light --rays)"),
+    Limit("sky_directions", 5_000, "directions of one discretized sky (light --sky-n)"),
     Limit("min_accuracy", 1e-4, "smallest fit accuracy, as a fraction of the z-range "
           "(fit --accuracy, fit_leaf(accuracy=...); below it the fit interpolates the "
           "scanner's noise point by point)"),

@@ -276,3 +276,21 @@ def test_write_canopy_ply_in_the_units_asked_for(tmp_path, canopy):
     back = trimesh.load(path, force="mesh", process=False)
     tris, _ = canopy.world_triangles()
     np.testing.assert_allclose(back.triangles[:len(tris)], tris / 100, atol=1e-6)
+
+
+def test_can_with_too_many_leaves_in_a_plant_is_refused_before_writing(tmp_path):
+    blade = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    frames = []
+    for k in range(1000):
+        m = np.eye(4)
+        m[2, 3] = k
+        frames.append(m)
+    big = from_interpretations([frames], [blade], positions=[[0, 0, 0]], species="maize")
+    path = tmp_path / "deep" / "big.can"
+    with pytest.raises(ValueError, match=r"big.can: CARIBU labels hold at most 999 leaves "
+                       r"in one plant .* plant 0 has 1000; give fewer leaves per plant"):
+        write_can(path, big)
+    assert not path.parent.exists()
+    from leafsurf.canopy.caribu import can_label_problem
+    assert can_label_problem(from_interpretations([frames[:999]], [blade],
+                                                  positions=[[0, 0, 0]])) is None

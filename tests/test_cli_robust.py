@@ -566,3 +566,49 @@ def test_small_messages_say_what_is_true(tmp_path, capsys, monkeypatch):
     out = capsys.readouterr().out
     assert "nan" not in out
     assert "noise estimate: RMS 0 (the z-range is 0: a flat leaf), robust sigma 0\n" in out
+
+
+def test_light_sky_n_and_the_sun_checked_before_any_work(tmp_path, capsys):
+    """--sky-n has a limit (LEAFSURF_LIMIT_SKY_DIRECTIONS) checked before the canopy is
+    read; an azimuth beyond [-360, 360] is refused; a directory is named as one."""
+    out = tmp_path / "x.csv"
+    res = _run("light", tmp_path / "missing.usdc", "--sky", "soc", "--sky-n", "1000000",
+               "--rays", "1", "-o", out)
+    _one_error(res, "--sky-n 1000000", "LEAFSURF_LIMIT_SKY_DIRECTIONS=1000000")
+    _usage_error(capsys, ["light", tmp_path / "c.usdc", "--sun", "45,400", "-o", out],
+                 "--sun", "azimuth must be in [-360, 360]")
+    (tmp_path / "newdir").mkdir()
+    res = _run("light", tmp_path / "newdir", "--sun", "60,0", "-o", out)
+    _one_error(res, "newdir: is a directory")
+    assert sorted(_names(tmp_path)) == ["newdir"]
+
+
+def test_light_few_rays_warn_and_csv_is_in_square_metres(tmp_path):
+    from leafsurf.canopy.plants import build_canopy
+    from leafsurf.canopy.usd import write_usd_canopy
+    canopy = build_canopy(SHOOT, plants=1, age=6)
+    usd = write_usd_canopy(tmp_path / "c.usdc", canopy)
+    out = tmp_path / "x.csv"
+    res = _run("light", usd, "--sun", "60,0", "--rays", "2", "-o", out)
+    assert res.returncode == 0, res.stderr
+    lines = [ln for ln in res.stderr.splitlines() if "warning" in ln]
+    assert len(lines) == 1 and lines[0].startswith("leafsurf: warning: only ")
+    assert "fewer than 10 a leaf" in lines[0] and "--rays 2" in lines[0]
+    header = out.read_text().splitlines()[0].split(",")
+    assert "leaf_area_m2" in header and "intercepted_area_m2" in header
+    res = _run("light", usd, "--sun", "90,0", "--rays", "20000", "-o", out)
+    assert res.returncode == 0 and "warning" not in res.stderr, res.stderr
+    assert "sides" not in res.stdout
+
+
+def test_can_with_more_than_999_leaves_a_plant_refused_naming_output(tmp_path):
+    model = tmp_path / "many.py"
+    model.write_text("from leafsurf.lsystem import LSystem\nSPECIES, UNITS = 'soybean', "
+                     "'mm'\n\ndef lsystem(age=1):\n    return LSystem('F ' + "
+                     "'Leaf(10, 0) ' * 1000)\n")
+    res = _run("canopy", model, "-o", tmp_path / "deep" / "big.can")
+    _one_error(res, "-o ", "big.can", "at most 999 leaves in one plant",
+               "fewer leaves per plant", "another format")
+    assert sorted(_names(tmp_path)) == ["many.py"]
+    res = _run("canopy", model, "--plants", "100000", "-o", tmp_path / "big.can")
+    assert res.returncode == 1 and "Traceback" not in res.stderr

@@ -277,3 +277,89 @@ def test_cli_engines_agree_with_stems(tmp_path, canopy):  # noqa: F811
                  "zbuffer", "-o", str(out)]) == 0
     without = np.array([float(r["fraction"]) for r in csv.DictReader(out.open())])
     assert without.sum() > got["zbuffer"].sum()            # the stems shade some leaves
+
+
+# --- daylight-saving days, the day's ray limit ---------------------------------------------------
+
+@pytest.mark.parametrize("date, steps", [("2026-03-29", 23), ("2026-10-25", 25)])
+def test_weather_file_of_a_daylight_saving_day(tmp_path, date, steps):
+    """A complete hourly record of the local day a clock change shortens to 23 h or lengthens
+    to 25 h is read whole (the October file stamps 02:30 twice, naive, in its order); the
+    clear-sky day has the same steps, all in that local day."""
+    day = clear_sky_day(*SITE, date, tz=TZ)
+    assert len(day.times) == steps and set(day.times.date.astype(str)) == {date}
+    path = write_weather(tmp_path / "w_dst.csv", day)
+    assert len(path.read_text().splitlines()) == steps + 1
+    w = weather_day(path, *SITE, tz=TZ)
+    assert len(w.times) == steps
+    assert w.daily_par() == pytest.approx(day.daily_par(), rel=1e-4)
+    # one hour short is still refused, saying the day's real length
+    short = write_weather(tmp_path / "short.csv", day, rows=lambda ls: ls[:-1])
+    with pytest.raises(LeafsurfError, match=f"{steps - 1} steps on {date}, expected {steps} "
+                       f"steps of 60 min in its {steps} h"):
+        weather_day(short, *SITE, tz=TZ)
+    with pytest.raises(ValueError, match="does not divide"):
+        day_times(date, tz=TZ, step_minutes=120)
+
+
+def test_cli_weather_of_a_daylight_saving_day(tmp_path, canopy):  # noqa: F811
+    usd = write_usd_canopy(tmp_path / "c1.usdc", canopy)
+    path = write_weather(tmp_path / "w_dst.csv", clear_sky_day(*SITE, "2026-03-29", tz=TZ))
+    out = tmp_path / "x.csv"
+    assert main(["light", str(usd), "--site", "43.6,3.9", "--tz", TZ, "--weather", str(path),
+                 "--rays", "1000", "--sky-n", "4", "-o", str(out)]) == 0
+    assert len(list(csv.DictReader(out.open()))) == len(canopy)
+
+
+def test_a_skipped_local_time_is_refused_naming_the_file(tmp_path):
+    path = tmp_path / "gap.csv"
+    path.write_text("time,global\n2026-03-29T01:30,0\n2026-03-29T02:30,0\n")
+    with pytest.raises(LeafsurfError, match="gap.csv: .*02:30.*UTC offset"):
+        weather_day(path, *SITE, tz=TZ)
+
+
+def test_day_ray_limit_counts_every_direction_and_band(tmp_path, canopy, capsys,  # noqa: F811
+                                                       monkeypatch):
+    """The day's rays are --rays x (--sky-n + sunlit steps) x bands with --scatter, refused
+    by the one limit (LEAFSURF_LIMIT_RAYS) before the canopy is read, and the limit raised
+    by the variable lets the same day run."""
+    from leafsurf import LimitError
+    from leafsurf.canopy.daylight import day_rays
+    day = clear_sky_day(*SITE, DATE, tz=TZ)
+    sunlit = int(day.sunlit.sum())
+    assert day_rays(day, rays=100, sky_n=4)[0] == 100 * (4 + sunlit)
+    assert day_rays(day, rays=100, sky_n=4, scatter=True)[0] == 2 * 100 * (4 + sunlit)
+    monkeypatch.setenv("LEAFSURF_LIMIT_RAYS", str(100 * (4 + sunlit) * 2 - 1))
+    with pytest.raises(LimitError, match="LEAFSURF_LIMIT_RAYS"):
+        light_day(canopy, day, rays=100, sky_n=4, scatter=True)
+    usd = write_usd_canopy(tmp_path / "c.usda", canopy)
+    out = tmp_path / "x.csv"
+    argv = ["light", str(usd), "--site", "43.6,3.9", "--date", DATE, "--tz", TZ, "--rays",
+            "100", "--sky-n", "4", "-o", str(out)]
+    assert main(argv + ["--scatter"]) == 1
+    err = capsys.readouterr().err
+    assert (f"--rays 100 x (--sky-n 4 + {sunlit} sunlit steps) directions x 2 bands "
+            f"(--scatter): {100 * (4 + sunlit) * 2:,} rays is over the limit") in err
+    assert f"LEAFSURF_LIMIT_RAYS={100 * (4 + sunlit) * 2}" in err and not out.exists()
+    assert main(argv) == 0                  # one band's rays: within it
+    monkeypatch.setenv("LEAFSURF_LIMIT_RAYS", str(100 * (4 + sunlit) * 2))
+    assert main(argv + ["--scatter"]) == 0
+
+
+def test_day_sky_directions_limit(canopy):  # noqa: F811
+    from leafsurf import LimitError
+    day = clear_sky_day(*SITE, DATE, tz=TZ)
+    with pytest.raises(LimitError, match="LEAFSURF_LIMIT_SKY_DIRECTIONS=1000000"):
+        light_day(canopy, day, rays=1, sky_n=1_000_000)
+
+
+def test_light_day_of_a_path_and_its_sampling_warning(tmp_path, canopy):  # noqa: F811
+    """A USD path is read as the command line reads it (its metersPerUnit), and a day
+    whose rays hardly hit the leaves warns once."""
+    usd = write_usd_canopy(tmp_path / "c.usdc", canopy)
+    day = clear_sky_day(*SITE, DATE, tz=TZ)
+    with pytest.warns(Warning) as record:
+        res = light_day(str(usd), day, rays=1, sky_n=2)
+    texts = [str(w.message) for w in record if "fewer than 10 a leaf" in str(w.message)]
+    assert len(texts) == 1, [str(w.message) for w in record]
+    np.testing.assert_allclose(res.leaf_area, canopy.leaf_areas() * 1e-4)

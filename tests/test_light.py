@@ -248,3 +248,49 @@ def test_instanced_engine_equals_the_zbuffer(tmp_path, canopy, sun):
         intercept(canopy, sun=sun, engine="zbuffer", scatter=True)
     e = intercept(canopy, sun=sun, rays=5_000, engine="instanced", scatter=True)
     assert e.engine == "instanced" and e.absorbed.sum() > 0.85 * e.total
+
+
+# --- few rays, a path, the azimuth, the CSV's units -------------------------------------------
+
+def test_total_of_one_flat_square_is_not_beyond_the_ground():
+    from leafsurf.canopy.light import beyond_ground
+    r = intercept(square(z=1.0), sun=(90, 0), rays=10_000)
+    assert r.total == pytest.approx(1.0, abs=1e-6) and not beyond_ground(r)
+    # a tall thin wall at a low sun takes far more than its footprint's light
+    wall = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [1, 0.01, 5], [0, 0.01, 5]],
+                           [[0, 1, 2], [0, 2, 3]])
+    assert beyond_ground(intercept(wall, sun=(10, 0), rays=10_000))
+
+
+def test_too_few_rays_for_the_leaves_warn(canopy):
+    from leafsurf.canopy.light import SamplingWarning
+    with pytest.warns(SamplingWarning, match=r"fewer than 10 a leaf.*raise rays=2"):
+        intercept(canopy, sun=(60, 0), rays=2)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SamplingWarning)
+        intercept(canopy, sun=(60, 0), rays=20_000)
+
+
+def test_intercept_reads_a_usd_path_and_refuses_a_bad_azimuth(tmp_path, canopy):
+    from leafsurf.canopy.usd import write_usd_canopy
+    usd = write_usd_canopy(tmp_path / "c.usdc", canopy)
+    a = intercept(str(usd), sun=(60, 180), rays=20_000)
+    b = intercept(canopy, sun=(60, 180), rays=20_000)
+    np.testing.assert_allclose(a.fraction, b.fraction, rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(intercept(usd, sun=(60, -180), rays=20_000).fraction,
+                               a.fraction, rtol=1e-6, atol=1e-12)
+    with pytest.raises(ValueError, match=r"azimuth 400 is out of range \[-360, 360\]"):
+        intercept(canopy, sun=(45, 400), rays=100)
+    with pytest.raises(LimitError, match="LEAFSURF_LIMIT_SKY_DIRECTIONS"):
+        intercept(canopy, sky="soc", sky_n=1_000_000, rays=1)
+
+
+def test_light_csv_in_square_metres(tmp_path, canopy):
+    r = intercept(canopy, sun=(60, 30), rays=20_000)
+    path = write_light_csv(tmp_path / "light.csv", r, meters_per_unit=0.01)
+    rows = list(csv.DictReader(path.open()))
+    assert list(rows[0])[5:7] == ["leaf_area_m2", "intercepted_area_m2"]
+    assert "absorbed_area_m2" in rows[0]
+    np.testing.assert_allclose([float(x["leaf_area_m2"]) for x in rows], r.leaf_area * 1e-4)
+    np.testing.assert_allclose([float(x["intercepted_area_m2"]) for x in rows], r.area * 1e-4)

@@ -55,7 +55,7 @@ from .._atomic import atomic_write
 from .._errors import FormatError
 
 __all__ = ["write_can", "read_can", "CanTriangles", "encode_label", "decode_label",
-           "MAX_PLANTS", "MAX_ELEMENTS"]
+           "can_label_problem", "MAX_PLANTS", "MAX_ELEMENTS"]
 
 #: the label's plant field has 5 digits, the element field 3 (plant_id + 1, leaf_id + 1)
 MAX_PLANTS = 99999
@@ -100,6 +100,36 @@ def _fmt(tris: np.ndarray, labels: np.ndarray) -> str:
                    for lab, row in zip(labels, flat))
 
 
+def can_label_problem(canopy, *, stems: bool = True) -> str | None:
+    """Why ``canopy`` cannot be written as CARIBU labels (more than :data:`MAX_PLANTS`
+    plants, or more than :data:`MAX_ELEMENTS` leaves or stem segments in one plant), with
+    what to do; None when it can. Cheap: the labels only, no triangles."""
+    plant_id = np.asarray(canopy.plant_id, dtype=np.int64)
+    pids = [plant_id]
+    if stems and len(canopy.stems):
+        pids.append(np.asarray(canopy.stems.plant_id, dtype=np.int64))
+    top = max((int(p.max()) for p in pids if len(p)), default=-1)
+    if top + 1 > MAX_PLANTS:
+        return (f"CARIBU labels hold at most {MAX_PLANTS} plants (a 5-digit field), the "
+                f"canopy has plant ids up to {top + 1}; write fewer plants, or another "
+                "format (.usdc, .glb, .ply)")
+    worst = []
+    if len(plant_id):
+        leaf_id = np.asarray(canopy.leaf_id, dtype=np.int64)
+        k = int(np.argmax(leaf_id))
+        worst.append((int(leaf_id[k]) + 1, "leaves", int(plant_id[k])))
+    if stems and len(canopy.stems):
+        ids, per = np.unique(pids[-1], return_counts=True)
+        worst.append((int(per.max()), "stem segments", int(ids[np.argmax(per)])))
+    for n, what, plant in worst:
+        if n > MAX_ELEMENTS:
+            return (f"CARIBU labels hold at most {MAX_ELEMENTS} {what} in one plant (a "
+                    f"3-digit element field), plant {plant} has {n}; give fewer leaves per "
+                    "plant (a younger --age, or a smaller model), or write another format "
+                    "(.usdc, .glb, .ply)")
+    return None
+
+
 def write_can(path: str | os.PathLike, canopy, *, stems: bool = True,
               stem_sections: int = 6) -> Path:
     """Write a canopy's world triangles as a CARIBU ``.can`` file (see the module docstring).
@@ -119,9 +149,13 @@ def write_can(path: str | os.PathLike, canopy, *, stems: bool = True,
     Raises
     ------
     ValueError
-        More than 99999 plants or 999 leaves (or stem segments) in a plant.
+        More than 99999 plants or 999 leaves (or stem segments) in a plant
+        (:func:`can_label_problem`), naming ``path``, before anything is made or written.
     """
     from .scene import stem_mesh
+    problem = can_label_problem(canopy, stems=stems)
+    if problem:                                  # (before the triangles are made)
+        raise ValueError(f"{os.fspath(path)}: {problem}")
     tris, lab = canopy.world_triangles()
     names = sorted(set(canopy.species.tolist()))
     optical = {name: k + 1 for k, name in enumerate(names)}

@@ -38,13 +38,12 @@ from pathlib import Path
 import numpy as np
 
 from .._atomic import atomic_write
-from .._validate import check_choice, check_positive
-from .light import SKIES, intercept, prepare
+from .._validate import check_choice, check_count, check_positive
+from .light import SKIES, SamplingWarning, intercept, prepare, read_light_scene, sampling_warning
 from .scatter import BANDS, band_optics, leaf_optics
 
-__all__ = ["DayLight", "light_day", "write_day_csv", "plot_day"]
-
-MAX_RAY_CASTS = 2_000_000_000        # rays x directions over the whole day
+__all__ = ["DayLight", "light_day", "day_rays", "check_day_rays", "write_day_csv",
+           "plot_day"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,6 +121,45 @@ def _mpu(canopy_or_meshes, meters_per_unit) -> float:
     return float(mpu(units))
 
 
+def _dark_sky(day, bands) -> bool:
+    """No diffuse light in any band over the day (the polar night): no sky rays are cast."""
+    return not any(np.any(d > 0) for d in
+                   [day.diffuse_par] + ([day.diffuse_nir] if "nir" in bands else []))
+
+
+def day_rays(day, *, rays: int, sky_n: int, scatter: bool = False,
+             bands=("par", "nir")) -> tuple[int, str]:
+    """The rays :func:`light_day` traces for ``day`` (cheap: the sun positions only), and
+    how they are counted: ``rays`` x (``sky_n`` sky directions + one per sunlit step) x the
+    bands (with scattering each band has its own rays)."""
+    bands = _check_bands(bands)
+    sunlit = int(np.count_nonzero(day.sunlit))
+    dark = _dark_sky(day, bands)
+    n_sky = 0 if dark else int(sky_n)
+    per_band = len(bands) if scatter else 1
+    # (no sun and no sky: one ray stands for the day's none)
+    total = int(rays) * (n_sky + sunlit) * per_band if n_sky + sunlit else per_band
+    how = (f"{rays} rays x ({n_sky} sky directions + {sunlit} sunlit steps)"
+           + (f" x {per_band} bands" if per_band > 1 else ""))
+    return total, how
+
+
+def check_day_rays(day, *, rays: int, sky_n: int, scatter: bool = False,
+                   bands=("par", "nir"), what: str | None = None) -> int:
+    """Refuse, before any ray is cast, a day whose rays (:func:`day_rays`) are over the
+    ``rays`` limit (:data:`leafsurf._limits.LIMITS`, ``LEAFSURF_LIMIT_RAYS``), or a sky of
+    more directions than the ``sky_directions`` limit; return the rays."""
+    from .._errors import option_hint
+    from .._limits import check_limit
+
+    check_count(rays, "rays")
+    check_count(sky_n, "sky_n")
+    check_limit("sky_directions", int(sky_n), what=option_hint("sky_n", str(int(sky_n))))
+    total, how = day_rays(day, rays=rays, sky_n=sky_n, scatter=scatter, bands=bands)
+    check_limit("rays", total, what=what or f"a day's course: {how}")
+    return total
+
+
 def light_day(canopy_or_meshes, day, *, rays: int = 100_000, sky: str = "soc",
               sky_n: int = 46, scatter: bool = False, optics=None, engine: str = "auto",
               jitter: bool = True, seed: int = 0, domain=None, stems: bool = True,
@@ -131,8 +169,9 @@ def light_day(canopy_or_meshes, day, *, rays: int = 100_000, sky: str = "soc",
 
     Parameters
     ----------
-    canopy_or_meshes : Canopy, Trimesh, sequence of Trimesh, or (triangles, labels)
-        As :func:`~leafsurf.canopy.light.intercept`.
+    canopy_or_meshes : Canopy, Trimesh, sequence of Trimesh, (triangles, labels) or path
+        As :func:`~leafsurf.canopy.light.intercept` (a USD path's stage gives
+        ``meters_per_unit``).
     day : DayIrradiance
         From :func:`~leafsurf.canopy.sun.clear_sky_day` or
         :func:`~leafsurf.canopy.sun.weather_day`.
@@ -162,16 +201,42 @@ def light_day(canopy_or_meshes, day, *, rays: int = 100_000, sky: str = "soc",
     Returns
     -------
     DayLight
+
+    Raises
+    ------
+    LimitError
+        ``rays`` x (sky directions + sunlit steps) x bands (with scattering) over the
+        ``rays`` limit (:func:`check_day_rays`), before any ray is cast.
+
+    Warns
+    -----
+    SamplingWarning
+        Fewer than :data:`~leafsurf.canopy.light.MIN_HITS_PER_LEAF` primary rays a leaf hit
+        the leaves over the day.
     """
+    import warnings
+
     check_choice(sky, "sky", SKIES)
     bands = _check_bands(bands)
-    mpu = _mpu(canopy_or_meshes, meters_per_unit)
     steps = np.flatnonzero(day.sunlit)
-    casts = rays * (sky_n + len(steps)) * (len(bands) if scatter else 1)
-    if casts > MAX_RAY_CASTS:
-        raise ValueError(f"rays: {rays} rays x {sky_n + len(steps)} directions"
-                         f"{f' x {len(bands)} bands' if scatter else ''} = {casts} casts, "
-                         f"above the limit {MAX_RAY_CASTS}")
+    check_day_rays(day, rays=rays, sky_n=sky_n, scatter=scatter, bands=bands)
+    if isinstance(canopy_or_meshes, (str, os.PathLike)):     # read as 'leafsurf light' does
+        canopy_or_meshes, stage_mpu, _ = read_light_scene(canopy_or_meshes, engine)
+        meters_per_unit = stage_mpu if meters_per_unit is None else meters_per_unit
+    mpu = _mpu(canopy_or_meshes, meters_per_unit)
+    with warnings.catch_warnings():         # one warning for the day, not one a direction
+        warnings.simplefilter("ignore", SamplingWarning)
+        res = _light_day(canopy_or_meshes, day, steps, mpu, rays=rays, sky=sky, sky_n=sky_n,
+                         scatter=scatter, optics=optics, engine=engine, jitter=jitter,
+                         seed=seed, domain=domain, stems=stems, bounces=bounces, bands=bands,
+                         progress=progress)
+    if len(steps) or not _dark_sky(day, bands):     # (a day without light samples none)
+        sampling_warning(int(res.hits.sum()), len(res.hits), rays)
+    return res
+
+
+def _light_day(canopy_or_meshes, day, steps, mpu, *, rays, sky, sky_n, scatter, optics,
+               engine, jitter, seed, domain, stems, bounces, bands, progress) -> DayLight:
     lit = prepare(canopy_or_meshes, domain=domain, stems=stems, engine=engine,
                   scatter=scatter)
     kw = dict(rays=rays, jitter=jitter, scatter=scatter, optics=optics, bounces=bounces)
@@ -189,7 +254,7 @@ def light_day(canopy_or_meshes, day, *, rays: int = 100_000, sky: str = "soc",
     labels = leaf_area = None
     # a day without diffuse light (the polar night: none at all) casts no sky rays; with
     # no sun either, one ray (the leaves' labels and areas) stands for the day's none
-    dark_sky = not any(np.any(incoming[b][1] > 0) for b in bands)
+    dark_sky = _dark_sky(day, bands)
     for j in range(total):                  # the sky (j = 0), then each sunlit step
         if j == 0 and dark_sky and len(steps):
             continue
@@ -312,7 +377,8 @@ def plot_day(path_png: str | os.PathLike, result: DayLight, *, size=(800, 500),
     ax.set_xticks(range(0, 25, 3))
     ax.set_xlabel(f"local time, h ({t.tz})")
     ax.set_ylabel("PAR, µmol m$^{-2}$ s$^{-1}$ of ground")
-    day = result.canopy_absorbed.sum() * (86400 / len(hours)) * 1e-6
+    step = (t[1] - t[0]).total_seconds() if len(t) > 1 else 86400.0   # (23 h DST days)
+    day = result.canopy_absorbed.sum() * step * 1e-6
     ax.set_title(f"{t[0].date()}: canopy absorbs {day:.1f} mol m$^{{-2}}$ d$^{{-1}}$ "
                  f"({result.source}, sky {result.sky}"
                  f"{', scattering' if result.scattering else ''})", fontsize=10)

@@ -64,11 +64,47 @@ __all__ = [
     "sky_directions",
     "write_light_csv",
     "plot_light",
+    "read_light_scene",
+    "SamplingWarning",
+    "MIN_HITS_PER_LEAF",
     "SKIES",
     "ENGINES",
 ]
 
 SKIES = ("uoc", "soc")
+
+#: fewer primary rays than this per leaf hitting the leaves (over all directions), and the
+#: per-leaf results are noise: :class:`SamplingWarning` (one ray on a 36-leaf canopy at a
+#: sun of 60 degrees gave 217 %, two rays 0 %)
+MIN_HITS_PER_LEAF = 10
+
+
+class SamplingWarning(UserWarning):
+    """Too few rays hit the leaves for their per-leaf light to mean anything
+    (fewer than :data:`MIN_HITS_PER_LEAF` a leaf): the message says how many and what to
+    raise."""
+
+
+def sampling_warning(hits: int, n_leaves: int, rays: int) -> None:
+    """Warn (:class:`SamplingWarning`) when ``hits`` primary rays on ``n_leaves`` leaves
+    are fewer than :data:`MIN_HITS_PER_LEAF` a leaf."""
+    import warnings
+
+    from .._errors import option_hint
+    if n_leaves and hits < MIN_HITS_PER_LEAF * n_leaves:
+        warnings.warn(f"only {hits} ray(s) hit the {n_leaves} leaves, fewer than "
+                      f"{MIN_HITS_PER_LEAF} a leaf: the per-leaf light (and its total) is "
+                      f"sampling noise; raise {option_hint('rays', str(rays))} (about "
+                      f"{MIN_HITS_PER_LEAF * n_leaves} rays should hit them)",
+                      SamplingWarning, stacklevel=3)
+
+
+def beyond_ground(result: "LightResult") -> bool:
+    """The leaves take more than the light on the ground area (a low sun lighting an
+    isolated stand's sides), beyond the sampling error of ``result``'s total:
+    ``total > 1 + 3 / sqrt(rays hitting the leaves) + 1e-6``."""
+    hits = int(np.sum(result.hits)) if result.hits is not None else 0
+    return result.total > 1.0 + 3.0 / np.sqrt(max(hits, 1)) + 1e-6
 ENGINES = ("auto", "embree", "zbuffer", "bvh", "triangle", "instanced")
 _VIEWS = ("top", "oblique")
 
@@ -429,6 +465,60 @@ class LitScene:
         return self.scene.n_leaves
 
 
+def read_light_scene(path: str | os.PathLike, engine: str = "auto"):
+    """Read a USD file for :func:`intercept` as ``leafsurf light`` does: a canopy's
+    PointInstancer (its world triangles and labels, stems included; an
+    :class:`~leafsurf.canopy._instanced.InstancedScene` for ``engine='instanced'``), or
+    else one leaf per Mesh of the stage.
+
+    Returns
+    -------
+    scene
+        What :func:`intercept` and :func:`prepare` take.
+    meters_per_unit : float
+        The stage's (USD's fallback, 0.01, when it declares none).
+    notes : list of str
+        What the stage does not declare (metersPerUnit, upAxis) and the fallback taken.
+
+    Raises
+    ------
+    LeafsurfError
+        ``path`` is a directory, or the stage has no leaves.
+    """
+    from pxr import UsdGeom
+
+    from .._errors import LeafsurfError
+    from ..export.usd import open_stage, read_usd_trimeshes
+    from .usd import read_usd_canopy_triangles
+
+    check_choice(engine, "engine", ENGINES)
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        raise LeafsurfError(f"{path}: is a directory, not a USD file (.usda/.usdc/.usd)")
+    stage = open_stage(path)
+    mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
+    if engine == "instanced":
+        from ._instanced import read_usd_instanced
+        scene = read_usd_instanced(path)
+    else:
+        scene = read_usd_canopy_triangles(path, stems=True)   # stems block light too
+        if not np.any(scene[1].instance >= 0):
+            # not a canopy: every Mesh of the stage is one leaf (a leaf from 'leafsurf place')
+            scene = read_usd_trimeshes(path)
+            if not scene:
+                raise LeafsurfError(f"{path}: no leaves (no UsdGeom.PointInstancer and no "
+                                    "Mesh with triangles)")
+    notes = []
+    # (once the stage is read: what a stage does not declare, USD's fallback stands for)
+    if not UsdGeom.StageHasAuthoredMetersPerUnit(stage):
+        notes.append(f"{path} declares no metersPerUnit: USD's fallback, {mpu:g} m "
+                     "(centimetres), is its unit")
+    if not stage.HasAuthoredMetadata(UsdGeom.Tokens.upAxis):
+        notes.append(f"{path} declares no upAxis: USD's fallback, "
+                     f"{UsdGeom.GetStageUpAxis(stage)}, is its up")
+    return scene, mpu, notes
+
+
 def _ground_area(dom: np.ndarray, *, given: bool) -> float:
     """The area of the domain rectangle ``(x0, y0, x1, y1)``, or ValueError if it has none
     (``given``: the user's ``domain``, else the leaves' extent)."""
@@ -455,6 +545,8 @@ def prepare(canopy_or_meshes, *, domain=None, stems: bool = True, engine: str = 
             raise ValueError(f"scatter: the scene was prepared for engine "
                              f"'{canopy_or_meshes.engine}', which casts parallel rays only")
         return canopy_or_meshes
+    if isinstance(canopy_or_meshes, (str, os.PathLike)):
+        canopy_or_meshes = read_light_scene(canopy_or_meshes, engine)[0]
     if scatter and engine == "zbuffer":
         raise ValueError(f"engine: '{engine}' casts parallel rays only; scattering needs "
                          "'embree' (pip install embreex), 'bvh', 'triangle', 'instanced' or 'auto'")
@@ -570,6 +662,8 @@ def _check_rays(rays, sun, sky, sky_n) -> None:
     (:data:`leafsurf._limits.LIMITS`; a sky of ``sky_n`` directions casts ``rays`` each)."""
     from .._limits import check_limit
 
+    from .._errors import option_hint
+
     check_count(rays, "rays")
     check_count(sky_n, "sky_n")
     if (sun is None) == (sky is None):
@@ -582,6 +676,9 @@ def _check_rays(rays, sun, sky, sky_n) -> None:
         n_dirs = len(np.atleast_1d(np.asarray(sky[0], dtype=float)))
     check_limit("rays", int(rays) * n_dirs,
                 what=f"rays: {rays} per direction x {n_dirs} direction(s)")
+    if sun is None:
+        check_limit("sky_directions", n_dirs, what=option_hint("sky_n", str(n_dirs))
+                    if isinstance(sky, str) else f"sky: {n_dirs} directions")
 
 
 def _directions(sun, sky, sky_n) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -589,6 +686,9 @@ def _directions(sun, sky, sky_n) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         raise ValueError("give exactly one of sun=(elevation, azimuth) and sky=...")
     if sun is not None:
         el, az = (float(a) for a in sun)
+        if not (np.isfinite(az) and -360.0 <= az <= 360.0):
+            raise ValueError(f"sun: azimuth {az:g} is out of range [-360, 360] degrees "
+                             "(clockwise from north)")
         elev, azim, weights = np.array([el]), np.array([az]), np.array([1.0])
     elif isinstance(sky, str):
         elev, azim, weights = sky_directions(sky, sky_n)
@@ -613,12 +713,14 @@ def intercept(canopy_or_meshes, *, sun: tuple[float, float] | None = None,
 
     Parameters
     ----------
-    canopy_or_meshes : Canopy, trimesh.Trimesh, sequence of Trimesh or LitScene
+    canopy_or_meshes : Canopy, trimesh.Trimesh, sequence of Trimesh, LitScene or path
         A :class:`~leafsurf.canopy.scene.Canopy` (leaves = instances, stems block light),
-        world-space meshes, one per leaf, or a :func:`prepare` d scene (then ``domain``,
-        ``stems`` and ``engine`` are its own).
+        world-space meshes, one per leaf, a :func:`prepare` d scene (then ``domain``,
+        ``stems`` and ``engine`` are its own), or a USD file's path, read as ``leafsurf
+        light`` reads it (:func:`read_light_scene`).
     sun : (elevation_deg, azimuth_deg), optional
-        One parallel beam (see the module docstring for angles).
+        One parallel beam (see the module docstring for angles): elevation in (0, 90],
+        azimuth in [-360, 360] degrees.
     sky : {'uoc', 'soc'} or (elevation, azimuth, weights) arrays, optional
         A sky of :func:`sky_directions` with ``sky_n`` directions, or given directions and
         weights (normalized to sum 1). Exactly one of ``sun`` and ``sky``.
@@ -659,7 +761,23 @@ def intercept(canopy_or_meshes, *, sun: tuple[float, float] | None = None,
     Returns
     -------
     LightResult
+
+    Warns
+    -----
+    SamplingWarning
+        Fewer than :data:`MIN_HITS_PER_LEAF` primary rays a leaf hit the leaves.
     """
+    res = _intercept(canopy_or_meshes, sun=sun, sky=sky, sky_n=sky_n, rays=rays,
+                     jitter=jitter, seed=seed, domain=domain, stems=stems, engine=engine,
+                     scatter=scatter, optics=optics, band=band, bounces=bounces,
+                     progress=progress)
+    sampling_warning(int(np.sum(res.hits)), len(res.fraction), rays)
+    return res
+
+
+def _intercept(canopy_or_meshes, *, sun, sky, sky_n, rays, jitter, seed, domain, stems,
+               engine, scatter, optics, band, bounces, progress) -> LightResult:
+    """:func:`intercept` without its :class:`SamplingWarning`."""
     from .scatter import BANDS, band_optics, face_optics, trace
     check_choice(band, "band", tuple(BANDS))
     _check_rays(rays, sun, sky, sky_n)
@@ -727,25 +845,35 @@ _CSV_COLUMNS = ("leaf", "plant_id", "leaf_id", "rank", "species", "leaf_area",
                 "relative_absorbed", "rays_hit")
 
 
-def write_light_csv(path: str | os.PathLike, result: LightResult) -> Path:
+def write_light_csv(path: str | os.PathLike, result: LightResult, *,
+                    meters_per_unit: float | None = None) -> Path:
     """One row per leaf: leaf (instance index), plant_id, leaf_id, rank, species, leaf_area,
-    intercepted_area (units²), fraction (of the flux on the ground area),
+    intercepted_area (the scene's units²), fraction (of the flux on the ground area),
     relative_irradiance, absorbed_area (units², ``absorbed x ground_area``),
     relative_absorbed (absorbed flux per leaf area over the horizontal irradiance), rays_hit.
 
+    With ``meters_per_unit`` (the size of a scene unit, m; ``leafsurf light`` gives the
+    stage's) the three areas are in m², as columns leaf_area_m2, intercepted_area_m2 and
+    absorbed_area_m2.
+
     Floats are written with 17 significant digits (``repr``); written atomically.
     """
+    columns, scale = _CSV_COLUMNS, 1.0
+    if meters_per_unit is not None:
+        from .._validate import check_positive
+        scale = check_positive(meters_per_unit, "meters_per_unit") ** 2
+        columns = tuple(c + "_m2" if c.endswith("_area") else c for c in _CSV_COLUMNS)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(_CSV_COLUMNS)
+    writer.writerow(columns)
     lab = result.labels
     rel, rel_abs = result.relative_irradiance, result.relative_absorbed
     for i in range(len(result.fraction)):
         writer.writerow([i, int(lab["plant_id"][i]), int(lab["leaf_id"][i]), int(lab["rank"][i]),
-                         str(lab["species"][i]), repr(float(result.leaf_area[i])),
-                         repr(float(result.area[i])), repr(float(result.fraction[i])),
+                         str(lab["species"][i]), repr(float(result.leaf_area[i] * scale)),
+                         repr(float(result.area[i] * scale)), repr(float(result.fraction[i])),
                          repr(float(rel[i])),
-                         repr(float(result.absorbed[i] * result.ground_area)),
+                         repr(float(result.absorbed[i] * result.ground_area * scale)),
                          repr(float(rel_abs[i])), int(result.hits[i])])
     with atomic_write(path) as fh:
         fh.write(buf.getvalue())

@@ -136,8 +136,23 @@ def day_times(date, *, tz: str, step_minutes: int = 60):
     if not (MIN_STEP_MINUTES <= step <= MAX_STEP_MINUTES) or 1440 % step:
         raise ValueError(f"step_minutes: expected a divisor of 1440 in [{MIN_STEP_MINUTES}, "
                          f"{MAX_STEP_MINUTES}], got {step_minutes!r}")
-    start = pd.Timestamp(date).tz_localize(tz) + pd.Timedelta(minutes=step / 2)
-    return pd.date_range(start, periods=1440 // step, freq=f"{step}min")
+    start, seconds = _local_day(date, tz)
+    if seconds % (60 * step):
+        raise ValueError(f"step_minutes: {step} min does not divide {date}'s "
+                         f"{seconds / 3600:g} h in {tz} (a daylight-saving change); use a "
+                         "step that divides 60 min")
+    return pd.date_range(start + pd.Timedelta(minutes=step / 2),
+                         periods=int(seconds // (60 * step)), freq=f"{step}min")
+
+
+def _local_day(date: _dt.date, tz: str):
+    """The local midnight starting ``date`` in ``tz`` (a tz-aware Timestamp) and the day's
+    real length in seconds: 82,800 or 90,000 on a daylight-saving change, not 86,400."""
+    pd, _ = _pandas_pvlib()
+    start, end = (pd.Timestamp(d).tz_localize(tz, nonexistent="shift_forward",
+                                              ambiguous=True)
+                  for d in (date, date + _dt.timedelta(days=1)))
+    return start, float((end - start).total_seconds())
 
 
 def solar_position(latitude: float, longitude: float, times, *, altitude: float = 0.0
@@ -325,7 +340,7 @@ def read_weather(path: str | os.PathLike, *, tz: str | None = None) -> dict:
                                 ) from None
         if t is pd.NaT:
             raise LeafsurfError(f"{path}, line {line}: missing time")
-        times.append(t.tz_localize(tz) if t.tzinfo is None else t)
+        times.append(t)
         for col, name, out in ((ig, "global", glob), (idf, "diffuse", diff)):
             if col is None:
                 continue
@@ -347,7 +362,7 @@ def read_weather(path: str | os.PathLike, *, tz: str | None = None) -> dict:
         if idf is not None and diff[-1] > glob[-1] + 5.0:
             raise LeafsurfError(f"{path}, line {line}: diffuse {diff[-1]:g} W m-2 is above "
                                 f"global {glob[-1]:g}")
-    idx = pd.DatetimeIndex([t.tz_convert(tz) for t in times])
+    idx = pd.DatetimeIndex([t.tz_convert(tz) for t in _localize(times, tz, path)])
     dt = np.diff(np.asarray((idx - idx[0]).total_seconds(), dtype=float))
     if np.any(dt <= 0):
         k = int(np.flatnonzero(dt <= 0)[0])
@@ -365,6 +380,26 @@ def read_weather(path: str | os.PathLike, *, tz: str | None = None) -> dict:
                             f"to {MAX_STEP_MINUTES} min")
     return {"times": idx, "global": np.array(glob),
             "diffuse": np.array(diff) if idf is not None else None, "step_seconds": step}
+
+
+def _localize(times: list, tz: str, path: str) -> list:
+    """The naive ``times`` in ``tz`` (aware ones as they are): all at once, so that the hour
+    a daylight-saving change repeats (two rows stamped 02:30 in October) is told apart by
+    its order."""
+    pd, _ = _pandas_pvlib()
+    naive = [k for k, t in enumerate(times) if t.tzinfo is None]
+    if not naive:
+        return times
+    try:
+        local = pd.DatetimeIndex([times[k] for k in naive]).tz_localize(tz, ambiguous="infer")
+    except ValueError as exc:                    # pandas' nonexistent / ambiguous time errors
+        raise LeafsurfError(f"{path}: {exc} in {tz} (a local time the daylight-saving change "
+                            "skips or repeats: give times with their UTC offset, e.g. "
+                            "2026-10-25T02:30+01:00)") from None
+    out = list(times)
+    for k, t in zip(naive, local):
+        out[k] = t
+    return out
 
 
 def weather_day(path: str | os.PathLike, latitude: float, longitude: float, date=None, *,
@@ -413,12 +448,17 @@ def weather_day(path: str | os.PathLike, latitude: float, longitude: float, date
     else:
         day = _check_date(date)
     keep = np.asarray(times.date == day)
-    per_day = int(round(86400 / step))
+    _check_date(day)
+    seconds = _local_day(day, tz)[1]              # 23 or 25 h on a daylight-saving change
+    per_day = seconds / step
+    if per_day != int(per_day):
+        raise LeafsurfError(f"{path}: steps of {step / 60:g} min do not divide {day}'s "
+                            f"{seconds / 3600:g} h in {tz} (a daylight-saving change)")
+    per_day = int(per_day)
     if keep.sum() != per_day:
         raise LeafsurfError(f"{path}: {int(keep.sum())} steps on {day}, expected {per_day} "
-                            f"steps of {step / 60:g} min (a gap in the record, or the wrong "
-                            "date)")
-    _check_date(day)
+                            f"steps of {step / 60:g} min in its {seconds / 3600:g} h (a gap "
+                            "in the record, or the wrong date)")
     times = times[keep]
     ghi = w["global"][keep]
     sp = pvlib.solarposition.get_solarposition(times, lat, lon, altitude=altitude)

@@ -13,10 +13,12 @@ from ._common import (_library, _out_path, count, counting_progress, integer, nu
 
 def _sun_check(vals: list) -> str | None:
     """Why an ELEVATION,AZIMUTH pair is refused, or None."""
-    if 0.0 < vals[0] <= 90.0:
-        return None
-    return ("the elevation must be in (0, 90] degrees: a sun at or below the horizon sends "
-            "no direct light (use --sky for diffuse light)")
+    if not 0.0 < vals[0] <= 90.0:
+        return ("the elevation must be in (0, 90] degrees: a sun at or below the horizon "
+                "sends no direct light (use --sky for diffuse light)")
+    if not -360.0 <= vals[1] <= 360.0:
+        return "the azimuth must be in [-360, 360] degrees (clockwise from north = +y)"
+    return None
 
 
 #: the suffixes of USD canopies (what --flatten applies to)
@@ -51,6 +53,13 @@ def _canopy(args) -> int:
     if args.rows is not None and args.rows > args.plants:
         raise LeafsurfError(f"--rows {args.rows}: more rows than plants (--plants "
                             f"{args.plants}); give at most {args.plants} rows")
+    is_can = os.path.splitext(args.output)[1].lower() == ".can"
+    if is_can:
+        from ..canopy.caribu import MAX_PLANTS
+        if args.plants > MAX_PLANTS:
+            raise LeafsurfError(f"-o {args.output}: CARIBU labels hold at most {MAX_PLANTS} "
+                                f"plants (--plants {args.plants}); write fewer plants, or "
+                                "another format (.usdc, .glb, .ply)")
     model = load_model(args.model)     # the model's own errors: one message, file and line
     age = model.age(args.age)          # --age, else the model's own default
     with counting_progress(args.plants, "building", "plants") as progress, \
@@ -63,6 +72,11 @@ def _canopy(args) -> int:
                               library=_library(args.library) if args.library else None,
                               progress=progress)
     show_warnings(caught)
+    if is_can:                         # (the labels' sizes: before anything is written)
+        from ..canopy.caribu import can_label_problem
+        problem = can_label_problem(canopy)
+        if problem:
+            raise LeafsurfError(f"-o {args.output}: {problem}")
     kw = {"flatten": True} if args.flatten else {}
     out = _out_path(args.output)
     written_in = ""
@@ -118,31 +132,13 @@ def _species(scene) -> list[str]:
 
 
 def _light_scene(path: str, engine: str):
-    import numpy as np
-    from ..export.usd import open_stage, read_usd_trimeshes
-    from ..canopy.usd import read_usd_canopy_triangles
-    from pxr import UsdGeom
+    """The scene and metres per unit of the USD ``path`` (:func:`read_light_scene`), what
+    the stage does not declare as one warning line each."""
+    from ..canopy.light import read_light_scene
 
-    stage = open_stage(path)
-    mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
-    if engine == "instanced":
-        from ..canopy._instanced import read_usd_instanced
-        scene = read_usd_instanced(path)
-    else:
-        scene = read_usd_canopy_triangles(path, stems=True)   # stems block light too
-        if not np.any(scene[1].instance >= 0):
-            # not a canopy: every Mesh of the stage is one leaf (a leaf from 'leafsurf place')
-            scene = read_usd_trimeshes(path)
-            if not scene:
-                raise LeafsurfError(f"{path}: no leaves (no UsdGeom.PointInstancer and no "
-                                    "Mesh with triangles)")
-    # (once the stage is read: what a stage does not declare, USD's fallback stands for)
-    if not UsdGeom.StageHasAuthoredMetersPerUnit(stage):
-        print(f"leafsurf: warning: {path} declares no metersPerUnit: USD's fallback, "
-              f"{mpu:g} m (centimetres), is its unit", file=sys.stderr)
-    if not stage.HasAuthoredMetadata(UsdGeom.Tokens.upAxis):
-        print(f"leafsurf: warning: {path} declares no upAxis: USD's fallback, "
-              f"{UsdGeom.GetStageUpAxis(stage)}, is its up", file=sys.stderr)
+    scene, mpu, notes = read_light_scene(path, engine)
+    for note in notes:
+        print(f"leafsurf: warning: {note}", file=sys.stderr)
     return scene, mpu
 
 
@@ -150,7 +146,9 @@ def _cmd_light(args) -> int:
     from .._limits import check_limit
 
     site = None if args.site is None else tuple(args.site)
-    n_dirs = args.sky_n if (args.sky is not None or site is not None) else 1
+    n_dirs = args.sky_n if args.sky is not None and site is None else 1
+    if args.sky is not None or site is not None:
+        check_limit("sky_directions", args.sky_n, what=f"--sky-n {args.sky_n}")
     check_limit("rays", args.rays * n_dirs, what=f"--rays {args.rays}"
                 + (f" x --sky-n {args.sky_n} directions" if n_dirs > 1 else ""))
     sun = None if args.sun is None else tuple(args.sun)
@@ -179,21 +177,28 @@ def _cmd_light(args) -> int:
     if args.png and args.engine == "instanced":
         raise LeafsurfError("--png: not with --engine instanced (the picture draws every "
                             "world triangle); write --write-usd and view the USD instead")
+    day = None if site is None else _day(args, site)     # (its rays checked: cheap first)
     scene, mpu = _light_scene(args.canopy, args.engine)
     optics = _optics(args, _species(scene))
     if site is not None:
-        return _light_day(args, scene, mpu, site, optics)
-    from ..canopy.light import intercept, plot_light, write_light_csv
+        return _light_day(args, scene, mpu, site, optics, day)
+    import warnings
+
+    from ..canopy.light import (SamplingWarning, beyond_ground, intercept, plot_light,
+                                write_light_csv)
 
     with (counting_progress(n_dirs, "light", "directions") if n_dirs > 1
-          else contextlib.nullcontext()) as progress:
+          else contextlib.nullcontext()) as progress, \
+            warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SamplingWarning)
         res = intercept(scene, sun=sun, sky=args.sky, sky_n=args.sky_n, rays=args.rays,
                         seed=args.seed, jitter=args.jitter, scatter=args.scatter,
                         optics=optics, engine=args.engine, progress=progress)
+    show_warnings(caught)
     if args.write_usd is not None:           # (first: the stage is what can be refused)
         _write_usd(args, res.relative_absorbed, "relative_absorbed",
                    "absorbed flux per leaf area / horizontal irradiance above the canopy")
-    write_light_csv(_out_path(args.output), res)
+    write_light_csv(_out_path(args.output), res, meters_per_unit=mpu)
     if args.png:
         plot_light(_out_path(args.png), scene, res)
     absorbed = res.absorbed.sum()
@@ -202,7 +207,7 @@ def _cmd_light(args) -> int:
     # (fractions of the light on the ground area: a low sun also lights an isolated
     # stand's sides, and the leaves can take more than the ground under them receives)
     sides = " (more than falls on the ground area: the sun lights the stand's sides)" \
-        if res.total > 1 else ""
+        if beyond_ground(res) else ""
     print(f"{args.canopy}: {count(n, 'leaf', 'leaves')} {verbs[0]} {100 * res.total:.1f}% "
           f"and {verbs[1]} {100 * absorbed:.1f}% of the light on the ground area{sides}"
           f"{' (with scattering)' if args.scatter else ''} ({res.rays} rays, {res.engine}) "
@@ -220,22 +225,46 @@ def _write_usd(args, values, name: str, doc: str, more=()) -> None:
         write_leaf_primvar(out, v, name=n, output=out, doc=d, color=False)
 
 
-def _light_day(args, scene, mpu: float, site, optics) -> int:
-    from ..canopy.daylight import light_day, plot_day, write_day_csv
-    from ..canopy.light import plot_light
+def _day(args, site):
+    """The day's irradiance at ``site`` (clear sky or ``--weather``), its rays checked
+    against the limit: ``--rays`` x (``--sky-n`` + sunlit steps) x bands with
+    ``--scatter`` (:func:`~leafsurf.canopy.daylight.check_day_rays`)."""
+    from ..canopy.daylight import _dark_sky, check_day_rays
     from ..canopy.sun import clear_sky_day, weather_day
 
     lat, lon = site
     if args.weather:
+        if os.path.isdir(args.weather):
+            raise LeafsurfError(f"--weather: {args.weather}: is a directory, not a CSV file")
         day = weather_day(args.weather, lat, lon, args.date, tz=args.tz,
                           times_at=args.times_at)
     else:
         day = clear_sky_day(lat, lon, args.date, tz=args.tz)
-    with counting_progress(1 + int(day.sunlit.sum()), "light", "directions") as progress:
+    bands = tuple(args.bands.split(","))
+    sky = "no sky (no diffuse light)" if _dark_sky(day, bands) else f"--sky-n {args.sky_n}"
+    sunlit = int(day.sunlit.sum())
+    per_band = len(bands) if args.scatter else 1
+    check_day_rays(day, rays=args.rays, sky_n=args.sky_n, scatter=args.scatter, bands=bands,
+                   what=f"--rays {args.rays} x ({sky} + {count(sunlit, 'sunlit step')}) "
+                   "directions" + (f" x {per_band} bands (--scatter)" if per_band > 1 else ""))
+    return day
+
+
+def _light_day(args, scene, mpu: float, site, optics, day) -> int:
+    import warnings
+
+    from ..canopy.daylight import light_day, plot_day, write_day_csv
+    from ..canopy.light import SamplingWarning, plot_light
+
+    lat, lon = site
+    with counting_progress(1 + int(day.sunlit.sum()), "light", "directions") as progress, \
+            warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SamplingWarning)
         res = light_day(scene, day, rays=args.rays, sky=args.sky or "soc", sky_n=args.sky_n,
                         scatter=args.scatter, optics=optics, seed=args.seed,
                         engine=args.engine, bands=tuple(args.bands.split(",")),
                         meters_per_unit=mpu, progress=progress)
+    show_warnings(caught)
     if args.write_usd is not None:           # (first: the stage is what can be refused)
         more = () if res.nir_absorbed is None else [
             (res.nir_absorbed, "nir_absorbed", "NIR absorbed over the day, MJ m-2 d-1 of leaf "
@@ -300,12 +329,13 @@ def register(sub) -> None:
     lt.add_argument("--sun", default=None,
                     type=numbers(2, "ELEVATION,AZIMUTH of the sun in degrees",
                                  check=_sun_check),
-                    help="ELEVATION,AZIMUTH in degrees (azimuth clockwise from north = +y)")
+                    help="ELEVATION,AZIMUTH in degrees: elevation in (0, 90], azimuth in [-360, 360] "
+                    "clockwise from north = +y")
     lt.add_argument("--sky", default=None, choices=("uoc", "soc"),
                     help="uniform or standard overcast sky instead of the sun; with --site, "
                     "the diffuse light's sky (default soc)")
     lt.add_argument("--sky-n", type=integer("directions of the sky"), default=46,
-                    help="directions of the sky")
+                    help="directions of the sky (limit: env LEAFSURF_LIMIT_SKY_DIRECTIONS)")
     lt.add_argument("--site", default=None,
                     type=numbers(2, "LATITUDE,LONGITUDE of the site in degrees"), help="LATITUDE,LONGITUDE in degrees (north, east "
                     "positive): the day's course of the sun and sky (needs pvlib)")
@@ -333,7 +363,9 @@ def register(sub) -> None:
                     help="with --site: wavebands absorbed per leaf, 'par,nir' (default; NIR "
                     "from 0.52 of the shortwave) or 'par'")
     lt.add_argument("--rays", type=integer("rays per direction"), default=200_000,
-                    help="rays per direction (limit: env LEAFSURF_LIMIT_RAYS)")
+                    help="rays per direction (limit: env LEAFSURF_LIMIT_RAYS, on the rays of every "
+                    "direction: a day's are --rays x (--sky-n + sunlit steps), x 2 bands "
+                    "with --scatter)")
     lt.add_argument("--engine", default="auto",
                     choices=("auto", "embree", "zbuffer", "bvh", "triangle", "instanced"),
                     help="ray engine: auto = Embree if installed, else the numba z-buffer "
