@@ -102,7 +102,7 @@ def main() -> None:
         base[engine] = (w, m, msg)
         rows.append((f"2,000 leaves, a day, --engine {engine}", w, m))
         print(rows[-1], msg, flush=True)
-    a0, a1 = (column(out / f"sun{s}.csv", "absorbed_area") for s in (0, 1))
+    a0, a1 = (column(out / f"sun{s}.csv", "absorbed_area_m2") for s in (0, 1))
     hits = column(out / "sun0.csv", "rays_hit")
     day_hits = column(out / "day0.csv", "rays_hit")
     lit = (a0 + a1) > 0
