@@ -72,10 +72,10 @@ __all__ = [
 ]
 
 SKIES = ("uoc", "soc")
+ENGINES = ("auto", "embree", "zbuffer", "bvh", "triangle", "instanced")
 
 #: fewer primary rays than this per leaf hitting the leaves (over all directions), and the
-#: per-leaf results are noise: :class:`SamplingWarning` (one ray on a 36-leaf canopy at a
-#: sun of 60 degrees gave 217 %, two rays 0 %)
+#: per-leaf results are noise: :class:`SamplingWarning`
 MIN_HITS_PER_LEAF = 10
 
 
@@ -105,7 +105,8 @@ def beyond_ground(result: "LightResult") -> bool:
     ``total > 1 + 3 / sqrt(rays hitting the leaves) + 1e-6``."""
     hits = int(np.sum(result.hits)) if result.hits is not None else 0
     return result.total > 1.0 + 3.0 / np.sqrt(max(hits, 1)) + 1e-6
-ENGINES = ("auto", "embree", "zbuffer", "bvh", "triangle", "instanced")
+
+
 _VIEWS = ("top", "oblique")
 
 
