@@ -16,8 +16,12 @@ def check_array(value, name: str, shape: Sequence[int | None], *, dtype=np.float
     The message names the parameter, the expected and the received shape, e.g.
     ``points: expected shape (n, 3), got (10, 2)``.
     """
-    arr = np.asarray(value, dtype=dtype)
-    want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+    try:
+        arr = np.asarray(value, dtype=dtype)
+    except (TypeError, ValueError):
+        raise OptionError(f"{name}: expected an array of numbers, got {value!r:.60}") from None
+    want = "(" + ", ".join("n" if s is None else str(s) for s in shape) \
+        + ("," if len(shape) == 1 else "") + ")"
     if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
         raise OptionError(f"{name}: expected shape {want}, got {tuple(arr.shape)}")
     if finite and arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):

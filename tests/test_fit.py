@@ -688,5 +688,5 @@ def test_array_scans_take_columns_and_refuse_what_they_cannot_use():
         fit_leaf(wide, columns=[1, 2, 9], accuracy="5%")
     with pytest.raises(OptionError, match="scan: complex-valued points"):
         fit_leaf(points.astype(complex), accuracy="5%")
-    with pytest.raises(ValueError, match=r"base: expected shape \(3\)"):
+    with pytest.raises(ValueError, match=r"base: expected shape \(3,\)"):
         fit_leaf(points, accuracy="5%", base=[1, 2])

@@ -404,7 +404,7 @@ def test_local_quadratic_gradients_collinear_data_warns_and_stays_finite():
 
 @pytest.mark.parametrize("args, match", [
     ((np.zeros((10, 3)), np.zeros(10), np.zeros((2, 2))), r"xy: expected shape \(n, 2\)"),
-    ((np.zeros((10, 2)), np.zeros(9), np.zeros((2, 2))), r"z: expected shape \(10\)"),
+    ((np.zeros((10, 2)), np.zeros(9), np.zeros((2, 2))), r"z: expected shape \(10,\)"),
     ((np.zeros((10, 2)), np.zeros(10), np.zeros(2)), r"at: expected shape \(n, 2\)"),
     ((np.full((10, 2), np.nan), np.zeros(10), np.zeros((2, 2))), "non-finite"),
 ])

@@ -145,6 +145,20 @@ def test_bad_options():
     for bad in (0, 2.5, True):
         with pytest.raises(ValueError, match="rays: expected an integer >= 1"):
             intercept(square(), sun=(90, 0), rays=bad)
+    # (an inverted domain passed, its two negative sides a positive area: fractions of
+    # 7000; a sun or domain that is no pair or quadruple of numbers failed in numpy's words)
+    for domain in ((1, 1, 0, 0), (2, 2, -2, -2), (0, 0, 1, 0)):
+        with pytest.raises(ValueError, match="domain: expected a rectangle of positive area"):
+            intercept(square(), sun=(90, 0), rays=100, domain=domain)
+    for sun, message in (((60, 180, 1), r"sun \(elevation, azimuth\): expected shape "
+                          r"\(2,\), got \(3,\)"),
+                         (60, r"sun \(elevation, azimuth\): expected shape \(2,\), got \(\)"),
+                         (("a", 180), r"sun \(elevation, azimuth\): expected an array of "
+                          r"numbers, got \('a', 180\)")):
+        with pytest.raises(ValueError, match=message):
+            intercept(square(), sun=sun, rays=100)
+    with pytest.raises(ValueError, match="domain: expected an array of numbers, got 'abc'"):
+        intercept(square(), sun=(90, 0), rays=100, domain="abc")
 
 
 def test_a_long_thin_canopy_gets_the_rays_asked_for():

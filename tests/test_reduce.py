@@ -378,7 +378,7 @@ def test_bad_metric(small, metric, match):
 
 def test_bad_array_shapes(small):
     xy, z, ring = small
-    with pytest.raises(ValueError, match=r"z: expected shape \(300\), got \(299,\)"):
+    with pytest.raises(ValueError, match=r"z: expected shape \(300,\), got \(299,\)"):
         Reducer(xy, z[:-1], ring)
     with pytest.raises(ValueError, match=r"xy: expected shape \(n, 2\)"):
         Reducer(np.column_stack([xy, z]), z, ring)

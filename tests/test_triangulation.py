@@ -333,7 +333,7 @@ def test_lin_metric_bad_input():
     for bad in (0.5, float("nan"), "x"):
         with pytest.raises(ValueError, match="max_anisotropy"):
             lin_metric(xy, xy[:, 0], max_anisotropy=bad)
-    with pytest.raises(ValueError, match=r"z: expected shape \(50\), got \(49,\)"):
+    with pytest.raises(ValueError, match=r"z: expected shape \(50,\), got \(49,\)"):
         lin_metric(xy, xy[:-1, 0])
 
 

@@ -524,7 +524,7 @@ def _ground_area(dom: np.ndarray, *, given: bool) -> float:
     """The area of the domain rectangle ``(x0, y0, x1, y1)``, or ValueError if it has none
     (``given``: the user's ``domain``, else the leaves' extent)."""
     ground = float((dom[2] - dom[0]) * (dom[3] - dom[1]))
-    if ground <= 0:
+    if not (dom[2] > dom[0] and dom[3] > dom[1]):           # (two negative sides too)
         raise ValueError("domain: expected a rectangle of positive area, got x "
                          f"{dom[0]:g} to {dom[2]:g}, y {dom[1]:g} to {dom[3]:g}"
                          + ("" if given else " (the leaves' extent: do they stand edge-on "
@@ -686,8 +686,8 @@ def _directions(sun, sky, sky_n) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if (sun is None) == (sky is None):
         raise ValueError("give exactly one of sun=(elevation, azimuth) and sky=...")
     if sun is not None:
-        el, az = (float(a) for a in sun)
-        if not (np.isfinite(az) and -360.0 <= az <= 360.0):
+        el, az = check_array(sun, "sun (elevation, azimuth)", (2,))
+        if not -360.0 <= az <= 360.0:
             raise ValueError(f"sun: azimuth {az:g} is out of range [-360, 360] degrees "
                              "(clockwise from north)")
         elev, azim, weights = np.array([el]), np.array([az]), np.array([1.0])
