@@ -82,13 +82,21 @@ def test_scaling_length_and_width(templates, bending):
 
 
 def test_uvs_and_normals(templates):
+    """(v was t / width + 0.5: 0.27-1.31 on soybean_ando_4, whose midrib is off-centre;
+    textures wrapped at the margin)"""
+    from leafsurf.library.store import Library
+
     t = templates["soy_cub"]
     m = instance(t, 3.0, bend=40)
     uv = m.visual.uv
     pts, _ = t.flat_mesh(resolution=4)
-    np.testing.assert_allclose(uv[:, 0], pts[:, 0])
-    np.testing.assert_allclose(uv[:, 1], pts[:, 1] / t.aspect + 0.5)
-    assert uv[:, 1].min() > -0.1 and uv[:, 1].max() < 1.1
+    np.testing.assert_allclose(uv[:, 0], np.clip(pts[:, 0], 0, 1))
+    half = max(np.abs(t.vertices[:, 1]).max(), np.abs(t.outline[:, 1]).max())
+    np.testing.assert_allclose(uv[:, 1], 0.5 + pts[:, 1] / (2 * half))
+    for tmpl in Library.bundled()["soybean"]:
+        uv = tmpl.instance(100.0).visual.uv
+        assert uv.min() >= 0 and uv.max() <= 1
+        assert min(uv[:, 1].min(), 1 - uv[:, 1].max()) < 0.02     # the farther margin
     assert np.allclose(np.linalg.norm(m.vertex_normals, axis=1), 1.0)
     flat = instance(t, 3.0, bending="remove")
     assert np.mean(flat.vertex_normals[:, 2]) > 0.8        # adaxial side is +z
@@ -501,3 +509,23 @@ def test_bundled_blade_area_kept_under_twist_and_curl(kw):
     bending = kw.get("bending", "keep")
     a0 = t.instance(100.0, bending=bending).area
     assert t.instance(100.0, **kw).area == pytest.approx(a0, rel=5e-3)
+
+
+def test_an_instance_records_the_units_of_its_length(templates, tmp_path):
+    """(the mesh was tagged with the template's units whatever the length was in: a leaf
+    of length 0.12 for metres exported to glTF 0.12 mm long)"""
+    import trimesh
+
+    from leafsurf import OptionError
+    from leafsurf.export import write
+    from leafsurf.library.store import Library
+
+    t = Library.bundled().load("soybean", "soybean_ando_1")             # mm
+    assert t.instance(120.0).metadata["leafsurf"]["units"] == "mm"
+    m = t.instance(0.12, units="m")
+    assert m.metadata["leafsurf"]["units"] == "m"
+    write(tmp_path / "leaf.glb", m)
+    back = trimesh.load(tmp_path / "leaf.glb")
+    assert np.ptp(back.bounds[:, 0]) == pytest.approx(0.12, rel=0.02)   # metres, along x
+    with pytest.raises(OptionError, match="units: 'parsec' is not a length unit"):
+        t.instance(1.0, units="parsec")

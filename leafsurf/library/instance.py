@@ -96,6 +96,7 @@ import trimesh
 
 from .._errors import LeafsurfError
 from .._validate import check_choice, check_number, check_positive, check_resolution
+from ..units import length_unit
 
 __all__ = ["instance", "to_turtle_frame", "TEMPLATE_TO_SURFACE", "SharedLeafMesh",
            "SharedMeshError", "FoldError", "clear_cache", "cache_info", "BEND_PROFILES",
@@ -721,20 +722,21 @@ def cache_info() -> dict:
 def instance(template, length: float = 1.0, *, width: float | None = None,
              bend: float = 0.0, bend_profile: BendProfile = "uniform",
              bending: str | float = "keep", twist: float = 0.0, curl: float = 0.0,
-             resolution: int | None = None, copy: bool = False) -> trimesh.Trimesh:
+             resolution: int | None = None, units: str | None = None,
+             copy: bool = False) -> trimesh.Trimesh:
     """A leaf mesh: ``template`` scaled to ``length`` and bent, twisted and curled.
 
     Parameters
     ----------
     template : leafsurf.library.template.LeafTemplate
     length : float
-        Blade length, caller's units: the template's blade length scaled, the chord from
+        Blade length in ``units``: the template's blade length scaled, the chord from
         base to tip for a plane-frame template (the midrib itself, its relief's arch
         included, is :attr:`~leafsurf.library.template.LeafTemplate.midrib_length` times
         it, 0.9996-1.126 on the bundled templates, under every bending), the midrib's arc for
         a midrib-frame one.
     width : float, optional
-        Maximum blade width, caller's units: scales the lateral coordinate t only. Default:
+        Maximum blade width in ``units``: scales the lateral coordinate t only. Default:
         the template's own aspect (``length * template.aspect``).
     bend : float
         Total bend angle along the midrib, degrees, at most a full turn either way;
@@ -763,6 +765,11 @@ def instance(template, length: float = 1.0, *, width: float | None = None,
         CUB: each triangle split into ``resolution**2`` (default 4) and the cubic evaluated
         there. LIN: its own facets unless given (then split the same way). Strong bends of
         LIN leaves need a resolution: the bend is applied at the vertices only.
+    units : str, optional
+        The length unit of ``length`` and ``width`` (``'m'``, ``'mm'``, ...; see
+        :mod:`leafsurf.units`), recorded in the mesh's ``metadata['leafsurf']['units']``,
+        which :func:`leafsurf.export.write` converts from. Default: the template's units
+        (``template.units``), so ``length`` is in the units it was scanned in.
     copy : bool
         Return a private, mutable ``trimesh.Trimesh`` instead of the shared cached one.
 
@@ -770,8 +777,9 @@ def instance(template, length: float = 1.0, *, width: float | None = None,
     -------
     trimesh.Trimesh
         Template frame scaled by ``length`` (base at the origin, midrib +x, lateral +y,
-        adaxial +z), caller's units, with vertex normals (upper side) and UVs
-        (``visual.uv``: u = s, v = t / width + 0.5, normalized leaf coordinates). A
+        adaxial +z), in ``units``, with vertex normals (upper side) and UVs
+        (``visual.uv`` in [0, 1]: :meth:`~leafsurf.library.template.LeafTemplate.uv`,
+        u = s, the midrib at v = 0.5). A
         :class:`SharedLeafMesh` (read-only, shared by the cache) unless ``copy``.
 
     Raises
@@ -795,7 +803,9 @@ def instance(template, length: float = 1.0, *, width: float | None = None,
     width = None if width is None else check_number(width, "width")
     if not isinstance(bending, str):
         bending = check_number(bending, "bending")
-    key = (_r(length), None if width is None else _r(width), _r(bend),
+    units = (getattr(template, "units", None) if units is None
+             else length_unit(units, "units"))
+    key = (units, _r(length), None if width is None else _r(width), _r(bend),
            _profile_key(bend_profile),
            bending if isinstance(bending, str) else ("factor", _r(bending)),
            _r(twist), _r(curl), None if resolution is None else int(resolution))
@@ -813,7 +823,7 @@ def instance(template, length: float = 1.0, *, width: float | None = None,
         return mesh.copy() if copy else mesh
     _STATS["misses"] += 1
     mesh = _build(template, length, width=width, bend=bend, bend_profile=bend_profile,
-                  bending=bending, twist=twist, curl=curl, resolution=resolution)
+                  bending=bending, twist=twist, curl=curl, resolution=resolution, units=units)
     per[key] = mesh
     if len(per) > CACHE_SIZE:
         per.popitem(last=False)
@@ -821,7 +831,7 @@ def instance(template, length: float = 1.0, *, width: float | None = None,
 
 
 def _build(template, length, *, width, bend, bend_profile, bending, twist, curl,
-           resolution) -> SharedLeafMesh:
+           resolution, units) -> SharedLeafMesh:
     """The uncached instance (validation, meshing, deformation)."""
     length = check_positive(length, "length")
     check_leaf_size(length, what="length")
@@ -879,13 +889,12 @@ def _build(template, length, *, width, bend, bend_profile, bending, twist, curl,
                          + ": the leaf's coordinates, normals or area overflow (not finite); "
                          "give a smaller length or width")
     mesh = SharedLeafMesh(xyz, faces, process=False, validate=False)
-    uv = np.column_stack([pts[:, 0], pts[:, 1] / max(aspect, 1e-12) + 0.5])
-    trimesh.Trimesh.visual.fset(mesh, trimesh.visual.TextureVisuals(uv=uv))
+    trimesh.Trimesh.visual.fset(mesh, trimesh.visual.TextureVisuals(uv=template.uv(pts)))
     mesh.vertex_normals  # computed now, then frozen with the rest
     mesh.metadata["leafsurf"] = {"species": template.species, "length": length,
                                  "width": width, "bend": float(bend), "twist": float(twist),
                                  "curl": float(curl), "frame": "template",
-                                 "units": template.units}
+                                 "units": units}
     return mesh._freeze()
 
 

@@ -304,7 +304,7 @@ class LeafTemplate:
 
     def mesh(self, *, resolution: int | None = None, bending: str | float = "keep"):
         """The template as a :class:`trimesh.Trimesh` in template coordinates (unit length),
-        with vertex normals and UVs (u = s, v = t / width + 0.5); ``bending`` as in
+        with vertex normals and UVs (:meth:`uv`: u = s, the midrib at v = 0.5); ``bending`` as in
         :meth:`bend_points` (anything but ``'keep'`` is
         :func:`leafsurf.library.instance.instance` at unit length with no extra
         deformation)."""
@@ -322,9 +322,22 @@ class LeafTemplate:
             xyz, _ = _deform(self, pts, width_scale=1.0, bend=0.0, profile="uniform",
                              bending=bending, twist=0.0, curl=0.0)
         m = trimesh.Trimesh(xyz, faces, process=False)
-        uv = np.column_stack([pts[:, 0], pts[:, 1] / max(self.aspect, 1e-12) + 0.5])
-        m.visual = trimesh.visual.TextureVisuals(uv=uv)
+        m.visual = trimesh.visual.TextureVisuals(uv=self.uv(pts))
         return m
+
+    @cached_property
+    def _half_span(self) -> float:
+        """The largest |t| of the relief and the outline (units of the blade length)."""
+        return max(float(np.abs(self.vertices[:, 1]).max()),
+                   float(np.abs(self.outline[:, 1]).max()), 1e-12)
+
+    def uv(self, sth: np.ndarray) -> np.ndarray:
+        """Texture coordinates (p, 2) in [0, 1] of relief points ``sth`` (p, >= 2):
+        u = s (clipped to [0, 1]: the relief reaches a little beyond the blade's ends), v =
+        0.5 + t / (2 max |t|), the midrib at v = 0.5 and the farther margin at 0 or 1."""
+        sth = np.asarray(sth, float)
+        return np.column_stack([np.clip(sth[:, 0], 0.0, 1.0),
+                                np.clip(0.5 + sth[:, 1] / (2.0 * self._half_span), 0.0, 1.0)])
 
     def instance(self, length: float = 1.0, **options):
         """This leaf scaled to ``length`` and bent, twisted, curled: see
