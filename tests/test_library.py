@@ -854,3 +854,13 @@ def test_cli_names_the_empty_species_and_the_bad_folder(tmp_path, full_library, 
                  str(out / "big.ply")]) == 1
     assert "--length: 1e+300 leaf size is over the limit" in capsys.readouterr().err
     assert not (out / "big.ply").exists()
+
+
+def test_the_mean_of_two_species_is_refused(full_library):
+    """(a soybean and a sugar beet template made a 'soybean' mean of both)"""
+    soy = full_library.load("soybean", "soybean_ando_1")
+    beet = full_library.load("sugar beet", "sugarbeet_ando_1")
+    with pytest.raises(LeafsurfError, match=r"species_mean: templates of 2 species \('soybean', "
+                       r"'sugar beet'\)"):
+        species_mean([soy, beet])
+    assert species_mean([soy, replace(soy, species="Soybean")]).template.species == "soybean"

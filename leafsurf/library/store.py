@@ -938,7 +938,8 @@ def species_mean(templates: Sequence[LeafTemplate], *, n_s: int = 41,
     Parameters
     ----------
     templates : sequence of LeafTemplate
-        One species (the first template's species names the mean).
+        One species (the same :func:`~leafsurf.library.template.species_slug`: another is a
+        :class:`LeafsurfError`; the first template's species names the mean).
     n_s, n_u : int
         Grid size along s in [0, 1] and u in [-1, 1] (``n_u`` odd, so u = 0, the midrib, is
         a grid line).
@@ -961,6 +962,11 @@ def species_mean(templates: Sequence[LeafTemplate], *, n_s: int = 41,
     templates = list(templates)
     if not templates:
         raise LeafsurfError("species_mean: no templates")
+    species = {species_slug(t.species): t.species for t in templates}
+    if len(species) > 1:
+        raise LeafsurfError(f"species_mean: templates of {len(species)} species "
+                            f"({', '.join(map(repr, sorted(species.values())))}); a mean is of "
+                            "one species")
     have = mean_units(templates)
     if units is not None:
         from ..units import length_unit
