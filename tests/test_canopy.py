@@ -294,3 +294,18 @@ def test_can_with_too_many_leaves_in_a_plant_is_refused_before_writing(tmp_path)
     from leafsurf.canopy.caribu import can_label_problem
     assert can_label_problem(from_interpretations([frames[:999]], [blade],
                                                   positions=[[0, 0, 0]])) is None
+
+
+def test_reprs_are_one_short_line(canopy):
+    """(a canopy's repr listed every prototype and matrix: 11,000 characters; a species
+    mean's 30,000)"""
+    from leafsurf.canopy.light import intercept
+    from leafsurf.library.store import Library, species_mean
+
+    mean = species_mean(Library.bundled()["soybean"])
+    res = intercept(canopy, sun=(90, 0), rays=20_000)
+    for obj, start in ((canopy, "<Canopy 15 leaves of 2 shapes"), (canopy.stems, "<Stems "),
+                       (mean, "<MeanTemplate 'soybean' of 4 templates: length 45.71"),
+                       (res, "<LightResult 15 leaves intercept")):
+        text = repr(obj)
+        assert text.startswith(start) and "\n" not in text and len(text) < 200, text

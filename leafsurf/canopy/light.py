@@ -390,6 +390,13 @@ class LightResult:
     hits: np.ndarray | None = None
     scatter: dict | None = None
 
+    def __repr__(self) -> str:
+        absorbed = "" if self.absorbed is None else \
+            f", absorb {float(np.sum(self.absorbed)):.4g}"
+        return (f"<LightResult {len(self.fraction)} leaves intercept {self.total:.4g}"
+                f"{absorbed} of the ground area's light ({len(self.directions)} "
+                f"direction(s), {self.rays} rays, {self.engine})>")
+
     @property
     def relative_irradiance(self) -> np.ndarray:
         """(n,) intercepted flux per unit leaf area over the horizontal irradiance: 1 for an

@@ -118,6 +118,9 @@ class Stems:
     def __len__(self) -> int:
         return len(self.start)
 
+    def __repr__(self) -> str:
+        return f"<Stems {len(self)} segments of {len(np.unique(self.plant_id))} plant(s)>"
+
     @classmethod
     def empty(cls) -> "Stems":
         return cls(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0),
@@ -397,6 +400,12 @@ class Canopy:
         if not isinstance(stems, Stems):
             stems = Stems.from_segments(stems)
         setattr_(self, "stems", stems)
+
+    def __repr__(self) -> str:
+        units = f" {self.units}" if self.units else ""
+        return (f"<Canopy {len(self.proto_index)} leaves of {len(self.prototypes)} shapes, "
+                f"{len(np.unique(self.plant_id))} plant(s), {len(self.stems)} stem "
+                f"segments{units and ','}{units}>")
 
     def __len__(self) -> int:
         """Number of leaf instances."""

@@ -54,6 +54,9 @@ class Outline:
     def polygon(self) -> shapely.Polygon:
         return shapely.Polygon(self.xy)
 
+    def __repr__(self) -> str:
+        return f"<Outline of {len(self.indices)} points, alpha {self.alpha:.4g}>"
+
     @property
     def area(self) -> float:
         return float(self.polygon.area)

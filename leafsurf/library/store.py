@@ -743,6 +743,12 @@ class MeanTemplate:
     sources: list
     template: LeafTemplate
 
+    def __repr__(self) -> str:
+        units = f" {self.template.units}" if self.template.units else ""
+        return (f"<MeanTemplate {self.species!r} of {len(self.sources)} templates: length "
+                f"{self.length:.4g} +- {self.length_std:.3g}{units}, {len(self.s)} x "
+                f"{len(self.u)} grid>")
+
     @property
     def outline(self) -> np.ndarray:
         """(b, 2) the mean outline in (s, t), counter-clockwise."""
