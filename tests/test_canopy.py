@@ -309,3 +309,19 @@ def test_reprs_are_one_short_line(canopy):
                        (res, "<LightResult 15 leaves intercept")):
         text = repr(obj)
         assert text.startswith(start) and "\n" not in text and len(text) < 200, text
+
+
+def test_layout_and_canopy_check_their_arguments():
+    """(layout('3') was taken as 3 plants, rows=2.5 as 2; Canopy(units='parsec') was stored
+    and read as metres when written)"""
+    from leafsurf import OptionError
+
+    with pytest.raises(OptionError, match="n_plants: expected an integer >= 1, got '3'"):
+        layout("3")
+    with pytest.raises(OptionError, match="rows: expected an integer >= 1, got 2.5"):
+        layout(4, rows=2.5)
+    box = trimesh.creation.box()
+    with pytest.raises(OptionError, match="units: 'parsec' is not a length unit"):
+        from_interpretations([[np.eye(4)]], [box], positions=np.zeros((1, 3)), units="parsec")
+    assert from_interpretations([[np.eye(4)]], [box], positions=np.zeros((1, 3)),
+                                units="millimetres").units == "mm"

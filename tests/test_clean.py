@@ -412,3 +412,17 @@ def test_too_few_points_message_mentions_cleaning_only_when_it_ran(tmp_path):
     with pytest.raises(FittingError, match=r"only \d+ points to fit \(after cleaning and the "
                                            r"outline\)"):
         fit_leaf(pts)
+
+
+def test_step_options_of_the_wrong_kind_are_named(grid_leaf):
+    """(n_sigma=-1 or keep_fraction=2 were used as given; k='a' failed in int()'s words)"""
+    from leafsurf import OptionError
+
+    for kw, message in ((dict(n_sigma=-1), "n_sigma: expected a finite number > 0, got -1"),
+                        (dict(k="a"), "k: expected an integer >= 1, got 'a'"),
+                        (dict(keep_fraction=2), r"keep_fraction: expected a finite number in "
+                         r"\[0, 1\], got 2"),
+                        (dict(near=-1.0), "near: expected a finite number >= 0, got -1.0"),
+                        (dict(floor="x"), "floor: expected a number, got 'x'")):
+        with pytest.raises(OptionError, match=message):
+            clean(grid_leaf, **kw)

@@ -37,7 +37,7 @@ from typing import Any, Callable, NamedTuple, Sequence
 import numpy as np
 import trimesh
 
-from .._validate import check_array, check_positive
+from .._validate import check_array, check_count, check_positive
 
 __all__ = [
     "Canopy",
@@ -400,6 +400,9 @@ class Canopy:
         if not isinstance(stems, Stems):
             stems = Stems.from_segments(stems)
         setattr_(self, "stems", stems)
+        from ..units import length_unit
+
+        setattr_(self, "units", length_unit(self.units, "units"))
 
     def __repr__(self) -> str:
         units = f" {self.units}" if self.units else ""
@@ -547,9 +550,7 @@ def layout(n_plants: int, *, rows: int | None = None, spacing: float = 1.0,
     rotations : (n_plants,) float
         Radians, counter-clockwise seen from above (zeros if ``rotate`` is False).
     """
-    n = int(n_plants)
-    if n < 1:
-        raise ValueError(f"n_plants: expected >= 1, got {n_plants}")
+    n = check_count(n_plants, "n_plants")
     if positions is not None:
         pos = np.asarray(positions, dtype=float)
         if pos.ndim == 2 and pos.shape[1] == 2:
@@ -560,7 +561,7 @@ def layout(n_plants: int, *, rows: int | None = None, spacing: float = 1.0,
         if row_spacing is not None:
             row_spacing = check_positive(row_spacing, "row_spacing")
         dy = spacing if row_spacing is None else float(row_spacing)
-        n_rows = int(np.ceil(np.sqrt(n))) if rows is None else int(rows)
+        n_rows = int(np.ceil(np.sqrt(n))) if rows is None else check_count(rows, "rows")
         if not 1 <= n_rows <= n:
             raise ValueError(f"rows: expected 1 to {n} (the number of plants), got {rows}")
         per_row = int(np.ceil(n / n_rows))

@@ -25,6 +25,7 @@ Examples
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -526,6 +527,26 @@ _STEP_PARAMS = {
 _ORDER = ("duplicates", "fragments", "outliers")
 
 
+def _check_params(params: dict) -> None:
+    """The step options of :func:`clean` of the right kind (OptionError naming the option):
+    ``k`` an integer >= 1, ``method`` a string (checked by :func:`outlier_mask`), the
+    others finite numbers, ``n_sigma`` and ``radius_factor`` > 0, ``keep_fraction`` in
+    [0, 1] (0 keeps every piece), ``near``, ``floor`` and ``spacing`` >= 0."""
+    from .._errors import OptionError
+    from .._validate import check_count, check_number
+
+    for name, value in params.items():
+        if name == "k":
+            check_count(value, "k")
+        elif name != "method":
+            v = check_number(value, name)
+            lo, hi, want = ((0.0, 1.0, "in [0, 1]") if name == "keep_fraction" else
+                            (None, math.inf, "> 0") if name in ("n_sigma", "radius_factor")
+                            else (0.0, math.inf, ">= 0"))
+            if not (math.isfinite(v) and (v > 0 if lo is None else v >= lo) and v <= hi):
+                raise OptionError(f"{name}: expected a finite number {want}, got {value!r}")
+
+
 def _fmt(x: float) -> str:
     return f"{x:.4g}"
 
@@ -568,6 +589,7 @@ def clean(cloud: PointCloud | np.ndarray, *, duplicates: bool = True, outliers: 
     if unknown:
         raise TypeError(f"clean() got unknown option(s) {', '.join(unknown)}; "
                         f"valid: {', '.join(sorted(known))}")
+    _check_params(params)
     opts = {name: {k: params.get(k, v) for k, v in defaults.items()}
             for name, defaults in _STEP_PARAMS.items()}
     pts = cloud.points
