@@ -465,3 +465,36 @@ def test_interpolant_input_errors(leaf):
         LinearInterpolant(xy, z, tris, neighbors=np.zeros((2, 3)))
     with pytest.raises(ValueError, match=r"xy: expected shape \(\.\.\., 2\)"):
         LinearInterpolant(xy, z, tris)(np.zeros((4, 3)))
+
+
+@pytest.mark.parametrize("kind", ["lin", "mean"])
+def test_interpolant_owns_read_only_copies_of_its_arrays(leaf, kind):
+    """(it kept the caller's arrays: z += 100 after building it moved its surface; scipy's
+    interpolators copy); pickling keeps them read-only."""
+    import pickle
+
+    xy, tris = leaf
+    xy, tris = xy.copy(), np.array(tris, np.int64)
+    z = _smooth(xy[:, 0], xy[:, 1])
+    grads = np.zeros((len(xy), 2))
+    nb = triangle_neighbors(tris)
+    f = (LinearInterpolant(xy, z, tris, neighbors=nb) if kind == "lin"
+         else CloughTocherInterpolant(xy, z, tris, grads, neighbors=nb, edge_rule=kind))
+    q = _inside_points(xy, tris, 200, seed=3)
+    before, slope = f(q), f.gradient(q)
+    z += 100.0
+    xy += 5.0
+    grads += 1.0
+    tris[:] = tris[:, ::-1]
+    nb[:] = -1
+    np.testing.assert_array_equal(f(q), before)
+    np.testing.assert_array_equal(f.gradient(q), slope)
+    names = ["points", "values", "triangles", "neighbors"] + (["gradients"] if kind != "lin" else [])
+    for g in (f, pickle.loads(pickle.dumps(f))):
+        for name in names:
+            arr = getattr(g, name)
+            assert not arr.flags.writeable, name
+            with pytest.raises(ValueError, match="read-only"):
+                arr[...] = 0
+        np.testing.assert_array_equal(g(q), before)
+    assert not any(np.shares_memory(getattr(f, n), a) for n in names for a in (xy, z, tris, nb, grads))

@@ -159,23 +159,41 @@ def _query_arrays(x, y) -> tuple[np.ndarray, np.ndarray, tuple[int, ...]]:
 # interpolants
 # --------------------------------------------------------------------------------------
 
+def _own(arr: np.ndarray) -> np.ndarray:
+    """A read-only C-contiguous copy of ``arr`` (the interpolant's own: the caller's array
+    can change without changing the surface, as scipy's interpolators copy too)."""
+    out = np.array(arr, order="C", copy=True)
+    out.flags.writeable = False
+    return out
+
+
 class _TriangulatedSurface:
-    """Common part of the interpolants: checked arrays and point location."""
+    """Common part of the interpolants: checked arrays and point location.
+
+    The arrays ``points``, ``values``, ``triangles``, ``neighbors`` (and ``gradients``) are
+    read-only copies of those given: editing the caller's arrays afterwards leaves the
+    interpolant as it was.
+    """
+
+    #: the read-only array attributes (:meth:`__setstate__`)
+    _ARRAYS = ("points", "values", "triangles", "neighbors")
 
     def __init__(self, points, values, triangles, neighbors=None):
-        self.points = np.ascontiguousarray(check_array(points, "points", (None, 2)))
+        self.points = _own(check_array(points, "points", (None, 2)))
         n = self.points.shape[0]
-        self.values = np.ascontiguousarray(check_array(values, "values", (n,)))
-        self.triangles = _check_triangles(triangles, n)
+        self.values = _own(check_array(values, "values", (n,)))
+        self.triangles = _check_triangles(triangles, n)         # (a new array)
+        self.triangles.flags.writeable = False
         _check_nondegenerate(self.points, self.triangles)
         m = self.triangles.shape[0]
         if neighbors is None:
-            self.neighbors = triangle_neighbors(self.triangles)
+            self.neighbors = triangle_neighbors(self.triangles)     # (a new array)
+            self.neighbors.flags.writeable = False
         else:
             nb = check_array(neighbors, "neighbors", (m, 3), dtype=np.int64)
             if nb.min() < -1 or nb.max() >= m:
                 raise ValueError(f"neighbors: entries must lie in [-1, {m})")
-            self.neighbors = np.ascontiguousarray(nb)
+            self.neighbors = _own(nb)
 
     def __getstate__(self) -> dict:
         """Pickled without the point-location structure (matplotlib's trapezoid map, not
@@ -183,6 +201,13 @@ class _TriangulatedSurface:
         state = self.__dict__.copy()
         state.pop("_trifinder", None)
         return state
+
+    def __setstate__(self, state: dict) -> None:
+        """Unpickling: the arrays come back writeable; made read-only again."""
+        self.__dict__.update(state)
+        for name in self._ARRAYS:
+            if name in self.__dict__ and self.__dict__[name].flags.writeable:
+                self.__dict__[name] = _own(self.__dict__[name])
 
     @cached_property
     def _trifinder(self):
@@ -294,6 +319,12 @@ class LinearInterpolant(_TriangulatedSurface):
         ``neighbors[t, k]`` = triangle opposite vertex ``k``, -1 on the boundary; computed
         by :func:`triangle_neighbors` if not given.
 
+    Attributes
+    ----------
+    points, values, triangles, neighbors : ndarray
+        Read-only copies of the arrays given (``neighbors`` computed if not given): editing
+        the caller's arrays afterwards does not change the surface.
+
     Notes
     -----
     Callable as ``f(x, y)`` (arrays broadcast) or ``f(xy)`` with ``xy`` of shape
@@ -342,9 +373,14 @@ class CloughTocherInterpolant(_TriangulatedSurface):
 
     Attributes
     ----------
+    points, values, triangles, neighbors, gradients : ndarray
+        Read-only copies of the arrays given (or computed, ``neighbors``).
     control : (m, 19) float64
-        Bézier ordinates of each macro-element (layout in :mod:`leafsurf.fitting._ct_kernels`).
+        Bézier ordinates of each macro-element (layout in :mod:`leafsurf.fitting._ct_kernels`),
+        computed here and the interpolant's own (writeable).
     """
+
+    _ARRAYS = _TriangulatedSurface._ARRAYS + ("gradients",)
 
     def __init__(self, points, values, triangles, gradients, *, neighbors=None,
                  edge_rule: str = "mean"):
@@ -356,7 +392,7 @@ class CloughTocherInterpolant(_TriangulatedSurface):
             bad = int(np.count_nonzero(~np.isfinite(g[used]).all(axis=1)))
             raise ValueError(f"gradients: {bad} vertex(es) of the triangulation have "
                              "non-finite gradients")
-        self.gradients = np.ascontiguousarray(g)
+        self.gradients = _own(g)
         rule = _k.CT_RULE_MEAN if self.edge_rule == "mean" else _k.CT_RULE_SCIPY
         self.control = _k.ct_control_points_all(self.points, self.triangles, self.values,
                                                 self.gradients, self.neighbors, rule)
