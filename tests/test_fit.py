@@ -690,3 +690,45 @@ def test_array_scans_take_columns_and_refuse_what_they_cannot_use():
         fit_leaf(points.astype(complex), accuracy="5%")
     with pytest.raises(ValueError, match=r"base: expected shape \(3,\)"):
         fit_leaf(points, accuracy="5%", base=[1, 2])
+
+
+def test_fit_frame_and_history_are_read_only_also_pickled():
+    """(fit.frame.origin[:] += 100 moved fit.mesh(): the frame's and history's arrays were
+    writeable though the fit is documented frozen); the stats dict stays a plain dict."""
+    import pickle
+
+    fit = _fit("soybean_ando_1", "lin", "5%")
+    verts = fit.mesh_arrays()[0]
+    for f in (fit, pickle.loads(pickle.dumps(fit))):
+        arrays = {**{f"frame.{n}": getattr(f.frame, n) for n in ("origin", "axes",
+                                                                  "singular_values")},
+                  **{f"history.{n}": getattr(f.history, n) for n in f.history._ARRAYS},
+                  **{n: getattr(f, n) for n in LeafFit._ARRAYS if getattr(f, n) is not None}}
+        for name, arr in arrays.items():
+            assert not arr.flags.writeable, name
+            with pytest.raises(ValueError, match="read-only"):
+                arr[...] = 0
+        np.testing.assert_array_equal(f.mesh_arrays()[0], verts)
+        one = f.to_scan(f.vertices[3])
+        assert one.shape == (3,)
+        np.testing.assert_allclose(one, verts[3], rtol=0, atol=1e-9)
+    assert isinstance(fit.stats, dict) and "max_error" in fit.stats
+
+
+def test_fit_docstrings_name_every_attribute_and_the_return():
+    """LeafFit's docstring lists every field (data, rule, accuracy, ... were missing) and
+    the stats keys a fit has; fit_leaf says what it returns and that base takes 'auto'."""
+    from numpydoc.docscrape import ClassDoc, FunctionDoc
+
+    doc = ClassDoc(LeafFit)
+    listed = {n.strip() for p in doc["Attributes"] for n in p.name.split(",")}
+    assert {f.name for f in dataclasses.fields(LeafFit)} <= listed
+    fit = _fit("soybean_ando_1", "lin", "5%")
+    text = " ".join(" ".join(p.desc) for p in doc["Attributes"] if p.name == "stats")
+    for key in ("max_error", "rms_error", "p99_error", "threshold", "z_range"):
+        assert f"``{key}``" in text and key in fit.stats, key
+    fdoc = FunctionDoc(fit_leaf)
+    assert [r.type for r in fdoc["Returns"]] == ["LeafFit"]
+    assert "'auto'" in next(p.type for p in fdoc["Parameters"] if p.name == "base")
+    for meth in (LeafFit.to_dict, LeafFit.from_dict):
+        assert meth.__doc__, meth.__name__

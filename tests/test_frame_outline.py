@@ -397,3 +397,35 @@ def test_real_scan_outline_through_data_points():
     o = leaf_outline(xy)
     _check_outline_invariants(o, xy)
     assert _covered_fraction(o.polygon, xy) == 1.0
+
+
+def test_plane_frame_is_frozen_with_read_only_copies():
+    """(its arrays were the caller's and writeable: fit.frame.origin[:] += 100 moved a
+    fit's mesh); pickling keeps them read-only."""
+    import pickle
+
+    pts = leaf_in_3d("ovate", "cupped", 300, seed=2)
+    origin, axes, sv = np.zeros(3), np.eye(3), np.ones(3)
+    fr = PlaneFrame(origin, axes, sv)
+    origin += 5.0
+    assert fr.origin.tolist() == [0.0, 0.0, 0.0]
+    for frame in (fr, fit_plane_frame(pts), pickle.loads(pickle.dumps(fit_plane_frame(pts)))):
+        for name in ("origin", "axes", "singular_values"):
+            arr = getattr(frame, name)
+            assert not arr.flags.writeable and arr.dtype == np.float64, name
+            with pytest.raises(ValueError, match="read-only"):
+                arr[...] = 0.0
+
+
+def test_plane_frame_maps_one_point_or_rows_to_the_same_shape():
+    pts = leaf_in_3d("ovate", "cupped", 300, seed=3)
+    fr = fit_plane_frame(pts)
+    local = fr.to_local(pts)
+    assert fr.to_local(pts[7]).shape == (3,) and fr.to_scan(local[7]).shape == (3,)
+    np.testing.assert_allclose(fr.to_local(pts[7]), local[7], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fr.to_scan(local[7]), pts[7], rtol=0, atol=1e-9)
+    assert fr.to_scan(local[:1]).shape == (1, 3)
+    with pytest.raises(ValueError, match=r"points: expected shape \(3,\) or \(n, 3\), got \(2,\)"):
+        fr.to_scan([1.0, 2.0])
+    with pytest.raises(ValueError, match=r"got \(4, 2\)"):
+        fr.to_local(np.zeros((4, 2)))

@@ -266,3 +266,40 @@ def test_a_scan_written_twice_has_a_midrib():
     assert twice.length == pytest.approx(once.length, rel=1e-12)
     assert len(twice.blade_mask) == 2 * len(pts)
     np.testing.assert_array_equal(twice.blade_mask, np.tile(once.blade_mask, 2))
+
+
+def test_midrib_frame_is_frozen_and_maps_one_point_like_the_plane_frame():
+    """The midrib's arrays are read-only copies (editing them moved a fit in its frame),
+    also after pickling; to_local/to_scan take a single (3,) point (they refused it, where
+    PlaneFrame took it) and give the shape they were given."""
+    import dataclasses
+    import pickle
+
+    p, _ = with_petiole(seed=1)
+    rib = find_midrib(p)
+    frame = MidribFrame(rib)
+    local = frame.to_local(p)
+    back = pickle.loads(pickle.dumps(frame))
+    for m in (rib, back.midrib):
+        for name in m._ARRAYS:
+            arr = getattr(m, name)
+            assert not arr.flags.writeable, name
+            with pytest.raises(ValueError, match="read-only"):
+                arr[...] = 0
+    assert rib.blade_mask.dtype == bool and rib.blade_mask.shape == (len(p),)
+    np.testing.assert_allclose(back.to_local(p), local, rtol=0, atol=1e-9)
+    curve = np.array(rib.curve)
+    other = dataclasses.replace(rib, curve=curve)
+    curve += 100.0                                  # the caller's copy, not the midrib's
+    np.testing.assert_array_equal(other.curve, rib.curve)
+    for i in (0, 1234):
+        one = frame.to_local(p[i])
+        assert one.shape == (3,)
+        np.testing.assert_allclose(one, local[i], rtol=0, atol=1e-9)
+        assert frame.to_scan(local[i]).shape == (3,)
+        np.testing.assert_allclose(frame.to_scan(local[i]), p[i], rtol=0, atol=1e-9)
+    assert frame.to_scan(local[:2]).shape == (2, 3)
+    with pytest.raises(ValueError, match=r"local: expected shape \(3,\) or \(n, 3\), got \(2,\)"):
+        frame.to_scan([1.0, 2.0])
+    with pytest.raises(ValueError, match="non-finite"):
+        frame.to_scan([np.nan, 0.0, 0.0])

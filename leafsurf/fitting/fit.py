@@ -246,32 +246,64 @@ def _orient_ring(ring: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class LeafFit:
-    """A fitted, reduced leaf surface. Frozen, its arrays read-only (copies of those given).
+    """A fitted, reduced leaf surface. Frozen, its arrays read-only (copies of those given),
+    and so are those of its :attr:`frame` and :attr:`history`; the dictionaries
+    :attr:`stats`, :attr:`extra` and :attr:`cleaning` are plain (mutable) dicts, not copies:
+    editing them changes no geometry but does change what :meth:`save` writes.
 
     Attributes
     ----------
     frame : PlaneFrame or MidribFrame
         Scan coordinates <-> fitting frame: rigid for the plane (x, y, height z), curvilinear
-        for the midrib frame (s, t, h).
+        for the midrib frame (s, t, h). Frozen, its arrays (and its midrib's) read-only.
     method : {'lin', 'cub'}
+        Piecewise linear, or Clough-Tocher cubic.
+    rule : {'denoised', 'max', 'rms', 'p99'}
+        The error measure that had to be within ``accuracy`` (:func:`fit_leaf`).
+    accuracy : float
+        The target, a fraction in (0, 1] of ``stats['z_range']``.
     vertices : (v, 3) float
         Selected points in the fitting frame (x, y, height), scan units; the first
         ``n_initial`` are the initial points, the rest in insertion order.
     triangles : (m, 3) int
         Counter-clockwise triangles, indices into ``vertices``.
     gradients : (v, 2) float or None
-        Vertex gradients (CUB).
+        Vertex gradients (dh/dx, dh/dy) in the fitting frame, dimensionless (CUB; None for LIN).
+    n_initial : int
+        Number of initial points (the outline simplified, :func:`initial_ring`), the first
+        rows of ``vertices``.
+    vertex_source_index : (v,) int
+        For each vertex, the row of the scan (as read, before cleaning) it was taken from.
     outline : (b, 2) float
-        The full concave outline of the leaf, fitting frame.
+        The full concave outline of the leaf, fitting frame, scan units.
     stats : dict
-        Error statistics over all fitted points (max, rms, p99, threshold, ...);
-        ``z_range`` is what the accuracy is a fraction of (:func:`accuracy_range`),
-        ``height_range`` the span of the fitted heights in the fitting frame.
+        Error statistics over all fitted points, vertical in the fitting frame and scan
+        units unless named 3D: ``max_error``, ``rms_error``, ``p99_error`` (against the raw
+        points), ``max_error_denoised``, ``rms_error_denoised`` (against the denoised
+        surface, ``rule='denoised'``), ``rule_error`` (the measure of ``rule``),
+        ``threshold`` (``accuracy x z_range``), ``converged`` (``rule_error <=
+        threshold``), ``greedy_converged``; ``rms_3d``, ``max_3d`` (3D distances from the
+        points to the surface), ``median_spacing_3d``, ``rms_3d_over_spacing``,
+        ``rms_over_noise``; counts ``n_points``, ``n_initial``, ``n_greedy_points``,
+        ``n_scan_points``, ``n_outside``, ``n_blocked``; ``z_range`` is what the accuracy
+        is a fraction of (:func:`accuracy_range`), ``height_range`` the span of the fitted
+        heights in the fitting frame. A mutable dict.
     history : History
+        The error after each greedy step (frozen, arrays read-only).
+    units : str or None
+        Units of the scan's coordinates (``'mm'``, ...), None if unknown.
+    source : str or None
+        Where the scan came from (its path), None for an array.
+    cleaning : dict or None
+        What :func:`leafsurf.scans.clean.clean` did (``n_input``, ``n_output``,
+        ``removed``, ``steps``, ``spacing``, ...); None when not cleaned. A mutable dict.
     extra : dict
         Everything else the fit found: ``frame_reason``, ``noise``, ``petiole`` (None, or its
         ``length``, unit ``direction`` away from the blade and ``attachment`` point, scan
-        coordinates and units), ...
+        coordinates and units), ``spacing``, ``triangles``, ``compact``, ... A mutable dict.
+    data : (n, 3) float or None
+        The fitted (cleaned, merged) points in the fitting frame, scan units, when the fit
+        was just computed; None for a fit read from a file (which does not store them).
     """
 
     frame: PlaneFrame
@@ -380,7 +412,8 @@ class LeafFit:
                 + (f", from {os.path.basename(self.source)}" if self.source else "") + ">")
 
     def to_scan(self, local) -> np.ndarray:
-        """Fitting-frame points (n, 3) -> scan coordinates."""
+        """Fitting-frame points (3,) or (n, 3) -> scan coordinates, the same shape, scan
+        units (:attr:`frame`'s ``to_scan``)."""
         return self.frame.to_scan(local)
 
     @property
@@ -425,6 +458,8 @@ class LeafFit:
 
     # ------------------------------------------------------------------ file
     def to_dict(self) -> dict:
+        """The fit file's content as a JSON-compatible dictionary (arrays as lists, NaN as
+        None; :attr:`data` left out); :meth:`from_dict` reads it back."""
         return {
             "format": FIT_FORMAT,
             "version": FIT_VERSION,
@@ -457,6 +492,26 @@ class LeafFit:
 
     @classmethod
     def from_dict(cls, d: dict, *, path: str | None = None) -> "LeafFit":
+        """The fit of a fit file's dictionary (:meth:`to_dict`), checked.
+
+        Parameters
+        ----------
+        d : dict
+            The parsed JSON document.
+        path : str, optional
+            The file it was read from, for the messages.
+
+        Returns
+        -------
+        LeafFit
+            Without :attr:`data`.
+
+        Raises
+        ------
+        FormatError
+            Not a leafsurf fit file, another version, or a field missing, malformed or
+            inconsistent with the others.
+        """
         where = check_document(
             d, format=FIT_FORMAT, version=FIT_VERSION, path=path, what="fit file",
             fields=("method", "rule", "accuracy", "frame", "vertices", "gradients", "triangles",
@@ -674,9 +729,10 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         Units of the scan's coordinates (overrides what the file says).
     columns : (3,) int, optional
         Columns of a text scan to read as x, y, z.
-    base : (3,) float, optional
+    base : (3,) float, 'auto' or None
         A point near the blade's base (petiole attachment), scan coordinates, for the midrib
-        frame when the ends are ambiguous.
+        frame when the ends are ambiguous; ``'auto'`` or None (default): the base is chosen
+        automatically (:func:`leafsurf.fitting.midrib.find_midrib`).
     compact : bool, optional
         With ``rule='denoised'`` (the default there): keep the greedy's order of points but
         only the shortest prefix of it whose approximating fit is still within the accuracy
@@ -724,6 +780,13 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
         says how many rounds it took).
     progress : callable, optional
         ``progress(n_points, max_error)``, called during long reductions.
+
+    Returns
+    -------
+    LeafFit
+        The fitted surface in its fitting frame (``fit.frame``; ``fit.mesh()`` in scan
+        coordinates and units), its error statistics (``fit.stats``, scan units), the
+        greedy's ``history`` and the fitted points (``fit.data``).
 
     Raises
     ------

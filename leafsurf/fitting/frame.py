@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._errors import FittingError
+from .._errors import FittingError, OptionError
 from .._tol import tol
-from .._validate import check_array
+from .._validate import check_array, freeze_arrays
 
 __all__ = ["PlaneFrame", "fit_plane_frame", "FoldCheck", "check_height_field"]
 
@@ -21,6 +21,9 @@ __all__ = ["PlaneFrame", "fit_plane_frame", "FoldCheck", "check_height_field"]
 @dataclass(frozen=True)
 class PlaneFrame:
     """A rigid frame: ``local = (scan - origin) @ axes.T`` and ``scan = local @ axes + origin``.
+
+    Frozen, its arrays read-only (copies of those given, float): editing them in place
+    would move a fit made in this frame without its cached surface knowing.
 
     Attributes
     ----------
@@ -37,13 +40,47 @@ class PlaneFrame:
     axes: np.ndarray
     singular_values: np.ndarray
 
+    #: the array fields, read-only copies (:meth:`__post_init__`)
+    _ARRAYS = ("origin", "axes", "singular_values")
+
+    def __post_init__(self) -> None:
+        """Make the arrays read-only float copies (:func:`leafsurf._validate.freeze_arrays`)."""
+        freeze_arrays(self, self._ARRAYS, dict.fromkeys(self._ARRAYS, float))
+
+    def __setstate__(self, state: dict) -> None:
+        """Unpickling: the arrays come back writeable; made read-only again."""
+        self.__dict__.update(state)
+        self.__post_init__()
+
     def to_local(self, points) -> np.ndarray:
-        """Scan coordinates (n, 3) -> frame coordinates (n, 3)."""
-        return (np.asarray(points, float) - self.origin) @ self.axes.T
+        """Scan coordinates -> frame coordinates (x, y, z), scan units.
+
+        Parameters
+        ----------
+        points : (3,) or (n, 3) float
+            Points in scan coordinates (any ``(..., 3)`` array).
+
+        Returns
+        -------
+        ndarray
+            The same shape as ``points``: a new array.
+        """
+        return (_points(points, "points") - self.origin) @ self.axes.T
 
     def to_scan(self, points) -> np.ndarray:
-        """Frame coordinates (n, 3) -> scan coordinates (n, 3)."""
-        return np.asarray(points, float) @ self.axes + self.origin
+        """Frame coordinates (x, y, z) -> scan coordinates, scan units.
+
+        Parameters
+        ----------
+        points : (3,) or (n, 3) float
+            Points in this frame (any ``(..., 3)`` array).
+
+        Returns
+        -------
+        ndarray
+            The same shape as ``points``: a new array.
+        """
+        return _points(points, "points") @ self.axes + self.origin
 
     @property
     def normal(self) -> np.ndarray:
@@ -51,13 +88,27 @@ class PlaneFrame:
         return self.axes[2]
 
     def to_dict(self) -> dict:
+        """JSON-compatible dictionary: ``origin``, ``axes`` and ``singular_values`` as lists."""
         return {"origin": self.origin.tolist(), "axes": self.axes.tolist(),
                 "singular_values": self.singular_values.tolist()}
 
     @classmethod
     def from_dict(cls, d: dict) -> "PlaneFrame":
+        """The frame of :meth:`to_dict`'s dictionary."""
         return cls(np.asarray(d["origin"], float), np.asarray(d["axes"], float),
                    np.asarray(d["singular_values"], float))
+
+
+def _points(points, name: str) -> np.ndarray:
+    """``points`` as a float array of shape ``(..., 3)``: a single point (3,) or rows
+    (n, 3); :class:`~leafsurf.OptionError` (a ValueError) naming ``name`` otherwise."""
+    try:
+        arr = np.asarray(points, dtype=float)
+    except (TypeError, ValueError):
+        raise OptionError(f"{name}: expected an array of numbers, got {points!r:.60}") from None
+    if arr.ndim == 0 or arr.shape[-1] != 3:
+        raise OptionError(f"{name}: expected shape (3,) or (n, 3), got {tuple(arr.shape)}")
+    return arr
 
 
 def fit_plane_frame(points) -> PlaneFrame:

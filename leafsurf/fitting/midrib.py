@@ -87,8 +87,8 @@ STRAP_LENGTH_WIDTHS = 8.0
 
 #: how a message names the base point (the command line words it ``--base X,Y,Z``)
 _BASE_HINT = option_hint("base", "(x, y, z)", cli_value="X,Y,Z")
-from .._validate import check_array, check_choice
-from .frame import FoldCheck, PlaneFrame, check_height_field, fit_plane_frame
+from .._validate import check_array, check_choice, freeze_arrays
+from .frame import FoldCheck, PlaneFrame, _points, check_height_field, fit_plane_frame
 
 __all__ = ["Midrib", "MidribFrame", "find_midrib", "choose_frame", "FRAMES"]
 
@@ -512,6 +512,9 @@ def _narrow_run(s: np.ndarray, w: np.ndarray, thr: float, from_start: bool) -> f
 class Midrib:
     """The midrib of a leaf blade: a smooth curve from base to tip with a frame along it.
 
+    Frozen, its arrays read-only (copies of those given): a :class:`MidribFrame` caches its
+    spline from them, so an edit in place would leave the frame (and a fit in it) stale.
+
     Attributes
     ----------
     curve : (k, 3) float
@@ -572,6 +575,21 @@ class Midrib:
     spacing: float
     bin_width: float
     unrefined: "Midrib | None" = field(default=None, repr=False, compare=False)
+
+    #: the array fields, read-only copies (:meth:`__post_init__`)
+    _ARRAYS = ("curve", "arclength", "tangent", "lateral", "normal", "twist", "width_profile",
+               "petiole_direction", "petiole_curve", "blade_mask")
+
+    def __post_init__(self) -> None:
+        """Make the arrays read-only copies (float; ``blade_mask`` bool), as the midrib is
+        frozen (:func:`leafsurf._validate.freeze_arrays`)."""
+        freeze_arrays(self, self._ARRAYS, {name: bool if name == "blade_mask" else float
+                                           for name in self._ARRAYS})
+
+    def __setstate__(self, state: dict) -> None:
+        """Unpickling: the arrays come back writeable; made read-only again."""
+        self.__dict__.update(state)
+        self.__post_init__()
 
     @property
     def base(self) -> np.ndarray:
@@ -905,6 +923,8 @@ class MidribFrame:
     Parameters
     ----------
     midrib : Midrib
+        The midrib, scan coordinates and units; frozen with read-only arrays, so that the
+        spline this frame caches from it stays its own.
     """
 
     midrib: Midrib
@@ -920,20 +940,47 @@ class MidribFrame:
         return self.midrib.length
 
     def to_local(self, points) -> np.ndarray:
-        """Scan coordinates (n, 3) -> (s, t, h) (n, 3), scan units."""
-        p = check_array(points, "points", (None, 3))
+        """Scan coordinates -> (s, t, h), scan units.
+
+        Parameters
+        ----------
+        points : (3,) or (n, 3) float
+            Points in scan coordinates (any ``(..., 3)`` array), finite.
+
+        Returns
+        -------
+        ndarray
+            The same shape as ``points``: ``s`` the arc length of each point's foot on the
+            midrib, ``t`` and ``h`` its offsets along the lateral axis and the normal there.
+        """
+        given = _points(points, "points")
+        p = check_array(given.reshape(-1, 3), "points", (None, 3))
         sp = self._spine
         s = sp.project(p)
         _, lat, nor = sp.frame(s)
         d = p - sp.point(s)
-        return np.column_stack([s, np.einsum("ij,ij->i", d, lat), np.einsum("ij,ij->i", d, nor)])
+        return np.column_stack([s, np.einsum("ij,ij->i", d, lat),
+                                np.einsum("ij,ij->i", d, nor)]).reshape(given.shape)
 
     def to_scan(self, local) -> np.ndarray:
-        """(s, t, h) (n, 3) -> scan coordinates (n, 3)."""
-        q = check_array(local, "local", (None, 3))
+        """(s, t, h) -> scan coordinates, scan units: ``curve(s) + t * lateral(s) + h *
+        normal(s)``.
+
+        Parameters
+        ----------
+        local : (3,) or (n, 3) float
+            Points (s, t, h) in this frame (any ``(..., 3)`` array), finite.
+
+        Returns
+        -------
+        ndarray
+            The same shape as ``local``, scan coordinates.
+        """
+        given = _points(local, "local")
+        q = check_array(given.reshape(-1, 3), "local", (None, 3))
         sp = self._spine
         _, lat, nor = sp.frame(q[:, 0])
-        return sp.point(q[:, 0]) + q[:, 1:2] * lat + q[:, 2:3] * nor
+        return (sp.point(q[:, 0]) + q[:, 1:2] * lat + q[:, 2:3] * nor).reshape(given.shape)
 
     def frame_at(self, s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(T, lateral, N) at arc lengths ``s`` (m,), each (m, 3), scan coordinates."""
@@ -945,6 +992,7 @@ class MidribFrame:
 
     @classmethod
     def from_dict(cls, d: dict) -> "MidribFrame":
+        """The frame of :meth:`to_dict`'s dictionary (:meth:`Midrib.from_dict`)."""
         return cls(Midrib.from_dict(d["midrib"]))
 
 

@@ -21,7 +21,7 @@ import numpy as np
 from . import _tin
 from .._errors import FittingError, OptionError
 from .._tol import tol
-from .._validate import check_array, check_choice
+from .._validate import check_array, check_choice, freeze_arrays
 
 __all__ = ["Reducer", "History", "snap_xy", "p99", "METHODS", "RULES"]
 
@@ -71,7 +71,7 @@ def snap_xy(xy) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class History:
-    """Error after each greedy step.
+    """Error after each greedy step. Frozen, its arrays read-only (copies of those given).
 
     Attributes
     ----------
@@ -92,7 +92,20 @@ class History:
     p99_n_points: np.ndarray
     p99_error: np.ndarray
 
+    #: the array fields, read-only copies (:meth:`__post_init__`)
+    _ARRAYS = ("n_points", "max_error", "rms_error", "p99_n_points", "p99_error")
+
+    def __post_init__(self) -> None:
+        """Make the arrays read-only copies (:func:`leafsurf._validate.freeze_arrays`)."""
+        freeze_arrays(self, self._ARRAYS)
+
+    def __setstate__(self, state: dict) -> None:
+        """Unpickling: the arrays come back writeable; made read-only again."""
+        self.__dict__.update(state)
+        self.__post_init__()
+
     def to_dict(self) -> dict:
+        """JSON-compatible dictionary of the five arrays as lists."""
         return {k: getattr(self, k).tolist() for k in
                 ("n_points", "max_error", "rms_error", "p99_n_points", "p99_error")}
 
