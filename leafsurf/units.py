@@ -72,11 +72,12 @@ def length_unit(units, name: str = "units") -> str | None:
     return key
 
 
-def meters_per_unit(units: str | None, *, strict: bool = False, what: str = "units") -> float:
+def meters_per_unit(units: str | None, *, strict: bool = True, what: str = "units") -> float:
     """Metres per unit of a length unit name.
 
-    No unit (None, '', 'unitless') gives 1.0. An unknown name warns and gives 1.0, or with
-    ``strict`` raises :class:`leafsurf.LeafsurfError` naming ``what``.
+    No unit (None, '', 'unitless') gives 1.0. An unknown name raises
+    :class:`leafsurf.LeafsurfError` naming ``what`` (a typo is not read as metres), or with
+    ``strict=False`` warns and gives 1.0.
     """
     key = unit_key(units)
     if key is None:

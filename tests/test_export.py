@@ -271,8 +271,13 @@ def test_meters_per_unit():
     assert meters_per_unit("in") == meters_per_unit("inches") == 0.0254
     assert meters_per_unit("millimetres") == 0.001
     assert meters_per_unit(None) == meters_per_unit("unitless") == 1.0
+    # (an unknown name was read as metres, with a warning only)
+    with pytest.raises(LeafsurfError, match="units: 'furlong' is not a known length unit"):
+        meters_per_unit("furlong")
+    from leafsurf import units
+
     with pytest.warns(UserWarning, match="not a known length unit"):
-        assert meters_per_unit("furlong") == 1.0
+        assert units.meters_per_unit("furlong", strict=False) == 1.0
 
 
 def test_unit_table_is_usds():

@@ -48,13 +48,13 @@ from pxr import Sdf, Usd, UsdGeom, Vt
 
 from .._errors import FormatError
 from .._validate import check_choice
+from ..units import meters_per_unit as units_mpu
 from ..export import MeshArrays, mesh_arrays, sanitize_name, unique_names
 from ..export.usd import (
     _define_mesh,
     _new_stage,
     _save,
     mesh_triangles,
-    meters_per_unit,
     open_stage,
     read_time,
     row_matrix,
@@ -71,9 +71,9 @@ _STEM_COLOR = (0.45, 0.35, 0.2)
 
 def _resolve_mpu(value, units) -> float:
     if value is None:
-        mpu = meters_per_unit(units)
+        mpu = units_mpu(units, what="the canopy's units")
     elif isinstance(value, str):
-        mpu = meters_per_unit(value)
+        mpu = units_mpu(value, what="meters_per_unit")
     else:
         mpu = float(value)
     if not np.isfinite(mpu) or mpu <= 0:

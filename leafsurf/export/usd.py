@@ -47,11 +47,11 @@ def meters_per_unit(units: str | None) -> float:
     Names are case-insensitive and may be spelled out ('millimetre', 'inches'; plurals too);
     the table is :data:`leafsurf.units.UNITS`.
 
-    Unknown units -- ``None``, ``''``, ``'unitless'`` or an unrecognized name -- give 1.0: one
-    file unit is then declared as one metre, which keeps the numbers in the file equal to the
-    numbers in the scan. (USD's own fallback when metersPerUnit is not authored is 0.01, i.e.
-    centimetres; leafsurf always authors it.) An unrecognized *name* also warns, since it is
-    most likely a typo.
+    No unit -- ``None``, ``''``, ``'unitless'`` -- gives 1.0: one file unit is then declared
+    as one metre, which keeps the numbers in the file equal to the numbers in the scan.
+    (USD's own fallback when metersPerUnit is not authored is 0.01, i.e. centimetres;
+    leafsurf always authors it.) An unrecognized name is a :class:`leafsurf.LeafsurfError`
+    (most likely a typo, which would otherwise be declared as metres).
 
     Examples
     --------

@@ -327,14 +327,14 @@ class LeafTemplate:
 
     @cached_property
     def _half_span(self) -> float:
-        """The largest |t| of the relief and the outline (units of the blade length)."""
+        """The largest ``|t|`` of the relief and the outline (units of the blade length)."""
         return max(float(np.abs(self.vertices[:, 1]).max()),
                    float(np.abs(self.outline[:, 1]).max()), 1e-12)
 
     def uv(self, sth: np.ndarray) -> np.ndarray:
         """Texture coordinates (p, 2) in [0, 1] of relief points ``sth`` (p, >= 2):
         u = s (clipped to [0, 1]: the relief reaches a little beyond the blade's ends), v =
-        0.5 + t / (2 max |t|), the midrib at v = 0.5 and the farther margin at 0 or 1."""
+        ``0.5 + t / (2 max |t|)``, the midrib at v = 0.5 and the farther margin at 0 or 1."""
         sth = np.asarray(sth, float)
         return np.column_stack([np.clip(sth[:, 0], 0.0, 1.0),
                                 np.clip(0.5 + sth[:, 1] / (2.0 * self._half_span), 0.0, 1.0)])
