@@ -732,3 +732,14 @@ def test_fit_docstrings_name_every_attribute_and_the_return():
     assert "'auto'" in next(p.type for p in fdoc["Parameters"] if p.name == "base")
     for meth in (LeafFit.to_dict, LeafFit.from_dict):
         assert meth.__doc__, meth.__name__
+
+
+def test_a_fit_s_parts_compare_by_identity():
+    """(a frame, midrib, history or outline compared with == raised numpy's 'truth value of
+    an array is ambiguous'; they are not hashable by value either)"""
+    import copy
+
+    fit = _fit("soybean_ando_1", "lin", "5%")
+    for part in (fit.frame, fit.history):
+        assert part == part and part != copy.deepcopy(part)
+        assert len({part, part}) == 1

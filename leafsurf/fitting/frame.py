@@ -18,7 +18,7 @@ from .._validate import check_array, freeze_arrays
 __all__ = ["PlaneFrame", "fit_plane_frame", "FoldCheck", "check_height_field"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PlaneFrame:
     """A rigid frame: ``local = (scan - origin) @ axes.T`` and ``scan = local @ axes + origin``.
 

@@ -508,7 +508,7 @@ def _narrow_run(s: np.ndarray, w: np.ndarray, thr: float, from_start: bool) -> f
 # the midrib
 # --------------------------------------------------------------------------------------------
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Midrib:
     """The midrib of a leaf blade: a smooth curve from base to tip with a frame along it.
 
@@ -902,7 +902,7 @@ def find_midrib(points, *, base=None, spacing: float | None = None,
 # the curvilinear frame
 # --------------------------------------------------------------------------------------------
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MidribFrame:
     """Curvilinear fitting frame (s, t, h) along a midrib, with the interface of
     :class:`~leafsurf.fitting.frame.PlaneFrame`.

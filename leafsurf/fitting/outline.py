@@ -32,7 +32,7 @@ __all__ = ["Outline", "auto_alpha", "leaf_outline", "simplify_outline", "SIMPLIF
 SIMPLIFY_METHODS = ("fewest", "douglas-peucker")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Outline:
     """A closed outline through data points.
 

@@ -69,7 +69,7 @@ def snap_xy(xy) -> tuple[np.ndarray, np.ndarray]:
     return ixy, lo + ixy * unit
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class History:
     """Error after each greedy step. Frozen, its arrays read-only (copies of those given).
 
