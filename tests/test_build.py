@@ -23,7 +23,7 @@ from common import SHARED_DIR, scan_path
 from leafsurf import read_scan
 from leafsurf._errors import LeafsurfError, ScanReadError
 from leafsurf._errors import FormatError
-from leafsurf.library.build import (MANIFEST, _save_manifest, build_library, merge_manifest,
+from leafsurf.library.build import (MANIFEST, build_library, merge_manifest,
                                     normal_options)
 from leafsurf.library.store import Library
 from leafsurf.scans.labelled import filename_metadata, read_labelled, split_organs

@@ -489,7 +489,8 @@ def test_interpolant_owns_read_only_copies_of_its_arrays(leaf, kind):
     nb[:] = -1
     np.testing.assert_array_equal(f(q), before)
     np.testing.assert_array_equal(f.gradient(q), slope)
-    names = ["points", "values", "triangles", "neighbors"] + (["gradients"] if kind != "lin" else [])
+    names = ["points", "values", "triangles", "neighbors"] + (["gradients"] if kind != "lin"
+                                                               else [])
     for g in (f, pickle.loads(pickle.dumps(f))):
         for name in names:
             arr = getattr(g, name)
@@ -497,4 +498,5 @@ def test_interpolant_owns_read_only_copies_of_its_arrays(leaf, kind):
             with pytest.raises(ValueError, match="read-only"):
                 arr[...] = 0
         np.testing.assert_array_equal(g(q), before)
-    assert not any(np.shares_memory(getattr(f, n), a) for n in names for a in (xy, z, tris, nb, grads))
+    assert not any(np.shares_memory(getattr(f, n), a) for n in names
+                   for a in (xy, z, tris, nb, grads))

@@ -329,8 +329,8 @@ def register(sub) -> None:
     lt.add_argument("--sun", default=None,
                     type=numbers(2, "ELEVATION,AZIMUTH of the sun in degrees",
                                  check=_sun_check),
-                    help="ELEVATION,AZIMUTH in degrees: elevation in (0, 90], azimuth in [-360, 360] "
-                    "clockwise from north = +y")
+                    help="ELEVATION,AZIMUTH in degrees: elevation in (0, 90], azimuth in "
+                    "[-360, 360] clockwise from north = +y")
     lt.add_argument("--sky", default=None, choices=("uoc", "soc"),
                     help="uniform or standard overcast sky instead of the sun; with --site, "
                     "the diffuse light's sky (default soc)")

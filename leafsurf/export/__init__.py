@@ -312,10 +312,11 @@ def write(path: str | os.PathLike, items: Items, *, units: str | None = None,
         the units PLY, OBJ and STL are written in (or converted from, with
         ``output_units``); PlantGL's ``.geom`` has no units and ignores it. Default: the
         units the meshes carry (``mesh.metadata['leafsurf']['units']``, which
-        :meth:`leafsurf.LeafTemplate.instance` and :meth:`leafsurf.LeafFit.mesh` set). Meshes in different units (a leaf in mm
-        and one in inches) are converted to the first one's units, so that every leaf keeps
-        its size; meshes that carry units mixed with meshes that carry none are refused
-        (their size is unknown): give ``units`` to take every coordinate as it is.
+        :meth:`leafsurf.LeafTemplate.instance` and :meth:`leafsurf.LeafFit.mesh` set).
+        Meshes in different units (a leaf in mm and one in inches) are converted to the
+        first one's units, so that every leaf keeps its size; meshes that carry units
+        mixed with meshes that carry none are refused (their size is unknown): give
+        ``units`` to take every coordinate as it is.
     **kwargs
         The writer's own options (e.g. ``precision`` for ``.geom``, ``output_units`` for the
         mesh formats, ``up_axis`` for USD); an option the writer does not have is refused
