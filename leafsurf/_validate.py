@@ -70,6 +70,17 @@ def check_number(value, name: str) -> float:
         raise OptionError(f"{name}: expected a number, got {value!r}") from None
 
 
+def check_flag(value, name: str, *, none: bool = False) -> bool | None:
+    """``value`` as a bool: True or False (numpy's too; None too where ``none``), not a
+    string or a number ('no' would be true); else OptionError naming ``name``."""
+    if value is None and none:
+        return None
+    if not isinstance(value, (bool, np.bool_)):
+        raise OptionError(f"{name}: expected True or False{' or None' if none else ''}, got "
+                          f"{value!r}")
+    return bool(value)
+
+
 def check_count(value, name: str, *, minimum: int = 1) -> int:
     """``value`` as an int >= ``minimum``: an integer (numpy's too), not a bool, float or
     string; else OptionError naming ``name``."""

@@ -743,3 +743,13 @@ def test_a_fit_s_parts_compare_by_identity():
     for part in (fit.frame, fit.history):
         assert part == part and part != copy.deepcopy(part)
         assert len({part, part}) == 1
+
+
+def test_switches_must_be_true_or_false():
+    """(clean='no' was taken as True: a non-empty string)"""
+    scan = SCAN_DIR / "soybean_ando_1.xyz"
+    for kw, message in ((dict(clean="no"), "clean: expected True or False, got 'no'"),
+                        (dict(creases=0), "creases: expected True or False, got 0"),
+                        (dict(approximate=1), "approximate: expected True or False or None")):
+        with pytest.raises(OptionError, match=message):
+            fit_leaf(scan, **kw)

@@ -43,7 +43,8 @@ from .._atomic import (FieldError, atomic_write, check_document, field_integer, 
 from .._errors import FittingError, FormatError, OptionError, cli_hint, option_hint
 from .._limits import check_floor, check_limit
 from .._tol import tol
-from .._validate import check_choice, check_count, check_resolution, freeze_arrays
+from .._validate import (check_choice, check_count, check_flag, check_resolution,
+                         freeze_arrays)
 from .approximate import LP_MARGIN as _LP_MARGIN
 from ..scans.clean import clean as clean_cloud
 from .frame import PlaneFrame, check_height_field, fit_plane_frame
@@ -809,6 +810,10 @@ def fit_leaf(scan: str | os.PathLike | PointCloud | np.ndarray, *, method: str =
     if max_points is not None:
         max_points = check_count(max_points, "max_points")
     gradient_neighbors = check_count(gradient_neighbors, "gradient_neighbors", minimum=6)
+    clean, blade_only, creases = (check_flag(v, name) for v, name in (
+        (clean, "clean"), (blade_only, "blade_only"), (creases, "creases")))
+    approximate, compact = (check_flag(v, name, none=True) for v, name in (
+        (approximate, "approximate"), (compact, "compact")))
     if base is not None:                  # (checked whatever the frame: not only when used)
         from .midrib import _parse_base
 
