@@ -864,3 +864,16 @@ def test_the_mean_of_two_species_is_refused(full_library):
                        r"'sugar beet'\)"):
         species_mean([soy, beet])
     assert species_mean([soy, replace(soy, species="Soybean")]).template.species == "soybean"
+
+
+def test_a_template_read_twice_is_one_object_until_its_file_changes(tmp_path, full_library):
+    """(every lib[...] read the files again: new objects, so the instances' cache, keyed
+    by template, never served a second lib['soybean'][0].instance(...))"""
+    lib = Library(tmp_path / "lib")
+    t = full_library.load("soybean", "soybean_ando_1")
+    lib.add(t)
+    first = lib.load("soybean", "soybean_ando_1")
+    assert lib["soybean"][0] is first
+    lib.add(replace(t, petiole_length=0.25), name="soybean_ando_1", overwrite=True)
+    again = lib.load("soybean", "soybean_ando_1")
+    assert again is not first and again.petiole_length == 0.25

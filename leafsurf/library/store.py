@@ -63,6 +63,7 @@ import json
 import os
 import re
 import warnings
+from collections import OrderedDict
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -177,6 +178,29 @@ def bundled_library_path() -> Path:
     from importlib import resources
 
     return Path(str(resources.files("leafsurf.data") / "templates"))
+
+
+#: templates read by :meth:`Library.load`: real path -> ((size, mtime_ns, inode), template);
+#: the most recent LOADED_CACHE_SIZE files
+_LOADED: "OrderedDict[str, tuple[tuple, LeafTemplate]]" = OrderedDict()
+LOADED_CACHE_SIZE = 4096
+
+
+def _load_cached(path: Path) -> LeafTemplate:
+    """:func:`load_template` of ``path``, or the template read from it before if the file is
+    unchanged (an atomic rewrite gives it another inode and time)."""
+    real = os.path.realpath(path)
+    st = os.stat(real)
+    stamp = (st.st_size, st.st_mtime_ns, st.st_ino)
+    hit = _LOADED.get(real)
+    if hit is not None and hit[0] == stamp:
+        _LOADED.move_to_end(real)
+        return hit[1]
+    template = load_template(path)
+    _LOADED[real] = (stamp, template)
+    if len(_LOADED) > LOADED_CACHE_SIZE:
+        _LOADED.popitem(last=False)
+    return template
 
 
 class Library(Mapping):
@@ -446,12 +470,16 @@ class Library(Mapping):
                        if not p.name.startswith((".", "_")) and p.is_file()})
 
     def load(self, species: str, name: str) -> LeafTemplate:
-        """One template (:class:`NotFoundError`, a KeyError, if there is none of that name)."""
+        """One template (:class:`NotFoundError`, a KeyError, if there is none of that name).
+
+        A file read before and unchanged since (same size, modification time and inode) gives
+        the same, immutable, template object again (:func:`_load_cached`), so that its
+        instances' cache (:func:`leafsurf.library.instance.instance`) serves later calls."""
         p = self.path(species, name)
         if not p.is_file():
             raise NotFoundError(f"no template {name!r} for species {species!r} "
                                 f"(there are: {', '.join(self.names(species))})")
-        return load_template(p)
+        return _load_cached(p)
 
     def __getitem__(self, species: str) -> list[LeafTemplate]:
         return [self.load(species, n) for n in self.names(species)]
