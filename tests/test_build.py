@@ -418,6 +418,8 @@ def test_plant_files_of_the_same_name_keep_their_own_templates(reference, plants
     """day1/plant.txt and day2/plant.txt (another plant) get templates of their own; a rerun
     of either maps to its names (so resumes); the manifest lists both."""
     root = _copy_library(reference, tmp_path)
+    # (as the reference was built: another metadata pattern rewrites the templates' metadata)
+    FIT_META = {**FIT, "metadata_pattern": PATTERN}
     name = os.path.basename(plants[1])
     rows = np.loadtxt(plants[1])
     for day, scale in (("day1", 1.0), ("day2", 1.5)):
@@ -427,9 +429,9 @@ def test_plant_files_of_the_same_name_keep_their_own_templates(reference, plants
         np.savetxt(tmp_path / day / name, out, header="x y z label", fmt="%.6f %.6f %.6f %d")
     day1, day2 = (str(tmp_path / d / name) for d in ("day1", "day2"))
     # day1 is the reference's plant, copied: the same points and options, its template
-    first = build_library([day1], root, species="mixed", workers=0, **FIT)
+    first = build_library([day1], root, species="mixed", workers=0, **FIT_META)
     assert first.counts == {"stored": 1} and first.names == ["g2_dry_d12-L1"]
-    second = build_library([day2], root, species="mixed", workers=0, **FIT)
+    second = build_library([day2], root, species="mixed", workers=0, **FIT_META)
     assert second.counts == {"done": 1} and second.names == ["day2-g2_dry_d12-L1"]
     lib = Library(root, create=False)
     assert lib.names("mixed") == ["day2-g2_dry_d12-L1", "g1_wet_d10-L1", "g1_wet_d10-L2",
@@ -438,11 +440,11 @@ def test_plant_files_of_the_same_name_keep_their_own_templates(reference, plants
     assert t2.length == pytest.approx(1.5 * t1.length, rel=0.05)
     assert t2.stats["build_input"] == os.path.realpath(day2)
     # reruns, the accuracy spelled otherwise (the key normalizes it): nothing fitted
-    opts = {**FIT, "accuracy": 0.1}
+    opts = {**FIT_META, "accuracy": 0.1}
     for path, expect in ((day2, "day2-g2_dry_d12-L1"), (day1, "g2_dry_d12-L1")):
         again = build_library([path], root, species="mixed", workers=0, **opts)
         assert again.counts == {"stored": 1} and again.names == [expect]
-    both = build_library([day1, day2], root, species="mixed", workers=0, **FIT)
+    both = build_library([day1, day2], root, species="mixed", workers=0, **FIT_META)
     assert both.names == ["g2_dry_d12-L1", "day2-g2_dry_d12-L1"]
     doc = json.loads((root / MANIFEST).read_text())
     assert sorted(e["name"] for e in doc["leaves"]) == sorted(lib.names("mixed"))
@@ -675,8 +677,8 @@ def test_skipped_labels_are_listed_up_to_20_then_counted(tmp_path, capsys):
                  "lin", "--accuracy", "10%", "--rule", "rms"]) == 0
     out = capsys.readouterr().out.splitlines()
     listed = [ln for ln in out if ": skipped (" in ln]
-    assert listed[0] == "p.txt label 0: skipped (stem)"
-    assert listed[1] == "p.txt label 100: skipped (1 point < 100)" and len(listed) == 20
+    assert listed[0] == f"{p} label 0: skipped (stem)"     # (the path as given)
+    assert listed[1] == f"{p} label 100: skipped (1 point < 100)" and len(listed) == 20
     assert "... and 11 more labels skipped (11 with too few points)" in out
     assert "s: 1 leaf fitted, 0 already stored, 0 failed, 31 labels skipped" in out[-1]
 
@@ -718,3 +720,149 @@ def test_labelled_units_are_keyed_and_checked(tmp_path):
     assert read_labelled(p, units="millimetres").units == "mm"
     with pytest.raises(ValueError, match="units: 'px' is not a length unit"):
         read_labelled(p, units="px")
+
+
+# ------------------------------------------------------------------------------ audit fixes
+#: quick CLI options (the stem and labels added per test)
+CLI_FIT = ["--workers", "0", "--method", "lin", "--accuracy", "10%", "--rule", "rms",
+           "--min-points", "100"]
+
+
+def _small_plant(path, leaves=None) -> str:
+    """Stem (label 0) and three leaves bottom to top: labels 3, 2, 1."""
+    leaves = leaves or [("soybean_ando_3", 8), ("sugarbeet_ando_3", 8),
+                        ("tomato_4dplantreg_0305_cotyledonB", 20)]
+    if not (SHARED_DIR / "leaf-scans").is_dir():
+        pytest.skip(f"the shared scans are not at {SHARED_DIR}")
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    np.savetxt(path, _plant_rows(leaves), header="x y z label", fmt="%.6f %.6f %.6f %d")
+    return str(path)
+
+
+def _build(capsys, *args) -> tuple[int, str, str]:
+    from leafsurf.cli import main
+
+    rc = main(["library", "build", *map(str, args), *CLI_FIT])
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def _fields(root, species="s") -> dict:
+    lib = Library(root, create=False)
+    return {n: (t.rank, dict(t.metadata), t.label) for n, t in
+            ((n, lib.load(species, n)) for n in lib.names(species))}
+
+
+def test_rerun_with_other_plant_options_rewrites_the_templates_fields(tmp_path, capsys):
+    """The build key covers the points and fit options: a rerun with --stem-label or
+    --metadata-pattern now rewrites the stored templates' rank and metadata (no refit), says
+    so, and the manifest agrees; --skip-labels does not change the others' ranks."""
+    p = _small_plant(tmp_path / "g1_wet_d10.txt")
+    lib = tmp_path / "lib"
+    base = [p, "--species", "s", "--library", lib]
+    rc, out, err = _build(capsys, *base, "--skip-labels", "0")
+    assert rc == 0 and "3 leaves fitted" in out
+    assert "no --stem-label: every label is fitted as a leaf" in err
+    assert {n: f[0] for n, f in _fields(lib).items()} == {
+        "g1_wet_d10-L1": None, "g1_wet_d10-L2": None, "g1_wet_d10-L3": None}
+    rc, out, err = _build(capsys, *base, "--stem-label", "0", "--metadata-pattern", PATTERN)
+    assert rc == 0 and "0 leaves fitted, 0 already stored, 3 updated" in out, out
+    assert "--stem-label" not in err
+    meta = {"genotype": "g1", "treatment": "wet", "day": "10"}
+    assert _fields(lib) == {"g1_wet_d10-L1": (3, meta, 1), "g1_wet_d10-L2": (2, meta, 2),
+                            "g1_wet_d10-L3": (1, meta, 3)}
+    doc = json.loads((lib / MANIFEST).read_text())
+    assert {e["name"]: (e["rank"], e["status"]) for e in doc["leaves"]} == {
+        "g1_wet_d10-L1": (3, "updated"), "g1_wet_d10-L2": (2, "updated"),
+        "g1_wet_d10-L3": (1, "updated")}
+    # the same again: nothing to rewrite; skipping a leaf keeps the others' ranks
+    rc, out, _ = _build(capsys, *base, "--stem-label", "0", "--metadata-pattern", PATTERN,
+                        "--skip-labels", "3")
+    assert rc == 0 and "0 leaves fitted, 2 already stored, 0 failed" in out, out
+    assert _fields(lib)["g1_wet_d10-L1"] == (3, meta, 1)
+    from leafsurf.cli import main
+
+    assert main(["library", "show", "s", "--library", str(lib), "--by-rank",
+                 "-o", str(tmp_path / "ranks.png")]) == 0
+
+
+def test_ranks_count_every_label_but_the_stem(tmp_path):
+    p = _small_plant(tmp_path / "plant.txt")
+    cloud = read_labelled(p)
+    whole, _ = split_organs(cloud, stem_label=0, min_points=100)
+    part, _ = split_organs(cloud, stem_label=0, skip_labels=(3, 2), min_points=100)
+    assert {o.label: o.rank for o in whole} == {1: 3, 2: 2, 3: 1}
+    assert [(o.label, o.rank) for o in part] == [(1, 3)]
+    few, _ = split_organs(cloud, stem_label=0, min_points=400)
+    ranks = {o.label: o.rank for o in few}
+    assert all(ranks[lab] == {1: 3, 2: 2, 3: 1}[lab] for lab in ranks)
+
+
+def test_accuracy_above_a_quarter_fits(tmp_path, capsys):
+    """--accuracy 30% (0.3 in the key: a bare 0.3 is refused by fit_leaf) fits; 1% keeps
+    its key."""
+    p = _small_plant(tmp_path / "plant.txt", [("sugarbeet_ando_3", 8)])
+    from leafsurf.cli import main
+
+    rc = main(["library", "build", p, "--species", "s", "--library", str(tmp_path / "lib"),
+               "--workers", "0", "--method", "lin", "--rule", "rms", "--min-points", "100",
+               "--stem-label", "0", "--accuracy", "30%"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "1 leaf fitted" in out and "0 failed" in out, out
+    t = Library(tmp_path / "lib", create=False).load("s", "plant-L1")
+    assert t.stats["build_key"]
+    assert normal_options({"accuracy": "30%", "units": None})["accuracy"] == 0.3
+    assert normal_options({"accuracy": "1%", "units": None}) == {"accuracy": 0.01,
+                                                                 "units": None}
+    from leafsurf.library.build import _fit_accuracy
+
+    assert _fit_accuracy(0.01) == 0.01 and _fit_accuracy(0.3) == "30%"
+    from leafsurf.fitting.fit import parse_accuracy
+
+    assert all(parse_accuracy(_fit_accuracy(a)) == a for a in (0.333, 0.26, 0.7, 1.0))
+
+
+def test_mixed_units_refused_before_any_fit(tmp_path, capsys):
+    p = _small_plant(tmp_path / "plant.txt", [("sugarbeet_ando_3", 8)])
+    lib = tmp_path / "lib"
+    rc, _, _ = _build(capsys, p, "--species", "s", "--library", lib, "--stem-label", "0")
+    assert rc == 0
+    before = (lib / MANIFEST).read_text()
+    from leafsurf.cli import main
+
+    q = _small_plant(tmp_path / "other.txt", [("soybean_ando_3", 8)])
+    rc = main(["library", "build", q, "--species", "s", "--library", str(lib), *CLI_FIT,
+               "--stem-label", "0", "--units", "m"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "other.txt" in err and "have no units" in err, err
+    assert (lib / MANIFEST).read_text() == before
+    assert Library(lib, create=False).names("s") == ["plant-L1"]
+
+
+def test_report_names_the_path_and_input_errors(tmp_path, capsys):
+    a = _small_plant(tmp_path / "day1" / "plant.txt", [("sugarbeet_ando_3", 8)])
+    b = _small_plant(tmp_path / "day2" / "plant.txt", [("soybean_ando_3", 8)])
+    lib = tmp_path / "lib"
+    rc, out, _ = _build(capsys, a, b, "--species", "s", "--library", lib, "--stem-label", "0")
+    assert rc == 0
+    assert f"{a} label 0: skipped (stem)" in out and f"{b} label 0: skipped (stem)" in out
+    rc, _, err = _build(capsys, tmp_path / "day1", "--species", "s", "--library",
+                        tmp_path / "lib2", "--stem-label", "0")
+    assert rc == 1 and "day1: a directory, not a plant file" in err
+    assert not (tmp_path / "lib2").exists()
+    (lib / MANIFEST).write_text('{"format": "leafsurf-bu')
+    rc, _, err = _build(capsys, a, "--species", "s", "--library", lib, "--stem-label", "0")
+    assert rc == 1 and "not JSON" in err and "fix or remove the file" in err, err
+
+
+def test_resolve_template_takes_a_library_path(tmp_path, capsys):
+    from leafsurf.lsystem.lpy import resolve_template
+
+    p = _small_plant(tmp_path / "plant.txt")
+    lib = tmp_path / "lib"
+    assert _build(capsys, p, "--species", "beet", "--library", lib, "--stem-label", "0")[0] == 0
+    t = resolve_template("beet", library=str(lib), rank=2)
+    assert t.stats["rank"]["from"] == [2]
+    assert resolve_template("beet", library=lib, rank=2) is t
+    with pytest.raises(TypeError, match="library: expected a Library"):
+        resolve_template("beet", library=3)

@@ -75,6 +75,8 @@ def _cmd_library_build(args) -> int:
 
     _check_accuracy(args.accuracy)
     on_plant, progress, close = _build_progress()
+    if args.stem_label is None:
+        on_plant = _noting_no_stem(on_plant)
     # the library checks everything (options, species, the library, every plant file) before
     # it starts the cluster or creates anything
     try:
@@ -95,6 +97,25 @@ def _cmd_library_build(args) -> int:
         close()
     _print_report(args, report)
     return 3 if report.failed else 0
+
+
+def _noting_no_stem(on_plant):
+    """``on_plant`` that first prints, once (as the first plant file is read: after the
+    build's checks passed), that without ``--stem-label`` no label is the stem."""
+    import sys
+
+    said = [False]
+
+    def hook(path, n):
+        if not said[0]:
+            said[0] = True
+            print("leafsurf: note: no --stem-label: every label is fitted as a leaf, none is "
+                  "taken as the stem, and no ranks are derived (give --stem-label 0 if label "
+                  "0 is the stem)", file=sys.stderr, flush=True)
+        if on_plant is not None:
+            on_plant(path, n)
+
+    return hook
 
 
 def _check_scheduler(address: str | None) -> None:
@@ -122,10 +143,13 @@ def _print_report(args, report) -> None:
     for e in report.failed:
         again = (" (failed in an earlier run, not retried: --retry-failed refits it)"
                  if e.get("note") else "")
-        print(f"{e['plant']} label {e['label']}: FAILED{again}: {e.get('reason')}")
+        print(f"{e.get('input') or e['plant']} label {e['label']}: FAILED{again}: "
+              f"{e.get('reason')}")
     c = report.counts
+    updated = (f"{c['updated']} updated (stored before; plant, label, rank or metadata "
+               "rewritten), ") if c.get("updated") else ""
     print(f"{args.species}: {count(c.get('done', 0), 'leaf', 'leaves')} fitted, "
-          f"{c.get('stored', 0)} already stored, {c.get('failed', 0)} failed, "
+          f"{c.get('stored', 0)} already stored, {updated}{c.get('failed', 0)} failed, "
           f"{count(len(report.skipped), 'label')} skipped, in "
           f"{report.seconds:.1f} s -> {report.library} (manifest build.json)")
 
@@ -136,7 +160,7 @@ def _print_skipped(skipped) -> None:
     from ..library.build import skip_kinds
 
     for s in skipped[:MAX_SKIPPED_LINES]:
-        print(f"{s['plant']} label {s['label']}: skipped ({s['reason']})")
+        print(f"{s.get('input') or s['plant']} label {s['label']}: skipped ({s['reason']})")
     rest = skipped[MAX_SKIPPED_LINES:]
     if rest:
         why = ", ".join(f"{n} {_SKIP_WORDS[kind]}" for kind, n in skip_kinds(rest).items())

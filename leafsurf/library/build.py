@@ -34,8 +34,9 @@ Guarantees
   recorded as failed with its reason; the batch goes on.
 * The run manifest ``<library>/build.json`` (written atomically, at least every
   :data:`MANIFEST_EVERY` seconds and at the end, also after an interruption once a leaf is
-  done) lists the inputs, the options, and per leaf: plant, path, label, rank, name, status
-  (``done``, ``stored`` before, ``failed``), reason, fit seconds, points, and when the task
+  done) lists the inputs, the options, and per leaf: plant, input (the path as given), path
+  (real), label, rank, name, status (``done``, ``stored`` before, ``updated``: stored before
+  with other plant fields, rewritten, ``failed``), reason, fit seconds, points, and when the task
   started and ended on its worker. It is merged with the manifest on disk under the
   library's lock at every write, so builds into one library at the same time keep each
   other's entries (the top-level ``inputs`` are all the runs' plant files, the ``options``
@@ -154,7 +155,8 @@ class BuildReport:
 
     @property
     def counts(self) -> dict[str, int]:
-        """status -> number of leaves (``done`` fitted now, ``stored`` before, ``failed``)."""
+        """status -> number of leaves (``done`` fitted now, ``stored`` before, ``updated``:
+        stored before, its plant fields rewritten, ``failed``)."""
         out: dict[str, int] = {}
         for e in self.leaves:
             out[e["status"]] = out.get(e["status"], 0) + 1
@@ -166,8 +168,8 @@ class BuildReport:
 
     @property
     def names(self) -> list[str]:
-        """Names of the templates now in the library (done or stored before)."""
-        return [e["name"] for e in self.leaves if e["status"] in ("done", "stored")]
+        """Names of the templates now in the library (done, stored or updated)."""
+        return [e["name"] for e in self.leaves if e["status"] in ("done", "stored", "updated")]
 
 
 # ============================================================================ jobs
@@ -207,7 +209,8 @@ def plant_jobs(path: str | os.PathLike, *, species: str, options: dict,
     jobs = [LeafJob(key=leaf_key(o.points, species, options), name=f"{stem}-L{o.label}",
                     plant=plant, path=path, label=o.label, rank=o.rank, points=o.points,
                     metadata=dict(meta), input_id=os.path.realpath(path)) for o in organs]
-    return jobs, [{"plant": plant, "label": lab, "reason": why} for lab, why in skipped]
+    return jobs, [{"plant": plant, "input": path, "label": lab, "reason": why}
+                  for lab, why in skipped]
 
 
 def fit_job(job: LeafJob, species: str, options: dict) -> dict:
@@ -230,11 +233,11 @@ def fit_job(job: LeafJob, species: str, options: dict) -> dict:
     out = {"key": job.key}
     opts = dict(options)
     units = opts.pop("units", None)
+    opts["accuracy"] = _fit_accuracy(opts.get("accuracy"))
     try:
         fit = fit_leaf(job.points, units=units, **opts)
         tmpl = template_from_fit(fit, species=species)
-        tmpl = replace(tmpl, source=f"{job.plant}:{job.label}", plant=job.plant,
-                       label=int(job.label), rank=job.rank, metadata=dict(job.metadata),
+        tmpl = replace(tmpl, **_plant_fields(job),
                        stats={**tmpl.stats, "build_key": job.key,
                               "build_input": job.input_id or os.path.realpath(job.path)})
         out.update(status="done", template=tmpl.to_dict())
@@ -248,6 +251,21 @@ def fit_job(job: LeafJob, species: str, options: dict) -> dict:
     out["pid"] = os.getpid()
     out["started"], out["ended"] = started, time.time()
     return out
+
+
+def _fit_accuracy(acc):
+    """The normalized accuracy (a fraction, :func:`normal_options`) as :func:`fit_leaf` takes
+    it: a fraction above :data:`~leafsurf.fitting.fit.MAX_BARE_ACCURACY` (25 %, which
+    ``fit_leaf`` reads as a percentage typed without its sign) as a percentage string
+    (``0.3`` -> ``'30%'``); the key keeps the fraction."""
+    from ..fitting.fit import MAX_BARE_ACCURACY
+
+    if not isinstance(acc, float) or acc <= MAX_BARE_ACCURACY:
+        return acc
+    for text in (f"{100 * acc:.15g}", repr(100 * acc)):
+        if float(text) / 100.0 == acc:
+            return f"{text}%"
+    return f"{100 * acc!r}%"
 
 
 # ============================================================================ executors
@@ -353,7 +371,10 @@ def _read_manifest(path: Path) -> dict:
 
     if not path.is_file():
         return {}
-    d = read_json(path)
+    try:
+        d = read_json(path)
+    except FormatError as exc:          # (not JSON, not UTF-8: a truncated write, ...)
+        raise FormatError(f"{exc}; fix or remove the file") from None
     where = check_document(d, format=BUILD_FORMAT, version=BUILD_VERSION, fields=(),
                            path=str(path), what="build manifest")
     leaves = d.get("leaves", [])
@@ -401,6 +422,27 @@ def _stored_doc(lib: Library, species: str, name: str) -> dict | None:
     except (OSError, ValueError, AttributeError):
         return {}
     return stats if isinstance(stats, dict) else {}
+
+
+def _plant_fields(job: LeafJob) -> dict:
+    """The template fields a build takes from the plant file and this run's options (not from
+    the fit): what :func:`fit_job` sets."""
+    return {"source": f"{job.plant}:{job.label}", "plant": job.plant, "label": int(job.label),
+            "rank": job.rank, "metadata": dict(job.metadata)}
+
+
+def _refreshed(lib: Library, species: str, job: LeafJob):
+    """The stored template ``job.name`` (of ``job``'s build key) with this run's plant fields
+    (:func:`_plant_fields`), or None when it has them already (or cannot be read: left as
+    is)."""
+    try:
+        t = lib.load(species, job.name)
+    except LeafsurfError:
+        return None
+    want = _plant_fields(job)
+    if all(getattr(t, k) == v for k, v in want.items()):
+        return None
+    return replace(t, **want)
 
 
 def _stored_key(lib: Library, species: str, name: str) -> str | None:
@@ -544,6 +586,7 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
     lib = library if isinstance(library, Library) else Library(library, create="on_write")
     lib.check_writable(species)
     species = lib.species_named(species)      # ('Tomato' into a library's 'tomato': that)
+    _check_units(lib, species, inputs, options.get("units"))
     mpath = lib.root / MANIFEST
     previous = {e["key"]: e for e in _read_manifest(mpath).get("leaves", [])}
 
@@ -583,7 +626,8 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
             last_write[0] = now
 
     def finish(job: LeafJob, status: str, **info) -> None:
-        e = {"key": job.key, "plant": job.plant, "path": job.input_id, "label": job.label,
+        e = {"key": job.key, "plant": job.plant, "input": job.path, "path": job.input_id,
+             "label": job.label,
              "rank": job.rank, "name": job.name, "n_points": len(job.points),
              "status": status, **info}
         entries[job.key] = e
@@ -636,7 +680,15 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
             # idles long while another finishes the last large fit
             for job in sorted(todo, key=lambda j: len(j.points), reverse=True):
                 if _stored_key(lib, species, job.name) == job.key:
-                    finish(job, "stored", seconds=None)
+                    # fitted before with these options; its plant fields (plant, label,
+                    # rank, metadata: --stem-label, --metadata-pattern, ...) may be another
+                    # run's: rewritten (no refit), so the templates agree with this manifest
+                    fresh = _refreshed(lib, species, job)
+                    if fresh is None:
+                        finish(job, "stored", seconds=None)
+                    else:
+                        lib.add(fresh, name=job.name, overwrite=True)
+                        finish(job, "updated", seconds=None)
                     continue
                 prev = previous.get(job.key)
                 if prev is not None and prev.get("status") == "failed" and not retry_failed:
@@ -744,6 +796,9 @@ def check_plants(inputs: Sequence[str], *, species: str, options: dict, **read) 
     if not inputs:
         raise ValueError("inputs: no plant files given")
     for p in inputs:
+        if os.path.isdir(p):
+            raise LeafsurfError(f"{p}: a directory, not a plant file (give the plant files "
+                                f"in it, e.g. {os.path.join(p, '*.txt')})")
         if not os.path.isfile(p):
             raise LeafsurfError(f"{p}: no such plant file")
     n_leaves, skipped = 0, []
@@ -753,6 +808,20 @@ def check_plants(inputs: Sequence[str], *, species: str, options: dict, **read) 
         skipped.extend(skip)
     if not n_leaves:
         raise LeafsurfError(_no_leaf_message(inputs, skipped, read))
+
+
+def _check_units(lib: Library, species: str, inputs: Sequence[str], units: str | None) -> None:
+    """Refuse, before any fit, a build in units (or without) that the species' stored
+    templates are not in: templates with and without units cannot be averaged (as ``library
+    add``: :func:`leafsurf.library.store._check_species_units`)."""
+    from types import SimpleNamespace
+
+    from .store import _check_species_units
+
+    if not lib.root.is_dir() or species not in lib:
+        return
+    _check_species_units(lib, species, list(inputs), [SimpleNamespace(units=units)] * len(inputs),
+                         errors="raise")
 
 
 def _no_leaf_message(inputs: Sequence[str], skipped: Sequence[dict], read: dict) -> str:

@@ -79,9 +79,28 @@ _RESOLVED: dict = {}
 def resolve_template(template_or_species, *, library=None, rank: int | None = None):
     """A LeafTemplate as is, or the species mean of ``library`` (default
     ``Library.default()``; of the leaves of that ``rank`` on the plant if given), resolved
-    once per (library, species, rank)."""
+    once per (library, species, rank). ``library``: a Library, or the path of one (opened
+    as a Library; resolved once per real path)."""
+    import os
+
     if not isinstance(template_or_species, str):
         return template_or_species
+    if isinstance(library, (str, os.PathLike)):
+        from ..library.store import Library
+
+        ident = ("path", os.path.realpath(os.fspath(library)))
+        key = (ident, template_or_species) if rank is None else (
+            ident, template_or_species, int(rank))
+        hit = _RESOLVED.get(key)
+        if hit is not None:
+            return hit[1]
+        template = resolve_template(template_or_species, rank=rank,
+                                    library=Library(os.fspath(library), create=False))
+        _RESOLVED[key] = (ident, template)
+        return template
+    if library is not None and not callable(getattr(library, "mean", None)):
+        raise TypeError(f"library: expected a Library or the path of one, got "
+                        f"{type(library).__name__}")
     key = (id(library), template_or_species) if rank is None else (
         id(library), template_or_species, int(rank))
     hit = _RESOLVED.get(key)

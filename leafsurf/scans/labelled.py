@@ -352,7 +352,10 @@ def split_organs(cloud: LabelledCloud, *, skip_labels: Sequence[int] = (),
     stem_label : int, optional
         The stem's label: each leaf's insertion is its point nearest to the stem, its height
         that point's position along the stem's principal axis (oriented along ``up``), and
-        the ranks are the order of those heights (1 the lowest). Without it, ranks are None.
+        the ranks are the order of those heights (1 the lowest) among all the plant's labels
+        but the stem's, those skipped (``skip_labels``, fewer than ``min_points``) included:
+        a leaf's rank does not depend on which other labels are fitted. Without it, ranks
+        are None.
     min_points : int
         A label with fewer points is skipped and reported (at least
         :data:`leafsurf.scans.cloud.MIN_POINTS`).
@@ -403,13 +406,17 @@ def split_organs(cloud: LabelledCloud, *, skip_labels: Sequence[int] = (),
 
         origin, axis = _stem_axis(stem, up)
         tree = cKDTree(stem)
-        for lab in leaves:
+        # the ranks count every label but the stem's (those skipped, and too small, too):
+        # a leaf's rank does not depend on which others are fitted, so a plant fitted a few
+        # leaves at a time (--skip-labels, --min-points) gets the ranks of a whole build
+        ranked = [lab for lab in counts if lab != stem_label]
+        for lab in ranked:
             pts = cloud.points[cloud.labels == lab]
             dist, _ = tree.query(pts)
             p = pts[int(np.argmin(dist))]
             inserts[lab] = p
             heights[lab] = float((p - origin) @ axis)
-        order = sorted(leaves, key=lambda lab: (heights[lab], lab))
+        order = sorted(ranked, key=lambda lab: (heights[lab], lab))
         ranks = {lab: i + 1 for i, lab in enumerate(order)}
     else:
         ranks = {}
