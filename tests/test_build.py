@@ -866,3 +866,20 @@ def test_resolve_template_takes_a_library_path(tmp_path, capsys):
     assert resolve_template("beet", library=lib, rank=2) is t
     with pytest.raises(TypeError, match="library: expected a Library"):
         resolve_template("beet", library=3)
+
+
+def test_mean_by_rank_outside_the_scanned_ranks_warns_and_bools_are_refused(tmp_path, capsys):
+    p = _small_plant(tmp_path / "plant.txt", [("soybean_ando_3", 8), ("sugarbeet_ando_3", 8)])
+    lib = tmp_path / "lib"
+    assert _build(capsys, p, "--species", "s", "--library", lib, "--stem-label", "0")[0] == 0
+    lib = Library(lib, create=False)
+    with pytest.warns(UserWarning, match=r"rank 10: outside the ranks scanned \(1, 2\)"):
+        m = lib.mean("s", rank=10)
+    assert m.stats["rank"]["from"] == [2]
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        lib.mean("s", rank=2)
+    with pytest.raises(TypeError, match="rank: a leaf rank is an integer"):
+        lib.mean("s", rank=True)

@@ -1114,10 +1114,14 @@ def rank_mean(templates: Sequence[LeafTemplate], rank: int, **options) -> MeanTe
     ------
     LeafsurfError
         No template has a rank (they were not built from whole plants with a stem label), or
-        ``rank`` < 1.
+        ``rank`` < 1 (ValueError; a bool or a non-number: TypeError). A rank beyond those
+        scanned warns (naming them) and gives the nearest scanned rank's mean.
     """
     from dataclasses import replace
 
+    if isinstance(rank, (bool, np.bool_)) or not isinstance(rank, (int, float, np.integer,
+                                                                    np.floating)):
+        raise TypeError(f"rank: a leaf rank is an integer >= 1, got {rank!r}")
     if int(rank) != rank or rank < 1:
         raise ValueError(f"rank: a leaf rank is an integer >= 1, got {rank!r}")
     rank = int(rank)
@@ -1125,6 +1129,10 @@ def rank_mean(templates: Sequence[LeafTemplate], rank: int, **options) -> MeanTe
     if not by_rank:
         raise LeafsurfError("rank: no template of this species has a rank (ranks come from "
                             "whole plants built with --stem-label: leafsurf library build)")
+    if not min(by_rank) <= rank <= max(by_rank):
+        near = min(by_rank) if rank < min(by_rank) else max(by_rank)
+        warnings.warn(f"rank {rank}: outside the ranks scanned ({', '.join(map(str, by_rank))}"
+                      f"): the mean of rank {near}, the nearest", UserWarning, stacklevel=3)
     options.setdefault("units", mean_units([t for ts in by_rank.values() for t in ts]))
     ranks = list(by_rank)
     lower = [r for r in ranks if r <= rank]
