@@ -883,3 +883,43 @@ def test_mean_by_rank_outside_the_scanned_ranks_warns_and_bools_are_refused(tmp_
         lib.mean("s", rank=2)
     with pytest.raises(TypeError, match="rank: a leaf rank is an integer"):
         lib.mean("s", rank=True)
+
+
+def test_scheduler_that_is_not_one_and_a_port_out_of_range(tmp_path, capsys):
+    """A peer that answers garbage (read by Dask as a huge frame length: MemoryError) is
+    'not a Dask scheduler'; a port beyond 65535 is refused before connecting; nothing
+    created."""
+    pytest.importorskip("distributed")
+    import socket
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(5)
+    port = srv.getsockname()[1]
+
+    def serve():
+        while True:
+            try:
+                c, _ = srv.accept()
+                c.sendall(b"\xff" * 64)
+            except OSError:
+                return
+
+    threading.Thread(target=serve, daemon=True).start()
+    from leafsurf.cli import main
+
+    p = _small_plant(tmp_path / "plant.txt", [("sugarbeet_ando_3", 8)])
+    lib = tmp_path / "lib"
+    try:
+        rc = main(["library", "build", p, "--species", "s", "--library", str(lib),
+                   "--stem-label", "0", "--scheduler", f"tcp://127.0.0.1:{port}"])
+    finally:
+        srv.close()
+    err = capsys.readouterr().err
+    assert rc == 1 and f"tcp://127.0.0.1:{port}: not a Dask scheduler" in err, err
+    rc = main(["library", "build", p, "--species", "s", "--library", str(lib),
+               "--stem-label", "0", "--scheduler", "tcp://127.0.0.1:99999"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "--scheduler: port 99999" in err and "not a port" in err
+    assert not lib.exists()

@@ -129,6 +129,9 @@ def _check_scheduler(address: str | None) -> None:
     if not host or not port.isdigit():
         raise LeafsurfError(f"--scheduler: expected a Dask scheduler address like "
                             f"tcp://host:8786, got {address!r}")
+    if not 1 <= int(port) <= 65535:
+        raise LeafsurfError(f"--scheduler: port {port} of {address!r} is not a port "
+                            "(1 to 65535)")
 
 
 def _print_report(args, report) -> None:

@@ -309,10 +309,20 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None):
     distributed = _import_distributed()
     if scheduler is not None:
         try:
-            return distributed.Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError, ValueError) as exc:
+            client = distributed.Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
             raise LeafsurfError(f"--scheduler: cannot connect to {scheduler!r} ({exc})"
                                 ) from None
+        except Exception as exc:  # noqa: BLE001 - a peer that speaks another protocol: a
+            # garbage frame length read as a huge allocation (MemoryError), ValueError, ...
+            raise LeafsurfError(f"{scheduler}: not a Dask scheduler ({type(exc).__name__}: "
+                                f"{str(exc)[:200]})") from None
+        if not _n_connected(client):
+            import sys
+
+            print(f"leafsurf: note: {scheduler}: the scheduler has no workers (0 connected): "
+                  "waiting for workers", file=sys.stderr, flush=True)
+        return client
     cores = os.cpu_count() or 1
     n = cores if workers is None else int(workers)
     import logging
@@ -330,6 +340,14 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None):
                                            dashboard_address=":0", silence_logs=logging.ERROR,
                                            env=env, preload=["leafsurf.library._worker"])
     return distributed.Client(cluster)
+
+
+def _n_connected(client) -> int:
+    """Workers connected to a Dask client's scheduler (1 when it does not answer)."""
+    try:
+        return len(client.scheduler_info().get("workers", {}))
+    except Exception:       # noqa: BLE001 - (then the build says what goes wrong)
+        return 1
 
 
 def _is_dask(executor) -> bool:
