@@ -50,7 +50,7 @@ from ..scans.clean import clean as clean_cloud
 from .frame import PlaneFrame, check_height_field, fit_plane_frame
 from .outline import Outline, leaf_outline, simplify_outline
 from .reduce import METHODS, History, Reducer, snap_xy
-from ..scans.cloud import PointCloud, check_scan_points, read_scan
+from ..scans.cloud import MAX_COORDINATE, PointCloud, check_scan_points, read_scan
 from .triangulation import LinMetric, subdivide
 
 __all__ = ["LeafFit", "fit_leaf", "merge_duplicates", "load_fit", "FIT_FORMAT", "FIT_VERSION",
@@ -78,9 +78,6 @@ OUTLINE_TOLERANCE = 1e-4
 #: the largest accuracy given as a bare fraction (25 %): a larger bare number is a
 #: percentage without its sign (:func:`parse_accuracy`)
 MAX_BARE_ACCURACY = 0.25
-#: the largest vertex coordinate a fit file may give, scan units (a 30 m leaf in nanometres
-#: and 30x more; the templates' limit on lengths, :data:`leafsurf.library.template.MAX_SIZE`)
-MAX_COORDINATE = 1e12
 
 
 def parse_accuracy(value: float | str) -> float:
@@ -598,7 +595,7 @@ def _inconsistency(fit: LeafFit) -> str | None:
     if len(fit.outline) < 3 or not np.isfinite(fit.outline).all():
         return (f"outline: need at least 3 points, all finite (got {len(fit.outline)}, "
                 f"{int(np.count_nonzero(~np.isfinite(fit.outline).all(axis=1)))} not finite)")
-    if np.abs(fit.vertices).max() > MAX_COORDINATE:
+    if np.abs(fit.vertices).max() > MAX_COORDINATE:            # (a scan's limit too)
         return (f"vertex coordinates up to {np.abs(fit.vertices).max():.3g}, over "
                 f"{MAX_COORDINATE:g}")
     h = fit.history

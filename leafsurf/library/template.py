@@ -48,6 +48,7 @@ from .._atomic import (FieldError, atomic_write, check_document, field_integer, 
                        read_json)
 from .._errors import FittingError, FormatError
 from .._validate import check_resolution, freeze_arrays
+from ..scans.cloud import MAX_COORDINATE
 
 __all__ = ["LeafTemplate", "template_from_fit", "load_template", "TEMPLATE_FORMAT",
            "TEMPLATE_VERSION", "transport_frames", "planar_bending", "POSES", "midrib_arch"]
@@ -468,9 +469,6 @@ def _linear_control(z: np.ndarray) -> np.ndarray:
 
 #: the frames a template is fitted in
 FRAMES = ("plane", "midrib")
-#: the largest blade length or width a template file may give (template units): 1e12 is a
-#: 30 m leaf in nanometres and 30x more, and keeps the placed coordinates finite
-MAX_SIZE = 1e12
 #: the largest coordinate, twist (radians) or area a template file may give, in units of the
 #: blade length (its own are about 1)
 MAX_RELATIVE = 1e6
@@ -504,8 +502,8 @@ def _template_problem(t: LeafTemplate) -> str | None:
             return f"{name}: {v!r} is not a finite number >= 0"
     for name in ("length", "width"):
         v = getattr(t, name)
-        if not 0 < v <= MAX_SIZE:
-            return f"{name}: {v!r} is not in (0, {MAX_SIZE:g}] (template units)"
+        if not 0 < v <= MAX_COORDINATE:            # (a scan's limit: they came from one)
+            return f"{name}: {v!r} is not in (0, {MAX_COORDINATE:g}] (template units)"
     if t.frame not in FRAMES:
         return f"frame {t.frame!r} is not one of {', '.join(map(repr, FRAMES))}"
     if t.accuracy is not None and not 0 < t.accuracy <= 1:
