@@ -91,6 +91,16 @@ def check_count(value, name: str, *, minimum: int = 1) -> int:
     return int(value)
 
 
+class FrozenArrays:
+    """Base of the frozen dataclasses whose ``__post_init__`` makes their arrays read-only
+    (:func:`freeze_arrays`): unpickled arrays are writeable again, so unpickling runs
+    ``__post_init__`` once more."""
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.__post_init__()
+
+
 def freeze_arrays(obj, names: Iterable[str], dtypes: dict | None = None) -> None:
     """Make the array attributes ``names`` of a frozen dataclass ``obj`` read-only (None
     left as is): an array that already is read-only is kept, a writeable one (the caller's)

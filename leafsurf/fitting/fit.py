@@ -43,8 +43,8 @@ from .._atomic import (FieldError, atomic_write, check_document, field_integer, 
 from .._errors import FittingError, FormatError, OptionError, cli_hint, option_hint
 from .._limits import check_floor, check_limit
 from .._tol import tol
-from .._validate import (check_choice, check_count, check_flag, check_resolution,
-                         freeze_arrays)
+from .._validate import (FrozenArrays, check_choice, check_count, check_flag,
+                         check_resolution, freeze_arrays)
 from .approximate import LP_MARGIN as _LP_MARGIN
 from ..scans.clean import clean as clean_cloud
 from .frame import PlaneFrame, check_height_field, fit_plane_frame
@@ -243,7 +243,7 @@ def _orient_ring(ring: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
-class LeafFit:
+class LeafFit(FrozenArrays):
     """A fitted, reduced leaf surface. Frozen, its arrays read-only (copies of those given),
     and so are those of its :attr:`frame` and :attr:`history`; the dictionaries
     :attr:`stats`, :attr:`extra` and :attr:`cleaning` are plain (mutable) dicts, not copies:
@@ -332,10 +332,6 @@ class LeafFit:
         leave :attr:`surface` (cached) describing the old one (:func:`freeze_arrays`)."""
         freeze_arrays(self, self._ARRAYS)
 
-    def __setstate__(self, state: dict) -> None:
-        """Unpickling: the arrays come back writeable; made read-only again."""
-        self.__dict__.update(state)
-        self.__post_init__()
 
     @property
     def n_points(self) -> int:

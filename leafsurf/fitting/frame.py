@@ -13,13 +13,13 @@ import numpy as np
 
 from .._errors import FittingError, OptionError
 from .._tol import tol
-from .._validate import check_array, freeze_arrays
+from .._validate import FrozenArrays, check_array, freeze_arrays
 
 __all__ = ["PlaneFrame", "fit_plane_frame", "FoldCheck", "check_height_field"]
 
 
 @dataclass(frozen=True, eq=False)
-class PlaneFrame:
+class PlaneFrame(FrozenArrays):
     """A rigid frame: ``local = (scan - origin) @ axes.T`` and ``scan = local @ axes + origin``.
 
     Frozen, its arrays read-only (copies of those given, float): editing them in place
@@ -47,10 +47,6 @@ class PlaneFrame:
         """Make the arrays read-only float copies (:func:`leafsurf._validate.freeze_arrays`)."""
         freeze_arrays(self, self._ARRAYS, dict.fromkeys(self._ARRAYS, float))
 
-    def __setstate__(self, state: dict) -> None:
-        """Unpickling: the arrays come back writeable; made read-only again."""
-        self.__dict__.update(state)
-        self.__post_init__()
 
     def to_local(self, points) -> np.ndarray:
         """Scan coordinates -> frame coordinates (x, y, z), scan units.

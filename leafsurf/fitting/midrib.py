@@ -87,7 +87,7 @@ STRAP_LENGTH_WIDTHS = 8.0
 
 #: how a message names the base point (the command line words it ``--base X,Y,Z``)
 _BASE_HINT = option_hint("base", "(x, y, z)", cli_value="X,Y,Z")
-from .._validate import check_array, check_choice, freeze_arrays
+from .._validate import FrozenArrays, check_array, check_choice, freeze_arrays
 from .frame import FoldCheck, PlaneFrame, _points, check_height_field, fit_plane_frame
 
 __all__ = ["Midrib", "MidribFrame", "find_midrib", "choose_frame", "FRAMES"]
@@ -509,7 +509,7 @@ def _narrow_run(s: np.ndarray, w: np.ndarray, thr: float, from_start: bool) -> f
 # --------------------------------------------------------------------------------------------
 
 @dataclass(frozen=True, eq=False)
-class Midrib:
+class Midrib(FrozenArrays):
     """The midrib of a leaf blade: a smooth curve from base to tip with a frame along it.
 
     Frozen, its arrays read-only (copies of those given): a :class:`MidribFrame` caches its
@@ -586,10 +586,6 @@ class Midrib:
         freeze_arrays(self, self._ARRAYS, {name: bool if name == "blade_mask" else float
                                            for name in self._ARRAYS})
 
-    def __setstate__(self, state: dict) -> None:
-        """Unpickling: the arrays come back writeable; made read-only again."""
-        self.__dict__.update(state)
-        self.__post_init__()
 
     @property
     def base(self) -> np.ndarray:

@@ -21,7 +21,7 @@ import numpy as np
 from . import _tin
 from .._errors import FittingError, OptionError
 from .._tol import tol
-from .._validate import check_array, check_choice, freeze_arrays
+from .._validate import FrozenArrays, check_array, check_choice, freeze_arrays
 
 __all__ = ["Reducer", "History", "snap_xy", "p99", "METHODS", "RULES"]
 
@@ -70,7 +70,7 @@ def snap_xy(xy) -> tuple[np.ndarray, np.ndarray]:
 
 
 @dataclass(frozen=True, eq=False)
-class History:
+class History(FrozenArrays):
     """Error after each greedy step. Frozen, its arrays read-only (copies of those given).
 
     Attributes
@@ -99,10 +99,6 @@ class History:
         """Make the arrays read-only copies (:func:`leafsurf._validate.freeze_arrays`)."""
         freeze_arrays(self, self._ARRAYS)
 
-    def __setstate__(self, state: dict) -> None:
-        """Unpickling: the arrays come back writeable; made read-only again."""
-        self.__dict__.update(state)
-        self.__post_init__()
 
     def to_dict(self) -> dict:
         """JSON-compatible dictionary of the five arrays as lists."""

@@ -47,7 +47,7 @@ from .._atomic import (FieldError, atomic_write, check_document, field_integer, 
                        field_object, field_rows, field_text, finite_json, json_excerpt,
                        read_json)
 from .._errors import FittingError, FormatError
-from .._validate import check_resolution, freeze_arrays
+from .._validate import FrozenArrays, check_resolution, freeze_arrays
 from ..scans.cloud import MAX_COORDINATE
 
 __all__ = ["LeafTemplate", "template_from_fit", "load_template", "TEMPLATE_FORMAT",
@@ -97,7 +97,7 @@ def transport_frames(curve: np.ndarray, twist: np.ndarray | None = None,
 
 
 @dataclass(frozen=True, eq=False)
-class LeafTemplate:
+class LeafTemplate(FrozenArrays):
     """A normalized leaf shape (see the module docstring for the coordinates).
 
     Its arrays are read-only copies of those it was made with (its surface and instances
@@ -177,10 +177,6 @@ class LeafTemplate:
         freeze_arrays(self, self._ARRAYS, {name: np.int64 if name == "triangles" else float
                                            for name in self._ARRAYS})
 
-    def __setstate__(self, state: dict) -> None:
-        # (unpickled arrays are writeable again)
-        self.__dict__.update(state)
-        self.__post_init__()
 
     def __repr__(self) -> str:
         units = f" {self.units}" if self.units else ""
