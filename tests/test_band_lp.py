@@ -1,5 +1,5 @@
-"""The LIN band fit's least-absolute-error program: its standard form (interior point and
-crossover) gives the values of the inequality form it was solved in before (simplex)."""
+"""The LIN band fit's least-absolute-error program: its dual (dual simplex) and standard
+(interior point and crossover) forms give the values of the inequality form (simplex)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from leafsurf.scans.synthetic import synthetic_leaf
 
 
 @pytest.mark.parametrize("seed", [7, 11])
-def test_standard_form_gives_the_inequality_forms_values(seed, monkeypatch):
+def test_every_form_gives_the_inequality_forms_values(seed, monkeypatch):
     leaf = synthetic_leaf("ovate", "cupped", n=3000, noise=0.1, seed=seed)
     pts = leaf.points
     target = denoise(pts).z_smooth
@@ -30,13 +30,13 @@ def test_standard_form_gives_the_inequality_forms_values(seed, monkeypatch):
     used = np.asarray(abs(A).sum(axis=0)).ravel() > 0      # (vertices no point depends on
     band = thr * (1 - fit_mod._LP_MARGIN)                  # are free in both forms)
     got = {}
-    for form in ("standard", "inequality"):
+    for form in ("dual", "standard", "inequality"):
         monkeypatch.setattr(fit_mod, "LAE_FORM", form)
         got[form] = fit_mod._least_absolute_error(A, target, band)
     for v in got.values():
         assert v is not None
         assert np.abs(target - A @ v).max() <= band * (1 + 1e-7)
     l1 = {f: np.abs(target - A @ v).sum() for f, v in got.items()}
-    assert l1["standard"] == pytest.approx(l1["inequality"], rel=1e-9)
-    np.testing.assert_allclose(got["standard"][used], got["inequality"][used],
-                               atol=1e-6 * thr)
+    for form in ("dual", "standard"):
+        assert l1[form] == pytest.approx(l1["inequality"], rel=1e-9)
+        np.testing.assert_allclose(got[form][used], got["inequality"][used], atol=1e-6 * thr)

@@ -1410,41 +1410,91 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
     return ids, tris, values, None, err
 
 
-#: how the LIN band fit's least-absolute-error program is solved: 'standard' (the
-#: least-absolute-deviations standard form by HiGHS's interior point method and crossover,
-#: falling back to 'inequality' if it does not finish) or 'inequality' (the form it was
-#: solved in before, by HiGHS's simplex). Measured on sugarbeet_ando_1 (7,287 points, 93
-#: vertices, at load 9): 7.4 s 'inequality', 1.0 s 'standard' (3.6 s by the simplex), the
-#: vertex values the same to 1.1e-11 (the optimum is unique)
-LAE_FORM = "standard"
+#: how the LIN band fit's least-absolute-error program is solved, first (then by the
+#: 'inequality' form if HiGHS does not finish it): 'dual' (its dual program, a row per vertex,
+#: by HiGHS's dual simplex; the values are the dual's row prices), 'standard' (the
+#: least-absolute-deviations standard form, a row per point, by HiGHS's interior point method
+#: and crossover) or 'inequality' (two rows per point, by HiGHS's simplex). The optimum is
+#: unique, and the three give the same values. Measured on the nine programs of the eight
+#: shared scans' LIN fits at 1 % (1,824-7,287 points, 35-161 vertices; idle, one process,
+#: after a first solve): 'dual' 0.024-0.115 s, 'standard' 0.078-0.447 s, 'inequality'
+#: 0.24-2.7 s; the largest difference of a value from the 'standard' form's 2.0e-12
+#: (soybean_ando_2, z-range 16.7)
+LAE_FORM = "dual"
 
 
 def _least_absolute_error(A, target: np.ndarray, band: float) -> np.ndarray | None:
     """The values ``v`` minimising ``sum |target - A v|`` with every ``|target - A v| <= band``
     (a linear program), or None if HiGHS does not finish.
 
-    'standard' form (:data:`LAE_FORM`): unknowns ``(v, p, q)``, ``A v + p - q = target``,
-    ``0 <= p, q <= band``, minimise ``sum(p + q)``: ``n`` equality rows where the other form
-    has ``2n`` inequalities (unknowns ``(v, s)``, ``-s <= target - A v <= s``, ``s <= band``);
-    both have the same optimum."""
+    Solved in the form :data:`LAE_FORM` names, else in the 'inequality' form; all have the
+    same optimum:
+
+    - 'inequality': unknowns ``(v, s)``, ``-s <= target - A v <= s``, ``0 <= s <= band``,
+      minimise ``sum(s)`` (``2n`` inequality rows for ``n`` points).
+    - 'standard': unknowns ``(v, p, q)``, ``A v + p - q = target``, ``0 <= p, q <= band``,
+      minimise ``sum(p + q)`` (``n`` equality rows).
+    - 'dual': its dual, with an unknown ``y_i = s_i + a_i - b_i`` per point
+      (``-1 <= s_i <= 1``, ``a_i, b_i >= 0``): maximise ``target . y - band sum(a + b)``
+      subject to ``A^T y = 0`` (a row per vertex, a few dozen to a few hundred, where the
+      others have one or two per point). ``v`` is the prices of those rows at the optimum.
+    """
+    forms = dict.fromkeys([LAE_FORM, "inequality"])
+    for form in forms:
+        v = _LAE_FORMS[form](A, target, band)
+        if v is not None:
+            return v
+    return None
+
+
+def _lae_dual(A, target: np.ndarray, band: float) -> np.ndarray | None:
+    """:func:`_least_absolute_error`'s 'dual' form."""
+    import scipy.sparse as sp
+    from scipy.optimize import linprog
+
+    npt, nv = A.shape
+    at = sp.csc_matrix(A).T.tocsr()
+    a_eq = sp.hstack([at, at, -at]).tocsc()
+    bounds = np.zeros((3 * npt, 2))
+    bounds[:npt] = (-1.0, 1.0)
+    bounds[npt:, 1] = np.inf
+    res = linprog(-np.concatenate([target, target - band, -target - band]), A_eq=a_eq,
+                  b_eq=np.zeros(nv), bounds=bounds, method="highs-ds",
+                  options={"maxiter": _lp_iterations(3 * npt)})
+    # (scipy's prices are d(objective)/d(b_eq) of the minimised negative: v = -prices)
+    return -res.eqlin.marginals if res.status == 0 else None
+
+
+def _lae_standard(A, target: np.ndarray, band: float) -> np.ndarray | None:
+    """:func:`_least_absolute_error`'s 'standard' form."""
     import scipy.sparse as sp
     from scipy.optimize import linprog
 
     npt, nv = A.shape
     eye = sp.identity(npt, format="csr")
-    if LAE_FORM == "standard":
-        a_eq = sp.hstack([A, eye, -eye]).tocsc()
-        res = linprog(np.concatenate([np.zeros(nv), np.ones(2 * npt)]), A_eq=a_eq, b_eq=target,
-                      bounds=[(None, None)] * nv + [(0.0, band)] * (2 * npt),
-                      method="highs-ipm", options={"maxiter": _lp_iterations(2 * npt)})
-        if res.status == 0:
-            return res.x[:nv]
+    a_eq = sp.hstack([A, eye, -eye]).tocsc()
+    res = linprog(np.concatenate([np.zeros(nv), np.ones(2 * npt)]), A_eq=a_eq, b_eq=target,
+                  bounds=[(None, None)] * nv + [(0.0, band)] * (2 * npt),
+                  method="highs-ipm", options={"maxiter": _lp_iterations(2 * npt)})
+    return res.x[:nv] if res.status == 0 else None
+
+
+def _lae_inequality(A, target: np.ndarray, band: float) -> np.ndarray | None:
+    """:func:`_least_absolute_error`'s 'inequality' form."""
+    import scipy.sparse as sp
+    from scipy.optimize import linprog
+
+    npt, nv = A.shape
+    eye = sp.identity(npt, format="csr")
     a_ub = sp.vstack([sp.hstack([A, -eye]), sp.hstack([-A, -eye])]).tocsc()
     res = linprog(np.concatenate([np.zeros(nv), np.ones(npt)]), A_ub=a_ub,
                   b_ub=np.concatenate([target, -target]),
                   bounds=[(None, None)] * nv + [(0.0, band)] * npt,
                   method="highs", options={"maxiter": _lp_iterations(a_ub.shape[0])})
     return res.x[:nv] if res.status == 0 else None
+
+
+_LAE_FORMS = {"dual": _lae_dual, "standard": _lae_standard, "inequality": _lae_inequality}
 
 
 def _nearest_within(r_ls: np.ndarray, r_ok: np.ndarray, band: float) -> float:
