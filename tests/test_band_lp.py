@@ -40,3 +40,19 @@ def test_every_form_gives_the_inequality_forms_values(seed, monkeypatch):
     for form in ("dual", "standard"):
         assert l1[form] == pytest.approx(l1["inequality"], rel=1e-9)
         np.testing.assert_allclose(got[form][used], got["inequality"][used], atol=1e-6 * thr)
+
+
+def test_a_band_no_values_meet_has_no_solution_in_every_form(monkeypatch):
+    # (the minimax error of a plane through four points off it is 0.5: no values are within
+    # 0.1, and the forms say so instead of handing the program to the next one)
+    xy = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [0.5, 0.5]])
+    vxy, tris = xy[:4], np.array([[0, 1, 3], [0, 3, 2]])
+    target = np.array([0.0, 0.0, 0.0, 0.0, 1.0])
+    ti, at, _ = locate_points(xy, vxy, tris, outside="project")
+    A = design_matrix(vxy, tris, ti, at, method="lin").tocsr()
+    for form in ("dual", "standard", "inequality"):
+        status, values = fit_mod._LAE_FORMS[form](A, target, 0.1)
+        assert status == 2 and values is None, form
+        monkeypatch.setattr(fit_mod, "LAE_FORM", form)
+        assert fit_mod._least_absolute_error(A, target, 0.1) is None
+        assert fit_mod._least_absolute_error(A, target, 0.6) is not None

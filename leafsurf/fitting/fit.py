@@ -1347,17 +1347,15 @@ def _prefix_mesh(red: Reducer, n: int, xy: np.ndarray):
     return ids, tris, red.xy[ids]
 
 
-def _lin_program(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, tris: np.ndarray,
-                 hulls: dict | None = None):
-    """The LIN minimax program of a triangulation: (design matrix (points, vertices) CSR,
-    the rows that can bind the maximum error (sorted point ids), the vertices no point
-    depends on (bool))."""
-    from .approximate import binding_points, design_matrix, locate_points
+def _lin_program(xy: np.ndarray, vxy: np.ndarray, tris: np.ndarray):
+    """The LIN program of a triangulation: (design matrix (points, vertices) CSR, the
+    vertices no point depends on (bool), each point's triangle and where it is measured)."""
+    from .approximate import design_matrix, locate_points
 
     ti, at, _ = locate_points(xy, vxy, tris, outside="project")
     A = design_matrix(vxy, tris, ti, at, method="lin").tocsr()
     free = np.asarray(abs(A).sum(axis=0)).ravel() == 0
-    return A, binding_points(ti, at, target, cache=hulls), free
+    return A, free, ti, at
 
 
 def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.ndarray,
@@ -1365,19 +1363,20 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
                   hulls: dict | None = None):
     """LIN vertex values with every error within ``threshold``, by linear programming.
 
-    First the minimax values (smallest maximum error ``e``; a linear program in the values
-    and ``e``). If ``e`` is within the threshold, then among all values that keep every
-    error within it, the ones of least total absolute error (so the surface stays as close
-    to the target as the band allows, not anywhere inside it). Vertices no point depends on
-    keep their target value. ``refine=False`` stops at the minimax values (enough to know
-    whether the threshold can be met). Returns the :func:`_prefix_fit` tuple (its error is
-    ``e`` when that misses the threshold), or None when the solver does not finish (the
-    caller then uses least squares). ``hulls``: a cache for
-    :func:`leafsurf.fitting.approximate.binding_points` shared by the calls of one fit.
+    ``refine``: among all values that keep every error within the threshold, the ones of
+    least total absolute error (so the surface stays as close to the target as the band
+    allows, not anywhere inside it). Otherwise, or where that program has no solution (no
+    values are within the threshold) or is not solved, the minimax values (smallest maximum
+    error ``e``; a linear program in the values and ``e``). Vertices no point depends on
+    keep their target value. ``refine=False`` is enough to know whether the threshold can be
+    met. Returns the :func:`_prefix_fit` tuple (its error is ``e`` when that misses the
+    threshold), or None when the solver does not finish (the caller then uses least
+    squares). ``hulls``: a cache for :func:`leafsurf.fitting.approximate.binding_points`
+    shared by the calls of one fit.
     """
-    from .approximate import fit_vertex_values, lp_scale, minimax_values
+    from .approximate import binding_points, fit_vertex_values, lp_scale, minimax_values
 
-    A, rows, free = _lin_program(xy, target, vxy, tris, hulls)
+    A, free, ti, at = _lin_program(xy, vxy, tris)
     npt, nv = A.shape
 
     def values_of(x):
@@ -1385,29 +1384,31 @@ def _lin_band_fit(xy: np.ndarray, target: np.ndarray, vxy: np.ndarray, ids: np.n
         v[free] = target[ids][free]
         return v, float(np.abs(target - A @ v).max())
 
+    band = threshold * (1 - _LP_MARGIN)      # inside, for the solver's feasibility tolerance
+    lae = refine and npt <= LAE_MAX_POINTS
+    if lae:
+        # least absolute error within the band (its values are kept whatever the minimax
+        # ones would be, so those are not asked for)
+        scale = lp_scale(target)              # heights near unit size for HiGHS's tolerances
+        res = _least_absolute_error(A, target / scale, band / scale)
+        if res is not None:
+            values, err = values_of(res * scale)
+            if err <= threshold:
+                return ids, tris, values, None, err
     # minimax: the smallest maximum error e, over the points that can bind it (exact)
+    rows = binding_points(ti, at, target, cache=hulls)
     mm = minimax_values(A[rows], target[rows], max_iterations=_lp_iterations(2 * len(rows)))
     if mm is None:
         return None
     values, err = values_of(mm[0])
-    band = threshold * (1 - _LP_MARGIN)      # inside, for the solver's feasibility tolerance
-    if err > band or not refine:
+    if err > band or not refine or lae:
         return ids, tris, values, None, err
-    if npt > LAE_MAX_POINTS:
-        # (a least-absolute-error program has an unknown per point: on large scans, the
-        # least-squares values moved toward the minimax ones just far enough to be in the band)
-        ls, _ = fit_vertex_values(xy, target, vxy, tris, method="lin", initial_values=values,
-                                  outside="project", regularization=1e-9)
-        values = _toward_band(A, target, ls, values, band)
-        return ids, tris, values, None, float(np.abs(target - A @ values).max())
-    # least absolute error within the band
-    scale = lp_scale(target)                  # heights near unit size for HiGHS's tolerances
-    res = _least_absolute_error(A, target / scale, band / scale)
-    if res is not None:
-        v2, e2 = values_of(res * scale)
-        if e2 <= threshold:
-            values, err = v2, e2
-    return ids, tris, values, None, err
+    # (a least-absolute-error program has an unknown per point: on large scans, the
+    # least-squares values moved toward the minimax ones just far enough to be in the band)
+    ls, _ = fit_vertex_values(xy, target, vxy, tris, method="lin", initial_values=values,
+                              outside="project", regularization=1e-9)
+    values = _toward_band(A, target, ls, values, band)
+    return ids, tris, values, None, float(np.abs(target - A @ values).max())
 
 
 #: how the LIN band fit's least-absolute-error program is solved, first (then by the
@@ -1425,10 +1426,11 @@ LAE_FORM = "dual"
 
 def _least_absolute_error(A, target: np.ndarray, band: float) -> np.ndarray | None:
     """The values ``v`` minimising ``sum |target - A v|`` with every ``|target - A v| <= band``
-    (a linear program), or None if HiGHS does not finish.
+    (a linear program), or None if it has no solution (no values are within ``band``) or
+    HiGHS does not finish.
 
-    Solved in the form :data:`LAE_FORM` names, else in the 'inequality' form; all have the
-    same optimum:
+    Solved in the form :data:`LAE_FORM` names, else (where HiGHS stops short: iteration
+    limit, numerical trouble) in the 'inequality' form; all have the same optimum:
 
     - 'inequality': unknowns ``(v, s)``, ``-s <= target - A v <= s``, ``0 <= s <= band``,
       minimise ``sum(s)`` (``2n`` inequality rows for ``n`` points).
@@ -1439,15 +1441,14 @@ def _least_absolute_error(A, target: np.ndarray, band: float) -> np.ndarray | No
       subject to ``A^T y = 0`` (a row per vertex, a few dozen to a few hundred, where the
       others have one or two per point). ``v`` is the prices of those rows at the optimum.
     """
-    forms = dict.fromkeys([LAE_FORM, "inequality"])
-    for form in forms:
-        v = _LAE_FORMS[form](A, target, band)
-        if v is not None:
+    for form in dict.fromkeys([LAE_FORM, "inequality"]):
+        status, v = _LAE_FORMS[form](A, target, band)
+        if status == 0 or status in _NO_SOLUTION:
             return v
     return None
 
 
-def _lae_dual(A, target: np.ndarray, band: float) -> np.ndarray | None:
+def _lae_dual(A, target: np.ndarray, band: float) -> tuple[int, np.ndarray | None]:
     """:func:`_least_absolute_error`'s 'dual' form."""
     import scipy.sparse as sp
     from scipy.optimize import linprog
@@ -1461,11 +1462,13 @@ def _lae_dual(A, target: np.ndarray, band: float) -> np.ndarray | None:
     res = linprog(-np.concatenate([target, target - band, -target - band]), A_eq=a_eq,
                   b_eq=np.zeros(nv), bounds=bounds, method="highs-ds",
                   options={"maxiter": _lp_iterations(3 * npt)})
-    # (scipy's prices are d(objective)/d(b_eq) of the minimised negative: v = -prices)
-    return -res.eqlin.marginals if res.status == 0 else None
+    # (scipy's prices are d(objective)/d(b_eq) of the minimised negative: v = -prices; an
+    # unbounded dual is an infeasible primal)
+    status = 2 if res.status == 3 else res.status
+    return status, (-res.eqlin.marginals if res.status == 0 else None)
 
 
-def _lae_standard(A, target: np.ndarray, band: float) -> np.ndarray | None:
+def _lae_standard(A, target: np.ndarray, band: float) -> tuple[int, np.ndarray | None]:
     """:func:`_least_absolute_error`'s 'standard' form."""
     import scipy.sparse as sp
     from scipy.optimize import linprog
@@ -1476,10 +1479,10 @@ def _lae_standard(A, target: np.ndarray, band: float) -> np.ndarray | None:
     res = linprog(np.concatenate([np.zeros(nv), np.ones(2 * npt)]), A_eq=a_eq, b_eq=target,
                   bounds=[(None, None)] * nv + [(0.0, band)] * (2 * npt),
                   method="highs-ipm", options={"maxiter": _lp_iterations(2 * npt)})
-    return res.x[:nv] if res.status == 0 else None
+    return res.status, (res.x[:nv] if res.status == 0 else None)
 
 
-def _lae_inequality(A, target: np.ndarray, band: float) -> np.ndarray | None:
+def _lae_inequality(A, target: np.ndarray, band: float) -> tuple[int, np.ndarray | None]:
     """:func:`_least_absolute_error`'s 'inequality' form."""
     import scipy.sparse as sp
     from scipy.optimize import linprog
@@ -1491,9 +1494,13 @@ def _lae_inequality(A, target: np.ndarray, band: float) -> np.ndarray | None:
                   b_ub=np.concatenate([target, -target]),
                   bounds=[(None, None)] * nv + [(0.0, band)] * npt,
                   method="highs", options={"maxiter": _lp_iterations(a_ub.shape[0])})
-    return res.x[:nv] if res.status == 0 else None
+    return res.status, (res.x[:nv] if res.status == 0 else None)
 
 
+#: :func:`scipy.optimize.linprog` statuses of a program without solution (infeasible), where
+#: another form cannot help
+_NO_SOLUTION = (2,)
+#: each form: (A, target, band) -> (linprog status, values or None)
 _LAE_FORMS = {"dual": _lae_dual, "standard": _lae_standard, "inequality": _lae_inequality}
 
 

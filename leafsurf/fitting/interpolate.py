@@ -525,6 +525,8 @@ def _local_quadratics(xy, z, at, *, k, weights, tree, name):
         w = np.ascontiguousarray(check_array(weights, "weights", (n,)))
         if np.any(w < 0):
             raise ValueError("weights: expected non-negative values")
+    from ..scans._knn import query_workers
+
     if tree is None:
         tree = cKDTree(xy)
     elif tree.n != n:
@@ -536,7 +538,7 @@ def _local_quadratics(xy, z, at, *, k, weights, tree, name):
     for s in range(0, at.shape[0], _CHUNK):
         sel = order[s:s + _CHUNK]
         chunk = np.ascontiguousarray(at[sel])
-        _, idx = tree.query(chunk, k=k, workers=-1)
+        _, idx = tree.query(chunk, k=k, workers=query_workers(len(chunk)))
         idx = np.ascontiguousarray(idx.reshape(len(chunk), k), dtype=np.int64)
         g, hh, rank = _k.lsq_quadratic_fits(xy, z, w, idx, chunk, tol.degenerate)
         out[sel] = g

@@ -20,6 +20,17 @@ __all__ = ["knn_query", "SortedTree"]
 _MIN_SORTED = 20_000
 #: points per grid cell of the query order
 _PER_CELL = 64
+#: below this many query points a query runs in the calling thread: starting scipy's worker
+#: threads cost more than they save (k = 20 in 6,000 points, measured idle: 5 queries 0.03 ms
+#: in one thread against 0.44 ms with ``workers=-1``, 500 1.3 against 1.7 ms, 2,000 5.3
+#: against 4.7 ms); the answers are the same either way
+PARALLEL_QUERIES = 2048
+
+
+def query_workers(m: int) -> int:
+    """The ``workers`` argument of a ``cKDTree`` query of ``m`` points:
+    all cores (-1) from :data:`PARALLEL_QUERIES` points, else 1."""
+    return -1 if m >= PARALLEL_QUERIES else 1
 
 
 def coherent_order(pts: np.ndarray) -> np.ndarray:
@@ -58,7 +69,7 @@ def knn_query(tree, pts: np.ndarray, k: int, **kwargs) -> tuple[np.ndarray, np.n
     result, the query points visited in :func:`coherent_order`."""
     pts = np.asarray(pts, dtype=float)
     if len(pts) < _MIN_SORTED or pts.ndim != 2:
-        return tree.query(pts, k=k, workers=-1, **kwargs)
+        return tree.query(pts, k=k, workers=query_workers(len(pts)), **kwargs)
     order = coherent_order(pts)
     d, i = tree.query(pts[order], k=k, workers=-1, **kwargs)
     dist = np.empty_like(d)
@@ -118,11 +129,12 @@ class SortedTree:
     def query(self, x: np.ndarray, k: int, **kwargs) -> tuple[np.ndarray, np.ndarray]:
         """The ``k`` nearest points of ``pts`` to each of ``x`` (m, d): distances and indices
         into ``pts``."""
-        d, i = self.tree.query(x, k=k, workers=-1, **kwargs)
+        d, i = self.tree.query(x, k=k, workers=query_workers(len(x)), **kwargs)
         return d, self.to_input(i)
 
     def ball(self, x: np.ndarray, r: float) -> list[np.ndarray]:
         """For each of ``x`` (m, d), the indices into ``pts`` of the points within distance
         ``r`` (at most ``r``, unsorted)."""
-        found = self.tree.query_ball_point(x, r, workers=-1, return_sorted=False)
+        found = self.tree.query_ball_point(x, r, workers=query_workers(len(x)),
+                                           return_sorted=False)
         return [self.to_input(np.asarray(f, dtype=np.intp)) for f in found]
