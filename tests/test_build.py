@@ -923,3 +923,56 @@ def test_scheduler_that_is_not_one_and_a_port_out_of_range(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 1 and "--scheduler: port 99999" in err and "not a port" in err
     assert not lib.exists()
+
+
+def _plant_copies(plants, tmp_path, n: int) -> list[str]:
+    """``n`` copies of the test plants, each moved by its own millimetres (other points, so
+    other leaves): enough leaves that a build is still fitting after its first is stored."""
+    out = []
+    for i in range(n):
+        for p in plants:
+            rows = np.loadtxt(p)
+            rows[:, :3] += 0.001 * (i + 1)
+            q = tmp_path / f"c{i}_{os.path.basename(p)}"
+            np.savetxt(q, rows, header="x y z label", fmt="%.6f %.6f %.6f %d")
+            out.append(str(q))
+    return out
+
+
+@pytest.mark.parametrize("workers, sig, to_group, code, word", [
+    ("2", signal.SIGINT, True, 130, "interrupted"),      # Ctrl-C: the whole group, workers too
+    ("0", signal.SIGTERM, False, 143, "terminated"),     # kill PID, a batch system's limit
+])
+def test_a_stopped_build_says_what_it_kept_in_one_line(plants, tmp_path, workers, sig,
+                                                        to_group, code, word):
+    import time
+
+    inputs = _plant_copies(plants, tmp_path, 3)
+    root = tmp_path / "lib"
+    env = {**os.environ,
+           "PYTHONPATH": os.path.dirname(os.path.dirname(os.path.abspath(__file__)))}
+    cmd = [sys.executable, "-m", "leafsurf", "library", "build", *inputs, "--species", "mixed",
+           "--library", str(root), "--workers", workers, "--stem-label", "0",
+           "--min-points", "100", "--method", "lin", "--accuracy", "10%", "--rule", "rms"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240
+        while not list((root / "mixed").glob("*-L*.json")) and proc.poll() is None:
+            assert time.monotonic() < deadline, "no template stored in 240 s"
+            time.sleep(0.05)
+        assert proc.poll() is None, "the build ended before it could be stopped"
+        (os.killpg if to_group else os.kill)(proc.pid, sig)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == code
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    n = len(Library(root).names("mixed"))
+    what = "the template stored" if n == 1 else f"the {n} templates stored"
+    assert err.startswith(f"leafsurf: {word}: {what} in this run"), err
+    assert err.rstrip().endswith("the same command again goes on from there")
+    manifest = json.loads((root / MANIFEST).read_text())
+    assert sum(e["status"] == "done" for e in manifest["leaves"]) == n
+    assert not list(root.rglob("*.tmp*"))

@@ -152,6 +152,9 @@ def run() -> int:
     command line on ``sys.argv[1:]``, then end the process with its exit code
     (:func:`_end_process`), without the interpreter's teardown of every module. Returns the
     exit code only where the process must end normally (see :func:`_end_process`)."""
+    from ._common import terminate_as_interrupt
+
+    terminate_as_interrupt()
     code = _main(None)
     _end_process(code)
     return code
@@ -245,9 +248,12 @@ def _run_command(argv: Sequence[str] | None) -> int:
         print("leafsurf: error: out of memory; make the job smaller (the limits are in "
               "'leafsurf --help')", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("leafsurf: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        from ._common import interrupted
+
+        word, code = interrupted(exc)
+        print(f"leafsurf: {word}", file=sys.stderr)
+        return code
     finally:
         warnings.showwarning = shown
 

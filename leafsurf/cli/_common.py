@@ -21,6 +21,35 @@ from .._errors import LeafsurfError
 
 
 # --------------------------------------------------------------------------- option types
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``kill PID``, a batch system's time limit), raised in the main thread by the
+    ``leafsurf`` program's handler (:func:`terminate_as_interrupt`): a terminated command
+    cleans up as an interrupted one does (no temporary file or empty folder left, a build's
+    manifest saved and its cluster closed), and ends with exit code 143."""
+
+
+def terminate_as_interrupt() -> None:
+    """Make SIGTERM raise :class:`Terminated` in the main thread, where its handler is still
+    the default one (the ``leafsurf`` program only: a program that calls :func:`main` keeps
+    its own signal handling)."""
+    import signal
+    import threading
+
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL):
+        return
+
+    def handler(signum, frame):
+        raise Terminated()
+
+    signal.signal(signal.SIGTERM, handler)
+
+
+def interrupted(exc: KeyboardInterrupt) -> tuple[str, int]:
+    """("interrupted" or "terminated", the exit code: 130 for Ctrl-C, 143 for SIGTERM)."""
+    return ("terminated", 143) if isinstance(exc, Terminated) else ("interrupted", 130)
+
+
 def _bad(meaning: str, value: str) -> argparse.ArgumentTypeError:
     return argparse.ArgumentTypeError(f"expected {meaning}, got {value!r}")
 

@@ -53,6 +53,19 @@ def _build_progress():
     return on_plant, progress, bar.close
 
 
+def _counting_stored(progress):
+    """(``progress`` that also counts the leaves stored in this run (fitted or rewritten),
+    the count in a one-item list)."""
+    stored = [0]
+
+    def hook(entry):
+        stored[0] += entry["status"] in ("done", "updated")
+        if progress is not None:
+            progress(entry)
+
+    return hook, stored
+
+
 def _cmd_library_build(args) -> int:
     import sys
 
@@ -75,6 +88,7 @@ def _cmd_library_build(args) -> int:
 
     _check_accuracy(args.accuracy)
     on_plant, progress, close = _build_progress()
+    progress, stored = _counting_stored(progress)
     if args.stem_label is None:
         on_plant = _noting_no_stem(on_plant)
     # the library checks everything (options, species, the library, every plant file) before
@@ -89,10 +103,18 @@ def _cmd_library_build(args) -> int:
             metadata_pattern=args.metadata_pattern, method=args.method,
             accuracy=args.accuracy, rule=args.rule, frame=args.frame, units=args.units,
             **({"clean": False} if args.no_clean else {}))
-    except KeyboardInterrupt:
-        print(f"leafsurf: interrupted: the templates stored so far stay in {lib}; the same "
-              "command again goes on from there", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        from ._common import interrupted
+
+        word, code = interrupted(exc)
+        if stored[0]:
+            kept = ("the template stored in this run stays" if stored[0] == 1 else
+                    f"the {stored[0]} templates stored in this run stay") + f" in {lib}"
+        else:
+            kept = "no template was stored in this run"
+        print(f"leafsurf: {word}: {kept}; the same command again goes on from there",
+              file=sys.stderr)
+        return code
     finally:
         close()
     _print_report(args, report)

@@ -64,6 +64,7 @@ Examples
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import hashlib
 import json
 import os
@@ -340,6 +341,27 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None):
                                            dashboard_address=":0", silence_logs=logging.ERROR,
                                            env=env, preload=["leafsurf.library._worker"])
     return distributed.Client(cluster)
+
+
+_DASK_LOGGERS = ("distributed", "tornado", "asyncio")
+
+
+def _quiet_logs() -> dict[str, int]:
+    """Dask's logs off in this process (the scheduler's, run here by a ``LocalCluster``; also
+    run on each worker) before the cluster closes: {logger name: its level before}."""
+    import logging
+
+    levels = {name: logging.getLogger(name).level for name in _DASK_LOGGERS}
+    for name in _DASK_LOGGERS:
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+    return levels
+
+
+def _restore_logs(levels: dict[str, int]) -> None:
+    import logging
+
+    for name, level in levels.items():
+        logging.getLogger(name).setLevel(level)
 
 
 def _n_connected(client) -> int:
@@ -906,11 +928,24 @@ def _describe(executor) -> str:
 
 
 def _close(executor) -> None:
-    if _is_dask(executor):
-        cluster = getattr(executor, "cluster", None)
-        executor.close()
-        if cluster is not None:
-            cluster.close()
-    else:
+    if not _is_dask(executor):
         executor.shutdown(wait=True, cancel_futures=True)
+        return
+    cluster = getattr(executor, "cluster", None)
+    if cluster is None:                      # (a user's cluster: only the client is closed)
+        executor.close()
+        return
+    # the cluster leafsurf started: its scheduler's and workers' logs silenced first, or
+    # each worker logged its lost heartbeats to the scheduler that closes before them (30
+    # lines of tracebacks after an interrupted build), and the scheduler the workers a
+    # group-wide SIGTERM had ended; their faults during the build were the leaves' failures,
+    # in the manifest
+    levels = _quiet_logs()
+    try:
+        with contextlib.suppress(Exception):
+            executor.run(_quiet_logs, wait=True)
+        executor.close()
+        cluster.close()
+    finally:
+        _restore_logs(levels)
 
