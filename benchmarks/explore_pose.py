@@ -6,6 +6,9 @@ with both (the bend follows the twisting blade, as the turtle's ``&`` after ``/`
 midrib's largest distance from its least-squares line, its length change, the blade area's
 change, its sideways |y| and the turn between its chords over s in [0.05, 0.09] and
 [0.91, 0.95] (a uniform 60 degree bend: 51.6 degrees), all in units of the midrib's length.
+Then, for each bundled maize template placed at 600 mm (``leafsurf place maize --length 600``),
+the largest sideways |y| of the placed mesh's vertices within 0.01 L of the midrib, over L:
+``--bend 60`` (the scanned bending kept) and ``--bending remove --twist 45``.
 
 Run:  python benchmarks/explore_pose.py   (about a minute on 2 cores)
 """
@@ -66,5 +69,28 @@ def main() -> None:
               f"{r[6]:+.2%} | {r[7]:.2%} | {r[8]:.2%} | {r[9]:.1f} | {r[10]:.2%} |")
 
 
+def maize_placed():
+    """(template, sideways with --bend 60, sideways with --bending remove --twist 45)."""
+    from leafsurf.library.instance import instance
+    from leafsurf.library.store import Library
+
+    for t in Library.bundled()["maize"]:
+        pts, _ = t.flat_mesh()
+        mid = np.abs(pts[:, 1]) <= 0.01                  # (t: in units of the length)
+        kept = instance(t, 600.0, bend=60).vertices[mid, 1]
+        twisted = instance(t, 600.0, bending="remove", twist=45).vertices[mid, 1]
+        yield t.source, np.abs(kept).max() / 600, np.abs(twisted).max() / 600
+
+
+def main_maize() -> None:
+    print()
+    print("| placed maize template (600 mm) | --bend 60: sideways | "
+          "--bending remove --twist 45: sideways |")
+    print("|---|---|---|")
+    for name, kept, twisted in maize_placed():
+        print(f"| {name} | {kept:.2%} | {twisted:.2%} |")
+
+
 if __name__ == "__main__":
     main()
+    main_maize()
