@@ -10,6 +10,7 @@ rank is known; the real labelled plants in ``../shared/plant-scans`` are read to
 from __future__ import annotations
 
 import json
+import re
 import os
 import signal
 import subprocess
@@ -976,3 +977,20 @@ def test_a_stopped_build_says_what_it_kept_in_one_line(plants, tmp_path, workers
     manifest = json.loads((root / MANIFEST).read_text())
     assert sum(e["status"] == "done" for e in manifest["leaves"]) == n
     assert not list(root.rglob("*.tmp*"))
+
+
+def test_off_a_terminal_the_build_logs_its_progress(plants, tmp_path, capsys, monkeypatch):
+    import leafsurf.cli.build as cli_build
+    from leafsurf.cli import main
+
+    monkeypatch.setattr(cli_build, "LOG_EVERY", 0.0)        # (a line per leaf)
+    code = main(["library", "build", plants[1], "--species", "mixed", "--library",
+                 str(tmp_path / "lib"), "--workers", "0", "--stem-label", "0",
+                 "--min-points", "100", "--method", "lin", "--accuracy", "10%",
+                 "--rule", "rms"])
+    _, err = capsys.readouterr()
+    assert code == 0, err
+    lines = [ln for ln in err.splitlines() if " done of the " in ln]
+    assert len(lines) == 1, err
+    assert re.fullmatch(r"leafsurf: 1 leaf done of the 1 read so far \(0 failed\), "
+                        r"\d+\.\d min", lines[0])

@@ -30,27 +30,56 @@ def _label_column(value: str | None):
     return int(value) if value.lstrip("-").isdigit() else value
 
 
+#: off a terminal (a batch job's log), a build prints a progress line at most this often (s)
+LOG_EVERY = 60.0
+
+
 def _build_progress():
-    """(on_plant, progress, close) for a tqdm bar over leaves on stderr (None off a tty)."""
+    """(on_plant, progress, close): a tqdm bar over leaves on stderr; off a terminal (a batch
+    job's log, a pipe) a line ``leafsurf: N leaves done of the M read so far (F failed), T
+    min`` at most every :data:`LOG_EVERY` seconds (the plant files are read as the fits
+    go on)."""
     import sys
 
+    counts = {"total": 0, "done": 0, "failed": 0}
+
+    def on_plant(path, n):
+        counts["total"] += n
+
     if not sys.stderr.isatty():
-        return None, None, lambda: None
+        import time
+
+        start = time.monotonic()
+        last = [start]
+
+        def log(entry):
+            counts["done"] += 1
+            counts["failed"] += entry["status"] == "failed"
+            now = time.monotonic()
+            if now - last[0] >= LOG_EVERY:
+                last[0] = now
+                n = counts["done"]
+                print(f"leafsurf: {n} lea{'f' if n == 1 else 'ves'} done of the "
+                      f"{counts['total']} read so far ({counts['failed']} failed), "
+                      f"{(now - start) / 60:.1f} min",
+                      file=sys.stderr, flush=True)
+
+        return on_plant, log, lambda: None
     from tqdm import tqdm
 
     bar = tqdm(total=0, desc="leaves", unit="leaf")
-    failed = [0]
 
-    def on_plant(path, n):
-        bar.total += n
+    def on_bar_plant(path, n):
+        on_plant(path, n)
+        bar.total = counts["total"]
         bar.refresh()
 
     def progress(entry):
-        failed[0] += entry["status"] == "failed"
+        counts["failed"] += entry["status"] == "failed"
         bar.update(1)
-        bar.set_postfix_str(f"failed {failed[0]}")
+        bar.set_postfix_str(f"failed {counts['failed']}")
 
-    return on_plant, progress, bar.close
+    return on_bar_plant, progress, bar.close
 
 
 def _counting_stored(progress):
