@@ -926,18 +926,15 @@ def test_scheduler_that_is_not_one_and_a_port_out_of_range(tmp_path, capsys):
     assert not lib.exists()
 
 
-def _plant_copies(plants, tmp_path, n: int) -> list[str]:
-    """``n`` copies of the test plants, each moved by its own millimetres (other points, so
-    other leaves): enough leaves that a build is still fitting after its first is stored."""
-    out = []
-    for i in range(n):
-        for p in plants:
-            rows = np.loadtxt(p)
-            rows[:, :3] += 0.001 * (i + 1)
-            q = tmp_path / f"c{i}_{os.path.basename(p)}"
-            np.savetxt(q, rows, header="x y z label", fmt="%.6f %.6f %.6f %d")
-            out.append(str(q))
-    return out
+def _slow_plant(tmp_path) -> str:
+    """A plant whose one leaf, a synthetic one of 200,000 points, takes seconds to fit: a
+    build given it last is still fitting after the other plants' leaves are stored."""
+    from leafsurf.scans.synthetic import synthetic_leaf
+
+    leaf = synthetic_leaf("ovate", "cupped", n=200_000, noise=0.05, seed=3).points
+    rows = np.vstack([np.column_stack([_stem(50), np.zeros(300)]),
+                      np.column_stack([leaf + [40, 0, 20], np.ones(len(leaf))])])
+    return _write_plant(tmp_path / "slow.txt", rows)
 
 
 @pytest.mark.parametrize("workers, sig, to_group, code, word", [
@@ -948,15 +945,18 @@ def test_a_stopped_build_says_what_it_kept_in_one_line(plants, tmp_path, workers
                                                         to_group, code, word):
     import time
 
-    inputs = _plant_copies(plants, tmp_path, 3)
+    inputs = [*plants, _slow_plant(tmp_path)]
     root = tmp_path / "lib"
     env = {**os.environ,
            "PYTHONPATH": os.path.dirname(os.path.dirname(os.path.abspath(__file__)))}
     cmd = [sys.executable, "-m", "leafsurf", "library", "build", *inputs, "--species", "mixed",
            "--library", str(root), "--workers", workers, "--stem-label", "0",
            "--min-points", "100", "--method", "lin", "--accuracy", "10%", "--rule", "rms"]
+    # (pytest-xdist's workers ignore SIGINT, and a child inherits that: the command's own
+    # default handling restored in it, as in a user's shell)
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env, start_new_session=True)
+                            env=env, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 240
         while not list((root / "mixed").glob("*-L*.json")) and proc.poll() is None:
