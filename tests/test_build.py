@@ -994,3 +994,17 @@ def test_off_a_terminal_the_build_logs_its_progress(plants, tmp_path, capsys, mo
     assert len(lines) == 1, err
     assert re.fullmatch(r"leafsurf: 1 leaf done of the 1 read so far \(0 failed\), "
                         r"\d+\.\d min", lines[0])
+
+
+def test_a_label_skipped_only_now_keeps_its_template_and_says_which_file(tmp_path):
+    root = tmp_path / "lib"
+    plant = _write_plant(tmp_path / "p.txt", _plant_rows(PLANTS["g1_wet_d10.txt"]))
+    first = build_library([plant], root, species="s", workers=0, **FIT)
+    assert first.counts == {"done": 2}
+    again = build_library([plant], root, species="s", workers=0, skip_labels=[2], **FIT)
+    assert again.counts == {"stored": 1}
+    path = Library(root).path("s", "p-L2")
+    assert again.notes == [f"{plant}: label 2 is skipped in this run (skip-labels), but its "
+                           f"template p-L2, stored by an earlier build, stays in the library: "
+                           f"delete {path} to drop it"]
+    assert path.is_file()

@@ -464,6 +464,23 @@ def _stored_doc(lib: Library, species: str, name: str) -> dict | None:
     return stats if isinstance(stats, dict) else {}
 
 
+def _stale_notes(lib: Library, species: str, path: str, prefix: str,
+                 skipped: Sequence[dict]) -> list[str]:
+    """A note for each label of the plant file ``path`` that this run skips but whose template
+    an earlier build stored (``--stem-label`` or ``--skip-labels`` given only now, a larger
+    ``--min-points``): a build never deletes templates, so the note says which file to
+    delete."""
+    out = []
+    for s in skipped:
+        name = f"{prefix}-L{s['label']}"
+        stats = _stored_doc(lib, species, name)
+        if stats and stats.get("build_key"):
+            out.append(f"{path}: label {s['label']} is skipped in this run ({s['reason']}), "
+                       f"but its template {name}, stored by an earlier build, stays in the "
+                       f"library: delete {lib.path(species, name)} to drop it")
+    return out
+
+
 def _plant_fields(job: LeafJob) -> dict:
     """The template fields a build takes from the plant file and this run's options (not from
     the fit): what :func:`fit_job` sets."""
@@ -703,6 +720,7 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
             prefix = plant_prefix(lib, species, path, [j.key for j in jobs], claimed)
             jobs = [replace(j, name=f"{prefix}-L{j.label}") for j in jobs]
             skipped.extend(skip)
+            notes.extend(_stale_notes(lib, species, path, prefix, skip))
             if entries:
                 save()
             if on_plant is not None:
