@@ -20,7 +20,7 @@ from typing import Callable
 from .._errors import LeafsurfError
 
 
-# --------------------------------------------------------------------------- option types
+# --------------------------------------------------------------------------- signals
 class Terminated(KeyboardInterrupt):
     """SIGTERM (``kill PID``, a batch system's time limit), raised in the main thread by the
     ``leafsurf`` program's handler (:func:`terminate_as_interrupt`): a terminated command
@@ -50,6 +50,7 @@ def interrupted(exc: KeyboardInterrupt) -> tuple[str, int]:
     return ("terminated", 143) if isinstance(exc, Terminated) else ("interrupted", 130)
 
 
+# --------------------------------------------------------------------------- option types
 def _bad(meaning: str, value: str) -> argparse.ArgumentTypeError:
     return argparse.ArgumentTypeError(f"expected {meaning}, got {value!r}")
 

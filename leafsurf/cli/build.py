@@ -35,26 +35,29 @@ LOG_EVERY = 60.0
 
 
 def _build_progress():
-    """(on_plant, progress, close): a tqdm bar over leaves on stderr; off a terminal (a batch
-    job's log, a pipe) a line ``leafsurf: N leaves done of the M read so far (F failed), T
-    min`` at most every :data:`LOG_EVERY` seconds (the plant files are read as the fits
-    go on)."""
+    """(on_plant, progress, close, counts): a tqdm bar over leaves on stderr; off a terminal
+    (a batch job's log, a pipe) a line ``leafsurf: N leaves done of the M read so far (F
+    failed), T min`` at most every :data:`LOG_EVERY` seconds (the plant files are read as
+    the fits go on). ``counts``: the leaves read ('total'), done, failed and stored in this
+    run (fitted or rewritten), as the build goes on."""
     import sys
+    import time
 
-    counts = {"total": 0, "done": 0, "failed": 0}
+    counts = {"total": 0, "done": 0, "failed": 0, "stored": 0}
+    start = time.monotonic()
+    last = [start]
 
     def on_plant(path, n):
         counts["total"] += n
 
+    def count(entry):
+        counts["done"] += 1
+        counts["failed"] += entry["status"] == "failed"
+        counts["stored"] += entry["status"] in ("done", "updated")
+
     if not sys.stderr.isatty():
-        import time
-
-        start = time.monotonic()
-        last = [start]
-
         def log(entry):
-            counts["done"] += 1
-            counts["failed"] += entry["status"] == "failed"
+            count(entry)
             now = time.monotonic()
             if now - last[0] >= LOG_EVERY:
                 last[0] = now
@@ -64,7 +67,7 @@ def _build_progress():
                       f"{(now - start) / 60:.1f} min",
                       file=sys.stderr, flush=True)
 
-        return on_plant, log, lambda: None
+        return on_plant, log, lambda: None, counts
     from tqdm import tqdm
 
     bar = tqdm(total=0, desc="leaves", unit="leaf")
@@ -75,24 +78,11 @@ def _build_progress():
         bar.refresh()
 
     def progress(entry):
-        counts["failed"] += entry["status"] == "failed"
+        count(entry)
         bar.update(1)
         bar.set_postfix_str(f"failed {counts['failed']}")
 
-    return on_bar_plant, progress, bar.close
-
-
-def _counting_stored(progress):
-    """(``progress`` that also counts the leaves stored in this run (fitted or rewritten),
-    the count in a one-item list)."""
-    stored = [0]
-
-    def hook(entry):
-        stored[0] += entry["status"] in ("done", "updated")
-        if progress is not None:
-            progress(entry)
-
-    return hook, stored
+    return on_bar_plant, progress, bar.close, counts
 
 
 def _cmd_library_build(args) -> int:
@@ -116,8 +106,7 @@ def _cmd_library_build(args) -> int:
     from .fit import _check_accuracy
 
     _check_accuracy(args.accuracy)
-    on_plant, progress, close = _build_progress()
-    progress, stored = _counting_stored(progress)
+    on_plant, progress, close, counts = _build_progress()
     if args.stem_label is None:
         on_plant = _noting_no_stem(on_plant)
     # the library checks everything (options, species, the library, every plant file) before
@@ -136,9 +125,10 @@ def _cmd_library_build(args) -> int:
         from ._common import interrupted
 
         word, code = interrupted(exc)
-        if stored[0]:
-            kept = ("the template stored in this run stays" if stored[0] == 1 else
-                    f"the {stored[0]} templates stored in this run stay") + f" in {lib}"
+        n = counts["stored"]
+        if n:
+            kept = ("the template stored in this run stays" if n == 1 else
+                    f"the {n} templates stored in this run stay") + f" in {lib}"
         else:
             kept = "no template was stored in this run"
         print(f"leafsurf: {word}: {kept}; the same command again goes on from there",

@@ -1443,7 +1443,7 @@ def _least_absolute_error(A, target: np.ndarray, band: float) -> np.ndarray | No
     """
     for form in dict.fromkeys([LAE_FORM, "inequality"]):
         status, v = _LAE_FORMS[form](A, target, band)
-        if status == 0 or status in _NO_SOLUTION:
+        if status in (0, 2):           # solved, or infeasible (another form cannot help)
             return v
     return None
 
@@ -1497,10 +1497,7 @@ def _lae_inequality(A, target: np.ndarray, band: float) -> tuple[int, np.ndarray
     return res.status, (res.x[:nv] if res.status == 0 else None)
 
 
-#: :func:`scipy.optimize.linprog` statuses of a program without solution (infeasible), where
-#: another form cannot help
-_NO_SOLUTION = (2,)
-#: each form: (A, target, band) -> (linprog status, values or None)
+#: each form: (A, target, band) -> (:func:`scipy.optimize.linprog` status, values or None)
 _LAE_FORMS = {"dual": _lae_dual, "standard": _lae_standard, "inequality": _lae_inequality}
 
 

@@ -35,6 +35,7 @@ from . import _ct_kernels as _k
 from .._errors import FittingError, NumericalWarning
 from .._tol import tol
 from .._validate import check_array, check_choice
+from ..scans._knn import query_workers
 
 __all__ = [
     "LinearInterpolant",
@@ -525,8 +526,6 @@ def _local_quadratics(xy, z, at, *, k, weights, tree, name):
         w = np.ascontiguousarray(check_array(weights, "weights", (n,)))
         if np.any(w < 0):
             raise ValueError("weights: expected non-negative values")
-    from ..scans._knn import query_workers
-
     if tree is None:
         tree = cKDTree(xy)
     elif tree.n != n:
