@@ -1,7 +1,8 @@
 """The midrib's closest-point kernel (:func:`leafsurf.fitting._midrib_kernels.project_points`,
-behind :meth:`leafsurf.fitting.midrib._Spine.project`) against the numpy form it replaced,
-kept here as the reference: the same bracket, bisection and Newton polish, vectorized over
-the points with scipy's spline evaluation."""
+behind :meth:`leafsurf.fitting.midrib._Spine.project`) against a numpy reference: the same
+bracket, bisected 60 times (to the last bit), vectorized over the points with scipy's spline
+evaluation. The kernel bisects less and finishes by Newton steps; a wrong derivative or step
+would show as a foot off the reference's root."""
 
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ def _offset(spine, p, s):
 
 
 def project_numpy(spine, p):
-    """The numpy form of ``_Spine.project``."""
+    """The root of (p - c(s)) . T(s) next to the nearest dense sample, by bisection alone."""
     _, i = spine._tree.query(p)
     lo = spine._grid[i] - 1.5 * spine._step
     hi = spine._grid[i] + 1.5 * spine._step
@@ -42,25 +43,17 @@ def project_numpy(spine, p):
         hi[move_hi] += w[move_hi]
         flo[move_lo] = _offset(spine, p[move_lo], lo[move_lo])
         fhi[move_hi] = _offset(spine, p[move_hi], hi[move_hi])
-    for _ in range(midrib._BISECT):
+    for _ in range(60):
         mid = 0.5 * (lo + hi)
         pos = _offset(spine, p, mid) >= 0
         lo, hi = np.where(pos, mid, lo), np.where(pos, hi, mid)
-    s = 0.5 * (lo + hi)
-    for _ in range(midrib._NEWTON):
-        t, dt, speed = spine.tangent(s)
-        d = p - spine.point(s)
-        f = np.einsum("ij,ij->i", d, t)
-        df = -speed + np.einsum("ij,ij->i", d, dt)
-        step = np.where(df < 0, -f / np.where(df < 0, df, -1.0), 0.0)
-        s = s - np.clip(step, -spine._step, spine._step)
-    return s
+    return 0.5 * (lo + hi)
 
 
 def test_projection_of_a_bent_curve_matches_the_numpy_form():
     """A curve bent through 200 degrees (a U-shaped blade's midrib) and points around it out
-    to twice its radius of curvature and past both ends: the same feet to 1e-12 of the
-    length."""
+    to twice its radius of curvature and past both ends: the same feet to 1e-13 of the
+    length (measured: 4.1e-16)."""
     a = np.linspace(0.0, np.radians(200), 40)
     pts = np.column_stack([10 * np.cos(a), 10 * np.sin(a), 0.5 * a])
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
@@ -69,14 +62,13 @@ def test_projection_of_a_bent_curve_matches_the_numpy_form():
     p = rng.uniform([-25, -25, -5], [25, 25, 8], size=(4000, 3))
     ref, got = project_numpy(spine, p), spine.project(p)
     assert np.all(np.isfinite(got))
-    assert np.abs(got - ref).max() < 1e-12 * spine.length
+    assert np.abs(got - ref).max() < 1e-13 * spine.length
 
 
 @pytest.mark.parametrize("name", ["sugarbeet_ando_4", "soybean_ando_1"])
 def test_projection_in_the_midrib_search_of_real_scans(name, monkeypatch):
     """Every projection the midrib search of a real scan makes (21 and 14 of them) gives the
-    same feet as the numpy form to 1e-12 of the curve's length (measured: at most 3.3e-13;
-    the fits are the same points)."""
+    same feet as the reference to 1e-13 of the curve's length (measured: at most 5.4e-15)."""
     worst = []
     kernel = midrib._Spine.project
 
@@ -88,4 +80,4 @@ def test_projection_in_the_midrib_search_of_real_scans(name, monkeypatch):
 
     monkeypatch.setattr(midrib._Spine, "project", both)
     midrib.find_midrib(read_scan(SCAN_DIR / f"{name}.xyz").points)
-    assert len(worst) > 10 and max(worst) < 1e-12
+    assert len(worst) > 10 and max(worst) < 1e-13

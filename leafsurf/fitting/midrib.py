@@ -121,9 +121,10 @@ _MAX_STRETCH = 1.25
 _MAX_MOVE = 0.3
 #: degree of the local-polynomial smoothing of the centre line
 _DEGREE = 2
-#: bisection steps of the closest-point solve before the Newton polish (bracket / 2**40)
-_BISECT = 40
-_NEWTON = 4
+#: the closest-point solve bisects its bracket down to this fraction of the dense samples'
+#: spacing, then polishes the root by Newton steps (see ``_midrib_kernels.project_points``)
+_BISECT_WIDTH = 1.0 / 128
+_NEWTON = 3
 
 
 # --------------------------------------------------------------------------------------------
@@ -223,8 +224,8 @@ class _Spine:
         p = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
         _, i = self._tree.query(p)
         return project_points(p, self._grid[i], float(self._step), self._c.x, self._c.c,
-                              self._dc.c, self._ddc.c, self._end_c, self._end_t, _BISECT,
-                              _NEWTON)
+                              self._dc.c, self._ddc.c, self._end_c, self._end_t,
+                              _BISECT_WIDTH * self._step, _NEWTON)
 
 
 def _arclength_resample(poly: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
@@ -461,14 +462,28 @@ def _widths(s: np.ndarray, a: np.ndarray, b: np.ndarray, width: float
     j = slot[bi]
     proj = a * np.cos(ang[j]) + b * np.sin(ang[j])
     order = np.lexsort((proj, j))
-    w = np.zeros(len(sc))
+    v = proj[order]
     starts = np.searchsorted(j[order], np.arange(len(sc)))
-    ends = np.append(starts[1:], len(order))
-    for i, (lo, hi) in enumerate(zip(starts, ends)):
-        if hi - lo >= 4:
-            v = proj[order[lo:hi]]
-            w[i] = np.quantile(v, 0.98) - np.quantile(v, 0.02)
-    return sc, w
+    counts = np.diff(np.append(starts, len(order)))
+    w = _sorted_quantile(v, starts, counts, 0.98) - _sorted_quantile(v, starts, counts, 0.02)
+    return sc, np.where(counts >= 4, w, 0.0)
+
+
+def _sorted_quantile(v: np.ndarray, starts: np.ndarray, counts: np.ndarray, q: float
+                     ) -> np.ndarray:
+    """``np.quantile(v[a:a + n], q)`` of each run of ``v`` sorted within runs that start at
+    ``starts`` and are ``counts`` (>= 1) long, all runs at once: numpy's default ('linear')
+    rule with its own arithmetic (index (n - 1) q, interpolated from the nearer end), so the
+    values are numpy's to the bit."""
+    h = (counts - 1) * q
+    below = np.floor(h)
+    gamma = h - below
+    last = h >= counts - 1
+    lo = starts + np.where(last, counts - 1, below.astype(np.int64))
+    hi = np.where(last, lo, lo + 1)
+    a, b = v[lo], v[hi]
+    diff = b - a
+    return np.where(gamma >= 0.5, b - diff * (1 - gamma), a + diff * gamma)
 
 
 def _transported(spine: "_Spine") -> "_Spine":
