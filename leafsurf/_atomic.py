@@ -6,7 +6,8 @@ Examples
 >>> target = os.path.join(tempfile.mkdtemp(), "out.txt")
 >>> with atomic_write(target) as fh:
 ...     _ = fh.write("hello\\n")
->>> open(target).read()
+>>> from pathlib import Path
+>>> Path(target).read_text()
 'hello\\n'
 """
 

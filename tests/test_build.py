@@ -15,6 +15,7 @@ import os
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -359,7 +360,8 @@ def test_mean_by_rank_interpolates_between_ranks(reference, tmp_path):
     assert np.allclose(m2.width_right_std, (m1.width_right_std + m3.width_right_std) / 2)
     assert m2.length == pytest.approx((m1.length + m3.length) / 2)
     assert m2.template.stats["rank"] == {"rank": 2, "from": [1, 3], "weight": 0.5}
-    assert rank_mean(ts, 7).template.stats["rank"]["from"] == [3]     # beyond: the nearest
+    with pytest.warns(UserWarning, match=r"rank 7: outside the ranks scanned \(1, 3\)"):
+        assert rank_mean(ts, 7).template.stats["rank"]["from"] == [3]  # beyond: the nearest
     with pytest.raises(ValueError, match="rank: a leaf rank is an integer >= 1"):
         rank_mean(ts, 0)
     lib = Library(tmp_path / "lib")
@@ -701,7 +703,7 @@ def test_a_plant_file_given_twice_is_built_once(plants, tmp_path, capsys):
     assert json.loads((root / MANIFEST).read_text())["inputs"] == [one]
     # a copy elsewhere: its leaf is the first file's (the same points), stored once
     copy = tmp_path / "copy.txt"
-    copy.write_bytes(open(one, "rb").read())
+    copy.write_bytes(Path(one).read_bytes())
     assert main(["library", "build", one, str(copy), again, "--species", "mixed", "--library",
                  str(root), "--workers", "0", "--method", "lin", "--accuracy", "10%",
                  "--rule", "rms", "--min-points", "100", "--stem-label", "0"]) == 0

@@ -181,7 +181,7 @@ def test_absorbed_par_on_the_usd(tmp_path, canopy, flatten):  # noqa: F811
 def test_day_csv_and_pictures(tmp_path, canopy):  # noqa: F811
     day = clear_sky_day(*SITE, DATE, tz=TZ)
     res = light_day(canopy, day, rays=5_000, sky_n=16)
-    rows = list(csv.DictReader(write_day_csv(tmp_path / "d.csv", res).open()))
+    rows = list(csv.DictReader(write_day_csv(tmp_path / "d.csv", res).read_text().splitlines()))
     assert list(rows[0])[:5] == ["leaf", "plant_id", "leaf_id", "rank", "species"]
     assert [r["species"] for r in rows] == canopy.species.tolist()
     np.testing.assert_array_equal([float(r["par_absorbed_mol_m2_d"]) for r in rows],
@@ -208,7 +208,7 @@ def test_cli_light_site(tmp_path, canopy):  # noqa: F811
                "--rays", "4000", "--sky-n", "16", "--scatter", "-o", str(out), "--write-usd",
                "--plot-day", str(tmp_path / "day.png")])
     assert rc == 0
-    rows = list(csv.DictReader(out.open()))
+    rows = list(csv.DictReader(out.read_text().splitlines()))
     assert len(rows) == len(canopy) and float(rows[0]["par_absorbed_mol_m2_d"]) > 0
     stage = Usd.Stage.Open(str(usd))                 # written in place
     pv = UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/canopy/leaves")).GetPrimvar("par_absorbed")
@@ -249,7 +249,7 @@ def test_cli_light_instanced_engine(tmp_path, canopy):  # noqa: F811
         assert main(["light", str(usd), "--sun", "60,200", "--rays", "20000", "--engine",
                      engine, *extra, "-o", str(out)]) == 0
         outs[engine, len(extra)] = np.array([float(r["fraction"]) for r in
-                                             csv.DictReader(out.open())])
+                                             csv.DictReader(out.read_text().splitlines())])
     np.testing.assert_allclose(outs["instanced", 0], outs["zbuffer", 0], rtol=1e-9)
     assert not np.array_equal(outs["instanced", 3], outs["instanced", 0])
     np.testing.assert_allclose(outs["instanced", 3].sum(), outs["instanced", 0].sum(),
@@ -269,13 +269,13 @@ def test_cli_engines_agree_with_stems(tmp_path, canopy):  # noqa: F811
         out = tmp_path / f"{engine}.csv"
         assert main(["light", str(usd), "--sun", "25,200", "--rays", "20000", "--engine",
                      engine, "-o", str(out)]) == 0
-        got[engine] = np.array([float(r["fraction"]) for r in csv.DictReader(out.open())])
+        got[engine] = np.array([float(r["fraction"]) for r in csv.DictReader(out.read_text().splitlines())])
     np.testing.assert_allclose(got["instanced"], got["zbuffer"], rtol=1e-9)
     bare = write_usd_canopy(tmp_path / "bare.usdc", canopy, stems=False)
     out = tmp_path / "bare.csv"
     assert main(["light", str(bare), "--sun", "25,200", "--rays", "20000", "--engine",
                  "zbuffer", "-o", str(out)]) == 0
-    without = np.array([float(r["fraction"]) for r in csv.DictReader(out.open())])
+    without = np.array([float(r["fraction"]) for r in csv.DictReader(out.read_text().splitlines())])
     assert without.sum() > got["zbuffer"].sum()            # the stems shade some leaves
 
 
@@ -308,7 +308,7 @@ def test_cli_weather_of_a_daylight_saving_day(tmp_path, canopy):  # noqa: F811
     out = tmp_path / "x.csv"
     assert main(["light", str(usd), "--site", "43.6,3.9", "--tz", TZ, "--weather", str(path),
                  "--rays", "1000", "--sky-n", "4", "-o", str(out)]) == 0
-    assert len(list(csv.DictReader(out.open()))) == len(canopy)
+    assert len(list(csv.DictReader(out.read_text().splitlines()))) == len(canopy)
 
 
 def test_a_skipped_local_time_is_refused_naming_the_file(tmp_path):

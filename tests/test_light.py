@@ -215,7 +215,7 @@ def test_canopy_equals_its_leaves_as_meshes(canopy):
 def test_light_csv(tmp_path, canopy):
     r = intercept(canopy, sky="soc", sky_n=16, rays=20_000)
     path = write_light_csv(tmp_path / "light.csv", r)
-    rows = list(csv.DictReader(path.open()))
+    rows = list(csv.DictReader(path.read_text().splitlines()))
     assert len(rows) == len(canopy)
     assert list(rows[0]) == ["leaf", "plant_id", "leaf_id", "rank", "species", "leaf_area",
                              "intercepted_area", "fraction", "relative_irradiance",
@@ -303,7 +303,7 @@ def test_intercept_reads_a_usd_path_and_refuses_a_bad_azimuth(tmp_path, canopy):
 def test_light_csv_in_square_metres(tmp_path, canopy):
     r = intercept(canopy, sun=(60, 30), rays=20_000)
     path = write_light_csv(tmp_path / "light.csv", r, meters_per_unit=0.01)
-    rows = list(csv.DictReader(path.open()))
+    rows = list(csv.DictReader(path.read_text().splitlines()))
     assert list(rows[0])[5:7] == ["leaf_area_m2", "intercepted_area_m2"]
     assert "absorbed_area_m2" in rows[0]
     np.testing.assert_allclose([float(x["leaf_area_m2"]) for x in rows], r.leaf_area * 1e-4)

@@ -166,7 +166,7 @@ def test_cli_optics_per_species(tmp_path, canopy):  # noqa: F811
     out = tmp_path / "day.csv"
     assert main(["light", str(usd), "--site", "43.6,3.9", "--date", DATE, "--tz", TZ,
                  "--rays", "4000", "--sky-n", "8", "--optics", str(opt), "-o", str(out)]) == 0
-    rows = list(csv.DictReader(out.open()))
+    rows = list(csv.DictReader(out.read_text().splitlines()))
     assert list(rows[0])[:5] == ["leaf", "plant_id", "leaf_id", "rank", "species"]
     assert list(rows[0])[-2:] == ["nir_absorbed_mj_m2_d", "nir_absorbed_mj_d"]
     assert [r["species"] for r in rows] == c.species.tolist()
@@ -181,7 +181,7 @@ def test_cli_optics_per_species(tmp_path, canopy):  # noqa: F811
     assert main(["light", str(usd), "--site", "43.6,3.9", "--date", DATE, "--tz", TZ,
                  "--rays", "2000", "--sky-n", "8", "--bands", "par", "-o",
                  str(par_only)]) == 0
-    assert "nir_absorbed_mj_d" not in next(csv.reader(par_only.open()))
+    assert "nir_absorbed_mj_d" not in next(csv.reader(par_only.read_text().splitlines()))
 
 
 @pytest.mark.parametrize("text, extra, match", [
