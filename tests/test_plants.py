@@ -342,6 +342,30 @@ def test_surface_leaves_are_placed_like_leaf_modules(tmp_path, capsys):
     assert not list(tmp_path.glob("*.usdc"))
 
 
+def test_surfaces_of_an_lpy_run_are_the_ones_its_code_registers(tmp_path):
+    """Where L-Py is installed, grow derives an ``.lpy`` model with L-Py and reads the
+    registered surfaces from leafsurf's own run of the model's code
+    (``_LpyDerivation.surfaces``, no L-Py in it): those of ``register_surface`` at the given
+    age, and none for a model leafsurf's reader refuses (L-Py then derives it alone)."""
+    from leafsurf.canopy.plants import _LpyDerivation
+
+    model = tmp_path / "surf.lpy"
+    model.write_text("extern(AGE=3)\nfrom leafsurf.lsystem.lpy import register_surface\n"
+                     "if AGE > 2:\n    register_surface(context(), 'soy', 'soybean', bend=30)\n"
+                     "module A\nAxiom: A\nderivation length: AGE\nproduction:\n"
+                     "A --> F A\nendlsystem\n")
+    run = _LpyDerivation(str(model), 3)
+    template, options = run.surfaces["soy"]
+    assert list(run.surfaces) == ["soy"] and options["bend"] == 30
+    assert template == "soybean"                 # the species, resolved when placed
+    assert _LpyDerivation(str(model), 1).surfaces == {}
+    refused = tmp_path / "refused.lpy"
+    refused.write_text("import openalea.plantgl.all as pgl\n"
+                       "pgl.Polyline2D(pgl.Point2Array([(0, 0), (1, 0)])).getPointAt(5)\n"
+                       "Axiom: F\nderivation length: 1\nproduction:\nendlsystem\n")
+    assert _LpyDerivation(str(refused), 1).surfaces == {}
+
+
 def test_bundled_library():
     from leafsurf.library.store import Library
 
