@@ -340,6 +340,14 @@ def test_surface_leaves_are_placed_like_leaf_modules(tmp_path, capsys):
     _clean_error(capsys, ["canopy", surf, "-o", tmp_path / "c.usdc"], "surf.lpy, line 9",
                  "the surface 'soy' is 'maize', not the model's SPECIES 'soybean'")
     assert not list(tmp_path.glob("*.usdc"))
+    py = tmp_path / "surf.py"                  # no context() to register in: Leaf is the way
+    py.write_text("from leafsurf.lsystem import LSystem\nSPECIES = 'soybean'\n"
+                  "def lsystem(age=1):\n    ls = LSystem([('A', 0)], derivation_length=age)\n"
+                  "    ls.production('A')(lambda n: [('F', 9), ('~', 'soy', 2.0), ('A', n)])\n"
+                  "    return ls\n")
+    _clean_error(capsys, ["canopy", py, "-o", tmp_path / "c.usdc"], "surf.py, line 5: module",
+                 "a .py model draws its leaves as Leaf(length, bend) modules; surfaces (~) "
+                 "are registered and drawn in .lpy models")
 
 
 def test_surfaces_of_an_lpy_run_are_the_ones_its_code_registers(tmp_path):

@@ -555,6 +555,10 @@ def _surface_leaf(m, model: PlantModel, surfaces: dict):
     name = m.args[0] if m.args else None
     if not isinstance(name, str):
         raise refuse("a surface module names its surface first: ~('soy', 2)")
+    if name not in surfaces and not model.path_is_lpy:
+        # (register_surface registers in L-Py's context(): a plain-Python model has none)
+        raise refuse(f"a .py model draws its leaves as Leaf({', '.join(model.leaf_params)}) "
+                     "modules; surfaces (~) are registered and drawn in .lpy models")
     if name not in surfaces:
         known = ", ".join(repr(k) for k in sorted(surfaces)) or "none"
         raise refuse(f"no surface {name!r} is registered (registered: {known}); a canopy "
