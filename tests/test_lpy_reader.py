@@ -371,6 +371,19 @@ def test_step_limit_before_the_work(monkeypatch):
     with pytest.raises(LSystemSizeError, match=rf"iteration_nb.lpy, line {line}: "
                        r"derivation length 3: more than the limit of 2 "):
         model.derive()
+    # an age asked for is named with the derivation length it gives, for either kind of model
+    from leafsurf.canopy.plants import grow
+
+    for name in ("maize.lpy", "maize.py"):
+        with pytest.raises(LSystemSizeError, match=r"derivation length 3 at age 3: more than "
+                           r"the limit of 2 derivation steps"):
+            grow(ROOT / "lsystem_examples" / name, 3)
+    maize = ROOT / "lsystem_examples" / "maize.lpy"
+    line = next(i for i, text in enumerate(maize.read_text().splitlines(), 1)
+                if text.startswith("derivation length"))
+    run = _cli("lsystem", "derive", maize, "--age", "3", env={"LEAFSURF_LIMIT_STEPS": "2"})
+    assert run.returncode == 1 and run.stderr.startswith("leafsurf: error: ") and \
+        f"line {line}: derivation length 3 at age 3: more than the limit of 2" in run.stderr
 
 
 def test_undeclared_leaf_is_named_in_the_canopy_error(tmp_path):

@@ -491,6 +491,7 @@ def _grow(model, age: int | None):
     """(interpretation, plant group of every module (see :func:`plant_groups`), the derived
     modules)."""
     from ..lsystem import interpret
+    from ..lsystem.errors import LSystemSizeError, say_age
     from ..lsystem.turtle import (TurtleModuleError, UnsupportedModuleError,
                                   model_turtle_error, model_warnings)
 
@@ -499,8 +500,12 @@ def _grow(model, age: int | None):
     age = model.age(age)
     if age < 0:
         raise ValueError(f"age: must be >= 0, got {age}")
-    lsys = model.lsystem(age)
-    modules = list(lsys.derive())
+    try:
+        lsys = model.lsystem(age)
+        modules = list(lsys.derive())
+    except LSystemSizeError as exc:
+        say_age(exc, age)
+        raise
     drawn = modules
     if callable(getattr(lsys, "homomorphism", None)):   # the model's interpretation rules
         drawn = lsys.homomorphism(modules, keep={"Leaf", *SURFACE_MODULES})

@@ -48,8 +48,20 @@ def derive_model(path: str, age: int | None, parameters: dict):
     (``--age`` is its ``AGE`` extern when it declares one, else the number of steps; age
     None: the model's own), or a ``.py`` plant model's ``lsystem(age)`` (age None: the
     default of its ``age`` argument, else 10). ``age`` in the result is the age used."""
+    from ..lsystem.errors import LSystemSizeError, say_age
+
     if age is not None and age < 0:
         raise LeafsurfError(f"--age: must be >= 0, got {age}")
+    try:
+        return _derive(path, age, parameters)
+    except LSystemSizeError as exc:
+        if age is not None:
+            say_age(exc, age)
+        raise
+
+
+def _derive(path: str, age: int | None, parameters: dict):
+    """:func:`derive_model` after its checks."""
     if path.endswith(".lpy"):
         return _derive_lpy(path, age, parameters)
     if path.endswith(".py"):

@@ -89,6 +89,16 @@ def check_steps(steps: int, what: str = "derivation length") -> int:
     return int(steps)
 
 
+def say_age(exc: LSystemSizeError, age: int) -> None:
+    """Put in ``exc``'s message, where it is the step limit's, the age that gave the
+    derivation length ('derivation length N at age A: more than the limit ...'): a model's
+    steps usually follow its age, which the user gave."""
+    if exc.limit == "steps" and exc.args:
+        head, sep, tail = str(exc.args[0]).partition(": more than the limit")
+        if sep:
+            exc.args = (f"{head} at age {age:,}{sep}{tail}", *exc.args[1:])
+
+
 #: (limit, the option that gave it) of :func:`set_module_limit`, or None
 _OPTION_LIMIT: tuple[int, str] | None = None
 
