@@ -121,6 +121,21 @@ def test_import_leafsurf_is_light():
     assert out.strip() == "[]"
 
 
+def test_a_cub_fit_imports_no_interpolate_or_optimize(tmp_path):
+    """A CUB fit, here of a leaf fitted in its midrib frame (two centre lines, two fits),
+    imports neither scipy.interpolate nor scipy.optimize (0.15-0.2 s of start-up together:
+    the midrib's spline is leafsurf's own, the LIN band fit's linear programs are the only
+    use of scipy.optimize)."""
+    code = ("import sys\nfrom leafsurf.cli import main\n"
+            f"rc = main(['fit', 'sample:sugarbeet_ando_2', '--method', 'cub', '--accuracy', "
+            f"'1%', '-o', {str(tmp_path / 'f.json')!r}])\n"
+            "print(rc, sorted(m for m in ('scipy.interpolate', 'scipy.optimize') "
+            "if m in sys.modules))")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert "midrib frame" in run.stdout and run.stdout.strip().endswith("0 []"), run.stdout
+
+
 @pytest.mark.parametrize("flag", ["--version", "--help"])
 def test_version_and_help_take_under_0_3_s(flag):
     """``leafsurf --version`` and ``--help`` import nothing heavy: the whole process takes

@@ -569,8 +569,10 @@ class DenoisedSurface:
         if noise is None:
             rms = np.empty(0)
         else:
-            rms = np.ascontiguousarray(np.broadcast_to(noise, (1,) if np.ndim(noise) == 0
-                                                       else (len(x),)), dtype=float)
+            # (a copy: broadcast_to's view is read-only, and numba loads a kernel once per
+            # signature, read-only arrays being another; 25 ms a load)
+            rms = np.array(np.broadcast_to(noise, (1,) if np.ndim(noise) == 0 else (len(x),)),
+                           dtype=float)
         pick = np.full(len(x) if noise is not None else 0, -1, np.int64)
         _mls_multiscale(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(y, dtype=float),
                         np.ascontiguousarray(order, dtype=np.int64), px, py, pz, pw,

@@ -77,6 +77,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from .._errors import FittingError, option_hint
+from ._cubic import cubic_spline
 
 #: a leaf whose blade (beyond a narrow run at one end) is at least this many times as long as
 #: its width (the 90th percentile of the section widths) is a strap, and its narrow run is
@@ -146,16 +147,12 @@ class _Spine:
     """
 
     def __init__(self, s: np.ndarray, points: np.ndarray, lateral: np.ndarray | None = None):
-        # (imported here: scipy.interpolate is a second of start-up under load, and a
-        # plane-frame fit needs no spline)
-        from scipy.interpolate import CubicSpline
-
         self.s = np.asarray(s, float)
         self.length = float(self.s[-1] - self.s[0])
-        self._c = CubicSpline(self.s, points, axis=0)
+        self._c = cubic_spline(self.s, points)
         self._dc = self._c.derivative()
         self._ddc = self._dc.derivative()
-        self._lat = None if lateral is None else CubicSpline(self.s, lateral, axis=0)
+        self._lat = None if lateral is None else cubic_spline(self.s, lateral)
         lo, hi = self.s[0], self.s[-1]
         self._end_c = self._c(np.array([lo, hi]))
         d = self._dc(np.array([lo, hi]))
@@ -222,6 +219,8 @@ class _Spine:
         from ._midrib_kernels import project_points
 
         p = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
+        if not p.flags.writeable:       # (a frozen Midrib's: numba would load a second kernel)
+            p = p.copy()
         _, i = self._tree.query(p)
         return project_points(p, self._grid[i], float(self._step), self._c.x, self._c.c,
                               self._dc.c, self._ddc.c, self._end_c, self._end_t,
@@ -241,10 +240,8 @@ def _arclength_resample(poly: np.ndarray, step: float) -> tuple[np.ndarray, np.n
         n = max(int(np.ceil(u[-1] / step)), 1) + 1
         s = np.linspace(0.0, u[-1], n)
         return s, poly[0] + (s / u[-1])[:, None] * (poly[-1] - poly[0])
-    from scipy.interpolate import CubicSpline
-
     for _ in range(2):                             # chord length -> arc length, twice
-        spl = CubicSpline(u, poly, axis=0)
+        spl = cubic_spline(u, poly)
         fine = np.linspace(0.0, u[-1], 20 * len(u) + 1)
         sp = np.linalg.norm(spl(fine, 1), axis=1)
         arc = np.concatenate([[0.0], np.cumsum(0.5 * (sp[1:] + sp[:-1]) * np.diff(fine))])
