@@ -18,14 +18,16 @@ imported on first use, so ``import leafsurf`` is cheap.
 
 from ._errors import (DetachedPieceWarning, FittingError, FormatError, LeafsurfError,
                       LimitError, MissingDependencyError, NotFoundError, NotOneLeafWarning,
-                      NumericalWarning, OptionError, ScanReadError, SkippedScanWarning)
+                      NumericalWarning, OptionError, ScanReadError, SkippedScanWarning,
+                      StemAxisWarning)
 from ._lazy import attach as _attach
 
 __version__ = "0.1.0"
 
 _ERRORS = ["LeafsurfError", "OptionError", "ScanReadError", "FormatError", "FittingError",
            "MissingDependencyError", "NotFoundError", "LimitError", "NumericalWarning",
-           "SkippedScanWarning", "DetachedPieceWarning", "NotOneLeafWarning"]
+           "SkippedScanWarning", "DetachedPieceWarning", "NotOneLeafWarning",
+           "StemAxisWarning"]
 
 __getattr__, _dir, _public = _attach(__name__, {
     "scans.cloud": ["PointCloud", "read_scan", "write_scan"],

@@ -167,5 +167,11 @@ class NotOneLeafWarning(UserWarning):
     do."""
 
 
+class StemAxisWarning(UserWarning):
+    """A labelled plant's stem runs far from the up direction given (or +z): which end is
+    its base, and so the order of the leaves' ranks, is then a guess. Give the scan's up
+    direction (``up=``, ``--up``)."""
+
+
 class NumericalWarning(UserWarning):
     """Numerical trouble that did not stop the computation (ill-conditioned fit, ...)."""

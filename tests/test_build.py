@@ -145,6 +145,50 @@ def test_read_real_labelled_plant_and_rank_leaves():
     assert np.array_equal(by_column.labels, cloud.labels)
 
 
+def test_a_plant_that_is_not_z_up_is_ranked_along_the_up_given(tmp_path, capsys):
+    """A plant scanned y-up (the stem along +y): without its up direction, which end of the
+    stem is the base is a guess, and it is said (one warning naming the plant, the tilt and
+    --up); with ``up`` (``--up``) the ranks are the z-up plant's, and a rerun with --up
+    rewrites the stored ranks without refitting. A bad up is refused naming it."""
+    import warnings
+
+    from leafsurf import StemAxisWarning
+
+    zup = _small_plant(tmp_path / "zup.txt")
+    rows = np.loadtxt(zup)
+    yup = tmp_path / "yup.txt"
+    np.savetxt(yup, np.column_stack([rows[:, 0], rows[:, 2], -rows[:, 1], rows[:, 3]]),
+               fmt="%.6f %.6f %.6f %d")
+    want = {o.label: o.rank for o in split_organs(read_labelled(zup), stem_label=0)[0]}
+    assert want == {3: 1, 2: 2, 1: 3}
+    with pytest.warns(StemAxisWarning, match=r"yup\.txt: the stem \(label 0\) runs 90 "
+                      r"degrees from the up direction \(0, 0, 1\): which end is its base"):
+        split_organs(read_labelled(yup), stem_label=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = split_organs(read_labelled(yup), stem_label=0, up=(0, 2, 0))[0]
+    assert {o.label: o.rank for o in got} == want
+    for bad in [(0, 0, 0), (0, 1), (0, np.nan, 1), "up"]:
+        with pytest.raises(ValueError, match="up: expected 3 finite numbers, not all 0"):
+            split_organs(read_labelled(yup), stem_label=0, up=bad)
+    lib = tmp_path / "lib"
+    rc, _, err = _build(capsys, yup, "--species", "s", "--library", lib, "--stem-label", "0")
+    assert rc == 0 and err.count("leafsurf: warning: ") == 1, err
+    assert "runs 90 degrees from the up direction (0, 0, 1)" in err
+    assert "(e.g. --up 0,1,0 for a y-up scan)" in err
+    for up, ranks in (("0,1,0", want), ("0,-1,0", {3: 3, 2: 2, 1: 1})):   # (upside down)
+        rc, out, err = _build(capsys, yup, "--species", "s", "--library", lib, "--stem-label",
+                              "0", "--up", up)
+        assert rc == 0 and "warning" not in err and "0 leaves fitted" in out, (out, err)
+        assert {lab: rank for rank, _, lab in _fields(lib).values()} == ranks
+    assert "2 updated" in out                          # (the middle leaf's rank is the same)
+    from leafsurf.cli import main
+
+    with pytest.raises(SystemExit) as info:
+        main(["library", "build", str(yup), "--species", "s", "--up", "0,0,0"])
+    assert info.value.code == 2
+    assert "--up: a direction, not all 0; got '0,0,0'" in capsys.readouterr().err
+
 def test_labelled_formats_and_errors(tmp_path):
     rows = _plant_rows([("sugarbeet_ando_4", 8)])
     # text with the label in the first column, by number and by header name

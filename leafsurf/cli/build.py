@@ -3,7 +3,7 @@ local executor or a Dask cluster (:mod:`leafsurf.library.build`)."""
 
 from __future__ import annotations
 
-from ._common import _library, _library_path, count, integer
+from ._common import _library, _library_path, count, integer, numbers
 
 #: most "skipped" lines the report prints, one per label (then one line for the rest)
 MAX_SKIPPED_LINES = 20
@@ -22,6 +22,10 @@ def _labels(value: str | None, option: str) -> tuple[int, ...]:
 
         raise LeafsurfError(f"{option}: expected comma-separated integer labels like 0,3, got "
                             f"{value!r}") from None
+
+
+def _nonzero(v: list) -> str | None:
+    return "a direction, not all 0" if not any(v) else None
 
 
 def _label_column(value: str | None):
@@ -117,7 +121,7 @@ def _cmd_library_build(args) -> int:
             on_plant=on_plant, species=args.species, retry_failed=args.retry_failed,
             label=_label_column(args.label_column), columns=_columns(args.columns),
             skip_labels=_labels(args.skip_labels, "--skip-labels"),
-            stem_label=args.stem_label, min_points=args.min_points,
+            stem_label=args.stem_label, min_points=args.min_points, up=args.up,
             metadata_pattern=args.metadata_pattern, method=args.method,
             accuracy=args.accuracy, rule=args.rule, frame=args.frame, units=args.units,
             **({"clean": False} if args.no_clean else {}))
@@ -232,6 +236,11 @@ def register_build(lsub) -> None:
     lbd.add_argument("--columns", default=None, help="text: 0-based x,y,z columns (default 0,1,2)")
     lbd.add_argument("--stem-label", type=integer("the stem's label", lo=None), default=None,
                      help="the stem's label: skipped, and the leaves ranked by insertion height")
+    lbd.add_argument("--up", type=numbers(3, "the plant's up direction, scan frame",
+                                          check=_nonzero), default=(0.0, 0.0, 1.0),
+                     metavar="X,Y,Z", help="which way the stems grow in the scans' frame "
+                     "(default 0,0,1): the leaves are ranked from the stem's end on the other "
+                     "side")
     lbd.add_argument("--skip-labels", default=None, help="labels that are not leaves, e.g. 0,3")
     lbd.add_argument("--min-points", type=integer("fewest points of a leaf label", lo=10),
                      default=None,

@@ -327,6 +327,43 @@ def read_labelled(path: str | os.PathLike, *, label: int | str | None = None,
 
 
 # ------------------------------------------------------------------------------ organs
+#: a stem farther than this from the up direction (degrees) gets a StemAxisWarning: which
+#: of its ends is the base is then a guess
+MAX_STEM_TILT = 45.0
+
+
+def _check_up(up) -> np.ndarray:
+    """``up`` as a unit (3,) vector, or ValueError naming it."""
+    try:
+        u = np.asarray(up, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        u = np.zeros(0)
+    norm = float(np.linalg.norm(u)) if u.shape == (3,) and np.all(np.isfinite(u)) else 0.0
+    if norm == 0.0:
+        raise ValueError(f"up: expected 3 finite numbers, not all 0 (the plant's up "
+                         f"direction in the scan's frame), got {up!r}")
+    return u / norm
+
+
+def _check_stem_tilt(axis: np.ndarray, up: np.ndarray, stem_label: int, source) -> None:
+    """Warn (:class:`~leafsurf.StemAxisWarning`) when the stem's axis is more than
+    :data:`MAX_STEM_TILT` degrees from ``up`` (unit): a scan that is not z-up given without
+    its up direction, whose leaves would be ranked from an arbitrary end."""
+    import warnings
+
+    from .._errors import StemAxisWarning, option_hint
+
+    tilt = float(np.degrees(np.arccos(min(1.0, abs(float(axis @ up))))))
+    if tilt > MAX_STEM_TILT:
+        where = f"{source}: " if source else ""
+        hint = option_hint("up", "(0, 1, 0)", cli_value="0,1,0")
+        warnings.warn(f"{where}the stem (label {stem_label}) runs {tilt:.0f} degrees from the "
+                      f"up direction ({', '.join(f'{v:g}' for v in up)}): which end is its "
+                      "base, and so the order of the leaves' ranks, is a guess; give the "
+                      f"scan's up direction (e.g. {hint} for a y-up scan)", StemAxisWarning,
+                      stacklevel=3)
+
+
 def _stem_axis(stem: np.ndarray, up) -> tuple[np.ndarray, np.ndarray]:
     """(origin, direction) of the stem: its principal axis, pointing along ``up``, from its
     lowest point."""
@@ -360,7 +397,8 @@ def split_organs(cloud: LabelledCloud, *, skip_labels: Sequence[int] = (),
         A label with fewer points is skipped and reported (at least
         :data:`leafsurf.scans.cloud.MIN_POINTS`).
     up : (3,) float
-        Which way the stem grows, scan frame (default +z).
+        Which way the stem grows, scan frame (default +z). A stem more than
+        :data:`MAX_STEM_TILT` degrees from it gets a :class:`~leafsurf.StemAxisWarning`.
 
     Returns
     -------
@@ -372,9 +410,12 @@ def split_organs(cloud: LabelledCloud, *, skip_labels: Sequence[int] = (),
     ------
     ScanReadError
         A stem label that the plant does not have, or with too few points for an axis.
+    ValueError
+        ``up`` is not 3 finite numbers, not all 0.
     """
     if int(min_points) < MIN_POINTS:
         raise ValueError(f"min_points: must be at least {MIN_POINTS}, got {min_points}")
+    up = _check_up(up)
     counts = cloud.counts()
     skip = {int(s) for s in skip_labels}
     skipped: list[tuple] = []
@@ -405,6 +446,7 @@ def split_organs(cloud: LabelledCloud, *, skip_labels: Sequence[int] = (),
         from scipy.spatial import cKDTree
 
         origin, axis = _stem_axis(stem, up)
+        _check_stem_tilt(axis, up, stem_label, cloud.source)
         tree = cKDTree(stem)
         # the ranks count every label but the stem's (those skipped, and too small, too):
         # a leaf's rank does not depend on which others are fitted, so a plant fitted a few
