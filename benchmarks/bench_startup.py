@@ -6,6 +6,7 @@ Run from the repository root::
 
     python benchmarks/bench_startup.py [--methods lin,cub] [--repeat 3] [--checkout DIR]
                                        [--scans soybean_ando_1,...] [--no-write]
+                                       [--idle SECONDS [--idle-wait SECONDS]]
 
 Each run is ``python -m leafsurf fit sample:NAME --method M --accuracy 1% -o FILE`` (the
 default rule) in a new process with numba's cache warm (a first, untimed run of each scan fills
@@ -25,6 +26,9 @@ it), started through a small probe that changes nothing in the command and recor
   least that any command built on these libraries takes, the baseline of the start-up;
 * ``warm fit``: the same fit run again in the process that has just run it (nothing left
   to import or load: the fitting alone).
+
+* ``speed``: seconds of a fixed pure-Python loop around each round, the machine's speed
+  then (``--idle S`` waits for at most S before each round: the machine idle).
 
 The median of ``--repeat`` runs is shown. ``--checkout DIR`` measures another checkout (its
 ``leafsurf`` first on ``PYTHONPATH``), e.g. main's, for a before/after on the same machine;
@@ -211,16 +215,45 @@ def run_once(scan: str, method: str, checkout: Path, tmp: Path, keep: Path | Non
             "main_cpu": probe["main_cpu"], "load_avg": os.getloadavg()[0]}
 
 
+def speed() -> float:
+    """Seconds of a fixed pure-Python loop (``sum(range(3 * 10**7))``) in this process: how
+    fast the machine runs now. This project's shared machine took 0.42-0.55 s when idle and
+    up to twice that when its host was busy, changing within minutes."""
+    t0 = time.perf_counter()
+    sum(range(3 * 10**7))
+    return time.perf_counter() - t0
+
+
+def wait_for_speed(limit: float | None, timeout: float) -> float:
+    """:func:`speed` once it is at most ``limit`` (tried every 10 s for up to ``timeout``
+    seconds; the last one then), or at once without a limit."""
+    s = speed()
+    end = time.monotonic() + timeout
+    while limit is not None and s > limit and time.monotonic() < end:
+        time.sleep(10)
+        s = speed()
+    return s
+
+
 def median_run(scan: str, method: str, checkout: Path, repeat: int, tmp: Path,
-               keep: Path | None = None) -> dict:
+               keep: Path | None = None, idle: float | None = None,
+               idle_wait: float = 600.0) -> dict:
     """Medians of ``repeat`` rounds, each a cold fit (:func:`run_once`), the libraries alone
     (:func:`floor_run`) and the warm fit (:func:`warm_run`), interleaved so that a change
-    of the machine's load weighs on all three alike."""
+    of the machine's load weighs on all three alike. With ``idle`` (seconds of
+    :func:`speed`), each round waits for the machine to be that fast, and is run again (up
+    to 3 times) when it was slower than 1.2 x that at its end; ``speed`` in the result is
+    the slower of the two measures, the median over the rounds."""
     runs = []
     for _ in range(repeat):
-        r = run_once(scan, method, checkout, tmp, keep)
-        r["floor"] = floor_run(method, tmp)
-        r["warm"] = warm_run(scan, method, checkout, tmp)
+        for _attempt in range(3):
+            before = wait_for_speed(idle, idle_wait)
+            r = run_once(scan, method, checkout, tmp, keep)
+            r["floor"] = floor_run(method, tmp)
+            r["warm"] = warm_run(scan, method, checkout, tmp)
+            r["speed"] = max(before, speed())
+            if idle is None or r["speed"] <= 1.2 * idle:
+                break
         runs.append(r)
     return {k: statistics.median(r[k] for r in runs) for k in runs[0]}
 
@@ -237,6 +270,11 @@ def main() -> None:
                     help="no untimed first run (numba's cache is known to be warm)")
     ap.add_argument("--keep", type=Path, default=None,
                     help="a directory to keep the fit files in ({scan}-{method}.json)")
+    ap.add_argument("--idle", type=float, default=None, metavar="SECONDS",
+                    help="run each round when the speed loop takes at most this long (the "
+                         "machine idle; e.g. 0.55), again if it took over 1.2x that at its end")
+    ap.add_argument("--idle-wait", type=float, default=600.0, metavar="SECONDS",
+                    help="longest wait for --idle before a round runs anyway (default 600)")
     args = ap.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from _results import write_results      # (now: it notes the load when the runs start)
@@ -248,13 +286,15 @@ def main() -> None:
             for method in args.methods.split(","):
                 if not args.no_warm:
                     run_once(scan, method, args.checkout, tmp)      # numba's cache warm
-                r = median_run(scan, method, args.checkout, args.repeat, tmp, args.keep)
+                r = median_run(scan, method, args.checkout, args.repeat, tmp, args.keep,
+                               args.idle, args.idle_wait)
                 row = [scan, method.upper(), f"{r['wall']:.2f}", f"{r['cpu']:.2f}",
                        f"{r['main_cpu']:.2f}",
                        f"{r['to_fit_leaf']:.2f}", f"{r['loading']:.2f} ({r['loads']:.0f})",
                        f"{r['startup']:.2f} ({100 * r['startup'] / r['wall']:.0f} %)",
                        f"{r['floor']:.2f}", f"{r['warm']:.2f}",
-                       f"{r['floor'] + r['warm']:.2f}", f"{r['load_avg']:.1f}"]
+                       f"{r['floor'] + r['warm']:.2f}", f"{r['load_avg']:.1f}",
+                       f"{r['speed']:.2f}"]
                 rows.append(row)
                 print("  ".join(row), flush=True)
     if args.no_write:
@@ -263,7 +303,7 @@ def main() -> None:
         "bench_startup", "Start-up of the fit command (cold process, warm numba cache)",
         ["scan", "method", "wall s", "cpu s", "main thread cpu s", "to fit_leaf s",
          "kernel loads s (n)", "start-up s (share)", "libraries alone s", "warm fit s",
-         "libraries + warm fit s", "load"], rows,
+         "libraries + warm fit s", "load", "speed s"], rows,
         notes=f"Median of {args.repeat} cold processes each"
               + ("" if args.checkout.resolve() == ROOT else f", checkout {args.checkout}") + ". "
               "'to fit_leaf': process start to the call of fit_leaf (interpreter, imports, "
@@ -278,7 +318,12 @@ def main() -> None:
               "'main thread cpu': the main thread's CPU time (the critical path when "
               "numba's threads have a core of their own). 'load': the 1-minute load "
               "average after the runs (a shared machine inflates wall times; this one shares "
-              "its 2 cores between sessions, each getting its share whatever its niceness).")
+              "its 2 cores between sessions, each getting its share whatever its niceness). "
+              "'speed': seconds of a fixed pure-Python loop (sum(range(3e7))) around each "
+              "round, the slower of before and after (0.42-0.55 s idle on this machine, up "
+              "to twice that when its host is busy)"
+              + (f"; each round waited for a speed of at most {args.idle:g} s (--idle) and "
+                 "was run again when it ended over 1.2x that" if args.idle else "") + ".")
 
 
 if __name__ == "__main__":
