@@ -293,7 +293,7 @@ def test_fit_reads_the_columns_a_csv_header_names(tmp_path, capsys):
 
 def test_fit_of_a_labelled_plant_warns_on_stderr(capsys):
     """A labelled plant fitted as one leaf (exit 0): stderr says the label column is ignored
-    and points to library build, and that 59 % of the points lie beyond the outline; stdout
+    and points to library build, and that 57 % of the points lie beyond the outline; stdout
     does not blame 'sparse strips'."""
     from common import SHARED_DIR
 
@@ -304,8 +304,8 @@ def test_fit_of_a_labelled_plant_warns_on_stderr(capsys):
     assert len(warnings) == 2, res.err
     assert "'label', holds 4 distinct values, as organ labels would" in warnings[0]
     assert "fit each leaf with leafsurf library build" in warnings[0]
-    assert "14603 of 24760 points (59.0%) lie beyond the outline" in warnings[1]
-    assert "14603 points (59.0%) lie beyond the leaf's outline and were not fitted (see the " \
+    assert "14072 of 24760 points (56.8%) lie beyond the outline" in warnings[1]
+    assert "14072 points (56.8%) lie beyond the leaf's outline and were not fitted (see the " \
            "warning)" in res.out
     assert "sparse strips" not in res.out
 

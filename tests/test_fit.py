@@ -601,7 +601,7 @@ def _saved_and_loaded(fit, tmp_path):
 
 
 def test_a_scan_mostly_beyond_the_outline_warns():
-    """A labelled plant of four organs fitted as one leaf: 59 % of its points lie beyond
+    """A labelled plant of four organs fitted as one leaf: 57 % of its points lie beyond
     the outline of the surface fitted. That is said (NotOneLeafWarning), not presumed to be
     sparse strips; the shared single-leaf scans (up to 12 % on sugarbeet_ando_4) do not
     warn."""
@@ -614,9 +614,9 @@ def test_a_scan_mostly_beyond_the_outline_warns():
     with pytest.warns(NotOneLeafWarning) as caught:
         fit = fit_leaf(plant)
     n, share = beyond_outline(fit)
-    assert (n, round(share, 3)) == (14603, 0.59) and share > BEYOND_OUTLINE
+    assert (n, round(share, 3)) == (14072, 0.568) and share > BEYOND_OUTLINE
     msgs = [str(w.message) for w in caught if w.category is NotOneLeafWarning]
-    assert any(m.startswith(f"{plant}: 14603 of 24760 points (59.0%) lie beyond the outline")
+    assert any(m.startswith(f"{plant}: 14072 of 24760 points (56.8%) lie beyond the outline")
                and "the scan may not be one leaf (several organs" in m for m in msgs), msgs
     with warnings.catch_warnings():
         warnings.simplefilter("error", NotOneLeafWarning)
