@@ -168,8 +168,11 @@ def test_a_plant_that_is_not_z_up_is_ranked_along_the_up_given(tmp_path, capsys)
         warnings.simplefilter("error")
         got = split_organs(read_labelled(yup), stem_label=0, up=(0, 2, 0))[0]
     assert {o.label: o.rank for o in got} == want
-    for bad in [(0, 0, 0), (0, 1), (0, np.nan, 1), "up"]:
-        with pytest.raises(ValueError, match="up: expected 3 finite numbers, not all 0"):
+    for bad, message in [((0, 0, 0), r"up: expected a direction .*, got \(0, 0, 0\)"),
+                         ((0, 1), r"up: expected shape \(3,\), got \(2,\)"),
+                         ((0, np.nan, 1), r"up: 1 non-finite value"),
+                         ("up", "up: expected an array of numbers")]:
+        with pytest.raises(ValueError, match=message):
             split_organs(read_labelled(yup), stem_label=0, up=bad)
     lib = tmp_path / "lib"
     rc, _, err = _build(capsys, yup, "--species", "s", "--library", lib, "--stem-label", "0")
@@ -182,12 +185,10 @@ def test_a_plant_that_is_not_z_up_is_ranked_along_the_up_given(tmp_path, capsys)
         assert rc == 0 and "warning" not in err and "0 leaves fitted" in out, (out, err)
         assert {lab: rank for rank, _, lab in _fields(lib).values()} == ranks
     assert "2 updated" in out                          # (the middle leaf's rank is the same)
-    from leafsurf.cli import main
-
-    with pytest.raises(SystemExit) as info:
-        main(["library", "build", str(yup), "--species", "s", "--up", "0,0,0"])
-    assert info.value.code == 2
-    assert "--up: a direction, not all 0; got '0,0,0'" in capsys.readouterr().err
+    rc, _, err = _build(capsys, yup, "--species", "s", "--library", tmp_path / "lib2",
+                        "--stem-label", "0", "--up", "0,0,0")
+    assert rc == 1 and err.startswith("leafsurf: error: --up: expected a direction"), err
+    assert not (tmp_path / "lib2").exists()                  # refused before any work
 
 def test_labelled_formats_and_errors(tmp_path):
     rows = _plant_rows([("sugarbeet_ando_4", 8)])

@@ -24,10 +24,6 @@ def _labels(value: str | None, option: str) -> tuple[int, ...]:
                             f"{value!r}") from None
 
 
-def _nonzero(v: list) -> str | None:
-    return "a direction, not all 0" if not any(v) else None
-
-
 def _label_column(value: str | None):
     if value is None:
         return None
@@ -236,8 +232,8 @@ def register_build(lsub) -> None:
     lbd.add_argument("--columns", default=None, help="text: 0-based x,y,z columns (default 0,1,2)")
     lbd.add_argument("--stem-label", type=integer("the stem's label", lo=None), default=None,
                      help="the stem's label: skipped, and the leaves ranked by insertion height")
-    lbd.add_argument("--up", type=numbers(3, "the plant's up direction, scan frame",
-                                          check=_nonzero), default=(0.0, 0.0, 1.0),
+    lbd.add_argument("--up", type=numbers(3, "the plant's up direction, scan frame"),
+                     default=(0.0, 0.0, 1.0),
                      metavar="X,Y,Z", help="which way the stems grow in the scans' frame "
                      "(default 0,0,1): the leaves are ranked from the stem's end on the other "
                      "side")

@@ -333,15 +333,15 @@ MAX_STEM_TILT = 45.0
 
 
 def _check_up(up) -> np.ndarray:
-    """``up`` as a unit (3,) vector, or ValueError naming it."""
-    try:
-        u = np.asarray(up, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        u = np.zeros(0)
-    norm = float(np.linalg.norm(u)) if u.shape == (3,) and np.all(np.isfinite(u)) else 0.0
+    """``up`` as a unit (3,) vector, or OptionError (a ValueError) naming it."""
+    from .._errors import OptionError
+    from .._validate import check_array
+
+    u = check_array(up, "up", (3,))
+    norm = float(np.linalg.norm(u))
     if norm == 0.0:
-        raise ValueError(f"up: expected 3 finite numbers, not all 0 (the plant's up "
-                         f"direction in the scan's frame), got {up!r}")
+        raise OptionError("up: expected a direction (the plant's up direction in the scan's "
+                          "frame), got (0, 0, 0)")
     return u / norm
 
 
@@ -410,8 +410,8 @@ def split_organs(cloud: LabelledCloud, *, skip_labels: Sequence[int] = (),
     ------
     ScanReadError
         A stem label that the plant does not have, or with too few points for an axis.
-    ValueError
-        ``up`` is not 3 finite numbers, not all 0.
+    OptionError
+        ``up`` is not 3 finite numbers, not all 0 (a ValueError).
     """
     if int(min_points) < MIN_POINTS:
         raise ValueError(f"min_points: must be at least {MIN_POINTS}, got {min_points}")
