@@ -121,14 +121,15 @@ def test_import_leafsurf_is_light():
     assert out.strip() == "[]"
 
 
-def test_a_cub_fit_imports_no_interpolate_or_optimize(tmp_path):
-    """A CUB fit, here of a leaf fitted in its midrib frame (two centre lines, two fits),
-    imports neither scipy.interpolate nor scipy.optimize (0.15-0.2 s of start-up together:
-    the midrib's spline is leafsurf's own, the LIN band fit's linear programs are the only
-    use of scipy.optimize)."""
+@pytest.mark.parametrize("method", ["lin", "cub"])
+def test_a_fit_imports_no_interpolate_or_optimize(tmp_path, method):
+    """A fit, LIN or CUB, here of a leaf fitted in its midrib frame (two centre lines, two
+    fits), imports neither scipy.interpolate nor scipy.optimize (0.15-0.2 s of start-up
+    together: the midrib's spline is leafsurf's own, the LIN fit's linear programs go to
+    HiGHS through highspy)."""
     code = ("import sys\nfrom leafsurf.cli import main\n"
-            f"rc = main(['fit', 'sample:sugarbeet_ando_2', '--method', 'cub', '--accuracy', "
-            f"'1%', '-o', {str(tmp_path / 'f.json')!r}])\n"
+            f"rc = main(['fit', 'sample:sugarbeet_ando_2', '--method', {method!r}, "
+            f"'--accuracy', '1%', '-o', {str(tmp_path / 'f.json')!r}])\n"
             "print(rc, sorted(m for m in ('scipy.interpolate', 'scipy.optimize') "
             "if m in sys.modules))")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

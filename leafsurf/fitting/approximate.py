@@ -645,7 +645,7 @@ def _minimax_rows(A: sp.csr_matrix) -> sp.csc_matrix:
 
 def minimax_values(A, b, *, max_iterations: int | None = None):
     """Unknowns ``x`` minimising ``max |b - A x|``: the minimax (Chebyshev) fit, by linear
-    programming (HiGHS through :func:`scipy.optimize.linprog`; unknowns ``x`` and the
+    programming (HiGHS, :func:`leafsurf.fitting._highs.linprog`; unknowns ``x`` and the
     error ``e``, ``-e <= b - A x <= e``).
 
     (Solving on a growing subset of the rows, adding the violated ones, was tried here on a
@@ -669,16 +669,17 @@ def minimax_values(A, b, *, max_iterations: int | None = None):
     (x, e) or None
         The values and their maximum error, or None if the solver did not finish.
     """
-    from scipy.optimize import linprog
+    from ._highs import linprog
 
     A = sp.csr_matrix(A)
     b = np.asarray(b, float)
     n, k = A.shape
     a_ub = _minimax_rows(A)
     scale = lp_scale(b)                       # the solution scales with b: x(b / s) = x(b) / s
+    bounds = np.tile([-np.inf, np.inf], (k + 1, 1))
+    bounds[k, 0] = 0.0
     res = linprog(np.r_[np.zeros(k), 1.0], A_ub=a_ub, b_ub=np.r_[b, -b] / scale,
-                  bounds=[(None, None)] * k + [(0.0, None)], method="highs",
-                  options={} if max_iterations is None else {"maxiter": int(max_iterations)})
+                  bounds=bounds, max_iterations=max_iterations)
     if res.status != 0:
         return None
     x = res.x[:k] * scale

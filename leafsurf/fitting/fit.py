@@ -1451,7 +1451,8 @@ def _least_absolute_error(A, target: np.ndarray, band: float) -> np.ndarray | No
 def _lae_dual(A, target: np.ndarray, band: float) -> tuple[int, np.ndarray | None]:
     """:func:`_least_absolute_error`'s 'dual' form."""
     import scipy.sparse as sp
-    from scipy.optimize import linprog
+
+    from ._highs import linprog
 
     npt, nv = A.shape
     at = sp.csc_matrix(A).T.tocsr()
@@ -1460,44 +1461,51 @@ def _lae_dual(A, target: np.ndarray, band: float) -> tuple[int, np.ndarray | Non
     bounds[:npt] = (-1.0, 1.0)
     bounds[npt:, 1] = np.inf
     res = linprog(-np.concatenate([target, target - band, -target - band]), A_eq=a_eq,
-                  b_eq=np.zeros(nv), bounds=bounds, method="highs-ds",
-                  options={"maxiter": _lp_iterations(3 * npt)})
-    # (scipy's prices are d(objective)/d(b_eq) of the minimised negative: v = -prices; an
+                  b_eq=np.zeros(nv), bounds=bounds, solver="simplex",
+                  max_iterations=_lp_iterations(3 * npt))
+    # (the prices are d(objective)/d(b_eq) of the minimised negative: v = -prices; an
     # unbounded dual is an infeasible primal)
     status = 2 if res.status == 3 else res.status
-    return status, (-res.eqlin.marginals if res.status == 0 else None)
+    return status, (-res.eq_marginals if res.status == 0 else None)
 
 
 def _lae_standard(A, target: np.ndarray, band: float) -> tuple[int, np.ndarray | None]:
     """:func:`_least_absolute_error`'s 'standard' form."""
     import scipy.sparse as sp
-    from scipy.optimize import linprog
+
+    from ._highs import linprog
 
     npt, nv = A.shape
     eye = sp.identity(npt, format="csr")
     a_eq = sp.hstack([A, eye, -eye]).tocsc()
     res = linprog(np.concatenate([np.zeros(nv), np.ones(2 * npt)]), A_eq=a_eq, b_eq=target,
-                  bounds=[(None, None)] * nv + [(0.0, band)] * (2 * npt),
-                  method="highs-ipm", options={"maxiter": _lp_iterations(2 * npt)})
+                  bounds=_bounds(nv, 2 * npt, band), solver="ipm",
+                  max_iterations=_lp_iterations(2 * npt))
     return res.status, (res.x[:nv] if res.status == 0 else None)
 
 
 def _lae_inequality(A, target: np.ndarray, band: float) -> tuple[int, np.ndarray | None]:
     """:func:`_least_absolute_error`'s 'inequality' form."""
     import scipy.sparse as sp
-    from scipy.optimize import linprog
+
+    from ._highs import linprog
 
     npt, nv = A.shape
     eye = sp.identity(npt, format="csr")
     a_ub = sp.vstack([sp.hstack([A, -eye]), sp.hstack([-A, -eye])]).tocsc()
     res = linprog(np.concatenate([np.zeros(nv), np.ones(npt)]), A_ub=a_ub,
-                  b_ub=np.concatenate([target, -target]),
-                  bounds=[(None, None)] * nv + [(0.0, band)] * npt,
-                  method="highs", options={"maxiter": _lp_iterations(a_ub.shape[0])})
+                  b_ub=np.concatenate([target, -target]), bounds=_bounds(nv, npt, band),
+                  max_iterations=_lp_iterations(a_ub.shape[0]))
     return res.status, (res.x[:nv] if res.status == 0 else None)
 
 
-#: each form: (A, target, band) -> (:func:`scipy.optimize.linprog` status, values or None)
+def _bounds(free: int, banded: int, band: float) -> np.ndarray:
+    """(free + banded, 2) bounds: ``free`` unknowns unbounded, then ``banded`` in [0, band]."""
+    return np.vstack([np.tile([-np.inf, np.inf], (free, 1)), np.tile([0.0, band], (banded, 1))])
+
+
+#: each form: (A, target, band) -> (:func:`leafsurf.fitting._highs.linprog` status, values or
+#: None)
 _LAE_FORMS = {"dual": _lae_dual, "standard": _lae_standard, "inequality": _lae_inequality}
 
 
