@@ -1,7 +1,7 @@
 """Tests for leafsurf.fitting._highs: HiGHS through highspy gives what scipy.optimize.linprog
-gives (the same model, the same answer to the bit) on the real programs of LIN fits, in all
-three forms of the least-absolute-error program, and the same status where there is no
-optimum."""
+gives (the same model: with the same HiGHS the same answer to the bit) on the real programs
+of LIN fits, in all three forms of the least-absolute-error program, and the same status
+where there is no optimum."""
 
 from __future__ import annotations
 
@@ -27,15 +27,29 @@ def _scipy(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, *, bounds, solver=None
                          options={} if max_iterations is None else {"maxiter": max_iterations})
 
 
+def _same_highs() -> bool:
+    """Whether highspy's HiGHS is the one scipy bundles (then the answers are scipy's to the
+    bit; another version's may differ at rounding level)."""
+    import highspy
+    from scipy.optimize._highspy import _core
+
+    version = ("HIGHS_VERSION_MAJOR", "HIGHS_VERSION_MINOR", "HIGHS_VERSION_PATCH")
+    return all(getattr(highspy, v, None) == getattr(_core, v, -1) for v in version)
+
+
 def _same(args, kwargs, got):
-    """Whether ``got`` (leafsurf's answer) is scipy's to the bit."""
+    """Whether ``got`` (leafsurf's answer) is scipy's: the same status, values and prices to
+    the bit with the same HiGHS, else within 1e-11 (the programs' heights are scaled to
+    about 1, and the optimum of the least-absolute-error programs is unique)."""
     ref = _scipy(*args, **kwargs)
     if ref.status != got.status:
         return False
     if got.status != 0:
         return got.x is None
-    eq = ref.eqlin.marginals
-    return np.array_equal(ref.x, got.x) and np.array_equal(eq, got.eq_marginals)
+    pairs = [(ref.x, got.x), (ref.eqlin.marginals, got.eq_marginals)]
+    if _same_highs():
+        return all(np.array_equal(a, b) for a, b in pairs)
+    return all(a.shape == b.shape and np.allclose(a, b, rtol=0, atol=1e-11) for a, b in pairs)
 
 
 class _Recorder:
@@ -67,7 +81,7 @@ def recorded():
 
 def test_real_fits_programs_have_scipys_answers(recorded):
     """The programs of two real LIN fits (minimax programs of 300-3,300 rows, the least-
-    absolute-error dual): status, values and prices exactly scipy's."""
+    absolute-error dual): status, values and prices scipy's."""
     programs, _ = recorded
     assert len(programs) > 40
     assert {kw.get("solver") for _, kw, _ in programs} == {None, "simplex"}

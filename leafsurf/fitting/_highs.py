@@ -4,9 +4,12 @@
 model that ``linprog(..., method='highs' | 'highs-ds' | 'highs-ipm')`` hands to HiGHS: the
 inequality rows first (``-inf <= A_ub x <= b_ub``), then the equality rows, the matrix in
 compressed columns, presolve on, the dual simplex as the simplex strategy, the iteration limit
-on both the simplex and the interior point method. The same model and options give the same
-solution to the bit (HiGHS is deterministic); the status codes are scipy's, including its
-check that an optimal solution satisfies the constraints (within ``sqrt(1e-9) * 10``).
+on both the simplex and the interior point method; the status codes are scipy's, including its
+check that an optimal solution satisfies the constraints (within ``sqrt(1e-9) * 10``). With
+the HiGHS that scipy bundles (1.12.0 in scipy 1.17) the answers are scipy's to the bit; a
+newer one may differ at rounding level. Measured with highspy 1.16.1 on the 17 fits of
+``benchmarks/bench_fit.py``: the same selected points on all, every minimax program's values
+to the bit, the least-absolute-error dual of sugarbeet_ando_2 and _4 within 1e-13.
 
 Why not scipy's: a LIN fit solves a few dozen programs of a few hundred rows each (the
 decimation keeps HiGHS's values of every vertex removal it accepts), and scipy's
