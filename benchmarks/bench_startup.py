@@ -21,7 +21,7 @@ it), started through a small probe that changes nothing in the command and recor
   kernels at their first call), and how many;
 * ``start-up``: the sum of the two, the share of the wall time that is not fitting;
 * ``libraries alone``: a process without leafsurf that imports the libraries the command
-  imports (numpy, scipy's sparse, spatial and linalg, shapely, numba; scipy.optimize for LIN)
+  imports (numpy, scipy's sparse, spatial and linalg, shapely, numba; highspy for LIN)
   and calls one trivial kernel from numba's on-disk cache, which sets up numba's target: the
   least that any command built on these libraries takes, the baseline of the start-up;
 * ``warm fit``: the same fit run again in the process that has just run it (nothing left
@@ -120,12 +120,12 @@ sys.exit(getattr(_cli, "run", _cli.main)())   # (the program's entry; main in ol
 
 
 #: run in the child for the "libraries alone" baseline: argv[1] is a directory holding
-#: ``_floor_kernel.py``, argv[2] the method (LIN also imports scipy.optimize)
+#: ``_floor_kernel.py``, argv[2] the method (LIN also imports highspy, HiGHS's interface)
 FLOOR_PROBE = r"""
 import sys
 import numpy, scipy.sparse, scipy.spatial, scipy.linalg, shapely, numba
 if sys.argv[2] == "lin":
-    import scipy.optimize
+    import highspy
 sys.path.insert(0, sys.argv[1])
 import _floor_kernel
 _floor_kernel.total(numpy.ones(3))
@@ -310,7 +310,7 @@ def main() -> None:
               "options); 'kernel loads': the main thread's time in numba's Dispatcher.compile "
               "(cached kernels loaded at their first call); 'start-up': their "
               "sum; 'libraries alone': a process without leafsurf that imports numpy, scipy "
-              "(sparse, spatial, linalg; optimize for LIN), shapely and numba and calls one "
+              "(sparse, spatial, linalg), shapely, numba (and highspy for LIN) and calls one "
               "trivial cached numba kernel (the baseline: the least a command on these "
               "libraries takes); 'warm fit': the same fit again in the process that has just "
               "run it (the fitting alone); 'libraries + warm fit': what the command would "

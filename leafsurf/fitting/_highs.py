@@ -56,6 +56,18 @@ def _status(highspy, model_status) -> int:
             s.kModelError: 2, s.kUnbounded: 3}.get(model_status, 4)
 
 
+def _stacked(A_ub, A_eq, n: int):
+    """The constraint matrix in compressed columns, the inequality rows first, as scipy
+    builds it (through coordinates: sorted, duplicates summed), and the two row counts. A
+    single block already in that form (float, sorted, no duplicates) is passed as it is:
+    the same arrays."""
+    if A_eq is None and sp.issparse(A_ub) and A_ub.format == "csc" and A_ub.dtype == float \
+            and A_ub.has_canonical_format:
+        return A_ub, A_ub.shape[0], 0
+    parts = [sp.coo_array((0, n) if a is None else a, dtype=float) for a in (A_ub, A_eq)]
+    return sp.csc_array(sp.vstack(parts)), parts[0].shape[0], parts[1].shape[0]
+
+
 def linprog(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, *, bounds, solver=None,
             max_iterations: int | None = None) -> LPResult:
     """Minimise ``c @ x`` subject to ``A_ub @ x <= b_ub``, ``A_eq @ x == b_eq`` and
@@ -84,10 +96,7 @@ def linprog(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, *, bounds, solver=Non
     highspy = _highspy()
     c = np.array(c, dtype=float)
     n = len(c)
-    parts = [sp.coo_array((0, n) if a is None else a, dtype=float)
-             for a in (A_ub, A_eq)]
-    n_ub, n_eq = parts[0].shape[0], parts[1].shape[0]
-    A = sp.csc_array(sp.vstack(parts))
+    A, n_ub, n_eq = _stacked(A_ub, A_eq, n)
     inf = highspy.kHighsInf
     b_ub = np.zeros(0) if b_ub is None else np.asarray(b_ub, float)
     b_eq = np.zeros(0) if b_eq is None else np.asarray(b_eq, float)
