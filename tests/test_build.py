@@ -1026,6 +1026,67 @@ def test_a_stopped_build_says_what_it_kept_in_one_line(plants, tmp_path, workers
     assert not list(root.rglob("*.tmp*"))
 
 
+def test_an_interrupt_inside_a_dask_call_logs_no_traceback():
+    """dask.distributed's client calls block in ``utils.sync``; interrupted before the call
+    has started on the event loop (here: the loop busy for 0.5 s, Ctrl-C at 0.1 s), its
+    ``cancel`` reads a future that does not exist yet, and tornado logs the NameError with a
+    traceback (what one interrupted build printed above its one line). The build's filter
+    on ``tornado.application`` drops that record, and only that."""
+    import asyncio
+    import logging
+    import threading
+    import time
+
+    pytest.importorskip("distributed")
+    from distributed.utils import LoopRunner, sync
+
+    from leafsurf.library.build import _SYNC_FILTER
+
+    logger = logging.getLogger("tornado.application")
+
+    class Keep(logging.Handler):
+        def __init__(self):
+            super().__init__(logging.ERROR)
+            self.records = []
+
+        def emit(self, record):
+            self.records.append(record)
+
+    def logged(filtered: bool) -> list:
+        """The loop's error records of one interrupted call."""
+        keep = Keep()
+        logger.addHandler(keep)
+        if filtered:
+            logger.addFilter(_SYNC_FILTER)
+        previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # (xdist: ignored)
+        try:
+            runner.loop.add_callback(time.sleep, 0.5)     # the loop busy: the call not started
+            # (a real signal: it wakes the main thread's wait, as Ctrl-C does)
+            threading.Timer(0.1, os.kill, (os.getpid(), signal.SIGINT)).start()
+            with pytest.raises(KeyboardInterrupt):
+                sync(runner.loop, asyncio.sleep, 0.1)
+            time.sleep(1.0)                                # (the loop runs the cancel)
+        finally:
+            signal.signal(signal.SIGINT, previous)
+            logger.removeFilter(_SYNC_FILTER)
+            logger.removeHandler(keep)
+        return keep.records
+
+    runner = LoopRunner(asynchronous=False)
+    runner.start()
+    try:
+        raw = logged(filtered=False)
+        assert logged(filtered=True) == []
+    finally:
+        runner.stop()
+    # without the filter: the NameError of distributed's cancel (none once distributed
+    # has fixed it)
+    assert all(isinstance(r.exc_info[1], NameError) for r in raw)
+    other = logging.LogRecord("tornado.application", logging.ERROR, __file__, 1, "x", None,
+                              (NameError, NameError("y"), None))
+    assert _SYNC_FILTER.filter(other)
+
+
 def test_off_a_terminal_the_build_logs_its_progress(plants, tmp_path, capsys, monkeypatch):
     import leafsurf.cli.build as cli_build
     from leafsurf.cli import main

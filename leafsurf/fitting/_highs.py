@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["LPResult", "linprog"]
+__all__ = ["LPResult", "free_then_box", "linprog"]
 
 #: scipy's tolerance for its check of an optimal solution (``sqrt(tol) * 10``, tol 1e-9)
 _CHECK_TOL = np.sqrt(1e-9) * 10
@@ -38,6 +38,13 @@ class LPResult(NamedTuple):
     status: int
     x: np.ndarray | None
     eq_marginals: np.ndarray | None
+
+
+def free_then_box(free: int, boxed: int, upper: float) -> np.ndarray:
+    """``(free + boxed, 2)`` bounds: ``free`` unknowns unbounded, then ``boxed`` ones in
+    ``[0, upper]`` (``upper`` may be inf)."""
+    return np.vstack([np.tile([-np.inf, np.inf], (free, 1)),
+                      np.tile([0.0, upper], (boxed, 1))])
 
 
 def _highspy():
@@ -97,19 +104,18 @@ def linprog(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, *, bounds, solver=Non
     c = np.array(c, dtype=float)
     n = len(c)
     A, n_ub, n_eq = _stacked(A_ub, A_eq, n)
-    inf = highspy.kHighsInf
     b_ub = np.zeros(0) if b_ub is None else np.asarray(b_ub, float)
     b_eq = np.zeros(0) if b_eq is None else np.asarray(b_eq, float)
-    lhs = np.concatenate([np.full(n_ub, -inf), b_eq])
+    lhs = np.concatenate([np.full(n_ub, -highspy.kHighsInf), b_eq])    # (kHighsInf: inf)
     rhs = np.concatenate([b_ub, b_eq])
-    bounds = np.clip(np.asarray(bounds, float).reshape(n, 2), -inf, inf)
+    bounds = np.asarray(bounds, float).reshape(n, 2)
 
     lp = highspy.HighsLp()
     lp.num_col_, lp.num_row_ = n, n_ub + n_eq
     lp.col_cost_ = c
-    lp.col_lower_, lp.col_upper_ = np.ascontiguousarray(bounds[:, 0]), np.ascontiguousarray(
-        bounds[:, 1])
-    lp.row_lower_, lp.row_upper_ = lhs, np.clip(rhs, -inf, inf)
+    lp.col_lower_ = np.ascontiguousarray(bounds[:, 0])
+    lp.col_upper_ = np.ascontiguousarray(bounds[:, 1])
+    lp.row_lower_, lp.row_upper_ = lhs, rhs
     lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
     lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = n, n_ub + n_eq
     lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = (A.indptr, A.indices,

@@ -669,17 +669,15 @@ def minimax_values(A, b, *, max_iterations: int | None = None):
     (x, e) or None
         The values and their maximum error, or None if the solver did not finish.
     """
-    from ._highs import linprog
+    from ._highs import free_then_box, linprog
 
     A = sp.csr_matrix(A)
     b = np.asarray(b, float)
     n, k = A.shape
     a_ub = _minimax_rows(A)
     scale = lp_scale(b)                       # the solution scales with b: x(b / s) = x(b) / s
-    bounds = np.tile([-np.inf, np.inf], (k + 1, 1))
-    bounds[k, 0] = 0.0
     res = linprog(np.r_[np.zeros(k), 1.0], A_ub=a_ub, b_ub=np.r_[b, -b] / scale,
-                  bounds=bounds, max_iterations=max_iterations)
+                  bounds=free_then_box(k, 1, np.inf), max_iterations=max_iterations)
     if res.status != 0:
         return None
     x = res.x[:k] * scale

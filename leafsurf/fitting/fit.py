@@ -1473,13 +1473,13 @@ def _lae_standard(A, target: np.ndarray, band: float) -> tuple[int, np.ndarray |
     """:func:`_least_absolute_error`'s 'standard' form."""
     import scipy.sparse as sp
 
-    from ._highs import linprog
+    from ._highs import free_then_box, linprog
 
     npt, nv = A.shape
     eye = sp.identity(npt, format="csr")
     a_eq = sp.hstack([A, eye, -eye]).tocsc()
     res = linprog(np.concatenate([np.zeros(nv), np.ones(2 * npt)]), A_eq=a_eq, b_eq=target,
-                  bounds=_bounds(nv, 2 * npt, band), solver="ipm",
+                  bounds=free_then_box(nv, 2 * npt, band), solver="ipm",
                   max_iterations=_lp_iterations(2 * npt))
     return res.status, (res.x[:nv] if res.status == 0 else None)
 
@@ -1488,20 +1488,16 @@ def _lae_inequality(A, target: np.ndarray, band: float) -> tuple[int, np.ndarray
     """:func:`_least_absolute_error`'s 'inequality' form."""
     import scipy.sparse as sp
 
-    from ._highs import linprog
+    from ._highs import free_then_box, linprog
 
     npt, nv = A.shape
     eye = sp.identity(npt, format="csr")
     a_ub = sp.vstack([sp.hstack([A, -eye]), sp.hstack([-A, -eye])]).tocsc()
     res = linprog(np.concatenate([np.zeros(nv), np.ones(npt)]), A_ub=a_ub,
-                  b_ub=np.concatenate([target, -target]), bounds=_bounds(nv, npt, band),
+                  b_ub=np.concatenate([target, -target]),
+                  bounds=free_then_box(nv, npt, band),
                   max_iterations=_lp_iterations(a_ub.shape[0]))
     return res.status, (res.x[:nv] if res.status == 0 else None)
-
-
-def _bounds(free: int, banded: int, band: float) -> np.ndarray:
-    """(free + banded, 2) bounds: ``free`` unknowns unbounded, then ``banded`` in [0, band]."""
-    return np.vstack([np.tile([-np.inf, np.inf], (free, 1)), np.tile([0.0, band], (banded, 1))])
 
 
 #: each form: (A, target, band) -> (:func:`leafsurf.fitting._highs.linprog` status, values or

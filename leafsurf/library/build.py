@@ -67,6 +67,7 @@ import concurrent.futures as cf
 import contextlib
 import hashlib
 import json
+import logging
 import os
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -326,8 +327,6 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None):
         return client
     cores = os.cpu_count() or 1
     n = cores if workers is None else int(workers)
-    import logging
-
     # the fit's numba kernels run in parallel threads: with one thread per core in all (not
     # cores x workers) the workers do not take cores from each other (Dask's nanny already
     # sets the BLAS/OpenMP variables to one thread)
@@ -348,18 +347,45 @@ _DASK_LOGGERS = ("distributed", "tornado", "asyncio")
 
 def _quiet_logs() -> dict[str, int]:
     """Dask's logs off in this process (the scheduler's, run here by a ``LocalCluster``; also
-    run on each worker) before the cluster closes: {logger name: its level before}."""
-    import logging
-
-    levels = {name: logging.getLogger(name).level for name in _DASK_LOGGERS}
-    for name in _DASK_LOGGERS:
+    run on each worker) before the cluster closes: {logger name: its level before}. The
+    loggers below them that have a level of their own are set too (Dask's configuration
+    gives ``tornado.application`` and ``distributed.client`` theirs, which a parent's level
+    does not override)."""
+    names = [name for name, lg in logging.root.manager.loggerDict.items()
+             if isinstance(lg, logging.Logger) and lg.level != logging.NOTSET
+             and name.startswith(tuple(f"{d}." for d in _DASK_LOGGERS))]
+    levels = {name: logging.getLogger(name).level for name in (*_DASK_LOGGERS, *names)}
+    for name in levels:
         logging.getLogger(name).setLevel(logging.CRITICAL + 1)
     return levels
 
 
-def _restore_logs(levels: dict[str, int]) -> None:
-    import logging
+class _InterruptedSyncFilter:
+    """A logging filter that drops the one error dask.distributed (2026.11) logs when the
+    main thread is interrupted (Ctrl-C, SIGTERM) inside one of the client's blocking calls
+    before that call has started on the event loop: its ``utils.sync`` then schedules a
+    ``cancel`` that reads the call's future before it exists, and tornado logs the
+    NameError with its traceback, though the interrupt goes on as it should. Every other
+    record passes. On ``tornado.application`` while leafsurf's own client is open."""
 
+    @staticmethod
+    def filter(record) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        if not isinstance(exc, NameError):
+            return True
+        tb = exc.__traceback__
+        while tb is not None and tb.tb_next is not None:
+            tb = tb.tb_next
+        code = None if tb is None else tb.tb_frame.f_code
+        return not (code is not None and code.co_name == "cancel"
+                    and os.path.basename(os.path.dirname(code.co_filename)) == "distributed"
+                    and os.path.basename(code.co_filename) == "utils.py")
+
+
+_SYNC_FILTER = _InterruptedSyncFilter()
+
+
+def _restore_logs(levels: dict[str, int]) -> None:
     for name, level in levels.items():
         logging.getLogger(name).setLevel(level)
 
@@ -651,6 +677,7 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
     if executor is None:
         if needs_dask:
             own = executor = dask_client(workers=workers, scheduler=scheduler)
+            logging.getLogger("tornado.application").addFilter(_SYNC_FILTER)
         else:
             own = executor = local_executor()
     if max_pending is None:
@@ -767,7 +794,10 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
         if completed or entries:
             save(force=True)
         if own is not None:
-            _close(own)
+            try:
+                _close(own)
+            finally:
+                logging.getLogger("tornado.application").removeFilter(_SYNC_FILTER)
     return BuildReport(library=lib.root, leaves=[entries[k] for k in order], skipped=skipped,
                        seconds=time.perf_counter() - t0, notes=notes)
 
