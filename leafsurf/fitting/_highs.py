@@ -11,10 +11,12 @@ newer one may differ at rounding level. Measured with highspy 1.16.1 on the 17 f
 ``benchmarks/bench_fit.py``: the same selected points on all, every minimax program's values
 to the bit, the least-absolute-error dual of sugarbeet_ando_2 and _4 within 1e-13.
 
-Why not scipy's: a LIN fit solves a few dozen programs of a few hundred rows each (the
-decimation keeps HiGHS's values of every vertex removal it accepts), and scipy's
-input checks, option set-up and result object took about a third of their time; importing
-:mod:`scipy.optimize` alone took about 85 ms of the command's start-up, highspy about 9 ms.
+Why not scipy's: a LIN fit solves 12-57 programs of a few hundred to a few thousand rows (the
+decimation keeps HiGHS's values of every vertex removal it accepts), and scipy's input
+checks, option set-up and result object are a fifth of their time; and importing
+:mod:`scipy.optimize` is a part of the command's start-up that highspy is not
+(``python benchmarks/bench_highs.py``: the same programs 1.19-1.39x faster, the imports
+0.050 s against 0.006 s).
 """
 
 from __future__ import annotations

@@ -676,8 +676,13 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
     own = None
     if executor is None:
         if needs_dask:
-            own = executor = dask_client(workers=workers, scheduler=scheduler)
+            # (before the client: starting it makes such calls too)
             logging.getLogger("tornado.application").addFilter(_SYNC_FILTER)
+            try:
+                own = executor = dask_client(workers=workers, scheduler=scheduler)
+            except BaseException:
+                logging.getLogger("tornado.application").removeFilter(_SYNC_FILTER)
+                raise
         else:
             own = executor = local_executor()
     if max_pending is None:
