@@ -77,13 +77,11 @@ def by_highspy(args, kwargs):
     return tuple(linprog(*args, **kwargs))
 
 
-def least_cpu(solve, programs, repeat: int) -> tuple[float, list]:
-    best, out = np.inf, None
-    for _ in range(repeat):
-        t = time.process_time()
-        out = [solve(a, kw) for a, kw in programs]
-        best = min(best, time.process_time() - t)
-    return best, out
+def timed(solve, programs) -> tuple[float, list]:
+    """(CPU seconds, answers) of solving all ``programs`` with ``solve``."""
+    t = time.process_time()
+    out = [solve(a, kw) for a, kw in programs]
+    return time.process_time() - t, out
 
 
 def compare(ref: list, got: list) -> tuple[bool, int, float]:
@@ -126,13 +124,13 @@ def main() -> None:
     rows, total = [], [0.0, 0.0]
     for scan in args.scans:
         programs = record(scan)
-        least_cpu(by_scipy, programs, 1), least_cpu(by_highspy, programs, 1)   # (warm)
-        t_sp, t_hs = np.inf, np.inf
+        _, ref = timed(by_scipy, programs)              # (untimed: everything loaded)
+        _, got = timed(by_highspy, programs)
+        t_sp = t_hs = np.inf
         for _ in range(args.repeat):             # (alternately: the same machine state)
-            t_sp = min(t_sp, least_cpu(by_scipy, programs, 1)[0])
-            t_hs = min(t_hs, least_cpu(by_highspy, programs, 1)[0])
-        ok, exact, diff = compare(least_cpu(by_scipy, programs, 1)[1],
-                                  least_cpu(by_highspy, programs, 1)[1])
+            t_sp = min(t_sp, timed(by_scipy, programs)[0])
+            t_hs = min(t_hs, timed(by_highspy, programs)[0])
+        ok, exact, diff = compare(ref, got)
         total[0] += t_sp
         total[1] += t_hs
         row = [scan, len(programs), f"{t_sp:.3f}", f"{t_hs:.3f}", f"{t_sp / t_hs:.2f}x",

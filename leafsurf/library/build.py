@@ -368,6 +368,14 @@ class _InterruptedSyncFilter:
     NameError with its traceback, though the interrupt goes on as it should. Every other
     record passes. On ``tornado.application`` while leafsurf's own client is open."""
 
+    LOGGER = "tornado.application"
+
+    def install(self) -> None:
+        logging.getLogger(self.LOGGER).addFilter(self)
+
+    def remove(self) -> None:
+        logging.getLogger(self.LOGGER).removeFilter(self)
+
     @staticmethod
     def filter(record) -> bool:
         exc = record.exc_info[1] if record.exc_info else None
@@ -676,12 +684,11 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
     own = None
     if executor is None:
         if needs_dask:
-            # (before the client: starting it makes such calls too)
-            logging.getLogger("tornado.application").addFilter(_SYNC_FILTER)
+            _SYNC_FILTER.install()        # (before the client: starting it makes such calls)
             try:
                 own = executor = dask_client(workers=workers, scheduler=scheduler)
             except BaseException:
-                logging.getLogger("tornado.application").removeFilter(_SYNC_FILTER)
+                _SYNC_FILTER.remove()
                 raise
         else:
             own = executor = local_executor()
@@ -802,7 +809,7 @@ def build_library(inputs: Iterable[str | os.PathLike], library: str | os.PathLik
             try:
                 _close(own)
             finally:
-                logging.getLogger("tornado.application").removeFilter(_SYNC_FILTER)
+                _SYNC_FILTER.remove()
     return BuildReport(library=lib.root, leaves=[entries[k] for k in order], skipped=skipped,
                        seconds=time.perf_counter() - t0, notes=notes)
 
