@@ -249,3 +249,16 @@ def integer_circle_points(radius: int) -> list[tuple[int, int]]:
                 pts.add((sa * a, sb * b))
                 pts.add((sb * b, sa * a))
     return sorted(pts, key=lambda p: np.arctan2(p[1], p[0]))
+
+
+def refused_in_one_line(capsys, argv, *words) -> None:
+    """``leafsurf argv`` run in process (an uncaught exception fails the test) exits 1 with a
+    one-line ``leafsurf: error:`` message naming every one of ``words``."""
+    from leafsurf.cli import main
+
+    rc = main([str(a) for a in argv])
+    err = capsys.readouterr().err
+    assert rc == 1, err
+    assert err.startswith("leafsurf: error: ") and len(err.strip().splitlines()) == 1, err
+    for w in words:
+        assert w in err, (w, err)

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common import refused_in_one_line as _refused
 from common import scan_path
 from leafsurf import LeafsurfError, LimitError
 from leafsurf.cli import main
@@ -215,16 +216,6 @@ def test_unmet_stop_rule_warns_on_stderr_with_and_without_json(tmp_path, capsys)
 
 
 # --------------------------------------------------------------------------- 6. limits
-def _refused(capsys, argv, *words):
-    """``main(argv)`` exits 1 with one message naming every word."""
-    rc = main([str(a) for a in argv])
-    err = capsys.readouterr().err
-    assert rc == 1, err
-    assert err.startswith("leafsurf: error: ") and len(err.strip().splitlines()) == 1, err
-    for w in words:
-        assert w in err, (w, err)
-
-
 def test_canopy_flatten_needs_usd_output(tmp_path, capsys, monkeypatch):
     """--flatten with .ply/.glb/.obj/.can built the whole canopy and then crashed with a
     TypeError from the mesh writer; it is refused before the model is even loaded."""

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from common import SHARED_DIR
+from common import refused_in_one_line as _clean_error
 from leafsurf.lsystem import LSystemError, format_lstring, interpret, read_lpy
 from leafsurf.canopy.plants import build_canopy, grow, load_model, plot_canopy
 
@@ -427,19 +428,6 @@ def test_cli_place_canopy_light(tmp_path):
     rows = (tmp_path / "light.csv").read_text().splitlines()
     assert len(rows) == 1 + 4 * 6
     _png_ok(tmp_path / "light.png")
-
-
-def _clean_error(capsys, argv, *words):
-    """``leafsurf argv`` (in process: an uncaught exception fails the test) exits 1 with a
-    one-line message naming ``words``."""
-    from leafsurf.cli import main
-
-    rc = main([str(a) for a in argv])
-    err = capsys.readouterr().err
-    assert rc == 1, err
-    assert err.startswith("leafsurf: error: ") and len(err.strip().splitlines()) == 1, err
-    for w in words:
-        assert w in err, (w, err)
 
 
 def test_cli_errors_write_nothing(tmp_path, capsys):

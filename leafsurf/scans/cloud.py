@@ -673,8 +673,9 @@ def read_ply(path: str) -> tuple[np.ndarray, str | None]:
     return pts, units
 
 
-def _read_ply(path: str) -> tuple[np.ndarray, str | None, np.ndarray]:
-    """:func:`read_ply`, and the vertex element's records."""
+def ply_vertices(path: str):
+    """A PLY file (plyfile's ``PlyData``) and its vertex element's records, or ScanReadError
+    naming the file: not readable, or without a vertex element."""
     import plyfile
 
     try:
@@ -683,7 +684,12 @@ def _read_ply(path: str) -> tuple[np.ndarray, str | None, np.ndarray]:
         raise ScanReadError(f"not a readable PLY file ({exc})", path) from None
     if "vertex" not in ply:
         raise ScanReadError("PLY file has no 'vertex' element", path)
-    vertex = ply["vertex"].data
+    return ply, ply["vertex"].data
+
+
+def _read_ply(path: str) -> tuple[np.ndarray, str | None, np.ndarray]:
+    """:func:`read_ply`, and the vertex element's records."""
+    ply, vertex = ply_vertices(path)
     pts = ply_xyz(vertex, path)
     units = None
     for comment in ply.comments:

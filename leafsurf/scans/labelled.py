@@ -44,7 +44,8 @@ from .._errors import ScanReadError
 from .._limits import check_limit
 from .._validate import check_array
 from ..units import length_unit
-from .cloud import MIN_POINTS, _text_line, check_scan_points, ply_xyz, text_table
+from .cloud import (MIN_POINTS, _text_line, check_scan_points, ply_vertices, ply_xyz,
+                    text_table)
 
 __all__ = ["LabelledCloud", "Organ", "read_labelled", "split_organs", "filename_metadata",
            "MIN_ORGAN_POINTS", "LABEL_BOUND"]
@@ -226,15 +227,7 @@ def _read_text_labelled(path: str, label, columns) -> tuple[np.ndarray, np.ndarr
 
 
 def _read_ply_labelled(path: str, label) -> tuple[np.ndarray, np.ndarray, str]:
-    import plyfile
-
-    try:
-        ply = plyfile.PlyData.read(path)
-    except Exception as exc:     # plyfile raises several types for malformed files
-        raise ScanReadError(f"not a readable PLY file ({exc})", path) from None
-    if "vertex" not in ply:
-        raise ScanReadError("PLY file has no 'vertex' element", path)
-    v = ply["vertex"].data
+    _, v = ply_vertices(path)
     names = v.dtype.names or ()
     if label is None:
         label = next((n for n in ("label", "instance", "class", "scalar_label") if n in names),
