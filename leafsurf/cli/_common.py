@@ -217,6 +217,19 @@ def check_output(value: str | None, option: str, suffixes: tuple[str, ...] | Non
 PROGRESS_EVERY = 10.0
 
 
+def add_template_fit_options(parser: argparse.ArgumentParser) -> None:
+    """The fit options of the commands that fit scans into a library (``library add``,
+    ``library build``): ``--method`` (default CUB, a template's), ``--accuracy``,
+    ``--rule``, ``--frame``, ``--units``, ``--no-clean``."""
+    parser.add_argument("--method", choices=("lin", "cub"), default="cub")
+    parser.add_argument("--accuracy", default="1%")
+    parser.add_argument("--rule", choices=("denoised", "max", "rms", "p99"), default="denoised")
+    parser.add_argument("--frame", choices=("auto", "plane", "midrib"), default="auto")
+    parser.add_argument("--units", default=None)
+    parser.add_argument("--no-clean", action="store_true",
+                        help="skip duplicate/fragment/outlier removal")
+
+
 def show_warnings(caught) -> None:
     """Show the warnings a command recorded (``warnings.catch_warnings(record=True)``, to
     keep them apart from a progress bar), now: leafsurf's as one ``leafsurf: warning:``

@@ -3,7 +3,7 @@ local executor or a Dask cluster (:mod:`leafsurf.library.build`)."""
 
 from __future__ import annotations
 
-from ._common import _library, _library_path, count, integer, numbers
+from ._common import _library, _library_path, add_template_fit_options, count, integer, numbers
 
 #: most "skipped" lines the report prints, one per label (then one line for the rest)
 MAX_SKIPPED_LINES = 20
@@ -243,11 +243,5 @@ def register_build(lsub) -> None:
                      help="fewest points of a leaf label (default 200); fewer: skipped, reported")
     lbd.add_argument("--metadata-pattern", default=None, help="plant metadata from the file "
                      "name: '{genotype}_{treatment}_{day}' or a regex with (?P<name>...) groups")
-    lbd.add_argument("--method", choices=("lin", "cub"), default="cub")
-    lbd.add_argument("--accuracy", default="1%")
-    lbd.add_argument("--rule", choices=("denoised", "max", "rms", "p99"), default="denoised")
-    lbd.add_argument("--frame", choices=("auto", "plane", "midrib"), default="auto")
-    lbd.add_argument("--units", default=None)
-    lbd.add_argument("--no-clean", action="store_true",
-                     help="skip duplicate/fragment/outlier removal")
+    add_template_fit_options(lbd)
     lbd.set_defaults(func=_cmd_library_build)

@@ -7,7 +7,8 @@ import os
 import sys
 
 from .._errors import LeafsurfError
-from ._common import (_library, _library_path, _out_path, _scan_path, factor_or, integer, number, positive)
+from ._common import (_library, _library_path, _out_path, _scan_path, add_template_fit_options,
+                      factor_or, integer, number, positive)
 from .build import register_build
 
 
@@ -214,13 +215,7 @@ def register(sub) -> None:
     la.add_argument("--library", default=None, help="library directory (default: the per-user "
                     "library, $LEAFSURF_LIBRARY or the user data dir; the bundled one is "
                     "always read too)")
-    la.add_argument("--method", choices=("lin", "cub"), default="cub")
-    la.add_argument("--accuracy", default="1%")
-    la.add_argument("--rule", choices=("denoised", "max", "rms", "p99"), default="denoised")
-    la.add_argument("--frame", choices=("auto", "plane", "midrib"), default="auto")
-    la.add_argument("--units", default=None)
-    la.add_argument("--no-clean", action="store_true",
-                    help="skip duplicate/fragment/outlier removal")
+    add_template_fit_options(la)
     la.set_defaults(func=_cmd_library_add)
     ll = lsub.add_parser("list", help="list the templates")
     ll.add_argument("--library", default=None)
