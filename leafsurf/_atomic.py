@@ -174,6 +174,18 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", *,
         raise
 
 
+def save_png(fig, path: str | os.PathLike, *, dpi: int) -> None:
+    """Render a matplotlib figure as PNG and write it to ``path`` atomically (the whole image
+    rendered first, then :func:`atomic_write`: a figure that fails to draw leaves no file,
+    and no reader ever sees half of one). The figure is left open."""
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    with atomic_write(path, "wb") as fh:
+        fh.write(buf.getvalue())
+
+
 def finite_json(obj: object) -> object:
     """``obj`` (dicts, lists, tuples, numbers, strings, None) with every non-finite float
     (NaN, inf) replaced by None: JSON has no NaN, and readers other than Python's refuse the

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._atomic import atomic_write
+from .._atomic import atomic_write, save_png
 from .._validate import check_choice, check_count, check_positive
 from .light import SKIES, SamplingWarning, intercept, prepare, read_light_scene, sampling_warning
 from .scatter import BANDS, band_optics, leaf_optics
@@ -384,8 +384,5 @@ def plot_day(path_png: str | os.PathLike, result: DayLight, *, size=(800, 500),
                  f"{', scattering' if result.scattering else ''})", fontsize=10)
     ax.legend(loc="upper left", fontsize=9)
     ax.grid(alpha=0.3)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    with atomic_write(path_png, "wb") as fh:
-        fh.write(buf.getvalue())
+    save_png(fig, path_png, dpi=dpi)
     return Path(path_png)

@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from .._atomic import atomic_write
+from .._atomic import atomic_write, save_png
 from .._validate import check_array, check_choice, check_count
 from ..export import leaf_info
 
@@ -966,8 +966,5 @@ def plot_light(path_png: str | os.PathLike, canopy_or_meshes, result: LightResul
     cax = fig.add_axes((0.85, 0.15, 0.03, 0.7))
     fig.colorbar(mpl.cm.ScalarMappable(norm=norm, cmap=cmap), cax=cax,
                  label=label)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    with atomic_write(path_png, "wb") as fh:
-        fh.write(buf.getvalue())
+    save_png(fig, path_png, dpi=dpi)
     return Path(path_png)

@@ -1029,7 +1029,7 @@ def plot_canopy(path_png: str | os.PathLike, canopy, *, max_triangles: int = 60_
     import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from .._atomic import atomic_write
+    from .._atomic import save_png
 
     tris, lab = canopy.world_triangles()
     tris, keep = _preview_triangles(tris, max_triangles)
@@ -1054,8 +1054,7 @@ def plot_canopy(path_png: str | os.PathLike, canopy, *, max_triangles: int = 60_
     n_pl = len(np.unique(canopy.plant_id))       # (plants: a model may place several)
     ax.set_title(f"{n_pl} plant{'' if n_pl == 1 else 's'}, {len(canopy)} leaves, "
                  f"{len(canopy.prototypes)} leaf shapes")
-    with atomic_write(path_png, "wb") as fh:
-        fig.savefig(fh, format="png", dpi=dpi)
+    save_png(fig, path_png, dpi=dpi)
     plt.close(fig)
 
 
@@ -1082,7 +1081,7 @@ def plot_mesh(path_png: str | os.PathLike, mesh, *, title: str = "", dpi: int = 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    from .._atomic import atomic_write
+    from .._atomic import save_png
 
     p = mesh.vertices
     fig = plt.figure(figsize=(8, 6))
@@ -1094,6 +1093,5 @@ def plot_mesh(path_png: str | os.PathLike, mesh, *, title: str = "", dpi: int = 
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
     ax.set_title(title)
-    with atomic_write(path_png, "wb") as fh:
-        fig.savefig(fh, format="png", dpi=dpi)
+    save_png(fig, path_png, dpi=dpi)
     plt.close(fig)

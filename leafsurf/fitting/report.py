@@ -15,7 +15,7 @@ import os
 
 import numpy as np
 
-from .._atomic import atomic_write
+from .._atomic import save_png
 
 __all__ = ["plot_fit", "report_figure"]
 
@@ -40,8 +40,7 @@ def plot_fit(fit, path: str | os.PathLike, *, points: np.ndarray | None = None,
 
     fig = report_figure(fit, points=points)
     try:
-        with atomic_write(path, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=dpi)
+        save_png(fig, path, dpi=dpi)
     finally:
         plt.close(fig)
 

@@ -28,7 +28,7 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from .._atomic import atomic_write
+from .._atomic import atomic_write, save_png
 from .._errors import FittingError, LeafsurfError
 from .._validate import check_positive
 from .store import Library, half_widths, relief_at, species_mean
@@ -325,10 +325,7 @@ def plot_guide(path_png: str | os.PathLike, mean_template: LeafTemplate,
     ax.set_title(f"{t.species}: where to digitise ({len(rows)} points, by rank)")
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    with atomic_write(path_png, "wb") as fh:
-        fh.write(buf.getvalue())
+    save_png(fig, path_png, dpi=dpi)
 
 
 # ---------------------------------------------------------------------------- checking

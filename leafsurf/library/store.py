@@ -70,7 +70,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._atomic import atomic_write
+from .._atomic import atomic_write, save_png
 from .._errors import FormatError, LeafsurfError, NotFoundError, SkippedScanWarning
 from .._validate import check_choice
 from .template import LeafTemplate, load_template, species_slug
@@ -1165,8 +1165,6 @@ def plot_ranks(lib_or_templates: "Library | Iterable[LeafTemplate]", species: st
     blade length, stacked from the lowest rank up, with the +-1 sd band of the half-widths;
     and the blade length by rank (mean +-1 sd across plants, each template a dot). Written
     atomically; returns rank -> mean."""
-    import io
-
     from matplotlib import colormaps
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -1211,10 +1209,7 @@ def plot_ranks(lib_or_templates: "Library | Iterable[LeafTemplate]", species: st
     bx.set_xticks(rs)
     bx.legend(fontsize=8)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    with atomic_write(path_png, "wb") as fh:
-        fh.write(buf.getvalue())
+    save_png(fig, path_png, dpi=dpi)
     return means
 
 
@@ -1236,8 +1231,6 @@ def plot_mean(lib_or_templates: "Library | Iterable[LeafTemplate]", species: str
     the relief's standard deviation. Axes in units of the blade length. Written atomically;
     returns the mean (``mean``: that of these templates, already made).
     """
-    import io
-
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -1274,10 +1267,7 @@ def plot_mean(lib_or_templates: "Library | Iterable[LeafTemplate]", species: str
         ax.set_xlabel("s (blade lengths)")
     axes[0].set_ylabel("t (blade lengths, + = left)")
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    with atomic_write(path_png, "wb") as fh:
-        fh.write(buf.getvalue())
+    save_png(fig, path_png, dpi=dpi)
     return m
 
 
