@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import highspy
 import numpy as np
 import scipy.sparse as sp
 
@@ -49,16 +50,7 @@ def free_then_box(free: int, boxed: int, upper: float) -> np.ndarray:
                       np.tile([0.0, upper], (boxed, 1))])
 
 
-def _highspy():
-    try:
-        import highspy
-    except ImportError as exc:             # (a dependency: only a broken install lacks it)
-        raise ImportError("leafsurf's LIN fits need highspy, HiGHS's Python interface: "
-                          "pip install highspy") from exc
-    return highspy
-
-
-def _status(highspy, model_status) -> int:
+def _status(model_status) -> int:
     """scipy's status number of a HiGHS model status."""
     s = highspy.HighsModelStatus
     return {s.kOptimal: 0, s.kTimeLimit: 1, s.kIterationLimit: 1, s.kInfeasible: 2,
@@ -102,7 +94,6 @@ def linprog(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, *, bounds, solver=Non
     -------
     LPResult
     """
-    highspy = _highspy()
     c = np.array(c, dtype=float)
     n = len(c)
     A, n_ub, n_eq = _stacked(A_ub, A_eq, n)
@@ -134,7 +125,7 @@ def linprog(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, *, bounds, solver=Non
         h.setOptionValue("ipm_iteration_limit", int(max_iterations))
     h.passModel(lp)
     h.run()
-    status = _status(highspy, h.getModelStatus())
+    status = _status(h.getModelStatus())
     if status != 0:
         return LPResult(status, None, None)
     sol = h.getSolution()

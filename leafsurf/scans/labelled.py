@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._errors import ScanReadError
+from .._errors import OptionError, ScanReadError
 from .._limits import check_limit
 from .._validate import check_array
 from ..units import length_unit
@@ -327,9 +327,6 @@ MAX_STEM_TILT = 45.0
 
 def _check_up(up) -> np.ndarray:
     """``up`` as a unit (3,) vector, or OptionError (a ValueError) naming it."""
-    from .._errors import OptionError
-    from .._validate import check_array
-
     u = check_array(up, "up", (3,))
     norm = float(np.linalg.norm(u))
     if norm == 0.0:
